@@ -1,0 +1,252 @@
+"""Compiled control laws of the TDC family, written once in the numba subset.
+
+A controller is a pure step function over explicit state, so that the same law runs inside the
+fused simulation loop (``tdcontrol._loop``), in batches, and in a user's real-time loop
+(through :class:`tdcontrol.controllers.base.Controller`). Run with ``NUMBA_DISABLE_JIT=1`` these
+functions are the readable reference implementation; the tests compare both paths.
+
+Layout of the arrays (``n`` joints, delay ``L`` samples):
+
+``icfg`` (int64): ``[law, switching, L, on_bad]``.
+``fcfg`` (float64): ``[dt, alpha]``: sample period [s], low-pass coefficient (1 = no filter).
+``gains`` (float64, shape (NG, n)): one row per gain, rows named by the ``G_*`` constants.
+``state`` (float64, shape (ROW_HIST + 2 L, n)): the rows named ``ROW_*`` and then the delayed
+accelerations ``ddq(k-1) ... ddq(k-L)`` and applied torques ``tau(k-1) ... tau(k-L)``.
+``out`` (float64, shape (4, n)): rows ``tau, s, h_hat, K_hat`` of the current sample.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+# Laws (icfg[0]).
+LAW_TDC = 0  # eq. (6)
+LAW_NTSM = 1  # eq. (38), "Controller 3"
+LAW_CNTSM = 2  # eq. (37), "Controller 2"
+LAW_ANTSM = 3  # eq. (11) / (39), the paper's proposal
+LAW_COMPUTED_TORQUE = 4  # model-based baseline (not TDC; fed the model's M and bias)
+
+# Switching term of ANTSM (icfg[1]).
+SWITCH_SAT = 0  # eq. (39): boundary layer phi
+SWITCH_SIGN = 1  # eq. (11): discontinuous
+
+# Reaction to a non-finite measurement (icfg[3]).
+BAD_RAISE = 0
+BAD_HOLD = 1
+
+# Return codes of controller_step.
+STEP_OK = 0
+STEP_BAD_MEASUREMENT = 1  # nothing changed; the caller raises
+STEP_HELD = 2  # last torque repeated, state untouched except the event count
+
+# Gain rows.
+G_K, G_A, G_RHO1, G_RHO2, G_BETA, G_ETA, G_DELTA = 0, 1, 2, 3, 4, 5, 6
+G_KMIN, G_KMAX, G_PHI, G_KP, G_KD, G_K0, G_TAU_MAX = 7, 8, 9, 10, 11, 12, 13
+NG = 14
+
+# State rows.
+ROW_Q_PREV = 0  # last good position measurement [rad]
+ROW_DQ_PREV = 1  # velocity estimate of the previous sample [rad/s]
+ROW_DDQ_FILT = 2  # low-pass filter state of the acceleration estimate [rad/s^2]
+ROW_K_HAT = 3  # adaptive gain to use at the next sample, eq. (10)
+ROW_S = 4  # last sliding variable
+ROW_H_HAT = 5  # last TDE
+ROW_TAU = 6  # last applied torque [N m]
+ROW_META = 7  # [0]: samples processed, [1]: bad measurements held
+ROW_HIST = 8
+
+
+@njit(cache=True)
+def sgn(x):
+    """Sign function of eq. (8): 1, 0 or -1 (``sgn(0) = 0``)."""
+    if x > 0.0:
+        return 1.0
+    if x < 0.0:
+        return -1.0
+    return 0.0
+
+
+@njit(cache=True)
+def sig(x, p):
+    """``sig(x)^p = |x|^p sgn(x)`` (NOTES erratum 4), element of eq. (7)."""
+    if x == 0.0:
+        return 0.0
+    return abs(x) ** p * sgn(x)
+
+
+@njit(cache=True)
+def sat(x):
+    """Saturation: ``x`` clipped to ``[-1, 1]``."""
+    if x > 1.0:
+        return 1.0
+    if x < -1.0:
+        return -1.0
+    return x
+
+
+@njit(cache=True)
+def state_rows(L):
+    """Number of rows of the state array for a delay of ``L`` samples."""
+    return ROW_HIST + 2 * L
+
+
+@njit(cache=True)
+def reset_state(state, q0, gains):
+    """Start-up of NOTES.md: ``q(-1) = q(-2) = q(0)``, ``tau(-1) = 0``, ``K_hat(0) = K0``."""
+    state[:, :] = 0.0
+    state[ROW_Q_PREV, :] = q0
+    state[ROW_K_HAT, :] = gains[G_K0, :]
+
+
+@njit(cache=True)
+def _is_finite_vec(x):
+    for i in range(x.shape[0]):
+        if not np.isfinite(x[i]):
+            return False
+    return True
+
+
+@njit(cache=True)
+def velocity_estimate(state, q, dq, use_dq, dt, out):
+    """Velocity used by the law: measured ``dq`` or ``(q(k) - q(k-1)) / dt`` [rad/s]."""
+    for i in range(q.shape[0]):
+        if use_dq:
+            out[i] = dq[i]
+        else:
+            out[i] = (q[i] - state[ROW_Q_PREV, i]) / dt
+
+
+@njit(cache=True)
+def controller_step(icfg, fcfg, gains, M_bar, state, q, dq, use_dq, ref, M_model, b_model, out,
+                    work):
+    """One control sample: measurement in, torque out; updates ``state`` in place.
+
+    Args:
+        icfg, fcfg, gains, M_bar, state: see the module docstring; ``M_bar`` shape (n, n).
+        q: measured position [rad], shape (n,).
+        dq: measured velocity [rad/s], shape (n,); read only when ``use_dq``.
+        use_dq: take the velocity from ``dq`` instead of backward differences of ``q``.
+        ref: reference rows ``q_d, dq_d, ddq_d``, shape (3, n).
+        M_model, b_model: the model's ``M(q)`` (n, n) and ``C dq + G + Fr`` (n,) evaluated at the
+            measurement; read only by the computed-torque law.
+        out: rows ``tau, s, h_hat, K_hat``, shape (4, n).
+        work: scratch, shape (4, n).
+
+    Returns:
+        ``STEP_OK``, ``STEP_BAD_MEASUREMENT`` (state untouched) or ``STEP_HELD``.
+    """
+    n = q.shape[0]
+    law = icfg[0]
+    L = icfg[2]
+    dt = fcfg[0]
+    alpha = fcfg[1]
+
+    if not _is_finite_vec(q) or (use_dq and not _is_finite_vec(dq)):
+        if icfg[3] == BAD_HOLD:
+            for i in range(n):
+                out[0, i] = state[ROW_TAU, i]
+                out[1, i] = state[ROW_S, i]
+                out[2, i] = state[ROW_H_HAT, i]
+                out[3, i] = state[ROW_K_HAT, i]
+            state[ROW_META, 1] += 1.0
+            return STEP_HELD
+        return STEP_BAD_MEASUREMENT
+
+    first = state[ROW_META, 0] == 0.0
+    acc_row0 = ROW_HIST
+    tau_row0 = ROW_HIST + L
+    v = work[0]
+    dq_est = work[1]
+    ddq_delayed = work[2]
+    velocity_estimate(state, q, dq, use_dq, dt, dq_est)
+
+    # Delayed acceleration, eq. (4): ddq(k-1) = (dq(k) - dq(k-1)) / dt, optionally low-passed,
+    # pushed into the history so that ddq(k-L) is its last row.
+    for r in range(L - 1, 0, -1):
+        for i in range(n):
+            state[acc_row0 + r, i] = state[acc_row0 + r - 1, i]
+    for i in range(n):
+        dq_prev = dq_est[i] if first else state[ROW_DQ_PREV, i]
+        ddq_raw = (dq_est[i] - dq_prev) / dt
+        filt = state[ROW_DDQ_FILT, i] + alpha * (ddq_raw - state[ROW_DDQ_FILT, i])
+        state[ROW_DDQ_FILT, i] = filt
+        state[acc_row0, i] = filt
+        ddq_delayed[i] = state[acc_row0 + L - 1, i]
+
+    # TDE, eq. (4): h_hat = tau(k-L) - M_bar ddq(k-L).
+    h_hat = work[3]
+    for i in range(n):
+        acc = 0.0
+        for j in range(n):
+            acc += M_bar[i, j] * ddq_delayed[j]
+        h_hat[i] = state[tau_row0 + L - 1, i] - acc
+
+    for i in range(n):
+        e = ref[0, i] - q[i]
+        de = ref[1, i] - dq_est[i]
+        K_hat = state[ROW_K_HAT, i]
+        s = np.nan
+        if law == LAW_TDC or law == LAW_COMPUTED_TORQUE:
+            # eq. (6): linear error dynamics (also the outer loop of computed torque).
+            v[i] = ref[2, i] + gains[G_KP, i] * e + gains[G_KD, i] * de
+        else:
+            k = gains[G_K, i]
+            a = gains[G_A, i]
+            phi = gains[G_PHI, i]
+            s = e + k * sig(de, a)  # eq. (7)
+            N = sig(de, 2.0 - a) / (a * k)  # NTSM error dynamics term of eqs. (11), (37)-(39)
+            if law == LAW_NTSM:
+                # eq. (38)
+                v[i] = ref[2, i] + N + gains[G_RHO2, i] * sat(s / phi)
+            else:
+                beta = gains[G_BETA, i]
+                if law == LAW_ANTSM and icfg[1] == SWITCH_SIGN:
+                    # eq. (11)
+                    v[i] = (ref[2, i] + N + gains[G_RHO1, i] * s
+                            + gains[G_RHO2, i] * sig(s, beta) + K_hat * sgn(s))
+                else:
+                    # eq. (37); eq. (39) adds the adaptive switching term
+                    v[i] = (ref[2, i] + N + gains[G_RHO1, i] * s
+                            + gains[G_RHO2, i] * sat(sig(s, beta) / phi ** beta))
+                    if law == LAW_ANTSM:
+                        v[i] += K_hat * sat(s / phi)
+        out[1, i] = s
+        out[3, i] = K_hat if law == LAW_ANTSM else np.nan
+        if law == LAW_ANTSM:
+            # eq. (10): forward Euler, clamped to [K_min, K_max]; used from the next sample on.
+            K_next = K_hat + dt * gains[G_ETA, i] * sgn(abs(s) - gains[G_DELTA, i])
+            state[ROW_K_HAT, i] = min(max(K_next, gains[G_KMIN, i]), gains[G_KMAX, i])
+
+    for i in range(n):
+        acc = 0.0
+        if law == LAW_COMPUTED_TORQUE:
+            for j in range(n):
+                acc += M_model[i, j] * v[j]
+            tau = acc + b_model[i]
+            out[2, i] = np.nan
+        else:
+            for j in range(n):
+                acc += M_bar[i, j] * v[j]
+            tau = acc + h_hat[i]
+            out[2, i] = h_hat[i]
+        # Actuator limit: the TDE must see the torque actually applied, or it winds up.
+        lim = gains[G_TAU_MAX, i]
+        if tau > lim:
+            tau = lim
+        elif tau < -lim:
+            tau = -lim
+        out[0, i] = tau
+
+    for r in range(L - 1, 0, -1):
+        for i in range(n):
+            state[tau_row0 + r, i] = state[tau_row0 + r - 1, i]
+    for i in range(n):
+        state[tau_row0, i] = out[0, i]
+        state[ROW_Q_PREV, i] = q[i]
+        state[ROW_DQ_PREV, i] = dq_est[i]
+        state[ROW_TAU, i] = out[0, i]
+        state[ROW_S, i] = out[1, i]
+        state[ROW_H_HAT, i] = out[2, i]
+    state[ROW_META, 0] += 1.0
+    return STEP_OK

@@ -1,0 +1,89 @@
+"""The paper's proposal: TDC with adaptive NTSM, eqs. (7)-(11) and (39)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .. import _validate as v
+from ..errors import ParameterError
+from . import _kernels as K
+from .base import _tde_params
+from .cntsm import CNTSM
+
+__all__ = ["ANTSM", "SWITCHING"]
+
+SWITCHING = ("sat", "sign")
+
+
+class ANTSM(CNTSM):
+    """TDC with adaptive nonsingular terminal sliding mode.
+
+    ``switching="sat"`` (default, the form of the paper's simulations), eq. (39):
+
+    .. math::
+        \\tau = \\bar M\\Big(\\ddot q_d + \\tfrac{1}{a k}\\mathrm{sig}(\\dot e)^{2-a}
+                + \\rho_1 s
+                + \\rho_2\\,\\mathrm{sat}\\big(\\mathrm{sig}(s)^\\beta/\\varphi^\\beta\\big)
+                + \\hat K\\,\\mathrm{sat}(s/\\varphi)\\Big) + \\hat h
+
+    ``switching="sign"``, eq. (11): ``rho2 sig(s)^beta + K_hat sgn(s)`` in the bracket instead.
+
+    Adaptive law, eq. (10), per joint, forward Euler with a clamp:
+    ``K_hat <- clip(K_hat + dt eta sgn(|s| - Delta), K_min, K_max)``, ``K_hat(0) = K0``.
+
+    Args:
+        n: number of joints.
+        k, a, phi, rho1, rho2, beta: as for :class:`CNTSM`.
+        eta: adaptation rate [1/s^3], > 0.
+        Delta: dead zone of the adaptation on ``|s|``, >= 0.
+        K_min, K_max: bounds of ``K_hat``, 0 < K_min <= K_max.
+        K0: initial ``K_hat``, in [K_min, K_max]; default K_min (the paper's choice).
+        adaptive: False freezes ``K_hat`` at ``K0`` (steps 4-5 of the paper's Remark 1).
+        switching: ``"sat"`` (eq. 39) or ``"sign"`` (eq. 11).
+        M_bar, L, dt, accel_cutoff, tau_max, on_bad_measurement: as for :class:`TDC`.
+
+    Defaults are the paper's section 4.2 values.
+    """
+
+    name = "antsm"
+    law = K.LAW_ANTSM
+
+    def __init__(self, n: int = 2, *, k=1.0, a=1.2, rho1=2.0, rho2=2.0, beta=0.5, eta=20.0,
+                 Delta=0.002, K_min=2.0, K_max=10.0, K0=None, adaptive=True, phi=0.05,
+                 switching="sat", M_bar=0.05, L=1e-3, dt=1e-3, accel_cutoff=None, tau_max=None,
+                 on_bad_measurement="raise"):
+        own = type(self).__name__
+        n = v.check_int(own, "n", n, lo=1)
+        self._init_sliding(own, n, k, a, phi, rho1, rho2, beta)
+        self.eta = v.check_per_joint(own, "eta", eta, n, lo=0.0, lo_open=True)
+        self.Delta = v.check_per_joint(own, "Delta", Delta, n, lo=0.0)
+        self.K_min = v.check_per_joint(own, "K_min", K_min, n, lo=0.0, lo_open=True)
+        self.K_max = v.check_per_joint(own, "K_max", K_max, n, lo=0.0, lo_open=True)
+        if np.any(self.K_min > self.K_max):
+            raise ParameterError(
+                f"{own}.K_min must be <= K_max, got K_min = {v.fmt(K_min)}, "
+                f"K_max = {v.fmt(K_max)}", owner=own, name="K_min", value=K_min)
+        if K0 is None:
+            self.K0 = self.K_min
+        else:
+            self.K0 = v.check_per_joint(own, "K0", K0, n)
+            if np.any(self.K0 < self.K_min) or np.any(self.K0 > self.K_max):
+                raise ParameterError(
+                    f"{own}.K0 must be in [K_min, K_max] = [{v.fmt(K_min)}, {v.fmt(K_max)}], "
+                    f"got {v.fmt(K0)}", owner=own, name="K0", value=K0)
+        self.adaptive = v.check_bool(own, "adaptive", adaptive)
+        self.switching = v.check_choice(own, "switching", switching, SWITCHING)
+        rows = self._sliding_rows()
+        rows.update({K.G_ETA: self.eta if self.adaptive else np.zeros(n),
+                     K.G_DELTA: self.Delta, K.G_KMIN: self.K_min, K.G_KMAX: self.K_max,
+                     K.G_K0: self.K0})
+        self._setup(n, dt=dt, M_bar=M_bar, L=L, accel_cutoff=accel_cutoff, tau_max=tau_max,
+                    on_bad_measurement=on_bad_measurement,
+                    switching=K.SWITCH_SIGN if self.switching == "sign" else K.SWITCH_SAT,
+                    rows=rows)
+
+    def params(self) -> dict:
+        return {**self._sliding_params(), "eta": self.eta.tolist(), "Delta": self.Delta.tolist(),
+                "K_min": self.K_min.tolist(), "K_max": self.K_max.tolist(),
+                "K0": self.K0.tolist(), "adaptive": self.adaptive, "switching": self.switching,
+                **_tde_params(self)}

@@ -1,0 +1,51 @@
+"""Classical time delay control with linear error dynamics, eq. (6)."""
+
+from __future__ import annotations
+
+from .. import _validate as v
+from . import _kernels as K
+from .base import Controller, _tde_params
+
+__all__ = ["TDC"]
+
+
+class TDC(Controller):
+    """Classical TDC, eq. (6):
+
+    .. math:: \\tau = \\bar M (\\ddot q_d + k_p e + k_d \\dot e) + \\hat h,\\qquad
+              \\hat h = \\tau(t - L) - \\bar M \\ddot q(t - L)
+
+    With an exact TDE the error obeys ``ddot e + kd dot e + kp e = 0``. The paper gives no gains
+    for this baseline; the defaults place both poles at ``-omega`` with ``omega = 10 rad/s``
+    (critically damped: ``kp = omega^2 = 100 s^-2``, ``kd = 2 omega = 20 s^-1``). That is about
+    the bandwidth of the NTSM laws with the paper's ``k = 1, rho = 2`` near the surface, and
+    two decades below the 1 kHz sample rate, so the TDE's one-sample lag stays negligible.
+
+    Args:
+        n: number of joints.
+        kp: position gain [1/s^2], > 0, scalar or per joint.
+        kd: velocity gain [1/s], > 0, scalar or per joint.
+        M_bar: the constant inertia estimate [kg m^2]: scalar, per joint, or SPD (n, n).
+        L: TDE delay [s], a whole number >= 1 of samples.
+        dt: sample period [s].
+        accel_cutoff: cut-off [Hz] of a first-order low-pass filter on the estimated
+            acceleration, or None (no filter, the paper's setting).
+        tau_max: per-joint torque limit [N m] or None; the TDE uses the limited torque.
+        on_bad_measurement: ``"raise"`` (MeasurementError) or ``"hold"`` (repeat the last torque).
+    """
+
+    name = "tdc"
+    law = K.LAW_TDC
+
+    def __init__(self, n: int = 2, *, kp=100.0, kd=20.0, M_bar=0.05, L=1e-3, dt=1e-3,
+                 accel_cutoff=None, tau_max=None, on_bad_measurement="raise"):
+        own = type(self).__name__
+        n = v.check_int(own, "n", n, lo=1)
+        self.kp = v.check_per_joint(own, "kp", kp, n, lo=0.0, lo_open=True)
+        self.kd = v.check_per_joint(own, "kd", kd, n, lo=0.0, lo_open=True)
+        self._setup(n, dt=dt, M_bar=M_bar, L=L, accel_cutoff=accel_cutoff, tau_max=tau_max,
+                    on_bad_measurement=on_bad_measurement,
+                    rows={K.G_KP: self.kp, K.G_KD: self.kd})
+
+    def params(self) -> dict:
+        return {"kp": self.kp.tolist(), "kd": self.kd.tolist(), **_tde_params(self)}

@@ -1,0 +1,142 @@
+"""Compiled forward dynamics of the analytic plants, in the numba subset.
+
+Every analytic plant is identified by an integer ``kind`` and a flat parameter vector ``p``,
+so that one compiled simulation loop serves every plant (and a batch can vary ``p`` per run).
+The dynamics are eq. (1) of the paper:
+
+.. math:: M(q) \\ddot q + C(q, \\dot q) \\dot q + G(q) + F_r(\\dot q) + \\tau_d = \\tau
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+KIND_TWO_LINK = 0
+
+# Parameter vector of the two-link arm.
+P_L1, P_L2, P_M1, P_M2, P_G = 0, 1, 2, 3, 4
+P_FV1, P_FV2, P_FC1, P_FC2 = 5, 6, 7, 8
+P_PAYLOAD, P_PAYLOAD_T = 9, 10  # point mass [kg] added at the tip from time [s] on
+NP_TWO_LINK = 11
+
+
+@njit(cache=True)
+def _sgn(x):
+    if x > 0.0:
+        return 1.0
+    if x < 0.0:
+        return -1.0
+    return 0.0
+
+
+@njit(cache=True)
+def two_link_terms(p, t, q, dq, M, b):
+    """Mass matrix and ``C dq + G`` (no friction) of the 2-DOF arm (NOTES errata 1-3).
+
+    Point masses at the link tips, angles from the horizontal, gravity in the plane.
+
+    .. math::
+        M_{11} = l_2^2 m_2 + 2 l_1 l_2 m_2 \\cos q_2 + l_1^2 (m_1 + m_2),\\quad
+        M_{12} = l_2^2 m_2 + l_1 l_2 m_2 \\cos q_2,\\quad M_{22} = l_2^2 m_2
+
+    Args:
+        p: parameters (``P_*`` layout). t: time [s] (payload switch).
+        q [rad], dq [rad/s]: shape (2,). M: out, (2, 2) [kg m^2]. b: out, (2,) [N m].
+    """
+    l1 = p[P_L1]
+    l2 = p[P_L2]
+    m1 = p[P_M1]
+    m2 = p[P_M2]
+    if t >= p[P_PAYLOAD_T]:
+        m2 += p[P_PAYLOAD]
+    g = p[P_G]
+    c2 = math.cos(q[1])
+    s2 = math.sin(q[1])
+    M[0, 0] = l2 * l2 * m2 + 2.0 * l1 * l2 * m2 * c2 + l1 * l1 * (m1 + m2)
+    M[0, 1] = l2 * l2 * m2 + l1 * l2 * m2 * c2
+    M[1, 0] = M[0, 1]
+    M[1, 1] = l2 * l2 * m2
+    hh = l1 * l2 * m2 * s2
+    # C(q, dq) dq, erratum 3: the second row carries dq1^2.
+    c_1 = -hh * dq[1] * dq[1] - 2.0 * hh * dq[0] * dq[1]
+    c_2 = hh * dq[0] * dq[0]
+    g12 = l2 * m2 * g * math.cos(q[0] + q[1])
+    g_1 = g12 + (m1 + m2) * l1 * g * math.cos(q[0])
+    g_2 = g12
+    b[0] = c_1 + g_1
+    b[1] = c_2 + g_2
+
+
+@njit(cache=True)
+def two_link_friction(p, dq, out):
+    """Joint friction of eq. (36): ``Fv dq + Fc sgn(dq)`` [N m]."""
+    out[0] = p[P_FV1] * dq[0] + p[P_FC1] * _sgn(dq[0])
+    out[1] = p[P_FV2] * dq[1] + p[P_FC2] * _sgn(dq[1])
+
+
+@njit(cache=True)
+def plant_terms(kind, p, t, q, dq, M, b):
+    """``M(q)`` and ``C(q, dq) dq + G(q)`` of the plant ``kind`` (no friction)."""
+    if kind == KIND_TWO_LINK:
+        two_link_terms(p, t, q, dq, M, b)
+
+
+@njit(cache=True)
+def plant_friction(kind, p, dq, out):
+    """``Fr(dq)`` [N m] of the plant ``kind``."""
+    if kind == KIND_TWO_LINK:
+        two_link_friction(p, dq, out)
+
+
+@njit(cache=True)
+def solve_spd(M, rhs, out):
+    """Solve ``M x = rhs`` into ``out`` for a small symmetric positive definite ``M`` (Cholesky;
+    ``M`` is overwritten by its factor). Returns False if ``M`` is not positive definite."""
+    n = rhs.shape[0]
+    if n == 2:
+        det = M[0, 0] * M[1, 1] - M[0, 1] * M[1, 0]
+        if not det > 0.0:
+            return False
+        out[0] = (M[1, 1] * rhs[0] - M[0, 1] * rhs[1]) / det
+        out[1] = (M[0, 0] * rhs[1] - M[1, 0] * rhs[0]) / det
+        return True
+    for j in range(n):
+        d = M[j, j]
+        for k in range(j):
+            d -= M[j, k] * M[j, k]
+        if not d > 0.0:
+            return False
+        d = math.sqrt(d)
+        M[j, j] = d
+        for i in range(j + 1, n):
+            x = M[i, j]
+            for k in range(j):
+                x -= M[i, k] * M[j, k]
+            M[i, j] = x / d
+    for i in range(n):
+        x = rhs[i]
+        for k in range(i):
+            x -= M[i, k] * out[k]
+        out[i] = x / M[i, i]
+    for i in range(n - 1, -1, -1):
+        x = out[i]
+        for k in range(i + 1, n):
+            x -= M[k, i] * out[k]
+        out[i] = x / M[i, i]
+    return True
+
+
+@njit(cache=True)
+def plant_accel(kind, p, t, q, dq, tau, tau_d, M, b, out):
+    """Forward dynamics: ``ddq = M^-1 (tau - tau_d - C dq - G - Fr)`` [rad/s^2].
+
+    ``M`` (n, n) and ``b`` (n,) are scratch; ``out`` receives the friction first, then the
+    acceleration. Returns False if ``M`` is not positive definite (reported as divergence).
+    """
+    plant_terms(kind, p, t, q, dq, M, b)
+    plant_friction(kind, p, dq, out)
+    for i in range(q.shape[0]):
+        b[i] = tau[i] - tau_d[i] - b[i] - out[i]
+    return solve_spd(M, b, out)

@@ -1,0 +1,667 @@
+"""Robot arms simulated by the MuJoCo physics engine (an *engine* plant).
+
+:class:`MujocoPlant` wraps a fixed-base MuJoCo model whose joints are all hinges or slides and
+drives it in pure torque control: the commanded torque and the disturbance enter through
+``qfrc_applied`` (any actuator of the model is switched off, so no position servo sits in the
+loop). The engine then integrates eq. (1) of the paper,
+
+.. math:: M(q) \\ddot q + C(q, \\dot q) \\dot q + G(q) + F_r(\\dot q) + \\tau_d = \\tau,
+
+with the friction ``F_r`` made of the joints' viscous damping and Coulomb friction loss.
+
+MuJoCo is imported only when a plant is built, so this module imports without it; building a
+plant without MuJoCo raises :class:`~tdcontrol.errors.MissingDependency`.
+"""
+
+from __future__ import annotations
+
+import copy as _copy
+import os
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import numpy as np
+
+from .. import _validate as v
+from ..errors import MissingDependency, ParameterError, ShapeError
+from .base import Plant
+
+__all__ = ["MujocoPlant", "import_mujoco", "prepare_urdf", "INSTALL_HINT"]
+
+#: What to tell a user who lacks the optional robot dependencies.
+INSTALL_HINT = "pip install 'tdcontrol[robots]'"
+
+_OWNER = "MujocoPlant"
+_PAYLOAD_BODY = "tdcontrol_payload"
+_INTEGRATORS = ("RK4", "implicitfast")
+
+
+def import_mujoco():
+    """Import and return the ``mujoco`` module.
+
+    Raises:
+        MissingDependency: MuJoCo is not installed.
+    """
+    try:
+        import mujoco
+    except ImportError as exc:
+        raise MissingDependency(
+            f"MuJoCo plants need the 'mujoco' package, which is not installed: {INSTALL_HINT}"
+        ) from exc
+    return mujoco
+
+
+def prepare_urdf(text: str) -> str:
+    """Make a URDF ready for MuJoCo's URDF importer, for dynamics only.
+
+    Visual and collision geometry is removed (the rigid-body dynamics need only the
+    ``<inertial>`` blocks, and dropping the meshes means no ``package://`` path has to resolve),
+    and a ``<mujoco><compiler .../></mujoco>`` extension asks the importer to keep every link as
+    its own body (``fusestatic="false"``) so that flange frames such as ``tool0`` survive.
+
+    Args:
+        text: the URDF document.
+
+    Returns:
+        The modified URDF document.
+    """
+    try:
+        root = ET.fromstring(text)
+    except ET.ParseError as exc:
+        raise ParameterError(f"{_OWNER}: the URDF is not well-formed XML ({exc})",
+                             owner=_OWNER, name="urdf") from None
+    if root.tag != "robot":
+        raise ParameterError(f"{_OWNER}: a URDF must have a <robot> root, got <{root.tag}>",
+                             owner=_OWNER, name="urdf", value=root.tag)
+    for link in root.iter("link"):
+        for tag in ("visual", "collision"):
+            for elem in link.findall(tag):
+                link.remove(elem)
+    for elem in root.findall("mujoco"):
+        root.remove(elem)
+    ext = ET.SubElement(root, "mujoco")
+    ET.SubElement(ext, "compiler", discardvisual="true", fusestatic="false")
+    return ET.tostring(root, encoding="unicode")
+
+
+def _spec_from_source(mujoco, source, urdf: bool | None):
+    """An ``MjSpec`` from an ``MjSpec``, a file path or an XML string."""
+    if isinstance(source, mujoco.MjSpec):
+        return source.copy()
+    if isinstance(source, os.PathLike):
+        source = str(source)
+    if not isinstance(source, str):
+        raise v.ParameterTypeError(
+            f"{_OWNER}.model must be an MjSpec, a path or an XML string, got {v.fmt(source)}",
+            owner=_OWNER, name="model", value=source)
+    is_text = source.lstrip().startswith("<")
+    if is_text:
+        if urdf is None:
+            urdf = source.lstrip().startswith("<robot") or "<robot" in source[:2000]
+        xml = prepare_urdf(source) if urdf else source
+        try:
+            return mujoco.MjSpec.from_string(xml)
+        except ValueError as exc:
+            raise ParameterError(f"{_OWNER}: MuJoCo could not parse the model: {exc}",
+                                 owner=_OWNER, name="model") from None
+    path = Path(source)
+    if not path.is_file():
+        raise ParameterError(f"{_OWNER}.path must be an existing file, got {str(path)!r}",
+                             owner=_OWNER, name="path", value=source)
+    if urdf is None:
+        urdf = path.suffix.lower() == ".urdf"
+    try:
+        if urdf:
+            return mujoco.MjSpec.from_string(prepare_urdf(path.read_text()))
+        # from_file keeps the file's directory so relative includes and meshes resolve.
+        return mujoco.MjSpec.from_file(str(path))
+    except ValueError as exc:
+        raise ParameterError(f"{_OWNER}: MuJoCo could not load {str(path)!r}: {exc}",
+                             owner=_OWNER, name="path", value=source) from None
+
+
+class MujocoPlant(Plant):
+    """A torque-controlled robot arm simulated by MuJoCo.
+
+    The model must have a fixed base and only hinge or slide joints; every remaining joint is
+    an actuated arm joint, ``n`` of them, in the model's joint order. Joints to freeze (gripper
+    fingers, say) are listed in ``lock``: they are deleted from the model before compiling, which
+    welds their child link to its parent at the joint's reference position (0 for a URDF) while
+    keeping its mass.
+
+    **Torque.** ``tau`` is written to ``qfrc_applied`` (the model's own actuators are disabled),
+    after clipping to :attr:`torque_limit`; the disturbance ``tau_d`` of eq. (1) is subtracted
+    there too.
+
+    **Friction.** Each joint has viscous damping ``Fv`` (MuJoCo ``damping``) and Coulomb
+    friction ``Fc`` (MuJoCo ``frictionloss``): the model's values plus the extra ``damping`` and
+    ``frictionloss`` given here, optionally scaled by ``friction_scale``. :meth:`friction`
+    reports ``Fv dq + Fc sgn(dq)`` from the engine's own arrays. MuJoCo enforces friction loss as
+    a soft constraint, so its force equals ``Fc sgn(dq)`` exactly while the joint slides and lies
+    in ``[-Fc, Fc]`` (sticking) when it is nearly at rest; the constraint's time constant is set
+    to twice the engine step, the smallest MuJoCo accepts, to make that stick band as narrow as
+    the integrator allows.
+
+    **Integrator.** ``RK4`` by default: with contacts off, the arm's dynamics are smooth and
+    non-stiff at the step sizes used here (``dt / substeps``, typically 0.1 ms), so the
+    fourth-order method keeps the plant's own integration error orders of magnitude below the
+    tracking errors being studied. ``implicitfast`` (first order, implicit in the damping) is
+    available for very stiff damping or long steps.
+
+    **Other engine effects** that eq. (1) does not have are off: contacts (unless
+    ``contacts=True``) and joint-limit constraints (unless ``joint_limits=True``). Joint springs
+    and gravity compensation of the model, if any, are position forces and are reported in
+    :meth:`bias`. Gravity is the model's (URDF: 9.81 m/s^2 along -z).
+
+    Args:
+        model: an ``mujoco.MjSpec``, a path to an MJCF or URDF file, or an MJCF/URDF string.
+        name: a label for reports (default: the model's name).
+        lock: names of joints to weld in place.
+        flange: name of the body the payload is attached to (default: the body of the last
+            joint).
+        damping: extra viscous friction [N m s/rad], scalar or per joint, added to the model's.
+        frictionloss: extra Coulomb friction [N m], scalar or per joint, added to the model's.
+        friction_scale: factor on the total damping and friction loss (a friction error of a
+            nominal model), scalar or per joint.
+        mass_scale: factor on every link's mass and inertia (a mass error of a nominal model).
+        torque_limit: ``"model"`` (from the description: URDF effort limits, a joint's
+            ``actuatorfrcrange`` or the ``ctrlrange`` of a motor on it), ``None`` (no limit), or a
+            positive scalar or per-joint limit [N m].
+        payload_mass: point mass [kg] attached to the flange from ``payload_time`` on.
+        payload_time: when the payload is attached [s].
+        payload_offset: position of the payload in the flange frame [m], shape (3,).
+        integrator: ``"RK4"`` or ``"implicitfast"``.
+        contacts: keep contact forces (off by default).
+        joint_limits: enforce the model's joint limits as constraints (off by default).
+        home: a default configuration [rad], shape (n,) (default: the model's ``qpos0``
+            clipped into the joint limits).
+        urdf: whether a string or file is a URDF (default: guessed from the root tag or the
+            suffix).
+    """
+
+    def __init__(self, model, *, name: str | None = None, lock=(), flange: str | None = None,
+                 damping=0.0, frictionloss=0.0, friction_scale=1.0, mass_scale=1.0,
+                 torque_limit="model", payload_mass=0.0, payload_time=0.0,
+                 payload_offset=(0.0, 0.0, 0.0), integrator: str = "RK4",
+                 contacts: bool = False, joint_limits: bool = False, home=None,
+                 urdf: bool | None = None):
+        mujoco = import_mujoco()
+        self._mj = mujoco
+        spec = _spec_from_source(mujoco, model, urdf)
+        # Keep a pristine copy: copy() and nominal() rebuild from it with other options.
+        self._source = spec.copy()
+        if isinstance(lock, str):
+            lock = (lock,)
+        lock = tuple(lock)
+        for j in lock:
+            if not isinstance(j, str):
+                raise v.ParameterTypeError(
+                    f"{_OWNER}.lock must be joint names, got {v.fmt(j)}",
+                    owner=_OWNER, name="lock", value=lock)
+        self.integrator = v.check_choice(_OWNER, "integrator", integrator, _INTEGRATORS)
+        self.contacts = v.check_bool(_OWNER, "contacts", contacts)
+        self.enforce_joint_limits = v.check_bool(_OWNER, "joint_limits", joint_limits)
+        self.payload_mass = v.check_number(_OWNER, "payload_mass", payload_mass, lo=0.0)
+        self.payload_time = v.check_number(_OWNER, "payload_time", payload_time)
+        self.payload_offset = v.check_array(_OWNER, "payload_offset", payload_offset, (3,))
+        self.payload_offset.setflags(write=False)
+        self.mass_scale = v.check_number(_OWNER, "mass_scale", mass_scale, lo=0.0, lo_open=True)
+
+        self._lock_joints(spec, lock)
+        flange = self._add_payload_body(spec, flange)
+        try:
+            base = spec.compile()
+        except ValueError as exc:
+            raise ParameterError(f"{_OWNER}: MuJoCo could not compile the model: {exc}",
+                                 owner=_OWNER, name="model") from None
+        self._check_structure(base)
+        n = base.nv
+        self.n = n
+        self.name = name if name is not None else (spec.modelname or "mujoco")
+        self.flange = flange
+        self.joint_names = tuple(base.joint(i).name for i in range(base.njnt))
+        self._payload_id = mujoco.mj_name2id(base, mujoco.mjtObj.mjOBJ_BODY, _PAYLOAD_BODY)
+
+        # Friction: the description's values, plus the extras, times the scale.
+        extra_v = v.check_per_joint(_OWNER, "damping", damping, n, lo=0.0)
+        extra_c = v.check_per_joint(_OWNER, "frictionloss", frictionloss, n, lo=0.0)
+        fscale = v.check_per_joint(_OWNER, "friction_scale", friction_scale, n, lo=0.0)
+        self.model_damping = base.dof_damping.copy()
+        self.model_frictionloss = base.dof_frictionloss.copy()
+        self.extra_damping, self.extra_frictionloss, self.friction_scale = extra_v, extra_c, fscale
+        base.dof_damping[:] = fscale * (self.model_damping + extra_v)
+        base.dof_frictionloss[:] = fscale * (self.model_frictionloss + extra_c)
+        # Damping polynomials of higher order (MuJoCo >= 3.4) are kept as the model has them.
+        poly = getattr(base, "dof_dampingpoly", None)
+        self._dampingpoly = None
+        if poly is not None and np.any(poly != 0.0):
+            self._dampingpoly = np.array(poly, dtype=float).reshape(n, -1)
+
+        self._torque_limit = self._resolve_torque_limit(base, torque_limit)
+        self._joint_range = np.where(base.jnt_limited[:, None].astype(bool), base.jnt_range,
+                                     np.array([-np.inf, np.inf]))
+        self._joint_range.setflags(write=False)
+
+        # Torque control: actuators off, everything through qfrc_applied. Autoreset off so a
+        # diverging simulation shows NaN instead of silently restarting at qpos0.
+        flags = mujoco.mjtDisableBit
+        off = int(flags.mjDSBL_ACTUATION) | int(flags.mjDSBL_AUTORESET)
+        if not self.contacts:
+            off |= int(flags.mjDSBL_CONTACT)
+        if not self.enforce_joint_limits:
+            off |= int(flags.mjDSBL_LIMIT)
+        base.opt.disableflags = (int(base.opt.disableflags) | off) & ~int(flags.mjDSBL_GRAVITY)
+        base.opt.integrator = int(getattr(mujoco.mjtIntegrator,
+                                          "mjINT_" + self.integrator.upper()))
+        if self.mass_scale != 1.0:
+            keep = np.arange(base.nbody) != self._payload_id
+            base.body_mass[keep] *= self.mass_scale
+            base.body_inertia[keep] *= self.mass_scale
+        self._set_const(base)
+        self._model_free = base
+        if self.payload_mass > 0.0:
+            loaded = _copy.deepcopy(base)
+            loaded.body_mass[self._payload_id] = self.payload_mass
+            self._set_const(loaded)
+            self._model_loaded = loaded
+        else:
+            self._model_loaded = base
+
+        self._data = mujoco.MjData(base)
+        self._scratch = mujoco.MjData(base)
+        self._step = None
+        self.applied_torque = np.zeros(n)
+        if home is None:
+            lo, hi = self._joint_range[:, 0], self._joint_range[:, 1]
+            home = np.clip(base.qpos0, lo, hi)
+        self.home = v.check_array(_OWNER, "home", home, (n,))
+        self.home.setflags(write=False)
+        self._options = dict(name=name, lock=lock, flange=flange, damping=damping,
+                             frictionloss=frictionloss, friction_scale=friction_scale,
+                             mass_scale=mass_scale, torque_limit=torque_limit,
+                             payload_mass=payload_mass, payload_time=payload_time,
+                             payload_offset=tuple(self.payload_offset), integrator=integrator,
+                             contacts=contacts, joint_limits=joint_limits,
+                             home=None if home is None else tuple(self.home))
+        self.reset(self.home, np.zeros(n))
+
+    # ----------------------------------------------------------------------------------------
+    # construction helpers
+
+    @classmethod
+    def from_file(cls, path, **options) -> MujocoPlant:
+        """Load a plant from an MJCF (``.xml``) or URDF (``.urdf``) file.
+
+        Args:
+            path: the file. A URDF's visual and collision geometry is discarded (see
+                :func:`prepare_urdf`); an MJCF is loaded as it is, relative to its directory.
+            **options: keyword arguments of :class:`MujocoPlant`.
+        """
+        if not isinstance(path, str | os.PathLike):
+            raise v.ParameterTypeError(f"{_OWNER}.path must be a file path, got {v.fmt(path)}",
+                                       owner=_OWNER, name="path", value=path)
+        text = str(path)
+        if text.lstrip().startswith("<"):
+            raise ParameterError(f"{_OWNER}.path must be a file path, got an XML string "
+                                 "(pass the string to MujocoPlant(...) instead)",
+                                 owner=_OWNER, name="path")
+        p = Path(text)
+        if not p.is_file():
+            raise ParameterError(f"{_OWNER}.path must be an existing file, got {text!r}",
+                                 owner=_OWNER, name="path", value=path)
+        return cls(p, **options)
+
+    def _lock_joints(self, spec, lock):
+        names = [j.name for j in spec.joints]
+        for jname in lock:
+            if jname not in names:
+                hint = v.closest(jname, names)
+                msg = (f"{_OWNER}.lock: no joint named {jname!r}; joints: {', '.join(names)}")
+                if hint:
+                    msg += f" (did you mean {hint!r}?)"
+                raise ParameterError(msg, owner=_OWNER, name="lock", value=jname)
+        locked = set(lock)
+        for act in list(spec.actuators):
+            if act.target in locked:
+                spec.delete(act)
+        # URDF mimic joints (the Panda's second finger) become joint equalities.
+        for eq in list(spec.equalities):
+            if eq.name1 in locked or eq.name2 in locked:
+                spec.delete(eq)
+        for j in list(spec.joints):
+            if j.name in locked:
+                spec.delete(j)
+
+    def _add_payload_body(self, spec, flange):
+        if flange is None:
+            joints = list(spec.joints)
+            if not joints:
+                raise ParameterError(f"{_OWNER}: the model has no joints", owner=_OWNER,
+                                     name="model")
+            body = joints[-1].parent
+        else:
+            if not isinstance(flange, str):
+                raise v.ParameterTypeError(
+                    f"{_OWNER}.flange must be a body name, got {v.fmt(flange)}",
+                    owner=_OWNER, name="flange", value=flange)
+            body = spec.body(flange)
+            if body is None:
+                names = [b.name for b in spec.bodies if b.name]
+                hint = v.closest(flange, names)
+                msg = f"{_OWNER}.flange: no body named {flange!r}; bodies: {', '.join(names)}"
+                if hint:
+                    msg += f" (did you mean {hint!r}?)"
+                raise ParameterError(msg, owner=_OWNER, name="flange", value=flange)
+        # A massless child body at the payload's position: its mass is switched on at
+        # payload_time by stepping a second compiled model (same structure, same MjData layout).
+        pb = body.add_body(name=_PAYLOAD_BODY, pos=list(self.payload_offset))
+        pb.explicitinertial = True
+        pb.mass = 0.0
+        pb.inertia = [0.0, 0.0, 0.0]
+        return body.name
+
+    def _check_structure(self, m):
+        mj = self._mj
+        if m.nv == 0:
+            raise ParameterError(f"{_OWNER}: the model has no movable joints", owner=_OWNER,
+                                 name="model")
+        ok_types = (int(mj.mjtJoint.mjJNT_HINGE), int(mj.mjtJoint.mjJNT_SLIDE))
+        bad = [m.joint(i).name or f"#{i}" for i in range(m.njnt)
+               if int(m.jnt_type[i]) not in ok_types]
+        if bad or m.nq != m.nv:
+            raise ParameterError(
+                f"{_OWNER}: only fixed-base arms with hinge or slide joints are supported; "
+                f"free or ball joints: {', '.join(bad)} (lock them or remove them)",
+                owner=_OWNER, name="model", value=bad)
+
+    def _resolve_torque_limit(self, m, torque_limit):
+        n = self.n
+        if isinstance(torque_limit, str):
+            v.check_choice(_OWNER, "torque_limit", torque_limit, ("model",))
+            lim = np.full(n, np.inf)
+            for i in range(m.njnt):
+                dof = m.jnt_dofadr[i]
+                if m.jnt_actfrclimited[i]:
+                    lo, hi = m.jnt_actfrcrange[i]
+                    if hi > lo:
+                        lim[dof] = min(abs(lo), abs(hi))
+            # A motor on a joint (gain only, no bias) limits the torque through its ctrlrange.
+            mj = self._mj
+            for a in range(m.nu):
+                if (int(m.actuator_trntype[a]) != int(mj.mjtTrn.mjTRN_JOINT)
+                        or int(m.actuator_gaintype[a]) != int(mj.mjtGain.mjGAIN_FIXED)
+                        or int(m.actuator_biastype[a]) != int(mj.mjtBias.mjBIAS_NONE)):
+                    continue
+                dof = m.jnt_dofadr[m.actuator_trnid[a, 0]]
+                gain = abs(m.actuator_gainprm[a, 0] * m.actuator_gear[a, 0])
+                bounds = []
+                if m.actuator_ctrllimited[a]:
+                    bounds.append(gain * np.max(np.abs(m.actuator_ctrlrange[a])))
+                if m.actuator_forcelimited[a]:
+                    bounds.append(np.max(np.abs(m.actuator_forcerange[a])) *
+                                  abs(m.actuator_gear[a, 0]))
+                if bounds and np.isinf(lim[dof]) and min(bounds) > 0.0:
+                    lim[dof] = min(bounds)
+            if np.all(np.isinf(lim)):
+                return None
+            lim.setflags(write=False)
+            return lim
+        if torque_limit is None:
+            return None
+        lim = v.check_per_joint(_OWNER, "torque_limit", torque_limit, n, lo=0.0, lo_open=True)
+        return lim
+
+    def _set_const(self, m):
+        # Derived constants (subtree masses, constraint scalings) follow the masses set above.
+        self._mj.mj_setConst(m, self._mj.MjData(m))
+
+    # ----------------------------------------------------------------------------------------
+    # copies
+
+    def options(self) -> dict:
+        """The keyword arguments this plant was built with (for :meth:`copy`)."""
+        return dict(self._options)
+
+    def copy(self, **overrides) -> MujocoPlant:
+        """A new, independent plant from the same description, with some options changed.
+
+        Args:
+            **overrides: keyword arguments of :class:`MujocoPlant` to change.
+        """
+        v.check_no_unknown(f"{_OWNER}.copy", overrides, self._options)
+        opts = {**self._options, **overrides}
+        return MujocoPlant(self._source, **opts)
+
+    def nominal(self, mass_scale=1.0, friction_scale=1.0, **overrides) -> MujocoPlant:
+        """The model a model-based controller is handed: a copy without the payload.
+
+        Args:
+            mass_scale: factor on every link's mass and inertia (1 = exact masses).
+            friction_scale: factor on every joint's damping and friction loss, scalar or per
+                joint (1 = exact friction, 0 = friction unknown).
+            **overrides: other options of :class:`MujocoPlant`.
+        """
+        return self.copy(payload_mass=0.0, mass_scale=mass_scale,
+                         friction_scale=friction_scale, **overrides)
+
+    # ----------------------------------------------------------------------------------------
+    # properties
+
+    def __repr__(self):
+        return (f"MujocoPlant({self.name!r}, n={self.n}, integrator={self.integrator!r}, "
+                f"payload_mass={self.payload_mass:g})")
+
+    @property
+    def model(self):
+        """The compiled ``mujoco.MjModel`` (without the payload). Read it, don't change it."""
+        return self._model_free
+
+    @property
+    def data(self):
+        """The simulation's ``mujoco.MjData``."""
+        return self._data
+
+    @property
+    def torque_limit(self) -> np.ndarray | None:
+        """Per-joint torque limit [N m], shape (n,), or None; torques are clipped to it."""
+        return self._torque_limit
+
+    @property
+    def joint_limits(self) -> np.ndarray:
+        """Joint position limits [rad or m], shape (n, 2); ``-inf, inf`` where unlimited."""
+        return self._joint_range
+
+    @property
+    def damping(self) -> np.ndarray:
+        """Total viscous friction ``Fv`` the engine applies [N m s/rad], shape (n,)."""
+        return self._model_free.dof_damping.copy()
+
+    @property
+    def frictionloss(self) -> np.ndarray:
+        """Total Coulomb friction ``Fc`` the engine applies [N m], shape (n,)."""
+        return self._model_free.dof_frictionloss.copy()
+
+    @property
+    def q(self) -> np.ndarray:
+        """Current joint positions [rad], shape (n,)."""
+        return self._data.qpos.copy()
+
+    @property
+    def dq(self) -> np.ndarray:
+        """Current joint velocities [rad/s], shape (n,)."""
+        return self._data.qvel.copy()
+
+    @property
+    def time(self) -> float:
+        """Current simulation time [s]."""
+        return float(self._data.time)
+
+    def payload_on(self, t: float) -> bool:
+        """Whether the payload is attached at time ``t`` [s]."""
+        return self.payload_mass > 0.0 and t >= self.payload_time
+
+    def _model_at(self, t: float):
+        return self._model_loaded if self.payload_on(t) else self._model_free
+
+    # ----------------------------------------------------------------------------------------
+    # dynamics terms (on a scratch MjData so that the simulated state is untouched)
+
+    def _eval(self, q, dq, t):
+        m = self._model_at(t)
+        d = self._scratch
+        d.qpos[:] = v.check_array(_OWNER, "q", q, (self.n,))
+        d.qvel[:] = 0.0 if dq is None else v.check_array(_OWNER, "dq", dq, (self.n,))
+        d.qfrc_applied[:] = 0.0
+        self._mj.mj_forward(m, d)
+        return m, d
+
+    def mass_matrix(self, q, t: float = np.inf) -> np.ndarray:
+        """``M(q)`` [kg m^2] from the engine (``mj_fullM``), shape (n, n).
+
+        Args:
+            q: joint positions [rad], shape (n,).
+            t: time [s]; the payload is included when ``t >= payload_time`` (default: yes).
+        """
+        m, d = self._eval(q, None, t)
+        M = np.zeros((self.n, self.n))
+        _full_m(self._mj, m, d, M)
+        return M
+
+    def bias(self, q, dq, t: float = np.inf) -> np.ndarray:
+        """``C(q, dq) dq + G(q)`` [N m] from the engine, shape (n,), without friction.
+
+        This is MuJoCo's ``qfrc_bias`` minus the passive forces other than damping (joint
+        springs, gravity compensation; zero for the bundled robots).
+
+        Args:
+            q: joint positions [rad], shape (n,).
+            dq: joint velocities [rad/s], shape (n,).
+            t: time [s]; the payload is included when ``t >= payload_time`` (default: yes).
+        """
+        m, d = self._eval(q, dq, t)
+        return d.qfrc_bias - (d.qfrc_passive - d.qfrc_damper)
+
+    def gravity(self, q, t: float = np.inf) -> np.ndarray:
+        """``G(q)`` [N m], shape (n,)."""
+        return self.bias(q, np.zeros(self.n), t)
+
+    def friction(self, dq) -> np.ndarray:
+        """``Fr(dq) = Fv dq + Fc sgn(dq)`` [N m], shape (n,), from the engine's own arrays.
+
+        The engine applies exactly this while a joint slides; at (near) rest its friction-loss
+        constraint can hold any torque in ``[-Fc, Fc]``.
+        """
+        dq = v.check_array(_OWNER, "dq", dq, (self.n,))
+        m = self._model_free
+        fr = m.dof_damping * dq + m.dof_frictionloss * np.sign(dq)
+        if self._dampingpoly is not None:
+            # MuJoCo's higher-order damping terms: c_k sgn(v) |v|^(k+2).
+            powers = np.abs(dq)[:, None] ** (np.arange(self._dampingpoly.shape[1]) + 2)
+            fr = fr + np.sign(dq) * np.sum(self._dampingpoly * powers, axis=1)
+        return fr
+
+    # ----------------------------------------------------------------------------------------
+    # simulation
+
+    def reset(self, q0, dq0=None) -> None:
+        """Put the arm at ``q0`` [rad] with velocity ``dq0`` [rad/s] (default 0), time 0."""
+        q0 = v.check_array(_OWNER, "q0", q0, (self.n,))
+        dq0 = np.zeros(self.n) if dq0 is None else v.check_array(_OWNER, "dq0", dq0, (self.n,))
+        d = self._data
+        self._mj.mj_resetData(self._model_free, d)
+        d.qpos[:] = q0
+        d.qvel[:] = dq0
+        self.applied_torque = np.zeros(self.n)
+        self._mj.mj_forward(self._model_at(0.0), d)
+
+    def _set_step(self, h: float) -> None:
+        if self._step == h:
+            return
+        models = {id(self._model_free): self._model_free, id(self._model_loaded):
+                  self._model_loaded}
+        for m in models.values():
+            m.opt.timestep = h
+            # Narrowest stick band of the friction-loss constraint MuJoCo allows (refsafe).
+            m.dof_solref[:, 0] = 2.0 * h
+            m.dof_solref[:, 1] = 1.0
+        self._step = h
+
+    def clip(self, tau) -> np.ndarray:
+        """``tau`` [N m] clipped to :attr:`torque_limit`, shape (n,)."""
+        tau = np.asarray(tau, dtype=float)
+        if self._torque_limit is None:
+            return tau.copy()
+        return np.clip(tau, -self._torque_limit, self._torque_limit)
+
+    def advance(self, t: float, tau, dt: float, substeps: int = 1, disturbance=None) -> tuple:
+        """Hold ``tau`` for ``dt`` seconds, in ``substeps`` engine steps of ``dt / substeps``.
+
+        Args:
+            t: time at the start [s].
+            tau: commanded torque [N m], shape (n,); clipped to :attr:`torque_limit`.
+            dt: how long to hold it [s].
+            substeps: engine steps in ``dt``.
+            disturbance: ``disturbance(t_sub) -> (n,)`` [N m], evaluated at the start of every
+                engine step and subtracted from the torque as in eq. (1); or None.
+
+        Returns:
+            ``(q, dq)`` at ``t + dt``: new arrays [rad], [rad/s], shape (n,).
+        """
+        n = self.n
+        tau = np.asarray(tau, dtype=float)
+        if tau.shape != (n,):
+            raise ShapeError(f"{_OWNER}.tau: expected shape ({n},), got shape {tau.shape}",
+                             owner=_OWNER, name="tau", value=tau)
+        dt = v.check_number(_OWNER, "dt", dt, lo=0.0, lo_open=True)
+        substeps = v.check_int(_OWNER, "substeps", substeps, lo=1)
+        if disturbance is not None and not callable(disturbance):
+            raise v.ParameterTypeError(
+                f"{_OWNER}.disturbance must be a callable or None, got {v.fmt(disturbance)}",
+                owner=_OWNER, name="disturbance", value=disturbance)
+        h = dt / substeps
+        self._set_step(h)
+        tau_c = self.clip(tau)
+        self.applied_torque = tau_c
+        d = self._data
+        step = self._mj.mj_step
+        for k in range(substeps):
+            tk = t + k * h
+            d.time = tk
+            if disturbance is None:
+                d.qfrc_applied[:] = tau_c
+            else:
+                tau_d = np.asarray(disturbance(tk), dtype=float)
+                if tau_d.shape != (n,):
+                    raise ShapeError(
+                        f"{_OWNER}.disturbance: expected shape ({n},), got shape {tau_d.shape}",
+                        owner=_OWNER, name="disturbance", value=tau_d)
+                d.qfrc_applied[:] = tau_c - tau_d
+            step(self._model_at(tk), d)
+        d.time = t + dt
+        return d.qpos.copy(), d.qvel.copy()
+
+    def accel(self, t, q, dq, tau, tau_d=None) -> np.ndarray:
+        """``ddq`` [rad/s^2] of eq. (1) with the ideal friction model of :meth:`friction`."""
+        q = v.check_array(_OWNER, "q", q, (self.n,))
+        dq = v.check_array(_OWNER, "dq", dq, (self.n,))
+        tau_d = np.zeros(self.n) if tau_d is None else np.asarray(tau_d, dtype=float)
+        rhs = self.clip(tau) - tau_d - self.bias(q, dq, t) - self.friction(dq)
+        return np.linalg.solve(self.mass_matrix(q, t), rhs)
+
+    def engine_accel(self, t, q, dq, tau, tau_d=None) -> np.ndarray:
+        """``ddq`` [rad/s^2] as the engine computes it (``mj_forward``), friction constraint
+        included, on the scratch data."""
+        m, d = self._eval(q, dq, t)
+        tau_d = np.zeros(self.n) if tau_d is None else np.asarray(tau_d, dtype=float)
+        d.qfrc_applied[:] = self.clip(tau) - tau_d
+        self._mj.mj_forward(m, d)
+        return d.qacc.copy()
+
+
+def _full_m(mujoco, m, d, out) -> None:
+    """Dense ``M`` into ``out``; ``mj_fullM`` took ``(m, dst, qM)`` before MuJoCo 3.3 and takes
+    ``(m, d, dst)`` since."""
+    try:
+        mujoco.mj_fullM(m, d, out)
+    except TypeError:
+        mujoco.mj_fullM(m, out, d.qM)

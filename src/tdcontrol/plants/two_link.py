@@ -1,0 +1,111 @@
+"""The paper's 2-DOF planar arm (section 4.1), with the corrected dynamics of NOTES.md."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .. import _validate as v
+from . import _kernels as K
+from .base import Plant
+
+__all__ = ["TwoLinkArm"]
+
+
+class TwoLinkArm(Plant):
+    """Two-link planar arm with point masses at the link tips, angles from the horizontal.
+
+    Eqs. (34)-(36) of the paper with errata 1-3 of NOTES.md. Defaults are the paper's values.
+
+    Args:
+        l1, l2: link lengths [m].
+        m1, m2: tip masses [kg].
+        g: gravity [m/s^2], in the plane of motion.
+        Fv: viscous friction [N m s/rad], scalar or per joint.
+        Fc: Coulomb friction [N m], scalar or per joint.
+        payload: point mass [kg] added at the tip of link 2 from ``payload_time`` [s] on.
+        payload_time: when the payload is attached [s].
+    """
+
+    n = 2
+
+    def __init__(self, *, l1=1.0, l2=0.8, m1=1.0, m2=1.0, g=9.8, Fv=5.0, Fc=5.0,
+                 payload=0.0, payload_time=0.0):
+        own = "TwoLinkArm"
+        self.l1 = v.check_number(own, "l1", l1, lo=0.0, lo_open=True)
+        self.l2 = v.check_number(own, "l2", l2, lo=0.0, lo_open=True)
+        self.m1 = v.check_number(own, "m1", m1, lo=0.0, lo_open=True)
+        self.m2 = v.check_number(own, "m2", m2, lo=0.0, lo_open=True)
+        self.g = v.check_number(own, "g", g)
+        self.Fv = v.check_per_joint(own, "Fv", Fv, 2, lo=0.0)
+        self.Fc = v.check_per_joint(own, "Fc", Fc, 2, lo=0.0)
+        self.payload = v.check_number(own, "payload", payload, lo=0.0)
+        self.payload_time = v.check_number(own, "payload_time", payload_time)
+        p = np.empty(K.NP_TWO_LINK)
+        p[K.P_L1], p[K.P_L2], p[K.P_M1], p[K.P_M2], p[K.P_G] = (
+            self.l1, self.l2, self.m1, self.m2, self.g)
+        p[K.P_FV1], p[K.P_FV2] = self.Fv
+        p[K.P_FC1], p[K.P_FC2] = self.Fc
+        p[K.P_PAYLOAD], p[K.P_PAYLOAD_T] = self.payload, self.payload_time
+        p.setflags(write=False)
+        self._p = p
+
+    def __repr__(self):
+        return (f"TwoLinkArm(l1={self.l1:g}, l2={self.l2:g}, m1={self.m1:g}, m2={self.m2:g}, "
+                f"g={self.g:g}, Fv={list(self.Fv)}, Fc={list(self.Fc)}, payload={self.payload:g})")
+
+    def params(self) -> dict:
+        """The arm's parameters by name (settable through the constructor)."""
+        return {"l1": self.l1, "l2": self.l2, "m1": self.m1, "m2": self.m2, "g": self.g,
+                "Fv": self.Fv.tolist(), "Fc": self.Fc.tolist(), "payload": self.payload,
+                "payload_time": self.payload_time}
+
+    def kernel(self):
+        return K.KIND_TWO_LINK, self._p
+
+    def _terms(self, q, dq, t):
+        q = v.check_array("TwoLinkArm", "q", q, (2,))
+        dq = v.check_array("TwoLinkArm", "dq", dq, (2,))
+        M = np.empty((2, 2))
+        b = np.empty(2)
+        K.two_link_terms(self._p, t, q, dq, M, b)
+        return M, b, q, dq
+
+    def mass_matrix(self, q, t: float = np.inf) -> np.ndarray:
+        """``M(q)`` [kg m^2], shape (2, 2); ``t`` [s] decides whether the payload is on."""
+        return self._terms(q, np.zeros(2), t)[0]
+
+    def friction(self, dq) -> np.ndarray:
+        """``Fv dq + Fc sgn(dq)`` [N m], eq. (36)."""
+        dq = v.check_array("TwoLinkArm", "dq", dq, (2,))
+        return self.Fv * dq + self.Fc * np.sign(dq)
+
+    def bias(self, q, dq, t: float = np.inf) -> np.ndarray:
+        """``C(q, dq) dq + G(q)`` [N m], shape (2,), without friction."""
+        return self._terms(q, dq, t)[1]
+
+    def without_friction(self) -> TwoLinkArm:
+        """The same arm with ``Fv = Fc = 0``."""
+        return TwoLinkArm(**{**self.params(), "Fv": 0.0, "Fc": 0.0})
+
+    def gravity(self, q, t: float = np.inf) -> np.ndarray:
+        """``G(q)`` [N m], shape (2,)."""
+        return self.bias(q, np.zeros(2), t)
+
+    def coriolis_matrix(self, q, dq, t: float = np.inf) -> np.ndarray:
+        """The Christoffel-symbol ``C(q, dq)`` [N m s/rad], for which ``dM/dt - 2C`` is
+        skew-symmetric; ``C(q, dq) dq`` equals ``bias - gravity``."""
+        q = v.check_array("TwoLinkArm", "q", q, (2,))
+        dq = v.check_array("TwoLinkArm", "dq", dq, (2,))
+        m2 = self.m2 + (self.payload if t >= self.payload_time else 0.0)
+        hh = self.l1 * self.l2 * m2 * np.sin(q[1])
+        return np.array([[-hh * dq[1], -hh * (dq[0] + dq[1])], [hh * dq[0], 0.0]])
+
+    def energy(self, q, dq, t: float = np.inf) -> float:
+        """Kinetic plus potential energy [J] (zero potential at q = 0 height)."""
+        q = np.asarray(q, dtype=float)
+        dq = np.asarray(dq, dtype=float)
+        m2 = self.m2 + (self.payload if t >= self.payload_time else 0.0)
+        kinetic = 0.5 * dq @ self.mass_matrix(q, t) @ dq
+        y1 = self.l1 * np.sin(q[0])
+        y2 = y1 + self.l2 * np.sin(q[0] + q[1])
+        return float(kinetic + self.g * (self.m1 * y1 + m2 * y2))

@@ -1,0 +1,392 @@
+"""``simulate()``: sampled-data closed-loop simulation, and the :class:`Result` it returns."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import _loop
+from . import _validate as v
+from .controllers.base import Controller
+from .errors import ParameterTypeError, ResultFileError, SimulationDiverged
+from .plants.base import Plant
+from .signals import Disturbance, MeasurementNoise
+from .trajectories import Trajectory
+
+__all__ = ["simulate", "Result", "VELOCITY_SOURCES", "RESULT_FORMAT_VERSION"]
+
+VELOCITY_SOURCES = ("difference", "measured")
+RESULT_FORMAT_VERSION = 1
+_SERIES = ("t", "q", "dq", "q_d", "dq_d", "error", "tau", "h", "h_hat", "K_hat", "s")
+_STATUS_TEXT = {
+    _loop.NONFINITE_STATE: "state became non-finite",
+    _loop.POSITION_BOUND: "position exceeds the bound",
+    _loop.VELOCITY_BOUND: "velocity exceeds the bound",
+    _loop.TORQUE_BOUND: "torque is non-finite or exceeds the bound",
+    _loop.SINGULAR_MASS: "mass matrix is not positive definite",
+    _loop.BAD_MEASUREMENT: "measurement is not finite",
+}
+_UNITS = {_loop.POSITION_BOUND: "rad", _loop.VELOCITY_BOUND: "rad/s",
+          _loop.TORQUE_BOUND: "N m"}
+DEFAULT_BOUNDS = {"q_max": 100.0, "dq_max": 1e4, "tau_max": 1e9}
+
+
+@dataclass(frozen=True, eq=False)
+class Result:
+    """The record of one simulation, time-major.
+
+    Attributes:
+        t: sample times [s], shape (N+1,).
+        q, dq: true joint position [rad] and velocity [rad/s], shape (N+1, n).
+        q_d, dq_d: reference [rad], [rad/s].
+        error: ``q_d - q`` [rad] (true position, not the noisy measurement).
+        tau: applied torque [N m], held from ``t[k]`` to ``t[k+1]``.
+        h: true lumped dynamics of eq. (3), ``tau - M_bar ddq`` at ``t[k]`` [N m] (analysis
+            only; NaN for the model-based baseline).
+        h_hat: TDE of eq. (4) [N m] (NaN for the model-based baseline).
+        K_hat: adaptive gain of eq. (10) (NaN for non-adaptive controllers).
+        s: sliding variable of eq. (7) (NaN for laws without one).
+        status: ``"ok"`` or ``"diverged"``; message: what happened, where and when.
+        wall_time: seconds the run took; settings: everything that made it (JSON-able).
+
+    A diverged run keeps the samples up to and including the one where it stopped.
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    dq: np.ndarray
+    q_d: np.ndarray
+    dq_d: np.ndarray
+    error: np.ndarray
+    tau: np.ndarray
+    h: np.ndarray
+    h_hat: np.ndarray
+    K_hat: np.ndarray
+    s: np.ndarray
+    status: str = "ok"
+    message: str = ""
+    wall_time: float = 0.0
+    settings: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        for name in _SERIES:
+            getattr(self, name).setflags(write=False)
+
+    @property
+    def n(self) -> int:
+        """Number of joints."""
+        return self.q.shape[1]
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+    @property
+    def controller(self) -> str:
+        """The controller's name (``"antsm"``...)."""
+        return self.settings.get("controller", {}).get("name", "")
+
+    def metrics(self, windows=None) -> dict:
+        """:func:`tdcontrol.metrics.summary` of this run."""
+        from .metrics import summary
+
+        return summary(self, windows=windows)
+
+    def save(self, path) -> Path:
+        """Write the result to ``path`` (``.npz``), atomically: a temporary file in the same
+        directory, then a rename, so a crash never leaves a half-written file."""
+        path = Path(path)
+        if path.suffix != ".npz":
+            path = path.with_suffix(path.suffix + ".npz") if path.suffix else path.with_suffix(
+                ".npz")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        meta = {"format": "tdcontrol.Result", "format_version": RESULT_FORMAT_VERSION,
+                "status": self.status, "message": self.message, "wall_time": self.wall_time,
+                "settings": self.settings}
+        arrays = {name: getattr(self, name) for name in _SERIES}
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                np.savez_compressed(fh, meta=np.array(json.dumps(meta)), **arrays)
+            os.replace(tmp, path)
+        except BaseException:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+            raise
+        return path
+
+    @classmethod
+    def load(cls, path) -> Result:
+        """Read a result written by :meth:`save`.
+
+        Raises:
+            ResultFileError: the file is missing, truncated, not a tdcontrol result, or of a
+                newer format version.
+        """
+        path = Path(path)
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                meta = json.loads(str(data["meta"]))
+                arrays = {name: np.array(data[name]) for name in _SERIES}
+        except FileNotFoundError:
+            raise ResultFileError(f"Result.load: no such file: {path}") from None
+        except Exception as exc:  # zipfile, KeyError, ValueError, json: all mean "not ours"
+            raise ResultFileError(
+                f"Result.load: {path} is not a readable tdcontrol result file "
+                f"({type(exc).__name__}: {exc})") from None
+        if meta.get("format") != "tdcontrol.Result":
+            raise ResultFileError(f"Result.load: {path} is not a tdcontrol result file")
+        version = meta.get("format_version")
+        if not isinstance(version, int) or version > RESULT_FORMAT_VERSION:
+            raise ResultFileError(
+                f"Result.load: {path} has format version {version!r}; this tdcontrol reads "
+                f"versions up to {RESULT_FORMAT_VERSION}")
+        return cls(**arrays, status=meta["status"], message=meta["message"],
+                   wall_time=meta["wall_time"], settings=meta["settings"])
+
+
+def _check_types(plant, controller, trajectory, disturbance, noise):
+    own = "simulate"
+    checks = (("plant", plant, Plant), ("controller", controller, Controller),
+              ("trajectory", trajectory, Trajectory))
+    for name, obj, cls in checks:
+        if not isinstance(obj, cls):
+            raise ParameterTypeError(
+                f"{own}.{name} must be a {cls.__name__}, got {type(obj).__name__}",
+                owner=own, name=name, value=obj)
+    if disturbance is not None and not isinstance(disturbance, Disturbance):
+        raise ParameterTypeError(
+            f"{own}.disturbance must be a Disturbance or None, got {type(disturbance).__name__}",
+            owner=own, name="disturbance", value=disturbance)
+    if noise is not None and not isinstance(noise, MeasurementNoise):
+        raise ParameterTypeError(
+            f"{own}.noise must be a MeasurementNoise or None, got {type(noise).__name__}",
+            owner=own, name="noise", value=noise)
+
+
+def simulate(plant: Plant, controller: Controller, trajectory: Trajectory, *, duration: float,
+             dt: float | None = None, substeps: int = 10, q0=None, dq0=None,
+             disturbance: Disturbance | None = None, noise: MeasurementNoise | None = None,
+             seed: int | None = 0, velocity: str = "difference", bounds: dict | None = None,
+             throw: bool = False) -> Result:
+    """Run ``controller`` on ``plant`` along ``trajectory`` for ``duration`` seconds.
+
+    The controller runs every ``dt`` on the measured position (plus ``noise``) and its torque is
+    held (zero-order hold) while the plant integrates with ``substeps`` fixed RK4 steps per
+    sample, the disturbance evaluated at every RK4 stage. Analytic plants run in one fused
+    compiled loop; engine plants (MuJoCo) step in their engine, the controller kernel called
+    once per sample.
+
+    Args:
+        plant: the robot. controller: a :class:`~tdcontrol.controllers.Controller`.
+        trajectory: the reference; it must cover ``[0, duration]``.
+        duration: [s], > 0; the run has ``N = round(duration / dt)`` steps, ``N + 1`` samples.
+        dt: control sample period [s]; default the controller's.
+        substeps: RK4 steps per sample (>= 1).
+        q0, dq0: initial state [rad], [rad/s]; default ``q0 = q_d(0)``, ``dq0 = 0``.
+        disturbance: ``tau_d(t)`` [N m] of eq. (1), or None.
+        noise: position-measurement noise, or None.
+        seed: seed of the ``numpy.random.Generator`` that draws the noise.
+        velocity: ``"difference"`` (backward differences, the paper) or ``"measured"``
+            (a velocity sensor giving the true velocity).
+        bounds: divergence thresholds ``{"q_max": rad, "dq_max": rad/s, "tau_max": N m}``.
+        throw: raise :class:`SimulationDiverged` (carrying the partial result) on divergence.
+
+    Returns:
+        A :class:`Result`.
+    """
+    own = "simulate"
+    _check_types(plant, controller, trajectory, disturbance, noise)
+    n = controller.n
+    if plant.n != n:
+        raise v.ShapeError(f"{own}: controller has n = {n} joints, plant has {plant.n}",
+                           owner=own, name="controller", value=n)
+    if trajectory.n != n:
+        raise v.ShapeError(f"{own}: trajectory has n = {trajectory.n} joints, plant has {n}",
+                           owner=own, name="trajectory", value=trajectory.n)
+    if dt is None:
+        dt = controller.dt
+    dt = v.check_number(own, "dt", dt, lo=0.0, lo_open=True)
+    if not math.isclose(dt, controller.dt, rel_tol=1e-12):
+        raise v.ParameterError(
+            f"{own}.dt must equal the controller's dt = {v.fmt(controller.dt)} s, got {v.fmt(dt)}",
+            owner=own, name="dt", value=dt)
+    duration = v.check_number(own, "duration", duration, lo=0.0, lo_open=True)
+    steps = round(duration / dt)
+    if steps < 1 or abs(steps * dt - duration) > 1e-9 * max(1.0, duration):
+        raise v.ParameterError(
+            f"{own}.duration must be a whole number >= 1 of samples (dt = {v.fmt(dt)} s), "
+            f"got {v.fmt(duration)}", owner=own, name="duration", value=duration)
+    if not trajectory.covers(duration):
+        raise v.ParameterError(
+            f"{own}.trajectory ends at t = {v.fmt(trajectory.duration)} s, shorter than "
+            f"duration = {v.fmt(duration)} s", owner=own, name="trajectory", value=duration)
+    substeps = v.check_int(own, "substeps", substeps, lo=1)
+    velocity = v.check_choice(own, "velocity", velocity, VELOCITY_SOURCES)
+    throw = v.check_bool(own, "throw", throw)
+    if seed is not None:
+        seed = v.check_int(own, "seed", seed, lo=0)
+    bnd = dict(DEFAULT_BOUNDS)
+    if bounds is not None:
+        v.check_no_unknown(own, bounds, DEFAULT_BOUNDS, what="bound")
+        for key, value in bounds.items():
+            bnd[key] = v.check_number(own, key, value, lo=0.0, lo_open=True)
+
+    t = np.arange(steps + 1) * dt
+    q_d, dq_d, ddq_d = trajectory.sample(t)
+    ref = np.ascontiguousarray(np.stack([q_d, dq_d, ddq_d], axis=1))
+    q0 = q_d[0].copy() if q0 is None else v.check_array(own, "q0", q0, (n,))
+    dq0 = np.zeros(n) if dq0 is None else v.check_array(own, "dq0", dq0, (n,))
+    stage_times = np.arange(2 * steps * substeps + 1) * (dt / substeps / 2.0)
+    dist = disturbance.kernel_spec(n, stage_times) if disturbance is not None else None
+    rng = np.random.default_rng(seed)
+    noise_arr = (noise.sample(rng, steps + 1, n) if noise is not None else np.zeros((0, n)))
+    if velocity == "measured":
+        vel_mode = _loop.VEL_MEASURED
+    elif noise is not None and noise.variant == "A":
+        vel_mode = _loop.VEL_CLEAN_DIFFERENCE
+    else:
+        vel_mode = _loop.VEL_DIFFERENCE
+
+    settings = {
+        "plant": {"name": type(plant).__name__, "repr": repr(plant)},
+        "controller": {"name": controller.name, **controller.params()},
+        "trajectory": trajectory.to_dict(),
+        "duration": duration, "dt": dt, "substeps": substeps,
+        "disturbance": None if disturbance is None else disturbance.to_dict(),
+        "noise": None if noise is None else noise.to_dict(),
+        "seed": seed, "velocity": velocity, "bounds": bnd, "integrator": "rk4",
+    }
+    bounds_arr = np.array([bnd["q_max"], bnd["dq_max"], bnd["tau_max"]])
+    start = time.perf_counter()
+    kernel = plant.kernel()
+    if kernel is not None:
+        log, n_done, status, value = _run_compiled(kernel, controller, q0, dq0, ref, dt,
+                                                   substeps, dist, noise_arr, vel_mode,
+                                                   bounds_arr, n)
+    else:
+        log, n_done, status, value = _run_stepping(plant, controller, q0, dq0, ref, dt,
+                                                   substeps, disturbance, noise_arr, vel_mode,
+                                                   bounds_arr, n)
+    wall = time.perf_counter() - start
+    result = _make_result(t, ref, log, n_done, status, value, wall, settings)
+    if throw and result.status != "ok":
+        raise SimulationDiverged(result.message, result)
+    return result
+
+
+def _run_compiled(kernel, controller, q0, dq0, ref, dt, substeps, dist, noise_arr, vel_mode,
+                  bounds_arr, n):
+    kind, p = kernel
+    model_kind, model_p = 0, np.zeros(1)
+    if controller.model_based:
+        model = controller.model
+        if not controller.include_friction and hasattr(model, "without_friction"):
+            model = model.without_friction()
+        mk = model.kernel() if hasattr(model, "kernel") else None
+        if mk is None:
+            raise v.ParameterError(
+                "simulate: ComputedTorque.model must have a compiled kernel to run on an "
+                "analytic plant", owner="simulate", name="controller")
+        model_kind, model_p = mk
+    if dist is None:
+        zeros = np.zeros((0, n))
+        d = (zeros, zeros, zeros, np.zeros(0), zeros, zeros)
+    else:
+        d = (dist.amp, dist.omega, dist.phase, dist.step_time, dist.step_value, dist.table)
+    log = np.full((_loop.N_LOG, ref.shape[0], n), np.nan)
+    status = np.zeros(3, dtype=np.int64)
+    value = np.zeros(1)
+    state = np.zeros_like(controller.state)
+    n_done = _loop.run_loop(kind, p, q0, dq0, controller.icfg, controller.fcfg, controller.gains,
+                            controller.M_bar, state, model_kind, model_p, ref, dt, substeps,
+                            *d, noise_arr, vel_mode, bounds_arr, log, status, value)
+    return log, n_done, status, value
+
+
+def _run_stepping(plant, controller, q0, dq0, ref, dt, substeps, disturbance, noise_arr,
+                  vel_mode, bounds_arr, n):
+    """Engine plants: the plant steps itself; the controller kernel runs once per sample."""
+    n_samples = ref.shape[0]
+    log = np.full((_loop.N_LOG, n_samples, n), np.nan)
+    status = np.zeros(3, dtype=np.int64)
+    status[1:] = -1
+    value = np.zeros(1)
+    has_noise = noise_arr.shape[0] > 0
+    dist_fn = None if disturbance is None else (lambda tt: disturbance.evaluate(tt, n))
+    plant.reset(q0, dq0)
+    q, dq = np.array(q0, dtype=float), np.array(dq0, dtype=float)
+    q_prev_clean = q.copy()
+    controller.reset(q + (noise_arr[0] if has_noise else 0.0))
+    M_bar = controller.M_bar
+    for k in range(n_samples):
+        tk = k * dt
+        q_meas = q + noise_arr[k] if has_noise else q.copy()
+        if vel_mode == _loop.VEL_MEASURED:
+            dq_meas = dq.copy()
+        elif vel_mode == _loop.VEL_CLEAN_DIFFERENCE:
+            dq_meas = (q - q_prev_clean) / dt
+        else:
+            dq_meas = None
+        q_prev_clean = q.copy()
+        tau = controller.step(tk, q_meas, dq_meas, ref[k]).copy()
+        limit = plant.torque_limit
+        if limit is not None:
+            tau = np.clip(tau, -limit, limit)
+        log[_loop.LOG_Q, k], log[_loop.LOG_DQ, k], log[_loop.LOG_TAU, k] = q, dq, tau
+        log[_loop.LOG_S, k] = controller.s
+        log[_loop.LOG_H_HAT, k] = controller.h_hat
+        log[_loop.LOG_K_HAT, k] = controller.K_hat
+        if not controller.model_based:
+            tau_d = None if dist_fn is None else dist_fn(tk)
+            log[_loop.LOG_H, k] = tau - M_bar @ plant.accel(tk, q, dq, tau, tau_d)
+        bad = _loop._first_violation(tau, bounds_arr[2])
+        if bad >= 0:
+            status[:] = (_loop.TORQUE_BOUND, k, bad)
+            value[0] = tau[bad]
+            return log, k + 1, status, value
+        if k == n_samples - 1:
+            break
+        q, dq = (np.array(x, dtype=float) for x in plant.advance(tk, tau, dt, substeps, dist_fn))
+        for code, x, bound in ((_loop.NONFINITE_STATE, np.r_[q, dq], np.inf),
+                               (_loop.POSITION_BOUND, q, bounds_arr[0]),
+                               (_loop.VELOCITY_BOUND, dq, bounds_arr[1])):
+            bad = _loop._first_violation(x, bound)
+            if bad >= 0:
+                status[:] = (code, k + 1, bad % n)
+                value[0] = x[bad]
+                return log, k + 1, status, value
+    return log, n_samples, status, value
+
+
+def _make_result(t, ref, log, n_done, status, value, wall, settings) -> Result:
+    keep = slice(0, n_done)
+    q = log[_loop.LOG_Q, keep]
+    q_d = ref[keep, 0, :]
+    res_status, message = "ok", ""
+    code = int(status[0])
+    if code != _loop.OK:
+        res_status = "diverged"
+        k, joint = int(status[1]), int(status[2])
+        where = f"t = {t[min(k, len(t) - 1)]:.6g} s"
+        what = _STATUS_TEXT.get(code, f"status {code}")
+        if joint >= 0:
+            unit = _UNITS.get(code, "")
+            message = (f"diverged at {where}: joint {joint + 1} {what} "
+                       f"(value {value[0]:.6g}{' ' + unit if unit else ''})")
+        else:
+            message = f"diverged at {where}: {what}"
+        message += f"; kept the {n_done} samples before"
+    return Result(
+        t=t[keep].copy(), q=q.copy(), dq=log[_loop.LOG_DQ, keep].copy(), q_d=q_d.copy(),
+        dq_d=ref[keep, 1, :].copy(), error=(q_d - q).copy(), tau=log[_loop.LOG_TAU, keep].copy(),
+        h=log[_loop.LOG_H, keep].copy(), h_hat=log[_loop.LOG_H_HAT, keep].copy(),
+        K_hat=log[_loop.LOG_K_HAT, keep].copy(), s=log[_loop.LOG_S, keep].copy(),
+        status=res_status, message=message, wall_time=wall, settings=settings)
