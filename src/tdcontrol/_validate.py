@@ -187,7 +187,8 @@ def check_per_joint(owner: str, name: str, value, n: int, *, lo=None, hi=None,
 def check_array(owner: str, name: str, value, shape: tuple, *, finite: bool = True) -> np.ndarray:
     """A float array of exactly ``shape`` (``None`` in ``shape`` matches any length)."""
     arr = _as_float_array(owner, name, value, "an array of real numbers")
-    ok = arr.ndim == len(shape) and all(s is None or s == d for s, d in zip(shape, arr.shape, strict=False))
+    ok = arr.ndim == len(shape) and all(
+        s is None or s == d for s, d in zip(shape, arr.shape, strict=False))
     if not ok:
         want = "(" + ", ".join("N" if s is None else str(s) for s in shape)
         want += ",)" if len(shape) == 1 else ")"
