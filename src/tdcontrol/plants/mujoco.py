@@ -231,10 +231,11 @@ class MujocoPlant(Plant):
         self.extra_damping, self.extra_frictionloss, self.friction_scale = extra_v, extra_c, fscale
         base.dof_damping[:] = fscale * (self.model_damping + extra_v)
         base.dof_frictionloss[:] = fscale * (self.model_frictionloss + extra_c)
-        # Damping polynomials of higher order (MuJoCo >= 3.4) are kept as the model has them.
+        # Higher-order damping terms (MuJoCo >= 3.4), if the model has any, scale alike.
         poly = getattr(base, "dof_dampingpoly", None)
         self._dampingpoly = None
         if poly is not None and np.any(poly != 0.0):
+            poly[:] = np.asarray(poly) * fscale.reshape((n,) + (1,) * (np.ndim(poly) - 1))
             self._dampingpoly = np.array(poly, dtype=float).reshape(n, -1)
 
         self._torque_limit = self._resolve_torque_limit(base, torque_limit)
@@ -356,6 +357,9 @@ class MujocoPlant(Plant):
         # payload_time by stepping a second compiled model (same structure, same MjData layout).
         pb = body.add_body(name=_PAYLOAD_BODY, pos=list(self.payload_offset))
         pb.explicitinertial = True
+        # An unset inertial position (NaN in the spec) would not put the mass at the origin.
+        pb.ipos = [0.0, 0.0, 0.0]
+        pb.iquat = [1.0, 0.0, 0.0, 0.0]
         pb.mass = 0.0
         pb.inertia = [0.0, 0.0, 0.0]
         return body.name
@@ -516,7 +520,8 @@ class MujocoPlant(Plant):
         return m, d
 
     def mass_matrix(self, q, t: float = np.inf) -> np.ndarray:
-        """``M(q)`` [kg m^2] from the engine (``mj_fullM``), shape (n, n).
+        """``M(q)`` [kg m^2] from the engine (``mj_fullM``), shape (n, n), joint armature
+        (rotor inertia) included if the model has any.
 
         Args:
             q: joint positions [rad], shape (n,).
@@ -531,7 +536,7 @@ class MujocoPlant(Plant):
         """``C(q, dq) dq + G(q)`` [N m] from the engine, shape (n,), without friction.
 
         This is MuJoCo's ``qfrc_bias`` minus the passive forces other than damping (joint
-        springs, gravity compensation; zero for the bundled robots).
+        springs, gravity compensation, fluid forces; all zero for the bundled robots).
 
         Args:
             q: joint positions [rad], shape (n,).

@@ -1,0 +1,210 @@
+"""The TDE stability measure and the M_bar rule, against cases with known answers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tdcontrol.analysis import sample_configurations, suggest_M_bar, tde_condition
+from tdcontrol.errors import ParameterError, ShapeError
+from tdcontrol.plants.base import Plant
+from tdcontrol.plants.two_link import TwoLinkArm
+
+
+class ConstantInertia(Plant):
+    """A plant whose mass matrix does not depend on q."""
+
+    def __init__(self, M, joint_limits=None):
+        self.M = np.asarray(M, dtype=float)
+        self.n = self.M.shape[0]
+        if joint_limits is not None:
+            self.joint_limits = np.asarray(joint_limits, dtype=float)
+
+    def mass_matrix(self, q):
+        return self.M.copy()
+
+    def bias(self, q, dq):
+        return np.zeros(self.n)
+
+
+def test_constant_diagonal_known_value():
+    m = np.array([2.0, 0.5, 4.0])
+    plant = ConstantInertia(np.diag(m))
+    M_bar = np.array([1.0, 0.9, 1.0])
+    res = tde_condition(plant, M_bar, n_samples=20)
+    assert res.value == pytest.approx(np.max(np.abs(1.0 - M_bar / m)), abs=1e-14)
+    assert res.ok
+    np.testing.assert_allclose(res.values, res.value, rtol=0, atol=1e-14)
+    assert float(res) == res.value
+
+
+def test_twice_the_inertia_is_the_boundary():
+    M = np.array([[2.0, 0.3], [0.3, 1.0]])
+    plant = ConstantInertia(M)
+    res = tde_condition(plant, 2.0 * M, n_samples=5)
+    assert res.value == pytest.approx(1.0, abs=1e-12)
+    assert not res.ok
+    assert tde_condition(plant, M, n_samples=5).value == pytest.approx(0.0, abs=1e-12)
+
+
+def test_scalar_M_bar_is_spread_over_joints():
+    plant = ConstantInertia(np.diag([1.0, 3.0]))
+    # max(|1 - 0.5 / 1|, |1 - 0.5 / 3|)
+    assert tde_condition(plant, 0.5, n_samples=3).value == pytest.approx(5 / 6, abs=1e-14)
+
+
+def test_two_link_matches_direct_evaluation():
+    arm = TwoLinkArm()
+    M_bar = np.diag([0.3, 0.2])
+    res = tde_condition(arm, M_bar, n_samples=200, seed=4)
+    direct = [np.linalg.norm(np.eye(2) - np.linalg.solve(arm.mass_matrix(q), M_bar), 2)
+              for q in res.samples]
+    np.testing.assert_allclose(res.values, direct, rtol=1e-12)
+    assert res.value == pytest.approx(max(direct))
+    np.testing.assert_array_equal(res.q_worst, res.samples[int(np.argmax(direct))])
+    # Unlimited joints are sampled in [-pi, pi].
+    assert res.samples.shape == (200, 2)
+    assert np.all(np.abs(res.samples) <= np.pi)
+
+
+def test_two_link_fixed_elbow_known_value():
+    # M depends on q2 only: fixing q2 by the bounds makes every sample the same matrix.
+    arm = TwoLinkArm()
+    bounds = np.array([[-1.0, 1.0], [0.7, 0.7]])
+    res = tde_condition(arm, [0.5, 0.1], n_samples=30, bounds=bounds)
+    M = arm.mass_matrix(np.array([0.0, 0.7]))
+    expected = np.linalg.norm(np.eye(2) - np.linalg.inv(M) @ np.diag([0.5, 0.1]), 2)
+    assert res.value == pytest.approx(expected, rel=1e-12)
+    np.testing.assert_allclose(res.samples[:, 1], 0.7)
+
+
+def test_seed_reproducible_and_joint_limits_respected():
+    plant = ConstantInertia(np.eye(2), joint_limits=[[-0.5, 0.25], [1.0, np.inf]])
+    a = sample_configurations(plant, 500, seed=11)
+    b = sample_configurations(plant, 500, seed=11)
+    c = sample_configurations(plant, 500, seed=12)
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, c)
+    assert a[:, 0].min() >= -0.5 and a[:, 0].max() <= 0.25
+    # An infinite limit falls back to the pi bound.
+    assert a[:, 1].min() >= 1.0 and a[:, 1].max() <= np.pi
+
+
+def test_suggest_constant_diagonal_is_exact():
+    # With M constant and diagonal the best diagonal is M itself (value 0); the largest scale
+    # keeping |1 - s| <= 1 - margin is s = 2 - margin.
+    m = np.array([3.0, 0.2])
+    res = suggest_M_bar(ConstantInertia(np.diag(m)), margin=0.1, n_samples=10)
+    np.testing.assert_allclose(res.profile, m, rtol=1e-6)
+    assert res.best == pytest.approx(0.0, abs=1e-6)
+    assert res.scale == pytest.approx(1.9, rel=1e-6)
+    np.testing.assert_allclose(res.M_bar, 1.9 * res.profile, rtol=1e-12)
+    assert res.value == pytest.approx(0.9, abs=1e-9)
+    assert res.ok
+
+
+def test_suggest_two_link():
+    arm = TwoLinkArm()
+    res = suggest_M_bar(arm, margin=0.02, n_samples=400, seed=1)
+    assert res.ok
+    assert res.value <= 0.98 + 1e-9
+    assert np.all(res.M_bar > 0)
+    # Re-evaluating on the same samples gives the same value.
+    again = tde_condition(arm, res.M_bar, n_samples=400, seed=1)
+    assert again.value == pytest.approx(res.value, rel=1e-12)
+    # No diagonal does better than the optimum found; e.g. the best scalar M_bar = a I has the
+    # value (k - 1) / (k + 1) with k the spread of the eigenvalues of M over the samples.
+    lam = np.concatenate([np.linalg.eigvalsh(arm.mass_matrix(q)) for q in again.samples])
+    k = lam.max() / lam.min()
+    assert res.best <= (k - 1) / (k + 1) + 1e-6
+    for trial in ([0.3, 0.2], [0.5, 0.1], [0.26, 0.27], [1.0, 0.6]):
+        assert tde_condition(arm, trial, n_samples=400, seed=1).value >= res.best - 1e-6
+
+
+def test_suggest_unreachable_margin_returns_best():
+    arm = TwoLinkArm()
+    res = suggest_M_bar(arm, margin=0.5, n_samples=200, seed=2)
+    assert not res.ok
+    assert res.scale == 1.0
+    np.testing.assert_allclose(res.M_bar, res.profile)
+    assert res.value == pytest.approx(res.best) and res.best > 0.5
+
+
+def test_validation():
+    arm = TwoLinkArm()
+    with pytest.raises(ParameterError, match=r"tde_condition.M_bar must be > 0"):
+        tde_condition(arm, [1.0, -1.0])
+    with pytest.raises(ShapeError, match="tde_condition.M_bar"):
+        tde_condition(arm, np.ones(3))
+    with pytest.raises(ParameterError, match="tde_condition.M_bar must be symmetric"):
+        tde_condition(arm, [[1.0, 0.2], [0.0, 1.0]])
+    with pytest.raises(ParameterError, match="sample_configurations.n_samples"):
+        tde_condition(arm, 1.0, n_samples=0)
+    with pytest.raises(ShapeError, match="tde_condition.bounds"):
+        tde_condition(arm, 1.0, bounds=[0.0, 1.0])
+    with pytest.raises(ParameterError, match="suggest_M_bar.margin must be in"):
+        suggest_M_bar(arm, margin=1.5)
+
+
+def test_mujoco_robot():
+    pytest.importorskip("mujoco")
+    from tdcontrol import robots
+
+    panda = robots.load("panda")
+    res = tde_condition(panda, 0.005, n_samples=100, seed=0)
+    lo, hi = panda.joint_limits[:, 0], panda.joint_limits[:, 1]
+    assert np.all(res.samples >= lo) and np.all(res.samples <= hi)
+    assert 0.0 < res.value < 1.0
+    # Around the home configuration a diagonal M_bar meets a small margin; no diagonal gets far
+    # below 1 on a 7-joint arm (about 0.93 even at home itself).
+    home = np.asarray(panda.home)
+    sug = suggest_M_bar(panda, margin=0.02, n_samples=100,
+                        bounds=np.stack([home - 0.3, home + 0.3], axis=1))
+    assert sug.ok and sug.value <= 0.98 + 1e-9
+    assert sug.best > 0.9
+    spectral = tde_condition(panda, sug.M_bar, n_samples=100,
+                             bounds=np.stack([home - 0.3, home + 0.3], axis=1),
+                             measure="spectral")
+    assert spectral.value <= sug.value + 1e-12
+
+
+# ------------------------------------------------------------------------------------------
+# the spectral radius
+
+
+def test_spectral_constant_matrices():
+    m = np.array([2.0, 0.5, 4.0])
+    plant = ConstantInertia(np.diag(m))
+    M_bar = np.array([1.0, 0.9, 1.0])
+    res = tde_condition(plant, M_bar, n_samples=5, measure="spectral")
+    assert res.value == pytest.approx(np.max(np.abs(1.0 - M_bar / m)), abs=1e-14)
+    assert res.measure == "spectral"
+    M = np.array([[2.0, 0.3], [0.3, 1.0]])
+    coupled = ConstantInertia(M)
+    assert tde_condition(coupled, 2.0 * M, n_samples=3, measure="spectral").value == \
+        pytest.approx(1.0, abs=1e-12)
+    M_bar = np.diag([0.4, 1.5])
+    mu = np.linalg.eigvals(np.linalg.solve(M, M_bar)).real
+    assert tde_condition(coupled, M_bar, n_samples=3, measure="spectral").value == \
+        pytest.approx(np.max(np.abs(1.0 - mu)), rel=1e-12)
+
+
+def test_spectral_never_exceeds_norm():
+    arm = TwoLinkArm()
+    for M_bar in ([0.3, 0.2], [1.0, 0.15], [[0.5, 0.1], [0.1, 0.3]]):
+        norm = tde_condition(arm, M_bar, n_samples=300, seed=5)
+        spec = tde_condition(arm, M_bar, n_samples=300, seed=5, measure="spectral")
+        assert np.all(spec.values <= norm.values + 1e-12)
+
+
+def test_suggest_spectral_two_link():
+    arm = TwoLinkArm()
+    res = suggest_M_bar(arm, margin=0.1, n_samples=400, seed=1, measure="spectral")
+    assert res.ok and res.value <= 0.9 + 1e-9
+    assert res.condition.measure == "spectral"
+    # A coarse grid over diagonals finds nothing better than the optimum.
+    grid = [tde_condition(arm, [a, b], n_samples=400, seed=1, measure="spectral").value
+            for a in np.linspace(0.5, 1.5, 11) for b in np.linspace(0.05, 0.3, 11)]
+    assert res.best <= min(grid) + 1e-6
+    with pytest.raises(ParameterError, match="suggest_M_bar.measure must be one of"):
+        suggest_M_bar(arm, measure="frobenius")
