@@ -1,0 +1,507 @@
+"""Figures of simulation results: the nine-panel overview and the zoom on the tracking errors.
+
+The only module of tdcontrol that imports matplotlib. Figures are built as
+:class:`matplotlib.figure.Figure` objects with an Agg canvas, without :mod:`matplotlib.pyplot`:
+nothing here touches pyplot's global figure registry, opens a window or needs a display, and
+the caller decides what to do with the figure (``fig.savefig(...)``, or let Jupyter show it).
+
+>>> from tdcontrol import paper, plotting
+>>> results = {name: paper.run(1, name) for name in ("antsm", "cntsm", "ntsm", "tdc")}
+>>> fig = plotting.case_figure(results, case=1)           # Figure 2 of the paper
+>>> fig = plotting.zoom_figure(results, paper.WINDOWS[1])  # Figure 3
+>>> plotting.save_figure(fig, "case1-zoom", formats=("png", "pdf"))
+
+Units on the axes: time [s], angles and angle errors [deg], torques and ``h - h_hat`` [N m],
+``K_hat`` [rad/s^2] (it multiplies ``M_bar`` like an acceleration, eq. 39).
+
+Two readability rules, both announced in the panel they apply to:
+
+* rare huge values (the start-up transient of the time delay estimate, say): the y-range of a
+  panel is the 0.1 %-99.9 % quantile range of the plotted samples, widened by 15 %, whenever the
+  full range is more than four times as wide; the panel says which peaks are outside the view;
+* noise-dominated signals (the torque and ``h - h_hat`` of an encoder-only robot under
+  measurement noise, where every controller's trace fills the same band): the raw samples are
+  replaced by their centred moving averages over ``smooth_window`` seconds, the y-range fitted
+  to the averages so that the controllers can be told apart; the panel says so and gives the
+  range of the raw samples. A panel is noise-dominated when the ripple around the moving
+  average exceeds half the spread of the moving average itself (robust scales: median
+  absolute deviation and interquartile range; median over the controllers drawn) and the raw
+  samples span more than four times the range of the averages (and the run lasts at least ten
+  averaging windows).
+"""
+
+from __future__ import annotations
+
+import io
+import textwrap
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from . import _validate as v
+from .errors import ParameterError, ParameterTypeError
+
+__all__ = [
+    "STYLE",
+    "FORMATS",
+    "case_figure",
+    "zoom_figure",
+    "save_figure",
+    "png_bytes",
+]
+
+#: Colour, line style and legend label per controller name. Controllers not listed get the
+#: next colour of matplotlib's default cycle and their own name as label.
+STYLE = {
+    "antsm": {"color": "#d62728", "label": "ANTSM (proposed, eq. 39)", "lw": 1.3, "z": 5},
+    "cntsm": {"color": "#1f77b4", "label": "CNTSM (Controller 2, eq. 37)", "lw": 1.1, "z": 4},
+    "ntsm": {"color": "#2ca02c", "label": "NTSM (Controller 3, eq. 38)", "lw": 1.1, "z": 3},
+    "tdc": {"color": "#9467bd", "label": "TDC (classical, eq. 6)", "lw": 1.1, "z": 2},
+    "computed-torque": {"color": "#7f7f7f", "label": "computed torque (model-based)",
+                        "lw": 1.0, "z": 1},
+}
+_REFERENCE = {"color": "black", "ls": "--", "lw": 1.0, "label": "reference $q_d$"}
+_EXTRA_COLOURS = ("#ff7f0e", "#8c564b", "#e377c2", "#17becf", "#bcbd22")
+#: File formats :func:`save_figure` writes.
+FORMATS = ("png", "pdf", "svg")
+_CLIP_QUANTILE = 0.001
+_CLIP_FACTOR = 4.0
+_CLIP_MARGIN = 0.15
+#: A panel counts as noise-dominated when the ripple around the moving average is larger than
+#: this fraction of the moving average's own spread (median over the controllers drawn).
+_NOISE_RATIO = 0.5
+
+
+def _check_results(owner: str, results) -> dict:
+    if not isinstance(results, Mapping) or not results:
+        raise ParameterTypeError(
+            f"{owner}.results must be a non-empty mapping name -> Result, got "
+            f"{v.fmt(results) if not isinstance(results, Mapping) else 'an empty mapping'}",
+            owner=owner, name="results", value=results)
+    for name, res in results.items():
+        for attr in ("t", "q", "q_d", "error", "tau", "h", "h_hat", "K_hat"):
+            if not hasattr(res, attr):
+                raise ParameterTypeError(
+                    f"{owner}.results[{name!r}] must be a Result, got {type(res).__name__} "
+                    f"without {attr!r}", owner=owner, name="results", value=res)
+    return dict(results)
+
+
+def _styles(names) -> dict:
+    out, extra = {}, iter(_EXTRA_COLOURS * 4)
+    for name in names:
+        out[name] = STYLE.get(name) or {"color": next(extra), "label": name, "lw": 1.0, "z": 1}
+    return out
+
+
+def _drawing_order(results: dict, styles: dict) -> list:
+    # The proposed controller is drawn last so that it stays visible where the curves overlap.
+    return sorted(results, key=lambda name: styles[name]["z"])
+
+
+def _robust_limits(ax, arrays, unit: str, what: str = "peaks") -> None:
+    """Limit the y-axis of ``ax`` to the bulk of ``arrays`` when rare values would squash it."""
+    finite = [a[np.isfinite(a)] for a in arrays]
+    finite = [a for a in finite if a.size]
+    if not finite:
+        return
+    data = np.concatenate(finite)
+    lo_all, hi_all = float(data.min()), float(data.max())
+    lo, hi = np.quantile(data, [_CLIP_QUANTILE, 1.0 - _CLIP_QUANTILE])
+    span = hi - lo
+    if span <= 0.0 or (hi_all - lo_all) <= _CLIP_FACTOR * span:
+        return
+    lo, hi = lo - _CLIP_MARGIN * span, hi + _CLIP_MARGIN * span
+    ax.set_ylim(lo, hi)
+    outside = []
+    if hi_all > hi:
+        outside.append(f"max {hi_all:.3g}")
+    if lo_all < lo:
+        outside.append(f"min {lo_all:.3g}")
+    ax.text(0.99, 0.03, f"{what} outside view: {', '.join(outside)} {unit}",
+            transform=ax.transAxes, ha="right", va="bottom", fontsize=7, color="0.25",
+            in_layout=False, zorder=30,
+            bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": "0.7", "alpha": 0.85})
+
+
+def _finish_axis(ax, ylabel: str, title: str, xlabel: bool) -> None:
+    ax.set_title(title, fontsize=9.5, loc="left")
+    ax.set_ylabel(ylabel, fontsize=9)
+    if xlabel:
+        ax.set_xlabel("time $t$ [s]", fontsize=9)
+    ax.grid(True, lw=0.4, alpha=0.5)
+    ax.tick_params(labelsize=8)
+    ax.margins(x=0)
+
+
+def _new_figure(width: float, height: float, dpi: int) -> Figure:
+    fig = Figure(figsize=(width, height), dpi=dpi, layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def case_figure(results: Mapping, case: int | None = None, *, title: str | None = None,
+                smooth: bool | str = "auto", smooth_window: float = 0.1, dpi: int = 110,
+                width: float = 11.0, height: float = 15.0) -> Figure:
+    """The nine-panel overview of one case, as Figures 2, 4 and 6 of the paper.
+
+    Panels (joint 1 left, joint 2 right): (a, b) tracking ``q`` with the reference ``q_d``
+    [deg]; (c, d) TDE error ``h - h_hat`` [N m]; (e, f) tracking error ``e = q_d - q`` [deg];
+    (g, h) torque ``tau`` [N m]; (i) the adaptive gain ``K_hat`` of both joints, for every
+    controller that has one, with its bounds ``K_min``, ``K_max`` when the run's settings
+    record them. Every controller is overlaid, one colour each; a legend heads the figure.
+
+    Args:
+        results: controller name -> :class:`~tdcontrol.simulate.Result` (any object with the
+            Result's arrays). Its first entry gives the reference.
+        case: the paper's case number, used in the default title only.
+        title: figure title; default ``"Case <case>"`` or none.
+        smooth: ``"auto"`` (moving averages instead of the raw samples in noise-dominated
+            panels, see the module docstring), True (in every ``h - h_hat`` and torque panel)
+            or False (raw samples only).
+        smooth_window: length of the centred moving average [s].
+        dpi, width, height: resolution [dots per inch] and size [in].
+
+    Returns:
+        A :class:`matplotlib.figure.Figure` (Agg canvas; nothing is shown).
+
+    Raises:
+        ParameterTypeError: ``results`` is not a non-empty mapping of results.
+        ParameterError: the results do not all have the same number of joints, or a bad
+            ``smooth`` / ``smooth_window``.
+    """
+    owner = "case_figure"
+    results = _check_results(owner, results)
+    if smooth not in (True, False, "auto"):
+        raise ParameterError(f"{owner}.smooth must be 'auto', True or False, got {v.fmt(smooth)}",
+                             owner=owner, name="smooth", value=smooth)
+    smooth_window = v.check_number(owner, "smooth_window", smooth_window, lo=0.0, lo_open=True)
+    n = _common_joints(owner, results)
+    styles = _styles(results)
+    order = _drawing_order(results, styles)
+    first = next(iter(results.values()))
+    fig = _new_figure(width, height, dpi)
+    grid = fig.add_gridspec(5, n)
+    letters = iter("abcdefghijklmnopqrstuvwxyz")
+    rows = (("tracking", "$q_{j}$ [deg]"), ("tde", "$h_{j} - \\hat h_{j}$ [N m]"),
+            ("error", "$e_{j}$ [deg]"), ("torque", "$\\tau_{j}$ [N m]"))
+    titles = {"tracking": "joint {j}: tracking", "tde": "joint {j}: TDE error $h - \\hat h$",
+              "error": "joint {j}: tracking error $e = q_d - q$",
+              "torque": "joint {j}: control torque $\\tau$"}
+    axes = {}
+    for r, (kind, ylabel) in enumerate(rows):
+        for j in range(n):
+            ax = fig.add_subplot(grid[r, j], sharex=axes.get(("tracking", 0)))
+            axes[(kind, j)] = ax
+            if kind == "tracking":
+                ax.plot(first.t, np.rad2deg(first.q_d[:, j]), **_REFERENCE, zorder=10)
+            series = [(name, _panel_series(kind, results[name], j)) for name in order]
+            series = [(name, y) for name, y in series if y is not None]
+            smoothed = {}
+            if kind in ("tde", "torque") and smooth is not False:
+                smoothed = {name: _moving_average(results[name].t, y, smooth_window)
+                            for name, y in series}
+                span = max(float(results[name].t[-1] - results[name].t[0])
+                           for name, _ in series) if series else 0.0
+                # An average needs many windows to show a trend; a short run is drawn raw.
+                if smooth == "auto" and (span < 10.0 * smooth_window
+                                         or not _noise_dominated(series, smoothed)):
+                    smoothed = {}
+            for name, y in series:
+                st = styles[name]
+                if smoothed:
+                    ax.plot(results[name].t, smoothed[name], color=st["color"], lw=st["lw"],
+                            zorder=st["z"], label=st["label"])
+                else:
+                    ax.plot(results[name].t, y, color=st["color"], lw=st["lw"], zorder=st["z"],
+                            label=st["label"])
+            if smoothed:
+                _smoothed_view(ax, [y for _, y in series], list(smoothed.values()),
+                               smooth_window, "N m")
+            elif kind in ("tde", "error", "torque"):
+                unit = "deg" if kind == "error" else "N m"
+                _robust_limits(ax, [y for _, y in series], unit)
+            if kind == "tde" and not series:
+                _empty_note(ax, "no time delay estimate for these controllers")
+            _finish_axis(ax, ylabel.replace("{j}", str(j + 1)),
+                         f"({next(letters)}) " + titles[kind].format(j=j + 1), xlabel=False)
+    ax = fig.add_subplot(grid[4, :], sharex=axes[("tracking", 0)])
+    _gain_panel(ax, results, order, styles, n)
+    joints = "joints 1 and 2" if n == 2 else ("joint 1" if n == 1 else f"joints 1 to {n}")
+    _finish_axis(ax, "$\\hat K_j$ [rad/s$^2$]",
+                 f"({next(letters)}) adaptive gain $\\hat K$, eq. (10), {joints}", xlabel=True)
+    for j in range(n):
+        axes[("torque", j)].set_xlabel("time $t$ [s]", fontsize=9)
+    if title is None and case is not None:
+        title = f"Case {case}"
+    _legend(fig, axes[("tracking", 0)], title)
+    return fig
+
+
+def _moving_average(t, y, window: float) -> np.ndarray:
+    """Centred moving average of ``y`` over ``window`` seconds (fewer samples at the ends)."""
+    t = np.asarray(t)
+    if t.size < 2:
+        return np.asarray(y, dtype=float)
+    m = max(1, int(round(window / float(np.median(np.diff(t))))))
+    y = np.asarray(y, dtype=float)
+    ok = np.isfinite(y)
+    c = np.concatenate([[0.0], np.cumsum(np.where(ok, y, 0.0))])
+    k = np.concatenate([[0], np.cumsum(ok)])
+    idx = np.arange(y.size)
+    lo = np.clip(idx - m // 2, 0, y.size)
+    hi = np.clip(idx + m - m // 2, 0, y.size)
+    count = k[hi] - k[lo]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(count > 0, (c[hi] - c[lo]) / count, np.nan)
+
+
+def _smoothed_view(ax, raw, averages, window: float, unit: str) -> None:
+    """Fit the y-range to the moving averages and state what the raw samples do."""
+    avg = np.concatenate([a[np.isfinite(a)] for a in averages])
+    data = np.concatenate([a[np.isfinite(a)] for a in raw])
+    if avg.size == 0 or data.size == 0:
+        return
+    lo, hi = np.quantile(avg, [_CLIP_QUANTILE, 1.0 - _CLIP_QUANTILE])
+    span = hi - lo
+    if not span > 1e-9 * max(1.0, abs(lo), abs(hi)):
+        span = 0.1 * max(1.0, abs(lo), abs(hi))  # a flat average: show a band around it
+    ax.set_ylim(lo - 0.25 * span, hi + 0.25 * span)
+    text = (f"{window * 1e3:g} ms moving averages; the raw samples (not drawn)\n"
+            f"are noise-dominated and span {data.min():.3g} to {data.max():.3g} {unit}")
+    ax.text(0.01, 0.97, text, transform=ax.transAxes, ha="left", va="top", fontsize=7,
+            color="0.2", zorder=30, in_layout=False,
+            bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": "0.7", "alpha": 0.85})
+
+
+def _noise_dominated(series, smoothed) -> bool:
+    ratios = []
+    for name, y in series:
+        avg = smoothed[name]
+        ok = np.isfinite(y) & np.isfinite(avg)
+        if ok.sum() < 3:
+            continue
+        # Robust scales (median absolute deviation, interquartile range), so that a rare
+        # spike does not make a smooth signal look noisy.
+        ripple = 1.4826 * np.median(np.abs(y[ok] - avg[ok]))
+        q25, q75 = np.quantile(avg[ok], [0.25, 0.75])
+        spread = (q75 - q25) / 1.349
+        ratios.append(np.inf if spread == 0.0 else ripple / spread)
+    if not ratios or float(np.median(ratios)) <= _NOISE_RATIO:
+        return False
+    # Smooth only when the raw samples would squash the averages into a thin band.
+    raw = np.concatenate([y[np.isfinite(y)] for _, y in series])
+    avg = np.concatenate([a[np.isfinite(a)] for a in smoothed.values()])
+    return float(np.ptp(raw)) > _CLIP_FACTOR * float(np.ptp(avg))
+
+
+def _common_joints(owner: str, results: dict) -> int:
+    joints = {np.shape(res.q)[1] for res in results.values()}
+    if len(joints) != 1:
+        raise ParameterError(f"{owner}.results must all have the same number of joints, got "
+                             f"{sorted(joints)}", owner=owner, name="results")
+    return joints.pop()
+
+
+def _panel_series(kind: str, res, j: int):
+    if kind == "tracking":
+        return np.rad2deg(res.q[:, j])
+    if kind == "error":
+        return np.rad2deg(res.error[:, j])
+    if kind == "torque":
+        return np.asarray(res.tau[:, j])
+    if kind == "tde":
+        y = np.asarray(res.h[:, j]) - np.asarray(res.h_hat[:, j])
+        return y if np.isfinite(y).any() else None
+    raise AssertionError(kind)
+
+
+def _empty_note(ax, text: str) -> None:
+    ax.text(0.5, 0.5, text, transform=ax.transAxes, ha="center", va="center", fontsize=8,
+            color="0.4")
+
+
+def _gain_panel(ax, results, order, styles, n) -> None:
+    dashes = ("-", "--", ":", "-.")
+    bounds = set()
+    drawn = False
+    for name in order:
+        res = results[name]
+        K = np.asarray(res.K_hat)
+        if not np.isfinite(K).any():
+            continue
+        for j in range(n):
+            ax.plot(res.t, K[:, j], color=styles[name]["color"], ls=dashes[j % 4], lw=1.2,
+                    label=f"{styles[name]['label']}, joint {j + 1}")
+        drawn = True
+        ctrl = getattr(res, "settings", {}).get("controller", {})
+        for key in ("K_min", "K_max"):
+            vals = ctrl.get(key)
+            if vals is not None:
+                bounds.update(np.atleast_1d(np.asarray(vals, dtype=float)).tolist())
+    for b in sorted(bounds):
+        ax.axhline(b, color="0.45", lw=0.8, ls=(0, (4, 3)), zorder=0)
+    if bounds:
+        lo, hi = min(bounds), max(bounds)
+        pad = 0.08 * max(hi - lo, 1.0)
+        ax.set_ylim(lo - pad, hi + pad)
+        ax.text(1.0, hi, " $K_{max}$", transform=ax.get_yaxis_transform(), va="center",
+                fontsize=8, color="0.3", clip_on=False)
+        ax.text(1.0, lo, " $K_{min}$", transform=ax.get_yaxis_transform(), va="center",
+                fontsize=8, color="0.3", clip_on=False)
+    if drawn:
+        # Above the panel, on the line of its title, so that it never hides the curves.
+        ax.legend(fontsize=8, loc="lower right", bbox_to_anchor=(1.0, 1.0), ncol=4,
+                  frameon=False, borderaxespad=0.2)
+    else:
+        _empty_note(ax, "no adaptive gain: none of these controllers adapts $\\hat K$")
+
+
+def _legend(fig, ax, title: str | None) -> None:
+    # Reference first, then the controllers with the proposed one first: the reverse of the
+    # drawing order. The figure title heads the legend so that the two cannot overlap.
+    handles, labels = ax.get_legend_handles_labels()
+    pairs = list(zip(handles, labels, strict=True))
+    ref = [p for p in pairs if p[1] == _REFERENCE["label"]]
+    rest = [p for p in pairs if p[1] != _REFERENCE["label"]][::-1]
+    pairs = ref + rest
+    if title:
+        # About 9 characters per inch at this size: wrap rather than clip a long title.
+        width = max(40, int(fig.get_figwidth() * 8.5))
+        title = "\n".join(textwrap.wrap(title, width))
+    legend = fig.legend([p[0] for p in pairs], [p[1] for p in pairs],
+                        loc="outside upper center", ncol=min(len(pairs), 5), fontsize=9,
+                        frameon=False, title=title, alignment="center",
+                        title_fontproperties={"size": 12, "weight": "bold"})
+    legend.get_title().set_multialignment("center")
+
+
+def _check_windows(owner: str, windows) -> list:
+    if isinstance(windows, Mapping):
+        items = list(windows.items())
+    elif isinstance(windows, Sequence) and not isinstance(windows, str):
+        items = [(None, w) for w in windows]
+    else:
+        raise ParameterTypeError(
+            f"{owner}.windows must be a sequence of (t0, t1) pairs or a mapping label -> pair, "
+            f"got {v.fmt(windows)}", owner=owner, name="windows", value=windows)
+    if not items:
+        raise ParameterError(f"{owner}.windows must hold at least one window, got none",
+                             owner=owner, name="windows", value=windows)
+    out = []
+    for i, (label, w) in enumerate(items):
+        arr = v.check_array(owner, f"windows[{i}]", w, (2,))
+        if not arr[0] < arr[1]:
+            raise ParameterError(f"{owner}.windows[{i}] must be (t0, t1) with t0 < t1, got "
+                                 f"{v.fmt(arr)}", owner=owner, name="windows", value=w)
+        out.append((label, float(arr[0]), float(arr[1])))
+    return out
+
+
+def zoom_figure(results: Mapping, windows, *, title: str | None = None,
+                window_names: Sequence[str] | None = None, dpi: int = 110, width: float = 11.0,
+                height: float | None = None) -> Figure:
+    """The tracking errors in time windows, as Figures 3, 5 and 7 of the paper.
+
+    One row per window, one column per joint; each panel shows ``e = q_d - q`` [deg] of every
+    controller, the y-range fitted to the samples inside the window.
+
+    Args:
+        results: controller name -> Result.
+        windows: ``[(t0, t1), ...]`` [s] (for instance ``paper.WINDOWS[case]``) or a mapping
+            label -> (t0, t1).
+        title: figure title.
+        window_names: a name per window for the panel titles (the paper's order is
+            ``("initial phase", "peak phase", "steady phase")``); default none.
+        dpi, width, height: resolution [dots per inch] and size [in]; default height 3.3 in
+            per window.
+
+    Returns:
+        A :class:`matplotlib.figure.Figure`.
+
+    Raises:
+        ParameterTypeError: bad ``results`` or ``windows``.
+        ParameterError: a window with ``t0 >= t1`` or outside every run.
+    """
+    owner = "zoom_figure"
+    results = _check_results(owner, results)
+    wins = _check_windows(owner, windows)
+    if window_names is not None and len(window_names) != len(wins):
+        raise ParameterError(f"{owner}.window_names must have one name per window "
+                             f"({len(wins)}), got {len(window_names)}", owner=owner,
+                             name="window_names", value=window_names)
+    n = _common_joints(owner, results)
+    styles = _styles(results)
+    order = _drawing_order(results, styles)
+    fig = _new_figure(width, height or 3.3 * len(wins) + 0.8, dpi)
+    grid = fig.add_gridspec(len(wins), n)
+    letters = iter("abcdefghijklmnopqrstuvwxyz")
+    first_ax = None
+    for r, (label, t0, t1) in enumerate(wins):
+        for j in range(n):
+            ax = fig.add_subplot(grid[r, j])
+            first_ax = first_ax or ax
+            shown = False
+            for name in order:
+                res, st = results[name], styles[name]
+                t = np.asarray(res.t)
+                slack = 1e-9 * max(1.0, abs(t0), abs(t1))
+                keep = (t >= t0 - slack) & (t <= t1 + slack)
+                if not keep.any():
+                    continue
+                shown = True
+                ax.plot(t[keep], np.rad2deg(res.error[keep, j]), color=st["color"],
+                        lw=st["lw"], zorder=st["z"], label=st["label"])
+            if not shown:
+                raise ParameterError(f"{owner}.windows[{r}] = ({t0:g}, {t1:g}) s selects no "
+                                     "sample of any run", owner=owner, name="windows")
+            ax.set_xlim(t0, t1)
+            ax.axhline(0.0, color="0.5", lw=0.6, zorder=0)
+            phase = window_names[r] if window_names is not None else label
+            head = f"({next(letters)}) joint {j + 1}: error, $t \\in [{t0:g}, {t1:g}]$ s"
+            if phase:
+                head += f" ({phase})"
+            _finish_axis(ax, f"$e_{j + 1}$ [deg]", head, xlabel=r == len(wins) - 1)
+    _legend(fig, first_ax, title)
+    return fig
+
+
+def save_figure(fig: Figure, path, formats: Sequence[str] = ("png",)) -> list[Path]:
+    """Write ``fig`` once per format: ``path`` with the suffix ``.png``, ``.pdf`` or ``.svg``.
+
+    Args:
+        fig: the figure.
+        path: target path; an existing suffix is replaced.
+        formats: any of :data:`FORMATS`.
+
+    Returns:
+        The paths written, in the order of ``formats``.
+    """
+    formats = [v.check_choice("save_figure", "formats", f, FORMATS) for f in formats]
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    written = []
+    for fmt in formats:
+        target = path.with_suffix("." + fmt)
+        fig.savefig(target, format=fmt, metadata=_metadata(fmt))
+        written.append(target)
+    return written
+
+
+def _metadata(fmt: str) -> dict | None:
+    # Without a fixed date the PDF and SVG bytes would change on every run.
+    if fmt == "pdf":
+        return {"CreationDate": None, "Creator": "tdcontrol"}
+    if fmt == "svg":
+        return {"Date": None, "Creator": "tdcontrol"}
+    return {"Software": "tdcontrol"}
+
+
+def png_bytes(fig: Figure) -> bytes:
+    """The figure as PNG bytes (for embedding, e.g. base64 in an HTML report)."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", metadata=_metadata("png"))
+    return buf.getvalue()
