@@ -371,7 +371,7 @@ def _legend(fig, ax, title: str | None) -> None:
     if title:
         # About 9 characters per inch at this size: wrap rather than clip a long title.
         width = max(40, int(fig.get_figwidth() * 8.5))
-        title = "\n".join(textwrap.wrap(title, width))
+        title = "\n".join(textwrap.fill(line, width) for line in title.splitlines())
     legend = fig.legend([p[0] for p in pairs], [p[1] for p in pairs],
                         loc="outside upper center", ncol=min(len(pairs), 5), fontsize=9,
                         frameon=False, title=title, alignment="center",

@@ -631,10 +631,11 @@ def write_run_set(run_set: RunSet, directory, *, formats: Sequence[str] = ("png"
         drawn = dict(run_set.results)
     figure_number = {1: (2, 3), 2: (4, 5), 3: (6, 7)}.get(run_set.case)
     over_title = title or run_set.title
-    zoom_title = f"{title or run_set.title}; tracking errors in the zoom windows"
+    zoom_title = f"{title or run_set.title}: tracking errors in the zoom windows"
     if figure_number and title is None:
         over_title += f", as the paper's Figure {figure_number[0]}"
-        zoom_title += f", as the paper's Figure {figure_number[1]}"
+        # A line break keeps the long zoom title from wrapping mid-phrase on the narrower figure.
+        zoom_title += f"\n(as the paper's Figure {figure_number[1]})"
     if run_set.shortened:
         over_title += f" [shortened to {run_set.duration:g} s]"
         zoom_title += f" [shortened to {run_set.duration:g} s]"
