@@ -6,7 +6,7 @@ it on, a fast sampled-data simulator, metrics, figures and the paper's study.
 
 from importlib.metadata import PackageNotFoundError, version
 
-from . import errors, metrics, paper, signals, trajectories
+from . import config, errors, metrics, paper, signals, study, trajectories
 from .controllers import ANTSM, CNTSM, NTSM, TDC, ComputedTorque, Controller
 from .errors import (
     MeasurementError,
@@ -29,6 +29,16 @@ from .signals import (
 from .simulate import Result, simulate
 from .trajectories import PiecewiseLinear, QuinticViaPoints, SampledTrajectory, Sinusoid
 
+
+def __getattr__(name):
+    # plotting imports matplotlib; load it only when someone asks for it.
+    if name == "plotting":
+        import importlib
+
+        return importlib.import_module(".plotting", __name__)
+    raise AttributeError(f"module 'tdcontrol' has no attribute {name!r}")
+
+
 try:
     __version__ = version("tdcontrol")
 except PackageNotFoundError:  # running from a source tree without installation
@@ -36,7 +46,7 @@ except PackageNotFoundError:  # running from a source tree without installation
 
 __all__ = [
     "__version__",
-    "errors", "metrics", "paper", "signals", "trajectories",
+    "config", "errors", "metrics", "paper", "signals", "study", "trajectories",
     "Controller", "TDC", "NTSM", "CNTSM", "ANTSM", "ComputedTorque",
     "Plant", "TwoLinkArm",
     "QuinticViaPoints", "PiecewiseLinear", "Sinusoid", "SampledTrajectory",
