@@ -285,7 +285,7 @@ def test_bench_without_its_module_is_a_clean_error(monkeypatch, capsys):
     monkeypatch.setitem(sys.modules, "tdcontrol.bench", None)
     assert cli.main(["bench"]) == 2
     assert capsys.readouterr().err.splitlines() == [
-        "tdcontrol: error: bench: this installation of tdcontrol has no benchmark module "
+        "tdcontrol: error: bench: this installation of tdcontrol has no bench module "
         "(tdcontrol.bench)"]
     with pytest.raises(MissingDependency):
         cli.main(["--debug", "bench"])

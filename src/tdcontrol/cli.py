@@ -3,8 +3,8 @@
 
 Subcommands are listed in :data:`COMMANDS`; each is one ``_configure_<name>(parser)`` that
 declares its arguments and one ``_run_<name>(args) -> int`` that does the work. A
-*pass-through* command (``bench``) hands its raw arguments to another module's
-``main(argv)``.
+*pass-through* command (``bench``, ``tune``, ``sweep``) hands its raw arguments to another
+module's ``main(argv)``.
 
 Exit status: 0 success; 1 a simulation diverged (its artefacts are still written) or an
 internal error; 2 bad arguments or input files (one line ``tdcontrol: error: ...`` on stderr,
@@ -273,18 +273,23 @@ def _run_run(args) -> int:
     return EXIT_OK
 
 
-# -- bench (pass-through to tdcontrol.bench) -----------------------------------------------
+# -- pass-through commands: bench, tune, sweep -------------------------------------------
 
-def _run_bench(argv: list[str]) -> int:
-    try:
-        module = importlib.import_module("tdcontrol.bench")
-    except ModuleNotFoundError as exc:
-        if exc.name != "tdcontrol.bench":
-            raise
-        raise MissingDependency("bench: this installation of tdcontrol has no benchmark "
-                                "module (tdcontrol.bench)") from None
-    status = module.main(argv)
-    return EXIT_OK if status is None else int(status)
+def _passthrough(name: str, module_name: str):
+    """The command ``name``, which hands its raw arguments to ``module_name.main(argv)``."""
+
+    def run(argv: list[str]) -> int:
+        try:
+            module = importlib.import_module(module_name)
+        except ModuleNotFoundError as exc:
+            if exc.name != module_name:
+                raise
+            raise MissingDependency(f"{name}: this installation of tdcontrol has no {name} "
+                                    f"module ({module_name})") from None
+        status = module.main(argv)
+        return EXIT_OK if status is None else int(status)
+
+    return run
 
 
 COMMANDS = (
@@ -305,8 +310,18 @@ COMMANDS = (
             _configure_run, _run_run),
     Command("bench", "benchmark the simulator (arguments go to tdcontrol.bench)",
             "Run the benchmarks of tdcontrol.bench; every argument after 'bench' is handed to "
-            "it ('tdcontrol bench --help' shows its options).", None, _run_bench,
-            passthrough=True),
+            "it ('tdcontrol bench --help' shows its options).", None,
+            _passthrough("bench", "tdcontrol.bench"), passthrough=True),
+    Command("tune", "tune a controller: the paper's Remark 1 procedure or Optuna",
+            "Tune the controller's gains on a paper case, by the six steps of the paper's "
+            "Remark 1 (--procedure remark1) or with Optuna on a robust Monte Carlo objective "
+            "(--procedure optuna); 'tdcontrol tune --help' shows the options.", None,
+            _passthrough("tune", "tdcontrol.tuning"), passthrough=True),
+    Command("sweep", "run a resumable parameter sweep from a TOML spec",
+            "Run a grid or random sweep over parameters and Monte Carlo seeds, appended chunk by "
+            "chunk to a Parquet table so that a rerun resumes; in-process, or on Dask with "
+            "--scheduler / --dask-local ('tdcontrol sweep --help' shows the options).", None,
+            _passthrough("sweep", "tdcontrol.sweep"), passthrough=True),
 )
 
 
