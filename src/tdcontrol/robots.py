@@ -16,6 +16,10 @@ so nothing is downloaded:
 Every robot is imported through MuJoCo's URDF importer with its visual and collision meshes
 discarded: the dynamics need only the links' inertial parameters.
 
+Ready-made scenarios on these arms (a Panda picking up a payload, a UR5 with encoder noise)
+are listed by :func:`scenarios` and run by :func:`run`; they live in
+:mod:`tdcontrol.scenarios`.
+
 Install the optional dependencies with ``pip install 'tdcontrol[robots]'``.
 """
 
@@ -31,7 +35,7 @@ from pathlib import Path
 from . import _validate as v
 from .errors import MissingDependency
 
-__all__ = ["RobotInfo", "available", "info", "load", "iiwa14_urdf"]
+__all__ = ["RobotInfo", "available", "info", "load", "iiwa14_urdf", "scenarios", "run"]
 
 _OWNER = "robots.load"
 _ERD = "example-robot-data"
@@ -204,3 +208,29 @@ def load(name: str, **options):
     kwargs = dict(name=entry.name, lock=entry.lock, flange=entry.flange, home=entry.home)
     kwargs.update(options)
     return MujocoPlant(model, urdf=True, **kwargs)
+
+
+def scenarios() -> list[str]:
+    """Names accepted by :func:`run` (``"panda-payload"``, ``"ur5-tracking"``)."""
+    from .scenarios import SCENARIOS
+
+    return list(SCENARIOS)
+
+
+def run(name: str, controller: str = "antsm", **overrides):
+    """Run one controller on a robot scenario.
+
+    The same as :func:`tdcontrol.scenarios.run_scenario`, which documents the scenarios, the
+    gains and the overrides.
+
+    Args:
+        name: one of :func:`scenarios`.
+        controller: ``"antsm"``, ``"cntsm"``, ``"ntsm"``, ``"tdc"`` or ``"computed-torque"``.
+        **overrides: gains by their paper names and run, plant and model settings.
+
+    Returns:
+        A :class:`~tdcontrol.simulate.Result`.
+    """
+    from .scenarios import run_scenario
+
+    return run_scenario(name, controller, **overrides)
