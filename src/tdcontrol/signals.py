@@ -51,6 +51,19 @@ class KernelDisturbance:
         self.step_value = np.zeros((0, n))
         self.table = np.zeros((0, n))
 
+    def on_grid(self, t: np.ndarray, table_rows: np.ndarray | None = None) -> np.ndarray:
+        """``tau_d`` [N m] at the times ``t`` [s], shape (len(t), n), vectorised; ``table_rows``
+        are the rows of :attr:`table` (stage indices) that belong to those times."""
+        t = np.asarray(t, dtype=float)[:, None]
+        out = np.zeros((t.shape[0], self.amp.shape[1]))
+        for amp, omega, phase in zip(self.amp, self.omega, self.phase, strict=True):
+            out += amp * np.sin(omega * t + phase)
+        for time, value in zip(self.step_time, self.step_value, strict=True):
+            out += np.where(t >= time, value, 0.0)
+        if self.table.shape[0]:
+            out += self.table[table_rows]
+        return out
+
 
 class Disturbance(ABC):
     """A disturbance torque ``tau_d(t)`` [N m] on every joint."""

@@ -320,7 +320,24 @@ def _run_stepping(plant, controller, q0, dq0, ref, dt, substeps, disturbance, no
     status[1:] = -1
     value = np.zeros(1)
     has_noise = noise_arr.shape[0] > 0
-    dist_fn = None if disturbance is None else (lambda tt: disturbance.evaluate(tt, n))
+    dist_fn = None
+    if disturbance is not None:
+        # Sampled once on the grid of engine steps (sample k, substep j at index k S + j), so
+        # that no disturbance object runs in Python inside the loop.
+        h = dt / substeps
+        n_sub = (n_samples - 1) * substeps + 1
+        stage_times = np.arange(2 * n_sub - 1) * (h / 2.0)
+        table = disturbance.kernel_spec(n, stage_times).on_grid(
+            np.arange(n_sub) * h, np.arange(n_sub) * 2)
+
+        def dist_fn(tt, table=table, h=h):
+            i = round(tt / h)
+            if abs(tt - i * h) <= 1e-9 * h and 0 <= i < n_sub:
+                return table[i]
+            return disturbance.evaluate(tt, n)  # off the grid (e.g. inner RK stages)
+
+    # The "true" h is what the engine computes, friction constraint included, when it can say.
+    accel = getattr(plant, "engine_accel", plant.accel)
     plant.reset(q0, dq0)
     q, dq = np.array(q0, dtype=float), np.array(dq0, dtype=float)
     q_prev_clean = q.copy()
@@ -346,7 +363,7 @@ def _run_stepping(plant, controller, q0, dq0, ref, dt, substeps, disturbance, no
         log[_loop.LOG_K_HAT, k] = controller.K_hat
         if not controller.model_based:
             tau_d = None if dist_fn is None else dist_fn(tk)
-            log[_loop.LOG_H, k] = tau - M_bar @ plant.accel(tk, q, dq, tau, tau_d)
+            log[_loop.LOG_H, k] = tau - M_bar @ accel(tk, q, dq, tau, tau_d)
         bad = _loop._first_violation(tau, bounds_arr[2])
         if bad >= 0:
             status[:] = (_loop.TORQUE_BOUND, k, bad)
