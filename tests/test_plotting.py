@@ -1,16 +1,22 @@
-"""Figures: panel layout, units, legends, readability rules, files and input checks."""
+"""Figures: panel layout, units, legends, readability rules, files and input checks; the
+sweep and tuning figures; plotting as the only importer of matplotlib."""
 
+import ast
+import math
 import struct
 import subprocess
 import sys
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from matplotlib.colors import LogNorm
 from matplotlib.figure import Figure
 
-from tdcontrol import paper, plotting
-from tdcontrol.errors import ParameterError, ParameterTypeError
+import tdcontrol
+from tdcontrol import paper, plotting, tuning
+from tdcontrol.errors import ParameterError, ParameterTypeError, ShapeError
 
 
 def fake_result(t, error, tau=None, K_hat=None, h_gap=None, K_bounds=(2.0, 10.0)):
@@ -203,8 +209,269 @@ def test_pdf_output_is_reproducible(results, tmp_path):
 
 def test_plotting_never_touches_pyplot_and_is_the_only_matplotlib_importer():
     code = ("import sys; import tdcontrol, tdcontrol.study, tdcontrol.config, "
-            "tdcontrol.report, tdcontrol.cli; before = 'matplotlib' in sys.modules; "
+            "tdcontrol.report, tdcontrol.cli, tdcontrol.sweep, tdcontrol.tuning; "
+            "before = 'matplotlib' in sys.modules; "
             "import tdcontrol.plotting; print(before, 'matplotlib.pyplot' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True)
     assert out.stdout.split() == ["False", "False"]
+
+
+# -- only plotting imports matplotlib -------------------------------------------------------
+
+PACKAGE = Path(tdcontrol.__file__).resolve().parent
+
+
+def matplotlib_imports(path: Path) -> list[str]:
+    """``file:line`` of every import of matplotlib in ``path``, at any depth (a lazy import
+    inside a function counts), including ``importlib.import_module("matplotlib...")``."""
+    tree = ast.parse(path.read_text(), filename=str(path))
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names = [alias.name for alias in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            names = [node.module]
+        elif (isinstance(node, ast.Call) and node.args
+              and isinstance(node.args[0], ast.Constant) and isinstance(node.args[0].value, str)
+              and getattr(node.func, "attr", getattr(node.func, "id", None))
+              in ("import_module", "__import__")):
+            names = [node.args[0].value]
+        else:
+            continue
+        found += [f"{path.name}:{node.lineno}" for name in names
+                  if name == "matplotlib" or name.startswith("matplotlib.")]
+    return found
+
+
+def test_the_import_scan_finds_matplotlib_wherever_it_is_imported(tmp_path):
+    offender = tmp_path / "offender.py"
+    offender.write_text("import os\n"
+                        "def f():\n"
+                        "    import matplotlib.pyplot as plt\n"
+                        "    from matplotlib import colors\n"
+                        "    import importlib\n"
+                        "    return importlib.import_module('matplotlib.figure')\n"
+                        "from . import plotting\n")
+    assert matplotlib_imports(offender) == ["offender.py:3", "offender.py:4", "offender.py:6"]
+    assert matplotlib_imports(PACKAGE / "plotting.py")
+
+
+def test_no_module_but_plotting_imports_matplotlib():
+    modules = sorted(PACKAGE.rglob("*.py"))
+    names = {p.relative_to(PACKAGE).as_posix() for p in modules}
+    assert {"plotting.py", "sweep.py", "tuning.py", "__init__.py"} <= names
+    offenders = [hit for p in modules if p.name != "plotting.py" or p.parent != PACKAGE
+                 for hit in matplotlib_imports(p)]
+    assert offenders == []
+
+
+# -- sweep and tuning figures ---------------------------------------------------------------
+
+def lines_by_label(ax) -> dict:
+    return {line.get_label(): line for line in ax.lines}
+
+
+def xy(line):
+    return np.asarray(line.get_xdata(), dtype=float), np.asarray(line.get_ydata(), dtype=float)
+
+
+def test_metric_figure_draws_runs_medians_and_failed_runs():
+    x = np.array([1.0, 1.0, 1.0, 2.0, 2.0, 3.0, 3.0])
+    y = np.array([1.0, 3.0, 8.0, 2.0, 6.0, np.nan, 4.0])
+    fig = plotting.metric_figure(x, y, "eta", "rmse")
+    assert isinstance(fig, Figure) and len(fig.axes) == 1
+    ax = fig.axes[0]
+    assert ax.get_xlabel() == "eta"
+    assert ax.get_ylabel() == "rmse [rad]"
+    assert ax.get_title(loc="left") == "rmse against eta"
+    lines = lines_by_label(ax)
+    np.testing.assert_array_equal(xy(lines["runs"])[0], [1.0, 1.0, 1.0, 2.0, 2.0, 3.0])
+    np.testing.assert_array_equal(xy(lines["runs"])[1], [1.0, 3.0, 8.0, 2.0, 6.0, 4.0])
+    np.testing.assert_array_equal(xy(lines["median per value"])[0], [1.0, 2.0, 3.0])
+    np.testing.assert_array_equal(xy(lines["median per value"])[1], [3.0, 4.0, 4.0])
+    # The failed run sits at the top of the finite values, at its parameter.
+    bx, by = xy(lines["not ok (diverged / invalid)"])
+    assert bx.tolist() == [3.0] and by.tolist() == [8.0]
+    assert ax.get_xscale() == ax.get_yscale() == "linear"
+    assert [t.get_text() for t in ax.get_legend().get_texts()] == list(lines)
+
+
+def test_metric_figure_uses_log_scales_for_wide_ranges_and_per_joint_units():
+    fig = plotting.metric_figure([0.1, 1.0, 10.0], [1.0, 2.0, 3.0], "rho1", "iae_j2",
+                                 title="my title", width=5.0, height=3.0, dpi=50)
+    ax = fig.axes[0]
+    assert ax.get_xscale() == "log" and ax.get_yscale() == "linear"
+    assert ax.get_ylabel() == "iae_j2 [rad s]"
+    assert ax.get_title(loc="left") == "my title"
+    assert "not ok (diverged / invalid)" not in lines_by_label(ax)
+    assert tuple(fig.get_size_inches()) == (5.0, 3.0) and fig.dpi == 50
+
+
+def test_heatmap_figure_cell_means_hatches_and_labels():
+    x = [1.0, 1.0, 2.0, 2.0, 1.0]
+    y = [10.0, 20.0, 10.0, 20.0, 10.0]
+    values = [1.0, 2.0, 3.0, np.nan, 5.0]
+    fig = plotting.heatmap_figure(x, y, values, "eta", "K_max", "rmse")
+    assert isinstance(fig, Figure) and len(fig.axes) == 2  # the map and its colour bar
+    ax, bar = fig.axes
+    (image,) = ax.images
+    # Rows are y values, columns x values; the cell of (2, 20) holds only the failed run.
+    np.testing.assert_array_equal(np.ma.filled(image.get_array(), np.nan),
+                                  [[3.0, 3.0], [2.0, np.nan]])
+    assert not isinstance(image.norm, LogNorm)
+    hatched = [p for p in ax.patches if p.get_hatch() == "xx"]
+    assert [tuple(p.get_xy()) for p in hatched] == [(0.5, 0.5)]
+    assert [t.get_text() for t in ax.get_xticklabels()] == ["1", "2"]
+    assert [t.get_text() for t in ax.get_yticklabels()] == ["10", "20"]
+    assert (ax.get_xlabel(), ax.get_ylabel()) == ("eta", "K_max")
+    assert bar.get_ylabel() == "mean rmse [rad]"
+    assert ax.get_title(loc="left") == "mean rmse over eta and K_max"
+    assert tuple(fig.get_size_inches()) == pytest.approx((1.2 + 0.55 * 4, 1.2 + 0.45 * 4))
+
+
+def test_heatmap_figure_bins_many_values_and_uses_a_log_scale_for_wide_means():
+    rng = np.random.default_rng(1)
+    x = rng.uniform(1.0, 100.0, 300)
+    y = np.repeat([1.0, 2.0, 3.0], 100)
+    values = np.exp(rng.uniform(0.0, 8.0, 300))
+    fig = plotting.heatmap_figure(x, y, values, "a", "b", "ise", title="T")
+    ax = fig.axes[0]
+    labels = [t.get_text() for t in ax.get_xticklabels()]
+    assert len(labels) == 12 and all("-" in text for text in labels)
+    assert isinstance(ax.images[0].norm, LogNorm)
+    assert not ax.patches
+    assert fig.axes[1].get_ylabel() == "mean ise [rad^2 s]"
+    assert ax.get_title(loc="left") == "T"
+    assert ax.images[0].get_array().shape == (3, 12)
+
+
+def remark1_step(**changes):
+    fields = dict(step=1, parameter="M_bar", controller="cntsm", held={},
+                  values=(0.01, 0.05, 0.2, 1.0, 2.0), rule="best", rows=(),
+                  objective=(0.3, 0.1, 0.12, 0.5, math.nan),
+                  chatter=(10.0, 12.0, 15.0, 40.0, math.nan), scanned=3, chosen_index=1,
+                  chosen=0.05, chatter_reference=10.0)
+    fields.update(changes)
+    return tuning.StepSweep(**fields)
+
+
+def test_tuning_step_figure_shows_objective_chatter_choice_and_thresholds():
+    fig = plotting.tuning_step_figure(remark1_step(), "rmse", degrade=0.1, chatter=2.0)
+    assert isinstance(fig, Figure) and len(fig.axes) == 2
+    ax, tv_ax = fig.axes
+    assert ax.get_xlabel() == "M_bar" and ax.get_ylabel() == "rmse [rad]"
+    assert tv_ax.get_ylabel() == "torque total variation [N m]"
+    assert ax.get_xscale() == "log" and ax.get_yscale() == "log" and tv_ax.get_yscale() == "log"
+    assert ax.get_title(loc="left") == "Remark 1, step 1: M_bar (cntsm, rule best); 1 diverged"
+    lines = lines_by_label(ax)
+    np.testing.assert_array_equal(xy(lines["rmse"])[0], [0.01, 0.05, 0.2])
+    np.testing.assert_array_equal(xy(lines["rmse, beyond the scan"])[1], [0.5])
+    assert set(xy(lines["chosen 0.05"])[0]) == {0.05}
+    # 10 % over the best scanned objective (0.1).
+    assert xy(lines["degrades: +10 % over the best"])[1] == pytest.approx([0.11, 0.11])
+    diverged = [ln for label, ln in lines.items() if label.startswith("_")]
+    assert [set(xy(ln)[0]) for ln in diverged] == [{2.0}]
+    tv = lines_by_label(tv_ax)
+    np.testing.assert_array_equal(xy(tv["torque total variation"])[1], [10.0, 12.0, 15.0, 40.0])
+    assert set(xy(tv["chatters: 2 x the reference"])[1]) == {20.0}
+    legend = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert legend == [label for label in list(lines) + list(tv) if not label.startswith("_")]
+
+
+def test_tuning_step_figure_chatter_rule_has_no_degradation_level():
+    step = remark1_step(rule="chatter", values=(1.0, 2.0, 3.0), objective=(-1.0, 0.2, 0.3),
+                        chatter=(1.0, 2.0, 3.0), scanned=3, chatter_reference=math.nan)
+    fig = plotting.tuning_step_figure(step, "iae", degrade=0.2, chatter=3.0)
+    ax, tv_ax = fig.axes
+    assert not any(label.startswith("degrades") for label in lines_by_label(ax))
+    assert not any(label.startswith("chatters") for label in lines_by_label(tv_ax))
+    assert ax.get_xscale() == ax.get_yscale() == "linear"  # a ratio of 3, a negative value
+    assert ax.get_title(loc="left").endswith("(cntsm, rule chatter)")
+
+
+def test_tuning_step_figure_rejects_what_is_not_a_step():
+    with pytest.raises(ParameterTypeError) as info:
+        plotting.tuning_step_figure(SimpleNamespace(step=1), "rmse", degrade=0.1, chatter=2.0)
+    assert str(info.value) == ("tuning_step_figure.step must be a tuning.StepSweep, got "
+                               "SimpleNamespace without 'parameter'")
+    with pytest.raises(ShapeError) as info:
+        plotting.tuning_step_figure(remark1_step(objective=(0.1, 0.2)), "rmse", degrade=0.1,
+                                    chatter=2.0)
+    assert str(info.value) == ("tuning_step_figure.step.objective: expected shape (5,), got "
+                               "shape (2,)")
+    with pytest.raises(ParameterError) as info:
+        plotting.tuning_step_figure(remark1_step(), "rmse", degrade=-0.1, chatter=2.0)
+    assert str(info.value) == "tuning_step_figure.degrade must be >= 0, got -0.1"
+
+
+def test_optuna_history_figure_best_so_far_skips_infeasible_and_diverged_trials():
+    numbers = [3, 0, 1, 2, 4]  # out of order, as a study may list them
+    J = [0.5, 1.0, 0.8, math.inf, 0.6]
+    tv = [90.0, 10.0, 20.0, 30.0, 40.0]
+    fig = plotting.optuna_history_figure(numbers, J, start=1.0, best=0.6, best_number=4,
+                                         study_name="s", tv=tv, max_tv=50.0)
+    assert isinstance(fig, Figure) and len(fig.axes) == 1
+    ax = fig.axes[0]
+    lines = lines_by_label(ax)
+    assert xy(lines["trial"])[0].tolist() == [0.0, 1.0, 4.0]
+    assert xy(lines["trial"])[1].tolist() == [1.0, 0.8, 0.6]
+    hollow = lines["torque TV above 50 N m"]
+    assert xy(hollow)[0].tolist() == [3.0] and hollow.get_markerfacecolor() == "none"
+    assert xy(lines["best so far"])[1].tolist() == [1.0, 0.8, 0.8, 0.8, 0.6]
+    assert set(xy(lines["paper's parameters 1"])[1]) == {1.0}
+    assert xy(lines["diverged on a draw"])[0].tolist() == [2.0]
+    assert xy(lines["diverged on a draw"])[1].tolist() == [1.0]
+    assert ax.get_yscale() == "log"
+    assert (ax.get_xlabel(), ax.get_ylabel()) == ("trial", "robust objective J [rad]")
+    assert ax.get_title(loc="left") == "Optuna study s: best 0.6 (trial 4)"
+    # Without a ceiling every finished trial counts.
+    free = lines_by_label(plotting.optuna_history_figure(
+        numbers, J, start=1.0, best=0.5, best_number=3, study_name="s").axes[0])
+    assert xy(free["best so far"])[1].tolist() == [1.0, 0.8, 0.8, 0.5, 0.5]
+    assert not any(label.startswith("torque TV") for label in free)
+
+
+def test_optuna_history_figure_needs_tv_with_a_ceiling():
+    with pytest.raises(ParameterError) as info:
+        plotting.optuna_history_figure([0], [1.0], start=1.0, best=1.0, best_number=0,
+                                       study_name="s", max_tv=5.0)
+    assert str(info.value) == "optuna_history_figure.tv must be given with max_tv, got None"
+    with pytest.raises(ShapeError, match=r"optuna_history_figure.J: expected shape \(2,\)"):
+        plotting.optuna_history_figure([0, 1], [1.0], start=1.0, best=1.0, best_number=0,
+                                       study_name="s")
+
+
+def test_pareto_figure_joins_the_front_in_order_of_torque_variation():
+    J = [1.0, 0.5, 0.8, 0.3, math.inf]
+    tv = [10.0, 30.0, 5.0, 60.0, 1.0]
+    on = [False, True, True, True, False]
+    fig = plotting.pareto_figure(J, tv, on, start=(1.0, 10.0), study_name="mo")
+    assert isinstance(fig, Figure) and len(fig.axes) == 1
+    ax = fig.axes[0]
+    lines = lines_by_label(ax)
+    assert xy(lines["trial"])[0].tolist() == [10.0] and xy(lines["trial"])[1].tolist() == [1.0]
+    assert xy(lines["Pareto front"])[0].tolist() == [5.0, 30.0, 60.0]
+    assert xy(lines["Pareto front"])[1].tolist() == [0.8, 0.5, 0.3]
+    assert xy(lines["paper's parameters"])[0].tolist() == [10.0]
+    assert xy(lines["paper's parameters"])[1].tolist() == [1.0]
+    assert ax.get_xscale() == ax.get_yscale() == "log"
+    assert ax.get_xlabel() == "mean torque total variation [N m]"
+    assert ax.get_ylabel() == "robust objective J [rad]"
+    assert ax.get_title(loc="left") == "Optuna study mo: 3 trials on the Pareto front"
+    flat = plotting.pareto_figure([0.0, 1.0], [1.0, 2.0], [True, True], start=(1.0, 2.0),
+                                  study_name="mo")
+    assert flat.axes[0].get_xscale() == "linear"  # a zero objective: no log axes
+
+
+def test_sweep_figures_reject_mismatched_and_non_numeric_input():
+    with pytest.raises(ShapeError) as info:
+        plotting.metric_figure([1.0, 2.0], [1.0], "eta", "rmse")
+    assert str(info.value) == "metric_figure.y: expected shape (2,), got shape (1,)"
+    with pytest.raises(ShapeError, match=r"heatmap_figure.values: expected shape \(2,\)"):
+        plotting.heatmap_figure([1.0, 2.0], [1.0, 2.0], [1.0], "a", "b", "rmse")
+    with pytest.raises(ParameterTypeError) as info:
+        plotting.metric_figure([1.0], [1.0], "eta", 3)
+    assert str(info.value) == "metric_figure.metric must be a string, got 3"
+    with pytest.raises(ParameterTypeError, match="pareto_figure.J must be an array of real"):
+        plotting.pareto_figure(["x"], [1.0], [True], start=(1.0, 1.0), study_name="mo")

@@ -1052,132 +1052,50 @@ def run_sweep(spec: SweepSpec, out, *, chunk_size: int | None = None,
 
 
 # -- plots --------------------------------------------------------------------------------------
+# The figures are drawn by tdcontrol.plotting, imported here only when a plot is asked for, so
+# that running a sweep never imports matplotlib.
 
-def _figure(width: float, height: float):
-    try:
-        from matplotlib.backends.backend_agg import FigureCanvasAgg
-        from matplotlib.figure import Figure
-    except ImportError as exc:  # pragma: no cover - matplotlib is a core dependency
-        raise MissingDependency("plots need matplotlib: pip install matplotlib") from exc
-    fig = Figure(figsize=(width, height), dpi=110, layout="constrained")
-    FigureCanvasAgg(fig)
-    return fig
-
-
-def _save(fig, path: Path) -> Path:
-    from .plotting import save_figure
-
-    return save_figure(fig, path, formats=("png",))[0]
-
-
-def _metric_label(metric: str) -> str:
-    units = {"rmse": "[rad]", "rmse_after_1s": "[rad]", "max_abs_error": "[rad]",
-             "iae": "[rad s]", "ise": "[rad^2 s]", "itae": "[rad s^2]", "rms_torque": "[N m]",
-             "tau_total_variation": "[N m]", "tde_error_rms": "[N m]"}
-    base = metric.rsplit("_j", 1)[0] if metric not in units else metric
-    return f"{metric} {units.get(base, '')}".strip()
-
-
-def _wide(x: np.ndarray) -> bool:
-    x = x[np.isfinite(x)]
-    return bool(x.size and x.min() > 0 and x.max() / x.min() > 20)
-
-
-def plot_metric(columns: Mapping, metric: str, param: str, path, *, title: str = ""):
-    """``metric`` against one parameter: every run as a dot, the median per value as a line.
+def plot_metric(columns: Mapping, metric: str, param: str, path, *, title: str = "") -> Path:
+    """``metric`` against one parameter: every run as a dot, the median per value as a line
+    (:func:`tdcontrol.plotting.metric_figure`).
 
     Args:
         columns: results as column -> array (:func:`table_columns`).
         metric: a combined metric or a column name. param: a parameter column.
         path: the PNG to write.
+        title: the plot's title; default ``"<metric> against <param>"``.
 
     Returns:
         The path written.
     """
-    y = np.asarray(combined_metric(columns, metric), dtype=float)
-    x = np.asarray(columns[param], dtype=float)
-    ok = np.isfinite(x) & np.isfinite(y)
-    fig = _figure(6.0, 4.0)
-    ax = fig.add_subplot()
-    ax.plot(x[ok], y[ok], "o", ms=3, alpha=0.35, color="#1f77b4", label="runs")
-    values = np.unique(x[ok])
-    if values.size <= 50:
-        med = [np.median(y[ok][x[ok] == val]) for val in values]
-        ax.plot(values, med, "-", color="#d62728", lw=1.5, label="median per value")
-    bad = ~np.isfinite(y) & np.isfinite(x)
-    if bad.any():
-        ax.plot(x[bad], np.full(bad.sum(), np.nanmax(y) if ok.any() else 1.0), "x",
-                color="black", label="not ok (diverged / invalid)")
-    if _wide(x):
-        ax.set_xscale("log")
-    if _wide(y[ok]):
-        ax.set_yscale("log")
-    ax.set_xlabel(param)
-    ax.set_ylabel(_metric_label(metric))
-    ax.set_title(title or f"{metric} against {param}", fontsize=10, loc="left")
-    ax.grid(True, lw=0.4, alpha=0.5)
-    ax.legend(fontsize=8)
-    return _save(fig, Path(path))
+    from . import plotting
 
-
-def _bins(x: np.ndarray, max_bins: int = 12):
-    """Categories of ``x``: its distinct values when few, else quantile bins."""
-    values = np.unique(x[np.isfinite(x)])
-    if values.size <= max_bins:
-        return values, np.searchsorted(values, x), [f"{val:.3g}" for val in values]
-    edges = np.unique(np.quantile(x[np.isfinite(x)], np.linspace(0, 1, max_bins + 1)))
-    idx = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, edges.size - 2)
-    labels = [f"{edges[i]:.3g}-{edges[i + 1]:.3g}" for i in range(edges.size - 1)]
-    return edges[:-1], idx, labels
+    fig = plotting.metric_figure(columns[param], combined_metric(columns, metric), param,
+                                 metric, title=title)
+    return plotting.save_figure(fig, Path(path), formats=("png",))[0]
 
 
 def plot_heatmap(columns: Mapping, metric: str, x_param: str, y_param: str, path, *,
-                 title: str = ""):
+                 title: str = "") -> Path:
     """Mean of ``metric`` over the runs of each cell of two parameters (distinct values, or
     quantile bins when a parameter takes many values); cells with a run that did not finish
-    are hatched.
+    are hatched (:func:`tdcontrol.plotting.heatmap_figure`).
+
+    Args:
+        columns: results as column -> array (:func:`table_columns`).
+        metric: a combined metric or a column name. x_param, y_param: parameter columns.
+        path: the PNG to write.
+        title: the plot's title; default ``"mean <metric> over <x_param> and <y_param>"``.
 
     Returns:
         The path written.
     """
-    y = np.asarray(combined_metric(columns, metric), dtype=float)
-    px = np.asarray(columns[x_param], dtype=float)
-    py = np.asarray(columns[y_param], dtype=float)
-    _, ix, lx = _bins(px)
-    _, iy, ly = _bins(py)
-    grid = np.full((len(ly), len(lx)), np.nan)
-    failed = np.zeros_like(grid, dtype=bool)
-    for j in range(len(ly)):
-        for i in range(len(lx)):
-            cell = (ix == i) & (iy == j)
-            if cell.any():
-                vals = y[cell]
-                failed[j, i] = not np.all(np.isfinite(vals))
-                if np.isfinite(vals).any():
-                    grid[j, i] = np.mean(vals[np.isfinite(vals)])
-    fig = _figure(1.2 + 0.55 * max(len(lx), 4), 1.2 + 0.45 * max(len(ly), 4))
-    ax = fig.add_subplot()
-    from matplotlib.colors import LogNorm
+    from . import plotting
 
-    finite = grid[np.isfinite(grid)]
-    norm = LogNorm() if finite.size and finite.min() > 0 and _wide(finite) else None
-    im = ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis", norm=norm)
-    for j, i in zip(*np.nonzero(failed), strict=True):
-        ax.add_patch(_hatch(i, j))
-    ax.set_xticks(range(len(lx)), lx, rotation=45, ha="right", fontsize=7)
-    ax.set_yticks(range(len(ly)), ly, fontsize=7)
-    ax.set_xlabel(x_param)
-    ax.set_ylabel(y_param)
-    fig.colorbar(im, ax=ax, label=f"mean {_metric_label(metric)}")
-    ax.set_title(title or f"mean {metric} over {x_param} and {y_param}", fontsize=10,
-                 loc="left")
-    return _save(fig, Path(path))
-
-
-def _hatch(i, j):
-    from matplotlib.patches import Rectangle
-
-    return Rectangle((i - 0.5, j - 0.5), 1, 1, fill=False, hatch="xx", ec="white", lw=0)
+    fig = plotting.heatmap_figure(columns[x_param], columns[y_param],
+                                  combined_metric(columns, metric), x_param, y_param, metric,
+                                  title=title)
+    return plotting.save_figure(fig, Path(path), formats=("png",))[0]
 
 
 def plot_sweep(out, *, metric: str | None = None, max_pairs: int = 6) -> list[Path]:

@@ -616,52 +616,14 @@ def write_run_config(path, controller: str, params: Mapping, *, case: int = 1,
 
 
 # -- plots --------------------------------------------------------------------------------------
+# Drawn by tdcontrol.plotting, imported only here so that tuning never imports matplotlib
+# before it writes a figure.
 
 def _plot_step(s: StepSweep, path: Path, objective: str, *, degrade, chatter) -> Path:
-    fig = sweep._figure(6.4, 4.2)
-    ax = fig.add_subplot()
-    x = np.array(s.values, dtype=float)
-    obj = np.array(s.objective, dtype=float)
-    tv = np.array(s.chatter, dtype=float)
-    scanned = np.arange(x.size) < s.scanned
-    ok = np.isfinite(obj)
-    ax.plot(x[ok & scanned], obj[ok & scanned], "o-", color="#1f77b4", label=objective)
-    if (ok & ~scanned).any():
-        ax.plot(x[ok & ~scanned], obj[ok & ~scanned], "o", color="#1f77b4", alpha=0.3,
-                label=f"{objective}, beyond the scan")
-    ax.axvline(s.chosen, color="#d62728", lw=1.2, ls="--", label=f"chosen {s.chosen:.4g}")
-    if s.rule in ("best", "lowest") and ok.any():
-        best = np.min(obj[ok & scanned]) if (ok & scanned).any() else np.min(obj[ok])
-        ax.axhline((1 + degrade) * best, color="0.5", lw=0.8, ls=":",
-                   label=f"degrades: +{100 * degrade:g} % over the best")
-    ax.set_xlabel(s.parameter)
-    ax.set_ylabel(sweep._metric_label(objective))
-    if x.min() > 0 and x.max() / x.min() > 20:
-        ax.set_xscale("log")
-    if ok.any() and obj[ok].min() > 0:
-        ax.set_yscale("log")
-    ax2 = ax.twinx()
-    okt = np.isfinite(tv)
-    ax2.plot(x[okt], tv[okt], "s-", ms=3, lw=0.8, color="#2ca02c", alpha=0.8,
-             label="torque total variation")
-    if okt.any() and math.isfinite(s.chatter_reference):
-        ax2.axhline(chatter * s.chatter_reference, color="#2ca02c", lw=0.8, ls=":",
-                    label=f"chatters: {chatter:g} x the reference")
-    if okt.any() and tv[okt].min() > 0:
-        ax2.set_yscale("log")
-    ax2.set_ylabel("torque total variation [N m]")
-    bad = ~ok
-    if bad.any():
-        for xb in x[bad]:
-            ax.axvline(xb, color="black", lw=0.5, alpha=0.3)
-    h1, l1 = ax.get_legend_handles_labels()
-    h2, l2 = ax2.get_legend_handles_labels()
-    ax.legend(h1 + h2, l1 + l2, fontsize=7, loc="best")
-    ax.set_title(f"Remark 1, step {s.step}: {s.parameter} ({s.controller}, rule {s.rule})"
-                 + (f"; {int(bad.sum())} diverged" if bad.any() else ""),
-                 fontsize=9.5, loc="left")
-    ax.grid(True, lw=0.4, alpha=0.5)
-    return sweep._save(fig, path)
+    from . import plotting
+
+    fig = plotting.tuning_step_figure(s, objective, degrade=degrade, chatter=chatter)
+    return plotting.save_figure(fig, path, formats=("png",))[0]
 
 
 # -- Optuna -------------------------------------------------------------------------------------
@@ -1019,60 +981,22 @@ def _write_optuna(optuna, study, result, out, case, controller, multi, settings)
 
 
 def _plot_history(done, result, path: Path, max_tv=None) -> Path:
-    fig = sweep._figure(6.4, 4.0)
-    ax = fig.add_subplot()
-    done = sorted(done, key=lambda t: t.number)
-    num = np.array([t.number for t in done])
-    J = np.array([t.values[0] for t in done], dtype=float)
-    feasible = np.array([_feasible(t, max_tv) for t in done])
-    ok = np.isfinite(J)
-    ax.plot(num[ok & feasible], J[ok & feasible], "o", ms=3.5, alpha=0.6, color="#1f77b4",
-            label="trial")
-    if (ok & ~feasible).any():
-        ax.plot(num[ok & ~feasible], J[ok & ~feasible], "o", ms=3.5, mfc="none",
-                color="#1f77b4", alpha=0.6, label=f"torque TV above {max_tv:g} N m")
-    running = np.minimum.accumulate(np.where(ok & feasible, J, np.inf))
-    ax.step(num[np.isfinite(running)], running[np.isfinite(running)], where="post",
-            color="#d62728", label="best so far")
-    ax.axhline(result.start[0], color="0.4", ls="--", lw=0.9,
-               label=f"paper's parameters {result.start[0]:.4g}")
-    if (~ok).any():
-        ax.plot(num[~ok], np.full((~ok).sum(), np.nanmax(J[ok]) if ok.any() else 1.0), "x",
-                color="black", label="diverged on a draw")
-    if ok.any() and J[ok].min() > 0:
-        ax.set_yscale("log")
-    ax.set_xlabel("trial")
-    ax.set_ylabel("robust objective J [rad]")
-    ax.set_title(f"Optuna study {result.study_name}: best {result.best[0]:.4g} "
-                 f"(trial {result.best_number})", fontsize=9.5, loc="left")
-    ax.grid(True, lw=0.4, alpha=0.5)
-    ax.legend(fontsize=8)
-    return sweep._save(fig, path)
+    from . import plotting
+
+    fig = plotting.optuna_history_figure(
+        [t.number for t in done], [t.values[0] for t in done], start=result.start[0],
+        best=result.best[0], best_number=result.best_number, study_name=result.study_name,
+        tv=[t.user_attrs.get("tv_mean", math.inf) for t in done], max_tv=max_tv)
+    return plotting.save_figure(fig, path, formats=("png",))[0]
 
 
 def _plot_pareto(done, front, result, path: Path) -> Path:
-    fig = sweep._figure(6.4, 4.4)
-    ax = fig.add_subplot()
-    pts = np.array([t.values for t in done], dtype=float)
-    on = np.array([t.number in front for t in done])
-    ok = np.all(np.isfinite(pts), axis=1)
-    ax.plot(pts[ok & ~on, 1], pts[ok & ~on, 0], "o", ms=3.5, alpha=0.4, color="#1f77b4",
-            label="trial")
-    f = pts[ok & on]
-    f = f[np.argsort(f[:, 1])]
-    ax.plot(f[:, 1], f[:, 0], "o-", ms=5, color="#d62728", label="Pareto front")
-    ax.plot(result.start[1], result.start[0], "*", ms=12, color="black",
-            label="paper's parameters")
-    if ok.any() and pts[ok].min() > 0:
-        ax.set_xscale("log")
-        ax.set_yscale("log")
-    ax.set_xlabel("mean torque total variation [N m]")
-    ax.set_ylabel("robust objective J [rad]")
-    ax.set_title(f"Optuna study {result.study_name}: {len(f)} trials on the Pareto front",
-                 fontsize=9.5, loc="left")
-    ax.grid(True, lw=0.4, alpha=0.5)
-    ax.legend(fontsize=8)
-    return sweep._save(fig, path)
+    from . import plotting
+
+    fig = plotting.pareto_figure([t.values[0] for t in done], [t.values[1] for t in done],
+                                 [t.number in front for t in done], start=result.start[:2],
+                                 study_name=result.study_name)
+    return plotting.save_figure(fig, path, formats=("png",))[0]
 
 
 # -- command line -------------------------------------------------------------------------------
