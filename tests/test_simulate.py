@@ -223,3 +223,36 @@ def test_result_arrays_are_read_only():
     res = paper.run(1, "antsm", duration=0.05)
     with pytest.raises(ValueError):
         res.q[0, 0] = 1.0
+
+
+class ClippingArm(SteppingArm):
+    """An arm whose actuators saturate at ``limit`` [N m], whatever the controller commands."""
+
+    def __init__(self, limit):
+        super().__init__()
+        self.limit = np.asarray(limit, dtype=float)
+
+    @property
+    def torque_limit(self):
+        return self.limit
+
+    def advance(self, t, tau, dt, substeps, disturbance):
+        return super().advance(t, np.clip(tau, -self.limit, self.limit), dt, substeps,
+                               disturbance)
+
+
+def test_tde_fed_the_applied_torque_does_not_wind_up():
+    # Joint 2 needs about 15 N m at the start of case 1; its actuator gives 14. A controller
+    # that knows the limit feeds the applied torque to its TDE; one that does not feeds the
+    # commanded torque, its estimate runs away and the tracking degrades.
+    limit = [45.0, 14.0]
+    runs = {}
+    for aware in (False, True):
+        ctrl = paper.controller("antsm", tau_max=limit if aware else None)
+        runs[aware] = tc.simulate(ClippingArm(limit), ctrl, paper.trajectory(1), duration=5.0,
+                                  disturbance=tc.SineDisturbance(1.0, 0.5))
+    tde_err = {k: np.abs(r.h - r.h_hat)[:, 1].max() for k, r in runs.items()}
+    rmse2 = {k: tc.metrics.rmse(r)[1] for k, r in runs.items()}
+    assert tde_err[True] < 5.0 < 100.0 < tde_err[False]
+    assert rmse2[True] < 0.5 * rmse2[False]
+    assert np.abs(runs[True].tau).max(axis=0) == pytest.approx(limit, abs=1e-9)
