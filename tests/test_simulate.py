@@ -249,7 +249,8 @@ def test_tde_fed_the_applied_torque_does_not_wind_up():
     runs = {}
     for aware in (False, True):
         ctrl = paper.controller("antsm", tau_max=limit if aware else None)
-        runs[aware] = tc.simulate(ClippingArm(limit), ctrl, paper.trajectory(1), duration=5.0,
+        runs[aware] = tc.simulate(ClippingArm(limit), ctrl, paper.trajectory(1), duration=4.0,
+                                  substeps=2,
                                   disturbance=tc.SineDisturbance(1.0, 0.5))
     tde_err = {k: np.abs(r.h - r.h_hat)[:, 1].max() for k, r in runs.items()}
     rmse2 = {k: tc.metrics.rmse(r)[1] for k, r in runs.items()}
