@@ -5,6 +5,21 @@ kernel reads the (noisy) measurement and produces a torque that is held constant
 hold) while the plant integrates with ``substeps`` fixed RK4 steps. The disturbance is evaluated
 at every RK4 stage. Failures are status codes, never exceptions (the caller turns them into a
 ``Result.status``).
+
+:func:`simulate_run` is the one body of that loop; :func:`run_loop` (``simulate``) and the
+parallel batch kernel of :mod:`tdcontrol.batch` both call it, so a batch run is the serial run.
+Besides the full log it can accumulate the per-run metrics of :func:`tdcontrol.metrics.summary`
+sample by sample, so a batch keeps memory flat in the length of the runs.
+
+Why the code is shaped as it is (see ``benchmarks/RESULTS.md`` for the measurements):
+
+* numba passes arrays to a function that it does not inline with an atomic reference-count
+  update per array; in a loop that evaluates the plant 40 times per sample this cost more
+  than the dynamics. The two-link arm therefore has a scalar path (state in local variables,
+  :func:`~tdcontrol.plants._kernels.two_link_accel`), and any other plant the generic array
+  path; both perform the same floating-point operations in the same order.
+* A sinusoid that is the same on several joints is evaluated once per stage (same argument,
+  same bits).
 """
 
 from __future__ import annotations
@@ -35,6 +50,34 @@ VEL_CLEAN_DIFFERENCE = 2  # backward differences of the clean position (noise va
 LOG_Q, LOG_DQ, LOG_TAU, LOG_H, LOG_H_HAT, LOG_K_HAT, LOG_S = 0, 1, 2, 3, 4, 5, 6
 N_LOG = 7
 
+# Rows of the metric accumulators ``macc`` (shape (N_ACC, n)), updated every sample.
+A_SUM_E2 = 0  # sum of e^2
+A_MAX_E = 1  # max |e|
+A_IAE = 2  # sum |e_k| dt_k, dt_k = t[k+1] - t[k] (the last sample reuses the period before)
+A_ISE = 3  # sum e_k^2 dt_k
+A_ITAE = 4  # sum t_k |e_k| dt_k
+A_SUM_TAU2 = 5  # sum tau^2
+A_TV = 6  # sum |tau_k - tau_{k-1}|
+A_TDE_SUM = 7  # sum (h - h_hat)^2 over the samples where both are finite
+A_TDE_COUNT = 8
+A_K_SUM = 9  # sum K_hat over the samples where it is finite
+A_K_COUNT = 10
+A_K_MAX = 11
+A_AFTER_SUM = 12  # sum e^2 over t >= SETTLE_TIME
+A_AFTER_COUNT = 13
+A_PREV_E = 14  # e of the previous sample: its period is known one sample later
+A_PREV_TAU = 15
+N_ACC = 16
+
+# Rows of the finished metrics (shape (N_METRICS, n)), the keys of metrics.summary.
+METRICS = ("rmse", "rmse_after_1s", "max_abs_error", "iae", "ise", "itae", "rms_torque",
+           "tau_total_variation", "tde_error_rms", "K_hat_mean", "K_hat_max")
+M_RMSE, M_AFTER, M_MAX_E, M_IAE, M_ISE, M_ITAE, M_RMS_TAU, M_TV, M_TDE, M_K_MEAN, M_K_MAX = (
+    0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10)
+N_METRICS = 11
+#: Start [s] of ``rmse_after_1s`` (as metrics.summary).
+SETTLE_TIME = 1.0
+
 
 @njit(cache=True)
 def disturbance_at(t, stage, d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table, out):
@@ -44,8 +87,12 @@ def disturbance_at(t, stage, d_amp, d_omega, d_phase, d_step_t, d_step_v, d_tabl
     for i in range(n):
         out[i] = 0.0
     for r in range(d_amp.shape[0]):
+        sin_prev = 0.0
         for i in range(n):
-            out[i] += d_amp[r, i] * math.sin(d_omega[r, i] * t + d_phase[r, i])
+            # Same frequency and phase as the previous joint: same argument, same sine.
+            if i == 0 or d_omega[r, i] != d_omega[r, i - 1] or d_phase[r, i] != d_phase[r, i - 1]:
+                sin_prev = math.sin(d_omega[r, i] * t + d_phase[r, i])
+            out[i] += d_amp[r, i] * sin_prev
     for r in range(d_step_t.shape[0]):
         if t >= d_step_t[r]:
             for i in range(n):
@@ -53,6 +100,29 @@ def disturbance_at(t, stage, d_amp, d_omega, d_phase, d_step_t, d_step_v, d_tabl
     if d_table.shape[0] > 0:
         for i in range(n):
             out[i] += d_table[stage, i]
+
+
+@njit(cache=True)
+def disturbance2(t, stage, d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table):
+    """:func:`disturbance_at` for two joints, returning ``(tau_d1, tau_d2)`` [N m]."""
+    out1 = 0.0
+    out2 = 0.0
+    for r in range(d_amp.shape[0]):
+        s1 = math.sin(d_omega[r, 0] * t + d_phase[r, 0])
+        if d_omega[r, 1] != d_omega[r, 0] or d_phase[r, 1] != d_phase[r, 0]:
+            s2 = math.sin(d_omega[r, 1] * t + d_phase[r, 1])
+        else:
+            s2 = s1
+        out1 += d_amp[r, 0] * s1
+        out2 += d_amp[r, 1] * s2
+    for r in range(d_step_t.shape[0]):
+        if t >= d_step_t[r]:
+            out1 += d_step_v[r, 0]
+            out2 += d_step_v[r, 1]
+    if d_table.shape[0] > 0:
+        out1 += d_table[stage, 0]
+        out2 += d_table[stage, 1]
+    return out1, out2
 
 
 @njit(cache=True)
@@ -65,10 +135,73 @@ def _first_violation(x, bound):
 
 
 @njit(cache=True)
-def run_loop(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind, model_p,
-             ref, dt, substeps, d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table,
-             noise, vel_mode, bounds, log, status, status_value):
-    """Simulate ``ref.shape[0]`` control samples; returns how many were logged.
+def _rk4_sample_two_link(p, t, h, substeps, q, dq, tau, ddq0, k, d_amp, d_omega, d_phase,
+                         d_step_t, d_step_v, d_table):
+    """Hold ``tau`` over one sample: ``substeps`` RK4 steps of the two-link arm from ``t``,
+    updating ``q``, ``dq`` in place; ``ddq0`` is the acceleration at ``t`` (the first stage).
+
+    The state lives in local variables; the arithmetic is that of the generic path in
+    :func:`simulate_run`, operation for operation. Returns False if the mass matrix stopped
+    being positive definite.
+    """
+    x1 = q[0]
+    x2 = q[1]
+    v1 = dq[0]
+    v2 = dq[1]
+    u1 = tau[0]
+    u2 = tau[1]
+    half = 0.5 * h
+    sixth = h / 6.0
+    ok = True
+    for sub in range(substeps):
+        ts = t + sub * h
+        stage = 2 * (k * substeps + sub)
+        if sub == 0:
+            a1 = ddq0[0]
+            a2 = ddq0[1]
+        else:
+            d1, d2 = disturbance2(ts, stage, d_amp, d_omega, d_phase, d_step_t, d_step_v,
+                                  d_table)
+            ok, a1, a2 = PK.two_link_accel(p, ts, x1, x2, v1, v2, u1, u2, d1, d2)
+        # Stage 2 at the midpoint, from k1 = (v, a).
+        d1, d2 = disturbance2(ts + half, stage + 1, d_amp, d_omega, d_phase, d_step_t,
+                              d_step_v, d_table)
+        w1 = v1 + half * a1
+        w2 = v2 + half * a2
+        ok2, b1, b2 = PK.two_link_accel(p, ts + half, x1 + half * v1, x2 + half * v2, w1, w2,
+                                        u1, u2, d1, d2)
+        # Stage 3 at the midpoint, from k2 = (w, b).
+        y1 = v1 + half * b1
+        y2 = v2 + half * b2
+        ok3, c1, c2 = PK.two_link_accel(p, ts + half, x1 + half * w1, x2 + half * w2, y1, y2,
+                                        u1, u2, d1, d2)
+        # Stage 4 at the end, from k3 = (y, c).
+        d1, d2 = disturbance2(ts + h, stage + 2, d_amp, d_omega, d_phase, d_step_t, d_step_v,
+                              d_table)
+        z1 = v1 + h * c1
+        z2 = v2 + h * c2
+        ok4, e1, e2 = PK.two_link_accel(p, ts + h, x1 + h * y1, x2 + h * y2, z1, z2, u1, u2,
+                                        d1, d2)
+        x1 += sixth * (v1 + 2.0 * w1 + 2.0 * y1 + z1)
+        x2 += sixth * (v2 + 2.0 * w2 + 2.0 * y2 + z2)
+        v1 += sixth * (a1 + 2.0 * b1 + 2.0 * c1 + e1)
+        v2 += sixth * (a2 + 2.0 * b2 + 2.0 * c2 + e2)
+        ok = ok and ok2 and ok3 and ok4
+        if not ok:
+            break
+    q[0] = x1
+    q[1] = x2
+    dq[0] = v1
+    dq[1] = v2
+    return ok
+
+
+@njit(cache=True)
+def simulate_run(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind, model_p,
+                 ref, dt, substeps, d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table,
+                 noise, vel_mode, bounds, log, status, status_value, wbounds, macc, wacc,
+                 generic):
+    """Simulate ``ref.shape[0]`` control samples; returns how many were kept.
 
     Args:
         kind, p: the plant kernel (``plants._kernels``). q0 [rad], dq0 [rad/s]: shape (n,).
@@ -81,8 +214,13 @@ def run_loop(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind, mode
         noise: position noise [rad], shape (N+1, n), or (0, n) for none.
         vel_mode: ``VEL_*``.
         bounds: ``[q_max, dq_max, tau_max]``, divergence thresholds.
-        log: out, shape (N_LOG, N+1, n), rows ``LOG_*``.
+        log: out, shape (N_LOG, N+1, n), rows ``LOG_*``; shape (N_LOG, 0, n) logs nothing.
         status: out, int64 ``[code, sample, joint]``; status_value: out, float64 ``[value]``.
+        wbounds: metric windows ``[t_lo, t_hi]`` [s] (slack included), shape (W, 2).
+        macc: out, metric accumulators, shape (N_ACC, n) (zeroed here), or (0, n) for none.
+        wacc: out, per-window ``[sum e^2, count]``, shape (W, 2, n) (zeroed here).
+        generic: use the array path of the integrator even for the two-link arm (the tests
+            check that both paths agree bit for bit).
     """
     n_samples = ref.shape[0]
     n = q0.shape[0]
@@ -95,22 +233,42 @@ def run_loop(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind, mode
     q_prev_clean = q0.copy()
     out = np.empty((4, n))
     work = np.empty((4, n))
+    tau = np.empty(n)
     M_model = np.zeros((n, n))
     b_model = np.zeros(n)
     Mw = np.empty((n, n))
     bw = np.empty(n)
     tau_d = np.empty(n)
     ddq0 = np.empty(n)
-    kq = np.empty((4, n))
-    kv = np.empty((4, n))
+    # RK4 stages of the generic path as separate 1-D arrays: a row view of a 2-D array costs
+    # a reference-count update each time it is taken.
+    kv0 = np.empty(n)
+    kv1 = np.empty(n)
+    kv2 = np.empty(n)
+    kv3 = np.empty(n)
+    kq1 = np.empty(n)
+    kq2 = np.empty(n)
     qs = np.empty(n)
     dqs = np.empty(n)
     has_noise = noise.shape[0] > 0
     use_dq = vel_mode != VEL_DIFFERENCE
+    do_log = log.shape[1] > 0
+    do_metrics = macc.shape[0] > 0
+    n_win = wbounds.shape[0]
+    fast2 = kind == PK.KIND_TWO_LINK and n == 2 and not generic
+    after_lo = SETTLE_TIME - 1e-9 * max(1.0, SETTLE_TIME)
     status[0] = OK
     status[1] = -1
     status[2] = -1
     status_value[0] = 0.0
+    if do_metrics:
+        for i in range(n):
+            for r in range(N_ACC):
+                macc[r, i] = 0.0
+            macc[A_K_MAX, i] = -np.inf
+            for w in range(n_win):
+                wacc[w, 0, i] = 0.0
+                wacc[w, 1, i] = 0.0
 
     for i in range(n):
         q_meas[i] = q[i] + (noise[0, i] if has_noise else 0.0)
@@ -135,27 +293,70 @@ def run_loop(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind, mode
                 b_model[i] += tau_d[i]
         code = CK.controller_step(icfg, fcfg, gains, M_bar, state, q_meas, dq_meas, use_dq,
                                   ref[k], M_model, b_model, out, work)
-        tau = out[0]
-        disturbance_at(t, 2 * k * substeps, d_amp, d_omega, d_phase, d_step_t, d_step_v,
-                       d_table, tau_d)
-        ok = PK.plant_accel(kind, p, t, q, dq, tau, tau_d, Mw, bw, ddq0)
         for i in range(n):
-            log[LOG_Q, k, i] = q[i]
-            log[LOG_DQ, k, i] = dq[i]
-            log[LOG_TAU, k, i] = tau[i]
-            log[LOG_S, k, i] = out[1, i]
-            log[LOG_H_HAT, k, i] = out[2, i]
-            log[LOG_K_HAT, k, i] = out[3, i]
-        # The true lumped dynamics of eq. (3), h = tau - M_bar ddq, at the instant the new
-        # torque starts to act (analysis only; the controller never sees it).
+            tau[i] = out[0, i]
+        if fast2:
+            d1, d2 = disturbance2(t, 2 * k * substeps, d_amp, d_omega, d_phase, d_step_t,
+                                  d_step_v, d_table)
+            ok, ddq0[0], ddq0[1] = PK.two_link_accel(p, t, q[0], q[1], dq[0], dq[1], tau[0],
+                                                     tau[1], d1, d2)
+        else:
+            disturbance_at(t, 2 * k * substeps, d_amp, d_omega, d_phase, d_step_t, d_step_v,
+                           d_table, tau_d)
+            ok = PK.plant_accel(kind, p, t, q, dq, tau, tau_d, Mw, bw, ddq0)
         for i in range(n):
+            # The true lumped dynamics of eq. (3), h = tau - M_bar ddq, at the instant the new
+            # torque starts to act (analysis only; the controller never sees it).
             if law == CK.LAW_COMPUTED_TORQUE:
-                log[LOG_H, k, i] = np.nan
+                h_true = np.nan
             else:
                 acc = 0.0
                 for j in range(n):
                     acc += M_bar[i, j] * ddq0[j]
-                log[LOG_H, k, i] = tau[i] - acc
+                h_true = tau[i] - acc
+            if do_log:
+                log[LOG_Q, k, i] = q[i]
+                log[LOG_DQ, k, i] = dq[i]
+                log[LOG_TAU, k, i] = tau[i]
+                log[LOG_S, k, i] = out[1, i]
+                log[LOG_H_HAT, k, i] = out[2, i]
+                log[LOG_K_HAT, k, i] = out[3, i]
+                log[LOG_H, k, i] = h_true
+            if do_metrics:
+                # Metrics of the true error q_d - q, as Result.error and metrics.summary.
+                e = ref[k, 0, i] - q[i]
+                abs_e = abs(e)
+                macc[A_SUM_E2, i] += e * e
+                if abs_e > macc[A_MAX_E, i] or k == 0:
+                    macc[A_MAX_E, i] = abs_e
+                if k > 0:
+                    # The previous sample's period is t[k] - t[k-1] on the grid t = k dt.
+                    period = t - (k - 1) * dt
+                    e_prev = macc[A_PREV_E, i]
+                    macc[A_IAE, i] += abs(e_prev) * period
+                    macc[A_ISE, i] += e_prev * e_prev * period
+                    macc[A_ITAE, i] += (k - 1) * dt * abs(e_prev) * period
+                    macc[A_TV, i] += abs(tau[i] - macc[A_PREV_TAU, i])
+                macc[A_PREV_E, i] = e
+                macc[A_PREV_TAU, i] = tau[i]
+                macc[A_SUM_TAU2, i] += tau[i] * tau[i]
+                tde_err = h_true - out[2, i]
+                if np.isfinite(tde_err):
+                    macc[A_TDE_SUM, i] += tde_err * tde_err
+                    macc[A_TDE_COUNT, i] += 1.0
+                K_hat = out[3, i]
+                if np.isfinite(K_hat):
+                    macc[A_K_SUM, i] += K_hat
+                    macc[A_K_COUNT, i] += 1.0
+                    if K_hat > macc[A_K_MAX, i]:
+                        macc[A_K_MAX, i] = K_hat
+                if t >= after_lo:
+                    macc[A_AFTER_SUM, i] += e * e
+                    macc[A_AFTER_COUNT, i] += 1.0
+                for w in range(n_win):
+                    if t >= wbounds[w, 0] and t <= wbounds[w, 1]:
+                        wacc[w, 0, i] += e * e
+                        wacc[w, 1, i] += 1.0
         if code == CK.STEP_BAD_MEASUREMENT:
             status[0] = BAD_MEASUREMENT
             status[1] = k
@@ -174,44 +375,51 @@ def run_loop(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind, mode
         if k == n_samples - 1:
             break
 
-        for sub in range(substeps):
-            ts = t + sub * h
-            stage = 2 * (k * substeps + sub)
-            # RK4 on (q, dq); k1 of the first substep is the acceleration computed above.
-            if sub == 0:
-                for i in range(n):
-                    kv[0, i] = ddq0[i]
-            else:
-                disturbance_at(ts, stage, d_amp, d_omega, d_phase, d_step_t, d_step_v,
-                               d_table, tau_d)
-                ok = PK.plant_accel(kind, p, ts, q, dq, tau, tau_d, Mw, bw, kv[0])
-            for i in range(n):
-                kq[0, i] = dq[i]
-                qs[i] = q[i] + 0.5 * h * kq[0, i]
-                dqs[i] = dq[i] + 0.5 * h * kv[0, i]
-            disturbance_at(ts + 0.5 * h, stage + 1, d_amp, d_omega, d_phase, d_step_t,
-                           d_step_v, d_table, tau_d)
-            ok &= PK.plant_accel(kind, p, ts + 0.5 * h, qs, dqs, tau, tau_d, Mw, bw, kv[1])
-            for i in range(n):
-                kq[1, i] = dqs[i]
-                qs[i] = q[i] + 0.5 * h * kq[1, i]
-                dqs[i] = dq[i] + 0.5 * h * kv[1, i]
-            ok &= PK.plant_accel(kind, p, ts + 0.5 * h, qs, dqs, tau, tau_d, Mw, bw, kv[2])
-            for i in range(n):
-                kq[2, i] = dqs[i]
-                qs[i] = q[i] + h * kq[2, i]
-                dqs[i] = dq[i] + h * kv[2, i]
-            disturbance_at(ts + h, stage + 2, d_amp, d_omega, d_phase, d_step_t, d_step_v,
-                           d_table, tau_d)
-            ok &= PK.plant_accel(kind, p, ts + h, qs, dqs, tau, tau_d, Mw, bw, kv[3])
-            for i in range(n):
-                kq[3, i] = dqs[i]
-                q[i] += h / 6.0 * (kq[0, i] + 2.0 * kq[1, i] + 2.0 * kq[2, i] + kq[3, i])
-                dq[i] += h / 6.0 * (kv[0, i] + 2.0 * kv[1, i] + 2.0 * kv[2, i] + kv[3, i])
+        if fast2:
+            ok = _rk4_sample_two_link(p, t, h, substeps, q, dq, tau, ddq0, k, d_amp, d_omega,
+                                      d_phase, d_step_t, d_step_v, d_table)
             if not ok:
                 status[0] = SINGULAR_MASS
                 status[1] = k + 1
                 return k + 1
+        else:
+            for sub in range(substeps):
+                ts = t + sub * h
+                stage = 2 * (k * substeps + sub)
+                # RK4 on (q, dq); k1 of the first substep is the acceleration computed above.
+                # The position slopes are the stage velocities: k1q = dq, k2q, k3q, k4q = dqs.
+                if sub == 0:
+                    for i in range(n):
+                        kv0[i] = ddq0[i]
+                else:
+                    disturbance_at(ts, stage, d_amp, d_omega, d_phase, d_step_t, d_step_v,
+                                   d_table, tau_d)
+                    ok = PK.plant_accel(kind, p, ts, q, dq, tau, tau_d, Mw, bw, kv0)
+                for i in range(n):
+                    qs[i] = q[i] + 0.5 * h * dq[i]
+                    dqs[i] = dq[i] + 0.5 * h * kv0[i]
+                disturbance_at(ts + 0.5 * h, stage + 1, d_amp, d_omega, d_phase, d_step_t,
+                               d_step_v, d_table, tau_d)
+                ok &= PK.plant_accel(kind, p, ts + 0.5 * h, qs, dqs, tau, tau_d, Mw, bw, kv1)
+                for i in range(n):
+                    kq1[i] = dqs[i]
+                    qs[i] = q[i] + 0.5 * h * kq1[i]
+                    dqs[i] = dq[i] + 0.5 * h * kv1[i]
+                ok &= PK.plant_accel(kind, p, ts + 0.5 * h, qs, dqs, tau, tau_d, Mw, bw, kv2)
+                for i in range(n):
+                    kq2[i] = dqs[i]
+                    qs[i] = q[i] + h * kq2[i]
+                    dqs[i] = dq[i] + h * kv2[i]
+                disturbance_at(ts + h, stage + 2, d_amp, d_omega, d_phase, d_step_t, d_step_v,
+                               d_table, tau_d)
+                ok &= PK.plant_accel(kind, p, ts + h, qs, dqs, tau, tau_d, Mw, bw, kv3)
+                for i in range(n):
+                    q[i] += h / 6.0 * (dq[i] + 2.0 * kq1[i] + 2.0 * kq2[i] + dqs[i])
+                    dq[i] += h / 6.0 * (kv0[i] + 2.0 * kv1[i] + 2.0 * kv2[i] + kv3[i])
+                if not ok:
+                    status[0] = SINGULAR_MASS
+                    status[1] = k + 1
+                    return k + 1
 
         for i in range(n):
             if not (np.isfinite(q[i]) and np.isfinite(dq[i])):
@@ -235,3 +443,52 @@ def run_loop(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind, mode
             status_value[0] = dq[j_bad]
             return k + 1
     return n_samples
+
+
+@njit(cache=True)
+def run_loop(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind, model_p,
+             ref, dt, substeps, d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table,
+             noise, vel_mode, bounds, log, status, status_value):
+    """:func:`simulate_run` with the full log and no metrics (the call of ``simulate``).
+
+    Arguments as for :func:`simulate_run`; ``log`` has shape (N_LOG, N+1, n).
+    """
+    n = q0.shape[0]
+    return simulate_run(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind,
+                        model_p, ref, dt, substeps, d_amp, d_omega, d_phase, d_step_t,
+                        d_step_v, d_table, noise, vel_mode, bounds, log, status, status_value,
+                        np.zeros((0, 2)), np.zeros((0, n)), np.zeros((0, 2, n)), False)
+
+
+@njit(cache=True)
+def finish_metrics(macc, wacc, n_done, dt, out, wout):
+    """Turn the accumulators of a run that kept ``n_done`` samples into the metrics of
+    :func:`tdcontrol.metrics.summary`: ``out`` shape (N_METRICS, n) rows ``M_*``, ``wout``
+    shape (W, n) the RMSE of each window. NaN where a metric is undefined (no sample after
+    1 s or in a window, no finite TDE error or gain)."""
+    n = macc.shape[1]
+    # The last kept sample reuses the period before it (one sample alone has none).
+    period = (n_done - 1) * dt - (n_done - 2) * dt if n_done >= 2 else 0.0
+    t_last = (n_done - 1) * dt
+    for i in range(n):
+        e = macc[A_PREV_E, i]
+        iae = macc[A_IAE, i] + abs(e) * period
+        ise = macc[A_ISE, i] + e * e * period
+        itae = macc[A_ITAE, i] + t_last * abs(e) * period
+        out[M_RMSE, i] = math.sqrt(macc[A_SUM_E2, i] / n_done)
+        cnt = macc[A_AFTER_COUNT, i]
+        out[M_AFTER, i] = math.sqrt(macc[A_AFTER_SUM, i] / cnt) if cnt > 0 else np.nan
+        out[M_MAX_E, i] = macc[A_MAX_E, i]
+        out[M_IAE, i] = iae
+        out[M_ISE, i] = ise
+        out[M_ITAE, i] = itae
+        out[M_RMS_TAU, i] = math.sqrt(macc[A_SUM_TAU2, i] / n_done)
+        out[M_TV, i] = macc[A_TV, i]
+        cnt = macc[A_TDE_COUNT, i]
+        out[M_TDE, i] = math.sqrt(macc[A_TDE_SUM, i] / cnt) if cnt > 0 else np.nan
+        cnt = macc[A_K_COUNT, i]
+        out[M_K_MEAN, i] = macc[A_K_SUM, i] / cnt if cnt > 0 else np.nan
+        out[M_K_MAX, i] = macc[A_K_MAX, i] if cnt > 0 else np.nan
+        for w in range(wacc.shape[0]):
+            cnt = wacc[w, 1, i]
+            wout[w, i] = math.sqrt(wacc[w, 0, i] / cnt) if cnt > 0 else np.nan

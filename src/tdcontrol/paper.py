@@ -187,3 +187,112 @@ def run(case: int, controller_name: str, **overrides) -> Result:
     result.settings["case"] = case
     result.settings["noise_variant"] = s["noise_variant"] if noise is not None else None
     return result
+
+
+def _monte_carlo_draws(n_runs: int, seed: int, amplitude, phase, payload_spread, m2: float):
+    """The per-run draws of :func:`monte_carlo`: amplitude [N m], phase [rad], m2 [kg] and the
+    noise seed of each run, from run ``r``'s own ``SeedSequence(seed).spawn(...)[r]`` (so run
+    ``r`` draws the same values whatever ``n_runs`` is, and nothing depends on threads)."""
+    draws = np.empty((n_runs, 3))
+    seeds = np.empty(n_runs, dtype=np.int64)
+    for r, child in enumerate(np.random.SeedSequence(seed).spawn(n_runs)):
+        rng = np.random.default_rng(child)
+        draws[r, 0] = rng.uniform(amplitude[0], amplitude[1])
+        draws[r, 1] = rng.uniform(phase[0], phase[1])
+        draws[r, 2] = m2 * (1.0 + rng.uniform(-payload_spread, payload_spread))
+        seeds[r] = rng.integers(2**63 - 1)
+    return draws, seeds
+
+
+def monte_carlo(case: int, controller_name: str, n_runs: int, *, seed: int = 0,
+                amplitude=(0.5, 1.5), phase=(0.0, 2.0 * math.pi), payload_spread: float = 0.2,
+                windows=None, series=None, threads: int | None = None, **overrides):
+    """Monte Carlo study of one controller on one case: ``n_runs`` runs in parallel, each with
+    its own disturbance, payload and noise.
+
+    Run ``r`` draws, from its own generator ``default_rng(SeedSequence(seed).spawn(n_runs)[r])``
+    and in this order: the disturbance amplitude, uniform in ``amplitude`` [N m]; its phase,
+    uniform in ``phase`` [rad]; the tip mass ``m2 = m2_nominal (1 + u)``, ``u`` uniform in
+    ``[-payload_spread, payload_spread]``; and the seed of its noise generator. The same
+    ``seed`` gives the same numbers, bit for bit, whatever the number of threads, and run ``r``
+    is the serial ``run(case, controller_name, disturbance_amplitude=..., disturbance_phase=...,
+    m2=..., seed=..., **overrides)`` with its drawn values.
+
+    Args:
+        case, controller_name: as for :func:`run`.
+        n_runs: number of runs, >= 1.
+        seed: base seed, >= 0.
+        amplitude: ``(low, high)`` of the disturbance amplitude [N m], 0 <= low <= high
+            (the paper: 1 N m).
+        phase: ``(low, high)`` of the disturbance phase [rad] (the paper: 0).
+        payload_spread: relative half-width of the ``m2`` draw, in [0, 1).
+        windows: RMSE windows (as :func:`tdcontrol.metrics.summary`); default the paper's
+            zoom windows of the case, :data:`WINDOWS`, those that start within the run.
+        series, threads: as for :func:`tdcontrol.simulate_batch`.
+        **overrides: as for :func:`run`, except the drawn ``disturbance_amplitude`` and
+            ``disturbance_phase`` (``seed`` is the base seed); ``m2`` sets the nominal tip
+            mass.
+
+    Returns:
+        A :class:`tdcontrol.batch.BatchResult`: ``result.rmse`` (also ``result["rmse"]``) has
+        shape (n_runs, 2), the other metrics beside it, and the drawn values as the columns
+        ``disturbance_amplitude``, ``disturbance_phase``, ``m2`` and ``seed`` (the noise seed).
+    """
+    from dataclasses import replace
+
+    from .batch import simulate_batch
+
+    own = "paper.monte_carlo"
+    case = _check_case(case)
+    name = v.check_choice(own, "controller", controller_name, CONTROLLERS)
+    n_runs = v.check_int(own, "n_runs", n_runs, lo=1)
+    seed = v.check_int(own, "seed", seed, lo=0)
+    amp = v.check_array(own, "amplitude", amplitude, (2,))
+    if not 0.0 <= amp[0] <= amp[1]:
+        raise ParameterError(f"{own}.amplitude must be (low, high) with 0 <= low <= high, got "
+                             f"{v.fmt(amp)}", owner=own, name="amplitude", value=amplitude)
+    ph = v.check_array(own, "phase", phase, (2,))
+    if not ph[0] <= ph[1]:
+        raise ParameterError(f"{own}.phase must be (low, high) with low <= high, got "
+                             f"{v.fmt(ph)}", owner=own, name="phase", value=phase)
+    spread = v.check_number(own, "payload_spread", payload_spread, lo=0.0, hi=1.0, hi_open=True)
+    for key in ("disturbance_amplitude", "disturbance_phase"):
+        if key in overrides:
+            raise ParameterError(
+                f"{own}: {key!r} is drawn per run; set its range with amplitude= or phase=",
+                owner=own, name=key, value=overrides[key])
+    v.check_no_unknown(own, overrides, OVERRIDES, what="override")
+    gains = {k: val for k, val in overrides.items() if k in _GAIN_NAMES[name]}
+    stray = sorted(set(overrides) - set(gains) - set(_RUN_NAMES) - set(_ARM_NAMES))
+    if stray:
+        raise ParameterError(
+            f"{own}: override {stray[0]!r} does not apply to {name!r}; its parameters: "
+            f"{', '.join(_GAIN_NAMES[name])}", owner=own, name=stray[0])
+    s = case_settings(case, **overrides)
+    arm_over = {k: overrides[k] for k in _ARM_NAMES if k in overrides}
+    m2 = v.check_number(own, "m2", arm_over.pop("m2", ARM_PARAMS["m2"]), lo=0.0, lo_open=True)
+    ctrl = controller(name, dt=s["dt"], **gains)
+    sigma = v.check_number(own, "noise_sigma", s["noise_sigma"], lo=0.0)
+    noise = MeasurementNoise(sigma, s["noise_variant"]) if sigma > 0 else None
+    if sigma == 0:
+        v.check_choice(own, "noise_variant", s["noise_variant"], ("A", "B"))
+    draws, seeds = _monte_carlo_draws(n_runs, seed, amp, ph, spread, m2)
+    plants = [arm(**arm_over, m2=float(draws[r, 2])) for r in range(n_runs)]
+    dists = [SineDisturbance(float(draws[r, 0]), s["disturbance_frequency"], float(draws[r, 1]))
+             for r in range(n_runs)]
+    result = simulate_batch(plants, ctrl, trajectory(case), duration=s["duration"], dt=s["dt"],
+                            substeps=s["substeps"], disturbance=dists, noise=noise,
+                            seed=seeds.tolist(), velocity=s["velocity"],
+                            windows=[w for w in WINDOWS[case] if w[0] <= s["duration"]]
+                            if windows is None else windows,
+                            series=series, threads=threads)
+    params = {"disturbance_amplitude": draws[:, 0].copy(), "disturbance_phase": draws[:, 1].copy(),
+              "m2": draws[:, 2].copy(), "seed": seeds}
+    for arr in params.values():
+        arr.setflags(write=False)
+    settings = {**result.settings, "case": case, "monte_carlo": {
+        "seed": seed, "n_runs": n_runs, "amplitude": amp.tolist(), "phase": ph.tolist(),
+        "payload_spread": spread, "m2_nominal": m2,
+        "overrides": {k: np.asarray(val).tolist() if isinstance(val, np.ndarray) else val
+                      for k, val in overrides.items() if k != "m2"}}}
+    return replace(result, params=params, settings=settings)

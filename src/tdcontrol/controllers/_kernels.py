@@ -13,6 +13,12 @@ Layout of the arrays (``n`` joints, delay ``L`` samples):
 ``state`` (float64, shape (ROW_HIST + 2 L, n)): the rows named ``ROW_*`` and then the delayed
 accelerations ``ddq(k-1) ... ddq(k-L)`` and applied torques ``tau(k-1) ... tau(k-L)``.
 ``out`` (float64, shape (4, n)): rows ``tau, s, h_hat, K_hat`` of the current sample.
+
+For the real-time step (:meth:`Controller.step`) the arrays live in two flat buffers, ``ibuf``
+(int64: ``icfg`` then the offsets ``IB_*``) and ``fbuf`` (float64: ``fcfg``, ``gains``,
+``M_bar``, ``state``, ``out``, ``work``, ``M_model``, ``b_model``), so that a call from Python
+passes six arguments instead of thirteen (:func:`step_packed`); the dispatcher's per-argument
+type check dominated the cost of a step.
 """
 
 from __future__ import annotations
@@ -39,6 +45,7 @@ BAD_HOLD = 1
 STEP_OK = 0
 STEP_BAD_MEASUREMENT = 1  # nothing changed; the caller raises
 STEP_HELD = 2  # last torque repeated, state untouched except the event count
+STEP_BAD_SHAPE = 3  # (step_packed only) an input has the wrong shape; nothing changed
 
 # Gain rows.
 G_K, G_A, G_RHO1, G_RHO2, G_BETA, G_ETA, G_DELTA = 0, 1, 2, 3, 4, 5, 6
@@ -55,6 +62,13 @@ ROW_H_HAT = 5  # last TDE
 ROW_TAU = 6  # last applied torque [N m]
 ROW_META = 7  # [0]: samples processed, [1]: bad measurements held
 ROW_HIST = 8
+
+# Layout of ``ibuf`` after the four entries of ``icfg``: n, then the offsets into ``fbuf`` of
+# gains, M_bar, state (and its rows), out, work, M_model, b_model, and its total length.
+IB_N, IB_GAINS, IB_M_BAR, IB_STATE, IB_STATE_ROWS = 4, 5, 6, 7, 8
+IB_OUT, IB_WORK, IB_M_MODEL, IB_B_MODEL, IB_END = 9, 10, 11, 12, 13
+N_IBUF = 14
+N_FCFG = 2
 
 
 @njit(cache=True)
@@ -94,9 +108,14 @@ def state_rows(L):
 @njit(cache=True)
 def reset_state(state, q0, gains):
     """Start-up of NOTES.md: ``q(-1) = q(-2) = q(0)``, ``tau(-1) = 0``, ``K_hat(0) = K0``."""
-    state[:, :] = 0.0
-    state[ROW_Q_PREV, :] = q0
-    state[ROW_K_HAT, :] = gains[G_K0, :]
+    # Element loops rather than slice assignment: the same effect, and numba compiles them
+    # without its broadcasting and error-message machinery (seconds of first-call time).
+    for r in range(state.shape[0]):
+        for i in range(state.shape[1]):
+            state[r, i] = 0.0
+    for i in range(state.shape[1]):
+        state[ROW_Q_PREV, i] = q0[i]
+        state[ROW_K_HAT, i] = gains[G_K0, i]
 
 
 @njit(cache=True)
@@ -156,10 +175,14 @@ def controller_step(icfg, fcfg, gains, M_bar, state, q, dq, use_dq, ref, M_model
     first = state[ROW_META, 0] == 0.0
     acc_row0 = ROW_HIST
     tau_row0 = ROW_HIST + L
-    v = work[0]
-    dq_est = work[1]
-    ddq_delayed = work[2]
-    velocity_estimate(state, q, dq, use_dq, dt, dq_est)
+    # Scratch rows of ``work``, indexed in place (no views: a view costs an atomic
+    # reference-count update on the hot path): 0 the bracket v, 1 the velocity estimate,
+    # 2 the delayed acceleration, 3 the TDE.
+    for i in range(n):
+        if use_dq:
+            work[1, i] = dq[i]
+        else:
+            work[1, i] = (q[i] - state[ROW_Q_PREV, i]) / dt
 
     # Delayed acceleration, eq. (4): ddq(k-1) = (dq(k) - dq(k-1)) / dt, optionally low-passed,
     # pushed into the history so that ddq(k-L) is its last row.
@@ -167,29 +190,28 @@ def controller_step(icfg, fcfg, gains, M_bar, state, q, dq, use_dq, ref, M_model
         for i in range(n):
             state[acc_row0 + r, i] = state[acc_row0 + r - 1, i]
     for i in range(n):
-        dq_prev = dq_est[i] if first else state[ROW_DQ_PREV, i]
-        ddq_raw = (dq_est[i] - dq_prev) / dt
+        dq_prev = work[1, i] if first else state[ROW_DQ_PREV, i]
+        ddq_raw = (work[1, i] - dq_prev) / dt
         filt = state[ROW_DDQ_FILT, i] + alpha * (ddq_raw - state[ROW_DDQ_FILT, i])
         state[ROW_DDQ_FILT, i] = filt
         state[acc_row0, i] = filt
-        ddq_delayed[i] = state[acc_row0 + L - 1, i]
+        work[2, i] = state[acc_row0 + L - 1, i]
 
     # TDE, eq. (4): h_hat = tau(k-L) - M_bar ddq(k-L).
-    h_hat = work[3]
     for i in range(n):
         acc = 0.0
         for j in range(n):
-            acc += M_bar[i, j] * ddq_delayed[j]
-        h_hat[i] = state[tau_row0 + L - 1, i] - acc
+            acc += M_bar[i, j] * work[2, j]
+        work[3, i] = state[tau_row0 + L - 1, i] - acc
 
     for i in range(n):
         e = ref[0, i] - q[i]
-        de = ref[1, i] - dq_est[i]
+        de = ref[1, i] - work[1, i]
         K_hat = state[ROW_K_HAT, i]
         s = np.nan
         if law == LAW_TDC or law == LAW_COMPUTED_TORQUE:
             # eq. (6): linear error dynamics (also the outer loop of computed torque).
-            v[i] = ref[2, i] + gains[G_KP, i] * e + gains[G_KD, i] * de
+            vi = ref[2, i] + gains[G_KP, i] * e + gains[G_KD, i] * de
         else:
             k = gains[G_K, i]
             a = gains[G_A, i]
@@ -198,19 +220,20 @@ def controller_step(icfg, fcfg, gains, M_bar, state, q, dq, use_dq, ref, M_model
             N = sig(de, 2.0 - a) / (a * k)  # NTSM error dynamics term of eqs. (11), (37)-(39)
             if law == LAW_NTSM:
                 # eq. (38)
-                v[i] = ref[2, i] + N + gains[G_RHO2, i] * sat(s / phi)
+                vi = ref[2, i] + N + gains[G_RHO2, i] * sat(s / phi)
             else:
                 beta = gains[G_BETA, i]
                 if law == LAW_ANTSM and icfg[1] == SWITCH_SIGN:
                     # eq. (11)
-                    v[i] = (ref[2, i] + N + gains[G_RHO1, i] * s
-                            + gains[G_RHO2, i] * sig(s, beta) + K_hat * sgn(s))
+                    vi = (ref[2, i] + N + gains[G_RHO1, i] * s
+                          + gains[G_RHO2, i] * sig(s, beta) + K_hat * sgn(s))
                 else:
                     # eq. (37); eq. (39) adds the adaptive switching term
-                    v[i] = (ref[2, i] + N + gains[G_RHO1, i] * s
-                            + gains[G_RHO2, i] * sat(sig(s, beta) / phi ** beta))
+                    vi = (ref[2, i] + N + gains[G_RHO1, i] * s
+                          + gains[G_RHO2, i] * sat(sig(s, beta) / phi ** beta))
                     if law == LAW_ANTSM:
-                        v[i] += K_hat * sat(s / phi)
+                        vi += K_hat * sat(s / phi)
+        work[0, i] = vi
         out[1, i] = s
         out[3, i] = K_hat if law == LAW_ANTSM else np.nan
         if law == LAW_ANTSM:
@@ -222,14 +245,14 @@ def controller_step(icfg, fcfg, gains, M_bar, state, q, dq, use_dq, ref, M_model
         acc = 0.0
         if law == LAW_COMPUTED_TORQUE:
             for j in range(n):
-                acc += M_model[i, j] * v[j]
+                acc += M_model[i, j] * work[0, j]
             tau = acc + b_model[i]
             out[2, i] = np.nan
         else:
             for j in range(n):
-                acc += M_bar[i, j] * v[j]
-            tau = acc + h_hat[i]
-            out[2, i] = h_hat[i]
+                acc += M_bar[i, j] * work[0, j]
+            tau = acc + work[3, i]
+            out[2, i] = work[3, i]
         # Actuator limit: the TDE must see the torque actually applied, or it winds up.
         lim = gains[G_TAU_MAX, i]
         if tau > lim:
@@ -244,9 +267,76 @@ def controller_step(icfg, fcfg, gains, M_bar, state, q, dq, use_dq, ref, M_model
     for i in range(n):
         state[tau_row0, i] = out[0, i]
         state[ROW_Q_PREV, i] = q[i]
-        state[ROW_DQ_PREV, i] = dq_est[i]
+        state[ROW_DQ_PREV, i] = work[1, i]
         state[ROW_TAU, i] = out[0, i]
         state[ROW_S, i] = out[1, i]
         state[ROW_H_HAT, i] = out[2, i]
     state[ROW_META, 0] += 1.0
     return STEP_OK
+
+
+def packed_layout(n, state_rows):
+    """``ibuf[4:]`` for ``n`` joints and ``state_rows`` state rows: where each array of
+    :func:`step_packed` starts in ``fbuf``, and the length of ``fbuf``."""
+    sizes = (NG * n, n * n, state_rows * n, 4 * n, 4 * n, n * n, n)
+    offsets = []
+    pos = N_FCFG
+    for size in sizes:
+        offsets.append(pos)
+        pos += size
+    o_gains, o_m_bar, o_state, o_out, o_work, o_m_model, o_b_model = offsets
+    return [n, o_gains, o_m_bar, o_state, state_rows, o_out, o_work, o_m_model, o_b_model, pos]
+
+
+@njit(cache=True)
+def step_packed(ibuf, fbuf, q, dq, use_dq, ref):
+    """:func:`controller_step` on the packed buffers (see the module docstring).
+
+    Returns the code of :func:`controller_step`, or ``STEP_BAD_SHAPE`` (nothing changed) if
+    ``q``, ``dq`` (when ``use_dq``) or ``ref`` does not have the controller's shape.
+    """
+    n = ibuf[IB_N]
+    if q.shape[0] != n or ref.shape[0] != 3 or ref.shape[1] != n:
+        return STEP_BAD_SHAPE
+    if use_dq and dq.shape[0] != n:
+        return STEP_BAD_SHAPE
+    o = ibuf[IB_GAINS]
+    gains = fbuf[o:o + NG * n].reshape((NG, n))
+    o = ibuf[IB_M_BAR]
+    M_bar = fbuf[o:o + n * n].reshape((n, n))
+    o = ibuf[IB_STATE]
+    state = fbuf[o:o + ibuf[IB_STATE_ROWS] * n].reshape((ibuf[IB_STATE_ROWS], n))
+    o = ibuf[IB_OUT]
+    out = fbuf[o:o + 4 * n].reshape((4, n))
+    o = ibuf[IB_WORK]
+    work = fbuf[o:o + 4 * n].reshape((4, n))
+    o = ibuf[IB_M_MODEL]
+    M_model = fbuf[o:o + n * n].reshape((n, n))
+    o = ibuf[IB_B_MODEL]
+    b_model = fbuf[o:o + n]
+    return controller_step(ibuf[:4], fbuf[:N_FCFG], gains, M_bar, state, q, dq, use_dq, ref,
+                           M_model, b_model, out, work)
+
+
+def step_entry():
+    """The fastest callable for :func:`step_packed` from Python.
+
+    The compiled overload for strided ('A') inputs ``q``, ``dq``, ``ref`` (so that any float64
+    array of the right shape is read correctly), called directly: this skips the dispatcher's
+    type resolution, a third of the cost of a step. Callers must pass float64 arrays of the
+    right number of dimensions (``Controller.step`` checks). Falls back to the dispatcher when
+    the JIT is disabled or numba does not expose the overload.
+    """
+    from numba import types
+
+    compile_for = getattr(step_packed, "compile", None)
+    if compile_for is None:  # NUMBA_DISABLE_JIT: a plain Python function
+        return step_packed
+    sig = (types.Array(types.int64, 1, "C"), types.Array(types.float64, 1, "C"),
+           types.Array(types.float64, 1, "A"), types.Array(types.float64, 1, "A"),
+           types.boolean, types.Array(types.float64, 2, "A"))
+    try:
+        compile_for(sig)
+        return step_packed.overloads[sig].entry_point
+    except (AttributeError, KeyError, TypeError):
+        return step_packed

@@ -16,12 +16,13 @@ import math
 import numpy as np
 
 from .. import _validate as v
-from ..errors import MeasurementError, ParameterError
+from ..errors import MeasurementError, ParameterError, ShapeError
 from . import _kernels as K
 
 __all__ = ["Controller", "BAD_MEASUREMENT_POLICIES"]
 
 BAD_MEASUREMENT_POLICIES = ("raise", "hold")
+_F64 = np.dtype(np.float64)
 
 
 class Controller:
@@ -70,21 +71,66 @@ class Controller:
         table[K.G_TAU_MAX] = tau_lim
         for row, value in (rows or {}).items():
             table[row] = value
-        self.gains = table
-        self.icfg = np.array([self.law, switching, self.delay_samples,
-                              K.BAD_HOLD if self.on_bad_measurement == "hold" else K.BAD_RAISE],
-                             dtype=np.int64)
-        self.fcfg = np.array([self.dt, alpha])
-        for arr in (self.gains, self.icfg, self.fcfg):
+        n = self.n
+        state_rows = K.ROW_HIST + 2 * self.delay_samples
+        # Every kernel array is a view into one of two flat buffers, so that step() hands the
+        # compiled kernel six arguments rather than thirteen (see _kernels.step_packed).
+        layout = K.packed_layout(n, state_rows)
+        self._ibuf = np.zeros(K.N_IBUF, dtype=np.int64)
+        self._ibuf[:4] = (self.law, switching, self.delay_samples,
+                          K.BAD_HOLD if self.on_bad_measurement == "hold" else K.BAD_RAISE)
+        self._ibuf[4:] = layout
+        self._fbuf = np.zeros(layout[K.IB_END - 4])
+        m_bar = self.M_bar
+        self._bind_views()
+        for arr, value in ((self.fcfg, (self.dt, alpha)), (self.gains, table),
+                           (self.M_bar, m_bar)):
+            arr.setflags(write=True)
+            arr[...] = value
             arr.setflags(write=False)
-        self.state = np.zeros((K.ROW_HIST + 2 * self.delay_samples, self.n))
-        self._out = np.full((4, self.n), np.nan)
-        self._work = np.zeros((4, self.n))
-        self._ref = np.zeros((3, self.n))
-        self._M_model = np.zeros((self.n, self.n))
-        self._b_model = np.zeros(self.n)
-        self._dq_dummy = np.zeros(self.n)
+        self._out[:] = np.nan
+        self._ref = np.zeros((3, n))
+        self._dq_dummy = np.zeros(n)
         self._q0 = None
+
+    #: The attributes that are views of ``_ibuf`` / ``_fbuf`` (rebuilt, never pickled).
+    _VIEWS = ("icfg", "fcfg", "gains", "M_bar", "state", "_out", "_work", "_M_model", "_b_model",
+              "_tau")
+
+    def _bind_views(self):
+        """Make the kernel arrays views of the two buffers (constants read-only)."""
+        n = int(self._ibuf[K.IB_N])
+
+        def view(index, rows):
+            start = self._ibuf[index]
+            return self._fbuf[start:start + rows * n].reshape(rows, n)
+
+        self.icfg = self._ibuf[:4]
+        self.fcfg = self._fbuf[:K.N_FCFG]
+        self.gains = view(K.IB_GAINS, K.NG)
+        self.M_bar = view(K.IB_M_BAR, n)
+        for arr in (self.icfg, self.fcfg, self.gains, self.M_bar):
+            arr.setflags(write=False)
+        self.state = view(K.IB_STATE, int(self._ibuf[K.IB_STATE_ROWS]))
+        self._out = view(K.IB_OUT, 4)
+        self._work = view(K.IB_WORK, 4)
+        self._M_model = view(K.IB_M_MODEL, n)
+        self._b_model = view(K.IB_B_MODEL, 1)[0]
+        self._tau = self._out[0]
+        # The compiled entry point is resolved at the first reset (it compiles on first use
+        # and does not pickle).
+        self._step_kernel = None
+
+    def __getstate__(self):
+        state = {key: val for key, val in self.__dict__.items() if key not in self._VIEWS}
+        state["_step_kernel"] = None
+        return state
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        self._bind_views()
+        if self._q0 is not None:
+            self._step_kernel = K.step_entry()
 
     # -- the real-time interface -------------------------------------------------------------
     def reset(self, q0) -> None:
@@ -94,6 +140,8 @@ class Controller:
             q0: initial joint position [rad], shape (n,).
         """
         q0 = v.check_array(type(self).__name__, "q0", q0, (self.n,))
+        if self._step_kernel is None:
+            self._step_kernel = K.step_entry()
         K.reset_state(self.state, q0, self.gains)
         self._out[:] = np.nan
         self._q0 = q0
@@ -116,25 +164,46 @@ class Controller:
         Raises:
             MeasurementError: ``q_meas`` or ``dq_meas`` is not finite and
                 ``on_bad_measurement="raise"``; the controller's state is unchanged.
+
+        With float64 arrays the call allocates no array: the kernel writes into the
+        controller's buffers and the shapes are checked inside the compiled kernel.
         """
         if self._q0 is None:
             self.reset(q_meas)
-        if type(ref) is not np.ndarray or ref.shape != self._ref.shape or ref.dtype != np.float64:
+        if type(ref) is not np.ndarray or ref.dtype is not _F64 or ref.ndim != 2:
             ref = self._pack_ref(ref)
-        q_meas = self._as_vector(q_meas, "q_meas")
-        use_dq = dq_meas is not None
-        dq = self._as_vector(dq_meas, "dq_meas") if use_dq else self._dq_dummy
+        if type(q_meas) is not np.ndarray or q_meas.dtype is not _F64 or q_meas.ndim != 1:
+            q_meas = self._as_vector(q_meas, "q_meas")
+        if dq_meas is None:
+            use_dq = False
+            dq = self._dq_dummy
+        else:
+            use_dq = True
+            dq = dq_meas
+            if type(dq) is not np.ndarray or dq.dtype is not _F64 or dq.ndim != 1:
+                dq = self._as_vector(dq_meas, "dq_meas")
         if self.model_based:
             self._evaluate_model(q_meas, dq, use_dq, ref)
-        code = K.controller_step(self.icfg, self.fcfg, self.gains, self.M_bar, self.state,
-                                 q_meas, dq, use_dq, ref, self._M_model, self._b_model,
-                                 self._out, self._work)
-        if code == K.STEP_BAD_MEASUREMENT:
-            raise MeasurementError(
-                f"{type(self).__name__}.step: non-finite measurement at t = {v.fmt(t)} s "
-                f"(q_meas = {v.fmt(q_meas)}, dq_meas = {v.fmt(dq_meas)}); the state is unchanged. "
-                "Pass on_bad_measurement='hold' to repeat the last torque instead")
-        return self._out[0]
+        code = self._step_kernel(self._ibuf, self._fbuf, q_meas, dq, use_dq, ref)
+        if code != K.STEP_OK and code != K.STEP_HELD:
+            self._step_failed(code, t, q_meas, dq_meas, ref)
+        return self._tau
+
+    def _step_failed(self, code, t, q_meas, dq_meas, ref):
+        """Raise the error of a step the kernel refused (its state is unchanged)."""
+        if code == K.STEP_BAD_SHAPE:
+            # The validators name the offending argument and its shape.
+            self._as_vector(q_meas, "q_meas")
+            if dq_meas is not None:
+                self._as_vector(dq_meas, "dq_meas")
+            self._pack_ref(ref)
+            raise ShapeError(f"{type(self).__name__}.step: inputs must have shape ({self.n},) "
+                             f"and ref shape (3, {self.n})", owner=type(self).__name__,
+                             name="ref")
+        raise MeasurementError(
+            f"{type(self).__name__}.step: non-finite measurement at t = {v.fmt(t)} s "
+            f"(q_meas = {v.fmt(q_meas)}, dq_meas = {v.fmt(dq_meas)}); the state is unchanged. "
+            "Pass on_bad_measurement='hold' to repeat the last torque instead")
 
     def _as_vector(self, x, name):
         if type(x) is np.ndarray and x.shape == (self.n,) and x.dtype == np.float64:

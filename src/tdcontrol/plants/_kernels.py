@@ -22,7 +22,7 @@ P_PAYLOAD, P_PAYLOAD_T = 9, 10  # point mass [kg] added at the tip from time [s]
 NP_TWO_LINK = 11
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _sgn(x):
     if x > 0.0:
         return 1.0
@@ -31,9 +31,9 @@ def _sgn(x):
     return 0.0
 
 
-@njit(cache=True)
-def two_link_terms(p, t, q, dq, M, b):
-    """Mass matrix and ``C dq + G`` (no friction) of the 2-DOF arm (NOTES errata 1-3).
+@njit(cache=True, inline="always")
+def two_link_terms_scalar(p, t, q1, q2, dq1, dq2):
+    """``M(q)`` and ``C dq + G`` (no friction) of the 2-DOF arm (NOTES errata 1-3), on scalars.
 
     Point masses at the link tips, angles from the horizontal, gravity in the plane.
 
@@ -41,9 +41,15 @@ def two_link_terms(p, t, q, dq, M, b):
         M_{11} = l_2^2 m_2 + 2 l_1 l_2 m_2 \\cos q_2 + l_1^2 (m_1 + m_2),\\quad
         M_{12} = l_2^2 m_2 + l_1 l_2 m_2 \\cos q_2,\\quad M_{22} = l_2^2 m_2
 
+    Scalars in and out so that the fused loop keeps the state in registers: a call that takes
+    arrays costs an atomic reference-count update per array, more than the arithmetic here.
+
     Args:
         p: parameters (``P_*`` layout). t: time [s] (payload switch).
-        q [rad], dq [rad/s]: shape (2,). M: out, (2, 2) [kg m^2]. b: out, (2,) [N m].
+        q1, q2 [rad], dq1, dq2 [rad/s]: the joint state.
+
+    Returns:
+        ``(M11, M12, M22, b1, b2)``: the symmetric mass matrix [kg m^2] and ``C dq + G`` [N m].
     """
     l1 = p[P_L1]
     l2 = p[P_L2]
@@ -52,21 +58,37 @@ def two_link_terms(p, t, q, dq, M, b):
     if t >= p[P_PAYLOAD_T]:
         m2 += p[P_PAYLOAD]
     g = p[P_G]
-    c2 = math.cos(q[1])
-    s2 = math.sin(q[1])
-    M[0, 0] = l2 * l2 * m2 + 2.0 * l1 * l2 * m2 * c2 + l1 * l1 * (m1 + m2)
-    M[0, 1] = l2 * l2 * m2 + l1 * l2 * m2 * c2
-    M[1, 0] = M[0, 1]
-    M[1, 1] = l2 * l2 * m2
+    c2 = math.cos(q2)
+    s2 = math.sin(q2)
+    M11 = l2 * l2 * m2 + 2.0 * l1 * l2 * m2 * c2 + l1 * l1 * (m1 + m2)
+    M12 = l2 * l2 * m2 + l1 * l2 * m2 * c2
+    M22 = l2 * l2 * m2
     hh = l1 * l2 * m2 * s2
     # C(q, dq) dq, erratum 3: the second row carries dq1^2.
-    c_1 = -hh * dq[1] * dq[1] - 2.0 * hh * dq[0] * dq[1]
-    c_2 = hh * dq[0] * dq[0]
-    g12 = l2 * m2 * g * math.cos(q[0] + q[1])
-    g_1 = g12 + (m1 + m2) * l1 * g * math.cos(q[0])
+    c_1 = -hh * dq2 * dq2 - 2.0 * hh * dq1 * dq2
+    c_2 = hh * dq1 * dq1
+    g12 = l2 * m2 * g * math.cos(q1 + q2)
+    g_1 = g12 + (m1 + m2) * l1 * g * math.cos(q1)
     g_2 = g12
-    b[0] = c_1 + g_1
-    b[1] = c_2 + g_2
+    return M11, M12, M22, c_1 + g_1, c_2 + g_2
+
+
+@njit(cache=True)
+def two_link_terms(p, t, q, dq, M, b):
+    """Mass matrix and ``C dq + G`` (no friction) of the 2-DOF arm into arrays
+    (see :func:`two_link_terms_scalar`).
+
+    Args:
+        p: parameters (``P_*`` layout). t: time [s] (payload switch).
+        q [rad], dq [rad/s]: shape (2,). M: out, (2, 2) [kg m^2]. b: out, (2,) [N m].
+    """
+    M11, M12, M22, b1, b2 = two_link_terms_scalar(p, t, q[0], q[1], dq[0], dq[1])
+    M[0, 0] = M11
+    M[0, 1] = M12
+    M[1, 0] = M12
+    M[1, 1] = M22
+    b[0] = b1
+    b[1] = b2
 
 
 @njit(cache=True)
@@ -74,6 +96,33 @@ def two_link_friction(p, dq, out):
     """Joint friction of eq. (36): ``Fv dq + Fc sgn(dq)`` [N m]."""
     out[0] = p[P_FV1] * dq[0] + p[P_FC1] * _sgn(dq[0])
     out[1] = p[P_FV2] * dq[1] + p[P_FC2] * _sgn(dq[1])
+
+
+@njit(cache=True, inline="always")
+def two_link_accel(p, t, q1, q2, dq1, dq2, tau1, tau2, d1, d2):
+    """Forward dynamics of the 2-DOF arm on scalars, the fused loop's fast path.
+
+    The same floating-point operations, in the same order, as :func:`plant_accel` for
+    ``KIND_TWO_LINK`` (friction, then ``tau - tau_d - (C dq + G) - Fr``, then the 2 x 2 solve),
+    so both give identical bits.
+
+    Args:
+        p: parameters (``P_*`` layout). t: time [s].
+        q1, q2 [rad], dq1, dq2 [rad/s]: state. tau1, tau2 [N m]: torque. d1, d2 [N m]: ``tau_d``.
+
+    Returns:
+        ``(ok, ddq1, ddq2)`` [rad/s^2]; ``ok`` is False if ``M`` is not positive definite, and
+        then the two values are the friction torques (what :func:`plant_accel` leaves in ``out``).
+    """
+    M11, M12, M22, b1, b2 = two_link_terms_scalar(p, t, q1, q2, dq1, dq2)
+    f1 = p[P_FV1] * dq1 + p[P_FC1] * _sgn(dq1)
+    f2 = p[P_FV2] * dq2 + p[P_FC2] * _sgn(dq2)
+    r1 = tau1 - d1 - b1 - f1
+    r2 = tau2 - d2 - b2 - f2
+    det = M11 * M22 - M12 * M12
+    if not det > 0.0:
+        return False, f1, f2
+    return True, (M22 * r1 - M12 * r2) / det, (M11 * r2 - M12 * r1) / det
 
 
 @njit(cache=True)

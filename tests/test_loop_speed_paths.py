@@ -1,0 +1,298 @@
+"""The fast paths give the numbers of the plain ones: compiled vs uncompiled, the scalar
+two-link integrator vs the generic array one, the real-time step vs the kernel it wraps."""
+
+import ast
+import copy
+import json
+import os
+import pickle
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import tdcontrol as tc
+from tdcontrol import _loop, paper
+from tdcontrol.batch import simulate_batch
+from tdcontrol.controllers import _kernels as CK
+from tdcontrol.plants import _kernels as PK
+
+SERIES = ("q", "dq", "tau", "h", "h_hat", "K_hat", "s")
+
+_UNCOMPILED = """
+import json, sys
+import numpy as np
+import tdcontrol as tc
+from tdcontrol import paper
+from tdcontrol.batch import simulate_batch
+out = {}
+for key, case, name, kw in json.loads(sys.argv[1]):
+    r = paper.run(case, name, **kw)
+    for s in sys.argv[3].split(","):
+        out[key + "_" + s] = getattr(r, s)
+b = simulate_batch([paper.arm(m2=0.9), paper.arm(m2=1.2)], paper.controller("antsm"),
+                      paper.trajectory(1), duration=0.03, noise=tc.MeasurementNoise(3e-3, "B"),
+                      seed=[4, 5], disturbance=tc.SineDisturbance(1.0, 0.5), series="all")
+out["batch_rmse"] = b.rmse
+out["batch_tau"] = b.series["tau"]
+np.savez(sys.argv[2], **out)
+print(__import__("numba").config.DISABLE_JIT)
+"""
+
+_RUNS = [["c1", 1, "antsm", {"duration": 0.04}],
+         ["c2b", 2, "cntsm", {"duration": 0.04, "noise_variant": "B", "seed": 3}],
+         ["c3", 3, "ntsm", {"duration": 0.04, "velocity": "measured"}],
+         ["tdc", 1, "tdc", {"duration": 0.04, "payload": 0.3, "payload_time": 0.02}],
+         ["ct", 1, "computed-torque", {"duration": 0.04}]]
+
+
+def test_compiled_equals_uncompiled(tmp_path):
+    """The same kernels run as plain Python (NUMBA_DISABLE_JIT=1, in a subprocess) agree with
+    the compiled ones, for every law, both noise variants, the batch kernel included."""
+    out = tmp_path / "uncompiled.npz"
+    env = {**os.environ, "NUMBA_DISABLE_JIT": "1"}
+    proc = subprocess.run([sys.executable, "-c", _UNCOMPILED, json.dumps(_RUNS), str(out),
+                           ",".join(SERIES)],
+                          capture_output=True, text=True, env=env, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip().endswith("1")  # really uncompiled
+    slow = np.load(out)
+    for key, case, name, kw in _RUNS:
+        r = paper.run(case, name, **kw)
+        for s in SERIES:
+            np.testing.assert_allclose(getattr(r, s), slow[f"{key}_{s}"], rtol=1e-12,
+                                       atol=1e-12, err_msg=f"{key}.{s}")
+    b = simulate_batch([paper.arm(m2=0.9), paper.arm(m2=1.2)], paper.controller("antsm"),
+                          paper.trajectory(1), duration=0.03,
+                          noise=tc.MeasurementNoise(3e-3, "B"), seed=[4, 5],
+                          disturbance=tc.SineDisturbance(1.0, 0.5), series="all")
+    np.testing.assert_allclose(b.rmse, slow["batch_rmse"], rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(b.series["tau"], slow["batch_tau"], rtol=1e-12, atol=1e-12)
+
+
+def _loop_inputs(plant, ctrl, traj, duration, disturbance, noise_sigma=0.0, vel_mode=0):
+    """The arguments simulate() hands the loop, built by hand."""
+    dt = ctrl.dt
+    steps = round(duration / dt)
+    t = np.arange(steps + 1) * dt
+    ref = np.ascontiguousarray(np.stack(traj.sample(t), axis=1))
+    stage_times = np.arange(2 * steps * 10 + 1) * (dt / 20.0)
+    spec = disturbance.kernel_spec(ctrl.n, stage_times)
+    noise = (np.random.default_rng(1).standard_normal((steps + 1, ctrl.n)) * noise_sigma
+             if noise_sigma else np.zeros((0, ctrl.n)))
+    kind, p = plant.kernel()
+    return (kind, p, ref[0, 0].copy(), np.zeros(ctrl.n), ctrl.icfg, ctrl.fcfg, ctrl.gains,
+            ctrl.M_bar, np.zeros_like(ctrl.state), 0, np.zeros(1), ref, dt, 10, spec.amp,
+            spec.omega, spec.phase, spec.step_time, spec.step_value, spec.table, noise, vel_mode,
+            np.array([100.0, 1e4, 1e9]))
+
+
+def _run(args, generic):
+    n_samples, n = args[11].shape[0], args[2].shape[0]
+    log = np.full((_loop.N_LOG, n_samples, n), np.nan)
+    status, value = np.zeros(3, dtype=np.int64), np.zeros(1)
+    macc, wacc = np.zeros((_loop.N_ACC, n)), np.zeros((1, 2, n))
+    done = _loop.simulate_run(*args, log, status, value, np.array([[0.1, 0.2]]), macc, wacc,
+                              generic)
+    return done, log, status, macc, wacc
+
+
+@pytest.mark.parametrize("disturbance", [
+    tc.SineDisturbance(1.0, 0.5),
+    tc.SineDisturbance([1.0, 0.4], [0.5, 2.0], [0.0, 1.0]) + tc.StepDisturbance(0.1, [0.5, -1.0]),
+    tc.CallableDisturbance(lambda t: [np.cos(7 * t), t]) + tc.SineDisturbance(0.5, 1.0, 0.3),
+], ids=["paper", "mixed", "callable"])
+def test_two_link_fast_path_equals_generic_path(disturbance):
+    """The scalar two-link integrator performs the generic array path's operations in the
+    same order: identical bits, including the metric accumulators."""
+    args = _loop_inputs(paper.arm(payload=0.2, payload_time=0.1), paper.controller("antsm"),
+                        paper.trajectory(3), 0.3, disturbance, noise_sigma=1e-3, vel_mode=2)
+    fast, generic = _run(args, False), _run(args, True)
+    assert fast[0] == generic[0] == args[11].shape[0]
+    for a, b in zip(fast[1:], generic[1:], strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert np.isfinite(fast[1]).all()
+
+
+def test_singular_mass_is_reported_the_same_on_both_paths():
+    arm = paper.arm()
+    args = list(_loop_inputs(arm, paper.controller("antsm"), paper.trajectory(1), 0.05,
+                             tc.SineDisturbance()))
+    p = np.array(arm.kernel()[1])
+    p[PK.P_L2] = 0.0  # M22 = 0: the mass matrix is singular at once
+    p.setflags(write=False)  # as a plant's own vector: the loop's cached signature
+    args[1] = p
+    fast, generic = _run(tuple(args), False), _run(tuple(args), True)
+    assert fast[2][0] == generic[2][0] == _loop.SINGULAR_MASS
+    assert fast[0] == generic[0]
+    np.testing.assert_array_equal(fast[1], generic[1])
+
+
+def test_disturbance2_equals_disturbance_at():
+    rng = np.random.default_rng(0)
+    same = np.array([[1.0, 2.0], [0.5, 0.5]])
+    amp = rng.normal(size=(2, 2))
+    phase = np.array([[0.3, 0.3], [0.0, 1.0]])
+    step_t, step_v = np.array([0.5, 2.0]), rng.normal(size=(2, 2))
+    table = rng.normal(size=(11, 2))
+    out = np.empty(2)
+    for stage, t in enumerate(np.linspace(0.0, 3.0, 11)):
+        for tab in (table, np.zeros((0, 2))):
+            _loop.disturbance_at(t, stage, amp, same, phase, step_t, step_v, tab, out)
+            got = _loop.disturbance2(t, stage, amp, same, phase, step_t, step_v, tab)
+            np.testing.assert_array_equal(got, out)
+    # The shared sine of equal frequency and phase is the sine each joint would compute.
+    _loop.disturbance_at(1.3, 0, amp, same, phase, step_t[:0], step_v[:0], table[:0], out)
+    expect = [amp[0, 0] * np.sin(1.3 + 0.3) + amp[1, 0] * np.sin(0.65),
+              amp[0, 1] * np.sin(2.6 + 0.3) + amp[1, 1] * np.sin(0.65 + 1.0)]
+    np.testing.assert_allclose(out, expect, rtol=1e-15)
+
+
+def test_scalar_two_link_accel_equals_plant_accel():
+    arm = paper.arm(payload=0.4, payload_time=1.0)
+    kind, p = arm.kernel()
+    rng = np.random.default_rng(3)
+    M, b, out = np.empty((2, 2)), np.empty(2), np.empty(2)
+    for t in (0.5, 1.5):
+        for _ in range(50):
+            q, dq, tau, td = (rng.normal(size=2) for _ in range(4))
+            ok = PK.plant_accel(kind, p, t, q, dq, tau, td, M, b, out)
+            got = PK.two_link_accel(p, t, *q, *dq, *tau, *td)
+            assert got[0] == ok
+            np.testing.assert_array_equal(got[1:], out)
+
+
+def test_step_equals_the_kernel_and_reuses_its_output():
+    """Controller.step (packed buffers, direct entry point) is controller_step: same bits for
+    every law, contiguous or strided inputs, with or without a velocity."""
+    rng = np.random.default_rng(7)
+    for make in (lambda: tc.ANTSM(7, switching="sign"), lambda: tc.CNTSM(7), lambda: tc.NTSM(7),
+                 lambda: tc.TDC(7, L=2e-3, accel_cutoff=50.0), lambda: tc.ANTSM(7)):
+        fast, ref_ctrl = make(), make()
+        qs = rng.normal(scale=1e-2, size=(30, 7)).cumsum(axis=0)
+        refs = rng.normal(scale=1e-2, size=(30, 3, 7))
+        fast.reset(qs[0])
+        ref_ctrl.reset(qs[0])
+        out, work = np.empty((4, 7)), np.empty((4, 7))
+        tau_first = None
+        for k in range(30):
+            use_dq = k % 3 == 0
+            dq = rng.normal(size=7) if use_dq else None
+            strided = np.repeat(qs[k], 2)[::2]  # not contiguous
+            tau = fast.step(k * 1e-3, strided if k % 2 else qs[k], dq, refs[k])
+            tau_first = tau if tau_first is None else tau_first
+            assert tau is tau_first and np.shares_memory(tau, fast._fbuf)
+            CK.controller_step(ref_ctrl.icfg, ref_ctrl.fcfg, ref_ctrl.gains, ref_ctrl.M_bar,
+                               ref_ctrl.state, qs[k], np.zeros(7) if dq is None else dq,
+                               use_dq, refs[k], np.zeros((7, 7)), np.zeros(7), out, work)
+            np.testing.assert_array_equal(tau, out[0])
+            np.testing.assert_array_equal(fast.K_hat, out[3])
+        np.testing.assert_array_equal(fast.state, ref_ctrl.state)
+
+
+def test_step_slow_inputs_and_shape_errors():
+    ctrl, twin = tc.ANTSM(3), tc.ANTSM(3)
+    ctrl.reset([0.0, 0.0, 0.0])
+    twin.reset([0.0, 0.0, 0.0])
+    ref = np.full((3, 3), 0.1)
+    a = ctrl.step(0.0, [0, 0, 0], None, ref.tolist()).copy()  # lists, ints
+    b = twin.step(0.0, np.zeros(3), None, ref).copy()
+    np.testing.assert_array_equal(a, b)
+    before = ctrl.state.copy()
+    with pytest.raises(tc.ShapeError, match=r"ANTSM.q_meas: expected shape \(3,\)"):
+        ctrl.step(0.0, np.zeros(2), None, ref)
+    with pytest.raises(tc.ShapeError, match=r"ANTSM.dq_meas: expected shape \(3,\)"):
+        ctrl.step(0.0, np.zeros(3), np.zeros(4), ref)
+    with pytest.raises(tc.ShapeError):
+        ctrl.step(0.0, np.zeros(3), None, np.zeros((3, 2)))
+    np.testing.assert_array_equal(ctrl.state, before)
+
+
+def test_controller_pickles_and_copies_mid_run():
+    """The kernel arrays are views of two buffers; a copy must rebuild them, not detach them."""
+    ctrl = tc.ANTSM(2)
+    ctrl.reset([0.0, 0.0])
+    ref = np.full((3, 2), 0.05)
+    for k in range(5):
+        ctrl.step(k * 1e-3, np.full(2, 1e-3 * k), None, ref)
+    copies = [pickle.loads(pickle.dumps(ctrl)), copy.deepcopy(ctrl)]
+    expect = ctrl.step(5e-3, np.full(2, 6e-3), None, ref).copy()
+    for other in copies:
+        np.testing.assert_array_equal(other.step(5e-3, np.full(2, 6e-3), None, ref), expect)
+        np.testing.assert_array_equal(other.state, ctrl.state)
+        assert np.shares_memory(other.state, other._fbuf)
+        assert not other.gains.flags.writeable
+
+
+def test_every_kernel_is_cached_on_disk():
+    """cache=True on every compiled function, so a second process pays no compilation."""
+    root = Path(tc.__file__).parent
+    files = [root / "_loop.py", root / "batch.py", root / "controllers" / "_kernels.py",
+             root / "plants" / "_kernels.py"]
+    seen = 0
+    for path in files:
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.FunctionDef):
+                for dec in node.decorator_list:
+                    if isinstance(dec, ast.Call) and getattr(dec.func, "id", "") == "njit":
+                        seen += 1
+                        kw = {k.arg: k.value for k in dec.keywords}
+                        assert "cache" in kw and kw["cache"].value is True, (path.name, node.name)
+                        assert "fastmath" not in kw, (path.name, node.name)
+    assert seen >= 15
+
+
+def test_numpy_reference_law_of_the_benchmark_agrees_with_the_kernel():
+    from tdcontrol.bench import NumpyANTSM
+
+    rng = np.random.default_rng(11)
+    qs = rng.normal(scale=1e-3, size=(200, 7)).cumsum(axis=0)
+    refs = rng.normal(scale=1e-2, size=(200, 3, 7))
+    ours, theirs = tc.ANTSM(7), NumpyANTSM(7)
+    ours.reset(qs[0])
+    theirs.reset(qs[0])
+    for k in range(200):
+        np.testing.assert_allclose(ours.step(k * 1e-3, qs[k], None, refs[k]),
+                                   theirs.step(k * 1e-3, qs[k], None, refs[k]),
+                                   rtol=1e-12, atol=1e-12)
+
+
+def test_c_reference_is_the_same_algorithm(tmp_path):
+    """The benchmark's C implementation, given the library's reference samples, logs the same
+    numbers as paper.run (a short run)."""
+    from tdcontrol import bench
+
+    source = Path(__file__).resolve().parents[1] / "benchmarks" / "c_reference" / "tdc_case1.c"
+    lib, why = bench._build_c(source, str(tmp_path))
+    if lib is None:
+        pytest.skip(why)
+    res = paper.run(1, "antsm", duration=0.3)
+    n_samples = res.t.shape[0]
+    ref = np.ascontiguousarray(np.stack([res.q_d, res.dq_d, paper.trajectory(1).sample(res.t)[2]],
+                                        axis=1))
+    buf = np.empty((_loop.N_LOG + 1) * n_samples * 2)
+    params = bench._c_params()
+    done = lib.tdc_case1_run(bench.ctypes.byref(params), n_samples, 10, ref.ctypes.data,
+                             buf.ctypes.data)
+    assert done == n_samples
+    log = buf[:_loop.N_LOG * n_samples * 2].reshape(_loop.N_LOG, n_samples, 2)
+    rows = {"q": _loop.LOG_Q, "dq": _loop.LOG_DQ, "tau": _loop.LOG_TAU, "h": _loop.LOG_H,
+            "h_hat": _loop.LOG_H_HAT, "K_hat": _loop.LOG_K_HAT, "s": _loop.LOG_S}
+    for name, row in rows.items():
+        np.testing.assert_allclose(log[row], getattr(res, name), rtol=1e-12, atol=1e-12,
+                                   err_msg=name)
+    error = buf[_loop.N_LOG * n_samples * 2:].reshape(n_samples, 2)
+    np.testing.assert_allclose(error, res.error, rtol=1e-12, atol=1e-15)
+
+
+def test_bench_entry_point_reports_json(capsys):
+    from tdcontrol import bench
+
+    assert bench.main(["--quick", "--only", "step", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["machine"]["nproc"] == os.cpu_count()
+    step = report["step"]
+    assert step["n"] == 7 and step["max_rel_diff_vs_numpy"] < 1e-12
+    assert set(step["step_us"]) == {"median", "p99"}
