@@ -257,3 +257,13 @@ def test_tde_fed_the_applied_torque_does_not_wind_up():
     assert tde_err[True] < 5.0 < 100.0 < tde_err[False]
     assert rmse2[True] < 0.5 * rmse2[False]
     assert np.abs(runs[True].tau[:, 1]).max() == pytest.approx(14.0, abs=1e-9)  # it saturated
+
+
+def test_a_blow_up_inside_a_substep_is_reported_as_the_state_not_the_mass_matrix():
+    # M_bar = 50 kg m^2 (far above the arm's inertia) makes the state non-finite within one
+    # sample; the message names the joint instead of blaming the mass matrix.
+    res = paper.run(1, "tdc", M_bar=50.0, duration=1.0)
+    assert res.status == "diverged"
+    assert "state became non-finite" in res.message or "exceeds the bound" in res.message
+    assert "joint" in res.message
+    assert "mass matrix" not in res.message

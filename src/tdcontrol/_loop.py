@@ -126,6 +126,14 @@ def disturbance2(t, stage, d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table)
 
 
 @njit(cache=True)
+def _all_finite(q, dq):
+    for i in range(q.shape[0]):
+        if not (np.isfinite(q[i]) and np.isfinite(dq[i])):
+            return False
+    return True
+
+
+@njit(cache=True)
 def _first_violation(x, bound):
     """Index of the first entry that is non-finite or exceeds ``bound`` in magnitude, or -1."""
     for i in range(x.shape[0]):
@@ -378,7 +386,9 @@ def simulate_run(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind, 
         if fast2:
             ok = _rk4_sample_two_link(p, t, h, substeps, q, dq, tau, ddq0, k, d_amp, d_omega,
                                       d_phase, d_step_t, d_step_v, d_table)
-            if not ok:
+            # A stage that went non-finite also fails the solve: report it as the state
+            # blow-up it is (below, with its joint), not as a singular mass matrix.
+            if not ok and _all_finite(q, dq):
                 status[0] = SINGULAR_MASS
                 status[1] = k + 1
                 return k + 1
@@ -416,7 +426,7 @@ def simulate_run(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind, 
                 for i in range(n):
                     q[i] += h / 6.0 * (dq[i] + 2.0 * kq1[i] + 2.0 * kq2[i] + dqs[i])
                     dq[i] += h / 6.0 * (kv0[i] + 2.0 * kv1[i] + 2.0 * kv2[i] + kv3[i])
-                if not ok:
+                if not ok and _all_finite(q, dq):
                     status[0] = SINGULAR_MASS
                     status[1] = k + 1
                     return k + 1
