@@ -7,6 +7,7 @@ it on, a fast sampled-data simulator, metrics, figures and the paper's study.
 from importlib.metadata import PackageNotFoundError, version
 
 from . import config, errors, metrics, paper, signals, study, trajectories
+from .batch import BatchResult, simulate_batch
 from .controllers import ANTSM, CNTSM, NTSM, TDC, ComputedTorque, Controller
 from .errors import (
     MeasurementError,
@@ -52,7 +53,7 @@ __all__ = [
     "QuinticViaPoints", "PiecewiseLinear", "Sinusoid", "SampledTrajectory",
     "SineDisturbance", "StepDisturbance", "SumDisturbance", "CallableDisturbance",
     "MeasurementNoise",
-    "simulate", "Result",
+    "simulate", "Result", "simulate_batch", "BatchResult",
     "TdcontrolError", "ParameterError", "ParameterTypeError", "ShapeError",
     "MissingDependency", "SimulationDiverged", "MeasurementError", "ResultFileError",
 ]

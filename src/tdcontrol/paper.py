@@ -48,6 +48,7 @@ __all__ = [
     "controller",
     "case_settings",
     "run",
+    "monte_carlo",
     "OVERRIDES",
 ]
 

@@ -80,6 +80,12 @@ class Disturbance(ABC):
         """A JSON-able description, recorded in a run's settings."""
         return {"kind": type(self).__name__}
 
+    @property
+    def needs_stage_grid(self) -> bool:
+        """Whether :meth:`kernel_spec` samples this disturbance on the stage-time grid (only
+        user callables do; sines and steps are evaluated from their parameters)."""
+        return False
+
     def __add__(self, other: Disturbance) -> SumDisturbance:
         if not isinstance(other, Disturbance):
             return NotImplemented
@@ -179,6 +185,10 @@ class SumDisturbance(Disturbance):
         for part in self.parts:
             part._add_to(spec, n, stage_times)
 
+    @property
+    def needs_stage_grid(self) -> bool:
+        return any(part.needs_stage_grid for part in self.parts)
+
     def to_dict(self):
         return {"kind": "sum", "parts": [p.to_dict() for p in self.parts]}
 
@@ -200,6 +210,10 @@ class CallableDisturbance(Disturbance):
 
     def __call__(self, t):
         return self.func(t)
+
+    @property
+    def needs_stage_grid(self) -> bool:
+        return True
 
     def _add_to(self, spec, n, stage_times):
         table = np.empty((stage_times.shape[0], n))

@@ -244,8 +244,11 @@ def simulate(plant: Plant, controller: Controller, trajectory: Trajectory, *, du
     ref = np.ascontiguousarray(np.stack([q_d, dq_d, ddq_d], axis=1))
     q0 = q_d[0].copy() if q0 is None else v.check_array(own, "q0", q0, (n,))
     dq0 = np.zeros(n) if dq0 is None else v.check_array(own, "dq0", dq0, (n,))
-    stage_times = np.arange(2 * steps * substeps + 1) * (dt / substeps / 2.0)
-    dist = disturbance.kernel_spec(n, stage_times) if disturbance is not None else None
+    dist = None
+    if disturbance is not None:
+        stage_times = (np.arange(2 * steps * substeps + 1) * (dt / substeps / 2.0)
+                       if disturbance.needs_stage_grid else np.zeros(0))
+        dist = disturbance.kernel_spec(n, stage_times)
     rng = np.random.default_rng(seed)
     noise_arr = (noise.sample(rng, steps + 1, n) if noise is not None else np.zeros((0, n)))
     if velocity == "measured":
@@ -326,7 +329,8 @@ def _run_stepping(plant, controller, q0, dq0, ref, dt, substeps, disturbance, no
         # that no disturbance object runs in Python inside the loop.
         h = dt / substeps
         n_sub = (n_samples - 1) * substeps + 1
-        stage_times = np.arange(2 * n_sub - 1) * (h / 2.0)
+        stage_times = (np.arange(2 * n_sub - 1) * (h / 2.0) if disturbance.needs_stage_grid
+                       else np.zeros(0))
         table = disturbance.kernel_spec(n, stage_times).on_grid(
             np.arange(n_sub) * h, np.arange(n_sub) * 2)
 
