@@ -77,6 +77,11 @@ class TDECondition:
     def __float__(self) -> float:
         return self.value
 
+    def __repr__(self) -> str:
+        # The sample arrays run to thousands of rows: show the verdict, not the data.
+        return (f"TDECondition(value={self.value:.4g}, ok={self.ok}, measure={self.measure!r}, "
+                f"n_samples={len(self.values)}, q_worst={np.round(self.q_worst, 3).tolist()})")
+
 
 @dataclass(frozen=True)
 class MbarSuggestion:
@@ -101,6 +106,10 @@ class MbarSuggestion:
     profile: np.ndarray
     scale: float
     condition: TDECondition
+
+    def __repr__(self) -> str:
+        return (f"MbarSuggestion(M_bar={np.round(self.M_bar, 4).tolist()}, "
+                f"value={self.value:.4g}, target={self.target:.4g}, ok={self.ok})")
 
 
 # ----------------------------------------------------------------------------------------------
