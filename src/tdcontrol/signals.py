@@ -39,6 +39,19 @@ __all__ = [
 NOISE_VARIANTS = ("A", "B")
 
 
+def _scalar_or_vector(owner: str, name: str, value, **bounds) -> np.ndarray:
+    """A validated scalar (kept 0-d, applied to every joint) or per-joint vector; its length is
+    checked against the number of joints when the plant is known (:meth:`kernel_spec`)."""
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        arr = None  # not numeric: the validator below reports the type
+    if arr is not None and arr.ndim == 0:
+        return np.asarray(v.check_per_joint(owner, name, value, 1, **bounds)).reshape(())
+    n = arr.shape[0] if arr is not None and arr.ndim == 1 and arr.size else 1
+    return np.asarray(v.check_per_joint(owner, name, value, n, **bounds))
+
+
 class KernelDisturbance:
     """Parameter arrays the compiled loop evaluates: ``sum_k amp sin(omega t + phase)`` plus
     ``sum_j value_j [t >= time_j]`` plus a table sampled at the stage times."""
@@ -116,17 +129,9 @@ class SineDisturbance(Disturbance):
 
     def __init__(self, amplitude=1.0, frequency=0.5, phase=0.0):
         own = "SineDisturbance"
-        self.amplitude = np.asarray(v.check_per_joint(own, "amplitude", amplitude,
-                                                      np.size(amplitude)))
-        self.frequency = np.asarray(v.check_per_joint(own, "frequency", frequency,
-                                                      np.size(frequency), lo=0.0))
-        self.phase = np.asarray(v.check_per_joint(own, "phase", phase, np.size(phase)))
-        if np.ndim(amplitude) == 0:
-            self.amplitude = self.amplitude.reshape(())
-        if np.ndim(frequency) == 0:
-            self.frequency = self.frequency.reshape(())
-        if np.ndim(phase) == 0:
-            self.phase = self.phase.reshape(())
+        self.amplitude = _scalar_or_vector(own, "amplitude", amplitude)
+        self.frequency = _scalar_or_vector(own, "frequency", frequency, lo=0.0)
+        self.phase = _scalar_or_vector(own, "phase", phase)
 
     def __call__(self, t):
         return self.amplitude * np.sin(2.0 * math.pi * self.frequency * t + self.phase)
@@ -151,9 +156,7 @@ class StepDisturbance(Disturbance):
     def __init__(self, time, value):
         own = "StepDisturbance"
         self.time = v.check_number(own, "time", time)
-        self.value = np.asarray(v.check_per_joint(own, "value", value, np.size(value)))
-        if np.ndim(value) == 0:
-            self.value = self.value.reshape(())
+        self.value = _scalar_or_vector(own, "value", value)
 
     def __call__(self, t):
         return self.value * (1.0 if t >= self.time else 0.0)
@@ -240,10 +243,7 @@ class MeasurementNoise:
     """
 
     def __init__(self, sigma, variant: str = "A"):
-        self.sigma = np.asarray(v.check_per_joint("MeasurementNoise", "sigma", sigma,
-                                                  np.size(sigma), lo=0.0))
-        if np.ndim(sigma) == 0:
-            self.sigma = self.sigma.reshape(())
+        self.sigma = _scalar_or_vector("MeasurementNoise", "sigma", sigma, lo=0.0)
         self.variant = v.check_choice("MeasurementNoise", "variant", variant, NOISE_VARIANTS)
 
     @classmethod
