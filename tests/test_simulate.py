@@ -267,3 +267,15 @@ def test_a_blow_up_inside_a_substep_is_reported_as_the_state_not_the_mass_matrix
     assert "state became non-finite" in res.message or "exceeds the bound" in res.message
     assert "joint" in res.message
     assert "mass matrix" not in res.message
+
+
+def test_saved_results_get_ordinary_permissions_and_no_stray_files(tmp_path):
+    import os
+    import stat
+
+    res = paper.run(1, "antsm", duration=0.05)
+    path = res.save(tmp_path / "r.npz")
+    umask = os.umask(0)
+    os.umask(umask)
+    assert stat.S_IMODE(path.stat().st_mode) == 0o666 & ~umask
+    assert [p.name for p in tmp_path.iterdir()] == ["r.npz"]

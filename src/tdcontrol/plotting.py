@@ -56,8 +56,10 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.colors import LogNorm
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 from matplotlib.patches import Rectangle
 
+from . import _atomic
 from . import _validate as v
 from .errors import ParameterError, ParameterTypeError
 
@@ -66,6 +68,8 @@ __all__ = [
     "FORMATS",
     "case_figure",
     "zoom_figure",
+    "joint_overview_figure",
+    "joint_zoom_figure",
     "metric_figure",
     "heatmap_figure",
     "tuning_step_figure",
@@ -399,13 +403,17 @@ def _legend(fig, ax, title: str | None) -> None:
     pairs = list(zip(handles, labels, strict=True))
     ref = [p for p in pairs if p[1] == _REFERENCE["label"]]
     rest = [p for p in pairs if p[1] != _REFERENCE["label"]][::-1]
-    pairs = ref + rest
+    _figure_legend(fig, ref + rest, title)
+
+
+def _figure_legend(fig, pairs, title: str | None, ncol: int = 5) -> None:
+    """A legend of ``(handle, label)`` pairs above the panels, headed by the figure title."""
     if title:
         # About 9 characters per inch at this size: wrap rather than clip a long title.
         width = max(40, int(fig.get_figwidth() * 8.5))
         title = "\n".join(textwrap.fill(line, width) for line in title.splitlines())
     legend = fig.legend([p[0] for p in pairs], [p[1] for p in pairs],
-                        loc="outside upper center", ncol=min(len(pairs), 5), fontsize=9,
+                        loc="outside upper center", ncol=min(len(pairs), ncol), fontsize=9,
                         frameon=False, title=title, alignment="center",
                         title_fontproperties={"size": 12, "weight": "bold"})
     legend.get_title().set_multialignment("center")
@@ -498,6 +506,400 @@ def zoom_figure(results: Mapping, windows, *, title: str | None = None,
                 head += f" ({phase})"
             _finish_axis(ax, f"$e_{j + 1}$ [deg]", head, xlabel=r == len(wins) - 1)
     _legend(fig, first_ax, title)
+    return fig
+
+
+# -- n-joint figures (robot arms) -------------------------------------------------------------
+
+_EVENT = {"color": "0.2", "ls": (0, (1, 2)), "lw": 1.0, "zorder": 0.5}
+_LIMIT = {"color": "#b22222", "ls": (0, (6, 3)), "lw": 0.9, "zorder": 0.6}
+_BOUND = {"color": "0.45", "ls": (0, (4, 3)), "lw": 0.8, "zorder": 0.4}
+_NOTE = {"fontsize": 7, "color": "0.2", "zorder": 30, "in_layout": False,
+         "bbox": {"boxstyle": "round,pad=0.2", "fc": "white", "ec": "0.7", "alpha": 0.85}}
+#: Column heads and per-joint axis labels of :func:`joint_overview_figure`.
+_JOINT_COLUMNS = {
+    "error": ("tracking error $e = q_d - q$", "$e_{j}$ [deg]", "deg"),
+    "torque": ("control torque $\\tau$", "$\\tau_{j}$ [N m]", "N m"),
+    "tde": ("TDE error $h - \\hat h$", "$h_{j} - \\hat h_{j}$ [N m]", "N m"),
+    "gain": ("adaptive gain $\\hat K$, eq. (10)", "$\\hat K_{j}$ [rad/s$^2$]", "rad/s^2"),
+}
+
+
+def _check_events(owner: str, events) -> list:
+    if events is None:
+        return []
+    if not isinstance(events, Mapping):
+        raise ParameterTypeError(f"{owner}.events must be a mapping label -> time [s], got "
+                                 f"{v.fmt(events)}", owner=owner, name="events", value=events)
+    return [(str(label), v.check_number(owner, f"events[{label!r}]", t))
+            for label, t in events.items()]
+
+
+def _event_lines(ax, events) -> None:
+    for _, te in events:
+        ax.axvline(te, **_EVENT)
+
+
+def _event_handles(events) -> list:
+    return [(Line2D([], [], **_EVENT), f"{label} ($t$ = {te:g} s)") for label, te in events]
+
+
+def _controller_handles(order, styles) -> list:
+    # The proposed controller first: the reverse of the drawing order.
+    return [(Line2D([], [], color=styles[name]["color"], lw=1.6), styles[name]["label"])
+            for name in order[::-1]]
+
+
+def _startup_view(ax, series, unit: str, startup: float | None) -> str | None:
+    """Fit the y-range of ``ax`` to the bulk of the samples after the start-up.
+
+    ``series`` is ``[(t, y), ...]``, the curves drawn. The start-up transient of the time
+    delay estimate (the first ``startup`` seconds) and rare peaks can be many times larger
+    than the rest of a run: when the full range is more than four times the 0.1 %-99.9 %
+    quantile range of the samples after the start-up, the view is that range widened by 15 %.
+
+    Returns:
+        A note saying what the view leaves out, or None when it leaves nothing out.
+    """
+    ys = [np.asarray(y, dtype=float) for _, y in series]
+    ts = [np.asarray(t, dtype=float) for t, _ in series]
+    data = np.concatenate([y[np.isfinite(y)] for y in ys]) if ys else np.empty(0)
+    if data.size == 0:
+        return None
+    t_end = max(float(t[-1]) for t in ts if t.size)
+    base = data
+    if startup is not None and t_end >= 2.0 * startup:
+        late = np.concatenate([y[(t >= startup) & np.isfinite(y)]
+                               for t, y in zip(ts, ys, strict=True)])
+        base = late if late.size else data
+    lo, hi = np.quantile(base, [_CLIP_QUANTILE, 1.0 - _CLIP_QUANTILE])
+    span = float(hi - lo)
+    lo_all, hi_all = float(data.min()), float(data.max())
+    if span <= 0.0 or (hi_all - lo_all) <= _CLIP_FACTOR * span:
+        return None
+    lo, hi = lo - _CLIP_MARGIN * span, hi + _CLIP_MARGIN * span
+    ax.set_ylim(lo, hi)
+    outside = []
+    if hi_all > hi:
+        outside.append(f"max {hi_all:.3g}")
+    if lo_all < lo:
+        outside.append(f"min {lo_all:.3g}")
+    early_only = startup is not None and all(
+        np.all(t[np.isfinite(y) & ((y > hi) | (y < lo))] < startup)
+        for t, y in zip(ts, ys, strict=True))
+    what = f"start-up (t < {startup:g} s)" if early_only else "peaks"
+    return f"{what} outside view: {', '.join(outside)} {unit}"
+
+
+def _torque_limit(ax, limit: float, series) -> str | None:
+    """Draw ``±limit`` [N m]. The view reaches a limit only when the torque comes within half
+    of it (else the lines would squash the signal); otherwise the returned note gives the peak
+    as a share of the limit."""
+    if not math.isfinite(limit):
+        return None
+    ys = [np.asarray(y, dtype=float) for _, y in series]
+    data = np.concatenate([y[np.isfinite(y)] for y in ys]) if ys else np.empty(0)
+    if data.size == 0:
+        return None
+    lo, hi = ax.get_ylim()
+    top, bottom = float(data.max()), float(data.min())
+    if top >= 0.5 * limit:
+        hi = max(hi, 1.08 * limit)
+    if bottom <= -0.5 * limit:
+        lo = min(lo, -1.08 * limit)
+    ax.axhline(limit, **_LIMIT)
+    ax.axhline(-limit, **_LIMIT)
+    ax.set_ylim(lo, hi)
+    if lo <= -limit or hi >= limit:
+        return None
+    peak = max(abs(top), abs(bottom))
+    return f"limit ±{limit:g} N m not in view (peak {peak / limit:.0%})"
+
+
+def _place_note(ax, lines, series) -> None:
+    """Write ``lines`` in the corner of ``ax`` that the curves ``[(t, y), ...]`` cross least."""
+    if not lines:
+        return
+    fig = ax.figure
+    rows, cols = ax.get_subplotspec().get_gridspec().get_geometry()
+    # The panel's size without its labels, roughly, and the text's at 7 pt.
+    w_in = 0.78 * fig.get_figwidth() / cols
+    h_in = 0.72 * (fig.get_figheight() - 1.0) / rows
+    bw = min(1.0, (0.054 * max(len(line) for line in lines) + 0.1) / w_in)
+    bh = min(1.0, (0.12 * len(lines) + 0.06) / h_in)
+    (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+    if not (x1 > x0 and y1 > y0):
+        ax.text(0.99, 0.97, "\n".join(lines), transform=ax.transAxes, ha="right", va="top",
+                **_NOTE)
+        return
+    pts = []
+    for t, y in series:
+        t, y = np.asarray(t, dtype=float), np.asarray(y, dtype=float)
+        step = max(1, t.size // 4000)
+        pts.append(np.column_stack([(t[::step] - x0) / (x1 - x0), (y[::step] - y0) / (y1 - y0)]))
+    pts = np.concatenate(pts) if pts else np.empty((0, 2))
+    corners = (("right", "top", 1.0 - bw, 1.0 - bh), ("right", "bottom", 1.0 - bw, 0.0),
+               ("left", "top", 0.0, 1.0 - bh), ("left", "bottom", 0.0, 0.0))
+
+    def crowding(corner):
+        _, _, bx, by = corner
+        inside = ((pts[:, 0] >= bx) & (pts[:, 0] <= bx + bw) & (pts[:, 1] >= by)
+                  & (pts[:, 1] <= by + bh))
+        return int(np.count_nonzero(inside))
+
+    best = min(corners, key=crowding)
+    ha, va, _, _ = best
+    if crowding(best) and bh < 0.5:
+        # Every corner is crossed: make room above (or below) the curves for the note.
+        if va == "top":
+            ax.set_ylim(y0, y0 + (y1 - y0) / (1.0 - bh))
+        else:
+            ax.set_ylim(y1 - (y1 - y0) / (1.0 - bh), y1)
+    ax.text(0.99 if ha == "right" else 0.01, 0.97 if va == "top" else 0.03, "\n".join(lines),
+            transform=ax.transAxes, ha=ha, va=va, **_NOTE)
+
+
+def _joint_signal(ax, kind: str, results, order, styles, j: int, smooth, smooth_window: float,
+                  startup: float | None) -> tuple[list, list]:
+    """Draw joint ``j``'s ``kind`` signal of every run.
+
+    Returns:
+        The curves drawn ``[(t, y), ...]`` and the notes for the panel.
+    """
+    unit = _JOINT_COLUMNS[kind][2]
+    series = [(name, _panel_series(kind, results[name], j)) for name in order]
+    series = [(name, y) for name, y in series if y is not None]
+    if not series:
+        _empty_note(ax, "no time delay estimate for these controllers")
+        return [], []
+    smoothed = {}
+    if kind in ("tde", "torque") and smooth is not False:
+        smoothed = {name: _moving_average(results[name].t, y, smooth_window)
+                    for name, y in series}
+        span = max(float(results[name].t[-1] - results[name].t[0]) for name, _ in series)
+        if smooth == "auto" and (span < 10.0 * smooth_window
+                                 or not _noise_dominated(series, smoothed)):
+            smoothed = {}
+    curves = []
+    for name, y in series:
+        st = styles[name]
+        y = smoothed.get(name, y)
+        ax.plot(results[name].t, y, color=st["color"], lw=st["lw"], zorder=st["z"],
+                label=st["label"])
+        curves.append((results[name].t, y))
+    notes = []
+    if smoothed:
+        raw = np.concatenate([y[np.isfinite(y)] for _, y in series])
+        notes.append(f"{smooth_window * 1e3:g} ms moving averages (raw: {raw.min():.3g} to "
+                     f"{raw.max():.3g} {unit})")
+    # Only the averages are drawn when smoothed, so the view is fitted to them.
+    note = _startup_view(ax, curves, unit, startup)
+    if note:
+        notes.append(note)
+    return curves, notes
+
+
+def _joint_gain(ax, results, order, styles, j: int) -> bool:
+    """Draw joint ``j``'s ``K_hat`` of every adaptive run and its bounds; True if any."""
+    bounds = set()
+    drawn = False
+    for name in order:
+        res = results[name]
+        K = np.asarray(res.K_hat, dtype=float)[:, j]
+        if not np.isfinite(K).any():
+            continue
+        st = styles[name]
+        ax.plot(res.t, K, color=st["color"], lw=st["lw"], zorder=st["z"], label=st["label"])
+        drawn = True
+        ctrl = getattr(res, "settings", {}).get("controller", {})
+        for key in ("K_min", "K_max"):
+            vals = ctrl.get(key)
+            if vals is not None:
+                arr = np.atleast_1d(np.asarray(vals, dtype=float))
+                bounds.add(float(arr[j] if arr.size > j else arr[-1]))
+    if not drawn:
+        _empty_note(ax, "no adaptive gain")
+        return False
+    for b in sorted(bounds):
+        ax.axhline(b, **_BOUND)
+    if bounds:
+        lo, hi = min(bounds), max(bounds)
+        pad = 0.08 * max(hi - lo, 1.0)
+        ax.set_ylim(lo - pad, hi + pad)
+    return True
+
+
+def joint_overview_figure(results: Mapping, *, title: str | None = None, torque_limit=None,
+                          events: Mapping | None = None, startup: float | None = 1.0,
+                          smooth: bool | str = "auto", smooth_window: float = 0.1,
+                          dpi: int = 110, width: float = 14.0,
+                          height: float | None = None) -> Figure:
+    """The overview of a run on an arm with any number of joints: one row per joint.
+
+    Columns: tracking error ``e_j = q_dj - q_j`` [deg]; torque ``tau_j`` [N m] with the
+    torque limit ``+-tau_max,j`` (dashed red); the TDE error ``h_j - h_hat_j`` [N m] (only
+    when some run has a time delay estimate); the adaptive gain ``K_hat_j`` [rad/s^2] with its
+    bounds ``K_min``, ``K_max`` (only when some run adapts it). Every controller is overlaid,
+    one colour each, and an event (the payload being picked up, say) is a dotted vertical line
+    in every panel. The legend and the title head the figure; only the bottom row has time
+    tick labels.
+
+    Readability: the y-range of the error, torque and TDE panels fits the samples after the
+    start-up of the time delay estimate (the first ``startup`` seconds) when that transient
+    or rare peaks would squash the rest (see the module docstring; the panel says what it
+    leaves out); noise-dominated torque and TDE panels show moving averages as in
+    :func:`case_figure`. A torque limit is inside the view only when the torque comes within
+    half of it; otherwise the panel states the peak as a share of the limit.
+
+    Args:
+        results: controller name -> :class:`~tdcontrol.simulate.Result` (any object with the
+            Result's arrays), all with the same number of joints ``n``.
+        title: figure title.
+        torque_limit: per-joint torque limit [N m], shape (n,), or None (no limit lines).
+        events: label -> time [s], e.g. ``{"payload picked up": 5.0}``.
+        startup: length of the start-up transient [s] that may be left out of the view
+            (None: only rare peaks are).
+        smooth: ``"auto"``, True or False, as for :func:`case_figure`.
+        smooth_window: length of the centred moving average [s].
+        dpi, width: resolution [dots per inch] and width [in].
+        height: height [in]; default ``1.0 + 1.75 n``.
+
+    Returns:
+        A :class:`matplotlib.figure.Figure`; its axes row by row (joint 1 first), column by
+        column within a row.
+
+    Raises:
+        ParameterTypeError: ``results`` is not a non-empty mapping of results, or bad
+            ``events``.
+        ParameterError: the results differ in their number of joints, or a bad option.
+    """
+    owner = "joint_overview_figure"
+    results = _check_results(owner, results)
+    if smooth not in (True, False, "auto"):
+        raise ParameterError(f"{owner}.smooth must be 'auto', True or False, got {v.fmt(smooth)}",
+                             owner=owner, name="smooth", value=smooth)
+    smooth_window = v.check_number(owner, "smooth_window", smooth_window, lo=0.0, lo_open=True)
+    n = _common_joints(owner, results)
+    limit = None
+    if torque_limit is not None:
+        limit = v.check_per_joint(owner, "torque_limit", torque_limit, n, lo=0.0, lo_open=True)
+    events = _check_events(owner, events)
+    if startup is not None:
+        startup = v.check_number(owner, "startup", startup, lo=0.0, lo_open=True)
+    dpi, width, height = _check_size(owner, dpi, width, height)
+    styles = _styles(results)
+    order = _drawing_order(results, styles)
+    columns = ["error", "torque"]
+    if any(_panel_series("tde", res, j) is not None for res in results.values()
+           for j in range(n)):
+        columns.append("tde")
+    if any(np.isfinite(np.asarray(res.K_hat, dtype=float)).any() for res in results.values()):
+        columns.append("gain")
+    fig = _new_figure(width, height or 1.0 + 1.75 * n, dpi)
+    grid = fig.add_gridspec(n, len(columns))
+    first = None
+    bounded = False
+    for j in range(n):
+        for c, kind in enumerate(columns):
+            ax = fig.add_subplot(grid[j, c], sharex=first)
+            first = first or ax
+            curves, notes = [], []
+            if kind == "gain":
+                bounded |= _joint_gain(ax, results, order, styles, j)
+            else:
+                curves, notes = _joint_signal(ax, kind, results, order, styles, j, smooth,
+                                              smooth_window, startup)
+                if kind == "torque" and limit is not None:
+                    note = _torque_limit(ax, float(limit[j]), curves)
+                    notes += [note] if note else []
+            _event_lines(ax, events)
+            head, ylabel, _ = _JOINT_COLUMNS[kind]
+            ylabel = ylabel.replace("{j}", str(j + 1))
+            if c == 0:
+                ylabel = f"joint {j + 1}\n{ylabel}"
+            _finish_axis(ax, ylabel, head if j == 0 else "", xlabel=j == n - 1)
+            if j < n - 1:
+                ax.tick_params(labelbottom=False)
+            _place_note(ax, notes, curves)
+    pairs = _controller_handles(order, styles) + _event_handles(events)
+    if limit is not None:
+        pairs.append((Line2D([], [], **_LIMIT), "torque limit"))
+    if bounded:
+        pairs.append((Line2D([], [], **_BOUND), "$K_{min}$, $K_{max}$"))
+    _figure_legend(fig, pairs, title, ncol=4)
+    return fig
+
+
+def joint_zoom_figure(results: Mapping, windows, *, title: str | None = None,
+                      events: Mapping | None = None, dpi: int = 110,
+                      width: float | None = None, height: float | None = None) -> Figure:
+    """The tracking errors of an arm with any number of joints in time windows: one row per
+    joint, one column per window.
+
+    Each panel shows ``e_j = q_dj - q_j`` [deg] of every controller inside its window, the
+    y-range fitted to those samples; an event inside a window is a dotted vertical line.
+
+    Args:
+        results: controller name -> Result, all with the same number of joints ``n``.
+        windows: a mapping label -> ``(t0, t1)`` [s] (``{"before payload": (1, 5), ...}``) or
+            a sequence of ``(t0, t1)``.
+        title: figure title.
+        events: label -> time [s].
+        dpi: resolution [dots per inch].
+        width, height: size [in]; default ``0.9 + 3.4`` per window and ``1.0 + 1.55 n``.
+
+    Returns:
+        A :class:`matplotlib.figure.Figure`; its axes row by row (joint 1 first).
+
+    Raises:
+        ParameterTypeError: bad ``results``, ``windows`` or ``events``.
+        ParameterError: a window with ``t0 >= t1`` or outside every run.
+    """
+    owner = "joint_zoom_figure"
+    results = _check_results(owner, results)
+    wins = _check_windows(owner, windows)
+    events = _check_events(owner, events)
+    dpi, width, height = _check_size(owner, dpi, width, height)
+    n = _common_joints(owner, results)
+    styles = _styles(results)
+    order = _drawing_order(results, styles)
+    fig = _new_figure(width or 0.9 + 3.4 * len(wins), height or 1.0 + 1.55 * n, dpi)
+    grid = fig.add_gridspec(n, len(wins))
+    tops = {}
+    for j in range(n):
+        for c, (label, t0, t1) in enumerate(wins):
+            ax = fig.add_subplot(grid[j, c], sharex=tops.get(c))
+            tops.setdefault(c, ax)
+            shown = False
+            for name in order:
+                res, st = results[name], styles[name]
+                t = np.asarray(res.t)
+                slack = 1e-9 * max(1.0, abs(t0), abs(t1))
+                keep = (t >= t0 - slack) & (t <= t1 + slack)
+                if not keep.any():
+                    continue
+                shown = True
+                ax.plot(t[keep], np.rad2deg(res.error[keep, j]), color=st["color"],
+                        lw=st["lw"], zorder=st["z"], label=st["label"])
+            if not shown:
+                raise ParameterError(f"{owner}.windows[{c}] = ({t0:g}, {t1:g}) s selects no "
+                                     "sample of any run", owner=owner, name="windows")
+            ax.set_xlim(t0, t1)
+            ax.axhline(0.0, color="0.5", lw=0.6, zorder=0)
+            # An event on a window's edge would hide under the spine: only those inside.
+            _event_lines(ax, [(lab, te) for lab, te in events if t0 < te < t1])
+            head = ""
+            if j == 0:
+                head = f"$t \\in [{t0:g}, {t1:g}]$ s"
+                if label:
+                    head = f"{label}: {head}"
+            ylabel = f"joint {j + 1}\n$e_{j + 1}$ [deg]" if c == 0 else ""
+            _finish_axis(ax, ylabel, head, xlabel=j == n - 1)
+            if j < n - 1:
+                ax.tick_params(labelbottom=False)
+    pairs = _controller_handles(order, styles) + _event_handles(
+        [(lab, te) for lab, te in events if any(t0 < te < t1 for _, t0, t1 in wins)])
+    _figure_legend(fig, pairs, title, ncol=3)
     return fig
 
 
@@ -904,6 +1306,10 @@ def pareto_figure(J, tv, on_front, *, start, study_name: str, dpi: int = 110,
 def save_figure(fig: Figure, path, formats: Sequence[str] = ("png",)) -> list[Path]:
     """Write ``fig`` once per format: ``path`` with the suffix ``.png``, ``.pdf`` or ``.svg``.
 
+    Each file is first written to a temporary file in the target's directory and then moved
+    over the target with :func:`os.replace`, so an interrupted call leaves the previous file
+    (or none), never a partial figure, and no temporary file.
+
     Args:
         fig: the figure.
         path: target path; an existing suffix is replaced.
@@ -918,9 +1324,14 @@ def save_figure(fig: Figure, path, formats: Sequence[str] = ("png",)) -> list[Pa
     written = []
     for fmt in formats:
         target = path.with_suffix("." + fmt)
-        fig.savefig(target, format=fmt, metadata=_metadata(fmt))
+        _atomic_savefig(fig, target, fmt)
         written.append(target)
     return written
+
+
+def _atomic_savefig(fig: Figure, target: Path, fmt: str) -> None:
+    with _atomic.atomic_path(target) as tmp, open(tmp, "xb") as fh:
+        fig.savefig(fh, format=fmt, metadata=_metadata(fmt))
 
 
 def _metadata(fmt: str) -> dict | None:

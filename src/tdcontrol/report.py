@@ -20,7 +20,7 @@ from pathlib import Path
 
 from . import paper
 
-__all__ = ["render", "blocks_to_markdown", "blocks_to_html"]
+__all__ = ["render", "render_scenario_run", "blocks_to_markdown", "blocks_to_html"]
 
 _VERDICT_MARK = {"holds": "holds", "partly holds": "partly holds",
                  "does not hold": "does not hold", "not evaluated": "not evaluated"}
@@ -247,9 +247,13 @@ def render(study, written: Mapping, out) -> tuple[str, str]:
     blocks += _claim2_blocks(claims["claims"][1], THRESHOLDS)
     blocks += _claim3_blocks(claims["claims"][2], THRESHOLDS)
 
+    robots = getattr(study, "robots", ())
+    if robots:
+        blocks += _robot_section(study, written, out)
+
     # Files.
     blocks.append(_h(2, "Files"))
-    blocks.append(_ul([
+    files = [
         "`report.md`, `report.html`: this report (the HTML embeds its figures).",
         "`claims.json`: the verdicts and every number behind them.",
         "`metrics.csv`: every metric of every run, one row per set x controller x metric "
@@ -259,7 +263,15 @@ def render(study, written: Mapping, out) -> tuple[str, str]:
         "tdcontrol_version}`, one value per joint; `<set>/metrics.csv`: its rows.",
         "`<set>/<set>-overview.png`, `<set>/<set>-zoom.png`: the figures.",
         "`<set>/results/<controller>.npz`: each run, `tdcontrol.Result.load(path)` reads it.",
-    ]))
+    ]
+    if robots:
+        files.append(
+            "Robots: `<scenario>/` (" + ", ".join(f"`{s.name}`" for s in robots) + ") with "
+            "`metrics.json` (`tdcontrol.scenarios.scenario_metrics`: windows 'before payload' "
+            "and 'after payload', saturation_fraction), `metrics.csv`, "
+            "`<scenario>-overview.png`, `<scenario>-zoom.png` (with a payload in the run) and "
+            "`results/<controller>.npz`.")
+    blocks.append(_ul(files))
     title = "tdcontrol: reproduction of the paper's study"
     return blocks_to_markdown(blocks), blocks_to_html(blocks, title)
 
@@ -535,3 +547,282 @@ def _claim3_blocks(claim, thr) -> list:
                               "peak ratio", "TV ratio", "noisy", "bounded",
                               "without chattering"], rows, "joint 1 / joint 2"))
     return blocks
+
+
+# -- robot scenarios --------------------------------------------------------------------------
+
+_GAIN_KEYS = {"antsm": ("k", "a", "rho1", "rho2", "beta", "eta", "Delta", "K_min", "K_max",
+                        "phi", "switching"),
+              "cntsm": ("k", "a", "rho1", "rho2", "beta", "phi"),
+              "ntsm": ("k", "a", "rho2", "phi"),
+              "tdc": ("kp", "kd"),
+              "computed-torque": ("kp", "kd", "include_friction")}
+
+
+def _joints(values, fn=_num) -> str:
+    """A per-joint value: one number when every joint has the same, else ``j1 / j2 / ...``."""
+    if not isinstance(values, list | tuple):
+        return str(values) if isinstance(values, str | bool) else fn(values)
+    if len(set(values)) == 1:
+        return fn(values[0])
+    return " / ".join(fn(x) for x in values)
+
+
+def _markdown_blocks(text: str) -> list:
+    """Paragraphs and pipe tables of a Markdown text (the output of
+    :func:`tdcontrol.scenarios.rmse_table`) as blocks, so that the HTML shows real tables."""
+    blocks, table = [], []
+
+    def cells(line: str) -> list[str]:
+        return [c.strip() for c in line.strip().strip("|").split("|")]
+
+    def flush():
+        if table:
+            rows = [cells(r) for r in table[1:] if set(r.strip()) - set("|-: ")]
+            blocks.append(_table(cells(table[0]), rows))
+            table.clear()
+
+    for line in text.splitlines():
+        if line.lstrip().startswith("|"):
+            table.append(line)
+            continue
+        flush()
+        if line.strip():
+            blocks.append(_p(line.strip()))
+    flush()
+    return blocks
+
+
+def _scenario_items(document, scenario_set) -> list[str]:
+    """The settings of a scenario's runs, one sentence each."""
+    s = document["settings"]
+    sc = s["scenario"]
+    tde = s.get("tde")
+    ctrls = s.get("controllers", {})
+    limit = sc.get("torque_limit")
+    n = len(limit) if limit else len(next(iter(document["controllers"].values()))["rmse"])
+    traj = s.get("trajectory", {})
+    items = [
+        f"Plant: the {sc['robot']} model in MuJoCo ({n} joints), integrated by fixed-step RK4 "
+        f"at {s['substeps']} substeps per control sample of T = {s['dt'] * 1e3:g} ms, the "
+        "torque held between samples"
+        + (f"; torque limits {_joints(limit)} N m (the plant clips the torque and every "
+           "controller is told the limit)" if limit else "") + ".",
+        f"Reference: quintic segments through {len(traj.get('times', []))} configurations at "
+        f"t = {', '.join(f'{x:g}' for x in traj.get('times', []))} s, at rest at each; "
+        f"simulated {s['duration']:g} s"
+        + (f" of the scenario's {s.get('full_duration', s['duration']):g} s (shortened)"
+           if s.get("shortened") else "") + ".",
+    ]
+    if sc.get("payload_mass", 0.0) > 0.0:
+        text = (f"Payload: a {sc['payload_mass']:g} kg point mass at the flange from "
+                f"t = {sc['payload_time']:g} s")
+        if sc["payload_time"] >= s["duration"]:
+            text += ", after the end of this run: the run has no payload phase"
+        items.append(text + ".")
+    else:
+        items.append("No payload.")
+    sigma = sc.get("noise_sigma")
+    if sigma and (max(sigma) if isinstance(sigma, list) else sigma) > 0.0:
+        where = {"A": "added to the position that forms e, derivatives from the clean signal",
+                 "B": "added to the measured position and carried through the finite "
+                      "differences"}.get(sc.get("noise_variant"), "")
+        items.append(f"Position-measurement noise: Gaussian, sigma = {_joints(sigma)} rad, "
+                     f"variant {sc.get('noise_variant')} ({where}), seed {s.get('seed')}.")
+    else:
+        items.append("No measurement noise.")
+    items.append(
+        f"Added friction (on top of the model's): viscous Fv = {_joints(sc['Fv'])} N m s/rad, "
+        f"Coulomb Fc = {_joints(sc['Fc'])} N m; disturbance tau_d = A sin(2 pi f t + phase) "
+        f"with A = {_joints(sc['disturbance_amplitude'])} N m, "
+        f"f = {_joints(sc['disturbance_frequency'])} Hz.")
+    items.append(f"Gain rule: the paper's sliding-mode gains rescaled with the error scale "
+                 f"eps = {sc['error_scale']:g} and the time scale T_s = {sc['time_scale']:g} "
+                 "(`tdcontrol.scenarios`).")
+    for name, params in ctrls.items():
+        keys = [k for k in _GAIN_KEYS.get(name, ()) if k in params]
+        text = f"`{name}`: " + ", ".join(f"{k} = {_joints(params[k])}" for k in keys)
+        if name == "computed-torque":
+            text += (f"; nominal model {params.get('model', '')} (mass scale "
+                     f"{sc.get('mass_scale', 1.0):g}, friction scale "
+                     f"{_joints(sc.get('friction_scale', 1.0))}): it knows neither the "
+                     "disturbance nor the payload")
+        items.append(text + ".")
+    if tde:
+        source = tde.get("source")
+        if source == "suggest_M_bar":
+            source = "`suggest_M_bar` on the nominal model"
+        text = (f"M_bar = diag({', '.join(_num(x, 3) for x in tde['M_bar'])}) kg m^2 "
+                f"({source}); TDE condition max_q ||I - M(q)^-1 M_bar||_2 = "
+                f"{tde['condition']:.4f} without the payload")
+        if tde.get("condition_with_payload") is not None:
+            text += f", {tde['condition_with_payload']:.4f} with it"
+        text += (f", on configurations sampled in the box the via points span plus "
+                 f"{tde.get('bounds_margin', 0):g} rad")
+        if tde.get("source") == "suggest_M_bar" and not tde.get("suggestion_ok", True):
+            text += (f"; no diagonal reaches the target {tde['suggestion_target']:.3g} there, "
+                     f"so this is the best one ({tde['suggestion_best']:.4f})")
+        items.append(text + ".")
+    return items
+
+
+_WINDOW_TEXT = {"whole run": "Over the whole run", "t >= 1 s": "After the start-up (t >= 1 s)",
+                "before payload": "Before the payload", "after payload": "After the payload"}
+
+
+def _winner_sentences(winners) -> list[str]:
+    """One sentence per window naming the controller with the smallest RMSE, from the
+    numbers of :func:`tdcontrol.study.scenario_winners`."""
+    out = []
+    for w in winners:
+        head = _WINDOW_TEXT.get(w["window"], f"In the window {w['window']!r}")
+        if w["span"]:
+            head += f" ({w['span'][0]:g}-{w['span'][1]:g} s)"
+        ranking = dict(w["ranking"])
+        best = w["winner"]
+        text = (f"{head}: **{best}** has the smallest RMSE over all joints, "
+                f"{math.degrees(ranking[best]):.4g} deg")
+        if w["runner_up"] is not None:
+            runner = w["runner_up"]
+            text += (f", {w['ratio']:.3g} times below the runner-up {runner} "
+                     f"({math.degrees(ranking[runner]):.4g} deg)" if w["ratio"] else
+                     f", as does {runner}")
+        text += f"; it is best on {w['joints_won'][best]} of {w['n_joints']} joints"
+        rest = [f"{c} on {k}" for c, k in w["joints_won"].items() if k and c != best]
+        if rest:
+            text += f" ({', '.join(rest)})"
+        names = [c for c, _ in w["ranking"]]
+        if best != "antsm" and "antsm" in names:
+            text += (f"; the proposed antsm ranks {names.index('antsm') + 1} of {len(names)} "
+                     f"({math.degrees(ranking['antsm']):.4g} deg)")
+        if w["left_out"]:
+            text += f"; no value for {', '.join(w['left_out'])}"
+        out.append(text + ".")
+    return out
+
+
+def _peak_table(scenario_set) -> tuple:
+    """Peak torque per joint and controller as a share of the torque limit."""
+    limit = scenario_set.torque_limit
+    results = scenario_set.results
+    n = next(iter(results.values())).n
+    header = ["controller"] + [f"J{j + 1}" for j in range(n)]
+    rows = []
+    for name, res in results.items():
+        peak = abs(res.tau).max(axis=0) if res.t.size else [math.nan] * n
+        if limit:
+            rows.append([name] + [f"{p:.3g} ({p / lim:.0%})" for p, lim in
+                                  zip(peak, limit, strict=True)])
+        else:
+            rows.append([name] + [f"{p:.3g}" for p in peak])
+    if limit:
+        rows.append(["limit"] + [f"{x:g}" for x in limit])
+    return header, rows
+
+
+def _scenario_figures(name: str, paths: Mapping, out: Path, key: str) -> list:
+    blocks = []
+    figs, pngs = paths.get("figures", {}), paths.get("png", {})
+    for kind, caption in (
+            ("overview", f"{key}: per joint the tracking error, the torque with its limit, the "
+                         "TDE error h - h_hat and the adaptive gain K_hat; the dotted line marks "
+                         "the payload."),
+            ("zoom", f"{key}: tracking errors before, around and after the payload.")):
+        if figs.get(kind):
+            files = list(figs[kind])
+            shown = next((f for f in files if Path(f).suffix == ".png"), files[0])
+            blocks.append(_fig(_relative(shown, out), pngs.get(kind), caption))
+    return blocks
+
+
+def _scenario_blocks(scenario_set, paths: Mapping, out: Path, level: int = 3,
+                     key: str | None = None) -> list:
+    from . import scenarios
+    from .study import scenario_winners
+
+    document = paths.get("document")
+    if document is None:
+        from .study import scenario_document
+
+        document = scenario_document(scenario_set)
+    key = key or scenario_set.name
+    blocks = [_h(level, f"{scenario_set.name}: {scenario_set.title}")]
+    if scenario_set.shortened:
+        blocks.append(_p(f"**Shortened** to {scenario_set.duration:g} s of "
+                         f"{scenario_set.full_duration:g} s: the numbers describe the shortened "
+                         "runs."))
+    blocks.append(_p("Settings (per-joint values read joint 1 / joint 2 / ...; a single value "
+                     "holds for every joint):"))
+    blocks.append(_ul(_scenario_items(document, scenario_set)))
+    winners = scenario_winners(document)
+    if len(document["controllers"]) > 1 and winners:
+        blocks.append(_p("Which controller tracks best, from the RMSE over all joints (the RMS "
+                         "of the per-joint RMSEs) in each window:"))
+        blocks.append(_ul(_winner_sentences(winners)))
+    blocks += _scenario_figures(scenario_set.name, paths, out, key)
+    blocks.append(_p("Errors in degrees; `all` is the RMS over the joints of the per-joint "
+                     "RMSE; `saturated` is the largest share of samples at which a joint's "
+                     "torque sat at its limit (`metrics.json` holds the values in radians)."))
+    blocks += _markdown_blocks(scenarios.rmse_table(document))
+    header, rows = _peak_table(scenario_set)
+    blocks.append(_p("Peak torque |tau| [N m] per joint, as a share of the limit:"))
+    blocks.append(_table(header, rows))
+    return blocks
+
+
+def _robot_section(study, written: Mapping, out: Path) -> list:
+    blocks = [_h(2, "Robots")]
+    blocks.append(_p(
+        "Beyond the paper: the same controllers on MuJoCo models of real arms, the scenarios "
+        "of `tdcontrol.scenarios`. The sliding-mode gains keep the paper's dimensionless "
+        "structure, rescaled to each arm; M_bar is a constant diagonal chosen on the nominal "
+        "model; computed torque uses the nominal model. The figures show the TDC family, as "
+        "for the paper's cases; computed torque is in the tables. Simulating the "
+        f"{sum(len(s.results) for s in study.robots)} robot runs took "
+        f"{sum(s.wall_time for s in study.robots):.1f} s."))
+    for ss in study.robots:
+        blocks += _scenario_blocks(ss, written.get("robots", {}).get(ss.name, {}), out)
+    return blocks
+
+
+def render_scenario_run(scenario_set, paths: Mapping, out, *, command: str = "",
+                        key: str | None = None) -> tuple[str, str]:
+    """The Markdown and HTML report of a single robot-scenario run (``tdcontrol run
+    --robot``).
+
+    Args:
+        scenario_set: a :class:`tdcontrol.study.ScenarioSet` (usually one controller).
+        paths: what :func:`tdcontrol.study.write_scenario_set` returned.
+        out: the output directory (figure links are relative to it).
+        command: the command line that made the run, quoted in the report.
+        key: the figures' file name prefix.
+
+    Returns:
+        ``(markdown, html)``.
+    """
+    from . import __version__
+
+    out = Path(out)
+    names = ", ".join(scenario_set.results)
+    title = f"tdcontrol run: {scenario_set.name} with {names}"
+    blocks = [_h(1, title)]
+    blocks.append(_p(f"Generated by tdcontrol {__version__}"
+                     + (f" (`{command}`)" if command else "") + ". Simulating took "
+                     f"{scenario_set.wall_time:.1f} s."))
+    for name, res in scenario_set.results.items():
+        if res.status != "ok":
+            blocks.append(_p(f"**{name} diverged**: {res.message}"))
+    blocks += _scenario_blocks(scenario_set, paths, out, level=2, key=key)
+    key = key or scenario_set.name
+    blocks.append(_h(2, "Files"))
+    blocks.append(_ul([
+        "`report.md`, `report.html`: this report (the HTML embeds its figures).",
+        "`metrics.json`: `{scenario, label, case, title, settings, controllers: {name: "
+        "metrics}, tdcontrol_version}`, one value per joint, in SI units (angles in rad); "
+        "`metrics.csv`: the same values, one row per controller x metric (x window) x joint.",
+        f"`{key}-overview.png`"
+        + (f", `{key}-zoom.png`" if paths.get("figures", {}).get("zoom") else "")
+        + ": the figures.",
+        "`results/<controller>.npz`: each run, `tdcontrol.Result.load(path)` reads it.",
+    ]))
+    return blocks_to_markdown(blocks), blocks_to_html(blocks, title)

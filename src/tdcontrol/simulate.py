@@ -4,15 +4,13 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from . import _loop
+from . import _atomic, _loop
 from . import _validate as v
 from .controllers.base import Controller
 from .errors import ParameterTypeError, ResultFileError, SimulationDiverged
@@ -106,20 +104,12 @@ class Result:
         if path.suffix != ".npz":
             path = path.with_suffix(path.suffix + ".npz") if path.suffix else path.with_suffix(
                 ".npz")
-        path.parent.mkdir(parents=True, exist_ok=True)
         meta = {"format": "tdcontrol.Result", "format_version": RESULT_FORMAT_VERSION,
                 "status": self.status, "message": self.message, "wall_time": self.wall_time,
                 "settings": self.settings}
         arrays = {name: getattr(self, name) for name in _SERIES}
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                np.savez_compressed(fh, meta=np.array(json.dumps(meta)), **arrays)
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+        with _atomic.atomic_path(path) as tmp, open(tmp, "xb") as fh:
+            np.savez_compressed(fh, meta=np.array(json.dumps(meta)), **arrays)
         return path
 
     @classmethod

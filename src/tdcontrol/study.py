@@ -24,11 +24,24 @@ with ``<set>`` one of ``case1``, ``case2`` (noise variant A, the headline), ``ca
 Controllers: the paper's three (``antsm`` proposed, ``cntsm`` its Controller 2, ``ntsm`` its
 Controller 3), classical ``tdc`` (not in the paper's figures; gains in :class:`~tdcontrol.TDC`)
 and ``computed-torque`` (a model-based reference with an exact model, in the tables only).
+
+Robots (``reproduce(..., robots=True)``, needs ``pip install 'tdcontrol[robots]'``): the
+scenarios of :mod:`tdcontrol.scenarios` with every controller, written beside the cases::
+
+    DIR/<scenario>/<scenario>-overview.png   one row per joint: error, torque, TDE error, K_hat
+    DIR/<scenario>/<scenario>-zoom.png       errors before, around and after the payload
+    DIR/<scenario>/metrics.json, metrics.csv :func:`tdcontrol.scenarios.scenario_metrics`
+    DIR/<scenario>/results/<controller>.npz
+
+with ``<scenario>`` ``panda-payload`` and ``ur5-tracking``; :func:`run_robots` simulates them,
+:func:`write_scenario_set` writes one and :func:`scenario_winners` ranks the controllers in
+each window.
 """
 
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import json
 import math
@@ -39,8 +52,8 @@ from pathlib import Path
 
 import numpy as np
 
+from . import _atomic, paper
 from . import _validate as v
-from . import paper
 from .errors import ParameterError
 from .metrics import summary
 from .simulate import Result
@@ -62,6 +75,15 @@ __all__ = [
     "write_run_set",
     "write_study",
     "reproduce",
+    "ROBOT_CONTROLLERS",
+    "PAYLOAD_ZOOM",
+    "ScenarioSet",
+    "require_robots",
+    "run_robots",
+    "scenario_document",
+    "scenario_zoom_windows",
+    "scenario_winners",
+    "write_scenario_set",
 ]
 
 #: Controllers of the study, in table order.
@@ -73,6 +95,12 @@ FIGURE_CONTROLLERS = ("antsm", "cntsm", "ntsm", "tdc")
 ROLES = {"antsm": "proposed (paper, eq. 39)", "cntsm": "paper's Controller 2 (eq. 37)",
          "ntsm": "paper's Controller 3 (eq. 38)", "tdc": "classical TDC (eq. 6), extra",
          "computed-torque": "model-based reference with an exact model, extra"}
+#: Controllers of the robot scenarios, in table order (those of
+#: :data:`tdcontrol.scenarios.CONTROLLERS`).
+ROBOT_CONTROLLERS = ("antsm", "cntsm", "ntsm", "tdc", "computed-torque")
+#: The zoom window around the payload time ``t_p`` of a robot scenario:
+#: ``[t_p - PAYLOAD_ZOOM[0], t_p + PAYLOAD_ZOOM[1]]`` [s].
+PAYLOAD_ZOOM = (0.25, 1.0)
 #: Names of the three zoom windows of ``paper.WINDOWS``, in that order.
 WINDOW_NAMES = ("initial phase", "peak phase", "steady phase")
 
@@ -157,7 +185,8 @@ class Study:
         seed: noise seed.
         duration: the shortening override [s] or None.
         claims: the output of :func:`evaluate_claims`.
-        wall_time: seconds spent simulating.
+        wall_time: seconds spent simulating the paper's cases.
+        robots: the robot scenarios' :class:`ScenarioSet` s (empty unless asked for).
     """
 
     sets: tuple
@@ -167,6 +196,7 @@ class Study:
     duration: float | None
     claims: dict = field(default_factory=dict)
     wall_time: float = 0.0
+    robots: tuple = ()
 
     def set(self, key: str) -> RunSet:
         for s in self.sets:
@@ -317,7 +347,7 @@ def metrics_document(run_set: RunSet, *, settings: Mapping | None = None) -> dic
 _UNITS = {"rmse": "rad", "rmse_after_1s": "rad", "max_abs_error": "rad", "windows": "rad",
           "iae": "rad s", "ise": "rad^2 s", "itae": "rad s^2", "rms_torque": "N m",
           "tau_total_variation": "N m", "tde_error_rms": "N m", "K_hat_mean": "rad/s^2",
-          "K_hat_max": "rad/s^2"}
+          "K_hat_max": "rad/s^2", "saturation_fraction": "1"}
 CSV_COLUMNS = ("set", "case", "noise_variant", "controller", "metric", "window", "joint",
                "value", "unit")
 
@@ -326,8 +356,12 @@ def metrics_rows(document: Mapping) -> list[dict]:
     """The long-table rows of a ``metrics.json`` document: one per controller x metric
     (x window) x joint, with the columns of ``CSV_COLUMNS``; ``value`` is empty for NaN."""
     rows = []
-    base = {"set": document.get("label", f"case{document['case']}"), "case": document["case"],
-            "noise_variant": document["settings"].get("noise_variant") or ""}
+    settings = document["settings"]
+    variant = settings.get("noise_variant") or (settings.get("scenario") or {}).get(
+        "noise_variant")
+    case = document["case"]
+    base = {"set": document.get("label", f"case{case}"), "case": "" if case is None else case,
+            "noise_variant": variant or ""}
     for name, rec in document["controllers"].items():
         for metric, values in rec.items():
             if metric in ("status", "message", "role"):
@@ -351,10 +385,8 @@ def _write_csv(path: Path, rows: list[dict]) -> None:
 
 
 def _write_text(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text, encoding="utf-8")
-    tmp.replace(path)
+    """Write ``text`` to ``path`` atomically (see :mod:`tdcontrol._atomic`)."""
+    _atomic.write_text(path, text)
 
 
 def _dump_json(obj) -> str:
@@ -666,13 +698,283 @@ def _png(fig, written, plotting) -> bytes:
     return plotting.png_bytes(fig)
 
 
+# -- robot scenarios --------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class ScenarioSet:
+    """The runs of one robot scenario (:mod:`tdcontrol.scenarios`) with every controller.
+
+    Attributes:
+        name: the scenario (``"panda-payload"``).
+        results: controller name -> :class:`~tdcontrol.simulate.Result`.
+        duration: simulated time [s].
+        full_duration: the scenario's own length [s].
+        wall_time: seconds spent simulating.
+    """
+
+    name: str
+    results: dict
+    duration: float
+    full_duration: float
+    wall_time: float = 0.0
+
+    @property
+    def shortened(self) -> bool:
+        """Whether the runs are shorter than the scenario."""
+        return self.duration < self.full_duration - 1e-9
+
+    @property
+    def scenario(self) -> dict:
+        """``settings["scenario"]`` of the runs (they share it)."""
+        return next(iter(self.results.values())).settings.get("scenario") or {}
+
+    @property
+    def title(self) -> str:
+        """The scenario's one-line description."""
+        return self.scenario.get("title", self.name)
+
+    @property
+    def windows(self) -> dict:
+        """The metric windows ``{label: (t0, t1)}`` [s] (none without a payload in the run)."""
+        return {k: tuple(w) for k, w in self.scenario.get("windows", {}).items()}
+
+    @property
+    def payload_time(self) -> float | None:
+        """When the payload is picked up [s], or None when the run has none or ends before."""
+        sc = self.scenario
+        if sc.get("payload_mass", 0.0) > 0.0 and sc.get("payload_time", math.inf) < self.duration:
+            return float(sc["payload_time"])
+        return None
+
+    @property
+    def torque_limit(self):
+        """The per-joint torque limit [N m] (a list), or None."""
+        return self.scenario.get("torque_limit")
+
+
+def require_robots(names: Sequence[str] | None = None) -> None:
+    """Check that the robot scenarios ``names`` (default: all) can run here.
+
+    Raises:
+        ParameterError: an unknown scenario.
+        MissingDependency: MuJoCo or the robot descriptions are not installed (the message
+            names ``pip install 'tdcontrol[robots]'``).
+    """
+    from . import robots, scenarios
+
+    names = scenarios.SCENARIOS if names is None else names
+    for robot in dict.fromkeys(scenarios.info(name).robot for name in names):
+        robots.load(robot)
+
+
+def run_robots(names: Sequence[str] | None = None,
+               controllers: Sequence[str] = ROBOT_CONTROLLERS, *,
+               duration: float | None = None, seed: int = 0,
+               progress: Progress | None = None, **overrides) -> tuple:
+    """Simulate robot scenarios with every controller (no files are written).
+
+    Args:
+        names: scenarios of :data:`tdcontrol.scenarios.SCENARIOS` (default: all).
+        controllers: names of :data:`ROBOT_CONTROLLERS`.
+        duration: shortening override [s]: each scenario runs ``min(duration, its length)``.
+        seed: seed of the measurement noise.
+        progress: called as ``progress("robots", done, total, label)`` after each run.
+        **overrides: handed to :func:`tdcontrol.scenarios.scenario_study`.
+
+    Returns:
+        A tuple of :class:`ScenarioSet`, in the order of ``names``.
+
+    Raises:
+        ParameterError: an unknown scenario or controller, or a bad override.
+        MissingDependency: MuJoCo or the robot descriptions are not installed.
+    """
+    from . import scenarios
+
+    own = "study"
+    names = tuple(scenarios.SCENARIOS if names is None else names)
+    for name in names:
+        scenarios.info(name)
+    if isinstance(controllers, str):
+        controllers = (controllers,)
+    controllers = tuple(dict.fromkeys(
+        v.check_choice(own, "controllers", c, ROBOT_CONTROLLERS) for c in controllers))
+    if not controllers:
+        raise ParameterError("study.controllers must name at least one controller, got none",
+                             owner=own, name="controllers")
+    if duration is not None:
+        duration = v.check_number(own, "duration", duration, lo=0.0, lo_open=True)
+    seed = v.check_int(own, "seed", seed, lo=0)
+    total = len(names) * len(controllers)
+    out = []
+    for i, name in enumerate(names):
+        full = scenarios.info(name).duration
+        dur = full if duration is None else min(duration, full)
+        done = i * len(controllers)
+
+        def step(_phase, k, _total, controller, done=done, name=name):
+            if progress is not None:
+                progress("robots", done + k, total, f"{name} {controller}")
+
+        start = time.perf_counter()
+        results = scenarios.scenario_study(name, controllers, progress=step, duration=dur,
+                                           seed=seed, **overrides)
+        out.append(ScenarioSet(name=name, results=results, duration=dur, full_duration=full,
+                               wall_time=time.perf_counter() - start))
+    return tuple(out)
+
+
+def scenario_document(scenario_set: ScenarioSet, *, settings: Mapping | None = None) -> dict:
+    """The ``metrics.json`` document of a scenario set:
+    :func:`tdcontrol.scenarios.scenario_metrics` with ``settings["shortened"]`` and
+    ``settings["full_duration"]`` [s] added, and any ``settings`` given here."""
+    from . import scenarios
+
+    doc = scenarios.scenario_metrics(scenario_set.results, scenario_set.name)
+    doc["settings"]["shortened"] = scenario_set.shortened
+    doc["settings"]["full_duration"] = scenario_set.full_duration
+    if settings:
+        doc["settings"].update(settings)
+    return doc
+
+
+def scenario_zoom_windows(scenario_set: ScenarioSet) -> dict:
+    """The windows of the zoom figure ``{label: (t0, t1)}`` [s]: ``"before payload"``, the
+    payload pick-up (``PAYLOAD_ZOOM`` around it) and ``"after payload"``; none without a
+    payload in the run."""
+    tp = scenario_set.payload_time
+    if tp is None:
+        return {}
+    wins = scenario_set.windows
+    out = {}
+    if "before payload" in wins:
+        out["before payload"] = wins["before payload"]
+    lo = max(0.0, tp - PAYLOAD_ZOOM[0])
+    hi = min(scenario_set.duration, tp + PAYLOAD_ZOOM[1])
+    if hi > lo:
+        out["at the payload"] = (lo, hi)
+    if "after payload" in wins:
+        out["after payload"] = wins["after payload"]
+    return out
+
+
+def _rms(values) -> float | None:
+    """RMS over the joints of per-joint RMSEs (the RMSE of every joint's error together)."""
+    if values is None or not len(values) or any(x is None for x in values):
+        return None
+    return math.sqrt(sum(x * x for x in values) / len(values))
+
+
+def scenario_winners(document: Mapping) -> list[dict]:
+    """Rank the controllers of a scenario's ``metrics.json`` document in each window.
+
+    The measure is the RMSE over all joints together (the RMS of the per-joint RMSEs) [rad],
+    over the whole run, after the start-up (``t >= 1 s``, when the run is longer) and in each
+    metric window (``"before payload"``, ``"after payload"``). A controller without a value
+    (a diverged run, a window it does not reach) is left out of that window's ranking.
+
+    Returns:
+        One entry per window: ``{"window": label, "span": [t0, t1] or None, "ranking":
+        [[controller, rmse], ...] (best first), "winner", "runner_up" (or None),
+        "ratio" (runner-up over winner, or None), "joints_won": {controller: joints where it
+        has the smallest RMSE}, "n_joints", "left_out": [controllers without a value]}``.
+    """
+    recs = document["controllers"]
+    windows = document["settings"].get("windows", {})
+    columns = [("whole run", "rmse", None), ("t >= 1 s", "rmse_after_1s", None)]
+    columns += [(w, w, list(span)) for w, span in windows.items()]
+    out = []
+    for label, key, span in columns:
+        values = {c: (rec.get("windows", {}).get(key) if span is not None else rec.get(key))
+                  for c, rec in recs.items()}
+        overall = {c: _rms(vals) for c, vals in values.items()}
+        ranked = sorted((c for c, x in overall.items() if x is not None), key=overall.get)
+        if not ranked:
+            continue
+        n = len(values[ranked[0]])
+        won = dict.fromkeys(ranked, 0)
+        for j in range(n):
+            won[min(ranked, key=lambda c, j=j: values[c][j])] += 1
+        best, second = ranked[0], ranked[1] if len(ranked) > 1 else None
+        ratio = None
+        if second is not None and overall[best] > 0.0:
+            ratio = overall[second] / overall[best]
+        out.append({"window": label, "span": span,
+                    "ranking": [[c, overall[c]] for c in ranked], "winner": best,
+                    "runner_up": second, "ratio": ratio, "joints_won": won, "n_joints": n,
+                    "left_out": [c for c in recs if overall[c] is None]})
+    return out
+
+
+def write_scenario_set(scenario_set: ScenarioSet, directory, *,
+                       formats: Sequence[str] = ("png",),
+                       figure_controllers: Sequence[str] | None = FIGURE_CONTROLLERS,
+                       settings: Mapping | None = None, key: str | None = None,
+                       title: str | None = None) -> dict:
+    """Write one scenario set: figures, ``metrics.json``, ``metrics.csv``, ``results/*.npz``.
+
+    Args:
+        scenario_set: the runs.
+        directory: where to write (created).
+        formats: figure formats (``png``, ``pdf``, ``svg``).
+        figure_controllers: the controllers to draw (None, or none of them run: all).
+        settings: extra entries of ``metrics.json``'s settings.
+        key: file name prefix of the figures (default: the scenario's name).
+        title: figure title (default: the scenario's title).
+
+    Returns:
+        As :func:`write_run_set`: ``{"metrics", "csv", "results": {name: path}, "figures":
+        {"overview": [paths], "zoom": [paths]}, "png": {kind: bytes}, "document": dict}``.
+    """
+    from . import plotting
+
+    ss = scenario_set
+    out = Path(directory)
+    out.mkdir(parents=True, exist_ok=True)
+    doc = scenario_document(ss, settings=settings)
+    paths = {"metrics": out / "metrics.json", "csv": out / "metrics.csv", "results": {},
+             "figures": {}, "png": {}, "document": doc}
+    _write_text(paths["metrics"], _dump_json(doc))
+    _write_csv(paths["csv"], metrics_rows(doc))
+    for name, res in ss.results.items():
+        paths["results"][name] = res.save(out / "results" / f"{name}.npz")
+    drawn = {c: r for c, r in ss.results.items()
+             if figure_controllers is None or c in figure_controllers}
+    if not drawn:
+        drawn = dict(ss.results)
+    key = key or ss.name
+    over_title = title or ss.title
+    zoom_title = f"{title or ss.title}: tracking errors around the payload"
+    if ss.shortened:
+        over_title += f" [shortened to {ss.duration:g} s of {ss.full_duration:g} s]"
+        zoom_title += f" [shortened to {ss.duration:g} s of {ss.full_duration:g} s]"
+    for name, res in drawn.items():
+        if res.status != "ok":
+            over_title += f" [{name} diverged at t = {res.t[-1]:.4g} s]"
+            zoom_title += f" [{name} diverged at t = {res.t[-1]:.4g} s]"
+    tp = ss.payload_time
+    events = {"payload picked up": tp} if tp is not None else None
+    fig = plotting.joint_overview_figure(drawn, title=over_title, torque_limit=ss.torque_limit,
+                                         events=events)
+    paths["figures"]["overview"] = plotting.save_figure(fig, out / f"{key}-overview", formats)
+    paths["png"]["overview"] = _png(fig, paths["figures"]["overview"], plotting)
+    # A diverged run stops early: zoom only into windows that some drawn run reaches.
+    wins = {label: w for label, w in scenario_zoom_windows(ss).items()
+            if any(r.t.size and w[0] < r.t[-1] - 1e-12 for r in drawn.values())}
+    if wins:
+        fig = plotting.joint_zoom_figure(drawn, wins, title=zoom_title, events=events)
+        paths["figures"]["zoom"] = plotting.save_figure(fig, out / f"{key}-zoom", formats)
+        paths["png"]["zoom"] = _png(fig, paths["figures"]["zoom"], plotting)
+    return paths
+
+
 def write_study(study: Study, out, *, formats: Sequence[str] = ("png",),
                 progress: Progress | None = None) -> dict:
     """Write every artefact of ``study`` under ``out`` (layout in the module docstring).
 
     Returns:
-        ``{"sets": {key: paths of write_run_set}, "claims": path, "metrics_csv": path,
-        "report_md": path, "report_html": path}``.
+        ``{"sets": {key: paths of write_run_set}, "robots": {scenario: paths of
+        write_scenario_set}, "claims": path, "metrics_csv": path, "report_md": path,
+        "report_html": path}``.
     """
     from . import report
 
@@ -682,16 +984,22 @@ def write_study(study: Study, out, *, formats: Sequence[str] = ("png",),
                              owner="study", name="formats")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    written = {"sets": {}}
+    written = {"sets": {}, "robots": {}}
     rows = []
-    total = len(study.sets)
-    for i, rs in enumerate(study.sets):
+    keys = [rs.key for rs in study.sets] + [ss.name for ss in study.robots]
+    total = len(keys)
+    for i, item in enumerate((*study.sets, *study.robots)):
         if progress is not None:
-            progress("write", i, total, rs.key)
-        written["sets"][rs.key] = write_run_set(rs, out / rs.key, formats=formats)
-        rows += metrics_rows(json.loads(written["sets"][rs.key]["metrics"].read_text()))
+            progress("write", i, total, keys[i])
+        if isinstance(item, ScenarioSet):
+            paths = written["robots"][item.name] = write_scenario_set(
+                item, out / item.name, formats=formats)
+        else:
+            paths = written["sets"][item.key] = write_run_set(item, out / item.key,
+                                                              formats=formats)
+        rows += metrics_rows(json.loads(paths["metrics"].read_text(encoding="utf-8")))
         if progress is not None:
-            progress("write", i + 1, total, rs.key)
+            progress("write", i + 1, total, keys[i])
     written["metrics_csv"] = out / "metrics.csv"
     _write_csv(written["metrics_csv"], rows)
     written["claims"] = out / "claims.json"
@@ -707,24 +1015,39 @@ def write_study(study: Study, out, *, formats: Sequence[str] = ("png",),
 def reproduce(out="tdcontrol-results", *, cases: Sequence[int] = paper.CASES,
               noise_variants: Sequence[str] = ("A", "B"), formats: Sequence[str] = ("png",),
               controllers: Sequence[str] = STUDY_CONTROLLERS, duration: float | None = None,
-              seed: int = 0, progress: Progress | None = None) -> Study:
+              seed: int = 0, robots: bool = False, progress: Progress | None = None) -> Study:
     """Run the paper's study and write all its artefacts under ``out``.
 
     Args:
         out: output directory (created).
-        cases, noise_variants, controllers, duration, seed: as for :func:`run_study`.
+        cases, noise_variants, controllers, duration, seed: as for :func:`run_study`;
+            ``controllers``, ``duration`` and ``seed`` apply to the robot scenarios too.
         formats: figure formats.
+        robots: also run the robot scenarios (:func:`run_robots`) and write them beside the
+            cases, with a section of the report. Checked before anything runs.
         progress: ``progress(phase, done, total, label)`` with phase ``"simulate"`` (one step
-            per run) then ``"write"`` (called before and after each run set is written).
+            per run of the paper's cases), ``"robots"`` (one per robot run), then ``"write"``
+            (called before and after each set is written).
 
     Returns:
         The :class:`Study`; its artefacts are on disk.
+
+    Raises:
+        MissingDependency: ``robots`` without MuJoCo or the robot descriptions installed.
     """
     from . import plotting
 
     for f in formats:
         v.check_choice("study", "formats", f, plotting.FORMATS)
+    if robots:
+        # Fail before the paper's cases run, not after.
+        require_robots()
+        for c in controllers:
+            v.check_choice("study", "controllers", c, ROBOT_CONTROLLERS)
     st = run_study(cases, noise_variants, controllers, duration=duration, seed=seed,
                    progress=progress)
+    if robots:
+        sets = run_robots(None, controllers, duration=duration, seed=seed, progress=progress)
+        st = dataclasses.replace(st, robots=sets)
     write_study(st, out, formats=formats, progress=progress)
     return st

@@ -75,9 +75,7 @@ import hashlib
 import itertools
 import json
 import math
-import os
 import sys
-import tempfile
 import time
 import warnings
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -88,9 +86,9 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from . import _atomic, paper
 from . import _validate as v
 from . import metrics as _metrics
-from . import paper
 from .errors import (
     MissingDependency,
     ParameterError,
@@ -776,17 +774,7 @@ def _chunk_path(out: Path, c: int) -> Path:
 
 
 def _atomic_write_bytes(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    _atomic.write_bytes(path, data)
 
 
 def _arrow_type(pa, value):
@@ -814,17 +802,8 @@ def _rows_table(pa, rows: list[dict], metadata: dict | None = None):
 
 def _write_chunk(pa, pq, path: Path, rows: list[dict], metadata: dict) -> None:
     table = _rows_table(pa, rows, metadata)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
+    with _atomic.atomic_path(path) as tmp:
         pq.write_table(table, tmp)
-        with open(tmp, "rb") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def read_results(out):
