@@ -39,7 +39,7 @@ from .errors import ParameterError, ParameterTypeError, ShapeError
 from .metrics import _windows
 from .plants.base import Plant
 from .signals import Disturbance, MeasurementNoise
-from .simulate import _STATUS_TEXT, _UNITS, DEFAULT_BOUNDS, VELOCITY_SOURCES, Result
+from .simulate import DEFAULT_BOUNDS, VELOCITY_SOURCES, Result, divergence_message
 from .trajectories import Trajectory
 
 __all__ = ["simulate_batch", "BatchResult", "SERIES", "METRICS"]
@@ -408,19 +408,6 @@ def _window_bounds(own: str, windows, t: np.ndarray):
     return list(labels), bounds, pairs
 
 
-def _message(code: int, k: int, joint: int, value: float, n_done: int, t: np.ndarray) -> str:
-    """The message of :class:`~tdcontrol.Result` for a run that stopped (as ``simulate``)."""
-    where = f"t = {t[min(k, len(t) - 1)]:.6g} s"
-    what = _STATUS_TEXT.get(code, f"status {code}")
-    if joint >= 0:
-        unit = _UNITS.get(code, "")
-        text = (f"diverged at {where}: joint {joint + 1} {what} "
-                f"(value {value:.6g}{' ' + unit if unit else ''})")
-    else:
-        text = f"diverged at {where}: {what}"
-    return text + f"; kept the {n_done} samples before"
-
-
 @contextmanager
 def _threads(own: str, threads):
     """Run with ``threads`` numba threads (None: numba's current setting), restored after."""
@@ -594,7 +581,7 @@ def simulate_batch(plant, controller, trajectory: Trajectory, *, duration: float
 
     status = np.where(status_out[:, 0] == _loop.OK, "ok", "diverged")
     message = tuple(
-        "" if status_out[r, 0] == _loop.OK else _message(
+        "" if status_out[r, 0] == _loop.OK else divergence_message(
             int(status_out[r, 0]), int(status_out[r, 1]), int(status_out[r, 2]),
             float(value_out[r]), int(n_done_out[r]), t)
         for r in range(n_runs))

@@ -377,6 +377,21 @@ def _run_stepping(plant, controller, q0, dq0, ref, dt, substeps, disturbance, no
     return log, n_samples, status, value
 
 
+def divergence_message(code: int, k: int, joint: int, value: float, n_done: int,
+                       t: np.ndarray) -> str:
+    """``Result.message`` of a run that stopped with status ``code`` at sample ``k``: when,
+    which joint (``-1``: none), what and the value, and how many samples were kept."""
+    where = f"t = {t[min(k, len(t) - 1)]:.6g} s"
+    what = _STATUS_TEXT.get(code, f"status {code}")
+    if joint >= 0:
+        unit = _UNITS.get(code, "")
+        text = (f"diverged at {where}: joint {joint + 1} {what} "
+                f"(value {value:.6g}{' ' + unit if unit else ''})")
+    else:
+        text = f"diverged at {where}: {what}"
+    return text + f"; kept the {n_done} samples before"
+
+
 def _make_result(t, ref, log, n_done, status, value, wall, settings) -> Result:
     keep = slice(0, n_done)
     q = log[_loop.LOG_Q, keep]
@@ -385,16 +400,8 @@ def _make_result(t, ref, log, n_done, status, value, wall, settings) -> Result:
     code = int(status[0])
     if code != _loop.OK:
         res_status = "diverged"
-        k, joint = int(status[1]), int(status[2])
-        where = f"t = {t[min(k, len(t) - 1)]:.6g} s"
-        what = _STATUS_TEXT.get(code, f"status {code}")
-        if joint >= 0:
-            unit = _UNITS.get(code, "")
-            message = (f"diverged at {where}: joint {joint + 1} {what} "
-                       f"(value {value[0]:.6g}{' ' + unit if unit else ''})")
-        else:
-            message = f"diverged at {where}: {what}"
-        message += f"; kept the {n_done} samples before"
+        message = divergence_message(code, int(status[1]), int(status[2]), float(value[0]),
+                                     n_done, t)
     return Result(
         t=t[keep].copy(), q=q.copy(), dq=log[_loop.LOG_DQ, keep].copy(), q_d=q_d.copy(),
         dq_d=ref[keep, 1, :].copy(), error=(q_d - q).copy(), tau=log[_loop.LOG_TAU, keep].copy(),
