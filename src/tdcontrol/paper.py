@@ -50,6 +50,7 @@ __all__ = [
     "run",
     "monte_carlo",
     "OVERRIDES",
+    "CONTROLLER_PARAMETERS",
 ]
 
 CASES = (1, 2, 3)
@@ -81,7 +82,9 @@ WINDOWS = {
 }
 _DURATION = {1: 15.0, 2: 15.0, 3: 16.0}
 
-_GAIN_NAMES = {
+#: The parameters each controller of the study takes, by name (``tdcontrol run --set``,
+#: overrides of :func:`run`); shared by every study of the project.
+CONTROLLER_PARAMETERS = {
     "antsm": ("k", "a", "rho1", "rho2", "beta", "eta", "Delta", "K_min", "K_max", "K0",
               "adaptive", "phi", "switching", "M_bar", "L", "accel_cutoff", "tau_max"),
     "cntsm": ("k", "a", "rho1", "rho2", "beta", "phi", "M_bar", "L", "accel_cutoff", "tau_max"),
@@ -93,7 +96,7 @@ _RUN_NAMES = ("dt", "duration", "substeps", "noise_variant", "noise_sigma", "see
               "disturbance_amplitude", "disturbance_frequency", "disturbance_phase")
 _ARM_NAMES = ("l1", "l2", "m1", "m2", "g", "Fv", "Fc", "payload", "payload_time")
 #: Every override :func:`run` accepts.
-OVERRIDES = tuple(sorted(set().union(*_GAIN_NAMES.values(), _RUN_NAMES, _ARM_NAMES)))
+OVERRIDES = tuple(sorted(set().union(*CONTROLLER_PARAMETERS.values(), _RUN_NAMES, _ARM_NAMES)))
 
 
 def arm(**params) -> TwoLinkArm:
@@ -117,7 +120,7 @@ def controller(name: str, *, dt: float = 1e-3, model: TwoLinkArm | None = None, 
     ``computed-torque`` is handed ``model`` (default: the paper's arm, an exact model).
     """
     name = v.check_choice("paper.controller", "name", name, CONTROLLERS)
-    v.check_no_unknown(f"paper.controller({name!r})", gains, _GAIN_NAMES[name])
+    v.check_no_unknown(f"paper.controller({name!r})", gains, CONTROLLER_PARAMETERS[name])
     n = 2
     if name == "computed-torque":
         return ComputedTorque(arm() if model is None else model, dt=dt, **gains)
@@ -125,7 +128,7 @@ def controller(name: str, *, dt: float = 1e-3, model: TwoLinkArm | None = None, 
         base = {"M_bar": PAPER_GAINS["M_bar"], "L": PAPER_GAINS["L"]}
         return TDC(n, dt=dt, **{**base, **gains})
     cls = {"antsm": ANTSM, "cntsm": CNTSM, "ntsm": NTSM}[name]
-    base = {key: PAPER_GAINS[key] for key in _GAIN_NAMES[name] if key in PAPER_GAINS}
+    base = {key: PAPER_GAINS[key] for key in CONTROLLER_PARAMETERS[name] if key in PAPER_GAINS}
     return cls(n, dt=dt, **{**base, **gains})
 
 
@@ -167,12 +170,12 @@ def run(case: int, controller_name: str, **overrides) -> Result:
     case = _check_case(case)
     name = v.check_choice("paper.run", "controller", controller_name, CONTROLLERS)
     v.check_no_unknown("paper.run", overrides, OVERRIDES, what="override")
-    gains = {k: val for k, val in overrides.items() if k in _GAIN_NAMES[name]}
+    gains = {k: val for k, val in overrides.items() if k in CONTROLLER_PARAMETERS[name]}
     stray = sorted(set(overrides) - set(gains) - set(_RUN_NAMES) - set(_ARM_NAMES))
     if stray:
         raise ParameterError(
             f"paper.run: override {stray[0]!r} does not apply to {name!r}; its parameters: "
-            f"{', '.join(_GAIN_NAMES[name])}", owner="paper.run", name=stray[0])
+            f"{', '.join(CONTROLLER_PARAMETERS[name])}", owner="paper.run", name=stray[0])
     s = case_settings(case, **overrides)
     plant = arm(**{k: overrides[k] for k in _ARM_NAMES if k in overrides})
     ctrl = controller(name, dt=s["dt"], **gains)
@@ -263,12 +266,12 @@ def monte_carlo(case: int, controller_name: str, n_runs: int, *, seed: int = 0,
                 f"{own}: {key!r} is drawn per run; set its range with amplitude= or phase=",
                 owner=own, name=key, value=overrides[key])
     v.check_no_unknown(own, overrides, OVERRIDES, what="override")
-    gains = {k: val for k, val in overrides.items() if k in _GAIN_NAMES[name]}
+    gains = {k: val for k, val in overrides.items() if k in CONTROLLER_PARAMETERS[name]}
     stray = sorted(set(overrides) - set(gains) - set(_RUN_NAMES) - set(_ARM_NAMES))
     if stray:
         raise ParameterError(
             f"{own}: override {stray[0]!r} does not apply to {name!r}; its parameters: "
-            f"{', '.join(_GAIN_NAMES[name])}", owner=own, name=stray[0])
+            f"{', '.join(CONTROLLER_PARAMETERS[name])}", owner=own, name=stray[0])
     s = case_settings(case, **overrides)
     arm_over = {k: overrides[k] for k in _ARM_NAMES if k in overrides}
     m2 = v.check_number(own, "m2", arm_over.pop("m2", ARM_PARAMS["m2"]), lo=0.0, lo_open=True)

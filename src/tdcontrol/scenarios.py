@@ -96,7 +96,7 @@ from . import robots
 from .controllers import ANTSM, CNTSM, NTSM, TDC, ComputedTorque
 from .errors import ParameterError
 from .metrics import summary
-from .paper import PAPER_GAINS
+from .paper import CONTROLLER_PARAMETERS, PAPER_GAINS
 from .signals import MeasurementNoise, SineDisturbance
 from .simulate import Result, simulate
 from .trajectories import QuinticViaPoints
@@ -211,14 +211,6 @@ DISTURBANCE_FRACTION = 0.01
 #: Margin [rad] around the via points' box where M_bar is chosen.
 BOUNDS_MARGIN = 0.2
 
-_GAIN_NAMES = {
-    "antsm": ("k", "a", "rho1", "rho2", "beta", "eta", "Delta", "K_min", "K_max", "K0",
-              "adaptive", "phi", "switching", "M_bar", "L", "accel_cutoff", "tau_max"),
-    "cntsm": ("k", "a", "rho1", "rho2", "beta", "phi", "M_bar", "L", "accel_cutoff", "tau_max"),
-    "ntsm": ("k", "a", "rho2", "phi", "M_bar", "L", "accel_cutoff", "tau_max"),
-    "tdc": ("kp", "kd", "M_bar", "L", "accel_cutoff", "tau_max"),
-    "computed-torque": ("kp", "kd", "include_friction", "tau_max"),
-}
 _RUN_NAMES = ("duration", "dt", "substeps", "seed", "velocity", "noise_sigma", "noise_variant",
               "disturbance_amplitude", "disturbance_frequency", "disturbance_phase")
 _PLANT_NAMES = ("payload_mass", "payload_time", "payload_offset", "Fv", "Fc")
@@ -226,7 +218,7 @@ _MODEL_NAMES = ("mass_scale", "friction_scale")
 _RULE_NAMES = ("error_scale", "time_scale", "bounds_margin")
 _SHARED_NAMES = _RUN_NAMES + _PLANT_NAMES + _MODEL_NAMES + _RULE_NAMES
 #: Every override :func:`run_scenario` accepts.
-OVERRIDES = tuple(sorted(set().union(*_GAIN_NAMES.values(), _SHARED_NAMES)))
+OVERRIDES = tuple(sorted(set().union(*CONTROLLER_PARAMETERS.values(), _SHARED_NAMES)))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -264,10 +256,10 @@ def _check_controller(owner: str, controller) -> str:
 def _check_overrides(owner: str, overrides: Mapping, controllers: Sequence[str]) -> None:
     """Unknown names, and gains that none of ``controllers`` has, are errors."""
     v.check_no_unknown(owner, overrides, OVERRIDES, what="override")
-    accepted = set(_SHARED_NAMES).union(*(_GAIN_NAMES[c] for c in controllers))
+    accepted = set(_SHARED_NAMES).union(*(CONTROLLER_PARAMETERS[c] for c in controllers))
     stray = sorted(set(overrides) - accepted)
     if stray:
-        names = sorted(set().union(*(_GAIN_NAMES[c] for c in controllers)))
+        names = sorted(set().union(*(CONTROLLER_PARAMETERS[c] for c in controllers)))
         which = ", ".join(repr(c) for c in controllers)
         whose = "its" if len(controllers) == 1 else "their"
         raise ParameterError(
@@ -385,7 +377,7 @@ def _gains(controller: str, eps: float, ts: float, overrides: Mapping) -> dict:
             "Delta": p["Delta"] * eps, "K_min": p["K_min"] * eps / ts**2,
             "K_max": p["K_max"] * eps / ts**2, "phi": p["phi"] * eps,
             "kp": (OMEGA / ts) ** 2, "kd": 2.0 * OMEGA / ts}
-    names = _GAIN_NAMES[controller]
+    names = CONTROLLER_PARAMETERS[controller]
     gains = {k: val for k, val in base.items() if k in names}
     gains.update({k: val for k, val in overrides.items() if k in names})
     return gains
@@ -615,7 +607,7 @@ def scenario_study(name: str, controllers: Sequence[str] = CONTROLLERS, *,
     out = {}
     for i, c in enumerate(controllers):
         own = {k: val for k, val in overrides.items()
-               if k in _SHARED_NAMES or k in _GAIN_NAMES[c]}
+               if k in _SHARED_NAMES or k in CONTROLLER_PARAMETERS[c]}
         out[c] = _simulate(spec, c, plant, nominal, s, own, tde)
         if progress is not None:
             progress("simulate", i + 1, len(controllers), c)
