@@ -484,20 +484,7 @@ def zoom_figure(results: Mapping, windows, *, title: str | None = None,
         for j in range(n):
             ax = fig.add_subplot(grid[r, j])
             first_ax = first_ax or ax
-            shown = False
-            for name in order:
-                res, st = results[name], styles[name]
-                t = np.asarray(res.t)
-                slack = 1e-9 * max(1.0, abs(t0), abs(t1))
-                keep = (t >= t0 - slack) & (t <= t1 + slack)
-                if not keep.any():
-                    continue
-                shown = True
-                ax.plot(t[keep], np.rad2deg(res.error[keep, j]), color=st["color"],
-                        lw=st["lw"], zorder=st["z"], label=st["label"])
-            if not shown:
-                raise ParameterError(f"{owner}.windows[{r}] = ({t0:g}, {t1:g}) s selects no "
-                                     "sample of any run", owner=owner, name="windows")
+            _window_errors(ax, results, order, styles, j, t0, t1, owner, r)
             ax.set_xlim(t0, t1)
             ax.axhline(0.0, color="0.5", lw=0.6, zorder=0)
             phase = window_names[r] if window_names is not None else label
@@ -870,20 +857,7 @@ def joint_zoom_figure(results: Mapping, windows, *, title: str | None = None,
         for c, (label, t0, t1) in enumerate(wins):
             ax = fig.add_subplot(grid[j, c], sharex=tops.get(c))
             tops.setdefault(c, ax)
-            shown = False
-            for name in order:
-                res, st = results[name], styles[name]
-                t = np.asarray(res.t)
-                slack = 1e-9 * max(1.0, abs(t0), abs(t1))
-                keep = (t >= t0 - slack) & (t <= t1 + slack)
-                if not keep.any():
-                    continue
-                shown = True
-                ax.plot(t[keep], np.rad2deg(res.error[keep, j]), color=st["color"],
-                        lw=st["lw"], zorder=st["z"], label=st["label"])
-            if not shown:
-                raise ParameterError(f"{owner}.windows[{c}] = ({t0:g}, {t1:g}) s selects no "
-                                     "sample of any run", owner=owner, name="windows")
+            _window_errors(ax, results, order, styles, j, t0, t1, owner, c)
             ax.set_xlim(t0, t1)
             ax.axhline(0.0, color="0.5", lw=0.6, zorder=0)
             # An event on a window's edge would hide under the spine: only those inside.
@@ -1327,6 +1301,24 @@ def save_figure(fig: Figure, path, formats: Sequence[str] = ("png",)) -> list[Pa
         _atomic_savefig(fig, target, fmt)
         written.append(target)
     return written
+
+
+def _window_errors(ax, results, order, styles, j, t0, t1, owner, index) -> None:
+    """Draw joint ``j``'s tracking error [deg] of every run inside the window ``[t0, t1]``."""
+    shown = False
+    for name in order:
+        res, st = results[name], styles[name]
+        t = np.asarray(res.t)
+        slack = 1e-9 * max(1.0, abs(t0), abs(t1))  # keep grid points such as 6.2 s
+        keep = (t >= t0 - slack) & (t <= t1 + slack)
+        if not keep.any():
+            continue
+        shown = True
+        ax.plot(t[keep], np.rad2deg(res.error[keep, j]), color=st["color"], lw=st["lw"],
+                zorder=st["z"], label=st["label"])
+    if not shown:
+        raise ParameterError(f"{owner}.windows[{index}] = ({t0:g}, {t1:g}) s selects no sample "
+                             "of any run", owner=owner, name="windows")
 
 
 def _atomic_savefig(fig: Figure, target: Path, fmt: str) -> None:
