@@ -626,6 +626,19 @@ def evaluate_claims(study: Study) -> dict:
 
 # -- writing ---------------------------------------------------------------------------------
 
+def _write_numbers(out: Path, doc: dict, results: Mapping) -> dict:
+    """``metrics.json``, ``metrics.csv`` and ``results/<controller>.npz`` of one set, in
+    ``out``; returns the paths (figures are added by the caller)."""
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {"metrics": out / "metrics.json", "csv": out / "metrics.csv", "results": {},
+             "figures": {}, "png": {}}
+    _write_text(paths["metrics"], _dump_json(doc))
+    _write_csv(paths["csv"], metrics_rows(doc))
+    for name, res in results.items():
+        paths["results"][name] = res.save(out / "results" / f"{name}.npz")
+    return paths
+
+
 def write_run_set(run_set: RunSet, directory, *, formats: Sequence[str] = ("png",),
                   figure_controllers: Sequence[str] | None = FIGURE_CONTROLLERS,
                   settings: Mapping | None = None,
@@ -649,14 +662,8 @@ def write_run_set(run_set: RunSet, directory, *, formats: Sequence[str] = ("png"
     from . import plotting
 
     out = Path(directory)
-    out.mkdir(parents=True, exist_ok=True)
     doc = metrics_document(run_set, settings=settings)
-    paths = {"metrics": out / "metrics.json", "csv": out / "metrics.csv", "results": {},
-             "figures": {}, "png": {}}
-    _write_text(paths["metrics"], _dump_json(doc))
-    _write_csv(paths["csv"], metrics_rows(doc))
-    for name, res in run_set.results.items():
-        paths["results"][name] = res.save(out / "results" / f"{name}.npz")
+    paths = _write_numbers(out, doc, run_set.results)
     drawn = {c: r for c, r in run_set.results.items()
              if figure_controllers is None or c in figure_controllers}
     if not drawn:
@@ -929,14 +936,9 @@ def write_scenario_set(scenario_set: ScenarioSet, directory, *,
 
     ss = scenario_set
     out = Path(directory)
-    out.mkdir(parents=True, exist_ok=True)
     doc = scenario_document(ss, settings=settings)
-    paths = {"metrics": out / "metrics.json", "csv": out / "metrics.csv", "results": {},
-             "figures": {}, "png": {}, "document": doc}
-    _write_text(paths["metrics"], _dump_json(doc))
-    _write_csv(paths["csv"], metrics_rows(doc))
-    for name, res in ss.results.items():
-        paths["results"][name] = res.save(out / "results" / f"{name}.npz")
+    paths = _write_numbers(out, doc, ss.results)
+    paths["document"] = doc
     drawn = {c: r for c, r in ss.results.items()
              if figure_controllers is None or c in figure_controllers}
     if not drawn:
