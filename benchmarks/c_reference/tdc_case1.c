@@ -5,7 +5,7 @@
  *   - reference: quintic segments through the via points of Table 1, sampled on the grid;
  *   - controller every T = 1 ms: backward-difference velocity and acceleration, TDE
  *     h_hat = tau(k-1) - M_bar ddq(k-1), ANTSM law of eq. (39), adaptive gain of eq. (10);
- *   - plant: the 2-DOF arm (NOTES errata 1-3) with viscous and Coulomb friction and the
+ *   - plant: the 2-DOF arm (errata in docs/equations.md) with viscous and Coulomb friction and the
  *     disturbance sin(pi t) at every RK4 stage, RK4 at 10 substeps, torque held;
  *   - every signal logged into arrays (q, dq, tau, h, h_hat, K_hat, s), as tdcontrol does.
  *

@@ -1,5 +1,5 @@
 """The paper's study: the 2-DOF arm, the controller parameters and the three cases of
-section 4, exactly as ``NOTES.md`` fixes what the paper leaves open.
+section 4, exactly as ``docs/reproduction.md`` fixes what the paper leaves open.
 
 >>> from tdcontrol import paper
 >>> result = paper.run(1, "antsm")            # case 1, the proposed controller

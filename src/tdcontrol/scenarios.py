@@ -134,7 +134,8 @@ ROLES = {"antsm": "proposed (paper, eq. 39)", "cntsm": "paper's Controller 2 (eq
          "computed-torque": "model-based: nominal model without the payload"}
 #: Labels of the metric windows of a scenario with a payload.
 WINDOW_NAMES = ("before payload", "after payload")
-#: The start-up of the TDE that the "before payload" window leaves out [s] (NOTES.md).
+#: The start-up of the TDE that the "before payload" window leaves out [s]
+#: (docs/reproduction.md, item 5).
 STARTUP = 1.0
 #: The outer-loop natural frequency of classical TDC and computed torque at ``T_s = 1``
 #: [rad/s] (the TDC defaults).

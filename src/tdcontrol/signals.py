@@ -7,7 +7,7 @@ user callable is sampled on the grid of stage times before the loop starts, so n
 on the hot path.
 
 Noise is Gaussian, one fresh draw per control sample, from a seeded ``numpy.random.Generator``.
-Where it enters (NOTES.md, case 2) is a named variant:
+Where it enters (docs/reproduction.md, item 7) is a named variant:
 
 * ``"A"``: added to the position that forms ``e``; velocity and acceleration are computed from
   the clean position (a separate clean sensor);

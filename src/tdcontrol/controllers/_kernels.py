@@ -83,7 +83,7 @@ def sgn(x):
 
 @njit(cache=True)
 def sig(x, p):
-    """``sig(x)^p = |x|^p sgn(x)`` (NOTES erratum 4), element of eq. (7)."""
+    """``sig(x)^p = |x|^p sgn(x)`` (docs/reproduction.md, item 2), element of eq. (7)."""
     if x == 0.0:
         return 0.0
     return abs(x) ** p * sgn(x)
@@ -107,7 +107,8 @@ def state_rows(L):
 
 @njit(cache=True)
 def reset_state(state, q0, gains):
-    """Start-up of NOTES.md: ``q(-1) = q(-2) = q(0)``, ``tau(-1) = 0``, ``K_hat(0) = K0``."""
+    """Start-up (docs/reproduction.md, item 5): ``q(-1) = q(-2) = q(0)``, ``tau(-1) = 0``,
+    ``K_hat(0) = K0``."""
     # Element loops rather than slice assignment: the same effect, and numba compiles them
     # without its broadcasting and error-message machinery (seconds of first-call time).
     for r in range(state.shape[0]):

@@ -134,7 +134,8 @@ class Controller:
 
     # -- the real-time interface -------------------------------------------------------------
     def reset(self, q0) -> None:
-        """Start-up of NOTES.md: ``q(-1) = q(-2) = q0``, ``tau(-1) = 0``, ``K_hat = K0``.
+        """Start-up (docs/reproduction.md, item 5): ``q(-1) = q(-2) = q0``, ``tau(-1) = 0``,
+        ``K_hat = K0``.
 
         Args:
             q0: initial joint position [rad], shape (n,).

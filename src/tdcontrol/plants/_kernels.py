@@ -33,7 +33,8 @@ def _sgn(x):
 
 @njit(cache=True, inline="always")
 def two_link_terms_scalar(p, t, q1, q2, dq1, dq2):
-    """``M(q)`` and ``C dq + G`` (no friction) of the 2-DOF arm (NOTES errata 1-3), on scalars.
+    """``M(q)`` and ``C dq + G`` (no friction) of the 2-DOF arm (errata in docs/equations.md),
+    on scalars.
 
     Point masses at the link tips, angles from the horizontal, gravity in the plane.
 

@@ -1,4 +1,4 @@
-"""The paper's 2-DOF planar arm (section 4.1), with the corrected dynamics of NOTES.md."""
+"""The paper's 2-DOF planar arm (section 4.1), with the corrected dynamics (docs/equations.md)."""
 
 from __future__ import annotations
 
@@ -14,7 +14,8 @@ __all__ = ["TwoLinkArm"]
 class TwoLinkArm(Plant):
     """Two-link planar arm with point masses at the link tips, angles from the horizontal.
 
-    Eqs. (34)-(36) of the paper with errata 1-3 of NOTES.md. Defaults are the paper's values.
+    Eqs. (34)-(36) of the paper with the errata of docs/equations.md. Defaults are the paper's
+    values.
 
     Args:
         l1, l2: link lengths [m].
