@@ -29,6 +29,7 @@ __all__ = [
     "check_delay_samples",
     "check_no_unknown",
     "closest",
+    "reject",
 ]
 
 
@@ -101,6 +102,13 @@ def _as_float_array(owner: str, name: str, value, what: str) -> np.ndarray:
             owner=owner, name=name, value=value,
         )
     return arr
+
+
+def reject(owner: str, name: str, rule: str, value, exc=ParameterError):
+    """Raise ``exc`` with the standard message ``"<owner>.<name> must <rule>, got <value>"``,
+    for rules no ``check_*`` function covers (strictly increasing times, a table...)."""
+    raise exc(f"{label(owner, name)} must {rule}, got {fmt(value)}",
+              owner=owner, name=name, value=value)
 
 
 def check_number(owner: str, name: str, value, *, lo=None, hi=None, lo_open=False,

@@ -127,11 +127,7 @@ _LABEL = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
 _BARE_WORD = re.compile(r"[A-Za-z_][A-Za-z0-9_.+-]*")
 
 
-def _reject(owner: str, name: str, rule: str, value, exc=ParameterError):
-    # _validate has no checker for tables and file-level rules; keep its "<owner>.<name> must
-    # ..., got <value>" form so that every message reads the same.
-    raise exc(f"{v.label(owner, name)} must {rule}, got {v.fmt(value)}",
-              owner=owner, name=name, value=value)
+_reject = v.reject  # the standard "<owner>.<name> must ..." message
 
 
 def _table(owner: str, name: str, value) -> dict:

@@ -30,7 +30,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from . import _validate as v
-from .errors import ParameterError, ParameterTypeError, ShapeError
+from .errors import ParameterTypeError, ShapeError
 
 __all__ = [
     "rmse",
@@ -50,11 +50,7 @@ __all__ = [
 _SETTLE_TIME = 1.0
 
 
-def _reject(owner: str, name: str, rule: str, value, exc=ParameterError):
-    # _validate has no checker for these rules; keep its "<Owner>.<name> must ..., got <value>"
-    # format so that every validation error reads the same.
-    raise exc(f"{v.label(owner, name)} must {rule}, got {v.fmt(value)}",
-              owner=owner, name=name, value=value)
+_reject = v.reject  # the standard "<owner>.<name> must ..." message
 
 
 def _times(owner: str, result) -> np.ndarray:

@@ -24,7 +24,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from . import _validate as v
-from .errors import ParameterError, ParameterTypeError, ShapeError
+from .errors import ParameterTypeError, ShapeError
 
 __all__ = [
     "Trajectory",
@@ -39,11 +39,7 @@ __all__ = [
 _COVER_RTOL = 1e-9
 
 
-# _validate has no checker for these rules; the messages keep its "<Owner>.<name> must ..., got
-# <value>" format so that every validation error reads the same.
-def _reject(owner: str, name: str, rule: str, value, exc=ParameterError):
-    raise exc(f"{v.label(owner, name)} must {rule}, got {v.fmt(value)}",
-              owner=owner, name=name, value=value)
+_reject = v.reject  # the standard "<owner>.<name> must ..." message
 
 
 def _reject_shape(owner: str, name: str, expected: str, value, shape: tuple):
