@@ -39,7 +39,13 @@ from .errors import ParameterError, ParameterTypeError, ShapeError
 from .metrics import _windows
 from .plants.base import Plant
 from .signals import Disturbance, MeasurementNoise
-from .simulate import DEFAULT_BOUNDS, VELOCITY_SOURCES, Result, divergence_message
+from .simulate import (
+    DEFAULT_BOUNDS,
+    VELOCITY_SOURCES,
+    Result,
+    divergence_message,
+    velocity_mode,
+)
 from .trajectories import Trajectory
 
 __all__ = ["simulate_batch", "BatchResult", "SERIES", "METRICS"]
@@ -314,15 +320,21 @@ def _stack_controllers(own: str, controllers: list, n_runs: int):
     return icfg, fcfg, gains, M_bar, first.state.shape[0], model_kind, model_p
 
 
-def _stack_disturbances(own: str, disturbance, n: int, n_runs: int, stage_times):
+def _stack_disturbances(own: str, disturbance, n: int, n_runs: int, make_stage_times):
+    """Per-run disturbance arrays; ``make_stage_times()`` builds the stage-time grid, which only
+    callable disturbances need."""
     zeros = np.zeros((0, n))
+
+    def spec_of(d):
+        return d.kernel_spec(n, make_stage_times() if d.needs_stage_grid else np.zeros(0))
+
     if disturbance is None:
         specs, shared = [None], True
     elif isinstance(disturbance, Disturbance):
-        specs, shared = [disturbance.kernel_spec(n, stage_times)], True
+        specs, shared = [spec_of(disturbance)], True
     else:
         items = _as_runs(own, "disturbance", disturbance, Disturbance, n_runs)
-        specs, shared = [d.kernel_spec(n, stage_times) for d in items], len(items) == 1
+        specs, shared = [spec_of(d) for d in items], len(items) == 1
     if specs[0] is None:
         empty = (np.zeros((n_runs, 0, n)),) * 3
         return (*empty, np.zeros((n_runs, 0)), np.zeros((n_runs, 0, n)), zeros)
@@ -522,18 +534,12 @@ def simulate_batch(plant, controller, trajectory: Trajectory, *, duration: float
     kind, p_all = _stack_kernels(own, plants, n, n_runs)
     icfg, fcfg, gains, M_bar, n_rows, model_kind, model_p = _stack_controllers(
         own, controllers, n_runs)
-    stage_times = np.arange(2 * steps * substeps + 1) * (dt / substeps / 2.0)
     d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table = _stack_disturbances(
-        own, disturbance, n, n_runs, stage_times)
-    del stage_times
+        own, disturbance, n, n_runs,
+        lambda: np.arange(2 * steps * substeps + 1) * (dt / substeps / 2.0))
     q0_all = _per_run_array(own, "q0", q0, n, n_runs, q_d[0])
     dq0_all = _per_run_array(own, "dq0", dq0, n, n_runs, np.zeros(n))
-    if velocity == "measured":
-        vel_mode = _loop.VEL_MEASURED
-    elif noise is not None and noise.variant == "A":
-        vel_mode = _loop.VEL_CLEAN_DIFFERENCE
-    else:
-        vel_mode = _loop.VEL_DIFFERENCE
+    vel_mode = velocity_mode(velocity, noise)
     bounds_arr = np.array([bnd["q_max"], bnd["dq_max"], bnd["tau_max"]])
 
     # "error" is q_d - q, computed from q afterwards.

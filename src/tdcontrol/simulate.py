@@ -142,6 +142,17 @@ class Result:
                    wall_time=meta["wall_time"], settings=meta["settings"])
 
 
+def velocity_mode(velocity: str, noise: MeasurementNoise | None) -> int:
+    """Where the controller's velocity comes from (``_loop.VEL_*``): a velocity sensor, clean
+    differences (noise variant A keeps the noise out of the derivatives) or differences of the
+    noisy measurement."""
+    if velocity == "measured":
+        return _loop.VEL_MEASURED
+    if noise is not None and noise.variant == "A":
+        return _loop.VEL_CLEAN_DIFFERENCE
+    return _loop.VEL_DIFFERENCE
+
+
 def _check_types(plant, controller, trajectory, disturbance, noise):
     own = "simulate"
     checks = (("plant", plant, Plant), ("controller", controller, Controller),
@@ -241,12 +252,7 @@ def simulate(plant: Plant, controller: Controller, trajectory: Trajectory, *, du
         dist = disturbance.kernel_spec(n, stage_times)
     rng = np.random.default_rng(seed)
     noise_arr = (noise.sample(rng, steps + 1, n) if noise is not None else np.zeros((0, n)))
-    if velocity == "measured":
-        vel_mode = _loop.VEL_MEASURED
-    elif noise is not None and noise.variant == "A":
-        vel_mode = _loop.VEL_CLEAN_DIFFERENCE
-    else:
-        vel_mode = _loop.VEL_DIFFERENCE
+    vel_mode = velocity_mode(velocity, noise)
 
     settings = {
         "plant": {"name": type(plant).__name__, "repr": repr(plant)},
