@@ -6,7 +6,7 @@ it on, a fast sampled-data simulator, metrics, figures and the paper's study.
 
 from importlib.metadata import PackageNotFoundError, version
 
-from . import config, errors, metrics, paper, signals, study, trajectories
+from . import config, errors, metrics, paper, signals, study, tde, trajectories
 from .batch import BatchResult, simulate_batch
 from .controllers import ANTSM, CNTSM, NTSM, TDC, ComputedTorque, Controller
 from .errors import (
@@ -47,7 +47,7 @@ except PackageNotFoundError:  # running from a source tree without installation
 
 __all__ = [
     "__version__",
-    "config", "errors", "metrics", "paper", "signals", "study", "trajectories",
+    "config", "errors", "metrics", "paper", "signals", "study", "tde", "trajectories",
     "Controller", "TDC", "NTSM", "CNTSM", "ANTSM", "ComputedTorque",
     "Plant", "TwoLinkArm",
     "QuinticViaPoints", "PiecewiseLinear", "Sinusoid", "SampledTrajectory",
