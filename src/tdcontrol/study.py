@@ -626,6 +626,20 @@ def evaluate_claims(study: Study) -> dict:
 
 # -- writing ---------------------------------------------------------------------------------
 
+def _drawn(results: Mapping, figure_controllers) -> dict:
+    """The runs the figures show: those named in ``figure_controllers`` (all when None, or
+    when none of them is there)."""
+    drawn = {c: r for c, r in results.items()
+             if figure_controllers is None or c in figure_controllers}
+    return drawn or dict(results)
+
+
+def _diverged_note(drawn: Mapping) -> str:
+    """Title suffix naming every drawn run that diverged, and when."""
+    return "".join(f" [{name} diverged at t = {res.t[-1]:.4g} s]"
+                   for name, res in drawn.items() if res.status != "ok")
+
+
 def _write_numbers(out: Path, doc: dict, results: Mapping) -> dict:
     """``metrics.json``, ``metrics.csv`` and ``results/<controller>.npz`` of one set, in
     ``out``; returns the paths (figures are added by the caller)."""
@@ -664,10 +678,7 @@ def write_run_set(run_set: RunSet, directory, *, formats: Sequence[str] = ("png"
     out = Path(directory)
     doc = metrics_document(run_set, settings=settings)
     paths = _write_numbers(out, doc, run_set.results)
-    drawn = {c: r for c, r in run_set.results.items()
-             if figure_controllers is None or c in figure_controllers}
-    if not drawn:
-        drawn = dict(run_set.results)
+    drawn = _drawn(run_set.results, figure_controllers)
     figure_number = {1: (2, 3), 2: (4, 5), 3: (6, 7)}.get(run_set.case)
     over_title = title or run_set.title
     zoom_title = f"{title or run_set.title}: tracking errors in the zoom windows"
@@ -678,10 +689,8 @@ def write_run_set(run_set: RunSet, directory, *, formats: Sequence[str] = ("png"
     if run_set.shortened:
         over_title += f" [shortened to {run_set.duration:g} s]"
         zoom_title += f" [shortened to {run_set.duration:g} s]"
-    for name, res in drawn.items():
-        if res.status != "ok":
-            over_title += f" [{name} diverged at t = {res.t[-1]:.4g} s]"
-            zoom_title += f" [{name} diverged at t = {res.t[-1]:.4g} s]"
+    over_title += _diverged_note(drawn)
+    zoom_title += _diverged_note(drawn)
     fig = plotting.case_figure(drawn, case=run_set.case, title=over_title)
     paths["figures"]["overview"] = plotting.save_figure(
         fig, out / f"{run_set.key}-overview", formats)
@@ -939,20 +948,15 @@ def write_scenario_set(scenario_set: ScenarioSet, directory, *,
     doc = scenario_document(ss, settings=settings)
     paths = _write_numbers(out, doc, ss.results)
     paths["document"] = doc
-    drawn = {c: r for c, r in ss.results.items()
-             if figure_controllers is None or c in figure_controllers}
-    if not drawn:
-        drawn = dict(ss.results)
+    drawn = _drawn(ss.results, figure_controllers)
     key = key or ss.name
     over_title = title or ss.title
     zoom_title = f"{title or ss.title}: tracking errors around the payload"
     if ss.shortened:
         over_title += f" [shortened to {ss.duration:g} s of {ss.full_duration:g} s]"
         zoom_title += f" [shortened to {ss.duration:g} s of {ss.full_duration:g} s]"
-    for name, res in drawn.items():
-        if res.status != "ok":
-            over_title += f" [{name} diverged at t = {res.t[-1]:.4g} s]"
-            zoom_title += f" [{name} diverged at t = {res.t[-1]:.4g} s]"
+    over_title += _diverged_note(drawn)
+    zoom_title += _diverged_note(drawn)
     tp = ss.payload_time
     events = {"payload picked up": tp} if tp is not None else None
     fig = plotting.joint_overview_figure(drawn, title=over_title, torque_limit=ss.torque_limit,
