@@ -20,9 +20,10 @@ import time
 import numpy as np
 from numba import njit
 
-from tdcontrol import _loop, paper
+from tdcontrol.cases import paper
 from tdcontrol.controllers import _kernels as CK
 from tdcontrol.plants import _kernels as PK
+from tdcontrol.simulation import _loop
 
 SAMPLES = 15000
 PER_SAMPLE = {"plant": 40, "disturbance": 31, "controller": 1}

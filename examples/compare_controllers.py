@@ -6,7 +6,8 @@ Run with ``python examples/compare_controllers.py``; it writes ``case3-overview.
 
 import numpy as np
 
-from tdcontrol import paper, plotting
+from tdcontrol import plotting
+from tdcontrol.cases import paper
 
 results = {name: paper.run(3, name) for name in ("antsm", "cntsm", "ntsm", "tdc")}
 

@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 import tdcontrol as tc
-from tdcontrol import metrics, paper
-from tdcontrol.batch import METRICS, SERIES, BatchResult, simulate_batch
+from tdcontrol import metrics
+from tdcontrol.cases import paper
+from tdcontrol.simulation.batch import METRICS, SERIES, BatchResult, simulate_batch
 
 DURATION = 1.2  # past 1 s, so rmse_after_1s is defined
 WINDOWS = {"early": (0.1, 0.5), "late": (0.9, 1.2)}

@@ -12,8 +12,11 @@ import numpy as np
 import pytest
 
 import tdcontrol
-from tdcontrol import Result, cli, config, paper, plotting, study
-from tdcontrol.errors import MissingDependency, ParameterError
+from tdcontrol import Result, cli, plotting
+from tdcontrol.cases import paper
+from tdcontrol.cases import run_files as config
+from tdcontrol.errors import MissingDependency, ParameterError, TdcontrolError
+from tdcontrol.studies import reproduce as study
 
 CONTROLLERS = ("antsm", "cntsm", "ntsm", "tdc", "computed-torque")
 SHORT = 3.2  # [s]: keeps the zoom window [1, 3] s and drops the later ones
@@ -123,7 +126,7 @@ def test_saved_results_load_back_and_match_a_fresh_run(reproduced, reproduce_out
     fresh = paper.run(2, "antsm", noise_variant="B", duration=SHORT)
     for name in ("t", "q", "tau", "K_hat", "h_hat", "s"):
         np.testing.assert_array_equal(getattr(loaded, name), getattr(fresh, name))
-    assert loaded.settings["noise_variant"] == "B" and loaded.status == "ok"
+    assert loaded.info.noise_variant == "B" and loaded.status == "ok"
 
 
 def test_report_states_the_computed_verdicts_and_embeds_its_figures(reproduced,
@@ -272,23 +275,27 @@ def test_help_of_every_subcommand_states_what_it_does_and_its_defaults(capsys):
         assert phrase in text, phrase
 
 
-def test_bench_hands_its_arguments_to_the_bench_module(monkeypatch):
-    seen = []
-    fake = types.ModuleType("tdcontrol.bench")
-    fake.main = lambda argv: seen.append(argv) or 3
-    monkeypatch.setitem(sys.modules, "tdcontrol.bench", fake)
-    assert cli.main(["bench", "--help", "-n", "5"]) == 3
-    assert seen == [["--help", "-n", "5"]]
+def test_every_subcommand_parses_its_own_arguments_and_names_itself_in_errors(capsys):
+    for name in ("bench", "tune", "sweep"):
+        assert cli.main([name, "--help"]) == 0
+        assert capsys.readouterr().out.startswith(f"usage: tdcontrol {name} ")
+        assert cli.main([name, "--no-such-flag"]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("tdcontrol: error: ") and len(err.splitlines()) == 1
+        assert f"(see 'tdcontrol {name} --help')" in err
 
 
-def test_bench_without_its_module_is_a_clean_error(monkeypatch, capsys):
-    monkeypatch.setitem(sys.modules, "tdcontrol.bench", None)
-    assert cli.main(["bench"]) == 2
-    assert capsys.readouterr().err.splitlines() == [
-        "tdcontrol: error: bench: this installation of tdcontrol has no bench module "
-        "(tdcontrol.bench)"]
-    with pytest.raises(MissingDependency):
-        cli.main(["--debug", "bench"])
+def test_debug_shows_the_traceback_of_errors_raised_inside_every_command(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[nonsense]\n")
+    for argv in (["sweep", str(bad)], ["tune", "--procedure", "remark1", "--dask-local", "0"],
+                 ["run", "--config", str(bad)]):
+        assert cli.main(argv) == 2
+        assert capsys.readouterr().err.startswith("tdcontrol: error: ")
+        with pytest.raises(TdcontrolError):
+            cli.main(["--debug", *argv])
+        with pytest.raises(TdcontrolError):
+            cli.main([*argv, "--debug"])
 
 
 def test_the_installed_command_fails_with_one_line_in_a_real_process(tmp_path):

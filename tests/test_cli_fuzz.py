@@ -12,7 +12,8 @@ from pathlib import Path
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from tdcontrol import cli, config
+from tdcontrol import cli
+from tdcontrol.cases import run_files as config
 
 KEYS = {
     None: ["case", "label", "run", "controller", "plant", "trajectory", "disturbance", "noise",

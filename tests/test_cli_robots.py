@@ -15,7 +15,9 @@ import pytest
 from matplotlib.figure import Figure
 
 import tdcontrol
-from tdcontrol import Result, TwoLinkArm, _atomic, analysis, cli, plotting, report, study
+from tdcontrol import Result, TwoLinkArm, _atomic, analysis, cli, plotting
+from tdcontrol.studies import report
+from tdcontrol.studies import reproduce as study
 
 SHORT = 0.6  # [s] of simulated time per robot run
 
@@ -88,7 +90,7 @@ def test_run_robot_exits_0_and_writes_every_artefact(robot_run):
 
 
 def test_run_robot_metrics_json_has_the_scenario_schema(robot_run):
-    from tdcontrol import scenarios
+    from tdcontrol.cases import scenarios
 
     out = robot_run[0]
     doc = json.loads((out / "metrics.json").read_text())
@@ -118,7 +120,7 @@ def test_run_robot_metrics_json_has_the_scenario_schema(robot_run):
 
 
 def test_run_robot_saved_result_round_trips_and_matches_a_fresh_run(robot_run):
-    from tdcontrol import scenarios
+    from tdcontrol.cases import scenarios
 
     loaded = Result.load(robot_run[0] / "results" / "antsm.npz")
     fresh = scenarios.run_scenario("panda-payload", "antsm", duration=SHORT, payload_time=0.4)
@@ -126,7 +128,7 @@ def test_run_robot_saved_result_round_trips_and_matches_a_fresh_run(robot_run):
     assert loaded.t[-1] == pytest.approx(SHORT)
     for name in ("t", "q", "tau", "K_hat", "h_hat", "s", "error"):
         np.testing.assert_array_equal(getattr(loaded, name), getattr(fresh, name))
-    assert loaded.settings["scenario"]["payload_time"] == 0.4
+    assert loaded.info.scenario["payload_time"] == 0.4
 
 
 def test_run_robot_figures_are_png_images_of_the_documented_size(robot_run):
@@ -138,7 +140,7 @@ def test_run_robot_figures_are_png_images_of_the_documented_size(robot_run):
 
 
 def test_run_robot_csv_and_report(robot_run):
-    from tdcontrol import scenarios
+    from tdcontrol.cases import scenarios
 
     out = robot_run[0]
     doc = json.loads((out / "metrics.json").read_text())
@@ -349,7 +351,8 @@ def test_check_mbar_bounds_and_measure_reach_the_analysis():
 
 
 def test_check_mbar_panda(engine):
-    from tdcontrol import robots, scenarios
+    from tdcontrol import robots
+    from tdcontrol.cases import scenarios
 
     doc = json.loads(check_mbar("--robot", "panda", "--samples", "150", "--bounds",
                                 "scenario", "--json"))

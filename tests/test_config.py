@@ -5,7 +5,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tdcontrol import config, paper
+from tdcontrol.cases import paper
+from tdcontrol.cases import run_files as config
 from tdcontrol.errors import ParameterError, ParameterTypeError
 from tdcontrol.signals import SineDisturbance, StepDisturbance, SumDisturbance
 from tdcontrol.trajectories import PiecewiseLinear, QuinticViaPoints, Sinusoid
@@ -26,8 +27,8 @@ def test_a_paper_case_builds_the_same_run_as_paper_run():
     want = paper.run(2, "cntsm", noise_variant="B", duration=0.3)
     for name in ("q", "tau", "h_hat", "s"):
         np.testing.assert_array_equal(getattr(got, name), getattr(want, name))
-    assert got.settings["noise_variant"] == "B" and got.settings["case"] == 2
-    assert got.settings["label"] == "case2-cntsm"
+    assert got.info.noise_variant == "B" and got.info.case == 2
+    assert got.info.label == "case2-cntsm"
 
 
 def test_case_defaults_and_single_key_overrides():
@@ -261,4 +262,4 @@ def test_examples_build_and_run(name):
     cfg = config.from_file(EXAMPLES / name, ["duration=0.2"])
     result = cfg.run()
     assert result.ok and result.t[-1] == pytest.approx(0.2)
-    assert result.settings["label"] == cfg.label
+    assert result.info.label == cfg.label

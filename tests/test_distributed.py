@@ -10,8 +10,9 @@ import sys
 import numpy as np
 import pytest
 
-from tdcontrol import distributed, sweep
+from tdcontrol import cli
 from tdcontrol.errors import MissingDependency, ParameterError
+from tdcontrol.studies import distributed, runner, sweep
 
 dask_distributed = pytest.importorskip("distributed")
 
@@ -102,7 +103,7 @@ def test_map_chunks_yields_every_key_once(client):
     tasks = [(f"chunk-{i}", [{"case": 1, "controller": "tdc", "seed": 0,
                                "overrides": {"duration": 0.02, "kp": 10.0 + i}}])
              for i in range(9)]
-    got = list(distributed.map_chunks(sweep._run_chunk, tasks, client=client, max_pending=3))
+    got = list(distributed.map_chunks(runner.run_chunk, tasks, client=client, max_pending=3))
     assert sorted(k for k, _ in got) == sorted(k for k, _ in tasks)
     for key, rows in got:
         assert rows[0]["kp"] == 10.0 + int(key.split("-")[1])
@@ -112,7 +113,7 @@ def test_local_cluster_from_the_command_line(tmp_path, reference, capsys):
     spec_file = tmp_path / "s.toml"
     spec_file.write_text('[sweep]\nname = "cli"\nchunk_size = 4\n[fixed]\nduration = 0.1\n'
                          '[grid]\nrho1 = [1.0, 2.0, 4.0]\n[monte_carlo]\nruns = 4\n')
-    assert sweep.main([str(spec_file), "--out", str(tmp_path / "d"), "--dask-local", "2",
+    assert cli.main(["sweep", str(spec_file), "--out", str(tmp_path / "d"), "--dask-local", "2",
                        "--no-plots", "--no-progress"]) == 0
     assert "ran 12 runs" in capsys.readouterr().out
     sweep.run_sweep(sweep.load_spec(spec_file), tmp_path / "h")
@@ -167,7 +168,7 @@ def test_sweep_through_a_scheduler_address(client, tmp_path):
 
 
 def test_remark1_on_the_cluster_chooses_the_same(client):
-    from tdcontrol import tuning
+    from tdcontrol.studies import tuning
 
     grids = {"M_bar": [0.05, 0.15, 2.0], "k": [1.0, 0.1], "a": [1.01, 1.2], "rho1": [1.0, 10.0],
              "rho2": [1.0, 2.0], "K_max": [1.0, 10.0], "K_min": [1.0, 0.5], "eta": [5.0],
@@ -181,7 +182,7 @@ def test_remark1_on_the_cluster_chooses_the_same(client):
 
 def test_optuna_trials_in_parallel_on_the_cluster(client, tmp_path):
     optuna = pytest.importorskip("optuna")
-    from tdcontrol import tuning
+    from tdcontrol.studies import tuning
 
     res = tuning.optimize(1, trials=4, mc_runs=2, duration=0.2, out=tmp_path, client=client)
     assert res.n_trials == 4

@@ -14,10 +14,12 @@ import numpy as np
 import pytest
 
 import tdcontrol as tc
-from tdcontrol import _loop, paper
-from tdcontrol.batch import simulate_batch
+from tdcontrol import cli
+from tdcontrol.cases import paper
 from tdcontrol.controllers import _kernels as CK
 from tdcontrol.plants import _kernels as PK
+from tdcontrol.simulation import _loop
+from tdcontrol.simulation.batch import simulate_batch
 
 SERIES = ("q", "dq", "tau", "h", "h_hat", "K_hat", "s")
 
@@ -229,7 +231,7 @@ def test_controller_pickles_and_copies_mid_run():
 def test_every_kernel_is_cached_on_disk():
     """cache=True on every compiled function, so a second process pays no compilation."""
     root = Path(tc.__file__).parent
-    files = [root / "_loop.py", root / "batch.py", root / "controllers" / "_kernels.py",
+    files = [root / "simulation" / "_loop.py", root / "simulation" / "batch.py", root / "controllers" / "_kernels.py",
              root / "plants" / "_kernels.py"]
     seen = 0
     for path in files:
@@ -245,7 +247,7 @@ def test_every_kernel_is_cached_on_disk():
 
 
 def test_numpy_reference_law_of_the_benchmark_agrees_with_the_kernel():
-    from tdcontrol.bench import NumpyANTSM
+    from tdcontrol.studies.bench import NumpyANTSM
 
     rng = np.random.default_rng(11)
     qs = rng.normal(scale=1e-3, size=(200, 7)).cumsum(axis=0)
@@ -262,7 +264,7 @@ def test_numpy_reference_law_of_the_benchmark_agrees_with_the_kernel():
 def test_c_reference_is_the_same_algorithm(tmp_path):
     """The benchmark's C implementation, given the library's reference samples, logs the same
     numbers as paper.run (a short run)."""
-    from tdcontrol import bench
+    from tdcontrol.studies import bench
 
     source = Path(__file__).resolve().parents[1] / "benchmarks" / "c_reference" / "tdc_case1.c"
     lib, why = bench._build_c(source, str(tmp_path))
@@ -288,9 +290,7 @@ def test_c_reference_is_the_same_algorithm(tmp_path):
 
 
 def test_bench_entry_point_reports_json(capsys):
-    from tdcontrol import bench
-
-    assert bench.main(["--quick", "--only", "step", "--json"]) == 0
+    assert cli.main(["bench", "--quick", "--only", "step", "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
     assert report["machine"]["nproc"] == os.cpu_count()
     step = report["step"]

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from tdcontrol import paper
+from tdcontrol.cases import paper
 from tdcontrol.metrics import rmse
 
 

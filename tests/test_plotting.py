@@ -15,8 +15,10 @@ from matplotlib.colors import LogNorm
 from matplotlib.figure import Figure
 
 import tdcontrol
-from tdcontrol import paper, plotting, tuning
+from tdcontrol import plotting
+from tdcontrol.cases import paper
 from tdcontrol.errors import ParameterError, ParameterTypeError, ShapeError
+from tdcontrol.studies import tuning
 
 
 def fake_result(t, error, tau=None, K_hat=None, h_gap=None, K_bounds=(2.0, 10.0)):
@@ -208,8 +210,9 @@ def test_pdf_output_is_reproducible(results, tmp_path):
 
 
 def test_plotting_never_touches_pyplot_and_is_the_only_matplotlib_importer():
-    code = ("import sys; import tdcontrol, tdcontrol.study, tdcontrol.config, "
-            "tdcontrol.report, tdcontrol.cli, tdcontrol.sweep, tdcontrol.tuning; "
+    code = ("import sys; import tdcontrol, tdcontrol.studies.reproduce, tdcontrol.cases, "
+            "tdcontrol.studies.report, tdcontrol.cli, tdcontrol.studies.sweep, "
+            "tdcontrol.studies.tuning, tdcontrol.study, tdcontrol.sweep; "
             "before = 'matplotlib' in sys.modules; "
             "import tdcontrol.plotting; print(before, 'matplotlib.pyplot' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
@@ -254,14 +257,15 @@ def test_the_import_scan_finds_matplotlib_wherever_it_is_imported(tmp_path):
                         "    return importlib.import_module('matplotlib.figure')\n"
                         "from . import plotting\n")
     assert matplotlib_imports(offender) == ["offender.py:3", "offender.py:4", "offender.py:6"]
-    assert matplotlib_imports(PACKAGE / "plotting.py")
+    assert matplotlib_imports(PACKAGE / "plotting" / "figures.py")
 
 
 def test_no_module_but_plotting_imports_matplotlib():
     modules = sorted(PACKAGE.rglob("*.py"))
     names = {p.relative_to(PACKAGE).as_posix() for p in modules}
-    assert {"plotting.py", "sweep.py", "tuning.py", "__init__.py"} <= names
-    offenders = [hit for p in modules if p.name != "plotting.py" or p.parent != PACKAGE
+    assert {"plotting/figures.py", "studies/sweep.py", "studies/tuning.py",
+            "__init__.py"} <= names
+    offenders = [hit for p in modules if p.parent != PACKAGE / "plotting"
                  for hit in matplotlib_imports(p)]
     assert offenders == []
 

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from tdcontrol import robots
+from tdcontrol.plants import robots as plant_robots
 from tdcontrol.errors import MissingDependency, ParameterError
 
 HINT = "pip install 'tdcontrol[robots]'"
@@ -77,7 +78,7 @@ def _hide_example_robot_data(monkeypatch):
 
     original = importlib.metadata.distribution
     monkeypatch.setattr(importlib.metadata, "distribution", not_found)
-    kept = [p for p in sys.path if not (Path(p) / robots._ERD_ROBOTS).is_dir()]
+    kept = [p for p in sys.path if not (Path(p) / plant_robots._ERD_ROBOTS).is_dir()]
     monkeypatch.setattr(sys, "path", kept)
 
 

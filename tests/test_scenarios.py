@@ -9,10 +9,11 @@ import math
 import numpy as np
 import pytest
 
-from tdcontrol import ANTSM, CNTSM, NTSM, metrics, robots, scenarios
+from tdcontrol import ANTSM, CNTSM, NTSM, metrics, robots
+from tdcontrol.cases import scenarios
+from tdcontrol.cases.paper import PAPER_GAINS
 from tdcontrol.errors import ParameterError
-from tdcontrol.paper import PAPER_GAINS
-from tdcontrol.simulate import Result
+from tdcontrol.simulation import Result
 
 # Shortened runs: the payload comes at 0.4 s, after the TDE start-up has settled, and the run
 # goes on for 0.2 s with it.
@@ -51,7 +52,7 @@ def test_every_controller_stays_finite_and_inside_the_torque_limits(studies, nam
     results = studies[name]
     assert list(results) == list(scenarios.CONTROLLERS)
     for controller, res in results.items():
-        limit = np.asarray(res.settings["scenario"]["torque_limit"])
+        limit = np.asarray(res.info.scenario["torque_limit"])
         assert res.status == "ok", (controller, res.message)
         assert res.t[-1] == pytest.approx(SHORT["duration"])
         for field in ("q", "dq", "tau", "error"):
@@ -87,7 +88,7 @@ def test_the_reference_stays_well_inside_the_joint_limits(engine):
 
 def test_M_bar_meets_the_tde_condition_with_and_without_payload(studies):
     for name, results in studies.items():
-        tde = results["antsm"].settings["tde"]
+        tde = results["antsm"].info.tde
         assert tde["source"] == "suggest_M_bar"
         assert 0.0 < tde["condition"] < 1.0, name
         if scenarios.info(name).payload_mass > 0:
@@ -96,9 +97,9 @@ def test_M_bar_meets_the_tde_condition_with_and_without_payload(studies):
             assert tde["condition_with_payload"] is None
         # Shared by the TDC family, absent for the model-based baseline.
         for c in ("cntsm", "ntsm", "tdc"):
-            assert results[c].settings["tde"] == tde
+            assert results[c].info.tde == tde
             assert np.allclose(results[c].settings["controller"]["M_bar"], tde["M_bar"])
-        assert results["computed-torque"].settings["tde"] is None
+        assert results["computed-torque"].info.tde is None
 
 
 def test_M_bar_is_chosen_in_the_box_of_the_via_points(engine):
@@ -284,8 +285,8 @@ def test_overrides_reach_the_plant_the_model_and_the_noise(engine):
     a = robots.run("ur5-tracking", controller="tdc", seed=1, **base)
     b = robots.run("ur5-tracking", controller="tdc", seed=1, **base)
     c = robots.run("ur5-tracking", controller="tdc", seed=2, **base)
-    assert isinstance(a, Result) and a.settings["scenario"]["name"] == "ur5-tracking"
-    assert a.settings["tde"]["source"] == "override"
+    assert isinstance(a, Result) and a.info.scenario["name"] == "ur5-tracking"
+    assert a.info.tde["source"] == "override"
     assert np.array_equal(a.tau, b.tau)  # deterministic for a seed
     assert not np.array_equal(a.tau, c.tau)  # the noise enters
     assert a.settings["noise"] == {"sigma": 1e-4, "variant": "A"}
@@ -295,7 +296,7 @@ def test_overrides_reach_the_plant_the_model_and_the_noise(engine):
     exact = scenarios.run_scenario("ur5-tracking", "computed-torque", duration=0.01)
     light = scenarios.run_scenario("ur5-tracking", "computed-torque", duration=0.01,
                                    mass_scale=0.9)
-    assert light.settings["scenario"]["mass_scale"] == 0.9
+    assert light.info.scenario["mass_scale"] == 0.9
     # At rest on the reference M and G scale with the masses, and friction at zero velocity is
     # zero: the first torque scales exactly.
     assert np.abs(exact.tau[0]).max() > 1.0
@@ -314,7 +315,7 @@ def test_scenario_metrics_schema(studies, tmp_path):
     assert doc["scenario"] == doc["label"] == "panda-payload" and doc["case"] is None
     windows = scenarios.scenario_windows("panda-payload", **SHORT)
     assert doc["settings"]["windows"] == {k: list(w) for k, w in windows.items()}
-    assert doc["settings"]["tde"] == results["antsm"].settings["tde"]
+    assert doc["settings"]["tde"] == results["antsm"].info.tde
     assert doc["settings"]["duration"] == SHORT["duration"]
     assert set(doc["settings"]["controllers"]) == set(scenarios.CONTROLLERS)
     assert list(doc["controllers"]) == list(scenarios.CONTROLLERS)
@@ -351,7 +352,7 @@ def test_scenario_metrics_without_payload_and_errors(studies):
 
 def test_saturation_fraction_counts_samples_at_the_limit(studies):
     res = studies["ur5-tracking"]["tdc"]
-    limit = np.asarray(res.settings["scenario"]["torque_limit"])
+    limit = np.asarray(res.info.scenario["torque_limit"])
     # With a limit just above the largest torque of joint 1, exactly that sample saturates.
     lim = limit.copy()
     lim[0] = np.abs(res.tau[:, 0]).max()

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import tdcontrol as tc
-from tdcontrol import paper
+from tdcontrol.cases import paper
 from tdcontrol.errors import ResultFileError, SimulationDiverged
 
 

@@ -8,8 +8,9 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from tdcontrol import paper, study
+from tdcontrol.cases import paper
 from tdcontrol.errors import ParameterError
+from tdcontrol.studies import reproduce as study
 
 T = np.arange(15001) * 1e-3  # the grid of case 1 [s]
 
@@ -76,7 +77,7 @@ def test_run_study_shortens_clips_windows_and_adds_the_noise_free_baseline(short
     rs = st.sets[0]
     assert rs.duration == 1.2 and rs.shortened and rs.windows == ((1.0, 1.2),)
     assert all(r.t[-1] == pytest.approx(1.2) for r in rs.results.values())
-    assert all(r.settings["noise_variant"] == "A" for r in rs.results.values())
+    assert all(r.info.noise_variant == "A" for r in rs.results.values())
     assert st.baseline is not None and st.baseline.case == 1 and st.baseline.baseline_only
     # one progress step per simulation: 3 controllers x (case 2 + its baseline)
     assert [c[1] for c in calls] == list(range(1, 7)) and {c[2] for c in calls} == {6}

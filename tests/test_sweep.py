@@ -15,8 +15,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tdcontrol import metrics, paper, sweep
+from tdcontrol import cli
+from tdcontrol import metrics
+from tdcontrol.cases import paper
 from tdcontrol.errors import MissingDependency, ParameterError
+from tdcontrol.studies import runner, sweep
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "sweep.toml"
 
@@ -175,8 +178,8 @@ def test_draws_are_those_of_paper_monte_carlo():
         seed = d.pop("seed")
         specs.append({"run": i, "case": 1, "controller": "antsm", "seed": seed,
                       "overrides": {"duration": 0.2, "eta": 30.0, **d}})
-    rows = sweep._run_chunk(specs)
-    for key in sweep._summary_keys():
+    rows = runner.run_chunk(specs)
+    for key in runner._summary_keys():
         got = np.array([[r[f"{key}_j1"], r[f"{key}_j2"]] for r in rows])
         assert got.view(np.uint64).tolist() == np.asarray(mc[key]).view(np.uint64).tolist()
 
@@ -184,7 +187,7 @@ def test_draws_are_those_of_paper_monte_carlo():
 def test_runner_row_holds_the_runs_metrics_flattened_per_joint():
     spec = {"run": 4, "point": 2, "mc": 0, "case": 1, "controller": "cntsm", "seed": 5,
             "overrides": {"duration": 0.3, "rho1": 3.0, "m2": 1.1}}
-    (row,) = sweep._run_chunk([spec])
+    (row,) = runner.run_chunk([spec])
     summary = paper.run(1, "cntsm", duration=0.3, rho1=3.0, m2=1.1, seed=5).metrics()
     assert row["status"] == "ok" and row["message"] == ""
     assert (row["run"], row["point"], row["mc"], row["seed"]) == (4, 2, 0, 5)
@@ -212,7 +215,7 @@ MIXED = [
 def test_runner_rows_equal_paper_run_bit_for_bit():
     specs = [{"run": i, "case": c, "controller": name, "seed": 7 + i,
               "overrides": {"duration": 0.3, **o}} for i, (c, name, o) in enumerate(MIXED)]
-    rows = sweep._run_chunk(specs)
+    rows = runner.run_chunk(specs)
     assert [r["run"] for r in rows] == list(range(len(MIXED)))
     for spec, row in zip(specs, rows, strict=True):
         res = paper.run(spec["case"], spec["controller"], seed=spec["seed"], **spec["overrides"])
@@ -220,18 +223,18 @@ def test_runner_rows_equal_paper_run_bit_for_bit():
         if res.status != "ok":
             continue
         summary = res.metrics()
-        for key in sweep._summary_keys():
+        for key in runner._summary_keys():
             got = np.array([row[f"{key}_j1"], row[f"{key}_j2"]])
             want = np.array([np.nan if x is None else x for x in summary[key]])
             assert got.view(np.uint64).tolist() == want.view(np.uint64).tolist(), key
     assert rows[-2]["status"] == "diverged"
     # Each row depends on its own spec only, not on the company it ran in.
-    alone = [sweep._run_chunk([spec])[0] for spec in specs[:3]]
+    alone = [runner.run_chunk([spec])[0] for spec in specs[:3]]
     assert [r["rmse_j1"] for r in alone] == [r["rmse_j1"] for r in rows[:3]]
 
 
 def test_runner_marks_diverged_and_invalid_runs():
-    diverged, invalid = sweep._run_chunk([
+    diverged, invalid = runner.run_chunk([
         {"case": 1, "controller": "cntsm", "seed": 0, "overrides": {"M_bar": 2.0,
                                                                    "duration": 0.2}},
         {"case": 1, "controller": "antsm", "seed": 0, "overrides": {"K_min": 5.0,
@@ -276,7 +279,7 @@ def test_sweep_writes_one_row_per_run_and_a_rerun_does_nothing(tmp_path):
     table = sweep.read_results(tmp_path)
     assert table.column("run").to_pylist() == list(range(12))
     assert table.column("status").to_pylist() == ["ok"] * 12
-    direct = sweep._run_chunk(spec.runs())
+    direct = runner.run_chunk(spec.runs())
     assert bits(table) == bits(type(table).from_pylist(direct, schema=table.schema))
     stamps = [f.stat().st_mtime_ns for f in files]
     again = sweep.run_sweep(spec, tmp_path)
@@ -312,7 +315,7 @@ def test_interrupted_sweep_of_2000_runs_resumes_without_loss_or_duplicates(tmp_p
     assert len(pairs) == 2000
     # Rows from before and after the interruption are those of the runner, bit for bit.
     picks = [0, 699, 700, 1999]
-    direct = sweep._run_chunk([spec.runs(r, r + 1)[0] for r in picks])
+    direct = runner.run_chunk([spec.runs(r, r + 1)[0] for r in picks])
     expect = type(table).from_pylist(direct, schema=table.schema)
     assert bits(table.take(picks)) == bits(expect)
 
@@ -331,8 +334,8 @@ def test_killed_sweep_process_resumes(tmp_path):
         runs = 30
     """))
     out = tmp_path / "out"
-    code = ("import sys; from tdcontrol.sweep import main; "
-            f"sys.exit(main([{str(spec_file)!r}, '--out', {str(out)!r}, '--no-plots', "
+    code = ("import sys; from tdcontrol.cli import main; "
+            f"sys.exit(main(['sweep', {str(spec_file)!r}, '--out', {str(out)!r}, '--no-plots', "
             "'--no-progress']))")
     proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
@@ -382,7 +385,7 @@ def test_progress_bar_reports_rate_and_time_left(tmp_path):
     stream = io.StringIO()
     sweep.run_sweep(small_spec(), tmp_path, progress=True, stream=stream)
     text = stream.getvalue()
-    assert "12/12 runs" in text and "runs/s" in text and "left" in text
+    assert " 12/12 " in text and "runs/s" in text and "left" in text
 
 
 def test_plots_against_each_parameter_and_over_pairs(tmp_path):
@@ -409,7 +412,7 @@ def test_cli_runs_a_sweep(tmp_path, capsys):
     spec_file = tmp_path / "s.toml"
     spec_file.write_text('[sweep]\nname = "cli"\n[fixed]\nduration = 0.1\n'
                          '[grid]\nrho1 = [1.0, 2.0, 4.0]\n')
-    assert sweep.main([str(spec_file), "--out", str(tmp_path / "o"), "--no-progress"]) == 0
+    assert cli.main(["sweep", str(spec_file), "--out", str(tmp_path / "o"), "--no-progress"]) == 0
     out = capsys.readouterr().out
     assert "sweep cli: 3 runs in 1 chunks (0 already done); ran 3 runs" in out
     assert sweep.read_results(tmp_path / "o").num_rows == 3
@@ -418,22 +421,25 @@ def test_cli_runs_a_sweep(tmp_path, capsys):
 
 @pytest.mark.parametrize("argv, message", [
     (["missing.toml"], "tdcontrol: error: load_spec: no such file: missing.toml"),
-    ([], "tdcontrol: error: the following arguments are required: SPEC.toml"),
+    ([], "tdcontrol: error: the following arguments are required: SPEC.toml "
+         "(see 'tdcontrol sweep --help')"),
     (["x.toml", "--chunk-size", "many"],
-     "tdcontrol: error: argument --chunk-size: invalid int value: 'many'"),
+     "tdcontrol: error: argument --chunk-size: invalid int value: 'many' "
+     "(see 'tdcontrol sweep --help')"),
     (["x.toml", "--dask-local", "2", "--scheduler", "tcp://h:1"],
-     "tdcontrol: error: argument --scheduler: not allowed with argument --dask-local"),
+     "tdcontrol: error: argument --scheduler: not allowed with argument --dask-local "
+     "(see 'tdcontrol sweep --help')"),
 ])
 def test_cli_bad_input_is_one_line_and_status_2(argv, message, capsys, tmp_path,
                                                   monkeypatch):
     monkeypatch.chdir(tmp_path)
-    assert sweep.main(argv) == 2
+    assert cli.main(["sweep", *argv]) == 2
     err = capsys.readouterr().err
     assert err.splitlines() == [message]
 
 
 def test_cli_help_says_what_it_does(capsys):
-    assert sweep.main(["--help"]) == 0
+    assert cli.main(["sweep", "--help"]) == 0
     text = capsys.readouterr().out
     assert "resumes" in text and "Parquet" in text and "default" in text
 
@@ -441,7 +447,7 @@ def test_cli_help_says_what_it_does(capsys):
 def test_no_dask_import_in_process():
     code = ("import sys; from tdcontrol import sweep; "
             "spec = sweep.SweepSpec.from_dict({'fixed': {'duration': 0.02}}); "
-            "sweep._run_chunk(spec.runs()); "
+            "from tdcontrol.studies import runner; runner.run_chunk(spec.runs()); "
             "print('dask' in sys.modules, 'distributed' in sys.modules)")
     env = {**os.environ, "PYTHONWARNINGS": "ignore"}
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
@@ -466,7 +472,7 @@ def test_cli_bad_scheduler_address(tmp_path, capsys):
     spec_file = tmp_path / "s.toml"
     spec_file.write_text("[fixed]\nduration = 0.05\n")
     out = tmp_path / "o"
-    assert sweep.main([str(spec_file), "--out", str(out), "--scheduler", "localhost:8786"]) == 2
+    assert cli.main(["sweep", str(spec_file), "--out", str(out), "--scheduler", "localhost:8786"]) == 2
     assert capsys.readouterr().err.splitlines() == [
         "tdcontrol: error: map_chunks.scheduler must be an address such as 'tcp://HOST:PORT', "
         "got 'localhost:8786'"]

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 import tdcontrol as tc
-from tdcontrol import paper, tde
+from tdcontrol import tde
+from tdcontrol.cases import paper
 
 
 @pytest.mark.parametrize("overrides", [{}, {"L": 3e-3}, {"accel_cutoff": 50.0},

@@ -9,8 +9,11 @@ import sys
 import numpy as np
 import pytest
 
-from tdcontrol import config, paper, sweep, tuning
+from tdcontrol import cli
+from tdcontrol.cases import paper
+from tdcontrol.cases import run_files as config
 from tdcontrol.errors import MissingDependency, ParameterError
+from tdcontrol.studies import runner, sweep, tuning
 
 INF = math.inf
 
@@ -159,7 +162,7 @@ def test_remark1_final_parameters_and_their_objective(small_remark1):
     assert res.final_value == tuning.objective_value({"status": "ok", **{
         f"rmse_j{j + 1}": val for j, val in enumerate(direct.metrics()["rmse"])}})
     assert res.paper_value == tuning.objective_value(
-        sweep._run_chunk([{"case": 1, "controller": "antsm", "seed": 0, "overrides": {}}])[0])
+        runner.run_chunk([{"case": 1, "controller": "antsm", "seed": 0, "overrides": {}}])[0])
     assert res.final_value < res.paper_value
 
 
@@ -230,7 +233,7 @@ def test_optuna_first_trial_is_the_paper_and_is_scored_robustly(study):
         seed = draw.pop("seed")
         specs.append({"case": 1, "controller": "antsm", "seed": seed,
                       "overrides": {"duration": 0.3, **paper.PAPER_GAINS, **draw}})
-    expect = tuning.robust_objective(sweep._run_chunk(specs), 1.0)
+    expect = tuning.robust_objective(runner.run_chunk(specs), 1.0)
     assert first.value == expect["J"] == res.start[0]
     assert res.best[0] <= res.start[0]
     for t in loaded.trials:
@@ -291,7 +294,7 @@ def test_optuna_bad_storage_and_missing_package(tmp_path, monkeypatch):
 # -- command line ---------------------------------------------------------------------------
 
 def test_cli_remark1(tmp_path, capsys):
-    assert tuning.main(["--procedure", "remark1", "--duration", "3", "--out",
+    assert cli.main(["tune", "--procedure", "remark1", "--duration", "3", "--out",
                         str(tmp_path), "--quiet"]) == 0
     out = capsys.readouterr().out
     assert out.startswith("remark1 on case 1: ")
@@ -299,7 +302,7 @@ def test_cli_remark1(tmp_path, capsys):
 
 
 def test_cli_optuna(tmp_path, capsys):
-    assert tuning.main(["--procedure", "optuna", "--trials", "2", "--mc-runs", "1",
+    assert cli.main(["tune", "--procedure", "optuna", "--trials", "2", "--mc-runs", "1",
                         "--duration", "0.2", "--out", str(tmp_path),
                         "--study-name", "cli"]) == 0
     out = capsys.readouterr().out
@@ -308,7 +311,8 @@ def test_cli_optuna(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("argv, message", [
-    ([], "tdcontrol: error: the following arguments are required: --procedure"),
+    ([], "tdcontrol: error: the following arguments are required: --procedure "
+         "(see 'tdcontrol tune --help')"),
     (["--procedure", "optuna", "--trials", "-1"], "tdcontrol: error: --trials must be >= 0, "
                                                   "got -1"),
     (["--procedure", "remark1", "--degrade", "-1"],
@@ -317,18 +321,18 @@ def test_cli_optuna(tmp_path, capsys):
 def test_cli_bad_input_is_one_line_and_status_2(argv, message, capsys, tmp_path,
                                                   monkeypatch):
     monkeypatch.chdir(tmp_path)
-    assert tuning.main(argv) == 2
+    assert cli.main(["tune", *argv]) == 2
     assert capsys.readouterr().err.splitlines() == [message]
 
 
 def test_cli_bad_choice_is_one_line(capsys):
-    assert tuning.main(["--procedure", "grid"]) == 2
+    assert cli.main(["tune", "--procedure", "grid"]) == 2
     (line,) = capsys.readouterr().err.splitlines()
     assert line.startswith("tdcontrol: error: argument --procedure: invalid choice: 'grid'")
 
 
 def test_cli_help_says_what_it_does_and_its_defaults(capsys):
-    assert tuning.main(["--help"]) == 0
+    assert cli.main(["tune", "--help"]) == 0
     text = capsys.readouterr().out
     assert "Remark 1" in text and "Optuna" in text
     assert "(default: 0.1)" in text and "(default: 8)" in text

@@ -2,12 +2,20 @@
 
 Time delay control (TDC) with (adaptive) nonsingular terminal sliding modes, the plants to test
 it on, a fast sampled-data simulator, metrics, figures and the paper's study.
+
+The package is built in layers, each a folder whose modules import only the layers below:
+the core (``controllers``, ``plants``, ``trajectories``, ``signals``, ``tde``, ``metrics``,
+``analysis``, ``simulation``), then ``cases`` (the paper's cases, robot scenarios, run files),
+``plotting`` (the only importer of matplotlib), ``studies`` (runner, reproduce, sweeps, tuning,
+report) and ``cli``.
 """
 
-from importlib.metadata import PackageNotFoundError, version
+import importlib
 
-from . import config, errors, metrics, paper, signals, study, tde, trajectories
-from .batch import BatchResult, simulate_batch
+from . import analysis, errors, metrics, signals, tde, trajectories
+from ._version import __version__
+from .cases import paper
+from .cases import run_files as config
 from .controllers import ANTSM, CNTSM, NTSM, TDC, ComputedTorque, Controller
 from .errors import (
     MeasurementError,
@@ -27,33 +35,33 @@ from .signals import (
     StepDisturbance,
     SumDisturbance,
 )
-from .simulate import Result, simulate
+from .simulation import BatchResult, Result, RunInfo, simulate, simulate_batch
 from .trajectories import PiecewiseLinear, QuinticViaPoints, SampledTrajectory, Sinusoid
+
+# Loaded on first use: plotting imports matplotlib, studies and robots pull in more than a
+# simulation needs.
+_LAZY = {"plotting": ".plotting", "studies": ".studies", "study": ".studies.reproduce",
+         "robots": ".robots", "sweep": ".studies.sweep", "tuning": ".studies.tuning",
+         "cases": ".cases", "simulation": ".simulation", "controllers": ".controllers",
+         "plants": ".plants"}
 
 
 def __getattr__(name):
-    # plotting imports matplotlib; load it only when someone asks for it.
-    if name == "plotting":
-        import importlib
-
-        return importlib.import_module(".plotting", __name__)
+    if name in _LAZY:
+        return importlib.import_module(_LAZY[name], __name__)
     raise AttributeError(f"module 'tdcontrol' has no attribute {name!r}")
 
 
-try:
-    __version__ = version("tdcontrol")
-except PackageNotFoundError:  # running from a source tree without installation
-    __version__ = "0.0.0+unknown"
-
 __all__ = [
     "__version__",
-    "config", "errors", "metrics", "paper", "signals", "study", "tde", "trajectories",
+    "analysis", "config", "errors", "metrics", "paper", "signals", "study", "tde",
+    "trajectories",
     "Controller", "TDC", "NTSM", "CNTSM", "ANTSM", "ComputedTorque",
     "Plant", "TwoLinkArm",
     "QuinticViaPoints", "PiecewiseLinear", "Sinusoid", "SampledTrajectory",
     "SineDisturbance", "StepDisturbance", "SumDisturbance", "CallableDisturbance",
     "MeasurementNoise",
-    "simulate", "Result", "simulate_batch", "BatchResult",
+    "simulate", "Result", "RunInfo", "simulate_batch", "BatchResult",
     "TdcontrolError", "ParameterError", "ParameterTypeError", "ShapeError",
     "MissingDependency", "SimulationDiverged", "MeasurementError", "ResultFileError",
 ]

@@ -26,6 +26,7 @@ period before it), so on a uniform grid ``iae = dt * sum_k |e_k|``.
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -33,6 +34,10 @@ from . import _validate as v
 from .errors import ParameterTypeError, ShapeError
 
 __all__ = [
+    "Metric",
+    "METRICS",
+    "unit",
+    "combine_joints",
     "rmse",
     "max_abs_error",
     "iae",
@@ -45,6 +50,69 @@ __all__ = [
     "K_hat_max",
     "summary",
 ]
+
+@dataclass(frozen=True)
+class Metric:
+    """One metric of :func:`summary`: its name, its unit and how its joints merge into one value.
+
+    Attributes:
+        name: the key in :func:`summary` (and ``<name>_j<joint>`` in sweep rows).
+        unit: SI unit of one value (``"rad"``, ``"N m"``...).
+        combine: how the per-joint values merge into one number per run: ``"rms"`` (root mean
+            square over joints: for an RMSE, the RMSE of every joint's error together),
+            ``"max"``, ``"mean"`` or ``"sum"``.
+        description: a few words for tables and figure labels.
+    """
+
+    name: str
+    unit: str
+    combine: str
+    description: str
+
+
+#: The one table of metrics: every key of :func:`summary` (``windows`` holds RMSEs [rad]), in
+#: its order; the simulation loop's accumulators, sweeps, tuning objectives, documents and the
+#: report read names, units and joint merging from here.
+METRICS = {m.name: m for m in (
+    Metric("rmse", "rad", "rms", "RMS tracking error"),
+    Metric("rmse_after_1s", "rad", "rms", "RMS tracking error over t >= 1 s"),
+    Metric("max_abs_error", "rad", "max", "largest absolute tracking error"),
+    Metric("iae", "rad s", "sum", "integral of the absolute error"),
+    Metric("ise", "rad^2 s", "sum", "integral of the squared error"),
+    Metric("itae", "rad s^2", "sum", "integral of time times the absolute error"),
+    Metric("rms_torque", "N m", "sum", "RMS torque"),
+    Metric("tau_total_variation", "N m", "sum", "total variation of the torque"),
+    Metric("tde_error_rms", "N m", "sum", "RMS error of the time delay estimate"),
+    Metric("K_hat_mean", "rad/s^2", "mean", "mean adaptive gain"),
+    Metric("K_hat_max", "rad/s^2", "max", "largest adaptive gain"),
+)}
+#: Units of the other per-joint quantities that documents carry beside the metrics.
+_EXTRA_UNITS = {"windows": "rad", "saturation_fraction": "1"}
+_COMBINE = {"rms": lambda x: np.sqrt(np.mean(x**2, axis=0)), "max": lambda x: np.max(x, axis=0),
+            "mean": lambda x: np.mean(x, axis=0), "sum": lambda x: np.sum(x, axis=0)}
+
+
+def unit(name: str) -> str:
+    """The unit of metric ``name`` (also ``windows``, ``saturation_fraction``), or ``""``."""
+    metric = METRICS.get(name)
+    return metric.unit if metric is not None else _EXTRA_UNITS.get(name, "")
+
+
+def combine_joints(name: str, values) -> np.ndarray:
+    """Merge the per-joint values of metric ``name`` by its rule (:data:`METRICS`).
+
+    Args:
+        name: a key of :data:`METRICS`.
+        values: shape (n_joints, ...): joints along the first axis.
+
+    Returns:
+        ``values`` reduced along the first axis; NaN where a joint is NaN.
+    """
+    metric = METRICS.get(name)
+    if metric is None:
+        _reject("combine_joints", "name", f"be one of {', '.join(METRICS)}", name)
+    return _COMBINE[metric.combine](np.asarray(values, dtype=float))
+
 
 #: Start [s] of the steady-state part of a run used by ``summary()["rmse_after_1s"]``.
 _SETTLE_TIME = 1.0

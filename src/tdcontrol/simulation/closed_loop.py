@@ -1,28 +1,24 @@
-"""``simulate()``: sampled-data closed-loop simulation, and the :class:`Result` it returns."""
+"""``simulate()``: sampled-data closed-loop simulation of one run."""
 
 from __future__ import annotations
 
-import json
 import math
 import time
-from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
-from . import _atomic, _loop
-from . import _validate as v
-from .controllers.base import Controller
-from .errors import ParameterTypeError, ResultFileError, SimulationDiverged
-from .plants.base import Plant
-from .signals import Disturbance, MeasurementNoise
-from .trajectories import Trajectory
+from .. import _validate as v
+from ..controllers.base import Controller
+from ..errors import ParameterTypeError, SimulationDiverged
+from ..plants.base import Plant
+from ..signals import Disturbance, MeasurementNoise
+from ..trajectories import Trajectory
+from . import _loop
+from .result import Result, RunInfo
 
-__all__ = ["simulate", "Result", "VELOCITY_SOURCES", "RESULT_FORMAT_VERSION"]
+__all__ = ["simulate", "VELOCITY_SOURCES", "DEFAULT_BOUNDS"]
 
 VELOCITY_SOURCES = ("difference", "measured")
-RESULT_FORMAT_VERSION = 1
-_SERIES = ("t", "q", "dq", "q_d", "dq_d", "error", "tau", "h", "h_hat", "K_hat", "s")
 _STATUS_TEXT = {
     _loop.NONFINITE_STATE: "state became non-finite",
     _loop.POSITION_BOUND: "position exceeds the bound",
@@ -34,112 +30,6 @@ _STATUS_TEXT = {
 _UNITS = {_loop.POSITION_BOUND: "rad", _loop.VELOCITY_BOUND: "rad/s",
           _loop.TORQUE_BOUND: "N m"}
 DEFAULT_BOUNDS = {"q_max": 100.0, "dq_max": 1e4, "tau_max": 1e9}
-
-
-@dataclass(frozen=True, eq=False)
-class Result:
-    """The record of one simulation, time-major.
-
-    Attributes:
-        t: sample times [s], shape (N+1,).
-        q, dq: true joint position [rad] and velocity [rad/s], shape (N+1, n).
-        q_d, dq_d: reference [rad], [rad/s].
-        error: ``q_d - q`` [rad] (true position, not the noisy measurement).
-        tau: applied torque [N m], held from ``t[k]`` to ``t[k+1]``.
-        h: true lumped dynamics of eq. (3), ``tau - M_bar ddq`` at ``t[k]`` [N m] (analysis
-            only; NaN for the model-based baseline).
-        h_hat: TDE of eq. (4) [N m] (NaN for the model-based baseline).
-        K_hat: adaptive gain of eq. (10) (NaN for non-adaptive controllers).
-        s: sliding variable of eq. (7) (NaN for laws without one).
-        status: ``"ok"`` or ``"diverged"``; message: what happened, where and when.
-        wall_time: seconds the run took; settings: everything that made it (JSON-able).
-
-    A diverged run keeps the samples up to and including the one where it stopped.
-    """
-
-    t: np.ndarray
-    q: np.ndarray
-    dq: np.ndarray
-    q_d: np.ndarray
-    dq_d: np.ndarray
-    error: np.ndarray
-    tau: np.ndarray
-    h: np.ndarray
-    h_hat: np.ndarray
-    K_hat: np.ndarray
-    s: np.ndarray
-    status: str = "ok"
-    message: str = ""
-    wall_time: float = 0.0
-    settings: dict = field(default_factory=dict)
-
-    def __post_init__(self):
-        for name in _SERIES:
-            getattr(self, name).setflags(write=False)
-
-    @property
-    def n(self) -> int:
-        """Number of joints."""
-        return self.q.shape[1]
-
-    @property
-    def ok(self) -> bool:
-        return self.status == "ok"
-
-    @property
-    def controller(self) -> str:
-        """The controller's name (``"antsm"``...)."""
-        return self.settings.get("controller", {}).get("name", "")
-
-    def metrics(self, windows=None) -> dict:
-        """:func:`tdcontrol.metrics.summary` of this run."""
-        from .metrics import summary
-
-        return summary(self, windows=windows)
-
-    def save(self, path) -> Path:
-        """Write the result to ``path`` (``.npz``), atomically: a temporary file in the same
-        directory, then a rename, so a crash never leaves a half-written file."""
-        path = Path(path)
-        if path.suffix != ".npz":
-            path = path.with_suffix(path.suffix + ".npz") if path.suffix else path.with_suffix(
-                ".npz")
-        meta = {"format": "tdcontrol.Result", "format_version": RESULT_FORMAT_VERSION,
-                "status": self.status, "message": self.message, "wall_time": self.wall_time,
-                "settings": self.settings}
-        arrays = {name: getattr(self, name) for name in _SERIES}
-        with _atomic.atomic_path(path) as tmp, open(tmp, "xb") as fh:
-            np.savez_compressed(fh, meta=np.array(json.dumps(meta)), **arrays)
-        return path
-
-    @classmethod
-    def load(cls, path) -> Result:
-        """Read a result written by :meth:`save`.
-
-        Raises:
-            ResultFileError: the file is missing, truncated, not a tdcontrol result, or of a
-                newer format version.
-        """
-        path = Path(path)
-        try:
-            with np.load(path, allow_pickle=False) as data:
-                meta = json.loads(str(data["meta"]))
-                arrays = {name: np.array(data[name]) for name in _SERIES}
-        except FileNotFoundError:
-            raise ResultFileError(f"Result.load: no such file: {path}") from None
-        except Exception as exc:  # zipfile, KeyError, ValueError, json: all mean "not ours"
-            raise ResultFileError(
-                f"Result.load: {path} is not a readable tdcontrol result file "
-                f"({type(exc).__name__}: {exc})") from None
-        if meta.get("format") != "tdcontrol.Result":
-            raise ResultFileError(f"Result.load: {path} is not a tdcontrol result file")
-        version = meta.get("format_version")
-        if not isinstance(version, int) or version > RESULT_FORMAT_VERSION:
-            raise ResultFileError(
-                f"Result.load: {path} has format version {version!r}; this tdcontrol reads "
-                f"versions up to {RESULT_FORMAT_VERSION}")
-        return cls(**arrays, status=meta["status"], message=meta["message"],
-                   wall_time=meta["wall_time"], settings=meta["settings"])
 
 
 def velocity_mode(velocity: str, noise: MeasurementNoise | None) -> int:
@@ -176,7 +66,7 @@ def simulate(plant: Plant, controller: Controller, trajectory: Trajectory, *, du
              dt: float | None = None, substeps: int = 10, q0=None, dq0=None,
              disturbance: Disturbance | None = None, noise: MeasurementNoise | None = None,
              seed: int | None = 0, velocity: str = "difference", bounds: dict | None = None,
-             throw: bool = False) -> Result:
+             throw: bool = False, info: RunInfo | None = None) -> Result:
     """Run ``controller`` on ``plant`` along ``trajectory`` for ``duration`` seconds.
 
     The controller runs every ``dt`` on the measured position (plus ``noise``) and its torque is
@@ -199,6 +89,7 @@ def simulate(plant: Plant, controller: Controller, trajectory: Trajectory, *, du
             (a velocity sensor giving the true velocity).
         bounds: divergence thresholds ``{"q_max": rad, "dq_max": rad/s, "tau_max": N m}``.
         throw: raise :class:`SimulationDiverged` (carrying the partial result) on divergence.
+        info: what the run is made for (:class:`RunInfo`), carried by the result.
 
     Returns:
         A :class:`Result`.
@@ -275,7 +166,8 @@ def simulate(plant: Plant, controller: Controller, trajectory: Trajectory, *, du
                                                    substeps, disturbance, noise_arr, vel_mode,
                                                    bounds_arr, n)
     wall = time.perf_counter() - start
-    result = _make_result(t, ref, log, n_done, status, value, wall, settings)
+    result = _make_result(t, ref, log, n_done, status, value, wall, settings,
+                          RunInfo() if info is None else info)
     if throw and result.status != "ok":
         raise SimulationDiverged(result.message, result)
     return result
@@ -398,7 +290,7 @@ def divergence_message(code: int, k: int, joint: int, value: float, n_done: int,
     return text + f"; kept the {n_done} samples before"
 
 
-def _make_result(t, ref, log, n_done, status, value, wall, settings) -> Result:
+def _make_result(t, ref, log, n_done, status, value, wall, settings, info) -> Result:
     keep = slice(0, n_done)
     q = log[_loop.LOG_Q, keep]
     q_d = ref[keep, 0, :]
@@ -413,4 +305,4 @@ def _make_result(t, ref, log, n_done, status, value, wall, settings) -> Result:
         dq_d=ref[keep, 1, :].copy(), error=(q_d - q).copy(), tau=log[_loop.LOG_TAU, keep].copy(),
         h=log[_loop.LOG_H, keep].copy(), h_hat=log[_loop.LOG_H_HAT, keep].copy(),
         K_hat=log[_loop.LOG_K_HAT, keep].copy(), s=log[_loop.LOG_S, keep].copy(),
-        status=res_status, message=message, wall_time=wall, settings=settings)
+        status=res_status, message=message, wall_time=wall, settings=settings, info=info)

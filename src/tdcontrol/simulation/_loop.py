@@ -29,8 +29,9 @@ import math
 import numpy as np
 from numba import njit
 
-from .controllers import _kernels as CK
-from .plants import _kernels as PK
+from ..controllers import _kernels as CK
+from ..metrics import METRICS as METRIC_TABLE
+from ..plants import _kernels as PK
 
 # Status codes written to status[0].
 OK = 0
@@ -69,9 +70,8 @@ A_PREV_E = 14  # e of the previous sample: its period is known one sample later
 A_PREV_TAU = 15
 N_ACC = 16
 
-# Rows of the finished metrics (shape (N_METRICS, n)), the keys of metrics.summary.
-METRICS = ("rmse", "rmse_after_1s", "max_abs_error", "iae", "ise", "itae", "rms_torque",
-           "tau_total_variation", "tde_error_rms", "K_hat_mean", "K_hat_max")
+# Rows of the finished metrics (shape (N_METRICS, n)): the metric table's keys, in its order.
+METRICS = tuple(METRIC_TABLE)
 M_RMSE, M_AFTER, M_MAX_E, M_IAE, M_ISE, M_ITAE, M_RMS_TAU, M_TV, M_TDE, M_K_MEAN, M_K_MAX = (
     0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10)
 N_METRICS = 11

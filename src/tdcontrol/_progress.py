@@ -1,0 +1,68 @@
+"""One progress display for every long command: a line with a bar, the count, the rate and the
+time left, redrawn in place on a terminal and printed every few seconds elsewhere."""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+
+__all__ = ["ProgressBar"]
+
+#: Phase names as shown (the callers' phases: a paper study simulates, robots run, files write).
+_PHASES = {"simulate": "simulating", "robots": "robots", "write": "writing"}
+
+
+class ProgressBar:
+    """``bar(phase, done, total, label)`` after each step of a long job.
+
+    Args:
+        stream: where to draw (default standard error).
+        enabled: draw at all; with ``tty_only`` also only when ``stream`` is a terminal.
+        unit: what is counted, for the rate (``"runs"``).
+        tty_only: stay silent when ``stream`` is not a terminal (a log file gets no bar).
+    """
+
+    width = 24
+
+    def __init__(self, stream=None, *, enabled: bool = True, unit: str = "runs",
+                 tty_only: bool = True):
+        self.stream = sys.stderr if stream is None else stream
+        self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
+        self.enabled = enabled and (self.tty or not tty_only)
+        self.unit = unit
+        self._phase = None
+        self._t0 = self._start_done = 0
+        self._last = -math.inf
+        self._open = False  # a terminal line drawn without its newline yet
+
+    def __call__(self, phase: str, done: int, total: int, label: str = "") -> None:
+        if not self.enabled or total <= 0:
+            return
+        now = time.perf_counter()
+        if phase != self._phase:  # a new phase restarts the clock of its rate
+            self._phase, self._t0, self._start_done = phase, now, done
+        finished = done >= total
+        if not finished and now - self._last < (0.2 if self.tty else 5.0):
+            return
+        self._last = now
+        elapsed = now - self._t0
+        rate = (done - self._start_done) / elapsed if elapsed > 0 else 0.0
+        left = (total - done) / rate if rate > 0 else math.inf
+        eta = "--:--" if not math.isfinite(left) else time.strftime("%M:%S", time.gmtime(left))
+        filled = round(self.width * done / total)
+        text = (f"{_PHASES.get(phase, phase):<11}[{'#' * filled}{'.' * (self.width - filled)}] "
+                f"{done:>3}/{total:<3} {rate:5.1f} {self.unit}/s  left {eta}  {label}")
+        if self.tty:
+            self.stream.write("\r" + text.ljust(100)[:110] + ("\n" if finished else ""))
+            self._open = not finished
+        else:
+            self.stream.write(text + "\n")
+        self.stream.flush()
+
+    def close(self) -> None:
+        """End a line left open on a terminal (a job stopped before its last step)."""
+        if self._open:
+            self.stream.write("\n")
+            self.stream.flush()
+            self._open = False

@@ -1,0 +1,552 @@
+"""Run files: one simulation described in TOML, turned into the objects that run it.
+
+A run file names the plant, the controller and its parameters, the reference trajectory, the
+disturbance, the measurement noise and the run settings. Every table is optional when ``case``
+names one of the paper's cases (its settings are then the defaults); without ``case`` the
+``[trajectory]`` table and ``controller.name`` are required. Units are SI and angles are in
+radians unless a key ends in ``_deg``.
+
+.. code-block:: toml
+
+    case = 1                 # start from the paper's case 1 (1, 2 or 3); optional
+    label = "heavy-payload"  # names the output files; default "case1-antsm" or "antsm"
+
+    [run]
+    duration = 15.0          # [s]; default: the case's, or the trajectory's end
+    dt = 1e-3                # control sample period [s]
+    substeps = 10            # RK4 steps per sample
+    seed = 0                 # noise seed
+    velocity = "difference"  # or "measured" (a clean velocity sensor)
+    windows = [[1.0, 3.0], [6.2, 9.2]]   # RMSE and zoom windows [s]; default: the case's
+
+    [controller]
+    name = "antsm"           # tdc, ntsm, cntsm, antsm, computed-torque
+    eta = 30.0               # any constructor parameter, scalar or per joint
+    M_bar = [0.05, 0.06]
+
+    [plant]
+    kind = "two-link"        # the paper's arm; its parameters l1, l2, m1, m2, g, Fv, Fc,
+    payload = 0.5            # payload [kg] from payload_time [s] on
+    payload_time = 5.0
+
+    [trajectory]             # replaces the case's reference entirely
+    kind = "quintic"         # quintic, piecewise-linear, sinusoid, sampled (or the class names)
+    times = [0.0, 3.0, 7.0]
+    points_deg = [[0, 0], [30, 30], [-30, -30]]   # or points = ... in [rad]
+
+    [disturbance]            # sine (amplitude [N m], frequency [Hz], phase [rad]),
+    kind = "sine"            # step (time [s], value [N m]), sum (parts = [{...}, ...]), none
+    amplitude = 2.0
+
+    [noise]                  # position-measurement noise
+    sigma = 3.16e-3          # [rad]; or power [rad^2 s] with sample_time [s] (default dt)
+    variant = "B"            # "A" or "B", see tdcontrol.signals
+
+Merging with a case: ``[run]``, ``[controller]`` (same name), ``[plant]`` and ``[noise]``
+override single keys of the case's settings; ``[disturbance]`` without ``kind`` overrides keys
+of the case's disturbance, with a ``kind`` it replaces it; ``[trajectory]`` always replaces it.
+
+>>> from tdcontrol import config
+>>> cfg = config.from_document({"case": 1, "controller": {"name": "ntsm", "rho2": 4.0}})
+>>> result = cfg.run()
+
+Unknown keys are rejected with the closest valid one suggested; values are checked by the
+constructors they go to, so a wrong type or range fails with the constructor's message.
+"""
+
+from __future__ import annotations
+
+import inspect
+import math
+import re
+import sys
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .. import _validate as v
+from .. import trajectories
+from ..controllers import ANTSM, CNTSM, NTSM, TDC, ComputedTorque
+from ..errors import ParameterError, ParameterTypeError
+from ..plants.two_link import TwoLinkArm
+from ..signals import (
+    NOISE_VARIANTS,
+    MeasurementNoise,
+    SineDisturbance,
+    StepDisturbance,
+    SumDisturbance,
+)
+from ..simulation import VELOCITY_SOURCES, Result, RunInfo, simulate
+from ..trajectories import Trajectory
+from . import paper
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - exercised on Python 3.10 only
+    import tomli as tomllib
+
+__all__ = [
+    "RunConfig",
+    "SECTIONS",
+    "CONTROLLERS",
+    "TRAJECTORY_KINDS",
+    "DISTURBANCE_KINDS",
+    "load_document",
+    "parse_value",
+    "set_value",
+    "from_document",
+    "from_file",
+    "dumps",
+]
+
+SECTIONS = ("run", "controller", "plant", "trajectory", "disturbance", "noise")
+_TOP_KEYS = ("case", "label", *SECTIONS)
+_RUN_KEYS = ("duration", "dt", "substeps", "seed", "velocity", "windows")
+#: Controller names of run files and the classes they build.
+CONTROLLERS = {"tdc": TDC, "ntsm": NTSM, "cntsm": CNTSM, "antsm": ANTSM,
+               "computed-torque": ComputedTorque}
+_PLANTS = ("two-link",)
+_ARM_KEYS = tuple(inspect.signature(TwoLinkArm).parameters)
+#: Short names of the trajectory kinds (the class names are accepted too).
+TRAJECTORY_KINDS = {"quintic": "QuinticViaPoints", "piecewise-linear": "PiecewiseLinear",
+                    "sinusoid": "Sinusoid", "sampled": "SampledTrajectory"}
+#: Arguments that may be given in degrees (``<name>_deg``), per trajectory class.
+_DEGREE_ARGS = {"QuinticViaPoints": ("points",), "PiecewiseLinear": ("points",),
+                "Sinusoid": ("amplitude", "offset", "phase"),
+                "SampledTrajectory": ("q", "dq", "ddq")}
+DISTURBANCE_KINDS = {"sine": ("amplitude", "frequency", "phase"), "step": ("time", "value"),
+                     "sum": ("parts",), "none": ()}
+_NOISE_KEYS = ("sigma", "power", "sample_time", "variant")
+#: Flat names of :func:`tdcontrol.paper.run` accepted by :func:`set_value` as bare keys.
+_ALIASES = {"noise_variant": ("noise", "variant"), "noise_sigma": ("noise", "sigma"),
+            "disturbance_amplitude": ("disturbance", "amplitude"),
+            "disturbance_frequency": ("disturbance", "frequency"),
+            "disturbance_phase": ("disturbance", "phase")}
+_LABEL = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
+_BARE_WORD = re.compile(r"[A-Za-z_][A-Za-z0-9_.+-]*")
+
+
+_reject = v.reject  # the standard "<owner>.<name> must ..." message
+
+
+def _table(owner: str, name: str, value) -> dict:
+    if value is None:
+        return {}
+    if not isinstance(value, Mapping):
+        _reject(owner, name, "be a table", value, ParameterTypeError)
+    return dict(value)
+
+
+def _controller_keys(name: str) -> tuple:
+    skip = ("n", "dt") if name != "computed-torque" else ("model", "dt")
+    keys = [p for p in inspect.signature(CONTROLLERS[name]).parameters if p not in skip]
+    if name == "computed-torque":
+        keys.append("model")
+    return ("name", *keys)
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything one simulation needs, built from a run file by :func:`from_document`.
+
+    Attributes:
+        plant, controller, trajectory, disturbance, noise: the objects handed to
+            :func:`tdcontrol.simulate`; ``disturbance`` and ``noise`` may be None.
+        duration, dt: [s]. substeps: RK4 steps per sample. seed: noise seed.
+        velocity: ``"difference"`` or ``"measured"``.
+        case: the paper case the file starts from, or None.
+        windows: ``((t0, t1), ...)`` [s] for the windowed RMSE and the zoom figure.
+        label: the name of the run in file names.
+        document: the run file as given (after command-line overrides).
+    """
+
+    plant: TwoLinkArm
+    controller: object
+    trajectory: Trajectory
+    disturbance: object
+    noise: MeasurementNoise | None
+    duration: float
+    dt: float
+    substeps: int
+    seed: int | None
+    velocity: str
+    case: int | None
+    windows: tuple
+    label: str
+    document: dict = field(default_factory=dict)
+
+    def run(self) -> Result:
+        """Simulate; the result's :class:`~tdcontrol.simulation.RunInfo` records ``case``,
+        ``noise_variant`` and ``label``."""
+        info = RunInfo(case=self.case,
+                       noise_variant=None if self.noise is None else self.noise.variant,
+                       label=self.label)
+        return simulate(self.plant, self.controller, self.trajectory, duration=self.duration,
+                        dt=self.dt, substeps=self.substeps, disturbance=self.disturbance,
+                        noise=self.noise, seed=self.seed, velocity=self.velocity, info=info)
+
+
+# -- reading ---------------------------------------------------------------------------------
+
+def load_document(path) -> dict:
+    """Parse the TOML file ``path`` into a plain dict (no checks of its content yet).
+
+    Raises:
+        OSError: the file is missing or unreadable (``FileNotFoundError``...).
+        ParameterError: the file is not valid UTF-8 TOML; the message has line and column.
+    """
+    path = Path(path)
+    with path.open("rb") as fh:
+        try:
+            return tomllib.load(fh)
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+            raise ParameterError(f"{path}: not a valid TOML file: {exc}", owner=str(path),
+                                 name="", value=None) from None
+
+
+def parse_value(text: str):
+    """A command-line value read as a TOML value: ``30`` -> 30, ``[0.05,0.06]`` -> list,
+    ``true`` -> True, ``'sat'`` -> "sat". A bare word that is not a TOML value (``sat``,
+    ``B``) is taken as a string.
+
+    Raises:
+        ParameterError: ``text`` is neither a TOML value nor a bare word.
+    """
+    try:
+        return tomllib.loads(f"value = {text}")["value"]
+    except tomllib.TOMLDecodeError:
+        if _BARE_WORD.fullmatch(text.strip()):
+            return text.strip()
+        raise ParameterError(f"{text!r} is not a TOML value (quote text: 'like this', "
+                             "arrays: [1.0, 2.0])", owner="", name="value",
+                             value=text) from None
+
+
+def _bare_keys(document: Mapping) -> dict:
+    """Bare ``--set`` keys -> their path in the document."""
+    keys = {"case": ("case",), "label": ("label",)}
+    keys.update({k: ("run", k) for k in _RUN_KEYS})
+    keys.update({k: ("plant", k) for k in _ARM_KEYS})
+    keys.update(_ALIASES)
+    ctrl = document.get("controller")
+    name = ctrl.get("name") if isinstance(ctrl, Mapping) else None
+    names = [name] if name in CONTROLLERS else list(CONTROLLERS)
+    for cname in names:
+        keys.update({k: ("controller", k) for k in _controller_keys(cname) if k != "name"})
+    return keys
+
+
+def set_value(document: Mapping, assignment: str) -> dict:
+    """A copy of ``document`` with ``KEY=VALUE`` applied (``VALUE`` as in
+    :func:`parse_value`).
+
+    ``KEY`` is a dotted path (``controller.eta``, ``trajectory.points_deg``,
+    ``controller.model.m2``) or a bare name that belongs to one table: a run setting
+    (``duration``), an arm parameter (``m2``), a parameter of the file's controller (``eta``),
+    ``case``, ``label``, or one of the flat names of :func:`tdcontrol.paper.run`
+    (``noise_variant``, ``noise_sigma``, ``disturbance_amplitude``...).
+
+    Raises:
+        ParameterError: no ``=``, an unknown key (with the closest valid one) or a bad value.
+    """
+    key, sep, text = assignment.partition("=")
+    key = key.strip()
+    if not sep or not key:
+        raise ParameterError(f"--set must be KEY=VALUE, got {assignment!r}", owner="--set",
+                             name="", value=assignment)
+    try:
+        value = parse_value(text)
+    except ParameterError as exc:
+        raise ParameterError(f"--set {key}: {exc}", owner="--set", name=key,
+                             value=text) from None
+    if "." in key:
+        path = tuple(part.strip() for part in key.split("."))
+        if path[0] not in SECTIONS:
+            hint = v.closest(path[0], SECTIONS)
+            raise ParameterError(
+                f"--set {key}: unknown table {path[0]!r}; valid: {', '.join(SECTIONS)}"
+                + (f" (did you mean {hint!r}?)" if hint else ""), owner="--set", name=key,
+                value=key)
+        if not all(path):
+            raise ParameterError(f"--set key {key!r} has an empty part", owner="--set",
+                                 name=key, value=key)
+    else:
+        bare = _bare_keys(document)
+        if key not in bare:
+            v.check_no_unknown("--set", [key], bare, what="key")
+        path = bare[key]
+    doc = _copy(document)
+    node = doc
+    for i, part in enumerate(path[:-1]):
+        child = node.get(part)
+        if child is None:
+            child = node[part] = {}
+        elif not isinstance(child, dict):
+            _reject("--set", ".".join(path[: i + 1]), "be a table to set keys in", child,
+                    ParameterTypeError)
+        node = child
+    node[path[-1]] = value
+    return doc
+
+
+def _copy(obj):
+    if isinstance(obj, Mapping):
+        return {k: _copy(val) for k, val in obj.items()}
+    if isinstance(obj, list):
+        return [_copy(val) for val in obj]
+    return obj
+
+
+# -- building --------------------------------------------------------------------------------
+
+def from_file(path, overrides=()) -> RunConfig:
+    """:func:`load_document`, the ``KEY=VALUE`` ``overrides`` (:func:`set_value`), then
+    :func:`from_document`."""
+    doc = load_document(path)
+    for item in overrides:
+        doc = set_value(doc, item)
+    return from_document(doc)
+
+
+def from_document(document: Mapping) -> RunConfig:
+    """Build the objects of one run from a parsed run file (see the module docstring).
+
+    Raises:
+        ParameterTypeError: a table is not a table, or a value has the wrong type.
+        ParameterError: an unknown key (the closest valid one suggested), a missing required
+            key, or a value a constructor rejects (its own message).
+    """
+    doc = _table("", "run file", document)
+    v.check_no_unknown("run file", doc, _TOP_KEYS, what="key")
+    case = doc.get("case")
+    if case is not None:
+        case = v.check_int("", "case", case, lo=min(paper.CASES), hi=max(paper.CASES))
+    defaults = paper.case_settings(case) if case is not None else None
+
+    run = _table("", "run", doc.get("run"))
+    v.check_no_unknown("run", run, _RUN_KEYS, what="key")
+    dt = v.check_number("run", "dt", run.get("dt", 1e-3), lo=0.0, lo_open=True)
+    substeps = v.check_int("run", "substeps", run.get("substeps", 10), lo=1)
+    seed = v.check_int("run", "seed", run.get("seed", 0), lo=0)
+    velocity = v.check_choice("run", "velocity", run.get("velocity", "difference"),
+                              VELOCITY_SOURCES)
+
+    plant = _plant(_table("", "plant", doc.get("plant")))
+    trajectory = _trajectory(doc.get("trajectory"), case, plant.n)
+    if "duration" in run:
+        duration = v.check_number("run", "duration", run["duration"], lo=0.0, lo_open=True)
+    elif defaults is not None:
+        duration = defaults["duration"]
+    elif math.isfinite(trajectory.duration):
+        duration = trajectory.duration
+    else:
+        raise ParameterError(
+            f"run.duration is required for a trajectory without an end "
+            f"({type(trajectory).__name__})", owner="run", name="duration")
+    controller = _controller(_table("", "controller", doc.get("controller")), case, dt,
+                             plant.n)
+    disturbance = _disturbance("disturbance", doc.get("disturbance"), case)
+    noise = _noise(_table("", "noise", doc.get("noise")), case, dt)
+    windows = _windows(run["windows"]) if "windows" in run else (
+        tuple(paper.WINDOWS[case]) if case is not None else ())
+    label = doc.get("label")
+    if label is None:
+        label = f"case{case}-{controller.name}" if case is not None else controller.name
+    elif not isinstance(label, str) or not _LABEL.fullmatch(label):
+        _reject("", "label", "be a name of letters, digits, '.', '_' and '-'", label,
+                ParameterTypeError if not isinstance(label, str) else ParameterError)
+    return RunConfig(plant=plant, controller=controller, trajectory=trajectory,
+                     disturbance=disturbance, noise=noise, duration=duration, dt=dt,
+                     substeps=substeps, seed=seed, velocity=velocity, case=case,
+                     windows=windows, label=label, document=_copy(doc))
+
+
+def _plant(table: dict) -> TwoLinkArm:
+    kind = v.check_choice("plant", "kind", table.pop("kind", "two-link"), _PLANTS)
+    v.check_no_unknown(f"plant ({kind})", table, _ARM_KEYS, what="key")
+    return paper.arm(**table)
+
+
+def _trajectory(value, case, n: int) -> Trajectory:
+    if value is None:
+        if case is None:
+            raise ParameterError("run file: a [trajectory] table is required without 'case'",
+                                 owner="run file", name="trajectory")
+        return paper.trajectory(case)
+    table = _table("", "trajectory", value)
+    kinds = [*TRAJECTORY_KINDS, *TRAJECTORY_KINDS.values()]
+    kind = v.check_choice("trajectory", "kind", table.pop("kind", None), kinds)
+    cls = TRAJECTORY_KINDS.get(kind, kind)
+    for name in _DEGREE_ARGS[cls]:
+        deg = f"{name}_deg"
+        if deg in table:
+            if name in table:
+                raise ParameterError(
+                    f"trajectory: give either {name!r} [rad] or {deg!r} [deg], not both",
+                    owner="trajectory", name=deg, value=table[deg])
+            raw = table.pop(deg)
+            arr = _numeric("trajectory", deg, raw)
+            table[name] = np.deg2rad(arr)
+    if cls == "Sinusoid" and "n" not in table:
+        table["n"] = n
+    allowed = set(_trajectory_args(cls)) | {f"{a}_deg" for a in _DEGREE_ARGS[cls]}
+    v.check_no_unknown(f"trajectory ({kind})", table, allowed, what="key")
+    return Trajectory.from_dict({"kind": cls, **table})
+
+
+def _trajectory_args(cls_name: str) -> tuple:
+    return getattr(trajectories, cls_name)._ARGS
+
+
+def _numeric(owner: str, name: str, value) -> np.ndarray:
+    if isinstance(value, bool | str):
+        _reject(owner, name, "be a number or an array of numbers", value, ParameterTypeError)
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        _reject(owner, name, "be a number or an array of numbers", value, ParameterTypeError)
+    return arr
+
+
+def _controller(table: dict, case, dt: float, n: int):
+    name = table.pop("name", "antsm" if case is not None else None)
+    if name is None:
+        raise ParameterError("controller.name is required without 'case' (one of "
+                             f"{', '.join(map(repr, CONTROLLERS))})", owner="controller",
+                             name="name")
+    name = v.check_choice("controller", "name", name, CONTROLLERS)
+    v.check_no_unknown(f"controller ({name})", table, _controller_keys(name)[1:], what="key")
+    if name == "computed-torque":
+        model = _table("controller", "model", table.pop("model", None))
+        v.check_no_unknown("controller.model", model, _ARM_KEYS, what="key")
+        return ComputedTorque(paper.arm(**model), dt=dt, **table)
+    params = {}
+    if case is not None:
+        # The paper's gains are the defaults of a case (they are also the classes' defaults).
+        keys = _controller_keys(name)
+        params = {k: val for k, val in paper.PAPER_GAINS.items() if k in keys}
+    params.update(table)
+    return CONTROLLERS[name](n, dt=dt, **params)
+
+
+def _disturbance(owner: str, value, case):
+    default = ({"kind": "sine", "amplitude": 1.0, "frequency": 0.5, "phase": 0.0}
+               if case is not None and owner == "disturbance" else {"kind": "none"})
+    table = _table("", owner, value)
+    if "kind" not in table and value is not None and default["kind"] != "none":
+        table = {**default, **table}
+    elif value is None:
+        table = default
+    kind = v.check_choice(owner, "kind", table.pop("kind", None), DISTURBANCE_KINDS)
+    v.check_no_unknown(f"{owner} ({kind})", table, DISTURBANCE_KINDS[kind], what="key")
+    if kind == "none":
+        return None
+    if kind == "sine":
+        return SineDisturbance(**table)
+    if kind == "step":
+        for key in ("time", "value"):
+            if key not in table:
+                raise ParameterError(f"{owner}.{key} is required for kind 'step'",
+                                     owner=owner, name=key)
+        return StepDisturbance(**table)
+    parts = table.get("parts")
+    if not isinstance(parts, list) or not parts:
+        _reject(owner, "parts", "be a non-empty array of disturbance tables", parts,
+                ParameterTypeError)
+    built = [_disturbance(f"{owner}.parts[{i}]", part, None) for i, part in enumerate(parts)]
+    return SumDisturbance(*[b for b in built if b is not None])
+
+
+def _noise(table: dict, case, dt: float) -> MeasurementNoise | None:
+    v.check_no_unknown("noise", table, _NOISE_KEYS, what="key")
+    if "sigma" in table and "power" in table:
+        raise ParameterError("noise: give either 'sigma' [rad] or 'power' [rad^2 s], not both",
+                             owner="noise", name="power", value=table["power"])
+    if "sample_time" in table and "power" not in table:
+        raise ParameterError("noise.sample_time needs 'power'", owner="noise",
+                             name="sample_time", value=table["sample_time"])
+    merged = {}
+    if case is not None:
+        s = paper.case_settings(case)
+        merged = {"sigma": s["noise_sigma"], "variant": s["noise_variant"]}
+    if "power" in table:
+        merged.pop("sigma", None)
+    merged.update(table)
+    variant = v.check_choice("noise", "variant", merged.pop("variant", "A"), NOISE_VARIANTS)
+    if "power" in merged:
+        noise = MeasurementNoise.band_limited(merged["power"], merged.get("sample_time", dt),
+                                              variant)
+    elif "sigma" in merged:
+        noise = MeasurementNoise(merged["sigma"], variant)
+    else:
+        return None
+    return None if not np.any(np.asarray(noise.sigma) > 0.0) else noise
+
+
+def _windows(value) -> tuple:
+    arr = v.check_array("run", "windows", value, (None, 2))
+    for i, (t0, t1) in enumerate(arr):
+        if not t0 < t1:
+            _reject("run", f"windows[{i}]", "be [t0, t1] with t0 < t1", [t0, t1])
+    return tuple((float(t0), float(t1)) for t0, t1 in arr)
+
+
+# -- writing ---------------------------------------------------------------------------------
+
+def dumps(document: Mapping) -> str:
+    """The document as TOML text that :func:`load_document` reads back to the same dict
+    (scalars, arrays and tables; arrays of tables are written inline)."""
+    lines = []
+    scalars = {k: val for k, val in document.items() if not isinstance(val, Mapping)}
+    for key, val in scalars.items():
+        lines.append(f"{_key(key)} = {_value(val)}")
+    _tables(lines, [], {k: val for k, val in document.items() if isinstance(val, Mapping)})
+    return "\n".join(lines) + "\n"
+
+
+def _tables(lines: list, prefix: list, tables: Mapping) -> None:
+    for name, table in tables.items():
+        path = [*prefix, name]
+        if lines:
+            lines.append("")
+        lines.append("[" + ".".join(_key(p) for p in path) + "]")
+        for key, val in table.items():
+            if not isinstance(val, Mapping):
+                lines.append(f"{_key(key)} = {_value(val)}")
+        _tables(lines, path, {k: val for k, val in table.items() if isinstance(val, Mapping)})
+
+
+def _key(key: str) -> str:
+    return key if re.fullmatch(r"[A-Za-z0-9_-]+", key) else _string(key)
+
+
+def _string(text: str) -> str:
+    escaped = (text.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n")
+               .replace("\t", "\\t"))
+    return f'"{escaped}"'
+
+
+def _value(val) -> str:
+    if isinstance(val, bool):
+        return "true" if val else "false"
+    if isinstance(val, int):
+        return str(val)
+    if isinstance(val, float):
+        if math.isnan(val):
+            return "nan"
+        if math.isinf(val):
+            return "inf" if val > 0 else "-inf"
+        return repr(val)
+    if isinstance(val, str):
+        return _string(val)
+    if isinstance(val, Mapping):
+        return "{" + ", ".join(f"{_key(k)} = {_value(x)}" for k, x in val.items()) + "}"
+    if isinstance(val, list | tuple | np.ndarray):
+        return "[" + ", ".join(_value(x) for x in (val.tolist() if isinstance(val, np.ndarray)
+                                                   else val)) + "]"
+    if isinstance(val, np.generic):
+        return _value(val.item())
+    raise ParameterTypeError(f"dumps: cannot write a value of type {type(val).__name__}",
+                             owner="dumps", name="value", value=val)

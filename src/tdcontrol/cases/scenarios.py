@@ -1,0 +1,749 @@
+"""Robot scenarios: the TDC family and a computed-torque baseline on MuJoCo arms.
+
+>>> from tdcontrol import scenarios
+>>> result = scenarios.run_scenario("panda-payload", "antsm")
+>>> results = scenarios.scenario_study("ur5-tracking", duration=2.0)
+>>> doc = scenarios.scenario_metrics(results, "ur5-tracking")     # metrics.json
+
+Scenarios (:data:`SCENARIOS`):
+
+* ``panda-payload``: the Franka Emika Panda (fingers locked) follows quintic segments through
+  four configurations around its usual home pose (via points every 2.5 s, back home at 10 s),
+  well inside the joint limits and away from the elbow and wrist singularities
+  (``q4`` in [-2.4, -1.6] rad, ``q6`` in [1.5, 2.1] rad). At t = 5 s, while it rests at the
+  third via point, it picks up a 2 kg point mass at the flange (``panda_link8``). Metric
+  windows ``"before payload"`` (1 s to 5 s: the first second is the TDE start-up) and
+  ``"after payload"`` (5 s to the end).
+* ``ur5-tracking``: the Universal Robots UR5 on the same kind of path around its home pose
+  (elbow ``q3`` in [1.2, 2.1] rad, wrist ``q5`` in [-1.9, -1.2] rad), no payload, with
+  position-measurement noise of variant A (added to the position that forms ``e``, derivatives
+  from the clean signal) and ``sigma = 1e-4 rad``. That is the order of the quantisation step of
+  a 16-bit-per-turn joint encoder (``2 pi / 2**16 = 9.6e-5 rad``), conservative for the
+  absolute encoders of such arms; the paper's ``3.2e-3 rad`` (0.18 deg) is thirty times
+  coarser.
+
+Both run at 1 kHz, the engine at 10 substeps (0.1 ms, RK4), for 10 s.
+
+**Plant.** Friction and disturbance are not in the robot descriptions (the Panda's URDF has
+0.003 N m s/rad of damping, the UR5's none), so the scenarios add them, scaled to each
+joint's torque limit ``tau_lim`` (a wrist drive is weaker than a shoulder drive and so are its
+friction and the loads it meets): viscous ``Fv = 0.01 tau_lim`` [N m s/rad] and Coulomb
+``Fc = 0.01 tau_lim`` [N m] on top of the model's, and the paper's disturbance shape
+``tau_d = A sin(pi t)`` with ``A = 0.01 tau_lim`` [N m] (Panda: 0.87 N m on joints 1-4,
+0.12 N m on joints 5-7; UR5: 1.5 and 0.28 N m). These are assumptions of the project, not
+identified values; ``Fv``, ``Fc`` and ``disturbance_amplitude`` override them.
+
+**Torque limits.** The plant clips to the description's limits (Panda 87 / 12 N m, UR5 150 /
+28 N m) and every controller gets ``tau_max`` equal to them, so its TDE sees the torque that
+is actually applied. :func:`saturation_fraction` reports how often the command hit a limit.
+
+**M_bar.** :func:`~tdcontrol.analysis.suggest_M_bar` on the nominal model (no payload, masses
+scaled by ``mass_scale``), sampled inside the box the via points span plus
+``bounds_margin = 0.2 rad`` (clipped to the joint limits). On the UR5 that meets the target
+``1 - 0.02``; on the Panda even the best diagonal measures 0.990 inside the box, so it gets
+that one (``suggestion_ok`` False). The condition ``max_q ||I - M(q)^-1 M_bar||_2`` of the
+chosen ``M_bar`` on the true plant, without and with the payload, is recorded in
+``result.info.tde``.
+
+**Gains.** The sliding-mode gains keep the paper's dimensionless structure (section 4.2:
+``k = 1, a = 1.2, rho1 = rho2 = 2, beta = 0.5, eta = 20, Delta = 0.002, K_min = 2,
+K_max = 10, phi = 0.05``) and rescale it to the robot with an error scale ``eps`` and a time
+scale ``T_s`` relative to the paper's study. Writing ``e = eps e'`` and ``t = T_s t'`` makes the
+closed loop of eq. (15) identical to the paper's in the primed variables when
+
+.. math::
+    k = k_p\\,\\varepsilon^{1-a} T_s^{a},\\quad \\rho_1 = \\rho_{1p}/T_s^2,\\quad
+    \\rho_2, K_{min}, K_{max} = (\\cdot)_p\\,\\varepsilon/T_s^2,\\quad
+    \\eta = \\eta_p\\,\\varepsilon/T_s^3,\\quad \\varphi, \\Delta = (\\cdot)_p\\,\\varepsilon,
+
+with ``a`` and ``beta`` unchanged. Both arms use ``eps = 1`` and ``T_s = 0.5``:
+
+* ``eps = 1``: with the paper's own gains the arms already track at the paper's error scale
+  (a few hundredths of a degree), so the boundary layer ``phi = 0.05 rad`` and the dead zone
+  ``Delta = 2e-3 rad`` stay; a smaller ``eps`` lowers the level at which the robust terms
+  saturate and, on the Panda, made every sliding-mode controller worse (``eps = 0.3``: about
+  three times the RMSE).
+* ``T_s = 0.5`` doubles the paper's bandwidth (about 20 rad/s). It is bounded by the TDE: a
+  diagonal ``M_bar`` that meets the condition only with a margin of 1 % lets the arm's
+  acceleration follow the commanded one with a lag of tens of milliseconds in its worst
+  direction, and an outer loop must stay slower than that lag. On the Panda classical TDC
+  starts to oscillate after the payload at ``T_s = 0.35`` (28 rad/s) and saturates at
+  ``T_s = 0.25``; on the UR5 the switching gain ``K_max ~ 1 / T_s^2`` turns the encoder noise
+  into torques that sit at their limits 12 % of the time at ``T_s = 0.25``. ``T_s = 0.5``
+  stays a factor of 1.4 below the first onset and 2 below saturation (``rho1 = rho2 = 8,
+  K_min = 8, K_max = 40, eta = 160, k = 0.435``).
+
+Classical TDC and computed torque share the outer-loop poles ``-omega`` (double) with
+``omega = 10 / T_s = 20`` rad/s: ``kp = omega^2 = 400 s^-2``, ``kd = 2 omega = 40 s^-1``.
+
+**Computed torque** gets ``plant.nominal(mass_scale, friction_scale)``: the exact arm without
+the payload by default; ``mass_scale=0.9`` or ``friction_scale=0.5``, say, add model error.
+It knows neither the disturbance nor, after 5 s, the payload.
+
+Every value above is an override of :func:`run_scenario` (:data:`OVERRIDES`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import _validate as v
+from ..controllers import ANTSM, CNTSM, NTSM, TDC, ComputedTorque
+from ..errors import ParameterError
+from ..metrics import summary
+from ..plants import robots
+from ..signals import MeasurementNoise, SineDisturbance
+from ..simulation import Result, RunInfo, simulate
+from ..trajectories import QuinticViaPoints
+from .paper import CONTROLLER_PARAMETERS, PAPER_GAINS
+
+__all__ = [
+    "SCENARIOS",
+    "SCENARIO_SPECS",
+    "CONTROLLERS",
+    "ROLES",
+    "OVERRIDES",
+    "WINDOW_NAMES",
+    "ScenarioSpec",
+    "available",
+    "info",
+    "scenario_name",
+    "scenario_settings",
+    "scenario_gains",
+    "scenario_windows",
+    "scenario_bounds",
+    "scenario_M_bar",
+    "trajectory",
+    "run_scenario",
+    "scenario_study",
+    "scenario_metrics",
+    "saturation_fraction",
+    "rmse_table",
+]
+
+_PI = math.pi
+
+#: Controllers every scenario runs, in table order (as the paper study).
+CONTROLLERS = ("antsm", "cntsm", "ntsm", "tdc", "computed-torque")
+#: What each controller stands for in the tables.
+ROLES = {"antsm": "proposed (paper, eq. 39)", "cntsm": "paper's Controller 2 (eq. 37)",
+         "ntsm": "paper's Controller 3 (eq. 38)", "tdc": "classical TDC (eq. 6)",
+         "computed-torque": "model-based: nominal model without the payload"}
+#: Labels of the metric windows of a scenario with a payload.
+WINDOW_NAMES = ("before payload", "after payload")
+#: The start-up of the TDE that the "before payload" window leaves out [s]
+#: (docs/reproduction.md, item 5).
+STARTUP = 1.0
+#: The outer-loop natural frequency of classical TDC and computed torque at ``T_s = 1``
+#: [rad/s] (the TDC defaults).
+OMEGA = 10.0
+
+
+@dataclass(frozen=True)
+class ScenarioSpec:
+    """One scenario's fixed description; everything else comes from the overrides.
+
+    Attributes:
+        name: the scenario's name (``"panda-payload"``).
+        robot: the :func:`tdcontrol.robots.load` name.
+        kind: the scenario kind on the command line (``"payload"``, ``"tracking"``).
+        title: a one-line description.
+        times: via-point times [s], shape (m,).
+        points: via-point configurations [rad], shape (m, n), inside the joint limits.
+        payload_mass: mass picked up at the flange [kg] (0: none).
+        payload_time: when [s].
+        noise_sigma: position-measurement noise [rad] (0: none).
+        error_scale: ``eps`` of the gain rule (module docstring).
+        time_scale: ``T_s`` of the gain rule.
+    """
+
+    name: str
+    robot: str
+    kind: str
+    title: str
+    times: tuple
+    points: tuple
+    payload_mass: float = 0.0
+    payload_time: float = 5.0
+    noise_sigma: float = 0.0
+    error_scale: float = 1.0
+    time_scale: float = 1.0
+
+    @property
+    def duration(self) -> float:
+        """The scenario's length [s]: the last via point."""
+        return float(self.times[-1])
+
+
+_PANDA_HOME = (0.0, -_PI / 4, 0.0, -3 * _PI / 4, 0.0, _PI / 2, _PI / 4)
+_UR5_HOME = (0.0, -_PI / 2, _PI / 2, -_PI / 2, -_PI / 2, 0.0)
+
+#: The scenarios by name.
+SCENARIO_SPECS = {
+    "panda-payload": ScenarioSpec(
+        name="panda-payload", robot="panda", kind="payload",
+        title="Franka Emika Panda picks up a 2 kg payload at t = 5 s",
+        times=(0.0, 2.5, 5.0, 7.5, 10.0),
+        points=(_PANDA_HOME,
+                (0.5, -0.4, 0.3, -2.0, 0.4, 1.9, 1.2),
+                (-0.3, -0.1, -0.3, -1.6, -0.4, 1.5, 0.3),
+                (-0.6, -0.6, 0.4, -2.4, 0.3, 2.1, 0.9),
+                _PANDA_HOME),
+        payload_mass=2.0, payload_time=5.0, error_scale=1.0, time_scale=0.5),
+    "ur5-tracking": ScenarioSpec(
+        name="ur5-tracking", robot="ur5", kind="tracking",
+        title="Universal Robots UR5 tracking with encoder-scale measurement noise",
+        times=(0.0, 2.5, 5.0, 7.5, 10.0),
+        points=(_UR5_HOME,
+                (0.6, -1.2, 1.2, -1.6, -1.2, 0.5),
+                (-0.4, -1.9, 1.9, -1.2, -1.9, -0.4),
+                (0.3, -1.3, 2.1, -2.0, -1.4, 0.8),
+                _UR5_HOME),
+        payload_mass=0.0, noise_sigma=1e-4, error_scale=1.0, time_scale=0.5),
+}
+SCENARIOS = tuple(SCENARIO_SPECS)
+
+#: Friction and disturbance amplitude as fractions of each joint's torque limit.
+FRICTION_FRACTION = 0.01
+DISTURBANCE_FRACTION = 0.01
+#: Margin [rad] around the via points' box where M_bar is chosen.
+BOUNDS_MARGIN = 0.2
+
+_RUN_NAMES = ("duration", "dt", "substeps", "seed", "velocity", "noise_sigma", "noise_variant",
+              "disturbance_amplitude", "disturbance_frequency", "disturbance_phase")
+_PLANT_NAMES = ("payload_mass", "payload_time", "payload_offset", "Fv", "Fc")
+_MODEL_NAMES = ("mass_scale", "friction_scale")
+_RULE_NAMES = ("error_scale", "time_scale", "bounds_margin")
+_SHARED_NAMES = _RUN_NAMES + _PLANT_NAMES + _MODEL_NAMES + _RULE_NAMES
+#: Every override :func:`run_scenario` accepts.
+OVERRIDES = tuple(sorted(set().union(*CONTROLLER_PARAMETERS.values(), _SHARED_NAMES)))
+
+
+# ----------------------------------------------------------------------------------------------
+# names
+
+
+def available() -> list[str]:
+    """The scenario names (``"panda-payload"``, ``"ur5-tracking"``)."""
+    return list(SCENARIOS)
+
+
+def info(name: str) -> ScenarioSpec:
+    """The :class:`ScenarioSpec` of scenario ``name``.
+
+    Raises:
+        ParameterError: unknown name (the valid ones are listed).
+    """
+    return SCENARIO_SPECS[v.check_choice("scenarios", "name", name, SCENARIOS)]
+
+
+def scenario_name(robot: str, kind: str) -> str:
+    """The scenario of ``robot`` of the given ``kind``: ``("panda", "payload")`` ->
+    ``"panda-payload"``.
+
+    Raises:
+        ParameterError: no scenario for that robot, or not of that kind (the valid ones are
+            listed).
+    """
+    arms = tuple(dict.fromkeys(s.robot for s in SCENARIO_SPECS.values()))
+    robot = v.check_choice("scenario_name", "robot", robot, arms)
+    kinds = {s.kind: s.name for s in SCENARIO_SPECS.values() if s.robot == robot}
+    kind = v.check_choice(f"scenario_name({robot!r})", "kind", kind, kinds)
+    return kinds[kind]
+
+
+def _check_controller(owner: str, controller) -> str:
+    return v.check_choice(owner, "controller", controller, CONTROLLERS)
+
+
+def _check_overrides(owner: str, overrides: Mapping, controllers: Sequence[str]) -> None:
+    """Unknown names, and gains that none of ``controllers`` has, are errors."""
+    v.check_no_unknown(owner, overrides, OVERRIDES, what="override")
+    accepted = set(_SHARED_NAMES).union(*(CONTROLLER_PARAMETERS[c] for c in controllers))
+    stray = sorted(set(overrides) - accepted)
+    if stray:
+        names = sorted(set().union(*(CONTROLLER_PARAMETERS[c] for c in controllers)))
+        which = ", ".join(repr(c) for c in controllers)
+        whose = "its" if len(controllers) == 1 else "their"
+        raise ParameterError(
+            f"{owner}: override {stray[0]!r} does not apply to {which}; {whose} gains: "
+            f"{', '.join(names)}", owner=owner, name=stray[0], value=overrides[stray[0]])
+
+
+# ----------------------------------------------------------------------------------------------
+# settings
+
+
+def trajectory(name: str) -> QuinticViaPoints:
+    """The reference of scenario ``name``: quintic segments through its via points [rad]."""
+    spec = info(name)
+    return QuinticViaPoints(np.array(spec.times), np.array(spec.points))
+
+
+def _robot_limits(spec: ScenarioSpec):
+    """The robot's torque limits [N m] and joint limits [rad] (loads the description)."""
+    plant = robots.load(spec.robot)
+    return plant.torque_limit, plant.joint_limits
+
+
+def _as_list(x) -> float | list:
+    arr = np.asarray(x, dtype=float)
+    return float(arr) if arr.ndim == 0 else arr.tolist()
+
+
+def _settings(owner: str, spec: ScenarioSpec, overrides: Mapping, torque_limit) -> dict:
+    """The run, plant and rule settings after ``overrides`` (validated, JSON-able)."""
+    n = len(spec.points[0])
+    lim = np.full(n, np.inf) if torque_limit is None else np.asarray(torque_limit)
+    scaled = np.where(np.isfinite(lim), lim, 0.0)
+    s = {"duration": spec.duration, "dt": 1e-3, "substeps": 10, "seed": 0,
+         "velocity": "difference", "noise_sigma": spec.noise_sigma, "noise_variant": "A",
+         "disturbance_amplitude": DISTURBANCE_FRACTION * scaled,
+         "disturbance_frequency": 0.5, "disturbance_phase": 0.0,
+         "payload_mass": spec.payload_mass, "payload_time": spec.payload_time,
+         "payload_offset": (0.0, 0.0, 0.0),
+         "Fv": FRICTION_FRACTION * scaled, "Fc": FRICTION_FRACTION * scaled,
+         "mass_scale": 1.0, "friction_scale": 1.0,
+         "error_scale": spec.error_scale, "time_scale": spec.time_scale,
+         "bounds_margin": BOUNDS_MARGIN}
+    s.update({k: overrides[k] for k in _SHARED_NAMES if k in overrides})
+    s["duration"] = v.check_number(owner, "duration", s["duration"], lo=0.0, hi=spec.duration,
+                                   lo_open=True)
+    s["dt"] = v.check_number(owner, "dt", s["dt"], lo=0.0, lo_open=True)
+    s["substeps"] = v.check_int(owner, "substeps", s["substeps"], lo=1)
+    s["seed"] = v.check_int(owner, "seed", s["seed"], lo=0)
+    s["velocity"] = v.check_choice(owner, "velocity", s["velocity"], ("difference", "measured"))
+    if np.ndim(s["noise_sigma"]) == 0:
+        s["noise_sigma"] = v.check_number(owner, "noise_sigma", s["noise_sigma"], lo=0.0)
+    else:
+        s["noise_sigma"] = v.check_per_joint(owner, "noise_sigma", s["noise_sigma"], n,
+                                             lo=0.0).tolist()
+    s["noise_variant"] = v.check_choice(owner, "noise_variant", s["noise_variant"], ("A", "B"))
+    for key, lo in (("disturbance_amplitude", None), ("disturbance_frequency", 0.0),
+                    ("disturbance_phase", None), ("Fv", 0.0), ("Fc", 0.0)):
+        s[key] = v.check_per_joint(owner, key, s[key], n, lo=lo).tolist()
+    s["payload_mass"] = v.check_number(owner, "payload_mass", s["payload_mass"], lo=0.0)
+    s["payload_time"] = v.check_number(owner, "payload_time", s["payload_time"], lo=0.0)
+    s["payload_offset"] = v.check_array(owner, "payload_offset", s["payload_offset"],
+                                        (3,)).tolist()
+    s["mass_scale"] = v.check_number(owner, "mass_scale", s["mass_scale"], lo=0.0,
+                                     lo_open=True)
+    s["friction_scale"] = _as_list(v.check_per_joint(owner, "friction_scale",
+                                                     s["friction_scale"], n, lo=0.0))
+    if np.ndim(s["friction_scale"]) and len(set(s["friction_scale"])) == 1:
+        s["friction_scale"] = s["friction_scale"][0]
+    for key in ("error_scale", "time_scale"):
+        s[key] = v.check_number(owner, key, s[key], lo=0.0, lo_open=True)
+    s["bounds_margin"] = v.check_number(owner, "bounds_margin", s["bounds_margin"], lo=0.0)
+    return s
+
+
+def scenario_settings(name: str, **overrides) -> dict:
+    """The settings of scenario ``name`` that are not a controller's gains, after
+    ``overrides``: run (duration, dt, substeps, seed, velocity, noise, disturbance), plant
+    (payload, friction ``Fv``/``Fc``), nominal model (``mass_scale``, ``friction_scale``) and
+    gain rule (``error_scale``, ``time_scale``, ``bounds_margin``). Per-joint values are lists.
+
+    Raises:
+        ParameterError: unknown scenario or override, or a value out of range.
+    """
+    owner = "scenario_settings"
+    spec = info(name)
+    _check_overrides(owner, overrides, CONTROLLERS)
+    shared = {k: val for k, val in overrides.items() if k in _SHARED_NAMES}
+    return _settings(owner, spec, shared, _robot_limits(spec)[0])
+
+
+def scenario_gains(name: str, controller: str, **overrides) -> dict:
+    """The gains of ``controller`` in scenario ``name`` by their paper names (module docstring:
+    the paper's values rescaled by ``error_scale`` and ``time_scale``), any of them overridden.
+
+    ``M_bar`` and ``tau_max`` are not included unless overridden: :func:`run_scenario` takes
+    them from :func:`scenario_M_bar` and the plant's torque limits.
+    """
+    owner = "scenario_gains"
+    spec = info(name)
+    controller = _check_controller(owner, controller)
+    _check_overrides(owner, overrides, (controller,))
+    eps = v.check_number(owner, "error_scale", overrides.get("error_scale", spec.error_scale),
+                         lo=0.0, lo_open=True)
+    ts = v.check_number(owner, "time_scale", overrides.get("time_scale", spec.time_scale),
+                        lo=0.0, lo_open=True)
+    return _gains(controller, eps, ts, overrides)
+
+
+def _gains(controller: str, eps: float, ts: float, overrides: Mapping) -> dict:
+    p = PAPER_GAINS
+    a = p["a"]
+    base = {"k": p["k"] * eps ** (1.0 - a) * ts**a, "a": a, "rho1": p["rho1"] / ts**2,
+            "rho2": p["rho2"] * eps / ts**2, "beta": p["beta"], "eta": p["eta"] * eps / ts**3,
+            "Delta": p["Delta"] * eps, "K_min": p["K_min"] * eps / ts**2,
+            "K_max": p["K_max"] * eps / ts**2, "phi": p["phi"] * eps,
+            "kp": (OMEGA / ts) ** 2, "kd": 2.0 * OMEGA / ts}
+    names = CONTROLLER_PARAMETERS[controller]
+    gains = {k: val for k, val in base.items() if k in names}
+    gains.update({k: val for k, val in overrides.items() if k in names})
+    return gains
+
+
+def scenario_windows(name: str, **overrides) -> dict:
+    """The metric windows ``{label: (t0, t1)}`` [s] of scenario ``name``.
+
+    With a payload attached at ``t_p`` inside the run: ``"before payload"`` from
+    ``min(STARTUP, t_p / 2)`` to ``t_p`` and ``"after payload"`` from ``t_p`` to the end; a
+    window that would be empty is left out. Without a payload: none.
+    """
+    owner = "scenario_windows"
+    spec = info(name)
+    _check_overrides(owner, overrides, CONTROLLERS)
+    s = _settings(owner, spec, {k: val for k, val in overrides.items() if k in _SHARED_NAMES},
+                  None)
+    return _windows(s)
+
+
+def _windows(s: Mapping) -> dict:
+    t_end, t_p = s["duration"], s["payload_time"]
+    if s["payload_mass"] <= 0.0 or t_p >= t_end:
+        return {}
+    out = {}
+    start = min(STARTUP, 0.5 * t_p)
+    if t_p > start:
+        out[WINDOW_NAMES[0]] = (start, t_p)
+    out[WINDOW_NAMES[1]] = (t_p, t_end)
+    return out
+
+
+def scenario_bounds(name: str, margin: float = BOUNDS_MARGIN) -> np.ndarray:
+    """The box the via points of scenario ``name`` span, widened by ``margin`` [rad] and
+    clipped to the joint limits: where ``M_bar`` is chosen. Shape (n, 2) [rad].
+
+    Quintic segments between via points are monotone in every joint, so the reference stays in
+    the via points' box.
+    """
+    spec = info(name)
+    margin = v.check_number("scenario_bounds", "margin", margin, lo=0.0)
+    return _bounds(spec, margin, _robot_limits(spec)[1])
+
+
+def _bounds(spec: ScenarioSpec, margin: float, joint_limits) -> np.ndarray:
+    pts = np.asarray(spec.points, dtype=float)
+    lo = np.maximum(pts.min(axis=0) - margin, joint_limits[:, 0])
+    hi = np.minimum(pts.max(axis=0) + margin, joint_limits[:, 1])
+    return np.stack([lo, hi], axis=1)
+
+
+class _MassAt:
+    """The mass matrix of an engine plant at a fixed time: before or after the payload."""
+
+    def __init__(self, plant, t: float):
+        self._plant = plant
+        self._t = t
+        self.n = plant.n
+        self.joint_limits = plant.joint_limits
+
+    def mass_matrix(self, q):
+        return self._plant.mass_matrix(q, self._t)
+
+
+def _tde(spec: ScenarioSpec, plant, nominal, s: Mapping, M_bar=None) -> dict:
+    """``M_bar`` (suggested on the nominal model unless given) and its TDE condition on the
+    true plant, without and with the payload."""
+    from ..analysis import suggest_M_bar, tde_condition
+
+    bounds = _bounds(spec, s["bounds_margin"], plant.joint_limits)
+    out = {"bounds": bounds.tolist(), "bounds_margin": s["bounds_margin"]}
+    if M_bar is None:
+        sug = suggest_M_bar(_MassAt(nominal, -np.inf), bounds=bounds)
+        M_bar = np.asarray(sug.M_bar)
+        out.update(source="suggest_M_bar", suggestion_ok=sug.ok, suggestion_value=sug.value,
+                   suggestion_target=sug.target, suggestion_best=sug.best)
+    else:
+        M_bar = v.check_mass_matrix("run_scenario", "M_bar", M_bar, plant.n)
+        if np.array_equal(M_bar, np.diag(np.diag(M_bar))):
+            M_bar = np.diag(M_bar)
+        out["source"] = "override"
+    out["M_bar"] = M_bar.tolist()
+    out["condition"] = float(tde_condition(_MassAt(plant, -np.inf), M_bar, bounds=bounds))
+    if plant.payload_mass > 0.0:
+        out["condition_with_payload"] = float(
+            tde_condition(_MassAt(plant, np.inf), M_bar, bounds=bounds))
+    else:
+        out["condition_with_payload"] = None
+    return out
+
+
+def scenario_M_bar(name: str, **overrides) -> dict:
+    """``M_bar`` of scenario ``name`` and its TDE condition.
+
+    Returns:
+        ``{"M_bar": [...] (diagonal, [kg m^2]), "source", "bounds" ((n, 2) [rad]),
+        "condition" (``max_q ||I - M^-1 M_bar||_2`` on the plant without payload),
+        "condition_with_payload" (None without payload), "suggestion_ok", ...}``.
+    """
+    owner = "scenario_M_bar"
+    spec = info(name)
+    _check_overrides(owner, overrides, CONTROLLERS)
+    plant, nominal, s = _build(owner, spec, overrides)
+    return _tde(spec, plant, nominal, s, overrides.get("M_bar"))
+
+
+# ----------------------------------------------------------------------------------------------
+# runs
+
+
+def _build(owner: str, spec: ScenarioSpec, overrides: Mapping):
+    """The true plant, the nominal model and the settings."""
+    shared = {k: val for k, val in overrides.items() if k in _SHARED_NAMES}
+    torque_limit, _ = _robot_limits(spec)
+    s = _settings(owner, spec, shared, torque_limit)
+    plant = robots.load(spec.robot, damping=s["Fv"], frictionloss=s["Fc"],
+                        payload_mass=s["payload_mass"], payload_time=s["payload_time"],
+                        payload_offset=s["payload_offset"])
+    nominal = plant.nominal(mass_scale=s["mass_scale"], friction_scale=s["friction_scale"])
+    return plant, nominal, s
+
+
+def _make_controller(name: str, n: int, gains: Mapping, s: Mapping, M_bar, nominal, limit):
+    gains = dict(gains)
+    if "tau_max" not in gains and limit is not None:
+        gains["tau_max"] = np.asarray(limit)
+    if name == "computed-torque":
+        return ComputedTorque(nominal, dt=s["dt"], **gains)
+    gains.setdefault("L", s["dt"])
+    gains.setdefault("M_bar", M_bar)
+    cls = {"antsm": ANTSM, "cntsm": CNTSM, "ntsm": NTSM, "tdc": TDC}[name]
+    return cls(n, dt=s["dt"], **gains)
+
+
+def _simulate(spec, name, plant, nominal, s, overrides, tde) -> Result:
+    gains = _gains(name, s["error_scale"], s["time_scale"], overrides)
+    M_bar = None if tde is None else np.asarray(tde["M_bar"])
+    ctrl = _make_controller(name, plant.n, gains, s, M_bar, nominal, plant.torque_limit)
+    sigma = np.asarray(s["noise_sigma"], dtype=float)
+    noise = MeasurementNoise(s["noise_sigma"], s["noise_variant"]) if np.any(sigma > 0) else None
+    dist = SineDisturbance(s["disturbance_amplitude"], s["disturbance_frequency"],
+                           s["disturbance_phase"])
+    limit = plant.torque_limit
+    scenario = {
+        "name": spec.name, "robot": spec.robot, "title": spec.title,
+        **{k: val for k, val in s.items() if k not in ("duration", "dt", "substeps", "seed",
+                                                       "velocity")},
+        "noise_variant": s["noise_variant"] if noise is not None else None,
+        "torque_limit": None if limit is None else np.asarray(limit).tolist(),
+        "windows": {k: list(w) for k, w in _windows(s).items()},
+    }
+    info = RunInfo(noise_variant=scenario["noise_variant"], scenario=scenario,
+                   tde=None if name == "computed-torque" else tde)
+    return simulate(plant, ctrl, trajectory(spec.name), duration=s["duration"], dt=s["dt"],
+                    substeps=s["substeps"], disturbance=dist, noise=noise, seed=s["seed"],
+                    velocity=s["velocity"], info=info)
+
+
+def run_scenario(name: str, controller: str = "antsm", **overrides) -> Result:
+    """Simulate one controller on one scenario.
+
+    Args:
+        name: one of :data:`SCENARIOS`.
+        controller: ``"antsm"``, ``"cntsm"``, ``"ntsm"``, ``"tdc"`` or ``"computed-torque"``.
+        **overrides: gains by their paper names (``k, a, rho1, rho2, beta, eta, Delta,
+            K_min, K_max, K0, adaptive, phi, switching, M_bar, L, accel_cutoff, tau_max``;
+            ``kp, kd, include_friction``), the run (``duration`` [s], ``dt`` [s], ``substeps``,
+            ``seed``, ``velocity``, ``noise_sigma`` [rad], ``noise_variant`` ("A"/"B"),
+            ``disturbance_amplitude`` [N m], ``disturbance_frequency`` [Hz],
+            ``disturbance_phase`` [rad]), the plant (``payload_mass`` [kg], ``payload_time``
+            [s], ``payload_offset`` [m], ``Fv`` [N m s/rad], ``Fc`` [N m]), the nominal model
+            (``mass_scale``, ``friction_scale``) and the gain rule (``error_scale``,
+            ``time_scale``, ``bounds_margin`` [rad]). See :data:`OVERRIDES`.
+
+    Returns:
+        A :class:`~tdcontrol.simulate.Result`; ``info.scenario`` holds the scenario's
+        settings and windows, ``info.tde`` the ``M_bar`` and its TDE condition.
+
+    Raises:
+        ParameterError: unknown scenario, controller or override (the valid ones are listed),
+            an override that does not apply to the controller, or a value out of range.
+        MissingDependency: MuJoCo or the robot descriptions are not installed.
+    """
+    owner = "run_scenario"
+    spec = info(name)
+    controller = _check_controller(owner, controller)
+    _check_overrides(owner, overrides, (controller,))
+    plant, nominal, s = _build(owner, spec, overrides)
+    tde = None
+    if controller != "computed-torque":
+        tde = _tde(spec, plant, nominal, s, overrides.get("M_bar"))
+    return _simulate(spec, controller, plant, nominal, s, overrides, tde)
+
+
+Progress = Callable[[str, int, int, str], None]
+
+
+def scenario_study(name: str, controllers: Sequence[str] = CONTROLLERS, *,
+                   progress: Progress | None = None, **overrides) -> dict[str, Result]:
+    """Run scenario ``name`` with every controller of ``controllers``.
+
+    ``M_bar`` is chosen once and shared by the TDC family. A gain override goes to the
+    controllers that have that gain; one that none of them has is an error.
+
+    Args:
+        name: one of :data:`SCENARIOS`.
+        controllers: names of :data:`CONTROLLERS`.
+        progress: called as ``progress("simulate", done, total, controller)`` after each run.
+        **overrides: as for :func:`run_scenario`.
+
+    Returns:
+        ``{controller: Result}`` in the order given.
+    """
+    owner = "scenario_study"
+    spec = info(name)
+    if isinstance(controllers, str):
+        controllers = (controllers,)
+    controllers = tuple(dict.fromkeys(_check_controller(owner, c) for c in controllers))
+    if not controllers:
+        raise ParameterError(f"{owner}.controllers must name at least one controller, got none",
+                             owner=owner, name="controllers")
+    _check_overrides(owner, overrides, controllers)
+    plant, nominal, s = _build(owner, spec, overrides)
+    tde = None
+    if any(c != "computed-torque" for c in controllers):
+        tde = _tde(spec, plant, nominal, s, overrides.get("M_bar"))
+    out = {}
+    for i, c in enumerate(controllers):
+        own = {k: val for k, val in overrides.items()
+               if k in _SHARED_NAMES or k in CONTROLLER_PARAMETERS[c]}
+        out[c] = _simulate(spec, c, plant, nominal, s, own, tde)
+        if progress is not None:
+            progress("simulate", i + 1, len(controllers), c)
+    return out
+
+
+# ----------------------------------------------------------------------------------------------
+# metrics
+
+
+def saturation_fraction(result: Result, torque_limit=None) -> np.ndarray:
+    """Share of the samples at which the torque sat at its limit, per joint.
+
+    Args:
+        result: a run.
+        torque_limit: per-joint limit [N m], shape (n,) (default: the run's
+            ``info.scenario["torque_limit"]``).
+
+    Returns:
+        Shape (n,), in [0, 1]; zeros for a joint without limit.
+    """
+    owner = "saturation_fraction"
+    tau = np.asarray(result.tau, dtype=float)
+    n = tau.shape[1]
+    if torque_limit is None:
+        torque_limit = (result.info.scenario or {}).get("torque_limit")
+    if torque_limit is None:
+        return np.zeros(n)
+    lim = v.check_per_joint(owner, "torque_limit", torque_limit, n, lo=0.0, lo_open=True)
+    if tau.shape[0] == 0:
+        return np.zeros(n)
+    # The controller clips to exactly the limit; a relative tolerance absorbs rounding.
+    return np.mean(np.abs(tau) >= lim * (1.0 - 1e-9), axis=0)
+
+
+def _record(result: Result, windows: Mapping) -> dict:
+    t_end = result.t[-1] if result.t.size else 0.0
+    usable = {k: w for k, w in windows.items() if w[0] < t_end - 1e-12}
+    rec = {"status": result.status, "message": result.message}
+    rec.update(summary(result, windows=usable))
+    rec["saturation_fraction"] = saturation_fraction(result).tolist()
+    return rec
+
+
+def scenario_metrics(results: Mapping[str, Result], name: str) -> dict:
+    """The ``metrics.json`` document of a scenario's runs, in the paper study's schema.
+
+    Args:
+        results: ``{controller: Result}`` from :func:`scenario_study` (or
+            :func:`run_scenario`).
+        name: the scenario.
+
+    Returns:
+        ``{"scenario": name, "label": name, "case": None, "title", "settings": {...},
+        "controllers": {controller: record}, "tdcontrol_version"}``; a record is
+        :func:`tdcontrol.metrics.summary` with the windows ``"before payload"`` and
+        ``"after payload"`` (payload scenarios; errors [rad], torques [N m], one value per
+        joint, NaN as null) plus ``status``, ``message``, ``role`` and
+        ``saturation_fraction`` (per joint). ``settings`` holds what the runs share (run,
+        plant, scenario, ``tde``: ``M_bar`` and its condition), the ``windows`` and each
+        controller's parameters under ``controllers``.
+
+    Raises:
+        ParameterError: unknown scenario, no results, or results of another scenario.
+    """
+    from .._version import __version__
+
+    owner = "scenario_metrics"
+    spec = info(name)
+    if not isinstance(results, Mapping) or not results:
+        raise ParameterError(f"{owner}.results must be a non-empty mapping controller -> "
+                             f"Result, got {v.fmt(results)}", owner=owner, name="results")
+    for key, res in results.items():
+        got = (res.info.scenario or {}).get("name")
+        if got != spec.name:
+            raise ParameterError(f"{owner}.results[{key!r}] is a run of scenario {got!r}, "
+                                 f"not {spec.name!r}", owner=owner, name="results", value=got)
+    first = next(iter(results.values()))
+    scen = first.info.scenario
+    windows = {k: tuple(w) for k, w in scen["windows"].items()}
+    shared = {k: val for k, val in first.settings.items() if k != "controller"}
+    shared["scenario"] = scen
+    shared["tde"] = next((r.info.tde for r in results.values() if r.info.tde), None)
+    shared["label"] = spec.name
+    shared["windows"] = {k: list(w) for k, w in windows.items()}
+    shared["controllers"] = {c: r.settings.get("controller", {}) for c, r in results.items()}
+    records = {}
+    for c, res in results.items():
+        rec = _record(res, windows)
+        rec["role"] = ROLES.get(c, "")
+        records[c] = rec
+    return {"scenario": spec.name, "label": spec.name, "case": None, "title": spec.title,
+            "settings": shared, "controllers": records, "tdcontrol_version": __version__}
+
+
+def _overall(values) -> float | None:
+    """RMS over the joints of per-joint RMSEs (the RMSE of all joints' errors together)."""
+    vals = [x for x in values if x is not None]
+    if not vals or len(vals) != len(values):
+        return None
+    return math.sqrt(sum(x * x for x in vals) / len(vals))
+
+
+def rmse_table(document: Mapping) -> str:
+    """A Markdown table of the RMSE per controller, per joint and overall, in degrees, for the
+    whole run, after the start-up (t >= 1 s) and each window of a :func:`scenario_metrics`
+    document, with the share of saturated samples."""
+    recs = document["controllers"]
+    n = len(next(iter(recs.values()))["rmse"])
+    columns = [("whole run", "rmse"), ("t >= 1 s", "rmse_after_1s")]
+    windows = list(document["settings"].get("windows", {}))
+    columns += [(w, w) for w in windows]
+    lines = []
+    for title, key in columns:
+        lines.append(f"RMSE [deg], {title}:")
+        lines.append("")
+        head = "| controller | " + " | ".join(f"J{j + 1}" for j in range(n)) + \
+            " | all | saturated |"
+        lines.append(head)
+        lines.append("|" + "---|" * (n + 3))
+        for c, rec in recs.items():
+            vals = rec["windows"].get(key) if key in windows else rec[key]
+            if vals is None:
+                vals = [None] * n
+            deg = [None if x is None else math.degrees(x) for x in vals]
+            cells = ["-" if x is None else f"{x:.4f}" for x in deg]
+            tot = _overall(deg)
+            sat = max(rec.get("saturation_fraction") or [0.0])
+            lines.append(f"| {c} | " + " | ".join(cells) +
+                         f" | {'-' if tot is None else f'{tot:.4f}'} | {sat:.2%} |")
+        lines.append("")
+    return "\n".join(lines)

@@ -1,0 +1,37 @@
+"""``tdcontrol bench``: the benchmark suite (:mod:`tdcontrol.studies.bench`), measured side by
+side in one run."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from ..studies import bench
+from ._common import EXIT_OK, Command
+
+
+def _configure(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--json", action="store_true", help="print one JSON document")
+    p.add_argument("--quick", action="store_true",
+                   help="fewer repetitions, fewer and shorter batch runs")
+    p.add_argument("--only", nargs="+", choices=bench.SECTIONS, metavar="SECTION",
+                   help=f"run only these sections ({', '.join(bench.SECTIONS)})")
+    p.add_argument("--c-source", help="path of benchmarks/c_reference/tdc_case1.c")
+
+
+def _run(args) -> int:
+    def log(text):
+        if not args.json:
+            print(text, flush=True)
+
+    report = bench.run_benchmarks(quick=args.quick, sections=args.only or bench.SECTIONS,
+                                  c_source=args.c_source, log=log)
+    if args.json:
+        print(json.dumps(report, indent=2))
+    return EXIT_OK
+
+
+COMMAND = Command(
+    "bench", "benchmark the simulator against a C reference, side by side",
+    "Measure tdcontrol's speed in one run: a single simulation against the C reference, the "
+    "uncompiled kernels, Controller.step, batches and compilation.", _configure, _run)

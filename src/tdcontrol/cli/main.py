@@ -1,0 +1,104 @@
+"""The ``tdcontrol`` command: one module per subcommand, one error and exit-status policy.
+
+Subcommands are listed in :data:`COMMANDS`; each module of this package gives one
+:class:`~tdcontrol.cli._common.Command` (its arguments and what it runs). Every error of every
+subcommand ends here: bad input is one line ``tdcontrol: error: ...`` on stderr and exit
+status 2, the full traceback only with ``--debug`` (before or after the subcommand's name).
+
+Exit status: 0 success; 1 a simulation diverged (its artefacts are still written) or an
+internal error; 2 bad arguments or input files; 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import sys
+
+from .._version import __version__
+from ..errors import TdcontrolError
+from . import bench, check_mbar, reproduce, run, sweep, tune
+from ._common import (
+    EXIT_DIVERGED,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    EXIT_USAGE,
+    PROG,
+    Command,
+    HelpFormatter,
+    Parser,
+    UsageError,
+    add_common,
+)
+
+__all__ = ["main", "COMMANDS", "Command", "PROG"]
+
+COMMANDS = (reproduce.COMMAND, run.COMMAND, check_mbar.COMMAND, bench.COMMAND, tune.COMMAND,
+            sweep.COMMAND)
+
+
+def _build_parser() -> tuple[Parser, dict]:
+    """The parser of ``tdcontrol`` and, by name, the parser of each subcommand."""
+    parser = Parser(prog=PROG, description="Model-free trajectory tracking control of robot "
+                    "manipulators: the paper's study, custom runs and benchmarks.",
+                    epilog="Exit status: 0 success, 1 a simulation diverged (its artefacts "
+                           "are still written), 2 bad arguments or input files.",
+                    allow_abbrev=False)
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    parser.add_argument("--debug", action="store_true",
+                        help="show the full traceback of an error")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
+    subparsers = {}
+    for cmd in COMMANDS:
+        p = sub.add_parser(cmd.name, help=cmd.help, description=cmd.description,
+                           allow_abbrev=False, formatter_class=HelpFormatter)
+        cmd.configure(p)
+        add_common(p)
+        subparsers[cmd.name] = p
+    return parser, subparsers
+
+
+def _one_line(message: str) -> str:
+    return " ".join(str(message).split())
+
+
+def _describe(exc: BaseException) -> str:
+    if isinstance(exc, OSError) and exc.filename is not None:
+        return f"cannot access {exc.filename}: {exc.strerror or exc}"
+    return str(exc)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the ``tdcontrol`` command line with ``argv`` (default ``sys.argv[1:]``).
+
+    Returns:
+        The exit status (see the module docstring).
+    """
+    argv = list(sys.argv[1:] if argv is None else argv)
+    # --debug anywhere on the line, so that an error while parsing can show its traceback too.
+    debug = "--debug" in argv
+    try:
+        parser, subparsers = _build_parser()
+        args, extra = parser.parse_known_args(argv)
+        if extra:  # reported by the subcommand, so that the message points to its help
+            (subparsers.get(args.command) or parser).error(
+                f"unrecognized arguments: {' '.join(extra)}")
+        if args.command is None:
+            raise UsageError("a command is required: "
+                             + ", ".join(c.name for c in COMMANDS) + f" (see '{PROG} --help')")
+        cmd = next(c for c in COMMANDS if c.name == args.command)
+        return cmd.run(args)
+    except SystemExit as exc:  # --help, --version
+        return exc.code if isinstance(exc.code, int) else EXIT_OK
+    except KeyboardInterrupt:
+        print(f"\n{PROG}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except (UsageError, TdcontrolError, OSError) as exc:
+        if debug:
+            raise
+        print(f"{PROG}: error: {_one_line(_describe(exc))}", file=sys.stderr)
+        return EXIT_USAGE
+    except Exception as exc:  # a bug: say so on one line, the traceback with --debug
+        if debug:
+            raise
+        print(f"{PROG}: error: internal error: {type(exc).__name__}: {_one_line(exc)} "
+              f"(run with --debug for the traceback)", file=sys.stderr)
+        return EXIT_DIVERGED

@@ -1,0 +1,144 @@
+"""``tdcontrol reproduce``: the paper's whole study, and the robot scenarios with ``--robots``."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+
+from ..errors import MissingDependency
+from ._common import (
+    EXIT_DIVERGED,
+    EXIT_OK,
+    PROG,
+    Command,
+    add_formats,
+    deg_pair,
+    nonnegative_int,
+    positive_float,
+    progress,
+    text_table,
+)
+
+
+def _configure_reproduce(p: argparse.ArgumentParser) -> None:
+    from ..studies.reproduce import STUDY_CONTROLLERS
+
+    p.add_argument("--out", default="tdcontrol-results", metavar="DIR", type=Path,
+                   help="output directory (default: tdcontrol-results)")
+    p.add_argument("--case", nargs="+", type=int, choices=(1, 2, 3), default=[1, 2, 3],
+                   metavar="N", dest="cases", help="cases to run, any of 1 2 3 (default: all)")
+    p.add_argument("--noise-variant", choices=("A", "B", "both"), default="both",
+                   help="case 2's noise placement: A (noise in the error only, the headline), "
+                        "B (noise through the finite differences, the sensitivity run) or "
+                        "both (default: both)")
+    add_formats(p)
+    p.add_argument("--duration", type=positive_float, metavar="SECONDS",
+                   help="shorten every run to at most SECONDS (for quick looks; default: the "
+                        "paper's 15 s, 16 s for case 3)")
+    p.add_argument("--controllers", nargs="+", default=list(STUDY_CONTROLLERS), metavar="NAME",
+                   help="controllers to run (default: " + " ".join(STUDY_CONTROLLERS) + "; "
+                        "the figures show the TDC family only)")
+    p.add_argument("--seed", type=nonnegative_int, default=0,
+                   help="seed of the measurement noise, case 2's and the robots' (default: 0)")
+    p.add_argument("--robots", action="store_true",
+                   help="also run the robot scenarios (panda-payload, ur5-tracking) with the "
+                        "same controllers and write DIR/<scenario>/ and a Robots section of "
+                        "the report; needs pip install 'tdcontrol[robots]'; --duration applies "
+                        "to them too (each lasts 10 s)")
+    p.add_argument("--no-progress", action="store_true",
+                   help="no progress bar (it is shown only on a terminal anyway)")
+
+
+def _run_reproduce(args) -> int:
+    from ..studies import reproduce as study
+    from ..studies.reproduce import reproduce
+
+    if args.robots:
+        try:
+            study.require_robots()
+        except MissingDependency as exc:
+            raise MissingDependency(f"reproduce --robots: {exc}") from exc
+    variants = ("A", "B") if args.noise_variant == "both" else (args.noise_variant,)
+    start = time.perf_counter()
+    st = reproduce(args.out, cases=args.cases, noise_variants=variants, formats=args.formats,
+                   controllers=args.controllers, duration=args.duration, seed=args.seed,
+                   robots=args.robots, progress=progress(args))
+    elapsed = time.perf_counter() - start
+    rows = []
+    diverged = []
+    for rs in st.sets:
+        for name, res in rs.results.items():
+            rec = res.metrics(windows=None) if res.ok else None
+            peak = " / ".join(f"{abs(res.tau[:, j]).max():.1f}" for j in range(res.n))
+            rows.append([rs.key, name, deg_pair(rec["rmse"]) if rec else "n/a",
+                         deg_pair(rec["rmse_after_1s"]) if rec else "n/a", peak, res.status])
+            if not res.ok:
+                diverged.append(f"{rs.key} {name}: {res.message}")
+    print(text_table(rows, ["set", "controller", "RMSE j1/j2 [deg]", "RMSE t>=1s [deg]",
+                        "max|tau| j1/j2 [N m]", "status"]))
+    print()
+    claim_rows = []
+    for claim in st.claims["claims"]:
+        verdicts = ", ".join(f"{k}: {vd['verdict']}" for k, vd in claim["verdicts"].items())
+        claim_rows.append([f"claim {claim['id']}", verdicts or "not concerned"])
+    print(text_table(claim_rows, ["paper claim", "verdict per set (see report.md)"]))
+    print()
+    if st.robots:
+        diverged += _print_robots(st.robots)
+        print()
+    runs = sum(len(s.results) for s in st.sets) + sum(len(s.results) for s in st.robots)
+    wall = st.wall_time + sum(s.wall_time for s in st.robots)
+    print(f"{runs} runs simulated in {wall:.1f} s, {elapsed:.1f} s in all; report: "
+          f"{args.out / 'report.html'}")
+    for line in diverged:
+        print(f"{PROG}: warning: diverged: {line}", file=sys.stderr)
+    return EXIT_DIVERGED if diverged else EXIT_OK
+
+
+def _robot_rows(scenario_sets) -> tuple[list, list, list]:
+    """Summary rows of robot runs (RMSE over all joints per window [deg]) and divergences."""
+    from ..studies.reproduce import scenario_document, scenario_winners
+
+    rows, diverged, best = [], [], []
+    for ss in scenario_sets:
+        doc = scenario_document(ss)
+        winners = scenario_winners(doc)
+        for name, res in ss.results.items():
+            cells = []
+            for w in winners:
+                value = dict(w["ranking"]).get(name)
+                shown = "n/a" if value is None else f"{math.degrees(value):.4f}"
+                cells.append(f"{w['window']} {shown}")
+            sat = max(doc["controllers"][name]["saturation_fraction"] or [0.0])
+            rows.append([ss.name, name, "; ".join(cells), f"{sat:.1%}", res.status])
+            if not res.ok:
+                diverged.append(f"{ss.name} {name}: {res.message}")
+        if len(ss.results) > 1:
+            best.append(f"{ss.name}: smallest RMSE " + ", ".join(
+                f"{w['window']}: {w['winner']}" for w in winners))
+    return rows, diverged, best
+
+
+def _print_robots(scenario_sets) -> list[str]:
+    rows, diverged, best = _robot_rows(scenario_sets)
+    print(text_table(rows, ["scenario", "controller", "RMSE over all joints [deg] per window",
+                        "saturated", "status"]))
+    for line in best:
+        print(line)
+    return diverged
+
+
+COMMAND = Command(
+    "reproduce", "run the paper's three cases and write figures, metrics and a report",
+    "Run the paper's comparative study: cases 1-3 with the controllers antsm, cntsm, "
+    "ntsm (the paper's three), tdc and computed-torque (extras), case 2 with both noise "
+    "placements. Writes DIR/report.md and DIR/report.html (verdicts on the paper's "
+    "claims), DIR/claims.json, DIR/metrics.csv and, per set (case1, case2, "
+    "case2-noiseB, case3), DIR/<set>/ with the nine-panel and zoom figures, "
+    "metrics.json, metrics.csv and results/<controller>.npz. With --robots, also "
+    "the robot scenarios panda-payload and ur5-tracking (MuJoCo, about 2 x 5 x 10 s "
+    "of simulated time) in DIR/<scenario>/ and a Robots section of the report.",
+    _configure_reproduce, _run_reproduce)

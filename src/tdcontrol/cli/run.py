@@ -1,0 +1,234 @@
+"""``tdcontrol run``: one custom run (a paper case with overrides, a TOML run file, or a robot
+scenario)."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+
+from .. import _validate as v
+from ..errors import TdcontrolError
+from ._common import (
+    EXIT_DIVERGED,
+    EXIT_OK,
+    PROG,
+    Command,
+    UsageError,
+    add_formats,
+    deg_pair,
+    positive_float,
+    text_table,
+)
+
+
+def _configure_run(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--case", type=int, choices=(1, 2, 3), metavar="N",
+                   help="start from the paper's case N (1, 2 or 3); overrides the file's "
+                        "'case'")
+    p.add_argument("--config", type=Path, metavar="FILE.toml",
+                   help="run file (TOML) naming the trajectory, controller, plant, disturbance "
+                        "and noise; see the examples/ folder")
+    p.add_argument("--controller", metavar="NAME",
+                   help="tdc, ntsm, cntsm, antsm or computed-torque (default: the file's, or "
+                        "antsm for a paper case)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="sets",
+                   help="override one setting, VALUE read as TOML (eta=30, "
+                        "M_bar=[0.05,0.06], noise.variant=B, trajectory.points_deg=[...]); "
+                        "repeatable, applied after the file and the other flags")
+    p.add_argument("--robot", metavar="NAME",
+                   help="run a robot scenario instead (panda or ur5; needs pip install "
+                        "'tdcontrol[robots]'); with --scenario, --controller, --set (the "
+                        "overrides of tdcontrol.scenarios.run_scenario: eta=300, "
+                        "payload_mass=3, payload_time=2.5, noise_sigma=0...) and --duration")
+    p.add_argument("--scenario", metavar="NAME",
+                   help="the robot scenario: payload or tracking with --robot, or the full "
+                        "name (panda-payload, ur5-tracking); default with --robot: its only "
+                        "scenario")
+    p.add_argument("--out", default="tdcontrol-run", metavar="DIR", type=Path,
+                   help="output directory (default: tdcontrol-run)")
+    p.add_argument("--duration", type=positive_float, metavar="SECONDS",
+                   help="simulated time [s] (default: the case's, the file's or the "
+                        "scenario's)")
+    add_formats(p)
+
+
+def _run_run(args) -> int:
+    from ..cases import run_files as config
+    from ..studies.reproduce import RunSet, _write_text, metrics_document, write_run_set
+
+    if args.robot is not None or args.scenario is not None:
+        return _run_robot(args)
+    if args.case is None and args.config is None:
+        raise UsageError("run: give --case N or --config FILE.toml (see 'tdcontrol run "
+                          "--help')")
+    doc = config.load_document(args.config) if args.config is not None else {}
+    if args.case is not None:
+        doc["case"] = args.case
+    for key, value in (("controller", ("name", args.controller)),
+                       ("run", ("duration", args.duration))):
+        if value[1] is not None:
+            table = doc.setdefault(key, {})
+            if isinstance(table, dict):
+                table[value[0]] = value[1]
+    prefix = f"{args.config}: " if args.config is not None else ""
+    try:
+        config.from_document(doc)
+    except TdcontrolError as exc:
+        raise TdcontrolError(f"{prefix}{exc}") from exc
+    for item in args.sets:
+        doc = config.set_value(doc, item)
+    try:
+        cfg = config.from_document(doc)
+    except TdcontrolError as exc:
+        raise TdcontrolError(f"after --set: {exc}") from exc
+    result = cfg.run()
+    name = cfg.controller.name
+    windows = tuple((a, min(b, cfg.duration)) for a, b in cfg.windows if a < cfg.duration)
+    rs = RunSet(key=cfg.label, case=cfg.case, noise_variant=None if cfg.noise is None else
+                cfg.noise.variant, duration=cfg.duration, windows=windows,
+                results={name: result})
+    out = Path(args.out)
+    paths = write_run_set(rs, out, formats=args.formats, figure_controllers=None,
+                          settings={"config": doc, "label": cfg.label},
+                          window_names=None, title=f"{cfg.label} ({name})")
+    _write_text(out / "run.toml", config.dumps(doc))
+    rec = metrics_document(rs)["controllers"][name]
+    print(text_table([[cfg.label, name, deg_pair(rec["rmse"]), deg_pair(rec["rmse_after_1s"]),
+                   " / ".join(f"{abs(result.tau[:, j]).max():.1f}" for j in range(result.n)),
+                   result.status]],
+                 ["run", "controller", "RMSE j1/j2 [deg]", "RMSE t>=1s [deg]",
+                  "max|tau| j1/j2 [N m]", "status"]))
+    print(f"wrote {paths['metrics']}, figures and results/{name}.npz in {out}")
+    if not result.ok:
+        print(f"{PROG}: warning: diverged: {result.message}", file=sys.stderr)
+        return EXIT_DIVERGED
+    return EXIT_OK
+
+
+def _scenario_of(robot: str | None, scenario: str | None) -> str:
+    """The full scenario name from ``--robot`` and ``--scenario`` (usage error otherwise)."""
+    from ..cases import scenarios
+    from ..plants import robots
+
+    specs = scenarios.SCENARIO_SPECS
+    arms = tuple(dict.fromkeys(spec.robot for spec in specs.values()))
+    if robot is not None and robot not in arms:
+        if robot in robots.available() or robot == "two-link":
+            raise UsageError(f"run: robot {robot!r} has no scenario; robots with a scenario: "
+                              f"{', '.join(arms)} (scenarios: {', '.join(specs)})")
+        hint = v.closest(robot, arms)
+        raise UsageError(f"run: unknown robot {robot!r}; robots with a scenario: "
+                          f"{', '.join(arms)}" + (f" (did you mean {hint!r}?)" if hint else ""))
+    if robot is None:
+        if scenario in specs:
+            return scenario
+        kinds = {spec.kind for spec in specs.values()}
+        hint = v.closest(scenario, specs)
+        extra = (f"; the short name {scenario!r} needs --robot" if scenario in kinds else
+                 (f" (did you mean {hint!r}?)" if hint else ""))
+        raise UsageError(f"run: unknown scenario {scenario!r}; valid: {', '.join(specs)}"
+                          + extra)
+    own = {spec.kind: name for name, spec in specs.items() if spec.robot == robot}
+    if scenario is None:
+        if len(own) == 1:
+            return next(iter(own.values()))
+        raise UsageError(f"run: give --scenario for robot {robot!r}: "
+                          f"{', '.join(own)}")
+    if scenario in own:
+        return own[scenario]
+    if scenario in own.values():
+        return scenario
+    valid = ", ".join(f"{kind} ({name})" for kind, name in own.items())
+    raise UsageError(f"run: robot {robot!r} has no scenario {scenario!r}; valid: {valid}")
+
+
+def _robot_overrides(args) -> dict:
+    """``--duration`` and the ``--set KEY=VALUE`` overrides of a robot run, in that order."""
+    from ..cases import run_files as config
+    from ..cases import scenarios
+
+    overrides = {}
+    if args.duration is not None:
+        overrides["duration"] = args.duration
+    for item in args.sets:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise UsageError(f"--set must be KEY=VALUE, got {item!r}")
+        v.check_no_unknown("--set", [key], scenarios.OVERRIDES, what="key")
+        try:
+            overrides[key] = config.parse_value(text)
+        except TdcontrolError as exc:
+            raise TdcontrolError(f"--set {key}: {exc}") from exc
+    return overrides
+
+
+def _run_robot(args) -> int:
+    import shlex
+
+    from ..cases import scenarios
+    from ..studies import report
+    from ..studies.reproduce import ScenarioSet, _write_text, scenario_winners, write_scenario_set
+
+    if args.case is not None or args.config is not None:
+        raise UsageError("run: --robot/--scenario cannot be combined with --case or --config")
+    name = _scenario_of(args.robot, args.scenario)
+    controller = args.controller or "antsm"
+    overrides = _robot_overrides(args)
+    spec = scenarios.info(name)
+    start = time.perf_counter()
+    result = scenarios.run_scenario(name, controller, **overrides)
+    wall = time.perf_counter() - start
+    ss = ScenarioSet(name=name, results={controller: result}, duration=float(result.t[-1]),
+                     full_duration=spec.duration, wall_time=wall)
+    words = ["tdcontrol", "run", "--robot", spec.robot, "--scenario", spec.kind,
+             "--controller", controller]
+    for item in args.sets:
+        words += ["--set", item]
+    if args.duration is not None:
+        words += ["--duration", f"{args.duration:g}"]
+    command = " ".join(shlex.quote(w) for w in words)
+    out = Path(args.out)
+    key = f"{name}-{controller}"
+    paths = write_scenario_set(ss, out, formats=args.formats, figure_controllers=None,
+                               settings={"overrides": overrides, "command": command}, key=key)
+    md, html = report.render_scenario_run(ss, paths, out, command=command, key=key)
+    _write_text(out / "report.md", md)
+    _write_text(out / "report.html", html)
+    doc = paths["document"]
+    rec = doc["controllers"][controller]
+    rows = []
+    for w in scenario_winners(doc):
+        per_joint = rec["windows"].get(w["window"]) if w["span"] else rec[
+            "rmse" if w["window"] == "whole run" else "rmse_after_1s"]
+        rows.append([w["window"], deg_pair(per_joint),
+                     f"{math.degrees(w['ranking'][0][1]):.4f}"])
+    print(f"{name} ({spec.title}), {controller}, {ss.duration:g} s, {result.status}; "
+          f"saturated {max(rec['saturation_fraction'] or [0.0]):.1%} of the samples")
+    print(text_table(rows, ["window", "RMSE per joint [deg]", "all joints [deg]"]))
+    print(f"wrote {paths['metrics']}, report.html, figures and results/{controller}.npz "
+          f"in {out}")
+    if not result.ok:
+        print(f"{PROG}: warning: diverged: {result.message}", file=sys.stderr)
+        return EXIT_DIVERGED
+    return EXIT_OK
+
+
+COMMAND = Command(
+    "run", "simulate one custom run (a paper case with overrides, a TOML run file, "
+    "or a robot scenario)",
+    "Simulate one controller on a paper case (--case, with --set overrides) or on the "
+    "set-up of a TOML run file (--config); flags override the file. Writes, in DIR: "
+    "metrics.json and metrics.csv (the schema of reproduce, one controller), "
+    "<label>-overview.png, <label>-zoom.png (when the run has zoom windows), "
+    "results/<controller>.npz and run.toml (the run file that repeats the run). "
+    "With --robot/--scenario, one controller on a robot scenario (MuJoCo): "
+    "metrics.json (tdcontrol.scenarios.scenario_metrics, windows 'before payload' and "
+    "'after payload'), metrics.csv, <scenario>-<controller>-overview.png (a row per "
+    "joint), <scenario>-<controller>-zoom.png (with a payload in the run), "
+    "results/<controller>.npz, and report.md / report.html with the RMSE tables and "
+    "the settings (the overrides are in metrics.json).",
+    _configure_run, _run_run)

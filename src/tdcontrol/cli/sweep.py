@@ -1,0 +1,76 @@
+"""``tdcontrol sweep``: a resumable parameter sweep from a TOML spec
+(:mod:`tdcontrol.studies.sweep`)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from ..errors import ParameterError
+from ..studies import runner, sweep
+from ._common import EXIT_INTERRUPTED, EXIT_OK, PROG, Command
+
+DEFAULT_CHUNK_SIZE = sweep.DEFAULT_CHUNK_SIZE
+
+
+def _configure(p: argparse.ArgumentParser) -> None:
+    p.description = ("Run a parameter sweep described by a TOML spec (a grid and/or a random "
+                    "sample of parameters, times Monte Carlo draws of disturbance, payload and "
+                    "noise). Results go to OUT/runs as one Parquet file per chunk of runs; an "
+                    "interrupted sweep, rerun with the same spec and output directory, resumes "
+                    "where it stopped. Plots go to OUT/plots.")
+    p.add_argument("spec", metavar="SPEC.toml", help="the sweep spec (see examples/sweep.toml)")
+    p.add_argument("--out", metavar="DIR", default=None,
+                   help="output directory (default: sweep-<spec name> in the current "
+                        "directory)")
+    p.add_argument("--chunk-size", type=int, default=None, metavar="N",
+                   help="runs per chunk and per Parquet file (default: the spec's chunk_size, "
+                        f"else {DEFAULT_CHUNK_SIZE}; a resumed sweep keeps its own)")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--scheduler", metavar="tcp://HOST:PORT", default=None,
+                       help="run the chunks on this Dask scheduler's workers (default: in "
+                            "this process)")
+    where.add_argument("--dask-local", type=int, metavar="N", default=None,
+                       help="run the chunks on a local Dask cluster of N worker processes")
+    p.add_argument("--metric", default=None,
+                   help="metric of the plots (default: the spec's [plot] metric, else rmse)")
+    p.add_argument("--no-plots", action="store_true", help="skip the plots")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--quiet", action="store_true", help="no progress bar (as --no-progress)")
+
+
+
+def _run(args) -> int:
+    spec = sweep.load_spec(args.spec)
+    if args.chunk_size is not None and args.chunk_size < 1:
+        raise ParameterError(f"--chunk-size must be >= 1, got {args.chunk_size}")
+    if args.dask_local is not None and args.dask_local < 1:
+        raise ParameterError(f"--dask-local must be >= 1, got {args.dask_local}")
+    if (args.metric is not None
+            and args.metric not in runner.COMBINED_METRICS + runner.metric_columns()):
+        raise ParameterError(f"--metric must be one of {', '.join(runner.COMBINED_METRICS)} or "
+                             f"a metric column such as rmse_j1, got {args.metric!r}")
+    out = Path(args.out) if args.out else Path(f"sweep-{spec.name}")
+    try:
+        report = sweep.run_sweep(spec, out, chunk_size=args.chunk_size,
+                                 scheduler=args.scheduler, n_workers=args.dask_local,
+                                 progress=not (args.no_progress or args.quiet))
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted; rerun the same command to resume", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    plots = [] if args.no_plots else sweep.plot_sweep(out, metric=args.metric or spec.plot_metric)
+    print(f"sweep {spec.name}: {report.n_runs} runs in {report.n_chunks} chunks "
+          f"({report.chunks_skipped} already done); ran {report.runs_run} runs in "
+          f"{report.wall_time:.1f} s ({report.runs_per_second:.1f} runs/s)")
+    print(f"results: {out / 'runs'}")
+    if plots:
+        print(f"plots: {out / 'plots'} ({len(plots)} files)")
+    return EXIT_OK
+
+
+COMMAND = Command(
+    "sweep", "run a resumable parameter sweep from a TOML spec",
+    "Run a grid or random sweep over parameters and Monte Carlo seeds, appended chunk by chunk "
+    "to a Parquet table so that a rerun resumes; in-process, or on Dask with --scheduler / "
+    "--dask-local.", _configure, _run)

@@ -1,0 +1,111 @@
+"""``tdcontrol tune``: the paper's Remark 1 procedure, or Optuna on a robust Monte Carlo
+objective (:mod:`tdcontrol.studies.tuning`)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from ..cases import paper
+from ..errors import ParameterError
+from ..studies import tuning
+from ._common import EXIT_OK, Command
+
+
+def _configure(p: argparse.ArgumentParser) -> None:
+    p.description = ("Tune a controller of the paper. --procedure remark1 runs the six steps "
+                    "of the paper's Remark 1 (one sweep per step, tables as CSV, plots as PNG, "
+                    "the tuned ANTSM parameters as a run file remark1.toml). --procedure "
+                    "optuna searches the parameters with Optuna for the lowest robust "
+                    "objective mean + kappa std of the RMSE over Monte Carlo draws; the study "
+                    "is stored (SQLite in the output directory by default), so a rerun "
+                    "continues it.")
+    p.add_argument("--procedure", choices=("remark1", "optuna"), required=True,
+                   help="remark1: the paper's procedure; optuna: optimizer tuning")
+    p.add_argument("--case", type=int, default=1, choices=paper.CASES, help="the paper's case")
+    p.add_argument("--out", metavar="DIR", default=None,
+                   help="output directory (default: tune-<procedure>-case<case>)")
+    p.add_argument("--objective", default="rmse", choices=tuning.OBJECTIVES,
+                   help="per-run performance, merged over the joints")
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="shorten every run to S seconds (default: the case's duration)")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--scheduler", metavar="tcp://HOST:PORT", default=None,
+                       help="run on this Dask scheduler's workers (default: in this process)")
+    where.add_argument("--dask-local", type=int, metavar="N", default=None,
+                       help="run on a local Dask cluster of N worker processes")
+    r = p.add_argument_group("remark1")
+    r.add_argument("--degrade", type=float, default=tuning.DEGRADE,
+                   help="relative rise of the objective over the best so far that counts as "
+                        "degraded")
+    r.add_argument("--chatter", type=float, default=tuning.CHATTER,
+                   help="the torque chatters when its total variation exceeds this factor "
+                        "times that of the first run of step 1 (smallest M_bar)")
+    o = p.add_argument_group("optuna")
+    o.add_argument("--controller", default="antsm", choices=tuple(tuning.TUNABLE),
+                   help="controller to tune")
+    o.add_argument("--trials", type=int, default=50, metavar="N",
+                   help="trials to run now (added to the stored study)")
+    o.add_argument("--storage", default=None, metavar="URL",
+                   help="Optuna storage URL (default: sqlite:///DIR/optuna.db)")
+    o.add_argument("--study-name", default=None, metavar="NAME",
+                   help="study name (default: case<case>-<controller>, -mo when "
+                        "multi-objective)")
+    o.add_argument("--mc-runs", type=int, default=8, metavar="M",
+                   help="Monte Carlo draws (disturbance, payload, noise) per trial")
+    o.add_argument("--mc-seed", type=int, default=0, help="base seed of the draws")
+    o.add_argument("--kappa", type=float, default=1.0, metavar="K",
+                   help="robust objective: mean + K x std of the objective over the draws")
+    o.add_argument("--multi-objective", action="store_true",
+                   help="second objective: mean torque total variation (Pareto front)")
+    o.add_argument("--max-tv", type=float, default=None, metavar="NM",
+                   help="constraint: mean torque total variation at most NM N m (trials "
+                        "above are infeasible)")
+    o.add_argument("--seed", type=int, default=0, help="seed of the sampler (TPE)")
+    p.add_argument("--quiet", action="store_true", help="no line per step or trial")
+
+
+
+
+def _run(args) -> int:
+    if args.dask_local is not None and args.dask_local < 1:
+        raise ParameterError(f"--dask-local must be >= 1, got {args.dask_local}")
+    log = None if args.quiet else (lambda line: print(line, flush=True))
+    out = Path(args.out) if args.out else Path(f"tune-{args.procedure}-case{args.case}")
+    with tuning.quiet_optuna():
+        if args.procedure == "remark1":
+            res = tuning.remark1(args.case, objective=args.objective, degrade=args.degrade,
+                                 chatter=args.chatter, duration=args.duration, out=out,
+                                 scheduler=args.scheduler, n_workers=args.dask_local, log=log)
+            print(f"remark1 on case {res.case}: {res.n_runs} runs in {res.wall_time:.1f} s; "
+                  f"{res.objective} tuned {res.final_value:.5g}, paper's parameters "
+                  f"{res.paper_value:.5g}")
+            print(f"tuned parameters: {res.files['remark1.toml']}")
+            return EXIT_OK
+        for flag, val, low in (("--trials", args.trials, 0), ("--mc-runs", args.mc_runs, 1)):
+            if val < low:
+                raise ParameterError(f"{flag} must be >= {low}, got {val}")
+        res = tuning.optimize(args.case, controller=args.controller, trials=args.trials,
+                              mc_runs=args.mc_runs, kappa=args.kappa, mc_seed=args.mc_seed,
+                              objective=args.objective, multi_objective=args.multi_objective,
+                              storage=args.storage, study_name=args.study_name, out=out,
+                              duration=args.duration, seed=args.seed, max_tv=args.max_tv,
+                              scheduler=args.scheduler, n_workers=args.dask_local, log=log)
+    if res.n_trials:
+        print(f"optuna study {res.study_name!r}: {res.n_trials} completed trials in "
+              f"{res.storage}; robust objective: paper's parameters "
+              f"{res.start[0]:.5g} (torque TV {res.start_tv:.4g} N m), best "
+              f"{res.best[0]:.5g} (trial {res.best_number}, torque TV "
+              f"{res.best_tv:.4g} N m)"
+              + ("" if res.best_feasible else "; no trial met --max-tv yet"))
+        print(f"best parameters: {res.files['optuna.toml']}")
+    else:
+        print(f"optuna study {res.study_name!r}: no completed trial yet")
+    return EXIT_OK
+
+
+COMMAND = Command(
+    "tune", "tune a controller: the paper's Remark 1 procedure or Optuna",
+    "Tune the controller's gains on a paper case, by the six steps of the paper's Remark 1 "
+    "(--procedure remark1) or with Optuna on a robust Monte Carlo objective "
+    "(--procedure optuna).", _configure, _run)

@@ -1,0 +1,29 @@
+"""Figures of results and of studies: the only part of tdcontrol that imports matplotlib.
+
+:mod:`~tdcontrol.plotting.figures` draws runs (the paper's nine-panel overview and zoom, the
+n-joint figures of the robot scenarios); :mod:`~tdcontrol.plotting.studies` draws sweeps and
+tuning. Figures are built on :class:`matplotlib.figure.Figure` directly (never ``pyplot``), so
+drawing never touches a global state or a display.
+"""
+
+from .figures import (
+    FORMATS,
+    STYLE,
+    case_figure,
+    joint_overview_figure,
+    joint_zoom_figure,
+    png_bytes,
+    save_figure,
+    zoom_figure,
+)
+from .studies import (
+    heatmap_figure,
+    metric_figure,
+    optuna_history_figure,
+    pareto_figure,
+    tuning_step_figure,
+)
+
+__all__ = ["FORMATS", "STYLE", "case_figure", "zoom_figure", "joint_overview_figure",
+           "joint_zoom_figure", "metric_figure", "heatmap_figure", "tuning_step_figure",
+           "optuna_history_figure", "pareto_figure", "save_figure", "png_bytes"]

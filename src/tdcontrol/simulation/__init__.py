@@ -1,0 +1,9 @@
+"""Simulation: :func:`simulate` (one run, one fused compiled loop), :func:`simulate_batch` (many
+runs in parallel), and the records they return, :class:`Result` and :class:`BatchResult`."""
+
+from .batch import BatchResult, simulate_batch
+from .closed_loop import DEFAULT_BOUNDS, VELOCITY_SOURCES, simulate
+from .result import RESULT_FORMAT_VERSION, SERIES, STATUSES, Result, RunInfo
+
+__all__ = ["simulate", "simulate_batch", "Result", "RunInfo", "BatchResult", "VELOCITY_SOURCES",
+           "DEFAULT_BOUNDS", "SERIES", "STATUSES", "RESULT_FORMAT_VERSION"]

@@ -1,0 +1,168 @@
+"""The :class:`Result` of a simulation: time-major series, status, settings and run metadata,
+saved to and loaded from ``.npz`` files."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .. import _atomic
+from ..errors import ResultFileError
+
+__all__ = ["Result", "RunInfo", "SERIES", "STATUSES", "RESULT_FORMAT_VERSION"]
+
+RESULT_FORMAT_VERSION = 1
+#: The time series of a :class:`Result`, in the order they are saved.
+SERIES = ("t", "q", "dq", "q_d", "dq_d", "error", "tau", "h", "h_hat", "K_hat", "s")
+#: The values of :attr:`Result.status`.
+STATUSES = ("ok", "diverged")
+
+
+@dataclass(frozen=True)
+class RunInfo:
+    """What a run was made for, set when its :class:`Result` is built (never written into it
+    afterwards): the paper case or robot scenario and the TDE set-up it used.
+
+    Attributes:
+        case: the paper's case, 1, 2 or 3, or None.
+        noise_variant: ``"A"`` or ``"B"`` when the run has measurement noise, else None.
+        label: the run's label (a run file's ``label``), or None.
+        scenario: the robot scenario's settings (``name``, ``robot``, ``title``, ``windows``,
+            ``torque_limit`` [N m], payload...), JSON-able, or None.
+        tde: ``M_bar`` and its TDE condition (robot scenarios), JSON-able, or None.
+    """
+
+    case: int | None = None
+    noise_variant: str | None = None
+    label: str | None = None
+    scenario: dict | None = None
+    tde: dict | None = None
+
+    #: The keys under which a run file and a metrics document carry these fields.
+    KEYS = ("case", "noise_variant", "label", "scenario", "tde")
+
+    def to_dict(self) -> dict:
+        """The fields as a JSON-able dict, None-valued ones left out."""
+        return {k: getattr(self, k) for k in self.KEYS if getattr(self, k) is not None}
+
+    @classmethod
+    def from_dict(cls, data) -> RunInfo:
+        """The inverse of :meth:`to_dict`; unknown keys are ignored."""
+        return cls(**{k: data[k] for k in cls.KEYS if data.get(k) is not None})
+
+
+@dataclass(frozen=True, eq=False)
+class Result:
+    """The record of one simulation, time-major.
+
+    Attributes:
+        t: sample times [s], shape (N+1,).
+        q, dq: true joint position [rad] and velocity [rad/s], shape (N+1, n).
+        q_d, dq_d: reference [rad], [rad/s].
+        error: ``q_d - q`` [rad] (true position, not the noisy measurement).
+        tau: applied torque [N m], held from ``t[k]`` to ``t[k+1]``.
+        h: true lumped dynamics of eq. (3), ``tau - M_bar ddq`` at ``t[k]`` [N m] (analysis
+            only; NaN for the model-based baseline).
+        h_hat: TDE of eq. (4) [N m] (NaN for the model-based baseline).
+        K_hat: adaptive gain of eq. (10) (NaN for non-adaptive controllers).
+        s: sliding variable of eq. (7) (NaN for laws without one).
+        status: ``"ok"`` or ``"diverged"``; message: what happened, where and when.
+        wall_time: seconds the run took; settings: everything that made it (JSON-able).
+        info: what the run was made for (:class:`RunInfo`: case, scenario, TDE set-up).
+
+    A diverged run keeps the samples up to and including the one where it stopped.
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    dq: np.ndarray
+    q_d: np.ndarray
+    dq_d: np.ndarray
+    error: np.ndarray
+    tau: np.ndarray
+    h: np.ndarray
+    h_hat: np.ndarray
+    K_hat: np.ndarray
+    s: np.ndarray
+    status: str = "ok"
+    message: str = ""
+    wall_time: float = 0.0
+    settings: dict = field(default_factory=dict)
+    info: RunInfo = field(default_factory=RunInfo)
+
+    def __post_init__(self):
+        for name in SERIES:
+            getattr(self, name).setflags(write=False)
+
+    @property
+    def n(self) -> int:
+        """Number of joints."""
+        return self.q.shape[1]
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+    @property
+    def controller(self) -> str:
+        """The controller's name (``"antsm"``...)."""
+        return self.settings.get("controller", {}).get("name", "")
+
+    def metrics(self, windows=None) -> dict:
+        """:func:`tdcontrol.metrics.summary` of this run."""
+        from ..metrics import summary
+
+        return summary(self, windows=windows)
+
+    def save(self, path) -> Path:
+        """Write the result to ``path`` (``.npz``), atomically: a temporary file in the same
+        directory, then a rename, so a crash never leaves a half-written file."""
+        path = Path(path)
+        if path.suffix != ".npz":
+            path = path.with_suffix(path.suffix + ".npz") if path.suffix else path.with_suffix(
+                ".npz")
+        meta = {"format": "tdcontrol.Result", "format_version": RESULT_FORMAT_VERSION,
+                "status": self.status, "message": self.message, "wall_time": self.wall_time,
+                "settings": self.settings, "info": self.info.to_dict()}
+        arrays = {name: getattr(self, name) for name in SERIES}
+        with _atomic.atomic_path(path) as tmp, open(tmp, "xb") as fh:
+            np.savez_compressed(fh, meta=np.array(json.dumps(meta)), **arrays)
+        return path
+
+    @classmethod
+    def load(cls, path) -> Result:
+        """Read a result written by :meth:`save`.
+
+        Raises:
+            ResultFileError: the file is missing, truncated, not a tdcontrol result, or of a
+                newer format version.
+        """
+        path = Path(path)
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                meta = json.loads(str(data["meta"]))
+                arrays = {name: np.array(data[name]) for name in SERIES}
+        except FileNotFoundError:
+            raise ResultFileError(f"Result.load: no such file: {path}") from None
+        except Exception as exc:  # zipfile, KeyError, ValueError, json: all mean "not ours"
+            raise ResultFileError(
+                f"Result.load: {path} is not a readable tdcontrol result file "
+                f"({type(exc).__name__}: {exc})") from None
+        if meta.get("format") != "tdcontrol.Result":
+            raise ResultFileError(f"Result.load: {path} is not a tdcontrol result file")
+        version = meta.get("format_version")
+        if not isinstance(version, int) or version > RESULT_FORMAT_VERSION:
+            raise ResultFileError(
+                f"Result.load: {path} has format version {version!r}; this tdcontrol reads "
+                f"versions up to {RESULT_FORMAT_VERSION}")
+        settings = meta["settings"]
+        # Files written before RunInfo existed kept these fields in ``settings``.
+        info = meta.get("info")
+        if info is None:
+            info = {k: settings.pop(k) for k in RunInfo.KEYS if k in settings}
+        return cls(**arrays, status=meta["status"], message=meta["message"],
+                   wall_time=meta["wall_time"], settings=settings,
+                   info=RunInfo.from_dict(info))

@@ -1,0 +1,462 @@
+"""Benchmarks of tdcontrol's speed, measured side by side in one run: ``python -m tdcontrol.bench``.
+
+Every figure is a ratio of two things timed in the same process, alternately, on the same
+machine, so the load of the machine cancels out as far as it can:
+
+* ``single``: the paper's case-1 run (15 s, 1 kHz, RK4 at 10 substeps, ANTSM, every signal
+  logged) through ``paper.run(1, "antsm")`` against a plain C implementation of the same
+  algorithm (``benchmarks/c_reference/tdc_case1.c``, built with ``gcc -O2`` into a temporary
+  directory), whose numbers are checked to agree with the library's;
+* ``uncompiled``: the same kernels with ``NUMBA_DISABLE_JIT=1`` (in a subprocess, on a
+  shortened run) against the compiled ones;
+* ``step``: ``Controller.step`` of a 7-joint ANTSM from Python against a plain numpy
+  implementation of the same law, and the memory a step allocates;
+* ``batch``: ``paper.monte_carlo`` on 1 .. all cores (runs per second, scaling), against the C
+  single-run time spread over the cores, and its peak memory for few and many runs;
+* ``compile``: the first call in a fresh process with an empty numba cache against one with a
+  warm cache.
+
+``--quick`` shortens everything (fewer repetitions and runs); ``--json`` prints one JSON
+document instead of the report. No test asserts on these timings; ``benchmarks/RESULTS.md``
+records them.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import datetime
+import json
+import math
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+import tracemalloc
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["run_benchmarks", "NumpyANTSM", "machine_info", "SECTIONS"]
+
+_C_SOURCE = Path("benchmarks") / "c_reference" / "tdc_case1.c"
+#: The sections of the suite, in the order they run.
+SECTIONS = ("single", "uncompiled", "step", "batch", "compile")
+
+
+def machine_info() -> dict:
+    """Cores, CPU model, versions and date (nothing that identifies this machine's files)."""
+    model = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    model = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    import numba
+
+    return {"nproc": os.cpu_count(), "cpu": model, "python": platform.python_version(),
+            "numpy": np.__version__, "numba": numba.__version__,
+            "numba_threads": numba.config.NUMBA_NUM_THREADS,
+            "date": datetime.date.today().isoformat()}
+
+
+def _timeit(fn, repeat: int) -> np.ndarray:
+    out = np.empty(repeat)
+    for i in range(repeat):
+        start = time.perf_counter()
+        fn()
+        out[i] = time.perf_counter() - start
+    return out
+
+
+def _stats(seconds: np.ndarray, scale: float = 1e3) -> dict:
+    return {"min": float(seconds.min() * scale), "median": float(np.median(seconds) * scale)}
+
+
+# -- the C reference ----------------------------------------------------------------------------
+
+class _CParams(ctypes.Structure):
+    """``struct params`` of the C reference (same field order)."""
+
+    _fields_ = ([(name, ctypes.c_double) for name in ("l1", "l2", "m1", "m2", "g")]
+                + [("fv", ctypes.c_double * 2), ("fc", ctypes.c_double * 2),
+                   ("payload", ctypes.c_double), ("payload_time", ctypes.c_double)]
+                + [(name, ctypes.c_double) for name in ("k", "a", "rho1", "rho2", "beta", "eta",
+                                                        "delta", "kmin", "kmax", "phi")]
+                + [("m_bar", (ctypes.c_double * 2) * 2), ("d_amp", ctypes.c_double * 2),
+                   ("d_omega", ctypes.c_double * 2), ("d_phase", ctypes.c_double * 2)])
+
+
+def _c_params():
+    from ..cases import paper
+
+    a, g = paper.ARM_PARAMS, paper.PAPER_GAINS
+    d2 = ctypes.c_double * 2
+    omega = 2.0 * math.pi * 0.5
+    return _CParams(
+        l1=a["l1"], l2=a["l2"], m1=a["m1"], m2=a["m2"], g=a["g"], fv=d2(a["Fv"], a["Fv"]),
+        fc=d2(a["Fc"], a["Fc"]), payload=0.0, payload_time=0.0, k=g["k"], a=g["a"],
+        rho1=g["rho1"], rho2=g["rho2"], beta=g["beta"], eta=g["eta"], delta=g["Delta"],
+        kmin=g["K_min"], kmax=g["K_max"], phi=g["phi"],
+        m_bar=(d2 * 2)(d2(g["M_bar"], 0.0), d2(0.0, g["M_bar"])), d_amp=d2(1.0, 1.0),
+        d_omega=d2(omega, omega), d_phase=d2(0.0, 0.0))
+
+
+def _find_c_source(given: str | None) -> Path | None:
+    if given:
+        return Path(given)
+    here = Path(__file__).resolve()
+    for root in (Path.cwd(), *here.parents):
+        if (root / _C_SOURCE).is_file():
+            return root / _C_SOURCE
+    return None
+
+
+def _build_c(source: Path, workdir: str):
+    """Compile the reference with ``gcc -O2`` into ``workdir``; (library, None) or
+    (None, reason)."""
+    cc = shutil.which("gcc") or shutil.which("cc")
+    if cc is None:
+        return None, "no C compiler (gcc) found"
+    lib = os.path.join(workdir, "libtdc_case1.so")
+    cmd = [cc, "-O2", "-shared", "-fPIC", str(source), "-o", lib, "-lm"]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        return None, f"gcc failed: {proc.stderr.strip()[:200]}"
+    handle = ctypes.CDLL(lib)
+    handle.tdc_case1_run.argtypes = [ctypes.POINTER(_CParams), ctypes.c_int, ctypes.c_int,
+                                     ctypes.c_void_p, ctypes.c_void_p]
+    handle.tdc_case1_run.restype = ctypes.c_int
+    return handle, None
+
+
+def bench_single(repeat: int, c_source: str | None, log) -> dict:
+    """paper.run(1, "antsm") against the C reference, alternately."""
+    from ..cases import paper
+    from ..simulation import _loop
+
+    paper.run(1, "antsm")  # compile or load from the cache
+    out = {"repeat": repeat}
+    source = _find_c_source(c_source)
+    with tempfile.TemporaryDirectory(prefix="tdc-bench-") as tmp:
+        lib, why = (None, "C reference source not found (run from a source checkout or pass "
+                    "--c-source)") if source is None else _build_c(source, tmp)
+        params = _c_params()
+        n_samples = 15001
+
+        def run_c():
+            lib.tdc_case1_run(ctypes.byref(params), n_samples, 10, None, None)
+
+        py, loop_only, c_times = [], [], []
+        for _ in range(repeat):
+            if lib is not None:
+                c_times.append(_timeit(run_c, 1)[0])
+            start = time.perf_counter()
+            result = paper.run(1, "antsm")
+            py.append(time.perf_counter() - start)
+            loop_only.append(result.wall_time)
+        py, loop_only = np.array(py), np.array(loop_only)
+        out["paper_run_ms"] = _stats(py)
+        out["loop_ms"] = _stats(loop_only)
+        out["python_overhead_ms"] = float(np.median(py - loop_only) * 1e3)
+        if lib is None:
+            out["c"] = None
+            out["c_skipped"] = why
+            log(f"single run: paper.run {out['paper_run_ms']['min']:.1f} ms (C skipped: {why})")
+            return out
+        c_times = np.array(c_times)
+        out["c_ms"] = _stats(c_times)
+        out["ratio_min"] = float(py.min() / c_times.min())
+        out["ratio_median"] = float(np.median(py / c_times))
+        out["c_us_per_step"] = float(c_times.min() / (n_samples - 1) * 1e6)
+        out["us_per_step"] = float(py.min() / (n_samples - 1) * 1e6)
+        # Same algorithm, same numbers: the C loop on the library's reference samples.
+        t = np.arange(n_samples) * 1e-3
+        ref = np.ascontiguousarray(np.stack(paper.trajectory(1).sample(t), axis=1))
+        buf = np.empty((_loop.N_LOG + 1) * n_samples * 2)
+        lib.tdc_case1_run(ctypes.byref(params), n_samples, 10, ref.ctypes.data, buf.ctypes.data)
+        log_c = buf[:_loop.N_LOG * n_samples * 2].reshape(_loop.N_LOG, n_samples, 2)
+        rows = {"q": _loop.LOG_Q, "dq": _loop.LOG_DQ, "tau": _loop.LOG_TAU, "h": _loop.LOG_H,
+                "h_hat": _loop.LOG_H_HAT, "K_hat": _loop.LOG_K_HAT, "s": _loop.LOG_S}
+        out["c_identical"] = all(np.array_equal(log_c[row], getattr(result, name),
+                                                equal_nan=True) for name, row in rows.items())
+        out["c_max_abs_diff_q"] = float(np.max(np.abs(log_c[_loop.LOG_Q] - result.q)))
+    log(f"single run (case 1, ANTSM, 15 s): paper.run {out['paper_run_ms']['min']:.1f} ms "
+        f"(loop {out['loop_ms']['min']:.1f} ms), C {out['c_ms']['min']:.1f} ms -> "
+        f"ratio {out['ratio_min']:.2f} (min/min), {out['ratio_median']:.2f} (median of pairs); "
+        f"{out['us_per_step']:.2f} vs {out['c_us_per_step']:.2f} us per step; "
+        f"C numbers {'identical' if out['c_identical'] else 'differ'}")
+    return out
+
+
+_UNCOMPILED_SCRIPT = """
+import json, sys, time
+import numpy as np
+from tdcontrol import paper
+d = float(sys.argv[1])
+paper.run(1, "antsm", duration=0.01)
+start = time.perf_counter()
+r = paper.run(1, "antsm", duration=d)
+wall = time.perf_counter() - start
+np.save(sys.argv[2], np.stack([r.q, r.tau, r.s, r.h_hat]))
+print(json.dumps({"seconds": wall, "loop_seconds": r.wall_time}))
+"""
+
+
+def _python(script: str, args: list, env: dict) -> dict:
+    proc = subprocess.run([sys.executable, "-c", script, *map(str, args)], capture_output=True,
+                          text=True, env={**os.environ, **env})
+    if proc.returncode != 0:
+        raise RuntimeError(f"benchmark subprocess failed: {proc.stderr.strip()[-500:]}")
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def bench_uncompiled(duration: float, log) -> dict:
+    """The uncompiled (NUMBA_DISABLE_JIT=1) kernels against the compiled ones, on a short run."""
+    with tempfile.TemporaryDirectory(prefix="tdc-bench-") as tmp:
+        slow = _python(_UNCOMPILED_SCRIPT, [duration, os.path.join(tmp, "py.npy")],
+                       {"NUMBA_DISABLE_JIT": "1"})
+        fast = _python(_UNCOMPILED_SCRIPT, [duration, os.path.join(tmp, "jit.npy")], {})
+        a = np.load(os.path.join(tmp, "py.npy"))
+        b = np.load(os.path.join(tmp, "jit.npy"))
+    diff = float(np.nanmax(np.abs(a - b)))
+    out = {"duration_s": duration, "uncompiled_s": slow["seconds"],
+           "compiled_s": fast["seconds"], "ratio": slow["seconds"] / fast["seconds"],
+           "uncompiled_loop_s": slow["loop_seconds"], "compiled_loop_s": fast["loop_seconds"],
+           "ratio_loop": slow["loop_seconds"] / fast["loop_seconds"], "max_abs_diff": diff}
+    log(f"uncompiled vs compiled ({duration:g} s run): loop {slow['loop_seconds']:.2f} s vs "
+        f"{fast['loop_seconds'] * 1e3:.2f} ms -> compiled is {out['ratio_loop']:.0f}x faster "
+        f"({out['ratio']:.0f}x through paper.run, whose fixed cost weighs on a short run); "
+        f"max |difference| {diff:.1e}")
+    return out
+
+
+class NumpyANTSM:
+    """A straightforward numpy implementation of the ANTSM law (eqs. (4), (7), (10), (39)),
+    ``L = 1`` sample, no filter: the baseline of the step benchmark.
+
+    Args:
+        n: joints. dt: sample period [s]. M_bar: scalar. Gains: the paper's defaults.
+    """
+
+    def __init__(self, n, dt=1e-3, M_bar=0.05, k=1.0, a=1.2, rho1=2.0, rho2=2.0, beta=0.5,
+                 eta=20.0, Delta=0.002, K_min=2.0, K_max=10.0, phi=0.05):
+        self.n, self.dt = n, dt
+        self.M_bar = M_bar * np.eye(n)
+        self.k, self.a, self.rho1, self.rho2, self.beta = k, a, rho1, rho2, beta
+        self.eta, self.Delta, self.K_min, self.K_max, self.phi = eta, Delta, K_min, K_max, phi
+
+    def reset(self, q0):
+        self.q_prev = np.array(q0, dtype=float)
+        self.dq_prev = None
+        self.ddq = np.zeros(self.n)
+        self.tau_prev = np.zeros(self.n)
+        self.K_hat = np.full(self.n, self.K_min)
+
+    @staticmethod
+    def _sig(x, p):
+        return np.abs(x) ** p * np.sign(x)
+
+    def step(self, t, q, dq, ref):
+        dq_est = (q - self.q_prev) / self.dt
+        dq_prev = dq_est if self.dq_prev is None else self.dq_prev
+        self.ddq = self.ddq + 1.0 * ((dq_est - dq_prev) / self.dt - self.ddq)
+        h_hat = self.tau_prev - self.M_bar @ self.ddq
+        e = ref[0] - q
+        de = ref[1] - dq_est
+        s = e + self.k * self._sig(de, self.a)
+        N = self._sig(de, 2.0 - self.a) / (self.a * self.k)
+        v = (ref[2] + N + self.rho1 * s
+             + self.rho2 * np.clip(self._sig(s, self.beta) / self.phi ** self.beta, -1, 1)
+             + self.K_hat * np.clip(s / self.phi, -1.0, 1.0))
+        self.K_hat = np.clip(self.K_hat + self.dt * self.eta * np.sign(np.abs(s) - self.Delta),
+                             self.K_min, self.K_max)
+        tau = self.M_bar @ v + h_hat
+        self.tau_prev, self.q_prev, self.dq_prev = tau, q, dq_est
+        return tau
+
+
+def bench_step(calls: int, log) -> dict:
+    """Controller.step of a 7-joint ANTSM against the numpy law; allocation per call."""
+    from ..controllers import ANTSM
+
+    n = 7
+    rng = np.random.default_rng(0)
+    qs = rng.normal(scale=1e-3, size=(calls, n)).cumsum(axis=0)
+    refs = np.ascontiguousarray(rng.normal(scale=1e-2, size=(calls, 3, n)))
+    ctrl, ref_np = ANTSM(n), NumpyANTSM(n)
+    ctrl.reset(qs[0])
+    ref_np.reset(qs[0])
+    taus = np.empty((2, calls, n))
+    for k in range(calls):  # agreement, and warm-up
+        taus[0, k] = ctrl.step(k * 1e-3, qs[k], None, refs[k])
+        taus[1, k] = ref_np.step(k * 1e-3, qs[k], None, refs[k])
+    rel = float(np.max(np.abs(taus[0] - taus[1]) / np.maximum(1.0, np.abs(taus[1]))))
+
+    def per_call(obj):
+        times = np.empty(calls)
+        step = obj.step
+        for k in range(calls):
+            q, r = qs[k], refs[k]
+            start = time.perf_counter()
+            step(0.0, q, None, r)
+            times[k] = time.perf_counter() - start
+        return times
+
+    ctrl.reset(qs[0])
+    ref_np.reset(qs[0])
+    ours, theirs = [], []
+    for _ in range(3):  # alternate, so the machine's load hits both alike
+        ours.append(per_call(ctrl))
+        theirs.append(per_call(ref_np))
+    ours, theirs = np.concatenate(ours), np.concatenate(theirs)
+    # Memory: what stays allocated and the peak over many calls (the torque is a view).
+    tracemalloc.start()
+    before = tracemalloc.get_traced_memory()[0]
+    q, r = qs[1], refs[1]
+    for _ in range(calls):
+        ctrl.step(0.0, q, None, r)
+    current, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    out = {"n": n, "calls": calls,
+           "step_us": {"median": float(np.median(ours) * 1e6), "p99": float(
+               np.percentile(ours, 99) * 1e6)},
+           "numpy_us": {"median": float(np.median(theirs) * 1e6), "p99": float(
+               np.percentile(theirs, 99) * 1e6)},
+           "ratio_numpy_over_step": float(np.median(theirs) / np.median(ours)),
+           "max_rel_diff_vs_numpy": rel,
+           "retained_bytes": int(current - before), "peak_bytes": int(peak - before)}
+    log(f"controller step (7 joints): {out['step_us']['median']:.2f} us median "
+        f"(p99 {out['step_us']['p99']:.1f}), numpy law {out['numpy_us']['median']:.1f} us -> "
+        f"{out['ratio_numpy_over_step']:.1f}x faster; agree to {rel:.1e}; "
+        f"{out['retained_bytes']} B retained, {out['peak_bytes']} B peak over {calls} calls")
+    return out
+
+
+def bench_batch(n_runs: int, duration: float, c_single_ms: float | None, log,
+                rounds: int = 1) -> dict:
+    """monte_carlo on 1 .. all threads (best of ``rounds``); memory for few and many runs."""
+    import numba
+
+    from ..cases import paper
+
+    paper.monte_carlo(1, "antsm", 2, duration=0.01)  # compile or load from the cache
+    all_threads = numba.config.NUMBA_NUM_THREADS
+    counts = sorted({1, *[2**i for i in range(1, 8) if 2**i < all_threads], all_threads})
+    out = {"n_runs": n_runs, "duration_s": duration, "rounds": rounds, "threads": {}}
+    walls = {threads: [] for threads in counts}
+    for _ in range(rounds):  # alternate thread counts; keep each one's best round
+        for threads in counts:
+            start = time.perf_counter()
+            res = paper.monte_carlo(1, "antsm", n_runs, seed=0, duration=duration,
+                                    threads=threads)
+            walls[threads].append(time.perf_counter() - start)
+            ok = int(res.ok.sum())
+    for threads in counts:
+        wall = min(walls[threads])
+        out["threads"][threads] = {"seconds": wall, "runs_per_s": n_runs / wall, "ok": ok,
+                                   "all_rounds_s": walls[threads]}
+    base = out["threads"][1]["seconds"]
+    for row in out["threads"].values():
+        row["speedup"] = base / row["seconds"]
+    best = out["threads"][all_threads]["seconds"]
+    if c_single_ms is not None:
+        # C on every core, perfectly parallel, each run as long as the measured single run
+        # scaled to this duration.
+        c_ideal = n_runs * c_single_ms / 1e3 * (duration / 15.0) / all_threads
+        out["c_ideal_s"] = c_ideal
+        out["ratio_to_c_ideal"] = best / c_ideal
+    # Memory flat in the number of runs: peak traced allocation for few and many runs.
+    peaks = {}
+    for runs in (max(2, n_runs // 10), n_runs):
+        tracemalloc.start()
+        paper.monte_carlo(1, "antsm", runs, seed=0, duration=duration)
+        peaks[runs] = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+    out["peak_traced_bytes"] = peaks
+    try:
+        import resource
+
+        out["max_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    except ImportError:  # not on every platform
+        out["max_rss_mb"] = None
+    scaling = ", ".join(f"{t} thr {row['runs_per_s']:.1f} runs/s (x{row['speedup']:.2f})"
+                        for t, row in out["threads"].items())
+    vs_c = (f"; vs ideal parallel C {out['c_ideal_s']:.2f} s -> ratio "
+            f"{out['ratio_to_c_ideal']:.2f}" if c_single_ms is not None else "")
+    few, many = sorted(peaks)
+    log(f"batch ({n_runs} runs of case 1, {duration:g} s): {best:.2f} s on {all_threads} threads"
+        f"{vs_c}; {scaling}; peak traced memory {peaks[few] / 2**20:.1f} MiB for {few} runs, "
+        f"{peaks[many] / 2**20:.1f} MiB for {many}")
+    return out
+
+
+_COMPILE_SCRIPT = """
+import json, time
+start = time.perf_counter()
+import tdcontrol
+from tdcontrol import paper
+imported = time.perf_counter()
+paper.run(1, "antsm", duration=0.01)
+first = time.perf_counter()
+out = {"import_s": imported - start, "first_run_s": first - imported}
+if __import__("sys").argv[1] == "1":
+    paper.monte_carlo(1, "antsm", 2, duration=0.01)
+    out["first_batch_s"] = time.perf_counter() - first
+print(json.dumps(out))
+"""
+
+
+def bench_compile(with_batch: bool, log) -> dict:
+    """First call with an empty numba cache (a temporary NUMBA_CACHE_DIR) against a warm one."""
+    with tempfile.TemporaryDirectory(prefix="tdc-bench-cache-") as cache:
+        env = {"NUMBA_CACHE_DIR": cache}
+        flag = "1" if with_batch else "0"
+        cold = _python(_COMPILE_SCRIPT, [flag], env)
+        warm = _python(_COMPILE_SCRIPT, [flag], env)
+    out = {"cold": cold, "warm": warm,
+           "ratio_first_run": cold["first_run_s"] / warm["first_run_s"]}
+    text = (f"compilation: first paper.run {cold['first_run_s']:.1f} s with an empty cache, "
+            f"{warm['first_run_s']:.2f} s with a warm one (x{out['ratio_first_run']:.0f})")
+    if with_batch:
+        out["ratio_first_batch"] = cold["first_batch_s"] / warm["first_batch_s"]
+        text += (f"; first batch {cold['first_batch_s']:.1f} s vs {warm['first_batch_s']:.2f} s"
+                 f" (x{out['ratio_first_batch']:.0f})")
+    log(text + f"; import {warm['import_s']:.2f} s")
+    return out
+
+
+def run_benchmarks(*, quick: bool = False, sections=SECTIONS, c_source: str | None = None,
+                   log=print) -> dict:
+    """Run the benchmark sections side by side in this process; return the report.
+
+    Args:
+        quick: fewer repetitions, fewer and shorter batch runs.
+        sections: any of :data:`SECTIONS`.
+        c_source: path of ``benchmarks/c_reference/tdc_case1.c`` (default: looked up).
+        log: called with each line of text as the sections finish.
+    """
+    report = {"machine": machine_info(), "quick": quick,
+              "command": "tdcontrol bench" + (" --quick" if quick else "")}
+    m = report["machine"]
+    log(f"tdcontrol benchmarks ({m['date']}; {m['nproc']} cores, {m['cpu']}; numba "
+        f"{m['numba']}, numpy {m['numpy']}, Python {m['python']})")
+    c_ms = None
+    if "single" in sections:
+        report["single"] = bench_single(4 if quick else 12, c_source, log)
+        c_ms = (report["single"].get("c_ms") or {}).get("min")
+    if "uncompiled" in sections:
+        report["uncompiled"] = bench_uncompiled(0.1 if quick else 0.5, log)
+    if "step" in sections:
+        report["step"] = bench_step(5000 if quick else 20000, log)
+    if "batch" in sections:
+        report["batch"] = bench_batch(20 if quick else 200, 15.0, c_ms, log,
+                                      rounds=2 if quick else 3)
+    if "compile" in sections:
+        report["compile"] = bench_compile(not quick, log)
+    return report

@@ -1,0 +1,259 @@
+"""The runner: every study of tdcontrol executes its runs through :func:`run_chunk`.
+
+A *run spec* is a mapping ``{"case", "controller", "overrides", "seed"}`` (plus the optional
+indices ``run``, ``point``, ``mc``): the arguments of :func:`tdcontrol.paper.run`. A chunk of
+specs runs here or, as one task, on a Dask worker (:mod:`tdcontrol.studies.distributed`); the
+runs that share their structure run as one batch (:func:`tdcontrol.simulate_batch`), and each
+row equals, bit for bit, the metrics of ``paper.run(...).metrics()``.
+
+>>> from tdcontrol.studies import run_chunk
+>>> (row,) = run_chunk([{"case": 1, "controller": "antsm", "seed": 0,
+...                      "overrides": {"duration": 0.1}}])
+>>> row["status"], sorted(row)[:3]
+('ok', ['K_hat_max_j1', 'K_hat_max_j2', 'K_hat_mean_j1'])
+
+A row's metric columns are ``<metric>_j<joint>`` for every metric of the table
+:data:`tdcontrol.metrics.METRICS`; :func:`combined_metric` merges a metric's joints by the
+table's rule.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import sys
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import _validate as v
+from .. import metrics as _metrics
+from ..cases import paper
+from ..errors import ParameterError, ParameterTypeError, ShapeError
+from ..signals import MeasurementNoise, SineDisturbance
+from ..simulation import VELOCITY_SOURCES
+
+__all__ = ["run_chunk", "run_specs", "metric_columns", "combined_metric", "COMBINED_METRICS"]
+
+
+
+def _summary_keys() -> tuple[str, ...]:
+    """The per-joint metrics of a row: the keys of the metric table, in its order."""
+    return tuple(_metrics.METRICS)
+
+
+def _n_joints() -> int:
+    return paper.arm().n
+
+
+def metric_columns(n: int | None = None) -> tuple[str, ...]:
+    """The metric columns of a row: ``<metric>_j<joint>`` for every per-joint metric of
+    :func:`tdcontrol.metrics.summary` and joints 1..n (default: the paper's arm, n = 2)."""
+    n = _n_joints() if n is None else v.check_int("metric_columns", "n", n, lo=1)
+    return tuple(f"{key}_j{j}" for key in _summary_keys() for j in range(1, n + 1))
+
+
+#: Metrics that :func:`combined_metric` accepts by their summary name.
+COMBINED_METRICS = tuple(_metrics.METRICS)
+
+
+def combined_metric(columns: Mapping, metric: str) -> np.ndarray | float:
+    """One value per run from the per-joint columns of ``metric``, merged by the rule of the
+    metric table (:func:`tdcontrol.metrics.combine_joints`), or the column itself when
+    ``metric`` names one.
+
+    Args:
+        columns: a row (``{"rmse_j1": 0.01, ...}``) or a table as a mapping column -> array.
+        metric: a name of :data:`COMBINED_METRICS` or a column name such as ``"rmse_j1"``.
+
+    Returns:
+        A float for a row, an array of shape (runs,) for a table. NaN where a joint is NaN.
+    """
+    if isinstance(metric, str) and metric in columns:
+        return _as_float(columns[metric])
+    if metric not in COMBINED_METRICS:
+        raise ParameterError(
+            f"combined_metric.metric must be one of {', '.join(COMBINED_METRICS)} or a metric "
+            f"column such as 'rmse_j1', got {v.fmt(metric)}",
+            owner="combined_metric", name="metric", value=metric)
+    cols = [c for c in columns if c.startswith(metric + "_j") and c[len(metric) + 2:].isdigit()]
+    if not cols:
+        raise ParameterError(
+            f"combined_metric.columns must hold the columns {metric}_j1, {metric}_j2, ..., "
+            f"got {', '.join(map(str, columns))}", owner="combined_metric", name="columns")
+    stack = np.stack([_as_float(columns[c]) for c in sorted(cols)])
+    out = _metrics.combine_joints(metric, stack)
+    return float(out) if out.ndim == 0 else out
+
+
+def _as_float(x):
+    arr = np.asarray(x, dtype=float)
+    return float(arr) if arr.ndim == 0 else arr
+
+
+_ARM_KEYS = (*paper.ARM_PARAMS, "payload", "payload_time")
+
+
+def _row_head(spec: Mapping) -> dict:
+    return {"run": int(spec.get("run", 0)), "point": int(spec.get("point", 0)),
+            "mc": int(spec.get("mc", 0)), "case": int(spec["case"]),
+            "controller": str(spec["controller"]), **dict(spec["overrides"]),
+            "seed": int(spec["seed"])}
+
+
+@dataclass(frozen=True, eq=False)
+class _Job:
+    """One run, built as :func:`tdcontrol.paper.run` builds it; ``key`` is what the runs of
+    one batch must share."""
+
+    key: tuple
+    plant: object
+    controller: object
+    disturbance: object
+    noise: object
+    seed: int
+    settings: dict
+
+
+def _build(spec: Mapping) -> _Job:
+    """The objects :func:`tdcontrol.paper.run` would simulate for ``spec`` (same settings,
+    same defaults), checked the way it checks them; raises the same kinds of errors."""
+    own = "paper.run"
+    case, name = spec["case"], spec["controller"]
+    overrides = dict(spec["overrides"])
+    v.check_no_unknown(own, overrides, paper.OVERRIDES, what="override")
+    s = paper.case_settings(case, **overrides, seed=int(spec["seed"]))
+    name = v.check_choice(own, "controller", name, paper.CONTROLLERS)
+    arm_args = {k: val for k, val in overrides.items() if k in _ARM_KEYS}
+    gains = {k: val for k, val in overrides.items() if k not in s and k not in _ARM_KEYS}
+    plant = paper.arm(**arm_args)
+    ctrl = paper.controller(name, dt=s["dt"], **gains)
+    sigma = v.check_number(own, "noise_sigma", s["noise_sigma"], lo=0.0)
+    if sigma > 0:
+        noise = MeasurementNoise(sigma, s["noise_variant"])
+        noise_key = (sigma, noise.variant)
+    else:
+        v.check_choice(own, "noise_variant", s["noise_variant"], ("A", "B"))
+        noise, noise_key = None, None
+    dist = SineDisturbance(s["disturbance_amplitude"], s["disturbance_frequency"],
+                           s["disturbance_phase"])
+    v.check_choice(own, "velocity", s["velocity"], VELOCITY_SOURCES)
+    key = (int(case), name, float(s["duration"]), float(s["dt"]), int(s["substeps"]),
+           s["velocity"], noise_key, type(ctrl).__name__, ctrl.icfg.tobytes(),
+           ctrl.state.shape)
+    return _Job(key=key, plant=plant, controller=ctrl, disturbance=dist, noise=noise,
+                seed=s["seed"], settings=s)
+
+
+def _batch_threads() -> int | None:
+    """Numba threads for a batch: inside a Dask worker, the worker's own thread count (its
+    processes already share the machine's cores); elsewhere numba's setting."""
+    dist = sys.modules.get("distributed")
+    if dist is None:
+        return None
+    try:
+        worker = dist.get_worker()
+    except ValueError:  # not inside a worker
+        return None
+    return max(1, int(getattr(worker.state, "nthreads", 1)))
+
+
+def _simulate_group(jobs: list[_Job]) -> list[tuple[str, str, dict]]:
+    """``(status, message, metrics)`` per job: one :func:`tdcontrol.batch.simulate_batch`
+    call for the whole group (each of its runs gives the numbers of ``simulate``, bit for
+    bit); the metrics are NaN for a run that did not finish."""
+    from ..simulation.batch import simulate_batch
+
+    s = jobs[0].settings
+    threads = _batch_threads()
+    batch = simulate_batch([j.plant for j in jobs], [j.controller for j in jobs],
+                           paper.trajectory(jobs[0].key[0]), duration=s["duration"],
+                           dt=s["dt"], substeps=s["substeps"],
+                           disturbance=[j.disturbance for j in jobs], noise=jobs[0].noise,
+                           seed=[j.seed for j in jobs], velocity=s["velocity"],
+                           threads=threads)
+    keys = _summary_keys()
+    out = []
+    for r in range(len(jobs)):
+        status = str(batch.status[r])
+        if status != "ok":
+            # A partial run's metrics cover a shorter, different time span: not comparable.
+            out.append((status, batch.message[r], dict.fromkeys(metric_columns(), math.nan)))
+            continue
+        flat = {f"{key}_j{j + 1}": float(getattr(batch, key)[r, j])
+                for key in keys for j in range(batch.n)}
+        out.append(("ok", "", flat))
+    return out
+
+
+def run_chunk(specs: Sequence[Mapping]) -> list[dict]:
+    """The runner: execute a chunk of runs and return one row per run, in order.
+
+    Every study of tdcontrol (sweeps, the Remark 1 procedure, Optuna trials, Monte Carlo
+    batches) executes its runs through this function, in-process or on a Dask worker, so the
+    same spec gives the same row wherever it runs. The runs that share their structure (case,
+    controller law and delay, duration, sampling, noise) run as one batch
+    (:func:`tdcontrol.batch.simulate_batch`, parallel across runs); each row equals, bit for
+    bit, the metrics of ``paper.run(case, controller, seed=seed, **overrides).metrics()``.
+
+    Args:
+        specs: run specifications, each a mapping with ``case``, ``controller``, ``overrides``
+            (keyword arguments of :func:`tdcontrol.paper.run`) and ``seed``; optional ``run``,
+            ``point``, ``mc`` indices copied into the row.
+
+    Returns:
+        One dict per spec: the indices, ``case``, ``controller``, the overrides, ``seed``, every
+        column of :func:`metric_columns` (NaN for a run that did not finish) and ``status``
+        (``"ok"``, ``"diverged"``, or ``"invalid"`` for parameters the controller, arm or case
+        rejects), ``message``.
+    """
+    rows: list[dict | None] = [None] * len(specs)
+    groups: dict[tuple, list] = {}
+    for i, spec in enumerate(specs):
+        head = _row_head(spec)
+        try:
+            job = _build(spec)
+        except (ParameterError, ParameterTypeError, ShapeError) as exc:
+            rows[i] = {**head, **dict.fromkeys(metric_columns(), math.nan),
+                       "status": "invalid", "message": str(exc)}
+            continue
+        groups.setdefault(job.key, []).append((i, head, job))
+    for members in groups.values():
+        results = _simulate_group([job for _, _, job in members])
+        for (i, head, _), (status, message, flat) in zip(members, results, strict=True):
+            rows[i] = {**head, **flat, "status": status, "message": message}
+    return rows
+
+
+def run_specs(specs: Sequence[Mapping], *, chunk_size: int | None = None,
+              scheduler: str | None = None, n_workers: int | None = None,
+              client=None) -> list[dict]:
+    """Execute run specs (see :func:`run_chunk`) and return their rows in the order given.
+
+    With no execution target the specs run here as one chunk; with ``scheduler``,
+    ``n_workers`` or ``client`` they are cut into chunks of ``chunk_size`` (default: an even
+    split into twice the worker count, 2 when unknown) that run on Dask
+    (:func:`tdcontrol.distributed.map_chunks`).
+    """
+    from . import distributed
+
+    specs = list(specs)
+    if not specs:
+        return []
+    if scheduler is None and n_workers is None and client is None:
+        return run_chunk(specs)
+    if chunk_size is None:
+        parts = 2 * (n_workers or 2)
+        chunk_size = max(1, math.ceil(len(specs) / parts))
+    chunk_size = v.check_int("run_specs", "chunk_size", chunk_size, lo=1)
+    tasks = [(f"tdcontrol-batch-{_digest(specs)[:16]}-{i:06d}", specs[i:i + chunk_size])
+             for i in range(0, len(specs), chunk_size)]
+    out = dict(distributed.map_chunks(run_chunk, tasks, scheduler=scheduler,
+                                      n_workers=n_workers, client=client))
+    return [row for key, _ in tasks for row in out[key]]
+
+
+def _digest(obj) -> str:
+    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()

@@ -1,0 +1,839 @@
+"""Parameter sweeps at scale: a TOML spec, one Parquet file per chunk of runs, resumption.
+
+A sweep runs one controller of the paper on one case over a set of parameter *points* (a grid,
+a random sample, or the product of both) times Monte Carlo *draws* of the scenario
+(disturbance amplitude and phase, payload ``m2``, noise seed). Run ``r`` is draw
+``r % mc_runs`` of point ``r // mc_runs``; every point sees the same draws (common random
+numbers), so points are compared on the same scenarios.
+
+>>> from tdcontrol import sweep
+>>> spec = sweep.load_spec("examples/sweep.toml")
+>>> report = sweep.run_sweep(spec, "out/sweep", n_workers=2)     # or scheduler="tcp://..."
+>>> table = sweep.read_results("out/sweep")                       # a pyarrow.Table
+
+Results on disk (``OUT`` is the output directory)::
+
+    OUT/sweep.json                   the normalised spec, its hash, the chunk size
+    OUT/runs/chunk-000000.parquet    one file per completed chunk of runs
+    OUT/plots/*.png                  metric against each parameter, heatmaps over pairs
+
+Each Parquet row is one run: ``run`` (index), ``point``, ``mc`` (draw index), ``case``,
+``controller``, one column per parameter given to :func:`tdcontrol.paper.run` (fixed, swept and
+drawn), ``seed`` (the noise seed), every metric of :func:`tdcontrol.metrics.summary` flattened
+per joint (``rmse_j1``, ``rmse_j2``, ``tau_total_variation_j1``...; NaN for a run that did not
+finish), ``status`` (``"ok"``, ``"diverged"`` or ``"invalid"`` for parameters the controller
+rejects) and ``message``.
+
+Resumption: chunk ``c`` holds runs ``c * chunk_size`` to ``(c + 1) * chunk_size - 1``, so chunk
+ids follow from the spec and the chunk size alone. A chunk file is written to a temporary name
+and renamed once complete, so it exists whole or not at all; a rerun skips the chunks whose file
+exists and refuses to mix sweeps (the hash of the spec must match ``sweep.json``). An
+interrupted sweep, rerun, therefore ends with every run exactly once. The hash covers the spec,
+not the code: resuming under another tdcontrol version warns that the rows come from both.
+
+Spec format (TOML; see ``examples/sweep.toml``)::
+
+    [sweep]                      # name (default: the file's stem), case (1), controller
+    name = "eta-K_max"           # ("antsm"), chunk_size (default 100)
+    case = 1
+    controller = "antsm"
+    [fixed]                      # overrides of paper.run shared by every run
+    duration = 2.0
+    [grid]                       # lists of values; the sweep takes their Cartesian product
+    eta = [5.0, 20.0, 80.0]
+    [random]                     # `samples` points drawn with `seed`, crossed with the grid
+    samples = 20
+    seed = 0
+    [random.params]              # {low, high[, log][, int]} or {choices = [...]}
+    rho1 = { low = 0.5, high = 20.0, log = true }
+    [monte_carlo]                # runs per point, base seed, what each draw varies
+    runs = 4
+    seed = 0
+    draws = ["disturbance", "payload", "noise"]
+    amplitude = [0.5, 1.5]       # disturbance amplitude range [N m]
+    payload_spread = 0.2         # m2 drawn in nominal * [1 - spread, 1 + spread]
+    [plot]
+    metric = "rmse"              # a combined metric (below) or a column such as "rmse_j1"
+
+Without a ``[monte_carlo]`` table every point runs once, on the nominal scenario, with seed 0;
+with one, ``draws`` defaults to all three kinds.
+
+Execution: every run goes through the one runner, :func:`run_chunk`, which runs the runs of a
+chunk that share their structure as one batch (:func:`tdcontrol.batch.simulate_batch`) and
+gives, bit for bit, the metrics of ``paper.run(...).metrics()``; a chunk runs in this process
+or, as one task, on a Dask worker (:mod:`tdcontrol.distributed`), with the same rows.
+
+A combined metric merges the joints of a per-joint metric: the root mean square over joints for
+``rmse`` and ``rmse_after_1s`` (the RMS of the error over every joint and sample), the maximum for
+``max_abs_error`` and ``K_hat_max``, the mean for ``K_hat_mean``, the sum for the others.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import sys
+import time
+import warnings
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .. import _atomic
+from .. import _validate as v
+from .._progress import ProgressBar
+from .._version import __version__
+from ..cases import paper
+from ..errors import (
+    MissingDependency,
+    ParameterError,
+    ParameterTypeError,
+    ShapeError,
+)
+from .runner import (
+    COMBINED_METRICS,
+    _digest,
+    combined_metric,
+    metric_columns,
+    run_chunk,
+    run_specs,
+)
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - exercised on Python 3.10 only
+    import tomli as tomllib
+
+__all__ = [
+    "SweepSpec",
+    "SweepReport",
+    "load_spec",
+    "draw_scenarios",
+    "run_specs",
+    "run_sweep",
+    "read_results",
+    "table_columns",
+    "combined_metric",
+    "plot_metric",
+    "plot_heatmap",
+    "plot_sweep",
+    "metric_columns",
+    "DRAWS",
+    "COMBINED_METRICS",
+    "SPEC_FORMAT",
+    "DEFAULT_CHUNK_SIZE",
+]
+
+#: Version of the normalised spec; part of the hash, so a format change never resumes old data.
+SPEC_FORMAT = 1
+DEFAULT_CHUNK_SIZE = 100
+#: What a Monte Carlo draw can vary: the disturbance's amplitude and phase, the payload mass
+#: ``m2`` and the noise seed.
+DRAWS = ("disturbance", "payload", "noise")
+_DRAW_COLUMNS = {"disturbance": ("disturbance_amplitude", "disturbance_phase"),
+                 "payload": ("m2",)}
+_DEFAULT_AMPLITUDE = (0.5, 1.5)
+_DEFAULT_PAYLOAD_SPREAD = 0.2
+#: Overrides of paper.run whose values are whole numbers; every other number is stored as float
+#: so that a column has one type in every chunk.
+_INT_OVERRIDES = ("substeps",)
+_PARAM_NAMES = tuple(name for name in paper.OVERRIDES if name != "seed")
+_RESERVED = ("run", "point", "mc", "case", "controller", "seed", "status", "message")
+_SECTIONS = ("sweep", "fixed", "grid", "random", "monte_carlo", "plot")
+_SWEEP_KEYS = ("name", "case", "controller", "chunk_size")
+_RANDOM_KEYS = ("samples", "seed", "params")
+_MC_KEYS = ("runs", "seed", "draws", "amplitude", "payload_spread")
+_PLOT_KEYS = ("metric",)
+_DIST_KEYS = ("low", "high", "log", "int", "choices")
+_COMBINE = {"rmse": "rms", "rmse_after_1s": "rms", "max_abs_error": "max", "K_hat_max": "max",
+            "K_hat_mean": "mean"}
+
+
+def _spec_error(message: str, name: str = "spec") -> ParameterError:
+    return ParameterError(message, owner="SweepSpec", name=name)
+
+
+# -- scenario draws -----------------------------------------------------------------------------
+
+def draw_scenarios(n: int, seed: int = 0, *, draws: Sequence[str] = DRAWS,
+                   amplitude: Sequence[float] = _DEFAULT_AMPLITUDE,
+                   payload_spread: float = _DEFAULT_PAYLOAD_SPREAD,
+                   m2: float | None = None) -> list[dict]:
+    """The Monte Carlo scenarios ``0..n-1``: the same list for the same arguments, wherever
+    and whenever it is drawn, and the draws of :func:`tdcontrol.paper.monte_carlo` (same
+    ``seed``, all three kinds drawn), so a sweep or an Optuna trial over these scenarios runs
+    the runs of that Monte Carlo study.
+
+    Draw ``i`` uses the generator ``default_rng(SeedSequence(seed).spawn(n)[i])`` (its values
+    do not depend on ``n``) and takes, in this order, whichever kinds are asked for:
+
+    * ``"disturbance"``: ``disturbance_amplitude`` uniform in ``amplitude`` [N m] and
+      ``disturbance_phase`` uniform in [0, 2 pi) [rad] (the paper: 1 N m, phase 0);
+    * ``"payload"``: ``m2 = m2_nominal * (1 + u)``, ``u`` uniform in
+      ``[-payload_spread, payload_spread]`` [kg];
+    * ``"noise"``: the run's noise seed, an integer drawn from the same generator; without it
+      every draw uses ``seed`` itself.
+
+    Args:
+        n: number of draws (>= 1). seed: base seed (>= 0).
+        draws: any of :data:`DRAWS`.
+        amplitude: ``(low, high)`` [N m], 0 <= low <= high.
+        payload_spread: relative half-width of the payload draw, in [0, 1).
+        m2: nominal tip mass [kg]; default the paper's 1 kg.
+
+    Returns:
+        ``n`` dicts ``{"seed": int, <drawn override>: value, ...}``.
+    """
+    own = "draw_scenarios"
+    n = v.check_int(own, "n", n, lo=1)
+    seed = v.check_int(own, "seed", seed, lo=0)
+    if isinstance(draws, str):
+        draws = (draws,)
+    draws = tuple(v.check_choice(own, "draws", d, DRAWS) for d in draws)
+    amp = v.check_array(own, "amplitude", amplitude, (2,))
+    if not 0.0 <= amp[0] <= amp[1]:
+        raise ParameterError(f"{own}.amplitude must be (low, high) with 0 <= low <= high, got "
+                             f"{v.fmt(amp)}", owner=own, name="amplitude", value=amplitude)
+    spread = v.check_number(own, "payload_spread", payload_spread, lo=0.0, hi=1.0, hi_open=True)
+    m2 = paper.ARM_PARAMS["m2"] if m2 is None else v.check_number(own, "m2", m2, lo=0.0,
+                                                                   lo_open=True)
+    out = []
+    for child in np.random.SeedSequence(seed).spawn(n):
+        rng = np.random.default_rng(child)
+        # Always draw the four numbers in the same order, so that adding or removing one kind
+        # of draw leaves the others' values unchanged.
+        a = rng.uniform(amp[0], amp[1])
+        phase = rng.uniform(0.0, 2 * math.pi)
+        u = rng.uniform(-spread, spread)
+        noise_seed = int(rng.integers(2**63 - 1))
+        row = {"seed": noise_seed if "noise" in draws else seed}
+        if "disturbance" in draws:
+            row["disturbance_amplitude"] = float(a)
+            row["disturbance_phase"] = float(phase)
+        if "payload" in draws:
+            row["m2"] = float(m2 * (1.0 + u))
+        out.append(row)
+    return out
+
+
+# -- the spec -----------------------------------------------------------------------------------
+
+def _normalise_value(name: str, value, where: str):
+    """A TOML value as stored in the spec and the Parquet columns (numbers as float, except the
+    integer overrides)."""
+    if isinstance(value, bool) or isinstance(value, str):
+        return value
+    if isinstance(value, int | float):
+        if name in _INT_OVERRIDES:
+            if float(value) != int(value):
+                raise _spec_error(f"SweepSpec.{where}.{name} must be a whole number, got "
+                                  f"{v.fmt(value)}", name)
+            return int(value)
+        return float(value)
+    if isinstance(value, list) and value and all(
+            isinstance(x, int | float) and not isinstance(x, bool) for x in value):
+        return [float(x) for x in value]
+    raise _spec_error(f"SweepSpec.{where}.{name} must be a number, a string, true/false or a "
+                      f"list of numbers (one per joint), got {v.fmt(value)}", name)
+
+
+def _check_names(table: Mapping, where: str) -> None:
+    for name in table:
+        if name in _RESERVED:
+            raise _spec_error(f"SweepSpec.{where}: {name!r} is not a parameter (it is a column "
+                              "the sweep fills in)", name)
+    v.check_no_unknown(f"SweepSpec.{where}", table, _PARAM_NAMES, what="parameter")
+
+
+def _param_table(table, where: str) -> dict:
+    """A table whose keys are parameters of paper.run."""
+    if not isinstance(table, Mapping):
+        raise _spec_error(f"SweepSpec.{where} must be a table, got {v.fmt(table)}", where)
+    _check_names(table, where)
+    return dict(table)
+
+
+def _check_keys(table, where: str, allowed: Sequence[str]) -> dict:
+    if not isinstance(table, Mapping):
+        raise _spec_error(f"SweepSpec.{where} must be a table, got {v.fmt(table)}", where)
+    v.check_no_unknown(f"SweepSpec.{where}", table, allowed, what="key")
+    return dict(table)
+
+
+def _check_distribution(name: str, dist) -> dict:
+    where = f"random.params.{name}"
+    d = _check_keys(dist, where, _DIST_KEYS)
+    if "choices" in d:
+        if set(d) != {"choices"}:
+            raise _spec_error(f"SweepSpec.{where}: 'choices' excludes low/high/log/int", name)
+        choices = d["choices"]
+        if not isinstance(choices, list) or not choices:
+            raise _spec_error(f"SweepSpec.{where}.choices must be a non-empty list, got "
+                              f"{v.fmt(choices)}", name)
+        return {"choices": [_normalise_value(name, c, where) for c in choices]}
+    if "low" not in d or "high" not in d:
+        raise _spec_error(f"SweepSpec.{where} must give low and high (or choices)", name)
+    low = v.check_number(f"SweepSpec.{where}", "low", d["low"])
+    high = v.check_number(f"SweepSpec.{where}", "high", d["high"])
+    log = v.check_bool(f"SweepSpec.{where}", "log", d.get("log", False))
+    integer = v.check_bool(f"SweepSpec.{where}", "int", d.get("int", False))
+    if not low <= high:
+        raise _spec_error(f"SweepSpec.{where} must have low <= high, got low = {v.fmt(low)}, "
+                          f"high = {v.fmt(high)}", name)
+    if log and low <= 0:
+        raise _spec_error(f"SweepSpec.{where}.low must be > 0 with log = true, got "
+                          f"{v.fmt(low)}", name)
+    if integer and (low != int(low) or high != int(high)):
+        raise _spec_error(f"SweepSpec.{where}: low and high must be whole numbers with "
+                          f"int = true, got {v.fmt(low)}, {v.fmt(high)}", name)
+    return {"low": low, "high": high, "log": log, "int": integer}
+
+
+def _sample(dist: Mapping, rng: np.random.Generator):
+    if "choices" in dist:
+        return dist["choices"][int(rng.integers(len(dist["choices"])))]
+    if dist["int"]:
+        if dist["log"]:
+            x = math.exp(rng.uniform(math.log(dist["low"]), math.log(dist["high"] + 1)))
+            return int(min(math.floor(x), dist["high"]))
+        return int(rng.integers(int(dist["low"]), int(dist["high"]) + 1))
+    if dist["log"]:
+        return float(math.exp(rng.uniform(math.log(dist["low"]), math.log(dist["high"]))))
+    return float(rng.uniform(dist["low"], dist["high"]))
+
+
+@dataclass(frozen=True, eq=False)
+class SweepSpec:
+    """A sweep: what to run, not where. Build it with :func:`load_spec` or
+    :meth:`from_dict`; the fields are the normalised sections of the TOML file.
+
+    Attributes:
+        name: label of the sweep (plots, messages). case: the paper's case, 1-3.
+        controller: ``"antsm"``, ``"cntsm"``, ``"ntsm"``, ``"tdc"`` or ``"computed-torque"``.
+        fixed: overrides of :func:`tdcontrol.paper.run` shared by every run.
+        grid: parameter -> list of values; their Cartesian product, in the order given.
+        random: ``{"samples", "seed", "params": {name: distribution}}`` or None.
+        monte_carlo: ``{"runs", "seed", "draws", "amplitude", "payload_spread"}``.
+        chunk_size: runs per chunk unless the command line says otherwise.
+        plot_metric: the metric the plots show.
+    """
+
+    name: str
+    case: int = 1
+    controller: str = "antsm"
+    fixed: dict = field(default_factory=dict)
+    grid: dict = field(default_factory=dict)
+    random: dict | None = None
+    monte_carlo: dict = field(default_factory=dict)
+    chunk_size: int = DEFAULT_CHUNK_SIZE
+    plot_metric: str = "rmse"
+
+    @classmethod
+    def from_dict(cls, data: Mapping, *, name: str = "sweep", check: bool = True) -> SweepSpec:
+        """A spec from the parsed TOML document ``data`` (see the module docstring).
+
+        Args:
+            data: the document as a mapping of sections.
+            name: the name when ``[sweep]`` gives none.
+            check: run one very short simulation of the first point, so that a parameter the
+                controller rejects fails here rather than in every run.
+
+        Raises:
+            ParameterError: unknown section, key or parameter, a value of the wrong kind, a
+                parameter both swept and drawn, an empty sweep.
+        """
+        data = _check_keys(data, "document", _SECTIONS)
+        head = _check_keys(data.get("sweep", {}), "sweep", _SWEEP_KEYS)
+        label = head.get("name", name)
+        if not isinstance(label, str) or not label:
+            raise _spec_error(f"SweepSpec.sweep.name must be a non-empty string, got "
+                              f"{v.fmt(label)}", "name")
+        case = head.get("case", 1)
+        if isinstance(case, bool) or not isinstance(case, int) or case not in paper.CASES:
+            raise _spec_error(f"SweepSpec.sweep.case must be one of 1, 2, 3, got {v.fmt(case)}",
+                              "case")
+        controller = v.check_choice("SweepSpec.sweep", "controller",
+                                    head.get("controller", "antsm"), paper.CONTROLLERS)
+        chunk_size = v.check_int("SweepSpec.sweep", "chunk_size",
+                                 head.get("chunk_size", DEFAULT_CHUNK_SIZE), lo=1)
+
+        fixed = _param_table(data.get("fixed", {}), "fixed")
+        fixed = {k: _normalise_value(k, val, "fixed") for k, val in fixed.items()}
+
+        grid_in = _param_table(data.get("grid", {}), "grid")
+        grid = {}
+        for key, values in grid_in.items():
+            if not isinstance(values, list) or not values:
+                raise _spec_error(f"SweepSpec.grid.{key} must be a non-empty list of values, "
+                                  f"got {v.fmt(values)}", key)
+            grid[key] = [_normalise_value(key, x, "grid") for x in values]
+
+        random = None
+        if "random" in data:
+            r = _check_keys(data["random"], "random", _RANDOM_KEYS)
+            samples = v.check_int("SweepSpec.random", "samples", r.get("samples", 0), lo=1)
+            rseed = v.check_int("SweepSpec.random", "seed", r.get("seed", 0), lo=0)
+            params = _param_table(r.get("params", {}), "random.params")
+            if not params:
+                raise _spec_error("SweepSpec.random.params must name at least one parameter",
+                                  "random")
+            random = {"samples": samples, "seed": rseed,
+                      "params": {k: _check_distribution(k, d) for k, d in params.items()}}
+
+        mc_in = _check_keys(data.get("monte_carlo", {}), "monte_carlo", _MC_KEYS)
+        draws = mc_in.get("draws", list(DRAWS) if "monte_carlo" in data else [])
+        if isinstance(draws, str) or not isinstance(draws, list):
+            raise _spec_error(f"SweepSpec.monte_carlo.draws must be a list of "
+                              f"{', '.join(DRAWS)}, got {v.fmt(draws)}", "draws")
+        draws = [v.check_choice("SweepSpec.monte_carlo", "draws", d, DRAWS) for d in draws]
+        amp = v.check_array("SweepSpec.monte_carlo", "amplitude",
+                            mc_in.get("amplitude", list(_DEFAULT_AMPLITUDE)), (2,))
+        mc = {"runs": v.check_int("SweepSpec.monte_carlo", "runs", mc_in.get("runs", 1), lo=1),
+              "seed": v.check_int("SweepSpec.monte_carlo", "seed", mc_in.get("seed", 0), lo=0),
+              "draws": sorted(set(draws), key=DRAWS.index),
+              "amplitude": [float(amp[0]), float(amp[1])],
+              "payload_spread": v.check_number(
+                  "SweepSpec.monte_carlo", "payload_spread",
+                  mc_in.get("payload_spread", _DEFAULT_PAYLOAD_SPREAD), lo=0.0, hi=1.0,
+                  hi_open=True)}
+        if not 0.0 <= mc["amplitude"][0] <= mc["amplitude"][1]:
+            raise _spec_error("SweepSpec.monte_carlo.amplitude must be [low, high] with "
+                              f"0 <= low <= high, got {v.fmt(mc['amplitude'])}", "amplitude")
+
+        seen = {}
+        for where, names in (("fixed", fixed), ("grid", grid),
+                             ("random.params", random["params"] if random else {})):
+            for key in names:
+                if key in seen:
+                    raise _spec_error(f"SweepSpec: parameter {key!r} is given in both "
+                                      f"[{seen[key]}] and [{where}]", key)
+                seen[key] = where
+        for draw in mc["draws"]:
+            for key in _DRAW_COLUMNS.get(draw, ()):
+                if key in seen:
+                    raise _spec_error(
+                        f"SweepSpec: parameter {key!r} is given in [{seen[key]}] and drawn by "
+                        f"monte_carlo.draws = {draw!r}; remove one of them", key)
+        plot = _check_keys(data.get("plot", {}), "plot", _PLOT_KEYS)
+        metric = plot.get("metric", "rmse")
+        if metric not in COMBINED_METRICS and metric not in metric_columns():
+            raise _spec_error(f"SweepSpec.plot.metric must be one of "
+                              f"{', '.join(COMBINED_METRICS)} or a metric column such as "
+                              f"'rmse_j1', got {v.fmt(metric)}", "metric")
+        spec = cls(name=label, case=case, controller=controller, fixed=fixed, grid=grid,
+                   random=random, monte_carlo=mc, chunk_size=chunk_size, plot_metric=metric)
+        if check:
+            spec._dry_run()
+        return spec
+
+    # -- what the spec runs --------------------------------------------------------------------
+    def normalised(self) -> dict:
+        """The part of the spec that decides the runs, as JSON-able data (hashed)."""
+        return {"format": SPEC_FORMAT, "case": self.case, "controller": self.controller,
+                "fixed": self.fixed, "grid": self.grid, "random": self.random,
+                "monte_carlo": self.monte_carlo}
+
+    @property
+    def hash(self) -> str:
+        """SHA-256 of :meth:`normalised` (hex): equal for specs that run the same runs."""
+        return _digest(self.normalised())
+
+    @property
+    def swept(self) -> tuple[str, ...]:
+        """The parameters that vary between points: the grid's, then the random ones."""
+        return tuple(self.grid) + tuple(self.random["params"] if self.random else ())
+
+    def points(self) -> list[dict]:
+        """The parameter points: grid product (first key slowest) times random samples."""
+        keys = list(self.grid)
+        grid_points = [dict(zip(keys, combo, strict=True))
+                       for combo in itertools.product(*(self.grid[k] for k in keys))]
+        if not self.random:
+            return grid_points
+        rng = np.random.default_rng(self.random["seed"])
+        params = self.random["params"]
+        samples = [{k: _sample(params[k], rng) for k in params}
+                   for _ in range(self.random["samples"])]
+        return [{**g, **s} for g in grid_points for s in samples]
+
+    def scenarios(self) -> list[dict]:
+        """The Monte Carlo draws every point runs with (:func:`draw_scenarios`)."""
+        mc = self.monte_carlo
+        return draw_scenarios(mc["runs"], mc["seed"], draws=mc["draws"],
+                              amplitude=mc["amplitude"], payload_spread=mc["payload_spread"],
+                              m2=self.fixed.get("m2"))
+
+    @property
+    def n_runs(self) -> int:
+        n_points = math.prod(len(x) for x in self.grid.values())
+        if self.random:
+            n_points *= self.random["samples"]
+        return n_points * self.monte_carlo["runs"]
+
+    def runs(self, start: int = 0, stop: int | None = None, *, _points=None,
+             _scenarios=None) -> list[dict]:
+        """The run specs of runs ``start`` to ``stop - 1`` (input of :func:`run_chunk`)."""
+        stop = self.n_runs if stop is None else min(stop, self.n_runs)
+        points = self.points() if _points is None else _points
+        scenarios = self.scenarios() if _scenarios is None else _scenarios
+        m = len(scenarios)
+        out = []
+        for r in range(start, stop):
+            p, i = divmod(r, m)
+            draw = dict(scenarios[i])
+            seed = draw.pop("seed")
+            out.append({"run": r, "point": p, "mc": i, "case": self.case,
+                        "controller": self.controller, "seed": seed,
+                        "overrides": {**self.fixed, **points[p], **draw}})
+        return out
+
+    def _dry_run(self) -> None:
+        first = self.runs(0, 1)[0]
+        dt = first["overrides"].get("dt", 1e-3)
+        probe = {**first["overrides"], "duration": 2 * dt if isinstance(dt, float) else 2e-3}
+        try:
+            paper.run(self.case, self.controller, seed=first["seed"], **probe)
+        except (ParameterError, ParameterTypeError, ShapeError) as exc:
+            raise _spec_error(f"SweepSpec: the first run is rejected: {exc}") from None
+
+
+def load_spec(path) -> SweepSpec:
+    """Read a sweep spec from a TOML file (format in the module docstring).
+
+    Raises:
+        ParameterError: the file is missing, is not valid TOML, or the spec is invalid.
+    """
+    path = Path(path)
+    try:
+        with open(path, "rb") as fh:
+            data = tomllib.load(fh)
+    except FileNotFoundError:
+        raise _spec_error(f"load_spec: no such file: {path}", "path") from None
+    except IsADirectoryError:
+        raise _spec_error(f"load_spec: {path} is a directory, not a TOML file", "path") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise _spec_error(f"load_spec: {path} is not valid TOML: {exc}", "path") from None
+    return SweepSpec.from_dict(data, name=path.stem)
+
+
+# -- Parquet store ------------------------------------------------------------------------------
+
+def _import_pyarrow():
+    try:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+    except ImportError as exc:
+        raise MissingDependency(
+            "sweep results are stored as Parquet, which needs pyarrow; install it with: "
+            "pip install 'tdcontrol[scale]'") from exc
+    return pa, pq
+
+
+_MANIFEST = "sweep.json"
+_RUNS = "runs"
+
+
+def _chunk_path(out: Path, c: int) -> Path:
+    return out / _RUNS / f"chunk-{c:06d}.parquet"
+
+
+def _atomic_write_bytes(path: Path, data: bytes) -> None:
+    _atomic.write_bytes(path, data)
+
+
+def _arrow_type(pa, value):
+    if isinstance(value, bool):
+        return pa.bool_()
+    if isinstance(value, int):
+        return pa.int64()
+    if isinstance(value, float):
+        return pa.float64()
+    if isinstance(value, str):
+        return pa.string()
+    if isinstance(value, list):
+        return pa.list_(pa.float64())
+    raise TypeError(f"no Parquet column type for {type(value).__name__}")  # pragma: no cover
+
+
+def _rows_table(pa, rows: list[dict], metadata: dict | None = None):
+    first = rows[0]
+    metric = set(metric_columns())
+    fields = [pa.field(k, pa.float64() if k in metric else _arrow_type(pa, val))
+              for k, val in first.items()]
+    schema = pa.schema(fields, metadata=metadata)
+    return pa.Table.from_pylist(rows, schema=schema)
+
+
+def _write_chunk(pa, pq, path: Path, rows: list[dict], metadata: dict) -> None:
+    table = _rows_table(pa, rows, metadata)
+    with _atomic.atomic_path(path) as tmp:
+        pq.write_table(table, tmp)
+
+
+def read_results(out):
+    """All rows stored so far in the sweep directory ``out``, ordered by run index.
+
+    Returns:
+        A ``pyarrow.Table`` (``table.to_pylist()`` gives dicts, ``table_columns`` numpy arrays).
+
+    Raises:
+        ParameterError: ``out`` holds no sweep.
+        MissingDependency: pyarrow is not installed.
+    """
+    pa, pq = _import_pyarrow()
+    out = Path(out)
+    if not (out / _MANIFEST).is_file():
+        raise ParameterError(f"read_results: {out} holds no sweep (no {_MANIFEST})",
+                             owner="read_results", name="out", value=str(out))
+    files = sorted((out / _RUNS).glob("chunk-*.parquet"))
+    if not files:
+        return pa.table({})
+    return pa.concat_tables([pq.read_table(f) for f in files])
+
+
+def table_columns(table, names: Iterable[str] | None = None) -> dict:
+    """Columns of a results table as numpy arrays (strings and lists as object arrays)."""
+    names = table.column_names if names is None else list(names)
+    out = {}
+    for name in names:
+        col = table.column(name).to_pylist()
+        try:
+            out[name] = np.array(col, dtype=float)
+        except (TypeError, ValueError):
+            out[name] = np.array(col, dtype=object)
+    return out
+
+
+# -- running a sweep ----------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class SweepReport:
+    """What :func:`run_sweep` did.
+
+    Attributes:
+        out: the output directory. n_runs, n_chunks: size of the sweep.
+        chunks_skipped: chunks found complete on disk (a resumed sweep).
+        chunks_run: chunks executed by this call. runs_run: runs executed by this call.
+        wall_time: seconds this call took. spec_hash: hash of the spec.
+    """
+
+    out: Path
+    n_runs: int
+    n_chunks: int
+    chunks_skipped: int
+    chunks_run: int
+    runs_run: int
+    wall_time: float
+    spec_hash: str
+
+    @property
+    def runs_per_second(self) -> float:
+        return self.runs_run / self.wall_time if self.wall_time > 0 else math.nan
+
+
+def _version() -> str:
+    return __version__
+
+
+def _prepare_out(spec: SweepSpec, out: Path, chunk_size: int | None) -> int:
+    """Create or check ``out``; return the chunk size that the sweep uses."""
+    out.mkdir(parents=True, exist_ok=True)
+    (out / _RUNS).mkdir(exist_ok=True)
+    manifest = out / _MANIFEST
+    if manifest.exists():
+        try:
+            meta = json.loads(manifest.read_text())
+            old_hash, old_size = meta["spec_hash"], int(meta["chunk_size"])
+        except (ValueError, KeyError, TypeError):
+            raise ParameterError(f"run_sweep: {manifest} is not a sweep manifest; choose "
+                                 "another output directory", owner="run_sweep",
+                                 name="out") from None
+        if old_hash != spec.hash:
+            raise ParameterError(
+                f"run_sweep: {out} holds a different sweep (spec hash {old_hash[:12]}, this "
+                f"spec {spec.hash[:12]}); choose another output directory or delete it",
+                owner="run_sweep", name="out", value=str(out))
+        if meta.get("tdcontrol_version") != _version():
+            warnings.warn(f"resuming the sweep in {out}, started with tdcontrol "
+                          f"{meta.get('tdcontrol_version')}, under tdcontrol {_version()}: "
+                          "its rows come from both versions", UserWarning, stacklevel=3)
+        if chunk_size is not None and chunk_size != old_size:
+            raise ParameterError(
+                f"run_sweep.chunk_size must be {old_size} to resume the sweep in {out} "
+                f"(its chunks hold {old_size} runs), got {chunk_size}",
+                owner="run_sweep", name="chunk_size", value=chunk_size)
+        size = old_size
+    else:
+        size = spec.chunk_size if chunk_size is None else chunk_size
+        meta = {"format": "tdcontrol.sweep", "format_version": SPEC_FORMAT,
+                "tdcontrol_version": _version(),
+                "name": spec.name, "spec_hash": spec.hash, "chunk_size": size,
+                "n_runs": spec.n_runs, "plot_metric": spec.plot_metric,
+                "spec": spec.normalised()}
+        _atomic_write_bytes(manifest, json.dumps(meta, indent=2).encode())
+    # Temporary files of a chunk that was being written when the process died.
+    for stale in (out / _RUNS).glob(".chunk-*.tmp"):
+        stale.unlink(missing_ok=True)
+    return size
+
+
+def run_sweep(spec: SweepSpec, out, *, chunk_size: int | None = None,
+              scheduler: str | None = None, n_workers: int | None = None, client=None,
+              progress: bool = False, stream=None,
+              on_chunk: Callable[[int, list], None] | None = None) -> SweepReport:
+    """Run (or resume) a sweep, writing one Parquet file per chunk into ``out/runs``.
+
+    Args:
+        spec: the sweep (:func:`load_spec`).
+        out: output directory; a rerun with the same spec resumes there.
+        chunk_size: runs per chunk (default the spec's, or the one a resumed sweep used).
+        scheduler: ``tcp://HOST:PORT`` of a Dask scheduler to run the chunks on.
+        n_workers: run on a local Dask cluster of that many worker processes.
+        client: run on the cluster of an existing ``distributed.Client``.
+        progress: draw a progress bar (runs done, runs per second, time left) on ``stream``
+            (default standard error).
+        on_chunk: called as ``on_chunk(chunk_index, rows)`` after each chunk file is written.
+
+    With none of ``scheduler``, ``n_workers``, ``client`` the chunks run in this process
+    (Dask is not imported). Whatever runs them, the rows are the same, bit for bit.
+
+    Returns:
+        A :class:`SweepReport`.
+
+    Raises:
+        ParameterError: ``out`` holds another sweep or a resumed sweep's chunk size differs.
+        MissingDependency: pyarrow (or Dask, when asked for) is not installed.
+    """
+    from . import distributed
+
+    if not isinstance(spec, SweepSpec):
+        raise ParameterTypeError(f"run_sweep.spec must be a SweepSpec, got "
+                                 f"{type(spec).__name__}", owner="run_sweep", name="spec")
+    if chunk_size is not None:
+        chunk_size = v.check_int("run_sweep", "chunk_size", chunk_size, lo=1)
+    if scheduler is not None:
+        distributed.check_scheduler(scheduler)
+    if n_workers is not None:
+        v.check_int("run_sweep", "n_workers", n_workers, lo=1)
+    pa, pq = _import_pyarrow()
+    t0 = time.perf_counter()
+    out = Path(out)
+    size = _prepare_out(spec, out, chunk_size)
+    n_runs = spec.n_runs
+    n_chunks = math.ceil(n_runs / size)
+    todo = [c for c in range(n_chunks) if not _chunk_path(out, c).exists()]
+    skipped = n_chunks - len(todo)
+    points, scenarios = spec.points(), spec.scenarios()
+    prefix = f"tdcontrol-sweep-{spec.hash[:16]}-"
+
+    def tasks():
+        for c in todo:
+            yield (f"{prefix}{c:06d}",
+                   spec.runs(c * size, (c + 1) * size, _points=points,
+                                  _scenarios=scenarios))
+
+    done_runs = n_runs - sum(min(size, n_runs - c * size) for c in todo)
+    bar = ProgressBar(stream, enabled=progress, tty_only=False)
+    bar("sweep", done_runs, n_runs, spec.name)
+    metadata = {"tdcontrol.spec_hash": spec.hash, "tdcontrol.chunk_size": str(size)}
+    runs_run = chunks_run = 0
+    try:
+        for key, rows in distributed.map_chunks(run_chunk, tasks(), scheduler=scheduler,
+                                                n_workers=n_workers, client=client):
+            c = int(key[len(prefix):])
+            _write_chunk(pa, pq, _chunk_path(out, c), rows,
+                         {**metadata, "tdcontrol.chunk": str(c)})
+            runs_run += len(rows)
+            chunks_run += 1
+            bar("sweep", done_runs + runs_run, n_runs, spec.name)
+            if on_chunk is not None:
+                on_chunk(c, rows)
+    finally:
+        bar.close()
+    return SweepReport(out=out, n_runs=n_runs, n_chunks=n_chunks, chunks_skipped=skipped,
+                       chunks_run=chunks_run, runs_run=runs_run,
+                       wall_time=time.perf_counter() - t0, spec_hash=spec.hash)
+
+
+# -- plots --------------------------------------------------------------------------------------
+# The figures are drawn by tdcontrol.plotting, imported here only when a plot is asked for, so
+# that running a sweep never imports matplotlib.
+
+def plot_metric(columns: Mapping, metric: str, param: str, path, *, title: str = "") -> Path:
+    """``metric`` against one parameter: every run as a dot, the median per value as a line
+    (:func:`tdcontrol.plotting.metric_figure`).
+
+    Args:
+        columns: results as column -> array (:func:`table_columns`).
+        metric: a combined metric or a column name. param: a parameter column.
+        path: the PNG to write.
+        title: the plot's title; default ``"<metric> against <param>"``.
+
+    Returns:
+        The path written.
+    """
+    from .. import plotting
+
+    fig = plotting.metric_figure(columns[param], combined_metric(columns, metric), param,
+                                 metric, title=title)
+    return plotting.save_figure(fig, Path(path), formats=("png",))[0]
+
+
+def plot_heatmap(columns: Mapping, metric: str, x_param: str, y_param: str, path, *,
+                 title: str = "") -> Path:
+    """Mean of ``metric`` over the runs of each cell of two parameters (distinct values, or
+    quantile bins when a parameter takes many values); cells with a run that did not finish
+    are hatched (:func:`tdcontrol.plotting.heatmap_figure`).
+
+    Args:
+        columns: results as column -> array (:func:`table_columns`).
+        metric: a combined metric or a column name. x_param, y_param: parameter columns.
+        path: the PNG to write.
+        title: the plot's title; default ``"mean <metric> over <x_param> and <y_param>"``.
+
+    Returns:
+        The path written.
+    """
+    from .. import plotting
+
+    fig = plotting.heatmap_figure(columns[x_param], columns[y_param],
+                                  combined_metric(columns, metric), x_param, y_param, metric,
+                                  title=title)
+    return plotting.save_figure(fig, Path(path), formats=("png",))[0]
+
+
+def plot_sweep(out, *, metric: str | None = None, max_pairs: int = 6) -> list[Path]:
+    """The plots of a sweep directory: ``metric`` against each swept parameter, and heatmaps
+    over the first ``max_pairs`` pairs of swept parameters, into ``out/plots``.
+
+    Args:
+        out: the sweep directory. metric: default the spec's ``[plot] metric``.
+
+    Returns:
+        The paths written.
+    """
+    out = Path(out)
+    meta = json.loads((out / _MANIFEST).read_text())
+    spec = meta["spec"]
+    swept = list(spec["grid"]) + list((spec.get("random") or {}).get("params", {}))
+    drawn = [c for d in spec["monte_carlo"]["draws"] for c in _DRAW_COLUMNS.get(d, ())]
+    table = read_results(out)
+    if table.num_rows == 0:
+        return []
+    numeric = [p for p in swept + drawn if not isinstance(table.column(p)[0].as_py(), str | list
+                                                          | bool)]
+    metric = metric or meta.get("plot_metric") or "rmse"
+    cols = table_columns(table, numeric + [c for c in table.column_names
+                                           if c.startswith(metric)])
+    paths = []
+    for p in numeric:
+        paths.append(plot_metric(cols, metric, p, out / "plots" / f"{metric}-vs-{p}.png",
+                                 title=f"{meta['name']}: {metric} against {p}"))
+    swept_numeric = [p for p in swept if p in numeric]
+    for a, b in list(itertools.combinations(swept_numeric, 2))[:max_pairs]:
+        paths.append(plot_heatmap(cols, metric, a, b, out / "plots" / f"{metric}-{a}-{b}.png",
+                                  title=f"{meta['name']}: mean {metric}"))
+    return paths
