@@ -2,31 +2,24 @@
 
 import inspect
 import json
-import struct
 import subprocess
 import sys
-import types
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 import tdcontrol
+from conftest import png_size
 from tdcontrol import Result, cli, plotting
 from tdcontrol.cases import paper
 from tdcontrol.cases import run_files as config
-from tdcontrol.errors import MissingDependency, ParameterError, TdcontrolError
+from tdcontrol.errors import ParameterError, TdcontrolError
+from tdcontrol.studies import documents
 from tdcontrol.studies import reproduce as study
 
 CONTROLLERS = ("antsm", "cntsm", "ntsm", "tdc", "computed-torque")
 SHORT = 3.2  # [s]: keeps the zoom window [1, 3] s and drops the later ones
-
-
-def png_size(path: Path):
-    data = path.read_bytes()
-    assert data[:8] == b"\x89PNG\r\n\x1a\n", f"{path} is not a PNG file"
-    assert data[12:16] == b"IHDR"
-    return struct.unpack(">II", data[16:24])
 
 
 def default(func, name):
@@ -102,7 +95,7 @@ def test_metrics_csv_matches_the_json(reproduced, reproduce_output):
     out, _ = reproduced
     doc = json.loads((out / "case1" / "metrics.json").read_text())
     lines = (out / "case1" / "metrics.csv").read_text().splitlines()
-    assert lines[0] == ",".join(study.CSV_COLUMNS)
+    assert lines[0] == ",".join(documents.CSV_COLUMNS)
     assert len(lines) - 1 == len(study.metrics_rows(doc))
     row = next(ln.split(",") for ln in lines[1:] if ",tdc,rmse,,2," in ln)
     assert float(row[7]) == doc["controllers"]["tdc"]["rmse"][1]
@@ -212,7 +205,7 @@ BAD = [
     (["run", "--config", "{wrong_type}"],
      "{wrong_type}: ANTSM.eta must be a real number or a vector of real numbers, got 'fast'"),
     (["run", "--case", "1", "--controller", "pid"],
-     "controller.name must be one of 'tdc', 'ntsm', 'cntsm', 'antsm', 'computed-torque', "
+     "controller.name must be one of 'antsm', 'cntsm', 'ntsm', 'tdc', 'computed-torque', "
      "got 'pid'"),
     (["run", "--case", "1", "--set", "etaa=3"], "--set: unknown key 'etaa'; valid: "),
     (["run", "--case", "1", "--set", "eta"], "--set must be KEY=VALUE, got 'eta'"),

@@ -1,44 +1,22 @@
 """The command line on robot arms: ``run --robot``, ``reproduce --robots``, ``check-mbar``,
 the n-joint figures, and atomic output files."""
 
-import contextlib
-import io
 import json
 import math
-import struct
 import sys
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
 from matplotlib.figure import Figure
 
 import tdcontrol
-from tdcontrol import Result, TwoLinkArm, _atomic, analysis, cli, plotting
-from tdcontrol.studies import report
+from conftest import make_result, pixels, png_size, run_cli
+from tdcontrol import Result, TwoLinkArm, _atomic, analysis, plotting
+from tdcontrol.studies import documents, report
 from tdcontrol.studies import reproduce as study
 
 SHORT = 0.6  # [s] of simulated time per robot run
-
-
-def run_cli(argv):
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        status = cli.main(argv)
-    return status, out.getvalue(), err.getvalue()
-
-
-def png_size(path: Path):
-    data = path.read_bytes()
-    assert data[:8] == b"\x89PNG\r\n\x1a\n", f"{path} is not a PNG file"
-    assert data[12:16] == b"IHDR"
-    return struct.unpack(">II", data[16:24])
-
-
-def pixels(width, height, dpi=110):
-    """The size of a figure saved at ``dpi``: Agg truncates to whole pixels."""
-    return math.floor(width * dpi + 1e-6), math.floor(height * dpi + 1e-6)
 
 
 def no_temporary_files(directory: Path):
@@ -75,6 +53,7 @@ def robot_run(engine, tmp_path_factory):
     return out, status, stdout, stderr
 
 
+@pytest.mark.robots
 def test_run_robot_exits_0_and_writes_every_artefact(robot_run):
     out, status, stdout, stderr = robot_run
     assert status == 0, stderr
@@ -89,6 +68,7 @@ def test_run_robot_exits_0_and_writes_every_artefact(robot_run):
         assert token in stdout
 
 
+@pytest.mark.robots
 def test_run_robot_metrics_json_has_the_scenario_schema(robot_run):
     from tdcontrol.cases import scenarios
 
@@ -114,11 +94,12 @@ def test_run_robot_metrics_json_has_the_scenario_schema(robot_run):
     assert len(settings["tde"]["M_bar"]) == 7
     # The document is the metrics of the saved run, recomputed here.
     loaded = Result.load(out / "results" / "antsm.npz")
-    again = json.loads(json.dumps(scenarios.scenario_metrics({"antsm": loaded},
-                                                             "panda-payload")))
+    again = json.loads(json.dumps(documents.scenario_document({"antsm": loaded},
+                                                              "panda-payload")))
     assert doc["controllers"] == again["controllers"]
 
 
+@pytest.mark.robots
 def test_run_robot_saved_result_round_trips_and_matches_a_fresh_run(robot_run):
     from tdcontrol.cases import scenarios
 
@@ -131,6 +112,7 @@ def test_run_robot_saved_result_round_trips_and_matches_a_fresh_run(robot_run):
     assert loaded.info.scenario["payload_time"] == 0.4
 
 
+@pytest.mark.robots
 def test_run_robot_figures_are_png_images_of_the_documented_size(robot_run):
     out = robot_run[0]
     assert png_size(out / "panda-payload-antsm-overview.png") == pixels(14.0, 1.0 + 1.75 * 7)
@@ -139,19 +121,19 @@ def test_run_robot_figures_are_png_images_of_the_documented_size(robot_run):
                                                                     1.0 + 1.55 * 7)
 
 
+@pytest.mark.robots
 def test_run_robot_csv_and_report(robot_run):
-    from tdcontrol.cases import scenarios
 
     out = robot_run[0]
     doc = json.loads((out / "metrics.json").read_text())
     lines = (out / "metrics.csv").read_text().splitlines()
-    assert lines[0] == ",".join(study.CSV_COLUMNS)
+    assert lines[0] == ",".join(documents.CSV_COLUMNS)
     assert len(lines) - 1 == len(study.metrics_rows(doc))
     row = next(ln.split(",") for ln in lines[1:]
                if ln.startswith("panda-payload,,,antsm,windows,after payload,4,"))
     assert float(row[7]) == doc["controllers"]["antsm"]["windows"]["after payload"][3]
     md = (out / "report.md").read_text()
-    for line in scenarios.rmse_table(doc).splitlines():
+    for line in report.blocks_to_markdown(report._rmse_table_blocks(doc)).splitlines():
         if line.startswith("| antsm"):
             assert line in md
     assert doc["settings"]["command"] in md
@@ -173,6 +155,7 @@ def reproduced(engine, tmp_path_factory):
     return out, status, stdout, stderr
 
 
+@pytest.mark.robots
 def test_reproduce_robots_writes_the_scenarios_beside_the_case(reproduced):
     out, status, stdout, stderr = reproduced
     assert status == 0, stderr
@@ -198,6 +181,7 @@ def test_reproduce_robots_writes_the_scenarios_beside_the_case(reproduced):
     assert no_temporary_files(out) == []
 
 
+@pytest.mark.robots
 def test_reproduce_robots_report_names_the_winner_from_the_numbers(reproduced):
     out = reproduced[0]
     md = (out / "report.md").read_text()
@@ -215,6 +199,7 @@ def test_reproduce_robots_report_names_the_winner_from_the_numbers(reproduced):
     assert html.count('src="data:image/png;base64,') == len(list(out.rglob("*.png")))
 
 
+@pytest.mark.slow
 def test_reproduce_without_robots_has_no_robot_section(tmp_path):
     out = tmp_path / "plain"
     status, _, stderr = run_cli(["reproduce", "--case", "1", "--duration", "0.2",
@@ -275,7 +260,7 @@ def winners_document():
 
 
 def test_scenario_winners_ranks_by_the_rms_over_joints_in_each_window():
-    w = {e["window"]: e for e in study.scenario_winners(winners_document())}
+    w = {e["window"]: e for e in report.scenario_winners(winners_document())}
     assert list(w) == ["whole run", "t >= 1 s", "before payload", "after payload"]
     before = w["before payload"]
     assert before["winner"] == "antsm" and before["runner_up"] == "tdc"
@@ -290,7 +275,7 @@ def test_scenario_winners_ranks_by_the_rms_over_joints_in_each_window():
 
 
 def test_winner_sentences_follow_the_numbers():
-    lines = report._winner_sentences(study.scenario_winners(winners_document()))
+    lines = report._winner_sentences(report.scenario_winners(winners_document()))
     after = next(s for s in lines if s.startswith("After the payload (5-10 s)"))
     assert "**tdc** has the smallest RMSE over all joints, 0.02915 deg" in after
     assert "1.41 times below the runner-up antsm (0.04123 deg)" in after
@@ -350,6 +335,7 @@ def test_check_mbar_bounds_and_measure_reach_the_analysis():
     assert np.all(np.abs(doc["q_worst"]) <= [1.0, 0.5])
 
 
+@pytest.mark.robots
 def test_check_mbar_panda(engine):
     from tdcontrol import robots
     from tdcontrol.cases import scenarios
@@ -408,6 +394,7 @@ def test_bad_robot_input_is_one_error_line_and_status_2(argv, message):
     assert message in lines[0]
 
 
+@pytest.mark.robots
 def test_run_robot_duration_beyond_the_scenario_is_one_line(engine):
     status, _, stderr = run_cli(["run", "--robot", "panda", "--duration", "20"])
     assert status == 2
@@ -419,17 +406,6 @@ def test_run_robot_duration_beyond_the_scenario_is_one_line(engine):
 # n-joint figures (no engine needed)
 
 
-def fake_result(t, error, *, tau=None, K_hat=None, h_gap=None, K_bounds=(8.0, 40.0)):
-    n = error.shape[1]
-    q_d = np.column_stack([np.sin(t)] * n)
-    return SimpleNamespace(
-        t=t, q=q_d - error, q_d=q_d, error=error,
-        tau=np.zeros_like(error) if tau is None else tau,
-        h=np.zeros_like(error) if h_gap is None else h_gap, h_hat=np.zeros_like(error),
-        K_hat=np.full_like(error, np.nan) if K_hat is None else K_hat,
-        settings={"controller": {"K_min": [K_bounds[0]] * n, "K_max": [K_bounds[1]] * n}})
-
-
 @pytest.fixture(scope="module")
 def seven():
     t = np.arange(3001) * 1e-3
@@ -437,8 +413,8 @@ def seven():
     e = 1e-3 * np.column_stack([np.sin(t + j) for j in range(n)])
     tau = np.column_stack([(10.0 if j == 1 else 1.0) * np.cos(t) for j in range(n)])
     K = 8.0 + 10.0 * np.abs(np.column_stack([np.sin(t)] * n))
-    return {"antsm": fake_result(t, e, tau=tau, K_hat=K),
-            "tdc": fake_result(t, 2 * e, tau=tau)}
+    return {"antsm": make_result(t, e, tau=tau, K_hat=K, K_bounds=(8.0, 40.0)),
+            "tdc": make_result(t, 2 * e, tau=tau, K_bounds=(8.0, 40.0))}
 
 
 def texts(ax):
@@ -481,7 +457,7 @@ def test_joint_overview_leaves_the_start_up_out_of_view_and_says_so():
     t = np.arange(5001) * 1e-3
     e = 1e-3 * np.column_stack([np.sin(5 * t)] * 3)
     e[t < 0.2] += 0.5  # a start-up transient 500 times the rest
-    fig = plotting.joint_overview_figure({"tdc": fake_result(t, e)})
+    fig = plotting.joint_overview_figure({"tdc": make_result(t, e, K_bounds=(8.0, 40.0))})
     assert len(fig.axes) == 3 * 3  # no adaptive gain: no K_hat column
     ax = fig.axes[0]
     assert ax.get_ylim()[1] < 0.5
@@ -534,14 +510,14 @@ def test_interrupted_figure_write_leaves_no_partial_file(tmp_path, monkeypatch):
 
 def test_interrupted_text_write_leaves_the_old_file_and_no_temporary(tmp_path, monkeypatch):
     target = tmp_path / "run.toml"
-    study._write_text(target, "case = 1\n")
+    _atomic.write_text(target, "case = 1\n")
 
     def interrupted(src, dst):
         raise KeyboardInterrupt
 
     monkeypatch.setattr(_atomic.os, "replace", interrupted)
     with pytest.raises(KeyboardInterrupt):
-        study._write_text(target, "case = 2\n")
+        _atomic.write_text(target, "case = 2\n")
     monkeypatch.undo()
     assert target.read_text() == "case = 1\n"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run.toml"]
@@ -549,13 +525,13 @@ def test_interrupted_text_write_leaves_the_old_file_and_no_temporary(tmp_path, m
 
 def test_run_writes_its_run_file_atomically(tmp_path, monkeypatch):
     written = []
-    original = study._write_text
+    original = _atomic.write_text
 
     def spy(path, text):
         written.append(Path(path).name)
-        original(path, text)
+        return original(path, text)
 
-    monkeypatch.setattr(study, "_write_text", spy)
+    monkeypatch.setattr(_atomic, "write_text", spy)
     status, _, stderr = run_cli(["run", "--case", "1", "--duration", "0.05", "--out",
                                  str(tmp_path / "out")])
     assert status == 0, stderr

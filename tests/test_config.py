@@ -107,7 +107,7 @@ def test_noise_by_sigma_by_power_and_none():
      "controller (tdc): unknown key 'eta'; valid: L, M_bar, accel_cutoff, kd, kp, "
      "on_bad_measurement, tau_max"),
     ({"case": 1, "controller": {"name": "antsmm"}}, ParameterError,
-     "controller.name must be one of 'tdc', 'ntsm', 'cntsm', 'antsm', 'computed-torque', got "
+     "controller.name must be one of 'antsm', 'cntsm', 'ntsm', 'tdc', 'computed-torque', got "
      "'antsmm' (did you mean 'antsm'?)"),
     ({"case": 4}, ParameterError, "case must be an integer in [1, 3], got 4"),
     ({"case": "1"}, ParameterTypeError, "case must be an integer, got '1'"),
@@ -130,8 +130,8 @@ def test_noise_by_sigma_by_power_and_none():
     ({"controller": {"name": "tdc"}}, ParameterError,
      "run file: a [trajectory] table is required without 'case'"),
     ({"trajectory": {"kind": "quintic", "times": [0, 1], "points": [[0, 0], [1, 1]]}},
-     ParameterError, "controller.name is required without 'case' (one of 'tdc', 'ntsm', "
-                     "'cntsm', 'antsm', 'computed-torque')"),
+     ParameterError, "controller.name is required without 'case' (one of 'antsm', "
+                     "'cntsm', 'ntsm', 'tdc', 'computed-torque')"),
     ({"case": 1, "trajectory": {"kind": "quintc"}}, ParameterError,
      "trajectory.kind must be one of 'quintic', 'piecewise-linear', 'sinusoid', 'sampled', "
      "'QuinticViaPoints', 'PiecewiseLinear', 'Sinusoid', 'SampledTrajectory', got 'quintc' "

@@ -14,6 +14,8 @@ from tdcontrol import cli
 from tdcontrol.errors import MissingDependency, ParameterError
 from tdcontrol.studies import distributed, runner, sweep
 
+pytestmark = pytest.mark.scale
+
 dask_distributed = pytest.importorskip("distributed")
 
 

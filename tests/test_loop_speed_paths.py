@@ -28,7 +28,7 @@ import json, sys
 import numpy as np
 import tdcontrol as tc
 from tdcontrol import paper
-from tdcontrol.batch import simulate_batch
+from tdcontrol.simulation import simulate_batch
 out = {}
 for key, case, name, kw in json.loads(sys.argv[1]):
     r = paper.run(case, name, **kw)
@@ -50,6 +50,7 @@ _RUNS = [["c1", 1, "antsm", {"duration": 0.04}],
          ["ct", 1, "computed-torque", {"duration": 0.04}]]
 
 
+@pytest.mark.slow
 def test_compiled_equals_uncompiled(tmp_path):
     """The same kernels run as plain Python (NUMBA_DISABLE_JIT=1, in a subprocess) agree with
     the compiled ones, for every law, both noise variants, the batch kernel included."""
@@ -106,6 +107,7 @@ def _run(args, generic):
     tc.SineDisturbance([1.0, 0.4], [0.5, 2.0], [0.0, 1.0]) + tc.StepDisturbance(0.1, [0.5, -1.0]),
     tc.CallableDisturbance(lambda t: [np.cos(7 * t), t]) + tc.SineDisturbance(0.5, 1.0, 0.3),
 ], ids=["paper", "mixed", "callable"])
+@pytest.mark.slow
 def test_two_link_fast_path_equals_generic_path(disturbance):
     """The scalar two-link integrator performs the generic array path's operations in the
     same order: identical bits, including the metric accumulators."""
@@ -228,11 +230,12 @@ def test_controller_pickles_and_copies_mid_run():
         assert not other.gains.flags.writeable
 
 
+@pytest.mark.slow
 def test_every_kernel_is_cached_on_disk():
     """cache=True on every compiled function, so a second process pays no compilation."""
     root = Path(tc.__file__).parent
-    files = [root / "simulation" / "_loop.py", root / "simulation" / "batch.py", root / "controllers" / "_kernels.py",
-             root / "plants" / "_kernels.py"]
+    files = [root / "simulation" / "_loop.py", root / "simulation" / "batch.py",
+             root / "controllers" / "_kernels.py", root / "plants" / "_kernels.py"]
     seen = 0
     for path in files:
         for node in ast.walk(ast.parse(path.read_text())):
@@ -289,6 +292,7 @@ def test_c_reference_is_the_same_algorithm(tmp_path):
     np.testing.assert_allclose(error, res.error, rtol=1e-12, atol=1e-15)
 
 
+@pytest.mark.slow
 def test_bench_entry_point_reports_json(capsys):
     assert cli.main(["bench", "--quick", "--only", "step", "--json"]) == 0
     report = json.loads(capsys.readouterr().out)

@@ -11,6 +11,8 @@ from tdcontrol.errors import ParameterError, ParameterTypeError, ShapeError  # n
 from tdcontrol.plants.mujoco import MujocoPlant, prepare_urdf  # noqa: E402
 from tdcontrol.plants.two_link import TwoLinkArm  # noqa: E402
 
+pytestmark = pytest.mark.robots
+
 # The paper's 2-DOF arm: point masses m1 = m2 = 1 kg at the tips of links l1 = 1 m and
 # l2 = 0.8 m, angles from the horizontal (x axis), gravity 9.8 m/s^2 along -z in the x-z plane
 # of motion. The hinge axis is -y so that a positive angle lifts the link towards +z, as in

@@ -3,7 +3,6 @@ sweep and tuning figures; plotting as the only importer of matplotlib."""
 
 import ast
 import math
-import struct
 import subprocess
 import sys
 from pathlib import Path
@@ -15,23 +14,11 @@ from matplotlib.colors import LogNorm
 from matplotlib.figure import Figure
 
 import tdcontrol
+from conftest import make_result, png_size
 from tdcontrol import plotting
 from tdcontrol.cases import paper
 from tdcontrol.errors import ParameterError, ParameterTypeError, ShapeError
 from tdcontrol.studies import tuning
-
-
-def fake_result(t, error, tau=None, K_hat=None, h_gap=None, K_bounds=(2.0, 10.0)):
-    """A Result-like object with the arrays the figures read."""
-    n = error.shape[1]
-    q_d = np.column_stack([np.sin(t)] * n)
-    return SimpleNamespace(
-        t=t, q=q_d - error, q_d=q_d, error=error,
-        tau=np.zeros_like(error) if tau is None else tau,
-        h=np.zeros_like(error) if h_gap is None else h_gap,
-        h_hat=np.zeros_like(error),
-        K_hat=np.full_like(error, np.nan) if K_hat is None else K_hat,
-        settings={"controller": {"K_min": [K_bounds[0]] * n, "K_max": [K_bounds[1]] * n}})
 
 
 @pytest.fixture(scope="module")
@@ -44,9 +31,9 @@ def results(grid):
     t = grid
     e = np.column_stack([0.01 * np.exp(-t), 0.02 * np.exp(-2 * t)])
     K = np.column_stack([2 + 8 * np.abs(np.sin(t)), 2 + 3 * np.abs(np.sin(t))])
-    return {"antsm": fake_result(t, e, tau=np.column_stack([np.cos(t)] * 2), K_hat=K),
-            "cntsm": fake_result(t, 2 * e), "ntsm": fake_result(t, 3 * e),
-            "tdc": fake_result(t, 1.5 * e)}
+    return {"antsm": make_result(t, e, tau=np.column_stack([np.cos(t)] * 2), K_hat=K),
+            "cntsm": make_result(t, 2 * e), "ntsm": make_result(t, 3 * e),
+            "tdc": make_result(t, 1.5 * e)}
 
 
 def titles(fig):
@@ -103,7 +90,7 @@ def test_gain_panel_draws_adaptive_gains_and_their_bounds(results):
 
 def test_no_adaptive_controller_leaves_a_note_instead_of_gain_lines(grid):
     e = np.zeros((grid.size, 2))
-    fig = plotting.case_figure({"tdc": fake_result(grid, e)})
+    fig = plotting.case_figure({"tdc": make_result(grid, e)})
     ax = fig.axes[8]
     assert not ax.lines
     assert any("no adaptive gain" in t.get_text() for t in ax.texts)
@@ -113,7 +100,7 @@ def test_rare_spike_is_clipped_and_announced(grid):
     e = np.column_stack([1e-3 * np.sin(5 * grid)] * 2)
     tau = np.column_stack([np.sin(grid)] * 2)
     tau[10] = 500.0  # a start-up spike 500 times the signal
-    fig = plotting.case_figure({"antsm": fake_result(grid, e, tau=tau)})
+    fig = plotting.case_figure({"antsm": make_result(grid, e, tau=tau)})
     ax = fig.axes[6]
     lo, hi = ax.get_ylim()
     assert hi < 10.0
@@ -126,13 +113,13 @@ def test_noise_dominated_torque_is_shown_as_moving_average(grid):
     slow = np.column_stack([np.sin(2 * grid)] * 2)
     tau = slow + 100.0 * rng.standard_normal(slow.shape)
     e = np.zeros_like(slow)
-    fig = plotting.case_figure({"antsm": fake_result(grid, e, tau=tau)}, smooth_window=0.1)
+    fig = plotting.case_figure({"antsm": make_result(grid, e, tau=tau)}, smooth_window=0.1)
     ax = fig.axes[6]
     (line,) = ax.lines
     y = np.asarray(line.get_ydata())
     assert np.std(y - slow[:, 0]) < 20.0  # averaged: far below the raw noise of 100
     assert any("moving averages" in t.get_text() for t in ax.texts)
-    raw = plotting.case_figure({"antsm": fake_result(grid, e, tau=tau)}, smooth=False)
+    raw = plotting.case_figure({"antsm": make_result(grid, e, tau=tau)}, smooth=False)
     np.testing.assert_array_equal(raw.axes[6].lines[0].get_ydata(), tau[:, 0])
 
 
@@ -177,17 +164,12 @@ def test_bad_results_are_rejected_with_clear_messages(grid):
     with pytest.raises(ParameterTypeError, match=r"results\['x'\] must be a Result, got "
                                              "SimpleNamespace without 'q'"):
         plotting.case_figure({"x": SimpleNamespace(t=grid)})
-    one = fake_result(grid, np.zeros((grid.size, 1)))
-    two = fake_result(grid, np.zeros((grid.size, 2)))
+    one = make_result(grid, np.zeros((grid.size, 1)))
+    two = make_result(grid, np.zeros((grid.size, 2)))
     with pytest.raises(ParameterError, match="same number of joints"):
         plotting.case_figure({"a": one, "b": two})
     with pytest.raises(ParameterError, match="case_figure.smooth must be 'auto', True or False"):
         plotting.case_figure({"a": two}, smooth="yes")
-
-
-def png_size(data: bytes):
-    assert data[:8] == b"\x89PNG\r\n\x1a\n"
-    return struct.unpack(">II", data[16:24])
 
 
 def test_save_figure_writes_each_format(results, tmp_path):

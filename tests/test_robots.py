@@ -12,8 +12,10 @@ import numpy as np
 import pytest
 
 from tdcontrol import robots
-from tdcontrol.plants import robots as plant_robots
 from tdcontrol.errors import MissingDependency, ParameterError
+from tdcontrol.plants import robots as plant_robots
+
+pytestmark = pytest.mark.robots
 
 HINT = "pip install 'tdcontrol[robots]'"
 

@@ -14,6 +14,9 @@ from tdcontrol.cases import scenarios
 from tdcontrol.cases.paper import PAPER_GAINS
 from tdcontrol.errors import ParameterError
 from tdcontrol.simulation import Result
+from tdcontrol.studies import documents, report
+
+pytestmark = pytest.mark.robots
 
 # Shortened runs: the payload comes at 0.4 s, after the TDE start-up has settled, and the run
 # goes on for 0.2 s with it.
@@ -66,7 +69,7 @@ def test_every_controller_stays_finite_and_inside_the_torque_limits(studies, nam
         late = res.t >= 0.2
         bound = 5.0 if controller == "computed-torque" else 1.0
         assert np.degrees(np.abs(res.error[late])).max() < bound, controller
-        assert scenarios.saturation_fraction(res).max() < 0.01, controller
+        assert metrics.saturation_fraction(res).max() < 0.01, controller
 
 
 def test_the_reference_stays_well_inside_the_joint_limits(engine):
@@ -309,7 +312,7 @@ def test_overrides_reach_the_plant_the_model_and_the_noise(engine):
 
 def test_scenario_metrics_schema(studies, tmp_path):
     results = studies["panda-payload"]
-    doc = scenarios.scenario_metrics(results, "panda-payload")
+    doc = documents.scenario_document(results, "panda-payload")
     assert {"scenario", "label", "case", "settings", "controllers",
             "tdcontrol_version"} <= set(doc)
     assert doc["scenario"] == doc["label"] == "panda-payload" and doc["case"] is None
@@ -324,30 +327,30 @@ def test_scenario_metrics_schema(studies, tmp_path):
         assert {k: rec[k] for k in expected} == expected
         assert set(rec["windows"]) == {"before payload", "after payload"}
         assert rec["status"] == "ok" and rec["message"] == "" and rec["role"]
-        assert rec["saturation_fraction"] == scenarios.saturation_fraction(results[c]).tolist()
+        assert rec["saturation_fraction"] == metrics.saturation_fraction(results[c]).tolist()
         assert len(rec["rmse"]) == 7
     json.dumps(doc, allow_nan=False)  # strict JSON: NaN written as null
     # A run written and read back carries its scenario.
     path = results["antsm"].save(tmp_path / "antsm.npz")
-    again = scenarios.scenario_metrics({"antsm": Result.load(path)}, "panda-payload")
+    again = documents.scenario_document({"antsm": Result.load(path)}, "panda-payload")
     assert again["controllers"]["antsm"] == doc["controllers"]["antsm"]
 
-    table = scenarios.rmse_table(doc)
+    md = report.blocks_to_markdown(report._rmse_table_blocks(doc))
     after = doc["controllers"]["antsm"]["windows"]["after payload"]
-    assert f"{math.degrees(after[0]):.4f}" in table
-    assert "after payload" in table and "before payload" in table
+    assert f"{math.degrees(after[0]):.4f}" in md
+    assert "after payload" in md and "before payload" in md
 
 
 def test_scenario_metrics_without_payload_and_errors(studies):
-    doc = scenarios.scenario_metrics(studies["ur5-tracking"], "ur5-tracking")
+    doc = documents.scenario_document(studies["ur5-tracking"], "ur5-tracking")
     assert doc["settings"]["windows"] == {}
     assert all(rec["windows"] == {} for rec in doc["controllers"].values())
     with pytest.raises(ParameterError) as exc:
-        scenarios.scenario_metrics(studies["ur5-tracking"], "panda-payload")
-    assert str(exc.value) == ("scenario_metrics.results['antsm'] is a run of scenario "
+        documents.scenario_document(studies["ur5-tracking"], "panda-payload")
+    assert str(exc.value) == ("scenario_document.results['antsm'] is a run of scenario "
                               "'ur5-tracking', not 'panda-payload'")
-    with pytest.raises(ParameterError, match="^scenario_metrics.results must be a non-empty"):
-        scenarios.scenario_metrics({}, "ur5-tracking")
+    with pytest.raises(ParameterError, match="^scenario_document.results must be a non-empty"):
+        documents.scenario_document({}, "ur5-tracking")
 
 
 def test_saturation_fraction_counts_samples_at_the_limit(studies):
@@ -356,6 +359,6 @@ def test_saturation_fraction_counts_samples_at_the_limit(studies):
     # With a limit just above the largest torque of joint 1, exactly that sample saturates.
     lim = limit.copy()
     lim[0] = np.abs(res.tau[:, 0]).max()
-    frac = scenarios.saturation_fraction(res, lim)
+    frac = metrics.saturation_fraction(res, lim)
     assert frac[0] == pytest.approx(np.sum(np.abs(res.tau[:, 0]) >= lim[0]) / res.t.size)
     assert frac[0] > 0.0 and np.all(frac[1:] == 0.0)

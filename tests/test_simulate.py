@@ -241,6 +241,7 @@ class ClippingArm(SteppingArm):
                                disturbance)
 
 
+@pytest.mark.slow
 def test_tde_fed_the_applied_torque_does_not_wind_up():
     # Joint 2 needs about 15 N m at the start of case 1; its actuator gives 14. A controller
     # that knows the limit feeds the applied torque to its TDE; one that does not feeds the

@@ -10,6 +10,7 @@ import pytest
 
 from tdcontrol.cases import paper
 from tdcontrol.errors import ParameterError
+from tdcontrol.studies import claims, documents
 from tdcontrol.studies import reproduce as study
 
 T = np.arange(15001) * 1e-3  # the grid of case 1 [s]
@@ -125,7 +126,7 @@ def test_write_run_set_writes_loadable_results_and_csv(short_study, tmp_path):
     loaded = Result.load(paths["results"]["cntsm"])
     np.testing.assert_array_equal(loaded.tau, rs.results["cntsm"].tau)
     rows = list(csv.DictReader(io.StringIO(paths["csv"].read_text())))
-    assert tuple(rows[0]) == study.CSV_COLUMNS
+    assert tuple(rows[0]) == documents.CSV_COLUMNS
     assert json.loads(paths["metrics"].read_text()) == json.loads(
         json.dumps(study.metrics_document(rs)))
     assert [p.name for p in paths["figures"]["overview"]] == ["case2-overview.png"]
@@ -177,10 +178,10 @@ def test_claim1_is_not_evaluated_without_the_proposed_controller():
 def test_reference_events_are_start_reversals_and_corners():
     t = np.arange(16001) * 1e-3
     _, dq, ddq = paper.trajectory(3).sample(t)
-    events = study._reference_events(t, dq, float(np.abs(ddq).max()))
+    events = claims._reference_events(t, dq, float(np.abs(ddq).max()))
     np.testing.assert_allclose(events, [0, 2, 6, 8, 9, 11, 13, 15], atol=2e-3)
     _, dq, ddq = paper.trajectory(1).sample(T)
-    events = study._reference_events(T, dq, float(np.abs(ddq).max()))
+    events = claims._reference_events(T, dq, float(np.abs(ddq).max()))
     np.testing.assert_allclose(events, [0, 3, 7, 11], atol=2e-3)
 
 

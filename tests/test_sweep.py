@@ -15,11 +15,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tdcontrol import cli
-from tdcontrol import metrics
+from tdcontrol import cli, metrics
 from tdcontrol.cases import paper
 from tdcontrol.errors import MissingDependency, ParameterError
 from tdcontrol.studies import runner, sweep
+
+pytestmark = pytest.mark.scale
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "sweep.toml"
 
@@ -472,7 +473,8 @@ def test_cli_bad_scheduler_address(tmp_path, capsys):
     spec_file = tmp_path / "s.toml"
     spec_file.write_text("[fixed]\nduration = 0.05\n")
     out = tmp_path / "o"
-    assert cli.main(["sweep", str(spec_file), "--out", str(out), "--scheduler", "localhost:8786"]) == 2
+    argv = ["sweep", str(spec_file), "--out", str(out), "--scheduler", "localhost:8786"]
+    assert cli.main(argv) == 2
     assert capsys.readouterr().err.splitlines() == [
         "tdcontrol: error: map_chunks.scheduler must be an address such as 'tcp://HOST:PORT', "
         "got 'localhost:8786'"]

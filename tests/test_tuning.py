@@ -15,6 +15,8 @@ from tdcontrol.cases import run_files as config
 from tdcontrol.errors import MissingDependency, ParameterError
 from tdcontrol.studies import runner, sweep, tuning
 
+pytestmark = pytest.mark.scale
+
 INF = math.inf
 
 

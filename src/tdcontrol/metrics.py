@@ -49,6 +49,7 @@ __all__ = [
     "K_hat_mean",
     "K_hat_max",
     "summary",
+    "saturation_fraction",
 ]
 
 @dataclass(frozen=True)
@@ -501,3 +502,29 @@ def summary(result, windows=None) -> dict:
         "K_hat_mean": _as_list(_nan_mean(K)),
         "K_hat_max": _as_list(_nan_max(K)),
     }
+
+
+def saturation_fraction(result, torque_limit=None) -> np.ndarray:
+    """Share of the samples at which the torque sat at its limit, per joint.
+
+    Args:
+        result: a run (``tau`` is read).
+        torque_limit: per-joint limit [N m], shape (n,) (default: a robot scenario's
+            ``result.info.scenario["torque_limit"]``).
+
+    Returns:
+        Shape (n,), in [0, 1]; zeros for a joint without limit.
+    """
+    owner = "saturation_fraction"
+    tau = np.asarray(result.tau, dtype=float)
+    n = tau.shape[1]
+    if torque_limit is None:
+        info = getattr(result, "info", None)
+        torque_limit = (getattr(info, "scenario", None) or {}).get("torque_limit")
+    if torque_limit is None:
+        return np.zeros(n)
+    lim = v.check_per_joint(owner, "torque_limit", torque_limit, n, lo=0.0, lo_open=True)
+    if tau.shape[0] == 0:
+        return np.zeros(n)
+    # The controller clips to exactly the limit; a relative tolerance absorbs rounding.
+    return np.mean(np.abs(tau) >= lim * (1.0 - 1e-9), axis=0)

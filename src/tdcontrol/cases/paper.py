@@ -20,11 +20,13 @@ Decisions (each also a parameter of :func:`run`):
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
+from dataclasses import dataclass
 
 import numpy as np
 
 from .. import _validate as v
-from ..controllers import ANTSM, CNTSM, NTSM, TDC, ComputedTorque
+from ..controllers import registry
 from ..errors import ParameterError
 from ..plants.two_link import TwoLinkArm
 from ..signals import MeasurementNoise, SineDisturbance
@@ -48,13 +50,18 @@ __all__ = [
     "controller",
     "case_settings",
     "run",
+    "build_run",
+    "split_overrides",
+    "CaseRun",
     "monte_carlo",
+    "monte_carlo_draws",
     "OVERRIDES",
     "CONTROLLER_PARAMETERS",
+    "ROLES",
 ]
 
 CASES = (1, 2, 3)
-CONTROLLERS = ("antsm", "cntsm", "ntsm", "tdc", "computed-torque")
+CONTROLLERS = registry.NAMES
 
 #: Section 4.1: link lengths [m], masses [kg], gravity [m/s^2], friction [N m s/rad], [N m].
 ARM_PARAMS = {"l1": 1.0, "l2": 0.8, "m1": 1.0, "m2": 1.0, "g": 9.8, "Fv": 5.0, "Fc": 5.0}
@@ -81,17 +88,14 @@ WINDOWS = {
     3: ((1.0, 3.0), (6.0, 9.0), (12.0, 15.0)),
 }
 _DURATION = {1: 15.0, 2: 15.0, 3: 16.0}
+#: What each controller stands for in the study's tables.
+ROLES = {"antsm": "proposed (paper, eq. 39)", "cntsm": "paper's Controller 2 (eq. 37)",
+         "ntsm": "paper's Controller 3 (eq. 38)", "tdc": "classical TDC (eq. 6), extra",
+         "computed-torque": "model-based reference with an exact model, extra"}
 
 #: The parameters each controller of the study takes, by name (``tdcontrol run --set``,
-#: overrides of :func:`run`); shared by every study of the project.
-CONTROLLER_PARAMETERS = {
-    "antsm": ("k", "a", "rho1", "rho2", "beta", "eta", "Delta", "K_min", "K_max", "K0",
-              "adaptive", "phi", "switching", "M_bar", "L", "accel_cutoff", "tau_max"),
-    "cntsm": ("k", "a", "rho1", "rho2", "beta", "phi", "M_bar", "L", "accel_cutoff", "tau_max"),
-    "ntsm": ("k", "a", "rho2", "phi", "M_bar", "L", "accel_cutoff", "tau_max"),
-    "tdc": ("kp", "kd", "M_bar", "L", "accel_cutoff", "tau_max"),
-    "computed-torque": ("kp", "kd", "include_friction", "tau_max"),
-}
+#: overrides of :func:`run`), read off the controller classes by the registry.
+CONTROLLER_PARAMETERS = {name: registry.parameters(name) for name in CONTROLLERS}
 _RUN_NAMES = ("dt", "duration", "substeps", "noise_variant", "noise_sigma", "seed", "velocity",
               "disturbance_amplitude", "disturbance_frequency", "disturbance_phase")
 _ARM_NAMES = ("l1", "l2", "m1", "m2", "g", "Fv", "Fc", "payload", "payload_time")
@@ -121,15 +125,13 @@ def controller(name: str, *, dt: float = 1e-3, model: TwoLinkArm | None = None, 
     """
     name = v.check_choice("paper.controller", "name", name, CONTROLLERS)
     v.check_no_unknown(f"paper.controller({name!r})", gains, CONTROLLER_PARAMETERS[name])
-    n = 2
-    if name == "computed-torque":
-        return ComputedTorque(arm() if model is None else model, dt=dt, **gains)
-    if name == "tdc":
+    if registry.is_model_based(name):
+        return registry.build(name, model=arm() if model is None else model, dt=dt, **gains)
+    if name == "tdc":  # classical TDC's gains are not the paper's: only the TDE's are
         base = {"M_bar": PAPER_GAINS["M_bar"], "L": PAPER_GAINS["L"]}
-        return TDC(n, dt=dt, **{**base, **gains})
-    cls = {"antsm": ANTSM, "cntsm": CNTSM, "ntsm": NTSM}[name]
-    base = {key: PAPER_GAINS[key] for key in CONTROLLER_PARAMETERS[name] if key in PAPER_GAINS}
-    return cls(n, dt=dt, **{**base, **gains})
+    else:
+        base = {key: PAPER_GAINS[key] for key in CONTROLLER_PARAMETERS[name] if key in PAPER_GAINS}
+    return registry.build(name, 2, dt=dt, **{**base, **gains})
 
 
 def _check_case(case) -> int:
@@ -151,6 +153,87 @@ def case_settings(case: int, **overrides) -> dict:
     return s
 
 
+@dataclass(frozen=True, eq=False)
+class CaseRun:
+    """One run of a paper case, built but not simulated: what :func:`run` simulates and what
+    the runner of the studies batches (:func:`tdcontrol.studies.run_chunk`).
+
+    Attributes:
+        case: 1, 2 or 3. controller_name: its registry name.
+        plant: the arm. controller: the controller. trajectory: the case's reference.
+        disturbance: ``tau_d`` of eq. (1) [N m]. noise: the measurement noise, or None.
+        settings: :func:`case_settings` after the overrides (duration, dt, substeps, seed...).
+        arm_overrides: the overrides that went to the arm (``m2``...).
+    """
+
+    case: int
+    controller_name: str
+    plant: TwoLinkArm
+    controller: object
+    trajectory: object
+    disturbance: SineDisturbance
+    noise: MeasurementNoise | None
+    settings: dict
+    arm_overrides: dict
+
+    @property
+    def info(self) -> RunInfo:
+        """The :class:`~tdcontrol.simulation.RunInfo` its result carries."""
+        variant = self.settings["noise_variant"] if self.noise is not None else None
+        return RunInfo(case=self.case, noise_variant=variant)
+
+    def simulate(self) -> Result:
+        """Simulate the run (:func:`tdcontrol.simulate`)."""
+        s = self.settings
+        return simulate(self.plant, self.controller, self.trajectory, duration=s["duration"],
+                        dt=s["dt"], substeps=s["substeps"], disturbance=self.disturbance,
+                        noise=self.noise, seed=s["seed"], velocity=s["velocity"],
+                        info=self.info)
+
+
+def split_overrides(owner: str, name: str, overrides: Mapping) -> tuple[dict, dict]:
+    """Check ``overrides`` of controller ``name`` and split off its gains: ``(gains, arm)``
+    (the run settings are read by :func:`case_settings`).
+
+    Raises:
+        ParameterError: an unknown override, or a gain that ``name`` does not have.
+    """
+    v.check_no_unknown(owner, overrides, OVERRIDES, what="override")
+    gains = {k: val for k, val in overrides.items() if k in CONTROLLER_PARAMETERS[name]}
+    stray = sorted(set(overrides) - set(gains) - set(_RUN_NAMES) - set(_ARM_NAMES))
+    if stray:
+        raise ParameterError(
+            f"{owner}: override {stray[0]!r} does not apply to {name!r}; its parameters: "
+            f"{', '.join(CONTROLLER_PARAMETERS[name])}", owner=owner, name=stray[0])
+    return gains, {k: overrides[k] for k in _ARM_NAMES if k in overrides}
+
+
+def build_run(case: int, controller_name: str, *, owner: str = "paper.run",
+              **overrides) -> CaseRun:
+    """The one override builder of the paper's cases: ``case`` with ``controller_name`` and
+    ``overrides`` (as for :func:`run`) turned into the objects a simulation needs.
+
+    Raises:
+        ParameterError: unknown case, controller or override, or a value out of range; errors
+            name ``owner``.
+    """
+    case = _check_case(case)
+    name = v.check_choice(owner, "controller", controller_name, CONTROLLERS)
+    gains, arm_overrides = split_overrides(owner, name, overrides)
+    s = case_settings(case, **overrides)
+    plant = arm(**arm_overrides)
+    ctrl = controller(name, dt=s["dt"], **gains)
+    sigma = v.check_number(owner, "noise_sigma", s["noise_sigma"], lo=0.0)
+    noise = MeasurementNoise(sigma, s["noise_variant"]) if sigma > 0 else None
+    if sigma == 0:
+        v.check_choice(owner, "noise_variant", s["noise_variant"], ("A", "B"))
+    dist = SineDisturbance(s["disturbance_amplitude"], s["disturbance_frequency"],
+                           s["disturbance_phase"])
+    return CaseRun(case=case, controller_name=name, plant=plant, controller=ctrl,
+                   trajectory=trajectory(case), disturbance=dist, noise=noise, settings=s,
+                   arm_overrides=arm_overrides)
+
+
 def run(case: int, controller_name: str, **overrides) -> Result:
     """Simulate one controller on one case of the paper.
 
@@ -167,36 +250,22 @@ def run(case: int, controller_name: str, **overrides) -> Result:
     Raises:
         ParameterError: unknown case, controller or override (the valid ones are listed).
     """
-    case = _check_case(case)
-    name = v.check_choice("paper.run", "controller", controller_name, CONTROLLERS)
-    v.check_no_unknown("paper.run", overrides, OVERRIDES, what="override")
-    gains = {k: val for k, val in overrides.items() if k in CONTROLLER_PARAMETERS[name]}
-    stray = sorted(set(overrides) - set(gains) - set(_RUN_NAMES) - set(_ARM_NAMES))
-    if stray:
-        raise ParameterError(
-            f"paper.run: override {stray[0]!r} does not apply to {name!r}; its parameters: "
-            f"{', '.join(CONTROLLER_PARAMETERS[name])}", owner="paper.run", name=stray[0])
-    s = case_settings(case, **overrides)
-    plant = arm(**{k: overrides[k] for k in _ARM_NAMES if k in overrides})
-    ctrl = controller(name, dt=s["dt"], **gains)
-    sigma = v.check_number("paper.run", "noise_sigma", s["noise_sigma"], lo=0.0)
-    noise = MeasurementNoise(sigma, s["noise_variant"]) if sigma > 0 else None
-    if sigma == 0:
-        v.check_choice("paper.run", "noise_variant", s["noise_variant"], ("A", "B"))
-    dist = SineDisturbance(s["disturbance_amplitude"], s["disturbance_frequency"],
-                           s["disturbance_phase"])
-    result = simulate(plant, ctrl, trajectory(case), duration=s["duration"], dt=s["dt"],
-                      substeps=s["substeps"], disturbance=dist, noise=noise, seed=s["seed"],
-                      velocity=s["velocity"],
-                      info=RunInfo(case=case,
-                                   noise_variant=s["noise_variant"] if noise is not None else None))
-    return result
+    return build_run(case, controller_name, **overrides).simulate()
 
 
-def _monte_carlo_draws(n_runs: int, seed: int, amplitude, phase, payload_spread, m2: float):
-    """The per-run draws of :func:`monte_carlo`: amplitude [N m], phase [rad], m2 [kg] and the
-    noise seed of each run, from run ``r``'s own ``SeedSequence(seed).spawn(...)[r]`` (so run
-    ``r`` draws the same values whatever ``n_runs`` is, and nothing depends on threads)."""
+def monte_carlo_draws(n_runs: int, seed: int, *, amplitude, phase, payload_spread: float,
+                      m2: float) -> tuple[np.ndarray, np.ndarray]:
+    """The one Monte Carlo draw stream of the project (:func:`monte_carlo` and the sweeps).
+
+    Run ``r`` draws from its own generator ``default_rng(SeedSequence(seed).spawn(n_runs)[r])``
+    (its values do not depend on ``n_runs`` nor on threads), always in this order: the
+    disturbance amplitude, uniform in ``amplitude`` [N m]; its phase, uniform in ``phase``
+    [rad]; ``m2 (1 + u)``, ``u`` uniform in ``[-payload_spread, payload_spread]`` [kg]; and the
+    seed of its noise generator.
+
+    Returns:
+        ``(draws, seeds)``: shape (n_runs, 3) (amplitude, phase, m2) and (n_runs,) int64.
+    """
     draws = np.empty((n_runs, 3))
     seeds = np.empty(n_runs, dtype=np.int64)
     for r, child in enumerate(np.random.SeedSequence(seed).spawn(n_runs)):
@@ -238,7 +307,7 @@ def monte_carlo(case: int, controller_name: str, n_runs: int, *, seed: int = 0,
             mass.
 
     Returns:
-        A :class:`tdcontrol.batch.BatchResult`: ``result.rmse`` (also ``result["rmse"]``) has
+        A :class:`tdcontrol.simulation.BatchResult`: ``result.rmse`` (also ``result["rmse"]``) has
         shape (n_runs, 2), the other metrics beside it, and the drawn values as the columns
         ``disturbance_amplitude``, ``disturbance_phase``, ``m2`` and ``seed`` (the noise seed).
     """
@@ -265,26 +334,17 @@ def monte_carlo(case: int, controller_name: str, n_runs: int, *, seed: int = 0,
             raise ParameterError(
                 f"{own}: {key!r} is drawn per run; set its range with amplitude= or phase=",
                 owner=own, name=key, value=overrides[key])
-    v.check_no_unknown(own, overrides, OVERRIDES, what="override")
-    gains = {k: val for k, val in overrides.items() if k in CONTROLLER_PARAMETERS[name]}
-    stray = sorted(set(overrides) - set(gains) - set(_RUN_NAMES) - set(_ARM_NAMES))
-    if stray:
-        raise ParameterError(
-            f"{own}: override {stray[0]!r} does not apply to {name!r}; its parameters: "
-            f"{', '.join(CONTROLLER_PARAMETERS[name])}", owner=own, name=stray[0])
-    s = case_settings(case, **overrides)
-    arm_over = {k: overrides[k] for k in _ARM_NAMES if k in overrides}
+    base = build_run(case, name, owner=own, **overrides)
+    s = base.settings
+    arm_over = dict(base.arm_overrides)
     m2 = v.check_number(own, "m2", arm_over.pop("m2", ARM_PARAMS["m2"]), lo=0.0, lo_open=True)
-    ctrl = controller(name, dt=s["dt"], **gains)
-    sigma = v.check_number(own, "noise_sigma", s["noise_sigma"], lo=0.0)
-    noise = MeasurementNoise(sigma, s["noise_variant"]) if sigma > 0 else None
-    if sigma == 0:
-        v.check_choice(own, "noise_variant", s["noise_variant"], ("A", "B"))
-    draws, seeds = _monte_carlo_draws(n_runs, seed, amp, ph, spread, m2)
+    ctrl, noise = base.controller, base.noise
+    draws, seeds = monte_carlo_draws(n_runs, seed, amplitude=amp, phase=ph,
+                                     payload_spread=spread, m2=m2)
     plants = [arm(**arm_over, m2=float(draws[r, 2])) for r in range(n_runs)]
     dists = [SineDisturbance(float(draws[r, 0]), s["disturbance_frequency"], float(draws[r, 1]))
              for r in range(n_runs)]
-    result = simulate_batch(plants, ctrl, trajectory(case), duration=s["duration"], dt=s["dt"],
+    result = simulate_batch(plants, ctrl, base.trajectory, duration=s["duration"], dt=s["dt"],
                             substeps=s["substeps"], disturbance=dists, noise=noise,
                             seed=seeds.tolist(), velocity=s["velocity"],
                             windows=[w for w in WINDOWS[case] if w[0] <= s["duration"]]

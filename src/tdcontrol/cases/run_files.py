@@ -59,16 +59,16 @@ from __future__ import annotations
 import inspect
 import math
 import re
-import sys
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from .. import _toml as tomllib
 from .. import _validate as v
 from .. import trajectories
-from ..controllers import ANTSM, CNTSM, NTSM, TDC, ComputedTorque
+from ..controllers import registry
 from ..errors import ParameterError, ParameterTypeError
 from ..plants.two_link import TwoLinkArm
 from ..signals import (
@@ -81,11 +81,6 @@ from ..signals import (
 from ..simulation import VELOCITY_SOURCES, Result, RunInfo, simulate
 from ..trajectories import Trajectory
 from . import paper
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover - exercised on Python 3.10 only
-    import tomli as tomllib
 
 __all__ = [
     "RunConfig",
@@ -105,8 +100,7 @@ SECTIONS = ("run", "controller", "plant", "trajectory", "disturbance", "noise")
 _TOP_KEYS = ("case", "label", *SECTIONS)
 _RUN_KEYS = ("duration", "dt", "substeps", "seed", "velocity", "windows")
 #: Controller names of run files and the classes they build.
-CONTROLLERS = {"tdc": TDC, "ntsm": NTSM, "cntsm": CNTSM, "antsm": ANTSM,
-               "computed-torque": ComputedTorque}
+CONTROLLERS = registry.CONTROLLERS
 _PLANTS = ("two-link",)
 _ARM_KEYS = tuple(inspect.signature(TwoLinkArm).parameters)
 #: Short names of the trajectory kinds (the class names are accepted too).
@@ -140,11 +134,10 @@ def _table(owner: str, name: str, value) -> dict:
 
 
 def _controller_keys(name: str) -> tuple:
-    skip = ("n", "dt") if name != "computed-torque" else ("model", "dt")
-    keys = [p for p in inspect.signature(CONTROLLERS[name]).parameters if p not in skip]
-    if name == "computed-torque":
-        keys.append("model")
-    return ("name", *keys)
+    """The keys of a ``[controller]`` table: the registry's parameters of ``name``, the
+    bad-measurement policy and, for the model-based baseline, its ``model`` table."""
+    model = ("model",) if registry.is_model_based(name) else ()
+    return ("name", *registry.parameters(name), "on_bad_measurement", *model)
 
 
 @dataclass(frozen=True)
@@ -418,17 +411,17 @@ def _controller(table: dict, case, dt: float, n: int):
                              name="name")
     name = v.check_choice("controller", "name", name, CONTROLLERS)
     v.check_no_unknown(f"controller ({name})", table, _controller_keys(name)[1:], what="key")
-    if name == "computed-torque":
+    if registry.is_model_based(name):
         model = _table("controller", "model", table.pop("model", None))
         v.check_no_unknown("controller.model", model, _ARM_KEYS, what="key")
-        return ComputedTorque(paper.arm(**model), dt=dt, **table)
+        return registry.build(name, model=paper.arm(**model), dt=dt, **table)
     params = {}
     if case is not None:
         # The paper's gains are the defaults of a case (they are also the classes' defaults).
         keys = _controller_keys(name)
         params = {k: val for k, val in paper.PAPER_GAINS.items() if k in keys}
     params.update(table)
-    return CONTROLLERS[name](n, dt=dt, **params)
+    return registry.build(name, n, dt=dt, **params)
 
 
 def _disturbance(owner: str, value, case):

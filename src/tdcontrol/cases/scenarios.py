@@ -1,9 +1,11 @@
 """Robot scenarios: the TDC family and a computed-torque baseline on MuJoCo arms.
 
->>> from tdcontrol import scenarios
+>>> from tdcontrol.cases import scenarios
 >>> result = scenarios.run_scenario("panda-payload", "antsm")
 >>> results = scenarios.scenario_study("ur5-tracking", duration=2.0)
->>> doc = scenarios.scenario_metrics(results, "ur5-tracking")     # metrics.json
+
+(``tdcontrol.studies.documents.scenario_document(results, "ur5-tracking")`` makes their
+``metrics.json``.)
 
 Scenarios (:data:`SCENARIOS`):
 
@@ -35,7 +37,8 @@ identified values; ``Fv``, ``Fc`` and ``disturbance_amplitude`` override them.
 
 **Torque limits.** The plant clips to the description's limits (Panda 87 / 12 N m, UR5 150 /
 28 N m) and every controller gets ``tau_max`` equal to them, so its TDE sees the torque that
-is actually applied. :func:`saturation_fraction` reports how often the command hit a limit.
+is actually applied. :func:`tdcontrol.metrics.saturation_fraction` reports how often the
+command hit a limit.
 
 **M_bar.** :func:`~tdcontrol.analysis.suggest_M_bar` on the nominal model (no payload, masses
 scaled by ``mass_scale``), sampled inside the box the via points span plus
@@ -92,9 +95,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import _validate as v
-from ..controllers import ANTSM, CNTSM, NTSM, TDC, ComputedTorque
+from ..controllers import registry
 from ..errors import ParameterError
-from ..metrics import summary
 from ..plants import robots
 from ..signals import MeasurementNoise, SineDisturbance
 from ..simulation import Result, RunInfo, simulate
@@ -120,15 +122,12 @@ __all__ = [
     "trajectory",
     "run_scenario",
     "scenario_study",
-    "scenario_metrics",
-    "saturation_fraction",
-    "rmse_table",
 ]
 
 _PI = math.pi
 
 #: Controllers every scenario runs, in table order (as the paper study).
-CONTROLLERS = ("antsm", "cntsm", "ntsm", "tdc", "computed-torque")
+CONTROLLERS = registry.NAMES
 #: What each controller stands for in the tables.
 ROLES = {"antsm": "proposed (paper, eq. 39)", "cntsm": "paper's Controller 2 (eq. 37)",
          "ntsm": "paper's Controller 3 (eq. 38)", "tdc": "classical TDC (eq. 6)",
@@ -511,12 +510,11 @@ def _make_controller(name: str, n: int, gains: Mapping, s: Mapping, M_bar, nomin
     gains = dict(gains)
     if "tau_max" not in gains and limit is not None:
         gains["tau_max"] = np.asarray(limit)
-    if name == "computed-torque":
-        return ComputedTorque(nominal, dt=s["dt"], **gains)
+    if registry.is_model_based(name):
+        return registry.build(name, n, model=nominal, dt=s["dt"], **gains)
     gains.setdefault("L", s["dt"])
     gains.setdefault("M_bar", M_bar)
-    cls = {"antsm": ANTSM, "cntsm": CNTSM, "ntsm": NTSM, "tdc": TDC}[name]
-    return cls(n, dt=s["dt"], **gains)
+    return registry.build(name, n, dt=s["dt"], **gains)
 
 
 def _simulate(spec, name, plant, nominal, s, overrides, tde) -> Result:
@@ -560,7 +558,7 @@ def run_scenario(name: str, controller: str = "antsm", **overrides) -> Result:
             ``time_scale``, ``bounds_margin`` [rad]). See :data:`OVERRIDES`.
 
     Returns:
-        A :class:`~tdcontrol.simulate.Result`; ``info.scenario`` holds the scenario's
+        A :class:`~tdcontrol.simulation.Result`; ``info.scenario`` holds the scenario's
         settings and windows, ``info.tde`` the ``M_bar`` and its TDE condition.
 
     Raises:
@@ -619,131 +617,3 @@ def scenario_study(name: str, controllers: Sequence[str] = CONTROLLERS, *,
         if progress is not None:
             progress("simulate", i + 1, len(controllers), c)
     return out
-
-
-# ----------------------------------------------------------------------------------------------
-# metrics
-
-
-def saturation_fraction(result: Result, torque_limit=None) -> np.ndarray:
-    """Share of the samples at which the torque sat at its limit, per joint.
-
-    Args:
-        result: a run.
-        torque_limit: per-joint limit [N m], shape (n,) (default: the run's
-            ``info.scenario["torque_limit"]``).
-
-    Returns:
-        Shape (n,), in [0, 1]; zeros for a joint without limit.
-    """
-    owner = "saturation_fraction"
-    tau = np.asarray(result.tau, dtype=float)
-    n = tau.shape[1]
-    if torque_limit is None:
-        torque_limit = (result.info.scenario or {}).get("torque_limit")
-    if torque_limit is None:
-        return np.zeros(n)
-    lim = v.check_per_joint(owner, "torque_limit", torque_limit, n, lo=0.0, lo_open=True)
-    if tau.shape[0] == 0:
-        return np.zeros(n)
-    # The controller clips to exactly the limit; a relative tolerance absorbs rounding.
-    return np.mean(np.abs(tau) >= lim * (1.0 - 1e-9), axis=0)
-
-
-def _record(result: Result, windows: Mapping) -> dict:
-    t_end = result.t[-1] if result.t.size else 0.0
-    usable = {k: w for k, w in windows.items() if w[0] < t_end - 1e-12}
-    rec = {"status": result.status, "message": result.message}
-    rec.update(summary(result, windows=usable))
-    rec["saturation_fraction"] = saturation_fraction(result).tolist()
-    return rec
-
-
-def scenario_metrics(results: Mapping[str, Result], name: str) -> dict:
-    """The ``metrics.json`` document of a scenario's runs, in the paper study's schema.
-
-    Args:
-        results: ``{controller: Result}`` from :func:`scenario_study` (or
-            :func:`run_scenario`).
-        name: the scenario.
-
-    Returns:
-        ``{"scenario": name, "label": name, "case": None, "title", "settings": {...},
-        "controllers": {controller: record}, "tdcontrol_version"}``; a record is
-        :func:`tdcontrol.metrics.summary` with the windows ``"before payload"`` and
-        ``"after payload"`` (payload scenarios; errors [rad], torques [N m], one value per
-        joint, NaN as null) plus ``status``, ``message``, ``role`` and
-        ``saturation_fraction`` (per joint). ``settings`` holds what the runs share (run,
-        plant, scenario, ``tde``: ``M_bar`` and its condition), the ``windows`` and each
-        controller's parameters under ``controllers``.
-
-    Raises:
-        ParameterError: unknown scenario, no results, or results of another scenario.
-    """
-    from .._version import __version__
-
-    owner = "scenario_metrics"
-    spec = info(name)
-    if not isinstance(results, Mapping) or not results:
-        raise ParameterError(f"{owner}.results must be a non-empty mapping controller -> "
-                             f"Result, got {v.fmt(results)}", owner=owner, name="results")
-    for key, res in results.items():
-        got = (res.info.scenario or {}).get("name")
-        if got != spec.name:
-            raise ParameterError(f"{owner}.results[{key!r}] is a run of scenario {got!r}, "
-                                 f"not {spec.name!r}", owner=owner, name="results", value=got)
-    first = next(iter(results.values()))
-    scen = first.info.scenario
-    windows = {k: tuple(w) for k, w in scen["windows"].items()}
-    shared = {k: val for k, val in first.settings.items() if k != "controller"}
-    shared["scenario"] = scen
-    shared["tde"] = next((r.info.tde for r in results.values() if r.info.tde), None)
-    shared["label"] = spec.name
-    shared["windows"] = {k: list(w) for k, w in windows.items()}
-    shared["controllers"] = {c: r.settings.get("controller", {}) for c, r in results.items()}
-    records = {}
-    for c, res in results.items():
-        rec = _record(res, windows)
-        rec["role"] = ROLES.get(c, "")
-        records[c] = rec
-    return {"scenario": spec.name, "label": spec.name, "case": None, "title": spec.title,
-            "settings": shared, "controllers": records, "tdcontrol_version": __version__}
-
-
-def _overall(values) -> float | None:
-    """RMS over the joints of per-joint RMSEs (the RMSE of all joints' errors together)."""
-    vals = [x for x in values if x is not None]
-    if not vals or len(vals) != len(values):
-        return None
-    return math.sqrt(sum(x * x for x in vals) / len(vals))
-
-
-def rmse_table(document: Mapping) -> str:
-    """A Markdown table of the RMSE per controller, per joint and overall, in degrees, for the
-    whole run, after the start-up (t >= 1 s) and each window of a :func:`scenario_metrics`
-    document, with the share of saturated samples."""
-    recs = document["controllers"]
-    n = len(next(iter(recs.values()))["rmse"])
-    columns = [("whole run", "rmse"), ("t >= 1 s", "rmse_after_1s")]
-    windows = list(document["settings"].get("windows", {}))
-    columns += [(w, w) for w in windows]
-    lines = []
-    for title, key in columns:
-        lines.append(f"RMSE [deg], {title}:")
-        lines.append("")
-        head = "| controller | " + " | ".join(f"J{j + 1}" for j in range(n)) + \
-            " | all | saturated |"
-        lines.append(head)
-        lines.append("|" + "---|" * (n + 3))
-        for c, rec in recs.items():
-            vals = rec["windows"].get(key) if key in windows else rec[key]
-            if vals is None:
-                vals = [None] * n
-            deg = [None if x is None else math.degrees(x) for x in vals]
-            cells = ["-" if x is None else f"{x:.4f}" for x in deg]
-            tot = _overall(deg)
-            sat = max(rec.get("saturation_fraction") or [0.0])
-            lines.append(f"| {c} | " + " | ".join(cells) +
-                         f" | {'-' if tot is None else f'{tot:.4f}'} | {sat:.2%} |")
-        lines.append("")
-    return "\n".join(lines)

@@ -100,7 +100,8 @@ def _run_reproduce(args) -> int:
 
 def _robot_rows(scenario_sets) -> tuple[list, list, list]:
     """Summary rows of robot runs (RMSE over all joints per window [deg]) and divergences."""
-    from ..studies.reproduce import scenario_document, scenario_winners
+    from ..studies.report import scenario_winners
+    from ..studies.reproduce import scenario_document
 
     rows, diverged, best = [], [], []
     for ss in scenario_sets:

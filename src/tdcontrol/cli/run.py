@@ -41,7 +41,7 @@ def _configure_run(p: argparse.ArgumentParser) -> None:
     p.add_argument("--robot", metavar="NAME",
                    help="run a robot scenario instead (panda or ur5; needs pip install "
                         "'tdcontrol[robots]'); with --scenario, --controller, --set (the "
-                        "overrides of tdcontrol.scenarios.run_scenario: eta=300, "
+                        "overrides of tdcontrol.cases.scenarios.run_scenario: eta=300, "
                         "payload_mass=3, payload_time=2.5, noise_sigma=0...) and --duration")
     p.add_argument("--scenario", metavar="NAME",
                    help="the robot scenario: payload or tracking with --robot, or the full "
@@ -56,8 +56,9 @@ def _configure_run(p: argparse.ArgumentParser) -> None:
 
 
 def _run_run(args) -> int:
+    from .. import _atomic
     from ..cases import run_files as config
-    from ..studies.reproduce import RunSet, _write_text, metrics_document, write_run_set
+    from ..studies.reproduce import RunSet, write_run_set
 
     if args.robot is not None or args.scenario is not None:
         return _run_robot(args)
@@ -94,8 +95,8 @@ def _run_run(args) -> int:
     paths = write_run_set(rs, out, formats=args.formats, figure_controllers=None,
                           settings={"config": doc, "label": cfg.label},
                           window_names=None, title=f"{cfg.label} ({name})")
-    _write_text(out / "run.toml", config.dumps(doc))
-    rec = metrics_document(rs)["controllers"][name]
+    _atomic.write_text(out / "run.toml", config.dumps(doc))
+    rec = paths["document"]["controllers"][name]
     print(text_table([[cfg.label, name, deg_pair(rec["rmse"]), deg_pair(rec["rmse_after_1s"]),
                    " / ".join(f"{abs(result.tau[:, j]).max():.1f}" for j in range(result.n)),
                    result.status]],
@@ -169,9 +170,11 @@ def _robot_overrides(args) -> dict:
 def _run_robot(args) -> int:
     import shlex
 
+    from .. import _atomic
+    from .._version import __version__
     from ..cases import scenarios
     from ..studies import report
-    from ..studies.reproduce import ScenarioSet, _write_text, scenario_winners, write_scenario_set
+    from ..studies.reproduce import ScenarioSet, report_entry, write_scenario_set
 
     if args.case is not None or args.config is not None:
         raise UsageError("run: --robot/--scenario cannot be combined with --case or --config")
@@ -195,13 +198,14 @@ def _run_robot(args) -> int:
     key = f"{name}-{controller}"
     paths = write_scenario_set(ss, out, formats=args.formats, figure_controllers=None,
                                settings={"overrides": overrides, "command": command}, key=key)
-    md, html = report.render_scenario_run(ss, paths, out, command=command, key=key)
-    _write_text(out / "report.md", md)
-    _write_text(out / "report.html", html)
+    md, html = report.render_scenario_run(report_entry(ss, paths, out), out, command=command,
+                                          version=__version__, key=key)
+    _atomic.write_text(out / "report.md", md)
+    _atomic.write_text(out / "report.html", html)
     doc = paths["document"]
     rec = doc["controllers"][controller]
     rows = []
-    for w in scenario_winners(doc):
+    for w in report.scenario_winners(doc):
         per_joint = rec["windows"].get(w["window"]) if w["span"] else rec[
             "rmse" if w["window"] == "whole run" else "rmse_after_1s"]
         rows.append([w["window"], deg_pair(per_joint),
@@ -226,7 +230,7 @@ COMMAND = Command(
     "<label>-overview.png, <label>-zoom.png (when the run has zoom windows), "
     "results/<controller>.npz and run.toml (the run file that repeats the run). "
     "With --robot/--scenario, one controller on a robot scenario (MuJoCo): "
-    "metrics.json (tdcontrol.scenarios.scenario_metrics, windows 'before payload' and "
+    "metrics.json (tdcontrol.studies.documents.scenario_document, windows 'before payload' and "
     "'after payload'), metrics.csv, <scenario>-<controller>-overview.png (a row per "
     "joint), <scenario>-<controller>-zoom.png (with a payload in the run), "
     "results/<controller>.npz, and report.md / report.html with the RMSE tables and "

@@ -8,6 +8,17 @@ from .base import Controller
 from .baselines import ComputedTorque
 from .cntsm import CNTSM
 from .ntsm import NTSM
+from .registry import (
+    CONTROLLERS,
+    NAMES,
+    build,
+    controller_class,
+    law_gains,
+    parameters,
+    tunable_gains,
+)
 from .tdc import TDC
 
-__all__ = ["Controller", "TDC", "NTSM", "CNTSM", "ANTSM", "ComputedTorque"]
+__all__ = ["Controller", "TDC", "NTSM", "CNTSM", "ANTSM", "ComputedTorque", "build",
+           "parameters", "law_gains", "tunable_gains", "controller_class", "CONTROLLERS",
+           "NAMES"]

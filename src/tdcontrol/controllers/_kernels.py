@@ -1,7 +1,7 @@
 """Compiled control laws of the TDC family, written once in the numba subset.
 
 A controller is a pure step function over explicit state, so that the same law runs inside the
-fused simulation loop (``tdcontrol._loop``), in batches, and in a user's real-time loop
+fused simulation loop (``tdcontrol.simulation._loop``), in batches, and in a user's real-time loop
 (through :class:`tdcontrol.controllers.base.Controller`). Run with ``NUMBA_DISABLE_JIT=1`` these
 functions are the readable reference implementation; the tests compare both paths.
 

@@ -47,6 +47,8 @@ class ANTSM(CNTSM):
 
     name = "antsm"
     law = K.LAW_ANTSM
+    law_gains = ("k", "a", "rho1", "rho2", "beta", "eta", "Delta", "K_min", "K_max", "phi",
+                 "switching")
 
     def __init__(self, n: int = 2, *, k=1.0, a=1.2, rho1=2.0, rho2=2.0, beta=0.5, eta=20.0,
                  Delta=0.002, K_min=2.0, K_max=10.0, K0=None, adaptive=True, phi=0.05,

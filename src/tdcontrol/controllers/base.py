@@ -38,6 +38,9 @@ class Controller:
 
     name = "controller"
     law = -1
+    #: The parameters of the law itself, as the paper names them (not the TDE's ``M_bar``,
+    #: ``L`` nor the options): what tables of gains show, and what tuning searches.
+    law_gains: tuple = ()
     #: True for the model-based baseline, the only controller handed a model.
     model_based = False
 

@@ -37,6 +37,7 @@ class ComputedTorque(Controller):
 
     name = "computed-torque"
     law = K.LAW_COMPUTED_TORQUE
+    law_gains = ("kp", "kd", "include_friction")
     model_based = True
 
     def __init__(self, model, *, kp=100.0, kd=20.0, include_friction=True, dt=1e-3,

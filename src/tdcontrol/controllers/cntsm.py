@@ -41,6 +41,7 @@ class CNTSM(Controller):
 
     name = "cntsm"
     law = K.LAW_CNTSM
+    law_gains = ("k", "a", "rho1", "rho2", "beta", "phi")
 
     def __init__(self, n: int = 2, *, k=1.0, a=1.2, rho1=2.0, rho2=2.0, beta=0.5, phi=0.05,
                  M_bar=0.05, L=1e-3, dt=1e-3, accel_cutoff=None, tau_max=None,

@@ -37,6 +37,7 @@ class NTSM(Controller):
 
     name = "ntsm"
     law = K.LAW_NTSM
+    law_gains = ("k", "a", "rho2", "phi")
 
     def __init__(self, n: int = 2, *, k=1.0, a=1.2, rho2=2.0, phi=0.05, M_bar=0.05, L=1e-3,
                  dt=1e-3, accel_cutoff=None, tau_max=None, on_bad_measurement="raise"):

@@ -36,6 +36,7 @@ class TDC(Controller):
 
     name = "tdc"
     law = K.LAW_TDC
+    law_gains = ("kp", "kd")
 
     def __init__(self, n: int = 2, *, kp=100.0, kd=20.0, M_bar=0.05, L=1e-3, dt=1e-3,
                  accel_cutoff=None, tau_max=None, on_bad_measurement="raise"):

@@ -1,8 +1,8 @@
-"""Figures: simulation results (the nine-panel overview, the zoom on the tracking errors),
-parameter sweeps and tuning studies.
+"""Figures of simulation results: the nine-panel overview and the zoom on the tracking errors
+of the paper's cases, and the n-joint figures of the robot scenarios (the figures of sweeps and
+tuning are in :mod:`tdcontrol.plotting.studies`).
 
-The only module of tdcontrol that imports matplotlib; :mod:`tdcontrol.sweep` and
-:mod:`tdcontrol.tuning` compute what to draw and hand it to the functions here. Figures are built as
+The studies compute what to draw and hand it to the functions here. Figures are built as
 :class:`matplotlib.figure.Figure` objects with an Agg canvas, without :mod:`matplotlib.pyplot`:
 nothing here touches pyplot's global figure registry, opens a window or needs a display, and
 the caller decides what to do with the figure (``fig.savefig(...)``, or let Jupyter show it).
@@ -182,7 +182,7 @@ def case_figure(results: Mapping, case: int | None = None, *, title: str | None 
     record them. Every controller is overlaid, one colour each; a legend heads the figure.
 
     Args:
-        results: controller name -> :class:`~tdcontrol.simulate.Result` (any object with the
+        results: controller name -> :class:`~tdcontrol.simulation.Result` (any object with the
             Result's arrays). Its first entry gives the reference.
         case: the paper's case number, used in the default title only.
         title: figure title; default ``"Case <case>"`` or none.
@@ -730,7 +730,7 @@ def joint_overview_figure(results: Mapping, *, title: str | None = None, torque_
     half of it; otherwise the panel states the peak as a share of the limit.
 
     Args:
-        results: controller name -> :class:`~tdcontrol.simulate.Result` (any object with the
+        results: controller name -> :class:`~tdcontrol.simulation.Result` (any object with the
             Result's arrays), all with the same number of joints ``n``.
         title: figure title.
         torque_limit: per-joint torque limit [N m], shape (n,), or None (no limit lines).

@@ -226,7 +226,8 @@ def tuning_step_figure(step, objective: str, *, degrade: float, chatter: float,
     thin vertical line.
 
     Args:
-        step: a :class:`tdcontrol.tuning.StepSweep` (any object with its attributes ``step``,
+        step: a :class:`tdcontrol.studies.tuning.StepSweep` (any object with its attributes
+            ``step``,
             ``parameter``, ``controller``, ``rule``, ``values``, ``objective``, ``chatter``,
             ``scanned``, ``chosen``, ``chatter_reference``).
         objective: the objective's name (the left y label, with its unit).

@@ -7,7 +7,8 @@ at every RK4 stage. Failures are status codes, never exceptions (the caller turn
 ``Result.status``).
 
 :func:`simulate_run` is the one body of that loop; :func:`run_loop` (``simulate``) and the
-parallel batch kernel of :mod:`tdcontrol.batch` both call it, so a batch run is the serial run.
+parallel batch kernel of :mod:`tdcontrol.simulation.batch` both call it, so a batch run is
+the serial run.
 Besides the full log it can accumulate the per-run metrics of :func:`tdcontrol.metrics.summary`
 sample by sample, so a batch keeps memory flat in the length of the runs.
 

@@ -1,7 +1,7 @@
 """Execution of chunks of simulation runs: in this process, or on a Dask cluster.
 
 A *chunk* is a list of run specifications and a *task* is one chunk handed to the runner
-(:func:`tdcontrol.sweep._run_chunk`, the one function that executes runs). :func:`map_chunks`
+(:func:`tdcontrol.studies.run_chunk`, the one function that executes runs). :func:`map_chunks`
 runs a stream of ``(key, chunk)`` tasks and yields ``(key, rows)`` as each finishes:
 
 * with no scheduler and no local cluster, one after the other in this process, without importing
@@ -16,7 +16,7 @@ The runner is deterministic, so a chunk gives the same rows, bit for bit, wherev
 When a worker dies, the scheduler hands its tasks to another worker: every key is yielded
 exactly once, so a caller that stores one file per key neither loses nor duplicates rows.
 
->>> from tdcontrol.distributed import map_chunks
+>>> from tdcontrol.studies.distributed import map_chunks
 >>> for key, rows in map_chunks(runner, [("chunk-0", specs0), ("chunk-1", specs1)],
 ...                             n_workers=2):
 ...     store(key, rows)

@@ -32,7 +32,6 @@ from .. import _validate as v
 from .. import metrics as _metrics
 from ..cases import paper
 from ..errors import ParameterError, ParameterTypeError, ShapeError
-from ..signals import MeasurementNoise, SineDisturbance
 from ..simulation import VELOCITY_SOURCES
 
 __all__ = ["run_chunk", "run_specs", "metric_columns", "combined_metric", "COMBINED_METRICS"]
@@ -93,9 +92,6 @@ def _as_float(x):
     return float(arr) if arr.ndim == 0 else arr
 
 
-_ARM_KEYS = (*paper.ARM_PARAMS, "payload", "payload_time")
-
-
 def _row_head(spec: Mapping) -> dict:
     return {"run": int(spec.get("run", 0)), "point": int(spec.get("point", 0)),
             "mc": int(spec.get("mc", 0)), "case": int(spec["case"]),
@@ -115,36 +111,23 @@ class _Job:
     noise: object
     seed: int
     settings: dict
+    trajectory: object
 
 
 def _build(spec: Mapping) -> _Job:
-    """The objects :func:`tdcontrol.paper.run` would simulate for ``spec`` (same settings,
-    same defaults), checked the way it checks them; raises the same kinds of errors."""
-    own = "paper.run"
-    case, name = spec["case"], spec["controller"]
-    overrides = dict(spec["overrides"])
-    v.check_no_unknown(own, overrides, paper.OVERRIDES, what="override")
-    s = paper.case_settings(case, **overrides, seed=int(spec["seed"]))
-    name = v.check_choice(own, "controller", name, paper.CONTROLLERS)
-    arm_args = {k: val for k, val in overrides.items() if k in _ARM_KEYS}
-    gains = {k: val for k, val in overrides.items() if k not in s and k not in _ARM_KEYS}
-    plant = paper.arm(**arm_args)
-    ctrl = paper.controller(name, dt=s["dt"], **gains)
-    sigma = v.check_number(own, "noise_sigma", s["noise_sigma"], lo=0.0)
-    if sigma > 0:
-        noise = MeasurementNoise(sigma, s["noise_variant"])
-        noise_key = (sigma, noise.variant)
-    else:
-        v.check_choice(own, "noise_variant", s["noise_variant"], ("A", "B"))
-        noise, noise_key = None, None
-    dist = SineDisturbance(s["disturbance_amplitude"], s["disturbance_frequency"],
-                           s["disturbance_phase"])
-    v.check_choice(own, "velocity", s["velocity"], VELOCITY_SOURCES)
-    key = (int(case), name, float(s["duration"]), float(s["dt"]), int(s["substeps"]),
-           s["velocity"], noise_key, type(ctrl).__name__, ctrl.icfg.tobytes(),
-           ctrl.state.shape)
-    return _Job(key=key, plant=plant, controller=ctrl, disturbance=dist, noise=noise,
-                seed=s["seed"], settings=s)
+    """The run :func:`tdcontrol.paper.run` would simulate for ``spec``
+    (:func:`tdcontrol.paper.build_run`, the same settings and checks); raises the same kinds of
+    errors."""
+    case = paper.build_run(spec["case"], spec["controller"], **dict(spec["overrides"]),
+                           seed=int(spec["seed"]))
+    s, ctrl = case.settings, case.controller
+    v.check_choice("paper.run", "velocity", s["velocity"], VELOCITY_SOURCES)
+    noise_key = None if case.noise is None else (float(s["noise_sigma"]), case.noise.variant)
+    key = (case.case, case.controller_name, float(s["duration"]), float(s["dt"]),
+           int(s["substeps"]), s["velocity"], noise_key, type(ctrl).__name__,
+           ctrl.icfg.tobytes(), ctrl.state.shape)
+    return _Job(key=key, plant=case.plant, controller=ctrl, disturbance=case.disturbance,
+                noise=case.noise, seed=s["seed"], settings=s, trajectory=case.trajectory)
 
 
 def _batch_threads() -> int | None:
@@ -161,7 +144,7 @@ def _batch_threads() -> int | None:
 
 
 def _simulate_group(jobs: list[_Job]) -> list[tuple[str, str, dict]]:
-    """``(status, message, metrics)`` per job: one :func:`tdcontrol.batch.simulate_batch`
+    """``(status, message, metrics)`` per job: one :func:`tdcontrol.simulation.simulate_batch`
     call for the whole group (each of its runs gives the numbers of ``simulate``, bit for
     bit); the metrics are NaN for a run that did not finish."""
     from ..simulation.batch import simulate_batch
@@ -169,7 +152,7 @@ def _simulate_group(jobs: list[_Job]) -> list[tuple[str, str, dict]]:
     s = jobs[0].settings
     threads = _batch_threads()
     batch = simulate_batch([j.plant for j in jobs], [j.controller for j in jobs],
-                           paper.trajectory(jobs[0].key[0]), duration=s["duration"],
+                           jobs[0].trajectory, duration=s["duration"],
                            dt=s["dt"], substeps=s["substeps"],
                            disturbance=[j.disturbance for j in jobs], noise=jobs[0].noise,
                            seed=[j.seed for j in jobs], velocity=s["velocity"],
@@ -195,7 +178,7 @@ def run_chunk(specs: Sequence[Mapping]) -> list[dict]:
     batches) executes its runs through this function, in-process or on a Dask worker, so the
     same spec gives the same row wherever it runs. The runs that share their structure (case,
     controller law and delay, duration, sampling, noise) run as one batch
-    (:func:`tdcontrol.batch.simulate_batch`, parallel across runs); each row equals, bit for
+    (:func:`tdcontrol.simulation.simulate_batch`, parallel across runs); each row equals, bit for
     bit, the metrics of ``paper.run(case, controller, seed=seed, **overrides).metrics()``.
 
     Args:
@@ -235,7 +218,7 @@ def run_specs(specs: Sequence[Mapping], *, chunk_size: int | None = None,
     With no execution target the specs run here as one chunk; with ``scheduler``,
     ``n_workers`` or ``client`` they are cut into chunks of ``chunk_size`` (default: an even
     split into twice the worker count, 2 when unknown) that run on Dask
-    (:func:`tdcontrol.distributed.map_chunks`).
+    (:func:`tdcontrol.studies.distributed.map_chunks`).
     """
     from . import distributed
 

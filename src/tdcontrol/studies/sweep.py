@@ -59,9 +59,9 @@ Without a ``[monte_carlo]`` table every point runs once, on the nominal scenario
 with one, ``draws`` defaults to all three kinds.
 
 Execution: every run goes through the one runner, :func:`run_chunk`, which runs the runs of a
-chunk that share their structure as one batch (:func:`tdcontrol.batch.simulate_batch`) and
+chunk that share their structure as one batch (:func:`tdcontrol.simulation.simulate_batch`) and
 gives, bit for bit, the metrics of ``paper.run(...).metrics()``; a chunk runs in this process
-or, as one task, on a Dask worker (:mod:`tdcontrol.distributed`), with the same rows.
+or, as one task, on a Dask worker (:mod:`tdcontrol.studies.distributed`), with the same rows.
 
 A combined metric merges the joints of a per-joint metric: the root mean square over joints for
 ``rmse`` and ``rmse_after_1s`` (the RMS of the error over every joint and sample), the maximum for
@@ -73,7 +73,6 @@ from __future__ import annotations
 import itertools
 import json
 import math
-import sys
 import time
 import warnings
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -83,6 +82,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import _atomic
+from .. import _toml as tomllib
 from .. import _validate as v
 from .._progress import ProgressBar
 from .._version import __version__
@@ -101,11 +101,6 @@ from .runner import (
     run_chunk,
     run_specs,
 )
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover - exercised on Python 3.10 only
-    import tomli as tomllib
 
 __all__ = [
     "SweepSpec",
@@ -200,21 +195,18 @@ def draw_scenarios(n: int, seed: int = 0, *, draws: Sequence[str] = DRAWS,
     spread = v.check_number(own, "payload_spread", payload_spread, lo=0.0, hi=1.0, hi_open=True)
     m2 = paper.ARM_PARAMS["m2"] if m2 is None else v.check_number(own, "m2", m2, lo=0.0,
                                                                    lo_open=True)
+    # The draw stream of paper.monte_carlo, phase over a whole period; every kind is always
+    # drawn, so that adding or removing one leaves the others' values unchanged.
+    values, seeds = paper.monte_carlo_draws(n, seed, amplitude=amp, phase=(0.0, 2 * math.pi),
+                                            payload_spread=spread, m2=m2)
     out = []
-    for child in np.random.SeedSequence(seed).spawn(n):
-        rng = np.random.default_rng(child)
-        # Always draw the four numbers in the same order, so that adding or removing one kind
-        # of draw leaves the others' values unchanged.
-        a = rng.uniform(amp[0], amp[1])
-        phase = rng.uniform(0.0, 2 * math.pi)
-        u = rng.uniform(-spread, spread)
-        noise_seed = int(rng.integers(2**63 - 1))
-        row = {"seed": noise_seed if "noise" in draws else seed}
+    for (a, phase, payload), noise_seed in zip(values, seeds, strict=True):
+        row = {"seed": int(noise_seed) if "noise" in draws else seed}
         if "disturbance" in draws:
             row["disturbance_amplitude"] = float(a)
             row["disturbance_phase"] = float(phase)
         if "payload" in draws:
-            row["m2"] = float(m2 * (1.0 + u))
+            row["m2"] = float(payload)
         out.append(row)
     return out
 
@@ -668,7 +660,7 @@ def _prepare_out(spec: SweepSpec, out: Path, chunk_size: int | None) -> int:
         size = old_size
     else:
         size = spec.chunk_size if chunk_size is None else chunk_size
-        meta = {"format": "tdcontrol.sweep", "format_version": SPEC_FORMAT,
+        meta = {"format": "tdcontrol.studies.sweep", "format_version": SPEC_FORMAT,
                 "tdcontrol_version": _version(),
                 "name": spec.name, "spec_hash": spec.hash, "chunk_size": size,
                 "n_runs": spec.n_runs, "plot_metric": spec.plot_metric,

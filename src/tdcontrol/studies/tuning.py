@@ -64,7 +64,7 @@ Optuna (:func:`optimize`)
 
 The controller's parameters are searched within :data:`SEARCH_SPACE` (``K_max`` is sampled as
 ``K_min + K_extra``, so ``K_min <= K_max`` always holds) for the lowest **robust objective**
-over ``mc_runs`` Monte Carlo draws of the scenario (:func:`tdcontrol.sweep.draw_scenarios`:
+over ``mc_runs`` Monte Carlo draws of the scenario (:func:`tdcontrol.studies.sweep.draw_scenarios`:
 disturbance amplitude and phase, payload ``m2`` +-20 %, noise seed), the same draws for every
 trial so that trials compare on equal terms::
 
@@ -95,7 +95,7 @@ import numpy as np
 from .. import _atomic
 from .. import _validate as v
 from ..cases import paper
-from ..controllers import TDC
+from ..controllers import TDC, registry
 from ..errors import MissingDependency, ParameterError
 from . import distributed, runner, sweep
 
@@ -145,17 +145,12 @@ SEARCH_SPACE = {
     "kp": (1.0, 2000.0, True),
     "kd": (0.1, 200.0, True),
 }
-#: The parameters :func:`optimize` tunes, per controller.
-TUNABLE = {
-    "antsm": ("k", "a", "rho1", "rho2", "beta", "eta", "Delta", "K_min", "K_extra", "phi",
-              "M_bar"),
-    "cntsm": ("k", "a", "rho1", "rho2", "beta", "phi", "M_bar"),
-    "ntsm": ("k", "a", "rho2", "phi", "M_bar"),
-    "tdc": ("kp", "kd", "M_bar"),
-}
+#: The parameters :func:`optimize` tunes, per controller: the numeric gains of its law and
+#: ``M_bar`` (:func:`tdcontrol.controllers.tunable_gains`), ``K_max`` searched as ``K_extra``.
+TUNABLE = {name: tuple("K_extra" if g == "K_max" else g for g in registry.tunable_gains(name))
+           for name in registry.NAMES if not registry.is_model_based(name)}
 #: The gains of the tuned ANTSM that :func:`remark1` reports, in this order.
-_ANTSM_GAINS = ("k", "a", "rho1", "rho2", "beta", "eta", "Delta", "K_min", "K_max", "phi",
-                "M_bar", "L")
+_ANTSM_GAINS = (*registry.tunable_gains("antsm"), "L")
 
 
 # -- objectives ---------------------------------------------------------------------------------
@@ -386,7 +381,7 @@ def remark1(case: int = 1, *, objective: str = "rmse", degrade: float = DEGRADE,
         out: directory for the tables (CSV), plots (PNG) and the tuned parameters (TOML);
             nothing is written when None.
         scheduler, n_workers, client: run each sweep on Dask (see
-            :func:`tdcontrol.distributed.map_chunks`); default in-process.
+            :func:`tdcontrol.studies.distributed.map_chunks`); default in-process.
         log: called with one line of text per step (e.g. ``print``).
 
     Returns:
@@ -590,7 +585,7 @@ def _json_default(x):
 # -- run-config output --------------------------------------------------------------------------
 
 def run_config(controller: str, params: Mapping, *, case: int = 1) -> dict:
-    """The run-file document (:mod:`tdcontrol.config`) that runs ``controller`` with
+    """The run-file document (:mod:`tdcontrol.cases.run_files`) that runs ``controller`` with
     ``params`` on ``case``: ``{"case": 1, "controller": {"name": ..., <params>}}``."""
     name = v.check_choice("run_config", "controller", controller, paper.CONTROLLERS)
     doc = {"case": _check_case("run_config", case), "controller": {"name": name}}

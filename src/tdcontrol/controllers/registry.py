@@ -1,0 +1,110 @@
+"""The one name -> controller registry: :func:`build` makes any controller of tdcontrol from its
+command-line name (``"antsm"``) and its parameters by their paper names.
+
+The names and every controller's parameters are read off the classes themselves (their ``name``,
+``law_gains`` and constructor signature), so a new control law is registered by adding its class
+to :data:`CONTROLLERS` and nothing else.
+
+>>> from tdcontrol.controllers import build, parameters
+>>> ctrl = build("antsm", 7, eta=30.0, dt=2e-3)
+>>> parameters("tdc")
+('kp', 'kd', 'M_bar', 'L', 'accel_cutoff', 'tau_max')
+"""
+
+from __future__ import annotations
+
+import inspect
+
+from .. import _validate as v
+from .antsm import ANTSM
+from .base import Controller
+from .baselines import ComputedTorque
+from .cntsm import CNTSM
+from .ntsm import NTSM
+from .tdc import TDC
+
+__all__ = ["CONTROLLERS", "NAMES", "build", "controller_class", "parameters", "law_gains",
+           "tunable_gains", "is_model_based"]
+
+#: Controller name -> class, in the order tables list them.
+CONTROLLERS = {cls.name: cls for cls in (ANTSM, CNTSM, NTSM, TDC, ComputedTorque)}
+#: The names :func:`build` accepts.
+NAMES = tuple(CONTROLLERS)
+
+# Constructor arguments that are not parameters of the law: the joint count, the model of the
+# model-based baseline, and the sample period and bad-measurement policy of the real-time loop.
+_STRUCTURAL = ("n", "model", "dt", "on_bad_measurement")
+
+
+def controller_class(name: str) -> type[Controller]:
+    """The class registered as ``name``.
+
+    Raises:
+        ParameterError: unknown name (the valid ones are listed).
+    """
+    return CONTROLLERS[v.check_choice("controllers", "name", name, NAMES)]
+
+
+def parameters(name: str) -> tuple[str, ...]:
+    """The parameters of controller ``name`` by their paper names, in signature order: its law's
+    gains, the TDE's ``M_bar`` and ``L``, and the options (``accel_cutoff``, ``tau_max``...)."""
+    sig = inspect.signature(controller_class(name))
+    return tuple(p for p in sig.parameters if p not in _STRUCTURAL)
+
+
+def law_gains(name: str) -> tuple[str, ...]:
+    """The gains of controller ``name``'s law itself (``Controller.law_gains``)."""
+    return controller_class(name).law_gains
+
+
+def is_model_based(name: str) -> bool:
+    """Whether controller ``name`` is handed a model (the baseline) rather than model-free."""
+    return controller_class(name).model_based
+
+
+def tunable_gains(name: str) -> tuple[str, ...]:
+    """The numeric gains of a model-free controller's law, then ``M_bar``: what a tuner
+    searches (``switching`` and other choices are kept as given).
+
+    Raises:
+        ParameterError: ``name`` is the model-based baseline (nothing model-free to tune).
+    """
+    cls = controller_class(name)
+    if cls.model_based:
+        v.reject("controllers.tunable_gains", "name", "name a model-free controller", name)
+    defaults = inspect.signature(cls).parameters
+    numeric = tuple(g for g in cls.law_gains
+                    if isinstance(defaults[g].default, int | float)
+                    and not isinstance(defaults[g].default, bool))
+    return (*numeric, "M_bar")
+
+
+def build(name: str, n: int | None = None, **params) -> Controller:
+    """The controller ``name`` with ``params`` (every other parameter at its default).
+
+    Args:
+        name: one of :data:`NAMES` (``"tdc"``, ``"ntsm"``, ``"cntsm"``, ``"antsm"``,
+            ``"computed-torque"``).
+        n: number of joints; for ``"computed-torque"`` it may be left out (the model's), and
+            must equal ``model.n`` when given.
+        **params: any of :func:`parameters` ``(name)``, and ``dt`` [s],
+            ``on_bad_measurement``; ``"computed-torque"`` needs ``model``.
+
+    Raises:
+        ParameterError: unknown name or parameter (the valid ones are listed), or a value the
+            controller rejects.
+    """
+    cls = controller_class(name)
+    own = f"controllers.build({name!r})"
+    allowed = (*parameters(name), "dt", "on_bad_measurement")
+    if cls.model_based:
+        model = params.pop("model", None)
+        if model is None:
+            v.reject(own, "model", f"be given: {name!r} is handed a model explicitly", model)
+        v.check_no_unknown(own, params, allowed)
+        ctrl = cls(model, **params)
+        if n is not None and v.check_int(own, "n", n, lo=1) != ctrl.n:
+            v.reject(own, "n", f"equal the model's n = {ctrl.n}", n)
+        return ctrl
+    v.check_no_unknown(own, params, allowed)
+    return cls(v.check_int(own, "n", 2 if n is None else n, lo=1), **params)
