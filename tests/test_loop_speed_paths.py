@@ -292,6 +292,26 @@ def test_c_reference_is_the_same_algorithm(tmp_path):
     np.testing.assert_allclose(error, res.error, rtol=1e-12, atol=1e-15)
 
 
+def test_c_program_with_compiled_in_constants_equals_the_c_reference(tmp_path):
+    """The bench's yardstick (the paper's constants folded in at compile time) is the same
+    program: bit for bit the C reference's log and error on a short run."""
+    from tdcontrol.studies import bench
+
+    here = Path(__file__).resolve().parents[1] / "benchmarks" / "c_reference"
+    lib, why = bench._build_c(here / "tdc_case1.c", str(tmp_path))
+    lib_const, why_const = bench._build_c(here / "tdc_case1_const.c", str(tmp_path))
+    if lib is None or lib_const is None:
+        pytest.skip(why or why_const)
+    n_samples = 400
+    out_ref = np.full((_loop.N_LOG + 1) * n_samples * 2, -1.0)
+    out_const = np.full_like(out_ref, -2.0)
+    assert lib.tdc_case1_run(bench.ctypes.byref(bench._c_params()), n_samples, 10, None,
+                             out_ref.ctypes.data) == n_samples
+    assert lib_const.tdc_case1_const_run(n_samples, None, out_const.ctypes.data) == n_samples
+    assert np.array_equal(out_ref, out_const, equal_nan=True)
+    assert np.isfinite(out_ref[:n_samples * 2]).all()
+
+
 @pytest.mark.slow
 def test_bench_entry_point_reports_json(capsys):
     assert cli.main(["bench", "--quick", "--only", "step", "--json"]) == 0

@@ -463,3 +463,68 @@ def test_nominal_scales_masses_and_friction_and_drops_payload():
     assert plant.mass_matrix(q)[0, 0] > bare.mass_matrix(q)[0, 0]
     exact = plant.nominal()
     np.testing.assert_allclose(exact.mass_matrix(q), bare.mass_matrix(q), rtol=1e-14)
+
+
+# ------------------------------------------------------------------------------------------
+# fast stepping paths
+
+@pytest.mark.parametrize("integrator", ["RK4", "Euler", "implicitfast"])
+def test_advance_paths_agree_bit_for_bit(integrator):
+    """A disturbance given as rows, given as a callable, and none at all (one mj_step call with
+    nstep) all give the state of plain mj_step, one engine step at a time."""
+    rows_plant, call_plant, none_plant = (_two_link(integrator=integrator, frictionloss=0.3)
+                                          for _ in range(3))
+    m = rows_plant.model
+    bare = mujoco.MjData(m)
+    q0 = np.array([0.2, -0.3])
+    for p in (rows_plant, call_plant, none_plant):
+        p.reset(q0, np.array([0.5, -0.2]))
+    bare.qpos[:], bare.qvel[:] = q0, [0.5, -0.2]
+    tau = np.array([4.0, -1.5])
+    substeps, dt = 5, 1e-3
+    h = dt / substeps
+
+    def dist(t):
+        return np.array([np.sin(7.0 * t), 0.5 * np.cos(3.0 * t)])
+
+    for k in range(30):
+        t = k * dt
+        rows = np.array([dist(t + j * h) for j in range(substeps)])
+        qr, dqr = rows_plant.advance(t, tau, dt, substeps, rows)
+        qc, dqc = call_plant.advance(t, tau, dt, substeps, dist)
+        none_plant.advance(t, tau - rows[0], dt, substeps)
+        m.opt.timestep = h
+        for j in range(substeps):
+            bare.qfrc_applied[:] = tau - rows[j]
+            mujoco.mj_step(m, bare)
+        assert np.array_equal(qr, bare.qpos) and np.array_equal(dqr, bare.qvel)
+        assert np.array_equal(qc, qr) and np.array_equal(dqc, dqr)
+        assert np.array_equal(rows_plant.start_accel, call_plant.start_accel)
+    # Without a disturbance the plant matches the engine stepping alone (nstep).
+    check = mujoco.MjData(m)
+    check.qpos[:], check.qvel[:] = q0, [0.5, -0.2]
+    ref = _two_link(integrator=integrator, frictionloss=0.3)
+    ref.reset(q0, np.array([0.5, -0.2]))
+    for k in range(5):
+        ref.advance(k * dt, tau, dt, substeps)
+        check.qfrc_applied[:] = tau
+        mujoco.mj_step(m, check, nstep=substeps)
+    assert np.array_equal(ref.q, check.qpos) and np.array_equal(ref.dq, check.qvel)
+
+
+def test_start_accel_is_the_engine_acceleration_at_the_start():
+    plant = _two_link(frictionloss=0.2)
+    q0, dq0 = np.array([0.3, 0.1]), np.array([0.4, -0.6])
+    plant.reset(q0, dq0)
+    tau, tau_d = np.array([5.0, 1.0]), np.array([0.3, -0.2])
+    expected = plant.engine_accel(0.0, q0, dq0, tau, tau_d)
+    plant.advance(0.0, tau, 1e-3, 4, np.tile(tau_d, (4, 1)))
+    # The same evaluation up to the friction solver's warm start (a scratch MjData there).
+    np.testing.assert_allclose(plant.start_accel, expected, rtol=1e-9, atol=1e-9)
+
+
+def test_advance_rejects_disturbance_rows_of_the_wrong_shape(two_link):
+    two_link.reset(np.zeros(2))
+    with pytest.raises(ShapeError, match=r"MujocoPlant.disturbance: expected a callable or "
+                                         r"shape \(4, 2\), got shape \(3, 2\)"):
+        two_link.advance(0.0, np.zeros(2), 1e-3, 4, np.zeros((3, 2)))

@@ -20,6 +20,11 @@
 
 #define NJ 2
 #define N_LOG 7
+/* Linkage of the entry point: tdc_case1_const.c includes this file with TDC_API static, so
+ * that its flattened entry point can inline the run (an exported symbol cannot be). */
+#ifndef TDC_API
+#define TDC_API
+#endif
 enum { LOG_Q, LOG_DQ, LOG_TAU, LOG_H, LOG_H_HAT, LOG_K_HAT, LOG_S };
 
 /* Parameters, read at run time (as the library does: a batch varies them), never folded into
@@ -110,8 +115,8 @@ static void sample_reference(int n_samples, double dt, double *ref)
  * tracking error (n_samples, NJ). Returns the number of samples logged (n_samples if the run
  * did not diverge). Allocation, sampling, the loop, logging and the error are all included.
  */
-int tdc_case1_run(const struct params *P, int n_samples, int substeps, const double *ref_in,
-                  double *log_out)
+TDC_API int tdc_case1_run(const struct params *P, int n_samples, int substeps, const double *ref_in,
+                          double *log_out)
 {
     const double dt = 1e-3;
     const double h = dt / substeps;

@@ -53,6 +53,10 @@ class Plant(ABC):
         """Per-joint actuator limit [N m], shape (n,), or None if unlimited."""
         return None
 
+    #: Whether :meth:`advance` also takes ``disturbance`` as the array of ``tau_d`` at its
+    #: engine steps, shape (substeps, n), so the loop need not call back into Python per step.
+    advance_takes_rows = False
+
     # Engine plants implement these two; analytic plants run inside the fused loop instead.
     def reset(self, q0, dq0) -> None:
         """Put the plant at ``q0`` [rad], ``dq0`` [rad/s] (engine plants)."""

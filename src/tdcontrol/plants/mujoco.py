@@ -33,7 +33,7 @@ INSTALL_HINT = "pip install 'tdcontrol[robots]'"
 
 _OWNER = "MujocoPlant"
 _PAYLOAD_BODY = "tdcontrol_payload"
-_INTEGRATORS = ("RK4", "implicitfast")
+_INTEGRATORS = ("RK4", "Euler", "implicitfast")
 
 
 def import_mujoco():
@@ -170,7 +170,8 @@ class MujocoPlant(Plant):
         payload_mass: point mass [kg] attached to the flange from ``payload_time`` on.
         payload_time: when the payload is attached [s].
         payload_offset: position of the payload in the flange frame [m], shape (3,).
-        integrator: ``"RK4"`` or ``"implicitfast"``.
+        integrator: ``"RK4"``, ``"Euler"`` (semi-implicit Euler, first order) or
+            ``"implicitfast"``.
         contacts: keep contact forces (off by default).
         joint_limits: enforce the model's joint limits as constraints (off by default).
         home: a default configuration [rad], shape (n,) (default: the model's ``qpos0``
@@ -178,6 +179,8 @@ class MujocoPlant(Plant):
         urdf: whether a string or file is a URDF (default: guessed from the root tag or the
             suffix).
     """
+
+    advance_takes_rows = True
 
     def __init__(self, model, *, name: str | None = None, lock=(), flange: str | None = None,
                  damping=0.0, frictionloss=0.0, friction_scale=1.0, mass_scale=1.0,
@@ -272,6 +275,9 @@ class MujocoPlant(Plant):
         self._scratch = mujoco.MjData(base)
         self._step = None
         self.applied_torque = np.zeros(n)
+        #: The engine's acceleration [rad/s^2] at the start of the last :meth:`advance` (state,
+        #: torque and disturbance at ``t``, friction constraint included), shape (n,).
+        self.start_accel = np.full(n, np.nan)
         if home is None:
             lo, hi = self._joint_range[:, 0], self._joint_range[:, 1]
             home = np.clip(base.qpos0, lo, hi)
@@ -606,8 +612,9 @@ class MujocoPlant(Plant):
             tau: commanded torque [N m], shape (n,); clipped to :attr:`torque_limit`.
             dt: how long to hold it [s].
             substeps: engine steps in ``dt``.
-            disturbance: ``disturbance(t_sub) -> (n,)`` [N m], evaluated at the start of every
-                engine step and subtracted from the torque as in eq. (1); or None.
+            disturbance: ``tau_d`` [N m] at the start of every engine step, subtracted from the
+                torque as in eq. (1): a callable ``disturbance(t_sub) -> (n,)``, an array of
+                shape (substeps, n) (row ``j`` at ``t + j dt / substeps``), or None.
 
         Returns:
             ``(q, dq)`` at ``t + dt``: new arrays [rad], [rad/s], shape (n,).
@@ -619,21 +626,45 @@ class MujocoPlant(Plant):
                              owner=_OWNER, name="tau", value=tau)
         dt = v.check_number(_OWNER, "dt", dt, lo=0.0, lo_open=True)
         substeps = v.check_int(_OWNER, "substeps", substeps, lo=1)
+        rows = None
         if disturbance is not None and not callable(disturbance):
-            raise v.ParameterTypeError(
-                f"{_OWNER}.disturbance must be a callable or None, got {v.fmt(disturbance)}",
-                owner=_OWNER, name="disturbance", value=disturbance)
+            rows = np.asarray(disturbance, dtype=float)
+            if rows.shape != (substeps, n):
+                raise ShapeError(
+                    f"{_OWNER}.disturbance: expected a callable or shape ({substeps}, {n}), "
+                    f"got shape {rows.shape}", owner=_OWNER, name="disturbance", value=rows)
+            disturbance = None
         h = dt / substeps
         self._set_step(h)
         tau_c = self.clip(tau)
         self.applied_torque = tau_c
         d = self._data
         step = self._mj.mj_step
+        m = self._model_at(t)
+        if disturbance is None and m is self._model_at(t + (substeps - 1) * h):
+            # One model for the whole sample (no payload switch inside it): no Python between
+            # the engine steps when the applied force is constant, one row copy otherwise.
+            d.time = t
+            if rows is None:
+                d.qfrc_applied[:] = tau_c
+                self._first_step(m, d)
+                if substeps > 1:
+                    step(m, d, nstep=substeps - 1)
+            else:
+                applied = tau_c - rows
+                d.qfrc_applied[:] = applied[0]
+                self._first_step(m, d)
+                for k in range(1, substeps):
+                    d.time = t + k * h  # as the generic loop sets it, bit for bit
+                    d.qfrc_applied[:] = applied[k]
+                    step(m, d)
+            d.time = t + dt
+            return d.qpos.copy(), d.qvel.copy()
         for k in range(substeps):
             tk = t + k * h
             d.time = tk
             if disturbance is None:
-                d.qfrc_applied[:] = tau_c
+                d.qfrc_applied[:] = tau_c if rows is None else tau_c - rows[k]
             else:
                 tau_d = np.asarray(disturbance(tk), dtype=float)
                 if tau_d.shape != (n,):
@@ -641,9 +672,26 @@ class MujocoPlant(Plant):
                         f"{_OWNER}.disturbance: expected shape ({n},), got shape {tau_d.shape}",
                         owner=_OWNER, name="disturbance", value=tau_d)
                 d.qfrc_applied[:] = tau_c - tau_d
-            step(self._model_at(tk), d)
+            if k == 0:
+                self._first_step(self._model_at(tk), d)
+            else:
+                step(self._model_at(tk), d)
         d.time = t + dt
         return d.qpos.copy(), d.qvel.copy()
+
+    def _first_step(self, m, d) -> None:
+        """One engine step that keeps the acceleration it starts from in :attr:`start_accel`:
+        ``mj_forward`` then the integrator, which is what ``mj_step`` does (its finiteness
+        checks aside; autoreset is off), so the state is the same bit for bit."""
+        mj = self._mj
+        mj.mj_forward(m, d)
+        self.start_accel[:] = d.qacc
+        if self.integrator == "RK4":
+            mj.mj_RungeKutta(m, d, 4)
+        elif self.integrator == "Euler":
+            mj.mj_Euler(m, d)
+        else:
+            mj.mj_implicit(m, d)
 
     def accel(self, t, q, dq, tau, tau_d=None) -> np.ndarray:
         """``ddq`` [rad/s^2] of eq. (1) with the ideal friction model of :meth:`friction`."""

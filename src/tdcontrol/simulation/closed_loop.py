@@ -211,7 +211,7 @@ def _run_stepping(plant, controller, q0, dq0, ref, dt, substeps, disturbance, no
     status[1:] = -1
     value = np.zeros(1)
     has_noise = noise_arr.shape[0] > 0
-    dist_fn = None
+    dist_fn = table = None
     if disturbance is not None:
         # Sampled once on the grid of engine steps (sample k, substep j at index k S + j), so
         # that no disturbance object runs in Python inside the loop.
@@ -235,6 +235,11 @@ def _run_stepping(plant, controller, q0, dq0, ref, dt, substeps, disturbance, no
     q_prev_clean = q.copy()
     controller.reset(q + (noise_arr[0] if has_noise else 0.0))
     M_bar = controller.M_bar
+    # An engine that keeps the acceleration its step starts from gives h for free (the same
+    # evaluation the step integrates); otherwise the plant evaluates it once more per sample.
+    engine_h = not controller.model_based and hasattr(plant, "start_accel")
+    limit = plant.torque_limit
+    bounds_q, bounds_dq, bounds_tau = bounds_arr
     for k in range(n_samples):
         tk = k * dt
         q_meas = q + noise_arr[k] if has_noise else q.copy()
@@ -244,32 +249,44 @@ def _run_stepping(plant, controller, q0, dq0, ref, dt, substeps, disturbance, no
             dq_meas = (q - q_prev_clean) / dt
         else:
             dq_meas = None
-        q_prev_clean = q.copy()
-        tau = controller.step(tk, q_meas, dq_meas, ref[k]).copy()
-        limit = plant.torque_limit
-        if limit is not None:
-            tau = np.clip(tau, -limit, limit)
+        q_prev_clean = q
+        tau = controller.step(tk, q_meas, dq_meas, ref[k])
+        tau = tau.copy() if limit is None else np.clip(tau, -limit, limit)
         log[_loop.LOG_Q, k], log[_loop.LOG_DQ, k], log[_loop.LOG_TAU, k] = q, dq, tau
         log[_loop.LOG_S, k] = controller.s
         log[_loop.LOG_H_HAT, k] = controller.h_hat
         log[_loop.LOG_K_HAT, k] = controller.K_hat
-        if not controller.model_based:
+        last = k == n_samples - 1
+        bad = _loop._first_violation(tau, bounds_tau)
+        if not controller.model_based and (last or bad >= 0 or not engine_h):
             tau_d = None if dist_fn is None else dist_fn(tk)
             log[_loop.LOG_H, k] = tau - M_bar @ accel(tk, q, dq, tau, tau_d)
-        bad = _loop._first_violation(tau, bounds_arr[2])
         if bad >= 0:
             status[:] = (_loop.TORQUE_BOUND, k, bad)
             value[0] = tau[bad]
             return log, k + 1, status, value
-        if k == n_samples - 1:
+        if last:
             break
-        q, dq = (np.array(x, dtype=float) for x in plant.advance(tk, tau, dt, substeps, dist_fn))
-        for code, x, bound in ((_loop.NONFINITE_STATE, np.r_[q, dq], np.inf),
-                               (_loop.POSITION_BOUND, q, bounds_arr[0]),
-                               (_loop.VELOCITY_BOUND, dq, bounds_arr[1])):
+        # The sample's rows of the table when there is one (no Python call per engine step).
+        dist_k = (table[k * substeps:(k + 1) * substeps]
+                  if table is not None and plant.advance_takes_rows else dist_fn)
+        q, dq = (np.array(x, dtype=float) for x in plant.advance(tk, tau, dt, substeps, dist_k))
+        if engine_h:
+            log[_loop.LOG_H, k] = tau - M_bar @ plant.start_accel
+        bad = _loop._first_violation(q, np.inf)
+        if bad < 0:
+            bad = _loop._first_violation(dq, np.inf)
+            if bad >= 0:
+                bad += n
+        if bad >= 0:
+            status[:] = (_loop.NONFINITE_STATE, k + 1, bad % n)
+            value[0] = q[bad] if bad < n else dq[bad - n]
+            return log, k + 1, status, value
+        for code, x, bound in ((_loop.POSITION_BOUND, q, bounds_q),
+                               (_loop.VELOCITY_BOUND, dq, bounds_dq)):
             bad = _loop._first_violation(x, bound)
             if bad >= 0:
-                status[:] = (code, k + 1, bad % n)
+                status[:] = (code, k + 1, bad)
                 value[0] = x[bad]
                 return log, k + 1, status, value
     return log, n_samples, status, value

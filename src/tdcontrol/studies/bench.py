@@ -42,8 +42,10 @@ import numpy as np
 __all__ = ["run_benchmarks", "NumpyANTSM", "machine_info", "SECTIONS"]
 
 _C_SOURCE = Path("benchmarks") / "c_reference" / "tdc_case1.c"
+#: The same program with the paper's constants compiled in, next to it.
+_C_CONST_SOURCE = _C_SOURCE.with_name("tdc_case1_const.c")
 #: The sections of the suite, in the order they run.
-SECTIONS = ("single", "uncompiled", "step", "batch", "compile")
+SECTIONS = ("single", "uncompiled", "step", "batch", "mujoco", "compile")
 
 
 def machine_info() -> dict:
@@ -118,27 +120,32 @@ def _find_c_source(given: str | None) -> Path | None:
 
 
 def _build_c(source: Path, workdir: str):
-    """Compile the reference with ``gcc -O2`` into ``workdir``; (library, None) or
-    (None, reason)."""
+    """Compile a C program of ``benchmarks/c_reference`` with ``gcc -O2`` into ``workdir``;
+    (library, None) or (None, reason). The library's entry points get their argument types."""
     cc = shutil.which("gcc") or shutil.which("cc")
     if cc is None:
         return None, "no C compiler (gcc) found"
-    lib = os.path.join(workdir, "libtdc_case1.so")
+    lib = os.path.join(workdir, f"lib{source.stem}.so")
     cmd = [cc, "-O2", "-shared", "-fPIC", str(source), "-o", lib, "-lm"]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
         return None, f"gcc failed: {proc.stderr.strip()[:200]}"
     handle = ctypes.CDLL(lib)
-    handle.tdc_case1_run.argtypes = [ctypes.POINTER(_CParams), ctypes.c_int, ctypes.c_int,
-                                     ctypes.c_void_p, ctypes.c_void_p]
-    handle.tdc_case1_run.restype = ctypes.c_int
+    if hasattr(handle, "tdc_case1_const_run"):  # the constants compiled in
+        handle.tdc_case1_const_run.argtypes = [ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p]
+        handle.tdc_case1_const_run.restype = ctypes.c_int
+    else:
+        handle.tdc_case1_run.argtypes = [ctypes.POINTER(_CParams), ctypes.c_int, ctypes.c_int,
+                                         ctypes.c_void_p, ctypes.c_void_p]
+        handle.tdc_case1_run.restype = ctypes.c_int
     return handle, None
 
 
 def bench_single(repeat: int, c_source: str | None, log) -> dict:
-    """paper.run(1, "antsm") against the C reference, alternately."""
+    """paper.run(1, "antsm") against the two C programs, alternately: the C reference with its
+    parameters read at run time (``c``) and the same program with the paper's constants
+    compiled in (``c_const``, the yardstick)."""
     from ..cases import paper
-    from ..simulation import _loop
 
     paper.run(1, "antsm")  # compile or load from the cache
     out = {"repeat": repeat}
@@ -146,16 +153,25 @@ def bench_single(repeat: int, c_source: str | None, log) -> dict:
     with tempfile.TemporaryDirectory(prefix="tdc-bench-") as tmp:
         lib, why = (None, "C reference source not found (run from a source checkout or pass "
                     "--c-source)") if source is None else _build_c(source, tmp)
+        const_source = None if source is None else source.with_name(_C_CONST_SOURCE.name)
+        lib_const = None
+        if lib is not None and const_source.is_file():
+            lib_const, _ = _build_c(const_source, tmp)
         params = _c_params()
         n_samples = 15001
 
         def run_c():
             lib.tdc_case1_run(ctypes.byref(params), n_samples, 10, None, None)
 
-        py, loop_only, c_times = [], [], []
-        for _ in range(repeat):
+        def run_c_const():
+            lib_const.tdc_case1_const_run(n_samples, None, None)
+
+        py, loop_only, c_times, c_const_times = [], [], [], []
+        for _ in range(repeat):  # alternate, so the machine's load hits all three alike
             if lib is not None:
                 c_times.append(_timeit(run_c, 1)[0])
+            if lib_const is not None:
+                c_const_times.append(_timeit(run_c_const, 1)[0])
             start = time.perf_counter()
             result = paper.run(1, "antsm")
             py.append(time.perf_counter() - start)
@@ -175,23 +191,48 @@ def bench_single(repeat: int, c_source: str | None, log) -> dict:
         out["ratio_median"] = float(np.median(py / c_times))
         out["c_us_per_step"] = float(c_times.min() / (n_samples - 1) * 1e6)
         out["us_per_step"] = float(py.min() / (n_samples - 1) * 1e6)
-        # Same algorithm, same numbers: the C loop on the library's reference samples.
-        t = np.arange(n_samples) * 1e-3
-        ref = np.ascontiguousarray(np.stack(paper.trajectory(1).sample(t), axis=1))
-        buf = np.empty((_loop.N_LOG + 1) * n_samples * 2)
-        lib.tdc_case1_run(ctypes.byref(params), n_samples, 10, ref.ctypes.data, buf.ctypes.data)
-        log_c = buf[:_loop.N_LOG * n_samples * 2].reshape(_loop.N_LOG, n_samples, 2)
-        rows = {"q": _loop.LOG_Q, "dq": _loop.LOG_DQ, "tau": _loop.LOG_TAU, "h": _loop.LOG_H,
-                "h_hat": _loop.LOG_H_HAT, "K_hat": _loop.LOG_K_HAT, "s": _loop.LOG_S}
-        out["c_identical"] = all(np.array_equal(log_c[row], getattr(result, name),
-                                                equal_nan=True) for name, row in rows.items())
-        out["c_max_abs_diff_q"] = float(np.max(np.abs(log_c[_loop.LOG_Q] - result.q)))
-    log(f"single run (case 1, ANTSM, 15 s): paper.run {out['paper_run_ms']['min']:.1f} ms "
-        f"(loop {out['loop_ms']['min']:.1f} ms), C {out['c_ms']['min']:.1f} ms -> "
-        f"ratio {out['ratio_min']:.2f} (min/min), {out['ratio_median']:.2f} (median of pairs); "
-        f"{out['us_per_step']:.2f} vs {out['c_us_per_step']:.2f} us per step; "
-        f"C numbers {'identical' if out['c_identical'] else 'differ'}")
+        out["c_identical"] = _c_log_is_identical(
+            result, lambda ref, buf: lib.tdc_case1_run(ctypes.byref(params), n_samples, 10,
+                                                       ref, buf))
+        if lib_const is not None:
+            c_const_times = np.array(c_const_times)
+            out["c_const_ms"] = _stats(c_const_times)
+            out["ratio_const_min"] = float(py.min() / c_const_times.min())
+            out["ratio_const_median"] = float(np.median(py / c_const_times))
+            out["loop_ratio_const_median"] = float(np.median(loop_only / c_const_times))
+            out["c_const_identical"] = _c_log_is_identical(
+                result, lambda ref, buf: lib_const.tdc_case1_const_run(n_samples, ref, buf))
+    text = (f"single run (case 1, ANTSM, 15 s): paper.run {out['paper_run_ms']['min']:.1f} ms "
+            f"(loop {out['loop_ms']['min']:.1f} ms), C {out['c_ms']['min']:.1f} ms -> "
+            f"ratio {out['ratio_min']:.2f} (min/min), {out['ratio_median']:.2f} (median of "
+            f"pairs); {out['us_per_step']:.2f} vs {out['c_us_per_step']:.2f} us per step; "
+            f"C numbers {'identical' if out['c_identical'] else 'differ'}")
+    if "c_const_ms" in out:
+        text += (f"\nsingle run vs C with the constants compiled in: C {out['c_const_ms']['min']:.1f}"
+                 f" ms -> ratio {out['ratio_const_min']:.2f} (min/min), "
+                 f"{out['ratio_const_median']:.2f} (median of pairs), loop only "
+                 f"{out['loop_ratio_const_median']:.2f}; C numbers "
+                 f"{'identical' if out['c_const_identical'] else 'differ'}")
+    log(text)
     return out
+
+
+def _c_log_is_identical(result, run) -> bool:
+    """Whether a C program, given the library's reference samples, logs ``result``'s numbers
+    bit for bit. ``run(ref_pointer, log_pointer)`` runs the program."""
+    from ..cases import paper
+    from ..simulation import _loop
+
+    n_samples = result.t.shape[0]
+    t = np.arange(n_samples) * 1e-3
+    ref = np.ascontiguousarray(np.stack(paper.trajectory(1).sample(t), axis=1))
+    buf = np.empty((_loop.N_LOG + 1) * n_samples * 2)
+    run(ref.ctypes.data, buf.ctypes.data)
+    log_c = buf[:_loop.N_LOG * n_samples * 2].reshape(_loop.N_LOG, n_samples, 2)
+    rows = {"q": _loop.LOG_Q, "dq": _loop.LOG_DQ, "tau": _loop.LOG_TAU, "h": _loop.LOG_H,
+            "h_hat": _loop.LOG_H_HAT, "K_hat": _loop.LOG_K_HAT, "s": _loop.LOG_S}
+    return all(np.array_equal(log_c[row], getattr(result, name), equal_nan=True)
+               for name, row in rows.items())
 
 
 _UNCOMPILED_SCRIPT = """
@@ -396,6 +437,87 @@ def bench_batch(n_runs: int, duration: float, c_single_ms: float | None, log,
     return out
 
 
+def bench_mujoco(duration: float, repeat: int, log) -> dict:
+    """tdcontrol's MuJoCo closed loop against bare engine stepping, alternately.
+
+    For Panda and UR5 (the robots of the scenarios) with the Euler and RK4 integrators at 10
+    substeps of 0.1 ms: ``simulate`` of the scenario's ANTSM with its sinusoidal disturbance
+    (every signal logged, the engine's acceleration evaluated once per sample for ``h``)
+    against ``mujoco.mj_step(m, d, nstep=10)`` once per sample on the same model, with a
+    constant torque and no controller. Reports each one's real-time factor (simulated over
+    wall time, loop only) and the overhead ``tdcontrol / bare - 1`` (median of pairs).
+    """
+    from ..cases import scenarios
+    from ..controllers import registry
+    from ..plants import robots
+    from ..plants.mujoco import import_mujoco
+    from ..signals import SineDisturbance
+    from ..simulation import simulate
+
+    try:
+        mujoco = import_mujoco()
+    except Exception as exc:  # MissingDependency: the robots extra is not installed
+        log(f"mujoco: skipped ({exc})")
+        return {"skipped": str(exc)}
+    out = {"duration_s": duration, "repeat": repeat, "substeps": 10, "cases": {}}
+    dt, substeps = 1e-3, 10
+    n_samples = int(round(duration / dt)) + 1
+    lines = []
+    for name in ("panda-payload", "ur5-tracking"):
+        spec = scenarios.info(name)
+        st = scenarios.scenario_settings(name)
+        gains = scenarios.scenario_gains(name, "antsm")
+        M_bar = np.asarray(scenarios.scenario_M_bar(name)["M_bar"])
+        traj = scenarios.trajectory(name)
+        dist = SineDisturbance(st["disturbance_amplitude"], st["disturbance_frequency"],
+                               st["disturbance_phase"])
+        for integrator in ("Euler", "RK4"):
+            plant = robots.load(spec.robot, integrator=integrator, damping=st["Fv"],
+                                frictionloss=st["Fc"])
+            m = plant.model
+            bare = mujoco.MjData(m)
+            tau0 = np.zeros(plant.n)
+
+            def run_bare():
+                m.opt.timestep = dt / substeps
+                mujoco.mj_resetData(m, bare)
+                bare.qpos[:] = traj.sample(np.zeros(1))[0][0]
+                start = time.perf_counter()
+                for _ in range(n_samples - 1):
+                    bare.qfrc_applied[:] = tau0
+                    mujoco.mj_step(m, bare, nstep=substeps)
+                return time.perf_counter() - start
+
+            def run_ours():
+                ctrl = registry.build("antsm", plant.n, dt=dt, L=dt, M_bar=M_bar,
+                                      tau_max=plant.torque_limit, **gains)
+                res = simulate(plant, ctrl, traj, duration=duration, dt=dt, substeps=substeps,
+                               disturbance=dist)
+                if res.status != "ok":
+                    raise RuntimeError(f"bench run {name} ({integrator}) diverged: "
+                                       f"{res.message}")
+                return res.wall_time
+
+            run_ours()  # warm up (kernels, engine caches)
+            ours, theirs = [], []
+            for _ in range(repeat):
+                theirs.append(run_bare())
+                ours.append(run_ours())
+            ours, theirs = np.array(ours), np.array(theirs)
+            row = {"robot": spec.robot, "integrator": integrator, "n": plant.n,
+                   "tdcontrol_s": _stats(ours, 1.0), "bare_s": _stats(theirs, 1.0),
+                   "overhead_median": float(np.median(ours / theirs) - 1.0),
+                   "overhead_min": float(ours.min() / theirs.min() - 1.0),
+                   "rtf": duration / float(ours.min()), "bare_rtf": duration / float(theirs.min())}
+            out["cases"][f"{spec.robot}-{integrator}"] = row
+            lines.append(f"{spec.robot} {integrator}: {row['rtf']:.1f}x real time vs bare "
+                         f"{row['bare_rtf']:.1f}x -> overhead {100 * row['overhead_median']:.0f} % "
+                         f"(median of pairs; {100 * row['overhead_min']:.0f} % min/min)")
+    log(f"mujoco closed loop ({duration:g} s, 10 substeps of 0.1 ms, ANTSM, disturbance, all "
+        f"signals logged) vs bare mj_step(nstep=10): " + "; ".join(lines))
+    return out
+
+
 _COMPILE_SCRIPT = """
 import json, time
 start = time.perf_counter()
@@ -457,6 +579,8 @@ def run_benchmarks(*, quick: bool = False, sections=SECTIONS, c_source: str | No
     if "batch" in sections:
         report["batch"] = bench_batch(20 if quick else 200, 15.0, c_ms, log,
                                       rounds=2 if quick else 3)
+    if "mujoco" in sections:
+        report["mujoco"] = bench_mujoco(1.0 if quick else 3.0, 2 if quick else 5, log)
     if "compile" in sections:
         report["compile"] = bench_compile(not quick, log)
     return report
