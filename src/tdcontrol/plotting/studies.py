@@ -12,15 +12,13 @@ from matplotlib.patches import Rectangle
 
 from .. import _validate as v
 from ..errors import ParameterError, ParameterTypeError
+from ..metrics import METRICS
+from ..metrics import unit as metric_unit
 from .figures import _check_size, _new_figure
 
 __all__ = ["metric_figure", "heatmap_figure", "tuning_step_figure", "optuna_history_figure",
            "pareto_figure"]
 
-_METRIC_UNITS = {"rmse": "[rad]", "rmse_after_1s": "[rad]", "max_abs_error": "[rad]",
-                 "iae": "[rad s]", "ise": "[rad^2 s]", "itae": "[rad s^2]",
-                 "rms_torque": "[N m]", "tau_total_variation": "[N m]",
-                 "tde_error_rms": "[N m]"}
 #: A positive axis spanning more than this ratio is drawn on a log scale.
 _WIDE_RATIO = 20.0
 #: Attributes :func:`tuning_step_figure` reads from a step of the Remark 1 procedure.
@@ -48,9 +46,11 @@ def _real(owner: str, name: str, value) -> float:
 
 
 def _metric_label(metric: str) -> str:
-    """``metric`` with its unit; a per-joint column (``rmse_j1``) has its metric's unit."""
-    base = metric.rsplit("_j", 1)[0] if metric not in _METRIC_UNITS else metric
-    return f"{metric} {_METRIC_UNITS.get(base, '')}".strip()
+    """``metric`` with its unit from the metric table; a per-joint column (``rmse_j1``) has its
+    metric's unit."""
+    base = metric if metric in METRICS else metric.rsplit("_j", 1)[0]
+    unit = metric_unit(base)
+    return f"{metric} [{unit}]" if unit else metric
 
 
 def _wide(x: np.ndarray) -> bool:
