@@ -83,6 +83,15 @@ def _in_interval(x: np.ndarray, lo, hi, lo_open, hi_open) -> bool:
     return bool(np.all(ok))
 
 
+def _scalar_in_interval(x: float, lo, hi, lo_open, hi_open) -> bool:
+    """:func:`_in_interval` for one float, without numpy (checks run on hot paths)."""
+    if not math.isfinite(x):
+        return False
+    if lo is not None and not (x > lo if lo_open else x >= lo):
+        return False
+    return hi is None or (x < hi if hi_open else x <= hi)
+
+
 def _as_float_array(owner: str, name: str, value, what: str) -> np.ndarray:
     if isinstance(value, bool | str | bytes) or value is None:
         raise ParameterTypeError(
@@ -128,7 +137,7 @@ def check_number(owner: str, name: str, value, *, lo=None, hi=None, lo_open=Fals
                 owner=owner, name=name, value=value,
             )
     x = float(value)
-    if not _in_interval(np.asarray(x), lo, hi, lo_open, hi_open):
+    if not _scalar_in_interval(x, lo, hi, lo_open, hi_open):
         rule = _interval_text(lo, hi, lo_open, hi_open)
         if not math.isfinite(x):
             rule = f"finite and {rule}" if rule != "finite" else rule

@@ -60,6 +60,7 @@ from matplotlib.lines import Line2D
 from .. import _atomic
 from .. import _validate as v
 from ..errors import ParameterError, ParameterTypeError
+from .decimate import decimate
 
 __all__ = [
     "STYLE",
@@ -211,6 +212,8 @@ def case_figure(results: Mapping, case: int | None = None, *, title: str | None 
     order = _drawing_order(results, styles)
     first = next(iter(results.values()))
     fig = _new_figure(width, height, dpi)
+    # Twice the pixel width of the whole figure: at least two columns per pixel of a panel.
+    columns = 2 * int(width * dpi)
     grid = fig.add_gridspec(5, n)
     letters = iter("abcdefghijklmnopqrstuvwxyz")
     rows = (("tracking", "$q_{j}$ [deg]"), ("tde", "$h_{j} - \\hat h_{j}$ [N m]"),
@@ -239,12 +242,11 @@ def case_figure(results: Mapping, case: int | None = None, *, title: str | None 
                     smoothed = {}
             for name, y in series:
                 st = styles[name]
-                if smoothed:
-                    ax.plot(results[name].t, smoothed[name], color=st["color"], lw=st["lw"],
-                            zorder=st["z"], label=st["label"])
-                else:
-                    ax.plot(results[name].t, y, color=st["color"], lw=st["lw"], zorder=st["z"],
-                            label=st["label"])
+                # Drawn from min/max per column (several columns per pixel): the same picture
+                # from a fraction of the points.
+                line = smoothed[name] if smoothed else y
+                ax.plot(*decimate(results[name].t, line, columns), color=st["color"],
+                        lw=st["lw"], zorder=st["z"], label=st["label"])
             if smoothed:
                 _smoothed_view(ax, [y for _, y in series], list(smoothed.values()),
                                smooth_window, "N m")

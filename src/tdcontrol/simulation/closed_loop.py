@@ -239,6 +239,7 @@ def _run_stepping(plant, controller, q0, dq0, ref, dt, substeps, disturbance, no
     # evaluation the step integrates); otherwise the plant evaluates it once more per sample.
     engine_h = not controller.model_based and hasattr(plant, "start_accel")
     limit = plant.torque_limit
+    neg_limit = None if limit is None else -limit
     bounds_q, bounds_dq, bounds_tau = bounds_arr
     for k in range(n_samples):
         tk = k * dt
@@ -251,7 +252,8 @@ def _run_stepping(plant, controller, q0, dq0, ref, dt, substeps, disturbance, no
             dq_meas = None
         q_prev_clean = q
         tau = controller.step(tk, q_meas, dq_meas, ref[k])
-        tau = tau.copy() if limit is None else np.clip(tau, -limit, limit)
+        # np.clip's result, bit for bit, without its call overhead.
+        tau = tau.copy() if limit is None else np.minimum(np.maximum(tau, neg_limit), limit)
         log[_loop.LOG_Q, k], log[_loop.LOG_DQ, k], log[_loop.LOG_TAU, k] = q, dq, tau
         log[_loop.LOG_S, k] = controller.s
         log[_loop.LOG_H_HAT, k] = controller.h_hat

@@ -476,15 +476,17 @@ def bench_mujoco(duration: float, repeat: int, log) -> dict:
                                 frictionloss=st["Fc"])
             m = plant.model
             bare = mujoco.MjData(m)
-            tau0 = np.zeros(plant.n)
+            applied = np.zeros((n_samples - 1, plant.n))
 
             def run_bare():
+                # The engine alone on the same path: the torques the closed loop applied, minus
+                # the disturbance at the sample, set once per sample, nstep engine steps.
                 m.opt.timestep = dt / substeps
                 mujoco.mj_resetData(m, bare)
                 bare.qpos[:] = traj.sample(np.zeros(1))[0][0]
                 start = time.perf_counter()
-                for _ in range(n_samples - 1):
-                    bare.qfrc_applied[:] = tau0
+                for k in range(n_samples - 1):
+                    bare.qfrc_applied[:] = applied[k]
                     mujoco.mj_step(m, bare, nstep=substeps)
                 return time.perf_counter() - start
 
@@ -496,6 +498,8 @@ def bench_mujoco(duration: float, repeat: int, log) -> dict:
                 if res.status != "ok":
                     raise RuntimeError(f"bench run {name} ({integrator}) diverged: "
                                        f"{res.message}")
+                applied[:] = res.tau[:-1] - np.array([dist.evaluate(t, plant.n)
+                                                      for t in res.t[:-1]])
                 return res.wall_time
 
             run_ours()  # warm up (kernels, engine caches)
