@@ -126,6 +126,16 @@ def disturbance2(t, stage, d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table)
     return out1, out2
 
 
+@njit(cache=True, inline="always")
+def _one_sine2(t, a1, w1, ph1, a2, w2, ph2, shared):
+    """:func:`disturbance2` of a single sinusoid row and nothing else, on scalars: the same
+    operations (``0.0 + amp sin(omega t + phase)``, one sine when ``shared``), so the same bits,
+    without passing six arrays per stage."""
+    s1 = math.sin(w1 * t + ph1)
+    s2 = s1 if shared else math.sin(w2 * t + ph2)
+    return 0.0 + a1 * s1, 0.0 + a2 * s2
+
+
 @njit(cache=True)
 def _all_finite(q, dq):
     for i in range(q.shape[0]):
@@ -162,6 +172,16 @@ def _rk4_sample_two_link(p, t, h, substeps, q, dq, tau, ddq0, k, d_amp, d_omega,
     half = 0.5 * h
     sixth = h / 6.0
     ok = True
+    # The paper's disturbance (one sinusoid row, no steps, no table) as scalars: the stage
+    # evaluations then take no arrays (each array argument of a call that is not inlined costs
+    # a reference-count update).
+    one_sine = d_amp.shape[0] == 1 and d_step_t.shape[0] == 0 and d_table.shape[0] == 0
+    sa1 = sw1 = sp1 = sa2 = sw2 = sp2 = 0.0
+    shared = False
+    if one_sine:
+        sa1, sw1, sp1 = d_amp[0, 0], d_omega[0, 0], d_phase[0, 0]
+        sa2, sw2, sp2 = d_amp[0, 1], d_omega[0, 1], d_phase[0, 1]
+        shared = not (sw2 != sw1 or sp2 != sp1)
     for sub in range(substeps):
         ts = t + sub * h
         stage = 2 * (k * substeps + sub)
@@ -169,12 +189,18 @@ def _rk4_sample_two_link(p, t, h, substeps, q, dq, tau, ddq0, k, d_amp, d_omega,
             a1 = ddq0[0]
             a2 = ddq0[1]
         else:
-            d1, d2 = disturbance2(ts, stage, d_amp, d_omega, d_phase, d_step_t, d_step_v,
-                                  d_table)
+            if one_sine:
+                d1, d2 = _one_sine2(ts, sa1, sw1, sp1, sa2, sw2, sp2, shared)
+            else:
+                d1, d2 = disturbance2(ts, stage, d_amp, d_omega, d_phase, d_step_t, d_step_v,
+                                      d_table)
             ok, a1, a2 = PK.two_link_accel(p, ts, x1, x2, v1, v2, u1, u2, d1, d2)
         # Stage 2 at the midpoint, from k1 = (v, a).
-        d1, d2 = disturbance2(ts + half, stage + 1, d_amp, d_omega, d_phase, d_step_t,
-                              d_step_v, d_table)
+        if one_sine:
+            d1, d2 = _one_sine2(ts + half, sa1, sw1, sp1, sa2, sw2, sp2, shared)
+        else:
+            d1, d2 = disturbance2(ts + half, stage + 1, d_amp, d_omega, d_phase, d_step_t,
+                                  d_step_v, d_table)
         w1 = v1 + half * a1
         w2 = v2 + half * a2
         ok2, b1, b2 = PK.two_link_accel(p, ts + half, x1 + half * v1, x2 + half * v2, w1, w2,
@@ -185,8 +211,11 @@ def _rk4_sample_two_link(p, t, h, substeps, q, dq, tau, ddq0, k, d_amp, d_omega,
         ok3, c1, c2 = PK.two_link_accel(p, ts + half, x1 + half * w1, x2 + half * w2, y1, y2,
                                         u1, u2, d1, d2)
         # Stage 4 at the end, from k3 = (y, c).
-        d1, d2 = disturbance2(ts + h, stage + 2, d_amp, d_omega, d_phase, d_step_t, d_step_v,
-                              d_table)
+        if one_sine:
+            d1, d2 = _one_sine2(ts + h, sa1, sw1, sp1, sa2, sw2, sp2, shared)
+        else:
+            d1, d2 = disturbance2(ts + h, stage + 2, d_amp, d_omega, d_phase, d_step_t,
+                                  d_step_v, d_table)
         z1 = v1 + h * c1
         z2 = v2 + h * c2
         ok4, e1, e2 = PK.two_link_accel(p, ts + h, x1 + h * y1, x2 + h * y2, z1, z2, u1, u2,
