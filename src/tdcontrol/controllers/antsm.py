@@ -10,9 +10,35 @@ from . import _kernels as K
 from .base import _tde_params
 from .cntsm import CNTSM
 
-__all__ = ["ANTSM", "SWITCHING"]
+__all__ = ["ANTSM", "SWITCHING", "adaptive_gains"]
 
 SWITCHING = ("sat", "sign")
+
+
+def adaptive_gains(own: str, n: int, eta, Delta, K_min, K_max, K0, adaptive,
+                   switching) -> dict:
+    """Validated gains of the adaptive switching term, eqs. (10), (11) and (39):
+    ``eta, Delta, K_min, K_max, K0`` (``K0`` defaults to ``K_min``), ``adaptive``,
+    ``switching``."""
+    g = {"eta": v.check_per_joint(own, "eta", eta, n, lo=0.0, lo_open=True),
+         "Delta": v.check_per_joint(own, "Delta", Delta, n, lo=0.0),
+         "K_min": v.check_per_joint(own, "K_min", K_min, n, lo=0.0, lo_open=True),
+         "K_max": v.check_per_joint(own, "K_max", K_max, n, lo=0.0, lo_open=True)}
+    if np.any(g["K_min"] > g["K_max"]):
+        raise ParameterError(
+            f"{own}.K_min must be <= K_max, got K_min = {v.fmt(K_min)}, "
+            f"K_max = {v.fmt(K_max)}", owner=own, name="K_min", value=K_min)
+    if K0 is None:
+        g["K0"] = g["K_min"]
+    else:
+        g["K0"] = v.check_per_joint(own, "K0", K0, n)
+        if np.any(g["K0"] < g["K_min"]) or np.any(g["K0"] > g["K_max"]):
+            raise ParameterError(
+                f"{own}.K0 must be in [K_min, K_max] = [{v.fmt(K_min)}, {v.fmt(K_max)}], "
+                f"got {v.fmt(K0)}", owner=own, name="K0", value=K0)
+    g["adaptive"] = v.check_bool(own, "adaptive", adaptive)
+    g["switching"] = v.check_choice(own, "switching", switching, SWITCHING)
+    return g
 
 
 class ANTSM(CNTSM):
@@ -57,24 +83,9 @@ class ANTSM(CNTSM):
         own = type(self).__name__
         n = v.check_int(own, "n", n, lo=1)
         self._init_sliding(own, n, k, a, phi, rho1, rho2, beta)
-        self.eta = v.check_per_joint(own, "eta", eta, n, lo=0.0, lo_open=True)
-        self.Delta = v.check_per_joint(own, "Delta", Delta, n, lo=0.0)
-        self.K_min = v.check_per_joint(own, "K_min", K_min, n, lo=0.0, lo_open=True)
-        self.K_max = v.check_per_joint(own, "K_max", K_max, n, lo=0.0, lo_open=True)
-        if np.any(self.K_min > self.K_max):
-            raise ParameterError(
-                f"{own}.K_min must be <= K_max, got K_min = {v.fmt(K_min)}, "
-                f"K_max = {v.fmt(K_max)}", owner=own, name="K_min", value=K_min)
-        if K0 is None:
-            self.K0 = self.K_min
-        else:
-            self.K0 = v.check_per_joint(own, "K0", K0, n)
-            if np.any(self.K0 < self.K_min) or np.any(self.K0 > self.K_max):
-                raise ParameterError(
-                    f"{own}.K0 must be in [K_min, K_max] = [{v.fmt(K_min)}, {v.fmt(K_max)}], "
-                    f"got {v.fmt(K0)}", owner=own, name="K0", value=K0)
-        self.adaptive = v.check_bool(own, "adaptive", adaptive)
-        self.switching = v.check_choice(own, "switching", switching, SWITCHING)
+        for key, val in adaptive_gains(own, n, eta, Delta, K_min, K_max, K0, adaptive,
+                                       switching).items():
+            setattr(self, key, val)
         rows = self._sliding_rows()
         rows.update({K.G_ETA: self.eta if self.adaptive else np.zeros(n),
                      K.G_DELTA: self.Delta, K.G_KMIN: self.K_min, K.G_KMAX: self.K_max,

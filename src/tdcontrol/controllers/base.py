@@ -43,6 +43,9 @@ class Controller:
     law_gains: tuple = ()
     #: True for the model-based baseline, the only controller handed a model.
     model_based = False
+    #: False for laws partly written in Python (the task-space forms): ``simulate`` then runs
+    #: them through its stepping loop instead of the fused compiled loop.
+    has_kernel = True
 
     def _setup(self, n, *, dt, M_bar, L, accel_cutoff, tau_max, on_bad_measurement,
                switching=K.SWITCH_SAT, rows=None):

@@ -455,6 +455,23 @@ class MujocoPlant(Plant):
         return (f"MujocoPlant({self.name!r}, n={self.n}, integrator={self.integrator!r}, "
                 f"payload_mass={self.payload_mass:g})")
 
+    def kinematics(self, site: str | None = None, body: str | None = None,
+                   offset=(0.0, 0.0, 0.0)):
+        """The end effector's kinematics (no dynamics) for a task-space controller.
+
+        Args:
+            site: a site of the model, or None. body: a body (used when ``site`` is None;
+                default the flange, :attr:`flange`). offset: a point fixed in ``body`` [m].
+
+        Returns:
+            A :class:`~tdcontrol.plants.mujoco_kinematics.MujocoKinematics`.
+        """
+        from .mujoco_kinematics import MujocoKinematics
+
+        if site is None and body is None:
+            body = self.flange
+        return MujocoKinematics(self._mj, self._model_free, site=site, body=body, offset=offset)
+
     @property
     def model(self):
         """The compiled ``mujoco.MjModel`` (without the payload). Read it, don't change it."""

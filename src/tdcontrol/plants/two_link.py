@@ -84,6 +84,49 @@ class TwoLinkArm(Plant):
         """``C(q, dq) dq + G(q)`` [N m], shape (2,), without friction."""
         return self._terms(q, dq, t)[1]
 
+    # The stepping interface, for controllers without a compiled kernel (the task-space forms).
+    def reset(self, q0, dq0=None) -> None:
+        """Put the arm at ``q0`` [rad], ``dq0`` [rad/s] (default 0) for :meth:`advance`."""
+        self._q = v.check_array("TwoLinkArm", "q0", q0, (2,)).copy()
+        self._dq = (np.zeros(2) if dq0 is None
+                    else v.check_array("TwoLinkArm", "dq0", dq0, (2,)).copy())
+
+    def accel(self, t, q, dq, tau, tau_d=None) -> np.ndarray:
+        """``ddq`` [rad/s^2] of eq. (1) at time ``t`` [s] (the payload counts from
+        ``payload_time`` on), by the fused loop's own kernel."""
+        d = (0.0, 0.0) if tau_d is None else tau_d
+        ok, a1, a2 = K.two_link_accel(self._p, t, q[0], q[1], dq[0], dq[1], tau[0], tau[1],
+                                      d[0], d[1])
+        return np.array([a1, a2]) if ok else np.full(2, np.nan)
+
+    def advance(self, t: float, tau, dt: float, substeps: int = 1, disturbance=None) -> tuple:
+        """Hold ``tau`` [N m] for ``dt`` [s] in ``substeps`` classical RK4 steps from ``t``,
+        ``disturbance(t) -> tau_d`` [N m] evaluated at every stage (as the fused loop does);
+        return the new ``(q, dq)``."""
+        tau = np.asarray(tau, dtype=float)
+        h = dt / substeps
+        q, dq = self._q, self._dq
+
+        def f(ts, x, w):
+            return w, self.accel(ts, x, w, tau, None if disturbance is None else disturbance(ts))
+
+        for j in range(substeps):
+            ts = t + j * h
+            k1 = f(ts, q, dq)
+            k2 = f(ts + h / 2, q + h / 2 * k1[0], dq + h / 2 * k1[1])
+            k3 = f(ts + h / 2, q + h / 2 * k2[0], dq + h / 2 * k2[1])
+            k4 = f(ts + h, q + h * k3[0], dq + h * k3[1])
+            q = q + h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
+            dq = dq + h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
+        self._q, self._dq = q, dq
+        return q.copy(), dq.copy()
+
+    def kinematics(self):
+        """The tip's kinematics (link lengths only, no dynamics), for a task-space controller."""
+        from ..kinematics import TwoLinkKinematics
+
+        return TwoLinkKinematics(self.l1, self.l2)
+
     def without_friction(self) -> TwoLinkArm:
         """The same arm with ``Fv = Fc = 0``."""
         return TwoLinkArm(**{**self.params(), "Fv": 0.0, "Fc": 0.0})

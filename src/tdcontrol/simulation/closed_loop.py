@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 
@@ -97,10 +98,14 @@ def simulate(plant: Plant, controller: Controller, trajectory: Trajectory, *, du
     own = "simulate"
     _check_types(plant, controller, trajectory, disturbance, noise)
     n = controller.n
+    # A task-space controller has no compiled kernel and tracks a Cartesian trajectory.
+    task_space = not controller.has_kernel
     if plant.n != n:
         raise v.ShapeError(f"{own}: controller has n = {n} joints, plant has {plant.n}",
                            owner=own, name="controller", value=n)
-    if trajectory.n != n:
+    if task_space:
+        _check_task_space(own, trajectory, q0)
+    elif trajectory.n != n:
         raise v.ShapeError(f"{own}: trajectory has n = {trajectory.n} joints, plant has {n}",
                            owner=own, name="trajectory", value=trajectory.n)
     if dt is None:
@@ -157,17 +162,22 @@ def simulate(plant: Plant, controller: Controller, trajectory: Trajectory, *, du
     bounds_arr = np.array([bnd["q_max"], bnd["dq_max"], bnd["tau_max"]])
     start = time.perf_counter()
     kernel = plant.kernel()
-    if kernel is not None:
+    if kernel is not None and not task_space:
         log, n_done, status, value = _run_compiled(kernel, controller, q0, dq0, ref, dt,
                                                    substeps, dist, noise_arr, vel_mode,
                                                    bounds_arr, n)
     else:
+        task_log = _task_log(controller, len(t)) if task_space else None
         log, n_done, status, value = _run_stepping(plant, controller, q0, dq0, ref, dt,
                                                    substeps, disturbance, noise_arr, vel_mode,
-                                                   bounds_arr, n)
+                                                   bounds_arr, n, task_log)
     wall = time.perf_counter() - start
-    result = _make_result(t, ref, log, n_done, status, value, wall, settings,
+    # A task-space run has no joint reference: its q_d, dq_d and error are NaN.
+    joint_ref = np.full((t.size, 3, n), np.nan) if task_space else ref
+    result = _make_result(t, joint_ref, log, n_done, status, value, wall, settings,
                           RunInfo() if info is None else info)
+    if task_space:
+        result = _task_space_result(result, controller, ref, task_log)
     if throw and result.status != "ok":
         raise SimulationDiverged(result.message, result)
     return result
@@ -203,8 +213,10 @@ def _run_compiled(kernel, controller, q0, dq0, ref, dt, substeps, dist, noise_ar
 
 
 def _run_stepping(plant, controller, q0, dq0, ref, dt, substeps, disturbance, noise_arr,
-                  vel_mode, bounds_arr, n):
-    """Engine plants: the plant steps itself; the controller kernel runs once per sample."""
+                  vel_mode, bounds_arr, n, task_log=None):
+    """Engine plants, and controllers without a compiled kernel: the plant steps itself; the
+    controller runs once per sample. ``task_log`` (task-space controllers) receives ``s`` and
+    ``K_hat``, whose width is the task's, not the arm's."""
     n_samples = ref.shape[0]
     log = np.full((_loop.N_LOG, n_samples, n), np.nan)
     status = np.zeros(3, dtype=np.int64)
@@ -250,9 +262,13 @@ def _run_stepping(plant, controller, q0, dq0, ref, dt, substeps, disturbance, no
         if limit is not None:
             tau = np.clip(tau, -limit, limit)
         log[_loop.LOG_Q, k], log[_loop.LOG_DQ, k], log[_loop.LOG_TAU, k] = q, dq, tau
-        log[_loop.LOG_S, k] = controller.s
         log[_loop.LOG_H_HAT, k] = controller.h_hat
-        log[_loop.LOG_K_HAT, k] = controller.K_hat
+        if task_log is None:
+            log[_loop.LOG_S, k] = controller.s
+            log[_loop.LOG_K_HAT, k] = controller.K_hat
+        else:
+            task_log["s"][k] = controller.s
+            task_log["K_hat"][k] = controller.K_hat
         if not controller.model_based:
             tau_d = None if dist_fn is None else dist_fn(tk)
             log[_loop.LOG_H, k] = tau - M_bar @ accel(tk, q, dq, tau, tau_d)
@@ -273,6 +289,31 @@ def _run_stepping(plant, controller, q0, dq0, ref, dt, substeps, disturbance, no
                 value[0] = x[bad]
                 return log, k + 1, status, value
     return log, n_samples, status, value
+
+
+def _check_task_space(own, trajectory, q0):
+    if trajectory.n != 3:
+        raise v.ShapeError(
+            f"{own}: a task-space controller tracks an end-effector trajectory of n = 3 "
+            f"(x, y, z) [m], got a trajectory with n = {trajectory.n}", owner=own,
+            name="trajectory", value=trajectory.n)
+    if q0 is None:
+        raise v.ParameterError(
+            f"{own}.q0 is required with a task-space controller (its reference is Cartesian); "
+            "pass the initial joint configuration", owner=own, name="q0")
+
+
+def _task_log(controller, n_samples: int) -> dict:
+    """Buffers of the task-space signals, one column per task coordinate."""
+    return {key: np.full((n_samples, controller.m), np.nan) for key in ("s", "K_hat")}
+
+
+def _task_space_result(result: Result, controller, ref, task_log) -> Result:
+    """A task-space run: the end-effector series and the task signals."""
+    n_done = result.t.size
+    return dataclasses.replace(
+        result, s=task_log["s"][:n_done].copy(), K_hat=task_log["K_hat"][:n_done].copy(),
+        x=controller.kinematics.positions(result.q), x_d=ref[:n_done, 0, :].copy())
 
 
 def divergence_message(code: int, k: int, joint: int, value: float, n_done: int,

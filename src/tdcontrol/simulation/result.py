@@ -12,11 +12,13 @@ import numpy as np
 from .. import _atomic
 from ..errors import ResultFileError
 
-__all__ = ["Result", "RunInfo", "SERIES", "STATUSES", "RESULT_FORMAT_VERSION"]
+__all__ = ["Result", "RunInfo", "SERIES", "TASK_SERIES", "STATUSES", "RESULT_FORMAT_VERSION"]
 
 RESULT_FORMAT_VERSION = 1
 #: The time series of a :class:`Result`, in the order they are saved.
 SERIES = ("t", "q", "dq", "q_d", "dq_d", "error", "tau", "h", "h_hat", "K_hat", "s")
+#: End-effector series of task-space runs (None otherwise); files without them still load.
+TASK_SERIES = ("x", "x_d")
 #: The values of :attr:`Result.status`.
 STATUSES = ("ok", "diverged")
 
@@ -69,6 +71,10 @@ class Result:
         h_hat: TDE of eq. (4) [N m] (NaN for the model-based baseline).
         K_hat: adaptive gain of eq. (10) (NaN for non-adaptive controllers).
         s: sliding variable of eq. (7) (NaN for laws without one).
+        x, x_d: end-effector position [m] (of the true ``q``) and its reference, shape
+            (N+1, 3), for runs of a task-space controller; None otherwise. In such a run
+            ``q_d``, ``dq_d`` and ``error`` are NaN (the reference is Cartesian) and ``s``,
+            ``K_hat`` have one column per task coordinate.
         status: ``"ok"`` or ``"diverged"``; message: what happened, where and when.
         wall_time: seconds the run took; settings: everything that made it (JSON-able).
         info: what the run was made for (:class:`RunInfo`: case, scenario, TDE set-up).
@@ -92,10 +98,14 @@ class Result:
     wall_time: float = 0.0
     settings: dict = field(default_factory=dict)
     info: RunInfo = field(default_factory=RunInfo)
+    x: np.ndarray | None = None
+    x_d: np.ndarray | None = None
 
     def __post_init__(self):
-        for name in SERIES:
-            getattr(self, name).setflags(write=False)
+        for name in SERIES + TASK_SERIES:
+            arr = getattr(self, name)
+            if arr is not None:
+                arr.setflags(write=False)
 
     @property
     def n(self) -> int:
@@ -128,6 +138,8 @@ class Result:
                 "status": self.status, "message": self.message, "wall_time": self.wall_time,
                 "settings": self.settings, "info": self.info.to_dict()}
         arrays = {name: getattr(self, name) for name in SERIES}
+        arrays.update({name: getattr(self, name) for name in TASK_SERIES
+                       if getattr(self, name) is not None})
         with _atomic.atomic_path(path) as tmp, open(tmp, "xb") as fh:
             np.savez_compressed(fh, meta=np.array(json.dumps(meta)), **arrays)
         return path
@@ -145,6 +157,8 @@ class Result:
             with np.load(path, allow_pickle=False) as data:
                 meta = json.loads(str(data["meta"]))
                 arrays = {name: np.array(data[name]) for name in SERIES}
+                arrays.update({name: np.array(data[name]) for name in TASK_SERIES
+                               if name in data.files})
         except FileNotFoundError:
             raise ResultFileError(f"Result.load: no such file: {path}") from None
         except Exception as exc:  # zipfile, KeyError, ValueError, json: all mean "not ours"

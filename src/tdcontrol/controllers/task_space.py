@@ -1,0 +1,504 @@
+"""Task-space (operational-space) forms of the TDC family: the end effector tracks ``x_d(t)``.
+
+The sliding surface and the reaching law act on the end-effector error ``e = x_d - x`` [m]
+(and, optionally, on an orientation error written as a rotation vector), the time delay
+estimate stays in joint space, eq. (4), and the task acceleration is resolved into joint
+accelerations through the Jacobian:
+
+.. math::
+    \\ddot q^* = J^{+}\\big(\\ddot x^* - \\dot J \\dot q\\big)
+               + \\big(I - J^{+} J\\big)\\,\\ddot q_0,\\qquad
+    \\tau = \\bar M \\ddot q^* + \\hat h,\\qquad
+    \\hat h = \\tau(t - L) - \\bar M \\ddot q(t - L)
+
+with the damped least-squares inverse ``J+ = J^T (J J^T + lambda^2 I)^-1`` (``damping =
+lambda`` [m]; bounded near singularities, see :func:`tdcontrol.kinematics.damped_pinv`) and the
+posture task ``ddq_0 = posture_kp (q_p - q) - posture_kd dq`` in the nullspace of the task
+(``q_p`` defaults to the configuration at :meth:`reset`; it keeps a redundant arm's self-motion
+from drifting). ``ddx*`` is the joint-space law of the paper with ``q`` replaced by ``x``:
+
+* ``TaskSpaceTDC``, eq. (6): ``ddx* = ddx_d + kp e + kd de``;
+* ``TaskSpaceNTSM``, eq. (38): ``ddx* = ddx_d + N + rho2 sat(s / phi)``;
+* ``TaskSpaceCNTSM``, eq. (37): ``ddx* = ddx_d + N + rho1 s + rho2 sat(sig(s)^beta / phi^beta)``;
+* ``TaskSpaceANTSM``, eqs. (39) / (11): CNTSM plus ``K_hat sat(s / phi)`` (or the sign form),
+  ``K_hat`` adapted by eq. (10) per task coordinate and clamped to ``[K_min, K_max]``;
+
+where ``s = e + k sig(de)^a`` (eq. 7) and ``N = sig(de)^(2-a) / (a k)``. With an exact TDE and a
+full-rank Jacobian (``lambda = 0``) the task error obeys eq. (15) in task space,
+``dde + N + rho1 s + ... = 0``.
+
+The controllers are model-free in the dynamics: they are handed a
+:class:`~tdcontrol.kinematics.Kinematics` (no masses), never a plant. Only
+:class:`TaskSpaceComputedTorque`, the model-based baseline, is handed a model explicitly.
+
+The joint-space part runs in the same compiled kernel as the joint-space TDC family: the TDE,
+the torque limit and the handling of bad measurements are those of
+:func:`tdcontrol.controllers._kernels.controller_step`, fed ``ddq*`` as its acceleration
+command with zero joint gains. The task-space part runs in Python, so ``simulate`` runs these
+controllers through its stepping loop (on any plant) rather than its fused loop.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .. import _validate as v
+from ..errors import ParameterError, ParameterTypeError, ShapeError
+from ..kinematics import Kinematics, damped_pinv, rotation_error
+from . import _kernels as K
+from .antsm import adaptive_gains
+from .base import Controller, _tde_params
+from .cntsm import reaching_gains
+from .ntsm import surface_gains
+
+__all__ = ["TaskSpaceController", "TaskSpaceTDC", "TaskSpaceNTSM", "TaskSpaceCNTSM",
+           "TaskSpaceANTSM", "TaskSpaceComputedTorque", "task_acceleration"]
+
+_F64 = np.dtype(np.float64)
+
+
+def _sig(x, p):
+    """``sig(x)^p = |x|^p sgn(x)``, element-wise (docs/reproduction.md, item 2)."""
+    return np.abs(x) ** p * np.sign(x)
+
+
+def task_acceleration(law: str, g: dict, e, de, ddx_d, K_hat=None) -> tuple:
+    """The desired task acceleration ``ddx*`` of the paper's laws on a task error.
+
+    Args:
+        law: ``"tdc"`` (eq. 6), ``"ntsm"`` (eq. 38), ``"cntsm"`` (eq. 37), ``"antsm"`` (eq. 39)
+            or ``"antsm-sign"`` (eq. 11).
+        g: the gains by their paper names, each shape (m,).
+        e, de: task error ``x_d - x`` and its rate, shape (m,). ddx_d: reference acceleration.
+        K_hat: the adaptive gain (ANTSM only), shape (m,).
+
+    Returns:
+        ``(ddx*, s)``; ``s`` (eq. 7) is NaN for ``"tdc"``.
+    """
+    if law == "tdc":
+        return ddx_d + g["kp"] * e + g["kd"] * de, np.full(e.shape, np.nan)
+    k, a, phi = g["k"], g["a"], g["phi"]
+    s = e + k * _sig(de, a)  # eq. (7)
+    N = _sig(de, 2.0 - a) / (a * k)
+    if law == "ntsm":
+        return ddx_d + N + g["rho2"] * np.clip(s / phi, -1.0, 1.0), s  # eq. (38)
+    base = ddx_d + N + g["rho1"] * s
+    beta = g["beta"]
+    if law == "antsm-sign":
+        return base + g["rho2"] * _sig(s, beta) + K_hat * np.sign(s), s  # eq. (11)
+    acc = base + g["rho2"] * np.clip(_sig(s, beta) / phi**beta, -1.0, 1.0)  # eq. (37)
+    if law == "antsm":
+        acc = acc + K_hat * np.clip(s / phi, -1.0, 1.0)  # eq. (39)
+    return acc, s
+
+
+class TaskSpaceController(Controller):
+    """Shared machinery of the task-space controllers (see the module docstring).
+
+    ``step(t, q_meas, dq_meas, ref)`` takes ``ref = (x_d, dx_d, ddx_d)``: the end effector's
+    desired position [m], velocity [m/s] and acceleration [m/s^2], each shape (3,) (world
+    frame; only :attr:`task_axes` are tracked), or an array of shape (3, 3).
+
+    Attributes:
+        kinematics: the end effector's :class:`~tdcontrol.kinematics.Kinematics`.
+        task_axes: the tracked position components (from the kinematics).
+        m: task dimension: ``len(task_axes)``, plus 3 with an orientation target.
+        x, x_d: end-effector position [m] measured and desired at the last sample, shape (3,).
+    """
+
+    #: simulate runs a task-space controller through its stepping loop.
+    has_kernel = False
+    #: The joint-space kernel law that turns ``ddq*`` into a torque.
+    law = K.LAW_TDC
+    #: The task-space law (:func:`task_acceleration`).
+    task_law = "tdc"
+
+    def _setup_task(self, kinematics, orientation, damping, posture, posture_kp, posture_kd):
+        own = type(self).__name__
+        if not isinstance(kinematics, Kinematics):
+            raise ParameterTypeError(
+                f"{own}.kinematics must be a tdcontrol.kinematics.Kinematics, got "
+                f"{type(kinematics).__name__}", owner=own, name="kinematics", value=kinematics)
+        self.kinematics = kinematics
+        n = v.check_int(own, "n", kinematics.n, lo=1)
+        self.task_axes = tuple(int(i) for i in kinematics.task_axes)
+        if orientation is not None:
+            if not kinematics.has_orientation:
+                raise ParameterError(
+                    f"{own}.orientation needs a kinematics with orientation, "
+                    f"{type(kinematics).__name__} has none", owner=own, name="orientation")
+            orientation = v.check_array(own, "orientation", orientation, (3, 3))
+            if not np.allclose(orientation @ orientation.T, np.eye(3), atol=1e-6):
+                v.reject(own, "orientation", "be a rotation matrix (R R^T = I)", orientation)
+            orientation.setflags(write=False)
+        self.orientation = orientation
+        self.m = len(self.task_axes) + (3 if orientation is not None else 0)
+        self.damping = v.check_number(own, "damping", damping, lo=0.0)
+        self.posture = None if posture is None else v.check_array(own, "posture", posture, (n,))
+        self.posture_kp = v.check_per_joint(own, "posture_kp", posture_kp, n, lo=0.0)
+        self.posture_kd = v.check_per_joint(own, "posture_kd", posture_kd, n, lo=0.0)
+        return n
+
+    def _finish_setup(self):
+        """Task-space buffers, after :meth:`Controller._setup`."""
+        self._joint_ref = np.zeros((3, self.n))
+        self._dq_est = np.zeros(self.n)
+        self._task_ref = np.zeros((3, 3))
+        self._x = np.full(3, np.nan)
+        self._x_d = np.full(3, np.nan)
+        self._s_task = np.full(self.m, np.nan)
+        self._K_task = np.full(self.m, np.nan)
+        self._K_next = None
+        self._q_posture = None
+
+    def _task_gains(self) -> dict:
+        """The gains of :func:`task_acceleration`, by paper name."""
+        return {}
+
+    # -- the real-time interface -------------------------------------------------------------
+    def reset(self, q0) -> None:
+        """As :meth:`Controller.reset`; also ``K_hat = K0`` and the posture target ``q_p = q0``
+        unless ``posture`` was given."""
+        super().reset(q0)
+        self._q_posture = self._q0.copy() if self.posture is None else self.posture
+        self._s_task[:] = np.nan
+        self._K_task[:] = np.nan
+        self._x[:] = np.nan
+        self._x_d[:] = np.nan
+        K0 = getattr(self, "K0", None)
+        self._K_next = None if K0 is None else np.array(K0, dtype=float)
+
+    def step(self, t, q_meas, dq_meas=None, ref=None):
+        """One control sample.
+
+        Args:
+            t: time [s] (unused by the laws).
+            q_meas: measured joint position [rad], shape (n,).
+            dq_meas: measured joint velocity [rad/s], or None for backward differences.
+            ref: ``(x_d, dx_d, ddx_d)`` [m], [m/s], [m/s^2], each shape (3,), or shape (3, 3).
+
+        Returns:
+            The torque [N m], shape (n,), reused by the next call (copy it to keep it).
+
+        Raises:
+            MeasurementError: a non-finite measurement with ``on_bad_measurement="raise"``
+                (the state is unchanged).
+        """
+        if self._q0 is None:
+            self.reset(q_meas)
+        q = self._as_vector(q_meas, "q_meas")
+        dq = None if dq_meas is None else self._as_vector(dq_meas, "dq_meas")
+        xref = self._pack_task_ref(ref)
+        good = bool(np.all(np.isfinite(q)) and (dq is None or np.all(np.isfinite(dq))))
+        if good:
+            use_dq = dq is not None
+            K.velocity_estimate(self.state, q, dq if use_dq else self._dq_dummy, use_dq,
+                                self.dt, self._dq_est)
+            ddq_star, s, K_used = self._command(q, self._dq_est, xref)
+            self._joint_ref[0] = q
+            self._joint_ref[1] = self._dq_est
+            self._joint_ref[2] = ddq_star
+        # The kernel adds the TDE and the torque limit, or holds / raises on a bad measurement.
+        tau = super().step(t, q, dq, self._joint_ref)
+        if good:
+            self._s_task[:] = s
+            if K_used is not None:
+                self._K_task[:] = K_used
+                self._adapt(s, K_used)
+        return tau
+
+    def _pack_task_ref(self, ref):
+        own = type(self).__name__
+        if ref is None:
+            raise ParameterError(f"{own}.step: ref is required (x_d, dx_d, ddx_d)",
+                                 owner=own, name="ref")
+        if type(ref) is np.ndarray and ref.shape == (3, 3) and ref.dtype is _F64:
+            return ref
+        if len(ref) != 3:
+            raise ParameterError(f"{own}.ref must hold 3 arrays (x_d, dx_d, ddx_d), "
+                                 f"got {len(ref)}", owner=own, name="ref", value=ref)
+        for i, part in enumerate(ref):
+            self._task_ref[i] = v.check_array(own, ("x_d", "dx_d", "ddx_d")[i], part, (3,),
+                                              finite=False)
+        return self._task_ref
+
+    def _task_state(self, q, dq, xref):
+        """Task error, its rate, the reference acceleration, ``J`` and ``dJ/dt dq``."""
+        kin = self.kinematics
+        ax = list(self.task_axes)
+        x = kin.position(q)
+        J = kin.jacobian(q)
+        if J.shape != (3, self.n):
+            raise ShapeError(f"{type(kin).__name__}.jacobian: expected shape (3, {self.n}), "
+                             f"got {J.shape}", owner=type(kin).__name__, name="jacobian")
+        Jdq = kin.jacobian_dot_qdot(q, dq)
+        self._x[:] = x
+        self._x_d[:] = xref[0]
+        e = xref[0, ax] - x[ax]
+        de = xref[1, ax] - (J @ dq)[ax]
+        dd = xref[2, ax]
+        J_t, drift = J[ax], Jdq[ax]
+        if self.orientation is not None:
+            Jr = kin.angular_jacobian(q)
+            e = np.concatenate([e, rotation_error(self.orientation, kin.rotation(q))])
+            de = np.concatenate([de, -(Jr @ dq)])
+            dd = np.concatenate([dd, np.zeros(3)])
+            J_t = np.vstack([J_t, Jr])
+            drift = np.concatenate([drift, kin.angular_jacobian_dot_qdot(q, dq)])
+        return e, de, dd, J_t, drift
+
+    def _resolve(self, q, dq, J_t, drift, ddx_star):
+        """``ddq* = J+ (ddx* - dJ dq) + (I - J+ J) ddq_0`` [rad/s^2] and ``J+``."""
+        J_pinv = damped_pinv(J_t, self.damping)
+        ddq0 = self.posture_kp * (self._q_posture - q) - self.posture_kd * dq
+        ddq = J_pinv @ (ddx_star - drift) + ddq0 - J_pinv @ (J_t @ ddq0)
+        return ddq, J_pinv
+
+    def _command(self, q, dq, xref):
+        e, de, dd, J_t, drift = self._task_state(q, dq, xref)
+        K_used = None if self._K_next is None else self._K_next.copy()
+        law = self.task_law
+        if law == "antsm" and getattr(self, "switching", "sat") == "sign":
+            law = "antsm-sign"
+        ddx_star, s = task_acceleration(law, self._task_gains(), e, de, dd, K_used)
+        ddq, _ = self._resolve(q, dq, J_t, drift, ddx_star)
+        return ddq, s, K_used
+
+    def _adapt(self, s, K_used):
+        """Eq. (10): ``K_hat <- clip(K_hat + dt eta sgn(|s| - Delta), K_min, K_max)``."""
+        if not self.adaptive:
+            return
+        K_next = K_used + self.dt * self.eta * np.sign(np.abs(s) - self.Delta)
+        self._K_next = np.clip(K_next, self.K_min, self.K_max)
+
+    # -- logged signals -----------------------------------------------------------------------
+    @property
+    def s(self) -> np.ndarray:
+        """Task-space sliding variable of the last sample, eq. (7), shape (m,)."""
+        return self._s_task
+
+    @property
+    def K_hat(self) -> np.ndarray:
+        """Adaptive gain used at the last sample, eq. (10), shape (m,); NaN unless adaptive."""
+        return self._K_task
+
+    @property
+    def x(self) -> np.ndarray:
+        """End-effector position of the last sample [m], shape (3,)."""
+        return self._x
+
+    @property
+    def x_d(self) -> np.ndarray:
+        """Desired end-effector position of the last sample [m], shape (3,)."""
+        return self._x_d
+
+    def _task_params(self) -> dict:
+        return {"kinematics": repr(self.kinematics), "task_axes": list(self.task_axes),
+                "orientation": None if self.orientation is None else self.orientation.tolist(),
+                "damping": self.damping,
+                "posture": None if self.posture is None else self.posture.tolist(),
+                "posture_kp": self.posture_kp.tolist(), "posture_kd": self.posture_kd.tolist()}
+
+
+def _list(g: dict) -> dict:
+    return {key: (val.tolist() if isinstance(val, np.ndarray) else val)
+            for key, val in g.items()}
+
+
+class TaskSpaceTDC(TaskSpaceController):
+    """Classical TDC in task space, eq. (6) on ``e = x_d - x``:
+    ``ddx* = ddx_d + kp e + kd de``, ``tau = M_bar ddq* + h_hat``.
+
+    Args:
+        kinematics: the end effector's kinematics (no dynamics).
+        kp: [1/s^2], kd: [1/s], > 0, scalar or per task coordinate; defaults as :class:`TDC`.
+        orientation: a constant target orientation (3, 3) tracked as well, or None.
+        damping: ``lambda`` [m] of the damped least-squares inverse, >= 0 (0: the exact
+            pseudo-inverse, unbounded at singularities).
+        posture: nullspace posture target [rad], shape (n,); default the configuration at reset.
+        posture_kp [1/s^2], posture_kd [1/s]: gains of the posture task, >= 0.
+        M_bar, L, dt, accel_cutoff, tau_max, on_bad_measurement: as for :class:`TDC`.
+    """
+
+    name = "task-tdc"
+    task_law = "tdc"
+
+    def __init__(self, kinematics, *, kp=100.0, kd=20.0, orientation=None, damping=1e-2,
+                 posture=None, posture_kp=25.0, posture_kd=10.0, M_bar=0.05, L=1e-3, dt=1e-3,
+                 accel_cutoff=None, tau_max=None, on_bad_measurement="raise"):
+        own = type(self).__name__
+        n = self._setup_task(kinematics, orientation, damping, posture, posture_kp, posture_kd)
+        self.kp = v.check_per_joint(own, "kp", kp, self.m, lo=0.0, lo_open=True)
+        self.kd = v.check_per_joint(own, "kd", kd, self.m, lo=0.0, lo_open=True)
+        self._setup(n, dt=dt, M_bar=M_bar, L=L, accel_cutoff=accel_cutoff, tau_max=tau_max,
+                    on_bad_measurement=on_bad_measurement)
+        self._finish_setup()
+
+    def _task_gains(self) -> dict:
+        return {"kp": self.kp, "kd": self.kd}
+
+    def params(self) -> dict:
+        return {**_list(self._task_gains()), **self._task_params(), **_tde_params(self)}
+
+
+class TaskSpaceNTSM(TaskSpaceController):
+    """The paper's Controller 3, eq. (38), in task space. Args as :class:`NTSM` (per task
+    coordinate) plus the task options of :class:`TaskSpaceTDC`."""
+
+    name = "task-ntsm"
+    task_law = "ntsm"
+    _SURFACE = ("k", "a", "phi")
+
+    def __init__(self, kinematics, *, k=1.0, a=1.2, rho2=2.0, phi=0.05, orientation=None,
+                 damping=1e-2, posture=None, posture_kp=25.0, posture_kd=10.0, M_bar=0.05,
+                 L=1e-3, dt=1e-3, accel_cutoff=None, tau_max=None, on_bad_measurement="raise"):
+        own = type(self).__name__
+        n = self._setup_task(kinematics, orientation, damping, posture, posture_kp, posture_kd)
+        self._g = surface_gains(own, self.m, k, a, phi)
+        self._g["rho2"] = v.check_per_joint(own, "rho2", rho2, self.m, lo=0.0, lo_open=True)
+        self._setup(n, dt=dt, M_bar=M_bar, L=L, accel_cutoff=accel_cutoff, tau_max=tau_max,
+                    on_bad_measurement=on_bad_measurement)
+        self._finish_setup()
+
+    def __getattr__(self, name):
+        # The gains by their paper names (self.k, self.rho2, ...).
+        g = self.__dict__.get("_g")
+        if g is not None and name in g:
+            return g[name]
+        raise AttributeError(name)
+
+    def _task_gains(self) -> dict:
+        return self._g
+
+    def params(self) -> dict:
+        return {**_list(self._g), **self._task_params(), **_tde_params(self)}
+
+
+class TaskSpaceCNTSM(TaskSpaceNTSM):
+    """The paper's Controller 2, eq. (37), in task space. Args as :class:`CNTSM` (per task
+    coordinate) plus the task options of :class:`TaskSpaceTDC`."""
+
+    name = "task-cntsm"
+    task_law = "cntsm"
+
+    def __init__(self, kinematics, *, k=1.0, a=1.2, rho1=2.0, rho2=2.0, beta=0.5, phi=0.05,
+                 orientation=None, damping=1e-2, posture=None, posture_kp=25.0,
+                 posture_kd=10.0, M_bar=0.05, L=1e-3, dt=1e-3, accel_cutoff=None,
+                 tau_max=None, on_bad_measurement="raise"):
+        own = type(self).__name__
+        n = self._setup_task(kinematics, orientation, damping, posture, posture_kp, posture_kd)
+        self._g = {**surface_gains(own, self.m, k, a, phi),
+                   **reaching_gains(own, self.m, rho1, rho2, beta)}
+        self._setup(n, dt=dt, M_bar=M_bar, L=L, accel_cutoff=accel_cutoff, tau_max=tau_max,
+                    on_bad_measurement=on_bad_measurement)
+        self._finish_setup()
+
+
+class TaskSpaceANTSM(TaskSpaceNTSM):
+    """The paper's proposal, eqs. (39) / (11) with the adaptive law (10), in task space:
+    one ``K_hat`` per task coordinate, ``K_hat(0) = K0``. Args as :class:`ANTSM` (per task
+    coordinate) plus the task options of :class:`TaskSpaceTDC`."""
+
+    name = "task-antsm"
+    task_law = "antsm"
+
+    def __init__(self, kinematics, *, k=1.0, a=1.2, rho1=2.0, rho2=2.0, beta=0.5, eta=20.0,
+                 Delta=0.002, K_min=2.0, K_max=10.0, K0=None, adaptive=True, phi=0.05,
+                 switching="sat", orientation=None, damping=1e-2, posture=None,
+                 posture_kp=25.0, posture_kd=10.0, M_bar=0.05, L=1e-3, dt=1e-3,
+                 accel_cutoff=None, tau_max=None, on_bad_measurement="raise"):
+        own = type(self).__name__
+        n = self._setup_task(kinematics, orientation, damping, posture, posture_kp, posture_kd)
+        self._g = {**surface_gains(own, self.m, k, a, phi),
+                   **reaching_gains(own, self.m, rho1, rho2, beta),
+                   **adaptive_gains(own, self.m, eta, Delta, K_min, K_max, K0, adaptive,
+                                    switching)}
+        self._setup(n, dt=dt, M_bar=M_bar, L=L, accel_cutoff=accel_cutoff, tau_max=tau_max,
+                    on_bad_measurement=on_bad_measurement)
+        self._finish_setup()
+
+
+class TaskSpaceComputedTorque(TaskSpaceController):
+    """Operational-space computed torque (resolved-acceleration control) on a nominal model:
+
+    .. math::
+        \\ddot x^* = \\ddot x_d + k_p e + k_d \\dot e,\\qquad
+        \\tau = \\hat M(q)\\,\\ddot q^* + \\hat C(q, \\dot q)\\dot q + \\hat G(q)
+              + \\hat F_r(J^{+}\\dot x_d)
+
+    with ``ddq*`` resolved as for the TDC forms (module docstring). With an exact model and a
+    full-rank Jacobian the task error obeys ``dde + kd de + kp e = 0``, as for the classical
+    operational-space formulation (Khatib 1987); the two differ only in how the nullspace is
+    weighted. The friction feed-forward uses the joint velocity the reference asks for,
+    ``J+ dx_d``, as :class:`ComputedTorque` uses ``dq_d``.
+
+    Args:
+        model: the nominal model (``n``, ``mass_matrix(q)``, ``bias(q, dq)``, ``friction(dq)``).
+        kinematics: the end effector's kinematics.
+        kp, kd, include_friction, dt, tau_max, on_bad_measurement: as for
+            :class:`ComputedTorque`; orientation, damping, posture, posture_kp, posture_kd: as
+            for :class:`TaskSpaceTDC`.
+    """
+
+    name = "task-computed-torque"
+    law = K.LAW_COMPUTED_TORQUE
+    model_based = True
+    task_law = "tdc"
+
+    def __init__(self, model, kinematics, *, kp=100.0, kd=20.0, include_friction=True,
+                 orientation=None, damping=1e-2, posture=None, posture_kp=25.0, posture_kd=10.0,
+                 dt=1e-3, tau_max=None, on_bad_measurement="raise"):
+        own = type(self).__name__
+        for attr in ("n", "mass_matrix", "bias", "friction"):
+            if not hasattr(model, attr):
+                raise ParameterTypeError(
+                    f"{own}.model must provide n, mass_matrix(q), bias(q, dq) and friction(dq), "
+                    f"got {type(model).__name__} without {attr!r}",
+                    owner=own, name="model", value=model)
+        self.model = model
+        n = self._setup_task(kinematics, orientation, damping, posture, posture_kp, posture_kd)
+        if model.n != n:
+            raise ShapeError(f"{own}: model has n = {model.n} joints, kinematics has {n}",
+                             owner=own, name="model", value=model.n)
+        self.kp = v.check_per_joint(own, "kp", kp, self.m, lo=0.0, lo_open=True)
+        self.kd = v.check_per_joint(own, "kd", kd, self.m, lo=0.0, lo_open=True)
+        self.include_friction = v.check_bool(own, "include_friction", include_friction)
+        # No TDE: M_bar and L are placeholders the kernel never reads for this law.
+        self._setup(n, dt=dt, M_bar=1.0, L=dt, accel_cutoff=None, tau_max=tau_max,
+                    on_bad_measurement=on_bad_measurement)
+        self._finish_setup()
+        self._dq_ref = np.zeros(n)
+
+    def _task_gains(self) -> dict:
+        return {"kp": self.kp, "kd": self.kd}
+
+    def _command(self, q, dq, xref):
+        e, de, dd, J_t, drift = self._task_state(q, dq, xref)
+        ddx_star, s = task_acceleration("tdc", self._task_gains(), e, de, dd)
+        ddq, J_pinv = self._resolve(q, dq, J_t, drift, ddx_star)
+        dx_ref = np.concatenate([xref[1, list(self.task_axes)],
+                                 np.zeros(self.m - len(self.task_axes))])
+        self._dq_ref[:] = J_pinv @ dx_ref
+        return ddq, s, None
+
+    def _evaluate_model(self, q, dq, use_dq, ref):
+        if not (np.all(np.isfinite(q)) and (not use_dq or np.all(np.isfinite(dq)))):
+            return  # the kernel reports the bad measurement
+        # ref[1] holds the velocity estimate the task law used.
+        self._M_model[:] = self.model.mass_matrix(q)
+        b = self.model.bias(q, ref[1])
+        if self.include_friction:
+            b = b + self.model.friction(self._dq_ref)
+        self._b_model[:] = b
+
+    @property
+    def h_hat(self) -> np.ndarray:
+        """NaN: the baseline has no TDE."""
+        return self._out[2]
+
+    def params(self) -> dict:
+        return {"model": repr(self.model), "kp": self.kp.tolist(), "kd": self.kd.tolist(),
+                "include_friction": self.include_friction, **self._task_params(),
+                "n": self.n, "dt": self.dt,
+                "tau_max": None if self.tau_max is None else self.tau_max.tolist(),
+                "on_bad_measurement": self.on_bad_measurement}
