@@ -122,18 +122,19 @@ def rotation_vector(R) -> np.ndarray:
     """The rotation vector ``theta u`` [rad] of a rotation matrix (the matrix logarithm),
     shape (3,); ``|theta| <= pi``."""
     R = np.asarray(R, dtype=float)
-    cos = np.clip(0.5 * (np.trace(R) - 1.0), -1.0, 1.0)
-    theta = float(np.arccos(cos))
-    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])  # 2 sin(theta) u
+    sin = 0.5 * float(np.linalg.norm(w))
+    # atan2 keeps theta accurate at both ends, where arccos of the trace is not.
+    theta = float(np.arctan2(sin, 0.5 * (np.trace(R) - 1.0)))
     if theta < 1e-8:
         return 0.5 * w  # first order: R = I + [w]x
     if np.pi - theta < 1e-6:
-        # Near a half turn sin(theta) vanishes: take the axis from R + I instead.
+        # Near a half turn sin(theta) vanishes: take the axis from R + I = 2 u u^T + O(pi - theta).
         B = 0.5 * (R + np.eye(3))
         axis = B[int(np.argmax(np.diag(B)))]
         axis = axis / np.linalg.norm(axis)
-        return theta * axis
-    return theta / (2.0 * np.sin(theta)) * w
+        return theta * (axis if axis @ w >= 0.0 else -axis)
+    return (theta / (2.0 * sin)) * w
 
 
 def rotation_error(R_d, R) -> np.ndarray:

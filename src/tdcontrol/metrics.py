@@ -48,6 +48,8 @@ __all__ = [
     "tde_error_rms",
     "K_hat_mean",
     "K_hat_max",
+    "position_rmse",
+    "orientation_rmse",
     "summary",
     "saturation_fraction",
 ]
@@ -422,6 +424,46 @@ def K_hat_max(result, window=None) -> np.ndarray:
     return _nan_max(K[mask])
 
 
+def position_rmse(result, window=None) -> float:
+    """RMSE of the end-effector position [mm] of a task-space run (or any result with
+    end-effector series ``x``, ``x_d`` of shape (N+1, 3) [m]):
+
+    .. math::
+
+        1000 \\sqrt{\\frac{1}{|K|} \\sum_{k \\in K} \\lVert x_{d,k} - x_k \\rVert^2}
+
+    the Euclidean distance, not a per-axis value.
+
+    Args:
+        result: a result with ``t``, ``x`` and ``x_d``.
+        window: ``(t0, t1)`` [s] to restrict the samples to, or None for the whole run.
+
+    Raises:
+        ParameterError: the result has no end-effector series (a joint-space run).
+    """
+    owner = "position_rmse"
+    t = _times(owner, result)
+    if getattr(result, "x", None) is None or getattr(result, "x_d", None) is None:
+        _reject(owner, "result", "have end-effector series x and x_d (a task-space run, or "
+                "dataclasses.replace(result, x=..., x_d=...))", type(result).__name__)
+    x = v.check_array(owner, "result.x", result.x, (t.size, 3))
+    x_d = v.check_array(owner, "result.x_d", result.x_d, (t.size, 3))
+    d2 = np.sum((x_d - x) ** 2, axis=1)[_mask(owner, t, window)]
+    return float(1000.0 * np.sqrt(np.mean(d2)))
+
+
+def orientation_rmse(R_d, R) -> float:
+    """RMSE of the orientation error angle [deg] between two series of rotation matrices,
+    shape (N, 3, 3) each: the angle of ``R_d R^T`` (the norm of the rotation-vector error,
+    :func:`tdcontrol.kinematics.rotation_error`) at every sample."""
+    owner = "orientation_rmse"
+    R_d = v.check_array(owner, "R_d", R_d, (None, 3, 3))
+    R = v.check_array(owner, "R", R, (R_d.shape[0], 3, 3))
+    rel = np.einsum("kij,klj->kil", R_d, R)
+    cos = np.clip(0.5 * (np.trace(rel, axis1=1, axis2=2) - 1.0), -1.0, 1.0)
+    return float(np.degrees(np.sqrt(np.mean(np.arccos(cos) ** 2))))
+
+
 def _window_label(t0: float, t1: float) -> str:
     return f"{t0:g}-{t1:g}"
 
@@ -466,13 +508,16 @@ def summary(result, windows=None) -> dict:
         A dict with the keys ``rmse``, ``rmse_after_1s`` (RMSE over t >= 1 s; all None if the
         run ends before 1 s), ``max_abs_error``, ``windows`` (``{label: RMSE per joint}``),
         ``iae``, ``ise``, ``itae``, ``rms_torque``, ``tau_total_variation``, ``tde_error_rms``,
-        ``K_hat_mean`` and ``K_hat_max``. Each value is a list of Python floats, one per joint,
+        ``K_hat_mean`` and ``K_hat_max``; for a result with end-effector series also
+        ``position_rmse_mm`` and ``position_windows_mm`` (:func:`position_rmse`, [mm]). Each
+        per-joint value is a list of Python floats, one per joint,
         with NaN (and infinity) written as None, so ``json.dumps(..., allow_nan=False)``
         accepts the dict.
     """
     owner = "summary"
-    t, _, e, tau, h, h_hat, K = _prepare(owner, result, None, "error", "tau", "h", "h_hat",
-                                         "K_hat")
+    t, _, e, tau, h, h_hat = _prepare(owner, result, None, "error", "tau", "h", "h_hat")
+    # A task-space run has one K_hat per task coordinate, not per joint.
+    K = _series(owner, result, "K_hat", t.size)
     n = e.shape[1]
     dt = _periods(t)
     abs_e = np.abs(e)
@@ -488,7 +533,7 @@ def summary(result, windows=None) -> dict:
         mask = _mask(owner, t, pair, f"windows[{name!r}]")
         by_window[name] = _as_list(_rms(e[mask]))
 
-    return {
+    out = {
         "rmse": _as_list(_rms(e)),
         "rmse_after_1s": after,
         "max_abs_error": _as_list(abs_e.max(axis=0)),
@@ -502,6 +547,11 @@ def summary(result, windows=None) -> dict:
         "K_hat_mean": _as_list(_nan_mean(K)),
         "K_hat_max": _as_list(_nan_max(K)),
     }
+    if getattr(result, "x", None) is not None:
+        out["position_rmse_mm"] = position_rmse(result)
+        out["position_windows_mm"] = {name: position_rmse(result, pair)
+                                      for name, pair in _windows(owner, windows).items()}
+    return out
 
 
 def saturation_fraction(result, torque_limit=None) -> np.ndarray:
