@@ -11,8 +11,13 @@ import pytest
 from tdcontrol import metrics, paper
 from tdcontrol.cartesian import Circle, JointImage, Line, joint_reference
 from tdcontrol.errors import ParameterError, ParameterTypeError
-from tdcontrol.kinematics import (Kinematics, TwoLinkKinematics, damped_pinv, rotation_error,
-                                  rotation_vector)
+from tdcontrol.kinematics import (
+    Kinematics,
+    TwoLinkKinematics,
+    damped_pinv,
+    rotation_error,
+    rotation_vector,
+)
 
 RNG = np.random.default_rng(11)
 
@@ -261,9 +266,8 @@ def test_orientation_rmse_in_degrees():
 @pytest.mark.robots
 def test_mujoco_two_link_kinematics_equals_the_analytic_arm():
     pytest.importorskip("mujoco")
-    from test_mujoco_plant import TWO_LINK_MJCF
-
     from tdcontrol.plants.mujoco import MujocoPlant
+    from test_mujoco_plant import TWO_LINK_MJCF
 
     kin = MujocoPlant(TWO_LINK_MJCF).kinematics(body="link2", offset=(0.8, 0.0, 0.0))
     ref = TwoLinkKinematics()

@@ -1,0 +1,326 @@
+"""Task-space TDC family: equivalence with the joint-space laws, eq. (15) in task space,
+singular configurations, the computed-torque baseline, validation and simulate()."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+import tdcontrol as tc
+from tdcontrol import paper
+from tdcontrol.cartesian import Circle, JointImage
+from tdcontrol.controllers.task_space import (
+    TaskSpaceANTSM,
+    TaskSpaceCNTSM,
+    TaskSpaceComputedTorque,
+    TaskSpaceNTSM,
+    TaskSpaceTDC,
+)
+from tdcontrol.errors import MeasurementError, ParameterError, ParameterTypeError, ShapeError
+from tdcontrol.kinematics import Kinematics, TwoLinkKinematics
+from test_controllers import GAINS, M_BAR, make, reference_bracket
+from test_kinematics import PlanarThreeLink
+
+DT = 1e-3
+CLASSES = {"tdc": TaskSpaceTDC, "ntsm": TaskSpaceNTSM, "cntsm": TaskSpaceCNTSM,
+           "antsm": TaskSpaceANTSM}
+NAMES = {"tdc": ("kp", "kd"), "ntsm": ("k", "a", "rho2", "phi"),
+         "cntsm": ("k", "a", "rho1", "rho2", "beta", "phi"),
+         "antsm": ("k", "a", "rho1", "rho2", "beta", "phi")}
+
+
+class Identity(Kinematics):
+    """x = q for three joints: the task-space law must then be the joint-space law."""
+
+    n = 3
+
+    def position(self, q):
+        return np.asarray(q, dtype=float).copy()
+
+    def jacobian(self, q):
+        return np.eye(3)
+
+    def jacobian_dot_qdot(self, q, dq):
+        return np.zeros(3)
+
+
+def task(name, kinematics, gains=None, **kw):
+    m = len(kinematics.task_axes)
+    g = gains if gains is not None else {key: GAINS[key][:m] for key in NAMES[name]}
+    return CLASSES[name](kinematics, dt=DT, **{**g, **kw})
+
+
+@pytest.mark.parametrize("name,switching", [("tdc", None), ("ntsm", None), ("cntsm", None),
+                                            ("antsm", "sat"), ("antsm", "sign")])
+def test_with_identity_kinematics_the_task_law_is_the_joint_law(name, switching):
+    """J = I, no damping, no posture task: torque, s and K_hat equal the compiled joint-space
+    controller's sample for sample (same TDE, same law)."""
+    kw = {"switching": switching} if switching else {}
+    joint = make(name, **kw)
+    ts = task(name, Identity(), M_bar=M_BAR, damping=0.0, posture_kp=0.0, posture_kd=0.0,
+              **{key: GAINS[key] for key in NAMES[name]}, **kw)
+    rng = np.random.default_rng(5)
+    q = rng.normal(size=3) * 0.1
+    joint.reset(q)
+    ts.reset(q)
+    for k in range(200):
+        ref = rng.normal(size=(3, 3)) * 0.05
+        tau_j = joint.step(k * DT, q, None, ref).copy()
+        tau_t = ts.step(k * DT, q, None, ref).copy()
+        np.testing.assert_allclose(tau_t, tau_j, rtol=1e-10, atol=1e-9)
+        np.testing.assert_allclose(ts.h_hat, joint.h_hat, rtol=1e-10, atol=1e-9)
+        if name != "tdc":
+            np.testing.assert_allclose(ts.s, joint.s, rtol=1e-12, atol=1e-12)
+        if name == "antsm":
+            np.testing.assert_allclose(ts.K_hat, joint.K_hat, rtol=0, atol=1e-12)
+        q = q + rng.normal(size=3) * 1e-3
+
+
+@pytest.mark.parametrize("name,switching", [("tdc", None), ("ntsm", None), ("cntsm", None),
+                                            ("antsm", "sat"), ("antsm", "sign")])
+def test_eq15_identity_in_task_space_with_an_exact_tde(name, switching):
+    """A redundant planar arm (3 joints, task x-y) whose dynamics are M_bar ddq + h0 = tau,
+    with a velocity sensor: the TDE is exact after the first sample, so ddq = ddq*, and with
+    lambda = 0 the end effector's acceleration J ddq + dJ dq is the designed ddx* even with the
+    posture task on: dde_x + (bracket - ddx_d) = 0 (eq. 15 with delta = 0, in task space)."""
+    kin = PlanarThreeLink()
+    kw = {"switching": switching} if switching else {}
+    ctrl = task(name, kin, M_bar=M_BAR, damping=0.0, posture_kp=30.0, posture_kd=8.0, **kw)
+    h0 = np.array([3.0, -1.0, 0.5])
+    q, dq = np.array([0.4, 0.7, 0.5]), np.zeros(3)
+    ctrl.reset(q)
+    g = {key: GAINS[key][:2] for key in NAMES[name]}
+    x0 = kin.position(q)
+    checked = 0
+    for k in range(80):
+        t = k * DT
+        ref = np.zeros((3, 3))
+        ref[0, :2] = x0[:2] + 0.01 * np.array([np.sin(3 * t), np.cos(2 * t) - 1])
+        ref[1, :2] = 0.01 * np.array([3 * np.cos(3 * t), -2 * np.sin(2 * t)])
+        ref[2, :2] = 0.01 * np.array([-9 * np.sin(3 * t), -4 * np.cos(2 * t)])
+        K_hat = ctrl.K_hat.copy() if name == "antsm" else 0.0
+        tau = ctrl.step(t, q, dq, ref).copy()
+        ddq = np.linalg.solve(M_BAR, tau - h0)
+        if k >= 1:
+            np.testing.assert_allclose(ctrl.h_hat, h0, rtol=0, atol=1e-9)
+            J = kin.jacobian(q)[:2]
+            ddx = J @ ddq + kin.jacobian_dot_qdot(q, dq)[:2]
+            e, de = ref[0, :2] - kin.position(q)[:2], ref[1, :2] - J @ dq
+            if name == "antsm":
+                K_hat = ctrl.K_hat
+            bracket = reference_bracket(name, e, de, ref[2, :2], K_hat, g, switching or "sat")
+            np.testing.assert_allclose((ref[2, :2] - ddx) + (bracket - ref[2, :2]), 0.0,
+                                       atol=1e-6)
+            checked += 1
+        q = q + DT * dq + 0.5 * DT**2 * ddq
+        dq = dq + DT * ddq
+    assert checked == 79
+
+
+def test_adaptive_gain_of_task_space_antsm_stays_in_its_bounds_and_rises_with_the_error():
+    kin = TwoLinkKinematics()
+    ctrl = TaskSpaceANTSM(kin, K_min=2.0, K_max=3.0, eta=200.0, Delta=1e-3)
+    q = np.array([0.3, 1.2])
+    ctrl.reset(q)
+    x = kin.position(q)
+    far = np.stack([x + [0.05, 0.0, 0.0], np.zeros(3), np.zeros(3)])
+    seen = []
+    for k in range(100):
+        ctrl.step(k * DT, q, np.zeros(2), far)
+        seen.append(ctrl.K_hat.copy())
+    seen = np.array(seen)
+    assert seen.min() >= 2.0 and seen.max() <= 3.0
+    assert seen[-1, 0] == 3.0  # |s_x| > Delta throughout: K_hat climbs to K_max
+    assert seen[-1, 1] == 2.0  # s_y = 0 < Delta: it stays at K_min
+    assert np.all(np.diff(seen[:, 0]) >= 0.0)
+
+
+@pytest.mark.parametrize("name", ["tdc", "ntsm", "cntsm", "antsm"])
+def test_singular_two_link_pose_gives_bounded_torque(name):
+    """Stretched out (q2 = 0) with a target beyond reach: the damped inverse keeps the joint
+    acceleration command below ||ddx* - dJ dq|| / (2 lambda)."""
+    kin = TwoLinkKinematics()
+    lam = 0.02
+    ctrl = CLASSES[name](kin, damping=lam, posture_kp=0.0, posture_kd=0.0, M_bar=0.05)
+    q = np.zeros(2)
+    ctrl.reset(q)
+    target = np.array([[2.0, 0.3, 0.0], [0.5, 0.5, 0.0], [0.0, 0.0, 0.0]])
+    for k in range(20):
+        tau = ctrl.step(k * DT, q, np.zeros(2), target)
+        assert np.all(np.isfinite(tau))
+    # With a velocity sensor at rest the TDE term is tau(k-1): bound the increment.
+    e = target[0, :2] - kin.position(q)[:2]
+    de = target[1, :2]
+    bound = 0.05 * np.linalg.norm(np.abs(e) * 100 + np.abs(de) * 100 + 100) / (2 * lam)
+    tau_prev = ctrl.state[6 + 1].copy()  # the torque history row (L = 1)
+    assert np.all(np.abs(tau - tau_prev) <= bound)
+    # The exact pseudo-inverse would command an unbounded acceleration: J+ blows up near it.
+    J = kin.jacobian(np.array([0.0, 1e-8]))
+    assert np.linalg.norm(np.linalg.pinv(J[:2]), 2) > 1e7
+
+
+def test_path_through_the_stretched_out_singularity_stays_bounded_with_damping():
+    """The image of case 1 starts stretched out (q = 0) and crosses q2 = 0 again at t = 5 s:
+    with the default damping the torques stay near the joint-space controller's; with (almost)
+    none the resolved acceleration blows up at the start."""
+    arm = paper.arm()
+    kin = arm.kinematics()
+    image = JointImage(paper.trajectory(1), kin)
+    damped = tc.simulate(arm, TaskSpaceANTSM(kin), image, duration=6.0, q0=np.zeros(2))
+    joint = paper.run(1, "antsm", duration=6.0)
+    assert damped.ok, damped.message
+    assert np.abs(damped.tau).max() < 1.5 * np.abs(joint.tau).max()
+    assert np.linalg.norm(damped.x_d - damped.x, axis=1)[1000:].max() < 0.02  # [m]
+    bare = tc.simulate(arm, TaskSpaceANTSM(kin, damping=1e-12), image, duration=6.0,
+                       q0=np.zeros(2))
+    assert not bare.ok or np.abs(bare.tau).max() > 100 * np.abs(damped.tau).max()
+
+
+def test_task_space_computed_torque_with_an_exact_model_tracks_closely():
+    arm = paper.arm()
+    kin = arm.kinematics()
+    image = JointImage(paper.trajectory(1), kin)
+    ctrl = TaskSpaceComputedTorque(arm, kin, kp=400.0, kd=40.0, dt=DT)
+    res = tc.simulate(arm, ctrl, image, duration=4.0, q0=np.zeros(2), velocity="measured")
+    assert res.ok
+    err = np.linalg.norm(res.x_d - res.x, axis=1)
+    # Exact model, no disturbance: after the start at the stretched-out singularity only
+    # sampling and the damping of the inverse remain.
+    assert err[2000:].max() < 5e-5
+    assert np.all(np.isnan(res.h_hat))
+
+
+def test_task_space_results_carry_the_end_effector_and_round_trip(tmp_path):
+    arm = paper.arm()
+    kin = arm.kinematics()
+    image = JointImage(paper.trajectory(1), kin)
+    res = tc.simulate(arm, TaskSpaceANTSM(kin), image, duration=1.0, q0=np.zeros(2))
+    assert res.x.shape == (1001, 3) and res.x_d.shape == (1001, 3)
+    np.testing.assert_allclose(res.x, kin.positions(res.q))
+    np.testing.assert_allclose(res.x_d, image.sample(res.t)[0])
+    assert np.all(np.isnan(res.q_d)) and np.all(np.isnan(res.error))
+    assert res.s.shape == (1001, 2) and res.K_hat.shape == (1001, 2)
+    assert res.controller == "task-antsm"
+    summary = res.metrics(windows={"late": (0.5, 1.0)})
+    assert summary["position_rmse_mm"] == pytest.approx(tc.metrics.position_rmse(res))
+    assert set(summary["position_windows_mm"]) == {"late"}
+    back = tc.Result.load(res.save(tmp_path / "run.npz"))
+    np.testing.assert_array_equal(back.x, res.x)
+    np.testing.assert_array_equal(back.x_d, res.x_d)
+    # A file without the end-effector series (a joint-space run, or an older file) loads.
+    joint = dataclasses.replace(res, x=None, x_d=None)
+    old = tc.Result.load(joint.save(tmp_path / "old.npz"))
+    assert old.x is None and old.x_d is None
+
+
+def test_two_link_stepped_plant_matches_the_fused_loop():
+    """The two-link arm's stepping interface integrates as the fused loop does."""
+    arm = paper.arm()
+    ctrl = tc.ANTSM(2)
+    fused = tc.simulate(arm, ctrl, paper.trajectory(1), duration=0.5,
+                        disturbance=tc.signals.SineDisturbance(1.0, 0.5))
+    kin = arm.kinematics()
+    arm.reset(np.zeros(2), np.zeros(2))
+    q, dq = np.zeros(2), np.zeros(2)
+    dist = tc.signals.SineDisturbance(1.0, 0.5)
+    for k in range(500):
+        q, dq = arm.advance(k * DT, fused.tau[k], DT, 10, lambda t: dist.evaluate(t, 2))
+    np.testing.assert_allclose(q, fused.q[500], atol=1e-12)
+    np.testing.assert_allclose(dq, fused.dq[500], atol=1e-10)
+    assert kin.position(q).shape == (3,)
+
+
+def test_bad_measurement_policies():
+    kin = TwoLinkKinematics()
+    ctrl = TaskSpaceANTSM(kin)
+    q = np.array([0.3, 1.2])
+    ctrl.reset(q)
+    ref = np.stack([kin.position(q), np.zeros(3), np.zeros(3)])
+    ctrl.step(0.0, q, None, ref)
+    K_before = ctrl.K_hat.copy()
+    state_before = ctrl.state.copy()
+    with pytest.raises(MeasurementError, match="non-finite measurement"):
+        ctrl.step(DT, np.array([np.nan, 1.2]), None, ref)
+    np.testing.assert_array_equal(ctrl.state, state_before)
+    np.testing.assert_array_equal(ctrl.K_hat, K_before)
+    held = TaskSpaceTDC(kin, on_bad_measurement="hold")
+    held.reset(q)
+    tau = held.step(0.0, q, None, ref).copy()
+    np.testing.assert_array_equal(held.step(DT, np.array([np.inf, 0.0]), None, ref), tau)
+    assert held.bad_measurements == 1
+
+
+def test_validation_messages():
+    kin = TwoLinkKinematics()
+    with pytest.raises(ParameterError, match=r"TaskSpaceANTSM.a must be in \(1, 2\), got 2.5"):
+        TaskSpaceANTSM(kin, a=2.5)
+    with pytest.raises(ParameterTypeError,
+                       match="TaskSpaceNTSM.kinematics must be a tdcontrol.kinematics."
+                             "Kinematics, got TwoLinkArm"):
+        TaskSpaceNTSM(paper.arm())
+    with pytest.raises(ParameterError, match="TaskSpaceTDC.orientation needs a kinematics with "
+                                             "orientation, TwoLinkKinematics has none"):
+        TaskSpaceTDC(kin, orientation=np.eye(3))
+    with pytest.raises(ParameterError, match="TaskSpaceCNTSM.damping must be >= 0, got -1"):
+        TaskSpaceCNTSM(kin, damping=-1.0)
+    with pytest.raises(ParameterError, match="TaskSpaceANTSM.K_min must be <= K_max"):
+        TaskSpaceANTSM(kin, K_min=5.0, K_max=3.0)
+    with pytest.raises(ShapeError, match="TaskSpaceComputedTorque: model has n = 2 joints, "
+                                         "kinematics has 3"):
+        TaskSpaceComputedTorque(paper.arm(), PlanarThreeLink())
+    ctrl = TaskSpaceTDC(kin)
+    with pytest.raises(ParameterError, match=r"TaskSpaceTDC.ref must hold 3 arrays \(x_d, dx_d, "
+                                             r"ddx_d\), got 2"):
+        ctrl.step(0.0, np.zeros(2), None, [np.zeros(3), np.zeros(3)])
+    with pytest.raises(ShapeError, match="TaskSpaceTDC.x_d"):
+        ctrl.step(0.0, np.zeros(2), None, [np.zeros(2), np.zeros(3), np.zeros(3)])
+
+
+def test_simulate_checks_the_reference_of_a_task_space_controller():
+    arm = paper.arm()
+    ctrl = TaskSpaceTDC(arm.kinematics())
+    with pytest.raises(ShapeError, match=r"simulate: a task-space controller tracks an "
+                                         r"end-effector trajectory of n = 3 \(x, y, z\) \[m\], "
+                                         r"got a trajectory with n = 2"):
+        tc.simulate(arm, ctrl, paper.trajectory(1), duration=1.0, q0=np.zeros(2))
+    circle = Circle([1.0, 0.5, 0.0], 0.05, 0.5, 2.0)
+    with pytest.raises(ParameterError, match="simulate.q0 is required with a task-space "
+                                             "controller"):
+        tc.simulate(arm, ctrl, circle, duration=1.0)
+
+
+def test_controllers_never_import_plants():
+    import ast
+    from pathlib import Path
+
+    src = Path(tc.__file__).parent / "controllers" / "task_space.py"
+    for node in ast.walk(ast.parse(src.read_text())):
+        if isinstance(node, ast.ImportFrom):
+            assert "plants" not in (node.module or "")
+
+
+@pytest.mark.robots
+def test_panda_singular_pose_gives_bounded_torque():
+    """The Panda near full extension of its flange (sigma_min of J below 1 cm): the damped
+    inverse keeps the torque bounded where the exact pseudo-inverse would not."""
+    robots = pytest.importorskip("tdcontrol.robots")
+    pytest.importorskip("mujoco")
+    from tdcontrol.kinematics import damped_pinv
+
+    plant = robots.load("panda")
+    kin = plant.kinematics()
+    q = np.array([0.0, 0.9, 0.0, -0.47, 0.0, 2.7, 0.0])  # found by a grid search
+    J = kin.jacobian(q)
+    assert np.linalg.svd(J, compute_uv=False).min() < 0.01
+    ctrl = TaskSpaceANTSM(kin, damping=0.02, M_bar=0.05)
+    ctrl.reset(q)
+    x = kin.position(q)
+    ref = np.stack([x + [0.0, 0.05, 0.05], np.zeros(3), np.zeros(3)])
+    for k in range(10):
+        tau = ctrl.step(k * DT, q, np.zeros(7), ref)
+        assert np.all(np.isfinite(tau)) and np.abs(tau).max() < 50.0
+    push = np.linalg.svd(J)[0][:, -1]  # the direction the arm can hardly move in
+    assert (np.linalg.norm(np.linalg.pinv(J) @ push)
+            > 10 * np.linalg.norm(damped_pinv(J, 0.02) @ push))
