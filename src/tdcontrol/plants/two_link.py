@@ -106,16 +106,19 @@ class TwoLinkArm(Plant):
         tau = np.asarray(tau, dtype=float)
         h = dt / substeps
         q, dq = self._q, self._dq
+        # tau_d on the grid of half steps, once each (stages 2 and 3 share the midpoint).
+        half_times = t + np.arange(2 * substeps + 1) * (h / 2)
+        tau_d = (np.zeros((half_times.size, 2)) if disturbance is None
+                 else np.array([disturbance(ts) for ts in half_times], dtype=float))
 
-        def f(ts, x, w):
-            return w, self.accel(ts, x, w, tau, None if disturbance is None else disturbance(ts))
+        def f(i, x, w):
+            return w, self.accel(half_times[i], x, w, tau, tau_d[i])
 
         for j in range(substeps):
-            ts = t + j * h
-            k1 = f(ts, q, dq)
-            k2 = f(ts + h / 2, q + h / 2 * k1[0], dq + h / 2 * k1[1])
-            k3 = f(ts + h / 2, q + h / 2 * k2[0], dq + h / 2 * k2[1])
-            k4 = f(ts + h, q + h * k3[0], dq + h * k3[1])
+            k1 = f(2 * j, q, dq)
+            k2 = f(2 * j + 1, q + h / 2 * k1[0], dq + h / 2 * k1[1])
+            k3 = f(2 * j + 1, q + h / 2 * k2[0], dq + h / 2 * k2[1])
+            k4 = f(2 * j + 2, q + h * k3[0], dq + h * k3[1])
             q = q + h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
             dq = dq + h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
         self._q, self._dq = q, dq
