@@ -974,28 +974,37 @@ def end_effector_figure(results: Mapping, *, title: str | None = None, events=No
     moving = [i for i in range(3) if span[i] > 1e-9 * max(1.0, float(np.abs(x_d).max()))]
     moving = moving or [0]
     fig = _new_figure(width or 11.0, height or 6.5, dpi)
-    grid = fig.add_gridspec(2, max(len(moving), 2) + 1)
+    # Coordinates along the top, the error below them, the path on the right over both rows.
+    m = len(moving)
+    grid = fig.add_gridspec(2, m + 1, width_ratios=[1.0] * m + [1.1])
     for col, i in enumerate(moving):
         ax = fig.add_subplot(grid[0, col])
-        ax.plot(first.t, x_d[:, i], **{k: val for k, val in _REFERENCE.items() if k != "label"},
-                label=f"reference ${_AXIS_NAMES[i]}_d$")
+        ax.plot(first.t, x_d[:, i], **{k: val for k, val in _REFERENCE.items() if k != "label"})
         for name in order:
             res, st = results[name], styles[name]
             ax.plot(res.t, res.x[:, i] * 1000.0, color=st["color"], lw=st["lw"],
                     zorder=st["z"])
         _event_lines(ax, events)
         _finish_axis(ax, f"${_AXIS_NAMES[i]}$ [mm]", f"end effector, {_AXIS_NAMES[i]}", True)
-    ax = fig.add_subplot(grid[1, :-1])
+    ax = fig.add_subplot(grid[1, :m])
+    positive = []
     for name in order:
         res, st = results[name], styles[name]
         dist = np.linalg.norm(res.x_d - res.x, axis=1) * 1000.0
+        positive.append(dist[dist > 0])
         ax.plot(res.t, np.where(dist > 0, dist, np.nan), color=st["color"], lw=st["lw"],
                 zorder=st["z"])
     ax.set_yscale("log")
+    values = np.concatenate(positive)
+    if values.size:
+        # The first samples start on the reference (error ~ 0): keep them from stretching the
+        # log axis over many empty decades.
+        ax.set_ylim(bottom=max(0.5 * float(np.quantile(values, 0.005)),
+                               1e-3 * float(np.median(values))))
     _event_lines(ax, events)
     _finish_axis(ax, r"$|x_d - x|$ [mm]", "position error (log scale)", True)
     wide = sorted(np.argsort(span)[-2:]) if len(moving) >= 2 else [moving[0], moving[0]]
-    ax = fig.add_subplot(grid[1, -1])
+    ax = fig.add_subplot(grid[:, -1])
     ax.plot(x_d[:, wide[0]], x_d[:, wide[1]], color="black", ls="--", lw=1.0)
     for name in order:
         res, st = results[name], styles[name]
