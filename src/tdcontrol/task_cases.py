@@ -246,9 +246,10 @@ def run_panda_circle(controller: str = "antsm", **overrides) -> Result:
     own = "run_panda_circle"
     name = v.check_choice(own, "controller", controller, PANDA_CIRCLE_CONTROLLERS)
     law = {"antsm-joint": "antsm"}.get(name, name)
+    # The run, plant, model and gain-rule settings: what no controller has as a gain.
+    gain_names = set().union(*scenarios.CONTROLLER_PARAMETERS.values())
     shared = {k: val for k, val in overrides.items() if k in scenarios.OVERRIDES
-              and k not in scenarios.CONTROLLER_PARAMETERS[law]
-              and k not in ("noise_sigma", "noise_variant")}
+              and k not in gain_names and k not in ("noise_sigma", "noise_variant")}
     gain_overrides = {k: val for k, val in overrides.items()
                       if k in scenarios.CONTROLLER_PARAMETERS[law]}
     circle_opts = {k: val for k, val in overrides.items() if k in _CIRCLE_NAMES}
