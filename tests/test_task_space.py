@@ -324,3 +324,36 @@ def test_panda_singular_pose_gives_bounded_torque():
     push = np.linalg.svd(J)[0][:, -1]  # the direction the arm can hardly move in
     assert (np.linalg.norm(np.linalg.pinv(J) @ push)
             > 10 * np.linalg.norm(damped_pinv(J, 0.02) @ push))
+
+
+@pytest.mark.robots
+def test_panda_holds_its_flange_orientation_when_asked():
+    """With an orientation target the task has six coordinates; the flange keeps its
+    orientation along the circle, and without the target it turns (the orientation is then
+    left to the nullspace posture task)."""
+    pytest.importorskip("mujoco")
+    from tdcontrol import scenarios, task_cases
+    from tdcontrol.kinematics import rotation_error
+
+    robots = pytest.importorskip("tdcontrol.robots")
+    plant = robots.load("panda")
+    kin = plant.kinematics()
+    home = np.array(scenarios.info("panda-payload").points[0])
+    circle = task_cases.panda_circle_trajectory(kin, duration=2.0)
+    M_bar = scenarios.scenario_M_bar("panda-payload")["M_bar"]
+    angles = {}
+    for target in (kin.rotation(home), None):
+        ctrl = TaskSpaceANTSM(kin, orientation=target, M_bar=M_bar, k=0.435, rho1=8.0,
+                              rho2=8.0, K_min=8.0, K_max=40.0, eta=160.0,
+                              tau_max=plant.torque_limit)
+        assert ctrl.m == (6 if target is not None else 3)
+        res = tc.simulate(plant, ctrl, circle, duration=2.0, q0=home)
+        assert res.ok, res.message
+        assert res.s.shape == (2001, ctrl.m)
+        R0 = kin.rotation(home)
+        angles[target is None] = max(np.linalg.norm(rotation_error(R0, kin.rotation(q)))
+                                     for q in res.q[1000::50])
+        assert tc.metrics.position_rmse(res, (1.0, 2.0)) < 1.0  # [mm]
+    # Measured: 0.003 deg held, 13 deg free (after the first second).
+    assert np.degrees(angles[False]) < 0.05
+    assert np.degrees(angles[True]) > 1.0
