@@ -1,4 +1,5 @@
-"""Controllers: the TDC family (model-free) and a model-based baseline.
+"""Controllers: the TDC family (model-free) and a model-based baseline, in joint space and in
+task space (:mod:`.task_space`, handed a kinematics, never a plant).
 
 Model-free means model-free: no module here imports :mod:`tdcontrol.plants`.
 """
@@ -17,8 +18,17 @@ from .registry import (
     parameters,
     tunable_gains,
 )
+from .task_space import (
+    TaskSpaceANTSM,
+    TaskSpaceCNTSM,
+    TaskSpaceComputedTorque,
+    TaskSpaceController,
+    TaskSpaceNTSM,
+    TaskSpaceTDC,
+)
 from .tdc import TDC
 
 __all__ = ["Controller", "TDC", "NTSM", "CNTSM", "ANTSM", "ComputedTorque", "build",
            "parameters", "law_gains", "tunable_gains", "controller_class", "CONTROLLERS",
-           "NAMES"]
+           "NAMES", "TaskSpaceController", "TaskSpaceTDC", "TaskSpaceNTSM", "TaskSpaceCNTSM",
+           "TaskSpaceANTSM", "TaskSpaceComputedTorque"]
