@@ -357,3 +357,11 @@ def test_panda_holds_its_flange_orientation_when_asked():
     # Measured: 0.003 deg held, 13 deg free (after the first second).
     assert np.degrees(angles[False]) < 0.05
     assert np.degrees(angles[True]) > 1.0
+
+
+def test_simulate_batch_refuses_a_task_space_controller():
+    arm = paper.arm()
+    circle = Circle([1.0, 0.5, 0.0], 0.05, 0.5, 1.0)
+    with pytest.raises(ParameterError, match="simulate_batch.controller: TaskSpaceANTSM has no "
+                                             "compiled kernel"):
+        tc.simulate_batch(arm, TaskSpaceANTSM(arm.kinematics()), circle, duration=1.0)

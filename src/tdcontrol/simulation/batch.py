@@ -477,6 +477,10 @@ def simulate_batch(plant, controller, trajectory: Trajectory, *, duration: float
     own = "simulate_batch"
     plants = _as_runs(own, "plant", plant, Plant, None)
     controllers = _as_runs(own, "controller", controller, Controller, None)
+    if not controllers[0].has_kernel:
+        raise ParameterError(
+            f"{own}.controller: {type(controllers[0]).__name__} has no compiled kernel (a "
+            "task-space controller); run it with simulate()", owner=own, name="controller")
     if not isinstance(trajectory, Trajectory):
         raise ParameterTypeError(f"{own}.trajectory must be a Trajectory, got "
                                  f"{type(trajectory).__name__}", owner=own, name="trajectory",
