@@ -12,6 +12,18 @@ from .base import Controller
 __all__ = ["ComputedTorque"]
 
 
+def check_model(own: str, model):
+    """``model`` if it has what a model-based controller reads: ``n``, ``mass_matrix(q)``,
+    ``bias(q, dq)`` and ``friction(dq)``."""
+    for attr in ("n", "mass_matrix", "bias", "friction"):
+        if not hasattr(model, attr):
+            raise ParameterTypeError(
+                f"{own}.model must provide n, mass_matrix(q), bias(q, dq) and friction(dq), "
+                f"got {type(model).__name__} without {attr!r}",
+                owner=own, name="model", value=model)
+    return model
+
+
 class ComputedTorque(Controller):
     """Computed-torque (inverse dynamics) control with a PD outer loop:
 
@@ -43,13 +55,7 @@ class ComputedTorque(Controller):
     def __init__(self, model, *, kp=100.0, kd=20.0, include_friction=True, dt=1e-3,
                  tau_max=None, on_bad_measurement="raise"):
         own = type(self).__name__
-        for attr in ("n", "mass_matrix", "bias", "friction"):
-            if not hasattr(model, attr):
-                raise ParameterTypeError(
-                    f"{own}.model must provide n, mass_matrix(q), bias(q, dq) and friction(dq), "
-                    f"got {type(model).__name__} without {attr!r}",
-                    owner=own, name="model", value=model)
-        self.model = model
+        self.model = check_model(own, model)
         n = v.check_int(own, "n", model.n, lo=1)
         self.kp = v.check_per_joint(own, "kp", kp, n, lo=0.0, lo_open=True)
         self.kd = v.check_per_joint(own, "kd", kd, n, lo=0.0, lo_open=True)

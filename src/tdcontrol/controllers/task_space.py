@@ -48,6 +48,7 @@ from ..kinematics import Kinematics, damped_pinv, rotation_error
 from . import _kernels as K
 from .antsm import adaptive_gains
 from .base import Controller, _tde_params
+from .baselines import check_model
 from .cntsm import reaching_gains
 from .ntsm import surface_gains
 
@@ -449,13 +450,7 @@ class TaskSpaceComputedTorque(TaskSpaceController):
                  orientation=None, damping=1e-2, posture=None, posture_kp=25.0, posture_kd=10.0,
                  dt=1e-3, tau_max=None, on_bad_measurement="raise"):
         own = type(self).__name__
-        for attr in ("n", "mass_matrix", "bias", "friction"):
-            if not hasattr(model, attr):
-                raise ParameterTypeError(
-                    f"{own}.model must provide n, mass_matrix(q), bias(q, dq) and friction(dq), "
-                    f"got {type(model).__name__} without {attr!r}",
-                    owner=own, name="model", value=model)
-        self.model = model
+        self.model = check_model(own, model)
         n = self._setup_task(kinematics, orientation, damping, posture, posture_kp, posture_kd)
         if model.n != n:
             raise ShapeError(f"{own}: model has n = {model.n} joints, kinematics has {n}",
