@@ -7,16 +7,17 @@ import numpy as np
 import pytest
 from matplotlib.figure import Figure
 
-from tdcontrol import metrics, paper, plotting, task_cases
+from tdcontrol import metrics, paper, plotting
 from tdcontrol.cartesian import JointImage
+from tdcontrol.cases import task_space
 from tdcontrol.errors import ParameterError
 
 
 def test_cartesian_case_runs_the_task_space_law_on_the_image_of_case_1():
-    res = task_cases.run_cartesian(1, "antsm", duration=2.0)
+    res = task_space.run_cartesian(1, "antsm", duration=2.0)
     assert res.ok
     assert res.controller == "task-antsm"
-    assert res.settings["case"] == 1 and res.settings["space"] == "task"
+    assert res.info.case == 1
     image = JointImage(paper.trajectory(1), paper.arm().kinematics())
     np.testing.assert_allclose(res.x_d, image.sample(res.t)[0])
     # The paper's gains, now per task coordinate.
@@ -26,7 +27,7 @@ def test_cartesian_case_runs_the_task_space_law_on_the_image_of_case_1():
 
 
 def test_joint_space_run_measured_in_task_space():
-    res = task_cases.joint_space_cartesian(1, "antsm", duration=1.0)
+    res = task_space.joint_space_cartesian(1, "antsm", duration=1.0)
     np.testing.assert_allclose(res.x, paper.arm().kinematics().positions(res.q))
     assert res.controller == "antsm"
     assert np.all(np.isfinite(res.error))
@@ -34,16 +35,16 @@ def test_joint_space_run_measured_in_task_space():
 
 def test_cartesian_case_rejects_unknown_overrides_and_controllers():
     with pytest.raises(ParameterError, match="run_cartesian: unknown override 'kp'"):
-        task_cases.run_cartesian(1, "antsm", kp=3.0)
+        task_space.run_cartesian(1, "antsm", kp=3.0)
     with pytest.raises(ParameterError, match="run_cartesian.controller must be one of"):
-        task_cases.run_cartesian(1, "computed-torque")
+        task_space.run_cartesian(1, "computed-torque")
     with pytest.raises(ParameterError, match="task_controller.name must be one of"):
-        task_cases.task_controller("pid", paper.arm().kinematics())
+        task_space.task_controller("pid", paper.arm().kinematics())
 
 
 def test_end_effector_figure_draws_the_runs(tmp_path):
-    res = {"antsm": task_cases.run_cartesian(1, "antsm", duration=1.0),
-           "tdc": task_cases.joint_space_cartesian(1, "tdc", duration=1.0)}
+    res = {"antsm": task_space.run_cartesian(1, "antsm", duration=1.0),
+           "tdc": task_space.joint_space_cartesian(1, "tdc", duration=1.0)}
     fig = plotting.end_effector_figure(res, title="case 1 in task space", events={"t1": 0.5})
     assert isinstance(fig, Figure)
     # Two moving coordinates (x, y; z is constant), the error and the path.
@@ -61,11 +62,11 @@ def test_end_effector_figure_draws_the_runs(tmp_path):
 def test_panda_circle_inverse_kinematics_stays_in_the_box_of_its_M_bar():
     robots = pytest.importorskip("tdcontrol.robots")
     pytest.importorskip("mujoco")
-    from tdcontrol import scenarios
     from tdcontrol.cartesian import joint_reference
+    from tdcontrol.cases import scenarios
 
     kin = robots.load("panda").kinematics()
-    circle = task_cases.panda_circle_trajectory(kin)
+    circle = task_space.panda_circle_trajectory(kin)
     t = np.arange(0, 10001, 10) * 1e-3
     q_d = joint_reference(kin, circle, scenarios.info("panda-payload").points[0], t).q
     box = np.asarray(scenarios.scenario_M_bar("panda-payload")["bounds"])
@@ -74,16 +75,16 @@ def test_panda_circle_inverse_kinematics_stays_in_the_box_of_its_M_bar():
 
 
 @pytest.mark.robots
-@pytest.mark.parametrize("controller", task_cases.PANDA_CIRCLE_CONTROLLERS)
+@pytest.mark.parametrize("controller", task_space.PANDA_CIRCLE_CONTROLLERS)
 def test_panda_circle_runs_every_controller(controller):
     pytest.importorskip("mujoco")
-    res = task_cases.run_panda_circle(controller, duration=1.5, payload_time=1.0)
+    res = task_space.run_panda_circle(controller, duration=1.5, payload_time=1.0)
     assert res.ok, res.message
     assert res.x.shape == (1501, 3) and res.x_d.shape == (1501, 3)
-    scen = res.settings["scenario"]
+    scen = res.info.scenario
     assert scen["name"] == "panda-circle" and scen["controller"] == controller
     assert scen["windows"] == {"before payload": [0.5, 1.0], "after payload": [1.0, 1.5]}
-    table = task_cases.position_table({controller: res})
+    table = task_space.position_table({controller: res})
     assert set(table[controller]) == {"before payload", "after payload"}
     assert all(0.0 < val < 50.0 for val in table[controller].values())
     expected = {"antsm-joint": "antsm", "computed-torque": "task-computed-torque"}
@@ -93,13 +94,13 @@ def test_panda_circle_runs_every_controller(controller):
 @pytest.mark.robots
 def test_panda_circle_overrides():
     pytest.importorskip("mujoco")
-    res = task_cases.run_panda_circle("tdc", duration=0.2, radius=0.02, damping=0.05,
+    res = task_space.run_panda_circle("tdc", duration=0.2, radius=0.02, damping=0.05,
                                       kp=100.0, kd=20.0)
     assert res.settings["controller"]["damping"] == 0.05
     assert res.settings["controller"]["kp"] == [100.0] * 3
-    assert res.settings["scenario"]["radius"] == 0.02
+    assert res.info.scenario["radius"] == 0.02
     with pytest.raises(ParameterError, match="run_panda_circle: unknown or inapplicable "
                                              "override 'eta' for 'tdc'"):
-        task_cases.run_panda_circle("tdc", eta=3.0)
+        task_space.run_panda_circle("tdc", eta=3.0)
     with pytest.raises(ParameterError, match="run_panda_circle.radius must be > 0, got -1"):
-        task_cases.run_panda_circle("tdc", radius=-1.0)
+        task_space.run_panda_circle("tdc", radius=-1.0)

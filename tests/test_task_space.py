@@ -332,14 +332,14 @@ def test_panda_holds_its_flange_orientation_when_asked():
     orientation along the circle, and without the target it turns (the orientation is then
     left to the nullspace posture task)."""
     pytest.importorskip("mujoco")
-    from tdcontrol import scenarios, task_cases
+    from tdcontrol.cases import scenarios, task_space
     from tdcontrol.kinematics import rotation_error
 
     robots = pytest.importorskip("tdcontrol.robots")
     plant = robots.load("panda")
     kin = plant.kinematics()
     home = np.array(scenarios.info("panda-payload").points[0])
-    circle = task_cases.panda_circle_trajectory(kin, duration=2.0)
+    circle = task_space.panda_circle_trajectory(kin, duration=2.0)
     M_bar = scenarios.scenario_M_bar("panda-payload")["M_bar"]
     angles = {}
     for target in (kin.rotation(home), None):

@@ -1,9 +1,10 @@
 """Figures of results and of studies: the only part of tdcontrol that imports matplotlib.
 
 :mod:`~tdcontrol.plotting.figures` draws runs (the paper's nine-panel overview and zoom, the
-n-joint figures of the robot scenarios); :mod:`~tdcontrol.plotting.studies` draws sweeps and
-tuning. Figures are built on :class:`matplotlib.figure.Figure` directly (never ``pyplot``), so
-drawing never touches a global state or a display.
+n-joint figures of the robot scenarios); :mod:`~tdcontrol.plotting.task_space` the end effector
+of task-space runs; :mod:`~tdcontrol.plotting.studies` draws sweeps and tuning. Figures are
+built on :class:`matplotlib.figure.Figure` directly (never ``pyplot``), so drawing never
+touches a global state or a display.
 """
 
 from .figures import (
@@ -23,7 +24,9 @@ from .studies import (
     pareto_figure,
     tuning_step_figure,
 )
+from .task_space import end_effector_figure
 
 __all__ = ["FORMATS", "STYLE", "case_figure", "zoom_figure", "joint_overview_figure",
            "joint_zoom_figure", "metric_figure", "heatmap_figure", "tuning_step_figure",
-           "optuna_history_figure", "pareto_figure", "save_figure", "png_bytes"]
+           "optuna_history_figure", "pareto_figure", "end_effector_figure", "save_figure",
+           "png_bytes"]

@@ -1,8 +1,8 @@
 """Task-space cases: the paper's arm in Cartesian space, and the Panda tracing a circle.
 
->>> from tdcontrol import task_cases
->>> result = task_cases.run_cartesian(1, "antsm")            # the two-link arm, case 1
->>> result = task_cases.run_panda_circle("antsm")            # needs tdcontrol[robots]
+>>> from tdcontrol.cases import task_space
+>>> result = task_space.run_cartesian(1, "antsm")            # the two-link arm, case 1
+>>> result = task_space.run_panda_circle("antsm")            # needs tdcontrol[robots]
 
 **Two-link, Cartesian case 1** (:func:`run_cartesian`). The tip of the paper's arm follows the
 image of the paper's joint trajectory under the forward kinematics
@@ -20,7 +20,7 @@ position at the home pose of ``panda-payload``, starting there at rest (the angu
 over the first second, :class:`~tdcontrol.cartesian.Circle`), for 10 s; a 2 kg payload is
 attached to the flange at t = 5 s. Friction, disturbance (``A = 0.01 tau_lim`` on
 ``sin(pi t)``), torque limits, ``M_bar`` and the gain rule (``eps = 1, T_s = 0.5``) are those of
-``panda-payload`` (:mod:`tdcontrol.scenarios`), so the two Panda scenarios differ only in the
+``panda-payload`` (:mod:`tdcontrol.cases.scenarios`), so the two Panda scenarios differ only in the
 reference and the space the law acts in. ``M_bar`` is the one ``panda-payload`` chooses over the
 box of its via points, which contains the circle's inverse kinematics (a test checks it).
 Controllers (:data:`PANDA_CIRCLE_CONTROLLERS`):
@@ -47,21 +47,22 @@ import math
 
 import numpy as np
 
-from . import _validate as v
-from . import paper
-from .cartesian import Circle, JointImage, joint_reference
-from .controllers import ANTSM
-from .controllers.task_space import (
+from .. import _validate as v
+from ..cartesian import Circle, JointImage, joint_reference
+from ..controllers import ANTSM
+from ..controllers.task_space import (
     TaskSpaceANTSM,
     TaskSpaceCNTSM,
     TaskSpaceComputedTorque,
     TaskSpaceNTSM,
     TaskSpaceTDC,
 )
-from .errors import ParameterError
-from .metrics import position_rmse
-from .signals import MeasurementNoise, SineDisturbance
-from .simulate import Result, simulate
+from ..errors import ParameterError
+from ..metrics import position_rmse
+from ..plants import robots
+from ..signals import MeasurementNoise, SineDisturbance
+from ..simulation import Result, RunInfo, simulate
+from . import paper, scenarios
 
 __all__ = ["CARTESIAN_CONTROLLERS", "PANDA_CIRCLE_CONTROLLERS", "TASK_CONTROLLERS",
            "PANDA_CIRCLE", "task_controller", "cartesian_trajectory", "run_cartesian",
@@ -133,8 +134,8 @@ def run_cartesian(case: int, controller: str, **overrides) -> Result:
             :func:`tdcontrol.paper.run`.
 
     Returns:
-        A :class:`~tdcontrol.simulate.Result` with ``x``, ``x_d``;
-        ``settings["case"]`` is the case, ``settings["space"]`` is ``"task"``.
+        A :class:`~tdcontrol.simulation.Result` with ``x``, ``x_d``; ``info.case`` is the
+        case.
     """
     own = "run_cartesian"
     name = v.check_choice(own, "controller", controller, CARTESIAN_CONTROLLERS)
@@ -151,12 +152,10 @@ def run_cartesian(case: int, controller: str, **overrides) -> Result:
                            s["disturbance_phase"])
     traj = JointImage(paper.trajectory(case), arm.kinematics())
     q0 = paper.trajectory(case).sample(0.0)[0]
-    result = simulate(arm, ctrl, traj, duration=s["duration"], dt=s["dt"],
-                      substeps=s["substeps"], q0=q0, disturbance=dist, noise=noise,
-                      seed=s["seed"], velocity=s["velocity"])
-    result.settings["case"] = case
-    result.settings["space"] = "task"
-    return result
+    info = RunInfo(case=case, noise_variant=s["noise_variant"] if noise is not None else None)
+    return simulate(arm, ctrl, traj, duration=s["duration"], dt=s["dt"],
+                    substeps=s["substeps"], q0=q0, disturbance=dist, noise=noise,
+                    seed=s["seed"], velocity=s["velocity"], info=info)
 
 
 def with_end_effector(result: Result, kinematics, trajectory) -> Result:
@@ -184,15 +183,11 @@ _PAYLOAD_SCENARIO = "panda-payload"
 
 @functools.lru_cache(maxsize=4)
 def _panda_M_bar() -> tuple:
-    from .scenarios import scenario_M_bar
-
-    return tuple(scenario_M_bar(_PAYLOAD_SCENARIO)["M_bar"])
+    return tuple(scenarios.scenario_M_bar(_PAYLOAD_SCENARIO)["M_bar"])
 
 
 def _home() -> np.ndarray:
-    from .scenarios import info
-
-    return np.array(info(_PAYLOAD_SCENARIO).points[0])
+    return np.array(scenarios.info(_PAYLOAD_SCENARIO).points[0])
 
 
 def panda_circle_trajectory(kinematics=None, *, radius: float = PANDA_CIRCLE["radius"],
@@ -201,8 +196,6 @@ def panda_circle_trajectory(kinematics=None, *, radius: float = PANDA_CIRCLE["ra
     """The circle of ``panda-circle``: through the flange's position at the home pose (where
     it starts, at rest), in the vertical y-z plane, ``radius`` [m], ``frequency`` [Hz]."""
     if kinematics is None:
-        from . import robots
-
         kinematics = robots.load("panda").kinematics()
     start = kinematics.position(_home())
     u, w = np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0])
@@ -234,15 +227,13 @@ def run_panda_circle(controller: str = "antsm", **overrides) -> Result:
             ``mass_scale``, ``time_scale``, ...).
 
     Returns:
-        A :class:`~tdcontrol.simulate.Result` with ``x``, ``x_d``; ``settings["scenario"]``
-        holds the scenario's settings and windows.
+        A :class:`~tdcontrol.simulation.Result` with ``x``, ``x_d``; ``info.scenario`` holds
+        the scenario's settings and windows, ``info.tde`` the ``M_bar``.
 
     Raises:
         ParameterError: unknown controller or override, or a value out of range.
         MissingDependency: the ``robots`` extra is not installed.
     """
-    from . import robots, scenarios
-
     own = "run_panda_circle"
     name = v.check_choice(own, "controller", controller, PANDA_CIRCLE_CONTROLLERS)
     law = {"antsm-joint": "antsm"}.get(name, name)
@@ -286,14 +277,8 @@ def run_panda_circle(controller: str = "antsm", **overrides) -> Result:
     reference = joint_reference(kin, circle, home, t) if name == "antsm-joint" else circle
     dist = SineDisturbance(s["disturbance_amplitude"], s["disturbance_frequency"],
                            s["disturbance_phase"])
-    result = simulate(plant, ctrl, reference, duration=s["duration"], dt=s["dt"],
-                      substeps=s["substeps"], q0=home, disturbance=dist, seed=s["seed"],
-                      velocity=s["velocity"])
-    if name == "antsm-joint":
-        result = with_end_effector(result, kin, circle)
-    windows = _windows(s)
     limit = plant.torque_limit
-    result.settings["scenario"] = {
+    scenario = {
         "name": PANDA_CIRCLE["name"], "robot": "panda", "title": PANDA_CIRCLE["title"],
         "controller": name, "radius": radius, "frequency": frequency, **task_opts,
         "circle": circle.to_dict(), "payload_mass": s["payload_mass"],
@@ -302,10 +287,15 @@ def run_panda_circle(controller: str = "antsm", **overrides) -> Result:
         "mass_scale": s["mass_scale"], "friction_scale": s["friction_scale"],
         "error_scale": s["error_scale"], "time_scale": s["time_scale"],
         "torque_limit": None if limit is None else np.asarray(limit).tolist(),
-        "windows": {k: list(w) for k, w in windows.items()},
+        "windows": {k: list(w) for k, w in _windows(s).items()},
     }
-    result.settings["tde"] = None if name == "computed-torque" else {"M_bar": M_bar.tolist(),
-                                                                    "source": _PAYLOAD_SCENARIO}
+    tde = None if name == "computed-torque" else {"M_bar": M_bar.tolist(),
+                                                  "source": _PAYLOAD_SCENARIO}
+    result = simulate(plant, ctrl, reference, duration=s["duration"], dt=s["dt"],
+                      substeps=s["substeps"], q0=home, disturbance=dist, seed=s["seed"],
+                      velocity=s["velocity"], info=RunInfo(scenario=scenario, tde=tde))
+    if name == "antsm-joint":
+        result = with_end_effector(result, kin, circle)
     return result
 
 
@@ -318,10 +308,10 @@ def _windows(s) -> dict:
 
 def position_table(results) -> dict:
     """``{controller: {window: position RMSE [mm]}}`` of runs carrying ``x``, ``x_d``, over
-    each run's ``settings["scenario"]["windows"]`` (or ``t >= 1 s`` without them)."""
+    each run's ``info.scenario["windows"]`` (or ``t >= 1 s`` without them)."""
     out = {}
     for key, res in results.items():
-        windows = res.settings.get("scenario", {}).get("windows") or {
+        windows = (res.info.scenario or {}).get("windows") or {
             "after 1 s": (_STARTUP, float(res.t[-1]))}
         out[key] = {label: position_rmse(res, tuple(w)) for label, w in windows.items()}
         if not math.isfinite(sum(out[key].values())):
