@@ -111,6 +111,9 @@ __all__ = [
     "OVERRIDES",
     "WINDOW_NAMES",
     "ScenarioSpec",
+    "TaskScenarioSpec",
+    "TASK_SCENARIOS",
+    "register_task_scenario",
     "available",
     "info",
     "scenario_name",
@@ -226,18 +229,52 @@ OVERRIDES = tuple(sorted(set().union(*CONTROLLER_PARAMETERS.values(), _SHARED_NA
 # names
 
 
+@dataclass(frozen=True)
+class TaskScenarioSpec:
+    """A scenario whose controllers track an end-effector path, defined and run by another
+    module of the cases (:mod:`tdcontrol.cases.task_space` registers ``panda-circle``).
+
+    Attributes:
+        name, robot, kind, title: as for :class:`ScenarioSpec`.
+        duration: its length [s].
+        controllers: the controller names it runs, in table order.
+        overrides: the override names its ``run`` accepts.
+        run: ``run(controller, **overrides) -> Result``.
+    """
+
+    name: str
+    robot: str
+    kind: str
+    title: str
+    duration: float
+    controllers: tuple
+    overrides: tuple
+    run: Callable
+
+
+#: The task-space scenarios by name (:func:`register_task_scenario`).
+TASK_SCENARIOS: dict = {}
+
+
+def register_task_scenario(spec: TaskScenarioSpec) -> None:
+    """Make a task-space scenario known to :func:`available`, :func:`info` and
+    :func:`run_scenario` (the module defining it calls this once, at import)."""
+    TASK_SCENARIOS[spec.name] = spec
+
+
 def available() -> list[str]:
-    """The scenario names (``"panda-payload"``, ``"ur5-tracking"``)."""
-    return list(SCENARIOS)
+    """The scenario names (``"panda-payload"``, ``"ur5-tracking"``, ``"panda-circle"``)."""
+    return list(SCENARIOS) + list(TASK_SCENARIOS)
 
 
-def info(name: str) -> ScenarioSpec:
-    """The :class:`ScenarioSpec` of scenario ``name``.
+def info(name: str) -> ScenarioSpec | TaskScenarioSpec:
+    """The :class:`ScenarioSpec` (or :class:`TaskScenarioSpec`) of scenario ``name``.
 
     Raises:
         ParameterError: unknown name (the valid ones are listed).
     """
-    return SCENARIO_SPECS[v.check_choice("scenarios", "name", name, SCENARIOS)]
+    name = v.check_choice("scenarios", "name", name, available())
+    return TASK_SCENARIOS[name] if name in TASK_SCENARIOS else SCENARIO_SPECS[name]
 
 
 def scenario_name(robot: str, kind: str) -> str:
@@ -545,7 +582,8 @@ def run_scenario(name: str, controller: str = "antsm", **overrides) -> Result:
     """Simulate one controller on one scenario.
 
     Args:
-        name: one of :data:`SCENARIOS`.
+        name: one of :data:`SCENARIOS`, or a task-space scenario (:data:`TASK_SCENARIOS`,
+            run by its own module with its own controllers and overrides).
         controller: ``"antsm"``, ``"cntsm"``, ``"ntsm"``, ``"tdc"`` or ``"computed-torque"``.
         **overrides: gains by their paper names (``k, a, rho1, rho2, beta, eta, Delta,
             K_min, K_max, K0, adaptive, phi, switching, M_bar, L, accel_cutoff, tau_max``;
@@ -568,6 +606,8 @@ def run_scenario(name: str, controller: str = "antsm", **overrides) -> Result:
     """
     owner = "run_scenario"
     spec = info(name)
+    if isinstance(spec, TaskScenarioSpec):
+        return spec.run(controller, **overrides)
     controller = _check_controller(owner, controller)
     _check_overrides(owner, overrides, (controller,))
     plant, nominal, s = _build(owner, spec, overrides)

@@ -67,7 +67,7 @@ from . import paper, scenarios
 __all__ = ["CARTESIAN_CONTROLLERS", "PANDA_CIRCLE_CONTROLLERS", "TASK_CONTROLLERS",
            "PANDA_CIRCLE", "task_controller", "cartesian_trajectory", "run_cartesian",
            "joint_space_cartesian", "with_end_effector", "panda_circle_trajectory",
-           "run_panda_circle", "position_table"]
+           "run_panda_circle", "position_table", "PANDA_CIRCLE_OVERRIDES"]
 
 #: The task-space classes by their names in these cases.
 TASK_CONTROLLERS = {"tdc": TaskSpaceTDC, "ntsm": TaskSpaceNTSM, "cntsm": TaskSpaceCNTSM,
@@ -302,7 +302,7 @@ def run_panda_circle(controller: str = "antsm", **overrides) -> Result:
 def _windows(s) -> dict:
     t_end, t_p = s["duration"], s["payload_time"]
     if s["payload_mass"] <= 0.0 or t_p >= t_end:
-        return {"whole run": (min(_STARTUP, 0.5 * t_end), t_end)}
+        return {"after start-up": (min(_STARTUP, 0.5 * t_end), t_end)}
     return {"before payload": (min(_STARTUP, 0.5 * t_p), t_p), "after payload": (t_p, t_end)}
 
 
@@ -317,3 +317,13 @@ def position_table(results) -> dict:
         if not math.isfinite(sum(out[key].values())):
             out[key] = {label: None for label in windows}
     return out
+
+
+#: Every override :func:`run_panda_circle` accepts.
+PANDA_CIRCLE_OVERRIDES = tuple(sorted(
+    (set(scenarios.OVERRIDES) - {"noise_sigma", "noise_variant"}) | set(_CIRCLE_NAMES)))
+
+scenarios.register_task_scenario(scenarios.TaskScenarioSpec(
+    name=PANDA_CIRCLE["name"], robot="panda", kind="circle", title=PANDA_CIRCLE["title"],
+    duration=PANDA_CIRCLE["duration"], controllers=PANDA_CIRCLE_CONTROLLERS,
+    overrides=PANDA_CIRCLE_OVERRIDES, run=run_panda_circle))

@@ -44,10 +44,11 @@ def _configure_reproduce(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=nonnegative_int, default=0,
                    help="seed of the measurement noise, case 2's and the robots' (default: 0)")
     p.add_argument("--robots", action="store_true",
-                   help="also run the robot scenarios (panda-payload, ur5-tracking) with the "
-                        "same controllers and write DIR/<scenario>/ and a Robots section of "
-                        "the report; needs pip install 'tdcontrol[robots]'; --duration applies "
-                        "to them too (each lasts 10 s)")
+                   help="also run the robot scenarios (panda-payload, ur5-tracking, and "
+                        "panda-circle in task space) with the same controllers and write "
+                        "DIR/<scenario>/ and a Robots section of the report; needs pip "
+                        "install 'tdcontrol[robots]'; --duration applies to them too (each "
+                        "lasts 10 s)")
     p.add_argument("--no-progress", action="store_true",
                    help="no progress bar (it is shown only on a terminal anyway)")
 
@@ -89,8 +90,12 @@ def _run_reproduce(args) -> int:
     if st.robots:
         diverged += _print_robots(st.robots)
         print()
-    runs = sum(len(s.results) for s in st.sets) + sum(len(s.results) for s in st.robots)
-    wall = st.wall_time + sum(s.wall_time for s in st.robots)
+    if st.task_robots:
+        diverged += _print_task_robots(st.task_robots)
+        print()
+    robot_sets = (*st.robots, *st.task_robots)
+    runs = sum(len(s.results) for s in st.sets) + sum(len(s.results) for s in robot_sets)
+    wall = st.wall_time + sum(s.wall_time for s in robot_sets)
     print(f"{runs} runs simulated in {wall:.1f} s, {elapsed:.1f} s in all; report: "
           f"{args.out / 'report.html'}")
     for line in diverged:
@@ -132,6 +137,23 @@ def _print_robots(scenario_sets) -> list[str]:
     return diverged
 
 
+def _print_task_robots(task_sets) -> list[str]:
+    """The table of the task-space scenarios (Cartesian position RMSE per window [mm])."""
+    from ..studies.task_space import task_scenario_document
+
+    rows, diverged = [], []
+    for ts in task_sets:
+        doc = task_scenario_document(ts)
+        for name, rec in doc["controllers"].items():
+            cells = "; ".join(f"{w} {val:.4f}" for w, val in rec["position_rmse_mm"].items())
+            rows.append([ts.name, name, cells, rec["status"]])
+            if rec["status"] != "ok":
+                diverged.append(f"{ts.name} {name}: {rec['message']}")
+    print(text_table(rows, ["scenario", "controller", "position RMSE [mm] per window",
+                            "status"]))
+    return diverged
+
+
 COMMAND = Command(
     "reproduce", "run the paper's three cases and write figures, metrics and a report",
     "Run the paper's comparative study: cases 1-3 with the controllers antsm, cntsm, "
@@ -141,5 +163,7 @@ COMMAND = Command(
     "case2-noiseB, case3), DIR/<set>/ with the nine-panel and zoom figures, "
     "metrics.json, metrics.csv and results/<controller>.npz. With --robots, also "
     "the robot scenarios panda-payload and ur5-tracking (MuJoCo, about 2 x 5 x 10 s "
-    "of simulated time) in DIR/<scenario>/ and a Robots section of the report.",
+    "of simulated time) in DIR/<scenario>/ and a Robots section of the report, and the "
+    "task-space scenario panda-circle (6 x 10 s) in DIR/panda-circle/: its end-effector "
+    "figure, metrics.json / metrics.csv (position RMSE [mm]) and results.",
     _configure_reproduce, _run_reproduce)

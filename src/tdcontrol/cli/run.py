@@ -44,9 +44,10 @@ def _configure_run(p: argparse.ArgumentParser) -> None:
                         "overrides of tdcontrol.cases.scenarios.run_scenario: eta=300, "
                         "payload_mass=3, payload_time=2.5, noise_sigma=0...) and --duration")
     p.add_argument("--scenario", metavar="NAME",
-                   help="the robot scenario: payload or tracking with --robot, or the full "
-                        "name (panda-payload, ur5-tracking); default with --robot: its only "
-                        "scenario")
+                   help="the robot scenario: payload, tracking or circle with --robot, or "
+                        "the full name (panda-payload, ur5-tracking, panda-circle: the flange "
+                        "tracks a circle, task-space controllers); default with --robot: its "
+                        "first scenario")
     p.add_argument("--out", default="tdcontrol-run", metavar="DIR", type=Path,
                    help="output directory (default: tdcontrol-run)")
     p.add_argument("--duration", type=positive_float, metavar="SECONDS",
@@ -114,7 +115,7 @@ def _scenario_of(robot: str | None, scenario: str | None) -> str:
     from ..cases import scenarios
     from ..plants import robots
 
-    specs = scenarios.SCENARIO_SPECS
+    specs = {name: scenarios.info(name) for name in scenarios.available()}
     arms = tuple(dict.fromkeys(spec.robot for spec in specs.values()))
     if robot is not None and robot not in arms:
         if robot in robots.available() or robot == "two-link":
@@ -134,10 +135,8 @@ def _scenario_of(robot: str | None, scenario: str | None) -> str:
                           + extra)
     own = {spec.kind: name for name, spec in specs.items() if spec.robot == robot}
     if scenario is None:
-        if len(own) == 1:
-            return next(iter(own.values()))
-        raise UsageError(f"run: give --scenario for robot {robot!r}: "
-                          f"{', '.join(own)}")
+        # The robot's first scenario: its joint-space one (panda: payload, not circle).
+        return next(iter(own.values()))
     if scenario in own:
         return own[scenario]
     if scenario in own.values():
@@ -146,10 +145,10 @@ def _scenario_of(robot: str | None, scenario: str | None) -> str:
     raise UsageError(f"run: robot {robot!r} has no scenario {scenario!r}; valid: {valid}")
 
 
-def _robot_overrides(args) -> dict:
-    """``--duration`` and the ``--set KEY=VALUE`` overrides of a robot run, in that order."""
+def _robot_overrides(args, allowed) -> dict:
+    """``--duration`` and the ``--set KEY=VALUE`` overrides of a robot run, in that order;
+    ``allowed``: the scenario's override names."""
     from ..cases import run_files as config
-    from ..cases import scenarios
 
     overrides = {}
     if args.duration is not None:
@@ -159,7 +158,7 @@ def _robot_overrides(args) -> dict:
         key = key.strip()
         if not sep or not key:
             raise UsageError(f"--set must be KEY=VALUE, got {item!r}")
-        v.check_no_unknown("--set", [key], scenarios.OVERRIDES, what="key")
+        v.check_no_unknown("--set", [key], allowed, what="key")
         try:
             overrides[key] = config.parse_value(text)
         except TdcontrolError as exc:
@@ -180,8 +179,12 @@ def _run_robot(args) -> int:
         raise UsageError("run: --robot/--scenario cannot be combined with --case or --config")
     name = _scenario_of(args.robot, args.scenario)
     controller = args.controller or "antsm"
-    overrides = _robot_overrides(args)
     spec = scenarios.info(name)
+    if isinstance(spec, scenarios.TaskScenarioSpec):
+        from ._task_space import run_task_robot
+
+        return run_task_robot(args, spec, controller, _robot_overrides(args, spec.overrides))
+    overrides = _robot_overrides(args, scenarios.OVERRIDES)
     start = time.perf_counter()
     result = scenarios.run_scenario(name, controller, **overrides)
     wall = time.perf_counter() - start

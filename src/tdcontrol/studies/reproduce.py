@@ -164,6 +164,8 @@ class Study:
         claims: the output of :func:`evaluate_claims`.
         wall_time: seconds spent simulating the paper's cases.
         robots: the robot scenarios' :class:`ScenarioSet` s (empty unless asked for).
+        task_robots: the task-space scenarios' sets
+            (:class:`~tdcontrol.studies.task_space.TaskScenarioSet`, with ``robots``).
     """
 
     sets: tuple
@@ -174,6 +176,7 @@ class Study:
     claims: dict = field(default_factory=dict)
     wall_time: float = 0.0
     robots: tuple = ()
+    task_robots: tuple = ()
 
     def set(self, key: str) -> RunSet:
         for s in self.sets:
@@ -711,7 +714,9 @@ def reproduce(out="tdcontrol-results", *, cases: Sequence[int] = paper.CASES,
             ``controllers``, ``duration`` and ``seed`` apply to the robot scenarios too.
         formats: figure formats.
         robots: also run the robot scenarios (:func:`run_robots`) and write them beside the
-            cases, with a section of the report. Checked before anything runs.
+            cases, with a section of the report, and the task-space scenarios
+            (``panda-circle``: :func:`tdcontrol.studies.task_space.write_task_scenario_set`,
+            not in the report). Checked before anything runs.
         progress: ``progress(phase, done, total, label)`` with phase ``"simulate"`` (one step
             per run of the paper's cases), ``"robots"`` (one per robot run), then ``"write"``
             (called before and after each set is written).
@@ -734,7 +739,22 @@ def reproduce(out="tdcontrol-results", *, cases: Sequence[int] = paper.CASES,
     st = run_study(cases, noise_variants, controllers, duration=duration, seed=seed,
                    progress=progress)
     if robots:
+        from ..cases import scenarios
+        from .task_space import run_task_scenarios
+
         sets = run_robots(None, controllers, duration=duration, seed=seed, progress=progress)
-        st = dataclasses.replace(st, robots=sets)
+        # The task-space scenarios run the same laws in task space, and ANTSM in joint space
+        # through inverse kinematics alongside ANTSM.
+        wanted = set(controllers) | ({"antsm-joint"} if "antsm" in controllers else set())
+        task_sets = tuple(
+            run_task_scenarios([name], [c for c in spec.controllers if c in wanted],
+                               duration=duration, seed=seed, progress=progress)[0]
+            for name, spec in scenarios.TASK_SCENARIOS.items())
+        st = dataclasses.replace(st, robots=sets, task_robots=task_sets)
     write_study(st, out, formats=formats, progress=progress)
+    if st.task_robots:
+        from .task_space import write_task_scenario_set
+
+        for ts in st.task_robots:
+            write_task_scenario_set(ts, Path(out) / ts.name, formats=formats)
     return st

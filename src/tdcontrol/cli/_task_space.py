@@ -1,0 +1,41 @@
+"""``tdcontrol run --robot panda --scenario circle``: one controller on a task-space scenario."""
+
+from __future__ import annotations
+
+import shlex
+import sys
+from pathlib import Path
+
+from ._common import EXIT_DIVERGED, EXIT_OK, PROG, text_table
+
+
+def run_task_robot(args, spec, controller: str, overrides: dict) -> int:
+    """Run ``controller`` on the task-space scenario ``spec`` and write its set into
+    ``args.out`` (:func:`tdcontrol.studies.task_space.write_task_scenario_set`)."""
+    from ..studies.task_space import TaskScenarioSet, write_task_scenario_set
+
+    result = spec.run(controller, **overrides)
+    task_set = TaskScenarioSet(spec.name, {controller: result}, result.wall_time)
+    words = ["tdcontrol", "run", "--robot", spec.robot, "--scenario", spec.kind,
+             "--controller", controller]
+    for item in args.sets:
+        words += ["--set", item]
+    if args.duration is not None:
+        words += ["--duration", f"{args.duration:g}"]
+    command = " ".join(shlex.quote(w) for w in words)
+    out = Path(args.out)
+    paths = write_task_scenario_set(task_set, out, formats=args.formats,
+                                    key=f"{spec.name}-{controller}",
+                                    settings={"overrides": overrides, "command": command})
+    rec = paths["document"]["controllers"][controller]
+    rows = [[label, f"{val:.4f}"] for label, val in rec["position_rmse_mm"].items()]
+    rows.append(["whole run", f"{rec['position_rmse_mm_whole_run']:.4f}"])
+    print(f"{spec.name} ({spec.title}), {controller}, {float(result.t[-1]):g} s, "
+          f"{result.status}")
+    print(text_table(rows, ["window", "position RMSE [mm]"]))
+    print(f"wrote {paths['metrics']}, the end-effector figure and results/{controller}.npz "
+          f"in {out}")
+    if not result.ok:
+        print(f"{PROG}: warning: diverged: {result.message}", file=sys.stderr)
+        return EXIT_DIVERGED
+    return EXIT_OK
