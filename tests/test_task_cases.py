@@ -104,3 +104,85 @@ def test_panda_circle_overrides():
         task_space.run_panda_circle("tdc", eta=3.0)
     with pytest.raises(ParameterError, match="run_panda_circle.radius must be > 0, got -1"):
         task_space.run_panda_circle("tdc", radius=-1.0)
+
+
+# ---------------------------------------------------------------------------------------------
+# wiring: robots.run, scenarios, the command line
+
+
+@pytest.mark.robots
+def test_panda_circle_is_a_registered_scenario():
+    pytest.importorskip("mujoco")
+    from tdcontrol import robots
+    from tdcontrol.cases import scenarios
+
+    assert "panda-circle" in robots.scenarios()
+    spec = scenarios.info("panda-circle")
+    assert (spec.robot, spec.kind, spec.duration) == ("panda", "circle", 10.0)
+    assert spec.controllers == task_space.PANDA_CIRCLE_CONTROLLERS
+    res = robots.run("panda-circle", controller="antsm-joint", duration=0.3)
+    assert res.ok and res.x.shape == (301, 3)
+    assert res.info.scenario["name"] == "panda-circle"
+
+
+def _cli(argv):
+    import contextlib
+    import io
+
+    from tdcontrol import cli
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        status = cli.main(argv)
+    return status, out.getvalue(), err.getvalue()
+
+
+@pytest.mark.robots
+def test_cli_run_panda_circle(tmp_path):
+    pytest.importorskip("mujoco")
+    import json
+
+    out = tmp_path / "run"
+    status, stdout, stderr = _cli(["run", "--robot", "panda", "--scenario", "circle",
+                                   "--controller", "computed-torque", "--duration", "0.5",
+                                   "--set", "radius=0.02", "--out", str(out)])
+    assert status == 0, stderr
+    assert "position RMSE [mm]" in stdout
+    doc = json.loads((out / "metrics.json").read_text())
+    assert doc["scenario"] == "panda-circle"
+    assert doc["settings"]["overrides"] == {"duration": 0.5, "radius": 0.02}
+    assert doc["settings"]["command"].startswith(
+        "tdcontrol run --robot panda --scenario circle --controller computed-torque")
+    rec = doc["controllers"]["computed-torque"]
+    assert rec["controller"] == "task-computed-torque"
+    assert rec["position_rmse_mm_whole_run"] > 0.0
+    assert (out / "panda-circle-computed-torque-end-effector.png").stat().st_size > 10_000
+    assert (out / "results" / "computed-torque.npz").exists()
+    # The full name works too; a key of no scenario is one error line.
+    assert _cli(["run", "--scenario", "panda-circle", "--duration", "0.2", "--out",
+                 str(tmp_path / "b")])[0] == 0
+    status, _, stderr = _cli(["run", "--robot", "panda", "--scenario", "circle", "--set",
+                              "noise_sigma=0.1", "--out", str(tmp_path / "c")])
+    assert status == 2
+    assert stderr.startswith("tdcontrol: error: --set: unknown key 'noise_sigma'")
+    # Without --scenario the Panda keeps its joint-space scenario.
+    assert _cli(["run", "--robot", "panda", "--duration", "0.1", "--out",
+                 str(tmp_path / "d")])[0] == 0
+    assert json.loads((tmp_path / "d" / "metrics.json").read_text())["scenario"] == (
+        "panda-payload")
+
+
+@pytest.mark.robots
+def test_reproduce_robots_includes_panda_circle(tmp_path):
+    pytest.importorskip("mujoco")
+    import json
+
+    out = tmp_path / "study"
+    status, stdout, stderr = _cli(["reproduce", "--robots", "--case", "1", "--noise-variant",
+                                   "A", "--duration", "0.3", "--out", str(out),
+                                   "--no-progress"])
+    assert status == 0, stderr
+    doc = json.loads((out / "panda-circle" / "metrics.json").read_text())
+    assert list(doc["controllers"]) == list(task_space.PANDA_CIRCLE_CONTROLLERS)
+    assert (out / "panda-circle" / "panda-circle-end-effector.png").exists()
+    assert "panda-circle  antsm-joint" in stdout
