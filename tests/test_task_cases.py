@@ -186,3 +186,8 @@ def test_reproduce_robots_includes_panda_circle(tmp_path):
     assert list(doc["controllers"]) == list(task_space.PANDA_CIRCLE_CONTROLLERS)
     assert (out / "panda-circle" / "panda-circle-end-effector.png").exists()
     assert "panda-circle  antsm-joint" in stdout
+    md = (out / "report.md").read_text()
+    section = md.split("## Robots in task space")[1]
+    assert "(panda-circle/panda-circle-end-effector.png)" in section
+    rmse = doc["controllers"]["antsm"]["position_rmse_mm"]["after start-up"]
+    assert f"| antsm | proposed, eq. 39, in task space | {rmse:.4g} |" in section

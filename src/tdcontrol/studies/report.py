@@ -185,8 +185,8 @@ def render(document: Mapping, out) -> tuple[str, str]:
     Args:
         document: the study as plain data (:func:`tdcontrol.studies.reproduce.report_document`):
             ``version``, ``wall_time``, ``duration``, ``seed``, ``claims``, ``thresholds``,
-            ``paper_controllers``, ``roles``, ``setup``, and ``sets`` / ``robots``, one entry
-            per written set (its metrics ``document``, ``figures``, ``peaks``...).
+            ``paper_controllers``, ``roles``, ``setup``, and ``sets`` / ``robots`` /
+            ``task_robots``, one entry per written set (its metrics ``document``, ``figures``, ``peaks``...).
         out: the output directory (figure links in the entries are relative to it).
 
     Returns:
@@ -253,6 +253,9 @@ def render(document: Mapping, out) -> tuple[str, str]:
     robots = study.get("robots", ())
     if robots:
         blocks += _robot_section(robots)
+    task_robots = study.get("task_robots", ())
+    if task_robots:
+        blocks += _task_space_section(task_robots)
 
     # Files.
     blocks.append(_h(2, "Files"))
@@ -275,6 +278,11 @@ def render(document: Mapping, out) -> tuple[str, str]:
             "and 'after payload', saturation_fraction), `metrics.csv`, "
             "`<scenario>-overview.png`, `<scenario>-zoom.png` (with a payload in the run) and "
             "`results/<controller>.npz`.")
+    if task_robots:
+        files.append(
+            "Task space: `<scenario>/` (" + ", ".join(f"`{e['name']}`" for e in task_robots)
+            + ") with `metrics.json` (Cartesian position RMSE [mm] per window), `metrics.csv`, "
+            "`<scenario>-end-effector.png` and `results/<controller>.npz`.")
     blocks.append(_ul(files))
     title = "tdcontrol: reproduction of the paper's study"
     return blocks_to_markdown(blocks), blocks_to_html(blocks, title)
@@ -814,6 +822,43 @@ def _robot_section(robots) -> list:
         f"{sum(e['wall_time'] for e in robots):.1f} s."))
     for entry in robots:
         blocks += _scenario_blocks(entry)
+    return blocks
+
+
+#: What each controller of a task-space scenario stands for.
+_TASK_ROLES = {"antsm": "proposed, eq. 39, in task space", "cntsm": "Controller 2, eq. 37, "
+               "in task space", "ntsm": "Controller 3, eq. 38, in task space",
+               "tdc": "classical TDC, eq. 6, in task space",
+               "antsm-joint": "ANTSM in joint space, through inverse kinematics",
+               "computed-torque": "operational-space computed torque, nominal model"}
+
+
+def _task_space_section(entries) -> list:
+    """The task-space scenarios: the end effector's position RMSE [mm] and figure. Each entry:
+    ``name``, ``document`` (:func:`tdcontrol.studies.task_space.task_scenario_document`) and
+    ``figure`` (``{"path", "png"}`` or None)."""
+    blocks = [_h(2, "Robots in task space")]
+    blocks.append(_p(
+        "The same laws on the end-effector error (`tdcontrol.cases.task_space`): the sliding "
+        "surface and reaching law act on x_d - x, the TDE stays in joint space, the task "
+        "acceleration is resolved by damped least squares with a nullspace posture task. "
+        "Errors are the Euclidean distance |x_d - x| in mm."))
+    for entry in entries:
+        doc = entry["document"]
+        blocks.append(_h(3, f"{entry['name']}: {doc['title']}"))
+        labels = list(doc["windows"])
+        rows = []
+        for name, rec in doc["controllers"].items():
+            rows.append([name, _TASK_ROLES.get(name, ""),
+                         *(_num(rec["position_rmse_mm"][w], 4) for w in labels),
+                         _num(rec["position_rmse_mm_whole_run"], 4), rec["status"]])
+        blocks.append(_table(["controller", "role", *(f"{w} [mm]" for w in labels),
+                              "whole run [mm]", "status"], rows))
+        fig = entry.get("figure")
+        if fig:
+            blocks.append(_fig(fig["path"], fig["png"],
+                               f"{entry['name']}: the end effector against its reference, the "
+                               "distance |x_d - x| (log scale) and the path."))
     return blocks
 
 

@@ -654,7 +654,16 @@ def report_document(study: Study, written: Mapping, out) -> dict:
                   "tdc": tdc},
         "sets": [report_entry(rs, written["sets"][rs.key], out) for rs in study.sets],
         "robots": [report_entry(ss, written["robots"][ss.name], out) for ss in study.robots],
+        "task_robots": [_task_entry(ts, written["task_robots"][ts.name], out)
+                        for ts in study.task_robots],
     }
+
+
+def _task_entry(task_set, paths: Mapping, out) -> dict:
+    """The report entry of a written task-space scenario set: its document and figure."""
+    figs = [f for f in paths["figures"] if Path(f).suffix == ".png"] or list(paths["figures"])
+    figure = None if not figs else {"path": _relative(figs[0], Path(out)), "png": paths["png"]}
+    return {"name": task_set.name, "document": paths["document"], "figure": figure}
 
 
 def write_study(study: Study, out, *, formats: Sequence[str] = ("png",),
@@ -663,7 +672,8 @@ def write_study(study: Study, out, *, formats: Sequence[str] = ("png",),
 
     Returns:
         ``{"sets": {key: paths of write_run_set}, "robots": {scenario: paths of
-        write_scenario_set}, "claims": path, "metrics_csv": path, "report_md": path,
+        write_scenario_set}, "task_robots": {scenario: paths of write_task_scenario_set}
+        (with task-space scenarios), "claims": path, "metrics_csv": path, "report_md": path,
         "report_html": path}``.
     """
     from . import report
@@ -690,6 +700,12 @@ def write_study(study: Study, out, *, formats: Sequence[str] = ("png",),
         rows += documents.metrics_rows(paths["document"])
         if progress is not None:
             progress("write", i + 1, total, keys[i])
+    if study.task_robots:
+        from .task_space import write_task_scenario_set
+
+        written["task_robots"] = {ts.name: write_task_scenario_set(ts, out / ts.name,
+                                                                   formats=formats)
+                                  for ts in study.task_robots}
     written["metrics_csv"] = out / "metrics.csv"
     documents.write_csv(written["metrics_csv"], rows)
     written["claims"] = out / "claims.json"
@@ -715,8 +731,8 @@ def reproduce(out="tdcontrol-results", *, cases: Sequence[int] = paper.CASES,
         formats: figure formats.
         robots: also run the robot scenarios (:func:`run_robots`) and write them beside the
             cases, with a section of the report, and the task-space scenarios
-            (``panda-circle``: :func:`tdcontrol.studies.task_space.write_task_scenario_set`,
-            not in the report). Checked before anything runs.
+            (``panda-circle``: :func:`tdcontrol.studies.task_space.write_task_scenario_set`)
+            with a section of their own. Checked before anything runs.
         progress: ``progress(phase, done, total, label)`` with phase ``"simulate"`` (one step
             per run of the paper's cases), ``"robots"`` (one per robot run), then ``"write"``
             (called before and after each set is written).
@@ -752,9 +768,4 @@ def reproduce(out="tdcontrol-results", *, cases: Sequence[int] = paper.CASES,
             for name, spec in scenarios.TASK_SCENARIOS.items())
         st = dataclasses.replace(st, robots=sets, task_robots=task_sets)
     write_study(st, out, formats=formats, progress=progress)
-    if st.task_robots:
-        from .task_space import write_task_scenario_set
-
-        for ts in st.task_robots:
-            write_task_scenario_set(ts, Path(out) / ts.name, formats=formats)
     return st

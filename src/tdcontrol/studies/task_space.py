@@ -149,9 +149,10 @@ def write_task_scenario_set(task_set: TaskScenarioSet, directory, *,
     ``results/<controller>.npz``; ``key`` defaults to the scenario's name.
 
     Returns:
-        ``{"figures": [...], "metrics": path, "csv": path, "results": [...], "document": doc}``.
+        ``{"figures": [...], "png": the figure's PNG bytes, "metrics": path, "csv": path,
+        "results": [...], "document": doc}``.
     """
-    from ..plotting import end_effector_figure, save_figure
+    from ..plotting import end_effector_figure, png_bytes, save_figure
 
     out = Path(directory)
     out.mkdir(parents=True, exist_ok=True)
@@ -164,11 +165,12 @@ def write_task_scenario_set(task_set: TaskScenarioSet, directory, *,
     fig = end_effector_figure(task_set.results, title=f"{key}: {task_set.spec.title}",
                               events=events)
     figures = save_figure(fig, out / f"{key}-end-effector", formats)
+    png = png_bytes(fig)
     metrics_path = out / "metrics.json"
     _atomic.write_text(metrics_path, json.dumps(doc, indent=2, allow_nan=False))
     csv_path = out / "metrics.csv"
     _atomic.write_text(csv_path, _csv(doc))
     results = [res.save(out / "results" / f"{name}.npz")
                for name, res in task_set.results.items()]
-    return {"figures": figures, "metrics": metrics_path, "csv": csv_path, "results": results,
-            "document": doc}
+    return {"figures": figures, "png": png, "metrics": metrics_path, "csv": csv_path,
+            "results": results, "document": doc}
