@@ -285,9 +285,10 @@ def scenario_name(robot: str, kind: str) -> str:
         ParameterError: no scenario for that robot, or not of that kind (the valid ones are
             listed).
     """
-    arms = tuple(dict.fromkeys(s.robot for s in SCENARIO_SPECS.values()))
+    specs = [info(name) for name in available()]
+    arms = tuple(dict.fromkeys(s.robot for s in specs))
     robot = v.check_choice("scenario_name", "robot", robot, arms)
-    kinds = {s.kind: s.name for s in SCENARIO_SPECS.values() if s.robot == robot}
+    kinds = {s.kind: s.name for s in specs if s.robot == robot}
     kind = v.check_choice(f"scenario_name({robot!r})", "kind", kind, kinds)
     return kinds[kind]
 

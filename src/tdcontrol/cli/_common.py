@@ -132,3 +132,14 @@ def deg_pair(values) -> str:
     return " / ".join("n/a" if x is None else f"{math.degrees(x):.4f}" for x in values)
 
 
+def robot_run_command(args, robot: str, kind: str, controller: str) -> str:
+    """The ``tdcontrol run --robot ...`` command line that repeats a robot run."""
+    import shlex
+
+    words = ["tdcontrol", "run", "--robot", robot, "--scenario", kind, "--controller",
+             controller]
+    for item in args.sets:
+        words += ["--set", item]
+    if args.duration is not None:
+        words += ["--duration", f"{args.duration:g}"]
+    return " ".join(shlex.quote(w) for w in words)

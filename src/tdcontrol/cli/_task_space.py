@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import shlex
 import sys
 from pathlib import Path
 
-from ._common import EXIT_DIVERGED, EXIT_OK, PROG, text_table
+from ._common import EXIT_DIVERGED, EXIT_OK, PROG, robot_run_command, text_table
 
 
 def run_task_robot(args, spec, controller: str, overrides: dict) -> int:
@@ -16,13 +15,7 @@ def run_task_robot(args, spec, controller: str, overrides: dict) -> int:
 
     result = spec.run(controller, **overrides)
     task_set = TaskScenarioSet(spec.name, {controller: result}, result.wall_time)
-    words = ["tdcontrol", "run", "--robot", spec.robot, "--scenario", spec.kind,
-             "--controller", controller]
-    for item in args.sets:
-        words += ["--set", item]
-    if args.duration is not None:
-        words += ["--duration", f"{args.duration:g}"]
-    command = " ".join(shlex.quote(w) for w in words)
+    command = robot_run_command(args, spec.robot, spec.kind, controller)
     out = Path(args.out)
     paths = write_task_scenario_set(task_set, out, formats=args.formats,
                                     key=f"{spec.name}-{controller}",

@@ -20,6 +20,7 @@ from ._common import (
     add_formats,
     deg_pair,
     positive_float,
+    robot_run_command,
     text_table,
 )
 
@@ -167,8 +168,6 @@ def _robot_overrides(args, allowed) -> dict:
 
 
 def _run_robot(args) -> int:
-    import shlex
-
     from .. import _atomic
     from .._version import __version__
     from ..cases import scenarios
@@ -190,13 +189,7 @@ def _run_robot(args) -> int:
     wall = time.perf_counter() - start
     ss = ScenarioSet(name=name, results={controller: result}, duration=float(result.t[-1]),
                      full_duration=spec.duration, wall_time=wall)
-    words = ["tdcontrol", "run", "--robot", spec.robot, "--scenario", spec.kind,
-             "--controller", controller]
-    for item in args.sets:
-        words += ["--set", item]
-    if args.duration is not None:
-        words += ["--duration", f"{args.duration:g}"]
-    command = " ".join(shlex.quote(w) for w in words)
+    command = robot_run_command(args, spec.robot, spec.kind, controller)
     out = Path(args.out)
     key = f"{name}-{controller}"
     paths = write_scenario_set(ss, out, formats=args.formats, figure_controllers=None,
