@@ -38,8 +38,16 @@ def test_cartesian_case_rejects_unknown_overrides_and_controllers():
         task_space.run_cartesian(1, "antsm", kp=3.0)
     with pytest.raises(ParameterError, match="run_cartesian.controller must be one of"):
         task_space.run_cartesian(1, "computed-torque")
-    with pytest.raises(ParameterError, match="task_controller.name must be one of"):
-        task_space.task_controller("pid", paper.arm().kinematics())
+    from tdcontrol.controllers import registry
+
+    with pytest.raises(ParameterError, match="controllers.task_space.name must be one of"):
+        registry.build_task_space("pid", paper.arm().kinematics())
+    with pytest.raises(ParameterError, match=r"controllers.build_task_space\('tdc'\): unknown"):
+        registry.build_task_space("tdc", paper.arm().kinematics(), eta=3.0)
+    ctrl = registry.build_task_space("computed-torque", paper.arm().kinematics(),
+                                     model=paper.arm(), kp=50.0)
+    assert ctrl.name == "task-computed-torque" and ctrl.kp.tolist() == [50.0, 50.0]
+    assert registry.task_space_parameters("ntsm")[:4] == ("k", "a", "rho2", "phi")
 
 
 def test_end_effector_figure_draws_the_runs(tmp_path):

@@ -42,21 +42,14 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import inspect
 import math
 
 import numpy as np
 
 from .. import _validate as v
 from ..cartesian import Circle, JointImage, joint_reference
-from ..controllers import ANTSM
-from ..controllers.task_space import (
-    TaskSpaceANTSM,
-    TaskSpaceCNTSM,
-    TaskSpaceComputedTorque,
-    TaskSpaceNTSM,
-    TaskSpaceTDC,
-)
+from ..controllers import build
+from ..controllers.registry import build_task_space, task_space_parameters
 from ..errors import ParameterError
 from ..metrics import position_rmse
 from ..plants import robots
@@ -64,14 +57,11 @@ from ..signals import MeasurementNoise, SineDisturbance
 from ..simulation import Result, RunInfo, simulate
 from . import paper, scenarios
 
-__all__ = ["CARTESIAN_CONTROLLERS", "PANDA_CIRCLE_CONTROLLERS", "TASK_CONTROLLERS",
-           "PANDA_CIRCLE", "task_controller", "cartesian_trajectory", "run_cartesian",
+__all__ = ["CARTESIAN_CONTROLLERS", "PANDA_CIRCLE_CONTROLLERS",
+           "PANDA_CIRCLE", "cartesian_trajectory", "run_cartesian",
            "joint_space_cartesian", "with_end_effector", "panda_circle_trajectory",
            "run_panda_circle", "position_table", "PANDA_CIRCLE_OVERRIDES"]
 
-#: The task-space classes by their names in these cases.
-TASK_CONTROLLERS = {"tdc": TaskSpaceTDC, "ntsm": TaskSpaceNTSM, "cntsm": TaskSpaceCNTSM,
-                    "antsm": TaskSpaceANTSM}
 #: Controllers of the two-link Cartesian case, in table order.
 CARTESIAN_CONTROLLERS = ("antsm", "cntsm", "ntsm", "tdc")
 #: Controllers of ``panda-circle``, in table order.
@@ -84,25 +74,6 @@ PANDA_CIRCLE = {"name": "panda-circle", "robot": "panda", "radius": 0.05, "frequ
 #: Settings of the resolution through the Jacobian, shared by every task-space controller.
 _TASK_OPTIONS = ("damping", "posture_kp", "posture_kd")
 _STARTUP = 1.0
-
-
-def _gain_names(cls) -> tuple:
-    """Keyword parameters of a controller class, the kinematics / model excluded."""
-    skip = {"self", "kinematics", "model", "dt"}
-    return tuple(p for p in inspect.signature(cls).parameters if p not in skip)
-
-
-def task_controller(name: str, kinematics, *, dt: float = 1e-3, **params):
-    """A task-space controller by its name in these cases (``"tdc"``, ``"ntsm"``,
-    ``"cntsm"``, ``"antsm"``), with the classes' defaults (the paper's gains) unless given.
-
-    Raises:
-        ParameterError: unknown name or parameter (the valid ones are listed).
-    """
-    name = v.check_choice("task_controller", "name", name, TASK_CONTROLLERS)
-    cls = TASK_CONTROLLERS[name]
-    v.check_no_unknown(f"task_controller({name!r})", params, _gain_names(cls))
-    return cls(kinematics, dt=dt, **params)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -139,13 +110,14 @@ def run_cartesian(case: int, controller: str, **overrides) -> Result:
     """
     own = "run_cartesian"
     name = v.check_choice(own, "controller", controller, CARTESIAN_CONTROLLERS)
-    allowed = _gain_names(TASK_CONTROLLERS[name]) + _RUN_NAMES + _ARM_NAMES
+    law = task_space_parameters(name)
+    allowed = law + _RUN_NAMES + _ARM_NAMES
     v.check_no_unknown(own, overrides, allowed, what="override")
     s = paper.case_settings(case, **overrides)
     arm = paper.arm(**{k: overrides[k] for k in _ARM_NAMES if k in overrides})
-    gains = {k: val for k, val in overrides.items() if k in _gain_names(TASK_CONTROLLERS[name])}
+    gains = {k: val for k, val in overrides.items() if k in law}
     base = {k: paper.PAPER_GAINS[k] for k in ("M_bar", "L")}
-    ctrl = task_controller(name, arm.kinematics(), dt=s["dt"], **{**base, **gains})
+    ctrl = build_task_space(name, arm.kinematics(), dt=s["dt"], **{**base, **gains})
     sigma = v.check_number(own, "noise_sigma", s["noise_sigma"], lo=0.0)
     noise = MeasurementNoise(sigma, s["noise_variant"]) if sigma > 0 else None
     dist = SineDisturbance(s["disturbance_amplitude"], s["disturbance_frequency"],
@@ -207,12 +179,12 @@ def _panda_controller(name, plant, nominal, kin, s, gains, M_bar, task_opts):
     lim = plant.torque_limit
     common = {"dt": s["dt"], "tau_max": gains.pop("tau_max", lim)}
     if name == "computed-torque":
-        return TaskSpaceComputedTorque(nominal, kin, **task_opts, **common, **gains)
+        return build_task_space(name, kin, model=nominal, **task_opts, **common, **gains)
     common["M_bar"] = gains.pop("M_bar", M_bar)
     common["L"] = gains.pop("L", s["dt"])
     if name == "antsm-joint":
-        return ANTSM(plant.n, **common, **gains)
-    return TASK_CONTROLLERS[name](kin, **task_opts, **common, **gains)
+        return build("antsm", plant.n, **common, **gains)
+    return build_task_space(name, kin, **task_opts, **common, **gains)
 
 
 def run_panda_circle(controller: str = "antsm", **overrides) -> Result:

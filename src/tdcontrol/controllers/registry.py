@@ -21,10 +21,19 @@ from .base import Controller
 from .baselines import ComputedTorque
 from .cntsm import CNTSM
 from .ntsm import NTSM
+from .task_space import (
+    TaskSpaceANTSM,
+    TaskSpaceCNTSM,
+    TaskSpaceComputedTorque,
+    TaskSpaceController,
+    TaskSpaceNTSM,
+    TaskSpaceTDC,
+)
 from .tdc import TDC
 
 __all__ = ["CONTROLLERS", "NAMES", "build", "controller_class", "parameters", "law_gains",
-           "tunable_gains", "is_model_based"]
+           "tunable_gains", "is_model_based", "TASK_SPACE", "build_task_space",
+           "task_space_parameters"]
 
 #: Controller name -> class, in the order tables list them.
 CONTROLLERS = {cls.name: cls for cls in (ANTSM, CNTSM, NTSM, TDC, ComputedTorque)}
@@ -108,3 +117,39 @@ def build(name: str, n: int | None = None, **params) -> Controller:
         return ctrl
     v.check_no_unknown(own, params, allowed)
     return cls(v.check_int(own, "n", 2 if n is None else n, lo=1), **params)
+
+
+#: The task-space forms (:mod:`.task_space`) by the name of the joint-space law they carry
+#: over; they are handed a kinematics instead of a joint count.
+TASK_SPACE = {"antsm": TaskSpaceANTSM, "cntsm": TaskSpaceCNTSM, "ntsm": TaskSpaceNTSM,
+              "tdc": TaskSpaceTDC, "computed-torque": TaskSpaceComputedTorque}
+
+
+def task_space_parameters(name: str) -> tuple[str, ...]:
+    """The parameters of the task-space form of ``name``, in signature order (its law's gains,
+    the task options ``orientation``, ``damping``, ``posture``, ``posture_kp``,
+    ``posture_kd``, the TDE's ``M_bar`` and ``L``, the options)."""
+    cls = TASK_SPACE[v.check_choice("controllers.task_space", "name", name, TASK_SPACE)]
+    skip = (*_STRUCTURAL, "kinematics")
+    return tuple(p for p in inspect.signature(cls).parameters if p not in skip)
+
+
+def build_task_space(name: str, kinematics, **params) -> TaskSpaceController:
+    """The task-space form of controller ``name`` on ``kinematics``, with ``params`` (every
+    other parameter at its default); ``"computed-torque"`` needs ``model``.
+
+    Raises:
+        ParameterError: unknown name or parameter (the valid ones are listed), or a value the
+            controller rejects.
+    """
+    allowed = (*task_space_parameters(name), "dt", "on_bad_measurement")
+    own = f"controllers.build_task_space({name!r})"
+    cls = TASK_SPACE[name]
+    if cls.model_based:
+        model = params.pop("model", None)
+        if model is None:
+            v.reject(own, "model", f"be given: {name!r} is handed a model explicitly", model)
+        v.check_no_unknown(own, params, allowed)
+        return cls(model, kinematics, **params)
+    v.check_no_unknown(own, params, allowed)
+    return cls(kinematics, **params)

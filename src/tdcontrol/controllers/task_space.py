@@ -46,11 +46,12 @@ from .. import _validate as v
 from ..errors import ParameterError, ParameterTypeError, ShapeError
 from ..kinematics import Kinematics, damped_pinv, rotation_error
 from . import _kernels as K
-from .antsm import adaptive_gains
+from .antsm import ANTSM, adaptive_gains
 from .base import Controller, _tde_params
-from .baselines import check_model
-from .cntsm import reaching_gains
-from .ntsm import surface_gains
+from .baselines import ComputedTorque, check_model
+from .cntsm import CNTSM, reaching_gains
+from .ntsm import NTSM, surface_gains
+from .tdc import TDC
 
 __all__ = ["TaskSpaceController", "TaskSpaceTDC", "TaskSpaceNTSM", "TaskSpaceCNTSM",
            "TaskSpaceANTSM", "TaskSpaceComputedTorque", "task_acceleration"]
@@ -323,6 +324,7 @@ class TaskSpaceTDC(TaskSpaceController):
 
     name = "task-tdc"
     task_law = "tdc"
+    law_gains = TDC.law_gains
 
     def __init__(self, kinematics, *, kp=100.0, kd=20.0, orientation=None, damping=1e-2,
                  posture=None, posture_kp=25.0, posture_kd=10.0, M_bar=0.05, L=1e-3, dt=1e-3,
@@ -348,7 +350,7 @@ class TaskSpaceNTSM(TaskSpaceController):
 
     name = "task-ntsm"
     task_law = "ntsm"
-    _SURFACE = ("k", "a", "phi")
+    law_gains = NTSM.law_gains
 
     def __init__(self, kinematics, *, k=1.0, a=1.2, rho2=2.0, phi=0.05, orientation=None,
                  damping=1e-2, posture=None, posture_kp=25.0, posture_kd=10.0, M_bar=0.05,
@@ -381,6 +383,7 @@ class TaskSpaceCNTSM(TaskSpaceNTSM):
 
     name = "task-cntsm"
     task_law = "cntsm"
+    law_gains = CNTSM.law_gains
 
     def __init__(self, kinematics, *, k=1.0, a=1.2, rho1=2.0, rho2=2.0, beta=0.5, phi=0.05,
                  orientation=None, damping=1e-2, posture=None, posture_kp=25.0,
@@ -402,6 +405,7 @@ class TaskSpaceANTSM(TaskSpaceNTSM):
 
     name = "task-antsm"
     task_law = "antsm"
+    law_gains = ANTSM.law_gains
 
     def __init__(self, kinematics, *, k=1.0, a=1.2, rho1=2.0, rho2=2.0, beta=0.5, eta=20.0,
                  Delta=0.002, K_min=2.0, K_max=10.0, K0=None, adaptive=True, phi=0.05,
@@ -445,6 +449,7 @@ class TaskSpaceComputedTorque(TaskSpaceController):
     law = K.LAW_COMPUTED_TORQUE
     model_based = True
     task_law = "tdc"
+    law_gains = ComputedTorque.law_gains
 
     def __init__(self, model, kinematics, *, kp=100.0, kd=20.0, include_friction=True,
                  orientation=None, damping=1e-2, posture=None, posture_kp=25.0, posture_kd=10.0,

@@ -186,7 +186,8 @@ def render(document: Mapping, out) -> tuple[str, str]:
         document: the study as plain data (:func:`tdcontrol.studies.reproduce.report_document`):
             ``version``, ``wall_time``, ``duration``, ``seed``, ``claims``, ``thresholds``,
             ``paper_controllers``, ``roles``, ``setup``, and ``sets`` / ``robots`` /
-            ``task_robots``, one entry per written set (its metrics ``document``, ``figures``, ``peaks``...).
+            ``task_robots``, one entry per written set (its metrics ``document``,
+            ``figures``, ``peaks``...).
         out: the output directory (figure links in the entries are relative to it).
 
     Returns:
