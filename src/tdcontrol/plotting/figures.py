@@ -82,6 +82,8 @@ STYLE = {
     "tdc": {"color": "#9467bd", "label": "TDC (classical, eq. 6)", "lw": 1.1, "z": 2},
     "computed-torque": {"color": "#7f7f7f", "label": "computed torque (model-based)",
                         "lw": 1.0, "z": 1},
+    "antsm-joint": {"color": "#ff7f0e", "label": "ANTSM in joint space (through IK)",
+                    "lw": 1.1, "z": 4},
 }
 _REFERENCE = {"color": "black", "ls": "--", "lw": 1.0, "label": "reference $q_d$"}
 _EXTRA_COLOURS = ("#ff7f0e", "#8c564b", "#e377c2", "#17becf", "#bcbd22")
@@ -933,3 +935,4 @@ def png_bytes(fig: Figure) -> bytes:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", metadata=_metadata("png"))
     return buf.getvalue()
+
