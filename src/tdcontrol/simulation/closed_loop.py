@@ -360,9 +360,11 @@ def _make_result(t, ref, log, n_done, status, value, wall, settings, info) -> Re
         res_status = "diverged"
         message = divergence_message(code, int(status[1]), int(status[2]), float(value[0]),
                                      n_done, t)
+    # The logged signals are the log's own rows (contiguous views of an array this run made
+    # and nobody else holds), not copies: a copy of every row cost 1 ms per 15 s run.
     return Result(
-        t=t[keep].copy(), q=q.copy(), dq=log[_loop.LOG_DQ, keep].copy(), q_d=q_d.copy(),
-        dq_d=ref[keep, 1, :].copy(), error=(q_d - q).copy(), tau=log[_loop.LOG_TAU, keep].copy(),
-        h=log[_loop.LOG_H, keep].copy(), h_hat=log[_loop.LOG_H_HAT, keep].copy(),
-        K_hat=log[_loop.LOG_K_HAT, keep].copy(), s=log[_loop.LOG_S, keep].copy(),
+        t=t[keep].copy(), q=q, dq=log[_loop.LOG_DQ, keep], q_d=q_d.copy(),
+        dq_d=ref[keep, 1, :].copy(), error=q_d - q, tau=log[_loop.LOG_TAU, keep],
+        h=log[_loop.LOG_H, keep], h_hat=log[_loop.LOG_H_HAT, keep],
+        K_hat=log[_loop.LOG_K_HAT, keep], s=log[_loop.LOG_S, keep],
         status=res_status, message=message, wall_time=wall, settings=settings, info=info)

@@ -208,8 +208,9 @@ def bench_single(repeat: int, c_source: str | None, log) -> dict:
             f"pairs); {out['us_per_step']:.2f} vs {out['c_us_per_step']:.2f} us per step; "
             f"C numbers {'identical' if out['c_identical'] else 'differ'}")
     if "c_const_ms" in out:
-        text += (f"\nsingle run vs C with the constants compiled in: C {out['c_const_ms']['min']:.1f}"
-                 f" ms -> ratio {out['ratio_const_min']:.2f} (min/min), "
+        text += (f"\nsingle run vs C with the constants compiled in: C "
+                 f"{out['c_const_ms']['min']:.1f} ms -> ratio {out['ratio_const_min']:.2f} "
+                 f"(min/min), "
                  f"{out['ratio_const_median']:.2f} (median of pairs), loop only "
                  f"{out['loop_ratio_const_median']:.2f}; C numbers "
                  f"{'identical' if out['c_const_identical'] else 'differ'}")
@@ -442,17 +443,13 @@ def bench_mujoco(duration: float, repeat: int, log) -> dict:
 
     For Panda and UR5 (the robots of the scenarios) with the Euler and RK4 integrators at 10
     substeps of 0.1 ms: ``simulate`` of the scenario's ANTSM with its sinusoidal disturbance
-    (every signal logged, the engine's acceleration evaluated once per sample for ``h``)
-    against ``mujoco.mj_step(m, d, nstep=10)`` once per sample on the same model, with a
-    constant torque and no controller. Reports each one's real-time factor (simulated over
-    wall time, loop only) and the overhead ``tdcontrol / bare - 1`` (median of pairs).
+    (every signal logged, ``h`` from the engine's acceleration) against
+    ``mujoco.mj_step(m, d, nstep=10)`` once per sample on the same model, driven by the torques
+    the closed loop applied minus the disturbance at the sample (the same path, no controller).
+    Reports each one's real-time factor (simulated over wall time, loop only) and the overhead
+    ``tdcontrol / bare - 1`` (median of pairs, and min/min).
     """
-    from ..cases import scenarios
-    from ..controllers import registry
-    from ..plants import robots
     from ..plants.mujoco import import_mujoco
-    from ..signals import SineDisturbance
-    from ..simulation import simulate
 
     try:
         mujoco = import_mujoco()
@@ -460,66 +457,75 @@ def bench_mujoco(duration: float, repeat: int, log) -> dict:
         log(f"mujoco: skipped ({exc})")
         return {"skipped": str(exc)}
     out = {"duration_s": duration, "repeat": repeat, "substeps": 10, "cases": {}}
-    dt, substeps = 1e-3, 10
-    n_samples = int(round(duration / dt)) + 1
     lines = []
     for name in ("panda-payload", "ur5-tracking"):
-        spec = scenarios.info(name)
-        st = scenarios.scenario_settings(name)
-        gains = scenarios.scenario_gains(name, "antsm")
-        M_bar = np.asarray(scenarios.scenario_M_bar(name)["M_bar"])
-        traj = scenarios.trajectory(name)
-        dist = SineDisturbance(st["disturbance_amplitude"], st["disturbance_frequency"],
-                               st["disturbance_phase"])
         for integrator in ("Euler", "RK4"):
-            plant = robots.load(spec.robot, integrator=integrator, damping=st["Fv"],
-                                frictionloss=st["Fc"])
-            m = plant.model
-            bare = mujoco.MjData(m)
-            applied = np.zeros((n_samples - 1, plant.n))
-
-            def run_bare():
-                # The engine alone on the same path: the torques the closed loop applied, minus
-                # the disturbance at the sample, set once per sample, nstep engine steps.
-                m.opt.timestep = dt / substeps
-                mujoco.mj_resetData(m, bare)
-                bare.qpos[:] = traj.sample(np.zeros(1))[0][0]
-                start = time.perf_counter()
-                for k in range(n_samples - 1):
-                    bare.qfrc_applied[:] = applied[k]
-                    mujoco.mj_step(m, bare, nstep=substeps)
-                return time.perf_counter() - start
-
-            def run_ours():
-                ctrl = registry.build("antsm", plant.n, dt=dt, L=dt, M_bar=M_bar,
-                                      tau_max=plant.torque_limit, **gains)
-                res = simulate(plant, ctrl, traj, duration=duration, dt=dt, substeps=substeps,
-                               disturbance=dist)
-                if res.status != "ok":
-                    raise RuntimeError(f"bench run {name} ({integrator}) diverged: "
-                                       f"{res.message}")
-                applied[:] = res.tau[:-1] - np.array([dist.evaluate(t, plant.n)
-                                                      for t in res.t[:-1]])
-                return res.wall_time
-
-            run_ours()  # warm up (kernels, engine caches)
-            ours, theirs = [], []
-            for _ in range(repeat):
-                theirs.append(run_bare())
-                ours.append(run_ours())
-            ours, theirs = np.array(ours), np.array(theirs)
-            row = {"robot": spec.robot, "integrator": integrator, "n": plant.n,
-                   "tdcontrol_s": _stats(ours, 1.0), "bare_s": _stats(theirs, 1.0),
-                   "overhead_median": float(np.median(ours / theirs) - 1.0),
-                   "overhead_min": float(ours.min() / theirs.min() - 1.0),
-                   "rtf": duration / float(ours.min()), "bare_rtf": duration / float(theirs.min())}
-            out["cases"][f"{spec.robot}-{integrator}"] = row
-            lines.append(f"{spec.robot} {integrator}: {row['rtf']:.1f}x real time vs bare "
-                         f"{row['bare_rtf']:.1f}x -> overhead {100 * row['overhead_median']:.0f} % "
-                         f"(median of pairs; {100 * row['overhead_min']:.0f} % min/min)")
+            row = _mujoco_pair(mujoco, name, integrator, duration, repeat)
+            out["cases"][f"{row['robot']}-{integrator}"] = row
+            lines.append(f"{row['robot']} {integrator}: {row['rtf']:.1f}x real time vs bare "
+                         f"{row['bare_rtf']:.1f}x -> overhead {100 * row['overhead_median']:.0f} %"
+                         f" (median of pairs; {100 * row['overhead_min']:.0f} % min/min)")
     log(f"mujoco closed loop ({duration:g} s, 10 substeps of 0.1 ms, ANTSM, disturbance, all "
         f"signals logged) vs bare mj_step(nstep=10): " + "; ".join(lines))
     return out
+
+
+def _mujoco_pair(mujoco, name: str, integrator: str, duration: float, repeat: int) -> dict:
+    """One row of :func:`bench_mujoco`: scenario ``name``'s robot with ``integrator``."""
+    from ..cases import scenarios
+    from ..controllers import registry
+    from ..plants import robots
+    from ..signals import SineDisturbance
+    from ..simulation import simulate
+
+    dt, substeps = 1e-3, 10
+    n_samples = int(round(duration / dt)) + 1
+    spec = scenarios.info(name)
+    st = scenarios.scenario_settings(name)
+    gains = scenarios.scenario_gains(name, "antsm")
+    M_bar = np.asarray(scenarios.scenario_M_bar(name)["M_bar"])
+    traj = scenarios.trajectory(name)
+    dist = SineDisturbance(st["disturbance_amplitude"], st["disturbance_frequency"],
+                           st["disturbance_phase"])
+    plant = robots.load(spec.robot, integrator=integrator, damping=st["Fv"],
+                        frictionloss=st["Fc"])
+    m = plant.model
+    bare = mujoco.MjData(m)
+    applied = np.zeros((n_samples - 1, plant.n))
+
+    def run_bare():
+        # The engine alone on the same path: the torques the closed loop applied, minus the
+        # disturbance at the sample, set once per sample, nstep engine steps.
+        m.opt.timestep = dt / substeps
+        mujoco.mj_resetData(m, bare)
+        bare.qpos[:] = traj.sample(np.zeros(1))[0][0]
+        start = time.perf_counter()
+        for k in range(n_samples - 1):
+            bare.qfrc_applied[:] = applied[k]
+            mujoco.mj_step(m, bare, nstep=substeps)
+        return time.perf_counter() - start
+
+    def run_ours():
+        ctrl = registry.build("antsm", plant.n, dt=dt, L=dt, M_bar=M_bar,
+                              tau_max=plant.torque_limit, **gains)
+        res = simulate(plant, ctrl, traj, duration=duration, dt=dt, substeps=substeps,
+                       disturbance=dist)
+        if res.status != "ok":
+            raise RuntimeError(f"bench run {name} ({integrator}) diverged: {res.message}")
+        applied[:] = res.tau[:-1] - np.array([dist.evaluate(t, plant.n) for t in res.t[:-1]])
+        return res.wall_time
+
+    run_ours()  # warm up (kernels, engine caches) and record the applied torques
+    ours, theirs = [], []
+    for _ in range(repeat):  # alternate, so the machine's load hits both alike
+        theirs.append(run_bare())
+        ours.append(run_ours())
+    ours, theirs = np.array(ours), np.array(theirs)
+    return {"robot": spec.robot, "integrator": integrator, "n": plant.n,
+            "tdcontrol_s": _stats(ours, 1.0), "bare_s": _stats(theirs, 1.0),
+            "overhead_median": float(np.median(ours / theirs) - 1.0),
+            "overhead_min": float(ours.min() / theirs.min() - 1.0),
+            "rtf": duration / float(ours.min()), "bare_rtf": duration / float(theirs.min())}
 
 
 _COMPILE_SCRIPT = """
