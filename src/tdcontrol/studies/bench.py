@@ -444,8 +444,9 @@ def bench_mujoco(duration: float, repeat: int, log) -> dict:
     For Panda and UR5 (the robots of the scenarios) with the Euler and RK4 integrators at 10
     substeps of 0.1 ms: ``simulate`` of the scenario's ANTSM with its sinusoidal disturbance
     (every signal logged, ``h`` from the engine's acceleration) against
-    ``mujoco.mj_step(m, d, nstep=10)`` once per sample on the same model, driven by the torques
-    the closed loop applied minus the disturbance at the sample (the same path, no controller).
+    ``mujoco.mj_step(m, d, nstep=10)`` once per sample on the same model, from the state the
+    closed loop logged at the sample, with the torque it applied minus the disturbance at the
+    sample (the same path, no controller).
     Reports each one's real-time factor (simulated over wall time, loop only) and the overhead
     ``tdcontrol / bare - 1`` (median of pairs, and min/min).
     """
@@ -492,15 +493,19 @@ def _mujoco_pair(mujoco, name: str, integrator: str, duration: float, repeat: in
     m = plant.model
     bare = mujoco.MjData(m)
     applied = np.zeros((n_samples - 1, plant.n))
+    path = np.zeros((2, n_samples - 1, plant.n))
 
     def run_bare():
-        # The engine alone on the same path: the torques the closed loop applied, minus the
-        # disturbance at the sample, set once per sample, nstep engine steps.
+        # The engine alone on the closed loop's path: each sample starts from the state the
+        # loop logged there and holds the torque it applied minus the disturbance at the
+        # sample, nstep engine steps. (Replaying the torques open loop drifts to another path,
+        # whose friction constraint costs the solver a different number of iterations.)
         m.opt.timestep = dt / substeps
         mujoco.mj_resetData(m, bare)
-        bare.qpos[:] = traj.sample(np.zeros(1))[0][0]
         start = time.perf_counter()
         for k in range(n_samples - 1):
+            bare.qpos[:] = path[0, k]
+            bare.qvel[:] = path[1, k]
             bare.qfrc_applied[:] = applied[k]
             mujoco.mj_step(m, bare, nstep=substeps)
         return time.perf_counter() - start
@@ -513,6 +518,7 @@ def _mujoco_pair(mujoco, name: str, integrator: str, duration: float, repeat: in
         if res.status != "ok":
             raise RuntimeError(f"bench run {name} ({integrator}) diverged: {res.message}")
         applied[:] = res.tau[:-1] - np.array([dist.evaluate(t, plant.n) for t in res.t[:-1]])
+        path[0], path[1] = res.q[:-1], res.dq[:-1]
         return res.wall_time
 
     run_ours()  # warm up (kernels, engine caches) and record the applied torques
