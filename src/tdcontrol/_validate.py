@@ -27,6 +27,7 @@ __all__ = [
     "check_choice",
     "check_mass_matrix",
     "check_delay_samples",
+    "MAX_DELAY_SAMPLES",
     "check_no_unknown",
     "closest",
     "reject",
@@ -287,8 +288,15 @@ def check_mass_matrix(owner: str, name: str, value, n: int) -> np.ndarray:
     return mat
 
 
+#: Longest TDE delay, in samples, a controller accepts: eq. (4) assumes the dynamics barely change
+#: over ``L``; ten samples already put a ten-sample lag into the loop, and a larger count is
+#: almost always a delay given in samples where seconds were meant.
+MAX_DELAY_SAMPLES = 10
+
+
 def check_delay_samples(owner: str, L, dt: float) -> int:
-    """The TDE delay ``L`` [s] as a whole number ``m >= 1`` of sample periods ``dt`` [s]."""
+    """The TDE delay ``L`` [s] as a whole number ``m`` of sample periods ``dt`` [s],
+    ``1 <= m <= MAX_DELAY_SAMPLES``."""
     L = check_number(owner, "L", L, lo=0.0, lo_open=True)
     m = round(L / dt)
     if m < 1 or abs(m * dt - L) > 1e-9 * max(1.0, L):
@@ -296,5 +304,11 @@ def check_delay_samples(owner: str, L, dt: float) -> int:
             f"{label(owner, 'L')} must be a whole number >= 1 of sample periods "
             f"(dt = {fmt(dt)} s), got {fmt(L)} s",
             owner=owner, name="L", value=L,
+        )
+    if m > MAX_DELAY_SAMPLES:
+        raise ParameterError(
+            f"{label(owner, 'L')} is in seconds and must be at most {MAX_DELAY_SAMPLES} sample "
+            f"periods ({fmt(MAX_DELAY_SAMPLES * dt)} s at dt = {fmt(dt)} s), got {fmt(L)} s "
+            f"({m} samples)", owner=owner, name="L", value=L,
         )
     return int(m)

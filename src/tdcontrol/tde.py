@@ -60,7 +60,7 @@ def estimate(q, tau, dt: float, M_bar, *, L: float | None = None, dq=None,
         tau: torques actually applied at those samples [N m], shape (N, n).
         dt: sample period [s].
         M_bar: the constant inertia estimate [kg m^2]: scalar, per joint, or SPD (n, n).
-        L: delay [s], a whole number >= 1 of samples; default one sample.
+        L: delay [s] (seconds, not samples), 1 to 10 sample periods; default one sample.
         dq: measured velocities [rad/s], shape (N, n); default backward differences of ``q``.
         accel_cutoff: low-pass cut-off [Hz] on the acceleration estimate, or None.
 

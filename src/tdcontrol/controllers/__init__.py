@@ -8,6 +8,7 @@ from .antsm import ANTSM
 from .base import Controller
 from .baselines import ComputedTorque
 from .cntsm import CNTSM
+from .gains import gains_for_dt, rescale_gains, scale_gains, time_scale_for_dt
 from .ntsm import NTSM
 from .registry import (
     CONTROLLERS,
@@ -31,4 +32,5 @@ from .tdc import TDC
 __all__ = ["Controller", "TDC", "NTSM", "CNTSM", "ANTSM", "ComputedTorque", "build",
            "parameters", "law_gains", "tunable_gains", "controller_class", "CONTROLLERS",
            "NAMES", "TaskSpaceController", "TaskSpaceTDC", "TaskSpaceNTSM", "TaskSpaceCNTSM",
-           "TaskSpaceANTSM", "TaskSpaceComputedTorque"]
+           "TaskSpaceANTSM", "TaskSpaceComputedTorque", "gains_for_dt", "rescale_gains",
+           "scale_gains", "time_scale_for_dt"]

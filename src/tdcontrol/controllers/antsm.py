@@ -7,7 +7,7 @@ import numpy as np
 from .. import _validate as v
 from ..errors import ParameterError
 from . import _kernels as K
-from .base import _tde_params
+from .base import _tde_params, default_gains
 from .cntsm import CNTSM
 
 __all__ = ["ANTSM", "SWITCHING", "adaptive_gains"]
@@ -68,7 +68,8 @@ class ANTSM(CNTSM):
         switching: ``"sat"`` (eq. 39) or ``"sign"`` (eq. 11).
         M_bar, L, dt, accel_cutoff, tau_max, on_bad_measurement: as for :class:`TDC`.
 
-    Defaults are the paper's section 4.2 values.
+    Defaults (gains left at None) are the paper's section 4.2 values at ``dt = 1 ms``, moved to
+    other sample periods by :func:`~tdcontrol.controllers.gains_for_dt`.
     """
 
     name = "antsm"
@@ -76,12 +77,15 @@ class ANTSM(CNTSM):
     law_gains = ("k", "a", "rho1", "rho2", "beta", "eta", "Delta", "K_min", "K_max", "phi",
                  "switching")
 
-    def __init__(self, n: int = 2, *, k=1.0, a=1.2, rho1=2.0, rho2=2.0, beta=0.5, eta=20.0,
-                 Delta=0.002, K_min=2.0, K_max=10.0, K0=None, adaptive=True, phi=0.05,
-                 switching="sat", M_bar=0.05, L=1e-3, dt=1e-3, accel_cutoff=None, tau_max=None,
+    def __init__(self, n: int = 2, *, k=None, a=None, rho1=None, rho2=None, beta=None, eta=None,
+                 Delta=None, K_min=None, K_max=None, K0=None, adaptive=True, phi=None,
+                 switching="sat", M_bar=0.05, L=None, dt=1e-3, accel_cutoff=None, tau_max=None,
                  on_bad_measurement="raise"):
         own = type(self).__name__
         n = v.check_int(own, "n", n, lo=1)
+        k, a, rho1, rho2, beta, phi, eta, Delta, K_min, K_max = default_gains(
+            own, self.name, dt, k=k, a=a, rho1=rho1, rho2=rho2, beta=beta, phi=phi, eta=eta,
+            Delta=Delta, K_min=K_min, K_max=K_max).values()
         self._init_sliding(own, n, k, a, phi, rho1, rho2, beta)
         for key, val in adaptive_gains(own, n, eta, Delta, K_min, K_max, K0, adaptive,
                                        switching).items():

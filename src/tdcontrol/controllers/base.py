@@ -18,6 +18,7 @@ import numpy as np
 from .. import _validate as v
 from ..errors import MeasurementError, ParameterError, ShapeError
 from . import _kernels as K
+from .gains import gains_for_dt
 
 __all__ = ["Controller", "BAD_MEASUREMENT_POLICIES"]
 
@@ -55,8 +56,9 @@ class Controller:
         self.n = v.check_int(own, "n", n, lo=1)
         self.dt = v.check_number(own, "dt", dt, lo=0.0, lo_open=True)
         self.M_bar = v.check_mass_matrix(own, "M_bar", M_bar, self.n)
-        self.L = v.check_number(own, "L", L, lo=0.0, lo_open=True)
-        self.delay_samples = v.check_delay_samples(own, L, self.dt)
+        # L is a delay in seconds; one sample of dt unless given.
+        self.L = self.dt if L is None else v.check_number(own, "L", L, lo=0.0, lo_open=True)
+        self.delay_samples = v.check_delay_samples(own, self.L, self.dt)
         if accel_cutoff is None:
             alpha = 1.0
         else:
@@ -272,6 +274,14 @@ class Controller:
     def __repr__(self):
         args = ", ".join(f"{k}={val!r}" for k, val in self.params().items())
         return f"{type(self).__name__}({args})"
+
+
+def default_gains(own: str, name: str, dt, **given) -> dict:
+    """``given`` with every None replaced by the default of law ``name`` at the sample period
+    ``dt`` [s] (:func:`~tdcontrol.controllers.gains_for_dt`), in the order given."""
+    dt = v.check_number(own, "dt", dt, lo=0.0, lo_open=True)
+    defaults = gains_for_dt(name, dt)
+    return {key: defaults[key] if value is None else value for key, value in given.items()}
 
 
 def _tde_params(ctrl: Controller) -> dict:

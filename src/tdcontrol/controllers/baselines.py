@@ -7,7 +7,7 @@ import numpy as np
 from .. import _validate as v
 from ..errors import ParameterTypeError
 from . import _kernels as K
-from .base import Controller
+from .base import Controller, default_gains
 
 __all__ = ["ComputedTorque"]
 
@@ -41,7 +41,7 @@ class ComputedTorque(Controller):
 
     Args:
         model: the nominal model.
-        kp: [1/s^2], kd: [1/s], > 0; defaults give poles at -10 rad/s as for :class:`TDC`.
+        kp: [1/s^2], kd: [1/s], > 0; defaults as for :class:`TDC` (poles at -10 rad/s at 1 ms).
         include_friction: add the model's friction to the feed-forward.
         dt: sample period [s].
         tau_max, on_bad_measurement: as for :class:`TDC`.
@@ -52,11 +52,12 @@ class ComputedTorque(Controller):
     law_gains = ("kp", "kd", "include_friction")
     model_based = True
 
-    def __init__(self, model, *, kp=100.0, kd=20.0, include_friction=True, dt=1e-3,
+    def __init__(self, model, *, kp=None, kd=None, include_friction=True, dt=1e-3,
                  tau_max=None, on_bad_measurement="raise"):
         own = type(self).__name__
         self.model = check_model(own, model)
         n = v.check_int(own, "n", model.n, lo=1)
+        kp, kd = default_gains(own, self.name, dt, kp=kp, kd=kd).values()
         self.kp = v.check_per_joint(own, "kp", kp, n, lo=0.0, lo_open=True)
         self.kd = v.check_per_joint(own, "kd", kd, n, lo=0.0, lo_open=True)
         self.include_friction = v.check_bool(own, "include_friction", include_friction)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from .. import _validate as v
 from . import _kernels as K
-from .base import Controller, _tde_params
+from .base import Controller, _tde_params, default_gains
 from .ntsm import surface_gains
 
 __all__ = ["CNTSM"]
@@ -36,18 +36,21 @@ class CNTSM(Controller):
         beta: reaching exponent, 0 < beta < 1.
         M_bar, L, dt, accel_cutoff, tau_max, on_bad_measurement: as for :class:`TDC`.
 
-    Defaults are the paper's section 4.2 values.
+    Defaults (gains left at None) are the paper's section 4.2 values at ``dt = 1 ms``, moved to
+    other sample periods by :func:`~tdcontrol.controllers.gains_for_dt`.
     """
 
     name = "cntsm"
     law = K.LAW_CNTSM
     law_gains = ("k", "a", "rho1", "rho2", "beta", "phi")
 
-    def __init__(self, n: int = 2, *, k=1.0, a=1.2, rho1=2.0, rho2=2.0, beta=0.5, phi=0.05,
-                 M_bar=0.05, L=1e-3, dt=1e-3, accel_cutoff=None, tau_max=None,
+    def __init__(self, n: int = 2, *, k=None, a=None, rho1=None, rho2=None, beta=None, phi=None,
+                 M_bar=0.05, L=None, dt=1e-3, accel_cutoff=None, tau_max=None,
                  on_bad_measurement="raise"):
         own = type(self).__name__
         n = v.check_int(own, "n", n, lo=1)
+        k, a, rho1, rho2, beta, phi = default_gains(own, self.name, dt, k=k, a=a, rho1=rho1,
+                                                    rho2=rho2, beta=beta, phi=phi).values()
         self._init_sliding(own, n, k, a, phi, rho1, rho2, beta)
         self._setup(n, dt=dt, M_bar=M_bar, L=L, accel_cutoff=accel_cutoff, tau_max=tau_max,
                     on_bad_measurement=on_bad_measurement, rows=self._sliding_rows())

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from .. import _validate as v
 from . import _kernels as K
-from .base import Controller, _tde_params
+from .base import Controller, _tde_params, default_gains
 
 __all__ = ["NTSM"]
 
@@ -32,17 +32,19 @@ class NTSM(Controller):
         rho2: reaching gain [rad/s^2], > 0. phi: boundary layer [rad], > 0.
         M_bar, L, dt, accel_cutoff, tau_max, on_bad_measurement: as for :class:`TDC`.
 
-    Defaults are the paper's section 4.2 values.
+    Defaults (gains left at None) are the paper's section 4.2 values at ``dt = 1 ms``, moved to
+    other sample periods by :func:`~tdcontrol.controllers.gains_for_dt`.
     """
 
     name = "ntsm"
     law = K.LAW_NTSM
     law_gains = ("k", "a", "rho2", "phi")
 
-    def __init__(self, n: int = 2, *, k=1.0, a=1.2, rho2=2.0, phi=0.05, M_bar=0.05, L=1e-3,
+    def __init__(self, n: int = 2, *, k=None, a=None, rho2=None, phi=None, M_bar=0.05, L=None,
                  dt=1e-3, accel_cutoff=None, tau_max=None, on_bad_measurement="raise"):
         own = type(self).__name__
         n = v.check_int(own, "n", n, lo=1)
+        k, a, rho2, phi = default_gains(own, self.name, dt, k=k, a=a, rho2=rho2, phi=phi).values()
         g = surface_gains(own, n, k, a, phi)
         self.k, self.a, self.phi = g["k"], g["a"], g["phi"]
         self.rho2 = v.check_per_joint(own, "rho2", rho2, n, lo=0.0, lo_open=True)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from .. import _validate as v
 from . import _kernels as K
-from .base import Controller, _tde_params
+from .base import Controller, _tde_params, default_gains
 
 __all__ = ["TDC"]
 
@@ -20,13 +20,16 @@ class TDC(Controller):
     (critically damped: ``kp = omega^2 = 100 s^-2``, ``kd = 2 omega = 20 s^-1``). That is about
     the bandwidth of the NTSM laws with the paper's ``k = 1, rho = 2`` near the surface, and
     two decades below the 1 kHz sample rate, so the TDE's one-sample lag stays negligible.
+    At other sample periods a gain left at None follows :func:`~tdcontrol.controllers.gains_for_dt`
+    (``omega = 10 / T_s`` rad/s with ``T_s = max(1, dt / 5 ms)``).
 
     Args:
         n: number of joints.
-        kp: position gain [1/s^2], > 0, scalar or per joint.
-        kd: velocity gain [1/s], > 0, scalar or per joint.
+        kp: position gain [1/s^2], > 0, scalar or per joint; default ``omega^2``.
+        kd: velocity gain [1/s], > 0, scalar or per joint; default ``2 omega``.
         M_bar: the constant inertia estimate [kg m^2]: scalar, per joint, or SPD (n, n).
-        L: TDE delay [s], a whole number >= 1 of samples.
+        L: TDE delay [s] (seconds, not samples): a whole number of sample periods from 1 to
+            ``MAX_DELAY_SAMPLES`` = 10; default one sample, ``L = dt``.
         dt: sample period [s].
         accel_cutoff: cut-off [Hz] of a first-order low-pass filter on the estimated
             acceleration, or None (no filter, the paper's setting).
@@ -38,10 +41,11 @@ class TDC(Controller):
     law = K.LAW_TDC
     law_gains = ("kp", "kd")
 
-    def __init__(self, n: int = 2, *, kp=100.0, kd=20.0, M_bar=0.05, L=1e-3, dt=1e-3,
+    def __init__(self, n: int = 2, *, kp=None, kd=None, M_bar=0.05, L=None, dt=1e-3,
                  accel_cutoff=None, tau_max=None, on_bad_measurement="raise"):
         own = type(self).__name__
         n = v.check_int(own, "n", n, lo=1)
+        kp, kd = default_gains(own, self.name, dt, kp=kp, kd=kd).values()
         self.kp = v.check_per_joint(own, "kp", kp, n, lo=0.0, lo_open=True)
         self.kd = v.check_per_joint(own, "kd", kd, n, lo=0.0, lo_open=True)
         self._setup(n, dt=dt, M_bar=M_bar, L=L, accel_cutoff=accel_cutoff, tau_max=tau_max,
