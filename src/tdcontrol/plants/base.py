@@ -1,11 +1,17 @@
 """The plant interface: what the simulator needs from a robot model.
 
-Two kinds of plant exist:
+Three kinds of plant exist:
 
 * **analytic** plants (``TwoLinkArm``) give a compiled forward-dynamics kernel through
   :meth:`Plant.kernel`; ``simulate`` then runs one fused compiled loop;
 * **engine** plants (``MujocoPlant``) step themselves: ``simulate`` calls :meth:`Plant.reset`
-  once and :meth:`Plant.advance` once per control sample.
+  once and :meth:`Plant.advance` once per control sample;
+* **Python** plants: a subclass that implements only ``mass_matrix(q)`` and ``bias(q, dq)``
+  (optionally ``friction(dq)`` and ``torque_limit``) runs through the same stepping loop, on
+  the generic :meth:`Plant.reset` / :meth:`Plant.advance` below: fixed-step RK4 of eq. (1) with
+  the disturbance at every stage, the fused loop's scheme operation for operation (so the
+  two-link arm written in Python matches the compiled loop to round-off). It is correct first
+  and slow: every RK4 stage is a Python call (about 40 per sample at ``substeps=10``).
 
 Every plant can also report ``mass_matrix(q)`` and ``bias(q, dq)`` for analysis and for the
 model-based baseline; controllers never see a plant (model-free), only ``ComputedTorque`` is
@@ -17,6 +23,9 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 
 import numpy as np
+
+from .. import _validate as v
+from ..errors import ParameterError, ParameterTypeError, ShapeError
 
 __all__ = ["Plant"]
 
@@ -53,15 +62,74 @@ class Plant(ABC):
         """Per-joint actuator limit [N m], shape (n,), or None if unlimited."""
         return None
 
-    # Engine plants implement these two; analytic plants run inside the fused loop instead.
-    def reset(self, q0, dq0) -> None:
-        """Put the plant at ``q0`` [rad], ``dq0`` [rad/s] (engine plants)."""
-        raise NotImplementedError(f"{type(self).__name__} runs in the compiled loop")
+    # The generic stepping of a Python plant; engine plants override both.
+    def reset(self, q0, dq0=None) -> None:
+        """Put the plant at ``q0`` [rad] with velocity ``dq0`` [rad/s] (default 0).
 
-    def advance(self, t: float, tau, dt: float, substeps: int, disturbance) -> tuple:
-        """Hold ``tau`` for ``dt`` [s] in ``substeps`` engine steps from time ``t``; return the
-        new ``(q, dq)``. ``disturbance(t) -> (n,)`` gives ``tau_d`` (engine plants)."""
-        raise NotImplementedError(f"{type(self).__name__} runs in the compiled loop")
+        Also checks once that :meth:`mass_matrix` and :meth:`bias` return what the simulator
+        needs, so that a plant written by hand fails here with a message that says what to fix.
+        """
+        own = type(self).__name__
+        n = getattr(self, "n", None)
+        if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
+            raise ParameterTypeError(
+                f"{own}.n must be the number of joints (an int >= 1), got {v.fmt(n)}: set it as "
+                "a class or instance attribute", owner=own, name="n", value=n)
+        q0 = v.check_array(own, "q0", q0, (n,))
+        dq0 = np.zeros(n) if dq0 is None else v.check_array(own, "dq0", dq0, (n,))
+        for what, value, shape in (("mass_matrix(q)", lambda: self.mass_matrix(q0), (n, n)),
+                                   ("bias(q, dq)", lambda: self.bias(q0, dq0), (n,)),
+                                   ("friction(dq)", lambda: self.friction(dq0), (n,))):
+            out = np.asarray(value(), dtype=float)
+            if out.shape != shape:
+                raise ShapeError(f"{own}.{what} must return an array of shape {shape}, got "
+                                 f"shape {out.shape}", owner=own, name=what.split("(")[0],
+                                 value=out)
+        self._state_q = q0.copy()
+        self._state_dq = dq0.copy()
+
+    def advance(self, t: float, tau, dt: float, substeps: int = 1, disturbance=None) -> tuple:
+        """Hold ``tau`` [N m] for ``dt`` [s] from time ``t`` [s]: ``substeps`` fixed RK4 steps of
+        eq. (1); return the new ``(q, dq)`` [rad], [rad/s].
+
+        ``disturbance(t) -> (n,)`` [N m] gives ``tau_d`` at every RK4 stage (start, midpoint
+        twice, end), or None. The arithmetic is that of the fused loop's generic path, in the
+        same order. A singular mass matrix makes the state NaN (reported as divergence).
+        """
+        if not hasattr(self, "_state_q"):
+            raise ParameterError(f"{type(self).__name__}.advance: call reset(q0, dq0) first",
+                                 owner=type(self).__name__, name="advance")
+        n = self.n
+        tau = np.asarray(tau, dtype=float)
+        zeros = np.zeros(n)
+
+        def accel(ts, q, dq):
+            tau_d = zeros if disturbance is None else disturbance(ts)
+            try:
+                return self.accel(ts, q, dq, tau, tau_d)
+            except np.linalg.LinAlgError:
+                return np.full(n, np.nan)
+
+        h = dt / substeps
+        q, dq = self._state_q, self._state_dq
+        for sub in range(substeps):
+            ts = t + sub * h
+            kv0 = accel(ts, q, dq)
+            qs = q + 0.5 * h * dq
+            dqs = dq + 0.5 * h * kv0
+            kv1 = accel(ts + 0.5 * h, qs, dqs)
+            kq1 = dqs
+            qs = q + 0.5 * h * kq1
+            dqs = dq + 0.5 * h * kv1
+            kv2 = accel(ts + 0.5 * h, qs, dqs)
+            kq2 = dqs
+            qs = q + h * kq2
+            dqs = dq + h * kv2
+            kv3 = accel(ts + h, qs, dqs)
+            q = q + h / 6.0 * (dq + 2.0 * kq1 + 2.0 * kq2 + dqs)
+            dq = dq + h / 6.0 * (kv0 + 2.0 * kv1 + 2.0 * kv2 + kv3)
+        self._state_q, self._state_dq = q, dq
+        return q.copy(), dq.copy()
 
     def accel(self, t, q, dq, tau, tau_d=None) -> np.ndarray:
         """Forward dynamics ``ddq`` [rad/s^2] from eq. (1), evaluated in Python (for analysis)."""

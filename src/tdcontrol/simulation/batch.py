@@ -445,9 +445,13 @@ def simulate_batch(plant, controller, trajectory: Trajectory, *, duration: float
     Each run is what :func:`tdcontrol.simulate` would compute for its own inputs, bit for bit,
     whatever the number of threads: per-run randomness comes from per-run seeds only.
 
+    Plants without a compiled kernel (a :class:`~tdcontrol.Plant` written in Python, MuJoCo
+    plants) run one after the other through :func:`~tdcontrol.simulate`'s stepping loop, with
+    the metrics of :func:`tdcontrol.metrics.summary` per run: the same result, not in parallel.
+
     Args:
-        plant: a :class:`~tdcontrol.Plant` with a compiled kernel (the two-link arm), or a
-            sequence of them, one per run (same kind, parameters free).
+        plant: a :class:`~tdcontrol.Plant`, or a sequence of them, one per run (with a compiled
+            kernel: same kind, parameters free).
         controller: a :class:`~tdcontrol.Controller`, or a sequence, one per run (same class,
             ``n``, ``dt``, delay, switching and bad-measurement policy; gains free).
         trajectory: the reference, shared by every run.
@@ -535,6 +539,13 @@ def simulate_batch(plant, controller, trajectory: Trajectory, *, duration: float
     q_d, dq_d, ddq_d = trajectory.sample(t)
     ref = np.ascontiguousarray(np.stack([q_d, dq_d, ddq_d], axis=1))
     labels, wbounds, window_pairs = _window_bounds(own, windows, t)
+    if any(plant.kernel() is None for plant in plants):
+        return _simulate_each(plants, controllers, trajectory, n_runs, t, ref, duration=duration,
+                              dt=dt, substeps=substeps, q0=_per_run_array(own, "q0", q0, n,
+                                                                          n_runs, q_d[0]),
+                              dq0=_per_run_array(own, "dq0", dq0, n, n_runs, np.zeros(n)),
+                              disturbance=disturbance, noise=noise, seeds=seeds,
+                              velocity=velocity, bounds=bnd, windows=window_pairs, keep=keep)
     kind, p_all = _stack_kernels(own, plants, n, n_runs)
     icfg, fcfg, gains, M_bar, n_rows, model_kind, model_p = _stack_controllers(
         own, controllers, n_runs)
@@ -617,5 +628,56 @@ def simulate_batch(plant, controller, trajectory: Trajectory, *, duration: float
         t=t, reference=ref, **metrics,
         windows={label: wmetrics_out[:, w, :].copy() for w, label in enumerate(labels)},
         status=status, message=message, n_samples=n_done_out,
+        params={"seed": np.array([-1 if s is None else s for s in seeds], dtype=np.int64)},
+        series=kept, wall_time=wall, settings=settings)
+
+
+def _simulate_each(plants, controllers, trajectory, n_runs, t, ref, *, duration, dt, substeps,
+                   q0, dq0, disturbance, noise, seeds, velocity, bounds, windows,
+                   keep) -> BatchResult:
+    """A batch of plants that step themselves: each run through ``simulate``, one by one."""
+    from ..metrics import summary
+    from .closed_loop import simulate
+
+    dists = ([None] if disturbance is None else
+             [disturbance] if isinstance(disturbance, Disturbance) else list(disturbance))
+    n = ref.shape[2]
+    n_samples = t.shape[0]
+    metrics = {name: np.full((n_runs, n), np.nan) for name in METRICS}
+    wmetrics = {label: np.full((n_runs, n), np.nan) for label in windows}
+    kept = {name: np.full((n_runs, n_samples, n), np.nan) for name in keep}
+    status, message, n_done = [], [], np.empty(n_runs, dtype=np.int64)
+    start = time.perf_counter()
+    for r in range(n_runs):
+        res = simulate(_pick(plants, r), _pick(controllers, r), trajectory, duration=duration,
+                       dt=dt, substeps=substeps, q0=q0[r], dq0=dq0[r],
+                       disturbance=_pick(dists, r), noise=noise, seed=seeds[r],
+                       velocity=velocity, bounds=bounds)
+        doc = summary(res, windows={k: tuple(pair) for k, pair in windows.items()
+                                    if np.any(res.t >= pair[0] - 1e-9 * max(1.0, pair[0]))})
+        for name in METRICS:
+            metrics[name][r] = [np.nan if x is None else x for x in doc[name]]
+        for label, values in doc["windows"].items():
+            wmetrics[label][r] = [np.nan if x is None else x for x in values]
+        for name in keep:
+            series = getattr(res, name)
+            kept[name][r, :series.shape[0]] = series
+        status.append(res.status)
+        message.append(res.message)
+        n_done[r] = res.t.shape[0]
+    wall = time.perf_counter() - start
+    for arr in kept.values():
+        arr.setflags(write=False)
+    settings = {
+        "n_runs": n_runs, "plant": type(plants[0]).__name__, "controller": controllers[0].name,
+        "trajectory": trajectory.to_dict(), "duration": duration, "dt": dt,
+        "substeps": substeps, "noise": None if noise is None else noise.to_dict(),
+        "velocity": velocity, "bounds": bounds, "windows": windows, "series": list(keep),
+        "threads": 1, "integrator": "rk4",
+    }
+    ref.setflags(write=False)
+    return BatchResult(
+        t=t, reference=ref, **metrics, windows=wmetrics, status=np.array(status),
+        message=tuple(message), n_samples=n_done,
         params={"seed": np.array([-1 if s is None else s for s in seeds], dtype=np.int64)},
         series=kept, wall_time=wall, settings=settings)
