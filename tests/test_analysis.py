@@ -90,44 +90,78 @@ def test_seed_reproducible_and_joint_limits_respected():
     assert a[:, 1].min() >= 1.0 and a[:, 1].max() <= np.pi
 
 
-def test_suggest_constant_diagonal_is_exact():
-    # With M constant and diagonal the best diagonal is M itself (value 0); the largest scale
-    # keeping |1 - s| <= 1 - margin is s = 2 - margin.
+def _weighted_objective(plant, d, n_samples, seed, weight=2.0):
+    """max_q max(1 - mu_min, weight (mu_max - 1)) by brute force, eigvals of M^-1 diag(d)."""
+    worst = -np.inf
+    for q in sample_configurations(plant, n_samples, seed):
+        mu = np.linalg.eigvals(np.linalg.solve(plant.mass_matrix(q), np.diag(d))).real
+        worst = max(worst, 1.0 - mu.min(), weight * (mu.max() - 1.0))
+    return worst
+
+
+def test_suggest_constant_diagonal_is_the_inertia_itself():
+    # With M constant and diagonal, M_bar = M puts every acceleration-error pole at 0: the
+    # TDE is exact after one sample. The old continuous-time rule scaled it to (2 - margin) M,
+    # a pole at -(1 - margin), where the sampled loop chatters.
     m = np.array([3.0, 0.2])
     res = suggest_M_bar(ConstantInertia(np.diag(m)), margin=0.1, n_samples=10)
-    np.testing.assert_allclose(res.profile, m, rtol=1e-6)
-    assert res.best == pytest.approx(0.0, abs=1e-6)
-    assert res.scale == pytest.approx(1.9, rel=1e-6)
-    np.testing.assert_allclose(res.M_bar, 1.9 * res.profile, rtol=1e-12)
-    assert res.value == pytest.approx(0.9, abs=1e-9)
-    assert res.ok
+    np.testing.assert_allclose(res.M_bar, m, rtol=1e-6)
+    assert res.poles == pytest.approx((0.0, 0.0), abs=1e-6)
+    assert res.worst_pole == pytest.approx(0.0, abs=1e-6)
+    assert res.ok and res.target == 0.9 and res.max_negative_pole == 0.5
 
 
-def test_suggest_two_link():
+def test_suggest_spread_inertia_balances_poles_with_the_negative_side_weighted():
+    # M in {1, 4} (scalar): the weighted optimum solves 1 - d/4 = 2 (d/1 - 1), d = 12/9:
+    # highest pole 1 - 1/3 = 2/3, lowest pole -1/3, never below -1/2.
+    class TwoInertias(Plant):
+        n = 1
+        joint_limits = np.array([[-1.0, 1.0]])
+
+        def mass_matrix(self, q):
+            return np.array([[1.0 if q[0] < 0 else 4.0]])
+
+        def bias(self, q, dq):
+            return np.zeros(1)
+
+    res = suggest_M_bar(TwoInertias(), n_samples=50, margin=0.02)
+    assert res.M_bar[0] == pytest.approx(4.0 / 3.0, rel=1e-8)
+    assert res.poles == pytest.approx((-1.0 / 3.0, 2.0 / 3.0), rel=1e-7)
+    assert res.worst_pole == pytest.approx(2.0 / 3.0, rel=1e-7)
+    # A looser bound on the negative pole lets M_bar grow: max_negative_pole = 1 / weight.
+    loose = suggest_M_bar(TwoInertias(), n_samples=50, max_negative_pole=0.9)
+    assert loose.M_bar[0] > res.M_bar[0] and loose.poles[0] >= -0.9 - 1e-9
+
+
+def test_suggest_two_link_is_the_weighted_optimum_and_keeps_poles_above_minus_half():
     arm = TwoLinkArm()
     res = suggest_M_bar(arm, margin=0.02, n_samples=400, seed=1)
     assert res.ok
-    assert res.value <= 0.98 + 1e-9
-    assert np.all(res.M_bar > 0)
-    # Re-evaluating on the same samples gives the same value.
+    assert res.poles[0] >= -0.5 and res.poles[1] <= 0.98
+    assert res.worst_pole == pytest.approx(max(-res.poles[0], res.poles[1]))
+    # The reported pole range is that of the brute-force eigenvalues on the same samples.
+    from tdcontrol.analysis import acceleration_poles
+
+    assert acceleration_poles(arm, res.M_bar, n_samples=400, seed=1) == pytest.approx(res.poles)
+    # No diagonal on a grid does better on the objective the rule minimises.
+    best = _weighted_objective(arm, res.M_bar, 400, 1)
+    for trial in ([0.6, 0.1], [0.9, 0.13], [0.77, 0.09], [0.7, 0.12]):
+        assert _weighted_objective(arm, trial, 400, 1) >= best - 1e-6
+    # The continuous-time measure of the choice is reported alongside.
     again = tde_condition(arm, res.M_bar, n_samples=400, seed=1)
     assert again.value == pytest.approx(res.value, rel=1e-12)
-    # No diagonal does better than the optimum found; e.g. the best scalar M_bar = a I has the
-    # value (k - 1) / (k + 1) with k the spread of the eigenvalues of M over the samples.
-    lam = np.concatenate([np.linalg.eigvalsh(arm.mass_matrix(q)) for q in again.samples])
-    k = lam.max() / lam.min()
-    assert res.best <= (k - 1) / (k + 1) + 1e-6
-    for trial in ([0.3, 0.2], [0.5, 0.1], [0.26, 0.27], [1.0, 0.6]):
-        assert tde_condition(arm, trial, n_samples=400, seed=1).value >= res.best - 1e-6
 
 
-def test_suggest_unreachable_margin_returns_best():
+def test_suggest_unreachable_margin_is_not_ok_but_still_the_optimum():
     arm = TwoLinkArm()
     res = suggest_M_bar(arm, margin=0.5, n_samples=200, seed=2)
     assert not res.ok
-    assert res.scale == 1.0
-    np.testing.assert_allclose(res.M_bar, res.profile)
-    assert res.value == pytest.approx(res.best) and res.best > 0.5
+    assert res.poles[1] > 0.5 and res.poles[0] >= -0.5
+    np.testing.assert_allclose(res.M_bar, suggest_M_bar(arm, margin=0.02, n_samples=200,
+                                                        seed=2).M_bar)
+    with pytest.raises(ParameterError, match=r"suggest_M_bar.max_negative_pole must be in "
+                                             r"\(0, 1\), got 1"):
+        suggest_M_bar(arm, max_negative_pole=1.0)
 
 
 def test_validation():
@@ -155,16 +189,18 @@ def test_mujoco_robot():
     lo, hi = panda.joint_limits[:, 0], panda.joint_limits[:, 1]
     assert np.all(res.samples >= lo) and np.all(res.samples <= hi)
     assert 0.0 < res.value < 1.0
-    # Around the home configuration a diagonal M_bar meets a small margin; no diagonal gets far
-    # below 1 on a 7-joint arm (about 0.93 even at home itself).
+    # Around the home configuration the sampled-loop poles of the suggestion stay inside the
+    # unit circle and above -1/2.
     home = np.asarray(panda.home)
     sug = suggest_M_bar(panda, margin=0.02, n_samples=100,
                         bounds=np.stack([home - 0.3, home + 0.3], axis=1))
-    assert sug.ok and sug.value <= 0.98 + 1e-9
-    assert sug.best > 0.9
+    assert sug.poles[0] >= -0.5 and sug.worst_pole < 1.0
     spectral = tde_condition(panda, sug.M_bar, n_samples=100,
                              bounds=np.stack([home - 0.3, home + 0.3], axis=1),
                              measure="spectral")
+    assert spectral.value == pytest.approx(sug.worst_pole, rel=1e-9)
+    # The 2-norm bounds the spectral radius from above (and on a coupled 7-joint arm is
+    # far above it: the poles, not the norm, are what the sampled loop sees).
     assert spectral.value <= sug.value + 1e-12
 
 
@@ -197,14 +233,12 @@ def test_spectral_never_exceeds_norm():
         assert np.all(spec.values <= norm.values + 1e-12)
 
 
-def test_suggest_spectral_two_link():
+def test_suggest_reports_the_spectral_measure_when_asked():
     arm = TwoLinkArm()
     res = suggest_M_bar(arm, margin=0.1, n_samples=400, seed=1, measure="spectral")
-    assert res.ok and res.value <= 0.9 + 1e-9
     assert res.condition.measure == "spectral"
-    # A coarse grid over diagonals finds nothing better than the optimum.
-    grid = [tde_condition(arm, [a, b], n_samples=400, seed=1, measure="spectral").value
-            for a in np.linspace(0.5, 1.5, 11) for b in np.linspace(0.05, 0.3, 11)]
-    assert res.best <= min(grid) + 1e-6
+    # The spectral radius of I - M^-1 M_bar is the worst pole.
+    assert res.value == pytest.approx(res.worst_pole, rel=1e-9)
+    np.testing.assert_allclose(res.M_bar, suggest_M_bar(arm, n_samples=400, seed=1).M_bar)
     with pytest.raises(ParameterError, match="suggest_M_bar.measure must be one of"):
         suggest_M_bar(arm, measure="frobenius")

@@ -26,6 +26,23 @@ configuration). Below 1 is stable; the distance to 1 bounds how fast the TDE err
 
 A sampled maximum is a lower bound of the true supremum over the workspace: use enough samples
 and a margin.
+
+**The sampled loop.** In discrete time the TDE of eq. (4) with ``L = dt`` makes the acceleration
+error ``eps_k = ddq_k - u_k`` (``u`` the commanded acceleration, the bracket of eq. (6) or (11))
+obey
+
+.. math:: \\varepsilon_k = (I - M(q)^{-1} \\bar M)\\,\\varepsilon_{k-1} + (\\text{change of } u
+          \\text{ and of the dynamics over one sample}),
+
+so its poles are ``lambda_i = 1 - mu_i`` with ``mu_i`` the eigenvalues of ``M^-1 M_bar``
+(:func:`acceleration_poles`). A pole near +1 (``M_bar`` much below ``M``) is a slow, smooth
+lag; a pole near -1 (``M_bar`` near ``2 M``) flips the sign of the error every sample: the loop
+chatters, at the torque limits if it has any, while the continuous measure above still reads
+"below 1". Noise on the measured acceleration reaches ``eps`` through ``1 / (1 - lambda z^-1)``,
+whose gain at the Nyquist frequency is ``1 / (1 + lambda)``. :func:`suggest_M_bar` therefore
+chooses for the sampled loop: it weights the negative poles (default weight 2) so that none
+goes below ``-max_negative_pole = -0.5`` (Nyquist noise gain at most 2), and makes the slowest
+positive pole as fast as that allows.
 """
 
 from __future__ import annotations
@@ -39,13 +56,16 @@ from . import _validate as v
 from .errors import ParameterError
 
 __all__ = ["TDECondition", "MbarSuggestion", "tde_condition", "suggest_M_bar",
-           "sample_configurations", "MEASURES"]
+           "acceleration_poles", "sample_configurations", "MEASURES", "MAX_NEGATIVE_POLE"]
 
 #: Range [rad] sampled for joints without limits (one full turn: ``M`` is periodic in a hinge).
 UNLIMITED_RANGE = (-math.pi, math.pi)
 
 #: The stability measures :func:`tde_condition` can evaluate.
 MEASURES = ("norm", "spectral")
+
+#: Lowest acceleration-error pole :func:`suggest_M_bar` accepts (see the module notes).
+MAX_NEGATIVE_POLE = 0.5
 
 
 @dataclass(frozen=True)
@@ -85,31 +105,33 @@ class TDECondition:
 
 @dataclass(frozen=True)
 class MbarSuggestion:
-    """A diagonal ``M_bar`` from :func:`suggest_M_bar`.
+    """A diagonal ``M_bar`` from :func:`suggest_M_bar`, chosen for the sampled loop.
 
     Attributes:
         M_bar: the diagonal [kg m^2], shape (n,).
-        value: its measure over the samples.
-        target: the value aimed at, ``1 - margin``.
-        best: the smallest measure any diagonal reaches on the samples (that of ``profile``).
-        ok: whether ``value <= target``.
-        profile: the most robust diagonal ``d*`` [kg m^2], shape (n,); ``M_bar = scale * d*``.
-        scale: the factor applied to ``profile`` (>= 1).
+        poles: ``(lowest, highest)`` acceleration-error pole ``1 - mu`` over the samples.
+        worst_pole: the predicted worst pole ``max |1 - mu|`` (the spectral radius of
+            ``I - M^-1 M_bar``); the TDE error shrinks by this factor per sample at worst.
+        target: the highest pole aimed at, ``1 - margin``.
+        max_negative_pole: the lowest pole accepted is ``-max_negative_pole``.
+        ok: whether ``poles`` lie in ``[-max_negative_pole, 1 - margin]`` on every sample.
+        value: the measure ``condition.measure`` of ``M_bar`` (continuous-time condition).
         condition: the full :class:`TDECondition` of ``M_bar``.
     """
 
     M_bar: np.ndarray
-    value: float
+    poles: tuple
+    worst_pole: float
     target: float
-    best: float
+    max_negative_pole: float
     ok: bool
-    profile: np.ndarray
-    scale: float
+    value: float
     condition: TDECondition
 
     def __repr__(self) -> str:
         return (f"MbarSuggestion(M_bar={np.round(self.M_bar, 4).tolist()}, "
-                f"value={self.value:.4g}, target={self.target:.4g}, ok={self.ok})")
+                f"poles=({self.poles[0]:.3f}, {self.poles[1]:.3f}), "
+                f"worst_pole={self.worst_pole:.4g}, ok={self.ok})")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -170,8 +192,11 @@ class _Stack:
     ``L^-1 M_bar L^-T``.
     """
 
-    def __init__(self, Ms: np.ndarray, measure: str):
+    def __init__(self, Ms: np.ndarray, measure: str, weight: float = 1.0):
         self.measure = measure
+        # Weight of the negative poles (mu - 1 > 0) against the positive ones in "spectral":
+        # 1 is the spectral radius, 2 keeps every pole above -1/2 (suggest_M_bar).
+        self.weight = weight
         self.n = Ms.shape[1]
         if measure == "norm":
             self.W = np.linalg.inv(Ms)
@@ -182,9 +207,13 @@ class _Stack:
         """The measure of ``M_bar`` (shape (n, n)) at every sample."""
         if self.measure == "norm":
             return np.linalg.norm(np.eye(self.n) - self.W @ M_bar, ord=2, axis=(1, 2))
-        S = self.W @ M_bar @ np.swapaxes(self.W, 1, 2)
-        mu = np.linalg.eigvalsh(0.5 * (S + np.swapaxes(S, 1, 2)))
+        mu = self.eigenvalues(M_bar)
         return np.maximum(np.abs(1.0 - mu[:, 0]), np.abs(1.0 - mu[:, -1]))
+
+    def eigenvalues(self, M_bar: np.ndarray) -> np.ndarray:
+        """Eigenvalues ``mu`` of ``M^-1 M_bar`` at every sample, ascending, shape (N, n)."""
+        S = self.W @ M_bar @ np.swapaxes(self.W, 1, 2)
+        return np.linalg.eigvalsh(0.5 * (S + np.swapaxes(S, 1, 2)))
 
     def worst(self, d: np.ndarray, subset=None) -> tuple[np.ndarray, int, np.ndarray]:
         """Measures of ``diag(d)``, the worst sample and a subgradient in ``d`` there."""
@@ -200,13 +229,14 @@ class _Stack:
             return vals, k, -(u @ W[k]) * vr
         S = (W * d[None, None, :]) @ np.swapaxes(W, 1, 2)
         mu = np.linalg.eigvalsh(S)
-        vals = np.maximum(mu[:, -1] - 1.0, 1.0 - mu[:, 0])
+        c = self.weight
+        vals = np.maximum(c * (mu[:, -1] - 1.0), 1.0 - mu[:, 0])
         k = int(np.argmax(vals))
         # d mu / d d_i = (L^-T x)_i^2 for the unit eigenvector x of mu.
         w, X = np.linalg.eigh(S[k])
-        top = w[-1] - 1.0 >= 1.0 - w[0]
+        top = c * (w[-1] - 1.0) >= 1.0 - w[0]
         z = W[k].T @ X[:, -1 if top else 0]
-        return vals, k, (z * z) if top else -(z * z)
+        return vals, k, (c * z * z) if top else -(z * z)
 
 
 def _result(values, samples, M_bar, measure) -> TDECondition:
@@ -313,7 +343,7 @@ def _best_profile(stack: _Stack, Ms: np.ndarray) -> np.ndarray:
     # Any d with a measure below 1 lies in the box 0 < d_i < 2 max_q M_ii; this ball holds it.
     radius = 4.0 * math.sqrt(n) * float(np.max(diag))
     if n == 1:
-        return np.array([_golden(lambda s: float(np.max(stack.values(np.array([[s]])))),
+        return np.array([_golden(lambda s: float(np.max(stack.worst(np.array([s]))[0])),
                                  0.0, radius, 1e-12 * radius)])
     batch = min(N, 64)
     vals = stack.worst(center)[0]
@@ -330,74 +360,72 @@ def _best_profile(stack: _Stack, Ms: np.ndarray) -> np.ndarray:
     return d
 
 
-def _largest_scale(stack: _Stack, d: np.ndarray, target: float) -> float:
-    """The largest ``s >= 1`` whose ``diag(s d)`` measures at most ``target``, given that
-    ``s = 1`` does (the measure is convex in ``s``, so bisection applies)."""
+def acceleration_poles(plant, M_bar, n_samples: int = 1000, seed: int | None = 0,
+                       bounds=None) -> tuple[float, float]:
+    """The lowest and highest pole ``1 - mu`` of the sampled acceleration error over
+    configurations drawn in the joint limits (module notes; ``mu`` the eigenvalues of
+    ``M(q)^-1 M_bar``). Stable when both lie in (-1, 1); chattering when the lowest nears -1.
 
-    def f(s):
-        return float(np.max(stack.values(np.diag(s * d))))
+    Args:
+        plant, M_bar, n_samples, seed, bounds: as for :func:`tde_condition`.
 
-    lo, hi = 1.0, 2.0
-    while f(hi) <= target:
-        lo, hi = hi, 2.0 * hi
-        if hi > 1e12:
-            return lo
-    for _ in range(200):
-        if hi - lo <= 1e-12 * hi:
-            break
-        mid = 0.5 * (lo + hi)
-        if f(mid) <= target:
-            lo = mid
-        else:
-            hi = mid
-    return lo
+    Returns:
+        ``(lowest, highest)``.
+    """
+    M_bar = v.check_mass_matrix("acceleration_poles", "M_bar", M_bar, plant.n)
+    samples = sample_configurations(plant, n_samples, seed, bounds)
+    mu = _Stack(_mass_stack(plant, samples), "spectral").eigenvalues(M_bar)
+    return float(1.0 - mu[:, -1].max()), float(1.0 - mu[:, 0].min())
 
 
 def suggest_M_bar(plant, margin: float = 0.02, n_samples: int = 1000, seed: int | None = 0,
-                  bounds=None, measure: str = "norm") -> MbarSuggestion:
-    """A diagonal ``M_bar`` meeting the TDE condition with a margin on sampled configurations.
+                  bounds=None, measure: str = "norm",
+                  max_negative_pole: float = MAX_NEGATIVE_POLE) -> MbarSuggestion:
+    """A diagonal ``M_bar`` for the sampled loop: acceleration-error poles kept inside
+    ``[-max_negative_pole, 1 - margin]`` on sampled configurations (module notes).
 
-    Rule: first the most robust diagonal,
+    Rule: with ``mu_i(q)`` the eigenvalues of ``M(q)^-1 diag(d)`` and ``c = 1 /
+    max_negative_pole``,
 
-    .. math:: d^* = \\arg\\min_{d > 0} \\max_q \\lVert I - M(q)^{-1} \\mathrm{diag}(d) \\rVert,
+    .. math:: d^* = \\arg\\min_{d > 0} \\max_q \\max\\big(1 - \\mu_{min}(q),\\
+              c\\,(\\mu_{max}(q) - 1)\\big),
 
-    a convex problem (for the 2-norm a maximum of norms of functions affine in ``d``; for the
-    spectral radius a maximum of ``lambda_max - 1`` and ``1 - lambda_min`` of a symmetric matrix
-    linear in ``d``), solved on the samples by the ellipsoid method. If its value meets
-    ``1 - margin``, ``M_bar = s d^*`` with ``s >= 1`` the largest factor that keeps the measure at
-    or below ``1 - margin``: a larger ``M_bar`` gives the controller more authority, the margin
-    keeps it away from the stability boundary. Otherwise ``M_bar = d^*``, the best any diagonal
-    can do on these samples, with ``ok=False``.
-
-    Seven-joint arms reach only small margins (see the module notes): the best diagonal of the
-    Panda or the iiwa over their whole joint ranges measures about 0.99, so the default margin
-    is small; restricting ``bounds`` to the region the task visits helps.
+    a convex problem (``mu_max`` is convex and ``mu_min`` concave in ``d``), solved on the
+    samples by the ellipsoid method. The minimum is below 1 for any arm (a small enough ``d``
+    gets there), so every pole of ``d*`` is above ``-max_negative_pole``: the choice never
+    approaches ``2 M``, where the loop chatters. The slowest pole ``1 - mu_min`` is as fast as
+    that allows; ``ok`` says whether it meets ``1 - margin``. On an arm whose inertia barely
+    varies ``d*`` is ``M`` itself (poles near 0: the TDE is exact after one sample).
 
     Args:
         plant: any plant with ``n`` and ``mass_matrix(q)``.
-        margin: required distance below 1, in (0, 1).
+        margin: required distance of the highest pole below 1, in (0, 1).
         n_samples: number of configurations, drawn uniformly inside the joint limits.
         seed: seed of the ``numpy.random.Generator`` (None: fresh entropy).
         bounds: per-joint sampling range [rad], shape (n, 2) (default: the joint limits).
-        measure: ``"norm"`` (the 2-norm) or ``"spectral"`` (the spectral radius).
+        measure: ``"norm"`` or ``"spectral"``: the continuous-time measure reported in
+            ``value`` and ``condition`` (it does not change the choice).
+        max_negative_pole: the lowest pole accepted is ``-max_negative_pole``, in (0, 1).
 
     Returns:
-        A :class:`MbarSuggestion` (``M_bar`` vector, achieved ``value``, ...).
+        A :class:`MbarSuggestion` (``M_bar``, the pole range, the predicted worst pole, ...).
     """
-    margin = v.check_number("suggest_M_bar", "margin", margin, lo=0.0, hi=1.0, lo_open=True,
-                            hi_open=True)
-    measure = v.check_choice("suggest_M_bar", "measure", measure, MEASURES)
+    own = "suggest_M_bar"
+    margin = v.check_number(own, "margin", margin, lo=0.0, hi=1.0, lo_open=True, hi_open=True)
+    max_neg = v.check_number(own, "max_negative_pole", max_negative_pole, lo=0.0, hi=1.0,
+                             lo_open=True, hi_open=True)
+    measure = v.check_choice(own, "measure", measure, MEASURES)
     samples = sample_configurations(plant, n_samples, seed, bounds)
     Ms = _mass_stack(plant, samples)
-    stack = _Stack(Ms, measure)
+    poles = _Stack(Ms, "spectral", weight=1.0 / max_neg)
+    d = _best_profile(poles, Ms)
+    mu = poles.eigenvalues(np.diag(d))
+    lowest, highest = float(1.0 - mu[:, -1].max()), float(1.0 - mu[:, 0].min())
     target = 1.0 - margin
-    d = _best_profile(stack, Ms)
-    best = float(np.max(stack.values(np.diag(d))))
-    scale = _largest_scale(stack, d, target) if best <= target else 1.0
-    M_bar = scale * d
-    cond = _result(stack.values(np.diag(M_bar)), samples, np.diag(M_bar), measure)
-    M_bar.setflags(write=False)
+    cond = _result(_Stack(Ms, measure).values(np.diag(d)), samples, np.diag(d), measure)
     d.setflags(write=False)
-    return MbarSuggestion(M_bar=M_bar, value=cond.value, target=target, best=best,
-                          ok=bool(cond.value <= target), profile=d, scale=float(scale),
-                          condition=cond)
+    return MbarSuggestion(M_bar=d, poles=(lowest, highest),
+                          worst_pole=max(abs(lowest), abs(highest)), target=target,
+                          max_negative_pole=max_neg,
+                          ok=bool(highest <= target and lowest >= -max_neg - 1e-12),
+                          value=cond.value, condition=cond)

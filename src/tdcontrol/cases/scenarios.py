@@ -497,7 +497,7 @@ def _tde(spec: ScenarioSpec, plant, nominal, s: Mapping, M_bar=None) -> dict:
         sug = suggest_M_bar(_MassAt(nominal, -np.inf), bounds=bounds)
         M_bar = np.asarray(sug.M_bar)
         out.update(source="suggest_M_bar", suggestion_ok=sug.ok, suggestion_value=sug.value,
-                   suggestion_target=sug.target, suggestion_best=sug.best)
+                   suggestion_target=sug.target, suggestion_best=sug.poles[1])
     else:
         M_bar = v.check_mass_matrix("run_scenario", "M_bar", M_bar, plant.n)
         if np.array_equal(M_bar, np.diag(np.diag(M_bar))):

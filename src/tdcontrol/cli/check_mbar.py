@@ -128,7 +128,7 @@ def _run_check_mbar(args) -> int:
         "condition": cond.value, "ok": cond.ok, "q_worst": cond.q_worst.tolist(),
         "suggestion": {"M_bar": np.asarray(sug.M_bar).tolist(), "value": sug.value,
                        "margin": args.margin, "target": sug.target, "ok": sug.ok,
-                       "best": sug.best, "scale": sug.scale},
+                       "poles": list(sug.poles), "worst_pole": sug.worst_pole},
     }
     if args.json:
         print(json.dumps(doc, indent=2, allow_nan=False))
@@ -147,10 +147,10 @@ def _run_check_mbar(args) -> int:
                "not below 1: the TDE condition fails")
     print(f"max_q {symbol} = {cond.value:.6f}, {verdict}")
     print("worst configuration q [rad]: " + fmt(f"{x:.4f}" for x in cond.q_worst))
-    met = ("meets it" if sug.ok else
-           f"does not meet it; no diagonal does better than {sug.best:.6f} here")
+    met = ("meets it" if sug.ok else "does not meet it; no diagonal does better here")
     print("suggested diagonal M_bar [kg m^2]: " + fmt(f"{x:.5g}" for x in sug.M_bar)
-          + f" (measure {sug.value:.6f}; target 1 - {args.margin:g} = {sug.target:g}: {met})")
+          + f" (measure {sug.value:.6f}; sampled-loop poles in [{sug.poles[0]:.4f}, "
+          f"{sug.poles[1]:.4f}], target 1 - {args.margin:g} = {sug.target:g}: {met})")
     print("a sampled maximum is a lower bound of the maximum over the whole region: use "
           "enough samples")
     return EXIT_OK

@@ -18,12 +18,16 @@ with ``a`` and ``beta`` unchanged (:func:`scale_gains`).
 
 **The rule for a sample period** ``dt`` (:func:`time_scale_for_dt`):
 
-.. math:: T_s(dt) = \\max(1,\\ dt / T_{knee}),\\qquad T_{knee} = 5\\ \\mathrm{ms}
+.. math:: T_s(dt) = \\max(1,\\ dt / T_{knee}),\\qquad T_{knee} = 10\\ \\mathrm{ms}
 
-The paper's bandwidth (about ``omega = 10 rad/s``) is kept while ``omega dt <= 0.05`` (200 Hz
-and faster); below 200 Hz every time constant grows with ``dt`` so that ``omega dt`` stays 0.05:
-at 50 Hz (``dt = 20 ms``) ``T_s = 4``, a bandwidth of 2.5 rad/s. At ``dt = 1 ms`` the gains are
-the paper's, exactly (``T_s = 1``).
+The paper's bandwidth (about ``omega = 10 rad/s``) is kept while ``omega dt <= 0.1`` (100 Hz
+and faster); below 100 Hz every time constant grows with ``dt`` so that ``omega dt`` stays 0.1:
+at 50 Hz (``dt = 20 ms``) ``T_s = 2``, a bandwidth of 5 rad/s. At ``dt = 1 ms`` the gains are
+the paper's, exactly (``T_s = 1``). The knee was measured: on the two-link arm and on one of
+nearly constant inertia at 50 Hz, with ``M_bar`` from :func:`~tdcontrol.analysis.suggest_M_bar`,
+``T_s = 1`` lets the switching terms of ANTSM chatter (``K_hat`` at ``K_max``, the torque at
+its limit half of the time), ``T_s = 4`` tracks ten times worse than ``T_s = 2``, and
+``T_s = 2`` keeps the torque off its limits for TDC and mostly for ANTSM.
 
 Gains that are not rates (``M_bar``, ``tau_max``, ``accel_cutoff``, ...) pass through unchanged;
 ``L`` is a delay in seconds and is not a gain: it defaults to one sample of ``dt`` in every
@@ -44,7 +48,7 @@ __all__ = ["PAPER_DT", "KNEE_DT", "PAPER_DEFAULTS", "time_scale_for_dt", "scale_
 #: The sample period the paper's gains are stated for [s].
 PAPER_DT = 1e-3
 #: Longest sample period [s] at which the paper's bandwidth is kept (see the module notes).
-KNEE_DT = 5e-3
+KNEE_DT = 1e-2
 
 #: Section 4.2 of the paper, and the TDC baseline's critically damped poles at -10 rad/s.
 PAPER_DEFAULTS = {"k": 1.0, "a": 1.2, "rho1": 2.0, "rho2": 2.0, "beta": 0.5, "eta": 20.0,
@@ -126,7 +130,7 @@ def gains_for_dt(controller: str, dt: float) -> dict:
     :func:`rescale_gains`.
 
     >>> gains_for_dt("tdc", 0.02)
-    {'kp': 6.25, 'kd': 5.0}
+    {'kp': 25.0, 'kd': 10.0}
     """
     controller = v.check_choice("gains_for_dt", "controller", controller, tuple(_LAW_GAINS))
     base = {k: PAPER_DEFAULTS[k] for k in _LAW_GAINS[controller] if k in PAPER_DEFAULTS}

@@ -21,7 +21,7 @@ class TDC(Controller):
     the bandwidth of the NTSM laws with the paper's ``k = 1, rho = 2`` near the surface, and
     two decades below the 1 kHz sample rate, so the TDE's one-sample lag stays negligible.
     At other sample periods a gain left at None follows :func:`~tdcontrol.controllers.gains_for_dt`
-    (``omega = 10 / T_s`` rad/s with ``T_s = max(1, dt / 5 ms)``).
+    (``omega = 10 / T_s`` rad/s with ``T_s = max(1, dt / 10 ms)``).
 
     Args:
         n: number of joints.

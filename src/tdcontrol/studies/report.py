@@ -712,8 +712,9 @@ def _scenario_items(document) -> list[str]:
         text += (f", on configurations sampled in the box the via points span plus "
                  f"{tde.get('bounds_margin', 0):g} rad")
         if tde.get("source") == "suggest_M_bar" and not tde.get("suggestion_ok", True):
-            text += (f"; no diagonal reaches the target {tde['suggestion_target']:.3g} there, "
-                     f"so this is the best one ({tde['suggestion_best']:.4f})")
+            text += (f"; no diagonal brings the highest sampled-loop pole to the target "
+                     f"{tde['suggestion_target']:.3g} there, so this is the best one "
+                     f"({tde['suggestion_best']:.4f})")
         items.append(text + ".")
     return items
 
