@@ -50,7 +50,8 @@ class Pendulum(Plant):
 
 class ThreeLink(Plant):
     """Planar 3-link arm, point masses at the link tips, angles from the horizontal; the
-    dynamics from the tip Jacobians: M = sum m J^T J, C dq = sum m J^T (dJ dq), G = sum m g J^T y."""
+    dynamics from the tip Jacobians: M = sum m J^T J, C dq = sum m J^T (dJ dq),
+    G = sum m g J^T y."""
 
     n = 3
 

@@ -50,7 +50,8 @@ STEP_BAD_SHAPE = 3  # (step_packed only) an input has the wrong shape; nothing c
 # Gain rows.
 G_K, G_A, G_RHO1, G_RHO2, G_BETA, G_ETA, G_DELTA = 0, 1, 2, 3, 4, 5, 6
 G_KMIN, G_KMAX, G_PHI, G_KP, G_KD, G_K0, G_TAU_MAX = 7, 8, 9, 10, 11, 12, 13
-NG = 14
+G_WRAP = 14  # 1 for a continuous joint: errors and differences wrap to (-pi, pi]
+NG = 15
 
 # State rows.
 ROW_Q_PREV = 0  # last good position measurement [rad]
@@ -100,6 +101,12 @@ def sat(x):
 
 
 @njit(cache=True)
+def wrap_angle(x):
+    """``x`` [rad] wrapped to ``(-pi, pi]``: the shortest signed angle of a continuous joint."""
+    return x + 2.0 * np.pi * np.floor((np.pi - x) / (2.0 * np.pi))
+
+
+@njit(cache=True)
 def state_rows(L):
     """Number of rows of the state array for a delay of ``L`` samples."""
     return ROW_HIST + 2 * L
@@ -127,9 +134,19 @@ def _is_finite_vec(x):
     return True
 
 
+@njit(cache=True, inline="always")
+def _difference(a, b, wrap):
+    """``a - b``, wrapped to ``(-pi, pi]`` when ``wrap`` is set (a continuous joint); the plain
+    difference otherwise, so the default path keeps its bits."""
+    if wrap != 0.0:
+        return wrap_angle(a - b)
+    return a - b
+
+
 @njit(cache=True)
 def velocity_estimate(state, q, dq, use_dq, dt, out):
-    """Velocity used by the law: measured ``dq`` or ``(q(k) - q(k-1)) / dt`` [rad/s]."""
+    """Velocity used by the law: measured ``dq`` or ``(q(k) - q(k-1)) / dt`` [rad/s] (the
+    computed-torque baseline's; the TDC laws take theirs inside :func:`controller_step`)."""
     for i in range(q.shape[0]):
         if use_dq:
             out[i] = dq[i]
@@ -183,7 +200,7 @@ def controller_step(icfg, fcfg, gains, M_bar, state, q, dq, use_dq, ref, M_model
         if use_dq:
             work[1, i] = dq[i]
         else:
-            work[1, i] = (q[i] - state[ROW_Q_PREV, i]) / dt
+            work[1, i] = _difference(q[i], state[ROW_Q_PREV, i], gains[G_WRAP, i]) / dt
 
     # Delayed acceleration, eq. (4): ddq(k-1) = (dq(k) - dq(k-1)) / dt, optionally low-passed,
     # pushed into the history so that ddq(k-L) is its last row.
@@ -206,7 +223,7 @@ def controller_step(icfg, fcfg, gains, M_bar, state, q, dq, use_dq, ref, M_model
         work[3, i] = state[tau_row0 + L - 1, i] - acc
 
     for i in range(n):
-        e = ref[0, i] - q[i]
+        e = _difference(ref[0, i], q[i], gains[G_WRAP, i])
         de = ref[1, i] - work[1, i]
         K_hat = state[ROW_K_HAT, i]
         s = np.nan

@@ -49,7 +49,7 @@ class Controller:
     has_kernel = True
 
     def _setup(self, n, *, dt, M_bar, L, accel_cutoff, tau_max, on_bad_measurement,
-               switching=K.SWITCH_SAT, rows=None):
+               switching=K.SWITCH_SAT, rows=None, continuous_joints=None):
         """Validate the TDE settings and build the kernel arrays; ``rows`` maps ``G_*`` gain
         rows to their per-joint values."""
         own = type(self).__name__
@@ -75,8 +75,10 @@ class Controller:
         self.tau_max = None if tau_max is None else tau_lim.copy()
         self.on_bad_measurement = v.check_choice(own, "on_bad_measurement", on_bad_measurement,
                                                  BAD_MEASUREMENT_POLICIES)
+        self.continuous_joints = self._check_continuous(own, continuous_joints)
         table = np.zeros((K.NG, self.n))
         table[K.G_TAU_MAX] = tau_lim
+        table[K.G_WRAP] = self.continuous_joints
         for row, value in (rows or {}).items():
             table[row] = value
         n = self.n
@@ -100,6 +102,20 @@ class Controller:
         self._ref = np.zeros((3, n))
         self._dq_dummy = np.zeros(n)
         self._q0 = None
+
+    def _check_continuous(self, own, continuous_joints) -> np.ndarray:
+        """The per-joint mask of continuous (unlimited, wrapping) joints, as 0.0 / 1.0."""
+        if continuous_joints is None:
+            return np.zeros(self.n)
+        if isinstance(continuous_joints, bool):
+            return np.full(self.n, float(continuous_joints))
+        arr = np.asarray(continuous_joints)
+        if arr.shape != (self.n,) or arr.dtype != bool:
+            raise ParameterError(
+                f"{own}.continuous_joints must be None, a bool or {self.n} bools (one per "
+                f"joint), got {v.fmt(continuous_joints)}", owner=own, name="continuous_joints",
+                value=continuous_joints)
+        return arr.astype(float)
 
     #: The attributes that are views of ``_ibuf`` / ``_fbuf`` (rebuilt, never pickled).
     _VIEWS = ("icfg", "fcfg", "gains", "M_bar", "state", "_out", "_work", "_M_model", "_b_model",
@@ -289,7 +305,10 @@ def _tde_params(ctrl: Controller) -> dict:
     m = ctrl.M_bar
     diag = np.diag(m)
     m_out = diag.tolist() if np.array_equal(m, np.diag(diag)) else m.tolist()
-    return {"n": ctrl.n, "M_bar": m_out, "L": ctrl.L, "dt": ctrl.dt,
-            "accel_cutoff": ctrl.accel_cutoff,
-            "tau_max": None if ctrl.tau_max is None else ctrl.tau_max.tolist(),
-            "on_bad_measurement": ctrl.on_bad_measurement}
+    out = {"n": ctrl.n, "M_bar": m_out, "L": ctrl.L, "dt": ctrl.dt,
+           "accel_cutoff": ctrl.accel_cutoff,
+           "tau_max": None if ctrl.tau_max is None else ctrl.tau_max.tolist(),
+           "on_bad_measurement": ctrl.on_bad_measurement}
+    if np.any(ctrl.continuous_joints):
+        out["continuous_joints"] = [bool(x) for x in ctrl.continuous_joints]
+    return out

@@ -35,6 +35,10 @@ class TDC(Controller):
             acceleration, or None (no filter, the paper's setting).
         tau_max: per-joint torque limit [N m] or None; the TDE uses the limited torque.
         on_bad_measurement: ``"raise"`` (MeasurementError) or ``"hold"`` (repeat the last torque).
+        continuous_joints: None, a bool, or one bool per joint: continuous (unlimited) joints
+            whose position is reported wrapped (e.g. in ``[-pi, pi)``); their error ``q_d - q``
+            and the backward difference ``q(k) - q(k-1)`` wrap to ``(-pi, pi]``, so a jump of
+            2 pi in the reading is no motion.
     """
 
     name = "tdc"
@@ -42,14 +46,15 @@ class TDC(Controller):
     law_gains = ("kp", "kd")
 
     def __init__(self, n: int = 2, *, kp=None, kd=None, M_bar=0.05, L=None, dt=1e-3,
-                 accel_cutoff=None, tau_max=None, on_bad_measurement="raise"):
+                 accel_cutoff=None, tau_max=None, on_bad_measurement="raise",
+                 continuous_joints=None):
         own = type(self).__name__
         n = v.check_int(own, "n", n, lo=1)
         kp, kd = default_gains(own, self.name, dt, kp=kp, kd=kd).values()
         self.kp = v.check_per_joint(own, "kp", kp, n, lo=0.0, lo_open=True)
         self.kd = v.check_per_joint(own, "kd", kd, n, lo=0.0, lo_open=True)
         self._setup(n, dt=dt, M_bar=M_bar, L=L, accel_cutoff=accel_cutoff, tau_max=tau_max,
-                    on_bad_measurement=on_bad_measurement,
+                    on_bad_measurement=on_bad_measurement, continuous_joints=continuous_joints,
                     rows={K.G_KP: self.kp, K.G_KD: self.kd})
 
     def params(self) -> dict:

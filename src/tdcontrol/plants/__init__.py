@@ -1,10 +1,19 @@
 """Plants: the robots the controllers are tested on.
 
-:class:`TwoLinkArm` is the paper's analytic arm; :class:`tdcontrol.plants.mujoco.MujocoPlant`
-(extra ``robots``) runs real robot descriptions in MuJoCo.
+:class:`TwoLinkArm` is the paper's analytic arm; :class:`MujocoPlant` (extra ``robots``) runs
+real robot descriptions in MuJoCo. It is loaded on first use, so importing this package does
+not import MuJoCo.
 """
 
 from .base import Plant
 from .two_link import TwoLinkArm
 
-__all__ = ["Plant", "TwoLinkArm"]
+__all__ = ["Plant", "TwoLinkArm", "MujocoPlant"]
+
+
+def __getattr__(name):
+    if name == "MujocoPlant":
+        from .mujoco import MujocoPlant
+
+        return MujocoPlant
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

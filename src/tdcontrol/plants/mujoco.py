@@ -33,7 +33,8 @@ INSTALL_HINT = "pip install 'tdcontrol[robots]'"
 
 _OWNER = "MujocoPlant"
 _PAYLOAD_BODY = "tdcontrol_payload"
-_INTEGRATORS = ("RK4", "implicitfast")
+_INTEGRATORS = ("RK4", "implicitfast", "model")
+_JOINT_CHOICES = ("all", "actuated")
 
 
 def import_mujoco():
@@ -170,7 +171,14 @@ class MujocoPlant(Plant):
         payload_mass: point mass [kg] attached to the flange from ``payload_time`` on.
         payload_time: when the payload is attached [s].
         payload_offset: position of the payload in the flange frame [m], shape (3,).
-        integrator: ``"RK4"`` or ``"implicitfast"``.
+        integrator: ``"RK4"``, ``"implicitfast"`` or ``"model"`` (the model's own, unchanged).
+        joints: which joints are the arm: ``"all"`` (every joint not in ``lock``),
+            ``"actuated"`` (the joints an actuator drives through a joint transmission; all of
+            them if the model has no actuator, as a URDF), or a sequence of joint names. The
+            other joints are locked as with ``lock``.
+        timestep: ``None`` (the engine steps ``dt / substeps``, set at every ``advance``) or
+            ``"model"`` (keep the model's ``opt.timestep``; ``advance`` takes
+            ``dt / timestep`` steps, which must be a whole number, and ignores ``substeps``).
         contacts: keep contact forces (off by default).
         joint_limits: enforce the model's joint limits as constraints (off by default).
         home: a default configuration [rad], shape (n,) (default: the model's ``qpos0``
@@ -182,7 +190,8 @@ class MujocoPlant(Plant):
     def __init__(self, model, *, name: str | None = None, lock=(), flange: str | None = None,
                  damping=0.0, frictionloss=0.0, friction_scale=1.0, mass_scale=1.0,
                  torque_limit="model", payload_mass=0.0, payload_time=0.0,
-                 payload_offset=(0.0, 0.0, 0.0), integrator: str = "RK4",
+                 payload_offset=(0.0, 0.0, 0.0), integrator: str = "RK4", joints="all",
+                 timestep: str | None = None,
                  contacts: bool = False, joint_limits: bool = False, home=None,
                  urdf: bool | None = None):
         mujoco = import_mujoco()
@@ -207,6 +216,11 @@ class MujocoPlant(Plant):
         self.payload_offset.setflags(write=False)
         self.mass_scale = v.check_number(_OWNER, "mass_scale", mass_scale, lo=0.0, lo_open=True)
 
+        if timestep is not None:
+            v.check_choice(_OWNER, "timestep", timestep, ("model",))
+        self._keep_timestep = timestep == "model"
+        self.selection, lock = self._select_joints(spec, joints, lock)
+        self.locked = tuple(lock)
         self._lock_joints(spec, lock)
         flange = self._add_payload_body(spec, flange)
         try:
@@ -252,8 +266,13 @@ class MujocoPlant(Plant):
         if not self.enforce_joint_limits:
             off |= int(flags.mjDSBL_LIMIT)
         base.opt.disableflags = (int(base.opt.disableflags) | off) & ~int(flags.mjDSBL_GRAVITY)
-        base.opt.integrator = int(getattr(mujoco.mjtIntegrator,
-                                          "mjINT_" + self.integrator.upper()))
+        if self.integrator == "model":
+            self.integrator = mujoco.mjtIntegrator(int(base.opt.integrator)).name[6:]
+            self._integrator_source = "model"
+        else:
+            base.opt.integrator = int(getattr(mujoco.mjtIntegrator,
+                                              "mjINT_" + self.integrator.upper()))
+            self._integrator_source = "set"
         if self.mass_scale != 1.0:
             keep = np.arange(base.nbody) != self._payload_id
             base.body_mass[keep] *= self.mass_scale
@@ -282,6 +301,8 @@ class MujocoPlant(Plant):
                              mass_scale=mass_scale, torque_limit=torque_limit,
                              payload_mass=payload_mass, payload_time=payload_time,
                              payload_offset=tuple(self.payload_offset), integrator=integrator,
+                             joints=joints if isinstance(joints, str) else tuple(joints),
+                             timestep=timestep,
                              contacts=contacts, joint_limits=joint_limits,
                              home=None if home is None else tuple(self.home))
         self.reset(self.home, np.zeros(n))
@@ -290,13 +311,27 @@ class MujocoPlant(Plant):
     # construction helpers
 
     @classmethod
-    def from_file(cls, path, **options) -> MujocoPlant:
-        """Load a plant from an MJCF (``.xml``) or URDF (``.urdf``) file.
+    def from_file(cls, path, *, joints="actuated", integrator: str = "model",
+                  timestep: str | None = "model", **options) -> MujocoPlant:
+        """Load a plant from an MJCF (``.xml``) or URDF (``.urdf``) file, as the file means it.
+
+        Unlike the constructor's defaults (which the bundled robots use), a model loaded from a
+        file keeps its own integrator and timestep, and its arm is the joints its actuators
+        drive: a target or object joint of a task model is locked at its reference position
+        (``qpos0``) instead of becoming an "arm joint" without a torque limit. The torque
+        limit of each joint comes from its motor (``ctrlrange * gear``, ``forcerange``) or its
+        ``actuatorfrcrange``. What the plant still changes, always: actuators off (the torque
+        goes to ``qfrc_applied``), contacts and joint-limit constraints off unless asked
+        (``contacts=True``, ``joint_limits=True``); the repr says all of it.
 
         Args:
             path: the file. A URDF's visual and collision geometry is discarded (see
                 :func:`prepare_urdf`); an MJCF is loaded as it is, relative to its directory.
-            **options: keyword arguments of :class:`MujocoPlant`.
+            joints: ``"actuated"`` (default), ``"all"`` or joint names (see
+                :class:`MujocoPlant`).
+            integrator: ``"model"`` (default) or one to impose (``"RK4"``, ``"implicitfast"``).
+            timestep: ``"model"`` (default) or None (``dt / substeps``).
+            **options: other keyword arguments of :class:`MujocoPlant`.
         """
         if not isinstance(path, str | os.PathLike):
             raise v.ParameterTypeError(f"{_OWNER}.path must be a file path, got {v.fmt(path)}",
@@ -310,7 +345,40 @@ class MujocoPlant(Plant):
         if not p.is_file():
             raise ParameterError(f"{_OWNER}.path must be an existing file, got {text!r}",
                                  owner=_OWNER, name="path", value=path)
-        return cls(p, **options)
+        return cls(p, joints=joints, integrator=integrator, timestep=timestep, **options)
+
+    def _select_joints(self, spec, joints, lock):
+        """How the arm was chosen (``"all"``, ``"actuated"``, ``"given"``, or ``"all (no
+        actuators)"``) and every joint to lock: ``lock`` plus the joints not selected."""
+        names = [j.name for j in spec.joints]
+        lock = tuple(lock)
+        if isinstance(joints, str):
+            v.check_choice(_OWNER, "joints", joints, _JOINT_CHOICES)
+            if joints == "all":
+                return "all", lock
+            trn_joint = int(self._mj.mjtTrn.mjTRN_JOINT)
+            driven = {a.target for a in spec.actuators if int(a.trntype) == trn_joint}
+            if not driven:
+                return "all (no actuators)", lock
+            keep, how = [n for n in names if n in driven], "actuated"
+        else:
+            try:
+                keep = list(joints)
+            except TypeError:
+                raise v.ParameterTypeError(
+                    f"{_OWNER}.joints must be 'all', 'actuated' or joint names, got "
+                    f"{v.fmt(joints)}", owner=_OWNER, name="joints", value=joints) from None
+            for j in keep:
+                if not isinstance(j, str) or j not in names:
+                    hint = v.closest(j, names) if isinstance(j, str) else None
+                    msg = (f"{_OWNER}.joints: no joint named {j!r}; joints: "
+                           f"{', '.join(names)}")
+                    if hint:
+                        msg += f" (did you mean {hint!r}?)"
+                    raise ParameterError(msg, owner=_OWNER, name="joints", value=j)
+            how = "given"
+        extra = [n for n in names if n not in keep and n not in lock]
+        return how, lock + tuple(extra)
 
     def _lock_joints(self, spec, lock):
         names = [j.name for j in spec.joints]
@@ -332,6 +400,10 @@ class MujocoPlant(Plant):
         for j in list(spec.joints):
             if j.name in locked:
                 spec.delete(j)
+        if locked:
+            # A keyframe's qpos has the old number of joints and would not compile.
+            for key in list(spec.keys):
+                spec.delete(key)
 
     def _add_payload_body(self, spec, flange):
         if flange is None:
@@ -452,8 +524,20 @@ class MujocoPlant(Plant):
     # properties
 
     def __repr__(self):
-        return (f"MujocoPlant({self.name!r}, n={self.n}, integrator={self.integrator!r}, "
-                f"payload_mass={self.payload_mass:g})")
+        text = (f"MujocoPlant({self.name!r}, n={self.n}, integrator={self.integrator!r}, "
+                f"payload_mass={self.payload_mass:g}")
+        if self.selection != "all" or self.locked:
+            # Say which joints are the arm and which were welded, and what the plant kept.
+            text += (f", joints={list(self.joint_names)} ({self.selection}), "
+                     f"locked={list(self.locked)}")
+        if self._keep_timestep or self._integrator_source == "model":
+            step = (f"{self._model_free.opt.timestep:g} s (model)" if self._keep_timestep
+                    else "dt / substeps")
+            text += (f", timestep={step}, integrator from the "
+                     f"{'model' if self._integrator_source == 'model' else 'caller'}, "
+                     f"contacts {'on' if self.contacts else 'off'}, "
+                     f"joint limits {'on' if self.enforce_joint_limits else 'off'}")
+        return text + ")"
 
     def kinematics(self, site: str | None = None, body: str | None = None,
                    offset=(0.0, 0.0, 0.0)):
@@ -640,8 +724,17 @@ class MujocoPlant(Plant):
             raise v.ParameterTypeError(
                 f"{_OWNER}.disturbance must be a callable or None, got {v.fmt(disturbance)}",
                 owner=_OWNER, name="disturbance", value=disturbance)
-        h = dt / substeps
-        self._set_step(h)
+        if self._keep_timestep:
+            h = float(self._model_free.opt.timestep)
+            substeps = round(dt / h)
+            if substeps < 1 or abs(substeps * h - dt) > 1e-9 * dt:
+                raise ParameterError(
+                    f"{_OWNER}.dt must be a whole number of the model's timestep "
+                    f"({v.fmt(h)} s) with timestep='model', got {v.fmt(dt)} s",
+                    owner=_OWNER, name="dt", value=dt)
+        else:
+            h = dt / substeps
+            self._set_step(h)
         tau_c = self.clip(tau)
         self.applied_torque = tau_c
         d = self._data
