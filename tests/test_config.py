@@ -101,11 +101,11 @@ def test_noise_by_sigma_by_power_and_none():
      "plant, run, trajectory (did you mean 'controller'?)"),
     ({"case": 1, "controller": {"etaa": 3}}, ParameterError,
      "controller (antsm): unknown key 'etaa'; valid: Delta, K0, K_max, K_min, L, M_bar, a, "
-     "accel_cutoff, adaptive, beta, eta, k, on_bad_measurement, phi, rho1, rho2, switching, "
-     "tau_max (did you mean 'eta'?)"),
+     "accel_cutoff, adaptive, beta, continuous_joints, eta, k, on_bad_measurement, phi, rho1, "
+     "rho2, switching, tau_max (did you mean 'eta'?)"),
     ({"case": 1, "controller": {"name": "tdc", "eta": 3}}, ParameterError,
-     "controller (tdc): unknown key 'eta'; valid: L, M_bar, accel_cutoff, kd, kp, "
-     "on_bad_measurement, tau_max"),
+     "controller (tdc): unknown key 'eta'; valid: L, M_bar, accel_cutoff, continuous_joints, "
+     "kd, kp, on_bad_measurement, tau_max"),
     ({"case": 1, "controller": {"name": "antsmm"}}, ParameterError,
      "controller.name must be one of 'antsm', 'cntsm', 'ntsm', 'tdc', 'computed-torque', got "
      "'antsmm' (did you mean 'antsm'?)"),
@@ -123,7 +123,7 @@ def test_noise_by_sigma_by_power_and_none():
     ({"case": 1, "run": {"windows": [[3.0, 1.0]]}}, ParameterError,
      "run.windows[0] must be [t0, t1] with t0 < t1, got [3, 1]"),
     ({"case": 1, "plant": {"kind": "scara"}}, ParameterError,
-     "plant.kind must be one of 'two-link', got 'scara'"),
+     "plant.kind must be one of 'two-link', 'mujoco', 'robot', got 'scara'"),
     ({"case": 1, "plant": {"mass2": 1.0}}, ParameterError,
      "plant (two-link): unknown key 'mass2'; valid: Fc, Fv, g, l1, l2, m1, m2, payload, "
      "payload_time (did you mean 'm2'?)"),
@@ -263,3 +263,26 @@ def test_examples_build_and_run(name):
     result = cfg.run()
     assert result.ok and result.t[-1] == pytest.approx(0.2)
     assert result.info.label == cfg.label
+
+
+def test_run_file_names_a_mujoco_model_relative_to_itself(tmp_path):
+    pytest.importorskip("mujoco")
+    (tmp_path / "models").mkdir()
+    (tmp_path / "models" / "one.xml").write_text(
+        '<mujoco model="one"><compiler angle="radian"/><option timestep="0.002"/><worldbody>'
+        '<body name="b"><joint name="j" type="hinge" axis="0 -1 0"/>'
+        '<inertial pos="0.3 0 0" mass="1" diaginertia="1e-3 1e-3 1e-3"/></body>'
+        '</worldbody><actuator><motor joint="j" gear="5" ctrlrange="-1 1"/></actuator>'
+        '</mujoco>')
+    run = tmp_path / "run.toml"
+    run.write_text('[run]\ndt = 0.01\nduration = 0.5\n[controller]\nname = "tdc"\nM_bar = 0.09\n'
+                   '[plant]\nkind = "mujoco"\nfile = "models/one.xml"\n'
+                   '[trajectory]\nkind = "sinusoid"\namplitude = 0.2\nfrequency = 0.5\n')
+    cfg = config.from_file(run)
+    assert cfg.plant.n == 1 and cfg.plant.joint_names == ("j",)
+    np.testing.assert_array_equal(cfg.plant.torque_limit, [5.0])
+    assert cfg.run().ok
+    with pytest.raises(ParameterError, match=r"plant.file is required for kind 'mujoco'"):
+        config.from_document({"controller": {"name": "tdc"}, "plant": {"kind": "mujoco"},
+                              "trajectory": {"kind": "sinusoid", "amplitude": 0.1,
+                                             "frequency": 1.0}, "run": {"duration": 1.0}})

@@ -117,6 +117,7 @@ class MbarSuggestion:
         ok: whether ``poles`` lie in ``[-max_negative_pole, 1 - margin]`` on every sample.
         value: the measure ``condition.measure`` of ``M_bar`` (continuous-time condition).
         condition: the full :class:`TDECondition` of ``M_bar``.
+        sample_poles: every pole at every sample, ascending per sample, shape (n_samples, n).
     """
 
     M_bar: np.ndarray
@@ -127,6 +128,7 @@ class MbarSuggestion:
     ok: bool
     value: float
     condition: TDECondition
+    sample_poles: np.ndarray
 
     def __repr__(self) -> str:
         return (f"MbarSuggestion(M_bar={np.round(self.M_bar, 4).tolist()}, "
@@ -424,7 +426,9 @@ def suggest_M_bar(plant, margin: float = 0.02, n_samples: int = 1000, seed: int 
     target = 1.0 - margin
     cond = _result(_Stack(Ms, measure).values(np.diag(d)), samples, np.diag(d), measure)
     d.setflags(write=False)
-    return MbarSuggestion(M_bar=d, poles=(lowest, highest),
+    sample_poles = (1.0 - mu)[:, ::-1]
+    sample_poles.setflags(write=False)
+    return MbarSuggestion(M_bar=d, poles=(lowest, highest), sample_poles=sample_poles,
                           worst_pole=max(abs(lowest), abs(highest)), target=target,
                           max_negative_pole=max_neg,
                           ok=bool(highest <= target and lowest >= -max_neg - 1e-12),

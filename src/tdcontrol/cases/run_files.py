@@ -29,6 +29,17 @@ radians unless a key ends in ``_deg``.
     payload = 0.5            # payload [kg] from payload_time [s] on
     payload_time = 5.0
 
+    # or a MuJoCo model (extra "robots"), loaded by MujocoPlant.from_file:
+    # kind = "mujoco"
+    # file = "arm.xml"       # MJCF or URDF, relative to the run file
+    # joints = "actuated"    # or "all", or a list of joint names
+    # timestep = "model"     # or "substeps" (the engine steps dt / substeps)
+    # also: lock, integrator, torque_limit, contacts, joint_limits, damping, frictionloss, home
+
+    # or a robot of the catalogue (tdcontrol.robots.load):
+    # kind = "robot"
+    # name = "panda"         # panda, ur5, iiwa; options of MujocoPlant as above
+
     [trajectory]             # replaces the case's reference entirely
     kind = "quintic"         # quintic, piecewise-linear, sinusoid, sampled (or the class names)
     times = [0.0, 3.0, 7.0]
@@ -101,7 +112,10 @@ _TOP_KEYS = ("case", "label", *SECTIONS)
 _RUN_KEYS = ("duration", "dt", "substeps", "seed", "velocity", "windows")
 #: Controller names of run files and the classes they build.
 CONTROLLERS = registry.CONTROLLERS
-_PLANTS = ("two-link",)
+_PLANTS = ("two-link", "mujoco", "robot")
+#: Keys of a ``kind = "mujoco"`` plant table (arguments of MujocoPlant.from_file).
+_MUJOCO_KEYS = ("file", "joints", "lock", "integrator", "timestep", "torque_limit",
+                "contacts", "joint_limits", "damping", "frictionloss", "home", "name", "flange")
 _ARM_KEYS = tuple(inspect.signature(TwoLinkArm).parameters)
 #: Short names of the trajectory kinds (the class names are accepted too).
 TRAJECTORY_KINDS = {"quintic": "QuinticViaPoints", "piecewise-linear": "PiecewiseLinear",
@@ -296,14 +310,14 @@ def _copy(obj):
 
 def from_file(path, overrides=()) -> RunConfig:
     """:func:`load_document`, the ``KEY=VALUE`` ``overrides`` (:func:`set_value`), then
-    :func:`from_document`."""
+    :func:`from_document` (a model file of the plant is relative to the run file)."""
     doc = load_document(path)
     for item in overrides:
         doc = set_value(doc, item)
-    return from_document(doc)
+    return from_document(doc, base_dir=Path(path).parent)
 
 
-def from_document(document: Mapping) -> RunConfig:
+def from_document(document: Mapping, base_dir=None) -> RunConfig:
     """Build the objects of one run from a parsed run file (see the module docstring).
 
     Raises:
@@ -326,7 +340,7 @@ def from_document(document: Mapping) -> RunConfig:
     velocity = v.check_choice("run", "velocity", run.get("velocity", "difference"),
                               VELOCITY_SOURCES)
 
-    plant = _plant(_table("", "plant", doc.get("plant")))
+    plant = _plant(_table("", "plant", doc.get("plant")), base_dir)
     trajectory = _trajectory(doc.get("trajectory"), case, plant.n)
     if "duration" in run:
         duration = v.check_number("run", "duration", run["duration"], lo=0.0, lo_open=True)
@@ -356,10 +370,38 @@ def from_document(document: Mapping) -> RunConfig:
                      windows=windows, label=label, document=_copy(doc))
 
 
-def _plant(table: dict) -> TwoLinkArm:
+def _plant(table: dict, base_dir=None):
     kind = v.check_choice("plant", "kind", table.pop("kind", "two-link"), _PLANTS)
+    if kind == "mujoco":
+        return _mujoco_plant(table, base_dir)
+    if kind == "robot":
+        from ..plants import robots
+
+        if "name" not in table:
+            raise ParameterError("plant.name is required for kind 'robot' (one of "
+                                 f"{', '.join(robots.available())})", owner="plant",
+                                 name="name")
+        return robots.load(table.pop("name"), **table)
     v.check_no_unknown(f"plant ({kind})", table, _ARM_KEYS, what="key")
     return paper.arm(**table)
+
+
+def _mujoco_plant(table: dict, base_dir):
+    from ..plants.mujoco import MujocoPlant
+
+    v.check_no_unknown("plant (mujoco)", table, _MUJOCO_KEYS, what="key")
+    if "file" not in table:
+        raise ParameterError("plant.file is required for kind 'mujoco' (an MJCF or URDF file)",
+                             owner="plant", name="file")
+    name = table.pop("file")
+    if not isinstance(name, str):
+        _reject("plant", "file", "be a file name", name, ParameterTypeError)
+    path = Path(name)
+    if not path.is_absolute() and base_dir is not None:
+        path = Path(base_dir) / path
+    if table.get("timestep") == "substeps":
+        table["timestep"] = None
+    return MujocoPlant.from_file(path, **table)
 
 
 def _trajectory(value, case, n: int) -> Trajectory:
