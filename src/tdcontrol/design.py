@@ -319,7 +319,8 @@ def report(d: Design) -> str:
               f"({'below' if sug.value < 1 else 'not below'} 1; sufficient, not necessary)."]
     lines += ["", "## Gains", "",
               f"- `{d.controller}` (the compared law that tracked best after 1 s without "
-              "sitting at a torque limit, unless one was asked for), with the paper's gains moved to dt = {d.dt:g} s by "
+              "sitting at a torque limit, unless one was asked for), with the paper's gains "
+              f"moved to dt = {d.dt:g} s by "
               f"`controllers.gains_for_dt` (time scale T_s = {d.time_scale:g}: the paper's at "
               "1 kHz, slower below 100 Hz).",
               "- " + ", ".join(f"{k} = {val:.4g}" for k, val in d.gains.items()) + f"; "
