@@ -35,6 +35,7 @@ from . import _validate as v
 from .analysis import suggest_M_bar
 from .controllers import ANTSM, CNTSM, NTSM, TDC, gains_for_dt, time_scale_for_dt
 from .errors import ParameterError
+from .plants import Plant, TwoLinkArm
 from .simulation import Result, simulate
 from .trajectories import Sinusoid, Trajectory
 
@@ -67,6 +68,7 @@ class Design:
             limit), "saturation_per_joint"}``.
         results: the verification :class:`~tdcontrol.Result` per controller.
         document: the run file (a dict; :func:`tdcontrol.config.dumps` writes it).
+        name, joint_names: of the plant (generic ones for a plant without them).
         wall_time: seconds the design took. files: what was written, by role.
     """
 
@@ -86,6 +88,8 @@ class Design:
     verification: dict
     results: dict
     document: dict
+    name: str = ""
+    joint_names: tuple = ()
     wall_time: float = 0.0
     files: dict = field(default_factory=dict)
 
@@ -125,6 +129,11 @@ def _load(model, dt):
     longer than the model's step."""
     from .plants.mujoco import MujocoPlant
 
+    if isinstance(model, Plant):
+        # A plant object: the two-link arm can be named in a run file, others cannot.
+        table = ({"kind": "two-link", **model.params()} if isinstance(model, TwoLinkArm)
+                 else None)
+        return model, table, 10
     if isinstance(model, str) and not model.lstrip().startswith("<") and not Path(
             model).suffix:
         from .plants import robots
@@ -163,8 +172,9 @@ def design(model, dt: float, *, trajectory: Trajectory | None = None,
     simulation, and (with ``out``) write the run file, a figure and a report.
 
     Args:
-        model: an MJCF (``.xml``) or URDF (``.urdf``) file, or a robot of
-            :func:`tdcontrol.robots.available` (``"panda"``).
+        model: an MJCF (``.xml``) or URDF (``.urdf``) file, a robot of
+            :func:`tdcontrol.robots.available` (``"panda"``), or a :class:`~tdcontrol.Plant`
+            (a run file is written only for plants it can name: the two-link arm).
         dt: control sample period [s].
         trajectory: the verification reference (default :func:`default_trajectory`).
         duration: of the verification [s] (default: 10 s, or the trajectory's end if sooner).
@@ -227,13 +237,17 @@ def design(model, dt: float, *, trajectory: Trajectory | None = None,
         "label": f"design-{controller}",
         "run": {"duration": duration, "dt": dt, "substeps": substeps},
         "controller": ctrl_table,
-        "plant": dict(plant_table),
+        "plant": None if plant_table is None else dict(plant_table),
         "trajectory": trajectory.to_dict(),
     }
-    d = Design(model=str(model), plant=plant, dt=dt, substeps=substeps, controller=controller,
+    d = Design(model=model if isinstance(model, str) else str(getattr(model, "name", model)),
+               plant=plant, dt=dt, substeps=substeps, controller=controller,
                gains=gains, M_bar=M_bar, tau_max=tau_max, suggestion=sug, bounds=bounds,
                time_scale=time_scale_for_dt(dt), trajectory=trajectory, duration=duration,
-               verification=verification, results=results, document=document)
+               verification=verification, results=results, document=document,
+               name=str(getattr(plant, "name", type(plant).__name__)),
+               joint_names=tuple(getattr(plant, "joint_names",
+                                         [f"joint {i + 1}" for i in range(n)])))
     files = {} if out is None else _write(d, Path(out))
     return Design(**{**d.__dict__, "wall_time": time.perf_counter() - start, "files": files})
 
@@ -257,6 +271,9 @@ def _write(d: Design, out: Path) -> dict:
     from . import _atomic
     from .cases.run_files import dumps
 
+    if d.document["plant"] is None:
+        raise ParameterError(f"{_OWN}.out: a run file cannot name a {type(d.plant).__name__}; "
+                             "pass out=None, or a model file", owner=_OWN, name="out")
     out.mkdir(parents=True, exist_ok=True)
     doc = {**d.document, "plant": dict(d.document["plant"])}
     if doc["plant"].get("kind") == "mujoco":
@@ -285,10 +302,10 @@ def _fmt(values, digits=4) -> str:
 def report(d: Design) -> str:
     """The Markdown report of a design: what it chose, why, and the verification."""
     plant, sug = d.plant, d.suggestion
-    lines = [f"# Design for {plant.name} at dt = {d.dt:g} s ({1.0 / d.dt:g} Hz)", ""]
+    lines = [f"# Design for {d.name} at dt = {d.dt:g} s ({1.0 / d.dt:g} Hz)", ""]
     lines += ["## Plant", "",
               f"- Model: `{Path(d.model).name if Path(d.model).suffix else d.model}`, "
-              f"{plant.n} joints: {', '.join(plant.joint_names)}.",
+              f"{plant.n} joints: {', '.join(d.joint_names)}.",
               f"- As simulated: `{plant!r}`."]
     locked = getattr(plant, "locked", ())
     if locked:

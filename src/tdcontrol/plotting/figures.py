@@ -947,10 +947,9 @@ def design_figure(design) -> Figure:
     ax_e, ax_t, ax_p = fig.subplots(3, 1, height_ratios=(1.0, 1.0, 0.8))
     t = np.asarray(res.t)
     for j in range(n):
-        ax_e.plot(t, np.rad2deg(res.error[:, j]), lw=0.8, label=design.plant.joint_names[j]
-                  if hasattr(design.plant, "joint_names") else f"joint {j + 1}")
+        ax_e.plot(t, np.rad2deg(res.error[:, j]), lw=0.8, label=design.joint_names[j])
     ax_e.set_ylabel("error q_d - q [deg]")
-    ax_e.set_title(f"{design.plant.name}: {design.controller} at dt = {design.dt:g} s, "
+    ax_e.set_title(f"{design.name}: {design.controller} at dt = {design.dt:g} s, "
                    f"M_bar and gains of the design", fontsize=10)
     ax_e.legend(fontsize=7, ncol=min(n, 7), loc="upper right")
     limit = design.tau_max
