@@ -39,13 +39,13 @@ def arms() -> dict:
     return out
 
 
-def row(name, model, rate, seconds) -> str:
+def row(name, model, rate, seconds, criterion="poles") -> str:
     dt = 1.0 / rate
     with tempfile.TemporaryDirectory() as tmp:
         out = None if isinstance(model, tc.Plant) and not isinstance(model, tc.TwoLinkArm) \
             else Path(tmp) / "design"
         start = time.perf_counter()
-        d = design(model, dt, duration=seconds, out=out)
+        d = design(model, dt, duration=seconds, out=out, criterion=criterion)
         wall = time.perf_counter() - start
     cells = [name, f"{rate:g}", "[" + ", ".join(f"{x:.3g}" for x in d.M_bar) + "]",
              f"{d.suggestion.worst_pole:.3f}",
@@ -63,13 +63,15 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=10.0)
     parser.add_argument("--rates", type=float, nargs="+", default=[1000.0, 200.0, 50.0])
+    parser.add_argument("--criterion", choices=("poles", "norm"), default="poles",
+                        help="what suggest_M_bar minimises")
     args = parser.parse_args()
     print("| arm | rate [Hz] | M_bar [kg m^2] | worst pole | poles | TDC RMSE [deg] | "
           "TDC sat. [%] | ANTSM RMSE [deg] | ANTSM sat. [%] | chosen | design [s] |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for name, model in arms().items():
         for rate in args.rates:
-            print(row(name, model, rate, args.seconds), flush=True)
+            print(row(name, model, rate, args.seconds, args.criterion), flush=True)
 
 
 if __name__ == "__main__":

@@ -90,12 +90,16 @@ def test_seed_reproducible_and_joint_limits_respected():
     assert a[:, 1].min() >= 1.0 and a[:, 1].max() <= np.pi
 
 
-def _weighted_objective(plant, d, n_samples, seed, weight=2.0):
-    """max_q max(1 - mu_min, weight (mu_max - 1)) by brute force, eigvals of M^-1 diag(d)."""
+def _objective(plant, d, n_samples, seed, criterion, weight=2.0):
+    """What suggest_M_bar minimises, by brute force: max_q of max(1 - mu_min, weight
+    (mu_max - 1)) ("poles") or of max(||I - M^-1 D||_2, weight (mu_max - 1)) ("norm")."""
     worst = -np.inf
     for q in sample_configurations(plant, n_samples, seed):
-        mu = np.linalg.eigvals(np.linalg.solve(plant.mass_matrix(q), np.diag(d))).real
-        worst = max(worst, 1.0 - mu.min(), weight * (mu.max() - 1.0))
+        A = np.linalg.solve(plant.mass_matrix(q), np.diag(d))
+        mu = np.linalg.eigvals(A).real
+        first = (1.0 - mu.min() if criterion == "poles"
+                 else np.linalg.norm(np.eye(len(d)) - A, 2))
+        worst = max(worst, first, weight * (mu.max() - 1.0))
     return worst
 
 
@@ -112,7 +116,8 @@ def test_suggest_constant_diagonal_is_the_inertia_itself():
 
 
 def test_suggest_spread_inertia_balances_poles_with_the_negative_side_weighted():
-    # M in {1, 4} (scalar): the weighted optimum solves 1 - d/4 = 2 (d/1 - 1), d = 12/9:
+    # M in {1, 4} (scalar, so the norm is |1 - d/m|): the guarded optimum solves
+    # 1 - d/4 = 2 (d/1 - 1), d = 12/9:
     # highest pole 1 - 1/3 = 2/3, lowest pole -1/3, never below -1/2.
     class TwoInertias(Plant):
         n = 1
@@ -133,9 +138,10 @@ def test_suggest_spread_inertia_balances_poles_with_the_negative_side_weighted()
     assert loose.M_bar[0] > res.M_bar[0] and loose.poles[0] >= -0.9 - 1e-9
 
 
-def test_suggest_two_link_is_the_weighted_optimum_and_keeps_poles_above_minus_half():
+@pytest.mark.parametrize("criterion", ["poles", "norm"])
+def test_suggest_two_link_is_the_optimum_and_keeps_poles_above_minus_half(criterion):
     arm = TwoLinkArm()
-    res = suggest_M_bar(arm, margin=0.02, n_samples=400, seed=1)
+    res = suggest_M_bar(arm, margin=0.02, n_samples=400, seed=1, criterion=criterion)
     assert res.ok
     assert res.poles[0] >= -0.5 and res.poles[1] <= 0.98
     assert res.worst_pole == pytest.approx(max(-res.poles[0], res.poles[1]))
@@ -144,12 +150,15 @@ def test_suggest_two_link_is_the_weighted_optimum_and_keeps_poles_above_minus_ha
 
     assert acceleration_poles(arm, res.M_bar, n_samples=400, seed=1) == pytest.approx(res.poles)
     # No diagonal on a grid does better on the objective the rule minimises.
-    best = _weighted_objective(arm, res.M_bar, 400, 1)
-    for trial in ([0.6, 0.1], [0.9, 0.13], [0.77, 0.09], [0.7, 0.12]):
-        assert _weighted_objective(arm, trial, 400, 1) >= best - 1e-6
-    # The continuous-time measure of the choice is reported alongside.
+    best = _objective(arm, res.M_bar, 400, 1, criterion)
+    assert best < 1.0
+    for a in np.linspace(0.1, 1.0, 7):
+        for b in np.linspace(0.05, 0.3, 6):
+            assert _objective(arm, [a, b], 400, 1, criterion) >= best - 1e-6
     again = tde_condition(arm, res.M_bar, n_samples=400, seed=1)
     assert again.value == pytest.approx(res.value, rel=1e-12)
+    if criterion == "norm":  # the paper's sufficient condition holds with the guard inactive
+        assert again.value <= best + 1e-9
 
 
 def test_suggest_unreachable_margin_is_not_ok_but_still_the_optimum():
@@ -195,6 +204,10 @@ def test_mujoco_robot():
     sug = suggest_M_bar(panda, margin=0.02, n_samples=100,
                         bounds=np.stack([home - 0.3, home + 0.3], axis=1))
     assert sug.poles[0] >= -0.5 and sug.worst_pole < 1.0
+    # The 2-norm criterion also meets the paper's sufficient condition there.
+    by_norm = suggest_M_bar(panda, margin=0.02, n_samples=100, criterion="norm",
+                            bounds=np.stack([home - 0.3, home + 0.3], axis=1))
+    assert by_norm.value < 1.0 and by_norm.poles[0] >= -0.5
     spectral = tde_condition(panda, sug.M_bar, n_samples=100,
                              bounds=np.stack([home - 0.3, home + 0.3], axis=1),
                              measure="spectral")

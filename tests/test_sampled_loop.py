@@ -1,40 +1,69 @@
-"""The sampled loop at a low rate: suggest_M_bar's pole criterion keeps a near-constant-inertia
-arm off its torque limits at 50 Hz, where the former continuous-time rule (M_bar scaled up to
-the boundary 1 - margin, close to 2 M) made it chatter at them."""
+"""The sampled loop at a low rate: suggest_M_bar's criterion keeps an arm of nearly constant
+inertia off its torque limits at 50 Hz, where the former rule (the best diagonal scaled up
+until the continuous-time measure reaches 1 - margin, about 2 M) made it chatter at them."""
 
 import numpy as np
 import pytest
 
 import tdcontrol as tc
-from tdcontrol.analysis import acceleration_poles, suggest_M_bar
+from tdcontrol.analysis import acceleration_poles, suggest_M_bar, tde_condition
 
-LIMIT = np.array([120.0, 10.0])  # [N m], about twice the static load of joint 1
-
-
-@pytest.fixture(scope="module")
-def near_constant_arm():
-    # A heavy first link and a light second one: M(q) varies by a few percent.
-    return tc.TwoLinkArm(m1=5.0, m2=0.1, Fv=0.5, Fc=0.2)
+LIMIT = np.array([60.0, 4.0])  # [N m]: twice the weight on the lift, a few times the wrist's need
 
 
-def _saturation(arm, cls, M_bar):
-    traj = tc.trajectories.Sinusoid([0.4, 0.6], [0.25, 0.3], offset=[0.3, 0.2])
-    ctrl = cls(2, dt=0.02, M_bar=M_bar, tau_max=LIMIT)
-    res = tc.simulate(arm, ctrl, traj, duration=8.0, dt=0.02, substeps=20)
+class LiftAndWrist(tc.Plant):
+    """A vertical lift (prismatic, 3 kg) carrying a wrist whose inertia varies by +-5 % with the
+    lift's position: ``M = diag(m, I (1 + eps cos q1))``, from the Lagrangian
+    ``T = m dq1^2 / 2 + M22(q1) dq2^2 / 2``, ``V = m g q1``."""
+
+    n = 2
+    m, inertia, eps, g = 3.0, 0.2, 0.05, 9.81
+    joint_limits = np.array([[-1.0, 1.0], [-np.pi, np.pi]])
+
+    def mass_matrix(self, q):
+        return np.diag([self.m, self.inertia * (1.0 + self.eps * np.cos(q[0]))])
+
+    def bias(self, q, dq):
+        dM22 = -self.inertia * self.eps * np.sin(q[0])
+        return np.array([-0.5 * dM22 * dq[1] ** 2 + self.m * self.g, dM22 * dq[0] * dq[1]])
+
+    def friction(self, dq):
+        return np.array([2.0, 0.05]) * np.asarray(dq)
+
+
+def _former_rule(plant, profile, target=0.98):
+    """The largest scale of ``profile`` whose 2-norm measure stays at ``target`` (bisection)."""
+    lo, hi = 1.0, 2.0
+    for _ in range(50):
+        mid = 0.5 * (lo + hi)
+        if tde_condition(plant, mid * profile, n_samples=200).value <= target:
+            lo = mid
+        else:
+            hi = mid
+    return lo * profile
+
+
+def _run(plant, cls, M_bar):
+    traj = tc.trajectories.Sinusoid([0.3, 0.8], [0.2, 0.3])
+    res = tc.simulate(plant, cls(2, dt=0.02, M_bar=M_bar, tau_max=LIMIT), traj, duration=6.0,
+                      dt=0.02, substeps=10)
     assert res.ok
     return float(np.mean(np.abs(res.tau) >= LIMIT - 1e-9)), max(res.metrics()["rmse_after_1s"])
 
 
 @pytest.mark.parametrize("cls", [tc.TDC, tc.ANTSM])
-def test_suggested_M_bar_keeps_saturation_near_zero_at_50_hz(near_constant_arm, cls):
-    sug = suggest_M_bar(near_constant_arm, n_samples=300)
-    assert sug.ok and -0.5 <= sug.poles[0] and sug.poles[1] < 0.5
-    sat, rmse = _saturation(near_constant_arm, cls, sug.M_bar)
+def test_suggested_M_bar_keeps_saturation_near_zero_at_50_hz(cls):
+    plant = LiftAndWrist()
+    sug = suggest_M_bar(plant, n_samples=200)
+    # Nearly the inertia itself: every pole near 0.
+    np.testing.assert_allclose(sug.M_bar, [3.0, 0.2], rtol=0.06)
+    assert sug.ok and sug.worst_pole < 0.1
+    sat, rmse = _run(plant, cls, sug.M_bar)
     assert sat < 0.005
-    # The former rule's choice: the same profile scaled until the continuous measure reaches
-    # 0.98, i.e. about 1.96 M, a pole near -0.96.
-    old = 1.96 * np.asarray(sug.M_bar)
-    assert acceleration_poles(near_constant_arm, old, n_samples=300)[0] < -0.9
-    sat_old, rmse_old = _saturation(near_constant_arm, cls, old)
+    old = _former_rule(plant, np.asarray(sug.M_bar))
+    assert np.all(old > 1.8 * np.asarray(sug.M_bar))
+    assert acceleration_poles(plant, old, n_samples=200)[0] < -0.9
+    sat_old, rmse_old = _run(plant, cls, old)
     assert sat_old > 0.2
-    assert rmse < rmse_old / 3
+    # TDC's error is the TDE's: five times smaller; ANTSM's is mostly that of its slow gains.
+    assert rmse < (rmse_old / 3 if cls is tc.TDC else rmse_old)

@@ -66,6 +66,8 @@ MEASURES = ("norm", "spectral")
 
 #: Lowest acceleration-error pole :func:`suggest_M_bar` accepts (see the module notes).
 MAX_NEGATIVE_POLE = 0.5
+#: What :func:`suggest_M_bar` minimises: the sampled-loop poles, or the 2-norm (both guarded).
+CRITERIA = ("poles", "norm")
 
 
 @dataclass(frozen=True)
@@ -241,6 +243,41 @@ class _Stack:
         return vals, k, (c * z * z) if top else -(z * z)
 
 
+class _GuardedNorm:
+    """The objective of :func:`suggest_M_bar`: ``max(||I - M^-1 D||_2, c (mu_max - 1))`` per
+    sample, the 2-norm (which bounds every pole ``1 - mu`` in magnitude, and the transient
+    growth of the time-varying recursion) guarded on the negative side by ``c = 1 /
+    max_negative_pole``: where it is active, no pole lies below ``-1/c``."""
+
+    def __init__(self, Ms: np.ndarray, weight: float):
+        self.norm = _Stack(Ms, "norm")
+        self.poles = _Stack(Ms, "spectral", weight=weight)
+        self.weight = weight
+        self.n = Ms.shape[1]
+
+    def values(self, M_bar):
+        mu = self.poles.eigenvalues(M_bar)
+        return np.maximum(self.norm.values(M_bar), self.weight * (mu[:, -1] - 1.0))
+
+    def worst(self, d, subset=None):
+        vals_n, k_n, g_n = self.norm.worst(d, subset)
+        W = self.poles.W if subset is None else self.poles.W[subset]
+        S = (W * d[None, None, :]) @ np.swapaxes(W, 1, 2)
+        mu_top = np.linalg.eigvalsh(S)[:, -1]
+        top = self.weight * (mu_top - 1.0)
+        vals = np.maximum(vals_n, top)
+        k = int(np.argmax(vals))
+        if top[k] > vals_n[k]:
+            x = np.linalg.eigh(S[k])[1][:, -1]
+            z = W[k].T @ x
+            return vals, k, self.weight * z * z
+        if k == k_n:
+            return vals, k, g_n
+        # The norm is active at a sample other than its own worst: its subgradient there.
+        _, _, g = self.norm.worst(d, np.array([k]) if subset is None else subset[[k]])
+        return vals, k, g
+
+
 def _result(values, samples, M_bar, measure) -> TDECondition:
     k = int(np.argmax(values))
     for a in (values, samples):
@@ -382,22 +419,31 @@ def acceleration_poles(plant, M_bar, n_samples: int = 1000, seed: int | None = 0
 
 def suggest_M_bar(plant, margin: float = 0.02, n_samples: int = 1000, seed: int | None = 0,
                   bounds=None, measure: str = "norm",
-                  max_negative_pole: float = MAX_NEGATIVE_POLE) -> MbarSuggestion:
+                  max_negative_pole: float = MAX_NEGATIVE_POLE,
+                  criterion: str = "poles") -> MbarSuggestion:
     """A diagonal ``M_bar`` for the sampled loop: acceleration-error poles kept inside
     ``[-max_negative_pole, 1 - margin]`` on sampled configurations (module notes).
 
     Rule: with ``mu_i(q)`` the eigenvalues of ``M(q)^-1 diag(d)`` and ``c = 1 /
-    max_negative_pole``,
+    max_negative_pole``, ``criterion="poles"`` (default) minimises the sampled-loop poles,
 
     .. math:: d^* = \\arg\\min_{d > 0} \\max_q \\max\\big(1 - \\mu_{min}(q),\\
               c\\,(\\mu_{max}(q) - 1)\\big),
 
-    a convex problem (``mu_max`` is convex and ``mu_min`` concave in ``d``), solved on the
-    samples by the ellipsoid method. The minimum is below 1 for any arm (a small enough ``d``
-    gets there), so every pole of ``d*`` is above ``-max_negative_pole``: the choice never
-    approaches ``2 M``, where the loop chatters. The slowest pole ``1 - mu_min`` is as fast as
-    that allows; ``ok`` says whether it meets ``1 - margin``. On an arm whose inertia barely
-    varies ``d*`` is ``M`` itself (poles near 0: the TDE is exact after one sample).
+    and ``criterion="norm"`` the paper's 2-norm with the same guard,
+    ``max_q max(||I - M^-1 diag(d)||_2, c (mu_max - 1))``. Both are convex (``mu_max`` is
+    convex and ``mu_min`` concave in ``d``; the norm is that of a function affine in ``d``) and
+    are solved on the samples by the ellipsoid method. The guard term is below 1 at the optimum
+    (a small enough ``d`` gets there), so every pole of ``d*`` is above ``-max_negative_pole``:
+    the choice never approaches ``2 M``, where the loop chatters. ``ok`` says whether the
+    highest pole meets ``1 - margin``. On an arm whose inertia barely varies ``d*`` is ``M``
+    itself (poles near 0: the TDE is exact after one sample).
+
+    Which criterion tracks better depends on the arm and the rate (``benchmarks/
+    design_table.py``): at 200 Hz and 50 Hz the poles do on the Panda, the UR5, gymnasium's
+    Pusher and the two-link arm; the 2-norm also bounds the transient growth of the recursion
+    while ``q`` moves (``I - M^-1 M_bar`` of a coupled arm is far from normal), and at 1 kHz
+    with a doubled bandwidth it tracked the Panda scenario several times better.
 
     Args:
         plant: any plant with ``n`` and ``mass_matrix(q)``.
@@ -408,6 +454,7 @@ def suggest_M_bar(plant, margin: float = 0.02, n_samples: int = 1000, seed: int 
         measure: ``"norm"`` or ``"spectral"``: the continuous-time measure reported in
             ``value`` and ``condition`` (it does not change the choice).
         max_negative_pole: the lowest pole accepted is ``-max_negative_pole``, in (0, 1).
+        criterion: ``"poles"`` or ``"norm"`` (above).
 
     Returns:
         A :class:`MbarSuggestion` (``M_bar``, the pole range, the predicted worst pole, ...).
@@ -419,9 +466,11 @@ def suggest_M_bar(plant, margin: float = 0.02, n_samples: int = 1000, seed: int 
     measure = v.check_choice(own, "measure", measure, MEASURES)
     samples = sample_configurations(plant, n_samples, seed, bounds)
     Ms = _mass_stack(plant, samples)
-    poles = _Stack(Ms, "spectral", weight=1.0 / max_neg)
-    d = _best_profile(poles, Ms)
-    mu = poles.eigenvalues(np.diag(d))
+    criterion = v.check_choice(own, "criterion", criterion, CRITERIA)
+    objective = (_Stack(Ms, "spectral", weight=1.0 / max_neg) if criterion == "poles"
+                 else _GuardedNorm(Ms, 1.0 / max_neg))
+    d = _best_profile(objective, Ms)
+    mu = _Stack(Ms, "spectral").eigenvalues(np.diag(d))
     lowest, highest = float(1.0 - mu[:, -1].max()), float(1.0 - mu[:, 0].min())
     target = 1.0 - margin
     cond = _result(_Stack(Ms, measure).values(np.diag(d)), samples, np.diag(d), measure)

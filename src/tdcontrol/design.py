@@ -167,7 +167,7 @@ def _as_list(x):
 def design(model, dt: float, *, trajectory: Trajectory | None = None,
            duration: float | None = None, controller: str | None = None,
            compare=("tdc", "antsm"), out=None, bounds_margin: float = 0.2,
-           n_samples: int = 500, seed: int = 0) -> Design:
+           n_samples: int = 500, seed: int = 0, criterion: str = "poles") -> Design:
     """Choose ``M_bar`` and gains for ``model`` at the sample period ``dt``, verify them in
     simulation, and (with ``out``) write the run file, a figure and a report.
 
@@ -184,7 +184,7 @@ def design(model, dt: float, *, trajectory: Trajectory | None = None,
         compare: the laws simulated for the report (``controller`` is always among them).
         out: a directory to write ``design.toml``, ``design.png`` and ``report.md`` into.
         bounds_margin: [rad] added around the trajectory's range for the ``M_bar`` samples.
-        n_samples, seed: configurations for :func:`~tdcontrol.analysis.suggest_M_bar`.
+        n_samples, seed, criterion: for :func:`~tdcontrol.analysis.suggest_M_bar`.
 
     Returns:
         A :class:`Design`.
@@ -208,7 +208,8 @@ def design(model, dt: float, *, trajectory: Trajectory | None = None,
         duration = min(10.0, trajectory.duration)
     duration = round(v.check_number(_OWN, "duration", duration, lo=0.0, lo_open=True) / dt) * dt
     bounds = _bounds(plant, trajectory, duration, bounds_margin)
-    sug = suggest_M_bar(plant, n_samples=n_samples, seed=seed, bounds=bounds)
+    sug = suggest_M_bar(plant, n_samples=n_samples, seed=seed, bounds=bounds,
+                        criterion=criterion)
     M_bar = np.asarray(sug.M_bar, dtype=float)
     limit = plant.torque_limit
     tau_max = None if limit is None else np.asarray(limit, dtype=float)

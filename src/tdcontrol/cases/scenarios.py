@@ -40,11 +40,10 @@ identified values; ``Fv``, ``Fc`` and ``disturbance_amplitude`` override them.
 is actually applied. :func:`tdcontrol.metrics.saturation_fraction` reports how often the
 command hit a limit.
 
-**M_bar.** :func:`~tdcontrol.analysis.suggest_M_bar` on the nominal model (no payload, masses
-scaled by ``mass_scale``), sampled inside the box the via points span plus
-``bounds_margin = 0.2 rad`` (clipped to the joint limits). On the UR5 that meets the target
-``1 - 0.02``; on the Panda even the best diagonal measures 0.990 inside the box, so it gets
-that one (``suggestion_ok`` False). The condition ``max_q ||I - M(q)^-1 M_bar||_2`` of the
+**M_bar.** :func:`~tdcontrol.analysis.suggest_M_bar` with ``criterion="norm"`` on the nominal
+model (no payload, masses scaled by ``mass_scale``), sampled inside the box the via points span
+plus ``bounds_margin = 0.2 rad`` (clipped to the joint limits): the best diagonal in the 2-norm
+with every sampled-loop pole above -1/2. The condition ``max_q ||I - M(q)^-1 M_bar||_2`` of the
 chosen ``M_bar`` on the true plant, without and with the payload, is recorded in
 ``result.info.tde``.
 
@@ -494,7 +493,10 @@ def _tde(spec: ScenarioSpec, plant, nominal, s: Mapping, M_bar=None) -> dict:
     bounds = _bounds(spec, s["bounds_margin"], plant.joint_limits)
     out = {"bounds": bounds.tolist(), "bounds_margin": s["bounds_margin"]}
     if M_bar is None:
-        sug = suggest_M_bar(_MassAt(nominal, -np.inf), bounds=bounds)
+        # The 2-norm criterion (guarded against negative poles): at 1 kHz with the doubled
+        # bandwidth of these scenarios it tracks the Panda several times better than the pole
+        # criterion, whose choice measures 1.3 in the norm there.
+        sug = suggest_M_bar(_MassAt(nominal, -np.inf), bounds=bounds, criterion="norm")
         M_bar = np.asarray(sug.M_bar)
         out.update(source="suggest_M_bar", suggestion_ok=sug.ok, suggestion_value=sug.value,
                    suggestion_target=sug.target, suggestion_best=sug.poles[1])
