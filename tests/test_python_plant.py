@@ -181,3 +181,57 @@ def test_a_plant_that_returns_the_wrong_shape_says_what_to_implement():
 
     with pytest.raises(ParameterTypeError, match=r"NoN.n must be the number of joints"):
         NoN().reset([0.0])
+
+
+# ------------------------------------------------------------------------------------------
+# the fast path: dynamics as numba functions
+
+
+def _numba_two_link():
+    from numba import njit
+
+    @njit
+    def mass_matrix(q, p):
+        l1, l2, m1, m2 = p[0], p[1], p[2], p[3]
+        c2 = np.cos(q[1])
+        M = np.empty((2, 2))
+        M[0, 0] = l2 * l2 * m2 + 2.0 * l1 * l2 * m2 * c2 + l1 * l1 * (m1 + m2)
+        M[0, 1] = M[1, 0] = l2 * l2 * m2 + l1 * l2 * m2 * c2
+        M[1, 1] = l2 * l2 * m2
+        return M
+
+    @njit
+    def bias(q, dq, p):
+        l1, l2, m1, m2, g = p[0], p[1], p[2], p[3], p[4]
+        hh = l1 * l2 * m2 * np.sin(q[1])
+        g12 = l2 * m2 * g * np.cos(q[0] + q[1])
+        return np.array([-hh * dq[1] * dq[1] - 2.0 * hh * dq[0] * dq[1]
+                         + g12 + (m1 + m2) * l1 * g * np.cos(q[0]),
+                         hh * dq[0] * dq[0] + g12])
+
+    @njit
+    def friction(dq, p):
+        return p[5] * dq + p[6] * np.sign(dq)
+
+    return tc.plants.NumbaPlant(2, mass_matrix, bias, p=[1.0, 0.8, 1.0, 1.0, 9.8, 5.0, 5.0],
+                                friction=friction, name="two-link")
+
+
+def test_numba_plant_matches_the_python_plant_and_the_fused_loop():
+    traj = tc.paper.trajectory(1)
+    dist = tc.SineDisturbance(1.0, 0.5)
+    ctrl = tc.paper.controller("antsm")
+    fast = tc.simulate(_numba_two_link(), ctrl, traj, duration=2.0, disturbance=dist)
+    python = tc.simulate(PythonTwoLink(**tc.paper.ARM_PARAMS), ctrl, traj, duration=2.0,
+                         disturbance=dist)
+    fused = tc.simulate(tc.paper.arm(), ctrl, traj, duration=2.0, disturbance=dist)
+    assert fast.ok
+    # The same RK4 as both; the fused loop's 2 x 2 solve, the Python plant's LAPACK one.
+    np.testing.assert_allclose(fast.q, fused.q, atol=1e-12, rtol=0)
+    np.testing.assert_allclose(fast.q, python.q, atol=1e-12, rtol=0)
+
+
+def test_numba_plant_refuses_plain_python_functions():
+    with pytest.raises(ParameterTypeError, match=r"NumbaPlant.mass_matrix must be a numba.njit "
+                                                 r"function \(decorate it with @njit"):
+        tc.plants.NumbaPlant(1, lambda q, p: np.eye(1), lambda q, dq, p: np.zeros(1))

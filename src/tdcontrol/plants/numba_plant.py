@@ -1,0 +1,166 @@
+"""The fast path for your own dynamics: a plant whose ``M(q)`` and ``C dq + G`` are numba
+functions, integrated by a compiled RK4.
+
+A :class:`~tdcontrol.plants.base.Plant` written in plain Python runs, but every RK4 stage is a
+Python call. Written as ``@numba.njit`` functions of the state and a parameter vector ``p``,
+
+.. code-block:: python
+
+    @numba.njit
+    def mass_matrix(q, p):        # -> (n, n) [kg m^2]
+        ...
+    @numba.njit
+    def bias(q, dq, p):           # -> (n,) [N m]: C(q, dq) dq + G(q)
+        ...
+    @numba.njit
+    def friction(dq, p):          # -> (n,) [N m] (optional)
+        ...
+
+    plant = NumbaPlant(2, mass_matrix, bias, p=[1.0, 0.8], friction=friction)
+
+the same dynamics integrate one control sample per compiled call: ``simulate`` keeps its
+stepping loop (one Python iteration per sample, the controller's compiled step in it) but the
+``4 * substeps`` evaluations of eq. (1) inside the sample run compiled.
+``benchmarks/user_plants.py`` measures it against the built-in two-link kernel (the fused
+loop) and against the Python plant.
+
+The scheme is the generic RK4 of :meth:`Plant.advance` (the fused loop's), operation for
+operation, with the disturbance evaluated at the stages in Python before the call, and the
+solve of the fused loop (``plants._kernels.solve_spd``; numba's ``np.linalg`` would need
+SciPy).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from .. import _validate as v
+from ..errors import ParameterError, ParameterTypeError
+from ._kernels import solve_spd
+from .base import Plant
+
+__all__ = ["NumbaPlant"]
+
+_OWN = "NumbaPlant"
+
+
+def _zero_friction(n):
+    @njit
+    def friction(dq, p):
+        return np.zeros(n)
+
+    return friction
+
+
+def _compile_rk4(mass_matrix, bias, friction):
+    """A compiled ``advance`` for these three functions (a closure: numba resolves the calls
+    at compile time, so each plant gets its own machine code)."""
+
+    @njit
+    def accel(q, dq, tau, tau_d, p):
+        # eq. (1): ddq = M^-1 (tau - tau_d - (C dq + G) - Fr), in the order of Plant.accel,
+        # solved as the fused loop solves it (Cholesky; closed form for 2 x 2); NaN if M is
+        # not positive definite (reported as divergence).
+        rhs = tau - tau_d - bias(q, dq, p) - friction(dq, p)
+        M = np.ascontiguousarray(mass_matrix(q, p)).copy()
+        out = np.empty(rhs.shape[0])
+        if not solve_spd(M, rhs, out):
+            out[:] = np.nan
+        return out
+
+    @njit
+    def advance(q, dq, tau, stage_d, h, substeps, p):
+        # stage_d[j, 0], [j, 1], [j, 2]: tau_d at the start, midpoint and end of substep j.
+        for sub in range(substeps):
+            kv0 = accel(q, dq, tau, stage_d[sub, 0], p)
+            qs = q + 0.5 * h * dq
+            dqs = dq + 0.5 * h * kv0
+            kv1 = accel(qs, dqs, tau, stage_d[sub, 1], p)
+            kq1 = dqs
+            qs = q + 0.5 * h * kq1
+            dqs = dq + 0.5 * h * kv1
+            kv2 = accel(qs, dqs, tau, stage_d[sub, 1], p)
+            kq2 = dqs
+            qs = q + h * kq2
+            dqs = dq + h * kv2
+            kv3 = accel(qs, dqs, tau, stage_d[sub, 2], p)
+            q = q + h / 6.0 * (dq + 2.0 * kq1 + 2.0 * kq2 + dqs)
+            dq = dq + h / 6.0 * (kv0 + 2.0 * kv1 + 2.0 * kv2 + kv3)
+        return q, dq
+
+    return accel, advance
+
+
+class NumbaPlant(Plant):
+    """A plant of ``n`` joints from numba-compiled dynamics (see the module notes).
+
+    Args:
+        n: number of joints.
+        mass_matrix: ``@njit`` ``(q, p) -> M(q)`` [kg m^2], shape (n, n), symmetric positive
+            definite.
+        bias: ``@njit`` ``(q, dq, p) -> C(q, dq) dq + G(q)`` [N m], shape (n,).
+        p: parameters handed to the functions (float64 array; default none).
+        friction: ``@njit`` ``(dq, p) -> Fr(dq)`` [N m], shape (n,), or None (no friction).
+        torque_limit: per-joint actuator limit [N m], or None.
+        name: a label for reports.
+
+    Raises:
+        ParameterTypeError: a function is not numba-compiled (``numba.njit``).
+    """
+
+    def __init__(self, n: int, mass_matrix, bias, *, p=(), friction=None, torque_limit=None,
+                 name: str = "numba-plant"):
+        self.n = v.check_int(_OWN, "n", n, lo=1)
+        for what, fn in (("mass_matrix", mass_matrix), ("bias", bias), ("friction", friction)):
+            if fn is not None and not hasattr(fn, "py_func"):
+                raise ParameterTypeError(
+                    f"{_OWN}.{what} must be a numba.njit function (decorate it with @njit; a "
+                    f"plain Python plant subclasses Plant instead), got {v.fmt(fn)}",
+                    owner=_OWN, name=what, value=fn)
+        self.p = np.ascontiguousarray(np.asarray(p, dtype=float).ravel())
+        self.name = name
+        self._fns = (mass_matrix, bias, friction if friction is not None
+                     else _zero_friction(self.n))
+        self._limit = (None if torque_limit is None else v.check_per_joint(
+            _OWN, "torque_limit", torque_limit, self.n, lo=0.0, lo_open=True))
+        self._accel, self._advance = _compile_rk4(*self._fns)
+
+    def __repr__(self):
+        return f"NumbaPlant({self.name!r}, n={self.n}, p={self.p.tolist()})"
+
+    @property
+    def torque_limit(self):
+        return self._limit
+
+    def mass_matrix(self, q):
+        return self._fns[0](np.asarray(q, dtype=float), self.p)
+
+    def bias(self, q, dq):
+        return self._fns[1](np.asarray(q, dtype=float), np.asarray(dq, dtype=float), self.p)
+
+    def friction(self, dq):
+        return self._fns[2](np.asarray(dq, dtype=float), self.p)
+
+    def accel(self, t, q, dq, tau, tau_d=None):
+        tau_d = np.zeros(self.n) if tau_d is None else np.asarray(tau_d, dtype=float)
+        return self._accel(np.asarray(q, dtype=float), np.asarray(dq, dtype=float),
+                           np.asarray(tau, dtype=float), tau_d, self.p)
+
+    def advance(self, t: float, tau, dt: float, substeps: int = 1, disturbance=None) -> tuple:
+        """As :meth:`Plant.advance`, one compiled call per sample."""
+        if not hasattr(self, "_state_q"):
+            raise ParameterError(f"{_OWN}.advance: call reset(q0, dq0) first", owner=_OWN,
+                                 name="advance")
+        h = dt / substeps
+        if disturbance is None:
+            stage_d = np.zeros((substeps, 3, self.n))
+        else:
+            # The stage times of Plant.advance, computed the same way (same bits).
+            stage_d = np.array([[disturbance(ts), disturbance(ts + 0.5 * h), disturbance(ts + h)]
+                                for ts in (t + sub * h for sub in range(substeps))],
+                               dtype=float)
+        q, dq = self._advance(self._state_q, self._state_dq, np.asarray(tau, dtype=float),
+                              stage_d, h, substeps, self.p)
+        self._state_q, self._state_dq = q, dq
+        return q.copy(), dq.copy()
