@@ -304,7 +304,7 @@ def test_check_mbar_two_link_matches_tde_condition():
     assert doc["q_worst"] == want.q_worst.tolist()
     assert doc["M_bar"] == {"source": "given", "matrix": [[0.05, 0.0], [0.0, 0.06]],
                             "diagonal": [0.05, 0.06]}
-    sug = analysis.suggest_M_bar(arm, n_samples=300, seed=3)
+    sug = analysis.suggest_M_bar(arm, n_samples=300, seed=3, criterion="norm")
     assert doc["suggestion"]["M_bar"] == sug.M_bar.tolist()
     assert doc["suggestion"]["value"] == sug.value and doc["suggestion"]["ok"] == sug.ok
 
@@ -312,7 +312,7 @@ def test_check_mbar_two_link_matches_tde_condition():
 def test_check_mbar_defaults_to_the_suggestion_and_reports_a_failing_M_bar():
     arm = TwoLinkArm()
     doc = json.loads(check_mbar("--robot", "two-link", "--samples", "200", "--json"))
-    sug = analysis.suggest_M_bar(arm, n_samples=200, seed=0)
+    sug = analysis.suggest_M_bar(arm, n_samples=200, seed=0, criterion="norm")
     assert doc["M_bar"]["source"] == "suggestion"
     assert doc["M_bar"]["diagonal"] == sug.M_bar.tolist()
     assert doc["condition"] == analysis.tde_condition(arm, sug.M_bar, n_samples=200).value
@@ -344,7 +344,8 @@ def test_check_mbar_panda(engine):
                                 "scenario", "--json"))
     bounds = scenarios.scenario_bounds("panda-payload")
     assert doc["n"] == 7 and doc["bounds"] == bounds.tolist()
-    sug = analysis.suggest_M_bar(robots.load("panda"), n_samples=150, bounds=bounds)
+    sug = analysis.suggest_M_bar(robots.load("panda"), n_samples=150, bounds=bounds,
+                                criterion="norm")
     assert doc["suggestion"]["M_bar"] == sug.M_bar.tolist()
     assert doc["condition"] == sug.value and doc["ok"] == (sug.value < 1.0)
     lo, hi = bounds[:, 0], bounds[:, 1]

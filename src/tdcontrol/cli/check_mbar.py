@@ -108,7 +108,10 @@ def _run_check_mbar(args) -> int:
     bounds, where = _mbar_bounds(args.bounds, args.robot, plant)
     opts = {"n_samples": args.samples, "seed": args.seed, "bounds": bounds,
             "measure": args.measure}
-    sug = suggest_M_bar(plant, margin=args.margin, **opts)
+    # The suggestion minimises the measure reported: the guarded 2-norm for "norm", the
+    # sampled-loop poles (whose worst is the spectral radius) for "spectral".
+    sug = suggest_M_bar(plant, margin=args.margin,
+                        criterion="norm" if args.measure == "norm" else "poles", **opts)
     if args.M_bar is None:
         cond, source = sug.condition, "suggestion"
     else:
@@ -160,7 +163,8 @@ COMMAND = Command(
     "check-mbar", "check the TDE stability condition of M_bar on an arm",
     "Evaluate max_q ||I - M(q)^-1 M_bar||_2 over sampled configurations for a given "
     "M_bar (default: the suggestion), print the diagonal M_bar suggested by "
-    "tdcontrol.analysis.suggest_M_bar, whether the condition is below 1 and the worst "
+    "tdcontrol.analysis.suggest_M_bar (minimising the measure shown, every sampled-loop pole "
+    "above -0.5) with its pole range, whether the condition is below 1 and the worst "
     "configuration. Works on the paper's two-link arm without MuJoCo. Exit status 0 "
     "either way: read 'ok' in the --json output.",
     _configure_check_mbar, _run_check_mbar)
