@@ -286,3 +286,18 @@ def test_run_file_names_a_mujoco_model_relative_to_itself(tmp_path):
         config.from_document({"controller": {"name": "tdc"}, "plant": {"kind": "mujoco"},
                               "trajectory": {"kind": "sinusoid", "amplitude": 0.1,
                                              "frequency": 1.0}, "run": {"duration": 1.0}})
+
+
+def test_read_trajectory_from_a_run_file_or_a_bare_table(tmp_path):
+    run = tmp_path / "run.toml"
+    run.write_text('[trajectory]\nkind = "sinusoid"\namplitude_deg = 10.0\nfrequency = 0.5\n')
+    traj = config.read_trajectory(run, 3)
+    assert isinstance(traj, Sinusoid) and traj.n == 3
+    np.testing.assert_allclose(traj.sample(np.array([0.5]))[0], np.deg2rad(10.0) * np.ones((1, 3)))
+    bare = tmp_path / "bare.toml"
+    bare.write_text('kind = "quintic"\ntimes = [0.0, 2.0]\npoints = [[0.0], [0.3]]\n')
+    assert config.read_trajectory(bare, 1).duration == 2.0
+    empty = tmp_path / "empty.toml"
+    empty.write_text("[run]\ndt = 0.01\n")
+    with pytest.raises(ParameterError, match=r"no \[trajectory\] table"):
+        config.read_trajectory(empty, 2)

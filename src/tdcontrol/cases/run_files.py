@@ -104,6 +104,7 @@ __all__ = [
     "set_value",
     "from_document",
     "from_file",
+    "read_trajectory",
     "dumps",
 ]
 
@@ -429,6 +430,21 @@ def _trajectory(value, case, n: int) -> Trajectory:
     allowed = set(_trajectory_args(cls)) | {f"{a}_deg" for a in _DEGREE_ARGS[cls]}
     v.check_no_unknown(f"trajectory ({kind})", table, allowed, what="key")
     return Trajectory.from_dict({"kind": cls, **table})
+
+
+def read_trajectory(path, n: int) -> Trajectory:
+    """The trajectory of a TOML file: its ``[trajectory]`` table (a run file works), or the
+    whole file when it has a top-level ``kind``; the keys of a run file's ``[trajectory]``.
+
+    Raises:
+        ParameterError: no trajectory in the file, or a bad one (the message says which key).
+    """
+    doc = load_document(path)
+    table = doc.get("trajectory", doc if "kind" in doc else None)
+    if table is None:
+        raise ParameterError(f"{path}: no [trajectory] table (and no top-level 'kind')",
+                             owner=str(path), name="trajectory")
+    return _trajectory(table, None, n)
 
 
 def _trajectory_args(cls_name: str) -> tuple:
