@@ -1,4 +1,4 @@
-"""``tdcontrol.design`` on four arms at three sample rates: the suggested ``M_bar``, its
+"""``tdcontrol.studies.design`` on four arms at three sample rates: the suggested ``M_bar``, its
 predicted worst acceleration-error pole, and the verification of TDC and ANTSM with the default
 gains for the rate (RMSE, share of samples at a torque limit), with the wall time of each design.
 
@@ -22,11 +22,11 @@ from pathlib import Path
 import numpy as np
 
 import tdcontrol as tc
-from tdcontrol.design import design
+from tdcontrol.studies.design import design
 
 
 def arms() -> dict:
-    """Name -> model argument of :func:`tdcontrol.design.design`."""
+    """Name -> model argument of :func:`tdcontrol.studies.design.design`."""
     out = {"panda": "panda", "ur5": "ur5"}
     try:
         import gymnasium

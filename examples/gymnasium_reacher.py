@@ -2,7 +2,7 @@
 loop: ``env.step`` integrates, tdcontrol only computes the torque with ``Controller.step``.
 
 ``M_bar`` comes from the arm's description (the model file gymnasium ships), through
-``tdcontrol.design``'s rule; the controller never reads the simulator. The shoulder is a
+``tdcontrol.studies.design``'s rule; the controller never reads the simulator. The shoulder is a
 continuous joint (no limits), so its error and differences wrap to (-pi, pi].
 
 Needs ``pip install 'tdcontrol[gym]'`` (gymnasium with MuJoCo; no download at run time).
@@ -18,7 +18,7 @@ import numpy as np
 
 import tdcontrol as tc
 from tdcontrol.analysis import suggest_M_bar
-from tdcontrol.design import default_trajectory, saturation
+from tdcontrol.studies.design import default_trajectory, saturation
 
 
 def run(controller: str = "antsm", seconds: float = 10.0, seed: int = 0) -> dict:

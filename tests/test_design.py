@@ -6,13 +6,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tdcontrol import config
 from tdcontrol.analysis import suggest_M_bar
+from tdcontrol.cases import run_files as config
 from tdcontrol.controllers import gains_for_dt
 
 pytest.importorskip("mujoco")
 
-from tdcontrol.design import default_trajectory, design  # noqa: E402
+from tdcontrol.studies.design import default_trajectory, design  # noqa: E402
 
 ARM = """
 <mujoco model="arm2">

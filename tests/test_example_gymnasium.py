@@ -38,7 +38,7 @@ def test_reacher_tracks_in_gymnasiums_loop_and_matches_our_simulation_of_its_mod
     plant = tc.plants.MujocoPlant.from_file(path)
     ctrl = tc.ANTSM(2, dt=0.02, M_bar=out["M_bar"], tau_max=[200.0, 200.0],
                     continuous_joints=[True, False])
-    from tdcontrol.design import default_trajectory
+    from tdcontrol.studies.design import default_trajectory
 
     res = tc.simulate(plant, ctrl, default_trajectory(plant), duration=4.0, dt=0.02)
     np.testing.assert_allclose(res.q, out["result"].q, atol=1e-6, rtol=0)

@@ -15,7 +15,7 @@ import sys
 
 from .._version import __version__
 from ..errors import TdcontrolError
-from . import bench, check_mbar, reproduce, run, sweep, tune
+from . import bench, check_mbar, design, reproduce, run, sweep, tune
 from ._common import (
     EXIT_DIVERGED,
     EXIT_INTERRUPTED,
@@ -31,8 +31,8 @@ from ._common import (
 
 __all__ = ["main", "COMMANDS", "Command", "PROG"]
 
-COMMANDS = (reproduce.COMMAND, run.COMMAND, check_mbar.COMMAND, bench.COMMAND, tune.COMMAND,
-            sweep.COMMAND)
+COMMANDS = (reproduce.COMMAND, run.COMMAND, check_mbar.COMMAND, design.COMMAND, bench.COMMAND,
+            tune.COMMAND, sweep.COMMAND)
 
 
 def _build_parser() -> tuple[Parser, dict]:

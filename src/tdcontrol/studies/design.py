@@ -17,7 +17,7 @@ drive, or a robot of :mod:`tdcontrol.robots`), then
 4. writes ``design.toml`` (a run file for ``tdcontrol run --config``), ``design.png`` and
    ``report.md``.
 
->>> from tdcontrol.design import design                         # doctest: +SKIP
+>>> from tdcontrol.studies.design import design                         # doctest: +SKIP
 >>> d = design("arm.xml", dt=0.02, out="arm-design")            # doctest: +SKIP
 >>> d.verification["antsm"]["saturation"]                       # doctest: +SKIP
 """
@@ -31,15 +31,16 @@ from pathlib import Path
 
 import numpy as np
 
-from . import _validate as v
-from .analysis import suggest_M_bar
-from .controllers import ANTSM, CNTSM, NTSM, TDC, gains_for_dt, time_scale_for_dt
-from .errors import ParameterError
-from .plants import Plant, TwoLinkArm
-from .simulation import Result, simulate
-from .trajectories import Sinusoid, Trajectory
+from .. import _validate as v
+from ..analysis import suggest_M_bar
+from ..controllers import ANTSM, CNTSM, NTSM, TDC, gains_for_dt, time_scale_for_dt
+from ..errors import ParameterError
+from ..plants import Plant, TwoLinkArm
+from ..simulation import Result, simulate
+from ..trajectories import Sinusoid, Trajectory
 
-__all__ = ["Design", "design", "default_trajectory", "saturation", "report", "CONTROLLERS"]
+__all__ = ["Design", "design", "default_trajectory", "load_plant", "saturation", "report",
+           "CONTROLLERS"]
 
 _OWN = "design"
 #: The controllers a design can choose and compare.
@@ -123,11 +124,11 @@ def default_trajectory(plant, amplitude: float = DEFAULT_AMPLITUDE,
     return Sinusoid(amp, freq, 0.0, centre, n=n)
 
 
-def _load(model, dt):
-    """The plant and the run file's plant table; the model's timestep is kept when ``dt`` is a
-    whole number of it, else the engine steps ``dt / substeps`` with substeps chosen to be no
-    longer than the model's step."""
-    from .plants.mujoco import MujocoPlant
+def load_plant(model, dt):
+    """``(plant, run-file plant table, substeps)`` for ``model`` at ``dt`` [s]: the model's
+    timestep is kept when ``dt`` is a whole number of it, else the engine steps ``dt /
+    substeps`` with substeps chosen to be no longer than the model's step."""
+    from ..plants.mujoco import MujocoPlant
 
     if isinstance(model, Plant):
         # A plant object: the two-link arm can be named in a run file, others cannot.
@@ -136,7 +137,7 @@ def _load(model, dt):
         return model, table, 10
     if isinstance(model, str) and not model.lstrip().startswith("<") and not Path(
             model).suffix:
-        from .plants import robots
+        from ..plants import robots
 
         plant = robots.load(model)
         return plant, {"kind": "robot", "name": model}, 10
@@ -196,7 +197,7 @@ def design(model, dt: float, *, trajectory: Trajectory | None = None,
     compare = tuple(dict.fromkeys([*(v.check_choice(_OWN, "compare", c, CONTROLLERS)
                                      for c in compare), *([controller] if controller else [])]))
     bounds_margin = v.check_number(_OWN, "bounds_margin", bounds_margin, lo=0.0)
-    plant, plant_table, substeps = _load(model, dt)
+    plant, plant_table, substeps = load_plant(model, dt)
     n = plant.n
     if trajectory is None:
         trajectory = default_trajectory(plant)
@@ -269,8 +270,8 @@ def _best(verification: dict) -> str:
 
 
 def _write(d: Design, out: Path) -> dict:
-    from . import _atomic
-    from .cases.run_files import dumps
+    from .. import _atomic
+    from ..cases.run_files import dumps
 
     if d.document["plant"] is None:
         raise ParameterError(f"{_OWN}.out: a run file cannot name a {type(d.plant).__name__}; "
@@ -290,7 +291,7 @@ def _write(d: Design, out: Path) -> dict:
              "figure": out / "design.png"}
     _atomic.write_text(files["run"], dumps(doc))
     _atomic.write_text(files["report"], report(d))
-    from .plotting.figures import design_figure, save_figure
+    from ..plotting import design_figure, save_figure
 
     save_figure(design_figure(d), files["figure"])
     return files
