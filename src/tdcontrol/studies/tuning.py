@@ -82,7 +82,6 @@ from __future__ import annotations
 
 import contextlib
 import csv
-import inspect
 import json
 import math
 import time
@@ -95,7 +94,8 @@ import numpy as np
 from .. import _atomic
 from .. import _validate as v
 from ..cases import paper
-from ..controllers import TDC, registry
+from ..controllers import gains_for_dt, registry
+from ..controllers.gains import PAPER_DT
 from ..errors import MissingDependency, ParameterError
 from . import distributed, runner, sweep
 
@@ -663,9 +663,8 @@ def robust_objective(rows: Sequence[Mapping], kappa: float = 1.0,
 def _start_point(controller: str) -> dict:
     """The paper's parameters in the coordinates of the search (``K_extra``)."""
     if controller == "tdc":
-        sig = inspect.signature(TDC)
-        base = {"kp": sig.parameters["kp"].default, "kd": sig.parameters["kd"].default,
-                "M_bar": paper.PAPER_GAINS["M_bar"]}
+        # TDC's defaults at the paper's 1 ms (its constructor's gains follow dt).
+        base = {**gains_for_dt("tdc", PAPER_DT), "M_bar": paper.PAPER_GAINS["M_bar"]}
     else:
         base = dict(paper.PAPER_GAINS)
         base["K_extra"] = base["K_max"] - base["K_min"]
