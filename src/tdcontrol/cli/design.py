@@ -5,9 +5,11 @@ from __future__ import annotations
 import argparse
 import math
 
+from ..controllers import NAMES
+from ..controllers.registry import is_model_based
 from ._common import EXIT_DIVERGED, EXIT_OK, Command, positive_float, positive_int
 
-_CONTROLLERS = ("tdc", "ntsm", "cntsm", "antsm")
+_CONTROLLERS = tuple(name for name in NAMES if not is_model_based(name))
 
 
 def _configure_design(p: argparse.ArgumentParser) -> None:

@@ -8,13 +8,14 @@ from .antsm import ANTSM
 from .base import Controller
 from .baselines import ComputedTorque
 from .cntsm import CNTSM
-from .gains import gains_for_dt, rescale_gains, scale_gains, time_scale_for_dt
+from .gains import rescale_gains, scale_gains, time_scale_for_dt
 from .ntsm import NTSM
 from .registry import (
     CONTROLLERS,
     NAMES,
     build,
     controller_class,
+    gains_for_dt,
     law_gains,
     parameters,
     tunable_gains,

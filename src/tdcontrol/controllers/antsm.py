@@ -85,7 +85,7 @@ class ANTSM(CNTSM):
         own = type(self).__name__
         n = v.check_int(own, "n", n, lo=1)
         k, a, rho1, rho2, beta, phi, eta, Delta, K_min, K_max = default_gains(
-            own, self.name, dt, k=k, a=a, rho1=rho1, rho2=rho2, beta=beta, phi=phi, eta=eta,
+            own, dt, k=k, a=a, rho1=rho1, rho2=rho2, beta=beta, phi=phi, eta=eta,
             Delta=Delta, K_min=K_min, K_max=K_max).values()
         self._init_sliding(own, n, k, a, phi, rho1, rho2, beta)
         for key, val in adaptive_gains(own, n, eta, Delta, K_min, K_max, K0, adaptive,

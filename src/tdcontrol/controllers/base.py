@@ -18,7 +18,7 @@ import numpy as np
 from .. import _validate as v
 from ..errors import MeasurementError, ParameterError, ShapeError
 from . import _kernels as K
-from .gains import gains_for_dt
+from .gains import defaults_for_dt
 
 __all__ = ["Controller", "BAD_MEASUREMENT_POLICIES"]
 
@@ -292,11 +292,11 @@ class Controller:
         return f"{type(self).__name__}({args})"
 
 
-def default_gains(own: str, name: str, dt, **given) -> dict:
-    """``given`` with every None replaced by the default of law ``name`` at the sample period
-    ``dt`` [s] (:func:`~tdcontrol.controllers.gains_for_dt`), in the order given."""
+def default_gains(own: str, dt, **given) -> dict:
+    """``given`` with every None replaced by its default at the sample period ``dt`` [s]
+    (:func:`~tdcontrol.controllers.gains.defaults_for_dt`), in the order given."""
     dt = v.check_number(own, "dt", dt, lo=0.0, lo_open=True)
-    defaults = gains_for_dt(name, dt)
+    defaults = defaults_for_dt(given, dt)
     return {key: defaults[key] if value is None else value for key, value in given.items()}
 
 

@@ -57,7 +57,7 @@ class ComputedTorque(Controller):
         own = type(self).__name__
         self.model = check_model(own, model)
         n = v.check_int(own, "n", model.n, lo=1)
-        kp, kd = default_gains(own, self.name, dt, kp=kp, kd=kd).values()
+        kp, kd = default_gains(own, dt, kp=kp, kd=kd).values()
         self.kp = v.check_per_joint(own, "kp", kp, n, lo=0.0, lo_open=True)
         self.kd = v.check_per_joint(own, "kd", kd, n, lo=0.0, lo_open=True)
         self.include_friction = v.check_bool(own, "include_friction", include_friction)

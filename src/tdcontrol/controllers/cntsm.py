@@ -50,7 +50,7 @@ class CNTSM(Controller):
                  on_bad_measurement="raise", continuous_joints=None):
         own = type(self).__name__
         n = v.check_int(own, "n", n, lo=1)
-        k, a, rho1, rho2, beta, phi = default_gains(own, self.name, dt, k=k, a=a, rho1=rho1,
+        k, a, rho1, rho2, beta, phi = default_gains(own, dt, k=k, a=a, rho1=rho1,
                                                     rho2=rho2, beta=beta, phi=phi).values()
         self._init_sliding(own, n, k, a, phi, rho1, rho2, beta)
         self._setup(n, dt=dt, M_bar=M_bar, L=L, accel_cutoff=accel_cutoff, tau_max=tau_max,

@@ -31,7 +31,7 @@ its limit half of the time), ``T_s = 4`` tracks ten times worse than ``T_s = 2``
 
 Gains that are not rates (``M_bar``, ``tau_max``, ``accel_cutoff``, ...) pass through unchanged;
 ``L`` is a delay in seconds and is not a gain: it defaults to one sample of ``dt`` in every
-controller.
+controller. :func:`tdcontrol.controllers.gains_for_dt` gives the defaults of a law by its name.
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ import numpy as np
 from .. import _validate as v
 
 __all__ = ["PAPER_DT", "KNEE_DT", "PAPER_DEFAULTS", "time_scale_for_dt", "scale_gains",
-           "rescale_gains", "gains_for_dt"]
+           "rescale_gains", "defaults_for_dt"]
 
 #: The sample period the paper's gains are stated for [s].
 PAPER_DT = 1e-3
@@ -54,15 +54,6 @@ KNEE_DT = 1e-2
 PAPER_DEFAULTS = {"k": 1.0, "a": 1.2, "rho1": 2.0, "rho2": 2.0, "beta": 0.5, "eta": 20.0,
                   "Delta": 0.002, "K_min": 2.0, "K_max": 10.0, "phi": 0.05,
                   "kp": 100.0, "kd": 20.0}
-
-#: The gains each law takes (the rest of PAPER_DEFAULTS does not apply to it).
-_LAW_GAINS = {
-    "tdc": ("kp", "kd"),
-    "computed-torque": ("kp", "kd"),
-    "ntsm": ("k", "a", "rho2", "phi"),
-    "cntsm": ("k", "a", "rho1", "rho2", "beta", "phi"),
-    "antsm": ("k", "a", "rho1", "rho2", "beta", "phi", "eta", "Delta", "K_min", "K_max", "K0"),
-}
 
 # How each gain scales: exponent of T_s and of eps (``k`` also depends on ``a``).
 _TIME_POWER = {"rho1": -2, "rho2": -2, "K_min": -2, "K_max": -2, "K0": -2, "eta": -3,
@@ -124,14 +115,9 @@ def rescale_gains(gains: Mapping, from_dt: float, to_dt: float) -> dict:
     return scale_gains(gains, time_scale=ts)
 
 
-def gains_for_dt(controller: str, dt: float) -> dict:
-    """The default gains of ``controller`` (``"tdc"``, ``"ntsm"``, ``"cntsm"``, ``"antsm"``,
-    ``"computed-torque"``) at the sample period ``dt`` [s]: the paper's values at 1 ms moved by
-    :func:`rescale_gains`.
-
-    >>> gains_for_dt("tdc", 0.02)
-    {'kp': 25.0, 'kd': 10.0}
-    """
-    controller = v.check_choice("gains_for_dt", "controller", controller, tuple(_LAW_GAINS))
-    base = {k: PAPER_DEFAULTS[k] for k in _LAW_GAINS[controller] if k in PAPER_DEFAULTS}
-    return rescale_gains(base, PAPER_DT, dt)
+def defaults_for_dt(names, dt: float) -> dict:
+    """The defaults of the gains ``names`` (those of :data:`PAPER_DEFAULTS`; the others are left
+    out) at the sample period ``dt`` [s]: the paper's values moved by :func:`rescale_gains`.
+    :func:`tdcontrol.controllers.gains_for_dt` gives them for a law by its name."""
+    return rescale_gains({k: PAPER_DEFAULTS[k] for k in names if k in PAPER_DEFAULTS},
+                         PAPER_DT, dt)

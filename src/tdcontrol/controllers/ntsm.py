@@ -46,7 +46,7 @@ class NTSM(Controller):
                  continuous_joints=None):
         own = type(self).__name__
         n = v.check_int(own, "n", n, lo=1)
-        k, a, rho2, phi = default_gains(own, self.name, dt, k=k, a=a, rho2=rho2, phi=phi).values()
+        k, a, rho2, phi = default_gains(own, dt, k=k, a=a, rho2=rho2, phi=phi).values()
         g = surface_gains(own, n, k, a, phi)
         self.k, self.a, self.phi = g["k"], g["a"], g["phi"]
         self.rho2 = v.check_per_joint(own, "rho2", rho2, n, lo=0.0, lo_open=True)

@@ -8,7 +8,7 @@ to :data:`CONTROLLERS` and nothing else.
 >>> from tdcontrol.controllers import build, parameters
 >>> ctrl = build("antsm", 7, eta=30.0, dt=2e-3)
 >>> parameters("tdc")
-('kp', 'kd', 'M_bar', 'L', 'accel_cutoff', 'tau_max')
+('kp', 'kd', 'M_bar', 'L', 'accel_cutoff', 'tau_max', 'continuous_joints')
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from .antsm import ANTSM
 from .base import Controller
 from .baselines import ComputedTorque
 from .cntsm import CNTSM
+from .gains import PAPER_DT, defaults_for_dt
 from .ntsm import NTSM
 from .task_space import (
     TaskSpaceANTSM,
@@ -33,7 +34,7 @@ from .tdc import TDC
 
 __all__ = ["CONTROLLERS", "NAMES", "build", "controller_class", "parameters", "law_gains",
            "tunable_gains", "is_model_based", "TASK_SPACE", "build_task_space",
-           "task_space_parameters"]
+           "task_space_parameters", "gains_for_dt"]
 
 #: Controller name -> class, in the order tables list them.
 CONTROLLERS = {cls.name: cls for cls in (ANTSM, CNTSM, NTSM, TDC, ComputedTorque)}
@@ -81,11 +82,25 @@ def tunable_gains(name: str) -> tuple[str, ...]:
     cls = controller_class(name)
     if cls.model_based:
         v.reject("controllers.tunable_gains", "name", "name a model-free controller", name)
+    # The numeric gains are those with a default at the paper's period (a rate-dependent
+    # default is None in the signature; K0, also None, has none and follows K_min).
+    rated = defaults_for_dt(cls.law_gains, PAPER_DT)
     defaults = inspect.signature(cls).parameters
     numeric = tuple(g for g in cls.law_gains
-                    if isinstance(defaults[g].default, int | float)
-                    and not isinstance(defaults[g].default, bool))
+                    if g in rated or (isinstance(defaults[g].default, int | float)
+                                      and not isinstance(defaults[g].default, bool)))
     return (*numeric, "M_bar")
+
+
+def gains_for_dt(name: str, dt: float) -> dict:
+    """The default gains of controller ``name`` (``"tdc"``, ``"ntsm"``, ``"cntsm"``, ``"antsm"``,
+    ``"computed-torque"``) at the sample period ``dt`` [s]: the paper's values at 1 ms moved by
+    :func:`~tdcontrol.controllers.rescale_gains` (module :mod:`tdcontrol.controllers.gains`).
+
+    >>> gains_for_dt("tdc", 0.02)
+    {'kp': 25.0, 'kd': 10.0}
+    """
+    return defaults_for_dt(controller_class(name).law_gains, dt)
 
 
 def build(name: str, n: int | None = None, **params) -> Controller:

@@ -50,7 +50,7 @@ class TDC(Controller):
                  continuous_joints=None):
         own = type(self).__name__
         n = v.check_int(own, "n", n, lo=1)
-        kp, kd = default_gains(own, self.name, dt, kp=kp, kd=kd).values()
+        kp, kd = default_gains(own, dt, kp=kp, kd=kd).values()
         self.kp = v.check_per_joint(own, "kp", kp, n, lo=0.0, lo_open=True)
         self.kd = v.check_per_joint(own, "kd", kd, n, lo=0.0, lo_open=True)
         self._setup(n, dt=dt, M_bar=M_bar, L=L, accel_cutoff=accel_cutoff, tau_max=tau_max,

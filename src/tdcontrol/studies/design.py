@@ -33,7 +33,8 @@ import numpy as np
 
 from .. import _validate as v
 from ..analysis import suggest_M_bar
-from ..controllers import ANTSM, CNTSM, NTSM, TDC, gains_for_dt, time_scale_for_dt
+from ..controllers import NAMES, build, gains_for_dt, time_scale_for_dt
+from ..controllers.registry import is_model_based
 from ..errors import ParameterError
 from ..plants import Plant, TwoLinkArm
 from ..simulation import Result, simulate
@@ -43,8 +44,8 @@ __all__ = ["Design", "design", "default_trajectory", "load_plant", "saturation",
            "CONTROLLERS"]
 
 _OWN = "design"
-#: The controllers a design can choose and compare.
-CONTROLLERS = {"tdc": TDC, "ntsm": NTSM, "cntsm": CNTSM, "antsm": ANTSM}
+#: The controllers a design can choose and compare: the model-free laws of the registry.
+CONTROLLERS = tuple(name for name in NAMES if not is_model_based(name))
 #: Amplitude [rad] of the default trajectory on a joint with a wide (or no) range.
 DEFAULT_AMPLITUDE = 0.4
 #: Lowest frequency [Hz] of the default trajectory; joint i moves at BASE * (1 + 0.3 i).
@@ -218,7 +219,7 @@ def design(model, dt: float, *, trajectory: Trajectory | None = None,
     verification, results = {}, {}
     for name in compare:
         gains = gains_for_dt(name, dt)
-        ctrl = CONTROLLERS[name](n, dt=dt, M_bar=M_bar, tau_max=tau_max, **gains)
+        ctrl = build(name, n, dt=dt, M_bar=M_bar, tau_max=tau_max, **gains)
         res = simulate(plant, ctrl, trajectory, duration=duration, dt=dt, substeps=substeps)
         frac, per_joint = saturation(res, tau_max)
         m = res.metrics()
