@@ -2,7 +2,7 @@
 predicted worst acceleration-error pole, and the verification of TDC and ANTSM with the default
 gains for the rate (RMSE, share of samples at a torque limit), with the wall time of each design.
 
-Arms: the Panda and the UR5 of ``tdcontrol.robots``, gymnasium's Pusher-v5 arm (a model file
+Arms: the Panda and the UR5 of ``tdcontrol.plants.robots``, gymnasium's Pusher-v5 arm (a model file
 we did not write; needs the ``gym`` extra, skipped without it) and the paper's two-link arm.
 
     python benchmarks/design_table.py [--seconds 10] [--rates 1000 200 50]

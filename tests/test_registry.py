@@ -22,7 +22,7 @@ def test_names_and_parameters_are_read_off_the_classes():
         assert controllers.parameters(name) == tuple(signature)
         assert set(controllers.law_gains(name)) <= set(signature)
     assert controllers.parameters("tdc") == ("kp", "kd", "M_bar", "L", "accel_cutoff",
-                                             "tau_max")
+                                             "tau_max", "continuous_joints")
 
 
 def test_build_is_the_class_with_those_parameters():

@@ -236,7 +236,7 @@ def test_a_gain_of_another_controller_is_rejected():
     with pytest.raises(ParameterError) as exc:
         scenarios.run_scenario("panda-payload", "tdc", k=2.0)
     assert str(exc.value) == ("run_scenario: override 'k' does not apply to 'tdc'; its "
-                              "gains: L, M_bar, accel_cutoff, kd, kp, tau_max")
+                              "gains: L, M_bar, accel_cutoff, continuous_joints, kd, kp, tau_max")
     with pytest.raises(ParameterError) as exc:
         scenarios.scenario_study("ur5-tracking", ["tdc", "computed-torque"], eta=5.0)
     assert str(exc.value) == ("scenario_study: override 'eta' does not apply to 'tdc', "

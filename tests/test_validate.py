@@ -124,7 +124,7 @@ SIM_CASES = [
      "got 'antsn' (did you mean 'antsm'?)"),
     (lambda: tc.paper.run(1, "ntsm", rho1=2.0), ParameterError,
      "paper.run: override 'rho1' does not apply to 'ntsm'; its parameters: k, a, rho2, phi, "
-     "M_bar, L, accel_cutoff, tau_max"),
+     "M_bar, L, accel_cutoff, tau_max, continuous_joints"),
 ]
 
 

@@ -36,7 +36,7 @@ radians unless a key ends in ``_deg``.
     # timestep = "model"     # or "substeps" (the engine steps dt / substeps)
     # also: lock, integrator, torque_limit, contacts, joint_limits, damping, frictionloss, home
 
-    # or a robot of the catalogue (tdcontrol.robots.load):
+    # or a robot of the catalogue (tdcontrol.plants.robots.load):
     # kind = "robot"
     # name = "panda"         # panda, ur5, iiwa; options of MujocoPlant as above
 

@@ -3,7 +3,7 @@ a run file that works, with the reasons written down.
 
 :func:`design` loads the model (an MJCF or URDF file through
 :meth:`~tdcontrol.plants.mujoco.MujocoPlant.from_file`, so the arm is the joints its actuators
-drive, or a robot of :mod:`tdcontrol.robots`), then
+drive, or a robot of :mod:`tdcontrol.plants.robots`), then
 
 1. chooses ``M_bar`` for the sampled loop with :func:`~tdcontrol.analysis.suggest_M_bar`, on
    configurations sampled in the region the trajectory visits (plus ``bounds_margin``, inside
@@ -175,7 +175,7 @@ def design(model, dt: float, *, trajectory: Trajectory | None = None,
 
     Args:
         model: an MJCF (``.xml``) or URDF (``.urdf``) file, a robot of
-            :func:`tdcontrol.robots.available` (``"panda"``), or a :class:`~tdcontrol.Plant`
+            :func:`tdcontrol.plants.robots.available` (``"panda"``), or a :class:`~tdcontrol.Plant`
             (a run file is written only for plants it can name: the two-link arm).
         dt: control sample period [s].
         trajectory: the verification reference (default :func:`default_trajectory`).
