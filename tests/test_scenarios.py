@@ -241,7 +241,7 @@ def test_a_gain_of_another_controller_is_rejected():
         scenarios.scenario_study("ur5-tracking", ["tdc", "computed-torque"], eta=5.0)
     assert str(exc.value) == ("scenario_study: override 'eta' does not apply to 'tdc', "
                               "'computed-torque'; their gains: L, M_bar, accel_cutoff, "
-                              "include_friction, kd, kp, tau_max")
+                              "continuous_joints, include_friction, kd, kp, tau_max")
 
 
 def test_out_of_range_settings(engine):
