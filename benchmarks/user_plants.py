@@ -1,8 +1,9 @@
 """Speed of a plant you write yourself: the paper's two-link arm three ways.
 
 * ``built-in``: ``TwoLinkArm``, its compiled kernel inside the fused loop;
-* ``numba``: the same dynamics as ``@njit`` functions in a ``NumbaPlant`` (compiled RK4 per
-  sample, one Python iteration per sample of ``simulate``'s stepping loop);
+* ``numba``: the same dynamics as ``@njit`` functions in a ``NumbaPlant`` (the fused loop
+  compiled once more with the plant kernel bound to them; the compilation is left out, it is
+  printed separately);
 * ``python``: the same dynamics as a ``Plant`` subclass in plain Python (every RK4 stage a
   Python call).
 
@@ -30,7 +31,10 @@ from test_python_plant import PythonTwoLink, _numba_two_link  # noqa: E402
 def best_time(plant, seconds, repeats):
     traj, dist = tc.paper.trajectory(1), tc.SineDisturbance(1.0, 0.5)
     run = dict(duration=seconds, disturbance=dist)
+    start = time.perf_counter()
     tc.simulate(plant, tc.paper.controller("antsm"), traj, **{**run, "duration": 0.01})
+    print(f"# first run of {type(plant).__name__} (compilation or cache load): "
+          f"{time.perf_counter() - start:.1f} s")
     times = []
     for _ in range(repeats):
         start = time.perf_counter()

@@ -217,18 +217,39 @@ def _numba_two_link():
                                 friction=friction, name="two-link")
 
 
-def test_numba_plant_matches_the_python_plant_and_the_fused_loop():
+def test_numba_plant_runs_in_the_fused_loop_and_matches_the_built_in_arm():
     traj = tc.paper.trajectory(1)
     dist = tc.SineDisturbance(1.0, 0.5)
     ctrl = tc.paper.controller("antsm")
-    fast = tc.simulate(_numba_two_link(), ctrl, traj, duration=2.0, disturbance=dist)
-    python = tc.simulate(PythonTwoLink(**tc.paper.ARM_PARAMS), ctrl, traj, duration=2.0,
-                         disturbance=dist)
+    plant = _numba_two_link()
+    assert plant.kernel()[0] == tc.plants.numba_plant.KIND_USER
+    fast = tc.simulate(plant, ctrl, traj, duration=2.0, disturbance=dist)
     fused = tc.simulate(tc.paper.arm(), ctrl, traj, duration=2.0, disturbance=dist)
     assert fast.ok
-    # The same RK4 as both; the fused loop's 2 x 2 solve, the Python plant's LAPACK one.
-    np.testing.assert_allclose(fast.q, fused.q, atol=1e-12, rtol=0)
-    np.testing.assert_allclose(fast.q, python.q, atol=1e-12, rtol=0)
+    # The same loop body and RK4; the user's functions group the terms of M and C dq + G
+    # differently from the built-in kernel: round-off.
+    np.testing.assert_allclose(fast.q, fused.q, atol=1e-10, rtol=0)
+    np.testing.assert_allclose(fast.h, fused.h, atol=1e-7, rtol=0)
+    # A batch of such plants runs them one by one through simulate: the same numbers.
+    batch = tc.simulate_batch([plant, plant], ctrl, traj, duration=2.0, disturbance=dist,
+                              series=["q"])
+    np.testing.assert_array_equal(batch.series["q"][1], fast.q)
+
+
+def test_numba_plant_advance_is_the_generic_rk4():
+    fast, python = _numba_two_link(), PythonTwoLink(**tc.paper.ARM_PARAMS)
+    q0, dq0, tau = np.array([0.3, -0.4]), np.array([0.5, 1.0]), np.array([3.0, -1.0])
+
+    def dist(t):
+        return np.array([np.sin(3.0 * t), 0.5])
+
+    for plant in (fast, python):
+        plant.reset(q0, dq0)
+        for k in range(20):
+            q, dq = plant.advance(k * 0.01, tau, 0.01, 5, dist)
+        plant.final = (q, dq)
+    np.testing.assert_allclose(fast.final[0], python.final[0], atol=1e-13, rtol=0)
+    np.testing.assert_allclose(fast.final[1], python.final[1], atol=1e-12, rtol=0)
 
 
 def test_numba_plant_refuses_plain_python_functions():

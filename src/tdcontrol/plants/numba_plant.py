@@ -18,16 +18,18 @@ Python call. Written as ``@numba.njit`` functions of the state and a parameter v
 
     plant = NumbaPlant(2, mass_matrix, bias, p=[1.0, 0.8], friction=friction)
 
-the same dynamics integrate one control sample per compiled call: ``simulate`` keeps its
-stepping loop (one Python iteration per sample, the controller's compiled step in it) but the
-``4 * substeps`` evaluations of eq. (1) inside the sample run compiled.
-``benchmarks/user_plants.py`` measures it against the built-in two-link kernel (the fused
-loop) and against the Python plant.
+``simulate`` runs them inside the fused compiled loop, as the built-in two-link arm: the
+loop's body is compiled once more for this plant, with the plant kernel calls
+(``plants._kernels.plant_accel`` and its two helpers) bound to these functions. That costs
+about 13 s of compilation on the first ``simulate`` of a set of functions (kept for the
+process, not cached on disk) and then takes about twice the built-in kernel's time per sample
+(the generic array path and the functions' own array allocations);
+``benchmarks/user_plants.py`` measures it against the built-in kernel and the Python plant.
+``simulate_batch`` runs such a plant one run after the other through ``simulate``.
 
-The scheme is the generic RK4 of :meth:`Plant.advance` (the fused loop's), operation for
-operation, with the disturbance evaluated at the stages in Python before the call, and the
-solve of the fused loop (``plants._kernels.solve_spd``; numba's ``np.linalg`` would need
-SciPy).
+:meth:`NumbaPlant.advance` (one compiled RK4 per sample, for stepping it from Python) uses the
+generic RK4 of :meth:`Plant.advance`, operation for operation, and the solve of the fused
+loop (``plants._kernels.solve_spd``; numba's ``np.linalg`` would need SciPy).
 """
 
 from __future__ import annotations
@@ -37,12 +39,17 @@ from numba import njit
 
 from .. import _validate as v
 from ..errors import ParameterError, ParameterTypeError
+from . import _kernels as PK
 from ._kernels import solve_spd
 from .base import Plant
 
-__all__ = ["NumbaPlant"]
+__all__ = ["NumbaPlant", "KIND_USER"]
 
 _OWN = "NumbaPlant"
+#: The ``kind`` of a NumbaPlant's kernel (no built-in plant uses it).
+KIND_USER = -1
+# Fused loops compiled for a set of functions, by their identity (compiling takes seconds).
+_FUSED = {}
 
 
 def _zero_friction(n):
@@ -92,6 +99,62 @@ def _compile_rk4(mass_matrix, bias, friction):
     return accel, advance
 
 
+def _fused_loop(mass_matrix, bias, friction):
+    """``run_loop`` of the fused loop with the plant kernel bound to these functions.
+
+    The loop's Python body (:func:`tdcontrol.simulation._loop.simulate_run`) is compiled again
+    with its module ``PK`` replaced by one whose ``plant_accel``, ``plant_terms`` and
+    ``plant_friction`` call the user's functions; everything else (the controller kernel,
+    the disturbance, the metrics) is the same code. One compilation per set of functions.
+    """
+    import types
+
+    from ..simulation._loop import run_loop, simulate_run
+
+    key = (id(mass_matrix), id(bias), id(friction))
+    if key in _FUSED:
+        return _FUSED[key][0]
+
+    @njit
+    def plant_terms(kind, p, t, q, dq, M, b):
+        Mq = mass_matrix(q, p)
+        bq = bias(q, dq, p)
+        for i in range(q.shape[0]):
+            b[i] = bq[i]
+            for j in range(q.shape[0]):
+                M[i, j] = Mq[i, j]
+
+    @njit
+    def plant_friction(kind, p, dq, out):
+        fr = friction(dq, p)
+        for i in range(dq.shape[0]):
+            out[i] = fr[i]
+
+    @njit
+    def plant_accel(kind, p, t, q, dq, tau, tau_d, M, b, out):
+        # As plants._kernels.plant_accel: friction into out, then the solve of eq. (1).
+        plant_terms(kind, p, t, q, dq, M, b)
+        plant_friction(kind, p, dq, out)
+        for i in range(q.shape[0]):
+            b[i] = tau[i] - tau_d[i] - b[i] - out[i]
+        return PK.solve_spd(M, b, out)
+
+    kernels = types.ModuleType("tdcontrol_user_plant_kernels")
+    kernels.plant_accel, kernels.plant_terms, kernels.plant_friction = (
+        plant_accel, plant_terms, plant_friction)
+    # Referenced by the loop's two-link fast path, which a user kind never takes.
+    kernels.KIND_TWO_LINK, kernels.two_link_accel = PK.KIND_TWO_LINK, PK.two_link_accel
+    body = simulate_run.py_func
+    sim = njit(types.FunctionType(body.__code__, {**body.__globals__, "PK": kernels},
+                                  "simulate_run_user"))
+    outer = run_loop.py_func
+    loop = njit(types.FunctionType(outer.__code__, {**outer.__globals__, "simulate_run": sim},
+                                   "run_loop_user"))
+    # Keep the functions alive with the entry, so that their ids stay theirs.
+    _FUSED[key] = (loop, (mass_matrix, bias, friction))
+    return loop
+
+
 class NumbaPlant(Plant):
     """A plant of ``n`` joints from numba-compiled dynamics (see the module notes).
 
@@ -128,6 +191,14 @@ class NumbaPlant(Plant):
 
     def __repr__(self):
         return f"NumbaPlant({self.name!r}, n={self.n}, p={self.p.tolist()})"
+
+    def kernel(self):
+        return KIND_USER, self.p
+
+    @property
+    def run_loop(self):
+        """The fused loop compiled for this plant's functions (compiled on first use)."""
+        return _fused_loop(*self._fns)
 
     @property
     def torque_limit(self):

@@ -445,9 +445,10 @@ def simulate_batch(plant, controller, trajectory: Trajectory, *, duration: float
     Each run is what :func:`tdcontrol.simulate` would compute for its own inputs, bit for bit,
     whatever the number of threads: per-run randomness comes from per-run seeds only.
 
-    Plants without a compiled kernel (a :class:`~tdcontrol.Plant` written in Python, MuJoCo
-    plants) run one after the other through :func:`~tdcontrol.simulate`'s stepping loop, with
-    the metrics of :func:`tdcontrol.metrics.summary` per run: the same result, not in parallel.
+    Plants without a built-in compiled kernel (a :class:`~tdcontrol.Plant` written in Python,
+    a ``NumbaPlant``, MuJoCo plants) run one after the other through
+    :func:`~tdcontrol.simulate`, with the metrics of :func:`tdcontrol.metrics.summary` per run:
+    the same result, not in parallel.
 
     Args:
         plant: a :class:`~tdcontrol.Plant`, or a sequence of them, one per run (with a compiled
@@ -539,7 +540,8 @@ def simulate_batch(plant, controller, trajectory: Trajectory, *, duration: float
     q_d, dq_d, ddq_d = trajectory.sample(t)
     ref = np.ascontiguousarray(np.stack([q_d, dq_d, ddq_d], axis=1))
     labels, wbounds, window_pairs = _window_bounds(own, windows, t)
-    if any(plant.kernel() is None for plant in plants):
+    # Plants that step themselves, or bring their own fused loop (NumbaPlant), run one by one.
+    if any(plant.kernel() is None or hasattr(plant, "run_loop") for plant in plants):
         return _simulate_each(plants, controllers, trajectory, n_runs, t, ref, duration=duration,
                               dt=dt, substeps=substeps, q0=_per_run_array(own, "q0", q0, n,
                                                                           n_runs, q_d[0]),

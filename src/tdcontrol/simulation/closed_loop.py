@@ -165,7 +165,7 @@ def simulate(plant: Plant, controller: Controller, trajectory: Trajectory, *, du
     if kernel is not None and not task_space:
         log, n_done, status, value = _run_compiled(kernel, controller, q0, dq0, ref, dt,
                                                    substeps, dist, noise_arr, vel_mode,
-                                                   bounds_arr, n)
+                                                   bounds_arr, n, _plant_loop(plant))
     else:
         task_log = _task_log(controller, len(t)) if task_space else None
         log, n_done, status, value = _run_stepping(plant, controller, q0, dq0, ref, dt,
@@ -183,8 +183,14 @@ def simulate(plant: Plant, controller: Controller, trajectory: Trajectory, *, du
     return result
 
 
+def _plant_loop(plant):
+    """The fused loop for ``plant``: the plant's own (a ``NumbaPlant`` compiles one for its
+    functions), or the built-in one that dispatches on the kernel's ``kind``."""
+    return getattr(plant, "run_loop", _loop.run_loop)
+
+
 def _run_compiled(kernel, controller, q0, dq0, ref, dt, substeps, dist, noise_arr, vel_mode,
-                  bounds_arr, n):
+                  bounds_arr, n, run_loop=_loop.run_loop):
     kind, p = kernel
     model_kind, model_p = 0, np.zeros(1)
     if controller.model_based:
@@ -206,9 +212,9 @@ def _run_compiled(kernel, controller, q0, dq0, ref, dt, substeps, dist, noise_ar
     status = np.zeros(3, dtype=np.int64)
     value = np.zeros(1)
     state = np.zeros_like(controller.state)
-    n_done = _loop.run_loop(kind, p, q0, dq0, controller.icfg, controller.fcfg, controller.gains,
-                            controller.M_bar, state, model_kind, model_p, ref, dt, substeps,
-                            *d, noise_arr, vel_mode, bounds_arr, log, status, value)
+    n_done = run_loop(kind, p, q0, dq0, controller.icfg, controller.fcfg, controller.gains,
+                      controller.M_bar, state, model_kind, model_p, ref, dt, substeps,
+                      *d, noise_arr, vel_mode, bounds_arr, log, status, value)
     return log, n_done, status, value
 
 
