@@ -327,7 +327,7 @@ class TaskSpaceTDC(TaskSpaceController):
     law_gains = TDC.law_gains
 
     def __init__(self, kinematics, *, kp=100.0, kd=20.0, orientation=None, damping=1e-2,
-                 posture=None, posture_kp=25.0, posture_kd=10.0, M_bar=0.05, L=1e-3, dt=1e-3,
+                 posture=None, posture_kp=25.0, posture_kd=10.0, M_bar=0.05, L=None, dt=1e-3,
                  accel_cutoff=None, tau_max=None, on_bad_measurement="raise"):
         own = type(self).__name__
         n = self._setup_task(kinematics, orientation, damping, posture, posture_kp, posture_kd)
@@ -354,7 +354,7 @@ class TaskSpaceNTSM(TaskSpaceController):
 
     def __init__(self, kinematics, *, k=1.0, a=1.2, rho2=2.0, phi=0.05, orientation=None,
                  damping=1e-2, posture=None, posture_kp=25.0, posture_kd=10.0, M_bar=0.05,
-                 L=1e-3, dt=1e-3, accel_cutoff=None, tau_max=None, on_bad_measurement="raise"):
+                 L=None, dt=1e-3, accel_cutoff=None, tau_max=None, on_bad_measurement="raise"):
         own = type(self).__name__
         n = self._setup_task(kinematics, orientation, damping, posture, posture_kp, posture_kd)
         self._g = surface_gains(own, self.m, k, a, phi)
@@ -387,7 +387,7 @@ class TaskSpaceCNTSM(TaskSpaceNTSM):
 
     def __init__(self, kinematics, *, k=1.0, a=1.2, rho1=2.0, rho2=2.0, beta=0.5, phi=0.05,
                  orientation=None, damping=1e-2, posture=None, posture_kp=25.0,
-                 posture_kd=10.0, M_bar=0.05, L=1e-3, dt=1e-3, accel_cutoff=None,
+                 posture_kd=10.0, M_bar=0.05, L=None, dt=1e-3, accel_cutoff=None,
                  tau_max=None, on_bad_measurement="raise"):
         own = type(self).__name__
         n = self._setup_task(kinematics, orientation, damping, posture, posture_kp, posture_kd)
@@ -410,7 +410,7 @@ class TaskSpaceANTSM(TaskSpaceNTSM):
     def __init__(self, kinematics, *, k=1.0, a=1.2, rho1=2.0, rho2=2.0, beta=0.5, eta=20.0,
                  Delta=0.002, K_min=2.0, K_max=10.0, K0=None, adaptive=True, phi=0.05,
                  switching="sat", orientation=None, damping=1e-2, posture=None,
-                 posture_kp=25.0, posture_kd=10.0, M_bar=0.05, L=1e-3, dt=1e-3,
+                 posture_kp=25.0, posture_kd=10.0, M_bar=0.05, L=None, dt=1e-3,
                  accel_cutoff=None, tau_max=None, on_bad_measurement="raise"):
         own = type(self).__name__
         n = self._setup_task(kinematics, orientation, damping, posture, posture_kp, posture_kd)
