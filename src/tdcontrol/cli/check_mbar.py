@@ -108,7 +108,10 @@ def _run_check_mbar(args) -> int:
     bounds, where = _mbar_bounds(args.bounds, args.robot, plant)
     opts = {"n_samples": args.samples, "seed": args.seed, "bounds": bounds,
             "measure": args.measure}
-    sug = suggest_M_bar(plant, margin=args.margin, **opts)
+    # The suggestion minimises the measure reported: the guarded 2-norm for "norm", the
+    # sampled-loop poles (whose worst is the spectral radius) for "spectral".
+    sug = suggest_M_bar(plant, margin=args.margin,
+                        criterion="norm" if args.measure == "norm" else "poles", **opts)
     if args.M_bar is None:
         cond, source = sug.condition, "suggestion"
     else:
@@ -128,7 +131,7 @@ def _run_check_mbar(args) -> int:
         "condition": cond.value, "ok": cond.ok, "q_worst": cond.q_worst.tolist(),
         "suggestion": {"M_bar": np.asarray(sug.M_bar).tolist(), "value": sug.value,
                        "margin": args.margin, "target": sug.target, "ok": sug.ok,
-                       "best": sug.best, "scale": sug.scale},
+                       "poles": list(sug.poles), "worst_pole": sug.worst_pole},
     }
     if args.json:
         print(json.dumps(doc, indent=2, allow_nan=False))
@@ -147,10 +150,10 @@ def _run_check_mbar(args) -> int:
                "not below 1: the TDE condition fails")
     print(f"max_q {symbol} = {cond.value:.6f}, {verdict}")
     print("worst configuration q [rad]: " + fmt(f"{x:.4f}" for x in cond.q_worst))
-    met = ("meets it" if sug.ok else
-           f"does not meet it; no diagonal does better than {sug.best:.6f} here")
+    met = ("meets it" if sug.ok else "does not meet it; no diagonal does better here")
     print("suggested diagonal M_bar [kg m^2]: " + fmt(f"{x:.5g}" for x in sug.M_bar)
-          + f" (measure {sug.value:.6f}; target 1 - {args.margin:g} = {sug.target:g}: {met})")
+          + f" (measure {sug.value:.6f}; sampled-loop poles in [{sug.poles[0]:.4f}, "
+          f"{sug.poles[1]:.4f}], target 1 - {args.margin:g} = {sug.target:g}: {met})")
     print("a sampled maximum is a lower bound of the maximum over the whole region: use "
           "enough samples")
     return EXIT_OK
@@ -160,7 +163,8 @@ COMMAND = Command(
     "check-mbar", "check the TDE stability condition of M_bar on an arm",
     "Evaluate max_q ||I - M(q)^-1 M_bar||_2 over sampled configurations for a given "
     "M_bar (default: the suggestion), print the diagonal M_bar suggested by "
-    "tdcontrol.analysis.suggest_M_bar, whether the condition is below 1 and the worst "
+    "tdcontrol.analysis.suggest_M_bar (minimising the measure shown, every sampled-loop pole "
+    "above -0.5) with its pole range, whether the condition is below 1 and the worst "
     "configuration. Works on the paper's two-link arm without MuJoCo. Exit status 0 "
     "either way: read 'ok' in the --json output.",
     _configure_check_mbar, _run_check_mbar)

@@ -935,4 +935,3 @@ def png_bytes(fig: Figure) -> bytes:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", metadata=_metadata("png"))
     return buf.getvalue()
-

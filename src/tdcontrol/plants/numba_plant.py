@@ -1,0 +1,237 @@
+"""The fast path for your own dynamics: a plant whose ``M(q)`` and ``C dq + G`` are numba
+functions, integrated by a compiled RK4.
+
+A :class:`~tdcontrol.plants.base.Plant` written in plain Python runs, but every RK4 stage is a
+Python call. Written as ``@numba.njit`` functions of the state and a parameter vector ``p``,
+
+.. code-block:: python
+
+    @numba.njit
+    def mass_matrix(q, p):        # -> (n, n) [kg m^2]
+        ...
+    @numba.njit
+    def bias(q, dq, p):           # -> (n,) [N m]: C(q, dq) dq + G(q)
+        ...
+    @numba.njit
+    def friction(dq, p):          # -> (n,) [N m] (optional)
+        ...
+
+    plant = NumbaPlant(2, mass_matrix, bias, p=[1.0, 0.8], friction=friction)
+
+``simulate`` runs them inside the fused compiled loop, as the built-in two-link arm: the
+loop's body is compiled once more for this plant, with the plant kernel calls
+(``plants._kernels.plant_accel`` and its two helpers) bound to these functions. That costs
+about 13 s of compilation on the first ``simulate`` of a set of functions (kept for the
+process, not cached on disk) and then takes about twice the built-in kernel's time per sample
+(the generic array path and the functions' own array allocations);
+``benchmarks/user_plants.py`` measures it against the built-in kernel and the Python plant.
+``simulate_batch`` runs such a plant one run after the other through ``simulate``.
+
+:meth:`NumbaPlant.advance` (one compiled RK4 per sample, for stepping it from Python) uses the
+generic RK4 of :meth:`Plant.advance`, operation for operation, and the solve of the fused
+loop (``plants._kernels.solve_spd``; numba's ``np.linalg`` would need SciPy).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from .. import _validate as v
+from ..errors import ParameterError, ParameterTypeError
+from . import _kernels as PK
+from ._kernels import solve_spd
+from .base import Plant
+
+__all__ = ["NumbaPlant", "KIND_USER"]
+
+_OWN = "NumbaPlant"
+#: The ``kind`` of a NumbaPlant's kernel (no built-in plant uses it).
+KIND_USER = -1
+# Fused loops compiled for a set of functions, by their identity (compiling takes seconds).
+_FUSED = {}
+
+
+def _zero_friction(n):
+    @njit
+    def friction(dq, p):
+        return np.zeros(n)
+
+    return friction
+
+
+def _compile_rk4(mass_matrix, bias, friction):
+    """A compiled ``advance`` for these three functions (a closure: numba resolves the calls
+    at compile time, so each plant gets its own machine code)."""
+
+    @njit
+    def accel(q, dq, tau, tau_d, p):
+        # eq. (1): ddq = M^-1 (tau - tau_d - (C dq + G) - Fr), in the order of Plant.accel,
+        # solved as the fused loop solves it (Cholesky; closed form for 2 x 2); NaN if M is
+        # not positive definite (reported as divergence).
+        rhs = tau - tau_d - bias(q, dq, p) - friction(dq, p)
+        M = np.ascontiguousarray(mass_matrix(q, p)).copy()
+        out = np.empty(rhs.shape[0])
+        if not solve_spd(M, rhs, out):
+            out[:] = np.nan
+        return out
+
+    @njit
+    def advance(q, dq, tau, stage_d, h, substeps, p):
+        # stage_d[j, 0], [j, 1], [j, 2]: tau_d at the start, midpoint and end of substep j.
+        for sub in range(substeps):
+            kv0 = accel(q, dq, tau, stage_d[sub, 0], p)
+            qs = q + 0.5 * h * dq
+            dqs = dq + 0.5 * h * kv0
+            kv1 = accel(qs, dqs, tau, stage_d[sub, 1], p)
+            kq1 = dqs
+            qs = q + 0.5 * h * kq1
+            dqs = dq + 0.5 * h * kv1
+            kv2 = accel(qs, dqs, tau, stage_d[sub, 1], p)
+            kq2 = dqs
+            qs = q + h * kq2
+            dqs = dq + h * kv2
+            kv3 = accel(qs, dqs, tau, stage_d[sub, 2], p)
+            q = q + h / 6.0 * (dq + 2.0 * kq1 + 2.0 * kq2 + dqs)
+            dq = dq + h / 6.0 * (kv0 + 2.0 * kv1 + 2.0 * kv2 + kv3)
+        return q, dq
+
+    return accel, advance
+
+
+def _fused_loop(mass_matrix, bias, friction):
+    """``run_loop`` of the fused loop with the plant kernel bound to these functions.
+
+    The loop's Python body (:func:`tdcontrol.simulation._loop.simulate_run`) is compiled again
+    with its module ``PK`` replaced by one whose ``plant_accel``, ``plant_terms`` and
+    ``plant_friction`` call the user's functions; everything else (the controller kernel,
+    the disturbance, the metrics) is the same code. One compilation per set of functions.
+    """
+    import types
+
+    from ..simulation._loop import run_loop, simulate_run
+
+    key = (id(mass_matrix), id(bias), id(friction))
+    if key in _FUSED:
+        return _FUSED[key][0]
+
+    @njit
+    def plant_terms(kind, p, t, q, dq, M, b):
+        Mq = mass_matrix(q, p)
+        bq = bias(q, dq, p)
+        for i in range(q.shape[0]):
+            b[i] = bq[i]
+            for j in range(q.shape[0]):
+                M[i, j] = Mq[i, j]
+
+    @njit
+    def plant_friction(kind, p, dq, out):
+        fr = friction(dq, p)
+        for i in range(dq.shape[0]):
+            out[i] = fr[i]
+
+    @njit
+    def plant_accel(kind, p, t, q, dq, tau, tau_d, M, b, out):
+        # As plants._kernels.plant_accel: friction into out, then the solve of eq. (1).
+        plant_terms(kind, p, t, q, dq, M, b)
+        plant_friction(kind, p, dq, out)
+        for i in range(q.shape[0]):
+            b[i] = tau[i] - tau_d[i] - b[i] - out[i]
+        return PK.solve_spd(M, b, out)
+
+    kernels = types.ModuleType("tdcontrol_user_plant_kernels")
+    kernels.plant_accel, kernels.plant_terms, kernels.plant_friction = (
+        plant_accel, plant_terms, plant_friction)
+    # Referenced by the loop's two-link fast path, which a user kind never takes.
+    kernels.KIND_TWO_LINK, kernels.two_link_accel = PK.KIND_TWO_LINK, PK.two_link_accel
+    body = simulate_run.py_func
+    sim = njit(types.FunctionType(body.__code__, {**body.__globals__, "PK": kernels},
+                                  "simulate_run_user"))
+    outer = run_loop.py_func
+    loop = njit(types.FunctionType(outer.__code__, {**outer.__globals__, "simulate_run": sim},
+                                   "run_loop_user"))
+    # Keep the functions alive with the entry, so that their ids stay theirs.
+    _FUSED[key] = (loop, (mass_matrix, bias, friction))
+    return loop
+
+
+class NumbaPlant(Plant):
+    """A plant of ``n`` joints from numba-compiled dynamics (see the module notes).
+
+    Args:
+        n: number of joints.
+        mass_matrix: ``@njit`` ``(q, p) -> M(q)`` [kg m^2], shape (n, n), symmetric positive
+            definite.
+        bias: ``@njit`` ``(q, dq, p) -> C(q, dq) dq + G(q)`` [N m], shape (n,).
+        p: parameters handed to the functions (float64 array; default none).
+        friction: ``@njit`` ``(dq, p) -> Fr(dq)`` [N m], shape (n,), or None (no friction).
+        torque_limit: per-joint actuator limit [N m], or None.
+        name: a label for reports.
+
+    Raises:
+        ParameterTypeError: a function is not numba-compiled (``numba.njit``).
+    """
+
+    def __init__(self, n: int, mass_matrix, bias, *, p=(), friction=None, torque_limit=None,
+                 name: str = "numba-plant"):
+        self.n = v.check_int(_OWN, "n", n, lo=1)
+        for what, fn in (("mass_matrix", mass_matrix), ("bias", bias), ("friction", friction)):
+            if fn is not None and not hasattr(fn, "py_func"):
+                raise ParameterTypeError(
+                    f"{_OWN}.{what} must be a numba.njit function (decorate it with @njit; a "
+                    f"plain Python plant subclasses Plant instead), got {v.fmt(fn)}",
+                    owner=_OWN, name=what, value=fn)
+        self.p = np.ascontiguousarray(np.asarray(p, dtype=float).ravel())
+        self.name = name
+        self._fns = (mass_matrix, bias, friction if friction is not None
+                     else _zero_friction(self.n))
+        self._limit = (None if torque_limit is None else v.check_per_joint(
+            _OWN, "torque_limit", torque_limit, self.n, lo=0.0, lo_open=True))
+        self._accel, self._advance = _compile_rk4(*self._fns)
+
+    def __repr__(self):
+        return f"NumbaPlant({self.name!r}, n={self.n}, p={self.p.tolist()})"
+
+    def kernel(self):
+        return KIND_USER, self.p
+
+    @property
+    def run_loop(self):
+        """The fused loop compiled for this plant's functions (compiled on first use)."""
+        return _fused_loop(*self._fns)
+
+    @property
+    def torque_limit(self):
+        return self._limit
+
+    def mass_matrix(self, q):
+        return self._fns[0](np.asarray(q, dtype=float), self.p)
+
+    def bias(self, q, dq):
+        return self._fns[1](np.asarray(q, dtype=float), np.asarray(dq, dtype=float), self.p)
+
+    def friction(self, dq):
+        return self._fns[2](np.asarray(dq, dtype=float), self.p)
+
+    def accel(self, t, q, dq, tau, tau_d=None):
+        tau_d = np.zeros(self.n) if tau_d is None else np.asarray(tau_d, dtype=float)
+        return self._accel(np.asarray(q, dtype=float), np.asarray(dq, dtype=float),
+                           np.asarray(tau, dtype=float), tau_d, self.p)
+
+    def advance(self, t: float, tau, dt: float, substeps: int = 1, disturbance=None) -> tuple:
+        """As :meth:`Plant.advance`, one compiled call per sample."""
+        if not hasattr(self, "_state_q"):
+            raise ParameterError(f"{_OWN}.advance: call reset(q0, dq0) first", owner=_OWN,
+                                 name="advance")
+        h = dt / substeps
+        if disturbance is None:
+            stage_d = np.zeros((substeps, 3, self.n))
+        else:
+            # The stage times of Plant.advance, computed the same way (same bits).
+            stage_d = np.array([[disturbance(ts), disturbance(ts + 0.5 * h), disturbance(ts + h)]
+                                for ts in (t + sub * h for sub in range(substeps))],
+                               dtype=float)
+        q, dq = self._advance(self._state_q, self._state_dq, np.asarray(tau, dtype=float),
+                              stage_d, h, substeps, self.p)
+        self._state_q, self._state_dq = q, dq
+        return q.copy(), dq.copy()
