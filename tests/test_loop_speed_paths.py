@@ -98,7 +98,7 @@ def _run(args, generic):
     status, value = np.zeros(3, dtype=np.int64), np.zeros(1)
     macc, wacc = np.zeros((_loop.N_ACC, n)), np.zeros((1, 2, n))
     done = _loop.simulate_run(*args, log, status, value, np.array([[0.1, 0.2]]), macc, wacc,
-                              generic)
+                              generic, 0, 0)
     return done, log, status, macc, wacc
 
 

@@ -10,5 +10,4 @@ This package belongs to the core: it imports the controllers, plants and simulat
 
 from .export_c import CExport, export_c
 
-
 __all__ = ["export_c", "CExport"]

@@ -1,4 +1,4 @@
-"""Export a controller of the TDC family as portable C99 that computes what ``Controller.step`` does.
+"""Export a TDC-family controller as portable C99 that computes what ``Controller.step`` does.
 
 The generated ``tdc_NAME.c`` follows :func:`tdcontrol.controllers._kernels.controller_step`
 operation by operation and in the same order: the start-up of docs/reproduction.md item 5, the
@@ -753,7 +753,7 @@ def replay_input(t, q, dq, q_d, dq_d, ddq_d) -> str:
     dq = np.full(q.shape, np.nan) if dq is None else np.asarray(dq, dtype=float)
     cols = [np.asarray(t, dtype=float)[:, None], q, dq] + [
         np.asarray(x, dtype=float) for x in (q_d, dq_d, ddq_d)]
-    for name, x in zip(("t", "q", "dq", "q_d", "dq_d", "ddq_d"), cols):
+    for name, x in zip(("t", "q", "dq", "q_d", "dq_d", "ddq_d"), cols, strict=True):
         if x.shape[0] != q.shape[0] or (name != "t" and x.shape != q.shape):
             raise v.ShapeError(f"replay_input.{name}: expected {q.shape[0]} rows of "
                                f"{1 if name == 't' else q.shape[1]} values, got shape {x.shape}",

@@ -48,6 +48,10 @@ VEL_DIFFERENCE = 0  # backward differences of the (noisy) measured position
 VEL_MEASURED = 1  # a velocity sensor (the true velocity)
 VEL_CLEAN_DIFFERENCE = 2  # backward differences of the clean position (noise variant A)
 
+#: Largest measurement or actuation delay of a simulation [samples] (a delay line of this many
+#: samples per joint is allocated for each).
+MAX_DELAY_SAMPLES = 1000
+
 # Rows of the logging array ``log`` (shape (7, N+1, n)).
 LOG_Q, LOG_DQ, LOG_TAU, LOG_H, LOG_H_HAT, LOG_K_HAT, LOG_S = 0, 1, 2, 3, 4, 5, 6
 N_LOG = 7
@@ -238,7 +242,7 @@ def _rk4_sample_two_link(p, t, h, substeps, q, dq, tau, ddq0, k, d_amp, d_omega,
 def simulate_run(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind, model_p,
                  ref, dt, substeps, d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table,
                  noise, vel_mode, bounds, log, status, status_value, wbounds, macc, wacc,
-                 generic):
+                 generic, meas_delay, act_delay):
     """Simulate ``ref.shape[0]`` control samples; returns how many were kept.
 
     Args:
@@ -259,6 +263,10 @@ def simulate_run(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind, 
         wacc: out, per-window ``[sum e^2, count]``, shape (W, 2, n) (zeroed here).
         generic: use the array path of the integrator even for the two-link arm (the tests
             check that both paths agree bit for bit).
+        meas_delay: the controller sees the measurement of ``meas_delay`` samples earlier (the
+            first measurement before that) [samples], >= 0.
+        act_delay: the plant receives the torque commanded ``act_delay`` samples earlier (zero
+            before that) [samples], >= 0; ``tau`` logs the applied torque.
     """
     n_samples = ref.shape[0]
     n = q0.shape[0]
@@ -288,6 +296,12 @@ def simulate_run(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind, 
     kq2 = np.empty(n)
     qs = np.empty(n)
     dqs = np.empty(n)
+    # Delay lines: slot k % (delay + 1) holds sample k (sized 1 when there is no delay).
+    q_line = np.empty((meas_delay + 1, n))
+    dq_line = np.zeros((meas_delay + 1, n))
+    q_seen = np.empty(n)
+    dq_seen = np.zeros(n)
+    tau_line = np.zeros((act_delay + 1, n))
     has_noise = noise.shape[0] > 0
     use_dq = vel_mode != VEL_DIFFERENCE
     do_log = log.shape[1] > 0
@@ -321,18 +335,38 @@ def simulate_run(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind, 
             elif vel_mode == VEL_CLEAN_DIFFERENCE:
                 dq_meas[i] = (q[i] - q_prev_clean[i]) / dt
             q_prev_clean[i] = q[i]
+        if meas_delay > 0:
+            slot = k % (meas_delay + 1)
+            seen = max(k - meas_delay, 0) % (meas_delay + 1)
+            for i in range(n):
+                q_line[slot, i] = q_meas[i]
+                dq_line[slot, i] = dq_meas[i]
+            for i in range(n):
+                q_seen[i] = q_line[seen, i]
+                dq_seen[i] = dq_line[seen, i]
+        else:
+            for i in range(n):
+                q_seen[i] = q_meas[i]
+                dq_seen[i] = dq_meas[i]
         if law == CK.LAW_COMPUTED_TORQUE:
             # The model's C dq + G at the measured state, its friction at the reference
             # velocity (see ComputedTorque).
-            CK.velocity_estimate(state, q_meas, dq_meas, use_dq, dt, bw)
-            PK.plant_terms(model_kind, model_p, t, q_meas, bw, M_model, b_model)
+            CK.velocity_estimate(state, q_seen, dq_seen, use_dq, dt, bw)
+            PK.plant_terms(model_kind, model_p, t, q_seen, bw, M_model, b_model)
             PK.plant_friction(model_kind, model_p, ref[k, 1], tau_d)
             for i in range(n):
                 b_model[i] += tau_d[i]
-        code = CK.controller_step(icfg, fcfg, gains, M_bar, state, q_meas, dq_meas, use_dq,
+        code = CK.controller_step(icfg, fcfg, gains, M_bar, state, q_seen, dq_seen, use_dq,
                                   ref[k], M_model, b_model, out, work)
-        for i in range(n):
-            tau[i] = out[0, i]
+        if act_delay > 0:
+            slot = k % (act_delay + 1)
+            for i in range(n):
+                tau_line[slot, i] = out[0, i]
+            for i in range(n):
+                tau[i] = tau_line[(k - act_delay) % (act_delay + 1), i] if k >= act_delay else 0.0
+        else:
+            for i in range(n):
+                tau[i] = out[0, i]
         if fast2:
             d1, d2 = disturbance2(t, 2 * k * substeps, d_amp, d_omega, d_phase, d_step_t,
                                   d_step_v, d_table)
@@ -488,7 +522,7 @@ def simulate_run(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind, 
 @njit(cache=True)
 def run_loop(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind, model_p,
              ref, dt, substeps, d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table,
-             noise, vel_mode, bounds, log, status, status_value):
+             noise, vel_mode, bounds, log, status, status_value, meas_delay, act_delay):
     """:func:`simulate_run` with the full log and no metrics (the call of ``simulate``).
 
     Arguments as for :func:`simulate_run`; ``log`` has shape (N_LOG, N+1, n).
@@ -497,7 +531,8 @@ def run_loop(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind, mode
     return simulate_run(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind,
                         model_p, ref, dt, substeps, d_amp, d_omega, d_phase, d_step_t,
                         d_step_v, d_table, noise, vel_mode, bounds, log, status, status_value,
-                        np.zeros((0, 2)), np.zeros((0, n)), np.zeros((0, 2, n)), False)
+                        np.zeros((0, 2)), np.zeros((0, n)), np.zeros((0, 2, n)), False,
+                        meas_delay, act_delay)
 
 
 @njit(cache=True)

@@ -44,6 +44,7 @@ from .closed_loop import (
     DEFAULT_BOUNDS,
     VELOCITY_SOURCES,
     Result,
+    check_delay,
     divergence_message,
     velocity_mode,
 )
@@ -65,7 +66,7 @@ def _batch_kernel(kind, p_all, q0_all, dq0_all, icfg, fcfg_all, gains_all, M_bar
                   n_state_rows, model_kind, model_p_all, ref, dt, substeps, d_amp_all,
                   d_omega_all, d_phase_all, d_step_t_all, d_step_v_all, d_table, noise_all,
                   vel_mode, bounds, wbounds, keep_rows, series_out, metrics_out, wmetrics_out,
-                  status_out, value_out, n_done_out):
+                  status_out, value_out, n_done_out, meas_delay, act_delay):
     """Run ``p_all.shape[0]`` simulations in parallel, one :func:`_loop.simulate_run` each.
 
     Per-run inputs have the run as their first axis (``noise_all`` shape (R, N+1, n), or
@@ -90,7 +91,8 @@ def _batch_kernel(kind, p_all, q0_all, dq0_all, icfg, fcfg_all, gains_all, M_bar
             kind, p_all[r], q0_all[r], dq0_all[r], icfg, fcfg_all[r], gains_all[r],
             M_bar_all[r], state, model_kind, model_p_all[r], ref, dt, substeps, d_amp_all[r],
             d_omega_all[r], d_phase_all[r], d_step_t_all[r], d_step_v_all[r], d_table,
-            noise_all[r], vel_mode, bounds, log, status, value, wbounds, macc, wacc, False)
+            noise_all[r], vel_mode, bounds, log, status, value, wbounds, macc, wacc, False,
+            meas_delay, act_delay)
         _loop.finish_metrics(macc, wacc, n_done, dt, metrics_out[r], wmetrics_out[r])
         for c in range(n_keep):
             row = keep_rows[c]
@@ -439,7 +441,8 @@ def simulate_batch(plant, controller, trajectory: Trajectory, *, duration: float
                    dt: float | None = None, substeps: int = 10, q0=None, dq0=None,
                    disturbance=None, noise: MeasurementNoise | None = None, seed=0,
                    velocity: str = "difference", bounds: dict | None = None, windows=None,
-                   series=None, threads: int | None = None) -> BatchResult:
+                   series=None, threads: int | None = None, measurement_delay: int = 0,
+                   actuation_delay: int = 0) -> BatchResult:
     """Run many simulations of one plant and controller structure in parallel.
 
     Each run is what :func:`tdcontrol.simulate` would compute for its own inputs, bit for bit,
@@ -470,6 +473,8 @@ def simulate_batch(plant, controller, trajectory: Trajectory, *, duration: float
         series: names from :data:`SERIES` to keep in full, ``"all"``, or None (metrics only).
         threads: numba threads to use (default: numba's current setting, all cores unless
             changed); the setting is restored afterwards.
+        measurement_delay, actuation_delay: [samples], shared by every run, as for
+            :func:`~tdcontrol.simulate`.
 
     Returns:
         A :class:`BatchResult`. A run that diverges is reported in its ``status`` and
@@ -535,6 +540,8 @@ def simulate_batch(plant, controller, trajectory: Trajectory, *, duration: float
             bnd[key] = v.check_number(own, key, value, lo=0.0, lo_open=True)
     seeds = _seeds(own, seed, n_runs)
     keep = _series_names(own, series)
+    measurement_delay = check_delay(own, "measurement_delay", measurement_delay)
+    actuation_delay = check_delay(own, "actuation_delay", actuation_delay)
 
     t = np.arange(steps + 1) * dt
     q_d, dq_d, ddq_d = trajectory.sample(t)
@@ -599,7 +606,7 @@ def simulate_batch(plant, controller, trajectory: Trajectory, *, duration: float
                           d_amp[sl], d_omega[sl], d_phase[sl], d_step_t[sl], d_step_v[sl],
                           d_table, noise_block, vel_mode, bounds_arr, wbounds, keep_rows,
                           series_out[sl], metrics_out[sl], wmetrics_out[sl], status_out[sl],
-                          value_out[sl], n_done_out[sl])
+                          value_out[sl], n_done_out[sl], measurement_delay, actuation_delay)
     wall = time.perf_counter() - start
 
     status = np.where(status_out[:, 0] == _loop.OK, "ok", "diverged")
@@ -624,6 +631,7 @@ def simulate_batch(plant, controller, trajectory: Trajectory, *, duration: float
         "substeps": substeps, "noise": None if noise is None else noise.to_dict(),
         "velocity": velocity, "bounds": bnd, "windows": window_pairs,
         "series": list(keep), "threads": n_threads, "integrator": "rk4",
+        "measurement_delay": measurement_delay, "actuation_delay": actuation_delay,
     }
     ref.setflags(write=False)
     return BatchResult(

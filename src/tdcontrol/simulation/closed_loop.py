@@ -44,6 +44,12 @@ def velocity_mode(velocity: str, noise: MeasurementNoise | None) -> int:
     return _loop.VEL_DIFFERENCE
 
 
+def check_delay(own: str, name: str, value) -> int:
+    """A measurement or actuation delay [samples]: a whole number in
+    ``[0, MAX_DELAY_SAMPLES]``."""
+    return v.check_int(own, name, value, lo=0, hi=_loop.MAX_DELAY_SAMPLES)
+
+
 def _check_types(plant, controller, trajectory, disturbance, noise):
     own = "simulate"
     checks = (("plant", plant, Plant), ("controller", controller, Controller),
@@ -67,6 +73,7 @@ def simulate(plant: Plant, controller: Controller, trajectory: Trajectory, *, du
              dt: float | None = None, substeps: int = 10, q0=None, dq0=None,
              disturbance: Disturbance | None = None, noise: MeasurementNoise | None = None,
              seed: int | None = 0, velocity: str = "difference", bounds: dict | None = None,
+             measurement_delay: int = 0, actuation_delay: int = 0,
              throw: bool = False, info: RunInfo | None = None) -> Result:
     """Run ``controller`` on ``plant`` along ``trajectory`` for ``duration`` seconds.
 
@@ -89,6 +96,13 @@ def simulate(plant: Plant, controller: Controller, trajectory: Trajectory, *, du
         velocity: ``"difference"`` (backward differences, the paper) or ``"measured"``
             (a velocity sensor giving the true velocity).
         bounds: divergence thresholds ``{"q_max": rad, "dq_max": rad/s, "tau_max": N m}``.
+        measurement_delay: [samples], 0 to 1000: at sample ``k`` the controller sees the
+            measurement of sample ``k - measurement_delay`` (the first one before that), as
+            from a sensor bus or a filter with that latency.
+        actuation_delay: [samples], 0 to 1000: the torque commanded at sample ``k`` acts from
+            sample ``k + actuation_delay`` on (zero torque before the first one arrives);
+            ``Result.tau`` is the torque that acts. The controller's TDE still uses the torque
+            it commanded: it does not know the delay.
         throw: raise :class:`SimulationDiverged` (carrying the partial result) on divergence.
         info: what the run is made for (:class:`RunInfo`), carried by the result.
 
@@ -128,6 +142,8 @@ def simulate(plant: Plant, controller: Controller, trajectory: Trajectory, *, du
     substeps = v.check_int(own, "substeps", substeps, lo=1)
     velocity = v.check_choice(own, "velocity", velocity, VELOCITY_SOURCES)
     throw = v.check_bool(own, "throw", throw)
+    measurement_delay = check_delay(own, "measurement_delay", measurement_delay)
+    actuation_delay = check_delay(own, "actuation_delay", actuation_delay)
     if seed is not None:
         seed = v.check_int(own, "seed", seed, lo=0)
     bnd = dict(DEFAULT_BOUNDS)
@@ -158,19 +174,21 @@ def simulate(plant: Plant, controller: Controller, trajectory: Trajectory, *, du
         "disturbance": None if disturbance is None else disturbance.to_dict(),
         "noise": None if noise is None else noise.to_dict(),
         "seed": seed, "velocity": velocity, "bounds": bnd, "integrator": "rk4",
+        "measurement_delay": measurement_delay, "actuation_delay": actuation_delay,
     }
     bounds_arr = np.array([bnd["q_max"], bnd["dq_max"], bnd["tau_max"]])
+    delays = (measurement_delay, actuation_delay)
     start = time.perf_counter()
     kernel = plant.kernel()
     if kernel is not None and not task_space:
         log, n_done, status, value = _run_compiled(kernel, controller, q0, dq0, ref, dt,
                                                    substeps, dist, noise_arr, vel_mode,
-                                                   bounds_arr, n, _plant_loop(plant))
+                                                   bounds_arr, n, delays, _plant_loop(plant))
     else:
         task_log = _task_log(controller, len(t)) if task_space else None
         log, n_done, status, value = _run_stepping(plant, controller, q0, dq0, ref, dt,
                                                    substeps, disturbance, noise_arr, vel_mode,
-                                                   bounds_arr, n, task_log)
+                                                   bounds_arr, n, delays, task_log)
     wall = time.perf_counter() - start
     # A task-space run has no joint reference: its q_d, dq_d and error are NaN.
     joint_ref = np.full((t.size, 3, n), np.nan) if task_space else ref
@@ -190,7 +208,7 @@ def _plant_loop(plant):
 
 
 def _run_compiled(kernel, controller, q0, dq0, ref, dt, substeps, dist, noise_arr, vel_mode,
-                  bounds_arr, n, run_loop=_loop.run_loop):
+                  bounds_arr, n, delays, run_loop=_loop.run_loop):
     kind, p = kernel
     model_kind, model_p = 0, np.zeros(1)
     if controller.model_based:
@@ -214,15 +232,19 @@ def _run_compiled(kernel, controller, q0, dq0, ref, dt, substeps, dist, noise_ar
     state = np.zeros_like(controller.state)
     n_done = run_loop(kind, p, q0, dq0, controller.icfg, controller.fcfg, controller.gains,
                       controller.M_bar, state, model_kind, model_p, ref, dt, substeps,
-                      *d, noise_arr, vel_mode, bounds_arr, log, status, value)
+                      *d, noise_arr, vel_mode, bounds_arr, log, status, value, *delays)
     return log, n_done, status, value
 
 
 def _run_stepping(plant, controller, q0, dq0, ref, dt, substeps, disturbance, noise_arr,
-                  vel_mode, bounds_arr, n, task_log=None):
+                  vel_mode, bounds_arr, n, delays, task_log=None):
     """Engine plants, and controllers without a compiled kernel: the plant steps itself; the
     controller runs once per sample. ``task_log`` (task-space controllers) receives ``s`` and
-    ``K_hat``, whose width is the task's, not the arm's."""
+    ``K_hat``, whose width is the task's, not the arm's. The delays act as in the compiled
+    loop (``_loop.simulate_run``)."""
+    meas_delay, act_delay = delays
+    seen = []  # the measurements (q, dq) of the last meas_delay + 1 samples
+    commanded = []  # the torques of the last act_delay + 1 samples
     n_samples = ref.shape[0]
     log = np.full((_loop.N_LOG, n_samples, n), np.nan)
     status = np.zeros(3, dtype=np.int64)
@@ -269,7 +291,15 @@ def _run_stepping(plant, controller, q0, dq0, ref, dt, substeps, disturbance, no
         else:
             dq_meas = None
         q_prev_clean = q
+        if meas_delay:
+            seen.append((q_meas, dq_meas))
+            q_meas, dq_meas = seen[0]
+            if len(seen) > meas_delay:
+                del seen[0]
         tau = controller.step(tk, q_meas, dq_meas, ref[k])
+        if act_delay:
+            commanded.append(tau.copy())  # step() reuses its torque array
+            tau = commanded.pop(0) if len(commanded) > act_delay else np.zeros(n)
         # np.clip's result, bit for bit, without its call overhead.
         tau = tau.copy() if limit is None else np.minimum(np.maximum(tau, neg_limit), limit)
         log[_loop.LOG_Q, k], log[_loop.LOG_DQ, k], log[_loop.LOG_TAU, k] = q, dq, tau
