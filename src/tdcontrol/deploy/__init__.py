@@ -9,5 +9,6 @@ This package belongs to the core: it imports the controllers, plants and simulat
 """
 
 from .export_c import CExport, export_c
+from .rt_check import RtCheckResult, rt_check
 
-__all__ = ["export_c", "CExport"]
+__all__ = ["export_c", "CExport", "rt_check", "RtCheckResult"]

@@ -1,0 +1,341 @@
+"""How a Python real-time loop behaves on this machine: period jitter and step latency.
+
+:func:`rt_check` runs a controller at a fixed rate against a plant stepped in lockstep, as a
+robot's control computer would run it: wait for the deadline of sample ``k`` (``t0 + k T`` on
+the monotonic clock, sleeping until shortly before it and spinning the rest of the way, because
+a sleep alone wakes up tens of microseconds late), read the plant's position, compute the
+torque with :meth:`Controller.step`, hand it to the plant, and step the plant by ``T``.
+
+It measures, per sample,
+
+* the **period**: the time between two consecutive wake-ups (ideal: ``T``),
+* the **step latency**: the duration of the ``Controller.step`` call,
+* the **cycle**: wake-up to the plant having been stepped (controller plus simulated plant),
+
+and counts a **deadline miss** when the torque of a sample is ready more than one period after
+the sample's deadline (the next sample then starts late). Optionally the loop runs with the
+``SCHED_FIFO`` real-time policy and locked memory (``mlockall``) when the operating system
+permits it; the result says what was granted and why not.
+
+It is a measurement tool: the numbers depend on the machine and its load.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import json
+import math
+import os
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import _validate as v
+from ..controllers import Controller
+from ..errors import ParameterError, ParameterTypeError
+from ..plants import Plant, TwoLinkArm
+from ..trajectories import Sinusoid
+
+__all__ = ["rt_check", "RtCheckResult", "QUANTILES"]
+
+_OWN = "rt_check"
+#: The quantiles reported (as percent) besides the maximum.
+QUANTILES = (50.0, 99.0, 99.9)
+#: Time before a deadline at which the loop stops sleeping and starts spinning [s].
+SPIN_WINDOW = 200e-6
+_MCL_CURRENT, _MCL_FUTURE = 1, 2
+_FIFO_PRIORITY = 80
+
+
+def _stats(us: np.ndarray) -> dict:
+    """p50, p99, p99.9 and max of a sample of durations [us]."""
+    if us.size == 0:
+        return {"p50": math.nan, "p99": math.nan, "p99.9": math.nan, "max": math.nan}
+    q = np.percentile(us, QUANTILES)
+    return {"p50": float(q[0]), "p99": float(q[1]), "p99.9": float(q[2]),
+            "max": float(np.max(us))}
+
+
+@dataclass(frozen=True, eq=False)
+class RtCheckResult:
+    """The measurements of one :func:`rt_check` run.
+
+    Attributes:
+        controller: the controller's name. plant: the plant's label. n: joints.
+        rate: loop rate [Hz]. samples: control samples run.
+        period_us: time between consecutive wake-ups [us], shape (samples - 1,).
+        step_us: duration of each ``Controller.step`` call [us], shape (samples,).
+        cycle_us: wake-up to plant stepped [us], shape (samples,).
+        late_us: wake-up minus deadline [us], shape (samples,).
+        missed: samples whose torque was ready more than one period after their deadline.
+        sched_fifo, mlock: whether the real-time policy and locked memory were in effect.
+        notes: what was asked for and not granted, and why.
+        status: ``"ok"``, or what stopped the run early (a non-finite plant state).
+    """
+
+    controller: str
+    plant: str
+    n: int
+    rate: float
+    samples: int
+    period_us: np.ndarray
+    step_us: np.ndarray
+    cycle_us: np.ndarray
+    late_us: np.ndarray
+    missed: int
+    sched_fifo: bool = False
+    mlock: bool = False
+    notes: tuple = ()
+    status: str = "ok"
+
+    def summary(self) -> dict:
+        """One JSON-able document: ``period_us``, ``step_us``, ``cycle_us`` (each ``p50``,
+        ``p99``, ``p99.9``, ``max``), ``missed`` and what ran."""
+        return {
+            "controller": self.controller, "plant": self.plant, "n": self.n,
+            "rate_hz": self.rate, "samples": self.samples, "status": self.status,
+            "period_us": _stats(self.period_us), "step_us": _stats(self.step_us),
+            "cycle_us": _stats(self.cycle_us), "missed": self.missed,
+            "sched_fifo": self.sched_fifo, "mlockall": self.mlock, "notes": list(self.notes),
+        }
+
+    def to_json(self) -> str:
+        """:meth:`summary` as a JSON text."""
+        return json.dumps(self.summary(), indent=2)
+
+    def text(self) -> str:
+        """A short table for a terminal."""
+        rows = [f"rt-check: {self.controller}, {self.n} joints, {self.plant}, "
+                f"{self.rate:g} Hz, {self.samples} samples ({self.status})"]
+        head = "  [us]      " + "".join(f"{k:>10}" for k in ("p50", "p99", "p99.9", "max"))
+        rows.append(head)
+        for label, data in (("period", self.period_us), ("step", self.step_us),
+                            ("cycle", self.cycle_us)):
+            s = _stats(data)
+            rows.append(f"  {label:<10}" + "".join(f"{s[k]:>10.1f}" for k in s))
+        rows.append(f"  deadline misses: {self.missed} of {self.samples}")
+        rows.append(f"  SCHED_FIFO: {'yes' if self.sched_fifo else 'no'}, "
+                    f"mlockall: {'yes' if self.mlock else 'no'}")
+        rows += [f"  note: {note}" for note in self.notes]
+        return "\n".join(rows)
+
+
+def _pick_plant(plant, n):
+    """The plant and its label: a Plant, ``"two-link"`` or a robot of the catalogue."""
+    if isinstance(plant, Plant):
+        return plant, type(plant).__name__
+    if plant is None:
+        if n == 2:
+            return TwoLinkArm(), "two-link"
+        plant = {7: "panda", 6: "ur5"}.get(n)
+        if plant is None:
+            raise ParameterError(
+                f"{_OWN}.plant: no built-in plant has n = {n} joints (two-link: 2, ur5: 6, "
+                "panda and iiwa: 7); pass a Plant", owner=_OWN, name="plant", value=n)
+    if not isinstance(plant, str):
+        raise ParameterTypeError(
+            f"{_OWN}.plant must be a Plant, 'two-link' or a robot name, got "
+            f"{type(plant).__name__}", owner=_OWN, name="plant", value=plant)
+    if plant == "two-link":
+        return TwoLinkArm(), "two-link"
+    from ..robots import load  # needs the robots extra; checks the name
+
+    return load(plant), plant
+
+
+def _controller_for(controller, n, dt, plant):
+    from .export_c import EXPORTABLE
+
+    if isinstance(controller, Controller):
+        if controller.n != n:
+            raise ParameterError(
+                f"{_OWN}.controller has n = {controller.n} joints, the plant {n}",
+                owner=_OWN, name="controller", value=controller.n)
+        if not math.isclose(controller.dt, dt, rel_tol=1e-12):
+            raise ParameterError(
+                f"{_OWN}.controller has dt = {v.fmt(controller.dt)} s; rate asks for "
+                f"{v.fmt(dt)} s", owner=_OWN, name="controller", value=controller.dt)
+        return controller
+    name = v.check_choice(_OWN, "controller", controller, EXPORTABLE)
+    params = {"dt": dt, "L": dt}
+    if not isinstance(plant, TwoLinkArm):
+        # A diagonal M_bar meeting the TDE condition near the start pose: the default (the
+        # paper's 0.05 kg m^2 for its small arm) would make a big arm diverge.
+        from ..analysis import suggest_M_bar
+
+        home = np.asarray(plant.home)
+        bounds = np.stack([home - 0.3, home + 0.3], axis=1)
+        params["M_bar"] = suggest_M_bar(plant, n_samples=100, bounds=bounds).M_bar
+    return EXPORTABLE[name](n, **params)
+
+
+class _Realtime:
+    """SCHED_FIFO and mlockall where permitted, undone on exit; ``notes`` say what was not."""
+
+    def __init__(self, enable: bool):
+        self.enable = enable
+        self.fifo = False
+        self.mlock = False
+        self.notes = []
+        self._old_policy = None
+        self._libc = None
+
+    def __enter__(self):
+        if not self.enable:
+            return self
+        if hasattr(os, "sched_setscheduler"):
+            try:
+                self._old_policy = (os.sched_getscheduler(0), os.sched_getparam(0))
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(_FIFO_PRIORITY))
+                self.fifo = True
+            except OSError as exc:
+                self.notes.append(f"SCHED_FIFO not permitted ({exc.strerror}); ran with the "
+                                  "default policy")
+        else:
+            self.notes.append("SCHED_FIFO not available on this platform")
+        name = ctypes.util.find_library("c")
+        try:
+            self._libc = ctypes.CDLL(name, use_errno=True)
+            if self._libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) == 0:
+                self.mlock = True
+            else:
+                self.notes.append(f"mlockall not permitted "
+                                  f"({os.strerror(ctypes.get_errno())}); memory not locked")
+        except (OSError, AttributeError, TypeError):
+            self.notes.append("mlockall not available on this platform")
+        return self
+
+    def __exit__(self, *exc):
+        if self.mlock:
+            self._libc.munlockall()
+        if self.fifo:
+            policy, param = self._old_policy
+            os.sched_setscheduler(0, policy, param)
+        return False
+
+
+def _stepper(plant, substeps):
+    """``advance(t, tau, dt) -> (q, dq)`` of the plant: the two-link arm's compiled RK4 sample
+    (the simulator's own), or the engine's step."""
+    if isinstance(plant, TwoLinkArm):
+        from .._loop import _rk4_sample_two_link
+        from ..plants import _kernels as PK
+
+        _kind, p = plant.kernel()
+        q, dq, ddq0 = np.zeros(2), np.zeros(2), np.zeros(2)
+        empty = np.zeros((0, 2))
+        none = (empty, empty, empty, np.zeros(0), empty, empty)
+
+        def reset(q0):
+            q[:] = q0
+            dq[:] = 0.0
+
+        def advance(t, tau, dt):
+            _ok, ddq0[0], ddq0[1] = PK.two_link_accel(p, t, q[0], q[1], dq[0], dq[1], tau[0],
+                                                      tau[1], 0.0, 0.0)
+            _rk4_sample_two_link(p, t, dt / substeps, substeps, q, dq, tau, ddq0, 0, *none)
+            return q, dq
+
+        return reset, advance
+
+    def reset(q0):
+        plant.reset(q0, np.zeros(plant.n))
+
+    def advance(t, tau, dt):
+        q, dq = plant.advance(t, tau, dt, substeps, None)
+        return np.asarray(q, dtype=float), np.asarray(dq, dtype=float)
+
+    return reset, advance
+
+
+def rt_check(controller="antsm", *, n: int = 2, rate: float = 1000.0, duration: float = 1.0,
+             plant=None, substeps: int = 1, realtime: bool = False) -> RtCheckResult:
+    """Run ``controller`` at ``rate`` Hz against ``plant`` for ``duration`` seconds and time it.
+
+    Args:
+        controller: a name (``"tdc"``, ``"ntsm"``, ``"cntsm"``, ``"antsm"``: the class's
+            default gains, ``dt = L = 1 / rate``; on a robot of the catalogue ``M_bar`` from
+            :func:`~tdcontrol.analysis.suggest_M_bar` near the start pose) or a
+            :class:`~tdcontrol.controllers.Controller` with ``dt = 1 / rate``.
+        n: joints of the plant chosen by default (2: the two-link arm; 6: ur5; 7: panda).
+        rate: loop rate [Hz], in (0, 100000].
+        duration: [s], > 0; ``round(duration * rate)`` samples, at least 2.
+        plant: None (by ``n``), ``"two-link"``, a robot name of :mod:`tdcontrol.robots`, or a
+            :class:`~tdcontrol.Plant` object.
+        substeps: integration steps of the plant per sample (>= 1).
+        realtime: try ``SCHED_FIFO`` (priority 80) and ``mlockall`` for the run.
+
+    Returns:
+        An :class:`RtCheckResult`; its ``summary()`` is the ``--json`` document of
+        ``tdcontrol rt-check``.
+    """
+    rate = v.check_number(_OWN, "rate", rate, lo=0.0, hi=1e5, lo_open=True)
+    duration = v.check_number(_OWN, "duration", duration, lo=0.0, lo_open=True)
+    samples = round(duration * rate)
+    if samples < 2:
+        raise ParameterError(
+            f"{_OWN}.duration must give at least 2 samples at rate = {v.fmt(rate)} Hz, got "
+            f"{v.fmt(duration)} s", owner=_OWN, name="duration", value=duration)
+    n = v.check_int(_OWN, "n", n, lo=1)
+    substeps = v.check_int(_OWN, "substeps", substeps, lo=1)
+    realtime = v.check_bool(_OWN, "realtime", realtime)
+    plant_obj, plant_label = _pick_plant(plant, n if not isinstance(controller, Controller)
+                                         else controller.n)
+    n = plant_obj.n
+    dt = 1.0 / rate
+    ctrl = _controller_for(controller, n, dt, plant_obj)
+
+    home = np.asarray(getattr(plant_obj, "home", np.zeros(n)), dtype=float)
+    traj = Sinusoid(0.2, 0.5, offset=home)
+    t_grid = np.arange(samples) * dt
+    q_d, dq_d, ddq_d = traj.sample(t_grid)
+    ref = np.ascontiguousarray(np.stack([q_d, dq_d, ddq_d], axis=1))
+    reset, advance = _stepper(plant_obj, substeps)
+
+    period_ns = round(1e9 / rate)
+    spin_ns = round(SPIN_WINDOW * 1e9)
+    wake = np.zeros(samples, dtype=np.int64)
+    step = np.zeros(samples, dtype=np.int64)
+    cycle = np.zeros(samples, dtype=np.int64)
+    late = np.zeros(samples, dtype=np.int64)
+    missed = 0
+    status = "ok"
+    done = samples
+
+    # Warm up outside the timed loop: the first calls compile or load the kernels.
+    reset(q_d[0])
+    ctrl.reset(q_d[0])
+    q, dq = advance(0.0, ctrl.step(0.0, q_d[0].copy(), None, ref[0]).copy(), dt)
+    reset(q_d[0])
+    q = q_d[0].copy()
+    ctrl.reset(q)
+    clock = time.perf_counter_ns
+    with _Realtime(realtime) as rt:
+        start = clock() + period_ns
+        for k in range(samples):
+            deadline = start + k * period_ns
+            remaining = deadline - clock()
+            if remaining > spin_ns:
+                time.sleep((remaining - spin_ns) * 1e-9)
+            while clock() < deadline:
+                pass
+            woke = clock()
+            tau = ctrl.step(k * dt, q, None, ref[k])
+            ready = clock()
+            q, dq = advance(k * dt, tau, dt)
+            finished = clock()
+            wake[k], late[k] = woke, woke - deadline
+            step[k], cycle[k] = ready - woke, finished - woke
+            if ready - deadline > period_ns:
+                missed += 1
+            if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
+                status = f"stopped at sample {k + 1}: the plant state became non-finite"
+                done = k + 1
+                break
+    return RtCheckResult(
+        controller=ctrl.name, plant=plant_label, n=n, rate=rate, samples=done,
+        period_us=np.diff(wake[:done]) / 1e3, step_us=step[:done] / 1e3,
+        cycle_us=cycle[:done] / 1e3, late_us=late[:done] / 1e3, missed=missed,
+        sched_fifo=rt.fifo, mlock=rt.mlock, notes=tuple(rt.notes), status=status)

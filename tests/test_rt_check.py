@@ -1,0 +1,91 @@
+"""The real-time loop check: structure, the JSON document and the errors (never its timings)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import tdcontrol as tc
+from tdcontrol import plotting
+from tdcontrol.controllers import _kernels as K
+from tdcontrol.deploy import RtCheckResult, rt_check
+from tdcontrol.errors import ParameterError, ParameterTypeError
+
+
+def test_a_short_run_completes_and_reports_every_sample():
+    r = rt_check("ntsm", n=2, rate=1000.0, duration=0.03)
+    assert isinstance(r, RtCheckResult) and r.status == "ok"
+    assert (r.controller, r.plant, r.n, r.samples) == ("ntsm", "two-link", 2, 30)
+    assert r.period_us.shape == (29,) and r.step_us.shape == (30,)
+    assert r.cycle_us.shape == (30,) and r.late_us.shape == (30,)
+    # Structure, not speed: durations are positive, the cycle contains the step, and a
+    # wake-up never comes before its deadline (the loop spins until it).
+    assert np.all(r.step_us > 0) and np.all(r.cycle_us >= r.step_us)
+    assert np.all(r.late_us >= 0)
+    assert 0 <= r.missed <= r.samples
+
+
+def test_json_document_has_the_keys_of_the_issue():
+    doc = json.loads(rt_check("tdc", rate=500.0, duration=0.01).to_json())
+    for key in ("period_us", "step_us"):
+        assert set(doc[key]) == {"p50", "p99", "p99.9", "max"}
+        assert doc[key]["p50"] <= doc[key]["p99"] <= doc[key]["p99.9"] <= doc[key]["max"]
+    assert isinstance(doc["missed"], int)
+    assert doc["rate_hz"] == 500.0 and doc["samples"] == 5 and doc["controller"] == "tdc"
+
+
+def test_realtime_request_is_granted_or_explained():
+    r = rt_check("antsm", rate=1000.0, duration=0.005, realtime=True)
+    if not r.sched_fifo:
+        assert any("SCHED_FIFO" in note for note in r.notes)
+    if not r.mlock:
+        assert any("mlockall" in note for note in r.notes)
+    assert "SCHED_FIFO: " in r.text() and "deadline misses" in r.text()
+
+
+def test_a_controller_object_is_run_as_given():
+    ctrl = tc.ANTSM(2, dt=0.002, L=0.002, switching="sign")
+    r = rt_check(ctrl, rate=500.0, duration=0.01)
+    assert r.controller == "antsm" and r.samples == 5
+    # That very object ran the loop: reset before it, then one step per sample.
+    assert ctrl.state[K.ROW_META, 0] == 5 and np.all(np.isfinite(ctrl.K_hat))
+
+
+@pytest.mark.robots
+def test_seven_joints_run_on_the_panda():
+    pytest.importorskip("mujoco")
+    r = rt_check("antsm", n=7, rate=1000.0, duration=0.01)
+    assert (r.plant, r.n, r.samples) == ("panda", 7, 10)
+
+
+def test_histogram_figure_has_both_panels(tmp_path):
+    r = rt_check("cntsm", rate=1000.0, duration=0.02)
+    fig = plotting.rt_check_figure(r)
+    axes = fig.get_axes()
+    assert [ax.get_xlabel() for ax in axes] == ["loop period [us]",
+                                                "Controller.step latency [us]"]
+    assert any(text.get_text().startswith("p99.9") for text in axes[1].get_legend().get_texts())
+    with pytest.raises(ParameterTypeError, match="rt_check_figure.result must be an "
+                                                 "RtCheckResult, got dict"):
+        plotting.rt_check_figure({})
+
+
+@pytest.mark.parametrize("kwargs, exc, message", [
+    ({"rate": 0.0}, ParameterError, r"rt_check.rate must be in \(0, 100000\], got 0"),
+    ({"duration": 0.001}, ParameterError,
+     r"rt_check.duration must give at least 2 samples at rate = 1000 Hz, got 0.001 s"),
+    ({"n": 3}, ParameterError, r"rt_check.plant: no built-in plant has n = 3 joints"),
+    ({"plant": 3}, ParameterTypeError, r"rt_check.plant must be a Plant, 'two-link' or a "
+                                       r"robot name, got int"),
+    ({"controller": "pid"}, ParameterError, r"rt_check.controller must be one of"),
+    ({"controller": tc.TDC(2)}, ParameterError,
+     r"rt_check.controller has dt = 0.001 s; rate asks for 0.002 s"),
+])
+def test_bad_arguments_are_named(kwargs, exc, message):
+    args = {"rate": 500.0, "duration": 0.01} if "rate" not in kwargs else {"duration": 0.01}
+    if "duration" in kwargs:
+        args = {"rate": 1000.0}
+    with pytest.raises(exc, match=message):
+        rt_check(**{**args, **kwargs})
