@@ -129,3 +129,29 @@ def test_delays_are_bounded_whole_numbers(func):
     with pytest.raises(ParameterTypeError, match=rf"^{own}.actuation_delay must be an integer, "
                                                  r"got 0.5$"):
         func(*args, duration=0.01, actuation_delay=0.5)
+
+
+def test_paper_run_and_monte_carlo_pass_the_delays_on():
+    plain = tc.paper.run(1, "tdc", duration=0.2)
+    late = tc.paper.run(1, "tdc", duration=0.2, measurement_delay=2, actuation_delay=1)
+    assert (late.settings["measurement_delay"], late.settings["actuation_delay"]) == (2, 1)
+    assert (plain.settings["measurement_delay"], plain.settings["actuation_delay"]) == (0, 0)
+    np.testing.assert_array_equal(late.tau[0], np.zeros(2))  # nothing arrived yet
+    assert not np.array_equal(late.q, plain.q)
+    mc = tc.paper.monte_carlo(1, "tdc", 2, duration=0.2, actuation_delay=3, threads=1)
+    assert mc.settings["actuation_delay"] == 3
+    with pytest.raises(ParameterError, match=r"simulate.measurement_delay must be an integer "
+                                             r"in \[0, 1000\], got 2000"):
+        tc.paper.run(1, "tdc", duration=0.2, measurement_delay=2000)
+
+
+@pytest.mark.robots
+@pytest.mark.slow
+def test_robot_scenarios_pass_the_delays_on():
+    pytest.importorskip("mujoco")
+    from tdcontrol import robots
+
+    res = robots.run("panda-payload", controller="tdc", duration=0.05, actuation_delay=2)
+    assert res.settings["actuation_delay"] == 2
+    assert "actuation_delay" not in res.info.scenario
+    np.testing.assert_array_equal(res.tau[:2], np.zeros((2, 7)))

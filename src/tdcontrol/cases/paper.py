@@ -96,8 +96,12 @@ ROLES = {"antsm": "proposed (paper, eq. 39)", "cntsm": "paper's Controller 2 (eq
 #: The parameters each controller of the study takes, by name (``tdcontrol run --set``,
 #: overrides of :func:`run`), read off the controller classes by the registry.
 CONTROLLER_PARAMETERS = {name: registry.parameters(name) for name in CONTROLLERS}
+#: Loop delays [samples] (:func:`tdcontrol.simulate`), passed on only when given: the cases
+#: have none.
+DELAY_NAMES = ("measurement_delay", "actuation_delay")
 _RUN_NAMES = ("dt", "duration", "substeps", "noise_variant", "noise_sigma", "seed", "velocity",
-              "disturbance_amplitude", "disturbance_frequency", "disturbance_phase")
+              "disturbance_amplitude", "disturbance_frequency", "disturbance_phase",
+              *DELAY_NAMES)
 _ARM_NAMES = ("l1", "l2", "m1", "m2", "g", "Fv", "Fc", "payload", "payload_time")
 #: Every override :func:`run` accepts.
 OVERRIDES = tuple(sorted(set().union(*CONTROLLER_PARAMETERS.values(), _RUN_NAMES, _ARM_NAMES)))
@@ -182,13 +186,19 @@ class CaseRun:
         variant = self.settings["noise_variant"] if self.noise is not None else None
         return RunInfo(case=self.case, noise_variant=variant)
 
+    @property
+    def delays(self) -> dict:
+        """The loop delays [samples] among the settings, as keyword arguments of
+        :func:`tdcontrol.simulate` (empty when none was given)."""
+        return {k: self.settings[k] for k in DELAY_NAMES if k in self.settings}
+
     def simulate(self) -> Result:
         """Simulate the run (:func:`tdcontrol.simulate`)."""
         s = self.settings
         return simulate(self.plant, self.controller, self.trajectory, duration=s["duration"],
                         dt=s["dt"], substeps=s["substeps"], disturbance=self.disturbance,
                         noise=self.noise, seed=s["seed"], velocity=s["velocity"],
-                        info=self.info)
+                        info=self.info, **self.delays)
 
 
 def split_overrides(owner: str, name: str, overrides: Mapping) -> tuple[dict, dict]:
@@ -245,7 +255,7 @@ def run(case: int, controller_name: str, **overrides) -> Result:
             Delta, K_min, K_max, phi, M_bar, L``; ``kp, kd``), any arm parameter (``m2``...),
             and ``dt, duration, substeps, noise_variant ("A"/"B"), noise_sigma [rad], seed,
             velocity, disturbance_amplitude [N m], disturbance_frequency [Hz],
-            disturbance_phase [rad]``.
+            disturbance_phase [rad], measurement_delay, actuation_delay [samples]``.
 
     Raises:
         ParameterError: unknown case, controller or override (the valid ones are listed).
@@ -349,7 +359,7 @@ def monte_carlo(case: int, controller_name: str, n_runs: int, *, seed: int = 0,
                             seed=seeds.tolist(), velocity=s["velocity"],
                             windows=[w for w in WINDOWS[case] if w[0] <= s["duration"]]
                             if windows is None else windows,
-                            series=series, threads=threads)
+                            series=series, threads=threads, **base.delays)
     params = {"disturbance_amplitude": draws[:, 0].copy(), "disturbance_phase": draws[:, 1].copy(),
               "m2": draws[:, 2].copy(), "seed": seeds}
     for arr in params.values():

@@ -214,8 +214,11 @@ DISTURBANCE_FRACTION = 0.01
 #: Margin [rad] around the via points' box where M_bar is chosen.
 BOUNDS_MARGIN = 0.2
 
+#: Loop delays [samples], passed to simulate only when given (the scenarios have none).
+_DELAY_NAMES = ("measurement_delay", "actuation_delay")
 _RUN_NAMES = ("duration", "dt", "substeps", "seed", "velocity", "noise_sigma", "noise_variant",
-              "disturbance_amplitude", "disturbance_frequency", "disturbance_phase")
+              "disturbance_amplitude", "disturbance_frequency", "disturbance_phase",
+              *_DELAY_NAMES)
 _PLANT_NAMES = ("payload_mass", "payload_time", "payload_offset", "Fv", "Fc")
 _MODEL_NAMES = ("mass_scale", "friction_scale")
 _RULE_NAMES = ("error_scale", "time_scale", "bounds_margin")
@@ -569,7 +572,7 @@ def _simulate(spec, name, plant, nominal, s, overrides, tde) -> Result:
     scenario = {
         "name": spec.name, "robot": spec.robot, "title": spec.title,
         **{k: val for k, val in s.items() if k not in ("duration", "dt", "substeps", "seed",
-                                                       "velocity")},
+                                                       "velocity", *_DELAY_NAMES)},
         "noise_variant": s["noise_variant"] if noise is not None else None,
         "torque_limit": None if limit is None else np.asarray(limit).tolist(),
         "windows": {k: list(w) for k, w in _windows(s).items()},
@@ -578,7 +581,8 @@ def _simulate(spec, name, plant, nominal, s, overrides, tde) -> Result:
                    tde=None if name == "computed-torque" else tde)
     return simulate(plant, ctrl, trajectory(spec.name), duration=s["duration"], dt=s["dt"],
                     substeps=s["substeps"], disturbance=dist, noise=noise, seed=s["seed"],
-                    velocity=s["velocity"], info=info)
+                    velocity=s["velocity"], info=info,
+                    **{k: s[k] for k in _DELAY_NAMES if k in s})
 
 
 def run_scenario(name: str, controller: str = "antsm", **overrides) -> Result:
@@ -593,7 +597,8 @@ def run_scenario(name: str, controller: str = "antsm", **overrides) -> Result:
             ``kp, kd, include_friction``), the run (``duration`` [s], ``dt`` [s], ``substeps``,
             ``seed``, ``velocity``, ``noise_sigma`` [rad], ``noise_variant`` ("A"/"B"),
             ``disturbance_amplitude`` [N m], ``disturbance_frequency`` [Hz],
-            ``disturbance_phase`` [rad]), the plant (``payload_mass`` [kg], ``payload_time``
+            ``disturbance_phase`` [rad], ``measurement_delay``, ``actuation_delay``
+            [samples]), the plant (``payload_mass`` [kg], ``payload_time``
             [s], ``payload_offset`` [m], ``Fv`` [N m s/rad], ``Fc`` [N m]), the nominal model
             (``mass_scale``, ``friction_scale``) and the gain rule (``error_scale``,
             ``time_scale``, ``bounds_margin`` [rad]). See :data:`OVERRIDES`.

@@ -13,7 +13,10 @@ It measures, per sample,
 * the **cycle**: wake-up to the plant having been stepped (controller plus simulated plant),
 
 and counts a **deadline miss** when the torque of a sample is ready more than one period after
-the sample's deadline (the next sample then starts late). Optionally the loop runs with the
+the sample's deadline (the next sample then starts late). The deadlines stay on the grid
+``t0 + k T``: a sample that is late runs at once and the loop catches up, as a loop on
+``clock_nanosleep(TIMER_ABSTIME)`` does, so a long stall shows as one long period followed by
+short ones. Optionally the loop runs with the
 ``SCHED_FIFO`` real-time policy and locked memory (``mlockall``) when the operating system
 permits it; the result says what was granted and why not.
 
