@@ -220,3 +220,17 @@ def test_bad_arguments_are_typed_and_named(tmp_path):
     with pytest.raises(tc.ShapeError, match=r"replay_input.q_d: expected 3 rows"):
         replay_input(np.zeros(3), np.zeros((3, 2)), None, np.zeros((2, 2)), np.zeros((3, 2)),
                      np.zeros((3, 2)))
+
+
+def test_the_deployment_page_runs_as_written(tmp_path, monkeypatch):
+    """Every Python block of docs/deployment.md, in a fresh folder."""
+    import re
+    from pathlib import Path
+
+    page = (Path(__file__).parents[1] / "docs" / "deployment.md").read_text()
+    blocks = re.findall(r"```python\n(.*?)```", page, flags=re.S)
+    assert len(blocks) == 2
+    monkeypatch.chdir(tmp_path)
+    for block in blocks:
+        exec(compile(block, "deployment.md", "exec"), {})
+    assert (tmp_path / "antsm-c" / "tdc_antsm.c").exists()
