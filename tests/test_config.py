@@ -118,7 +118,8 @@ def test_noise_by_sigma_by_power_and_none():
     ({"case": 1, "run": {"dt": "1ms"}}, ParameterTypeError,
      "run.dt must be a real number, got '1ms'"),
     ({"case": 1, "run": {"durration": 3}}, ParameterError,
-     "run: unknown key 'durration'; valid: dt, duration, seed, substeps, velocity, windows "
+     "run: unknown key 'durration'; valid: actuation_delay, dt, duration, measurement_delay, "
+     "seed, substeps, velocity, windows "
      "(did you mean 'duration'?)"),
     ({"case": 1, "run": {"windows": [[3.0, 1.0]]}}, ParameterError,
      "run.windows[0] must be [t0, t1] with t0 < t1, got [3, 1]"),
@@ -301,3 +302,15 @@ def test_read_trajectory_from_a_run_file_or_a_bare_table(tmp_path):
     empty.write_text("[run]\ndt = 0.01\n")
     with pytest.raises(ParameterError, match=r"no \[trajectory\] table"):
         config.read_trajectory(empty, 2)
+
+
+def test_run_table_takes_the_loop_delays():
+    cfg = config.from_document({"case": 1, "run": {"duration": 0.2, "measurement_delay": 2,
+                                                   "actuation_delay": 1}})
+    assert (cfg.measurement_delay, cfg.actuation_delay) == (2, 1)
+    res = cfg.run()
+    assert (res.settings["measurement_delay"], res.settings["actuation_delay"]) == (2, 1)
+    np.testing.assert_array_equal(res.tau[0], np.zeros(2))
+    with pytest.raises(ParameterError, match=r"^run.actuation_delay must be an integer in "
+                                             r"\[0, 1000\], got 5000$"):
+        config.from_document({"case": 1, "run": {"actuation_delay": 5000}})

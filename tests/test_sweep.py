@@ -202,6 +202,7 @@ def test_runner_row_holds_the_runs_metrics_flattened_per_joint():
 
 
 MIXED = [
+    (1, "antsm", {"measurement_delay": 2}), (1, "tdc", {"actuation_delay": 3}),
     (1, "antsm", {}), (1, "antsm", {"eta": 50.0, "m2": 1.2, "disturbance_phase": 1.0}),
     (1, "cntsm", {"rho1": 3.0}), (1, "ntsm", {"rho2": 4.0}), (1, "tdc", {"kp": 50.0}),
     (1, "computed-torque", {"kd": 10.0}), (2, "antsm", {}), (2, "antsm", {"noise_variant": "B"}),

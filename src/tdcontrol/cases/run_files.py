@@ -90,6 +90,7 @@ from ..signals import (
     SumDisturbance,
 )
 from ..simulation import VELOCITY_SOURCES, Result, RunInfo, simulate
+from ..simulation.closed_loop import check_delay
 from ..trajectories import Trajectory
 from . import paper
 
@@ -110,7 +111,8 @@ __all__ = [
 
 SECTIONS = ("run", "controller", "plant", "trajectory", "disturbance", "noise")
 _TOP_KEYS = ("case", "label", *SECTIONS)
-_RUN_KEYS = ("duration", "dt", "substeps", "seed", "velocity", "windows")
+_RUN_KEYS = ("duration", "dt", "substeps", "seed", "velocity", "windows", "measurement_delay",
+             "actuation_delay")
 #: Controller names of run files and the classes they build.
 CONTROLLERS = registry.CONTROLLERS
 _PLANTS = ("two-link", "mujoco", "robot")
@@ -164,6 +166,7 @@ class RunConfig:
             :func:`tdcontrol.simulate`; ``disturbance`` and ``noise`` may be None.
         duration, dt: [s]. substeps: RK4 steps per sample. seed: noise seed.
         velocity: ``"difference"`` or ``"measured"``.
+        measurement_delay, actuation_delay: loop delays [samples] (``[run]`` keys, default 0).
         case: the paper case the file starts from, or None.
         windows: ``((t0, t1), ...)`` [s] for the windowed RMSE and the zoom figure.
         label: the name of the run in file names.
@@ -184,6 +187,8 @@ class RunConfig:
     windows: tuple
     label: str
     document: dict = field(default_factory=dict)
+    measurement_delay: int = 0
+    actuation_delay: int = 0
 
     def run(self) -> Result:
         """Simulate; the result's :class:`~tdcontrol.simulation.RunInfo` records ``case``,
@@ -193,7 +198,9 @@ class RunConfig:
                        label=self.label)
         return simulate(self.plant, self.controller, self.trajectory, duration=self.duration,
                         dt=self.dt, substeps=self.substeps, disturbance=self.disturbance,
-                        noise=self.noise, seed=self.seed, velocity=self.velocity, info=info)
+                        noise=self.noise, seed=self.seed, velocity=self.velocity,
+                        measurement_delay=self.measurement_delay,
+                        actuation_delay=self.actuation_delay, info=info)
 
 
 # -- reading ---------------------------------------------------------------------------------
@@ -340,6 +347,8 @@ def from_document(document: Mapping, base_dir=None) -> RunConfig:
     seed = v.check_int("run", "seed", run.get("seed", 0), lo=0)
     velocity = v.check_choice("run", "velocity", run.get("velocity", "difference"),
                               VELOCITY_SOURCES)
+    delays = {key: check_delay("run", key, run.get(key, 0))
+              for key in ("measurement_delay", "actuation_delay")}
 
     plant = _plant(_table("", "plant", doc.get("plant")), base_dir)
     trajectory = _trajectory(doc.get("trajectory"), case, plant.n)
@@ -368,7 +377,7 @@ def from_document(document: Mapping, base_dir=None) -> RunConfig:
     return RunConfig(plant=plant, controller=controller, trajectory=trajectory,
                      disturbance=disturbance, noise=noise, duration=duration, dt=dt,
                      substeps=substeps, seed=seed, velocity=velocity, case=case,
-                     windows=windows, label=label, document=_copy(doc))
+                     windows=windows, label=label, document=_copy(doc), **delays)
 
 
 def _plant(table: dict, base_dir=None):

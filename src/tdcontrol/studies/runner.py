@@ -112,6 +112,7 @@ class _Job:
     seed: int
     settings: dict
     trajectory: object
+    delays: dict
 
 
 def _build(spec: Mapping) -> _Job:
@@ -125,9 +126,10 @@ def _build(spec: Mapping) -> _Job:
     noise_key = None if case.noise is None else (float(s["noise_sigma"]), case.noise.variant)
     key = (case.case, case.controller_name, float(s["duration"]), float(s["dt"]),
            int(s["substeps"]), s["velocity"], noise_key, type(ctrl).__name__,
-           ctrl.icfg.tobytes(), ctrl.state.shape)
+           ctrl.icfg.tobytes(), ctrl.state.shape, tuple(sorted(case.delays.items())))
     return _Job(key=key, plant=case.plant, controller=ctrl, disturbance=case.disturbance,
-                noise=case.noise, seed=s["seed"], settings=s, trajectory=case.trajectory)
+                noise=case.noise, seed=s["seed"], settings=s, trajectory=case.trajectory,
+                delays=case.delays)
 
 
 def _batch_threads() -> int | None:
@@ -156,7 +158,7 @@ def _simulate_group(jobs: list[_Job]) -> list[tuple[str, str, dict]]:
                            dt=s["dt"], substeps=s["substeps"],
                            disturbance=[j.disturbance for j in jobs], noise=jobs[0].noise,
                            seed=[j.seed for j in jobs], velocity=s["velocity"],
-                           threads=threads)
+                           threads=threads, **jobs[0].delays)
     keys = _summary_keys()
     out = []
     for r in range(len(jobs)):
