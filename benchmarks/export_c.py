@@ -5,8 +5,8 @@
 
 For each controller of the TDC family it
 
-1. simulates a closed-loop log (two-link arm for n = 2, a seven-link MuJoCo chain for n = 7,
-   with position noise) and replays it through the generated ``replay`` program: the largest
+1. simulates a closed-loop log (the two-link arm for n = 2, the Panda for n = 7, with
+   position noise) and replays it through the generated ``replay`` program: the largest
    difference to ``Controller.step`` fed the same inputs (0 means bit-identical);
 2. reports the generated code's size (lines and bytes of ``.h`` plus ``.c``) and its cost
    (floating-point operations and ``pow`` calls per step, as counted by the generator);
@@ -40,14 +40,15 @@ SAMPLES = 1000
 C_REPEAT = 50
 FLAGS = ["-std=c99", "-O2", "-ffp-contract=off"]
 
-CONTROLLERS = {
-    "tdc": lambda n: tc.TDC(n),
-    "ntsm": lambda n: tc.NTSM(n),
-    "cntsm": lambda n: tc.CNTSM(n),
-    "antsm (sat)": lambda n: tc.ANTSM(n),
-    "antsm (sign)": lambda n: tc.ANTSM(n, switching="sign"),
-    "antsm (fixed gain)": lambda n: tc.ANTSM(n, adaptive=False, K0=5.0),
-}
+#: (label, class, keyword arguments) of the controllers measured.
+CONTROLLERS = [
+    ("tdc", tc.TDC, {}),
+    ("ntsm", tc.NTSM, {}),
+    ("cntsm", tc.CNTSM, {}),
+    ("antsm (sat)", tc.ANTSM, {}),
+    ("antsm (sign)", tc.ANTSM, {"switching": "sign"}),
+    ("antsm (fixed gain)", tc.ANTSM, {"adaptive": False, "K0": 5.0}),
+]
 
 TIMER = r"""
 #define _POSIX_C_SOURCE 199309L
@@ -95,27 +96,28 @@ done:
 """
 
 
-def chain_mjcf(n):
-    body = ""
-    for i in reversed(range(n)):
-        body = (f'<body name="l{i}" pos="{0 if i == 0 else 0.3} 0 0">'
-                f'<joint name="j{i}" type="hinge" axis="0 1 0" damping="0.1"/>'
-                f'<inertial pos="0.15 0 0" mass="1" diaginertia="0.1 0.1 0.1"/>{body}</body>')
-    return f"<mujoco><worldbody>{body}</worldbody></mujoco>"
-
-
-def log_of(ctrl, n):
-    traj = tc.Sinusoid(0.4, 0.5, offset=0.2, n=n)
+def problem(n):
+    """The plant, its reference and the M_bar to use: the two-link arm (n = 2) or the Panda
+    (n = 7, M_bar suggested near its home pose)."""
     if n == 2:
-        plant = tc.TwoLinkArm()
-    else:
-        from tdcontrol.plants.mujoco import MujocoPlant
+        return tc.TwoLinkArm(), tc.Sinusoid(0.4, 0.5, offset=0.2, n=2), 0.05
+    from tdcontrol import analysis, robots
 
-        plant = MujocoPlant(chain_mjcf(n), torque_limit=None)
+    panda = robots.load("panda")
+    home = np.asarray(panda.home)
+    m_bar = analysis.suggest_M_bar(panda, n_samples=100,
+                                   bounds=np.stack([home - 0.3, home + 0.3], axis=1)).M_bar
+    return panda, tc.Sinusoid(0.2, 0.5, offset=home), m_bar
+
+
+def log_of(make, n):
+    """A closed-loop log of ``make(M_bar)`` with 1e-4 rad of position noise added."""
+    plant, traj, m_bar = problem(n)
+    ctrl = make(m_bar)
     res = tc.simulate(plant, ctrl, traj, duration=(SAMPLES - 1) * ctrl.dt, substeps=2)
     q = res.q + 1e-4 * np.random.default_rng(0).standard_normal(res.q.shape)
     q_d, dq_d, ddq_d = traj.sample(res.t)
-    return res.t, q, np.stack([q_d, dq_d, ddq_d], axis=1)
+    return res.t, q, np.stack([q_d, dq_d, ddq_d], axis=1), m_bar
 
 
 def python_step(make, t, q, ref):
@@ -135,18 +137,20 @@ def python_step(make, t, q, ref):
     return out, float(np.median(times))
 
 
-def one(label, make, n, cc, work):
-    ctrl = make(n)
-    t, q, ref = log_of(ctrl, n)
+def one(label, cls, kwargs, n, cc, work):
+    def make(m_bar):
+        return cls(n, M_bar=m_bar, **kwargs)
+
+    t, q, ref, m_bar = log_of(make, n)
     folder = work / f"{label.replace(' ', '_').replace('(', '').replace(')', '')}_{n}"
-    ex = export_c(make(n), folder)
+    ex = export_c(make(m_bar), folder)
     text = replay_input(t, q, None, ref[:, 0], ref[:, 1], ref[:, 2])
     replay = folder / "replay"
     subprocess.run([cc, *FLAGS, str(ex.source), str(ex.replay), "-lm", "-o", str(replay)],
                    check=True)
     done = subprocess.run([str(replay)], input=text, capture_output=True, text=True, check=True)
     c_tau = np.array([[float(x) for x in line.split()] for line in done.stdout.splitlines()])
-    py_tau, py_ns = python_step(lambda: make(n), t, q, ref)
+    py_tau, py_ns = python_step(lambda: make(m_bar), t, q, ref)
     diff = float(np.max(np.abs(c_tau - py_tau)))
     timer = folder / "timer.c"
     timer.write_text(TIMER.replace("PREFIX", ex.prefix).replace("PUPPER", ex.prefix.upper())
@@ -175,8 +179,8 @@ def main(argv=None):
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for n in args.joints:
-            for label, make in CONTROLLERS.items():
-                rows.append(one(label, make, n, cc, Path(tmp)))
+            for label, cls, kwargs in CONTROLLERS:
+                rows.append(one(label, cls, kwargs, n, cc, Path(tmp)))
     doc = {"machine": {"cpu": platform.processor() or platform.machine(),
                        "cores": os.cpu_count(), "load": os.getloadavg(),
                        "compiler": version.splitlines()[0], "flags": FLAGS},
