@@ -234,3 +234,14 @@ def test_the_deployment_page_runs_as_written(tmp_path, monkeypatch):
     for block in blocks:
         exec(compile(block, "deployment.md", "exec"), {})
     assert (tmp_path / "antsm-c" / "tdc_antsm.c").exists()
+
+
+def test_a_name_with_dt_exports_one_sample_of_delay_at_that_rate(tmp_path):
+    ex = export_c("ntsm", tmp_path, n=3, dt=0.002, params={"rho2": [1.0, 2.0, 3.0]})
+    header = ex.header.read_text()
+    assert "#define TDC_NTSM_N 3 " in header and "#define TDC_NTSM_L 1 " in header
+    assert "#define TDC_NTSM_DT 0.002 " in header
+    source = ex.source.read_text()
+    assert f"{0.002.hex()} /* 0.002 */, /* dt */" in source
+    assert f"{3.0.hex()} /* 3.0 */}}, /* rho2 */" in source
+    assert "update_rate` = 500 Hz" in ex.readme.read_text()

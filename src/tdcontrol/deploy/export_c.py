@@ -298,7 +298,7 @@ int {p}_step({p}_state *st, const double q[{P}_N], const double *dq,
 
     # -- the source ---------------------------------------------------------------------------
     def _gain_table(self) -> str:
-        ctrl, P, n = self.ctrl, self.P, self.n
+        ctrl, n = self.ctrl, self.n
         lines = [f"    {_c_double(ctrl.fcfg[0])}, /* dt */",
                  f"    {_c_double(ctrl.fcfg[1])}, /* alpha */"]
         for name, row, _unit in self.gain_rows():
@@ -311,7 +311,6 @@ int {p}_step({p}_state *st, const double q[{P}_N], const double *dq,
             rows = ",\n     ".join("{" + ", ".join(_c_double(x) for x in m[i]) + "}"
                                    for i in range(n))
             lines.append(f"    {{{rows}}}, /* M_bar */")
-        del P
         return "\n".join(lines)
 
     def _law(self) -> str:
