@@ -143,7 +143,7 @@ def _pick_plant(plant, n):
             f"{type(plant).__name__}", owner=_OWN, name="plant", value=plant)
     if plant == "two-link":
         return TwoLinkArm(), "two-link"
-    from ..robots import load  # needs the robots extra; checks the name
+    from ..plants.robots import load  # needs the robots extra; checks the name
 
     return load(plant), plant
 
@@ -223,8 +223,8 @@ def _stepper(plant, substeps):
     """``advance(t, tau, dt) -> (q, dq)`` of the plant: the two-link arm's compiled RK4 sample
     (the simulator's own), or the engine's step."""
     if isinstance(plant, TwoLinkArm):
-        from .._loop import _rk4_sample_two_link
         from ..plants import _kernels as PK
+        from ..simulation._loop import _rk4_sample_two_link
 
         _kind, p = plant.kernel()
         q, dq, ddq0 = np.zeros(2), np.zeros(2), np.zeros(2)
@@ -265,7 +265,7 @@ def rt_check(controller="antsm", *, n: int = 2, rate: float = 1000.0, duration: 
         n: joints of the plant chosen by default (2: the two-link arm; 6: ur5; 7: panda).
         rate: loop rate [Hz], in (0, 100000].
         duration: [s], > 0; ``round(duration * rate)`` samples, at least 2.
-        plant: None (by ``n``), ``"two-link"``, a robot name of :mod:`tdcontrol.robots`, or a
+        plant: None (by ``n``), ``"two-link"``, a robot name of :mod:`tdcontrol.plants.robots`, or a
             :class:`~tdcontrol.Plant` object.
         substeps: integration steps of the plant per sample (>= 1).
         realtime: try ``SCHED_FIFO`` (priority 80) and ``mlockall`` for the run.
