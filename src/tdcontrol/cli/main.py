@@ -15,7 +15,7 @@ import sys
 
 from .._version import __version__
 from ..errors import TdcontrolError
-from . import bench, check_mbar, design, reproduce, run, sweep, tune
+from . import bench, check_mbar, design, export_c, reproduce, rt_check, run, sweep, tune
 from ._common import (
     EXIT_DIVERGED,
     EXIT_INTERRUPTED,
@@ -32,7 +32,7 @@ from ._common import (
 __all__ = ["main", "COMMANDS", "Command", "PROG"]
 
 COMMANDS = (reproduce.COMMAND, run.COMMAND, check_mbar.COMMAND, design.COMMAND, bench.COMMAND,
-            tune.COMMAND, sweep.COMMAND)
+            tune.COMMAND, sweep.COMMAND, export_c.COMMAND, rt_check.COMMAND)
 
 
 def _build_parser() -> tuple[Parser, dict]:

@@ -1,0 +1,97 @@
+"""``tdcontrol export-c``: portable C99 of a controller of the TDC family
+(:func:`tdcontrol.deploy.export_c`)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from ..errors import TdcontrolError
+from ._common import EXIT_OK, Command, UsageError, positive_float, positive_int
+
+
+def _configure(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--controller", metavar="NAME",
+                   help="tdc, ntsm, cntsm or antsm (default: the run file's with --config)")
+    p.add_argument("--joints", type=positive_int, metavar="N",
+                   help="number of joints (default: 2, or the run file's plant)")
+    p.add_argument("--dt", type=positive_float, metavar="SECONDS",
+                   help="sample period [s]; the TDE delay L defaults to one sample of it "
+                        "(default: 0.001)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="sets",
+                   help="a gain by its paper name, VALUE read as TOML (eta=30, "
+                        "M_bar=[0.05,0.06], switching=sign, tau_max=[50,30], "
+                        "on_bad_measurement=hold); repeatable")
+    p.add_argument("--config", type=Path, metavar="RUN.toml",
+                   help="take the controller of a run file (its [controller] table, or the "
+                        "paper case's gains); --set and --controller override it")
+    p.add_argument("--out", required=True, type=Path, metavar="DIR",
+                   help="folder for tdc_NAME.h, tdc_NAME.c, replay.c and README.md")
+
+
+def _from_config(args):
+    from ..cases import run_files
+
+    doc = run_files.load_document(args.config)
+    if args.controller is not None:
+        table = doc.setdefault("controller", {})
+        if isinstance(table, dict):
+            table["name"] = args.controller
+    if args.dt is not None:
+        doc.setdefault("run", {})["dt"] = args.dt
+    for item in args.sets:
+        doc = run_files.set_value(doc, item)
+    try:
+        cfg = run_files.from_document(doc)
+    except TdcontrolError as exc:
+        raise TdcontrolError(f"{args.config}: {exc}") from exc
+    if args.joints is not None and args.joints != cfg.controller.n:
+        raise UsageError(f"export-c: --joints {args.joints} does not match the run file's "
+                         f"{cfg.controller.n} joints")
+    return cfg.controller
+
+
+def _params(sets) -> dict:
+    from ..cases import run_files
+
+    params = {}
+    for item in sets:
+        key, sep, text = item.partition("=")
+        if not sep or not key.strip():
+            raise UsageError(f"--set must be KEY=VALUE, got {item!r}")
+        try:
+            params[key.strip()] = run_files.parse_value(text)
+        except TdcontrolError as exc:
+            raise TdcontrolError(f"--set {key.strip()}: {exc}") from exc
+    return params
+
+
+def _run(args) -> int:
+    from ..deploy import export_c
+
+    if args.config is not None:
+        out = export_c(_from_config(args), args.out)
+    else:
+        if args.controller is None:
+            raise UsageError("export-c: give --controller NAME or --config RUN.toml (see "
+                             "'tdcontrol export-c --help')")
+        out = export_c(args.controller, args.out, n=args.joints, dt=args.dt,
+                       params=_params(args.sets))
+    print(f"wrote {out.header}, {out.source}, {out.replay}, {out.readme}")
+    print(f"{out.prefix}: {out.lines} lines, {out.bytes} bytes; a step: {out.flops} "
+          f"floating-point operations and {out.pow_calls} calls of pow; state: "
+          f"{out.state_doubles} doubles")
+    print(f"build and check: cc -std=c99 -O2 -Wall -Wextra -Werror {args.out}/*.c -lm -o "
+          f"{args.out}/replay")
+    return EXIT_OK
+
+
+COMMAND = Command(
+    "export-c", "write portable C99 of a controller (state struct, init/reset/step, replay)",
+    "Write DIR/tdc_NAME.h and DIR/tdc_NAME.c (C99, no allocation, no mutable global, only "
+    "<math.h>) for a controller of the TDC family with the given gains, DIR/replay.c (reads "
+    "logged samples 't q dq q_d dq_d ddq_d' on standard input and prints the torques) and "
+    "DIR/README.md (calling it from a 1 kHz loop and from ros2_control, memory, operation "
+    "count). Built without contraction of multiply-adds (-ffp-contract=off, the default of "
+    "-std=c99 with GCC), its torques are those of Controller.step bit for bit.",
+    _configure, _run)

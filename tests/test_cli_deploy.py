@@ -1,0 +1,77 @@
+"""``tdcontrol export-c`` and ``tdcontrol rt-check``: arguments, outputs and errors."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from tdcontrol import cli
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+def test_export_c_writes_the_files_with_the_gains_given(tmp_path, capsys):
+    out = tmp_path / "c"
+    assert cli.main(["export-c", "--controller", "cntsm", "--joints", "3", "--dt", "0.002",
+                     "--set", "rho1=[1.0,2.0,3.0]", "--set", "on_bad_measurement=hold",
+                     "--out", str(out)]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["README.md", "replay.c", "tdc_cntsm.c",
+                                                     "tdc_cntsm.h"]
+    text = capsys.readouterr().out
+    assert "tdc_cntsm:" in text and "cc -std=c99 -O2 -Wall -Wextra -Werror" in text
+    header = (out / "tdc_cntsm.h").read_text()
+    assert "#define TDC_CNTSM_N 3 " in header and "#define TDC_CNTSM_DT 0.002 " in header
+    source = (out / "tdc_cntsm.c").read_text()
+    assert f"{2.0.hex()} /* 2.0 */, {3.0.hex()} /* 3.0 */}}, /* rho1 */" in source
+    assert 'on_bad_measurement = "hold"' in source
+
+
+def test_export_c_from_a_run_file_takes_its_controller(tmp_path, capsys):
+    out = tmp_path / "c"
+    assert cli.main(["export-c", "--config", str(EXAMPLES / "case1-step-disturbance.toml"),
+                     "--out", str(out)]) == 0
+    assert f"{30.0.hex()} /* 30.0 */, {30.0.hex()} /* 30.0 */}}, /* eta */" in (
+        out / "tdc_antsm.c").read_text()  # the file's eta = 30
+    assert cli.main(["export-c", "--config", str(EXAMPLES / "case1-step-disturbance.toml"),
+                     "--joints", "7", "--out", str(out)]) == 2
+    assert capsys.readouterr().err.splitlines()[-1] == (
+        "tdcontrol: error: export-c: --joints 7 does not match the run file's 2 joints")
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--out", "x"], "export-c: give --controller NAME or --config RUN.toml"),
+    (["--controller", "antsm", "--set", "etaa=3", "--out", "x"],
+     "export_c.params: unknown parameter 'etaa'"),
+    (["--controller", "computed-torque", "--out", "x"], "export_c.controller must be one of"),
+    (["--controller", "antsm", "--set", "eta", "--out", "x"], "--set must be KEY=VALUE"),
+    (["--controller", "antsm", "--set", "a=2.5", "--out", "x"],
+     "ANTSM.a must be in (1, 2), got 2.5"),
+])
+def test_export_c_errors_are_one_line(argv, message, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert cli.main(["export-c", *argv]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith("tdcontrol: error: ") and message in err[0]
+
+
+def test_rt_check_json_and_figure(tmp_path, capsys):
+    figure = tmp_path / "rt.png"
+    assert cli.main(["rt-check", "--controller", "tdc", "--rate", "1000", "--duration",
+                     "0.02", "--json", "--figure", str(figure)]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert {"period_us", "step_us", "missed"} <= set(doc)
+    assert set(doc["step_us"]) == {"p50", "p99", "p99.9", "max"}
+    assert doc["samples"] == 20 and doc["controller"] == "tdc" and doc["n"] == 2
+    assert figure.stat().st_size > 0
+    assert cli.main(["rt-check", "--duration", "0.01"]) == 0
+    assert "deadline misses" in capsys.readouterr().out
+
+
+def test_rt_check_errors_are_one_line(capsys):
+    assert cli.main(["rt-check", "--rate", "200000", "--duration", "0.1"]) == 2
+    assert capsys.readouterr().err.splitlines() == [
+        "tdcontrol: error: rt_check.rate must be in (0, 100000], got 200000"]
+    assert cli.main(["rt-check", "--joints", "3", "--duration", "0.1"]) == 2
+    assert "no built-in plant has n = 3 joints" in capsys.readouterr().err
