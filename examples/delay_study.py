@@ -25,7 +25,8 @@ import json
 import math
 from pathlib import Path
 
-from tdcontrol import paper, plotting, scenarios
+from tdcontrol import plotting
+from tdcontrol.cases import paper, scenarios
 
 CONTROLLERS = ("antsm", "cntsm", "ntsm", "tdc", "computed-torque")
 KINDS = ("measurement_delay", "actuation_delay")

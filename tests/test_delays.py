@@ -149,9 +149,9 @@ def test_paper_run_and_monte_carlo_pass_the_delays_on():
 @pytest.mark.slow
 def test_robot_scenarios_pass_the_delays_on():
     pytest.importorskip("mujoco")
-    from tdcontrol import robots
+    from tdcontrol.cases import scenarios
 
-    res = robots.run("panda-payload", controller="tdc", duration=0.05, actuation_delay=2)
+    res = scenarios.run_scenario("panda-payload", "tdc", duration=0.05, actuation_delay=2)
     assert res.settings["actuation_delay"] == 2
     assert "actuation_delay" not in res.info.scenario
     np.testing.assert_array_equal(res.tau[:2], np.zeros((2, 7)))
