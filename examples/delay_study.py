@@ -73,9 +73,8 @@ def main(argv=None):
                                  "delay_samples": d, "rmse_rad": value})
                     print(f"{problem:14} {kind:18} {controller:16} d={d:2}  rmse={value:.4g}",
                           flush=True)
-            fig = plotting.delay_figure(delays, curves,
-                                        title=f"{problem}: RMSE against {kind.replace('_', ' ')}"
-                                              " (x: diverged)")
+            fig = plotting.delay_figure(
+                delays, curves, title=f"{problem}: RMSE against {kind.replace('_', ' ')}")
             plotting.save_figure(fig, args.out / f"delay_{problem}_{kind}", formats=("png",))
 
     with open(args.out / "delay_study.csv", "w", newline="") as fh:

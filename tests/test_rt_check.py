@@ -89,3 +89,19 @@ def test_bad_arguments_are_named(kwargs, exc, message):
         args = {"rate": 1000.0}
     with pytest.raises(exc, match=message):
         rt_check(**{**args, **kwargs})
+
+
+def test_delay_figure_draws_a_curve_per_controller_and_marks_diverged_runs():
+    fig = plotting.delay_figure([0, 1, 2], {"antsm": [1e-3, 2e-3, np.nan],
+                                            "tdc": [2e-3, 3e-3, 4e-3]})
+    ax = fig.get_axes()[0]
+    assert ax.get_title(loc="left") == "RMSE against delay (x: diverged)"
+    assert ax.get_yscale() == "log" and ax.get_xlabel() == "delay [samples]"
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert len(labels) == 2 and labels[0].startswith("ANTSM")
+    crosses = [line for line in ax.get_lines() if line.get_marker() == "x"]
+    assert len(crosses) == 1 and list(crosses[0].get_xdata()) == [2.0]
+    quiet = plotting.delay_figure([0, 1], {"tdc": [1e-3, 2e-3]}, title="case 1")
+    assert quiet.get_axes()[0].get_title(loc="left") == "case 1"
+    with pytest.raises(tc.ShapeError):
+        plotting.delay_figure([0, 1], {"tdc": [1e-3]})

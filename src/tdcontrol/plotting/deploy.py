@@ -73,7 +73,8 @@ def delay_figure(delays, rmse: Mapping, *, title: str = "", dpi: int = 110, widt
         delays: the delays [samples], shape (D,).
         rmse: controller name -> RMSE [rad] at each delay, shape (D,); NaN where the run
             diverged (drawn as a cross at the top of the axes).
-        title: the axes title.
+        title: the axes title (default "RMSE against delay"); " (x: diverged)" is added
+            when a run diverged.
         dpi, width, height: resolution [dots per inch] and size [in].
 
     Returns:
@@ -98,7 +99,9 @@ def delay_figure(delays, rmse: Mapping, *, title: str = "", dpi: int = 110, widt
     ax.set_yscale("log")
     ax.set_xlabel("delay [samples]")
     ax.set_ylabel(_metric_label("rmse"))
-    ax.set_title(title or "RMSE against delay (x: diverged)", fontsize=10, loc="left")
+    diverged = any(not np.all(np.isfinite(y)) for y in curves.values())
+    ax.set_title((title or "RMSE against delay") + (" (x: diverged)" if diverged else ""),
+                 fontsize=10, loc="left")
     ax.grid(True, which="both", lw=0.4, alpha=0.5)
     ax.legend(fontsize=8)
     return fig
