@@ -245,3 +245,35 @@ def test_a_name_with_dt_exports_one_sample_of_delay_at_that_rate(tmp_path):
     assert f"{0.002.hex()} /* 0.002 */, /* dt */" in source
     assert f"{3.0.hex()} /* 3.0 */}}, /* rho2 */" in source
     assert "update_rate` = 500 Hz" in ex.readme.read_text()
+
+
+@needs_cc
+def test_first_step_after_init_performs_the_start_up(tmp_path):
+    """Without reset, the first step starts up at its own q, as Controller.step does."""
+    ex = export_c("antsm", tmp_path / "out", n=2)
+    probe = tmp_path / "probe.c"
+    probe.write_text(
+        '#include <stdio.h>\n#include "tdc_antsm.h"\n'
+        "int main(void) {\n"
+        "    tdc_antsm_state st; double tau[2]; int k;\n"
+        "    double q[2] = {0.1, -0.2}, qd[2] = {0.15, -0.1}, dqd[2] = {0.5, 0.2},\n"
+        "           ddqd[2] = {1.0, -1.0};\n"
+        "    tdc_antsm_init(&st);\n"
+        "    for (k = 0; k < 3; ++k) {\n"
+        "        tdc_antsm_step(&st, q, 0, qd, dqd, ddqd, tau);\n"
+        '        printf("%.17g %.17g\\n", tau[0], tau[1]);\n'
+        "        q[0] += 0.001; q[1] -= 0.002;\n"
+        "    }\n"
+        "    return 0;\n}\n")
+    exe = tmp_path / "probe"
+    subprocess.run([CC, *STRICT, f"-I{tmp_path / 'out'}", str(probe), str(ex.source), "-lm",
+                    "-o", str(exe)], check=True)
+    c_tau = parse(subprocess.run([str(exe)], capture_output=True, text=True).stdout, 2)
+    ctrl = tc.ANTSM(2)
+    q = np.array([0.1, -0.2])
+    ref = np.array([[0.15, -0.1], [0.5, 0.2], [1.0, -1.0]])
+    py_tau = []
+    for _ in range(3):
+        py_tau.append(ctrl.step(0.0, q.copy(), None, ref).copy())
+        q += [0.001, -0.002]
+    np.testing.assert_array_equal(c_tau, np.array(py_tau))
