@@ -277,3 +277,9 @@ def test_first_step_after_init_performs_the_start_up(tmp_path):
         py_tau.append(ctrl.step(0.0, q.copy(), None, ref).copy())
         q += [0.001, -0.002]
     np.testing.assert_array_equal(c_tau, np.array(py_tau))
+
+
+def test_deploy_is_reachable_from_the_package():
+    import tdcontrol.deploy
+
+    assert tc.deploy is tdcontrol.deploy and tc.deploy.export_c is export_c

@@ -5,7 +5,7 @@ it on, a fast sampled-data simulator, metrics, figures and the paper's study.
 
 The package is built in layers, each a folder whose modules import only the layers below:
 the core (``controllers``, ``plants``, ``trajectories``, ``signals``, ``tde``, ``metrics``,
-``analysis``, ``simulation``), then ``cases`` (the paper's cases, robot scenarios, run files),
+``analysis``, ``simulation``, ``deploy``), then ``cases`` (the paper's cases, robot scenarios, run files),
 ``plotting`` (the only importer of matplotlib), ``studies`` (runner, reproduce, sweeps, tuning,
 report) and ``cli``.
 """
@@ -43,7 +43,7 @@ from .trajectories import PiecewiseLinear, QuinticViaPoints, SampledTrajectory, 
 _LAZY = {"plotting": ".plotting", "studies": ".studies", "study": ".studies.reproduce",
          "robots": ".robots", "sweep": ".studies.sweep", "tuning": ".studies.tuning",
          "cases": ".cases", "simulation": ".simulation", "controllers": ".controllers",
-         "plants": ".plants"}
+         "plants": ".plants", "deploy": ".deploy"}
 
 
 def __getattr__(name):
