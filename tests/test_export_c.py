@@ -117,8 +117,8 @@ def test_replay_two_link_is_bit_identical(case, tmp_path):
 @needs_cc
 @pytest.mark.robots
 @pytest.mark.parametrize("n", [1, 7])
-@pytest.mark.parametrize("case", ["antsm-sat", "antsm-sign", "ntsm", "tdc-saturated-hold",
-                                  "cntsm-full-mbar-saturated"])
+@pytest.mark.parametrize("case", ["antsm-sat", "antsm-sign", "antsm-filter-L3", "ntsm",
+                                  "tdc-saturated-hold", "cntsm-full-mbar-saturated"])
 def test_replay_mujoco_chain_is_bit_identical(case, n, tmp_path):
     """One and seven joints (a MuJoCo chain), with a measured velocity and noise on both."""
     t, q, dq, ref = log_of(CASES[case](n), n, seconds=0.2, noise=1e-4, measured=True)
