@@ -5,9 +5,9 @@ it on, a fast sampled-data simulator, metrics, figures and the paper's study.
 
 The package is built in layers, each a folder whose modules import only the layers below:
 the core (``controllers``, ``plants``, ``trajectories``, ``signals``, ``tde``, ``metrics``,
-``analysis``, ``simulation``, ``deploy``), then ``cases`` (the paper's cases, robot scenarios, run files),
-``plotting`` (the only importer of matplotlib), ``studies`` (runner, reproduce, sweeps, tuning,
-report) and ``cli``.
+``analysis``, ``simulation``, ``deploy``), then ``cases`` (the paper's cases, robot scenarios,
+run files), ``plotting`` (the only importer of matplotlib), ``studies`` (runner, reproduce,
+sweeps, tuning, report) and ``cli``.
 """
 
 import importlib

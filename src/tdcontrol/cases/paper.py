@@ -31,6 +31,7 @@ from ..errors import ParameterError
 from ..plants.two_link import TwoLinkArm
 from ..signals import MeasurementNoise, SineDisturbance
 from ..simulation import Result, RunInfo, simulate
+from ..simulation.closed_loop import DELAY_NAMES
 from ..trajectories import PiecewiseLinear, QuinticViaPoints
 
 __all__ = [
@@ -96,9 +97,8 @@ ROLES = {"antsm": "proposed (paper, eq. 39)", "cntsm": "paper's Controller 2 (eq
 #: The parameters each controller of the study takes, by name (``tdcontrol run --set``,
 #: overrides of :func:`run`), read off the controller classes by the registry.
 CONTROLLER_PARAMETERS = {name: registry.parameters(name) for name in CONTROLLERS}
-#: Loop delays [samples] (:func:`tdcontrol.simulate`), passed on only when given: the cases
-#: have none.
-DELAY_NAMES = ("measurement_delay", "actuation_delay")
+# The loop delays [samples] (simulation.closed_loop.DELAY_NAMES) are passed on only when
+# given: the cases have none.
 _RUN_NAMES = ("dt", "duration", "substeps", "noise_variant", "noise_sigma", "seed", "velocity",
               "disturbance_amplitude", "disturbance_frequency", "disturbance_phase",
               *DELAY_NAMES)

@@ -90,7 +90,7 @@ from ..signals import (
     SumDisturbance,
 )
 from ..simulation import VELOCITY_SOURCES, Result, RunInfo, simulate
-from ..simulation.closed_loop import check_delay
+from ..simulation.closed_loop import DELAY_NAMES, check_delay
 from ..trajectories import Trajectory
 from . import paper
 
@@ -111,8 +111,7 @@ __all__ = [
 
 SECTIONS = ("run", "controller", "plant", "trajectory", "disturbance", "noise")
 _TOP_KEYS = ("case", "label", *SECTIONS)
-_RUN_KEYS = ("duration", "dt", "substeps", "seed", "velocity", "windows", "measurement_delay",
-             "actuation_delay")
+_RUN_KEYS = ("duration", "dt", "substeps", "seed", "velocity", "windows", *DELAY_NAMES)
 #: Controller names of run files and the classes they build.
 CONTROLLERS = registry.CONTROLLERS
 _PLANTS = ("two-link", "mujoco", "robot")
@@ -348,7 +347,7 @@ def from_document(document: Mapping, base_dir=None) -> RunConfig:
     velocity = v.check_choice("run", "velocity", run.get("velocity", "difference"),
                               VELOCITY_SOURCES)
     delays = {key: check_delay("run", key, run.get(key, 0))
-              for key in ("measurement_delay", "actuation_delay")}
+              for key in DELAY_NAMES}
 
     plant = _plant(_table("", "plant", doc.get("plant")), base_dir)
     trajectory = _trajectory(doc.get("trajectory"), case, plant.n)

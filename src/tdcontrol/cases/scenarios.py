@@ -99,6 +99,7 @@ from ..errors import ParameterError
 from ..plants import robots
 from ..signals import MeasurementNoise, SineDisturbance
 from ..simulation import Result, RunInfo, simulate
+from ..simulation.closed_loop import DELAY_NAMES
 from ..trajectories import QuinticViaPoints
 from .paper import CONTROLLER_PARAMETERS, PAPER_GAINS
 
@@ -214,11 +215,10 @@ DISTURBANCE_FRACTION = 0.01
 #: Margin [rad] around the via points' box where M_bar is chosen.
 BOUNDS_MARGIN = 0.2
 
-#: Loop delays [samples], passed to simulate only when given (the scenarios have none).
-_DELAY_NAMES = ("measurement_delay", "actuation_delay")
+# The loop delays [samples] are passed to simulate only when given (the scenarios have none).
 _RUN_NAMES = ("duration", "dt", "substeps", "seed", "velocity", "noise_sigma", "noise_variant",
               "disturbance_amplitude", "disturbance_frequency", "disturbance_phase",
-              *_DELAY_NAMES)
+              *DELAY_NAMES)
 _PLANT_NAMES = ("payload_mass", "payload_time", "payload_offset", "Fv", "Fc")
 _MODEL_NAMES = ("mass_scale", "friction_scale")
 _RULE_NAMES = ("error_scale", "time_scale", "bounds_margin")
@@ -572,7 +572,7 @@ def _simulate(spec, name, plant, nominal, s, overrides, tde) -> Result:
     scenario = {
         "name": spec.name, "robot": spec.robot, "title": spec.title,
         **{k: val for k, val in s.items() if k not in ("duration", "dt", "substeps", "seed",
-                                                       "velocity", *_DELAY_NAMES)},
+                                                       "velocity", *DELAY_NAMES)},
         "noise_variant": s["noise_variant"] if noise is not None else None,
         "torque_limit": None if limit is None else np.asarray(limit).tolist(),
         "windows": {k: list(w) for k, w in _windows(s).items()},
@@ -582,7 +582,7 @@ def _simulate(spec, name, plant, nominal, s, overrides, tde) -> Result:
     return simulate(plant, ctrl, trajectory(spec.name), duration=s["duration"], dt=s["dt"],
                     substeps=s["substeps"], disturbance=dist, noise=noise, seed=s["seed"],
                     velocity=s["velocity"], info=info,
-                    **{k: s[k] for k in _DELAY_NAMES if k in s})
+                    **{k: s[k] for k in DELAY_NAMES if k in s})
 
 
 def run_scenario(name: str, controller: str = "antsm", **overrides) -> Result:

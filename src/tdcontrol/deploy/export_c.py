@@ -26,7 +26,6 @@ Choices of the generated code:
 from __future__ import annotations
 
 import importlib.metadata
-import inspect
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -34,15 +33,13 @@ import numpy as np
 
 from .. import _atomic
 from .. import _validate as v
-from ..controllers import ANTSM, CNTSM, NTSM, TDC, Controller
+from ..controllers import Controller, registry
 from ..controllers import _kernels as K
 from ..errors import ParameterError, ParameterTypeError
 
 __all__ = ["export_c", "CExport", "EXPORTABLE", "replay_input"]
 
 _OWN = "export_c"
-#: The controllers :func:`export_c` can write, by their command-line names.
-EXPORTABLE = {"tdc": TDC, "ntsm": NTSM, "cntsm": CNTSM, "antsm": ANTSM}
 
 _LAW_TEXT = {
     K.LAW_TDC: "TDC with linear error dynamics, eq. (6)",
@@ -51,6 +48,11 @@ _LAW_TEXT = {
     K.LAW_ANTSM: "TDC with adaptive NTSM, eqs. (7)-(10) and (39) (switching sat(s / phi))",
 }
 _ANTSM_SIGN_TEXT = "TDC with adaptive NTSM, eqs. (7)-(11) (switching sgn(s))"
+
+#: The registered controllers :func:`export_c` can write (those whose law the generator
+#: knows), by their command-line names.
+EXPORTABLE = {name: cls for name, cls in registry.CONTROLLERS.items()
+              if not cls.model_based and cls.law in _LAW_TEXT}
 
 
 @dataclass(frozen=True)
@@ -99,15 +101,13 @@ def _make_controller(controller, n, dt, params) -> Controller:
             f"{_OWN}.controller must be a Controller or a name ({', '.join(EXPORTABLE)}), "
             f"got {type(controller).__name__}", owner=_OWN, name="controller", value=controller)
     name = v.check_choice(_OWN, "controller", controller, EXPORTABLE)
-    cls = EXPORTABLE[name]
     params = dict(params or {})
-    allowed = [p for p in inspect.signature(cls.__init__).parameters if p not in ("self", "n")]
-    v.check_no_unknown(f"{_OWN}.params", params, allowed)
-    n = 2 if n is None else n
+    v.check_no_unknown(f"{_OWN}.params", params,
+                       (*registry.parameters(name), "dt", "on_bad_measurement"))
     if dt is not None:
         params["dt"] = dt
         params.setdefault("L", dt)
-    return cls(n, **params)
+    return registry.build(name, n, **params)
 
 
 def export_c(controller, out_dir, *, n: int | None = None, dt: float | None = None,

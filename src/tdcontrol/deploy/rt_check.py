@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import _validate as v
-from ..controllers import Controller
+from ..controllers import Controller, registry
 from ..errors import ParameterError, ParameterTypeError
 from ..plants import Plant, TwoLinkArm
 from ..trajectories import Sinusoid
@@ -171,7 +171,7 @@ def _controller_for(controller, n, dt, plant):
         home = np.asarray(plant.home)
         bounds = np.stack([home - 0.3, home + 0.3], axis=1)
         params["M_bar"] = suggest_M_bar(plant, n_samples=100, bounds=bounds).M_bar
-    return EXPORTABLE[name](n, **params)
+    return registry.build(name, n, **params)
 
 
 class _Realtime:

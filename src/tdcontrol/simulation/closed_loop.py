@@ -44,6 +44,10 @@ def velocity_mode(velocity: str, noise: MeasurementNoise | None) -> int:
     return _loop.VEL_DIFFERENCE
 
 
+#: The loop delays :func:`simulate` takes [samples], by their keyword names.
+DELAY_NAMES = ("measurement_delay", "actuation_delay")
+
+
 def check_delay(own: str, name: str, value) -> int:
     """A measurement or actuation delay [samples]: a whole number in
     ``[0, MAX_DELAY_SAMPLES]``."""

@@ -93,6 +93,7 @@ from ..errors import (
     ParameterTypeError,
     ShapeError,
 )
+from ..simulation.closed_loop import DELAY_NAMES
 from .runner import (
     COMBINED_METRICS,
     _digest,
@@ -134,7 +135,7 @@ _DEFAULT_AMPLITUDE = (0.5, 1.5)
 _DEFAULT_PAYLOAD_SPREAD = 0.2
 #: Overrides of paper.run whose values are whole numbers; every other number is stored as float
 #: so that a column has one type in every chunk.
-_INT_OVERRIDES = ("substeps", "measurement_delay", "actuation_delay")
+_INT_OVERRIDES = ("substeps", *DELAY_NAMES)
 _PARAM_NAMES = tuple(name for name in paper.OVERRIDES if name != "seed")
 _RESERVED = ("run", "point", "mc", "case", "controller", "seed", "status", "message")
 _SECTIONS = ("sweep", "fixed", "grid", "random", "monte_carlo", "plot")
