@@ -87,6 +87,7 @@ CASES = {
     "cntsm-full-mbar-saturated": lambda n: tc.CNTSM(
         n, M_bar=0.05 * np.eye(n) + 0.01 * (np.ones((n, n)) - np.eye(n)), tau_max=2.0),
     "tdc-saturated-hold": lambda n: tc.TDC(n, tau_max=3.0, on_bad_measurement="hold"),
+    "antsm-continuous-joint": lambda n: tc.ANTSM(n, continuous_joints=[True] + [False] * (n - 1)),
 }
 
 
@@ -100,6 +101,11 @@ def test_replay_two_link_is_bit_identical(case, tmp_path):
     if ctrl.on_bad_measurement == "hold":
         q[50, 1] = np.nan
         q[51] = np.inf
+    if np.any(ctrl.continuous_joints):
+        # An encoder that reports joint 1 a full turn off on some samples: the wrapped error
+        # and differences do not see it.
+        q[::7, 0] += 2.0 * np.pi
+        q[3::11, 0] -= 2.0 * np.pi
     exe = build(export_c(ctrl, tmp_path / "out"), tmp_path)
     done = run_replay(exe, replay_input(t, q, dq, ref[:, 0], ref[:, 1], ref[:, 2]))
     assert done.returncode == 0, done.stderr

@@ -164,6 +164,8 @@ class _Generator:
         m = np.asarray(ctrl.M_bar)
         self.diagonal = bool(np.array_equal(m, np.diag(np.diag(m))))
         self.limited = ctrl.tau_max is not None
+        # Continuous joints: errors and differences wrapped to (-pi, pi] (gain row G_WRAP).
+        self.wrapped = bool(np.any(np.asarray(ctrl.gains[K.G_WRAP]) != 0.0))
         self.prefix = f"tdc_{ctrl.name}"
         self.P = self.prefix.upper()
         self.version = importlib.metadata.version("tdcontrol")
@@ -190,6 +192,8 @@ class _Generator:
                          ("K0", K.G_K0, "initial K_hat")]
         if self.limited:
             rows.append(("tau_max", K.G_TAU_MAX, "torque limit [N m]"))
+        if self.wrapped:
+            rows.append(("wrap", K.G_WRAP, "1: a continuous joint, differences wrapped"))
         return rows
 
     def _operation_count(self) -> tuple:
@@ -213,6 +217,8 @@ class _Generator:
                 pows += 2
             if self.law == K.LAW_ANTSM:
                 per_joint += 4  # eq. (10)
+        if self.wrapped:
+            per_joint += 2 * 4  # two wrapped differences: a - b, pi - x, a division, x + 2 pi f
         # TDE h = tau(k-L) - M_bar ddq(k-L) and torque M_bar v + h.
         matrix = 3 if self.diagonal else 2 * n + 1
         per_joint += 2 * matrix
@@ -415,6 +421,28 @@ static double sat(double x)
     return x;
 }
 """
+        if self.wrapped:
+            helpers += f"""
+#define PI_ {np.pi.hex()} /* {np.pi!r} */
+
+/* x [rad] wrapped to (-pi, pi]: the shortest signed angle of a continuous joint. */
+static double wrap_angle(double x)
+{{
+    return x + 2.0 * PI_ * floor((PI_ - x) / (2.0 * PI_));
+}}
+
+/* a - b, wrapped when the joint is continuous (the plain difference otherwise). */
+static double difference(double a, double b, double wrap)
+{{
+    if (wrap != 0.0) return wrap_angle(a - b);
+    return a - b;
+}}
+"""
+            velocity = "difference(q[i], st->q_prev[i], p->wrap[i]) / p->dt"
+            error = "difference(q_d[i], q[i], p->wrap[i])"
+        else:
+            velocity = "(q[i] - st->q_prev[i]) / p->dt"
+            error = "q_d[i] - q[i]"
         decl = ["double v[N]; /* bracket of the law [rad/s^2] */",
                 "double w[N]; /* velocity estimate [rad/s] */",
                 "double ddq_L[N]; /* ddq(k-L) [rad/s^2] */",
@@ -503,7 +531,7 @@ int {p}_step({p}_state *st, const double q[N], const double *dq, const double q_
 
     first = st->samples == 0;
     for (i = 0; i < N; ++i)
-        w[i] = dq != 0 ? dq[i] : (q[i] - st->q_prev[i]) / p->dt;
+        w[i] = dq != 0 ? dq[i] : {velocity};
 
     /* Delayed acceleration, eq. (4): ddq(k-1) = (dq(k) - dq(k-1)) / dt, optionally
      * low-passed, pushed into the history so that ddq(k-L) is its last row. */
@@ -524,7 +552,7 @@ int {p}_step({p}_state *st, const double q[N], const double *dq, const double q_
     }}
 
     for (i = 0; i < N; ++i) {{
-        e = q_d[i] - q[i];
+        e = {error};
         de = dq_d[i] - w[i];
         {k_out}{self._law().lstrip()}
         st->K_hat[i] = {k_hat};
