@@ -429,7 +429,7 @@ def test_repr_mentions_the_essentials():
         (lambda: Sinusoid(1.0, 1.0, n="2"), ParameterTypeError,
          "Sinusoid.n must be an integer, got '2'"),
         (lambda: Sinusoid(1.0, 1.0, n=0), ParameterError,
-         "Sinusoid.n must be an integer >= 1, got 0"),
+         "Sinusoid.n must be an integer in [1, 1000], got 0"),
         (lambda: Sinusoid("big", 1.0), ParameterTypeError,
          "Sinusoid.amplitude must be a real number or a vector of real numbers, got 'big'"),
         (lambda: SampledTrajectory([0, 1], [0, 1]), ParameterError,

@@ -31,22 +31,41 @@ __all__ = [
     "check_no_unknown",
     "closest",
     "reject",
+    "MAX_JOINTS",
+    "MAX_SUBSTEPS",
+    "MAX_RUN_BYTES",
+    "check_joints",
+    "check_substeps",
+    "check_sample_count",
+    "check_memory",
 ]
+
+#: Bounds on sizes and counts, checked before anything is allocated or compiled, so that an
+#: absurd value is a ParameterError naming it rather than a MemoryError, an OverflowError or a
+#: run that silently does nothing. Each is far beyond any robot or study tdcontrol is used for.
+MAX_JOINTS = 1000  # a dense M_bar of 1000 x 1000 is 8 MB
+MAX_SUBSTEPS = 10_000  # RK4 steps per control sample
+MAX_RUN_BYTES = 16 * 2**30  # arrays one simulation (or one batch) preallocates
 
 
 def fmt(value) -> str:
-    """Format a value for an error message: short, exact enough, and readable."""
+    """Format a value for an error message: short, exact enough, and readable (never raises)."""
     if isinstance(value, bool) or value is None or isinstance(value, str):
-        return repr(value)
+        return _short(repr(value))
     if isinstance(value, numbers.Integral):
-        return str(int(value))
+        text = str(int(value)) if abs(int(value)) < 10**20 else f"{float(value):g}" \
+            if abs(int(value)) < 10**300 else f"an integer of {len(str(abs(int(value))))} digits"
+        return text
     if isinstance(value, numbers.Real):
         return f"{float(value):g}"
     if isinstance(value, np.ndarray) or isinstance(value, list | tuple):
         try:
-            arr = np.asarray(value, dtype=float)
-        except (TypeError, ValueError):
-            return repr(value)
+            raw = value if isinstance(value, np.ndarray) else np.asarray(value, dtype=object)
+            if not _all_real(raw):
+                return _short(repr(value))
+            arr = raw.astype(float)
+        except (TypeError, ValueError, OverflowError):
+            return _short(repr(value))
         if arr.ndim == 0:
             return f"{float(arr):g}"
         flat = ", ".join(fmt(float(x)) for x in arr.ravel()[:8])
@@ -55,7 +74,30 @@ def fmt(value) -> str:
         if arr.ndim == 1:
             return f"[{flat}]"
         return f"array of shape {arr.shape} [{flat}]"
-    return repr(value)
+    return _short(repr(value))
+
+
+def _all_real(raw: np.ndarray) -> bool:
+    """Whether every element of ``raw`` is a real number (bools, strings, complex excluded)."""
+    kind = raw.dtype.kind
+    if kind != "O":
+        return kind in "fiu"
+    items = raw.ravel().tolist() if raw.ndim else [raw.item()]
+    return all(isinstance(x, numbers.Real) and not isinstance(x, bool | np.bool_) for x in items)
+
+
+def _exact_float64(arr: np.ndarray) -> np.ndarray:
+    """float64 values of a numeric array; a float16/float32 value is read as the shortest
+    decimal that rounds to it (``np.float32(0.001)`` -> ``0.001``, not ``0.00100000005``), which
+    is the number its writer meant."""
+    if arr.dtype.kind == "f" and arr.dtype.itemsize < 8:
+        return arr.astype(str).astype(float)
+    return np.array(arr, dtype=float)
+
+
+def _short(text: str, limit: int = 200) -> str:
+    """``text`` cut to ``limit`` characters, so that a huge value cannot flood a message."""
+    return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
 def label(owner: str, name: str) -> str:
@@ -94,23 +136,39 @@ def _scalar_in_interval(x: float, lo, hi, lo_open, hi_open) -> bool:
 
 
 def _as_float_array(owner: str, name: str, value, what: str) -> np.ndarray:
-    if isinstance(value, bool | str | bytes) or value is None:
-        raise ParameterTypeError(
-            f"{label(owner, name)} must be {what}, got {fmt(value)}",
-            owner=owner, name=name, value=value,
-        )
-    try:
-        arr = np.array(value, dtype=float)
-    except (TypeError, ValueError):
+    """``value`` as a float64 array, refusing what a float cast would silently change: complex
+    numbers (the imaginary part would be dropped), bools and numeric strings inside arrays
+    (the scalar forms are refused too), and float types narrower than float64, whose values
+    are not the decimals the user wrote."""
+
+    def refuse():
         raise ParameterTypeError(
             f"{label(owner, name)} must be {what}, got {fmt(value)}",
             owner=owner, name=name, value=value,
         ) from None
-    if arr.dtype == object:
-        raise ParameterTypeError(
-            f"{label(owner, name)} must be {what}, got {fmt(value)}",
-            owner=owner, name=name, value=value,
-        )
+
+    if isinstance(value, bool | str | bytes) or value is None:
+        refuse()
+    if isinstance(value, np.ndarray):
+        raw = value
+    else:
+        # As objects first, so that a bool, a string or a complex number inside a list is seen
+        # as what it is rather than cast along with its neighbours.
+        try:
+            raw = np.asarray(value, dtype=object)
+        except (TypeError, ValueError):
+            refuse()
+    if not _all_real(raw):
+        refuse()
+    try:
+        arr = _exact_float64(raw)
+    except OverflowError:
+        raise ParameterError(
+            f"{label(owner, name)} must hold numbers within the float64 range "
+            f"(magnitude < 1.8e308), got {fmt(value)}", owner=owner, name=name, value=value,
+        ) from None
+    except (TypeError, ValueError):
+        refuse()
     return arr
 
 
@@ -131,13 +189,17 @@ def check_number(owner: str, name: str, value, *, lo=None, hi=None, lo_open=Fals
     """
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         if isinstance(value, np.ndarray) and value.ndim == 0 and value.dtype.kind in "fiu":
-            value = value.item()
+            value = value[()]
         else:
             raise ParameterTypeError(
                 f"{label(owner, name)} must be a real number, got {fmt(value)}",
                 owner=owner, name=name, value=value,
             )
-    x = float(value)
+    try:
+        x = float(_exact_float64(np.asarray(value))) if isinstance(value, np.floating) \
+            else float(value)
+    except OverflowError:  # an int beyond the float range, such as 10**400
+        x = math.inf if value > 0 else -math.inf
     if not _scalar_in_interval(x, lo, hi, lo_open, hi_open):
         rule = _interval_text(lo, hi, lo_open, hi_open)
         if not math.isfinite(x):
@@ -160,7 +222,7 @@ def check_int(owner: str, name: str, value, *, lo=None, hi=None) -> int:
     if (lo is not None and v < lo) or (hi is not None and v > hi):
         raise ParameterError(
             f"{label(owner, name)} must be an integer {_interval_text(lo, hi, False, False)}, "
-            f"got {v}",
+            f"got {fmt(v)}",
             owner=owner, name=name, value=value,
         )
     return v
@@ -307,17 +369,69 @@ def check_delay_samples(owner: str, L, dt: float) -> int:
     """The TDE delay ``L`` [s] as a whole number ``m`` of sample periods ``dt`` [s],
     ``1 <= m <= MAX_DELAY_SAMPLES``."""
     L = check_number(owner, "L", L, lo=0.0, lo_open=True)
-    m = round(L / dt)
+    ratio = L / dt
+    if not ratio <= MAX_DELAY_SAMPLES + 0.5:
+        # Before rounding: L = 1e300 with dt = 1e-300 is an infinite ratio, which round()
+        # would turn into an OverflowError.
+        raise ParameterError(
+            f"{label(owner, 'L')} is in seconds and must be at most {MAX_DELAY_SAMPLES} sample "
+            f"periods ({fmt(MAX_DELAY_SAMPLES * dt)} s at dt = {fmt(dt)} s), got {fmt(L)} s "
+            f"({fmt(ratio)} samples)", owner=owner, name="L", value=L,
+        )
+    m = round(ratio)
     if m < 1 or abs(m * dt - L) > 1e-9 * max(1.0, L):
         raise ParameterError(
             f"{label(owner, 'L')} must be a whole number >= 1 of sample periods "
             f"(dt = {fmt(dt)} s), got {fmt(L)} s",
             owner=owner, name="L", value=L,
         )
-    if m > MAX_DELAY_SAMPLES:
-        raise ParameterError(
-            f"{label(owner, 'L')} is in seconds and must be at most {MAX_DELAY_SAMPLES} sample "
-            f"periods ({fmt(MAX_DELAY_SAMPLES * dt)} s at dt = {fmt(dt)} s), got {fmt(L)} s "
-            f"({m} samples)", owner=owner, name="L", value=L,
-        )
     return int(m)
+
+
+def check_joints(owner: str, n) -> int:
+    """A number of joints: an integer in ``[1, MAX_JOINTS]``."""
+    return check_int(owner, "n", n, lo=1, hi=MAX_JOINTS)
+
+
+def check_substeps(owner: str, substeps) -> int:
+    """RK4 steps per control sample: an integer in ``[1, MAX_SUBSTEPS]``."""
+    return check_int(owner, "substeps", substeps, lo=1, hi=MAX_SUBSTEPS)
+
+
+def check_sample_count(owner: str, duration, dt: float) -> int:
+    """``duration`` [s] as a whole number ``N >= 1`` of sample periods ``dt`` [s]: the run's
+    number of steps (it has ``N + 1`` samples).
+
+    The ratio is bounded before it is rounded, so that ``duration=1e300`` is refused here
+    rather than by the allocation it would ask for (see :func:`check_memory` for the bound on
+    what the run allocates).
+    """
+    duration = check_number(owner, "duration", duration, lo=0.0, lo_open=True)
+    ratio = duration / dt
+    # 2**53: beyond it a float no longer counts samples exactly.
+    steps = round(ratio) if ratio < 2.0**53 else -1
+    if steps < 1 or abs(steps * dt - duration) > 1e-9 * max(1.0, duration):
+        if steps < 0:
+            rule = f"at most 2**53 samples (dt = {fmt(dt)} s)"
+        else:
+            rule = f"a whole number >= 1 of samples (dt = {fmt(dt)} s)"
+        raise ParameterError(f"{label(owner, 'duration')} must be {rule}, got {fmt(duration)}",
+                             owner=owner, name="duration", value=duration)
+    return int(steps)
+
+
+def check_memory(owner: str, name: str, value, n_bytes: float, what: str, fix: str) -> None:
+    """Refuse a request whose arrays would exceed :data:`MAX_RUN_BYTES`, before allocating.
+
+    Args:
+        owner, name, value: the parameter that sets the size, for the message.
+        n_bytes: what would be allocated [bytes].
+        what: how the size arises ("1e+09 samples x 2 joints").
+        fix: how to make it smaller ("shorten duration or raise dt").
+    """
+    if n_bytes > MAX_RUN_BYTES:
+        raise ParameterError(
+            f"{label(owner, name)} = {fmt(value)} needs {n_bytes / 2**30:.3g} GiB of arrays "
+            f"({what}), more than the limit of {MAX_RUN_BYTES / 2**30:g} GiB; {fix}",
+            owner=owner, name=name, value=value,
+        )

@@ -221,10 +221,12 @@ class CallableDisturbance(Disturbance):
     def _add_to(self, spec, n, stage_times):
         table = np.empty((stage_times.shape[0], n))
         for i, t in enumerate(stage_times):
-            value = np.asarray(self.func(float(t)), dtype=float)
-            table[i] = v.check_array("CallableDisturbance", "func(t)",
-                                     np.broadcast_to(value, (n,)) if value.ndim == 0 else value,
-                                     (n,))
+            # Validated as returned: a string, a bool or a complex number is refused by name
+            # instead of escaping as a float cast's ValueError or losing its imaginary part.
+            value = self.func(float(t))
+            if np.ndim(value) == 0:
+                value = np.full(n, v.check_number("CallableDisturbance", "func(t)", value))
+            table[i] = v.check_array("CallableDisturbance", "func(t)", value, (n,))
         if spec.table.shape[0]:
             table += spec.table
         spec.table = table

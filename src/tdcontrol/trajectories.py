@@ -17,6 +17,7 @@ Example:
 
 from __future__ import annotations
 
+import inspect
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Mapping
@@ -24,7 +25,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from . import _validate as v
-from .errors import ParameterTypeError, ShapeError
+from .errors import ParameterError, ParameterTypeError, ShapeError
 
 __all__ = [
     "Trajectory",
@@ -170,6 +171,14 @@ class Trajectory(ABC):
         kind = v.check_choice(owner, "kind", data.get("kind"), kinds)
         args = {key: val for key, val in data.items() if key != "kind"}
         v.check_no_unknown(kind, args, kinds[kind]._ARGS, "argument")
+        required = [name for name, par in inspect.signature(kinds[kind]).parameters.items()
+                    if par.default is inspect.Parameter.empty
+                    and par.kind not in (par.VAR_POSITIONAL, par.VAR_KEYWORD)]
+        missing = [name for name in required if name not in args]
+        if missing:
+            raise ParameterError(
+                f"{owner}: {kind} is missing {', '.join(map(repr, missing))}; it needs "
+                f"{', '.join(map(repr, required))}", owner=owner, name=missing[0], value=data)
         return kinds[kind](**args)
 
 
@@ -307,7 +316,7 @@ class Sinusoid(Trajectory):
                                       np.shape(value))
                     break
         else:
-            n = v.check_int(owner, "n", n, lo=1)
+            n = v.check_joints(owner, n)
         self.n = n
         self.amplitude = v.check_per_joint(owner, "amplitude", amplitude, n, lo=0.0)
         self.frequency = v.check_per_joint(owner, "frequency", frequency, n, lo=0.0)

@@ -16,9 +16,11 @@ accelerations ``ddq(k-1) ... ddq(k-L)`` and applied torques ``tau(k-1) ... tau(k
 
 For the real-time step (:meth:`Controller.step`) the arrays live in two flat buffers, ``ibuf``
 (int64: ``icfg`` then the offsets ``IB_*``) and ``fbuf`` (float64: ``fcfg``, ``gains``,
-``M_bar``, ``state``, ``out``, ``work``, ``M_model``, ``b_model``), so that a call from Python
-passes six arguments instead of thirteen (:func:`step_packed`); the dispatcher's per-argument
-type check dominated the cost of a step.
+``M_bar``, ``state``, ``out``, ``work``, ``M_model``, ``b_model``, ``backup``), so that a call from
+Python passes six arguments instead of thirteen (:func:`step_packed`); the dispatcher's
+per-argument type check dominated the cost of a step. ``backup`` holds a copy of ``state`` and
+``out`` taken before each real-time step, so that a step whose result is not finite (a finite but
+huge measurement overflows) is undone and leaves the controller as it was.
 """
 
 from __future__ import annotations
@@ -46,6 +48,8 @@ STEP_OK = 0
 STEP_BAD_MEASUREMENT = 1  # nothing changed; the caller raises
 STEP_HELD = 2  # last torque repeated, state untouched except the event count
 STEP_BAD_SHAPE = 3  # (step_packed only) an input has the wrong shape; nothing changed
+STEP_BAD_REF = 4  # (step_packed only) the reference is not finite; nothing changed
+STEP_NOT_FINITE = 5  # (step_packed only) finite inputs gave a non-finite result; undone
 
 # Gain rows.
 G_K, G_A, G_RHO1, G_RHO2, G_BETA, G_ETA, G_DELTA = 0, 1, 2, 3, 4, 5, 6
@@ -65,10 +69,10 @@ ROW_META = 7  # [0]: samples processed, [1]: bad measurements held
 ROW_HIST = 8
 
 # Layout of ``ibuf`` after the four entries of ``icfg``: n, then the offsets into ``fbuf`` of
-# gains, M_bar, state (and its rows), out, work, M_model, b_model, and its total length.
+# gains, M_bar, state (and its rows), out, work, M_model, b_model, backup, and its total length.
 IB_N, IB_GAINS, IB_M_BAR, IB_STATE, IB_STATE_ROWS = 4, 5, 6, 7, 8
-IB_OUT, IB_WORK, IB_M_MODEL, IB_B_MODEL, IB_END = 9, 10, 11, 12, 13
-N_IBUF = 14
+IB_OUT, IB_WORK, IB_M_MODEL, IB_B_MODEL, IB_BACKUP, IB_END = 9, 10, 11, 12, 13, 14
+N_IBUF = 15
 N_FCFG = 2
 
 
@@ -144,6 +148,17 @@ def _difference(a, b, wrap):
 
 
 @njit(cache=True)
+def _hold(state, out):
+    """Repeat the last sample's outputs and count the event (``on_bad_measurement="hold"``)."""
+    for i in range(out.shape[1]):
+        out[0, i] = state[ROW_TAU, i]
+        out[1, i] = state[ROW_S, i]
+        out[2, i] = state[ROW_H_HAT, i]
+        out[3, i] = state[ROW_K_HAT, i]
+    state[ROW_META, 1] += 1.0
+
+
+@njit(cache=True)
 def velocity_estimate(state, q, dq, use_dq, dt, out):
     """Velocity used by the law: measured ``dq`` or ``(q(k) - q(k-1)) / dt`` [rad/s] (the
     computed-torque baseline's; the TDC laws take theirs inside :func:`controller_step`)."""
@@ -181,12 +196,7 @@ def controller_step(icfg, fcfg, gains, M_bar, state, q, dq, use_dq, ref, M_model
 
     if not _is_finite_vec(q) or (use_dq and not _is_finite_vec(dq)):
         if icfg[3] == BAD_HOLD:
-            for i in range(n):
-                out[0, i] = state[ROW_TAU, i]
-                out[1, i] = state[ROW_S, i]
-                out[2, i] = state[ROW_H_HAT, i]
-                out[3, i] = state[ROW_K_HAT, i]
-            state[ROW_META, 1] += 1.0
+            _hold(state, out)
             return STEP_HELD
         return STEP_BAD_MEASUREMENT
 
@@ -296,14 +306,32 @@ def controller_step(icfg, fcfg, gains, M_bar, state, q, dq, use_dq, ref, M_model
 def packed_layout(n, state_rows):
     """``ibuf[4:]`` for ``n`` joints and ``state_rows`` state rows: where each array of
     :func:`step_packed` starts in ``fbuf``, and the length of ``fbuf``."""
-    sizes = (NG * n, n * n, state_rows * n, 4 * n, 4 * n, n * n, n)
+    sizes = (NG * n, n * n, state_rows * n, 4 * n, 4 * n, n * n, n, (state_rows + 4) * n)
     offsets = []
     pos = N_FCFG
     for size in sizes:
         offsets.append(pos)
         pos += size
-    o_gains, o_m_bar, o_state, o_out, o_work, o_m_model, o_b_model = offsets
-    return [n, o_gains, o_m_bar, o_state, state_rows, o_out, o_work, o_m_model, o_b_model, pos]
+    o_gains, o_m_bar, o_state, o_out, o_work, o_m_model, o_b_model, o_backup = offsets
+    return [n, o_gains, o_m_bar, o_state, state_rows, o_out, o_work, o_m_model, o_b_model,
+            o_backup, pos]
+
+
+@njit(cache=True)
+def _result_finite(law, state, out):
+    """Whether a step left only finite numbers where finite numbers belong: the torque, the
+    velocity and acceleration estimates, ``K_hat``, and ``s`` and ``h_hat`` for the laws that
+    have them (``s`` is NaN by design for TDC and computed torque, ``h_hat`` for the latter)."""
+    sliding = law != LAW_TDC and law != LAW_COMPUTED_TORQUE
+    for i in range(out.shape[1]):
+        if not (np.isfinite(out[0, i]) and np.isfinite(state[ROW_DQ_PREV, i])
+                and np.isfinite(state[ROW_DDQ_FILT, i]) and np.isfinite(state[ROW_K_HAT, i])):
+            return False
+        if sliding and not np.isfinite(out[1, i]):
+            return False
+        if law != LAW_COMPUTED_TORQUE and not np.isfinite(out[2, i]):
+            return False
+    return True
 
 
 @njit(cache=True)
@@ -311,7 +339,12 @@ def step_packed(ibuf, fbuf, q, dq, use_dq, ref):
     """:func:`controller_step` on the packed buffers (see the module docstring).
 
     Returns the code of :func:`controller_step`, or ``STEP_BAD_SHAPE`` (nothing changed) if
-    ``q``, ``dq`` (when ``use_dq``) or ``ref`` does not have the controller's shape.
+    ``q``, ``dq`` (when ``use_dq``) or ``ref`` does not have the controller's shape. Unlike the
+    fused simulation loop (which stops at the first non-finite torque), a real-time loop keeps
+    calling, so one bad sample must not poison the state: a non-finite reference is refused
+    (``STEP_BAD_REF``) and a step whose result is not finite is undone from ``backup``
+    (``STEP_NOT_FINITE``); with ``on_bad_measurement="hold"`` both hold the last torque instead
+    (``STEP_HELD``).
     """
     n = ibuf[IB_N]
     if q.shape[0] != n or ref.shape[0] != 3 or ref.shape[1] != n:
@@ -332,8 +365,35 @@ def step_packed(ibuf, fbuf, q, dq, use_dq, ref):
     M_model = fbuf[o:o + n * n].reshape((n, n))
     o = ibuf[IB_B_MODEL]
     b_model = fbuf[o:o + n]
-    return controller_step(ibuf[:4], fbuf[:N_FCFG], gains, M_bar, state, q, dq, use_dq, ref,
+    hold = ibuf[3] == BAD_HOLD
+    for r in range(3):
+        for i in range(n):
+            if not np.isfinite(ref[r, i]):
+                if hold:
+                    _hold(state, out)
+                    return STEP_HELD
+                return STEP_BAD_REF
+    o = ibuf[IB_BACKUP]
+    size = ibuf[IB_STATE_ROWS] * n
+    n_out = 4 * n
+    o_state = ibuf[IB_STATE]
+    o_out = ibuf[IB_OUT]
+    for j in range(size):
+        fbuf[o + j] = fbuf[o_state + j]
+    for j in range(n_out):
+        fbuf[o + size + j] = fbuf[o_out + j]
+    code = controller_step(ibuf[:4], fbuf[:N_FCFG], gains, M_bar, state, q, dq, use_dq, ref,
                            M_model, b_model, out, work)
+    if code != STEP_OK or _result_finite(ibuf[0], state, out):
+        return code
+    for j in range(size):
+        fbuf[o_state + j] = fbuf[o + j]
+    for j in range(n_out):
+        fbuf[o_out + j] = fbuf[o + size + j]
+    if hold:
+        _hold(state, out)
+        return STEP_HELD
+    return STEP_NOT_FINITE
 
 
 def step_entry():

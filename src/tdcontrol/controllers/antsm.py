@@ -83,7 +83,7 @@ class ANTSM(CNTSM):
                  switching="sat", M_bar=0.05, L=None, dt=1e-3, accel_cutoff=None, tau_max=None,
                  on_bad_measurement="raise", continuous_joints=None):
         own = type(self).__name__
-        n = v.check_int(own, "n", n, lo=1)
+        n = v.check_joints(own, n)
         k, a, rho1, rho2, beta, phi, eta, Delta, K_min, K_max = default_gains(
             own, dt, k=k, a=a, rho1=rho1, rho2=rho2, beta=beta, phi=phi, eta=eta,
             Delta=Delta, K_min=K_min, K_max=K_max).values()

@@ -16,7 +16,7 @@ import math
 import numpy as np
 
 from .. import _validate as v
-from ..errors import MeasurementError, ParameterError, ShapeError
+from ..errors import MeasurementError, ParameterError, ParameterTypeError, ShapeError
 from . import _kernels as K
 from .gains import defaults_for_dt
 
@@ -53,7 +53,7 @@ class Controller:
         """Validate the TDE settings and build the kernel arrays; ``rows`` maps ``G_*`` gain
         rows to their per-joint values."""
         own = type(self).__name__
-        self.n = v.check_int(own, "n", n, lo=1)
+        self.n = v.check_joints(own, n)
         self.dt = v.check_number(own, "dt", dt, lo=0.0, lo_open=True)
         self.M_bar = v.check_mass_matrix(own, "M_bar", M_bar, self.n)
         # L is a delay in seconds; one sample of dt unless given.
@@ -187,8 +187,14 @@ class Controller:
             ``data.ctrl``): copy it to keep it.
 
         Raises:
-            MeasurementError: ``q_meas`` or ``dq_meas`` is not finite and
-                ``on_bad_measurement="raise"``; the controller's state is unchanged.
+            MeasurementError: ``q_meas`` or ``dq_meas`` is not finite, or is finite but so large
+                that the law's result would not be, and ``on_bad_measurement="raise"``.
+            ParameterError: ``ref`` is not finite and ``on_bad_measurement="raise"``.
+            ShapeError, ParameterTypeError: an input has the wrong shape or type.
+
+        After any of these errors the controller's state is exactly as before the call; with
+        ``on_bad_measurement="hold"`` a bad sample repeats the last torque instead (counted in
+        :attr:`bad_measurements`). No input leaves a non-finite value in the state.
 
         With float64 arrays the call allocates no array: the kernel writes into the
         controller's buffers and the shapes are checked inside the compiled kernel.
@@ -216,41 +222,56 @@ class Controller:
 
     def _step_failed(self, code, t, q_meas, dq_meas, ref):
         """Raise the error of a step the kernel refused (its state is unchanged)."""
+        own = type(self).__name__
         if code == K.STEP_BAD_SHAPE:
             # The validators name the offending argument and its shape.
             self._as_vector(q_meas, "q_meas")
             if dq_meas is not None:
                 self._as_vector(dq_meas, "dq_meas")
             self._pack_ref(ref)
-            raise ShapeError(f"{type(self).__name__}.step: inputs must have shape ({self.n},) "
-                             f"and ref shape (3, {self.n})", owner=type(self).__name__,
-                             name="ref")
+            raise ShapeError(f"{own}.step: inputs must have shape ({self.n},) "
+                             f"and ref shape (3, {self.n})", owner=own, name="ref")
+        if code == K.STEP_BAD_REF:
+            raise ParameterError(
+                f"{own}.step: ref must contain only finite numbers, got {v.fmt(ref)} at "
+                f"t = {v.fmt(t)} s; the state is unchanged. Pass on_bad_measurement='hold' to "
+                "repeat the last torque instead", owner=own, name="ref", value=ref)
+        if code == K.STEP_NOT_FINITE:
+            raise MeasurementError(
+                f"{own}.step: the measurement at t = {v.fmt(t)} s (q_meas = {v.fmt(q_meas)}, "
+                f"dq_meas = {v.fmt(dq_meas)}) drives the law out of floating-point range (a "
+                "non-finite torque or estimate); the state is unchanged. Pass "
+                "on_bad_measurement='hold' to repeat the last torque instead")
         raise MeasurementError(
-            f"{type(self).__name__}.step: non-finite measurement at t = {v.fmt(t)} s "
+            f"{own}.step: non-finite measurement at t = {v.fmt(t)} s "
             f"(q_meas = {v.fmt(q_meas)}, dq_meas = {v.fmt(dq_meas)}); the state is unchanged. "
             "Pass on_bad_measurement='hold' to repeat the last torque instead")
 
     def _as_vector(self, x, name):
         if type(x) is np.ndarray and x.shape == (self.n,) and x.dtype == np.float64:
             return x
-        arr = np.asarray(x, dtype=float)
-        if arr.shape != (self.n,):
-            v.check_array(type(self).__name__, name, x, (self.n,), finite=False)
-        return np.ascontiguousarray(arr)
+        # The validator rejects strings, bools, complex numbers and wrong shapes by name;
+        # non-finite values pass, for the kernel to raise or hold by the policy.
+        return v.check_array(type(self).__name__, name, x, (self.n,), finite=False)
 
     def _pack_ref(self, ref):
+        own = type(self).__name__
         if ref is None:
-            raise ParameterError(f"{type(self).__name__}.step: ref is required "
-                                 "(q_d, dq_d, ddq_d)", owner=type(self).__name__, name="ref")
+            raise ParameterError(f"{own}.step: ref is required "
+                                 "(q_d, dq_d, ddq_d)", owner=own, name="ref")
         if isinstance(ref, np.ndarray) and ref.shape == self._ref.shape:
-            self._ref[:] = ref
+            self._ref[:] = v.check_array(own, "ref", ref, self._ref.shape, finite=False)
             return self._ref
+        if isinstance(ref, str | bytes) or not hasattr(ref, "__len__"):
+            raise ParameterTypeError(
+                f"{own}.ref must be an array of shape (3, {self.n}) or 3 arrays "
+                f"(q_d, dq_d, ddq_d), got {v.fmt(ref)}", owner=own, name="ref", value=ref)
         if len(ref) != 3:
             raise ParameterError(
-                f"{type(self).__name__}.ref must hold 3 arrays (q_d, dq_d, ddq_d), "
-                f"got {len(ref)}", owner=type(self).__name__, name="ref", value=ref)
+                f"{own}.ref must hold 3 arrays (q_d, dq_d, ddq_d), "
+                f"got {len(ref)}", owner=own, name="ref", value=ref)
         for i, part in enumerate(ref):
-            self._ref[i] = v.check_array(type(self).__name__, ("q_d", "dq_d", "ddq_d")[i],
+            self._ref[i] = v.check_array(own, ("q_d", "dq_d", "ddq_d")[i],
                                          part, (self.n,), finite=False)
         return self._ref
 
@@ -280,7 +301,9 @@ class Controller:
 
     @property
     def bad_measurements(self) -> int:
-        """How many non-finite measurements were held (``on_bad_measurement="hold"``)."""
+        """How many bad samples were held (``on_bad_measurement="hold"``): non-finite
+        measurements or references, and measurements the law could not turn into a finite
+        torque."""
         return int(self.state[K.ROW_META, 1])
 
     def params(self) -> dict:

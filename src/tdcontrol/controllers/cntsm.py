@@ -49,7 +49,7 @@ class CNTSM(Controller):
                  M_bar=0.05, L=None, dt=1e-3, accel_cutoff=None, tau_max=None,
                  on_bad_measurement="raise", continuous_joints=None):
         own = type(self).__name__
-        n = v.check_int(own, "n", n, lo=1)
+        n = v.check_joints(own, n)
         k, a, rho1, rho2, beta, phi = default_gains(own, dt, k=k, a=a, rho1=rho1,
                                                     rho2=rho2, beta=beta, phi=phi).values()
         self._init_sliding(own, n, k, a, phi, rho1, rho2, beta)

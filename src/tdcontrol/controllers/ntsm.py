@@ -45,7 +45,7 @@ class NTSM(Controller):
                  dt=1e-3, accel_cutoff=None, tau_max=None, on_bad_measurement="raise",
                  continuous_joints=None):
         own = type(self).__name__
-        n = v.check_int(own, "n", n, lo=1)
+        n = v.check_joints(own, n)
         k, a, rho2, phi = default_gains(own, dt, k=k, a=a, rho2=rho2, phi=phi).values()
         g = surface_gains(own, n, k, a, phi)
         self.k, self.a, self.phi = g["k"], g["a"], g["phi"]

@@ -49,7 +49,7 @@ class TDC(Controller):
                  accel_cutoff=None, tau_max=None, on_bad_measurement="raise",
                  continuous_joints=None):
         own = type(self).__name__
-        n = v.check_int(own, "n", n, lo=1)
+        n = v.check_joints(own, n)
         kp, kd = default_gains(own, dt, kp=kp, kd=kd).values()
         self.kp = v.check_per_joint(own, "kp", kp, n, lo=0.0, lo_open=True)
         self.kd = v.check_per_joint(own, "kd", kd, n, lo=0.0, lo_open=True)

@@ -521,17 +521,13 @@ def simulate_batch(plant, controller, trajectory: Trajectory, *, duration: float
         raise ParameterError(
             f"{own}.dt must equal the controller's dt = {v.fmt(first.dt)} s, got {v.fmt(dt)}",
             owner=own, name="dt", value=dt)
-    duration = v.check_number(own, "duration", duration, lo=0.0, lo_open=True)
-    steps = round(duration / dt)
-    if steps < 1 or abs(steps * dt - duration) > 1e-9 * max(1.0, duration):
-        raise ParameterError(
-            f"{own}.duration must be a whole number >= 1 of samples (dt = {v.fmt(dt)} s), "
-            f"got {v.fmt(duration)}", owner=own, name="duration", value=duration)
+    steps = v.check_sample_count(own, duration, dt)
+    duration = v.check_number(own, "duration", duration)
     if not trajectory.covers(duration):
         raise ParameterError(
             f"{own}.trajectory ends at t = {v.fmt(trajectory.duration)} s, shorter than "
             f"duration = {v.fmt(duration)} s", owner=own, name="trajectory", value=duration)
-    substeps = v.check_int(own, "substeps", substeps, lo=1)
+    substeps = v.check_substeps(own, substeps)
     velocity = v.check_choice(own, "velocity", velocity, VELOCITY_SOURCES)
     bnd = dict(DEFAULT_BOUNDS)
     if bounds is not None:
@@ -543,6 +539,12 @@ def simulate_batch(plant, controller, trajectory: Trajectory, *, duration: float
     measurement_delay = check_delay(own, "measurement_delay", measurement_delay)
     actuation_delay = check_delay(own, "actuation_delay", actuation_delay)
 
+    stages = 2 * steps * substeps + 1 if disturbance is not None else 0
+    v.check_memory(own, "duration", duration,
+                   8.0 * ((steps + 1) * (n * (n_runs * (len(keep) + 1) + 7) + 1)
+                          + stages * (n + 1)),
+                   f"{n_runs} runs x {steps + 1} samples x {n} joints, {stages} disturbance "
+                   "stages", "shorten duration, raise dt, keep fewer series or split the runs")
     t = np.arange(steps + 1) * dt
     q_d, dq_d, ddq_d = trajectory.sample(t)
     ref = np.ascontiguousarray(np.stack([q_d, dq_d, ddq_d], axis=1))

@@ -133,17 +133,13 @@ def simulate(plant: Plant, controller: Controller, trajectory: Trajectory, *, du
         raise v.ParameterError(
             f"{own}.dt must equal the controller's dt = {v.fmt(controller.dt)} s, got {v.fmt(dt)}",
             owner=own, name="dt", value=dt)
-    duration = v.check_number(own, "duration", duration, lo=0.0, lo_open=True)
-    steps = round(duration / dt)
-    if steps < 1 or abs(steps * dt - duration) > 1e-9 * max(1.0, duration):
-        raise v.ParameterError(
-            f"{own}.duration must be a whole number >= 1 of samples (dt = {v.fmt(dt)} s), "
-            f"got {v.fmt(duration)}", owner=own, name="duration", value=duration)
+    steps = v.check_sample_count(own, duration, dt)
+    duration = v.check_number(own, "duration", duration)
     if not trajectory.covers(duration):
         raise v.ParameterError(
             f"{own}.trajectory ends at t = {v.fmt(trajectory.duration)} s, shorter than "
             f"duration = {v.fmt(duration)} s", owner=own, name="trajectory", value=duration)
-    substeps = v.check_int(own, "substeps", substeps, lo=1)
+    substeps = v.check_substeps(own, substeps)
     velocity = v.check_choice(own, "velocity", velocity, VELOCITY_SOURCES)
     throw = v.check_bool(own, "throw", throw)
     measurement_delay = check_delay(own, "measurement_delay", measurement_delay)
@@ -156,6 +152,14 @@ def simulate(plant: Plant, controller: Controller, trajectory: Trajectory, *, du
         for key, value in bounds.items():
             bnd[key] = v.check_number(own, key, value, lo=0.0, lo_open=True)
 
+    # The log, the reference, the noise and (for callable disturbances) a table on the grid of
+    # RK4 stages: refused before any of it is allocated.
+    stages = 2 * steps * substeps + 1 if disturbance is not None and \
+        disturbance.needs_stage_grid else 0
+    v.check_memory(own, "duration", duration,
+                   8.0 * ((_loop.N_LOG + 4) * (steps + 1) * n + stages * (n + 1)),
+                   f"{steps + 1} samples x {n} joints, {stages} disturbance stages",
+                   "shorten duration, raise dt or lower substeps")
     t = np.arange(steps + 1) * dt
     q_d, dq_d, ddq_d = trajectory.sample(t)
     ref = np.ascontiguousarray(np.stack([q_d, dq_d, ddq_d], axis=1))
