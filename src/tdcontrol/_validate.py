@@ -45,7 +45,7 @@ __all__ = [
 #: run that silently does nothing. Each is far beyond any robot or study tdcontrol is used for.
 MAX_JOINTS = 1000  # a dense M_bar of 1000 x 1000 is 8 MB
 MAX_SUBSTEPS = 10_000  # RK4 steps per control sample
-MAX_RUN_BYTES = 16 * 2**30  # arrays one simulation (or one batch) preallocates
+MAX_RUN_BYTES = 4 * 2**30  # arrays one simulation (or one batch) preallocates
 
 
 def fmt(value) -> str:

@@ -152,12 +152,13 @@ def simulate(plant: Plant, controller: Controller, trajectory: Trajectory, *, du
         for key, value in bounds.items():
             bnd[key] = v.check_number(own, key, value, lo=0.0, lo_open=True)
 
-    # The log, the reference, the noise and (for callable disturbances) a table on the grid of
-    # RK4 stages: refused before any of it is allocated.
+    # The log, the reference (and the three samples it is stacked from), the noise and, for
+    # callable disturbances, a table on the grid of RK4 stages: refused before any of it is
+    # allocated.
     stages = 2 * steps * substeps + 1 if disturbance is not None and \
         disturbance.needs_stage_grid else 0
     v.check_memory(own, "duration", duration,
-                   8.0 * ((_loop.N_LOG + 4) * (steps + 1) * n + stages * (n + 1)),
+                   8.0 * ((_loop.N_LOG + 7) * (steps + 1) * n + steps + stages * (n + 1)),
                    f"{steps + 1} samples x {n} joints, {stages} disturbance stages",
                    "shorten duration, raise dt or lower substeps")
     t = np.arange(steps + 1) * dt

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import _atomic
-from ..errors import ResultFileError
+from ._result_file import read_result_file
 
 __all__ = ["Result", "RunInfo", "SERIES", "TASK_SERIES", "STATUSES", "RESULT_FORMAT_VERSION"]
 
@@ -149,29 +149,12 @@ class Result:
         """Read a result written by :meth:`save`.
 
         Raises:
-            ResultFileError: the file is missing, truncated, not a tdcontrol result, or of a
-                newer format version.
+            ResultFileError: the file is missing, truncated, not a tdcontrol result, of a
+                newer format version, or holds series or metadata of the wrong type, shape or
+                size (checked before the data are decompressed); the message says which.
         """
-        path = Path(path)
-        try:
-            with np.load(path, allow_pickle=False) as data:
-                meta = json.loads(str(data["meta"]))
-                arrays = {name: np.array(data[name]) for name in SERIES}
-                arrays.update({name: np.array(data[name]) for name in TASK_SERIES
-                               if name in data.files})
-        except FileNotFoundError:
-            raise ResultFileError(f"Result.load: no such file: {path}") from None
-        except Exception as exc:  # zipfile, KeyError, ValueError, json: all mean "not ours"
-            raise ResultFileError(
-                f"Result.load: {path} is not a readable tdcontrol result file "
-                f"({type(exc).__name__}: {exc})") from None
-        if meta.get("format") != "tdcontrol.Result":
-            raise ResultFileError(f"Result.load: {path} is not a tdcontrol result file")
-        version = meta.get("format_version")
-        if not isinstance(version, int) or version > RESULT_FORMAT_VERSION:
-            raise ResultFileError(
-                f"Result.load: {path} has format version {version!r}; this tdcontrol reads "
-                f"versions up to {RESULT_FORMAT_VERSION}")
+        arrays, meta = read_result_file(Path(path), SERIES, STATUSES, RESULT_FORMAT_VERSION,
+                                        optional=TASK_SERIES)
         settings = meta["settings"]
         # Files written before RunInfo existed kept these fields in ``settings``.
         info = meta.get("info")

@@ -1,0 +1,188 @@
+"""Reading a saved :class:`~tdcontrol.simulation.Result` file without trusting it.
+
+A result file is a zip archive of ``.npy`` members (``numpy.savez_compressed``): ``meta`` (a
+JSON string) and one float64 series per name. Everything is checked before it is used: the
+members present, each array's declared dtype and shape (read from its ``.npy`` header, before
+any data is decompressed, so that a small file that would expand to gigabytes is refused), the
+shapes against each other, and the metadata's keys and types. Every fault is a
+:class:`~tdcontrol.errors.ResultFileError` that names the file and what is wrong.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import numbers
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+from .._validate import MAX_RUN_BYTES
+from ..errors import ResultFileError
+
+__all__ = ["read_result_file", "MAX_META_BYTES"]
+
+#: Largest ``meta`` member accepted [bytes]: the settings of a run are a few kilobytes.
+MAX_META_BYTES = 16 * 2**20
+# Room for a .npy member's header beyond its data [bytes] (numpy writes 64 to a few hundred).
+_HEADER_SLACK = 65536
+_META_TYPES = {"status": str, "message": str, "settings": dict}
+
+
+def read_result_file(path: Path, series: tuple[str, ...], statuses: tuple[str, ...],
+                     max_version: int, optional: tuple[str, ...] = ()):
+    """The series and the metadata of a result file, validated.
+
+    Args:
+        path: the ``.npz`` file.
+        series: the names of the series; the first is the time grid (shape (N,)), the others
+            have shape (N, n).
+        statuses: the allowed values of ``meta["status"]``.
+        max_version: the newest ``format_version`` this tdcontrol reads.
+        optional: series a file may hold or not (task-space ``x``, ``x_d``): float64 of shape
+            (N, m), one width ``m`` for all of them.
+
+    Returns:
+        ``(arrays, meta)``: a dict of float64 arrays and the metadata dict.
+
+    Raises:
+        ResultFileError: the file is missing, not a zip of ``.npy`` members, lacks a member, or
+            holds a member of the wrong dtype, shape or size, or metadata of the wrong form.
+    """
+    def fail(what):
+        raise ResultFileError(f"Result.load: {path} is not a readable tdcontrol result file: "
+                              f"{what}")
+
+    if not path.exists():
+        raise ResultFileError(f"Result.load: no such file: {path}")
+    try:
+        with zipfile.ZipFile(path) as zf:
+            members = {info.filename: info for info in zf.infolist()}
+            for name in ("meta", *series):
+                if name + ".npy" not in members:
+                    fail(f"member {name!r} is missing")
+            present = tuple(name for name in optional if name + ".npy" in members)
+            headers = {name: _header(zf, members[name + ".npy"], fail)
+                       for name in ("meta", *series, *present)}
+            _check_shapes(headers, series, present, fail)
+            meta_arr = _read(zf, members["meta.npy"])
+            meta = _check_meta(meta_arr, statuses, max_version, fail)
+            arrays = {name: _read(zf, members[name + ".npy"]) for name in (*series, *present)}
+    except ResultFileError:
+        raise
+    except (zipfile.BadZipFile, OSError, EOFError, ValueError) as exc:
+        fail(f"{type(exc).__name__}: {exc}")
+    t = arrays[series[0]]
+    if not (np.all(np.isfinite(t)) and np.all(np.diff(t) > 0)):
+        fail(f"series {series[0]!r} must be finite and strictly increasing")
+    return arrays, meta
+
+
+def _header(zf, info, fail):
+    """``(shape, dtype)`` of a ``.npy`` member, from its header alone."""
+    with zf.open(info) as fh:
+        try:
+            version = np.lib.format.read_magic(fh)
+            if version == (1, 0):
+                shape, _, dtype = np.lib.format.read_array_header_1_0(fh)
+            else:
+                shape, _, dtype = np.lib.format.read_array_header_2_0(fh)
+        except ValueError as exc:
+            fail(f"member {info.filename!r} is not a numpy array ({exc})")
+    if dtype.hasobject:
+        fail(f"member {info.filename!r} holds Python objects, which a result never does")
+    declared = math.prod(shape) * dtype.itemsize
+    # The zip's own record of the member's size must agree with what its header declares, so
+    # that neither can be used to make the reader decompress more than it checked.
+    if info.file_size > declared + _HEADER_SLACK or declared > info.file_size:
+        fail(f"member {info.filename!r} declares {declared} bytes of data but holds "
+             f"{info.file_size}")
+    return shape, dtype
+
+
+def _check_shapes(headers, series, optional, fail):
+    meta_shape, meta_dtype = headers["meta"]
+    if meta_shape != () or meta_dtype.kind != "U":
+        fail(f"member 'meta' must be a text scalar, got dtype {meta_dtype} shape {meta_shape}")
+    if meta_dtype.itemsize > MAX_META_BYTES:
+        fail(f"member 'meta' has {meta_dtype.itemsize} bytes, more than the limit of "
+             f"{MAX_META_BYTES}")
+    total = 0
+    t_name = series[0]
+    t_shape = headers[t_name][0]
+    if len(t_shape) != 1 or t_shape[0] < 1:
+        fail(f"series {t_name!r} must have shape (N,) with N >= 1, got {t_shape}")
+    n_samples = t_shape[0]
+    n = None
+    for name in series:
+        shape, dtype = headers[name]
+        if dtype != np.dtype("<f8"):
+            fail(f"series {name!r} must be float64, got {dtype}")
+        total += math.prod(shape) * dtype.itemsize
+        if name == t_name:
+            continue
+        if len(shape) != 2 or shape[0] != n_samples or shape[1] < 1:
+            want = f"({n_samples}, n)" if n is None else f"({n_samples}, {n})"
+            fail(f"series {name!r} must have shape {want} like {t_name!r}, got {shape}")
+        if n is None:
+            n = shape[1]
+        elif shape[1] != n:
+            fail(f"series {name!r} has {shape[1]} joints, the others {n}")
+    width = None
+    for name in optional:
+        shape, dtype = headers[name]
+        if dtype != np.dtype("<f8"):
+            fail(f"series {name!r} must be float64, got {dtype}")
+        total += math.prod(shape) * dtype.itemsize
+        if len(shape) != 2 or shape[0] != n_samples or shape[1] < 1 or (
+                width is not None and shape[1] != width):
+            want = f"({n_samples}, m)" if width is None else f"({n_samples}, {width})"
+            fail(f"series {name!r} must have shape {want} like {t_name!r}, got {shape}")
+        width = shape[1]
+    if total > MAX_RUN_BYTES:
+        fail(f"its series need {total / 2**30:.3g} GiB, more than the limit of "
+             f"{MAX_RUN_BYTES / 2**30:g} GiB")
+
+
+def _read(zf, info):
+    with zf.open(info) as fh:
+        arr = np.lib.format.read_array(fh, allow_pickle=False)
+    return arr
+
+
+def _check_meta(meta_arr, statuses, max_version, fail):
+    try:
+        meta = json.loads(str(meta_arr))
+    except (json.JSONDecodeError, RecursionError) as exc:
+        fail(f"member 'meta' is not JSON ({exc})")
+    if not isinstance(meta, dict):
+        fail(f"member 'meta' must be a JSON object, got {type(meta).__name__}")
+    if meta.get("format") != "tdcontrol.Result":
+        fail(f"meta 'format' is {_short(meta.get('format'))}, expected 'tdcontrol.Result'")
+    version = meta.get("format_version")
+    if isinstance(version, bool) or not isinstance(version, int) or not 1 <= version <= \
+            max_version:
+        fail(f"format version {_short(version)}; this tdcontrol reads versions 1 to "
+             f"{max_version}")
+    for key in ("status", "message", "wall_time", "settings"):
+        if key not in meta:
+            fail(f"meta has no {key!r}")
+    for key, kind in _META_TYPES.items():
+        if not isinstance(meta[key], kind):
+            fail(f"meta {key!r} must be a {kind.__name__}, got {_short(meta[key])}")
+    if meta["status"] not in statuses:
+        fail(f"meta 'status' must be one of {', '.join(map(repr, statuses))}, "
+             f"got {_short(meta['status'])}")
+    if meta.get("info") is not None and not isinstance(meta["info"], dict):
+        fail(f"meta 'info' must be a dict, got {_short(meta['info'])}")
+    wall = meta["wall_time"]
+    if isinstance(wall, bool) or not isinstance(wall, numbers.Real) or not (
+            math.isfinite(wall) and wall >= 0):
+        fail(f"meta 'wall_time' must be a finite number >= 0 [s], got {_short(wall)}")
+    return meta
+
+
+def _short(value, limit=80):
+    text = repr(value)
+    return text if len(text) <= limit else text[:limit - 3] + "..."
