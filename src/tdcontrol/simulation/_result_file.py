@@ -71,7 +71,8 @@ def read_result_file(path: Path, series: tuple[str, ...], statuses: tuple[str, .
             arrays = {name: _read(zf, members[name + ".npy"]) for name in (*series, *present)}
     except ResultFileError:
         raise
-    except (zipfile.BadZipFile, OSError, EOFError, ValueError) as exc:
+    except Exception as exc:  # noqa: BLE001 - zipfile, zlib, the .npy header parser (ast),
+        # EOF: whatever the bytes make these raise, the file is not a result this can read.
         fail(f"{type(exc).__name__}: {exc}")
     t = arrays[series[0]]
     if not (np.all(np.isfinite(t)) and np.all(np.diff(t) > 0)):
@@ -142,7 +143,7 @@ def _check_shapes(headers, series, optional, fail):
         width = shape[1]
     if total > MAX_RUN_BYTES:
         fail(f"its series need {total / 2**30:.3g} GiB, more than the limit of "
-             f"{MAX_RUN_BYTES / 2**30:g} GiB")
+             f"{MAX_RUN_BYTES / 2**30:.3g} GiB")
 
 
 def _read(zf, info):
