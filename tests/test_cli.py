@@ -199,7 +199,7 @@ BAD = [
     (["run"], "run: give --case N or --config FILE.toml"),
     (["run", "--config", "{tmp}/missing.toml"], "cannot access {tmp}/missing.toml: No such"),
     (["run", "--config", "{tmp}"], "cannot access {tmp}: Is a directory"),
-    (["run", "--config", "{bad_toml}"], "{bad_toml}: not a valid TOML file: "),
+    (["run", "--config", "{bad_toml}"], "{bad_toml} is not valid TOML: "),
     (["run", "--config", "{unknown_key}"],
      "{unknown_key}: controller (antsm): unknown key 'etaa'; valid: "),
     (["run", "--config", "{wrong_type}"],

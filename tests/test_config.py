@@ -231,7 +231,7 @@ def test_load_document_reports_bad_toml_with_its_position(tmp_path):
     path.write_text("case = 1\n[controller\nname = 'antsm'\n")
     with pytest.raises(ParameterError) as info:
         config.load_document(path)
-    assert str(info.value).startswith(f"{path}: not a valid TOML file: ")
+    assert str(info.value).startswith(f"{path} is not valid TOML: ")
     assert "line 2" in str(info.value)
     with pytest.raises(FileNotFoundError):
         config.load_document(tmp_path / "missing.toml")

@@ -132,7 +132,7 @@ def test_a_decompression_bomb_is_refused_from_its_header(saved, tmp_path):
 
 
 def test_a_consistent_but_oversized_member_is_refused(saved, tmp_path, monkeypatch):
-    monkeypatch.setattr("tdcontrol._result_file.MAX_RUN_BYTES", 1000)
+    monkeypatch.setattr("tdcontrol.simulation._result_file.MAX_RUN_BYTES", 1000)
     assert load_error(saved) == "its series need 3.29e-06 GiB, more than the limit of " \
         "9.31e-07 GiB"
 

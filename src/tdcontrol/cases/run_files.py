@@ -79,6 +79,7 @@ import numpy as np
 from .. import _toml as tomllib
 from .. import _validate as v
 from .. import trajectories
+from .._toml import read_toml
 from ..controllers import registry
 from ..errors import ParameterError, ParameterTypeError
 from ..plants.two_link import TwoLinkArm
@@ -209,15 +210,13 @@ def load_document(path) -> dict:
 
     Raises:
         OSError: the file is missing or unreadable (``FileNotFoundError``...).
-        ParameterError: the file is not valid UTF-8 TOML; the message has line and column.
+        ParameterError: the file is not valid UTF-8 TOML (the message has line and column),
+            too large or nested too deep (:func:`tdcontrol._toml.read_toml`).
     """
     path = Path(path)
-    with path.open("rb") as fh:
-        try:
-            return tomllib.load(fh)
-        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-            raise ParameterError(f"{path}: not a valid TOML file: {exc}", owner=str(path),
-                                 name="", value=None) from None
+    if not path.exists():
+        raise FileNotFoundError(2, "No such file or directory", str(path))
+    return read_toml(path, "")
 
 
 def parse_value(text: str):

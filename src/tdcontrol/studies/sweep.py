@@ -85,6 +85,7 @@ from .. import _atomic
 from .. import _toml as tomllib
 from .. import _validate as v
 from .._progress import ProgressBar
+from .._toml import read_toml
 from .._version import __version__
 from ..cases import paper
 from ..errors import (
@@ -497,19 +498,11 @@ def load_spec(path) -> SweepSpec:
     """Read a sweep spec from a TOML file (format in the module docstring).
 
     Raises:
-        ParameterError: the file is missing, is not valid TOML, or the spec is invalid.
+        ParameterError: the file is missing, is not UTF-8 TOML, is too large or too deeply
+            nested, or the spec is invalid.
     """
     path = Path(path)
-    try:
-        with open(path, "rb") as fh:
-            data = tomllib.load(fh)
-    except FileNotFoundError:
-        raise _spec_error(f"load_spec: no such file: {path}", "path") from None
-    except IsADirectoryError:
-        raise _spec_error(f"load_spec: {path} is a directory, not a TOML file", "path") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise _spec_error(f"load_spec: {path} is not valid TOML: {exc}", "path") from None
-    return SweepSpec.from_dict(data, name=path.stem)
+    return SweepSpec.from_dict(read_toml(path, "load_spec"), name=path.stem)
 
 
 # -- Parquet store ------------------------------------------------------------------------------
