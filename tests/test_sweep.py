@@ -51,8 +51,9 @@ def test_grid_points_times_draws_in_order():
     spec = small_spec()
     assert spec.n_runs == 2 * 3 * 2
     points = spec.points()
-    assert points[:4] == [{"eta": 5.0, "K_max": 5.0}, {"eta": 5.0, "K_max": 10.0},
-                          {"eta": 5.0, "K_max": 20.0}, {"eta": 20.0, "K_max": 5.0}]
+    # Parameters in sorted order ("K_max" < "eta"), the first slowest.
+    assert points[:4] == [{"K_max": 5.0, "eta": 5.0}, {"K_max": 5.0, "eta": 20.0},
+                          {"K_max": 10.0, "eta": 5.0}, {"K_max": 10.0, "eta": 20.0}]
     runs = spec.runs()
     assert [r["run"] for r in runs] == list(range(12))
     draws = spec.scenarios()

@@ -24,6 +24,7 @@ __all__ = [
     "check_bool",
     "check_per_joint",
     "check_array",
+    "check_flags",
     "check_choice",
     "check_mass_matrix",
     "check_delay_samples",
@@ -282,6 +283,25 @@ def check_array(owner: str, name: str, value, shape: tuple, *, finite: bool = Tr
             owner=owner, name=name, value=value,
         )
     return np.ascontiguousarray(arr)
+
+
+def check_flags(owner: str, name: str, value, shape: tuple) -> np.ndarray:
+    """A boolean array of exactly ``shape`` (``None`` matches any length): bools, numpy bools,
+    or the numbers 0 and 1 (a mask written as numbers)."""
+    raw = value if isinstance(value, np.ndarray) else np.asarray(value, dtype=object)
+    items = raw.ravel().tolist() if raw.ndim else [raw.item()]
+    if not all(isinstance(x, bool | np.bool_) or (isinstance(x, numbers.Real) and x in (0, 1))
+               for x in items):
+        raise ParameterTypeError(f"{label(owner, name)} must be an array of True/False, got "
+                                 f"{fmt(value)}", owner=owner, name=name, value=value)
+    arr = np.array(raw, dtype=bool)
+    if arr.ndim != len(shape) or any(s is not None and s != d for s, d in zip(shape, arr.shape,
+                                                                              strict=False)):
+        want = "(" + ", ".join("N" if s is None else str(s) for s in shape)
+        want += ",)" if len(shape) == 1 else ")"
+        raise ShapeError(f"{label(owner, name)}: expected shape {want}, got shape {arr.shape}",
+                         owner=owner, name=name, value=value)
+    return arr
 
 
 def closest(value: str, choices: Iterable[str]) -> str | None:

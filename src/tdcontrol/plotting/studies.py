@@ -395,7 +395,7 @@ def pareto_figure(J, tv, on_front, *, start, study_name: str, dpi: int = 110,
     owner = "pareto_figure"
     J = _per_run(owner, "J", J)
     tv = _per_run(owner, "tv", tv, J.size)
-    on = _per_run(owner, "on_front", on_front, J.size) != 0.0
+    on = v.check_flags(owner, "on_front", on_front, (J.size,))
     start = v.check_array(owner, "start", start, (2,), finite=False)
     study_name = _check_text(owner, "study_name", study_name)
     dpi, width, height = _check_size(owner, dpi, width, height)

@@ -73,6 +73,7 @@ from __future__ import annotations
 import itertools
 import json
 import math
+import os
 import time
 import warnings
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -95,6 +96,7 @@ from ..errors import (
     ShapeError,
 )
 from ..simulation.closed_loop import DELAY_NAMES
+from ._sweep_store import chunk_metadata, scan_chunks
 from .runner import (
     COMBINED_METRICS,
     _digest,
@@ -125,7 +127,9 @@ __all__ = [
 ]
 
 #: Version of the normalised spec; part of the hash, so a format change never resumes old data.
-SPEC_FORMAT = 1
+#: 2: the run plan no longer depends on the order of keys in the file (grid and random
+#: parameters are taken in sorted order), which the hash, built on sorted keys, always assumed.
+SPEC_FORMAT = 2
 DEFAULT_CHUNK_SIZE = 100
 #: What a Monte Carlo draw can vary: the disturbance's amplitude and phase, the payload mass
 #: ``m2`` and the noise seed.
@@ -234,6 +238,24 @@ def _normalise_value(name: str, value, where: str):
                       f"list of numbers (one per joint), got {v.fmt(value)}", name)
 
 
+def _kind(value) -> str:
+    for kind, types in (("true/false", bool), ("a string", str), ("a list", list),
+                        ("a number", int | float)):
+        if isinstance(value, types):
+            return kind
+    return type(value).__name__  # pragma: no cover - _normalise_value admits no other
+
+
+def _check_one_kind(name: str, values: list, where: str) -> None:
+    """Refuse a list of values of mixed kinds (``[5.0, "x"]``): every run's rows go into one
+    Parquet column, which has one type, so such a sweep could be run but never read."""
+    first = _kind(values[0])
+    for x in values[1:]:
+        if _kind(x) != first:
+            raise _spec_error(f"SweepSpec.{where} must hold values of one kind, got "
+                              f"{v.fmt(values[0])} ({first}) and {v.fmt(x)} ({_kind(x)})", name)
+
+
 def _check_names(table: Mapping, where: str) -> None:
     for name in table:
         if name in _RESERVED:
@@ -267,7 +289,9 @@ def _check_distribution(name: str, dist) -> dict:
         if not isinstance(choices, list) or not choices:
             raise _spec_error(f"SweepSpec.{where}.choices must be a non-empty list, got "
                               f"{v.fmt(choices)}", name)
-        return {"choices": [_normalise_value(name, c, where) for c in choices]}
+        choices = [_normalise_value(name, c, where) for c in choices]
+        _check_one_kind(name, choices, f"{where}.choices")
+        return {"choices": choices}
     if "low" not in d or "high" not in d:
         raise _spec_error(f"SweepSpec.{where} must give low and high (or choices)", name)
     low = v.check_number(f"SweepSpec.{where}", "low", d["low"])
@@ -364,6 +388,7 @@ class SweepSpec:
                 raise _spec_error(f"SweepSpec.grid.{key} must be a non-empty list of values, "
                                   f"got {v.fmt(values)}", key)
             grid[key] = [_normalise_value(key, x, "grid") for x in values]
+            _check_one_kind(key, grid[key], f"grid.{key}")
 
         random = None
         if "random" in data:
@@ -441,15 +466,21 @@ class SweepSpec:
         return tuple(self.grid) + tuple(self.random["params"] if self.random else ())
 
     def points(self) -> list[dict]:
-        """The parameter points: grid product (first key slowest) times random samples."""
-        keys = list(self.grid)
+        """The parameter points: grid product (parameters in sorted order, the first slowest)
+        times random samples (drawn for the parameters in sorted order).
+
+        The plan is canonical: it depends on the keys and values, never on the order the keys
+        were written in, exactly as :attr:`hash` does; so reordering ``[grid]`` or
+        ``[random.params]`` in the file resumes the very same runs.
+        """
+        keys = sorted(self.grid)
         grid_points = [dict(zip(keys, combo, strict=True))
                        for combo in itertools.product(*(self.grid[k] for k in keys))]
         if not self.random:
             return grid_points
         rng = np.random.default_rng(self.random["seed"])
         params = self.random["params"]
-        samples = [{k: _sample(params[k], rng) for k in params}
+        samples = [{k: _sample(params[k], rng) for k in sorted(params)}
                    for _ in range(self.random["samples"])]
         return [{**g, **s} for g in grid_points for s in samples]
 
@@ -565,8 +596,11 @@ def read_results(out):
     Returns:
         A ``pyarrow.Table`` (``table.to_pylist()`` gives dicts, ``table_columns`` numpy arrays).
 
+    Only chunks that pass :func:`tdcontrol.studies._sweep_store.scan_chunks` are read (a
+    warning names the others), so no row appears twice and none comes from another sweep.
+
     Raises:
-        ParameterError: ``out`` holds no sweep.
+        ParameterError: ``out`` holds no sweep, or its ``sweep.json`` is not a manifest.
         MissingDependency: pyarrow is not installed.
     """
     pa, pq = _import_pyarrow()
@@ -574,10 +608,16 @@ def read_results(out):
     if not (out / _MANIFEST).is_file():
         raise ParameterError(f"read_results: {out} holds no sweep (no {_MANIFEST})",
                              owner="read_results", name="out", value=str(out))
-    files = sorted((out / _RUNS).glob("chunk-*.parquet"))
-    if not files:
+    meta = _read_manifest(out / _MANIFEST, "read_results")
+    scan = scan_chunks(pq, out / _RUNS, spec_hash=meta["spec_hash"],
+                       chunk_size=meta["chunk_size"], n_runs=meta["n_runs"])
+    if scan.bad:
+        warnings.warn(f"read_results: skipped chunk files of {out} that do not belong to its "
+                      f"sweep or are damaged (a resumed sweep re-runs them): "
+                      f"{scan.describe_bad()}", UserWarning, stacklevel=2)
+    if not scan.good:
         return pa.table({})
-    return pa.concat_tables([pq.read_table(f) for f in files])
+    return pa.concat_tables([pq.read_table(scan.good[c]) for c in sorted(scan.good)])
 
 
 def table_columns(table, names: Iterable[str] | None = None) -> dict:
@@ -604,6 +644,8 @@ class SweepReport:
         chunks_skipped: chunks found complete on disk (a resumed sweep).
         chunks_run: chunks executed by this call. runs_run: runs executed by this call.
         wall_time: seconds this call took. spec_hash: hash of the spec.
+        chunks_rejected: ``(file name, reason)`` of the chunk files found unsound (damaged,
+            foreign, of another chunk size), moved to ``runs/rejected/`` and re-run.
     """
 
     out: Path
@@ -614,6 +656,7 @@ class SweepReport:
     runs_run: int
     wall_time: float
     spec_hash: str
+    chunks_rejected: tuple = ()
 
     @property
     def runs_per_second(self) -> float:
@@ -624,19 +667,63 @@ def _version() -> str:
     return __version__
 
 
+def _read_manifest(manifest: Path, owner: str) -> dict:
+    """``sweep.json`` with its fields checked (spec hash, chunk size, number of runs)."""
+    try:
+        meta = json.loads(manifest.read_text(encoding="utf-8"))
+        ok = (isinstance(meta, dict) and isinstance(meta.get("spec_hash"), str)
+              and all(isinstance(meta.get(k), int) and not isinstance(meta.get(k), bool)
+                      and meta[k] >= 1 for k in ("chunk_size", "n_runs")))
+    except (ValueError, OSError):
+        ok = False
+    if not ok:
+        raise ParameterError(f"{owner}: {manifest} is not a sweep manifest; choose another "
+                             "output directory", owner=owner, name="out")
+    return meta
+
+
+def _recover_manifest(spec: SweepSpec, out: Path, chunk_size: int | None) -> None:
+    """Rewrite a lost ``sweep.json`` from the chunks already written, so that their rows are
+    kept (with the chunk size they were written with) rather than run again under another
+    chunk size; refuse a directory whose chunks belong to another sweep."""
+    pa, pq = _import_pyarrow()
+    for path in sorted((out / _RUNS).glob("chunk-*.parquet")):
+        try:
+            meta = chunk_metadata(pq, path)
+            size = int(meta["tdcontrol.chunk_size"])
+        except Exception:  # noqa: BLE001 - a damaged chunk tells nothing; try the next
+            continue
+        if meta.get("tdcontrol.spec_hash") != spec.hash:
+            raise ParameterError(
+                f"run_sweep: {out} has no {_MANIFEST} but holds chunks of a different sweep "
+                f"(spec hash {meta.get('tdcontrol.spec_hash', '')[:12]}, this spec "
+                f"{spec.hash[:12]}); choose another output directory or delete it",
+                owner="run_sweep", name="out", value=str(out))
+        if chunk_size is not None and chunk_size != size:
+            return  # the caller's explicit chunk size wins; these chunks are re-run
+        _write_manifest(spec, out, size)
+        return
+
+
+def _write_manifest(spec: SweepSpec, out: Path, size: int) -> None:
+    meta = {"format": "tdcontrol.studies.sweep", "format_version": SPEC_FORMAT,
+            "tdcontrol_version": _version(),
+            "name": spec.name, "spec_hash": spec.hash, "chunk_size": size,
+            "n_runs": spec.n_runs, "plot_metric": spec.plot_metric,
+            "spec": spec.normalised()}
+    _atomic_write_bytes(out / _MANIFEST, json.dumps(meta, indent=2).encode())
+
+
 def _prepare_out(spec: SweepSpec, out: Path, chunk_size: int | None) -> int:
     """Create or check ``out``; return the chunk size that the sweep uses."""
     out.mkdir(parents=True, exist_ok=True)
     (out / _RUNS).mkdir(exist_ok=True)
     manifest = out / _MANIFEST
+    if not manifest.exists():
+        _recover_manifest(spec, out, chunk_size)
     if manifest.exists():
-        try:
-            meta = json.loads(manifest.read_text())
-            old_hash, old_size = meta["spec_hash"], int(meta["chunk_size"])
-        except (ValueError, KeyError, TypeError):
-            raise ParameterError(f"run_sweep: {manifest} is not a sweep manifest; choose "
-                                 "another output directory", owner="run_sweep",
-                                 name="out") from None
+        meta = _read_manifest(manifest, "run_sweep")
+        old_hash, old_size = meta["spec_hash"], meta["chunk_size"]
         if old_hash != spec.hash:
             raise ParameterError(
                 f"run_sweep: {out} holds a different sweep (spec hash {old_hash[:12]}, this "
@@ -654,12 +741,7 @@ def _prepare_out(spec: SweepSpec, out: Path, chunk_size: int | None) -> int:
         size = old_size
     else:
         size = spec.chunk_size if chunk_size is None else chunk_size
-        meta = {"format": "tdcontrol.studies.sweep", "format_version": SPEC_FORMAT,
-                "tdcontrol_version": _version(),
-                "name": spec.name, "spec_hash": spec.hash, "chunk_size": size,
-                "n_runs": spec.n_runs, "plot_metric": spec.plot_metric,
-                "spec": spec.normalised()}
-        _atomic_write_bytes(manifest, json.dumps(meta, indent=2).encode())
+        _write_manifest(spec, out, size)
     # Temporary files of a chunk that was being written when the process died.
     for stale in (out / _RUNS).glob(".chunk-*.tmp"):
         stale.unlink(missing_ok=True)
@@ -710,7 +792,23 @@ def run_sweep(spec: SweepSpec, out, *, chunk_size: int | None = None,
     size = _prepare_out(spec, out, chunk_size)
     n_runs = spec.n_runs
     n_chunks = math.ceil(n_runs / size)
-    todo = [c for c in range(n_chunks) if not _chunk_path(out, c).exists()]
+    # A chunk counts as done only if its file is sound, not merely present.
+    scan = scan_chunks(pq, out / _RUNS, spec_hash=spec.hash, chunk_size=size, n_runs=n_runs)
+    if scan.bad:
+        # Kept aside, not deleted: a foreign file may be someone's data.
+        aside = out / _RUNS / "rejected"
+        aside.mkdir(exist_ok=True)
+        for name, _ in scan.bad:
+            target = aside / name
+            k = 1
+            while target.exists():
+                target = aside / f"{name}.{k}"
+                k += 1
+            os.replace(out / _RUNS / name, target)
+        warnings.warn(f"run_sweep: re-running the chunks of {out} whose files are damaged or "
+                      f"foreign (moved to {aside}): {scan.describe_bad()}", UserWarning,
+                      stacklevel=2)
+    todo = [c for c in range(n_chunks) if c not in scan.good]
     skipped = n_chunks - len(todo)
     points, scenarios = spec.points(), spec.scenarios()
     prefix = f"tdcontrol-sweep-{spec.hash[:16]}-"
@@ -741,7 +839,8 @@ def run_sweep(spec: SweepSpec, out, *, chunk_size: int | None = None,
         bar.close()
     return SweepReport(out=out, n_runs=n_runs, n_chunks=n_chunks, chunks_skipped=skipped,
                        chunks_run=chunks_run, runs_run=runs_run,
-                       wall_time=time.perf_counter() - t0, spec_hash=spec.hash)
+                       wall_time=time.perf_counter() - t0, spec_hash=spec.hash,
+                       chunks_rejected=scan.bad)
 
 
 # -- plots --------------------------------------------------------------------------------------
