@@ -27,8 +27,8 @@ class ChunkScan:
 
     Attributes:
         good: chunk index -> path, for the chunks that passed every check.
-        bad: ``(file name, reason)`` of every chunk file that did not (re-run on resume,
-            skipped by readers).
+        bad: ``(file name, reason)`` of every chunk file that did not (skipped by readers;
+            a resumed sweep moves them to ``runs/rejected/`` and re-runs their chunks).
     """
 
     good: dict
