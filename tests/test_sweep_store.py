@@ -221,7 +221,8 @@ def test_grids_of_mixed_kinds_are_refused_up_front(grid, message):
 _fault = st.sampled_from(["truncate", "zero", "copy", "delete", "garbage", "none"])
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=25, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(faults=st.lists(st.tuples(st.integers(0, 2), _fault), min_size=1, max_size=3),
        drop_manifest=st.booleans())
 def test_fuzz_any_damage_resumes_to_every_run_once(pristine, tmp_path_factory, faults,

@@ -124,13 +124,22 @@ def _map_here(fn, tasks):
         yield key, fn(chunk)
 
 
+#: Where a local cluster listens unless told otherwise: loopback, reachable from this machine
+#: only.
+LOCAL_HOST = "127.0.0.1"
+
 @contextmanager
-def connect(*, scheduler: str | None = None, n_workers: int | None = None):
+def connect(*, scheduler: str | None = None, n_workers: int | None = None,
+            host: str = LOCAL_HOST):
     """A context holding a ``distributed.Client`` for several :func:`map_chunks` calls.
 
     Yields None when neither ``scheduler`` nor ``n_workers`` is given (run in-process, Dask
     not imported); otherwise a client of the scheduler at ``scheduler``, or of a local cluster
     of ``n_workers`` single-threaded worker processes, closed (with the cluster) on exit.
+
+    A local cluster listens on ``host`` only, its scheduler, workers and dashboard alike:
+    loopback by default, so that nothing of it is reachable from the network; pass another
+    interface's address to open it on purpose.
 
     >>> with connect(n_workers=2) as client:
     ...     rows = dict(map_chunks(runner, tasks, client=client))
@@ -154,9 +163,15 @@ def connect(*, scheduler: str | None = None, n_workers: int | None = None):
         # One thread per worker process: the runs hold the GIL in Python between compiled
         # loops. Port 0: any free port for the scheduler's HTTP server, so that two local
         # clusters never contend for the default 8787.
+        # The dashboard is given the host explicitly: LocalCluster binds it to every
+        # interface otherwise, even when the scheduler and workers are on loopback.
+        if not isinstance(host, str) or not host or any(c in host for c in "/: "):
+            raise ParameterError(f"{own}.host must be an interface address such as "
+                                 f"'127.0.0.1', got {v.fmt(host)}", owner=own, name="host",
+                                 value=host)
         cluster = distributed.LocalCluster(
-            n_workers=n_workers, threads_per_worker=1, processes=True,
-            dashboard_address=":0", silence_logs=logging.ERROR)
+            n_workers=n_workers, threads_per_worker=1, processes=True, host=host,
+            dashboard_address=f"{host}:0", silence_logs=logging.ERROR)
         client = distributed.Client(cluster)
     try:
         yield client
