@@ -17,6 +17,7 @@ __all__ = [
     "SimulationDiverged",
     "MeasurementError",
     "ResultFileError",
+    "StorageError",
 ]
 
 
@@ -72,3 +73,8 @@ class MeasurementError(TdcontrolError, ValueError):
 
 class ResultFileError(TdcontrolError, ValueError):
     """A saved result file is truncated, foreign or of an unknown format version."""
+
+
+class StorageError(TdcontrolError, RuntimeError):
+    """A study's database (Optuna storage) failed, after retries: locked, unreachable, or
+    raced; the message is one line and never shows a password."""

@@ -9,6 +9,7 @@ from pathlib import Path
 from ..cases import paper
 from ..errors import ParameterError
 from ..studies import tuning
+from ..studies._optuna_storage import redact
 from ._common import EXIT_OK, Command
 
 
@@ -93,7 +94,7 @@ def _run(args) -> int:
                               scheduler=args.scheduler, n_workers=args.dask_local, log=log)
     if res.n_trials:
         print(f"optuna study {res.study_name!r}: {res.n_trials} completed trials in "
-              f"{res.storage}; robust objective: paper's parameters "
+              f"{redact(res.storage)}; robust objective: paper's parameters "
               f"{res.start[0]:.5g} (torque TV {res.start_tv:.4g} N m), best "
               f"{res.best[0]:.5g} (trial {res.best_number}, torque TV "
               f"{res.best_tv:.4g} N m)"

@@ -96,7 +96,8 @@ from .. import _validate as v
 from ..cases import paper
 from ..controllers import gains_for_dt, registry
 from ..controllers.gains import PAPER_DT
-from ..errors import MissingDependency, ParameterError
+from ..errors import MissingDependency, ParameterError, StorageError
+from . import _optuna_storage as ostore
 from . import distributed, runner, sweep
 
 __all__ = [
@@ -836,30 +837,38 @@ def optimize(case: int = 1, *, controller: str = "antsm", trials: int = 50, mc_r
 
     directions = ["minimize", "minimize"] if multi else ["minimize"]
     try:
-        study = optuna.create_study(storage=storage, study_name=study_name,
-                                    directions=directions, load_if_exists=True,
-                                    sampler=_sampler(optuna, seed, max_tv))
+        study = ostore.open_study(optuna, storage, study_name=study_name, directions=directions,
+                                  sampler=_sampler(optuna, seed, max_tv))
+    except StorageError:
+        raise
     except Exception as exc:  # sqlalchemy and optuna raise many kinds for a bad URL
-        raise ParameterError(f"{own}: cannot open the Optuna storage {storage!r}: "
-                             f"{type(exc).__name__}: {exc}", owner=own, name="storage",
-                             value=storage) from None
+        raise ParameterError(f"{own}: cannot open the Optuna storage "
+                             f"{ostore.redact(storage)!r}: {ostore.one_line(exc, storage)}",
+                             owner=own, name="storage", value=ostore.redact(storage)) from None
     recorded = study.user_attrs.get("tdcontrol")
     if recorded is None:
-        study.set_user_attr("tdcontrol", json.loads(json.dumps(settings)))
+        ostore.retry(optuna, "record the study's settings", lambda: study.set_user_attr(
+            "tdcontrol", json.loads(json.dumps(settings))), storage)
     elif recorded != json.loads(json.dumps(settings)):
         diff = sorted(k for k in settings if recorded.get(k) != json.loads(
             json.dumps(settings))[k])
         raise ParameterError(
-            f"{own}: study {study_name!r} in {storage} was made with other settings "
+            f"{own}: study {study_name!r} in {ostore.redact(storage)} was made with other "
+            "settings "
             f"({', '.join(f'{k}: {recorded.get(k)!r}' for k in diff)}); use another study "
             "name to start a new study", owner=own, name="study_name", value=study_name)
+    orphans = ostore.fail_orphans(optuna, study, storage)
+    if orphans:
+        log(f"marked failed the trials {', '.join(map(str, orphans))}, left running by a "
+            "tune process that no longer exists")
     existing = len(study.trials)
     if existing:
         # A different seed per continuation, so the sampler does not replay its first draws.
         study.sampler = _sampler(optuna, seed + existing, max_tv)
     else:
         # skip_if_exists: two machines starting the same study enqueue it once.
-        study.enqueue_trial(start, skip_if_exists=True)
+        ostore.retry(optuna, "enqueue the paper's parameters",
+                     lambda: study.enqueue_trial(start, skip_if_exists=True), storage)
     scenarios = sweep.draw_scenarios(mc_runs, mc_seed)
     fixed = {} if duration is None else {"duration": duration}
 
@@ -877,13 +886,33 @@ def optimize(case: int = 1, *, controller: str = "antsm", trials: int = 50, mc_r
                               "seed": s, "overrides": {**fixed, **gains, **draw}})
         return out_specs
 
-    with _target(scheduler, n_workers, client) as cl:
+    def ask():
+        trial = study.ask()
+        # Whose trial it is: a later run fails it if this process dies before telling it.
+        trial.set_user_attr("tdcontrol_owner", ostore.owner_tag())
+        return trial
+
+    def fail(trial):
+        """Mark a trial not told FAIL, without masking the exception on its way out (a trial
+        that an interrupted tell did finish raises UpdateFinishedTrialError here)."""
+        try:
+            ostore.retry(optuna, f"mark trial {trial.number} failed", lambda: study.tell(
+                trial, state=optuna.trial.TrialState.FAIL), storage)
+        except Exception:  # noqa: BLE001 - the outer exception is the one to report
+            pass
+
+    with _target(scheduler, n_workers, client) as cl, _outputs_on_failure(
+            lambda: _write_optuna(optuna, study, _optuna_result(
+                optuna, study, storage, multi, names, max_tv), out, case, controller, multi,
+                settings)):
         parallel = 1 if cl is None else max(1, sum(cl.nthreads().values()))
         remaining = trials
         while remaining > 0:
-            batch = [study.ask() for _ in range(min(parallel, remaining))]
+            batch = []
             told = set()
             try:
+                for _ in range(min(parallel, remaining)):
+                    batch.append(ostore.retry(optuna, "ask for a trial", ask, storage))
                 tasks = []
                 for trial in batch:
                     specs = specs_for(trial)
@@ -901,7 +930,8 @@ def optimize(case: int = 1, *, controller: str = "antsm", trials: int = 50, mc_r
                     if max_tv is not None and hasattr(trial, "set_constraint"):
                         trial.set_constraint("torque_tv", _tv_violation(r["tv_mean"], max_tv))
                     values = [r["J"], r["tv_mean"]] if multi else r["J"]
-                    study.tell(trial, values)
+                    ostore.retry(optuna, f"tell trial {trial.number}",
+                                 lambda t=trial, val=values: study.tell(t, val), storage)
                     told.add(trial.number)
                     log(f"trial {trial.number}: J = {r['J']:.5g} (mean {r['mean']:.5g}, std "
                         f"{r['std']:.3g}, torque TV {r['tv_mean']:.4g}, failed "
@@ -909,13 +939,28 @@ def optimize(case: int = 1, *, controller: str = "antsm", trials: int = 50, mc_r
             finally:
                 for trial in batch:
                     if trial.number not in told:
-                        study.tell(trial, state=optuna.trial.TrialState.FAIL)
+                        fail(trial)
             remaining -= len(batch)
 
     result = _optuna_result(optuna, study, storage, multi, names, max_tv)
     files = _write_optuna(optuna, study, result, out, case, controller, multi, settings)
     return OptunaResult(**{**result.__dict__, "files": files,
                            "wall_time": time.perf_counter() - t0})
+
+
+@contextlib.contextmanager
+def _outputs_on_failure(write):
+    """Write the outputs (``trials.csv``, plots, best run file) from the storage when the
+    block fails or is interrupted, so that they match the trials stored so far; a failure to
+    write them (the storage may be what failed) never replaces the original exception."""
+    try:
+        yield
+    except BaseException:
+        try:
+            write()
+        except Exception:  # noqa: BLE001 - the original exception is the one to report
+            pass
+        raise
 
 
 def _complete(optuna, study):

@@ -1,0 +1,144 @@
+"""Optuna storage under contention: opening a study that several processes start at once,
+waiting out a locked SQLite file, failing cleanly, and never showing a password.
+
+Optuna's relational storage raises SQLAlchemy's errors (or wraps them into
+``StorageInternalError``) with messages of several lines that quote SQL and the database URL,
+password included. Everything here reduces them to one line without secrets, as a
+:class:`~tdcontrol.errors.StorageError`.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import socket
+import time
+from collections.abc import Callable
+from urllib.parse import unquote
+
+from ..errors import StorageError
+
+__all__ = ["redact", "one_line", "make_storage", "open_study", "retry", "owner_tag",
+           "fail_orphans", "SQLITE_LOCK_TIMEOUT", "ATTEMPTS"]
+
+#: Seconds a SQLite connection waits for another process's lock before it gives up.
+SQLITE_LOCK_TIMEOUT = 30.0
+#: Attempts of one storage operation (with a growing pause between them) before giving up.
+ATTEMPTS = 4
+_PAUSE = 0.5  # seconds before the second attempt; doubled for each further one
+_CREDENTIALS = re.compile(r"(?P<head>[A-Za-z][A-Za-z0-9+.\-]*://[^/@:\s]*):(?P<secret>[^@\s]*)@")
+
+
+def redact(text: str) -> str:
+    """``text`` with the password of every URL in it replaced by ``***``
+    (``postgresql://me:pw@host/db`` -> ``postgresql://me:***@host/db``)."""
+    return _CREDENTIALS.sub(lambda m: f"{m['head']}:***@", str(text))
+
+
+def _secrets_of(url: str) -> list[str]:
+    return [s for m in _CREDENTIALS.finditer(url) for s in {m["secret"], unquote(m["secret"])}
+            if s]
+
+
+def one_line(exc: BaseException, url: str = "") -> str:
+    """The first line of ``exc``'s message, whitespace collapsed, every password of ``url`` (in
+    any form) and of any URL in the message hidden: what the command line may print."""
+    text = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+    text = redact(" ".join(text.split()))
+    for secret in _secrets_of(url):
+        text = text.replace(secret, "***")
+    return f"{type(exc).__name__}: {text}"
+
+
+def make_storage(optuna, url: str):
+    """The storage object for ``url``: for SQLite, one whose connections wait
+    :data:`SQLITE_LOCK_TIMEOUT` seconds for a lock held by another process (the driver's
+    default is 5 s) instead of failing at once."""
+    if url.startswith("sqlite:"):
+        return optuna.storages.RDBStorage(
+            url, engine_kwargs={"connect_args": {"timeout": SQLITE_LOCK_TIMEOUT}})
+    return url
+
+
+def _storage_error(optuna, exc) -> bool:
+    """Whether ``exc`` is a fault of the storage (lock, connection, race), worth a retry."""
+    if isinstance(exc, optuna.exceptions.StorageInternalError | optuna.exceptions.
+                  DuplicatedStudyError):
+        return True
+    try:
+        import sqlalchemy.exc
+    except ImportError:  # pragma: no cover - Optuna's RDB storage needs SQLAlchemy
+        return False
+    return isinstance(exc, sqlalchemy.exc.OperationalError | sqlalchemy.exc.IntegrityError)
+
+
+def retry(optuna, what: str, fn: Callable, url: str, *, attempts: int | None = None,
+          pause: float | None = None):
+    """``fn()``, tried again after a pause when the storage fails (a lock held too long, a
+    dropped connection, two processes creating the same study or tables at once).
+
+    Raises:
+        StorageError: every attempt failed; one line naming ``what``, without secrets.
+    """
+    attempts = ATTEMPTS if attempts is None else attempts
+    wait = _PAUSE if pause is None else pause
+    for k in range(attempts):
+        try:
+            return fn()
+        except Exception as exc:  # noqa: BLE001 - sorted by _storage_error just below
+            if not _storage_error(optuna, exc):
+                raise
+            if k == attempts - 1:
+                raise StorageError(f"Optuna storage {redact(url)}: cannot {what} after "
+                                   f"{attempts} attempts: {one_line(exc, url)}") from None
+            time.sleep(wait)
+            wait *= 2
+
+
+def open_study(optuna, url: str, *, study_name: str, directions, sampler):
+    """Create the study or load it if it exists, safe against another process doing the same
+    at the same moment (both then load the one study)."""
+    def create():
+        # Inside the retried block: building the storage already reads (and may create) the
+        # tables, which a lock or a second process doing the same can make fail.
+        storage = make_storage(optuna, url)
+        return optuna.create_study(storage=storage, study_name=study_name,
+                                   directions=directions, load_if_exists=True, sampler=sampler)
+
+    return retry(optuna, f"open study {study_name!r}", create, url)
+
+
+def owner_tag() -> str:
+    """``host:pid`` of this process, recorded on each trial it asks for."""
+    return f"{socket.gethostname()}:{os.getpid()}"
+
+
+def _gone(tag) -> bool:
+    """Whether the process that ``tag`` names ran on this host and no longer exists."""
+    host, _, pid = str(tag).rpartition(":")
+    if host != socket.gethostname() or not pid.isdigit() or os.name != "posix":
+        return False
+    try:
+        os.kill(int(pid), 0)  # signal 0: a check only, nothing is sent
+    except ProcessLookupError:
+        return True
+    except PermissionError:
+        return False
+    return False
+
+
+def fail_orphans(optuna, study, url: str) -> list[int]:
+    """Mark FAIL the trials left RUNNING by processes of this host that no longer exist (a
+    killed ``tune``, or one whose last write met a lock it could not wait out).
+
+    Returns:
+        The numbers of the trials marked.
+    """
+    running = optuna.trial.TrialState.RUNNING
+    marked = []
+    for t in study.get_trials(deepcopy=False, states=(running,)):
+        if _gone(t.user_attrs.get("tdcontrol_owner")):
+            retry(optuna, f"mark orphaned trial {t.number} failed",
+                  lambda n=t.number: study.tell(n, state=optuna.trial.TrialState.FAIL), url)
+            marked.append(t.number)
+    return marked
