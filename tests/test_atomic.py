@@ -6,6 +6,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import time
 
 import pytest
 
@@ -62,3 +63,29 @@ def test_a_writer_killed_mid_write_leaves_no_temporary_after_the_rerun(tmp_path,
     _atomic.write_bytes(target, b"complete")
     assert [p.name for p in tmp_path.iterdir()] == ["figure.png"]
     assert target.read_bytes() == b"complete"
+
+
+def hidden_temporaries(root):
+    return sorted(p.relative_to(root) for p in root.rglob(".*.tmp"))
+
+
+@pytest.mark.slow
+def test_sigterm_during_reproduce_exits_143_and_leaves_no_temporary(tmp_path):
+    """SIGTERM unwinds the command like Ctrl-C: the write in progress removes its temporary
+    file, the status is 143, and a rerun completes the directory."""
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "tdcontrol", "reproduce", "--out", str(out), "--case", "1",
+           "--duration", "0.5", "--controllers", "antsm", "tdc", "--no-progress"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    while not list(out.rglob("*.npz")) and proc.poll() is None:
+        time.sleep(0.01)
+    assert proc.poll() is None, "reproduce ended before it could be terminated"
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143, err
+    assert err.strip().splitlines()[-1] == "tdcontrol: terminated"
+    assert hidden_temporaries(out) == []
+    again = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stderr
+    assert hidden_temporaries(out) == []
+    assert (out / "report.md").is_file() and (out / "metrics.csv").is_file()

@@ -3,7 +3,7 @@ argument types, the progress display, tables, and the exit statuses.
 
 Exit status: 0 success; 1 a simulation diverged (its artefacts are still written) or an
 internal error; 2 bad arguments or input files (one line ``tdcontrol: error: ...`` on stderr,
-no traceback unless ``--debug``); 130 interrupted.
+no traceback unless ``--debug``); 130 interrupted; 143 terminated (SIGTERM).
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ from .._progress import ProgressBar
 
 PROG = "tdcontrol"
 EXIT_OK, EXIT_DIVERGED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+EXIT_TERMINATED = 143  # 128 + SIGTERM
 
 
 class UsageError(Exception):

@@ -6,12 +6,16 @@ subcommand ends here: bad input is one line ``tdcontrol: error: ...`` on stderr 
 status 2, the full traceback only with ``--debug`` (before or after the subcommand's name).
 
 Exit status: 0 success; 1 a simulation diverged (its artefacts are still written) or an
-internal error; 2 bad arguments or input files; 130 interrupted.
+internal error; 2 bad arguments or input files; 130 interrupted; 143 terminated (SIGTERM,
+after removing the temporary files of the writes in progress).
 """
 
 from __future__ import annotations
 
+import contextlib
+import signal
 import sys
+import threading
 
 from .._version import __version__
 from ..errors import TdcontrolError
@@ -20,6 +24,7 @@ from ._common import (
     EXIT_DIVERGED,
     EXIT_INTERRUPTED,
     EXIT_OK,
+    EXIT_TERMINATED,
     EXIT_USAGE,
     PROG,
     Command,
@@ -66,6 +71,30 @@ def _describe(exc: BaseException) -> str:
     return str(exc)
 
 
+class Terminated(BaseException):
+    """SIGTERM, raised in the main thread so that the command unwinds as for Ctrl-C: open
+    atomic writes remove their temporary files, and the exit status is 143 (128 + 15).
+    A BaseException, like KeyboardInterrupt, so that no ``except Exception`` swallows it."""
+
+
+def _terminate(signum, frame):
+    raise Terminated
+
+
+@contextlib.contextmanager
+def _sigterm_unwinds():
+    """SIGTERM raises :class:`Terminated` while the command runs (main thread only: Python
+    installs handlers nowhere else), the previous handler again afterwards."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, _terminate)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the ``tdcontrol`` command line with ``argv`` (default ``sys.argv[1:]``).
 
@@ -75,6 +104,11 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     # --debug anywhere on the line, so that an error while parsing can show its traceback too.
     debug = "--debug" in argv
+    with _sigterm_unwinds():
+        return _main(argv, debug)
+
+
+def _main(argv: list[str], debug: bool) -> int:
     try:
         parser, subparsers = _build_parser()
         args, extra = parser.parse_known_args(argv)
@@ -91,6 +125,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"\n{PROG}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except Terminated:
+        print(f"\n{PROG}: terminated", file=sys.stderr)
+        return EXIT_TERMINATED
     except (UsageError, TdcontrolError, OSError) as exc:
         if debug:
             raise
