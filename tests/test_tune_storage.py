@@ -15,9 +15,9 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
+from tdcontrol.errors import StorageError
 from tdcontrol.studies import _optuna_storage as ostore
 from tdcontrol.studies import tuning
-from tdcontrol.errors import StorageError
 
 optuna = pytest.importorskip("optuna")
 
