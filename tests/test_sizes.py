@@ -82,3 +82,20 @@ def test_a_run_at_the_substep_bound_integrates():
     res = sim(duration=0.002, substeps=v.MAX_SUBSTEPS)
     assert res.ok and res.q.shape == (3, 2)
     assert not np.array_equal(res.q[-1], res.q[0])
+
+
+def test_sweeps_and_monte_carlo_draws_are_bounded_before_their_lists_are_built():
+    from tdcontrol import sweep
+
+    params = ["eta", "rho1", "rho2", "K_max", "k", "beta", "phi", "Delta", "a", "K0"]
+    with pytest.raises(ParameterError, match=r"^SweepSpec\.n_runs must be an integer in "
+                       r"\[1, 10000000\], got 10000000000$"):
+        sweep.SweepSpec.from_dict({"fixed": {"duration": 0.01},
+                                   "grid": {k: [1.0] * 10 for k in params}})
+    with pytest.raises(ParameterError, match=r"^SweepSpec\.n_runs must be an integer in "
+                       r"\[1, 10000000\], got 1000000000000$"):
+        sweep.SweepSpec.from_dict({"fixed": {"duration": 0.01}, "grid": {"eta": [1.0]},
+                                   "monte_carlo": {"runs": 10**12}})
+    with pytest.raises(ParameterError, match=r"^draw_scenarios\.n must be an integer in "
+                       r"\[1, 10000000\], got 1000000000$"):
+        sweep.draw_scenarios(10**9)

@@ -131,6 +131,9 @@ __all__ = [
 #: parameters are taken in sorted order), which the hash, built on sorted keys, always assumed.
 SPEC_FORMAT = 2
 DEFAULT_CHUNK_SIZE = 100
+#: Most runs of one sweep (grid points x random samples x Monte Carlo runs) and most Monte Carlo
+#: draws: their lists are built in memory.
+MAX_RUNS = 10**7
 #: What a Monte Carlo draw can vary: the disturbance's amplitude and phase, the payload mass
 #: ``m2`` and the noise seed.
 DRAWS = ("disturbance", "payload", "noise")
@@ -189,7 +192,7 @@ def draw_scenarios(n: int, seed: int = 0, *, draws: Sequence[str] = DRAWS,
         ``n`` dicts ``{"seed": int, <drawn override>: value, ...}``.
     """
     own = "draw_scenarios"
-    n = v.check_int(own, "n", n, lo=1)
+    n = v.check_int(own, "n", n, lo=1, hi=MAX_RUNS)
     seed = v.check_int(own, "seed", seed, lo=0)
     if isinstance(draws, str):
         draws = (draws,)
@@ -444,6 +447,9 @@ class SweepSpec:
                               f"'rmse_j1', got {v.fmt(metric)}", "metric")
         spec = cls(name=label, case=case, controller=controller, fixed=fixed, grid=grid,
                    random=random, monte_carlo=mc, chunk_size=chunk_size, plot_metric=metric)
+        # Bounded before any list of points or runs is built (a grid of ten lists of ten values
+        # is 1e10 points).
+        v.check_int("SweepSpec", "n_runs", spec.n_runs, lo=1, hi=MAX_RUNS)
         if check:
             spec._dry_run()
         return spec
