@@ -83,7 +83,6 @@ from pathlib import Path
 import numpy as np
 
 from .. import _atomic
-from .. import _toml as tomllib
 from .. import _validate as v
 from .._progress import ProgressBar
 from .._toml import read_toml
