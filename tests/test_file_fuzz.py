@@ -6,8 +6,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from tdcontrol import _toml, config, sweep
+from tdcontrol import _toml
+from tdcontrol.cases import run_files as config
 from tdcontrol.errors import ParameterError, TdcontrolError
+from tdcontrol.studies import sweep
 
 # -- the reader ----------------------------------------------------------------------------------
 

@@ -4,8 +4,8 @@ import ipaddress
 
 import pytest
 
-from tdcontrol import distributed as tdist
 from tdcontrol.errors import ParameterError
+from tdcontrol.studies import distributed as tdist
 
 pytest.importorskip("distributed")
 psutil = pytest.importorskip("psutil")

@@ -85,7 +85,7 @@ def test_a_run_at_the_substep_bound_integrates():
 
 
 def test_sweeps_and_monte_carlo_draws_are_bounded_before_their_lists_are_built():
-    from tdcontrol import sweep
+    from tdcontrol.studies import sweep
 
     params = ["eta", "rho1", "rho2", "K_max", "k", "beta", "phi", "Delta", "a", "K0"]
     with pytest.raises(ParameterError, match=r"^SweepSpec\.n_runs must be an integer in "

@@ -10,8 +10,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from tdcontrol import sweep
 from tdcontrol.errors import ParameterError
+from tdcontrol.studies import sweep
 
 pytest.importorskip("pyarrow")
 
