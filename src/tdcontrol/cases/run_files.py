@@ -214,8 +214,11 @@ def load_document(path) -> dict:
             too large or nested too deep (:func:`tdcontrol._toml.read_toml`).
     """
     path = Path(path)
+    # As OSErrors, which the command line reports as "cannot access <file>: <reason>".
     if not path.exists():
         raise FileNotFoundError(2, "No such file or directory", str(path))
+    if path.is_dir():
+        raise IsADirectoryError(21, "Is a directory", str(path))
     return read_toml(path, "")
 
 

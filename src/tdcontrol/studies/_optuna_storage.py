@@ -9,9 +9,12 @@ password included. Everything here reduces them to one line without secrets, as 
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
+import signal
 import socket
+import threading
 import time
 from collections.abc import Callable
 from urllib.parse import unquote
@@ -19,7 +22,7 @@ from urllib.parse import unquote
 from ..errors import StorageError
 
 __all__ = ["redact", "one_line", "make_storage", "open_study", "retry", "owner_tag",
-           "fail_orphans", "SQLITE_LOCK_TIMEOUT", "ATTEMPTS"]
+           "fail_orphans", "signals_deferred", "SQLITE_LOCK_TIMEOUT", "ATTEMPTS"]
 
 #: Seconds a SQLite connection waits for another process's lock before it gives up.
 SQLITE_LOCK_TIMEOUT = 30.0
@@ -106,6 +109,27 @@ def open_study(optuna, url: str, *, study_name: str, directions, sampler):
                                    directions=directions, load_if_exists=True, sampler=sampler)
 
     return retry(optuna, f"open study {study_name!r}", create, url)
+
+
+@contextlib.contextmanager
+def signals_deferred():
+    """Hold SIGINT and SIGTERM back while the block runs, and deliver them after it.
+
+    For the few statements between the storage creating a trial and the caller holding it
+    (``study.ask()`` and recording whose trial it is): an interrupt there would leave a
+    RUNNING trial that no one knows to mark failed. POSIX main thread only; elsewhere the
+    block runs as it is.
+    """
+    block = getattr(signal, "pthread_sigmask", None)
+    if block is None or threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    held = {signal.SIGINT, signal.SIGTERM}
+    previous = block(signal.SIG_BLOCK, held)
+    try:
+        yield
+    finally:
+        block(signal.SIG_SETMASK, previous)
 
 
 def owner_tag() -> str:

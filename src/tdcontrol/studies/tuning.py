@@ -886,11 +886,14 @@ def optimize(case: int = 1, *, controller: str = "antsm", trials: int = 50, mc_r
                               "seed": s, "overrides": {**fixed, **gains, **draw}})
         return out_specs
 
-    def ask():
-        trial = study.ask()
-        # Whose trial it is: a later run fails it if this process dies before telling it.
-        trial.set_user_attr("tdcontrol_owner", ostore.owner_tag())
-        return trial
+    def ask_into(batch):
+        # Signals wait until the new trial is in the batch (which the finally below fails if
+        # it is not told) and tagged with its owner (a later run fails it if this process
+        # dies before telling it).
+        with ostore.signals_deferred():
+            trial = study.ask()
+            batch.append(trial)
+            trial.set_user_attr("tdcontrol_owner", ostore.owner_tag())
 
     def fail(trial):
         """Mark a trial not told FAIL, without masking the exception on its way out (a trial
@@ -912,7 +915,7 @@ def optimize(case: int = 1, *, controller: str = "antsm", trials: int = 50, mc_r
             told = set()
             try:
                 for _ in range(min(parallel, remaining)):
-                    batch.append(ostore.retry(optuna, "ask for a trial", ask, storage))
+                    ostore.retry(optuna, "ask for a trial", lambda b=batch: ask_into(b), storage)
                 tasks = []
                 for trial in batch:
                     specs = specs_for(trial)
