@@ -169,3 +169,31 @@ def test_fuzz_no_input_leaves_a_non_finite_state(cls, policy, samples):
             assert np.all(np.isfinite(tau))
         assert state_is_finite(ctrl)
     assert math.isfinite(ctrl.bad_measurements)
+
+
+@pytest.mark.parametrize("policy", ["raise", "hold"])
+def test_task_space_controllers_refuse_or_hold_a_non_finite_task_reference(policy):
+    from tdcontrol.controllers.task_space import TaskSpaceANTSM
+    from tdcontrol.kinematics import TwoLinkKinematics
+
+    ctrl = TaskSpaceANTSM(TwoLinkKinematics(), on_bad_measurement=policy)
+    q = np.array([0.3, 0.4])
+    x = ctrl.kinematics.position(q)
+    ref = np.stack([x, np.zeros(3), np.zeros(3)])
+    ctrl.reset(q)
+    ctrl.step(0.0, q, None, ref)
+    before = (ctrl.state.copy(), ctrl.K_hat.copy(), ctrl.s.copy(), ctrl.tau.copy())
+    bad = ref.copy()
+    bad[0, 0] = np.nan
+    if policy == "raise":
+        with pytest.raises(ParameterError, match=r"^TaskSpaceANTSM\.step: ref must contain "
+                           r"only finite numbers"):
+            ctrl.step(0.001, q, None, bad)
+    else:
+        np.testing.assert_array_equal(ctrl.step(0.001, q, None, bad), before[3])
+        assert ctrl.bad_measurements == 1
+    np.testing.assert_array_equal(ctrl.state[:K.ROW_META],
+                                  before[0][:K.ROW_META])
+    np.testing.assert_array_equal(ctrl.K_hat, before[1])
+    np.testing.assert_array_equal(ctrl.s, before[2])
+    assert np.all(np.isfinite(ctrl.step(0.002, q, None, ref)))

@@ -191,7 +191,18 @@ class TaskSpaceController(Controller):
         q = self._as_vector(q_meas, "q_meas")
         dq = None if dq_meas is None else self._as_vector(dq_meas, "dq_meas")
         xref = self._pack_task_ref(ref)
-        good = bool(np.all(np.isfinite(q)) and (dq is None or np.all(np.isfinite(dq))))
+        # A non-finite task reference is refused or held like a bad measurement: handed to the
+        # kernel as a non-finite joint reference, which it refuses (or holds) untouched.
+        ref_ok = bool(np.all(np.isfinite(xref)))
+        if not ref_ok and self.on_bad_measurement == "raise":
+            own = type(self).__name__
+            raise ParameterError(
+                f"{own}.step: ref must contain only finite numbers, got {v.fmt(xref)} at "
+                f"t = {v.fmt(t)} s; the state is unchanged. Pass on_bad_measurement='hold' to "
+                "repeat the last torque instead", owner=own, name="ref", value=ref)
+        good = ref_ok and bool(np.all(np.isfinite(q)) and (dq is None or np.all(np.isfinite(dq))))
+        if not ref_ok:
+            self._joint_ref[2] = np.nan
         if good:
             use_dq = dq is not None
             K.velocity_estimate(self.state, q, dq if use_dq else self._dq_dummy, use_dq,
@@ -201,8 +212,11 @@ class TaskSpaceController(Controller):
             self._joint_ref[1] = self._dq_est
             self._joint_ref[2] = ddq_star
         # The kernel adds the TDE and the torque limit, or holds / raises on a bad measurement.
+        held = self.bad_measurements
         tau = super().step(t, q, dq, self._joint_ref)
-        if good:
+        # Adapt only on a step the kernel took: a held one (bad or overflowing sample) leaves
+        # the task-space state as it was, like the joint-space state.
+        if good and self.bad_measurements == held:
             self._s_task[:] = s
             if K_used is not None:
                 self._K_task[:] = K_used
