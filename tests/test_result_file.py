@@ -164,3 +164,17 @@ def test_fuzz_corrupted_result_files_load_or_raise_result_file_error(saved, tmp_
     assert res.t.ndim == 1 and all(getattr(res, name).shape == res.q.shape
                                    for name in SERIES[1:])
     assert res.status in ("ok", "diverged")
+
+
+def test_task_space_series_are_optional_but_checked(saved, tmp_path):
+    arrays = members(saved)
+    arrays["x"] = np.zeros((21, 3))
+    arrays["x_d"] = np.zeros((21, 3))
+    res = tc.Result.load(write(tmp_path / "task.npz", arrays))
+    assert res.x.shape == (21, 3) and res.x_d.shape == (21, 3)
+    arrays["x_d"] = np.zeros((21, 2))
+    assert load_error(write(tmp_path / "bad.npz", arrays)) == (
+        "series 'x_d' must have shape (21, 3) like 't', got (21, 2)")
+    arrays["x_d"] = np.zeros((21, 3), dtype=np.float32)
+    assert load_error(write(tmp_path / "bad2.npz", arrays)) == (
+        "series 'x_d' must be float64, got float32")
