@@ -109,38 +109,39 @@ def _check_shapes(headers, series, optional, fail):
     if meta_dtype.itemsize > MAX_META_BYTES:
         fail(f"member 'meta' has {meta_dtype.itemsize} bytes, more than the limit of "
              f"{MAX_META_BYTES}")
-    total = 0
     t_name = series[0]
     t_shape = headers[t_name][0]
     if len(t_shape) != 1 or t_shape[0] < 1:
         fail(f"series {t_name!r} must have shape (N,) with N >= 1, got {t_shape}")
     n_samples = t_shape[0]
-    n = None
-    for name in series:
+
+    def check(name, width, what):
+        """The width of series ``name``, which must be float64 of shape (N, width)."""
         shape, dtype = headers[name]
         if dtype != np.dtype("<f8"):
             fail(f"series {name!r} must be float64, got {dtype}")
-        total += math.prod(shape) * dtype.itemsize
-        if name == t_name:
-            continue
         if len(shape) != 2 or shape[0] != n_samples or shape[1] < 1:
-            want = f"({n_samples}, n)" if n is None else f"({n_samples}, {n})"
+            want = f"({n_samples}, {what})" if width is None else f"({n_samples}, {width})"
             fail(f"series {name!r} must have shape {want} like {t_name!r}, got {shape}")
-        if n is None:
-            n = shape[1]
-        elif shape[1] != n:
-            fail(f"series {name!r} has {shape[1]} joints, the others {n}")
-    width = None
-    for name in optional:
-        shape, dtype = headers[name]
-        if dtype != np.dtype("<f8"):
-            fail(f"series {name!r} must be float64, got {dtype}")
-        total += math.prod(shape) * dtype.itemsize
-        if len(shape) != 2 or shape[0] != n_samples or shape[1] < 1 or (
-                width is not None and shape[1] != width):
-            want = f"({n_samples}, m)" if width is None else f"({n_samples}, {width})"
-            fail(f"series {name!r} must have shape {want} like {t_name!r}, got {shape}")
-        width = shape[1]
+        return shape[1]
+
+    if headers[t_name][1] != np.dtype("<f8"):
+        fail(f"series {t_name!r} must be float64, got {headers[t_name][1]}")
+    n = None
+    for name in series[1:]:
+        width = check(name, n, "n")
+        if n is not None and width != n:
+            fail(f"series {name!r} has {width} joints, the others {n}")
+        n = width
+    m = None
+    for name in optional:  # the task-space series: one width m of their own
+        width = check(name, m, "m")
+        if m is not None and width != m:
+            fail(f"series {name!r} must have shape ({n_samples}, {m}) like {t_name!r}, got "
+                 f"{headers[name][0]}")
+        m = width
+    total = sum(math.prod(headers[name][0]) * headers[name][1].itemsize
+                for name in (*series, *optional))
     if total > MAX_RUN_BYTES:
         fail(f"its series need {total / 2**30:.3g} GiB, more than the limit of "
              f"{MAX_RUN_BYTES / 2**30:.3g} GiB")
