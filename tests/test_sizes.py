@@ -28,12 +28,12 @@ def sim(**kw):
      "digits"),
     (lambda: tc.ANTSM(100000), "ANTSM.n must be an integer in [1, 1000], got 100000"),
     (lambda: tc.TDC(5000), "TDC.n must be an integer in [1, 1000], got 5000"),
-    (lambda: tc.ANTSM(2, L=1e6), "ANTSM.L must be at most 10000 sample periods (dt = 0.001 s), "
-     "got 1e+06 s = 1e+09 samples"),
-    (lambda: tc.ANTSM(2, dt=1e-12), "ANTSM.L must be at most 10000 sample periods "
-     "(dt = 1e-12 s), got 0.001 s = 1e+09 samples"),
-    (lambda: tc.ANTSM(2, L=1e300, dt=1e-300), "ANTSM.L must be at most 10000 sample periods "
-     "(dt = 1e-300 s), got 1e+300 s = inf samples"),
+    (lambda: tc.ANTSM(2, L=1e6), "ANTSM.L is in seconds and must be at most 10 sample periods "
+     "(0.01 s at dt = 0.001 s), got 1e+06 s (1e+09 samples)"),
+    (lambda: tc.ANTSM(2, dt=1e-12, L=1e-3), "ANTSM.L is in seconds and must be at most 10 "
+     "sample periods (1e-11 s at dt = 1e-12 s), got 0.001 s (1e+09 samples)"),
+    (lambda: tc.ANTSM(2, L=1e300, dt=1e-300), "ANTSM.L is in seconds and must be at most 10 "
+     "sample periods (1e-299 s at dt = 1e-300 s), got 1e+300 s (inf samples)"),
     (lambda: tc.ANTSM(2, dt=10**400), "ANTSM.dt must be finite and > 0, got an integer of 401 "
      "digits"),
     (lambda: sim(duration=10**400), "simulate.duration must be finite and > 0, got an integer "
@@ -74,7 +74,7 @@ def test_bounds_are_exactly_inclusive():
     assert v.check_substeps("X", v.MAX_SUBSTEPS) == v.MAX_SUBSTEPS
     ctrl = tc.ANTSM(1, L=v.MAX_DELAY_SAMPLES * 1e-3)
     assert ctrl.delay_samples == v.MAX_DELAY_SAMPLES
-    with pytest.raises(ParameterError, match=r"ANTSM\.L must be at most 10000"):
+    with pytest.raises(ParameterError, match=r"ANTSM\.L is in seconds and must be at most 10 "):
         tc.ANTSM(1, L=(v.MAX_DELAY_SAMPLES + 1) * 1e-3)
 
 
