@@ -15,6 +15,7 @@ import math
 
 import numpy as np
 
+from .. import _repr
 from .. import _validate as v
 from ..errors import MeasurementError, ParameterError, ShapeError
 from . import _kernels as K
@@ -288,8 +289,8 @@ class Controller:
         raise NotImplementedError
 
     def __repr__(self):
-        args = ", ".join(f"{k}={val!r}" for k, val in self.params().items())
-        return f"{type(self).__name__}({args})"
+        # Per-joint gains whose joints agree print as one number (see tdcontrol._repr).
+        return f"{type(self).__name__}({_repr.fields(self.params())})"
 
 
 def default_gains(own: str, dt, **given) -> dict:

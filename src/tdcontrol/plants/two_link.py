@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import _validate as v
+from .. import _repr
 from . import _kernels as K
 from .base import Plant
 
@@ -52,7 +53,8 @@ class TwoLinkArm(Plant):
 
     def __repr__(self):
         return (f"TwoLinkArm(l1={self.l1:g}, l2={self.l2:g}, m1={self.m1:g}, m2={self.m2:g}, "
-                f"g={self.g:g}, Fv={list(self.Fv)}, Fc={list(self.Fc)}, payload={self.payload:g})")
+                f"g={self.g:g}, Fv={_repr.value(self.Fv)}, Fc={_repr.value(self.Fc)}, "
+                f"payload={self.payload:g})")
 
     def params(self) -> dict:
         """The arm's parameters by name (settable through the constructor)."""

@@ -18,6 +18,7 @@ from .figures import (
     joint_overview_figure,
     joint_zoom_figure,
     png_bytes,
+    result_figure,
     save_figure,
     zoom_figure,
 )
@@ -31,6 +32,7 @@ from .studies import (
 from .task_space import end_effector_figure
 
 __all__ = ["FORMATS", "STYLE", "case_figure", "zoom_figure", "joint_overview_figure",
-           "joint_zoom_figure", "metric_figure", "heatmap_figure", "tuning_step_figure",
-           "optuna_history_figure", "pareto_figure", "end_effector_figure", "design_figure",
-           "rt_check_figure", "delay_figure", "save_figure", "png_bytes"]
+           "joint_zoom_figure", "result_figure", "metric_figure", "heatmap_figure",
+           "tuning_step_figure", "optuna_history_figure", "pareto_figure",
+           "end_effector_figure", "design_figure", "rt_check_figure", "delay_figure",
+           "save_figure", "png_bytes"]

@@ -69,6 +69,7 @@ __all__ = [
     "zoom_figure",
     "joint_overview_figure",
     "joint_zoom_figure",
+    "result_figure",
     "save_figure",
     "png_bytes",
 ]
@@ -810,6 +811,27 @@ def joint_overview_figure(results: Mapping, *, title: str | None = None, torque_
         pairs.append((Line2D([], [], **_BOUND), "$K_{min}$, $K_{max}$"))
     _figure_legend(fig, pairs, title, ncol=4)
     return fig
+
+
+def result_figure(result, *, title: str | None = None, **kwargs) -> Figure:
+    """A quick look at one run (what :meth:`tdcontrol.Result.plot` draws): the
+    :func:`joint_overview_figure` of that run alone, one row per joint.
+
+    Args:
+        result: a :class:`~tdcontrol.simulation.Result`.
+        title: figure title; default the controller's name, status and duration.
+        **kwargs: passed on to :func:`joint_overview_figure` (``torque_limit``, ``events``,
+            ``width``...); ``startup`` defaults to None (nothing left out of the view).
+
+    Returns:
+        A :class:`matplotlib.figure.Figure`.
+    """
+    name = getattr(result, "controller", "") or "run"
+    kwargs.setdefault("startup", None)  # a quick look shows the start-up too
+    if title is None:
+        t = np.asarray(result.t)
+        title = f"{name}: {t[-1] - t[0]:g} s, status {getattr(result, 'status', 'ok')}"
+    return joint_overview_figure({name: result}, title=title, **kwargs)
 
 
 def joint_zoom_figure(results: Mapping, windows, *, title: str | None = None,

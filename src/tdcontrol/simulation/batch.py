@@ -32,6 +32,7 @@ import numba
 import numpy as np
 from numba import njit, prange
 
+from .. import _repr
 from .. import _validate as v
 from ..controllers.base import Controller
 from ..errors import ParameterError, ParameterTypeError, ShapeError
@@ -171,6 +172,19 @@ class BatchResult:
     def ok(self) -> np.ndarray:
         """Whether each run completed, shape (n_runs,)."""
         return self.status == "ok"
+
+    def __repr__(self) -> str:
+        n_ok = int(np.count_nonzero(self.ok))
+        lines = [f"BatchResult({self.n_runs} runs x {self.n} joints, {self.t.size} samples, "
+                 f"{n_ok} ok, {self.n_runs - n_ok} diverged, {self.wall_time:.3g} s)"]
+        if n_ok:
+            rmse = self.rmse[self.ok]
+            lines.append(f"  RMSE [rad] per joint: median {_repr.value(np.median(rmse, 0))}, "
+                         f"max {_repr.value(np.max(rmse, 0))}")
+        lines.append(f"  columns: {', '.join(self.keys())}")
+        if self.series:
+            lines.append(f"  series: {', '.join(self.series)}")
+        return "\n".join(lines)
 
     def keys(self) -> list:
         """The column names: the metrics, ``status``, ``n_samples``, ``message`` and

@@ -3,6 +3,7 @@ saved to and loaded from ``.npz`` files."""
 
 from __future__ import annotations
 
+import importlib
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -10,7 +11,8 @@ from pathlib import Path
 import numpy as np
 
 from .. import _atomic
-from ..errors import ResultFileError
+from .. import _repr
+from ..errors import MissingDependency, ResultFileError
 
 __all__ = ["Result", "RunInfo", "SERIES", "TASK_SERIES", "STATUSES", "RESULT_FORMAT_VERSION"]
 
@@ -120,6 +122,60 @@ class Result:
     def controller(self) -> str:
         """The controller's name (``"antsm"``...)."""
         return self.settings.get("controller", {}).get("name", "")
+
+    def __repr__(self) -> str:
+        duration = float(self.t[-1] - self.t[0]) if self.t.size else 0.0
+        lines = [f"Result({self.controller or 'run'}, n={self.n}, {self.t.size} samples, "
+                 f"{duration:g} s, status={self.status!r})"]
+        if self.message:
+            lines.append(f"  message: {self.message}")
+        if self.t.size:
+            rmse = np.sqrt(np.mean(self.error**2, axis=0))
+            peak = np.max(np.abs(self.tau), axis=0)
+            lines.append(f"  RMSE [rad]: {_repr.value(rmse)}; peak |tau| [N m]: "
+                         f"{_repr.value(peak)}")
+        made_for = {"case": self.info.case, "noise_variant": self.info.noise_variant,
+                    "label": self.info.label,
+                    "scenario": (self.info.scenario or {}).get("name")}
+        made_for = {k: x for k, x in made_for.items() if x is not None}
+        if made_for:
+            lines.append("  for: " + ", ".join(f"{k}={x!r}" for k, x in made_for.items()))
+        return "\n".join(lines)
+
+    def to_pandas(self):
+        """The time series as a long :class:`pandas.DataFrame`: one row per sample, joint and
+        signal, columns ``time`` [s], ``joint`` (1-based), ``signal`` (a name of
+        :data:`SERIES` other than ``t``) and ``value`` (in the signal's unit).
+
+        Raises:
+            MissingDependency: pandas is not installed (``pip install 'tdcontrol[pandas]'``).
+        """
+        try:
+            import pandas as pd
+        except ImportError:
+            raise MissingDependency(
+                "Result.to_pandas needs pandas: pip install 'tdcontrol[pandas]'") from None
+        names = SERIES[1:]
+        n_t, n = self.t.size, self.n
+        values = np.stack([getattr(self, name) for name in names])  # (signals, N+1, n)
+        return pd.DataFrame({
+            "time": np.tile(np.repeat(self.t, n), len(names)),
+            "joint": np.tile(np.arange(1, n + 1), n_t * len(names)),
+            "signal": pd.Categorical(np.repeat(names, n_t * n), categories=names),
+            "value": values.reshape(-1),
+        })
+
+    def plot(self, **kwargs):
+        """A quick look at this run: :func:`tdcontrol.plotting.result_figure` (tracking, error,
+        torque and, when the run has them, TDE error and ``K_hat``, per joint).
+
+        Returns:
+            A :class:`matplotlib.figure.Figure`.
+        """
+        # plotting sits above simulation in the layers, so it is looked up at call time
+        # rather than imported: Result stays usable without matplotlib's import cost.
+        plotting = importlib.import_module("tdcontrol.plotting")
+        return plotting.result_figure(self, **kwargs)
 
     def metrics(self, windows=None) -> dict:
         """:func:`tdcontrol.metrics.summary` of this run."""
