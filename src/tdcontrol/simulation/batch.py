@@ -123,9 +123,9 @@ class BatchResult:
     Attributes:
         t: sample times [s], shape (N+1,).
         reference: the shared reference, rows ``q_d, dq_d, ddq_d``, shape (N+1, 3, n).
-        rmse, rmse_after_1s, max_abs_error [rad]; iae [rad s]; ise [rad^2 s]; itae [rad s^2];
-            rms_torque, tau_total_variation, tde_error_rms [N m]; K_hat_mean, K_hat_max:
-            the metrics, each (n_runs, n).
+        rmse, rmse_after_1s, max_abs_error: the metrics, each (n_runs, n), in [rad]; so
+            are iae [rad s], ise [rad^2 s], itae [rad s^2], rms_torque, tau_total_variation,
+            tde_error_rms [N m], K_hat_mean and K_hat_max [rad/s^2].
         windows: ``{label: RMSE per run and joint (n_runs, n)}`` of the requested windows.
         status: ``"ok"`` or ``"diverged"`` per run, shape (n_runs,).
         message: what happened to each run (``""`` when it completed).

@@ -1,0 +1,53 @@
+site_name: tdcontrol
+site_description: Model-free trajectory tracking control of robot manipulators
+docs_dir: docs
+strict: true
+exclude_docs: |
+  gallery.py
+hooks:
+  - docs/gallery.py
+theme:
+  name: material
+  font: false          # no web fonts: the site builds and reads offline
+  features:
+    - navigation.sections
+    - content.code.copy
+nav:
+  - Home: index.md
+  - Getting started: getting-started.md
+  - Paper reproduction: reproduction.md
+  - Controllers and equations: equations.md
+  - Your own robot: own-robot.md
+  - Deployment: deployment.md
+  - Studies at scale: scale.md
+  - Command line: cli.md
+  - Reliability: reliability.md
+  - Gallery: gallery.md
+  - API reference: api.md
+markdown_extensions:
+  - admonition
+  - tables
+  - toc:
+      permalink: true
+  - pymdownx.highlight
+  - pymdownx.superfences
+plugins:
+  - search
+  - mkdocstrings:
+      handlers:
+        python:
+          paths: [src]
+          options:
+            docstring_style: google
+            docstring_options:
+              # The docstrings give types in the signature and group related arguments
+              # ("dpi, width, height: ..."), which griffe would report one by one.
+              warn_missing_types: false
+              warn_unknown_params: false
+            show_source: false
+            members_order: source
+            heading_level: 3
+validation:
+  links:
+    not_found: warn
+    anchors: warn

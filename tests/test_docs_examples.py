@@ -1,0 +1,138 @@
+"""Every example of README.md and docs/*.md runs as written.
+
+Each ```python block is a whole program: it runs in a fresh namespace, in a temporary working
+directory. A block preceded by ``<!-- requires: robots -->`` (or ``scale``) needs that extra and
+is skipped without it. Every shell line that starts with ``tdcontrol`` runs through the command
+line in this process, in a temporary directory holding a copy of ``examples/``, made short:
+``--duration 0.3`` is added to the commands that simulate, Optuna runs 2 trials of 2 draws,
+the benchmark runs its quickest section and the sweep spec is a reduced copy (one random point,
+two draws, 0.3 s runs). A line naming a placeholder server (``tcp://HOST:PORT``) cannot run and
+is listed as skipped.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import re
+import shlex
+import shutil
+from pathlib import Path
+
+import pytest
+from conftest import run_cli
+
+ROOT = Path(__file__).resolve().parents[1]
+DOCUMENTS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+FENCE = re.compile(r"^```(\w*)\s*$")
+REQUIRES = re.compile(r"<!--\s*requires:\s*([\w, ]+?)\s*-->")
+#: What an extra named in ``<!-- requires: ... -->`` must make importable.
+EXTRAS = {"robots": ("mujoco",), "scale": ("optuna", "dask", "pyarrow")}
+
+
+def code_blocks():
+    """``(document, line, language, code, extras required)`` of every fenced block."""
+    found = []
+    for doc in DOCUMENTS:
+        lines = doc.read_text(encoding="utf-8").splitlines()
+        i = 0
+        while i < len(lines):
+            m = FENCE.match(lines[i])
+            if not m:
+                i += 1
+                continue
+            start, lang = i + 1, m.group(1)
+            j = start
+            while not lines[j].startswith("```"):
+                j += 1
+            before = next((ln for ln in reversed(lines[:i]) if ln.strip()), "")
+            req = REQUIRES.search(before)
+            extras = tuple(x.strip() for x in req.group(1).split(",")) if req else ()
+            found.append((doc.relative_to(ROOT).as_posix(), start, lang,
+                          "\n".join(lines[start:j]), extras))
+            i = j + 1
+    return found
+
+
+def _skip_without(extras):
+    for extra in extras:
+        missing = [m for m in EXTRAS[extra] if importlib.util.find_spec(m) is None]
+        if missing:
+            pytest.skip(f"needs the extra {extra!r} ({', '.join(missing)} missing)")
+
+
+def _marks(extras):
+    return [getattr(pytest.mark, extra) for extra in extras]
+
+
+PYTHON = [pytest.param(code, extras, id=f"{doc}:{line}", marks=_marks(extras))
+          for doc, line, lang, code, extras in code_blocks() if lang == "python"]
+
+
+def shell_lines():
+    out = []
+    for doc, line, lang, code, extras in code_blocks():
+        if lang not in ("bash", "sh", "console"):
+            continue
+        for k, text in enumerate(code.splitlines()):
+            command = text.split("  #")[0].strip()
+            if command.startswith("tdcontrol "):
+                out.append(pytest.param(command, extras, id=f"{doc}:{line + k}",
+                                        marks=_marks(extras)))
+    return out
+
+
+SHELL = shell_lines()
+
+
+def test_the_documents_have_examples():
+    # A change to the fence syntax or to the documents' paths would silently run nothing.
+    assert len(PYTHON) >= 10 and len(SHELL) >= 10
+    assert any("README.md" in p.id for p in PYTHON)
+    assert any(p.id.startswith("docs/") for p in PYTHON)
+
+
+@pytest.mark.parametrize(("code", "extras"), PYTHON)
+def test_python_block_runs(code, extras, tmp_path, monkeypatch):
+    _skip_without(extras)
+    monkeypatch.chdir(tmp_path)
+    exec(compile(code, "<example>", "exec"), {"__name__": "__main__"})
+
+
+def _shorten(argv: list[str], cwd: Path) -> list[str]:
+    """The line's arguments made quick (see the module docstring)."""
+    argv = list(argv)
+    command = argv[0]
+    if command in ("reproduce", "run", "tune") and "--duration" not in argv:
+        argv += ["--duration", "0.3"]
+    for option, value in (("--trials", "2"), ("--mc-runs", "2")):
+        if option in argv:
+            argv[argv.index(option) + 1] = value
+    if command == "bench" and "--only" not in argv:
+        argv += ["--only", "step"]
+    if command == "sweep":
+        spec = cwd / argv[1]
+        text = spec.read_text(encoding="utf-8")
+        text = re.sub(r"(?m)^samples = \d+", "samples = 1", text)
+        text = re.sub(r"(?m)^runs = \d+", "runs = 2", text)
+        text = re.sub(r"(?m)^duration = [\d.]+", "duration = 0.3", text)
+        text = re.sub(r"(?m)^eta = \[.*\]", "eta = [5.0, 20.0]", text)
+        text = re.sub(r"(?m)^K_max = \[.*\]", "K_max = [10.0]", text)
+        spec.write_text(text, encoding="utf-8")
+    return argv
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("command", "extras"), SHELL)
+def test_shell_line_runs(command, extras, tmp_path, monkeypatch):
+    argv = shlex.split(command)[1:]
+    if any(a.startswith("tcp://HOST") for a in argv):
+        pytest.skip("names a placeholder scheduler address")
+    _skip_without(extras)
+    if argv[0] in ("tune", "sweep"):
+        _skip_without(("scale",))
+    if "--robot" in argv or "--robots" in argv:
+        _skip_without(("robots",))
+    shutil.copytree(ROOT / "examples", tmp_path / "examples")
+    monkeypatch.chdir(tmp_path)
+    status, out, err = run_cli(_shorten(argv, tmp_path))
+    assert status == 0, f"{command!r} exited {status}: {err.strip()[-800:]}"
