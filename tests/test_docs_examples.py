@@ -4,10 +4,10 @@ Each ```python block is a whole program: it runs in a fresh namespace, in a temp
 directory. A block preceded by ``<!-- requires: robots -->`` (or ``scale``) needs that extra and
 is skipped without it. Every shell line that starts with ``tdcontrol`` runs through the command
 line in this process, in a temporary directory holding a copy of ``examples/``, made short:
-``--duration 0.3`` is added to the commands that simulate, Optuna runs 2 trials of 2 draws,
-the benchmark runs its quickest section and the sweep spec is a reduced copy (one random point,
-two draws, 0.3 s runs). A line naming a placeholder server (``tcp://HOST:PORT``) cannot run and
-is listed as skipped.
+``--duration 0.3`` is added to the commands that simulate (2 s for tuning); Optuna runs 2
+trials of 2 draws, the benchmark runs its quickest section and the sweep spec is a reduced copy
+(one random point, two draws, 0.3 s runs). A line naming a placeholder server
+(``tcp://HOST:PORT``) cannot run and is listed as skipped.
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ import shutil
 from pathlib import Path
 
 import pytest
+
 from conftest import run_cli
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -102,8 +103,11 @@ def _shorten(argv: list[str], cwd: Path) -> list[str]:
     """The line's arguments made quick (see the module docstring)."""
     argv = list(argv)
     command = argv[0]
-    if command in ("reproduce", "run", "tune") and "--duration" not in argv:
+    if command in ("reproduce", "run") and "--duration" not in argv:
         argv += ["--duration", "0.3"]
+    if command == "tune" and "--duration" not in argv:
+        # Remark 1's chatter test needs a run past the start-up transient.
+        argv += ["--duration", "2"]
     for option, value in (("--trials", "2"), ("--mc-runs", "2")):
         if option in argv:
             argv[argv.index(option) + 1] = value

@@ -1,9 +1,9 @@
 """What every subcommand of ``tdcontrol`` shares: the parser whose errors are one line, the
 argument types, the progress display, tables, and the exit statuses.
 
-Exit status: 0 success; 1 a simulation diverged (its artefacts are still written) or an
-internal error; 2 bad arguments or input files (one line ``tdcontrol: error: ...`` on stderr,
-no traceback unless ``--debug``); 130 interrupted.
+Exit status: 0 success; 1 a simulation diverged (its artefacts are still written), a strict
+check failed or an internal error; 2 bad arguments or input files (one line
+``tdcontrol: error: ...`` on stderr, no traceback unless ``--debug``); 130 interrupted.
 """
 
 from __future__ import annotations
@@ -12,11 +12,14 @@ import argparse
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 from .._progress import ProgressBar
 
 PROG = "tdcontrol"
 EXIT_OK, EXIT_DIVERGED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+#: A check asked to be strict failed (``check-mbar --strict``): the status of a diverged run.
+EXIT_FAILED = EXIT_DIVERGED
 
 
 class UsageError(Exception):
@@ -52,6 +55,9 @@ class Command:
         description: the subcommand's ``--help`` text.
         configure: declares the arguments on the subcommand's parser.
         run: ``run(args) -> exit status``.
+        computes: whether it computes something; every such command takes ``--quiet`` and
+            ``--json`` (added by :func:`add_common`) and honours them through :func:`say`
+            and :func:`emit`.
     """
 
     name: str
@@ -59,6 +65,7 @@ class Command:
     description: str
     configure: Callable[[argparse.ArgumentParser], None]
     run: Callable[[argparse.Namespace], int]
+    computes: bool = True
 
 
 
@@ -98,9 +105,67 @@ def real(text: str) -> float:
         raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
 
 
-def add_common(parser: argparse.ArgumentParser) -> None:
+def add_common(parser: argparse.ArgumentParser, computes: bool = True) -> None:
+    """The options every subcommand shares: ``--debug``; and, for a command that computes,
+    ``--quiet`` (no progress display, no text on standard output) and ``--json`` (one JSON
+    document on standard output, nothing else there). An option the command declared itself
+    is left as it is."""
     parser.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                         help="show the full traceback of an error")
+    if not computes:
+        return
+    have = parser._option_string_actions  # noqa: SLF001 - argparse has no public lookup
+    if "--quiet" not in have:
+        parser.add_argument("--quiet", action="store_true",
+                            help="no progress display and no text on standard output")
+    if "--no-progress" not in have:
+        # What older versions of reproduce and sweep took: no progress display, text kept.
+        parser.add_argument("--no-progress", action="store_true", help=argparse.SUPPRESS)
+    if "--json" not in have:
+        parser.add_argument("--json", action="store_true",
+                            help="print one JSON document on standard output instead of text")
+
+
+def say(args, *values, file=None, **kwargs) -> None:
+    """``print`` for a command's text: silent with ``--quiet`` or ``--json`` (so that standard
+    output holds only the JSON document); text for another stream (warnings on standard
+    error) is always printed."""
+    if file is None and (getattr(args, "quiet", False) or getattr(args, "json", False)):
+        return
+    print(*values, file=file, **kwargs)
+
+
+def emit(args, document: dict) -> None:
+    """Print ``document`` as the one JSON document of a command run with ``--json``; NaN and
+    infinities become null (strict JSON has neither), arrays lists, paths strings."""
+    if getattr(args, "json", False):
+        import json
+
+        print(json.dumps(_jsonable(document), indent=2, allow_nan=False))
+
+
+def _jsonable(value):
+    import math
+    from pathlib import PurePath
+
+    import numpy as np
+
+    if isinstance(value, dict):
+        return {str(k): _jsonable(x) for k, x in value.items()}
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return [_jsonable(x) for x in value]
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, PurePath):
+        return str(value)
+    return value
+
+
+def default_out(command: str, what: str | None = None) -> Path:
+    """The default output folder of a command: ``tdcontrol-<command>[-<what>]``."""
+    return Path(f"tdcontrol-{command}" + (f"-{what}" if what else ""))
 
 
 def add_formats(parser: argparse.ArgumentParser) -> None:
@@ -111,11 +176,15 @@ def add_formats(parser: argparse.ArgumentParser) -> None:
                         help=f"figure formats, any of {', '.join(FORMATS)} (default: png)")
 
 
+def show_progress(args) -> bool:
+    """Whether a long command draws its progress (not with ``--quiet``)."""
+    return not (getattr(args, "quiet", False) or getattr(args, "no_progress", False))
+
+
 def progress(args) -> ProgressBar:
-    """The one progress display of every long command (silent with ``--quiet`` or
-    ``--no-progress``, and when standard error is not a terminal)."""
-    quiet = getattr(args, "quiet", False) or getattr(args, "no_progress", False)
-    return ProgressBar(sys.stderr, enabled=not quiet)
+    """The one progress display of every long command (silent with ``--quiet``, and when
+    standard error is not a terminal)."""
+    return ProgressBar(sys.stderr, enabled=show_progress(args))
 
 
 def text_table(rows: list[list[str]], header: list[str]) -> str:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from ._common import EXIT_DIVERGED, EXIT_OK, PROG, robot_run_command, text_table
+from ._common import EXIT_DIVERGED, EXIT_OK, PROG, emit, robot_run_command, say, text_table
 
 
 def run_task_robot(args, spec, controller: str, overrides: dict) -> int:
@@ -23,11 +23,13 @@ def run_task_robot(args, spec, controller: str, overrides: dict) -> int:
     rec = paths["document"]["controllers"][controller]
     rows = [[label, f"{val:.4f}"] for label, val in rec["position_rmse_mm"].items()]
     rows.append(["whole run", f"{rec['position_rmse_mm_whole_run']:.4f}"])
-    print(f"{spec.name} ({spec.title}), {controller}, {float(result.t[-1]):g} s, "
-          f"{result.status}")
-    print(text_table(rows, ["window", "position RMSE [mm]"]))
-    print(f"wrote {paths['metrics']}, the end-effector figure and results/{controller}.npz "
-          f"in {out}")
+    say(args, f"{spec.name} ({spec.title}), {controller}, {float(result.t[-1]):g} s, "
+              f"{result.status}")
+    say(args, text_table(rows, ["window", "position RMSE [mm]"]))
+    say(args, f"wrote {paths['metrics']}, the end-effector figure and "
+              f"results/{controller}.npz in {out}")
+    emit(args, {"command": "run", "out": out, "scenario": spec.name, "controller": controller,
+                "status": result.status, "message": result.message, "metrics": rec})
     if not result.ok:
         print(f"{PROG}: warning: diverged: {result.message}", file=sys.stderr)
         return EXIT_DIVERGED

@@ -4,14 +4,12 @@ side in one run."""
 from __future__ import annotations
 
 import argparse
-import json
 
 from ..studies import bench
-from ._common import EXIT_OK, Command
+from ._common import EXIT_OK, Command, emit, say
 
 
 def _configure(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--json", action="store_true", help="print one JSON document")
     p.add_argument("--quick", action="store_true",
                    help="fewer repetitions, fewer and shorter batch runs")
     p.add_argument("--only", nargs="+", choices=bench.SECTIONS, metavar="SECTION",
@@ -21,13 +19,11 @@ def _configure(p: argparse.ArgumentParser) -> None:
 
 def _run(args) -> int:
     def log(text):
-        if not args.json:
-            print(text, flush=True)
+        say(args, text, flush=True)
 
     report = bench.run_benchmarks(quick=args.quick, sections=args.only or bench.SECTIONS,
                                   c_source=args.c_source, log=log)
-    if args.json:
-        print(json.dumps(report, indent=2))
+    emit(args, report)
     return EXIT_OK
 
 

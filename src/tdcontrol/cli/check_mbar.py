@@ -6,9 +6,11 @@ import argparse
 
 from .. import _validate as v
 from ._common import (
+    EXIT_FAILED,
     EXIT_OK,
     Command,
     UsageError,
+    emit,
     nonnegative_int,
     positive_int,
     real,
@@ -37,7 +39,8 @@ def _configure_check_mbar(p: argparse.ArgumentParser) -> None:
     p.add_argument("--measure", choices=("norm", "spectral"), default="norm",
                    help="norm: ||I - M^-1 M_bar||_2, the paper's sufficient condition; "
                         "spectral: its spectral radius (default: norm)")
-    p.add_argument("--json", action="store_true", help="print one JSON document instead")
+    p.add_argument("--strict", action="store_true",
+                   help="exit with status 1 when the TDE condition fails (for scripts and CI)")
 
 
 def _numbers(tokens, what: str) -> list[float]:
@@ -98,8 +101,6 @@ def _mbar_bounds(tokens, robot: str, plant):
 
 
 def _run_check_mbar(args) -> int:
-    import json
-
     import numpy as np
 
     from ..analysis import suggest_M_bar, tde_condition
@@ -133,9 +134,10 @@ def _run_check_mbar(args) -> int:
                        "margin": args.margin, "target": sug.target, "ok": sug.ok,
                        "poles": list(sug.poles), "worst_pole": sug.worst_pole},
     }
-    if args.json:
-        print(json.dumps(doc, indent=2, allow_nan=False))
-        return EXIT_OK
+    status = EXIT_FAILED if args.strict and not cond.ok else EXIT_OK
+    if args.json or args.quiet:
+        emit(args, doc)
+        return status
     symbol = "||I - M(q)^-1 M_bar||_2" if args.measure == "norm" else "rho(I - M(q)^-1 M_bar)"
     fmt = " ".join
     print(f"TDE condition on {args.robot} ({plant.n} joints): {args.samples} configurations "
@@ -156,7 +158,7 @@ def _run_check_mbar(args) -> int:
           f"{sug.poles[1]:.4f}], target 1 - {args.margin:g} = {sug.target:g}: {met})")
     print("a sampled maximum is a lower bound of the maximum over the whole region: use "
           "enough samples")
-    return EXIT_OK
+    return status
 
 
 COMMAND = Command(
@@ -166,5 +168,6 @@ COMMAND = Command(
     "tdcontrol.analysis.suggest_M_bar (minimising the measure shown, every sampled-loop pole "
     "above -0.5) with its pole range, whether the condition is below 1 and the worst "
     "configuration. Works on the paper's two-link arm without MuJoCo. Exit status 0 "
-    "either way: read 'ok' in the --json output.",
+    "either way (read 'ok' in the --json output), or 1 with --strict when the condition "
+    "fails.",
     _configure_check_mbar, _run_check_mbar)

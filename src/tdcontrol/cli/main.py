@@ -5,8 +5,9 @@ Subcommands are listed in :data:`COMMANDS`; each module of this package gives on
 subcommand ends here: bad input is one line ``tdcontrol: error: ...`` on stderr and exit
 status 2, the full traceback only with ``--debug`` (before or after the subcommand's name).
 
-Exit status: 0 success; 1 a simulation diverged (its artefacts are still written) or an
-internal error; 2 bad arguments or input files; 130 interrupted.
+Exit status: 0 success; 1 a simulation diverged (its artefacts are still written), a strict
+check failed (``check-mbar --strict``) or an internal error; 2 bad arguments or input files;
+130 interrupted.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ import sys
 
 from .._version import __version__
 from ..errors import TdcontrolError
-from . import bench, check_mbar, design, export_c, reproduce, rt_check, run, sweep, tune
+from . import bench, check_mbar, completion, design, export_c, reproduce, rt_check, run, sweep, tune
 from ._common import (
     EXIT_DIVERGED,
     EXIT_INTERRUPTED,
@@ -32,7 +33,8 @@ from ._common import (
 __all__ = ["main", "COMMANDS", "Command", "PROG"]
 
 COMMANDS = (reproduce.COMMAND, run.COMMAND, check_mbar.COMMAND, design.COMMAND, bench.COMMAND,
-            tune.COMMAND, sweep.COMMAND, export_c.COMMAND, rt_check.COMMAND)
+            tune.COMMAND, sweep.COMMAND, export_c.COMMAND, rt_check.COMMAND,
+            completion.COMMAND)
 
 
 def _build_parser() -> tuple[Parser, dict]:
@@ -51,8 +53,10 @@ def _build_parser() -> tuple[Parser, dict]:
         p = sub.add_parser(cmd.name, help=cmd.help, description=cmd.description,
                            allow_abbrev=False, formatter_class=HelpFormatter)
         cmd.configure(p)
-        add_common(p)
+        add_common(p, cmd.computes)
         subparsers[cmd.name] = p
+    # For the commands that describe the command line itself (completion).
+    parser.set_defaults(_parsers=(parser, subparsers))
     return parser, subparsers
 
 

@@ -8,6 +8,8 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 from ..errors import MissingDependency
 from ._common import (
     EXIT_DIVERGED,
@@ -16,9 +18,11 @@ from ._common import (
     Command,
     add_formats,
     deg_pair,
+    emit,
     nonnegative_int,
     positive_float,
     progress,
+    say,
     text_table,
 )
 
@@ -49,8 +53,6 @@ def _configure_reproduce(p: argparse.ArgumentParser) -> None:
                         "DIR/<scenario>/ and a Robots section of the report; needs pip "
                         "install 'tdcontrol[robots]'; --duration applies to them too (each "
                         "lasts 10 s)")
-    p.add_argument("--no-progress", action="store_true",
-                   help="no progress bar (it is shown only on a terminal anyway)")
 
 
 def _run_reproduce(args) -> int:
@@ -68,38 +70,45 @@ def _run_reproduce(args) -> int:
                    controllers=args.controllers, duration=args.duration, seed=args.seed,
                    robots=args.robots, progress=progress(args))
     elapsed = time.perf_counter() - start
-    rows = []
-    diverged = []
+    rows, runs_doc, diverged = [], [], []
     for rs in st.sets:
         for name, res in rs.results.items():
             rec = res.metrics(windows=None) if res.ok else None
             peak = " / ".join(f"{abs(res.tau[:, j]).max():.1f}" for j in range(res.n))
             rows.append([rs.key, name, deg_pair(rec["rmse"]) if rec else "n/a",
                          deg_pair(rec["rmse_after_1s"]) if rec else "n/a", peak, res.status])
+            runs_doc.append({"set": rs.key, "controller": name, "status": res.status,
+                             "message": res.message,
+                             "rmse_rad": rec["rmse"] if rec else None,
+                             "rmse_after_1s_rad": rec["rmse_after_1s"] if rec else None,
+                             "max_abs_tau_Nm": np.abs(res.tau).max(axis=0)})
             if not res.ok:
                 diverged.append(f"{rs.key} {name}: {res.message}")
-    print(text_table(rows, ["set", "controller", "RMSE j1/j2 [deg]", "RMSE t>=1s [deg]",
+    say(args, text_table(rows, ["set", "controller", "RMSE j1/j2 [deg]", "RMSE t>=1s [deg]",
                         "max|tau| j1/j2 [N m]", "status"]))
-    print()
+    say(args)
     claim_rows = []
     for claim in st.claims["claims"]:
         verdicts = ", ".join(f"{k}: {vd['verdict']}" for k, vd in claim["verdicts"].items())
         claim_rows.append([f"claim {claim['id']}", verdicts or "not concerned"])
-    print(text_table(claim_rows, ["paper claim", "verdict per set (see report.md)"]))
-    print()
+    say(args, text_table(claim_rows, ["paper claim", "verdict per set (see report.md)"]))
+    say(args)
     if st.robots:
-        diverged += _print_robots(st.robots)
-        print()
+        diverged += _print_robots(args, st.robots)
+        say(args)
     if st.task_robots:
-        diverged += _print_task_robots(st.task_robots)
-        print()
+        diverged += _print_task_robots(args, st.task_robots)
+        say(args)
     robot_sets = (*st.robots, *st.task_robots)
     runs = sum(len(s.results) for s in st.sets) + sum(len(s.results) for s in robot_sets)
     wall = st.wall_time + sum(s.wall_time for s in robot_sets)
-    print(f"{runs} runs simulated in {wall:.1f} s, {elapsed:.1f} s in all; report: "
+    say(args, f"{runs} runs simulated in {wall:.1f} s, {elapsed:.1f} s in all; report: "
           f"{args.out / 'report.html'}")
+    emit(args, {"command": "reproduce", "out": args.out, "runs": runs_doc,
+                "claims": st.claims, "robots": [_robot_doc(ss) for ss in robot_sets],
+                "report": args.out / "report.html", "wall_time_s": elapsed})
     for line in diverged:
-        print(f"{PROG}: warning: diverged: {line}", file=sys.stderr)
+        say(args, f"{PROG}: warning: diverged: {line}", file=sys.stderr)
     return EXIT_DIVERGED if diverged else EXIT_OK
 
 
@@ -128,16 +137,17 @@ def _robot_rows(scenario_sets) -> tuple[list, list, list]:
     return rows, diverged, best
 
 
-def _print_robots(scenario_sets) -> list[str]:
+def _print_robots(args, scenario_sets) -> list[str]:
     rows, diverged, best = _robot_rows(scenario_sets)
-    print(text_table(rows, ["scenario", "controller", "RMSE over all joints [deg] per window",
-                        "saturated", "status"]))
+    say(args, text_table(rows, ["scenario", "controller",
+                                "RMSE over all joints [deg] per window", "saturated",
+                                "status"]))
     for line in best:
-        print(line)
+        say(args, line)
     return diverged
 
 
-def _print_task_robots(task_sets) -> list[str]:
+def _print_task_robots(args, task_sets) -> list[str]:
     """The table of the task-space scenarios (Cartesian position RMSE per window [mm])."""
     from ..studies.task_space import task_scenario_document
 
@@ -149,9 +159,16 @@ def _print_task_robots(task_sets) -> list[str]:
             rows.append([ts.name, name, cells, rec["status"]])
             if rec["status"] != "ok":
                 diverged.append(f"{ts.name} {name}: {rec['message']}")
-    print(text_table(rows, ["scenario", "controller", "position RMSE [mm] per window",
-                            "status"]))
+    say(args, text_table(rows, ["scenario", "controller", "position RMSE [mm] per window",
+                                "status"]))
     return diverged
+
+
+def _robot_doc(ss) -> dict:
+    """A robot scenario's runs for the JSON document."""
+    return {"scenario": ss.name,
+            "runs": [{"controller": name, "status": res.status, "message": res.message}
+                     for name, res in ss.results.items()]}
 
 
 COMMAND = Command(

@@ -19,8 +19,10 @@ from ._common import (
     UsageError,
     add_formats,
     deg_pair,
+    emit,
     positive_float,
     robot_run_command,
+    say,
     text_table,
 )
 
@@ -99,14 +101,16 @@ def _run_run(args) -> int:
                           window_names=None, title=f"{cfg.label} ({name})")
     _atomic.write_text(out / "run.toml", config.dumps(doc))
     rec = paths["document"]["controllers"][name]
-    print(text_table([[cfg.label, name, deg_pair(rec["rmse"]), deg_pair(rec["rmse_after_1s"]),
+    say(args, text_table([[cfg.label, name, deg_pair(rec["rmse"]), deg_pair(rec["rmse_after_1s"]),
                    " / ".join(f"{abs(result.tau[:, j]).max():.1f}" for j in range(result.n)),
                    result.status]],
                  ["run", "controller", "RMSE j1/j2 [deg]", "RMSE t>=1s [deg]",
                   "max|tau| j1/j2 [N m]", "status"]))
-    print(f"wrote {paths['metrics']}, figures and results/{name}.npz in {out}")
+    say(args, f"wrote {paths['metrics']}, figures and results/{name}.npz in {out}")
+    emit(args, {"command": "run", "out": out, "label": cfg.label, "controller": name,
+                "status": result.status, "message": result.message, "metrics": rec})
     if not result.ok:
-        print(f"{PROG}: warning: diverged: {result.message}", file=sys.stderr)
+        say(args, f"{PROG}: warning: diverged: {result.message}", file=sys.stderr)
         return EXIT_DIVERGED
     return EXIT_OK
 
@@ -206,13 +210,15 @@ def _run_robot(args) -> int:
             "rmse" if w["window"] == "whole run" else "rmse_after_1s"]
         rows.append([w["window"], deg_pair(per_joint),
                      f"{math.degrees(w['ranking'][0][1]):.4f}"])
-    print(f"{name} ({spec.title}), {controller}, {ss.duration:g} s, {result.status}; "
+    say(args, f"{name} ({spec.title}), {controller}, {ss.duration:g} s, {result.status}; "
           f"saturated {max(rec['saturation_fraction'] or [0.0]):.1%} of the samples")
-    print(text_table(rows, ["window", "RMSE per joint [deg]", "all joints [deg]"]))
-    print(f"wrote {paths['metrics']}, report.html, figures and results/{controller}.npz "
-          f"in {out}")
+    say(args, text_table(rows, ["window", "RMSE per joint [deg]", "all joints [deg]"]))
+    say(args, f"wrote {paths['metrics']}, report.html, figures and results/{controller}.npz "
+              f"in {out}")
+    emit(args, {"command": "run", "out": out, "scenario": name, "controller": controller,
+                "status": result.status, "message": result.message, "metrics": rec})
     if not result.ok:
-        print(f"{PROG}: warning: diverged: {result.message}", file=sys.stderr)
+        say(args, f"{PROG}: warning: diverged: {result.message}", file=sys.stderr)
         return EXIT_DIVERGED
     return EXIT_OK
 

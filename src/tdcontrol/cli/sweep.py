@@ -9,7 +9,7 @@ from pathlib import Path
 
 from ..errors import ParameterError
 from ..studies import runner, sweep
-from ._common import EXIT_INTERRUPTED, EXIT_OK, PROG, Command
+from ._common import EXIT_INTERRUPTED, EXIT_OK, PROG, Command, default_out, emit, say, show_progress
 
 DEFAULT_CHUNK_SIZE = sweep.DEFAULT_CHUNK_SIZE
 
@@ -36,8 +36,6 @@ def _configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--metric", default=None,
                    help="metric of the plots (default: the spec's [plot] metric, else rmse)")
     p.add_argument("--no-plots", action="store_true", help="skip the plots")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--quiet", action="store_true", help="no progress bar (as --no-progress)")
 
 
 
@@ -51,21 +49,26 @@ def _run(args) -> int:
             and args.metric not in runner.COMBINED_METRICS + runner.metric_columns()):
         raise ParameterError(f"--metric must be one of {', '.join(runner.COMBINED_METRICS)} or "
                              f"a metric column such as rmse_j1, got {args.metric!r}")
-    out = Path(args.out) if args.out else Path(f"sweep-{spec.name}")
+    out = Path(args.out) if args.out else default_out("sweep", spec.name)
     try:
         report = sweep.run_sweep(spec, out, chunk_size=args.chunk_size,
                                  scheduler=args.scheduler, n_workers=args.dask_local,
-                                 progress=not (args.no_progress or args.quiet))
+                                 progress=show_progress(args))
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted; rerun the same command to resume", file=sys.stderr)
         return EXIT_INTERRUPTED
     plots = [] if args.no_plots else sweep.plot_sweep(out, metric=args.metric or spec.plot_metric)
-    print(f"sweep {spec.name}: {report.n_runs} runs in {report.n_chunks} chunks "
+    say(args, f"sweep {spec.name}: {report.n_runs} runs in {report.n_chunks} chunks "
           f"({report.chunks_skipped} already done); ran {report.runs_run} runs in "
           f"{report.wall_time:.1f} s ({report.runs_per_second:.1f} runs/s)")
-    print(f"results: {out / 'runs'}")
+    say(args, f"results: {out / 'runs'}")
     if plots:
-        print(f"plots: {out / 'plots'} ({len(plots)} files)")
+        say(args, f"plots: {out / 'plots'} ({len(plots)} files)")
+    emit(args, {"command": "sweep", "out": out, "name": spec.name, "n_runs": report.n_runs,
+                "n_chunks": report.n_chunks, "chunks_skipped": report.chunks_skipped,
+                "runs_run": report.runs_run, "wall_time_s": report.wall_time,
+                "runs_per_second": report.runs_per_second, "results": out / "runs",
+                "plots": plots})
     return EXIT_OK
 
 

@@ -4,12 +4,13 @@ objective (:mod:`tdcontrol.studies.tuning`)."""
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from ..cases import paper
 from ..errors import ParameterError
 from ..studies import tuning
-from ._common import EXIT_OK, Command
+from ._common import EXIT_OK, Command, default_out, emit, say
 
 
 def _configure(p: argparse.ArgumentParser) -> None:
@@ -62,7 +63,7 @@ def _configure(p: argparse.ArgumentParser) -> None:
                    help="constraint: mean torque total variation at most NM N m (trials "
                         "above are infeasible)")
     o.add_argument("--seed", type=int, default=0, help="seed of the sampler (TPE)")
-    p.add_argument("--quiet", action="store_true", help="no line per step or trial")
+    p.add_argument("--quiet", action="store_true", help="no line per step or trial, no summary")
 
 
 
@@ -70,17 +71,23 @@ def _configure(p: argparse.ArgumentParser) -> None:
 def _run(args) -> int:
     if args.dask_local is not None and args.dask_local < 1:
         raise ParameterError(f"--dask-local must be >= 1, got {args.dask_local}")
-    log = None if args.quiet else (lambda line: print(line, flush=True))
-    out = Path(args.out) if args.out else Path(f"tune-{args.procedure}-case{args.case}")
+    # With --json the lines per step go to standard error: standard output holds the document.
+    stream = sys.stderr if args.json else sys.stdout
+    log = None if args.quiet else (lambda line: print(line, file=stream, flush=True))
+    out = Path(args.out) if args.out else default_out("tune", f"{args.procedure}-case{args.case}")
     with tuning.quiet_optuna():
         if args.procedure == "remark1":
             res = tuning.remark1(args.case, objective=args.objective, degrade=args.degrade,
                                  chatter=args.chatter, duration=args.duration, out=out,
                                  scheduler=args.scheduler, n_workers=args.dask_local, log=log)
-            print(f"remark1 on case {res.case}: {res.n_runs} runs in {res.wall_time:.1f} s; "
+            say(args, f"remark1 on case {res.case}: {res.n_runs} runs in {res.wall_time:.1f} s; "
                   f"{res.objective} tuned {res.final_value:.5g}, paper's parameters "
                   f"{res.paper_value:.5g}")
-            print(f"tuned parameters: {res.files['remark1.toml']}")
+            say(args, f"tuned parameters: {res.files['remark1.toml']}")
+            emit(args, {"command": "tune", "procedure": "remark1", "out": out,
+                        "case": res.case, "n_runs": res.n_runs, "wall_time_s": res.wall_time,
+                        "objective": res.objective, "tuned_value": res.final_value,
+                        "paper_value": res.paper_value, "files": res.files})
             return EXIT_OK
         for flag, val, low in (("--trials", args.trials, 0), ("--mc-runs", args.mc_runs, 1)):
             if val < low:
@@ -92,15 +99,22 @@ def _run(args) -> int:
                               duration=args.duration, seed=args.seed, max_tv=args.max_tv,
                               scheduler=args.scheduler, n_workers=args.dask_local, log=log)
     if res.n_trials:
-        print(f"optuna study {res.study_name!r}: {res.n_trials} completed trials in "
+        say(args, f"optuna study {res.study_name!r}: {res.n_trials} completed trials in "
               f"{res.storage}; robust objective: paper's parameters "
               f"{res.start[0]:.5g} (torque TV {res.start_tv:.4g} N m), best "
               f"{res.best[0]:.5g} (trial {res.best_number}, torque TV "
               f"{res.best_tv:.4g} N m)"
               + ("" if res.best_feasible else "; no trial met --max-tv yet"))
-        print(f"best parameters: {res.files['optuna.toml']}")
+        say(args, f"best parameters: {res.files['optuna.toml']}")
     else:
-        print(f"optuna study {res.study_name!r}: no completed trial yet")
+        say(args, f"optuna study {res.study_name!r}: no completed trial yet")
+    emit(args, {"command": "tune", "procedure": "optuna", "out": out,
+                "study_name": res.study_name, "storage": str(res.storage),
+                "n_trials": res.n_trials,
+                "start": list(res.start) if res.n_trials else None,
+                "best": list(res.best) if res.n_trials else None,
+                "best_trial": res.best_number if res.n_trials else None,
+                "files": res.files})
     return EXIT_OK
 
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import _validate as v
 from .. import _repr
+from .. import _validate as v
 from . import _kernels as K
 from .base import Plant
 

@@ -10,8 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import _atomic
-from .. import _repr
+from .. import _atomic, _repr
 from ..errors import MissingDependency, ResultFileError
 
 __all__ = ["Result", "RunInfo", "SERIES", "TASK_SERIES", "STATUSES", "RESULT_FORMAT_VERSION"]

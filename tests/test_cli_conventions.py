@@ -1,0 +1,96 @@
+"""Conventions every subcommand keeps, checked on :data:`tdcontrol.cli.COMMANDS` so that
+commands added later are held to them: ``--quiet`` and ``--json`` on every command that
+computes, errors pointing to the subcommand's help, one JSON document on standard output."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+
+import pytest
+
+from conftest import run_cli
+from tdcontrol import cli
+from tdcontrol.cli.main import _build_parser
+
+
+def _options(parser) -> set:
+    return {s for a in parser._actions for s in a.option_strings}
+
+
+@pytest.mark.parametrize("command", [c.name for c in cli.COMMANDS])
+def test_every_computing_command_takes_quiet_and_json(command):
+    _, subparsers = _build_parser()
+    cmd = next(c for c in cli.COMMANDS if c.name == command)
+    options = _options(subparsers[command])
+    if cmd.computes:
+        assert {"--quiet", "--json", "--debug"} <= options
+    else:
+        assert "--debug" in options
+
+
+@pytest.mark.parametrize("command", [c.name for c in cli.COMMANDS])
+def test_a_bad_option_points_to_the_subcommand_help(command):
+    status, out, err = run_cli([command, "--no-such-option"])
+    assert status == 2 and out == ""
+    # One line; a missing required argument may be reported first, either way the line
+    # points to the subcommand's help.
+    assert err.startswith("tdcontrol: error: ") and err.count("\n") == 1
+    assert err.endswith(f"(see 'tdcontrol {command} --help')\n")
+
+
+def test_version():
+    from tdcontrol import __version__
+
+    status, out, _ = run_cli(["--version"])
+    assert status == 0 and out == f"tdcontrol {__version__}\n"
+
+
+def test_run_json_is_one_document_and_quiet_prints_nothing(tmp_path):
+    status, out, err = run_cli(["run", "--case", "1", "--duration", "0.2", "--json",
+                                "--out", str(tmp_path / "a")])
+    assert status == 0
+    doc = json.loads(out)  # the whole of stdout is one document
+    assert doc["command"] == "run" and doc["status"] == "ok" and doc["controller"] == "antsm"
+    assert len(doc["metrics"]["rmse"]) == 2 and doc["metrics"]["rmse"][0] > 0
+    status, out, _ = run_cli(["run", "--case", "1", "--duration", "0.2", "--quiet",
+                              "--out", str(tmp_path / "b")])
+    assert status == 0 and out == ""
+    assert (tmp_path / "b" / "metrics.json").is_file()
+
+
+def test_check_mbar_strict_exits_1_when_the_condition_fails():
+    base = ["check-mbar", "--robot", "two-link", "--samples", "50"]
+    status, out, _ = run_cli([*base, "--M-bar", "5", "--strict", "--json"])
+    assert status == 1 and json.loads(out)["ok"] is False
+    status, out, _ = run_cli([*base, "--M-bar", "5", "--json"])
+    assert status == 0 and json.loads(out)["ok"] is False  # not strict: read 'ok'
+    status, out, _ = run_cli([*base, "--strict", "--json"])  # the suggestion meets it
+    assert status == 0 and json.loads(out)["ok"] is True
+
+
+@pytest.mark.parametrize("shell", ["bash", "zsh"])
+def test_completion_script_knows_every_command_and_option(shell):
+    status, out, _ = run_cli(["completion", shell])
+    assert status == 0
+    for cmd in cli.COMMANDS:
+        assert cmd.name in out
+    assert "--noise-variant" in out and "--strict" in out
+    assert '"1 2 3"' in out  # the choices of --case
+    binary = shutil.which(shell)
+    if binary is None:
+        pytest.skip(f"no {shell} to check the syntax with")
+    check = subprocess.run([binary, "-n"], input=out, text=True, capture_output=True)
+    assert check.returncode == 0, check.stderr
+
+
+def test_bash_completion_completes_a_subcommand_option():
+    bash = shutil.which("bash")
+    if bash is None:
+        pytest.skip("no bash")
+    _, script, _ = run_cli(["completion", "bash"])
+    probe = script + ('COMP_WORDS=(tdcontrol check-mbar --st); COMP_CWORD=2; _tdcontrol; '
+                      'echo "${COMPREPLY[@]}"\n')
+    done = subprocess.run([bash, "-c", probe], text=True, capture_output=True)
+    assert done.stdout.split() == ["--strict"]
