@@ -269,3 +269,54 @@ def test_claim3_no_noise_in_the_torque_is_not_noisy():
     v = claim3_for(0.0)["case2"]
     assert not v["torque_noisy"] and v["bounded"] and v["no_chattering"]
     assert v["controllers"]["ntsm"]["tv_ratio"] == pytest.approx([1.0, 1.0])
+
+
+def test_claims_json_carries_units_version_time_and_settings(tmp_path):
+    """Every number of claims.json sits under a key that names its unit, or is one of the
+    dimensionless kinds the format lists; the in-memory claims keep their names."""
+    import datetime
+    import json
+
+    from tdcontrol import __version__
+    from tdcontrol.studies.claims import UNITS
+    from tdcontrol.studies.reproduce import reproduce
+
+    st = reproduce(tmp_path, cases=(1, 2), noise_variants=("B",), duration=1.5,
+                   controllers=("antsm", "cntsm", "ntsm", "tdc"))
+    doc = json.loads((tmp_path / "claims.json").read_text())
+    assert doc["tdcontrol_version"] == __version__
+    written = datetime.datetime.fromisoformat(doc["written_at_utc"])
+    assert written.tzinfo is not None
+    assert abs((datetime.datetime.now(datetime.timezone.utc) - written).total_seconds()) < 3600
+    assert doc["settings"]["sets"] == ["case1", "case2-noiseB"]
+    assert doc["settings"]["dt_s"] == 0.001 and doc["settings"]["duration_s"] == 1.5
+    dimensionless = ("id", "joint", "wins", "n_comparisons", "rises", "falls_back",
+                     "n_event_checks", "substeps", "seed", "cases", "track_well_deg")
+    unitless = []
+
+    def walk(value, path):
+        if isinstance(value, dict):
+            for k, x in value.items():
+                walk(x, [*path, k])
+        elif isinstance(value, list):
+            for x in value:
+                walk(x, path)
+        elif isinstance(value, (int, float)) and not isinstance(value, bool):
+            keys = [str(k) for k in path]
+            if any(k.endswith(tuple(UNITS)) for k in keys):
+                return
+            last = keys[-1]
+            if (last in dimensionless or last.startswith(("share_", "increases_", "decreases_"))
+                    or last.endswith(("_ratio", "_factor", "_share"))):
+                return
+            unitless.append(".".join(keys))
+
+    walk(doc, [])
+    assert unitless == []
+    c1 = doc["claims"][0]["verdicts"]["case1"]
+    assert "antsm_rad" in c1["comparisons"][0] and "antsm" in c1["rmse_deg"]
+    assert c1["comparisons"][0]["antsm_rad"] == st.claims["claims"][0]["verdicts"]["case1"][
+        "comparisons"][0]["antsm"]
+    c3 = doc["claims"][2]["verdicts"]["case2-noiseB"]["controllers"]["antsm"]
+    assert "max_abs_tau_Nm" in c3 and "peak_ratio" in c3
+    assert doc["thresholds"]["event_window_s"] == 1.0

@@ -105,7 +105,10 @@ def _run_reproduce(args) -> int:
     say(args, f"{runs} runs simulated in {wall:.1f} s, {elapsed:.1f} s in all; report: "
           f"{args.out / 'report.html'}")
     emit(args, {"command": "reproduce", "out": args.out, "runs": runs_doc,
-                "claims": st.claims, "robots": [_robot_doc(ss) for ss in robot_sets],
+                "verdicts": {str(c["id"]): {k: vd["verdict"] for k, vd in c["verdicts"].items()}
+                             for c in st.claims["claims"]},
+                "claims": args.out / "claims.json",
+                "robots": [_robot_doc(ss) for ss in robot_sets],
                 "report": args.out / "report.html", "wall_time_s": elapsed})
     for line in diverged:
         say(args, f"{PROG}: warning: diverged: {line}", file=sys.stderr)

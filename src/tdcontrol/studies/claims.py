@@ -13,7 +13,8 @@ import numpy as np
 from ..cases import paper
 from .documents import record
 
-__all__ = ["THRESHOLDS", "evaluate_claims", "PAPER_CONTROLLERS"]
+__all__ = ["THRESHOLDS", "evaluate_claims", "PAPER_CONTROLLERS", "claims_file", "UNITS",
+           "UNIT_KEYS"]
 
 #: The three controllers the paper compares; its claims are about these.
 PAPER_CONTROLLERS = ("antsm", "cntsm", "ntsm")
@@ -267,3 +268,62 @@ def evaluate_claims(study) -> dict:
             claims[2]["verdicts"][rs.key] = _claim3(rs, clean)
     return {"thresholds": dict(THRESHOLDS), "shortened": any(rs.shortened for rs in study.sets),
             "claims": claims}
+
+
+#: What the suffix of a key of ``claims.json`` says about the numbers under it.
+UNITS = {"_rad": "rad", "_deg": "deg", "_s": "s", "_Nm": "N m", "_rad_s2": "rad/s^2"}
+
+#: The keys of :func:`evaluate_claims` that carry a unit, and their names in ``claims.json``
+#: (the unit as a suffix, see :data:`UNITS`). Every other number is dimensionless: a count
+#: (``wins``, ``rises``), a share of samples or events (``share_*``, ``increases_*``), a ratio
+#: of two quantities of the same unit (``*_ratio``, ``*_factor``) or an index (``id``,
+#: ``joint``).
+UNIT_KEYS = {
+    "antsm": "antsm_rad", "best_other_value": "best_other_value_rad", "rmse": "rmse_rad",
+    "K_min": "K_min_rad_s2", "K_max": "K_max_rad_s2", "Delta": "Delta_rad",
+    "K_hat_min": "K_hat_min_rad_s2", "K_hat_max": "K_hat_max_rad_s2", "t": "t_s",
+    "K_at_event": "K_at_event_rad_s2", "peak": "peak_rad_s2",
+    "lowest_after_peak": "lowest_after_peak_rad_s2",
+    "max_abs_tau": "max_abs_tau_Nm", "max_abs_tau_noise_free": "max_abs_tau_noise_free_Nm",
+    "total_variation": "total_variation_Nm",
+    "total_variation_noise_free": "total_variation_noise_free_Nm",
+    "event_window": "event_window_s", "bound_tolerance": "bound_tolerance_rad_s2",
+}
+
+
+def _with_units(value, parent: str = ""):
+    """``value`` with the keys of :data:`UNIT_KEYS` renamed, at every depth. Keys under a key
+    that already names its unit (``rmse_deg: {controller: [...]}``) are names, kept; the one
+    controller name that is the key of a number, ``antsm`` in claim 1's ``comparisons``, is
+    renamed there only."""
+    if isinstance(value, list):
+        return [_with_units(x, parent) for x in value]
+    if not isinstance(value, dict):
+        return value
+    if any(parent.endswith(suffix) for suffix in UNITS):
+        return value
+    out = {}
+    for k, x in value.items():
+        name = k
+        if not isinstance(x, dict) and (k != "antsm" or parent == "comparisons"):
+            name = UNIT_KEYS.get(k, k)
+        out[name] = _with_units(x, k)
+    return out
+
+
+def claims_file(claims: dict, *, version: str, settings: dict, written_at: str) -> dict:
+    """The document ``claims.json`` holds: the output of :func:`evaluate_claims` with the unit
+    of every number in its key (:data:`UNITS`), the tdcontrol version, when it was written and
+    the settings of the study.
+
+    Args:
+        claims: the output of :func:`evaluate_claims`.
+        version: the tdcontrol version.
+        settings: the study's settings (JSON-able).
+        written_at: the time it is written, ISO 8601 in UTC.
+    """
+    return {"format": "tdcontrol.claims", "tdcontrol_version": version,
+            "written_at_utc": written_at, "settings": settings,
+            "units": {f"*{suffix}": unit for suffix, unit in UNITS.items()}
+            | {"other numbers": "dimensionless (counts, shares, ratios, indices)"},
+            **_with_units(claims)}

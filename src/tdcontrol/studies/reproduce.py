@@ -41,6 +41,7 @@ each window.
 from __future__ import annotations
 
 import dataclasses
+import datetime
 import math
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -53,7 +54,7 @@ from .._version import __version__
 from ..cases import paper
 from ..errors import ParameterError
 from . import documents
-from .claims import PAPER_CONTROLLERS, THRESHOLDS, evaluate_claims
+from .claims import PAPER_CONTROLLERS, THRESHOLDS, claims_file, evaluate_claims
 from .report import scenario_winners
 
 __all__ = [
@@ -709,7 +710,15 @@ def write_study(study: Study, out, *, formats: Sequence[str] = ("png",),
     written["metrics_csv"] = out / "metrics.csv"
     documents.write_csv(written["metrics_csv"], rows)
     written["claims"] = out / "claims.json"
-    _atomic.write_text(written["claims"], documents.dump_json(study.claims))
+    first = next(iter(study.sets[0].results.values())) if study.sets else None
+    settings = {"cases": [rs.case for rs in study.sets], "sets": [rs.key for rs in study.sets],
+                "controllers": list(study.controllers), "seed": study.seed,
+                "duration_s": study.duration,
+                "dt_s": first.settings.get("dt") if first is not None else None,
+                "substeps": first.settings.get("substeps") if first is not None else None}
+    stamp = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+    _atomic.write_text(written["claims"], documents.dump_json(claims_file(
+        study.claims, version=__version__, settings=settings, written_at=stamp)))
     md, html = report.render(report_document(study, written, out), out)
     written["report_md"] = out / "report.md"
     written["report_html"] = out / "report.html"
