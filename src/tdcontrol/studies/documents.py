@@ -23,6 +23,8 @@ import math
 from collections.abc import Mapping
 from pathlib import Path
 
+import numpy as np
+
 from .. import _atomic
 from .. import _validate as v
 from .. import metrics as _metrics
@@ -30,7 +32,8 @@ from .._version import __version__
 from ..cases import paper, scenarios
 from ..errors import ParameterError
 
-__all__ = ["record", "set_document", "scenario_document", "metrics_rows", "CSV_COLUMNS",
+__all__ = ["min_max_downsample", "chart_series", "record", "set_document", "scenario_document",
+           "metrics_rows", "CSV_COLUMNS",
            "write_csv", "dump_json", "write_numbers", "peak_torques"]
 
 #: Columns of ``metrics.csv``.
@@ -189,4 +192,64 @@ def peak_torques(results: Mapping) -> dict:
     for name, res in results.items():
         out[name] = ([float(abs(res.tau[:, j]).max()) for j in range(res.n)] if res.t.size
                      else [math.nan] * res.n)
+    return out
+
+
+def min_max_downsample(t, y, columns: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(t, y)`` reduced to at most ``2 columns`` points without losing a peak: the samples
+    are cut into ``columns`` consecutive groups (one per pixel column of a chart) and each
+    group keeps its smallest and its largest value, in time order.
+
+    Args:
+        t: sample times [s], shape (N,).
+        y: values, shape (N,); NaN samples are ignored (a group of NaN only is dropped).
+        columns: the number of groups, >= 1.
+
+    Returns:
+        ``(t_kept, y_kept)``, the original arrays when ``N <= 2 columns``.
+    """
+    t, y = np.asarray(t, dtype=float), np.asarray(y, dtype=float)
+    if t.size <= 2 * columns:
+        return t, y
+    per = -(-t.size // columns)  # samples per group, rounded up
+    pad = per * columns - t.size
+    yy = np.concatenate([y, np.full(pad, np.nan)]).reshape(columns, per)
+    keep = np.isfinite(yy).any(axis=1)
+    filled = np.where(np.isfinite(yy), yy, 0.0)
+    lo = np.where(np.isfinite(yy), filled, np.inf).argmin(axis=1)
+    hi = np.where(np.isfinite(yy), filled, -np.inf).argmax(axis=1)
+    base = np.arange(columns) * per
+    idx = np.sort(np.stack([base + lo, base + hi], axis=1)[keep], axis=1).ravel()
+    idx = idx[np.concatenate([[True], np.diff(idx) > 0])]
+    return t[idx], y[idx]
+
+
+def _rounded(values) -> list:
+    # Five significant digits: a chart's pixel needs far fewer, and the report stays small.
+    return [None if not math.isfinite(v) else float(f"{v:.5g}") for v in values.tolist()]
+
+
+def chart_series(results: Mapping, columns: int = 800) -> list[dict]:
+    """The time series a report charts for a set of runs: per joint, the tracking error
+    ``e = q_d - q`` [deg] and the torque ``tau`` [N m] of every controller, each reduced by
+    :func:`min_max_downsample` to ``columns`` pixel columns.
+
+    Returns:
+        ``[{"id", "title", "unit", "series": {controller: {"t": [...], "y": [...]}}}, ...]``,
+        errors of every joint first, then torques.
+    """
+    first = next(iter(results.values()))
+    n = first.q.shape[1]
+    out = []
+    for signal, title, unit, get in (
+            ("error", "tracking error e = q_d - q", "deg",
+             lambda r, j: np.rad2deg(np.asarray(r.error)[:, j])),
+            ("tau", "torque tau", "N m", lambda r, j: np.asarray(r.tau)[:, j])):
+        for j in range(n):
+            series = {}
+            for name, res in results.items():
+                tt, yy = min_max_downsample(res.t, get(res, j), columns)
+                series[name] = {"t": _rounded(tt), "y": _rounded(yy)}
+            out.append({"id": f"{signal}{j + 1}", "title": f"joint {j + 1}: {title}",
+                        "unit": unit, "series": series})
     return out

@@ -1,7 +1,11 @@
 """The study's report: ``report.md`` and a self-contained ``report.html``.
 
-Both are rendered from one list of blocks (headings, paragraphs, lists, tables, figures), so
-they say the same thing; the HTML embeds every figure as a base64 PNG and needs no other file.
+Both are rendered from one list of blocks (headings, paragraphs, lists, tables, figures,
+charts), so they say the same thing. The HTML is one self-contained file that works offline:
+every figure is a base64 PNG that enlarges on a click, the time series are interactive charts
+(zoom, pan, values on hover) drawn by a small script embedded with its style sheet
+(``_report_assets/``), headings carry anchors listed in a table of contents, verdicts are
+coloured badges and the symbols of the text are set as such (``K_hat`` as K̂, ``>=`` as ≥).
 Inline markup in the text: ```code``` and ``**bold**``.
 
 The report states the set-up, every reproduction decision of the project (the paper leaves them
@@ -13,13 +17,16 @@ from __future__ import annotations
 
 import base64
 import html
+import json
 import math
 import re
 from collections.abc import Mapping
+from importlib import resources
 from pathlib import Path
 
 from ..cases import paper
 from ..controllers import registry
+from ..plotting import STYLE
 
 __all__ = ["render", "render_scenario_run", "scenario_winners", "blocks_to_markdown",
            "blocks_to_html"]
@@ -50,14 +57,67 @@ def _fig(rel_path: str, png: bytes | None, caption: str):
     return ("img", rel_path, png, caption)
 
 
+def _charts(key: str, charts: list, colors: Mapping):
+    """Interactive charts of a set's time series (HTML only; the Markdown says where they
+    are)."""
+    return ("charts", key, charts, dict(colors))
+
+
 def _inline_md(text: str) -> str:
     return text
 
 
+#: Plain-text symbols of the report and how the HTML sets them (outside code spans).
+_SYMBOLS = ((r"\bh - h_hat\b", "h − ĥ"), (r"\bh_hat\b", "ĥ"), (r"\bK_hat\b", "K̂"),
+            (r"\bK_min\b", "K<sub>min</sub>"), (r"\bK_max\b", "K<sub>max</sub>"),
+            (r"\bq_d\b", "q<sub>d</sub>"), (r"\btau\b", "τ"), (r"\bDelta\b", "Δ"),
+            (r"\bM_bar\b", "M̄"), (r"&gt;=", "≥"), (r"&lt;=", "≤"), (r"\+-", "±"))
+#: CSS class of each verdict's badge.
+_BADGE = {"holds": "v-holds", "partly holds": "v-partly", "does not hold": "v-not",
+          "not evaluated": "v-none"}
+_NUMERIC = re.compile(r"^[\s\d.,:;/%+\-−e()]*\d[\s\d.,:;/%+\-−e()]*$|^n/a$|^—$")
+
+
+def _symbols(text: str) -> str:
+    for pattern, repl in _SYMBOLS:
+        text = re.sub(pattern, repl, text)
+    return text
+
+
+def _badge(verdict: str) -> str:
+    return f'<span class="badge {_BADGE[verdict]}">{verdict}</span>'
+
+
 def _inline_html(text: str) -> str:
     out = html.escape(text, quote=False)
-    out = re.sub(r"`([^`]+)`", r"<code>\1</code>", out)
+    parts = re.split(r"(`[^`]+`)", out)
+    out = "".join(f"<code>{p[1:-1]}</code>" if p.startswith("`") and p.endswith("`") and
+                  len(p) > 1 else _symbols(p) for p in parts)
+    out = re.sub(r"\*\*(" + "|".join(_BADGE) + r")\*\*", lambda m: _badge(m.group(1)), out)
     return re.sub(r"\*\*([^*]+)\*\*", r"<strong>\1</strong>", out)
+
+
+def _cell_html(cell) -> str:
+    """A table cell: a verdict as its badge, a number (or a joint 1 / joint 2 pair) aligned
+    right, text aligned left."""
+    text = str(cell)
+    if text in _BADGE:
+        return f"<td>{_badge(text)}</td>"
+    cls = ' class="num"' if _NUMERIC.match(text) else ""
+    return f"<td{cls}>{_inline_html(text)}</td>"
+
+
+def _slug(text: str, seen: set) -> str:
+    base = re.sub(r"[^a-z0-9]+", "-", re.sub(r"`|\*", "", text).lower()).strip("-")[:60]
+    slug, k = base or "section", 2
+    while slug in seen:
+        slug, k = f"{base}-{k}", k + 1
+    seen.add(slug)
+    return slug
+
+
+def _asset(name: str) -> str:
+    return resources.files(__package__).joinpath("_report_assets", name).read_text("utf-8")
 
 
 def _md_cell(text) -> str:
@@ -83,6 +143,9 @@ def blocks_to_markdown(blocks) -> str:
             if note:
                 lines += ["", f"*{note}*"]
             out.append("\n".join(lines))
+        elif kind == "charts":
+            out.append(f"*Interactive charts of {block[1]}'s tracking errors and torques: "
+                       "see report.html.*")
         elif kind == "img":
             if block[1].lower().endswith((".png", ".svg")):
                 out.append(f"![{block[3]}]({block[1]})\n\n*{block[3]}*")
@@ -94,26 +157,26 @@ def blocks_to_markdown(blocks) -> str:
     return "\n\n".join(out) + "\n"
 
 
-_CSS = """
-body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;max-width:1180px;
-margin:2em auto;padding:0 1em;color:#222;line-height:1.45}
-h1{font-size:1.7em}h2{margin-top:1.8em;border-bottom:1px solid #ddd;padding-bottom:.2em}
-table{border-collapse:collapse;margin:.6em 0;font-size:.88em}
-th,td{border:1px solid #ccc;padding:.25em .5em;text-align:right;vertical-align:top}
-th{background:#f3f3f3}td:first-child,th:first-child{text-align:left}
-code{background:#f4f4f4;padding:0 .2em;border-radius:3px}
-figure{margin:1em 0}figure img{max-width:100%;border:1px solid #ddd}
-figcaption{font-size:.9em;color:#444}.note{font-size:.85em;color:#555}
-"""
+
 
 
 def blocks_to_html(blocks, title: str) -> str:
-    """A self-contained HTML page of a block list (figures embedded as base64 PNG)."""
-    body = []
+    """A self-contained HTML page of a block list: figures embedded as base64 PNG, charts as
+    JSON drawn by the embedded script, a table of contents of the headings."""
+    body, toc, seen = [], [], set()
     for block in blocks:
         kind = block[0]
         if kind == "h":
-            body.append(f"<h{block[1]}>{_inline_html(block[2])}</h{block[1]}>")
+            level, text = block[1], block[2]
+            if level == 1:
+                body.append(f"<h1>{_inline_html(text)}</h1>")
+                body.append("<!--toc-->")
+                continue
+            slug = _slug(text, seen)
+            body.append(f'<h{level} id="{slug}">{_inline_html(text)}'
+                        f'<a class="anchor" href="#{slug}" aria-label="link">#</a></h{level}>')
+            if level <= 3:
+                toc.append((level, slug, text))
         elif kind == "p":
             body.append(f"<p>{_inline_html(block[1])}</p>")
         elif kind == "ul":
@@ -122,8 +185,8 @@ def blocks_to_html(blocks, title: str) -> str:
         elif kind == "table":
             header, rows, note = block[1], block[2], block[3]
             head = "".join(f"<th>{_inline_html(str(h))}</th>" for h in header)
-            trs = "".join("<tr>" + "".join(f"<td>{_inline_html(str(c))}</td>" for c in row)
-                          + "</tr>" for row in rows)
+            trs = "".join("<tr>" + "".join(_cell_html(c) for c in row) + "</tr>"
+                          for row in rows)
             body.append(f"<table><thead><tr>{head}</tr></thead><tbody>{trs}</tbody></table>")
             if note:
                 body.append(f'<p class="note">{_inline_html(note)}</p>')
@@ -133,13 +196,58 @@ def blocks_to_html(blocks, title: str) -> str:
                 src = "data:image/png;base64," + base64.b64encode(png).decode("ascii")
             else:
                 src = html.escape(rel)
-            body.append(f'<figure><img src="{src}" alt="{html.escape(caption)}">'
-                        f"<figcaption>{_inline_html(caption)}</figcaption></figure>")
+            body.append(f'<figure><img src="{src}" alt="{html.escape(caption)}" '
+                        f'title="click to enlarge"><figcaption>{_inline_html(caption)}'
+                        "</figcaption></figure>")
+        elif kind == "charts":
+            body.append(_charts_html(block[1], block[2], block[3], seen))
         else:
             raise AssertionError(kind)
+    nav = _toc_html(toc)
+    page = "\n".join(nav if b == "<!--toc-->" else b for b in body)
     return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
-            f"<title>{html.escape(title)}</title><style>{_CSS}</style></head><body>\n"
-            + "\n".join(body) + "\n</body></html>\n")
+            '<meta name="viewport" content="width=device-width, initial-scale=1">'
+            f"<title>{html.escape(title)}</title><style>{_asset('report.css')}</style>"
+            f"</head><body>\n{page}\n<script>{_asset('report.js')}</script>\n</body></html>\n")
+
+
+def _toc_html(toc) -> str:
+    items, open_sub = [], False
+    for level, slug, text in toc:
+        link = f'<a href="#{slug}">{_inline_html(text)}</a>'
+        if level == 2:
+            if open_sub:
+                items.append("</ul></li>")
+                open_sub = False
+            items.append(f"<li>{link}")
+            items.append("<ul>")
+            open_sub = True
+        else:
+            items.append(f"<li>{link}</li>")
+    if open_sub:
+        items.append("</ul></li>")
+    html_items = "".join(items).replace("<ul></ul>", "")
+    return f'<nav class="toc"><strong>Contents</strong><ul>{html_items}</ul></nav>'
+
+
+def _charts_html(key: str, charts: list, colors: Mapping, seen: set) -> str:
+    """A legend and one canvas per chart, with the chart's data as JSON (``</`` escaped so
+    that it cannot end the script element)."""
+    names = list(charts[0]["series"]) if charts else []
+    legend = "".join(f'<span><i style="background:{colors.get(n, "#555")}"></i>'
+                     f"{html.escape(n)}</span>" for n in names)
+    parts = [f'<div class="chart"><p class="note">Interactive: wheel to zoom the time axis, '
+             f"drag to pan, double-click for the whole run, hover for the values. Each curve "
+             f"keeps the smallest and largest sample of every pixel column, so no peak is "
+             f'lost.</p><p class="legend">{legend}</p>']
+    for chart in charts:
+        cid = _slug(f"chart-{key}-{chart['id']}", seen)
+        data = json.dumps({**chart, "colors": {n: colors.get(n, "#555") for n in names}},
+                          separators=(",", ":")).replace("</", "<\\/")
+        parts.append(f'<canvas data-chart="{cid}" width="1100" height="230"></canvas>'
+                     f'<script type="application/json" id="{cid}">{data}</script>')
+    parts.append("</div>")
+    return "".join(parts)
 
 
 # -- formatting helpers ---------------------------------------------------------------------
@@ -289,34 +397,57 @@ def render(document: Mapping, out) -> tuple[str, str]:
     return blocks_to_markdown(blocks), blocks_to_html(blocks, title)
 
 
+#: Per claim, its parts: (flag in the verdict, what is true when the part holds, what is
+#: true when it fails). Each sentence states a fact, never a negated claim, so that it cannot
+#: be read as its opposite.
+_PARTS = {
+    1: (("tracks_well", "all three of the paper's controllers track within the threshold",
+         "not all three of the paper's controllers track within the threshold"),
+        ("antsm_smallest", "ANTSM has the smallest errors among the paper's three in every "
+                           "comparison",
+         "ANTSM does not have the smallest errors among the paper's three in every "
+         "comparison")),
+    2: (("within_bounds", "K_hat stays within [K_min, K_max]", "K_hat leaves [K_min, K_max]"),
+        ("rises_at_every_event", "K_hat rises at every start-up, reversal and corner",
+         "K_hat misses a rise at some start-up, reversal or corner"),
+        ("falls_back_after_every_rise", "K_hat falls back after every rise",
+         "K_hat stays high after some rise")),
+    3: (("torque_noisy", "the torque is noisy", "the torque is not noisy"),
+        ("bounded", "the torque stays bounded", "the torque is not bounded"),
+        ("no_chattering", "the torque does not chatter", "the torque chatters")),
+}
+
+
 def _reasons(claims) -> list[str]:
-    """One sentence per claim and set naming the parts that hold and those that do not."""
-    parts = {1: (("tracks_well", "all three track within the threshold"),
-                 ("antsm_smallest", "ANTSM has the smallest errors everywhere")),
-             2: (("within_bounds", "K_hat stays within [K_min, K_max]"),
-                 ("rises_at_every_event", "K_hat rises at every start-up, reversal or corner"),
-                 ("falls_back_after_every_rise", "K_hat falls back after every rise")),
-             3: (("torque_noisy", "the torque is noisy"), ("bounded", "it stays bounded"),
-                 ("no_chattering", "it does not chatter"))}
+    """One line per claim and set: the verdict, then what is true ("met: ...") and what is
+    not ("not met: ...")."""
     out = []
     for claim in claims["claims"]:
         for key, vd in claim["verdicts"].items():
             if vd["verdict"] == "not evaluated":
-                out.append(f"Claim {claim['id']}, {key}: not evaluated ({vd.get('reason', '')}).")
+                out.append(f"Claim {claim['id']}, {key}: **not evaluated** "
+                           f"({vd.get('reason', '')}).")
                 continue
-            yes = [text for flag, text in parts[claim["id"]] if vd.get(flag)]
-            no = [text for flag, text in parts[claim["id"]] if not vd.get(flag)]
-            line = f"Claim {claim['id']}, {key}: **{vd['verdict']}**"
-            if yes:
-                line += "; holds: " + ", ".join(yes)
-            if no:
-                line += "; does not hold: " + ", ".join(no)
+            met = [yes for flag, yes, _ in _PARTS[claim["id"]] if vd.get(flag)]
+            unmet = [no for flag, _, no in _PARTS[claim["id"]] if not vd.get(flag)]
+            line = f"Claim {claim['id']}, {key}: **{vd['verdict']}**."
+            if met:
+                line += " Met: " + "; ".join(met) + "."
+            if unmet:
+                line += " Not met: " + "; ".join(unmet) + "."
             if claim["id"] == 1:
-                line += f" (ANTSM smallest in {vd['wins']} of {vd['n_comparisons']} comparisons)"
+                line += (f" ANTSM is smallest in {vd['wins']} of {vd['n_comparisons']} "
+                         "comparisons with the other two of the paper.")
+                beaten = [c for c, e in vd.get("extra_controllers", {}).items()
+                          if not all(e["antsm_smaller"])]
+                if beaten:
+                    line += (" Beyond the paper, " + " and ".join(beaten)
+                             + (" has" if len(beaten) == 1 else " have")
+                             + " a smaller RMSE than ANTSM on some joint.")
             if claim["id"] == 2:
                 line += (f" ({vd['rises']} of {vd['n_event_checks']} rises, "
-                         f"{vd['falls_back']} fall-backs)")
-            out.append(line + ".")
+                         f"{vd['falls_back']} fall-backs.)")
+            out.append(line)
     return out
 
 
@@ -409,6 +540,10 @@ def _set_blocks(entry: Mapping, roles: Mapping) -> list:
         fig = entry["figures"].get(kind)
         if fig:
             blocks.append(_fig(fig["path"], fig["png"], caption))
+    if entry.get("charts"):
+        colors = {name: STYLE.get(name, {}).get("color", "#555")
+                  for name in entry["charts"][0]["series"]}
+        blocks.append(_charts(key, entry["charts"], colors))
     wins = [f"{a:g}-{b:g}" for a, b in entry["windows"]]
     recs = entry["document"]["controllers"]
     head = ["controller", "RMSE [deg]", "RMSE t >= 1 s [deg]", "max abs e [deg]"]

@@ -635,7 +635,8 @@ def report_entry(item, paths: Mapping, out) -> dict:
         entry.update(key=item.name, name=item.name, wall_time=item.wall_time,
                      torque_limit=item.torque_limit)
     else:
-        entry.update(key=item.key, case=item.case, windows=[list(w) for w in item.windows])
+        entry.update(key=item.key, case=item.case, windows=[list(w) for w in item.windows],
+                     charts=documents.chart_series(item.results))
     return entry
 
 
