@@ -419,7 +419,8 @@ def seven():
 
 
 def texts(ax):
-    return [t.get_text() for t in ax.texts]
+    """A panel's notes: the lines of its right-hand title and any text inside."""
+    return [t.get_text() for t in ax.texts] + ax.get_title(loc="right").splitlines()
 
 
 def test_joint_overview_has_a_row_per_joint_and_four_columns(seven):
@@ -429,7 +430,7 @@ def test_joint_overview_has_a_row_per_joint_and_four_columns(seven):
     assert isinstance(fig, Figure)
     axes = fig.axes
     assert len(axes) == 7 * 4
-    heads = [ax.get_title(loc="left") for ax in axes[:4]]
+    heads = [ax.get_title(loc="left").rstrip("\n") for ax in axes[:4]]
     assert heads == ["tracking error $e = q_d - q$", "control torque $\\tau$",
                      "TDE error $h - \\hat h$", "adaptive gain $\\hat K$, eq. (10)"]
     assert all(ax.get_title(loc="left") == "" for ax in axes[4:])

@@ -88,12 +88,51 @@ def test_gain_panel_draws_adaptive_gains_and_their_bounds(results):
     assert lo < 2.0 and hi > 10.0
 
 
-def test_no_adaptive_controller_leaves_a_note_instead_of_gain_lines(grid):
+def test_no_adaptive_controller_no_gain_panel(grid):
     e = np.zeros((grid.size, 2))
     fig = plotting.case_figure({"tdc": make_result(grid, e)})
-    ax = fig.axes[8]
-    assert not ax.lines
-    assert any("no adaptive gain" in t.get_text() for t in ax.texts)
+    assert len(fig.axes) == 8  # tracking, TDE, error, torque per joint; no K_hat panel
+    assert fig.get_figheight() == pytest.approx(15.0 * 4 / 5)
+    K = np.full_like(e, 2.0)
+    assert len(plotting.case_figure({"antsm": make_result(grid, e, K_hat=K)}).axes) == 9
+
+
+def notes(ax) -> list[str]:
+    """A panel's notes: its right-hand title line and any text inside."""
+    return [t.get_text() for t in ax.texts] + [ax.get_title(loc="right")]
+
+
+def test_notes_sit_in_the_title_line_not_over_the_data(grid):
+    e = np.column_stack([1e-3 * np.sin(5 * grid)] * 2)
+    tau = np.column_stack([np.sin(grid)] * 2)
+    tau[10] = 1000.0
+    fig = plotting.case_figure({"antsm": make_result(grid, e, tau=tau)})
+    ax = fig.axes[6]
+    assert len(ax.texts) == 0  # nothing drawn inside the plot area
+    assert ax.get_title(loc="right") == "peaks outside view: max 1000 N m"
+    assert ax.get_title(loc="left") == "(g) joint 1: control torque $\\tau$\n"
+    fig.canvas.draw()
+    right = ax._right_title.get_window_extent()
+    left = ax._left_title.get_window_extent()
+    assert not right.overlaps(left)
+    assert right.y0 >= ax.get_window_extent().y1  # above the plot area
+
+
+def test_one_number_format_in_notes():
+    assert [plotting.figures.fmt_number(x) for x in (-1004.6, 980.2, 12.345, 0.0123, 2e-5)] == [
+        "-1005", "980", "12.3", "0.0123", "2.00e-05"]
+
+
+def test_the_widest_curve_is_drawn_lowest(grid):
+    e = np.zeros((grid.size, 2))
+    wide = np.column_stack([50.0 * np.sin(40 * grid)] * 2)
+    narrow = np.column_stack([np.sin(grid)] * 2)
+    fig = plotting.case_figure({"antsm": make_result(grid, e, tau=wide),
+                                "tdc": make_result(grid, e, tau=narrow)}, smooth=False)
+    lines = {ln.get_color(): ln for ln in fig.axes[6].lines}
+    red, purple = plotting.STYLE["antsm"]["color"], plotting.STYLE["tdc"]["color"]
+    assert lines[red].get_zorder() < lines[purple].get_zorder()  # the proposed one below
+    assert lines[red].get_alpha() < 1.0
 
 
 def test_rare_spike_is_clipped_and_announced(grid):
@@ -104,8 +143,7 @@ def test_rare_spike_is_clipped_and_announced(grid):
     ax = fig.axes[6]
     lo, hi = ax.get_ylim()
     assert hi < 10.0
-    notes = [t.get_text() for t in ax.texts]
-    assert any("outside view" in n and "max 500" in n for n in notes)
+    assert any("outside view" in n and "max 500" in n for n in notes(ax))
 
 
 def test_noise_dominated_torque_is_shown_as_moving_average(grid):
@@ -118,7 +156,7 @@ def test_noise_dominated_torque_is_shown_as_moving_average(grid):
     (line,) = ax.lines
     y = np.asarray(line.get_ydata())
     assert np.std(y - slow[:, 0]) < 20.0  # averaged: far below the raw noise of 100
-    assert any("moving averages" in t.get_text() for t in ax.texts)
+    assert any("moving averages" in n for n in notes(ax))
     raw = plotting.case_figure({"antsm": make_result(grid, e, tau=tau)}, smooth=False)
     np.testing.assert_array_equal(raw.axes[6].lines[0].get_ydata(), tau[:, 0])
 

@@ -28,6 +28,13 @@ Sweeps and tuning, from arrays with one entry per run (or per trial):
 Metric axes carry the metric's unit (``rmse`` [rad], ``rms_torque`` [N m], ...); per-joint
 columns (``rmse_j1``) take the unit of their metric.
 
+Drawing: every curve is thin and slightly transparent, and in each panel the curves are
+stacked by their spread, the widest at the bottom, so that no controller hides another (the
+proposed one is not always on top). Notes on what a panel leaves out sit in its title line,
+right-aligned (a left title moves up above them), never over the curves or the tick labels;
+numbers in notes and on axes share one plain format (``-1000`` next to ``980``, no exponents
+mixed in). Panels and legend entries appear only for what the run has and the figure shows.
+
 Two readability rules, both announced in the panel they apply to:
 
 * rare huge values (the start-up transient of the time delay estimate, say): the y-range of a
@@ -128,34 +135,77 @@ def _styles(names) -> dict:
     return out
 
 
+#: Opacity of every controller's curve, so that overlapping curves show through.
+_ALPHA = 0.8
+
+
 def _drawing_order(results: dict, styles: dict) -> list:
-    # The proposed controller is drawn last so that it stays visible where the curves overlap.
+    """The controllers in the order of :data:`STYLE` (legends list them in reverse)."""
     return sorted(results, key=lambda name: styles[name]["z"])
 
 
-def _robust_limits(ax, arrays, unit: str, what: str = "peaks") -> None:
+def _stacking(series) -> dict:
+    """``name -> zorder`` for the curves ``[(name, y), ...]`` of one panel: the widest spread
+    (interquartile range) lowest, so that a narrow curve is never buried under a wide one."""
+    def spread(y):
+        y = np.asarray(y, dtype=float)
+        y = y[np.isfinite(y)]
+        return float(np.subtract(*np.quantile(y, [0.75, 0.25]))) if y.size else 0.0
+
+    ranked = sorted(series, key=lambda item: -spread(item[1]))
+    return {name: 2.0 + 0.1 * k for k, (name, _) in enumerate(ranked)}
+
+
+def _line(ax, t, y, style: dict, zorder: float, label: str | None = None):
+    return ax.plot(t, y, color=style["color"], lw=min(style["lw"], 1.0), alpha=_ALPHA,
+                   zorder=zorder, label=style["label"] if label is None else label)
+
+
+def fmt_number(x: float) -> str:
+    """The one format of numbers in notes: three significant digits, plain notation
+    (``-1000``, ``980``, ``0.0123``), an exponent only below 0.001."""
+    x = float(x)
+    if x == 0.0 or not math.isfinite(x):
+        return f"{x:g}"
+    if abs(x) >= 100.0:
+        return f"{x:.0f}"
+    if abs(x) >= 1e-3:
+        return f"{x:.3g}"
+    return f"{x:.2e}"
+
+
+def _note(ax, lines) -> None:
+    """Write a panel's note right-aligned in its title line (above the plot area, so it never
+    covers a curve or a tick label); a left title moves up a line to make room."""
+    if not lines:
+        return
+    text = "\n".join(lines)
+    ax.set_title(text, loc="right", fontsize=7, color="0.25")
+    left = ax.get_title(loc="left")
+    if left:  # a line break per note line lifts the left title above the note
+        ax.set_title(left.rstrip("\n") + "\n" * len(lines), loc="left", fontsize=9.5)
+
+
+def _robust_limits(ax, arrays, unit: str, what: str = "peaks") -> str | None:
     """Limit the y-axis of ``ax`` to the bulk of ``arrays`` when rare values would squash it."""
     finite = [a[np.isfinite(a)] for a in arrays]
     finite = [a for a in finite if a.size]
     if not finite:
-        return
+        return None
     data = np.concatenate(finite)
     lo_all, hi_all = float(data.min()), float(data.max())
     lo, hi = np.quantile(data, [_CLIP_QUANTILE, 1.0 - _CLIP_QUANTILE])
     span = hi - lo
     if span <= 0.0 or (hi_all - lo_all) <= _CLIP_FACTOR * span:
-        return
+        return None
     lo, hi = lo - _CLIP_MARGIN * span, hi + _CLIP_MARGIN * span
     ax.set_ylim(lo, hi)
     outside = []
     if hi_all > hi:
-        outside.append(f"max {hi_all:.3g}")
+        outside.append(f"max {fmt_number(hi_all)}")
     if lo_all < lo:
-        outside.append(f"min {lo_all:.3g}")
-    ax.text(0.99, 0.03, f"{what} outside view: {', '.join(outside)} {unit}",
-            transform=ax.transAxes, ha="right", va="bottom", fontsize=7, color="0.25",
-            in_layout=False, zorder=30,
-            bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": "0.7", "alpha": 0.85})
+        outside.append(f"min {fmt_number(lo_all)}")
+    return f"{what} outside view: {', '.join(outside)} {unit}"
 
 
 def _finish_axis(ax, ylabel: str, title: str, xlabel: bool) -> None:
@@ -166,6 +216,8 @@ def _finish_axis(ax, ylabel: str, title: str, xlabel: bool) -> None:
     ax.grid(True, lw=0.4, alpha=0.5)
     ax.tick_params(labelsize=8)
     ax.margins(x=0)
+    # Plain tick labels: no "1e3" offset or exponent above the axis, the format of the notes.
+    ax.ticklabel_format(axis="y", style="plain", useOffset=False)
 
 
 def _new_figure(width: float, height: float, dpi: int) -> Figure:
@@ -214,10 +266,14 @@ def case_figure(results: Mapping, case: int | None = None, *, title: str | None 
     styles = _styles(results)
     order = _drawing_order(results, styles)
     first = next(iter(results.values()))
+    adaptive = any(np.isfinite(np.asarray(res.K_hat, dtype=float)).any()
+                   for res in results.values())
+    if not adaptive:  # no K_hat panel for runs without an adaptive gain
+        height = height * 4.0 / 5.0
     fig = _new_figure(width, height, dpi)
     # Twice the pixel width of the whole figure: at least two columns per pixel of a panel.
     columns = 2 * int(width * dpi)
-    grid = fig.add_gridspec(5, n)
+    grid = fig.add_gridspec(5 if adaptive else 4, n)
     letters = iter("abcdefghijklmnopqrstuvwxyz")
     rows = (("tracking", "$q_{j}$ [deg]"), ("tde", "$h_{j} - \\hat h_{j}$ [N m]"),
             ("error", "$e_{j}$ [deg]"), ("torque", "$\\tau_{j}$ [N m]"))
@@ -243,28 +299,32 @@ def case_figure(results: Mapping, case: int | None = None, *, title: str | None 
                 if smooth == "auto" and (span < 10.0 * smooth_window
                                          or not _noise_dominated(series, smoothed)):
                     smoothed = {}
-            for name, y in series:
-                st = styles[name]
+            drawn = [(name, smoothed.get(name, y)) for name, y in series]
+            stack = _stacking(drawn)
+            for name, y in drawn:
                 # Drawn from min/max per column (several columns per pixel): the same picture
                 # from a fraction of the points.
-                line = smoothed[name] if smoothed else y
-                ax.plot(*decimate(results[name].t, line, columns), color=st["color"],
-                        lw=st["lw"], zorder=st["z"], label=st["label"])
+                t_drawn, y_drawn = decimate(results[name].t, y, columns)
+                _line(ax, t_drawn, y_drawn, styles[name], stack[name])
+            note = None
             if smoothed:
-                _smoothed_view(ax, [y for _, y in series], list(smoothed.values()),
-                               smooth_window, "N m")
+                note = _smoothed_view(ax, [y for _, y in series], list(smoothed.values()),
+                                      smooth_window, "N m")
             elif kind in ("tde", "error", "torque"):
                 unit = "deg" if kind == "error" else "N m"
-                _robust_limits(ax, [y for _, y in series], unit)
+                note = _robust_limits(ax, [y for _, y in series], unit)
             if kind == "tde" and not series:
                 _empty_note(ax, "no time delay estimate for these controllers")
             _finish_axis(ax, ylabel.replace("{j}", str(j + 1)),
                          f"({next(letters)}) " + titles[kind].format(j=j + 1), xlabel=False)
-    ax = fig.add_subplot(grid[4, :], sharex=axes[("tracking", 0)])
-    _gain_panel(ax, results, order, styles, n)
-    joints = "joints 1 and 2" if n == 2 else ("joint 1" if n == 1 else f"joints 1 to {n}")
-    _finish_axis(ax, "$\\hat K_j$ [rad/s$^2$]",
-                 f"({next(letters)}) adaptive gain $\\hat K$, eq. (10), {joints}", xlabel=True)
+            _note(ax, [note] if note else [])
+    if adaptive:
+        ax = fig.add_subplot(grid[4, :], sharex=axes[("tracking", 0)])
+        _gain_panel(ax, results, order, styles, n)
+        joints = "joints 1 and 2" if n == 2 else ("joint 1" if n == 1 else f"joints 1 to {n}")
+        _finish_axis(ax, "$\\hat K_j$ [rad/s$^2$]",
+                     f"({next(letters)}) adaptive gain $\\hat K$, eq. (10), {joints}",
+                     xlabel=True)
     for j in range(n):
         axes[("torque", j)].set_xlabel("time $t$ [s]", fontsize=9)
     if title is None and case is not None:
@@ -291,22 +351,19 @@ def _moving_average(t, y, window: float) -> np.ndarray:
         return np.where(count > 0, (c[hi] - c[lo]) / count, np.nan)
 
 
-def _smoothed_view(ax, raw, averages, window: float, unit: str) -> None:
+def _smoothed_view(ax, raw, averages, window: float, unit: str) -> str | None:
     """Fit the y-range to the moving averages and state what the raw samples do."""
     avg = np.concatenate([a[np.isfinite(a)] for a in averages])
     data = np.concatenate([a[np.isfinite(a)] for a in raw])
     if avg.size == 0 or data.size == 0:
-        return
+        return None
     lo, hi = np.quantile(avg, [_CLIP_QUANTILE, 1.0 - _CLIP_QUANTILE])
     span = hi - lo
     if not span > 1e-9 * max(1.0, abs(lo), abs(hi)):
         span = 0.1 * max(1.0, abs(lo), abs(hi))  # a flat average: show a band around it
     ax.set_ylim(lo - 0.25 * span, hi + 0.25 * span)
-    text = (f"{window * 1e3:g} ms moving averages; the raw samples (not drawn)\n"
-            f"are noise-dominated and span {data.min():.3g} to {data.max():.3g} {unit}")
-    ax.text(0.01, 0.97, text, transform=ax.transAxes, ha="left", va="top", fontsize=7,
-            color="0.2", zorder=30, in_layout=False,
-            bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": "0.7", "alpha": 0.85})
+    return (f"{window * 1e3:g} ms moving averages; raw samples (noise-dominated, not drawn) "
+            f"span {fmt_number(data.min())} to {fmt_number(data.max())} {unit}")
 
 
 def _noise_dominated(series, smoothed) -> bool:
@@ -366,8 +423,8 @@ def _gain_panel(ax, results, order, styles, n) -> None:
         if not np.isfinite(K).any():
             continue
         for j in range(n):
-            ax.plot(res.t, K[:, j], color=styles[name]["color"], ls=dashes[j % 4], lw=1.2,
-                    label=f"{styles[name]['label']}, joint {j + 1}")
+            ax.plot(res.t, K[:, j], color=styles[name]["color"], ls=dashes[j % 4], lw=1.0,
+                    alpha=_ALPHA, label=f"{styles[name]['label']}, joint {j + 1}")
         drawn = True
         ctrl = getattr(res, "settings", {}).get("controller", {})
         for key in ("K_min", "K_max"):
@@ -564,9 +621,9 @@ def _startup_view(ax, series, unit: str, startup: float | None) -> str | None:
     ax.set_ylim(lo, hi)
     outside = []
     if hi_all > hi:
-        outside.append(f"max {hi_all:.3g}")
+        outside.append(f"max {fmt_number(hi_all)}")
     if lo_all < lo:
-        outside.append(f"min {lo_all:.3g}")
+        outside.append(f"min {fmt_number(lo_all)}")
     early_only = startup is not None and all(
         np.all(t[np.isfinite(y) & ((y > hi) | (y < lo))] < startup)
         for t, y in zip(ts, ys, strict=True))
@@ -577,7 +634,7 @@ def _startup_view(ax, series, unit: str, startup: float | None) -> str | None:
 def _torque_limit(ax, limit: float, series) -> str | None:
     """Draw ``±limit`` [N m]. The view reaches a limit only when the torque comes within half
     of it (else the lines would squash the signal); otherwise the returned note gives the peak
-    as a share of the limit."""
+    as a share of the limit (and the lines, out of view, are not drawn)."""
     if not math.isfinite(limit):
         return None
     ys = [np.asarray(y, dtype=float) for _, y in series]
@@ -590,56 +647,13 @@ def _torque_limit(ax, limit: float, series) -> str | None:
         hi = max(hi, 1.08 * limit)
     if bottom <= -0.5 * limit:
         lo = min(lo, -1.08 * limit)
-    ax.axhline(limit, **_LIMIT)
-    ax.axhline(-limit, **_LIMIT)
     ax.set_ylim(lo, hi)
     if lo <= -limit or hi >= limit:
+        ax.axhline(limit, **_LIMIT)
+        ax.axhline(-limit, **_LIMIT)
         return None
     peak = max(abs(top), abs(bottom))
     return f"limit ±{limit:g} N m not in view (peak {peak / limit:.0%})"
-
-
-def _place_note(ax, lines, series) -> None:
-    """Write ``lines`` in the corner of ``ax`` that the curves ``[(t, y), ...]`` cross least."""
-    if not lines:
-        return
-    fig = ax.figure
-    rows, cols = ax.get_subplotspec().get_gridspec().get_geometry()
-    # The panel's size without its labels, roughly, and the text's at 7 pt.
-    w_in = 0.78 * fig.get_figwidth() / cols
-    h_in = 0.72 * (fig.get_figheight() - 1.0) / rows
-    bw = min(1.0, (0.054 * max(len(line) for line in lines) + 0.1) / w_in)
-    bh = min(1.0, (0.12 * len(lines) + 0.06) / h_in)
-    (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
-    if not (x1 > x0 and y1 > y0):
-        ax.text(0.99, 0.97, "\n".join(lines), transform=ax.transAxes, ha="right", va="top",
-                **_NOTE)
-        return
-    pts = []
-    for t, y in series:
-        t, y = np.asarray(t, dtype=float), np.asarray(y, dtype=float)
-        step = max(1, t.size // 4000)
-        pts.append(np.column_stack([(t[::step] - x0) / (x1 - x0), (y[::step] - y0) / (y1 - y0)]))
-    pts = np.concatenate(pts) if pts else np.empty((0, 2))
-    corners = (("right", "top", 1.0 - bw, 1.0 - bh), ("right", "bottom", 1.0 - bw, 0.0),
-               ("left", "top", 0.0, 1.0 - bh), ("left", "bottom", 0.0, 0.0))
-
-    def crowding(corner):
-        _, _, bx, by = corner
-        inside = ((pts[:, 0] >= bx) & (pts[:, 0] <= bx + bw) & (pts[:, 1] >= by)
-                  & (pts[:, 1] <= by + bh))
-        return int(np.count_nonzero(inside))
-
-    best = min(corners, key=crowding)
-    ha, va, _, _ = best
-    if crowding(best) and bh < 0.5:
-        # Every corner is crossed: make room above (or below) the curves for the note.
-        if va == "top":
-            ax.set_ylim(y0, y0 + (y1 - y0) / (1.0 - bh))
-        else:
-            ax.set_ylim(y1 - (y1 - y0) / (1.0 - bh), y1)
-    ax.text(0.99 if ha == "right" else 0.01, 0.97 if va == "top" else 0.03, "\n".join(lines),
-            transform=ax.transAxes, ha=ha, va=va, **_NOTE)
 
 
 def _joint_signal(ax, kind: str, results, order, styles, j: int, smooth, smooth_window: float,
@@ -664,17 +678,16 @@ def _joint_signal(ax, kind: str, results, order, styles, j: int, smooth, smooth_
                                  or not _noise_dominated(series, smoothed)):
             smoothed = {}
     curves = []
-    for name, y in series:
-        st = styles[name]
-        y = smoothed.get(name, y)
-        ax.plot(results[name].t, y, color=st["color"], lw=st["lw"], zorder=st["z"],
-                label=st["label"])
+    drawn = [(name, smoothed.get(name, y)) for name, y in series]
+    stack = _stacking(drawn)
+    for name, y in drawn:
+        _line(ax, results[name].t, y, styles[name], stack[name])
         curves.append((results[name].t, y))
     notes = []
     if smoothed:
         raw = np.concatenate([y[np.isfinite(y)] for _, y in series])
-        notes.append(f"{smooth_window * 1e3:g} ms moving averages (raw: {raw.min():.3g} to "
-                     f"{raw.max():.3g} {unit})")
+        notes.append(f"{smooth_window * 1e3:g} ms moving averages (raw: "
+                     f"{fmt_number(raw.min())} to {fmt_number(raw.max())} {unit})")
     # Only the averages are drawn when smoothed, so the view is fitted to them.
     note = _startup_view(ax, curves, unit, startup)
     if note:
@@ -691,8 +704,7 @@ def _joint_gain(ax, results, order, styles, j: int) -> bool:
         K = np.asarray(res.K_hat, dtype=float)[:, j]
         if not np.isfinite(K).any():
             continue
-        st = styles[name]
-        ax.plot(res.t, K, color=st["color"], lw=st["lw"], zorder=st["z"], label=st["label"])
+        _line(ax, res.t, K, styles[name], 2.0 + 0.1 * order.index(name))
         drawn = True
         ctrl = getattr(res, "settings", {}).get("controller", {})
         for key in ("K_min", "K_max"):
@@ -781,7 +793,7 @@ def joint_overview_figure(results: Mapping, *, title: str | None = None, torque_
     fig = _new_figure(width, height or 1.0 + 1.75 * n, dpi)
     grid = fig.add_gridspec(n, len(columns))
     first = None
-    bounded = False
+    bounded = limit_in_view = False
     for j in range(n):
         for c, kind in enumerate(columns):
             ax = fig.add_subplot(grid[j, c], sharex=first)
@@ -795,6 +807,7 @@ def joint_overview_figure(results: Mapping, *, title: str | None = None, torque_
                 if kind == "torque" and limit is not None:
                     note = _torque_limit(ax, float(limit[j]), curves)
                     notes += [note] if note else []
+                    limit_in_view |= note is None
             _event_lines(ax, events)
             head, ylabel, _ = _JOINT_COLUMNS[kind]
             ylabel = ylabel.replace("{j}", str(j + 1))
@@ -803,9 +816,9 @@ def joint_overview_figure(results: Mapping, *, title: str | None = None, torque_
             _finish_axis(ax, ylabel, head if j == 0 else "", xlabel=j == n - 1)
             if j < n - 1:
                 ax.tick_params(labelbottom=False)
-            _place_note(ax, notes, curves)
+            _note(ax, notes)
     pairs = _controller_handles(order, styles) + _event_handles(events)
-    if limit is not None:
+    if limit_in_view:  # a legend entry only for lines that are in view somewhere
         pairs.append((Line2D([], [], **_LIMIT), "torque limit"))
     if bounded:
         pairs.append((Line2D([], [], **_BOUND), "$K_{min}$, $K_{max}$"))
@@ -922,18 +935,17 @@ def save_figure(fig: Figure, path, formats: Sequence[str] = ("png",)) -> list[Pa
 
 def _window_errors(ax, results, order, styles, j, t0, t1, owner, index) -> None:
     """Draw joint ``j``'s tracking error [deg] of every run inside the window ``[t0, t1]``."""
-    shown = False
+    drawn = []
     for name in order:
-        res, st = results[name], styles[name]
-        t = np.asarray(res.t)
+        t = np.asarray(results[name].t)
         slack = 1e-9 * max(1.0, abs(t0), abs(t1))  # keep grid points such as 6.2 s
         keep = (t >= t0 - slack) & (t <= t1 + slack)
-        if not keep.any():
-            continue
-        shown = True
-        ax.plot(t[keep], np.rad2deg(res.error[keep, j]), color=st["color"], lw=st["lw"],
-                zorder=st["z"], label=st["label"])
-    if not shown:
+        if keep.any():
+            drawn.append((name, t[keep], np.rad2deg(results[name].error[keep, j])))
+    stack = _stacking([(name, y) for name, _, y in drawn])
+    for name, t, y in drawn:
+        _line(ax, t, y, styles[name], stack[name])
+    if not drawn:
         raise ParameterError(f"{owner}.windows[{index}] = ({t0:g}, {t1:g}) s selects no sample "
                              "of any run", owner=owner, name="windows")
 

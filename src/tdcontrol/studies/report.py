@@ -26,7 +26,6 @@ from pathlib import Path
 
 from ..cases import paper
 from ..controllers import registry
-from ..plotting import STYLE
 
 __all__ = ["render", "render_scenario_run", "scenario_winners", "blocks_to_markdown",
            "blocks_to_html"]
@@ -541,6 +540,10 @@ def _set_blocks(entry: Mapping, roles: Mapping) -> list:
         if fig:
             blocks.append(_fig(fig["path"], fig["png"], caption))
     if entry.get("charts"):
+        # The figures' colours; imported here so that importing the report module does not
+        # load matplotlib (the figures of the set are drawn by then anyway).
+        from ..plotting import STYLE
+
         colors = {name: STYLE.get(name, {}).get("color", "#555")
                   for name in entry["charts"][0]["series"]}
         blocks.append(_charts(key, entry["charts"], colors))
