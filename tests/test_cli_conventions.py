@@ -94,3 +94,13 @@ def test_bash_completion_completes_a_subcommand_option():
                       'echo "${COMPREPLY[@]}"\n')
     done = subprocess.run([bash, "-c", probe], text=True, capture_output=True)
     assert done.stdout.split() == ["--strict"]
+
+
+def test_bench_reports_its_sections_to_the_progress_display():
+    from tdcontrol.studies import bench
+
+    calls = []
+    report = bench.run_benchmarks(quick=True, sections=("step",), log=lambda line: None,
+                                  progress=lambda *a: calls.append(a))
+    assert calls == [("bench", 0, 1, "step"), ("bench", 1, 1, "step")]
+    assert report["step"]

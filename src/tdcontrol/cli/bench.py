@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 
 from ..studies import bench
-from ._common import EXIT_OK, Command, emit, say
+from ._common import EXIT_OK, Command, emit, progress, say
 
 
 def _configure(p: argparse.ArgumentParser) -> None:
@@ -22,7 +22,7 @@ def _run(args) -> int:
         say(args, text, flush=True)
 
     report = bench.run_benchmarks(quick=args.quick, sections=args.only or bench.SECTIONS,
-                                  c_source=args.c_source, log=log)
+                                  c_source=args.c_source, log=log, progress=progress(args))
     emit(args, report)
     return EXIT_OK
 

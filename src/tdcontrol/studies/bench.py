@@ -570,7 +570,7 @@ def bench_compile(with_batch: bool, log) -> dict:
 
 
 def run_benchmarks(*, quick: bool = False, sections=SECTIONS, c_source: str | None = None,
-                   log=print) -> dict:
+                   log=print, progress=None) -> dict:
     """Run the benchmark sections side by side in this process; return the report.
 
     Args:
@@ -578,25 +578,33 @@ def run_benchmarks(*, quick: bool = False, sections=SECTIONS, c_source: str | No
         sections: any of :data:`SECTIONS`.
         c_source: path of ``benchmarks/c_reference/tdc_case1.c`` (default: looked up).
         log: called with each line of text as the sections finish.
+        progress: ``progress("bench", done, total, section)`` before and after each section
+            (the CLI's progress display), or None.
     """
     report = {"machine": machine_info(), "quick": quick,
               "command": "tdcontrol bench" + (" --quick" if quick else "")}
     m = report["machine"]
     log(f"tdcontrol benchmarks ({m['date']}; {m['nproc']} cores, {m['cpu']}; numba "
         f"{m['numba']}, numpy {m['numpy']}, Python {m['python']})")
+    chosen = [name for name in SECTIONS if name in sections]
     c_ms = None
-    if "single" in sections:
-        report["single"] = bench_single(4 if quick else 12, c_source, log)
-        c_ms = (report["single"].get("c_ms") or {}).get("min")
-    if "uncompiled" in sections:
-        report["uncompiled"] = bench_uncompiled(0.1 if quick else 0.5, log)
-    if "step" in sections:
-        report["step"] = bench_step(5000 if quick else 20000, log)
-    if "batch" in sections:
-        report["batch"] = bench_batch(20 if quick else 200, 15.0, c_ms, log,
-                                      rounds=2 if quick else 3)
-    if "mujoco" in sections:
-        report["mujoco"] = bench_mujoco(1.0 if quick else 3.0, 2 if quick else 5, log)
-    if "compile" in sections:
-        report["compile"] = bench_compile(not quick, log)
+    for i, name in enumerate(chosen):
+        if progress is not None:
+            progress("bench", i, len(chosen), name)
+        if name == "single":
+            report["single"] = bench_single(4 if quick else 12, c_source, log)
+            c_ms = (report["single"].get("c_ms") or {}).get("min")
+        elif name == "uncompiled":
+            report["uncompiled"] = bench_uncompiled(0.1 if quick else 0.5, log)
+        elif name == "step":
+            report["step"] = bench_step(5000 if quick else 20000, log)
+        elif name == "batch":
+            report["batch"] = bench_batch(20 if quick else 200, 15.0, c_ms, log,
+                                          rounds=2 if quick else 3)
+        elif name == "mujoco":
+            report["mujoco"] = bench_mujoco(1.0 if quick else 3.0, 2 if quick else 5, log)
+        elif name == "compile":
+            report["compile"] = bench_compile(not quick, log)
+        if progress is not None:
+            progress("bench", i + 1, len(chosen), name)
     return report
