@@ -18,6 +18,7 @@ nav:
   - Paper reproduction: reproduction.md
   - Controllers and equations: equations.md
   - Your own robot: own-robot.md
+  - Task space: task_space.md
   - Deployment: deployment.md
   - Studies at scale: scale.md
   - Command line: cli.md

@@ -50,9 +50,9 @@ def build(out: Path = OUT) -> list[Path]:
 
 
 def on_pre_build(config, **kwargs) -> None:
-    """MkDocs hook: the figures exist before the pages that show them are read."""
-    if not all((OUT / name).exists() for name in FIGURES):
-        build()
+    """MkDocs hook: every build redraws the figures, before the pages that show them are
+    read, so the site never shows a figure of older code."""
+    build()
 
 
 if __name__ == "__main__":

@@ -296,11 +296,19 @@ def test_optuna_bad_storage_and_missing_package(tmp_path, monkeypatch):
 # -- command line ---------------------------------------------------------------------------
 
 def test_cli_remark1(tmp_path, capsys):
+    import json
+
     assert cli.main(["tune", "--procedure", "remark1", "--duration", "3", "--out",
                         str(tmp_path), "--quiet"]) == 0
-    out = capsys.readouterr().out
-    assert out.startswith("remark1 on case 1: ")
+    assert capsys.readouterr().out == ""  # --quiet: no line per step, no summary
     assert config.from_file(tmp_path / "remark1.toml").controller.name == "antsm"
+    assert cli.main(["tune", "--procedure", "remark1", "--duration", "3", "--out",
+                        str(tmp_path / "j"), "--json"]) == 0
+    captured = capsys.readouterr()
+    doc = json.loads(captured.out)  # the step lines went to stderr
+    assert doc["procedure"] == "remark1" and doc["case"] == 1 and doc["n_runs"] > 0
+    assert doc["files"]["remark1.toml"].endswith("remark1.toml")
+    assert captured.err.strip()  # the line per step, on standard error
 
 
 def test_cli_optuna(tmp_path, capsys):

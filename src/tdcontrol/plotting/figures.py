@@ -63,6 +63,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
+from matplotlib.ticker import ScalarFormatter
 
 from .. import _atomic
 from .. import _validate as v
@@ -216,8 +217,10 @@ def _finish_axis(ax, ylabel: str, title: str, xlabel: bool) -> None:
     ax.grid(True, lw=0.4, alpha=0.5)
     ax.tick_params(labelsize=8)
     ax.margins(x=0)
-    # Plain tick labels: no "1e3" offset or exponent above the axis, the format of the notes.
-    ax.ticklabel_format(axis="y", style="plain", useOffset=False)
+    # Plain tick labels: no "1e3" offset or exponent above the axis, the format of the notes
+    # (a log axis keeps its own formatter).
+    if isinstance(ax.yaxis.get_major_formatter(), ScalarFormatter):
+        ax.ticklabel_format(axis="y", style="plain", useOffset=False)
 
 
 def _new_figure(width: float, height: float, dpi: int) -> Figure:
