@@ -3,11 +3,13 @@
 Each ```python block is a whole program: it runs in a fresh namespace, in a temporary working
 directory. A block preceded by ``<!-- requires: robots -->`` (or ``scale``) needs that extra and
 is skipped without it. Every shell line that starts with ``tdcontrol`` runs through the command
-line in this process, in a temporary directory holding a copy of ``examples/``, made short:
+line in this process, block by block in order, in a temporary directory holding a copy of
+``examples/`` (a line may use what an earlier line of its block wrote), made short:
 ``--duration 0.3`` is added to the commands that simulate (2 s for tuning); Optuna runs 2
 trials of 2 draws, the benchmark runs its quickest section and the sweep spec is a reduced copy
-(one random point, two draws, 0.3 s runs). A line naming a placeholder server
-(``tcp://HOST:PORT``) cannot run and is listed as skipped.
+(one random point, two draws, 0.3 s runs); ``design`` runs on the catalogue's Panda for
+0.5 s. A line naming a placeholder server
+(``tcp://HOST:PORT``) cannot run and is left out.
 """
 
 from __future__ import annotations
@@ -31,7 +33,8 @@ EXTRAS = {"robots": ("mujoco",), "scale": ("optuna", "dask", "pyarrow")}
 
 
 def code_blocks():
-    """``(document, line, language, code, extras required)`` of every fenced block."""
+    """``(document, first line of the code, language, code, extras required)`` of every
+    fenced block."""
     found = []
     for doc in DOCUMENTS:
         lines = doc.read_text(encoding="utf-8").splitlines()
@@ -48,7 +51,8 @@ def code_blocks():
             before = next((ln for ln in reversed(lines[:i]) if ln.strip()), "")
             req = REQUIRES.search(before)
             extras = tuple(x.strip() for x in req.group(1).split(",")) if req else ()
-            found.append((doc.relative_to(ROOT).as_posix(), start, lang,
+            # the block's first line, 1-based, as an editor shows it
+            found.append((doc.relative_to(ROOT).as_posix(), start + 1, lang,
                           "\n".join(lines[start:j]), extras))
             i = j + 1
     return found
@@ -69,25 +73,28 @@ PYTHON = [pytest.param(code, extras, id=f"{doc}:{line}", marks=_marks(extras))
           for doc, line, lang, code, extras in code_blocks() if lang == "python"]
 
 
-def shell_lines():
+def shell_blocks():
+    """The ``tdcontrol`` lines of every shell block, a block at a time: a reader runs them in
+    order in one directory, so a line may use what an earlier one wrote."""
     out = []
     for doc, line, lang, code, extras in code_blocks():
         if lang not in ("bash", "sh", "console"):
             continue
-        for k, text in enumerate(code.splitlines()):
-            command = text.split("  #")[0].strip()
-            if command.startswith("tdcontrol "):
-                out.append(pytest.param(command, extras, id=f"{doc}:{line + k}",
-                                        marks=_marks(extras)))
+        commands = [(line + k, text.split("  #")[0].strip())
+                    for k, text in enumerate(code.splitlines())]
+        commands = [(n, c) for n, c in commands if c.startswith("tdcontrol ")]
+        if commands:
+            out.append(pytest.param(commands, extras, id=f"{doc}:{line}",
+                                    marks=_marks(extras)))
     return out
 
 
-SHELL = shell_lines()
+SHELL = shell_blocks()
 
 
 def test_the_documents_have_examples():
     # A change to the fence syntax or to the documents' paths would silently run nothing.
-    assert len(PYTHON) >= 10 and len(SHELL) >= 10
+    assert len(PYTHON) >= 10 and sum(len(p.values[0]) for p in SHELL) >= 20
     assert any("README.md" in p.id for p in PYTHON)
     assert any(p.id.startswith("docs/") for p in PYTHON)
 
@@ -111,6 +118,10 @@ def _shorten(argv: list[str], cwd: Path) -> list[str]:
     for option, value in (("--trials", "2"), ("--mc-runs", "2")):
         if option in argv:
             argv[argv.index(option) + 1] = value
+    if command == "design":
+        # MODEL in the documents stands for the reader's file: the catalogue's Panda here.
+        argv[1] = "panda"
+        argv += ["--duration", "0.5", "--samples", "50"]
     if command == "bench" and "--only" not in argv:
         argv += ["--only", "step"]
     if command == "sweep":
@@ -126,17 +137,21 @@ def _shorten(argv: list[str], cwd: Path) -> list[str]:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("command", "extras"), SHELL)
-def test_shell_line_runs(command, extras, tmp_path, monkeypatch):
-    argv = shlex.split(command)[1:]
-    if any(a.startswith("tcp://HOST") for a in argv):
-        pytest.skip("names a placeholder scheduler address")
+@pytest.mark.parametrize(("commands", "extras"), SHELL)
+def test_shell_lines_run(commands, extras, tmp_path, monkeypatch):
     _skip_without(extras)
-    if argv[0] in ("tune", "sweep"):
-        _skip_without(("scale",))
-    if "--robot" in argv or "--robots" in argv:
-        _skip_without(("robots",))
     shutil.copytree(ROOT / "examples", tmp_path / "examples")
     monkeypatch.chdir(tmp_path)
-    status, out, err = run_cli(_shorten(argv, tmp_path))
-    assert status == 0, f"{command!r} exited {status}: {err.strip()[-800:]}"
+    ran = 0
+    for line, command in commands:
+        argv = shlex.split(command)[1:]
+        if any(a.startswith("tcp://HOST") for a in argv):
+            continue  # a placeholder scheduler address: nothing to connect to
+        if argv[0] in ("tune", "sweep"):
+            _skip_without(("scale",))
+        if "--robot" in argv or "--robots" in argv or argv[0] == "design":
+            _skip_without(("robots",))
+        status, out, err = run_cli(_shorten(argv, tmp_path))
+        assert status == 0, f"line {line}: {command!r} exited {status}: {err.strip()[-800:]}"
+        ran += 1
+    assert ran

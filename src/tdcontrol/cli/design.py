@@ -7,7 +7,7 @@ import math
 
 from ..controllers import NAMES
 from ..controllers.registry import is_model_based
-from ._common import EXIT_DIVERGED, EXIT_OK, Command, positive_float, positive_int
+from ._common import EXIT_DIVERGED, EXIT_OK, Command, emit, positive_float, positive_int, say
 
 _CONTROLLERS = tuple(name for name in NAMES if not is_model_based(name))
 
@@ -50,16 +50,21 @@ def _run_design(args) -> int:
                controller=args.controller, compare=args.compare, out=args.out,
                n_samples=args.samples, criterion=args.criterion)
     sug = d.suggestion
-    print(f"{d.name}: {d.plant.n} joints ({', '.join(d.joint_names)}) at dt = {d.dt:g} s")
-    print("M_bar [kg m^2]: " + " ".join(f"{x:.5g}" for x in d.M_bar)
+    say(args, f"{d.name}: {d.plant.n} joints ({', '.join(d.joint_names)}) at dt = {d.dt:g} s")
+    say(args, "M_bar [kg m^2]: " + " ".join(f"{x:.5g}" for x in d.M_bar)
           + f"; sampled-loop poles in [{sug.poles[0]:.4f}, {sug.poles[1]:.4f}], worst "
             f"{sug.worst_pole:.4f}; ||I - M^-1 M_bar||_2 = {sug.value:.4f}")
     for name, rec in d.verification.items():
         rmse = " / ".join(f"{math.degrees(x):.3g}" for x in rec["rmse"])
-        print(f"  {name:6s} {rec['status']:8s} RMSE [deg] {rmse}; at a torque limit in "
+        say(args, f"  {name:6s} {rec['status']:8s} RMSE [deg] {rmse}; at a torque limit in "
               f"{100 * rec['saturation']:.1f} % of the samples")
-    print(f"chose {d.controller}; wrote {', '.join(str(p) for p in d.files.values())} "
+    say(args, f"chose {d.controller}; wrote {', '.join(str(p) for p in d.files.values())} "
           f"in {d.wall_time:.1f} s")
+    emit(args, {"command": "design", "model": d.name, "n": d.plant.n, "dt_s": d.dt,
+                "M_bar": list(d.M_bar), "poles": list(sug.poles), "worst_pole": sug.worst_pole,
+                "condition": sug.value, "controller": d.controller,
+                "verification": d.verification, "files": d.files,
+                "wall_time_s": d.wall_time})
     return EXIT_OK if d.verification[d.controller]["status"] == "ok" else EXIT_DIVERGED
 
 
