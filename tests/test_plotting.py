@@ -499,3 +499,13 @@ def test_sweep_figures_reject_mismatched_and_non_numeric_input():
     assert str(info.value) == "metric_figure.metric must be a string, got 3"
     with pytest.raises(ParameterTypeError, match="pareto_figure.J must be an array of real"):
         plotting.pareto_figure(["x"], [1.0], [True], start=(1.0, 1.0), study_name="mo")
+
+
+def test_case_figure_labels_more_than_26_panels(grid):
+    # Seven joints: 4 x 7 + 1 = 29 panels, labelled a ... z, aa, ab, ac.
+    e = np.zeros((grid.size, 7))
+    K = np.full_like(e, 2.0)
+    fig = plotting.case_figure({"antsm": make_result(grid, e, K_hat=K)})
+    titles = [ax.get_title(loc="left") for ax in fig.axes]
+    assert len(fig.axes) == 29
+    assert titles[0].startswith("(a) ") and titles[-1].startswith("(ac) ")

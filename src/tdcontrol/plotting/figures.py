@@ -105,6 +105,17 @@ _CLIP_MARGIN = 0.15
 #: this fraction of the moving average's own spread (median over the controllers drawn).
 _NOISE_RATIO = 0.5
 #: Units of the per-joint metrics of :func:`tdcontrol.metrics.summary`, for axis labels.
+def _panel_letters():
+    """Panel labels a, b, ..., z, then aa, ab, ...: an arm with many joints has more than 26
+    panels."""
+    import itertools
+    import string
+
+    for size in itertools.count(1):
+        for letters in itertools.product(string.ascii_lowercase, repeat=size):
+            yield "".join(letters)
+
+
 def _check_size(owner: str, dpi, width, height) -> tuple[int, float | None, float | None]:
     dpi = v.check_int(owner, "dpi", dpi, lo=1)
     if width is not None:
@@ -277,7 +288,7 @@ def case_figure(results: Mapping, case: int | None = None, *, title: str | None 
     # Twice the pixel width of the whole figure: at least two columns per pixel of a panel.
     columns = 2 * int(width * dpi)
     grid = fig.add_gridspec(5 if adaptive else 4, n)
-    letters = iter("abcdefghijklmnopqrstuvwxyz")
+    letters = _panel_letters()
     rows = (("tracking", "$q_{j}$ [deg]"), ("tde", "$h_{j} - \\hat h_{j}$ [N m]"),
             ("error", "$e_{j}$ [deg]"), ("torque", "$\\tau_{j}$ [N m]"))
     titles = {"tracking": "joint {j}: tracking", "tde": "joint {j}: TDE error $h - \\hat h$",
@@ -534,7 +545,7 @@ def zoom_figure(results: Mapping, windows, *, title: str | None = None,
     order = _drawing_order(results, styles)
     fig = _new_figure(width, height or 3.3 * len(wins) + 0.8, dpi)
     grid = fig.add_gridspec(len(wins), n)
-    letters = iter("abcdefghijklmnopqrstuvwxyz")
+    letters = _panel_letters()
     first_ax = None
     for r, (label, t0, t1) in enumerate(wins):
         for j in range(n):
