@@ -895,6 +895,13 @@ def optimize(case: int = 1, *, controller: str = "antsm", trials: int = 50, mc_r
             batch.append(trial)
             trial.set_user_attr("tdcontrol_owner", ostore.owner_tag())
 
+    def tell(trial, values):
+        # An interrupt in the middle of optuna's tell could leave the trial RUNNING in the
+        # storage while optuna already counts it as told (so failing it later is refused):
+        # signals wait until the tell is done.
+        with ostore.signals_deferred():
+            study.tell(trial, values)
+
     def fail(trial):
         """Mark a trial not told FAIL, without masking the exception on its way out (a trial
         that an interrupted tell did finish raises UpdateFinishedTrialError here)."""
@@ -934,7 +941,7 @@ def optimize(case: int = 1, *, controller: str = "antsm", trials: int = 50, mc_r
                         trial.set_constraint("torque_tv", _tv_violation(r["tv_mean"], max_tv))
                     values = [r["J"], r["tv_mean"]] if multi else r["J"]
                     ostore.retry(optuna, f"tell trial {trial.number}",
-                                 lambda t=trial, val=values: study.tell(t, val), storage)
+                                 lambda t=trial, val=values: tell(t, val), storage)
                     told.add(trial.number)
                     log(f"trial {trial.number}: J = {r['J']:.5g} (mean {r['mean']:.5g}, std "
                         f"{r['std']:.3g}, torque TV {r['tv_mean']:.4g}, failed "
