@@ -155,6 +155,61 @@ def test_a_lock_never_released_fails_cleanly_and_the_next_run_recovers(tmp_path,
     assert [r["state"] for r in csv_rows(tmp_path)].count("COMPLETE") == 2
 
 
+# -- interrupts wait for a storage write to be whole -------------------------------------------
+
+def _interrupt_from_another_thread(signum):
+    """Send ``signum`` to this process while a second thread runs (and does not block it), as
+    numba's or SQLAlchemy's threads do in ``tune``: the kernel may hand it to either thread."""
+    done = threading.Event()
+    th = threading.Thread(target=done.wait, args=(5.0,))
+    th.start()
+    try:
+        os.kill(os.getpid(), signum)
+        end = time.monotonic() + 0.5
+        while time.monotonic() < end:  # Python work, where a pending signal would be raised
+            sum(range(1000))
+    finally:
+        done.set()
+        th.join()
+
+
+def test_sigint_waits_for_the_end_of_the_deferred_block():
+    steps = []
+    with pytest.raises(KeyboardInterrupt):
+        with ostore.signals_deferred():
+            _interrupt_from_another_thread(signal.SIGINT)
+            steps.append("block finished")
+    assert steps == ["block finished"]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_sigterm_reaches_the_previous_handler_after_the_block_once():
+    calls = []
+    previous = signal.signal(signal.SIGTERM, lambda signum, frame: calls.append(signum))
+    try:
+        with ostore.signals_deferred():
+            with ostore.signals_deferred():  # nested: the outer block holds it too
+                _interrupt_from_another_thread(signal.SIGTERM)
+                _interrupt_from_another_thread(signal.SIGTERM)
+            assert calls == []
+        assert calls == [signal.SIGTERM]
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def test_retry_holds_an_interrupt_until_the_attempt_is_over():
+    steps = []
+
+    def write():
+        _interrupt_from_another_thread(signal.SIGINT)
+        steps.append("written")
+        return 7
+
+    with pytest.raises(KeyboardInterrupt):
+        ostore.retry(optuna, "write", write, "sqlite:///x.db")
+    assert steps == ["written"]
+
+
 def wait_for_trials(out, n, proc, deadline=300):
     end = time.monotonic() + deadline
     while time.monotonic() < end:
@@ -171,9 +226,6 @@ def wait_for_trials(out, n, proc, deadline=300):
 
 @pytest.mark.slow
 @pytest.mark.scale
-@pytest.mark.xfail(strict=False, reason="known race, not fixed yet: run inside the whole suite "
-                   "on a clean checkout, one trial is sometimes left RUNNING (suspected: an ask "
-                   "that created its trial, then met a lock and was retried)")
 def test_sigint_exits_130_with_no_trial_left_running(tmp_path):
     proc = subprocess.Popen(tune_command(tmp_path, 200), stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)

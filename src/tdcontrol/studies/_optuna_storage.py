@@ -78,7 +78,9 @@ def _storage_error(optuna, exc) -> bool:
 def retry(optuna, what: str, fn: Callable, url: str, *, attempts: int | None = None,
           pause: float | None = None):
     """``fn()``, tried again after a pause when the storage fails (a lock held too long, a
-    dropped connection, two processes creating the same study or tables at once).
+    dropped connection, two processes creating the same study or tables at once). SIGINT and
+    SIGTERM wait until an attempt is over (:func:`signals_deferred`): a lock can make that up
+    to :data:`SQLITE_LOCK_TIMEOUT` seconds.
 
     Raises:
         StorageError: every attempt failed; one line naming ``what``, without secrets.
@@ -87,7 +89,10 @@ def retry(optuna, what: str, fn: Callable, url: str, *, attempts: int | None = N
     wait = _PAUSE if pause is None else pause
     for k in range(attempts):
         try:
-            return fn()
+            # Interrupts wait for the end of an attempt (a write is done or undone whole);
+            # the pause between attempts stays interruptible.
+            with signals_deferred():
+                return fn()
         except Exception as exc:  # noqa: BLE001 - sorted by _storage_error just below
             if not _storage_error(optuna, exc):
                 raise
@@ -113,23 +118,44 @@ def open_study(optuna, url: str, *, study_name: str, directions, sampler):
 
 @contextlib.contextmanager
 def signals_deferred():
-    """Hold SIGINT and SIGTERM back while the block runs, and deliver them after it.
+    """Hold SIGINT and SIGTERM back while the block runs, and act on them after it.
 
-    For the few statements between the storage creating a trial and the caller holding it
-    (``study.ask()`` and recording whose trial it is): an interrupt there would leave a
-    RUNNING trial that no one knows to mark failed. POSIX main thread only; elsewhere the
-    block runs as it is.
+    For storage writes (the storage creating a trial and the caller recording whose it is, a
+    tell, a user attribute): an interrupt in the middle of one would leave a trial RUNNING that
+    no one knows to mark failed, or a database session broken half-way through a commit, so
+    that marking the trial failed fails too.
+
+    The signals are caught by Python handlers that only note them; on leaving the block the
+    previous handlers are put back and called for what was noted (SIGINT's default raises
+    ``KeyboardInterrupt``). Blocking the signals with ``pthread_sigmask`` is not enough: it
+    holds them in the calling thread only, and the kernel hands a process-directed signal to
+    any thread that does not block it (numba's and SQLAlchemy's threads), whose C handler then
+    makes the main thread raise anyway. Python handlers can only be set in the main thread;
+    elsewhere the block runs as it is.
     """
-    block = getattr(signal, "pthread_sigmask", None)
-    if block is None or threading.current_thread() is not threading.main_thread():
+    if threading.current_thread() is not threading.main_thread():
         yield
         return
-    held = {signal.SIGINT, signal.SIGTERM}
-    previous = block(signal.SIG_BLOCK, held)
+    noted: list[int] = []
+    held = (signal.SIGINT, signal.SIGTERM)
+    previous = {signum: signal.signal(signum, lambda signum, frame: noted.append(signum))
+                for signum in held}
     try:
         yield
     finally:
-        block(signal.SIG_SETMASK, previous)
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+        for signum in dict.fromkeys(noted):  # each signal once, in the order they came
+            _deliver(signum, previous[signum])
+
+
+def _deliver(signum: int, handler) -> None:
+    """Act on ``signum`` as ``handler`` (a previous ``signal.signal`` value) would have."""
+    if callable(handler):
+        handler(signum, None)
+    elif handler == signal.SIG_DFL:
+        signal.raise_signal(signum)
+    # SIG_IGN (or None, a handler not set from Python): nothing to do
 
 
 def owner_tag() -> str:

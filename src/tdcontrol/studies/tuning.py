@@ -887,20 +887,18 @@ def optimize(case: int = 1, *, controller: str = "antsm", trials: int = 50, mc_r
         return out_specs
 
     def ask_into(batch):
-        # Signals wait until the new trial is in the batch (which the finally below fails if
-        # it is not told) and tagged with its owner (a later run fails it if this process
-        # dies before telling it).
-        with ostore.signals_deferred():
-            trial = study.ask()
-            batch.append(trial)
-            trial.set_user_attr("tdcontrol_owner", ostore.owner_tag())
+        # One attempt of ostore.retry, so signals wait until the new trial is in the batch
+        # (which the finally below fails if it is not told) and tagged with its owner (a later
+        # run fails it if this process dies before telling it).
+        trial = study.ask()
+        batch.append(trial)
+        trial.set_user_attr("tdcontrol_owner", ostore.owner_tag())
 
-    def tell(trial, values):
-        # An interrupt in the middle of optuna's tell could leave the trial RUNNING in the
-        # storage while optuna already counts it as told (so failing it later is refused):
-        # signals wait until the tell is done.
-        with ostore.signals_deferred():
-            study.tell(trial, values)
+    def record(trial, r):
+        for attr in ("mean", "std", "tv_mean", "n_failed"):
+            trial.set_user_attr(attr, r[attr])
+        if max_tv is not None and hasattr(trial, "set_constraint"):
+            trial.set_constraint("torque_tv", _tv_violation(r["tv_mean"], max_tv))
 
     def fail(trial):
         """Mark a trial not told FAIL, without masking the exception on its way out (a trial
@@ -925,7 +923,10 @@ def optimize(case: int = 1, *, controller: str = "antsm", trials: int = 50, mc_r
                     ostore.retry(optuna, "ask for a trial", lambda b=batch: ask_into(b), storage)
                 tasks = []
                 for trial in batch:
-                    specs = specs_for(trial)
+                    # Every storage write goes through ostore.retry: it waits out locks and
+                    # holds interrupts until the write is whole (suggesting writes the value).
+                    specs = ostore.retry(optuna, f"sample trial {trial.number}",
+                                         lambda t=trial: specs_for(t), storage)
                     tasks.append((f"tdcontrol-trial-{trial.number}-"
                                   f"{runner._digest(specs)[:12]}", specs, trial))
                 if cl is None:
@@ -935,13 +936,11 @@ def optimize(case: int = 1, *, controller: str = "antsm", trials: int = 50, mc_r
                         runner.run_chunk, [(k, s) for k, s, _ in tasks], client=cl))
                 for key, _, trial in tasks:
                     r = robust_objective(results[key], kappa, objective)
-                    for attr in ("mean", "std", "tv_mean", "n_failed"):
-                        trial.set_user_attr(attr, r[attr])
-                    if max_tv is not None and hasattr(trial, "set_constraint"):
-                        trial.set_constraint("torque_tv", _tv_violation(r["tv_mean"], max_tv))
+                    ostore.retry(optuna, f"record trial {trial.number}",
+                                 lambda t=trial, res=r: record(t, res), storage)
                     values = [r["J"], r["tv_mean"]] if multi else r["J"]
                     ostore.retry(optuna, f"tell trial {trial.number}",
-                                 lambda t=trial, val=values: tell(t, val), storage)
+                                 lambda t=trial, val=values: study.tell(t, val), storage)
                     told.add(trial.number)
                     log(f"trial {trial.number}: J = {r['J']:.5g} (mean {r['mean']:.5g}, std "
                         f"{r['std']:.3g}, torque TV {r['tv_mean']:.4g}, failed "
