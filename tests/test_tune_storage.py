@@ -159,7 +159,7 @@ def test_a_lock_never_released_fails_cleanly_and_the_next_run_recovers(tmp_path,
 
 def _interrupt_from_another_thread(signum):
     """Send ``signum`` to this process while a second thread runs (and does not block it), as
-    numba's or SQLAlchemy's threads do in ``tune``: the kernel may hand it to either thread."""
+    numba's worker threads do in ``tune``: the kernel may hand it to either thread."""
     done = threading.Event()
     th = threading.Thread(target=done.wait, args=(5.0,))
     th.start()

@@ -129,7 +129,7 @@ def signals_deferred():
     previous handlers are put back and called for what was noted (SIGINT's default raises
     ``KeyboardInterrupt``). Blocking the signals with ``pthread_sigmask`` is not enough: it
     holds them in the calling thread only, and the kernel hands a process-directed signal to
-    any thread that does not block it (numba's and SQLAlchemy's threads), whose C handler then
+    any thread that does not block it (numba's worker threads in ``tune``), whose C handler then
     makes the main thread raise anyway. Python handlers can only be set in the main thread;
     elsewhere the block runs as it is.
     """
