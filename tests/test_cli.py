@@ -281,7 +281,7 @@ def test_every_subcommand_parses_its_own_arguments_and_names_itself_in_errors(ca
 def test_debug_shows_the_traceback_of_errors_raised_inside_every_command(tmp_path, capsys):
     bad = tmp_path / "bad.toml"
     bad.write_text("[nonsense]\n")
-    for argv in (["sweep", str(bad)], ["tune", "--procedure", "remark1", "--dask-local", "0"],
+    for argv in (["sweep", str(bad)], ["tune", "--procedure", "remark1", "--degrade", "-1"],
                  ["run", "--config", str(bad)]):
         assert cli.main(argv) == 2
         assert capsys.readouterr().err.startswith("tdcontrol: error: ")

@@ -357,20 +357,24 @@ def test_check_mbar_panda(engine):
 
 
 BAD = [
-    (["run", "--robot", "xyz"], "run: unknown robot 'xyz'; robots with a scenario: panda, ur5"),
-    (["run", "--robot", "iiwa"], "run: robot 'iiwa' has no scenario; robots with a scenario: "
-                                 "panda, ur5"),
+    (["run", "--robot", "xyz"],
+     "argument --robot: unknown robot 'xyz'; valid: two-link, panda, ur5, iiwa "
+     "(see 'tdcontrol run --help')"),
+    (["run", "--robot", "pnada"], "(did you mean 'panda'?)"),
+    (["run", "--robot", "two-link", "--scenario", "payload"],
+     "run: --robot two-link is the paper's arm: choose the case with --case N"),
     (["run", "--robot", "ur5", "--scenario", "payload"],
      "run: robot 'ur5' has no scenario 'payload'; valid: tracking (ur5-tracking)"),
     (["run", "--scenario", "nope"],
      "run: unknown scenario 'nope'; valid: panda-payload, ur5-tracking"),
     (["run", "--scenario", "payload"], "the short name 'payload' needs --robot"),
     (["run", "--robot", "panda", "--case", "1"],
-     "run: --robot/--scenario cannot be combined with --case or --config"),
+     "run: a robot scenario (--robot/--scenario) cannot be combined with --case or --config"),
     (["run", "--robot", "panda", "--set", "etaa=3"],
      "--set: unknown key 'etaa'; valid: Delta, Fc, Fv"),
     (["check-mbar", "--robot", "xyz"],
-     "check-mbar: unknown robot 'xyz'; valid: two-link, panda, ur5, iiwa"),
+     "argument --robot: unknown robot 'xyz'; valid: two-link, panda, ur5, iiwa "
+     "(see 'tdcontrol check-mbar --help')"),
     (["check-mbar"], "the following arguments are required: --robot"),
     (["check-mbar", "--robot", "two-link", "--bounds", "1", "2", "3"],
      "check-mbar: --bounds takes two numbers per joint (4 for two-link), got 3"),

@@ -323,8 +323,15 @@ def test_cli_optuna(tmp_path, capsys):
 @pytest.mark.parametrize("argv, message", [
     ([], "tdcontrol: error: the following arguments are required: --procedure "
          "(see 'tdcontrol tune --help')"),
-    (["--procedure", "optuna", "--trials", "-1"], "tdcontrol: error: --trials must be >= 0, "
-                                                  "got -1"),
+    (["--procedure", "optuna", "--trials", "-1"],
+     "tdcontrol: error: argument --trials: must be a whole number >= 0, got '-1' "
+     "(see 'tdcontrol tune --help')"),
+    (["--procedure", "remark1", "--dask-local", "0"],
+     "tdcontrol: error: argument --dask-local: must be a whole number >= 1, got '0' "
+     "(see 'tdcontrol tune --help')"),
+    (["--procedure", "remark1", "--duration", "-3"],
+     "tdcontrol: error: argument --duration: must be a finite number > 0, got '-3' "
+     "(see 'tdcontrol tune --help')"),
     (["--procedure", "remark1", "--degrade", "-1"],
      "tdcontrol: error: remark1.degrade must be >= 0, got -1"),
 ])

@@ -9,8 +9,10 @@ import time
 
 __all__ = ["ProgressBar"]
 
-#: Phase names as shown (the callers' phases: a paper study simulates, robots run, files write).
-_PHASES = {"simulate": "simulating", "robots": "robots", "write": "writing"}
+#: Phase names as shown (the callers' phases: a paper study simulates, robots run, files
+#: write, a tuning procedure tunes).
+_PHASES = {"simulate": "simulating", "robots": "robots", "write": "writing",
+           "tune": "tuning"}
 
 
 class ProgressBar:
@@ -35,6 +37,7 @@ class ProgressBar:
         self._t0 = self._start_done = 0
         self._last = -math.inf
         self._open = False  # a terminal line drawn without its newline yet
+        self._line = ""  # the terminal line last drawn, to redraw it after a note
 
     def __call__(self, phase: str, done: int, total: int, label: str = "") -> None:
         if not self.enabled or total <= 0:
@@ -54,11 +57,25 @@ class ProgressBar:
         text = (f"{_PHASES.get(phase, phase):<11}[{'#' * filled}{'.' * (self.width - filled)}] "
                 f"{done:>3}/{total:<3} {rate:5.1f} {self.unit}/s  left {eta}  {label}")
         if self.tty:
-            self.stream.write("\r" + text.ljust(100)[:110] + ("\n" if finished else ""))
+            self._line = "\r" + text.ljust(100)[:110]
+            self.stream.write(self._line + ("\n" if finished else ""))
             self._open = not finished
         else:
             self.stream.write(text + "\n")
         self.stream.flush()
+
+    def note(self, text: str, stream=None) -> None:
+        """Print one line of text (on ``stream``, default standard output) while a bar may be
+        open on the same terminal: the bar's line is blanked first and drawn again below the
+        text, so that the two never share a line."""
+        out = sys.stdout if stream is None else stream
+        if self._open:
+            self.stream.write("\r" + " " * 110 + "\r")
+            self.stream.flush()
+        print(text, file=out, flush=True)
+        if self._open:
+            self.stream.write(self._line)
+            self.stream.flush()
 
     def close(self) -> None:
         """End a line left open on a terminal (a job stopped before its last step)."""

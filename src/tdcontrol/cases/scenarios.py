@@ -7,7 +7,7 @@
 (``tdcontrol.studies.documents.scenario_document(results, "ur5-tracking")`` makes their
 ``metrics.json``.)
 
-Scenarios (:data:`SCENARIOS`):
+Scenarios (:data:`SCENARIO_SPECS`; the robot study runs :data:`SCENARIOS`):
 
 * ``panda-payload``: the Franka Emika Panda (fingers locked) follows quintic segments through
   four configurations around its usual home pose (via points every 2.5 s, back home at 10 s),
@@ -24,7 +24,12 @@ Scenarios (:data:`SCENARIOS`):
   absolute encoders of such arms; the paper's ``3.2e-3 rad`` (0.18 deg) is thirty times
   coarser.
 
-Both run at 1 kHz, the engine at 10 substeps (0.1 ms, RK4), for 10 s.
+* ``iiwa-tracking``: the KUKA LBR iiwa 14 on such a path around its home pose (elbow ``q4`` in
+  [-1.9, -1.2] rad, wrist ``q6`` in [0.6, 1.3] rad), with the UR5's measurement noise. It is
+  not part of the robot study (:data:`SCENARIOS`); it gives every arm of the catalogue
+  (:func:`tdcontrol.plants.robots.available`) a scenario for ``tdcontrol run --robot``.
+
+All run at 1 kHz, the engine at 10 substeps (0.1 ms, RK4), for 10 s.
 
 **Plant.** Friction and disturbance are not in the robot descriptions (the Panda's URDF has
 0.003 N m s/rad of damping, the UR5's none), so the scenarios add them, scaled to each
@@ -183,6 +188,7 @@ class ScenarioSpec:
 
 _PANDA_HOME = (0.0, -_PI / 4, 0.0, -3 * _PI / 4, 0.0, _PI / 2, _PI / 4)
 _UR5_HOME = (0.0, -_PI / 2, _PI / 2, -_PI / 2, -_PI / 2, 0.0)
+_IIWA_HOME = (0.0, _PI / 6, 0.0, -_PI / 2, 0.0, _PI / 3, 0.0)
 
 #: The scenarios by name.
 SCENARIO_SPECS = {
@@ -206,8 +212,20 @@ SCENARIO_SPECS = {
                 (0.3, -1.3, 2.1, -2.0, -1.4, 0.8),
                 _UR5_HOME),
         payload_mass=0.0, noise_sigma=1e-4, error_scale=1.0, time_scale=0.5),
+    "iiwa-tracking": ScenarioSpec(
+        name="iiwa-tracking", robot="iiwa", kind="tracking",
+        title="KUKA LBR iiwa 14 tracking with encoder-scale measurement noise",
+        times=(0.0, 2.5, 5.0, 7.5, 10.0),
+        points=(_IIWA_HOME,
+                (0.5, 0.8, 0.4, -1.2, 0.5, 0.6, 0.6),
+                (-0.4, 0.2, -0.3, -1.9, -0.4, 1.3, -0.5),
+                (0.3, 0.7, 0.5, -1.4, 0.3, 0.9, 0.8),
+                _IIWA_HOME),
+        payload_mass=0.0, noise_sigma=1e-4, error_scale=1.0, time_scale=0.5),
 }
-SCENARIOS = tuple(SCENARIO_SPECS)
+#: The scenarios of the robot study (``reproduce --robots``); ``iiwa-tracking`` is there
+#: so that every arm of the catalogue has a scenario (``tdcontrol run --robot iiwa``).
+SCENARIOS = ("panda-payload", "ur5-tracking")
 
 #: Friction and disturbance amplitude as fractions of each joint's torque limit.
 FRICTION_FRACTION = 0.01
@@ -241,7 +259,8 @@ class TaskScenarioSpec:
         duration: its length [s].
         controllers: the controller names it runs, in table order.
         overrides: the override names its ``run`` accepts.
-        run: ``run(controller, **overrides) -> Result``.
+        run: ``run(controller, *, progress=None, **overrides) -> Result`` (``progress`` as
+            for :func:`run_scenario`).
     """
 
     name: str
@@ -265,8 +284,9 @@ def register_task_scenario(spec: TaskScenarioSpec) -> None:
 
 
 def available() -> list[str]:
-    """The scenario names (``"panda-payload"``, ``"ur5-tracking"``, ``"panda-circle"``)."""
-    return list(SCENARIOS) + list(TASK_SCENARIOS)
+    """The scenario names (``"panda-payload"``, ``"ur5-tracking"``, ``"iiwa-tracking"``,
+    ``"panda-circle"``)."""
+    return list(SCENARIO_SPECS) + list(TASK_SCENARIOS)
 
 
 def info(name: str) -> ScenarioSpec | TaskScenarioSpec:
@@ -560,7 +580,7 @@ def _make_controller(name: str, n: int, gains: Mapping, s: Mapping, M_bar, nomin
     return registry.build(name, n, dt=s["dt"], **gains)
 
 
-def _simulate(spec, name, plant, nominal, s, overrides, tde) -> Result:
+def _simulate(spec, name, plant, nominal, s, overrides, tde, progress=None) -> Result:
     gains = _gains(name, s["error_scale"], s["time_scale"], overrides)
     M_bar = None if tde is None else np.asarray(tde["M_bar"])
     ctrl = _make_controller(name, plant.n, gains, s, M_bar, nominal, plant.torque_limit)
@@ -581,11 +601,12 @@ def _simulate(spec, name, plant, nominal, s, overrides, tde) -> Result:
                    tde=None if name == "computed-torque" else tde)
     return simulate(plant, ctrl, trajectory(spec.name), duration=s["duration"], dt=s["dt"],
                     substeps=s["substeps"], disturbance=dist, noise=noise, seed=s["seed"],
-                    velocity=s["velocity"], info=info,
+                    velocity=s["velocity"], info=info, progress=progress,
                     **{k: s[k] for k in DELAY_NAMES if k in s})
 
 
-def run_scenario(name: str, controller: str = "antsm", **overrides) -> Result:
+def run_scenario(name: str, controller: str = "antsm", *,
+                 progress: Callable[[int, int], None] | None = None, **overrides) -> Result:
     """Simulate one controller on one scenario.
 
     Args:
@@ -602,6 +623,8 @@ def run_scenario(name: str, controller: str = "antsm", **overrides) -> Result:
             [s], ``payload_offset`` [m], ``Fv`` [N m s/rad], ``Fc`` [N m]), the nominal model
             (``mass_scale``, ``friction_scale``) and the gain rule (``error_scale``,
             ``time_scale``, ``bounds_margin`` [rad]). See :data:`OVERRIDES`.
+        progress: ``progress(done, total)`` [samples] during the simulation (see
+            :func:`tdcontrol.simulate`), or None.
 
     Returns:
         A :class:`~tdcontrol.simulation.Result`; ``info.scenario`` holds the scenario's
@@ -615,14 +638,14 @@ def run_scenario(name: str, controller: str = "antsm", **overrides) -> Result:
     owner = "run_scenario"
     spec = info(name)
     if isinstance(spec, TaskScenarioSpec):
-        return spec.run(controller, **overrides)
+        return spec.run(controller, progress=progress, **overrides)
     controller = _check_controller(owner, controller)
     _check_overrides(owner, overrides, (controller,))
     plant, nominal, s = _build(owner, spec, overrides)
     tde = None
     if controller != "computed-torque":
         tde = _tde(spec, plant, nominal, s, overrides.get("M_bar"))
-    return _simulate(spec, controller, plant, nominal, s, overrides, tde)
+    return _simulate(spec, controller, plant, nominal, s, overrides, tde, progress)
 
 
 Progress = Callable[[str, int, int, str], None]

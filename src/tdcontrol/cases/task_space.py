@@ -187,7 +187,7 @@ def _panda_controller(name, plant, nominal, kin, s, gains, M_bar, task_opts):
     return build_task_space(name, kin, **task_opts, **common, **gains)
 
 
-def run_panda_circle(controller: str = "antsm", **overrides) -> Result:
+def run_panda_circle(controller: str = "antsm", *, progress=None, **overrides) -> Result:
     """Simulate one controller on ``panda-circle`` (module docstring).
 
     Args:
@@ -197,6 +197,8 @@ def run_panda_circle(controller: str = "antsm", **overrides) -> Result:
             gains by their paper names, and the run, plant, model and gain-rule settings of
             :func:`tdcontrol.scenarios.run_scenario` (``duration``, ``payload_mass``,
             ``mass_scale``, ``time_scale``, ...).
+        progress: ``progress(done, total)`` [samples] during the simulation (see
+            :func:`tdcontrol.simulate`), or None.
 
     Returns:
         A :class:`~tdcontrol.simulation.Result` with ``x``, ``x_d``; ``info.scenario`` holds
@@ -265,7 +267,8 @@ def run_panda_circle(controller: str = "antsm", **overrides) -> Result:
                                                   "source": _PAYLOAD_SCENARIO}
     result = simulate(plant, ctrl, reference, duration=s["duration"], dt=s["dt"],
                       substeps=s["substeps"], q0=home, disturbance=dist, seed=s["seed"],
-                      velocity=s["velocity"], info=RunInfo(scenario=scenario, tde=tde))
+                      velocity=s["velocity"], info=RunInfo(scenario=scenario, tde=tde),
+                      progress=progress)
     if name == "antsm-joint":
         result = with_end_effector(result, kin, circle)
     return result

@@ -183,10 +183,31 @@ def show_progress(args) -> bool:
     return not (getattr(args, "quiet", False) or getattr(args, "no_progress", False))
 
 
-def progress(args) -> ProgressBar:
+def progress(args, unit: str = "runs") -> ProgressBar:
     """The one progress display of every long command (silent with ``--quiet``, and when
-    standard error is not a terminal)."""
-    return ProgressBar(sys.stderr, enabled=show_progress(args))
+    standard error is not a terminal); ``unit``: what it counts, for the rate."""
+    return ProgressBar(sys.stderr, enabled=show_progress(args), unit=unit)
+
+
+def arm(text: str) -> str:
+    """An argparse type: an arm by name, one of :data:`tdcontrol.plants.robots.ARMS` (every
+    ``--robot`` takes the same list)."""
+    from .. import _validate as v
+    from ..plants.robots import ARMS
+
+    if text not in ARMS:
+        hint = v.closest(text, ARMS)
+        raise argparse.ArgumentTypeError(
+            f"unknown robot {text!r}; valid: {', '.join(ARMS)}"
+            + (f" (did you mean {hint!r}?)" if hint else ""))
+    return text
+
+
+def add_robot(parser: argparse.ArgumentParser, help: str, **kwargs) -> None:
+    """``--robot NAME`` with the one list of arms (offered by the shell completion too)."""
+    from ..plants.robots import ARMS
+
+    parser.add_argument("--robot", type=arm, choices=ARMS, metavar="NAME", help=help, **kwargs)
 
 
 def text_table(rows: list[list[str]], header: list[str]) -> str:

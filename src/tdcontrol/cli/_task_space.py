@@ -5,7 +5,16 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from ._common import EXIT_DIVERGED, EXIT_OK, PROG, emit, robot_run_command, say, text_table
+from ._common import (
+    EXIT_DIVERGED,
+    EXIT_OK,
+    PROG,
+    emit,
+    progress,
+    robot_run_command,
+    say,
+    text_table,
+)
 
 
 def run_task_robot(args, spec, controller: str, overrides: dict) -> int:
@@ -13,7 +22,12 @@ def run_task_robot(args, spec, controller: str, overrides: dict) -> int:
     ``args.out`` (:func:`tdcontrol.studies.task_space.write_task_scenario_set`)."""
     from ..studies.task_space import TaskScenarioSet, write_task_scenario_set
 
-    result = spec.run(controller, **overrides)
+    bar = progress(args, unit="samples")
+    try:
+        result = spec.run(controller, progress=lambda done, total: bar(
+            "simulate", done, total, f"{spec.name} {controller}"), **overrides)
+    finally:
+        bar.close()
     task_set = TaskScenarioSet(spec.name, {controller: result}, result.wall_time)
     command = robot_run_command(args, spec.robot, spec.kind, controller)
     out = Path(args.out)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 
 from ..studies import bench
-from ._common import EXIT_OK, Command, emit, progress, say
+from ._common import EXIT_OK, Command, emit, progress
 
 
 def _configure(p: argparse.ArgumentParser) -> None:
@@ -14,15 +14,23 @@ def _configure(p: argparse.ArgumentParser) -> None:
                    help="fewer repetitions, fewer and shorter batch runs")
     p.add_argument("--only", nargs="+", choices=bench.SECTIONS, metavar="SECTION",
                    help=f"run only these sections ({', '.join(bench.SECTIONS)})")
-    p.add_argument("--c-source", help="path of benchmarks/c_reference/tdc_case1.c")
+    p.add_argument("--c-source", metavar="FILE.c",
+                   help="path of benchmarks/c_reference/tdc_case1.c (default: looked up)")
 
 
 def _run(args) -> int:
-    def log(text):
-        say(args, text, flush=True)
+    bar = progress(args, unit="sections")
+    quiet = args.quiet or args.json  # standard output holds only the JSON document
 
-    report = bench.run_benchmarks(quick=args.quick, sections=args.only or bench.SECTIONS,
-                                  c_source=args.c_source, log=log, progress=progress(args))
+    def log(text):
+        if not quiet:
+            bar.note(text)
+
+    try:
+        report = bench.run_benchmarks(quick=args.quick, sections=args.only or bench.SECTIONS,
+                                      c_source=args.c_source, log=log, progress=bar)
+    finally:
+        bar.close()
     emit(args, report)
     return EXIT_OK
 

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import argparse
 
-from .. import _validate as v
 from ._common import (
     EXIT_FAILED,
     EXIT_OK,
     Command,
     UsageError,
+    add_robot,
     emit,
     nonnegative_int,
     positive_int,
@@ -18,9 +18,8 @@ from ._common import (
 
 
 def _configure_check_mbar(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--robot", required=True, metavar="NAME",
-                   help="two-link (the paper's arm, tdcontrol.TwoLinkArm), or a MuJoCo arm: "
-                        "panda, ur5, iiwa (needs pip install 'tdcontrol[robots]')")
+    add_robot(p, "two-link (the paper's arm, tdcontrol.TwoLinkArm), or a MuJoCo arm: "
+                 "panda, ur5, iiwa (needs pip install 'tdcontrol[robots]')", required=True)
     p.add_argument("--M-bar", nargs="+", metavar="VALUE", dest="M_bar",
                    help="the M_bar to check [kg m^2]: one value (times the identity) or one "
                         "per joint (default: the suggested diagonal)")
@@ -57,17 +56,12 @@ def _numbers(tokens, what: str) -> list[float]:
 
 
 def _mbar_plant(robot: str):
+    """The plant of ``robot``, a name of :data:`tdcontrol.plants.robots.ARMS` (``--robot``
+    checked it)."""
     from ..plants import robots
     from ..plants.two_link import TwoLinkArm
 
-    if robot == "two-link":
-        return TwoLinkArm()
-    valid = ("two-link", *robots.available())
-    if robot not in valid:
-        hint = v.closest(robot, valid)
-        raise UsageError(f"check-mbar: unknown robot {robot!r}; valid: {', '.join(valid)}"
-                          + (f" (did you mean {hint!r}?)" if hint else ""))
-    return robots.load(robot)
+    return TwoLinkArm() if robot == robots.TWO_LINK else robots.load(robot)
 
 
 def _mbar_bounds(tokens, robot: str, plant):
@@ -89,7 +83,8 @@ def _mbar_bounds(tokens, robot: str, plant):
             word = own[0]
         if word not in scenarios.SCENARIO_SPECS:
             raise UsageError(f"check-mbar: --bounds must be 'limits', 'scenario', a scenario "
-                              f"({', '.join(scenarios.SCENARIOS)}) or numbers, got {word!r}")
+                              f"({', '.join(scenarios.SCENARIO_SPECS)}) or numbers, got "
+                              f"{word!r}")
         if word not in own:
             raise UsageError(f"check-mbar: scenario {word!r} is not on robot {robot!r}")
         return scenarios.scenario_bounds(word), f"the box of scenario {word}"

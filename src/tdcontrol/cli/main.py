@@ -47,7 +47,9 @@ def _build_parser() -> tuple[Parser, dict]:
     parser = Parser(prog=PROG, description="Model-free trajectory tracking control of robot "
                     "manipulators: the paper's study, custom runs and benchmarks.",
                     epilog="Exit status: 0 success, 1 a simulation diverged (its artefacts "
-                           "are still written), 2 bad arguments or input files.",
+                           "are still written) or a strict check failed (check-mbar "
+                           "--strict), 2 bad arguments or input files, 130 interrupted, "
+                           "143 terminated.",
                     allow_abbrev=False)
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     parser.add_argument("--debug", action="store_true",

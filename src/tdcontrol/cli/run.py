@@ -11,6 +11,7 @@ from pathlib import Path
 
 from .. import _validate as v
 from ..errors import TdcontrolError
+from ..plants.robots import TWO_LINK
 from ._common import (
     EXIT_DIVERGED,
     EXIT_OK,
@@ -18,9 +19,11 @@ from ._common import (
     Command,
     UsageError,
     add_formats,
+    add_robot,
     deg_pair,
     emit,
     positive_float,
+    progress,
     robot_run_command,
     say,
     text_table,
@@ -41,16 +44,16 @@ def _configure_run(p: argparse.ArgumentParser) -> None:
                    help="override one setting, VALUE read as TOML (eta=30, "
                         "M_bar=[0.05,0.06], noise.variant=B, trajectory.points_deg=[...]); "
                         "repeatable, applied after the file and the other flags")
-    p.add_argument("--robot", metavar="NAME",
-                   help="run a robot scenario instead (panda or ur5; needs pip install "
-                        "'tdcontrol[robots]'); with --scenario, --controller, --set (the "
-                        "overrides of tdcontrol.cases.scenarios.run_scenario: eta=300, "
-                        "payload_mass=3, payload_time=2.5, noise_sigma=0...) and --duration")
+    add_robot(p, "two-link: the paper's arm, the case of --case (default 1); panda, ur5 or "
+                 "iiwa: a robot scenario instead (MuJoCo, needs pip install "
+                 "'tdcontrol[robots]'), with --scenario, --controller, --set (the "
+                 "overrides of tdcontrol.cases.scenarios.run_scenario: eta=300, "
+                 "payload_mass=3, payload_time=2.5, noise_sigma=0...) and --duration")
     p.add_argument("--scenario", metavar="NAME",
                    help="the robot scenario: payload, tracking or circle with --robot, or "
-                        "the full name (panda-payload, ur5-tracking, panda-circle: the flange "
-                        "tracks a circle, task-space controllers); default with --robot: its "
-                        "first scenario")
+                        "the full name (panda-payload, ur5-tracking, iiwa-tracking, "
+                        "panda-circle: the flange tracks a circle, task-space controllers); "
+                        "default with --robot: its first scenario")
     p.add_argument("--out", default="tdcontrol-run", metavar="DIR", type=Path,
                    help="output directory (default: tdcontrol-run)")
     p.add_argument("--duration", type=positive_float, metavar="SECONDS",
@@ -64,7 +67,12 @@ def _run_run(args) -> int:
     from ..cases import run_files as config
     from ..studies.reproduce import RunSet, write_run_set
 
-    if args.robot is not None or args.scenario is not None:
+    if args.robot == TWO_LINK:
+        if args.scenario is not None or args.config is not None:
+            raise UsageError("run: --robot two-link is the paper's arm: choose the case with "
+                             "--case N, not --scenario or --config")
+        args.case = 1 if args.case is None else args.case
+    elif args.robot is not None or args.scenario is not None:
         return _run_robot(args)
     if args.case is None and args.config is None:
         raise UsageError("run: give --case N or --config FILE.toml (see 'tdcontrol run "
@@ -116,19 +124,11 @@ def _run_run(args) -> int:
 
 
 def _scenario_of(robot: str | None, scenario: str | None) -> str:
-    """The full scenario name from ``--robot`` and ``--scenario`` (usage error otherwise)."""
+    """The full scenario name from ``--robot`` (an arm of the catalogue, each has a
+    scenario) and ``--scenario`` (usage error otherwise)."""
     from ..cases import scenarios
-    from ..plants import robots
 
     specs = {name: scenarios.info(name) for name in scenarios.available()}
-    arms = tuple(dict.fromkeys(spec.robot for spec in specs.values()))
-    if robot is not None and robot not in arms:
-        if robot in robots.available() or robot == "two-link":
-            raise UsageError(f"run: robot {robot!r} has no scenario; robots with a scenario: "
-                              f"{', '.join(arms)} (scenarios: {', '.join(specs)})")
-        hint = v.closest(robot, arms)
-        raise UsageError(f"run: unknown robot {robot!r}; robots with a scenario: "
-                          f"{', '.join(arms)}" + (f" (did you mean {hint!r}?)" if hint else ""))
     if robot is None:
         if scenario in specs:
             return scenario
@@ -179,7 +179,8 @@ def _run_robot(args) -> int:
     from ..studies.reproduce import ScenarioSet, report_entry, write_scenario_set
 
     if args.case is not None or args.config is not None:
-        raise UsageError("run: --robot/--scenario cannot be combined with --case or --config")
+        raise UsageError("run: a robot scenario (--robot/--scenario) cannot be combined with "
+                         "--case or --config")
     name = _scenario_of(args.robot, args.scenario)
     controller = args.controller or "antsm"
     spec = scenarios.info(name)
@@ -188,8 +189,14 @@ def _run_robot(args) -> int:
 
         return run_task_robot(args, spec, controller, _robot_overrides(args, spec.overrides))
     overrides = _robot_overrides(args, scenarios.OVERRIDES)
+    bar = progress(args, unit="samples")
     start = time.perf_counter()
-    result = scenarios.run_scenario(name, controller, **overrides)
+    try:
+        result = scenarios.run_scenario(
+            name, controller, progress=lambda done, total: bar(
+                "simulate", done, total, f"{name} {controller}"), **overrides)
+    finally:
+        bar.close()
     wall = time.perf_counter() - start
     ss = ScenarioSet(name=name, results={controller: result}, duration=float(result.t[-1]),
                      full_duration=spec.duration, wall_time=wall)

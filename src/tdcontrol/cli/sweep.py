@@ -9,7 +9,17 @@ from pathlib import Path
 
 from ..errors import ParameterError
 from ..studies import runner, sweep
-from ._common import EXIT_INTERRUPTED, EXIT_OK, PROG, Command, default_out, emit, say, show_progress
+from ._common import (
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    PROG,
+    Command,
+    default_out,
+    emit,
+    positive_int,
+    say,
+    show_progress,
+)
 
 DEFAULT_CHUNK_SIZE = sweep.DEFAULT_CHUNK_SIZE
 
@@ -22,16 +32,16 @@ def _configure(p: argparse.ArgumentParser) -> None:
                     "where it stopped. Plots go to OUT/plots.")
     p.add_argument("spec", metavar="SPEC.toml", help="the sweep spec (see examples/sweep.toml)")
     p.add_argument("--out", metavar="DIR", default=None,
-                   help="output directory (default: sweep-<spec name> in the current "
-                        "directory)")
-    p.add_argument("--chunk-size", type=int, default=None, metavar="N",
+                   help="output directory (default: tdcontrol-sweep-<spec name> in the "
+                        "current directory)")
+    p.add_argument("--chunk-size", type=positive_int, default=None, metavar="N",
                    help="runs per chunk and per Parquet file (default: the spec's chunk_size, "
                         f"else {DEFAULT_CHUNK_SIZE}; a resumed sweep keeps its own)")
     where = p.add_mutually_exclusive_group()
     where.add_argument("--scheduler", metavar="tcp://HOST:PORT", default=None,
                        help="run the chunks on this Dask scheduler's workers (default: in "
                             "this process)")
-    where.add_argument("--dask-local", type=int, metavar="N", default=None,
+    where.add_argument("--dask-local", type=positive_int, metavar="N", default=None,
                        help="run the chunks on a local Dask cluster of N worker processes")
     p.add_argument("--metric", default=None,
                    help="metric of the plots (default: the spec's [plot] metric, else rmse)")
@@ -41,10 +51,6 @@ def _configure(p: argparse.ArgumentParser) -> None:
 
 def _run(args) -> int:
     spec = sweep.load_spec(args.spec)
-    if args.chunk_size is not None and args.chunk_size < 1:
-        raise ParameterError(f"--chunk-size must be >= 1, got {args.chunk_size}")
-    if args.dask_local is not None and args.dask_local < 1:
-        raise ParameterError(f"--dask-local must be >= 1, got {args.dask_local}")
     if (args.metric is not None
             and args.metric not in runner.COMBINED_METRICS + runner.metric_columns()):
         raise ParameterError(f"--metric must be one of {', '.join(runner.COMBINED_METRICS)} or "

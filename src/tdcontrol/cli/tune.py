@@ -8,10 +8,19 @@ import sys
 from pathlib import Path
 
 from ..cases import paper
-from ..errors import ParameterError
 from ..studies import tuning
 from ..studies._optuna_storage import redact
-from ._common import EXIT_OK, Command, default_out, emit, say
+from ._common import (
+    EXIT_OK,
+    Command,
+    default_out,
+    emit,
+    nonnegative_int,
+    positive_float,
+    positive_int,
+    progress,
+    say,
+)
 
 
 def _configure(p: argparse.ArgumentParser) -> None:
@@ -26,15 +35,15 @@ def _configure(p: argparse.ArgumentParser) -> None:
                    help="remark1: the paper's procedure; optuna: optimizer tuning")
     p.add_argument("--case", type=int, default=1, choices=paper.CASES, help="the paper's case")
     p.add_argument("--out", metavar="DIR", default=None,
-                   help="output directory (default: tune-<procedure>-case<case>)")
+                   help="output directory (default: tdcontrol-tune-<procedure>-case<case>)")
     p.add_argument("--objective", default="rmse", choices=tuning.OBJECTIVES,
                    help="per-run performance, merged over the joints")
-    p.add_argument("--duration", type=float, default=None, metavar="S",
+    p.add_argument("--duration", type=positive_float, default=None, metavar="SECONDS",
                    help="shorten every run to S seconds (default: the case's duration)")
     where = p.add_mutually_exclusive_group()
     where.add_argument("--scheduler", metavar="tcp://HOST:PORT", default=None,
                        help="run on this Dask scheduler's workers (default: in this process)")
-    where.add_argument("--dask-local", type=int, metavar="N", default=None,
+    where.add_argument("--dask-local", type=positive_int, metavar="N", default=None,
                        help="run on a local Dask cluster of N worker processes")
     r = p.add_argument_group("remark1")
     r.add_argument("--degrade", type=float, default=tuning.DEGRADE,
@@ -46,16 +55,16 @@ def _configure(p: argparse.ArgumentParser) -> None:
     o = p.add_argument_group("optuna")
     o.add_argument("--controller", default="antsm", choices=tuple(tuning.TUNABLE),
                    help="controller to tune")
-    o.add_argument("--trials", type=int, default=50, metavar="N",
+    o.add_argument("--trials", type=nonnegative_int, default=50, metavar="N",
                    help="trials to run now (added to the stored study)")
     o.add_argument("--storage", default=None, metavar="URL",
                    help="Optuna storage URL (default: sqlite:///DIR/optuna.db)")
     o.add_argument("--study-name", default=None, metavar="NAME",
                    help="study name (default: case<case>-<controller>, -mo when "
                         "multi-objective)")
-    o.add_argument("--mc-runs", type=int, default=8, metavar="M",
+    o.add_argument("--mc-runs", type=positive_int, default=8, metavar="M",
                    help="Monte Carlo draws (disturbance, payload, noise) per trial")
-    o.add_argument("--mc-seed", type=int, default=0, help="base seed of the draws")
+    o.add_argument("--mc-seed", type=nonnegative_int, default=0, help="base seed of the draws")
     o.add_argument("--kappa", type=float, default=1.0, metavar="K",
                    help="robust objective: mean + K x std of the objective over the draws")
     o.add_argument("--multi-objective", action="store_true",
@@ -63,24 +72,30 @@ def _configure(p: argparse.ArgumentParser) -> None:
     o.add_argument("--max-tv", type=float, default=None, metavar="NM",
                    help="constraint: mean torque total variation at most NM N m (trials "
                         "above are infeasible)")
-    o.add_argument("--seed", type=int, default=0, help="seed of the sampler (TPE)")
-    p.add_argument("--quiet", action="store_true", help="no line per step or trial, no summary")
+    o.add_argument("--seed", type=nonnegative_int, default=0, help="seed of the sampler (TPE)")
 
 
 
 
 def _run(args) -> int:
-    if args.dask_local is not None and args.dask_local < 1:
-        raise ParameterError(f"--dask-local must be >= 1, got {args.dask_local}")
+    bar = progress(args, unit="runs" if args.procedure == "remark1" else "trials")
     # With --json the lines per step go to standard error: standard output holds the document.
     stream = sys.stderr if args.json else sys.stdout
-    log = None if args.quiet else (lambda line: print(line, file=stream, flush=True))
+    log = None if args.quiet else (lambda line: bar.note(line, stream))
+    try:
+        return _tune(args, log, bar)
+    finally:
+        bar.close()
+
+
+def _tune(args, log, bar) -> int:
     out = Path(args.out) if args.out else default_out("tune", f"{args.procedure}-case{args.case}")
     with tuning.quiet_optuna():
         if args.procedure == "remark1":
             res = tuning.remark1(args.case, objective=args.objective, degrade=args.degrade,
                                  chatter=args.chatter, duration=args.duration, out=out,
-                                 scheduler=args.scheduler, n_workers=args.dask_local, log=log)
+                                 scheduler=args.scheduler, n_workers=args.dask_local, log=log,
+                                 progress=bar)
             say(args, f"remark1 on case {res.case}: {res.n_runs} runs in {res.wall_time:.1f} s; "
                   f"{res.objective} tuned {res.final_value:.5g}, paper's parameters "
                   f"{res.paper_value:.5g}")
@@ -90,15 +105,13 @@ def _run(args) -> int:
                         "objective": res.objective, "tuned_value": res.final_value,
                         "paper_value": res.paper_value, "files": res.files})
             return EXIT_OK
-        for flag, val, low in (("--trials", args.trials, 0), ("--mc-runs", args.mc_runs, 1)):
-            if val < low:
-                raise ParameterError(f"{flag} must be >= {low}, got {val}")
         res = tuning.optimize(args.case, controller=args.controller, trials=args.trials,
                               mc_runs=args.mc_runs, kappa=args.kappa, mc_seed=args.mc_seed,
                               objective=args.objective, multi_objective=args.multi_objective,
                               storage=args.storage, study_name=args.study_name, out=out,
                               duration=args.duration, seed=args.seed, max_tv=args.max_tv,
-                              scheduler=args.scheduler, n_workers=args.dask_local, log=log)
+                              scheduler=args.scheduler, n_workers=args.dask_local, log=log,
+                              progress=bar)
     if res.n_trials:
         say(args, f"optuna study {res.study_name!r}: {res.n_trials} completed trials in "
               f"{redact(res.storage)}; robust objective: paper's parameters "

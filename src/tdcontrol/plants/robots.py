@@ -34,7 +34,7 @@ from pathlib import Path
 from .. import _validate as v
 from ..errors import MissingDependency
 
-__all__ = ["RobotInfo", "available", "info", "load", "iiwa14_urdf"]
+__all__ = ["RobotInfo", "ARMS", "TWO_LINK", "available", "info", "load", "iiwa14_urdf"]
 
 _OWNER = "robots.load"
 _ERD = "example-robot-data"
@@ -86,6 +86,12 @@ _ROBOTS = {
 def available() -> list[str]:
     """Names accepted by :func:`load`."""
     return list(_ROBOTS)
+
+
+#: The paper's arm (:class:`~tdcontrol.plants.two_link.TwoLinkArm`, no MuJoCo needed).
+TWO_LINK = "two-link"
+#: Every arm a command takes by name (``--robot``): the paper's arm, then the catalogue.
+ARMS = (TWO_LINK, *_ROBOTS)
 
 
 def info(name: str) -> RobotInfo:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections.abc import Callable
 
 import numpy as np
 
@@ -31,6 +32,9 @@ _STATUS_TEXT = {
 _UNITS = {_loop.POSITION_BOUND: "rad", _loop.VELOCITY_BOUND: "rad/s",
           _loop.TORQUE_BOUND: "N m"}
 DEFAULT_BOUNDS = {"q_max": 100.0, "dq_max": 1e4, "tau_max": 1e9}
+#: Samples between two calls of ``simulate``'s ``progress`` on the stepping path: at 1 kHz a
+#: tenth of a simulated second, a few per wall-clock second of a MuJoCo run.
+PROGRESS_CHUNK = 100
 
 
 def velocity_mode(velocity: str, noise: MeasurementNoise | None) -> int:
@@ -78,7 +82,8 @@ def simulate(plant: Plant, controller: Controller, trajectory: Trajectory, *, du
              disturbance: Disturbance | None = None, noise: MeasurementNoise | None = None,
              seed: int | None = 0, velocity: str = "difference", bounds: dict | None = None,
              measurement_delay: int = 0, actuation_delay: int = 0,
-             throw: bool = False, info: RunInfo | None = None) -> Result:
+             throw: bool = False, info: RunInfo | None = None,
+             progress: Callable[[int, int], None] | None = None) -> Result:
     """Run ``controller`` on ``plant`` along ``trajectory`` for ``duration`` seconds.
 
     The controller runs every ``dt`` on the measured position (plus ``noise``) and its torque is
@@ -109,12 +114,20 @@ def simulate(plant: Plant, controller: Controller, trajectory: Trajectory, *, du
             it commanded: it does not know the delay.
         throw: raise :class:`SimulationDiverged` (carrying the partial result) on divergence.
         info: what the run is made for (:class:`RunInfo`), carried by the result.
+        progress: called as ``progress(done, total)`` [samples] for a progress display:
+            every :data:`PROGRESS_CHUNK` samples on the stepping path (engine plants, which
+            take seconds), once at the end of the compiled loop (which takes milliseconds
+            and never calls Python while it runs).
 
     Returns:
         A :class:`Result`.
     """
     own = "simulate"
     _check_types(plant, controller, trajectory, disturbance, noise)
+    if progress is not None and not callable(progress):
+        raise ParameterTypeError(f"{own}.progress must be a callable or None, got "
+                                 f"{type(progress).__name__}", owner=own, name="progress",
+                                 value=progress)
     n = controller.n
     # A task-space controller has no compiled kernel and tracks a Cartesian trajectory.
     task_space = not controller.has_kernel
@@ -193,11 +206,14 @@ def simulate(plant: Plant, controller: Controller, trajectory: Trajectory, *, du
         log, n_done, status, value = _run_compiled(kernel, controller, q0, dq0, ref, dt,
                                                    substeps, dist, noise_arr, vel_mode,
                                                    bounds_arr, n, delays, _plant_loop(plant))
+        if progress is not None:
+            progress(n_done, len(t))
     else:
         task_log = _task_log(controller, len(t)) if task_space else None
         log, n_done, status, value = _run_stepping(plant, controller, q0, dq0, ref, dt,
                                                    substeps, disturbance, noise_arr, vel_mode,
-                                                   bounds_arr, n, delays, task_log)
+                                                   bounds_arr, n, delays, task_log,
+                                                   progress)
     wall = time.perf_counter() - start
     # A task-space run has no joint reference: its q_d, dq_d and error are NaN.
     joint_ref = np.full((t.size, 3, n), np.nan) if task_space else ref
@@ -246,7 +262,7 @@ def _run_compiled(kernel, controller, q0, dq0, ref, dt, substeps, dist, noise_ar
 
 
 def _run_stepping(plant, controller, q0, dq0, ref, dt, substeps, disturbance, noise_arr,
-                  vel_mode, bounds_arr, n, delays, task_log=None):
+                  vel_mode, bounds_arr, n, delays, task_log=None, progress=None):
     """Engine plants, and controllers without a compiled kernel: the plant steps itself; the
     controller runs once per sample. ``task_log`` (task-space controllers) receives ``s`` and
     ``K_hat``, whose width is the task's, not the arm's. The delays act as in the compiled
@@ -291,6 +307,8 @@ def _run_stepping(plant, controller, q0, dq0, ref, dt, substeps, disturbance, no
     neg_limit = None if limit is None else -limit
     bounds_q, bounds_dq, bounds_tau = bounds_arr
     for k in range(n_samples):
+        if progress is not None and k % PROGRESS_CHUNK == 0:
+            progress(k, n_samples)
         tk = k * dt
         q_meas = q + noise_arr[k] if has_noise else q.copy()
         if vel_mode == _loop.VEL_MEASURED:
@@ -352,6 +370,8 @@ def _run_stepping(plant, controller, q0, dq0, ref, dt, substeps, disturbance, no
                 status[:] = (code, k + 1, bad)
                 value[0] = x[bad]
                 return log, k + 1, status, value
+    if progress is not None:
+        progress(n_samples, n_samples)
     return log, n_samples, status, value
 
 

@@ -365,7 +365,8 @@ def remark1(case: int = 1, *, objective: str = "rmse", degrade: float = DEGRADE,
             chatter: float = CHATTER, a_start: float = _A_START, grids: Mapping | None = None,
             duration: float | None = None, out=None, scheduler: str | None = None,
             n_workers: int | None = None, client=None,
-            log: Callable[[str], None] | None = None) -> Remark1Result:
+            log: Callable[[str], None] | None = None,
+            progress: Callable[[str, int, int, str], None] | None = None) -> Remark1Result:
     """Tune the proposed controller (ANTSM) by the six steps of the paper's Remark 1.
 
     Args:
@@ -384,6 +385,8 @@ def remark1(case: int = 1, *, objective: str = "rmse", degrade: float = DEGRADE,
         scheduler, n_workers, client: run each sweep on Dask (see
             :func:`tdcontrol.studies.distributed.map_chunks`); default in-process.
         log: called with one line of text per step (e.g. ``print``).
+        progress: called as ``progress("tune", runs_done, runs_total, label)`` after each
+            step's sweep and after the final pair of runs (a progress display).
 
     Returns:
         A :class:`Remark1Result`.
@@ -404,6 +407,9 @@ def remark1(case: int = 1, *, objective: str = "rmse", degrade: float = DEGRADE,
         duration = v.check_number(own, "duration", duration, lo=0.0, lo_open=True)
     run_fixed = {} if duration is None else {"duration": duration}
     log = log or (lambda line: None)
+    progress = progress or (lambda phase, done, total, label: None)
+    # Every grid is scanned whole, plus the final pair (tuned, paper's): the runs are known.
+    runs_total = sum(len(values) for values in grid.values()) + 2
     g = paper.PAPER_GAINS
     steps: list[StepSweep] = []
 
@@ -441,6 +447,8 @@ def remark1(case: int = 1, *, objective: str = "rmse", degrade: float = DEGRADE,
                                chosen_index=chosen, chosen=float(values[chosen]),
                                chatter_reference=tv_ref[0])
             steps.append(result)
+            progress("tune", sum(len(st.values) for st in steps), runs_total,
+                     f"step {step}: {parameter}")
             log(f"step {step}: {parameter} = {result.chosen:g} ({objective} "
                 f"{obj[chosen]:.4g}, torque TV {tv[chosen]:.4g} N m; scanned {scanned} of "
                 f"{len(values)} values, rule {rule})")
@@ -480,6 +488,7 @@ def remark1(case: int = 1, *, objective: str = "rmse", degrade: float = DEGRADE,
              "overrides": {**run_fixed, **{k: g[k] for k in _ANTSM_GAINS}}},
         ]
         final_row, paper_row = runner.run_specs(final_specs, client=cl)
+        progress("tune", runs_total, runs_total, "tuned and paper's parameters")
 
     result = Remark1Result(
         case=case, objective=objective, steps=tuple(steps), params=params,
@@ -750,7 +759,8 @@ def optimize(case: int = 1, *, controller: str = "antsm", trials: int = 50, mc_r
              seed: int = 0, space: Mapping | None = None, max_tv: float | None = None,
              scheduler: str | None = None,
              n_workers: int | None = None, client=None,
-             log: Callable[[str], None] | None = None) -> OptunaResult:
+             log: Callable[[str], None] | None = None,
+             progress: Callable[[str, int, int, str], None] | None = None) -> OptunaResult:
     """Tune a controller with Optuna for the robust objective (module docstring).
 
     Args:
@@ -775,6 +785,8 @@ def optimize(case: int = 1, *, controller: str = "antsm", trials: int = 50, mc_r
         scheduler, n_workers, client: run on Dask, as many trials at once as the cluster has
             threads (each trial one task); default in-process, one trial at a time.
         log: called with a line of text per trial.
+        progress: called as ``progress("tune", done, trials, label)`` after each trial of
+            this call is told (a progress display; ``done`` counts this call's trials).
 
     Returns:
         An :class:`OptunaResult`.
@@ -945,6 +957,9 @@ def optimize(case: int = 1, *, controller: str = "antsm", trials: int = 50, mc_r
                     log(f"trial {trial.number}: J = {r['J']:.5g} (mean {r['mean']:.5g}, std "
                         f"{r['std']:.3g}, torque TV {r['tv_mean']:.4g}, failed "
                         f"{r['n_failed']}/{mc_runs})")
+                    if progress is not None:
+                        progress("tune", trials - remaining + len(told), trials,
+                                 f"trial {trial.number}")
             finally:
                 for trial in batch:
                     if trial.number not in told:

@@ -1,0 +1,316 @@
+"""The one progress display on every long command (robot runs, tune, bench), the one list of
+arms behind every ``--robot``, and shell completion sourced in bash and zsh."""
+
+from __future__ import annotations
+
+import io
+import json
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import tdcontrol as tc
+from conftest import run_cli
+from tdcontrol import cli
+from tdcontrol._progress import ProgressBar
+from tdcontrol.cases import scenarios
+from tdcontrol.cli.main import _build_parser
+from tdcontrol.errors import ParameterTypeError
+from tdcontrol.plants import robots
+from tdcontrol.plants.base import Plant
+
+
+class FakeTerminal(io.StringIO):
+    """A standard error that says it is a terminal, so that the bar draws."""
+
+    def isatty(self):
+        return True
+
+
+class PythonTwoLink(Plant):
+    """The paper's arm through its Python methods: no compiled kernel, the stepping loop."""
+
+    n = 2
+
+    def __init__(self):
+        self.arm = tc.paper.arm()
+
+    def mass_matrix(self, q):
+        return self.arm.mass_matrix(q)
+
+    def bias(self, q, dq):
+        return self.arm.bias(q, dq)
+
+    def friction(self, dq):
+        return self.arm.friction(dq)
+
+
+def _cli_on_terminal(argv, monkeypatch):
+    """``tdcontrol argv`` with standard error a terminal: ``(status, stdout, stderr)``."""
+    err, out = FakeTerminal(), io.StringIO()
+    monkeypatch.setattr(sys, "stderr", err)
+    monkeypatch.setattr(sys, "stdout", out)
+    status = cli.main(argv)
+    monkeypatch.undo()
+    return status, out.getvalue(), err.getvalue()
+
+
+# ------------------------------------------------------------------------------------------
+# simulate's progress hook
+
+
+def test_simulate_reports_progress_per_chunk_on_the_stepping_path_and_changes_nothing():
+    traj, ctrl = tc.paper.trajectory(1), tc.paper.controller("antsm")
+    calls = []
+    with_bar = tc.simulate(PythonTwoLink(), ctrl, traj, duration=0.35,
+                           progress=lambda done, total: calls.append((done, total)))
+    plain = tc.simulate(PythonTwoLink(), ctrl, traj, duration=0.35)
+    n = plain.t.size  # 351 samples
+    assert calls == [(0, n), (100, n), (200, n), (300, n), (n, n)]
+    for name in ("q", "dq", "tau", "h_hat", "s"):
+        np.testing.assert_array_equal(getattr(with_bar, name), getattr(plain, name))
+
+
+def test_simulate_reports_once_after_the_compiled_loop():
+    calls = []
+    res = tc.simulate(tc.paper.arm(), tc.paper.controller("antsm"), tc.paper.trajectory(1),
+                      duration=0.35, progress=lambda done, total: calls.append((done, total)))
+    assert calls == [(res.t.size, res.t.size)]
+
+
+def test_simulate_progress_must_be_callable():
+    with pytest.raises(ParameterTypeError) as exc:
+        tc.simulate(tc.paper.arm(), tc.paper.controller("antsm"), tc.paper.trajectory(1),
+                    duration=0.1, progress=3)
+    assert str(exc.value) == "simulate.progress must be a callable or None, got int"
+
+
+# ------------------------------------------------------------------------------------------
+# the bar itself
+
+
+def test_a_note_never_shares_a_line_with_the_open_bar():
+    term = FakeTerminal()
+    bar = ProgressBar(term, unit="trials")
+    bar("tune", 1, 4, "trial 0")
+    drawn = term.getvalue()
+    assert drawn.startswith("\rtuning") and "trials/s" in drawn and "left" in drawn
+    bar.note("trial 0: J = 1", stream=term)
+    after = term.getvalue()[len(drawn):]
+    blank, text, redrawn = after.split("\r")[1], after.split("\r")[2], after.split("\r")[3]
+    assert blank.strip() == "" and text == "trial 0: J = 1\n" and redrawn == drawn[1:]
+    bar.close()
+    assert term.getvalue().endswith("\n")
+
+
+def test_a_note_without_a_terminal_is_the_line_alone():
+    log, out = io.StringIO(), io.StringIO()  # not terminals: the bar stays silent
+    bar = ProgressBar(log)
+    bar("tune", 1, 4)
+    bar.note("trial 0", stream=out)
+    assert log.getvalue() == "" and out.getvalue() == "trial 0\n"
+
+
+# ------------------------------------------------------------------------------------------
+# one list of arms
+
+
+def _robot_choices():
+    _, subparsers = _build_parser()
+    found = {}
+    for name, parser in subparsers.items():
+        for action in parser._actions:
+            if "--robot" in action.option_strings:
+                found[name] = tuple(action.choices)
+    return found
+
+
+def test_every_robot_option_takes_the_one_list_of_arms():
+    found = _robot_choices()
+    assert set(found) == {"run", "check-mbar"}
+    assert found["run"] == found["check-mbar"] == robots.ARMS
+    assert robots.ARMS == ("two-link", *robots.available())
+
+
+def test_every_arm_of_the_catalogue_has_a_scenario_for_run():
+    with_scenario = {scenarios.info(name).robot for name in scenarios.available()}
+    assert set(robots.available()) <= with_scenario
+    # The robot study itself is unchanged: the iiwa scenario is only for run --robot.
+    assert scenarios.SCENARIOS == ("panda-payload", "ur5-tracking")
+    assert scenarios.scenario_name("iiwa", "tracking") == "iiwa-tracking"
+
+
+def test_run_robot_two_link_is_the_paper_case(tmp_path):
+    argv = ["--duration", "0.2", "--json"]
+    status, out, err = run_cli(["run", "--robot", "two-link", "--case", "2", *argv,
+                                "--out", str(tmp_path / "a")])
+    assert status == 0, err
+    by_robot = json.loads(out)
+    status, out, _ = run_cli(["run", "--case", "2", *argv, "--out", str(tmp_path / "b")])
+    by_case = json.loads(out)
+    assert by_robot["label"] == by_case["label"] == "case2-antsm"
+    assert by_robot["metrics"]["rmse"] == by_case["metrics"]["rmse"]
+    status, out, _ = run_cli(["run", "--robot", "two-link", *argv,
+                              "--out", str(tmp_path / "c")])
+    assert status == 0 and json.loads(out)["label"] == "case1-antsm"  # default: case 1
+
+
+@pytest.fixture(scope="module")
+def mujoco_arms():
+    pytest.importorskip("mujoco")
+    try:
+        robots.load("ur5")
+    except ImportError as exc:  # MissingDependency: example-robot-data is absent
+        pytest.skip(str(exc))
+
+
+@pytest.mark.robots
+def test_run_robot_iiwa_runs_its_scenario(mujoco_arms, tmp_path):
+    status, out, err = run_cli(["run", "--robot", "iiwa", "--duration", "0.3", "--json",
+                                "--out", str(tmp_path)])
+    assert status == 0, err
+    doc = json.loads(out)
+    assert doc["scenario"] == "iiwa-tracking" and doc["status"] == "ok"
+    assert len(doc["metrics"]["rmse"]) == 7 and all(x > 0 for x in doc["metrics"]["rmse"])
+
+
+# ------------------------------------------------------------------------------------------
+# progress of the long commands, on standard error only
+
+
+@pytest.mark.robots
+def test_a_robot_run_draws_its_progress_in_samples(mujoco_arms, tmp_path, monkeypatch):
+    status, out, err = _cli_on_terminal(["run", "--robot", "ur5", "--duration", "0.3",
+                                         "--json", "--out", str(tmp_path / "a")], monkeypatch)
+    assert status == 0
+    assert json.loads(out)["scenario"] == "ur5-tracking"  # stdout: the document only
+    assert "simulating" in err and "samples/s" in err and "left" in err
+    assert "301/301" in err and "ur5-tracking antsm" in err
+    status, out, err = _cli_on_terminal(["run", "--robot", "ur5", "--duration", "0.3",
+                                         "--quiet", "--out", str(tmp_path / "b")], monkeypatch)
+    assert status == 0 and out == "" and err == ""
+
+
+def test_tune_optuna_reports_each_trial(tmp_path):
+    pytest.importorskip("optuna")
+    from tdcontrol.studies import tuning
+
+    calls = []
+    with tuning.quiet_optuna():
+        res = tuning.optimize(1, trials=3, mc_runs=1, duration=0.05, out=tmp_path,
+                              progress=lambda *a: calls.append(a))
+    assert res.n_trials == 3
+    assert calls == [("tune", 1, 3, "trial 0"), ("tune", 2, 3, "trial 1"),
+                     ("tune", 3, 3, "trial 2")]
+
+
+def test_tune_remark1_reports_the_runs_of_each_step():
+    from tdcontrol.studies import tuning
+
+    calls = []
+    res = tuning.remark1(1, duration=1.0, progress=lambda *a: calls.append(a))
+    done = [c[1] for c in calls]
+    assert all(c[0] == "tune" and c[2] == res.n_runs for c in calls)
+    assert done == sorted(done) and len(set(done)) == len(done)  # strictly increasing
+    assert done[-1] == res.n_runs and len(calls) == len(res.steps) + 1
+    assert calls[0][3] == "step 1: M_bar"
+
+
+def test_tune_draws_a_bar_beside_clean_trial_lines(tmp_path, monkeypatch):
+    pytest.importorskip("optuna")
+    argv = ["tune", "--procedure", "optuna", "--trials", "2", "--mc-runs", "1",
+            "--duration", "0.05", "--out", str(tmp_path)]
+    status, out, err = _cli_on_terminal(argv, monkeypatch)
+    assert status == 0
+    assert "tuning" in err and "trials/s" in err and "2/2" in err
+    lines = out.splitlines()
+    assert lines[0].startswith("trial 0: J = ") and lines[1].startswith("trial 1: J = ")
+    assert "\r" not in out  # the bar never lands on standard output
+    status, out, err = _cli_on_terminal([*argv, "--json"], monkeypatch)
+    assert status == 0 and json.loads(out)["n_trials"] == 4  # the stored study goes on
+    assert "trial 2: J = " in err  # with --json the lines go to standard error
+    status, out, err = _cli_on_terminal([*argv, "--quiet"], monkeypatch)
+    assert status == 0 and out == "" and err == ""
+
+
+def test_bench_draws_a_bar_per_section_and_keeps_json_clean(monkeypatch):
+    status, out, err = _cli_on_terminal(["bench", "--quick", "--only", "step", "--json"],
+                                        monkeypatch)
+    assert status == 0
+    assert "step" in json.loads(out)
+    assert "bench" in err and "sections/s" in err and "1/1" in err
+
+
+# ------------------------------------------------------------------------------------------
+# shell completion, sourced in the shells themselves
+
+
+def _completion_file(tmp_path, shell):
+    status, script, _ = run_cli(["completion", shell])
+    assert status == 0
+    path = tmp_path / f"tdcontrol.{shell}"
+    path.write_text(script)
+    return path
+
+
+def _complete_bash(script, *words):
+    """What bash's completion function offers for ``tdcontrol WORDS`` (the last one the word
+    being completed)."""
+    line = " ".join(f"'{w}'" for w in ("tdcontrol", *words))
+    code = (f"source '{script}'; COMP_WORDS=({line}); COMP_CWORD={len(words)}; _tdcontrol; "
+            'printf "%s\\n" "${COMPREPLY[@]}"')
+    proc = subprocess.run(["bash", "-c", code], capture_output=True, text=True, check=True)
+    return proc.stdout.split()
+
+
+@pytest.mark.skipif(shutil.which("bash") is None, reason="bash is not installed")
+def test_bash_completion_offers_commands_options_and_choices(tmp_path):
+    script = _completion_file(tmp_path, "bash")
+    proc = subprocess.run(["bash", "-c", f"source '{script}'; complete -p tdcontrol"],
+                          capture_output=True, text=True, check=True)
+    assert proc.stdout.strip() == "complete -F _tdcontrol tdcontrol"
+    assert set(_complete_bash(script, "")) >= {c.name for c in cli.COMMANDS}
+    assert _complete_bash(script, "ch") == ["check-mbar"]
+    assert _complete_bash(script, "check-mbar", "--st") == ["--strict"]
+    assert set(_complete_bash(script, "run", "--")) >= {"--robot", "--quiet", "--json"}
+    assert _complete_bash(script, "run", "--robot", "") == list(robots.ARMS)
+    assert _complete_bash(script, "tune", "--procedure", "o") == ["optuna"]
+
+
+@pytest.mark.skipif(shutil.which("bash") is None or shutil.which("tdcontrol") is None,
+                    reason="bash or the installed tdcontrol command is missing")
+def test_the_installed_command_completes_in_bash_as_documented():
+    proc = subprocess.run(["bash", "-c", 'eval "$(tdcontrol completion bash)"; '
+                           "complete -p tdcontrol"], capture_output=True, text=True, check=True)
+    assert proc.stdout.strip() == "complete -F _tdcontrol tdcontrol"
+
+
+def _complete_zsh(script, *words):
+    """The candidates the zsh script (bash's function through bashcompinit) hands to zsh,
+    and the completer registered for tdcontrol; zsh arrays count from 1 unless KSH_ARRAYS,
+    which bashcompinit sets while it completes."""
+    line = " ".join(f"'{w}'" for w in ("tdcontrol", *words))
+    code = (f"autoload -U compinit && compinit -u -D; source '{script}'; setopt ksharrays; "
+            f"COMP_WORDS=({line}); COMP_CWORD={len(words)}; _tdcontrol; "
+            'print -l -- "${COMPREPLY[@]}"; print -- "comps=${_comps[tdcontrol]}"')
+    proc = subprocess.run(["zsh", "-f", "-c", code], capture_output=True, text=True,
+                          check=True)
+    lines = proc.stdout.splitlines()
+    return [w for w in lines[:-1] if w], lines[-1]
+
+
+@pytest.mark.skipif(shutil.which("zsh") is None, reason="zsh is not installed")
+def test_zsh_completion_offers_commands_options_and_choices(tmp_path):
+    script = _completion_file(tmp_path, "zsh")
+    offered, registered = _complete_zsh(script, "")
+    # bashcompinit registered the script's function as zsh's completer of tdcontrol.
+    assert registered == "comps=_bash_complete -F _tdcontrol"
+    assert set(offered) >= {c.name for c in cli.COMMANDS}
+    # bashcompinit's compgen returns every candidate and leaves the prefix matching to zsh's
+    # compadd: the candidates are the subcommand's own options.
+    check = _complete_zsh(script, "check-mbar", "--st")[0]
+    assert {"--strict", "--samples", "--json"} <= set(check) and "--noise-variant" not in check
+    assert _complete_zsh(script, "run", "--robot", "")[0] == list(robots.ARMS)
