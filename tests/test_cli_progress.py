@@ -314,3 +314,62 @@ def test_zsh_completion_offers_commands_options_and_choices(tmp_path):
     check = _complete_zsh(script, "check-mbar", "--st")[0]
     assert {"--strict", "--samples", "--json"} <= set(check) and "--noise-variant" not in check
     assert _complete_zsh(script, "run", "--robot", "")[0] == list(robots.ARMS)
+
+
+# ------------------------------------------------------------------------------------------
+# --json and --quiet on every command that computes
+
+_SWEEP = """[sweep]
+name = "tiny"
+case = 1
+controller = "antsm"
+[fixed]
+duration = 0.2
+[grid]
+eta = [5.0, 20.0]
+"""
+
+#: A quick invocation of every command that computes (``{out}``: a fresh folder) and the
+#: extras it needs.
+QUICK = {
+    "reproduce": (["--case", "1", "--noise-variant", "A", "--duration", "0.2",
+                   "--controllers", "antsm", "--out", "{out}"], ()),
+    "run": (["--case", "1", "--duration", "0.2", "--out", "{out}"], ()),
+    "check-mbar": (["--robot", "two-link", "--samples", "20"], ()),
+    "design": (["panda", "--dt", "0.01", "--duration", "0.2", "--samples", "20", "--compare",
+                "tdc", "--out", "{out}"], ("mujoco",)),
+    "bench": (["--quick", "--only", "step"], ()),
+    "tune": (["--procedure", "optuna", "--trials", "1", "--mc-runs", "1", "--duration", "0.05",
+              "--out", "{out}"], ("optuna",)),
+    "sweep": (["{spec}", "--no-plots", "--out", "{out}"], ("pyarrow",)),
+    "export-c": (["--controller", "antsm", "--joints", "2", "--out", "{out}"], ()),
+    "rt-check": (["--duration", "0.1"], ()),
+}
+
+
+def test_every_command_that_computes_has_a_quick_invocation_here():
+    assert set(QUICK) == {c.name for c in cli.COMMANDS if c.computes}
+
+
+@pytest.mark.parametrize("command", sorted(QUICK))
+def test_json_is_one_document_and_quiet_prints_nothing(command, tmp_path):
+    argv, needs = QUICK[command]
+    for module in needs:
+        pytest.importorskip(module)
+    if command == "design":
+        try:
+            robots.load("panda")
+        except ImportError as exc:
+            pytest.skip(str(exc))
+    spec = tmp_path / "tiny.toml"
+    spec.write_text(_SWEEP)
+    for flag in ("--json", "--quiet"):
+        out_dir = tmp_path / flag.strip("-")
+        words = [w.format(out=out_dir, spec=spec) for w in argv]
+        status, out, err = run_cli([command, *words, flag])
+        assert status == 0, err
+        if flag == "--json":
+            doc = json.loads(out)  # the whole of standard output is one document
+            assert isinstance(doc, dict) and doc
+        else:
+            assert out == "", f"{command} --quiet printed {out[:200]!r}"

@@ -7,7 +7,7 @@ import argparse
 from pathlib import Path
 
 from ..errors import TdcontrolError
-from ._common import EXIT_OK, Command, UsageError, positive_float, positive_int
+from ._common import EXIT_OK, Command, UsageError, emit, positive_float, positive_int, say
 
 
 def _configure(p: argparse.ArgumentParser) -> None:
@@ -77,12 +77,18 @@ def _run(args) -> int:
                              "'tdcontrol export-c --help')")
         out = export_c(args.controller, args.out, n=args.joints, dt=args.dt,
                        params=_params(args.sets))
-    print(f"wrote {out.header}, {out.source}, {out.replay}, {out.readme}")
-    print(f"{out.prefix}: {out.lines} lines, {out.bytes} bytes; a step: {out.flops} "
-          f"floating-point operations and {out.pow_calls} calls of pow; state: "
-          f"{out.state_doubles} doubles")
-    print(f"build and check: cc -std=c99 -O2 -Wall -Wextra -Werror {args.out}/*.c -lm -o "
-          f"{args.out}/replay")
+    build = f"cc -std=c99 -O2 -Wall -Wextra -Werror {args.out}/*.c -lm -o {args.out}/replay"
+    say(args, f"wrote {out.header}, {out.source}, {out.replay}, {out.readme}")
+    say(args, f"{out.prefix}: {out.lines} lines, {out.bytes} bytes; a step: {out.flops} "
+              f"floating-point operations and {out.pow_calls} calls of pow; state: "
+              f"{out.state_doubles} doubles")
+    say(args, f"build and check: {build}")
+    emit(args, {"command": "export-c", "out": args.out, "prefix": out.prefix,
+                "files": {"header": out.header, "source": out.source, "replay": out.replay,
+                          "readme": out.readme},
+                "lines": out.lines, "bytes": out.bytes, "flops": out.flops,
+                "pow_calls": out.pow_calls, "state_doubles": out.state_doubles,
+                "build": build})
     return EXIT_OK
 
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ._common import EXIT_OK, Command, positive_float, positive_int
+from ._common import EXIT_OK, Command, positive_float, positive_int, say
 
 
 def _configure(p: argparse.ArgumentParser) -> None:
@@ -42,7 +42,10 @@ def _run(args) -> int:
 
         figure = args.figure.with_suffix("") if args.figure.suffix == ".png" else args.figure
         save_figure(rt_check_figure(result), figure, formats=("png",))
-    print(result.to_json() if args.json else result.text())
+    if args.json:
+        print(result.to_json())
+    else:
+        say(args, result.text())
     return EXIT_OK
 
 
