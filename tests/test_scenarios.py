@@ -192,7 +192,8 @@ def test_the_rule_makes_the_law_homogeneous(cls, name, eps, ts):
 
 
 def test_scenario_names():
-    assert robots.scenarios() == ["panda-payload", "ur5-tracking", "panda-circle"]
+    assert robots.scenarios() == ["panda-payload", "ur5-tracking", "iiwa-tracking",
+                                  "panda-circle"]
     assert scenarios.scenario_name("panda", "payload") == "panda-payload"
     assert scenarios.scenario_name("ur5", "tracking") == "ur5-tracking"
     assert scenarios.scenario_name("panda", "circle") == "panda-circle"
@@ -200,16 +201,23 @@ def test_scenario_names():
         scenarios.scenario_name("panda", "tracking")
     assert str(exc.value) == ("scenario_name('panda').kind must be one of 'payload', 'circle', "
                               "got 'tracking'")
+    assert scenarios.scenario_name("iiwa", "tracking") == "iiwa-tracking"
     with pytest.raises(ParameterError) as exc:
         scenarios.scenario_name("iiwa", "payload")
-    assert str(exc.value) == "scenario_name.robot must be one of 'panda', 'ur5', got 'iiwa'"
+    assert str(exc.value) == ("scenario_name('iiwa').kind must be one of 'tracking', got "
+                              "'payload'")
+    with pytest.raises(ParameterError) as exc:
+        scenarios.scenario_name("two-link", "tracking")
+    assert str(exc.value) == ("scenario_name.robot must be one of 'panda', 'ur5', 'iiwa', "
+                              "got 'two-link'")
 
 
 def test_unknown_scenario_lists_the_valid_ones():
     with pytest.raises(ParameterError) as exc:
         scenarios.run_scenario("panda-pay", "antsm")
     assert str(exc.value) == ("scenarios.name must be one of 'panda-payload', 'ur5-tracking', "
-                              "'panda-circle', got 'panda-pay' (did you mean 'panda-payload'?)")
+                              "'iiwa-tracking', 'panda-circle', got 'panda-pay' (did you mean "
+                              "'panda-payload'?)")
     with pytest.raises(ParameterError, match="^scenarios.name must be one of"):
         robots.run("kuka-welding")
 

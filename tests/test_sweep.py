@@ -427,7 +427,10 @@ def test_cli_runs_a_sweep(tmp_path, capsys):
     ([], "tdcontrol: error: the following arguments are required: SPEC.toml "
          "(see 'tdcontrol sweep --help')"),
     (["x.toml", "--chunk-size", "many"],
-     "tdcontrol: error: argument --chunk-size: invalid int value: 'many' "
+     "tdcontrol: error: argument --chunk-size: must be a whole number >= 1, got 'many' "
+     "(see 'tdcontrol sweep --help')"),
+    (["x.toml", "--chunk-size", "0"],
+     "tdcontrol: error: argument --chunk-size: must be a whole number >= 1, got '0' "
      "(see 'tdcontrol sweep --help')"),
     (["x.toml", "--dask-local", "2", "--scheduler", "tcp://h:1"],
      "tdcontrol: error: argument --scheduler: not allowed with argument --dask-local "
