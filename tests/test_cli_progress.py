@@ -373,3 +373,50 @@ def test_json_is_one_document_and_quiet_prints_nothing(command, tmp_path):
             assert isinstance(doc, dict) and doc
         else:
             assert out == "", f"{command} --quiet printed {out[:200]!r}"
+
+
+def test_sweep_draws_its_bar_only_on_a_terminal(tmp_path, monkeypatch):
+    pytest.importorskip("pyarrow")
+    spec = tmp_path / "tiny.toml"
+    spec.write_text(_SWEEP)
+    status, out, err = _cli_on_terminal(["sweep", str(spec), "--no-plots", "--out",
+                                         str(tmp_path / "a")], monkeypatch)
+    assert status == 0 and "sweep" in err and "runs/s" in err and "2/2" in err
+    assert out.startswith("sweep tiny: 2 runs")
+    status, out, err = run_cli(["sweep", str(spec), "--no-plots", "--out",
+                                str(tmp_path / "b")])  # standard error is not a terminal
+    assert status == 0 and err == "" and out.startswith("sweep tiny: 2 runs")
+
+
+# ------------------------------------------------------------------------------------------
+# default output folders: tdcontrol-<command>[-<what>]
+
+DEFAULT_FOLDERS = [
+    (["run", "--case", "1", "--duration", "0.2"], "tdcontrol-run", "metrics.json", ()),
+    (["export-c", "--controller", "tdc", "--joints", "2"], "tdcontrol-export-c-tdc",
+     "tdc_tdc.h", ()),
+    (["tune", "--procedure", "optuna", "--trials", "1", "--mc-runs", "1", "--duration", "0.05"],
+     "tdcontrol-tune-optuna-case1", "optuna.toml", ("optuna",)),
+    (["sweep", "tiny.toml", "--no-plots"], "tdcontrol-sweep-tiny", "runs", ("pyarrow",)),
+    (["design", "panda", "--dt", "0.01", "--duration", "0.2", "--samples", "20", "--compare",
+      "tdc"], "tdcontrol-design-panda", "design.toml", ("mujoco",)),
+]
+
+
+@pytest.mark.parametrize("argv, folder, written, needs", DEFAULT_FOLDERS,
+                         ids=[a[0] for a, *_ in DEFAULT_FOLDERS])
+def test_default_output_folders_follow_one_scheme(argv, folder, written, needs, tmp_path,
+                                                  monkeypatch):
+    for module in needs:
+        pytest.importorskip(module)
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "tiny.toml").write_text(_SWEEP)
+    status, _, err = run_cli([*argv, "--quiet"])
+    assert status == 0, err
+    assert (tmp_path / folder / written).exists()
+    _, subparsers = _build_parser()
+    out = next(a for a in subparsers[argv[0]]._actions if "--out" in a.option_strings)
+    shown = folder.replace("-optuna-case1", "-<procedure>-case<case>").replace(
+        "-tiny", "-<spec name>").replace("-panda", "-<model name>").replace(
+        "-tdc", "-<controller>")
+    assert f"default: {shown}" in out.help  # the help says where it writes

@@ -4,10 +4,20 @@ from __future__ import annotations
 
 import argparse
 import math
+from pathlib import Path
 
 from ..controllers import NAMES
 from ..controllers.registry import is_model_based
-from ._common import EXIT_DIVERGED, EXIT_OK, Command, emit, positive_float, positive_int, say
+from ._common import (
+    EXIT_DIVERGED,
+    EXIT_OK,
+    Command,
+    default_out,
+    emit,
+    positive_float,
+    positive_int,
+    say,
+)
 
 _CONTROLLERS = tuple(name for name in NAMES if not is_model_based(name))
 
@@ -18,8 +28,9 @@ def _configure_design(p: argparse.ArgumentParser) -> None:
                         "(panda, ur5, iiwa); needs pip install 'tdcontrol[robots]'")
     p.add_argument("--dt", type=positive_float, required=True, metavar="SECONDS",
                    help="control sample period [s] (0.02 for 50 Hz)")
-    p.add_argument("--out", required=True, metavar="DIR",
-                   help="where to write design.toml, design.png and report.md")
+    p.add_argument("--out", metavar="DIR",
+                   help="where to write design.toml, design.png and report.md (default: "
+                        "tdcontrol-design-<model name>)")
     p.add_argument("--trajectory", metavar="FILE.toml",
                    help="the verification reference: a run file's [trajectory] table or a "
                         "file with one (default: slow sinusoids about the home configuration, "
@@ -47,7 +58,8 @@ def _run_design(args) -> int:
 
         trajectory = read_trajectory(args.trajectory, load_plant(args.model, args.dt)[0].n)
     d = design(args.model, args.dt, trajectory=trajectory, duration=args.duration,
-               controller=args.controller, compare=args.compare, out=args.out,
+               controller=args.controller, compare=args.compare,
+               out=args.out or default_out("design", Path(args.model).stem),
                n_samples=args.samples, criterion=args.criterion)
     sug = d.suggestion
     say(args, f"{d.name}: {d.plant.n} joints ({', '.join(d.joint_names)}) at dt = {d.dt:g} s")

@@ -7,7 +7,16 @@ import argparse
 from pathlib import Path
 
 from ..errors import TdcontrolError
-from ._common import EXIT_OK, Command, UsageError, emit, positive_float, positive_int, say
+from ._common import (
+    EXIT_OK,
+    Command,
+    UsageError,
+    default_out,
+    emit,
+    positive_float,
+    positive_int,
+    say,
+)
 
 
 def _configure(p: argparse.ArgumentParser) -> None:
@@ -25,8 +34,9 @@ def _configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", type=Path, metavar="RUN.toml",
                    help="take the controller of a run file (its [controller] table, or the "
                         "paper case's gains); --set and --controller override it")
-    p.add_argument("--out", required=True, type=Path, metavar="DIR",
-                   help="folder for tdc_NAME.h, tdc_NAME.c, replay.c and README.md")
+    p.add_argument("--out", type=Path, metavar="DIR",
+                   help="folder for tdc_NAME.h, tdc_NAME.c, replay.c and README.md "
+                        "(default: tdcontrol-export-c-<controller>)")
 
 
 def _from_config(args):
@@ -70,20 +80,23 @@ def _run(args) -> int:
     from ..deploy import export_c
 
     if args.config is not None:
-        out = export_c(_from_config(args), args.out)
+        controller = _from_config(args)
+        folder = args.out or default_out("export-c", controller.name)
+        out = export_c(controller, folder)
     else:
         if args.controller is None:
             raise UsageError("export-c: give --controller NAME or --config RUN.toml (see "
                              "'tdcontrol export-c --help')")
-        out = export_c(args.controller, args.out, n=args.joints, dt=args.dt,
+        folder = args.out or default_out("export-c", args.controller)
+        out = export_c(args.controller, folder, n=args.joints, dt=args.dt,
                        params=_params(args.sets))
-    build = f"cc -std=c99 -O2 -Wall -Wextra -Werror {args.out}/*.c -lm -o {args.out}/replay"
+    build = f"cc -std=c99 -O2 -Wall -Wextra -Werror {folder}/*.c -lm -o {folder}/replay"
     say(args, f"wrote {out.header}, {out.source}, {out.replay}, {out.readme}")
     say(args, f"{out.prefix}: {out.lines} lines, {out.bytes} bytes; a step: {out.flops} "
               f"floating-point operations and {out.pow_calls} calls of pow; state: "
               f"{out.state_doubles} doubles")
     say(args, f"build and check: {build}")
-    emit(args, {"command": "export-c", "out": args.out, "prefix": out.prefix,
+    emit(args, {"command": "export-c", "out": folder, "prefix": out.prefix,
                 "files": {"header": out.header, "source": out.source, "replay": out.replay,
                           "readme": out.readme},
                 "lines": out.lines, "bytes": out.bytes, "flops": out.flops,

@@ -56,10 +56,12 @@ def _run(args) -> int:
         raise ParameterError(f"--metric must be one of {', '.join(runner.COMBINED_METRICS)} or "
                              f"a metric column such as rmse_j1, got {args.metric!r}")
     out = Path(args.out) if args.out else default_out("sweep", spec.name)
+    # run_sweep draws wherever it is asked to; the command, like the others, only on a
+    # terminal (a log file gets no bar).
     try:
         report = sweep.run_sweep(spec, out, chunk_size=args.chunk_size,
                                  scheduler=args.scheduler, n_workers=args.dask_local,
-                                 progress=show_progress(args))
+                                 progress=show_progress(args) and sys.stderr.isatty())
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted; rerun the same command to resume", file=sys.stderr)
         return EXIT_INTERRUPTED
