@@ -420,3 +420,17 @@ def test_default_output_folders_follow_one_scheme(argv, folder, written, needs, 
         "-tiny", "-<spec name>").replace("-panda", "-<model name>").replace(
         "-tdc", "-<controller>")
     assert f"default: {shown}" in out.help  # the help says where it writes
+
+
+@pytest.mark.parametrize("argv", [
+    ["run", "--scenario", "nope"],
+    ["run"],  # neither --case nor --config
+    ["check-mbar", "--robot", "two-link", "--M-bar", "fast"],
+    ["export-c", "--joints", "2"],  # neither --controller nor --config
+])
+def test_a_usage_error_found_by_the_command_points_to_its_help(argv):
+    status, out, err = run_cli(argv)
+    assert status == 2 and out == ""
+    assert err.startswith("tdcontrol: error: ") and err.count("\n") == 1
+    assert err.endswith(f"(see 'tdcontrol {argv[0]} --help')\n")
+    assert err.count("--help')") == 1  # said once, also where the message had it already

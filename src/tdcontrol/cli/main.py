@@ -115,9 +115,11 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _main(argv: list[str], debug: bool) -> int:
+    command = None  # the subcommand, once parsed: a usage error points to its help
     try:
         parser, subparsers = _build_parser()
         args, extra = parser.parse_known_args(argv)
+        command = args.command
         if extra:  # reported by the subcommand, so that the message points to its help
             (subparsers.get(args.command) or parser).error(
                 f"unrecognized arguments: {' '.join(extra)}")
@@ -137,7 +139,10 @@ def _main(argv: list[str], debug: bool) -> int:
     except (UsageError, TdcontrolError, OSError) as exc:
         if debug:
             raise
-        print(f"{PROG}: error: {_one_line(_describe(exc))}", file=sys.stderr)
+        text = _one_line(_describe(exc))
+        if isinstance(exc, UsageError) and command and "--help')" not in text:
+            text += f" (see '{PROG} {command} --help')"
+        print(f"{PROG}: error: {text}", file=sys.stderr)
         return EXIT_USAGE
     except Exception as exc:  # a bug: say so on one line, the traceback with --debug
         if debug:
