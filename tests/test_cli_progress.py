@@ -434,3 +434,11 @@ def test_a_usage_error_found_by_the_command_points_to_its_help(argv):
     assert err.startswith("tdcontrol: error: ") and err.count("\n") == 1
     assert err.endswith(f"(see 'tdcontrol {argv[0]} --help')\n")
     assert err.count("--help')") == 1  # said once, also where the message had it already
+
+
+def test_no_help_shows_an_empty_or_missing_default():
+    _, subparsers = _build_parser()
+    for name, parser in subparsers.items():
+        text = parser.format_help()
+        for shown in ("(default: [])", "(default: None)", "(default: False)"):
+            assert shown not in " ".join(text.split()), (name, shown)

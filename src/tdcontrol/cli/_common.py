@@ -37,12 +37,12 @@ class Parser(argparse.ArgumentParser):
 
 class HelpFormatter(argparse.HelpFormatter):
     """Appends ``(default: X)`` to an option's help unless the help already says its default
-    or there is none to tell (None, a flag)."""
+    or there is none to tell (None, a flag, an empty list of a repeatable option)."""
 
     def _get_help_string(self, action):
         text = action.help or ""
         if ("default" in text or action.default in (None, False, argparse.SUPPRESS)
-                or not action.option_strings):
+                or action.default == [] or not action.option_strings):
             return text
         return f"{text} (default: %(default)s)"
 
