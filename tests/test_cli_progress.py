@@ -20,7 +20,7 @@ from tdcontrol.cases import scenarios
 from tdcontrol.cli.main import _build_parser
 from tdcontrol.errors import ParameterTypeError
 from tdcontrol.plants import robots
-from tdcontrol.plants.base import Plant
+from test_python_plant import PythonTwoLink
 
 
 class FakeTerminal(io.StringIO):
@@ -28,24 +28,6 @@ class FakeTerminal(io.StringIO):
 
     def isatty(self):
         return True
-
-
-class PythonTwoLink(Plant):
-    """The paper's arm through its Python methods: no compiled kernel, the stepping loop."""
-
-    n = 2
-
-    def __init__(self):
-        self.arm = tc.paper.arm()
-
-    def mass_matrix(self, q):
-        return self.arm.mass_matrix(q)
-
-    def bias(self, q, dq):
-        return self.arm.bias(q, dq)
-
-    def friction(self, dq):
-        return self.arm.friction(dq)
 
 
 def _cli_on_terminal(argv, monkeypatch):
@@ -65,9 +47,9 @@ def _cli_on_terminal(argv, monkeypatch):
 def test_simulate_reports_progress_per_chunk_on_the_stepping_path_and_changes_nothing():
     traj, ctrl = tc.paper.trajectory(1), tc.paper.controller("antsm")
     calls = []
-    with_bar = tc.simulate(PythonTwoLink(), ctrl, traj, duration=0.35,
+    with_bar = tc.simulate(PythonTwoLink(**tc.paper.ARM_PARAMS), ctrl, traj, duration=0.35,
                            progress=lambda done, total: calls.append((done, total)))
-    plain = tc.simulate(PythonTwoLink(), ctrl, traj, duration=0.35)
+    plain = tc.simulate(PythonTwoLink(**tc.paper.ARM_PARAMS), ctrl, traj, duration=0.35)
     n = plain.t.size  # 351 samples
     assert calls == [(0, n), (100, n), (200, n), (300, n), (n, n)]
     for name in ("q", "dq", "tau", "h_hat", "s"):
