@@ -37,7 +37,8 @@ def test_export_c_from_a_run_file_takes_its_controller(tmp_path, capsys):
     assert cli.main(["export-c", "--config", str(EXAMPLES / "case1-step-disturbance.toml"),
                      "--joints", "7", "--out", str(out)]) == 2
     assert capsys.readouterr().err.splitlines()[-1] == (
-        "tdcontrol: error: export-c: --joints 7 does not match the run file's 2 joints")
+        "tdcontrol: error: export-c: --joints 7 does not match the run file's 2 joints "
+        "(see 'tdcontrol export-c --help')")
 
 
 @pytest.mark.parametrize("argv, message", [
