@@ -56,11 +56,11 @@ def test_simulate_reports_progress_per_chunk_on_the_stepping_path_and_changes_no
         np.testing.assert_array_equal(getattr(with_bar, name), getattr(plain, name))
 
 
-def test_simulate_reports_once_after_the_compiled_loop():
+def test_simulate_reports_before_and_after_the_compiled_loop():
     calls = []
     res = tc.simulate(tc.paper.arm(), tc.paper.controller("antsm"), tc.paper.trajectory(1),
                       duration=0.35, progress=lambda done, total: calls.append((done, total)))
-    assert calls == [(res.t.size, res.t.size)]
+    assert calls == [(0, res.t.size), (res.t.size, res.t.size)]
 
 
 def test_simulate_progress_must_be_callable():

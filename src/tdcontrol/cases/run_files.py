@@ -190,9 +190,10 @@ class RunConfig:
     measurement_delay: int = 0
     actuation_delay: int = 0
 
-    def run(self) -> Result:
+    def run(self, *, progress=None) -> Result:
         """Simulate; the result's :class:`~tdcontrol.simulation.RunInfo` records ``case``,
-        ``noise_variant`` and ``label``."""
+        ``noise_variant`` and ``label``. ``progress``: ``progress(done, total)`` [samples]
+        (see :func:`tdcontrol.simulate`), or None."""
         info = RunInfo(case=self.case,
                        noise_variant=None if self.noise is None else self.noise.variant,
                        label=self.label)
@@ -200,7 +201,7 @@ class RunConfig:
                         dt=self.dt, substeps=self.substeps, disturbance=self.disturbance,
                         noise=self.noise, seed=self.seed, velocity=self.velocity,
                         measurement_delay=self.measurement_delay,
-                        actuation_delay=self.actuation_delay, info=info)
+                        actuation_delay=self.actuation_delay, info=info, progress=progress)
 
 
 # -- reading ---------------------------------------------------------------------------------

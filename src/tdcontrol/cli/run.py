@@ -97,7 +97,13 @@ def _run_run(args) -> int:
         cfg = config.from_document(doc)
     except TdcontrolError as exc:
         raise TdcontrolError(f"after --set: {exc}") from exc
-    result = cfg.run()
+    # A run file's MuJoCo plant steps in Python for seconds: the bar counts its samples (a
+    # compiled run reports only its start and its end).
+    bar = progress(args, unit="samples")
+    try:
+        result = cfg.run(progress=lambda done, total: bar("simulate", done, total, cfg.label))
+    finally:
+        bar.close()
     name = cfg.controller.name
     windows = tuple((a, min(b, cfg.duration)) for a, b in cfg.windows if a < cfg.duration)
     rs = RunSet(key=cfg.label, case=cfg.case, noise_variant=None if cfg.noise is None else

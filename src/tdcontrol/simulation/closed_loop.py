@@ -116,8 +116,8 @@ def simulate(plant: Plant, controller: Controller, trajectory: Trajectory, *, du
         info: what the run is made for (:class:`RunInfo`), carried by the result.
         progress: called as ``progress(done, total)`` [samples] for a progress display:
             every :data:`PROGRESS_CHUNK` samples on the stepping path (engine plants, which
-            take seconds), once at the end of the compiled loop (which takes milliseconds
-            and never calls Python while it runs).
+            take seconds), before and after the compiled loop (which takes milliseconds and
+            never calls Python while it runs).
 
     Returns:
         A :class:`Result`.
@@ -203,6 +203,8 @@ def simulate(plant: Plant, controller: Controller, trajectory: Trajectory, *, du
     start = time.perf_counter()
     kernel = plant.kernel()
     if kernel is not None and not task_space:
+        if progress is not None:
+            progress(0, len(t))
         log, n_done, status, value = _run_compiled(kernel, controller, q0, dq0, ref, dt,
                                                    substeps, dist, noise_arr, vel_mode,
                                                    bounds_arr, n, delays, _plant_loop(plant))
