@@ -194,7 +194,8 @@ BAD = [
     (["reproduce", "--duration", "-1"], "argument --duration: must be a finite number > 0"),
     (["reproduce", "--format", "gif"], "argument --format: invalid choice: 'gif'"),
     (["reproduce", "--controllers", "pid", "--duration", "0.1"],
-     "study.controllers must be one of"),
+     "argument --controllers: invalid choice: 'pid' (choose from 'antsm', 'cntsm', 'ntsm', "
+     "'tdc', 'computed-torque') (see 'tdcontrol reproduce --help')"),
     (["frobnicate"], "argument COMMAND: invalid choice: 'frobnicate'"),
     (["run"], "run: give --case N or --config FILE.toml"),
     (["run", "--config", "{tmp}/missing.toml"], "cannot access {tmp}/missing.toml: No such"),

@@ -45,7 +45,9 @@ def test_export_c_from_a_run_file_takes_its_controller(tmp_path, capsys):
     (["--out", "x"], "export-c: give --controller NAME or --config RUN.toml"),
     (["--controller", "antsm", "--set", "etaa=3", "--out", "x"],
      "export_c.params: unknown parameter 'etaa'"),
-    (["--controller", "computed-torque", "--out", "x"], "export_c.controller must be one of"),
+    (["--controller", "computed-torque", "--out", "x"],
+     "argument --controller: invalid choice: 'computed-torque' (choose from 'antsm', 'cntsm', "
+     "'ntsm', 'tdc') (see 'tdcontrol export-c --help')"),
     (["--controller", "antsm", "--set", "eta", "--out", "x"], "--set must be KEY=VALUE"),
     (["--controller", "antsm", "--set", "a=2.5", "--out", "x"],
      "ANTSM.a must be in (1, 2), got 2.5"),

@@ -100,21 +100,34 @@ def test_a_note_without_a_terminal_is_the_line_alone():
 # one list of arms
 
 
-def _robot_choices():
+def _choices_of(*options):
+    """``{(command, option): choices}`` of the options named, in every subcommand."""
     _, subparsers = _build_parser()
-    found = {}
-    for name, parser in subparsers.items():
-        for action in parser._actions:
-            if "--robot" in action.option_strings:
-                found[name] = tuple(action.choices)
-    return found
+    return {(name, option): tuple(action.choices or ())
+            for name, parser in subparsers.items() for action in parser._actions
+            for option in options if option in action.option_strings}
 
 
 def test_every_robot_option_takes_the_one_list_of_arms():
-    found = _robot_choices()
-    assert set(found) == {"run", "check-mbar"}
-    assert found["run"] == found["check-mbar"] == robots.ARMS
+    found = _choices_of("--robot", "--plant")
+    assert set(found) == {("run", "--robot"), ("check-mbar", "--robot"), ("rt-check", "--plant")}
+    assert set(found.values()) == {robots.ARMS}
     assert robots.ARMS == ("two-link", *robots.available())
+    status, _, err = run_cli(["rt-check", "--plant", "kuka"])
+    assert status == 2 and err == ("tdcontrol: error: argument --plant: unknown robot 'kuka'; "
+                                   "valid: two-link, panda, ur5, iiwa (see 'tdcontrol "
+                                   "rt-check --help')\n")
+
+
+def test_the_commands_of_the_tdc_family_take_the_same_controllers():
+    from tdcontrol.controllers import registry
+
+    found = _choices_of("--controller", "--compare")
+    family = tuple(n for n in registry.NAMES if not registry.is_model_based(n))
+    for key in [("design", "--controller"), ("design", "--compare"),
+                ("export-c", "--controller"), ("rt-check", "--controller")]:
+        assert found[key] == family, key
+    assert _choices_of("--controllers")[("reproduce", "--controllers")] == registry.NAMES
 
 
 def test_every_arm_of_the_catalogue_has_a_scenario_for_run():

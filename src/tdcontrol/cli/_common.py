@@ -203,11 +203,21 @@ def arm(text: str) -> str:
     return text
 
 
-def add_robot(parser: argparse.ArgumentParser, help: str, **kwargs) -> None:
-    """``--robot NAME`` with the one list of arms (offered by the shell completion too)."""
+def add_robot(parser: argparse.ArgumentParser, help: str, option: str = "--robot",
+              **kwargs) -> None:
+    """``--robot NAME`` (or ``option``) with the one list of arms (offered by the shell
+    completion too)."""
     from ..plants.robots import ARMS
 
-    parser.add_argument("--robot", type=arm, choices=ARMS, metavar="NAME", help=help, **kwargs)
+    parser.add_argument(option, type=arm, choices=ARMS, metavar="NAME", help=help, **kwargs)
+
+
+def model_free_controllers() -> tuple[str, ...]:
+    """The names of the TDC family (every registered law that does not need a model): what
+    ``design``, ``export-c`` and ``rt-check`` take."""
+    from ..controllers.registry import NAMES, is_model_based
+
+    return tuple(name for name in NAMES if not is_model_based(name))
 
 
 def text_table(rows: list[list[str]], header: list[str]) -> str:

@@ -6,20 +6,19 @@ import argparse
 import math
 from pathlib import Path
 
-from ..controllers import NAMES
-from ..controllers.registry import is_model_based
 from ._common import (
     EXIT_DIVERGED,
     EXIT_OK,
     Command,
     default_out,
     emit,
+    model_free_controllers,
     positive_float,
     positive_int,
     say,
 )
 
-_CONTROLLERS = tuple(name for name in NAMES if not is_model_based(name))
+_CONTROLLERS = model_free_controllers()
 
 
 def _configure_design(p: argparse.ArgumentParser) -> None:

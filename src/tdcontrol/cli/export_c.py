@@ -13,6 +13,7 @@ from ._common import (
     UsageError,
     default_out,
     emit,
+    model_free_controllers,
     positive_float,
     positive_int,
     say,
@@ -20,7 +21,7 @@ from ._common import (
 
 
 def _configure(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--controller", metavar="NAME",
+    p.add_argument("--controller", metavar="NAME", choices=model_free_controllers(),
                    help="tdc, ntsm, cntsm or antsm (default: the run file's with --config)")
     p.add_argument("--joints", type=positive_int, metavar="N",
                    help="number of joints (default: 2, or the run file's plant)")

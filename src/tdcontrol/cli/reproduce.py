@@ -43,6 +43,7 @@ def _configure_reproduce(p: argparse.ArgumentParser) -> None:
                    help="shorten every run to at most SECONDS (for quick looks; default: the "
                         "paper's 15 s, 16 s for case 3)")
     p.add_argument("--controllers", nargs="+", default=list(STUDY_CONTROLLERS), metavar="NAME",
+                   choices=STUDY_CONTROLLERS,
                    help="controllers to run (default: " + " ".join(STUDY_CONTROLLERS) + "; "
                         "the figures show the TDC family only)")
     p.add_argument("--seed", type=nonnegative_int, default=0,

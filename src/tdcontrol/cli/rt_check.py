@@ -6,18 +6,26 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ._common import EXIT_OK, Command, positive_float, positive_int, say
+from ._common import (
+    EXIT_OK,
+    Command,
+    add_robot,
+    model_free_controllers,
+    positive_float,
+    positive_int,
+    say,
+)
 
 
 def _configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--controller", default="antsm", metavar="NAME",
+                   choices=model_free_controllers(),
                    help="tdc, ntsm, cntsm or antsm, with its default gains at dt = L = 1 / HZ")
     p.add_argument("--joints", type=positive_int, default=2, metavar="N",
                    help="2: the two-link arm (compiled); 6: ur5, 7: panda (MuJoCo, needs pip "
                         "install 'tdcontrol[robots]')")
-    p.add_argument("--plant", metavar="NAME",
-                   help="two-link or a robot (panda, ur5, iiwa) instead of the one --joints "
-                        "picks")
+    add_robot(p, "two-link or a robot (panda, ur5, iiwa) instead of the one --joints picks",
+              option="--plant")
     p.add_argument("--rate", type=positive_float, default=1000.0, metavar="HZ",
                    help="loop rate [Hz]")
     p.add_argument("--duration", type=positive_float, default=5.0, metavar="SECONDS",
