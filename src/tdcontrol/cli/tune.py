@@ -39,7 +39,7 @@ def _configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--objective", default="rmse", choices=tuning.OBJECTIVES,
                    help="per-run performance, merged over the joints")
     p.add_argument("--duration", type=positive_float, default=None, metavar="SECONDS",
-                   help="shorten every run to S seconds (default: the case's duration)")
+                   help="shorten every run to SECONDS (default: the case's duration)")
     where = p.add_mutually_exclusive_group()
     where.add_argument("--scheduler", metavar="tcp://HOST:PORT", default=None,
                        help="run on this Dask scheduler's workers (default: in this process)")
