@@ -289,7 +289,8 @@ def monte_carlo_draws(n_runs: int, seed: int, *, amplitude, phase, payload_sprea
 
 def monte_carlo(case: int, controller_name: str, n_runs: int, *, seed: int = 0,
                 amplitude=(0.5, 1.5), phase=(0.0, 2.0 * math.pi), payload_spread: float = 0.2,
-                windows=None, series=None, threads: int | None = None, **overrides):
+                windows=None, series=None, threads: int | None = None, lanes=None,
+                **overrides):
     """Monte Carlo study of one controller on one case: ``n_runs`` runs in parallel, each with
     its own disturbance, payload and noise.
 
@@ -311,7 +312,7 @@ def monte_carlo(case: int, controller_name: str, n_runs: int, *, seed: int = 0,
         payload_spread: relative half-width of the ``m2`` draw, in [0, 1).
         windows: RMSE windows (as :func:`tdcontrol.metrics.summary`); default the paper's
             zoom windows of the case, :data:`WINDOWS`, those that start within the run.
-        series, threads: as for :func:`tdcontrol.simulate_batch`.
+        series, threads, lanes: as for :func:`tdcontrol.simulate_batch`.
         **overrides: as for :func:`run`, except the drawn ``disturbance_amplitude`` and
             ``disturbance_phase`` (``seed`` is the base seed); ``m2`` sets the nominal tip
             mass.
@@ -359,7 +360,7 @@ def monte_carlo(case: int, controller_name: str, n_runs: int, *, seed: int = 0,
                             seed=seeds.tolist(), velocity=s["velocity"],
                             windows=[w for w in WINDOWS[case] if w[0] <= s["duration"]]
                             if windows is None else windows,
-                            series=series, threads=threads, **base.delays)
+                            series=series, threads=threads, lanes=lanes, **base.delays)
     params = {"disturbance_amplitude": draws[:, 0].copy(), "disturbance_phase": draws[:, 1].copy(),
               "m2": draws[:, 2].copy(), "seed": seeds}
     for arr in params.values():

@@ -40,7 +40,7 @@ from ..metrics import _windows
 from ..plants.base import Plant
 from ..signals import Disturbance, MeasurementNoise
 from ..trajectories import Trajectory
-from . import _loop
+from . import _lanes, _loop
 from .closed_loop import (
     DEFAULT_BOUNDS,
     VELOCITY_SOURCES,
@@ -456,7 +456,7 @@ def simulate_batch(plant, controller, trajectory: Trajectory, *, duration: float
                    disturbance=None, noise: MeasurementNoise | None = None, seed=0,
                    velocity: str = "difference", bounds: dict | None = None, windows=None,
                    series=None, threads: int | None = None, measurement_delay: int = 0,
-                   actuation_delay: int = 0) -> BatchResult:
+                   actuation_delay: int = 0, lanes: bool | None = None) -> BatchResult:
     """Run many simulations of one plant and controller structure in parallel.
 
     Each run is what :func:`tdcontrol.simulate` would compute for its own inputs, bit for bit,
@@ -489,6 +489,11 @@ def simulate_batch(plant, controller, trajectory: Trajectory, *, duration: float
             changed); the setting is restored afterwards.
         measurement_delay, actuation_delay: [samples], shared by every run, as for
             :func:`~tdcontrol.simulate`.
+        lanes: run blocks of eight runs in SIMD lanes (the same numbers, bit for bit, faster);
+            None (default) does so when the batch qualifies (two-link arm, a TDC-family law
+            without wrapped joints, at most one disturbance sine, no delays, no series) and has
+            at least eight runs; True requires it (ParameterError naming what prevents it);
+            False runs each run through the serial loop.
 
     Returns:
         A :class:`BatchResult`. A run that diverges is reported in its ``status`` and
@@ -552,6 +557,9 @@ def simulate_batch(plant, controller, trajectory: Trajectory, *, duration: float
     keep = _series_names(own, series)
     measurement_delay = check_delay(own, "measurement_delay", measurement_delay)
     actuation_delay = check_delay(own, "actuation_delay", actuation_delay)
+    if lanes is not None and not isinstance(lanes, bool | np.bool_):
+        raise ParameterTypeError(f"{own}.lanes must be True, False or None, got {v.fmt(lanes)}",
+                                 owner=own, name="lanes", value=lanes)
 
     stages = 2 * steps * substeps + 1 if disturbance is not None else 0
     v.check_memory(own, "duration", duration,
@@ -565,6 +573,10 @@ def simulate_batch(plant, controller, trajectory: Trajectory, *, duration: float
     labels, wbounds, window_pairs = _window_bounds(own, windows, t)
     # Plants that step themselves, or bring their own fused loop (NumbaPlant), run one by one.
     if any(plant.kernel() is None or hasattr(plant, "run_loop") for plant in plants):
+        if lanes:
+            raise ParameterError(f"{own}.lanes=True: the lanes run the two-link arm's compiled "
+                                 f"kernel, not {type(plants[0]).__name__}", owner=own,
+                                 name="lanes", value=lanes)
         return _simulate_each(plants, controllers, trajectory, n_runs, t, ref, duration=duration,
                               dt=dt, substeps=substeps, q0=_per_run_array(own, "q0", q0, n,
                                                                           n_runs, q_d[0]),
@@ -588,6 +600,12 @@ def simulate_batch(plant, controller, trajectory: Trajectory, *, duration: float
         log_names.append("q")
     keep_rows = np.array([_LOG_ROWS[name] for name in log_names], dtype=np.int64)
     n_samples = steps + 1
+    why_not = _lanes.qualifies(kind, n, icfg, gains, d_amp, d_step_t, d_table,
+                               measurement_delay, actuation_delay, len(log_names))
+    if lanes and why_not:
+        raise ParameterError(f"{own}.lanes=True: {why_not}", owner=own, name="lanes",
+                             value=lanes)
+    use_lanes = not why_not and (lanes or (lanes is None and n_runs >= _lanes.LANES))
     series_out = np.full((n_runs, len(log_names), n_samples if log_names else 0, n), np.nan)
     metrics_out = np.empty((n_runs, _loop.N_METRICS, n))
     wmetrics_out = np.empty((n_runs, len(labels), n))
@@ -606,6 +624,9 @@ def simulate_batch(plant, controller, trajectory: Trajectory, *, duration: float
         else:
             per_run = n_samples * n * 8
             size = max(n_threads, min(4 * n_threads, _NOISE_BLOCK_BYTES // per_run))
+            if use_lanes:  # whole blocks of lanes for every thread
+                unit = _lanes.LANES * n_threads
+                size = unit * max(1, _NOISE_BLOCK_BYTES // per_run // unit)
             blocks = [(lo, min(lo + size, n_runs)) for lo in range(0, n_runs, size)]
         for lo, hi in blocks:
             if noise is None:
@@ -617,6 +638,13 @@ def simulate_batch(plant, controller, trajectory: Trajectory, *, duration: float
                     noise_block[j] = noise.sample(np.random.default_rng(seeds[lo + j]),
                                                   n_samples, n)
             sl = slice(lo, hi)
+            if use_lanes:
+                _lanes.lanes_kernel(icfg, p_all[sl], q0_all[sl], dq0_all[sl], fcfg[sl],
+                                    gains[sl], M_bar[sl], ref, dt, substeps, d_amp[sl],
+                                    d_omega[sl], d_phase[sl], noise_block, vel_mode, bounds_arr,
+                                    wbounds, metrics_out[sl], wmetrics_out[sl], status_out[sl],
+                                    value_out[sl], n_done_out[sl])
+                continue
             _batch_kernel(kind, p_all[sl], q0_all[sl], dq0_all[sl], icfg, fcfg[sl], gains[sl],
                           M_bar[sl], n_rows, model_kind, model_p[sl], ref, dt, substeps,
                           d_amp[sl], d_omega[sl], d_phase[sl], d_step_t[sl], d_step_v[sl],
@@ -648,6 +676,7 @@ def simulate_batch(plant, controller, trajectory: Trajectory, *, duration: float
         "velocity": velocity, "bounds": bnd, "windows": window_pairs,
         "series": list(keep), "threads": n_threads, "integrator": "rk4",
         "measurement_delay": measurement_delay, "actuation_delay": actuation_delay,
+        "lanes": bool(use_lanes),
     }
     ref.setflags(write=False)
     return BatchResult(

@@ -1,0 +1,687 @@
+"""The batch loop in SIMD lanes: eight runs of the two-link arm advanced by one instruction stream.
+
+:func:`simulate_run` of :mod:`tdcontrol.simulation._loop` integrates one run at a time, so the
+CPU's vector units (four or eight doubles per instruction) idle while a batch runs. Here a block
+of :data:`LANES` runs is kept as a structure of arrays, one row of ``LANES`` values per
+quantity with the run (the lane) innermost, and every loop over lanes does the same operation
+for all eight runs: the compiler turns it into packed instructions. Per lane the operations are
+those of the serial loop, in the same order (the mass-matrix terms whose operands are constants
+of the run are computed once per block, as the same left-to-right products), so each run gives
+the serial numbers bit for bit: the tests compare every metric of every run.
+
+What the layout needs, and why the code looks as it does:
+
+* Branch-free selects (``a if cond else b`` on values both computed) for ``sgn``, ``sat``, the
+  adaptive law's clamp, the payload switch and the solve's failure, so that a lane loop has no
+  branch to stop vectorisation.
+* The scratch of a block is one flat array; a row starts at a constant multiple of ``LANES``
+  and every lane loop has the constant trip count ``LANES``, so the compiler can prove that the
+  rows a loop writes do not overlap the rows it reads (no run-time alias checks) and unrolls
+  the loop into straight vector code. A block of fewer runs is padded with copies of its first
+  run whose results are dropped.
+* ``sin``, ``cos`` and ``pow`` are calls into the C library, which has no vector form that
+  numba can use without Intel's SVML (the numba build here reports none), and a vector
+  library's last bits would differ from the serial run's. They sit in their own small lane
+  loops, so that the arithmetic around them still vectorises.
+* The reference ``q_d, dq_d, ddq_d`` and the stage times are the same for every run of a batch
+  and are read once per sample for all lanes.
+* Only the metrics are kept (a batch that asks for series takes the per-run path), accumulated
+  per lane as the serial loop does and finished by :func:`_loop.finish_metrics`.
+
+Blocks of lanes are spread over numba's threads (``prange``); a run's numbers do not depend on
+its block, its lane or the number of threads.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from ..controllers import _kernels as CK
+from ..plants import _kernels as PK
+from . import _loop as LP
+
+#: Runs advanced together by one block: eight doubles fill one AVX-512 register, two AVX2 ones.
+LANES = 8
+
+# Rows of a block's scratch (each LANES values, the lane innermost). The run's constants:
+# the products of the two-link terms whose operands are the run's parameters, before the
+# payload switch (six rows from _R_M0) and after it (six from _R_M1); friction; payload time.
+_R_M0, _R_M1 = 0, 6  # + 0 l2^2 m2, + 1 2 l1 l2 m2, + 2 l1^2 (m1 + m2), + 3 l1 l2 m2,
+#                      + 4 l2 m2 g, + 5 (m1 + m2) l1 g
+_R_PT, _R_FV1, _R_FV2, _R_FC1, _R_FC2 = 12, 13, 14, 15, 16
+# The disturbance's single sine: amplitude, frequency [rad/s], phase per joint; 1.0 when the
+# joints share frequency and phase (one sine serves both, as in the serial loop).
+_R_DA1, _R_DW1, _R_DP1, _R_DA2, _R_DW2, _R_DP2, _R_DSH = 17, 18, 19, 20, 21, 22, 23
+# Controller gains per joint (joint 2 at +1), hoisted where the serial law recomputes them
+# (``2 - a``, ``a k``, ``phi^beta``, ``dt eta``: the same operations, so the same values).
+_R_K, _R_A, _R_2MA, _R_AK, _R_PHI, _R_BETA, _R_PHIB = 24, 26, 28, 30, 32, 34, 36
+_R_RHO1, _R_RHO2, _R_DTETA, _R_DELTA, _R_KMIN, _R_KMAX = 38, 40, 42, 44, 46, 48
+_R_KP, _R_KD, _R_TMAX = 50, 52, 54
+_R_ALPHA, _R_CDT = 56, 57  # the controller's low-pass coefficient and sample period [s]
+_R_MB11, _R_MB12, _R_MB21, _R_MB22 = 58, 59, 60, 61
+# State: plant (x = q, v = dq), controller rows, measurement.
+_R_X1, _R_X2, _R_V1, _R_V2 = 62, 63, 64, 65
+_R_QPREV, _R_DQPREV, _R_FILT, _R_KHAT = 66, 68, 70, 72  # per joint, +1 for joint 2
+_R_QM, _R_DQM, _R_QCLEAN = 74, 76, 78
+_R_TAU, _R_S, _R_HHAT, _R_KOUT = 80, 82, 84, 86  # this sample's controller outputs
+_R_W, _R_DE, _R_E, _R_VB, _R_PDA, _R_PD2A, _R_PS, _R_N = 88, 90, 92, 94, 96, 98, 100, 102
+# One RK4 stage: position and velocity in, disturbance, trigonometry, acceleration out.
+_R_PX1, _R_PX2, _R_PV1, _R_PV2, _R_D1, _R_D2 = 104, 105, 106, 107, 108, 109
+_R_COS1, _R_COS2, _R_SIN2, _R_COS12 = 110, 111, 112, 113
+_R_ACC1, _R_ACC2, _R_OK = 114, 115, 116  # _R_OK: 1.0 if the mass matrix was positive definite
+# The four stage slopes of a substep: velocities v, w, y, z and accelerations a, b, c, e
+# (stage j, joint i at + 2 j + i); ddq(t_k) and its solve's success.
+_R_KV, _R_KA = 117, 125
+_R_A01, _R_A02, _R_OK0 = 133, 134, 135
+_R_LIVE = 136  # 1.0 while the lane's RK4 of this sample has not failed (the serial loop breaks)
+_R_OKSUB = 137  # 1.0 while every stage of this substep solved
+_N_ROWS = 138
+
+
+@njit(cache=True, inline="always")
+def _at(row, lane):
+    """Index of ``lane`` in scratch row ``row``."""
+    return row * LANES + lane
+
+
+@njit(cache=True, inline="always")
+def _sgn(x):
+    """``sgn(x)`` (eq. 8) as selects: 1, -1 or 0."""
+    return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0)
+
+
+@njit(cache=True, inline="always")
+def _sat(x):
+    """``sat(x)``, ``x`` clipped to [-1, 1], as selects (NaN stays NaN, as ``CK.sat``)."""
+    y = 1.0 if x > 1.0 else x
+    return -1.0 if x < -1.0 else y
+
+
+@njit(cache=True, inline="always")
+def _sig(x, x_pow):
+    """``sig(x)^p = |x|^p sgn(x)`` given ``x_pow = |x|^p`` (``CK.sig``: 0 at ``x = 0``)."""
+    return 0.0 if x == 0.0 else x_pow * _sgn(x)
+
+
+@njit(cache=True)
+def _load_block(S, runs, p_all, fcfg_all, gains_all, M_bar_all, d_amp, d_omega, d_phase):
+    """Copy the per-run constants of ``runs`` (LANES run indices) into the scratch ``S``."""
+    n_sines = d_amp.shape[1]
+    for lane in range(LANES):
+        r = runs[lane]
+        p = p_all[r]
+        l1, l2, m1, g = p[PK.P_L1], p[PK.P_L2], p[PK.P_M1], p[PK.P_G]
+        for row, m2 in ((_R_M0, p[PK.P_M2]), (_R_M1, p[PK.P_M2] + p[PK.P_PAYLOAD])):
+            # The prefixes of the products of PK.two_link_terms_scalar, left to right.
+            S[_at(row, lane)] = l2 * l2 * m2
+            S[_at(row + 1, lane)] = 2.0 * l1 * l2 * m2
+            S[_at(row + 2, lane)] = l1 * l1 * (m1 + m2)
+            S[_at(row + 3, lane)] = l1 * l2 * m2
+            S[_at(row + 4, lane)] = l2 * m2 * g
+            S[_at(row + 5, lane)] = (m1 + m2) * l1 * g
+        S[_at(_R_PT, lane)] = p[PK.P_PAYLOAD_T]
+        S[_at(_R_FV1, lane)] = p[PK.P_FV1]
+        S[_at(_R_FV2, lane)] = p[PK.P_FV2]
+        S[_at(_R_FC1, lane)] = p[PK.P_FC1]
+        S[_at(_R_FC2, lane)] = p[PK.P_FC2]
+        if n_sines == 1:
+            S[_at(_R_DA1, lane)] = d_amp[r, 0, 0]
+            S[_at(_R_DW1, lane)] = d_omega[r, 0, 0]
+            S[_at(_R_DP1, lane)] = d_phase[r, 0, 0]
+            S[_at(_R_DA2, lane)] = d_amp[r, 0, 1]
+            S[_at(_R_DW2, lane)] = d_omega[r, 0, 1]
+            S[_at(_R_DP2, lane)] = d_phase[r, 0, 1]
+            same = not (d_omega[r, 0, 1] != d_omega[r, 0, 0]
+                        or d_phase[r, 0, 1] != d_phase[r, 0, 0])
+            S[_at(_R_DSH, lane)] = 1.0 if same else 0.0
+        S[_at(_R_CDT, lane)] = fcfg_all[r, 0]
+        S[_at(_R_ALPHA, lane)] = fcfg_all[r, 1]
+        G = gains_all[r]
+        for i in range(2):
+            S[_at(_R_K + i, lane)] = G[CK.G_K, i]
+            S[_at(_R_A + i, lane)] = G[CK.G_A, i]
+            S[_at(_R_2MA + i, lane)] = 2.0 - G[CK.G_A, i]
+            S[_at(_R_AK + i, lane)] = G[CK.G_A, i] * G[CK.G_K, i]
+            S[_at(_R_PHI + i, lane)] = G[CK.G_PHI, i]
+            S[_at(_R_BETA + i, lane)] = G[CK.G_BETA, i]
+            S[_at(_R_PHIB + i, lane)] = G[CK.G_PHI, i] ** G[CK.G_BETA, i]
+            S[_at(_R_RHO1 + i, lane)] = G[CK.G_RHO1, i]
+            S[_at(_R_RHO2 + i, lane)] = G[CK.G_RHO2, i]
+            S[_at(_R_DTETA + i, lane)] = fcfg_all[r, 0] * G[CK.G_ETA, i]
+            S[_at(_R_DELTA + i, lane)] = G[CK.G_DELTA, i]
+            S[_at(_R_KMIN + i, lane)] = G[CK.G_KMIN, i]
+            S[_at(_R_KMAX + i, lane)] = G[CK.G_KMAX, i]
+            S[_at(_R_KP + i, lane)] = G[CK.G_KP, i]
+            S[_at(_R_KD + i, lane)] = G[CK.G_KD, i]
+            S[_at(_R_TMAX + i, lane)] = G[CK.G_TAU_MAX, i]
+        Mb = M_bar_all[r]
+        S[_at(_R_MB11, lane)] = Mb[0, 0]
+        S[_at(_R_MB12, lane)] = Mb[0, 1]
+        S[_at(_R_MB21, lane)] = Mb[1, 0]
+        S[_at(_R_MB22, lane)] = Mb[1, 1]
+
+
+@njit(cache=True, inline="always")
+def _disturbance(S, tt, n_sines):
+    """The disturbance at stage time ``tt`` [s] into rows D1, D2: ``0 + amp sin(omega t +
+    phase)``, as ``_loop._one_sine2`` (0 without a sine). The sines are libm calls, alone in
+    their loop."""
+    if n_sines == 0:
+        for lane in range(LANES):
+            S[_at(_R_D1, lane)] = 0.0
+            S[_at(_R_D2, lane)] = 0.0
+        return
+    for lane in range(LANES):
+        s1 = math.sin(S[_at(_R_DW1, lane)] * tt + S[_at(_R_DP1, lane)])
+        S[_at(_R_D1, lane)] = s1
+        if S[_at(_R_DSH, lane)] != 0.0:
+            S[_at(_R_D2, lane)] = s1
+        else:
+            S[_at(_R_D2, lane)] = math.sin(S[_at(_R_DW2, lane)] * tt + S[_at(_R_DP2, lane)])
+    for lane in range(LANES):
+        S[_at(_R_D1, lane)] = 0.0 + S[_at(_R_DA1, lane)] * S[_at(_R_D1, lane)]
+        S[_at(_R_D2, lane)] = 0.0 + S[_at(_R_DA2, lane)] * S[_at(_R_D2, lane)]
+
+
+@njit(cache=True, inline="always")
+def _accel(S, tt):
+    """Forward dynamics of the arm (eq. 1) at stage time ``tt`` [s] for every lane: position
+    rows PX, velocity rows PV, torque rows TAU, disturbance rows D in; ACC and OK out.
+
+    The arithmetic of ``PK.two_link_accel`` operation for operation; where the mass matrix is
+    not positive definite the lane gets the friction torques and OK = 0, as there.
+    """
+    for lane in range(LANES):  # libm, alone
+        x1 = S[_at(_R_PX1, lane)]
+        x2 = S[_at(_R_PX2, lane)]
+        S[_at(_R_COS1, lane)] = math.cos(x1)
+        S[_at(_R_COS2, lane)] = math.cos(x2)
+        S[_at(_R_SIN2, lane)] = math.sin(x2)
+        S[_at(_R_COS12, lane)] = math.cos(x1 + x2)
+    for lane in range(LANES):  # packed arithmetic
+        # The payload switch of PK.two_link_terms_scalar, a select per lane.
+        after = tt >= S[_at(_R_PT, lane)]
+        A = S[_at(_R_M1, lane)] if after else S[_at(_R_M0, lane)]
+        Bc = S[_at(_R_M1 + 1, lane)] if after else S[_at(_R_M0 + 1, lane)]
+        C = S[_at(_R_M1 + 2, lane)] if after else S[_at(_R_M0 + 2, lane)]
+        D = S[_at(_R_M1 + 3, lane)] if after else S[_at(_R_M0 + 3, lane)]
+        E = S[_at(_R_M1 + 4, lane)] if after else S[_at(_R_M0 + 4, lane)]
+        F = S[_at(_R_M1 + 5, lane)] if after else S[_at(_R_M0 + 5, lane)]
+        c2 = S[_at(_R_COS2, lane)]
+        dq1 = S[_at(_R_PV1, lane)]
+        dq2 = S[_at(_R_PV2, lane)]
+        M11 = A + Bc * c2 + C
+        M12 = A + D * c2
+        M22 = A
+        hh = D * S[_at(_R_SIN2, lane)]
+        c_1 = -hh * dq2 * dq2 - 2.0 * hh * dq1 * dq2
+        c_2 = hh * dq1 * dq1
+        g12 = E * S[_at(_R_COS12, lane)]
+        g_1 = g12 + F * S[_at(_R_COS1, lane)]
+        f1 = S[_at(_R_FV1, lane)] * dq1 + S[_at(_R_FC1, lane)] * _sgn(dq1)
+        f2 = S[_at(_R_FV2, lane)] * dq2 + S[_at(_R_FC2, lane)] * _sgn(dq2)
+        r1 = S[_at(_R_TAU, lane)] - S[_at(_R_D1, lane)] - (c_1 + g_1) - f1
+        r2 = S[_at(_R_TAU + 1, lane)] - S[_at(_R_D2, lane)] - (c_2 + g12) - f2
+        det = M11 * M22 - M12 * M12
+        ok = det > 0.0
+        S[_at(_R_ACC1, lane)] = (M22 * r1 - M12 * r2) / det if ok else f1
+        S[_at(_R_ACC2, lane)] = (M11 * r2 - M12 * r1) / det if ok else f2
+        S[_at(_R_OK, lane)] = 1.0 if ok else 0.0
+
+
+@njit(cache=True, inline="always")
+def _stage(S, row_v, row_a, coef):
+    """Stage input of RK4 from the previous stage's slopes: position ``x + coef v_prev``,
+    velocity ``v + coef a_prev`` (rows PX, PV), as the serial integrator."""
+    for lane in range(LANES):
+        S[_at(_R_PX1, lane)] = S[_at(_R_X1, lane)] + coef * S[_at(row_v, lane)]
+        S[_at(_R_PX2, lane)] = S[_at(_R_X2, lane)] + coef * S[_at(row_v + 1, lane)]
+        S[_at(_R_PV1, lane)] = S[_at(_R_V1, lane)] + coef * S[_at(row_a, lane)]
+        S[_at(_R_PV2, lane)] = S[_at(_R_V2, lane)] + coef * S[_at(row_a + 1, lane)]
+
+
+@njit(cache=True, inline="always")
+def _keep_stage(S, j):
+    """Store the stage's velocity and acceleration as slope ``j`` and fold its success."""
+    for lane in range(LANES):
+        S[_at(_R_KV + 2 * j, lane)] = S[_at(_R_PV1, lane)]
+        S[_at(_R_KV + 2 * j + 1, lane)] = S[_at(_R_PV2, lane)]
+        S[_at(_R_KA + 2 * j, lane)] = S[_at(_R_ACC1, lane)]
+        S[_at(_R_KA + 2 * j + 1, lane)] = S[_at(_R_ACC2, lane)]
+        S[_at(_R_OKSUB, lane)] = S[_at(_R_OKSUB, lane)] * S[_at(_R_OK, lane)]
+
+
+@njit(cache=True)
+def _controller(S, acc_hist, tau_hist, law, sign_switch, L, use_dq, first, rq1, rq2, rdq1,
+                rdq2, rdd1, rdd2):
+    """One sample of ``CK.controller_step`` for every lane (no wrapped joints, finite
+    measurements): TDE (eq. 4), the law (eqs. 6, 11, 37-39), the adaptive gain (eq. 10), the
+    torque limit; the outputs into rows TAU, S, HHAT, KOUT. ``acc_hist``, ``tau_hist``: the
+    delayed accelerations and torques, index ``(r * 2 + i) * LANES + lane`` for ``r`` samples
+    back (``L`` rows)."""
+    sliding = law != CK.LAW_TDC
+    # Velocity estimate, filtered acceleration estimate pushed into its history, TDE.
+    for i in range(2):
+        for lane in range(LANES):
+            qm = S[_at(_R_QM + i, lane)]
+            cdt = S[_at(_R_CDT, lane)]
+            w = S[_at(_R_DQM + i, lane)] if use_dq else (qm - S[_at(_R_QPREV + i, lane)]) / cdt
+            dq_prev = w if first else S[_at(_R_DQPREV + i, lane)]
+            ddq_raw = (w - dq_prev) / cdt
+            filt = S[_at(_R_FILT + i, lane)]
+            filt = filt + S[_at(_R_ALPHA, lane)] * (ddq_raw - filt)
+            S[_at(_R_FILT + i, lane)] = filt
+            S[_at(_R_W + i, lane)] = w
+        for r in range(L - 1, 0, -1):
+            for lane in range(LANES):
+                acc_hist[(r * 2 + i) * LANES + lane] = acc_hist[((r - 1) * 2 + i) * LANES + lane]
+        for lane in range(LANES):
+            acc_hist[i * LANES + lane] = S[_at(_R_FILT + i, lane)]
+    last = (L - 1) * 2 * LANES
+    for lane in range(LANES):
+        a1 = acc_hist[last + lane]
+        a2 = acc_hist[last + LANES + lane]
+        S[_at(_R_HHAT, lane)] = tau_hist[last + lane] - (
+            0.0 + S[_at(_R_MB11, lane)] * a1 + S[_at(_R_MB12, lane)] * a2)
+        S[_at(_R_HHAT + 1, lane)] = tau_hist[last + LANES + lane] - (
+            0.0 + S[_at(_R_MB21, lane)] * a1 + S[_at(_R_MB22, lane)] * a2)
+    for lane in range(LANES):
+        S[_at(_R_E, lane)] = rq1 - S[_at(_R_QM, lane)]
+        S[_at(_R_E + 1, lane)] = rq2 - S[_at(_R_QM + 1, lane)]
+        S[_at(_R_DE, lane)] = rdq1 - S[_at(_R_W, lane)]
+        S[_at(_R_DE + 1, lane)] = rdq2 - S[_at(_R_W + 1, lane)]
+    if sliding:
+        for i in range(2):
+            for lane in range(LANES):  # libm, alone
+                ade = abs(S[_at(_R_DE + i, lane)])
+                S[_at(_R_PDA + i, lane)] = ade ** S[_at(_R_A + i, lane)]
+                S[_at(_R_PD2A + i, lane)] = ade ** S[_at(_R_2MA + i, lane)]
+            for lane in range(LANES):
+                de = S[_at(_R_DE + i, lane)]
+                # eq. (7) and the NTSM term of eqs. (11), (37)-(39)
+                S[_at(_R_S + i, lane)] = (S[_at(_R_E + i, lane)] + S[_at(_R_K + i, lane)]
+                                          * _sig(de, S[_at(_R_PDA + i, lane)]))
+                S[_at(_R_N + i, lane)] = (_sig(de, S[_at(_R_PD2A + i, lane)])
+                                          / S[_at(_R_AK + i, lane)])
+            if law != CK.LAW_NTSM:
+                for lane in range(LANES):  # libm, alone
+                    S[_at(_R_PS + i, lane)] = (abs(S[_at(_R_S + i, lane)])
+                                               ** S[_at(_R_BETA + i, lane)])
+    rdd = (rdd1, rdd2)
+    for i in range(2):
+        ref_dd = rdd[i]
+        for lane in range(LANES):
+            K_hat = S[_at(_R_KHAT + i, lane)]
+            s = S[_at(_R_S + i, lane)] if sliding else np.nan
+            N = S[_at(_R_N + i, lane)]
+            rho1 = S[_at(_R_RHO1 + i, lane)]
+            rho2 = S[_at(_R_RHO2 + i, lane)]
+            phi = S[_at(_R_PHI + i, lane)]
+            if law == CK.LAW_TDC:
+                vb = (ref_dd + S[_at(_R_KP + i, lane)] * S[_at(_R_E + i, lane)]
+                      + S[_at(_R_KD + i, lane)] * S[_at(_R_DE + i, lane)])  # eq. (6)
+            elif law == CK.LAW_NTSM:
+                vb = ref_dd + N + rho2 * _sat(s / phi)  # eq. (38)
+            elif law == CK.LAW_ANTSM and sign_switch:
+                vb = (ref_dd + N + rho1 * s + rho2 * _sig(s, S[_at(_R_PS + i, lane)])
+                      + K_hat * _sgn(s))  # eq. (11)
+            else:
+                # eq. (37); eq. (39) adds the adaptive switching term
+                vb = (ref_dd + N + rho1 * s
+                      + rho2 * _sat(_sig(s, S[_at(_R_PS + i, lane)]) / S[_at(_R_PHIB + i, lane)]))
+                if law == CK.LAW_ANTSM:
+                    vb += K_hat * _sat(s / phi)
+            S[_at(_R_VB + i, lane)] = vb
+            S[_at(_R_S + i, lane)] = s
+            if law == CK.LAW_ANTSM:
+                S[_at(_R_KOUT + i, lane)] = K_hat
+                # eq. (10): forward Euler, clamped to [K_min, K_max]; used from the next sample.
+                K_next = K_hat + S[_at(_R_DTETA + i, lane)] * _sgn(
+                    abs(s) - S[_at(_R_DELTA + i, lane)])
+                S[_at(_R_KHAT + i, lane)] = min(max(K_next, S[_at(_R_KMIN + i, lane)]),
+                                                S[_at(_R_KMAX + i, lane)])
+            else:
+                S[_at(_R_KOUT + i, lane)] = np.nan
+    for lane in range(LANES):
+        v1 = S[_at(_R_VB, lane)]
+        v2 = S[_at(_R_VB + 1, lane)]
+        for i in range(2):
+            mb1 = S[_at(_R_MB11, lane)] if i == 0 else S[_at(_R_MB21, lane)]
+            mb2 = S[_at(_R_MB12, lane)] if i == 0 else S[_at(_R_MB22, lane)]
+            tau = 0.0 + mb1 * v1 + mb2 * v2 + S[_at(_R_HHAT + i, lane)]
+            # Actuator limit: the TDE must see the torque actually applied.
+            lim = S[_at(_R_TMAX + i, lane)]
+            tau = lim if tau > lim else (-lim if tau < -lim else tau)
+            S[_at(_R_TAU + i, lane)] = tau
+    for i in range(2):
+        for r in range(L - 1, 0, -1):
+            for lane in range(LANES):
+                tau_hist[(r * 2 + i) * LANES + lane] = tau_hist[((r - 1) * 2 + i) * LANES + lane]
+        for lane in range(LANES):
+            tau_hist[i * LANES + lane] = S[_at(_R_TAU + i, lane)]
+            S[_at(_R_QPREV + i, lane)] = S[_at(_R_QM + i, lane)]
+            S[_at(_R_DQPREV + i, lane)] = S[_at(_R_W + i, lane)]
+
+
+@njit(cache=True)
+def _accumulate(S, macc, wacc, k, t, dt, rq1, rq2, after_lo, wbounds):
+    """This sample's contribution to each lane's metric accumulators, as ``_loop.simulate_run``
+    (index ``(row * 2 + i) * LANES + lane`` of ``macc``, ``((w * 2 + c) * 2 + i) * LANES +
+    lane`` of ``wacc``)."""
+    period = t - (k - 1) * dt
+    t_prev = (k - 1) * dt
+    after = t >= after_lo
+    for i in range(2):
+        rq = rq1 if i == 0 else rq2
+        for lane in range(LANES):
+            tau = S[_at(_R_TAU + i, lane)]
+            mb1 = S[_at(_R_MB11, lane)] if i == 0 else S[_at(_R_MB21, lane)]
+            mb2 = S[_at(_R_MB12, lane)] if i == 0 else S[_at(_R_MB22, lane)]
+            # The true lumped dynamics of eq. (3) at the instant the new torque acts.
+            h_true = tau - (0.0 + mb1 * S[_at(_R_A01, lane)] + mb2 * S[_at(_R_A02, lane)])
+            e = rq - S[_at(_R_X1 + i, lane)]
+            abs_e = abs(e)
+            at = i * LANES + lane  # + row * 2 * LANES
+            macc[LP.A_SUM_E2 * 2 * LANES + at] += e * e
+            m = macc[LP.A_MAX_E * 2 * LANES + at]
+            macc[LP.A_MAX_E * 2 * LANES + at] = abs_e if (abs_e > m or k == 0) else m
+            if k > 0:
+                e_prev = macc[LP.A_PREV_E * 2 * LANES + at]
+                macc[LP.A_IAE * 2 * LANES + at] += abs(e_prev) * period
+                macc[LP.A_ISE * 2 * LANES + at] += e_prev * e_prev * period
+                macc[LP.A_ITAE * 2 * LANES + at] += t_prev * abs(e_prev) * period
+                macc[LP.A_TV * 2 * LANES + at] += abs(tau - macc[LP.A_PREV_TAU * 2 * LANES + at])
+            macc[LP.A_PREV_E * 2 * LANES + at] = e
+            macc[LP.A_PREV_TAU * 2 * LANES + at] = tau
+            macc[LP.A_SUM_TAU2 * 2 * LANES + at] += tau * tau
+            tde_err = h_true - S[_at(_R_HHAT + i, lane)]
+            fin = np.isfinite(tde_err)
+            # Sums start at +0.0 and never become -0.0, so adding nothing is a select.
+            s_old = macc[LP.A_TDE_SUM * 2 * LANES + at]
+            macc[LP.A_TDE_SUM * 2 * LANES + at] = s_old + tde_err * tde_err if fin else s_old
+            c_old = macc[LP.A_TDE_COUNT * 2 * LANES + at]
+            macc[LP.A_TDE_COUNT * 2 * LANES + at] = c_old + 1.0 if fin else c_old
+            K_hat = S[_at(_R_KOUT + i, lane)]
+            fin = np.isfinite(K_hat)
+            s_old = macc[LP.A_K_SUM * 2 * LANES + at]
+            macc[LP.A_K_SUM * 2 * LANES + at] = s_old + K_hat if fin else s_old
+            c_old = macc[LP.A_K_COUNT * 2 * LANES + at]
+            macc[LP.A_K_COUNT * 2 * LANES + at] = c_old + 1.0 if fin else c_old
+            m = macc[LP.A_K_MAX * 2 * LANES + at]
+            macc[LP.A_K_MAX * 2 * LANES + at] = K_hat if (fin and K_hat > m) else m
+            if after:
+                macc[LP.A_AFTER_SUM * 2 * LANES + at] += e * e
+                macc[LP.A_AFTER_COUNT * 2 * LANES + at] += 1.0
+            for w in range(wbounds.shape[0]):
+                if t >= wbounds[w, 0] and t <= wbounds[w, 1]:
+                    wacc[((w * 2) * 2 + i) * LANES + lane] += e * e
+                    wacc[((w * 2 + 1) * 2 + i) * LANES + lane] += 1.0
+
+
+@njit(cache=True)
+def _finish_lane(macc, wacc, lane, n_done, dt, metrics_out, wmetrics_out):
+    """The lane's accumulators into the serial layout, finished by ``_loop.finish_metrics``."""
+    n_win = wmetrics_out.shape[0]
+    m = np.empty((LP.N_ACC, 2))
+    w = np.empty((n_win, 2, 2))
+    for i in range(2):
+        for row in range(LP.N_ACC):
+            m[row, i] = macc[(row * 2 + i) * LANES + lane]
+        for j in range(n_win):
+            for c in range(2):
+                w[j, c, i] = wacc[((j * 2 + c) * 2 + i) * LANES + lane]
+    LP.finish_metrics(m, w, n_done, dt, metrics_out, wmetrics_out)
+
+
+@njit(cache=True)
+def _run_block(runs, n_real, icfg, p_all, q0_all, dq0_all, fcfg_all, gains_all, M_bar_all,
+               ref, dt, substeps, d_amp, d_omega, d_phase, noise_all, vel_mode, bounds,
+               wbounds, metrics_out, wmetrics_out, status_out, value_out, n_done_out):
+    """Simulate the runs ``runs[:n_real]`` (``runs`` has LANES entries; the rest pad the block)
+    in lanes; arguments and outputs as :func:`lanes_kernel`."""
+    law = icfg[0]
+    sign_switch = icfg[1] == CK.SWITCH_SIGN
+    L = icfg[2]
+    n_samples = ref.shape[0]
+    n_sines = d_amp.shape[1]
+    has_noise = noise_all.shape[1] > 0
+    use_dq = vel_mode != LP.VEL_DIFFERENCE
+    n_win = wbounds.shape[0]
+    h = dt / substeps
+    half = 0.5 * h
+    sixth = h / 6.0
+    after_lo = LP.SETTLE_TIME - 1e-9 * max(1.0, LP.SETTLE_TIME)
+
+    S = np.zeros(_N_ROWS * LANES)
+    acc_hist = np.zeros(L * 2 * LANES)
+    tau_hist = np.zeros(L * 2 * LANES)
+    macc = np.zeros(LP.N_ACC * 2 * LANES)
+    wacc = np.zeros(n_win * 2 * 2 * LANES)
+    done = np.zeros(LANES, dtype=np.bool_)
+    _load_block(S, runs, p_all, fcfg_all, gains_all, M_bar_all, d_amp, d_omega, d_phase)
+    for lane in range(LANES):
+        r = runs[lane]
+        done[lane] = lane >= n_real  # padding lanes are never reported
+        for i in range(2):
+            S[_at(_R_X1 + i, lane)] = q0_all[r, i]
+            S[_at(_R_V1 + i, lane)] = dq0_all[r, i]
+            S[_at(_R_QCLEAN + i, lane)] = q0_all[r, i]
+            # Start-up (CK.reset_state): q(-1) = q(0) as measured, K_hat(0) = K0.
+            S[_at(_R_QPREV + i, lane)] = q0_all[r, i] + (noise_all[r, 0, i] if has_noise
+                                                         else 0.0)
+            S[_at(_R_KHAT + i, lane)] = gains_all[r, CK.G_K0, i]
+            macc[(LP.A_K_MAX * 2 + i) * LANES + lane] = -np.inf
+    n_alive = n_real
+
+    for k in range(n_samples):
+        t = k * dt
+        rq1, rq2 = ref[k, 0, 0], ref[k, 0, 1]
+        # The measurement (noise, velocity source), as the serial loop.
+        for lane in range(LANES):
+            r = runs[lane]
+            for i in range(2):
+                x = S[_at(_R_X1 + i, lane)]
+                S[_at(_R_QM + i, lane)] = x + (noise_all[r, k, i] if has_noise else 0.0)
+                if vel_mode == LP.VEL_MEASURED:
+                    S[_at(_R_DQM + i, lane)] = S[_at(_R_V1 + i, lane)]
+                elif vel_mode == LP.VEL_CLEAN_DIFFERENCE:
+                    S[_at(_R_DQM + i, lane)] = (x - S[_at(_R_QCLEAN + i, lane)]) / dt
+                S[_at(_R_QCLEAN + i, lane)] = x
+        _controller(S, acc_hist, tau_hist, law, sign_switch, L, use_dq, k == 0, rq1, rq2,
+                    ref[k, 1, 0], ref[k, 1, 1], ref[k, 2, 0], ref[k, 2, 1])
+        # ddq at t_k under the new torque: the first RK4 slope and the logged h.
+        for lane in range(LANES):
+            S[_at(_R_PX1, lane)] = S[_at(_R_X1, lane)]
+            S[_at(_R_PX2, lane)] = S[_at(_R_X2, lane)]
+            S[_at(_R_PV1, lane)] = S[_at(_R_V1, lane)]
+            S[_at(_R_PV2, lane)] = S[_at(_R_V2, lane)]
+        _disturbance(S, t, n_sines)
+        _accel(S, t)
+        for lane in range(LANES):
+            S[_at(_R_A01, lane)] = S[_at(_R_ACC1, lane)]
+            S[_at(_R_A02, lane)] = S[_at(_R_ACC2, lane)]
+            S[_at(_R_OK0, lane)] = S[_at(_R_OK, lane)]
+        _accumulate(S, macc, wacc, k, t, dt, rq1, rq2, after_lo, wbounds)
+
+        # The serial loop's checks before integrating: torque bound, then the solve at t_k.
+        for lane in range(n_real):
+            if done[lane]:
+                continue
+            code, joint, value = LP.OK, -1, 0.0
+            for i in range(2):
+                tau = S[_at(_R_TAU + i, lane)]
+                if not np.isfinite(tau) or abs(tau) > bounds[2]:
+                    code, joint, value = LP.TORQUE_BOUND, i, tau
+                    break
+            if code == LP.OK and S[_at(_R_OK0, lane)] == 0.0:
+                code = LP.SINGULAR_MASS
+            if code != LP.OK:
+                _stop_lane(S, runs, lane, done, code, k, joint, value, k + 1, macc, wacc, dt,
+                           q0_all, dq0_all, metrics_out, wmetrics_out, status_out, value_out,
+                           n_done_out)
+                n_alive -= 1
+        if n_alive == 0 or k == n_samples - 1:
+            break
+
+        # RK4 over the sample, the torque held; a lane whose solve fails stops after that
+        # substep (the serial loop's break), so it is frozen by a select.
+        for lane in range(LANES):
+            S[_at(_R_LIVE, lane)] = 0.0 if done[lane] else 1.0
+        for sub in range(substeps):
+            ts = t + sub * h
+            for lane in range(LANES):
+                S[_at(_R_OKSUB, lane)] = 1.0
+                S[_at(_R_KV, lane)] = S[_at(_R_V1, lane)]
+                S[_at(_R_KV + 1, lane)] = S[_at(_R_V2, lane)]
+            if sub == 0:
+                for lane in range(LANES):
+                    S[_at(_R_KA, lane)] = S[_at(_R_A01, lane)]
+                    S[_at(_R_KA + 1, lane)] = S[_at(_R_A02, lane)]
+            else:
+                for lane in range(LANES):
+                    S[_at(_R_PX1, lane)] = S[_at(_R_X1, lane)]
+                    S[_at(_R_PX2, lane)] = S[_at(_R_X2, lane)]
+                    S[_at(_R_PV1, lane)] = S[_at(_R_V1, lane)]
+                    S[_at(_R_PV2, lane)] = S[_at(_R_V2, lane)]
+                _disturbance(S, ts, n_sines)
+                _accel(S, ts)
+                _keep_stage(S, 0)
+            # Stages 2 and 3 at the midpoint (one disturbance for both), 4 at the end.
+            _disturbance(S, ts + half, n_sines)
+            _stage(S, _R_KV, _R_KA, half)
+            _accel(S, ts + half)
+            _keep_stage(S, 1)
+            _stage(S, _R_KV + 2, _R_KA + 2, half)
+            _accel(S, ts + half)
+            _keep_stage(S, 2)
+            _disturbance(S, ts + h, n_sines)
+            _stage(S, _R_KV + 4, _R_KA + 4, h)
+            _accel(S, ts + h)
+            _keep_stage(S, 3)
+            n_live = 0.0
+            for lane in range(LANES):
+                live = S[_at(_R_LIVE, lane)] != 0.0
+                for i in range(2):
+                    x = S[_at(_R_X1 + i, lane)]
+                    v = S[_at(_R_V1 + i, lane)]
+                    x_new = x + sixth * (S[_at(_R_KV + i, lane)] + 2.0 * S[_at(_R_KV + 2 + i, lane)]
+                                         + 2.0 * S[_at(_R_KV + 4 + i, lane)]
+                                         + S[_at(_R_KV + 6 + i, lane)])
+                    v_new = v + sixth * (S[_at(_R_KA + i, lane)] + 2.0 * S[_at(_R_KA + 2 + i, lane)]
+                                         + 2.0 * S[_at(_R_KA + 4 + i, lane)]
+                                         + S[_at(_R_KA + 6 + i, lane)])
+                    S[_at(_R_X1 + i, lane)] = x_new if live else x
+                    S[_at(_R_V1 + i, lane)] = v_new if live else v
+                still = live and S[_at(_R_OKSUB, lane)] != 0.0
+                S[_at(_R_LIVE, lane)] = 1.0 if still else 0.0
+                n_live += S[_at(_R_LIVE, lane)]
+            if n_live == 0.0:
+                break
+
+        # The serial loop's checks after integrating, in its order.
+        for lane in range(n_real):
+            if done[lane]:
+                continue
+            x1, x2 = S[_at(_R_X1, lane)], S[_at(_R_X2, lane)]
+            v1, v2 = S[_at(_R_V1, lane)], S[_at(_R_V2, lane)]
+            finite = np.isfinite(x1) and np.isfinite(x2) and np.isfinite(v1) and np.isfinite(v2)
+            code, joint, value = LP.OK, -1, 0.0
+            if S[_at(_R_LIVE, lane)] == 0.0 and finite:
+                code = LP.SINGULAR_MASS
+            elif not finite:
+                code = LP.NONFINITE_STATE
+                joint = 0 if not (np.isfinite(x1) and np.isfinite(v1)) else 1
+                x = x1 if joint == 0 else x2
+                v = v1 if joint == 0 else v2
+                value = x if not np.isfinite(x) else v
+            else:
+                for i, x in enumerate((x1, x2)):
+                    if abs(x) > bounds[0]:
+                        code, joint, value = LP.POSITION_BOUND, i, x
+                        break
+                if code == LP.OK:
+                    for i, v in enumerate((v1, v2)):
+                        if abs(v) > bounds[1]:
+                            code, joint, value = LP.VELOCITY_BOUND, i, v
+                            break
+            if code != LP.OK:
+                _stop_lane(S, runs, lane, done, code, k + 1, joint, value, k + 1, macc, wacc,
+                           dt, q0_all, dq0_all, metrics_out, wmetrics_out, status_out,
+                           value_out, n_done_out)
+                n_alive -= 1
+        if n_alive == 0:
+            break
+
+    for lane in range(n_real):
+        if not done[lane]:
+            r = runs[lane]
+            _finish_lane(macc, wacc, lane, n_samples, dt, metrics_out[r], wmetrics_out[r])
+            status_out[r, 0] = LP.OK
+            status_out[r, 1] = -1
+            status_out[r, 2] = -1
+            value_out[r] = 0.0
+            n_done_out[r] = n_samples
+
+
+@njit(cache=True)
+def _stop_lane(S, runs, lane, done, code, sample, joint, value, n_done, macc, wacc, dt, q0_all,
+               dq0_all, metrics_out, wmetrics_out, status_out, value_out, n_done_out):
+    """Report a lane whose run stopped (its metrics over the ``n_done`` samples kept) and park
+    it at its initial state, so the block's remaining work on it stays finite."""
+    r = runs[lane]
+    _finish_lane(macc, wacc, lane, n_done, dt, metrics_out[r], wmetrics_out[r])
+    status_out[r, 0] = code
+    status_out[r, 1] = sample
+    status_out[r, 2] = joint
+    value_out[r] = value
+    n_done_out[r] = n_done
+    done[lane] = True
+    for i in range(2):
+        S[_at(_R_X1 + i, lane)] = q0_all[r, i]
+        S[_at(_R_V1 + i, lane)] = dq0_all[r, i]
+
+
+@njit(cache=True, parallel=True)
+def lanes_kernel(icfg, p_all, q0_all, dq0_all, fcfg_all, gains_all, M_bar_all, ref, dt,
+                 substeps, d_amp, d_omega, d_phase, noise_all, vel_mode, bounds, wbounds,
+                 metrics_out, wmetrics_out, status_out, value_out, n_done_out):
+    """Run ``p_all.shape[0]`` two-link simulations in blocks of LANES, blocks in parallel.
+
+    Arguments as ``batch._batch_kernel`` (the per-run arrays with the run first; ``d_amp``,
+    ``d_omega``, ``d_phase`` of shape (R, 0 or 1, 2): no sine or one), restricted to what
+    :func:`qualifies` accepts. Outputs ``metrics_out`` (R, N_METRICS, 2), ``wmetrics_out``
+    (R, W, 2), ``status_out`` (R, 3), ``value_out`` (R,), ``n_done_out`` (R,).
+    """
+    n_runs = p_all.shape[0]
+    n_blocks = (n_runs + LANES - 1) // LANES
+    for b in prange(n_blocks):
+        lo = b * LANES
+        n_real = min(LANES, n_runs - lo)
+        runs = np.empty(LANES, dtype=np.int64)
+        for lane in range(LANES):
+            runs[lane] = lo + lane if lane < n_real else lo
+        _run_block(runs, n_real, icfg, p_all, q0_all, dq0_all, fcfg_all, gains_all, M_bar_all,
+                   ref, dt, substeps, d_amp, d_omega, d_phase, noise_all, vel_mode, bounds,
+                   wbounds, metrics_out, wmetrics_out, status_out, value_out, n_done_out)
+
+
+def qualifies(kind, n, icfg, gains, d_amp, d_step_t, d_table, meas_delay, act_delay,
+              n_series) -> str:
+    """Why a batch cannot run in lanes, or ``""`` if it can: the two-link arm, a TDC-family
+    law without wrapped joints, at most one disturbance sine and no delays nor series."""
+    if kind != PK.KIND_TWO_LINK or n != 2:
+        return "the lanes run the two-link arm only"
+    if icfg[0] not in (CK.LAW_TDC, CK.LAW_NTSM, CK.LAW_CNTSM, CK.LAW_ANTSM):
+        return "the lanes run the TDC family of laws only (not computed torque)"
+    if np.any(gains[:, CK.G_WRAP, :] != 0.0):
+        return "the lanes do not wrap continuous joints"
+    if d_amp.shape[1] > 1 or d_step_t.shape[1] > 0 or d_table.shape[0] > 0:
+        return "the lanes take a disturbance of at most one sine term"
+    if meas_delay or act_delay:
+        return "the lanes take no measurement or actuation delay"
+    if n_series:
+        return "the lanes keep metrics only (series= needs the per-run path)"
+    return ""
