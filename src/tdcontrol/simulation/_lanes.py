@@ -42,6 +42,7 @@ from numba import njit, prange
 from ..controllers import _kernels as CK
 from ..plants import _kernels as PK
 from . import _loop as LP
+from . import _vecmath as VM
 
 #: Runs advanced together by one block: eight doubles fill one AVX-512 register, two AVX2 ones.
 LANES = 8
@@ -78,7 +79,8 @@ _R_KV, _R_KA = 117, 125
 _R_A01, _R_A02, _R_OK0 = 133, 134, 135
 _R_LIVE = 136  # 1.0 while the lane's RK4 of this sample has not failed (the serial loop breaks)
 _R_OKSUB = 137  # 1.0 while every stage of this substep solved
-_N_ROWS = 138
+_R_BIG = 138  # 1.0 where an argument is beyond _vecmath.MAX_ARG (fast trigonometry)
+_N_ROWS = 139
 
 
 @njit(cache=True, inline="always")
@@ -165,43 +167,86 @@ def _load_block(S, runs, p_all, fcfg_all, gains_all, M_bar_all, d_amp, d_omega, 
 
 
 @njit(cache=True, inline="always")
-def _disturbance(S, tt, n_sines):
+def _disturbance(S, nl, tt, n_sines, all_shared, fast):
     """The disturbance at stage time ``tt`` [s] into rows D1, D2: ``0 + amp sin(omega t +
-    phase)``, as ``_loop._one_sine2`` (0 without a sine). The sines are libm calls, alone in
-    their loop."""
+    phase)``, as ``_loop._one_sine2`` (0 without a sine). The sines are libm calls alone in
+    their loop, or with ``fast`` the arithmetic :func:`_vecmath.sincos` in the packed loop
+    (one per lane when ``all_shared``: every lane's joints share frequency and phase)."""
     if n_sines == 0:
-        for lane in range(LANES):
+        for lane in range(nl):
             S[_at(_R_D1, lane)] = 0.0
             S[_at(_R_D2, lane)] = 0.0
         return
-    for lane in range(LANES):
+    n_libm = nl
+    if fast:
+        for lane in range(nl):
+            arg1 = S[_at(_R_DW1, lane)] * tt + S[_at(_R_DP1, lane)]
+            arg2 = S[_at(_R_DW2, lane)] * tt + S[_at(_R_DP2, lane)]
+            s1 = VM.sincos(arg1)[0]
+            if all_shared:
+                s2 = s1
+            else:
+                s2 = s1 if S[_at(_R_DSH, lane)] != 0.0 else VM.sincos(arg2)[0]
+            S[_at(_R_D1, lane)] = s1
+            S[_at(_R_D2, lane)] = s2
+            S[_at(_R_BIG, lane)] = (1.0 if abs(arg1) > VM.MAX_ARG or abs(arg2) > VM.MAX_ARG
+                                    else 0.0)
+        big = 0.0
+        for lane in range(nl):
+            big += S[_at(_R_BIG, lane)]
+        if big == 0.0:
+            n_libm = 0  # nothing for the C library
+    for lane in range(n_libm):
+        if fast and S[_at(_R_BIG, lane)] == 0.0:
+            continue
         s1 = math.sin(S[_at(_R_DW1, lane)] * tt + S[_at(_R_DP1, lane)])
         S[_at(_R_D1, lane)] = s1
         if S[_at(_R_DSH, lane)] != 0.0:
             S[_at(_R_D2, lane)] = s1
         else:
             S[_at(_R_D2, lane)] = math.sin(S[_at(_R_DW2, lane)] * tt + S[_at(_R_DP2, lane)])
-    for lane in range(LANES):
+    for lane in range(nl):
         S[_at(_R_D1, lane)] = 0.0 + S[_at(_R_DA1, lane)] * S[_at(_R_D1, lane)]
         S[_at(_R_D2, lane)] = 0.0 + S[_at(_R_DA2, lane)] * S[_at(_R_D2, lane)]
 
 
 @njit(cache=True, inline="always")
-def _accel(S, tt):
+def _accel(S, nl, tt, fast):
     """Forward dynamics of the arm (eq. 1) at stage time ``tt`` [s] for every lane: position
     rows PX, velocity rows PV, torque rows TAU, disturbance rows D in; ACC and OK out.
 
     The arithmetic of ``PK.two_link_accel`` operation for operation; where the mass matrix is
-    not positive definite the lane gets the friction torques and OK = 0, as there.
+    not positive definite the lane gets the friction torques and OK = 0, as there. The
+    trigonometry is the C library's, or with ``fast`` :func:`_vecmath.sincos`.
     """
-    for lane in range(LANES):  # libm, alone
+    n_libm = nl
+    if fast:
+        for lane in range(nl):  # packed
+            x1 = S[_at(_R_PX1, lane)]
+            x2 = S[_at(_R_PX2, lane)]
+            x12 = x1 + x2
+            s2, c2 = VM.sincos(x2)
+            S[_at(_R_COS1, lane)] = VM.sincos(x1)[1]
+            S[_at(_R_COS2, lane)] = c2
+            S[_at(_R_SIN2, lane)] = s2
+            S[_at(_R_COS12, lane)] = VM.sincos(x12)[1]
+            S[_at(_R_BIG, lane)] = (1.0 if abs(x1) > VM.MAX_ARG or abs(x2) > VM.MAX_ARG
+                                    or abs(x12) > VM.MAX_ARG else 0.0)
+        big = 0.0
+        for lane in range(nl):
+            big += S[_at(_R_BIG, lane)]
+        if big == 0.0:
+            n_libm = 0
+    for lane in range(n_libm):  # libm, alone
+        if fast and S[_at(_R_BIG, lane)] == 0.0:
+            continue
         x1 = S[_at(_R_PX1, lane)]
         x2 = S[_at(_R_PX2, lane)]
         S[_at(_R_COS1, lane)] = math.cos(x1)
         S[_at(_R_COS2, lane)] = math.cos(x2)
         S[_at(_R_SIN2, lane)] = math.sin(x2)
         S[_at(_R_COS12, lane)] = math.cos(x1 + x2)
-    for lane in range(LANES):  # packed arithmetic
+    for lane in range(nl):  # packed arithmetic
         # The payload switch of PK.two_link_terms_scalar, a select per lane.
         after = tt >= S[_at(_R_PT, lane)]
         A = S[_at(_R_M1, lane)] if after else S[_at(_R_M0, lane)]
@@ -233,10 +278,10 @@ def _accel(S, tt):
 
 
 @njit(cache=True, inline="always")
-def _stage(S, row_v, row_a, coef):
+def _stage(S, nl, row_v, row_a, coef):
     """Stage input of RK4 from the previous stage's slopes: position ``x + coef v_prev``,
     velocity ``v + coef a_prev`` (rows PX, PV), as the serial integrator."""
-    for lane in range(LANES):
+    for lane in range(nl):
         S[_at(_R_PX1, lane)] = S[_at(_R_X1, lane)] + coef * S[_at(row_v, lane)]
         S[_at(_R_PX2, lane)] = S[_at(_R_X2, lane)] + coef * S[_at(row_v + 1, lane)]
         S[_at(_R_PV1, lane)] = S[_at(_R_V1, lane)] + coef * S[_at(row_a, lane)]
@@ -244,9 +289,9 @@ def _stage(S, row_v, row_a, coef):
 
 
 @njit(cache=True, inline="always")
-def _keep_stage(S, j):
+def _keep_stage(S, nl, j):
     """Store the stage's velocity and acceleration as slope ``j`` and fold its success."""
-    for lane in range(LANES):
+    for lane in range(nl):
         S[_at(_R_KV + 2 * j, lane)] = S[_at(_R_PV1, lane)]
         S[_at(_R_KV + 2 * j + 1, lane)] = S[_at(_R_PV2, lane)]
         S[_at(_R_KA + 2 * j, lane)] = S[_at(_R_ACC1, lane)]
@@ -255,7 +300,7 @@ def _keep_stage(S, j):
 
 
 @njit(cache=True)
-def _controller(S, acc_hist, tau_hist, law, sign_switch, L, use_dq, first, rq1, rq2, rdq1,
+def _controller(S, nl, acc_hist, tau_hist, law, sign_switch, L, use_dq, first, rq1, rq2, rdq1,
                 rdq2, rdd1, rdd2):
     """One sample of ``CK.controller_step`` for every lane (no wrapped joints, finite
     measurements): TDE (eq. 4), the law (eqs. 6, 11, 37-39), the adaptive gain (eq. 10), the
@@ -265,7 +310,7 @@ def _controller(S, acc_hist, tau_hist, law, sign_switch, L, use_dq, first, rq1, 
     sliding = law != CK.LAW_TDC
     # Velocity estimate, filtered acceleration estimate pushed into its history, TDE.
     for i in range(2):
-        for lane in range(LANES):
+        for lane in range(nl):
             qm = S[_at(_R_QM + i, lane)]
             cdt = S[_at(_R_CDT, lane)]
             w = S[_at(_R_DQM + i, lane)] if use_dq else (qm - S[_at(_R_QPREV + i, lane)]) / cdt
@@ -276,30 +321,30 @@ def _controller(S, acc_hist, tau_hist, law, sign_switch, L, use_dq, first, rq1, 
             S[_at(_R_FILT + i, lane)] = filt
             S[_at(_R_W + i, lane)] = w
         for r in range(L - 1, 0, -1):
-            for lane in range(LANES):
+            for lane in range(nl):
                 acc_hist[(r * 2 + i) * LANES + lane] = acc_hist[((r - 1) * 2 + i) * LANES + lane]
-        for lane in range(LANES):
+        for lane in range(nl):
             acc_hist[i * LANES + lane] = S[_at(_R_FILT + i, lane)]
     last = (L - 1) * 2 * LANES
-    for lane in range(LANES):
+    for lane in range(nl):
         a1 = acc_hist[last + lane]
         a2 = acc_hist[last + LANES + lane]
         S[_at(_R_HHAT, lane)] = tau_hist[last + lane] - (
             0.0 + S[_at(_R_MB11, lane)] * a1 + S[_at(_R_MB12, lane)] * a2)
         S[_at(_R_HHAT + 1, lane)] = tau_hist[last + LANES + lane] - (
             0.0 + S[_at(_R_MB21, lane)] * a1 + S[_at(_R_MB22, lane)] * a2)
-    for lane in range(LANES):
+    for lane in range(nl):
         S[_at(_R_E, lane)] = rq1 - S[_at(_R_QM, lane)]
         S[_at(_R_E + 1, lane)] = rq2 - S[_at(_R_QM + 1, lane)]
         S[_at(_R_DE, lane)] = rdq1 - S[_at(_R_W, lane)]
         S[_at(_R_DE + 1, lane)] = rdq2 - S[_at(_R_W + 1, lane)]
     if sliding:
         for i in range(2):
-            for lane in range(LANES):  # libm, alone
+            for lane in range(nl):  # libm, alone
                 ade = abs(S[_at(_R_DE + i, lane)])
                 S[_at(_R_PDA + i, lane)] = ade ** S[_at(_R_A + i, lane)]
                 S[_at(_R_PD2A + i, lane)] = ade ** S[_at(_R_2MA + i, lane)]
-            for lane in range(LANES):
+            for lane in range(nl):
                 de = S[_at(_R_DE + i, lane)]
                 # eq. (7) and the NTSM term of eqs. (11), (37)-(39)
                 S[_at(_R_S + i, lane)] = (S[_at(_R_E + i, lane)] + S[_at(_R_K + i, lane)]
@@ -307,13 +352,13 @@ def _controller(S, acc_hist, tau_hist, law, sign_switch, L, use_dq, first, rq1, 
                 S[_at(_R_N + i, lane)] = (_sig(de, S[_at(_R_PD2A + i, lane)])
                                           / S[_at(_R_AK + i, lane)])
             if law != CK.LAW_NTSM:
-                for lane in range(LANES):  # libm, alone
+                for lane in range(nl):  # libm, alone
                     S[_at(_R_PS + i, lane)] = (abs(S[_at(_R_S + i, lane)])
                                                ** S[_at(_R_BETA + i, lane)])
     rdd = (rdd1, rdd2)
     for i in range(2):
         ref_dd = rdd[i]
-        for lane in range(LANES):
+        for lane in range(nl):
             K_hat = S[_at(_R_KHAT + i, lane)]
             s = S[_at(_R_S + i, lane)] if sliding else np.nan
             N = S[_at(_R_N + i, lane)]
@@ -345,7 +390,7 @@ def _controller(S, acc_hist, tau_hist, law, sign_switch, L, use_dq, first, rq1, 
                                                 S[_at(_R_KMAX + i, lane)])
             else:
                 S[_at(_R_KOUT + i, lane)] = np.nan
-    for lane in range(LANES):
+    for lane in range(nl):
         v1 = S[_at(_R_VB, lane)]
         v2 = S[_at(_R_VB + 1, lane)]
         for i in range(2):
@@ -358,16 +403,16 @@ def _controller(S, acc_hist, tau_hist, law, sign_switch, L, use_dq, first, rq1, 
             S[_at(_R_TAU + i, lane)] = tau
     for i in range(2):
         for r in range(L - 1, 0, -1):
-            for lane in range(LANES):
+            for lane in range(nl):
                 tau_hist[(r * 2 + i) * LANES + lane] = tau_hist[((r - 1) * 2 + i) * LANES + lane]
-        for lane in range(LANES):
+        for lane in range(nl):
             tau_hist[i * LANES + lane] = S[_at(_R_TAU + i, lane)]
             S[_at(_R_QPREV + i, lane)] = S[_at(_R_QM + i, lane)]
             S[_at(_R_DQPREV + i, lane)] = S[_at(_R_W + i, lane)]
 
 
 @njit(cache=True)
-def _accumulate(S, macc, wacc, k, t, dt, rq1, rq2, after_lo, wbounds):
+def _accumulate(S, nl, macc, wacc, k, t, dt, rq1, rq2, after_lo, wbounds):
     """This sample's contribution to each lane's metric accumulators, as ``_loop.simulate_run``
     (index ``(row * 2 + i) * LANES + lane`` of ``macc``, ``((w * 2 + c) * 2 + i) * LANES +
     lane`` of ``wacc``)."""
@@ -376,7 +421,7 @@ def _accumulate(S, macc, wacc, k, t, dt, rq1, rq2, after_lo, wbounds):
     after = t >= after_lo
     for i in range(2):
         rq = rq1 if i == 0 else rq2
-        for lane in range(LANES):
+        for lane in range(nl):
             tau = S[_at(_R_TAU + i, lane)]
             mb1 = S[_at(_R_MB11, lane)] if i == 0 else S[_at(_R_MB21, lane)]
             mb2 = S[_at(_R_MB12, lane)] if i == 0 else S[_at(_R_MB22, lane)]
@@ -437,7 +482,7 @@ def _finish_lane(macc, wacc, lane, n_done, dt, metrics_out, wmetrics_out):
 
 
 @njit(cache=True)
-def _run_block(runs, n_real, icfg, p_all, q0_all, dq0_all, fcfg_all, gains_all, M_bar_all,
+def _run_block(nl, fast, runs, n_real, icfg, p_all, q0_all, dq0_all, fcfg_all, gains_all, M_bar_all,
                ref, dt, substeps, d_amp, d_omega, d_phase, noise_all, vel_mode, bounds,
                wbounds, metrics_out, wmetrics_out, status_out, value_out, n_done_out):
     """Simulate the runs ``runs[:n_real]`` (``runs`` has LANES entries; the rest pad the block)
@@ -462,7 +507,7 @@ def _run_block(runs, n_real, icfg, p_all, q0_all, dq0_all, fcfg_all, gains_all, 
     wacc = np.zeros(n_win * 2 * 2 * LANES)
     done = np.zeros(LANES, dtype=np.bool_)
     _load_block(S, runs, p_all, fcfg_all, gains_all, M_bar_all, d_amp, d_omega, d_phase)
-    for lane in range(LANES):
+    for lane in range(nl):
         r = runs[lane]
         done[lane] = lane >= n_real  # padding lanes are never reported
         for i in range(2):
@@ -475,12 +520,15 @@ def _run_block(runs, n_real, icfg, p_all, q0_all, dq0_all, fcfg_all, gains_all, 
             S[_at(_R_KHAT + i, lane)] = gains_all[r, CK.G_K0, i]
             macc[(LP.A_K_MAX * 2 + i) * LANES + lane] = -np.inf
     n_alive = n_real
+    all_shared = True
+    for lane in range(nl):
+        all_shared = all_shared and S[_at(_R_DSH, lane)] != 0.0
 
     for k in range(n_samples):
         t = k * dt
         rq1, rq2 = ref[k, 0, 0], ref[k, 0, 1]
         # The measurement (noise, velocity source), as the serial loop.
-        for lane in range(LANES):
+        for lane in range(nl):
             r = runs[lane]
             for i in range(2):
                 x = S[_at(_R_X1 + i, lane)]
@@ -490,21 +538,21 @@ def _run_block(runs, n_real, icfg, p_all, q0_all, dq0_all, fcfg_all, gains_all, 
                 elif vel_mode == LP.VEL_CLEAN_DIFFERENCE:
                     S[_at(_R_DQM + i, lane)] = (x - S[_at(_R_QCLEAN + i, lane)]) / dt
                 S[_at(_R_QCLEAN + i, lane)] = x
-        _controller(S, acc_hist, tau_hist, law, sign_switch, L, use_dq, k == 0, rq1, rq2,
+        _controller(S, nl, acc_hist, tau_hist, law, sign_switch, L, use_dq, k == 0, rq1, rq2,
                     ref[k, 1, 0], ref[k, 1, 1], ref[k, 2, 0], ref[k, 2, 1])
         # ddq at t_k under the new torque: the first RK4 slope and the logged h.
-        for lane in range(LANES):
+        for lane in range(nl):
             S[_at(_R_PX1, lane)] = S[_at(_R_X1, lane)]
             S[_at(_R_PX2, lane)] = S[_at(_R_X2, lane)]
             S[_at(_R_PV1, lane)] = S[_at(_R_V1, lane)]
             S[_at(_R_PV2, lane)] = S[_at(_R_V2, lane)]
-        _disturbance(S, t, n_sines)
-        _accel(S, t)
-        for lane in range(LANES):
+        _disturbance(S, nl, t, n_sines, all_shared, fast)
+        _accel(S, nl, t, fast)
+        for lane in range(nl):
             S[_at(_R_A01, lane)] = S[_at(_R_ACC1, lane)]
             S[_at(_R_A02, lane)] = S[_at(_R_ACC2, lane)]
             S[_at(_R_OK0, lane)] = S[_at(_R_OK, lane)]
-        _accumulate(S, macc, wacc, k, t, dt, rq1, rq2, after_lo, wbounds)
+        _accumulate(S, nl, macc, wacc, k, t, dt, rq1, rq2, after_lo, wbounds)
 
         # The serial loop's checks before integrating: torque bound, then the solve at t_k.
         for lane in range(n_real):
@@ -528,41 +576,40 @@ def _run_block(runs, n_real, icfg, p_all, q0_all, dq0_all, fcfg_all, gains_all, 
 
         # RK4 over the sample, the torque held; a lane whose solve fails stops after that
         # substep (the serial loop's break), so it is frozen by a select.
-        for lane in range(LANES):
+        for lane in range(nl):
             S[_at(_R_LIVE, lane)] = 0.0 if done[lane] else 1.0
         for sub in range(substeps):
             ts = t + sub * h
-            for lane in range(LANES):
+            for lane in range(nl):
                 S[_at(_R_OKSUB, lane)] = 1.0
                 S[_at(_R_KV, lane)] = S[_at(_R_V1, lane)]
                 S[_at(_R_KV + 1, lane)] = S[_at(_R_V2, lane)]
-            if sub == 0:
-                for lane in range(LANES):
-                    S[_at(_R_KA, lane)] = S[_at(_R_A01, lane)]
-                    S[_at(_R_KA + 1, lane)] = S[_at(_R_A02, lane)]
-            else:
-                for lane in range(LANES):
-                    S[_at(_R_PX1, lane)] = S[_at(_R_X1, lane)]
-                    S[_at(_R_PX2, lane)] = S[_at(_R_X2, lane)]
-                    S[_at(_R_PV1, lane)] = S[_at(_R_V1, lane)]
-                    S[_at(_R_PV2, lane)] = S[_at(_R_V2, lane)]
-                _disturbance(S, ts, n_sines)
-                _accel(S, ts)
-                _keep_stage(S, 0)
-            # Stages 2 and 3 at the midpoint (one disturbance for both), 4 at the end.
-            _disturbance(S, ts + half, n_sines)
-            _stage(S, _R_KV, _R_KA, half)
-            _accel(S, ts + half)
-            _keep_stage(S, 1)
-            _stage(S, _R_KV + 2, _R_KA + 2, half)
-            _accel(S, ts + half)
-            _keep_stage(S, 2)
-            _disturbance(S, ts + h, n_sines)
-            _stage(S, _R_KV + 4, _R_KA + 4, h)
-            _accel(S, ts + h)
-            _keep_stage(S, 3)
+            for j in range(4):
+                # Stage 1 at ts (the acceleration at t_k for the first substep), 2 and 3 at the
+                # midpoint (one disturbance for both), 4 at the end; one inlined copy of the
+                # dynamics for all four keeps the compiled code small.
+                if j == 0:
+                    if sub == 0:
+                        for lane in range(nl):
+                            S[_at(_R_KA, lane)] = S[_at(_R_A01, lane)]
+                            S[_at(_R_KA + 1, lane)] = S[_at(_R_A02, lane)]
+                        continue
+                    tt = ts
+                    for lane in range(nl):
+                        S[_at(_R_PX1, lane)] = S[_at(_R_X1, lane)]
+                        S[_at(_R_PX2, lane)] = S[_at(_R_X2, lane)]
+                        S[_at(_R_PV1, lane)] = S[_at(_R_V1, lane)]
+                        S[_at(_R_PV2, lane)] = S[_at(_R_V2, lane)]
+                else:
+                    tt = ts + h if j == 3 else ts + half
+                    _stage(S, nl, _R_KV + 2 * (j - 1), _R_KA + 2 * (j - 1),
+                           h if j == 3 else half)
+                if j != 2:
+                    _disturbance(S, nl, tt, n_sines, all_shared, fast)
+                _accel(S, nl, tt, fast)
+                _keep_stage(S, nl, j)
             n_live = 0.0
-            for lane in range(LANES):
+            for lane in range(nl):
                 live = S[_at(_R_LIVE, lane)] != 0.0
                 for i in range(2):
                     x = S[_at(_R_X1 + i, lane)]
@@ -645,10 +692,15 @@ def _stop_lane(S, runs, lane, done, code, sample, joint, value, n_done, macc, wa
 
 
 @njit(cache=True, parallel=True)
-def lanes_kernel(icfg, p_all, q0_all, dq0_all, fcfg_all, gains_all, M_bar_all, ref, dt,
+def lanes_kernel(n_lanes, fast, icfg, p_all, q0_all, dq0_all, fcfg_all, gains_all, M_bar_all, ref, dt,
                  substeps, d_amp, d_omega, d_phase, noise_all, vel_mode, bounds, wbounds,
                  metrics_out, wmetrics_out, status_out, value_out, n_done_out):
     """Run ``p_all.shape[0]`` two-link simulations in blocks of LANES, blocks in parallel.
+
+    ``n_lanes`` is LANES, passed at run time: with a trip count the compiler does not know it
+    keeps the lane loops as loops and vectorises them (numba does not run LLVM's SLP
+    vectoriser, which would be needed once a constant-count loop is unrolled). ``fast``: the
+    trigonometry of :mod:`._vecmath` instead of the C library's (not bit for bit).
 
     Arguments as ``batch._batch_kernel`` (the per-run arrays with the run first; ``d_amp``,
     ``d_omega``, ``d_phase`` of shape (R, 0 or 1, 2): no sine or one), restricted to what
@@ -663,8 +715,8 @@ def lanes_kernel(icfg, p_all, q0_all, dq0_all, fcfg_all, gains_all, M_bar_all, r
         runs = np.empty(LANES, dtype=np.int64)
         for lane in range(LANES):
             runs[lane] = lo + lane if lane < n_real else lo
-        _run_block(runs, n_real, icfg, p_all, q0_all, dq0_all, fcfg_all, gains_all, M_bar_all,
-                   ref, dt, substeps, d_amp, d_omega, d_phase, noise_all, vel_mode, bounds,
+        _run_block(n_lanes, fast, runs, n_real, icfg, p_all, q0_all, dq0_all, fcfg_all, gains_all,
+                   M_bar_all, ref, dt, substeps, d_amp, d_omega, d_phase, noise_all, vel_mode, bounds,
                    wbounds, metrics_out, wmetrics_out, status_out, value_out, n_done_out)
 
 

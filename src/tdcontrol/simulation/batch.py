@@ -456,7 +456,7 @@ def simulate_batch(plant, controller, trajectory: Trajectory, *, duration: float
                    disturbance=None, noise: MeasurementNoise | None = None, seed=0,
                    velocity: str = "difference", bounds: dict | None = None, windows=None,
                    series=None, threads: int | None = None, measurement_delay: int = 0,
-                   actuation_delay: int = 0, lanes: bool | None = None) -> BatchResult:
+                   actuation_delay: int = 0, lanes: bool | str | None = None) -> BatchResult:
     """Run many simulations of one plant and controller structure in parallel.
 
     Each run is what :func:`tdcontrol.simulate` would compute for its own inputs, bit for bit,
@@ -489,11 +489,15 @@ def simulate_batch(plant, controller, trajectory: Trajectory, *, duration: float
             changed); the setting is restored afterwards.
         measurement_delay, actuation_delay: [samples], shared by every run, as for
             :func:`~tdcontrol.simulate`.
-        lanes: run blocks of eight runs in SIMD lanes (the same numbers, bit for bit, faster);
-            None (default) does so when the batch qualifies (two-link arm, a TDC-family law
-            without wrapped joints, at most one disturbance sine, no delays, no series) and has
-            at least eight runs; True requires it (ParameterError naming what prevents it);
-            False runs each run through the serial loop.
+        lanes: how a batch of the two-link arm with a TDC-family law (no wrapped joints, at
+            most one disturbance sine, no delays, no series) runs: in SIMD lanes, eight runs per
+            instruction stream. ``None`` (default): in lanes with the C library's trigonometry
+            (the serial numbers, bit for bit) when the batch qualifies and has at least eight
+            runs, else run by run. ``"exact"`` (or True): in those lanes, ParameterError naming
+            what prevents it. ``"fast"``: in lanes with sine and cosine in packed arithmetic
+            (:mod:`tdcontrol.simulation._vecmath`, within one unit in the last place of the C
+            library's), several times faster; the metrics then differ from the serial run's
+            in the last digits. False: run by run through the serial loop.
 
     Returns:
         A :class:`BatchResult`. A run that diverges is reported in its ``status`` and
@@ -557,9 +561,7 @@ def simulate_batch(plant, controller, trajectory: Trajectory, *, duration: float
     keep = _series_names(own, series)
     measurement_delay = check_delay(own, "measurement_delay", measurement_delay)
     actuation_delay = check_delay(own, "actuation_delay", actuation_delay)
-    if lanes is not None and not isinstance(lanes, bool | np.bool_):
-        raise ParameterTypeError(f"{own}.lanes must be True, False or None, got {v.fmt(lanes)}",
-                                 owner=own, name="lanes", value=lanes)
+    lanes = _lane_mode(own, lanes)
 
     stages = 2 * steps * substeps + 1 if disturbance is not None else 0
     v.check_memory(own, "duration", duration,
@@ -574,8 +576,8 @@ def simulate_batch(plant, controller, trajectory: Trajectory, *, duration: float
     # Plants that step themselves, or bring their own fused loop (NumbaPlant), run one by one.
     if any(plant.kernel() is None or hasattr(plant, "run_loop") for plant in plants):
         if lanes:
-            raise ParameterError(f"{own}.lanes=True: the lanes run the two-link arm's compiled "
-                                 f"kernel, not {type(plants[0]).__name__}", owner=own,
+            raise ParameterError(f"{own}.lanes={lanes!r}: the lanes run the two-link arm's "
+                                 f"compiled kernel, not {type(plants[0]).__name__}", owner=own,
                                  name="lanes", value=lanes)
         return _simulate_each(plants, controllers, trajectory, n_runs, t, ref, duration=duration,
                               dt=dt, substeps=substeps, q0=_per_run_array(own, "q0", q0, n,
@@ -603,9 +605,9 @@ def simulate_batch(plant, controller, trajectory: Trajectory, *, duration: float
     why_not = _lanes.qualifies(kind, n, icfg, gains, d_amp, d_step_t, d_table,
                                measurement_delay, actuation_delay, len(log_names))
     if lanes and why_not:
-        raise ParameterError(f"{own}.lanes=True: {why_not}", owner=own, name="lanes",
+        raise ParameterError(f"{own}.lanes={lanes!r}: {why_not}", owner=own, name="lanes",
                              value=lanes)
-    use_lanes = not why_not and (lanes or (lanes is None and n_runs >= _lanes.LANES))
+    use_lanes = not why_not and (lanes is not None or n_runs >= _lanes.LANES) and lanes != ""
     series_out = np.full((n_runs, len(log_names), n_samples if log_names else 0, n), np.nan)
     metrics_out = np.empty((n_runs, _loop.N_METRICS, n))
     wmetrics_out = np.empty((n_runs, len(labels), n))
@@ -639,11 +641,11 @@ def simulate_batch(plant, controller, trajectory: Trajectory, *, duration: float
                                                   n_samples, n)
             sl = slice(lo, hi)
             if use_lanes:
-                _lanes.lanes_kernel(icfg, p_all[sl], q0_all[sl], dq0_all[sl], fcfg[sl],
-                                    gains[sl], M_bar[sl], ref, dt, substeps, d_amp[sl],
-                                    d_omega[sl], d_phase[sl], noise_block, vel_mode, bounds_arr,
-                                    wbounds, metrics_out[sl], wmetrics_out[sl], status_out[sl],
-                                    value_out[sl], n_done_out[sl])
+                _lanes.lanes_kernel(_lanes.LANES, lanes == "fast", icfg, p_all[sl],
+                                    q0_all[sl], dq0_all[sl], fcfg[sl], gains[sl], M_bar[sl], ref, dt, substeps,
+                                    d_amp[sl], d_omega[sl], d_phase[sl], noise_block, vel_mode,
+                                    bounds_arr, wbounds, metrics_out[sl], wmetrics_out[sl],
+                                    status_out[sl], value_out[sl], n_done_out[sl])
                 continue
             _batch_kernel(kind, p_all[sl], q0_all[sl], dq0_all[sl], icfg, fcfg[sl], gains[sl],
                           M_bar[sl], n_rows, model_kind, model_p[sl], ref, dt, substeps,
@@ -676,7 +678,7 @@ def simulate_batch(plant, controller, trajectory: Trajectory, *, duration: float
         "velocity": velocity, "bounds": bnd, "windows": window_pairs,
         "series": list(keep), "threads": n_threads, "integrator": "rk4",
         "measurement_delay": measurement_delay, "actuation_delay": actuation_delay,
-        "lanes": bool(use_lanes),
+        "lanes": (lanes or "exact") if use_lanes else None,
     }
     ref.setflags(write=False)
     return BatchResult(
@@ -685,6 +687,18 @@ def simulate_batch(plant, controller, trajectory: Trajectory, *, duration: float
         status=status, message=message, n_samples=n_done_out,
         params={"seed": np.array([-1 if s is None else s for s in seeds], dtype=np.int64)},
         series=kept, wall_time=wall, settings=settings)
+
+
+def _lane_mode(own: str, lanes) -> str | None:
+    """``lanes=`` as ``None`` (automatic), ``"exact"``, ``"fast"`` or ``""`` (off)."""
+    if lanes is None:
+        return None
+    if lanes is True or lanes is False:
+        return "exact" if lanes else ""
+    if isinstance(lanes, str) and lanes in ("exact", "fast"):
+        return lanes
+    raise ParameterError(f"{own}.lanes must be None, True, False, 'exact' or 'fast', got "
+                         f"{v.fmt(lanes)}", owner=own, name="lanes", value=lanes)
 
 
 def _simulate_each(plants, controllers, trajectory, n_runs, t, ref, *, duration, dt, substeps,
