@@ -692,8 +692,8 @@ def _stop_lane(S, runs, lane, done, code, sample, joint, value, n_done, macc, wa
 
 
 @njit(cache=True, parallel=True)
-def lanes_kernel(n_lanes, fast, icfg, p_all, q0_all, dq0_all, fcfg_all, gains_all, M_bar_all, ref, dt,
-                 substeps, d_amp, d_omega, d_phase, noise_all, vel_mode, bounds, wbounds,
+def lanes_kernel(n_lanes, fast, icfg, p_all, q0_all, dq0_all, fcfg_all, gains_all, M_bar_all,
+                 ref, dt, substeps, d_amp, d_omega, d_phase, noise_all, vel_mode, bounds, wbounds,
                  metrics_out, wmetrics_out, status_out, value_out, n_done_out):
     """Run ``p_all.shape[0]`` two-link simulations in blocks of LANES, blocks in parallel.
 
@@ -716,8 +716,8 @@ def lanes_kernel(n_lanes, fast, icfg, p_all, q0_all, dq0_all, fcfg_all, gains_al
         for lane in range(LANES):
             runs[lane] = lo + lane if lane < n_real else lo
         _run_block(n_lanes, fast, runs, n_real, icfg, p_all, q0_all, dq0_all, fcfg_all, gains_all,
-                   M_bar_all, ref, dt, substeps, d_amp, d_omega, d_phase, noise_all, vel_mode, bounds,
-                   wbounds, metrics_out, wmetrics_out, status_out, value_out, n_done_out)
+                   M_bar_all, ref, dt, substeps, d_amp, d_omega, d_phase, noise_all, vel_mode,
+                   bounds, wbounds, metrics_out, wmetrics_out, status_out, value_out, n_done_out)
 
 
 def qualifies(kind, n, icfg, gains, d_amp, d_step_t, d_table, meas_delay, act_delay,

@@ -5,8 +5,9 @@ instructions (numba uses Intel's SVML for that when its LLVM is built with it; t
 wheels on PyPI are not). :func:`sincos` does the same job with selects and arithmetic only:
 
 1. Reduction (Cody and Waite): ``n = rint(x 2/pi)``, ``r = x - n pi/2`` with ``pi/2`` split
-   into three parts (the first two with 33 significant bits, so ``n P1`` and ``n P2`` are exact
-   for ``|n| < 2^20``), keeping the reduced argument as a head and a tail.
+   into four parts (the first two with 33 significant bits, so ``n P1`` and ``n P2`` are exact
+   for ``|n| < 2^20``; the fourth keeps ``r`` accurate near a multiple of pi/2, where it is
+   small), keeping the reduced argument as a head and a tail.
 2. The kernels of fdlibm (Sun Microsystems' freely distributable libm, ``k_sin.c`` and
    ``k_cos.c``): degree-13 and degree-14 minimax polynomials on ``[-pi/4, pi/4]`` with a
    correction for the tail, error below one unit in the last place.
@@ -32,6 +33,7 @@ _TWO_OVER_PI = 6.36619772367581382433e-01
 _PIO2_1 = 1.57079632673412561417e+00  # first 33 bits of pi/2
 _PIO2_2 = 6.07710050630396597660e-11  # next 33 bits
 _PIO2_3 = 2.02226624871116645580e-21  # next 53 bits
+_PIO2_3T = 8.47842766036889956997e-32  # pi/2 - P1 - P2 - P3: needed where r is near 0
 _RINT = 6755399441055744.0  # 1.5 * 2^52: adding and subtracting it rounds to an integer
 
 _S1 = -1.66666666666666324348e-01
@@ -58,7 +60,7 @@ def sincos(x):
     r1 = x - n * _PIO2_1
     w = n * _PIO2_2
     head = r1 - w
-    tail = ((r1 - head) - w) - n * _PIO2_3
+    tail = (((r1 - head) - w) - n * _PIO2_3) - n * _PIO2_3T
     y0 = head + tail
     y1 = (head - y0) + tail
     z = y0 * y0

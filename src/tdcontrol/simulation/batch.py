@@ -642,10 +642,11 @@ def simulate_batch(plant, controller, trajectory: Trajectory, *, duration: float
             sl = slice(lo, hi)
             if use_lanes:
                 _lanes.lanes_kernel(_lanes.LANES, lanes == "fast", icfg, p_all[sl],
-                                    q0_all[sl], dq0_all[sl], fcfg[sl], gains[sl], M_bar[sl], ref, dt, substeps,
-                                    d_amp[sl], d_omega[sl], d_phase[sl], noise_block, vel_mode,
-                                    bounds_arr, wbounds, metrics_out[sl], wmetrics_out[sl],
-                                    status_out[sl], value_out[sl], n_done_out[sl])
+                                    q0_all[sl], dq0_all[sl], fcfg[sl], gains[sl], M_bar[sl],
+                                    ref, dt, substeps, d_amp[sl], d_omega[sl], d_phase[sl],
+                                    noise_block, vel_mode, bounds_arr, wbounds,
+                                    metrics_out[sl], wmetrics_out[sl], status_out[sl],
+                                    value_out[sl], n_done_out[sl])
                 continue
             _batch_kernel(kind, p_all[sl], q0_all[sl], dq0_all[sl], icfg, fcfg[sl], gains[sl],
                           M_bar[sl], n_rows, model_kind, model_p[sl], ref, dt, substeps,

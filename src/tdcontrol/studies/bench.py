@@ -11,8 +11,10 @@ machine, so the load of the machine cancels out as far as it can:
   shortened run) against the compiled ones;
 * ``step``: ``Controller.step`` of a 7-joint ANTSM from Python against a plain numpy
   implementation of the same law, and the memory a step allocates;
-* ``batch``: ``paper.monte_carlo`` on 1 .. all cores (runs per second, scaling), against the C
-  single-run time spread over the cores, and its peak memory for few and many runs;
+* ``batch``: ``paper.monte_carlo`` in SIMD lanes (packed and C-library trigonometry) and run by
+  run, on one thread and on all, each timed right after a C single run (the ratio to that many
+  C runs spread over the cores), the three modes' numbers compared, and the peak memory for
+  few and many runs;
 * ``compile``: the first call in a fresh process with an empty numba cache against one with a
   warm cache.
 
@@ -380,61 +382,107 @@ def bench_step(calls: int, log) -> dict:
     return out
 
 
-def bench_batch(n_runs: int, duration: float, c_single_ms: float | None, log,
+#: The batch modes the bench times, as ``paper.monte_carlo(lanes=...)``.
+_BATCH_MODES = (("lanes fast", "fast"), ("lanes exact", "exact"), ("run by run", False))
+
+
+def _metric_difference(a, b) -> float:
+    """Largest relative difference of two batches over every metric, run and joint (0.0 when
+    they agree bit for bit; NaN where both are NaN counts as agreement)."""
+    from ..simulation.batch import METRICS
+
+    worst = 0.0
+    for name in METRICS:
+        x, y = getattr(a, name), getattr(b, name)
+        both_nan = np.isnan(x) & np.isnan(y)
+        diff = np.where(both_nan, 0.0, np.abs(x - y) / np.maximum(np.abs(y), 1e-300))
+        worst = max(worst, float(np.max(diff)))
+    return worst
+
+
+def bench_batch(n_runs: int, duration: float, c_source: str | None, log,
                 rounds: int = 1) -> dict:
-    """monte_carlo on 1 .. all threads (best of ``rounds``); memory for few and many runs."""
+    """``paper.monte_carlo`` of case 1 in SIMD lanes (fast and exact trigonometry) and run by
+    run, on 1 thread and on all, each timed right after the C reference's single run (the pair
+    gives the ratio to ``n_runs`` C runs spread over the threads); the numbers of the three
+    modes compared; memory for few and many runs."""
     import numba
 
     from ..cases import paper
 
-    paper.monte_carlo(1, "antsm", 2, duration=0.01)  # compile or load from the cache
+    for _, mode in _BATCH_MODES:  # compile or load from the cache
+        paper.monte_carlo(1, "antsm", 8, duration=0.01, lanes=mode)
     all_threads = numba.config.NUMBA_NUM_THREADS
-    counts = sorted({1, *[2**i for i in range(1, 8) if 2**i < all_threads], all_threads})
-    out = {"n_runs": n_runs, "duration_s": duration, "rounds": rounds, "threads": {}}
-    walls = {threads: [] for threads in counts}
-    for _ in range(rounds):  # alternate thread counts; keep each one's best round
+    counts = sorted({1, all_threads})
+    out = {"n_runs": n_runs, "duration_s": duration, "rounds": rounds, "modes": {}}
+    source = _find_c_source(c_source)
+    scale = duration / 15.0  # the C program runs the paper's 15 s
+    with tempfile.TemporaryDirectory(prefix="tdc-bench-") as tmp:
+        lib, why = (None, "C reference source not found") if source is None else _build_c(
+            source, tmp)
+        params = _c_params()
+
+        def run_c():
+            lib.tdc_case1_run(ctypes.byref(params), 15001, 10, None, None)
+
+        pairs = {(mode, threads): [] for _, mode in _BATCH_MODES for threads in counts}
+        last = {}
+        for _ in range(rounds):  # interleaved: C, batch, C, batch, ...
+            for threads in counts:
+                for _, mode in _BATCH_MODES:
+                    c_s = float(_timeit(run_c, 2).min()) if lib is not None else math.nan
+                    start = time.perf_counter()
+                    last[mode] = paper.monte_carlo(1, "antsm", n_runs, seed=0,
+                                                   duration=duration, threads=threads,
+                                                   lanes=mode)
+                    pairs[(mode, threads)].append((time.perf_counter() - start, c_s))
+    if lib is None:
+        out["c_skipped"] = why
+    lines = []
+    for label, mode in _BATCH_MODES:
+        rows = {}
         for threads in counts:
-            start = time.perf_counter()
-            res = paper.monte_carlo(1, "antsm", n_runs, seed=0, duration=duration,
-                                    threads=threads)
-            walls[threads].append(time.perf_counter() - start)
-            ok = int(res.ok.sum())
-    for threads in counts:
-        wall = min(walls[threads])
-        out["threads"][threads] = {"seconds": wall, "runs_per_s": n_runs / wall, "ok": ok,
-                                   "all_rounds_s": walls[threads]}
-    base = out["threads"][1]["seconds"]
-    for row in out["threads"].values():
-        row["speedup"] = base / row["seconds"]
-    best = out["threads"][all_threads]["seconds"]
-    if c_single_ms is not None:
-        # C on every core, perfectly parallel, each run as long as the measured single run
-        # scaled to this duration.
-        c_ideal = n_runs * c_single_ms / 1e3 * (duration / 15.0) / all_threads
-        out["c_ideal_s"] = c_ideal
-        out["ratio_to_c_ideal"] = best / c_ideal
+            walls = np.array([w for w, _ in pairs[(mode, threads)]])
+            c_s = np.array([c for _, c in pairs[(mode, threads)]])
+            # n_runs C runs on ``threads`` cores, perfectly parallel.
+            ideal = n_runs * c_s * scale / threads
+            row = {"seconds_min": float(walls.min()), "seconds_median": float(np.median(walls)),
+                   "runs_per_s": float(n_runs / walls.min()),
+                   "c_single_ms_min": float(c_s.min() * 1e3),
+                   "ratio_median_of_pairs": float(np.median(walls / ideal)),
+                   "ratio_min_min": float(walls.min() / ideal.min()),
+                   "all_rounds_s": walls.tolist()}
+            rows[threads] = row
+            lines.append(f"  {label:12s} {threads} thr: {row['seconds_min']:.2f} s min "
+                         f"({row['runs_per_s']:.1f} runs/s); vs {n_runs} x C "
+                         f"({row['c_single_ms_min']:.1f} ms) / {threads} cores: ratio "
+                         f"{row['ratio_median_of_pairs']:.2f} median of pairs, "
+                         f"{row['ratio_min_min']:.2f} min/min")
+        out["modes"][label] = rows
+    base = last[False]
+    out["exact_identical"] = _metric_difference(last["exact"], base) == 0.0
+    out["fast_max_rel_difference"] = _metric_difference(last["fast"], base)
+    out["thread_speedup"] = {label: rows[1]["seconds_min"] / rows[all_threads]["seconds_min"]
+                             for label, rows in out["modes"].items()}
+    per_run = out["modes"]["run by run"][all_threads]["seconds_min"]
+    gains = ", ".join(f"{label} x{per_run / rows[all_threads]['seconds_min']:.2f}"
+                      for label, rows in out["modes"].items() if label != "run by run")
     # Memory flat in the number of runs: peak traced allocation for few and many runs.
     peaks = {}
-    for runs in (max(2, n_runs // 10), n_runs):
+    for runs in (max(8, n_runs // 10), n_runs):
         tracemalloc.start()
         paper.monte_carlo(1, "antsm", runs, seed=0, duration=duration)
         peaks[runs] = tracemalloc.get_traced_memory()[1]
         tracemalloc.stop()
     out["peak_traced_bytes"] = peaks
-    try:
-        import resource
-
-        out["max_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    except ImportError:  # not on every platform
-        out["max_rss_mb"] = None
-    scaling = ", ".join(f"{t} thr {row['runs_per_s']:.1f} runs/s (x{row['speedup']:.2f})"
-                        for t, row in out["threads"].items())
-    vs_c = (f"; vs ideal parallel C {out['c_ideal_s']:.2f} s -> ratio "
-            f"{out['ratio_to_c_ideal']:.2f}" if c_single_ms is not None else "")
     few, many = sorted(peaks)
-    log(f"batch ({n_runs} runs of case 1, {duration:g} s): {best:.2f} s on {all_threads} threads"
-        f"{vs_c}; {scaling}; peak traced memory {peaks[few] / 2**20:.1f} MiB for {few} runs, "
-        f"{peaks[many] / 2**20:.1f} MiB for {many}")
+    log(f"batch ({n_runs} runs of case 1, {duration:g} s, {all_threads} threads max, best of "
+        f"{rounds} rounds, each after a C single run):\n" + "\n".join(lines)
+        + f"\n  over run by run on {all_threads} threads: {gains}; lanes exact "
+        f"{'identical to' if out['exact_identical'] else 'DIFFER from'} run by run (every "
+        f"metric, bit for bit); lanes fast largest relative difference "
+        f"{out['fast_max_rel_difference']:.1e}; peak traced memory "
+        f"{peaks[few] / 2**20:.1f} MiB for {few} runs, {peaks[many] / 2**20:.1f} MiB for {many}")
     return out
 
 
@@ -587,19 +635,17 @@ def run_benchmarks(*, quick: bool = False, sections=SECTIONS, c_source: str | No
     log(f"tdcontrol benchmarks ({m['date']}; {m['nproc']} cores, {m['cpu']}; numba "
         f"{m['numba']}, numpy {m['numpy']}, Python {m['python']})")
     chosen = [name for name in SECTIONS if name in sections]
-    c_ms = None
     for i, name in enumerate(chosen):
         if progress is not None:
             progress("bench", i, len(chosen), name)
         if name == "single":
             report["single"] = bench_single(4 if quick else 12, c_source, log)
-            c_ms = (report["single"].get("c_ms") or {}).get("min")
         elif name == "uncompiled":
             report["uncompiled"] = bench_uncompiled(0.1 if quick else 0.5, log)
         elif name == "step":
             report["step"] = bench_step(5000 if quick else 20000, log)
         elif name == "batch":
-            report["batch"] = bench_batch(20 if quick else 200, 15.0, c_ms, log,
+            report["batch"] = bench_batch(24 if quick else 200, 15.0, c_source, log,
                                           rounds=2 if quick else 3)
         elif name == "mujoco":
             report["mujoco"] = bench_mujoco(1.0 if quick else 3.0, 2 if quick else 5, log)

@@ -1,0 +1,214 @@
+"""The SIMD-lanes batch kernel: bit for bit the run-by-run batch (every metric, status, message
+and sample count, diverged runs included) for every law and option it accepts; the packed sine
+and cosine within one unit in the last place; batches it cannot run refused by name or sent
+the run-by-run way; its lane loops compiled to packed instructions."""
+
+import math
+import platform
+import re
+
+import numba
+import numpy as np
+import pytest
+from numba import njit
+
+import tdcontrol as tc
+from tdcontrol.cases import paper
+from tdcontrol.errors import ParameterError
+from tdcontrol.simulation import _lanes, _vecmath
+from tdcontrol.simulation.batch import METRICS, simulate_batch
+
+WINDOWS = {"early": (0.1, 0.3), "late": (0.45, 0.6)}
+
+
+def _assert_same(a, b):
+    """Every per-run output of two batches, bit for bit (NaN where the other has NaN)."""
+    for name in METRICS:
+        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+    for label in b.windows:
+        np.testing.assert_array_equal(a.windows[label], b.windows[label], err_msg=label)
+    assert list(a.status) == list(b.status)
+    assert a.message == b.message
+    np.testing.assert_array_equal(a.n_samples, b.n_samples)
+
+
+def _both(*args, **kw):
+    lanes = simulate_batch(*args, lanes="exact", **kw)
+    runs = simulate_batch(*args, lanes=False, **kw)
+    assert lanes.settings["lanes"] == "exact" and runs.settings["lanes"] is None
+    return lanes, runs
+
+
+def _runs(n_runs):
+    """Runs that differ in every per-run input the lanes take: tip mass, a payload attached
+    mid-run, friction, gains, disturbance amplitude and phase (joints sharing or not)."""
+    arms = [paper.arm(m2=0.8 + 0.04 * r, Fc=5.0 - 0.1 * r,
+                      payload=0.3 if r % 3 == 0 else 0.0, payload_time=0.25)
+            for r in range(n_runs)]
+    dists = [tc.SineDisturbance(1.0 + 0.05 * r, 0.5, 0.3 * r) if r % 4 else
+             tc.SineDisturbance([1.2, 0.4], 0.5, [0.1 * r, 1.0]) for r in range(n_runs)]
+    return arms, dists
+
+
+CONTROLLERS = {
+    "antsm": lambda r: paper.controller("antsm", eta=30.0 + r, K_max=4.0 + 0.1 * r),
+    "antsm-sign": lambda r: paper.controller("antsm", switching="sign"),
+    "cntsm": lambda r: paper.controller("cntsm", rho1=2.0 + 0.1 * r),
+    "ntsm": lambda r: paper.controller("ntsm"),
+    "tdc": lambda r: paper.controller("tdc"),
+    "antsm-L2-filtered": lambda r: paper.controller("antsm", L=0.002, accel_cutoff=60.0),
+}
+
+
+@pytest.mark.parametrize("law", sorted(CONTROLLERS))
+def test_lanes_equal_the_run_by_run_batch_bit_for_bit(law):
+    """11 runs: a full block of eight and a padded block of three."""
+    n_runs = 11
+    arms, dists = _runs(n_runs)
+    ctrls = [CONTROLLERS[law](r) for r in range(n_runs)]
+    lanes, runs = _both(arms, ctrls, paper.trajectory(1), duration=0.6, disturbance=dists,
+                        noise=tc.MeasurementNoise(3e-3), seed=list(range(n_runs)),
+                        windows=WINDOWS)
+    assert runs.ok.all()
+    _assert_same(lanes, runs)
+
+
+@pytest.mark.parametrize("velocity, variant", [("difference", "A"), ("measured", "A"),
+                                               ("difference", "B"), ("difference", None)])
+def test_lanes_take_every_velocity_source_and_noise_variant(velocity, variant):
+    noise = None if variant is None else tc.MeasurementNoise(3e-3, variant)
+    arms, dists = _runs(9)
+    lanes, runs = _both(arms, paper.controller("antsm"), paper.trajectory(2), duration=0.3,
+                        disturbance=None if variant is None else dists, noise=noise,
+                        seed=7, velocity=velocity)
+    _assert_same(lanes, runs)
+
+
+def test_monte_carlo_of_the_paper_in_lanes_is_the_run_by_run_one():
+    lanes = paper.monte_carlo(1, "antsm", 16, duration=1.2, lanes="exact", threads=1)
+    runs = paper.monte_carlo(1, "antsm", 16, duration=1.2, lanes=False)
+    _assert_same(lanes, runs)
+    threaded = paper.monte_carlo(1, "antsm", 16, duration=1.2)  # default: lanes, all threads
+    assert threaded.settings["lanes"] == "exact"
+    assert threaded.settings["threads"] == numba.get_num_threads()
+    _assert_same(threaded, runs)
+
+
+TAU_MAX = 40.0
+
+
+def test_runs_that_stop_stop_where_they_stop_run_by_run():
+    """Runs stopped by each bound at different samples, beside runs that complete: the same
+    status, sample, joint, value and metrics over the kept samples."""
+    n_runs = 10
+    q0 = np.zeros((n_runs, 2))
+    q0[1] = [2.6, 0.0]  # beyond q_max from the start
+    dq0 = np.zeros((n_runs, 2))
+    dq0[6] = [0.0, 40.0]  # over dq_max after the first sample
+    q0[8] = [-1.0, 1.0]  # far from the reference: a torque over tau_max
+    lanes, runs = _both(paper.arm(), paper.controller("antsm"), paper.trajectory(1),
+                        duration=0.3, q0=q0, dq0=dq0,
+                        bounds={"q_max": 2.5, "dq_max": 30.0, "tau_max": TAU_MAX})
+    assert set(runs.status) == {"ok", "diverged"}
+    assert len(set(runs.n_samples.tolist())) >= 3
+    _assert_same(lanes, runs)
+
+
+def test_the_thread_count_does_not_change_the_lanes_numbers():
+    arms, dists = _runs(24)
+    kw = dict(duration=0.2, disturbance=dists, noise=tc.MeasurementNoise(3e-3),
+              seed=list(range(24)), lanes="exact")
+    first = simulate_batch(arms, paper.controller("antsm"), paper.trajectory(1), threads=1, **kw)
+    other = simulate_batch(arms, paper.controller("antsm"), paper.trajectory(1),
+                           threads=numba.config.NUMBA_NUM_THREADS, **kw)
+    _assert_same(first, other)
+
+
+def test_fast_lanes_agree_with_the_serial_run_to_the_last_digits():
+    """Packed trigonometry differs from the C library's by at most one unit in the last place
+    (test below); the closed loop carries that into the metrics. 200 runs of the paper's
+    15 s Monte Carlo differed by at most 4e-8 relative (``tau_total_variation``, whose sample
+    to sample differences cancel the most); over 1.2 s the bound 1e-6 leaves room and still
+    fails on any real error (a wrong sign or coefficient changes the metrics by percents)."""
+    fast = paper.monte_carlo(1, "antsm", 16, duration=1.2, lanes="fast")
+    runs = paper.monte_carlo(1, "antsm", 16, duration=1.2, lanes=False)
+    assert fast.settings["lanes"] == "fast"
+    for name in METRICS:
+        x, y = fast[name], runs[name]
+        assert np.array_equal(np.isnan(x), np.isnan(y)), name
+        ok = ~np.isnan(y)
+        np.testing.assert_allclose(x[ok], y[ok], rtol=1e-6, atol=0.0, err_msg=name)
+    assert not all(np.array_equal(fast[name], runs[name], equal_nan=True) for name in METRICS)
+    assert list(fast.status) == list(runs.status)
+
+
+@njit(cache=False)
+def _sincos_all(x, s, c):
+    for i in range(x.shape[0]):
+        s[i], c[i] = _vecmath.sincos(x[i])
+
+
+@pytest.mark.parametrize("width", [1.0, 10.0, 200.0, _vecmath.MAX_ARG])
+def test_packed_sine_and_cosine_are_within_one_ulp_of_the_c_library(width):
+    x = np.random.default_rng(3).uniform(-width, width, 200_000)
+    x[:4] = [0.0, math.pi / 4, math.pi / 2, 3 * math.pi / 4]
+    s, c = np.empty_like(x), np.empty_like(x)
+    _sincos_all(x, s, c)
+    for mine, ref in ((s, np.sin(x)), (c, np.cos(x))):
+        ulps = np.abs(mine - ref) / np.spacing(np.abs(ref))
+        assert ulps.max() <= 1.0
+        assert np.mean(mine == ref) > 0.9  # mostly the same bits
+    bad = np.array([np.nan, np.inf, -np.inf])
+    s, c = np.empty(3), np.empty(3)
+    _sincos_all(bad, s, c)
+    assert np.isnan(s).all() and np.isnan(c).all()
+
+
+def test_lanes_refuse_what_they_cannot_run_by_name():
+    traj = paper.trajectory(1)
+    with pytest.raises(ParameterError, match=r"simulate_batch.lanes='exact': the lanes keep "
+                                             r"metrics only \(series= needs the per-run path\)"):
+        simulate_batch(paper.arm(), paper.controller("antsm"), traj, duration=0.1,
+                       series=("tau",), lanes=True)
+    with pytest.raises(ParameterError, match=r"lanes='fast': the lanes run the TDC family"):
+        simulate_batch(paper.arm(), paper.controller("computed-torque"), traj, duration=0.1,
+                       lanes="fast")
+    with pytest.raises(ParameterError, match=r"lanes='exact': the lanes take no measurement"):
+        simulate_batch(paper.arm(), paper.controller("antsm"), traj, duration=0.1,
+                       measurement_delay=2, lanes="exact")
+    with pytest.raises(ParameterError, match=r"at most one sine term"):
+        simulate_batch(paper.arm(), paper.controller("antsm"), traj, duration=0.1,
+                       disturbance=tc.SineDisturbance(1.0, 0.5) + tc.SineDisturbance(0.2, 2.0),
+                       lanes="exact")
+    with pytest.raises(ParameterError, match=r"simulate_batch.lanes must be None, True, False, "
+                                             r"'exact' or 'fast', got 'vector'"):
+        simulate_batch(paper.arm(), paper.controller("antsm"), traj, duration=0.1,
+                       lanes="vector")
+
+
+def test_automatic_mode_uses_lanes_only_where_they_apply():
+    traj = paper.trajectory(1)
+    kw = dict(duration=0.05)
+    assert simulate_batch([paper.arm()] * 8, paper.controller("antsm"), traj,
+                          **kw).settings["lanes"] == "exact"
+    assert simulate_batch([paper.arm()] * 7, paper.controller("antsm"), traj,
+                          **kw).settings["lanes"] is None  # fewer runs than lanes
+    assert simulate_batch([paper.arm()] * 8, paper.controller("antsm"), traj, series="tau",
+                          **kw).settings["lanes"] is None
+
+
+@pytest.mark.skipif(platform.machine().lower() not in ("x86_64", "amd64"),
+                    reason="the packed-instruction names checked are x86's")
+def test_the_lane_loops_compile_to_packed_instructions():
+    """The dynamics of one RK4 stage for a block (the hot loop): packed multiplies and adds
+    (``vmulpd``/``mulpd`` on xmm, ymm or zmm registers), with the packed sine and cosine too."""
+
+    @njit(cache=False)
+    def stage(S, nl, tt, fast):
+        _lanes._accel(S, nl, tt, fast)
+
+    S = np.random.default_rng(0).uniform(0.5, 1.5, _lanes._N_ROWS * _lanes.LANES)
+    stage(S, _lanes.LANES, 0.1, True)
+    asm = stage.inspect_asm(stage.signatures[0])
+    packed = re.findall(r"\b(v?(?:mul|add|sub|div)pd)\b", asm)
+    assert len(packed) >= 50, packed[:10]
