@@ -225,11 +225,14 @@ def _accel(S, nl, tt, fast):
             x1 = S[_at(_R_PX1, lane)]
             x2 = S[_at(_R_PX2, lane)]
             x12 = x1 + x2
+            s1, c1 = VM.sincos(x1)
             s2, c2 = VM.sincos(x2)
-            S[_at(_R_COS1, lane)] = VM.sincos(x1)[1]
+            S[_at(_R_COS1, lane)] = c1
             S[_at(_R_COS2, lane)] = c2
             S[_at(_R_SIN2, lane)] = s2
-            S[_at(_R_COS12, lane)] = VM.sincos(x12)[1]
+            # cos(q1 + q2) by the addition theorem: two sincos instead of three (the error
+            # stays within a few units of 2^-53 absolute, as the term it feeds needs).
+            S[_at(_R_COS12, lane)] = c1 * c2 - s1 * s2
             S[_at(_R_BIG, lane)] = (1.0 if abs(x1) > VM.MAX_ARG or abs(x2) > VM.MAX_ARG
                                     or abs(x12) > VM.MAX_ARG else 0.0)
         big = 0.0
@@ -460,8 +463,12 @@ def _accumulate(S, nl, macc, wacc, k, t, dt, rq1, rq2, after_lo, wbounds):
             if after:
                 macc[LP.A_AFTER_SUM * 2 * LANES + at] += e * e
                 macc[LP.A_AFTER_COUNT * 2 * LANES + at] += 1.0
-            for w in range(wbounds.shape[0]):
-                if t >= wbounds[w, 0] and t <= wbounds[w, 1]:
+        # The windows hold for every lane or none (one time grid): a loop of their own, so
+        # that the loop above has no inner loop and stays packed.
+        for w in range(wbounds.shape[0]):
+            if t >= wbounds[w, 0] and t <= wbounds[w, 1]:
+                for lane in range(nl):
+                    e = rq - S[_at(_R_X1 + i, lane)]
                     wacc[((w * 2) * 2 + i) * LANES + lane] += e * e
                     wacc[((w * 2 + 1) * 2 + i) * LANES + lane] += 1.0
 
