@@ -126,10 +126,13 @@ def test_the_thread_count_does_not_change_the_lanes_numbers():
 
 def test_fast_lanes_agree_with_the_serial_run_to_the_last_digits():
     """Packed trigonometry differs from the C library's by at most one unit in the last place
-    (test below); the closed loop carries that into the metrics. 200 runs of the paper's
-    15 s Monte Carlo differed by at most 4e-8 relative (``tau_total_variation``, whose sample
-    to sample differences cancel the most); over 1.2 s the bound 1e-6 leaves room and still
-    fails on any real error (a wrong sign or coefficient changes the metrics by percents)."""
+    (test below); the closed loop carries that into the metrics and, over long runs, amplifies
+    it where a last-bit difference flips the adaptive law's ``sgn(|s| - Delta)`` at a sample.
+    Over these 1.2 s the largest relative difference measured was 1.1e-11
+    (``tau_total_variation``, whose sample-to-sample differences cancel the most); the bound
+    1e-9 leaves a factor 100 and fails on any real error (a wrong sign or coefficient changes
+    the metrics by percents). Over 15 s it grows to 1e-3 - 2e-2 in a few of 200 runs (median
+    1e-9): ``benchmarks/RESULTS.md``."""
     fast = paper.monte_carlo(1, "antsm", 16, duration=1.2, lanes="fast")
     runs = paper.monte_carlo(1, "antsm", 16, duration=1.2, lanes=False)
     assert fast.settings["lanes"] == "fast"
@@ -137,7 +140,7 @@ def test_fast_lanes_agree_with_the_serial_run_to_the_last_digits():
         x, y = fast[name], runs[name]
         assert np.array_equal(np.isnan(x), np.isnan(y)), name
         ok = ~np.isnan(y)
-        np.testing.assert_allclose(x[ok], y[ok], rtol=1e-6, atol=0.0, err_msg=name)
+        np.testing.assert_allclose(x[ok], y[ok], rtol=1e-9, atol=0.0, err_msg=name)
     assert not all(np.array_equal(fast[name], runs[name], equal_nan=True) for name in METRICS)
     assert list(fast.status) == list(runs.status)
 

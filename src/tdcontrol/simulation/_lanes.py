@@ -20,9 +20,12 @@ What the layout needs, and why the code looks as it does:
   the loop into straight vector code. A block of fewer runs is padded with copies of its first
   run whose results are dropped.
 * ``sin``, ``cos`` and ``pow`` are calls into the C library, which has no vector form that
-  numba can use without Intel's SVML (the numba build here reports none), and a vector
-  library's last bits would differ from the serial run's. They sit in their own small lane
-  loops, so that the arithmetic around them still vectorises.
+  numba can use without Intel's SVML (the llvmlite wheels on PyPI are built without it;
+  ``numba -s`` reports SVML not operational even with Intel's runtime installed), and a vector
+  library's last bits would differ from the serial run's anyway. They sit in their own small
+  lane loops, so that the arithmetic around them still vectorises. With ``fast`` the sines and
+  cosines are :func:`._vecmath.sincos`, arithmetic that packs (not bit for bit; ``pow`` stays
+  the C library's).
 * The reference ``q_d, dq_d, ddq_d`` and the stage times are the same for every run of a batch
   and are read once per sample for all lanes.
 * Only the metrics are kept (a batch that asks for series takes the per-run path), accumulated

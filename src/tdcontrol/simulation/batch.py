@@ -5,7 +5,9 @@ and differ in anything else that is a number: plant parameters (the payload mass
 controller gains, initial state, disturbance amplitude and phase, and the noise seed. They run
 in parallel across runs (numba ``prange``, one run per thread at a time), each through the very
 loop body that :func:`tdcontrol.simulate` uses, so run ``r`` of a batch gives the numbers of the
-serial ``simulate`` call with the same inputs, whatever the number of threads.
+serial ``simulate`` call with the same inputs, whatever the number of threads. Batches of the
+two-link arm run instead eight runs at a time in SIMD lanes (:mod:`._lanes`), with the same
+numbers bit for bit by default (``lanes=``).
 
 By default a batch keeps, per run and per joint, the metrics of :func:`tdcontrol.metrics.summary`
 accumulated sample by sample inside the compiled loop, so its memory does not grow with the
@@ -496,8 +498,10 @@ def simulate_batch(plant, controller, trajectory: Trajectory, *, duration: float
             runs, else run by run. ``"exact"`` (or True): in those lanes, ParameterError naming
             what prevents it. ``"fast"``: in lanes with sine and cosine in packed arithmetic
             (:mod:`tdcontrol.simulation._vecmath`, within one unit in the last place of the C
-            library's), several times faster; the metrics then differ from the serial run's
-            in the last digits. False: run by run through the serial loop.
+            library's), about 1.5x faster than the exact lanes; not bit for bit: the metrics
+            differ from the serial run's in the last digits, and over long runs a last-bit
+            difference that flips the adaptive law's ``sgn(|s| - Delta)`` sends a run on its
+            own path (``benchmarks/RESULTS.md``). False: run by run through the serial loop.
 
     Returns:
         A :class:`BatchResult`. A run that diverges is reported in its ``status`` and
