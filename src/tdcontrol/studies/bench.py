@@ -430,20 +430,23 @@ def bench_batch(n_runs: int, duration: float, c_source: str | None, log,
         for _ in range(rounds):  # interleaved: C, batch, C, batch, ...
             for threads in counts:
                 for _, mode in _BATCH_MODES:
+                    cpu = time.process_time()
                     c_s = float(_timeit(run_c, 2).min()) if lib is not None else math.nan
+                    c_cpu = (time.process_time() - cpu) / 2
+                    cpu = time.process_time()
                     start = time.perf_counter()
                     last[mode] = paper.monte_carlo(1, "antsm", n_runs, seed=0,
                                                    duration=duration, threads=threads,
                                                    lanes=mode)
-                    pairs[(mode, threads)].append((time.perf_counter() - start, c_s))
+                    pairs[(mode, threads)].append((time.perf_counter() - start, c_s,
+                                                   time.process_time() - cpu, c_cpu))
     if lib is None:
         out["c_skipped"] = why
     lines = []
     for label, mode in _BATCH_MODES:
         rows = {}
         for threads in counts:
-            walls = np.array([w for w, _ in pairs[(mode, threads)]])
-            c_s = np.array([c for _, c in pairs[(mode, threads)]])
+            walls, c_s, cpus, c_cpus = np.array(pairs[(mode, threads)]).T
             # n_runs C runs on ``threads`` cores, perfectly parallel.
             ideal = n_runs * c_s * scale / threads
             row = {"seconds_min": float(walls.min()), "seconds_median": float(np.median(walls)),
@@ -451,13 +454,18 @@ def bench_batch(n_runs: int, duration: float, c_source: str | None, log,
                    "c_single_ms_min": float(c_s.min() * 1e3),
                    "ratio_median_of_pairs": float(np.median(walls / ideal)),
                    "ratio_min_min": float(walls.min() / ideal.min()),
+                   # Processor time, all threads' together, over that of n_runs C runs: what
+                   # the runs cost whatever else the machine runs.
+                   "cpu_ratio_median_of_pairs": float(np.median(cpus / (n_runs * c_cpus
+                                                                        * scale))),
                    "all_rounds_s": walls.tolist()}
             rows[threads] = row
             lines.append(f"  {label:12s} {threads} thr: {row['seconds_min']:.2f} s min "
                          f"({row['runs_per_s']:.1f} runs/s); vs {n_runs} x C "
                          f"({row['c_single_ms_min']:.1f} ms) / {threads} cores: ratio "
                          f"{row['ratio_median_of_pairs']:.2f} median of pairs, "
-                         f"{row['ratio_min_min']:.2f} min/min")
+                         f"{row['ratio_min_min']:.2f} min/min; processor time "
+                         f"{row['cpu_ratio_median_of_pairs']:.2f}x C's")
         out["modes"][label] = rows
     base = last[False]
     out["exact_identical"] = _metric_difference(last["exact"], base) == 0.0
