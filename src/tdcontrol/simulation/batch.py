@@ -698,7 +698,7 @@ def _lane_mode(own: str, lanes) -> str | None:
     """``lanes=`` as ``None`` (automatic), ``"exact"``, ``"fast"`` or ``""`` (off)."""
     if lanes is None:
         return None
-    if lanes is True or lanes is False:
+    if isinstance(lanes, bool | np.bool_):
         return "exact" if lanes else ""
     if isinstance(lanes, str) and lanes in ("exact", "fast"):
         return lanes
