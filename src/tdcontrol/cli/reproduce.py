@@ -105,15 +105,34 @@ def _run_reproduce(args) -> int:
     wall = st.wall_time + sum(s.wall_time for s in robot_sets)
     say(args, f"{runs} runs simulated in {wall:.1f} s, {elapsed:.1f} s in all; report: "
           f"{args.out / 'report.html'}")
+    say(args, _timing_line(st.timings))
     emit(args, {"command": "reproduce", "out": args.out, "runs": runs_doc,
                 "verdicts": {str(c["id"]): {k: vd["verdict"] for k, vd in c["verdicts"].items()}
                              for c in st.claims["claims"]},
                 "claims": args.out / "claims.json",
                 "robots": [_robot_doc(ss) for ss in robot_sets],
-                "report": args.out / "report.html", "wall_time_s": elapsed})
+                "report": args.out / "report.html", "wall_time_s": elapsed,
+                "timings_s": st.timings})
     for line in diverged:
         say(args, f"{PROG}: warning: diverged: {line}", file=sys.stderr)
     return EXIT_DIVERGED if diverged else EXIT_OK
+
+
+def _timing_line(timings) -> str:
+    """Where the time went: simulation, the sets' figures and files, the report [s]."""
+    processes = timings.get("processes", 1)
+    where = "serially" if processes == 1 else f"by {processes} processes side by side"
+    parts = [f"simulation {timings['simulate']:.1f} s"]
+    if "robots" in timings:
+        parts.append(f"robots {timings['robots']:.1f} s")
+    inner = f"figures {timings['figures']:.1f} s, files {timings['files']:.1f} s"
+    if "task_space" in timings:
+        inner += f", task space {timings['task_space']:.1f} s"
+    parts.append(f"sets written {where} in {timings['sets']:.1f} s ({inner}"
+                 + (", summed over the processes)" if processes > 1 else ")"))
+    parts.append(f"claims and metrics.csv {timings['claims']:.2f} s")
+    parts.append(f"report {timings['report']:.2f} s")
+    return "time: " + "; ".join(parts)
 
 
 def _robot_rows(scenario_sets) -> tuple[list, list, list]:

@@ -69,6 +69,7 @@ from .. import _atomic
 from .. import _validate as v
 from ..errors import ParameterError, ParameterTypeError
 from .decimate import decimate
+from .layout import LEGEND_TOP, fixed_layout
 
 __all__ = [
     "STYLE",
@@ -234,8 +235,11 @@ def _finish_axis(ax, ylabel: str, title: str, xlabel: bool) -> None:
         ax.ticklabel_format(axis="y", style="plain", useOffset=False)
 
 
-def _new_figure(width: float, height: float, dpi: int) -> Figure:
-    fig = Figure(figsize=(width, height), dpi=dpi, layout="constrained")
+def _new_figure(width: float, height: float, dpi: int,
+                layout: str | None = "constrained") -> Figure:
+    """An empty figure on an Agg canvas; ``layout=None`` for the figures that place their
+    panels with :func:`~tdcontrol.plotting.layout.fixed_layout`."""
+    fig = Figure(figsize=(width, height), dpi=dpi, layout=layout)
     FigureCanvasAgg(fig)
     return fig
 
@@ -284,7 +288,7 @@ def case_figure(results: Mapping, case: int | None = None, *, title: str | None 
                    for res in results.values())
     if not adaptive:  # no K_hat panel for runs without an adaptive gain
         height = height * 4.0 / 5.0
-    fig = _new_figure(width, height, dpi)
+    fig = _new_figure(width, height, dpi, layout=None)
     # Twice the pixel width of the whole figure: at least two columns per pixel of a panel.
     columns = 2 * int(width * dpi)
     grid = fig.add_gridspec(5 if adaptive else 4, n)
@@ -300,7 +304,8 @@ def case_figure(results: Mapping, case: int | None = None, *, title: str | None 
             ax = fig.add_subplot(grid[r, j], sharex=axes.get(("tracking", 0)))
             axes[(kind, j)] = ax
             if kind == "tracking":
-                ax.plot(first.t, np.rad2deg(first.q_d[:, j]), **_REFERENCE, zorder=10)
+                ax.plot(*decimate(first.t, np.rad2deg(first.q_d[:, j]), columns), **_REFERENCE,
+                        zorder=10)
             series = [(name, _panel_series(kind, results[name], j)) for name in order]
             series = [(name, y) for name, y in series if y is not None]
             smoothed = {}
@@ -343,7 +348,7 @@ def case_figure(results: Mapping, case: int | None = None, *, title: str | None 
         axes[("torque", j)].set_xlabel("time $t$ [s]", fontsize=9)
     if title is None and case is not None:
         title = f"Case {case}"
-    _legend(fig, axes[("tracking", 0)], title)
+    fixed_layout(fig, grid, _legend(fig, axes[("tracking", 0)], title))
     return fig
 
 
@@ -437,6 +442,8 @@ def _gain_panel(ax, results, order, styles, n) -> None:
         if not np.isfinite(K).any():
             continue
         for j in range(n):
+            # Every sample: the dashes of a line follow its length, which decimating a noisy
+            # signal shortens, so a decimated dashed line would look different.
             ax.plot(res.t, K[:, j], color=styles[name]["color"], ls=dashes[j % 4], lw=1.0,
                     alpha=_ALPHA, label=f"{styles[name]['label']}, joint {j + 1}")
         drawn = True
@@ -463,27 +470,36 @@ def _gain_panel(ax, results, order, styles, n) -> None:
         _empty_note(ax, "no adaptive gain: none of these controllers adapts $\\hat K$")
 
 
-def _legend(fig, ax, title: str | None) -> None:
+def _legend(fig, ax, title: str | None):
     # Reference first, then the controllers with the proposed one first: the reverse of the
     # drawing order. The figure title heads the legend so that the two cannot overlap.
     handles, labels = ax.get_legend_handles_labels()
     pairs = list(zip(handles, labels, strict=True))
     ref = [p for p in pairs if p[1] == _REFERENCE["label"]]
     rest = [p for p in pairs if p[1] != _REFERENCE["label"]][::-1]
-    _figure_legend(fig, ref + rest, title)
+    return _figure_legend(fig, ref + rest, title)
 
 
-def _figure_legend(fig, pairs, title: str | None, ncol: int = 5) -> None:
-    """A legend of ``(handle, label)`` pairs above the panels, headed by the figure title."""
+def _figure_legend(fig, pairs, title: str | None, ncol: int = 5):
+    """A legend of ``(handle, label)`` pairs above the panels, headed by the figure title;
+    returned. On a figure without a layout engine it hangs ``LEGEND_TOP`` below the top edge
+    (:func:`~tdcontrol.plotting.layout.fixed_layout` puts the panels below it)."""
     if title:
         # About 9 characters per inch at this size: wrap rather than clip a long title.
         width = max(40, int(fig.get_figwidth() * 8.5))
         title = "\n".join(textwrap.fill(line, width) for line in title.splitlines())
-    legend = fig.legend([p[0] for p in pairs], [p[1] for p in pairs],
-                        loc="outside upper center", ncol=min(len(pairs), ncol), fontsize=9,
+    if fig.get_layout_engine() is None:
+        place = {"loc": "upper center",
+                 "bbox_to_anchor": (0.5, 1.0 - LEGEND_TOP / fig.get_figheight()),
+                 "borderaxespad": 0.0}
+    else:
+        place = {"loc": "outside upper center"}
+    legend = fig.legend([p[0] for p in pairs], [p[1] for p in pairs], **place,
+                        ncol=min(len(pairs), ncol), fontsize=9,
                         frameon=False, title=title, alignment="center",
                         title_fontproperties={"size": 12, "weight": "bold"})
     legend.get_title().set_multialignment("center")
+    return legend
 
 
 def _check_windows(owner: str, windows) -> list:
@@ -543,7 +559,8 @@ def zoom_figure(results: Mapping, windows, *, title: str | None = None,
     n = _common_joints(owner, results)
     styles = _styles(results)
     order = _drawing_order(results, styles)
-    fig = _new_figure(width, height or 3.3 * len(wins) + 0.8, dpi)
+    fig = _new_figure(width, height or 3.3 * len(wins) + 0.8, dpi, layout=None)
+    columns = 2 * int(width * dpi)  # at least two columns per pixel of a panel
     grid = fig.add_gridspec(len(wins), n)
     letters = _panel_letters()
     first_ax = None
@@ -551,7 +568,7 @@ def zoom_figure(results: Mapping, windows, *, title: str | None = None,
         for j in range(n):
             ax = fig.add_subplot(grid[r, j])
             first_ax = first_ax or ax
-            _window_errors(ax, results, order, styles, j, t0, t1, owner, r)
+            _window_errors(ax, results, order, styles, j, t0, t1, owner, r, columns)
             ax.set_xlim(t0, t1)
             ax.axhline(0.0, color="0.5", lw=0.6, zorder=0)
             phase = window_names[r] if window_names is not None else label
@@ -559,7 +576,7 @@ def zoom_figure(results: Mapping, windows, *, title: str | None = None,
             if phase:
                 head += f" ({phase})"
             _finish_axis(ax, f"$e_{j + 1}$ [deg]", head, xlabel=r == len(wins) - 1)
-    _legend(fig, first_ax, title)
+    fixed_layout(fig, grid, _legend(fig, first_ax, title))
     return fig
 
 
@@ -671,11 +688,12 @@ def _torque_limit(ax, limit: float, series) -> str | None:
 
 
 def _joint_signal(ax, kind: str, results, order, styles, j: int, smooth, smooth_window: float,
-                  startup: float | None) -> tuple[list, list]:
-    """Draw joint ``j``'s ``kind`` signal of every run.
+                  startup: float | None, columns: int) -> tuple[list, list]:
+    """Draw joint ``j``'s ``kind`` signal of every run, decimated to ``columns`` time columns.
 
     Returns:
-        The curves drawn ``[(t, y), ...]`` and the notes for the panel.
+        The curves drawn ``[(t, y), ...]`` (every sample, for fitting the view) and the notes
+        for the panel.
     """
     unit = _JOINT_COLUMNS[kind][2]
     series = [(name, _panel_series(kind, results[name], j)) for name in order]
@@ -695,7 +713,7 @@ def _joint_signal(ax, kind: str, results, order, styles, j: int, smooth, smooth_
     drawn = [(name, smoothed.get(name, y)) for name, y in series]
     stack = _stacking(drawn)
     for name, y in drawn:
-        _line(ax, results[name].t, y, styles[name], stack[name])
+        _line(ax, *decimate(results[name].t, y, columns), styles[name], stack[name])
         curves.append((results[name].t, y))
     notes = []
     if smoothed:
@@ -709,8 +727,9 @@ def _joint_signal(ax, kind: str, results, order, styles, j: int, smooth, smooth_
     return curves, notes
 
 
-def _joint_gain(ax, results, order, styles, j: int) -> bool:
-    """Draw joint ``j``'s ``K_hat`` of every adaptive run and its bounds; True if any."""
+def _joint_gain(ax, results, order, styles, j: int, columns: int) -> bool:
+    """Draw joint ``j``'s ``K_hat`` of every adaptive run (decimated to ``columns`` time
+    columns) and its bounds; True if any."""
     bounds = set()
     drawn = False
     for name in order:
@@ -718,7 +737,7 @@ def _joint_gain(ax, results, order, styles, j: int) -> bool:
         K = np.asarray(res.K_hat, dtype=float)[:, j]
         if not np.isfinite(K).any():
             continue
-        _line(ax, res.t, K, styles[name], 2.0 + 0.1 * order.index(name))
+        _line(ax, *decimate(res.t, K, columns), styles[name], 2.0 + 0.1 * order.index(name))
         drawn = True
         ctrl = getattr(res, "settings", {}).get("controller", {})
         for key in ("K_min", "K_max"):
@@ -804,7 +823,8 @@ def joint_overview_figure(results: Mapping, *, title: str | None = None, torque_
         columns.append("tde")
     if any(np.isfinite(np.asarray(res.K_hat, dtype=float)).any() for res in results.values()):
         columns.append("gain")
-    fig = _new_figure(width, height or 1.0 + 1.75 * n, dpi)
+    fig = _new_figure(width, height or 1.0 + 1.75 * n, dpi, layout=None)
+    columns = 2 * int(width * dpi)  # at least two columns per pixel of a panel
     grid = fig.add_gridspec(n, len(columns))
     first = None
     bounded = limit_in_view = False
@@ -814,10 +834,10 @@ def joint_overview_figure(results: Mapping, *, title: str | None = None, torque_
             first = first or ax
             curves, notes = [], []
             if kind == "gain":
-                bounded |= _joint_gain(ax, results, order, styles, j)
+                bounded |= _joint_gain(ax, results, order, styles, j, columns)
             else:
                 curves, notes = _joint_signal(ax, kind, results, order, styles, j, smooth,
-                                              smooth_window, startup)
+                                              smooth_window, startup, columns)
                 if kind == "torque" and limit is not None:
                     note = _torque_limit(ax, float(limit[j]), curves)
                     notes += [note] if note else []
@@ -836,7 +856,7 @@ def joint_overview_figure(results: Mapping, *, title: str | None = None, torque_
         pairs.append((Line2D([], [], **_LIMIT), "torque limit"))
     if bounded:
         pairs.append((Line2D([], [], **_BOUND), "$K_{min}$, $K_{max}$"))
-    _figure_legend(fig, pairs, title, ncol=4)
+    fixed_layout(fig, grid, _figure_legend(fig, pairs, title, ncol=4))
     return fig
 
 
@@ -894,14 +914,16 @@ def joint_zoom_figure(results: Mapping, windows, *, title: str | None = None,
     n = _common_joints(owner, results)
     styles = _styles(results)
     order = _drawing_order(results, styles)
-    fig = _new_figure(width or 0.9 + 3.4 * len(wins), height or 1.0 + 1.55 * n, dpi)
+    fig = _new_figure(width or 0.9 + 3.4 * len(wins), height or 1.0 + 1.55 * n, dpi,
+                      layout=None)
+    columns = 2 * int(fig.get_figwidth() * dpi)  # at least two columns per pixel of a panel
     grid = fig.add_gridspec(n, len(wins))
     tops = {}
     for j in range(n):
         for c, (label, t0, t1) in enumerate(wins):
             ax = fig.add_subplot(grid[j, c], sharex=tops.get(c))
             tops.setdefault(c, ax)
-            _window_errors(ax, results, order, styles, j, t0, t1, owner, c)
+            _window_errors(ax, results, order, styles, j, t0, t1, owner, c, columns)
             ax.set_xlim(t0, t1)
             ax.axhline(0.0, color="0.5", lw=0.6, zorder=0)
             # An event on a window's edge would hide under the spine: only those inside.
@@ -917,7 +939,7 @@ def joint_zoom_figure(results: Mapping, windows, *, title: str | None = None,
                 ax.tick_params(labelbottom=False)
     pairs = _controller_handles(order, styles) + _event_handles(
         [(lab, te) for lab, te in events if any(t0 < te < t1 for _, t0, t1 in wins)])
-    _figure_legend(fig, pairs, title, ncol=3)
+    fixed_layout(fig, grid, _figure_legend(fig, pairs, title, ncol=3))
     return fig
 
 
@@ -947,8 +969,9 @@ def save_figure(fig: Figure, path, formats: Sequence[str] = ("png",)) -> list[Pa
     return written
 
 
-def _window_errors(ax, results, order, styles, j, t0, t1, owner, index) -> None:
-    """Draw joint ``j``'s tracking error [deg] of every run inside the window ``[t0, t1]``."""
+def _window_errors(ax, results, order, styles, j, t0, t1, owner, index, columns: int) -> None:
+    """Draw joint ``j``'s tracking error [deg] of every run inside the window ``[t0, t1]``,
+    decimated to ``columns`` time columns (:func:`~tdcontrol.plotting.decimate.decimate`)."""
     drawn = []
     for name in order:
         t = np.asarray(results[name].t)
@@ -958,15 +981,25 @@ def _window_errors(ax, results, order, styles, j, t0, t1, owner, index) -> None:
             drawn.append((name, t[keep], np.rad2deg(results[name].error[keep, j])))
     stack = _stacking([(name, y) for name, _, y in drawn])
     for name, t, y in drawn:
-        _line(ax, t, y, styles[name], stack[name])
+        _line(ax, *decimate(t, y, columns), styles[name], stack[name])
     if not drawn:
         raise ParameterError(f"{owner}.windows[{index}] = ({t0:g}, {t1:g}) s selects no sample "
                              "of any run", owner=owner, name="windows")
 
 
+#: zlib level of the PNG files: level 3 takes half the time of the default 6 for files about
+#: 5 % larger (a nine-panel overview: 356 instead of 340 KB).
+_PNG_COMPRESSION = 3
+
+
+def _savefig(fig: Figure, fh, fmt: str) -> None:
+    extra = {"pil_kwargs": {"compress_level": _PNG_COMPRESSION}} if fmt == "png" else {}
+    fig.savefig(fh, format=fmt, metadata=_metadata(fmt), **extra)
+
+
 def _atomic_savefig(fig: Figure, target: Path, fmt: str) -> None:
     with _atomic.atomic_path(target) as tmp, open(tmp, "xb") as fh:
-        fig.savefig(fh, format=fmt, metadata=_metadata(fmt))
+        _savefig(fig, fh, fmt)
 
 
 def _metadata(fmt: str) -> dict | None:
@@ -981,5 +1014,5 @@ def _metadata(fmt: str) -> dict | None:
 def png_bytes(fig: Figure) -> bytes:
     """The figure as PNG bytes (for embedding, e.g. base64 in an HTML report)."""
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", metadata=_metadata("png"))
+    _savefig(fig, buf, "png")
     return buf.getvalue()

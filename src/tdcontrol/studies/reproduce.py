@@ -167,6 +167,11 @@ class Study:
         robots: the robot scenarios' :class:`ScenarioSet` s (empty unless asked for).
         task_robots: the task-space scenarios' sets
             (:class:`~tdcontrol.studies.task_space.TaskScenarioSet`, with ``robots``).
+        timings: where the time of :func:`reproduce` went [s]: ``"simulate"`` (the paper's
+            cases), ``"robots"`` (the robot and task-space scenarios, with ``robots``), the
+            phases of :func:`write_study` (``"sets"``, ``"figures"``, ``"files"``,
+            ``"claims"``, ``"report"``, ...; see its ``timings``) and ``"total"``; empty
+            for a study that was not written by :func:`reproduce`.
     """
 
     sets: tuple
@@ -178,6 +183,7 @@ class Study:
     wall_time: float = 0.0
     robots: tuple = ()
     task_robots: tuple = ()
+    timings: dict = field(default_factory=dict)
 
     def set(self, key: str) -> RunSet:
         for s in self.sets:
@@ -337,20 +343,25 @@ def _png(fig, written, plotting) -> bytes:
     return plotting.png_bytes(fig)
 
 
-def _write_set(out: Path, document: dict, results: Mapping, *, key: str, formats,
-               figure_controllers, titles: tuple[str, str], draw_overview, zoom_windows,
-               draw_zoom) -> dict:
+def _write_set(out: Path, make_document: Callable[[], dict], results: Mapping, *, key: str,
+               formats, figure_controllers, titles: tuple[str, str], draw_overview,
+               zoom_windows, draw_zoom) -> dict:
     """The one writer of a set of runs, paper case or robot scenario: ``metrics.json``,
     ``metrics.csv``, ``results/*.npz``, the overview figure and, when some drawn run reaches
     a zoom window, the zoom figure.
 
-    ``draw_overview(drawn, title)`` and ``draw_zoom(drawn, windows, title)`` make the figures;
-    ``zoom_windows`` is a sequence of ``(t0, t1)`` or a mapping label -> ``(t0, t1)``.
+    ``make_document()`` computes the metrics document; ``draw_overview(drawn, title)`` and
+    ``draw_zoom(drawn, windows, title)`` make the figures; ``zoom_windows`` is a sequence of
+    ``(t0, t1)`` or a mapping label -> ``(t0, t1)``. The paths returned carry ``timings``:
+    seconds spent on the ``files`` (metrics and results) and on the ``figures``.
     """
     from .. import plotting
 
+    start = time.perf_counter()
+    document = make_document()
     paths = documents.write_numbers(out, document, results)
     paths["document"] = document
+    files_done = time.perf_counter()
     drawn = _drawn(results, figure_controllers)
     note = _diverged_note(drawn)
     fig = draw_overview(drawn, titles[0] + note)
@@ -369,6 +380,8 @@ def _write_set(out: Path, document: dict, results: Mapping, *, key: str, formats
         fig = draw_zoom(drawn, wins, titles[1] + note)
         paths["figures"]["zoom"] = plotting.save_figure(fig, out / f"{key}-zoom", formats)
         paths["png"]["zoom"] = _png(fig, paths["figures"]["zoom"], plotting)
+    paths["timings"] = {"files": files_done - start,
+                        "figures": time.perf_counter() - files_done}
     return paths
 
 
@@ -391,7 +404,8 @@ def write_run_set(run_set: RunSet, directory, *, formats: Sequence[str] = ("png"
     Returns:
         ``{"metrics": path, "csv": path, "results": {name: path}, "figures": {"overview":
         [paths], "zoom": [paths]}, "png": {"overview": bytes, "zoom": bytes},
-        "document": dict}``.
+        "document": dict, "timings": {"files": s, "figures": s}}`` (seconds spent on the
+        metrics and results files and on the figures).
     """
     from .. import plotting
 
@@ -411,7 +425,8 @@ def write_run_set(run_set: RunSet, directory, *, formats: Sequence[str] = ("png"
         return plotting.zoom_figure(drawn, wins, title=text, window_names=names)
 
     return _write_set(
-        Path(directory), metrics_document(run_set, settings=settings), run_set.results,
+        Path(directory), lambda: metrics_document(run_set, settings=settings),
+        run_set.results,
         key=run_set.key, formats=formats, figure_controllers=figure_controllers,
         titles=(over_title, zoom_title),
         draw_overview=lambda drawn, text: plotting.case_figure(drawn, case=run_set.case,
@@ -600,7 +615,7 @@ def write_scenario_set(scenario_set: ScenarioSet, directory, *,
     tp = ss.payload_time
     events = {"payload picked up": tp} if tp is not None else None
     return _write_set(
-        Path(directory), scenario_document(ss, settings=settings), ss.results,
+        Path(directory), lambda: scenario_document(ss, settings=settings), ss.results,
         key=key or ss.name, formats=formats, figure_controllers=figure_controllers,
         titles=(over_title, zoom_title),
         draw_overview=lambda drawn, text: plotting.joint_overview_figure(
@@ -668,17 +683,44 @@ def _task_entry(task_set, paths: Mapping, out) -> dict:
     return {"name": task_set.name, "document": paths["document"], "figure": figure}
 
 
+def _write_item(item, out: Path, formats) -> dict:
+    """Write one set of a study (a paper case, a robot or a task-space scenario) under
+    ``out``; the paths returned carry ``timings`` (seconds per phase)."""
+    if isinstance(item, RunSet):
+        return write_run_set(item, out / item.key, formats=formats)
+    if isinstance(item, ScenarioSet):
+        return write_scenario_set(item, out / item.name, formats=formats)
+    from .task_space import write_task_scenario_set
+
+    start = time.perf_counter()
+    paths = write_task_scenario_set(item, out / item.name, formats=formats)
+    paths["timings"] = {"task_space": time.perf_counter() - start}
+    return paths
+
+
 def write_study(study: Study, out, *, formats: Sequence[str] = ("png",),
-                progress: Progress | None = None) -> dict:
+                progress: Progress | None = None, workers: int | None = None) -> dict:
     """Write every artefact of ``study`` under ``out`` (layout in the module docstring).
+
+    The sets are written side by side in forked worker processes, one per available CPU
+    (``workers`` caps them; 1 writes serially), where forking is safe
+    (:func:`tdcontrol.studies._forked.fork_unsafe_reason`: Linux and the BSDs, no other
+    Python thread running, no numba thread pool that is not fork-safe); serially otherwise.
+    The files are the same either way.
 
     Returns:
         ``{"sets": {key: paths of write_run_set}, "robots": {scenario: paths of
         write_scenario_set}, "task_robots": {scenario: paths of write_task_scenario_set}
         (with task-space scenarios), "claims": path, "metrics_csv": path, "report_md": path,
-        "report_html": path}``.
+        "report_html": path, "timings": {...}}``; ``timings`` holds the seconds spent writing
+        the sets (``"sets"``, wall time), within them on ``"figures"`` and ``"files"``
+        (metrics and results; both summed over the sets, so more than ``"sets"`` when the
+        sets are written in parallel), on the task-space sets (``"task_space"``), on the
+        study's own ``"claims"`` and ``metrics.csv`` and on the ``"report"``, and the
+        number of ``"processes"`` that wrote the sets.
     """
     from . import report
+    from ._forked import run_tasks
 
     formats = tuple(dict.fromkeys(formats))
     if not formats:
@@ -686,28 +728,40 @@ def write_study(study: Study, out, *, formats: Sequence[str] = ("png",),
                              owner="study", name="formats")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    written = {"sets": {}, "robots": {}}
-    rows = []
-    keys = [rs.key for rs in study.sets] + [ss.name for ss in study.robots]
-    total = len(keys)
-    for i, item in enumerate((*study.sets, *study.robots)):
-        if progress is not None:
-            progress("write", i, total, keys[i])
-        if isinstance(item, ScenarioSet):
-            paths = written["robots"][item.name] = write_scenario_set(
-                item, out / item.name, formats=formats)
-        else:
-            paths = written["sets"][item.key] = write_run_set(item, out / item.key,
-                                                              formats=formats)
-        rows += documents.metrics_rows(paths["document"])
-        if progress is not None:
-            progress("write", i + 1, total, keys[i])
-    if study.task_robots:
-        from .task_space import write_task_scenario_set
+    items = (*study.sets, *study.robots, *study.task_robots)
+    keys = [getattr(item, "key", None) or item.name for item in items]
+    total = len(items)
+    finished = []
 
-        written["task_robots"] = {ts.name: write_task_scenario_set(ts, out / ts.name,
-                                                                   formats=formats)
-                                  for ts in study.task_robots}
+    def written_one(i):
+        finished.append(i)
+        if progress is not None:
+            progress("write", len(finished), total, keys[i])
+
+    if progress is not None and total:
+        progress("write", 0, total, keys[0])
+    start = time.perf_counter()
+    parts, processes = run_tasks(lambda i: _write_item(items[i], out, formats), total,
+                                 workers=workers, on_done=written_one)
+    timings = {"sets": time.perf_counter() - start, "figures": 0.0, "files": 0.0}
+    for paths in parts:
+        for phase, seconds in paths.pop("timings").items():
+            timings[phase] = timings.get(phase, 0.0) + seconds
+    timings["processes"] = processes
+    written = {"sets": {}, "robots": {}}
+    if study.task_robots:
+        written["task_robots"] = {}
+    rows = []
+    for item, paths in zip(items, parts, strict=True):
+        if isinstance(item, RunSet):
+            written["sets"][item.key] = paths
+        elif isinstance(item, ScenarioSet):
+            written["robots"][item.name] = paths
+        else:
+            written["task_robots"][item.name] = paths
+            continue
+        rows += documents.metrics_rows(paths["document"])
+    start = time.perf_counter()
     written["metrics_csv"] = out / "metrics.csv"
     documents.write_csv(written["metrics_csv"], rows)
     written["claims"] = out / "claims.json"
@@ -720,18 +774,23 @@ def write_study(study: Study, out, *, formats: Sequence[str] = ("png",),
     stamp = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
     _atomic.write_text(written["claims"], documents.dump_json(claims_file(
         study.claims, version=__version__, settings=settings, written_at=stamp)))
+    timings["claims"] = time.perf_counter() - start
+    start = time.perf_counter()
     md, html = report.render(report_document(study, written, out), out)
     written["report_md"] = out / "report.md"
     written["report_html"] = out / "report.html"
     _atomic.write_text(written["report_md"], md)
     _atomic.write_text(written["report_html"], html)
+    timings["report"] = time.perf_counter() - start
+    written["timings"] = timings
     return written
 
 
 def reproduce(out="tdcontrol-results", *, cases: Sequence[int] = paper.CASES,
               noise_variants: Sequence[str] = ("A", "B"), formats: Sequence[str] = ("png",),
               controllers: Sequence[str] = STUDY_CONTROLLERS, duration: float | None = None,
-              seed: int = 0, robots: bool = False, progress: Progress | None = None) -> Study:
+              seed: int = 0, robots: bool = False, progress: Progress | None = None,
+              workers: int | None = None) -> Study:
     """Run the paper's study and write all its artefacts under ``out``.
 
     Args:
@@ -745,18 +804,23 @@ def reproduce(out="tdcontrol-results", *, cases: Sequence[int] = paper.CASES,
             with a section of their own. Checked before anything runs.
         progress: ``progress(phase, done, total, label)`` with phase ``"simulate"`` (one step
             per run of the paper's cases), ``"robots"`` (one per robot run), then ``"write"``
-            (called before and after each set is written).
+            (``done`` sets written of ``total``: once with 0, then as each set is done).
+        workers: at most this many processes write the sets (None: one per available CPU;
+            1: serially), as for :func:`write_study`.
 
     Returns:
-        The :class:`Study`; its artefacts are on disk.
+        The :class:`Study` with its ``timings``; its artefacts are on disk.
 
     Raises:
         MissingDependency: ``robots`` without MuJoCo or the robot descriptions installed.
     """
     from .. import plotting
 
+    begin = time.perf_counter()
     for f in formats:
         v.check_choice("study", "formats", f, plotting.FORMATS)
+    if workers is not None:
+        workers = v.check_int("study", "workers", workers, lo=1)
     if robots:
         # Fail before the paper's cases run, not after.
         require_robots()
@@ -764,10 +828,12 @@ def reproduce(out="tdcontrol-results", *, cases: Sequence[int] = paper.CASES,
             v.check_choice("study", "controllers", c, ROBOT_CONTROLLERS)
     st = run_study(cases, noise_variants, controllers, duration=duration, seed=seed,
                    progress=progress)
+    timings = {"simulate": st.wall_time}
     if robots:
         from ..cases import scenarios
         from .task_space import run_task_scenarios
 
+        start = time.perf_counter()
         sets = run_robots(None, controllers, duration=duration, seed=seed, progress=progress)
         # The task-space scenarios run the same laws in task space, and ANTSM in joint space
         # through inverse kinematics alongside ANTSM.
@@ -777,5 +843,8 @@ def reproduce(out="tdcontrol-results", *, cases: Sequence[int] = paper.CASES,
                                duration=duration, seed=seed, progress=progress)[0]
             for name, spec in scenarios.TASK_SCENARIOS.items())
         st = dataclasses.replace(st, robots=sets, task_robots=task_sets)
-    write_study(st, out, formats=formats, progress=progress)
-    return st
+        timings["robots"] = time.perf_counter() - start
+    written = write_study(st, out, formats=formats, progress=progress, workers=workers)
+    timings.update(written["timings"])
+    timings["total"] = time.perf_counter() - begin
+    return dataclasses.replace(st, timings=timings)
