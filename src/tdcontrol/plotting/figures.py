@@ -824,7 +824,7 @@ def joint_overview_figure(results: Mapping, *, title: str | None = None, torque_
     if any(np.isfinite(np.asarray(res.K_hat, dtype=float)).any() for res in results.values()):
         columns.append("gain")
     fig = _new_figure(width, height or 1.0 + 1.75 * n, dpi, layout=None)
-    columns = 2 * int(width * dpi)  # at least two columns per pixel of a panel
+    time_columns = 2 * int(width * dpi)  # at least two columns per pixel of a panel
     grid = fig.add_gridspec(n, len(columns))
     first = None
     bounded = limit_in_view = False
@@ -834,10 +834,10 @@ def joint_overview_figure(results: Mapping, *, title: str | None = None, torque_
             first = first or ax
             curves, notes = [], []
             if kind == "gain":
-                bounded |= _joint_gain(ax, results, order, styles, j, columns)
+                bounded |= _joint_gain(ax, results, order, styles, j, time_columns)
             else:
                 curves, notes = _joint_signal(ax, kind, results, order, styles, j, smooth,
-                                              smooth_window, startup, columns)
+                                              smooth_window, startup, time_columns)
                 if kind == "torque" and limit is not None:
                     note = _torque_limit(ax, float(limit[j]), curves)
                     notes += [note] if note else []

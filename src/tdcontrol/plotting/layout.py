@@ -13,7 +13,7 @@ from a few measurements instead:
   x axis label;
 * left of each column: the widest y tick label (the locator's tick values formatted by the
   axis's formatter, measured as text) plus the y axis label;
-* right of the last column: texts placed beyond a panel's right edge (the ``K_max`` label of
+* right of each column: texts placed beyond a panel's right edge (the ``K_max`` label of
   the gain panel) or, at least, half a tick label (the last x tick label overhangs the axis);
 * the figure legend on top, measured once.
 
@@ -136,12 +136,14 @@ def fixed_layout(fig, grid, legend=None) -> None:
         left[c0] = max(left[c0], side)
         right[c1] = max(right[c1], _right_overhang(ax, renderer))
     legend_height = 0.0 if legend is None else _extent(legend, renderer)[1] + 0.06
-    # The last x tick label is centred on the right edge: half of it overhangs.
+    # The last x tick label is centred on a panel's right edge: half of it overhangs, into
+    # the gap where the lowest y tick label of the next panel sits.
     overhang = _text_width(renderer, "00.00", FontProperties(size=8.0), fig.dpi) / 2.0
+    right = np.maximum(right, overhang)
     top = LEGEND_TOP + legend_height + above[0]
     bottom = EDGE + below[-1]
     lead = EDGE + left[0]
-    trail = EDGE + max(right[-1], overhang)
+    trail = EDGE + right[-1]
     row_gaps = [below[r] + above[r + 1] + _GAP for r in range(rows - 1)]
     col_gaps = [right[c] + left[c + 1] + _GAP for c in range(cols - 1)]
     panel_h = (height - top - bottom - sum(row_gaps)) / rows
