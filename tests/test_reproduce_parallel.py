@@ -180,5 +180,5 @@ def test_reproduce_reports_where_its_time_went(tmp_path):
 
 
 def test_reproduce_rejects_a_bad_worker_count(tmp_path):
-    with pytest.raises(ParameterError, match=r"study\.workers must be >= 1, got 0"):
+    with pytest.raises(ParameterError, match=r"study\.workers must be an integer >= 1, got 0"):
         study.reproduce(tmp_path, cases=(1,), duration=0.3, workers=0)
