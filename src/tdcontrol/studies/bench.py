@@ -15,6 +15,11 @@ machine, so the load of the machine cancels out as far as it can:
   run, on one thread and on all, each timed right after a C single run (the ratio to that many
   C runs spread over the cores), the three modes' numbers compared, and the peak memory for
   few and many runs;
+* ``reproduce``: the whole ``tdcontrol reproduce`` (20 runs, 8 figures, the files and the
+  report), warm, in a fresh process as a user runs it, with the sets written by forked worker
+  processes against written serially (``workers=1``), alternately; each with its split into
+  simulation, figures, files and report (:attr:`tdcontrol.study.Study.timings`), its CPU time
+  and the load average of the machine;
 * ``compile``: the first call in a fresh process with an empty numba cache against one with a
   warm cache.
 
@@ -47,7 +52,7 @@ _C_SOURCE = Path("benchmarks") / "c_reference" / "tdc_case1.c"
 #: The same program with the paper's constants compiled in, next to it.
 _C_CONST_SOURCE = _C_SOURCE.with_name("tdc_case1_const.c")
 #: The sections of the suite, in the order they run.
-SECTIONS = ("single", "uncompiled", "step", "batch", "mujoco", "compile")
+SECTIONS = ("single", "uncompiled", "step", "batch", "mujoco", "reproduce", "compile")
 
 
 def machine_info() -> dict:
@@ -590,6 +595,50 @@ def _mujoco_pair(mujoco, name: str, integrator: str, duration: float, repeat: in
             "rtf": duration / float(ours.min()), "bare_rtf": duration / float(theirs.min())}
 
 
+_REPRODUCE_SCRIPT = """
+import json, resource, sys, time
+start = time.perf_counter()
+from tdcontrol import study
+workers = None if sys.argv[2] == "auto" else int(sys.argv[2])
+st = study.reproduce(sys.argv[1], workers=workers)
+usage = [resource.getrusage(who) for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)]
+print(json.dumps({"wall_s": time.perf_counter() - start, "timings": st.timings,
+                  "cpu_s": sum(u.ru_utime + u.ru_stime for u in usage)}))
+"""
+
+
+def bench_reproduce(rounds: int, log) -> dict:
+    """``study.reproduce`` warm in a fresh process (import included), parallel and serial
+    writing alternately, ``rounds`` times each; the best round of each with its split."""
+    with tempfile.TemporaryDirectory(prefix="tdc-bench-reproduce-") as tmp:
+        _python(_REPRODUCE_SCRIPT, [Path(tmp) / "warm", "1"], {})  # numba cache, fonts
+        runs = {"parallel": [], "serial": []}
+        loads = []
+        for k in range(rounds):
+            for mode, workers in (("parallel", "auto"), ("serial", "1")):
+                loads.append(os.getloadavg()[0])
+                runs[mode].append(_python(_REPRODUCE_SCRIPT, [Path(tmp) / f"{mode}{k}",
+                                                              workers], {}))
+    out = {"load_average": [min(loads), max(loads)]}
+    for mode, results in runs.items():
+        best = min(results, key=lambda r: r["wall_s"])
+        out[mode] = {"wall_s": best["wall_s"], "cpu_s": best["cpu_s"],
+                     "timings": best["timings"],
+                     "wall_s_all": [r["wall_s"] for r in results]}
+    out["speedup"] = out["serial"]["wall_s"] / out["parallel"]["wall_s"]
+    for mode in ("parallel", "serial"):
+        r = out[mode]
+        t = r["timings"]
+        log(f"reproduce warm, {mode} ({t['processes']} process(es)): {r['wall_s']:.1f} s wall "
+            f"(best of {rounds}), {r['cpu_s']:.1f} s CPU; simulation {t['simulate']:.1f} s, "
+            f"sets written in {t['sets']:.1f} s (figures {t['figures']:.1f} s, files "
+            f"{t['files']:.1f} s, summed), report {t['report']:.2f} s, the rest "
+            f"{r['wall_s'] - t['total']:.1f} s (start-up, imports)")
+    log(f"reproduce: parallel writing {out['speedup']:.2f}x faster than serial; load average "
+        f"{out['load_average'][0]:.1f}-{out['load_average'][1]:.1f}")
+    return out
+
+
 _COMPILE_SCRIPT = """
 import json, time
 start = time.perf_counter()
@@ -657,6 +706,8 @@ def run_benchmarks(*, quick: bool = False, sections=SECTIONS, c_source: str | No
                                           rounds=2 if quick else 3)
         elif name == "mujoco":
             report["mujoco"] = bench_mujoco(1.0 if quick else 3.0, 2 if quick else 5, log)
+        elif name == "reproduce":
+            report["reproduce"] = bench_reproduce(1 if quick else 3, log)
         elif name == "compile":
             report["compile"] = bench_compile(not quick, log)
         if progress is not None:
