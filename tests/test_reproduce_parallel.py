@@ -182,3 +182,24 @@ def test_reproduce_reports_where_its_time_went(tmp_path):
 def test_reproduce_rejects_a_bad_worker_count(tmp_path):
     with pytest.raises(ParameterError, match=r"study\.workers must be an integer >= 1, got 0"):
         study.reproduce(tmp_path, cases=(1,), duration=0.3, workers=0)
+
+
+def test_results_are_stored_uncompressed_and_both_kinds_load(small_study, tmp_path):
+    import zipfile
+
+    res = small_study.sets[0].results["antsm"]
+    path = res.save(tmp_path / "stored.npz")
+    with zipfile.ZipFile(path) as zf:
+        assert {info.compress_type for info in zf.infolist()} == {zipfile.ZIP_STORED}
+    back = Result.load(path)
+    np.testing.assert_array_equal(back.q, res.q)
+    np.testing.assert_array_equal(back.K_hat, res.K_hat)
+    # A file of an earlier version (deflated members) reads the same.
+    deflated = tmp_path / "deflated.npz"
+    with zipfile.ZipFile(path) as src, zipfile.ZipFile(deflated, "w",
+                                                       zipfile.ZIP_DEFLATED) as dst:
+        for info in src.infolist():
+            dst.writestr(info.filename, src.read(info.filename))
+    old = Result.load(deflated)
+    np.testing.assert_array_equal(old.tau, res.tau)
+    assert old.settings == back.settings

@@ -1,6 +1,7 @@
 """Reading a saved :class:`~tdcontrol.simulation.Result` file without trusting it.
 
-A result file is a zip archive of ``.npy`` members (``numpy.savez_compressed``): ``meta`` (a
+A result file is a zip archive of ``.npy`` members (``numpy.savez``; files written with
+``numpy.savez_compressed`` by earlier versions read the same): ``meta`` (a
 JSON string) and one float64 series per name. Everything is checked before it is used: the
 members present, each array's declared dtype and shape (read from its ``.npy`` header, before
 any data is decompressed, so that a small file that would expand to gigabytes is refused), the

@@ -197,7 +197,9 @@ class Result:
         arrays.update({name: getattr(self, name) for name in TASK_SERIES
                        if getattr(self, name) is not None})
         with _atomic.atomic_path(path) as tmp, open(tmp, "xb") as fh:
-            np.savez_compressed(fh, meta=np.array(json.dumps(meta)), **arrays)
+            # Stored, not deflated: logged floats compress badly (a 15 s run: 1.7 instead of
+            # 2.4 MB) at 50 times the cost (100 ms instead of 2 ms); Result.load reads both.
+            np.savez(fh, meta=np.array(json.dumps(meta)), **arrays)
         return path
 
     @classmethod
