@@ -28,12 +28,25 @@ def _square(i):
     return i * i
 
 
+def _fresh_python(tmp_path, code: str) -> list[str]:
+    """Run ``code`` in a fresh interpreter (no thread left over by other tests, numba's pool
+    not started) as a script; its standard output's lines."""
+    script = tmp_path / "fresh.py"
+    script.write_text(textwrap.dedent(code))
+    run = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                         timeout=None, cwd=tmp_path)
+    assert run.returncode == 0, run.stderr
+    return run.stdout.splitlines()
+
+
 def test_run_tasks_returns_results_in_order_and_reports_each_task():
     done = []
+    # Forked where safe here (another test may have left a thread running: then serially).
+    forks = TWO_CPUS and _forked.fork_unsafe_reason() is None
     results, processes = _forked.run_tasks(_square, 5, workers=2, on_done=done.append)
     assert results == [0, 1, 4, 9, 16]
     assert sorted(done) == [0, 1, 2, 3, 4]
-    assert processes == (2 if LINUX and TWO_CPUS else 1)
+    assert processes == (2 if forks else 1)
     assert _forked.run_tasks(_square, 3, workers=1) == ([0, 1, 4], 1)
 
 
@@ -49,22 +62,31 @@ def test_an_exception_in_a_worker_is_raised_in_the_parent():
 
 
 @needs_fork
-def test_a_dead_worker_leaves_its_tasks_to_the_parent():
-    parent = os.getpid()
+def test_a_dead_worker_leaves_its_tasks_to_the_parent(tmp_path):
+    lines = _fresh_python(tmp_path, """
+        import os
+        from tdcontrol.studies import _forked
 
-    def task(i):
-        if os.getpid() != parent and i == 1:
-            os._exit(3)  # the worker dies without a word
-        return (i, os.getpid() == parent)
+        parent = os.getpid()
 
-    results, _ = _forked.run_tasks(task, 3, workers=2)
-    assert [r[0] for r in results] == [0, 1, 2]
-    assert results[1][1]  # task 1 was computed again, in the parent
+        def task(i):
+            if os.getpid() != parent and i == 1:
+                os._exit(3)  # the worker dies without a word
+            return (i, os.getpid() == parent)
+
+        results, processes = _forked.run_tasks(task, 3, workers=2)
+        print("processes", processes)
+        print("indices", [r[0] for r in results])
+        print("task 1 in the parent", results[1][1])
+    """)
+    assert "processes 2" in lines  # it was forked
+    assert "indices [0, 1, 2]" in lines
+    assert "task 1 in the parent True" in lines
 
 
 @needs_fork
 def test_other_threads_make_forking_unsafe():
-    assert _forked.fork_unsafe_reason() is None
+    before = _forked.fork_unsafe_reason()
     release = threading.Event()
     worker = threading.Thread(target=release.wait)
     worker.start()
@@ -75,7 +97,7 @@ def test_other_threads_make_forking_unsafe():
     finally:
         release.set()
         worker.join()
-    assert _forked.fork_unsafe_reason() is None
+    assert _forked.fork_unsafe_reason() == before
 
 
 @needs_fork
@@ -146,24 +168,28 @@ def small_study():
 
 
 @needs_fork
-def test_parallel_and_serial_writing_give_the_same_files(small_study, tmp_path):
-    serial = study.write_study(small_study, tmp_path / "serial", workers=1)
-    parallel = study.write_study(small_study, tmp_path / "parallel", workers=2)
-    assert serial["timings"]["processes"] == 1
-    assert parallel["timings"]["processes"] == 2
+def test_parallel_and_serial_writing_give_the_same_files(tmp_path):
+    lines = _fresh_python(tmp_path, f"""
+        from tdcontrol.studies import reproduce as study
+
+        st = study.run_study(cases=(1, 3), controllers=("antsm", "ntsm", "tdc"), duration=1.2)
+        for workers in (1, 2):
+            written = study.write_study(st, {str(tmp_path)!r} + f"/w{{workers}}",
+                                        workers=workers)
+            print("processes", written["timings"]["processes"])
+    """)
+    assert lines == ["processes 1", "processes 2"]
+    serial, parallel = tmp_path / "w1", tmp_path / "w2"
     for key in ("case1", "case3"):
         for name in (f"{key}-overview.png", f"{key}-zoom.png", "metrics.json", "metrics.csv"):
-            a = (tmp_path / "serial" / key / name).read_bytes()
-            b = (tmp_path / "parallel" / key / name).read_bytes()
-            assert a == b, f"{key}/{name} differs"
-        assert serial["sets"][key]["png"] == parallel["sets"][key]["png"]
+            assert (serial / key / name).read_bytes() == (parallel / key / name).read_bytes(), \
+                f"{key}/{name} differs"
         for controller in ("antsm", "ntsm", "tdc"):
-            a = Result.load(tmp_path / "serial" / key / "results" / f"{controller}.npz")
-            b = Result.load(tmp_path / "parallel" / key / "results" / f"{controller}.npz")
+            a = Result.load(serial / key / "results" / f"{controller}.npz")
+            b = Result.load(parallel / key / "results" / f"{controller}.npz")
             np.testing.assert_array_equal(a.tau, b.tau)
             np.testing.assert_array_equal(a.K_hat, b.K_hat)
-    assert (tmp_path / "serial" / "metrics.csv").read_bytes() == \
-        (tmp_path / "parallel" / "metrics.csv").read_bytes()
+    assert (serial / "metrics.csv").read_bytes() == (parallel / "metrics.csv").read_bytes()
 
 
 def test_reproduce_reports_where_its_time_went(tmp_path):
