@@ -24,6 +24,7 @@ milliseconds instead of the seconds constrained layout spent on it.
 from __future__ import annotations
 
 import numpy as np
+from matplotlib import rcParams
 from matplotlib.font_manager import FontProperties
 
 __all__ = ["fixed_layout", "LEGEND_TOP"]
@@ -62,22 +63,26 @@ def _ytick_width(ax, renderer) -> float:
     formatter = ax.yaxis.get_major_formatter()
     formatter.set_locs(values)
     labels = [formatter(x, i) for i, x in enumerate(values)]
-    size = ax.yaxis.get_majorticklabels()[0].get_fontsize() if ax.yaxis.get_majorticklabels() \
-        else 8.0
-    prop = FontProperties(size=size)
     # One extra character: the locator may pick other ticks once the panel has its size.
     widest = max(labels, key=len)
-    return _text_width(renderer, widest + "0", prop, ax.figure.dpi)
+    return _text_width(renderer, widest + "0", _tick_font(ax.yaxis, "y"), ax.figure.dpi)
+
+
+def _tick_font(axis, name: str) -> FontProperties:
+    """The font of an axis's major tick labels, from its tick parameters (asking the axis for
+    its tick labels would compute its ticks, the cost this layout avoids)."""
+    size = axis.get_tick_params(which="major").get("labelsize",
+                                                    rcParams[f"{name}tick.labelsize"])
+    return FontProperties(size=size)
 
 
 def _xtick_height(ax, renderer) -> float:
     """Height [in] of the x tick labels of ``ax`` below it (0 when it shows none)."""
     if not ax.xaxis.get_tick_params(which="major").get("labelbottom", True):
         return 0.0
-    labels = ax.xaxis.get_majorticklabels()
-    size = labels[0].get_fontsize() if labels else 8.0
-    _, height, _ = renderer.get_text_width_height_descent("0123456789", FontProperties(
-        size=size), ismath=False)
+    _, height, _ = renderer.get_text_width_height_descent("0123456789",
+                                                          _tick_font(ax.xaxis, "x"),
+                                                          ismath=False)
     return height / ax.figure.dpi + _TICK_SPACE
 
 
