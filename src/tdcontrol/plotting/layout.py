@@ -18,7 +18,7 @@ from a few measurements instead:
 * the figure legend on top, measured once.
 
 Only text extents are measured (font metrics, no drawing): laying out the nine-panel overview
-takes about 15 ms of CPU, where constrained layout took about a second per figure.
+takes about 15 ms of CPU, where constrained layout added 0.7-1.0 s to saving it.
 """
 
 from __future__ import annotations
