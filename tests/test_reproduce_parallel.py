@@ -102,8 +102,9 @@ def test_other_threads_make_forking_unsafe():
 
 @needs_fork
 def test_numbas_thread_pool_makes_forking_unsafe(tmp_path):
-    # In a fresh interpreter: once a parallel kernel has started numba's thread pool
-    # (workqueue or GNU OpenMP here; neither is fork-safe), the sets are written serially.
+    # In a fresh interpreter: once a parallel kernel has started numba's thread pool with a
+    # layer that is not fork-safe (workqueue or GNU OpenMP; TBB is), the sets are written
+    # serially.
     script = tmp_path / "pool.py"
     script.write_text(textwrap.dedent(f"""
         import numpy as np
@@ -120,6 +121,8 @@ def test_numbas_thread_pool_makes_forking_unsafe(tmp_path):
 
         print("before:", _forked.fork_unsafe_reason())
         total(np.ones(1000))
+        import numba
+        print("layer:", numba.threading_layer())
         print("after:", _forked.fork_unsafe_reason())
         st = study.reproduce({str(tmp_path / "out")!r}, cases=(1, 3), duration=0.3,
                              controllers=("antsm", "tdc"))
@@ -131,8 +134,12 @@ def test_numbas_thread_pool_makes_forking_unsafe(tmp_path):
     lines = run.stdout.splitlines()
     assert "before: None" in lines
     after = next(line for line in lines if line.startswith("after:"))
-    assert "threading layer has started threads" in after
-    assert "processes: 1" in lines
+    if "layer: tbb" in lines:  # TBB's pool is fork-safe
+        assert after == "after: None"
+        assert "processes: 2" in lines
+    else:
+        assert "threading layer has started threads" in after
+        assert "processes: 1" in lines
     assert (tmp_path / "out" / "case3" / "case3-overview.png").stat().st_size > 0
 
 
