@@ -168,6 +168,44 @@ def test_scalar_two_link_accel_equals_plant_accel():
             np.testing.assert_array_equal(got[1:], out)
 
 
+def test_folded_two_link_accel_equals_the_scalar_one():
+    """The constants hoisted once per run give the bits of the per-stage arithmetic, before
+    and after the payload time, and report a singular mass matrix the same way."""
+    arm = paper.arm(payload=0.4, payload_time=1.0)
+    _, p = arm.kernel()
+    rng = np.random.default_rng(4)
+    for t, on in ((0.5, False), (1.0, True), (1.5, True)):
+        c = PK.two_link_constants(p, on)
+        for _ in range(50):
+            q, dq, tau, td = (rng.normal(size=2) * 3.0 for _ in range(4))
+            got = PK.two_link_accel_folded(c, *q, *dq, *tau, *td)
+            assert got == PK.two_link_accel(p, t, *q, *dq, *tau, *td)
+    # Before the payload time the products are those of the bare arm, not of the payload.
+    assert PK.two_link_constants(p, False)[0] == 0.8 * 0.8 * 1.0
+    assert PK.two_link_constants(p, True)[0] == 0.8 * 0.8 * 1.4
+    singular = np.array(p)
+    singular[PK.P_L2] = 0.0
+    c = PK.two_link_constants(singular, False)
+    got = PK.two_link_accel_folded(c, 0.1, 0.2, 0.3, 0.4, 1.0, 2.0, 0.0, 0.0)
+    assert got == PK.two_link_accel(singular, 0.0, 0.1, 0.2, 0.3, 0.4, 1.0, 2.0, 0.0, 0.0)
+    assert got[0] is False
+
+
+@pytest.mark.slow
+def test_scalar_sine_path_without_disturbance_equals_generic_path():
+    """No disturbance at all (zero sinusoid rows) also takes the scalar path: same bits as the
+    array path."""
+    args = list(_loop_inputs(paper.arm(payload=0.2, payload_time=0.1),
+                             paper.controller("antsm"), paper.trajectory(1), 0.2,
+                             tc.SineDisturbance()))
+    for i in (14, 15, 16):  # amp, omega, phase: no rows
+        args[i] = np.zeros((0, 2))
+    fast, generic = _run(tuple(args), False), _run(tuple(args), True)
+    assert fast[0] == generic[0] == args[11].shape[0]
+    for a, b in zip(fast[1:], generic[1:], strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
 def test_step_equals_the_kernel_and_reuses_its_output():
     """Controller.step (packed buffers, direct entry point) is controller_step: same bits for
     every law, contiguous or strided inputs, with or without a velocity."""

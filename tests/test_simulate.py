@@ -280,3 +280,24 @@ def test_saved_results_get_ordinary_permissions_and_no_stray_files(tmp_path):
     os.umask(umask)
     assert stat.S_IMODE(path.stat().st_mode) == 0o666 & ~umask
     assert [p.name for p in tmp_path.iterdir()] == ["r.npz"]
+
+
+def test_result_shares_the_memoised_reference_and_keeps_only_logged_rows():
+    """Two runs on one reference share its read-only samples; a run that stops early keeps
+    only the rows the loop wrote (no NaN in them), the log's rows after the stop are NaN."""
+    a = paper.run(1, "antsm", duration=0.3)
+    b = paper.run(1, "cntsm", duration=0.3)
+    assert np.shares_memory(a.q_d, b.q_d) and np.shares_memory(a.t, b.t)
+    assert not a.q_d.flags.writeable and not a.dq_d.flags.writeable
+    np.testing.assert_array_equal(a.error, a.q_d - a.q)
+    q_d, dq_d, _ = paper.trajectory(1).sample(np.arange(301) * 1e-3)
+    np.testing.assert_array_equal(a.q_d, q_d)
+    np.testing.assert_array_equal(a.dq_d, dq_d)
+    stopped = tc.simulate(paper.arm(), paper.controller("antsm"), paper.trajectory(1),
+                          duration=2.0, bounds={"q_max": 0.05})
+    assert stopped.status == "diverged" and stopped.t.size < 2001
+    for name in ("q", "dq", "tau", "h", "h_hat", "K_hat", "s"):
+        assert np.isfinite(getattr(stopped, name)).all(), name
+    log = stopped.q.base
+    assert log.shape == (7, 2001, 2)
+    assert np.isnan(log[:, stopped.t.size:]).all()

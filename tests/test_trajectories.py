@@ -18,6 +18,7 @@ from tdcontrol.trajectories import (
     SampledTrajectory,
     Sinusoid,
     Trajectory,
+    sample_grid,
 )
 
 TIMES = [0.0, 2.0, 6.0, 7.5]
@@ -501,3 +502,45 @@ def test_errors_are_builtin_exceptions_too():
     with pytest.raises(ParameterError) as info:
         QuinticViaPoints([0, 0], [0, 1])
     assert (info.value.owner, info.value.name) == ("QuinticViaPoints", "times")
+
+
+def test_sample_grid_is_the_samples_memoised_by_value_and_read_only():
+    """A sampled grid is a pure function of the trajectory's values and the grid: an equal
+    trajectory gets the same (read-only) arrays back, a different one or grid its own, and
+    the values are those of ``sample`` on the grid, bit for bit."""
+    traj = QuinticViaPoints([0.0, 1.0, 2.0], [[0.0, 0.1], [0.5, -0.2], [0.0, 0.3]])
+    grid = sample_grid(traj, 2000, 1e-3)
+    t = np.arange(2001) * 1e-3
+    np.testing.assert_array_equal(grid.t, t)
+    for got, want in zip(grid[1:4], traj.sample(t), strict=True):
+        np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(grid.ref, np.stack(traj.sample(t), axis=1))
+    for arr in grid:
+        assert not arr.flags.writeable
+        assert arr.flags.c_contiguous
+    with pytest.raises(ValueError):
+        grid.q_d[0, 0] = 1.0
+    twin = QuinticViaPoints([0.0, 1.0, 2.0], [[0.0, 0.1], [0.5, -0.2], [0.0, 0.3]])
+    assert sample_grid(twin, 2000, 1e-3).ref is grid.ref
+    moved = QuinticViaPoints([0.0, 1.0, 2.0], [[0.0, 0.1], [0.5, -0.2], [0.0, 0.4]])
+    assert sample_grid(moved, 2000, 1e-3).ref is not grid.ref
+    assert sample_grid(moved, 2000, 1e-3).q_d[-1, 1] == pytest.approx(0.4, abs=1e-15)
+    assert sample_grid(traj, 1000, 2e-3).ref is not grid.ref
+    # Another kind with the same arrays is another trajectory.
+    lines = PiecewiseLinear([0.0, 1.0, 2.0], [[0.0, 0.1], [0.5, -0.2], [0.0, 0.3]])
+    np.testing.assert_array_equal(sample_grid(lines, 2000, 1e-3).q_d, lines.sample(t)[0])
+
+
+def test_sample_grid_does_not_memoise_subclasses():
+    """A subclass may sample differently from the same arrays: it is sampled every time."""
+
+    class Doubled(QuinticViaPoints):
+        def _sample(self, t):
+            q, dq, ddq = super()._sample(t)
+            return 2.0 * q, 2.0 * dq, 2.0 * ddq
+
+    base = QuinticViaPoints([0.0, 1.0], [[0.0], [1.0]])
+    doubled = Doubled([0.0, 1.0], [[0.0], [1.0]])
+    a, b = sample_grid(base, 100, 0.01), sample_grid(doubled, 100, 0.01)
+    np.testing.assert_array_equal(b.q_d, 2.0 * a.q_d)
+    assert sample_grid(doubled, 100, 0.01).ref is not b.ref

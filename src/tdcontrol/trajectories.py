@@ -17,10 +17,14 @@ Example:
 
 from __future__ import annotations
 
+import hashlib
 import inspect
 import math
+import threading
 from abc import ABC, abstractmethod
+from collections import OrderedDict
 from collections.abc import Mapping
+from typing import NamedTuple
 
 import numpy as np
 
@@ -33,6 +37,8 @@ __all__ = [
     "PiecewiseLinear",
     "Sinusoid",
     "SampledTrajectory",
+    "GridSamples",
+    "sample_grid",
 ]
 
 # Relative slack of ``covers``: a run's end time k * dt carries rounding error, and a trajectory
@@ -421,3 +427,87 @@ class SampledTrajectory(Trajectory):
 
 
 _KINDS = (QuinticViaPoints, PiecewiseLinear, Sinusoid, SampledTrajectory)
+
+#: The arrays that define each built-in kind, by attribute name: its value for the memo of
+#: :func:`sample_grid` (all of them are frozen when the trajectory is made).
+_DEFINING = {QuinticViaPoints: ("times", "points"), PiecewiseLinear: ("times", "points"),
+             Sinusoid: ("amplitude", "frequency", "phase", "offset"),
+             SampledTrajectory: ("t", "q", "dq", "ddq")}
+
+
+class GridSamples(NamedTuple):
+    """A trajectory sampled on the grid ``t = k dt``, ``k = 0 .. steps``; every array is
+    read-only (it may be shared with other runs).
+
+    Attributes:
+        t: the grid [s], shape (steps + 1,).
+        q_d, dq_d, ddq_d: [rad], [rad/s], [rad/s^2], each shape (steps + 1, n), contiguous.
+        ref: the three stacked per sample, shape (steps + 1, 3, n): the layout of the
+            compiled loop's reference.
+    """
+
+    t: np.ndarray
+    q_d: np.ndarray
+    dq_d: np.ndarray
+    ddq_d: np.ndarray
+    ref: np.ndarray
+
+
+# The memo of sample_grid: the few most recent grids, least recently used first, bounded in
+# bytes so that long runs do not pin their references.
+_GRID_MEMO: OrderedDict = OrderedDict()
+_GRID_MEMO_LOCK = threading.Lock()
+_GRID_MEMO_ENTRIES = 16
+_GRID_MEMO_BYTES = 64 * 2**20
+
+
+def _value_key(trajectory: Trajectory):
+    """A hashable key equal for two trajectories of the same built-in kind with the same
+    arrays (bit for bit), or None for other kinds (user subclasses may hold anything)."""
+    names = _DEFINING.get(type(trajectory))
+    if names is None:
+        return None
+    digest = hashlib.blake2b(digest_size=16)
+    for name in names:
+        arr = getattr(trajectory, name)
+        digest.update(repr(arr.shape).encode())
+        digest.update(arr.tobytes())
+    return type(trajectory).__name__, trajectory.n, digest.digest()
+
+
+def sample_grid(trajectory: Trajectory, steps: int, dt: float) -> GridSamples:
+    """``trajectory`` sampled at ``t = k dt``, ``k = 0 .. steps`` (:class:`GridSamples`).
+
+    A sampled trajectory is a pure function of the trajectory and the grid, so the samples of
+    the built-in kinds are memoised by value (the kind, its arrays, ``steps`` and ``dt``): a
+    run that repeats a reference does not sample it again. The arrays returned are read-only
+    and the same bits as :meth:`Trajectory.sample` on the grid.
+
+    Args:
+        trajectory: any :class:`Trajectory`.
+        steps: number of sample periods, >= 0 (the grid has ``steps + 1`` times).
+        dt: the sample period [s], > 0.
+    """
+    key = _value_key(trajectory)
+    if key is not None:
+        key = (key, int(steps), float(dt))
+        with _GRID_MEMO_LOCK:
+            hit = _GRID_MEMO.get(key)
+            if hit is not None:
+                _GRID_MEMO.move_to_end(key)
+                return hit
+    t = np.arange(steps + 1) * dt
+    q_d, dq_d, ddq_d = (np.ascontiguousarray(x) for x in trajectory.sample(t))
+    ref = np.ascontiguousarray(np.stack([q_d, dq_d, ddq_d], axis=1))
+    samples = GridSamples(t, q_d, dq_d, ddq_d, ref)
+    for arr in samples:
+        arr.setflags(write=False)
+    size = sum(arr.nbytes for arr in samples)
+    if key is not None and size <= _GRID_MEMO_BYTES:
+        with _GRID_MEMO_LOCK:
+            _GRID_MEMO[key] = samples
+            total = sum(sum(a.nbytes for a in entry) for entry in _GRID_MEMO.values())
+            while len(_GRID_MEMO) > _GRID_MEMO_ENTRIES or total > _GRID_MEMO_BYTES:
+                _, dropped = _GRID_MEMO.popitem(last=False)
+                total -= sum(a.nbytes for a in dropped)
+    return samples

@@ -127,6 +127,70 @@ def two_link_accel(p, t, q1, q2, dq1, dq2, tau1, tau2, d1, d2):
 
 
 @njit(cache=True)
+def two_link_constants(p, payload_on):
+    """The run's constants of :func:`two_link_terms_scalar`, computed once: the products of
+    parameters that each stage would otherwise recompute (a C compiler folds them when the
+    parameters are constants; here they are read at run time, so they are hoisted instead).
+
+    Each is the leading factor of a product of that function, evaluated in its order, so
+    :func:`two_link_accel_folded` gives the same bits as :func:`two_link_accel`.
+
+    Args:
+        p: parameters (``P_*`` layout).
+        payload_on: with the payload added to ``m2`` (times ``t >= p[P_PAYLOAD_T]``).
+
+    Returns:
+        ``(l2^2 m2, 2 l1 l2 m2, l1^2 (m1 + m2), l1 l2 m2, l2 m2 g, (m1 + m2) l1 g, Fv1, Fc1,
+        Fv2, Fc2)``.
+    """
+    l1 = p[P_L1]
+    l2 = p[P_L2]
+    m1 = p[P_M1]
+    m2 = p[P_M2]
+    if payload_on:
+        m2 += p[P_PAYLOAD]
+    g = p[P_G]
+    return (l2 * l2 * m2, 2.0 * l1 * l2 * m2, l1 * l1 * (m1 + m2), l1 * l2 * m2, l2 * m2 * g,
+            (m1 + m2) * l1 * g, p[P_FV1], p[P_FC1], p[P_FV2], p[P_FC2])
+
+
+@njit(cache=True, inline="always")
+def two_link_accel_folded(c, q1, q2, dq1, dq2, tau1, tau2, d1, d2):
+    """:func:`two_link_accel` with the constants of :func:`two_link_constants` ``c`` (a tuple
+    of scalars: no array is passed, so no reference count is touched per stage).
+
+    ``M11 = l2^2 m2 + (2 l1 l2 m2) cos q2 + l1^2 (m1 + m2)``, ``M12 = l2^2 m2 + (l1 l2 m2)
+    cos q2``, ``M22 = l2^2 m2``; the same operations in the same order as
+    :func:`two_link_terms_scalar` and :func:`two_link_accel`, so the same bits.
+
+    Returns:
+        ``(ok, ddq1, ddq2)`` [rad/s^2], as :func:`two_link_accel`.
+    """
+    l2l2m2, twol1l2m2, l1l1m12, l1l2m2, l2m2g, m12l1g, fv1, fc1, fv2, fc2 = c
+    c2 = math.cos(q2)
+    s2 = math.sin(q2)
+    M11 = l2l2m2 + twol1l2m2 * c2 + l1l1m12
+    M12 = l2l2m2 + l1l2m2 * c2
+    M22 = l2l2m2
+    hh = l1l2m2 * s2
+    # C(q, dq) dq, erratum 3: the second row carries dq1^2.
+    c_1 = -hh * dq2 * dq2 - 2.0 * hh * dq1 * dq2
+    c_2 = hh * dq1 * dq1
+    g12 = l2m2g * math.cos(q1 + q2)
+    g_1 = g12 + m12l1g * math.cos(q1)
+    b1 = c_1 + g_1
+    b2 = c_2 + g12
+    f1 = fv1 * dq1 + fc1 * _sgn(dq1)
+    f2 = fv2 * dq2 + fc2 * _sgn(dq2)
+    r1 = tau1 - d1 - b1 - f1
+    r2 = tau2 - d2 - b2 - f2
+    det = M11 * M22 - M12 * M12
+    if not det > 0.0:
+        return False, f1, f2
+    return True, (M22 * r1 - M12 * r2) / det, (M11 * r2 - M12 * r1) / det
+
+
+@njit(cache=True)
 def plant_terms(kind, p, t, q, dq, M, b):
     """``M(q)`` and ``C(q, dq) dq + G(q)`` of the plant ``kind`` (no friction)."""
     if kind == KIND_TWO_LINK:

@@ -238,6 +238,83 @@ def _rk4_sample_two_link(p, t, h, substeps, q, dq, tau, ddq0, k, d_amp, d_omega,
     return ok
 
 
+@njit(cache=True, inline="always")
+def _sine2(t, sine):
+    """The disturbance of :func:`_rk4_sample_two_link_sine`: none, or one sinusoid row
+    (:func:`_one_sine2`), from the scalars of :func:`_sine_scalars`."""
+    has, a1, w1, ph1, a2, w2, ph2, shared = sine
+    if not has:
+        return 0.0, 0.0
+    return _one_sine2(t, a1, w1, ph1, a2, w2, ph2, shared)
+
+
+@njit(cache=True)
+def _sine_scalars(d_amp, d_omega, d_phase):
+    """``(has, amp1, omega1, phase1, amp2, omega2, phase2, shared)`` of a disturbance of at
+    most one sinusoid row, read once per run."""
+    if d_amp.shape[0] == 0:
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False
+    w1, ph1, w2, ph2 = d_omega[0, 0], d_phase[0, 0], d_omega[0, 1], d_phase[0, 1]
+    return (True, d_amp[0, 0], w1, ph1, d_amp[0, 1], w2, ph2, not (w2 != w1 or ph2 != ph1))
+
+
+@njit(cache=True)
+def _rk4_sample_two_link_sine(c0, c1, t_payload, sine, t, h, substeps, x1, x2, v1, v2, u1,
+                              u2, a1_0, a2_0):
+    """:func:`_rk4_sample_two_link` for a disturbance of at most one sinusoid (the paper's),
+    on scalars only: the plant's constants ``c0`` (before ``t_payload``) and ``c1`` (from it
+    on) come from :func:`~tdcontrol.plants._kernels.two_link_constants`, the sine from
+    :func:`_sine_scalars`. No array is passed in, so the call touches no reference count
+    (numba's atomic updates cost a tenth of the run when each sample passed ten arrays).
+
+    Same operations in the same order as :func:`_rk4_sample_two_link`, so the same bits.
+
+    Returns:
+        ``(ok, q1, q2, dq1, dq2)`` after ``substeps`` RK4 steps of ``h`` [s] from ``t``;
+        ``ok`` is False if the mass matrix stopped being positive definite.
+    """
+    half = 0.5 * h
+    sixth = h / 6.0
+    ok = True
+    for sub in range(substeps):
+        ts = t + sub * h
+        if sub == 0:
+            a1 = a1_0
+            a2 = a2_0
+        else:
+            d1, d2 = _sine2(ts, sine)
+            ok, a1, a2 = PK.two_link_accel_folded(c1 if ts >= t_payload else c0, x1, x2, v1,
+                                                  v2, u1, u2, d1, d2)
+        tm = ts + half
+        cm = c1 if tm >= t_payload else c0
+        # Stage 2 at the midpoint, from k1 = (v, a).
+        d1, d2 = _sine2(tm, sine)
+        w1 = v1 + half * a1
+        w2 = v2 + half * a2
+        ok2, b1, b2 = PK.two_link_accel_folded(cm, x1 + half * v1, x2 + half * v2, w1, w2, u1,
+                                               u2, d1, d2)
+        # Stage 3 at the midpoint, from k2 = (w, b).
+        y1 = v1 + half * b1
+        y2 = v2 + half * b2
+        ok3, c_1, c_2 = PK.two_link_accel_folded(cm, x1 + half * w1, x2 + half * w2, y1, y2,
+                                                 u1, u2, d1, d2)
+        # Stage 4 at the end, from k3 = (y, c).
+        te = ts + h
+        d1, d2 = _sine2(te, sine)
+        z1 = v1 + h * c_1
+        z2 = v2 + h * c_2
+        ok4, e1, e2 = PK.two_link_accel_folded(c1 if te >= t_payload else c0, x1 + h * y1,
+                                               x2 + h * y2, z1, z2, u1, u2, d1, d2)
+        x1 += sixth * (v1 + 2.0 * w1 + 2.0 * y1 + z1)
+        x2 += sixth * (v2 + 2.0 * w2 + 2.0 * y2 + z2)
+        v1 += sixth * (a1 + 2.0 * b1 + 2.0 * c_1 + e1)
+        v2 += sixth * (a2 + 2.0 * b2 + 2.0 * c_2 + e2)
+        ok = ok and ok2 and ok3 and ok4
+        if not ok:
+            break
+    return ok, x1, x2, v1, v2
+
+
 @njit(cache=True)
 def simulate_run(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind, model_p,
                  ref, dt, substeps, d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table,
@@ -308,6 +385,20 @@ def simulate_run(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind, 
     do_metrics = macc.shape[0] > 0
     n_win = wbounds.shape[0]
     fast2 = kind == PK.KIND_TWO_LINK and n == 2 and not generic
+    # The paper's case (at most one sinusoid, no steps, no table) on scalars only, the
+    # plant's parameter products computed once per run (before / after the payload time).
+    fast_sine = (fast2 and d_amp.shape[0] <= 1 and d_step_t.shape[0] == 0
+                 and d_table.shape[0] == 0)
+    sine = (False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False)
+    if fast_sine:
+        sine = _sine_scalars(d_amp, d_omega, d_phase)
+    if fast2:
+        pc0 = PK.two_link_constants(p, False)
+        pc1 = PK.two_link_constants(p, True)
+        t_payload = p[PK.P_PAYLOAD_T]
+    else:
+        pc0 = pc1 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        t_payload = 0.0
     after_lo = SETTLE_TIME - 1e-9 * max(1.0, SETTLE_TIME)
     status[0] = OK
     status[1] = -1
@@ -367,7 +458,12 @@ def simulate_run(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind, 
         else:
             for i in range(n):
                 tau[i] = out[0, i]
-        if fast2:
+        if fast_sine:
+            d1, d2 = _sine2(t, sine)
+            ok, ddq0[0], ddq0[1] = PK.two_link_accel_folded(
+                pc1 if t >= t_payload else pc0, q[0], q[1], dq[0], dq[1], tau[0], tau[1], d1,
+                d2)
+        elif fast2:
             d1, d2 = disturbance2(t, 2 * k * substeps, d_amp, d_omega, d_phase, d_step_t,
                                   d_step_v, d_table)
             ok, ddq0[0], ddq0[1] = PK.two_link_accel(p, t, q[0], q[1], dq[0], dq[1], tau[0],
@@ -448,8 +544,13 @@ def simulate_run(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind, 
             break
 
         if fast2:
-            ok = _rk4_sample_two_link(p, t, h, substeps, q, dq, tau, ddq0, k, d_amp, d_omega,
-                                      d_phase, d_step_t, d_step_v, d_table)
+            if fast_sine:
+                ok, q[0], q[1], dq[0], dq[1] = _rk4_sample_two_link_sine(
+                    pc0, pc1, t_payload, sine, t, h, substeps, q[0], q[1], dq[0], dq[1],
+                    tau[0], tau[1], ddq0[0], ddq0[1])
+            else:
+                ok = _rk4_sample_two_link(p, t, h, substeps, q, dq, tau, ddq0, k, d_amp,
+                                          d_omega, d_phase, d_step_t, d_step_v, d_table)
             # A stage that went non-finite also fails the solve: report it as the state
             # blow-up it is (below, with its joint), not as a singular mass matrix.
             if not ok and _all_finite(q, dq):

@@ -14,7 +14,7 @@ from ..controllers.base import Controller
 from ..errors import ParameterTypeError, SimulationDiverged
 from ..plants.base import Plant
 from ..signals import Disturbance, MeasurementNoise
-from ..trajectories import Trajectory
+from ..trajectories import GridSamples, Trajectory, sample_grid
 from . import _loop
 from .result import Result, RunInfo
 
@@ -174,10 +174,10 @@ def simulate(plant: Plant, controller: Controller, trajectory: Trajectory, *, du
                    8.0 * ((_loop.N_LOG + 7) * (steps + 1) * n + steps + stages * (n + 1)),
                    f"{steps + 1} samples x {n} joints, {stages} disturbance stages",
                    "shorten duration, raise dt or lower substeps")
-    t = np.arange(steps + 1) * dt
-    q_d, dq_d, ddq_d = trajectory.sample(t)
-    ref = np.ascontiguousarray(np.stack([q_d, dq_d, ddq_d], axis=1))
-    q0 = q_d[0].copy() if q0 is None else v.check_array(own, "q0", q0, (n,))
+    # Memoised by value and read-only: a repeated reference is not sampled again.
+    grid = sample_grid(trajectory, steps, dt)
+    t, ref = grid.t, grid.ref
+    q0 = grid.q_d[0].copy() if q0 is None else v.check_array(own, "q0", q0, (n,))
     dq0 = np.zeros(n) if dq0 is None else v.check_array(own, "dq0", dq0, (n,))
     dist = None
     if disturbance is not None:
@@ -217,9 +217,7 @@ def simulate(plant: Plant, controller: Controller, trajectory: Trajectory, *, du
                                                    bounds_arr, n, delays, task_log,
                                                    progress)
     wall = time.perf_counter() - start
-    # A task-space run has no joint reference: its q_d, dq_d and error are NaN.
-    joint_ref = np.full((t.size, 3, n), np.nan) if task_space else ref
-    result = _make_result(t, joint_ref, log, n_done, status, value, wall, settings,
+    result = _make_result(grid, task_space, log, n_done, status, value, wall, settings,
                           RunInfo() if info is None else info)
     if task_space:
         result = _task_space_result(result, controller, ref, task_log)
@@ -253,13 +251,16 @@ def _run_compiled(kernel, controller, q0, dq0, ref, dt, substeps, dist, noise_ar
         d = (zeros, zeros, zeros, np.zeros(0), zeros, zeros)
     else:
         d = (dist.amp, dist.omega, dist.phase, dist.step_time, dist.step_value, dist.table)
-    log = np.full((_loop.N_LOG, ref.shape[0], n), np.nan)
+    # The loop writes every row of the samples it keeps: no NaN fill before it (a 15 s run's
+    # log is 1.7 MB), only of the rows after an early stop.
+    log = np.empty((_loop.N_LOG, ref.shape[0], n))
     status = np.zeros(3, dtype=np.int64)
     value = np.zeros(1)
     state = np.zeros_like(controller.state)
     n_done = run_loop(kind, p, q0, dq0, controller.icfg, controller.fcfg, controller.gains,
                       controller.M_bar, state, model_kind, model_p, ref, dt, substeps,
                       *d, noise_arr, vel_mode, bounds_arr, log, status, value, *delays)
+    log[:, n_done:] = np.nan
     return log, n_done, status, value
 
 
@@ -270,6 +271,9 @@ def _run_stepping(plant, controller, q0, dq0, ref, dt, substeps, disturbance, no
     ``K_hat``, whose width is the task's, not the arm's. The delays act as in the compiled
     loop (``_loop.simulate_run``)."""
     meas_delay, act_delay = delays
+    # A writable copy of the read-only memoised reference: Controller.step compiles for the
+    # writable arrays a user passes, and a read-only row would be a second specialisation.
+    ref = np.array(ref)
     seen = []  # the measurements (q, dq) of the last meas_delay + 1 samples
     commanded = []  # the torques of the last act_delay + 1 samples
     n_samples = ref.shape[0]
@@ -417,21 +421,28 @@ def divergence_message(code: int, k: int, joint: int, value: float, n_done: int,
     return text + f"; kept the {n_done} samples before"
 
 
-def _make_result(t, ref, log, n_done, status, value, wall, settings, info) -> Result:
+def _make_result(grid: GridSamples, task_space: bool, log, n_done, status, value, wall,
+                 settings, info) -> Result:
     keep = slice(0, n_done)
     q = log[_loop.LOG_Q, keep]
-    q_d = ref[keep, 0, :]
     res_status, message = "ok", ""
     code = int(status[0])
     if code != _loop.OK:
         res_status = "diverged"
         message = divergence_message(code, int(status[1]), int(status[2]), float(value[0]),
-                                     n_done, t)
+                                     n_done, grid.t)
+    if task_space:
+        # A task-space run has no joint reference: its q_d, dq_d and error are NaN.
+        q_d, dq_d, error = (np.full(q.shape, np.nan) for _ in range(3))
+    else:
+        # Views of the memoised grid (read-only, shared by the runs on it), not copies.
+        q_d, dq_d = grid.q_d[keep], grid.dq_d[keep]
+        error = q_d - q
     # The logged signals are the log's own rows (contiguous views of an array this run made
     # and nobody else holds), not copies: a copy of every row cost 1 ms per 15 s run.
     return Result(
-        t=t[keep].copy(), q=q, dq=log[_loop.LOG_DQ, keep], q_d=q_d.copy(),
-        dq_d=ref[keep, 1, :].copy(), error=q_d - q, tau=log[_loop.LOG_TAU, keep],
-        h=log[_loop.LOG_H, keep], h_hat=log[_loop.LOG_H_HAT, keep],
-        K_hat=log[_loop.LOG_K_HAT, keep], s=log[_loop.LOG_S, keep],
-        status=res_status, message=message, wall_time=wall, settings=settings, info=info)
+        t=grid.t[keep], q=q, dq=log[_loop.LOG_DQ, keep], q_d=q_d, dq_d=dq_d, error=error,
+        tau=log[_loop.LOG_TAU, keep], h=log[_loop.LOG_H, keep],
+        h_hat=log[_loop.LOG_H_HAT, keep], K_hat=log[_loop.LOG_K_HAT, keep],
+        s=log[_loop.LOG_S, keep], status=res_status, message=message, wall_time=wall,
+        settings=settings, info=info)
