@@ -169,7 +169,10 @@ def velocity_estimate(state, q, dq, use_dq, dt, out):
             out[i] = (q[i] - state[ROW_Q_PREV, i]) / dt
 
 
-@njit(cache=True)
+# Inlined into its callers (the fused loop, step_packed): a call that is not inlined
+# increments and decrements the reference count of each of its eleven arrays, atomically,
+# every sample (a sixth of the fused loop's reference-count updates went away with it).
+@njit(cache=True, inline="always")
 def controller_step(icfg, fcfg, gains, M_bar, state, q, dq, use_dq, ref, M_model, b_model, out,
                     work):
     """One control sample: measurement in, torque out; updates ``state`` in place.

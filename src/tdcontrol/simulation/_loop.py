@@ -240,31 +240,39 @@ def _rk4_sample_two_link(p, t, h, substeps, q, dq, tau, ddq0, k, d_amp, d_omega,
 
 @njit(cache=True, inline="always")
 def _sine2(t, sine):
-    """The disturbance of :func:`_rk4_sample_two_link_sine`: none, or one sinusoid row
-    (:func:`_one_sine2`), from the scalars of :func:`_sine_scalars`."""
-    has, a1, w1, ph1, a2, w2, ph2, shared = sine
+    """The disturbance of :func:`_rk4_sample_two_link_sine` [N m]: none, or one sinusoid
+    shared by both joints, from the scalars of :func:`_shared_sine`. The same operations as
+    :func:`disturbance2` (``0.0 + amp sin(omega t + phase)``, one sine), so the same bits."""
+    has, a1, a2, omega, phase = sine
     if not has:
         return 0.0, 0.0
-    return _one_sine2(t, a1, w1, ph1, a2, w2, ph2, shared)
+    s = math.sin(omega * t + phase)
+    return 0.0 + a1 * s, 0.0 + a2 * s
 
 
 @njit(cache=True)
-def _sine_scalars(d_amp, d_omega, d_phase):
-    """``(has, amp1, omega1, phase1, amp2, omega2, phase2, shared)`` of a disturbance of at
-    most one sinusoid row, read once per run."""
+def _shared_sine(d_amp, d_omega, d_phase):
+    """Whether a two-joint disturbance of at most one sinusoid row has the same frequency and
+    phase on both joints, and then ``(has, amp1, amp2, omega, phase)``, read once per run.
+
+    Only then does the scalar path take it: with a second sine a compiler may evaluate both
+    sines where a branch would skip one (math intrinsics are speculatable)."""
+    none = (False, 0.0, 0.0, 0.0, 0.0)
     if d_amp.shape[0] == 0:
-        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False
-    w1, ph1, w2, ph2 = d_omega[0, 0], d_phase[0, 0], d_omega[0, 1], d_phase[0, 1]
-    return (True, d_amp[0, 0], w1, ph1, d_amp[0, 1], w2, ph2, not (w2 != w1 or ph2 != ph1))
+        return True, none
+    w1, ph1 = d_omega[0, 0], d_phase[0, 0]
+    if d_omega[0, 1] != w1 or d_phase[0, 1] != ph1:
+        return False, none
+    return True, (True, d_amp[0, 0], d_amp[0, 1], w1, ph1)
 
 
 @njit(cache=True)
 def _rk4_sample_two_link_sine(c0, c1, t_payload, sine, t, h, substeps, x1, x2, v1, v2, u1,
                               u2, a1_0, a2_0):
-    """:func:`_rk4_sample_two_link` for a disturbance of at most one sinusoid (the paper's),
-    on scalars only: the plant's constants ``c0`` (before ``t_payload``) and ``c1`` (from it
-    on) come from :func:`~tdcontrol.plants._kernels.two_link_constants`, the sine from
-    :func:`_sine_scalars`. No array is passed in, so the call touches no reference count
+    """:func:`_rk4_sample_two_link` for a disturbance of at most one sinusoid shared by the
+    joints (the paper's), on scalars only: the plant's constants ``c0`` (before
+    ``t_payload``) and ``c1`` (from it on) come from :func:`~tdcontrol.plants._kernels.two_link_constants`, the sine from
+    :func:`_shared_sine`. No array is passed in, so the call touches no reference count
     (numba's atomic updates cost a tenth of the run when each sample passed ten arrays).
 
     Same operations in the same order as :func:`_rk4_sample_two_link`, so the same bits.
@@ -385,13 +393,13 @@ def simulate_run(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind, 
     do_metrics = macc.shape[0] > 0
     n_win = wbounds.shape[0]
     fast2 = kind == PK.KIND_TWO_LINK and n == 2 and not generic
-    # The paper's case (at most one sinusoid, no steps, no table) on scalars only, the
-    # plant's parameter products computed once per run (before / after the payload time).
-    fast_sine = (fast2 and d_amp.shape[0] <= 1 and d_step_t.shape[0] == 0
-                 and d_table.shape[0] == 0)
-    sine = (False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False)
-    if fast_sine:
-        sine = _sine_scalars(d_amp, d_omega, d_phase)
+    # The paper's case (at most one sinusoid shared by the joints, no steps, no table) on
+    # scalars only, the plant's parameter products computed once per run (before / after
+    # the payload time).
+    fast_sine = False
+    sine = (False, 0.0, 0.0, 0.0, 0.0)
+    if fast2 and d_amp.shape[0] <= 1 and d_step_t.shape[0] == 0 and d_table.shape[0] == 0:
+        fast_sine, sine = _shared_sine(d_amp, d_omega, d_phase)
     if fast2:
         pc0 = PK.two_link_constants(p, False)
         pc1 = PK.two_link_constants(p, True)
