@@ -13,6 +13,7 @@ to :data:`CONTROLLERS` and nothing else.
 
 from __future__ import annotations
 
+import functools
 import inspect
 
 from .. import _validate as v
@@ -58,8 +59,13 @@ def controller_class(name: str) -> type[Controller]:
 def parameters(name: str) -> tuple[str, ...]:
     """The parameters of controller ``name`` by their paper names, in signature order: its law's
     gains, the TDE's ``M_bar`` and ``L``, and the options (``accel_cutoff``, ``tau_max``...)."""
-    sig = inspect.signature(controller_class(name))
-    return tuple(p for p in sig.parameters if p not in _STRUCTURAL)
+    return _class_parameters(controller_class(name))
+
+
+@functools.cache
+def _class_parameters(cls) -> tuple[str, ...]:
+    # Read once per class: inspect.signature took a third of building a controller.
+    return tuple(p for p in inspect.signature(cls).parameters if p not in _STRUCTURAL)
 
 
 def law_gains(name: str) -> tuple[str, ...]:
