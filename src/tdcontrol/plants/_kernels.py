@@ -116,8 +116,17 @@ def two_link_accel(p, t, q1, q2, dq1, dq2, tau1, tau2, d1, d2):
         then the two values are the friction torques (what :func:`plant_accel` leaves in ``out``).
     """
     M11, M12, M22, b1, b2 = two_link_terms_scalar(p, t, q1, q2, dq1, dq2)
-    f1 = p[P_FV1] * dq1 + p[P_FC1] * _sgn(dq1)
-    f2 = p[P_FV2] * dq2 + p[P_FC2] * _sgn(dq2)
+    return _two_link_solve(M11, M12, M22, b1, b2, p[P_FV1], p[P_FC1], p[P_FV2], p[P_FC2], dq1,
+                           dq2, tau1, tau2, d1, d2)
+
+
+@njit(cache=True, inline="always")
+def _two_link_solve(M11, M12, M22, b1, b2, fv1, fc1, fv2, fc2, dq1, dq2, tau1, tau2, d1, d2):
+    """``ddq = M^-1 (tau - tau_d - (C dq + G) - Fr)`` of the 2-DOF arm with the friction of
+    eq. (36), ``Fr = Fv dq + Fc sgn(dq)``: ``(ok, ddq1, ddq2)`` [rad/s^2], or ``(False, Fr1,
+    Fr2)`` when ``M`` is not positive definite."""
+    f1 = fv1 * dq1 + fc1 * _sgn(dq1)
+    f2 = fv2 * dq2 + fc2 * _sgn(dq2)
     r1 = tau1 - d1 - b1 - f1
     r2 = tau2 - d2 - b2 - f2
     det = M11 * M22 - M12 * M12
@@ -178,16 +187,8 @@ def two_link_accel_folded(c, q1, q2, dq1, dq2, tau1, tau2, d1, d2):
     c_2 = hh * dq1 * dq1
     g12 = l2m2g * math.cos(q1 + q2)
     g_1 = g12 + m12l1g * math.cos(q1)
-    b1 = c_1 + g_1
-    b2 = c_2 + g12
-    f1 = fv1 * dq1 + fc1 * _sgn(dq1)
-    f2 = fv2 * dq2 + fc2 * _sgn(dq2)
-    r1 = tau1 - d1 - b1 - f1
-    r2 = tau2 - d2 - b2 - f2
-    det = M11 * M22 - M12 * M12
-    if not det > 0.0:
-        return False, f1, f2
-    return True, (M22 * r1 - M12 * r2) / det, (M11 * r2 - M12 * r1) / det
+    return _two_link_solve(M11, M12, M22, c_1 + g_1, c_2 + g12, fv1, fc1, fv2, fc2, dq1, dq2,
+                           tau1, tau2, d1, d2)
 
 
 @njit(cache=True)

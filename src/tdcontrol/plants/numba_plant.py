@@ -140,10 +140,11 @@ def _fused_loop(mass_matrix, bias, friction):
         return PK.solve_spd(M, b, out)
 
     kernels = types.ModuleType("tdcontrol_user_plant_kernels")
+    # Everything else the loop names in PK (the two-link fast path's functions and constants,
+    # which a user kind never takes) is the built-in module's.
+    vars(kernels).update({k: v for k, v in vars(PK).items() if not k.startswith("__")})
     kernels.plant_accel, kernels.plant_terms, kernels.plant_friction = (
         plant_accel, plant_terms, plant_friction)
-    # Referenced by the loop's two-link fast path, which a user kind never takes.
-    kernels.KIND_TWO_LINK, kernels.two_link_accel = PK.KIND_TWO_LINK, PK.two_link_accel
     body = simulate_run.py_func
     sim = njit(types.FunctionType(body.__code__, {**body.__globals__, "PK": kernels},
                                   "simulate_run_user"))
