@@ -213,6 +213,7 @@ def bench_single(repeat: int, c_source: str | None, log) -> dict:
             f"(loop {out['loop_ms']['min']:.1f} ms), C {out['c_ms']['min']:.1f} ms -> "
             f"ratio {out['ratio_min']:.2f} (min/min), {out['ratio_median']:.2f} (median of "
             f"pairs); {out['us_per_step']:.2f} vs {out['c_us_per_step']:.2f} us per step; "
+            f"Python around the loop {out['python_overhead_ms']:.1f} ms (median); "
             f"C numbers {'identical' if out['c_identical'] else 'differ'}")
     if "c_const_ms" in out:
         text += (f"\nsingle run vs C with the constants compiled in: C "
