@@ -803,6 +803,44 @@ class MujocoPlant(Plant):
         d.time = t + dt
         return d.qpos.copy(), d.qvel.copy()
 
+    def engine_handles(self, dt: float, substeps: int):
+        """The engine's C entry points and this plant's pointers, for a compiled loop that
+        does what :meth:`advance` does (same engine calls, same order) without Python between
+        the engine steps; the step size is set to ``dt / substeps`` as :meth:`advance` sets it.
+
+        Returns:
+            A :class:`~tdcontrol.plants._mujoco_c.EngineHandles`, or None where the compiled
+            loop does not apply: the engine's shared library is not reachable, or
+            ``timestep="model"`` (the engine's steps are then not the loop's substeps).
+        """
+        from . import _mujoco_c
+
+        lib = _mujoco_c.engine_library(self._mj)
+        if lib is None or self._keep_timestep:
+            return None
+        self._set_step(dt / substeps)
+        ints = self._mj.mjtIntegrator
+        kind = {int(ints.mjINT_EULER): _mujoco_c.EULER,
+                int(ints.mjINT_RK4): _mujoco_c.RUNGE_KUTTA}.get(
+                    int(self._model_free.opt.integrator), _mujoco_c.IMPLICIT)
+        d = self._data
+        limit = np.zeros(0) if self._torque_limit is None else np.array(self._torque_limit)
+        return _mujoco_c.EngineHandles(
+            lib=lib, integrator=kind, model_free=self._model_free._address,
+            model_loaded=self._model_loaded._address, data=d._address,
+            payload_time=self.payload_time if self.payload_mass > 0.0 else np.inf,
+            qpos=d.qpos, qvel=d.qvel, qacc=d.qacc, qfrc_applied=d.qfrc_applied,
+            torque_limit=limit)
+
+    def engine_advanced(self, time: float, tau_c, start_accel) -> None:
+        """Leave the plant as the last :meth:`advance` of a compiled loop would have: the
+        data's clock at ``time`` [s] (the end of that sample; the compiled loop lets the engine
+        count it instead), ``tau_c`` [N m] the (clipped) torque it held and ``start_accel``
+        [rad/s^2] the acceleration it started from."""
+        self.applied_torque = np.array(tau_c, dtype=float)
+        self.start_accel[:] = start_accel
+        self._data.time = time
+
     def _first_step(self, m, d) -> None:
         """One engine step that keeps the acceleration it starts from in :attr:`start_accel`:
         ``mj_forward`` then the integrator, which is what ``mj_step`` does (its finiteness

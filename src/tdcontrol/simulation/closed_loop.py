@@ -15,7 +15,7 @@ from ..errors import ParameterTypeError, SimulationDiverged
 from ..plants.base import Plant
 from ..signals import Disturbance, MeasurementNoise
 from ..trajectories import Trajectory
-from . import _loop
+from . import _loop, _mujoco_loop
 from .result import Result, RunInfo
 
 __all__ = ["simulate", "VELOCITY_SOURCES", "DEFAULT_BOUNDS"]
@@ -210,12 +210,16 @@ def simulate(plant: Plant, controller: Controller, trajectory: Trajectory, *, du
                                                    bounds_arr, n, delays, _plant_loop(plant))
         if progress is not None:
             progress(n_done, len(t))
+        settings["loop"] = "fused"
     else:
         task_log = _task_log(controller, len(t)) if task_space else None
+        engine = (None if task_space else
+                  _mujoco_loop.engine_handles(plant, controller, dt, substeps))
         log, n_done, status, value = _run_stepping(plant, controller, q0, dq0, ref, dt,
                                                    substeps, disturbance, noise_arr, vel_mode,
                                                    bounds_arr, n, delays, task_log,
-                                                   progress)
+                                                   progress, engine)
+        settings["loop"] = "python" if engine is None else "engine"
     wall = time.perf_counter() - start
     # A task-space run has no joint reference: its q_d, dq_d and error are NaN.
     joint_ref = np.full((t.size, 3, n), np.nan) if task_space else ref
@@ -264,11 +268,13 @@ def _run_compiled(kernel, controller, q0, dq0, ref, dt, substeps, dist, noise_ar
 
 
 def _run_stepping(plant, controller, q0, dq0, ref, dt, substeps, disturbance, noise_arr,
-                  vel_mode, bounds_arr, n, delays, task_log=None, progress=None):
+                  vel_mode, bounds_arr, n, delays, task_log=None, progress=None,
+                  engine=None):
     """Engine plants, and controllers without a compiled kernel: the plant steps itself; the
     controller runs once per sample. ``task_log`` (task-space controllers) receives ``s`` and
     ``K_hat``, whose width is the task's, not the arm's. The delays act as in the compiled
-    loop (``_loop.simulate_run``)."""
+    loop (``_loop.simulate_run``). With ``engine`` (a MuJoCo plant's handles) the same loop
+    runs compiled, engine calls included (:mod:`._mujoco_loop`)."""
     meas_delay, act_delay = delays
     seen = []  # the measurements (q, dq) of the last meas_delay + 1 samples
     commanded = []  # the torques of the last act_delay + 1 samples
@@ -301,6 +307,9 @@ def _run_stepping(plant, controller, q0, dq0, ref, dt, substeps, disturbance, no
     q, dq = np.array(q0, dtype=float), np.array(dq0, dtype=float)
     q_prev_clean = q.copy()
     controller.reset(q + (noise_arr[0] if has_noise else 0.0))
+    if engine is not None:
+        return _mujoco_loop.run(plant, controller, engine, q0, dq0, ref, dt, substeps, table,
+                                noise_arr, vel_mode, bounds_arr, delays, dist_fn)
     M_bar = controller.M_bar
     # An engine that keeps the acceleration its step starts from gives h for free (the same
     # evaluation the step integrates); otherwise the plant evaluates it once more per sample.

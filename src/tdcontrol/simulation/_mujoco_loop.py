@@ -1,0 +1,255 @@
+"""The compiled closed loop of a MuJoCo plant: controller and engine steps in one call.
+
+The stepping loop of :func:`tdcontrol.simulation.closed_loop.simulate` calls the controller
+kernel, about forty small numpy operations and the engine once per sample from Python; with the
+Euler integrator that Python costs as much as the engine. :func:`run_engine_loop` does the same
+work in one compiled call: it calls the controller's kernel
+(:func:`~tdcontrol.controllers._kernels.step_packed`, the one :meth:`Controller.step` calls),
+and the engine's C functions (:mod:`tdcontrol.plants._mujoco_c`) on the plant's own
+``mjData``, in the order :meth:`MujocoPlant.advance` calls them:
+
+* per sample: measure (noise, velocity source, measurement delay), the controller, the
+  actuation delay, clip to the torque limit, log;
+* per engine step ``j`` at ``t_j = t + j dt / S``: ``qfrc_applied = tau - tau_d(t_j)`` (a row
+  of the disturbance table), the model with or without the payload by ``t_j``; the first step
+  is ``mj_forward``, the acceleration kept for ``h``, then the integrator's update (what
+  ``mj_step`` does), the others ``mj_step``.
+
+Every floating-point operation is the stepping loop's, in the same order, so both give the same
+bits (the tests compare them). What the compiled loop leaves to Python: ``h = tau - M_bar ddq``
+(numpy's product, after the run) and the last sample's ``h`` (the engine's acceleration on
+scratch data, as the stepping loop evaluates it), and raising a controller's error (by
+repeating its refused step, which left the controller unchanged).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from ..controllers import _kernels as CK
+from ..plants import _mujoco_c as MC
+from . import _loop
+
+__all__ = ["run_engine_loop", "REFUSED"]
+
+#: ``status[0]`` when the controller refused a sample (the caller raises its error).
+REFUSED = 100
+
+
+@njit(cache=True)
+def run_engine_loop(forward, step, euler, runge_kutta, implicit, integrator, m_free, m_loaded,
+                    data, payload_time, qpos, qvel, qacc, qfrc, ibuf, fbuf, q0, dq0, ref, dt,
+                    substeps, table, noise, vel_mode, limit, bounds, meas_delay, act_delay, log,
+                    accel, seen, status, value):
+    """Run the sampled-data loop of a MuJoCo plant; return the number of samples logged.
+
+    Args:
+        forward, step, euler, runge_kutta, implicit: the engine's C functions
+            (:class:`~tdcontrol.plants._mujoco_c.EngineLibrary`).
+        integrator: what the first engine step of a sample does after ``mj_forward``
+            (``_mujoco_c.EULER``, ``RUNGE_KUTTA`` or ``IMPLICIT``).
+        m_free, m_loaded, data: ``mjModel*`` without and with the payload, ``mjData*``.
+        payload_time: [s] from when ``m_loaded`` is stepped (``inf``: never).
+        qpos, qvel, qacc, qfrc: views of the data's arrays, shape (n,).
+        ibuf, fbuf: the controller's packed buffers (:class:`Controller`), already reset.
+        q0, dq0: the state the data holds at ``t = 0`` [rad], [rad/s].
+        ref: the reference, shape (N + 1, 3, n). dt: sample period [s]. substeps: engine
+            steps per sample.
+        table: ``tau_d`` [N m] at every engine step ``k S + j``, shape (N S + 1, n), or (0, n).
+        noise: measurement noise [rad], shape (N + 1, n), or (0, n).
+        vel_mode: ``_loop.VEL_*``. limit: torque limit [N m], shape (n,), or (0,) for none.
+        bounds: ``(q_max, dq_max, tau_max)``. meas_delay, act_delay: [samples].
+        log: ``(_loop.N_LOG, N + 1, n)``, NaN-filled; rows Q, DQ, TAU, H_HAT, K_HAT, S
+            filled here (H by the caller from ``accel``).
+        accel: out, the engine's acceleration at the start of every sample that was advanced
+            [rad/s^2], shape (N + 1, n).
+        seen: scratch, shape (2 (meas_delay + 1) + act_delay + 1 + 6, n).
+        status: out, ``(code, sample, joint)``: ``_loop`` status codes, or :data:`REFUSED`
+            with the refused measurement left in ``seen[-2]`` (position) and ``seen[-1]``
+            (velocity). value: out, the offending value.
+    """
+    n = q0.shape[0]
+    n_samples = ref.shape[0]
+    has_noise = noise.shape[0] > 0
+    has_table = table.shape[0] > 0
+    has_limit = limit.shape[0] > 0
+    h = dt / substeps
+    rows_m = meas_delay + 1
+    rows_a = act_delay + 1
+    # Rows of ``seen``: measured q and dq of the last meas_delay + 1 samples, commanded torques
+    # of the last act_delay + 1, then the state, the previous clean position, the torque held,
+    # and the measurement handed to the controller.
+    o_cmd = 2 * rows_m
+    o_q = o_cmd + rows_a
+    q = seen[o_q]
+    dq = seen[o_q + 1]
+    q_prev = seen[o_q + 2]
+    tau = seen[o_q + 3]
+    q_use = seen[o_q + 4]
+    dq_use = seen[o_q + 5]
+    for i in range(n):
+        q[i] = q0[i]
+        dq[i] = dq0[i]
+        q_prev[i] = q0[i]
+    o_out = ibuf[CK.IB_OUT]
+    bound_q, bound_dq, bound_tau = bounds[0], bounds[1], bounds[2]
+    use_dq = vel_mode != _loop.VEL_DIFFERENCE
+    for k in range(n_samples):
+        tk = k * dt
+        slot = k % rows_m
+        for i in range(n):
+            seen[2 * slot, i] = q[i] + noise[k, i] if has_noise else q[i]
+            if vel_mode == _loop.VEL_MEASURED:
+                seen[2 * slot + 1, i] = dq[i]
+            elif vel_mode == _loop.VEL_CLEAN_DIFFERENCE:
+                seen[2 * slot + 1, i] = (q[i] - q_prev[i]) / dt
+            q_prev[i] = q[i]
+        # The measurement of sample k - meas_delay (the first one before that).
+        used = (max(k - meas_delay, 0) % rows_m) * 2
+        for i in range(n):
+            q_use[i] = seen[used, i]
+            dq_use[i] = seen[used + 1, i] if use_dq else 0.0
+        code = CK.step_packed(ibuf, fbuf, q_use, dq_use, use_dq, ref[k])
+        if code != CK.STEP_OK and code != CK.STEP_HELD:
+            status[0], status[1], status[2] = REFUSED, k, code
+            return k
+        # The torque commanded act_delay samples ago (zero before the first one arrives).
+        slot = k % rows_a
+        for i in range(n):
+            seen[o_cmd + slot, i] = fbuf[o_out + i]
+        late = k - act_delay
+        for i in range(n):
+            x = seen[o_cmd + late % rows_a, i] if late >= 0 else 0.0
+            if has_limit:
+                # np.minimum(np.maximum(x, -limit), limit), NaN kept.
+                if x < -limit[i]:
+                    x = -limit[i]
+                if x > limit[i]:
+                    x = limit[i]
+            tau[i] = x
+            log[_loop.LOG_Q, k, i] = q[i]
+            log[_loop.LOG_DQ, k, i] = dq[i]
+            log[_loop.LOG_TAU, k, i] = x
+            log[_loop.LOG_S, k, i] = fbuf[o_out + n + i]
+            log[_loop.LOG_H_HAT, k, i] = fbuf[o_out + 2 * n + i]
+            log[_loop.LOG_K_HAT, k, i] = fbuf[o_out + 3 * n + i]
+        bad = _loop._first_violation(tau, bound_tau)
+        if bad >= 0:
+            status[0], status[1], status[2] = _loop.TORQUE_BOUND, k, bad
+            value[0] = tau[bad]
+            return k + 1
+        if k == n_samples - 1:
+            break
+        for j in range(substeps):
+            tj = tk + j * h
+            m = m_loaded if tj >= payload_time else m_free
+            for i in range(n):
+                qfrc[i] = tau[i] - table[k * substeps + j, i] if has_table else tau[i]
+            if j == 0:
+                forward(m, data)
+                for i in range(n):
+                    accel[k, i] = qacc[i]
+                if integrator == MC.RUNGE_KUTTA:
+                    runge_kutta(m, data, 4)
+                elif integrator == MC.EULER:
+                    euler(m, data)
+                else:
+                    implicit(m, data)
+            else:
+                step(m, data)
+        for i in range(n):
+            q[i] = qpos[i]
+            dq[i] = qvel[i]
+        bad = _loop._first_violation(q, np.inf)
+        if bad < 0:
+            bad = _loop._first_violation(dq, np.inf)
+            if bad >= 0:
+                status[0], status[1], status[2] = _loop.NONFINITE_STATE, k + 1, bad
+                value[0] = dq[bad]
+                return k + 1
+        else:
+            status[0], status[1], status[2] = _loop.NONFINITE_STATE, k + 1, bad
+            value[0] = q[bad]
+            return k + 1
+        bad = _loop._first_violation(q, bound_q)
+        if bad >= 0:
+            status[0], status[1], status[2] = _loop.POSITION_BOUND, k + 1, bad
+            value[0] = q[bad]
+            return k + 1
+        bad = _loop._first_violation(dq, bound_dq)
+        if bad >= 0:
+            status[0], status[1], status[2] = _loop.VELOCITY_BOUND, k + 1, bad
+            value[0] = dq[bad]
+            return k + 1
+    return n_samples
+
+
+def engine_handles(plant, controller, dt: float, substeps: int):
+    """The plant's :class:`~tdcontrol.plants._mujoco_c.EngineHandles` when the compiled loop
+    covers the run, else None (the stepping loop runs it): a plant that offers them (MuJoCo
+    with its engine library reachable, engine steps of ``dt / substeps``) and a model-free
+    controller with a compiled kernel."""
+    offer = getattr(plant, "engine_handles", None)
+    if offer is None or controller.model_based or not controller.has_kernel:
+        return None
+    return offer(dt, substeps)
+
+
+def run(plant, controller, handles, q0, dq0, ref, dt, substeps, table, noise_arr, vel_mode,
+        bounds_arr, delays, dist_fn):
+    """:func:`run_engine_loop` for ``simulate``, with the stepping loop's inputs and outputs:
+    the plant and the controller are reset, ``table`` holds ``tau_d`` at every engine step (or
+    is None) and ``dist_fn(t)`` returns its row at a sample time.
+
+    Returns:
+        ``(log, n_done, status, value)`` as the stepping loop returns them.
+
+    Raises:
+        The error :meth:`Controller.step` raises for a sample the controller refused.
+    """
+    n = controller.n
+    n_samples = ref.shape[0]
+    meas_delay, act_delay = delays
+    log = np.full((_loop.N_LOG, n_samples, n), np.nan)
+    accel = np.full((n_samples, n), np.nan)
+    seen = np.zeros((2 * (meas_delay + 1) + act_delay + 1 + 6, n))
+    status = np.zeros(3, dtype=np.int64)
+    status[1:] = -1
+    value = np.zeros(1)
+    lib = handles.lib
+    rows = np.zeros((0, n)) if table is None else table
+    n_done = run_engine_loop(
+        lib.forward, lib.step, lib.euler, lib.runge_kutta, lib.implicit, handles.integrator,
+        handles.model_free, handles.model_loaded, handles.data, float(handles.payload_time),
+        handles.qpos, handles.qvel, handles.qacc, handles.qfrc_applied, controller._ibuf,
+        controller._fbuf, np.asarray(q0, dtype=float), np.asarray(dq0, dtype=float), ref,
+        float(dt), int(substeps), rows, noise_arr, int(vel_mode), handles.torque_limit,
+        bounds_arr, int(meas_delay), int(act_delay), log, accel, seen, status, value)
+    code = int(status[0])
+    if code == REFUSED:
+        k = int(status[1])
+        dq_meas = seen[-1].copy() if vel_mode != _loop.VEL_DIFFERENCE else None
+        controller.step(k * dt, seen[-2].copy(), dq_meas, ref[k])  # raises
+        raise AssertionError("the controller accepted a sample it had refused")
+    # The samples the engine advanced: the sample after the last one was reached by it.
+    advanced = n_done if code in (_loop.NONFINITE_STATE, _loop.POSITION_BOUND,
+                                  _loop.VELOCITY_BOUND) else n_done - 1
+    if advanced > 0:
+        # h = tau - M_bar ddq with numpy's product per sample, as the stepping loop has it.
+        M_bar = controller.M_bar
+        tau = log[_loop.LOG_TAU, :advanced]
+        log[_loop.LOG_H, :advanced] = tau - np.matmul(M_bar, accel[:advanced, :, None])[:, :, 0]
+        last = advanced - 1
+        plant.engine_advanced(last * dt + dt, tau[last], accel[last])
+    if advanced < n_done:
+        # The last sample logged (the run's end, or a torque out of bounds) was not advanced:
+        # its h from the engine's acceleration on scratch data, as the stepping loop does.
+        k = n_done - 1
+        tk = k * dt
+        tau_k = log[_loop.LOG_TAU, k]
+        tau_d = None if dist_fn is None else dist_fn(tk)
+        log[_loop.LOG_H, k] = tau_k - controller.M_bar @ plant.engine_accel(tk, log[_loop.LOG_Q, k],
+                                                                     log[_loop.LOG_DQ, k],
+                                                                     tau_k, tau_d)
+    return log, n_done, status, value
