@@ -253,3 +253,17 @@ def run(plant, controller, handles, q0, dq0, ref, dt, substeps, table, noise_arr
                                                                      log[_loop.LOG_DQ, k],
                                                                      tau_k, tau_d)
     return log, n_done, status, value
+
+
+@njit(cache=True)
+def replay_engine(step, model, data, qpos, qvel, qfrc, path, applied, substeps):
+    """The engine alone along a logged path, without Python (the benchmark's floor): for each
+    sample ``k`` put the data at ``path[0, k]``, ``path[1, k]`` [rad], [rad/s], apply
+    ``applied[k]`` [N m] and take ``substeps`` steps (``mj_step``)."""
+    for k in range(applied.shape[0]):
+        for i in range(qpos.shape[0]):
+            qpos[i] = path[0, k, i]
+            qvel[i] = path[1, k, i]
+            qfrc[i] = applied[k, i]
+        for _ in range(substeps):
+            step(model, data)

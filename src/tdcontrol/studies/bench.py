@@ -504,12 +504,16 @@ def bench_mujoco(duration: float, repeat: int, log) -> dict:
 
     For Panda and UR5 (the robots of the scenarios) with the Euler and RK4 integrators at 10
     substeps of 0.1 ms: ``simulate`` of the scenario's ANTSM with its sinusoidal disturbance
-    (every signal logged, ``h`` from the engine's acceleration) against
-    ``mujoco.mj_step(m, d, nstep=10)`` once per sample on the same model, from the state the
-    closed loop logged at the sample, with the torque it applied minus the disturbance at the
-    sample (the same path, no controller).
-    Reports each one's real-time factor (simulated over wall time, loop only) and the overhead
-    ``tdcontrol / bare - 1`` (median of pairs, and min/min).
+    (every signal logged, ``h`` from the engine's acceleration; the compiled engine loop)
+    against ``mujoco.mj_step(m, d, nstep=10)`` once per sample on the same model, from the
+    state the closed loop logged at the sample, with the torque it applied minus the
+    disturbance at the sample (the same path, no controller). Two more sides in the same
+    rotation: the same engine calls from compiled code (no Python at all: the engine's own
+    time) and the stepping loop in Python (the plant's engine handles withheld; what ran before
+    the compiled loop).
+
+    Reports each one's real-time factor (simulated over wall time, loop only) and the overheads
+    ``tdcontrol / bare - 1`` and ``tdcontrol / engine - 1`` (median of pairs, and min/min).
     """
     from ..plants.mujoco import import_mujoco
 
@@ -524,9 +528,13 @@ def bench_mujoco(duration: float, repeat: int, log) -> dict:
         for integrator in ("Euler", "RK4"):
             row = _mujoco_pair(mujoco, name, integrator, duration, repeat)
             out["cases"][f"{row['robot']}-{integrator}"] = row
-            lines.append(f"{row['robot']} {integrator}: {row['rtf']:.1f}x real time vs bare "
-                         f"{row['bare_rtf']:.1f}x -> overhead {100 * row['overhead_median']:.0f} %"
-                         f" (median of pairs; {100 * row['overhead_min']:.0f} % min/min)")
+            lines.append(
+                f"{row['robot']} {integrator}: {row['rtf']:.1f}x real time ({row['loop']} loop)"
+                f" vs bare {row['bare_rtf']:.1f}x -> overhead "
+                f"{100 * row['overhead_median']:.0f} % (median of pairs; "
+                f"{100 * row['overhead_min']:.0f} % min/min); vs the engine alone "
+                f"{row['engine_rtf']:.1f}x: {100 * row['engine_overhead_median']:.0f} %; "
+                f"Python stepping loop {row['python_rtf']:.1f}x")
     log(f"mujoco closed loop ({duration:g} s, 10 substeps of 0.1 ms, ANTSM, disturbance, all "
         f"signals logged) vs bare mj_step(nstep=10): " + "; ".join(lines))
     return out
@@ -537,8 +545,9 @@ def _mujoco_pair(mujoco, name: str, integrator: str, duration: float, repeat: in
     from ..cases import scenarios
     from ..controllers import registry
     from ..plants import robots
+    from ..plants._mujoco_c import engine_library
     from ..signals import SineDisturbance
-    from ..simulation import simulate
+    from ..simulation import _mujoco_loop, simulate
 
     dt, substeps = 1e-3, 10
     n_samples = int(round(duration / dt)) + 1
@@ -551,10 +560,14 @@ def _mujoco_pair(mujoco, name: str, integrator: str, duration: float, repeat: in
                            st["disturbance_phase"])
     plant = robots.load(spec.robot, integrator=integrator, damping=st["Fv"],
                         frictionloss=st["Fc"])
+    # The same plant stepped by the Python loop: its engine handles withheld.
+    stepping = plant.copy()
+    stepping.engine_handles = lambda dt, substeps: None
     m = plant.model
     bare = mujoco.MjData(m)
     applied = np.zeros((n_samples - 1, plant.n))
     path = np.zeros((2, n_samples - 1, plant.n))
+    lib = engine_library(mujoco)
 
     def run_bare():
         # The engine alone on the closed loop's path: each sample starts from the state the
@@ -571,28 +584,50 @@ def _mujoco_pair(mujoco, name: str, integrator: str, duration: float, repeat: in
             mujoco.mj_step(m, bare, nstep=substeps)
         return time.perf_counter() - start
 
-    def run_ours():
-        ctrl = registry.build("antsm", plant.n, dt=dt, L=dt, M_bar=M_bar,
-                              tau_max=plant.torque_limit, **gains)
-        res = simulate(plant, ctrl, traj, duration=duration, dt=dt, substeps=substeps,
+    def run_engine():
+        # The same engine calls as run_bare, from compiled code.
+        m.opt.timestep = dt / substeps
+        mujoco.mj_resetData(m, bare)
+        start = time.perf_counter()
+        _mujoco_loop.replay_engine(lib.step, m._address, bare._address, bare.qpos, bare.qvel,
+                                   bare.qfrc_applied, path, applied, substeps)
+        return time.perf_counter() - start
+
+    def run_ours(on=plant, record=True):
+        ctrl = registry.build("antsm", on.n, dt=dt, L=dt, M_bar=M_bar,
+                              tau_max=on.torque_limit, **gains)
+        res = simulate(on, ctrl, traj, duration=duration, dt=dt, substeps=substeps,
                        disturbance=dist)
         if res.status != "ok":
             raise RuntimeError(f"bench run {name} ({integrator}) diverged: {res.message}")
-        applied[:] = res.tau[:-1] - np.array([dist.evaluate(t, plant.n) for t in res.t[:-1]])
-        path[0], path[1] = res.q[:-1], res.dq[:-1]
-        return res.wall_time
+        if record:
+            applied[:] = res.tau[:-1] - np.array([dist.evaluate(t, on.n) for t in res.t[:-1]])
+            path[0], path[1] = res.q[:-1], res.dq[:-1]
+        return res.wall_time, res.settings["loop"]
 
-    run_ours()  # warm up (kernels, engine caches) and record the applied torques
-    ours, theirs = [], []
-    for _ in range(repeat):  # alternate, so the machine's load hits both alike
+    # Warm up (kernels, engine caches) and record the applied torques.
+    _, loop = run_ours()
+    run_ours(stepping, record=False)
+    if lib is not None:
+        run_engine()
+    ours, theirs, engine, python = [], [], [], []
+    for _ in range(repeat):  # rotate, so the machine's load hits all alike
         theirs.append(run_bare())
-        ours.append(run_ours())
+        ours.append(run_ours()[0])
+        engine.append(run_engine() if lib is not None else np.nan)
+        python.append(run_ours(stepping, record=False)[0])
     ours, theirs = np.array(ours), np.array(theirs)
-    return {"robot": spec.robot, "integrator": integrator, "n": plant.n,
+    engine, python = np.array(engine), np.array(python)
+    return {"robot": spec.robot, "integrator": integrator, "n": plant.n, "loop": loop,
             "tdcontrol_s": _stats(ours, 1.0), "bare_s": _stats(theirs, 1.0),
+            "engine_s": _stats(engine, 1.0), "python_loop_s": _stats(python, 1.0),
             "overhead_median": float(np.median(ours / theirs) - 1.0),
             "overhead_min": float(ours.min() / theirs.min() - 1.0),
-            "rtf": duration / float(ours.min()), "bare_rtf": duration / float(theirs.min())}
+            "engine_overhead_median": float(np.median(ours / engine) - 1.0),
+            "engine_overhead_min": float(ours.min() / engine.min() - 1.0),
+            "rtf": duration / float(ours.min()), "bare_rtf": duration / float(theirs.min()),
+            "engine_rtf": duration / float(engine.min()),
+            "python_rtf": duration / float(python.min())}
 
 
 _REPRODUCE_SCRIPT = """
@@ -705,7 +740,7 @@ def run_benchmarks(*, quick: bool = False, sections=SECTIONS, c_source: str | No
             report["batch"] = bench_batch(24 if quick else 200, 15.0, c_source, log,
                                           rounds=2 if quick else 3)
         elif name == "mujoco":
-            report["mujoco"] = bench_mujoco(1.0 if quick else 3.0, 2 if quick else 5, log)
+            report["mujoco"] = bench_mujoco(1.0 if quick else 3.0, 2 if quick else 9, log)
         elif name == "reproduce":
             report["reproduce"] = bench_reproduce(1 if quick else 3, log)
         elif name == "compile":
