@@ -181,3 +181,35 @@ def test_engine_library_binds_the_bindings_own_engine():
     mujoco.mj_step(m, b)
     assert np.array_equal(a.qpos, b.qpos) and np.array_equal(a.qvel, b.qvel)
     assert not np.array_equal(a.qvel, np.full(m.nv, 0.3))
+
+
+def test_replay_engine_makes_the_bindings_calls():
+    # The benchmark's floor: the same engine steps as mj_step(nstep) from Python, same bits.
+    import mujoco
+
+    plant, *_ = _setup("panda", "Euler")
+    m, lib = plant.model, _mujoco_c.engine_library(mujoco)
+    rng = np.random.default_rng(1)
+    path = rng.normal(scale=0.2, size=(2, 5, plant.n))
+    applied = rng.normal(scale=3.0, size=(5, plant.n))
+    a, b = mujoco.MjData(m), mujoco.MjData(m)
+    _mujoco_loop.replay_engine(lib.step, m._address, a._address, a.qpos, a.qvel,
+                               a.qfrc_applied, path, applied, 4)
+    for k in range(5):
+        b.qpos[:], b.qvel[:], b.qfrc_applied[:] = path[0, k], path[1, k], applied[k]
+        mujoco.mj_step(m, b, nstep=4)
+    assert np.array_equal(a.qpos, b.qpos) and np.array_equal(a.qvel, b.qvel)
+    assert not np.array_equal(a.qpos, path[0, -1])
+
+
+def test_bench_times_the_four_sides_of_the_mujoco_row():
+    import mujoco
+
+    from tdcontrol.studies import bench
+
+    row = bench._mujoco_pair(mujoco, "ur5-tracking", "Euler", 0.02, 1)
+    assert row["loop"] == "engine" and row["robot"] == "ur5"
+    for key in ("rtf", "bare_rtf", "engine_rtf", "python_rtf"):
+        assert np.isfinite(row[key]) and row[key] > 0.0, key
+    assert row["overhead_median"] == pytest.approx(
+        row["tdcontrol_s"]["median"] / row["bare_s"]["median"] - 1.0)
