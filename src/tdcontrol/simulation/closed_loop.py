@@ -90,7 +90,9 @@ def simulate(plant: Plant, controller: Controller, trajectory: Trajectory, *, du
     held (zero-order hold) while the plant integrates with ``substeps`` fixed RK4 steps per
     sample, the disturbance evaluated at every RK4 stage. Analytic plants run in one fused
     compiled loop; engine plants (MuJoCo) step in their engine, the controller kernel called
-    once per sample.
+    once per sample: for a MuJoCo plant and a model-free controller in one compiled call as
+    well (:mod:`._mujoco_loop`, the same bits), otherwise from Python.
+    ``Result.settings["loop"]`` says which ran: ``"fused"``, ``"engine"`` or ``"python"``.
 
     Args:
         plant: the robot. controller: a :class:`~tdcontrol.controllers.Controller`.
