@@ -150,6 +150,10 @@ def test_the_stepping_loop_runs_what_the_compiled_loop_does_not_cover(monkeypatc
     model_step.model.opt.timestep = DT / SUBSTEPS
     res = simulate(model_step, ctrl, traj, duration=0.01, dt=DT, substeps=SUBSTEPS)
     assert res.ok and res.settings["loop"] == "python"
+    # Contacts on: an engine error they can cause must stay a Python exception.
+    res = simulate(plant.copy(contacts=True), ctrl, traj, duration=0.01, dt=DT,
+                   substeps=SUBSTEPS)
+    assert res.ok and res.settings["loop"] == "python"
     # No engine library reachable (another platform's file name, say).
     monkeypatch.setattr(_mujoco_c, "engine_library", lambda mujoco: None)
     res = simulate(plant, ctrl, traj, duration=0.01, dt=DT, substeps=SUBSTEPS)

@@ -810,13 +810,18 @@ class MujocoPlant(Plant):
 
         Returns:
             A :class:`~tdcontrol.plants._mujoco_c.EngineHandles`, or None where the compiled
-            loop does not apply: the engine's shared library is not reachable, or
-            ``timestep="model"`` (the engine's steps are then not the loop's substeps).
+            loop does not apply: the engine's shared library is not reachable,
+            ``timestep="model"`` (the engine's steps are then not the loop's substeps), or
+            ``contacts=True``: an unbounded number of contacts can exhaust the engine's arena,
+            a fatal engine error that the bindings turn into ``mujoco.FatalError`` but that
+            would end the process inside compiled code.
         """
         from . import _mujoco_c
 
+        if self._keep_timestep or self.contacts:
+            return None
         lib = _mujoco_c.engine_library(self._mj)
-        if lib is None or self._keep_timestep:
+        if lib is None:
             return None
         self._set_step(dt / substeps)
         ints = self._mj.mjtIntegrator

@@ -65,9 +65,10 @@ def run_engine_loop(forward, step, euler, runge_kutta, implicit, integrator, m_f
         accel: out, the engine's acceleration at the start of every sample that was advanced
             [rad/s^2], shape (N + 1, n).
         seen: scratch, shape (2 (meas_delay + 1) + act_delay + 1 + 6, n).
-        status: out, ``(code, sample, joint)``: ``_loop`` status codes, or :data:`REFUSED`
-            with the refused measurement left in ``seen[-2]`` (position) and ``seen[-1]``
-            (velocity). value: out, the offending value.
+        status: out, ``(code, sample, joint)``: ``_loop`` status codes, or
+            ``(REFUSED, sample, the controller's return code)`` with the refused measurement
+            left in ``seen[-2]`` (position) and ``seen[-1]`` (velocity). value: out, the
+            offending value.
     """
     n = q0.shape[0]
     n_samples = ref.shape[0]
