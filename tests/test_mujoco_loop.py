@@ -217,3 +217,24 @@ def test_bench_times_the_four_sides_of_the_mujoco_row():
         assert np.isfinite(row[key]) and row[key] > 0.0, key
     assert row["overhead_median"] == pytest.approx(
         row["tdcontrol_s"]["median"] / row["bare_s"]["median"] - 1.0)
+
+
+def test_runs_in_threads_give_the_serial_bits(monkeypatch):
+    # The compiled loop runs without the GIL: two runs on their own plants and controllers at
+    # once are each the run made alone.
+    import threading
+
+    serial = [_run(monkeypatch, True, robot, "Euler", duration=0.05)[0] for robot in SCENARIO]
+    results = {}
+
+    def work(robot):
+        results[robot] = _run(monkeypatch, True, robot, "Euler", duration=0.05)[0]
+
+    threads = [threading.Thread(target=work, args=(robot,)) for robot in SCENARIO]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    for alone, robot in zip(serial, SCENARIO, strict=True):
+        assert results[robot].settings["loop"] == "engine"
+        _assert_same(results[robot], alone)

@@ -20,6 +20,9 @@ bits (the tests compare them). What the compiled loop leaves to Python: ``h = ta
 (numpy's product, after the run) and the last sample's ``h`` (the engine's acceleration on
 scratch data, as the stepping loop evaluates it), and raising a controller's error (by
 repeating its refused step, which left the controller unchanged).
+
+The loop releases the GIL, as the bindings do around ``mj_step``: runs on separate plants and
+controllers can share a process's threads.
 """
 
 from __future__ import annotations
@@ -37,7 +40,7 @@ __all__ = ["run_engine_loop", "REFUSED"]
 REFUSED = 100
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def run_engine_loop(forward, step, euler, runge_kutta, implicit, integrator, m_free, m_loaded,
                     data, payload_time, qpos, qvel, qacc, qfrc, ibuf, fbuf, q0, dq0, ref, dt,
                     substeps, table, noise, vel_mode, limit, bounds, meas_delay, act_delay, log,
