@@ -67,6 +67,9 @@ def test_compiled_loop_gives_the_stepping_loops_bits(monkeypatch, robot, integra
     ours, plant_a = _run(monkeypatch, True, robot, integrator, **options)
     theirs, plant_b = _run(monkeypatch, False, robot, integrator, **options)
     assert ours.settings["loop"] == "engine" and theirs.settings["loop"] == "python"
+    # The run went through the compiled entry point that later runs call without numba's
+    # dispatcher (this test's first run in a process may have been the one that found it).
+    assert len(_mujoco_loop._ENTRIES) == 1
     assert ours.ok and np.all(np.isfinite(ours.h)) and np.ptp(ours.q[:, 0]) > 0.0
     _assert_same(ours, theirs)
     # The plant is left as the stepping loop leaves it.

@@ -189,6 +189,35 @@ def run_engine_loop(forward, step, euler, runge_kutta, implicit, integrator, m_f
     return n_samples
 
 
+def _plain(x) -> np.ndarray:
+    """``x`` as a C-contiguous, aligned, writeable float64 array (a copy only if it is not)."""
+    return np.require(x, dtype=np.float64, requirements=("C", "A", "W"))
+
+
+#: Compiled entry points of :func:`run_engine_loop` by the layout of the call's arrays.
+_ENTRIES: dict = {}
+
+
+def _entry(args):
+    """The compiled :func:`run_engine_loop` for ``args``, called directly from the second run
+    on: numba's dispatcher types all 33 arguments at every call, 0.4 ms (mostly the five
+    ctypes functions), a tenth of a 0.1 s run. The key is what numba's array types are made of
+    (dtype, dimensions, contiguity, alignment, writeability); the ctypes functions' types are
+    fixed by :mod:`~tdcontrol.plants._mujoco_c` and the scalars are Python floats and ints."""
+    key = tuple((a.dtype.char, a.ndim, a.flags.c_contiguous, a.flags.aligned, a.flags.writeable)
+                for a in args if isinstance(a, np.ndarray))
+    found = _ENTRIES.get(key)
+    if found is not None:
+        return found
+    overloads = getattr(run_engine_loop, "overloads", None)
+    if overloads is None:  # NUMBA_DISABLE_JIT: a plain Python function
+        return run_engine_loop
+    signature = tuple(run_engine_loop.typeof_pyval(a) for a in args)
+    run_engine_loop.compile(signature)
+    _ENTRIES[key] = found = overloads[signature].entry_point
+    return found
+
+
 def engine_handles(plant, controller, dt: float, substeps: int):
     """The plant's :class:`~tdcontrol.plants._mujoco_c.EngineHandles` when the compiled loop
     covers the run, else None (the stepping loop runs it): a plant that offers them (MuJoCo
@@ -223,13 +252,14 @@ def run(plant, controller, handles, q0, dq0, ref, dt, substeps, table, noise_arr
     value = np.zeros(1)
     lib = handles.lib
     rows = np.zeros((0, n)) if table is None else table
-    n_done = run_engine_loop(
-        lib.forward, lib.step, lib.euler, lib.runge_kutta, lib.implicit, handles.integrator,
-        handles.model_free, handles.model_loaded, handles.data, float(handles.payload_time),
-        handles.qpos, handles.qvel, handles.qacc, handles.qfrc_applied, controller._ibuf,
-        controller._fbuf, np.asarray(q0, dtype=float), np.asarray(dq0, dtype=float), ref,
-        float(dt), int(substeps), rows, noise_arr, int(vel_mode), handles.torque_limit,
-        bounds_arr, int(meas_delay), int(act_delay), log, accel, seen, status, value)
+    args = (lib.forward, lib.step, lib.euler, lib.runge_kutta, lib.implicit,
+            int(handles.integrator), int(handles.model_free), int(handles.model_loaded),
+            int(handles.data), float(handles.payload_time), handles.qpos, handles.qvel,
+            handles.qacc, handles.qfrc_applied, controller._ibuf, controller._fbuf,
+            _plain(q0), _plain(dq0), _plain(ref), float(dt), int(substeps), _plain(rows),
+            _plain(noise_arr), int(vel_mode), _plain(handles.torque_limit), _plain(bounds_arr),
+            int(meas_delay), int(act_delay), log, accel, seen, status, value)
+    n_done = _entry(args)(*args)
     code = int(status[0])
     if code == REFUSED:
         k = int(status[1])
