@@ -241,3 +241,22 @@ def test_runs_in_threads_give_the_serial_bits(monkeypatch):
     for alone, robot in zip(serial, SCENARIO, strict=True):
         assert results[robot].settings["loop"] == "engine"
         _assert_same(results[robot], alone)
+
+
+def test_a_progress_display_gets_the_stepping_loops_calls_and_the_same_bits(monkeypatch):
+    # With a progress callback the compiled loop runs in pieces of PROGRESS_CHUNK samples,
+    # resuming from its state: the same calls as the stepping loop and the same numbers.
+    calls = {True: [], False: []}
+    runs = {}
+    for compiled in (True, False):
+        runs[compiled], _ = _run(monkeypatch, compiled, "ur5", "Euler", duration=0.25,
+                                 noise=MeasurementNoise(1e-4, variant="B"),
+                                 measurement_delay=3, actuation_delay=2,
+                                 progress=lambda done, total, c=compiled:
+                                 calls[c].append((done, total)))
+    assert calls[True] == calls[False] == [(0, 251), (100, 251), (200, 251), (251, 251)]
+    _assert_same(runs[True], runs[False])
+    whole, _ = _run(monkeypatch, True, "ur5", "Euler", duration=0.25,
+                    noise=MeasurementNoise(1e-4, variant="B"), measurement_delay=3,
+                    actuation_delay=2)
+    _assert_same(runs[True], whole)

@@ -44,8 +44,9 @@ REFUSED = 100
 def run_engine_loop(forward, step, euler, runge_kutta, implicit, integrator, m_free, m_loaded,
                     data, payload_time, qpos, qvel, qacc, qfrc, ibuf, fbuf, q0, dq0, ref, dt,
                     substeps, table, noise, vel_mode, limit, bounds, meas_delay, act_delay, log,
-                    accel, seen, status, value):
-    """Run the sampled-data loop of a MuJoCo plant; return the number of samples logged.
+                    accel, seen, status, value, k_start, k_stop):
+    """Run samples ``k_start`` to ``k_stop - 1`` of the sampled-data loop of a MuJoCo plant;
+    return the number of samples logged so far (``k_stop`` if the run goes on).
 
     Args:
         forward, step, euler, runge_kutta, implicit: the engine's C functions
@@ -72,6 +73,8 @@ def run_engine_loop(forward, step, euler, runge_kutta, implicit, integrator, m_f
             ``(REFUSED, sample, the controller's return code)`` with the refused measurement
             left in ``seen[-2]`` (position) and ``seen[-1]`` (velocity). value: out, the
             offending value.
+        k_start, k_stop: the samples to run; a run in pieces (for a progress display) resumes
+            from ``seen`` and the data, which hold the whole state between the pieces.
     """
     n = q0.shape[0]
     n_samples = ref.shape[0]
@@ -92,14 +95,15 @@ def run_engine_loop(forward, step, euler, runge_kutta, implicit, integrator, m_f
     tau = seen[o_q + 3]
     q_use = seen[o_q + 4]
     dq_use = seen[o_q + 5]
-    for i in range(n):
-        q[i] = q0[i]
-        dq[i] = dq0[i]
-        q_prev[i] = q0[i]
+    if k_start == 0:
+        for i in range(n):
+            q[i] = q0[i]
+            dq[i] = dq0[i]
+            q_prev[i] = q0[i]
     o_out = ibuf[CK.IB_OUT]
     bound_q, bound_dq, bound_tau = bounds[0], bounds[1], bounds[2]
     use_dq = vel_mode != _loop.VEL_DIFFERENCE
-    for k in range(n_samples):
+    for k in range(k_start, k_stop):
         tk = k * dt
         slot = k % rows_m
         for i in range(n):
@@ -186,7 +190,7 @@ def run_engine_loop(forward, step, euler, runge_kutta, implicit, integrator, m_f
             status[0], status[1], status[2] = _loop.VELOCITY_BOUND, k + 1, bad
             value[0] = dq[bad]
             return k + 1
-    return n_samples
+    return k_stop
 
 
 def _plain(x) -> np.ndarray:
@@ -200,7 +204,7 @@ _ENTRIES: dict = {}
 
 def _entry(args):
     """The compiled :func:`run_engine_loop` for ``args``, called directly from the second run
-    on: numba's dispatcher types all 33 arguments at every call, 0.4 ms (mostly the five
+    on: numba's dispatcher types all 35 arguments at every call, 0.4 ms (mostly the five
     ctypes functions), a tenth of a 0.1 s run. The key is what numba's array types are made of
     (dtype, dimensions, contiguity, alignment, writeability); the ctypes functions' types are
     fixed by :mod:`~tdcontrol.plants._mujoco_c` and the scalars are Python floats and ints."""
@@ -230,10 +234,12 @@ def engine_handles(plant, controller, dt: float, substeps: int):
 
 
 def run(plant, controller, handles, q0, dq0, ref, dt, substeps, table, noise_arr, vel_mode,
-        bounds_arr, delays, dist_fn):
+        bounds_arr, delays, dist_fn, progress=None, chunk=100):
     """:func:`run_engine_loop` for ``simulate``, with the stepping loop's inputs and outputs:
     the plant and the controller are reset, ``table`` holds ``tau_d`` at every engine step (or
-    is None) and ``dist_fn(t)`` returns its row at a sample time.
+    is None) and ``dist_fn(t)`` returns its row at a sample time. With ``progress`` the loop
+    runs in pieces of ``chunk`` samples and ``progress(done, total)`` is called before each
+    piece and at the end, as the stepping loop calls it; otherwise in one call.
 
     Returns:
         ``(log, n_done, status, value)`` as the stepping loop returns them.
@@ -259,7 +265,16 @@ def run(plant, controller, handles, q0, dq0, ref, dt, substeps, table, noise_arr
             _plain(q0), _plain(dq0), _plain(ref), float(dt), int(substeps), _plain(rows),
             _plain(noise_arr), int(vel_mode), _plain(handles.torque_limit), _plain(bounds_arr),
             int(meas_delay), int(act_delay), log, accel, seen, status, value)
-    n_done = _entry(args)(*args)
+    entry = _entry(args + (0, n_samples))
+    if progress is None:
+        n_done = entry(*args, 0, n_samples)
+    else:
+        n_done = 0
+        while n_done < n_samples and int(status[0]) == _loop.OK:
+            progress(n_done, n_samples)
+            n_done = entry(*args, n_done, min(n_done + chunk, n_samples))
+        if int(status[0]) == _loop.OK:
+            progress(n_samples, n_samples)
     code = int(status[0])
     if code == REFUSED:
         k = int(status[1])

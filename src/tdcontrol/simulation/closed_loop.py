@@ -311,7 +311,8 @@ def _run_stepping(plant, controller, q0, dq0, ref, dt, substeps, disturbance, no
     controller.reset(q + (noise_arr[0] if has_noise else 0.0))
     if engine is not None:
         return _mujoco_loop.run(plant, controller, engine, q0, dq0, ref, dt, substeps, table,
-                                noise_arr, vel_mode, bounds_arr, delays, dist_fn)
+                                noise_arr, vel_mode, bounds_arr, delays, dist_fn, progress,
+                                PROGRESS_CHUNK)
     M_bar = controller.M_bar
     # An engine that keeps the acceleration its step starts from gives h for free (the same
     # evaluation the step integrates); otherwise the plant evaluates it once more per sample.
