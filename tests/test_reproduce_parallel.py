@@ -4,7 +4,6 @@ files as writing them serially, and that a user's script without a ``__main__`` 
 
 from __future__ import annotations
 
-import os
 import subprocess
 import sys
 import textwrap

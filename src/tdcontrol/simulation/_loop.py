@@ -271,7 +271,8 @@ def _rk4_sample_two_link_sine(c0, c1, t_payload, sine, t, h, substeps, x1, x2, v
                               u2, a1_0, a2_0):
     """:func:`_rk4_sample_two_link` for a disturbance of at most one sinusoid shared by the
     joints (the paper's), on scalars only: the plant's constants ``c0`` (before
-    ``t_payload``) and ``c1`` (from it on) come from :func:`~tdcontrol.plants._kernels.two_link_constants`, the sine from
+    ``t_payload``) and ``c1`` (from it on) come from
+    :func:`~tdcontrol.plants._kernels.two_link_constants`, the sine from
     :func:`_shared_sine`. No array is passed in, so the call touches no reference count
     (numba's atomic updates cost a tenth of the run when each sample passed ten arrays).
 
