@@ -260,7 +260,7 @@ def test_help_of_every_subcommand_states_what_it_does_and_its_defaults(capsys):
         assert cmd.name in top
     assert cli.main(["reproduce", "--help"]) == 0
     text = " ".join(capsys.readouterr().out.split())
-    for phrase in ("(default: tdcontrol-results)", "(default: both)", "(default: png)",
+    for phrase in ("(default: tdcontrol-reproduce)", "(default: both)", "(default: png)",
                    "(default: all)", "(default: 0)", "report.md"):
         assert phrase in text, phrase
     assert cli.main(["run", "--help"]) == 0

@@ -387,6 +387,8 @@ def test_sweep_draws_its_bar_only_on_a_terminal(tmp_path, monkeypatch):
 # default output folders: tdcontrol-<command>[-<what>]
 
 DEFAULT_FOLDERS = [
+    (["reproduce", "--case", "1", "--noise-variant", "A", "--duration", "0.2"],
+     "tdcontrol-reproduce", "metrics.csv", ()),
     (["run", "--case", "1", "--duration", "0.2"], "tdcontrol-run", "metrics.json", ()),
     (["export-c", "--controller", "tdc", "--joints", "2"], "tdcontrol-export-c-tdc",
      "tdc_tdc.h", ()),

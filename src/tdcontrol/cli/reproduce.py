@@ -30,8 +30,8 @@ from ._common import (
 def _configure_reproduce(p: argparse.ArgumentParser) -> None:
     from ..studies.reproduce import STUDY_CONTROLLERS
 
-    p.add_argument("--out", default="tdcontrol-results", metavar="DIR", type=Path,
-                   help="output directory (default: tdcontrol-results)")
+    p.add_argument("--out", default="tdcontrol-reproduce", metavar="DIR", type=Path,
+                   help="output directory (default: tdcontrol-reproduce)")
     p.add_argument("--case", nargs="+", type=int, choices=(1, 2, 3), default=[1, 2, 3],
                    metavar="N", dest="cases", help="cases to run, any of 1 2 3 (default: all)")
     p.add_argument("--noise-variant", choices=("A", "B", "both"), default="both",

@@ -5,7 +5,7 @@
 :func:`write_study` writes figures, metrics, results and the report.
 
 >>> from tdcontrol import study
->>> s = study.reproduce("tdcontrol-results")           # 20 runs, figures and report
+>>> s = study.reproduce("tdcontrol-reproduce")           # 20 runs, figures and report
 >>> verdict = s.claims["claims"][0]["verdicts"]["case1"]["verdict"]   # "holds", ...
 
 Output layout (``DIR`` is the output directory)::
@@ -786,7 +786,7 @@ def write_study(study: Study, out, *, formats: Sequence[str] = ("png",),
     return written
 
 
-def reproduce(out="tdcontrol-results", *, cases: Sequence[int] = paper.CASES,
+def reproduce(out="tdcontrol-reproduce", *, cases: Sequence[int] = paper.CASES,
               noise_variants: Sequence[str] = ("A", "B"), formats: Sequence[str] = ("png",),
               controllers: Sequence[str] = STUDY_CONTROLLERS, duration: float | None = None,
               seed: int = 0, robots: bool = False, progress: Progress | None = None,
