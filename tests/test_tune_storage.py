@@ -210,6 +210,19 @@ def test_retry_holds_an_interrupt_until_the_attempt_is_over():
     assert steps == ["written"]
 
 
+def test_a_trial_is_tagged_with_its_owner_in_the_write_that_creates_it(tmp_path):
+    url = f"sqlite:///{tmp_path / 'owned.db'}"
+    study = ostore.open_study(optuna, url, study_name="s", directions=["minimize"],
+                              sampler=optuna.samplers.RandomSampler(seed=0))
+    study.enqueue_trial({"x": 0.5})
+    popped = study.ask()  # the waiting trial, made RUNNING
+    created = study.ask()  # a new trial
+    stored = optuna.load_study(study_name="s", storage=url).trials  # a reader of its own
+    assert [t.state.name for t in stored] == ["RUNNING", "RUNNING"]
+    assert [t.user_attrs.get("tdcontrol_owner") for t in stored] == [ostore.owner_tag()] * 2
+    assert (popped.number, created.number) == (0, 1)
+
+
 def wait_for_trials(out, n, proc, deadline=300):
     end = time.monotonic() + deadline
     while time.monotonic() < end:

@@ -21,8 +21,8 @@ from urllib.parse import unquote
 
 from ..errors import StorageError
 
-__all__ = ["redact", "one_line", "make_storage", "open_study", "retry", "owner_tag",
-           "fail_orphans", "signals_deferred", "SQLITE_LOCK_TIMEOUT", "ATTEMPTS"]
+__all__ = ["redact", "one_line", "make_storage", "owned_storage_class", "open_study", "retry",
+           "owner_tag", "fail_orphans", "signals_deferred", "SQLITE_LOCK_TIMEOUT", "ATTEMPTS"]
 
 #: Seconds a SQLite connection waits for another process's lock before it gives up.
 SQLITE_LOCK_TIMEOUT = 30.0
@@ -54,13 +54,53 @@ def one_line(exc: BaseException, url: str = "") -> str:
 
 
 def make_storage(optuna, url: str):
-    """The storage object for ``url``: for SQLite, one whose connections wait
+    """The storage object for ``url``: one whose trials are born tagged with their owner
+    (:func:`owned_storage_class`); for SQLite, its connections wait
     :data:`SQLITE_LOCK_TIMEOUT` seconds for a lock held by another process (the driver's
     default is 5 s) instead of failing at once."""
-    if url.startswith("sqlite:"):
-        return optuna.storages.RDBStorage(
-            url, engine_kwargs={"connect_args": {"timeout": SQLITE_LOCK_TIMEOUT}})
-    return url
+    kwargs = ({"engine_kwargs": {"connect_args": {"timeout": SQLITE_LOCK_TIMEOUT}}}
+              if url.startswith("sqlite:") else {})
+    return owned_storage_class(optuna)(url, **kwargs)
+
+
+_OWNED_CLASSES: dict = {}
+
+
+def owned_storage_class(optuna):
+    """Optuna's relational storage, with every trial it creates tagged with this process as
+    its owner (user attribute ``tdcontrol_owner``, :func:`owner_tag`) in the same write.
+
+    A trial created and tagged in two writes is left untagged when the process is killed
+    between them (SIGKILL cannot wait), and :func:`fail_orphans` cannot tell that it is an
+    orphan. A waiting trial (the enqueued first one) becomes RUNNING in a write of its own;
+    it is tagged right after, which leaves that one window for that one trial.
+    """
+    cls = _OWNED_CLASSES.get(id(optuna))
+    if cls is not None:
+        return cls
+    import datetime
+
+    base = optuna.storages.RDBStorage
+    running = optuna.trial.TrialState.RUNNING
+
+    class OwnedTrialsStorage(base):
+        def _create_new_trial(self, study_id, template_trial=None):
+            if template_trial is None:  # a new RUNNING trial (study.ask)
+                template_trial = optuna.trial.FrozenTrial(
+                    number=-1, state=running, value=None, values=None,
+                    datetime_start=datetime.datetime.now(), datetime_complete=None,
+                    params={}, distributions={}, user_attrs={"tdcontrol_owner": owner_tag()},
+                    system_attrs={}, intermediate_values={}, trial_id=-1)
+            return super()._create_new_trial(study_id, template_trial)
+
+        def set_trial_state_values(self, trial_id, state, values=None):
+            changed = super().set_trial_state_values(trial_id, state, values)
+            if changed and state == running:  # a waiting trial popped
+                self.set_trial_user_attr(trial_id, "tdcontrol_owner", owner_tag())
+            return changed
+
+    _OWNED_CLASSES[id(optuna)] = OwnedTrialsStorage
+    return OwnedTrialsStorage
 
 
 def _storage_error(optuna, exc) -> bool:

@@ -900,11 +900,9 @@ def optimize(case: int = 1, *, controller: str = "antsm", trials: int = 50, mc_r
 
     def ask_into(batch):
         # One attempt of ostore.retry, so signals wait until the new trial is in the batch
-        # (which the finally below fails if it is not told) and tagged with its owner (a later
-        # run fails it if this process dies before telling it).
-        trial = study.ask()
-        batch.append(trial)
-        trial.set_user_attr("tdcontrol_owner", ostore.owner_tag())
+        # (which the finally below fails if it is not told). The storage tags it with its
+        # owner as it creates it (a later run fails it if this process dies before telling it).
+        batch.append(study.ask())
 
     def record(trial, r):
         for attr in ("mean", "std", "tv_mean", "n_failed"):
