@@ -28,16 +28,36 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-# Laws (icfg[0]).
-LAW_TDC = 0  # eq. (6)
-LAW_NTSM = 1  # eq. (38), "Controller 3"
-LAW_CNTSM = 2  # eq. (37), "Controller 2"
-LAW_ANTSM = 3  # eq. (11) / (39), the paper's proposal
-LAW_COMPUTED_TORQUE = 4  # model-based baseline (not TDC; fed the model's M and bias)
-
-# Switching term of ANTSM (icfg[1]).
-SWITCH_SAT = 0  # eq. (39): boundary layer phi
-SWITCH_SIGN = 1  # eq. (11): discontinuous
+# The laws' codes, switching forms and gain rows are defined with the laws (.laws).
+from . import laws as LW
+from .laws import (  # noqa: F401  (re-exported: the kernel's layout)
+    G_A,
+    G_BETA,
+    G_DELTA,
+    G_ETA,
+    G_K,
+    G_K0,
+    G_KD,
+    G_KMAX,
+    G_KMIN,
+    G_KP,
+    G_PHI,
+    G_RHO1,
+    G_RHO2,
+    G_TAU_MAX,
+    G_WRAP,
+    LAW_ANTSM,
+    LAW_CNTSM,
+    LAW_COMPUTED_TORQUE,
+    LAW_NTSM,
+    LAW_TDC,
+    NG,
+    SWITCH_SAT,
+    SWITCH_SIGN,
+    sat,
+    sgn,
+    sig,
+)
 
 # Reaction to a non-finite measurement (icfg[3]).
 BAD_RAISE = 0
@@ -50,12 +70,6 @@ STEP_HELD = 2  # last torque repeated, state untouched except the event count
 STEP_BAD_SHAPE = 3  # (step_packed only) an input has the wrong shape; nothing changed
 STEP_BAD_REF = 4  # (step_packed only) the reference is not finite; nothing changed
 STEP_NOT_FINITE = 5  # (step_packed only) finite inputs gave a non-finite result; undone
-
-# Gain rows.
-G_K, G_A, G_RHO1, G_RHO2, G_BETA, G_ETA, G_DELTA = 0, 1, 2, 3, 4, 5, 6
-G_KMIN, G_KMAX, G_PHI, G_KP, G_KD, G_K0, G_TAU_MAX = 7, 8, 9, 10, 11, 12, 13
-G_WRAP = 14  # 1 for a continuous joint: errors and differences wrap to (-pi, pi]
-NG = 15
 
 # State rows.
 ROW_Q_PREV = 0  # last good position measurement [rad]
@@ -74,34 +88,6 @@ IB_N, IB_GAINS, IB_M_BAR, IB_STATE, IB_STATE_ROWS = 4, 5, 6, 7, 8
 IB_OUT, IB_WORK, IB_M_MODEL, IB_B_MODEL, IB_BACKUP, IB_END = 9, 10, 11, 12, 13, 14
 N_IBUF = 15
 N_FCFG = 2
-
-
-@njit(cache=True)
-def sgn(x):
-    """Sign function of eq. (8): 1, 0 or -1 (``sgn(0) = 0``)."""
-    if x > 0.0:
-        return 1.0
-    if x < 0.0:
-        return -1.0
-    return 0.0
-
-
-@njit(cache=True)
-def sig(x, p):
-    """``sig(x)^p = |x|^p sgn(x)`` (docs/reproduction.md, item 2), element of eq. (7)."""
-    if x == 0.0:
-        return 0.0
-    return abs(x) ** p * sgn(x)
-
-
-@njit(cache=True)
-def sat(x):
-    """Saturation: ``x`` clipped to ``[-1, 1]``."""
-    if x > 1.0:
-        return 1.0
-    if x < -1.0:
-        return -1.0
-    return x
 
 
 @njit(cache=True)
@@ -235,42 +221,35 @@ def controller_step(icfg, fcfg, gains, M_bar, state, q, dq, use_dq, ref, M_model
             acc += M_bar[i, j] * work[2, j]
         work[3, i] = state[tau_row0 + L - 1, i] - acc
 
+    # The law (.laws), joint by joint: eq. (7), the bracket v, eq. (10).
+    sign_switch = icfg[1] == SWITCH_SIGN
+    sliding = law != LAW_TDC and law != LAW_COMPUTED_TORQUE
     for i in range(n):
         e = _difference(ref[0, i], q[i], gains[G_WRAP, i])
         de = ref[1, i] - work[1, i]
         K_hat = state[ROW_K_HAT, i]
         s = np.nan
-        if law == LAW_TDC or law == LAW_COMPUTED_TORQUE:
-            # eq. (6): linear error dynamics (also the outer loop of computed torque).
-            vi = ref[2, i] + gains[G_KP, i] * e + gains[G_KD, i] * de
-        else:
+        N = 0.0
+        sig_s_beta = 0.0
+        phi = gains[G_PHI, i]
+        beta = gains[G_BETA, i]
+        if sliding:
             k = gains[G_K, i]
             a = gains[G_A, i]
-            phi = gains[G_PHI, i]
-            s = e + k * sig(de, a)  # eq. (7)
-            N = sig(de, 2.0 - a) / (a * k)  # NTSM error dynamics term of eqs. (11), (37)-(39)
-            if law == LAW_NTSM:
-                # eq. (38)
-                vi = ref[2, i] + N + gains[G_RHO2, i] * sat(s / phi)
-            else:
-                beta = gains[G_BETA, i]
-                if law == LAW_ANTSM and icfg[1] == SWITCH_SIGN:
-                    # eq. (11)
-                    vi = (ref[2, i] + N + gains[G_RHO1, i] * s
-                          + gains[G_RHO2, i] * sig(s, beta) + K_hat * sgn(s))
-                else:
-                    # eq. (37); eq. (39) adds the adaptive switching term
-                    vi = (ref[2, i] + N + gains[G_RHO1, i] * s
-                          + gains[G_RHO2, i] * sat(sig(s, beta) / phi ** beta))
-                    if law == LAW_ANTSM:
-                        vi += K_hat * sat(s / phi)
-        work[0, i] = vi
+            s = LW.surface(e, k, sig(de, a))
+            N = LW.ntsm_term(sig(de, 2.0 - a), a * k)
+            if law != LAW_NTSM:
+                sig_s_beta = sig(s, beta)
+        work[0, i] = LW.bracket(law, sign_switch, ref[2, i], e, de, s, N, sig_s_beta, K_hat,
+                                gains[G_KP, i], gains[G_KD, i], gains[G_RHO1, i],
+                                gains[G_RHO2, i], phi,
+                                LW.phi_power_beta(law, sign_switch, phi, beta))
         out[1, i] = s
         out[3, i] = K_hat if law == LAW_ANTSM else np.nan
         if law == LAW_ANTSM:
-            # eq. (10): forward Euler, clamped to [K_min, K_max]; used from the next sample on.
-            K_next = K_hat + dt * gains[G_ETA, i] * sgn(abs(s) - gains[G_DELTA, i])
-            state[ROW_K_HAT, i] = min(max(K_next, gains[G_KMIN, i]), gains[G_KMAX, i])
+            # Used from the next sample on.
+            state[ROW_K_HAT, i] = LW.adapt(K_hat, s, dt * gains[G_ETA, i], gains[G_DELTA, i],
+                                           gains[G_KMIN, i], gains[G_KMAX, i])
 
     for i in range(n):
         acc = 0.0
@@ -284,13 +263,7 @@ def controller_step(icfg, fcfg, gains, M_bar, state, q, dq, use_dq, ref, M_model
                 acc += M_bar[i, j] * work[0, j]
             tau = acc + work[3, i]
             out[2, i] = work[3, i]
-        # Actuator limit: the TDE must see the torque actually applied, or it winds up.
-        lim = gains[G_TAU_MAX, i]
-        if tau > lim:
-            tau = lim
-        elif tau < -lim:
-            tau = -lim
-        out[0, i] = tau
+        out[0, i] = LW.clamp(tau, gains[G_TAU_MAX, i])
 
     for r in range(L - 1, 0, -1):
         for i in range(n):

@@ -46,6 +46,7 @@ from .. import _validate as v
 from ..errors import ParameterError, ParameterTypeError, ShapeError
 from ..kinematics import Kinematics, damped_pinv, rotation_error
 from . import _kernels as K
+from . import laws as LW
 from .antsm import ANTSM, adaptive_gains
 from .base import Controller, _tde_params
 from .baselines import ComputedTorque, check_model
@@ -59,13 +60,29 @@ __all__ = ["TaskSpaceController", "TaskSpaceTDC", "TaskSpaceNTSM", "TaskSpaceCNT
 _F64 = np.dtype(np.float64)
 
 
-def _sig(x, p):
-    """``sig(x)^p = |x|^p sgn(x)``, element-wise (docs/reproduction.md, item 2)."""
-    return np.abs(x) ** p * np.sign(x)
+# The task-space law names of :func:`task_acceleration`: (law code, sgn switching).
+_TASK_LAWS = {"tdc": (LW.LAW_TDC, False), "ntsm": (LW.LAW_NTSM, False),
+              "cntsm": (LW.LAW_CNTSM, False), "antsm": (LW.LAW_ANTSM, False),
+              "antsm-sign": (LW.LAW_ANTSM, True)}
+# The gains of the laws by paper name, and their rows of the gain array (.laws).
+_GAIN_ROWS = {"k": LW.G_K, "a": LW.G_A, "rho1": LW.G_RHO1, "rho2": LW.G_RHO2,
+              "beta": LW.G_BETA, "phi": LW.G_PHI, "kp": LW.G_KP, "kd": LW.G_KD,
+              "eta": LW.G_ETA, "Delta": LW.G_DELTA, "K_min": LW.G_KMIN, "K_max": LW.G_KMAX}
+
+
+def _gain_array(g: dict, m: int) -> np.ndarray:
+    """The gains ``g`` (by paper name, each shape (m,) or a scalar) as the rows of
+    :func:`tdcontrol.controllers.laws.task_bracket`; a gain the law does not read is 0."""
+    rows = np.zeros((LW.NG, m))
+    for name, row in _GAIN_ROWS.items():
+        if name in g and g[name] is not None:
+            rows[row] = g[name]
+    return rows
 
 
 def task_acceleration(law: str, g: dict, e, de, ddx_d, K_hat=None) -> tuple:
-    """The desired task acceleration ``ddx*`` of the paper's laws on a task error.
+    """The desired task acceleration ``ddx*`` of the paper's laws on a task error: the laws of
+    :mod:`tdcontrol.controllers.laws`, one task coordinate at a time.
 
     Args:
         law: ``"tdc"`` (eq. 6), ``"ntsm"`` (eq. 38), ``"cntsm"`` (eq. 37), ``"antsm"`` (eq. 39)
@@ -77,20 +94,14 @@ def task_acceleration(law: str, g: dict, e, de, ddx_d, K_hat=None) -> tuple:
     Returns:
         ``(ddx*, s)``; ``s`` (eq. 7) is NaN for ``"tdc"``.
     """
-    if law == "tdc":
-        return ddx_d + g["kp"] * e + g["kd"] * de, np.full(e.shape, np.nan)
-    k, a, phi = g["k"], g["a"], g["phi"]
-    s = e + k * _sig(de, a)  # eq. (7)
-    N = _sig(de, 2.0 - a) / (a * k)
-    if law == "ntsm":
-        return ddx_d + N + g["rho2"] * np.clip(s / phi, -1.0, 1.0), s  # eq. (38)
-    base = ddx_d + N + g["rho1"] * s
-    beta = g["beta"]
-    if law == "antsm-sign":
-        return base + g["rho2"] * _sig(s, beta) + K_hat * np.sign(s), s  # eq. (11)
-    acc = base + g["rho2"] * np.clip(_sig(s, beta) / phi**beta, -1.0, 1.0)  # eq. (37)
-    if law == "antsm":
-        acc = acc + K_hat * np.clip(s / phi, -1.0, 1.0)  # eq. (39)
+    code, sign_switch = _TASK_LAWS[law]
+    e = np.ascontiguousarray(e, dtype=float)
+    m = e.shape[0]
+    K = np.full(m, np.nan) if K_hat is None else np.ascontiguousarray(K_hat, dtype=float)
+    acc, s, K_next = np.empty(m), np.empty(m), np.empty(m)
+    LW.task_bracket(code, sign_switch, 0.0, _gain_array(g, m), e,
+                    np.ascontiguousarray(de, dtype=float),
+                    np.ascontiguousarray(ddx_d, dtype=float), K, acc, s, K_next)
     return acc, s
 
 
@@ -151,6 +162,11 @@ class TaskSpaceController(Controller):
         self._s_task = np.full(self.m, np.nan)
         self._K_task = np.full(self.m, np.nan)
         self._K_next = None
+        self._K_candidate = np.empty(self.m)
+        self._no_K = np.full(self.m, np.nan)
+        self._task_v = np.empty(self.m)
+        self._task_s = np.empty(self.m)
+        self._law_gains = _gain_array(self._task_gains(), self.m)
         self._q_posture = None
 
     def _task_gains(self) -> dict:
@@ -276,16 +292,19 @@ class TaskSpaceController(Controller):
         law = self.task_law
         if law == "antsm" and getattr(self, "switching", "sat") == "sign":
             law = "antsm-sign"
-        ddx_star, s = task_acceleration(law, self._task_gains(), e, de, dd, K_used)
-        ddq, _ = self._resolve(q, dq, J_t, drift, ddx_star)
-        return ddq, s, K_used
+        code, sign_switch = _TASK_LAWS[law]
+        LW.task_bracket(code, sign_switch, self.dt, self._law_gains, e, de, dd,
+                        self._no_K if K_used is None else K_used, self._task_v,
+                        self._task_s, self._K_candidate)
+        ddq, _ = self._resolve(q, dq, J_t, drift, self._task_v)
+        return ddq, self._task_s.copy(), K_used
 
     def _adapt(self, s, K_used):
-        """Eq. (10): ``K_hat <- clip(K_hat + dt eta sgn(|s| - Delta), K_min, K_max)``."""
+        """Eq. (10), computed with the law in :meth:`_command`
+        (:func:`tdcontrol.controllers.laws.adapt`): the gain of the next sample."""
         if not self.adaptive:
             return
-        K_next = K_used + self.dt * self.eta * np.sign(np.abs(s) - self.Delta)
-        self._K_next = np.clip(K_next, self.K_min, self.K_max)
+        self._K_next = self._K_candidate.copy()
 
     # -- logged signals -----------------------------------------------------------------------
     @property
@@ -488,8 +507,10 @@ class TaskSpaceComputedTorque(TaskSpaceController):
 
     def _command(self, q, dq, xref):
         e, de, dd, J_t, drift = self._task_state(q, dq, xref)
-        ddx_star, s = task_acceleration("tdc", self._task_gains(), e, de, dd)
-        ddq, J_pinv = self._resolve(q, dq, J_t, drift, ddx_star)
+        LW.task_bracket(LW.LAW_TDC, False, self.dt, self._law_gains, e, de, dd, self._no_K,
+                        self._task_v, self._task_s, self._K_candidate)
+        s = self._task_s.copy()
+        ddq, J_pinv = self._resolve(q, dq, J_t, drift, self._task_v)
         dx_ref = np.concatenate([xref[1, list(self.task_axes)],
                                  np.zeros(self.m - len(self.task_axes))])
         self._dq_ref[:] = J_pinv @ dx_ref

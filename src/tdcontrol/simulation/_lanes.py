@@ -43,7 +43,9 @@ import numpy as np
 from numba import njit, prange
 
 from ..controllers import _kernels as CK
+from ..controllers import laws as LW
 from ..plants import _kernels as PK
+from ..plants._rk4 import rk4_combine, rk4_point
 from . import _loop as LP
 from . import _vecmath as VM
 
@@ -90,25 +92,6 @@ _N_ROWS = 139
 def _at(row, lane):
     """Index of ``lane`` in scratch row ``row``."""
     return row * LANES + lane
-
-
-@njit(cache=True, inline="always")
-def _sgn(x):
-    """``sgn(x)`` (eq. 8) as selects: 1, -1 or 0."""
-    return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0)
-
-
-@njit(cache=True, inline="always")
-def _sat(x):
-    """``sat(x)``, ``x`` clipped to [-1, 1], as selects (NaN stays NaN, as ``CK.sat``)."""
-    y = 1.0 if x > 1.0 else x
-    return -1.0 if x < -1.0 else y
-
-
-@njit(cache=True, inline="always")
-def _sig(x, x_pow):
-    """``sig(x)^p = |x|^p sgn(x)`` given ``x_pow = |x|^p`` (``CK.sig``: 0 at ``x = 0``)."""
-    return 0.0 if x == 0.0 else x_pow * _sgn(x)
 
 
 @njit(cache=True)
@@ -272,8 +255,8 @@ def _accel(S, nl, tt, fast):
         c_2 = hh * dq1 * dq1
         g12 = E * S[_at(_R_COS12, lane)]
         g_1 = g12 + F * S[_at(_R_COS1, lane)]
-        f1 = S[_at(_R_FV1, lane)] * dq1 + S[_at(_R_FC1, lane)] * _sgn(dq1)
-        f2 = S[_at(_R_FV2, lane)] * dq2 + S[_at(_R_FC2, lane)] * _sgn(dq2)
+        f1 = S[_at(_R_FV1, lane)] * dq1 + S[_at(_R_FC1, lane)] * LW.sgn(dq1)
+        f2 = S[_at(_R_FV2, lane)] * dq2 + S[_at(_R_FC2, lane)] * LW.sgn(dq2)
         r1 = S[_at(_R_TAU, lane)] - S[_at(_R_D1, lane)] - (c_1 + g_1) - f1
         r2 = S[_at(_R_TAU + 1, lane)] - S[_at(_R_D2, lane)] - (c_2 + g12) - f2
         det = M11 * M22 - M12 * M12
@@ -288,10 +271,10 @@ def _stage(S, nl, row_v, row_a, coef):
     """Stage input of RK4 from the previous stage's slopes: position ``x + coef v_prev``,
     velocity ``v + coef a_prev`` (rows PX, PV), as the serial integrator."""
     for lane in range(nl):
-        S[_at(_R_PX1, lane)] = S[_at(_R_X1, lane)] + coef * S[_at(row_v, lane)]
-        S[_at(_R_PX2, lane)] = S[_at(_R_X2, lane)] + coef * S[_at(row_v + 1, lane)]
-        S[_at(_R_PV1, lane)] = S[_at(_R_V1, lane)] + coef * S[_at(row_a, lane)]
-        S[_at(_R_PV2, lane)] = S[_at(_R_V2, lane)] + coef * S[_at(row_a + 1, lane)]
+        S[_at(_R_PX1, lane)] = rk4_point(S[_at(_R_X1, lane)], coef, S[_at(row_v, lane)])
+        S[_at(_R_PX2, lane)] = rk4_point(S[_at(_R_X2, lane)], coef, S[_at(row_v + 1, lane)])
+        S[_at(_R_PV1, lane)] = rk4_point(S[_at(_R_V1, lane)], coef, S[_at(row_a, lane)])
+        S[_at(_R_PV2, lane)] = rk4_point(S[_at(_R_V2, lane)], coef, S[_at(row_a + 1, lane)])
 
 
 @njit(cache=True, inline="always")
@@ -352,11 +335,11 @@ def _controller(S, nl, acc_hist, tau_hist, law, sign_switch, L, use_dq, first, r
                 S[_at(_R_PD2A + i, lane)] = ade ** S[_at(_R_2MA + i, lane)]
             for lane in range(nl):
                 de = S[_at(_R_DE + i, lane)]
-                # eq. (7) and the NTSM term of eqs. (11), (37)-(39)
-                S[_at(_R_S + i, lane)] = (S[_at(_R_E + i, lane)] + S[_at(_R_K + i, lane)]
-                                          * _sig(de, S[_at(_R_PDA + i, lane)]))
-                S[_at(_R_N + i, lane)] = (_sig(de, S[_at(_R_PD2A + i, lane)])
-                                          / S[_at(_R_AK + i, lane)])
+                S[_at(_R_S + i, lane)] = LW.surface(S[_at(_R_E + i, lane)],
+                                                    S[_at(_R_K + i, lane)],
+                                                    LW.sig_pow(de, S[_at(_R_PDA + i, lane)]))
+                S[_at(_R_N + i, lane)] = LW.ntsm_term(LW.sig_pow(de, S[_at(_R_PD2A + i, lane)]),
+                                                      S[_at(_R_AK + i, lane)])
             if law != CK.LAW_NTSM:
                 for lane in range(nl):  # libm, alone
                     S[_at(_R_PS + i, lane)] = (abs(S[_at(_R_S + i, lane)])
@@ -367,33 +350,19 @@ def _controller(S, nl, acc_hist, tau_hist, law, sign_switch, L, use_dq, first, r
         for lane in range(nl):
             K_hat = S[_at(_R_KHAT + i, lane)]
             s = S[_at(_R_S + i, lane)] if sliding else np.nan
-            N = S[_at(_R_N + i, lane)]
-            rho1 = S[_at(_R_RHO1 + i, lane)]
-            rho2 = S[_at(_R_RHO2 + i, lane)]
-            phi = S[_at(_R_PHI + i, lane)]
-            if law == CK.LAW_TDC:
-                vb = (ref_dd + S[_at(_R_KP + i, lane)] * S[_at(_R_E + i, lane)]
-                      + S[_at(_R_KD + i, lane)] * S[_at(_R_DE + i, lane)])  # eq. (6)
-            elif law == CK.LAW_NTSM:
-                vb = ref_dd + N + rho2 * _sat(s / phi)  # eq. (38)
-            elif law == CK.LAW_ANTSM and sign_switch:
-                vb = (ref_dd + N + rho1 * s + rho2 * _sig(s, S[_at(_R_PS + i, lane)])
-                      + K_hat * _sgn(s))  # eq. (11)
-            else:
-                # eq. (37); eq. (39) adds the adaptive switching term
-                vb = (ref_dd + N + rho1 * s
-                      + rho2 * _sat(_sig(s, S[_at(_R_PS + i, lane)]) / S[_at(_R_PHIB + i, lane)]))
-                if law == CK.LAW_ANTSM:
-                    vb += K_hat * _sat(s / phi)
-            S[_at(_R_VB + i, lane)] = vb
+            sig_s_beta = LW.sig_pow(s, S[_at(_R_PS + i, lane)]) if sliding else 0.0
+            S[_at(_R_VB + i, lane)] = LW.bracket(
+                law, sign_switch, ref_dd, S[_at(_R_E + i, lane)], S[_at(_R_DE + i, lane)], s,
+                S[_at(_R_N + i, lane)], sig_s_beta, K_hat, S[_at(_R_KP + i, lane)],
+                S[_at(_R_KD + i, lane)], S[_at(_R_RHO1 + i, lane)], S[_at(_R_RHO2 + i, lane)],
+                S[_at(_R_PHI + i, lane)], S[_at(_R_PHIB + i, lane)])
             S[_at(_R_S + i, lane)] = s
             if law == CK.LAW_ANTSM:
                 S[_at(_R_KOUT + i, lane)] = K_hat
-                # eq. (10): forward Euler, clamped to [K_min, K_max]; used from the next sample.
-                K_next = K_hat + S[_at(_R_DTETA + i, lane)] * _sgn(
-                    abs(s) - S[_at(_R_DELTA + i, lane)])
-                S[_at(_R_KHAT + i, lane)] = min(max(K_next, S[_at(_R_KMIN + i, lane)]),
-                                                S[_at(_R_KMAX + i, lane)])
+                # Used from the next sample on.
+                S[_at(_R_KHAT + i, lane)] = LW.adapt(
+                    K_hat, s, S[_at(_R_DTETA + i, lane)], S[_at(_R_DELTA + i, lane)],
+                    S[_at(_R_KMIN + i, lane)], S[_at(_R_KMAX + i, lane)])
             else:
                 S[_at(_R_KOUT + i, lane)] = np.nan
     for lane in range(nl):
@@ -403,10 +372,7 @@ def _controller(S, nl, acc_hist, tau_hist, law, sign_switch, L, use_dq, first, r
             mb1 = S[_at(_R_MB11, lane)] if i == 0 else S[_at(_R_MB21, lane)]
             mb2 = S[_at(_R_MB12, lane)] if i == 0 else S[_at(_R_MB22, lane)]
             tau = 0.0 + mb1 * v1 + mb2 * v2 + S[_at(_R_HHAT + i, lane)]
-            # Actuator limit: the TDE must see the torque actually applied.
-            lim = S[_at(_R_TMAX + i, lane)]
-            tau = lim if tau > lim else (-lim if tau < -lim else tau)
-            S[_at(_R_TAU + i, lane)] = tau
+            S[_at(_R_TAU + i, lane)] = LW.clamp(tau, S[_at(_R_TMAX + i, lane)])
     for i in range(2):
         for r in range(L - 1, 0, -1):
             for lane in range(nl):
@@ -624,12 +590,12 @@ def _run_block(nl, fast, runs, n_real, icfg, p_all, q0_all, dq0_all, fcfg_all, g
                 for i in range(2):
                     x = S[_at(_R_X1 + i, lane)]
                     v = S[_at(_R_V1 + i, lane)]
-                    x_new = x + sixth * (S[_at(_R_KV + i, lane)] + 2.0 * S[_at(_R_KV + 2 + i, lane)]
-                                         + 2.0 * S[_at(_R_KV + 4 + i, lane)]
-                                         + S[_at(_R_KV + 6 + i, lane)])
-                    v_new = v + sixth * (S[_at(_R_KA + i, lane)] + 2.0 * S[_at(_R_KA + 2 + i, lane)]
-                                         + 2.0 * S[_at(_R_KA + 4 + i, lane)]
-                                         + S[_at(_R_KA + 6 + i, lane)])
+                    x_new = rk4_combine(x, sixth, S[_at(_R_KV + i, lane)],
+                                        S[_at(_R_KV + 2 + i, lane)], S[_at(_R_KV + 4 + i, lane)],
+                                        S[_at(_R_KV + 6 + i, lane)])
+                    v_new = rk4_combine(v, sixth, S[_at(_R_KA + i, lane)],
+                                        S[_at(_R_KA + 2 + i, lane)], S[_at(_R_KA + 4 + i, lane)],
+                                        S[_at(_R_KA + 6 + i, lane)])
                     S[_at(_R_X1 + i, lane)] = x_new if live else x
                     S[_at(_R_V1 + i, lane)] = v_new if live else v
                 still = live and S[_at(_R_OKSUB, lane)] != 0.0

@@ -1,0 +1,252 @@
+"""The control laws of the TDC family, each defined once.
+
+Every law of the paper is written here and nowhere else: its sliding surface, its reaching law
+(the bracket ``v`` of ``tau = M_bar v + h_hat``), its adaptation and its torque limit, as small
+compiled functions of scalars. The places that run a law call these functions (numba inlines
+them, so a call costs nothing):
+
+* the scalar kernel :func:`tdcontrol.controllers._kernels.controller_step` (``Controller.step``,
+  the fused simulation loop, the batches, the MuJoCo loop), one joint at a time;
+* the SIMD lanes of :mod:`tdcontrol.simulation._lanes`, one lane (one run) at a time;
+* the task-space forms (:func:`task_bracket`), one task coordinate at a time.
+
+The C export (:mod:`tdcontrol.deploy.export_c`) writes the same operations as C text, in the
+same order; its tests hold it to :func:`~tdcontrol.controllers._kernels.controller_step` bit for
+bit for every law of :data:`LAWS` it exports, and it refuses the laws it does not know.
+
+The laws, with ``e = q_d - q``, ``de = dq_d - dq``, ``sig(x)^p = |x|^p sgn(x)``:
+
+* eq. (7), the NTSM surface: ``s = e + k sig(de)^a``, with ``1 < a < 2``;
+* eq. (6), TDC: ``v = ddq_d + kp e + kd de``;
+* eq. (38), NTSM ("Controller 3"): ``v = ddq_d + N + rho2 sat(s / phi)``;
+* eq. (37), CNTSM ("Controller 2"):
+  ``v = ddq_d + N + rho1 s + rho2 sat(sig(s)^beta / phi^beta)``;
+* eq. (39), ANTSM (the proposal): eq. (37) ``+ K_hat sat(s / phi)``; eq. (11) is its
+  discontinuous form ``v = ddq_d + N + rho1 s + rho2 sig(s)^beta + K_hat sgn(s)``;
+* eq. (10), the adaptive gain: ``K_hat <- clamp(K_hat + dt eta sgn(|s| - Delta), K_min, K_max)``;
+
+where ``N = sig(de)^(2 - a) / (a k)`` is the NTSM error-dynamics term. The computed-torque
+baseline (not TDC) uses the bracket of eq. (6) as its outer loop.
+
+Each function takes the powers ``|x|^p`` it needs as arguments where a caller may want to
+compute them apart (the lanes evaluate ``pow`` in loops of their own so that the arithmetic
+around it vectorises); the operations, and so the bits, are the same in every caller.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+__all__ = ["LAWS", "LawSpec", "law_spec", "LAW_TDC", "LAW_NTSM", "LAW_CNTSM", "LAW_ANTSM",
+           "LAW_COMPUTED_TORQUE", "SWITCH_SAT", "SWITCH_SIGN", "sgn", "sig", "sig_pow", "sat",
+           "clamp", "surface", "ntsm_term", "bracket", "phi_power_beta", "adapt", "task_bracket"]
+
+# Law codes (``icfg[0]`` of the kernel).
+LAW_TDC = 0  # eq. (6)
+LAW_NTSM = 1  # eq. (38), "Controller 3"
+LAW_CNTSM = 2  # eq. (37), "Controller 2"
+LAW_ANTSM = 3  # eq. (39) / (11), the paper's proposal
+LAW_COMPUTED_TORQUE = 4  # model-based baseline (not TDC; fed the model's M and bias)
+
+# Switching term of ANTSM (``icfg[1]``).
+SWITCH_SAT = 0  # eq. (39): boundary layer phi
+SWITCH_SIGN = 1  # eq. (11): discontinuous
+
+# The gains of the laws, one row each of the kernel's ``gains`` array (shape (NG, n)).
+G_K, G_A, G_RHO1, G_RHO2, G_BETA, G_ETA, G_DELTA = 0, 1, 2, 3, 4, 5, 6
+G_KMIN, G_KMAX, G_PHI, G_KP, G_KD, G_K0, G_TAU_MAX = 7, 8, 9, 10, 11, 12, 13
+G_WRAP = 14  # 1 for a continuous joint: errors and differences wrap to (-pi, pi]
+NG = 15
+
+
+@dataclass(frozen=True)
+class LawSpec:
+    """What a law is: its code, names, equations and the gains it reads.
+
+    Attributes:
+        code: the kernel's law code (``LAW_*``).
+        name: the law's short name, as the joint-space controller's registry name.
+        title: one line for reports, the C export's header and the docs.
+        equations: the paper's equation numbers the law implements.
+        gains: the paper names of the gains its bracket and adaptation read, in the order the
+            C export lists them.
+        sliding: whether it has the sliding variable ``s`` of eq. (7) (else ``s`` is NaN).
+        adaptive: whether it adapts ``K_hat`` by eq. (10) (else ``K_hat`` is NaN).
+        model_based: whether it reads a model of the plant (the baseline), not the TDE.
+    """
+
+    code: int
+    name: str
+    title: str
+    equations: tuple[str, ...]
+    gains: tuple[str, ...]
+    sliding: bool
+    adaptive: bool
+    model_based: bool = False
+
+
+_SURFACE = ("k", "a", "phi")
+_ADAPTATION = ("eta", "Delta", "K_min", "K_max", "K0")
+
+#: The laws by code.
+LAWS = {
+    LAW_TDC: LawSpec(LAW_TDC, "tdc", "TDC with linear error dynamics, eq. (6)", ("6",),
+                     ("kp", "kd"), sliding=False, adaptive=False),
+    LAW_NTSM: LawSpec(LAW_NTSM, "ntsm",
+                      "TDC with NTSM and a boundary-layer reaching term, eq. (38)",
+                      ("7", "38"), (*_SURFACE, "rho2"), sliding=True, adaptive=False),
+    LAW_CNTSM: LawSpec(LAW_CNTSM, "cntsm",
+                       "TDC with continuous NTSM and a fast-TSM-type reaching law, eq. (37)",
+                       ("7", "37"), (*_SURFACE, "rho1", "beta", "rho2"), sliding=True,
+                       adaptive=False),
+    LAW_ANTSM: LawSpec(LAW_ANTSM, "antsm",
+                       "TDC with adaptive NTSM, eqs. (7)-(10) and (39) (switching sat(s / phi))",
+                       ("7", "10", "39", "11"), (*_SURFACE, "rho1", "beta", "rho2", *_ADAPTATION),
+                       sliding=True, adaptive=True),
+    LAW_COMPUTED_TORQUE: LawSpec(LAW_COMPUTED_TORQUE, "computed-torque",
+                                 "computed torque on a nominal model (baseline)", ("6",),
+                                 ("kp", "kd"), sliding=False, adaptive=False, model_based=True),
+}
+
+#: The title of ANTSM with the discontinuous switching of eq. (11).
+ANTSM_SIGN_TITLE = "TDC with adaptive NTSM, eqs. (7)-(11) (switching sgn(s))"
+
+
+def law_spec(code: int) -> LawSpec:
+    """The :class:`LawSpec` of law ``code``; KeyError for a code no law has."""
+    return LAWS[int(code)]
+
+
+# -- the functions of eq. (8) and the boundary layer ------------------------------------------
+# Selects rather than branches, so that a loop over lanes or joints that calls them has no
+# branch to stop vectorisation; NaN goes through each as it does through the comparisons.
+
+
+@njit(cache=True, inline="always")
+def sgn(x):
+    """Sign function of eq. (8): 1, 0 or -1 (``sgn(0) = 0``; NaN gives 0)."""
+    return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0)
+
+
+@njit(cache=True, inline="always")
+def sig_pow(x, x_pow):
+    """``sig(x)^p = |x|^p sgn(x)`` given ``x_pow = |x|^p`` (0 at ``x = 0``)."""
+    return 0.0 if x == 0.0 else x_pow * sgn(x)
+
+
+@njit(cache=True, inline="always")
+def sig(x, p):
+    """``sig(x)^p = |x|^p sgn(x)`` (docs/reproduction.md, item 2), element of eq. (7)."""
+    return 0.0 if x == 0.0 else abs(x) ** p * sgn(x)
+
+
+@njit(cache=True, inline="always")
+def sat(x):
+    """Saturation: ``x`` clipped to ``[-1, 1]`` (NaN stays NaN)."""
+    y = 1.0 if x > 1.0 else x
+    return -1.0 if x < -1.0 else y
+
+
+@njit(cache=True, inline="always")
+def clamp(tau, lim):
+    """The actuator limit: ``tau`` [N m] clipped to ``[-lim, lim]`` (``lim = inf``: none).
+    The TDE must see the torque actually applied, or it winds up."""
+    return lim if tau > lim else (-lim if tau < -lim else tau)
+
+
+# -- the laws ---------------------------------------------------------------------------------
+
+
+@njit(cache=True, inline="always")
+def surface(e, k, sig_de_a):
+    """Eq. (7): the NTSM sliding variable ``s = e + k sig(de)^a``, given ``sig(de)^a``."""
+    return e + k * sig_de_a
+
+
+@njit(cache=True, inline="always")
+def ntsm_term(sig_de_2ma, a_k):
+    """``N = sig(de)^(2 - a) / (a k)``, the NTSM error-dynamics term of eqs. (11), (37)-(39),
+    given ``sig(de)^(2 - a)`` and ``a k``."""
+    return sig_de_2ma / a_k
+
+
+@njit(cache=True, inline="always")
+def bracket(law, sign_switch, ddq_d, e, de, s, N, sig_s_beta, K_hat, kp, kd, rho1, rho2, phi,
+            phi_beta):
+    """The bracket ``v`` [rad/s^2] of ``tau = M_bar v + h_hat`` for one joint.
+
+    Args:
+        law: ``LAW_*``; sign_switch: ANTSM with the ``sgn`` switching of eq. (11).
+        ddq_d: reference acceleration; e, de: the errors ``q_d - q``, ``dq_d - dq``.
+        s: eq. (7) (sliding laws); N: :func:`ntsm_term`; sig_s_beta: ``sig(s)^beta``
+            (CNTSM, ANTSM); K_hat: the adaptive gain of this sample (ANTSM).
+        kp, kd: eq. (6); rho1, rho2, phi, phi_beta: the reaching gains, the boundary layer
+            and ``phi^beta``.
+    """
+    if law == LAW_TDC or law == LAW_COMPUTED_TORQUE:
+        # eq. (6): linear error dynamics (also the outer loop of computed torque).
+        return ddq_d + kp * e + kd * de
+    if law == LAW_NTSM:
+        return ddq_d + N + rho2 * sat(s / phi)  # eq. (38)
+    if law == LAW_ANTSM and sign_switch:
+        return ddq_d + N + rho1 * s + rho2 * sig_s_beta + K_hat * sgn(s)  # eq. (11)
+    # eq. (37); eq. (39) adds the adaptive switching term
+    v = ddq_d + N + rho1 * s + rho2 * sat(sig_s_beta / phi_beta)
+    if law == LAW_ANTSM:
+        v += K_hat * sat(s / phi)
+    return v
+
+
+@njit(cache=True, inline="always")
+def phi_power_beta(law, sign_switch, phi, beta):
+    """``phi^beta``, the scale of eqs. (37) and (39)'s reaching term, where the law reads it
+    (1.0 elsewhere: the other laws skip the ``pow``)."""
+    if law == LAW_CNTSM or (law == LAW_ANTSM and not sign_switch):
+        return phi ** beta
+    return 1.0
+
+
+@njit(cache=True, inline="always")
+def adapt(K_hat, s, dt_eta, delta, k_min, k_max):
+    """Eq. (10), forward Euler with the clamp to ``[K_min, K_max]``: the gain of the next
+    sample, given ``dt eta`` (the product of the sample period [s] and the rate)."""
+    K_next = K_hat + dt_eta * sgn(abs(s) - delta)
+    return min(max(K_next, k_min), k_max)
+
+
+@njit(cache=True)
+def task_bracket(law, sign_switch, dt, gains, e, de, ddx_d, K_hat, v_out, s_out, K_next):
+    """The laws on a task error, one task coordinate at a time (the task-space forms).
+
+    Args:
+        law, sign_switch: as :func:`bracket`; dt: the sample period [s] (eq. 10).
+        gains: the gain rows ``G_*``, shape (NG, m), one column per task coordinate.
+        e, de, ddx_d: task error, its rate and the reference acceleration, shape (m,).
+        K_hat: the adaptive gain of this sample, shape (m,) (read by ANTSM only).
+        v_out: out, the task acceleration ``ddx*``; s_out: out, eq. (7) (NaN for TDC);
+        K_next: out, eq. (10)'s gain for the next sample (written for ANTSM only).
+    """
+    sliding = law != LAW_TDC and law != LAW_COMPUTED_TORQUE
+    for i in range(e.shape[0]):
+        k = gains[G_K, i]
+        a = gains[G_A, i]
+        phi = gains[G_PHI, i]
+        beta = gains[G_BETA, i]
+        s = np.nan
+        N = 0.0
+        sig_s_beta = 0.0
+        if sliding:
+            s = surface(e[i], k, sig(de[i], a))
+            N = ntsm_term(sig(de[i], 2.0 - a), a * k)
+            if law != LAW_NTSM:
+                sig_s_beta = sig(s, beta)
+        v_out[i] = bracket(law, sign_switch, ddx_d[i], e[i], de[i], s, N, sig_s_beta, K_hat[i],
+                           gains[G_KP, i], gains[G_KD, i], gains[G_RHO1, i],
+                           gains[G_RHO2, i], phi, phi_power_beta(law, sign_switch, phi, beta))
+        s_out[i] = s
+        if law == LAW_ANTSM:
+            K_next[i] = adapt(K_hat[i], s, dt * gains[G_ETA, i], gains[G_DELTA, i],
+                              gains[G_KMIN, i], gains[G_KMAX, i])
