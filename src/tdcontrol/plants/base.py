@@ -26,6 +26,7 @@ import numpy as np
 
 from .. import _validate as v
 from ..errors import ParameterError, ParameterTypeError, ShapeError
+from ._rk4 import rk4_substep
 
 __all__ = ["Plant"]
 
@@ -107,7 +108,7 @@ class Plant(ABC):
         tau = np.asarray(tau, dtype=float)
         zeros = np.zeros(n)
 
-        def accel(ts, q, dq):
+        def accel(ts, q, dq, stage, args):
             tau_d = zeros if disturbance is None else disturbance(ts)
             try:
                 return self.accel(ts, q, dq, tau, tau_d)
@@ -117,21 +118,7 @@ class Plant(ABC):
         h = dt / substeps
         q, dq = self._state_q, self._state_dq
         for sub in range(substeps):
-            ts = t + sub * h
-            kv0 = accel(ts, q, dq)
-            qs = q + 0.5 * h * dq
-            dqs = dq + 0.5 * h * kv0
-            kv1 = accel(ts + 0.5 * h, qs, dqs)
-            kq1 = dqs
-            qs = q + 0.5 * h * kq1
-            dqs = dq + 0.5 * h * kv1
-            kv2 = accel(ts + 0.5 * h, qs, dqs)
-            kq2 = dqs
-            qs = q + h * kq2
-            dqs = dq + h * kv2
-            kv3 = accel(ts + h, qs, dqs)
-            q = q + h / 6.0 * (dq + 2.0 * kq1 + 2.0 * kq2 + dqs)
-            dq = dq + h / 6.0 * (kv0 + 2.0 * kv1 + 2.0 * kv2 + kv3)
+            q, dq = rk4_substep.py_func(accel, None, t + sub * h, h, q, dq)
         self._state_q, self._state_dq = q, dq
         return q.copy(), dq.copy()
 

@@ -41,6 +41,7 @@ from .. import _validate as v
 from ..errors import ParameterError, ParameterTypeError
 from . import _kernels as PK
 from ._kernels import solve_spd
+from ._rk4 import rk4_substep
 from .base import Plant
 
 __all__ = ["NumbaPlant", "KIND_USER"]
@@ -77,23 +78,15 @@ def _compile_rk4(mass_matrix, bias, friction):
         return out
 
     @njit
+    def stage_accel(t, q, dq, stage, args):
+        tau, stage_d, p = args
+        return accel(q, dq, tau, stage_d[stage], p)
+
+    @njit
     def advance(q, dq, tau, stage_d, h, substeps, p):
         # stage_d[j, 0], [j, 1], [j, 2]: tau_d at the start, midpoint and end of substep j.
         for sub in range(substeps):
-            kv0 = accel(q, dq, tau, stage_d[sub, 0], p)
-            qs = q + 0.5 * h * dq
-            dqs = dq + 0.5 * h * kv0
-            kv1 = accel(qs, dqs, tau, stage_d[sub, 1], p)
-            kq1 = dqs
-            qs = q + 0.5 * h * kq1
-            dqs = dq + 0.5 * h * kv1
-            kv2 = accel(qs, dqs, tau, stage_d[sub, 1], p)
-            kq2 = dqs
-            qs = q + h * kq2
-            dqs = dq + h * kv2
-            kv3 = accel(qs, dqs, tau, stage_d[sub, 2], p)
-            q = q + h / 6.0 * (dq + 2.0 * kq1 + 2.0 * kq2 + dqs)
-            dq = dq + h / 6.0 * (kv0 + 2.0 * kv1 + 2.0 * kv2 + kv3)
+            q, dq = rk4_substep(stage_accel, (tau, stage_d[sub], p), 0.0, h, q, dq)
         return q, dq
 
     return accel, advance

@@ -4,6 +4,7 @@ runs in parallel), and the records they return, :class:`Result` and :class:`Batc
 from .batch import BatchResult, simulate_batch
 from .closed_loop import DEFAULT_BOUNDS, VELOCITY_SOURCES, simulate
 from .result import RESULT_FORMAT_VERSION, SERIES, STATUSES, Result, RunInfo
+from .status import RunStatus
 
 __all__ = ["simulate", "simulate_batch", "Result", "RunInfo", "BatchResult", "VELOCITY_SOURCES",
-           "DEFAULT_BOUNDS", "SERIES", "STATUSES", "RESULT_FORMAT_VERSION"]
+           "DEFAULT_BOUNDS", "SERIES", "STATUSES", "RESULT_FORMAT_VERSION", "RunStatus"]

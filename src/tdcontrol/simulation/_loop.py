@@ -33,15 +33,17 @@ from numba import njit
 from ..controllers import _kernels as CK
 from ..metrics import METRICS as METRIC_TABLE
 from ..plants import _kernels as PK
+from ..plants._rk4 import rk4_combine, rk4_point
+from .status import RunStatus
 
-# Status codes written to status[0].
-OK = 0
-NONFINITE_STATE = 1
-POSITION_BOUND = 2
-VELOCITY_BOUND = 3
-TORQUE_BOUND = 4
-SINGULAR_MASS = 5
-BAD_MEASUREMENT = 6
+# Status codes written to status[0] (.status.RunStatus, as plain integers for numba).
+OK = int(RunStatus.OK)
+NONFINITE_STATE = int(RunStatus.NONFINITE_STATE)
+POSITION_BOUND = int(RunStatus.POSITION_BOUND)
+VELOCITY_BOUND = int(RunStatus.VELOCITY_BOUND)
+TORQUE_BOUND = int(RunStatus.TORQUE_BOUND)
+SINGULAR_MASS = int(RunStatus.SINGULAR_MASS)
+BAD_MEASUREMENT = int(RunStatus.BAD_MEASUREMENT)
 
 # Where the controller's velocity comes from.
 VEL_DIFFERENCE = 0  # backward differences of the (noisy) measured position
@@ -205,29 +207,29 @@ def _rk4_sample_two_link(p, t, h, substeps, q, dq, tau, ddq0, k, d_amp, d_omega,
         else:
             d1, d2 = disturbance2(ts + half, stage + 1, d_amp, d_omega, d_phase, d_step_t,
                                   d_step_v, d_table)
-        w1 = v1 + half * a1
-        w2 = v2 + half * a2
-        ok2, b1, b2 = PK.two_link_accel(p, ts + half, x1 + half * v1, x2 + half * v2, w1, w2,
-                                        u1, u2, d1, d2)
+        w1 = rk4_point(v1, half, a1)
+        w2 = rk4_point(v2, half, a2)
+        ok2, b1, b2 = PK.two_link_accel(p, ts + half, rk4_point(x1, half, v1),
+                                        rk4_point(x2, half, v2), w1, w2, u1, u2, d1, d2)
         # Stage 3 at the midpoint, from k2 = (w, b).
-        y1 = v1 + half * b1
-        y2 = v2 + half * b2
-        ok3, c1, c2 = PK.two_link_accel(p, ts + half, x1 + half * w1, x2 + half * w2, y1, y2,
-                                        u1, u2, d1, d2)
+        y1 = rk4_point(v1, half, b1)
+        y2 = rk4_point(v2, half, b2)
+        ok3, c1, c2 = PK.two_link_accel(p, ts + half, rk4_point(x1, half, w1),
+                                        rk4_point(x2, half, w2), y1, y2, u1, u2, d1, d2)
         # Stage 4 at the end, from k3 = (y, c).
         if one_sine:
             d1, d2 = _one_sine2(ts + h, sa1, sw1, sp1, sa2, sw2, sp2, shared)
         else:
             d1, d2 = disturbance2(ts + h, stage + 2, d_amp, d_omega, d_phase, d_step_t,
                                   d_step_v, d_table)
-        z1 = v1 + h * c1
-        z2 = v2 + h * c2
-        ok4, e1, e2 = PK.two_link_accel(p, ts + h, x1 + h * y1, x2 + h * y2, z1, z2, u1, u2,
-                                        d1, d2)
-        x1 += sixth * (v1 + 2.0 * w1 + 2.0 * y1 + z1)
-        x2 += sixth * (v2 + 2.0 * w2 + 2.0 * y2 + z2)
-        v1 += sixth * (a1 + 2.0 * b1 + 2.0 * c1 + e1)
-        v2 += sixth * (a2 + 2.0 * b2 + 2.0 * c2 + e2)
+        z1 = rk4_point(v1, h, c1)
+        z2 = rk4_point(v2, h, c2)
+        ok4, e1, e2 = PK.two_link_accel(p, ts + h, rk4_point(x1, h, y1), rk4_point(x2, h, y2),
+                                        z1, z2, u1, u2, d1, d2)
+        x1 = rk4_combine(x1, sixth, v1, w1, y1, z1)
+        x2 = rk4_combine(x2, sixth, v2, w2, y2, z2)
+        v1 = rk4_combine(v1, sixth, a1, b1, c1, e1)
+        v2 = rk4_combine(v2, sixth, a2, b2, c2, e2)
         ok = ok and ok2 and ok3 and ok4
         if not ok:
             break
@@ -298,26 +300,26 @@ def _rk4_sample_two_link_sine(c0, c1, t_payload, sine, t, h, substeps, x1, x2, v
         cm = c1 if tm >= t_payload else c0
         # Stage 2 at the midpoint, from k1 = (v, a).
         d1, d2 = _sine2(tm, sine)
-        w1 = v1 + half * a1
-        w2 = v2 + half * a2
-        ok2, b1, b2 = PK.two_link_accel_folded(cm, x1 + half * v1, x2 + half * v2, w1, w2, u1,
-                                               u2, d1, d2)
+        w1 = rk4_point(v1, half, a1)
+        w2 = rk4_point(v2, half, a2)
+        ok2, b1, b2 = PK.two_link_accel_folded(cm, rk4_point(x1, half, v1),
+                                               rk4_point(x2, half, v2), w1, w2, u1, u2, d1, d2)
         # Stage 3 at the midpoint, from k2 = (w, b).
-        y1 = v1 + half * b1
-        y2 = v2 + half * b2
-        ok3, c_1, c_2 = PK.two_link_accel_folded(cm, x1 + half * w1, x2 + half * w2, y1, y2,
-                                                 u1, u2, d1, d2)
+        y1 = rk4_point(v1, half, b1)
+        y2 = rk4_point(v2, half, b2)
+        ok3, c_1, c_2 = PK.two_link_accel_folded(cm, rk4_point(x1, half, w1),
+                                                 rk4_point(x2, half, w2), y1, y2, u1, u2, d1, d2)
         # Stage 4 at the end, from k3 = (y, c).
         te = ts + h
         d1, d2 = _sine2(te, sine)
-        z1 = v1 + h * c_1
-        z2 = v2 + h * c_2
-        ok4, e1, e2 = PK.two_link_accel_folded(c1 if te >= t_payload else c0, x1 + h * y1,
-                                               x2 + h * y2, z1, z2, u1, u2, d1, d2)
-        x1 += sixth * (v1 + 2.0 * w1 + 2.0 * y1 + z1)
-        x2 += sixth * (v2 + 2.0 * w2 + 2.0 * y2 + z2)
-        v1 += sixth * (a1 + 2.0 * b1 + 2.0 * c_1 + e1)
-        v2 += sixth * (a2 + 2.0 * b2 + 2.0 * c_2 + e2)
+        z1 = rk4_point(v1, h, c_1)
+        z2 = rk4_point(v2, h, c_2)
+        ok4, e1, e2 = PK.two_link_accel_folded(c1 if te >= t_payload else c0, rk4_point(x1, h, y1),
+                                               rk4_point(x2, h, y2), z1, z2, u1, u2, d1, d2)
+        x1 = rk4_combine(x1, sixth, v1, w1, y1, z1)
+        x2 = rk4_combine(x2, sixth, v2, w2, y2, z2)
+        v1 = rk4_combine(v1, sixth, a1, b1, c_1, e1)
+        v2 = rk4_combine(v2, sixth, a2, b2, c_2, e2)
         ok = ok and ok2 and ok3 and ok4
         if not ok:
             break
@@ -357,6 +359,8 @@ def simulate_run(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind, 
     n_samples = ref.shape[0]
     n = q0.shape[0]
     h = dt / substeps
+    half = 0.5 * h
+    sixth = h / 6.0
     law = icfg[0]
     q = q0.copy()
     dq = dq0.copy()
@@ -579,27 +583,29 @@ def simulate_run(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind, 
                     disturbance_at(ts, stage, d_amp, d_omega, d_phase, d_step_t, d_step_v,
                                    d_table, tau_d)
                     ok = PK.plant_accel(kind, p, ts, q, dq, tau, tau_d, Mw, bw, kv0)
+                # The stages of plants._rk4.rk4_substep, element by element into buffers
+                # allocated once per run.
                 for i in range(n):
-                    qs[i] = q[i] + 0.5 * h * dq[i]
-                    dqs[i] = dq[i] + 0.5 * h * kv0[i]
-                disturbance_at(ts + 0.5 * h, stage + 1, d_amp, d_omega, d_phase, d_step_t,
+                    qs[i] = rk4_point(q[i], half, dq[i])
+                    dqs[i] = rk4_point(dq[i], half, kv0[i])
+                disturbance_at(ts + half, stage + 1, d_amp, d_omega, d_phase, d_step_t,
                                d_step_v, d_table, tau_d)
-                ok &= PK.plant_accel(kind, p, ts + 0.5 * h, qs, dqs, tau, tau_d, Mw, bw, kv1)
+                ok &= PK.plant_accel(kind, p, ts + half, qs, dqs, tau, tau_d, Mw, bw, kv1)
                 for i in range(n):
                     kq1[i] = dqs[i]
-                    qs[i] = q[i] + 0.5 * h * kq1[i]
-                    dqs[i] = dq[i] + 0.5 * h * kv1[i]
-                ok &= PK.plant_accel(kind, p, ts + 0.5 * h, qs, dqs, tau, tau_d, Mw, bw, kv2)
+                    qs[i] = rk4_point(q[i], half, kq1[i])
+                    dqs[i] = rk4_point(dq[i], half, kv1[i])
+                ok &= PK.plant_accel(kind, p, ts + half, qs, dqs, tau, tau_d, Mw, bw, kv2)
                 for i in range(n):
                     kq2[i] = dqs[i]
-                    qs[i] = q[i] + h * kq2[i]
-                    dqs[i] = dq[i] + h * kv2[i]
+                    qs[i] = rk4_point(q[i], h, kq2[i])
+                    dqs[i] = rk4_point(dq[i], h, kv2[i])
                 disturbance_at(ts + h, stage + 2, d_amp, d_omega, d_phase, d_step_t, d_step_v,
                                d_table, tau_d)
                 ok &= PK.plant_accel(kind, p, ts + h, qs, dqs, tau, tau_d, Mw, bw, kv3)
                 for i in range(n):
-                    q[i] += h / 6.0 * (dq[i] + 2.0 * kq1[i] + 2.0 * kq2[i] + dqs[i])
-                    dq[i] += h / 6.0 * (kv0[i] + 2.0 * kv1[i] + 2.0 * kv2[i] + kv3[i])
+                    q[i] = rk4_combine(q[i], sixth, dq[i], kq1[i], kq2[i], dqs[i])
+                    dq[i] = rk4_combine(dq[i], sixth, kv0[i], kv1[i], kv2[i], kv3[i])
                 if not ok and _all_finite(q, dq):
                     status[0] = SINGULAR_MASS
                     status[1] = k + 1

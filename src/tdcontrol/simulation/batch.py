@@ -48,9 +48,9 @@ from .closed_loop import (
     VELOCITY_SOURCES,
     Result,
     check_delay,
-    divergence_message,
     velocity_mode,
 )
+from .status import divergence_message
 
 __all__ = ["simulate_batch", "BatchResult", "SERIES", "METRICS"]
 

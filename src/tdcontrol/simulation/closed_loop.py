@@ -17,20 +17,11 @@ from ..signals import Disturbance, MeasurementNoise
 from ..trajectories import GridSamples, Trajectory, sample_grid
 from . import _loop, _mujoco_loop
 from .result import Result, RunInfo
+from .status import divergence_message
 
 __all__ = ["simulate", "VELOCITY_SOURCES", "DEFAULT_BOUNDS"]
 
 VELOCITY_SOURCES = ("difference", "measured")
-_STATUS_TEXT = {
-    _loop.NONFINITE_STATE: "state became non-finite",
-    _loop.POSITION_BOUND: "position exceeds the bound",
-    _loop.VELOCITY_BOUND: "velocity exceeds the bound",
-    _loop.TORQUE_BOUND: "torque is non-finite or exceeds the bound",
-    _loop.SINGULAR_MASS: "mass matrix is not positive definite",
-    _loop.BAD_MEASUREMENT: "measurement is not finite",
-}
-_UNITS = {_loop.POSITION_BOUND: "rad", _loop.VELOCITY_BOUND: "rad/s",
-          _loop.TORQUE_BOUND: "N m"}
 DEFAULT_BOUNDS = {"q_max": 100.0, "dq_max": 1e4, "tau_max": 1e9}
 #: Samples between two calls of ``simulate``'s ``progress`` on the stepping path: at 1 kHz a
 #: tenth of a simulated second, a few per wall-clock second of a MuJoCo run.
@@ -416,21 +407,6 @@ def _task_space_result(result: Result, controller, ref, task_log) -> Result:
     return dataclasses.replace(
         result, s=task_log["s"][:n_done].copy(), K_hat=task_log["K_hat"][:n_done].copy(),
         x=controller.kinematics.positions(result.q), x_d=ref[:n_done, 0, :].copy())
-
-
-def divergence_message(code: int, k: int, joint: int, value: float, n_done: int,
-                       t: np.ndarray) -> str:
-    """``Result.message`` of a run that stopped with status ``code`` at sample ``k``: when,
-    which joint (``-1``: none), what and the value, and how many samples were kept."""
-    where = f"t = {t[min(k, len(t) - 1)]:.6g} s"
-    what = _STATUS_TEXT.get(code, f"status {code}")
-    if joint >= 0:
-        unit = _UNITS.get(code, "")
-        text = (f"diverged at {where}: joint {joint + 1} {what} "
-                f"(value {value:.6g}{' ' + unit if unit else ''})")
-    else:
-        text = f"diverged at {where}: {what}"
-    return text + f"; kept the {n_done} samples before"
 
 
 def _make_result(grid: GridSamples, task_space: bool, log, n_done, status, value, wall,
