@@ -108,7 +108,7 @@ def test_layers_are_ranked_as_documented():
     assert [layer_name(m) for m in ("tdcontrol.errors", "tdcontrol.controllers.base",
                                     "tdcontrol.simulation._loop", "tdcontrol.cases.paper",
                                     "tdcontrol.plotting.figures", "tdcontrol.studies.sweep",
-                                    "tdcontrol.cli.main", "tdcontrol.sweep", "tdcontrol")] == [
+                                    "tdcontrol.cli.main", "tdcontrol.bench", "tdcontrol")] == [
         "foundations", "core", "core", "cases", "plotting", "studies", "cli", "top", "top"]
     # Every application layer exists as a folder, so a typo here cannot silently pass.
     for name in LAYERS:

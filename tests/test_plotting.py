@@ -232,7 +232,7 @@ def test_pdf_output_is_reproducible(results, tmp_path):
 def test_plotting_never_touches_pyplot_and_is_the_only_matplotlib_importer():
     code = ("import sys; import tdcontrol, tdcontrol.studies.reproduce, tdcontrol.cases, "
             "tdcontrol.studies.report, tdcontrol.cli, tdcontrol.studies.sweep, "
-            "tdcontrol.studies.tuning, tdcontrol.study, tdcontrol.sweep; "
+            "tdcontrol.studies.tuning; "
             "before = 'matplotlib' in sys.modules; "
             "import tdcontrol.plotting; print(before, 'matplotlib.pyplot' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,

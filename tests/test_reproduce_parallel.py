@@ -149,7 +149,7 @@ def test_a_script_without_a_main_guard_runs_once_and_writes_every_figure(tmp_pat
     # What a user writes: no `if __name__ == "__main__":`. A spawned worker would import this
     # file again and run the study once more per worker (or fail); a forked one does not.
     script.write_text(textwrap.dedent(f"""
-        from tdcontrol import study
+        from tdcontrol.studies import reproduce as study
 
         print("script body runs")
         s = study.reproduce({str(out)!r}, cases=(1, 2, 3), duration=1.2,

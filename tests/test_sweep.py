@@ -451,7 +451,7 @@ def test_cli_help_says_what_it_does(capsys):
 
 
 def test_no_dask_import_in_process():
-    code = ("import sys; from tdcontrol import sweep; "
+    code = ("import sys; from tdcontrol.studies import sweep; "
             "spec = sweep.SweepSpec.from_dict({'fixed': {'duration': 0.02}}); "
             "from tdcontrol.studies import runner; runner.run_chunk(spec.runs()); "
             "print('dask' in sys.modules, 'distributed' in sys.modules)")

@@ -11,6 +11,8 @@ sweeps, tuning, report) and ``cli``.
 """
 
 import importlib
+import sys
+import warnings
 
 from . import analysis, errors, metrics, signals, tde, trajectories
 from ._version import __version__
@@ -38,24 +40,34 @@ from .signals import (
 from .simulation import BatchResult, Result, RunInfo, simulate, simulate_batch
 from .trajectories import PiecewiseLinear, QuinticViaPoints, SampledTrajectory, Sinusoid
 
+# ``tdcontrol.paper`` is the paper's module itself, as an attribute and as an import path:
+# ``import tdcontrol.paper`` finds it here and neither loads another module nor rebinds the name.
+sys.modules[__name__ + ".paper"] = paper
+
 # Loaded on first use: plotting imports matplotlib, studies and robots pull in more than a
 # simulation needs.
-_LAZY = {"plotting": ".plotting", "studies": ".studies", "study": ".studies.reproduce",
-         "robots": ".robots", "sweep": ".studies.sweep", "tuning": ".studies.tuning",
-         "cases": ".cases", "simulation": ".simulation", "controllers": ".controllers",
-         "plants": ".plants", "deploy": ".deploy"}
+_LAZY = {"plotting": ".plotting", "studies": ".studies", "robots": ".robots",
+         "tuning": ".studies.tuning", "cases": ".cases", "simulation": ".simulation",
+         "controllers": ".controllers", "plants": ".plants", "deploy": ".deploy"}
+#: Deprecated old locations and their new modules: as attributes (``tdcontrol.study``) they warn
+#: here, imported as modules (``import tdcontrol.study``) their re-export files warn.
+_DEPRECATED = {"study": "tdcontrol.studies.reproduce", "sweep": "tdcontrol.studies.sweep"}
 
 
 def __getattr__(name):
     if name in _LAZY:
         return importlib.import_module(_LAZY[name], __name__)
+    if name in _DEPRECATED:
+        new = _DEPRECATED[name]
+        warnings.warn(f"tdcontrol.{name} is deprecated and will be removed in the next release; "
+                      f"use {new}", DeprecationWarning, stacklevel=2)
+        return importlib.import_module(new)
     raise AttributeError(f"module 'tdcontrol' has no attribute {name!r}")
 
 
 __all__ = [
     "__version__",
-    "analysis", "config", "errors", "metrics", "paper", "signals", "study", "tde",
-    "trajectories",
+    "analysis", "config", "errors", "metrics", "paper", "signals", "tde", "trajectories",
     "Controller", "TDC", "NTSM", "CNTSM", "ANTSM", "ComputedTorque",
     "Plant", "TwoLinkArm",
     "QuinticViaPoints", "PiecewiseLinear", "Sinusoid", "SampledTrajectory",

@@ -4,8 +4,9 @@ Writing a study draws one figure after another in one Python process; the sets a
 independent, so on a machine with several cores they can be drawn side by side. Worker
 processes are *forked*, never spawned: a forked child starts as a copy of the parent (the
 study's results are already in its memory, nothing is pickled on the way in) and does not
-import ``__main__`` again, so a user's script that calls :func:`tdcontrol.study.reproduce`
-without an ``if __name__ == "__main__":`` guard does not run itself once per worker.
+import ``__main__`` again, so a user's script that calls
+:func:`tdcontrol.studies.reproduce.reproduce` without an ``if __name__ == "__main__":`` guard
+does not run itself once per worker.
 
 Forking a process is only safe when no other thread could hold a lock the child needs, so
 :func:`fork_unsafe_reason` refuses it:

@@ -18,8 +18,8 @@ machine, so the load of the machine cancels out as far as it can:
 * ``reproduce``: the whole ``tdcontrol reproduce`` (20 runs, 8 figures, the files and the
   report), warm, in a fresh process as a user runs it, with the sets written by forked worker
   processes against written serially (``workers=1``), alternately; each with its split into
-  simulation, figures, files and report (:attr:`tdcontrol.study.Study.timings`), its CPU time
-  and the load average of the machine;
+  simulation, figures, files and report (:attr:`tdcontrol.studies.reproduce.Study.timings`),
+  its CPU time and the load average of the machine;
 * ``compile``: the first call in a fresh process with an empty numba cache against one with a
   warm cache.
 
@@ -634,7 +634,7 @@ def _mujoco_pair(mujoco, name: str, integrator: str, duration: float, repeat: in
 _REPRODUCE_SCRIPT = """
 import json, resource, sys, time
 start = time.perf_counter()
-from tdcontrol import study
+from tdcontrol.studies import reproduce as study
 workers = None if sys.argv[2] == "auto" else int(sys.argv[2])
 st = study.reproduce(sys.argv[1], workers=workers)
 usage = [resource.getrusage(who) for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)]

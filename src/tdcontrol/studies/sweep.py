@@ -6,7 +6,7 @@ a random sample, or the product of both) times Monte Carlo *draws* of the scenar
 ``r % mc_runs`` of point ``r // mc_runs``; every point sees the same draws (common random
 numbers), so points are compared on the same scenarios.
 
->>> from tdcontrol import sweep
+>>> from tdcontrol.studies import sweep
 >>> spec = sweep.load_spec("examples/sweep.toml")
 >>> report = sweep.run_sweep(spec, "out/sweep", n_workers=2)     # or scheduler="tcp://..."
 >>> table = sweep.read_results("out/sweep")                       # a pyarrow.Table
