@@ -1,5 +1,6 @@
 """The one name -> controller registry, the metric table and the run metadata of a Result."""
 
+import dataclasses
 import inspect
 import json
 
@@ -64,6 +65,100 @@ def test_the_paper_and_the_run_files_use_the_registry():
     ctrl = paper.controller("antsm", eta=30.0)
     assert ctrl.params() == controllers.build("antsm", 2,
                                               **{**paper.PAPER_GAINS, "eta": 30.0}).params()
+
+
+# -- names, roles, spaces and tags -------------------------------------------------------------
+
+def test_every_list_of_names_is_derived_from_the_registry_in_the_old_order():
+    """Output files, tables and figures list controllers in these orders: the literal tuples
+    the modules kept by hand before the registry owned the names."""
+    from tdcontrol.cases import scenarios, task_space
+    from tdcontrol.cli._common import model_free_controllers
+    from tdcontrol.studies import claims, design, reproduce
+
+    reg = controllers.registry
+    assert reg.names() == controllers.NAMES == ("antsm", "cntsm", "ntsm", "tdc",
+                                                "computed-torque")
+    assert reproduce.STUDY_CONTROLLERS == ("antsm", "cntsm", "ntsm", "tdc", "computed-torque")
+    assert reproduce.ROBOT_CONTROLLERS == ("antsm", "cntsm", "ntsm", "tdc", "computed-torque")
+    assert reproduce.FIGURE_CONTROLLERS == ("antsm", "cntsm", "ntsm", "tdc")
+    assert claims.PAPER_CONTROLLERS == reproduce.PAPER_CONTROLLERS == ("antsm", "cntsm", "ntsm")
+    assert task_space.CARTESIAN_CONTROLLERS == ("antsm", "cntsm", "ntsm", "tdc")
+    assert task_space.PANDA_CIRCLE_CONTROLLERS == ("antsm", "cntsm", "ntsm", "tdc",
+                                                   "antsm-joint", "computed-torque")
+    assert scenarios.CONTROLLERS == paper.CONTROLLERS == controllers.NAMES
+    assert design.CONTROLLERS == model_free_controllers() == ("antsm", "cntsm", "ntsm", "tdc")
+    assert reg.names(tag="extra") == ("tdc", "computed-torque")
+    assert reg.names(tag="extra", model_free=True) == ("tdc",)
+    # The tables' role texts cover the registered names, in that order.
+    assert tuple(paper.ROLES) == tuple(scenarios.ROLES) == controllers.NAMES
+    assert tuple(reg.TASK_SPACE) == controllers.NAMES
+
+
+def test_each_controller_has_a_role_spaces_and_tags():
+    reg = controllers.registry
+    assert reg.names(role="paper") == ("antsm", "cntsm", "ntsm")
+    assert reg.names(role="extra") == ("tdc",)
+    assert reg.names(role="baseline") == ("computed-torque",)
+    assert reg.names(model_free=True) == ("antsm", "cntsm", "ntsm", "tdc")
+    assert reg.names(model_free=False) == ("computed-torque",)
+    assert reg.names(space="joint") == reg.names(space="task") == controllers.NAMES
+    assert reg.names(tag="proposed") == ("antsm",)
+    assert reg.names(tag="tdc-family") == reg.names(model_free=True)
+    assert reg.names(role="paper", tag="adaptive") == ("antsm",)
+    assert reg.names(role="baseline", model_free=True) == ()
+    for name in controllers.NAMES:
+        entry = reg.info(name)
+        assert entry.name == name and entry.role in reg.ROLES and entry.role in entry.tags
+        assert entry.model_free == (not reg.is_model_based(name))
+        assert entry.joint is controllers.CONTROLLERS[name]
+        assert entry.task is reg.TASK_SPACE[name] and entry.spaces == ("joint", "task")
+        assert set(entry.tags) <= set(reg.TAGS) and entry.description
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        reg.info("antsm").role = "extra"
+
+
+def test_names_and_info_reject_unknown_filters():
+    reg = controllers.registry
+    with pytest.raises(ParameterError, match=r"^controllers.names.role must be one of "
+                                             r"'paper', 'extra', 'baseline', got 'papers'"):
+        reg.names(role="papers")
+    with pytest.raises(ParameterError, match=r"^controllers.names.space must be one of "
+                                             r"'joint', 'task', got 'cartesian'"):
+        reg.names(space="cartesian")
+    with pytest.raises(ParameterError, match=r"^controllers.names.tag must be one of"):
+        reg.names(tag="robust")
+    with pytest.raises(ParameterError, match="model_free must be True, False or None"):
+        reg.names(model_free=1)
+    with pytest.raises(ParameterError, match=r"^controllers.name must be one of"):
+        reg.info("pid")
+
+
+def test_build_in_task_space_is_the_task_space_form():
+    kin = paper.arm().kinematics()
+    for name in controllers.registry.names(space="task", model_free=True):
+        a = controllers.build(name, space="task", kinematics=kin, dt=2e-3)
+        b = controllers.registry.build_task_space(name, kin, dt=2e-3)
+        assert type(a) is controllers.registry.TASK_SPACE[name] and a.name == f"task-{name}"
+        assert a.params() == b.params() and a.dt == 2e-3
+    ct = controllers.build("computed-torque", 2, space="task", kinematics=kin,
+                           model=paper.arm(), kp=50.0)
+    assert type(ct) is tc.controllers.TaskSpaceComputedTorque and ct.kp.tolist() == [50.0, 50.0]
+    assert controllers.build("tdc", 2, space="joint").params() == controllers.build(
+        "tdc", 2).params()
+    with pytest.raises(ParameterError, match=r"kinematics must be given in task space"):
+        controllers.build("antsm", 2, space="task")
+    with pytest.raises(ParameterError, match=r"\.n must equal the kinematics' n = 2, got 3"):
+        controllers.build("antsm", 3, space="task", kinematics=kin)
+    with pytest.raises(ParameterError, match=r"kinematics must be given only with "
+                                             r"space='task'"):
+        controllers.build("antsm", 2, kinematics=kin)
+    with pytest.raises(ParameterError, match=r"^controllers.build.space must be one of "
+                                             r"'joint', 'task', got 'cartesian'"):
+        controllers.build("antsm", 2, space="cartesian")
+    with pytest.raises(ParameterError, match=r"build_task_space\('tdc'\): unknown parameter "
+                                             r"'eta'"):
+        controllers.build("tdc", space="task", kinematics=kin, eta=3.0)
 
 
 # -- the metric table --------------------------------------------------------------------------

@@ -5,8 +5,14 @@ the paper's arm in Cartesian space, ``panda-circle``) and run files in TOML
 
 A case turns names and overrides into the objects the core simulates (plant, controller,
 trajectory, disturbance, noise); it draws nothing and writes nothing.
+
+Every case by name (:mod:`~tdcontrol.cases.catalogue`): :func:`load` ``(name, controller,
+**overrides)`` gives a frozen :class:`Case` whose ``run()`` is the case's own run,
+:func:`available` ``(tag=None)`` lists the names.
 """
 
-from . import paper, run_files, scenarios, task_space
+from . import catalogue, paper, run_files, scenarios, task_space
+from .catalogue import Case, available, load
 
-__all__ = ["paper", "run_files", "scenarios", "task_space"]
+__all__ = ["paper", "run_files", "scenarios", "task_space", "catalogue", "Case", "available",
+           "load"]

@@ -122,6 +122,7 @@ __all__ = [
     "available",
     "info",
     "scenario_name",
+    "check_overrides",
     "scenario_settings",
     "scenario_gains",
     "scenario_windows",
@@ -331,6 +332,25 @@ def _check_overrides(owner: str, overrides: Mapping, controllers: Sequence[str])
         raise ParameterError(
             f"{owner}: override {stray[0]!r} does not apply to {which}; {whose} gains: "
             f"{', '.join(names)}", owner=owner, name=stray[0], value=overrides[stray[0]])
+
+
+def check_overrides(name: str, controller: str, overrides: Mapping,
+                    owner: str = "run_scenario") -> str:
+    """Check that :func:`run_scenario` of scenario ``name`` takes ``controller`` and the names
+    of ``overrides`` (their values are checked by the run); returns the controller's name.
+
+    Raises:
+        ParameterError: unknown scenario, controller or override, or an override that does
+            not apply to the controller (the valid ones are listed).
+    """
+    spec = info(name)
+    if isinstance(spec, TaskScenarioSpec):
+        controller = v.check_choice(owner, "controller", controller, spec.controllers)
+        v.check_no_unknown(owner, overrides, spec.overrides, what="override")
+        return controller
+    controller = _check_controller(owner, controller)
+    _check_overrides(owner, overrides, (controller,))
+    return controller
 
 
 # ----------------------------------------------------------------------------------------------

@@ -49,7 +49,7 @@ import numpy as np
 from .. import _validate as v
 from ..cartesian import Circle, JointImage, joint_reference
 from ..controllers import build
-from ..controllers.registry import build_task_space, task_space_parameters
+from ..controllers.registry import build_task_space, names, task_space_parameters
 from ..errors import ParameterError
 from ..metrics import position_rmse
 from ..plants import robots
@@ -57,15 +57,23 @@ from ..signals import MeasurementNoise, SineDisturbance
 from ..simulation import Result, RunInfo, simulate
 from . import paper, scenarios
 
-__all__ = ["CARTESIAN_CONTROLLERS", "PANDA_CIRCLE_CONTROLLERS",
+__all__ = ["CARTESIAN_CONTROLLERS", "PANDA_CIRCLE_CONTROLLERS", "JOINT_VARIANTS",
            "PANDA_CIRCLE", "cartesian_trajectory", "run_cartesian",
            "joint_space_cartesian", "with_end_effector", "panda_circle_trajectory",
-           "run_panda_circle", "position_table", "PANDA_CIRCLE_OVERRIDES"]
+           "run_panda_circle", "position_table", "PANDA_CIRCLE_OVERRIDES",
+           "cartesian_overrides"]
 
-#: Controllers of the two-link Cartesian case, in table order.
-CARTESIAN_CONTROLLERS = ("antsm", "cntsm", "ntsm", "tdc")
-#: Controllers of ``panda-circle``, in table order.
-PANDA_CIRCLE_CONTROLLERS = ("antsm", "cntsm", "ntsm", "tdc", "antsm-joint", "computed-torque")
+#: Controllers of the two-link Cartesian case, in table order: the registry's model-free
+#: task-space forms (``antsm, cntsm, ntsm, tdc``).
+CARTESIAN_CONTROLLERS = names(space="task", model_free=True)
+#: The joint-space runs of ``panda-circle`` through inverse kinematics, by name: the proposed
+#: law's (``"antsm-joint"`` -> ``"antsm"``).
+JOINT_VARIANTS = {f"{law}-joint": law for law in names(tag="proposed")}
+#: Controllers of ``panda-circle``, in table order: the model-free task-space forms, the
+#: joint-space variant, the model-based one (``antsm, cntsm, ntsm, tdc, antsm-joint,
+#: computed-torque``).
+PANDA_CIRCLE_CONTROLLERS = (*names(space="task", model_free=True), *JOINT_VARIANTS,
+                            *names(space="task", model_free=False))
 #: The fixed description of ``panda-circle``.
 PANDA_CIRCLE = {"name": "panda-circle", "robot": "panda", "radius": 0.05, "frequency": 0.5,
                 "ramp": 1.0, "duration": 10.0, "plane": ("y", "z"), "payload_mass": 2.0,
@@ -90,6 +98,17 @@ def cartesian_trajectory(case: int = 1, **arm_params) -> JointImage:
 _RUN_NAMES = ("dt", "duration", "substeps", "noise_variant", "noise_sigma", "seed", "velocity",
               "disturbance_amplitude", "disturbance_frequency", "disturbance_phase")
 _ARM_NAMES = tuple(paper.ARM_PARAMS) + ("payload", "payload_time")
+
+
+def cartesian_overrides(controller: str, owner: str = "run_cartesian") -> tuple[str, ...]:
+    """The overrides :func:`run_cartesian` takes with ``controller``: its task-space gains,
+    then the run's and the arm's.
+
+    Raises:
+        ParameterError: ``controller`` is not one of :data:`CARTESIAN_CONTROLLERS`.
+    """
+    name = v.check_choice(owner, "controller", controller, CARTESIAN_CONTROLLERS)
+    return task_space_parameters(name) + _RUN_NAMES + _ARM_NAMES
 
 
 def run_cartesian(case: int, controller: str, **overrides) -> Result:
@@ -182,8 +201,8 @@ def _panda_controller(name, plant, nominal, kin, s, gains, M_bar, task_opts):
         return build_task_space(name, kin, model=nominal, **task_opts, **common, **gains)
     common["M_bar"] = gains.pop("M_bar", M_bar)
     common["L"] = gains.pop("L", s["dt"])
-    if name == "antsm-joint":
-        return build("antsm", plant.n, **common, **gains)
+    if name in JOINT_VARIANTS:
+        return build(JOINT_VARIANTS[name], plant.n, **common, **gains)
     return build_task_space(name, kin, **task_opts, **common, **gains)
 
 
@@ -210,7 +229,7 @@ def run_panda_circle(controller: str = "antsm", *, progress=None, **overrides) -
     """
     own = "run_panda_circle"
     name = v.check_choice(own, "controller", controller, PANDA_CIRCLE_CONTROLLERS)
-    law = {"antsm-joint": "antsm"}.get(name, name)
+    law = JOINT_VARIANTS.get(name, name)
     # The run, plant, model and gain-rule settings: what no controller has as a gain.
     gain_names = set().union(*scenarios.CONTROLLER_PARAMETERS.values())
     shared = {k: val for k, val in overrides.items() if k in scenarios.OVERRIDES
@@ -248,7 +267,7 @@ def run_panda_circle(controller: str = "antsm", *, progress=None, **overrides) -
     M_bar = np.asarray(_panda_M_bar())
     ctrl = _panda_controller(name, plant, nominal, kin, s, gains, M_bar, task_opts)
     t = np.arange(round(s["duration"] / s["dt"]) + 1) * s["dt"]
-    reference = joint_reference(kin, circle, home, t) if name == "antsm-joint" else circle
+    reference = joint_reference(kin, circle, home, t) if name in JOINT_VARIANTS else circle
     dist = SineDisturbance(s["disturbance_amplitude"], s["disturbance_frequency"],
                            s["disturbance_phase"])
     limit = plant.torque_limit
@@ -269,7 +288,7 @@ def run_panda_circle(controller: str = "antsm", *, progress=None, **overrides) -
                       substeps=s["substeps"], q0=home, disturbance=dist, seed=s["seed"],
                       velocity=s["velocity"], info=RunInfo(scenario=scenario, tde=tde),
                       progress=progress)
-    if name == "antsm-joint":
+    if name in JOINT_VARIANTS:
         result = with_end_effector(result, kin, circle)
     return result
 

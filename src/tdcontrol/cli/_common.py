@@ -215,9 +215,9 @@ def add_robot(parser: argparse.ArgumentParser, help: str, option: str = "--robot
 def model_free_controllers() -> tuple[str, ...]:
     """The names of the TDC family (every registered law that does not need a model): what
     ``design``, ``export-c`` and ``rt-check`` take."""
-    from ..controllers.registry import NAMES, is_model_based
+    from ..controllers.registry import names
 
-    return tuple(name for name in NAMES if not is_model_based(name))
+    return names(model_free=True)
 
 
 def text_table(rows: list[list[str]], header: list[str]) -> str:

@@ -1,20 +1,34 @@
 """The one name -> controller registry: :func:`build` makes any controller of tdcontrol from its
-command-line name (``"antsm"``) and its parameters by their paper names.
+command-line name (``"antsm"``) and its parameters by their paper names, in joint space or in
+task space (``space="task"``); :func:`names` is the one source of every list of controller
+names (the study's, the figures', the robot scenarios', the task-space cases').
 
-The names and every controller's parameters are read off the classes themselves (their ``name``,
-``law_gains`` and constructor signature), so a new control law is registered by adding its class
-to :data:`CONTROLLERS` and nothing else.
+Each controller is registered once, in :data:`REGISTRY`, with its metadata
+(:class:`ControllerInfo`): its role (``"paper"``: the paper's three laws; ``"extra"``: classical
+TDC; ``"baseline"``: the model-based computed torque), whether it is model-free, the spaces it
+exists in (``"joint"``, ``"task"``) and its tags. The names and every controller's parameters
+are read off the classes themselves (their ``name``, ``law_gains`` and constructor signature).
+
+**Order.** :func:`names` returns names in the order of registration, whatever the filter:
+``antsm, cntsm, ntsm, tdc, computed-torque``. Tables, figures and output files list
+controllers in that order, so it is part of the output format (a test pins it).
 
 >>> from tdcontrol.controllers import build, parameters
+>>> from tdcontrol.controllers.registry import names
 >>> ctrl = build("antsm", 7, eta=30.0, dt=2e-3)
 >>> parameters("tdc")
 ('kp', 'kd', 'M_bar', 'L', 'accel_cutoff', 'tau_max', 'continuous_joints')
+>>> names(role="paper")
+('antsm', 'cntsm', 'ntsm')
+>>> names(space="task", model_free=True)
+('antsm', 'cntsm', 'ntsm', 'tdc')
 """
 
 from __future__ import annotations
 
 import functools
 import inspect
+from dataclasses import dataclass
 
 from .. import _validate as v
 from .antsm import ANTSM
@@ -35,12 +49,118 @@ from .tdc import TDC
 
 __all__ = ["CONTROLLERS", "NAMES", "build", "controller_class", "parameters", "law_gains",
            "tunable_gains", "is_model_based", "TASK_SPACE", "build_task_space",
-           "task_space_parameters", "gains_for_dt"]
+           "task_space_parameters", "gains_for_dt", "ControllerInfo", "REGISTRY", "ROLES",
+           "SPACES", "TAGS", "info", "names"]
 
-#: Controller name -> class, in the order tables list them.
-CONTROLLERS = {cls.name: cls for cls in (ANTSM, CNTSM, NTSM, TDC, ComputedTorque)}
+#: The roles a controller plays in the study, in this order.
+ROLES = ("paper", "extra", "baseline")
+#: The spaces a control law acts in: joint coordinates, or the end effector's (handed a
+#: kinematics, :mod:`.task_space`).
+SPACES = ("joint", "task")
+
+
+@dataclass(frozen=True)
+class ControllerInfo:
+    """One registered controller and its metadata.
+
+    Attributes:
+        name: its name on the command line and in files (``"antsm"``).
+        role: ``"paper"`` (one of the paper's three laws), ``"extra"`` (classical TDC, not in
+            the paper's figures) or ``"baseline"`` (the model-based reference).
+        model_free: True for the TDC family (it is handed no model).
+        spaces: the spaces it exists in, of :data:`SPACES`.
+        tags: free labels for :func:`names` (``"paper"``, ``"proposed"``, ``"extra"``,
+            ``"tdc-family"``, ``"sliding-mode"``, ``"adaptive"``, ``"model-based"``).
+        description: what it stands for, one line.
+        joint: the joint-space class. task: the task-space class, or None.
+    """
+
+    name: str
+    role: str
+    model_free: bool
+    spaces: tuple[str, ...]
+    tags: tuple[str, ...]
+    description: str
+    joint: type[Controller]
+    task: type[TaskSpaceController] | None = None
+
+
+def _entry(joint, task, *, role, tags, description) -> ControllerInfo:
+    if role not in ROLES:
+        raise ValueError(f"unknown role {role!r}")
+    if task is not None and task.model_based != joint.model_based:
+        raise ValueError(f"{joint.name}: the task-space form must share model_based")
+    spaces = ("joint",) + (("task",) if task is not None else ())
+    return ControllerInfo(name=joint.name, role=role, model_free=not joint.model_based,
+                          spaces=spaces, tags=tuple(dict.fromkeys((role, *tags))),
+                          description=description, joint=joint, task=task)
+
+
+#: Every controller by name, in the order of registration: the order of :func:`names`, of
+#: the tables, the figures and the output files.
+REGISTRY: dict[str, ControllerInfo] = {e.name: e for e in (
+    _entry(ANTSM, TaskSpaceANTSM, role="paper",
+           tags=("proposed", "tdc-family", "sliding-mode", "adaptive"),
+           description="proposed (paper, eq. 39)"),
+    _entry(CNTSM, TaskSpaceCNTSM, role="paper", tags=("tdc-family", "sliding-mode"),
+           description="paper's Controller 2 (eq. 37)"),
+    _entry(NTSM, TaskSpaceNTSM, role="paper", tags=("tdc-family", "sliding-mode"),
+           description="paper's Controller 3 (eq. 38)"),
+    _entry(TDC, TaskSpaceTDC, role="extra", tags=("tdc-family",),
+           description="classical TDC (eq. 6)"),
+    _entry(ComputedTorque, TaskSpaceComputedTorque, role="baseline",
+           tags=("extra", "model-based"), description="model-based computed torque"),
+)}
+#: Every tag of :data:`REGISTRY`, in order of first use.
+TAGS = tuple(dict.fromkeys(t for e in REGISTRY.values() for t in e.tags))
+
+
+def info(name: str) -> ControllerInfo:
+    """The :class:`ControllerInfo` of controller ``name``.
+
+    Raises:
+        ParameterError: unknown name (the valid ones are listed).
+    """
+    return REGISTRY[v.check_choice("controllers", "name", name, REGISTRY)]
+
+
+def names(role: str | None = None, space: str | None = None, tag: str | None = None,
+          model_free: bool | None = None) -> tuple[str, ...]:
+    """The names of the registered controllers that match every filter given, in the order of
+    registration (``antsm, cntsm, ntsm, tdc, computed-torque``, the tables' order).
+
+    Args:
+        role: one of :data:`ROLES`. space: one of :data:`SPACES` (the controllers that exist
+            in it). tag: one of :data:`TAGS`. model_free: True for the TDC family, False for
+            the model-based baseline.
+
+    Raises:
+        ParameterError: an unknown role, space or tag (the valid ones are listed).
+
+    >>> names(model_free=True)
+    ('antsm', 'cntsm', 'ntsm', 'tdc')
+    >>> names(tag="extra")
+    ('tdc', 'computed-torque')
+    """
+    own = "controllers.names"
+    if role is not None:
+        v.check_choice(own, "role", role, ROLES)
+    if space is not None:
+        v.check_choice(own, "space", space, SPACES)
+    if tag is not None:
+        v.check_choice(own, "tag", tag, TAGS)
+    if model_free is not None and not isinstance(model_free, bool):
+        v.reject(own, "model_free", "be True, False or None", model_free)
+    return tuple(e.name for e in REGISTRY.values()
+                 if (role is None or e.role == role) and (space is None or space in e.spaces)
+                 and (tag is None or tag in e.tags)
+                 and (model_free is None or e.model_free == model_free))
+
+
+#: Controller name -> joint-space class, in the order of :data:`REGISTRY`.
+CONTROLLERS = {e.name: e.joint for e in REGISTRY.values()}
 #: The names :func:`build` accepts.
-NAMES = tuple(CONTROLLERS)
+NAMES = names()
 
 # Constructor arguments that are not parameters of the law: the joint count, the model of the
 # model-based baseline, and the sample period and bad-measurement policy of the real-time loop.
@@ -109,23 +229,46 @@ def gains_for_dt(name: str, dt: float) -> dict:
     return defaults_for_dt(controller_class(name).law_gains, dt)
 
 
-def build(name: str, n: int | None = None, **params) -> Controller:
-    """The controller ``name`` with ``params`` (every other parameter at its default).
+def build(name: str, n: int | None = None, *, space: str = "joint", kinematics=None,
+          **params) -> Controller:
+    """The controller ``name`` with ``params`` (every other parameter at its default), in
+    joint space or, with ``space="task"``, its task-space form (:mod:`.task_space`) on
+    ``kinematics`` (:func:`build_task_space`).
 
     Args:
         name: one of :data:`NAMES` (``"tdc"``, ``"ntsm"``, ``"cntsm"``, ``"antsm"``,
-            ``"computed-torque"``).
+            ``"computed-torque"``); in task space one of ``names(space="task")``.
         n: number of joints; for ``"computed-torque"`` it may be left out (the model's), and
-            must equal ``model.n`` when given.
-        **params: any of :func:`parameters` ``(name)``, and ``dt`` [s],
-            ``on_bad_measurement``; ``"computed-torque"`` needs ``model``.
+            must equal ``model.n`` when given; in task space it may be left out (the
+            kinematics'), and must equal ``kinematics.n`` when given.
+        space: ``"joint"`` (default) or ``"task"``.
+        kinematics: the end effector's :class:`~tdcontrol.kinematics.Kinematics`; needed in
+            task space, refused in joint space.
+        **params: any of :func:`parameters` ``(name)`` (in task space
+            :func:`task_space_parameters`), and ``dt`` [s], ``on_bad_measurement``;
+            ``"computed-torque"`` needs ``model``.
 
     Raises:
-        ParameterError: unknown name or parameter (the valid ones are listed), or a value the
-            controller rejects.
+        ParameterError: unknown name, space or parameter (the valid ones are listed), or a
+            value the controller rejects.
+
+    >>> from tdcontrol.plants.two_link import TwoLinkArm
+    >>> build("antsm", space="task", kinematics=TwoLinkArm().kinematics()).name
+    'task-antsm'
     """
+    space = v.check_choice("controllers.build", "space", space, SPACES)
+    if space == "task":
+        own = f"controllers.build({name!r}, space='task')"
+        if kinematics is None:
+            v.reject(own, "kinematics", "be given in task space", kinematics)
+        ctrl = build_task_space(name, kinematics, **params)
+        if n is not None and v.check_int(own, "n", n, lo=1) != ctrl.n:
+            v.reject(own, "n", f"equal the kinematics' n = {ctrl.n}", n)
+        return ctrl
     cls = controller_class(name)
     own = f"controllers.build({name!r})"
+    if kinematics is not None:
+        v.reject(own, "kinematics", "be given only with space='task'", kinematics)
     allowed = (*parameters(name), "dt", "on_bad_measurement")
     if cls.model_based:
         model = params.pop("model", None)
@@ -141,9 +284,9 @@ def build(name: str, n: int | None = None, **params) -> Controller:
 
 
 #: The task-space forms (:mod:`.task_space`) by the name of the joint-space law they carry
-#: over; they are handed a kinematics instead of a joint count.
-TASK_SPACE = {"antsm": TaskSpaceANTSM, "cntsm": TaskSpaceCNTSM, "ntsm": TaskSpaceNTSM,
-              "tdc": TaskSpaceTDC, "computed-torque": TaskSpaceComputedTorque}
+#: over, in the order of :data:`REGISTRY`; they are handed a kinematics instead of a joint
+#: count.
+TASK_SPACE = {e.name: e.task for e in REGISTRY.values() if e.task is not None}
 
 
 def task_space_parameters(name: str) -> tuple[str, ...]:

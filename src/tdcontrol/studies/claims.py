@@ -11,13 +11,14 @@ import math
 import numpy as np
 
 from ..cases import paper
+from ..controllers import registry
 from .documents import record
 
 __all__ = ["THRESHOLDS", "evaluate_claims", "PAPER_CONTROLLERS", "claims_file", "UNITS",
            "UNIT_KEYS"]
 
 #: The three controllers the paper compares; its claims are about these.
-PAPER_CONTROLLERS = ("antsm", "cntsm", "ntsm")
+PAPER_CONTROLLERS = registry.names(role="paper")
 
 #: The thresholds the claims are judged by (see :func:`evaluate_claims`).
 THRESHOLDS = {
@@ -94,7 +95,7 @@ def _claim1(rs) -> dict:
                                 "antsm_smallest": bool(win)})
     smallest = wins == len(comparisons)
     extras = {}
-    for c in ("tdc", "computed-torque"):
+    for c in registry.names(tag="extra"):
         if c in rs.results:
             r = record(rs.results[c], rs.windows)
             extras[c] = {"rmse": r["rmse"], "antsm_smaller": [
@@ -184,7 +185,8 @@ def _claim3(rs, clean) -> dict:
     names = [c for c in PAPER_CONTROLLERS if c in rs.results and c in clean.results]
     if not names:
         return {"verdict": "not evaluated", "reason": "needs the paper's controllers"}
-    extra = [c for c in ("tdc",) if c in rs.results and c in clean.results]
+    extra = [c for c in registry.names(tag="extra", model_free=True)
+             if c in rs.results and c in clean.results]
     per = {}
     for c in names + extra:
         noisy, ref = rs.results[c], clean.results[c]

@@ -4,7 +4,7 @@
 :func:`evaluate_claims` checks the paper's claims on the numbers of a study and
 :func:`write_study` writes figures, metrics, results and the report.
 
->>> from tdcontrol import study
+>>> from tdcontrol.studies import reproduce as study
 >>> s = study.reproduce("tdcontrol-reproduce")           # 20 runs, figures and report
 >>> verdict = s.claims["claims"][0]["verdicts"]["case1"]["verdict"]   # "holds", ...
 
@@ -52,6 +52,7 @@ from .. import _atomic
 from .. import _validate as v
 from .._version import __version__
 from ..cases import paper
+from ..controllers import registry
 from ..errors import ParameterError
 from . import documents
 from .claims import PAPER_CONTROLLERS, THRESHOLDS, claims_file, evaluate_claims
@@ -88,13 +89,13 @@ __all__ = [
 ]
 
 #: Controllers of the study, in table order.
-STUDY_CONTROLLERS = ("antsm", "cntsm", "ntsm", "tdc", "computed-torque")
+STUDY_CONTROLLERS = registry.names(space="joint")
 #: Controllers drawn in the figures: the TDC family (the model-based reference is left out).
-FIGURE_CONTROLLERS = ("antsm", "cntsm", "ntsm", "tdc")
+FIGURE_CONTROLLERS = registry.names(space="joint", model_free=True)
 ROLES = paper.ROLES
 #: Controllers of the robot scenarios, in table order (those of
 #: :data:`tdcontrol.cases.scenarios.CONTROLLERS`).
-ROBOT_CONTROLLERS = ("antsm", "cntsm", "ntsm", "tdc", "computed-torque")
+ROBOT_CONTROLLERS = registry.names(space="joint")
 #: The zoom window around the payload time ``t_p`` of a robot scenario:
 #: ``[t_p - PAYLOAD_ZOOM[0], t_p + PAYLOAD_ZOOM[1]]`` [s].
 PAYLOAD_ZOOM = (0.25, 1.0)

@@ -1,0 +1,214 @@
+"""One catalogue of every case: the paper's (``case1``, ``case2``, ``case2-noiseB``,
+``case3``), the paper's arm in Cartesian space (``case1-cartesian``) and the robot scenarios
+(``panda-payload``, ``ur5-tracking``, ``iiwa-tracking``, ``panda-circle`` in task space), each
+by name, with tags.
+
+>>> from tdcontrol import cases
+>>> case = cases.load("case2-noiseB", "antsm", duration=0.5)
+>>> case.settings["noise_variant"], case.tags[:2]
+('B', ('paper', 'study'))
+>>> result = case.run()                     # paper.run(2, "antsm", noise_variant="B", duration=0.5)
+>>> cases.available(tag="task-space")
+('case1-cartesian', 'panda-circle')
+
+:func:`load` checks the names at once (the case, the controller, the overrides; the values are
+checked by the run) and returns a frozen :class:`Case`; :meth:`Case.run` calls the case's own
+function with the same arguments, :func:`tdcontrol.cases.paper.run`,
+:func:`tdcontrol.cases.scenarios.run_scenario` or
+:func:`tdcontrol.cases.task_space.run_cartesian`, so its result is theirs bit for bit.
+
+Names are listed in a fixed order: the paper's cases, ``case1-cartesian``, then the robot
+scenarios in the order of :func:`tdcontrol.cases.scenarios.available`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from types import MappingProxyType
+from typing import Any
+
+from .. import _validate as v
+from ..simulation import Result
+from . import paper, scenarios, task_space
+
+__all__ = ["Case", "load", "available", "TAGS"]
+
+
+@dataclass(frozen=True)
+class _Entry:
+    name: str
+    title: str
+    tags: tuple[str, ...]
+    controllers: tuple[str, ...]
+    fixed: Mapping[str, Any]
+    # check(owner, controller, overrides) raises on a name the run would refuse.
+    check: Callable[[str, str, Mapping], None]
+    # run(controller, **overrides) -> Result
+    run: Callable[..., Result]
+
+
+@dataclass(frozen=True)
+class Case:
+    """One case of the catalogue with one controller, as :func:`load` made it; nothing is
+    simulated until :meth:`run`.
+
+    Attributes:
+        name: the catalogue name (``"case2-noiseB"``, ``"panda-payload"``).
+        controller: the controller's name (one of :attr:`controllers`).
+        tags: the case's tags (:data:`TAGS`), e.g. ``("paper", "study", "joint-space", ...)``.
+        title: a one-line description.
+        controllers: every controller the case runs, in table order.
+        settings: read-only: the keyword arguments its run gets, the case's own (case 2's
+            ``noise_variant``) and the overrides given to :func:`load`.
+    """
+
+    name: str
+    controller: str
+    tags: tuple[str, ...]
+    title: str
+    controllers: tuple[str, ...]
+    settings: Mapping[str, Any]
+
+    def run(self, **overrides) -> Result:
+        """Simulate the case: the case's function with :attr:`settings` and then
+        ``overrides`` (``progress=`` too, for the robot scenarios).
+
+        Raises:
+            ParameterError: an override the run refuses, or one that changes a setting the
+                case fixes (``noise_variant`` of ``case2-noiseB``).
+        """
+        entry = _ENTRIES[self.name]
+        _check_fixed(f"cases.load({self.name!r}).run", entry, overrides)
+        return entry.run(self.controller, **{**self.settings, **overrides})
+
+
+def _check_fixed(owner: str, entry: _Entry, overrides: Mapping) -> None:
+    for key, fixed in entry.fixed.items():
+        if key in overrides and overrides[key] != fixed:
+            v.reject(owner, key, f"be {fixed!r}: case {entry.name!r} fixes it", overrides[key])
+
+
+# ----------------------------------------------------------------------------------------------
+# the entries
+
+
+def _paper_entry(name: str, case: int, title: str, tags: tuple, fixed: dict) -> _Entry:
+    def check(owner, controller, overrides):
+        paper.build_run(case, controller, owner=owner, **overrides)
+
+    def run(controller, **overrides):
+        return paper.run(case, controller, **overrides)
+
+    return _Entry(name=name, title=title, tags=("paper", "study", "joint-space", "two-link", *tags),
+                  controllers=paper.CONTROLLERS, fixed=MappingProxyType(fixed), check=check,
+                  run=run)
+
+
+def _scenario_entry(name: str) -> _Entry:
+    spec = scenarios.info(name)
+    task = isinstance(spec, scenarios.TaskScenarioSpec)
+    study = name in scenarios.SCENARIOS or name in scenarios.TASK_SCENARIOS
+    tags = ("robot", "mujoco", *(("study",) if study else ()),
+            "task-space" if task else "joint-space", spec.robot, spec.kind)
+    payload = (task_space.PANDA_CIRCLE["payload_mass"] if name == task_space.PANDA_CIRCLE["name"]
+               else getattr(spec, "payload_mass", 0.0))
+    if payload > 0.0:
+        tags += ("payload",)
+    if getattr(spec, "noise_sigma", 0.0) > 0.0:
+        tags += ("noise",)
+
+    def check(owner, controller, overrides):
+        scenarios.check_overrides(name, controller, overrides, owner=owner)
+
+    def run(controller, **overrides):
+        return scenarios.run_scenario(name, controller, **overrides)
+
+    return _Entry(name=name, title=spec.title, tags=tuple(dict.fromkeys(tags)),
+                  controllers=spec.controllers if task else scenarios.CONTROLLERS,
+                  fixed=MappingProxyType({}), check=check, run=run)
+
+
+def _cartesian_entry(case: int) -> _Entry:
+    def check(owner, controller, overrides):
+        allowed = task_space.cartesian_overrides(controller, owner=owner)
+        v.check_no_unknown(owner, overrides, allowed, what="override")
+
+    def run(controller, **overrides):
+        return task_space.run_cartesian(case, controller, **overrides)
+
+    return _Entry(name=f"case{case}-cartesian",
+                  title=f"the paper's arm, case {case} in Cartesian space (task-space laws)",
+                  tags=("task-space", "two-link"), controllers=task_space.CARTESIAN_CONTROLLERS,
+                  fixed=MappingProxyType({}), check=check, run=run)
+
+
+def _entries() -> dict[str, _Entry]:
+    out = [
+        _paper_entry("case1", 1, "paper case 1: quintic via points, no noise", (), {}),
+        _paper_entry("case2", 2, "paper case 2: case 1 with measurement noise, variant A",
+                     ("noise",), {"noise_variant": "A"}),
+        _paper_entry("case2-noiseB", 2, "paper case 2 with noise variant B (through the "
+                     "backward differences too)", ("noise",), {"noise_variant": "B"}),
+        _paper_entry("case3", 3, "paper case 3: two-speed triangle wave", (), {}),
+        _cartesian_entry(1),
+        *(_scenario_entry(name) for name in scenarios.available()),
+    ]
+    return {e.name: e for e in out}
+
+
+_ENTRIES = _entries()
+#: Every tag of the catalogue, in order of first use.
+TAGS = tuple(dict.fromkeys(t for e in _ENTRIES.values() for t in e.tags))
+
+
+# ----------------------------------------------------------------------------------------------
+# the queries
+
+
+def available(tag: str | None = None) -> tuple[str, ...]:
+    """The catalogue's names (with ``tag``: those that carry it), in the catalogue's order.
+
+    Tags (:data:`TAGS`): ``"paper"`` (the paper's cases), ``"study"`` (what ``tdcontrol
+    reproduce`` runs; the robot ones with ``--robots``), ``"joint-space"``, ``"task-space"``,
+    ``"two-link"``, ``"robot"`` and ``"mujoco"`` (needs ``tdcontrol[robots]`` to run), the arm
+    (``"panda"``, ``"ur5"``, ``"iiwa"``), the kind (``"payload"``, ``"tracking"``,
+    ``"circle"``) and ``"noise"`` (measurement noise).
+
+    Raises:
+        ParameterError: an unknown tag (the valid ones are listed).
+    """
+    if tag is None:
+        return tuple(_ENTRIES)
+    tag = v.check_choice("cases.available", "tag", tag, TAGS)
+    return tuple(name for name, e in _ENTRIES.items() if tag in e.tags)
+
+
+def load(name: str, controller: str, **overrides) -> Case:
+    """Case ``name`` of the catalogue with ``controller`` and ``overrides``, checked but not
+    run.
+
+    Args:
+        name: one of :func:`available`.
+        controller: one of the case's controllers (:attr:`Case.controllers`).
+        **overrides: what the case's function takes (:func:`tdcontrol.cases.paper.run`,
+            :func:`tdcontrol.cases.scenarios.run_scenario`,
+            :func:`tdcontrol.cases.task_space.run_cartesian`): gains by their paper names, run,
+            arm or scenario settings.
+
+    Raises:
+        ParameterError: an unknown case, controller or override (the valid ones are listed),
+            an override that does not apply to the controller, or one that changes what the
+            case fixes (``noise_variant`` of ``case2`` and ``case2-noiseB``); for the paper's
+            cases, a value out of range too.
+    """
+    own = "cases.load"
+    name = v.check_choice(own, "name", name, _ENTRIES)
+    entry = _ENTRIES[name]
+    own = f"cases.load({name!r})"
+    controller = v.check_choice(own, "controller", controller, entry.controllers)
+    _check_fixed(own, entry, overrides)
+    settings = {**entry.fixed, **overrides}
+    entry.check(own, controller, settings)
+    return Case(name=name, controller=controller, tags=entry.tags, title=entry.title,
+                controllers=tuple(entry.controllers), settings=MappingProxyType(settings))
