@@ -239,6 +239,14 @@ def check_bool(owner: str, name: str, value) -> bool:
     return bool(value)
 
 
+def frozen(arr: np.ndarray) -> np.ndarray:
+    """``arr`` as a C-contiguous, read-only float64 array (the same array when it already is
+    one, now read-only)."""
+    arr = np.ascontiguousarray(arr, dtype=float)
+    arr.setflags(write=False)
+    return arr
+
+
 def check_per_joint(owner: str, name: str, value, n: int, *, lo=None, hi=None,
                     lo_open=False, hi_open=False) -> np.ndarray:
     """A per-joint gain: a scalar (broadcast to every joint) or a vector of length ``n``.
@@ -260,9 +268,7 @@ def check_per_joint(owner: str, name: str, value, n: int, *, lo=None, hi=None,
             f"got {fmt(value)}",
             owner=owner, name=name, value=value,
         )
-    arr = np.ascontiguousarray(arr)
-    arr.setflags(write=False)
-    return arr
+    return frozen(arr)
 
 
 def check_array(owner: str, name: str, value, shape: tuple, *, finite: bool = True) -> np.ndarray:
@@ -374,9 +380,7 @@ def check_mass_matrix(owner: str, name: str, value, n: int) -> np.ndarray:
             f"got shape {arr.shape}",
             owner=owner, name=name, value=value,
         )
-    mat = np.ascontiguousarray(mat)
-    mat.setflags(write=False)
-    return mat
+    return frozen(mat)
 
 
 #: Longest TDE delay, in samples, a controller accepts: eq. (4) assumes the dynamics barely change

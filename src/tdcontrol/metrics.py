@@ -181,11 +181,30 @@ def _prepare(owner: str, result, window, *names: str):
     return (t, _mask(owner, t, window), *arrays)
 
 
+def _windowed(owner: str, kernel, result, window, *names: str) -> np.ndarray:
+    """``kernel(*arrays)`` of the attributes ``names`` of ``result``, validated and restricted
+    to the samples of ``window``: a per-joint metric in the unit ``kernel`` gives it."""
+    _, mask, *arrays = _prepare(owner, result, window, *names)
+    return kernel(*(a[mask] for a in arrays))
+
+
+def _error_integral(owner: str, integrand, result, window) -> np.ndarray:
+    """Rectangle-rule integral over the window of ``integrand(t, e)`` per joint, from the
+    sample times ``t`` [s] (a column, shape (K, 1)) and tracking errors ``e`` [rad], shape
+    (K, n), of the window's samples; [unit of the integrand times s]."""
+    t, mask, e = _prepare(owner, result, window, "error")
+    return _weighted_sum(integrand(t[mask, None], e[mask]), _periods(t)[mask])
+
+
 # The _-prefixed kernels take validated arrays already restricted to the window, so that
 # summary() validates each attribute once and evaluates many windows.
 
 def _rms(x: np.ndarray) -> np.ndarray:
     return np.sqrt(np.mean(x**2, axis=0))
+
+
+def _max_abs(x: np.ndarray) -> np.ndarray:
+    return np.max(np.abs(x), axis=0)
 
 
 def _weighted_sum(x: np.ndarray, dt: np.ndarray) -> np.ndarray:
@@ -239,8 +258,7 @@ def rmse(result, window=None) -> np.ndarray:
     Raises:
         ParameterError: the window is not ``t0 < t1`` or selects no sample of the run.
     """
-    _, mask, e = _prepare("rmse", result, window, "error")
-    return _rms(e[mask])
+    return _windowed("rmse", _rms, result, window, "error")
 
 
 def max_abs_error(result, window=None) -> np.ndarray:
@@ -257,8 +275,7 @@ def max_abs_error(result, window=None) -> np.ndarray:
     Returns:
         Shape (n,) [rad].
     """
-    _, mask, e = _prepare("max_abs_error", result, window, "error")
-    return np.max(np.abs(e[mask]), axis=0)
+    return _windowed("max_abs_error", _max_abs, result, window, "error")
 
 
 def iae(result, window=None) -> np.ndarray:
@@ -279,8 +296,7 @@ def iae(result, window=None) -> np.ndarray:
     Returns:
         Shape (n,) [rad s].
     """
-    t, mask, e = _prepare("iae", result, window, "error")
-    return _weighted_sum(np.abs(e[mask]), _periods(t)[mask])
+    return _error_integral("iae", lambda t, e: np.abs(e), result, window)
 
 
 def ise(result, window=None) -> np.ndarray:
@@ -299,8 +315,7 @@ def ise(result, window=None) -> np.ndarray:
     Returns:
         Shape (n,) [rad^2 s].
     """
-    t, mask, e = _prepare("ise", result, window, "error")
-    return _weighted_sum(e[mask] ** 2, _periods(t)[mask])
+    return _error_integral("ise", lambda t, e: e**2, result, window)
 
 
 def itae(result, window=None) -> np.ndarray:
@@ -322,8 +337,7 @@ def itae(result, window=None) -> np.ndarray:
     Returns:
         Shape (n,) [rad s^2].
     """
-    t, mask, e = _prepare("itae", result, window, "error")
-    return _weighted_sum(t[mask, None] * np.abs(e[mask]), _periods(t)[mask])
+    return _error_integral("itae", lambda t, e: t * np.abs(e), result, window)
 
 
 def rms_torque(result, window=None) -> np.ndarray:
@@ -340,8 +354,7 @@ def rms_torque(result, window=None) -> np.ndarray:
     Returns:
         Shape (n,) [N m].
     """
-    _, mask, tau = _prepare("rms_torque", result, window, "tau")
-    return _rms(tau[mask])
+    return _windowed("rms_torque", _rms, result, window, "tau")
 
 
 def torque_total_variation(result, window=None) -> np.ndarray:
@@ -384,8 +397,8 @@ def tde_error_rms(result, window=None) -> np.ndarray:
     Returns:
         Shape (n,) [N m], NaN where undefined.
     """
-    _, mask, h, h_hat = _prepare("tde_error_rms", result, window, "h", "h_hat")
-    return _nan_rms(h[mask] - h_hat[mask])
+    return _windowed("tde_error_rms", lambda h, h_hat: _nan_rms(h - h_hat), result, window,
+                     "h", "h_hat")
 
 
 def K_hat_mean(result, window=None) -> np.ndarray:
@@ -402,8 +415,7 @@ def K_hat_mean(result, window=None) -> np.ndarray:
     Returns:
         Shape (n,), in the units of the gain; NaN for non-adaptive controllers.
     """
-    _, mask, K = _prepare("K_hat_mean", result, window, "K_hat")
-    return _nan_mean(K[mask])
+    return _windowed("K_hat_mean", _nan_mean, result, window, "K_hat")
 
 
 def K_hat_max(result, window=None) -> np.ndarray:
@@ -414,14 +426,12 @@ def K_hat_max(result, window=None) -> np.ndarray:
         \\max_{k \\in K'} \\hat K_{kj}
 
     Args:
-        result: a simulation result (see the module docstring).
-        window: ``(t0, t1)`` [s] to restrict the samples to, or None for the whole run.
+        result, window: the run and the ``(t0, t1)`` window [s], as for :func:`K_hat_mean`.
 
     Returns:
         Shape (n,), in the units of the gain; NaN for non-adaptive controllers.
     """
-    _, mask, K = _prepare("K_hat_max", result, window, "K_hat")
-    return _nan_max(K[mask])
+    return _windowed("K_hat_max", _nan_max, result, window, "K_hat")
 
 
 def position_rmse(result, window=None) -> float:

@@ -82,21 +82,7 @@ def _check_rows(owner: str, name: str, value, m: int) -> np.ndarray:
     return arr
 
 
-def _frozen(arr: np.ndarray) -> np.ndarray:
-    arr = np.ascontiguousarray(arr, dtype=float)
-    arr.setflags(write=False)
-    return arr
-
-
-def _segments(times: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Segment index of each ``t`` (clipped to the first / last segment) and the local phase
-    ``s`` in [0, 1], clipped so that times outside the via points land on an end point."""
-    # side="right": a time exactly on an interior via point belongs to the segment it starts,
-    # which gives the right-sided value at a corner.
-    idx = np.clip(np.searchsorted(times, t, side="right") - 1, 0, times.size - 2)
-    span = times[idx + 1] - times[idx]
-    s = np.clip((t - times[idx]) / span, 0.0, 1.0)
-    return idx, s
+_frozen = v.frozen  # C-contiguous, read-only float64
 
 
 class Trajectory(ABC):
@@ -210,6 +196,21 @@ class _ViaPoints(Trajectory):
     def __repr__(self):
         return f"{type(self).__name__}(n={self.n}, times={v.fmt(self.times)})"
 
+    def _segments(self, t: np.ndarray):
+        """Where the times ``t`` [s], shape (N,), fall among the via points: ``(idx, s, step,
+        span)`` with the segment index ``idx`` (clipped to the first / last segment), the local
+        phase ``s`` in [0, 1] (clipped, so that times outside the via points land on an end
+        point) and the segment's length ``span`` [s], both shape (N, 1), and its ``step =
+        points[idx+1] - points[idx]`` [rad], shape (N, n)."""
+        times = self.times
+        # side="right": a time exactly on an interior via point belongs to the segment it starts,
+        # which gives the right-sided value at a corner.
+        idx = np.clip(np.searchsorted(times, t, side="right") - 1, 0, times.size - 2)
+        span = times[idx + 1] - times[idx]
+        s = np.clip((t - times[idx]) / span, 0.0, 1.0)
+        step = np.diff(self.points, axis=0)[idx]
+        return idx, s[:, None], step, span[:, None]
+
 
 class QuinticViaPoints(_ViaPoints):
     """Fifth-order polynomial segments through via points, at rest at every via point.
@@ -240,10 +241,7 @@ class QuinticViaPoints(_ViaPoints):
     """
 
     def _sample(self, t):
-        idx, s = _segments(self.times, t)
-        step = np.diff(self.points, axis=0)[idx]
-        span = (self.times[idx + 1] - self.times[idx])[:, None]
-        s = s[:, None]
+        idx, s, step, span = self._segments(t)
         one_s = 1.0 - s
         q = self.points[idx] + step * (s**3 * (10.0 + s * (-15.0 + 6.0 * s)))
         dq = step / span * (30.0 * s**2 * one_s**2)
@@ -258,25 +256,19 @@ class PiecewiseLinear(_ViaPoints):
     at ``times[i]`` it is the slope of the segment starting there, and it is zero before
     ``times[0]`` and from ``times[-1]`` on, where the end positions are held. The acceleration is
     zero everywhere (the impulses at the corners are left out), so a controller tracking this
-    reference sees velocity steps at the corners.
+    reference sees velocity steps at the corners. The arguments are checked as those of
+    :class:`QuinticViaPoints`, with the same errors.
 
     Args:
         times: via-point times [s], shape (m,), strictly increasing, m >= 2.
         points: via-point positions [rad], shape (m, n); shape (m,) means one joint.
-
-    Raises:
-        ParameterTypeError: an argument is not numeric.
-        ShapeError: ``times`` is not 1-D or ``points`` does not have m rows.
-        ParameterError: NaN or infinity, fewer than 2 via points, or times not strictly
-            increasing.
     """
 
     def _sample(self, t):
-        idx, s = _segments(self.times, t)
-        step = np.diff(self.points, axis=0)[idx]
-        q = self.points[idx] + step * s[:, None]
+        idx, s, step, span = self._segments(t)
+        q = self.points[idx] + step * s
         inside = (t >= self.times[0]) & (t < self.times[-1])
-        slope = step / (self.times[idx + 1] - self.times[idx])[:, None]
+        slope = step / span
         dq = np.where(inside[:, None], slope, 0.0)
         return q, dq, np.zeros_like(q)
 

@@ -16,6 +16,7 @@ plant without MuJoCo raises :class:`~tdcontrol.errors.MissingDependency`.
 from __future__ import annotations
 
 import copy as _copy
+import operator
 import os
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -121,6 +122,31 @@ def _spec_from_source(mujoco, source, urdf: bool | None):
                              owner=_OWNER, name="path", value=source) from None
 
 
+def _attribute(name: str, doc: str) -> property:
+    """A read-only property returning the private attribute ``name`` itself."""
+    return property(operator.attrgetter(name), doc=doc)
+
+
+def _engine_array(path: str, doc: str) -> property:
+    """A read-only property returning a copy of the engine array at the dotted ``path``
+    (``"_data.qpos"``), so that changing the result leaves the simulation untouched."""
+    get = operator.attrgetter(path)
+    return property(lambda self: get(self).copy(), doc=doc)
+
+
+def _check_lock(lock) -> tuple:
+    """``lock`` (a joint name or a sequence of them) as a tuple of names."""
+    if isinstance(lock, str):
+        lock = (lock,)
+    lock = tuple(lock)
+    for j in lock:
+        if not isinstance(j, str):
+            raise v.ParameterTypeError(
+                f"{_OWNER}.lock must be joint names, got {v.fmt(j)}",
+                owner=_OWNER, name="lock", value=lock)
+    return lock
+
+
 class MujocoPlant(Plant):
     """A torque-controlled robot arm simulated by MuJoCo.
 
@@ -201,19 +227,44 @@ class MujocoPlant(Plant):
                  timestep: str | None = None,
                  contacts: bool = False, joint_limits: bool = False, home=None,
                  urdf: bool | None = None):
-        mujoco = import_mujoco()
-        self._mj = mujoco
-        spec = _spec_from_source(mujoco, model, urdf)
+        self._mj = import_mujoco()
+        spec = _spec_from_source(self._mj, model, urdf)
         # Keep a pristine copy: copy() and nominal() rebuild from it with other options.
         self._source = spec.copy()
-        if isinstance(lock, str):
-            lock = (lock,)
-        lock = tuple(lock)
-        for j in lock:
-            if not isinstance(j, str):
-                raise v.ParameterTypeError(
-                    f"{_OWNER}.lock must be joint names, got {v.fmt(j)}",
-                    owner=_OWNER, name="lock", value=lock)
+        lock = _check_lock(lock)
+        self._set_scalar_options(integrator, contacts, joint_limits, payload_mass,
+                                 payload_time, payload_offset, mass_scale, timestep)
+        base = self._compile(spec, joints, lock, flange)
+        self.name = name if name is not None else (spec.modelname or "mujoco")
+        self._apply_friction(base, damping, frictionloss, friction_scale)
+        self._torque_limit = self._resolve_torque_limit(base, torque_limit)
+        self._neg_torque_limit = None if self._torque_limit is None else -self._torque_limit
+        self._joint_range = np.where(base.jnt_limited[:, None].astype(bool), base.jnt_range,
+                                     np.array([-np.inf, np.inf]))
+        self._joint_range.setflags(write=False)
+        self._configure_engine(base)
+        self._build_models(base)
+        self._allocate_buffers(base, home)
+        # ``lock``, ``flange`` and ``home`` as resolved: every locked joint, the flange body's
+        # name and the home configuration [rad].
+        self._options = dict(name=name, lock=self.locked, flange=self.flange, damping=damping,
+                             frictionloss=frictionloss, friction_scale=friction_scale,
+                             mass_scale=mass_scale, torque_limit=torque_limit,
+                             payload_mass=payload_mass, payload_time=payload_time,
+                             payload_offset=tuple(self.payload_offset), integrator=integrator,
+                             joints=joints if isinstance(joints, str) else tuple(joints),
+                             timestep=timestep,
+                             contacts=contacts, joint_limits=joint_limits,
+                             home=tuple(self.home))
+        self.reset(self.home, np.zeros(self.n))
+
+    # ----------------------------------------------------------------------------------------
+    # construction steps of __init__, in order
+
+    def _set_scalar_options(self, integrator, contacts, joint_limits, payload_mass,
+                            payload_time, payload_offset, mass_scale, timestep) -> None:
+        """Validate and store the scalar options: integrator, engine switches, payload
+        (mass [kg], time [s], offset [m]), mass scale and timestep mode."""
         self.integrator = v.check_choice(_OWNER, "integrator", integrator, _INTEGRATORS)
         self.contacts = v.check_bool(_OWNER, "contacts", contacts)
         self.enforce_joint_limits = v.check_bool(_OWNER, "joint_limits", joint_limits)
@@ -222,10 +273,14 @@ class MujocoPlant(Plant):
         self.payload_offset = v.check_array(_OWNER, "payload_offset", payload_offset, (3,))
         self.payload_offset.setflags(write=False)
         self.mass_scale = v.check_number(_OWNER, "mass_scale", mass_scale, lo=0.0, lo_open=True)
-
         if timestep is not None:
             v.check_choice(_OWNER, "timestep", timestep, ("model",))
         self._keep_timestep = timestep == "model"
+
+    def _compile(self, spec, joints, lock, flange):
+        """Select the arm's joints, weld the others, add the payload body and compile: the
+        checked ``MjModel`` (without payload mass). Sets ``selection``, ``locked``, ``n``,
+        ``flange``, ``joint_names`` and the payload body's id."""
         self.selection, lock = self._select_joints(spec, joints, lock)
         self.locked = tuple(lock)
         self._lock_joints(spec, lock)
@@ -236,14 +291,17 @@ class MujocoPlant(Plant):
             raise ParameterError(f"{_OWNER}: MuJoCo could not compile the model: {exc}",
                                  owner=_OWNER, name="model") from None
         self._check_structure(base)
-        n = base.nv
-        self.n = n
-        self.name = name if name is not None else (spec.modelname or "mujoco")
+        self.n = base.nv
         self.flange = flange
         self.joint_names = tuple(base.joint(i).name for i in range(base.njnt))
-        self._payload_id = mujoco.mj_name2id(base, mujoco.mjtObj.mjOBJ_BODY, _PAYLOAD_BODY)
+        mj = self._mj
+        self._payload_id = mj.mj_name2id(base, mj.mjtObj.mjOBJ_BODY, _PAYLOAD_BODY)
+        return base
 
-        # Friction: the description's values, plus the extras, times the scale.
+    def _apply_friction(self, base, damping, frictionloss, friction_scale) -> None:
+        """Friction: the description's values, plus the extras (viscous [N m s/rad], Coulomb
+        [N m]), times the scale, written into ``base``."""
+        n = self.n
         extra_v = v.check_per_joint(_OWNER, "damping", damping, n, lo=0.0)
         extra_c = v.check_per_joint(_OWNER, "frictionloss", frictionloss, n, lo=0.0)
         fscale = v.check_per_joint(_OWNER, "friction_scale", friction_scale, n, lo=0.0)
@@ -259,12 +317,9 @@ class MujocoPlant(Plant):
             poly[:] = np.asarray(poly) * fscale.reshape((n,) + (1,) * (np.ndim(poly) - 1))
             self._dampingpoly = np.array(poly, dtype=float).reshape(n, -1)
 
-        self._torque_limit = self._resolve_torque_limit(base, torque_limit)
-        self._neg_torque_limit = None if self._torque_limit is None else -self._torque_limit
-        self._joint_range = np.where(base.jnt_limited[:, None].astype(bool), base.jnt_range,
-                                     np.array([-np.inf, np.inf]))
-        self._joint_range.setflags(write=False)
-
+    def _configure_engine(self, base) -> None:
+        """Engine switches, integrator and mass scale of ``base``."""
+        mujoco = self._mj
         # Torque control: actuators off, everything through qfrc_applied. Autoreset off so a
         # diverging simulation shows NaN instead of silently restarting at qpos0.
         flags = mujoco.mjtDisableBit
@@ -285,6 +340,10 @@ class MujocoPlant(Plant):
             keep = np.arange(base.nbody) != self._payload_id
             base.body_mass[keep] *= self.mass_scale
             base.body_inertia[keep] *= self.mass_scale
+
+    def _build_models(self, base) -> None:
+        """The model without the payload (``base``) and the one with it (a copy with the
+        payload body's mass set), their derived constants up to date."""
         self._set_const(base)
         self._model_free = base
         if self.payload_mass > 0.0:
@@ -295,8 +354,12 @@ class MujocoPlant(Plant):
         else:
             self._model_loaded = base
 
-        self._data = mujoco.MjData(base)
-        self._scratch = mujoco.MjData(base)
+    def _allocate_buffers(self, base, home) -> None:
+        """The simulation and scratch data, the per-sample buffers and the home configuration
+        [rad] (default: ``qpos0`` clipped into the joint limits)."""
+        n = self.n
+        self._data = self._mj.MjData(base)
+        self._scratch = self._mj.MjData(base)
         self._step = None
         self.applied_torque = np.zeros(n)
         #: The engine's acceleration [rad/s^2] at the start of the last :meth:`advance` (state,
@@ -307,16 +370,6 @@ class MujocoPlant(Plant):
             home = np.clip(base.qpos0, lo, hi)
         self.home = v.check_array(_OWNER, "home", home, (n,))
         self.home.setflags(write=False)
-        self._options = dict(name=name, lock=lock, flange=flange, damping=damping,
-                             frictionloss=frictionloss, friction_scale=friction_scale,
-                             mass_scale=mass_scale, torque_limit=torque_limit,
-                             payload_mass=payload_mass, payload_time=payload_time,
-                             payload_offset=tuple(self.payload_offset), integrator=integrator,
-                             joints=joints if isinstance(joints, str) else tuple(joints),
-                             timestep=timestep,
-                             contacts=contacts, joint_limits=joint_limits,
-                             home=None if home is None else tuple(self.home))
-        self.reset(self.home, np.zeros(n))
 
     # ----------------------------------------------------------------------------------------
     # construction helpers
@@ -567,45 +620,24 @@ class MujocoPlant(Plant):
             body = self.flange
         return MujocoKinematics(self._mj, self._model_free, site=site, body=body, offset=offset)
 
-    @property
-    def model(self):
-        """The compiled ``mujoco.MjModel`` (without the payload). Read it, don't change it."""
-        return self._model_free
-
-    @property
-    def data(self):
-        """The simulation's ``mujoco.MjData``."""
-        return self._data
-
-    @property
-    def torque_limit(self) -> np.ndarray | None:
-        """Per-joint torque limit [N m], shape (n,), or None; torques are clipped to it."""
-        return self._torque_limit
-
-    @property
-    def joint_limits(self) -> np.ndarray:
-        """Joint position limits [rad or m], shape (n, 2); ``-inf, inf`` where unlimited."""
-        return self._joint_range
-
-    @property
-    def damping(self) -> np.ndarray:
-        """Total viscous friction ``Fv`` the engine applies [N m s/rad], shape (n,)."""
-        return self._model_free.dof_damping.copy()
-
-    @property
-    def frictionloss(self) -> np.ndarray:
-        """Total Coulomb friction ``Fc`` the engine applies [N m], shape (n,)."""
-        return self._model_free.dof_frictionloss.copy()
-
-    @property
-    def q(self) -> np.ndarray:
-        """Current joint positions [rad], shape (n,)."""
-        return self._data.qpos.copy()
-
-    @property
-    def dq(self) -> np.ndarray:
-        """Current joint velocities [rad/s], shape (n,)."""
-        return self._data.qvel.copy()
+    model = _attribute(
+        "_model_free",
+        "The compiled ``mujoco.MjModel`` (without the payload). Read it, don't change it.")
+    data = _attribute("_data", "The simulation's ``mujoco.MjData``.")
+    torque_limit = _attribute(
+        "_torque_limit",
+        "Per-joint torque limit [N m], shape (n,), or None; torques are clipped to it.")
+    joint_limits = _attribute(
+        "_joint_range",
+        "Joint position limits [rad or m], shape (n, 2); ``-inf, inf`` where unlimited.")
+    damping = _engine_array(
+        "_model_free.dof_damping",
+        "Total viscous friction ``Fv`` the engine applies [N m s/rad], shape (n,).")
+    frictionloss = _engine_array(
+        "_model_free.dof_frictionloss",
+        "Total Coulomb friction ``Fc`` the engine applies [N m], shape (n,).")
+    q = _engine_array("_data.qpos", "Current joint positions [rad], shape (n,).")
+    dq = _engine_array("_data.qvel", "Current joint velocities [rad/s], shape (n,).")
 
     @property
     def time(self) -> float:
