@@ -17,6 +17,7 @@ nav:
   - Getting started: getting-started.md
   - Paper reproduction: reproduction.md
   - Controllers and equations: equations.md
+  - Add a law: extending.md
   - Your own robot: own-robot.md
   - Task space: task_space.md
   - Deployment: deployment.md

@@ -6,6 +6,9 @@ from hypothesis import strategies as st
 
 from tdcontrol.controllers import _kernels as K
 
+# Compiled (or loaded from numba's cache) before hypothesis times the first example.
+K.sat(0.0), K.sig(1.0, 0.5), K.sgn(0.0)
+
 reals = st.floats(-1e6, 1e6, allow_nan=False)
 exponents = st.floats(0.05, 2.0)
 

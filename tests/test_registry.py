@@ -121,7 +121,7 @@ def test_each_controller_has_a_role_spaces_and_tags():
 def test_names_and_info_reject_unknown_filters():
     reg = controllers.registry
     with pytest.raises(ParameterError, match=r"^controllers.names.role must be one of "
-                                             r"'paper', 'extra', 'baseline', got 'papers'"):
+                                             r"'paper', 'extra', 'baseline', 'user', got 'papers'"):
         reg.names(role="papers")
     with pytest.raises(ParameterError, match=r"^controllers.names.space must be one of "
                                              r"'joint', 'task', got 'cartesian'"):

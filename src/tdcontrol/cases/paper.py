@@ -37,6 +37,8 @@ from ..trajectories import PiecewiseLinear, QuinticViaPoints
 __all__ = [
     "CASES",
     "CONTROLLERS",
+    "controller_names",
+    "override_names",
     "PAPER_GAINS",
     "ARM_PARAMS",
     "WINDOWS",
@@ -103,8 +105,26 @@ _RUN_NAMES = ("dt", "duration", "substeps", "noise_variant", "noise_sigma", "see
               "disturbance_amplitude", "disturbance_frequency", "disturbance_phase",
               *DELAY_NAMES)
 _ARM_NAMES = ("l1", "l2", "m1", "m2", "g", "Fv", "Fc", "payload", "payload_time")
-#: Every override :func:`run` accepts.
+#: Every override :func:`run` accepts (of the built-in controllers; :func:`override_names` also
+#: knows the ones registered later).
 OVERRIDES = tuple(sorted(set().union(*CONTROLLER_PARAMETERS.values(), _RUN_NAMES, _ARM_NAMES)))
+
+
+def controller_names() -> tuple[str, ...]:
+    """Every registered controller, the user's own (``controllers.register``) included."""
+    return registry.NAMES
+
+
+def _parameters(name: str) -> tuple[str, ...]:
+    return CONTROLLER_PARAMETERS.get(name) or registry.parameters(name)
+
+
+def override_names() -> tuple[str, ...]:
+    """Every override :func:`run` accepts now: :data:`OVERRIDES` and the parameters of any
+    controller registered since."""
+    extra = set().union(*(registry.parameters(c) for c in controller_names()
+                          if c not in CONTROLLER_PARAMETERS))
+    return OVERRIDES if not extra else tuple(sorted(set(OVERRIDES) | extra))
 
 
 def arm(**params) -> TwoLinkArm:
@@ -127,14 +147,14 @@ def controller(name: str, *, dt: float = 1e-3, model: TwoLinkArm | None = None, 
 
     ``computed-torque`` is handed ``model`` (default: the paper's arm, an exact model).
     """
-    name = v.check_choice("paper.controller", "name", name, CONTROLLERS)
-    v.check_no_unknown(f"paper.controller({name!r})", gains, CONTROLLER_PARAMETERS[name])
+    name = v.check_choice("paper.controller", "name", name, controller_names())
+    v.check_no_unknown(f"paper.controller({name!r})", gains, _parameters(name))
     if registry.is_model_based(name):
         return registry.build(name, model=arm() if model is None else model, dt=dt, **gains)
     if name == "tdc":  # classical TDC's gains are not the paper's: only the TDE's are
         base = {"M_bar": PAPER_GAINS["M_bar"], "L": PAPER_GAINS["L"]}
     else:
-        base = {key: PAPER_GAINS[key] for key in CONTROLLER_PARAMETERS[name] if key in PAPER_GAINS}
+        base = {key: PAPER_GAINS[key] for key in _parameters(name) if key in PAPER_GAINS}
     return registry.build(name, 2, dt=dt, **{**base, **gains})
 
 
@@ -208,13 +228,13 @@ def split_overrides(owner: str, name: str, overrides: Mapping) -> tuple[dict, di
     Raises:
         ParameterError: an unknown override, or a gain that ``name`` does not have.
     """
-    v.check_no_unknown(owner, overrides, OVERRIDES, what="override")
-    gains = {k: val for k, val in overrides.items() if k in CONTROLLER_PARAMETERS[name]}
+    v.check_no_unknown(owner, overrides, override_names(), what="override")
+    gains = {k: val for k, val in overrides.items() if k in _parameters(name)}
     stray = sorted(set(overrides) - set(gains) - set(_RUN_NAMES) - set(_ARM_NAMES))
     if stray:
         raise ParameterError(
             f"{owner}: override {stray[0]!r} does not apply to {name!r}; its parameters: "
-            f"{', '.join(CONTROLLER_PARAMETERS[name])}", owner=owner, name=stray[0])
+            f"{', '.join(_parameters(name))}", owner=owner, name=stray[0])
     return gains, {k: overrides[k] for k in _ARM_NAMES if k in overrides}
 
 
@@ -228,7 +248,7 @@ def build_run(case: int, controller_name: str, *, owner: str = "paper.run",
             name ``owner``.
     """
     case = _check_case(case)
-    name = v.check_choice(owner, "controller", controller_name, CONTROLLERS)
+    name = v.check_choice(owner, "controller", controller_name, controller_names())
     gains, arm_overrides = split_overrides(owner, name, overrides)
     s = case_settings(case, **overrides)
     plant = arm(**arm_overrides)
@@ -328,7 +348,7 @@ def monte_carlo(case: int, controller_name: str, n_runs: int, *, seed: int = 0,
 
     own = "paper.monte_carlo"
     case = _check_case(case)
-    name = v.check_choice(own, "controller", controller_name, CONTROLLERS)
+    name = v.check_choice(own, "controller", controller_name, controller_names())
     n_runs = v.check_int(own, "n_runs", n_runs, lo=1)
     seed = v.check_int(own, "seed", seed, lo=0)
     amp = v.check_array(own, "amplitude", amplitude, (2,))

@@ -7,11 +7,13 @@ functions are the readable reference implementation; the tests compare both path
 
 Layout of the arrays (``n`` joints, delay ``L`` samples):
 
-``icfg`` (int64): ``[law, switching, L, on_bad]``.
+``icfg`` (int64): ``[law, switching, L, on_bad, user_law]``; ``user_law`` is the address of a
+:func:`~tdcontrol.controllers.laws.law_function` (``LAW_USER``), 0 otherwise.
 ``fcfg`` (float64): ``[dt, alpha]``: sample period [s], low-pass coefficient (1 = no filter).
 ``gains`` (float64, shape (NG, n)): one row per gain, rows named by the ``G_*`` constants.
-``state`` (float64, shape (ROW_HIST + 2 L, n)): the rows named ``ROW_*`` and then the delayed
-accelerations ``ddq(k-1) ... ddq(k-L)`` and applied torques ``tau(k-1) ... tau(k-L)``.
+``state`` (float64, shape (ROW_HIST + 2 L + U, n)): the rows named ``ROW_*``, then the delayed
+accelerations ``ddq(k-1) ... ddq(k-L)`` and applied torques ``tau(k-1) ... tau(k-L)``, then the
+``U`` rows of a user law's own state.
 ``out`` (float64, shape (4, n)): rows ``tau, s, h_hat, K_hat`` of the current sample.
 
 For the real-time step (:meth:`Controller.step`) the arrays live in two flat buffers, ``ibuf``
@@ -51,6 +53,7 @@ from .laws import (  # noqa: F401  (re-exported: the kernel's layout)
     LAW_COMPUTED_TORQUE,
     LAW_NTSM,
     LAW_TDC,
+    LAW_USER,
     NG,
     SWITCH_SAT,
     SWITCH_SIGN,
@@ -82,11 +85,12 @@ ROW_TAU = 6  # last applied torque [N m]
 ROW_META = 7  # [0]: samples processed, [1]: bad measurements held
 ROW_HIST = 8
 
-# Layout of ``ibuf`` after the four entries of ``icfg``: n, then the offsets into ``fbuf`` of
+# Layout of ``ibuf`` after the N_ICFG entries of ``icfg``: n, then the offsets into ``fbuf`` of
 # gains, M_bar, state (and its rows), out, work, M_model, b_model, backup, and its total length.
-IB_N, IB_GAINS, IB_M_BAR, IB_STATE, IB_STATE_ROWS = 4, 5, 6, 7, 8
-IB_OUT, IB_WORK, IB_M_MODEL, IB_B_MODEL, IB_BACKUP, IB_END = 9, 10, 11, 12, 13, 14
-N_IBUF = 15
+N_ICFG = 5
+IB_N, IB_GAINS, IB_M_BAR, IB_STATE, IB_STATE_ROWS = 5, 6, 7, 8, 9
+IB_OUT, IB_WORK, IB_M_MODEL, IB_B_MODEL, IB_BACKUP, IB_END = 10, 11, 12, 13, 14, 15
+N_IBUF = 16
 N_FCFG = 2
 
 
@@ -223,7 +227,8 @@ def controller_step(icfg, fcfg, gains, M_bar, state, q, dq, use_dq, ref, M_model
 
     # The law (.laws), joint by joint: eq. (7), the bracket v, eq. (10).
     sign_switch = icfg[1] == SWITCH_SIGN
-    sliding = law != LAW_TDC and law != LAW_COMPUTED_TORQUE
+    sliding = LW.is_sliding(law)
+    user_rows = (ROW_HIST + 2 * L) * n  # where a user law's own state starts
     for i in range(n):
         e = _difference(ref[0, i], q[i], gains[G_WRAP, i])
         de = ref[1, i] - work[1, i]
@@ -240,10 +245,14 @@ def controller_step(icfg, fcfg, gains, M_bar, state, q, dq, use_dq, ref, M_model
             N = LW.ntsm_term(sig(de, 2.0 - a), a * k)
             if law != LAW_NTSM:
                 sig_s_beta = sig(s, beta)
-        work[0, i] = LW.bracket(law, sign_switch, ref[2, i], e, de, s, N, sig_s_beta, K_hat,
-                                gains[G_KP, i], gains[G_KD, i], gains[G_RHO1, i],
-                                gains[G_RHO2, i], phi,
-                                LW.phi_power_beta(law, sign_switch, phi, beta))
+        if law == LAW_USER:
+            work[0, i] = LW.user_bracket(icfg[4], ref[2, i], e, de, dt, gains, state,
+                                         user_rows, i, n)
+        else:
+            work[0, i] = LW.bracket(law, sign_switch, ref[2, i], e, de, s, N, sig_s_beta,
+                                    K_hat, gains[G_KP, i], gains[G_KD, i], gains[G_RHO1, i],
+                                    gains[G_RHO2, i], phi,
+                                    LW.phi_power_beta(law, sign_switch, phi, beta))
         out[1, i] = s
         out[3, i] = K_hat if law == LAW_ANTSM else np.nan
         if law == LAW_ANTSM:
@@ -280,7 +289,7 @@ def controller_step(icfg, fcfg, gains, M_bar, state, q, dq, use_dq, ref, M_model
 
 
 def packed_layout(n, state_rows):
-    """``ibuf[4:]`` for ``n`` joints and ``state_rows`` state rows: where each array of
+    """``ibuf[N_ICFG:]`` for ``n`` joints and ``state_rows`` state rows: where each array of
     :func:`step_packed` starts in ``fbuf``, and the length of ``fbuf``."""
     sizes = (NG * n, n * n, state_rows * n, 4 * n, 4 * n, n * n, n, (state_rows + 4) * n)
     offsets = []
@@ -294,11 +303,17 @@ def packed_layout(n, state_rows):
 
 
 @njit(cache=True)
-def _result_finite(law, state, out):
+def _result_finite(law, state, out, user_row0):
     """Whether a step left only finite numbers where finite numbers belong: the torque, the
-    velocity and acceleration estimates, ``K_hat``, and ``s`` and ``h_hat`` for the laws that
-    have them (``s`` is NaN by design for TDC and computed torque, ``h_hat`` for the latter)."""
-    sliding = law != LAW_TDC and law != LAW_COMPUTED_TORQUE
+    velocity and acceleration estimates, ``K_hat``, ``s`` and ``h_hat`` for the laws that
+    have them (``s`` is NaN by design for all but the sliding laws, ``h_hat`` for computed
+    torque), and a user law's own state (its rows from ``user_row0`` on)."""
+    sliding = LW.is_sliding(law)
+    if law == LAW_USER:
+        for r in range(user_row0, state.shape[0]):
+            for i in range(state.shape[1]):
+                if not np.isfinite(state[r, i]):
+                    return False
     for i in range(out.shape[1]):
         if not (np.isfinite(out[0, i]) and np.isfinite(state[ROW_DQ_PREV, i])
                 and np.isfinite(state[ROW_DDQ_FILT, i]) and np.isfinite(state[ROW_K_HAT, i])):
@@ -358,9 +373,9 @@ def step_packed(ibuf, fbuf, q, dq, use_dq, ref):
         fbuf[o + j] = fbuf[o_state + j]
     for j in range(n_out):
         fbuf[o + size + j] = fbuf[o_out + j]
-    code = controller_step(ibuf[:4], fbuf[:N_FCFG], gains, M_bar, state, q, dq, use_dq, ref,
+    code = controller_step(ibuf[:N_ICFG], fbuf[:N_FCFG], gains, M_bar, state, q, dq, use_dq, ref,
                            M_model, b_model, out, work)
-    if code != STEP_OK or _result_finite(ibuf[0], state, out):
+    if code != STEP_OK or _result_finite(ibuf[0], state, out, ROW_HIST + 2 * ibuf[2]):
         return code
     for j in range(size):
         fbuf[o_state + j] = fbuf[o + j]

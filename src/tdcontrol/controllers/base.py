@@ -48,6 +48,10 @@ class Controller:
     #: False for laws partly written in Python (the task-space forms): ``simulate`` then runs
     #: them through its stepping loop instead of the fused compiled loop.
     has_kernel = True
+    #: A law written outside the package (``law = LAW_USER``): its
+    #: :func:`~tdcontrol.controllers.laws.law_function`, and the rows of state it keeps.
+    law_function = None
+    law_state_rows = 0
 
     def _setup(self, n, *, dt, M_bar, L, accel_cutoff, tau_max, on_bad_measurement,
                switching=K.SWITCH_SAT, rows=None, continuous_joints=None):
@@ -83,15 +87,16 @@ class Controller:
         for row, value in (rows or {}).items():
             table[row] = value
         n = self.n
-        state_rows = K.ROW_HIST + 2 * self.delay_samples
+        state_rows = K.ROW_HIST + 2 * self.delay_samples + self._user_law_rows(own)
         # Every kernel array is a view into one of two flat buffers, so that step() hands the
         # compiled kernel six arguments rather than thirteen (see _kernels.step_packed).
         layout = K.packed_layout(n, state_rows)
         self._ibuf = np.zeros(K.N_IBUF, dtype=np.int64)
-        self._ibuf[:4] = (self.law, switching, self.delay_samples,
-                          K.BAD_HOLD if self.on_bad_measurement == "hold" else K.BAD_RAISE)
-        self._ibuf[4:] = layout
-        self._fbuf = np.zeros(layout[K.IB_END - 4])
+        self._ibuf[:K.N_ICFG] = (self.law, switching, self.delay_samples,
+                                 K.BAD_HOLD if self.on_bad_measurement == "hold" else K.BAD_RAISE,
+                                 self._user_law_address())
+        self._ibuf[K.N_ICFG:] = layout
+        self._fbuf = np.zeros(layout[K.IB_END - K.N_ICFG])
         m_bar = self.M_bar
         self._bind_views()
         for arr, value in ((self.fcfg, (self.dt, alpha)), (self.gains, table),
@@ -103,6 +108,22 @@ class Controller:
         self._ref = np.zeros((3, n))
         self._dq_dummy = np.zeros(n)
         self._q0 = None
+
+    def _user_law_rows(self, own) -> int:
+        """The state rows of a user law (:attr:`law_state_rows`), checked with its function."""
+        if self.law != K.LAW_USER:
+            return 0
+        if not hasattr(self.law_function, "address"):
+            raise ParameterTypeError(
+                f"{own}.law_function must be a tdcontrol.controllers.laws.law_function, got "
+                f"{v.fmt(self.law_function)}", owner=own, name="law_function",
+                value=self.law_function)
+        return v.check_int(own, "law_state_rows", self.law_state_rows, lo=0)
+
+    def _user_law_address(self) -> int:
+        """Where the kernels find a user law's compiled function (0 for the built-in laws).
+        An address of this process only: re-read after unpickling."""
+        return int(self.law_function.address) if self.law == K.LAW_USER else 0
 
     def _check_continuous(self, own, continuous_joints) -> np.ndarray:
         """The per-joint mask of continuous (unlimited, wrapping) joints, as 0.0 / 1.0."""
@@ -130,7 +151,7 @@ class Controller:
             start = self._ibuf[index]
             return self._fbuf[start:start + rows * n].reshape(rows, n)
 
-        self.icfg = self._ibuf[:4]
+        self.icfg = self._ibuf[:K.N_ICFG]
         self.fcfg = self._fbuf[:K.N_FCFG]
         self.gains = view(K.IB_GAINS, K.NG)
         self.M_bar = view(K.IB_M_BAR, n)
@@ -153,6 +174,7 @@ class Controller:
 
     def __setstate__(self, state):
         self.__dict__.update(state)
+        self._ibuf[4] = self._user_law_address()
         self._bind_views()
         if self._q0 is not None:
             self._step_kernel = K.step_entry()

@@ -38,10 +38,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from numba import cfunc, config, njit, types
+from numba.extending import intrinsic
 
 __all__ = ["LAWS", "LawSpec", "law_spec", "LAW_TDC", "LAW_NTSM", "LAW_CNTSM", "LAW_ANTSM",
-           "LAW_COMPUTED_TORQUE", "SWITCH_SAT", "SWITCH_SIGN", "sgn", "sig", "sig_pow", "sat",
+           "LAW_COMPUTED_TORQUE", "LAW_USER", "SWITCH_SAT", "SWITCH_SIGN", "law_function",
+           "USER_LAW_SIGNATURE", "is_sliding", "sgn", "sig", "sig_pow", "sat",
            "clamp", "surface", "ntsm_term", "bracket", "phi_power_beta", "adapt", "task_bracket"]
 
 # Law codes (``icfg[0]`` of the kernel).
@@ -50,6 +52,7 @@ LAW_NTSM = 1  # eq. (38), "Controller 3"
 LAW_CNTSM = 2  # eq. (37), "Controller 2"
 LAW_ANTSM = 3  # eq. (39) / (11), the paper's proposal
 LAW_COMPUTED_TORQUE = 4  # model-based baseline (not TDC; fed the model's M and bias)
+LAW_USER = 5  # a law written outside the package (:func:`law_function`)
 
 # Switching term of ANTSM (``icfg[1]``).
 SWITCH_SAT = 0  # eq. (39): boundary layer phi
@@ -59,7 +62,9 @@ SWITCH_SIGN = 1  # eq. (11): discontinuous
 G_K, G_A, G_RHO1, G_RHO2, G_BETA, G_ETA, G_DELTA = 0, 1, 2, 3, 4, 5, 6
 G_KMIN, G_KMAX, G_PHI, G_KP, G_KD, G_K0, G_TAU_MAX = 7, 8, 9, 10, 11, 12, 13
 G_WRAP = 14  # 1 for a continuous joint: errors and differences wrap to (-pi, pi]
-NG = 15
+# Free rows for the gains of laws outside the paper (a user law names its own).
+G_P0, G_P1, G_P2, G_P3 = 15, 16, 17, 18
+NG = 19
 
 
 @dataclass(frozen=True)
@@ -250,3 +255,72 @@ def task_bracket(law, sign_switch, dt, gains, e, de, ddx_d, K_hat, v_out, s_out,
         if law == LAW_ANTSM:
             K_next[i] = adapt(K_hat[i], s, dt * gains[G_ETA, i], gains[G_DELTA, i],
                               gains[G_KMIN, i], gains[G_KMAX, i])
+
+
+@njit(cache=True, inline="always")
+def is_sliding(law):
+    """Whether law ``law`` has the sliding variable ``s`` of eq. (7) (else ``s`` is NaN)."""
+    return law == LAW_NTSM or law == LAW_CNTSM or law == LAW_ANTSM
+
+
+# -- laws written outside the package -----------------------------------------------------------
+
+#: The C signature of a user law (:func:`law_function`):
+#: ``v = law(ddq_d, e, de, dt, gains, state, i, n)``.
+USER_LAW_SIGNATURE = types.float64(
+    types.float64, types.float64, types.float64, types.float64,
+    types.CPointer(types.float64), types.CPointer(types.float64), types.int64, types.int64)
+
+
+def law_function(fn):
+    """Compile ``fn`` as a law the kernels run: a bracket ``v`` [rad/s^2] for one joint.
+
+    ``fn(ddq_d, e, de, dt, gains, state, i, n) -> v`` receives the reference acceleration, the
+    errors ``e = q_d - q`` and ``de = dq_d - dq`` of joint ``i`` of ``n``, the sample period
+    ``dt`` [s], and pointers to the controller's gains (``numba.carray(gains, (NG, n))``, rows
+    ``G_*``) and to the law's own state (``numba.carray(state, (rows, n))``, the
+    ``law_state_rows`` of its controller, zero at :meth:`~Controller.reset`, kept from sample to
+    sample). The kernels add the TDE, ``tau = M_bar v + h_hat``, and the torque limit; see
+    ``docs/extending.md``.
+
+    The result is a numba ``cfunc``: the compiled loops call it through its address, so they
+    are compiled (and cached) once for every law.
+    """
+    if config.DISABLE_JIT:
+        from ..errors import ParameterError
+
+        raise ParameterError("law_function needs numba's compiler (NUMBA_DISABLE_JIT is set)",
+                             owner="law_function", name="fn", value=fn)
+    try:
+        return cfunc(USER_LAW_SIGNATURE, cache=True)(fn)
+    except RuntimeError:  # no file to cache beside (a notebook, an exec'd string)
+        return cfunc(USER_LAW_SIGNATURE)(fn)
+
+
+@intrinsic
+def _call_user_law(typingctx, address, ddq_d, e, de, dt, gains, state, state_offset, i, n):
+    """Call the user law at ``address`` (a :func:`law_function`) with pointers to ``gains``
+    and to element ``state_offset`` of ``state`` (both C-contiguous float64 arrays)."""
+    from llvmlite import ir
+
+    sig = types.float64(address, ddq_d, e, de, dt, gains, state, state_offset, i, n)
+
+    def codegen(context, builder, signature, args):
+        addr, a_ddq, a_e, a_de, a_dt, g_arr, s_arr, s_off, a_i, a_n = args
+        g = context.make_array(signature.args[5])(context, builder, g_arr)
+        st = context.make_array(signature.args[6])(context, builder, s_arr)
+        dbl, i64 = ir.DoubleType(), ir.IntType(64)
+        fnty = ir.FunctionType(dbl, [dbl, dbl, dbl, dbl, dbl.as_pointer(), dbl.as_pointer(),
+                                     i64, i64])
+        fptr = builder.inttoptr(addr, fnty.as_pointer())
+        return builder.call(fptr, [a_ddq, a_e, a_de, a_dt, g.data,
+                                   builder.gep(st.data, [s_off]), a_i, a_n])
+
+    return sig, codegen
+
+
+@njit(cache=True, inline="always")
+def user_bracket(address, ddq_d, e, de, dt, gains, state, state_offset, i, n):
+    """The bracket ``v`` of the user law at ``address`` for joint ``i`` (:func:`law_function`);
+    its state starts at element ``state_offset`` of the kernel's ``state``."""
+    return _call_user_law(address, ddq_d, e, de, dt, gains, state, state_offset, i, n)

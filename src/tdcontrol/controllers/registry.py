@@ -50,10 +50,11 @@ from .tdc import TDC
 __all__ = ["CONTROLLERS", "NAMES", "build", "controller_class", "parameters", "law_gains",
            "tunable_gains", "is_model_based", "TASK_SPACE", "build_task_space",
            "task_space_parameters", "gains_for_dt", "ControllerInfo", "REGISTRY", "ROLES",
-           "SPACES", "TAGS", "info", "names"]
+           "SPACES", "TAGS", "info", "names", "register", "unregister"]
 
-#: The roles a controller plays in the study, in this order.
-ROLES = ("paper", "extra", "baseline")
+#: The roles a controller plays in the study, in this order; ``"user"`` for the controllers a
+#: user registers (:func:`register`).
+ROLES = ("paper", "extra", "baseline", "user")
 #: The spaces a control law acts in: joint coordinates, or the end effector's (handed a
 #: kinematics, :mod:`.task_space`).
 SPACES = ("joint", "task")
@@ -161,6 +162,48 @@ def names(role: str | None = None, space: str | None = None, tag: str | None = N
 CONTROLLERS = {e.name: e.joint for e in REGISTRY.values()}
 #: The names :func:`build` accepts.
 NAMES = names()
+
+
+
+def register(joint: type[Controller], *, role: str = "user", tags: tuple[str, ...] = (),
+             description: str = "", task: type[TaskSpaceController] | None = None
+             ) -> ControllerInfo:
+    """Register the controller class ``joint`` under its :attr:`~Controller.name`, so that
+    :func:`build`, ``paper.run(case, name)``, batches, sweeps and tuning take it by name (a
+    law of one's own: ``docs/extending.md``). It comes after the built-in controllers in
+    :func:`names`; the study's own lists of controllers do not change.
+
+    Raises:
+        ParameterError: the name is taken, or ``joint`` is not a Controller class.
+    """
+    global NAMES
+    own = "controllers.register"
+    if not (isinstance(joint, type) and issubclass(joint, Controller)):
+        v.reject(own, "joint", "be a subclass of tdcontrol.controllers.Controller", joint)
+    if joint.name in REGISTRY:
+        v.reject(own, "joint", f"have a name not yet registered ({joint.name!r} is)", joint)
+    entry = _entry(joint, task, role=v.check_choice(own, "role", role, ROLES), tags=tags,
+                   description=description or joint.__doc__.strip().splitlines()[0]
+                   if joint.__doc__ else joint.name)
+    REGISTRY[entry.name] = entry
+    CONTROLLERS[entry.name] = joint
+    NAMES = names()
+    return entry
+
+
+def unregister(name: str) -> None:
+    """Remove a controller :func:`register` added (the built-in ones stay).
+
+    Raises:
+        ParameterError: ``name`` is not a registered user controller.
+    """
+    global NAMES
+    user = tuple(n for n, e in REGISTRY.items() if e.role == "user")
+    v.check_choice("controllers.unregister", "name", name, user)
+    del REGISTRY[name]
+    del CONTROLLERS[name]
+    NAMES = names()
+
 
 # Constructor arguments that are not parameters of the law: the joint count, the model of the
 # model-based baseline, and the sample period and bad-measurement policy of the real-time loop.
