@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import tdcontrol as tc
+from tdcontrol.controllers import laws, registry
 from tdcontrol.deploy import export_c
 from tdcontrol.deploy.export_c import replay_input
 from tdcontrol.errors import MeasurementError, ParameterError, ParameterTypeError
@@ -118,6 +119,42 @@ def test_replay_two_link_is_bit_identical(case, tmp_path):
     if ctrl.on_bad_measurement == "hold":
         np.testing.assert_array_equal(c_tau[50], c_tau[49])
         np.testing.assert_array_equal(c_tau[51], c_tau[49])
+
+
+def c_and_python_torques(ctrl, make, tmp_path, n=2, **log):
+    """The torques of the C export of ``ctrl`` replaying its own closed-loop log, and those of
+    ``Controller.step`` (a fresh ``make()``) on the same samples."""
+    t, q, dq, ref = log_of(ctrl, n, **log)
+    exe = build(export_c(ctrl, tmp_path / "out"), tmp_path)
+    done = run_replay(exe, replay_input(t, q, dq, ref[:, 0], ref[:, 1], ref[:, 2]))
+    assert done.returncode == 0, done.stderr
+    return parse(done.stdout, n), python_torques(make(), t, q, dq, ref)
+
+
+@needs_cc
+@pytest.mark.parametrize("code", list(laws.LAWS))
+def test_every_law_is_exported_bit_for_bit_or_refused(code, tmp_path):
+    """Every law of ``controllers.laws.LAWS`` (each registered controller that runs it): the C
+    export writes it, titled as ``LAWS`` says, and its torques are ``Controller.step``'s to the
+    last bit; or it refuses it with a ParameterError, by name and as an object. The
+    model-based law is refused."""
+    spec = laws.LAWS[code]
+    for name in [name for name, cls in registry.CONTROLLERS.items() if cls.law == code]:
+        try:
+            ex = export_c(name, tmp_path / "by-name", n=2)
+        except ParameterError as exc:
+            assert "export_c.controller must be one of" in str(exc)
+            ctrl = (registry.build(name, 2, model=tc.TwoLinkArm()) if spec.model_based
+                    else registry.build(name, 2))
+            with pytest.raises(ParameterError, match="must be a controller of the TDC family"):
+                export_c(ctrl, tmp_path / "object")
+            continue
+        assert not spec.model_based, f"{name}: a model-based law was exported"
+        assert f"{ex.prefix}.c: {spec.title}," in ex.source.read_text()
+        c_tau, py_tau = c_and_python_torques(registry.build(name, 2),
+                                             lambda name=name: registry.build(name, 2),
+                                             tmp_path, seconds=0.2, noise=1e-4)
+        np.testing.assert_array_equal(c_tau, py_tau)
 
 
 @needs_cc

@@ -17,6 +17,7 @@ from ._common import (
     positive_int,
     say,
 )
+from ._options import add_controller_option, add_out_option
 
 _CONTROLLERS = model_free_controllers()
 
@@ -27,18 +28,17 @@ def _configure_design(p: argparse.ArgumentParser) -> None:
                         "(panda, ur5, iiwa); needs pip install 'tdcontrol[robots]'")
     p.add_argument("--dt", type=positive_float, required=True, metavar="SECONDS",
                    help="control sample period [s] (0.02 for 50 Hz)")
-    p.add_argument("--out", metavar="DIR",
-                   help="where to write design.toml, design.png and report.md (default: "
-                        "tdcontrol-design-<model name>)")
+    add_out_option(p, "where to write design.toml, design.png and report.md (default: "
+                      "tdcontrol-design-<model name>)")
     p.add_argument("--trajectory", metavar="FILE.toml",
                    help="the verification reference: a run file's [trajectory] table or a "
                         "file with one (default: slow sinusoids about the home configuration, "
                         "inside the joint limits)")
     p.add_argument("--duration", type=positive_float, metavar="SECONDS",
                    help="of the verification [s] (default: 10, or the trajectory's end)")
-    p.add_argument("--controller", choices=_CONTROLLERS,
-                   help="the law of the run file (default: the compared law that tracks best "
-                        "after 1 s without sitting at a torque limit)")
+    add_controller_option(p, "the law of the run file (default: the compared law that tracks "
+                             "best after 1 s without sitting at a torque limit)",
+                          model_free=True, metavar=None)
     p.add_argument("--compare", nargs="+", choices=_CONTROLLERS, default=["tdc", "antsm"],
                    metavar="NAME", help="the laws verified (default: tdc antsm)")
     p.add_argument("--criterion", choices=("poles", "norm"), default="poles",

@@ -6,38 +6,34 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ..errors import TdcontrolError
 from ._common import (
     EXIT_OK,
     Command,
     UsageError,
     default_out,
     emit,
-    model_free_controllers,
     positive_float,
     positive_int,
     say,
 )
+from ._options import add_controller_option, add_out_option, add_set_option, apply_sets, set_values
 
 
 def _configure(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--controller", metavar="NAME", choices=model_free_controllers(),
-                   help="tdc, ntsm, cntsm or antsm (default: the run file's with --config)")
+    add_controller_option(p, "tdc, ntsm, cntsm or antsm (default: the run file's with --config)",
+                          model_free=True)
     p.add_argument("--joints", type=positive_int, metavar="N",
                    help="number of joints (default: 2, or the run file's plant)")
     p.add_argument("--dt", type=positive_float, metavar="SECONDS",
                    help="sample period [s]; the TDE delay L defaults to one sample of it "
                         "(default: 0.001)")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="sets",
-                   help="a gain by its paper name, VALUE read as TOML (eta=30, "
-                        "M_bar=[0.05,0.06], switching=sign, tau_max=[50,30], "
-                        "on_bad_measurement=hold); repeatable")
+    add_set_option(p, "a gain by its paper name, VALUE read as TOML (eta=30, M_bar=[0.05,0.06], "
+                      "switching=sign, tau_max=[50,30], on_bad_measurement=hold); repeatable")
     p.add_argument("--config", type=Path, metavar="RUN.toml",
                    help="take the controller of a run file (its [controller] table, or the "
                         "paper case's gains); --set and --controller override it")
-    p.add_argument("--out", type=Path, metavar="DIR",
-                   help="folder for tdc_NAME.h, tdc_NAME.c, replay.c and README.md "
-                        "(default: tdcontrol-export-c-<controller>)")
+    add_out_option(p, "folder for tdc_NAME.h, tdc_NAME.c, replay.c and README.md (default: "
+                      "tdcontrol-export-c-<controller>)", type=Path)
 
 
 def _from_config(args):
@@ -50,31 +46,11 @@ def _from_config(args):
             table["name"] = args.controller
     if args.dt is not None:
         doc.setdefault("run", {})["dt"] = args.dt
-    for item in args.sets:
-        doc = run_files.set_value(doc, item)
-    try:
-        cfg = run_files.from_document(doc)
-    except TdcontrolError as exc:
-        raise TdcontrolError(f"{args.config}: {exc}") from exc
+    _doc, cfg = apply_sets(doc, args.sets, str(args.config))
     if args.joints is not None and args.joints != cfg.controller.n:
         raise UsageError(f"export-c: --joints {args.joints} does not match the run file's "
                          f"{cfg.controller.n} joints")
     return cfg.controller
-
-
-def _params(sets) -> dict:
-    from ..cases import run_files
-
-    params = {}
-    for item in sets:
-        key, sep, text = item.partition("=")
-        if not sep or not key.strip():
-            raise UsageError(f"--set must be KEY=VALUE, got {item!r}")
-        try:
-            params[key.strip()] = run_files.parse_value(text)
-        except TdcontrolError as exc:
-            raise TdcontrolError(f"--set {key.strip()}: {exc}") from exc
-    return params
 
 
 def _run(args) -> int:
@@ -90,7 +66,7 @@ def _run(args) -> int:
                              "'tdcontrol export-c --help')")
         folder = args.out or default_out("export-c", args.controller)
         out = export_c(args.controller, folder, n=args.joints, dt=args.dt,
-                       params=_params(args.sets))
+                       params=set_values(args.sets))
     build = f"cc -std=c99 -O2 -Wall -Wextra -Werror {folder}/*.c -lm -o {folder}/replay"
     say(args, f"wrote {out.header}, {out.source}, {out.replay}, {out.readme}")
     say(args, f"{out.prefix}: {out.lines} lines, {out.bytes} bytes; a step: {out.flops} "

@@ -25,13 +25,14 @@ from ._common import (
     say,
     text_table,
 )
+from ._options import add_out_option
 
 
 def _configure_reproduce(p: argparse.ArgumentParser) -> None:
     from ..studies.reproduce import STUDY_CONTROLLERS
 
-    p.add_argument("--out", default="tdcontrol-reproduce", metavar="DIR", type=Path,
-                   help="output directory (default: tdcontrol-reproduce)")
+    add_out_option(p, "output directory (default: tdcontrol-reproduce)",
+                   default="tdcontrol-reproduce", type=Path)
     p.add_argument("--case", nargs="+", type=int, choices=(1, 2, 3), default=[1, 2, 3],
                    metavar="N", dest="cases", help="cases to run, any of 1 2 3 (default: all)")
     p.add_argument("--noise-variant", choices=("A", "B", "both"), default="both",

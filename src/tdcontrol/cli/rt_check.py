@@ -10,17 +10,16 @@ from ._common import (
     EXIT_OK,
     Command,
     add_robot,
-    model_free_controllers,
     positive_float,
     positive_int,
     say,
 )
+from ._options import add_controller_option
 
 
 def _configure(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--controller", default="antsm", metavar="NAME",
-                   choices=model_free_controllers(),
-                   help="tdc, ntsm, cntsm or antsm, with its default gains at dt = L = 1 / HZ")
+    add_controller_option(p, "tdc, ntsm, cntsm or antsm, with its default gains at dt = L = 1 / "
+                             "HZ", model_free=True, default="antsm")
     p.add_argument("--joints", type=positive_int, default=2, metavar="N",
                    help="2: the two-link arm (compiled); 6: ur5, 7: panda (MuJoCo, needs pip "
                         "install 'tdcontrol[robots]')")

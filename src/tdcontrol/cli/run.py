@@ -28,6 +28,7 @@ from ._common import (
     say,
     text_table,
 )
+from ._options import add_controller_option, add_out_option, add_set_option, apply_sets, set_values
 
 
 def _configure_run(p: argparse.ArgumentParser) -> None:
@@ -37,13 +38,11 @@ def _configure_run(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", type=Path, metavar="FILE.toml",
                    help="run file (TOML) naming the trajectory, controller, plant, disturbance "
                         "and noise; see the examples/ folder")
-    p.add_argument("--controller", metavar="NAME",
-                   help="tdc, ntsm, cntsm, antsm or computed-torque (default: the file's, or "
-                        "antsm for a paper case)")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="sets",
-                   help="override one setting, VALUE read as TOML (eta=30, "
-                        "M_bar=[0.05,0.06], noise.variant=B, trajectory.points_deg=[...]); "
-                        "repeatable, applied after the file and the other flags")
+    add_controller_option(p, "tdc, ntsm, cntsm, antsm or computed-torque (default: the file's, "
+                             "or antsm for a paper case)")
+    add_set_option(p, "override one setting, VALUE read as TOML (eta=30, M_bar=[0.05,0.06], "
+                      "noise.variant=B, trajectory.points_deg=[...]); repeatable, applied after "
+                      "the file and the other flags")
     add_robot(p, "two-link: the paper's arm, the case of --case (default 1); panda, ur5 or "
                  "iiwa: a robot scenario instead (MuJoCo, needs pip install "
                  "'tdcontrol[robots]'), with --scenario, --controller, --set (the "
@@ -54,8 +53,8 @@ def _configure_run(p: argparse.ArgumentParser) -> None:
                         "the full name (panda-payload, ur5-tracking, iiwa-tracking, "
                         "panda-circle: the flange tracks a circle, task-space controllers); "
                         "default with --robot: its first scenario")
-    p.add_argument("--out", default="tdcontrol-run", metavar="DIR", type=Path,
-                   help="output directory (default: tdcontrol-run)")
+    add_out_option(p, "output directory (default: tdcontrol-run)", default="tdcontrol-run",
+                   type=Path)
     p.add_argument("--duration", type=positive_float, metavar="SECONDS",
                    help="simulated time [s] (default: the case's, the file's or the "
                         "scenario's)")
@@ -91,12 +90,7 @@ def _run_run(args) -> int:
         config.from_document(doc)
     except TdcontrolError as exc:
         raise TdcontrolError(f"{prefix}{exc}") from exc
-    for item in args.sets:
-        doc = config.set_value(doc, item)
-    try:
-        cfg = config.from_document(doc)
-    except TdcontrolError as exc:
-        raise TdcontrolError(f"after --set: {exc}") from exc
+    doc, cfg = apply_sets(doc, args.sets, "after --set")
     # A run file's MuJoCo plant steps in Python for seconds: the bar counts its samples (a
     # compiled run reports only its start and its end).
     bar = progress(args, unit="samples")
@@ -159,21 +153,10 @@ def _scenario_of(robot: str | None, scenario: str | None) -> str:
 def _robot_overrides(args, allowed) -> dict:
     """``--duration`` and the ``--set KEY=VALUE`` overrides of a robot run, in that order;
     ``allowed``: the scenario's override names."""
-    from ..cases import run_files as config
-
     overrides = {}
     if args.duration is not None:
         overrides["duration"] = args.duration
-    for item in args.sets:
-        key, sep, text = item.partition("=")
-        key = key.strip()
-        if not sep or not key:
-            raise UsageError(f"--set must be KEY=VALUE, got {item!r}")
-        v.check_no_unknown("--set", [key], allowed, what="key")
-        try:
-            overrides[key] = config.parse_value(text)
-        except TdcontrolError as exc:
-            raise TdcontrolError(f"--set {key}: {exc}") from exc
+    overrides.update(set_values(args.sets, allowed))
     return overrides
 
 

@@ -20,6 +20,7 @@ from ._common import (
     say,
     show_progress,
 )
+from ._options import add_out_option
 
 DEFAULT_CHUNK_SIZE = sweep.DEFAULT_CHUNK_SIZE
 
@@ -31,9 +32,8 @@ def _configure(p: argparse.ArgumentParser) -> None:
                     "interrupted sweep, rerun with the same spec and output directory, resumes "
                     "where it stopped. Plots go to OUT/plots.")
     p.add_argument("spec", metavar="SPEC.toml", help="the sweep spec (see examples/sweep.toml)")
-    p.add_argument("--out", metavar="DIR", default=None,
-                   help="output directory (default: tdcontrol-sweep-<spec name> in the "
-                        "current directory)")
+    add_out_option(p, "output directory (default: tdcontrol-sweep-<spec name> in the current "
+                      "directory)", default=None)
     p.add_argument("--chunk-size", type=positive_int, default=None, metavar="N",
                    help="runs per chunk and per Parquet file (default: the spec's chunk_size, "
                         f"else {DEFAULT_CHUNK_SIZE}; a resumed sweep keeps its own)")

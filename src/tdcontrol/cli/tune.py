@@ -21,6 +21,7 @@ from ._common import (
     progress,
     say,
 )
+from ._options import add_controller_option, add_out_option
 
 
 def _configure(p: argparse.ArgumentParser) -> None:
@@ -34,8 +35,8 @@ def _configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--procedure", choices=("remark1", "optuna"), required=True,
                    help="remark1: the paper's procedure; optuna: optimizer tuning")
     p.add_argument("--case", type=int, default=1, choices=paper.CASES, help="the paper's case")
-    p.add_argument("--out", metavar="DIR", default=None,
-                   help="output directory (default: tdcontrol-tune-<procedure>-case<case>)")
+    add_out_option(p, "output directory (default: tdcontrol-tune-<procedure>-case<case>)",
+                   default=None)
     p.add_argument("--objective", default="rmse", choices=tuning.OBJECTIVES,
                    help="per-run performance, merged over the joints")
     p.add_argument("--duration", type=positive_float, default=None, metavar="SECONDS",
@@ -53,8 +54,8 @@ def _configure(p: argparse.ArgumentParser) -> None:
                    help="the torque chatters when its total variation exceeds this factor "
                         "times that of the first run of step 1 (smallest M_bar)")
     o = p.add_argument_group("optuna")
-    o.add_argument("--controller", default="antsm", choices=tuple(tuning.TUNABLE),
-                   help="controller to tune")
+    add_controller_option(o, "controller to tune", choices=tuple(tuning.TUNABLE), metavar=None,
+                          default="antsm")
     o.add_argument("--trials", type=nonnegative_int, default=50, metavar="N",
                    help="trials to run now (added to the stored study)")
     o.add_argument("--storage", default=None, metavar="URL",

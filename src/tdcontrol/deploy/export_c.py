@@ -35,24 +35,43 @@ from .. import _atomic
 from .. import _validate as v
 from ..controllers import Controller, registry
 from ..controllers import _kernels as K
+from ..controllers.laws import ANTSM_SIGN_TITLE, LAW_ANTSM, LAW_CNTSM, LAW_NTSM, LAW_TDC, LAWS
 from ..errors import ParameterError, ParameterTypeError
 
 __all__ = ["export_c", "CExport", "EXPORTABLE", "replay_input"]
 
 _OWN = "export_c"
 
-_LAW_TEXT = {
-    K.LAW_TDC: "TDC with linear error dynamics, eq. (6)",
-    K.LAW_NTSM: "TDC with NTSM and a boundary-layer reaching term, eq. (38)",
-    K.LAW_CNTSM: "TDC with continuous NTSM and a fast-TSM-type reaching law, eq. (37)",
-    K.LAW_ANTSM: "TDC with adaptive NTSM, eqs. (7)-(10) and (39) (switching sat(s / phi))",
+#: The laws of :data:`~tdcontrol.controllers.laws.LAWS` this generator writes, by their codes:
+#: the one table of what the C export knows. A law not in it (the model-based baseline, or a
+#: law added to ``LAWS`` later) is refused with a :class:`ParameterError`, by name and as an
+#: object, through :data:`EXPORTABLE`.
+_C_LAWS = frozenset({LAW_TDC, LAW_NTSM, LAW_CNTSM, LAW_ANTSM})
+
+#: The C field, gain row ``G_*`` and comment of each gain a law of :data:`_C_LAWS` reads, by
+#: its paper name (``LawSpec.gains`` gives the law's gains and their order).
+_GAIN_FIELDS = {
+    "kp": (K.G_KP, "[1/s^2]"), "kd": (K.G_KD, "[1/s]"),  # eq. (6)
+    "k": (K.G_K, "surface gain, eq. (7)"), "a": (K.G_A, "surface exponent"),
+    "phi": (K.G_PHI, "boundary layer [rad]"),
+    "rho1": (K.G_RHO1, "linear reaching gain [1/s^2]"), "beta": (K.G_BETA, "reaching exponent"),
+    "rho2": (K.G_RHO2, "reaching gain"),
+    "eta": (K.G_ETA, "adaptation rate, eq. (10) (0: fixed gain)"),
+    "Delta": (K.G_DELTA, "dead zone on |s|, eq. (10)"),
+    "K_min": (K.G_KMIN, "lower bound of K_hat"), "K_max": (K.G_KMAX, "upper bound of K_hat"),
+    "K0": (K.G_K0, "initial K_hat"),
 }
-_ANTSM_SIGN_TEXT = "TDC with adaptive NTSM, eqs. (7)-(11) (switching sgn(s))"
+
+
+def _writes(law: int) -> bool:
+    """Whether the generator writes law ``law``: one of :data:`_C_LAWS`, not model-based."""
+    return law in _C_LAWS and not LAWS[law].model_based
+
 
 #: The registered controllers :func:`export_c` can write (those whose law the generator
 #: knows), by their command-line names.
 EXPORTABLE = {name: cls for name, cls in registry.CONTROLLERS.items()
-              if not cls.model_based and cls.law in _LAW_TEXT}
+              if not cls.model_based and _writes(cls.law)}
 
 
 @dataclass(frozen=True)
@@ -159,7 +178,7 @@ class _Generator:
         self.n = ctrl.n
         self.L = ctrl.delay_samples
         self.law = int(ctrl.icfg[0])
-        self.sign = self.law == K.LAW_ANTSM and int(ctrl.icfg[1]) == K.SWITCH_SIGN
+        self.sign = self.law == LAW_ANTSM and int(ctrl.icfg[1]) == K.SWITCH_SIGN
         self.hold = int(ctrl.icfg[3]) == K.BAD_HOLD
         m = np.asarray(ctrl.M_bar)
         self.diagonal = bool(np.array_equal(m, np.diag(np.diag(m))))
@@ -174,22 +193,9 @@ class _Generator:
 
     # -- what the law needs -------------------------------------------------------------------
     def gain_rows(self) -> list:
-        """``(field, G_* row, unit)`` of the per-joint gains this law reads."""
-        if self.law == K.LAW_TDC:
-            rows = [("kp", K.G_KP, "[1/s^2]"), ("kd", K.G_KD, "[1/s]")]
-        else:
-            rows = [("k", K.G_K, "surface gain, eq. (7)"), ("a", K.G_A, "surface exponent"),
-                    ("phi", K.G_PHI, "boundary layer [rad]")]
-            if self.law != K.LAW_NTSM:
-                rows += [("rho1", K.G_RHO1, "linear reaching gain [1/s^2]"),
-                         ("beta", K.G_BETA, "reaching exponent")]
-            rows.append(("rho2", K.G_RHO2, "reaching gain"))
-            if self.law == K.LAW_ANTSM:
-                rows += [("eta", K.G_ETA, "adaptation rate, eq. (10) (0: fixed gain)"),
-                         ("Delta", K.G_DELTA, "dead zone on |s|, eq. (10)"),
-                         ("K_min", K.G_KMIN, "lower bound of K_hat"),
-                         ("K_max", K.G_KMAX, "upper bound of K_hat"),
-                         ("K0", K.G_K0, "initial K_hat")]
+        """``(field, G_* row, unit)`` of the per-joint gains this law reads, in the order of
+        its ``LawSpec.gains``, then the torque limit and the continuous joints when exported."""
+        rows = [(name, *_GAIN_FIELDS[name]) for name in LAWS[self.law].gains]
         if self.limited:
             rows.append(("tau_max", K.G_TAU_MAX, "torque limit [N m]"))
         if self.wrapped:
@@ -202,20 +208,20 @@ class _Generator:
         n = self.n
         per_joint = 2 + 5 + 2  # velocity, filtered acceleration, errors e and de
         pows = 0
-        if self.law == K.LAW_TDC:
+        if self.law == LAW_TDC:
             per_joint += 4
         else:
             per_joint += 4 + 4  # s = e + k sig(de, a); N = sig(de, 2 - a) / (a k)
             pows += 2
-            if self.law == K.LAW_NTSM:
+            if self.law == LAW_NTSM:
                 per_joint += 4
             elif self.sign:
                 per_joint += 8
                 pows += 1
             else:
-                per_joint += 6 + (3 if self.law == K.LAW_ANTSM else 0)
+                per_joint += 6 + (3 if self.law == LAW_ANTSM else 0)
                 pows += 2
-            if self.law == K.LAW_ANTSM:
+            if self.law == LAW_ANTSM:
                 per_joint += 4  # eq. (10)
         if self.wrapped:
             per_joint += 2 * 4  # two wrapped differences: a - b, pi - x, a division, x + 2 pi f
@@ -232,7 +238,9 @@ class _Generator:
 
     # -- the header ---------------------------------------------------------------------------
     def title(self) -> str:
-        return _ANTSM_SIGN_TEXT if self.sign else _LAW_TEXT[self.law]
+        """The law's one-line title (``LawSpec.title``; ANTSM with ``sgn`` switching has its
+        own)."""
+        return ANTSM_SIGN_TITLE if self.sign else LAWS[self.law].title
 
     def header(self) -> str:
         P, p, n = self.P, self.prefix, self.n
@@ -321,7 +329,7 @@ int {p}_step({p}_state *st, const double q[{P}_N], const double *dq,
 
     def _law(self) -> str:
         """The bracket ``v`` of the law for joint ``i`` and the adaptive update."""
-        if self.law == K.LAW_TDC:
+        if self.law == LAW_TDC:
             return """\
         /* eq. (6): linear error dynamics */
         v[i] = ddq_d[i] + p->kp[i] * e + p->kd[i] * de;
@@ -331,7 +339,7 @@ int {p}_step({p}_state *st, const double q[{P}_N], const double *dq,
         /* NTSM error dynamics term of eqs. (11), (37)-(39) */
         Nt = sig(de, 2.0 - p->a[i]) / (p->a[i] * p->k[i]);
 """
-        if self.law == K.LAW_NTSM:
+        if self.law == LAW_NTSM:
             return text + """\
         /* eq. (38) */
         v[i] = ddq_d[i] + Nt + p->rho2[i] * sat(s[i] / p->phi[i]);"""
@@ -342,13 +350,13 @@ int {p}_step({p}_state *st, const double q[{P}_N], const double *dq,
                + K * sgn(s[i]);"""
         else:
             text += f"""\
-        /* eq. ({"39" if self.law == K.LAW_ANTSM else "37"}) */
+        /* eq. ({"39" if self.law == LAW_ANTSM else "37"}) */
         v[i] = ddq_d[i] + Nt + p->rho1[i] * s[i]
                + p->rho2[i] * sat(sig(s[i], p->beta[i]) / pow(p->phi[i], p->beta[i]));"""
-            if self.law == K.LAW_ANTSM:
+            if self.law == LAW_ANTSM:
                 text += """
         v[i] += K * sat(s[i] / p->phi[i]);"""
-        if self.law == K.LAW_ANTSM:
+        if self.law == LAW_ANTSM:
             text += """
         /* eq. (10): forward Euler, clamped to [K_min, K_max]; used from the next sample on.
          * The clamp selects as Python's max() and min() do. */
@@ -358,43 +366,41 @@ int {p}_step({p}_state *st, const double q[{P}_N], const double *dq,
         return text
 
     def source(self) -> str:
+        """The text of ``tdc_NAME.c``: the head with the gain table, the helpers the law needs,
+        ``init`` and ``reset``, and the step function (see :meth:`_step`)."""
+        return self._source_head() + self._helpers() + self._init_and_reset() + self._step()
+
+    def _source_head(self) -> str:
+        """The file comment, the includes, the size macros and the ``static const`` table of
+        the exported gains."""
         P, p = self.P, self.prefix
-        antsm = self.law == K.LAW_ANTSM
-        sliding = self.law != K.LAW_TDC
-        if self.diagonal:
-            tde = "        h[i] = st->tau_hist[L - 1][i] - (0.0 + p->M_bar[i] * ddq_L[i]);"
-            torque = "        u = (0.0 + p->M_bar[i] * v[i]) + h[i];"
-            diag_note = ("    /* M_bar is diagonal: 0.0 + m x is what the full row sum gives for "
-                         "finite x. */\n")
-        else:
-            tde = """\
-        acc = 0.0;
-        for (j = 0; j < N; ++j) acc += p->M_bar[i][j] * ddq_L[j];
-        h[i] = st->tau_hist[L - 1][i] - acc;"""
-            torque = """\
-        acc = 0.0;
-        for (j = 0; j < N; ++j) acc += p->M_bar[i][j] * v[j];
-        u = acc + h[i];"""
-            diag_note = ""
-        clamp = """
-        /* Actuator limit: the TDE must see the torque actually applied, or it winds up. */
-        if (u > p->tau_max[i]) u = p->tau_max[i];
-        else if (u < -p->tau_max[i]) u = -p->tau_max[i];""" if self.limited else ""
-        if self.hold:
-            bad = f"""\
-        /* on_bad_measurement = "hold": repeat the last torque, state untouched. */
-        for (i = 0; i < N; ++i) {{
-            tau[i] = st->tau[i];
-            st->K_hat[i] = st->K_next[i];
-        }}
-        st->held += 1;
-        return {P}_HELD;"""
-        else:
-            bad = f"""\
-        /* on_bad_measurement = "raise": nothing changes; the caller decides. */
-        return {P}_BAD_MEASUREMENT;"""
+        return f"""\
+/* {p}.c: {self.title()},
+ * exported by tdcontrol {self.version} from
+ * {self.ctrl!r}
+ *
+ * This file follows tdcontrol.controllers._kernels.controller_step operation by operation.
+ * Build it without contraction of multiply-adds (-ffp-contract=off, the default of -std=c99
+ * with GCC; never -ffast-math) for torques identical to the simulator's. */
+#include <math.h>
+
+#include "{p}.h"
+
+#define N {P}_N
+#define L {P}_L
+
+/* The exported gains: exact hexadecimal constants (decimal values in the comments). */
+static const {p}_params GAINS = {{
+{self._gain_table()}
+}};
+"""
+
+    def _helpers(self) -> str:
+        """The static functions the law reads: ``sgn`` and ``sig`` of eqs. (7)-(8) for a
+        sliding law, ``sat`` for a boundary layer, the wrapped difference of a continuous
+        joint [rad]; only those of this controller."""
         helpers = ""
-        if sliding:
+        if LAWS[self.law].sliding:
             helpers = """
 /* Sign function of eq. (8): sgn(0) = 0. */
 static double sgn(double x)
@@ -411,8 +417,8 @@ static double sig(double x, double p)
     return pow(fabs(x), p) * sgn(x);
 }
 """
-        if sliding and not self.sign:
-            helpers += """
+            if not self.sign:
+                helpers += """
 /* x clipped to [-1, 1]. */
 static double sat(double x)
 {
@@ -438,50 +444,15 @@ static double difference(double a, double b, double wrap)
     return a - b;
 }}
 """
-            velocity = "difference(q[i], st->q_prev[i], p->wrap[i]) / p->dt"
-            error = "difference(q_d[i], q[i], p->wrap[i])"
-        else:
-            velocity = "(q[i] - st->q_prev[i]) / p->dt"
-            error = "q_d[i] - q[i]"
-        decl = ["double v[N]; /* bracket of the law [rad/s^2] */",
-                "double w[N]; /* velocity estimate [rad/s] */",
-                "double ddq_L[N]; /* ddq(k-L) [rad/s^2] */",
-                "double h[N]; /* TDE [N m] */",
-                "double s[N];",
-                "double e, de, dq_old, ddq_raw, filt, u;"]
-        if not self.diagonal:
-            decl.append("double acc;")
-        if sliding:
-            decl.append("double Nt;")
-        if antsm:
-            decl.append("double K, K_new;")
-        decl.append("int i, r;" if self.diagonal else "int i, j, r;")
-        decl.append("int first;")
-        decls = "\n".join(f"    {d}" for d in decl)
-        k_reset = ("st->K_next[i] = st->p.K0[i];" if antsm else
+        return helpers
+
+    def _init_and_reset(self) -> str:
+        """``all_finite``, ``init`` (the gains into the state) and ``reset``: the start-up of
+        docs/reproduction.md item 5, ``q(-1) = q(0)``, ``tau(-1) = 0``, ``K_hat(0) = K0``."""
+        p = self.prefix
+        k_reset = ("st->K_next[i] = st->p.K0[i];" if LAWS[self.law].adaptive else
                    "st->K_next[i] = 0.0; /* no adaptive gain (K0 = 0) */")
-        k_out = ("K = st->K_next[i];\n        " if antsm else "")
-        k_hat = "K" if antsm else "NAN"
-        return f"""\
-/* {p}.c: {self.title()},
- * exported by tdcontrol {self.version} from
- * {self.ctrl!r}
- *
- * This file follows tdcontrol.controllers._kernels.controller_step operation by operation.
- * Build it without contraction of multiply-adds (-ffp-contract=off, the default of -std=c99
- * with GCC; never -ffast-math) for torques identical to the simulator's. */
-#include <math.h>
-
-#include "{p}.h"
-
-#define N {P}_N
-#define L {P}_L
-
-/* The exported gains: exact hexadecimal constants (decimal values in the comments). */
-static const {p}_params GAINS = {{
-{self._gain_table()}
-}};
-{helpers}
+        return f"""
 static int all_finite(const double *x)
 {{
     int i;
@@ -517,18 +488,92 @@ void {p}_reset({p}_state *st, const double q0[N])
     st->held = 0;
     st->started = 1;
 }}
+"""
 
+    # -- the step function --------------------------------------------------------------------
+    def _step(self) -> str:
+        """``step``, in the order of ``controller_step``: the start-up and the bad-measurement
+        policy, the velocity and the delayed acceleration, the TDE of eq. (4), the law, the
+        torque [N m] and the histories."""
+        return (self._step_entry() + self._step_estimates() + self._step_law()
+                + self._step_torque())
+
+    def _step_declarations(self) -> str:
+        """The local variables of ``step``: only those this controller uses."""
+        decl = ["double v[N]; /* bracket of the law [rad/s^2] */",
+                "double w[N]; /* velocity estimate [rad/s] */",
+                "double ddq_L[N]; /* ddq(k-L) [rad/s^2] */",
+                "double h[N]; /* TDE [N m] */",
+                "double s[N];",
+                "double e, de, dq_old, ddq_raw, filt, u;"]
+        if not self.diagonal:
+            decl.append("double acc;")
+        if LAWS[self.law].sliding:
+            decl.append("double Nt;")
+        if LAWS[self.law].adaptive:
+            decl.append("double K, K_new;")
+        decl.append("int i, r;" if self.diagonal else "int i, j, r;")
+        decl.append("int first;")
+        return "\n".join(f"    {d}" for d in decl)
+
+    def _bad_measurement(self) -> str:
+        """What ``step`` does with a non-finite ``q`` or ``dq``: ``hold`` repeats the last
+        torque, ``raise`` changes nothing and returns the error code."""
+        P = self.P
+        if self.hold:
+            return f"""\
+        /* on_bad_measurement = "hold": repeat the last torque, state untouched. */
+        for (i = 0; i < N; ++i) {{
+            tau[i] = st->tau[i];
+            st->K_hat[i] = st->K_next[i];
+        }}
+        st->held += 1;
+        return {P}_HELD;"""
+        return f"""\
+        /* on_bad_measurement = "raise": nothing changes; the caller decides. */
+        return {P}_BAD_MEASUREMENT;"""
+
+    def _step_entry(self) -> str:
+        """The signature of ``step``, its declarations, the start-up on the first call and the
+        check of the measurement."""
+        p = self.prefix
+        return f"""
 int {p}_step({p}_state *st, const double q[N], const double *dq, const double q_d[N],
 {" " * (len(p) + 10)}const double dq_d[N], const double ddq_d[N], double tau[N])
 {{
     const {p}_params *p = &st->p;
-{decls}
+{self._step_declarations()}
 
     if (!st->started) {p}_reset(st, q);
     if (!all_finite(q) || (dq != 0 && !all_finite(dq))) {{
-{bad}
+{self._bad_measurement()}
     }}
+"""
 
+    def _differences(self) -> tuple[str, str]:
+        """The C expressions of the backward-difference velocity [rad/s] and of the error
+        ``e = q_d - q`` [rad] of joint ``i``, wrapped for a continuous joint."""
+        if self.wrapped:
+            return ("difference(q[i], st->q_prev[i], p->wrap[i]) / p->dt",
+                    "difference(q_d[i], q[i], p->wrap[i])")
+        return "(q[i] - st->q_prev[i]) / p->dt", "q_d[i] - q[i]"
+
+    def _step_estimates(self) -> str:
+        """The velocity estimate, the delayed acceleration ``ddq(k-L)`` [rad/s^2] (optionally
+        low-passed, through its history of ``L`` samples) and the TDE of eq. (4),
+        ``h = tau(k-L) - M_bar ddq(k-L)`` [N m]."""
+        velocity, _error = self._differences()
+        if self.diagonal:
+            tde = "        h[i] = st->tau_hist[L - 1][i] - (0.0 + p->M_bar[i] * ddq_L[i]);"
+            diag_note = ("    /* M_bar is diagonal: 0.0 + m x is what the full row sum gives for "
+                         "finite x. */\n")
+        else:
+            tde = """\
+        acc = 0.0;
+        for (j = 0; j < N; ++j) acc += p->M_bar[i][j] * ddq_L[j];
+        h[i] = st->tau_hist[L - 1][i] - acc;"""
+            diag_note = ""
+        return f"""
     first = st->samples == 0;
     for (i = 0; i < N; ++i)
         w[i] = dq != 0 ? dq[i] : {velocity};
@@ -550,14 +595,38 @@ int {p}_step({p}_state *st, const double q[N], const double *dq, const double q_
     for (i = 0; i < N; ++i) {{
 {tde}
     }}
+"""
 
+    def _step_law(self) -> str:
+        """The loop over the joints that evaluates the law (:meth:`_law`) on the errors
+        ``e`` [rad] and ``de`` [rad/s] and records ``K_hat`` (NaN for a law without one)."""
+        _velocity, error = self._differences()
+        adaptive = LAWS[self.law].adaptive
+        k_out = "K = st->K_next[i];\n        " if adaptive else ""
+        return f"""
     for (i = 0; i < N; ++i) {{
         e = {error};
         de = dq_d[i] - w[i];
         {k_out}{self._law().lstrip()}
-        st->K_hat[i] = {k_hat};
+        st->K_hat[i] = {"K" if adaptive else "NAN"};
     }}
+"""
 
+    def _step_torque(self) -> str:
+        """The torque ``tau = M_bar v + h`` [N m], limited to ``tau_max`` when exported with a
+        limit, and the push of the sample into the histories of ``tau`` and ``q``."""
+        if self.diagonal:
+            torque = "        u = (0.0 + p->M_bar[i] * v[i]) + h[i];"
+        else:
+            torque = """\
+        acc = 0.0;
+        for (j = 0; j < N; ++j) acc += p->M_bar[i][j] * v[j];
+        u = acc + h[i];"""
+        clamp = """
+        /* Actuator limit: the TDE must see the torque actually applied, or it winds up. */
+        if (u > p->tau_max[i]) u = p->tau_max[i];
+        else if (u < -p->tau_max[i]) u = -p->tau_max[i];""" if self.limited else ""
+        return f"""
     for (i = 0; i < N; ++i) {{
 {torque}{clamp}
         tau[i] = u;
@@ -574,7 +643,7 @@ int {p}_step({p}_state *st, const double q[N], const double *dq, const double q_
         st->s[i] = s[i];
     }}
     st->samples += 1;
-    return {P}_OK;
+    return {self.P}_OK;
 }}
 """
 
@@ -650,13 +719,14 @@ int main(void)
 
     # -- the README ---------------------------------------------------------------------------
     def readme(self) -> str:
-        P, p, n = self.P, self.prefix, self.n
-        state_bytes = 8 * self.state_doubles + 8 + 8 + 8
-        policy = ("`hold`: a non-finite `q` or `dq` repeats the last torque and returns "
-                  f"`{P}_HELD`" if self.hold else
-                  "`raise`: a non-finite `q` or `dq` changes nothing, writes no torque and "
-                  f"returns `{P}_BAD_MEASUREMENT`; the caller decides (stop, or hold the last "
-                  "torque)")
+        """The text of ``README.md``: what was exported, how to build it, the interface, two
+        ways of calling it from a control loop, and the memory and cost of a step."""
+        return (self._readme_intro() + self._readme_interface() + self._readme_posix_loop()
+                + self._readme_ros2() + self._readme_cost())
+
+    def _readme_intro(self) -> str:
+        """The title, the files and how to build them bit-exact (no contracted multiply-adds)."""
+        p = self.prefix
         return f"""\
 # {p}: {self.title()}
 
@@ -678,6 +748,18 @@ with GCC; never `-ffast-math`): then the torques are those of tdcontrol's `Contr
 the last bit. The gains sit in one `static const` table of `{p}.c` as exact hexadecimal
 constants; `{p}_init()` copies them into `st.p`, where they may be changed at run time.
 
+"""
+
+    def _readme_interface(self) -> str:
+        """``init``, ``reset``, ``step`` with the units of its arguments, the sample period [s],
+        the bad-measurement policy and the signals for logging."""
+        P, p = self.P, self.prefix
+        policy = ("`hold`: a non-finite `q` or `dq` repeats the last torque and returns "
+                  f"`{P}_HELD`" if self.hold else
+                  "`raise`: a non-finite `q` or `dq` changes nothing, writes no torque and "
+                  f"returns `{P}_BAD_MEASUREMENT`; the caller decides (stop, or hold the last "
+                  "torque)")
+        return f"""\
 ## Interface
 
 * `{p}_init(&st)`: load the gains. The first `{p}_step()` then performs the start-up at the
@@ -690,6 +772,12 @@ constants; `{p}_init()` copies them into `st.p`, where they may be changed at ru
 * Bad measurements, policy {policy}.
 * Signals for logging: `st.s`, `st.h_hat`, `st.K_hat` (NaN where the law has none).
 
+"""
+
+    def _readme_posix_loop(self) -> str:
+        """Calling ``step`` from a 1 kHz loop (``clock_nanosleep``, POSIX)."""
+        P, p = self.P, self.prefix
+        return f"""\
 ## From a 1 kHz loop (POSIX)
 
 ```c
@@ -717,6 +805,13 @@ void control_loop(void)
 }}
 ```
 
+"""
+
+    def _readme_ros2(self) -> str:
+        """Calling ``step`` from a ros2_control controller's ``update()`` at the exported rate
+        [Hz]."""
+        P, p = self.P, self.prefix
+        return f"""\
 ## From a ros2_control controller's `update()`
 
 ```cpp
@@ -749,6 +844,13 @@ controller_interface::return_type MyController::update(const rclcpp::Time & time
 Run the controller manager at the exported rate (`update_rate` = {round(1.0 / self.ctrl.dt)} Hz);
 pass `NULL` instead of `dq` to use backward differences as the paper does.
 
+"""
+
+    def _readme_cost(self) -> str:
+        """The state's size [bytes on LP64] and the worst-case operations of a step."""
+        p, n = self.prefix, self.n
+        state_bytes = 8 * self.state_doubles + 8 + 8 + 8
+        return f"""\
 ## Memory and cost
 
 * State: one `{p}_state` of {self.state_doubles} doubles (gains included) and three counters:

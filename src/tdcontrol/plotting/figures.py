@@ -208,6 +208,20 @@ def _robust_limits(ax, arrays, unit: str, what: str = "peaks") -> str | None:
     data = np.concatenate(finite)
     lo_all, hi_all = float(data.min()), float(data.max())
     lo, hi = np.quantile(data, [_CLIP_QUANTILE, 1.0 - _CLIP_QUANTILE])
+    view = _clipped_view(ax, lo, hi, lo_all, hi_all)
+    if view is None:
+        return None
+    return f"{what} outside view: {view[2]} {unit}"
+
+
+def _clipped_view(ax, lo, hi, lo_all: float, hi_all: float):
+    """Limit the y-axis of ``ax`` to the quantile range ``[lo, hi]`` widened by 15 % when the
+    full range ``[lo_all, hi_all]`` of the samples is more than four times as wide.
+
+    Returns:
+        None when the full range stays in view; else the view's limits ``lo, hi`` and what is
+        outside it (``"max 1000, min -3"``, numbers by :func:`fmt_number`).
+    """
     span = hi - lo
     if span <= 0.0 or (hi_all - lo_all) <= _CLIP_FACTOR * span:
         return None
@@ -218,7 +232,7 @@ def _robust_limits(ax, arrays, unit: str, what: str = "peaks") -> str | None:
         outside.append(f"max {fmt_number(hi_all)}")
     if lo_all < lo:
         outside.append(f"min {fmt_number(lo_all)}")
-    return f"{what} outside view: {', '.join(outside)} {unit}"
+    return lo, hi, ", ".join(outside)
 
 
 def _finish_axis(ax, ylabel: str, title: str, xlabel: bool) -> None:
@@ -242,6 +256,24 @@ def _new_figure(width: float, height: float, dpi: int,
     fig = Figure(figsize=(width, height), dpi=dpi, layout=layout)
     FigureCanvasAgg(fig)
     return fig
+
+
+#: The signal rows of :func:`case_figure`, top to bottom: kind, y label and panel title (``{j}``
+#: the joint's number).
+_CASE_ROWS = (
+    ("tracking", "$q_{j}$ [deg]", "joint {j}: tracking"),
+    ("tde", "$h_{j} - \\hat h_{j}$ [N m]", "joint {j}: TDE error $h - \\hat h$"),
+    ("error", "$e_{j}$ [deg]", "joint {j}: tracking error $e = q_d - q$"),
+    ("torque", "$\\tau_{j}$ [N m]", "joint {j}: control torque $\\tau$"),
+)
+
+
+def _check_smooth(owner: str, smooth, smooth_window) -> float:
+    """Check ``smooth`` (``"auto"``, True or False) and return ``smooth_window`` [s], > 0."""
+    if smooth not in (True, False, "auto"):
+        raise ParameterError(f"{owner}.smooth must be 'auto', True or False, got {v.fmt(smooth)}",
+                             owner=owner, name="smooth", value=smooth)
+    return v.check_number(owner, "smooth_window", smooth_window, lo=0.0, lo_open=True)
 
 
 def case_figure(results: Mapping, case: int | None = None, *, title: str | None = None,
@@ -276,67 +308,20 @@ def case_figure(results: Mapping, case: int | None = None, *, title: str | None 
     """
     owner = "case_figure"
     results = _check_results(owner, results)
-    if smooth not in (True, False, "auto"):
-        raise ParameterError(f"{owner}.smooth must be 'auto', True or False, got {v.fmt(smooth)}",
-                             owner=owner, name="smooth", value=smooth)
-    smooth_window = v.check_number(owner, "smooth_window", smooth_window, lo=0.0, lo_open=True)
+    smooth_window = _check_smooth(owner, smooth, smooth_window)
     n = _common_joints(owner, results)
     styles = _styles(results)
     order = _drawing_order(results, styles)
-    first = next(iter(results.values()))
     adaptive = any(np.isfinite(np.asarray(res.K_hat, dtype=float)).any()
                    for res in results.values())
     if not adaptive:  # no K_hat panel for runs without an adaptive gain
         height = height * 4.0 / 5.0
     fig = _new_figure(width, height, dpi, layout=None)
-    # Twice the pixel width of the whole figure: at least two columns per pixel of a panel.
-    columns = 2 * int(width * dpi)
     grid = fig.add_gridspec(5 if adaptive else 4, n)
     letters = _panel_letters()
-    rows = (("tracking", "$q_{j}$ [deg]"), ("tde", "$h_{j} - \\hat h_{j}$ [N m]"),
-            ("error", "$e_{j}$ [deg]"), ("torque", "$\\tau_{j}$ [N m]"))
-    titles = {"tracking": "joint {j}: tracking", "tde": "joint {j}: TDE error $h - \\hat h$",
-              "error": "joint {j}: tracking error $e = q_d - q$",
-              "torque": "joint {j}: control torque $\\tau$"}
-    axes = {}
-    for r, (kind, ylabel) in enumerate(rows):
-        for j in range(n):
-            ax = fig.add_subplot(grid[r, j], sharex=axes.get(("tracking", 0)))
-            axes[(kind, j)] = ax
-            if kind == "tracking":
-                ax.plot(*decimate(first.t, np.rad2deg(first.q_d[:, j]), columns), **_REFERENCE,
-                        zorder=10)
-            series = [(name, _panel_series(kind, results[name], j)) for name in order]
-            series = [(name, y) for name, y in series if y is not None]
-            smoothed = {}
-            if kind in ("tde", "torque") and smooth is not False:
-                smoothed = {name: _moving_average(results[name].t, y, smooth_window)
-                            for name, y in series}
-                span = max(float(results[name].t[-1] - results[name].t[0])
-                           for name, _ in series) if series else 0.0
-                # An average needs many windows to show a trend; a short run is drawn raw.
-                if smooth == "auto" and (span < 10.0 * smooth_window
-                                         or not _noise_dominated(series, smoothed)):
-                    smoothed = {}
-            drawn = [(name, smoothed.get(name, y)) for name, y in series]
-            stack = _stacking(drawn)
-            for name, y in drawn:
-                # Drawn from min/max per column (several columns per pixel): the same picture
-                # from a fraction of the points.
-                t_drawn, y_drawn = decimate(results[name].t, y, columns)
-                _line(ax, t_drawn, y_drawn, styles[name], stack[name])
-            note = None
-            if smoothed:
-                note = _smoothed_view(ax, [y for _, y in series], list(smoothed.values()),
-                                      smooth_window, "N m")
-            elif kind in ("tde", "error", "torque"):
-                unit = "deg" if kind == "error" else "N m"
-                note = _robust_limits(ax, [y for _, y in series], unit)
-            if kind == "tde" and not series:
-                _empty_note(ax, "no time delay estimate for these controllers")
-            _finish_axis(ax, ylabel.replace("{j}", str(j + 1)),
-                         f"({next(letters)}) " + titles[kind].format(j=j + 1), xlabel=False)
-            _note(ax, [note] if note else [])
+    # Twice the pixel width of the whole figure: at least two columns per pixel of a panel.
+    axes = _case_signal_panels(fig, grid, letters, results, order, styles, n,
+                               2 * int(width * dpi), smooth, smooth_window)
     if adaptive:
         ax = fig.add_subplot(grid[4, :], sharex=axes[("tracking", 0)])
         _gain_panel(ax, results, order, styles, n)
@@ -350,6 +335,92 @@ def case_figure(results: Mapping, case: int | None = None, *, title: str | None 
         title = f"Case {case}"
     fixed_layout(fig, grid, _legend(fig, axes[("tracking", 0)], title))
     return fig
+
+
+def _case_signal_panels(fig, grid, letters, results, order, styles, n: int, columns: int,
+                        smooth, smooth_window: float) -> dict:
+    """The rows of :data:`_CASE_ROWS` of :func:`case_figure`, one column per joint, the
+    reference ``q_d`` [deg] in the tracking panels, every panel sharing the time axis [s] of
+    the first; each signal decimated to ``columns`` time columns.
+
+    Returns:
+        The axes by ``(kind, joint index)``.
+    """
+    first = next(iter(results.values()))
+    axes = {}
+    for r, (kind, ylabel, head) in enumerate(_CASE_ROWS):
+        for j in range(n):
+            ax = fig.add_subplot(grid[r, j], sharex=axes.get(("tracking", 0)))
+            axes[(kind, j)] = ax
+            if kind == "tracking":
+                ax.plot(*decimate(first.t, np.rad2deg(first.q_d[:, j]), columns), **_REFERENCE,
+                        zorder=10)
+            note = _case_signals(ax, kind, j, results, order, styles, columns, smooth,
+                                 smooth_window)
+            _finish_axis(ax, ylabel.replace("{j}", str(j + 1)),
+                         f"({next(letters)}) " + head.format(j=j + 1), xlabel=False)
+            _note(ax, [note] if note else [])
+    return axes
+
+
+def _case_signals(ax, kind: str, j: int, results, order, styles, columns: int, smooth,
+                  smooth_window: float) -> str | None:
+    """Draw joint ``j``'s ``kind`` signal of every run in one panel of :func:`case_figure`:
+    moving averages over ``smooth_window`` [s] where the panel is noise-dominated (``h - h_hat``
+    and torque [N m]), else the raw samples, the y-range fitted to the bulk.
+
+    Returns:
+        The panel's note (what the view leaves out or smooths), or None.
+    """
+    series = [(name, _panel_series(kind, results[name], j)) for name in order]
+    series = [(name, y) for name, y in series if y is not None]
+    smoothed = _smoothed_series(kind, results, series, smooth, smooth_window)
+    # Drawn from min/max per column (several columns per pixel): the same picture from a
+    # fraction of the points.
+    _draw_stacked(ax, results, [(name, smoothed.get(name, y)) for name, y in series], styles,
+                  columns)
+    note = None
+    if smoothed:
+        note = _smoothed_view(ax, [y for _, y in series], list(smoothed.values()),
+                              smooth_window, "N m")
+    elif kind in ("tde", "error", "torque"):
+        unit = "deg" if kind == "error" else "N m"
+        note = _robust_limits(ax, [y for _, y in series], unit)
+    if kind == "tde" and not series:
+        _empty_note(ax, "no time delay estimate for these controllers")
+    return note
+
+
+def _smoothed_series(kind: str, results, series, smooth, smooth_window: float) -> dict:
+    """The centred moving averages over ``smooth_window`` [s] of the curves ``series``
+    (``[(name, y), ...]``) of a ``h - h_hat`` or torque panel, by name: all of them with
+    ``smooth=True``; with ``"auto"`` only when the panel is noise-dominated and the run lasts
+    ten windows or more; none (an empty dict) otherwise."""
+    if kind not in ("tde", "torque") or smooth is False:
+        return {}
+    smoothed = {name: _moving_average(results[name].t, y, smooth_window) for name, y in series}
+    span = max(float(results[name].t[-1] - results[name].t[0])
+               for name, _ in series) if series else 0.0
+    # An average needs many windows to show a trend; a short run is drawn raw.
+    if smooth == "auto" and (span < 10.0 * smooth_window
+                             or not _noise_dominated(series, smoothed)):
+        return {}
+    return smoothed
+
+
+def _draw_stacked(ax, results, drawn, styles, columns: int) -> list:
+    """Draw the curves ``drawn`` (``[(name, y), ...]``, on each run's time [s]) decimated to
+    ``columns`` time columns, the widest spread lowest (:func:`_stacking`).
+
+    Returns:
+        The curves ``[(t, y), ...]``, every sample.
+    """
+    stack = _stacking(drawn)
+    curves = []
+    for name, y in drawn:
+        _line(ax, *decimate(results[name].t, y, columns), styles[name], stack[name])
+        curves.append((results[name].t, y))
+    return curves
 
 
 def _moving_average(t, y, window: float) -> np.ndarray:
@@ -644,22 +715,15 @@ def _startup_view(ax, series, unit: str, startup: float | None) -> str | None:
                                for t, y in zip(ts, ys, strict=True)])
         base = late if late.size else data
     lo, hi = np.quantile(base, [_CLIP_QUANTILE, 1.0 - _CLIP_QUANTILE])
-    span = float(hi - lo)
-    lo_all, hi_all = float(data.min()), float(data.max())
-    if span <= 0.0 or (hi_all - lo_all) <= _CLIP_FACTOR * span:
+    view = _clipped_view(ax, lo, hi, float(data.min()), float(data.max()))
+    if view is None:
         return None
-    lo, hi = lo - _CLIP_MARGIN * span, hi + _CLIP_MARGIN * span
-    ax.set_ylim(lo, hi)
-    outside = []
-    if hi_all > hi:
-        outside.append(f"max {fmt_number(hi_all)}")
-    if lo_all < lo:
-        outside.append(f"min {fmt_number(lo_all)}")
+    lo, hi, outside = view
     early_only = startup is not None and all(
         np.all(t[np.isfinite(y) & ((y > hi) | (y < lo))] < startup)
         for t, y in zip(ts, ys, strict=True))
     what = f"start-up (t < {startup:g} s)" if early_only else "peaks"
-    return f"{what} outside view: {', '.join(outside)} {unit}"
+    return f"{what} outside view: {outside} {unit}"
 
 
 def _torque_limit(ax, limit: float, series) -> str | None:
@@ -701,20 +765,9 @@ def _joint_signal(ax, kind: str, results, order, styles, j: int, smooth, smooth_
     if not series:
         _empty_note(ax, "no time delay estimate for these controllers")
         return [], []
-    smoothed = {}
-    if kind in ("tde", "torque") and smooth is not False:
-        smoothed = {name: _moving_average(results[name].t, y, smooth_window)
-                    for name, y in series}
-        span = max(float(results[name].t[-1] - results[name].t[0]) for name, _ in series)
-        if smooth == "auto" and (span < 10.0 * smooth_window
-                                 or not _noise_dominated(series, smoothed)):
-            smoothed = {}
-    curves = []
-    drawn = [(name, smoothed.get(name, y)) for name, y in series]
-    stack = _stacking(drawn)
-    for name, y in drawn:
-        _line(ax, *decimate(results[name].t, y, columns), styles[name], stack[name])
-        curves.append((results[name].t, y))
+    smoothed = _smoothed_series(kind, results, series, smooth, smooth_window)
+    curves = _draw_stacked(ax, results, [(name, smoothed.get(name, y)) for name, y in series],
+                           styles, columns)
     notes = []
     if smoothed:
         raw = np.concatenate([y[np.isfinite(y)] for _, y in series])
@@ -803,10 +856,7 @@ def joint_overview_figure(results: Mapping, *, title: str | None = None, torque_
     """
     owner = "joint_overview_figure"
     results = _check_results(owner, results)
-    if smooth not in (True, False, "auto"):
-        raise ParameterError(f"{owner}.smooth must be 'auto', True or False, got {v.fmt(smooth)}",
-                             owner=owner, name="smooth", value=smooth)
-    smooth_window = v.check_number(owner, "smooth_window", smooth_window, lo=0.0, lo_open=True)
+    smooth_window = _check_smooth(owner, smooth, smooth_window)
     n = _common_joints(owner, results)
     limit = None
     if torque_limit is not None:
@@ -817,27 +867,60 @@ def joint_overview_figure(results: Mapping, *, title: str | None = None, torque_
     dpi, width, height = _check_size(owner, dpi, width, height)
     styles = _styles(results)
     order = _drawing_order(results, styles)
+    columns = _overview_columns(results, n)
+    fig = _new_figure(width, height or 1.0 + 1.75 * n, dpi, layout=None)
+    grid = fig.add_gridspec(n, len(columns))
+    # At least two time columns per pixel of a panel.
+    signal = {"smooth": smooth, "smooth_window": smooth_window, "startup": startup,
+              "columns": 2 * int(width * dpi)}
+    bounded, limit_in_view = _overview_panels(fig, grid, n, columns, results, order, styles,
+                                              limit, events, signal)
+    pairs = _controller_handles(order, styles) + _event_handles(events)
+    if limit_in_view:  # a legend entry only for lines that are in view somewhere
+        pairs.append((Line2D([], [], **_LIMIT), "torque limit"))
+    if bounded:
+        pairs.append((Line2D([], [], **_BOUND), "$K_{min}$, $K_{max}$"))
+    fixed_layout(fig, grid, _figure_legend(fig, pairs, title, ncol=4))
+    return fig
+
+
+def _overview_columns(results, n: int) -> list:
+    """The columns of :func:`joint_overview_figure`: error and torque, the TDE error when some
+    run has a time delay estimate, the adaptive gain when some run adapts one."""
     columns = ["error", "torque"]
     if any(_panel_series("tde", res, j) is not None for res in results.values()
            for j in range(n)):
         columns.append("tde")
     if any(np.isfinite(np.asarray(res.K_hat, dtype=float)).any() for res in results.values()):
         columns.append("gain")
-    fig = _new_figure(width, height or 1.0 + 1.75 * n, dpi, layout=None)
-    time_columns = 2 * int(width * dpi)  # at least two columns per pixel of a panel
-    grid = fig.add_gridspec(n, len(columns))
+    return columns
+
+
+def _overview_panels(fig, grid, n: int, columns, results, order, styles, limit, events,
+                     signal: dict) -> tuple[bool, bool]:
+    """The panels of :func:`joint_overview_figure`, a row per joint and a column per kind of
+    ``columns``, all on the time axis [s] of the first; the torque limit ``limit`` [N m] per
+    joint (or None) and the ``events`` in every panel.
+
+    Args:
+        signal: the keyword arguments of :func:`_joint_signal` (``smooth``,
+            ``smooth_window``, ``startup``, ``columns``).
+
+    Returns:
+        Whether a gain panel drew the bounds of ``K_hat``, and whether a torque limit is in
+        view in some panel.
+    """
     first = None
     bounded = limit_in_view = False
     for j in range(n):
         for c, kind in enumerate(columns):
             ax = fig.add_subplot(grid[j, c], sharex=first)
             first = first or ax
-            curves, notes = [], []
+            notes = []
             if kind == "gain":
-                bounded |= _joint_gain(ax, results, order, styles, j, time_columns)
+                bounded |= _joint_gain(ax, results, order, styles, j, signal["columns"])
             else:
-                curves, notes = _joint_signal(ax, kind, results, order, styles, j, smooth,
-                                              smooth_window, startup, time_columns)
+                curves, notes = _joint_signal(ax, kind, results, order, styles, j, **signal)
                 if kind == "torque" and limit is not None:
                     note = _torque_limit(ax, float(limit[j]), curves)
                     notes += [note] if note else []
@@ -851,13 +934,7 @@ def joint_overview_figure(results: Mapping, *, title: str | None = None, torque_
             if j < n - 1:
                 ax.tick_params(labelbottom=False)
             _note(ax, notes)
-    pairs = _controller_handles(order, styles) + _event_handles(events)
-    if limit_in_view:  # a legend entry only for lines that are in view somewhere
-        pairs.append((Line2D([], [], **_LIMIT), "torque limit"))
-    if bounded:
-        pairs.append((Line2D([], [], **_BOUND), "$K_{min}$, $K_{max}$"))
-    fixed_layout(fig, grid, _figure_legend(fig, pairs, title, ncol=4))
-    return fig
+    return bounded, limit_in_view
 
 
 def result_figure(result, *, title: str | None = None, **kwargs) -> Figure:

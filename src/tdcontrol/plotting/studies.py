@@ -360,12 +360,8 @@ def optuna_history_figure(numbers, J, *, start: float, best: float, best_number:
                 color="black", label="diverged on a draw")
     if ok.any() and J[ok].min() > 0:
         ax.set_yscale("log")
-    ax.set_xlabel("trial")
-    ax.set_ylabel("robust objective J [rad]")
-    ax.set_title(f"Optuna study {study_name}: best {best:.4g} (trial {best_number})",
-                 fontsize=9.5, loc="left")
-    ax.grid(True, lw=0.4, alpha=0.5)
-    ax.legend(fontsize=8)
+    _finish_study_axes(ax, "trial",
+                       f"Optuna study {study_name}: best {best:.4g} (trial {best_number})")
     return fig
 
 
@@ -411,12 +407,18 @@ def pareto_figure(J, tv, on_front, *, start, study_name: str, dpi: int = 110,
     if ok.any() and min(J[ok].min(), tv[ok].min()) > 0:
         ax.set_xscale("log")
         ax.set_yscale("log")
-    ax.set_xlabel("mean torque total variation [N m]")
+    _finish_study_axes(ax, "mean torque total variation [N m]",
+                       f"Optuna study {study_name}: {front_J.size} trials on the Pareto front")
+    return fig
+
+
+def _finish_study_axes(ax, xlabel: str, title: str) -> None:
+    """The x label, the y label (the robust objective J [rad]), the title, the grid and the
+    legend of a figure of an Optuna study."""
+    ax.set_xlabel(xlabel)
     ax.set_ylabel("robust objective J [rad]")
-    ax.set_title(f"Optuna study {study_name}: {front_J.size} trials on the Pareto front",
-                 fontsize=9.5, loc="left")
+    ax.set_title(title, fontsize=9.5, loc="left")
     ax.grid(True, lw=0.4, alpha=0.5)
     ax.legend(fontsize=8)
-    return fig
 
 
