@@ -1,9 +1,9 @@
-"""``python -m tdcontrol.bench``: the benchmark suite, the same as ``tdcontrol bench``
-(:mod:`tdcontrol.studies.bench`)."""
+"""``python -m tdcontrol.bench``: the benchmark suite (:func:`tdcontrol.studies.bench.main`),
+the same sections and report as ``tdcontrol bench``."""
 
 import sys
 
-from .cli import main
+from .studies.bench import main
 
 if __name__ == "__main__":
-    raise SystemExit(main(["bench", *sys.argv[1:]]))
+    raise SystemExit(main(sys.argv[1:]))

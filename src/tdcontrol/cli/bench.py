@@ -10,12 +10,7 @@ from ._common import EXIT_OK, Command, emit, progress
 
 
 def _configure(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--quick", action="store_true",
-                   help="fewer repetitions, fewer and shorter batch runs")
-    p.add_argument("--only", nargs="+", choices=bench.SECTIONS, metavar="SECTION",
-                   help=f"run only these sections ({', '.join(bench.SECTIONS)})")
-    p.add_argument("--c-source", metavar="FILE.c",
-                   help="path of benchmarks/c_reference/tdc_case1.c (default: looked up)")
+    bench.add_arguments(p)
 
 
 def _run(args) -> int:

@@ -24,8 +24,9 @@ machine, so the load of the machine cancels out as far as it can:
   warm cache.
 
 ``--quick`` shortens everything (fewer repetitions and runs); ``--json`` prints one JSON
-document instead of the report. No test asserts on these timings; ``benchmarks/RESULTS.md``
-records them.
+document instead of the report. :func:`main` is the command line of
+``python -m tdcontrol.studies.bench`` (and of ``python -m tdcontrol.bench``), without the rest
+of the CLI. No test asserts on these timings; ``benchmarks/RESULTS.md`` records them.
 """
 
 from __future__ import annotations
@@ -46,7 +47,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["run_benchmarks", "NumpyANTSM", "machine_info", "SECTIONS"]
+__all__ = ["run_benchmarks", "NumpyANTSM", "machine_info", "SECTIONS", "add_arguments",
+           "main"]
 
 _C_SOURCE = Path("benchmarks") / "c_reference" / "tdc_case1.c"
 #: The same program with the paper's constants compiled in, next to it.
@@ -749,3 +751,58 @@ def run_benchmarks(*, quick: bool = False, sections=SECTIONS, c_source: str | No
         if progress is not None:
             progress("bench", i + 1, len(chosen), name)
     return report
+
+
+# -- the command line -----------------------------------------------------------------------------
+
+def add_arguments(parser) -> None:
+    """The options of the suite (``--quick``, ``--only``, ``--c-source``) on an
+    :class:`argparse.ArgumentParser`."""
+    parser.add_argument("--quick", action="store_true",
+                        help="fewer repetitions, fewer and shorter batch runs")
+    parser.add_argument("--only", nargs="+", choices=SECTIONS, metavar="SECTION",
+                        help=f"run only these sections ({', '.join(SECTIONS)})")
+    parser.add_argument("--c-source", metavar="FILE.c",
+                        help="path of benchmarks/c_reference/tdc_case1.c (default: looked up)")
+
+
+def _strict(value):
+    """``value`` as strict JSON takes it: NaN and infinities as null, numpy values and paths
+    as plain Python ones."""
+    if isinstance(value, dict):
+        return {str(k): _strict(x) for k, x in value.items()}
+    if isinstance(value, list | tuple | np.ndarray):
+        return [_strict(x) for x in value]
+    value = value.item() if isinstance(value, np.generic) else value
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    return str(value) if isinstance(value, Path) else value
+
+
+def main(argv=None) -> int:
+    """``python -m tdcontrol.studies.bench [--quick] [--only SECTION ...] [--c-source FILE.c]
+    [--json] [--quiet]``: run the suite; the lines of the report as the sections finish, or
+    with ``--json`` one JSON document (the same as ``tdcontrol bench --json``). Returns the
+    exit status."""
+    import argparse
+
+    parser = argparse.ArgumentParser(
+        prog="python -m tdcontrol.bench",
+        description="tdcontrol bench: measure tdcontrol's speed in one run, side by side: a "
+                    "single simulation against the C reference, the uncompiled kernels, "
+                    "Controller.step, batches and compilation.")
+    add_arguments(parser)
+    parser.add_argument("--json", action="store_true", help="print one JSON document")
+    parser.add_argument("--quiet", "-q", action="store_true", help="no report lines")
+    args = parser.parse_args(argv)
+    quiet = args.quiet or args.json  # standard output holds only the JSON document
+    report = run_benchmarks(quick=args.quick, sections=args.only or SECTIONS,
+                            c_source=args.c_source,
+                            log=(lambda text: None) if quiet else print)
+    if args.json:
+        print(json.dumps(_strict(report), indent=2, allow_nan=False))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,12 +1,16 @@
 """The paper's three claims, judged on the numbers of a study (:func:`evaluate_claims`).
 
-Nothing is tuned: the thresholds are fixed in :data:`THRESHOLDS`, and every verdict comes with
-the numbers behind it (``claims.json``).
+Each claim is one :class:`Claim` of :data:`CLAIMS`: its statement, the sentences that say which
+of its parts hold, and the function that judges it on a run set. Nothing is tuned: the
+thresholds are fixed in :data:`THRESHOLDS`, and every verdict comes with the numbers behind it
+(``claims.json``).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -15,7 +19,7 @@ from ..controllers import registry
 from .documents import record
 
 __all__ = ["THRESHOLDS", "evaluate_claims", "PAPER_CONTROLLERS", "claims_file", "UNITS",
-           "UNIT_KEYS"]
+           "UNIT_KEYS", "Claim", "CLAIMS"]
 
 #: The three controllers the paper compares; its claims are about these.
 PAPER_CONTROLLERS = registry.names(role="paper")
@@ -70,7 +74,7 @@ def _verdict(parts: list[bool]) -> str:
     return "does not hold"
 
 
-def _claim1(rs) -> dict:
+def _claim1(rs, clean=None) -> dict:
     res = {c: rs.results[c] for c in PAPER_CONTROLLERS if c in rs.results}
     if "antsm" not in res or len(res) < 2:
         return {"verdict": "not evaluated",
@@ -112,7 +116,7 @@ def _claim1(rs) -> dict:
     }
 
 
-def _claim2(rs) -> dict:
+def _claim2(rs, clean=None) -> dict:
     if "antsm" not in rs.results:
         return {"verdict": "not evaluated", "reason": "needs antsm"}
     r = rs.results["antsm"]
@@ -218,6 +222,61 @@ def _claim3(rs, clean) -> dict:
             "bounded": bounded, "no_chattering": calm, "controllers": per}
 
 
+
+@dataclass(frozen=True)
+class Claim:
+    """One claim of the paper: what it says and how it is judged.
+
+    Attributes:
+        id: its number (1-3). text: the statement, as the report and ``claims.json`` quote it.
+        evaluate: ``evaluate(run_set, clean)`` -> its verdict on one run set (``clean``: the
+            noise-free case-1 set, or None), ``{"verdict", <flags and numbers>}``.
+        parts: per part, ``(flag in the verdict, what is true when the part holds, what is
+            true when it fails)``. Each sentence states a fact, never a negated claim, so that
+            it cannot be read as its opposite.
+        cases: the cases it concerns (None: every case).
+    """
+
+    id: int
+    text: str
+    evaluate: Callable[..., dict]
+    parts: tuple
+    cases: tuple | None = None
+
+    def concerns(self, case: int) -> bool:
+        return self.cases is None or case in self.cases
+
+
+#: The paper's claims, in order.
+CLAIMS = (
+    Claim(1, "All three controllers track well and the proposed one (ANTSM) has the smallest "
+             "errors in all three cases.", _claim1, (
+              ("tracks_well", "all three of the paper's controllers track within the "
+                              "threshold",
+               "not all three of the paper's controllers track within the threshold"),
+              ("antsm_smallest", "ANTSM has the smallest errors among the paper's three in "
+                                 "every comparison",
+               "ANTSM does not have the smallest errors among the paper's three in every "
+               "comparison"))),
+    Claim(2, "K_hat rises when the errors grow (start-up, velocity reversals, corners), falls "
+             "back when they are small, and stays within [K_min, K_max].", _claim2, (
+              ("within_bounds", "K_hat stays within [K_min, K_max]",
+               "K_hat leaves [K_min, K_max]"),
+              ("rises_at_every_event", "K_hat rises at every start-up, reversal and corner",
+               "K_hat misses a rise at some start-up, reversal or corner"),
+              ("falls_back_after_every_rise", "K_hat falls back after every rise",
+               "K_hat stays high after some rise"))),
+    Claim(3, "With measurement noise the torque is noisy but bounded, without chattering.",
+          _claim3, (
+              ("torque_noisy", "the torque is noisy", "the torque is not noisy"),
+              ("bounded", "the torque stays bounded", "the torque is not bounded"),
+              ("no_chattering", "the torque does not chatter", "the torque chatters")),
+          cases=(2,)),
+)
+#: The claims by id.
+CLAIM_BY_ID = {claim.id: claim for claim in CLAIMS}
+
+
 def evaluate_claims(study) -> dict:
     """Judge the paper's three claims on the numbers of ``study`` (a
     :class:`~tdcontrol.studies.reproduce.Study`: its run sets, each with its case, windows and
@@ -254,20 +313,11 @@ def evaluate_claims(study) -> dict:
     for rs in (*study.sets, study.baseline):
         if rs is not None and rs.case == 1:
             clean = rs
-    claims = [
-        {"id": 1, "text": "All three controllers track well and the proposed one (ANTSM) has "
-                          "the smallest errors in all three cases.", "verdicts": {}},
-        {"id": 2, "text": "K_hat rises when the errors grow (start-up, velocity reversals, "
-                          "corners), falls back when they are small, and stays within "
-                          "[K_min, K_max].", "verdicts": {}},
-        {"id": 3, "text": "With measurement noise the torque is noisy but bounded, without "
-                          "chattering.", "verdicts": {}},
-    ]
+    claims = [{"id": claim.id, "text": claim.text, "verdicts": {}} for claim in CLAIMS]
     for rs in study.sets:
-        claims[0]["verdicts"][rs.key] = _claim1(rs)
-        claims[1]["verdicts"][rs.key] = _claim2(rs)
-        if rs.case == 2:
-            claims[2]["verdicts"][rs.key] = _claim3(rs, clean)
+        for claim, out in zip(CLAIMS, claims, strict=True):
+            if claim.concerns(rs.case):
+                out["verdicts"][rs.key] = claim.evaluate(rs, clean)
     return {"thresholds": dict(THRESHOLDS), "shortened": any(rs.shortened for rs in study.sets),
             "claims": claims}
 

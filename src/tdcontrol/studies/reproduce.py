@@ -42,9 +42,8 @@ from __future__ import annotations
 
 import dataclasses
 import datetime
-import math
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -55,8 +54,25 @@ from ..cases import paper
 from ..controllers import registry
 from ..errors import ParameterError
 from . import documents
+from ._set_writing import (  # noqa: F401 - FIGURE_CONTROLLERS: public here
+    FIGURE_CONTROLLERS,
+    Progress,
+    _check_selection,
+    _write_set,
+)
 from .claims import PAPER_CONTROLLERS, THRESHOLDS, claims_file, evaluate_claims
-from .report import scenario_winners
+from .ranking import scenario_winners
+from .report_document import report_document, report_entry
+from .robot_sets import (
+    PAYLOAD_ZOOM,
+    ROBOT_CONTROLLERS,
+    ScenarioSet,
+    require_robots,
+    run_robots,
+    scenario_document,
+    scenario_zoom_windows,
+    write_scenario_set,
+)
 
 __all__ = [
     "STUDY_CONTROLLERS",
@@ -90,19 +106,9 @@ __all__ = [
 
 #: Controllers of the study, in table order.
 STUDY_CONTROLLERS = registry.names(space="joint")
-#: Controllers drawn in the figures: the TDC family (the model-based reference is left out).
-FIGURE_CONTROLLERS = registry.names(space="joint", model_free=True)
 ROLES = paper.ROLES
-#: Controllers of the robot scenarios, in table order (those of
-#: :data:`tdcontrol.cases.scenarios.CONTROLLERS`).
-ROBOT_CONTROLLERS = registry.names(space="joint")
-#: The zoom window around the payload time ``t_p`` of a robot scenario:
-#: ``[t_p - PAYLOAD_ZOOM[0], t_p + PAYLOAD_ZOOM[1]]`` [s].
-PAYLOAD_ZOOM = (0.25, 1.0)
 #: Names of the three zoom windows of ``paper.WINDOWS``, in that order.
 WINDOW_NAMES = ("initial phase", "peak phase", "steady phase")
-
-Progress = Callable[[str, int, int, str], None]
 
 
 @dataclass(frozen=True)
@@ -226,22 +232,6 @@ def plan(cases: Sequence[int] = paper.CASES,
     return out
 
 
-def _check_selection(controllers, allowed, duration, seed) -> tuple:
-    """The controllers (a name or names of ``allowed``, duplicates dropped), the shortening
-    ``duration`` [s] and the noise ``seed`` of a study, checked."""
-    own = "study"
-    if isinstance(controllers, str):
-        controllers = (controllers,)
-    controllers = tuple(dict.fromkeys(
-        v.check_choice(own, "controllers", c, allowed) for c in controllers))
-    if not controllers:
-        raise ParameterError("study.controllers must name at least one controller, got none",
-                             owner=own, name="controllers")
-    if duration is not None:
-        duration = v.check_number(own, "duration", duration, lo=0.0, lo_open=True)
-    return controllers, duration, v.check_int(own, "seed", seed, lo=0)
-
-
 def _clip_windows(windows, duration: float) -> tuple:
     out = []
     for t0, t1 in windows:
@@ -323,68 +313,6 @@ metrics_rows = documents.metrics_rows
 
 # -- writing ---------------------------------------------------------------------------------
 
-def _drawn(results: Mapping, figure_controllers) -> dict:
-    """The runs the figures show: those named in ``figure_controllers`` (all when None, or
-    when none of them is there)."""
-    drawn = {c: r for c, r in results.items()
-             if figure_controllers is None or c in figure_controllers}
-    return drawn or dict(results)
-
-
-def _diverged_note(drawn: Mapping) -> str:
-    """Title suffix naming every drawn run that diverged, and when."""
-    return "".join(f" [{name} diverged at t = {res.t[-1]:.4g} s]"
-                   for name, res in drawn.items() if res.status != "ok")
-
-
-def _png(fig, written, plotting) -> bytes:
-    for p in written:
-        if p.suffix == ".png":
-            return p.read_bytes()
-    return plotting.png_bytes(fig)
-
-
-def _write_set(out: Path, make_document: Callable[[], dict], results: Mapping, *, key: str,
-               formats, figure_controllers, titles: tuple[str, str], draw_overview,
-               zoom_windows, draw_zoom) -> dict:
-    """The one writer of a set of runs, paper case or robot scenario: ``metrics.json``,
-    ``metrics.csv``, ``results/*.npz``, the overview figure and, when some drawn run reaches
-    a zoom window, the zoom figure.
-
-    ``make_document()`` computes the metrics document; ``draw_overview(drawn, title)`` and
-    ``draw_zoom(drawn, windows, title)`` make the figures; ``zoom_windows`` is a sequence of
-    ``(t0, t1)`` or a mapping label -> ``(t0, t1)``. The paths returned carry ``timings``:
-    seconds spent on the ``files`` (metrics and results) and on the ``figures``.
-    """
-    from .. import plotting
-
-    start = time.perf_counter()
-    document = make_document()
-    paths = documents.write_numbers(out, document, results)
-    paths["document"] = document
-    files_done = time.perf_counter()
-    drawn = _drawn(results, figure_controllers)
-    note = _diverged_note(drawn)
-    fig = draw_overview(drawn, titles[0] + note)
-    paths["figures"]["overview"] = plotting.save_figure(fig, out / f"{key}-overview", formats)
-    paths["png"]["overview"] = _png(fig, paths["figures"]["overview"], plotting)
-
-    # A diverged run stops early: zoom only into windows that some drawn run reaches.
-    def reached(w):
-        return any(r.t.size and w[0] < r.t[-1] - 1e-12 for r in drawn.values())
-
-    if isinstance(zoom_windows, Mapping):
-        wins = {label: w for label, w in zoom_windows.items() if reached(w)}
-    else:
-        wins = [w for w in zoom_windows if reached(w)]
-    if wins:
-        fig = draw_zoom(drawn, wins, titles[1] + note)
-        paths["figures"]["zoom"] = plotting.save_figure(fig, out / f"{key}-zoom", formats)
-        paths["png"]["zoom"] = _png(fig, paths["figures"]["zoom"], plotting)
-    paths["timings"] = {"files": files_done - start,
-                        "figures": time.perf_counter() - files_done}
-    return paths
-
 
 def write_run_set(run_set: RunSet, directory, *, formats: Sequence[str] = ("png",),
                   figure_controllers: Sequence[str] | None = FIGURE_CONTROLLERS,
@@ -433,255 +361,6 @@ def write_run_set(run_set: RunSet, directory, *, formats: Sequence[str] = ("png"
         draw_overview=lambda drawn, text: plotting.case_figure(drawn, case=run_set.case,
                                                                title=text),
         zoom_windows=run_set.windows, draw_zoom=zoom)
-
-
-# -- robot scenarios --------------------------------------------------------------------------
-
-@dataclass(frozen=True)
-class ScenarioSet:
-    """The runs of one robot scenario (:mod:`tdcontrol.cases.scenarios`) with every controller.
-
-    Attributes:
-        name: the scenario (``"panda-payload"``).
-        results: controller name -> :class:`~tdcontrol.simulation.Result`.
-        duration: simulated time [s].
-        full_duration: the scenario's own length [s].
-        wall_time: seconds spent simulating.
-    """
-
-    name: str
-    results: dict
-    duration: float
-    full_duration: float
-    wall_time: float = 0.0
-
-    @property
-    def shortened(self) -> bool:
-        """Whether the runs are shorter than the scenario."""
-        return self.duration < self.full_duration - 1e-9
-
-    @property
-    def scenario(self) -> dict:
-        """``info.scenario`` of the runs (they share it)."""
-        return next(iter(self.results.values())).info.scenario or {}
-
-    @property
-    def title(self) -> str:
-        """The scenario's one-line description."""
-        return self.scenario.get("title", self.name)
-
-    @property
-    def windows(self) -> dict:
-        """The metric windows ``{label: (t0, t1)}`` [s] (none without a payload in the run)."""
-        return {k: tuple(w) for k, w in self.scenario.get("windows", {}).items()}
-
-    @property
-    def payload_time(self) -> float | None:
-        """When the payload is picked up [s], or None when the run has none or ends before."""
-        sc = self.scenario
-        if sc.get("payload_mass", 0.0) > 0.0 and sc.get("payload_time", math.inf) < self.duration:
-            return float(sc["payload_time"])
-        return None
-
-    @property
-    def torque_limit(self):
-        """The per-joint torque limit [N m] (a list), or None."""
-        return self.scenario.get("torque_limit")
-
-
-def require_robots(names: Sequence[str] | None = None) -> None:
-    """Check that the robot scenarios ``names`` (default: all) can run here.
-
-    Raises:
-        ParameterError: an unknown scenario.
-        MissingDependency: MuJoCo or the robot descriptions are not installed (the message
-            names ``pip install 'tdcontrol[robots]'``).
-    """
-    from ..cases import scenarios
-    from ..plants import robots
-
-    names = scenarios.SCENARIOS if names is None else names
-    for robot in dict.fromkeys(scenarios.info(name).robot for name in names):
-        robots.load(robot)
-
-
-def run_robots(names: Sequence[str] | None = None,
-               controllers: Sequence[str] = ROBOT_CONTROLLERS, *,
-               duration: float | None = None, seed: int = 0,
-               progress: Progress | None = None, **overrides) -> tuple:
-    """Simulate robot scenarios with every controller (no files are written).
-
-    Args:
-        names: scenarios of :data:`tdcontrol.cases.scenarios.SCENARIOS` (default: all).
-        controllers: names of :data:`ROBOT_CONTROLLERS`.
-        duration: shortening override [s]: each scenario runs ``min(duration, its length)``.
-        seed: seed of the measurement noise.
-        progress: called as ``progress("robots", done, total, label)`` after each run.
-        **overrides: handed to :func:`tdcontrol.cases.scenarios.scenario_study`.
-
-    Returns:
-        A tuple of :class:`ScenarioSet`, in the order of ``names``.
-
-    Raises:
-        ParameterError: an unknown scenario or controller, or a bad override.
-        MissingDependency: MuJoCo or the robot descriptions are not installed.
-    """
-    from ..cases import scenarios
-
-    names = tuple(scenarios.SCENARIOS if names is None else names)
-    for name in names:
-        scenarios.info(name)
-    controllers, duration, seed = _check_selection(controllers, ROBOT_CONTROLLERS, duration,
-                                                   seed)
-    total = len(names) * len(controllers)
-    out = []
-    for i, name in enumerate(names):
-        full = scenarios.info(name).duration
-        dur = full if duration is None else min(duration, full)
-        done = i * len(controllers)
-
-        def step(_phase, k, _total, controller, done=done, name=name):
-            if progress is not None:
-                progress("robots", done + k, total, f"{name} {controller}")
-
-        start = time.perf_counter()
-        results = scenarios.scenario_study(name, controllers, progress=step, duration=dur,
-                                           seed=seed, **overrides)
-        out.append(ScenarioSet(name=name, results=results, duration=dur, full_duration=full,
-                               wall_time=time.perf_counter() - start))
-    return tuple(out)
-
-
-def scenario_document(scenario_set: ScenarioSet, *, settings: Mapping | None = None) -> dict:
-    """The ``metrics.json`` document of a scenario set
-    (:func:`tdcontrol.studies.documents.scenario_document`) with ``settings["shortened"]`` and
-    ``settings["full_duration"]`` [s] added, and any ``settings`` given here."""
-    from ..cases import scenarios
-
-    extra = {"shortened": scenario_set.shortened, "full_duration": scenario_set.full_duration,
-             **(settings or {})}
-    return documents.scenario_document(scenario_set.results, scenario_set.name,
-                                       roles=scenarios.ROLES, settings=extra)
-
-
-def scenario_zoom_windows(scenario_set: ScenarioSet) -> dict:
-    """The windows of the zoom figure ``{label: (t0, t1)}`` [s]: ``"before payload"``, the
-    payload pick-up (``PAYLOAD_ZOOM`` around it) and ``"after payload"``; none without a
-    payload in the run."""
-    tp = scenario_set.payload_time
-    if tp is None:
-        return {}
-    wins = scenario_set.windows
-    out = {}
-    if "before payload" in wins:
-        out["before payload"] = wins["before payload"]
-    lo = max(0.0, tp - PAYLOAD_ZOOM[0])
-    hi = min(scenario_set.duration, tp + PAYLOAD_ZOOM[1])
-    if hi > lo:
-        out["at the payload"] = (lo, hi)
-    if "after payload" in wins:
-        out["after payload"] = wins["after payload"]
-    return out
-
-
-
-
-def write_scenario_set(scenario_set: ScenarioSet, directory, *,
-                       formats: Sequence[str] = ("png",),
-                       figure_controllers: Sequence[str] | None = FIGURE_CONTROLLERS,
-                       settings: Mapping | None = None, key: str | None = None,
-                       title: str | None = None) -> dict:
-    """Write one scenario set: figures, ``metrics.json``, ``metrics.csv``, ``results/*.npz``.
-
-    Args:
-        scenario_set: the runs.
-        directory: where to write (created).
-        formats: figure formats (``png``, ``pdf``, ``svg``).
-        figure_controllers: the controllers to draw (None, or none of them run: all).
-        settings: extra entries of ``metrics.json``'s settings.
-        key: file name prefix of the figures (default: the scenario's name).
-        title: figure title (default: the scenario's title).
-
-    Returns:
-        As :func:`write_run_set`.
-    """
-    from .. import plotting
-
-    ss = scenario_set
-    over_title = title or ss.title
-    zoom_title = f"{title or ss.title}: tracking errors around the payload"
-    if ss.shortened:
-        over_title += f" [shortened to {ss.duration:g} s of {ss.full_duration:g} s]"
-        zoom_title += f" [shortened to {ss.duration:g} s of {ss.full_duration:g} s]"
-    tp = ss.payload_time
-    events = {"payload picked up": tp} if tp is not None else None
-    return _write_set(
-        Path(directory), lambda: scenario_document(ss, settings=settings), ss.results,
-        key=key or ss.name, formats=formats, figure_controllers=figure_controllers,
-        titles=(over_title, zoom_title),
-        draw_overview=lambda drawn, text: plotting.joint_overview_figure(
-            drawn, title=text, torque_limit=ss.torque_limit, events=events),
-        zoom_windows=scenario_zoom_windows(ss),
-        draw_zoom=lambda drawn, wins, text: plotting.joint_zoom_figure(
-            drawn, wins, title=text, events=events))
-
-
-def _relative(path, out: Path) -> str:
-    path = Path(path)
-    try:
-        return path.relative_to(out).as_posix()
-    except ValueError:
-        return path.as_posix()
-
-
-def report_entry(item, paths: Mapping, out) -> dict:
-    """What the report shows of one written set (a :class:`RunSet` or :class:`ScenarioSet`):
-    its metrics document, its figures (path relative to ``out`` and PNG bytes) and the peak
-    torques."""
-    figures = {}
-    for kind, files in paths.get("figures", {}).items():
-        files = list(files)
-        shown = next((f for f in files if Path(f).suffix == ".png"), files[0])
-        figures[kind] = {"path": _relative(shown, Path(out)),
-                         "png": paths.get("png", {}).get(kind)}
-    entry = {"title": item.title, "shortened": item.shortened, "duration": item.duration,
-             "full_duration": item.full_duration, "document": paths["document"],
-             "figures": figures, "peaks": documents.peak_torques(item.results)}
-    if isinstance(item, ScenarioSet):
-        entry.update(key=item.name, name=item.name, wall_time=item.wall_time,
-                     torque_limit=item.torque_limit)
-    else:
-        entry.update(key=item.key, case=item.case, windows=[list(w) for w in item.windows],
-                     charts=documents.chart_series(item.results))
-    return entry
-
-
-def report_document(study: Study, written: Mapping, out) -> dict:
-    """Everything the report of ``study`` shows, as plain data
-    (:func:`tdcontrol.studies.report.render` renders it): the claims, the set-up and one
-    :func:`report_entry` per written set."""
-    sets = list(study.sets) + ([study.baseline] if study.baseline is not None else [])
-    first = next(iter(sets[0].results.values()))
-    tdc = next((rs.results["tdc"].settings["controller"] for rs in sets if "tdc" in rs.results),
-               None)
-    return {
-        "version": __version__, "wall_time": study.wall_time, "duration": study.duration,
-        "seed": study.seed, "claims": study.claims, "thresholds": dict(THRESHOLDS),
-        "paper_controllers": PAPER_CONTROLLERS, "roles": dict(ROLES),
-        "setup": {"dt": first.settings["dt"], "substeps": first.settings["substeps"],
-                  "tdc": tdc},
-        "sets": [report_entry(rs, written["sets"][rs.key], out) for rs in study.sets],
-        "robots": [report_entry(ss, written["robots"][ss.name], out) for ss in study.robots],
-        "task_robots": [_task_entry(ts, written["task_robots"][ts.name], out)
-                        for ts in study.task_robots],
-    }
-
-
-def _task_entry(task_set, paths: Mapping, out) -> dict:
-    """The report entry of a written task-space scenario set: its document and figure."""
-    figs = [f for f in paths["figures"] if Path(f).suffix == ".png"] or list(paths["figures"])
-    figure = None if not figs else {"path": _relative(figs[0], Path(out)), "png": paths["png"]}
-    return {"name": task_set.name, "document": paths["document"], "figure": figure}
 
 
 def _write_item(item, out: Path, formats) -> dict:

@@ -376,7 +376,7 @@ class SweepSpec:
             raise _spec_error(f"SweepSpec.sweep.case must be one of 1, 2, 3, got {v.fmt(case)}",
                               "case")
         controller = v.check_choice("SweepSpec.sweep", "controller",
-                                    head.get("controller", "antsm"), paper.CONTROLLERS)
+                                    head.get("controller", "antsm"), paper.controller_names())
         chunk_size = v.check_int("SweepSpec.sweep", "chunk_size",
                                  head.get("chunk_size", DEFAULT_CHUNK_SIZE), lo=1)
 
