@@ -181,11 +181,9 @@ def controller_step(icfg, fcfg, gains, M_bar, state, q, dq, use_dq, ref, M_model
     Returns:
         ``STEP_OK``, ``STEP_BAD_MEASUREMENT`` (state untouched) or ``STEP_HELD``.
     """
-    n = q.shape[0]
     law = icfg[0]
     L = icfg[2]
     dt = fcfg[0]
-    alpha = fcfg[1]
 
     if not _is_finite_vec(q) or (use_dq and not _is_finite_vec(dq)):
         if icfg[3] == BAD_HOLD:
@@ -193,20 +191,32 @@ def controller_step(icfg, fcfg, gains, M_bar, state, q, dq, use_dq, ref, M_model
             return STEP_HELD
         return STEP_BAD_MEASUREMENT
 
-    first = state[ROW_META, 0] == 0.0
-    acc_row0 = ROW_HIST
-    tau_row0 = ROW_HIST + L
     # Scratch rows of ``work``, indexed in place (no views: a view costs an atomic
     # reference-count update on the hot path): 0 the bracket v, 1 the velocity estimate,
     # 2 the delayed acceleration, 3 the TDE.
+    _estimate(state, gains, M_bar, q, dq, use_dq, L, dt, fcfg[1], work)
+    _law(law, icfg[1] == SWITCH_SIGN, icfg[4], gains, state, q, ref, L, dt, out, work)
+    _torque(law, gains, M_bar, M_model, b_model, out, work)
+    _commit(state, q, L, out, work)
+    return STEP_OK
+
+
+@njit(cache=True, inline="always")
+def _estimate(state, gains, M_bar, q, dq, use_dq, L, dt, alpha, work):
+    """The estimates of eq. (4): the velocity (measured, or the backward difference of ``q``)
+    into ``work[1]``; the delayed acceleration ``ddq(k-1) = (dq(k) - dq(k-1)) / dt``,
+    optionally low-passed (coefficient ``alpha``), pushed into its history so that
+    ``ddq(k-L)`` is its last row, into ``work[2]``; the TDE
+    ``h_hat = tau(k-L) - M_bar ddq(k-L)`` into ``work[3]``."""
+    n = q.shape[0]
+    first = state[ROW_META, 0] == 0.0
+    acc_row0 = ROW_HIST
+    tau_row0 = ROW_HIST + L
     for i in range(n):
         if use_dq:
             work[1, i] = dq[i]
         else:
             work[1, i] = _difference(q[i], state[ROW_Q_PREV, i], gains[G_WRAP, i]) / dt
-
-    # Delayed acceleration, eq. (4): ddq(k-1) = (dq(k) - dq(k-1)) / dt, optionally low-passed,
-    # pushed into the history so that ddq(k-L) is its last row.
     for r in range(L - 1, 0, -1):
         for i in range(n):
             state[acc_row0 + r, i] = state[acc_row0 + r - 1, i]
@@ -217,16 +227,19 @@ def controller_step(icfg, fcfg, gains, M_bar, state, q, dq, use_dq, ref, M_model
         state[ROW_DDQ_FILT, i] = filt
         state[acc_row0, i] = filt
         work[2, i] = state[acc_row0 + L - 1, i]
-
-    # TDE, eq. (4): h_hat = tau(k-L) - M_bar ddq(k-L).
     for i in range(n):
         acc = 0.0
         for j in range(n):
             acc += M_bar[i, j] * work[2, j]
         work[3, i] = state[tau_row0 + L - 1, i] - acc
 
-    # The law (.laws), joint by joint: eq. (7), the bracket v, eq. (10).
-    sign_switch = icfg[1] == SWITCH_SIGN
+
+@njit(cache=True, inline="always")
+def _law(law, sign_switch, user_law, gains, state, q, ref, L, dt, out, work):
+    """The law (:mod:`.laws`), joint by joint: eq. (7), the bracket ``v`` into ``work[0]``,
+    ``s`` and ``K_hat`` into ``out``, and eq. (10) for the next sample; a user law (at address
+    ``user_law``) with its state rows after the histories."""
+    n = q.shape[0]
     sliding = LW.is_sliding(law)
     user_rows = (ROW_HIST + 2 * L) * n  # where a user law's own state starts
     for i in range(n):
@@ -246,7 +259,7 @@ def controller_step(icfg, fcfg, gains, M_bar, state, q, dq, use_dq, ref, M_model
             if law != LAW_NTSM:
                 sig_s_beta = sig(s, beta)
         if law == LAW_USER:
-            work[0, i] = LW.user_bracket(icfg[4], ref[2, i], e, de, dt, gains, state,
+            work[0, i] = LW.user_bracket(user_law, ref[2, i], e, de, dt, gains, state,
                                          user_rows, i, n)
         else:
             work[0, i] = LW.bracket(law, sign_switch, ref[2, i], e, de, s, N, sig_s_beta,
@@ -256,10 +269,15 @@ def controller_step(icfg, fcfg, gains, M_bar, state, q, dq, use_dq, ref, M_model
         out[1, i] = s
         out[3, i] = K_hat if law == LAW_ANTSM else np.nan
         if law == LAW_ANTSM:
-            # Used from the next sample on.
             state[ROW_K_HAT, i] = LW.adapt(K_hat, s, dt * gains[G_ETA, i], gains[G_DELTA, i],
                                            gains[G_KMIN, i], gains[G_KMAX, i])
 
+
+@njit(cache=True, inline="always")
+def _torque(law, gains, M_bar, M_model, b_model, out, work):
+    """``tau = M_bar v + h_hat`` (computed torque: ``M(q) v + b``), within the torque limit,
+    into ``out[0]``; ``h_hat`` into ``out[2]`` (NaN for computed torque)."""
+    n = out.shape[1]
     for i in range(n):
         acc = 0.0
         if law == LAW_COMPUTED_TORQUE:
@@ -274,6 +292,13 @@ def controller_step(icfg, fcfg, gains, M_bar, state, q, dq, use_dq, ref, M_model
             out[2, i] = work[3, i]
         out[0, i] = LW.clamp(tau, gains[G_TAU_MAX, i])
 
+
+@njit(cache=True, inline="always")
+def _commit(state, q, L, out, work):
+    """Keep what the next sample needs: the applied torque pushed into its history, the
+    measurement, the velocity estimate and this sample's outputs; one more sample counted."""
+    n = q.shape[0]
+    tau_row0 = ROW_HIST + L
     for r in range(L - 1, 0, -1):
         for i in range(n):
             state[tau_row0 + r, i] = state[tau_row0 + r - 1, i]
@@ -285,7 +310,6 @@ def controller_step(icfg, fcfg, gains, M_bar, state, q, dq, use_dq, ref, M_model
         state[ROW_S, i] = out[1, i]
         state[ROW_H_HAT, i] = out[2, i]
     state[ROW_META, 0] += 1.0
-    return STEP_OK
 
 
 def packed_layout(n, state_rows):

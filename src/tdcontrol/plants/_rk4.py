@@ -27,7 +27,7 @@ from __future__ import annotations
 
 from numba import njit
 
-__all__ = ["rk4_point", "rk4_combine", "rk4_substep"]
+__all__ = ["rk4_point", "rk4_combine", "rk4_substep", "rk4_sample2"]
 
 
 @njit(cache=True, inline="always")
@@ -62,3 +62,58 @@ def rk4_substep(accel, args, t, h, q, dq):
     a4 = accel(t + h, rk4_point(q, h, v3), v4, 2, args)
     sixth = h / 6.0
     return rk4_combine(q, sixth, dq, v2, v3, v4), rk4_combine(dq, sixth, a1, a2, a3, a4)
+
+
+@njit(cache=True, inline="always")
+def rk4_sample2(accel, actx, disturbance, dctx, t, h, substeps, x1, x2, v1, v2, u1, u2, a1_0,
+                a2_0):
+    """``substeps`` RK4 steps of ``h`` [s] from ``t`` [s] of a two-joint plant on scalars (the
+    torque ``u1``, ``u2`` [N m] held), the state in local variables: the fused loop's path for
+    the two-link arm, where each array argument would cost a reference-count update.
+
+    ``accel(actx, t, x1, x2, v1, v2, u1, u2, d1, d2) -> (ok, a1, a2)`` is the acceleration
+    under the disturbance ``disturbance(dctx, t, sub, j) -> (d1, d2)`` [N m] at stage ``j``
+    (0 the start, 1 the midpoint, evaluated once for its two stages, 2 the end) of substep
+    ``sub``; ``a1_0``, ``a2_0`` is the acceleration at ``t`` (the first stage). The arithmetic
+    of :func:`rk4_substep`, in its order.
+
+    Returns:
+        ``(ok, x1, x2, v1, v2)``; ``ok`` is False once a stage's solve failed (the substeps
+        stop there).
+    """
+    half = 0.5 * h
+    sixth = h / 6.0
+    ok = True
+    for sub in range(substeps):
+        ts = t + sub * h
+        if sub == 0:
+            a1 = a1_0
+            a2 = a2_0
+        else:
+            d1, d2 = disturbance(dctx, ts, sub, 0)
+            ok, a1, a2 = accel(actx, ts, x1, x2, v1, v2, u1, u2, d1, d2)
+        # Stage 2 at the midpoint, from k1 = (v, a).
+        d1, d2 = disturbance(dctx, ts + half, sub, 1)
+        w1 = rk4_point(v1, half, a1)
+        w2 = rk4_point(v2, half, a2)
+        ok2, b1, b2 = accel(actx, ts + half, rk4_point(x1, half, v1), rk4_point(x2, half, v2),
+                            w1, w2, u1, u2, d1, d2)
+        # Stage 3 at the midpoint, from k2 = (w, b).
+        y1 = rk4_point(v1, half, b1)
+        y2 = rk4_point(v2, half, b2)
+        ok3, c1, c2 = accel(actx, ts + half, rk4_point(x1, half, w1), rk4_point(x2, half, w2),
+                            y1, y2, u1, u2, d1, d2)
+        # Stage 4 at the end, from k3 = (y, c).
+        d1, d2 = disturbance(dctx, ts + h, sub, 2)
+        z1 = rk4_point(v1, h, c1)
+        z2 = rk4_point(v2, h, c2)
+        ok4, e1, e2 = accel(actx, ts + h, rk4_point(x1, h, y1), rk4_point(x2, h, y2), z1, z2,
+                            u1, u2, d1, d2)
+        x1 = rk4_combine(x1, sixth, v1, w1, y1, z1)
+        x2 = rk4_combine(x2, sixth, v2, w2, y2, z2)
+        v1 = rk4_combine(v1, sixth, a1, b1, c1, e1)
+        v2 = rk4_combine(v2, sixth, a2, b2, c2, e2)
+        ok = ok and ok2 and ok3 and ok4
+        if not ok:
+            break
+    return ok, x1, x2, v1, v2

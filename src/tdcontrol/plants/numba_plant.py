@@ -19,8 +19,9 @@ Python call. Written as ``@numba.njit`` functions of the state and a parameter v
     plant = NumbaPlant(2, mass_matrix, bias, p=[1.0, 0.8], friction=friction)
 
 ``simulate`` runs them inside the fused compiled loop, as the built-in two-link arm: the
-loop's body is compiled once more for this plant, with the plant kernel calls
-(``plants._kernels.plant_accel`` and its two helpers) bound to these functions. That costs
+loop's body is compiled once more for this plant (:mod:`tdcontrol.simulation._user_plant`),
+with the plant kernel calls (``plants._kernels.plant_accel`` and its two helpers) bound to
+these functions. That costs
 about 13 s of compilation on the first ``simulate`` of a set of functions (kept for the
 process, not cached on disk) and then takes about twice the built-in kernel's time per sample
 (the generic array path and the functions' own array allocations);
@@ -39,7 +40,6 @@ from numba import njit
 
 from .. import _validate as v
 from ..errors import ParameterError, ParameterTypeError
-from . import _kernels as PK
 from ._kernels import solve_spd
 from ._rk4 import rk4_substep
 from .base import Plant
@@ -49,8 +49,6 @@ __all__ = ["NumbaPlant", "KIND_USER"]
 _OWN = "NumbaPlant"
 #: The ``kind`` of a NumbaPlant's kernel (no built-in plant uses it).
 KIND_USER = -1
-# Fused loops compiled for a set of functions, by their identity (compiling takes seconds).
-_FUSED = {}
 
 
 def _zero_friction(n):
@@ -90,63 +88,6 @@ def _compile_rk4(mass_matrix, bias, friction):
         return q, dq
 
     return accel, advance
-
-
-def _fused_loop(mass_matrix, bias, friction):
-    """``run_loop`` of the fused loop with the plant kernel bound to these functions.
-
-    The loop's Python body (:func:`tdcontrol.simulation._loop.simulate_run`) is compiled again
-    with its module ``PK`` replaced by one whose ``plant_accel``, ``plant_terms`` and
-    ``plant_friction`` call the user's functions; everything else (the controller kernel,
-    the disturbance, the metrics) is the same code. One compilation per set of functions.
-    """
-    import types
-
-    from ..simulation._loop import run_loop, simulate_run
-
-    key = (id(mass_matrix), id(bias), id(friction))
-    if key in _FUSED:
-        return _FUSED[key][0]
-
-    @njit
-    def plant_terms(kind, p, t, q, dq, M, b):
-        Mq = mass_matrix(q, p)
-        bq = bias(q, dq, p)
-        for i in range(q.shape[0]):
-            b[i] = bq[i]
-            for j in range(q.shape[0]):
-                M[i, j] = Mq[i, j]
-
-    @njit
-    def plant_friction(kind, p, dq, out):
-        fr = friction(dq, p)
-        for i in range(dq.shape[0]):
-            out[i] = fr[i]
-
-    @njit
-    def plant_accel(kind, p, t, q, dq, tau, tau_d, M, b, out):
-        # As plants._kernels.plant_accel: friction into out, then the solve of eq. (1).
-        plant_terms(kind, p, t, q, dq, M, b)
-        plant_friction(kind, p, dq, out)
-        for i in range(q.shape[0]):
-            b[i] = tau[i] - tau_d[i] - b[i] - out[i]
-        return PK.solve_spd(M, b, out)
-
-    kernels = types.ModuleType("tdcontrol_user_plant_kernels")
-    # Everything else the loop names in PK (the two-link fast path's functions and constants,
-    # which a user kind never takes) is the built-in module's.
-    vars(kernels).update({k: v for k, v in vars(PK).items() if not k.startswith("__")})
-    kernels.plant_accel, kernels.plant_terms, kernels.plant_friction = (
-        plant_accel, plant_terms, plant_friction)
-    body = simulate_run.py_func
-    sim = njit(types.FunctionType(body.__code__, {**body.__globals__, "PK": kernels},
-                                  "simulate_run_user"))
-    outer = run_loop.py_func
-    loop = njit(types.FunctionType(outer.__code__, {**outer.__globals__, "simulate_run": sim},
-                                   "run_loop_user"))
-    # Keep the functions alive with the entry, so that their ids stay theirs.
-    _FUSED[key] = (loop, (mass_matrix, bias, friction))
-    return loop
 
 
 class NumbaPlant(Plant):
@@ -190,9 +131,10 @@ class NumbaPlant(Plant):
         return KIND_USER, self.p
 
     @property
-    def run_loop(self):
-        """The fused loop compiled for this plant's functions (compiled on first use)."""
-        return _fused_loop(*self._fns)
+    def dynamics(self) -> tuple:
+        """The compiled ``(mass_matrix, bias, friction)``: what the fused loop is compiled
+        for (:mod:`tdcontrol.simulation._user_plant`)."""
+        return self._fns
 
     @property
     def torque_limit(self):

@@ -47,6 +47,7 @@ from ..controllers import laws as LW
 from ..plants import _kernels as PK
 from ..plants._rk4 import rk4_combine, rk4_point
 from . import _loop as LP
+from . import _sampled as SP
 from . import _vecmath as VM
 
 #: Runs advanced together by one block: eight doubles fill one AVX-512 register, two AVX2 ones.
@@ -400,38 +401,9 @@ def _accumulate(S, nl, macc, wacc, k, t, dt, rq1, rq2, after_lo, wbounds):
             # The true lumped dynamics of eq. (3) at the instant the new torque acts.
             h_true = tau - (0.0 + mb1 * S[_at(_R_A01, lane)] + mb2 * S[_at(_R_A02, lane)])
             e = rq - S[_at(_R_X1 + i, lane)]
-            abs_e = abs(e)
-            at = i * LANES + lane  # + row * 2 * LANES
-            macc[LP.A_SUM_E2 * 2 * LANES + at] += e * e
-            m = macc[LP.A_MAX_E * 2 * LANES + at]
-            macc[LP.A_MAX_E * 2 * LANES + at] = abs_e if (abs_e > m or k == 0) else m
-            if k > 0:
-                e_prev = macc[LP.A_PREV_E * 2 * LANES + at]
-                macc[LP.A_IAE * 2 * LANES + at] += abs(e_prev) * period
-                macc[LP.A_ISE * 2 * LANES + at] += e_prev * e_prev * period
-                macc[LP.A_ITAE * 2 * LANES + at] += t_prev * abs(e_prev) * period
-                macc[LP.A_TV * 2 * LANES + at] += abs(tau - macc[LP.A_PREV_TAU * 2 * LANES + at])
-            macc[LP.A_PREV_E * 2 * LANES + at] = e
-            macc[LP.A_PREV_TAU * 2 * LANES + at] = tau
-            macc[LP.A_SUM_TAU2 * 2 * LANES + at] += tau * tau
-            tde_err = h_true - S[_at(_R_HHAT + i, lane)]
-            fin = np.isfinite(tde_err)
-            # Sums start at +0.0 and never become -0.0, so adding nothing is a select.
-            s_old = macc[LP.A_TDE_SUM * 2 * LANES + at]
-            macc[LP.A_TDE_SUM * 2 * LANES + at] = s_old + tde_err * tde_err if fin else s_old
-            c_old = macc[LP.A_TDE_COUNT * 2 * LANES + at]
-            macc[LP.A_TDE_COUNT * 2 * LANES + at] = c_old + 1.0 if fin else c_old
-            K_hat = S[_at(_R_KOUT + i, lane)]
-            fin = np.isfinite(K_hat)
-            s_old = macc[LP.A_K_SUM * 2 * LANES + at]
-            macc[LP.A_K_SUM * 2 * LANES + at] = s_old + K_hat if fin else s_old
-            c_old = macc[LP.A_K_COUNT * 2 * LANES + at]
-            macc[LP.A_K_COUNT * 2 * LANES + at] = c_old + 1.0 if fin else c_old
-            m = macc[LP.A_K_MAX * 2 * LANES + at]
-            macc[LP.A_K_MAX * 2 * LANES + at] = K_hat if (fin and K_hat > m) else m
-            if after:
-                macc[LP.A_AFTER_SUM * 2 * LANES + at] += e * e
-                macc[LP.A_AFTER_COUNT * 2 * LANES + at] += 1.0
+            SP.accumulate_sample(macc, i * LANES + lane, 2 * LANES, k, period, t_prev, after,
+                                 e, tau, h_true - S[_at(_R_HHAT + i, lane)],
+                                 S[_at(_R_KOUT + i, lane)])
         # The windows hold for every lane or none (one time grid): a loop of their own, so
         # that the loop above has no inner loop and stays packed.
         for w in range(wbounds.shape[0]):
@@ -468,12 +440,9 @@ def _run_block(nl, fast, runs, n_real, icfg, p_all, q0_all, dq0_all, fcfg_all, g
     L = icfg[2]
     n_samples = ref.shape[0]
     n_sines = d_amp.shape[1]
-    has_noise = noise_all.shape[1] > 0
     use_dq = vel_mode != LP.VEL_DIFFERENCE
     n_win = wbounds.shape[0]
     h = dt / substeps
-    half = 0.5 * h
-    sixth = h / 6.0
     after_lo = LP.SETTLE_TIME - 1e-9 * max(1.0, LP.SETTLE_TIME)
 
     S = np.zeros(_N_ROWS * LANES)
@@ -483,158 +452,28 @@ def _run_block(nl, fast, runs, n_real, icfg, p_all, q0_all, dq0_all, fcfg_all, g
     wacc = np.zeros(n_win * 2 * 2 * LANES)
     done = np.zeros(LANES, dtype=np.bool_)
     _load_block(S, runs, p_all, fcfg_all, gains_all, M_bar_all, d_amp, d_omega, d_phase)
-    for lane in range(nl):
-        r = runs[lane]
-        done[lane] = lane >= n_real  # padding lanes are never reported
-        for i in range(2):
-            S[_at(_R_X1 + i, lane)] = q0_all[r, i]
-            S[_at(_R_V1 + i, lane)] = dq0_all[r, i]
-            S[_at(_R_QCLEAN + i, lane)] = q0_all[r, i]
-            # Start-up (CK.reset_state): q(-1) = q(0) as measured, K_hat(0) = K0.
-            S[_at(_R_QPREV + i, lane)] = q0_all[r, i] + (noise_all[r, 0, i] if has_noise
-                                                         else 0.0)
-            S[_at(_R_KHAT + i, lane)] = gains_all[r, CK.G_K0, i]
-            macc[(LP.A_K_MAX * 2 + i) * LANES + lane] = -np.inf
+    _start_block(S, nl, runs, n_real, q0_all, dq0_all, noise_all, gains_all, macc, done)
     n_alive = n_real
     all_shared = True
     for lane in range(nl):
         all_shared = all_shared and S[_at(_R_DSH, lane)] != 0.0
+    out = (metrics_out, wmetrics_out, status_out, value_out, n_done_out)
 
     for k in range(n_samples):
         t = k * dt
         rq1, rq2 = ref[k, 0, 0], ref[k, 0, 1]
-        # The measurement (noise, velocity source), as the serial loop.
-        for lane in range(nl):
-            r = runs[lane]
-            for i in range(2):
-                x = S[_at(_R_X1 + i, lane)]
-                S[_at(_R_QM + i, lane)] = x + (noise_all[r, k, i] if has_noise else 0.0)
-                if vel_mode == LP.VEL_MEASURED:
-                    S[_at(_R_DQM + i, lane)] = S[_at(_R_V1 + i, lane)]
-                elif vel_mode == LP.VEL_CLEAN_DIFFERENCE:
-                    S[_at(_R_DQM + i, lane)] = (x - S[_at(_R_QCLEAN + i, lane)]) / dt
-                S[_at(_R_QCLEAN + i, lane)] = x
+        _measure(S, nl, runs, noise_all, k, vel_mode, dt)
         _controller(S, nl, acc_hist, tau_hist, law, sign_switch, L, use_dq, k == 0, rq1, rq2,
                     ref[k, 1, 0], ref[k, 1, 1], ref[k, 2, 0], ref[k, 2, 1])
-        # ddq at t_k under the new torque: the first RK4 slope and the logged h.
-        for lane in range(nl):
-            S[_at(_R_PX1, lane)] = S[_at(_R_X1, lane)]
-            S[_at(_R_PX2, lane)] = S[_at(_R_X2, lane)]
-            S[_at(_R_PV1, lane)] = S[_at(_R_V1, lane)]
-            S[_at(_R_PV2, lane)] = S[_at(_R_V2, lane)]
-        _disturbance(S, nl, t, n_sines, all_shared, fast)
-        _accel(S, nl, t, fast)
-        for lane in range(nl):
-            S[_at(_R_A01, lane)] = S[_at(_R_ACC1, lane)]
-            S[_at(_R_A02, lane)] = S[_at(_R_ACC2, lane)]
-            S[_at(_R_OK0, lane)] = S[_at(_R_OK, lane)]
+        _start_accel(S, nl, t, n_sines, all_shared, fast)
         _accumulate(S, nl, macc, wacc, k, t, dt, rq1, rq2, after_lo, wbounds)
-
-        # The serial loop's checks before integrating: torque bound, then the solve at t_k.
-        for lane in range(n_real):
-            if done[lane]:
-                continue
-            code, joint, value = LP.OK, -1, 0.0
-            for i in range(2):
-                tau = S[_at(_R_TAU + i, lane)]
-                if not np.isfinite(tau) or abs(tau) > bounds[2]:
-                    code, joint, value = LP.TORQUE_BOUND, i, tau
-                    break
-            if code == LP.OK and S[_at(_R_OK0, lane)] == 0.0:
-                code = LP.SINGULAR_MASS
-            if code != LP.OK:
-                _stop_lane(S, runs, lane, done, code, k, joint, value, k + 1, macc, wacc, dt,
-                           q0_all, dq0_all, metrics_out, wmetrics_out, status_out, value_out,
-                           n_done_out)
-                n_alive -= 1
+        n_alive -= _check_before(S, runs, n_real, done, k, bounds, macc, wacc, dt, q0_all,
+                                 dq0_all, out)
         if n_alive == 0 or k == n_samples - 1:
             break
-
-        # RK4 over the sample, the torque held; a lane whose solve fails stops after that
-        # substep (the serial loop's break), so it is frozen by a select.
-        for lane in range(nl):
-            S[_at(_R_LIVE, lane)] = 0.0 if done[lane] else 1.0
-        for sub in range(substeps):
-            ts = t + sub * h
-            for lane in range(nl):
-                S[_at(_R_OKSUB, lane)] = 1.0
-                S[_at(_R_KV, lane)] = S[_at(_R_V1, lane)]
-                S[_at(_R_KV + 1, lane)] = S[_at(_R_V2, lane)]
-            for j in range(4):
-                # Stage 1 at ts (the acceleration at t_k for the first substep), 2 and 3 at the
-                # midpoint (one disturbance for both), 4 at the end; one inlined copy of the
-                # dynamics for all four keeps the compiled code small.
-                if j == 0:
-                    if sub == 0:
-                        for lane in range(nl):
-                            S[_at(_R_KA, lane)] = S[_at(_R_A01, lane)]
-                            S[_at(_R_KA + 1, lane)] = S[_at(_R_A02, lane)]
-                        continue
-                    tt = ts
-                    for lane in range(nl):
-                        S[_at(_R_PX1, lane)] = S[_at(_R_X1, lane)]
-                        S[_at(_R_PX2, lane)] = S[_at(_R_X2, lane)]
-                        S[_at(_R_PV1, lane)] = S[_at(_R_V1, lane)]
-                        S[_at(_R_PV2, lane)] = S[_at(_R_V2, lane)]
-                else:
-                    tt = ts + h if j == 3 else ts + half
-                    _stage(S, nl, _R_KV + 2 * (j - 1), _R_KA + 2 * (j - 1),
-                           h if j == 3 else half)
-                if j != 2:
-                    _disturbance(S, nl, tt, n_sines, all_shared, fast)
-                _accel(S, nl, tt, fast)
-                _keep_stage(S, nl, j)
-            n_live = 0.0
-            for lane in range(nl):
-                live = S[_at(_R_LIVE, lane)] != 0.0
-                for i in range(2):
-                    x = S[_at(_R_X1 + i, lane)]
-                    v = S[_at(_R_V1 + i, lane)]
-                    x_new = rk4_combine(x, sixth, S[_at(_R_KV + i, lane)],
-                                        S[_at(_R_KV + 2 + i, lane)], S[_at(_R_KV + 4 + i, lane)],
-                                        S[_at(_R_KV + 6 + i, lane)])
-                    v_new = rk4_combine(v, sixth, S[_at(_R_KA + i, lane)],
-                                        S[_at(_R_KA + 2 + i, lane)], S[_at(_R_KA + 4 + i, lane)],
-                                        S[_at(_R_KA + 6 + i, lane)])
-                    S[_at(_R_X1 + i, lane)] = x_new if live else x
-                    S[_at(_R_V1 + i, lane)] = v_new if live else v
-                still = live and S[_at(_R_OKSUB, lane)] != 0.0
-                S[_at(_R_LIVE, lane)] = 1.0 if still else 0.0
-                n_live += S[_at(_R_LIVE, lane)]
-            if n_live == 0.0:
-                break
-
-        # The serial loop's checks after integrating, in its order.
-        for lane in range(n_real):
-            if done[lane]:
-                continue
-            x1, x2 = S[_at(_R_X1, lane)], S[_at(_R_X2, lane)]
-            v1, v2 = S[_at(_R_V1, lane)], S[_at(_R_V2, lane)]
-            finite = np.isfinite(x1) and np.isfinite(x2) and np.isfinite(v1) and np.isfinite(v2)
-            code, joint, value = LP.OK, -1, 0.0
-            if S[_at(_R_LIVE, lane)] == 0.0 and finite:
-                code = LP.SINGULAR_MASS
-            elif not finite:
-                code = LP.NONFINITE_STATE
-                joint = 0 if not (np.isfinite(x1) and np.isfinite(v1)) else 1
-                x = x1 if joint == 0 else x2
-                v = v1 if joint == 0 else v2
-                value = x if not np.isfinite(x) else v
-            else:
-                for i, x in enumerate((x1, x2)):
-                    if abs(x) > bounds[0]:
-                        code, joint, value = LP.POSITION_BOUND, i, x
-                        break
-                if code == LP.OK:
-                    for i, v in enumerate((v1, v2)):
-                        if abs(v) > bounds[1]:
-                            code, joint, value = LP.VELOCITY_BOUND, i, v
-                            break
-            if code != LP.OK:
-                _stop_lane(S, runs, lane, done, code, k + 1, joint, value, k + 1, macc, wacc,
-                           dt, q0_all, dq0_all, metrics_out, wmetrics_out, status_out,
-                           value_out, n_done_out)
-                n_alive -= 1
+        _integrate(S, nl, done, t, h, substeps, n_sines, all_shared, fast)
+        n_alive -= _check_after(S, runs, n_real, done, k, bounds, macc, wacc, dt, q0_all,
+                                dq0_all, out)
         if n_alive == 0:
             break
 
@@ -647,6 +486,182 @@ def _run_block(nl, fast, runs, n_real, icfg, p_all, q0_all, dq0_all, fcfg_all, g
             status_out[r, 2] = -1
             value_out[r] = 0.0
             n_done_out[r] = n_samples
+
+
+@njit(cache=True, inline="always")
+def _start_block(S, nl, runs, n_real, q0_all, dq0_all, noise_all, gains_all, macc, done):
+    """Each lane's initial state, the controller's start-up (``CK.reset_state``:
+    ``q(-1) = q(0)`` as measured, ``K_hat(0) = K0``) and its accumulators."""
+    has_noise = noise_all.shape[1] > 0
+    for lane in range(nl):
+        r = runs[lane]
+        done[lane] = lane >= n_real  # padding lanes are never reported
+        for i in range(2):
+            S[_at(_R_X1 + i, lane)] = q0_all[r, i]
+            S[_at(_R_V1 + i, lane)] = dq0_all[r, i]
+            S[_at(_R_QCLEAN + i, lane)] = q0_all[r, i]
+            S[_at(_R_QPREV + i, lane)] = q0_all[r, i] + (noise_all[r, 0, i] if has_noise
+                                                         else 0.0)
+            S[_at(_R_KHAT + i, lane)] = gains_all[r, CK.G_K0, i]
+            macc[(LP.A_K_MAX * 2 + i) * LANES + lane] = -np.inf
+
+
+@njit(cache=True, inline="always")
+def _measure(S, nl, runs, noise_all, k, vel_mode, dt):
+    """The measurement of sample ``k`` (noise, velocity source), as ``_sampled.measure``."""
+    has_noise = noise_all.shape[1] > 0
+    for lane in range(nl):
+        r = runs[lane]
+        for i in range(2):
+            x = S[_at(_R_X1 + i, lane)]
+            S[_at(_R_QM + i, lane)] = x + (noise_all[r, k, i] if has_noise else 0.0)
+            if vel_mode == LP.VEL_MEASURED:
+                S[_at(_R_DQM + i, lane)] = S[_at(_R_V1 + i, lane)]
+            elif vel_mode == LP.VEL_CLEAN_DIFFERENCE:
+                S[_at(_R_DQM + i, lane)] = (x - S[_at(_R_QCLEAN + i, lane)]) / dt
+            S[_at(_R_QCLEAN + i, lane)] = x
+
+
+@njit(cache=True, inline="always")
+def _copy_state_to_stage(S, nl):
+    """The stage input is the state itself (rows PX, PV)."""
+    for lane in range(nl):
+        S[_at(_R_PX1, lane)] = S[_at(_R_X1, lane)]
+        S[_at(_R_PX2, lane)] = S[_at(_R_X2, lane)]
+        S[_at(_R_PV1, lane)] = S[_at(_R_V1, lane)]
+        S[_at(_R_PV2, lane)] = S[_at(_R_V2, lane)]
+
+
+@njit(cache=True, inline="always")
+def _start_accel(S, nl, t, n_sines, all_shared, fast):
+    """``ddq`` at ``t_k`` under the new torque (rows A01, A02 and its solve's success OK0): the
+    first RK4 slope and the logged ``h``."""
+    _copy_state_to_stage(S, nl)
+    _disturbance(S, nl, t, n_sines, all_shared, fast)
+    _accel(S, nl, t, fast)
+    for lane in range(nl):
+        S[_at(_R_A01, lane)] = S[_at(_R_ACC1, lane)]
+        S[_at(_R_A02, lane)] = S[_at(_R_ACC2, lane)]
+        S[_at(_R_OK0, lane)] = S[_at(_R_OK, lane)]
+
+
+@njit(cache=True, inline="always")
+def _check_before(S, runs, n_real, done, k, bounds, macc, wacc, dt, q0_all, dq0_all, out):
+    """The serial loop's checks before integrating, in its order: the torque bound, then the
+    solve at ``t_k``. Stops the lanes that fail; returns how many."""
+    stopped = 0
+    for lane in range(n_real):
+        if done[lane]:
+            continue
+        code, joint, value = LP.OK, -1, 0.0
+        for i in range(2):
+            tau = S[_at(_R_TAU + i, lane)]
+            if not np.isfinite(tau) or abs(tau) > bounds[2]:
+                code, joint, value = LP.TORQUE_BOUND, i, tau
+                break
+        if code == LP.OK and S[_at(_R_OK0, lane)] == 0.0:
+            code = LP.SINGULAR_MASS
+        if code != LP.OK:
+            _stop_lane(S, runs, lane, done, code, k, joint, value, k + 1, macc, wacc, dt,
+                       q0_all, dq0_all, *out)
+            stopped += 1
+    return stopped
+
+
+@njit(cache=True, inline="always")
+def _integrate(S, nl, done, t, h, substeps, n_sines, all_shared, fast):
+    """RK4 over the sample (:mod:`tdcontrol.plants._rk4`), the torque held; a lane whose solve
+    fails stops after that substep (the serial loop's break), so it is frozen by a select."""
+    half = 0.5 * h
+    sixth = h / 6.0
+    for lane in range(nl):
+        S[_at(_R_LIVE, lane)] = 0.0 if done[lane] else 1.0
+    for sub in range(substeps):
+        ts = t + sub * h
+        for lane in range(nl):
+            S[_at(_R_OKSUB, lane)] = 1.0
+            S[_at(_R_KV, lane)] = S[_at(_R_V1, lane)]
+            S[_at(_R_KV + 1, lane)] = S[_at(_R_V2, lane)]
+        for j in range(4):
+            # Stage 1 at ts (the acceleration at t_k for the first substep), 2 and 3 at the
+            # midpoint (one disturbance for both), 4 at the end; one inlined copy of the
+            # dynamics for all four keeps the compiled code small.
+            if j == 0:
+                if sub == 0:
+                    for lane in range(nl):
+                        S[_at(_R_KA, lane)] = S[_at(_R_A01, lane)]
+                        S[_at(_R_KA + 1, lane)] = S[_at(_R_A02, lane)]
+                    continue
+                tt = ts
+                _copy_state_to_stage(S, nl)
+            else:
+                tt = ts + h if j == 3 else ts + half
+                _stage(S, nl, _R_KV + 2 * (j - 1), _R_KA + 2 * (j - 1), h if j == 3 else half)
+            if j != 2:
+                _disturbance(S, nl, tt, n_sines, all_shared, fast)
+            _accel(S, nl, tt, fast)
+            _keep_stage(S, nl, j)
+        if _combine_stages(S, nl, sixth) == 0.0:
+            break
+
+
+@njit(cache=True, inline="always")
+def _combine_stages(S, nl, sixth):
+    """The substep's RK4 result into the state of the lanes still live; returns how many
+    remain live (a lane whose stages did not all solve stops)."""
+    n_live = 0.0
+    for lane in range(nl):
+        live = S[_at(_R_LIVE, lane)] != 0.0
+        for i in range(2):
+            x = S[_at(_R_X1 + i, lane)]
+            v = S[_at(_R_V1 + i, lane)]
+            x_new = rk4_combine(x, sixth, S[_at(_R_KV + i, lane)], S[_at(_R_KV + 2 + i, lane)],
+                                S[_at(_R_KV + 4 + i, lane)], S[_at(_R_KV + 6 + i, lane)])
+            v_new = rk4_combine(v, sixth, S[_at(_R_KA + i, lane)], S[_at(_R_KA + 2 + i, lane)],
+                                S[_at(_R_KA + 4 + i, lane)], S[_at(_R_KA + 6 + i, lane)])
+            S[_at(_R_X1 + i, lane)] = x_new if live else x
+            S[_at(_R_V1 + i, lane)] = v_new if live else v
+        still = live and S[_at(_R_OKSUB, lane)] != 0.0
+        S[_at(_R_LIVE, lane)] = 1.0 if still else 0.0
+        n_live += S[_at(_R_LIVE, lane)]
+    return n_live
+
+
+@njit(cache=True, inline="always")
+def _check_after(S, runs, n_real, done, k, bounds, macc, wacc, dt, q0_all, dq0_all, out):
+    """The serial loop's checks after integrating, in its order (``_loop`` and
+    ``_sampled.check_state``). Stops the lanes that fail; returns how many."""
+    stopped = 0
+    for lane in range(n_real):
+        if done[lane]:
+            continue
+        x1, x2 = S[_at(_R_X1, lane)], S[_at(_R_X2, lane)]
+        v1, v2 = S[_at(_R_V1, lane)], S[_at(_R_V2, lane)]
+        finite = np.isfinite(x1) and np.isfinite(x2) and np.isfinite(v1) and np.isfinite(v2)
+        code, joint, value = LP.OK, -1, 0.0
+        if S[_at(_R_LIVE, lane)] == 0.0 and finite:
+            code = LP.SINGULAR_MASS
+        elif not finite:
+            code = LP.NONFINITE_STATE
+            joint = 0 if not (np.isfinite(x1) and np.isfinite(v1)) else 1
+            x = x1 if joint == 0 else x2
+            v = v1 if joint == 0 else v2
+            value = x if not np.isfinite(x) else v
+        else:
+            for i, x in enumerate((x1, x2)):
+                if abs(x) > bounds[0]:
+                    code, joint, value = LP.POSITION_BOUND, i, x
+                    break
+            if code == LP.OK:
+                for i, v in enumerate((v1, v2)):
+                    if abs(v) > bounds[1]:
+                        code, joint, value = LP.VELOCITY_BOUND, i, v
+                        break
+        if code != LP.OK:
+            _stop_lane(S, runs, lane, done, code, k + 1, joint, value, k + 1, macc, wacc, dt,
+                       q0_all, dq0_all, *out)
+            stopped += 1
+    return stopped
 
 
 @njit(cache=True)

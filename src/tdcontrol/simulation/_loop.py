@@ -33,7 +33,8 @@ from numba import njit
 from ..controllers import _kernels as CK
 from ..metrics import METRICS as METRIC_TABLE
 from ..plants import _kernels as PK
-from ..plants._rk4 import rk4_combine, rk4_point
+from ..plants._rk4 import rk4_combine, rk4_point, rk4_sample2
+from . import _sampled as SP
 from .status import RunStatus
 
 # Status codes written to status[0] (.status.RunStatus, as plain integers for numba).
@@ -45,37 +46,41 @@ TORQUE_BOUND = int(RunStatus.TORQUE_BOUND)
 SINGULAR_MASS = int(RunStatus.SINGULAR_MASS)
 BAD_MEASUREMENT = int(RunStatus.BAD_MEASUREMENT)
 
-# Where the controller's velocity comes from.
-VEL_DIFFERENCE = 0  # backward differences of the (noisy) measured position
-VEL_MEASURED = 1  # a velocity sensor (the true velocity)
-VEL_CLEAN_DIFFERENCE = 2  # backward differences of the clean position (noise variant A)
+# The sampled-data plumbing's constants (._sampled), re-exported: the loop's layout.
+from ._sampled import (  # noqa: E402, F401
+    A_AFTER_COUNT,
+    A_AFTER_SUM,
+    A_IAE,
+    A_ISE,
+    A_ITAE,
+    A_K_COUNT,
+    A_K_MAX,
+    A_K_SUM,
+    A_MAX_E,
+    A_PREV_E,
+    A_PREV_TAU,
+    A_SUM_E2,
+    A_SUM_TAU2,
+    A_TDE_COUNT,
+    A_TDE_SUM,
+    A_TV,
+    LOG_DQ,
+    LOG_H,
+    LOG_H_HAT,
+    LOG_K_HAT,
+    LOG_Q,
+    LOG_S,
+    LOG_TAU,
+    N_ACC,
+    N_LOG,
+    VEL_CLEAN_DIFFERENCE,
+    VEL_DIFFERENCE,
+    VEL_MEASURED,
+)
 
 #: Largest measurement or actuation delay of a simulation [samples] (a delay line of this many
 #: samples per joint is allocated for each).
 MAX_DELAY_SAMPLES = 1000
-
-# Rows of the logging array ``log`` (shape (7, N+1, n)).
-LOG_Q, LOG_DQ, LOG_TAU, LOG_H, LOG_H_HAT, LOG_K_HAT, LOG_S = 0, 1, 2, 3, 4, 5, 6
-N_LOG = 7
-
-# Rows of the metric accumulators ``macc`` (shape (N_ACC, n)), updated every sample.
-A_SUM_E2 = 0  # sum of e^2
-A_MAX_E = 1  # max |e|
-A_IAE = 2  # sum |e_k| dt_k, dt_k = t[k+1] - t[k] (the last sample reuses the period before)
-A_ISE = 3  # sum e_k^2 dt_k
-A_ITAE = 4  # sum t_k |e_k| dt_k
-A_SUM_TAU2 = 5  # sum tau^2
-A_TV = 6  # sum |tau_k - tau_{k-1}|
-A_TDE_SUM = 7  # sum (h - h_hat)^2 over the samples where both are finite
-A_TDE_COUNT = 8
-A_K_SUM = 9  # sum K_hat over the samples where it is finite
-A_K_COUNT = 10
-A_K_MAX = 11
-A_AFTER_SUM = 12  # sum e^2 over t >= SETTLE_TIME
-A_AFTER_COUNT = 13
-A_PREV_E = 14  # e of the previous sample: its period is known one sample later
-A_PREV_TAU = 15
-N_ACC = 16
 
 # Rows of the finished metrics (shape (N_METRICS, n)): the metric table's keys, in its order.
 METRICS = tuple(METRIC_TABLE)
@@ -150,37 +155,38 @@ def _all_finite(q, dq):
     return True
 
 
-@njit(cache=True)
-def _first_violation(x, bound):
-    """Index of the first entry that is non-finite or exceeds ``bound`` in magnitude, or -1."""
-    for i in range(x.shape[0]):
-        if not np.isfinite(x[i]) or abs(x[i]) > bound:
-            return i
-    return -1
+#: The divergence check of one array (the stepping loop's, from Python).
+_first_violation = SP.first_violation
+
+
+@njit(cache=True, inline="always")
+def _table_accel(p, t, x1, x2, v1, v2, u1, u2, d1, d2):
+    """The two-link arm's acceleration from its parameter vector ``p`` (rk4_sample2's
+    ``accel``)."""
+    return PK.two_link_accel(p, t, x1, x2, v1, v2, u1, u2, d1, d2)
+
+
+@njit(cache=True, inline="always")
+def _table_disturbance(dctx, t, sub, j):
+    """``tau_d`` of two joints at stage ``j`` of substep ``sub`` of sample ``k``: one sinusoid
+    row on scalars (the paper's, no arrays per stage), or :func:`disturbance2` with the
+    table's stage index ``2 (k substeps + sub) + j``."""
+    (k, substeps, one_sine, sa1, sw1, sp1, sa2, sw2, sp2, shared, d_amp, d_omega, d_phase,
+     d_step_t, d_step_v, d_table) = dctx
+    if one_sine:
+        return _one_sine2(t, sa1, sw1, sp1, sa2, sw2, sp2, shared)
+    return disturbance2(t, 2 * (k * substeps + sub) + j, d_amp, d_omega, d_phase, d_step_t,
+                        d_step_v, d_table)
 
 
 @njit(cache=True)
 def _rk4_sample_two_link(p, t, h, substeps, q, dq, tau, ddq0, k, d_amp, d_omega, d_phase,
                          d_step_t, d_step_v, d_table):
-    """Hold ``tau`` over one sample: ``substeps`` RK4 steps of the two-link arm from ``t``,
-    updating ``q``, ``dq`` in place; ``ddq0`` is the acceleration at ``t`` (the first stage).
-
-    The state lives in local variables; the arithmetic is that of the generic path in
-    :func:`simulate_run`, operation for operation. Returns False if the mass matrix stopped
-    being positive definite.
-    """
-    x1 = q[0]
-    x2 = q[1]
-    v1 = dq[0]
-    v2 = dq[1]
-    u1 = tau[0]
-    u2 = tau[1]
-    half = 0.5 * h
-    sixth = h / 6.0
-    ok = True
-    # The paper's disturbance (one sinusoid row, no steps, no table) as scalars: the stage
-    # evaluations then take no arrays (each array argument of a call that is not inlined costs
-    # a reference-count update).
+    """Hold ``tau`` over one sample: ``substeps`` RK4 steps of the two-link arm from ``t``
+    (:func:`~tdcontrol.plants._rk4.rk4_sample2`), updating ``q``, ``dq`` in place; ``ddq0`` is
+    the acceleration at ``t`` (the first stage). Returns False if the mass matrix stopped
+    being positive definite."""
+    # The paper's disturbance (one sinusoid row, no steps, no table) as scalars.
     one_sine = d_amp.shape[0] == 1 and d_step_t.shape[0] == 0 and d_table.shape[0] == 0
     sa1 = sw1 = sp1 = sa2 = sw2 = sp2 = 0.0
     shared = False
@@ -188,55 +194,11 @@ def _rk4_sample_two_link(p, t, h, substeps, q, dq, tau, ddq0, k, d_amp, d_omega,
         sa1, sw1, sp1 = d_amp[0, 0], d_omega[0, 0], d_phase[0, 0]
         sa2, sw2, sp2 = d_amp[0, 1], d_omega[0, 1], d_phase[0, 1]
         shared = not (sw2 != sw1 or sp2 != sp1)
-    for sub in range(substeps):
-        ts = t + sub * h
-        stage = 2 * (k * substeps + sub)
-        if sub == 0:
-            a1 = ddq0[0]
-            a2 = ddq0[1]
-        else:
-            if one_sine:
-                d1, d2 = _one_sine2(ts, sa1, sw1, sp1, sa2, sw2, sp2, shared)
-            else:
-                d1, d2 = disturbance2(ts, stage, d_amp, d_omega, d_phase, d_step_t, d_step_v,
-                                      d_table)
-            ok, a1, a2 = PK.two_link_accel(p, ts, x1, x2, v1, v2, u1, u2, d1, d2)
-        # Stage 2 at the midpoint, from k1 = (v, a).
-        if one_sine:
-            d1, d2 = _one_sine2(ts + half, sa1, sw1, sp1, sa2, sw2, sp2, shared)
-        else:
-            d1, d2 = disturbance2(ts + half, stage + 1, d_amp, d_omega, d_phase, d_step_t,
-                                  d_step_v, d_table)
-        w1 = rk4_point(v1, half, a1)
-        w2 = rk4_point(v2, half, a2)
-        ok2, b1, b2 = PK.two_link_accel(p, ts + half, rk4_point(x1, half, v1),
-                                        rk4_point(x2, half, v2), w1, w2, u1, u2, d1, d2)
-        # Stage 3 at the midpoint, from k2 = (w, b).
-        y1 = rk4_point(v1, half, b1)
-        y2 = rk4_point(v2, half, b2)
-        ok3, c1, c2 = PK.two_link_accel(p, ts + half, rk4_point(x1, half, w1),
-                                        rk4_point(x2, half, w2), y1, y2, u1, u2, d1, d2)
-        # Stage 4 at the end, from k3 = (y, c).
-        if one_sine:
-            d1, d2 = _one_sine2(ts + h, sa1, sw1, sp1, sa2, sw2, sp2, shared)
-        else:
-            d1, d2 = disturbance2(ts + h, stage + 2, d_amp, d_omega, d_phase, d_step_t,
-                                  d_step_v, d_table)
-        z1 = rk4_point(v1, h, c1)
-        z2 = rk4_point(v2, h, c2)
-        ok4, e1, e2 = PK.two_link_accel(p, ts + h, rk4_point(x1, h, y1), rk4_point(x2, h, y2),
-                                        z1, z2, u1, u2, d1, d2)
-        x1 = rk4_combine(x1, sixth, v1, w1, y1, z1)
-        x2 = rk4_combine(x2, sixth, v2, w2, y2, z2)
-        v1 = rk4_combine(v1, sixth, a1, b1, c1, e1)
-        v2 = rk4_combine(v2, sixth, a2, b2, c2, e2)
-        ok = ok and ok2 and ok3 and ok4
-        if not ok:
-            break
-    q[0] = x1
-    q[1] = x2
-    dq[0] = v1
-    dq[1] = v2
+    dctx = (k, substeps, one_sine, sa1, sw1, sp1, sa2, sw2, sp2, shared, d_amp, d_omega,
+            d_phase, d_step_t, d_step_v, d_table)
+    ok, q[0], q[1], dq[0], dq[1] = rk4_sample2(_table_accel, p, _table_disturbance, dctx, t, h,
+                                               substeps, q[0], q[1], dq[0], dq[1], tau[0],
+                                               tau[1], ddq0[0], ddq0[1])
     return ok
 
 
@@ -268,6 +230,21 @@ def _shared_sine(d_amp, d_omega, d_phase):
     return True, (True, d_amp[0, 0], d_amp[0, 1], w1, ph1)
 
 
+@njit(cache=True, inline="always")
+def _folded_accel(actx, t, x1, x2, v1, v2, u1, u2, d1, d2):
+    """The two-link arm's acceleration from its folded constants ``c0`` before ``t_payload``
+    and ``c1`` from it on (rk4_sample2's ``accel``)."""
+    c0, c1, t_payload = actx
+    return PK.two_link_accel_folded(c1 if t >= t_payload else c0, x1, x2, v1, v2, u1, u2, d1,
+                                    d2)
+
+
+@njit(cache=True, inline="always")
+def _sine_disturbance(sine, t, sub, j):
+    """:func:`_sine2` as rk4_sample2's ``disturbance``."""
+    return _sine2(t, sine)
+
+
 @njit(cache=True)
 def _rk4_sample_two_link_sine(c0, c1, t_payload, sine, t, h, substeps, x1, x2, v1, v2, u1,
                               u2, a1_0, a2_0):
@@ -278,52 +255,12 @@ def _rk4_sample_two_link_sine(c0, c1, t_payload, sine, t, h, substeps, x1, x2, v
     :func:`_shared_sine`. No array is passed in, so the call touches no reference count
     (numba's atomic updates cost a tenth of the run when each sample passed ten arrays).
 
-    Same operations in the same order as :func:`_rk4_sample_two_link`, so the same bits.
-
     Returns:
         ``(ok, q1, q2, dq1, dq2)`` after ``substeps`` RK4 steps of ``h`` [s] from ``t``;
         ``ok`` is False if the mass matrix stopped being positive definite.
     """
-    half = 0.5 * h
-    sixth = h / 6.0
-    ok = True
-    for sub in range(substeps):
-        ts = t + sub * h
-        if sub == 0:
-            a1 = a1_0
-            a2 = a2_0
-        else:
-            d1, d2 = _sine2(ts, sine)
-            ok, a1, a2 = PK.two_link_accel_folded(c1 if ts >= t_payload else c0, x1, x2, v1,
-                                                  v2, u1, u2, d1, d2)
-        tm = ts + half
-        cm = c1 if tm >= t_payload else c0
-        # Stage 2 at the midpoint, from k1 = (v, a).
-        d1, d2 = _sine2(tm, sine)
-        w1 = rk4_point(v1, half, a1)
-        w2 = rk4_point(v2, half, a2)
-        ok2, b1, b2 = PK.two_link_accel_folded(cm, rk4_point(x1, half, v1),
-                                               rk4_point(x2, half, v2), w1, w2, u1, u2, d1, d2)
-        # Stage 3 at the midpoint, from k2 = (w, b).
-        y1 = rk4_point(v1, half, b1)
-        y2 = rk4_point(v2, half, b2)
-        ok3, c_1, c_2 = PK.two_link_accel_folded(cm, rk4_point(x1, half, w1),
-                                                 rk4_point(x2, half, w2), y1, y2, u1, u2, d1, d2)
-        # Stage 4 at the end, from k3 = (y, c).
-        te = ts + h
-        d1, d2 = _sine2(te, sine)
-        z1 = rk4_point(v1, h, c_1)
-        z2 = rk4_point(v2, h, c_2)
-        ok4, e1, e2 = PK.two_link_accel_folded(c1 if te >= t_payload else c0, rk4_point(x1, h, y1),
-                                               rk4_point(x2, h, y2), z1, z2, u1, u2, d1, d2)
-        x1 = rk4_combine(x1, sixth, v1, w1, y1, z1)
-        x2 = rk4_combine(x2, sixth, v2, w2, y2, z2)
-        v1 = rk4_combine(v1, sixth, a1, b1, c_1, e1)
-        v2 = rk4_combine(v2, sixth, a2, b2, c_2, e2)
-        ok = ok and ok2 and ok3 and ok4
-        if not ok:
-            break
-    return ok, x1, x2, v1, v2
+    return rk4_sample2(_folded_accel, (c0, c1, t_payload), _sine_disturbance, sine, t, h,
+                       substeps, x1, x2, v1, v2, u1, u2, a1_0, a2_0)
 
 
 @njit(cache=True)
@@ -359,8 +296,6 @@ def simulate_run(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind, 
     n_samples = ref.shape[0]
     n = q0.shape[0]
     h = dt / substeps
-    half = 0.5 * h
-    sixth = h / 6.0
     law = icfg[0]
     q = q0.copy()
     dq = dq0.copy()
@@ -376,27 +311,18 @@ def simulate_run(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind, 
     bw = np.empty(n)
     tau_d = np.empty(n)
     ddq0 = np.empty(n)
-    # RK4 stages of the generic path as separate 1-D arrays: a row view of a 2-D array costs
-    # a reference-count update each time it is taken.
-    kv0 = np.empty(n)
-    kv1 = np.empty(n)
-    kv2 = np.empty(n)
-    kv3 = np.empty(n)
-    kq1 = np.empty(n)
-    kq2 = np.empty(n)
-    qs = np.empty(n)
-    dqs = np.empty(n)
-    # Delay lines: slot k % (delay + 1) holds sample k (sized 1 when there is no delay).
+    # The RK4 stages of the generic path, allocated once per run (_rk4_sample_generic).
+    stages = np.empty((8, n))
+    # Delay lines (._sampled.delay_push / delay_read): delay + 1 rows each.
     q_line = np.empty((meas_delay + 1, n))
     dq_line = np.zeros((meas_delay + 1, n))
     q_seen = np.empty(n)
     dq_seen = np.zeros(n)
     tau_line = np.zeros((act_delay + 1, n))
-    has_noise = noise.shape[0] > 0
     use_dq = vel_mode != VEL_DIFFERENCE
     do_log = log.shape[1] > 0
     do_metrics = macc.shape[0] > 0
-    n_win = wbounds.shape[0]
+    acc = macc.reshape(macc.shape[0] * n)  # flat, as _sampled.accumulate_sample indexes it
     fast2 = kind == PK.KIND_TWO_LINK and n == 2 and not generic
     # The paper's case (at most one sinusoid shared by the joints, no steps, no table) on
     # scalars only, the plant's parameter products computed once per run (before / after
@@ -418,59 +344,27 @@ def simulate_run(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind, 
     status[2] = -1
     status_value[0] = 0.0
     if do_metrics:
-        for i in range(n):
-            for r in range(N_ACC):
-                macc[r, i] = 0.0
-            macc[A_K_MAX, i] = -np.inf
-            for w in range(n_win):
-                wacc[w, 0, i] = 0.0
-                wacc[w, 1, i] = 0.0
+        _reset_metrics(macc, wacc)
 
-    for i in range(n):
-        q_meas[i] = q[i] + (noise[0, i] if has_noise else 0.0)
+    SP.measure(q, dq, q_prev_clean, noise, 0, VEL_DIFFERENCE, dt, q_meas, dq_meas)
     CK.reset_state(state, q_meas, gains)
 
     for k in range(n_samples):
         t = k * dt
-        for i in range(n):
-            q_meas[i] = q[i] + (noise[k, i] if has_noise else 0.0)
-            if vel_mode == VEL_MEASURED:
-                dq_meas[i] = dq[i]
-            elif vel_mode == VEL_CLEAN_DIFFERENCE:
-                dq_meas[i] = (q[i] - q_prev_clean[i]) / dt
-            q_prev_clean[i] = q[i]
-        if meas_delay > 0:
-            slot = k % (meas_delay + 1)
-            seen = max(k - meas_delay, 0) % (meas_delay + 1)
-            for i in range(n):
-                q_line[slot, i] = q_meas[i]
-                dq_line[slot, i] = dq_meas[i]
-            for i in range(n):
-                q_seen[i] = q_line[seen, i]
-                dq_seen[i] = dq_line[seen, i]
-        else:
-            for i in range(n):
-                q_seen[i] = q_meas[i]
-                dq_seen[i] = dq_meas[i]
+        SP.measure(q, dq, q_prev_clean, noise, k, vel_mode, dt, q_meas, dq_meas)
+        SP.delay_push(q_line, k, q_meas)
+        SP.delay_push(dq_line, k, dq_meas)
+        SP.delay_read(q_line, k, q_seen)
+        SP.delay_read(dq_line, k, dq_seen)
         if law == CK.LAW_COMPUTED_TORQUE:
-            # The model's C dq + G at the measured state, its friction at the reference
-            # velocity (see ComputedTorque).
-            CK.velocity_estimate(state, q_seen, dq_seen, use_dq, dt, bw)
-            PK.plant_terms(model_kind, model_p, t, q_seen, bw, M_model, b_model)
-            PK.plant_friction(model_kind, model_p, ref[k, 1], tau_d)
-            for i in range(n):
-                b_model[i] += tau_d[i]
+            _model_terms(model_kind, model_p, t, state, q_seen, dq_seen, use_dq, dt,
+                         ref[k, 1], M_model, b_model, bw, tau_d)
         code = CK.controller_step(icfg, fcfg, gains, M_bar, state, q_seen, dq_seen, use_dq,
                                   ref[k], M_model, b_model, out, work)
-        if act_delay > 0:
-            slot = k % (act_delay + 1)
-            for i in range(n):
-                tau_line[slot, i] = out[0, i]
-            for i in range(n):
-                tau[i] = tau_line[(k - act_delay) % (act_delay + 1), i] if k >= act_delay else 0.0
-        else:
-            for i in range(n):
-                tau[i] = out[0, i]
+        SP.delay_push(tau_line, k, out[0])
+        for i in range(n):
+            # The torque commanded act_delay samples ago, zero before the first one arrives.
+            tau[i] = tau_line[(k - act_delay) % (act_delay + 1), i] if k >= act_delay else 0.0
         if fast_sine:
             d1, d2 = _sine2(t, sine)
             ok, ddq0[0], ddq0[1] = PK.two_link_accel_folded(
@@ -485,154 +379,163 @@ def simulate_run(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind, 
             disturbance_at(t, 2 * k * substeps, d_amp, d_omega, d_phase, d_step_t, d_step_v,
                            d_table, tau_d)
             ok = PK.plant_accel(kind, p, t, q, dq, tau, tau_d, Mw, bw, ddq0)
-        for i in range(n):
-            # The true lumped dynamics of eq. (3), h = tau - M_bar ddq, at the instant the new
-            # torque starts to act (analysis only; the controller never sees it).
-            if law == CK.LAW_COMPUTED_TORQUE:
-                h_true = np.nan
-            else:
-                acc = 0.0
-                for j in range(n):
-                    acc += M_bar[i, j] * ddq0[j]
-                h_true = tau[i] - acc
-            if do_log:
-                log[LOG_Q, k, i] = q[i]
-                log[LOG_DQ, k, i] = dq[i]
-                log[LOG_TAU, k, i] = tau[i]
-                log[LOG_S, k, i] = out[1, i]
-                log[LOG_H_HAT, k, i] = out[2, i]
-                log[LOG_K_HAT, k, i] = out[3, i]
-                log[LOG_H, k, i] = h_true
-            if do_metrics:
-                # Metrics of the true error q_d - q, as Result.error and metrics.summary.
-                e = ref[k, 0, i] - q[i]
-                abs_e = abs(e)
-                macc[A_SUM_E2, i] += e * e
-                if abs_e > macc[A_MAX_E, i] or k == 0:
-                    macc[A_MAX_E, i] = abs_e
-                if k > 0:
-                    # The previous sample's period is t[k] - t[k-1] on the grid t = k dt.
-                    period = t - (k - 1) * dt
-                    e_prev = macc[A_PREV_E, i]
-                    macc[A_IAE, i] += abs(e_prev) * period
-                    macc[A_ISE, i] += e_prev * e_prev * period
-                    macc[A_ITAE, i] += (k - 1) * dt * abs(e_prev) * period
-                    macc[A_TV, i] += abs(tau[i] - macc[A_PREV_TAU, i])
-                macc[A_PREV_E, i] = e
-                macc[A_PREV_TAU, i] = tau[i]
-                macc[A_SUM_TAU2, i] += tau[i] * tau[i]
-                tde_err = h_true - out[2, i]
-                if np.isfinite(tde_err):
-                    macc[A_TDE_SUM, i] += tde_err * tde_err
-                    macc[A_TDE_COUNT, i] += 1.0
-                K_hat = out[3, i]
-                if np.isfinite(K_hat):
-                    macc[A_K_SUM, i] += K_hat
-                    macc[A_K_COUNT, i] += 1.0
-                    if K_hat > macc[A_K_MAX, i]:
-                        macc[A_K_MAX, i] = K_hat
-                if t >= after_lo:
-                    macc[A_AFTER_SUM, i] += e * e
-                    macc[A_AFTER_COUNT, i] += 1.0
-                for w in range(n_win):
-                    if t >= wbounds[w, 0] and t <= wbounds[w, 1]:
-                        wacc[w, 0, i] += e * e
-                        wacc[w, 1, i] += 1.0
-        if code == CK.STEP_BAD_MEASUREMENT:
-            status[0] = BAD_MEASUREMENT
-            status[1] = k
-            return k + 1
-        j_bad = _first_violation(tau, bounds[2])
-        if j_bad >= 0:
-            status[0] = TORQUE_BOUND
-            status[1] = k
-            status[2] = j_bad
-            status_value[0] = tau[j_bad]
-            return k + 1
-        if not ok:
-            status[0] = SINGULAR_MASS
-            status[1] = k
+        if do_log or do_metrics:
+            _record(law, M_bar, ref[k, 0], q, dq, tau, out, ddq0, k, t, dt, after_lo, log,
+                    do_log, acc, do_metrics, wbounds, wacc)
+        if _sample_failed(code, ok, tau, bounds[2], k, status, status_value):
             return k + 1
         if k == n_samples - 1:
             break
 
-        if fast2:
-            if fast_sine:
-                ok, q[0], q[1], dq[0], dq[1] = _rk4_sample_two_link_sine(
-                    pc0, pc1, t_payload, sine, t, h, substeps, q[0], q[1], dq[0], dq[1],
-                    tau[0], tau[1], ddq0[0], ddq0[1])
-            else:
-                ok = _rk4_sample_two_link(p, t, h, substeps, q, dq, tau, ddq0, k, d_amp,
-                                          d_omega, d_phase, d_step_t, d_step_v, d_table)
-            # A stage that went non-finite also fails the solve: report it as the state
-            # blow-up it is (below, with its joint), not as a singular mass matrix.
-            if not ok and _all_finite(q, dq):
-                status[0] = SINGULAR_MASS
-                status[1] = k + 1
-                return k + 1
+        if fast_sine:
+            ok, q[0], q[1], dq[0], dq[1] = _rk4_sample_two_link_sine(
+                pc0, pc1, t_payload, sine, t, h, substeps, q[0], q[1], dq[0], dq[1],
+                tau[0], tau[1], ddq0[0], ddq0[1])
+        elif fast2:
+            ok = _rk4_sample_two_link(p, t, h, substeps, q, dq, tau, ddq0, k, d_amp,
+                                      d_omega, d_phase, d_step_t, d_step_v, d_table)
         else:
-            for sub in range(substeps):
-                ts = t + sub * h
-                stage = 2 * (k * substeps + sub)
-                # RK4 on (q, dq); k1 of the first substep is the acceleration computed above.
-                # The position slopes are the stage velocities: k1q = dq, k2q, k3q, k4q = dqs.
-                if sub == 0:
-                    for i in range(n):
-                        kv0[i] = ddq0[i]
-                else:
-                    disturbance_at(ts, stage, d_amp, d_omega, d_phase, d_step_t, d_step_v,
-                                   d_table, tau_d)
-                    ok = PK.plant_accel(kind, p, ts, q, dq, tau, tau_d, Mw, bw, kv0)
-                # The stages of plants._rk4.rk4_substep, element by element into buffers
-                # allocated once per run.
-                for i in range(n):
-                    qs[i] = rk4_point(q[i], half, dq[i])
-                    dqs[i] = rk4_point(dq[i], half, kv0[i])
-                disturbance_at(ts + half, stage + 1, d_amp, d_omega, d_phase, d_step_t,
-                               d_step_v, d_table, tau_d)
-                ok &= PK.plant_accel(kind, p, ts + half, qs, dqs, tau, tau_d, Mw, bw, kv1)
-                for i in range(n):
-                    kq1[i] = dqs[i]
-                    qs[i] = rk4_point(q[i], half, kq1[i])
-                    dqs[i] = rk4_point(dq[i], half, kv1[i])
-                ok &= PK.plant_accel(kind, p, ts + half, qs, dqs, tau, tau_d, Mw, bw, kv2)
-                for i in range(n):
-                    kq2[i] = dqs[i]
-                    qs[i] = rk4_point(q[i], h, kq2[i])
-                    dqs[i] = rk4_point(dq[i], h, kv2[i])
-                disturbance_at(ts + h, stage + 2, d_amp, d_omega, d_phase, d_step_t, d_step_v,
-                               d_table, tau_d)
-                ok &= PK.plant_accel(kind, p, ts + h, qs, dqs, tau, tau_d, Mw, bw, kv3)
-                for i in range(n):
-                    q[i] = rk4_combine(q[i], sixth, dq[i], kq1[i], kq2[i], dqs[i])
-                    dq[i] = rk4_combine(dq[i], sixth, kv0[i], kv1[i], kv2[i], kv3[i])
-                if not ok and _all_finite(q, dq):
-                    status[0] = SINGULAR_MASS
-                    status[1] = k + 1
-                    return k + 1
-
-        for i in range(n):
-            if not (np.isfinite(q[i]) and np.isfinite(dq[i])):
-                status[0] = NONFINITE_STATE
-                status[1] = k + 1
-                status[2] = i
-                status_value[0] = q[i] if not np.isfinite(q[i]) else dq[i]
-                return k + 1
-        j_bad = _first_violation(q, bounds[0])
-        if j_bad >= 0:
-            status[0] = POSITION_BOUND
+            ok = _rk4_sample_generic(kind, p, t, h, substeps, k, q, dq, tau, ddq0, d_amp,
+                                     d_omega, d_phase, d_step_t, d_step_v, d_table, tau_d, Mw,
+                                     bw, stages)
+        # A stage that went non-finite also fails the solve: report it as the state
+        # blow-up it is (below, with its joint), not as a singular mass matrix.
+        if not ok and _all_finite(q, dq):
+            status[0] = SINGULAR_MASS
             status[1] = k + 1
-            status[2] = j_bad
-            status_value[0] = q[j_bad]
             return k + 1
-        j_bad = _first_violation(dq, bounds[1])
-        if j_bad >= 0:
-            status[0] = VELOCITY_BOUND
-            status[1] = k + 1
-            status[2] = j_bad
-            status_value[0] = dq[j_bad]
+        if SP.check_state(q, dq, bounds[0], bounds[1], k + 1, status, status_value):
             return k + 1
     return n_samples
+
+
+@njit(cache=True, inline="always")
+def _reset_metrics(macc, wacc):
+    """Zero the metric accumulators of a run (``K_max`` starts at ``-inf``)."""
+    for i in range(macc.shape[1]):
+        for r in range(N_ACC):
+            macc[r, i] = 0.0
+        macc[A_K_MAX, i] = -np.inf
+        for w in range(wacc.shape[0]):
+            wacc[w, 0, i] = 0.0
+            wacc[w, 1, i] = 0.0
+
+
+@njit(cache=True, inline="always")
+def _model_terms(model_kind, model_p, t, state, q_seen, dq_seen, use_dq, dt, dq_ref, M_model,
+                 b_model, bw, fr):
+    """The nominal model's terms for the computed-torque law: ``M(q)`` and ``C dq + G`` at the
+    measured state, its friction at the reference velocity (see ComputedTorque)."""
+    CK.velocity_estimate(state, q_seen, dq_seen, use_dq, dt, bw)
+    PK.plant_terms(model_kind, model_p, t, q_seen, bw, M_model, b_model)
+    PK.plant_friction(model_kind, model_p, dq_ref, fr)
+    for i in range(b_model.shape[0]):
+        b_model[i] += fr[i]
+
+
+@njit(cache=True, inline="always")
+def _record(law, M_bar, q_d, q, dq, tau, out, ddq0, k, t, dt, after_lo, log, do_log, acc,
+            do_metrics, wbounds, wacc):
+    """Sample ``k``'s log row and its metric update, per joint, with the true lumped dynamics
+    of eq. (3), ``h = tau - M_bar ddq``, at the instant the new torque starts to act (analysis
+    only; the controller never sees it). The metrics are those of the true error
+    ``q_d - q``, as Result.error and metrics.summary."""
+    n = q.shape[0]
+    # The previous sample's period is t[k] - t[k-1] on the grid t = k dt.
+    period = t - (k - 1) * dt
+    t_prev = (k - 1) * dt
+    for i in range(n):
+        if law == CK.LAW_COMPUTED_TORQUE:
+            h_true = np.nan
+        else:
+            a = 0.0
+            for j in range(n):
+                a += M_bar[i, j] * ddq0[j]
+            h_true = tau[i] - a
+        if do_log:
+            SP.log_row(log, k, i, q[i], dq[i], tau[i], out[1, i], out[2, i], out[3, i], h_true)
+        if do_metrics:
+            e = q_d[i] - q[i]
+            SP.accumulate_sample(acc, i, n, k, period, t_prev, t >= after_lo, e, tau[i],
+                                 h_true - out[2, i], out[3, i])
+            for w in range(wbounds.shape[0]):
+                if t >= wbounds[w, 0] and t <= wbounds[w, 1]:
+                    wacc[w, 0, i] += e * e
+                    wacc[w, 1, i] += 1.0
+
+
+@njit(cache=True, inline="always")
+def _sample_failed(code, ok, tau, tau_max, k, status, status_value):
+    """The checks of a sample before the plant advances: a measurement the controller
+    refused, a torque that is not finite or beyond ``tau_max`` [N m], a mass matrix that is
+    not positive definite at the sample's start. Writes the status and returns True if so."""
+    if code == CK.STEP_BAD_MEASUREMENT:
+        status[0] = BAD_MEASUREMENT
+        status[1] = k
+        return True
+    j_bad = SP.first_violation(tau, tau_max)
+    if j_bad >= 0:
+        status[0] = TORQUE_BOUND
+        status[1] = k
+        status[2] = j_bad
+        status_value[0] = tau[j_bad]
+        return True
+    if not ok:
+        status[0] = SINGULAR_MASS
+        status[1] = k
+        return True
+    return False
+
+
+@njit(cache=True, inline="always")
+def _rk4_sample_generic(kind, p, t, h, substeps, k, q, dq, tau, ddq0, d_amp, d_omega,
+                        d_phase, d_step_t, d_step_v, d_table, tau_d, Mw, bw, stages):
+    """Hold ``tau`` over one sample on any plant kernel: ``substeps`` RK4 steps of ``h`` [s]
+    from ``t`` (:mod:`tdcontrol.plants._rk4`, element by element into the buffers ``stages``,
+    shape (8, n), allocated once per run), updating ``q``, ``dq`` in place; ``ddq0`` is the
+    acceleration at ``t``. Returns False if a solve failed."""
+    n = q.shape[0]
+    half = 0.5 * h
+    sixth = h / 6.0
+    kv0, kv1, kv2, kv3 = stages[0], stages[1], stages[2], stages[3]
+    kq1, kq2, qs, dqs = stages[4], stages[5], stages[6], stages[7]
+    ok = True
+    for sub in range(substeps):
+        ts = t + sub * h
+        stage = 2 * (k * substeps + sub)
+        # k1 of the first substep is the acceleration at the sample's start. The position
+        # slopes are the stage velocities: k1q = dq, k2q, k3q, k4q = dqs.
+        if sub == 0:
+            for i in range(n):
+                kv0[i] = ddq0[i]
+        else:
+            disturbance_at(ts, stage, d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table,
+                           tau_d)
+            ok = PK.plant_accel(kind, p, ts, q, dq, tau, tau_d, Mw, bw, kv0)
+        for i in range(n):
+            qs[i] = rk4_point(q[i], half, dq[i])
+            dqs[i] = rk4_point(dq[i], half, kv0[i])
+        disturbance_at(ts + half, stage + 1, d_amp, d_omega, d_phase, d_step_t, d_step_v,
+                       d_table, tau_d)
+        ok &= PK.plant_accel(kind, p, ts + half, qs, dqs, tau, tau_d, Mw, bw, kv1)
+        for i in range(n):
+            kq1[i] = dqs[i]
+            qs[i] = rk4_point(q[i], half, kq1[i])
+            dqs[i] = rk4_point(dq[i], half, kv1[i])
+        ok &= PK.plant_accel(kind, p, ts + half, qs, dqs, tau, tau_d, Mw, bw, kv2)
+        for i in range(n):
+            kq2[i] = dqs[i]
+            qs[i] = rk4_point(q[i], h, kq2[i])
+            dqs[i] = rk4_point(dq[i], h, kv2[i])
+        disturbance_at(ts + h, stage + 2, d_amp, d_omega, d_phase, d_step_t, d_step_v,
+                       d_table, tau_d)
+        ok &= PK.plant_accel(kind, p, ts + h, qs, dqs, tau, tau_d, Mw, bw, kv3)
+        for i in range(n):
+            q[i] = rk4_combine(q[i], sixth, dq[i], kq1[i], kq2[i], dqs[i])
+            dq[i] = rk4_combine(dq[i], sixth, kv0[i], kv1[i], kv2[i], kv3[i])
+        if not ok and _all_finite(q, dq):
+            return False
+    return ok
 
 
 @njit(cache=True)

@@ -31,8 +31,10 @@ import numpy as np
 from numba import njit
 
 from ..controllers import _kernels as CK
+from ..controllers import laws as LW
 from ..plants import _mujoco_c as MC
 from . import _loop
+from . import _sampled as SP
 
 __all__ = ["run_engine_loop", "REFUSED"]
 
@@ -68,7 +70,7 @@ def run_engine_loop(forward, step, euler, runge_kutta, implicit, integrator, m_f
             filled here (H by the caller from ``accel``).
         accel: out, the engine's acceleration at the start of every sample that was advanced
             [rad/s^2], shape (N + 1, n).
-        seen: scratch, shape (2 (meas_delay + 1) + act_delay + 1 + 6, n).
+        seen: scratch, shape (2 (meas_delay + 1) + act_delay + 1 + 8, n).
         status: out, ``(code, sample, joint)``: ``_loop`` status codes, or
             ``(REFUSED, sample, the controller's return code)`` with the refused measurement
             left in ``seen[-2]`` (position) and ``seen[-1]`` (velocity). value: out, the
@@ -78,119 +80,96 @@ def run_engine_loop(forward, step, euler, runge_kutta, implicit, integrator, m_f
     """
     n = q0.shape[0]
     n_samples = ref.shape[0]
-    has_noise = noise.shape[0] > 0
-    has_table = table.shape[0] > 0
     has_limit = limit.shape[0] > 0
     h = dt / substeps
     rows_m = meas_delay + 1
     rows_a = act_delay + 1
-    # Rows of ``seen``: measured q and dq of the last meas_delay + 1 samples, commanded torques
-    # of the last act_delay + 1, then the state, the previous clean position, the torque held,
-    # and the measurement handed to the controller.
-    o_cmd = 2 * rows_m
-    o_q = o_cmd + rows_a
+    # Rows of ``seen``: the delay lines of the measured q and dq (meas_delay + 1 rows each) and
+    # of the commanded torque (act_delay + 1), then the state, the previous clean position,
+    # this sample's measurement, the torque held, and the measurement handed to the
+    # controller (the last two rows, which the caller reads after a refusal).
+    q_line = seen[0:rows_m]
+    dq_line = seen[rows_m:2 * rows_m]
+    tau_line = seen[2 * rows_m:2 * rows_m + rows_a]
+    o_q = 2 * rows_m + rows_a
     q = seen[o_q]
     dq = seen[o_q + 1]
     q_prev = seen[o_q + 2]
-    tau = seen[o_q + 3]
-    q_use = seen[o_q + 4]
-    dq_use = seen[o_q + 5]
+    q_meas = seen[o_q + 3]
+    dq_meas = seen[o_q + 4]
+    tau = seen[o_q + 5]
+    q_use = seen[o_q + 6]
+    dq_use = seen[o_q + 7]
     if k_start == 0:
         for i in range(n):
             q[i] = q0[i]
             dq[i] = dq0[i]
             q_prev[i] = q0[i]
     o_out = ibuf[CK.IB_OUT]
-    bound_q, bound_dq, bound_tau = bounds[0], bounds[1], bounds[2]
-    use_dq = vel_mode != _loop.VEL_DIFFERENCE
+    use_dq = vel_mode != SP.VEL_DIFFERENCE
     for k in range(k_start, k_stop):
-        tk = k * dt
-        slot = k % rows_m
-        for i in range(n):
-            seen[2 * slot, i] = q[i] + noise[k, i] if has_noise else q[i]
-            if vel_mode == _loop.VEL_MEASURED:
-                seen[2 * slot + 1, i] = dq[i]
-            elif vel_mode == _loop.VEL_CLEAN_DIFFERENCE:
-                seen[2 * slot + 1, i] = (q[i] - q_prev[i]) / dt
-            q_prev[i] = q[i]
-        # The measurement of sample k - meas_delay (the first one before that).
-        used = (max(k - meas_delay, 0) % rows_m) * 2
-        for i in range(n):
-            q_use[i] = seen[used, i]
-            dq_use[i] = seen[used + 1, i] if use_dq else 0.0
+        SP.measure(q, dq, q_prev, noise, k, vel_mode, dt, q_meas, dq_meas)
+        SP.delay_push(q_line, k, q_meas)
+        SP.delay_push(dq_line, k, dq_meas)
+        SP.delay_read(q_line, k, q_use)
+        SP.delay_read(dq_line, k, dq_use)
         code = CK.step_packed(ibuf, fbuf, q_use, dq_use, use_dq, ref[k])
         if code != CK.STEP_OK and code != CK.STEP_HELD:
             status[0], status[1], status[2] = REFUSED, k, code
             return k
-        # The torque commanded act_delay samples ago (zero before the first one arrives).
-        slot = k % rows_a
         for i in range(n):
-            seen[o_cmd + slot, i] = fbuf[o_out + i]
+            tau[i] = fbuf[o_out + i]
+        SP.delay_push(tau_line, k, tau)
         late = k - act_delay
         for i in range(n):
-            x = seen[o_cmd + late % rows_a, i] if late >= 0 else 0.0
-            if has_limit:
-                # np.minimum(np.maximum(x, -limit), limit), NaN kept.
-                if x < -limit[i]:
-                    x = -limit[i]
-                if x > limit[i]:
-                    x = limit[i]
-            tau[i] = x
-            log[_loop.LOG_Q, k, i] = q[i]
-            log[_loop.LOG_DQ, k, i] = dq[i]
-            log[_loop.LOG_TAU, k, i] = x
-            log[_loop.LOG_S, k, i] = fbuf[o_out + n + i]
-            log[_loop.LOG_H_HAT, k, i] = fbuf[o_out + 2 * n + i]
-            log[_loop.LOG_K_HAT, k, i] = fbuf[o_out + 3 * n + i]
-        bad = _loop._first_violation(tau, bound_tau)
+            # The torque commanded act_delay samples ago (zero before the first one arrives),
+            # within the actuator's limit (NaN kept).
+            x = tau_line[late % rows_a, i] if late >= 0 else 0.0
+            tau[i] = LW.clamp(x, limit[i]) if has_limit else x
+            SP.log_row(log, k, i, q[i], dq[i], tau[i], fbuf[o_out + n + i],
+                       fbuf[o_out + 2 * n + i], fbuf[o_out + 3 * n + i], np.nan)
+        bad = SP.first_violation(tau, bounds[2])
         if bad >= 0:
             status[0], status[1], status[2] = _loop.TORQUE_BOUND, k, bad
             value[0] = tau[bad]
             return k + 1
         if k == n_samples - 1:
             break
-        for j in range(substeps):
-            tj = tk + j * h
-            m = m_loaded if tj >= payload_time else m_free
-            for i in range(n):
-                qfrc[i] = tau[i] - table[k * substeps + j, i] if has_table else tau[i]
-            if j == 0:
-                forward(m, data)
-                for i in range(n):
-                    accel[k, i] = qacc[i]
-                if integrator == MC.RUNGE_KUTTA:
-                    runge_kutta(m, data, 4)
-                elif integrator == MC.EULER:
-                    euler(m, data)
-                else:
-                    implicit(m, data)
-            else:
-                step(m, data)
+        _engine_sample(forward, step, euler, runge_kutta, implicit, integrator, m_free,
+                       m_loaded, data, payload_time, qfrc, qacc, tau, table, k, k * dt, h,
+                       substeps, accel)
         for i in range(n):
             q[i] = qpos[i]
             dq[i] = qvel[i]
-        bad = _loop._first_violation(q, np.inf)
-        if bad < 0:
-            bad = _loop._first_violation(dq, np.inf)
-            if bad >= 0:
-                status[0], status[1], status[2] = _loop.NONFINITE_STATE, k + 1, bad
-                value[0] = dq[bad]
-                return k + 1
-        else:
-            status[0], status[1], status[2] = _loop.NONFINITE_STATE, k + 1, bad
-            value[0] = q[bad]
-            return k + 1
-        bad = _loop._first_violation(q, bound_q)
-        if bad >= 0:
-            status[0], status[1], status[2] = _loop.POSITION_BOUND, k + 1, bad
-            value[0] = q[bad]
-            return k + 1
-        bad = _loop._first_violation(dq, bound_dq)
-        if bad >= 0:
-            status[0], status[1], status[2] = _loop.VELOCITY_BOUND, k + 1, bad
-            value[0] = dq[bad]
+        if SP.check_state(q, dq, bounds[0], bounds[1], k + 1, status, value):
             return k + 1
     return k_stop
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _engine_sample(forward, step, euler, runge_kutta, implicit, integrator, m_free, m_loaded,
+                   data, payload_time, qfrc, qacc, tau, table, k, tk, h, substeps, accel):
+    """The engine steps of sample ``k`` (from ``tk`` [s], steps of ``h``), ``tau`` [N m]
+    held: ``qfrc_applied = tau - tau_d(t_j)`` per step; the first is ``mj_forward`` (its
+    acceleration kept in ``accel[k]``) and the integrator's update, the others ``mj_step``."""
+    has_table = table.shape[0] > 0
+    for j in range(substeps):
+        tj = tk + j * h
+        m = m_loaded if tj >= payload_time else m_free
+        for i in range(tau.shape[0]):
+            qfrc[i] = tau[i] - table[k * substeps + j, i] if has_table else tau[i]
+        if j == 0:
+            forward(m, data)
+            for i in range(tau.shape[0]):
+                accel[k, i] = qacc[i]
+            if integrator == MC.RUNGE_KUTTA:
+                runge_kutta(m, data, 4)
+            elif integrator == MC.EULER:
+                euler(m, data)
+            else:
+                implicit(m, data)
+        else:
+            step(m, data)
 
 
 def _plain(x) -> np.ndarray:
@@ -252,7 +231,7 @@ def run(plant, controller, handles, q0, dq0, ref, dt, substeps, table, noise_arr
     meas_delay, act_delay = delays
     log = np.full((_loop.N_LOG, n_samples, n), np.nan)
     accel = np.full((n_samples, n), np.nan)
-    seen = np.zeros((2 * (meas_delay + 1) + act_delay + 1 + 6, n))
+    seen = np.zeros((2 * (meas_delay + 1) + act_delay + 1 + 8, n))
     status = np.zeros(3, dtype=np.int64)
     status[1:] = -1
     value = np.zeros(1)

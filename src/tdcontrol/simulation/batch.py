@@ -24,11 +24,11 @@ length or the number of the runs; full time series are kept only for the signals
 
 from __future__ import annotations
 
-import math
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -36,30 +36,18 @@ from numba import njit, prange
 
 from .. import _repr
 from .. import _validate as v
-from ..controllers.base import Controller
-from ..errors import ParameterError, ParameterTypeError, ShapeError
-from ..metrics import _windows
-from ..plants.base import Plant
+from ..errors import ParameterError
 from ..signals import Disturbance, MeasurementNoise
 from ..trajectories import Trajectory
 from . import _lanes, _loop
-from .closed_loop import (
-    DEFAULT_BOUNDS,
-    VELOCITY_SOURCES,
-    Result,
-    check_delay,
-    velocity_mode,
-)
+from ._batch_prepare import SERIES, BatchPlan, _pick, prepare_batch
+from .result import Result
 from .status import divergence_message
 
 __all__ = ["simulate_batch", "BatchResult", "SERIES", "METRICS"]
 
 #: Per-run metrics of a batch, the keys of :func:`tdcontrol.metrics.summary` (each (n_runs, n)).
 METRICS = _loop.METRICS
-#: Signals a batch can keep in full (``series=``), each (n_runs, N+1, n).
-SERIES = ("q", "dq", "tau", "h", "h_hat", "K_hat", "s", "error")
-_LOG_ROWS = {"q": _loop.LOG_Q, "dq": _loop.LOG_DQ, "tau": _loop.LOG_TAU, "h": _loop.LOG_H,
-             "h_hat": _loop.LOG_H_HAT, "K_hat": _loop.LOG_K_HAT, "s": _loop.LOG_S}
 # Noise of a block of runs is drawn before the block runs; this bounds its memory [bytes].
 _NOISE_BLOCK_BYTES = 64 * 2**20
 
@@ -248,198 +236,8 @@ class BatchResult:
                       message=self.message[r], wall_time=0.0, settings=settings)
 
 
-def _as_runs(own: str, name: str, value, cls, n_runs_hint):
-    """A single object or a sequence of objects of ``cls``; returns the list (length 1 for a
-    single object)."""
-    if isinstance(value, cls):
-        return [value]
-    if isinstance(value, Sequence) and not isinstance(value, str | bytes) and len(value) > 0:
-        for i, item in enumerate(value):
-            if not isinstance(item, cls):
-                raise ParameterTypeError(
-                    f"{own}.{name}[{i}] must be a {cls.__name__}, got {type(item).__name__}",
-                    owner=own, name=name, value=item)
-        return list(value)
-    raise ParameterTypeError(
-        f"{own}.{name} must be a {cls.__name__} or a non-empty sequence of them, "
-        f"got {type(value).__name__}", owner=own, name=name, value=value)
-
-
-def _n_runs(own: str, lengths: dict) -> int:
-    """The common number of runs of the per-run arguments (length 1 broadcasts)."""
-    sizes = {name: size for name, size in lengths.items() if size != 1}
-    if len(set(sizes.values())) > 1:
-        listed = ", ".join(f"{name} has {size}" for name, size in sizes.items())
-        raise ParameterError(f"{own}: per-run arguments must have the same number of runs; "
-                             f"{listed}", owner=own, name=next(iter(sizes)))
-    return next(iter(sizes.values()), 1)
-
-
-def _pick(items: list, r: int):
-    return items[0] if len(items) == 1 else items[r]
-
-
-def _stack_kernels(own: str, plants: list, n: int, n_runs: int):
-    kinds, params = [], []
-    for i, plant in enumerate(plants):
-        kernel = plant.kernel()
-        if kernel is None:
-            raise ParameterError(
-                f"{own}.plant[{i}]: {type(plant).__name__} steps in its own engine and has no "
-                "compiled kernel; a batch runs analytic plants only (call simulate() per run "
-                "for engine plants)", owner=own, name="plant", value=plant)
-        if plant.n != n:
-            raise ShapeError(f"{own}: plant[{i}] has n = {plant.n} joints, the controller {n}",
-                             owner=own, name="plant", value=plant.n)
-        kinds.append(kernel[0])
-        params.append(np.asarray(kernel[1], dtype=float))
-    if len(set(kinds)) > 1 or len({p.shape for p in params}) > 1:
-        raise ParameterError(f"{own}.plant: every run needs the same kind of plant, got "
-                             f"{sorted({type(p).__name__ for p in plants})}", owner=own,
-                             name="plant")
-    p_all = np.ascontiguousarray(np.stack([_pick(params, r) for r in range(n_runs)]))
-    return kinds[0], p_all
-
-
-def _stack_controllers(own: str, controllers: list, n_runs: int):
-    first = controllers[0]
-    for i, ctrl in enumerate(controllers):
-        same = (type(ctrl) is type(first) and ctrl.n == first.n
-                and np.array_equal(ctrl.icfg, first.icfg)
-                and ctrl.state.shape == first.state.shape
-                and math.isclose(ctrl.dt, first.dt, rel_tol=1e-12))
-        if not same:
-            raise ParameterError(
-                f"{own}.controller[{i}] differs from controller[0] in structure (class, n, dt, "
-                "delay, switching or bad-measurement policy); a batch varies gains only",
-                owner=own, name="controller", value=ctrl)
-    pick = [_pick(controllers, r) for r in range(n_runs)]
-    fcfg = np.ascontiguousarray(np.stack([c.fcfg for c in pick]))
-    gains = np.ascontiguousarray(np.stack([c.gains for c in pick]))
-    M_bar = np.ascontiguousarray(np.stack([c.M_bar for c in pick]))
-    model_kind, model_p = 0, np.zeros((n_runs, 1))
-    if first.model_based:
-        kinds, ps = [], []
-        for ctrl in pick:
-            model = ctrl.model
-            if not ctrl.include_friction and hasattr(model, "without_friction"):
-                model = model.without_friction()
-            mk = model.kernel() if hasattr(model, "kernel") else None
-            if mk is None:
-                raise ParameterError(f"{own}: ComputedTorque.model must have a compiled kernel "
-                                     "to run in a batch", owner=own, name="controller")
-            kinds.append(mk[0])
-            ps.append(np.asarray(mk[1], dtype=float))
-        if len(set(kinds)) > 1 or len({p.shape for p in ps}) > 1:
-            raise ParameterError(f"{own}: every ComputedTorque.model must be of the same kind",
-                                 owner=own, name="controller")
-        model_kind, model_p = kinds[0], np.ascontiguousarray(np.stack(ps))
-    icfg = np.array(first.icfg, dtype=np.int64)
-    return icfg, fcfg, gains, M_bar, first.state.shape[0], model_kind, model_p
-
-
-def _stack_disturbances(own: str, disturbance, n: int, n_runs: int, make_stage_times):
-    """Per-run disturbance arrays; ``make_stage_times()`` builds the stage-time grid, which only
-    callable disturbances need."""
-    zeros = np.zeros((0, n))
-
-    def spec_of(d):
-        return d.kernel_spec(n, make_stage_times() if d.needs_stage_grid else np.zeros(0))
-
-    if disturbance is None:
-        specs, shared = [None], True
-    elif isinstance(disturbance, Disturbance):
-        specs, shared = [spec_of(disturbance)], True
-    else:
-        items = _as_runs(own, "disturbance", disturbance, Disturbance, n_runs)
-        specs, shared = [spec_of(d) for d in items], len(items) == 1
-    if specs[0] is None:
-        empty = (np.zeros((n_runs, 0, n)),) * 3
-        return (*empty, np.zeros((n_runs, 0)), np.zeros((n_runs, 0, n)), zeros)
-    first = specs[0]
-    for i, spec in enumerate(specs):
-        if not shared and spec.table.shape[0] > 0:
-            raise ParameterError(
-                f"{own}.disturbance[{i}] has a CallableDisturbance part; per-run disturbances "
-                "must be sines and steps (a callable may be shared by all runs)",
-                owner=own, name="disturbance")
-        if (spec.amp.shape != first.amp.shape
-                or spec.step_time.shape != first.step_time.shape):
-            raise ParameterError(
-                f"{own}.disturbance[{i}] has {spec.amp.shape[0]} sine and "
-                f"{spec.step_time.shape[0]} step terms, disturbance[0] has "
-                f"{first.amp.shape[0]} and {first.step_time.shape[0]}; every run needs the "
-                "same structure", owner=own, name="disturbance")
-    pick = [_pick(specs, r) for r in range(n_runs)]
-
-    def stack(attr):
-        return np.ascontiguousarray(np.stack([getattr(s, attr) for s in pick]), dtype=float)
-
-    table = np.ascontiguousarray(first.table, dtype=float) if shared else zeros
-    return (stack("amp"), stack("omega"), stack("phase"), stack("step_time"),
-            stack("step_value"), table)
-
-
-def _per_run_array(own: str, name: str, value, n: int, n_runs: int, default) -> np.ndarray:
-    if value is None:
-        return np.ascontiguousarray(np.broadcast_to(default, (n_runs, n)), dtype=float)
-    arr = v.check_array(own, name, value, (None,) * np.ndim(value))
-    if arr.shape == (n,):
-        return np.ascontiguousarray(np.broadcast_to(arr, (n_runs, n)))
-    if arr.shape == (n_runs, n):
-        return np.ascontiguousarray(arr)
-    raise ShapeError(f"{own}.{name}: expected shape ({n},) or ({n_runs}, {n}), got shape "
-                     f"{arr.shape}", owner=own, name=name, value=value)
-
-
-def _seeds(own: str, seed, n_runs: int) -> list:
-    if seed is None or isinstance(seed, int | np.integer) and not isinstance(seed, bool):
-        seeds = [seed] * n_runs
-    elif isinstance(seed, Sequence | np.ndarray) and not isinstance(seed, str | bytes):
-        seeds = list(seed)
-        if len(seeds) == 1:  # broadcasts like every per-run argument of length 1
-            seeds = seeds * n_runs
-    else:
-        raise ParameterTypeError(f"{own}.seed must be an integer, None or a sequence of them, "
-                                 f"got {v.fmt(seed)}", owner=own, name="seed", value=seed)
-    return [None if s is None else v.check_int(own, "seed", s, lo=0) for s in seeds]
-
-
-def _series_names(own: str, series) -> tuple:
-    if series is None:
-        return ()
-    if isinstance(series, str):
-        if series == "all":
-            return SERIES
-        series = (series,)
-    names = tuple(v.check_choice(own, "series", name, SERIES) for name in series)
-    return tuple(dict.fromkeys(names))
-
-
-def _window_bounds(own: str, windows, t: np.ndarray):
-    labels = _windows(own, windows)
-    bounds = np.zeros((len(labels), 2))
-    pairs = {}
-    for w, (label, pair) in enumerate(labels.items()):
-        arr = v.check_array(own, f"windows[{label!r}]", pair, (2,))
-        t0, t1 = float(arr[0]), float(arr[1])
-        if not t0 < t1:
-            raise ParameterError(f"{own}.windows[{label!r}] must be (t0, t1) with t0 < t1, got "
-                                 f"{v.fmt(arr)}", owner=own, name="windows", value=pair)
-        # The slack of metrics.summary: boundaries on the grid count despite k dt rounding.
-        slack = 1e-9 * max(1.0, abs(t0), abs(t1))
-        bounds[w] = (t0 - slack, t1 + slack)
-        pairs[label] = [t0, t1]
-        if not np.any((t >= bounds[w, 0]) & (t <= bounds[w, 1])):
-            raise ParameterError(
-                f"{own}.windows[{label!r}] must select at least one sample of the run "
-                f"(t from {t[0]:g} to {t[-1]:g} s), got {v.fmt(arr)}", owner=own,
-                name="windows", value=pair)
-    return list(labels), bounds, pairs
-
-
 @contextmanager
-def _threads(own: str, threads):
+def _threads(own: str, threads) -> Iterator[int]:
     """Run with ``threads`` numba threads (None: numba's current setting), restored after."""
     if threads is None:
         yield numba.get_num_threads()
@@ -511,247 +309,167 @@ def simulate_batch(plant, controller, trajectory: Trajectory, *, duration: float
     ``disturbance``, ``seed``, ``q0``, ``dq0``), which must agree; a single object or value is
     shared by every run.
     """
-    own = "simulate_batch"
-    plants = _as_runs(own, "plant", plant, Plant, None)
-    controllers = _as_runs(own, "controller", controller, Controller, None)
-    if not controllers[0].has_kernel:
-        raise ParameterError(
-            f"{own}.controller: {type(controllers[0]).__name__} has no compiled kernel (a "
-            "task-space controller); run it with simulate()", owner=own, name="controller")
-    if not isinstance(trajectory, Trajectory):
-        raise ParameterTypeError(f"{own}.trajectory must be a Trajectory, got "
-                                 f"{type(trajectory).__name__}", owner=own, name="trajectory",
-                                 value=trajectory)
-    if noise is not None and not isinstance(noise, MeasurementNoise):
-        raise ParameterTypeError(f"{own}.noise must be a MeasurementNoise or None, got "
-                                 f"{type(noise).__name__}", owner=own, name="noise", value=noise)
-    lengths = {"plant": len(plants), "controller": len(controllers)}
-    if disturbance is not None and not isinstance(disturbance, Disturbance):
-        lengths["disturbance"] = len(_as_runs(own, "disturbance", disturbance, Disturbance,
-                                              None))
-    if isinstance(seed, Sequence | np.ndarray) and not isinstance(seed, str | bytes):
-        lengths["seed"] = len(seed)
-    for name, value in (("q0", q0), ("dq0", dq0)):
-        if value is not None and np.ndim(value) == 2:
-            lengths[name] = np.shape(value)[0]
-    n_runs = _n_runs(own, lengths)
-
-    first = controllers[0]
-    n = first.n
-    if trajectory.n != n:
-        raise ShapeError(f"{own}: trajectory has n = {trajectory.n} joints, the controller {n}",
-                         owner=own, name="trajectory", value=trajectory.n)
-    if dt is None:
-        dt = first.dt
-    dt = v.check_number(own, "dt", dt, lo=0.0, lo_open=True)
-    if not math.isclose(dt, first.dt, rel_tol=1e-12):
-        raise ParameterError(
-            f"{own}.dt must equal the controller's dt = {v.fmt(first.dt)} s, got {v.fmt(dt)}",
-            owner=own, name="dt", value=dt)
-    steps = v.check_sample_count(own, duration, dt)
-    duration = v.check_number(own, "duration", duration)
-    if not trajectory.covers(duration):
-        raise ParameterError(
-            f"{own}.trajectory ends at t = {v.fmt(trajectory.duration)} s, shorter than "
-            f"duration = {v.fmt(duration)} s", owner=own, name="trajectory", value=duration)
-    substeps = v.check_substeps(own, substeps)
-    velocity = v.check_choice(own, "velocity", velocity, VELOCITY_SOURCES)
-    bnd = dict(DEFAULT_BOUNDS)
-    if bounds is not None:
-        v.check_no_unknown(own, bounds, DEFAULT_BOUNDS, what="bound")
-        for key, value in bounds.items():
-            bnd[key] = v.check_number(own, key, value, lo=0.0, lo_open=True)
-    seeds = _seeds(own, seed, n_runs)
-    keep = _series_names(own, series)
-    measurement_delay = check_delay(own, "measurement_delay", measurement_delay)
-    actuation_delay = check_delay(own, "actuation_delay", actuation_delay)
-    lanes = _lane_mode(own, lanes)
-
-    stages = 2 * steps * substeps + 1 if disturbance is not None else 0
-    v.check_memory(own, "duration", duration,
-                   8.0 * ((steps + 1) * (n * (n_runs * (len(keep) + 1) + 7) + 1)
-                          + stages * (n + 1)),
-                   f"{n_runs} runs x {steps + 1} samples x {n} joints, {stages} disturbance "
-                   "stages", "shorten duration, raise dt, keep fewer series or split the runs")
-    t = np.arange(steps + 1) * dt
-    q_d, dq_d, ddq_d = trajectory.sample(t)
-    ref = np.ascontiguousarray(np.stack([q_d, dq_d, ddq_d], axis=1))
-    labels, wbounds, window_pairs = _window_bounds(own, windows, t)
-    # Plants that step themselves, or bring their own fused loop (NumbaPlant), run one by one.
-    if any(plant.kernel() is None or hasattr(plant, "run_loop") for plant in plants):
-        if lanes:
-            raise ParameterError(f"{own}.lanes={lanes!r}: the lanes run the two-link arm's "
-                                 f"compiled kernel, not {type(plants[0]).__name__}", owner=own,
-                                 name="lanes", value=lanes)
-        return _simulate_each(plants, controllers, trajectory, n_runs, t, ref, duration=duration,
-                              dt=dt, substeps=substeps, q0=_per_run_array(own, "q0", q0, n,
-                                                                          n_runs, q_d[0]),
-                              dq0=_per_run_array(own, "dq0", dq0, n, n_runs, np.zeros(n)),
-                              disturbance=disturbance, noise=noise, seeds=seeds,
-                              velocity=velocity, bounds=bnd, windows=window_pairs, keep=keep)
-    kind, p_all = _stack_kernels(own, plants, n, n_runs)
-    icfg, fcfg, gains, M_bar, n_rows, model_kind, model_p = _stack_controllers(
-        own, controllers, n_runs)
-    d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table = _stack_disturbances(
-        own, disturbance, n, n_runs,
-        lambda: np.arange(2 * steps * substeps + 1) * (dt / substeps / 2.0))
-    q0_all = _per_run_array(own, "q0", q0, n, n_runs, q_d[0])
-    dq0_all = _per_run_array(own, "dq0", dq0, n, n_runs, np.zeros(n))
-    vel_mode = velocity_mode(velocity, noise)
-    bounds_arr = np.array([bnd["q_max"], bnd["dq_max"], bnd["tau_max"]])
-
-    # "error" is q_d - q, computed from q afterwards.
-    log_names = [name for name in keep if name != "error"]
-    if "error" in keep and "q" not in log_names:
-        log_names.append("q")
-    keep_rows = np.array([_LOG_ROWS[name] for name in log_names], dtype=np.int64)
-    n_samples = steps + 1
-    why_not = _lanes.qualifies(kind, n, icfg, gains, d_amp, d_step_t, d_table,
-                               measurement_delay, actuation_delay, len(log_names))
-    if lanes and why_not:
-        raise ParameterError(f"{own}.lanes={lanes!r}: {why_not}", owner=own, name="lanes",
-                             value=lanes)
-    use_lanes = not why_not and (lanes is not None or n_runs >= _lanes.LANES) and lanes != ""
-    series_out = np.full((n_runs, len(log_names), n_samples if log_names else 0, n), np.nan)
-    metrics_out = np.empty((n_runs, _loop.N_METRICS, n))
-    wmetrics_out = np.empty((n_runs, len(labels), n))
-    status_out = np.empty((n_runs, 3), dtype=np.int64)
-    value_out = np.empty(n_runs)
-    n_done_out = np.empty(n_runs, dtype=np.int64)
-
-    # Read-only like a controller's and a plant's own arrays: then the batch calls the loop
-    # with the argument types of simulate(), and one compiled (and cached) loop serves both.
-    for arr in (p_all, icfg, fcfg, gains, M_bar):
-        arr.setflags(write=False)
+    plan = prepare_batch(plant, controller, trajectory, duration=duration, dt=dt,
+                         substeps=substeps, q0=q0, dq0=dq0, disturbance=disturbance, noise=noise,
+                         seed=seed, velocity=velocity, bounds=bounds, windows=windows,
+                         series=series, measurement_delay=measurement_delay,
+                         actuation_delay=actuation_delay, lanes=lanes)
+    if plan.stacked is None:
+        return _simulate_each(plan)
+    out = _Outputs.empty(plan)
     start = time.perf_counter()
-    with _threads(own, threads) as n_threads, numba.parallel_chunksize(1):
-        if noise is None:
-            blocks = [(0, n_runs)]
-        else:
-            per_run = n_samples * n * 8
-            size = max(n_threads, min(4 * n_threads, _NOISE_BLOCK_BYTES // per_run))
-            if use_lanes:  # whole blocks of lanes for every thread
-                unit = _lanes.LANES * n_threads
-                size = unit * max(1, _NOISE_BLOCK_BYTES // per_run // unit)
-            blocks = [(lo, min(lo + size, n_runs)) for lo in range(0, n_runs, size)]
-        for lo, hi in blocks:
-            if noise is None:
-                noise_block = np.zeros((hi - lo, 0, n))
-            else:
-                # Each run's noise from its own generator, exactly as simulate() draws it.
-                noise_block = np.empty((hi - lo, n_samples, n))
-                for j in range(hi - lo):
-                    noise_block[j] = noise.sample(np.random.default_rng(seeds[lo + j]),
-                                                  n_samples, n)
-            sl = slice(lo, hi)
-            if use_lanes:
-                _lanes.lanes_kernel(_lanes.LANES, lanes == "fast", icfg, p_all[sl],
-                                    q0_all[sl], dq0_all[sl], fcfg[sl], gains[sl], M_bar[sl],
-                                    ref, dt, substeps, d_amp[sl], d_omega[sl], d_phase[sl],
-                                    noise_block, vel_mode, bounds_arr, wbounds,
-                                    metrics_out[sl], wmetrics_out[sl], status_out[sl],
-                                    value_out[sl], n_done_out[sl])
-                continue
-            _batch_kernel(kind, p_all[sl], q0_all[sl], dq0_all[sl], icfg, fcfg[sl], gains[sl],
-                          M_bar[sl], n_rows, model_kind, model_p[sl], ref, dt, substeps,
-                          d_amp[sl], d_omega[sl], d_phase[sl], d_step_t[sl], d_step_v[sl],
-                          d_table, noise_block, vel_mode, bounds_arr, wbounds, keep_rows,
-                          series_out[sl], metrics_out[sl], wmetrics_out[sl], status_out[sl],
-                          value_out[sl], n_done_out[sl], measurement_delay, actuation_delay)
+    with _threads(plan.common.own, threads) as n_threads, numba.parallel_chunksize(1):
+        for lo, hi in _blocks(plan, n_threads):
+            _run_block(plan, out, lo, hi)
     wall = time.perf_counter() - start
+    return _kernel_result(plan, out, wall, n_threads)
 
+
+class _Outputs(NamedTuple):
+    """What the compiled batch writes, the run first."""
+
+    series: np.ndarray  # (R, len(log_names), N+1 or 0, n)
+    metrics: np.ndarray  # (R, N_METRICS, n)
+    wmetrics: np.ndarray  # (R, W, n)
+    status: np.ndarray  # (R, 3)
+    value: np.ndarray  # (R,)
+    n_done: np.ndarray  # (R,)
+
+    @classmethod
+    def empty(cls, plan: BatchPlan) -> _Outputs:
+        n_runs, n, n_keep = plan.n_runs, plan.common.n, len(plan.stacked.log_names)
+        return cls(np.full((n_runs, n_keep, plan.t.shape[0] if n_keep else 0, n), np.nan),
+                   np.empty((n_runs, _loop.N_METRICS, n)), np.empty((n_runs, len(plan.labels), n)),
+                   np.empty((n_runs, 3), dtype=np.int64), np.empty(n_runs),
+                   np.empty(n_runs, dtype=np.int64))
+
+
+def _blocks(plan: BatchPlan, n_threads: int) -> list:
+    """``(lo, hi)`` of the blocks of runs, each with its noise drawn before it runs: one block
+    without noise, else blocks of bounded memory (whole lanes for every thread)."""
+    n_runs = plan.n_runs
+    if plan.common.noise is None:
+        return [(0, n_runs)]
+    per_run = plan.t.shape[0] * plan.common.n * 8
+    size = max(n_threads, min(4 * n_threads, _NOISE_BLOCK_BYTES // per_run))
+    if plan.stacked.use_lanes:  # whole blocks of lanes for every thread
+        unit = _lanes.LANES * n_threads
+        size = unit * max(1, _NOISE_BLOCK_BYTES // per_run // unit)
+    return [(lo, min(lo + size, n_runs)) for lo in range(0, n_runs, size)]
+
+
+def _run_block(plan: BatchPlan, out: _Outputs, lo: int, hi: int) -> None:
+    """Runs ``lo`` to ``hi - 1``, in lanes or through the parallel kernel, into ``out``."""
+    c, a = plan.common, plan.stacked
+    n, n_samples = c.n, plan.t.shape[0]
+    if c.noise is None:
+        noise_block = np.zeros((hi - lo, 0, n))
+    else:
+        # Each run's noise from its own generator, exactly as simulate() draws it.
+        noise_block = np.empty((hi - lo, n_samples, n))
+        for j in range(hi - lo):
+            noise_block[j] = c.noise_samples(plan.seeds[lo + j])
+    sl = slice(lo, hi)
+    d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table = a.dist
+    if a.use_lanes:
+        _lanes.lanes_kernel(_lanes.LANES, plan.lanes == "fast", a.icfg, a.p_all[sl],
+                            plan.q0_all[sl], plan.dq0_all[sl], a.fcfg[sl], a.gains[sl],
+                            a.M_bar[sl], plan.ref, c.dt, c.substeps, d_amp[sl], d_omega[sl],
+                            d_phase[sl], noise_block, c.vel_mode, c.bounds_arr, plan.wbounds,
+                            out.metrics[sl], out.wmetrics[sl], out.status[sl], out.value[sl],
+                            out.n_done[sl])
+        return
+    _batch_kernel(a.kind, a.p_all[sl], plan.q0_all[sl], plan.dq0_all[sl], a.icfg, a.fcfg[sl],
+                  a.gains[sl], a.M_bar[sl], a.n_rows, a.model_kind, a.model_p[sl], plan.ref,
+                  c.dt, c.substeps, d_amp[sl], d_omega[sl], d_phase[sl], d_step_t[sl],
+                  d_step_v[sl], d_table, noise_block, c.vel_mode, c.bounds_arr, plan.wbounds,
+                  a.keep_rows, out.series[sl], out.metrics[sl], out.wmetrics[sl],
+                  out.status[sl], out.value[sl], out.n_done[sl], c.measurement_delay,
+                  c.actuation_delay)
+
+
+def _kernel_result(plan: BatchPlan, out: _Outputs, wall: float, n_threads: int) -> BatchResult:
+    """The :class:`BatchResult` of a compiled batch from what its kernels wrote."""
+    status_out, keep = out.status, plan.keep
     status = np.where(status_out[:, 0] == _loop.OK, "ok", "diverged")
     message = tuple(
         "" if status_out[r, 0] == _loop.OK else divergence_message(
             int(status_out[r, 0]), int(status_out[r, 1]), int(status_out[r, 2]),
-            float(value_out[r]), int(n_done_out[r]), t)
-        for r in range(n_runs))
+            float(out.value[r]), int(out.n_done[r]), plan.t)
+        for r in range(plan.n_runs))
     kept = {}
-    for c, name in enumerate(log_names):
-        kept[name] = series_out[:, c]
+    for c, name in enumerate(plan.stacked.log_names):
+        kept[name] = out.series[:, c]
     if "error" in keep:
-        kept["error"] = ref[None, :, 0, :] - kept["q"]
+        kept["error"] = plan.ref[None, :, 0, :] - kept["q"]
         if "q" not in keep:
             del kept["q"]
+    metrics = {name: out.metrics[:, m, :].copy() for m, name in enumerate(METRICS)}
+    windows = {label: out.wmetrics[:, w, :].copy() for w, label in enumerate(plan.labels)}
+    settings = _settings(plan, n_threads, delays=True)
+    settings["lanes"] = (plan.lanes or "exact") if plan.stacked.use_lanes else None
+    return _batch_result(plan, metrics, windows, status, message, out.n_done, kept, wall,
+                         settings)
+
+
+def _settings(plan: BatchPlan, threads: int, delays: bool) -> dict:
+    """A batch's settings record (JSON-able, in the order files are written)."""
+    c = plan.common
+    return c.settings(
+        {"n_runs": plan.n_runs, "plant": type(plan.plants[0]).__name__,
+         "controller": plan.controllers[0].name},
+        {"noise": None if c.noise is None else c.noise.to_dict()},
+        {"windows": plan.window_pairs, "series": list(plan.keep), "threads": threads},
+        delays=delays)
+
+
+def _batch_result(plan: BatchPlan, metrics: dict, windows: dict, status, message, n_samples,
+                  kept: dict, wall: float, settings: dict) -> BatchResult:
+    """The :class:`BatchResult`: its series and its reference made read-only."""
     for arr in kept.values():
         arr.setflags(write=False)
-    metrics = {name: metrics_out[:, m, :].copy() for m, name in enumerate(METRICS)}
-    settings = {
-        "n_runs": n_runs, "plant": type(plants[0]).__name__, "controller": first.name,
-        "trajectory": trajectory.to_dict(), "duration": duration, "dt": dt,
-        "substeps": substeps, "noise": None if noise is None else noise.to_dict(),
-        "velocity": velocity, "bounds": bnd, "windows": window_pairs,
-        "series": list(keep), "threads": n_threads, "integrator": "rk4",
-        "measurement_delay": measurement_delay, "actuation_delay": actuation_delay,
-        "lanes": (lanes or "exact") if use_lanes else None,
-    }
-    ref.setflags(write=False)
+    plan.ref.setflags(write=False)
     return BatchResult(
-        t=t, reference=ref, **metrics,
-        windows={label: wmetrics_out[:, w, :].copy() for w, label in enumerate(labels)},
-        status=status, message=message, n_samples=n_done_out,
-        params={"seed": np.array([-1 if s is None else s for s in seeds], dtype=np.int64)},
+        t=plan.t, reference=plan.ref, **metrics, windows=windows, status=status,
+        message=message, n_samples=n_samples,
+        params={"seed": np.array([-1 if s is None else s for s in plan.seeds], dtype=np.int64)},
         series=kept, wall_time=wall, settings=settings)
 
 
-def _lane_mode(own: str, lanes) -> str | None:
-    """``lanes=`` as ``None`` (automatic), ``"exact"``, ``"fast"`` or ``""`` (off)."""
-    if lanes is None:
-        return None
-    if isinstance(lanes, bool | np.bool_):
-        return "exact" if lanes else ""
-    if isinstance(lanes, str) and lanes in ("exact", "fast"):
-        return lanes
-    raise ParameterError(f"{own}.lanes must be None, True, False, 'exact' or 'fast', got "
-                         f"{v.fmt(lanes)}", owner=own, name="lanes", value=lanes)
-
-
-def _simulate_each(plants, controllers, trajectory, n_runs, t, ref, *, duration, dt, substeps,
-                   q0, dq0, disturbance, noise, seeds, velocity, bounds, windows,
-                   keep) -> BatchResult:
+def _simulate_each(plan: BatchPlan) -> BatchResult:
     """A batch of plants that step themselves: each run through ``simulate``, one by one."""
     from ..metrics import summary
     from .closed_loop import simulate
 
+    c, windows, n_runs = plan.common, plan.window_pairs, plan.n_runs
+    disturbance = plan.disturbance
     dists = ([None] if disturbance is None else
              [disturbance] if isinstance(disturbance, Disturbance) else list(disturbance))
-    n = ref.shape[2]
-    n_samples = t.shape[0]
+    n, n_samples = c.n, plan.t.shape[0]
     metrics = {name: np.full((n_runs, n), np.nan) for name in METRICS}
     wmetrics = {label: np.full((n_runs, n), np.nan) for label in windows}
-    kept = {name: np.full((n_runs, n_samples, n), np.nan) for name in keep}
+    kept = {name: np.full((n_runs, n_samples, n), np.nan) for name in plan.keep}
     status, message, n_done = [], [], np.empty(n_runs, dtype=np.int64)
     start = time.perf_counter()
     for r in range(n_runs):
-        res = simulate(_pick(plants, r), _pick(controllers, r), trajectory, duration=duration,
-                       dt=dt, substeps=substeps, q0=q0[r], dq0=dq0[r],
-                       disturbance=_pick(dists, r), noise=noise, seed=seeds[r],
-                       velocity=velocity, bounds=bounds)
+        res = simulate(_pick(plan.plants, r), _pick(plan.controllers, r), c.trajectory,
+                       duration=c.duration, dt=c.dt, substeps=c.substeps, q0=plan.q0_all[r],
+                       dq0=plan.dq0_all[r], disturbance=_pick(dists, r), noise=c.noise,
+                       seed=plan.seeds[r], velocity=c.velocity, bounds=c.bounds,
+                       measurement_delay=c.measurement_delay,
+                       actuation_delay=c.actuation_delay)
         doc = summary(res, windows={k: tuple(pair) for k, pair in windows.items()
                                     if np.any(res.t >= pair[0] - 1e-9 * max(1.0, pair[0]))})
         for name in METRICS:
             metrics[name][r] = [np.nan if x is None else x for x in doc[name]]
         for label, values in doc["windows"].items():
             wmetrics[label][r] = [np.nan if x is None else x for x in values]
-        for name in keep:
+        for name in plan.keep:
             series = getattr(res, name)
             kept[name][r, :series.shape[0]] = series
         status.append(res.status)
         message.append(res.message)
         n_done[r] = res.t.shape[0]
     wall = time.perf_counter() - start
-    for arr in kept.values():
-        arr.setflags(write=False)
-    settings = {
-        "n_runs": n_runs, "plant": type(plants[0]).__name__, "controller": controllers[0].name,
-        "trajectory": trajectory.to_dict(), "duration": duration, "dt": dt,
-        "substeps": substeps, "noise": None if noise is None else noise.to_dict(),
-        "velocity": velocity, "bounds": bounds, "windows": windows, "series": list(keep),
-        "threads": 1, "integrator": "rk4",
-    }
-    ref.setflags(write=False)
-    return BatchResult(
-        t=t, reference=ref, **metrics, windows=wmetrics, status=np.array(status),
-        message=tuple(message), n_samples=n_done,
-        params={"seed": np.array([-1 if s is None else s for s in seeds], dtype=np.int64)},
-        series=kept, wall_time=wall, settings=settings)
+    return _batch_result(plan, metrics, wmetrics, np.array(status), tuple(message), n_done, kept,
+                         wall, _settings(plan, 1, delays=True))

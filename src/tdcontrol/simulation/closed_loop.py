@@ -1,71 +1,37 @@
-"""``simulate()``: sampled-data closed-loop simulation of one run."""
+"""``simulate()``: sampled-data closed-loop simulation of one run.
+
+:func:`simulate` prepares the run (:func:`._prepare.prepare_run`, shared with
+``simulate_batch``), dispatches it to the fused compiled loop (:func:`_run_compiled`) or the
+stepping loop (:func:`_run_stepping`: engine plants, and controllers without a compiled kernel)
+and builds the :class:`Result`.
+"""
 
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 from collections.abc import Callable
 
 import numpy as np
 
-from .. import _validate as v
 from ..controllers.base import Controller
-from ..errors import ParameterTypeError, SimulationDiverged
+from ..errors import SimulationDiverged
 from ..plants.base import Plant
 from ..signals import Disturbance, MeasurementNoise
-from ..trajectories import GridSamples, Trajectory, sample_grid
-from . import _loop, _mujoco_loop
+from ..trajectories import GridSamples, Trajectory
+from . import _loop, _mujoco_loop, _user_plant
+from ._prepare import DEFAULT_BOUNDS, VELOCITY_SOURCES, PreparedRun, prepare_run
+from ._prepare import DELAY_NAMES as DELAY_NAMES
+from ._prepare import check_delay as check_delay
+from ._prepare import velocity_mode as velocity_mode
 from .result import Result, RunInfo
 from .status import divergence_message
 
 __all__ = ["simulate", "VELOCITY_SOURCES", "DEFAULT_BOUNDS"]
 
-VELOCITY_SOURCES = ("difference", "measured")
-DEFAULT_BOUNDS = {"q_max": 100.0, "dq_max": 1e4, "tau_max": 1e9}
 #: Samples between two calls of ``simulate``'s ``progress`` on the stepping path: at 1 kHz a
 #: tenth of a simulated second, a few per wall-clock second of a MuJoCo run.
 PROGRESS_CHUNK = 100
-
-
-def velocity_mode(velocity: str, noise: MeasurementNoise | None) -> int:
-    """Where the controller's velocity comes from (``_loop.VEL_*``): a velocity sensor, clean
-    differences (noise variant A keeps the noise out of the derivatives) or differences of the
-    noisy measurement."""
-    if velocity == "measured":
-        return _loop.VEL_MEASURED
-    if noise is not None and noise.variant == "A":
-        return _loop.VEL_CLEAN_DIFFERENCE
-    return _loop.VEL_DIFFERENCE
-
-
-#: The loop delays :func:`simulate` takes [samples], by their keyword names.
-DELAY_NAMES = ("measurement_delay", "actuation_delay")
-
-
-def check_delay(own: str, name: str, value) -> int:
-    """A measurement or actuation delay [samples]: a whole number in
-    ``[0, MAX_DELAY_SAMPLES]``."""
-    return v.check_int(own, name, value, lo=0, hi=_loop.MAX_DELAY_SAMPLES)
-
-
-def _check_types(plant, controller, trajectory, disturbance, noise):
-    own = "simulate"
-    checks = (("plant", plant, Plant), ("controller", controller, Controller),
-              ("trajectory", trajectory, Trajectory))
-    for name, obj, cls in checks:
-        if not isinstance(obj, cls):
-            raise ParameterTypeError(
-                f"{own}.{name} must be a {cls.__name__}, got {type(obj).__name__}",
-                owner=own, name=name, value=obj)
-    if disturbance is not None and not isinstance(disturbance, Disturbance):
-        raise ParameterTypeError(
-            f"{own}.disturbance must be a Disturbance or None, got {type(disturbance).__name__}",
-            owner=own, name="disturbance", value=disturbance)
-    if noise is not None and not isinstance(noise, MeasurementNoise):
-        raise ParameterTypeError(
-            f"{own}.noise must be a MeasurementNoise or None, got {type(noise).__name__}",
-            owner=own, name="noise", value=noise)
 
 
 def simulate(plant: Plant, controller: Controller, trajectory: Trajectory, *, duration: float,
@@ -115,134 +81,58 @@ def simulate(plant: Plant, controller: Controller, trajectory: Trajectory, *, du
     Returns:
         A :class:`Result`.
     """
-    own = "simulate"
-    _check_types(plant, controller, trajectory, disturbance, noise)
-    if progress is not None and not callable(progress):
-        raise ParameterTypeError(f"{own}.progress must be a callable or None, got "
-                                 f"{type(progress).__name__}", owner=own, name="progress",
-                                 value=progress)
-    n = controller.n
-    # A task-space controller has no compiled kernel and tracks a Cartesian trajectory.
-    task_space = not controller.has_kernel
-    if plant.n != n:
-        raise v.ShapeError(f"{own}: controller has n = {n} joints, plant has {plant.n}",
-                           owner=own, name="controller", value=n)
-    if task_space:
-        _check_task_space(own, trajectory, q0)
-    elif trajectory.n != n:
-        raise v.ShapeError(f"{own}: trajectory has n = {trajectory.n} joints, plant has {n}",
-                           owner=own, name="trajectory", value=trajectory.n)
-    if dt is None:
-        dt = controller.dt
-    dt = v.check_number(own, "dt", dt, lo=0.0, lo_open=True)
-    if not math.isclose(dt, controller.dt, rel_tol=1e-12):
-        raise v.ParameterError(
-            f"{own}.dt must equal the controller's dt = {v.fmt(controller.dt)} s, got {v.fmt(dt)}",
-            owner=own, name="dt", value=dt)
-    steps = v.check_sample_count(own, duration, dt)
-    duration = v.check_number(own, "duration", duration)
-    if not trajectory.covers(duration):
-        raise v.ParameterError(
-            f"{own}.trajectory ends at t = {v.fmt(trajectory.duration)} s, shorter than "
-            f"duration = {v.fmt(duration)} s", owner=own, name="trajectory", value=duration)
-    substeps = v.check_substeps(own, substeps)
-    velocity = v.check_choice(own, "velocity", velocity, VELOCITY_SOURCES)
-    throw = v.check_bool(own, "throw", throw)
-    measurement_delay = check_delay(own, "measurement_delay", measurement_delay)
-    actuation_delay = check_delay(own, "actuation_delay", actuation_delay)
-    if seed is not None:
-        seed = v.check_int(own, "seed", seed, lo=0)
-    bnd = dict(DEFAULT_BOUNDS)
-    if bounds is not None:
-        v.check_no_unknown(own, bounds, DEFAULT_BOUNDS, what="bound")
-        for key, value in bounds.items():
-            bnd[key] = v.check_number(own, key, value, lo=0.0, lo_open=True)
-
-    # The log, the reference (and the three samples it is stacked from), the noise and, for
-    # callable disturbances, a table on the grid of RK4 stages: refused before any of it is
-    # allocated.
-    stages = 2 * steps * substeps + 1 if disturbance is not None and \
-        disturbance.needs_stage_grid else 0
-    v.check_memory(own, "duration", duration,
-                   8.0 * ((_loop.N_LOG + 7) * (steps + 1) * n + steps + stages * (n + 1)),
-                   f"{steps + 1} samples x {n} joints, {stages} disturbance stages",
-                   "shorten duration, raise dt or lower substeps")
-    # Memoised by value and read-only: a repeated reference is not sampled again.
-    grid = sample_grid(trajectory, steps, dt)
-    t, ref = grid.t, grid.ref
-    q0 = grid.q_d[0].copy() if q0 is None else v.check_array(own, "q0", q0, (n,))
-    dq0 = np.zeros(n) if dq0 is None else v.check_array(own, "dq0", dq0, (n,))
-    dist = None
-    if disturbance is not None:
-        stage_times = (np.arange(2 * steps * substeps + 1) * (dt / substeps / 2.0)
-                       if disturbance.needs_stage_grid else np.zeros(0))
-        dist = disturbance.kernel_spec(n, stage_times)
-    rng = np.random.default_rng(seed)
-    noise_arr = (noise.sample(rng, steps + 1, n) if noise is not None else np.zeros((0, n)))
-    vel_mode = velocity_mode(velocity, noise)
-
-    settings = {
-        "plant": {"name": type(plant).__name__, "repr": repr(plant)},
-        "controller": {"name": controller.name, **controller.params()},
-        "trajectory": trajectory.to_dict(),
-        "duration": duration, "dt": dt, "substeps": substeps,
-        "disturbance": None if disturbance is None else disturbance.to_dict(),
-        "noise": None if noise is None else noise.to_dict(),
-        "seed": seed, "velocity": velocity, "bounds": bnd, "integrator": "rk4",
-        "measurement_delay": measurement_delay, "actuation_delay": actuation_delay,
-    }
-    bounds_arr = np.array([bnd["q_max"], bnd["dq_max"], bnd["tau_max"]])
-    delays = (measurement_delay, actuation_delay)
+    run = prepare_run(plant, controller, trajectory, duration=duration, dt=dt, substeps=substeps,
+                      q0=q0, dq0=dq0, disturbance=disturbance, noise=noise, seed=seed,
+                      velocity=velocity, bounds=bounds, measurement_delay=measurement_delay,
+                      actuation_delay=actuation_delay, throw=throw, progress=progress)
     start = time.perf_counter()
-    kernel = plant.kernel()
-    if kernel is not None and not task_space:
-        if progress is not None:
-            progress(0, len(t))
-        log, n_done, status, value = _run_compiled(kernel, controller, q0, dq0, ref, dt,
-                                                   substeps, dist, noise_arr, vel_mode,
-                                                   bounds_arr, n, delays, _plant_loop(plant))
-        if progress is not None:
-            progress(n_done, len(t))
-        settings["loop"] = "fused"
-    else:
-        task_log = _task_log(controller, len(t)) if task_space else None
-        engine = (None if task_space else
-                  _mujoco_loop.engine_handles(plant, controller, dt, substeps))
-        log, n_done, status, value = _run_stepping(plant, controller, q0, dq0, ref, dt,
-                                                   substeps, disturbance, noise_arr, vel_mode,
-                                                   bounds_arr, n, delays, task_log,
-                                                   progress, engine)
-        settings["loop"] = "python" if engine is None else "engine"
+    out, loop, task_log = _dispatch(run, progress)
     wall = time.perf_counter() - start
-    result = _make_result(grid, task_space, log, n_done, status, value, wall, settings,
-                          RunInfo() if info is None else info)
-    if task_space:
-        result = _task_space_result(result, controller, ref, task_log)
-    if throw and result.status != "ok":
+    return _build_result(run, out, loop, task_log, wall, info)
+
+
+def _dispatch(run: PreparedRun, progress):
+    """Run ``run`` on its loop; returns ``((log, n_done, status, value), loop, task_log)``,
+    ``loop`` as ``Result.settings["loop"]`` names it."""
+    n_samples = run.grid.t.shape[0]
+    if run.fused:
+        if progress is not None:
+            progress(0, n_samples)
+        out = _run_compiled(run, _plant_loop(run.plant))
+        if progress is not None:
+            progress(out[1], n_samples)
+        return out, "fused", None
+    task_log = _task_log(run.controller, n_samples) if run.task_space else None
+    engine = (None if run.task_space else _mujoco_loop.engine_handles(
+        run.plant, run.controller, run.common.dt, run.common.substeps))
+    out = _run_stepping(run, task_log, progress, engine)
+    return out, "python" if engine is None else "engine", task_log
+
+
+def _build_result(run: PreparedRun, out, loop: str, task_log, wall: float, info) -> Result:
+    """The :class:`Result` of a run the loop returned ``out`` for; raises
+    :class:`SimulationDiverged` for a diverged run with ``throw``."""
+    log, n_done, status, value = out
+    result = _make_result(run.grid, run.task_space, log, n_done, status, value, wall,
+                          {**run.settings, "loop": loop}, RunInfo() if info is None else info)
+    if run.task_space:
+        result = _task_space_result(result, run.controller, run.grid.ref, task_log)
+    if run.throw and result.status != "ok":
         raise SimulationDiverged(result.message, result)
     return result
 
 
 def _plant_loop(plant):
-    """The fused loop for ``plant``: the plant's own (a ``NumbaPlant`` compiles one for its
-    functions), or the built-in one that dispatches on the kernel's ``kind``."""
-    return getattr(plant, "run_loop", _loop.run_loop)
+    """The fused loop for ``plant``: one compiled for a ``NumbaPlant``'s functions
+    (:mod:`._user_plant`), or the built-in one that dispatches on the kernel's ``kind``."""
+    dynamics = getattr(plant, "dynamics", None)
+    return _loop.run_loop if dynamics is None else _user_plant.fused_loop(*dynamics)
 
 
-def _run_compiled(kernel, controller, q0, dq0, ref, dt, substeps, dist, noise_arr, vel_mode,
-                  bounds_arr, n, delays, run_loop=_loop.run_loop):
-    kind, p = kernel
-    model_kind, model_p = 0, np.zeros(1)
-    if controller.model_based:
-        model = controller.model
-        if not controller.include_friction and hasattr(model, "without_friction"):
-            model = model.without_friction()
-        mk = model.kernel() if hasattr(model, "kernel") else None
-        if mk is None:
-            raise v.ParameterError(
-                "simulate: ComputedTorque.model must have a compiled kernel to run on an "
-                "analytic plant", owner="simulate", name="controller")
-        model_kind, model_p = mk
+def _run_compiled(run: PreparedRun, run_loop=_loop.run_loop):
+    """The fused compiled loop: plant, controller and disturbance in one call."""
+    c, controller = run.common, run.controller
+    n, ref, dist = c.n, run.grid.ref, run.dist
     if dist is None:
         zeros = np.zeros((0, n))
         d = (zeros, zeros, zeros, np.zeros(0), zeros, zeros)
@@ -254,107 +144,108 @@ def _run_compiled(kernel, controller, q0, dq0, ref, dt, substeps, dist, noise_ar
     status = np.zeros(3, dtype=np.int64)
     value = np.zeros(1)
     state = np.zeros_like(controller.state)
-    n_done = run_loop(kind, p, q0, dq0, controller.icfg, controller.fcfg, controller.gains,
-                      controller.M_bar, state, model_kind, model_p, ref, dt, substeps,
-                      *d, noise_arr, vel_mode, bounds_arr, log, status, value, *delays)
+    kind, p = run.kernel
+    model_kind, model_p = run.model
+    n_done = run_loop(kind, p, run.q0, run.dq0, controller.icfg, controller.fcfg,
+                      controller.gains, controller.M_bar, state, model_kind, model_p, ref, c.dt,
+                      c.substeps, *d, run.noise_arr, c.vel_mode, c.bounds_arr, log, status,
+                      value, *c.delays)
     log[:, n_done:] = np.nan
     return log, n_done, status, value
 
 
-def _run_stepping(plant, controller, q0, dq0, ref, dt, substeps, disturbance, noise_arr,
-                  vel_mode, bounds_arr, n, delays, task_log=None, progress=None,
-                  engine=None):
+def _run_stepping(run: PreparedRun, task_log=None, progress=None, engine=None):
     """Engine plants, and controllers without a compiled kernel: the plant steps itself; the
     controller runs once per sample. ``task_log`` (task-space controllers) receives ``s`` and
     ``K_hat``, whose width is the task's, not the arm's. The delays act as in the compiled
     loop (``_loop.simulate_run``). With ``engine`` (a MuJoCo plant's handles) the same loop
     runs compiled, engine calls included (:mod:`._mujoco_loop`)."""
-    meas_delay, act_delay = delays
+    c, plant, controller = run.common, run.plant, run.controller
     # A writable copy of the read-only memoised reference: Controller.step compiles for the
     # writable arrays a user passes, and a read-only row would be a second specialisation.
-    ref = np.array(ref)
-    seen = []  # the measurements (q, dq) of the last meas_delay + 1 samples
-    commanded = []  # the torques of the last act_delay + 1 samples
-    n_samples = ref.shape[0]
+    ref = np.array(run.grid.ref)
+    table, dist_fn = _stepping_disturbance(run.disturbance, c.n, c.steps, c.dt, c.substeps)
+    plant.reset(run.q0, run.dq0)
+    q, dq = np.array(run.q0, dtype=float), np.array(run.dq0, dtype=float)
+    noise_arr = run.noise_arr
+    controller.reset(q + (noise_arr[0] if noise_arr.shape[0] > 0 else 0.0))
+    if engine is not None:
+        return _mujoco_loop.run(plant, controller, engine, run.q0, run.dq0, ref, c.dt,
+                                c.substeps, table, noise_arr, c.vel_mode, c.bounds_arr,
+                                c.delays, dist_fn, progress, PROGRESS_CHUNK)
+    return _step_samples(run, ref, q, dq, table, dist_fn, task_log, progress)
+
+
+def _stepping_disturbance(disturbance, n, steps, dt, substeps):
+    """``(table, dist_fn)`` of the stepping loop, ``(None, None)`` without a disturbance.
+
+    The disturbance is sampled once on the grid of engine steps (sample k, substep j at index
+    k S + j), so that no disturbance object runs in Python inside the loop; ``dist_fn(t)``
+    returns its row there, and evaluates the disturbance off the grid (inner RK stages)."""
+    if disturbance is None:
+        return None, None
+    h = dt / substeps
+    n_sub = steps * substeps + 1
+    stage_times = (np.arange(2 * n_sub - 1) * (h / 2.0) if disturbance.needs_stage_grid
+                   else np.zeros(0))
+    table = disturbance.kernel_spec(n, stage_times).on_grid(
+        np.arange(n_sub) * h, np.arange(n_sub) * 2)
+
+    def dist_fn(tt, table=table, h=h):
+        i = round(tt / h)
+        if abs(tt - i * h) <= 1e-9 * h and 0 <= i < n_sub:
+            return table[i]
+        return disturbance.evaluate(tt, n)
+
+    return table, dist_fn
+
+
+def _step_samples(run: PreparedRun, ref, q, dq, table, dist_fn, task_log, progress):
+    """The stepping loop proper, sample by sample from the reset plant at ``(q, dq)``;
+    returns ``(log, n_done, status, value)`` as the compiled loop fills them."""
+    c, plant, controller = run.common, run.plant, run.controller
+    n, dt, substeps, n_samples = c.n, c.dt, c.substeps, ref.shape[0]
+    meas_delay, act_delay = c.delays
+    seen, commanded = [], []  # the last meas_delay + 1 measurements, act_delay + 1 torques
     log = np.full((_loop.N_LOG, n_samples, n), np.nan)
     status = np.zeros(3, dtype=np.int64)
     status[1:] = -1
     value = np.zeros(1)
+    noise_arr, vel_mode = run.noise_arr, c.vel_mode
     has_noise = noise_arr.shape[0] > 0
-    dist_fn = table = None
-    if disturbance is not None:
-        # Sampled once on the grid of engine steps (sample k, substep j at index k S + j), so
-        # that no disturbance object runs in Python inside the loop.
-        h = dt / substeps
-        n_sub = (n_samples - 1) * substeps + 1
-        stage_times = (np.arange(2 * n_sub - 1) * (h / 2.0) if disturbance.needs_stage_grid
-                       else np.zeros(0))
-        table = disturbance.kernel_spec(n, stage_times).on_grid(
-            np.arange(n_sub) * h, np.arange(n_sub) * 2)
-
-        def dist_fn(tt, table=table, h=h):
-            i = round(tt / h)
-            if abs(tt - i * h) <= 1e-9 * h and 0 <= i < n_sub:
-                return table[i]
-            return disturbance.evaluate(tt, n)  # off the grid (e.g. inner RK stages)
-
     # The "true" h is what the engine computes, friction constraint included, when it can say.
     accel = getattr(plant, "engine_accel", plant.accel)
-    plant.reset(q0, dq0)
-    q, dq = np.array(q0, dtype=float), np.array(dq0, dtype=float)
-    q_prev_clean = q.copy()
-    controller.reset(q + (noise_arr[0] if has_noise else 0.0))
-    if engine is not None:
-        return _mujoco_loop.run(plant, controller, engine, q0, dq0, ref, dt, substeps, table,
-                                noise_arr, vel_mode, bounds_arr, delays, dist_fn, progress,
-                                PROGRESS_CHUNK)
     M_bar = controller.M_bar
     # An engine that keeps the acceleration its step starts from gives h for free (the same
     # evaluation the step integrates); otherwise the plant evaluates it once more per sample.
     engine_h = not controller.model_based and hasattr(plant, "start_accel")
     limit = plant.torque_limit
     neg_limit = None if limit is None else -limit
-    bounds_q, bounds_dq, bounds_tau = bounds_arr
+    bounds_q, bounds_dq, bounds_tau = c.bounds_arr
+    q_prev_clean = q.copy()
     for k in range(n_samples):
         if progress is not None and k % PROGRESS_CHUNK == 0:
             progress(k, n_samples)
         tk = k * dt
         q_meas = q + noise_arr[k] if has_noise else q.copy()
-        if vel_mode == _loop.VEL_MEASURED:
-            dq_meas = dq.copy()
-        elif vel_mode == _loop.VEL_CLEAN_DIFFERENCE:
-            dq_meas = (q - q_prev_clean) / dt
-        else:
-            dq_meas = None
+        dq_meas = _velocity_measurement(vel_mode, q, dq, q_prev_clean, dt)
         q_prev_clean = q
         if meas_delay:
-            seen.append((q_meas, dq_meas))
-            q_meas, dq_meas = seen[0]
-            if len(seen) > meas_delay:
-                del seen[0]
+            q_meas, dq_meas = _delayed(seen, meas_delay, (q_meas, dq_meas))
         tau = controller.step(tk, q_meas, dq_meas, ref[k])
         if act_delay:
             commanded.append(tau.copy())  # step() reuses its torque array
             tau = commanded.pop(0) if len(commanded) > act_delay else np.zeros(n)
         # np.clip's result, bit for bit, without its call overhead.
         tau = tau.copy() if limit is None else np.minimum(np.maximum(tau, neg_limit), limit)
-        log[_loop.LOG_Q, k], log[_loop.LOG_DQ, k], log[_loop.LOG_TAU, k] = q, dq, tau
-        log[_loop.LOG_H_HAT, k] = controller.h_hat
-        if task_log is None:
-            log[_loop.LOG_S, k] = controller.s
-            log[_loop.LOG_K_HAT, k] = controller.K_hat
-        else:
-            task_log["s"][k] = controller.s
-            task_log["K_hat"][k] = controller.K_hat
+        _log_sample(log, task_log, k, q, dq, tau, controller)
         last = k == n_samples - 1
         bad = _loop._first_violation(tau, bounds_tau)
         if not controller.model_based and (last or bad >= 0 or not engine_h):
             tau_d = None if dist_fn is None else dist_fn(tk)
             log[_loop.LOG_H, k] = tau - M_bar @ accel(tk, q, dq, tau, tau_d)
         if bad >= 0:
-            status[:] = (_loop.TORQUE_BOUND, k, bad)
-            value[0] = tau[bad]
-            return log, k + 1, status, value
+            return _stopped(log, status, value, k + 1, (_loop.TORQUE_BOUND, k, bad), tau[bad])
         if last:
             break
         # The sample's rows of the table when there is one (no Python call per engine step).
@@ -363,37 +254,67 @@ def _run_stepping(plant, controller, q0, dq0, ref, dt, substeps, disturbance, no
         q, dq = (np.array(x, dtype=float) for x in plant.advance(tk, tau, dt, substeps, dist_k))
         if engine_h:
             log[_loop.LOG_H, k] = tau - M_bar @ plant.start_accel
-        bad = _loop._first_violation(q, np.inf)
-        if bad < 0:
-            bad = _loop._first_violation(dq, np.inf)
-            if bad >= 0:
-                bad += n
-        if bad >= 0:
-            status[:] = (_loop.NONFINITE_STATE, k + 1, bad % n)
-            value[0] = q[bad] if bad < n else dq[bad - n]
-            return log, k + 1, status, value
-        for code, x, bound in ((_loop.POSITION_BOUND, q, bounds_q),
-                               (_loop.VELOCITY_BOUND, dq, bounds_dq)):
-            bad = _loop._first_violation(x, bound)
-            if bad >= 0:
-                status[:] = (code, k + 1, bad)
-                value[0] = x[bad]
-                return log, k + 1, status, value
+        stop = _state_violation(q, dq, bounds_q, bounds_dq)
+        if stop is not None:
+            return _stopped(log, status, value, k + 1, (stop[0], k + 1, stop[1]), stop[2])
     if progress is not None:
         progress(n_samples, n_samples)
     return log, n_samples, status, value
 
 
-def _check_task_space(own, trajectory, q0):
-    if trajectory.n != 3:
-        raise v.ShapeError(
-            f"{own}: a task-space controller tracks an end-effector trajectory of n = 3 "
-            f"(x, y, z) [m], got a trajectory with n = {trajectory.n}", owner=own,
-            name="trajectory", value=trajectory.n)
-    if q0 is None:
-        raise v.ParameterError(
-            f"{own}.q0 is required with a task-space controller (its reference is Cartesian); "
-            "pass the initial joint configuration", owner=own, name="q0")
+def _delayed(seen: list, delay: int, measurement):
+    """The measurement of ``delay`` samples before, or the first one before that: ``seen``
+    holds the last ``delay`` (+ 1 while this one is read) of them."""
+    seen.append(measurement)
+    out = seen[0]
+    if len(seen) > delay:
+        del seen[0]
+    return out
+
+
+def _velocity_measurement(vel_mode, q, dq, q_prev_clean, dt):
+    """The velocity the controller is given (None: it differentiates its measurement)."""
+    if vel_mode == _loop.VEL_MEASURED:
+        return dq.copy()
+    if vel_mode == _loop.VEL_CLEAN_DIFFERENCE:
+        return (q - q_prev_clean) / dt
+    return None
+
+
+def _log_sample(log, task_log, k, q, dq, tau, controller):
+    """Sample ``k``'s row of every signal; ``s`` and ``K_hat`` into ``task_log`` if any."""
+    log[_loop.LOG_Q, k], log[_loop.LOG_DQ, k], log[_loop.LOG_TAU, k] = q, dq, tau
+    log[_loop.LOG_H_HAT, k] = controller.h_hat
+    if task_log is None:
+        log[_loop.LOG_S, k] = controller.s
+        log[_loop.LOG_K_HAT, k] = controller.K_hat
+    else:
+        task_log["s"][k] = controller.s
+        task_log["K_hat"][k] = controller.K_hat
+
+
+def _state_violation(q, dq, bounds_q, bounds_dq):
+    """``(code, joint, value)`` of the first joint whose state is not finite, else of the first
+    entry beyond its bound; None when the state is fine (the compiled loops'
+    ``_sampled.check_state``, in its order)."""
+    finite = np.isfinite(q) & np.isfinite(dq)
+    if not finite.all():
+        i = int(np.argmin(finite))
+        return _loop.NONFINITE_STATE, i, q[i] if not np.isfinite(q[i]) else dq[i]
+    for code, x, bound in ((_loop.POSITION_BOUND, q, bounds_q),
+                           (_loop.VELOCITY_BOUND, dq, bounds_dq)):
+        bad = _loop._first_violation(x, bound)
+        if bad >= 0:
+            return code, bad, x[bad]
+    return None
+
+
+def _stopped(log, status, value, n_done, where, x):
+    """The stepping loop's return for a run stopped at ``where = (code, sample, joint)`` by
+    the value ``x``, with its ``n_done`` samples logged."""
+    status[:] = where
+    value[0] = x
+    return log, n_done, status, value
 
 
 def _task_log(controller, n_samples: int) -> dict:

@@ -1,0 +1,184 @@
+"""The sampled-data plumbing of every compiled loop, written once.
+
+What happens around the controller and the plant at each sample ``k`` (``t = k dt``), shared by
+the fused loop (:mod:`._loop`), the MuJoCo loop (:mod:`._mujoco_loop`) and, for the metric
+accumulators, the SIMD lanes (:mod:`._lanes`):
+
+* :func:`measure`: the measurement, ``q + noise`` and the velocity the source gives;
+* :func:`delay_push` / :func:`delay_read`: a delay line of ``d`` samples (a ring of ``d + 1``
+  rows), for the measurement delay and the actuation delay;
+* :func:`log_row`: one row of the log;
+* :func:`accumulate_sample`: the per-sample update of the metric accumulators;
+* :func:`first_violation`, :func:`check_state`: the divergence checks and their status codes
+  (:class:`~tdcontrol.simulation.status.RunStatus`).
+
+All are compiled helpers inlined into their callers (an array passed to a call that is not
+inlined costs an atomic reference-count update per call, on the hot path); the operations are
+those the loops did before, in the same order, so the numbers keep their bits.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from .status import RunStatus
+
+# Status codes as plain integers (numba reads module-level integers as constants).
+OK = int(RunStatus.OK)
+NONFINITE_STATE = int(RunStatus.NONFINITE_STATE)
+POSITION_BOUND = int(RunStatus.POSITION_BOUND)
+VELOCITY_BOUND = int(RunStatus.VELOCITY_BOUND)
+
+# Where the controller's velocity comes from.
+VEL_DIFFERENCE = 0  # backward differences of the (noisy) measured position
+VEL_MEASURED = 1  # a velocity sensor (the true velocity)
+VEL_CLEAN_DIFFERENCE = 2  # backward differences of the clean position (noise variant A)
+
+# Rows of the logging array ``log`` (shape (N_LOG, N+1, n)).
+LOG_Q, LOG_DQ, LOG_TAU, LOG_H, LOG_H_HAT, LOG_K_HAT, LOG_S = 0, 1, 2, 3, 4, 5, 6
+N_LOG = 7
+
+# Rows of the metric accumulators (N_ACC per joint), updated every sample.
+A_SUM_E2 = 0  # sum of e^2
+A_MAX_E = 1  # max |e|
+A_IAE = 2  # sum |e_k| dt_k, dt_k = t[k+1] - t[k] (the last sample reuses the period before)
+A_ISE = 3  # sum e_k^2 dt_k
+A_ITAE = 4  # sum t_k |e_k| dt_k
+A_SUM_TAU2 = 5  # sum tau^2
+A_TV = 6  # sum |tau_k - tau_{k-1}|
+A_TDE_SUM = 7  # sum (h - h_hat)^2 over the samples where both are finite
+A_TDE_COUNT = 8
+A_K_SUM = 9  # sum K_hat over the samples where it is finite
+A_K_COUNT = 10
+A_K_MAX = 11
+A_AFTER_SUM = 12  # sum e^2 over t >= SETTLE_TIME
+A_AFTER_COUNT = 13
+A_PREV_E = 14  # e of the previous sample: its period is known one sample later
+A_PREV_TAU = 15
+N_ACC = 16
+
+
+@njit(cache=True, inline="always")
+def measure(q, dq, q_prev_clean, noise, k, vel_mode, dt, q_meas, dq_meas):
+    """Sample ``k``'s measurement: ``q_meas = q + noise[k]`` [rad] (no noise when ``noise`` has
+    no rows) and, by ``vel_mode``, ``dq_meas`` = the true velocity or the backward difference of
+    the clean position [rad/s] (left as is for ``VEL_DIFFERENCE``: the controller
+    differentiates ``q_meas`` itself). ``q_prev_clean`` becomes ``q``."""
+    has_noise = noise.shape[0] > 0
+    for i in range(q.shape[0]):
+        q_meas[i] = q[i] + (noise[k, i] if has_noise else 0.0)
+        if vel_mode == VEL_MEASURED:
+            dq_meas[i] = dq[i]
+        elif vel_mode == VEL_CLEAN_DIFFERENCE:
+            dq_meas[i] = (q[i] - q_prev_clean[i]) / dt
+        q_prev_clean[i] = q[i]
+
+
+@njit(cache=True, inline="always")
+def delay_push(line, k, x):
+    """Store sample ``k`` of ``x`` in the delay line ``line`` (``d + 1`` rows for a delay of
+    ``d`` samples: row ``k % (d + 1)``)."""
+    slot = k % line.shape[0]
+    for i in range(x.shape[0]):
+        line[slot, i] = x[i]
+
+
+@njit(cache=True, inline="always")
+def delay_read(line, k, out):
+    """The delayed sample ``max(k - d, 0)`` of the delay line into ``out``: before ``d``
+    samples have passed, the first one."""
+    rows = line.shape[0]
+    seen = max(k - (rows - 1), 0) % rows
+    for i in range(out.shape[0]):
+        out[i] = line[seen, i]
+
+
+@njit(cache=True, inline="always")
+def log_row(log, k, i, q, dq, tau, s, h_hat, K_hat, h_true):
+    """Row ``k`` of joint ``i`` of the log: position, velocity, applied torque and the
+    controller's ``s``, ``h_hat``, ``K_hat``, and the true lumped dynamics ``h`` of eq. (3)."""
+    log[LOG_Q, k, i] = q
+    log[LOG_DQ, k, i] = dq
+    log[LOG_TAU, k, i] = tau
+    log[LOG_S, k, i] = s
+    log[LOG_H_HAT, k, i] = h_hat
+    log[LOG_K_HAT, k, i] = K_hat
+    log[LOG_H, k, i] = h_true
+
+
+@njit(cache=True, inline="always")
+def accumulate_sample(acc, at, stride, k, period, t_prev, after, e, tau, tde_err, K_hat):
+    """Add sample ``k`` of one joint to its metric accumulators: row ``r`` is
+    ``acc[r * stride + at]`` (the serial loop's ``(N_ACC, n)`` array flattened, or the lanes'
+    layout). ``period = t_k - t_{k-1}`` and ``t_prev = t_{k-1}`` [s] (unused at ``k = 0``);
+    ``after``: ``t_k`` is past the settling time; ``e`` [rad], ``tau`` [N m], ``tde_err = h -
+    h_hat`` and ``K_hat`` (NaN where the law has none: not counted). Selects, not branches,
+    so that a loop over lanes stays packed; sums start at +0.0 and never become -0.0, so adding
+    nothing is the same as not adding."""
+    abs_e = abs(e)
+    acc[A_SUM_E2 * stride + at] += e * e
+    m = acc[A_MAX_E * stride + at]
+    acc[A_MAX_E * stride + at] = abs_e if (abs_e > m or k == 0) else m
+    if k > 0:
+        e_prev = acc[A_PREV_E * stride + at]
+        acc[A_IAE * stride + at] += abs(e_prev) * period
+        acc[A_ISE * stride + at] += e_prev * e_prev * period
+        acc[A_ITAE * stride + at] += t_prev * abs(e_prev) * period
+        acc[A_TV * stride + at] += abs(tau - acc[A_PREV_TAU * stride + at])
+    acc[A_PREV_E * stride + at] = e
+    acc[A_PREV_TAU * stride + at] = tau
+    acc[A_SUM_TAU2 * stride + at] += tau * tau
+    fin = np.isfinite(tde_err)
+    s_old = acc[A_TDE_SUM * stride + at]
+    acc[A_TDE_SUM * stride + at] = s_old + tde_err * tde_err if fin else s_old
+    c_old = acc[A_TDE_COUNT * stride + at]
+    acc[A_TDE_COUNT * stride + at] = c_old + 1.0 if fin else c_old
+    fin = np.isfinite(K_hat)
+    s_old = acc[A_K_SUM * stride + at]
+    acc[A_K_SUM * stride + at] = s_old + K_hat if fin else s_old
+    c_old = acc[A_K_COUNT * stride + at]
+    acc[A_K_COUNT * stride + at] = c_old + 1.0 if fin else c_old
+    m = acc[A_K_MAX * stride + at]
+    acc[A_K_MAX * stride + at] = K_hat if (fin and K_hat > m) else m
+    if after:
+        acc[A_AFTER_SUM * stride + at] += e * e
+        acc[A_AFTER_COUNT * stride + at] += 1.0
+
+
+@njit(cache=True, inline="always")
+def first_violation(x, bound):
+    """Index of the first entry that is non-finite or exceeds ``bound`` in magnitude, or -1."""
+    for i in range(x.shape[0]):
+        if not np.isfinite(x[i]) or abs(x[i]) > bound:
+            return i
+    return -1
+
+
+@njit(cache=True, inline="always")
+def check_state(q, dq, q_max, dq_max, k, status, status_value):
+    """The divergence checks of the state after a sample: the first joint whose position or
+    velocity is not finite, then ``|q| > q_max`` [rad], then ``|dq| > dq_max`` [rad/s]. Writes
+    ``(code, k, joint)`` to ``status`` and the value to ``status_value`` and returns True at the
+    first one found."""
+    for i in range(q.shape[0]):
+        if not (np.isfinite(q[i]) and np.isfinite(dq[i])):
+            return _stop(status, status_value, NONFINITE_STATE, k, i,
+                         q[i] if not np.isfinite(q[i]) else dq[i])
+    bad = first_violation(q, q_max)
+    if bad >= 0:
+        return _stop(status, status_value, POSITION_BOUND, k, bad, q[bad])
+    bad = first_violation(dq, dq_max)
+    if bad >= 0:
+        return _stop(status, status_value, VELOCITY_BOUND, k, bad, dq[bad])
+    return False
+
+
+@njit(cache=True, inline="always")
+def _stop(status, status_value, code, k, joint, value):
+    """Write a run's stop: ``status = (code, sample k, joint)``, ``status_value = value``."""
+    status[0] = code
+    status[1] = k
+    status[2] = joint
+    status_value[0] = value
+    return True
