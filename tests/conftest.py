@@ -2,21 +2,43 @@
 Result-like runs for the figure and report tests, the command line run in-process, PNG sizes.
 
 Markers (pyproject.toml): ``slow``, ``robots`` (MuJoCo), ``scale`` (Optuna, Dask, pyarrow);
-``pytest -m "not slow and not robots and not scale"`` is the quick subset."""
+``pytest -m "not slow and not robots and not scale"`` is the quick subset.
+
+numba's cache: one directory for the whole run and the runs after it, ``.pytest_cache/d/numba``
+at the repository's root (pytest's own folder for plugin data: git-ignored, emptied by
+``--cache-clear``), set below before numba is imported. It is an absolute path, so the test
+process and every process it starts (they inherit ``os.environ``, whatever their working
+directory) compile each kernel once and load it afterwards. A ``NUMBA_CACHE_DIR`` set in the
+environment is kept (made absolute). A test of a cold cache gives its subprocess its own
+``NUMBA_CACHE_DIR``; ``NUMBA_DISABLE_JIT`` subprocesses compile nothing."""
 
 import contextlib
 import io
 import math
 import os
 import struct
+import sys
 from pathlib import Path
 from types import SimpleNamespace
 
-import matplotlib
-import numpy as np
+_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+os.environ["NUMBA_CACHE_DIR"] = os.path.abspath(
+    os.environ.get("NUMBA_CACHE_DIR") or os.path.join(_ROOT, ".pytest_cache", "d", "numba"))
+if "numba" in sys.modules:  # imported before this file (by a plugin): re-read the environment
+    sys.modules["numba"].core.config.reload_config()
+
+import matplotlib  # noqa: E402  (after NUMBA_CACHE_DIR is set)
+import numpy as np  # noqa: E402
 
 matplotlib.use("Agg")
 os.environ.setdefault("MPLBACKEND", "Agg")
+
+
+def pytest_configure(config):
+    """pytest makes ``.pytest_cache`` (its ``.gitignore``, ``CACHEDIR.TAG``) before numba writes
+    into it; without the cache plugin (``-p no:cacheprovider``) numba makes the folder."""
+    if hasattr(config, "cache"):
+        config.cache.mkdir("numba")
 
 
 def make_result(t, error, *, tau=None, K_hat=None, h_gap=None, K_bounds=(2.0, 10.0)):

@@ -299,45 +299,19 @@ def simulate_run(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind, 
     law = icfg[0]
     q = q0.copy()
     dq = dq0.copy()
-    q_meas = np.empty(n)
-    dq_meas = np.zeros(n)
     q_prev_clean = q0.copy()
-    out = np.empty((4, n))
-    work = np.empty((4, n))
-    tau = np.empty(n)
-    M_model = np.zeros((n, n))
-    b_model = np.zeros(n)
-    Mw = np.empty((n, n))
-    bw = np.empty(n)
-    tau_d = np.empty(n)
-    ddq0 = np.empty(n)
-    # The RK4 stages of the generic path, allocated once per run (_rk4_sample_generic).
-    stages = np.empty((8, n))
-    # Delay lines (._sampled.delay_push / delay_read): delay + 1 rows each.
-    q_line = np.empty((meas_delay + 1, n))
-    dq_line = np.zeros((meas_delay + 1, n))
-    q_seen = np.empty(n)
-    dq_seen = np.zeros(n)
-    tau_line = np.zeros((act_delay + 1, n))
+    # Every buffer of the run, allocated once: the measurement, the controller's outputs and
+    # scratch, the torque applied, the model's terms, the plant's scratch, the RK4 stages of
+    # the generic path (_rk4_sample_generic) and the delay lines (._sampled.delay_push /
+    # delay_read, delay + 1 rows each).
+    (q_meas, dq_meas, out, work, tau, M_model, b_model, Mw, bw, tau_d, ddq0, stages,
+     q_line, dq_line, q_seen, dq_seen, tau_line) = _buffers(n, meas_delay, act_delay)
     use_dq = vel_mode != VEL_DIFFERENCE
     do_log = log.shape[1] > 0
     do_metrics = macc.shape[0] > 0
     acc = macc.reshape(macc.shape[0] * n)  # flat, as _sampled.accumulate_sample indexes it
-    fast2 = kind == PK.KIND_TWO_LINK and n == 2 and not generic
-    # The paper's case (at most one sinusoid shared by the joints, no steps, no table) on
-    # scalars only, the plant's parameter products computed once per run (before / after
-    # the payload time).
-    fast_sine = False
-    sine = (False, 0.0, 0.0, 0.0, 0.0)
-    if fast2 and d_amp.shape[0] <= 1 and d_step_t.shape[0] == 0 and d_table.shape[0] == 0:
-        fast_sine, sine = _shared_sine(d_amp, d_omega, d_phase)
-    if fast2:
-        pc0 = PK.two_link_constants(p, False)
-        pc1 = PK.two_link_constants(p, True)
-        t_payload = p[PK.P_PAYLOAD_T]
-    else:
-        pc0 = pc1 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-        t_payload = 0.0
+    fast2, fast_sine, sine, folded = _plant_path(kind, p, n, generic, d_amp, d_omega, d_phase,
+                                                 d_step_t, d_table)
     after_lo = SETTLE_TIME - 1e-9 * max(1.0, SETTLE_TIME)
     status[0] = OK
     status[1] = -1
@@ -365,20 +339,9 @@ def simulate_run(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind, 
         for i in range(n):
             # The torque commanded act_delay samples ago, zero before the first one arrives.
             tau[i] = tau_line[(k - act_delay) % (act_delay + 1), i] if k >= act_delay else 0.0
-        if fast_sine:
-            d1, d2 = _sine2(t, sine)
-            ok, ddq0[0], ddq0[1] = PK.two_link_accel_folded(
-                pc1 if t >= t_payload else pc0, q[0], q[1], dq[0], dq[1], tau[0], tau[1], d1,
-                d2)
-        elif fast2:
-            d1, d2 = disturbance2(t, 2 * k * substeps, d_amp, d_omega, d_phase, d_step_t,
-                                  d_step_v, d_table)
-            ok, ddq0[0], ddq0[1] = PK.two_link_accel(p, t, q[0], q[1], dq[0], dq[1], tau[0],
-                                                     tau[1], d1, d2)
-        else:
-            disturbance_at(t, 2 * k * substeps, d_amp, d_omega, d_phase, d_step_t, d_step_v,
-                           d_table, tau_d)
-            ok = PK.plant_accel(kind, p, t, q, dq, tau, tau_d, Mw, bw, ddq0)
+        ok = _start_accel(kind, p, fast2, fast_sine, sine, folded, t, k, substeps, q, dq, tau,
+                          d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table, tau_d, Mw, bw,
+                          ddq0)
         if do_log or do_metrics:
             _record(law, M_bar, ref[k, 0], q, dq, tau, out, ddq0, k, t, dt, after_lo, log,
                     do_log, acc, do_metrics, wbounds, wacc)
@@ -387,17 +350,9 @@ def simulate_run(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind, 
         if k == n_samples - 1:
             break
 
-        if fast_sine:
-            ok, q[0], q[1], dq[0], dq[1] = _rk4_sample_two_link_sine(
-                pc0, pc1, t_payload, sine, t, h, substeps, q[0], q[1], dq[0], dq[1],
-                tau[0], tau[1], ddq0[0], ddq0[1])
-        elif fast2:
-            ok = _rk4_sample_two_link(p, t, h, substeps, q, dq, tau, ddq0, k, d_amp,
-                                      d_omega, d_phase, d_step_t, d_step_v, d_table)
-        else:
-            ok = _rk4_sample_generic(kind, p, t, h, substeps, k, q, dq, tau, ddq0, d_amp,
-                                     d_omega, d_phase, d_step_t, d_step_v, d_table, tau_d, Mw,
-                                     bw, stages)
+        ok = _advance(kind, p, fast2, fast_sine, sine, folded, t, h, k, substeps, q, dq, tau,
+                      ddq0, d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table, tau_d, Mw, bw,
+                      stages)
         # A stage that went non-finite also fails the solve: report it as the state
         # blow-up it is (below, with its joint), not as a singular mass matrix.
         if not ok and _all_finite(q, dq):
@@ -407,6 +362,75 @@ def simulate_run(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind, 
         if SP.check_state(q, dq, bounds[0], bounds[1], k + 1, status, status_value):
             return k + 1
     return n_samples
+
+
+@njit(cache=True, inline="always")
+def _buffers(n, meas_delay, act_delay):
+    """The buffers of :func:`simulate_run` for ``n`` joints and the delays [samples]."""
+    return (np.empty(n), np.zeros(n), np.empty((4, n)), np.empty((4, n)), np.empty(n),
+            np.zeros((n, n)), np.zeros(n), np.empty((n, n)), np.empty(n), np.empty(n),
+            np.empty(n), np.empty((8, n)), np.empty((meas_delay + 1, n)),
+            np.zeros((meas_delay + 1, n)), np.empty(n), np.zeros(n),
+            np.zeros((act_delay + 1, n)))
+
+
+@njit(cache=True, inline="always")
+def _advance(kind, p, fast2, fast_sine, sine, folded, t, h, k, substeps, q, dq, tau, ddq0,
+             d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table, tau_d, Mw, bw, stages):
+    """Hold ``tau`` over sample ``k`` by the run's path (:func:`_plant_path`): ``substeps`` RK4
+    steps of ``h`` [s] from ``t``, ``q`` and ``dq`` updated in place; False if a solve failed."""
+    if fast_sine:
+        c0, c1, t_payload = folded
+        ok, q[0], q[1], dq[0], dq[1] = _rk4_sample_two_link_sine(
+            c0, c1, t_payload, sine, t, h, substeps, q[0], q[1], dq[0], dq[1], tau[0], tau[1],
+            ddq0[0], ddq0[1])
+        return ok
+    if fast2:
+        return _rk4_sample_two_link(p, t, h, substeps, q, dq, tau, ddq0, k, d_amp, d_omega,
+                                    d_phase, d_step_t, d_step_v, d_table)
+    return _rk4_sample_generic(kind, p, t, h, substeps, k, q, dq, tau, ddq0, d_amp, d_omega,
+                               d_phase, d_step_t, d_step_v, d_table, tau_d, Mw, bw, stages)
+
+
+@njit(cache=True, inline="always")
+def _plant_path(kind, p, n, generic, d_amp, d_omega, d_phase, d_step_t, d_table):
+    """Which integrator a run takes: ``fast2`` the two-link arm on scalars; ``fast_sine`` also
+    the paper's disturbance (at most one sinusoid shared by the joints, no steps, no table),
+    with ``sine`` its scalars and ``folded = (c0, c1, t_payload)`` the plant's parameter
+    products before and after the payload time, computed once per run."""
+    fast2 = kind == PK.KIND_TWO_LINK and n == 2 and not generic
+    fast_sine = False
+    sine = (False, 0.0, 0.0, 0.0, 0.0)
+    if fast2 and d_amp.shape[0] <= 1 and d_step_t.shape[0] == 0 and d_table.shape[0] == 0:
+        fast_sine, sine = _shared_sine(d_amp, d_omega, d_phase)
+    if fast2:
+        folded = (PK.two_link_constants(p, False), PK.two_link_constants(p, True),
+                  p[PK.P_PAYLOAD_T])
+    else:
+        zero = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        folded = (zero, zero, 0.0)
+    return fast2, fast_sine, sine, folded
+
+
+@njit(cache=True, inline="always")
+def _start_accel(kind, p, fast2, fast_sine, sine, folded, t, k, substeps, q, dq, tau, d_amp,
+                 d_omega, d_phase, d_step_t, d_step_v, d_table, tau_d, Mw, bw, ddq0):
+    """``ddq0``, the acceleration at ``t`` under the new torque (the first RK4 stage and the
+    logged ``h``), by the run's path (:func:`_plant_path`); False if the solve failed."""
+    if fast_sine:
+        d1, d2 = _sine2(t, sine)
+        ok, ddq0[0], ddq0[1] = _folded_accel(folded, t, q[0], q[1], dq[0], dq[1], tau[0],
+                                             tau[1], d1, d2)
+    elif fast2:
+        d1, d2 = disturbance2(t, 2 * k * substeps, d_amp, d_omega, d_phase, d_step_t, d_step_v,
+                              d_table)
+        ok, ddq0[0], ddq0[1] = PK.two_link_accel(p, t, q[0], q[1], dq[0], dq[1], tau[0],
+                                                 tau[1], d1, d2)
+    else:
+        disturbance_at(t, 2 * k * substeps, d_amp, d_omega, d_phase, d_step_t, d_step_v,
+                       d_table, tau_d)
+        ok = PK.plant_accel(kind, p, t, q, dq, tau, tau_d, Mw, bw, ddq0)
+    return ok
 
 
 @njit(cache=True, inline="always")

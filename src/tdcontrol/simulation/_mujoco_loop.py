@@ -80,7 +80,6 @@ def run_engine_loop(forward, step, euler, runge_kutta, implicit, integrator, m_f
     """
     n = q0.shape[0]
     n_samples = ref.shape[0]
-    has_limit = limit.shape[0] > 0
     h = dt / substeps
     rows_m = meas_delay + 1
     rows_a = act_delay + 1
@@ -117,15 +116,8 @@ def run_engine_loop(forward, step, euler, runge_kutta, implicit, integrator, m_f
         if code != CK.STEP_OK and code != CK.STEP_HELD:
             status[0], status[1], status[2] = REFUSED, k, code
             return k
+        _actuate(fbuf, o_out, tau_line, k, act_delay, limit, tau)
         for i in range(n):
-            tau[i] = fbuf[o_out + i]
-        SP.delay_push(tau_line, k, tau)
-        late = k - act_delay
-        for i in range(n):
-            # The torque commanded act_delay samples ago (zero before the first one arrives),
-            # within the actuator's limit (NaN kept).
-            x = tau_line[late % rows_a, i] if late >= 0 else 0.0
-            tau[i] = LW.clamp(x, limit[i]) if has_limit else x
             SP.log_row(log, k, i, q[i], dq[i], tau[i], fbuf[o_out + n + i],
                        fbuf[o_out + 2 * n + i], fbuf[o_out + 3 * n + i], np.nan)
         bad = SP.first_violation(tau, bounds[2])
@@ -144,6 +136,23 @@ def run_engine_loop(forward, step, euler, runge_kutta, implicit, integrator, m_f
         if SP.check_state(q, dq, bounds[0], bounds[1], k + 1, status, value):
             return k + 1
     return k_stop
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _actuate(fbuf, o_out, tau_line, k, act_delay, limit, tau):
+    """The torque the plant receives at sample ``k``: the controller's (``fbuf[o_out:]``)
+    pushed into the actuation delay line, the one commanded ``act_delay`` samples ago (zero
+    before the first one arrives), within the actuator's ``limit`` [N m] (none when empty;
+    NaN kept), into ``tau``."""
+    n = tau.shape[0]
+    for i in range(n):
+        tau[i] = fbuf[o_out + i]
+    SP.delay_push(tau_line, k, tau)
+    late = k - act_delay
+    has_limit = limit.shape[0] > 0
+    for i in range(n):
+        x = tau_line[late % (act_delay + 1), i] if late >= 0 else 0.0
+        tau[i] = LW.clamp(x, limit[i]) if has_limit else x
 
 
 @njit(cache=True, nogil=True, inline="always")
