@@ -264,9 +264,15 @@ def prepare_run(plant, controller, trajectory, *, duration, dt, substeps, q0, dq
                        _model_on_fused_loop(controller, fused), settings)
 
 
+# The model kernel's parameters of a model-free run, never read: read-only, as a model's own
+# parameters are, so that the fused loop is compiled for one layout of this argument.
+_NO_MODEL = np.zeros(1)
+_NO_MODEL.setflags(write=False)
+
+
 def _model_on_fused_loop(controller: Controller, fused: bool) -> tuple:
     if not (fused and controller.model_based):
-        return 0, np.zeros(1)
+        return 0, _NO_MODEL
     mk = model_kernel(controller)
     if mk is None:
         raise v.ParameterError(
