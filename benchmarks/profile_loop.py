@@ -21,8 +21,8 @@ import numpy as np
 from numba import njit
 
 from tdcontrol.cases import paper
-from tdcontrol.controllers import _kernels as CK
-from tdcontrol.plants import _kernels as PK
+from tdcontrol.controllers import kernels as CK
+from tdcontrol.plants import kernels as PK
 from tdcontrol.simulation import _loop
 
 SAMPLES = 15000

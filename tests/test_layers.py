@@ -182,3 +182,83 @@ def test_no_import_cycles():
 def test_every_module_of_a_layer_is_reached_by_the_scan(layer):
     names = [m for m in all_modules() if m.startswith(f"tdcontrol.{layer}")]
     assert f"tdcontrol.{layer}" in names and len(names) >= 2
+
+
+#: The core's own order: a core module imports core modules of a lower rank only (its own
+#: package's modules aside). Rank 0 imports no other core module.
+CORE_RANKS = {"_repr": 0, "_toml": 0, "kinematics": 0, "trajectories": 0, "signals": 0,
+              "tde": 0, "metrics": 0, "analysis": 0, "controllers": 1, "plants": 1,
+              "cartesian": 1, "simulation": 2, "deploy": 3}
+
+
+def core_package(module: str) -> str | None:
+    """The core package or module ``module`` belongs to (``"simulation"``), or None."""
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 and rank(module) == 1 else None
+
+
+def test_every_core_module_has_a_rank():
+    cores = {core_package(m) for m in all_modules()} - {None}
+    assert cores == set(CORE_RANKS)
+
+
+def test_core_modules_import_only_lower_ranks():
+    bad = []
+    for module, edges in graph().items():
+        mine = core_package(module)
+        if mine is None:
+            continue
+        for target, line in edges:
+            theirs = core_package(target)
+            if theirs is not None and theirs != mine and CORE_RANKS[theirs] >= CORE_RANKS[mine]:
+                bad.append(f"{module}:{line} (rank {CORE_RANKS[mine]}) imports {target} "
+                           f"(rank {CORE_RANKS[theirs]})")
+    assert bad == []
+
+
+def private_imports(module: str, path: Path) -> list[tuple[str, int]]:
+    """``(dotted name, line)`` of every private name (a component starting with one
+    underscore, below the package root) the file imports from another package of
+    tdcontrol; the root's own modules (the foundations) are everyone's."""
+    is_package = path.name == "__init__.py"
+    package = module.split(".") if is_package else module.split(".")[:-1]
+    mine = module.split(".")[1] if "." in module else ""
+    found = []
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"), filename=str(path))):
+        if isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package[: len(package) - (node.level - 1)] + (
+                    node.module.split(".") if node.module else [])
+            elif (node.module or "").startswith(ROOT + "."):
+                base = node.module.split(".")
+            else:
+                continue
+            names = [base + [a.name] for a in node.names]
+        elif isinstance(node, ast.Import):
+            names = [a.name.split(".") for a in node.names if a.name.startswith(ROOT + ".")]
+        else:
+            continue
+        for parts in names:
+            if len(parts) < 3 or parts[1] == mine:
+                continue  # the root's own modules, or this package's
+            if any(p.startswith("_") and not p.startswith("__") for p in parts[2:]):
+                found.append((".".join(parts), node.lineno))
+    return found
+
+
+def test_the_private_scan_finds_private_names(tmp_path):
+    path = tmp_path / "mod.py"
+    path.write_text("from ..controllers import _hidden as K\n"
+                    "from ..metrics import summary\n"
+                    "from .. import _validate\n"
+                    "from ._own import x\n"
+                    "def f():\n"
+                    "    from ..plants.two_link import _private\n")
+    assert private_imports("tdcontrol.simulation.mod", path) == [
+        ("tdcontrol.controllers._hidden", 1), ("tdcontrol.plants.two_link._private", 6)]
+
+
+def test_no_module_imports_another_packages_private_names():
+    bad = [f"{m}:{line} imports {name}" for m, p in all_modules().items()
+           for name, line in private_imports(m, p)]
+    assert bad == []

@@ -483,7 +483,7 @@ def _as_list(x: np.ndarray) -> list:
     return [float(val) if np.isfinite(val) else None for val in x]
 
 
-def _windows(owner: str, windows) -> dict:
+def named_windows(owner: str, windows) -> dict:
     """``windows`` as ``{label: (t0, t1)}``; a sequence of pairs gets ``"t0-t1"`` labels."""
     if windows is None:
         return {}
@@ -539,7 +539,7 @@ def summary(result, windows=None) -> dict:
         after = [None] * n
 
     by_window = {}
-    for name, pair in _windows(owner, windows).items():
+    for name, pair in named_windows(owner, windows).items():
         mask = _mask(owner, t, pair, f"windows[{name!r}]")
         by_window[name] = _as_list(_rms(e[mask]))
 
@@ -560,7 +560,7 @@ def summary(result, windows=None) -> dict:
     if getattr(result, "x", None) is not None:
         out["position_rmse_mm"] = position_rmse(result)
         out["position_windows_mm"] = {name: position_rmse(result, pair)
-                                      for name, pair in _windows(owner, windows).items()}
+                                      for name, pair in named_windows(owner, windows).items()}
     return out
 
 

@@ -1,7 +1,7 @@
 """Time delay estimation (eq. 4) of logged data, vectorised.
 
 The controllers run the TDE inside their compiled step
-(:func:`tdcontrol.controllers._kernels.controller_step`). This module computes the same
+(:func:`tdcontrol.controllers.kernels.controller_step`). This module computes the same
 estimate offline, from recorded positions and applied torques: what a TDC controller with a
 given ``M_bar`` and delay would have estimated on a log of a real robot, or a check of a
 simulation. A test pins it to the controllers' own ``h_hat``.

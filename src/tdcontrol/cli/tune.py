@@ -9,7 +9,7 @@ from pathlib import Path
 
 from ..cases import paper
 from ..studies import tuning
-from ..studies._optuna_storage import redact
+from ..studies.optuna_storage import redact
 from ._common import (
     EXIT_OK,
     Command,

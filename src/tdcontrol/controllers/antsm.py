@@ -6,7 +6,7 @@ import numpy as np
 
 from .. import _validate as v
 from ..errors import ParameterError
-from . import _kernels as K
+from . import kernels as K
 from .base import _tde_params, default_gains
 from .cntsm import CNTSM
 

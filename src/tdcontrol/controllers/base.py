@@ -1,7 +1,7 @@
 """The controller interface and the shared machinery of the TDC family.
 
 A :class:`Controller` is a thin stateful wrapper over the pure compiled kernel
-:func:`tdcontrol.controllers._kernels.controller_step`: its arrays (``icfg``, ``fcfg``, ``gains``,
+:func:`tdcontrol.controllers.kernels.controller_step`: its arrays (``icfg``, ``fcfg``, ``gains``,
 ``M_bar``, ``state``) are all the kernel needs, so ``simulate`` runs the very same law inside its
 fused loop and a user's real-time loop calls :meth:`Controller.step` at kHz rates without
 allocating.
@@ -18,7 +18,7 @@ import numpy as np
 from .. import _repr
 from .. import _validate as v
 from ..errors import MeasurementError, ParameterError, ParameterTypeError, ShapeError
-from . import _kernels as K
+from . import kernels as K
 from .gains import defaults_for_dt
 
 __all__ = ["Controller", "BAD_MEASUREMENT_POLICIES"]
@@ -89,7 +89,7 @@ class Controller:
         n = self.n
         state_rows = K.ROW_HIST + 2 * self.delay_samples + self._user_law_rows(own)
         # Every kernel array is a view into one of two flat buffers, so that step() hands the
-        # compiled kernel six arguments rather than thirteen (see _kernels.step_packed).
+        # compiled kernel six arguments rather than thirteen (see kernels.step_packed).
         layout = K.packed_layout(n, state_rows)
         self._ibuf = np.zeros(K.N_IBUF, dtype=np.int64)
         self._ibuf[:K.N_ICFG] = (self.law, switching, self.delay_samples,

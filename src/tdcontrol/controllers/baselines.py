@@ -6,7 +6,7 @@ import numpy as np
 
 from .. import _validate as v
 from ..errors import ParameterTypeError
-from . import _kernels as K
+from . import kernels as K
 from .base import Controller, default_gains
 
 __all__ = ["ComputedTorque"]

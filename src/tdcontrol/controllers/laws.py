@@ -5,13 +5,13 @@ Every law of the paper is written here and nowhere else: its sliding surface, it
 compiled functions of scalars. The places that run a law call these functions (numba inlines
 them, so a call costs nothing):
 
-* the scalar kernel :func:`tdcontrol.controllers._kernels.controller_step` (``Controller.step``,
+* the scalar kernel :func:`tdcontrol.controllers.kernels.controller_step` (``Controller.step``,
   the fused simulation loop, the batches, the MuJoCo loop), one joint at a time;
 * the SIMD lanes of :mod:`tdcontrol.simulation._lanes`, one lane (one run) at a time;
 * the task-space forms (:func:`task_bracket`), one task coordinate at a time.
 
 The C export (:mod:`tdcontrol.deploy.export_c`) writes the same operations as C text, in the
-same order; its tests hold it to :func:`~tdcontrol.controllers._kernels.controller_step` bit for
+same order; its tests hold it to :func:`~tdcontrol.controllers.kernels.controller_step` bit for
 bit for every law of :data:`LAWS` it exports, and it refuses the laws it does not know.
 
 The laws, with ``e = q_d - q``, ``de = dq_d - dq``, ``sig(x)^p = |x|^p sgn(x)``:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from .. import _validate as v
-from . import _kernels as K
+from . import kernels as K
 from .base import Controller, _tde_params, default_gains
 
 __all__ = ["NTSM"]

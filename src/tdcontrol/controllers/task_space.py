@@ -33,7 +33,7 @@ The controllers are model-free in the dynamics: they are handed a
 
 The joint-space part runs in the same compiled kernel as the joint-space TDC family: the TDE,
 the torque limit and the handling of bad measurements are those of
-:func:`tdcontrol.controllers._kernels.controller_step`, fed ``ddq*`` as its acceleration
+:func:`tdcontrol.controllers.kernels.controller_step`, fed ``ddq*`` as its acceleration
 command with zero joint gains. The task-space part runs in Python, so ``simulate`` runs these
 controllers through its stepping loop (on any plant) rather than its fused loop.
 """
@@ -45,7 +45,7 @@ import numpy as np
 from .. import _validate as v
 from ..errors import ParameterError, ParameterTypeError, ShapeError
 from ..kinematics import Kinematics, damped_pinv, rotation_error
-from . import _kernels as K
+from . import kernels as K
 from . import laws as LW
 from .antsm import ANTSM, adaptive_gains
 from .base import Controller, _tde_params

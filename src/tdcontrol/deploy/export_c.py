@@ -1,6 +1,6 @@
 """Export a TDC-family controller as portable C99 that computes what ``Controller.step`` does.
 
-The generated ``tdc_NAME.c`` follows :func:`tdcontrol.controllers._kernels.controller_step`
+The generated ``tdc_NAME.c`` follows :func:`tdcontrol.controllers.kernels.controller_step`
 operation by operation and in the same order: the start-up of docs/reproduction.md item 5, the
 velocity from backward differences when no velocity is measured, the delayed acceleration with
 its optional low-pass filter and history of ``L`` samples, the TDE of eq. (4), the bracket of
@@ -34,7 +34,7 @@ import numpy as np
 from .. import _atomic
 from .. import _validate as v
 from ..controllers import Controller, registry
-from ..controllers import _kernels as K
+from ..controllers import kernels as K
 from ..controllers.laws import ANTSM_SIGN_TITLE, LAW_ANTSM, LAW_CNTSM, LAW_NTSM, LAW_TDC, LAWS
 from ..errors import ParameterError, ParameterTypeError
 
@@ -379,7 +379,7 @@ int {p}_step({p}_state *st, const double q[{P}_N], const double *dq,
  * exported by tdcontrol {self.version} from
  * {self.ctrl!r}
  *
- * This file follows tdcontrol.controllers._kernels.controller_step operation by operation.
+ * This file follows tdcontrol.controllers.kernels.controller_step operation by operation.
  * Build it without contraction of multiply-adds (-ffp-contract=off, the default of -std=c99
  * with GCC; never -ffast-math) for torques identical to the simulator's. */
 #include <math.h>

@@ -223,8 +223,8 @@ def _stepper(plant, substeps):
     """``advance(t, tau, dt) -> (q, dq)`` of the plant: the two-link arm's compiled RK4 sample
     (the simulator's own), or the engine's step."""
     if isinstance(plant, TwoLinkArm):
-        from ..plants import _kernels as PK
-        from ..simulation._loop import _rk4_sample_two_link
+        from ..plants import kernels as PK
+        from ..simulation import rk4_sample_two_link
 
         _kind, p = plant.kernel()
         q, dq, ddq0 = np.zeros(2), np.zeros(2), np.zeros(2)
@@ -238,7 +238,7 @@ def _stepper(plant, substeps):
         def advance(t, tau, dt):
             _ok, ddq0[0], ddq0[1] = PK.two_link_accel(p, t, q[0], q[1], dq[0], dq[1], tau[0],
                                                       tau[1], 0.0, 0.0)
-            _rk4_sample_two_link(p, t, dt / substeps, substeps, q, dq, tau, ddq0, 0, *none)
+            rk4_sample_two_link(p, t, dt / substeps, substeps, q, dq, tau, ddq0, 0, *none)
             return q, dq
 
         return reset, advance

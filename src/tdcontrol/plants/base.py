@@ -26,7 +26,7 @@ import numpy as np
 
 from .. import _validate as v
 from ..errors import ParameterError, ParameterTypeError, ShapeError
-from ._rk4 import rk4_substep
+from .rk4 import rk4_substep
 
 __all__ = ["Plant"]
 

@@ -841,28 +841,28 @@ class MujocoPlant(Plant):
         the engine steps; the step size is set to ``dt / substeps`` as :meth:`advance` sets it.
 
         Returns:
-            A :class:`~tdcontrol.plants._mujoco_c.EngineHandles`, or None where the compiled
+            A :class:`~tdcontrol.plants.mujoco_engine.EngineHandles`, or None where the compiled
             loop does not apply: the engine's shared library is not reachable,
             ``timestep="model"`` (the engine's steps are then not the loop's substeps), or
             ``contacts=True``: an unbounded number of contacts can exhaust the engine's arena,
             a fatal engine error that the bindings turn into ``mujoco.FatalError`` but that
             would end the process inside compiled code.
         """
-        from . import _mujoco_c
+        from . import mujoco_engine
 
         if self._keep_timestep or self.contacts:
             return None
-        lib = _mujoco_c.engine_library(self._mj)
+        lib = mujoco_engine.engine_library(self._mj)
         if lib is None:
             return None
         self._set_step(dt / substeps)
         ints = self._mj.mjtIntegrator
-        kind = {int(ints.mjINT_EULER): _mujoco_c.EULER,
-                int(ints.mjINT_RK4): _mujoco_c.RUNGE_KUTTA}.get(
-                    int(self._model_free.opt.integrator), _mujoco_c.IMPLICIT)
+        kind = {int(ints.mjINT_EULER): mujoco_engine.EULER,
+                int(ints.mjINT_RK4): mujoco_engine.RUNGE_KUTTA}.get(
+                    int(self._model_free.opt.integrator), mujoco_engine.IMPLICIT)
         d = self._data
         limit = np.zeros(0) if self._torque_limit is None else np.array(self._torque_limit)
-        return _mujoco_c.EngineHandles(
+        return mujoco_engine.EngineHandles(
             lib=lib, integrator=kind, model_free=self._model_free._address,
             model_loaded=self._model_loaded._address, data=d._address,
             payload_time=self.payload_time if self.payload_mass > 0.0 else np.inf,

@@ -20,7 +20,7 @@ Python call. Written as ``@numba.njit`` functions of the state and a parameter v
 
 ``simulate`` runs them inside the fused compiled loop, as the built-in two-link arm: the
 loop's body is compiled once more for this plant (:mod:`tdcontrol.simulation._user_plant`),
-with the plant kernel calls (``plants._kernels.plant_accel`` and its two helpers) bound to
+with the plant kernel calls (``plants.kernels.plant_accel`` and its two helpers) bound to
 these functions. That costs
 about 13 s of compilation on the first ``simulate`` of a set of functions (kept for the
 process, not cached on disk) and then takes about twice the built-in kernel's time per sample
@@ -30,7 +30,7 @@ process, not cached on disk) and then takes about twice the built-in kernel's ti
 
 :meth:`NumbaPlant.advance` (one compiled RK4 per sample, for stepping it from Python) uses the
 generic RK4 of :meth:`Plant.advance`, operation for operation, and the solve of the fused
-loop (``plants._kernels.solve_spd``; numba's ``np.linalg`` would need SciPy).
+loop (``plants.kernels.solve_spd``; numba's ``np.linalg`` would need SciPy).
 """
 
 from __future__ import annotations
@@ -40,9 +40,9 @@ from numba import njit
 
 from .. import _validate as v
 from ..errors import ParameterError, ParameterTypeError
-from ._kernels import solve_spd
-from ._rk4 import rk4_substep
 from .base import Plant
+from .kernels import solve_spd
+from .rk4 import rk4_substep
 
 __all__ = ["NumbaPlant", "KIND_USER"]
 

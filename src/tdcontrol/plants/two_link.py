@@ -6,7 +6,7 @@ import numpy as np
 
 from .. import _repr
 from .. import _validate as v
-from . import _kernels as K
+from . import kernels as K
 from .base import Plant
 
 __all__ = ["TwoLinkArm"]

@@ -1,6 +1,7 @@
 """Simulation: :func:`simulate` (one run, one fused compiled loop), :func:`simulate_batch` (many
 runs in parallel), and the records they return, :class:`Result` and :class:`BatchResult`."""
 
+from ._loop import rk4_sample_two_link  # noqa: F401  (the two-link sample, for deploy.rt_check)
 from .batch import BatchResult, simulate_batch
 from .closed_loop import DEFAULT_BOUNDS, VELOCITY_SOURCES, simulate
 from .result import RESULT_FORMAT_VERSION, SERIES, STATUSES, Result, RunInfo

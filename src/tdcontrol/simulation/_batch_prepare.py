@@ -15,7 +15,7 @@ import numpy as np
 from .. import _validate as v
 from ..controllers.base import Controller
 from ..errors import ParameterError, ParameterTypeError, ShapeError
-from ..metrics import _windows
+from ..metrics import named_windows
 from ..plants.base import Plant
 from ..signals import Disturbance, MeasurementNoise
 from ..trajectories import Trajectory
@@ -352,7 +352,7 @@ def _series_names(own: str, series) -> tuple:
 
 
 def _window_bounds(own: str, windows, t: np.ndarray):
-    labels = _windows(own, windows)
+    labels = named_windows(own, windows)
     bounds = np.zeros((len(labels), 2))
     pairs = {}
     for w, (label, pair) in enumerate(labels.items()):

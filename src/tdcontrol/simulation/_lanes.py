@@ -42,13 +42,13 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from ..controllers import _kernels as CK
+from ..controllers import kernels as CK
 from ..controllers import laws as LW
-from ..plants import _kernels as PK
-from ..plants._rk4 import rk4_combine, rk4_point
+from ..plants import kernels as PK
+from ..plants.rk4 import rk4_combine, rk4_point
 from . import _loop as LP
-from . import _sampled as SP
 from . import _vecmath as VM
+from . import sampled as SP
 
 #: Runs advanced together by one block: eight doubles fill one AVX-512 register, two AVX2 ones.
 LANES = 8
@@ -508,7 +508,7 @@ def _start_block(S, nl, runs, n_real, q0_all, dq0_all, noise_all, gains_all, mac
 
 @njit(cache=True, inline="always")
 def _measure(S, nl, runs, noise_all, k, vel_mode, dt):
-    """The measurement of sample ``k`` (noise, velocity source), as ``_sampled.measure``."""
+    """The measurement of sample ``k`` (noise, velocity source), as ``sampled.measure``."""
     has_noise = noise_all.shape[1] > 0
     for lane in range(nl):
         r = runs[lane]
@@ -570,7 +570,7 @@ def _check_before(S, runs, n_real, done, k, bounds, macc, wacc, dt, q0_all, dq0_
 
 @njit(cache=True, inline="always")
 def _integrate(S, nl, done, t, h, substeps, n_sines, all_shared, fast):
-    """RK4 over the sample (:mod:`tdcontrol.plants._rk4`), the torque held; a lane whose solve
+    """RK4 over the sample (:mod:`tdcontrol.plants.rk4`), the torque held; a lane whose solve
     fails stops after that substep (the serial loop's break), so it is frozen by a select."""
     half = 0.5 * h
     sixth = h / 6.0
@@ -630,7 +630,7 @@ def _combine_stages(S, nl, sixth):
 @njit(cache=True, inline="always")
 def _check_after(S, runs, n_real, done, k, bounds, macc, wacc, dt, q0_all, dq0_all, out):
     """The serial loop's checks after integrating, in its order (``_loop`` and
-    ``_sampled.check_state``). Stops the lanes that fail; returns how many."""
+    ``sampled.check_state``). Stops the lanes that fail; returns how many."""
     stopped = 0
     for lane in range(n_real):
         if done[lane]:

@@ -17,7 +17,7 @@ Why the code is shaped as it is (see ``benchmarks/RESULTS.md`` for the measureme
 * numba passes arrays to a function that it does not inline with an atomic reference-count
   update per array; in a loop that evaluates the plant 40 times per sample this cost more
   than the dynamics. The two-link arm therefore has a scalar path (state in local variables,
-  :func:`~tdcontrol.plants._kernels.two_link_accel`), and any other plant the generic array
+  :func:`~tdcontrol.plants.kernels.two_link_accel`), and any other plant the generic array
   path; both perform the same floating-point operations in the same order.
 * A sinusoid that is the same on several joints is evaluated once per stage (same argument,
   same bits).
@@ -30,11 +30,11 @@ import math
 import numpy as np
 from numba import njit
 
-from ..controllers import _kernels as CK
+from ..controllers import kernels as CK
 from ..metrics import METRICS as METRIC_TABLE
-from ..plants import _kernels as PK
-from ..plants._rk4 import rk4_combine, rk4_point, rk4_sample2
-from . import _sampled as SP
+from ..plants import kernels as PK
+from ..plants.rk4 import rk4_combine, rk4_point, rk4_sample2
+from . import sampled as SP
 from .status import RunStatus
 
 # Status codes written to status[0] (.status.RunStatus, as plain integers for numba).
@@ -46,8 +46,8 @@ TORQUE_BOUND = int(RunStatus.TORQUE_BOUND)
 SINGULAR_MASS = int(RunStatus.SINGULAR_MASS)
 BAD_MEASUREMENT = int(RunStatus.BAD_MEASUREMENT)
 
-# The sampled-data plumbing's constants (._sampled), re-exported: the loop's layout.
-from ._sampled import (  # noqa: E402, F401
+# The sampled-data plumbing's constants (.sampled), re-exported: the loop's layout.
+from .sampled import (  # noqa: E402, F401
     A_AFTER_COUNT,
     A_AFTER_SUM,
     A_IAE,
@@ -180,10 +180,10 @@ def _table_disturbance(dctx, t, sub, j):
 
 
 @njit(cache=True)
-def _rk4_sample_two_link(p, t, h, substeps, q, dq, tau, ddq0, k, d_amp, d_omega, d_phase,
+def rk4_sample_two_link(p, t, h, substeps, q, dq, tau, ddq0, k, d_amp, d_omega, d_phase,
                          d_step_t, d_step_v, d_table):
     """Hold ``tau`` over one sample: ``substeps`` RK4 steps of the two-link arm from ``t``
-    (:func:`~tdcontrol.plants._rk4.rk4_sample2`), updating ``q``, ``dq`` in place; ``ddq0`` is
+    (:func:`~tdcontrol.plants.rk4.rk4_sample2`), updating ``q``, ``dq`` in place; ``ddq0`` is
     the acceleration at ``t`` (the first stage). Returns False if the mass matrix stopped
     being positive definite."""
     # The paper's disturbance (one sinusoid row, no steps, no table) as scalars.
@@ -248,10 +248,10 @@ def _sine_disturbance(sine, t, sub, j):
 @njit(cache=True)
 def _rk4_sample_two_link_sine(c0, c1, t_payload, sine, t, h, substeps, x1, x2, v1, v2, u1,
                               u2, a1_0, a2_0):
-    """:func:`_rk4_sample_two_link` for a disturbance of at most one sinusoid shared by the
+    """:func:`rk4_sample_two_link` for a disturbance of at most one sinusoid shared by the
     joints (the paper's), on scalars only: the plant's constants ``c0`` (before
     ``t_payload``) and ``c1`` (from it on) come from
-    :func:`~tdcontrol.plants._kernels.two_link_constants`, the sine from
+    :func:`~tdcontrol.plants.kernels.two_link_constants`, the sine from
     :func:`_shared_sine`. No array is passed in, so the call touches no reference count
     (numba's atomic updates cost a tenth of the run when each sample passed ten arrays).
 
@@ -271,7 +271,7 @@ def simulate_run(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind, 
     """Simulate ``ref.shape[0]`` control samples; returns how many were kept.
 
     Args:
-        kind, p: the plant kernel (``plants._kernels``). q0 [rad], dq0 [rad/s]: shape (n,).
+        kind, p: the plant kernel (``plants.kernels``). q0 [rad], dq0 [rad/s]: shape (n,).
         icfg, fcfg, gains, M_bar, state: the controller kernel's arrays (``state`` is reset).
         model_kind, model_p: the nominal model of the computed-torque law (else unused).
         ref: reference, shape (N+1, 3, n): rows q_d, dq_d, ddq_d at each sample.
@@ -302,14 +302,14 @@ def simulate_run(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind, 
     q_prev_clean = q0.copy()
     # Every buffer of the run, allocated once: the measurement, the controller's outputs and
     # scratch, the torque applied, the model's terms, the plant's scratch, the RK4 stages of
-    # the generic path (_rk4_sample_generic) and the delay lines (._sampled.delay_push /
+    # the generic path (_rk4_sample_generic) and the delay lines (.sampled.delay_push /
     # delay_read, delay + 1 rows each).
     (q_meas, dq_meas, out, work, tau, M_model, b_model, Mw, bw, tau_d, ddq0, stages,
      q_line, dq_line, q_seen, dq_seen, tau_line) = _buffers(n, meas_delay, act_delay)
     use_dq = vel_mode != VEL_DIFFERENCE
     do_log = log.shape[1] > 0
     do_metrics = macc.shape[0] > 0
-    acc = macc.reshape(macc.shape[0] * n)  # flat, as _sampled.accumulate_sample indexes it
+    acc = macc.reshape(macc.shape[0] * n)  # flat, as sampled.accumulate_sample indexes it
     fast2, fast_sine, sine, folded = _plant_path(kind, p, n, generic, d_amp, d_omega, d_phase,
                                                  d_step_t, d_table)
     after_lo = SETTLE_TIME - 1e-9 * max(1.0, SETTLE_TIME)
@@ -386,7 +386,7 @@ def _advance(kind, p, fast2, fast_sine, sine, folded, t, h, k, substeps, q, dq, 
             ddq0[0], ddq0[1])
         return ok
     if fast2:
-        return _rk4_sample_two_link(p, t, h, substeps, q, dq, tau, ddq0, k, d_amp, d_omega,
+        return rk4_sample_two_link(p, t, h, substeps, q, dq, tau, ddq0, k, d_amp, d_omega,
                                     d_phase, d_step_t, d_step_v, d_table)
     return _rk4_sample_generic(kind, p, t, h, substeps, k, q, dq, tau, ddq0, d_amp, d_omega,
                                d_phase, d_step_t, d_step_v, d_table, tau_d, Mw, bw, stages)
@@ -515,7 +515,7 @@ def _sample_failed(code, ok, tau, tau_max, k, status, status_value):
 def _rk4_sample_generic(kind, p, t, h, substeps, k, q, dq, tau, ddq0, d_amp, d_omega,
                         d_phase, d_step_t, d_step_v, d_table, tau_d, Mw, bw, stages):
     """Hold ``tau`` over one sample on any plant kernel: ``substeps`` RK4 steps of ``h`` [s]
-    from ``t`` (:mod:`tdcontrol.plants._rk4`, element by element into the buffers ``stages``,
+    from ``t`` (:mod:`tdcontrol.plants.rk4`, element by element into the buffers ``stages``,
     shape (8, n), allocated once per run), updating ``q``, ``dq`` in place; ``ddq0`` is the
     acceleration at ``t``. Returns False if a solve failed."""
     n = q.shape[0]

@@ -2,7 +2,7 @@
 compiled once more with the plant kernel bound to the user's functions.
 
 The fused loop (:mod:`._loop`) calls the plant through three functions of
-:mod:`tdcontrol.plants._kernels` (``plant_accel``, ``plant_terms``, ``plant_friction``), which
+:mod:`tdcontrol.plants.kernels` (``plant_accel``, ``plant_terms``, ``plant_friction``), which
 dispatch on the built-in plant kinds. For a plant of the user's own numba functions,
 :func:`fused_loop` recompiles the loop's functions that call the plant (:data:`PLANT_CALLERS`,
 and the entry point ``run_loop`` that calls them) from their Python bodies, with ``PK``
@@ -17,7 +17,7 @@ import types
 
 from numba import njit
 
-from ..plants import _kernels as PK
+from ..plants import kernels as PK
 from . import _loop
 
 __all__ = ["fused_loop", "PLANT_CALLERS"]
@@ -31,7 +31,7 @@ _FUSED: dict = {}
 
 
 def _kernel_module(mass_matrix, bias, friction) -> types.ModuleType:
-    """A stand-in for :mod:`tdcontrol.plants._kernels` whose plant functions call these."""
+    """A stand-in for :mod:`tdcontrol.plants.kernels` whose plant functions call these."""
 
     @njit
     def plant_terms(kind, p, t, q, dq, M, b):
@@ -50,7 +50,7 @@ def _kernel_module(mass_matrix, bias, friction) -> types.ModuleType:
 
     @njit
     def plant_accel(kind, p, t, q, dq, tau, tau_d, M, b, out):
-        # As plants._kernels.plant_accel: friction into out, then the solve of eq. (1).
+        # As plants.kernels.plant_accel: friction into out, then the solve of eq. (1).
         plant_terms(kind, p, t, q, dq, M, b)
         plant_friction(kind, p, dq, out)
         for i in range(q.shape[0]):

@@ -19,7 +19,7 @@ from ..errors import SimulationDiverged
 from ..plants.base import Plant
 from ..signals import Disturbance, MeasurementNoise
 from ..trajectories import GridSamples, Trajectory
-from . import _loop, _mujoco_loop, _user_plant
+from . import _loop, _user_plant, mujoco_loop
 from ._prepare import DEFAULT_BOUNDS, VELOCITY_SOURCES, PreparedRun, prepare_run
 from ._prepare import DELAY_NAMES as DELAY_NAMES
 from ._prepare import check_delay as check_delay
@@ -48,7 +48,7 @@ def simulate(plant: Plant, controller: Controller, trajectory: Trajectory, *, du
     sample, the disturbance evaluated at every RK4 stage. Analytic plants run in one fused
     compiled loop; engine plants (MuJoCo) step in their engine, the controller kernel called
     once per sample: for a MuJoCo plant and a model-free controller in one compiled call as
-    well (:mod:`._mujoco_loop`, the same bits), otherwise from Python.
+    well (:mod:`.mujoco_loop`, the same bits), otherwise from Python.
     ``Result.settings["loop"]`` says which ran: ``"fused"``, ``"engine"`` or ``"python"``.
 
     Args:
@@ -103,7 +103,7 @@ def _dispatch(run: PreparedRun, progress):
             progress(out[1], n_samples)
         return out, "fused", None
     task_log = _task_log(run.controller, n_samples) if run.task_space else None
-    engine = (None if run.task_space else _mujoco_loop.engine_handles(
+    engine = (None if run.task_space else mujoco_loop.engine_handles(
         run.plant, run.controller, run.common.dt, run.common.substeps))
     out = _run_stepping(run, task_log, progress, engine)
     return out, "python" if engine is None else "engine", task_log
@@ -159,7 +159,7 @@ def _run_stepping(run: PreparedRun, task_log=None, progress=None, engine=None):
     controller runs once per sample. ``task_log`` (task-space controllers) receives ``s`` and
     ``K_hat``, whose width is the task's, not the arm's. The delays act as in the compiled
     loop (``_loop.simulate_run``). With ``engine`` (a MuJoCo plant's handles) the same loop
-    runs compiled, engine calls included (:mod:`._mujoco_loop`)."""
+    runs compiled, engine calls included (:mod:`.mujoco_loop`)."""
     c, plant, controller = run.common, run.plant, run.controller
     # A writable copy of the read-only memoised reference: Controller.step compiles for the
     # writable arrays a user passes, and a read-only row would be a second specialisation.
@@ -170,7 +170,7 @@ def _run_stepping(run: PreparedRun, task_log=None, progress=None, engine=None):
     noise_arr = run.noise_arr
     controller.reset(q + (noise_arr[0] if noise_arr.shape[0] > 0 else 0.0))
     if engine is not None:
-        return _mujoco_loop.run(plant, controller, engine, run.q0, run.dq0, ref, c.dt,
+        return mujoco_loop.run(plant, controller, engine, run.q0, run.dq0, ref, c.dt,
                                 c.substeps, table, noise_arr, c.vel_mode, c.bounds_arr,
                                 c.delays, dist_fn, progress, PROGRESS_CHUNK)
     return _step_samples(run, ref, q, dq, table, dist_fn, task_log, progress)
@@ -296,7 +296,7 @@ def _log_sample(log, task_log, k, q, dq, tau, controller):
 def _state_violation(q, dq, bounds_q, bounds_dq):
     """``(code, joint, value)`` of the first joint whose state is not finite, else of the first
     entry beyond its bound; None when the state is fine (the compiled loops'
-    ``_sampled.check_state``, in its order)."""
+    ``sampled.check_state``, in its order)."""
     finite = np.isfinite(q) & np.isfinite(dq)
     if not finite.all():
         i = int(np.argmin(finite))

@@ -17,7 +17,7 @@ Its modules, by room:
   sections), :mod:`~.report_document` (what it shows, as data), :mod:`~.ranking` (which
   controller tracks best);
 * exploration: :mod:`~.sweep` (with ``_sweep_store``), :mod:`~.remark1` (the paper's Remark 1),
-  :mod:`~.tuning` (Optuna, with ``_optuna_storage``), ``_tuning_common`` (what both share);
+  :mod:`~.tuning` (Optuna, with ``optuna_storage``), ``_tuning_common`` (what both share);
 * tools: :mod:`~.design` (a new robot's first day), :mod:`~.bench` (the benchmark suite).
 """
 

@@ -232,16 +232,16 @@ def _c_log_is_identical(result, run) -> bool:
     """Whether a C program, given the library's reference samples, logs ``result``'s numbers
     bit for bit. ``run(ref_pointer, log_pointer)`` runs the program."""
     from ..cases import paper
-    from ..simulation import _loop
+    from ..simulation import sampled as SP
 
     n_samples = result.t.shape[0]
     t = np.arange(n_samples) * 1e-3
     ref = np.ascontiguousarray(np.stack(paper.trajectory(1).sample(t), axis=1))
-    buf = np.empty((_loop.N_LOG + 1) * n_samples * 2)
+    buf = np.empty((SP.N_LOG + 1) * n_samples * 2)
     run(ref.ctypes.data, buf.ctypes.data)
-    log_c = buf[:_loop.N_LOG * n_samples * 2].reshape(_loop.N_LOG, n_samples, 2)
-    rows = {"q": _loop.LOG_Q, "dq": _loop.LOG_DQ, "tau": _loop.LOG_TAU, "h": _loop.LOG_H,
-            "h_hat": _loop.LOG_H_HAT, "K_hat": _loop.LOG_K_HAT, "s": _loop.LOG_S}
+    log_c = buf[:SP.N_LOG * n_samples * 2].reshape(SP.N_LOG, n_samples, 2)
+    rows = {"q": SP.LOG_Q, "dq": SP.LOG_DQ, "tau": SP.LOG_TAU, "h": SP.LOG_H,
+            "h_hat": SP.LOG_H_HAT, "K_hat": SP.LOG_K_HAT, "s": SP.LOG_S}
     return all(np.array_equal(log_c[row], getattr(result, name), equal_nan=True)
                for name, row in rows.items())
 
@@ -548,9 +548,9 @@ def _mujoco_pair(mujoco, name: str, integrator: str, duration: float, repeat: in
     from ..cases import scenarios
     from ..controllers import registry
     from ..plants import robots
-    from ..plants._mujoco_c import engine_library
+    from ..plants.mujoco_engine import engine_library
     from ..signals import SineDisturbance
-    from ..simulation import _mujoco_loop, simulate
+    from ..simulation import mujoco_loop, simulate
 
     dt, substeps = 1e-3, 10
     n_samples = int(round(duration / dt)) + 1
@@ -592,7 +592,7 @@ def _mujoco_pair(mujoco, name: str, integrator: str, duration: float, repeat: in
         m.opt.timestep = dt / substeps
         mujoco.mj_resetData(m, bare)
         start = time.perf_counter()
-        _mujoco_loop.replay_engine(lib.step, m._address, bare._address, bare.qpos, bare.qvel,
+        mujoco_loop.replay_engine(lib.step, m._address, bare._address, bare.qpos, bare.qvel,
                                    bare.qfrc_applied, path, applied, substeps)
         return time.perf_counter() - start
 

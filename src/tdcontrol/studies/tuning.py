@@ -51,8 +51,8 @@ from ..cases import paper
 from ..controllers import gains_for_dt, registry
 from ..controllers.gains import PAPER_DT
 from ..errors import MissingDependency, ParameterError, StorageError
-from . import _optuna_storage as ostore
 from . import distributed, runner, sweep
+from . import optuna_storage as ostore
 from ._tuning_common import (
     OBJECTIVES,
     _check_case,

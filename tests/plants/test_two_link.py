@@ -6,7 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from tdcontrol import TwoLinkArm
-from tdcontrol.plants import _kernels as PK
+from tdcontrol.plants import kernels as PK
 
 angles = st.floats(-np.pi, np.pi)
 rates = st.floats(-5.0, 5.0)

@@ -10,9 +10,9 @@ pytest.importorskip("mujoco")
 from tdcontrol.cases import scenarios  # noqa: E402
 from tdcontrol.controllers import registry  # noqa: E402
 from tdcontrol.errors import ParameterError  # noqa: E402
-from tdcontrol.plants import _mujoco_c, robots  # noqa: E402
+from tdcontrol.plants import mujoco_engine, robots  # noqa: E402
 from tdcontrol.signals import MeasurementNoise, SineDisturbance  # noqa: E402
-from tdcontrol.simulation import _mujoco_loop, simulate  # noqa: E402
+from tdcontrol.simulation import mujoco_loop, simulate  # noqa: E402
 from tdcontrol.trajectories import Trajectory  # noqa: E402
 
 pytestmark = pytest.mark.robots
@@ -41,7 +41,7 @@ def _run(monkeypatch, compiled, robot, integrator, plant_options=None, **run_opt
     plant, ctrl, traj, dist = _setup(robot, integrator, **(plant_options or {}))
     with monkeypatch.context() as patch:
         if not compiled:
-            patch.setattr(_mujoco_loop, "engine_handles", lambda *args: None)
+            patch.setattr(mujoco_loop, "engine_handles", lambda *args: None)
         run_options.setdefault("disturbance", dist)
         res = simulate(plant, ctrl, traj, dt=DT, substeps=SUBSTEPS, **run_options)
     return res, plant
@@ -69,7 +69,7 @@ def test_compiled_loop_gives_the_stepping_loops_bits(monkeypatch, robot, integra
     assert ours.settings["loop"] == "engine" and theirs.settings["loop"] == "python"
     # The run went through the compiled entry point that later runs call without numba's
     # dispatcher (this test's first run in a process may have been the one that found it).
-    assert len(_mujoco_loop._ENTRIES) == 1
+    assert len(mujoco_loop._ENTRIES) == 1
     assert ours.ok and np.all(np.isfinite(ours.h)) and np.ptp(ours.q[:, 0]) > 0.0
     _assert_same(ours, theirs)
     # The plant is left as the stepping loop leaves it.
@@ -137,7 +137,7 @@ def test_a_refused_sample_raises_the_controllers_error(monkeypatch):
     for compiled in (True, False):
         with monkeypatch.context() as patch:
             if not compiled:
-                patch.setattr(_mujoco_loop, "engine_handles", lambda *args: None)
+                patch.setattr(mujoco_loop, "engine_handles", lambda *args: None)
             with pytest.raises(ParameterError) as info:
                 simulate(plant, ctrl, _BrokenReference(traj), duration=0.01, dt=DT,
                          substeps=SUBSTEPS)
@@ -158,7 +158,7 @@ def test_the_stepping_loop_runs_what_the_compiled_loop_does_not_cover(monkeypatc
                    substeps=SUBSTEPS)
     assert res.ok and res.settings["loop"] == "python"
     # No engine library reachable (another platform's file name, say).
-    monkeypatch.setattr(_mujoco_c, "engine_library", lambda mujoco: None)
+    monkeypatch.setattr(mujoco_engine, "engine_library", lambda mujoco: None)
     res = simulate(plant, ctrl, traj, duration=0.01, dt=DT, substeps=SUBSTEPS)
     assert res.ok and res.settings["loop"] == "python"
 
@@ -166,7 +166,7 @@ def test_the_stepping_loop_runs_what_the_compiled_loop_does_not_cover(monkeypatc
 def test_model_based_controllers_step_in_python():
     plant, _, traj, _ = _setup("ur5", "Euler")
     ctrl = registry.build("computed-torque", plant.n, dt=DT, model=plant.nominal())
-    assert _mujoco_loop.engine_handles(plant, ctrl, DT, SUBSTEPS) is None
+    assert mujoco_loop.engine_handles(plant, ctrl, DT, SUBSTEPS) is None
     res = simulate(plant, ctrl, traj, duration=0.01, dt=DT, substeps=SUBSTEPS)
     assert res.settings["loop"] == "python"
 
@@ -174,9 +174,9 @@ def test_model_based_controllers_step_in_python():
 def test_engine_library_binds_the_bindings_own_engine():
     import mujoco
 
-    lib = _mujoco_c.engine_library(mujoco)
+    lib = mujoco_engine.engine_library(mujoco)
     assert lib is not None and "libmujoco" in lib.path
-    assert _mujoco_c.engine_library(mujoco) is lib  # bound once
+    assert mujoco_engine.engine_library(mujoco) is lib  # bound once
     # One C step on an MjData moves it exactly as the bindings' mj_step does.
     plant, *_ = _setup("ur5", "Euler")
     m = plant.model
@@ -195,12 +195,12 @@ def test_replay_engine_makes_the_bindings_calls():
     import mujoco
 
     plant, *_ = _setup("panda", "Euler")
-    m, lib = plant.model, _mujoco_c.engine_library(mujoco)
+    m, lib = plant.model, mujoco_engine.engine_library(mujoco)
     rng = np.random.default_rng(1)
     path = rng.normal(scale=0.2, size=(2, 5, plant.n))
     applied = rng.normal(scale=3.0, size=(5, plant.n))
     a, b = mujoco.MjData(m), mujoco.MjData(m)
-    _mujoco_loop.replay_engine(lib.step, m._address, a._address, a.qpos, a.qvel,
+    mujoco_loop.replay_engine(lib.step, m._address, a._address, a.qpos, a.qvel,
                                a.qfrc_applied, path, applied, 4)
     for k in range(5):
         b.qpos[:], b.qvel[:], b.qfrc_applied[:] = path[0, k], path[1, k], applied[k]

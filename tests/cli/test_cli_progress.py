@@ -11,6 +11,7 @@ import sys
 
 import numpy as np
 import pytest
+from test_python_plant import PythonTwoLink
 
 import tdcontrol as tc
 from conftest import run_cli
@@ -20,7 +21,6 @@ from tdcontrol.cases import scenarios
 from tdcontrol.cli.main import _build_parser
 from tdcontrol.errors import ParameterTypeError
 from tdcontrol.plants import robots
-from test_python_plant import PythonTwoLink
 
 
 class FakeTerminal(io.StringIO):

@@ -7,6 +7,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from test_controllers import GAINS, M_BAR, make, reference_bracket
 
 import tdcontrol as tc
 from tdcontrol import paper
@@ -20,7 +21,6 @@ from tdcontrol.controllers.task_space import (
 )
 from tdcontrol.errors import MeasurementError, ParameterError, ParameterTypeError, ShapeError
 from tdcontrol.kinematics import Kinematics, TwoLinkKinematics
-from test_controllers import GAINS, M_BAR, make, reference_bracket
 from test_kinematics import PlanarThreeLink
 
 DT = 1e-3

@@ -16,7 +16,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from tdcontrol.errors import StorageError
-from tdcontrol.studies import _optuna_storage as ostore
+from tdcontrol.studies import optuna_storage as ostore
 from tdcontrol.studies import tuning
 
 optuna = pytest.importorskip("optuna")

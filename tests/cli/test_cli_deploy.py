@@ -9,7 +9,7 @@ import pytest
 
 from tdcontrol import cli
 
-EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
 
 def test_export_c_writes_the_files_with_the_gains_given(tmp_path, capsys):

@@ -4,7 +4,7 @@ import numpy as np
 from hypothesis import assume, given
 from hypothesis import strategies as st
 
-from tdcontrol.controllers import _kernels as K
+from tdcontrol.controllers import kernels as K
 
 # Compiled (or loaded from numba's cache) before hypothesis times the first example.
 K.sat(0.0), K.sig(1.0, 0.5), K.sgn(0.0)

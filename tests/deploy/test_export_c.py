@@ -270,7 +270,7 @@ def test_the_deployment_page_runs_as_written(tmp_path, monkeypatch):
     import re
     from pathlib import Path
 
-    page = (Path(__file__).parents[1] / "docs" / "deployment.md").read_text()
+    page = (Path(__file__).parents[2] / "docs" / "deployment.md").read_text()
     blocks = re.findall(r"```python\n(.*?)```", page, flags=re.S)
     assert len(blocks) == 3  # the C export, the real-time check, a Python loop
     monkeypatch.chdir(tmp_path)

@@ -11,7 +11,7 @@ pytestmark = pytest.mark.robots
 pytest.importorskip("gymnasium")
 pytest.importorskip("mujoco")
 
-EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "gymnasium_reacher.py"
+EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "gymnasium_reacher.py"
 
 
 def _example():

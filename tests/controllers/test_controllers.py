@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import tdcontrol as tc
-from tdcontrol.controllers import _kernels as K
+from tdcontrol.controllers import kernels as K
 from tdcontrol.errors import MeasurementError
 
 DT = 1e-3

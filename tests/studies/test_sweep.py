@@ -22,7 +22,7 @@ from tdcontrol.studies import runner, sweep
 
 pytestmark = pytest.mark.scale
 
-EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "sweep.toml"
+EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "sweep.toml"
 
 
 def small_spec(**sections):

@@ -9,7 +9,7 @@ import pytest
 
 import tdcontrol as tc
 from tdcontrol import plotting
-from tdcontrol.controllers import _kernels as K
+from tdcontrol.controllers import kernels as K
 from tdcontrol.deploy import RtCheckResult, rt_check
 from tdcontrol.errors import ParameterError, ParameterTypeError
 

@@ -1,7 +1,7 @@
 """The sampled-data plumbing of every compiled loop, written once.
 
 What happens around the controller and the plant at each sample ``k`` (``t = k dt``), shared by
-the fused loop (:mod:`._loop`), the MuJoCo loop (:mod:`._mujoco_loop`) and, for the metric
+the fused loop (:mod:`._loop`), the MuJoCo loop (:mod:`.mujoco_loop`) and, for the metric
 accumulators, the SIMD lanes (:mod:`._lanes`):
 
 * :func:`measure`: the measurement, ``q + noise`` and the velocity the source gives;

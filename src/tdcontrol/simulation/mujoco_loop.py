@@ -4,8 +4,8 @@ The stepping loop of :func:`tdcontrol.simulation.closed_loop.simulate` calls the
 kernel, about forty small numpy operations and the engine once per sample from Python; with the
 Euler integrator that Python costs as much as the engine. :func:`run_engine_loop` does the same
 work in one compiled call: it calls the controller's kernel
-(:func:`~tdcontrol.controllers._kernels.step_packed`, the one :meth:`Controller.step` calls),
-and the engine's C functions (:mod:`tdcontrol.plants._mujoco_c`) on the plant's own
+(:func:`~tdcontrol.controllers.kernels.step_packed`, the one :meth:`Controller.step` calls),
+and the engine's C functions (:mod:`tdcontrol.plants.mujoco_engine`) on the plant's own
 ``mjData``, in the order :meth:`MujocoPlant.advance` calls them:
 
 * per sample: measure (noise, velocity source, measurement delay), the controller, the
@@ -30,11 +30,11 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ..controllers import _kernels as CK
+from ..controllers import kernels as CK
 from ..controllers import laws as LW
-from ..plants import _mujoco_c as MC
+from ..plants import mujoco_engine as MC
 from . import _loop
-from . import _sampled as SP
+from . import sampled as SP
 
 __all__ = ["run_engine_loop", "REFUSED"]
 
@@ -52,9 +52,9 @@ def run_engine_loop(forward, step, euler, runge_kutta, implicit, integrator, m_f
 
     Args:
         forward, step, euler, runge_kutta, implicit: the engine's C functions
-            (:class:`~tdcontrol.plants._mujoco_c.EngineLibrary`).
+            (:class:`~tdcontrol.plants.mujoco_engine.EngineLibrary`).
         integrator: what the first engine step of a sample does after ``mj_forward``
-            (``_mujoco_c.EULER``, ``RUNGE_KUTTA`` or ``IMPLICIT``).
+            (``mujoco_engine.EULER``, ``RUNGE_KUTTA`` or ``IMPLICIT``).
         m_free, m_loaded, data: ``mjModel*`` without and with the payload, ``mjData*``.
         payload_time: [s] from when ``m_loaded`` is stepped (``inf``: never).
         qpos, qvel, qacc, qfrc: views of the data's arrays, shape (n,).
@@ -195,7 +195,7 @@ def _entry(args):
     on: numba's dispatcher types all 35 arguments at every call, 0.4 ms (mostly the five
     ctypes functions), a tenth of a 0.1 s run. The key is what numba's array types are made of
     (dtype, dimensions, contiguity, alignment, writeability); the ctypes functions' types are
-    fixed by :mod:`~tdcontrol.plants._mujoco_c` and the scalars are Python floats and ints."""
+    fixed by :mod:`~tdcontrol.plants.mujoco_engine` and the scalars are Python floats and ints."""
     key = tuple((a.dtype.char, a.ndim, a.flags.c_contiguous, a.flags.aligned, a.flags.writeable)
                 for a in args if isinstance(a, np.ndarray))
     found = _ENTRIES.get(key)
@@ -211,7 +211,7 @@ def _entry(args):
 
 
 def engine_handles(plant, controller, dt: float, substeps: int):
-    """The plant's :class:`~tdcontrol.plants._mujoco_c.EngineHandles` when the compiled loop
+    """The plant's :class:`~tdcontrol.plants.mujoco_engine.EngineHandles` when the compiled loop
     covers the run, else None (the stepping loop runs it): a plant that offers them (MuJoCo
     with its engine library reachable, engine steps of ``dt / substeps``) and a model-free
     controller with a compiled kernel."""

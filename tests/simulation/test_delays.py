@@ -10,7 +10,7 @@ import pytest
 import tdcontrol as tc
 from tdcontrol.errors import ParameterError, ParameterTypeError
 
-GOLDEN = Path(__file__).parent / "data" / "loop_delay0.npz"
+GOLDEN = Path(__file__).parents[1] / "data" / "loop_delay0.npz"
 TRAJ = tc.Sinusoid(0.4, 0.5, offset=0.2, n=2)
 
 

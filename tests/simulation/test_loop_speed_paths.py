@@ -16,8 +16,8 @@ import pytest
 import tdcontrol as tc
 from tdcontrol import cli
 from tdcontrol.cases import paper
-from tdcontrol.controllers import _kernels as CK
-from tdcontrol.plants import _kernels as PK
+from tdcontrol.controllers import kernels as CK
+from tdcontrol.plants import kernels as PK
 from tdcontrol.simulation import _loop
 from tdcontrol.simulation.batch import simulate_batch
 
@@ -273,7 +273,7 @@ def test_every_kernel_is_cached_on_disk():
     """cache=True on every compiled function, so a second process pays no compilation."""
     root = Path(tc.__file__).parent
     files = [root / "simulation" / "_loop.py", root / "simulation" / "batch.py",
-             root / "controllers" / "_kernels.py", root / "plants" / "_kernels.py"]
+             root / "controllers" / "kernels.py", root / "plants" / "kernels.py"]
     seen = 0
     for path in files:
         for node in ast.walk(ast.parse(path.read_text())):
@@ -307,7 +307,7 @@ def test_c_reference_is_the_same_algorithm(tmp_path):
     numbers as paper.run (a short run)."""
     from tdcontrol.studies import bench
 
-    source = Path(__file__).resolve().parents[1] / "benchmarks" / "c_reference" / "tdc_case1.c"
+    source = Path(__file__).resolve().parents[2] / "benchmarks" / "c_reference" / "tdc_case1.c"
     lib, why = bench._build_c(source, str(tmp_path))
     if lib is None:
         pytest.skip(why)
@@ -335,7 +335,7 @@ def test_c_program_with_compiled_in_constants_equals_the_c_reference(tmp_path):
     program: bit for bit the C reference's log and error on a short run."""
     from tdcontrol.studies import bench
 
-    here = Path(__file__).resolve().parents[1] / "benchmarks" / "c_reference"
+    here = Path(__file__).resolve().parents[2] / "benchmarks" / "c_reference"
     lib, why = bench._build_c(here / "tdc_case1.c", str(tmp_path))
     lib_const, why_const = bench._build_c(here / "tdc_case1_const.c", str(tmp_path))
     if lib is None or lib_const is None:

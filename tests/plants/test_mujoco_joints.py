@@ -138,7 +138,7 @@ def test_continuous_joint_wraps_error_and_difference():
 
 
 def test_wrap_angle_range():
-    from tdcontrol.controllers._kernels import wrap_angle
+    from tdcontrol.controllers.kernels import wrap_angle
 
     for x, want in ((np.pi, np.pi), (-np.pi, np.pi), (1.5 * np.pi, -0.5 * np.pi),
                     (-1.5 * np.pi, 0.5 * np.pi), (0.3, 0.3), (7 * np.pi + 0.1, -np.pi + 0.1)):

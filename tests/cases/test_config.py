@@ -11,7 +11,7 @@ from tdcontrol.errors import ParameterError, ParameterTypeError
 from tdcontrol.signals import SineDisturbance, StepDisturbance, SumDisturbance
 from tdcontrol.trajectories import PiecewiseLinear, QuinticViaPoints, Sinusoid
 
-EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
 
 def build(doc):

@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from tdcontrol.controllers import ANTSM, CNTSM, NTSM, TDC
-from tdcontrol.controllers import _kernels as K
+from tdcontrol.controllers import kernels as K
 from tdcontrol.errors import MeasurementError, ParameterError, ParameterTypeError, TdcontrolError
 
 LAWS = (ANTSM, CNTSM, NTSM, TDC)
