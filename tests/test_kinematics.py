@@ -266,8 +266,9 @@ def test_orientation_rmse_in_degrees():
 @pytest.mark.robots
 def test_mujoco_two_link_kinematics_equals_the_analytic_arm():
     pytest.importorskip("mujoco")
-    from tdcontrol.plants.mujoco import MujocoPlant
     from test_mujoco_plant import TWO_LINK_MJCF
+
+    from tdcontrol.plants.mujoco import MujocoPlant
 
     kin = MujocoPlant(TWO_LINK_MJCF).kinematics(body="link2", offset=(0.8, 0.0, 0.0))
     ref = TwoLinkKinematics()
