@@ -191,3 +191,22 @@ def test_pickled_controller_finds_its_law_again():
     copy = pickle.loads(pickle.dumps(ctrl))
     np.testing.assert_array_equal(copy.step(1e-3, np.zeros(2), None, ref),
                                   ctrl.step(1e-3, np.zeros(2), None, ref))
+
+
+def test_register_describes_a_controller_by_its_docstring_or_the_given_text():
+    class Plain(PIDSat):
+        name = "pid-sat-plain"
+
+    Plain.__doc__ = None
+    try:
+        assert registry.register(Plain, description="mine").description == "mine"
+        registry.unregister("pid-sat-plain")
+        assert registry.register(Plain).description == "pid-sat-plain"
+    finally:
+        registry.unregister("pid-sat-plain")
+    entry = registry.register(PIDSat)
+    try:
+        assert entry.description == "TDE + PID with a saturated switching term (test-only law)."
+        assert entry.role == "user" and registry.build("pid-sat", 2).law == LW.LAW_USER
+    finally:
+        registry.unregister("pid-sat")

@@ -183,12 +183,16 @@ def register(joint: type[Controller], *, role: str = "user", tags: tuple[str, ..
     if joint.name in REGISTRY:
         v.reject(own, "joint", f"have a name not yet registered ({joint.name!r} is)", joint)
     entry = _entry(joint, task, role=v.check_choice(own, "role", role, ROLES), tags=tags,
-                   description=description or joint.__doc__.strip().splitlines()[0]
-                   if joint.__doc__ else joint.name)
+                   description=description or _first_line(joint.__doc__) or joint.name)
     REGISTRY[entry.name] = entry
     CONTROLLERS[entry.name] = joint
     NAMES = names()
     return entry
+
+
+def _first_line(doc: str | None) -> str:
+    """The first line of a docstring, or an empty string."""
+    return doc.strip().splitlines()[0] if doc and doc.strip() else ""
 
 
 def unregister(name: str) -> None:
