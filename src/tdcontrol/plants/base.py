@@ -26,7 +26,7 @@ import numpy as np
 
 from .. import _validate as v
 from ..errors import ParameterError, ParameterTypeError, ShapeError
-from .rk4 import rk4_substep
+from .rk4 import rk4_sample
 
 __all__ = ["Plant"]
 
@@ -97,28 +97,35 @@ class Plant(ABC):
         """Hold ``tau`` [N m] for ``dt`` [s] from time ``t`` [s]: ``substeps`` fixed RK4 steps of
         eq. (1); return the new ``(q, dq)`` [rad], [rad/s].
 
-        ``disturbance(t) -> (n,)`` [N m] gives ``tau_d`` at every RK4 stage (start, midpoint
-        twice, end), or None. The arithmetic is that of the fused loop's generic path, in the
-        same order. A singular mass matrix makes the state NaN (reported as divergence).
+        ``disturbance(t) -> (n,)`` [N m] gives ``tau_d`` at the RK4 stages (start, midpoint,
+        end: :func:`~tdcontrol.plants.rk4.rk4_sample`), or None: the arithmetic of the fused
+        loop's generic path, in the same order. A singular mass matrix makes the state NaN (reported as divergence).
         """
         if not hasattr(self, "_state_q"):
             raise ParameterError(f"{type(self).__name__}.advance: call reset(q0, dq0) first",
                                  owner=type(self).__name__, name="advance")
         n = self.n
         tau = np.asarray(tau, dtype=float)
-        zeros = np.zeros(n)
+        tau_d = np.zeros(n)  # the disturbance of the current stage
 
-        def accel(ts, q, dq, stage, args):
-            tau_d = zeros if disturbance is None else disturbance(ts)
+        def set_disturbance(ctx, ts, sub, stage):
+            if disturbance is not None:
+                tau_d[:] = disturbance(ts)
+
+        def accel(ctx, ts, q, dq, out):
             try:
-                return self.accel(ts, q, dq, tau, tau_d)
+                out[:] = self.accel(ts, q, dq, tau, tau_d)
             except np.linalg.LinAlgError:
-                return np.full(n, np.nan)
+                out[:] = np.nan
+            return True  # a NaN acceleration shows as a NaN state, reported as divergence
 
         h = dt / substeps
-        q, dq = self._state_q, self._state_dq
-        for sub in range(substeps):
-            q, dq = rk4_substep.py_func(accel, None, t + sub * h, h, q, dq)
+        q, dq = self._state_q.copy(), self._state_dq.copy()
+        a1 = np.empty(n)
+        set_disturbance(None, t, 0, 0)
+        accel(None, t, q, dq, a1)
+        rk4_sample.py_func(accel, set_disturbance, None, t, h, substeps, q, dq, a1,
+                           tuple(np.empty(n) for _ in range(8)))
         self._state_q, self._state_dq = q, dq
         return q.copy(), dq.copy()
 

@@ -42,7 +42,7 @@ from .. import _validate as v
 from ..errors import ParameterError, ParameterTypeError
 from .base import Plant
 from .kernels import solve_spd
-from .rk4 import rk4_substep
+from .rk4 import rk4_sample
 
 __all__ = ["NumbaPlant", "KIND_USER"]
 
@@ -76,15 +76,26 @@ def _compile_rk4(mass_matrix, bias, friction):
         return out
 
     @njit
-    def stage_accel(t, q, dq, stage, args):
-        tau, stage_d, p = args
-        return accel(q, dq, tau, stage_d[stage], p)
+    def stage_accel(ctx, t, q, dq, out):
+        tau, tau_d, stage_d, p = ctx
+        out[:] = accel(q, dq, tau, tau_d, p)
+        return True  # a failed solve is a NaN acceleration, reported as divergence
+
+    @njit
+    def stage_disturbance(ctx, t, sub, j):
+        tau, tau_d, stage_d, p = ctx
+        tau_d[:] = stage_d[sub, j]
 
     @njit
     def advance(q, dq, tau, stage_d, h, substeps, p):
         # stage_d[j, 0], [j, 1], [j, 2]: tau_d at the start, midpoint and end of substep j.
-        for sub in range(substeps):
-            q, dq = rk4_substep(stage_accel, (tau, stage_d[sub], p), 0.0, h, q, dq)
+        n = q.shape[0]
+        q, dq, tau_d, a1 = q.copy(), dq.copy(), stage_d[0, 0].copy(), np.empty(n)
+        ctx = (tau, tau_d, stage_d, p)
+        stage_accel(ctx, 0.0, q, dq, a1)
+        scratch = (np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n),
+                   np.empty(n), np.empty(n), np.empty(n))
+        rk4_sample(stage_accel, stage_disturbance, ctx, 0.0, h, substeps, q, dq, a1, scratch)
         return q, dq
 
     return accel, advance

@@ -15,19 +15,21 @@ and combines them as ``q + h/6 (v_1 + 2 v_2 + 2 v_3 + v_4)``,
 ``v + h/6 (a_1 + 2 a_2 + 2 a_3 + a_4)``.
 
 :func:`rk4_point` (a stage's input) and :func:`rk4_combine` (the step's result) are that
-arithmetic, written once; they take scalars or arrays alike, compiled or in plain Python, and
-every integrator of the package is built from them in this order, so the paths agree bit for
-bit: :func:`rk4_substep` (arrays: :meth:`Plant.advance <tdcontrol.plants.base.Plant.advance>`
-and :class:`~tdcontrol.plants.numba_plant.NumbaPlant`), the fused loop's generic and scalar
-two-link paths (:mod:`tdcontrol.simulation._loop`) and the SIMD lanes
-(:mod:`tdcontrol.simulation._lanes`).
+arithmetic, written once. The stages are sequenced once for arrays, :func:`rk4_sample` (every
+plant of ``n`` joints: :meth:`Plant.advance <tdcontrol.plants.base.Plant.advance>`,
+:class:`~tdcontrol.plants.numba_plant.NumbaPlant` and the fused loop's generic path), and once
+more on scalars, :func:`rk4_sample2` (the fused loop's two-link path, where each array passed
+would cost a reference-count update); the SIMD lanes (:mod:`tdcontrol.simulation._lanes`)
+interleave eight runs stage by stage from the same two helpers. All take the stages in the
+same order, so the paths agree bit for bit.
 """
 
 from __future__ import annotations
 
+import numpy as np
 from numba import njit
 
-__all__ = ["rk4_point", "rk4_combine", "rk4_substep", "rk4_sample2"]
+__all__ = ["rk4_point", "rk4_combine", "rk4_sample", "rk4_sample2", "state_finite"]
 
 
 @njit(cache=True, inline="always")
@@ -43,25 +45,66 @@ def rk4_combine(x, sixth, k1, k2, k3, k4):
 
 
 @njit(cache=True, inline="always")
-def rk4_substep(accel, args, t, h, q, dq):
-    """One RK4 step of ``h`` [s] from ``t`` [s] on arrays ``q`` [rad], ``dq`` [rad/s]; returns
-    the new ``(q, dq)`` (new arrays).
+def state_finite(q, dq):
+    """True if every entry of ``q`` and ``dq`` is finite."""
+    for i in range(q.shape[0]):
+        if not (np.isfinite(q[i]) and np.isfinite(dq[i])):
+            return False
+    return True
 
-    ``accel(t, q, dq, stage, args) -> ddq`` [rad/s^2] is the plant's acceleration at the stage
-    ``stage`` (0 the start, 1 the midpoint, twice, 2 the end) with the caller's ``args``.
-    Inlined in compiled callers (``accel`` then resolves at compile time); plain Python through
-    ``rk4_substep.py_func``.
+
+@njit(cache=True, inline="always")
+def rk4_sample(accel, disturbance, ctx, t, h, substeps, q, dq, a1_0, scratch):
+    """``substeps`` RK4 steps of ``h`` [s] from ``t`` [s] on arrays, the torque held, ``q``
+    [rad] and ``dq`` [rad/s] updated in place: the path of every plant of ``n`` joints.
+
+    ``accel(ctx, t, q, dq, out) -> ok`` writes the acceleration [rad/s^2] under the
+    disturbance last set by ``disturbance(ctx, t, sub, j)`` at stage ``j`` of substep ``sub``
+    (0 the start, 1 the midpoint, set once for its two stages, 2 the end); ``ok`` is False if
+    its solve failed. ``a1_0`` is the acceleration at ``t`` (the first stage; the caller
+    has it, and it is left as is). ``scratch``: eight arrays of shape (n,), ``(a1, a2, a3,
+    a4, v2, v3, v4, qs)``: the stage slopes and a stage's position.
+
+    Inlined in compiled callers (``accel`` and ``disturbance`` resolve at compile time);
+    plain Python through ``rk4_sample.py_func``.
+
+    Returns:
+        False at once when a solve failed while the state is still finite; a state that went
+        non-finite runs on to the end of the sample (its callers report it as divergence).
     """
+    a1, a2, a3, a4, v2, v3, v4, qs = scratch
+    n = q.shape[0]
     half = 0.5 * h
-    a1 = accel(t, q, dq, 0, args)
-    v2 = rk4_point(dq, half, a1)
-    a2 = accel(t + half, rk4_point(q, half, dq), v2, 1, args)
-    v3 = rk4_point(dq, half, a2)
-    a3 = accel(t + half, rk4_point(q, half, v2), v3, 1, args)
-    v4 = rk4_point(dq, h, a3)
-    a4 = accel(t + h, rk4_point(q, h, v3), v4, 2, args)
     sixth = h / 6.0
-    return rk4_combine(q, sixth, dq, v2, v3, v4), rk4_combine(dq, sixth, a1, a2, a3, a4)
+    ok = True
+    for sub in range(substeps):
+        ts = t + sub * h
+        if sub == 0:
+            for i in range(n):
+                a1[i] = a1_0[i]
+        else:
+            disturbance(ctx, ts, sub, 0)
+            ok = accel(ctx, ts, q, dq, a1)
+        disturbance(ctx, ts + half, sub, 1)
+        for i in range(n):
+            qs[i] = rk4_point(q[i], half, dq[i])
+            v2[i] = rk4_point(dq[i], half, a1[i])
+        ok &= accel(ctx, ts + half, qs, v2, a2)
+        for i in range(n):
+            qs[i] = rk4_point(q[i], half, v2[i])
+            v3[i] = rk4_point(dq[i], half, a2[i])
+        ok &= accel(ctx, ts + half, qs, v3, a3)
+        disturbance(ctx, ts + h, sub, 2)
+        for i in range(n):
+            qs[i] = rk4_point(q[i], h, v3[i])
+            v4[i] = rk4_point(dq[i], h, a3[i])
+        ok &= accel(ctx, ts + h, qs, v4, a4)
+        for i in range(n):
+            q[i] = rk4_combine(q[i], sixth, dq[i], v2[i], v3[i], v4[i])
+            dq[i] = rk4_combine(dq[i], sixth, a1[i], a2[i], a3[i], a4[i])
+        if not ok and state_finite(q, dq):
+            return False
+    return ok
 
 
 @njit(cache=True, inline="always")
@@ -75,7 +118,7 @@ def rk4_sample2(accel, actx, disturbance, dctx, t, h, substeps, x1, x2, v1, v2, 
     under the disturbance ``disturbance(dctx, t, sub, j) -> (d1, d2)`` [N m] at stage ``j``
     (0 the start, 1 the midpoint, evaluated once for its two stages, 2 the end) of substep
     ``sub``; ``a1_0``, ``a2_0`` is the acceleration at ``t`` (the first stage). The arithmetic
-    of :func:`rk4_substep`, in its order.
+    of :func:`rk4_sample`, in its order.
 
     Returns:
         ``(ok, x1, x2, v1, v2)``; ``ok`` is False once a stage's solve failed (the substeps

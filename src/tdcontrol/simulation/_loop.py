@@ -33,7 +33,7 @@ from numba import njit
 from ..controllers import kernels as CK
 from ..metrics import METRICS as METRIC_TABLE
 from ..plants import kernels as PK
-from ..plants.rk4 import rk4_combine, rk4_point, rk4_sample2
+from ..plants.rk4 import rk4_sample, rk4_sample2, state_finite
 from . import sampled as SP
 from .status import RunStatus
 
@@ -145,14 +145,6 @@ def _one_sine2(t, a1, w1, ph1, a2, w2, ph2, shared):
     s1 = math.sin(w1 * t + ph1)
     s2 = s1 if shared else math.sin(w2 * t + ph2)
     return 0.0 + a1 * s1, 0.0 + a2 * s2
-
-
-@njit(cache=True)
-def _all_finite(q, dq):
-    for i in range(q.shape[0]):
-        if not (np.isfinite(q[i]) and np.isfinite(dq[i])):
-            return False
-    return True
 
 
 #: The divergence check of one array (the stepping loop's, from Python).
@@ -302,8 +294,8 @@ def simulate_run(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind, 
     q_prev_clean = q0.copy()
     # Every buffer of the run, allocated once: the measurement, the controller's outputs and
     # scratch, the torque applied, the model's terms, the plant's scratch, the RK4 stages of
-    # the generic path (_rk4_sample_generic) and the delay lines (.sampled.delay_push /
-    # delay_read, delay + 1 rows each).
+    # the generic path (_rk4_sample_generic) and the delay lines (.sampled.delay, delay + 1
+    # rows each).
     (q_meas, dq_meas, out, work, tau, M_model, b_model, Mw, bw, tau_d, ddq0, stages,
      q_line, dq_line, q_seen, dq_seen, tau_line) = _buffers(n, meas_delay, act_delay)
     use_dq = vel_mode != VEL_DIFFERENCE
@@ -326,19 +318,15 @@ def simulate_run(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind, 
     for k in range(n_samples):
         t = k * dt
         SP.measure(q, dq, q_prev_clean, noise, k, vel_mode, dt, q_meas, dq_meas)
-        SP.delay_push(q_line, k, q_meas)
-        SP.delay_push(dq_line, k, dq_meas)
-        SP.delay_read(q_line, k, q_seen)
-        SP.delay_read(dq_line, k, dq_seen)
+        SP.delay(q_line, k, q_meas, q_seen)
+        SP.delay(dq_line, k, dq_meas, dq_seen)
         if law == CK.LAW_COMPUTED_TORQUE:
             _model_terms(model_kind, model_p, t, state, q_seen, dq_seen, use_dq, dt,
                          ref[k, 1], M_model, b_model, bw, tau_d)
         code = CK.controller_step(icfg, fcfg, gains, M_bar, state, q_seen, dq_seen, use_dq,
                                   ref[k], M_model, b_model, out, work)
-        SP.delay_push(tau_line, k, out[0])
-        for i in range(n):
-            # The torque commanded act_delay samples ago, zero before the first one arrives.
-            tau[i] = tau_line[(k - act_delay) % (act_delay + 1), i] if k >= act_delay else 0.0
+        # The torque commanded act_delay samples ago, zero before the first one arrives.
+        SP.delay_or_zero(tau_line, k, out[0], tau)
         ok = _start_accel(kind, p, fast2, fast_sine, sine, folded, t, k, substeps, q, dq, tau,
                           d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table, tau_d, Mw, bw,
                           ddq0)
@@ -355,7 +343,7 @@ def simulate_run(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind, 
                       stages)
         # A stage that went non-finite also fails the solve: report it as the state
         # blow-up it is (below, with its joint), not as a singular mass matrix.
-        if not ok and _all_finite(q, dq):
+        if not ok and state_finite(q, dq):
             status[0] = SINGULAR_MASS
             status[1] = k + 1
             return k + 1
@@ -369,7 +357,9 @@ def _buffers(n, meas_delay, act_delay):
     """The buffers of :func:`simulate_run` for ``n`` joints and the delays [samples]."""
     return (np.empty(n), np.zeros(n), np.empty((4, n)), np.empty((4, n)), np.empty(n),
             np.zeros((n, n)), np.zeros(n), np.empty((n, n)), np.empty(n), np.empty(n),
-            np.empty(n), np.empty((8, n)), np.empty((meas_delay + 1, n)),
+            np.empty(n), (np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n),
+                          np.empty(n), np.empty(n), np.empty(n)),
+            np.empty((meas_delay + 1, n)),
             np.zeros((meas_delay + 1, n)), np.empty(n), np.zeros(n),
             np.zeros((act_delay + 1, n)))
 
@@ -514,52 +504,30 @@ def _sample_failed(code, ok, tau, tau_max, k, status, status_value):
 @njit(cache=True, inline="always")
 def _rk4_sample_generic(kind, p, t, h, substeps, k, q, dq, tau, ddq0, d_amp, d_omega,
                         d_phase, d_step_t, d_step_v, d_table, tau_d, Mw, bw, stages):
-    """Hold ``tau`` over one sample on any plant kernel: ``substeps`` RK4 steps of ``h`` [s]
-    from ``t`` (:mod:`tdcontrol.plants.rk4`, element by element into the buffers ``stages``,
-    shape (8, n), allocated once per run), updating ``q``, ``dq`` in place; ``ddq0`` is the
-    acceleration at ``t``. Returns False if a solve failed."""
-    n = q.shape[0]
-    half = 0.5 * h
-    sixth = h / 6.0
-    kv0, kv1, kv2, kv3 = stages[0], stages[1], stages[2], stages[3]
-    kq1, kq2, qs, dqs = stages[4], stages[5], stages[6], stages[7]
-    ok = True
-    for sub in range(substeps):
-        ts = t + sub * h
-        stage = 2 * (k * substeps + sub)
-        # k1 of the first substep is the acceleration at the sample's start. The position
-        # slopes are the stage velocities: k1q = dq, k2q, k3q, k4q = dqs.
-        if sub == 0:
-            for i in range(n):
-                kv0[i] = ddq0[i]
-        else:
-            disturbance_at(ts, stage, d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table,
-                           tau_d)
-            ok = PK.plant_accel(kind, p, ts, q, dq, tau, tau_d, Mw, bw, kv0)
-        for i in range(n):
-            qs[i] = rk4_point(q[i], half, dq[i])
-            dqs[i] = rk4_point(dq[i], half, kv0[i])
-        disturbance_at(ts + half, stage + 1, d_amp, d_omega, d_phase, d_step_t, d_step_v,
-                       d_table, tau_d)
-        ok &= PK.plant_accel(kind, p, ts + half, qs, dqs, tau, tau_d, Mw, bw, kv1)
-        for i in range(n):
-            kq1[i] = dqs[i]
-            qs[i] = rk4_point(q[i], half, kq1[i])
-            dqs[i] = rk4_point(dq[i], half, kv1[i])
-        ok &= PK.plant_accel(kind, p, ts + half, qs, dqs, tau, tau_d, Mw, bw, kv2)
-        for i in range(n):
-            kq2[i] = dqs[i]
-            qs[i] = rk4_point(q[i], h, kq2[i])
-            dqs[i] = rk4_point(dq[i], h, kv2[i])
-        disturbance_at(ts + h, stage + 2, d_amp, d_omega, d_phase, d_step_t, d_step_v,
-                       d_table, tau_d)
-        ok &= PK.plant_accel(kind, p, ts + h, qs, dqs, tau, tau_d, Mw, bw, kv3)
-        for i in range(n):
-            q[i] = rk4_combine(q[i], sixth, dq[i], kq1[i], kq2[i], dqs[i])
-            dq[i] = rk4_combine(dq[i], sixth, kv0[i], kv1[i], kv2[i], kv3[i])
-        if not ok and _all_finite(q, dq):
-            return False
-    return ok
+    """Hold ``tau`` over sample ``k`` on any plant kernel: ``substeps`` RK4 steps of ``h`` [s]
+    from ``t`` (:func:`tdcontrol.plants.rk4.rk4_sample`, into the eight buffers ``stages``,
+    allocated once per run), updating ``q``, ``dq`` in place; ``ddq0`` is the acceleration at
+    ``t``. Returns False if a solve failed."""
+    ctx = (kind, p, tau, tau_d, Mw, bw, k * substeps, d_amp, d_omega, d_phase, d_step_t,
+           d_step_v, d_table)
+    return rk4_sample(_generic_accel, _generic_disturbance, ctx, t, h, substeps, q, dq, ddq0,
+                      stages)
+
+
+@njit(cache=True, inline="always")
+def _generic_accel(ctx, t, q, dq, out):
+    """The plant kernel's acceleration under the stage's disturbance (rk4_sample's
+    ``accel``)."""
+    kind, p, tau, tau_d, Mw, bw = ctx[0], ctx[1], ctx[2], ctx[3], ctx[4], ctx[5]
+    return PK.plant_accel(kind, p, t, q, dq, tau, tau_d, Mw, bw, out)
+
+
+@njit(cache=True, inline="always")
+def _generic_disturbance(ctx, t, sub, j):
+    """:func:`disturbance_at` of stage ``j`` of substep ``sub`` into the context's ``tau_d``
+    (rk4_sample's ``disturbance``; a table's row is ``2 (k substeps + sub) + j``)."""
+    disturbance_at(t, 2 * (ctx[6] + sub) + j, ctx[7], ctx[8], ctx[9], ctx[10], ctx[11],
+                   ctx[12], ctx[3])
 
 
 @njit(cache=True)

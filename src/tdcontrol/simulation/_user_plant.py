@@ -24,8 +24,8 @@ __all__ = ["fused_loop", "PLANT_CALLERS"]
 
 #: The functions of the fused loop that call the plant kernel, callees first (each is
 #: recompiled with the rebuilt ones in its globals), then the entry point.
-PLANT_CALLERS = ("_model_terms", "_start_accel", "_rk4_sample_generic", "_advance",
-                 "simulate_run", "run_loop")
+PLANT_CALLERS = ("_model_terms", "_start_accel", "_generic_accel", "_rk4_sample_generic",
+                 "_advance", "simulate_run", "run_loop")
 
 _FUSED: dict = {}
 

@@ -108,10 +108,8 @@ def run_engine_loop(forward, step, euler, runge_kutta, implicit, integrator, m_f
     use_dq = vel_mode != SP.VEL_DIFFERENCE
     for k in range(k_start, k_stop):
         SP.measure(q, dq, q_prev, noise, k, vel_mode, dt, q_meas, dq_meas)
-        SP.delay_push(q_line, k, q_meas)
-        SP.delay_push(dq_line, k, dq_meas)
-        SP.delay_read(q_line, k, q_use)
-        SP.delay_read(dq_line, k, dq_use)
+        SP.delay(q_line, k, q_meas, q_use)
+        SP.delay(dq_line, k, dq_meas, dq_use)
         code = CK.step_packed(ibuf, fbuf, q_use, dq_use, use_dq, ref[k])
         if code != CK.STEP_OK and code != CK.STEP_HELD:
             status[0], status[1], status[2] = REFUSED, k, code
@@ -147,12 +145,10 @@ def _actuate(fbuf, o_out, tau_line, k, act_delay, limit, tau):
     n = tau.shape[0]
     for i in range(n):
         tau[i] = fbuf[o_out + i]
-    SP.delay_push(tau_line, k, tau)
-    late = k - act_delay
-    has_limit = limit.shape[0] > 0
-    for i in range(n):
-        x = tau_line[late % (act_delay + 1), i] if late >= 0 else 0.0
-        tau[i] = LW.clamp(x, limit[i]) if has_limit else x
+    SP.delay_or_zero(tau_line, k, tau, tau)
+    if limit.shape[0] > 0:
+        for i in range(n):
+            tau[i] = LW.clamp(tau[i], limit[i])
 
 
 @njit(cache=True, nogil=True, inline="always")
