@@ -99,7 +99,8 @@ class Plant(ABC):
 
         ``disturbance(t) -> (n,)`` [N m] gives ``tau_d`` at the RK4 stages (start, midpoint,
         end: :func:`~tdcontrol.plants.rk4.rk4_sample`), or None: the arithmetic of the fused
-        loop's generic path, in the same order. A singular mass matrix makes the state NaN (reported as divergence).
+        loop's generic path, in the same order. A singular mass matrix makes the state NaN
+        (reported as divergence).
         """
         if not hasattr(self, "_state_q"):
             raise ParameterError(f"{type(self).__name__}.advance: call reset(q0, dq0) first",

@@ -318,15 +318,15 @@ def simulate_run(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind, 
     for k in range(n_samples):
         t = k * dt
         SP.measure(q, dq, q_prev_clean, noise, k, vel_mode, dt, q_meas, dq_meas)
-        SP.delay(q_line, k, q_meas, q_seen)
-        SP.delay(dq_line, k, dq_meas, dq_seen)
+        SP.delay(q_line, k, q_meas, q_seen, False)
+        SP.delay(dq_line, k, dq_meas, dq_seen, False)
         if law == CK.LAW_COMPUTED_TORQUE:
             _model_terms(model_kind, model_p, t, state, q_seen, dq_seen, use_dq, dt,
                          ref[k, 1], M_model, b_model, bw, tau_d)
         code = CK.controller_step(icfg, fcfg, gains, M_bar, state, q_seen, dq_seen, use_dq,
                                   ref[k], M_model, b_model, out, work)
         # The torque commanded act_delay samples ago, zero before the first one arrives.
-        SP.delay_or_zero(tau_line, k, out[0], tau)
+        SP.delay(tau_line, k, out[0], tau, True)
         ok = _start_accel(kind, p, fast2, fast_sine, sine, folded, t, k, substeps, q, dq, tau,
                           d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table, tau_d, Mw, bw,
                           ddq0)

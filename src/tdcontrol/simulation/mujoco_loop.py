@@ -108,8 +108,8 @@ def run_engine_loop(forward, step, euler, runge_kutta, implicit, integrator, m_f
     use_dq = vel_mode != SP.VEL_DIFFERENCE
     for k in range(k_start, k_stop):
         SP.measure(q, dq, q_prev, noise, k, vel_mode, dt, q_meas, dq_meas)
-        SP.delay(q_line, k, q_meas, q_use)
-        SP.delay(dq_line, k, dq_meas, dq_use)
+        SP.delay(q_line, k, q_meas, q_use, False)
+        SP.delay(dq_line, k, dq_meas, dq_use, False)
         code = CK.step_packed(ibuf, fbuf, q_use, dq_use, use_dq, ref[k])
         if code != CK.STEP_OK and code != CK.STEP_HELD:
             status[0], status[1], status[2] = REFUSED, k, code
@@ -145,7 +145,7 @@ def _actuate(fbuf, o_out, tau_line, k, act_delay, limit, tau):
     n = tau.shape[0]
     for i in range(n):
         tau[i] = fbuf[o_out + i]
-    SP.delay_or_zero(tau_line, k, tau, tau)
+    SP.delay(tau_line, k, tau, tau, True)
     if limit.shape[0] > 0:
         for i in range(n):
             tau[i] = LW.clamp(tau[i], limit[i])

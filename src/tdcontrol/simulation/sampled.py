@@ -5,7 +5,7 @@ the fused loop (:mod:`._loop`), the MuJoCo loop (:mod:`.mujoco_loop`) and, for t
 accumulators, the SIMD lanes (:mod:`._lanes`):
 
 * :func:`measure`: the measurement, ``q + noise`` and the velocity the source gives;
-* :func:`delay` / :func:`delay_or_zero`: a delay line of ``d`` samples (a ring of ``d + 1``
+* :func:`delay`: a delay line of ``d`` samples (a ring of ``d + 1``
   rows), for the measurement delay and the actuation delay;
 * :func:`log_row`: one row of the log;
 * :func:`accumulate_sample`: the per-sample update of the metric accumulators;
@@ -76,39 +76,24 @@ def measure(q, dq, q_prev_clean, noise, k, vel_mode, dt, q_meas, dq_meas):
 
 
 @njit(cache=True, inline="always")
-def delay(line, k, x, out):
+def delay(line, k, x, out, zero_first):
     """A delay line of ``d`` samples (``line`` has ``d + 1`` rows, a ring: row ``k % (d + 1)``
-    holds sample ``k``): store sample ``k`` of ``x`` and write the sample ``max(k - d, 0)``
-    into ``out`` (before ``d`` samples have passed, the first one). With ``d = 0`` ``out`` is
-    ``x`` and the line is not touched (the common case, kept free of the ring's arithmetic)."""
+    holds sample ``k``): store sample ``k`` of ``x`` and write sample ``k - d`` into ``out``.
+    Before ``d`` samples have passed, ``out`` is the first sample (a measurement delay) or,
+    with ``zero_first``, zero (an actuation delay: no torque acts before the first command
+    arrives). With ``d = 0`` ``out`` is ``x`` and the line is not touched (the common case,
+    kept free of the ring's arithmetic)."""
     rows = line.shape[0]
     if rows == 1:
         for i in range(x.shape[0]):
             out[i] = x[i]
         return
-    slot = k % rows
     for i in range(x.shape[0]):
-        line[slot, i] = x[i]
-    seen = max(k - (rows - 1), 0) % rows
-    for i in range(out.shape[0]):
-        out[i] = line[seen, i]
-
-
-@njit(cache=True, inline="always")
-def delay_or_zero(line, k, x, out):
-    """As :func:`delay`, but ``out`` is zero until the first sample has come through (the
-    actuation delay: no torque acts before the first command arrives)."""
-    rows = line.shape[0]
-    if rows == 1:
-        for i in range(x.shape[0]):
-            out[i] = x[i]
-        return
-    slot = k % rows
-    for i in range(x.shape[0]):
-        line[slot, i] = x[i]
+        line[k % rows, i] = x[i]
     late = k - (rows - 1)
+    seen = max(late, 0) % rows
     for i in range(out.shape[0]):
-        out[i] = line[late % rows, i] if late >= 0 else 0.0
+        out[i] = 0.0 if (zero_first and late < 0) else line[seen, i]
 
 
 @njit(cache=True, inline="always")
