@@ -27,26 +27,43 @@ configuration). Below 1 is stable; the distance to 1 bounds how fast the TDE err
 A sampled maximum is a lower bound of the true supremum over the workspace: use enough samples
 and a margin.
 
-**The sampled loop.** In discrete time the TDE of eq. (4) with ``L = dt`` makes the acceleration
-error ``eps_k = ddq_k - u_k`` (``u`` the commanded acceleration, the bracket of eq. (6) or (11))
-obey
+**The sampled loop, exactly.** :func:`~tdcontrol.simulate` measures ``q_k`` at ``t_k``, the
+controller sees it ``d_m`` samples late, and its torque acts ``d_a`` samples late, held over a
+sample. The TDE of eq. (4) with ``L = dt`` is ``h_hat_k = tau_{k-1} - M_bar ddq_hat_k``, with
+``ddq_hat_k = (v_k - v_{k-1}) / dt`` and ``v_k`` the backward difference of the seen position
+(``velocity="difference"``, the default; noise variant A differentiates the clean position,
+the same dynamics) or the measured velocity (``"measured"``). On an arm that is a pure
+inertia over a sample, ``q_k - 2 q_{k-1} + q_{k-2} = dt^2 (a_{k-1} + a_{k-2}) / 2`` (the
+zero-order hold), so the commanded torque obeys, per eigen-direction ``mu`` of
+``M(q)^-1 M_bar`` and with ``d = d_m + d_a`` (only the sum enters):
 
-.. math:: \\varepsilon_k = (I - M(q)^{-1} \\bar M)\\,\\varepsilon_{k-1} + (\\text{change of } u
-          \\text{ and of the dynamics over one sample}),
+.. math:: z^{d+2} - z^{d+1} + \\frac{\\mu}{2}(z + 1) = 0 \\quad\\text{(differences)},\\qquad
+          z^{d+1} - z^{d} + \\mu = 0 \\quad\\text{(measured)}
 
-so its poles are ``lambda_i = 1 - mu_i`` with ``mu_i`` the eigenvalues of ``M^-1 M_bar``
-(:func:`acceleration_poles`). A pole near +1 (``M_bar`` much below ``M``) is a slow, smooth
-lag; a pole near -1 (``M_bar`` near ``2 M``) flips the sign of the error every sample: the loop
-chatters, at the torque limits if it has any, while the continuous measure above still reads
-"below 1". Noise on the measured acceleration reaches ``eps`` through ``1 / (1 - lambda z^-1)``,
-whose gain at the Nyquist frequency is ``1 / (1 + lambda)``. :func:`suggest_M_bar` therefore
-chooses for the sampled loop: it weights the negative poles (default weight 2) so that none
-goes below ``-max_negative_pole = -0.5`` (Nyquist noise gain at most 2), and makes the slowest
-positive pole as fast as that allows.
+(:func:`characteristic_polynomial`; ``L > dt`` and the ``accel_cutoff`` low-pass filter are
+included there). Without latency the first is ``z^2 - (1 - mu/2) z + mu/2`` (``mu = 1``: two
+poles of modulus 0.71), the second ``z = 1 - mu``, the poles :func:`acceleration_poles` has
+always returned. Both are stable for ``0 < mu < critical_mu(d)`` (:func:`critical_mu`): 2.0,
+0.83, 0.54, 0.40, 0.32, 0.26 for ``d = 0 ... 5`` with differences. A latency thus caps the
+largest ``mu`` over the workspace, whatever the smallest, and :func:`delay_margin` gives the
+largest latency an ``M_bar`` tolerates. Viscous damping ``B`` (MuJoCo ``damping``, the arm's
+``Fv``) changes the sampled plant: :func:`loop_poles` and :func:`delay_margin` then use the
+exact zero-order-hold plant ``M dq' = tau - B dq`` (:func:`_loop_matrices`), and a joint whose
+damping dominates its inertia behaves like the inertia ``B dt`` (:func:`sampled_inertia`),
+stable only below ``M_bar = B dt``. The model leaves out the outer loop (the law's feedback on
+``e``, slower than the TDE loop at the rates the laws are meant for), the torque limits and
+Coulomb friction (which sticks a small oscillation near rest and so delays a cliff in
+simulation: the prediction errs on the safe side).
+
+:func:`suggest_M_bar` shapes a diagonal (or full) ``M_bar`` for the spread of ``M(q)`` and
+scales it into that region: without latency its guard ``mu_max <= 1 + max_negative_pole``
+(1.5) is 3/4 of the critical 2; with a latency it keeps the same fraction of the critical value
+of that latency.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -56,7 +73,11 @@ from . import _validate as v
 from .errors import ParameterError
 
 __all__ = ["TDECondition", "MbarSuggestion", "tde_condition", "suggest_M_bar",
-           "acceleration_poles", "sample_configurations", "MEASURES", "MAX_NEGATIVE_POLE"]
+           "acceleration_poles", "sample_configurations", "MEASURES", "MAX_NEGATIVE_POLE",
+           "AccelerationPoles", "LoopSettings", "loop_settings", "LoopPoles", "loop_poles",
+           "DelayMargin", "delay_margin", "characteristic_polynomial", "critical_mu",
+           "plant_damping", "sampled_inertia", "ModelMbar", "VELOCITY_ESTIMATORS",
+           "STRUCTURES", "MAX_LATENCY_SAMPLES"]
 
 #: Range [rad] sampled for joints without limits (one full turn: ``M`` is periodic in a hinge).
 UNLIMITED_RANGE = (-math.pi, math.pi)
@@ -68,6 +89,12 @@ MEASURES = ("norm", "spectral")
 MAX_NEGATIVE_POLE = 0.5
 #: What :func:`suggest_M_bar` minimises: the sampled-loop poles, or the 2-norm (both guarded).
 CRITERIA = ("poles", "norm")
+#: The velocity estimators of the sampled loop (as :func:`~tdcontrol.simulate` names them).
+VELOCITY_ESTIMATORS = ("difference", "measured")
+#: The forms of ``M_bar`` :func:`suggest_M_bar` offers ("model" is model-assisted).
+STRUCTURES = ("diagonal", "full", "model")
+#: Largest latency the loop analysis accepts [samples] (the simulator's delay bound).
+MAX_LATENCY_SAMPLES = 1000
 
 
 @dataclass(frozen=True)
@@ -131,11 +158,29 @@ class MbarSuggestion:
     value: float
     condition: TDECondition
     sample_poles: np.ndarray
+    loop: LoopPoles | None = None
+    structure: str = "diagonal"
+    scale: float = 1.0
+    critical_scale: float = math.inf
+
+    @property
+    def spectral_radius(self) -> float:
+        """The worst pole modulus of the true sampled loop (``loop.spectral_radius``)."""
+        return math.nan if self.loop is None else self.loop.spectral_radius
+
+    @property
+    def gain_margin(self) -> float:
+        """How far ``M_bar`` may grow before the loop goes unstable: ``critical_scale /
+        scale`` (2 / mu_max without latency)."""
+        return self.critical_scale / self.scale
 
     def __repr__(self) -> str:
-        return (f"MbarSuggestion(M_bar={np.round(self.M_bar, 4).tolist()}, "
+        shown = (repr(self.M_bar) if isinstance(self.M_bar, ModelMbar)
+                 else np.round(self.M_bar, 4).tolist())
+        return (f"MbarSuggestion(M_bar={shown}, "
                 f"poles=({self.poles[0]:.3f}, {self.poles[1]:.3f}), "
-                f"worst_pole={self.worst_pole:.4g}, ok={self.ok})")
+                f"worst_pole={self.worst_pole:.4g}, spectral_radius={self.spectral_radius:.4g}, "
+                f"ok={self.ok})")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -320,20 +365,24 @@ def tde_condition(plant, M_bar, n_samples: int = 1000, seed: int | None = 0,
 
 
 def _ellipsoid(stack: _Stack, subset, center: np.ndarray, radius: float, tol: float = 1e-8,
-               max_iter: int = 20000) -> tuple[np.ndarray, float]:
+               max_iter: int = 20000, cut=None) -> tuple[np.ndarray, float]:
     """Minimise the convex ``F(d)`` (the measure of ``diag(d)``, maximised over the samples in
     ``subset``) over ``d > 0`` by the central-cut ellipsoid method, starting from the ball of
     ``radius`` about ``center``.
 
     The method needs only a subgradient per step and stops when its bound on the optimality gap,
-    ``sqrt(g^T P g)``, falls below ``tol``.
+    ``sqrt(g^T P g)``, falls below ``tol``. ``cut(x)``, if given, replaces the feasibility test
+    ``d > 0``: a cut vector where ``x`` is infeasible, else None.
     """
     n = center.shape[0]
     x = center.astype(float)
     P = np.eye(n) * radius**2
     best_x, best_f = x.copy(), np.inf
     for _ in range(max_iter):
-        if np.any(x <= 0.0):
+        g = None if cut is None else cut(x)
+        if g is not None:
+            objective_cut = False
+        elif cut is None and np.any(x <= 0.0):
             # Feasibility cut towards d > 0.
             g = np.zeros(n)
             g[int(np.argmin(x))] = -1.0
@@ -399,86 +448,868 @@ def _best_profile(stack: _Stack, Ms: np.ndarray) -> np.ndarray:
     return d
 
 
+# ----------------------------------------------------------------------------------------------
+# the sampled TDE loop, exactly
+
+
+@dataclass(frozen=True)
+class LoopSettings:
+    """What the sampled TDE loop runs: the estimator and the latency (see the module notes).
+
+    Attributes:
+        velocity: ``"difference"`` (backward differences of the measured position, the
+            default of :func:`~tdcontrol.simulate`; also noise variant A, which differentiates
+            the clean position) or ``"measured"`` (a velocity sensor).
+        latency_samples: ``d``, measurement delay plus actuation delay [samples], >= 0.
+        L_samples: the TDE delay ``L / dt`` [samples], >= 1 (1: ``L = dt``, the default).
+        alpha: coefficient of the acceleration low-pass filter, in (0, 1] (1: no filter;
+            ``1 - exp(-2 pi f_c dt)`` for the controllers' ``accel_cutoff = f_c`` [Hz]).
+        dt: the sample period [s], or None (then no damping is modelled).
+    """
+
+    velocity: str = "difference"
+    latency_samples: int = 0
+    L_samples: int = 1
+    alpha: float = 1.0
+    dt: float | None = None
+
+
+def loop_settings(velocity: str = "difference", latency_samples: int = 0, *,
+                  dt: float | None = None, L: float | None = None,
+                  accel_cutoff: float | None = None, owner: str = "loop_settings"
+                  ) -> LoopSettings:
+    """Checked :class:`LoopSettings` from the controllers' units: ``L`` [s] (default ``dt``)
+    and ``accel_cutoff`` [Hz] (default none) need ``dt`` [s]."""
+    velocity = v.check_choice(owner, "velocity", velocity, VELOCITY_ESTIMATORS)
+    d = v.check_int(owner, "latency_samples", latency_samples, lo=0, hi=MAX_LATENCY_SAMPLES)
+    if dt is not None:
+        dt = v.check_number(owner, "dt", dt, lo=0.0, lo_open=True)
+    for name, value in (("L", L), ("accel_cutoff", accel_cutoff)):
+        if value is not None and dt is None:
+            raise ParameterError(f"{owner}.{name} needs dt (it is in the controllers' units, "
+                                 f"seconds or Hz), got {v.fmt(value)} with dt=None",
+                                 owner=owner, name=name, value=value)
+    L_samples = 1 if L is None else v.check_delay_samples(owner, L, dt)
+    alpha = 1.0
+    if accel_cutoff is not None:
+        f_c = v.check_number(owner, "accel_cutoff", accel_cutoff, lo=0.0, lo_open=True)
+        alpha = 1.0 - math.exp(-2.0 * math.pi * f_c * dt)
+    return LoopSettings(velocity=velocity, latency_samples=d, L_samples=L_samples,
+                        alpha=alpha, dt=dt)
+
+
+def characteristic_polynomial(mu: float, latency_samples: int = 0, *,
+                              velocity: str = "difference", L_samples: int = 1,
+                              alpha: float = 1.0) -> np.ndarray:
+    """Coefficients (highest power of ``z`` first) of the TDE loop of one eigen-direction
+    ``mu`` of ``M^-1 M_bar`` on an arm without damping (module notes):
+
+    .. math:: (1 - z^{-L})\\,(1 - (1-\\alpha) z^{-1})
+              + \\mu\\,\\alpha\\,G(z)\\,z^{-(d + L)} = 0,
+
+    ``G = (1 + z^-1) / 2`` for backward differences, ``1`` for a measured velocity, ``L`` the
+    TDE delay in samples, ``d`` the latency, ``alpha`` the low-pass coefficient; multiplied out
+    in powers of ``z``. With ``L = 1`` and no filter: ``z^(d+2) - z^(d+1) + (mu/2)(z + 1)``
+    (differences), ``z^(d+1) - z^d + mu`` (measured).
+    """
+    own = "characteristic_polynomial"
+    mu = v.check_number(own, "mu", mu)
+    s = loop_settings(velocity, latency_samples, owner=own)
+    Ls = v.check_int(own, "L_samples", L_samples, lo=1, hi=v.MAX_DELAY_SAMPLES)
+    alpha = v.check_number(own, "alpha", alpha, lo=0.0, hi=1.0, lo_open=True)
+    base, gain = _polynomial_parts(s.velocity, s.latency_samples, Ls, alpha)
+    return base + mu * gain
+
+
+def _polynomial_parts(velocity: str, d: int, Ls: int, alpha: float):
+    """``(A, B)``, the characteristic polynomial ``A + mu B`` of :func:`characteristic_polynomial`
+    as coefficient arrays in ascending powers of ``z^-1`` (= descending powers of ``z``)."""
+    one_minus_zL = np.zeros(Ls + 1)
+    one_minus_zL[0], one_minus_zL[Ls] = 1.0, -1.0
+    A = np.convolve(one_minus_zL, [1.0, -(1.0 - alpha)])
+    G = np.array([0.5, 0.5]) if velocity == "difference" else np.array([1.0])
+    B = np.concatenate([np.zeros(d + Ls), alpha * G])
+    size = max(A.size, B.size)
+    return np.pad(A, (0, size - A.size)), np.pad(B, (0, size - B.size))
+
+
+def _scalar_roots(mu: np.ndarray, s: LoopSettings) -> np.ndarray:
+    """Roots of the characteristic polynomial at every ``mu`` (any shape), shape
+    ``mu.shape + (degree,)``, from batched companion matrices."""
+    A, B = _polynomial_parts(s.velocity, s.latency_samples, s.L_samples, s.alpha)
+    while A.size > 1 and A[-1] == 0.0 and B[-1] == 0.0:
+        A, B = A[:-1], B[:-1]  # a root at z = 0 that no mu moves
+    deg = A.size - 1
+    flat = np.asarray(mu, dtype=float).ravel()
+    coef = A[None, :] + flat[:, None] * B[None, :]  # monic: A[0] = 1, B[0] = 0
+    C = np.zeros((flat.size, deg, deg))
+    C[:, 0, :] = -coef[:, 1:]
+    if deg > 1:
+        C[:, np.arange(1, deg), np.arange(deg - 1)] = 1.0
+    return np.linalg.eigvals(C).reshape(np.shape(mu) + (deg,))
+
+
+def _scalar_radius(mu: np.ndarray, s: LoopSettings) -> np.ndarray:
+    return np.max(np.abs(_scalar_roots(mu, s)), axis=-1)
+
+
+def critical_mu(latency_samples: int = 0, *, velocity: str = "difference",
+                L_samples: int = 1, alpha: float = 1.0, tol: float = 1e-10) -> float:
+    """The eigenvalue ``mu`` of ``M^-1 M_bar`` at which the TDE loop of an undamped arm
+    becomes unstable: every ``0 < mu < critical_mu`` is stable (module notes).
+
+    Backward differences, ``L = dt``, no filter: 2.0, 0.828, 0.536, 0.398, 0.317, 0.263 for
+    ``d = 0 ... 5`` samples of latency (about ``1.3 / (d + 0.6)`` beyond); a measured
+    velocity: 2.0, 1.0, 0.618, 0.445, 0.347, 0.285 (``2 sin(pi / (2 (2 d + 1)))``).
+    Returns 0 when no positive ``mu`` is stable (e.g. some ``L > dt`` with a latency).
+    """
+    own = "critical_mu"
+    s = loop_settings(velocity, latency_samples, owner=own)
+    s = LoopSettings(s.velocity, s.latency_samples,
+                     v.check_int(own, "L_samples", L_samples, lo=1, hi=v.MAX_DELAY_SAMPLES),
+                     v.check_number(own, "alpha", alpha, lo=0.0, hi=1.0, lo_open=True))
+    return _critical_mu(s, tol)
+
+
+def _critical_mu(s: LoopSettings, tol: float = 1e-10) -> float:
+    key = (s.velocity, s.latency_samples, s.L_samples, s.alpha, tol)
+    if key in _CRITICAL_CACHE:
+        return _CRITICAL_CACHE[key]
+    # The first crossing of radius 1 on a geometric grid, then bisection.
+    grid = np.geomspace(1e-6, 4.0, 400)
+    stable = _scalar_radius(grid, s) < 1.0
+    if not stable[0]:
+        out = 0.0
+    elif stable.all():
+        out = float(grid[-1])
+    else:
+        j = int(np.argmin(stable))
+        lo, hi = float(grid[j - 1]), float(grid[j])
+        while hi - lo > tol * hi:
+            mid = 0.5 * (lo + hi)
+            if _scalar_radius(np.array([mid]), s)[0] < 1.0:
+                lo = mid
+            else:
+                hi = mid
+        out = lo
+    _CRITICAL_CACHE[key] = out
+    return out
+
+
+_CRITICAL_CACHE: dict = {}
+
+
+def plant_damping(plant, damping=None) -> np.ndarray:
+    """The viscous damping matrix ``B`` [N m s/rad] of ``plant``, shape (n, n), symmetric and
+    positive semidefinite.
+
+    ``damping`` given (scalar, per joint or (n, n)) is taken as is; else it is read off the
+    plant's ``friction(dq)`` as the slope ``(F(2 eps e_j) - F(eps e_j)) / eps`` of each column
+    (``eps = 1e-3`` rad/s: the Coulomb part ``Fc sgn(dq)`` cancels), which is the MuJoCo
+    ``damping`` of a :class:`~tdcontrol.plants.mujoco.MujocoPlant` (plus the scenarios' ``Fv``)
+    and ``Fv`` of the two-link arm. A plant without ``friction`` has none.
+    """
+    own = "plant_damping"
+    n = plant.n
+    if damping is not None:
+        arr = np.asarray(damping, dtype=float) if not isinstance(damping, bool) else None
+        if arr is not None and arr.shape == (n, n):
+            B = v.check_array(own, "damping", damping, (n, n))
+        else:
+            B = np.diag(v.check_per_joint(own, "damping", damping, n, lo=0.0))
+    else:
+        fn = getattr(plant, "friction", None)
+        B = np.zeros((n, n))
+        if fn is not None:
+            eps = 1e-3
+            for j in range(n):
+                e = np.zeros(n)
+                e[j] = eps
+                B[:, j] = (np.asarray(fn(2.0 * e), dtype=float)
+                           - np.asarray(fn(e), dtype=float)) / eps
+        if not np.all(np.isfinite(B)):
+            B = np.zeros((n, n))
+    B = 0.5 * (B + B.T)
+    w, V = np.linalg.eigh(B)
+    return (V * np.maximum(w, 0.0)) @ V.T
+
+
+def _zoh(Ms: np.ndarray, B: np.ndarray, dt: float):
+    """The exact zero-order-hold discretisation over ``dt`` of ``M dq' = tau - B dq`` at every
+    sample (``Ms`` shape (N, n, n)): ``dq+ = Phi dq + Gam tau``, ``q+ - q = Psi dq + The tau``.
+
+    With ``M = L L^T`` and ``L^-1 B L^-T = V diag(lam) V^T``, ``P = L^-T V``: ``M^-1 B = P lam
+    P^-1``, ``Phi = P e^(-lam dt) P^-1``, ``Psi = P psi P^-1``, ``Gam = P psi P^T``,
+    ``The = P theta P^T`` (``P^-1 = V^T L^T``, ``M^-1 = P P^T``) with ``psi = (1 - e^(-lam
+    dt)) / lam`` and ``theta = (dt - psi) / lam`` (``dt``, ``dt^2 / 2`` at ``lam = 0``).
+    """
+    Lc = np.linalg.cholesky(Ms)
+    Linv = np.linalg.inv(Lc)
+    S = Linv @ B @ np.swapaxes(Linv, 1, 2)
+    lam, V = np.linalg.eigh(0.5 * (S + np.swapaxes(S, 1, 2)))
+    lam = np.maximum(lam, 0.0)
+    x = lam * dt
+    small = x < 1e-4
+    xs = np.where(small, 1.0, x)
+    psi = np.where(small, dt * (1.0 - x / 2.0 + x * x / 6.0), -np.expm1(-xs) / xs * dt)
+    theta = np.where(small, dt * dt * (0.5 - x / 6.0 + x * x / 24.0),
+                     dt * dt * (xs + np.expm1(-xs)) / (xs * xs))
+    phi = np.exp(-x)
+    P = np.swapaxes(Linv, 1, 2) @ V
+    Pinv = np.swapaxes(V, 1, 2) @ np.swapaxes(Lc, 1, 2)
+    PT = np.swapaxes(P, 1, 2)
+    Phi = (P * phi[:, None, :]) @ Pinv
+    Psi = (P * psi[:, None, :]) @ Pinv
+    Gam = (P * psi[:, None, :]) @ PT
+    The = (P * theta[:, None, :]) @ PT
+    return Phi, Psi, Gam, The
+
+
+def sampled_inertia(plant, q, dt: float, damping=None) -> np.ndarray:
+    """The inertia the sampled loop sees at ``q`` [kg m^2], shape (n, n): ``dt Gam^-1`` with
+    ``Gam`` the torque-to-velocity step of one held sample (:func:`_zoh`), so that a torque
+    ``tau`` held over ``dt`` changes the velocity by ``dt M_s^-1 tau``.
+
+    Without damping it is ``M(q)`` (armature included, as the plant reports it); with light
+    damping ``M + B dt / 2``; where damping dominates (``B dt >> M``, a motor-side model with a
+    tiny link inertia) it tends to ``B dt``: a wrist of 1e-5 kg m^2 with 1 N m s/rad of damping
+    has ``M_s = 1.0e-3`` kg m^2 at 1 kHz, a hundred times its inertia.
+    """
+    own = "sampled_inertia"
+    dt = v.check_number(own, "dt", dt, lo=0.0, lo_open=True)
+    q = v.check_array(own, "q", q, (plant.n,))
+    M = np.asarray(plant.mass_matrix(q), dtype=float)[None]
+    Gam = _zoh(M, plant_damping(plant, damping), dt)[2][0]
+    Ms = dt * np.linalg.inv(Gam)
+    return 0.5 * (Ms + Ms.T)
+
+
+def _loop_matrices(Ms: np.ndarray, M_bar: np.ndarray, B: np.ndarray, s: LoopSettings
+                   ) -> np.ndarray:
+    """The closed TDE loop, one matrix per sample, shape (N, S, S) (module notes).
+
+    The state at sample ``k``: the plant's velocity ``dq_k`` (and ``q_k - q_{k-1}`` for
+    differences), the filter output ``f_{k-1}`` (only with a filter), and the torque
+    increments ``w_{k-1} ... w_{k-D}``, ``D = d + L - 1``. Per sample: ``f_k = (1 - alpha)
+    f_{k-1} + alpha v_k / dt`` with ``v_k`` the velocity estimate, ``w_k = -M_bar f_k -
+    (w_{k-1} + ... + w_{k-L+1})``, and the plant moves under ``w_{k-D}``. ``M_bar`` shape
+    (n, n) or (N, n, n).
+    """
+    N, n = Ms.shape[0], Ms.shape[1]
+    dt, alpha = s.dt, s.alpha
+    Phi, Psi, Gam, The = _zoh(Ms, B, dt)
+    diff = s.velocity == "difference"
+    ns = 2 * n if diff else n
+    nf = n if alpha < 1.0 else 0
+    D = s.latency_samples + s.L_samples - 1
+    size = ns + nf + D * n
+    Mb = np.broadcast_to(M_bar, (N, n, n))
+    eye = np.eye(n)
+    # v_k = C s_k; f_k = Fs s_k + Ff f_{k-1}; w_k = Ks s_k + Kf f_{k-1} + sum_i Kw_i w_{k-i}.
+    C = np.zeros((n, ns))
+    if diff:
+        C[:, n:] = eye / dt
+    else:
+        C[:, :n] = eye
+    Fs = alpha * C / dt
+    Ks = -Mb @ Fs  # (N, n, ns)
+    Kf = -(1.0 - alpha) * Mb
+    T = np.zeros((N, size, size))
+    As = np.zeros((N, ns, ns))
+    As[:, :n, :n] = Phi
+    Bs = Gam
+    if diff:
+        As[:, n:, :n] = Psi
+        Bs = np.concatenate([Gam, The], axis=1)  # (N, ns, n)
+    o_f, o_w = ns, ns + nf
+    # Rows of the plant: s_{k+1} = As s_k + Bs u_k, u_k = w_{k-D} (w_k itself when D = 0).
+    T[:, :ns, :ns] = As
+    if D == 0:
+        T[:, :ns, :ns] += Bs @ Ks
+        if nf:
+            T[:, :ns, o_f:o_f + n] = Bs @ Kf
+    else:
+        T[:, :ns, o_w + (D - 1) * n:o_w + D * n] = Bs
+    if nf:
+        T[:, o_f:o_f + n, :ns] = Fs
+        T[:, o_f:o_f + n, o_f:o_f + n] = (1.0 - alpha) * eye
+    if D > 0:
+        # The newest increment w_k into the first slot, the others shifted down.
+        T[:, o_w:o_w + n, :ns] = Ks
+        if nf:
+            T[:, o_w:o_w + n, o_f:o_f + n] = Kf
+        for i in range(1, s.L_samples):
+            T[:, o_w:o_w + n, o_w + (i - 1) * n:o_w + i * n] -= eye
+        for r in range(1, D):
+            T[:, o_w + r * n:o_w + (r + 1) * n, o_w + (r - 1) * n:o_w + r * n] = eye
+    return T
+
+
+@dataclass(frozen=True)
+class LoopPoles:
+    """The poles of the sampled TDE loop over sampled configurations (:func:`loop_poles`).
+
+    Attributes:
+        spectral_radius: the largest pole modulus over the samples; the loop is stable when
+            it is below 1 (the TDE error shrinks by about this factor per sample at worst).
+        q_worst: the sample where it is reached [rad], shape (n,).
+        mu_worst: the eigenvalues of ``M(q_worst)^-1 M_bar`` there, ascending, shape (n,).
+        poles_worst: every pole there, by decreasing modulus (complex).
+        radii: the spectral radius at every sample, shape (n_samples,).
+        mu: eigenvalues of ``M^-1 M_bar`` at every sample, ascending, shape (n_samples, n).
+        samples: the configurations [rad], shape (n_samples, n).
+        settings: the :class:`LoopSettings` analysed.
+        damped: whether the plant's damping was modelled (the state-space model; otherwise
+            the exact per-direction polynomials of an undamped arm).
+    """
+
+    spectral_radius: float
+    q_worst: np.ndarray
+    mu_worst: np.ndarray
+    poles_worst: np.ndarray
+    radii: np.ndarray
+    mu: np.ndarray
+    samples: np.ndarray
+    settings: LoopSettings
+    damped: bool
+
+    @property
+    def stable(self) -> bool:
+        """Whether every sampled configuration is stable (``spectral_radius < 1``)."""
+        return self.spectral_radius < 1.0
+
+    def __repr__(self) -> str:
+        s = self.settings
+        return (f"LoopPoles(spectral_radius={self.spectral_radius:.4g}, stable={self.stable}, "
+                f"velocity={s.velocity!r}, latency_samples={s.latency_samples}, "
+                f"mu_worst={np.round(self.mu_worst, 4).tolist()}, n_samples={len(self.radii)})")
+
+
+def _mu_stack(Ms: np.ndarray, M_bar: np.ndarray) -> np.ndarray:
+    """Eigenvalues of ``M^-1 M_bar`` per sample, ascending (real: both SPD); ``M_bar`` shape
+    (n, n) or (N, n, n)."""
+    W = np.linalg.inv(np.linalg.cholesky(Ms))
+    S = W @ M_bar @ np.swapaxes(W, 1, 2)
+    return np.linalg.eigvalsh(0.5 * (S + np.swapaxes(S, 1, 2)))
+
+
+def _is_damped(B: np.ndarray, s: LoopSettings) -> bool:
+    return s.dt is not None and bool(np.any(B != 0.0))
+
+
+def _radii(Ms, M_bar, B, s: LoopSettings, mu=None, want_poles: bool = False):
+    """Spectral radius per sample (and the poles of every sample when ``want_poles``).
+
+    Undamped: the per-direction polynomial at each sample's extreme eigenvalues (the radius
+    of one direction is quasi-convex in ``mu``: lowest below the optimum, rising to the
+    critical value; checked for d = 0 ... 50), all directions when the poles are wanted or
+    with ``L > dt`` or a filter. Damped: the loop matrices.
+    """
+    if _is_damped(B, s):
+        eig = np.linalg.eigvals(_loop_matrices(Ms, M_bar, B, s))
+        return np.max(np.abs(eig), axis=1), (eig if want_poles else None)
+    if mu is None:
+        mu = _mu_stack(Ms, M_bar)
+    if want_poles or s.L_samples != 1 or s.alpha != 1.0:
+        roots = _scalar_roots(mu, s)  # (N, n, deg)
+        return np.max(np.abs(roots), axis=(1, 2)), roots.reshape(mu.shape[0], -1)
+    ends = np.stack([mu[:, 0], mu[:, -1]], axis=1)
+    return np.max(_scalar_radius(ends, s), axis=1), None
+
+
+def _by_modulus(p: np.ndarray) -> np.ndarray:
+    return p[np.argsort(-np.abs(p), kind="stable")]
+
+
+def _loop_result(Ms, M_bar, B, s, samples) -> LoopPoles:
+    mu = _mu_stack(Ms, M_bar)
+    radii, _ = _radii(Ms, M_bar, B, s, mu)
+    k = int(np.argmax(radii))
+    Mb_k = M_bar if M_bar.ndim == 2 else M_bar[k]
+    _, poles = _radii(Ms[k:k + 1], Mb_k, B, s, mu[k:k + 1], want_poles=True)
+    for a in (radii, mu, samples):
+        a.setflags(write=False)
+    return LoopPoles(spectral_radius=float(radii[k]), q_worst=samples[k].copy(),
+                     mu_worst=mu[k].copy(), poles_worst=_by_modulus(poles[0]), radii=radii,
+                     mu=mu, samples=samples, settings=s, damped=_is_damped(B, s))
+
+
+def loop_poles(plant, M_bar, *, latency_samples: int = 0, velocity: str = "difference",
+               dt: float | None = None, L: float | None = None,
+               accel_cutoff: float | None = None, damping=None, n_samples: int = 1000,
+               seed: int | None = 0, bounds=None) -> LoopPoles:
+    """The true poles of the sampled TDE loop, as :func:`~tdcontrol.simulate` runs it, over
+    configurations sampled in the joint limits (module notes).
+
+    Without ``dt`` (or on a plant without damping) the arm is a pure inertia over a sample
+    and each eigen-direction ``mu`` of ``M(q)^-1 M_bar`` has the poles of
+    :func:`characteristic_polynomial`; with ``dt`` the plant's viscous damping
+    (:func:`plant_damping`) enters through the exact sampled plant (:func:`_loop_matrices`).
+
+    Args:
+        plant: any plant with ``n`` and ``mass_matrix(q)`` (``friction(dq)`` for damping).
+        M_bar: a positive scalar, per-joint vector or SPD matrix [kg m^2].
+        latency_samples: measurement delay plus actuation delay [samples] (only the sum
+            matters), 0 to ``MAX_LATENCY_SAMPLES``.
+        velocity: ``"difference"`` or ``"measured"`` (as :func:`~tdcontrol.simulate`).
+        dt: sample period [s]; needed for damping, ``L`` and ``accel_cutoff``.
+        L: the TDE delay [s] (default ``dt``), as the controllers take it.
+        accel_cutoff: the controllers' acceleration low-pass cut-off [Hz] (default none).
+        damping: the viscous damping [N m s/rad] (scalar, per joint or (n, n)); default read
+            from the plant (:func:`plant_damping`); 0 for none.
+        n_samples, seed, bounds: as for :func:`tde_condition`.
+
+    Returns:
+        A :class:`LoopPoles`.
+    """
+    own = "loop_poles"
+    M_bar = v.check_mass_matrix(own, "M_bar", M_bar, plant.n)
+    s = loop_settings(velocity, latency_samples, dt=dt, L=L, accel_cutoff=accel_cutoff,
+                      owner=own)
+    samples = sample_configurations(plant, n_samples, seed, bounds)
+    Ms = _mass_stack(plant, samples)
+    B = plant_damping(plant, damping) if dt is not None else np.zeros((plant.n, plant.n))
+    return _loop_result(Ms, M_bar, B, s, samples)
+
+
+@dataclass(frozen=True)
+class DelayMargin:
+    """The latency the sampled TDE loop tolerates (:func:`delay_margin`).
+
+    Attributes:
+        samples: the largest latency ``d`` [samples] such that every sampled configuration is
+            stable at every latency ``0 ... d``; -1 when it is unstable without latency.
+        seconds: ``samples * dt`` [s] (-dt when unstable without latency).
+        at_limit: True when ``samples == max_samples``: the true margin may be larger.
+        radius: the worst spectral radius at ``samples`` (NaN when ``samples == -1``).
+        unstable_radius: the worst spectral radius at ``samples + 1`` (None at the limit).
+        q_worst: the configuration that becomes unstable first [rad]: the worst one at
+            ``samples + 1`` (at ``samples`` when ``at_limit``), shape (n,).
+        mu_worst: the eigenvalues of ``M(q_worst)^-1 M_bar``, ascending, shape (n,).
+        poles: the poles at ``q_worst`` at that latency, by decreasing modulus (complex).
+        radii: the worst spectral radius at each latency evaluated, ``0 ... samples + 1``.
+        settings: the :class:`LoopSettings` (its ``latency_samples`` is that of ``poles``).
+        damped: whether the plant's damping was modelled.
+    """
+
+    samples: int
+    seconds: float
+    at_limit: bool
+    radius: float
+    unstable_radius: float | None
+    q_worst: np.ndarray
+    mu_worst: np.ndarray
+    poles: np.ndarray
+    radii: np.ndarray
+    settings: LoopSettings
+    damped: bool
+
+    def __int__(self) -> int:
+        return self.samples
+
+    def __repr__(self) -> str:
+        more = "+" if self.at_limit else ""
+        return (f"DelayMargin(samples={self.samples}{more}, seconds={self.seconds:.4g}, "
+                f"radius={self.radius:.4g}, velocity={self.settings.velocity!r}, "
+                f"mu_worst={np.round(self.mu_worst, 4).tolist()})")
+
+
+def delay_margin(plant, M_bar, *, dt: float, velocity: str = "difference",
+                 n_samples: int = 1000, seed: int | None = 0, bounds=None,
+                 max_samples: int = 50, L: float | None = None,
+                 accel_cutoff: float | None = None, damping=None) -> DelayMargin:
+    """The largest latency, in whole samples, that the sampled TDE loop tolerates on every
+    sampled configuration (module notes).
+
+    The latency is measurement delay plus actuation delay (:func:`~tdcontrol.simulate`'s
+    ``measurement_delay + actuation_delay``): only their sum enters the TDE loop. On an
+    undamped arm the margin follows from the largest eigenvalue of ``M^-1 M_bar`` alone:
+    ``d`` is stable while ``mu_max < critical_mu(d)`` (:func:`critical_mu`); damping (read
+    from the plant, or ``damping``) is modelled exactly through the sampled plant. The outer
+    loop (the law's feedback on ``e``) and the torque limits are not part of the model: they
+    are slower than the TDE loop at the rates the laws are meant for, and the cliff the
+    model predicts is the one simulations show (``tests/test_analysis_delay.py``).
+
+    Args:
+        plant, M_bar: as for :func:`loop_poles`.
+        dt: sample period [s].
+        velocity, L, accel_cutoff, damping: as for :func:`loop_poles`.
+        n_samples, seed, bounds: as for :func:`tde_condition`.
+        max_samples: the largest latency examined [samples], 0 to ``MAX_LATENCY_SAMPLES``.
+
+    Returns:
+        A :class:`DelayMargin` (``int(result)`` is the margin in samples).
+    """
+    own = "delay_margin"
+    M_bar = v.check_mass_matrix(own, "M_bar", M_bar, plant.n)
+    base = loop_settings(velocity, 0, dt=dt, L=L, accel_cutoff=accel_cutoff, owner=own)
+    d_max = v.check_int(own, "max_samples", max_samples, lo=0, hi=MAX_LATENCY_SAMPLES)
+    samples = sample_configurations(plant, n_samples, seed, bounds)
+    Ms = _mass_stack(plant, samples)
+    B = plant_damping(plant, damping)
+    mu = _mu_stack(Ms, M_bar)
+    damped = _is_damped(B, base)
+
+    def at(d):
+        return dataclasses.replace(base, latency_samples=d)
+
+    if damped:
+        # Screen on the samples that are worst without damping (largest mu on the sampled
+        # inertia), then confirm on all of them.
+        mu_s = _mu_stack(np.stack([dt * np.linalg.inv(g) for g in _zoh(Ms, B, dt)[2]]),
+                         M_bar)
+        screen = np.argsort(mu_s[:, -1])[-min(len(samples), 64):]
+    radii = []
+    margin = -1
+    worst = None
+    for d in range(d_max + 1):
+        if damped:
+            r_screen, _ = _radii(Ms[screen], M_bar, B, at(d))
+            r = np.full(len(samples), -np.inf)
+            r[screen] = r_screen
+        else:
+            r, _ = _radii(Ms, M_bar, B, at(d), mu)
+        radii.append(float(r.max()))
+        if r.max() >= 1.0:
+            worst = (d, int(np.argmax(r)))
+            break
+        margin = d
+    if damped and margin >= 0:
+        # The screened margin, confirmed on every sample (lowered while one is unstable).
+        while margin >= 0:
+            r, _ = _radii(Ms, M_bar, B, at(margin))
+            if r.max() < 1.0:
+                radii[margin] = float(r.max())
+                break
+            worst = (margin, int(np.argmax(r)))
+            radii = radii[:margin + 1]
+            radii[margin] = float(r.max())
+            margin -= 1
+    at_limit = worst is None
+    if at_limit:
+        r, _ = _radii(Ms, M_bar, B, at(margin), mu)
+        worst = (margin, int(np.argmax(r)))
+    d_w, k = worst
+    _, poles = _radii(Ms[k:k + 1], M_bar, B, at(d_w), mu[k:k + 1], want_poles=True)
+    radii = np.array(radii)
+    radii.setflags(write=False)
+    return DelayMargin(samples=margin, seconds=margin * base.dt, at_limit=at_limit,
+                       radius=float(radii[margin]) if margin >= 0 else math.nan,
+                       unstable_radius=None if at_limit else float(radii[d_w]),
+                       q_worst=samples[k].copy(), mu_worst=mu[k].copy(),
+                       poles=_by_modulus(poles[0]), radii=radii, settings=at(d_w),
+                       damped=damped)
+
+
+class AccelerationPoles(tuple):
+    """``(lowest, highest)`` pole ``1 - mu`` (a plain tuple for the callers of old), with the
+    true poles of the loop asked for in :attr:`loop` (a :class:`LoopPoles`)."""
+
+    loop: LoopPoles
+
+    def __new__(cls, lowest: float, highest: float, loop: LoopPoles):
+        self = super().__new__(cls, (lowest, highest))
+        self.loop = loop
+        return self
+
+    @property
+    def lowest(self) -> float:
+        return self[0]
+
+    @property
+    def highest(self) -> float:
+        return self[1]
+
+
 def acceleration_poles(plant, M_bar, n_samples: int = 1000, seed: int | None = 0,
-                       bounds=None) -> tuple[float, float]:
-    """The lowest and highest pole ``1 - mu`` of the sampled acceleration error over
-    configurations drawn in the joint limits (module notes; ``mu`` the eigenvalues of
-    ``M(q)^-1 M_bar``). Stable when both lie in (-1, 1); chattering when the lowest nears -1.
+                       bounds=None, *, velocity: str = "difference", latency_samples: int = 0,
+                       dt: float | None = None) -> AccelerationPoles:
+    """The lowest and highest pole ``1 - mu`` over configurations drawn in the joint limits
+    (``mu`` the eigenvalues of ``M(q)^-1 M_bar``), and the true poles of the sampled loop.
+
+    The pair ``(lowest, highest)`` is what this function always returned: the exact poles of
+    the loop with a *measured* velocity and no latency (``z = 1 - mu``), and the highest one
+    (``1 - mu_min``) remains the slowest mode of the loop with backward differences too. The
+    loop :func:`~tdcontrol.simulate` runs by default differentiates the position: its poles
+    are the roots of ``z^2 - (1 - mu/2) z + mu/2`` (mu = 1: modulus 0.71, not 0), and with
+    ``d`` samples of latency those of ``z^(d+2) - z^(d+1) + (mu/2)(z + 1)``. They are in
+    ``result.loop`` (:func:`loop_poles` for ``velocity``, ``latency_samples`` and, with
+    ``dt``, the plant's damping): ``result.loop.spectral_radius < 1`` is the stability test.
 
     Args:
         plant, M_bar, n_samples, seed, bounds: as for :func:`tde_condition`.
+        velocity, latency_samples, dt: the loop of ``result.loop`` (:func:`loop_poles`).
 
     Returns:
-        ``(lowest, highest)``.
+        An :class:`AccelerationPoles`: the tuple ``(lowest, highest)`` with ``.loop``.
     """
-    M_bar = v.check_mass_matrix("acceleration_poles", "M_bar", M_bar, plant.n)
+    own = "acceleration_poles"
+    M_bar = v.check_mass_matrix(own, "M_bar", M_bar, plant.n)
+    s = loop_settings(velocity, latency_samples, dt=dt, owner=own)
     samples = sample_configurations(plant, n_samples, seed, bounds)
-    mu = _Stack(_mass_stack(plant, samples), "spectral").eigenvalues(M_bar)
-    return float(1.0 - mu[:, -1].max()), float(1.0 - mu[:, 0].min())
+    Ms = _mass_stack(plant, samples)
+    mu = _Stack(Ms, "spectral").eigenvalues(M_bar)
+    B = plant_damping(plant) if dt is not None else np.zeros((plant.n, plant.n))
+    loop = _loop_result(Ms, M_bar, B, s, samples)
+    return AccelerationPoles(float(1.0 - mu[:, -1].max()), float(1.0 - mu[:, 0].min()), loop)
+
+
+@dataclass(frozen=True)
+class ModelMbar:
+    """A configuration-dependent ``M_bar(q) = scale * M_s(q)`` [kg m^2] from the model
+    (:func:`suggest_M_bar` with ``structure="model"``).
+
+    **Model-assisted, not model-free**: it needs the arm's mass matrix at every sample, which
+    TDC exists to avoid; what it buys is the same ``mu = scale`` in every direction and
+    configuration (while the model is right), so the loop sits at its best point everywhere.
+    The controllers of this package take a constant ``M_bar``; call this object in your own
+    loop (``tau = M_bar(q) v + h_hat`` with ``h_hat = tau_prev - M_bar(q) ddq_hat``).
+
+    Attributes:
+        plant: the model. scale: the factor on the sampled inertia.
+        dt: the sample period [s] (None: ``M_s = M``). damping: ``B`` [N m s/rad], (n, n).
+    """
+
+    plant: object
+    scale: float
+    dt: float | None
+    damping: np.ndarray
+
+    def __call__(self, q) -> np.ndarray:
+        """``M_bar(q)``, shape (n, n)."""
+        M = np.asarray(self.plant.mass_matrix(np.asarray(q, dtype=float)), dtype=float)
+        if self.dt is not None and np.any(self.damping != 0.0):
+            Gam = _zoh(M[None], self.damping, self.dt)[2][0]
+            M = self.dt * np.linalg.inv(Gam)
+            M = 0.5 * (M + M.T)
+        return self.scale * M
+
+    def __repr__(self) -> str:
+        return f"ModelMbar(scale={self.scale:.4g}, dt={self.dt}, model-assisted)"
+
+
+class _FullSpectral:
+    """The objective of the ``"poles"`` criterion over a full symmetric ``M_bar``,
+    parametrised by its upper triangle ``x`` (:func:`_sym`)."""
+
+    def __init__(self, Ms: np.ndarray, weight: float):
+        self.W = np.linalg.inv(np.linalg.cholesky(Ms))
+        self.weight = weight
+        self.n = Ms.shape[1]
+        self.iu = np.triu_indices(self.n)
+        self.scale = np.where(self.iu[0] == self.iu[1], 1.0, 2.0)
+
+    def matrix(self, x):
+        D = np.zeros((self.n, self.n))
+        D[self.iu] = x
+        return D + np.triu(D, 1).T
+
+    def cut(self, x):
+        """A feasibility cut towards positive definite ``D(x)``, or None."""
+        w, V = np.linalg.eigh(self.matrix(x))
+        if w[0] > 0.0:
+            return None
+        z = V[:, 0]
+        return -np.outer(z, z)[self.iu] * self.scale
+
+    def worst(self, x, subset=None):
+        W = self.W if subset is None else self.W[subset]
+        D = self.matrix(x)
+        S = W @ D @ np.swapaxes(W, 1, 2)
+        S = 0.5 * (S + np.swapaxes(S, 1, 2))
+        mu = np.linalg.eigvalsh(S)
+        c = self.weight
+        vals = np.maximum(c * (mu[:, -1] - 1.0), 1.0 - mu[:, 0])
+        k = int(np.argmax(vals))
+        w, X = np.linalg.eigh(S[k])
+        top = c * (w[-1] - 1.0) >= 1.0 - w[0]
+        z = W[k].T @ X[:, -1 if top else 0]
+        g = np.outer(z, z)[self.iu] * self.scale
+        return vals, k, (c * g) if top else -g
+
+
+def _best_full(obj: _FullSpectral, d0: np.ndarray) -> np.ndarray:
+    """The best full symmetric ``M_bar`` on the objective, from the diagonal optimum ``d0``,
+    by the ellipsoid method with constraint generation (as :func:`_best_profile`)."""
+    n = obj.n
+    x = np.diag(d0)[obj.iu].astype(float)
+    radius = 2.0 * math.sqrt(x.size) * float(np.max(d0))
+    N = obj.W.shape[0]
+    batch = min(N, 64)
+    vals = obj.worst(x)[0]
+    active = np.argsort(vals)[-batch:]
+    best, best_f = x, float(np.max(vals))
+    for _ in range(30):
+        x, f_sub = _ellipsoid(obj, active, best, radius, tol=1e-7,
+                              max_iter=40 * (n + 1) ** 4, cut=obj.cut)
+        vals = obj.worst(x)[0] if obj.cut(x) is None else np.full(N, np.inf)
+        if float(np.max(vals)) < best_f:
+            best, best_f = x.copy(), float(np.max(vals))
+        worse = np.setdiff1d(np.flatnonzero(vals > f_sub + 1e-12), active)
+        if worse.size == 0:
+            break
+        active = np.union1d(active, worse[np.argsort(vals[worse])[-batch:]])
+    return obj.matrix(best)
+
+
+def _critical_scale(Ms, D0, B, s: LoopSettings, mu=None) -> tuple[float, np.ndarray]:
+    """The scale ``s_c`` at which ``s_c D0`` makes the sampled loop unstable on some sample,
+    and the radii at ``D0`` itself. Undamped: ``critical_mu / mu_max``; damped: bisection on
+    the worst samples, confirmed on all (``D0`` (n, n) or a stack (N, n, n))."""
+    mu = _mu_stack(Ms, D0) if mu is None else mu
+    if not _is_damped(B, s):
+        return _critical_mu(s) / float(mu[:, -1].max()), None
+    Mss = np.stack([s.dt * np.linalg.inv(g) for g in _zoh(Ms, B, s.dt)[2]])
+    idx = np.argsort(_mu_stack(Mss, D0)[:, -1])[-min(len(Ms), 32):]
+    for _ in range(5):
+        sub = D0 if D0.ndim == 2 else D0[idx]
+
+        def stable(c, sub=sub, idx=idx):
+            return float(_radii(Ms[idx], c * sub, B, s)[0].max()) < 1.0
+
+        lo, hi = 0.0, 1.0
+        while stable(hi):
+            lo, hi = hi, 2.0 * hi
+            if hi > 1e6:
+                return math.inf, None
+        for _ in range(50):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if stable(mid) else (lo, mid)
+            if hi - lo < 1e-6 * hi:
+                break
+        r = _radii(Ms, lo * D0, B, s)[0]
+        if r.max() < 1.0:
+            return lo, None
+        idx = np.union1d(idx, np.argsort(r)[-16:])
+    return lo, None
 
 
 def suggest_M_bar(plant, margin: float = 0.02, n_samples: int = 1000, seed: int | None = 0,
                   bounds=None, measure: str = "norm",
                   max_negative_pole: float = MAX_NEGATIVE_POLE,
-                  criterion: str = "poles") -> MbarSuggestion:
-    """A diagonal ``M_bar`` for the sampled loop: acceleration-error poles kept inside
-    ``[-max_negative_pole, 1 - margin]`` on sampled configurations (module notes).
+                  criterion: str = "poles", *, latency_samples: int = 0,
+                  velocity: str = "difference", dt: float | None = None,
+                  structure: str = "diagonal", damping=None) -> MbarSuggestion:
+    """``M_bar`` for the sampled loop: the best shape for the spread of ``M(q)``, scaled into
+    the true stability region of the estimator and latency given (module notes).
 
-    Rule: with ``mu_i(q)`` the eigenvalues of ``M(q)^-1 diag(d)`` and ``c = 1 /
-    max_negative_pole``, ``criterion="poles"`` (default) minimises the sampled-loop poles,
+    **Shape.** With ``mu_i(q)`` the eigenvalues of ``M_s(q)^-1 D`` (``M_s`` the sampled inertia
+    of :func:`sampled_inertia`, ``M`` itself without ``dt`` or damping) and ``c = 1 /
+    max_negative_pole``, ``criterion="poles"`` (default) minimises
 
-    .. math:: d^* = \\arg\\min_{d > 0} \\max_q \\max\\big(1 - \\mu_{min}(q),\\
+    .. math:: D^* = \\arg\\min_{D} \\max_q \\max\\big(1 - \\mu_{min}(q),\\
               c\\,(\\mu_{max}(q) - 1)\\big),
 
     and ``criterion="norm"`` the paper's 2-norm with the same guard,
-    ``max_q max(||I - M^-1 diag(d)||_2, c (mu_max - 1))``. Both are convex (``mu_max`` is
-    convex and ``mu_min`` concave in ``d``; the norm is that of a function affine in ``d``) and
-    are solved on the samples by the ellipsoid method. The guard term is below 1 at the optimum
-    (a small enough ``d`` gets there), so every pole of ``d*`` is above ``-max_negative_pole``:
-    the choice never approaches ``2 M``, where the loop chatters. ``ok`` says whether the
-    highest pole meets ``1 - margin``. On an arm whose inertia barely varies ``d*`` is ``M``
-    itself (poles near 0: the TDE is exact after one sample).
+    ``max_q max(||I - M^-1 D||_2, c (mu_max - 1))``. Both are convex (``mu_max`` is convex and
+    ``mu_min`` concave in ``D``) and are solved on the samples by the ellipsoid method, over
+    diagonal ``D > 0`` (``structure="diagonal"``) or over symmetric positive definite ``D``
+    (``structure="full"``, "poles" only). The optimum of "poles" spreads the ``mu`` as little as
+    any ``D`` can (the ratio ``mu_max / mu_min`` over the samples is minimal); on an arm whose
+    inertia barely varies it is ``M`` itself (every ``mu`` = 1).
 
-    Which criterion tracks better depends on the arm and the rate (``benchmarks/
-    design_table.py``): at 200 Hz and 50 Hz the poles do on the Panda, the UR5, gymnasium's
-    Pusher and the two-link arm; the 2-norm also bounds the transient growth of the recursion
-    while ``q`` moves (``I - M^-1 M_bar`` of a coupled arm is far from normal), and at 1 kHz
-    with a doubled bandwidth it tracked the Panda scenario several times better.
+    **Scale.** ``D*`` keeps ``mu_max <= 1 + max_negative_pole``, a fraction ``f = (1 +
+    max_negative_pole) / 2`` (0.75) of the critical value 2 of the loop without latency. With a
+    latency, ``D*`` is scaled down to that same fraction of the loop's true limit:
+    ``M_bar = min(1, f s_c) D*`` with ``s_c D*`` the first unstable scale, ``s_c =
+    critical_mu(d) / mu_max`` on an undamped arm (critical ``mu`` 2.0, 0.83, 0.54, 0.40 for
+    ``d = 0 ... 3`` with differences) and by bisection on the exact damped loop otherwise. So
+    ``latency_samples=0`` without ``dt`` is the rule as it always was, and a joint whose
+    damping dominates its inertia gets about ``B dt`` (its sampled inertia), not its inertia.
+
+    ``structure="model"`` returns a :class:`ModelMbar`, ``M_bar(q) = f_m M_s(q)`` with every
+    ``mu = f_m = min(1, f critical_mu(d))``: **model-assisted** (it needs ``M(q)`` at run time,
+    which TDC is meant to do without), for users who have a model; never the default.
 
     Args:
-        plant: any plant with ``n`` and ``mass_matrix(q)``.
-        margin: required distance of the highest pole below 1, in (0, 1).
+        plant: any plant with ``n`` and ``mass_matrix(q)`` (and ``friction(dq)``).
+        margin: the highest pole ``1 - mu_min`` must stay at or below ``1 - margin``, in (0, 1).
         n_samples: number of configurations, drawn uniformly inside the joint limits.
         seed: seed of the ``numpy.random.Generator`` (None: fresh entropy).
         bounds: per-joint sampling range [rad], shape (n, 2) (default: the joint limits).
         measure: ``"norm"`` or ``"spectral"``: the continuous-time measure reported in
             ``value`` and ``condition`` (it does not change the choice).
-        max_negative_pole: the lowest pole accepted is ``-max_negative_pole``, in (0, 1).
+        max_negative_pole: the guard (above), in (0, 1).
         criterion: ``"poles"`` or ``"norm"`` (above).
+        latency_samples: measurement plus actuation delay the loop will run with [samples].
+        velocity: ``"difference"`` or ``"measured"`` (the simulator's estimators).
+        dt: the sample period [s]: with it the plant's damping (:func:`plant_damping`) enters
+            the shape (through ``M_s``) and the stability limit.
+        structure: ``"diagonal"`` (default), ``"full"`` or ``"model"`` (above).
+        damping: the viscous damping [N m s/rad] instead of the plant's (needs ``dt``).
 
     Returns:
-        A :class:`MbarSuggestion` (``M_bar``, the pole range, the predicted worst pole, ...).
+        A :class:`MbarSuggestion`: ``M_bar``, the pole range of ``1 - mu``, the predicted
+        spectral radius of the true loop, ...
     """
     own = "suggest_M_bar"
     margin = v.check_number(own, "margin", margin, lo=0.0, hi=1.0, lo_open=True, hi_open=True)
     max_neg = v.check_number(own, "max_negative_pole", max_negative_pole, lo=0.0, hi=1.0,
                              lo_open=True, hi_open=True)
     measure = v.check_choice(own, "measure", measure, MEASURES)
+    criterion = v.check_choice(own, "criterion", criterion, CRITERIA)
+    structure = v.check_choice(own, "structure", structure, STRUCTURES)
+    s = loop_settings(velocity, latency_samples, dt=dt, owner=own)
+    if damping is not None and dt is None:
+        raise ParameterError(f"{own}.damping needs dt, got {v.fmt(damping)} with dt=None",
+                             owner=own, name="damping", value=damping)
+    if structure == "full" and criterion != "poles":
+        raise ParameterError(f"{own}.criterion must be 'poles' with structure='full', got "
+                             f"{criterion!r}", owner=own, name="criterion", value=criterion)
     samples = sample_configurations(plant, n_samples, seed, bounds)
     Ms = _mass_stack(plant, samples)
-    criterion = v.check_choice(own, "criterion", criterion, CRITERIA)
-    objective = (_Stack(Ms, "spectral", weight=1.0 / max_neg) if criterion == "poles"
-                 else _GuardedNorm(Ms, 1.0 / max_neg))
-    d = _best_profile(objective, Ms)
-    mu = _Stack(Ms, "spectral").eigenvalues(np.diag(d))
+    n = plant.n
+    B = plant_damping(plant, damping) if dt is not None else np.zeros((n, n))
+    damped = _is_damped(B, s)
+    Meff = (np.stack([dt * np.linalg.inv(g) for g in _zoh(Ms, B, dt)[2]]) if damped else Ms)
+    Meff = 0.5 * (Meff + np.swapaxes(Meff, 1, 2))
+    frac = 0.5 * (1.0 + max_neg)
+    if structure == "model":
+        scale = 1.0
+        M_of_q = ModelMbar(plant=plant, scale=1.0, dt=dt if damped else None, damping=B)
+        s_c = _critical_scale(Ms, Meff, B, s, mu=np.ones((len(Ms), n)))[0]
+        scale = min(1.0, frac * s_c)
+        M_of_q = dataclasses.replace(M_of_q, scale=scale)
+        D_stack = scale * Meff
+        return _suggestion(Ms, Meff, D_stack, M_of_q, B, s, samples, margin, max_neg, measure,
+                           structure, scale, s_c)
+    objective = (_Stack(Meff, "spectral", weight=1.0 / max_neg) if criterion == "poles"
+                 else _GuardedNorm(Meff, 1.0 / max_neg))
+    d = _best_profile(objective, Meff)
+    D0 = np.diag(d)
+    if structure == "full":
+        D0 = _best_full(_FullSpectral(Meff, 1.0 / max_neg), d)
+    legacy = s.latency_samples == 0 and not damped
+    s_c = _critical_scale(Ms, D0, B, s)[0]
+    scale = 1.0 if legacy else min(1.0, frac * s_c)
+    D = scale * D0
+    shown = np.diag(D).copy() if structure == "diagonal" else D
+    return _suggestion(Ms, Meff, D, shown, B, s, samples, margin, max_neg, measure, structure,
+                       scale, s_c)
+
+
+def _suggestion(Ms, Meff, D, shown, B, s, samples, margin, max_neg, measure, structure, scale,
+                s_c) -> MbarSuggestion:
+    """The :class:`MbarSuggestion` of ``D`` ((n, n), or a stack for the model form)."""
+    mu = _mu_stack(Meff, D)
     lowest, highest = float(1.0 - mu[:, -1].max()), float(1.0 - mu[:, 0].min())
-    target = 1.0 - margin
-    cond = _result(_Stack(Ms, measure).values(np.diag(d)), samples, np.diag(d), measure)
-    d.setflags(write=False)
+    loop = _loop_result(Ms, D, B, s, samples.copy())
+    if D.ndim == 2:
+        cond = _result(_Stack(Ms, measure).values(D), samples, D, measure)
+        value = cond.value
+    else:
+        cond = None
+        A = np.eye(D.shape[1]) - np.linalg.solve(Ms, D)
+        value = float(np.max(np.linalg.norm(A, ord=2, axis=(1, 2))))
+    if isinstance(shown, np.ndarray):
+        shown.setflags(write=False)
     sample_poles = (1.0 - mu)[:, ::-1]
     sample_poles.setflags(write=False)
-    return MbarSuggestion(M_bar=d, poles=(lowest, highest), sample_poles=sample_poles,
+    target = 1.0 - margin
+    guard_ok = lowest >= -max_neg - 1e-12 if s.latency_samples == 0 else True
+    return MbarSuggestion(M_bar=shown, poles=(lowest, highest), sample_poles=sample_poles,
                           worst_pole=max(abs(lowest), abs(highest)), target=target,
                           max_negative_pole=max_neg,
-                          ok=bool(highest <= target and lowest >= -max_neg - 1e-12),
-                          value=cond.value, condition=cond)
+                          ok=bool(highest <= target and guard_ok and loop.stable),
+                          value=value, condition=cond, loop=loop, structure=structure,
+                          scale=scale, critical_scale=s_c)

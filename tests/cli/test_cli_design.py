@@ -55,3 +55,70 @@ def test_design_command_errors_are_one_line(tmp_path, capsys):
                                                "existing file")
     assert main(["design", "x.xml", "--out", "o"]) == 2
     assert "--dt" in capsys.readouterr().err
+
+
+# An arm whose first joint is passive (an acrobot-like chain) and whose elbow motor has no
+# ctrlrange: the passive joint is welded with a warning, the elbow simulates unlimited.
+PASSIVE = ARM.replace('<motor joint="shoulder" gear="40" ctrlrange="-1 1" ctrllimited="true"/>',
+                      "").replace('ctrlrange="-1 1" ctrllimited="true"/>\n  </actuator>',
+                                  "/>\n  </actuator>")
+
+
+def test_design_warns_of_a_welded_passive_joint_and_takes_a_motor_without_limit(tmp_path,
+                                                                                capsys):
+    import json
+
+    path = tmp_path / "passive.xml"
+    path.write_text(PASSIVE)
+    assert main(["design", str(path), "--dt", "0.01", "--duration", "2", "--samples", "100",
+                 "--out", str(tmp_path / "o"), "--json"]) == 0
+    captured = capsys.readouterr()
+    doc = json.loads(captured.out)
+    assert doc["n"] == 1 and any("'shoulder' is not actuated" in w for w in doc["warnings"])
+    assert "tdcontrol: warning: joint 'shoulder' is not actuated" in captured.err
+    assert doc["verdict"]["verdict"] in ("met", "not met")
+    assert doc["verdict"]["joints"][0]["name"] == "elbow"
+    assert isinstance(doc["verdict"]["delay_margin_samples"], int)
+
+
+def test_design_refuses_unbounded_samples_and_latency(model, tmp_path, capsys):
+    for flag, value in (("--samples", "1000000000"), ("--latency-samples", "-1"),
+                        ("--latency-samples", "51")):
+        assert main(["design", str(model), "--dt", "0.02", flag, value, "--out",
+                     str(tmp_path / "o")]) == 2
+        assert flag in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+
+
+def test_design_selects_joints_by_name_and_judges_strictly(model, tmp_path, capsys):
+    import json
+
+    out = tmp_path / "o"
+    # One joint of the arm, the other welded; a tolerance no run meets fails under --strict.
+    code = main(["design", str(model), "--dt", "0.02", "--joints", "elbow", "--duration", "2",
+                 "--samples", "100", "--tolerance", "1e-9", "--strict", "--json", "--out",
+                 str(out)])
+    doc = json.loads(capsys.readouterr().out)
+    assert code == 1 and doc["n"] == 1 and doc["verdict"]["verdict"] == "not met"
+    assert doc["verdict"]["joints"][0]["name"] == "elbow"
+    assert "RMSE after 1 s" in doc["verdict"]["joints"][0]["reason"]
+    cfg = run_files.from_file(out / "design.toml")
+    assert cfg.plant.joint_names == ("elbow",)
+    # Without --strict the same verdict exits 0 (the run completed).
+    assert main(["design", str(model), "--dt", "0.02", "--joints", "elbow", "--duration", "2",
+                 "--samples", "100", "--tolerance", "1e-9", "--out", str(out)]) == 0
+    assert "verdict: not met" in capsys.readouterr().out
+
+
+def test_a_design_with_latency_simulates_it_and_its_run_file_repeats_it(model, tmp_path,
+                                                                        capsys):
+    out = tmp_path / "o"
+    assert main(["design", str(model), "--dt", "0.01", "--latency-samples", "2", "--duration",
+                 "3", "--samples", "100", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "latency 2 sample(s)" in text and "predicted delay margin" in text
+    cfg = run_files.from_file(out / "design.toml")
+    assert cfg.measurement_delay == 2
+    # The run file switches law with --controller, without editing.
+    assert main(["run", "--config", str(out / "design.toml"), "--controller", "tdc", "--out",
+                 str(tmp_path / "run")]) == 0

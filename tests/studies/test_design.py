@@ -56,7 +56,7 @@ def test_design_chooses_for_the_actuated_arm_at_dt(designed):
     np.testing.assert_array_equal(d.tau_max, [40.0, 15.0])
     # The model's 5 ms step is kept: 4 engine steps per 20 ms sample.
     assert d.substeps == 4 and d.plant.model.opt.timestep == 0.005
-    again = suggest_M_bar(d.plant, n_samples=200, bounds=d.bounds)
+    again = suggest_M_bar(d.plant, n_samples=200, bounds=d.bounds, dt=0.02)
     np.testing.assert_array_equal(d.M_bar, again.M_bar)
     assert d.suggestion.poles[0] >= -0.5
     assert d.gains == gains_for_dt(d.controller, 0.02) and d.time_scale == pytest.approx(2.0)
@@ -93,6 +93,39 @@ def test_design_writes_a_run_file_that_repeats_the_verification(designed):
     assert "Locked at their reference position: goal_x" in text
     assert f"[{d.suggestion.poles[0]:.4f}, {d.suggestion.poles[1]:.4f}]" in text
     assert "| antsm | ok |" in text and "| tdc | ok |" in text
+    assert "## Verdict" in text and f"**{d.verdict.text}**" in text
+
+
+def test_the_run_file_runs_every_law_of_the_family(designed):
+    """--controller switches law on a design's run file without editing it."""
+    d, folder = designed
+    doc = config.load_document(folder / "out" / "design.toml")
+    for name in ("tdc", "ntsm", "cntsm", "antsm"):
+        cfg = config.from_document({**doc, "controller": {**doc["controller"], "name": name}},
+                                   base_dir=folder / "out")
+        assert cfg.controller.name == name
+        np.testing.assert_array_equal(np.diag(cfg.controller.M_bar), d.M_bar)
+        for key, value in gains_for_dt(name, 0.02).items():
+            np.testing.assert_allclose(np.ravel(getattr(cfg.controller, key)), value)
+
+
+def test_the_verdict_is_that_of_the_simulation(designed):
+    """Every joint's verdict is its verification RMSE over t >= 1 s against the tolerance."""
+    d, _ = designed
+    rec = d.verification[d.controller]
+    for j, jv in enumerate(d.verdict.joints):
+        assert jv.name == d.joint_names[j]
+        assert jv.rmse_after_1s == rec["rmse_after_1s"][j]
+        assert jv.met == (rec["rmse_after_1s"][j] <= d.verdict.tolerance)
+    assert d.verdict.met == all(jv.met for jv in d.verdict.joints)
+    # A tighter tolerance than the run achieved turns the verdict, with a reason per joint.
+    from tdcontrol.studies.design import judge
+
+    tight = judge(rec, d.controller, d.joint_names, 1e-9, 0, d.verdict.delay_margin, 0.02,
+                  np.diag(d.M_bar))
+    assert not tight.met and all(not jv.met and "RMSE after 1 s" in jv.reason
+                                 for jv in tight.joints)
+    assert tight.advice and "2 of 2 joints above" in tight.reason
 
 
 def test_default_trajectory_respects_narrow_and_missing_limits():

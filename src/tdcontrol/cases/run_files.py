@@ -23,6 +23,8 @@ radians unless a key ends in ``_deg``.
     name = "antsm"           # tdc, ntsm, cntsm, antsm, computed-torque
     eta = 30.0               # any constructor parameter, scalar or per joint
     M_bar = [0.05, 0.06]
+    # [controller.gains.tdc], [controller.gains.antsm], ...: gains per law, taken for the law
+    # named (a design's run file has every law's, so --controller switches without editing)
 
     [plant]
     kind = "two-link"        # the paper's arm; its parameters l1, l2, m1, m2, g, Fv, Fc,
@@ -479,6 +481,13 @@ def _controller(table: dict, case, dt: float, n: int):
                              f"{', '.join(map(repr, CONTROLLERS))})", owner="controller",
                              name="name")
     name = v.check_choice("controller", "name", name, CONTROLLERS)
+    # [controller.gains.<law>]: gains per law (a design's run file has every law's), so that
+    # --controller switches law without editing; the keys of [controller] itself win.
+    per_law = _table("controller", "gains", table.pop("gains", None))
+    v.check_no_unknown("controller.gains", per_law, CONTROLLERS, what="law")
+    own = _table("controller.gains", name, per_law.get(name))
+    v.check_no_unknown(f"controller.gains.{name}", own, _controller_keys(name)[1:], what="key")
+    table = {**own, **table}
     v.check_no_unknown(f"controller ({name})", table, _controller_keys(name)[1:], what="key")
     if registry.is_model_based(name):
         model = _table("controller", "model", table.pop("model", None))

@@ -4,22 +4,46 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 from pathlib import Path
+
+import numpy as np
 
 from ._common import (
     EXIT_DIVERGED,
+    EXIT_FAILED,
     EXIT_OK,
     Command,
     default_out,
     emit,
     model_free_controllers,
     positive_float,
-    positive_int,
     say,
 )
 from ._options import add_controller_option, add_out_option
 
 _CONTROLLERS = model_free_controllers()
+MAX_SAMPLES = 100_000  # as tdcontrol.studies.design.MAX_SAMPLES (not imported: startup time)
+MAX_LATENCY = 50  # as tdcontrol.analysis.MAX_LATENCY_SAMPLES
+DEFAULT_TOLERANCE = math.radians(1.0)  # as tdcontrol.studies.design.DEFAULT_TOLERANCE
+
+
+def _samples(text: str) -> int:
+    return _bounded_int(text, 1, MAX_SAMPLES)
+
+
+def _latency(text: str) -> int:
+    return _bounded_int(text, 0, MAX_LATENCY)
+
+
+def _bounded_int(text: str, lo: int, hi: int) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
+    if not lo <= value <= hi:
+        raise argparse.ArgumentTypeError(f"must be from {lo} to {hi}, got {value}")
+    return value
 
 
 def _configure_design(p: argparse.ArgumentParser) -> None:
@@ -43,8 +67,20 @@ def _configure_design(p: argparse.ArgumentParser) -> None:
                    metavar="NAME", help="the laws verified (default: tdc antsm)")
     p.add_argument("--criterion", choices=("poles", "norm"), default="poles",
                    help="what suggest_M_bar minimises: the sampled-loop poles or the 2-norm")
-    p.add_argument("--samples", type=positive_int, default=500, metavar="N",
-                   help="configurations sampled for M_bar (default: 500)")
+    p.add_argument("--samples", type=_samples, default=500, metavar="N",
+                   help=f"configurations sampled for M_bar, 1 to {MAX_SAMPLES} (default: 500)")
+    p.add_argument("--latency-samples", type=_latency, default=0, metavar="D",
+                   help="the robot loop's latency in whole samples (measurement plus "
+                        "actuation): M_bar is chosen for it and the verification runs with it "
+                        "(default: 0)")
+    p.add_argument("--joints", nargs="+", metavar="NAME",
+                   help="the arm's joints in the model file (default: the joints its "
+                        "actuators drive)")
+    p.add_argument("--tolerance", type=positive_float, default=math.degrees(DEFAULT_TOLERANCE),
+                   metavar="DEG",
+                   help="the RMSE over t >= 1 s each joint must meet [deg] (default: 1)")
+    p.add_argument("--strict", action="store_true",
+                   help="exit 1 when the verdict is 'not met'")
 
 
 def _run_design(args) -> int:
@@ -55,28 +91,44 @@ def _run_design(args) -> int:
         from ..cases.run_files import read_trajectory
         from ..studies.design import load_plant
 
-        trajectory = read_trajectory(args.trajectory, load_plant(args.model, args.dt)[0].n)
+        trajectory = read_trajectory(args.trajectory,
+                                     load_plant(args.model, args.dt, args.joints)[0].n)
     d = design(args.model, args.dt, trajectory=trajectory, duration=args.duration,
                controller=args.controller, compare=args.compare,
                out=args.out or default_out("design", Path(args.model).stem),
-               n_samples=args.samples, criterion=args.criterion)
-    sug = d.suggestion
-    say(args, f"{d.name}: {d.plant.n} joints ({', '.join(d.joint_names)}) at dt = {d.dt:g} s")
-    say(args, "M_bar [kg m^2]: " + " ".join(f"{x:.5g}" for x in d.M_bar)
+               n_samples=args.samples, criterion=args.criterion,
+               latency_samples=args.latency_samples, joints=args.joints,
+               tolerance=math.radians(args.tolerance))
+    for line in d.warnings:
+        print(f"tdcontrol: warning: {line}", file=sys.stderr)
+    sug, vd = d.suggestion, d.verdict
+    say(args, f"{d.name}: {d.plant.n} joints ({', '.join(d.joint_names)}) at dt = {d.dt:g} s, "
+              f"latency {d.latency_samples} sample(s)")
+    say(args, "M_bar [kg m^2]: " + " ".join(f"{x:.5g}" for x in np.ravel(d.M_bar))
           + f"; sampled-loop poles in [{sug.poles[0]:.4f}, {sug.poles[1]:.4f}], worst "
-            f"{sug.worst_pole:.4f}; ||I - M^-1 M_bar||_2 = {sug.value:.4f}")
+            f"{sug.worst_pole:.4f}; predicted delay margin {vd.delay_margin.samples} samples")
     for name, rec in d.verification.items():
         rmse = " / ".join(f"{math.degrees(x):.3g}" for x in rec["rmse"])
         say(args, f"  {name:6s} {rec['status']:8s} RMSE [deg] {rmse}; at a torque limit in "
               f"{100 * rec['saturation']:.1f} % of the samples")
+    say(args, f"verdict: {vd.text} ({d.controller}, RMSE over t >= 1 s within "
+              f"{args.tolerance:g} deg on every joint)" + (f": {vd.reason}" if vd.reason else ""))
+    for j in vd.joints:
+        if not j.met:
+            say(args, f"  {j.name}: not met, {j.reason}")
+    for advice in vd.advice:
+        say(args, f"  try: {advice}")
     say(args, f"chose {d.controller}; wrote {', '.join(str(p) for p in d.files.values())} "
           f"in {d.wall_time:.1f} s")
     emit(args, {"command": "design", "model": d.name, "n": d.plant.n, "dt_s": d.dt,
-                "M_bar": list(d.M_bar), "poles": list(sug.poles), "worst_pole": sug.worst_pole,
-                "condition": sug.value, "controller": d.controller,
-                "verification": d.verification, "files": d.files,
-                "wall_time_s": d.wall_time})
-    return EXIT_OK if d.verification[d.controller]["status"] == "ok" else EXIT_DIVERGED
+                "M_bar": np.ravel(d.M_bar).tolist(), "poles": list(sug.poles),
+                "worst_pole": sug.worst_pole, "condition": sug.value,
+                "controller": d.controller, "verdict": vd.to_dict(),
+                "warnings": list(d.warnings), "verification": d.verification,
+                "files": d.files, "wall_time_s": d.wall_time})
+    if d.verification[d.controller]["status"] != "ok":
+        return EXIT_DIVERGED
+    return EXIT_FAILED if args.strict and not vd.met else EXIT_OK
 
 
 COMMAND = Command(
@@ -84,8 +136,10 @@ COMMAND = Command(
     "Load MODEL (its actuated joints; the model's integrator and timestep), choose M_bar for "
     "the sampled loop (tdcontrol.analysis.suggest_M_bar), take the default gains for --dt "
     "(tdcontrol.controllers.gains_for_dt, L = dt, the model's torque limits as tau_max), "
-    "check the TDE condition, simulate TDC and ANTSM along a trajectory inside the joint "
-    "limits, and write DIR/design.toml (tdcontrol run --config accepts it), DIR/design.png and "
-    "DIR/report.md with what was chosen and why, the predicted poles and the verification's "
-    "RMSE and saturation. Exit status 1 if the chosen law's verification diverged.",
+    "predict the delay margin of the TDE loop, simulate TDC and ANTSM along a trajectory inside "
+    "the joint limits with the latency given, judge every joint against --tolerance (verdict "
+    "'met' or 'not met', the reason and what to try), and write DIR/design.toml (tdcontrol run "
+    "--config accepts it, with every law's gains: --controller switches), DIR/design.png and "
+    "DIR/report.md. Exit status 1 if the chosen law's verification diverged, or with --strict "
+    "if the verdict is 'not met'.",
     _configure_design, _run_design)

@@ -279,10 +279,11 @@ class MujocoPlant(Plant):
 
     def _compile(self, spec, joints, lock, flange):
         """Select the arm's joints, weld the others, add the payload body and compile: the
-        checked ``MjModel`` (without payload mass). Sets ``selection``, ``locked``, ``n``,
-        ``flange``, ``joint_names`` and the payload body's id."""
+        checked ``MjModel`` (without payload mass). Sets ``selection``, ``locked``,
+        ``locked_carrying``, ``n``, ``flange``, ``joint_names`` and the payload body's id."""
         self.selection, lock = self._select_joints(spec, joints, lock)
         self.locked = tuple(lock)
+        self.locked_carrying = _locked_carrying(spec, self.locked)
         self._lock_joints(spec, lock)
         flange = self._add_payload_body(spec, flange)
         try:
@@ -920,3 +921,27 @@ def _full_m(mujoco, m, d, out) -> None:
         mujoco.mj_fullM(m, d, out)
     except TypeError:
         mujoco.mj_fullM(m, out, d.qM)
+
+
+def _locked_carrying(spec, locked) -> tuple:
+    """``(locked joint, arm joint)`` for each locked joint that lies between the world and a
+    joint of the arm (its body is that joint's body or an ancestor of it), with the first such
+    arm joint: welding it changes the arm's dynamics (an acrobot's passive joint, a free base)."""
+    def chain(body):
+        names = []
+        while body is not None and body.name != "world":
+            names.append(body.name)
+            body = body.parent
+        return names
+
+    locked = set(locked)
+    bodies = {j.name: j.parent.name for j in spec.joints}
+    arm = [j for j in spec.joints if j.name not in locked]
+    out = []
+    for j in spec.joints:
+        if j.name not in locked:
+            continue
+        carried = next((a.name for a in arm if bodies[j.name] in chain(a.parent)), None)
+        if carried is not None:
+            out.append((j.name, carried))
+    return tuple(out)

@@ -12,14 +12,21 @@ drive, or a robot of :mod:`tdcontrol.plants.robots`), then
 2. takes the default gains for ``dt`` (:func:`~tdcontrol.controllers.gains_for_dt`), ``L = dt``
    and the model's torque limits as ``tau_max`` (so the TDE sees the torque actually applied);
 3. runs a verification simulation of each controller compared (default TDC and ANTSM) along
-   the trajectory: the user's, or by default a sum of slow sinusoids about the home
-   configuration, one frequency per joint, inside the joint limits;
-4. writes ``design.toml`` (a run file for ``tdcontrol run --config``), ``design.png`` and
+   the trajectory, with the latency given (``latency_samples`` of measurement delay, as the
+   robot's loop has it): the user's trajectory, or by default a sum of slow sinusoids about
+   the home configuration, one frequency per joint, inside the joint limits;
+4. judges every joint of the chosen law against ``tolerance`` (RMSE over ``t >= 1 s``, after
+   the start-up second): a :class:`Verdict`, "met" or "not met" per joint and overall, with
+   the reason and what to try, beside the predicted delay margin of the TDE loop
+   (:func:`~tdcontrol.analysis.delay_margin`);
+5. writes ``design.toml`` (a run file for ``tdcontrol run --config``, with the gains of every
+   law of the family, so ``--controller`` switches without editing), ``design.png`` and
    ``report.md``.
 
 >>> from tdcontrol.studies.design import design                         # doctest: +SKIP
 >>> d = design("arm.xml", dt=0.02, out="arm-design")            # doctest: +SKIP
 >>> d.verification["antsm"]["saturation"]                       # doctest: +SKIP
+>>> d.verdict.met, [j.met for j in d.verdict.joints]            # doctest: +SKIP
 """
 
 from __future__ import annotations
@@ -32,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import _validate as v
-from ..analysis import suggest_M_bar
+from ..analysis import MAX_LATENCY_SAMPLES, delay_margin, suggest_M_bar
 from ..controllers import NAMES, build, gains_for_dt, time_scale_for_dt
 from ..controllers.registry import is_model_based
 from ..errors import ParameterError
@@ -40,8 +47,9 @@ from ..plants import Plant, TwoLinkArm
 from ..simulation import Result, simulate
 from ..trajectories import Sinusoid, Trajectory
 
-__all__ = ["Design", "design", "default_trajectory", "load_plant", "saturation", "report",
-           "CONTROLLERS"]
+__all__ = ["Design", "Verdict", "JointVerdict", "design", "default_trajectory", "load_plant",
+           "saturation", "report", "judge", "model_warnings", "CONTROLLERS", "DEFAULT_TOLERANCE",
+           "MAX_SAMPLES"]
 
 _OWN = "design"
 #: The controllers a design can choose and compare: the model-free laws of the registry.
@@ -50,6 +58,75 @@ CONTROLLERS = tuple(name for name in NAMES if not is_model_based(name))
 DEFAULT_AMPLITUDE = 0.4
 #: Lowest frequency [Hz] of the default trajectory; joint i moves at BASE * (1 + 0.3 i).
 BASE_FREQUENCY = 0.1
+#: Default tolerance [rad] of the verdict: the RMSE of each joint over t >= 1 s (1 degree).
+DEFAULT_TOLERANCE = math.radians(1.0)
+#: The most configurations sampled for M_bar (a bound on time and memory: 7 joints x 100 000
+#: samples of M(q) is about 40 MB).
+MAX_SAMPLES = 100_000
+#: A joint at its torque limit in more than this share of the samples is called saturated.
+SATURATED_SHARE = 0.05
+#: A TDE loop whose spectral radius exceeds this lags the dynamics (over 20 samples).
+SLOW_POLE = 0.95
+#: The controller of an unlimited joint gets this finite limit (tau_max must be finite).
+UNLIMITED = 1e300
+
+
+@dataclass(frozen=True)
+class JointVerdict:
+    """The verdict on one joint: ``met`` when the run completed and the joint's RMSE over
+    ``t >= 1 s`` [rad] is within the tolerance; ``reason`` says why not, ``advice`` what to
+    try."""
+
+    name: str
+    met: bool
+    rmse_after_1s: float
+    reason: str = ""
+    advice: tuple = ()
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """Whether the design tracks, judged on its verification simulation (latency included).
+
+    Attributes:
+        met: every joint met the tolerance and the run completed.
+        tolerance: [rad], on the RMSE over ``t >= 1 s`` of each joint.
+        controller: the law judged (the run file's).
+        latency_samples: the latency simulated [samples].
+        delay_margin: the predicted :class:`~tdcontrol.analysis.DelayMargin` of ``M_bar``.
+        joints: a :class:`JointVerdict` per joint.
+        reason: one line: why the design is not met ("" when met).
+        advice: what to try, most promising first.
+    """
+
+    met: bool
+    tolerance: float
+    controller: str
+    latency_samples: int
+    delay_margin: object
+    joints: tuple
+    reason: str = ""
+    advice: tuple = ()
+
+    @property
+    def text(self) -> str:
+        """``"met"`` or ``"not met"``."""
+        return "met" if self.met else "not met"
+
+    def to_dict(self) -> dict:
+        """The verdict as plain data (angles in degrees, as the command line shows them)."""
+        dm = self.delay_margin
+        return {"verdict": self.text, "met": self.met, "controller": self.controller,
+                "tolerance_deg": math.degrees(self.tolerance),
+                "latency_samples": self.latency_samples,
+                "delay_margin_samples": dm.samples, "delay_margin_at_limit": dm.at_limit,
+                "worst_poles": [[float(z.real), float(z.imag)] for z in dm.poles],
+                "worst_configuration": [float(x) for x in dm.q_worst],
+                "reason": self.reason, "advice": list(self.advice),
+                "joints": [{"name": j.name, "verdict": "met" if j.met else "not met",
+                            "rmse_after_1s_deg": math.degrees(j.rmse_after_1s),
+                            "reason": j.reason, "advice": list(j.advice)}
+                           for j in self.joints]}
 
 
 @dataclass(frozen=True)
@@ -70,6 +147,10 @@ class Design:
             limit), "saturation_per_joint"}``.
         results: the verification :class:`~tdcontrol.Result` per controller.
         document: the run file (a dict; :func:`tdcontrol.config.dumps` writes it).
+        verdict: the :class:`Verdict` on the chosen law.
+        latency_samples: the latency designed for and simulated [samples].
+        warnings: what the model made the design assume (unactuated joints welded, every
+            joint taken for want of actuators), one line each.
         name, joint_names: of the plant (generic ones for a plant without them).
         wall_time: seconds the design took. files: what was written, by role.
     """
@@ -90,6 +171,9 @@ class Design:
     verification: dict
     results: dict
     document: dict
+    verdict: Verdict | None = None
+    latency_samples: int = 0
+    warnings: tuple = ()
     name: str = ""
     joint_names: tuple = ()
     wall_time: float = 0.0
@@ -125,32 +209,60 @@ def default_trajectory(plant, amplitude: float = DEFAULT_AMPLITUDE,
     return Sinusoid(amp, freq, 0.0, centre, n=n)
 
 
-def load_plant(model, dt):
+def load_plant(model, dt, joints=None):
     """``(plant, run-file plant table, substeps)`` for ``model`` at ``dt`` [s]: the model's
     timestep is kept when ``dt`` is a whole number of it, else the engine steps ``dt /
-    substeps`` with substeps chosen to be no longer than the model's step."""
+    substeps`` with substeps chosen to be no longer than the model's step. ``joints``: the
+    arm's joint names in a model file (default: the joints its actuators drive)."""
     from ..plants.mujoco import MujocoPlant
 
     if isinstance(model, Plant):
         # A plant object: the two-link arm can be named in a run file, others cannot.
         table = ({"kind": "two-link", **model.params()} if isinstance(model, TwoLinkArm)
                  else None)
+        if joints is not None:
+            raise ParameterError(f"{_OWN}.joints: a plant object has its joints already; "
+                                 "joints selects the arm in a model file", owner=_OWN,
+                                 name="joints", value=joints)
         return model, table, 10
     if isinstance(model, str) and not model.lstrip().startswith("<") and not Path(
             model).suffix:
         from ..plants import robots
 
+        if joints is not None:
+            raise ParameterError(f"{_OWN}.joints: the robot {model!r} of the catalogue has "
+                                 "its arm chosen; joints selects the arm in a model file",
+                                 owner=_OWN, name="joints", value=joints)
         plant = robots.load(model)
         return plant, {"kind": "robot", "name": model}, 10
     path = Path(model)
-    plant = MujocoPlant.from_file(path)
+    selection = {} if joints is None else {"joints": list(joints)}
+    plant = MujocoPlant.from_file(path, **selection)
+    table = {"kind": "mujoco", "file": str(path), **selection}
     step = float(plant.model.opt.timestep)
     ratio = dt / step
     if abs(ratio - round(ratio)) <= 1e-9 * ratio and round(ratio) >= 1:
-        return plant, {"kind": "mujoco", "file": str(path)}, int(round(ratio))
+        return plant, table, int(round(ratio))
     substeps = max(1, math.ceil(ratio - 1e-9))
-    plant = MujocoPlant.from_file(path, timestep=None)
-    return plant, {"kind": "mujoco", "file": str(path), "timestep": "substeps"}, substeps
+    plant = MujocoPlant.from_file(path, timestep=None, **selection)
+    return plant, {**table, "timestep": "substeps"}, substeps
+
+
+def model_warnings(plant) -> tuple:
+    """What loading the model made the design assume, one line each: every joint taken as the
+    arm because the model has no actuators (a gripper's fingers too), and each unactuated
+    joint between the world and a joint of the arm, welded at its reference position (the
+    design then holds for a robot with that joint fixed, not for one where it moves: an
+    acrobot's passive joint, a floating base)."""
+    out = []
+    if getattr(plant, "selection", "") == "all (no actuators)":
+        out.append(f"the model has no actuators: every joint ({', '.join(plant.joint_names)}) "
+                   "is taken as the arm; name the arm's joints with --joints (joints=)")
+    for passive, arm in getattr(plant, "locked_carrying", ()):
+        out.append(f"joint {passive!r} is not actuated and lies between the world and the "
+                   f"arm's joint {arm!r}: it is welded at its reference position, so the "
+                   "design holds for the robot with it fixed, not where it moves")
+    return tuple(out)
 
 
 def _bounds(plant, trajectory, duration, margin):
@@ -169,9 +281,12 @@ def _as_list(x):
 def design(model, dt: float, *, trajectory: Trajectory | None = None,
            duration: float | None = None, controller: str | None = None,
            compare=("tdc", "antsm"), out=None, bounds_margin: float = 0.2,
-           n_samples: int = 500, seed: int = 0, criterion: str = "poles") -> Design:
+           n_samples: int = 500, seed: int = 0, criterion: str = "poles",
+           latency_samples: int = 0, joints=None,
+           tolerance: float = DEFAULT_TOLERANCE) -> Design:
     """Choose ``M_bar`` and gains for ``model`` at the sample period ``dt``, verify them in
-    simulation, and (with ``out``) write the run file, a figure and a report.
+    simulation with the latency given, judge the result, and (with ``out``) write the run
+    file, a figure and a report.
 
     Args:
         model: an MJCF (``.xml``) or URDF (``.urdf``) file, a robot of
@@ -186,10 +301,16 @@ def design(model, dt: float, *, trajectory: Trajectory | None = None,
         compare: the laws simulated for the report (``controller`` is always among them).
         out: a directory to write ``design.toml``, ``design.png`` and ``report.md`` into.
         bounds_margin: [rad] added around the trajectory's range for the ``M_bar`` samples.
-        n_samples, seed, criterion: for :func:`~tdcontrol.analysis.suggest_M_bar`.
+        n_samples: configurations sampled for ``M_bar``, 1 to :data:`MAX_SAMPLES`.
+        seed, criterion: for :func:`~tdcontrol.analysis.suggest_M_bar`.
+        latency_samples: the robot loop's latency [samples], 0 to
+            :data:`~tdcontrol.analysis.MAX_LATENCY_SAMPLES`: ``M_bar`` is chosen for it and the
+            verification runs with that measurement delay.
+        joints: the arm's joint names in a model file (default: the actuated joints).
+        tolerance: [rad], the RMSE over ``t >= 1 s`` each joint must meet (default 1 degree).
 
     Returns:
-        A :class:`Design`.
+        A :class:`Design`; its :attr:`~Design.verdict` says whether the design tracks.
     """
     start = time.perf_counter()
     dt = v.check_number(_OWN, "dt", dt, lo=0.0, lo_open=True)
@@ -198,7 +319,55 @@ def design(model, dt: float, *, trajectory: Trajectory | None = None,
     compare = tuple(dict.fromkeys([*(v.check_choice(_OWN, "compare", c, CONTROLLERS)
                                      for c in compare), *([controller] if controller else [])]))
     bounds_margin = v.check_number(_OWN, "bounds_margin", bounds_margin, lo=0.0)
-    plant, plant_table, substeps = load_plant(model, dt)
+    n_samples = v.check_int(_OWN, "n_samples", n_samples, lo=1, hi=MAX_SAMPLES)
+    latency = v.check_int(_OWN, "latency_samples", latency_samples, lo=0,
+                          hi=MAX_LATENCY_SAMPLES)
+    tolerance = v.check_number(_OWN, "tolerance", tolerance, lo=0.0, lo_open=True)
+    plant, plant_table, substeps = load_plant(model, dt, joints)
+    trajectory, duration = _reference(plant, trajectory, duration, dt)
+    bounds = _bounds(plant, trajectory, duration, bounds_margin)
+    sug = suggest_M_bar(plant, n_samples=n_samples, seed=seed, bounds=bounds,
+                        criterion=criterion, latency_samples=latency, dt=dt)
+    M_bar = np.asarray(sug.M_bar, dtype=float)
+    if M_bar.ndim == 1:
+        M_bar = np.diag(M_bar)
+    margin = delay_margin(plant, M_bar, dt=dt, n_samples=n_samples, seed=seed, bounds=bounds,
+                          max_samples=max(latency + 1, 10))
+    tau_max = _torque_limit(plant)
+    verification, results = {}, {}
+    for name in compare:
+        verification[name], results[name] = _verify(plant, name, dt, M_bar, tau_max,
+                                                    trajectory, duration, substeps, latency)
+    if controller is None:
+        controller = _best(verification)
+    verdict = judge(verification[controller], controller, _joint_names(plant), tolerance,
+                    latency, margin, dt, M_bar)
+    document = _run_file(controller, dt, duration, substeps, M_bar, tau_max, plant_table,
+                         trajectory, latency)
+    d = Design(model=model if isinstance(model, str) else str(getattr(model, "name", model)),
+               plant=plant, dt=dt, substeps=substeps, controller=controller,
+               gains=gains_for_dt(controller, dt), M_bar=np.diag(M_bar).copy()
+               if _is_diagonal(M_bar) else M_bar, tau_max=tau_max, suggestion=sug,
+               bounds=bounds, time_scale=time_scale_for_dt(dt), trajectory=trajectory,
+               duration=duration, verification=verification, results=results,
+               document=document, verdict=verdict, latency_samples=latency,
+               warnings=model_warnings(plant),
+               name=str(getattr(plant, "name", type(plant).__name__)),
+               joint_names=_joint_names(plant))
+    files = {} if out is None else _write(d, Path(out))
+    return Design(**{**d.__dict__, "wall_time": time.perf_counter() - start, "files": files})
+
+
+def _joint_names(plant) -> tuple:
+    return tuple(getattr(plant, "joint_names", [f"joint {i + 1}" for i in range(plant.n)]))
+
+
+def _is_diagonal(M: np.ndarray) -> bool:
+    return bool(np.all(M == np.diag(np.diag(M))))
+
+
+def _reference(plant, trajectory, duration, dt):
+    """The verification's trajectory and duration [s] (a whole number of samples)."""
     n = plant.n
     if trajectory is None:
         trajectory = default_trajectory(plant)
@@ -209,50 +378,106 @@ def design(model, dt: float, *, trajectory: Trajectory | None = None,
     if duration is None:
         duration = min(10.0, trajectory.duration)
     duration = round(v.check_number(_OWN, "duration", duration, lo=0.0, lo_open=True) / dt) * dt
-    bounds = _bounds(plant, trajectory, duration, bounds_margin)
-    sug = suggest_M_bar(plant, n_samples=n_samples, seed=seed, bounds=bounds,
-                        criterion=criterion)
-    M_bar = np.asarray(sug.M_bar, dtype=float)
+    return trajectory, duration
+
+
+def _torque_limit(plant):
+    """The model's torque limits [N m] for the controller's ``tau_max``: None when no joint
+    has one; a joint without a limit gets :data:`UNLIMITED` (it simulates unlimited)."""
     limit = plant.torque_limit
-    tau_max = None if limit is None else np.asarray(limit, dtype=float)
+    if limit is None:
+        return None
+    limit = np.asarray(limit, dtype=float)
+    if not np.isfinite(limit).any():
+        return None
+    return np.where(np.isfinite(limit), limit, UNLIMITED)
 
-    verification, results = {}, {}
-    for name in compare:
-        gains = gains_for_dt(name, dt)
-        ctrl = build(name, n, dt=dt, M_bar=M_bar, tau_max=tau_max, **gains)
-        res = simulate(plant, ctrl, trajectory, duration=duration, dt=dt, substeps=substeps)
-        frac, per_joint = saturation(res, tau_max)
-        m = res.metrics()
-        verification[name] = {"status": res.status, "message": res.message,
-                              "rmse": m["rmse"], "rmse_after_1s": m["rmse_after_1s"],
-                              "max_abs_error": m["max_abs_error"],
-                              "saturation": frac, "saturation_per_joint": per_joint.tolist()}
-        results[name] = res
 
-    if controller is None:
-        controller = _best(verification)
-    gains = gains_for_dt(controller, dt)
-    ctrl_table = {"name": controller, **gains, "M_bar": _as_list(M_bar)}
+def _verify(plant, name, dt, M_bar, tau_max, trajectory, duration, substeps, latency):
+    """One law's verification run, with the latency as measurement delay: its record (see
+    :class:`Design`'s ``verification``) and its result."""
+    ctrl = build(name, plant.n, dt=dt, M_bar=M_bar, tau_max=tau_max, **gains_for_dt(name, dt))
+    res = simulate(plant, ctrl, trajectory, duration=duration, dt=dt, substeps=substeps,
+                   measurement_delay=latency)
+    frac, per_joint = saturation(res, tau_max)
+    m = res.metrics()
+    return ({"status": res.status, "message": res.message, "rmse": m["rmse"],
+             "rmse_after_1s": m["rmse_after_1s"], "max_abs_error": m["max_abs_error"],
+             "saturation": frac, "saturation_per_joint": per_joint.tolist()}, res)
+
+
+def judge(record: dict, controller: str, joint_names, tolerance: float, latency: int,
+          margin, dt: float, M_bar) -> Verdict:
+    """The :class:`Verdict` on one law's verification ``record`` (see :func:`design`): a joint
+    meets the design when the run completed and its RMSE over ``t >= 1 s`` (over the whole run
+    when it is shorter) is within ``tolerance`` [rad]. The reasons name what the run and the
+    analysis show: a stopped run, a joint at its torque limit, a latency beyond the predicted
+    delay margin ``margin`` (:class:`~tdcontrol.analysis.DelayMargin`)."""
+    after = record["rmse_after_1s"] or record["rmse"]
+    # A run shorter than the start-up second is judged on its whole RMSE.
+    rmse = [x if x is not None else r for x, r in zip(after, record["rmse"], strict=True)]
+    stopped = record["status"] != "ok"
+    beyond = margin.samples < latency
+    tol_deg = math.degrees(tolerance)
+    joints = []
+    for j, name in enumerate(joint_names):
+        err = float(rmse[j]) if rmse[j] is not None else math.inf
+        ok = not stopped and math.isfinite(err) and err <= tolerance
+        reason, advice = "", []
+        if not ok:
+            parts = [f"RMSE after 1 s {math.degrees(err):.3g} deg > {tol_deg:g} deg"
+                     if not stopped else f"the run stopped: {record['message']}"]
+            sat = record["saturation_per_joint"][j]
+            if sat > SATURATED_SHARE:
+                parts.append(f"at its torque limit in {100 * sat:.0f} % of the samples")
+                advice.append("a slower trajectory or a higher torque limit on this joint")
+            reason = "; ".join(parts)
+            advice.append(f"a larger M_bar on joint {name!r} (now {M_bar[j, j]:.3g} kg m^2)"
+                          if not beyond else
+                          f"a smaller M_bar on joint {name!r} (now {M_bar[j, j]:.3g} kg m^2)")
+        joints.append(JointVerdict(name, ok, err, reason, tuple(advice)))
+    met = all(jv.met for jv in joints)
+    reason, advice = "", ()
+    if not met:
+        failing = [jv.name for jv in joints if not jv.met]
+        reason = (f"{controller}: " + (f"the run stopped ({record['message']})" if stopped else
+                  f"{len(failing)} of {len(joints)} joints above {tol_deg:g} deg "
+                  f"({', '.join(failing)})"))
+        if beyond:
+            reason += (f"; the latency ({latency} samples) is beyond the predicted delay "
+                       f"margin of this M_bar ({margin.samples} samples)")
+        elif latency < len(margin.radii) and margin.radii[latency] > SLOW_POLE:
+            # The TDE error shrinks by the spectral radius per sample: near 1 it lags the
+            # dynamics for many samples (1 / (1 - r) is its time constant in samples).
+            r = float(margin.radii[latency])
+            reason += (f"; the TDE loop's slowest predicted pole is {r:.3g}: its error takes "
+                       f"about {1.0 / (1.0 - r):.0f} samples to shrink by e")
+        advice = (f"a higher sample rate (dt = {dt / 2:g} s), or a lower latency",
+                  "a larger M_bar on the joints named (or a smaller one where the latency is "
+                  "beyond the delay margin)",
+                  "a model-assisted M_bar (tdcontrol.analysis.suggest_M_bar(..., "
+                  "structure='full'), or a configuration-dependent M_bar(q))")
+    return Verdict(met=met, tolerance=tolerance, controller=controller,
+                   latency_samples=latency, delay_margin=margin, joints=tuple(joints),
+                   reason=reason, advice=advice)
+
+
+def _run_file(controller, dt, duration, substeps, M_bar, tau_max, plant_table, trajectory,
+              latency) -> dict:
+    """The run file of a design: the chosen law, with the gains of every law of the family for
+    ``dt`` (``[controller.gains.<law>]``), so ``tdcontrol run --config design.toml
+    --controller tdc`` switches without editing."""
+    ctrl_table = {"name": controller,
+                  "M_bar": _as_list(np.diag(M_bar) if _is_diagonal(M_bar) else M_bar)}
     if tau_max is not None:
-        # A joint without a limit gets a huge finite one (tau_max must be finite).
-        ctrl_table["tau_max"] = [x if math.isfinite(x) else 1e300 for x in _as_list(tau_max)]
-    document = {
-        "label": f"design-{controller}",
-        "run": {"duration": duration, "dt": dt, "substeps": substeps},
-        "controller": ctrl_table,
-        "plant": None if plant_table is None else dict(plant_table),
-        "trajectory": trajectory.to_dict(),
-    }
-    d = Design(model=model if isinstance(model, str) else str(getattr(model, "name", model)),
-               plant=plant, dt=dt, substeps=substeps, controller=controller,
-               gains=gains, M_bar=M_bar, tau_max=tau_max, suggestion=sug, bounds=bounds,
-               time_scale=time_scale_for_dt(dt), trajectory=trajectory, duration=duration,
-               verification=verification, results=results, document=document,
-               name=str(getattr(plant, "name", type(plant).__name__)),
-               joint_names=tuple(getattr(plant, "joint_names",
-                                         [f"joint {i + 1}" for i in range(n)])))
-    files = {} if out is None else _write(d, Path(out))
-    return Design(**{**d.__dict__, "wall_time": time.perf_counter() - start, "files": files})
+        ctrl_table["tau_max"] = _as_list(tau_max)
+    ctrl_table["gains"] = {name: gains_for_dt(name, dt) for name in CONTROLLERS}
+    run = {"duration": duration, "dt": dt, "substeps": substeps}
+    if latency:
+        run["measurement_delay"] = latency
+    return {"label": f"design-{controller}", "run": run, "controller": ctrl_table,
+            "plant": None if plant_table is None else dict(plant_table),
+            "trajectory": trajectory.to_dict()}
 
 
 def _best(verification: dict) -> str:
@@ -298,6 +523,34 @@ def _write(d: Design, out: Path) -> dict:
     return files
 
 
+def _margin_text(d: Design) -> str:
+    dm = d.verdict.delay_margin
+    if dm.samples < 0:
+        return "none: the loop is predicted unstable without latency"
+    more = " or more" if dm.at_limit else ""
+    return f"{dm.samples} samples{more} ({1e3 * dm.samples * d.dt:g} ms)"
+
+
+def _verdict_lines(d: Design) -> list:
+    """The report's verdict: overall, per joint, the reasons and what to try, the warnings."""
+    vd = d.verdict
+    lines = ["## Verdict", "",
+             f"**{vd.text}**: `{vd.controller}` with a latency of {vd.latency_samples} "
+             f"sample(s), every joint's RMSE over t >= 1 s against {math.degrees(vd.tolerance):g} "
+             "deg, in the verification simulation below."]
+    if vd.reason:
+        lines += ["", f"Reason: {vd.reason}."]
+    lines += ["", "| joint | RMSE t >= 1 s [deg] | verdict | reason |", "|---|---|---|---|"]
+    for j in vd.joints:
+        lines.append(f"| {j.name} | {math.degrees(j.rmse_after_1s):.3g} | "
+                     f"{'met' if j.met else 'not met'} | {j.reason} |")
+    if vd.advice:
+        lines += ["", "What to try:", ""] + [f"- {a}" for a in vd.advice]
+    if d.warnings:
+        lines += ["", "Warnings:", ""] + [f"- {w}" for w in d.warnings]
+    return lines + [""]
+
+
 def _fmt(values, digits=4) -> str:
     return ", ".join(f"{x:.{digits}g}" for x in values)
 
@@ -306,6 +559,7 @@ def report(d: Design) -> str:
     """The Markdown report of a design: what it chose, why, and the verification."""
     plant, sug = d.plant, d.suggestion
     lines = [f"# Design for {d.name} at dt = {d.dt:g} s ({1.0 / d.dt:g} Hz)", ""]
+    lines += _verdict_lines(d)
     lines += ["## Plant", "",
               f"- Model: `{Path(d.model).name if Path(d.model).suffix else d.model}`, "
               f"{plant.n} joints: {', '.join(d.joint_names)}.",
@@ -326,17 +580,21 @@ def report(d: Design) -> str:
               f"{len(sug.condition.values)} configurations sampled in the range the "
               "trajectory visits plus a margin, inside the joint limits:",
               "  " + ", ".join(f"[{a:.3g}, {b:.3g}]" for a, b in d.bounds) + " rad.",
-              "- Why: in the sampled loop the acceleration error follows "
-              "`eps_k = (I - M^-1 M_bar) eps_(k-1) + ...`; its poles `1 - mu` must stay inside "
-              "the unit circle, and away from -1 (chattering, noise amplified). The rule keeps "
-              f"every pole above -{sug.max_negative_pole:g} and makes the slowest as fast as "
-              "that allows.",
+              "- Why: the TDE error of the sampled loop follows a recursion in each "
+              "eigen-direction `mu` of `M(q)^-1 M_bar`; with backward-difference velocities "
+              "and a latency of `d` samples its characteristic polynomial is "
+              "`z^(d+2) - z^(d+1) + (mu/2)(z + 1)` (the model's damping enters through the "
+              "sampled inertia), stable only while `mu` stays below a critical value that "
+              "falls fast with `d` (2.0, 0.83, 0.54, 0.40 for d = 0 ... 3). The rule spreads "
+              "`mu` as little as a diagonal can, then scales it into that region with a "
+              f"margin, for the latency designed for ({d.latency_samples} samples).",
               f"- Predicted poles over the samples: [{lo:.4f}, {hi:.4f}]; worst |pole| "
-              f"{sug.worst_pole:.4f} (the TDE error shrinks at least by this factor per sample); "
-              f"target for the highest pole 1 - margin = {sug.target:g}: "
-              f"{'met' if sug.ok else 'not met, no diagonal does better on these samples'}.",
+              f"{sug.worst_pole:.4f}.",
+              f"- Predicted delay margin: {_margin_text(d)} (the largest latency at which every "
+              "sampled configuration is stable, `analysis.delay_margin`).",
               f"- Continuous-time TDE measure max ||I - M^-1 M_bar||_2 = {sug.value:.4f} "
-              f"({'below' if sug.value < 1 else 'not below'} 1; sufficient, not necessary)."]
+              f"({'below' if sug.value < 1 else 'not below'} 1: sufficient without latency only, "
+              "where a latency leaves the delay margin above as what holds)."]
     lines += ["", "## Gains", "",
               f"- `{d.controller}` (the compared law that tracked best after 1 s without "
               "sitting at a torque limit, unless one was asked for), with the paper's gains "
