@@ -778,6 +778,18 @@ class LoopPoles:
         """Whether every sampled configuration is stable (``spectral_radius < 1``)."""
         return self.spectral_radius < 1.0
 
+    def bandwidth(self, dt: float) -> float:
+        """The TDE's own bandwidth [rad/s] at the sample period ``dt`` [s]: its slowest
+        error mode decays as ``r^k = exp(-omega k dt)``, ``omega = -ln(r) / dt`` with ``r`` the
+        spectral radius (0 when the loop is not stable). The default gains of a law without
+        a robust term keep its bandwidth below this
+        (:func:`~tdcontrol.controllers.gains_for_dt`'s ``tde_bandwidth``)."""
+        dt = v.check_number("LoopPoles.bandwidth", "dt", dt, lo=0.0, lo_open=True)
+        r = self.spectral_radius
+        if not r < 1.0:
+            return 0.0
+        return math.inf if r <= 0.0 else -math.log(r) / dt
+
     def __repr__(self) -> str:
         s = self.settings
         return (f"LoopPoles(spectral_radius={self.spectral_radius:.4g}, stable={self.stable}, "

@@ -87,3 +87,35 @@ def test_rescale_identities():
     # k^(1/a) * rho1^(1/2) stays put.
     assert there["k"] ** (1 / 1.2) * np.sqrt(there["rho1"]) == pytest.approx(
         g["k"] ** (1 / 1.2) * np.sqrt(g["rho1"]))
+
+
+def test_tdc_gains_follow_the_tdes_bandwidth_and_the_sliding_laws_do_not():
+    from tdcontrol.controllers.gains import PAPER_BANDWIDTH, time_scale_for_dt
+
+    assert time_scale_for_dt(0.01, tde_bandwidth=2.0) == pytest.approx(PAPER_BANDWIDTH / 2.0)
+    assert time_scale_for_dt(0.02, tde_bandwidth=100.0) == 2.0  # the rate rule dominates
+    assert time_scale_for_dt(0.001, tde_bandwidth=float("inf")) == 1.0
+    assert gains_for_dt("tdc", 0.01, tde_bandwidth=2.0) == {"kp": 4.0, "kd": 4.0}
+    for name in ("ntsm", "cntsm", "antsm"):
+        assert gains_for_dt(name, 0.01, tde_bandwidth=2.0) == gains_for_dt(name, 0.01)
+    with pytest.raises(ParameterError, match="tde_bandwidth"):
+        time_scale_for_dt(0.01, tde_bandwidth=0.0)
+
+
+@pytest.mark.slow
+def test_tdc_with_the_tdes_bandwidth_is_stable_where_the_rate_rule_diverges():
+    """Case 1 with the paper's M_bar = 0.05 I: at 100 Hz the rate rule's TDC (the paper's
+    bandwidth) is faster than its TDE and diverges; with the TDE's bandwidth from the
+    analysis it completes at 1 kHz, 200 Hz, 100 Hz and 50 Hz."""
+    from tdcontrol.analysis import loop_poles
+    from tdcontrol.cases import paper
+
+    arm = paper.arm()
+    rate_only = paper.run(1, "tdc", dt=0.01, L=0.01, substeps=1, **gains_for_dt("tdc", 0.01))
+    assert rate_only.status != "ok"
+    for dt in (1e-3, 5e-3, 1e-2, 2e-2):
+        bandwidth = loop_poles(arm, 0.05, dt=dt, n_samples=300).bandwidth(dt)
+        gains = gains_for_dt("tdc", dt, tde_bandwidth=bandwidth)
+        res = paper.run(1, "tdc", dt=dt, L=dt, substeps=max(1, round(0.01 / dt)), **gains)
+        assert res.status == "ok", (dt, res.message)
+        assert max(res.metrics()["rmse"]) < 1.5

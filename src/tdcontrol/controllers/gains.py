@@ -20,6 +20,18 @@ with ``a`` and ``beta`` unchanged (:func:`scale_gains`).
 
 .. math:: T_s(dt) = \\max(1,\\ dt / T_{knee}),\\qquad T_{knee} = 10\\ \\mathrm{ms}
 
+and, for a law without a robust term (TDC: the TDE error is rejected by the linear feedback
+alone), also ``T_s >= omega_p / omega_TDE``: the closed loop no faster than the TDE's own
+bandwidth ``omega_TDE = -ln(r) / dt`` (``r`` the spectral radius of the sampled TDE loop,
+:meth:`tdcontrol.analysis.LoopPoles.bandwidth`, from ``M_bar``, the velocity estimator and the
+latency), with ``omega_p`` = :data:`PAPER_BANDWIDTH`. A TDC loop faster than its TDE is not
+what eq. (6) assumes: on the paper's arm with ``M_bar = 0.05 I`` (``omega_TDE`` 11.7, 3.2, 2.1
+and 1.6 rad/s at 1 kHz, 200 Hz, 100 Hz, 50 Hz) the rate rule alone lets TDC diverge at 100 Hz;
+with the TDE's bandwidth it stays stable at every one of these rates
+(``tests/controllers/test_gains.py``). The sliding-mode laws keep the rate rule: their
+switching term covers the TDE error (the hypothesis ``K >= |delta|`` of section 3), and slowing
+them for the TDE's sake only made them track worse in the same runs.
+
 The paper's bandwidth (about ``omega = 10 rad/s``) is kept while ``omega dt <= 0.1`` (100 Hz
 and faster); below 100 Hz every time constant grows with ``dt`` so that ``omega dt`` stays 0.1:
 at 50 Hz (``dt = 20 ms``) ``T_s = 2``, a bandwidth of 5 rad/s. At ``dt = 1 ms`` the gains are
@@ -36,19 +48,24 @@ controller. :func:`tdcontrol.controllers.gains_for_dt` gives the defaults of a l
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 
 import numpy as np
 
 from .. import _validate as v
 
-__all__ = ["PAPER_DT", "KNEE_DT", "PAPER_DEFAULTS", "time_scale_for_dt", "scale_gains",
-           "rescale_gains", "defaults_for_dt"]
+__all__ = ["PAPER_DT", "KNEE_DT", "PAPER_BANDWIDTH", "PAPER_DEFAULTS", "time_scale_for_dt",
+           "scale_gains", "rescale_gains", "defaults_for_dt"]
 
 #: The sample period the paper's gains are stated for [s].
 PAPER_DT = 1e-3
 #: Longest sample period [s] at which the paper's bandwidth is kept (see the module notes).
 KNEE_DT = 1e-2
+
+#: The paper's closed-loop bandwidth [rad/s]: the TDC baseline's double pole at -10 rad/s
+#: (kp = 100, kd = 20), the time scale of every law's gains at 1 ms.
+PAPER_BANDWIDTH = 10.0
 
 #: Section 4.2 of the paper, and the TDC baseline's critically damped poles at -10 rad/s.
 PAPER_DEFAULTS = {"k": 1.0, "a": 1.2, "rho1": 2.0, "rho2": 2.0, "beta": 0.5, "eta": 20.0,
@@ -61,10 +78,19 @@ _TIME_POWER = {"rho1": -2, "rho2": -2, "K_min": -2, "K_max": -2, "K0": -2, "eta"
 _ERROR_POWER = {"rho2": 1, "K_min": 1, "K_max": 1, "K0": 1, "eta": 1, "phi": 1, "Delta": 1}
 
 
-def time_scale_for_dt(dt: float) -> float:
-    """``T_s(dt) = max(1, dt / KNEE_DT)``: the time scale of the default gains at ``dt`` [s]."""
-    dt = v.check_number("time_scale_for_dt", "dt", dt, lo=0.0, lo_open=True)
-    return max(1.0, dt / KNEE_DT)
+def time_scale_for_dt(dt: float, tde_bandwidth: float | None = None) -> float:
+    """``T_s(dt) = max(1, dt / KNEE_DT)``: the time scale of the default gains at ``dt`` [s];
+    with ``tde_bandwidth`` [rad/s] (the TDE loop's, see the module notes) also at least
+    ``PAPER_BANDWIDTH / tde_bandwidth``."""
+    own = "time_scale_for_dt"
+    dt = v.check_number(own, "dt", dt, lo=0.0, lo_open=True)
+    ts = max(1.0, dt / KNEE_DT)
+    if tde_bandwidth is None:
+        return ts
+    if tde_bandwidth == math.inf:  # an exact TDE (every mu = 1 with a measured velocity)
+        return ts
+    bw = v.check_number(own, "tde_bandwidth", tde_bandwidth, lo=0.0, lo_open=True)
+    return max(ts, PAPER_BANDWIDTH / bw)
 
 
 def _out(value):
@@ -115,9 +141,12 @@ def rescale_gains(gains: Mapping, from_dt: float, to_dt: float) -> dict:
     return scale_gains(gains, time_scale=ts)
 
 
-def defaults_for_dt(names, dt: float) -> dict:
+def defaults_for_dt(names, dt: float, tde_bandwidth: float | None = None) -> dict:
     """The defaults of the gains ``names`` (those of :data:`PAPER_DEFAULTS`; the others are left
-    out) at the sample period ``dt`` [s]: the paper's values moved by :func:`rescale_gains`.
+    out) at the sample period ``dt`` [s]: the paper's values moved by :func:`rescale_gains`,
+    or with ``tde_bandwidth`` [rad/s] by ``time_scale_for_dt(dt, tde_bandwidth)``.
     :func:`tdcontrol.controllers.gains_for_dt` gives them for a law by its name."""
-    return rescale_gains({k: PAPER_DEFAULTS[k] for k in names if k in PAPER_DEFAULTS},
-                         PAPER_DT, dt)
+    paper = {k: PAPER_DEFAULTS[k] for k in names if k in PAPER_DEFAULTS}
+    if tde_bandwidth is None:
+        return rescale_gains(paper, PAPER_DT, dt)
+    return scale_gains(paper, time_scale=time_scale_for_dt(dt, tde_bandwidth))

@@ -36,6 +36,7 @@ from .base import Controller
 from .baselines import ComputedTorque
 from .cntsm import CNTSM
 from .gains import PAPER_DT, defaults_for_dt
+from .laws import LAWS
 from .ntsm import NTSM
 from .task_space import (
     TaskSpaceANTSM,
@@ -265,15 +266,25 @@ def tunable_gains(name: str) -> tuple[str, ...]:
     return (*numeric, "M_bar")
 
 
-def gains_for_dt(name: str, dt: float) -> dict:
+def gains_for_dt(name: str, dt: float, *, tde_bandwidth: float | None = None) -> dict:
     """The default gains of controller ``name`` (``"tdc"``, ``"ntsm"``, ``"cntsm"``, ``"antsm"``,
     ``"computed-torque"``) at the sample period ``dt`` [s]: the paper's values at 1 ms moved by
     :func:`~tdcontrol.controllers.rescale_gains` (module :mod:`tdcontrol.controllers.gains`).
 
+    ``tde_bandwidth`` [rad/s]: the bandwidth of the sampled TDE loop for the ``M_bar``, velocity
+    estimator and latency used (:meth:`tdcontrol.analysis.LoopPoles.bandwidth`). A law without a
+    robust term (TDC) is then kept no faster than its TDE; the sliding-mode laws keep the
+    rate's gains (see the module notes of :mod:`tdcontrol.controllers.gains`).
+
     >>> gains_for_dt("tdc", 0.02)
     {'kp': 25.0, 'kd': 10.0}
+    >>> gains_for_dt("tdc", 0.01, tde_bandwidth=2.0)     # TDE at 2 rad/s: T_s = 5
+    {'kp': 4.0, 'kd': 4.0}
     """
-    return defaults_for_dt(controller_class(name).law_gains, dt)
+    cls = controller_class(name)
+    robust = cls.law in LAWS and LAWS[cls.law].sliding
+    return defaults_for_dt(cls.law_gains, dt, None if robust or cls.model_based
+                           else tde_bandwidth)
 
 
 def build(name: str, n: int | None = None, *, space: str = "joint", kinematics=None,

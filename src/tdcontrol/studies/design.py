@@ -41,7 +41,8 @@ import numpy as np
 from .. import _validate as v
 from ..analysis import MAX_LATENCY_SAMPLES, delay_margin, suggest_M_bar
 from ..controllers import NAMES, build, gains_for_dt, time_scale_for_dt
-from ..controllers.registry import is_model_based
+from ..controllers.laws import LAWS
+from ..controllers.registry import controller_class, is_model_based
 from ..errors import ParameterError
 from ..plants import Plant, TwoLinkArm
 from ..simulation import Result, simulate
@@ -334,21 +335,28 @@ def design(model, dt: float, *, trajectory: Trajectory | None = None,
     margin = delay_margin(plant, M_bar, dt=dt, n_samples=n_samples, seed=seed, bounds=bounds,
                           max_samples=max(latency + 1, 10))
     tau_max = _torque_limit(plant)
+    # The TDE's own bandwidth at the latency designed for: TDC's gains stay below it.
+    radius = margin.radii[latency] if latency < len(margin.radii) else 1.0
+    tde_bw = -math.log(radius) / dt if 0.0 < radius < 1.0 else (math.inf if radius <= 0.0
+                                                                else None)
     verification, results = {}, {}
     for name in compare:
         verification[name], results[name] = _verify(plant, name, dt, M_bar, tau_max,
-                                                    trajectory, duration, substeps, latency)
+                                                    trajectory, duration, substeps, latency,
+                                                    tde_bw)
     if controller is None:
         controller = _best(verification)
     verdict = judge(verification[controller], controller, _joint_names(plant), tolerance,
                     latency, margin, dt, M_bar)
     document = _run_file(controller, dt, duration, substeps, M_bar, tau_max, plant_table,
-                         trajectory, latency)
+                         trajectory, latency, tde_bw)
     d = Design(model=model if isinstance(model, str) else str(getattr(model, "name", model)),
                plant=plant, dt=dt, substeps=substeps, controller=controller,
-               gains=gains_for_dt(controller, dt), M_bar=np.diag(M_bar).copy()
+               gains=gains_for_dt(controller, dt, tde_bandwidth=tde_bw),
+               M_bar=np.diag(M_bar).copy()
                if _is_diagonal(M_bar) else M_bar, tau_max=tau_max, suggestion=sug,
-               bounds=bounds, time_scale=time_scale_for_dt(dt), trajectory=trajectory,
+               bounds=bounds, time_scale=_time_scale(controller, dt, tde_bw),
+               trajectory=trajectory,
                duration=duration, verification=verification, results=results,
                document=document, verdict=verdict, latency_samples=latency,
                warnings=model_warnings(plant),
@@ -356,6 +364,12 @@ def design(model, dt: float, *, trajectory: Trajectory | None = None,
                joint_names=_joint_names(plant))
     files = {} if out is None else _write(d, Path(out))
     return Design(**{**d.__dict__, "wall_time": time.perf_counter() - start, "files": files})
+
+
+def _time_scale(controller: str, dt: float, tde_bw) -> float:
+    """``T_s`` of the chosen law's gains: the rate's, and for TDC also the TDE's bandwidth."""
+    robust = LAWS[controller_class(controller).law].sliding
+    return time_scale_for_dt(dt, None if robust else tde_bw)
 
 
 def _joint_names(plant) -> tuple:
@@ -393,10 +407,12 @@ def _torque_limit(plant):
     return np.where(np.isfinite(limit), limit, UNLIMITED)
 
 
-def _verify(plant, name, dt, M_bar, tau_max, trajectory, duration, substeps, latency):
+def _verify(plant, name, dt, M_bar, tau_max, trajectory, duration, substeps, latency,
+            tde_bw=None):
     """One law's verification run, with the latency as measurement delay: its record (see
     :class:`Design`'s ``verification``) and its result."""
-    ctrl = build(name, plant.n, dt=dt, M_bar=M_bar, tau_max=tau_max, **gains_for_dt(name, dt))
+    ctrl = build(name, plant.n, dt=dt, M_bar=M_bar, tau_max=tau_max,
+                 **gains_for_dt(name, dt, tde_bandwidth=tde_bw))
     res = simulate(plant, ctrl, trajectory, duration=duration, dt=dt, substeps=substeps,
                    measurement_delay=latency)
     frac, per_joint = saturation(res, tau_max)
@@ -463,7 +479,7 @@ def judge(record: dict, controller: str, joint_names, tolerance: float, latency:
 
 
 def _run_file(controller, dt, duration, substeps, M_bar, tau_max, plant_table, trajectory,
-              latency) -> dict:
+              latency, tde_bw=None) -> dict:
     """The run file of a design: the chosen law, with the gains of every law of the family for
     ``dt`` (``[controller.gains.<law>]``), so ``tdcontrol run --config design.toml
     --controller tdc`` switches without editing."""
@@ -471,7 +487,8 @@ def _run_file(controller, dt, duration, substeps, M_bar, tau_max, plant_table, t
                   "M_bar": _as_list(np.diag(M_bar) if _is_diagonal(M_bar) else M_bar)}
     if tau_max is not None:
         ctrl_table["tau_max"] = _as_list(tau_max)
-    ctrl_table["gains"] = {name: gains_for_dt(name, dt) for name in CONTROLLERS}
+    ctrl_table["gains"] = {name: gains_for_dt(name, dt, tde_bandwidth=tde_bw)
+                           for name in CONTROLLERS}
     run = {"duration": duration, "dt": dt, "substeps": substeps}
     if latency:
         run["measurement_delay"] = latency
