@@ -1,61 +1,57 @@
-"""``tdcontrol.studies.design`` on four arms at three sample rates: the suggested ``M_bar``, its
-predicted worst acceleration-error pole, and the verification of TDC and ANTSM with the default
-gains for the rate (RMSE, share of samples at a torque limit), with the wall time of each design.
+"""``tdcontrol.studies.design`` on five arms at three sample rates and three latencies: the
+predicted delay margin of the suggested ``M_bar``, the verification of TDC and ANTSM with the
+default gains (the worst joint's RMSE over t >= 1 s), the verdict and the wall time of each
+design.
 
-Arms: the Panda and the UR5 of ``tdcontrol.plants.robots``, gymnasium's Pusher-v5 arm (a model file
-we did not write; needs the ``gym`` extra, skipped without it) and the paper's two-link arm.
+Arms: the Panda, the UR5 and the iiwa of ``tdcontrol.plants.robots``, Unitree's Z1 arm (a URDF
+of ``example-robot-data`` that tdcontrol has no entry for, its gripper left out with
+``joints=``) and the paper's two-link arm.
 
-    python benchmarks/design_table.py [--seconds 10] [--rates 1000 200 50]
+    python benchmarks/design_table.py [--seconds 10] [--rates 1000 200 50] [--latencies 0 1 2]
 
-Prints a Markdown table. The verification is a model-free start (``tau(-1) = 0``) along the
-default trajectory of ``design`` (slow sinusoids about the home configuration); the RMSE is over
-the whole run, in degrees, the root mean square over the joints.
+Prints a Markdown table. Each design chooses ``M_bar`` for the latency given and simulates it
+with that measurement delay, from a model-free start (``tau(-1) = 0``) along the default
+trajectory of ``design`` (slow sinusoids about the home configuration); the verdict is
+``design``'s (every joint within 1 degree RMSE after the first second).
 """
 
 from __future__ import annotations
 
 import argparse
-import tempfile
+import math
 import time
-from pathlib import Path
-
-import numpy as np
 
 import tdcontrol as tc
+from tdcontrol.plants import robots
 from tdcontrol.studies.design import design
+
+Z1_JOINTS = [f"joint{i}" for i in range(1, 7)]
 
 
 def arms() -> dict:
-    """Name -> model argument of :func:`tdcontrol.studies.design.design`."""
-    out = {"panda": "panda", "ur5": "ur5"}
-    try:
-        import gymnasium
-
-        out["gym pusher"] = str(Path(gymnasium.__file__).parent / "envs" / "mujoco" / "assets"
-                                / "pusher_v5.xml")
-    except ImportError:
-        pass
-    out["two-link"] = tc.paper.arm()
+    """Name -> (model argument of :func:`~tdcontrol.studies.design.design`, joints)."""
+    out = {name: (name, None) for name in ("panda", "ur5", "iiwa")}
+    z1 = robots.data_dir() / "z1_description" / "urdf" / "z1.urdf"
+    if z1.is_file():
+        out["z1 (urdf)"] = (str(z1), Z1_JOINTS)
+    out["two-link"] = (tc.paper.arm(), None)
     return out
 
 
-def row(name, model, rate, seconds, criterion="poles") -> str:
+def row(name, model, joints, rate, latency, seconds) -> str:
     dt = 1.0 / rate
-    with tempfile.TemporaryDirectory() as tmp:
-        out = None if isinstance(model, tc.Plant) and not isinstance(model, tc.TwoLinkArm) \
-            else Path(tmp) / "design"
-        start = time.perf_counter()
-        d = design(model, dt, duration=seconds, out=out, criterion=criterion)
-        wall = time.perf_counter() - start
-    cells = [name, f"{rate:g}", "[" + ", ".join(f"{x:.3g}" for x in d.M_bar) + "]",
-             f"{d.suggestion.worst_pole:.3f}",
-             f"[{d.suggestion.poles[0]:.2f}, {d.suggestion.poles[1]:.2f}]"]
+    start = time.perf_counter()
+    d = design(model, dt, duration=seconds, latency_samples=latency, joints=joints)
+    wall = time.perf_counter() - start
+    margin = d.verdict.delay_margin
+    cells = [name, f"{rate:g}", str(latency),
+             f"{margin.samples}{'+' if margin.at_limit else ''}"]
     for law in ("tdc", "antsm"):
         rec = d.verification[law]
-        rmse = np.degrees(np.sqrt(np.mean(np.square(rec["rmse"]))))
+        worst = max(x if x is not None else math.inf for x in rec["rmse_after_1s"])
         status = "" if rec["status"] == "ok" else " (diverged)"
-        cells += [f"{rmse:.3g}{status}", f"{100 * rec['saturation']:.1f}"]
-    cells += [d.controller, f"{wall:.1f}"]
+        cells.append(f"{math.degrees(worst):.3g}{status}")
+    cells += [d.controller, d.verdict.text, f"{wall:.1f}"]
     return "| " + " | ".join(cells) + " |"
 
 
@@ -63,15 +59,16 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=10.0)
     parser.add_argument("--rates", type=float, nargs="+", default=[1000.0, 200.0, 50.0])
-    parser.add_argument("--criterion", choices=("poles", "norm"), default="poles",
-                        help="what suggest_M_bar minimises")
+    parser.add_argument("--latencies", type=int, nargs="+", default=[0, 1, 2])
     args = parser.parse_args()
-    print("| arm | rate [Hz] | M_bar [kg m^2] | worst pole | poles | TDC RMSE [deg] | "
-          "TDC sat. [%] | ANTSM RMSE [deg] | ANTSM sat. [%] | chosen | design [s] |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
-    for name, model in arms().items():
+    print("| arm | rate [Hz] | latency [samples] | delay margin [samples] | "
+          "TDC worst RMSE t>=1s [deg] | ANTSM worst RMSE t>=1s [deg] | chosen | verdict | "
+          "design [s] |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for name, (model, joints) in arms().items():
         for rate in args.rates:
-            print(row(name, model, rate, args.seconds, args.criterion), flush=True)
+            for latency in args.latencies:
+                print(row(name, model, joints, rate, latency, args.seconds), flush=True)
 
 
 if __name__ == "__main__":

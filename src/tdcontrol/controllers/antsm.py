@@ -60,7 +60,7 @@ class ANTSM(CNTSM):
     Args:
         n: number of joints.
         k, a, phi, rho1, rho2, beta: as for :class:`CNTSM`.
-        eta: adaptation rate [1/s^3], > 0.
+        eta: adaptation rate [rad/s^3] (``K_hat`` is an acceleration [rad/s^2]), > 0.
         Delta: dead zone of the adaptation on ``|s|``, >= 0.
         K_min, K_max: bounds of ``K_hat``, 0 < K_min <= K_max.
         K0: initial ``K_hat``, in [K_min, K_max]; default K_min (the paper's choice).

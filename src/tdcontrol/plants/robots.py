@@ -34,7 +34,7 @@ from pathlib import Path
 from .. import _validate as v
 from ..errors import MissingDependency
 
-__all__ = ["RobotInfo", "ARMS", "TWO_LINK", "available", "info", "load", "iiwa14_urdf"]
+__all__ = ["RobotInfo", "ARMS", "TWO_LINK", "available", "info", "load", "iiwa14_urdf", "data_dir"]
 
 _OWNER = "robots.load"
 _ERD = "example-robot-data"
@@ -156,8 +156,10 @@ def iiwa14_urdf() -> str:
     return "\n".join(parts)
 
 
-def _erd_robots_dir() -> Path:
-    """The ``robots`` folder of the installed ``example-robot-data`` package.
+def data_dir() -> Path:
+    """The ``robots`` folder of the installed ``example-robot-data`` package: its URDFs for
+    :meth:`MujocoPlant.from_file <tdcontrol.plants.mujoco.MujocoPlant.from_file>` (``data_dir() /
+    "z1_description" / "urdf" / "z1.urdf"``).
 
     The wheel is built with cmeel and installs its data under ``site-packages/cmeel.prefix``;
     the Python module of the ROS package (which needs pinocchio) is not used.
@@ -202,7 +204,7 @@ def load(name: str, **options):
     v.check_no_unknown(_OWNER, options, allowed, "option")
     import_mujoco()
     if entry.source == _ERD:
-        path = _erd_robots_dir() / entry.path
+        path = data_dir() / entry.path
         if not path.is_file():
             raise MissingDependency(
                 f"the installed '{_ERD}' has no {entry.path}; "
