@@ -65,16 +65,83 @@ def test_every_entry_loads_with_each_of_its_controllers(name):
     assert first.controllers == expected
 
 
-def test_a_case_is_frozen_and_its_settings_read_only():
+def test_a_case_is_frozen_and_its_overrides_read_only():
     case = cases.load("case2-noiseB", "cntsm", duration=0.5, rho1=3.0)
-    assert dict(case.settings) == {"noise_variant": "B", "duration": 0.5, "rho1": 3.0}
-    assert dict(cases.load("case1", "tdc").settings) == {}
-    assert dict(cases.load("case2", "tdc").settings) == {"noise_variant": "A"}
+    assert dict(case.overrides) == {"noise_variant": "B", "duration": 0.5, "rho1": 3.0}
+    assert dict(cases.load("case1", "tdc").overrides) == {}
+    assert dict(cases.load("case2", "tdc").overrides) == {"noise_variant": "A"}
     with pytest.raises(dataclasses.FrozenInstanceError):
         case.controller = "antsm"
     with pytest.raises(TypeError):
-        case.settings["duration"] = 1.0
+        case.overrides["duration"] = 1.0
     assert case == cases.load("case2-noiseB", "cntsm", duration=0.5, rho1=3.0)
+    assert case.paper_case == 2 and case.joints == 2
+
+
+def test_a_case_has_typed_frozen_settings_with_a_mapping_view():
+    case = cases.load("case2-noiseB", "cntsm", duration=0.5, rho1=3.0)
+    s = case.settings
+    assert isinstance(s, cases.PaperSettings)
+    assert s == paper.case_settings(2, noise_variant="B", duration=0.5)
+    assert (s.duration, s.noise_variant, s.dt, s.substeps) == (0.5, "B", 1e-3, 10)
+    assert s["noise_variant"] == "B" and dict(s) == s.as_dict()
+    assert "measurement_delay" not in s and s.delays == {}
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        s.duration = 1.0
+    with pytest.raises(TypeError):
+        s["duration"] = 1.0
+    assert cases.load("case1-cartesian", "tdc").settings == paper.case_settings(1)
+
+
+def test_settings_replace_checks_the_names():
+    s = paper.case_settings(1)
+    assert s.replace(duration=2.0, measurement_delay=1).delays == {"measurement_delay": 1}
+    assert s.duration == 15.0                             # unchanged: a new object came back
+    with pytest.raises(ParameterError) as exc:
+        s.replace(durations=2.0)
+    assert exc.value.name == "durations" and exc.value.value == 2.0
+    assert str(exc.value).startswith("PaperSettings.replace: unknown setting 'durations' "
+                                     "(given 2); valid: duration, dt, ")
+    assert "(did you mean 'duration'?)" in str(exc.value)
+    with pytest.raises(ParameterError, match=r"PaperSettings.replace.noise_variant must be one "
+                                             r"of 'A', 'B', got 'C'"):
+        s.replace(noise_variant="C")
+
+
+def test_case_replace_adds_overrides_checked_as_load():
+    case = cases.load("case2-noiseB", "antsm", duration=0.5)
+    shorter = case.replace(duration=0.2, eta=30.0)
+    assert dict(shorter.overrides) == {"noise_variant": "B", "duration": 0.2, "eta": 30.0}
+    assert shorter.settings.duration == 0.2 and case.settings.duration == 0.5
+    with pytest.raises(ParameterError, match="must be 'B'"):
+        case.replace(noise_variant="A")
+
+
+def test_the_catalogue_queries():
+    assert cases.catalogue.controllers("panda-circle") == task_space.PANDA_CIRCLE_CONTROLLERS
+    assert cases.catalogue.joints("panda-payload") == 7
+    assert cases.catalogue.joints("ur5-tracking") == 6
+    assert cases.catalogue.paper_case("case2-noiseB") == 2
+    assert cases.catalogue.paper_case("panda-payload") is None
+    assert cases.catalogue.override_names("panda-payload") == tuple(sorted(scenarios.OVERRIDES))
+    assert "m2" in cases.catalogue.override_names("case1")
+    with pytest.raises(ParameterError, match="cases.joints.name must be one of"):
+        cases.catalogue.joints("case9")
+
+
+@pytest.mark.robots
+def test_a_robot_case_has_scenario_settings():
+    case = cases.load("panda-payload", "tdc", duration=0.5, Fc=0.5)
+    s = case.settings
+    assert isinstance(s, cases.ScenarioSettings)
+    assert s == scenarios.scenario_settings("panda-payload", duration=0.5, Fc=0.5)
+    assert s.Fc == (0.5,) * 7 and s["Fc"] == [0.5] * 7 and s.payload_mass == 2.0
+    assert s.replace(seed=3).seed == 3 and s.replace(seed=3).scenario == "panda-payload"
+    with pytest.raises(ParameterError, match=r"^ScenarioSettings.replace.payload_mass must be "
+                                             r">= 0, got -1"):
+        s.replace(payload_mass=-1.0)
+    circle = cases.load("panda-circle", "antsm", radius=0.1).settings
+    assert circle.payload_mass == 2.0 and circle.scenario == task_space.BASE_SCENARIO
 
 
 # -- runs ------------------------------------------------------------------------------------------

@@ -5,9 +5,13 @@ by name, with tags.
 
 >>> from tdcontrol import cases
 >>> case = cases.load("case2-noiseB", "antsm", duration=0.5)
->>> case.settings["noise_variant"], case.tags[:2]
-('B', ('paper', 'study'))
+>>> case.settings.noise_variant, case.settings.duration, case.tags[:2]
+('B', 0.5, ('paper', 'study'))
+>>> case.settings["noise_variant"]          # the settings are also a read-only mapping
+'B'
 >>> result = case.run()                     # paper.run(2, "antsm", noise_variant="B", duration=0.5)
+>>> case.replace(duration=0.2).overrides    # what the case's run is given
+mappingproxy({'noise_variant': 'B', 'duration': 0.2})
 >>> cases.available(tag="task-space")
 ('case1-cartesian', 'panda-circle')
 
@@ -16,6 +20,10 @@ checked by the run) and returns a frozen :class:`Case`; :meth:`Case.run` calls t
 function with the same arguments, :func:`tdcontrol.cases.paper.run`,
 :func:`tdcontrol.cases.scenarios.run_scenario` or
 :func:`tdcontrol.cases.task_space.run_cartesian`, so its result is theirs bit for bit.
+:attr:`Case.settings` is the case's typed, frozen run settings after the overrides
+(:class:`~tdcontrol.cases.settings.PaperSettings` for the paper's arm,
+:class:`~tdcontrol.cases.settings.ScenarioSettings` for the robots; made when first read, which
+for a robot loads its description), :attr:`Case.overrides` what its run is given.
 
 Names are listed in a fixed order: the paper's cases, ``case1-cartesian``, then the robot
 scenarios in the order of :func:`tdcontrol.cases.scenarios.available`.
@@ -23,6 +31,7 @@ scenarios in the order of :func:`tdcontrol.cases.scenarios.available`.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
@@ -31,8 +40,10 @@ from typing import Any
 from .. import _validate as v
 from ..simulation import Result
 from . import paper, scenarios, task_space
+from .settings import PaperSettings, ScenarioSettings
 
-__all__ = ["Case", "load", "available", "TAGS"]
+__all__ = ["Case", "load", "available", "TAGS", "controllers", "joints", "override_names",
+           "paper_case"]
 
 
 @dataclass(frozen=True)
@@ -46,6 +57,12 @@ class _Entry:
     check: Callable[[str, str, Mapping], None]
     # run(controller, **overrides) -> Result
     run: Callable[..., Result]
+    # settings(overrides) -> the typed run settings
+    settings: Callable[[Mapping], PaperSettings | ScenarioSettings]
+    joints: int
+    # overrides() -> every override name the case takes (with some controller)
+    overrides: Callable[[], tuple[str, ...]] = tuple
+    paper_case: int | None = None
 
 
 @dataclass(frozen=True)
@@ -59,8 +76,12 @@ class Case:
         tags: the case's tags (:data:`TAGS`), e.g. ``("paper", "study", "joint-space", ...)``.
         title: a one-line description.
         controllers: every controller the case runs, in table order.
-        settings: read-only: the keyword arguments its run gets, the case's own (case 2's
-            ``noise_variant``) and the overrides given to :func:`load`.
+        overrides: read-only: the keyword arguments its run gets, the case's own (case 2's
+            ``noise_variant``) and the overrides given to :func:`load` (gains included).
+        joints: the number of joints of its arm (of the per-joint metrics).
+        paper_case: the paper's case number (1, 2 or 3) of the paper's entries, else None.
+
+    :attr:`settings` is the typed form of the run settings after :attr:`overrides`.
     """
 
     name: str
@@ -68,10 +89,36 @@ class Case:
     tags: tuple[str, ...]
     title: str
     controllers: tuple[str, ...]
-    settings: Mapping[str, Any]
+    overrides: Mapping[str, Any]
+    joints: int
+    paper_case: int | None = None
+
+    @functools.cached_property
+    def settings(self) -> PaperSettings | ScenarioSettings:
+        """The case's run settings after :attr:`overrides`, frozen and typed
+        (:class:`~tdcontrol.cases.settings.PaperSettings` for the paper's arm and its Cartesian
+        case, :class:`~tdcontrol.cases.settings.ScenarioSettings` for the robot scenarios;
+        ``panda-circle``'s are those of its base scenario ``panda-payload`` with its payload).
+        Also a read-only mapping: ``case.settings["noise_variant"]``.
+
+        Raises:
+            ParameterError: a value out of range (for a robot, the checks of
+                :func:`tdcontrol.cases.scenarios.scenario_settings`).
+            MissingDependency: for a robot, MuJoCo or its description is not installed.
+        """
+        return _ENTRIES[self.name].settings(self.overrides)
+
+    def replace(self, **overrides) -> Case:
+        """The same case with ``overrides`` added to :attr:`overrides`, checked as by
+        :func:`load`.
+
+        Raises:
+            ParameterError: as :func:`load`.
+        """
+        return load(self.name, self.controller, **{**self.overrides, **overrides})
 
     def run(self, **overrides) -> Result:
-        """Simulate the case: the case's function with :attr:`settings` and then
+        """Simulate the case: the case's function with :attr:`overrides` and then
         ``overrides`` (``progress=`` too, for the robot scenarios).
 
         Raises:
@@ -80,7 +127,7 @@ class Case:
         """
         entry = _ENTRIES[self.name]
         _check_fixed(f"cases.load({self.name!r}).run", entry, overrides)
-        return entry.run(self.controller, **{**self.settings, **overrides})
+        return entry.run(self.controller, **{**self.overrides, **overrides})
 
 
 def _check_fixed(owner: str, entry: _Entry, overrides: Mapping) -> None:
@@ -102,7 +149,8 @@ def _paper_entry(name: str, case: int, title: str, tags: tuple, fixed: dict) -> 
 
     return _Entry(name=name, title=title, tags=("paper", "study", "joint-space", "two-link", *tags),
                   controllers=paper.CONTROLLERS, fixed=MappingProxyType(fixed), check=check,
-                  run=run)
+                  run=run, settings=lambda overrides: paper.case_settings(case, **overrides),
+                  joints=paper.arm().n, overrides=paper.override_names, paper_case=case)
 
 
 def _scenario_entry(name: str) -> _Entry:
@@ -124,9 +172,17 @@ def _scenario_entry(name: str) -> _Entry:
     def run(controller, **overrides):
         return scenarios.run_scenario(name, controller, **overrides)
 
+    def settings(overrides):
+        if task:
+            return task_space.panda_circle_settings(**overrides)
+        return scenarios.scenario_settings(name, **overrides)
+
+    joints = len(scenarios.info(task_space.BASE_SCENARIO if task else name).points[0])
     return _Entry(name=name, title=spec.title, tags=tuple(dict.fromkeys(tags)),
                   controllers=spec.controllers if task else scenarios.CONTROLLERS,
-                  fixed=MappingProxyType({}), check=check, run=run)
+                  fixed=MappingProxyType({}), check=check, run=run, settings=settings,
+                  joints=joints,
+                  overrides=lambda: tuple(spec.overrides if task else scenarios.OVERRIDES))
 
 
 def _cartesian_entry(case: int) -> _Entry:
@@ -140,7 +196,12 @@ def _cartesian_entry(case: int) -> _Entry:
     return _Entry(name=f"case{case}-cartesian",
                   title=f"the paper's arm, case {case} in Cartesian space (task-space laws)",
                   tags=("task-space", "two-link"), controllers=task_space.CARTESIAN_CONTROLLERS,
-                  fixed=MappingProxyType({}), check=check, run=run)
+                  fixed=MappingProxyType({}), check=check, run=run,
+                  settings=lambda overrides: paper.case_settings(case, **overrides),
+                  joints=paper.arm().n,
+                  overrides=lambda: tuple(sorted(set().union(*(
+                      task_space.cartesian_overrides(c)
+                      for c in task_space.CARTESIAN_CONTROLLERS)))))
 
 
 def _entries() -> dict[str, _Entry]:
@@ -211,4 +272,34 @@ def load(name: str, controller: str, **overrides) -> Case:
     settings = {**entry.fixed, **overrides}
     entry.check(own, controller, settings)
     return Case(name=name, controller=controller, tags=entry.tags, title=entry.title,
-                controllers=tuple(entry.controllers), settings=MappingProxyType(settings))
+                controllers=tuple(entry.controllers), overrides=MappingProxyType(settings),
+                joints=entry.joints, paper_case=entry.paper_case)
+
+
+def _entry(owner: str, name: str) -> _Entry:
+    return _ENTRIES[v.check_choice(owner, "name", name, _ENTRIES)]
+
+
+def controllers(name: str) -> tuple[str, ...]:
+    """The controllers case ``name`` runs, in table order.
+
+    Raises:
+        ParameterError: an unknown case (the valid ones are listed).
+    """
+    return tuple(_entry("cases.controllers", name).controllers)
+
+
+def joints(name: str) -> int:
+    """The number of joints of the arm of case ``name`` (of its per-joint metrics)."""
+    return _entry("cases.joints", name).joints
+
+
+def override_names(name: str) -> tuple[str, ...]:
+    """Every override case ``name`` takes with one of its controllers (a gain applies only to
+    the controllers that have it; :func:`load` checks that)."""
+    return tuple(sorted(_entry("cases.override_names", name).overrides()))
+
+
+def paper_case(name: str) -> int | None:
+    """The paper's case number (1, 2 or 3) of a paper entry of the catalogue, else None."""
+    return _entry("cases.paper_case", name).paper_case

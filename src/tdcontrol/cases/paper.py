@@ -33,6 +33,7 @@ from ..signals import MeasurementNoise, SineDisturbance
 from ..simulation import Result, RunInfo, simulate
 from ..simulation.closed_loop import DELAY_NAMES
 from ..trajectories import PiecewiseLinear, QuinticViaPoints
+from .settings import PaperSettings
 
 __all__ = [
     "CASES",
@@ -52,6 +53,7 @@ __all__ = [
     "trajectory",
     "controller",
     "case_settings",
+    "PaperSettings",
     "run",
     "build_run",
     "split_overrides",
@@ -165,16 +167,15 @@ def _check_case(case) -> int:
     return int(case)
 
 
-def case_settings(case: int, **overrides) -> dict:
+def case_settings(case: int, **overrides) -> PaperSettings:
     """The run settings of ``case`` after ``overrides`` (the part of :func:`run` that is not
-    the controller): duration, dt, substeps, noise, seed, disturbance."""
+    the controller): duration, dt, substeps, noise, seed, disturbance, as a frozen
+    :class:`~tdcontrol.cases.settings.PaperSettings` (also a read-only mapping). Overrides that
+    are not run settings (gains, arm parameters) are ignored here."""
     case = _check_case(case)
-    s = {"duration": _DURATION[case], "dt": 1e-3, "substeps": 10, "seed": 0,
-         "noise_variant": "A", "noise_sigma": math.sqrt(NOISE_POWER / NOISE_SAMPLE_TIME)
-         if case == 2 else 0.0, "velocity": "difference", "disturbance_amplitude": 1.0,
-         "disturbance_frequency": 0.5, "disturbance_phase": 0.0}
-    s.update({k: overrides[k] for k in _RUN_NAMES if k in overrides})
-    return s
+    noise = math.sqrt(NOISE_POWER / NOISE_SAMPLE_TIME) if case == 2 else 0.0
+    given = {k: overrides[k] for k in _RUN_NAMES if k in overrides}
+    return PaperSettings(**{"duration": _DURATION[case], "noise_sigma": noise, **given})
 
 
 @dataclass(frozen=True, eq=False)
@@ -186,7 +187,8 @@ class CaseRun:
         case: 1, 2 or 3. controller_name: its registry name.
         plant: the arm. controller: the controller. trajectory: the case's reference.
         disturbance: ``tau_d`` of eq. (1) [N m]. noise: the measurement noise, or None.
-        settings: :func:`case_settings` after the overrides (duration, dt, substeps, seed...).
+        settings: :func:`case_settings` after the overrides (duration, dt, substeps, seed...),
+            a :class:`~tdcontrol.cases.settings.PaperSettings`.
         arm_overrides: the overrides that went to the arm (``m2``...).
     """
 
@@ -197,27 +199,27 @@ class CaseRun:
     trajectory: object
     disturbance: SineDisturbance
     noise: MeasurementNoise | None
-    settings: dict
+    settings: PaperSettings
     arm_overrides: dict
 
     @property
     def info(self) -> RunInfo:
         """The :class:`~tdcontrol.simulation.RunInfo` its result carries."""
-        variant = self.settings["noise_variant"] if self.noise is not None else None
+        variant = self.settings.noise_variant if self.noise is not None else None
         return RunInfo(case=self.case, noise_variant=variant)
 
     @property
     def delays(self) -> dict:
         """The loop delays [samples] among the settings, as keyword arguments of
         :func:`tdcontrol.simulate` (empty when none was given)."""
-        return {k: self.settings[k] for k in DELAY_NAMES if k in self.settings}
+        return self.settings.delays
 
     def simulate(self) -> Result:
         """Simulate the run (:func:`tdcontrol.simulate`)."""
         s = self.settings
-        return simulate(self.plant, self.controller, self.trajectory, duration=s["duration"],
-                        dt=s["dt"], substeps=s["substeps"], disturbance=self.disturbance,
-                        noise=self.noise, seed=s["seed"], velocity=s["velocity"],
+        return simulate(self.plant, self.controller, self.trajectory, duration=s.duration,
+                        dt=s.dt, substeps=s.substeps, disturbance=self.disturbance,
+                        noise=self.noise, seed=s.seed, velocity=s.velocity,
                         info=self.info, **self.delays)
 
 
@@ -252,13 +254,13 @@ def build_run(case: int, controller_name: str, *, owner: str = "paper.run",
     gains, arm_overrides = split_overrides(owner, name, overrides)
     s = case_settings(case, **overrides)
     plant = arm(**arm_overrides)
-    ctrl = controller(name, dt=s["dt"], **gains)
-    sigma = v.check_number(owner, "noise_sigma", s["noise_sigma"], lo=0.0)
-    noise = MeasurementNoise(sigma, s["noise_variant"]) if sigma > 0 else None
+    ctrl = controller(name, dt=s.dt, **gains)
+    sigma = v.check_number(owner, "noise_sigma", s.noise_sigma, lo=0.0)
+    noise = MeasurementNoise(sigma, s.noise_variant) if sigma > 0 else None
     if sigma == 0:
-        v.check_choice(owner, "noise_variant", s["noise_variant"], ("A", "B"))
-    dist = SineDisturbance(s["disturbance_amplitude"], s["disturbance_frequency"],
-                           s["disturbance_phase"])
+        v.check_choice(owner, "noise_variant", s.noise_variant, ("A", "B"))
+    dist = SineDisturbance(s.disturbance_amplitude, s.disturbance_frequency,
+                           s.disturbance_phase)
     return CaseRun(case=case, controller_name=name, plant=plant, controller=ctrl,
                    trajectory=trajectory(case), disturbance=dist, noise=noise, settings=s,
                    arm_overrides=arm_overrides)
@@ -373,12 +375,12 @@ def monte_carlo(case: int, controller_name: str, n_runs: int, *, seed: int = 0,
     draws, seeds = monte_carlo_draws(n_runs, seed, amplitude=amp, phase=ph,
                                      payload_spread=spread, m2=m2)
     plants = [arm(**arm_over, m2=float(draws[r, 2])) for r in range(n_runs)]
-    dists = [SineDisturbance(float(draws[r, 0]), s["disturbance_frequency"], float(draws[r, 1]))
+    dists = [SineDisturbance(float(draws[r, 0]), s.disturbance_frequency, float(draws[r, 1]))
              for r in range(n_runs)]
-    result = simulate_batch(plants, ctrl, base.trajectory, duration=s["duration"], dt=s["dt"],
-                            substeps=s["substeps"], disturbance=dists, noise=noise,
-                            seed=seeds.tolist(), velocity=s["velocity"],
-                            windows=[w for w in WINDOWS[case] if w[0] <= s["duration"]]
+    result = simulate_batch(plants, ctrl, base.trajectory, duration=s.duration, dt=s.dt,
+                            substeps=s.substeps, disturbance=dists, noise=noise,
+                            seed=seeds.tolist(), velocity=s.velocity,
+                            windows=[w for w in WINDOWS[case] if w[0] <= s.duration]
                             if windows is None else windows,
                             series=series, threads=threads, lanes=lanes, **base.delays)
     params = {"disturbance_amplitude": draws[:, 0].copy(), "disturbance_phase": draws[:, 1].copy(),

@@ -359,7 +359,7 @@ def from_document(document: Mapping, base_dir=None) -> RunConfig:
     if "duration" in run:
         duration = v.check_number("run", "duration", run["duration"], lo=0.0, lo_open=True)
     elif defaults is not None:
-        duration = defaults["duration"]
+        duration = defaults.duration
     elif math.isfinite(trajectory.duration):
         duration = trajectory.duration
     else:
@@ -541,7 +541,7 @@ def _noise(table: dict, case, dt: float) -> MeasurementNoise | None:
     merged = {}
     if case is not None:
         s = paper.case_settings(case)
-        merged = {"sigma": s["noise_sigma"], "variant": s["noise_variant"]}
+        merged = {"sigma": s.noise_sigma, "variant": s.noise_variant}
     if "power" in table:
         merged.pop("sigma", None)
     merged.update(table)

@@ -107,6 +107,7 @@ from ..simulation import Result, RunInfo, simulate
 from ..simulation.closed_loop import DELAY_NAMES
 from ..trajectories import QuinticViaPoints
 from .paper import CONTROLLER_PARAMETERS, PAPER_GAINS
+from .settings import ScenarioSettings
 
 __all__ = [
     "SCENARIOS",
@@ -124,6 +125,7 @@ __all__ = [
     "scenario_name",
     "check_overrides",
     "scenario_settings",
+    "ScenarioSettings",
     "scenario_gains",
     "scenario_windows",
     "scenario_bounds",
@@ -374,58 +376,79 @@ def _as_list(x) -> float | list:
     return float(arr) if arr.ndim == 0 else arr.tolist()
 
 
+def _per_joint(lo):
+    return lambda owner, key, val, n: v.check_per_joint(owner, key, val, n, lo=lo).tolist()
+
+
+def _noise_sigma(owner, key, val, n):
+    if np.ndim(val) == 0:
+        return v.check_number(owner, key, val, lo=0.0)
+    return v.check_per_joint(owner, key, val, n, lo=0.0).tolist()
+
+
+def _friction_scale(owner, key, val, n):
+    out = _as_list(v.check_per_joint(owner, key, val, n, lo=0.0))
+    return out[0] if np.ndim(out) and len(set(out)) == 1 else out
+
+
+def _positive(owner, key, val, n):
+    return v.check_number(owner, key, val, lo=0.0, lo_open=True)
+
+
+def _nonnegative(owner, key, val, n):
+    return v.check_number(owner, key, val, lo=0.0)
+
+
+#: How each setting is checked, in the order the checks run (the first bad value is the error).
+_CHECKS = {
+    "dt": _positive,
+    "substeps": lambda owner, key, val, n: v.check_int(owner, key, val, lo=1),
+    "seed": lambda owner, key, val, n: v.check_int(owner, key, val, lo=0),
+    "velocity": lambda owner, key, val, n: v.check_choice(owner, key, val,
+                                                          ("difference", "measured")),
+    "noise_sigma": _noise_sigma,
+    "noise_variant": lambda owner, key, val, n: v.check_choice(owner, key, val, ("A", "B")),
+    "disturbance_amplitude": _per_joint(None), "disturbance_frequency": _per_joint(0.0),
+    "disturbance_phase": _per_joint(None), "Fv": _per_joint(0.0), "Fc": _per_joint(0.0),
+    "payload_mass": _nonnegative, "payload_time": _nonnegative,
+    "payload_offset": lambda owner, key, val, n: v.check_array(owner, key, val, (3,)).tolist(),
+    "mass_scale": _positive, "friction_scale": _friction_scale,
+    "error_scale": _positive, "time_scale": _positive, "bounds_margin": _nonnegative,
+}
+
+
 def _settings(owner: str, spec: ScenarioSpec, overrides: Mapping, torque_limit) -> dict:
-    """The run, plant and rule settings after ``overrides`` (validated, JSON-able)."""
+    """The values of :class:`~tdcontrol.cases.settings.ScenarioSettings` after ``overrides``
+    (validated, JSON-able, in the field order; the loop delays as given, when given)."""
     n = len(spec.points[0])
     lim = np.full(n, np.inf) if torque_limit is None else np.asarray(torque_limit)
     scaled = np.where(np.isfinite(lim), lim, 0.0)
-    s = {"duration": spec.duration, "dt": 1e-3, "substeps": 10, "seed": 0,
-         "velocity": "difference", "noise_sigma": spec.noise_sigma, "noise_variant": "A",
-         "disturbance_amplitude": DISTURBANCE_FRACTION * scaled,
-         "disturbance_frequency": 0.5, "disturbance_phase": 0.0,
-         "payload_mass": spec.payload_mass, "payload_time": spec.payload_time,
-         "payload_offset": (0.0, 0.0, 0.0),
-         "Fv": FRICTION_FRACTION * scaled, "Fc": FRICTION_FRACTION * scaled,
-         "mass_scale": 1.0, "friction_scale": 1.0,
-         "error_scale": spec.error_scale, "time_scale": spec.time_scale,
-         "bounds_margin": BOUNDS_MARGIN}
-    s.update({k: overrides[k] for k in _SHARED_NAMES if k in overrides})
-    s["duration"] = v.check_number(owner, "duration", s["duration"], lo=0.0, hi=spec.duration,
-                                   lo_open=True)
-    s["dt"] = v.check_number(owner, "dt", s["dt"], lo=0.0, lo_open=True)
-    s["substeps"] = v.check_int(owner, "substeps", s["substeps"], lo=1)
-    s["seed"] = v.check_int(owner, "seed", s["seed"], lo=0)
-    s["velocity"] = v.check_choice(owner, "velocity", s["velocity"], ("difference", "measured"))
-    if np.ndim(s["noise_sigma"]) == 0:
-        s["noise_sigma"] = v.check_number(owner, "noise_sigma", s["noise_sigma"], lo=0.0)
-    else:
-        s["noise_sigma"] = v.check_per_joint(owner, "noise_sigma", s["noise_sigma"], n,
-                                             lo=0.0).tolist()
-    s["noise_variant"] = v.check_choice(owner, "noise_variant", s["noise_variant"], ("A", "B"))
-    for key, lo in (("disturbance_amplitude", None), ("disturbance_frequency", 0.0),
-                    ("disturbance_phase", None), ("Fv", 0.0), ("Fc", 0.0)):
-        s[key] = v.check_per_joint(owner, key, s[key], n, lo=lo).tolist()
-    s["payload_mass"] = v.check_number(owner, "payload_mass", s["payload_mass"], lo=0.0)
-    s["payload_time"] = v.check_number(owner, "payload_time", s["payload_time"], lo=0.0)
-    s["payload_offset"] = v.check_array(owner, "payload_offset", s["payload_offset"],
-                                        (3,)).tolist()
-    s["mass_scale"] = v.check_number(owner, "mass_scale", s["mass_scale"], lo=0.0,
-                                     lo_open=True)
-    s["friction_scale"] = _as_list(v.check_per_joint(owner, "friction_scale",
-                                                     s["friction_scale"], n, lo=0.0))
-    if np.ndim(s["friction_scale"]) and len(set(s["friction_scale"])) == 1:
-        s["friction_scale"] = s["friction_scale"][0]
-    for key in ("error_scale", "time_scale"):
-        s[key] = v.check_number(owner, key, s[key], lo=0.0, lo_open=True)
-    s["bounds_margin"] = v.check_number(owner, "bounds_margin", s["bounds_margin"], lo=0.0)
-    return s
+    raw = {"duration": spec.duration, "dt": 1e-3, "substeps": 10, "seed": 0,
+           "velocity": "difference", "noise_sigma": spec.noise_sigma, "noise_variant": "A",
+           "disturbance_amplitude": DISTURBANCE_FRACTION * scaled,
+           "disturbance_frequency": 0.5, "disturbance_phase": 0.0,
+           "payload_mass": spec.payload_mass, "payload_time": spec.payload_time,
+           "payload_offset": (0.0, 0.0, 0.0),
+           "Fv": FRICTION_FRACTION * scaled, "Fc": FRICTION_FRACTION * scaled,
+           "mass_scale": 1.0, "friction_scale": 1.0,
+           "error_scale": spec.error_scale, "time_scale": spec.time_scale,
+           "bounds_margin": BOUNDS_MARGIN}
+    raw.update({k: overrides[k] for k in _SHARED_NAMES if k in overrides})
+    checked = {"duration": v.check_number(owner, "duration", raw.pop("duration"), lo=0.0,
+                                          hi=spec.duration, lo_open=True)}
+    checked.update({key: check(owner, key, raw.pop(key), n) for key, check in _CHECKS.items()})
+    # The field order of ScenarioSettings, then the delays (checked by the run).
+    order = [f for f in ScenarioSettings.names() if f in checked]
+    return {**{k: checked[k] for k in order}, **raw}
 
 
-def scenario_settings(name: str, **overrides) -> dict:
+def scenario_settings(name: str, **overrides) -> ScenarioSettings:
     """The settings of scenario ``name`` that are not a controller's gains, after
     ``overrides``: run (duration, dt, substeps, seed, velocity, noise, disturbance), plant
     (payload, friction ``Fv``/``Fc``), nominal model (``mass_scale``, ``friction_scale``) and
-    gain rule (``error_scale``, ``time_scale``, ``bounds_margin``). Per-joint values are lists.
+    gain rule (``error_scale``, ``time_scale``, ``bounds_margin``), as a frozen
+    :class:`~tdcontrol.cases.settings.ScenarioSettings` (per-joint values are tuples; its
+    read-only mapping view and ``as_dict()`` give them as lists).
 
     Raises:
         ParameterError: unknown scenario or override, or a value out of range.
@@ -434,7 +457,8 @@ def scenario_settings(name: str, **overrides) -> dict:
     spec = info(name)
     _check_overrides(owner, overrides, CONTROLLERS)
     shared = {k: val for k, val in overrides.items() if k in _SHARED_NAMES}
-    return _settings(owner, spec, shared, _robot_limits(spec)[0])
+    return ScenarioSettings.from_values(spec.name,
+                                        _settings(owner, spec, shared, _robot_limits(spec)[0]))
 
 
 def scenario_gains(name: str, controller: str, **overrides) -> dict:
@@ -481,12 +505,12 @@ def scenario_windows(name: str, **overrides) -> dict:
     _check_overrides(owner, overrides, CONTROLLERS)
     s = _settings(owner, spec, {k: val for k, val in overrides.items() if k in _SHARED_NAMES},
                   None)
-    return _windows(s)
+    return _windows(ScenarioSettings.from_values(spec.name, s))
 
 
-def _windows(s: Mapping) -> dict:
-    t_end, t_p = s["duration"], s["payload_time"]
-    if s["payload_mass"] <= 0.0 or t_p >= t_end:
+def _windows(s: ScenarioSettings) -> dict:
+    t_end, t_p = s.duration, s.payload_time
+    if s.payload_mass <= 0.0 or t_p >= t_end:
         return {}
     out = {}
     start = min(STARTUP, 0.5 * t_p)
@@ -528,13 +552,13 @@ class _MassAt:
         return self._plant.mass_matrix(q, self._t)
 
 
-def _tde(spec: ScenarioSpec, plant, nominal, s: Mapping, M_bar=None) -> dict:
+def _tde(spec: ScenarioSpec, plant, nominal, s: ScenarioSettings, M_bar=None) -> dict:
     """``M_bar`` (suggested on the nominal model unless given) and its TDE condition on the
     true plant, without and with the payload."""
     from ..analysis import suggest_M_bar, tde_condition
 
-    bounds = _bounds(spec, s["bounds_margin"], plant.joint_limits)
-    out = {"bounds": bounds.tolist(), "bounds_margin": s["bounds_margin"]}
+    bounds = _bounds(spec, s.bounds_margin, plant.joint_limits)
+    out = {"bounds": bounds.tolist(), "bounds_margin": s.bounds_margin}
     if M_bar is None:
         # The 2-norm criterion (guarded against negative poles): at 1 kHz with the doubled
         # bandwidth of these scenarios it tracks the Panda several times better than the pole
@@ -581,48 +605,63 @@ def _build(owner: str, spec: ScenarioSpec, overrides: Mapping):
     """The true plant, the nominal model and the settings."""
     shared = {k: val for k, val in overrides.items() if k in _SHARED_NAMES}
     torque_limit, _ = _robot_limits(spec)
-    s = _settings(owner, spec, shared, torque_limit)
-    plant = robots.load(spec.robot, damping=s["Fv"], frictionloss=s["Fc"],
-                        payload_mass=s["payload_mass"], payload_time=s["payload_time"],
-                        payload_offset=s["payload_offset"])
-    nominal = plant.nominal(mass_scale=s["mass_scale"], friction_scale=s["friction_scale"])
-    return plant, nominal, s
+    s = ScenarioSettings.from_values(spec.name, _settings(owner, spec, shared, torque_limit))
+    return (*_plant_and_model(s, spec.robot), s)
 
 
-def _make_controller(name: str, n: int, gains: Mapping, s: Mapping, M_bar, nominal, limit):
+def _plant_and_model(s: ScenarioSettings, robot: str):
+    """The true plant of ``robot`` with the settings' payload and friction, and its nominal
+    model (``mass_scale``, ``friction_scale``)."""
+    d = s.as_dict()  # the plant takes the per-joint values as lists, as it always has
+    plant = robots.load(robot, damping=d["Fv"], frictionloss=d["Fc"],
+                        payload_mass=s.payload_mass, payload_time=s.payload_time,
+                        payload_offset=d["payload_offset"])
+    nominal = plant.nominal(mass_scale=s.mass_scale, friction_scale=d["friction_scale"])
+    return plant, nominal
+
+
+def _make_controller(name: str, n: int, gains: Mapping, s: ScenarioSettings, M_bar, nominal,
+                     limit):
     gains = dict(gains)
     if "tau_max" not in gains and limit is not None:
         gains["tau_max"] = np.asarray(limit)
     if registry.is_model_based(name):
-        return registry.build(name, n, model=nominal, dt=s["dt"], **gains)
-    gains.setdefault("L", s["dt"])
+        return registry.build(name, n, model=nominal, dt=s.dt, **gains)
+    gains.setdefault("L", s.dt)
     gains.setdefault("M_bar", M_bar)
-    return registry.build(name, n, dt=s["dt"], **gains)
+    return registry.build(name, n, dt=s.dt, **gains)
 
 
-def _simulate(spec, name, plant, nominal, s, overrides, tde, progress=None) -> Result:
-    gains = _gains(name, s["error_scale"], s["time_scale"], overrides)
+def _signals(s: ScenarioSettings):
+    """The measurement noise (None without) and the disturbance of the settings."""
+    d = s.as_dict()  # per-joint values as lists, as the signals always got them
+    sigma = np.asarray(d["noise_sigma"], dtype=float)
+    noise = MeasurementNoise(d["noise_sigma"], s.noise_variant) if np.any(sigma > 0) else None
+    dist = SineDisturbance(d["disturbance_amplitude"], d["disturbance_frequency"],
+                           d["disturbance_phase"])
+    return noise, dist
+
+
+def _simulate(spec, name, plant, nominal, s: ScenarioSettings, overrides, tde,
+              progress=None) -> Result:
+    gains = _gains(name, s.error_scale, s.time_scale, overrides)
     M_bar = None if tde is None else np.asarray(tde["M_bar"])
     ctrl = _make_controller(name, plant.n, gains, s, M_bar, nominal, plant.torque_limit)
-    sigma = np.asarray(s["noise_sigma"], dtype=float)
-    noise = MeasurementNoise(s["noise_sigma"], s["noise_variant"]) if np.any(sigma > 0) else None
-    dist = SineDisturbance(s["disturbance_amplitude"], s["disturbance_frequency"],
-                           s["disturbance_phase"])
+    noise, dist = _signals(s)
     limit = plant.torque_limit
     scenario = {
         "name": spec.name, "robot": spec.robot, "title": spec.title,
-        **{k: val for k, val in s.items() if k not in ("duration", "dt", "substeps", "seed",
-                                                       "velocity", *DELAY_NAMES)},
-        "noise_variant": s["noise_variant"] if noise is not None else None,
+        **{k: val for k, val in s.as_dict().items()
+           if k not in ("duration", "dt", "substeps", "seed", "velocity", *DELAY_NAMES)},
+        "noise_variant": s.noise_variant if noise is not None else None,
         "torque_limit": None if limit is None else np.asarray(limit).tolist(),
         "windows": {k: list(w) for k, w in _windows(s).items()},
     }
     info = RunInfo(noise_variant=scenario["noise_variant"], scenario=scenario,
                    tde=None if name == "computed-torque" else tde)
-    return simulate(plant, ctrl, trajectory(spec.name), duration=s["duration"], dt=s["dt"],
-                    substeps=s["substeps"], disturbance=dist, noise=noise, seed=s["seed"],
-                    velocity=s["velocity"], info=info, progress=progress,
-                    **{k: s[k] for k in DELAY_NAMES if k in s})
+    return simulate(plant, ctrl, trajectory(spec.name), duration=s.duration, dt=s.dt,
+                    substeps=s.substeps, disturbance=dist, noise=noise, seed=s.seed,
+                    velocity=s.velocity, info=info, progress=progress, **s.delays)
 
 
 def run_scenario(name: str, controller: str = "antsm", *,

@@ -56,12 +56,13 @@ from ..plants import robots
 from ..signals import MeasurementNoise, SineDisturbance
 from ..simulation import Result, RunInfo, simulate
 from . import paper, scenarios
+from .settings import ScenarioSettings
 
 __all__ = ["CARTESIAN_CONTROLLERS", "PANDA_CIRCLE_CONTROLLERS", "JOINT_VARIANTS",
            "PANDA_CIRCLE", "cartesian_trajectory", "run_cartesian",
            "joint_space_cartesian", "with_end_effector", "panda_circle_trajectory",
            "run_panda_circle", "position_table", "PANDA_CIRCLE_OVERRIDES",
-           "cartesian_overrides"]
+           "cartesian_overrides", "panda_circle_settings", "BASE_SCENARIO"]
 
 #: Controllers of the two-link Cartesian case, in table order: the registry's model-free
 #: task-space forms (``antsm, cntsm, ntsm, tdc``).
@@ -136,17 +137,17 @@ def run_cartesian(case: int, controller: str, **overrides) -> Result:
     arm = paper.arm(**{k: overrides[k] for k in _ARM_NAMES if k in overrides})
     gains = {k: val for k, val in overrides.items() if k in law}
     base = {k: paper.PAPER_GAINS[k] for k in ("M_bar", "L")}
-    ctrl = build_task_space(name, arm.kinematics(), dt=s["dt"], **{**base, **gains})
-    sigma = v.check_number(own, "noise_sigma", s["noise_sigma"], lo=0.0)
-    noise = MeasurementNoise(sigma, s["noise_variant"]) if sigma > 0 else None
-    dist = SineDisturbance(s["disturbance_amplitude"], s["disturbance_frequency"],
-                           s["disturbance_phase"])
+    ctrl = build_task_space(name, arm.kinematics(), dt=s.dt, **{**base, **gains})
+    sigma = v.check_number(own, "noise_sigma", s.noise_sigma, lo=0.0)
+    noise = MeasurementNoise(sigma, s.noise_variant) if sigma > 0 else None
+    dist = SineDisturbance(s.disturbance_amplitude, s.disturbance_frequency,
+                           s.disturbance_phase)
     traj = JointImage(paper.trajectory(case), arm.kinematics())
     q0 = paper.trajectory(case).sample(0.0)[0]
-    info = RunInfo(case=case, noise_variant=s["noise_variant"] if noise is not None else None)
-    return simulate(arm, ctrl, traj, duration=s["duration"], dt=s["dt"],
-                    substeps=s["substeps"], q0=q0, disturbance=dist, noise=noise,
-                    seed=s["seed"], velocity=s["velocity"], info=info)
+    info = RunInfo(case=case, noise_variant=s.noise_variant if noise is not None else None)
+    return simulate(arm, ctrl, traj, duration=s.duration, dt=s.dt,
+                    substeps=s.substeps, q0=q0, disturbance=dist, noise=noise,
+                    seed=s.seed, velocity=s.velocity, info=info)
 
 
 def with_end_effector(result: Result, kinematics, trajectory) -> Result:
@@ -169,7 +170,9 @@ def joint_space_cartesian(case: int, controller: str, **overrides) -> Result:
 # panda-circle
 
 _CIRCLE_NAMES = ("radius", "frequency") + _TASK_OPTIONS
-_PAYLOAD_SCENARIO = "panda-payload"
+#: The joint-space scenario whose plant, settings and ``M_bar`` ``panda-circle`` shares.
+BASE_SCENARIO = "panda-payload"
+_PAYLOAD_SCENARIO = BASE_SCENARIO
 
 
 @functools.lru_cache(maxsize=4)
@@ -194,13 +197,37 @@ def panda_circle_trajectory(kinematics=None, *, radius: float = PANDA_CIRCLE["ra
                   ramp=PANDA_CIRCLE["ramp"])
 
 
+def _shared_settings(overrides) -> dict:
+    """The run, plant, model and gain-rule overrides of ``panda-circle``: what no controller
+    has as a gain (and no noise: the circle runs without)."""
+    gain_names = set().union(*scenarios.CONTROLLER_PARAMETERS.values())
+    return {k: val for k, val in overrides.items() if k in scenarios.OVERRIDES
+            and k not in gain_names and k not in ("noise_sigma", "noise_variant")}
+
+
+def panda_circle_settings(**overrides) -> ScenarioSettings:
+    """The settings of ``panda-circle`` after ``overrides`` (as for :func:`run_panda_circle`;
+    the gains and the circle's own options are not settings and are ignored here): those of
+    :data:`BASE_SCENARIO` with the circle's payload (2 kg at 5 s), as a
+    :class:`~tdcontrol.cases.settings.ScenarioSettings`.
+
+    Raises:
+        ParameterError: a value out of range.
+        MissingDependency: the ``robots`` extra is not installed.
+    """
+    shared = _shared_settings(overrides)
+    shared.setdefault("payload_mass", PANDA_CIRCLE["payload_mass"])
+    shared.setdefault("payload_time", PANDA_CIRCLE["payload_time"])
+    return scenarios.scenario_settings(BASE_SCENARIO, **shared)
+
+
 def _panda_controller(name, plant, nominal, kin, s, gains, M_bar, task_opts):
     lim = plant.torque_limit
-    common = {"dt": s["dt"], "tau_max": gains.pop("tau_max", lim)}
+    common = {"dt": s.dt, "tau_max": gains.pop("tau_max", lim)}
     if name == "computed-torque":
         return build_task_space(name, kin, model=nominal, **task_opts, **common, **gains)
     common["M_bar"] = gains.pop("M_bar", M_bar)
-    common["L"] = gains.pop("L", s["dt"])
+    common["L"] = gains.pop("L", s.dt)
     if name in JOINT_VARIANTS:
         return build(JOINT_VARIANTS[name], plant.n, **common, **gains)
     return build_task_space(name, kin, **task_opts, **common, **gains)
@@ -231,9 +258,7 @@ def run_panda_circle(controller: str = "antsm", *, progress=None, **overrides) -
     name = v.check_choice(own, "controller", controller, PANDA_CIRCLE_CONTROLLERS)
     law = JOINT_VARIANTS.get(name, name)
     # The run, plant, model and gain-rule settings: what no controller has as a gain.
-    gain_names = set().union(*scenarios.CONTROLLER_PARAMETERS.values())
-    shared = {k: val for k, val in overrides.items() if k in scenarios.OVERRIDES
-              and k not in gain_names and k not in ("noise_sigma", "noise_variant")}
+    shared = _shared_settings(overrides)
     gain_overrides = {k: val for k, val in overrides.items()
                       if k in scenarios.CONTROLLER_PARAMETERS[law]}
     circle_opts = {k: val for k, val in overrides.items() if k in _CIRCLE_NAMES}
@@ -243,9 +268,7 @@ def run_panda_circle(controller: str = "antsm", *, progress=None, **overrides) -
         raise ParameterError(f"{own}: unknown or inapplicable override {stray[0]!r} for "
                              f"{name!r}; overrides: {', '.join(names)}", owner=own,
                              name=stray[0], value=overrides[stray[0]])
-    shared.setdefault("payload_mass", PANDA_CIRCLE["payload_mass"])
-    shared.setdefault("payload_time", PANDA_CIRCLE["payload_time"])
-    s = scenarios.scenario_settings(_PAYLOAD_SCENARIO, **shared)
+    s = panda_circle_settings(**shared)
     gains = scenarios.scenario_gains(_PAYLOAD_SCENARIO, law, **gain_overrides,
                                      **{k: shared[k] for k in ("error_scale", "time_scale")
                                         if k in shared})
@@ -256,37 +279,38 @@ def run_panda_circle(controller: str = "antsm", *, progress=None, **overrides) -
                                circle_opts.get("frequency", PANDA_CIRCLE["frequency"]),
                                lo=0.0, lo_open=True)
 
-    plant = robots.load("panda", damping=s["Fv"], frictionloss=s["Fc"],
-                        payload_mass=s["payload_mass"], payload_time=s["payload_time"],
-                        payload_offset=s["payload_offset"])
-    nominal = plant.nominal(mass_scale=s["mass_scale"], friction_scale=s["friction_scale"])
+    d = s.as_dict()  # per-joint values as lists, as the plant and the record take them
+    plant = robots.load("panda", damping=d["Fv"], frictionloss=d["Fc"],
+                        payload_mass=s.payload_mass, payload_time=s.payload_time,
+                        payload_offset=d["payload_offset"])
+    nominal = plant.nominal(mass_scale=s.mass_scale, friction_scale=d["friction_scale"])
     kin = plant.kinematics()
     home = _home()
     circle = panda_circle_trajectory(kin, radius=radius, frequency=frequency,
                                      duration=PANDA_CIRCLE["duration"])
     M_bar = np.asarray(_panda_M_bar())
     ctrl = _panda_controller(name, plant, nominal, kin, s, gains, M_bar, task_opts)
-    t = np.arange(round(s["duration"] / s["dt"]) + 1) * s["dt"]
+    t = np.arange(round(s.duration / s.dt) + 1) * s.dt
     reference = joint_reference(kin, circle, home, t) if name in JOINT_VARIANTS else circle
-    dist = SineDisturbance(s["disturbance_amplitude"], s["disturbance_frequency"],
-                           s["disturbance_phase"])
+    dist = SineDisturbance(d["disturbance_amplitude"], d["disturbance_frequency"],
+                           d["disturbance_phase"])
     limit = plant.torque_limit
     scenario = {
         "name": PANDA_CIRCLE["name"], "robot": "panda", "title": PANDA_CIRCLE["title"],
         "controller": name, "radius": radius, "frequency": frequency, **task_opts,
-        "circle": circle.to_dict(), "payload_mass": s["payload_mass"],
-        "payload_time": s["payload_time"], "Fv": s["Fv"], "Fc": s["Fc"],
-        "disturbance_amplitude": s["disturbance_amplitude"],
-        "mass_scale": s["mass_scale"], "friction_scale": s["friction_scale"],
-        "error_scale": s["error_scale"], "time_scale": s["time_scale"],
+        "circle": circle.to_dict(), "payload_mass": s.payload_mass,
+        "payload_time": s.payload_time, "Fv": d["Fv"], "Fc": d["Fc"],
+        "disturbance_amplitude": d["disturbance_amplitude"],
+        "mass_scale": s.mass_scale, "friction_scale": d["friction_scale"],
+        "error_scale": s.error_scale, "time_scale": s.time_scale,
         "torque_limit": None if limit is None else np.asarray(limit).tolist(),
         "windows": {k: list(w) for k, w in _windows(s).items()},
     }
     tde = None if name == "computed-torque" else {"M_bar": M_bar.tolist(),
                                                   "source": _PAYLOAD_SCENARIO}
-    result = simulate(plant, ctrl, reference, duration=s["duration"], dt=s["dt"],
-                      substeps=s["substeps"], q0=home, disturbance=dist, seed=s["seed"],
-                      velocity=s["velocity"], info=RunInfo(scenario=scenario, tde=tde),
+    result = simulate(plant, ctrl, reference, duration=s.duration, dt=s.dt,
+                      substeps=s.substeps, q0=home, disturbance=dist, seed=s.seed,
+                      velocity=s.velocity, info=RunInfo(scenario=scenario, tde=tde),
                       progress=progress)
     if name in JOINT_VARIANTS:
         result = with_end_effector(result, kin, circle)
@@ -294,8 +318,8 @@ def run_panda_circle(controller: str = "antsm", *, progress=None, **overrides) -
 
 
 def _windows(s) -> dict:
-    t_end, t_p = s["duration"], s["payload_time"]
-    if s["payload_mass"] <= 0.0 or t_p >= t_end:
+    t_end, t_p = s.duration, s.payload_time
+    if s.payload_mass <= 0.0 or t_p >= t_end:
         return {"after start-up": (min(_STARTUP, 0.5 * t_end), t_end)}
     return {"before payload": (min(_STARTUP, 0.5 * t_p), t_p), "after payload": (t_p, t_end)}
 

@@ -52,7 +52,7 @@ def _configure(p: argparse.ArgumentParser) -> None:
 def _run(args) -> int:
     spec = sweep.load_spec(args.spec)
     if (args.metric is not None
-            and args.metric not in runner.COMBINED_METRICS + runner.metric_columns()):
+            and args.metric not in runner.COMBINED_METRICS + runner.metric_columns(spec.joints)):
         raise ParameterError(f"--metric must be one of {', '.join(runner.COMBINED_METRICS)} or "
                              f"a metric column such as rmse_j1, got {args.metric!r}")
     out = Path(args.out) if args.out else default_out("sweep", spec.name)

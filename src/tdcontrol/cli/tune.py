@@ -7,7 +7,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from ..cases import paper
+from ..cases import catalogue, paper
+from ..errors import ParameterError
 from ..studies import tuning
 from ..studies.optuna_storage import redact
 from ._common import (
@@ -34,8 +35,11 @@ def _configure(p: argparse.ArgumentParser) -> None:
                     "continues it.")
     p.add_argument("--procedure", choices=("remark1", "optuna"), required=True,
                    help="remark1: the paper's procedure; optuna: optimizer tuning")
-    p.add_argument("--case", type=int, default=1, choices=paper.CASES, help="the paper's case")
-    add_out_option(p, "output directory (default: tdcontrol-tune-<procedure>-case<case>)",
+    p.add_argument("--case", type=_case, default=1, metavar="CASE",
+                   help="the paper's case (1, 2, 3), or for --procedure optuna any case of the "
+                        f"catalogue by name ({', '.join(catalogue.available())})")
+    add_out_option(p, "output directory (default: tdcontrol-tune-<procedure>-case<case>, "
+                      "-<name> for a case name)",
                    default=None)
     p.add_argument("--objective", default="rmse", choices=tuning.OBJECTIVES,
                    help="per-run performance, merged over the joints")
@@ -78,6 +82,22 @@ def _configure(p: argparse.ArgumentParser) -> None:
 
 
 
+def _case(text: str) -> int | str:
+    """``--case``: the paper's number or a catalogue name."""
+    if text.isdigit():
+        if int(text) not in paper.CASES:
+            raise argparse.ArgumentTypeError(f"the paper's cases are 1, 2, 3, got {text}")
+        return int(text)
+    if text not in catalogue.available():
+        raise argparse.ArgumentTypeError(
+            f"unknown case {text!r}; cases: 1, 2, 3, {', '.join(catalogue.available())}")
+    return text
+
+
+def _label(case: int | str) -> str:
+    return case if isinstance(case, str) else f"case{case}"
+
+
 def _run(args) -> int:
     bar = progress(args, unit="runs" if args.procedure == "remark1" else "trials")
     # With --json the lines per step go to standard error: standard output holds the document.
@@ -90,9 +110,15 @@ def _run(args) -> int:
 
 
 def _tune(args, log, bar) -> int:
-    out = Path(args.out) if args.out else default_out("tune", f"{args.procedure}-case{args.case}")
+    out = Path(args.out) if args.out else default_out("tune",
+                                                      f"{args.procedure}-{_label(args.case)}")
     with tuning.quiet_optuna():
         if args.procedure == "remark1":
+            if isinstance(args.case, str):
+                raise ParameterError(f"--procedure remark1 runs on the paper's cases 1, 2, 3 "
+                                     f"(its grids are the paper arm's), got --case "
+                                     f"{args.case}; --procedure optuna takes any case",
+                                     owner="tune", name="case", value=args.case)
             res = tuning.remark1(args.case, objective=args.objective, degrade=args.degrade,
                                  chatter=args.chatter, duration=args.duration, out=out,
                                  scheduler=args.scheduler, n_workers=args.dask_local, log=log,
@@ -120,7 +146,7 @@ def _tune(args, log, bar) -> int:
               f"{res.best[0]:.5g} (trial {res.best_number}, torque TV "
               f"{res.best_tv:.4g} N m)"
               + ("" if res.best_feasible else "; no trial met --max-tv yet"))
-        say(args, f"best parameters: {res.files['optuna.toml']}")
+        say(args, f"best parameters: {res.files.get('optuna.toml') or res.files['best.json']}")
     else:
         say(args, f"optuna study {res.study_name!r}: no completed trial yet")
     emit(args, {"command": "tune", "procedure": "optuna", "out": out,
@@ -137,4 +163,4 @@ COMMAND = Command(
     "tune", "tune a controller: the paper's Remark 1 procedure or Optuna",
     "Tune the controller's gains on a paper case, by the six steps of the paper's Remark 1 "
     "(--procedure remark1) or with Optuna on a robust Monte Carlo objective "
-    "(--procedure optuna).", _configure, _run)
+    "(--procedure optuna, on any case of the catalogue).", _configure, _run)

@@ -74,6 +74,16 @@ def _check_case(owner: str, case) -> int:
     return v.check_int(owner, "case", case, lo=min(paper.CASES), hi=max(paper.CASES))
 
 
+def _check_any_case(owner: str, case) -> int | str:
+    """The paper's case number (1, 2, 3) or a case name of the catalogue
+    (:func:`tdcontrol.cases.available`)."""
+    from ..cases import catalogue
+
+    if isinstance(case, str):
+        return v.check_choice(owner, "case", case, catalogue.available())
+    return _check_case(owner, case)
+
+
 def _write_csv(path: Path, rows: list[dict]) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     keys: list[str] = []

@@ -1,16 +1,24 @@
 """The runner: every study of tdcontrol executes its runs through :func:`run_chunk`.
 
 A *run spec* is a mapping ``{"case", "controller", "overrides", "seed"}`` (plus the optional
-indices ``run``, ``point``, ``mc``): the arguments of :func:`tdcontrol.paper.run`. A chunk of
-specs runs here or, as one task, on a Dask worker (:mod:`tdcontrol.studies.distributed`); the
-runs that share their structure run as one batch (:func:`tdcontrol.simulate_batch`), and each
-row equals, bit for bit, the metrics of ``paper.run(...).metrics()``.
+indices ``run``, ``point``, ``mc``): the arguments of :func:`tdcontrol.paper.run`, or, with
+``case`` a name of the case catalogue (:func:`tdcontrol.cases.available`: ``"case2-noiseB"``,
+``"panda-payload"``...), those of :func:`tdcontrol.cases.load`. A chunk of specs runs here or,
+as one task, on a Dask worker (:mod:`tdcontrol.studies.distributed`); the runs of the paper's
+arm that share their structure run as one batch (:func:`tdcontrol.simulate_batch`), and each
+row equals, bit for bit, the metrics of ``paper.run(...).metrics()``; the runs of the other
+cases (the robot scenarios, the Cartesian case) run one by one, each row the metrics of
+``cases.load(...).run().metrics()``.
 
 >>> from tdcontrol.studies import run_chunk
 >>> (row,) = run_chunk([{"case": 1, "controller": "antsm", "seed": 0,
 ...                      "overrides": {"duration": 0.1}}])
 >>> row["status"], sorted(row)[:3]
 ('ok', ['K_hat_max_j1', 'K_hat_max_j2', 'K_hat_mean_j1'])
+>>> (row,) = run_chunk([{"case": "case2-noiseB", "controller": "tdc", "seed": 1,
+...                      "overrides": {"duration": 0.1}}])    # a catalogue name
+>>> row["case"], row["status"]
+('case2-noiseB', 'ok')
 
 A row's metric columns are ``<metric>_j<joint>`` for every metric of the table
 :data:`tdcontrol.metrics.METRICS`; :func:`combined_metric` merges a metric's joints by the
@@ -30,8 +38,9 @@ import numpy as np
 
 from .. import _validate as v
 from .. import metrics as _metrics
-from ..cases import paper
-from ..errors import ParameterError, ParameterTypeError, ShapeError
+from ..cases import catalogue, paper
+from ..cases.settings import PaperSettings
+from ..errors import ParameterError, ParameterTypeError, ShapeError, SimulationDiverged
 from ..simulation import VELOCITY_SOURCES
 
 __all__ = ["run_chunk", "run_specs", "metric_columns", "combined_metric", "COMBINED_METRICS"]
@@ -92,11 +101,48 @@ def _as_float(x):
     return float(arr) if arr.ndim == 0 else arr
 
 
+def _case_label(case) -> int | str:
+    """A spec's case as its row holds it: the paper's number, or the catalogue name."""
+    return case if isinstance(case, str) else int(case)
+
+
 def _row_head(spec: Mapping) -> dict:
     return {"run": int(spec.get("run", 0)), "point": int(spec.get("point", 0)),
-            "mc": int(spec.get("mc", 0)), "case": int(spec["case"]),
+            "mc": int(spec.get("mc", 0)), "case": _case_label(spec["case"]),
             "controller": str(spec["controller"]), **dict(spec["overrides"]),
             "seed": int(spec["seed"])}
+
+
+def _joints(case) -> int:
+    """The joints of a spec's case (of its metric columns): the catalogue's count for a known
+    name, else the paper's arm."""
+    if isinstance(case, str) and case in catalogue.available():
+        return catalogue.joints(case)
+    return _n_joints()
+
+
+@dataclass(frozen=True, eq=False)
+class _Single:
+    """One run of a catalogue case that does not batch (a robot scenario, the Cartesian
+    case): the loaded case, simulated by its own run."""
+
+    case: catalogue.Case
+    seed: int
+
+    def simulate(self) -> tuple[str, str, dict]:
+        try:
+            result = self.case.run()
+        except SimulationDiverged as exc:  # a run with throw=True; the cases do not ask
+            result = exc.result
+        n = self.case.joints
+        if result is None or result.status != "ok":
+            message = "" if result is None else result.message
+            return ("diverged", message, dict.fromkeys(metric_columns(n), math.nan))
+        summary = result.metrics()
+        flat = {f"{key}_j{j + 1}": (math.nan if summary[key] is None or summary[key][j] is None
+                                    else float(summary[key][j]))
+                for key in _summary_keys() for j in range(result.n)}
+        return "ok", "", flat
 
 
 @dataclass(frozen=True, eq=False)
@@ -110,25 +156,32 @@ class _Job:
     disturbance: object
     noise: object
     seed: int
-    settings: dict
+    settings: PaperSettings
     trajectory: object
     delays: dict
 
 
-def _build(spec: Mapping) -> _Job:
+def _build(spec: Mapping) -> _Job | _Single:
     """The run :func:`tdcontrol.paper.run` would simulate for ``spec``
-    (:func:`tdcontrol.paper.build_run`, the same settings and checks); raises the same kinds of
-    errors."""
-    case = paper.build_run(spec["case"], spec["controller"], **dict(spec["overrides"]),
-                           seed=int(spec["seed"]))
+    (:func:`tdcontrol.paper.build_run`, the same settings and checks), or for a catalogue name
+    the run of :func:`tdcontrol.cases.load` (a paper case's as the paper's, batched); raises the
+    same kinds of errors."""
+    number, overrides = spec["case"], dict(spec["overrides"])
+    if isinstance(number, str):
+        loaded = catalogue.load(number, spec["controller"], **overrides, seed=int(spec["seed"]))
+        if loaded.paper_case is None:
+            return _Single(case=loaded, seed=int(spec["seed"]))
+        number, overrides = loaded.paper_case, dict(loaded.overrides)
+        overrides.pop("seed")
+    case = paper.build_run(number, spec["controller"], **overrides, seed=int(spec["seed"]))
     s, ctrl = case.settings, case.controller
-    v.check_choice("paper.run", "velocity", s["velocity"], VELOCITY_SOURCES)
-    noise_key = None if case.noise is None else (float(s["noise_sigma"]), case.noise.variant)
-    key = (case.case, case.controller_name, float(s["duration"]), float(s["dt"]),
-           int(s["substeps"]), s["velocity"], noise_key, type(ctrl).__name__,
+    v.check_choice("paper.run", "velocity", s.velocity, VELOCITY_SOURCES)
+    noise_key = None if case.noise is None else (float(s.noise_sigma), case.noise.variant)
+    key = (case.case, case.controller_name, float(s.duration), float(s.dt),
+           int(s.substeps), s.velocity, noise_key, type(ctrl).__name__,
            ctrl.icfg.tobytes(), ctrl.state.shape, tuple(sorted(case.delays.items())))
     return _Job(key=key, plant=case.plant, controller=ctrl, disturbance=case.disturbance,
-                noise=case.noise, seed=s["seed"], settings=s, trajectory=case.trajectory,
+                noise=case.noise, seed=s.seed, settings=s, trajectory=case.trajectory,
                 delays=case.delays)
 
 
@@ -154,10 +207,10 @@ def _simulate_group(jobs: list[_Job]) -> list[tuple[str, str, dict]]:
     s = jobs[0].settings
     threads = _batch_threads()
     batch = simulate_batch([j.plant for j in jobs], [j.controller for j in jobs],
-                           jobs[0].trajectory, duration=s["duration"],
-                           dt=s["dt"], substeps=s["substeps"],
+                           jobs[0].trajectory, duration=s.duration,
+                           dt=s.dt, substeps=s.substeps,
                            disturbance=[j.disturbance for j in jobs], noise=jobs[0].noise,
-                           seed=[j.seed for j in jobs], velocity=s["velocity"],
+                           seed=[j.seed for j in jobs], velocity=s.velocity,
                            threads=threads, **jobs[0].delays)
     keys = _summary_keys()
     out = []
@@ -184,8 +237,10 @@ def run_chunk(specs: Sequence[Mapping]) -> list[dict]:
     bit, the metrics of ``paper.run(case, controller, seed=seed, **overrides).metrics()``.
 
     Args:
-        specs: run specifications, each a mapping with ``case``, ``controller``, ``overrides``
-            (keyword arguments of :func:`tdcontrol.paper.run`) and ``seed``; optional ``run``,
+        specs: run specifications, each a mapping with ``case`` (the paper's 1, 2 or 3, or a
+            name of :func:`tdcontrol.cases.available`), ``controller``, ``overrides``
+            (keyword arguments of :func:`tdcontrol.paper.run`, or of
+            :func:`tdcontrol.cases.load` for a name) and ``seed``; optional ``run``,
             ``point``, ``mc`` indices copied into the row.
 
     Returns:
@@ -201,8 +256,12 @@ def run_chunk(specs: Sequence[Mapping]) -> list[dict]:
         try:
             job = _build(spec)
         except (ParameterError, ParameterTypeError, ShapeError) as exc:
-            rows[i] = {**head, **dict.fromkeys(metric_columns(), math.nan),
+            rows[i] = {**head, **dict.fromkeys(metric_columns(_joints(spec["case"])), math.nan),
                        "status": "invalid", "message": str(exc)}
+            continue
+        if isinstance(job, _Single):
+            status, message, flat = job.simulate()
+            rows[i] = {**head, **flat, "status": status, "message": message}
             continue
         groups.setdefault(job.key, []).append((i, head, job))
     for members in groups.values():

@@ -1,8 +1,12 @@
 """Parameter sweeps at scale: a TOML spec, one Parquet file per chunk of runs, resumption.
 
-A sweep runs one controller of the paper on one case over a set of parameter *points* (a grid,
-a random sample, or the product of both) times Monte Carlo *draws* of the scenario
-(disturbance amplitude and phase, payload ``m2``, noise seed). Run ``r`` is draw
+A sweep runs one controller on one case over a set of parameter *points* (a grid, a random
+sample, or the product of both) times Monte Carlo *draws* of the scenario (disturbance
+amplitude and phase, payload ``m2``, noise seed). The case is one of the paper's (1, 2, 3) or
+any case of the catalogue by name (:func:`tdcontrol.cases.available`: ``"case2-noiseB"``, the
+robot scenarios ``"panda-payload"``, ``"ur5-tracking"``...; their parameters are the overrides
+of :func:`tdcontrol.cases.load`, and the ``"payload"`` draw, of the paper arm's ``m2``, applies
+only to the cases with that arm). Run ``r`` is draw
 ``r % mc_runs`` of point ``r // mc_runs``; every point sees the same draws (common random
 numbers), so points are compared on the same scenarios.
 
@@ -33,9 +37,9 @@ not the code: resuming under another tdcontrol version warns that the rows come 
 
 Spec format (TOML; see ``examples/sweep.toml``)::
 
-    [sweep]                      # name (default: the file's stem), case (1), controller
-    name = "eta-K_max"           # ("antsm"), chunk_size (default 100)
-    case = 1
+    [sweep]                      # name (default: the file's stem), case (1, 2, 3 or a
+    name = "eta-K_max"           # catalogue name such as "panda-payload"), controller
+    case = 1                     # ("antsm"), chunk_size (default 100)
     controller = "antsm"
     [fixed]                      # overrides of paper.run shared by every run
     duration = 2.0
@@ -56,7 +60,8 @@ Spec format (TOML; see ``examples/sweep.toml``)::
     metric = "rmse"              # a combined metric (below) or a column such as "rmse_j1"
 
 Without a ``[monte_carlo]`` table every point runs once, on the nominal scenario, with seed 0;
-with one, ``draws`` defaults to all three kinds.
+with one, ``draws`` defaults to all three kinds (those that apply to the case: a robot
+scenario has no ``m2``).
 
 Execution: every run goes through the one runner, :func:`run_chunk`, which runs the runs of a
 chunk that share their structure as one batch (:func:`tdcontrol.simulation.simulate_batch`) and
@@ -87,7 +92,7 @@ from .. import _validate as v
 from .._progress import ProgressBar
 from .._toml import read_toml
 from .._version import __version__
-from ..cases import paper
+from ..cases import catalogue, paper
 from ..errors import (
     MissingDependency,
     ParameterError,
@@ -258,20 +263,49 @@ def _check_one_kind(name: str, values: list, where: str) -> None:
                               f"{v.fmt(values[0])} ({first}) and {v.fmt(x)} ({_kind(x)})", name)
 
 
-def _check_names(table: Mapping, where: str) -> None:
+def _param_names(case: int | str) -> tuple[str, ...]:
+    """The parameters a sweep of ``case`` may set: the overrides of paper.run, or of
+    cases.load for a catalogue name, but ``seed`` (drawn or fixed by the sweep)."""
+    if isinstance(case, str):
+        return tuple(name for name in catalogue.override_names(case) if name != "seed")
+    return _PARAM_NAMES
+
+
+def _check_names(table: Mapping, where: str, names: Sequence[str] = _PARAM_NAMES) -> None:
     for name in table:
         if name in _RESERVED:
             raise _spec_error(f"SweepSpec.{where}: {name!r} is not a parameter (it is a column "
                               "the sweep fills in)", name)
-    v.check_no_unknown(f"SweepSpec.{where}", table, _PARAM_NAMES, what="parameter")
+    v.check_no_unknown(f"SweepSpec.{where}", table, names, what="parameter")
 
 
-def _param_table(table, where: str) -> dict:
-    """A table whose keys are parameters of paper.run."""
+def _param_table(table, where: str, names: Sequence[str] = _PARAM_NAMES) -> dict:
+    """A table whose keys are parameters of the case's run."""
     if not isinstance(table, Mapping):
         raise _spec_error(f"SweepSpec.{where} must be a table, got {v.fmt(table)}", where)
-    _check_names(table, where)
+    _check_names(table, where, names)
     return dict(table)
+
+
+def _check_sweep_case(case) -> int | str:
+    """The paper's case number, or a name of the catalogue (a paper entry's name stays a
+    name: its rows say which)."""
+    if isinstance(case, str):
+        return v.check_choice("SweepSpec.sweep", "case", case, catalogue.available())
+    if isinstance(case, bool) or not isinstance(case, int) or case not in paper.CASES:
+        raise _spec_error(f"SweepSpec.sweep.case must be one of 1, 2, 3, got {v.fmt(case)} "
+                          f"(or a case name of the catalogue: "
+                          f"{', '.join(catalogue.available())})", "case")
+    return case
+
+
+def _case_draws(case: int | str) -> tuple[str, ...]:
+    """The draws that apply to ``case``: ``"payload"`` needs the paper arm's ``m2``."""
+    return tuple(d for d in DRAWS if d != "payload" or "m2" in _param_names(case))
+
+
+def _case_joints(case: int | str) -> int:
+    return catalogue.joints(case) if isinstance(case, str) else paper.arm().n
 
 
 def _check_keys(table, where: str, allowed: Sequence[str]) -> dict:
@@ -331,9 +365,12 @@ class SweepSpec:
     :meth:`from_dict`; the fields are the normalised sections of the TOML file.
 
     Attributes:
-        name: label of the sweep (plots, messages). case: the paper's case, 1-3.
-        controller: ``"antsm"``, ``"cntsm"``, ``"ntsm"``, ``"tdc"`` or ``"computed-torque"``.
-        fixed: overrides of :func:`tdcontrol.paper.run` shared by every run.
+        name: label of the sweep (plots, messages). case: the paper's case, 1-3, or a case
+            name of the catalogue (:func:`tdcontrol.cases.available`).
+        controller: ``"antsm"``, ``"cntsm"``, ``"ntsm"``, ``"tdc"`` or ``"computed-torque"``
+            (or another controller of the case, :func:`tdcontrol.cases.catalogue.controllers`).
+        fixed: overrides of :func:`tdcontrol.paper.run` (of :func:`tdcontrol.cases.load` for
+            a name) shared by every run.
         grid: parameter -> list of values; their Cartesian product, in the order given.
         random: ``{"samples", "seed", "params": {name: distribution}}`` or None.
         monte_carlo: ``{"runs", "seed", "draws", "amplitude", "payload_spread"}``.
@@ -342,7 +379,7 @@ class SweepSpec:
     """
 
     name: str
-    case: int = 1
+    case: int | str = 1
     controller: str = "antsm"
     fixed: dict = field(default_factory=dict)
     grid: dict = field(default_factory=dict)
@@ -371,19 +408,18 @@ class SweepSpec:
         if not isinstance(label, str) or not label:
             raise _spec_error(f"SweepSpec.sweep.name must be a non-empty string, got "
                               f"{v.fmt(label)}", "name")
-        case = head.get("case", 1)
-        if isinstance(case, bool) or not isinstance(case, int) or case not in paper.CASES:
-            raise _spec_error(f"SweepSpec.sweep.case must be one of 1, 2, 3, got {v.fmt(case)}",
-                              "case")
-        controller = v.check_choice("SweepSpec.sweep", "controller",
-                                    head.get("controller", "antsm"), paper.controller_names())
+        case = _check_sweep_case(head.get("case", 1))
+        controller = v.check_choice(
+            "SweepSpec.sweep", "controller", head.get("controller", "antsm"),
+            catalogue.controllers(case) if isinstance(case, str) else paper.controller_names())
+        names = _param_names(case)
         chunk_size = v.check_int("SweepSpec.sweep", "chunk_size",
                                  head.get("chunk_size", DEFAULT_CHUNK_SIZE), lo=1)
 
-        fixed = _param_table(data.get("fixed", {}), "fixed")
+        fixed = _param_table(data.get("fixed", {}), "fixed", names)
         fixed = {k: _normalise_value(k, val, "fixed") for k, val in fixed.items()}
 
-        grid_in = _param_table(data.get("grid", {}), "grid")
+        grid_in = _param_table(data.get("grid", {}), "grid", names)
         grid = {}
         for key, values in grid_in.items():
             if not isinstance(values, list) or not values:
@@ -397,7 +433,7 @@ class SweepSpec:
             r = _check_keys(data["random"], "random", _RANDOM_KEYS)
             samples = v.check_int("SweepSpec.random", "samples", r.get("samples", 0), lo=1)
             rseed = v.check_int("SweepSpec.random", "seed", r.get("seed", 0), lo=0)
-            params = _param_table(r.get("params", {}), "random.params")
+            params = _param_table(r.get("params", {}), "random.params", names)
             if not params:
                 raise _spec_error("SweepSpec.random.params must name at least one parameter",
                                   "random")
@@ -405,11 +441,18 @@ class SweepSpec:
                       "params": {k: _check_distribution(k, d) for k, d in params.items()}}
 
         mc_in = _check_keys(data.get("monte_carlo", {}), "monte_carlo", _MC_KEYS)
-        draws = mc_in.get("draws", list(DRAWS) if "monte_carlo" in data else [])
+        applicable = _case_draws(case)
+        draws = mc_in.get("draws", list(applicable) if "monte_carlo" in data else [])
         if isinstance(draws, str) or not isinstance(draws, list):
             raise _spec_error(f"SweepSpec.monte_carlo.draws must be a list of "
                               f"{', '.join(DRAWS)}, got {v.fmt(draws)}", "draws")
         draws = [v.check_choice("SweepSpec.monte_carlo", "draws", d, DRAWS) for d in draws]
+        for d in draws:
+            if d not in applicable:
+                raise ParameterError(
+                    f"SweepSpec.monte_carlo.draws must be among {', '.join(applicable)} for "
+                    f"case {case!r} (the payload draw varies the paper arm's m2), got {d!r}",
+                    owner="SweepSpec.monte_carlo", name="draws", value=d)
         amp = v.check_array("SweepSpec.monte_carlo", "amplitude",
                             mc_in.get("amplitude", list(_DEFAULT_AMPLITUDE)), (2,))
         mc = {"runs": v.check_int("SweepSpec.monte_carlo", "runs", mc_in.get("runs", 1), lo=1),
@@ -440,7 +483,7 @@ class SweepSpec:
                         f"monte_carlo.draws = {draw!r}; remove one of them", key)
         plot = _check_keys(data.get("plot", {}), "plot", _PLOT_KEYS)
         metric = plot.get("metric", "rmse")
-        if metric not in COMBINED_METRICS and metric not in metric_columns():
+        if metric not in COMBINED_METRICS and metric not in metric_columns(_case_joints(case)):
             raise _spec_error(f"SweepSpec.plot.metric must be one of "
                               f"{', '.join(COMBINED_METRICS)} or a metric column such as "
                               f"'rmse_j1', got {v.fmt(metric)}", "metric")
@@ -459,6 +502,11 @@ class SweepSpec:
         return {"format": SPEC_FORMAT, "case": self.case, "controller": self.controller,
                 "fixed": self.fixed, "grid": self.grid, "random": self.random,
                 "monte_carlo": self.monte_carlo}
+
+    @property
+    def joints(self) -> int:
+        """The joints of the case's arm (of the per-joint metric columns)."""
+        return _case_joints(self.case)
 
     @property
     def hash(self) -> str:
@@ -525,7 +573,10 @@ class SweepSpec:
         dt = first["overrides"].get("dt", 1e-3)
         probe = {**first["overrides"], "duration": 2 * dt if isinstance(dt, float) else 2e-3}
         try:
-            paper.run(self.case, self.controller, seed=first["seed"], **probe)
+            if isinstance(self.case, str):
+                catalogue.load(self.case, self.controller, seed=first["seed"], **probe).run()
+            else:
+                paper.run(self.case, self.controller, seed=first["seed"], **probe)
         except (ParameterError, ParameterTypeError, ShapeError) as exc:
             raise _spec_error(f"SweepSpec: the first run is rejected: {exc}") from None
 
@@ -582,7 +633,9 @@ def _arrow_type(pa, value):
 
 def _rows_table(pa, rows: list[dict], metadata: dict | None = None):
     first = rows[0]
-    metric = set(metric_columns())
+    # The per-joint metric columns, of any number of joints (a robot scenario's 7).
+    metric = {k for k in first if any(k.startswith(m + "_j") and k[len(m) + 2:].isdigit()
+                                      for m in COMBINED_METRICS)}
     fields = [pa.field(k, pa.float64() if k in metric else _arrow_type(pa, val))
               for k, val in first.items()]
     schema = pa.schema(fields, metadata=metadata)

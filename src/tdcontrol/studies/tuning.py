@@ -46,8 +46,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import _atomic
 from .. import _validate as v
-from ..cases import paper
+from ..cases import catalogue, paper, scenarios, task_space
 from ..controllers import gains_for_dt, registry
 from ..controllers.gains import PAPER_DT
 from ..errors import MissingDependency, ParameterError, StorageError
@@ -55,7 +56,7 @@ from . import distributed, runner, sweep
 from . import optuna_storage as ostore
 from ._tuning_common import (
     OBJECTIVES,
-    _check_case,
+    _check_any_case,
     _target,
     _write_csv,
     chatter_value,
@@ -153,8 +154,27 @@ def robust_objective(rows: Sequence[Mapping], kappa: float = 1.0,
             "n_failed": 0}
 
 
-def _start_point(controller: str) -> dict:
-    """The paper's parameters in the coordinates of the search (``K_extra``)."""
+def _is_robot(case: int | str) -> bool:
+    return isinstance(case, str) and case in catalogue.available(tag="robot")
+
+
+def _tuned_names(controller: str, case: int | str = 1) -> tuple[str, ...]:
+    """What :func:`optimize` searches: :data:`TUNABLE`, but ``M_bar`` on a robot (its
+    scenario chooses a per-joint ``M_bar``, :func:`tdcontrol.cases.scenarios.scenario_M_bar`)."""
+    names = TUNABLE[controller]
+    return tuple(n for n in names if n != "M_bar") if _is_robot(case) else names
+
+
+def _start_point(controller: str, case: int | str = 1) -> dict:
+    """The case's own parameters in the coordinates of the search (``K_extra``): the paper's,
+    or on a robot scenario its rescaled gains (:func:`tdcontrol.cases.scenarios.
+    scenario_gains`; ``panda-circle`` those of its base scenario)."""
+    if _is_robot(case):
+        base_name = case if case in scenarios.SCENARIO_SPECS else task_space.BASE_SCENARIO
+        base = scenarios.scenario_gains(base_name, controller)
+        if "K_max" in base:
+            base["K_extra"] = base["K_max"] - base["K_min"]
+        return {name: float(base[name]) for name in _tuned_names(controller, case)}
     if controller == "tdc":
         # TDC's defaults at the paper's 1 ms (its constructor's gains follow dt).
         base = {**gains_for_dt("tdc", PAPER_DT), "M_bar": paper.PAPER_GAINS["M_bar"]}
@@ -247,7 +267,11 @@ def optimize(case: int = 1, *, controller: str = "antsm", trials: int = 50, mc_r
     """Tune a controller with Optuna for the robust objective (module docstring).
 
     Args:
-        case: the paper's case. controller: ``"antsm"``, ``"cntsm"``, ``"ntsm"`` or ``"tdc"``.
+        case: the paper's case (1, 2, 3), or a case name of the catalogue
+            (:func:`tdcontrol.cases.available`), robot scenarios included: there the first
+            trial is the scenario's own gains and ``M_bar`` is the scenario's (not searched),
+            and the draws are those that apply (no ``m2`` payload draw on a robot).
+        controller: ``"antsm"``, ``"cntsm"``, ``"ntsm"`` or ``"tdc"``.
         trials: trials to run now (a rerun adds to the study).
         mc_runs: Monte Carlo draws per trial (one batch of runs). mc_seed: their base seed,
             the same for every trial.
@@ -256,11 +280,13 @@ def optimize(case: int = 1, *, controller: str = "antsm", trials: int = 50, mc_r
         multi_objective: add the mean torque total variation as a second objective.
         storage: an Optuna storage URL (``sqlite:///file.db``, ``postgresql://...``); default
             a SQLite file ``optuna.db`` in ``out``.
-        study_name: default ``"case<case>-<controller>"`` (plus ``"-mo"`` when
-            multi-objective). A study records its settings; continuing it with other
-            settings raises.
+        study_name: default ``"case<case>-<controller>"`` (``"<name>-<controller>"`` for a
+            catalogue name; plus ``"-mo"`` when multi-objective). A study records its
+            settings; continuing it with other settings raises.
         out: directory for the default storage, ``trials.csv``, the plot and the best
-            parameters as a run file (``optuna.toml``); default ``tune-optuna-case<case>``.
+            parameters as a run file (``optuna.toml``; for a catalogue name, which a run file
+            cannot name, ``best.json``); default ``tune-optuna-case<case>``
+            (``tune-optuna-<name>``).
         duration: shorten every run [s]. seed: seed of the sampler (TPE).
         space: replacements for ranges of :data:`SEARCH_SPACE` (name -> (low, high, log)).
         max_tv: a ceiling [N m] on the mean torque total variation: trials above it are
@@ -281,8 +307,11 @@ def optimize(case: int = 1, *, controller: str = "antsm", trials: int = 50, mc_r
     t0 = time.perf_counter()
     own = "optimize"
     optuna = _import_optuna()
-    case = _check_case(own, case)
+    case = _check_any_case(own, case)
     controller = v.check_choice(own, "controller", controller, tuple(TUNABLE))
+    if isinstance(case, str):
+        v.check_choice(f"{own}(case={case!r})", "controller", controller,
+                       [c for c in catalogue.controllers(case) if c in TUNABLE])
     trials = v.check_int(own, "trials", trials, lo=0)
     mc_runs = v.check_int(own, "mc_runs", mc_runs, lo=1)
     mc_seed = v.check_int(own, "mc_seed", mc_seed, lo=0)
@@ -295,20 +324,23 @@ def optimize(case: int = 1, *, controller: str = "antsm", trials: int = 50, mc_r
     if max_tv is not None:
         max_tv = v.check_number(own, "max_tv", max_tv, lo=0.0, lo_open=True)
     rng_space = _check_space(own, space)
-    names = TUNABLE[controller]
-    start = _start_point(controller)
+    names = _tuned_names(controller, case)
+    start = _start_point(controller, case)
     _check_start_in_space(own, names, start, rng_space)
-    out = Path(out) if out is not None else Path(f"tune-optuna-case{case}")
+    label = case if isinstance(case, str) else f"case{case}"
+    out = Path(out) if out is not None else Path(f"tune-optuna-{label}")
     out.mkdir(parents=True, exist_ok=True)
     storage = _storage_url(own, storage, out)
-    study_name = study_name or f"case{case}-{controller}" + ("-mo" if multi else "")
+    study_name = study_name or f"{label}-{controller}" + ("-mo" if multi else "")
     settings = _study_settings(case, controller, mc_runs, mc_seed, kappa, objective, multi,
                                duration, rng_space, max_tv)
     log = log or (lambda line: None)
     study = _open_study(optuna, storage, study_name, multi=multi, seed=seed, max_tv=max_tv,
                         settings=settings, start=start, log=log)
     runs = _TrialRuns(optuna=optuna, study=study, storage=storage, names=names,
-                      space=rng_space, scenarios=sweep.draw_scenarios(mc_runs, mc_seed),
+                      space=rng_space,
+                      scenarios=sweep.draw_scenarios(mc_runs, mc_seed,
+                                                     draws=sweep._case_draws(case)),
                       fixed={} if duration is None else {"duration": duration}, case=case,
                       controller=controller, kappa=kappa, objective=objective, multi=multi,
                       max_tv=max_tv, log=log, progress=progress)
@@ -429,7 +461,7 @@ class _TrialRuns:
     space: dict
     scenarios: list
     fixed: dict
-    case: int
+    case: int | str
     controller: str
     kappa: float
     objective: str
@@ -593,8 +625,15 @@ def _write_optuna(optuna, study, result, out, case, controller, multi, settings)
                    f"robust objective J = mean + {settings['kappa']:g} std of "
                    f"{settings['objective']} over {settings['mc_runs']} Monte Carlo draws: "
                    f"{result.best[0]:.6g} (paper's parameters {result.start[0]:.6g})"]
-        files["optuna.toml"] = write_run_config(out / "optuna.toml", controller,
-                                                result.best_params, case=case, comment=comment)
+        if isinstance(case, str):  # a run file names the paper's cases only
+            files["best.json"] = out / "best.json"
+            _atomic.write_text(files["best.json"], json.dumps(
+                {"case": case, "controller": controller, "params": result.best_params,
+                 "comment": comment}, indent=2))
+        else:
+            files["optuna.toml"] = write_run_config(out / "optuna.toml", controller,
+                                                    result.best_params, case=case,
+                                                    comment=comment)
         files["plot"] = (_plot_pareto(done, front, result, out / "pareto.png") if multi
                          else _plot_history(done, result, out / "history.png",
                                             settings["max_tv"]))
