@@ -1,11 +1,14 @@
 """The stability condition of time delay estimation (TDE) and a rule to choose ``M_bar``.
 
-TDC replaces the unknown dynamics by their value one delay ago, which is stable when the
-constant inertia estimate ``M_bar`` satisfies
+TDC replaces the unknown dynamics by their value one delay ago. The TDC literature's condition
+on the constant inertia estimate ``M_bar``,
 
 .. math:: \\lVert I - M(q)^{-1} \\bar M \\rVert_2 < 1
 
-for every configuration ``q`` the arm visits. :func:`tde_condition` evaluates the left-hand side
+for every configuration ``q`` the arm visits, is sufficient for the estimate without latency
+only; the sampled loop as it runs, with its velocity estimator and a latency, is analysed
+exactly below ("The sampled loop, exactly"), and that is what :func:`delay_margin` and
+:func:`suggest_M_bar` use. :func:`tde_condition` evaluates the left-hand side
 on configurations sampled inside the joint limits; :func:`suggest_M_bar` picks a diagonal
 ``M_bar`` that meets the condition with a margin on those samples. Both work with any plant that
 has ``mass_matrix(q)`` (the analytic :class:`~tdcontrol.plants.two_link.TwoLinkArm` as well as
@@ -13,7 +16,7 @@ has ``mass_matrix(q)`` (the analytic :class:`~tdcontrol.plants.two_link.TwoLinkA
 
 Two measures are offered:
 
-* ``"norm"`` (default): the induced 2-norm above, the sufficient condition of the paper;
+* ``"norm"`` (default): the induced 2-norm above, the literature's sufficient condition;
 * ``"spectral"``: the spectral radius ``rho(I - M^-1 M_bar) = max_i |1 - mu_i|`` with ``mu_i``
   the eigenvalues of ``M^-1 M_bar`` (real and positive, as ``M^-1/2 M_bar M^-1/2`` is SPD). It
   never exceeds the norm and is below 1 exactly when ``0 < M_bar < 2 M(q)`` (Loewner order).
@@ -22,7 +25,8 @@ Expect values close to 1 on real arms: a constant diagonal ``M_bar`` can neither
 coupling of ``M(q)`` nor the spread of its eigenvalues over the workspace, so the best diagonal
 measures about 0.94 (norm) and 0.87 (spectral) for the 2-DOF arm of the paper, and 0.97-0.99 for
 the UR5, the Panda and the iiwa over their joint ranges (0.93 for the Panda at a single
-configuration). Below 1 is stable; the distance to 1 bounds how fast the TDE error contracts.
+configuration). Below 1 is stable without latency; the distance to 1 bounds how fast the TDE
+error contracts there.
 
 A sampled maximum is a lower bound of the true supremum over the workspace: use enough samples
 and a margin.
