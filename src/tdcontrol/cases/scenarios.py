@@ -417,6 +417,11 @@ _CHECKS = {
 }
 
 
+def _check_settings(owner: str, scenario: str, values: Mapping) -> dict:
+    """:class:`ScenarioSettings`'s validation of ``values`` for ``scenario``."""
+    return _settings(owner, info(scenario), values, None)
+
+
 def _settings(owner: str, spec: ScenarioSpec, overrides: Mapping, torque_limit) -> dict:
     """The values of :class:`~tdcontrol.cases.settings.ScenarioSettings` after ``overrides``
     (validated, JSON-able, in the field order; the loop delays as given, when given)."""
@@ -747,3 +752,6 @@ def scenario_study(name: str, controllers: Sequence[str] = CONTROLLERS, *,
         if progress is not None:
             progress("simulate", i + 1, len(controllers), c)
     return out
+
+
+ScenarioSettings._check = staticmethod(_check_settings)

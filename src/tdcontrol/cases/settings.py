@@ -225,9 +225,11 @@ class ScenarioSettings(_Settings):
         scenario_settings` makes them)."""
         return cls(scenario=scenario, **{k: _tuple(val) for k, val in values.items()})
 
+    #: ``check(owner, scenario, values) -> dict``: the scenario family's validation, set by
+    #: :mod:`tdcontrol.cases.scenarios` when it is imported (it defines the scenarios; this
+    #: module sits below it).
+    _check: ClassVar[Any] = None
+
     @classmethod
     def _make(cls, owner: str, values: Mapping, *, scenario: str) -> ScenarioSettings:
-        from . import scenarios
-
-        spec = scenarios.info(scenario)
-        return cls.from_values(scenario, scenarios._settings(owner, spec, values, None))
+        return cls.from_values(scenario, cls._check(owner, scenario, values))
