@@ -15,16 +15,23 @@ from hypothesis.extra import numpy as hnp
 
 from tdcontrol.errors import ParameterError, ParameterTypeError, ShapeError
 from tdcontrol.metrics import (
+    METRICS,
     K_hat_max,
     K_hat_mean,
+    combine_joints,
     iae,
     ise,
     itae,
+    lyapunov_gain,
+    lyapunov_ratio_max,
+    lyapunov_share,
     max_abs_error,
     rms_torque,
     rmse,
     summary,
+    tde_delta,
     tde_error_rms,
+    tde_inverse,
     torque_total_variation,
 )
 
@@ -253,7 +260,8 @@ def test_mismatched_joint_counts_are_rejected():
 # --- summary ---------------------------------------------------------------------------------
 
 KEYS = {"rmse", "rmse_after_1s", "max_abs_error", "windows", "iae", "ise", "itae",
-        "rms_torque", "tau_total_variation", "tde_error_rms", "K_hat_mean", "K_hat_max"}
+        "rms_torque", "tau_total_variation", "tde_error_rms", "K_hat_mean", "K_hat_max",
+        "lyapunov_share", "lyapunov_ratio_max"}
 
 
 def test_summary_record_by_hand():
@@ -273,6 +281,8 @@ def test_summary_record_by_hand():
     assert s["tde_error_rms"] == [pytest.approx(math.sqrt(5 / 4)), None]
     assert s["K_hat_mean"] == [2.5, None]
     assert s["K_hat_max"] == [4.0, None]
+    # No settings: the Lyapunov hypothesis has no gain to compare with.
+    assert s["lyapunov_share"] == [None, None] and s["lyapunov_ratio_max"] == [None, None]
 
 
 def test_summary_is_strict_json_of_python_floats():
@@ -376,3 +386,82 @@ def test_total_variation_bounds_the_net_change(r):
 def test_ise_is_bounded_by_max_error_squared_times_span(r):
     span = np.sum(np.diff(r.t)) + (np.diff(r.t)[-1] if r.t.size > 1 else 0.0)
     assert np.all(ise(r) <= max_abs_error(r) ** 2 * span * (1 + 1e-12))
+
+
+# --- The hypothesis of the paper's Lyapunov argument ----------------------------------------
+
+def lyapunov_result(name="antsm", M_bar=(0.5, 2.0), **gains) -> SimpleNamespace:
+    """Five samples; h - h_hat = [nan, 0.5, -1, 2, 0.25] on joint 1, [1, -4, 2, 0, 8] on 2."""
+    h = np.array([[1.0, 1.0], [0.5, -4.0], [-1.0, 2.0], [2.0, 0.0], [0.25, 8.0]])
+    h_hat = np.zeros((5, 2))
+    h_hat[0, 0] = NAN
+    ctrl = {"name": name, "M_bar": list(M_bar) if np.ndim(M_bar) == 1 else M_bar,
+            **({"K_min": [2.0, 2.0], "rho2": [1.0, 1.0]} if not gains else gains)}
+    return SimpleNamespace(t=np.arange(5) * 0.5, error=np.zeros((5, 2)), tau=np.zeros((5, 2)),
+                           h=h, h_hat=h_hat, K_hat=np.full((5, 2), NAN),
+                           settings={"controller": ctrl})
+
+
+def test_lyapunov_metrics_by_hand():
+    r = lyapunov_result()
+    # delta = (h - h_hat) / M_bar: joint 1 [nan, 1, -2, 4, 0.5], joint 2 [0.5, -2, 1, 0, 4].
+    np.testing.assert_array_equal(tde_delta(r)[1:], [[1.0, -2.0], [-2.0, 1.0], [4.0, 0.0],
+                                                     [0.5, 4.0]])
+    np.testing.assert_array_equal(lyapunov_gain(r), [2.0, 2.0])  # ANTSM: K_min
+    # |delta| <= 2 on 3 of the 4 finite samples of joint 1 (the NaN one is not counted).
+    np.testing.assert_array_equal(lyapunov_share(r), [3 / 4, 4 / 5])
+    np.testing.assert_array_equal(lyapunov_ratio_max(r), [2.0, 2.0])
+    np.testing.assert_array_equal(lyapunov_share(r, window=(0.4, 1.1)), [1.0, 1.0])
+    s = summary(r)
+    assert s["lyapunov_share"] == [0.75, 0.8] and s["lyapunov_ratio_max"] == [2.0, 2.0]
+    # NTSM and CNTSM: the switching gain rho2.
+    for name in ("ntsm", "cntsm"):
+        r = lyapunov_result(name)
+        np.testing.assert_array_equal(lyapunov_gain(r), [1.0, 1.0])
+        np.testing.assert_array_equal(lyapunov_share(r), [2 / 4, 3 / 5])
+        np.testing.assert_array_equal(lyapunov_ratio_max(r), [4.0, 4.0])
+
+
+def test_lyapunov_metrics_are_nan_without_a_switching_gain():
+    for r in (lyapunov_result("tdc", kp=[1.0, 1.0], kd=[1.0, 1.0]),
+              lyapunov_result("computed-torque"), lyapunov_result("my-law"), small_result()):
+        assert lyapunov_gain(r) is None
+        assert np.isnan(lyapunov_share(r)).all() and np.isnan(lyapunov_ratio_max(r)).all()
+        assert summary(r)["lyapunov_share"] == [None, None]
+    task = lyapunov_result()
+    task.x = task.x_d = np.zeros((5, 3))  # a task-space run: K_hat per task coordinate
+    assert lyapunov_gain(task) is None
+    # A zero gain: the ratio is infinite (None in the JSON-able summary).
+    r = lyapunov_result(K_min=[0.0, 2.0])
+    np.testing.assert_array_equal(lyapunov_ratio_max(r), [np.inf, 2.0])
+    assert summary(r)["lyapunov_ratio_max"] == [None, 2.0]
+    with pytest.raises(ParameterError, match="tde_delta.M_bar must be given"):
+        tde_delta(small_result())
+    np.testing.assert_array_equal(tde_delta(small_result(), M_bar=0.5)[1:, 0], [0, 2, 0, -4])
+
+
+def test_lyapunov_metrics_with_a_full_M_bar():
+    M = [[0.5, 0.1], [0.1, 0.25]]
+    r = lyapunov_result(M_bar=M)
+    dh = r.h - r.h_hat
+    delta = tde_delta(r)
+    np.testing.assert_allclose(delta[1:], np.linalg.solve(M, dh[1:].T).T, rtol=1e-14)
+    assert np.isnan(delta[0]).all()  # the NaN of joint 1 reaches joint 2 through M_bar^-1
+    ad = np.abs(delta[1:])
+    np.testing.assert_array_equal(lyapunov_share(r), np.mean(ad <= 2.0, axis=0))
+    np.testing.assert_array_equal(lyapunov_ratio_max(r), ad.max(axis=0) / 2.0)
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 5, 7])
+def test_tde_inverse_inverts_spd_matrices(n):
+    rng = np.random.default_rng(n)
+    a = rng.normal(size=(n, n))
+    M = a @ a.T + 0.1 * np.eye(n)
+    np.testing.assert_allclose(tde_inverse(M) @ M, np.eye(n), atol=1e-10)
+
+
+def test_lyapunov_share_merges_joints_by_the_worst():
+    assert METRICS["lyapunov_share"].combine == "min"
+    assert METRICS["lyapunov_ratio_max"].combine == "max"
+    np.testing.assert_array_equal(combine_joints("lyapunov_share", [[0.9, 1.0], [0.5, 1.0]]),
+                                  [0.5, 1.0])

@@ -8,7 +8,9 @@ A *result* is any object with these attributes (a simulation result, or a
 * ``tau``: applied torque [N m], shape (N+1, n);
 * ``h``, ``h_hat``: true and time-delay-estimated lumped dynamics [N m], shape (N+1, n); all NaN
   for controllers without time delay estimation (TDE);
-* ``K_hat``: adaptive switching gain, shape (N+1, n); all NaN for non-adaptive controllers.
+* ``K_hat``: adaptive switching gain, shape (N+1, n); all NaN for non-adaptive controllers;
+* ``settings`` (optional): the run's record; ``settings["controller"]`` (its ``name``, ``M_bar``
+  and gains) is what the Lyapunov metrics read (:func:`lyapunov_gain`); without it they are NaN.
 
 A metric reads only the attributes it needs. Every metric returns a float array of shape (n,)
 and takes an optional ``window=(t0, t1)`` [s] that keeps the samples with ``t0 <= t <= t1``;
@@ -29,6 +31,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from . import _validate as v
 from .errors import ParameterTypeError, ShapeError
@@ -52,6 +55,12 @@ __all__ = [
     "orientation_rmse",
     "summary",
     "saturation_fraction",
+    "LYAPUNOV_GAIN",
+    "lyapunov_gain",
+    "tde_delta",
+    "tde_inverse",
+    "lyapunov_share",
+    "lyapunov_ratio_max",
 ]
 
 @dataclass(frozen=True)
@@ -63,7 +72,7 @@ class Metric:
         unit: SI unit of one value (``"rad"``, ``"N m"``...).
         combine: how the per-joint values merge into one number per run: ``"rms"`` (root mean
             square over joints: for an RMSE, the RMSE of every joint's error together),
-            ``"max"``, ``"mean"`` or ``"sum"``.
+            ``"max"``, ``"min"``, ``"mean"`` or ``"sum"``.
         description: a few words for tables and figure labels.
     """
 
@@ -88,11 +97,20 @@ METRICS = {m.name: m for m in (
     Metric("tde_error_rms", "N m", "sum", "RMS error of the time delay estimate"),
     Metric("K_hat_mean", "rad/s^2", "mean", "mean adaptive gain"),
     Metric("K_hat_max", "rad/s^2", "max", "largest adaptive gain"),
+    Metric("lyapunov_share", "1", "min",
+           "share of the samples where K_i >= |delta_i|, the hypothesis of the paper's "
+           "Lyapunov argument (section 3), with delta = M_bar^-1 (h - h_hat) the TDE error of "
+           "eq. (16) and K_i the switching gain the argument bounds it by: K_min (ANTSM), "
+           "rho2 (NTSM, CNTSM); NaN for TDC and computed torque (no switching term)"),
+    Metric("lyapunov_ratio_max", "1", "max",
+           "largest |delta_i| / K_i over the run (> 1: the hypothesis of the Lyapunov "
+           "argument fails somewhere; K_i as for lyapunov_share)"),
 )}
 #: Units of the other per-joint quantities that documents carry beside the metrics.
 _EXTRA_UNITS = {"windows": "rad", "saturation_fraction": "1"}
 _COMBINE = {"rms": lambda x: np.sqrt(np.mean(x**2, axis=0)), "max": lambda x: np.max(x, axis=0),
-            "mean": lambda x: np.mean(x, axis=0), "sum": lambda x: np.sum(x, axis=0)}
+            "min": lambda x: np.min(x, axis=0), "mean": lambda x: np.mean(x, axis=0),
+            "sum": lambda x: np.sum(x, axis=0)}
 
 
 def unit(name: str) -> str:
@@ -434,6 +452,202 @@ def K_hat_max(result, window=None) -> np.ndarray:
     return _windowed("K_hat_max", _nan_max, result, window, "K_hat")
 
 
+#: The gain of each law that the paper's Lyapunov argument (section 3) needs to dominate the
+#: TDE error ``delta`` of eq. (16), by the law's name (``settings["controller"]["name"]``):
+#: ``K_min`` for ANTSM (eq. (19) to (20): ``K_hat >= K_min >= |delta_i|``, whatever the
+#: switching form); ``rho2``, the gain of the boundary-layer switching term, for NTSM, eq. (38)
+#: (``rho2 sat(s / phi)``) and CNTSM, eq. (37) (``rho2 sat(sig(s)^beta / phi^beta)``, which is
+#: ``rho2 sgn(s)`` outside the layer): the same argument with a constant gain. TDC, eq. (6), and
+#: computed torque have no switching term, so no such hypothesis: their Lyapunov metrics are NaN,
+#: as are those of any other law (task-space forms and user laws included).
+LYAPUNOV_GAIN = {"antsm": "K_min", "ntsm": "rho2", "cntsm": "rho2"}
+
+
+@njit(cache=True, inline="always")
+def inverse2(m11, m12, m21, m22):
+    """The inverse of the 2 x 2 matrix ``[[m11, m12], [m21, m22]]`` as ``(i11, i12, i21, i22)``:
+    the cofactors over the determinant, the operations every caller (the serial loop, the
+    lanes, :func:`summary`) does, so the same bits."""
+    det = m11 * m22 - m12 * m21
+    return m22 / det, -m12 / det, -m21 / det, m11 / det
+
+
+@njit(cache=True)
+def tde_inverse(M_bar):
+    """``M_bar^-1`` as the Lyapunov metrics use it for a non-diagonal ``M_bar`` (shape (n, n),
+    symmetric positive definite): :func:`inverse2` for two joints, else Gauss-Jordan with
+    partial pivoting. Compiled, and called by the simulation loops and by :func:`summary`
+    alike, so that both get the same bits. (A diagonal ``M_bar`` is divided by, not inverted.)
+    """
+    n = M_bar.shape[0]
+    out = np.empty((n, n))
+    if n == 2:
+        out[0, 0], out[0, 1], out[1, 0], out[1, 1] = inverse2(M_bar[0, 0], M_bar[0, 1],
+                                                              M_bar[1, 0], M_bar[1, 1])
+        return out
+    a = M_bar.copy()
+    for i in range(n):
+        for j in range(n):
+            out[i, j] = 1.0 if i == j else 0.0
+    for c in range(n):
+        p = c
+        for r in range(c + 1, n):
+            if abs(a[r, c]) > abs(a[p, c]):
+                p = r
+        if p != c:
+            for j in range(n):
+                a[c, j], a[p, j] = a[p, j], a[c, j]
+                out[c, j], out[p, j] = out[p, j], out[c, j]
+        piv = a[c, c]
+        for j in range(n):
+            a[c, j] = a[c, j] / piv
+            out[c, j] = out[c, j] / piv
+        for r in range(n):
+            f = a[r, c]
+            if r != c and f != 0.0:
+                for j in range(n):
+                    a[r, j] = a[r, j] - f * a[c, j]
+                    out[r, j] = out[r, j] - f * out[c, j]
+    return out
+
+
+def _settings_controller(result):
+    settings = getattr(result, "settings", None)
+    ctrl = settings.get("controller") if isinstance(settings, Mapping) else None
+    return ctrl if isinstance(ctrl, Mapping) else None
+
+
+def _settings_M_bar(owner: str, ctrl: Mapping, n: int) -> np.ndarray:
+    """The run's ``M_bar`` as an (n, n) matrix, from its settings (a diagonal or a matrix)."""
+    m = np.asarray(ctrl["M_bar"], dtype=float)
+    if m.ndim <= 1:
+        return np.diag(np.broadcast_to(m, (n,)))
+    return v.check_array(owner, "result.settings['controller']['M_bar']", m, (n, n))
+
+
+def lyapunov_gain(result) -> np.ndarray | None:
+    """The gain ``K_i`` per joint that the paper's Lyapunov argument bounds ``|delta_i|`` by
+    (:data:`LYAPUNOV_GAIN`: ``K_min`` for ANTSM, ``rho2`` for NTSM and CNTSM), read from
+    ``result.settings["controller"]``; None for a law without one (TDC, computed torque, user
+    and task-space laws) or a result without settings."""
+    ctrl = _settings_controller(result)
+    if ctrl is None or getattr(result, "x", None) is not None:
+        return None
+    key = LYAPUNOV_GAIN.get(ctrl.get("name"))
+    if key is None or ctrl.get(key) is None or ctrl.get("M_bar") is None:
+        return None
+    return np.asarray(ctrl[key], dtype=float)
+
+
+def _delta(dh: np.ndarray, M_bar: np.ndarray) -> np.ndarray:
+    """``delta = M_bar^-1 dh`` per sample, ``dh = h - h_hat`` shape (K, n): a division by the
+    diagonal when ``M_bar`` is diagonal, else the row sums of :func:`tde_inverse` in joint order
+    (the simulation loop's operations, so its bits)."""
+    n = M_bar.shape[0]
+    if not np.any(M_bar[~np.eye(n, dtype=bool)]):
+        return dh / np.diag(M_bar)
+    inv = tde_inverse(np.ascontiguousarray(M_bar, dtype=float))
+    out = np.empty_like(dh)
+    for i in range(n):
+        acc = np.zeros(dh.shape[0])
+        for j in range(n):
+            acc = acc + inv[i, j] * dh[:, j]
+        out[:, i] = acc
+    return out
+
+
+def _lyapunov(delta: np.ndarray, gain: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(share, ratio)`` per joint of the samples of ``delta`` (K, n) where it is finite: the
+    share with ``|delta_i| <= gain_i`` and ``max |delta_i| / gain_i`` (infinite for a zero
+    gain); NaN for a joint with no finite sample or no gain."""
+    ad = np.abs(delta)
+    use = np.isfinite(ad) & np.isfinite(gain)
+    count = use.sum(axis=0)
+    hold = (use & (ad <= gain)).sum(axis=0)
+    peak = np.where(use, ad, 0.0).max(axis=0, initial=0.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        share = np.where(count > 0, hold / np.maximum(count, 1), np.nan)
+        ratio = np.where(count > 0, np.where(gain > 0.0, peak / gain, np.inf), np.nan)
+    return share, ratio
+
+
+def tde_delta(result, window=None, M_bar=None) -> np.ndarray:
+    """The TDE error of eq. (16), ``delta = -M_bar^-1 (h_hat - h)`` [rad/s^2], per sample and
+    joint: the mismatch the switching term of the sliding-mode laws must dominate (eq. 15).
+
+    Args:
+        result: a run with ``t``, ``h`` and ``h_hat`` (see the module docstring).
+        window: ``(t0, t1)`` [s] to restrict the samples to, or None for the whole run.
+        M_bar: the constant TDE inertia [kg m^2] (n,) or (n, n); default the run's
+            ``settings["controller"]["M_bar"]``.
+
+    Returns:
+        Shape (K, n) for the K samples of the window; NaN where ``h`` or ``h_hat`` is (with a
+        non-diagonal ``M_bar`` a NaN of one joint reaches every joint).
+
+    Raises:
+        ParameterError: no ``M_bar`` given and none in the result's settings.
+    """
+    owner = "tde_delta"
+    _, mask, h, h_hat = _prepare(owner, result, window, "h", "h_hat")
+    n = h.shape[1]
+    if M_bar is None:
+        ctrl = _settings_controller(result)
+        if ctrl is None or ctrl.get("M_bar") is None:
+            _reject(owner, "M_bar", "be given for a result without "
+                    "settings['controller']['M_bar']", None)
+        M = _settings_M_bar(owner, ctrl, n)
+    else:
+        M = v.check_mass_matrix(owner, "M_bar", M_bar, n)
+    return _delta((h - h_hat)[mask], np.asarray(M, dtype=float))
+
+
+def _lyapunov_metrics(owner: str, result, window) -> tuple[np.ndarray, np.ndarray]:
+    t, mask, h, h_hat = _prepare(owner, result, window, "h", "h_hat")
+    n = h.shape[1]
+    gain = lyapunov_gain(result)
+    if gain is None:
+        return np.full(n, np.nan), np.full(n, np.nan)
+    gain = v.check_array(owner, "the Lyapunov gain of result.settings['controller']",
+                         np.broadcast_to(gain, (n,)), (n,), finite=False)
+    M = _settings_M_bar(owner, _settings_controller(result), n)
+    return _lyapunov(_delta((h - h_hat)[mask], M), gain)
+
+
+def lyapunov_share(result, window=None) -> np.ndarray:
+    """Share of the samples at which the hypothesis of the paper's Lyapunov argument holds,
+    per joint: ``K_i >= |delta_i(t)|`` (section 3, between eqs. (19) and (20)), with ``delta``
+    the TDE error of eq. (16) (:func:`tde_delta`) and ``K_i`` the law's switching gain
+    (:func:`lyapunov_gain`: ``K_min`` for ANTSM, ``rho2`` for NTSM and CNTSM).
+
+    The paper assumes the hypothesis for all t and proves practical finite-time stability from
+    it; a share below 1 says that the guarantee does not cover this run (the run may still
+    track: the argument is sufficient, not necessary). Counted over the samples of the window
+    where ``delta`` is finite.
+
+    Args:
+        result: a run with ``t``, ``h``, ``h_hat`` and ``settings["controller"]``.
+        window: ``(t0, t1)`` [s] to restrict the samples to, or None for the whole run.
+
+    Returns:
+        Shape (n,), in [0, 1]; NaN for a law without switching gain (TDC, computed torque) or a
+        result without settings.
+    """
+    return _lyapunov_metrics("lyapunov_share", result, window)[0]
+
+
+def lyapunov_ratio_max(result, window=None) -> np.ndarray:
+    """Largest ``|delta_i(t)| / K_i`` per joint over the samples of the window where
+    ``delta`` is finite: how far the TDE error of eq. (16) exceeds the gain the paper's
+    Lyapunov argument needs to dominate it (at most 1 where the hypothesis holds throughout).
+    ``K_i`` as for :func:`lyapunov_share`.
+
+    Returns:
+        Shape (n,); NaN where :func:`lyapunov_share` is; infinite for a zero gain.
+    """
+    return _lyapunov_metrics("lyapunov_ratio_max", result, window)[1]
+
+
 def position_rmse(result, window=None) -> float:
     """RMSE of the end-effector position [mm] of a task-space run (or any result with
     end-effector series ``x``, ``x_d`` of shape (N+1, 3) [m]):
@@ -518,7 +732,9 @@ def summary(result, windows=None) -> dict:
         A dict with the keys ``rmse``, ``rmse_after_1s`` (RMSE over t >= 1 s; all None if the
         run ends before 1 s), ``max_abs_error``, ``windows`` (``{label: RMSE per joint}``),
         ``iae``, ``ise``, ``itae``, ``rms_torque``, ``tau_total_variation``, ``tde_error_rms``,
-        ``K_hat_mean`` and ``K_hat_max``; for a result with end-effector series also
+        ``K_hat_mean``, ``K_hat_max``, ``lyapunov_share`` and ``lyapunov_ratio_max`` (the
+        hypothesis of the paper's Lyapunov argument, :func:`lyapunov_share`; None without a
+        switching gain or without ``result.settings``); for a result with end-effector series also
         ``position_rmse_mm`` and ``position_windows_mm`` (:func:`position_rmse`, [mm]). Each
         per-joint value is a list of Python floats, one per joint,
         with NaN (and infinity) written as None, so ``json.dumps(..., allow_nan=False)``
@@ -557,6 +773,9 @@ def summary(result, windows=None) -> dict:
         "K_hat_mean": _as_list(_nan_mean(K)),
         "K_hat_max": _as_list(_nan_max(K)),
     }
+    share, ratio = _lyapunov_metrics(owner, result, None)
+    out["lyapunov_share"] = _as_list(share)
+    out["lyapunov_ratio_max"] = _as_list(ratio)
     if getattr(result, "x", None) is not None:
         out["position_rmse_mm"] = position_rmse(result)
         out["position_windows_mm"] = {name: position_rmse(result, pair)

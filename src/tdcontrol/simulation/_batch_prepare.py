@@ -20,7 +20,7 @@ from ..plants.base import Plant
 from ..signals import Disturbance, MeasurementNoise
 from ..trajectories import Trajectory
 from . import _lanes, _loop
-from ._prepare import CommonInputs, check_instance, model_kernel, prepare
+from ._prepare import CommonInputs, _read_only, check_instance, model_kernel, prepare
 
 __all__ = ["SERIES", "BatchPlan", "Stacked", "prepare_batch"]
 
@@ -114,7 +114,7 @@ def prepare_batch(plant, controller, trajectory, *, duration, dt, substeps, q0, 
                    "stages", "shorten duration, raise dt, keep fewer series or split the runs")
     t = np.arange(steps + 1) * common.dt
     q_d, dq_d, ddq_d = trajectory.sample(t)
-    ref = np.ascontiguousarray(np.stack([q_d, dq_d, ddq_d], axis=1))
+    ref = _read_only(np.stack([q_d, dq_d, ddq_d], axis=1))
     labels, wbounds, window_pairs = _window_bounds(own, windows, t)
     # Plants that step themselves, or bring their own fused loop (NumbaPlant), run one by one.
     each = any(plant.kernel() is None or hasattr(plant, "dynamics") for plant in plants)
@@ -123,8 +123,8 @@ def prepare_batch(plant, controller, trajectory, *, duration, dt, substeps, q0, 
                              f"compiled kernel, not {type(plants[0]).__name__}", owner=own,
                              name="lanes", value=lanes)
     stacks = None if each else _stacks(common, plants, controllers, disturbance, n_runs)
-    q0_all = _per_run_array(own, "q0", q0, n, n_runs, q_d[0])
-    dq0_all = _per_run_array(own, "dq0", dq0, n, n_runs, np.zeros(n))
+    q0_all = _read_only(_per_run_array(own, "q0", q0, n, n_runs, q_d[0]))
+    dq0_all = _read_only(_per_run_array(own, "dq0", dq0, n, n_runs, np.zeros(n)))
     stacked = None if each else _stacked(common, stacks, keep, lanes, n_runs)
     return BatchPlan(common, plants, controllers, disturbance, n_runs, seeds, keep, lanes, t,
                      ref, labels, wbounds, window_pairs, q0_all, dq0_all, stacked)
@@ -180,7 +180,7 @@ def _stacked(common: CommonInputs, stacks: tuple, keep: tuple, lanes, n_runs: in
     use_lanes = not why_not and (lanes is not None or n_runs >= _lanes.LANES) and lanes != ""
     # Read-only like a controller's and a plant's own arrays: then the batch calls the loop
     # with the argument types of simulate(), and one compiled (and cached) loop serves both.
-    for arr in (p_all, icfg, fcfg, gains, M_bar):
+    for arr in (p_all, icfg, fcfg, gains, M_bar, model_p):
         arr.setflags(write=False)
     return Stacked(kind, p_all, icfg, fcfg, gains, M_bar, n_rows, model_kind, model_p, dist,
                    log_names, keep_rows, use_lanes)

@@ -44,6 +44,7 @@ from numba import njit, prange
 
 from ..controllers import kernels as CK
 from ..controllers import laws as LW
+from ..metrics import inverse2
 from ..plants import kernels as PK
 from ..plants.rk4 import rk4_combine, rk4_point
 from . import _loop as LP
@@ -385,10 +386,10 @@ def _controller(S, nl, acc_hist, tau_hist, law, sign_switch, L, use_dq, first, r
 
 
 @njit(cache=True)
-def _accumulate(S, nl, macc, wacc, k, t, dt, rq1, rq2, after_lo, wbounds):
+def _accumulate(S, nl, macc, wacc, k, t, dt, rq1, rq2, after_lo, wbounds, law):
     """This sample's contribution to each lane's metric accumulators, as ``_loop.simulate_run``
     (index ``(row * 2 + i) * LANES + lane`` of ``macc``, ``((w * 2 + c) * 2 + i) * LANES +
-    lane`` of ``wacc``)."""
+    lane`` of ``wacc``); ``law`` the run's ``LAW_*`` (the Lyapunov hypothesis's gain)."""
     period = t - (k - 1) * dt
     t_prev = (k - 1) * dt
     after = t >= after_lo
@@ -412,6 +413,23 @@ def _accumulate(S, nl, macc, wacc, k, t, dt, rq1, rq2, after_lo, wbounds):
                     e = rq - S[_at(_R_X1 + i, lane)]
                     wacc[((w * 2) * 2 + i) * LANES + lane] += e * e
                     wacc[((w * 2 + 1) * 2 + i) * LANES + lane] += 1.0
+    # The Lyapunov hypothesis (sampled.accumulate_lyapunov): delta = M_bar^-1 (h - h_hat)
+    # couples the joints, so after both joints' h - h_hat, with the operations of the serial
+    # loop (sampled.lyapunov_delta, metrics.tde_inverse).
+    for lane in range(nl):
+        m11, m12 = S[_at(_R_MB11, lane)], S[_at(_R_MB12, lane)]
+        m21, m22 = S[_at(_R_MB21, lane)], S[_at(_R_MB22, lane)]
+        a1, a2 = S[_at(_R_A01, lane)], S[_at(_R_A02, lane)]
+        dh1 = S[_at(_R_TAU, lane)] - (0.0 + m11 * a1 + m12 * a2) - S[_at(_R_HHAT, lane)]
+        dh2 = S[_at(_R_TAU + 1, lane)] - (0.0 + m21 * a1 + m22 * a2) - S[_at(_R_HHAT + 1, lane)]
+        diagonal = (m12 == 0.0) & (m21 == 0.0)
+        i11, i12, i21, i22 = inverse2(m11, m12, m21, m22)
+        d1 = dh1 / m11 if diagonal else 0.0 + i11 * dh1 + i12 * dh2
+        d2 = dh2 / m22 if diagonal else 0.0 + i21 * dh1 + i22 * dh2
+        SP.accumulate_lyapunov(macc, lane, 2 * LANES, d1, SP.lyapunov_gain(
+            law, S[_at(_R_KMIN, lane)], S[_at(_R_RHO2, lane)]))
+        SP.accumulate_lyapunov(macc, LANES + lane, 2 * LANES, d2, SP.lyapunov_gain(
+            law, S[_at(_R_KMIN + 1, lane)], S[_at(_R_RHO2 + 1, lane)]))
 
 
 @njit(cache=True)
@@ -466,7 +484,7 @@ def _run_block(nl, fast, runs, n_real, icfg, p_all, q0_all, dq0_all, fcfg_all, g
         _controller(S, nl, acc_hist, tau_hist, law, sign_switch, L, use_dq, k == 0, rq1, rq2,
                     ref[k, 1, 0], ref[k, 1, 1], ref[k, 2, 0], ref[k, 2, 1])
         _start_accel(S, nl, t, n_sines, all_shared, fast)
-        _accumulate(S, nl, macc, wacc, k, t, dt, rq1, rq2, after_lo, wbounds)
+        _accumulate(S, nl, macc, wacc, k, t, dt, rq1, rq2, after_lo, wbounds, law)
         n_alive -= _check_before(S, runs, n_real, done, k, bounds, macc, wacc, dt, q0_all,
                                  dq0_all, out)
         if n_alive == 0 or k == n_samples - 1:

@@ -56,6 +56,10 @@ from .sampled import (  # noqa: E402, F401
     A_K_COUNT,
     A_K_MAX,
     A_K_SUM,
+    A_LYAP_COUNT,
+    A_LYAP_GAIN,
+    A_LYAP_HOLD,
+    A_LYAP_MAX,
     A_MAX_E,
     A_PREV_E,
     A_PREV_TAU,
@@ -86,7 +90,8 @@ MAX_DELAY_SAMPLES = 1000
 METRICS = tuple(METRIC_TABLE)
 M_RMSE, M_AFTER, M_MAX_E, M_IAE, M_ISE, M_ITAE, M_RMS_TAU, M_TV, M_TDE, M_K_MEAN, M_K_MAX = (
     0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10)
-N_METRICS = 11
+M_LYAP_SHARE, M_LYAP_RATIO = 11, 12
+N_METRICS = 13
 #: Start [s] of ``rmse_after_1s`` (as metrics.summary).
 SETTLE_TIME = 1.0
 
@@ -311,6 +316,10 @@ def simulate_run(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind, 
     status_value[0] = 0.0
     if do_metrics:
         _reset_metrics(macc, wacc)
+    # The Lyapunov hypothesis's gain per joint and M_bar^-1 (sampled.lyapunov_setup), and the
+    # TDE error h - h_hat of every joint of a sample.
+    lyap_gain, lyap_diag, lyap_inv = SP.lyapunov_setup(law, gains, M_bar)
+    dh = np.empty(n)
 
     SP.measure(q, dq, q_prev_clean, noise, 0, VEL_DIFFERENCE, dt, q_meas, dq_meas)
     CK.reset_state(state, q_meas, gains)
@@ -332,7 +341,7 @@ def simulate_run(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind, 
                           ddq0)
         if do_log or do_metrics:
             _record(law, M_bar, ref[k, 0], q, dq, tau, out, ddq0, k, t, dt, after_lo, log,
-                    do_log, acc, do_metrics, wbounds, wacc)
+                    do_log, acc, do_metrics, wbounds, wacc, lyap_gain, lyap_diag, lyap_inv, dh)
         if _sample_failed(code, ok, tau, bounds[2], k, status, status_value):
             return k + 1
         if k == n_samples - 1:
@@ -449,11 +458,13 @@ def _model_terms(model_kind, model_p, t, state, q_seen, dq_seen, use_dq, dt, dq_
 
 @njit(cache=True, inline="always")
 def _record(law, M_bar, q_d, q, dq, tau, out, ddq0, k, t, dt, after_lo, log, do_log, acc,
-            do_metrics, wbounds, wacc):
+            do_metrics, wbounds, wacc, lyap_gain, lyap_diag, lyap_inv, dh):
     """Sample ``k``'s log row and its metric update, per joint, with the true lumped dynamics
     of eq. (3), ``h = tau - M_bar ddq``, at the instant the new torque starts to act (analysis
     only; the controller never sees it). The metrics are those of the true error
-    ``q_d - q``, as Result.error and metrics.summary."""
+    ``q_d - q``, as Result.error and metrics.summary; the Lyapunov hypothesis's with
+    ``delta = M_bar^-1 (h - h_hat)`` (``lyap_*`` from :func:`sampled.lyapunov_setup`, ``dh``
+    a scratch of n)."""
     n = q.shape[0]
     # The previous sample's period is t[k] - t[k-1] on the grid t = k dt.
     period = t - (k - 1) * dt
@@ -470,12 +481,18 @@ def _record(law, M_bar, q_d, q, dq, tau, out, ddq0, k, t, dt, after_lo, log, do_
             SP.log_row(log, k, i, q[i], dq[i], tau[i], out[1, i], out[2, i], out[3, i], h_true)
         if do_metrics:
             e = q_d[i] - q[i]
+            dh[i] = h_true - out[2, i]
             SP.accumulate_sample(acc, i, n, k, period, t_prev, t >= after_lo, e, tau[i],
-                                 h_true - out[2, i], out[3, i])
+                                 dh[i], out[3, i])
             for w in range(wbounds.shape[0]):
                 if t >= wbounds[w, 0] and t <= wbounds[w, 1]:
                     wacc[w, 0, i] += e * e
                     wacc[w, 1, i] += 1.0
+    if do_metrics:
+        # delta needs h - h_hat of every joint (a non-diagonal M_bar couples them).
+        for i in range(n):
+            SP.accumulate_lyapunov(acc, i, n, SP.lyapunov_delta(i, dh, M_bar, lyap_diag,
+                                                                lyap_inv), lyap_gain[i])
 
 
 @njit(cache=True, inline="always")
@@ -551,7 +568,7 @@ def finish_metrics(macc, wacc, n_done, dt, out, wout):
     """Turn the accumulators of a run that kept ``n_done`` samples into the metrics of
     :func:`tdcontrol.metrics.summary`: ``out`` shape (N_METRICS, n) rows ``M_*``, ``wout``
     shape (W, n) the RMSE of each window. NaN where a metric is undefined (no sample after
-    1 s or in a window, no finite TDE error or gain)."""
+    1 s or in a window, no finite TDE error or gain, no Lyapunov gain)."""
     n = macc.shape[1]
     # The last kept sample reuses the period before it (one sample alone has none).
     period = (n_done - 1) * dt - (n_done - 2) * dt if n_done >= 2 else 0.0
@@ -575,6 +592,12 @@ def finish_metrics(macc, wacc, n_done, dt, out, wout):
         cnt = macc[A_K_COUNT, i]
         out[M_K_MEAN, i] = macc[A_K_SUM, i] / cnt if cnt > 0 else np.nan
         out[M_K_MAX, i] = macc[A_K_MAX, i] if cnt > 0 else np.nan
+        cnt = macc[A_LYAP_COUNT, i]
+        gain = macc[A_LYAP_GAIN, i]
+        peak = macc[A_LYAP_MAX, i]
+        out[M_LYAP_SHARE, i] = macc[A_LYAP_HOLD, i] / cnt if cnt > 0 else np.nan
+        out[M_LYAP_RATIO, i] = (np.nan if not cnt > 0 else
+                                (peak / gain if gain > 0.0 else np.inf))
         for w in range(wacc.shape[0]):
             cnt = wacc[w, 1, i]
             wout[w, i] = math.sqrt(wacc[w, 0, i] / cnt) if cnt > 0 else np.nan

@@ -249,8 +249,8 @@ def prepare_run(plant, controller, trajectory, *, duration, dt, substeps, q0, dq
                    "shorten duration, raise dt or lower substeps")
     # Memoised by value and read-only: a repeated reference is not sampled again.
     grid = sample_grid(trajectory, steps, run.dt)
-    q0 = grid.q_d[0].copy() if q0 is None else v.check_array(own, "q0", q0, (n,))
-    dq0 = np.zeros(n) if dq0 is None else v.check_array(own, "dq0", dq0, (n,))
+    q0 = _read_only(grid.q_d[0] if q0 is None else v.check_array(own, "q0", q0, (n,)))
+    dq0 = _read_only(np.zeros(n) if dq0 is None else v.check_array(own, "dq0", dq0, (n,)))
     kernel = plant.kernel()
     fused = kernel is not None and not task_space
     settings = run.settings(
@@ -268,6 +268,16 @@ def prepare_run(plant, controller, trajectory, *, duration, dt, substeps, q0, dq
 # parameters are, so that the fused loop is compiled for one layout of this argument.
 _NO_MODEL = np.zeros(1)
 _NO_MODEL.setflags(write=False)
+
+
+def _read_only(x) -> np.ndarray:
+    """A read-only float copy of ``x``. Every array the compiled loops only read is passed
+    read-only, by ``simulate`` and ``simulate_batch`` alike: numba compiles a function once per
+    argument type, and writability is part of the type, so one compiled (and cached) loop then
+    serves both."""
+    out = np.array(x, dtype=float, order="C")
+    out.setflags(write=False)
+    return out
 
 
 def _model_on_fused_loop(controller: Controller, fused: bool) -> tuple:

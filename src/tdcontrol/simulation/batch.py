@@ -105,7 +105,7 @@ class BatchResult:
     :func:`tdcontrol.metrics.summary` computes it from the run's :class:`~tdcontrol.Result`
     (sums in sample order, so the numbers agree to rounding). Undefined values are NaN
     (``rmse_after_1s`` of a run shorter than 1 s, ``tde_error_rms`` without TDE, ``K_hat_*``
-    without adaptation).
+    without adaptation, ``lyapunov_*`` without a switching gain).
 
     Columns are attributes and items alike: ``batch.rmse is batch["rmse"]``; the per-run
     parameters recorded in :attr:`params` (``batch["m2"]``, ``batch["seed"]``) too.
@@ -115,7 +115,9 @@ class BatchResult:
         reference: the shared reference, rows ``q_d, dq_d, ddq_d``, shape (N+1, 3, n).
         rmse, rmse_after_1s, max_abs_error: the metrics, each (n_runs, n), in [rad]; so
             are iae [rad s], ise [rad^2 s], itae [rad s^2], rms_torque, tau_total_variation,
-            tde_error_rms [N m], K_hat_mean and K_hat_max [rad/s^2].
+            tde_error_rms [N m], K_hat_mean and K_hat_max [rad/s^2], lyapunov_share and
+            lyapunov_ratio_max [1] (the hypothesis of the paper's Lyapunov argument,
+            :func:`tdcontrol.metrics.lyapunov_share`).
         windows: ``{label: RMSE per run and joint (n_runs, n)}`` of the requested windows.
         status: ``"ok"`` or ``"diverged"`` per run, shape (n_runs,).
         message: what happened to each run (``""`` when it completed).
@@ -139,6 +141,8 @@ class BatchResult:
     tde_error_rms: np.ndarray
     K_hat_mean: np.ndarray
     K_hat_max: np.ndarray
+    lyapunov_share: np.ndarray
+    lyapunov_ratio_max: np.ndarray
     windows: dict
     status: np.ndarray
     message: tuple

@@ -8,7 +8,9 @@ accumulators, the SIMD lanes (:mod:`._lanes`):
 * :func:`delay`: a delay line of ``d`` samples (a ring of ``d + 1``
   rows), for the measurement delay and the actuation delay;
 * :func:`log_row`: one row of the log;
-* :func:`accumulate_sample`: the per-sample update of the metric accumulators;
+* :func:`accumulate_sample`: the per-sample update of the metric accumulators, and
+  :func:`accumulate_lyapunov` that of the Lyapunov hypothesis (:func:`lyapunov_delta`,
+  :func:`lyapunov_gain`);
 * :func:`first_violation`, :func:`check_state`: the divergence checks and their status codes
   (:class:`~tdcontrol.simulation.status.RunStatus`).
 
@@ -22,6 +24,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ..controllers import laws as LW
+from ..metrics import tde_inverse
 from .status import RunStatus
 
 # Status codes as plain integers (numba reads module-level integers as constants).
@@ -56,7 +60,13 @@ A_AFTER_SUM = 12  # sum e^2 over t >= SETTLE_TIME
 A_AFTER_COUNT = 13
 A_PREV_E = 14  # e of the previous sample: its period is known one sample later
 A_PREV_TAU = 15
-N_ACC = 16
+# The hypothesis K_i >= |delta_i| of the paper's Lyapunov argument (metrics.lyapunov_share),
+# over the samples where delta_i is finite and the law has a gain K_i (the count):
+A_LYAP_COUNT = 16
+A_LYAP_HOLD = 17  # samples with |delta_i| <= K_i
+A_LYAP_MAX = 18  # max |delta_i| (starts at 0)
+A_LYAP_GAIN = 19  # K_i (NaN: the law has none), written every sample, read at the finish
+N_ACC = 20
 
 
 @njit(cache=True, inline="always")
@@ -146,6 +156,64 @@ def accumulate_sample(acc, at, stride, k, period, t_prev, after, e, tau, tde_err
     if after:
         acc[A_AFTER_SUM * stride + at] += e * e
         acc[A_AFTER_COUNT * stride + at] += 1.0
+
+
+@njit(cache=True, inline="always")
+def lyapunov_gain(law, k_min, rho2):
+    """The gain ``K_i`` of law ``law`` that the paper's Lyapunov argument bounds the TDE error
+    by (``metrics.LYAPUNOV_GAIN``): ``K_min`` for ANTSM, ``rho2`` for NTSM and CNTSM, NaN for
+    the laws without a switching term."""
+    if law == LW.LAW_ANTSM:
+        return k_min
+    if law == LW.LAW_NTSM or law == LW.LAW_CNTSM:
+        return rho2
+    return np.nan
+
+
+@njit(cache=True, inline="always")
+def lyapunov_setup(law, gains, M_bar):
+    """What the Lyapunov accumulators need of a run, once: ``(gain, diagonal, inverse)``, the
+    gain per joint (:func:`lyapunov_gain`), whether ``M_bar`` is diagonal and, if not, its
+    inverse (``metrics.tde_inverse``; an empty array for a diagonal one)."""
+    n = M_bar.shape[0]
+    gain = np.empty(n)
+    diagonal = True
+    for i in range(n):
+        gain[i] = lyapunov_gain(law, gains[LW.G_KMIN, i], gains[LW.G_RHO2, i])
+        for j in range(n):
+            if i != j and M_bar[i, j] != 0.0:
+                diagonal = False
+    inv = np.empty((0, 0)) if diagonal else tde_inverse(M_bar)
+    return gain, diagonal, inv
+
+
+@njit(cache=True, inline="always")
+def lyapunov_delta(i, dh, M_bar, diagonal, inv):
+    """``delta_i`` of eq. (16), ``(M_bar^-1 dh)_i`` [rad/s^2] with ``dh = h - h_hat`` of every
+    joint: ``dh_i / M_bar_ii`` for a diagonal ``M_bar``, else the row sum of ``inv`` in joint
+    order (as ``metrics.summary``)."""
+    if diagonal:
+        return dh[i] / M_bar[i, i]
+    a = 0.0
+    for j in range(dh.shape[0]):
+        a = a + inv[i, j] * dh[j]
+    return a
+
+
+@njit(cache=True, inline="always")
+def accumulate_lyapunov(acc, at, stride, delta, gain):
+    """Add one sample of one joint to the Lyapunov accumulators (layout as
+    :func:`accumulate_sample`): ``delta`` the TDE error of eq. (16) [rad/s^2], ``gain`` the
+    law's ``K_i`` (NaN: none, nothing counted). Selects, not branches."""
+    ad = abs(delta)
+    use = np.isfinite(ad) & np.isfinite(gain)
+    c_old = acc[A_LYAP_COUNT * stride + at]
+    acc[A_LYAP_COUNT * stride + at] = c_old + 1.0 if use else c_old
+    h_old = acc[A_LYAP_HOLD * stride + at]
+    acc[A_LYAP_HOLD * stride + at] = h_old + 1.0 if (use & (ad <= gain)) else h_old
+    m = acc[A_LYAP_MAX * stride + at]
+    acc[A_LYAP_MAX * stride + at] = ad if (use & (ad > m)) else m
+    acc[A_LYAP_GAIN * stride + at] = gain
 
 
 @njit(cache=True, inline="always")

@@ -419,7 +419,9 @@ def _verify(plant, name, dt, M_bar, tau_max, trajectory, duration, substeps, lat
     m = res.metrics()
     return ({"status": res.status, "message": res.message, "rmse": m["rmse"],
              "rmse_after_1s": m["rmse_after_1s"], "max_abs_error": m["max_abs_error"],
-             "saturation": frac, "saturation_per_joint": per_joint.tolist()}, res)
+             "saturation": frac, "saturation_per_joint": per_joint.tolist(),
+             "lyapunov_share": m["lyapunov_share"],
+             "lyapunov_ratio_max": m["lyapunov_ratio_max"]}, res)
 
 
 def judge(record: dict, controller: str, joint_names, tolerance: float, latency: int,
@@ -427,8 +429,10 @@ def judge(record: dict, controller: str, joint_names, tolerance: float, latency:
     """The :class:`Verdict` on one law's verification ``record`` (see :func:`design`): a joint
     meets the design when the run completed and its RMSE over ``t >= 1 s`` (over the whole run
     when it is shorter) is within ``tolerance`` [rad]. The reasons name what the run and the
-    analysis show: a stopped run, a joint at its torque limit, a latency beyond the predicted
-    delay margin ``margin`` (:class:`~tdcontrol.analysis.DelayMargin`)."""
+    analysis show: a stopped run, a joint at its torque limit, a TDE error beyond the switching
+    gain that the paper's Lyapunov argument needs (the record's ``lyapunov_share`` below 1, see
+    :func:`tdcontrol.metrics.lyapunov_share`), a latency beyond the predicted delay margin
+    ``margin`` (:class:`~tdcontrol.analysis.DelayMargin`)."""
     after = record["rmse_after_1s"] or record["rmse"]
     # A run shorter than the start-up second is judged on its whole RMSE.
     rmse = [x if x is not None else r for x, r in zip(after, record["rmse"], strict=True)]
@@ -447,6 +451,14 @@ def judge(record: dict, controller: str, joint_names, tolerance: float, latency:
             if sat > SATURATED_SHARE:
                 parts.append(f"at its torque limit in {100 * sat:.0f} % of the samples")
                 advice.append("a slower trajectory or a higher torque limit on this joint")
+            share = (record.get("lyapunov_share") or [None] * len(joint_names))[j]
+            if share is not None and share < 1.0:
+                # The paper's stability proof assumes K_min >= |delta| at every instant.
+                ratio = (record.get("lyapunov_ratio_max") or [None] * len(joint_names))[j]
+                parts.append(f"the TDE error exceeds the switching gain (the hypothesis of the "
+                             f"paper's Lyapunov argument) in {100 * (1 - share):.0f} % of the "
+                             f"samples, up to {ratio if ratio is not None else math.inf:.3g} "
+                             f"times")
             reason = "; ".join(parts)
             advice.append(f"a larger M_bar on joint {name!r} (now {M_bar[j, j]:.3g} kg m^2)"
                           if not beyond else
