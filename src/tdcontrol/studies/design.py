@@ -636,17 +636,21 @@ def report(d: Design) -> str:
               f"{d.duration:g} s along `{d.trajectory.to_dict().get('kind', 'trajectory')}` "
               "from q_d(0) at rest.", "",
               "| controller | status | RMSE per joint [deg] | RMSE t >= 1 s [deg] | "
-              "max error [deg] | saturated |",
-              "|---|---|---|---|---|---|"]
+              "max error [deg] | saturated | K >= abs(delta) |",
+              "|---|---|---|---|---|---|---|"]
     for name, rec in d.verification.items():
         rmse = np.degrees(np.asarray(rec["rmse"], dtype=float))
         mx = np.degrees(np.asarray(rec["max_abs_error"], dtype=float))
         after = np.degrees(np.asarray([np.nan if x is None else x
                                        for x in rec["rmse_after_1s"]], dtype=float))
+        shares = [x for x in (rec.get("lyapunov_share") or []) if x is not None]
+        hyp = f"{100 * min(shares):.0f} % (worst joint)" if shares else "n/a"
         lines.append(f"| {name} | {rec['status']} | {_fmt(rmse, 3)} | {_fmt(after, 3)} | "
-                     f"{_fmt(mx, 3)} | {100 * rec['saturation']:.1f} % |")
+                     f"{_fmt(mx, 3)} | {100 * rec['saturation']:.1f} % | {hyp} |")
     lines += ["", "Saturated: the share of samples at which some joint's torque sits at its "
-              "limit.", "", "## Files", "",
+              "limit. K >= abs(delta): the share of samples where the switching gain covers the "
+              "TDE error of eq. (16), the hypothesis of the paper's stability proof (n/a for a "
+              "law without a switching term).", "", "## Files", "",
               "- `design.toml`: the run file (`tdcontrol run --config design.toml`).",
               "- `design.png`: tracking errors and torques of the verification, and the "
               "predicted poles.", ""]

@@ -356,7 +356,24 @@ def _set_blocks(entry: Mapping, roles: Mapping) -> list:
                      _pair(rec["K_hat_max"])])
     blocks.append(_table(head, rows, "joint 1 / joint 2; n/a: the controller has no TDE or no "
                                      "adaptive gain"))
+    blocks += _lyapunov_blocks(recs)
     return blocks
+
+
+def _lyapunov_blocks(recs: Mapping) -> list:
+    """The table of the hypothesis of the paper's Lyapunov argument (section 3), ``K_i >=
+    |delta_i(t)|`` with ``delta`` the TDE error of eq. (16), for the laws it applies to."""
+    rows = [[name, _pair(rec["lyapunov_share"]), _pair(rec["lyapunov_ratio_max"])]
+            for name, rec in recs.items() if rec.get("lyapunov_share") is not None
+            and any(x is not None for x in rec["lyapunov_share"])]
+    if not rows:
+        return []
+    head = ["controller", "share of samples with K >= |delta|", "max |delta| / K"]
+    note = ("joint 1 / joint 2. The stability proof of section 3 assumes K >= |delta_i(t)| for "
+            "all t, with delta = M_bar^-1 (h - h_hat) the TDE error of eq. (16) and K the "
+            "switching gain (K_min for antsm, rho2 for ntsm and cntsm); where the share is "
+            "below 1 the guarantee the paper proves does not cover the run")
+    return [_table(head, rows, note)]
 
 
 def _claim_head(claim, criterion: str) -> list:
