@@ -1281,14 +1281,12 @@ def suggest_M_bar(plant, margin: float = 0.02, n_samples: int = 1000, seed: int 
     Meff = 0.5 * (Meff + np.swapaxes(Meff, 1, 2))
     frac = 0.5 * (1.0 + max_neg)
     if structure == "model":
-        scale = 1.0
-        M_of_q = ModelMbar(plant=plant, scale=1.0, dt=dt if damped else None, damping=B)
+        # M_bar(q) = scale M_s(q): every mu equal, scaled to the fraction of the critical one.
         s_c = _critical_scale(Ms, Meff, B, s, mu=np.ones((len(Ms), n)))[0]
         scale = min(1.0, frac * s_c)
-        M_of_q = dataclasses.replace(M_of_q, scale=scale)
-        D_stack = scale * Meff
-        return _suggestion(Ms, Meff, D_stack, M_of_q, B, s, samples, margin, max_neg, measure,
-                           structure, scale, s_c)
+        M_of_q = ModelMbar(plant=plant, scale=scale, dt=dt if damped else None, damping=B)
+        return _suggestion(Ms, Meff, scale * Meff, M_of_q, B, s, samples, margin, max_neg,
+                           measure, structure, scale, s_c)
     objective = (_Stack(Meff, "spectral", weight=1.0 / max_neg) if criterion == "poles"
                  else _GuardedNorm(Meff, 1.0 / max_neg))
     d = _best_profile(objective, Meff)

@@ -359,6 +359,39 @@ def _sample(dist: Mapping, rng: np.random.Generator):
     return float(rng.uniform(dist["low"], dist["high"]))
 
 
+def _monte_carlo_table(data: Mapping, case) -> dict:
+    """The checked ``[monte_carlo]`` section of a spec for ``case``: runs, seed, the draws
+    (those that apply to the case; the payload draw varies the paper arm's ``m2``), the
+    disturbance amplitude range [N m] and the payload spread (a fraction)."""
+    mc_in = _check_keys(data.get("monte_carlo", {}), "monte_carlo", _MC_KEYS)
+    applicable = _case_draws(case)
+    draws = mc_in.get("draws", list(applicable) if "monte_carlo" in data else [])
+    if isinstance(draws, str) or not isinstance(draws, list):
+        raise _spec_error(f"SweepSpec.monte_carlo.draws must be a list of "
+                          f"{', '.join(DRAWS)}, got {v.fmt(draws)}", "draws")
+    draws = [v.check_choice("SweepSpec.monte_carlo", "draws", d, DRAWS) for d in draws]
+    for d in draws:
+        if d not in applicable:
+            raise ParameterError(
+                f"SweepSpec.monte_carlo.draws must be among {', '.join(applicable)} for "
+                f"case {case!r} (the payload draw varies the paper arm's m2), got {d!r}",
+                owner="SweepSpec.monte_carlo", name="draws", value=d)
+    amp = v.check_array("SweepSpec.monte_carlo", "amplitude",
+                        mc_in.get("amplitude", list(_DEFAULT_AMPLITUDE)), (2,))
+    mc = {"runs": v.check_int("SweepSpec.monte_carlo", "runs", mc_in.get("runs", 1), lo=1),
+          "seed": v.check_int("SweepSpec.monte_carlo", "seed", mc_in.get("seed", 0), lo=0),
+          "draws": sorted(set(draws), key=DRAWS.index),
+          "amplitude": [float(amp[0]), float(amp[1])],
+          "payload_spread": v.check_number(
+              "SweepSpec.monte_carlo", "payload_spread",
+              mc_in.get("payload_spread", _DEFAULT_PAYLOAD_SPREAD), lo=0.0, hi=1.0,
+              hi_open=True)}
+    if not 0.0 <= mc["amplitude"][0] <= mc["amplitude"][1]:
+        raise _spec_error("SweepSpec.monte_carlo.amplitude must be [low, high] with "
+                          f"0 <= low <= high, got {v.fmt(mc['amplitude'])}", "amplitude")
+    return mc
+
+
 @dataclass(frozen=True, eq=False)
 class SweepSpec:
     """A sweep: what to run, not where. Build it with :func:`load_spec` or
@@ -440,32 +473,7 @@ class SweepSpec:
             random = {"samples": samples, "seed": rseed,
                       "params": {k: _check_distribution(k, d) for k, d in params.items()}}
 
-        mc_in = _check_keys(data.get("monte_carlo", {}), "monte_carlo", _MC_KEYS)
-        applicable = _case_draws(case)
-        draws = mc_in.get("draws", list(applicable) if "monte_carlo" in data else [])
-        if isinstance(draws, str) or not isinstance(draws, list):
-            raise _spec_error(f"SweepSpec.monte_carlo.draws must be a list of "
-                              f"{', '.join(DRAWS)}, got {v.fmt(draws)}", "draws")
-        draws = [v.check_choice("SweepSpec.monte_carlo", "draws", d, DRAWS) for d in draws]
-        for d in draws:
-            if d not in applicable:
-                raise ParameterError(
-                    f"SweepSpec.monte_carlo.draws must be among {', '.join(applicable)} for "
-                    f"case {case!r} (the payload draw varies the paper arm's m2), got {d!r}",
-                    owner="SweepSpec.monte_carlo", name="draws", value=d)
-        amp = v.check_array("SweepSpec.monte_carlo", "amplitude",
-                            mc_in.get("amplitude", list(_DEFAULT_AMPLITUDE)), (2,))
-        mc = {"runs": v.check_int("SweepSpec.monte_carlo", "runs", mc_in.get("runs", 1), lo=1),
-              "seed": v.check_int("SweepSpec.monte_carlo", "seed", mc_in.get("seed", 0), lo=0),
-              "draws": sorted(set(draws), key=DRAWS.index),
-              "amplitude": [float(amp[0]), float(amp[1])],
-              "payload_spread": v.check_number(
-                  "SweepSpec.monte_carlo", "payload_spread",
-                  mc_in.get("payload_spread", _DEFAULT_PAYLOAD_SPREAD), lo=0.0, hi=1.0,
-                  hi_open=True)}
-        if not 0.0 <= mc["amplitude"][0] <= mc["amplitude"][1]:
-            raise _spec_error("SweepSpec.monte_carlo.amplitude must be [low, high] with "
-                              f"0 <= low <= high, got {v.fmt(mc['amplitude'])}", "amplitude")
+        mc = _monte_carlo_table(data, case)
 
         seen = {}
         for where, names in (("fixed", fixed), ("grid", grid),
