@@ -143,7 +143,7 @@ def one(label, cls, kwargs, n, cc, work):
 
     t, q, ref, m_bar = log_of(make, n)
     folder = work / f"{label.replace(' ', '_').replace('(', '').replace(')', '')}_{n}"
-    ex = export_c(make(m_bar), folder)
+    ex = export_c(make(m_bar), folder, unlimited=True)  # the torques as simulated
     text = replay_input(t, q, None, ref[:, 0], ref[:, 1], ref[:, 2])
     replay = folder / "replay"
     subprocess.run([cc, *FLAGS, str(ex.source), str(ex.replay), "-lm", "-o", str(replay)],

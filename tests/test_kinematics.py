@@ -10,7 +10,7 @@ import pytest
 
 from tdcontrol import metrics, paper
 from tdcontrol.cartesian import Circle, JointImage, Line, joint_reference
-from tdcontrol.errors import ParameterError, ParameterTypeError
+from tdcontrol.errors import ParameterError, ParameterTypeError, ShapeError
 from tdcontrol.kinematics import (
     Kinematics,
     TwoLinkKinematics,
@@ -119,6 +119,21 @@ def test_two_link_inverse_round_trip_and_out_of_reach():
         kin.inverse([2.0, 0.0])
     with pytest.raises(ParameterError, match="TwoLinkKinematics.l1 must be > 0, got -1"):
         TwoLinkKinematics(l1=-1.0)
+
+
+@pytest.mark.parametrize("x, exc, message", [
+    ([np.nan, 0.0, 0.0], ParameterError,
+     r"TwoLinkKinematics.inverse.x must contain only finite numbers, got \[nan, 0, 0\]"),
+    ([np.inf, 0.0], ParameterError, "TwoLinkKinematics.inverse.x must contain only finite"),
+    ([1e300, 0.0], ParameterError, "TwoLinkKinematics.inverse.x must be within reach"),
+    ([0.5], ShapeError, r"TwoLinkKinematics.inverse.x must have shape \(2,\) or \(3,\)"),
+    ("far", ParameterTypeError, "TwoLinkKinematics.inverse.x"),
+])
+def test_two_link_inverse_refuses_non_finite_and_malformed_targets(x, exc, message):
+    with pytest.raises(exc, match=message):
+        TwoLinkKinematics().inverse(x)
+    with pytest.raises(ParameterError, match="TwoLinkKinematics.inverse.elbow must be 1 or -1"):
+        TwoLinkKinematics().inverse([0.9, 0.7], elbow=True)
 
 
 def test_two_link_arm_hands_out_its_kinematics():
@@ -235,6 +250,29 @@ def test_joint_reference_puts_the_end_effector_on_the_path():
     dx = np.array([kin.jacobian(q) @ w for q, w in zip(q_d, dq_d, strict=True)])
     np.testing.assert_allclose(dx[2:-2, :2], dx_d[2:-2, :2], atol=1e-5)
     assert np.abs(q_d - q0).max() < 0.5  # the nullspace pull keeps it near the start
+
+
+def test_joint_reference_refuses_a_path_that_leaves_the_reach():
+    """The arm reaches 1.8 m: a line out to 2.5 m used to come back wound to |q| ~ 1900 rad
+    without an error."""
+    kin = TwoLinkKinematics()
+    q0 = kin.inverse([1.0, 0.5])
+    t = np.arange(2001) * 1e-3
+    with pytest.raises(ParameterError,
+                       match=r"joint_reference.trajectory must stay within reach of the arm; at "
+                             r"t = 0.986 s \(sample 986\), x_d = \[1.73032, 0.5\] m is out of "
+                             r"reach: the closest the end effector came is 0.00229\d* m away "
+                             r"\(tolerance 1e-05 m\)"):
+        joint_reference(kin, Line([1.0, 0.5, 0.0], [2.5, 0.5, 0.0], 0.0, 2.0), q0, t)
+    # Up to the edge of the reach (stretched out) is fine.
+    ref = joint_reference(kin, Line([1.0, 0.5, 0.0], [1.8, 0.0, 0.0], 0.0, 2.0), q0, t)
+    assert np.abs(ref.q).max() < 2.0
+    with pytest.raises(ParameterError, match="joint_reference.tolerance must be > 0"):
+        joint_reference(kin, Line([1.0, 0.5, 0.0], [1.1, 0.5, 0.0], 0.0, 2.0), q0, t,
+                        tolerance=0.0)
+    with pytest.raises(ParameterError, match="joint_reference.t must be strictly increasing "
+                                             "with at least 3 samples"):
+        joint_reference(kin, Line([1.0, 0.5, 0.0], [1.1, 0.5, 0.0], 0.0, 2.0), q0, t[::-1])
 
 
 # ---------------------------------------------------------------------------------------------

@@ -1,7 +1,8 @@
 """The package is built in layers, and the imports say so.
 
 Each folder of ``tdcontrol`` is one layer; a module imports only its own layer and the layers
-below: foundations (errors, validation, atomic writes) < core (controllers, plants, trajectories,
+below: foundations (errors, validation, atomic writes, opening input files, the command's
+start-up signal handling) < core (controllers, plants, trajectories,
 signals, metrics, analysis, simulation, ...) < cases < plotting < studies < cli. No module imports
 another in a cycle, counting the imports inside functions; no module imports the package root;
 ``controllers`` never imports ``plants`` (model-free); only ``plotting`` imports matplotlib. The
@@ -23,7 +24,8 @@ PACKAGE = Path(tdcontrol.__file__).resolve().parent
 ROOT = "tdcontrol"
 
 #: Modules at the top of the package that are not a layer of their own.
-FOUNDATIONS = ("errors", "_validate", "_atomic", "_version", "_progress")
+FOUNDATIONS = ("errors", "_validate", "_atomic", "_files", "_version", "_progress",
+               "_cli_signals")
 #: Application layers, bottom to top; every other folder or module is core.
 LAYERS = ("cases", "plotting", "studies", "cli")
 #: Re-export modules of old locations, and the entry points, above every layer.

@@ -14,7 +14,10 @@ import importlib
 import sys
 import warnings
 
-from . import analysis, errors, metrics, signals, tde, trajectories
+# _cli_signals first (it sorts first, and the names are imported in order): when the process is
+# the tdcontrol command, a signal during the seconds of imports below is one line, not a
+# traceback.
+from . import _cli_signals, analysis, errors, metrics, signals, tde, trajectories  # noqa: F401
 from ._version import __version__
 from .cases import paper
 from .cases import run_files as config

@@ -12,6 +12,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from ._files import FileRefused, open_regular
 from .errors import ParameterError
 
 if sys.version_info >= (3, 11):
@@ -80,12 +81,15 @@ def read_toml(path, owner: str) -> dict:
     """
     path = Path(path)
     try:
-        with open(path, "rb") as fh:
+        # Only a regular file: a FIFO would block the read forever.
+        with open_regular(path) as fh:
             raw = fh.read(MAX_TOML_BYTES + 1)
     except FileNotFoundError:
         raise _error(owner, f"no such file: {path}") from None
     except IsADirectoryError:
         raise _error(owner, f"{path} is a directory, not a TOML file") from None
+    except FileRefused as exc:
+        raise _error(owner, f"{exc}; a TOML file is a regular file") from None
     except OSError as exc:
         raise _error(owner, f"cannot read {path}: {exc.strerror or exc}") from None
     if len(raw) > MAX_TOML_BYTES:

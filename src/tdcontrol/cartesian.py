@@ -22,11 +22,11 @@ import math
 import numpy as np
 
 from . import _validate as v
-from .errors import ParameterTypeError
+from .errors import ParameterError, ParameterTypeError
 from .kinematics import Kinematics, damped_pinv
 from .trajectories import QuinticViaPoints, SampledTrajectory, Trajectory
 
-__all__ = ["Circle", "Line", "JointImage", "joint_reference"]
+__all__ = ["Circle", "Line", "JointImage", "joint_reference", "REACH_TOLERANCE"]
 
 
 def _unit(owner: str, name: str, value) -> np.ndarray:
@@ -170,9 +170,15 @@ class JointImage(Trajectory):
         return f"JointImage({self.trajectory!r}, {self.kinematics!r})"
 
 
+#: How far [m] the end effector may stay from the path after the Newton corrections of
+#: :func:`joint_reference` before the point counts as out of reach.
+REACH_TOLERANCE = 1e-5
+
+
 def joint_reference(kinematics: Kinematics, trajectory: Trajectory, q0, t, *,
                     damping: float = 1e-3, posture_gain: float = 1.0,
-                    iterations: int = 3) -> SampledTrajectory:
+                    iterations: int = 3, tolerance: float = REACH_TOLERANCE
+                    ) -> SampledTrajectory:
     """A joint reference that puts the end effector on ``trajectory``: inverse kinematics,
     computed once on the time grid ``t`` before a run.
 
@@ -191,9 +197,17 @@ def joint_reference(kinematics: Kinematics, trajectory: Trajectory, q0, t, *,
         damping: ``lambda`` [m] of the damped least-squares inverse.
         posture_gain: ``k0`` [1/s] of the nullspace pull back to ``q0``.
         iterations: Newton corrections per sample, >= 1.
+        tolerance: [m], > 0: the largest distance between the end effector and ``x_d(t_k)``
+            after the corrections (:data:`REACH_TOLERANCE` by default); a sample farther away
+            is out of reach.
 
     Returns:
         A :class:`~tdcontrol.trajectories.SampledTrajectory`.
+
+    Raises:
+        ParameterError: a point of the path is out of reach of the arm (the message names the
+            first such sample, its time and its point; the corrections would otherwise wind
+            the joints ever further), or the kinematics returned a non-finite value.
     """
     own = "joint_reference"
     if not isinstance(kinematics, Kinematics):
@@ -206,19 +220,36 @@ def joint_reference(kinematics: Kinematics, trajectory: Trajectory, q0, t, *,
     t = v.check_array(own, "t", t, (None,))
     damping = v.check_number(own, "damping", damping, lo=0.0)
     posture_gain = v.check_number(own, "posture_gain", posture_gain, lo=0.0)
-    iterations = v.check_int(own, "iterations", iterations, lo=1)
+    iterations = v.check_int(own, "iterations", iterations, lo=1, hi=1000)
+    tolerance = v.check_number(own, "tolerance", tolerance, lo=0.0, lo_open=True)
+    if t.size < 3 or not np.all(np.diff(t) > 0.0):
+        v.reject(own, "t", "be strictly increasing with at least 3 samples", t)
     ax = list(kinematics.task_axes)
     x_d, dx_d, _ = trajectory.sample(t)
     home = q.copy()
     qs = np.empty((t.size, n))
     for k in range(t.size):
-        if k > 0:
-            J = kinematics.jacobian(q)[ax]
-            P = damped_pinv(J, damping)
-            null = posture_gain * (home - q)
-            q = q + (t[k] - t[k - 1]) * (P @ dx_d[k - 1, ax] + null - P @ (J @ null))
-        for _ in range(iterations):
-            J = kinematics.jacobian(q)[ax]
-            q = q + damped_pinv(J, damping) @ (x_d[k, ax] - kinematics.position(q)[ax])
+        with np.errstate(all="ignore"):  # a non-finite step is reported below
+            if k > 0:
+                J = kinematics.jacobian(q)[ax]
+                P = damped_pinv(J, damping)
+                null = posture_gain * (home - q)
+                q = q + (t[k] - t[k - 1]) * (P @ dx_d[k - 1, ax] + null - P @ (J @ null))
+            for _ in range(iterations):
+                J = kinematics.jacobian(q)[ax]
+                q = q + damped_pinv(J, damping) @ (x_d[k, ax] - kinematics.position(q)[ax])
+            miss = float(np.linalg.norm(x_d[k, ax] - kinematics.position(q)[ax])) \
+                if np.all(np.isfinite(q)) else float("nan")
+        if not miss <= tolerance:
+            where = (f"at t = {v.fmt(t[k])} s (sample {k}), x_d = {v.fmt(x_d[k, ax])} m")
+            if not np.isfinite(miss):
+                raise ParameterError(
+                    f"{own}: the inverse kinematics left floating-point range {where}",
+                    owner=own, name="trajectory", value=x_d[k])
+            raise ParameterError(
+                f"{own}.trajectory must stay within reach of the arm; {where} is out of "
+                f"reach: the closest the end effector came is {v.fmt(miss)} m away (tolerance "
+                f"{v.fmt(tolerance)} m); shorten or move the path", owner=own,
+                name="trajectory", value=x_d[k])
         qs[k] = q
     return SampledTrajectory(t, qs)

@@ -209,17 +209,21 @@ class TwoLinkKinematics(Kinematics):
             elbow: ``+1`` for ``q2 >= 0``, ``-1`` for ``q2 <= 0``.
 
         Raises:
-            ParameterError: ``x`` is out of reach.
+            ParameterError: ``x`` is not finite or out of reach, or ``elbow`` is not 1 or -1.
+            ShapeError: ``x`` has neither shape (2,) nor (3,).
         """
         own = "TwoLinkKinematics.inverse"
-        x = np.asarray(x, dtype=float)
+        x = v.check_array(own, "x", x, (None,))
+        if x.shape not in ((2,), (3,)):
+            v.reject(own, "x", "have shape (2,) or (3,)", x, v.ShapeError)
+        if isinstance(elbow, bool) or elbow not in (1, -1):
+            v.reject(own, "elbow", "be 1 or -1", elbow)
         px, py = float(x[0]), float(x[1])
-        c2 = (px * px + py * py - self.l1**2 - self.l2**2) / (2.0 * self.l1 * self.l2)
-        if abs(c2) > 1.0 + 1e-12:
+        with np.errstate(over="ignore", invalid="ignore"):  # a huge x: c2 = inf, refused below
+            c2 = (px * px + py * py - self.l1**2 - self.l2**2) / (2.0 * self.l1 * self.l2)
+        if not abs(c2) <= 1.0 + 1e-12:
             v.reject(own, "x", f"be within reach, |x| in [{abs(self.l1 - self.l2):g}, "
                      f"{self.l1 + self.l2:g}] m", x)
-        if elbow not in (1, -1):
-            v.reject(own, "elbow", "be 1 or -1", elbow)
         q2 = elbow * np.arccos(np.clip(c2, -1.0, 1.0))
         q1 = np.arctan2(py, px) - np.arctan2(self.l2 * np.sin(q2), self.l1 + self.l2 * np.cos(q2))
         return np.array([q1, q2])

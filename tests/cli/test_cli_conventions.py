@@ -104,3 +104,73 @@ def test_bench_reports_its_sections_to_the_progress_display():
                                   progress=lambda *a: calls.append(a))
     assert calls == [("bench", 0, 1, "step"), ("bench", 1, 1, "step")]
     assert report["step"]
+
+
+def _imported(line: str) -> str:
+    """The module of a line of ``-X importtime`` (``import time: 120 | 340 |   name``)."""
+    return line.split("|")[-1].strip() if line.startswith("import time:") else ""
+
+
+def _interrupt_while_importing(argv, signum):
+    """Start ``argv`` (a tdcontrol command) and send it ``signum`` as soon as
+    ``tdcontrol._cli_signals`` has been imported, while the heavy imports run:
+    ``(returncode, stderr without the import-time lines, whether tdcontrol.cli was imported)``."""
+    import os
+    import sys
+    import time
+
+    env = {**os.environ, "PYTHONPROFILEIMPORTTIME": "1"}
+    proc = subprocess.Popen([sys.executable, *argv], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=env)
+    lines, deadline = [], time.monotonic() + 120
+    for line in proc.stderr:
+        lines.append(line)
+        if _imported(line) == "tdcontrol._cli_signals" or time.monotonic() > deadline:
+            break
+    proc.send_signal(signum)
+    _, rest = proc.communicate(timeout=120)
+    lines += rest.splitlines(keepends=True)
+    told = [x for x in lines if not x.startswith("import time:")]
+    cli_done = any(_imported(x) == "tdcontrol.cli" for x in lines)
+    return proc.returncode, "".join(told), cli_done
+
+
+@pytest.mark.parametrize("signame, status, word", [("SIGINT", 130, "interrupted"),
+                                                   ("SIGTERM", 143, "terminated")])
+@pytest.mark.parametrize("how", ["module", "script"])
+def test_a_signal_during_the_start_up_imports_is_one_line(signame, status, word, how):
+    """``import tdcontrol`` takes a second or two; a signal then used to give a
+    KeyboardInterrupt traceback (SIGINT) or end the process silently (SIGTERM)."""
+    import signal
+    import sys
+    from pathlib import Path
+
+    if signal.getsignal(getattr(signal, signame)) is signal.SIG_IGN:
+        pytest.skip(f"{signame} is ignored here, and so in the command (as it should be)")
+    if how == "module":
+        argv = ["-m", "tdcontrol", "rt-check", "--duration", "2"]
+    else:
+        script = Path(sys.executable).with_name("tdcontrol")
+        if not script.is_file():
+            pytest.skip("no tdcontrol console script beside the interpreter")
+        argv = [str(script), "rt-check", "--duration", "2"]
+    code, told, cli_done = _interrupt_while_importing(argv, getattr(signal, signame))
+    assert (code, told.strip()) == (status, f"tdcontrol: {word}"), told
+    assert "Traceback" not in told
+    assert not cli_done  # it did land during the imports
+
+
+def test_signal_handlers_are_installed_only_for_the_command():
+    from tdcontrol import _cli_signals as early
+
+    assert early.is_command(["python", "-m", "tdcontrol", "run"], ["-m"])
+    assert early.is_command(["python", "-X", "importtime", "-Im", "tdcontrol"], ["-m"])
+    assert early.is_command(["python", "/venv/bin/tdcontrol", "run"], ["/venv/bin/tdcontrol"])
+    assert not early.is_command(["python", "-m", "pytest"], ["-m"])
+    assert not early.is_command(["python", "-c", "import tdcontrol"], ["-c"])
+    assert not early.is_command(["python", "analysis.py"], ["analysis.py"])
+    import signal
+
+    # This process (pytest) merely imports the library: its handlers are left alone.
+    assert signal.getsignal(signal.SIGINT) is not early.early_handler
+    assert signal.getsignal(signal.SIGTERM) is not early.early_handler

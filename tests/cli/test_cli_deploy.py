@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from tdcontrol import cli
@@ -16,7 +17,7 @@ def test_export_c_writes_the_files_with_the_gains_given(tmp_path, capsys):
     out = tmp_path / "c"
     assert cli.main(["export-c", "--controller", "cntsm", "--joints", "3", "--dt", "0.002",
                      "--set", "rho1=[1.0,2.0,3.0]", "--set", "on_bad_measurement=hold",
-                     "--out", str(out)]) == 0
+                     "--set", "tau_max=5", "--out", str(out)]) == 0
     assert sorted(p.name for p in out.iterdir()) == ["README.md", "replay.c", "tdc_cntsm.c",
                                                      "tdc_cntsm.h"]
     text = capsys.readouterr().out
@@ -30,8 +31,12 @@ def test_export_c_writes_the_files_with_the_gains_given(tmp_path, capsys):
 
 def test_export_c_from_a_run_file_takes_its_controller(tmp_path, capsys):
     out = tmp_path / "c"
-    assert cli.main(["export-c", "--config", str(EXAMPLES / "case1-step-disturbance.toml"),
-                     "--out", str(out)]) == 0
+    config = str(EXAMPLES / "case1-step-disturbance.toml")
+    # The paper's arm has no torque limit: a motor controller without one is refused.
+    assert cli.main(["export-c", "--config", config, "--out", str(out)]) == 2
+    assert "--unlimited" in capsys.readouterr().err
+    assert not out.exists()
+    assert cli.main(["export-c", "--config", config, "--unlimited", "--out", str(out)]) == 0
     assert f"{30.0.hex()} /* 30.0 */, {30.0.hex()} /* 30.0 */}}, /* eta */" in (
         out / "tdc_antsm.c").read_text()  # the file's eta = 30
     assert cli.main(["export-c", "--config", str(EXAMPLES / "case1-step-disturbance.toml"),
@@ -78,3 +83,69 @@ def test_rt_check_errors_are_one_line(capsys):
         "tdcontrol: error: rt_check.rate must be in (0, 100000], got 200000"]
     assert cli.main(["rt-check", "--joints", "3", "--duration", "0.1"]) == 2
     assert "no built-in plant has n = 3 joints" in capsys.readouterr().err
+
+
+def test_rt_check_bounds_the_samples_before_running(capsys):
+    import importlib
+
+    cli_module = importlib.import_module("tdcontrol.cli.rt_check")
+    lib_module = importlib.import_module("tdcontrol.deploy.rt_check")
+    assert cli_module.MAX_SAMPLES == lib_module.MAX_SAMPLES
+    assert cli.main(["rt-check", "--duration", "1e9"]) == 2
+    assert capsys.readouterr().err.splitlines() == [
+        "tdcontrol: error: rt-check: --duration 1e+09 at --rate 1000 Hz is 1000000000000 "
+        "samples; at most 1000000 (--duration <= 1000) (see 'tdcontrol rt-check --help')"]
+
+
+@pytest.mark.parametrize("plant, joints", [("panda", "2"), ("two-link", "7"), ("ur5", "7")])
+def test_rt_check_joints_must_match_the_plant(plant, joints, capsys):
+    assert cli.main(["rt-check", "--plant", plant, "--joints", joints,
+                     "--duration", "0.01"]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith(
+        f"tdcontrol: error: rt-check: --joints {joints} does not match --plant {plant}, which "
+        "has ")
+
+
+def test_rt_check_joints_matching_the_plant_runs(capsys):
+    assert cli.main(["rt-check", "--plant", "two-link", "--joints", "2",
+                     "--duration", "0.01", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["n"] == 2
+
+
+def test_rt_check_figure_in_a_directory_is_written_inside_it(tmp_path, capsys):
+    assert cli.main(["rt-check", "--duration", "0.01", "--quiet", "--figure",
+                     str(tmp_path)]) == 0
+    assert (tmp_path / "rt-check.png").stat().st_size > 0
+    assert not tmp_path.with_suffix(".png").exists()
+    assert cli.main(["rt-check", "--duration", "0.01", "--quiet", "--figure",
+                     str(tmp_path / "plain")]) == 0
+    assert (tmp_path / "plain.png").stat().st_size > 0
+
+
+@pytest.mark.parametrize("name, message", [
+    ("rt.pdf", "rt-check: --figure writes a PNG: give FILE.png or a directory, got "),
+    ("file/rt.png", "is not a directory"),
+])
+def test_rt_check_bad_figure_is_refused_before_the_run(name, message, tmp_path, capsys):
+    (tmp_path / "file").write_text("")
+    assert cli.main(["rt-check", "--duration", "1000", "--figure", str(tmp_path / name)]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and message in err[0]
+
+
+def test_rt_check_header_says_whether_deadlines_were_missed():
+    from tdcontrol.deploy import RtCheckResult
+
+    def result(missed, status="ok"):
+        empty = np.zeros(0)
+        return RtCheckResult("tdc", "two-link", 2, 1000.0, 10, empty, empty, empty, empty,
+                             missed, status=status)
+
+    assert "10 samples (completed, no deadline missed)" in result(0).text()
+    assert "10 samples (completed, 3 deadlines missed)" in result(3).text()
+    assert "(completed, 1 deadline missed)" in result(1).text()
+    assert "(ok)" not in result(3).text()
+    stopped = result(2, "stopped at sample 10: the plant state became non-finite")
+    assert stopped.text().splitlines()[0].endswith(
+        "(stopped at sample 10: the plant state became non-finite, 2 deadlines missed before)")

@@ -337,7 +337,7 @@ QUICK = {
     "tune": (["--procedure", "optuna", "--trials", "1", "--mc-runs", "1", "--duration", "0.05",
               "--out", "{out}"], ("optuna",)),
     "sweep": (["{spec}", "--no-plots", "--out", "{out}"], ("pyarrow",)),
-    "export-c": (["--controller", "antsm", "--joints", "2", "--out", "{out}"], ()),
+    "export-c": (["--controller", "antsm", "--joints", "2", "--unlimited", "--out", "{out}"], ()),
     "rt-check": (["--duration", "0.1"], ()),
 }
 
@@ -390,7 +390,7 @@ DEFAULT_FOLDERS = [
     (["reproduce", "--case", "1", "--noise-variant", "A", "--duration", "0.2"],
      "tdcontrol-reproduce", "metrics.csv", ()),
     (["run", "--case", "1", "--duration", "0.2"], "tdcontrol-run", "metrics.json", ()),
-    (["export-c", "--controller", "tdc", "--joints", "2"], "tdcontrol-export-c-tdc",
+    (["export-c", "--controller", "tdc", "--joints", "2", "--unlimited"], "tdcontrol-export-c-tdc",
      "tdc_tdc.h", ()),
     (["tune", "--procedure", "optuna", "--trials", "1", "--mc-runs", "1", "--duration", "0.05"],
      "tdcontrol-tune-optuna-case1", "optuna.toml", ("optuna",)),

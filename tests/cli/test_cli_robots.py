@@ -386,6 +386,11 @@ BAD = [
      "tde_condition.M_bar: expected a scalar or shape (2,), got shape (3,)"),
     (["check-mbar", "--robot", "two-link", "--margin", "2"],
      "suggest_M_bar.margin must be in (0, 1), got 2"),
+    # Bounded up front as design's --samples: a billion would run for hours, then fail.
+    (["check-mbar", "--robot", "two-link", "--samples", "1000000000"],
+     "argument --samples: must be from 1 to 100000, got 1000000000"),
+    (["check-mbar", "--robot", "two-link", "--samples", "0"],
+     "argument --samples: must be from 1 to 100000, got 0"),
 ]
 
 

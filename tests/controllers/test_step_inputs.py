@@ -197,3 +197,20 @@ def test_task_space_controllers_refuse_or_hold_a_non_finite_task_reference(polic
     np.testing.assert_array_equal(ctrl.K_hat, before[1])
     np.testing.assert_array_equal(ctrl.s, before[2])
     assert np.all(np.isfinite(ctrl.step(0.002, q, None, ref)))
+
+
+@pytest.mark.parametrize("policy", ["raise", "hold"])
+def test_a_non_finite_first_sample_is_a_bad_measurement_and_the_next_finite_one_starts(policy):
+    """As the exported C does: a NaN first sample is refused with a MeasurementError (not a
+    parameter error of reset), leaves the controller unstarted, and the first finite sample
+    starts it exactly as a fresh controller would."""
+    from tdcontrol.errors import MeasurementError
+
+    ref = np.zeros((3, 2))
+    ctrl = ANTSM(2, on_bad_measurement=policy)
+    with pytest.raises(MeasurementError, match="first measurement"):
+        ctrl.step(0.0, np.array([np.nan, 0.0]), None, ref)
+    fresh = ANTSM(2, on_bad_measurement=policy)
+    q = np.array([0.1, -0.2])
+    np.testing.assert_array_equal(ctrl.step(0.0, q, None, ref).copy(),
+                                  fresh.step(0.0, q, None, ref).copy())

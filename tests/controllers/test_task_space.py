@@ -4,6 +4,7 @@ singular configurations, the computed-torque baseline, validation and simulate()
 from __future__ import annotations
 
 import dataclasses
+import warnings
 
 import numpy as np
 import pytest
@@ -250,6 +251,66 @@ def test_bad_measurement_policies():
     tau = held.step(0.0, q, None, ref).copy()
     np.testing.assert_array_equal(held.step(DT, np.array([np.inf, 0.0]), None, ref), tau)
     assert held.bad_measurements == 1
+
+
+@pytest.mark.parametrize("name", sorted(CLASSES))
+@pytest.mark.parametrize("where", ["q", "dq"])
+def test_a_huge_finite_measurement_is_a_measurement_error_as_in_joint_space(name, where):
+    """1e300 is finite: the task law overflows on it. Refused with the class and the message of
+    the joint-space controllers (not a ParameterError about an internal array), the state
+    unchanged and no RuntimeWarning; held with on_bad_measurement='hold'."""
+    kin = TwoLinkKinematics()
+    q = np.array([0.3, 1.2])
+    ref = np.stack([kin.position(q), np.zeros(3), np.zeros(3)])
+    huge = np.array([1e300, 1.2]) if where == "q" else q
+    dq = None if where == "q" else np.array([1e300, 0.0])
+    ctrl = CLASSES[name](kin)
+    ctrl.reset(q)
+    ctrl.step(0.0, q, None, ref)
+    state, K_hat, x = ctrl.state.copy(), ctrl.K_hat.copy(), ctrl.x.copy()
+    joint = tc.ANTSM(2)
+    joint.reset(q)
+    joint.step(0.0, q, None, np.zeros((3, 2)))
+    with pytest.raises(MeasurementError) as expected:
+        joint.step(DT, huge, dq, np.zeros((3, 2)))
+    with pytest.raises(MeasurementError) as got, warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ctrl.step(DT, huge, dq, ref)
+    assert str(got.value) == str(expected.value).replace("ANTSM", type(ctrl).__name__)
+    np.testing.assert_array_equal(ctrl.state, state)
+    np.testing.assert_array_equal(ctrl.K_hat, K_hat)
+    np.testing.assert_array_equal(ctrl.x, x)
+    held = CLASSES[name](kin, on_bad_measurement="hold")
+    held.reset(q)
+    tau = held.step(0.0, q, None, ref).copy()
+    np.testing.assert_array_equal(held.step(DT, huge, dq, ref), tau)
+    assert held.bad_measurements == 1
+    assert np.all(np.isfinite(held.step(2 * DT, q, None, ref)))
+
+
+class Turning(TwoLinkKinematics):
+    """The planar arm with an orientation (a turn about z by q1 + q2)."""
+
+    has_orientation = True
+
+    def rotation(self, q):
+        c, s = np.cos(q[0] + q[1]), np.sin(q[0] + q[1])
+        return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+    def angular_jacobian(self, q):
+        return np.array([[0.0, 0.0], [0.0, 0.0], [1.0, 1.0]])
+
+
+@pytest.mark.parametrize("name", sorted(CLASSES))
+def test_an_improper_orientation_target_is_refused(name):
+    kin = Turning()
+    assert CLASSES[name](kin, orientation=np.eye(3)).m == 5
+    with pytest.raises(ParameterError, match=rf"{CLASSES[name].__name__}.orientation must be a "
+                                             r"proper rotation matrix \(R R\^T = I, det R = "
+                                             r"\+1\), got array of shape \(3, 3\)"):
+        CLASSES[name](kin, orientation=np.diag([1.0, 1.0, -1.0]))
+    with pytest.raises(ParameterError, match="proper rotation matrix"):
+        CLASSES[name](kin, orientation=2.0 * np.eye(3))
 
 
 def test_validation_messages():

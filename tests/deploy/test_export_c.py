@@ -21,6 +21,12 @@ STRICT = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic", "-ffp-c
 SANITIZE = ["-fsanitize=address,undefined", "-fno-sanitize-recover=all"]
 
 
+def export(ctrl, out, **kw):
+    """``export_c`` of a controller object, ``unlimited`` when it has no torque limit (the
+    agreement tests cover both)."""
+    return export_c(ctrl, out, unlimited=ctrl.tau_max is None, **kw)
+
+
 def build(export, tmp_path, flags=STRICT + SANITIZE):
     exe = tmp_path / "replay"
     cmd = [CC, *flags, str(export.source), str(export.replay), "-lm", "-o", str(exe)]
@@ -107,7 +113,7 @@ def test_replay_two_link_is_bit_identical(case, tmp_path):
         # and differences do not see it.
         q[::7, 0] += 2.0 * np.pi
         q[3::11, 0] -= 2.0 * np.pi
-    exe = build(export_c(ctrl, tmp_path / "out"), tmp_path)
+    exe = build(export(ctrl, tmp_path / "out"), tmp_path)
     done = run_replay(exe, replay_input(t, q, dq, ref[:, 0], ref[:, 1], ref[:, 2]))
     assert done.returncode == 0, done.stderr
     c_tau = parse(done.stdout, 2)
@@ -125,7 +131,7 @@ def c_and_python_torques(ctrl, make, tmp_path, n=2, **log):
     """The torques of the C export of ``ctrl`` replaying its own closed-loop log, and those of
     ``Controller.step`` (a fresh ``make()``) on the same samples."""
     t, q, dq, ref = log_of(ctrl, n, **log)
-    exe = build(export_c(ctrl, tmp_path / "out"), tmp_path)
+    exe = build(export(ctrl, tmp_path / "out"), tmp_path)
     done = run_replay(exe, replay_input(t, q, dq, ref[:, 0], ref[:, 1], ref[:, 2]))
     assert done.returncode == 0, done.stderr
     return parse(done.stdout, n), python_torques(make(), t, q, dq, ref)
@@ -141,13 +147,13 @@ def test_every_law_is_exported_bit_for_bit_or_refused(code, tmp_path):
     spec = laws.LAWS[code]
     for name in [name for name, cls in registry.CONTROLLERS.items() if cls.law == code]:
         try:
-            ex = export_c(name, tmp_path / "by-name", n=2)
+            ex = export_c(name, tmp_path / "by-name", n=2, unlimited=True)
         except ParameterError as exc:
             assert "export_c.controller must be one of" in str(exc)
             ctrl = (registry.build(name, 2, model=tc.TwoLinkArm()) if spec.model_based
                     else registry.build(name, 2))
             with pytest.raises(ParameterError, match="must be a controller of the TDC family"):
-                export_c(ctrl, tmp_path / "object")
+                export_c(ctrl, tmp_path / "object", unlimited=True)
             continue
         assert not spec.model_based, f"{name}: a model-based law was exported"
         assert f"{ex.prefix}.c: {spec.title}," in ex.source.read_text()
@@ -165,7 +171,7 @@ def test_every_law_is_exported_bit_for_bit_or_refused(code, tmp_path):
 def test_replay_mujoco_chain_is_bit_identical(case, n, tmp_path):
     """One and seven joints (a MuJoCo chain), with a measured velocity and noise on both."""
     t, q, dq, ref = log_of(CASES[case](n), n, seconds=0.2, noise=1e-4, measured=True)
-    exe = build(export_c(CASES[case](n), tmp_path / "out"), tmp_path)
+    exe = build(export(CASES[case](n), tmp_path / "out"), tmp_path)
     done = run_replay(exe, replay_input(t, q, dq, ref[:, 0], ref[:, 1], ref[:, 2]))
     assert done.returncode == 0, done.stderr
     np.testing.assert_array_equal(parse(done.stdout, n),
@@ -177,7 +183,7 @@ def test_bad_sample_with_raise_stops_where_python_raises(tmp_path):
     ctrl = tc.ANTSM(2)
     t, q, dq, ref = log_of(ctrl, 2, seconds=0.1)
     q[40, 0] = np.nan
-    exe = build(export_c(tc.ANTSM(2), tmp_path / "out"), tmp_path)
+    exe = build(export(tc.ANTSM(2), tmp_path / "out"), tmp_path)
     done = run_replay(exe, replay_input(t, q, dq, ref[:, 0], ref[:, 1], ref[:, 2]))
     assert done.returncode == 3
     assert "line 41" in done.stderr and "non-finite measurement" in done.stderr
@@ -199,12 +205,12 @@ def test_plain_build_of_the_issue_and_malformed_input(tmp_path):
                           shell=True, capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
     bad = run_replay(exe, "0.0 1 2 3\n")
-    assert bad.returncode == 2 and "line 1: expected 1 + 5 x 3 numbers" in bad.stderr
+    assert bad.returncode == 2 and "line 1: expected 1 + 5 x 3 = 16 numbers" in bad.stderr
     assert run_replay(exe, "").stdout == ""
 
 
 def test_export_writes_the_files_and_only_math_h(tmp_path):
-    ex = export_c("antsm", tmp_path, n=2, params={"switching": "sign"})
+    ex = export_c("antsm", tmp_path, n=2, params={"switching": "sign"}, unlimited=True)
     assert {p.name for p in tmp_path.iterdir()} == {"tdc_antsm.h", "tdc_antsm.c", "replay.c",
                                                     "README.md"}
     code = ex.header.read_text() + ex.source.read_text()
@@ -224,7 +230,7 @@ def test_export_writes_the_files_and_only_math_h(tmp_path):
 
 @needs_cc
 def test_readme_memory_figure_is_sizeof_the_state(tmp_path):
-    ex = export_c("cntsm", tmp_path / "out", n=7, params={"L": 0.002})
+    ex = export_c("cntsm", tmp_path / "out", n=7, params={"L": 0.002, "tau_max": 9.0})
     probe = tmp_path / "probe.c"
     probe.write_text('#include <stdio.h>\n#include "tdc_cntsm.h"\n'
                      'int main(void) { printf("%zu", sizeof(tdc_cntsm_state)); return 0; }\n')
@@ -233,16 +239,17 @@ def test_readme_memory_figure_is_sizeof_the_state(tmp_path):
                    check=True)
     size = int(subprocess.run([str(exe)], capture_output=True, text=True).stdout)
     assert f"{size} bytes on a 64-bit" in ex.readme.read_text()
-    assert size == 8 * ex.state_doubles + 24
+    assert size == 8 * ex.state_doubles + 32
 
 
 def test_operation_count_grows_with_a_full_m_bar(tmp_path):
-    diag = export_c("tdc", tmp_path / "a", n=3)
-    full = export_c("tdc", tmp_path / "b", n=3, params={"M_bar": np.eye(3) + 0.1})
+    diag = export_c("tdc", tmp_path / "a", n=3, unlimited=True)
+    full = export_c("tdc", tmp_path / "b", n=3, params={"M_bar": np.eye(3) + 0.1},
+                    unlimited=True)
     # TDE and torque: 3 operations per joint each when diagonal, 2 n + 1 when full.
     assert full.flops - diag.flops == 3 * 2 * (2 * 3 + 1 - 3)
     assert diag.pow_calls == 0
-    assert export_c("antsm", tmp_path / "c", n=3).pow_calls == 3 * 4
+    assert export_c("antsm", tmp_path / "c", n=3, unlimited=True).pow_calls == 3 * 4
 
 
 def test_bad_arguments_are_typed_and_named(tmp_path):
@@ -254,9 +261,9 @@ def test_bad_arguments_are_typed_and_named(tmp_path):
                                              r"by name; got a TDC object and n = 3"):
         export_c(tc.TDC(2), tmp_path, n=3)
     with pytest.raises(ParameterError, match="unknown"):
-        export_c("tdc", tmp_path, params={"kq": 1.0})
+        export_c("tdc", tmp_path, params={"kq": 1.0}, unlimited=True)
     with pytest.raises(ParameterError, match=r"ANTSM.a must be in \(1, 2\), got 2.5"):
-        export_c("antsm", tmp_path, params={"a": 2.5})
+        export_c("antsm", tmp_path, params={"a": 2.5}, unlimited=True)
     plant = tc.TwoLinkArm()
     with pytest.raises(ParameterError, match="must be a controller of the TDC family"):
         export_c(tc.ComputedTorque(plant), tmp_path)
@@ -266,21 +273,22 @@ def test_bad_arguments_are_typed_and_named(tmp_path):
 
 
 def test_the_deployment_page_runs_as_written(tmp_path, monkeypatch):
-    """Every Python block of docs/deployment.md, in a fresh folder."""
+    """The C export's Python block of docs/deployment.md, in a fresh folder."""
     import re
     from pathlib import Path
 
     page = (Path(__file__).parents[2] / "docs" / "deployment.md").read_text()
     blocks = re.findall(r"```python\n(.*?)```", page, flags=re.S)
-    assert len(blocks) == 3  # the C export, the real-time check, a Python loop
+    # The C export's block (tests/test_docs_examples.py runs the whole page).
+    assert "export_c(" in blocks[0]
     monkeypatch.chdir(tmp_path)
-    for block in blocks:
-        exec(compile(block, "deployment.md", "exec"), {})
+    exec(compile(blocks[0], "deployment.md", "exec"), {})
     assert (tmp_path / "antsm-c" / "tdc_antsm.c").exists()
 
 
 def test_a_name_with_dt_exports_one_sample_of_delay_at_that_rate(tmp_path):
-    ex = export_c("ntsm", tmp_path, n=3, dt=0.002, params={"rho2": [1.0, 2.0, 3.0]})
+    ex = export_c("ntsm", tmp_path, n=3, dt=0.002, params={"rho2": [1.0, 2.0, 3.0]},
+                  unlimited=True)
     header = ex.header.read_text()
     assert "#define TDC_NTSM_N 3 " in header and "#define TDC_NTSM_L 1 " in header
     assert "#define TDC_NTSM_DT 0.002 " in header
@@ -293,7 +301,7 @@ def test_a_name_with_dt_exports_one_sample_of_delay_at_that_rate(tmp_path):
 @needs_cc
 def test_first_step_after_init_performs_the_start_up(tmp_path):
     """Without reset, the first step starts up at its own q, as Controller.step does."""
-    ex = export_c("antsm", tmp_path / "out", n=2)
+    ex = export_c("antsm", tmp_path / "out", n=2, unlimited=True)
     probe = tmp_path / "probe.c"
     probe.write_text(
         '#include <stdio.h>\n#include "tdc_antsm.h"\n'

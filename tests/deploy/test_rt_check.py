@@ -82,6 +82,15 @@ def test_histogram_figure_has_both_panels(tmp_path):
     ({"controller": "pid"}, ParameterError, r"rt_check.controller must be one of"),
     ({"controller": tc.TDC(2)}, ParameterError,
      r"rt_check.controller has dt = 0.001 s; rate asks for 0.002 s"),
+    ({"duration": 1e9}, ParameterError,
+     r"rt_check.duration must give at most 1000000 samples at rate = 1000 Hz \(duration <= "
+     r"1000 s\), got 1e\+09 s"),
+    ({"plant": "two-link", "n": 7}, ParameterError,
+     r"rt_check.n = 7 does not match the plant two-link, which has 2 joints"),
+    ({"controller": tc.TDC(3, dt=0.002, L=0.002), "n": 2}, ParameterError,
+     r"rt_check.n = 2 does not match the controller's 3 joints"),
+    ({"n": 10**9}, ParameterError, r"rt_check.n must be an integer in \[1, 1000\], got 1000000000"),
+    ({"substeps": 10**9}, ParameterError, r"rt_check.substeps must be an integer in \[1, 10000\]"),
 ])
 def test_bad_arguments_are_named(kwargs, exc, message):
     args = {"rate": 500.0, "duration": 0.01} if "rate" not in kwargs else {"duration": 0.01}

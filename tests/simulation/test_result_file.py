@@ -2,6 +2,7 @@
 
 import io
 import json
+import os
 import re
 import zipfile
 
@@ -69,6 +70,19 @@ def test_a_saved_result_round_trips(saved):
     ({"format_version": 99}, "format version 99; this tdcontrol reads versions 1 to 1"),
     ({"format_version": "1"}, "format version '1'; this tdcontrol reads versions 1 to 1"),
     ({"format": "other"}, "meta 'format' is 'other', expected 'tdcontrol.Result'"),
+    # Inner types the Result relies on (repr, .controller): these used to load, then raise
+    # AttributeError on repr.
+    ({"settings": {"controller": "antsm"}},
+     "meta settings['controller'] must be a dict, got 'antsm'"),
+    ({"settings": {"controller": {"name": 3}}},
+     "meta settings['controller']['name'] must be a str, got 3"),
+    ({"info": {"scenario": [1]}}, "meta info['scenario'] must be a dict or null, got [1]"),
+    ({"info": {"case": True}}, "meta info['case'] must be an int or null, got True"),
+    ({"info": {"label": 5}}, "meta info['label'] must be a str or null, got 5"),
+    ({"info": {"scenario": {"windows": [1]}}},
+     "meta info['scenario']['windows'] must be a dict, got [1]"),
+    ({"info": None, "settings": {"scenario": "panda"}},
+     "meta settings['scenario'] must be a dict or null, got 'panda'"),
 ])
 def test_metadata_of_the_wrong_form_is_named(saved, tmp_path, change, message):
     assert load_error(write(tmp_path / "bad.npz", with_meta(saved, **change))) == message
@@ -178,3 +192,73 @@ def test_task_space_series_are_optional_but_checked(saved, tmp_path):
     arrays["x_d"] = np.zeros((21, 3), dtype=np.float32)
     assert load_error(write(tmp_path / "bad2.npz", arrays)) == (
         "series 'x_d' must be float64, got float32")
+
+
+@pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="needs FIFOs")
+def test_a_fifo_is_refused_before_it_is_opened(tmp_path):
+    """Opening a FIFO for reading waits for a writer: Result.load used to block forever."""
+    fifo = tmp_path / "run.npz"
+    os.mkfifo(fifo)
+    with pytest.raises(ResultFileError, match=re.escape(
+            f"Result.load: {fifo} is a FIFO (named pipe), not a regular file; a result file "
+            "is a regular .npz file")):
+        tc.Result.load(fifo)
+
+
+@pytest.mark.skipif(not os.path.exists("/dev/zero"), reason="needs /dev/zero")
+def test_a_link_to_a_device_or_a_directory_is_refused(tmp_path):
+    """A link to /dev/zero used to be read until MemoryError."""
+    link = tmp_path / "zero.npz"
+    link.symlink_to("/dev/zero")
+    with pytest.raises(ResultFileError, match="is a character device, not a regular file"):
+        tc.Result.load(link)
+    (tmp_path / "dir.npz").mkdir()
+    with pytest.raises(ResultFileError, match="dir.npz is a directory, not a regular file"):
+        tc.Result.load(tmp_path / "dir.npz")
+
+
+def test_a_file_larger_than_any_result_is_refused_unread(saved, tmp_path, monkeypatch):
+    from tdcontrol.simulation import _result_file
+
+    monkeypatch.setattr(_result_file, "MAX_FILE_BYTES", 1000)
+    with pytest.raises(ResultFileError, match=r"has \d+ bytes, more than the limit of 1000"):
+        tc.Result.load(saved)
+
+
+def test_save_to_a_directory_or_below_a_file_names_the_path(saved, tmp_path):
+    from tdcontrol.errors import ParameterError, ParameterTypeError
+
+    res = tc.Result.load(saved)
+    (tmp_path / "out.npz").mkdir()
+    (tmp_path / "plain").mkdir()
+    (tmp_path / "file").write_text("")
+    for target in (tmp_path / "out.npz", tmp_path / "out", tmp_path / "plain"):
+        with pytest.raises(ParameterError, match=r"Result.save.path must be a file to write, "
+                                                 r"got .*, which is a directory"):
+            res.save(target)
+    assert not (tmp_path / "plain.npz").exists()
+    with pytest.raises(ParameterError, match=re.escape(
+            f"Result.save.path must lie in a directory, got {tmp_path / 'file' / 'x.npz'}: "
+            f"{tmp_path / 'file'} is a file")):
+        res.save(tmp_path / "file" / "x.npz")
+    with pytest.raises(ParameterTypeError, match="Result.save.path must be a str or a path, "
+                                                 "got int"):
+        res.save(3)
+    assert res.save(tmp_path / "new" / "deeper" / "run") == tmp_path / "new" / "deeper" / "run.npz"
+    assert tc.Result.load(tmp_path / "new" / "deeper" / "run.npz").q.shape == res.q.shape
+
+
+@pytest.mark.skipif(not hasattr(os, "geteuid") or os.geteuid() == 0,
+                    reason="root writes anywhere")
+def test_save_without_permission_names_the_path(saved, tmp_path):
+    from tdcontrol.errors import ParameterError
+
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o500)
+    try:
+        with pytest.raises(ParameterError, match=re.escape(
+                f"Result.save.path: cannot write {locked / 'run.npz'}: Permission denied")):
+            tc.Result.load(saved).save(locked / "run.npz")
+    finally:
+        locked.chmod(0o700)

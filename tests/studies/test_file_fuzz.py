@@ -2,6 +2,8 @@
 file is either accepted or refused with a ParameterError (or another TdcontrolError) that names
 what is wrong, never an internal error."""
 
+import os
+
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -34,6 +36,21 @@ def test_a_huge_file_is_refused_unread(tmp_path):
     path.write_bytes(b"# " + b"x" * _toml.MAX_TOML_BYTES + b"\n")
     with pytest.raises(ParameterError, match=r"is larger than 4 MiB"):
         sweep.load_spec(path)
+
+
+@pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="needs FIFOs")
+def test_a_fifo_or_a_device_is_refused_without_blocking(tmp_path):
+    """Opening a FIFO for reading waits for a writer: a run file or a sweep spec that is one
+    used to hang the command."""
+    fifo = tmp_path / "spec.toml"
+    os.mkfifo(fifo)
+    for load in (sweep.load_spec, config.from_file):
+        with pytest.raises(ParameterError, match="spec.toml is a FIFO \\(named pipe\\), not a "
+                                                 "regular file; a TOML file is a regular file"):
+            load(fifo)
+    if os.path.exists("/dev/zero"):
+        with pytest.raises(ParameterError, match="is a character device, not a regular file"):
+            _toml.read_toml("/dev/zero", "fuzz")
 
 
 def test_brackets_inside_strings_do_not_count_as_nesting(tmp_path):

@@ -251,3 +251,27 @@ def test_fuzz_any_damage_resumes_to_every_run_once(pristine, tmp_path_factory, f
         assert runs == sorted(set(runs)) and set(runs) <= set(range(12))
     resume(out)
     assert_complete(out)
+
+
+def test_the_command_prints_a_damaged_chunk_notice_as_one_clean_line(tmp_path):
+    """Before, the notice came as a Python warning: the source path, the line number,
+    ``UserWarning:`` and the source line of the call."""
+    from conftest import run_cli
+
+    spec = tmp_path / "store.toml"
+    spec.write_text('[sweep]\nname = "store"\nchunk_size = 4\n[fixed]\nduration = 0.02\n'
+                    '[grid]\neta = [5.0, 20.0]\nK_max = [5.0, 10.0, 20.0]\n'
+                    '[monte_carlo]\nruns = 2\nseed = 3\n')
+    out = tmp_path / "out"
+    argv = ["sweep", str(spec), "--out", str(out), "--no-plots", "--quiet"]
+    assert run_cli(argv)[0] == 0
+    truncate(chunk(out, 1))
+    status, stdout, stderr = run_cli(argv)
+    assert status == 0 and stdout == ""
+    lines = stderr.splitlines()
+    assert len(lines) == 1, stderr
+    assert lines[0].startswith(f"tdcontrol: warning: run_sweep: re-running the chunks of {out} "
+                               "whose files are damaged or foreign (moved to ")
+    assert "chunk-000001.parquet: unreadable" in lines[0]
+    assert ".py:" not in stderr and "UserWarning" not in stderr
+    assert_complete(out)

@@ -79,6 +79,34 @@ def test_a_bad_storage_url_is_one_line_without_the_password(tmp_path):
     assert "bob:***@" in lines[0]
 
 
+@pytest.mark.parametrize("url, memory", [
+    ("sqlite://", True), ("sqlite:///", True), ("sqlite:///:memory:", True),
+    ("SQLite+pysqlite:///:memory:", True), ("sqlite:///file::memory:?cache=shared", True),
+    ("sqlite:///file:db?mode=memory&uri=true", True), ("sqlite:///optuna.db", False),
+    ("sqlite:////tmp/memory.db", False), ("postgresql://u:pw@host/db", False),
+])
+def test_in_memory_sqlite_urls_are_recognised(url, memory):
+    assert ostore.in_memory(url) is memory
+
+
+@pytest.mark.parametrize("url", ["sqlite:///", "sqlite:///:memory:"])
+def test_an_in_memory_storage_is_refused_for_a_resumable_study(url, tmp_path):
+    """It vanished with the process: two runs both exited 0, the second silently starting
+    over."""
+    from conftest import run_cli
+
+    status, out, err = run_cli(["tune", "--procedure", "optuna", "--trials", "1", "--mc-runs",
+                                "1", "--duration", "0.05", "--storage", url, "--out",
+                                str(tmp_path)])
+    assert status == 2 and out == ""
+    assert err.splitlines() == [
+        f"tdcontrol: error: tune: --storage {url!r} is an in-memory database, which vanishes "
+        "when the run ends, so the study could never be resumed; give a file "
+        "(sqlite:///optuna.db) or a database server, or leave --storage out for "
+        "DIR/optuna.db (see 'tdcontrol tune --help')"]
+    assert not any(tmp_path.iterdir())
+
+
 # -- contention ----------------------------------------------------------------------------------
 
 @pytest.mark.slow

@@ -12,9 +12,22 @@ from ._common import (
     add_robot,
     emit,
     nonnegative_int,
-    positive_int,
     real,
 )
+
+#: The most configurations ``--samples`` takes: as ``tdcontrol design --samples`` (each costs a
+#: mass matrix and an eigenvalue problem; a billion would run for hours or run out of memory).
+MAX_SAMPLES = 100_000
+
+
+def _samples(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
+    if not 1 <= value <= MAX_SAMPLES:
+        raise argparse.ArgumentTypeError(f"must be from 1 to {MAX_SAMPLES}, got {value}")
+    return value
 
 
 def _configure_check_mbar(p: argparse.ArgumentParser) -> None:
@@ -23,8 +36,9 @@ def _configure_check_mbar(p: argparse.ArgumentParser) -> None:
     p.add_argument("--M-bar", nargs="+", metavar="VALUE", dest="M_bar",
                    help="the M_bar to check [kg m^2]: one value (times the identity) or one "
                         "per joint (default: the suggested diagonal)")
-    p.add_argument("--samples", type=positive_int, default=1000, metavar="N",
-                   help="configurations sampled uniformly (default: 1000)")
+    p.add_argument("--samples", type=_samples, default=1000, metavar="N",
+                   help=f"configurations sampled uniformly, 1 to {MAX_SAMPLES} (default: "
+                        "1000)")
     p.add_argument("--seed", type=nonnegative_int, default=0,
                    help="seed of the sampling (default: 0)")
     p.add_argument("--margin", type=real, default=0.02, metavar="M",

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import argparse
+import shlex
 from pathlib import Path
 
 from ._common import (
@@ -30,8 +31,16 @@ def _configure(p: argparse.ArgumentParser) -> None:
     add_set_option(p, "a gain by its paper name, VALUE read as TOML (eta=30, M_bar=[0.05,0.06], "
                       "switching=sign, tau_max=[50,30], on_bad_measurement=hold); repeatable")
     p.add_argument("--config", type=Path, metavar="RUN.toml",
-                   help="take the controller of a run file (its [controller] table, or the "
-                        "paper case's gains); --set and --controller override it")
+                   help="take the controller of a run file or of a design file written by "
+                        "'tdcontrol design' (its [controller] table, or the paper case's "
+                        "gains); --set and --controller override it. Without a tau_max, the "
+                        "limit of its plant's model is taken when it has one")
+    p.add_argument("--unlimited", action="store_true",
+                   help="export without a torque limit; by default one is required (--set "
+                        "tau_max=..., the run or design file, or its plant's model)")
+    p.add_argument("--max-held", type=positive_int, metavar="SAMPLES", default=None,
+                   help="with on_bad_measurement=hold, consecutive samples the last torque "
+                        "is repeated before step returns TDC_NAME_HOLD_EXPIRED (default: 10)")
     add_out_option(p, "folder for tdc_NAME.h, tdc_NAME.c, replay.c and README.md (default: "
                       "tdcontrol-export-c-<controller>)", type=Path)
 
@@ -50,24 +59,47 @@ def _from_config(args):
     if args.joints is not None and args.joints != cfg.controller.n:
         raise UsageError(f"export-c: --joints {args.joints} does not match the run file's "
                          f"{cfg.controller.n} joints")
-    return cfg.controller
+    ctrl = cfg.controller
+    limit = getattr(cfg.plant, "torque_limit", None)
+    if ctrl.tau_max is None and limit is not None and not args.unlimited:
+        # The model's actuator limit [N m], as the robot scenarios give their controllers.
+        from ..controllers import registry
+
+        params = {k: val for k, val in ctrl.params().items() if k != "n"}
+        params["tau_max"] = [float(x) for x in limit]
+        ctrl = registry.build(ctrl.name, ctrl.n, **params)
+    return ctrl
+
+
+def _build_command(out) -> str:
+    """The command that builds ``replay`` in the folder written, safe to paste into a POSIX
+    shell: every path quoted, none read as an option."""
+    def path(p) -> str:
+        text = str(p)
+        return shlex.quote(text if not text.startswith("-") else f"./{text}")
+
+    return (f"cc -std=c99 -O2 -Wall -Wextra -Werror -ffp-contract=off {path(out.source)} "
+            f"{path(out.replay)} -lm -o {path(out.replay.with_name('replay'))}")
 
 
 def _run(args) -> int:
     from ..deploy import export_c
 
+    options = {"unlimited": args.unlimited}
+    if args.max_held is not None:
+        options["max_held"] = args.max_held
     if args.config is not None:
         controller = _from_config(args)
         folder = args.out or default_out("export-c", controller.name)
-        out = export_c(controller, folder)
+        out = export_c(controller, folder, **options)
     else:
         if args.controller is None:
             raise UsageError("export-c: give --controller NAME or --config RUN.toml (see "
                              "'tdcontrol export-c --help')")
         folder = args.out or default_out("export-c", args.controller)
         out = export_c(args.controller, folder, n=args.joints, dt=args.dt,
-                       params=set_values(args.sets))
-    build = f"cc -std=c99 -O2 -Wall -Wextra -Werror {folder}/*.c -lm -o {folder}/replay"
+                       params=set_values(args.sets), **options)
+    build = _build_command(out)
     say(args, f"wrote {out.header}, {out.source}, {out.replay}, {out.readme}")
     say(args, f"{out.prefix}: {out.lines} lines, {out.bytes} bytes; a step: {out.flops} "
               f"floating-point operations and {out.pow_calls} calls of pow; state: "
@@ -89,5 +121,7 @@ COMMAND = Command(
     "logged samples 't q dq q_d dq_d ddq_d' on standard input and prints the torques) and "
     "DIR/README.md (calling it from a 1 kHz loop and from ros2_control, memory, operation "
     "count). Built without contraction of multiply-adds (-ffp-contract=off, the default of "
-    "-std=c99 with GCC), its torques are those of Controller.step bit for bit.",
+    "-std=c99 with GCC), its torques are those of Controller.step bit for bit, on bad "
+    "samples too. A torque limit is required unless --unlimited; nothing is written unless "
+    "everything is valid.",
     _configure, _run)

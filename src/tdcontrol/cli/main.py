@@ -17,7 +17,10 @@ import contextlib
 import signal
 import sys
 import threading
+import warnings
+from pathlib import Path
 
+from .. import _cli_signals
 from .._version import __version__
 from ..errors import TdcontrolError
 from . import bench, check_mbar, completion, design, export_c, reproduce, rt_check, run, sweep, tune
@@ -90,15 +93,54 @@ def _terminate(signum, frame):
 @contextlib.contextmanager
 def _sigterm_unwinds():
     """SIGTERM raises :class:`Terminated` while the command runs (main thread only: Python
-    installs handlers nowhere else), the previous handler again afterwards."""
+    installs handlers nowhere else), the previous handler again afterwards. SIGINT raises
+    KeyboardInterrupt as usual: the start-up handler of :mod:`tdcontrol._cli_signals` (which
+    ends the process during the imports) gives way to Python's own for the run."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     previous = signal.signal(signal.SIGTERM, _terminate)
+    previous_int = signal.getsignal(signal.SIGINT)
+    if previous_int is _cli_signals.early_handler:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         yield
     finally:
         signal.signal(signal.SIGTERM, previous)
+        if previous_int is _cli_signals.early_handler:
+            signal.signal(signal.SIGINT, previous_int)
+
+
+_PACKAGE = str(Path(__file__).resolve().parents[1])
+
+
+def _one_line_warning(message, category, filename, lineno, file=None, line=None):
+    """``warnings.showwarning`` of the command: one line ``tdcontrol: warning: ...`` on
+    standard error, without the source path and line Python shows; tdcontrol's own notices
+    (UserWarning) as their text alone, any other warning with its category."""
+    text = _one_line(message)
+    own = str(Path(filename).resolve()).startswith(_PACKAGE) if filename else False
+    if not (own and category is UserWarning):
+        text = f"{category.__name__}: {text}"
+    try:
+        print(f"{PROG}: warning: {text}", file=file if file is not None else sys.stderr)
+    except (OSError, ValueError):  # a closed stream: nothing to tell it to
+        pass
+
+
+@contextlib.contextmanager
+def _warnings_as_lines(debug: bool):
+    """Warnings shown while the command runs are one clean line each (Python's form, with
+    the path and the source line, with ``--debug``)."""
+    if debug:
+        yield
+        return
+    previous = warnings.showwarning
+    warnings.showwarning = _one_line_warning
+    try:
+        yield
+    finally:
+        warnings.showwarning = previous
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -110,7 +152,7 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     # --debug anywhere on the line, so that an error while parsing can show its traceback too.
     debug = "--debug" in argv
-    with _sigterm_unwinds():
+    with _sigterm_unwinds(), _warnings_as_lines(debug):
         return _main(argv, debug)
 
 

@@ -9,6 +9,7 @@ from pathlib import Path
 from ._common import (
     EXIT_OK,
     Command,
+    UsageError,
     add_robot,
     positive_float,
     positive_int,
@@ -16,38 +17,78 @@ from ._common import (
 )
 from ._options import add_controller_option
 
+MAX_SAMPLES = 1_000_000  # as tdcontrol.deploy.rt_check.MAX_SAMPLES (checked before the run)
+MAX_RATE = 1e5  # as rt_check's bound on rate
+#: The figure's name inside a directory given to --figure.
+FIGURE_NAME = "rt-check.png"
+
 
 def _configure(p: argparse.ArgumentParser) -> None:
     add_controller_option(p, "tdc, ntsm, cntsm or antsm, with its default gains at dt = L = 1 / "
                              "HZ", model_free=True, default="antsm")
-    p.add_argument("--joints", type=positive_int, default=2, metavar="N",
+    p.add_argument("--joints", type=positive_int, metavar="N",
                    help="2: the two-link arm (compiled); 6: ur5, 7: panda (MuJoCo, needs pip "
-                        "install 'tdcontrol[robots]')")
+                        "install 'tdcontrol[robots]'); with --plant it must match the plant's "
+                        "joints (default: 2, or the plant's)")
     add_robot(p, "two-link or a robot (panda, ur5, iiwa) instead of the one --joints picks",
               option="--plant")
     p.add_argument("--rate", type=positive_float, default=1000.0, metavar="HZ",
                    help="loop rate [Hz]")
     p.add_argument("--duration", type=positive_float, default=5.0, metavar="SECONDS",
-                   help="how long to run [s]")
+                   help=f"how long to run [s]; at most {MAX_SAMPLES} samples (duration times "
+                        "rate)")
     p.add_argument("--realtime", action="store_true",
                    help="ask for SCHED_FIFO (priority 80) and mlockall; what is not permitted "
                         "is reported")
     p.add_argument("--figure", type=Path, metavar="FILE.png",
-                   help="write the histograms of the period and the step latency")
+                   help="write the histograms of the period and the step latency to FILE.png "
+                        f"(.png added when there is no suffix), or to DIR/{FIGURE_NAME} when "
+                        "given an existing directory")
     p.add_argument("--json", action="store_true",
                    help="print one JSON document: period_us, step_us, cycle_us (p50, p99, "
                         "p99.9, max), missed, what ran")
 
 
+def _figure_target(path: Path) -> Path:
+    """Where ``--figure`` writes (``DIR/rt-check.png`` for an existing directory), checked
+    before the run: a suffix other than .png, or a folder that is a file, is a usage error."""
+    if path.is_dir():
+        return path / FIGURE_NAME
+    if path.suffix not in ("", ".png"):
+        raise UsageError(f"rt-check: --figure writes a PNG: give FILE.png or a directory, got "
+                         f"{str(path)!r}")
+    target = path.with_suffix(".png")
+    for parent in target.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise UsageError(f"rt-check: --figure {str(path)!r}: {str(parent)!r} is not "
+                                 "a directory")
+            break
+    return target
+
+
 def _run(args) -> int:
+    # Checked before anything is imported or run: a run of 1e9 s would allocate its arrays
+    # for minutes, then fail.
+    if args.rate <= MAX_RATE and round(args.duration * args.rate) > MAX_SAMPLES:
+        raise UsageError(f"rt-check: --duration {args.duration:g} at --rate {args.rate:g} Hz "
+                         f"is {round(args.duration * args.rate)} samples; at most "
+                         f"{MAX_SAMPLES} (--duration <= {MAX_SAMPLES / args.rate:g})")
+    if args.plant is not None and args.joints is not None:
+        from ..plants import robots
+
+        joints = 2 if args.plant == robots.TWO_LINK else robots.info(args.plant).n
+        if args.joints != joints:
+            raise UsageError(f"rt-check: --joints {args.joints} does not match --plant "
+                             f"{args.plant}, which has {joints} joints (leave --joints out)")
+    figure = None if args.figure is None else _figure_target(args.figure)
     from ..deploy import rt_check
 
     result = rt_check(args.controller, n=args.joints, rate=args.rate, duration=args.duration,
                       plant=args.plant, realtime=args.realtime)
-    if args.figure is not None:
+    if figure is not None:
         from ..plotting import rt_check_figure, save_figure
 
-        figure = args.figure.with_suffix("") if args.figure.suffix == ".png" else args.figure
         save_figure(rt_check_figure(result), figure, formats=("png",))
     if args.json:
         print(result.to_json())

@@ -10,10 +10,11 @@ from pathlib import Path
 from ..cases import catalogue, paper
 from ..errors import ParameterError
 from ..studies import tuning
-from ..studies.optuna_storage import redact
+from ..studies.optuna_storage import in_memory, redact
 from ._common import (
     EXIT_OK,
     Command,
+    UsageError,
     default_out,
     emit,
     nonnegative_int,
@@ -63,7 +64,9 @@ def _configure(p: argparse.ArgumentParser) -> None:
     o.add_argument("--trials", type=nonnegative_int, default=50, metavar="N",
                    help="trials to run now (added to the stored study)")
     o.add_argument("--storage", default=None, metavar="URL",
-                   help="Optuna storage URL (default: sqlite:///DIR/optuna.db)")
+                   help="Optuna storage URL, where the study is kept between runs (default: "
+                        "sqlite:///DIR/optuna.db); an in-memory database (sqlite:///, "
+                        "sqlite:///:memory:) is refused: it would vanish with the run")
     o.add_argument("--study-name", default=None, metavar="NAME",
                    help="study name (default: case<case>-<controller>, -mo when "
                         "multi-objective)")
@@ -110,6 +113,12 @@ def _run(args) -> int:
 
 
 def _tune(args, log, bar) -> int:
+    if args.procedure != "remark1" and args.storage is not None and in_memory(args.storage):
+        # The study would vanish with this process: the next run would silently start over.
+        raise UsageError(f"tune: --storage {redact(args.storage)!r} is an in-memory database, "
+                         "which vanishes when the run ends, so the study could never be "
+                         "resumed; give a file (sqlite:///optuna.db) or a database server, or "
+                         "leave --storage out for DIR/optuna.db")
     out = Path(args.out) if args.out else default_out("tune",
                                                       f"{args.procedure}-{_label(args.case)}")
     with tuning.quiet_optuna():

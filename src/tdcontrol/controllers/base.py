@@ -223,7 +223,7 @@ class Controller:
         controller's buffers and the shapes are checked inside the compiled kernel.
         """
         if self._q0 is None:
-            self.reset(q_meas)
+            self._first_sample(t, q_meas)
         if type(ref) is not np.ndarray or ref.dtype is not _F64 or ref.ndim != 2:
             ref = self._pack_ref(ref)
         if type(q_meas) is not np.ndarray or q_meas.dtype is not _F64 or q_meas.ndim != 1:
@@ -242,6 +242,18 @@ class Controller:
         if code != K.STEP_OK and code != K.STEP_HELD:
             self._step_failed(code, t, q_meas, dq_meas, ref)
         return self._tau
+
+    def _first_sample(self, t, q_meas) -> None:
+        """Start at the first sample (``reset(q_meas)``); a non-finite one is a bad measurement
+        like any other, under either policy (there is no torque to hold yet): the controller
+        then starts at the first finite sample."""
+        q_first = self._as_vector(q_meas, "q_meas")
+        if not np.all(np.isfinite(q_first)):
+            own = type(self).__name__
+            raise MeasurementError(
+                f"{own}.step: non-finite first measurement at t = {v.fmt(t)} s (q_meas = "
+                f"{v.fmt(q_meas)}); the controller starts at the first finite one")
+        self.reset(q_first)
 
     def _step_failed(self, code, t, q_meas, dq_meas, ref):
         """Raise the error of a step the kernel refused (its state is unchanged)."""

@@ -141,8 +141,11 @@ class TaskSpaceController(Controller):
                     f"{own}.orientation needs a kinematics with orientation, "
                     f"{type(kinematics).__name__} has none", owner=own, name="orientation")
             orientation = v.check_array(own, "orientation", orientation, (3, 3))
-            if not np.allclose(orientation @ orientation.T, np.eye(3), atol=1e-6):
-                v.reject(own, "orientation", "be a rotation matrix (R R^T = I)", orientation)
+            if not (np.allclose(orientation @ orientation.T, np.eye(3), atol=1e-6)
+                    and np.linalg.det(orientation) > 0.0):
+                # det R = -1 (a reflection) has no rotation vector: the error would be garbage.
+                v.reject(own, "orientation", "be a proper rotation matrix (R R^T = I, det R = "
+                         "+1)", orientation)
             orientation.setflags(write=False)
         self.orientation = orientation
         self.m = len(self.task_axes) + (3 if orientation is not None else 0)
@@ -221,9 +224,22 @@ class TaskSpaceController(Controller):
             self._joint_ref[2] = np.nan
         if good:
             use_dq = dq is not None
-            K.velocity_estimate(self.state, q, dq if use_dq else self._dq_dummy, use_dq,
-                                self.dt, self._dq_est)
-            ddq_star, s, K_used = self._command(q, self._dq_est, xref)
+            x_last, x_d_last = self._x.copy(), self._x_d.copy()
+            with np.errstate(all="ignore"):  # an overflow is refused or held below
+                K.velocity_estimate(self.state, q, dq if use_dq else self._dq_dummy, use_dq,
+                                    self.dt, self._dq_est)
+                ddq_star, s, K_used = self._command(q, self._dq_est, xref)
+            finite = bool(np.all(np.isfinite(ddq_star)) and np.all(np.isfinite(self._dq_est))
+                          and (K_used is None or np.all(np.isfinite(self._K_candidate))))
+            if not finite:
+                # Finite inputs drove the task law out of floating-point range (a measurement
+                # of 1e300, say): refused as the joint-space kernel refuses it, or held.
+                self._x[:], self._x_d[:] = x_last, x_d_last
+                if self.on_bad_measurement == "raise":
+                    self._step_failed(K.STEP_NOT_FINITE, t, q, dq_meas, ref)
+                good = False
+                self._joint_ref[2] = np.nan  # the kernel holds the last torque
+        if good:
             self._joint_ref[0] = q
             self._joint_ref[1] = self._dq_est
             self._joint_ref[2] = ddq_star

@@ -21,11 +21,19 @@ Choices of the generated code:
   every power at run time with the same ``pow`` as the simulator (a power folded at compile time
   may round differently in the last bit).
 * No dynamic allocation, no mutable global state, no header beyond ``<math.h>``.
+* Every fault path is ``step_packed``'s: the reference and the measurement are checked, the
+  step is computed into local variables and committed only when its result is finite, so a
+  refused sample changes nothing and no torque is written but on ``OK`` and ``HELD``; ``hold``
+  is bounded (``max_held``, then ``HOLD_EXPIRED``); a torque limit is required unless
+  ``unlimited``; the source refuses ``-ffast-math`` builds with ``#error``.
 """
 
 from __future__ import annotations
 
+import contextlib
 import importlib.metadata
+import os
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -38,9 +46,16 @@ from ..controllers import kernels as K
 from ..controllers.laws import ANTSM_SIGN_TITLE, LAW_ANTSM, LAW_CNTSM, LAW_NTSM, LAW_TDC, LAWS
 from ..errors import ParameterError, ParameterTypeError
 
-__all__ = ["export_c", "CExport", "EXPORTABLE", "replay_input"]
+__all__ = ["export_c", "CExport", "EXPORTABLE", "replay_input", "DEFAULT_MAX_HELD"]
 
 _OWN = "export_c"
+
+#: Default of ``max_held``: consecutive samples the ``hold`` policy repeats the last torque
+#: before ``step`` returns ``TDC_NAME_HOLD_EXPIRED`` (10 ms at 1 kHz).
+DEFAULT_MAX_HELD = 10
+#: Largest ``max_held`` accepted (it is stored in an ``unsigned int``, 16 bits at least).
+MAX_MAX_HELD = 32767
+
 
 #: The laws of :data:`~tdcontrol.controllers.laws.LAWS` this generator writes, by their codes:
 #: the one table of what the C export knows. A law not in it (the model-based baseline, or a
@@ -87,6 +102,7 @@ class CExport:
             multiplications, divisions; ``pow`` calls counted in ``pow_calls``).
         pow_calls: calls of ``pow`` per step.
         state_doubles: doubles in the state struct (gains included).
+        max_held: consecutive samples the ``hold`` policy may hold (``TDC_NAME_MAX_HELD``).
     """
 
     header: Path
@@ -99,6 +115,7 @@ class CExport:
     flops: int
     pow_calls: int
     state_doubles: int
+    max_held: int = DEFAULT_MAX_HELD
 
 
 def _make_controller(controller, n, dt, params) -> Controller:
@@ -129,9 +146,48 @@ def _make_controller(controller, n, dt, params) -> Controller:
     return registry.build(name, n, **params)
 
 
+def _check_out_dir(out_dir) -> Path:
+    """``out_dir`` as a Path: a str or path-like naming a folder (existing or not)."""
+    if isinstance(out_dir, bytes) or not isinstance(out_dir, str | os.PathLike):
+        raise ParameterTypeError(
+            f"{_OWN}.out_dir must be a folder name (str or path), got {v.fmt(out_dir)}",
+            owner=_OWN, name="out_dir", value=out_dir)
+    out = Path(out_dir)
+    if str(out_dir) == "":
+        v.reject(_OWN, "out_dir", "name a folder", out_dir)
+    if out.exists() and not out.is_dir():
+        v.reject(_OWN, "out_dir", "be a folder (it names an existing file)", str(out_dir))
+    return out
+
+
+def _check_limit(ctrl: Controller, unlimited: bool) -> None:
+    """A motor controller needs a torque limit: finite ``tau_max`` on every joint, unless
+    ``unlimited`` (then the controller must have none)."""
+    if ctrl.tau_max is None:
+        if not unlimited:
+            raise ParameterError(
+                f"{_OWN}: the controller has no torque limit; give tau_max (N m, one per "
+                "joint or one for all) for the motors, or pass unlimited=True (command line: "
+                "--unlimited) to export a controller without one",
+                owner=_OWN, name="tau_max", value=None)
+        return
+    if unlimited:
+        raise ParameterError(
+            f"{_OWN}: unlimited=True, but the controller has tau_max = "
+            f"{v.fmt(ctrl.tau_max.tolist())}; drop one of them",
+            owner=_OWN, name="unlimited", value=True)
+    if not np.all(np.isfinite(ctrl.tau_max)):
+        v.reject(_OWN, "tau_max", "be finite on every joint for the C export",
+                 ctrl.tau_max.tolist())
+
+
 def export_c(controller, out_dir, *, n: int | None = None, dt: float | None = None,
-             params: dict | None = None) -> CExport:
+             params: dict | None = None, unlimited: bool = False,
+             max_held: int = DEFAULT_MAX_HELD) -> CExport:
     """Write ``tdc_NAME.h``, ``tdc_NAME.c``, ``replay.c`` and ``README.md`` into ``out_dir``.
+
+    Everything is validated and the four texts are generated before anything is written; the
+    files are then written together (each atomically): all four, or none on an error.
 
     Args:
         controller: a :class:`~tdcontrol.controllers.TDC`, ``NTSM``, ``CNTSM`` or ``ANTSM``
@@ -141,40 +197,63 @@ def export_c(controller, out_dir, *, n: int | None = None, dt: float | None = No
         dt: sample period [s] of a controller given by name (default the class's, 1 ms); the TDE
             delay ``L`` defaults to one sample of it.
         params: the gains of a controller given by name, as the class's keyword arguments.
+        unlimited: export a controller without a torque limit. By default the controller must
+            have a finite ``tau_max`` [N m]: the generated code is for motors.
+        max_held: with ``on_bad_measurement="hold"``, how many consecutive samples ``step``
+            may repeat the last torque; the next bad one returns ``TDC_NAME_HOLD_EXPIRED``
+            (and every later step, until ``reset``).
 
     Returns:
         A :class:`CExport` with the paths written and the code's size and cost.
 
     Raises:
-        ParameterError: an unknown name or gain, or a controller outside the TDC family.
+        ParameterError: an unknown name or gain, a controller outside the TDC family, no
+            torque limit without ``unlimited``, or a sample period whose rate overflows.
+        ParameterTypeError: an argument of the wrong type (``out_dir``, ``params``...).
     """
+    out = _check_out_dir(out_dir)
+    if params is not None and not isinstance(params, Mapping):
+        raise ParameterTypeError(
+            f"{_OWN}.params must be a mapping of parameter names to values or None, got "
+            f"{v.fmt(params)}", owner=_OWN, name="params", value=params)
+    unlimited = v.check_bool(_OWN, "unlimited", unlimited)
+    max_held = v.check_int(_OWN, "max_held", max_held, lo=1, hi=MAX_MAX_HELD)
     ctrl = _make_controller(controller, n, dt, params)
-    gen = _Generator(ctrl)
-    out = Path(out_dir)
-    header = _atomic.write_text(out / f"{gen.prefix}.h", gen.header())
-    source = _atomic.write_text(out / f"{gen.prefix}.c", gen.source())
-    replay = _atomic.write_text(out / "replay.c", gen.replay())
-    readme = _atomic.write_text(out / "README.md", gen.readme())
-    code = header.read_text() + source.read_text()
+    _check_limit(ctrl, unlimited)
+    if not np.isfinite(1.0 / ctrl.dt):
+        v.reject(_OWN, "dt", "be a sample period whose rate 1/dt is finite", ctrl.dt)
+    gen = _Generator(ctrl, max_held)
+    texts = {f"{gen.prefix}.h": gen.header(), f"{gen.prefix}.c": gen.source(),
+             "replay.c": gen.replay(), "README.md": gen.readme()}
+    paths = [out / name for name in texts]
+    with contextlib.ExitStack() as stack:
+        for path, text in zip(paths, texts.values(), strict=True):
+            tmp = stack.enter_context(_atomic.atomic_path(path))
+            with open(tmp, "x", encoding="utf-8", newline="") as fh:
+                fh.write(text)
+    header, source, replay, readme = paths
+    code = texts[header.name] + texts[source.name]
     return CExport(header=header, source=source, replay=replay, readme=readme,
                    prefix=gen.prefix, lines=code.count("\n"), bytes=len(code.encode()),
-                   flops=gen.flops, pow_calls=gen.pow_calls, state_doubles=gen.state_doubles)
+                   flops=gen.flops, pow_calls=gen.pow_calls, state_doubles=gen.state_doubles,
+                   max_held=gen.max_held)
 
 
-def _c_double(x: float) -> str:
+def _c_double(x: float, name: str = "params") -> str:
     """An exact C99 literal of ``x`` (hexadecimal), with its decimal value as a comment."""
     x = float(x)
-    if not np.isfinite(x):  # never a gain: validated finite (an absent torque limit is omitted)
-        raise ParameterError(f"{_OWN}: cannot write the non-finite constant {x!r}",
-                             owner=_OWN, name="params", value=x)
+    if not np.isfinite(x):  # a gain derived from an extreme dt may overflow
+        raise ParameterError(f"{_OWN}: {name} is {x!r}, which C cannot hold as a gain; "
+                             "nothing was written", owner=_OWN, name=name, value=x)
     return f"{x.hex()} /* {x!r} */"
 
 
 class _Generator:
     """The C text of one controller (see the module docstring)."""
 
-    def __init__(self, ctrl: Controller):
+    def __init__(self, ctrl: Controller, max_held: int = DEFAULT_MAX_HELD):
         self.ctrl = ctrl
+        self.max_held = max_held
         self.n = ctrl.n
         self.L = ctrl.delay_samples
         self.law = int(ctrl.icfg[0])
@@ -190,6 +269,10 @@ class _Generator:
         self.version = importlib.metadata.version("tdcontrol")
         self.flops, self.pow_calls = self._operation_count()
         self.state_doubles = self._state_doubles()
+        # Two 64-bit counters, an unsigned int and three ints after the doubles (LP64).
+        self.state_bytes = 8 * self.state_doubles + 8 + 8 + 4 + 3 * 4
+        # v, w, filt, ddq_L, h, s, u (and K_new for the adaptive law) in step().
+        self.stack_doubles = (8 if LAWS[self.law].adaptive else 7) * self.n
 
     # -- what the law needs -------------------------------------------------------------------
     def gain_rows(self) -> list:
@@ -253,20 +336,32 @@ class _Generator:
 /* {p}.h: {self.title()},
  * {n} joint(s), exported by tdcontrol {self.version}. See README.md beside this file.
  *
- * Call {p}_init() once, then {p}_step() every sample period; the first step (or
- * {p}_reset()) performs the start-up of the simulator: q(-1) = q(0), tau(-1) = 0,
- * K_hat(0) = K0. */
+ * Call {p}_init() once, then {p}_step() every sample period; the first step with a finite
+ * position (or {p}_reset()) performs the start-up of the simulator: q(-1) = q(0),
+ * tau(-1) = 0, K_hat(0) = K0. Act on every return code but {P}_OK and {P}_HELD. */
 #ifndef {P}_H
 #define {P}_H
+
+#ifdef __cplusplus
+extern "C" {{
+#endif
 
 #define {P}_N {n} /* joints */
 #define {P}_L {self.L} /* TDE delay L [samples] */
 #define {P}_DT {float(self.ctrl.dt)!r} /* sample period [s] the gains were exported for */
+#define {P}_MAX_HELD {self.max_held} /* on_bad_measurement = "hold": consecutive samples held */
+#define {P}_POLICY_HOLD {int(self.hold)} /* 1: "hold", 0: "raise" (exported policy) */
 
-/* Return codes of {p}_step(). */
+/* Return codes of {p}_step() (and {p}_reset()). On every code but OK and HELD no torque is
+ * written and the state is unchanged (as Controller.step, which raises instead). */
 #define {P}_OK 0
-#define {P}_BAD_MEASUREMENT 1 /* a non-finite q or dq: nothing changed, no torque written */
-#define {P}_HELD 2 /* a non-finite q or dq: the last torque repeated */
+#define {P}_BAD_MEASUREMENT 1 /* a non-finite q or dq ("raise"; or before the first good sample) */
+#define {P}_HELD 2 /* "hold": a refused sample; the last torque written again */
+#define {P}_BAD_ARGUMENT 3 /* a NULL pointer where an array is required */
+#define {P}_BAD_REFERENCE 4 /* a non-finite q_d, dq_d or ddq_d ("raise") */
+#define {P}_NOT_FINITE 5 /* finite inputs, non-finite torque or estimates: undone ("raise") */
+#define {P}_HOLD_EXPIRED 6 /* "hold": more than {P}_MAX_HELD consecutive samples refused; returned
+                               until {p}_reset() or {p}_init(): stop the motors */
 
 /* The gains (filled by {p}_init() with the exported values). */
 typedef struct {{
@@ -289,23 +384,31 @@ typedef struct {{
     double s[{P}_N]; /* sliding variable of the last sample, eq. (7) (NaN: none) */
     double h_hat[{P}_N]; /* TDE of the last sample, eq. (4) [N m] */
     double K_hat[{P}_N]; /* adaptive gain used at the last sample (NaN: not adaptive) */
-    unsigned long samples; /* samples processed */
-    unsigned long held; /* bad measurements held */
+    unsigned long long samples; /* good samples since the start-up (64 bits: never wraps) */
+    unsigned long long held; /* samples held since the start-up */
+    unsigned int held_run; /* consecutive samples held, at most {P}_MAX_HELD */
     int started; /* the start-up has run */
+    int first; /* the next good sample is the first after the start-up */
+    int expired; /* {P}_HOLD_EXPIRED was returned: every step refused until reset */
 }} {p}_state;
 
-/* Load the exported gains; the next {p}_step() performs the start-up. */
+/* Load the exported gains; the next {p}_step() with a finite q performs the start-up. */
 void {p}_init({p}_state *st);
 
-/* Start-up at the position q0 [rad] (Controller.reset(q0)); keeps st->p. */
-void {p}_reset({p}_state *st, const double q0[{P}_N]);
+/* Start-up at the position q0 [rad] (Controller.reset(q0)); keeps st->p. Returns {P}_OK, or
+ * {P}_BAD_MEASUREMENT for a non-finite q0 and {P}_BAD_ARGUMENT for NULL (nothing changed). */
+int {p}_reset({p}_state *st, const double q0[{P}_N]);
 
 /* One control sample: the measured position q [rad], the measured velocity dq [rad/s] or
  * NULL (backward differences of q), the reference q_d [rad], dq_d [rad/s], ddq_d [rad/s^2];
- * writes the torque tau [N m]. Returns {P}_OK, {P}_BAD_MEASUREMENT or {P}_HELD. */
+ * writes the torque tau [N m] on {P}_OK and {P}_HELD only. Returns one of the codes above. */
 int {p}_step({p}_state *st, const double q[{P}_N], const double *dq,
 {" " * (len(p) + 10)}const double q_d[{P}_N], const double dq_d[{P}_N],
 {" " * (len(p) + 10)}const double ddq_d[{P}_N], double tau[{P}_N]);
+
+#ifdef __cplusplus
+}}
+#endif
 
 #endif /* {P}_H */
 """
@@ -313,22 +416,24 @@ int {p}_step({p}_state *st, const double q[{P}_N], const double *dq,
     # -- the source ---------------------------------------------------------------------------
     def _gain_table(self) -> str:
         ctrl, n = self.ctrl, self.n
-        lines = [f"    {_c_double(ctrl.fcfg[0])}, /* dt */",
-                 f"    {_c_double(ctrl.fcfg[1])}, /* alpha */"]
+        lines = [f"    {_c_double(ctrl.fcfg[0], 'dt')}, /* dt */",
+                 f"    {_c_double(ctrl.fcfg[1], 'alpha')}, /* alpha */"]
         for name, row, _unit in self.gain_rows():
-            vals = ", ".join(_c_double(x) for x in ctrl.gains[row])
+            vals = ", ".join(_c_double(x, name) for x in ctrl.gains[row])
             lines.append(f"    {{{vals}}}, /* {name} */")
         m = np.asarray(ctrl.M_bar)
         if self.diagonal:
-            lines.append(f"    {{{', '.join(_c_double(x) for x in np.diag(m))}}}, /* M_bar */")
+            diag = ", ".join(_c_double(x, "M_bar") for x in np.diag(m))
+            lines.append(f"    {{{diag}}}, /* M_bar */")
         else:
-            rows = ",\n     ".join("{" + ", ".join(_c_double(x) for x in m[i]) + "}"
+            rows = ",\n     ".join("{" + ", ".join(_c_double(x, "M_bar") for x in m[i]) + "}"
                                    for i in range(n))
             lines.append(f"    {{{rows}}}, /* M_bar */")
         return "\n".join(lines)
 
     def _law(self) -> str:
-        """The bracket ``v`` of the law for joint ``i`` and the adaptive update."""
+        """The bracket ``v`` of the law for joint ``i`` and the adaptive update (into
+        ``K_new``, committed with the rest of the step)."""
         if self.law == LAW_TDC:
             return """\
         /* eq. (6): linear error dynamics */
@@ -360,9 +465,9 @@ int {p}_step({p}_state *st, const double q[{P}_N], const double *dq,
             text += """
         /* eq. (10): forward Euler, clamped to [K_min, K_max]; used from the next sample on.
          * The clamp selects as Python's max() and min() do. */
-        K_new = K + p->dt * p->eta[i] * sgn(fabs(s[i]) - p->Delta[i]);
-        K_new = (p->K_min[i] > K_new) ? p->K_min[i] : K_new;
-        st->K_next[i] = (p->K_max[i] < K_new) ? p->K_max[i] : K_new;"""
+        K = K + p->dt * p->eta[i] * sgn(fabs(s[i]) - p->Delta[i]);
+        K = (p->K_min[i] > K) ? p->K_min[i] : K;
+        K_new[i] = (p->K_max[i] < K) ? p->K_max[i] : K;"""
         return text
 
     def source(self) -> str:
@@ -371,8 +476,8 @@ int {p}_step({p}_state *st, const double q[{P}_N], const double *dq,
         return self._source_head() + self._helpers() + self._init_and_reset() + self._step()
 
     def _source_head(self) -> str:
-        """The file comment, the includes, the size macros and the ``static const`` table of
-        the exported gains."""
+        """The file comment, the build guards, the includes, the size macros and the
+        ``static const`` table of the exported gains."""
         P, p = self.P, self.prefix
         return f"""\
 /* {p}.c: {self.title()},
@@ -381,7 +486,18 @@ int {p}_step({p}_state *st, const double q[{P}_N], const double *dq,
  *
  * This file follows tdcontrol.controllers.kernels.controller_step operation by operation.
  * Build it without contraction of multiply-adds (-ffp-contract=off, the default of -std=c99
- * with GCC; never -ffast-math) for torques identical to the simulator's. */
+ * with GCC) for torques identical to the simulator's; see README.md for the flags. */
+
+/* The finiteness checks are what keep a bad sample from reaching the motors: a build that
+ * assumes every number finite would remove them. */
+#if defined(__FAST_MATH__) || (defined(__FINITE_MATH_ONLY__) && __FINITE_MATH_ONLY__) \\
+    || defined(_M_FP_FAST)
+#error "{p}.c must not be built with -ffast-math, -Ofast or -ffinite-math-only (README.md)"
+#endif
+#if defined(__clang__)
+#pragma STDC FP_CONTRACT OFF /* no fused multiply-adds: the simulator's roundings */
+#endif
+
 #include <math.h>
 
 #include "{p}.h"
@@ -448,10 +564,31 @@ static double difference(double a, double b, double wrap)
 
     def _init_and_reset(self) -> str:
         """``all_finite``, ``init`` (the gains into the state) and ``reset``: the start-up of
-        docs/reproduction.md item 5, ``q(-1) = q(0)``, ``tau(-1) = 0``, ``K_hat(0) = K0``."""
-        p = self.prefix
+        docs/reproduction.md item 5, ``q(-1) = q(0)``, ``tau(-1) = 0``, ``K_hat(0) = K0``;
+        and, for ``hold``, the bounded hold."""
+        P, p = self.P, self.prefix
         k_reset = ("st->K_next[i] = st->p.K0[i];" if LAWS[self.law].adaptive else
                    "st->K_next[i] = 0.0; /* no adaptive gain (K0 = 0) */")
+        hold = f"""
+/* on_bad_measurement = "hold": repeat the last torque for at most {P}_MAX_HELD consecutive
+ * samples, state untouched (st->s and st->h_hat stay the last sample's, st->K_hat shows the
+ * gain of the next); then {P}_HOLD_EXPIRED, until reset, with no torque written. */
+static int hold({p}_state *st, double tau[N])
+{{
+    int i;
+    if (st->held_run >= {P}_MAX_HELD) {{
+        st->expired = 1;
+        return {P}_HOLD_EXPIRED;
+    }}
+    for (i = 0; i < N; ++i) {{
+        tau[i] = st->tau[i];
+        st->K_hat[i] = st->K_next[i];
+    }}
+    st->held += 1;
+    st->held_run += 1;
+    return {P}_HELD;
+}}
+""" if self.hold else ""
         return f"""
 static int all_finite(const double *x)
 {{
@@ -460,16 +597,20 @@ static int all_finite(const double *x)
         if (!isfinite(x[i])) return 0;
     return 1;
 }}
-
+{hold}
 void {p}_init({p}_state *st)
 {{
+    if (st == 0) return;
     st->p = GAINS;
     st->started = 0;
+    st->expired = 0;
 }}
 
-void {p}_reset({p}_state *st, const double q0[N])
+int {p}_reset({p}_state *st, const double q0[N])
 {{
     int i, r;
+    if (st == 0 || q0 == 0) return {P}_BAD_ARGUMENT;
+    if (!all_finite(q0)) return {P}_BAD_MEASUREMENT;
     for (i = 0; i < N; ++i) {{
         st->q_prev[i] = q0[i];
         st->dq_prev[i] = 0.0;
@@ -486,68 +627,67 @@ void {p}_reset({p}_state *st, const double q0[N])
     }}
     st->samples = 0;
     st->held = 0;
+    st->held_run = 0;
     st->started = 1;
+    st->first = 1;
+    st->expired = 0;
+    return {P}_OK;
 }}
 """
 
     # -- the step function --------------------------------------------------------------------
     def _step(self) -> str:
-        """``step``, in the order of ``controller_step``: the start-up and the bad-measurement
-        policy, the velocity and the delayed acceleration, the TDE of eq. (4), the law, the
-        torque [N m] and the histories."""
+        """``step``, in the order of ``controller_step`` and ``step_packed``: the arguments,
+        the start-up, the reference and the measurement, the velocity and the delayed
+        acceleration, the TDE of eq. (4), the law, the torque [N m], the check of the result,
+        and only then the commit into the state (a refused step changes nothing)."""
         return (self._step_entry() + self._step_estimates() + self._step_law()
-                + self._step_torque())
+                + self._step_torque() + self._step_check() + self._step_commit())
 
     def _step_declarations(self) -> str:
         """The local variables of ``step``: only those this controller uses."""
-        decl = ["double v[N]; /* bracket of the law [rad/s^2] */",
+        decl = ["const " + self.prefix + "_params *p;",
+                "double v[N]; /* bracket of the law [rad/s^2] */",
                 "double w[N]; /* velocity estimate [rad/s] */",
+                "double filt[N]; /* acceleration estimate ddq(k-1) [rad/s^2] */",
                 "double ddq_L[N]; /* ddq(k-L) [rad/s^2] */",
                 "double h[N]; /* TDE [N m] */",
                 "double s[N];",
-                "double e, de, dq_old, ddq_raw, filt, u;"]
+                "double u[N]; /* torque [N m] */",
+                "double e, de, dq_old, ddq_raw;"]
         if not self.diagonal:
             decl.append("double acc;")
         if LAWS[self.law].sliding:
             decl.append("double Nt;")
         if LAWS[self.law].adaptive:
-            decl.append("double K, K_new;")
+            decl.append("double K, K_new[N];")
         decl.append("int i, r;" if self.diagonal else "int i, j, r;")
-        decl.append("int first;")
         return "\n".join(f"    {d}" for d in decl)
 
-    def _bad_measurement(self) -> str:
-        """What ``step`` does with a non-finite ``q`` or ``dq``: ``hold`` repeats the last
-        torque, ``raise`` changes nothing and returns the error code."""
-        P = self.P
-        if self.hold:
-            return f"""\
-        /* on_bad_measurement = "hold": repeat the last torque, state untouched. */
-        for (i = 0; i < N; ++i) {{
-            tau[i] = st->tau[i];
-            st->K_hat[i] = st->K_next[i];
-        }}
-        st->held += 1;
-        return {P}_HELD;"""
-        return f"""\
-        /* on_bad_measurement = "raise": nothing changes; the caller decides. */
-        return {P}_BAD_MEASUREMENT;"""
-
     def _step_entry(self) -> str:
-        """The signature of ``step``, its declarations, the start-up on the first call and the
-        check of the measurement."""
-        p = self.prefix
+        """The signature of ``step``, its declarations, the arguments, the start-up on the first
+        good sample, and the checks of the reference and of the measurement (in the order of
+        ``step_packed``)."""
+        P, p = self.P, self.prefix
         return f"""
 int {p}_step({p}_state *st, const double q[N], const double *dq, const double q_d[N],
 {" " * (len(p) + 10)}const double dq_d[N], const double ddq_d[N], double tau[N])
 {{
-    const {p}_params *p = &st->p;
 {self._step_declarations()}
 
-    if (!st->started) {p}_reset(st, q);
-    if (!all_finite(q) || (dq != 0 && !all_finite(dq))) {{
-{self._bad_measurement()}
+    if (st == 0 || q == 0 || q_d == 0 || dq_d == 0 || ddq_d == 0 || tau == 0)
+        return {P}_BAD_ARGUMENT;
+    if (st->expired) return {P}_HOLD_EXPIRED;
+    if (!st->started) {{
+        /* Start up at the first finite position; before it there is nothing to hold. */
+        if (!all_finite(q)) return {P}_BAD_MEASUREMENT;
+        {p}_reset(st, q);
     }}
+    p = &st->p;
+    if (!all_finite(q_d) || !all_finite(dq_d) || !all_finite(ddq_d))
+        return {self._refuse("BAD_REFERENCE")};
+    if (!all_finite(q) || (dq != 0 && !all_finite(dq)))
+        return {self._refuse("BAD_MEASUREMENT")};
 """
 
     def _differences(self) -> tuple[str, str]:
@@ -560,7 +700,7 @@ int {p}_step({p}_state *st, const double q[N], const double *dq, const double q_
 
     def _step_estimates(self) -> str:
         """The velocity estimate, the delayed acceleration ``ddq(k-L)`` [rad/s^2] (optionally
-        low-passed, through its history of ``L`` samples) and the TDE of eq. (4),
+        low-passed; its history is pushed at the commit) and the TDE of eq. (4),
         ``h = tau(k-L) - M_bar ddq(k-L)`` [N m]."""
         velocity, _error = self._differences()
         if self.diagonal:
@@ -573,22 +713,19 @@ int {p}_step({p}_state *st, const double q[N], const double *dq, const double q_
         for (j = 0; j < N; ++j) acc += p->M_bar[i][j] * ddq_L[j];
         h[i] = st->tau_hist[L - 1][i] - acc;"""
             diag_note = ""
+        delayed = ("filt[i]; /* L = 1: this sample's */" if self.L == 1 else
+                   "st->ddq_hist[L - 2][i]; /* after the push: row L - 1 */")
         return f"""
-    first = st->samples == 0;
     for (i = 0; i < N; ++i)
         w[i] = dq != 0 ? dq[i] : {velocity};
 
     /* Delayed acceleration, eq. (4): ddq(k-1) = (dq(k) - dq(k-1)) / dt, optionally
-     * low-passed, pushed into the history so that ddq(k-L) is its last row. */
-    for (r = L - 1; r > 0; --r)
-        for (i = 0; i < N; ++i) st->ddq_hist[r][i] = st->ddq_hist[r - 1][i];
+     * low-passed; ddq(k-L) is what the history holds once ddq(k-1) is pushed into it. */
     for (i = 0; i < N; ++i) {{
-        dq_old = first ? w[i] : st->dq_prev[i];
+        dq_old = st->first ? w[i] : st->dq_prev[i];
         ddq_raw = (w[i] - dq_old) / p->dt;
-        filt = st->ddq_filt[i] + p->alpha * (ddq_raw - st->ddq_filt[i]);
-        st->ddq_filt[i] = filt;
-        st->ddq_hist[0][i] = filt;
-        ddq_L[i] = st->ddq_hist[L - 1][i];
+        filt[i] = st->ddq_filt[i] + p->alpha * (ddq_raw - st->ddq_filt[i]);
+        ddq_L[i] = {delayed}
     }}
 
 {diag_note}    /* TDE, eq. (4): h = tau(k-L) - M_bar ddq(k-L). */
@@ -599,7 +736,7 @@ int {p}_step({p}_state *st, const double q[N], const double *dq, const double q_
 
     def _step_law(self) -> str:
         """The loop over the joints that evaluates the law (:meth:`_law`) on the errors
-        ``e`` [rad] and ``de`` [rad/s] and records ``K_hat`` (NaN for a law without one)."""
+        ``e`` [rad] and ``de`` [rad/s]."""
         _velocity, error = self._differences()
         adaptive = LAWS[self.law].adaptive
         k_out = "K = st->K_next[i];\n        " if adaptive else ""
@@ -608,40 +745,90 @@ int {p}_step({p}_state *st, const double q[N], const double *dq, const double q_
         e = {error};
         de = dq_d[i] - w[i];
         {k_out}{self._law().lstrip()}
-        st->K_hat[i] = {"K" if adaptive else "NAN"};
     }}
 """
 
     def _step_torque(self) -> str:
         """The torque ``tau = M_bar v + h`` [N m], limited to ``tau_max`` when exported with a
-        limit, and the push of the sample into the histories of ``tau`` and ``q``."""
+        limit (as ``laws.clamp``: a NaN passes, for the check to refuse)."""
         if self.diagonal:
-            torque = "        u = (0.0 + p->M_bar[i] * v[i]) + h[i];"
+            torque = "        u[i] = (0.0 + p->M_bar[i] * v[i]) + h[i];"
         else:
             torque = """\
         acc = 0.0;
         for (j = 0; j < N; ++j) acc += p->M_bar[i][j] * v[j];
-        u = acc + h[i];"""
+        u[i] = acc + h[i];"""
         clamp = """
         /* Actuator limit: the TDE must see the torque actually applied, or it winds up. */
-        if (u > p->tau_max[i]) u = p->tau_max[i];
-        else if (u < -p->tau_max[i]) u = -p->tau_max[i];""" if self.limited else ""
+        if (u[i] > p->tau_max[i]) u[i] = p->tau_max[i];
+        else if (u[i] < -p->tau_max[i]) u[i] = -p->tau_max[i];""" if self.limited else ""
         return f"""
     for (i = 0; i < N; ++i) {{
 {torque}{clamp}
-        tau[i] = u;
-        st->h_hat[i] = h[i];
     }}
+"""
 
+    def _refuse(self, code: str) -> str:
+        """What ``step`` returns for a refused sample: ``hold`` holds (bounded), ``raise``
+        returns ``code``; nothing else changes either way."""
+        return "hold(st, tau)" if self.hold else f"{self.P}_{code}"
+
+    def _step_check(self) -> str:
+        """The check of ``step_packed``'s ``_result_finite``: the torque, the velocity and
+        acceleration estimates, the TDE, ``s`` (sliding laws) and the next ``K_hat`` must be
+        finite, and the torque within the limit (which also refuses a limit retuned to NaN);
+        with a diagonal ``M_bar`` (and more than one joint) the bracket ``v`` too, as the
+        NaN of ``0 * inf`` in Python's full row sum refuses it; else the step is refused
+        before anything is committed."""
+        terms = ["!isfinite(u[i])", "!isfinite(w[i])", "!isfinite(filt[i])", "!isfinite(h[i])"]
+        if LAWS[self.law].sliding:
+            terms.append("!isfinite(s[i])")
+        if LAWS[self.law].adaptive:
+            terms.append("!isfinite(K_new[i])")
+        if self.limited:
+            terms.append("!(fabs(u[i]) <= p->tau_max[i])")
+        if self.diagonal and self.n > 1:
+            # Python's row sum multiplies v[j] by the zeros off the diagonal: a non-finite
+            # v[j] makes the torque of every other joint NaN (0 * inf), which it refuses.
+            terms.append("!isfinite(v[i])")
+        cond = ""
+        for k, term in enumerate(terms):
+            sep = "" if k == 0 else (" ||\n            " if k % 3 == 0 else " || ")
+            cond += sep + term
+        return f"""
+    /* A huge but finite measurement can overflow the law: refuse the step, as Python undoes
+     * it, before anything is committed. */
+    for (i = 0; i < N; ++i)
+        if ({cond})
+            return {self._refuse("NOT_FINITE")};
+"""
+
+    def _step_commit(self) -> str:
+        """The accepted sample into the state: the histories of ``ddq`` and ``tau`` pushed,
+        the measurement, the estimates and the signals kept, the torque written."""
+        adaptive = LAWS[self.law].adaptive
+        k_hat = ("st->K_hat[i] = st->K_next[i]; /* the gain used at this sample */\n"
+                 "        st->K_next[i] = K_new[i];" if adaptive else "st->K_hat[i] = NAN;")
+        return f"""
     for (r = L - 1; r > 0; --r)
-        for (i = 0; i < N; ++i) st->tau_hist[r][i] = st->tau_hist[r - 1][i];
+        for (i = 0; i < N; ++i) {{
+            st->ddq_hist[r][i] = st->ddq_hist[r - 1][i];
+            st->tau_hist[r][i] = st->tau_hist[r - 1][i];
+        }}
     for (i = 0; i < N; ++i) {{
-        st->tau_hist[0][i] = tau[i];
+        st->ddq_filt[i] = filt[i];
+        st->ddq_hist[0][i] = filt[i];
+        st->tau_hist[0][i] = u[i];
         st->q_prev[i] = q[i];
         st->dq_prev[i] = w[i];
-        st->tau[i] = tau[i];
+        st->tau[i] = u[i];
         st->s[i] = s[i];
+        st->h_hat[i] = h[i];
+        {k_hat}
+        tau[i] = u[i];
     }}
+    st->first = 0;
+    st->held_run = 0;
     st->samples += 1;
     return {self.P}_OK;
 }}
@@ -653,65 +840,139 @@ int {p}_step({p}_state *st, const double q[N], const double *dq, const double q_
         return f"""\
 /* replay.c: run {p} on logged samples, exported by tdcontrol {self.version}.
  *
- * Reads whitespace-separated numbers from standard input, one sample per line:
- *     t  q[N]  dq[N]  q_d[N]  dq_d[N]  ddq_d[N]
- * where dq is all "nan" for "velocity from backward differences of q". Prints the torque of
- * each sample as one line of N numbers (%.17g). Resets the controller with the first line's q
- * before the first step, as Controller.reset(q0) does.
- * Exit status: 0 done, 2 malformed input, 3 a non-finite measurement with
- * on_bad_measurement = "raise" (the samples before it are printed).
+ *     replay [--codes] < samples.txt
  *
- * Build: cc -std=c99 -O2 -Wall -Wextra -Werror *.c -lm -o replay */
+ * Reads standard input line by line, one sample per line of 1 + 5 x {P}_N numbers:
+ *     t  q[N]  dq[N]  q_d[N]  dq_d[N]  ddq_d[N]
+ * where dq is all "nan" for "velocity from backward differences of q" (blank lines are
+ * skipped). The controller starts from {p}_init(), as a fresh Controller does: its first
+ * step with a finite q performs the start-up.
+ *
+ * Prints the torque of each sample as one line of N numbers (%.17g) and stops at the first
+ * sample the controller refuses (exit 3, the line and the reason on standard error). With
+ * --codes, prints for every sample the return code of {p}_step() and the N torques it wrote
+ * ("nan" where it wrote none), and goes on after a refused sample.
+ * Exit status: 0 done, 2 malformed input (the line and the expected count named) or usage,
+ * 3 a sample refused (without --codes).
+ *
+ * Build: cc -std=c99 -O2 -ffp-contract=off -Wall -Wextra -Werror *.c -lm -o replay */
 #include <math.h>
 #include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
 
 #include "{p}.h"
 
 #define N {P}_N
+#define COLUMNS (1 + 5 * N)
+#define LINE_CHARS (256 + 64 * COLUMNS)
 
-static int read_vector(double *x, long line)
+static char line[LINE_CHARS + 2];
+
+static int is_space(char c)
 {{
-    int i;
-    for (i = 0; i < N; ++i) {{
-        if (scanf("%lf", &x[i]) != 1) {{
-            fprintf(stderr, "replay: line %ld: expected 1 + 5 x %d numbers\\n", line, N);
-            return 0;
-        }}
-    }}
-    return 1;
+    return c == ' ' || c == '\\t' || c == '\\r' || c == '\\n' || c == '\\v' || c == '\\f';
 }}
 
-int main(void)
+/* The numbers of one line into x (at most COLUMNS of them kept): how many there are, or -1
+ * when a column is not a number (its 1-based index in *bad). */
+static long parse_line(const char *text, double *x, long *bad)
+{{
+    long m = 0;
+    const char *s = text;
+    char *end;
+    double value;
+    for (;;) {{
+        while (is_space(*s)) ++s;
+        if (*s == '\\0') return m;
+        value = strtod(s, &end);
+        if (end == s || !(is_space(*end) || *end == '\\0')) {{
+            *bad = m + 1;
+            return -1;
+        }}
+        if (m < COLUMNS) x[m] = value;
+        ++m;
+        s = end;
+    }}
+}}
+
+""" + self._replay_main()
+
+    def _replay_main(self) -> str:
+        """``replay.c``'s reasons and ``main``: read, check the column count, step, print."""
+        P, p = self.P, self.prefix
+        return f"""\
+static const char *reason(int code)
+{{
+    switch (code) {{
+    case {P}_BAD_MEASUREMENT: return "non-finite measurement (q or dq)";
+    case {P}_BAD_REFERENCE: return "non-finite reference (q_d, dq_d or ddq_d)";
+    case {P}_NOT_FINITE: return "the law's result is not finite (a huge measurement); undone";
+    case {P}_HOLD_EXPIRED: return "more than {P}_MAX_HELD consecutive samples held";
+    case {P}_BAD_ARGUMENT: return "a NULL argument";
+    default: return "unknown return code";
+    }}
+}}
+
+int main(int argc, char **argv)
 {{
     {p}_state st;
-    double t, q[N], dq[N], q_d[N], dq_d[N], ddq_d[N], tau[N];
-    long k = 0;
-    int i, code, measured, got;
+    double x[COLUMNS], tau[N];
+    const double *q = x + 1, *dq = x + 1 + N, *q_d = x + 1 + 2 * N, *dq_d = x + 1 + 3 * N,
+                 *ddq_d = x + 1 + 4 * N;
+    long k = 0, got, bad = 0;
+    size_t len;
+    int i, code, measured, codes = 0;
 
+    if (argc == 2 && strcmp(argv[1], "--codes") == 0) {{
+        codes = 1;
+    }} else if (argc != 1) {{
+        fprintf(stderr, "usage: replay [--codes] < samples.txt\\n");
+        return 2;
+    }}
     {p}_init(&st);
-    for (;;) {{
-        got = scanf("%lf", &t);
-        if (got == EOF) break;
-        if (got != 1) {{
-            fprintf(stderr, "replay: line %ld: expected a number\\n", k + 1);
+    while (fgets(line, sizeof line, stdin) != NULL) {{
+        ++k;
+        len = strlen(line);
+        if ((len == 0 || line[len - 1] != '\\n') && !feof(stdin)) {{
+            fprintf(stderr, "replay: line %ld: longer than %d characters or not text\\n", k,
+                    LINE_CHARS);
             return 2;
         }}
-        if (!read_vector(q, k + 1) || !read_vector(dq, k + 1) || !read_vector(q_d, k + 1)
-            || !read_vector(dq_d, k + 1) || !read_vector(ddq_d, k + 1))
+        got = parse_line(line, x, &bad);
+        if (got == 0) continue;
+        if (got < 0) {{
+            fprintf(stderr, "replay: line %ld: column %ld is not a number\\n", k, bad);
             return 2;
-        if (k == 0) {p}_reset(&st, q);
+        }}
+        if (got != COLUMNS) {{
+            fprintf(stderr, "replay: line %ld: expected 1 + 5 x %d = %d numbers "
+                    "(t q dq q_d dq_d ddq_d), got %ld\\n", k, N, COLUMNS, got);
+            return 2;
+        }}
         measured = 0;
-        for (i = 0; i < N; ++i)
+        for (i = 0; i < N; ++i) {{
             if (!isnan(dq[i])) measured = 1;
+            tau[i] = NAN;
+        }}
         code = {p}_step(&st, q, measured ? dq : NULL, q_d, dq_d, ddq_d, tau);
-        if (code == {P}_BAD_MEASUREMENT) {{
-            fprintf(stderr, "replay: line %ld (t = %.17g s): non-finite measurement\\n",
-                    k + 1, t);
+        if (codes) {{
+            printf("%d", code);
+            for (i = 0; i < N; ++i) printf(" %.17g", tau[i]);
+            putchar('\\n');
+            continue;
+        }}
+        if (code != {P}_OK && code != {P}_HELD) {{
+            fprintf(stderr, "replay: line %ld (t = %.17g s): %s (code %d)\\n", k, x[0],
+                    reason(code), code);
             return 3;
         }}
         for (i = 0; i < N; ++i) printf(i ? " %.17g" : "%.17g", tau[i]);
         putchar('\\n');
-        ++k;
+    }}
+    if (ferror(stdin)) {{
+        fprintf(stderr, "replay: error reading standard input after line %ld\\n", k);
+        return 2;
     }}
     return 0;
 }}
@@ -725,7 +986,7 @@ int main(void)
                 + self._readme_ros2() + self._readme_cost())
 
     def _readme_intro(self) -> str:
-        """The title, the files and how to build them bit-exact (no contracted multiply-adds)."""
+        """The title, the files, how to build them bit-exact, and the flags refused."""
         p = self.prefix
         return f"""\
 # {p}: {self.title()}
@@ -736,43 +997,91 @@ Exported by tdcontrol {self.version} from
 
 | file | what |
 |---|---|
-| `{p}.h`, `{p}.c` | the controller: C99, no allocation, no mutable global, only `<math.h>` |
+| `{p}.h`, `{p}.c` | the controller: C99, no allocation, no mutable global, only `<math.h>`; \
+`extern "C"` guards in the header for C++ |
 | `replay.c` | reads logged samples on standard input, prints the torques (checks the export) |
 
 Build and check:
 
-    cc -std=c99 -O2 -Wall -Wextra -Werror *.c -lm -o replay
+    cc -std=c99 -O2 -ffp-contract=off -Wall -Wextra -Werror *.c -lm -o replay
 
-Compile without contraction of multiply-adds (`-ffp-contract=off`, the default of `-std=c99`
-with GCC; never `-ffast-math`): then the torques are those of tdcontrol's `Controller.step` to
-the last bit. The gains sit in one `static const` table of `{p}.c` as exact hexadecimal
-constants; `{p}_init()` copies them into `st.p`, where they may be changed at run time.
+## Building for a motor controller
+
+Flags that keep the torques equal to tdcontrol's `Controller.step` to the last bit:
+
+* `-std=c99` (or `-std=c11`), any `-O` level, and no contraction of multiply-adds:
+  `-ffp-contract=off` (the default of `-std=c99` with GCC; clang honours the
+  `#pragma STDC FP_CONTRACT OFF` in `{p}.c`). A `-march` with FMA under `-std=gnu99` and the
+  default `-ffp-contract=fast` fuses them and changes the last bits.
+* 64-bit x86 and AArch64 use SSE2 / NEON doubles. On 32-bit x86 the x87 unit computes in
+  80 bits and the torques differ in the last bit: add `-msse2 -mfpmath=sse`, which agree.
+  (Keep `-std=c99` there: it rounds every assignment to double, so the finiteness checks see
+  the stored values.)
+
+Refused: `{p}.c` stops the build with `#error` under `-ffast-math`, `-Ofast`,
+`-ffinite-math-only` (GCC, clang) and `/fp:fast` (MSVC). They let the compiler assume every
+number finite and delete the checks that keep a bad sample from the motors.
+
+The gains sit in one `static const` table of `{p}.c` as exact hexadecimal constants;
+`{p}_init()` copies them into `st.p`, where they may be changed at run time.
 
 """
 
     def _readme_interface(self) -> str:
         """``init``, ``reset``, ``step`` with the units of its arguments, the sample period [s],
-        the bad-measurement policy and the signals for logging."""
+        the return codes on every fault path, and the signals for logging."""
         P, p = self.P, self.prefix
-        policy = ("`hold`: a non-finite `q` or `dq` repeats the last torque and returns "
-                  f"`{P}_HELD`" if self.hold else
-                  "`raise`: a non-finite `q` or `dq` changes nothing, writes no torque and "
-                  f"returns `{P}_BAD_MEASUREMENT`; the caller decides (stop, or hold the last "
-                  "torque)")
+        policy = (f"`hold`: a refused sample writes the last torque again and returns "
+                  f"`{P}_HELD`, for at most `{P}_MAX_HELD` = {self.max_held} consecutive "
+                  f"samples; the next one returns `{P}_HOLD_EXPIRED`, as does every step "
+                  f"after it until `{p}_reset()`: stop the motors." if self.hold else
+                  f"`raise`: a refused sample returns its code (`{P}_BAD_MEASUREMENT`, "
+                  f"`{P}_BAD_REFERENCE`, `{P}_NOT_FINITE`); the caller decides (stop, or "
+                  "hold the last torque)")
         return f"""\
 ## Interface
 
-* `{p}_init(&st)`: load the gains. The first `{p}_step()` then performs the start-up at the
-  measured position (`q(-1) = q(0)`, `tau(-1) = 0`, `K_hat(0) = K0`); `{p}_reset(&st, q0)`
-  does it explicitly, e.g. when the robot is re-enabled.
+* `{p}_init(&st)`: load the gains. The first `{p}_step()` with a finite `q` then performs
+  the start-up at that position (`q(-1) = q(0)`, `tau(-1) = 0`, `K_hat(0) = K0`);
+  `{p}_reset(&st, q0)` does it explicitly, e.g. when the robot is re-enabled (it returns
+  `{P}_BAD_MEASUREMENT` and changes nothing for a non-finite `q0`).
 * `{p}_step(&st, q, dq, q_d, dq_d, ddq_d, tau)`: one sample. `q` [rad], `dq` [rad/s] or
   `NULL` (velocity from backward differences of `q`, the paper's choice), the reference, and
   the torque `tau` [N m] written. Call it every {float(self.ctrl.dt)!r} s: the gains, the
   TDE delay `L` = {self.L} sample(s) and the differences assume that period.
-* Bad measurements, policy {policy}.
-* Signals for logging: `st.s`, `st.h_hat`, `st.K_hat` (NaN where the law has none).
+* Policy {policy}
+* Signals for logging: `st.s`, `st.h_hat`, `st.K_hat` (NaN where the law has none);
+  `st.samples` (64 bits) and `st.held` count the good and the held samples.
+
+## Every fault path
+
+`{p}_step()` writes `tau` only when it returns `{P}_OK` or `{P}_HELD`, and then every torque is
+finite and within `tau_max`. On any other code it writes nothing and changes nothing, as
+`Controller.step` raises and leaves its state as it was.
+
+{self._readme_codes()}
 
 """
+
+    def _readme_codes(self) -> str:
+        """The table of the return codes of ``step`` and when each is returned."""
+        P, p = self.P, self.prefix
+        rows = [
+            ("OK", 0, "a good sample"),
+            ("BAD_MEASUREMENT", 1, "a non-finite `q` or `dq` (`raise`), or any step before the "
+             "first finite `q` (both policies: nothing to hold yet; Python raises too)"),
+            ("HELD", 2, "`hold`: a non-finite measurement or reference, or a non-finite "
+             "result; the last torque again"),
+            ("BAD_ARGUMENT", 3, "a `NULL` pointer other than `dq`"),
+            ("BAD_REFERENCE", 4, "a non-finite `q_d`, `dq_d` or `ddq_d` (`raise`)"),
+            ("NOT_FINITE", 5, "finite inputs so large that the torque, an estimate, `s` or "
+             "`K_hat` is not finite, or a torque outside a limit retuned to NaN (`raise`): "
+             "the step is undone"),
+            ("HOLD_EXPIRED", 6, f"`hold`: more than `{P}_MAX_HELD` consecutive samples "
+             f"held; until `{p}_reset()`"),
+        ]
+        return "| code | when |\n|---|---|\n" + "".join(
+            f"| `{P}_{name}` ({code}) | {when} |\n" for name, code, when in rows)
 
     def _readme_posix_loop(self) -> str:
         """Calling ``step`` from a 1 kHz loop (``clock_nanosleep``, POSIX)."""
@@ -789,15 +1098,17 @@ void control_loop(void)
     {p}_state st;
     double q[{P}_N], q_d[{P}_N], dq_d[{P}_N], ddq_d[{P}_N], tau[{P}_N];
     struct timespec next;
+    int code;
     {p}_init(&st);
     clock_gettime(CLOCK_MONOTONIC, &next);
     for (;;) {{
         read_encoders(q);                       /* your driver */
         reference(next, q_d, dq_d, ddq_d);      /* your trajectory */
-        if ({p}_step(&st, q, NULL, q_d, dq_d, ddq_d, tau) == {P}_BAD_MEASUREMENT)
-            safe_stop();
-        else
+        code = {p}_step(&st, q, NULL, q_d, dq_d, ddq_d, tau);
+        if (code == {P}_OK || code == {P}_HELD)
             write_torques(tau);
+        else
+            safe_stop();                        /* no torque was written */
         next.tv_nsec += 1000000L;               /* 1 ms */
         if (next.tv_nsec >= 1000000000L) {{ next.tv_nsec -= 1000000000L; ++next.tv_sec; }}
         clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &next, NULL);
@@ -815,9 +1126,7 @@ void control_loop(void)
 ## From a ros2_control controller's `update()`
 
 ```cpp
-extern "C" {{
-#include "{p}.h"
-}}
+#include "{p}.h"  // extern "C" inside: link {p}.c compiled as C
 
 controller_interface::CallbackReturn MyController::on_activate(const rclcpp_lifecycle::State &)
 {{
@@ -834,8 +1143,9 @@ controller_interface::return_type MyController::update(const rclcpp::Time & time
     dq[i] = state_interfaces_[2 * i + 1].get_value();  // velocity
   }}
   reference_at(time, q_d_, dq_d_, ddq_d_);  // your trajectory
-  if ({p}_step(&st_, q, dq, q_d_, dq_d_, ddq_d_, tau) == {P}_BAD_MEASUREMENT)
-    return controller_interface::return_type::ERROR;
+  const int code = {p}_step(&st_, q, dq, q_d_, dq_d_, ddq_d_, tau);
+  if (code != {P}_OK && code != {P}_HELD)
+    return controller_interface::return_type::ERROR;  // no torque written
   for (int i = 0; i < {P}_N; ++i) command_interfaces_[i].set_value(tau[i]);
   return controller_interface::return_type::OK;
 }}
@@ -849,18 +1159,16 @@ pass `NULL` instead of `dq` to use backward differences as the paper does.
     def _readme_cost(self) -> str:
         """The state's size [bytes on LP64] and the worst-case operations of a step."""
         p, n = self.prefix, self.n
-        state_bytes = 8 * self.state_doubles + 8 + 8 + 8
         return f"""\
 ## Memory and cost
 
-* State: one `{p}_state` of {self.state_doubles} doubles (gains included) and three counters:
-  {state_bytes} bytes on a 64-bit (LP64) target; no other memory, no stack arrays beyond
-  {5 * n} doubles in `{p}_step()`.
+* State: one `{p}_state` of {self.state_doubles} doubles (gains included) and its counters
+  and flags: {self.state_bytes} bytes on a 64-bit (LP64) target; no other memory, no stack
+  arrays beyond {self.stack_doubles} doubles in `{p}_step()`.
 * Worst-case step (a good measurement): {self.flops} floating-point additions, subtractions,
-  multiplications and divisions, {self.pow_calls} calls of `pow`, and about {4 * n} comparisons
+  multiplications and divisions, {self.pow_calls} calls of `pow`, and about {8 * n} comparisons
   for {n} joint(s). A held step copies {n} torques.
 """
-
 
 def replay_input(t, q, dq, q_d, dq_d, ddq_d) -> str:
     """The standard input of the generated ``replay`` program for logged samples.

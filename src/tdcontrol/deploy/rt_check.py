@@ -41,7 +41,7 @@ from ..errors import ParameterError, ParameterTypeError
 from ..plants import Plant, TwoLinkArm
 from ..trajectories import Sinusoid
 
-__all__ = ["rt_check", "RtCheckResult", "QUANTILES"]
+__all__ = ["rt_check", "RtCheckResult", "QUANTILES", "MAX_SAMPLES"]
 
 _OWN = "rt_check"
 #: The quantiles reported (as percent) besides the maximum.
@@ -49,6 +49,9 @@ QUANTILES = (50.0, 99.0, 99.9)
 #: Time before a deadline at which the loop stops sleeping and starts spinning [s].
 SPIN_WINDOW = 200e-6
 _MCL_CURRENT, _MCL_FUTURE = 1, 2
+#: The most samples one run may take (``duration * rate``): 1000 s at 1 kHz. The loop keeps four
+#: timings and the reference of every sample in memory (about 200 MB for 7 joints at this bound).
+MAX_SAMPLES = 1_000_000
 _FIFO_PRIORITY = 80
 
 
@@ -75,7 +78,8 @@ class RtCheckResult:
         missed: samples whose torque was ready more than one period after their deadline.
         sched_fifo, mlock: whether the real-time policy and locked memory were in effect.
         notes: what was asked for and not granted, and why.
-        status: ``"ok"``, or what stopped the run early (a non-finite plant state).
+        status: ``"ok"`` (every sample ran; deadline misses are counted in ``missed``, not
+            here), or what stopped the run early (a non-finite plant state).
     """
 
     controller: str
@@ -108,10 +112,21 @@ class RtCheckResult:
         """:meth:`summary` as a JSON text."""
         return json.dumps(self.summary(), indent=2)
 
+    def verdict(self) -> str:
+        """What happened, in a few words: whether every sample ran and how many deadlines
+        were missed (``"completed, no deadline missed"``, ``"completed, 3 deadlines
+        missed"``, or why the run stopped)."""
+        if self.status != "ok":
+            return self.status + (f", {self.missed} deadline{'s' if self.missed != 1 else ''} "
+                                  "missed before" if self.missed else "")
+        if not self.missed:
+            return "completed, no deadline missed"
+        return f"completed, {self.missed} deadline{'s' if self.missed != 1 else ''} missed"
+
     def text(self) -> str:
         """A short table for a terminal."""
         rows = [f"rt-check: {self.controller}, {self.n} joints, {self.plant}, "
-                f"{self.rate:g} Hz, {self.samples} samples ({self.status})"]
+                f"{self.rate:g} Hz, {self.samples} samples ({self.verdict()})"]
         head = "  [us]      " + "".join(f"{k:>10}" for k in ("p50", "p99", "p99.9", "max"))
         rows.append(head)
         for label, data in (("period", self.period_us), ("step", self.step_us),
@@ -126,17 +141,31 @@ class RtCheckResult:
 
 
 def _pick_plant(plant, n):
-    """The plant and its label: a Plant, ``"two-link"`` or a robot of the catalogue."""
+    """The plant and its label: a Plant, ``"two-link"`` or a robot of the catalogue; ``n``
+    (None: any) must match its joints."""
+    if plant is not None:
+        plant_obj, label = _named_plant(plant)
+        if n is not None and plant_obj.n != n:
+            raise ParameterError(
+                f"{_OWN}.n = {n} does not match the plant {label}, which has {plant_obj.n} "
+                f"joints; give n = {plant_obj.n} or leave it out", owner=_OWN, name="n",
+                value=n)
+        return plant_obj, label
+    n = 2 if n is None else n
+    if n == 2:
+        return TwoLinkArm(), "two-link"
+    name = {7: "panda", 6: "ur5"}.get(n)
+    if name is None:
+        raise ParameterError(
+            f"{_OWN}.plant: no built-in plant has n = {n} joints (two-link: 2, ur5: 6, "
+            "panda and iiwa: 7); pass a Plant", owner=_OWN, name="plant", value=n)
+    return _named_plant(name)
+
+
+def _named_plant(plant):
+    """A Plant object, ``"two-link"`` or a robot name: the plant and its label."""
     if isinstance(plant, Plant):
         return plant, type(plant).__name__
-    if plant is None:
-        if n == 2:
-            return TwoLinkArm(), "two-link"
-        plant = {7: "panda", 6: "ur5"}.get(n)
-        if plant is None:
-            raise ParameterError(
-                f"{_OWN}.plant: no built-in plant has n = {n} joints (two-link: 2, ur5: 6, "
-                "panda and iiwa: 7); pass a Plant", owner=_OWN, name="plant", value=n)
     if not isinstance(plant, str):
         raise ParameterTypeError(
             f"{_OWN}.plant must be a Plant, 'two-link' or a robot name, got "
@@ -253,8 +282,25 @@ def _stepper(plant, substeps):
     return reset, advance
 
 
-def rt_check(controller="antsm", *, n: int = 2, rate: float = 1000.0, duration: float = 1.0,
-             plant=None, substeps: int = 1, realtime: bool = False) -> RtCheckResult:
+def check_samples(duration: float, rate: float) -> int:
+    """The samples of a run of ``duration`` seconds at ``rate`` Hz, 2 to :data:`MAX_SAMPLES`
+    (a ParameterError naming ``duration`` otherwise)."""
+    samples = round(duration * rate)
+    if samples < 2:
+        raise ParameterError(
+            f"{_OWN}.duration must give at least 2 samples at rate = {v.fmt(rate)} Hz, got "
+            f"{v.fmt(duration)} s", owner=_OWN, name="duration", value=duration)
+    if samples > MAX_SAMPLES:
+        raise ParameterError(
+            f"{_OWN}.duration must give at most {MAX_SAMPLES} samples at rate = "
+            f"{v.fmt(rate)} Hz (duration <= {v.fmt(MAX_SAMPLES / rate)} s), got "
+            f"{v.fmt(duration)} s", owner=_OWN, name="duration", value=duration)
+    return samples
+
+
+def rt_check(controller="antsm", *, n: int | None = None, rate: float = 1000.0,
+             duration: float = 1.0, plant=None, substeps: int = 1,
+             realtime: bool = False) -> RtCheckResult:
     """Run ``controller`` at ``rate`` Hz against ``plant`` for ``duration`` seconds and time it.
 
     Args:
@@ -262,9 +308,11 @@ def rt_check(controller="antsm", *, n: int = 2, rate: float = 1000.0, duration: 
             default gains, ``dt = L = 1 / rate``; on a robot of the catalogue ``M_bar`` from
             :func:`~tdcontrol.analysis.suggest_M_bar` near the start pose) or a
             :class:`~tdcontrol.controllers.Controller` with ``dt = 1 / rate``.
-        n: joints of the plant chosen by default (2: the two-link arm; 6: ur5; 7: panda).
+        n: joints: None (those of ``plant`` or of the controller object; the two-link arm
+            when neither says), or the plant chosen by default (2: the two-link arm; 6: ur5;
+            7: panda); given with a plant or a controller object, it must match theirs.
         rate: loop rate [Hz], in (0, 100000].
-        duration: [s], > 0; ``round(duration * rate)`` samples, at least 2.
+        duration: [s], > 0; ``round(duration * rate)`` samples, 2 to :data:`MAX_SAMPLES`.
         plant: None (by ``n``), ``"two-link"``, a robot name of :mod:`tdcontrol.plants.robots`, or a
             :class:`~tdcontrol.Plant` object.
         substeps: integration steps of the plant per sample (>= 1).
@@ -276,16 +324,18 @@ def rt_check(controller="antsm", *, n: int = 2, rate: float = 1000.0, duration: 
     """
     rate = v.check_number(_OWN, "rate", rate, lo=0.0, hi=1e5, lo_open=True)
     duration = v.check_number(_OWN, "duration", duration, lo=0.0, lo_open=True)
-    samples = round(duration * rate)
-    if samples < 2:
-        raise ParameterError(
-            f"{_OWN}.duration must give at least 2 samples at rate = {v.fmt(rate)} Hz, got "
-            f"{v.fmt(duration)} s", owner=_OWN, name="duration", value=duration)
-    n = v.check_int(_OWN, "n", n, lo=1)
-    substeps = v.check_int(_OWN, "substeps", substeps, lo=1)
+    samples = check_samples(duration, rate)
+    if n is not None:
+        n = v.check_joints(_OWN, n)
+    substeps = v.check_substeps(_OWN, substeps)
     realtime = v.check_bool(_OWN, "realtime", realtime)
-    plant_obj, plant_label = _pick_plant(plant, n if not isinstance(controller, Controller)
-                                         else controller.n)
+    if isinstance(controller, Controller):
+        if n is not None and n != controller.n:
+            raise ParameterError(
+                f"{_OWN}.n = {n} does not match the controller's {controller.n} joints",
+                owner=_OWN, name="n", value=n)
+        n = controller.n
+    plant_obj, plant_label = _pick_plant(plant, n)
     n = plant_obj.n
     dt = 1.0 / rate
     ctrl = _controller_for(controller, n, dt, plant_obj)

@@ -19,16 +19,22 @@ from pathlib import Path
 
 import numpy as np
 
+from .._files import FileRefused, open_regular
 from .._validate import MAX_RUN_BYTES
 from ..errors import ResultFileError
 
-__all__ = ["read_result_file", "MAX_META_BYTES"]
+__all__ = ["read_result_file", "MAX_META_BYTES", "MAX_FILE_BYTES"]
 
 #: Largest ``meta`` member accepted [bytes]: the settings of a run are a few kilobytes.
 MAX_META_BYTES = 16 * 2**20
 # Room for a .npy member's header beyond its data [bytes] (numpy writes 64 to a few hundred).
 _HEADER_SLACK = 65536
+#: Largest result file opened [bytes]: the series' limit, the metadata and the zip's records.
+MAX_FILE_BYTES = MAX_RUN_BYTES + MAX_META_BYTES + 64 * _HEADER_SLACK
 _META_TYPES = {"status": str, "message": str, "settings": dict}
+#: The fields of :class:`~tdcontrol.simulation.RunInfo` and their types (None allowed).
+_INFO_TYPES = {"case": int, "noise_variant": str, "label": str, "scenario": dict, "tde": dict}
+_ARTICLE = {int: "an int", str: "a str", dict: "a dict"}
 
 
 def read_result_file(path: Path, series: tuple[str, ...], statuses: tuple[str, ...],
@@ -55,10 +61,20 @@ def read_result_file(path: Path, series: tuple[str, ...], statuses: tuple[str, .
         raise ResultFileError(f"Result.load: {path} is not a readable tdcontrol result file: "
                               f"{what}")
 
-    if not path.exists():
-        raise ResultFileError(f"Result.load: no such file: {path}")
     try:
-        with zipfile.ZipFile(path) as zf:
+        # A FIFO would block here forever and /dev/zero be read until memory runs out: only
+        # a regular file of a bounded size is opened.
+        fh = open_regular(path, MAX_FILE_BYTES)
+    except FileNotFoundError:
+        raise ResultFileError(f"Result.load: no such file: {path}") from None
+    except FileRefused as exc:
+        raise ResultFileError(f"Result.load: {exc}; a result file is a regular .npz file") \
+            from None
+    except OSError as exc:
+        raise ResultFileError(f"Result.load: cannot read {path}: {exc.strerror or exc}") \
+            from None
+    try:
+        with fh, zipfile.ZipFile(fh) as zf:
             members = {info.filename: info for info in zf.infolist()}
             for name in ("meta", *series):
                 if name + ".npy" not in members:
@@ -179,11 +195,38 @@ def _check_meta(meta_arr, statuses, max_version, fail):
              f"got {_short(meta['status'])}")
     if meta.get("info") is not None and not isinstance(meta["info"], dict):
         fail(f"meta 'info' must be a dict, got {_short(meta['info'])}")
+    _check_settings(meta, fail)
     wall = meta["wall_time"]
     if isinstance(wall, bool) or not isinstance(wall, numbers.Real) or not (
             math.isfinite(wall) and wall >= 0):
         fail(f"meta 'wall_time' must be a finite number >= 0 [s], got {_short(wall)}")
     return meta
+
+
+def _check_settings(meta, fail):
+    """The inner types a Result relies on: ``settings['controller']`` (a dict with a text
+    ``name``) and the fields of the run's info (in ``info``, or in ``settings`` in files
+    written before it existed)."""
+    settings = meta["settings"]
+    ctrl = settings.get("controller")
+    if ctrl is not None:
+        if not isinstance(ctrl, dict):
+            fail(f"meta settings['controller'] must be a dict, got {_short(ctrl)}")
+        if ctrl.get("name") is not None and not isinstance(ctrl["name"], str):
+            fail(f"meta settings['controller']['name'] must be a str, got "
+                 f"{_short(ctrl['name'])}")
+    info, where = ((meta["info"], "info") if meta.get("info") is not None else
+                   (settings, "settings"))
+    for key, kind in _INFO_TYPES.items():
+        value = info.get(key)
+        if value is not None and (isinstance(value, bool) or not isinstance(value, kind)):
+            fail(f"meta {where}[{key!r}] must be {_ARTICLE[kind]} or null, got "
+                 f"{_short(value)}")
+    scenario = info.get("scenario")
+    if isinstance(scenario, dict) and scenario.get("windows") is not None and not isinstance(
+            scenario["windows"], dict):
+        fail(f"meta {where}['scenario']['windows'] must be a dict, got "
+             f"{_short(scenario['windows'])}")
 
 
 def _short(value, limit=80):

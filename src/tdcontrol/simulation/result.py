@@ -5,13 +5,14 @@ from __future__ import annotations
 
 import importlib
 import json
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from .. import _atomic, _repr
-from ..errors import MissingDependency
+from ..errors import MissingDependency, ParameterError, ParameterTypeError
 from ._result_file import read_result_file
 
 __all__ = ["Result", "RunInfo", "SERIES", "TASK_SERIES", "STATUSES", "RESULT_FORMAT_VERSION"]
@@ -185,21 +186,56 @@ class Result:
 
     def save(self, path) -> Path:
         """Write the result to ``path`` (``.npz``), atomically: a temporary file in the same
-        directory, then a rename, so a crash never leaves a half-written file."""
+        directory, then a rename, so a crash never leaves a half-written file.
+
+        Returns:
+            The path written (``.npz`` appended when ``path`` has another suffix).
+
+        Raises:
+            ParameterTypeError: ``path`` is not a path.
+            ParameterError: ``path`` is a directory, lies below a file, or cannot be written
+                (no permission, disk full...); the message names it and why. Missing parent
+                directories are created.
+        """
+        if not isinstance(path, str | os.PathLike) or isinstance(path, bytes):
+            raise ParameterTypeError(f"Result.save.path must be a str or a path, got "
+                                     f"{type(path).__name__}", owner="Result.save",
+                                     name="path", value=path)
         path = Path(path)
+        if path.is_dir():  # not "dir.npz" beside it
+            raise ParameterError(f"Result.save.path must be a file to write, got {path}, "
+                                 "which is a directory", owner="Result.save", name="path",
+                                 value=str(path))
         if path.suffix != ".npz":
             path = path.with_suffix(path.suffix + ".npz") if path.suffix else path.with_suffix(
                 ".npz")
+        if path.is_dir():
+            raise ParameterError(f"Result.save.path must be a file to write, got {path}, "
+                                 "which is a directory", owner="Result.save", name="path",
+                                 value=str(path))
+        for parent in path.parents:
+            if parent.exists():
+                if not parent.is_dir():
+                    raise ParameterError(
+                        f"Result.save.path must lie in a directory, got {path}: {parent} is "
+                        "a file", owner="Result.save", name="path", value=str(path))
+                break
         meta = {"format": "tdcontrol.Result", "format_version": RESULT_FORMAT_VERSION,
                 "status": self.status, "message": self.message, "wall_time": self.wall_time,
                 "settings": self.settings, "info": self.info.to_dict()}
         arrays = {name: getattr(self, name) for name in SERIES}
         arrays.update({name: getattr(self, name) for name in TASK_SERIES
                        if getattr(self, name) is not None})
-        with _atomic.atomic_path(path) as tmp, open(tmp, "xb") as fh:
-            # Stored, not deflated: logged floats compress badly (a 15 s run: 1.7 instead of
-            # 2.4 MB) at 50 times the cost (100 ms instead of 2 ms); Result.load reads both.
-            np.savez(fh, meta=np.array(json.dumps(meta)), **arrays)
+        try:
+            with _atomic.atomic_path(path) as tmp, open(tmp, "xb") as fh:
+                # Stored, not deflated: logged floats compress badly (a 15 s run: 1.7 instead
+                # of 2.4 MB) at 50 times the cost (100 ms instead of 2 ms); Result.load reads
+                # both.
+                np.savez(fh, meta=np.array(json.dumps(meta)), **arrays)
+        except OSError as exc:
+            raise ParameterError(f"Result.save.path: cannot write {path}: "
+                                 f"{exc.strerror or exc}", owner="Result.save", name="path",
+                                 value=str(path)) from exc
         return path
 
     @classmethod

@@ -22,7 +22,8 @@ from urllib.parse import unquote
 from ..errors import StorageError
 
 __all__ = ["redact", "one_line", "make_storage", "owned_storage_class", "open_study", "retry",
-           "owner_tag", "fail_orphans", "signals_deferred", "SQLITE_LOCK_TIMEOUT", "ATTEMPTS"]
+           "owner_tag", "fail_orphans", "signals_deferred", "in_memory", "SQLITE_LOCK_TIMEOUT",
+           "ATTEMPTS"]
 
 #: Seconds a SQLite connection waits for another process's lock before it gives up.
 SQLITE_LOCK_TIMEOUT = 30.0
@@ -36,6 +37,23 @@ def redact(text: str) -> str:
     """``text`` with the password of every URL in it replaced by ``***``
     (``postgresql://me:pw@host/db`` -> ``postgresql://me:***@host/db``)."""
     return _CREDENTIALS.sub(lambda m: f"{m['head']}:***@", str(text))
+
+
+_SQLITE = re.compile(r"sqlite(?:\+\w+)?://(?P<rest>.*)\Z", re.IGNORECASE | re.DOTALL)
+
+
+def in_memory(url: str) -> bool:
+    """Whether ``url`` names an in-memory SQLite database (``sqlite://``, ``sqlite:///``,
+    ``sqlite:///:memory:``, a ``file::memory:`` or ``mode=memory`` URI): one that vanishes
+    with the process, so a study stored there cannot be resumed by the next run."""
+    m = _SQLITE.match(str(url).strip())
+    if m is None:
+        return False
+    rest = m["rest"]
+    path, _, query = (rest[1:] if rest.startswith("/") else rest).partition("?")
+    query = query.lower()
+    return (path in ("", ":memory:") or path.startswith(("file::memory:", ":memory:"))
+            or "mode=memory" in query.replace(" ", ""))
 
 
 def _secrets_of(url: str) -> list[str]:
