@@ -4,6 +4,7 @@ docs_dir: docs
 strict: true
 exclude_docs: |
   gallery.py
+  _griffe_tdcontrol.py
 hooks:
   - docs/gallery.py
 theme:
@@ -40,12 +41,26 @@ plugins:
         python:
           paths: [src]
           options:
+            extensions:
+              # `#:` comments above attributes are their docstrings
+              - griffe_sphinx
+              # Sphinx roles -> cross-references, `a, b: ...` items -> one per name
+              - docs/_griffe_tdcontrol.py:SphinxIdioms
             docstring_style: google
             docstring_options:
-              # The docstrings give types in the signature and group related arguments
-              # ("dpi, width, height: ..."), which griffe would report one by one.
+              # The docstrings give types in the signature, not in the Args sections; every
+              # documented parameter must exist (grouped ones are split by the extension).
               warn_missing_types: false
-              warn_unknown_params: false
+              warn_unknown_params: true
+            docstring_section_style: table
+            merge_init_into_class: true
+            show_root_heading: true
+            show_root_full_path: true
+            show_symbol_type_heading: true
+            show_symbol_type_toc: true
+            show_signature_annotations: true
+            separate_signature: true
+            signature_crossrefs: true
             show_source: false
             members_order: source
             heading_level: 3

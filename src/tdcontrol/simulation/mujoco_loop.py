@@ -229,7 +229,8 @@ def run(plant, controller, handles, q0, dq0, ref, dt, substeps, table, noise_arr
         ``(log, n_done, status, value)`` as the stepping loop returns them.
 
     Raises:
-        The error :meth:`Controller.step` raises for a sample the controller refused.
+        MeasurementError, ParameterError: what :meth:`Controller.step` raises for a sample it
+            refused (``on_bad_measurement="raise"``).
     """
     n = controller.n
     n_samples = ref.shape[0]

@@ -201,6 +201,15 @@ def _scenario_figures(entry: Mapping, key: str) -> list:
 
 
 def scenario_section(entry: Mapping, level: int = 3, key: str | None = None) -> list:
+    """The report blocks of one robot scenario: its settings, which controller tracks best,
+    its figures, the RMSE table and the peak torques.
+
+    Args:
+        entry: one robot scenario of the study (its ``name``, ``title``, ``document``,
+            durations and figures).
+        level: the heading level of the section.
+        key: the name the figure captions give the scenario; default its name.
+    """
     document = entry["document"]
     key = key or entry["name"]
     blocks = [_h(level, f"{entry['name']}: {entry['title']}")]
@@ -228,6 +237,8 @@ def scenario_section(entry: Mapping, level: int = 3, key: str | None = None) -> 
 
 
 def robot_section(robots) -> list:
+    """The report's "Robots" section: an introduction, then :func:`scenario_section` of every
+    entry of ``robots`` (the robot scenarios of the study)."""
     blocks = [_h(2, "Robots")]
     blocks.append(_p(
         "Beyond the paper: the same controllers on MuJoCo models of real arms, the scenarios "
