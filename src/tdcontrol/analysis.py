@@ -281,15 +281,23 @@ class _Stack:
             u = A[k] @ vr / max(vals[k], 1e-300)
             return vals, k, -(u @ W[k]) * vr
         S = (W * d[None, None, :]) @ np.swapaxes(W, 1, 2)
-        mu = np.linalg.eigvalsh(S)
         c = self.weight
-        vals = np.maximum(c * (mu[:, -1] - 1.0), 1.0 - mu[:, 0])
-        k = int(np.argmax(vals))
+        vals, k, z, top = _guarded_worst(S, W, c)
         # d mu / d d_i = (L^-T x)_i^2 for the unit eigenvector x of mu.
-        w, X = np.linalg.eigh(S[k])
-        top = c * (w[-1] - 1.0) >= 1.0 - w[0]
-        z = W[k].T @ X[:, -1 if top else 0]
         return vals, k, (c * z * z) if top else -(z * z)
+
+
+def _guarded_worst(S: np.ndarray, W: np.ndarray, c: float):
+    """For the stack ``S = W D W^T`` (its eigenvalues are the ``mu`` of ``M^-1 D``, with ``W``
+    the inverse Cholesky factors of ``M``): per sample ``max(c (mu_max - 1), 1 - mu_min)``, the
+    worst sample ``k``, and there ``z = W[k]^T x`` for the unit eigenvector ``x`` of the active
+    end and whether that end is the top one (``d mu / dD = z z^T``)."""
+    mu = np.linalg.eigvalsh(S)
+    vals = np.maximum(c * (mu[:, -1] - 1.0), 1.0 - mu[:, 0])
+    k = int(np.argmax(vals))
+    w, X = np.linalg.eigh(S[k])
+    top = c * (w[-1] - 1.0) >= 1.0 - w[0]
+    return vals, k, W[k].T @ X[:, -1 if top else 0], top
 
 
 class _GuardedNorm:
@@ -1133,13 +1141,8 @@ class _FullSpectral:
         D = self.matrix(x)
         S = W @ D @ np.swapaxes(W, 1, 2)
         S = 0.5 * (S + np.swapaxes(S, 1, 2))
-        mu = np.linalg.eigvalsh(S)
         c = self.weight
-        vals = np.maximum(c * (mu[:, -1] - 1.0), 1.0 - mu[:, 0])
-        k = int(np.argmax(vals))
-        w, X = np.linalg.eigh(S[k])
-        top = c * (w[-1] - 1.0) >= 1.0 - w[0]
-        z = W[k].T @ X[:, -1 if top else 0]
+        vals, k, z, top = _guarded_worst(S, W, c)
         g = np.outer(z, z)[self.iu] * self.scale
         return vals, k, (c * g) if top else -g
 
