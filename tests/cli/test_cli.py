@@ -197,7 +197,17 @@ BAD = [
      "argument --controllers: invalid choice: 'pid' (choose from 'antsm', 'cntsm', 'ntsm', "
      "'tdc', 'computed-torque') (see 'tdcontrol reproduce --help')"),
     (["frobnicate"], "argument COMMAND: invalid choice: 'frobnicate'"),
-    (["run"], "run: give --case N or --config FILE.toml"),
+    (["run"], "run: give what to run on: --case N (the paper's case 1, 2 or 3 on the "
+              "two-link arm), --config FILE.toml (a run file: plant, trajectory, controller) "
+              "or --robot NAME (a robot scenario on panda, ur5, iiwa; two-link: the paper's "
+              "case 1)"),
+    (["run", "--controller", "tdc"], "run: give what to run --controller tdc on: --case N "),
+    (["run", "--controller", "antms"],
+     "run: unknown controller 'antms' (did you mean 'antsm'? valid: antsm, cntsm, ntsm, tdc, "
+     "computed-torque); then give what to run it on: --case N (the paper's case 1, 2 or 3"),
+    (["run", "--controller", "xyzzy"],
+     "run: unknown controller 'xyzzy' (valid: antsm, cntsm, ntsm, tdc, computed-torque); "
+     "then give what to run it on: --case N"),
     (["run", "--config", "{tmp}/missing.toml"], "cannot access {tmp}/missing.toml: No such"),
     (["run", "--config", "{tmp}"], "cannot access {tmp}: Is a directory"),
     (["run", "--config", "{bad_toml}"], "{bad_toml} is not valid TOML: "),

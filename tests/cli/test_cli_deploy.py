@@ -82,7 +82,10 @@ def test_rt_check_errors_are_one_line(capsys):
     assert capsys.readouterr().err.splitlines() == [
         "tdcontrol: error: rt_check.rate must be in (0, 100000], got 200000"]
     assert cli.main(["rt-check", "--joints", "3", "--duration", "0.1"]) == 2
-    assert "no built-in plant has n = 3 joints" in capsys.readouterr().err
+    assert capsys.readouterr().err.splitlines() == [
+        "tdcontrol: error: rt-check: no plant of the catalogue has 3 joints (two-link: 2, ur5: "
+        "6, panda and iiwa: 7); give --joints 2, 6 or 7, or --robot NAME (see 'tdcontrol "
+        "rt-check --help')"]
 
 
 def test_rt_check_bounds_the_samples_before_running(capsys):
@@ -97,20 +100,62 @@ def test_rt_check_bounds_the_samples_before_running(capsys):
         "samples; at most 1000000 (--duration <= 1000) (see 'tdcontrol rt-check --help')"]
 
 
+@pytest.mark.parametrize("option", ["--robot", "--plant"])
 @pytest.mark.parametrize("plant, joints", [("panda", "2"), ("two-link", "7"), ("ur5", "7")])
-def test_rt_check_joints_must_match_the_plant(plant, joints, capsys):
-    assert cli.main(["rt-check", "--plant", plant, "--joints", joints,
+def test_rt_check_joints_must_match_the_plant(option, plant, joints, capsys):
+    assert cli.main(["rt-check", option, plant, "--joints", joints,
                      "--duration", "0.01"]) == 2
     err = capsys.readouterr().err.splitlines()
     assert len(err) == 1 and err[0].startswith(
-        f"tdcontrol: error: rt-check: --joints {joints} does not match --plant {plant}, which "
+        f"tdcontrol: error: rt-check: --joints {joints} does not match --robot {plant}, which "
         "has ")
 
 
-def test_rt_check_joints_matching_the_plant_runs(capsys):
-    assert cli.main(["rt-check", "--plant", "two-link", "--joints", "2",
+@pytest.mark.parametrize("option", ["--robot", "--plant"])
+def test_rt_check_joints_matching_the_plant_runs(option, capsys):
+    assert cli.main(["rt-check", option, "two-link", "--joints", "2",
                      "--duration", "0.01", "--json"]) == 0
-    assert json.loads(capsys.readouterr().out)["n"] == 2
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["n"] == 2 and doc["plant"] == "two-link"
+    assert doc["verdict"].startswith("completed, ") and doc["met"] == (doc["missed"] == 0)
+
+
+def _fake_rt_check(monkeypatch, missed, status="ok"):
+    """``rt-check`` whose measurement is ``missed`` deadline misses out of 10 samples."""
+    import tdcontrol.deploy
+    from tdcontrol.deploy import RtCheckResult
+
+    def fake(controller, **kwargs):
+        empty = np.zeros(0)
+        return RtCheckResult(controller, "two-link", 2, 1000.0, 10, empty, empty, empty,
+                             empty, missed, status=status)
+
+    monkeypatch.setattr(tdcontrol.deploy, "rt_check", fake)
+
+
+@pytest.mark.parametrize("missed, strict, status", [(0, False, 0), (0, True, 0),
+                                                    (3, False, 0), (3, True, 1)])
+def test_rt_check_strict_fails_on_a_missed_deadline(missed, strict, status, monkeypatch,
+                                                   capsys):
+    _fake_rt_check(monkeypatch, missed)
+    argv = ["rt-check", "--duration", "0.01", *(["--strict"] if strict else [])]
+    assert cli.main(argv) == status
+    captured = capsys.readouterr()
+    head = captured.out.splitlines()[0]
+    assert head.endswith("(completed, 3 deadlines missed)" if missed else
+                         "(completed, no deadline missed)")
+    assert captured.err == ("tdcontrol: rt-check --strict: 3 of 10 deadlines missed\n"
+                            if status else "")
+
+
+def test_rt_check_that_stopped_early_exits_1(monkeypatch, capsys):
+    _fake_rt_check(monkeypatch, 0, "stopped at sample 4: the plant state became non-finite")
+    assert cli.main(["rt-check", "--duration", "0.01", "--json"]) == 1
+    captured = capsys.readouterr()
+    doc = json.loads(captured.out)
+    assert doc["met"] is False and doc["verdict"].startswith("stopped at sample 4")
+    assert captured.err == ("tdcontrol: warning: rt-check stopped at sample 4: the plant state "
+                            "became non-finite\n")
 
 
 def test_rt_check_figure_in_a_directory_is_written_inside_it(tmp_path, capsys):
@@ -149,3 +194,56 @@ def test_rt_check_header_says_whether_deadlines_were_missed():
     stopped = result(2, "stopped at sample 10: the plant state became non-finite")
     assert stopped.text().splitlines()[0].endswith(
         "(stopped at sample 10: the plant state became non-finite, 2 deadlines missed before)")
+
+
+def test_export_c_robot_gives_the_joints_and_the_torque_limits(tmp_path, capsys):
+    pytest.importorskip("mujoco")
+    from tdcontrol.plants import robots
+
+    try:
+        limit = robots.load("ur5").torque_limit
+    except ImportError as exc:  # MissingDependency: example-robot-data is absent
+        pytest.skip(str(exc))
+    out = tmp_path / "ur5"
+    assert cli.main(["export-c", "--controller", "antsm", "--robot", "ur5", "--out",
+                     str(out)]) == 0
+    captured = capsys.readouterr()
+    assert "#define TDC_ANTSM_N 6 " in (out / "tdc_antsm.h").read_text()
+    source = (out / "tdc_antsm.c").read_text()
+    assert ", ".join(f"{x.hex()} /* {x} */" for x in map(float, limit)) + "}, /* tau_max */" in (
+        source)
+    # The default M_bar is the paper's small arm's: the warning says how to choose one.
+    assert "tdcontrol: warning: export-c --robot ur5: M_bar is the controller's default" in (
+        captured.err)
+    # --set tau_max overrides the model's limits.
+    assert cli.main(["export-c", "--controller", "tdc", "--robot", "ur5", "--set",
+                     "tau_max=10", "--set", "M_bar=0.5", "--out", str(tmp_path / "t")]) == 0
+    assert capsys.readouterr().err == ""
+    assert f"{{{', '.join([f'{10.0.hex()} /* 10.0 */'] * 6)}}}, /* tau_max */" in (
+        tmp_path / "t" / "tdc_tdc.c").read_text()
+
+
+def test_export_c_robot_two_link_has_two_joints_and_no_limit(tmp_path, capsys):
+    out = tmp_path / "c"
+    assert cli.main(["export-c", "--controller", "tdc", "--robot", "two-link", "--out",
+                     str(out)]) == 2
+    assert "--unlimited" in capsys.readouterr().err and not out.exists()
+    assert cli.main(["export-c", "--controller", "tdc", "--robot", "two-link", "--unlimited",
+                     "--out", str(out)]) == 0
+    assert "#define TDC_TDC_N 2 " in (out / "tdc_tdc.h").read_text()
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--robot", "panda", "--joints", "6"],
+     "export-c: --joints 6 does not match --robot panda, which has 7 joints (leave --joints "
+     "out)"),
+    (["--robot", "ur5", "--config", str(EXAMPLES / "case1-step-disturbance.toml")],
+     "export-c: --robot and --config both choose the plant: give one"),
+    (["--robot", "ur55"], "argument --robot: unknown robot 'ur55'; valid: two-link, panda, "
+                          "ur5, iiwa (did you mean 'ur5'?)"),
+])
+def test_export_c_robot_errors_are_one_line(argv, message, tmp_path, capsys):
+    assert cli.main(["export-c", "--controller", "tdc", *argv, "--out",
+                     str(tmp_path / "c")]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith("tdcontrol: error: ") and message in err[0]

@@ -122,3 +122,48 @@ def test_a_design_with_latency_simulates_it_and_its_run_file_repeats_it(model, t
     # The run file switches law with --controller, without editing.
     assert main(["run", "--config", str(out / "design.toml"), "--controller", "tdc", "--out",
                  str(tmp_path / "run")]) == 0
+
+
+def test_design_takes_the_plant_by_robot_name(tmp_path, capsys):
+    # --robot two-link: the paper's arm, whose run file tdcontrol run accepts.
+    out = tmp_path / "two-link"
+    assert main(["design", "--robot", "two-link", "--dt", "0.01", "--duration", "2",
+                 "--samples", "20", "--compare", "tdc", "--out", str(out)]) == 0
+    assert "TwoLinkArm: 2 joints" in capsys.readouterr().out
+    cfg = run_files.from_file(out / "design.toml")
+    assert type(cfg.plant).__name__ == "TwoLinkArm" and cfg.dt == 0.01
+
+
+@pytest.mark.parametrize("argv, model, out", [
+    (["--robot", "panda"], "'panda'", "tdcontrol-design-panda"),
+    (["panda"], "'panda'", "tdcontrol-design-panda"),
+    (["--robot", "two-link"], "TwoLinkArm(", "tdcontrol-design-two-link"),
+    (["two-link"], "TwoLinkArm(", "tdcontrol-design-two-link"),
+])
+def test_design_robot_is_the_model_argument_spelt_as_run_spells_it(argv, model, out,
+                                                                   monkeypatch, capsys):
+    import tdcontrol.studies.design as study
+    from tdcontrol.errors import ParameterError
+
+    def fake(model, dt, **kwargs):
+        raise ParameterError(f"design({model!r}, out={kwargs['out']})")
+
+    monkeypatch.setattr(study, "design", fake)
+    assert main(["design", *argv, "--dt", "0.01"]) == 2
+    err = capsys.readouterr().err
+    assert f"design({model}" in err and f"out={out})" in err
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--dt", "0.01"], "design: give MODEL (an MJCF or URDF file) or --robot NAME (two-link, "
+                       "panda, ur5, iiwa)"),
+    (["panda", "--robot", "ur5", "--dt", "0.01"],
+     "design: give MODEL or --robot NAME, not both (got 'panda' and --robot ur5)"),
+    (["--robot", "pnada", "--dt", "0.01"],
+     "argument --robot: unknown robot 'pnada'; valid: two-link, panda, ur5, iiwa (did you "
+     "mean 'panda'?)"),
+])
+def test_design_robot_errors_are_one_line(argv, message, capsys):
+    assert main(["design", *argv]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith("tdcontrol: error: ") and message in err[0]

@@ -110,13 +110,17 @@ def _choices_of(*options):
 
 def test_every_robot_option_takes_the_one_list_of_arms():
     found = _choices_of("--robot", "--plant")
-    assert set(found) == {("run", "--robot"), ("check-mbar", "--robot"), ("rt-check", "--plant")}
+    # Every command that chooses a plant takes --robot (rt-check also its older --plant).
+    assert set(found) == {("run", "--robot"), ("check-mbar", "--robot"), ("design", "--robot"),
+                          ("rt-check", "--robot"), ("rt-check", "--plant"),
+                          ("export-c", "--robot")}
     assert set(found.values()) == {robots.ARMS}
     assert robots.ARMS == ("two-link", *robots.available())
-    status, _, err = run_cli(["rt-check", "--plant", "kuka"])
-    assert status == 2 and err == ("tdcontrol: error: argument --plant: unknown robot 'kuka'; "
-                                   "valid: two-link, panda, ur5, iiwa (see 'tdcontrol "
-                                   "rt-check --help')\n")
+    for option in ("--robot", "--plant"):
+        status, _, err = run_cli(["rt-check", option, "kuka"])
+        assert status == 2 and err == ("tdcontrol: error: argument --robot/--plant: unknown "
+                                       "robot 'kuka'; valid: two-link, panda, ur5, iiwa (see "
+                                       "'tdcontrol rt-check --help')\n")
 
 
 def test_the_commands_of_the_tdc_family_take_the_same_controllers():

@@ -549,3 +549,77 @@ def test_run_writes_its_run_file_atomically(tmp_path, monkeypatch):
     assert "run.toml" in written
     assert (tmp_path / "out" / "run.toml").read_text().startswith("case = 1")
     assert no_temporary_files(tmp_path / "out") == []
+
+
+# ------------------------------------------------------------------------------------------
+# the run table names the joints, for any number of them
+
+ARM3 = """
+<mujoco model="arm3">
+  <option timestep="0.001" gravity="0 0 -9.81"/>
+  <worldbody>
+    <body name="l1">
+      <joint name="waist" type="hinge" axis="0 0 1"/>
+      <inertial pos="0.1 0 0" mass="1" diaginertia="1e-2 1e-2 1e-2"/>
+      <body name="l2" pos="0.2 0 0">
+        <joint name="shoulder" type="hinge" axis="0 -1 0"/>
+        <inertial pos="0.1 0 0" mass="1" diaginertia="1e-2 1e-2 1e-2"/>
+        <body name="l3" pos="0.2 0 0">
+          <joint name="elbow" type="hinge" axis="0 -1 0"/>
+          <inertial pos="0.1 0 0" mass="0.5" diaginertia="5e-3 5e-3 5e-3"/>
+        </body>
+      </body>
+    </body>
+  </worldbody>
+</mujoco>
+"""
+
+
+def _mujoco_run_file(tmp_path, joints: int) -> Path:
+    pytest.importorskip("mujoco")
+    model = tmp_path / "arm3.xml"
+    model.write_text(ARM3)
+    lock = "" if joints == 3 else 'lock = ["waist"]\n'
+    run = tmp_path / "arm.toml"
+    run.write_text(f'label = "arm"\n[run]\nduration = 0.02\ndt = 1e-3\nsubsteps = 1\n'
+                   f'[controller]\nname = "tdc"\nM_bar = 0.01\n'
+                   f'[plant]\nkind = "mujoco"\nfile = "arm3.xml"\n{lock}'
+                   f'[trajectory]\nkind = "sinusoid"\namplitude = 0.05\nfrequency = 0.5\n')
+    return run
+
+
+@pytest.mark.robots
+def test_run_table_of_more_joints_has_a_row_per_joint_by_name(tmp_path):
+    status, stdout, stderr = run_cli(["run", "--config", str(_mujoco_run_file(tmp_path, 3)),
+                                      "--out", str(tmp_path / "out")])
+    assert status == 0, stderr
+    lines = stdout.splitlines()
+    assert "j1/j2" not in stdout
+    assert lines[0] == "arm, tdc, 3 joints, ok"
+    assert lines[1].split() == ["joint", "RMSE", "[deg]", "RMSE", "t>=1s", "[deg]",
+                                "max|tau|", "[N", "m]"]
+    assert [line.split()[0] for line in lines[3:6]] == ["waist", "shoulder", "elbow"]
+    # The model file is relative to the run file; the run.toml written elsewhere finds it.
+    from tdcontrol.cases import run_files
+
+    assert run_files.from_file(tmp_path / "out" / "run.toml").plant.n == 3
+
+
+@pytest.mark.robots
+def test_run_table_of_two_named_joints_says_their_names(tmp_path):
+    status, stdout, stderr = run_cli(["run", "--config", str(_mujoco_run_file(tmp_path, 2)),
+                                      "--out", str(tmp_path / "out")])
+    assert status == 0, stderr
+    header = stdout.splitlines()[0]
+    assert "RMSE shoulder/elbow [deg]" in header and "max|tau| shoulder/elbow [N m]" in header
+
+
+def test_per_joint_headers_name_every_joint():
+    from tdcontrol.cli._common import joint_labels, per_joint_header
+
+    assert per_joint_header("RMSE", "deg", 2) == "RMSE j1/j2 [deg]"
+    assert per_joint_header("max|tau|", "N m", 7) == "max|tau| j1/j2/j3/j4/j5/j6/j7 [N m]"
+    assert per_joint_header("RMSE", "deg", 2, ("q1", "q2")) == "RMSE q1/q2 [deg]"
+    # Names that are not one per joint are not used.
+    assert joint_labels(3, ("a", "b")) == ("j1", "j2", "j3")
+    assert joint_labels(2, ("a", " ")) == ("j1", "j2")

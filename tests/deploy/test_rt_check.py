@@ -114,3 +114,20 @@ def test_delay_figure_draws_a_curve_per_controller_and_marks_diverged_runs():
     assert quiet.get_axes()[0].get_title(loc="left") == "case 1"
     with pytest.raises(tc.ShapeError):
         plotting.delay_figure([0, 1], {"tdc": [1e-3]})
+
+
+@pytest.mark.parametrize("missed, status, met, verdict", [
+    (0, "ok", True, "completed, no deadline missed"),
+    (28, "ok", False, "completed, 28 deadlines missed"),
+    (0, "stopped at sample 3: the plant state became non-finite", False,
+     "stopped at sample 3: the plant state became non-finite"),
+])
+def test_the_verdict_counts_the_missed_deadlines_in_the_document(missed, status, met,
+                                                                 verdict):
+    empty = np.zeros(0)
+    r = RtCheckResult("tdc", "two-link", 2, 1000.0, 5000, empty, empty, empty, empty, missed,
+                      status=status)
+    assert r.met is met
+    doc = json.loads(r.to_json())
+    assert doc["verdict"] == verdict and doc["met"] is met and doc["missed"] == missed
+    assert r.text().splitlines()[0].endswith(f"({verdict})")

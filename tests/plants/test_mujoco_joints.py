@@ -60,8 +60,10 @@ def test_from_file_keeps_the_actuated_joints_and_their_limits(task_file):
     assert plant.integrator == "IMPLICITFAST"
     assert plant.model.opt.timestep == 0.005
     text = repr(plant)
-    assert "joints=['shoulder', 'elbow'] (actuated), locked=['target_x', 'target_z']" in text
-    assert "timestep=0.005 s (model), integrator from the model, contacts off" in text
+    assert "integrator='implicitfast', " in text
+    assert "joints=['shoulder', 'elbow'] (actuated), lock=['target_x', 'target_z']" in text
+    assert ("timestep='model' (0.005 s), integrator from the model, contacts=False, "
+            "joint_limits=False)") in text
     # advance takes dt / timestep engine steps, whatever substeps says.
     plant.reset(np.zeros(2))
     plant.advance(0.0, np.zeros(2), 0.02, substeps=10)

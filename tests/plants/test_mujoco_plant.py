@@ -528,3 +528,25 @@ def test_advance_rejects_disturbance_rows_of_the_wrong_shape(two_link):
     with pytest.raises(ShapeError, match=r"MujocoPlant.disturbance: expected a callable or "
                                          r"shape \(4, 2\), got shape \(3, 2\)"):
         two_link.advance(0.0, np.zeros(2), 1e-3, 4, np.zeros((3, 2)))
+
+
+@pytest.mark.parametrize("own, shown", [("Euler", "'Euler'"), ("RK4", "'RK4'"),
+                                        ("implicitfast", "'implicitfast'"),
+                                        ("implicit", "'model' (implicit)")])
+def test_repr_shows_values_the_parameters_accept(own, shown):
+    import ast
+    import re
+
+    xml = TWO_LINK_MJCF.replace("<option ", f'<option integrator="{own}" timestep="0.001" ')
+    plant = MujocoPlant(xml, integrator="model", timestep="model")
+    text = repr(plant)
+    assert f"integrator={shown}, " in text and "EULER" not in text and "IMPLICIT" not in text
+    assert "timestep='model' (0.001 s), integrator from the model" in text
+    assert "contacts=False, joint_limits=False)" in text
+    # Each value shown rebuilds a plant with the same engine settings.
+    options = {key: ast.literal_eval(value) for key, value in
+               re.findall(r"(integrator|timestep|contacts|joint_limits)=('[^']*'|\w+)", text)}
+    again = MujocoPlant(xml, **options)
+    assert again.model.opt.integrator == plant.model.opt.integrator
+    assert again.model.opt.timestep == plant.model.opt.timestep
+    assert "timestep=None (dt / substeps)" in repr(MujocoPlant(xml, integrator="model"))

@@ -204,12 +204,32 @@ def arm(text: str) -> str:
 
 
 def add_robot(parser: argparse.ArgumentParser, help: str, option: str = "--robot",
-              **kwargs) -> None:
-    """``--robot NAME`` (or ``option``) with the one list of arms (offered by the shell
-    completion too)."""
+              *aliases: str, **kwargs) -> None:
+    """``--robot NAME`` (or ``option``, with the other spellings ``aliases``: ``rt-check``'s
+    older ``--plant``) with the one list of arms (offered by the shell completion too)."""
     from ..plants.robots import ARMS
 
-    parser.add_argument(option, type=arm, choices=ARMS, metavar="NAME", help=help, **kwargs)
+    parser.add_argument(option, *aliases, type=arm, choices=ARMS, metavar="NAME", help=help,
+                        **kwargs)
+
+
+def robot_plant(name: str):
+    """The plant of ``--robot NAME``: the paper's two-link arm, or the MuJoCo model of a robot
+    of the catalogue (:func:`tdcontrol.plants.robots.load`, needs the extra ``robots``)."""
+    from ..plants import robots
+
+    if name == robots.TWO_LINK:
+        from ..plants import TwoLinkArm
+
+        return TwoLinkArm()
+    return robots.load(name)
+
+
+def robot_joints(name: str) -> int:
+    """The joints of the arm ``name`` (without loading its model)."""
+    from ..plants import robots
+
+    return 2 if name == robots.TWO_LINK else robots.info(name).n
 
 
 def model_free_controllers() -> tuple[str, ...]:
@@ -226,6 +246,21 @@ def text_table(rows: list[list[str]], header: list[str]) -> str:
     out = [line, "  ".join("-" * w for w in widths)]
     out += ["  ".join(f"{str(c):<{w}}" for c, w in zip(r, widths, strict=True)) for r in rows]
     return "\n".join(out)
+
+
+def joint_labels(n: int, names=None) -> tuple[str, ...]:
+    """What the tables call the ``n`` joints: ``names`` (a plant's ``joint_names``) when they are
+    ``n`` non-empty strings, else ``j1`` ... ``jn``."""
+    if (names is not None and not isinstance(names, str) and len(names) == n
+            and all(isinstance(x, str) and x.strip() for x in names)):
+        return tuple(x.strip() for x in names)
+    return tuple(f"j{j + 1}" for j in range(n))
+
+
+def per_joint_header(what: str, unit: str, n: int, names=None) -> str:
+    """The header of a column holding one value per joint, in the order of
+    :func:`deg_pair`: ``"RMSE j1/j2 [deg]"``, ``"RMSE shoulder/elbow/wrist [deg]"``."""
+    return f"{what} {'/'.join(joint_labels(n, names))} [{unit}]"
 
 
 def deg_pair(values) -> str:

@@ -69,6 +69,23 @@ def set_values(sets, allowed=None) -> dict:
     return values
 
 
+def load_run_file(path) -> dict:
+    """The run file ``path`` as a document whose plant model file (``[plant] file``, relative
+    to the run file) is absolute: the document builds from any folder and the copy a command
+    writes elsewhere (``run.toml``) still finds the model."""
+    from pathlib import Path
+
+    from ..cases import run_files
+
+    doc = run_files.load_document(path)
+    plant = doc.get("plant")
+    if isinstance(plant, dict) and isinstance(plant.get("file"), str):
+        model = Path(plant["file"]).expanduser()
+        if not model.is_absolute():
+            plant["file"] = str((Path(path).parent / model).resolve())
+    return doc
+
+
 def apply_sets(doc: dict, sets, where: str):
     """The run file ``doc`` with the ``--set`` items ``sets`` applied
     (:func:`tdcontrol.cases.run_files.set_value`), and its configuration.

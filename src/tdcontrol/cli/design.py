@@ -14,6 +14,8 @@ from ._common import (
     EXIT_FAILED,
     EXIT_OK,
     Command,
+    UsageError,
+    add_robot,
     default_out,
     emit,
     model_free_controllers,
@@ -47,9 +49,12 @@ def _bounded_int(text: str, lo: int, hi: int) -> int:
 
 
 def _configure_design(p: argparse.ArgumentParser) -> None:
-    p.add_argument("model", metavar="MODEL",
+    p.add_argument("model", metavar="MODEL", nargs="?",
                    help="an MJCF (.xml) or URDF (.urdf) file, or a robot of the catalogue "
-                        "(panda, ur5, iiwa); needs pip install 'tdcontrol[robots]'")
+                        "(panda, ur5, iiwa; the same as --robot NAME); needs pip install "
+                        "'tdcontrol[robots]'")
+    add_robot(p, "the plant by name instead of MODEL: two-link (the paper's arm) or a robot of "
+                 "the catalogue (panda, ur5, iiwa), as run --robot takes it")
     p.add_argument("--dt", type=positive_float, required=True, metavar="SECONDS",
                    help="control sample period [s] (0.02 for 50 Hz)")
     add_out_option(p, "where to write design.toml, design.png and report.md (default: "
@@ -83,19 +88,39 @@ def _configure_design(p: argparse.ArgumentParser) -> None:
                    help="exit 1 when the verdict is 'not met'")
 
 
+def _model(args):
+    """What ``design`` is given: the model file or robot name of MODEL or ``--robot`` (the
+    two-link arm as a plant object), and the name of the default output folder."""
+    from ..plants.robots import TWO_LINK
+
+    if args.model is not None and args.robot is not None:
+        raise UsageError(f"design: give MODEL or --robot NAME, not both (got {args.model!r} "
+                         f"and --robot {args.robot})")
+    if args.model is None and args.robot is None:
+        raise UsageError("design: give MODEL (an MJCF or URDF file) or --robot NAME "
+                         "(two-link, panda, ur5, iiwa)")
+    name = args.robot if args.robot is not None else args.model
+    if name == TWO_LINK:
+        from ..plants import TwoLinkArm
+
+        return TwoLinkArm(), TWO_LINK
+    return name, Path(name).stem
+
+
 def _run_design(args) -> int:
     from ..studies.design import design
 
+    model, stem = _model(args)
     trajectory = None
     if args.trajectory is not None:
         from ..cases.run_files import read_trajectory
         from ..studies.design import load_plant
 
         trajectory = read_trajectory(args.trajectory,
-                                     load_plant(args.model, args.dt, args.joints)[0].n)
-    d = design(args.model, args.dt, trajectory=trajectory, duration=args.duration,
+                                     load_plant(model, args.dt, args.joints)[0].n)
+    d = design(model, args.dt, trajectory=trajectory, duration=args.duration,
                controller=args.controller, compare=args.compare,
-               out=args.out or default_out("design", Path(args.model).stem),
+               out=args.out or default_out("design", stem),
                n_samples=args.samples, criterion=args.criterion,
                latency_samples=args.latency_samples, joints=args.joints,
                tolerance=math.radians(args.tolerance))
@@ -133,13 +158,13 @@ def _run_design(args) -> int:
 
 COMMAND = Command(
     "design", "choose M_bar and gains for a new robot and verify them",
-    "Load MODEL (its actuated joints; the model's integrator and timestep), choose M_bar for "
-    "the sampled loop (tdcontrol.analysis.suggest_M_bar), take the default gains for --dt "
-    "(tdcontrol.controllers.gains_for_dt, L = dt, the model's torque limits as tau_max), "
-    "predict the delay margin of the TDE loop, simulate TDC and ANTSM along a trajectory inside "
-    "the joint limits with the latency given, judge every joint against --tolerance (verdict "
-    "'met' or 'not met', the reason and what to try), and write DIR/design.toml (tdcontrol run "
-    "--config accepts it, with every law's gains: --controller switches), DIR/design.png and "
-    "DIR/report.md. Exit status 1 if the chosen law's verification diverged, or with --strict "
-    "if the verdict is 'not met'.",
+    "Load MODEL or --robot NAME (its actuated joints; the model's integrator and timestep), choose "
+    "M_bar for the sampled loop (tdcontrol.analysis.suggest_M_bar), take the default gains for --dt"
+    " (tdcontrol.controllers.gains_for_dt, L = dt, the model's torque limits as tau_max), predict "
+    "the delay margin of the TDE loop, simulate TDC and ANTSM along a trajectory inside the joint "
+    "limits with the latency given, judge every joint against --tolerance (verdict 'met' or 'not "
+    "met', the reason and what to try), and write DIR/design.toml (tdcontrol run --config accepts "
+    "it, with every law's gains: --controller switches), DIR/design.png and DIR/report.md. Exit "
+    "status 1 if the chosen law's verification diverged, or with --strict if the verdict is 'not "
+    "met'.",
     _configure_design, _run_design)

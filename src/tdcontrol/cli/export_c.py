@@ -5,26 +5,44 @@ from __future__ import annotations
 
 import argparse
 import shlex
+import sys
 from pathlib import Path
 
+from ..plants.robots import TWO_LINK
 from ._common import (
     EXIT_OK,
+    PROG,
     Command,
     UsageError,
+    add_robot,
     default_out,
     emit,
     positive_float,
     positive_int,
+    robot_joints,
+    robot_plant,
     say,
 )
-from ._options import add_controller_option, add_out_option, add_set_option, apply_sets, set_values
+from ._options import (
+    add_controller_option,
+    add_out_option,
+    add_set_option,
+    apply_sets,
+    load_run_file,
+    set_values,
+)
 
 
 def _configure(p: argparse.ArgumentParser) -> None:
     add_controller_option(p, "tdc, ntsm, cntsm or antsm (default: the run file's with --config)",
                           model_free=True)
+    add_robot(p, "the plant the controller is for: two-link (the paper's arm) or a robot of "
+                 "the catalogue (panda, ur5, iiwa; needs pip install 'tdcontrol[robots]'): "
+                 "its joints are the default of --joints and its torque limits that of "
+                 "tau_max")
     p.add_argument("--joints", type=positive_int, metavar="N",
-                   help="number of joints (default: 2, or the run file's plant)")
+                   help="number of joints (default: 2, the robot's with --robot, or the run "
+                        "file's plant)")
     p.add_argument("--dt", type=positive_float, metavar="SECONDS",
                    help="sample period [s]; the TDE delay L defaults to one sample of it "
                         "(default: 0.001)")
@@ -46,9 +64,7 @@ def _configure(p: argparse.ArgumentParser) -> None:
 
 
 def _from_config(args):
-    from ..cases import run_files
-
-    doc = run_files.load_document(args.config)
+    doc = load_run_file(args.config)
     if args.controller is not None:
         table = doc.setdefault("controller", {})
         if isinstance(table, dict):
@@ -71,6 +87,20 @@ def _from_config(args):
     return ctrl
 
 
+def _robot_defaults(args, params: dict) -> int:
+    """The joints of ``--robot`` (checked against ``--joints``) and, into ``params`` unless
+    ``--set tau_max=...`` or ``--unlimited`` says otherwise, its model's torque limits [N m]."""
+    joints = robot_joints(args.robot)
+    if args.joints is not None and args.joints != joints:
+        raise UsageError(f"export-c: --joints {args.joints} does not match --robot "
+                         f"{args.robot}, which has {joints} joints (leave --joints out)")
+    if "tau_max" not in params and not args.unlimited and args.robot != TWO_LINK:
+        limit = getattr(robot_plant(args.robot), "torque_limit", None)
+        if limit is not None:
+            params["tau_max"] = [float(x) for x in limit]
+    return joints
+
+
 def _build_command(out) -> str:
     """The command that builds ``replay`` in the folder written, safe to paste into a POSIX
     shell: every path quoted, none read as an option."""
@@ -89,6 +119,9 @@ def _run(args) -> int:
     if args.max_held is not None:
         options["max_held"] = args.max_held
     if args.config is not None:
+        if args.robot is not None:
+            raise UsageError("export-c: --robot and --config both choose the plant: give one "
+                             "(the run file's [plant] table names its robot)")
         controller = _from_config(args)
         folder = args.out or default_out("export-c", controller.name)
         out = export_c(controller, folder, **options)
@@ -96,9 +129,18 @@ def _run(args) -> int:
         if args.controller is None:
             raise UsageError("export-c: give --controller NAME or --config RUN.toml (see "
                              "'tdcontrol export-c --help')")
+        params = set_values(args.sets)
+        n = args.joints
+        if args.robot is not None:
+            n = _robot_defaults(args, params)
+            if "M_bar" not in params and args.robot != TWO_LINK:
+                say(args, f"{PROG}: warning: export-c --robot {args.robot}: M_bar is the "
+                          "controller's default, made for the paper's small arm; choose one "
+                          f"for the robot with 'tdcontrol design --robot {args.robot} --dt "
+                          f"{args.dt or 0.001:g}' and export its design file (--config "
+                          "DIR/design.toml), or give --set M_bar=[...]", file=sys.stderr)
         folder = args.out or default_out("export-c", args.controller)
-        out = export_c(args.controller, folder, n=args.joints, dt=args.dt,
-                       params=set_values(args.sets), **options)
+        out = export_c(args.controller, folder, n=n, dt=args.dt, params=params, **options)
     build = _build_command(out)
     say(args, f"wrote {out.header}, {out.source}, {out.replay}, {out.readme}")
     say(args, f"{out.prefix}: {out.lines} lines, {out.bytes} bytes; a step: {out.flops} "
@@ -122,6 +164,7 @@ COMMAND = Command(
     "DIR/README.md (calling it from a 1 kHz loop and from ros2_control, memory, operation "
     "count). Built without contraction of multiply-adds (-ffp-contract=off, the default of "
     "-std=c99 with GCC), its torques are those of Controller.step bit for bit, on bad "
-    "samples too. A torque limit is required unless --unlimited; nothing is written unless "
-    "everything is valid.",
+    "samples too. With --robot NAME, the robot's joints and its model's torque limits are the "
+    "defaults of --joints and tau_max. A torque limit is required unless --unlimited; nothing is "
+    "written unless everything is valid.",
     _configure, _run)

@@ -20,6 +20,7 @@ from ._common import (
     deg_pair,
     emit,
     nonnegative_int,
+    per_joint_header,
     positive_float,
     progress,
     say,
@@ -86,8 +87,15 @@ def _run_reproduce(args) -> int:
                              "max_abs_tau_Nm": np.abs(res.tau).max(axis=0)})
             if not res.ok:
                 diverged.append(f"{rs.key} {name}: {res.message}")
-    say(args, text_table(rows, ["set", "controller", "RMSE j1/j2 [deg]", "RMSE t>=1s [deg]",
-                        "max|tau| j1/j2 [N m]", "status"]))
+    # The paper's sets are all the two-link arm; a mix of joint counts says "per joint".
+    counts = {res.n for rs in st.sets for res in rs.results.values()}
+    n = counts.pop() if len(counts) == 1 else None
+    say(args, text_table(rows, [
+        "set", "controller",
+        "RMSE per joint [deg]" if n is None else per_joint_header("RMSE", "deg", n),
+        "RMSE t>=1s [deg]",
+        "max|tau| per joint [N m]" if n is None else per_joint_header("max|tau|", "N m", n),
+        "status"]))
     say(args)
     claim_rows = []
     for claim in st.claims["claims"]:

@@ -4,15 +4,19 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from ._common import (
+    EXIT_FAILED,
     EXIT_OK,
+    PROG,
     Command,
     UsageError,
     add_robot,
     positive_float,
     positive_int,
+    robot_joints,
     say,
 )
 from ._options import add_controller_option
@@ -21,6 +25,8 @@ MAX_SAMPLES = 1_000_000  # as tdcontrol.deploy.rt_check.MAX_SAMPLES (checked bef
 MAX_RATE = 1e5  # as rt_check's bound on rate
 #: The figure's name inside a directory given to --figure.
 FIGURE_NAME = "rt-check.png"
+#: The joint counts --joints picks a plant for (as tdcontrol.deploy.rt_check's).
+_BY_JOINTS = (2, 6, 7)
 
 
 def _configure(p: argparse.ArgumentParser) -> None:
@@ -28,10 +34,11 @@ def _configure(p: argparse.ArgumentParser) -> None:
                              "HZ", model_free=True, default="antsm")
     p.add_argument("--joints", type=positive_int, metavar="N",
                    help="2: the two-link arm (compiled); 6: ur5, 7: panda (MuJoCo, needs pip "
-                        "install 'tdcontrol[robots]'); with --plant it must match the plant's "
-                        "joints (default: 2, or the plant's)")
-    add_robot(p, "two-link or a robot (panda, ur5, iiwa) instead of the one --joints picks",
-              option="--plant")
+                        "install 'tdcontrol[robots]'); with --robot it must match the robot's "
+                        "joints (default: 2, or the robot's)")
+    add_robot(p, "the plant: two-link or a robot of the catalogue (panda, ur5, iiwa) instead "
+                 "of the one --joints picks (--plant NAME: the same)", "--robot", "--plant",
+              dest="robot")
     p.add_argument("--rate", type=positive_float, default=1000.0, metavar="HZ",
                    help="loop rate [Hz]")
     p.add_argument("--duration", type=positive_float, default=5.0, metavar="SECONDS",
@@ -44,6 +51,8 @@ def _configure(p: argparse.ArgumentParser) -> None:
                    help="write the histograms of the period and the step latency to FILE.png "
                         f"(.png added when there is no suffix), or to DIR/{FIGURE_NAME} when "
                         "given an existing directory")
+    p.add_argument("--strict", action="store_true",
+                   help="exit 1 when any deadline was missed (or the run stopped early)")
     p.add_argument("--json", action="store_true",
                    help="print one JSON document: period_us, step_us, cycle_us (p50, p99, "
                         "p99.9, max), missed, what ran")
@@ -74,18 +83,20 @@ def _run(args) -> int:
         raise UsageError(f"rt-check: --duration {args.duration:g} at --rate {args.rate:g} Hz "
                          f"is {round(args.duration * args.rate)} samples; at most "
                          f"{MAX_SAMPLES} (--duration <= {MAX_SAMPLES / args.rate:g})")
-    if args.plant is not None and args.joints is not None:
-        from ..plants import robots
-
-        joints = 2 if args.plant == robots.TWO_LINK else robots.info(args.plant).n
+    if args.robot is not None and args.joints is not None:
+        joints = robot_joints(args.robot)
         if args.joints != joints:
-            raise UsageError(f"rt-check: --joints {args.joints} does not match --plant "
-                             f"{args.plant}, which has {joints} joints (leave --joints out)")
+            raise UsageError(f"rt-check: --joints {args.joints} does not match --robot "
+                             f"{args.robot}, which has {joints} joints (leave --joints out)")
+    if args.robot is None and args.joints is not None and args.joints not in _BY_JOINTS:
+        raise UsageError(f"rt-check: no plant of the catalogue has {args.joints} joints "
+                         f"(two-link: 2, ur5: 6, panda and iiwa: 7); give --joints 2, 6 or 7, "
+                         "or --robot NAME")
     figure = None if args.figure is None else _figure_target(args.figure)
     from ..deploy import rt_check
 
     result = rt_check(args.controller, n=args.joints, rate=args.rate, duration=args.duration,
-                      plant=args.plant, realtime=args.realtime)
+                      plant=args.robot, realtime=args.realtime)
     if figure is not None:
         from ..plotting import rt_check_figure, save_figure
 
@@ -94,6 +105,13 @@ def _run(args) -> int:
         print(result.to_json())
     else:
         say(args, result.text())
+    if result.status != "ok":
+        say(args, f"{PROG}: warning: rt-check {result.verdict()}", file=sys.stderr)
+        return EXIT_FAILED
+    if args.strict and result.missed:
+        say(args, f"{PROG}: rt-check --strict: {result.missed} of {result.samples} deadlines "
+                  "missed", file=sys.stderr)
+        return EXIT_FAILED
     return EXIT_OK
 
 
@@ -103,6 +121,8 @@ COMMAND = Command(
     "lockstep (the two-link arm, or a MuJoCo robot), waiting for each deadline on the "
     "monotonic clock (sleep, then spin). Reports the loop period and the Controller.step "
     "latency (p50, p99, p99.9, max, in microseconds) and the deadline misses (a torque ready "
-    "more than one period after its deadline). A measurement of this machine at this moment, "
-    "not a property of tdcontrol.",
+    "more than one period after its deadline); the first line's verdict says whether every "
+    "sample ran and how many deadlines were missed. Exit status 1 if the run stopped early "
+    "(the plant state became non-finite), or with --strict if any deadline was missed. A "
+    "measurement of this machine at this moment, not a property of tdcontrol.",
     _configure, _run)

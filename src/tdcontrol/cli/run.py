@@ -11,7 +11,7 @@ from pathlib import Path
 
 from .. import _validate as v
 from ..errors import TdcontrolError
-from ..plants.robots import TWO_LINK
+from ..plants.robots import ARMS, TWO_LINK
 from ._common import (
     EXIT_DIVERGED,
     EXIT_OK,
@@ -22,13 +22,22 @@ from ._common import (
     add_robot,
     deg_pair,
     emit,
+    joint_labels,
+    per_joint_header,
     positive_float,
     progress,
     robot_run_command,
     say,
     text_table,
 )
-from ._options import add_controller_option, add_out_option, add_set_option, apply_sets, set_values
+from ._options import (
+    add_controller_option,
+    add_out_option,
+    add_set_option,
+    apply_sets,
+    load_run_file,
+    set_values,
+)
 
 
 def _configure_run(p: argparse.ArgumentParser) -> None:
@@ -74,9 +83,8 @@ def _run_run(args) -> int:
     elif args.robot is not None or args.scenario is not None:
         return _run_robot(args)
     if args.case is None and args.config is None:
-        raise UsageError("run: give --case N or --config FILE.toml (see 'tdcontrol run "
-                          "--help')")
-    doc = config.load_document(args.config) if args.config is not None else {}
+        raise UsageError(_missing_set_up(args.controller))
+    doc = load_run_file(args.config) if args.config is not None else {}
     if args.case is not None:
         doc["case"] = args.case
     for key, value in (("controller", ("name", args.controller)),
@@ -109,11 +117,7 @@ def _run_run(args) -> int:
                           window_names=None, title=f"{cfg.label} ({name})")
     _atomic.write_text(out / "run.toml", config.dumps(doc))
     rec = paths["document"]["controllers"][name]
-    say(args, text_table([[cfg.label, name, deg_pair(rec["rmse"]), deg_pair(rec["rmse_after_1s"]),
-                   " / ".join(f"{abs(result.tau[:, j]).max():.1f}" for j in range(result.n)),
-                   result.status]],
-                 ["run", "controller", "RMSE j1/j2 [deg]", "RMSE t>=1s [deg]",
-                  "max|tau| j1/j2 [N m]", "status"]))
+    say(args, _run_table(cfg.label, name, rec, result, getattr(cfg.plant, "joint_names", None)))
     say(args, f"wrote {paths['metrics']}, figures and results/{name}.npz in {out}")
     emit(args, {"command": "run", "out": out, "label": cfg.label, "controller": name,
                 "status": result.status, "message": result.message, "metrics": rec})
@@ -121,6 +125,44 @@ def _run_run(args) -> int:
         say(args, f"{PROG}: warning: diverged: {result.message}", file=sys.stderr)
         return EXIT_DIVERGED
     return EXIT_OK
+
+
+def _missing_set_up(controller: str | None) -> str:
+    """The error of a ``run`` without anything to run on: what it needs (a paper case, a run
+    file or a robot), and for a misspelt ``--controller`` the closest name and the valid
+    ones."""
+    from ..controllers.registry import names
+
+    needs = ("--case N (the paper's case 1, 2 or 3 on the two-link arm), --config FILE.toml "
+             "(a run file: plant, trajectory, controller) or --robot NAME (a robot scenario on "
+             f"{', '.join(a for a in ARMS if a != TWO_LINK)}; {TWO_LINK}: the paper's case 1)")
+    valid = names(space="joint")
+    if controller is None:
+        return f"run: give what to run on: {needs}"
+    if controller in valid:
+        return f"run: give what to run --controller {controller} on: {needs}"
+    hint = v.closest(controller, valid)
+    return (f"run: unknown controller {controller!r} ("
+            + (f"did you mean {hint!r}? " if hint else "")
+            + f"valid: {', '.join(valid)}); then give what to run it on: {needs}")
+
+
+def _run_table(label: str, name: str, rec: dict, result, names=None) -> str:
+    """The summary of a run: one row (RMSE and peak torque per joint, ``j1 / j2``) for the
+    paper's two joints; a row per joint, by the plant's joint names (else ``j1`` ... ``jn``),
+    for more."""
+    peak = [f"{abs(result.tau[:, j]).max():.1f}" for j in range(result.n)]
+    if result.n <= 2:
+        return text_table(
+            [[label, name, deg_pair(rec["rmse"]), deg_pair(rec["rmse_after_1s"]),
+              " / ".join(peak), result.status]],
+            ["run", "controller", per_joint_header("RMSE", "deg", result.n, names),
+             "RMSE t>=1s [deg]", per_joint_header("max|tau|", "N m", result.n, names),
+             "status"])
+    rows = [[joint, deg_pair([rec["rmse"][j]]), deg_pair([rec["rmse_after_1s"][j]]), peak[j]]
+            for j, joint in enumerate(joint_labels(result.n, names))]
+    return (f"{label}, {name}, {result.n} joints, {result.status}\n"
+            + text_table(rows, ["joint", "RMSE [deg]", "RMSE t>=1s [deg]", "max|tau| [N m]"]))
 
 
 def _scenario_of(robot: str | None, scenario: str | None) -> str:

@@ -97,12 +97,20 @@ class RtCheckResult:
     notes: tuple = ()
     status: str = "ok"
 
+    @property
+    def met(self) -> bool:
+        """Whether every sample ran and met its deadline (what ``rt-check --strict``
+        requires)."""
+        return self.status == "ok" and self.missed == 0
+
     def summary(self) -> dict:
         """One JSON-able document: ``period_us``, ``step_us``, ``cycle_us`` (each ``p50``,
-        ``p99``, ``p99.9``, ``max``), ``missed`` and what ran."""
+        ``p99``, ``p99.9``, ``max``), ``missed``, the :meth:`verdict`, ``met`` and what
+        ran."""
         return {
             "controller": self.controller, "plant": self.plant, "n": self.n,
             "rate_hz": self.rate, "samples": self.samples, "status": self.status,
+            "verdict": self.verdict(), "met": self.met,
             "period_us": _stats(self.period_us), "step_us": _stats(self.step_us),
             "cycle_us": _stats(self.cycle_us), "missed": self.missed,
             "sched_fifo": self.sched_fifo, "mlockall": self.mlock, "notes": list(self.notes),

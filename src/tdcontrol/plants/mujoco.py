@@ -35,6 +35,9 @@ INSTALL_HINT = "pip install 'tdcontrol[robots]'"
 _OWNER = "MujocoPlant"
 _PAYLOAD_BODY = "tdcontrol_payload"
 _INTEGRATORS = ("RK4", "Euler", "implicitfast", "model")
+#: The engine's integrator names (upper case) as ``integrator`` spells them; the others
+#: (``IMPLICIT``, ...) only ``integrator="model"`` keeps.
+_INTEGRATOR_SPELLING = {name.upper(): name for name in _INTEGRATORS if name != "model"}
 _JOINT_CHOICES = ("all", "actuated")
 
 
@@ -589,19 +592,24 @@ class MujocoPlant(Plant):
     # properties
 
     def __repr__(self):
-        text = (f"MujocoPlant({self.name!r}, n={self.n}, integrator={self.integrator!r}, "
+        # Every ``name=value`` shows a value the parameter of that name accepts (the engine's
+        # "EULER" is the parameter's "Euler"); what the value stands for follows in words.
+        integrator = _INTEGRATOR_SPELLING.get(self.integrator.upper())
+        own = "" if integrator is not None else f" ({self.integrator.lower()})"
+        text = (f"MujocoPlant({self.name!r}, n={self.n}, "
+                f"integrator={integrator or 'model'!r}{own}, "
                 f"payload_mass={self.payload_mass:g}")
         if self.selection != "all" or self.locked:
             # Say which joints are the arm and which were welded, and what the plant kept.
             text += (f", joints={list(self.joint_names)} ({self.selection}), "
-                     f"locked={list(self.locked)}")
+                     f"lock={list(self.locked)}")
         if self._keep_timestep or self._integrator_source == "model":
-            step = (f"{self._model_free.opt.timestep:g} s (model)" if self._keep_timestep
-                    else "dt / substeps")
-            text += (f", timestep={step}, integrator from the "
+            step = (f"timestep='model' ({self._model_free.opt.timestep:g} s)"
+                    if self._keep_timestep else "timestep=None (dt / substeps)")
+            text += (f", {step}, integrator from the "
                      f"{'model' if self._integrator_source == 'model' else 'caller'}, "
-                     f"contacts {'on' if self.contacts else 'off'}, "
-                     f"joint limits {'on' if self.enforce_joint_limits else 'off'}")
+                     f"contacts={self.contacts}, "
+                     f"joint_limits={self.enforce_joint_limits}")
         return text + ")"
 
     def kinematics(self, site: str | None = None, body: str | None = None,
