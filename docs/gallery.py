@@ -29,8 +29,38 @@ def _results(case: int, variant: str | None) -> dict:
     return {name: paper.run(case, name, **extra) for name in CONTROLLERS}
 
 
+#: The figures of arms with more joints (extra ``robots``): file name -> what it shows.
+ROBOT_FIGURES = {
+    "panda-payload-overview.png": "the Panda payload scenario, one row per joint",
+    "ur10-design.png": "tdcontrol design on example-robot-data's UR10 at 200 Hz",
+    "panda-circle.png": "the Panda's flange on a circle, in task space",
+}
+
+
+def build_robots(out: Path = OUT) -> list[Path]:
+    """Draw :data:`ROBOT_FIGURES` into ``out`` (needs MuJoCo and example-robot-data)."""
+    from tdcontrol import cases
+    from tdcontrol.plants import robots
+    from tdcontrol.studies.design import design
+
+    written = []
+    runs = {name: cases.load("panda-payload", name).run() for name in ("antsm", "tdc")}
+    fig = plotting.joint_overview_figure(
+        runs, title="Panda payload scenario (7 joints): ANTSM and TDC", dpi=70)
+    written += plotting.save_figure(fig, out / "panda-payload-overview.png")
+    ur10 = robots.data_dir() / "ur_description" / "urdf" / "ur10_joint_limited_robot.urdf"
+    designed = design(str(ur10), dt=0.005, latency_samples=1, n_samples=200, duration=6.0)
+    written += plotting.save_figure(plotting.design_figure(designed), out / "ur10-design.png")
+    circle = {"antsm": cases.load("panda-circle", "antsm").run()}
+    fig = plotting.end_effector_figure(circle, title="panda-circle: the flange on a circle",
+                                       dpi=70)
+    written += plotting.save_figure(fig, out / "panda-circle.png")
+    return written
+
+
 def build(out: Path = OUT) -> list[Path]:
-    """Draw every figure of :data:`FIGURES` into ``out``; returns the files written."""
+    """Draw every figure of :data:`FIGURES` and :data:`ROBOT_FIGURES` into ``out``; returns
+    the files written."""
     out.mkdir(parents=True, exist_ok=True)
     cache, written = {}, []
     for filename, (case, variant, kind) in FIGURES.items():
@@ -46,7 +76,7 @@ def build(out: Path = OUT) -> list[Path]:
         else:
             fig = results["antsm"].plot(dpi=70)
         written += plotting.save_figure(fig, out / filename)
-    return written
+    return written + build_robots(out)
 
 
 def on_pre_build(config, **kwargs) -> None:

@@ -76,10 +76,11 @@ def test_to_pandas_without_pandas_names_the_extra(short_run, monkeypatch):
 
 
 def test_plot_draws_one_row_per_joint_and_only_present_panels(short_run):
-    fig = short_run.plot()
+    fig = short_run.plot(tracking=False)
     # error, torque, TDE error and K_hat for an adaptive TDE controller: 4 columns x 2 joints
     assert len(fig.axes) == 8
     assert fig.axes[0].lines[0].get_ydata()[-1] == pytest.approx(
         np.rad2deg(short_run.error[-1, 0]))
+    assert len(short_run.plot().axes) == 8 + 2  # by default a tracking panel per joint too
     tdc = tc.paper.run(1, "tdc", duration=0.5)
-    assert len(tdc.plot().axes) == 6  # no K_hat column without adaptation
+    assert len(tdc.plot(tracking=False).axes) == 6  # no K_hat column without adaptation

@@ -146,19 +146,61 @@ def test_rare_spike_is_clipped_and_announced(grid):
     assert any("outside view" in n and "max 500" in n for n in notes(ax))
 
 
-def test_noise_dominated_torque_is_shown_as_moving_average(grid):
+def test_noise_dominated_torque_is_shown_as_a_band_of_moving_averages(grid):
     rng = np.random.default_rng(0)
     slow = np.column_stack([np.sin(2 * grid)] * 2)
     tau = slow + 100.0 * rng.standard_normal(slow.shape)
     e = np.zeros_like(slow)
     fig = plotting.case_figure({"antsm": make_result(grid, e, tau=tau)}, smooth_window=0.1)
     ax = fig.axes[6]
+    # One line (the mean of the 100 ms moving average in each 0.1 s bin) over one band (its
+    # 10-90 % quantiles there), not a solid block of raw samples.
     (line,) = ax.lines
-    y = np.asarray(line.get_ydata())
-    assert np.std(y - slow[:, 0]) < 20.0  # averaged: far below the raw noise of 100
-    assert any("moving averages" in n for n in notes(ax))
+    (band,) = ax.collections
+    x, y = np.asarray(line.get_xdata()), np.asarray(line.get_ydata())
+    assert 30 <= x.size <= 40 and x[0] == grid[0] and x[-1] == grid[-1]
+    assert np.std(y - np.sin(2 * x)) < 10.0  # averaged: far below the raw noise of 100
+    assert band.get_zorder() < line.get_zorder()
+    assert band.get_facecolor()[0][3] < 0.3  # light: the lines and the grid show through
+    lo, hi = ax.get_ylim()
+    assert hi - lo < 60.0  # fitted to the band, not to the raw samples (+-400)
+    fmt = plotting.figures.fmt_number
+    assert ax.get_title(loc="right").splitlines() == [
+        "100 ms moving averages: mean (line) and 10-90 % band per 0.1 s",
+        f"raw samples (noise-dominated, not drawn) span {fmt(tau[:, 0].min())} to "
+        f"{fmt(tau[:, 0].max())} N m"]
+    # The left title moves up above both lines of the note.
+    assert ax.get_title(loc="left") == "(g) joint 1: control torque $\\tau$\n\n"
     raw = plotting.case_figure({"antsm": make_result(grid, e, tau=tau)}, smooth=False)
     np.testing.assert_array_equal(raw.axes[6].lines[0].get_ydata(), tau[:, 0])
+    assert not raw.axes[6].collections
+
+
+def test_a_line_that_would_be_a_solid_block_is_averaged(grid):
+    # Noise as wide as the trend (the raw samples do not span four times the averages): still
+    # a block of colour when drawn raw, so the panel shows the band.
+    rng = np.random.default_rng(1)
+    slow = np.column_stack([20.0 * np.sin(2 * grid)] * 2)
+    tau = slow + 15.0 * rng.standard_normal(slow.shape)
+    fig = plotting.case_figure({"antsm": make_result(grid, np.zeros_like(slow), tau=tau)})
+    assert len(fig.axes[6].collections) == 1
+    assert plotting.figures._solid_block([tau[:, 0]])
+    assert not plotting.figures._solid_block([slow[:, 0]])
+
+
+def test_envelope_bins_the_moving_average():
+    t = np.arange(15001) * 1e-3
+    avg = 1.0 + 0.1 * np.sign(np.sin(300 * t))
+    x, mean, lo, hi, width = plotting.figures._envelope(t, avg, 0.1)
+    assert width == pytest.approx(0.1)
+    assert x[0] == 0.0 and x[-1] == 15.0 and np.all(np.diff(x) > 0)
+    assert x.size == 151 + 1  # 150 full bins, the last sample's, and the first time
+    assert np.all(lo <= mean) and np.all(mean <= hi)
+    np.testing.assert_allclose((hi - lo)[:-2], 0.2, atol=1e-9)  # the last bin: one sample
+    np.testing.assert_allclose(mean[:-2], 1.0, atol=0.02)
+    # Long runs: at most 200 bins, each longer than the window.
+    x, *_, width = plotting.figures._envelope(np.arange(60001) * 1e-3, np.zeros(60001), 0.1)
+    assert width == pytest.approx(0.3) and x.size <= 203
 
 
 def test_zoom_figure_rows_are_the_windows_and_columns_the_joints(results):
@@ -501,11 +543,83 @@ def test_sweep_figures_reject_mismatched_and_non_numeric_input():
         plotting.pareto_figure(["x"], [1.0], [True], start=(1.0, 1.0), study_name="mo")
 
 
-def test_case_figure_labels_more_than_26_panels(grid):
-    # Seven joints: 4 x 7 + 1 = 29 panels, labelled a ... z, aa, ab, ac.
-    e = np.zeros((grid.size, 7))
+def test_panel_letters_go_on_after_z():
+    import itertools
+
+    letters = list(itertools.islice(plotting.figures._panel_letters(), 29))
+    assert letters[:3] == ["a", "b", "c"] and letters[25:] == ["z", "aa", "ab", "ac"]
+
+
+def test_case_figure_of_more_than_two_joints_has_a_row_per_joint(grid):
+    # Seven joints: not the two-link layout stretched to seven columns but a row per joint,
+    # tracking, error, torque, TDE error and the adaptive gain in a panel of its own.
+    e = 1e-3 * np.column_stack([np.sin(grid + j) for j in range(7)])
     K = np.full_like(e, 2.0)
-    fig = plotting.case_figure({"antsm": make_result(grid, e, K_hat=K)})
-    titles = [ax.get_title(loc="left") for ax in fig.axes]
-    assert len(fig.axes) == 29
-    assert titles[0].startswith("(a) ") and titles[-1].startswith("(ac) ")
+    res = make_result(grid, e, K_hat=K, h_gap=1e-2 * np.cos(np.column_stack([grid] * 7)))
+    res.settings["controller"]["tau_max"] = [87.0] * 4 + [12.0] * 3
+    fig = plotting.case_figure({"antsm": res}, case=None, title="seven")
+    assert len(fig.axes) == 7 * 5
+    heads = [ax.get_title(loc="left").rstrip("\n") for ax in fig.axes[:5]]
+    assert heads == ["tracking: $q$ and reference $q_d$", "tracking error $e = q_d - q$",
+                     "control torque $\\tau$", "TDE error $h - \\hat h$",
+                     "adaptive gain $\\hat K$, eq. (10)"]
+    assert [fig.axes[5 * j].get_ylabel().splitlines()[0] for j in range(7)] == [
+        f"joint {j + 1}" for j in range(7)]
+    # The tracking panel: the reference (dashed black) and the run.
+    assert [ln.get_label() for ln in fig.axes[0].lines] == [
+        "reference $q_d$", plotting.STYLE["antsm"]["label"]]
+    # The controller's tau_max is the torque limit: 12 N m on joint 5, far from its torque.
+    assert "limit ±12 N m not in view (peak 0%)" in fig.axes[5 * 4 + 2].get_title(
+        loc="right").splitlines()
+    assert fig.get_figwidth() == pytest.approx(1.2 + 3.2 * 5)
+    assert fig.get_figheight() == pytest.approx(1.0 + 1.75 * 7)
+    labels = [t.get_text() for t in fig.legends[0].get_texts()]
+    assert labels[:2] == ["reference $q_d$", plotting.STYLE["antsm"]["label"]]
+    zoom = plotting.zoom_figure({"antsm": res}, [(0.5, 1.0), (2.0, 3.0)],
+                                window_names=("early", "late"))
+    assert len(zoom.axes) == 7 * 2  # a row per joint, a column per window
+    assert zoom.axes[0].get_title(loc="left") == "early: $t \\in [0.5, 1]$ s"
+
+
+def _named(res, names, how="repr"):
+    n = len(names)
+    if how == "repr":
+        res.settings["plant"] = {"name": "MujocoPlant", "repr": (
+            f"MujocoPlant('arm', n={n}, integrator='RK4', payload_mass=0, "
+            f"joints={list(names)!r} (all), locked=['finger'])")}
+    else:
+        res.settings["plant"] = {"name": "MujocoPlant", "joint_names": list(names)}
+    return res
+
+
+@pytest.mark.parametrize("how", ["repr", "settings"])
+def test_joint_names_come_from_the_runs_settings(grid, how):
+    names = ("shoulder_pan", "shoulder_lift", "elbow")
+    res = _named(make_result(grid, np.zeros((grid.size, 3))), names, how)
+    fig = plotting.joint_overview_figure({"tdc": res}, tracking=True)
+    assert len(fig.axes) == 3 * 4  # tracking, error, torque, TDE error
+    assert [fig.axes[4 * j].get_ylabel().splitlines()[0] for j in range(3)] == list(names)
+    zoom = plotting.joint_zoom_figure({"tdc": res}, [(0.5, 1.0)])
+    assert zoom.axes[2].get_ylabel() == "elbow\n$e_3$ [deg]"
+
+
+def test_joint_names_of_a_plant_or_given_and_two_joint_titles(grid):
+    plant = SimpleNamespace(joint_names=("hip", "knee"))
+    res = make_result(grid, np.zeros((grid.size, 2)))
+    fig = plotting.case_figure({"tdc": res}, joint_names=plant)
+    assert fig.axes[0].get_title(loc="left") == "(a) hip: tracking"
+    assert fig.axes[1].get_title(loc="left") == "(b) knee: tracking"
+    zoom = plotting.zoom_figure({"tdc": res}, [(0.5, 1.0)], joint_names=["a", "b"])
+    assert zoom.axes[1].get_title(loc="left").startswith("(b) b: error")
+    # Without names anywhere: joint 1, joint 2 (the paper's figures).
+    assert plotting.case_figure({"tdc": res}).axes[0].get_title(
+        loc="left") == "(a) joint 1: tracking"
+    with pytest.raises(ParameterError, match="case_figure.joint_names must be 2 non-empty "
+                                             "names"):
+        plotting.case_figure({"tdc": res}, joint_names=["only one"])
+
+
+def test_joint_subscripts_beyond_nine_are_grouped(grid):
+    fig = plotting.joint_overview_figure({"tdc": make_result(grid, np.zeros((grid.size, 12)))})
+    assert fig.axes[3 * 11].get_ylabel() == "joint 12\n$e_{12}$ [deg]"
+    assert fig.axes[3 * 8].get_ylabel() == "joint 9\n$e_9$ [deg]"

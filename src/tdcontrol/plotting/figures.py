@@ -42,25 +42,42 @@ Two readability rules, both announced in the panel they apply to:
   full range is more than four times as wide; the panel says which peaks are outside the view;
 * noise-dominated signals (the torque and ``h - h_hat`` of an encoder-only robot under
   measurement noise, where every controller's trace fills the same band): the raw samples are
-  replaced by their centred moving averages over ``smooth_window`` seconds, the y-range fitted
-  to the averages so that the controllers can be told apart; the panel says so and gives the
-  range of the raw samples. A panel is noise-dominated when the ripple around the moving
-  average exceeds half the spread of the moving average itself (robust scales: median
-  absolute deviation and interquartile range; median over the controllers drawn) and the raw
-  samples span more than four times the range of the averages (and the run lasts at least ten
-  averaging windows).
+  replaced by their centred moving averages over ``smooth_window`` seconds, drawn as a band
+  (in bins of at least ``smooth_window``, the averages' 10 %-90 % quantiles, light) under a
+  line (their mean per bin), since an average of differentiated noise still fills a solid
+  block as a line; the y-range is fitted to the bands so that the controllers can be told
+  apart, and the panel says so and gives the range of the raw samples. A panel is
+  noise-dominated when the ripple around the moving average exceeds half the spread of the
+  moving average itself (robust scales: median absolute deviation and interquartile range;
+  median over the controllers drawn) and either the raw samples span more than four times the
+  range of the averages or some raw line would be a solid block (in the median of 300 time
+  columns it spans 30 % of the panel's range); the run must last at least ten averaging
+  windows.
+
+Any number of joints: :func:`case_figure` and :func:`zoom_figure` keep the paper's layout (a
+column per joint) for two joints and switch to a row per joint beyond
+(:func:`joint_overview_figure` with its tracking column, :func:`joint_zoom_figure`). Joints
+are labelled with their names: given as ``joint_names`` (names or a plant), else those a run
+records (``settings["plant"]["joint_names"]``, or the ``joints=[...]`` of a MuJoCo plant's
+repr in its settings), else ``joint 1``, ``joint 2``... Titles and notes wider than their panel
+and y labels longer than it is high are broken onto more lines.
 """
 
 from __future__ import annotations
 
+import ast
+import functools
 import io
 import math
+import re
 import textwrap
+import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.cbook import is_math_text
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.ticker import ScalarFormatter
@@ -190,6 +207,7 @@ def fmt_number(x: float) -> str:
 def _note(ax, lines) -> None:
     """Write a panel's note right-aligned in its title line (above the plot area, so it never
     covers a curve or a tick label); a left title moves up a line to make room."""
+    lines = [part for line in lines for part in line.split("\n")]
     if not lines:
         return
     text = "\n".join(lines)
@@ -258,13 +276,13 @@ def _new_figure(width: float, height: float, dpi: int,
     return fig
 
 
-#: The signal rows of :func:`case_figure`, top to bottom: kind, y label and panel title (``{j}``
-#: the joint's number).
+#: The signal rows of :func:`case_figure`, top to bottom: kind, y label (``{j}`` the joint's
+#: number) and panel title (``{joint}`` the joint's label)
 _CASE_ROWS = (
-    ("tracking", "$q_{j}$ [deg]", "joint {j}: tracking"),
-    ("tde", "$h_{j} - \\hat h_{j}$ [N m]", "joint {j}: TDE error $h - \\hat h$"),
-    ("error", "$e_{j}$ [deg]", "joint {j}: tracking error $e = q_d - q$"),
-    ("torque", "$\\tau_{j}$ [N m]", "joint {j}: control torque $\\tau$"),
+    ("tracking", "$q_{j}$ [deg]", "{joint}: tracking"),
+    ("tde", "$h_{j} - \\hat h_{j}$ [N m]", "{joint}: TDE error $h - \\hat h$"),
+    ("error", "$e_{j}$ [deg]", "{joint}: tracking error $e = q_d - q$"),
+    ("torque", "$\\tau_{j}$ [N m]", "{joint}: control torque $\\tau$"),
 )
 
 
@@ -277,9 +295,11 @@ def _check_smooth(owner: str, smooth, smooth_window) -> float:
 
 
 def case_figure(results: Mapping, case: int | None = None, *, title: str | None = None,
-                smooth: bool | str = "auto", smooth_window: float = 0.1, dpi: int = 110,
-                width: float = 11.0, height: float = 15.0) -> Figure:
-    """The nine-panel overview of one case, as Figures 2, 4 and 6 of the paper.
+                smooth: bool | str = "auto", smooth_window: float = 0.1, joint_names=None,
+                dpi: int = 110, width: float | None = None,
+                height: float | None = None) -> Figure:
+    """The nine-panel overview of one case, as Figures 2, 4 and 6 of the paper; for an arm
+    with more than two joints, one row per joint instead.
 
     Panels (joint 1 left, joint 2 right): (a, b) tracking ``q`` with the reference ``q_d``
     [deg]; (c, d) TDE error ``h - h_hat`` [N m]; (e, f) tracking error ``e = q_d - q`` [deg];
@@ -287,16 +307,27 @@ def case_figure(results: Mapping, case: int | None = None, *, title: str | None 
     controller that has one, with its bounds ``K_min``, ``K_max`` when the run's settings
     record them. Every controller is overlaid, one colour each; a legend heads the figure.
 
+    With more than two joints (a run file of a MuJoCo arm, say) the panels are those of
+    :func:`joint_overview_figure` with its tracking column: a row per joint (tracking, error,
+    torque, TDE error and, for adaptive runs, the gain ``K_hat_j`` in a panel of its own),
+    labelled with the joints' names, and the torque limit ``tau_max`` of the controllers'
+    settings when they all record the same one.
+
     Args:
         results: controller name -> :class:`~tdcontrol.simulation.Result` (any object with the
             Result's arrays). Its first entry gives the reference.
         case: the paper's case number, used in the default title only.
         title: figure title; default ``"Case <case>"`` or none.
-        smooth: ``"auto"`` (moving averages instead of the raw samples in noise-dominated
-            panels, see the module docstring), True (in every ``h - h_hat`` and torque panel)
-            or False (raw samples only).
+        smooth: ``"auto"`` (in noise-dominated panels, bands of moving averages instead of
+            the raw samples, see the module docstring), True (in every ``h - h_hat`` and
+            torque panel) or False (raw samples only).
         smooth_window: length of the centred moving average [s].
-        dpi, width, height: resolution [dots per inch] and size [in].
+        joint_names: the joints' names in the panel titles, as for
+            :func:`joint_overview_figure` (default: those the runs record, else ``joint 1``,
+            ``joint 2``...).
+        dpi, width, height: resolution [dots per inch] and size [in]; default 11 x 15 in
+            (12 in high without an adaptive gain) for two joints, else those of
+            :func:`joint_overview_figure`.
 
     Returns:
         A :class:`matplotlib.figure.Figure` (Agg canvas; nothing is shown).
@@ -304,12 +335,24 @@ def case_figure(results: Mapping, case: int | None = None, *, title: str | None 
     Raises:
         ParameterTypeError: ``results`` is not a non-empty mapping of results.
         ParameterError: the results do not all have the same number of joints, or a bad
-            ``smooth`` / ``smooth_window``.
+            ``smooth`` / ``smooth_window`` / ``joint_names``.
     """
     owner = "case_figure"
     results = _check_results(owner, results)
     smooth_window = _check_smooth(owner, smooth, smooth_window)
     n = _common_joints(owner, results)
+    dpi, width, height = _check_size(owner, dpi, width, height)
+    if title is None and case is not None:
+        title = f"Case {case}"
+    labels = _joint_labels(owner, results, n, joint_names)
+    if n > 2:  # a column per joint would not fit: a row per joint
+        return joint_overview_figure(results, title=title, smooth=smooth,
+                                     smooth_window=smooth_window, tracking=True,
+                                     joint_names=labels,
+                                     torque_limit=_torque_limits(results, n), dpi=dpi,
+                                     width=width, height=height)
+    width = width or 11.0
+    height = height or 15.0
     styles = _styles(results)
     order = _drawing_order(results, styles)
     adaptive = any(np.isfinite(np.asarray(res.K_hat, dtype=float)).any()
@@ -320,26 +363,25 @@ def case_figure(results: Mapping, case: int | None = None, *, title: str | None 
     grid = fig.add_gridspec(5 if adaptive else 4, n)
     letters = _panel_letters()
     # Twice the pixel width of the whole figure: at least two columns per pixel of a panel.
-    axes = _case_signal_panels(fig, grid, letters, results, order, styles, n,
+    axes = _case_signal_panels(fig, grid, letters, results, order, styles, labels,
                                2 * int(width * dpi), smooth, smooth_window)
     if adaptive:
         ax = fig.add_subplot(grid[4, :], sharex=axes[("tracking", 0)])
-        _gain_panel(ax, results, order, styles, n)
-        joints = "joints 1 and 2" if n == 2 else ("joint 1" if n == 1 else f"joints 1 to {n}")
+        _gain_panel(ax, results, order, styles, labels)
+        joints = "joints 1 and 2" if n == 2 else "joint 1"
         _finish_axis(ax, "$\\hat K_j$ [rad/s$^2$]",
                      f"({next(letters)}) adaptive gain $\\hat K$, eq. (10), {joints}",
                      xlabel=True)
     for j in range(n):
         axes[("torque", j)].set_xlabel("time $t$ [s]", fontsize=9)
-    if title is None and case is not None:
-        title = f"Case {case}"
-    fixed_layout(fig, grid, _legend(fig, axes[("tracking", 0)], title))
+    _layout(fig, grid, _legend(fig, axes[("tracking", 0)], title))
     return fig
 
 
-def _case_signal_panels(fig, grid, letters, results, order, styles, n: int, columns: int,
+def _case_signal_panels(fig, grid, letters, results, order, styles, labels, columns: int,
                         smooth, smooth_window: float) -> dict:
-    """The rows of :data:`_CASE_ROWS` of :func:`case_figure`, one column per joint, the
+    """The rows of :data:`_CASE_ROWS` of :func:`case_figure`, one column per joint (titled
+    with its label of ``labels``), the
     reference ``q_d`` [deg] in the tracking panels, every panel sharing the time axis [s] of
     the first; each signal decimated to ``columns`` time columns.
 
@@ -349,7 +391,7 @@ def _case_signal_panels(fig, grid, letters, results, order, styles, n: int, colu
     first = next(iter(results.values()))
     axes = {}
     for r, (kind, ylabel, head) in enumerate(_CASE_ROWS):
-        for j in range(n):
+        for j in range(len(labels)):
             ax = fig.add_subplot(grid[r, j], sharex=axes.get(("tracking", 0)))
             axes[(kind, j)] = ax
             if kind == "tracking":
@@ -358,7 +400,7 @@ def _case_signal_panels(fig, grid, letters, results, order, styles, n: int, colu
             note = _case_signals(ax, kind, j, results, order, styles, columns, smooth,
                                  smooth_window)
             _finish_axis(ax, ylabel.replace("{j}", str(j + 1)),
-                         f"({next(letters)}) " + head.format(j=j + 1), xlabel=False)
+                         f"({next(letters)}) " + head.format(joint=labels[j]), xlabel=False)
             _note(ax, [note] if note else [])
     return axes
 
@@ -375,17 +417,17 @@ def _case_signals(ax, kind: str, j: int, results, order, styles, columns: int, s
     series = [(name, _panel_series(kind, results[name], j)) for name in order]
     series = [(name, y) for name, y in series if y is not None]
     smoothed = _smoothed_series(kind, results, series, smooth, smooth_window)
-    # Drawn from min/max per column (several columns per pixel): the same picture from a
-    # fraction of the points.
-    _draw_stacked(ax, results, [(name, smoothed.get(name, y)) for name, y in series], styles,
-                  columns)
     note = None
     if smoothed:
-        note = _smoothed_view(ax, [y for _, y in series], list(smoothed.values()),
-                              smooth_window, "N m")
-    elif kind in ("tde", "error", "torque"):
-        unit = "deg" if kind == "error" else "N m"
-        note = _robust_limits(ax, [y for _, y in series], unit)
+        curves, width = _draw_envelopes(ax, results, smoothed, styles, smooth_window)
+        note = _envelope_view(ax, [y for _, y in series], curves, smooth_window, width, "N m")
+    else:
+        # Drawn from min/max per column (several columns per pixel): the same picture from a
+        # fraction of the points.
+        _draw_stacked(ax, results, series, styles, columns)
+        if kind in ("tde", "error", "torque"):
+            unit = "deg" if kind == "error" else "N m"
+            note = _robust_limits(ax, [y for _, y in series], unit)
     if kind == "tde" and not series:
         _empty_note(ax, "no time delay estimate for these controllers")
     return note
@@ -441,19 +483,102 @@ def _moving_average(t, y, window: float) -> np.ndarray:
         return np.where(count > 0, (c[hi] - c[lo]) / count, np.nan)
 
 
-def _smoothed_view(ax, raw, averages, window: float, unit: str) -> str | None:
-    """Fit the y-range to the moving averages and state what the raw samples do."""
-    avg = np.concatenate([a[np.isfinite(a)] for a in averages])
-    data = np.concatenate([a[np.isfinite(a)] for a in raw])
-    if avg.size == 0 or data.size == 0:
+#: The quantiles [-] between which a noise-dominated panel's band spans the moving average
+#: in each bin.
+_BAND = (0.1, 0.9)
+#: Opacity of a band: four overlapping bands still let the lines and the grid through.
+_BAND_ALPHA = 0.16
+#: At most this many bins per noise-dominated panel (a bin is never shorter than the moving
+#: average's window).
+_BINS = 200
+
+
+def _envelope(t, avg, window: float):
+    """The moving average ``avg`` of a noise-dominated signal, sampled at the times ``t``
+    [s], as a band: in consecutive bins of ``max(window, span / _BINS)`` seconds, its mean and
+    its 10 % and 90 % quantiles.
+
+    A moving average of noise that was differentiated (``h - h_hat`` and the torque of a run
+    with noise on the measured angle) still swings over most of its range within a few
+    samples, so that its line fills a solid block; the band shows that range and the mean the
+    trend. The curves run from the first to the last time: the first and the last bin's values
+    are repeated there.
+
+    Returns:
+        ``(x, mean, lo, hi, width)``: the times [s] of the curves, the three curves and the
+        bin width [s].
+    """
+    t = np.asarray(t, dtype=float)
+    avg = np.asarray(avg, dtype=float)
+    if t.size < 2:
+        return t, avg, avg, avg, 0.0
+    dt = float(np.median(np.diff(t)))
+    k = max(1, int(round(max(window, float(t[-1] - t[0]) / _BINS) / dt)))
+    bins = -(-t.size // k)
+    pad = np.full(bins * k - t.size, np.nan)
+    blocks = np.concatenate([avg, pad]).reshape(bins, k)
+    times = np.concatenate([t, pad]).reshape(bins, k)
+    with warnings.catch_warnings():  # a bin of NaN only (a diverged run) stays NaN
+        warnings.simplefilter("ignore", RuntimeWarning)
+        mean = np.nanmean(blocks, axis=1)
+        lo, hi = np.nanquantile(blocks, _BAND, axis=1)
+        mid = 0.5 * (times[:, 0] + np.nanmax(times, axis=1))
+
+    head, tail = int(mid[0] > t[0]), int(mid[-1] < t[-1])
+
+    def ends(y):
+        return np.concatenate([y[:head], y, y[len(y) - tail:]])
+
+    x = np.concatenate([t[:head], mid, t[t.size - tail:]])
+    return x, ends(mean), ends(lo), ends(hi), k * dt
+
+
+def _draw_envelopes(ax, results, smoothed: dict, styles, window: float) -> tuple[list, float]:
+    """Draw each run's moving average of ``smoothed`` (name -> average over ``window`` [s])
+    as its :func:`_envelope`: a light band in the run's colour and the bin means as its line,
+    every band under every line, the widest line lowest.
+
+    Returns:
+        The band edges ``[(x, lo), (x, hi), ...]`` (for fitting the view) and the bin width
+        [s].
+    """
+    stack = _stacking(list(smoothed.items()))
+    curves, width = [], 0.0
+    for k, (name, avg) in enumerate(smoothed.items()):
+        x, mean, lo, hi, width = _envelope(results[name].t, avg, window)
+        style = styles[name]
+        ax.fill_between(x, lo, hi, color=style["color"], alpha=_BAND_ALPHA, lw=0.0,
+                        zorder=1.0 + 0.01 * k, label="_band")
+        _line(ax, x, mean, style, stack[name])
+        curves += [(x, lo), (x, hi)]
+    return curves, width
+
+
+def _band_words(window: float, width: float, short: bool = False) -> str:
+    """How a noise-dominated panel draws its curves, for its note (``short``: for the narrow
+    panels of the n-joint figures; the bin width only when it is not the window's)."""
+    band = f"{_BAND[0] * 100:g}-{_BAND[1] * 100:g} % band"
+    if short:
+        per = "" if math.isclose(width, window, rel_tol=0.01) else f" per {fmt_number(width)} s"
+        return f"{window * 1e3:g} ms averages: mean, {band}{per}"
+    return f"{window * 1e3:g} ms moving averages: mean (line) and {band} per {fmt_number(width)} s"
+
+
+def _envelope_view(ax, raw, curves, window: float, width: float, unit: str) -> str | None:
+    """Fit the y-range to the bands ``curves`` (``[(x, edge), ...]``) and state how the panel
+    draws and what the raw samples ``raw`` do."""
+    edges = [np.asarray(y, dtype=float) for _, y in curves]
+    edges = np.concatenate([y[np.isfinite(y)] for y in edges]) if edges else np.empty(0)
+    data = np.concatenate([a[np.isfinite(a)] for a in raw]) if raw else np.empty(0)
+    if edges.size == 0 or data.size == 0:
         return None
-    lo, hi = np.quantile(avg, [_CLIP_QUANTILE, 1.0 - _CLIP_QUANTILE])
+    lo, hi = float(edges.min()), float(edges.max())
     span = hi - lo
     if not span > 1e-9 * max(1.0, abs(lo), abs(hi)):
         span = 0.1 * max(1.0, abs(lo), abs(hi))  # a flat average: show a band around it
-    ax.set_ylim(lo - 0.25 * span, hi + 0.25 * span)
-    return (f"{window * 1e3:g} ms moving averages; raw samples (noise-dominated, not drawn) "
-            f"span {fmt_number(data.min())} to {fmt_number(data.max())} {unit}")
+    ax.set_ylim(lo - 0.08 * span, hi + 0.08 * span)
+    return (f"{_band_words(window, width)}\nraw samples (noise-dominated, not drawn) span "
+            f"{fmt_number(data.min())} to {fmt_number(data.max())} {unit}")
 
 
 def _noise_dominated(series, smoothed) -> bool:
@@ -471,10 +596,43 @@ def _noise_dominated(series, smoothed) -> bool:
         ratios.append(np.inf if spread == 0.0 else ripple / spread)
     if not ratios or float(np.median(ratios)) <= _NOISE_RATIO:
         return False
-    # Smooth only when the raw samples would squash the averages into a thin band.
+    # Smooth only when the raw samples would squash the averages into a thin band, or when
+    # some run's raw line would fill the panel as a solid block.
     raw = np.concatenate([y[np.isfinite(y)] for _, y in series])
     avg = np.concatenate([a[np.isfinite(a)] for a in smoothed.values()])
-    return float(np.ptp(raw)) > _CLIP_FACTOR * float(np.ptp(avg))
+    return (float(np.ptp(raw)) > _CLIP_FACTOR * float(np.ptp(avg))
+            or _solid_block([y for _, y in series]))
+
+
+#: A raw line fills its panel as a solid block when, in the median one of ``_BLOCK_COLUMNS``
+#: time columns, it spans more than this fraction of the panel's range.
+_BLOCK_SHARE = 0.3
+_BLOCK_COLUMNS = 300
+
+
+def _solid_block(ys) -> bool:
+    """Whether some curve of ``ys`` (raw samples on a uniform time grid) would be drawn as a
+    solid block: its median range within one of ``_BLOCK_COLUMNS`` time columns is more than
+    ``_BLOCK_SHARE`` of the 0.1 %-99.9 % quantile range of all the curves."""
+    finite = [np.asarray(y, dtype=float) for y in ys]
+    data = np.concatenate([y[np.isfinite(y)] for y in finite]) if finite else np.empty(0)
+    if data.size == 0:
+        return False
+    lo, hi = np.quantile(data, [_CLIP_QUANTILE, 1.0 - _CLIP_QUANTILE])
+    if not hi > lo:
+        return False
+    for y in finite:
+        k = y.size // _BLOCK_COLUMNS
+        if k < 2:
+            continue
+        blocks = y[:k * _BLOCK_COLUMNS].reshape(_BLOCK_COLUMNS, k)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            ranges = np.nanmax(blocks, axis=1) - np.nanmin(blocks, axis=1)
+        ranges = ranges[np.isfinite(ranges)]
+        if ranges.size and float(np.median(ranges)) > _BLOCK_SHARE * (hi - lo):
+            return True
+    return False
 
 
 def _common_joints(owner: str, results: dict) -> int:
@@ -483,6 +641,85 @@ def _common_joints(owner: str, results: dict) -> int:
         raise ParameterError(f"{owner}.results must all have the same number of joints, got "
                              f"{sorted(joints)}", owner=owner, name="results")
     return joints.pop()
+
+
+#: The joint names in a MuJoCo plant's repr, as :class:`~tdcontrol.simulation.Result`'s
+#: ``settings["plant"]["repr"]`` records it (``joints=['shoulder', 'elbow'] (all)``).
+_REPR_JOINTS = re.compile(r"joints=(\[[^\]]*\])")
+
+
+def _names_of(names, n: int) -> tuple | None:
+    """``names`` as a tuple of ``n`` non-empty strings, or None when it is not one."""
+    if isinstance(names, str) or not isinstance(names, Sequence) or len(names) != n:
+        return None
+    if not all(isinstance(x, str) and x.strip() for x in names):
+        return None
+    return tuple(x.strip() for x in names)
+
+
+def _recorded_joint_names(res, n: int) -> tuple | None:
+    """The joint names a run carries: its plant's ``joint_names`` when it holds the plant,
+    else its settings' ``plant.joint_names``, else those in its settings' plant repr (a
+    :class:`~tdcontrol.plants.mujoco.MujocoPlant` lists them there); None without any."""
+    plant = getattr(res, "plant", None)
+    names = _names_of(getattr(res, "joint_names", None), n) or _names_of(
+        getattr(plant, "joint_names", None), n)
+    if names:
+        return names
+    settings = getattr(res, "settings", None)
+    record = settings.get("plant") if isinstance(settings, Mapping) else None
+    if not isinstance(record, Mapping):
+        return None
+    names = _names_of(record.get("joint_names"), n)
+    if names:
+        return names
+    match = _REPR_JOINTS.search(str(record.get("repr", "")))
+    if match is None:
+        return None
+    try:
+        return _names_of(ast.literal_eval(match.group(1)), n)
+    except (ValueError, SyntaxError):
+        return None
+
+
+def _joint_labels(owner: str, results: dict, n: int, joint_names) -> tuple:
+    """The label of each joint in the figures: ``joint_names`` (``n`` names, or a plant with
+    ``joint_names``) when given, else the names the first run that records them carries
+    (:func:`_recorded_joint_names`), else ``"joint 1"``, ``"joint 2"``, ..."""
+    if joint_names is not None:
+        given = getattr(joint_names, "joint_names", joint_names)
+        names = _names_of(given, n)
+        if names is None:
+            raise ParameterError(f"{owner}.joint_names must be {n} non-empty names (one per "
+                                 f"joint) or a plant with joint_names, got {v.fmt(given)}",
+                                 owner=owner, name="joint_names", value=joint_names)
+        return names
+    for res in results.values():
+        names = _recorded_joint_names(res, n)
+        if names:
+            return names
+    return tuple(f"joint {j + 1}" for j in range(n))
+
+
+def _torque_limits(results: dict, n: int):
+    """The torque limit [N m] per joint that every run's controller settings record as
+    ``tau_max`` (the same for all of them), or None."""
+    limits = set()
+    for res in results.values():
+        settings = getattr(res, "settings", None)
+        ctrl = settings.get("controller") if isinstance(settings, Mapping) else None
+        value = ctrl.get("tau_max") if isinstance(ctrl, Mapping) else None
+        if value is None:
+            return None
+        try:
+            arr = np.broadcast_to(np.asarray(value, dtype=float), (n,))
+        except (TypeError, ValueError):
+            return None
+        limits.add(tuple(arr.tolist()))
+    if len(limits) != 1:
+        return None
+    arr = np.array(limits.pop())
+    return arr if bool(np.all(np.isfinite(arr) & (arr > 0.0))) else None
 
 
 def _panel_series(kind: str, res, j: int):
@@ -503,7 +740,7 @@ def _empty_note(ax, text: str) -> None:
             color="0.4")
 
 
-def _gain_panel(ax, results, order, styles, n) -> None:
+def _gain_panel(ax, results, order, styles, labels) -> None:
     dashes = ("-", "--", ":", "-.")
     bounds = set()
     drawn = False
@@ -512,11 +749,11 @@ def _gain_panel(ax, results, order, styles, n) -> None:
         K = np.asarray(res.K_hat)
         if not np.isfinite(K).any():
             continue
-        for j in range(n):
+        for j, joint in enumerate(labels):
             # Every sample: the dashes of a line follow its length, which decimating a noisy
             # signal shortens, so a decimated dashed line would look different.
             ax.plot(res.t, K[:, j], color=styles[name]["color"], ls=dashes[j % 4], lw=1.0,
-                    alpha=_ALPHA, label=f"{styles[name]['label']}, joint {j + 1}")
+                    alpha=_ALPHA, label=f"{styles[name]['label']}, {joint}")
         drawn = True
         ctrl = getattr(res, "settings", {}).get("controller", {})
         for key in ("K_min", "K_max"):
@@ -596,22 +833,28 @@ def _check_windows(owner: str, windows) -> list:
 
 
 def zoom_figure(results: Mapping, windows, *, title: str | None = None,
-                window_names: Sequence[str] | None = None, dpi: int = 110, width: float = 11.0,
-                height: float | None = None) -> Figure:
+                window_names: Sequence[str] | None = None, joint_names=None, dpi: int = 110,
+                width: float | None = None, height: float | None = None) -> Figure:
     """The tracking errors in time windows, as Figures 3, 5 and 7 of the paper.
 
     One row per window, one column per joint; each panel shows ``e = q_d - q`` [deg] of every
-    controller, the y-range fitted to the samples inside the window.
+    controller, the y-range fitted to the samples inside the window. An arm with more than
+    two joints gets :func:`joint_zoom_figure` instead (a row per joint, a column per window).
 
     Args:
         results: controller name -> Result.
         windows: ``[(t0, t1), ...]`` [s] (for instance ``paper.WINDOWS[case]``) or a mapping
             label -> (t0, t1).
         title: figure title.
-        window_names: a name per window for the panel titles (the paper's order is
-            ``("initial phase", "peak phase", "steady phase")``); default none.
-        dpi, width, height: resolution [dots per inch] and size [in]; default height 3.3 in
-            per window.
+        window_names: a name per window for the panel titles (what the window holds:
+            ``tdcontrol reproduce`` names the paper's windows ``"initial phase"``, ``"peak
+            phase"`` and ``"steady phase"``, case 3's last one ``"corner at 13 s"``); default
+            none.
+        joint_names: the joints' names in the panel titles, as for
+            :func:`joint_overview_figure`.
+        dpi, width, height: resolution [dots per inch] and size [in]; default 11 in wide and
+            3.3 in high per window (more than two joints: those of
+            :func:`joint_zoom_figure`).
 
     Returns:
         A :class:`matplotlib.figure.Figure`.
@@ -628,6 +871,17 @@ def zoom_figure(results: Mapping, windows, *, title: str | None = None,
                              f"({len(wins)}), got {len(window_names)}", owner=owner,
                              name="window_names", value=window_names)
     n = _common_joints(owner, results)
+    dpi, width, height = _check_size(owner, dpi, width, height)
+    labels = _joint_labels(owner, results, n, joint_names)
+    if n > 2:  # a column per joint would not fit: a row per joint, a column per window
+        names = [window_names[r] if window_names is not None else label
+                 for r, (label, _, _) in enumerate(wins)]
+        spans = [(t0, t1) for _, t0, t1 in wins]
+        if all(names) and len(set(names)) == len(names):
+            spans = dict(zip(names, spans, strict=True))
+        return joint_zoom_figure(results, spans, title=title, joint_names=labels, dpi=dpi,
+                                 width=width, height=height)
+    width = width or 11.0
     styles = _styles(results)
     order = _drawing_order(results, styles)
     fig = _new_figure(width, height or 3.3 * len(wins) + 0.8, dpi, layout=None)
@@ -643,11 +897,11 @@ def zoom_figure(results: Mapping, windows, *, title: str | None = None,
             ax.set_xlim(t0, t1)
             ax.axhline(0.0, color="0.5", lw=0.6, zorder=0)
             phase = window_names[r] if window_names is not None else label
-            head = f"({next(letters)}) joint {j + 1}: error, $t \\in [{t0:g}, {t1:g}]$ s"
+            head = f"({next(letters)}) {labels[j]}: error, $t \\in [{t0:g}, {t1:g}]$ s"
             if phase:
                 head += f" ({phase})"
             _finish_axis(ax, f"$e_{j + 1}$ [deg]", head, xlabel=r == len(wins) - 1)
-    fixed_layout(fig, grid, _legend(fig, first_ax, title))
+    _layout(fig, grid, _legend(fig, first_ax, title))
     return fig
 
 
@@ -660,11 +914,18 @@ _NOTE = {"fontsize": 7, "color": "0.2", "zorder": 30, "in_layout": False,
          "bbox": {"boxstyle": "round,pad=0.2", "fc": "white", "ec": "0.7", "alpha": 0.85}}
 #: Column heads and per-joint axis labels of :func:`joint_overview_figure`.
 _JOINT_COLUMNS = {
+    "tracking": ("tracking: $q$ and reference $q_d$", "$q_{j}$ [deg]", "deg"),
     "error": ("tracking error $e = q_d - q$", "$e_{j}$ [deg]", "deg"),
     "torque": ("control torque $\\tau$", "$\\tau_{j}$ [N m]", "N m"),
     "tde": ("TDE error $h - \\hat h$", "$h_{j} - \\hat h_{j}$ [N m]", "N m"),
     "gain": ("adaptive gain $\\hat K$, eq. (10)", "$\\hat K_{j}$ [rad/s$^2$]", "rad/s^2"),
 }
+
+
+def _subscript(j: int) -> str:
+    """Joint ``j``'s number as a math subscript: ``1``, ..., ``9``, then ``{10}`` (``$e_10$``
+    would set only the 1 low)."""
+    return str(j + 1) if j < 9 else f"{{{j + 1}}}"
 
 
 def _check_events(owner: str, events) -> list:
@@ -766,14 +1027,15 @@ def _joint_signal(ax, kind: str, results, order, styles, j: int, smooth, smooth_
         _empty_note(ax, "no time delay estimate for these controllers")
         return [], []
     smoothed = _smoothed_series(kind, results, series, smooth, smooth_window)
-    curves = _draw_stacked(ax, results, [(name, smoothed.get(name, y)) for name, y in series],
-                           styles, columns)
     notes = []
     if smoothed:
+        curves, width = _draw_envelopes(ax, results, smoothed, styles, smooth_window)
         raw = np.concatenate([y[np.isfinite(y)] for _, y in series])
-        notes.append(f"{smooth_window * 1e3:g} ms moving averages (raw: "
-                     f"{fmt_number(raw.min())} to {fmt_number(raw.max())} {unit})")
-    # Only the averages are drawn when smoothed, so the view is fitted to them.
+        notes += [_band_words(smooth_window, width, short=True),
+                  f"raw: {fmt_number(raw.min())} to {fmt_number(raw.max())} {unit}"]
+    else:
+        curves = _draw_stacked(ax, results, series, styles, columns)
+    # Only the averages are drawn when smoothed, so the view is fitted to their bands.
     note = _startup_view(ax, curves, unit, startup)
     if note:
         notes.append(note)
@@ -813,22 +1075,24 @@ def _joint_gain(ax, results, order, styles, j: int, columns: int) -> bool:
 def joint_overview_figure(results: Mapping, *, title: str | None = None, torque_limit=None,
                           events: Mapping | None = None, startup: float | None = 1.0,
                           smooth: bool | str = "auto", smooth_window: float = 0.1,
-                          dpi: int = 110, width: float = 14.0,
+                          tracking: bool = False, joint_names=None,
+                          dpi: int = 110, width: float | None = None,
                           height: float | None = None) -> Figure:
     """The overview of a run on an arm with any number of joints: one row per joint.
 
-    Columns: tracking error ``e_j = q_dj - q_j`` [deg]; torque ``tau_j`` [N m] with the
-    torque limit ``+-tau_max,j`` (dashed red); the TDE error ``h_j - h_hat_j`` [N m] (only
-    when some run has a time delay estimate); the adaptive gain ``K_hat_j`` [rad/s^2] with its
-    bounds ``K_min``, ``K_max`` (only when some run adapts it). Every controller is overlaid,
-    one colour each, and an event (the payload being picked up, say) is a dotted vertical line
-    in every panel. The legend and the title head the figure; only the bottom row has time
-    tick labels.
+    Columns: with ``tracking``, the angle ``q_j`` of every run and the reference ``q_dj``
+    (dashed black) [deg]; tracking error ``e_j = q_dj - q_j`` [deg]; torque ``tau_j`` [N m]
+    with the torque limit ``+-tau_max,j`` (dashed red); the TDE error ``h_j - h_hat_j`` [N m]
+    (only when some run has a time delay estimate); the adaptive gain ``K_hat_j`` [rad/s^2]
+    with its bounds ``K_min``, ``K_max`` (only when some run adapts it), a panel per joint.
+    Every controller is overlaid, one colour each, and an event (the payload being picked up,
+    say) is a dotted vertical line in every panel. The legend and the title head the figure;
+    only the bottom row has time tick labels; each row is labelled with its joint's name.
 
     Readability: the y-range of the error, torque and TDE panels fits the samples after the
     start-up of the time delay estimate (the first ``startup`` seconds) when that transient
     or rare peaks would squash the rest (see the module docstring; the panel says what it
-    leaves out); noise-dominated torque and TDE panels show moving averages as in
+    leaves out); noise-dominated torque and TDE panels show moving averages as bands, as in
     :func:`case_figure`. A torque limit is inside the view only when the torque comes within
     half of it; otherwise the panel states the peak as a share of the limit.
 
@@ -842,7 +1106,13 @@ def joint_overview_figure(results: Mapping, *, title: str | None = None, torque_
             (None: only rare peaks are).
         smooth: ``"auto"``, True or False, as for :func:`case_figure`.
         smooth_window: length of the centred moving average [s].
-        dpi, width: resolution [dots per inch] and width [in].
+        tracking: add the column of the angles and their reference (first column).
+        joint_names: the row labels, ``n`` names or a plant with ``joint_names``; default
+            the names the runs record (a MuJoCo plant's, in the settings), else ``joint 1``,
+            ``joint 2``, ...
+        dpi: resolution [dots per inch].
+        width: width [in]; default 14 in, or ``1.2 + 3.2`` in per column with more than four
+            columns.
         height: height [in]; default ``1.0 + 1.75 n``.
 
     Returns:
@@ -864,29 +1134,34 @@ def joint_overview_figure(results: Mapping, *, title: str | None = None, torque_
     events = _check_events(owner, events)
     if startup is not None:
         startup = v.check_number(owner, "startup", startup, lo=0.0, lo_open=True)
+    tracking = v.check_bool(owner, "tracking", tracking)
+    labels = _joint_labels(owner, results, n, joint_names)
     dpi, width, height = _check_size(owner, dpi, width, height)
     styles = _styles(results)
     order = _drawing_order(results, styles)
-    columns = _overview_columns(results, n)
+    columns = (["tracking"] if tracking else []) + _overview_columns(results, n)
+    width = width or max(14.0, 1.2 + 3.2 * len(columns))
     fig = _new_figure(width, height or 1.0 + 1.75 * n, dpi, layout=None)
     grid = fig.add_gridspec(n, len(columns))
     # At least two time columns per pixel of a panel.
     signal = {"smooth": smooth, "smooth_window": smooth_window, "startup": startup,
               "columns": 2 * int(width * dpi)}
-    bounded, limit_in_view = _overview_panels(fig, grid, n, columns, results, order, styles,
-                                              limit, events, signal)
-    pairs = _controller_handles(order, styles) + _event_handles(events)
+    bounded, limit_in_view = _overview_panels(fig, grid, labels, columns, results, order,
+                                              styles, limit, events, signal)
+    pairs = ([(Line2D([], [], **_REFERENCE), _REFERENCE["label"])] if tracking else []) \
+        + _controller_handles(order, styles) + _event_handles(events)
     if limit_in_view:  # a legend entry only for lines that are in view somewhere
         pairs.append((Line2D([], [], **_LIMIT), "torque limit"))
     if bounded:
         pairs.append((Line2D([], [], **_BOUND), "$K_{min}$, $K_{max}$"))
-    fixed_layout(fig, grid, _figure_legend(fig, pairs, title, ncol=4))
+    _layout(fig, grid, _figure_legend(fig, pairs, title, ncol=4))
     return fig
 
 
 def _overview_columns(results, n: int) -> list:
-    """The columns of :func:`joint_overview_figure`: error and torque, the TDE error when some
-    run has a time delay estimate, the adaptive gain when some run adapts one."""
+    """The columns of :func:`joint_overview_figure` after the tracking one: error and torque,
+    the TDE error when some run has a time delay estimate, the adaptive gain when some run
+    adapts one."""
     columns = ["error", "torque"]
     if any(_panel_series("tde", res, j) is not None for res in results.values()
            for j in range(n)):
@@ -896,11 +1171,11 @@ def _overview_columns(results, n: int) -> list:
     return columns
 
 
-def _overview_panels(fig, grid, n: int, columns, results, order, styles, limit, events,
+def _overview_panels(fig, grid, labels, columns, results, order, styles, limit, events,
                      signal: dict) -> tuple[bool, bool]:
-    """The panels of :func:`joint_overview_figure`, a row per joint and a column per kind of
-    ``columns``, all on the time axis [s] of the first; the torque limit ``limit`` [N m] per
-    joint (or None) and the ``events`` in every panel.
+    """The panels of :func:`joint_overview_figure`, a row per joint (labelled ``labels[j]``)
+    and a column per kind of ``columns``, all on the time axis [s] of the first; the torque
+    limit ``limit`` [N m] per joint (or None) and the ``events`` in every panel.
 
     Args:
         signal: the keyword arguments of :func:`_joint_signal` (``smooth``,
@@ -911,6 +1186,7 @@ def _overview_panels(fig, grid, n: int, columns, results, order, styles, limit, 
         view in some panel.
     """
     first = None
+    n = len(labels)
     bounded = limit_in_view = False
     for j in range(n):
         for c, kind in enumerate(columns):
@@ -919,6 +1195,8 @@ def _overview_panels(fig, grid, n: int, columns, results, order, styles, limit, 
             notes = []
             if kind == "gain":
                 bounded |= _joint_gain(ax, results, order, styles, j, signal["columns"])
+            elif kind == "tracking":
+                _joint_tracking(ax, results, order, styles, j, signal["columns"])
             else:
                 curves, notes = _joint_signal(ax, kind, results, order, styles, j, **signal)
                 if kind == "torque" and limit is not None:
@@ -927,14 +1205,133 @@ def _overview_panels(fig, grid, n: int, columns, results, order, styles, limit, 
                     limit_in_view |= note is None
             _event_lines(ax, events)
             head, ylabel, _ = _JOINT_COLUMNS[kind]
-            ylabel = ylabel.replace("{j}", str(j + 1))
+            ylabel = ylabel.replace("{j}", _subscript(j))
             if c == 0:
-                ylabel = f"joint {j + 1}\n{ylabel}"
+                ylabel = f"{labels[j]}\n{ylabel}"
             _finish_axis(ax, ylabel, head if j == 0 else "", xlabel=j == n - 1)
             if j < n - 1:
                 ax.tick_params(labelbottom=False)
             _note(ax, notes)
     return bounded, limit_in_view
+
+
+def _joint_tracking(ax, results, order, styles, j: int, columns: int) -> None:
+    """Draw joint ``j``'s angle [deg] of every run over the reference of the first run (dashed
+    black, on top), each decimated to ``columns`` time columns."""
+    first = next(iter(results.values()))
+    ax.plot(*decimate(first.t, np.rad2deg(first.q_d[:, j]), columns), **_REFERENCE,
+            zorder=10)
+    _draw_stacked(ax, results, [(name, _panel_series("tracking", results[name], j))
+                                for name in order], styles, columns)
+
+
+def _layout(fig, grid, legend) -> None:
+    """:func:`~tdcontrol.plotting.layout.fixed_layout`, then make the texts of every panel
+    fit its width and height (:func:`_fit_titles`, :func:`_fit_ylabels`) and lay out again if
+    that changed any."""
+    fixed_layout(fig, grid, legend)
+    if _fit_titles(fig, grid) | _fit_ylabels(fig, grid):
+        fixed_layout(fig, grid, legend)
+
+
+def _grid_axes(fig, grid):
+    for ax in fig.axes:
+        spec = ax.get_subplotspec()
+        if spec is not None and spec.get_gridspec() is grid:
+            yield ax, spec
+
+
+def _text_width(renderer, line: str, *, prop) -> float:
+    """Width [px] of one line of text, math included."""
+    return renderer.get_text_width_height_descent(line, prop, ismath=is_math_text(line))[0]
+
+
+#: Words that stay with the word before them when a text is wrapped: units and what closes.
+_GLUED = re.compile(r"^(N|m|s|deg|rad/s\^2|%)[),;:]*$")
+
+
+def _wrap(line: str, room: float, width) -> list[str]:
+    """``line`` broken at spaces into lines no wider than ``room`` (``width(text)`` measures
+    one) where it can be: never inside ``$...$`` math, never between a number and its unit."""
+    words = []
+    for word in line.split(" "):
+        inside = sum(w.count("$") for w in words) % 2 == 1 if words else False
+        if words and (inside or _GLUED.match(word)):
+            words[-1] += " " + word
+        else:
+            words.append(word)
+    lines = []
+    for word in words:
+        if lines and width(lines[-1] + " " + word) <= room:
+            lines[-1] += " " + word
+        else:
+            lines.append(word)
+    return lines
+
+
+def _fit_titles(fig, grid) -> bool:
+    """Wrap each panel title (the head on the left, the note on the right) that is wider
+    than its panel onto more lines, so that it cannot run into its neighbour's or off the
+    figure, keeping the left title lifted above the note (:func:`_note`). Call it after
+    :func:`~tdcontrol.plotting.layout.fixed_layout`; True when a title changed (lay out
+    again)."""
+    renderer = fig.canvas.get_renderer()
+    changed = False
+    for ax, _ in _grid_axes(fig, grid):
+        room = ax.get_window_extent(renderer).width
+        note, head = ax._right_title, ax._left_title
+        note_lines = note.get_text().split("\n") if note.get_text() else []
+        head_lines = head.get_text().rstrip("\n").split("\n") if head.get_text() else []
+
+        width = functools.partial(_text_width, renderer, prop=note.get_fontproperties())
+        head_width = functools.partial(_text_width, renderer, prop=head.get_fontproperties())
+
+        if any(width(x) > room for x in note_lines):
+            note_lines = [part for x in note_lines for part in _wrap(x, room, width)]
+            note.set_text("\n".join(note_lines))
+            changed = True
+        elif not any(head_width(x) > room for x in head_lines):
+            continue
+        if head_lines:
+            head_lines = [part for x in head_lines for part in _wrap(x, room, head_width)]
+            lift = "\n" * len(note_lines) if note_lines else ""
+            head.set_text("\n".join(head_lines) + lift)
+            changed = True
+    return changed
+
+
+def _fit_ylabels(fig, grid) -> bool:
+    """Break each y label line that runs longer than its panel is high, so that it cannot
+    reach into the next row's label: a joint's name heading the first panel of a row at an
+    ``_``, ``-``, ``.`` or space near its middle, a quantity before its unit. Call it after
+    :func:`~tdcontrol.plotting.layout.fixed_layout`; True when a label changed (lay out
+    again)."""
+    renderer = fig.canvas.get_renderer()
+    changed = False
+    for ax, spec in _grid_axes(fig, grid):
+        label = ax.yaxis.label
+        lines = label.get_text().split("\n")
+        room = 0.95 * ax.get_window_extent(renderer).height
+        prop = label.get_fontproperties()
+        out = []
+        for k, line in enumerate(lines):
+            if _text_width(renderer, line, prop=prop) <= room:
+                out.append(line)
+            elif k == 0 and len(lines) >= 2 and spec.colspan.start == 0 \
+                    and not is_math_text(line):
+                cuts = [i + 1 for i, ch in enumerate(line[:-1]) if ch in "_-. "]
+                cut = min(cuts, key=lambda i: abs(i - len(line) / 2)) if cuts \
+                    else len(line) // 2
+                out += [line[:cut].rstrip(), line[cut:].lstrip()]
+            elif " [" in line:
+                quantity, unit = line.rsplit(" [", 1)
+                out += [quantity, "[" + unit]
+            else:
+                out.append(line)
+        if out != lines:
+            label.set_text("\n".join(out))
+            changed = True
+    return changed
 
 
 def result_figure(result, *, title: str | None = None, **kwargs) -> Figure:
@@ -959,7 +1356,7 @@ def result_figure(result, *, title: str | None = None, **kwargs) -> Figure:
 
 
 def joint_zoom_figure(results: Mapping, windows, *, title: str | None = None,
-                      events: Mapping | None = None, dpi: int = 110,
+                      events: Mapping | None = None, joint_names=None, dpi: int = 110,
                       width: float | None = None, height: float | None = None) -> Figure:
     """The tracking errors of an arm with any number of joints in time windows: one row per
     joint, one column per window.
@@ -973,6 +1370,7 @@ def joint_zoom_figure(results: Mapping, windows, *, title: str | None = None,
             a sequence of ``(t0, t1)``.
         title: figure title.
         events: label -> time [s].
+        joint_names: the row labels, as for :func:`joint_overview_figure`.
         dpi: resolution [dots per inch].
         width, height: size [in]; default ``0.9 + 3.4`` per window and ``1.0 + 1.55 n``.
 
@@ -989,6 +1387,7 @@ def joint_zoom_figure(results: Mapping, windows, *, title: str | None = None,
     events = _check_events(owner, events)
     dpi, width, height = _check_size(owner, dpi, width, height)
     n = _common_joints(owner, results)
+    labels = _joint_labels(owner, results, n, joint_names)
     styles = _styles(results)
     order = _drawing_order(results, styles)
     fig = _new_figure(width or 0.9 + 3.4 * len(wins), height or 1.0 + 1.55 * n, dpi,
@@ -1010,13 +1409,13 @@ def joint_zoom_figure(results: Mapping, windows, *, title: str | None = None,
                 head = f"$t \\in [{t0:g}, {t1:g}]$ s"
                 if label:
                     head = f"{label}: {head}"
-            ylabel = f"joint {j + 1}\n$e_{j + 1}$ [deg]" if c == 0 else ""
+            ylabel = f"{labels[j]}\n$e_{_subscript(j)}$ [deg]" if c == 0 else ""
             _finish_axis(ax, ylabel, head, xlabel=j == n - 1)
             if j < n - 1:
                 ax.tick_params(labelbottom=False)
     pairs = _controller_handles(order, styles) + _event_handles(
         [(lab, te) for lab, te in events if any(t0 < te < t1 for _, t0, t1 in wins)])
-    fixed_layout(fig, grid, _figure_legend(fig, pairs, title, ncol=3))
+    _layout(fig, grid, _figure_legend(fig, pairs, title, ncol=3))
     return fig
 
 

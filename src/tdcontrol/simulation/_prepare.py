@@ -254,7 +254,10 @@ def prepare_run(plant, controller, trajectory, *, duration, dt, substeps, q0, dq
     kernel = plant.kernel()
     fused = kernel is not None and not task_space
     settings = run.settings(
-        {"plant": {"name": type(plant).__name__, "repr": repr(plant)},
+        {"plant": {"name": type(plant).__name__, "repr": repr(plant),
+                   # for figures and tables that name the joints (plants that have names)
+                   **({"joint_names": [str(x) for x in plant.joint_names]}
+                      if getattr(plant, "joint_names", None) is not None else {})},
          "controller": {"name": controller.name, **controller.params()}},
         {"disturbance": None if disturbance is None else disturbance.to_dict(),
          "noise": None if noise is None else noise.to_dict(), "seed": seed})

@@ -23,7 +23,7 @@ from .._files import FileRefused, open_regular
 from .._validate import MAX_RUN_BYTES
 from ..errors import ResultFileError
 
-__all__ = ["read_result_file", "MAX_META_BYTES", "MAX_FILE_BYTES"]
+__all__ = ["read_result_file", "read_batch_file", "MAX_META_BYTES", "MAX_FILE_BYTES"]
 
 #: Largest ``meta`` member accepted [bytes]: the settings of a run are a few kilobytes.
 MAX_META_BYTES = 16 * 2**20
@@ -61,18 +61,7 @@ def read_result_file(path: Path, series: tuple[str, ...], statuses: tuple[str, .
         raise ResultFileError(f"Result.load: {path} is not a readable tdcontrol result file: "
                               f"{what}")
 
-    try:
-        # A FIFO would block here forever and /dev/zero be read until memory runs out: only
-        # a regular file of a bounded size is opened.
-        fh = open_regular(path, MAX_FILE_BYTES)
-    except FileNotFoundError:
-        raise ResultFileError(f"Result.load: no such file: {path}") from None
-    except FileRefused as exc:
-        raise ResultFileError(f"Result.load: {exc}; a result file is a regular .npz file") \
-            from None
-    except OSError as exc:
-        raise ResultFileError(f"Result.load: cannot read {path}: {exc.strerror or exc}") \
-            from None
+    fh = _open("Result.load", path, "a result file")
     try:
         with fh, zipfile.ZipFile(fh) as zf:
             members = {info.filename: info for info in zf.infolist()}
@@ -95,6 +84,157 @@ def read_result_file(path: Path, series: tuple[str, ...], statuses: tuple[str, .
     if not (np.all(np.isfinite(t)) and np.all(np.diff(t) > 0)):
         fail(f"series {series[0]!r} must be finite and strictly increasing")
     return arrays, meta
+
+
+def _open(owner: str, path: Path, what: str):
+    """``path`` opened for reading, if it is a regular file of a bounded size: a FIFO would
+    block here forever and /dev/zero be read until memory runs out."""
+    try:
+        return open_regular(path, MAX_FILE_BYTES)
+    except FileNotFoundError:
+        raise ResultFileError(f"{owner}: no such file: {path}") from None
+    except FileRefused as exc:
+        raise ResultFileError(f"{owner}: {exc}; {what} is a regular .npz file") from None
+    except OSError as exc:
+        raise ResultFileError(f"{owner}: cannot read {path}: {exc.strerror or exc}") from None
+
+
+def read_batch_file(path: Path, metrics: tuple[str, ...], series: tuple[str, ...],
+                    statuses: tuple[str, ...], max_version: int):
+    """The arrays and the metadata of a batch file (:meth:`BatchResult.save`), validated as
+    :func:`read_result_file` validates a result: every member's dtype and shape from its
+    ``.npy`` header before any data is decompressed, the shapes against each other and the
+    metadata's keys and types.
+
+    Members: ``meta``; ``t`` (N,); ``reference`` (N, 3, n); ``n_samples`` (R,) int64;
+    ``m_<metric>`` and ``w_<i>`` (the windows, in ``meta["windows"]`` order) (R, n) float64;
+    ``p_<i>`` (the parameters, in ``meta["params"]`` order) (R,) or (R, k), float64 or int64;
+    ``s_<name>`` (the kept series) (R, N, n) float64.
+
+    Returns:
+        ``(arrays, meta)``, the arrays under the member names.
+
+    Raises:
+        ResultFileError: as :func:`read_result_file`; the message says what is wrong.
+    """
+    def fail(what):
+        raise ResultFileError(f"BatchResult.load: {path} is not a readable tdcontrol batch "
+                              f"file: {what}")
+
+    fh = _open("BatchResult.load", path, "a batch file")
+    try:
+        with fh, zipfile.ZipFile(fh) as zf:
+            members = {info.filename: info for info in zf.infolist()}
+            if "meta.npy" not in members:
+                fail("member 'meta' is missing")
+            meta_header = _header(zf, members["meta.npy"], fail)
+            _check_meta_header(meta_header, fail)
+            meta = _check_batch_meta(_read(zf, members["meta.npy"]), series, statuses,
+                                     max_version, fail)
+            names = ["t", "reference", "n_samples", *(f"m_{m}" for m in metrics),
+                     *(f"w_{i}" for i in range(len(meta["windows"]))),
+                     *(f"p_{i}" for i in range(len(meta["params"]))),
+                     *(f"s_{name}" for name in meta["series"])]
+            for name in names:
+                if name + ".npy" not in members:
+                    fail(f"member {name!r} is missing")
+            headers = {name: _header(zf, members[name + ".npy"], fail) for name in names}
+            _check_batch_shapes(headers, names, len(meta["status"]), fail)
+            arrays = {name: _read(zf, members[name + ".npy"]) for name in names}
+    except ResultFileError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - as in read_result_file
+        fail(f"{type(exc).__name__}: {exc}")
+    t = arrays["t"]
+    if not (np.all(np.isfinite(t)) and np.all(np.diff(t) > 0)):
+        fail("series 't' must be finite and strictly increasing")
+    n_samples = arrays["n_samples"]
+    if np.any(n_samples < 0) or np.any(n_samples > t.shape[0]):
+        fail(f"'n_samples' must lie between 0 and {t.shape[0]}")
+    return arrays, meta
+
+
+def _check_meta_header(header, fail):
+    meta_shape, meta_dtype = header
+    if meta_shape != () or meta_dtype.kind != "U":
+        fail(f"member 'meta' must be a text scalar, got dtype {meta_dtype} shape {meta_shape}")
+    if meta_dtype.itemsize > MAX_META_BYTES:
+        fail(f"member 'meta' has {meta_dtype.itemsize} bytes, more than the limit of "
+             f"{MAX_META_BYTES}")
+
+
+def _check_batch_shapes(headers, names, n_runs, fail):
+    t_shape, t_dtype = headers["t"]
+    if t_dtype != np.dtype("<f8") or len(t_shape) != 1 or t_shape[0] < 1:
+        fail(f"series 't' must be float64 of shape (N,) with N >= 1, got {t_dtype} {t_shape}")
+    n_t = t_shape[0]
+    ref_shape, ref_dtype = headers["reference"]
+    if ref_dtype != np.dtype("<f8") or len(ref_shape) != 3 or ref_shape[:2] != (n_t, 3) or \
+            ref_shape[2] < 1:
+        fail(f"member 'reference' must be float64 of shape ({n_t}, 3, n), got {ref_dtype} "
+             f"{ref_shape}")
+    n = ref_shape[2]
+    for name in names[2:]:
+        shape, dtype = headers[name]
+        if name == "n_samples":
+            want, kinds = (n_runs,), ("<i8",)
+        elif name.startswith("p_"):
+            want, kinds = (n_runs,) + tuple(shape[1:2]), ("<f8", "<i8")
+        elif name.startswith("s_"):
+            want, kinds = (n_runs, n_t, n), ("<f8",)
+        else:
+            want, kinds = (n_runs, n), ("<f8",)
+        if dtype not in [np.dtype(k) for k in kinds] or tuple(shape) != want:
+            fail(f"member {name!r} must be {' or '.join(np.dtype(k).name for k in kinds)} of "
+                 f"shape {want}, got {dtype.name} {shape}")
+    total = sum(math.prod(headers[name][0]) * headers[name][1].itemsize for name in names)
+    if total > MAX_RUN_BYTES:
+        fail(f"its arrays need {total / 2**30:.3g} GiB, more than the limit of "
+             f"{MAX_RUN_BYTES / 2**30:.3g} GiB")
+
+
+def _check_batch_meta(meta_arr, series, statuses, max_version, fail):
+    try:
+        meta = json.loads(str(meta_arr))
+    except (json.JSONDecodeError, RecursionError) as exc:
+        fail(f"member 'meta' is not JSON ({exc})")
+    if not isinstance(meta, dict):
+        fail(f"member 'meta' must be a JSON object, got {type(meta).__name__}")
+    if meta.get("format") != "tdcontrol.BatchResult":
+        fail(f"meta 'format' is {_short(meta.get('format'))}, expected "
+             "'tdcontrol.BatchResult'")
+    version = meta.get("format_version")
+    if isinstance(version, bool) or not isinstance(version, int) or not 1 <= version <= \
+            max_version:
+        fail(f"format version {_short(version)}; this tdcontrol reads versions 1 to "
+             f"{max_version}")
+    for key in ("status", "message", "wall_time", "settings", "windows", "params", "series"):
+        if key not in meta:
+            fail(f"meta has no {key!r}")
+    if not isinstance(meta["settings"], dict):
+        fail(f"meta 'settings' must be a dict, got {_short(meta['settings'])}")
+    status = meta["status"]
+    if not isinstance(status, list) or not status or any(x not in statuses for x in status):
+        fail(f"meta 'status' must be a non-empty list of {', '.join(map(repr, statuses))}, "
+             f"got {_short(status)}")
+    message = meta["message"]
+    if not isinstance(message, list) or len(message) != len(status) or any(
+            not isinstance(x, str) for x in message):
+        fail(f"meta 'message' must be a list of {len(status)} str, got {_short(message)}")
+    for key in ("windows", "params", "series"):
+        names = meta[key]
+        if not isinstance(names, list) or any(not isinstance(x, str) for x in names) or \
+                len(set(names)) != len(names):
+            fail(f"meta {key!r} must be a list of distinct str, got {_short(names)}")
+    unknown = [name for name in meta["series"] if name not in series]
+    if unknown:
+        fail(f"meta 'series' names unknown series {_short(unknown)}; known: "
+             f"{', '.join(series)}")
+    wall = meta["wall_time"]
+    if isinstance(wall, bool) or not isinstance(wall, numbers.Real) or not (
+            math.isfinite(wall) and wall >= 0):
+        fail(f"meta 'wall_time' must be a finite number >= 0 [s], got {_short(wall)}")
+    return meta
 
 
 def _header(zf, info, fail):

@@ -28,6 +28,7 @@ import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import NamedTuple
 
 import numba
@@ -39,12 +40,21 @@ from .. import _validate as v
 from ..errors import ParameterError
 from ..signals import Disturbance, MeasurementNoise
 from ..trajectories import Trajectory
-from . import _lanes, _loop
+from . import _compile_notice, _lanes, _loop
+from ._batch_columns import varied_inputs
 from ._batch_prepare import SERIES, BatchPlan, _pick, prepare_batch
-from .result import Result
+from ._result_file import read_batch_file
+from .result import STATUSES, Result, _pandas, save_path, write_npz
 from .status import divergence_message
 
-__all__ = ["simulate_batch", "BatchResult", "SERIES", "METRICS"]
+__all__ = ["simulate_batch", "BatchResult", "SERIES", "METRICS", "BATCH_FORMAT_VERSION"]
+
+BATCH_FORMAT_VERSION = 1
+#: The unit of each metric (``df.attrs["units"]`` of :meth:`BatchResult.to_pandas`).
+METRIC_UNITS = {"rmse": "rad", "rmse_after_1s": "rad", "max_abs_error": "rad", "iae": "rad s",
+                "ise": "rad^2 s", "itae": "rad s^2", "rms_torque": "N m",
+                "tau_total_variation": "N m", "tde_error_rms": "N m", "K_hat_mean": "rad/s^2",
+                "K_hat_max": "rad/s^2", "lyapunov_share": "1", "lyapunov_ratio_max": "1"}
 
 #: Per-run metrics of a batch, the keys of :func:`tdcontrol.metrics.summary` (each (n_runs, n)).
 METRICS = _loop.METRICS
@@ -109,6 +119,9 @@ class BatchResult:
 
     Columns are attributes and items alike: ``batch.rmse is batch["rmse"]``; the per-run
     parameters recorded in :attr:`params` (``batch["m2"]``, ``batch["seed"]``) too.
+    :meth:`to_pandas` gives the table as a data frame (one row per run), :meth:`save` and
+    :meth:`load` write and read it (``.npz``, checked as :meth:`Result.load
+    <tdcontrol.simulation.Result.load>` checks a run).
 
     Attributes:
         t: sample times [s], shape (N+1,).
@@ -122,7 +135,12 @@ class BatchResult:
         status: ``"ok"`` or ``"diverged"`` per run, shape (n_runs,).
         message: what happened to each run (``""`` when it completed).
         n_samples: samples each run kept, shape (n_runs,).
-        params: per-run inputs worth a column (``"seed"``, and what the caller adds).
+        params: the per-run inputs, as columns: ``seed`` always, and every number that
+            differs between the runs: the plant's parameters (``m2``...) and the
+            controller's gains (``eta``, ``K_max``...) by their names (``plant_<name>``,
+            ``controller_<name>`` when both have one), the disturbance's fields as
+            ``disturbance_<field>`` (``disturbance_amplitude``...), ``q0`` and ``dq0``;
+            per-joint values are (n_runs, n).
         series: ``{name: (n_runs, N+1, n)}`` for the names in ``series=``; NaN after a diverged
             run stopped.
         wall_time: seconds the batch took; settings: what made it (JSON-able).
@@ -220,6 +238,74 @@ class BatchResult:
         out["status"] = self.status
         out["n_samples"] = self.n_samples
         return out
+
+    def to_pandas(self):
+        """The batch as a :class:`pandas.DataFrame`, one row per run (index ``run``): the
+        columns of :meth:`table` (the varied inputs of :attr:`params` first, then the metrics
+        per joint ``rmse_j1``..., the window RMSEs ``rmse_<label>_j1``..., ``status``,
+        ``n_samples``) and ``message``. ``df.attrs["units"]`` maps each metric's name (without
+        its joint suffix) to its unit.
+
+        Raises:
+            MissingDependency: pandas is not installed (``pip install 'tdcontrol[pandas]'``).
+        """
+        pd = _pandas("BatchResult.to_pandas")
+        df = pd.DataFrame({**self.table(), "message": list(self.message)},
+                          index=pd.RangeIndex(self.n_runs, name="run"))
+        df.attrs["units"] = {**METRIC_UNITS, **{f"rmse_{label}": "rad" for label in self.windows}}
+        return df
+
+    def save(self, path) -> Path:
+        """Write the batch to ``path`` (``.npz``), atomically, as :meth:`Result.save
+        <tdcontrol.simulation.Result.save>` writes a run: the metrics, windows, parameters,
+        kept series, status, messages and settings.
+
+        Returns:
+            The path written (``.npz`` appended when ``path`` has another suffix).
+
+        Raises:
+            ParameterTypeError: ``path`` is not a path.
+            ParameterError: ``path`` is a directory, lies below a file, or cannot be written.
+        """
+        path = save_path("BatchResult.save", path)
+        meta = {"format": "tdcontrol.BatchResult", "format_version": BATCH_FORMAT_VERSION,
+                "status": [str(x) for x in self.status], "message": list(self.message),
+                "wall_time": float(self.wall_time), "settings": self.settings,
+                "windows": list(self.windows), "params": list(self.params),
+                "series": list(self.series)}
+        arrays = {"t": self.t, "reference": self.reference,
+                  "n_samples": np.asarray(self.n_samples, dtype=np.int64)}
+        arrays.update({f"m_{name}": getattr(self, name) for name in METRICS})
+        arrays.update({f"w_{i}": arr for i, arr in enumerate(self.windows.values())})
+        for i, arr in enumerate(self.params.values()):
+            arr = np.asarray(arr)
+            arrays[f"p_{i}"] = arr.astype(np.int64 if arr.dtype.kind in "iub" else float)
+        arrays.update({f"s_{name}": arr for name, arr in self.series.items()})
+        write_npz("BatchResult.save", path, meta, arrays)
+        return path
+
+    @classmethod
+    def load(cls, path) -> BatchResult:
+        """Read a batch written by :meth:`save`.
+
+        Raises:
+            ResultFileError: the file is missing, truncated, not a tdcontrol batch, of a newer
+                format version, or holds arrays or metadata of the wrong type, shape or size
+                (checked before the data are decompressed); the message says which.
+        """
+        arrays, meta = read_batch_file(Path(path), METRICS, SERIES, STATUSES,
+                                       BATCH_FORMAT_VERSION)
+        for arr in arrays.values():
+            arr.setflags(write=False)
+        return cls(
+            t=arrays["t"], reference=arrays["reference"],
+            **{name: arrays[f"m_{name}"] for name in METRICS},
+            windows={label: arrays[f"w_{i}"] for i, label in enumerate(meta["windows"])},
+            status=np.array(meta["status"]), message=tuple(meta["message"]),
+            n_samples=arrays["n_samples"],
+            params={name: arrays[f"p_{i}"] for i, name in enumerate(meta["params"])},
+            series={name: arrays[f"s_{name}"] for name in meta["series"]},
+            wall_time=float(meta["wall_time"]), settings=meta["settings"])
 
     def result(self, r: int) -> Result:
         """Run ``r`` as a :class:`~tdcontrol.Result` (needs ``series="all"``)."""
@@ -375,6 +461,7 @@ def _run_block(plan: BatchPlan, out: _Outputs, lo: int, hi: int) -> None:
             noise_block[j] = c.noise_samples(plan.seeds[lo + j])
     sl = slice(lo, hi)
     d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table = a.dist
+    _compile_notice.before_call(_lanes.lanes_kernel if a.use_lanes else _batch_kernel)
     if a.use_lanes:
         _lanes.lanes_kernel(_lanes.LANES, plan.lanes == "fast", a.icfg, a.p_all[sl],
                             plan.q0_all[sl], plan.dq0_all[sl], a.fcfg[sl], a.gains[sl],
@@ -435,9 +522,8 @@ def _batch_result(plan: BatchPlan, metrics: dict, windows: dict, status, message
     plan.ref.setflags(write=False)
     return BatchResult(
         t=plan.t, reference=plan.ref, **metrics, windows=windows, status=status,
-        message=message, n_samples=n_samples,
-        params={"seed": np.array([-1 if s is None else s for s in plan.seeds], dtype=np.int64)},
-        series=kept, wall_time=wall, settings=settings)
+        message=message, n_samples=n_samples, params=varied_inputs(plan), series=kept,
+        wall_time=wall, settings=settings)
 
 
 def _simulate_each(plan: BatchPlan) -> BatchResult:

@@ -19,7 +19,7 @@ from ..errors import SimulationDiverged
 from ..plants.base import Plant
 from ..signals import Disturbance, MeasurementNoise
 from ..trajectories import GridSamples, Trajectory
-from . import _loop, _user_plant, mujoco_loop
+from . import _compile_notice, _loop, _user_plant, mujoco_loop
 from ._prepare import DEFAULT_BOUNDS, VELOCITY_SOURCES, PreparedRun, prepare_run
 from ._prepare import DELAY_NAMES as DELAY_NAMES
 from ._prepare import check_delay as check_delay
@@ -98,13 +98,17 @@ def _dispatch(run: PreparedRun, progress):
     if run.fused:
         if progress is not None:
             progress(0, n_samples)
-        out = _run_compiled(run, _plant_loop(run.plant))
+        loop = _plant_loop(run.plant)
+        _compile_notice.before_call(loop)
+        out = _run_compiled(run, loop)
         if progress is not None:
             progress(out[1], n_samples)
         return out, "fused", None
     task_log = _task_log(run.controller, n_samples) if run.task_space else None
     engine = (None if run.task_space else mujoco_loop.engine_handles(
         run.plant, run.controller, run.common.dt, run.common.substeps))
+    if engine is not None:
+        _compile_notice.before_call(mujoco_loop.run_engine_loop)
     out = _run_stepping(run, task_log, progress, engine)
     return out, "python" if engine is None else "engine", task_log
 

@@ -15,7 +15,8 @@ from .. import _atomic, _repr
 from ..errors import MissingDependency, ParameterError, ParameterTypeError
 from ._result_file import read_result_file
 
-__all__ = ["Result", "RunInfo", "SERIES", "TASK_SERIES", "STATUSES", "RESULT_FORMAT_VERSION"]
+__all__ = ["Result", "RunInfo", "SERIES", "TASK_SERIES", "STATUSES", "RESULT_FORMAT_VERSION",
+           "UNITS"]
 
 RESULT_FORMAT_VERSION = 1
 #: The time series of a :class:`Result`, in the order they are saved.
@@ -24,6 +25,10 @@ SERIES = ("t", "q", "dq", "q_d", "dq_d", "error", "tau", "h", "h_hat", "K_hat", 
 TASK_SERIES = ("x", "x_d")
 #: The values of :attr:`Result.status`.
 STATUSES = ("ok", "diverged")
+#: The unit of each series (``df.attrs["units"]`` of :meth:`Result.to_pandas`).
+UNITS = {"t": "s", "q": "rad", "dq": "rad/s", "q_d": "rad", "dq_d": "rad/s", "error": "rad",
+         "tau": "N m", "h": "N m", "h_hat": "N m", "K_hat": "rad/s^2", "s": "rad", "x": "m",
+         "x_d": "m"}
 
 
 @dataclass(frozen=True)
@@ -143,32 +148,54 @@ class Result:
             lines.append("  for: " + ", ".join(f"{k}={x!r}" for k, x in made_for.items()))
         return "\n".join(lines)
 
-    def to_pandas(self):
-        """The time series as a long :class:`pandas.DataFrame`: one row per sample, joint and
-        signal, columns ``time`` [s], ``joint`` (1-based), ``signal`` (a name of
-        :data:`SERIES` other than ``t``) and ``value`` (in the signal's unit).
+    def to_pandas(self, wide: bool = False):
+        """The time series as a :class:`pandas.DataFrame`, their units in ``df.attrs["units"]``
+        (signal name -> unit, :data:`UNITS`).
+
+        Long (default): one row per sample, joint and signal, columns ``time`` [s], ``joint``
+        (1-based), ``signal`` (a name of :data:`SERIES` other than ``t``) and ``value`` (in
+        the signal's unit).
+
+        Wide (``wide=True``): one row per sample, indexed by ``time`` [s]; the columns a
+        two-level :class:`pandas.MultiIndex` ``(signal, joint)``, joints 1-based, so that
+        ``df["q"]`` is the joint angles (one column per joint) and ``df["tau", 2]`` joint 2's
+        torque. A task-space run adds ``x`` and ``x_d``, their second level the coordinate
+        (1 to 3).
 
         Raises:
             MissingDependency: pandas is not installed (``pip install 'tdcontrol[pandas]'``).
         """
-        try:
-            import pandas as pd
-        except ImportError:
-            raise MissingDependency(
-                "Result.to_pandas needs pandas: pip install 'tdcontrol[pandas]'") from None
+        pd = _pandas("Result.to_pandas")
         names = SERIES[1:]
         n_t, n = self.t.size, self.n
-        values = np.stack([getattr(self, name) for name in names])  # (signals, N+1, n)
-        return pd.DataFrame({
-            "time": np.tile(np.repeat(self.t, n), len(names)),
-            "joint": np.tile(np.arange(1, n + 1), n_t * len(names)),
-            "signal": pd.Categorical(np.repeat(names, n_t * n), categories=names),
-            "value": values.reshape(-1),
-        })
+        if wide:
+            names += tuple(name for name in TASK_SERIES if getattr(self, name) is not None)
+            blocks = [np.asarray(getattr(self, name)) for name in names]
+            columns = pd.MultiIndex.from_tuples(
+                [(name, j + 1) for name, arr in zip(names, blocks, strict=True)
+                 for j in range(arr.shape[1])], names=["signal", "joint"])
+            df = pd.DataFrame(np.concatenate(blocks, axis=1), columns=columns,
+                              index=pd.Index(np.asarray(self.t), name="time"))
+        else:
+            values = np.stack([getattr(self, name) for name in names])  # (signals, N+1, n)
+            df = pd.DataFrame({
+                "time": np.tile(np.repeat(self.t, n), len(names)),
+                "joint": np.tile(np.arange(1, n + 1), n_t * len(names)),
+                "signal": pd.Categorical(np.repeat(names, n_t * n), categories=names),
+                "value": values.reshape(-1),
+            })
+        df.attrs["units"] = {"time": "s", **{name: UNITS[name] for name in names}}
+        return df
 
     def plot(self, **kwargs):
-        """A quick look at this run: :func:`tdcontrol.plotting.result_figure` (tracking, error,
-        torque and, when the run has them, TDE error and ``K_hat``, per joint).
+        """A quick look at this run: :func:`tdcontrol.plotting.result_figure`, one row per
+        joint: tracking (``q`` against the reference ``q_d``), error, torque and, when the run
+        has them, TDE error and ``K_hat``.
+
+        Args:
+            **kwargs: passed on to :func:`~tdcontrol.plotting.joint_overview_figure`
+                (``tracking=False`` leaves out the tracking panels; ``torque_limit``,
+                ``events``, ``width``...).
 
         Returns:
             A :class:`matplotlib.figure.Figure`.
@@ -176,6 +203,8 @@ class Result:
         # plotting sits above simulation in the layers, so it is looked up at call time
         # rather than imported: Result stays usable without matplotlib's import cost.
         plotting = importlib.import_module("tdcontrol.plotting")
+        if self.x is None:  # a task-space run has no joint reference to draw
+            kwargs.setdefault("tracking", True)
         return plotting.result_figure(self, **kwargs)
 
     def metrics(self, windows=None) -> dict:
@@ -197,45 +226,16 @@ class Result:
                 (no permission, disk full...); the message names it and why. Missing parent
                 directories are created.
         """
-        if not isinstance(path, str | os.PathLike) or isinstance(path, bytes):
-            raise ParameterTypeError(f"Result.save.path must be a str or a path, got "
-                                     f"{type(path).__name__}", owner="Result.save",
-                                     name="path", value=path)
-        path = Path(path)
-        if path.is_dir():  # not "dir.npz" beside it
-            raise ParameterError(f"Result.save.path must be a file to write, got {path}, "
-                                 "which is a directory", owner="Result.save", name="path",
-                                 value=str(path))
-        if path.suffix != ".npz":
-            path = path.with_suffix(path.suffix + ".npz") if path.suffix else path.with_suffix(
-                ".npz")
-        if path.is_dir():
-            raise ParameterError(f"Result.save.path must be a file to write, got {path}, "
-                                 "which is a directory", owner="Result.save", name="path",
-                                 value=str(path))
-        for parent in path.parents:
-            if parent.exists():
-                if not parent.is_dir():
-                    raise ParameterError(
-                        f"Result.save.path must lie in a directory, got {path}: {parent} is "
-                        "a file", owner="Result.save", name="path", value=str(path))
-                break
+        path = save_path("Result.save", path)
         meta = {"format": "tdcontrol.Result", "format_version": RESULT_FORMAT_VERSION,
                 "status": self.status, "message": self.message, "wall_time": self.wall_time,
                 "settings": self.settings, "info": self.info.to_dict()}
         arrays = {name: getattr(self, name) for name in SERIES}
         arrays.update({name: getattr(self, name) for name in TASK_SERIES
                        if getattr(self, name) is not None})
-        try:
-            with _atomic.atomic_path(path) as tmp, open(tmp, "xb") as fh:
-                # Stored, not deflated: logged floats compress badly (a 15 s run: 1.7 instead
-                # of 2.4 MB) at 50 times the cost (100 ms instead of 2 ms); Result.load reads
-                # both.
-                np.savez(fh, meta=np.array(json.dumps(meta)), **arrays)
-        except OSError as exc:
-            raise ParameterError(f"Result.save.path: cannot write {path}: "
-                                 f"{exc.strerror or exc}", owner="Result.save", name="path",
-                                 value=str(path)) from exc
+        # Stored, not deflated: logged floats compress badly (a 15 s run: 1.7 instead of
+        # 2.4 MB) at 50 times the cost (100 ms instead of 2 ms); Result.load reads both.
+        write_npz("Result.save", path, meta, arrays)
         return path
 
     @classmethod
@@ -257,3 +257,50 @@ class Result:
         return cls(**arrays, status=meta["status"], message=meta["message"],
                    wall_time=meta["wall_time"], settings=settings,
                    info=RunInfo.from_dict(info))
+
+
+def _pandas(owner: str):
+    """The pandas module, or MissingDependency naming the extra."""
+    try:
+        import pandas as pd
+    except ImportError:
+        raise MissingDependency(
+            f"{owner} needs pandas: pip install 'tdcontrol[pandas]'") from None
+    return pd
+
+
+def save_path(owner: str, path) -> Path:
+    """The ``.npz`` path a ``save`` method writes ``path`` to, checked: a str or path, not a
+    directory, not below a file (``.npz`` appended when ``path`` has another suffix)."""
+    if not isinstance(path, str | os.PathLike) or isinstance(path, bytes):
+        raise ParameterTypeError(f"{owner}.path must be a str or a path, got "
+                                 f"{type(path).__name__}", owner=owner, name="path", value=path)
+    path = Path(path)
+    if path.is_dir():  # not "dir.npz" beside it
+        raise ParameterError(f"{owner}.path must be a file to write, got {path}, which is a "
+                             "directory", owner=owner, name="path", value=str(path))
+    if path.suffix != ".npz":
+        path = path.with_suffix(path.suffix + ".npz") if path.suffix else path.with_suffix(
+            ".npz")
+    if path.is_dir():
+        raise ParameterError(f"{owner}.path must be a file to write, got {path}, which is a "
+                             "directory", owner=owner, name="path", value=str(path))
+    for parent in path.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise ParameterError(
+                    f"{owner}.path must lie in a directory, got {path}: {parent} is a file",
+                    owner=owner, name="path", value=str(path))
+            break
+    return path
+
+
+def write_npz(owner: str, path: Path, meta: dict, arrays: dict) -> None:
+    """Write ``meta`` (as JSON) and ``arrays`` to ``path`` atomically: a temporary file in the
+    same directory, then a rename, so a crash never leaves a half-written file."""
+    try:
+        with _atomic.atomic_path(path) as tmp, open(tmp, "xb") as fh:
+            np.savez(fh, meta=np.array(json.dumps(meta)), **arrays)
+    except OSError as exc:
+        raise ParameterError(f"{owner}.path: cannot write {path}: {exc.strerror or exc}",
+                             owner=owner, name="path", value=str(path)) from exc

@@ -351,6 +351,11 @@ def write_run_set(run_set: RunSet, directory, *, formats: Sequence[str] = ("png"
 
     def zoom(drawn, wins, text):
         names = window_names if window_names and len(window_names) == len(wins) else None
+        if names is not None and tuple(names) == WINDOW_NAMES and run_set.case == 3:
+            # Case 3's last window (12-15 s) holds the reference's corner at 13 s: named for
+            # it (the figure title only; metrics.json and metrics.csv key windows "t0-t1").
+            t0, t1 = wins[2]
+            names = (*names[:2], "corner at 13 s" if t0 < 13.0 < t1 else "late phase")
         return plotting.zoom_figure(drawn, wins, title=text, window_names=names)
 
     return _write_set(

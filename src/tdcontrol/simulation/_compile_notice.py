@@ -1,0 +1,54 @@
+"""Whether a compiled kernel is about to be built, so that the progress display can say so.
+
+numba compiles a kernel on its first call and keeps the machine code in its cache (``.nbi``
+index and ``.nbc`` data files: ``NUMBA_CACHE_DIR``, or the ``__pycache__`` beside the source);
+later processes load it in a fraction of a second. With an empty cache (a fresh install, or a
+new version of the source) the first call takes tens of seconds. :func:`before_call`, called
+just before a kernel runs, reads numba's own index of that kernel (numba's locator picks the
+file, and its check of the source stamp and numba version decides whether it is current) and,
+when it holds no entry, tells the progress display (:func:`tdcontrol._progress.compiling`).
+
+Cheap on the warm path: nothing is read when no progress display is drawing, a kernel already
+compiled in this process is known from its ``overloads``, and each kernel's index is read at
+most once per process. Any fault reading the index counts as "cached": the notice is a
+courtesy, never a failure.
+"""
+
+from __future__ import annotations
+
+from .. import _progress
+
+__all__ = ["before_call", "is_cold", "SECONDS"]
+
+#: Rough compilation times [s] with an empty cache, measured on a shared 2-core machine:
+#: the fused loop of ``simulate`` (``_loop.run_loop``), the batch kernels, MuJoCo's loop.
+SECONDS = {"run_loop": 60, "_batch_kernel": 45, "lanes_kernel": 60, "run_engine_loop": 30}
+_DEFAULT_SECONDS = 30
+_checked: set = set()
+
+
+def is_cold(dispatcher) -> bool:
+    """Whether calling ``dispatcher`` (a numba ``@njit(cache=True)`` function) compiles it:
+    nothing compiled in this process and no current entry in its cache index. False when it
+    cannot tell (no cache, a numba without these internals)."""
+    try:
+        if dispatcher.overloads:
+            return False
+        index = dispatcher._cache._cache_file._load_index()
+    except Exception:  # noqa: BLE001 - numba internals: unknown means "do not announce"
+        return False
+    return not index
+
+
+def before_call(dispatcher, seconds: float | None = None) -> bool:
+    """Tell the progress display drawing now (if any) that ``dispatcher`` is being compiled,
+    for about ``seconds`` (default :data:`SECONDS` of its name), when its cache is cold.
+    Returns whether it told one."""
+    if not _progress.listening() or id(dispatcher) in _checked:
+        return False
+    _checked.add(id(dispatcher))
+    if not is_cold(dispatcher):
+        return False
+    if seconds is None:
+        seconds = SECONDS.get(getattr(dispatcher, "__name__", ""), _DEFAULT_SECONDS)
+    return _progress.compiling(seconds)
