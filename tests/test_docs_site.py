@@ -19,10 +19,15 @@ from pathlib import Path
 
 import pytest
 
+import tdcontrol
+
 ROOT = Path(__file__).resolve().parents[1]
 SRC = ROOT / "src"
 #: Public modules documented elsewhere: the command line has its own page (docs/cli.md).
-NOT_IN_API = ("tdcontrol.cli", "tdcontrol.__main__")
+# The command line has its own page; the deprecated root modules warn on import and are named
+# only in the CHANGELOG.
+NOT_IN_API = ("tdcontrol.cli", "tdcontrol.__main__",
+              *(f"tdcontrol.{name}" for name in tdcontrol._DEPRECATED))
 #: A Sphinx cross-reference role as it shows when nothing converted it.
 RAW_ROLE = re.compile(r":(?:py:)?(?:class|func|meth|mod|data|attr|exc|obj):(?:`|<code>)")
 

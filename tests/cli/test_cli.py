@@ -26,12 +26,6 @@ def default(func, name):
     return inspect.signature(func).parameters[name].default
 
 
-def expected_size(func, height=None):
-    dpi, width = default(func, "dpi"), default(func, "width")
-    height = default(func, "height") if height is None else height
-    return round(width * dpi), round(height * dpi)
-
-
 @pytest.fixture(scope="module")
 def reproduced(tmp_path_factory):
     out = tmp_path_factory.mktemp("study") / "results"
@@ -106,8 +100,11 @@ def test_metrics_csv_matches_the_json(reproduced, reproduce_output):
 
 def test_figures_are_png_images_of_the_expected_size(reproduced, reproduce_output):
     out, _ = reproduced
-    over = expected_size(plotting.case_figure)
-    zoom = expected_size(plotting.zoom_figure, height=3.3 * 1 + 0.8)  # one window left
+    from tdcontrol.plotting.figures import PAPER_OVERVIEW_HEIGHT, PAPER_WIDTH, zoom_height
+
+    dpi = default(plotting.case_figure, "dpi")
+    over = round(PAPER_WIDTH * dpi), round(PAPER_OVERVIEW_HEIGHT * dpi)
+    zoom = round(PAPER_WIDTH * dpi), round(zoom_height(1) * dpi)  # one window left
     for key in ("case1", "case2-noiseB"):
         assert png_size(out / key / f"{key}-overview.png") == over
         assert png_size(out / key / f"{key}-zoom.png") == zoom

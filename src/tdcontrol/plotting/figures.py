@@ -123,6 +123,17 @@ _CLIP_MARGIN = 0.15
 #: this fraction of the moving average's own spread (median over the controllers drawn).
 _NOISE_RATIO = 0.5
 #: Units of the per-joint metrics of :func:`tdcontrol.metrics.summary`, for axis labels.
+#: The two-joint paper figures' size [in]: the width, the overview's height, and the zoom's
+#: height for a number of windows (:func:`zoom_height`).
+PAPER_WIDTH = 11.0
+PAPER_OVERVIEW_HEIGHT = 15.0
+
+
+def zoom_height(windows: int) -> float:
+    """The height [in] of the two-joint zoom figure with ``windows`` windows."""
+    return 3.3 * windows + 0.8
+
+
 def _panel_letters():
     """Panel labels a, b, ..., z, then aa, ab, ...: an arm with many joints has more than 26
     panels."""
@@ -351,8 +362,8 @@ def case_figure(results: Mapping, case: int | None = None, *, title: str | None 
                                      joint_names=labels,
                                      torque_limit=_torque_limits(results, n), dpi=dpi,
                                      width=width, height=height)
-    width = width or 11.0
-    height = height or 15.0
+    width = width or PAPER_WIDTH
+    height = height or PAPER_OVERVIEW_HEIGHT
     styles = _styles(results)
     order = _drawing_order(results, styles)
     adaptive = any(np.isfinite(np.asarray(res.K_hat, dtype=float)).any()
@@ -881,10 +892,10 @@ def zoom_figure(results: Mapping, windows, *, title: str | None = None,
             spans = dict(zip(names, spans, strict=True))
         return joint_zoom_figure(results, spans, title=title, joint_names=labels, dpi=dpi,
                                  width=width, height=height)
-    width = width or 11.0
+    width = width or PAPER_WIDTH
     styles = _styles(results)
     order = _drawing_order(results, styles)
-    fig = _new_figure(width, height or 3.3 * len(wins) + 0.8, dpi, layout=None)
+    fig = _new_figure(width, height or zoom_height(len(wins)), dpi, layout=None)
     columns = 2 * int(width * dpi)  # at least two columns per pixel of a panel
     grid = fig.add_gridspec(len(wins), n)
     letters = _panel_letters()
