@@ -19,6 +19,7 @@ from tdcontrol.cases import paper
 from tdcontrol.controllers import kernels as CK
 from tdcontrol.plants import kernels as PK
 from tdcontrol.simulation import _loop
+from tdcontrol.simulation import effects as FX
 from tdcontrol.simulation.batch import simulate_batch
 
 SERIES = ("q", "dq", "tau", "h", "h_hat", "K_hat", "s")
@@ -97,8 +98,8 @@ def _run(args, generic):
     log = np.full((_loop.N_LOG, n_samples, n), np.nan)
     status, value = np.zeros(3, dtype=np.int64), np.zeros(1)
     macc, wacc = np.zeros((_loop.N_ACC, n)), np.zeros((1, 2, n))
-    done = _loop.simulate_run(*args, log, status, value, np.array([[0.1, 0.2]]), macc, wacc,
-                              generic, 0, 0)
+    done = _loop.simulate_run_fx(*args, log, status, value, np.array([[0.1, 0.2]]), macc,
+                                 wacc, generic, 0, 0, 0, np.zeros((FX.N_EFF, n)))
     return done, log, status, macc, wacc
 
 

@@ -17,7 +17,9 @@ and combines them as ``q + h/6 (v_1 + 2 v_2 + 2 v_3 + v_4)``,
 :func:`rk4_point` (a stage's input) and :func:`rk4_combine` (the step's result) are that
 arithmetic, written once. The stages are sequenced once for arrays, :func:`rk4_sample` (every
 plant of ``n`` joints: :meth:`Plant.advance <tdcontrol.plants.base.Plant.advance>`,
-:class:`~tdcontrol.plants.numba_plant.NumbaPlant` and the fused loop's generic path), and once
+:class:`~tdcontrol.plants.numba_plant.NumbaPlant`, the fused loop's generic path and its plant
+effects, whose first-order states, the LuGre bristle and the actuator torque, ride along as
+extra velocities), and once
 more on scalars, :func:`rk4_sample2` (the fused loop's two-link path, where each array passed
 would cost a reference-count update); the SIMD lanes (:mod:`tdcontrol.simulation._lanes`)
 interleave eight runs stage by stage from the same two helpers. All take the stages in the

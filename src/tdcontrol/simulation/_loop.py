@@ -6,7 +6,7 @@ hold) while the plant integrates with ``substeps`` fixed RK4 steps. The disturba
 at every RK4 stage. Failures are status codes, never exceptions (the caller turns them into a
 ``Result.status``).
 
-:func:`simulate_run` is the one body of that loop; :func:`run_loop` (``simulate``) and the
+:func:`simulate_run_fx` is the one body of that loop; :func:`run_loop` (``simulate``) and the
 parallel batch kernel of :mod:`tdcontrol.simulation.batch` both call it, so a batch run is
 the serial run.
 Besides the full log it can accumulate the per-run metrics of :func:`tdcontrol.metrics.summary`
@@ -34,7 +34,7 @@ from ..controllers import kernels as CK
 from ..controllers import laws as LW
 from ..metrics import METRICS as METRIC_TABLE
 from ..plants import kernels as PK
-from ..plants.rk4 import rk4_combine, rk4_point, rk4_sample, rk4_sample2, state_finite
+from ..plants.rk4 import rk4_sample, rk4_sample2, state_finite
 from . import effects as FX
 from . import sampled as SP
 from .status import RunStatus
@@ -263,19 +263,6 @@ def _rk4_sample_two_link_sine(c0, c1, t_payload, sine, t, h, substeps, x1, x2, v
 
 
 @njit(cache=True)
-def simulate_run(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind, model_p,
-                 ref, dt, substeps, d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table,
-                 noise, vel_mode, bounds, log, status, status_value, wbounds, macc, wacc,
-                 generic, meas_delay, act_delay):
-    """:func:`simulate_run_fx` without plant effects (arguments as there)."""
-    return simulate_run_fx(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind,
-                           model_p, ref, dt, substeps, d_amp, d_omega, d_phase, d_step_t,
-                           d_step_v, d_table, noise, vel_mode, bounds, log, status,
-                           status_value, wbounds, macc, wacc, generic, meas_delay, act_delay,
-                           0, np.zeros((FX.N_EFF, q0.shape[0])))
-
-
-@njit(cache=True)
 def simulate_run_fx(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind, model_p,
                     ref, dt, substeps, d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table,
                     noise, vel_mode, bounds, log, status, status_value, wbounds, macc, wacc,
@@ -327,7 +314,7 @@ def simulate_run_fx(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kin
     # and their integrator's scratch (_fx_sample): only with effects.
     fx = eflags != 0
     zta = np.zeros((2, n))
-    fxw = np.empty((_FX_ROWS if fx else 0, n))
+    fxw = np.empty((_FX_ROWS if fx else 0, 3 * n))
     use_dq = vel_mode != VEL_DIFFERENCE
     do_log = log.shape[1] > 0
     do_metrics = macc.shape[0] > 0
@@ -402,7 +389,7 @@ def simulate_run_fx(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kin
 
 @njit(cache=True, inline="always")
 def _buffers(n, meas_delay, act_delay):
-    """The buffers of :func:`simulate_run` for ``n`` joints and the delays [samples]."""
+    """The buffers of :func:`simulate_run_fx` for ``n`` joints and the delays [samples]."""
     return (np.empty(n), np.zeros(n), np.empty((4, n)), np.empty((4, n)), np.empty(n),
             np.zeros((n, n)), np.zeros(n), np.empty((n, n)), np.empty(n), np.empty(n),
             np.empty(n), (np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n),
@@ -593,84 +580,95 @@ def _generic_disturbance(ctx, t, sub, j):
                    ctx[12], ctx[3])
 
 
-# Rows of the effects' scratch (_fx_sample): the torque reaching eq. (1), then per stage
-# j = 1..4 the acceleration, the bristle rate and the actuator rate, the stage velocities of
-# stages 2..4, and a stage's position, bristle state and actuator torque.
-_FX_U, _FX_A, _FX_DZ, _FX_DTA, _FX_V, _FX_QS, _FX_ZS, _FX_TS = 0, 1, 5, 9, 13, 16, 17, 18
-_FX_ROWS = 19
+# The effects' extended state (_fx_sample) in rows of its scratch, each 3 n long: positions
+# (q, then 2 n unused entries), rates (dq, the LuGre bristle z, the actuator torque), the rates'
+# rates at the sample's start (ddq, dz, dta), the torque reaching eq. (1) (n entries), then
+# rk4_sample's eight stage buffers.
+_FX_Q, _FX_V, _FX_A0, _FX_U, _FX_STAGES = 0, 1, 2, 3, 4
+_FX_ROWS = 12
 
 
-@njit(cache=True)
-def _fx_accel(kind, p, flags, eff, t, q, dq, z, ta, tau, tau_d, Mw, bw, u, a, dz, dta):
-    """One stage with plant effects: ``dz``, ``dta`` and the torque ``u`` that reaches the
-    plant (:func:`.effects.effect_terms`), then the plant's ``a = ddq`` under ``u``
-    (:func:`~tdcontrol.plants.kernels.plant_accel`); False if its solve failed."""
-    FX.effect_terms(flags, eff, q, dq, z, ta, tau, u, dz, dta)
-    return PK.plant_accel(kind, p, t, q, dq, u, tau_d, Mw, bw, a)
+@njit(cache=True, inline="always")
+def _fx_pack(q, dq, zta, xq, xv):
+    """The state ``(q, dq, z, tau_a)`` as the extended pair ``xq``, ``xv`` of length 3 n."""
+    n = q.shape[0]
+    for i in range(n):
+        xq[i] = q[i]
+        xq[n + i] = 0.0
+        xq[2 * n + i] = 0.0
+        xv[i] = dq[i]
+        xv[n + i] = zta[0, i]
+        xv[2 * n + i] = zta[1, i]
+
+
+@njit(cache=True, inline="always")
+def _fx_rates(ctx, t, xq, xv, out):
+    """One stage with plant effects (rk4_sample's ``accel`` on the extended state): the rates
+    ``dz``, ``dta`` and the torque ``u`` reaching the plant (:func:`.effects.effect_terms`),
+    then ``ddq`` under ``u`` (:func:`~tdcontrol.plants.kernels.plant_accel`) into ``out``
+    (``ddq, dz, dta``); False if the solve failed.
+
+    The bristle state and the actuator torque are first-order states carried as extra
+    velocities (their positions are unused), so rk4_sample's stage points and weights give
+    them the classical RK4 step: one integrator for every state."""
+    kind, p, flags, eff, tau, tau_d, Mw, bw, u = (ctx[0], ctx[1], ctx[2], ctx[3], ctx[4],
+                                                  ctx[5], ctx[6], ctx[7], ctx[8])
+    n = tau.shape[0]
+    q, dq, z, ta = xq[:n], xv[:n], xv[n:2 * n], xv[2 * n:]
+    FX.effect_terms(flags, eff, q, dq, z, ta, tau, u, out[n:2 * n], out[2 * n:])
+    return PK.plant_accel(kind, p, t, q, dq, u, tau_d, Mw, bw, out[:n])
+
+
+@njit(cache=True, inline="always")
+def _fx_disturbance(ctx, t, sub, j):
+    """:func:`disturbance_at` of stage ``j`` of substep ``sub`` into the context's ``tau_d``
+    (rk4_sample's ``disturbance``; a table's row is ``2 (k substeps + sub) + j``)."""
+    disturbance_at(t, 2 * (ctx[9] + sub) + j, ctx[10], ctx[11], ctx[12], ctx[13], ctx[14],
+                   ctx[15], ctx[5])
+
+
+@njit(cache=True, inline="always")
+def _fx_context(kind, p, flags, eff, k, substeps, tau, dist, tau_d, Mw, bw, w):
+    """rk4_sample's context for :func:`_fx_rates` and :func:`_fx_disturbance` at sample ``k``."""
+    d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table = dist
+    return (kind, p, flags, eff, tau, tau_d, Mw, bw, w[_FX_U, :tau.shape[0]], k * substeps,
+            d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table)
 
 
 @njit(cache=True)
 def _fx_start(kind, p, flags, eff, t, k, substeps, q, dq, zta, tau, dist, tau_d, Mw, bw, ddq0,
               w):
-    """``ddq0`` at the start of sample ``k`` with plant effects (the logged ``h``); False if
-    the solve failed."""
-    d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table = dist
-    disturbance_at(t, 2 * k * substeps, d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table,
-                   tau_d)
-    return _fx_accel(kind, p, flags, eff, t, q, dq, zta[0], zta[1], tau, tau_d, Mw, bw,
-                     w[_FX_U], ddq0, w[_FX_DZ], w[_FX_DTA])
+    """The rates at the start of sample ``k`` with plant effects (into ``w``'s start row, for
+    :func:`_fx_sample`), ``ddq0`` (the logged ``h``) among them; False if the solve failed."""
+    ctx = _fx_context(kind, p, flags, eff, k, substeps, tau, dist, tau_d, Mw, bw, w)
+    _fx_pack(q, dq, zta, w[_FX_Q], w[_FX_V])
+    _fx_disturbance(ctx, t, 0, 0)
+    ok = _fx_rates(ctx, t, w[_FX_Q], w[_FX_V], w[_FX_A0])
+    for i in range(q.shape[0]):
+        ddq0[i] = w[_FX_A0, i]
+    return ok
 
 
 @njit(cache=True)
 def _fx_sample(kind, p, flags, eff, t, h, k, substeps, q, dq, zta, tau, dist, tau_d, Mw, bw,
                w):
-    """Hold ``tau`` over sample ``k`` with plant effects: ``substeps`` classical RK4 steps of
-    ``h`` [s] of the state ``(q, dq, z, tau_a)`` (``zta`` rows z, tau_a), updated in place.
-
-    The stage points and weights of :func:`tdcontrol.plants.rk4.rk4_sample` (the disturbance
-    at the start, the midpoint and the end of each step) on the larger state; the first stage
-    is evaluated here, not taken from the sample's start. Returns False at once when a solve
-    failed while the state is still finite."""
-    d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table = dist
+    """Hold ``tau`` over sample ``k`` with plant effects: ``substeps`` RK4 steps of ``h`` [s]
+    (:func:`tdcontrol.plants.rk4.rk4_sample`) of the state ``(q, dq, z, tau_a)`` (``zta``
+    rows z, tau_a), updated in place, from the start rates :func:`_fx_start` left in ``w``.
+    Returns False at once when a solve failed while the state is still finite."""
     n = q.shape[0]
-    z, ta = zta[0], zta[1]
-    qs, zs, tas = w[_FX_QS], w[_FX_ZS], w[_FX_TS]
-    half = 0.5 * h
-    sixth = h / 6.0
-    ok = True
-    for sub in range(substeps):
-        ts = t + sub * h
-        row = 2 * (k * substeps + sub)
-        disturbance_at(ts, row, d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table, tau_d)
-        ok &= _fx_accel(kind, p, flags, eff, ts, q, dq, z, ta, tau, tau_d, Mw, bw, w[_FX_U],
-                        w[_FX_A], w[_FX_DZ], w[_FX_DTA])
-        # Stages j + 1 = 2, 3 (the midpoint, from stages 1 and 2) and 4 (the end, from 3); the
-        # midpoint's disturbance is set once for its two stages.
-        for j in range(1, 4):
-            c = half if j < 3 else h
-            if j != 2:
-                disturbance_at(ts + c, row + (1 if j == 1 else 2), d_amp, d_omega, d_phase,
-                               d_step_t, d_step_v, d_table, tau_d)
-            vel = dq if j == 1 else w[_FX_V + j - 2]
-            vs = w[_FX_V + j - 1]
-            for i in range(n):
-                qs[i] = rk4_point(q[i], c, vel[i])
-                vs[i] = rk4_point(dq[i], c, w[_FX_A + j - 1, i])
-                zs[i] = rk4_point(z[i], c, w[_FX_DZ + j - 1, i])
-                tas[i] = rk4_point(ta[i], c, w[_FX_DTA + j - 1, i])
-            ok &= _fx_accel(kind, p, flags, eff, ts + c, qs, vs, zs, tas, tau, tau_d, Mw, bw,
-                            w[_FX_U], w[_FX_A + j], w[_FX_DZ + j], w[_FX_DTA + j])
-        for i in range(n):
-            q[i] = rk4_combine(q[i], sixth, dq[i], w[_FX_V, i], w[_FX_V + 1, i],
-                               w[_FX_V + 2, i])
-            dq[i] = rk4_combine(dq[i], sixth, w[_FX_A, i], w[_FX_A + 1, i], w[_FX_A + 2, i],
-                                w[_FX_A + 3, i])
-            z[i] = rk4_combine(z[i], sixth, w[_FX_DZ, i], w[_FX_DZ + 1, i], w[_FX_DZ + 2, i],
-                               w[_FX_DZ + 3, i])
-            ta[i] = rk4_combine(ta[i], sixth, w[_FX_DTA, i], w[_FX_DTA + 1, i],
-                                w[_FX_DTA + 2, i], w[_FX_DTA + 3, i])
-        if not ok and state_finite(q, dq):
-            return False
+    ctx = _fx_context(kind, p, flags, eff, k, substeps, tau, dist, tau_d, Mw, bw, w)
+    xq, xv = w[_FX_Q], w[_FX_V]
+    _fx_pack(q, dq, zta, xq, xv)
+    ok = rk4_sample(_fx_rates, _fx_disturbance, ctx, t, h, substeps, xq, xv, w[_FX_A0],
+                    (w[_FX_STAGES], w[_FX_STAGES + 1], w[_FX_STAGES + 2], w[_FX_STAGES + 3],
+                     w[_FX_STAGES + 4], w[_FX_STAGES + 5], w[_FX_STAGES + 6],
+                     w[_FX_STAGES + 7]))
+    for i in range(n):
+        q[i] = xq[i]
+        dq[i] = xv[i]
+        zta[0, i] = xv[n + i]
+        zta[1, i] = xv[2 * n + i]
     return ok
 
 

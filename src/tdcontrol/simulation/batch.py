@@ -68,7 +68,7 @@ def _batch_kernel(kind, p_all, q0_all, dq0_all, icfg, fcfg_all, gains_all, M_bar
                   d_omega_all, d_phase_all, d_step_t_all, d_step_v_all, d_table, noise_all,
                   vel_mode, bounds, wbounds, keep_rows, series_out, metrics_out, wmetrics_out,
                   status_out, value_out, n_done_out, meas_delay, act_delay, eflags, eff):
-    """Run ``p_all.shape[0]`` simulations in parallel, one :func:`_loop.simulate_run` each.
+    """Run ``p_all.shape[0]`` simulations in parallel, one :func:`_loop.simulate_run_fx` each.
 
     Per-run inputs have the run as their first axis (``noise_all`` shape (R, N+1, n), or
     (R, 0, n) for none); ``keep_rows`` lists the log rows copied into ``series_out``
