@@ -1,7 +1,8 @@
 """The documentation site builds (``mkdocs build --strict``, as CI runs it) and its API reference
 is whole: every public module and class rendered, no Sphinx role left raw, one parameter per row.
 
-The site is built once per test session into a temporary directory; without mkdocs (the
+The site is built once per test session into a temporary directory, or taken from ``site/``
+when CI's ``mkdocs build --strict`` left it there newer than every source; without mkdocs (the
 ``docs`` extra) these tests skip. The transforms of ``docs/_griffe_tdcontrol.py`` (the griffe
 extension that turns the docstrings' Sphinx idioms into mkdocstrings' terms) are tested on
 their own below, without a build.
@@ -60,8 +61,28 @@ def public_classes(module: str) -> list[str]:
             if isinstance(node, ast.ClassDef) and not node.name.startswith("_")]
 
 
+def _built_site() -> Path | None:
+    """The site ``mkdocs build --strict`` left in ``site/`` (CI builds it before the tests),
+    if it is newer than every source it is built from; else None."""
+    page = ROOT / "site" / "api" / "index.html"
+    if not page.is_file():
+        return None
+    # pip's egg-info (rewritten by the second install) and caches are not sources.
+    sources = [ROOT / "mkdocs.yml", ROOT / "README.md",
+               *(p for d in ("docs", "src", "examples") for p in (ROOT / d).rglob("*")
+                 if p.is_file() and not any(part == "__pycache__" or part.endswith(".egg-info")
+                                            for part in p.parts))]
+    newest = max(p.stat().st_mtime for p in sources)
+    return page.parent.parent if page.stat().st_mtime > newest else None
+
+
 @pytest.fixture(scope="module")
 def api_html(tmp_path_factory) -> str:
+    """The API page of the site: the one CI's strict build left if it is up to date (the same
+    command, so the same page), else a strict build into a temporary directory."""
+    built = _built_site()
+    if built is not None:
+        return (built / "api" / "index.html").read_text(encoding="utf-8")
     site = tmp_path_factory.mktemp("site")
     done = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir",
                            str(site)], cwd=ROOT, capture_output=True, text=True, timeout=1800)
