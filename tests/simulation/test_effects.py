@@ -251,15 +251,16 @@ def test_plants_that_step_themselves_refuse_effects_and_accept_none():
 
 
 @pytest.mark.robots
-def test_mujoco_plants_refuse_effects():
+def test_mujoco_plants_take_effects():
+    # per engine step (tests/simulation/test_effects_mujoco.py checks the numbers)
     pytest.importorskip("mujoco")
     from tdcontrol.plants import robots
 
     plant = robots.load("panda")
     ctrl = tc.TDC(plant.n, M_bar=0.1)
     traj = tc.PiecewiseLinear([0.0, 1.0], [plant.home, plant.home])
-    with pytest.raises(ParameterError, match="lugre not supported on MujocoPlant"):
-        tc.simulate(plant, ctrl, traj, duration=0.01, effects=tc.PlantEffects(lugre=LUGRE))
+    res = tc.simulate(plant, ctrl, traj, duration=0.01, effects=tc.PlantEffects(lugre=LUGRE))
+    assert res.ok and res.settings["effects"] == {"lugre": LUGRE}
 
 
 def test_a_batch_with_effects_is_each_runs_simulate():

@@ -700,7 +700,7 @@ def _per_inertia(spec, name, gains, overrides, nominal, M_bar) -> dict:
 
 
 def _simulate(spec, name, plant, nominal, s: ScenarioSettings, overrides, tde,
-              progress=None) -> Result:
+              progress=None, effects=None) -> Result:
     gains = _gains(name, s.error_scale, s.time_scale, overrides)
     M_bar = None if tde is None else np.asarray(tde["M_bar"])
     gains = _per_inertia(spec, name, gains, overrides, nominal, M_bar)
@@ -719,11 +719,13 @@ def _simulate(spec, name, plant, nominal, s: ScenarioSettings, overrides, tde,
                    tde=tde if registry.has_tde(name) else None)
     return simulate(plant, ctrl, trajectory(spec.name), duration=s.duration, dt=s.dt,
                     substeps=s.substeps, disturbance=dist, noise=noise, seed=s.seed,
-                    velocity=s.velocity, info=info, progress=progress, **s.delays)
+                    velocity=s.velocity, info=info, progress=progress, effects=effects,
+                    **s.delays)
 
 
 def run_scenario(name: str, controller: str = "antsm", *,
-                 progress: Callable[[int, int], None] | None = None, **overrides) -> Result:
+                 progress: Callable[[int, int], None] | None = None, effects=None,
+                 **overrides) -> Result:
     """Simulate one controller on one scenario.
 
     Args:
@@ -745,6 +747,8 @@ def run_scenario(name: str, controller: str = "antsm", *,
             ``time_scale``, ``bounds_margin`` [rad]). See :data:`OVERRIDES`.
         progress: ``progress(done, total)`` [samples] during the simulation (see
             :func:`tdcontrol.simulate`), or None.
+        effects: plant effects (:class:`tdcontrol.PlantEffects`) for the run, or None; not
+            for a task-space scenario.
 
     Returns:
         A :class:`~tdcontrol.simulation.Result`; ``info.scenario`` holds the scenario's
@@ -758,6 +762,9 @@ def run_scenario(name: str, controller: str = "antsm", *,
     owner = "run_scenario"
     spec = info(name)
     if isinstance(spec, TaskScenarioSpec):
+        if effects is not None:
+            raise ParameterError(f"{owner}.effects: the task-space scenario {name!r} takes no "
+                                 "plant effects", owner=owner, name="effects", value=effects)
         return spec.run(controller, progress=progress, **overrides)
     controller = _check_controller(owner, controller)
     _check_overrides(owner, overrides, (controller,))
@@ -765,7 +772,7 @@ def run_scenario(name: str, controller: str = "antsm", *,
     tde = None
     if _needs_M_bar(controller):
         tde = _tde(spec, plant, nominal, s, overrides.get("M_bar"))
-    return _simulate(spec, controller, plant, nominal, s, overrides, tde, progress)
+    return _simulate(spec, controller, plant, nominal, s, overrides, tde, progress, effects)
 
 
 Progress = Callable[[str, int, int, str], None]

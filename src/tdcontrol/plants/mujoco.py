@@ -217,6 +217,9 @@ class MujocoPlant(Plant):
             suffix).
     """
 
+    #: :meth:`advance` takes ``effects=`` (plant effects applied per engine step).
+    takes_effects = True
+
     @property
     def advance_takes_rows(self) -> bool:
         """Whether :meth:`advance` takes the disturbance's rows at the loop's substeps: not with
@@ -732,6 +735,11 @@ class MujocoPlant(Plant):
         self.applied_torque = np.zeros(self.n)
         self._mj.mj_forward(self._model_at(0.0), d)
 
+    def engine_step(self, dt: float, substeps: int) -> float:
+        """The engine's step [s] of :meth:`advance` for samples of ``dt`` [s] in ``substeps``:
+        ``dt / substeps``, or the model's timestep with ``timestep="model"``."""
+        return float(self._model_free.opt.timestep) if self._keep_timestep else dt / substeps
+
     def _set_step(self, h: float) -> None:
         if self._step == h:
             return
@@ -752,7 +760,8 @@ class MujocoPlant(Plant):
         # np.clip's result, bit for bit, at a fifth of its call overhead.
         return np.minimum(np.maximum(tau, self._neg_torque_limit), self._torque_limit)
 
-    def advance(self, t: float, tau, dt: float, substeps: int = 1, disturbance=None) -> tuple:
+    def advance(self, t: float, tau, dt: float, substeps: int = 1, disturbance=None, *,
+                effects=None) -> tuple:
         """Hold ``tau`` for ``dt`` seconds, in ``substeps`` engine steps of ``dt / substeps``.
 
         Args:
@@ -763,6 +772,10 @@ class MujocoPlant(Plant):
             disturbance: ``tau_d`` [N m] at the start of every engine step, subtracted from the
                 torque as in eq. (1): a callable ``disturbance(t_sub) -> (n,)``, an array of
                 shape (substeps, n) (row ``j`` at ``t + j dt / substeps``), or None.
+            effects: plant effects (:class:`tdcontrol.simulation.effects.EngineEffects`), or
+                None: each engine step applies ``effects.step(q, dq, tau_c, h) - tau_d``, the
+                torque the effects let through from the step's start state, instead of
+                ``tau_c - tau_d`` (``tau_c`` the clipped command).
 
         Returns:
             ``(q, dq)`` at ``t + dt``: new arrays [rad], [rad/s], shape (n,).
@@ -806,6 +819,8 @@ class MujocoPlant(Plant):
         d = self._data
         step = self._mj.mj_step
         m = self._model_at(t)
+        if effects is not None:
+            return self._advance_effects(t, tau_c, dt, h, substeps, rows, disturbance, effects)
         if disturbance is None and m is self._model_at(t + (substeps - 1) * h):
             # One model for the whole sample (no payload switch inside it): no Python between
             # the engine steps when the applied force is constant, one row copy otherwise.
@@ -837,6 +852,33 @@ class MujocoPlant(Plant):
                         f"{_OWNER}.disturbance: expected shape ({n},), got shape {tau_d.shape}",
                         owner=_OWNER, name="disturbance", value=tau_d)
                 d.qfrc_applied[:] = tau_c - tau_d
+            if k == 0:
+                self._first_step(self._model_at(tk), d)
+            else:
+                step(self._model_at(tk), d)
+        d.time = t + dt
+        return d.qpos.copy(), d.qvel.copy()
+
+    def _advance_effects(self, t, tau_c, dt, h, substeps, rows, disturbance, effects) -> tuple:
+        """:meth:`advance` with plant effects: per engine step, the effects' torque from the
+        step's start state, less ``tau_d``, then the step (the first one keeping its
+        acceleration), as the compiled loop (:mod:`tdcontrol.simulation.mujoco_loop`) does."""
+        n = self.n
+        d = self._data
+        step = self._mj.mj_step
+        for k in range(substeps):
+            tk = t + k * h
+            d.time = tk
+            u = effects.step(d.qpos, d.qvel, tau_c, h)
+            if disturbance is None:
+                d.qfrc_applied[:] = u if rows is None else u - rows[k]
+            else:
+                tau_d = np.asarray(disturbance(tk), dtype=float)
+                if tau_d.shape != (n,):
+                    raise ShapeError(
+                        f"{_OWNER}.disturbance: expected shape ({n},), got shape {tau_d.shape}",
+                        owner=_OWNER, name="disturbance", value=tau_d)
+                d.qfrc_applied[:] = u - tau_d
             if k == 0:
                 self._first_step(self._model_at(tk), d)
             else:
@@ -912,12 +954,14 @@ class MujocoPlant(Plant):
         rhs = self.clip(tau) - tau_d - self.bias(q, dq, t) - self.friction(dq)
         return np.linalg.solve(self.mass_matrix(q, t), rhs)
 
-    def engine_accel(self, t, q, dq, tau, tau_d=None) -> np.ndarray:
+    def engine_accel(self, t, q, dq, tau, tau_d=None, *, applied=None) -> np.ndarray:
         """``ddq`` [rad/s^2] as the engine computes it (``mj_forward``), friction constraint
-        included, on the scratch data."""
+        included, on the scratch data. ``applied``: the torque [N m] that reaches the joints
+        instead of the clipped ``tau`` (plant effects: what they let through), or None."""
         m, d = self._eval(q, dq, t)
         tau_d = np.zeros(self.n) if tau_d is None else np.asarray(tau_d, dtype=float)
-        d.qfrc_applied[:] = self.clip(tau) - tau_d
+        base = self.clip(tau) if applied is None else np.asarray(applied, dtype=float)
+        d.qfrc_applied[:] = base - tau_d
         self._mj.mj_forward(m, d)
         return d.qacc.copy()
 

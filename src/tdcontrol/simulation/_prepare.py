@@ -275,15 +275,18 @@ def prepare_run(plant, controller, trajectory, *, duration, dt, substeps, q0, dq
 
 
 def check_effects_loop(own: str, effects, flags: int, fused: bool, plant) -> None:
-    """Plant effects run on the fused compiled loop only: ParameterError naming them for a
-    run that steps its plant (an engine plant such as MuJoCo, a plant written in Python, a
-    task-space controller), which would otherwise ignore them."""
-    if flags and not fused:
+    """Plant effects run on the fused compiled loop (TwoLinkArm, NumbaPlant with a
+    joint-space controller) and on plants that apply them per engine step (MuJoCo:
+    ``plant.takes_effects``, any controller); ParameterError naming them for a run on another
+    plant (a plant written in Python, or a task-space controller on an analytic plant), which
+    would otherwise ignore them."""
+    if flags and not fused and not getattr(plant, "takes_effects", False):
         names = ", ".join(effects.active)
         raise v.ParameterError(
             f"{own}.effects: {names} not supported on {type(plant).__name__} with this "
             "controller; plant effects run on the fused compiled loop (TwoLinkArm, NumbaPlant "
-            "with a joint-space controller)", owner=own, name="effects", value=effects)
+            "with a joint-space controller) and on MuJoCo plants", owner=own, name="effects",
+            value=effects)
 
 
 # The model kernel's parameters of a model-free run, never read: read-only, as a model's own

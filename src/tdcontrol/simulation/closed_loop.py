@@ -24,7 +24,7 @@ from ._prepare import DEFAULT_BOUNDS, VELOCITY_SOURCES, PreparedRun, prepare_run
 from ._prepare import DELAY_NAMES as DELAY_NAMES
 from ._prepare import check_delay as check_delay
 from ._prepare import velocity_mode as velocity_mode
-from .effects import PlantEffects
+from .effects import EngineEffects, PlantEffects
 from .result import Result, RunInfo
 from .status import divergence_message
 
@@ -81,8 +81,10 @@ def simulate(plant: Plant, controller: Controller, trajectory: Trajectory, *, du
             never calls Python while it runs).
         effects: plant effects (:class:`~tdcontrol.simulation.effects.PlantEffects`: Stribeck
             and LuGre friction, encoder quantisation, actuator lag, torque ripple), or None.
-            They run on the fused loop (TwoLinkArm, NumbaPlant); other plants refuse them
-            (ParameterError). None, or all off: the numbers of a run without them, bit for bit.
+            They run on the fused loop (TwoLinkArm, NumbaPlant) and on MuJoCo plants (per
+            engine step, any controller; docs/plant-effects.md); plants written in Python and
+            task-space controllers on an analytic plant refuse them (ParameterError). None, or
+            all off: the numbers of a run without them, bit for bit.
 
     Returns:
         A :class:`Result`.
@@ -161,7 +163,7 @@ def _run_stepping(run: PreparedRun, task_log=None, progress=None, engine=None):
     """Engine plants, and controllers without a compiled kernel: the plant steps itself; the
     controller runs once per sample. ``task_log`` (task-space controllers) receives ``s`` and
     ``K_hat``, whose width is the task's, not the arm's. The delays act as in the compiled
-    loop (``_loop.simulate_run``). With ``engine`` (a MuJoCo plant's handles) the same loop
+    loop (``_loop.simulate_run_fx``). With ``engine`` (a MuJoCo plant's handles) the same loop
     runs compiled, engine calls included (:mod:`.mujoco_loop`)."""
     c, plant, controller = run.common, run.plant, run.controller
     # A writable copy of the read-only memoised reference: Controller.step compiles for the
@@ -171,12 +173,18 @@ def _run_stepping(run: PreparedRun, task_log=None, progress=None, engine=None):
     plant.reset(run.q0, run.dq0)
     q, dq = np.array(run.q0, dtype=float), np.array(run.dq0, dtype=float)
     noise_arr = run.noise_arr
-    controller.reset(q + (noise_arr[0] if noise_arr.shape[0] > 0 else 0.0))
+    seen0 = q + (noise_arr[0] if noise_arr.shape[0] > 0 else 0.0)
+    # Plant effects on an engine plant (_prepare.check_effects_loop admitted them): applied per
+    # engine step, the encoder rounding what the controller sees from its reset on.
+    fx = EngineEffects(*run.effects) if run.effects[0] else None
+    if fx is not None:
+        fx.quantise(seen0)
+    controller.reset(seen0)
     if engine is not None:
         return mujoco_loop.run(plant, controller, engine, run.q0, run.dq0, ref, c.dt,
                                 c.substeps, table, noise_arr, c.vel_mode, c.bounds_arr,
-                                c.delays, dist_fn, progress, PROGRESS_CHUNK)
-    return _step_samples(run, ref, q, dq, table, dist_fn, task_log, progress)
+                                c.delays, dist_fn, progress, PROGRESS_CHUNK, run.effects)
+    return _step_samples(run, ref, q, dq, table, dist_fn, task_log, progress, fx)
 
 
 def _stepping_disturbance(disturbance, n, steps, dt, substeps):
@@ -203,9 +211,11 @@ def _stepping_disturbance(disturbance, n, steps, dt, substeps):
     return table, dist_fn
 
 
-def _step_samples(run: PreparedRun, ref, q, dq, table, dist_fn, task_log, progress):
+def _step_samples(run: PreparedRun, ref, q, dq, table, dist_fn, task_log, progress, fx=None):
     """The stepping loop proper, sample by sample from the reset plant at ``(q, dq)``;
-    returns ``(log, n_done, status, value)`` as the compiled loop fills them."""
+    returns ``(log, n_done, status, value)`` as the compiled loop fills them. ``fx``: the
+    plant effects (:class:`.effects.EngineEffects`) of a plant that applies them per engine
+    step (``plant.advance(..., effects=fx)``), or None."""
     c, plant, controller = run.common, run.plant, run.controller
     n, dt, substeps, n_samples = c.n, c.dt, c.substeps, ref.shape[0]
     meas_delay, act_delay = c.delays
@@ -226,11 +236,15 @@ def _step_samples(run: PreparedRun, ref, q, dq, table, dist_fn, task_log, progre
     neg_limit = None if limit is None else -limit
     bounds_q, bounds_dq, bounds_tau = c.bounds_arr
     q_prev_clean = q.copy()
+    # the engine's step, for the effects' torque at a sample's start (the h logged)
+    fx_h = None if fx is None else plant.engine_step(dt, substeps)
     for k in range(n_samples):
         if progress is not None and k % PROGRESS_CHUNK == 0:
             progress(k, n_samples)
         tk = k * dt
         q_meas = q + noise_arr[k] if has_noise else q.copy()
+        if fx is not None:
+            fx.quantise(q_meas)
         dq_meas = _velocity_measurement(vel_mode, q, dq, q_prev_clean, dt)
         q_prev_clean = q
         if meas_delay:
@@ -246,7 +260,11 @@ def _step_samples(run: PreparedRun, ref, q, dq, table, dist_fn, task_log, progre
         bad = _loop._first_violation(tau, bounds_tau)
         if not controller.model_based and (last or bad >= 0 or not engine_h):
             tau_d = None if dist_fn is None else dist_fn(tk)
-            log[_loop.LOG_H, k] = tau - M_bar @ accel(tk, q, dq, tau, tau_d)
+            if fx is None:
+                log[_loop.LOG_H, k] = tau - M_bar @ accel(tk, q, dq, tau, tau_d)
+            else:
+                log[_loop.LOG_H, k] = tau - M_bar @ accel(
+                    tk, q, dq, tau, tau_d, applied=fx.torque(q, dq, tau, fx_h))
         if bad >= 0:
             return _stopped(log, status, value, k + 1, (_loop.TORQUE_BOUND, k, bad), tau[bad])
         if last:
@@ -254,7 +272,9 @@ def _step_samples(run: PreparedRun, ref, q, dq, table, dist_fn, task_log, progre
         # The sample's rows of the table when there is one (no Python call per engine step).
         dist_k = (table[k * substeps:(k + 1) * substeps]
                   if table is not None and plant.advance_takes_rows else dist_fn)
-        q, dq = (np.array(x, dtype=float) for x in plant.advance(tk, tau, dt, substeps, dist_k))
+        moved = (plant.advance(tk, tau, dt, substeps, dist_k) if fx is None else
+                 plant.advance(tk, tau, dt, substeps, dist_k, effects=fx))
+        q, dq = (np.array(x, dtype=float) for x in moved)
         if engine_h:
             log[_loop.LOG_H, k] = tau - M_bar @ plant.start_accel
         stop = _state_violation(q, dq, bounds_q, bounds_dq)

@@ -21,10 +21,14 @@ controller drives, without changing the plant object:
   rounded to the encoder's step ``2 pi / N`` [rad], ``q_enc = step floor(q_meas / step + 1/2)``.
 
 ``z`` and ``tau_a`` are plant states: they are integrated with ``q`` and ``dq`` in every RK4
-stage of the fused loop (:func:`tdcontrol.simulation._loop.simulate_run`). Without effects
-(``effects=None``, or a :class:`PlantEffects` with all off) the loop takes its usual path and
-the numbers are those of a run without the argument, bit for bit. The effects run on the fused
-loop only (the two-link arm, :class:`~tdcontrol.plants.NumbaPlant`); other plants refuse them.
+stage of the fused loop (:func:`tdcontrol.simulation._loop.simulate_run`). On a MuJoCo plant
+the engine integrates ``q`` and ``dq``, and :func:`engine_terms` gives the torque of each
+engine step from the step's start state (held over the step, as the engine holds its applied
+torque) and moves ``z`` and ``tau_a`` over it exactly, ``dq`` and the command held. Without
+effects (``effects=None``, or a :class:`PlantEffects` with all off) the loops take their usual
+path and the numbers are those of a run without the argument, bit for bit. The effects run on
+the fused loop (the two-link arm, :class:`~tdcontrol.plants.NumbaPlant`) and on MuJoCo plants
+(``plant.takes_effects``); other plants (written in Python) refuse them.
 
 The compiled helpers here (:func:`quantise`, :func:`effect_terms`) read the effects as data,
 a flag word (``FX_*`` bits) and an array of shape ``(N_EFF, n)`` (rows ``E_*``), so that one
@@ -336,3 +340,154 @@ def effect_terms(flags, eff, q, dq, z, ta, tau, u, dz, dta):
             dz[i] = v_i - s0 * abs(v_i) * z[i] / g
             f += s0 * z[i] + eff[E_S1, i] * dz[i] + eff[E_S2, i] * v_i
         u[i] = m - f
+
+
+# ----------------------------------------------------------------------------------------------
+# Engine plants (MuJoCo): the effects per engine step, as torques the engine holds over it.
+
+#: Rows of the effects' state on an engine plant, shape (FX_STATE_ROWS, n): the LuGre bristle
+#: deflection z [rad] and the actuator torque tau_a [N m] (both 0 at t = 0).
+FX_Z, FX_TA = 0, 1
+FX_STATE_ROWS = 2
+
+
+@njit(cache=True, nogil=True)
+def engine_terms(flags, eff, h, q, dq, tau, zta, u, advance):
+    """The torque ``u`` [N m] the effects let reach the joints over one engine step of ``h``
+    [s] from the state ``q`` [rad], ``dq`` [rad/s] with the command ``tau`` [N m] held, and
+    (``advance``) the effects' states ``zta`` (rows ``FX_Z``, ``FX_TA``) moved to the step's end.
+
+    The engine holds ``u`` over its step (a zero-order hold at ``h``), as it holds the applied
+    torque; ``dq`` and ``tau`` are held over the step too, which makes the lag and the bristle
+    equation linear there, solved exactly:
+
+    * actuator: ``tau_a(h) = tau_a + (1 - exp(-w h)) (tau - tau_a)``; the torque of the step is
+      ``tau_a``'s mean over it, ``tau - (tau - tau_a) (1 - exp(-w h)) / (w h)`` (its impulse
+      exact), times the ripple ``1 + a sin(m q)``;
+    * LuGre: with ``a = sigma0 |dq| / g(dq)``, ``z(h) = z_ss + (z - z_ss) exp(-a h)``,
+      ``z_ss = g sgn(dq) / sigma0`` (``z + dq h`` for ``a = 0``); the force of the step is
+      ``sigma0 z_mean + sigma1 (z(h) - z) / h + sigma2 dq``, ``z_mean`` the mean of ``z`` over
+      the step: exact and unconditionally stable in ``z`` however stiff (``a h`` large);
+    * Stribeck: the fused loop's expression at ``dq`` (:func:`effect_terms`).
+    """
+    for i in range(q.shape[0]):
+        v_i = dq[i]
+        m = tau[i]
+        if flags & FX_LAG:
+            x = eff[E_BW, i] * h
+            ta0 = zta[FX_TA, i]
+            gap = tau[i] - ta0
+            e1 = -math.expm1(-x)  # 1 - exp(-x), x > 0
+            m = tau[i] - gap * (e1 / x)
+            if advance:
+                zta[FX_TA, i] = ta0 + e1 * gap
+        if flags & FX_RIPPLE:
+            m = m * (1.0 + eff[E_RA, i] * math.sin(eff[E_RM, i] * q[i]))
+        f = 0.0
+        if flags & FX_STRIBECK:
+            eps = eff[E_EPS, i]
+            sign = math.tanh(v_i / eps) if eps > 0.0 else (
+                1.0 if v_i > 0.0 else (-1.0 if v_i < 0.0 else 0.0))
+            fc = eff[E_FC, i]
+            level = fc + (eff[E_FS, i] - fc) * math.exp(-abs(v_i / eff[E_VS, i])
+                                                       ** eff[E_DELTA, i])
+            f += level * sign + eff[E_FV, i] * v_i
+        if flags & FX_LUGRE:
+            s0 = eff[E_S0, i]
+            lfc = eff[E_LFC, i]
+            r = v_i / eff[E_LVS, i]
+            g = lfc + (eff[E_LFS, i] - lfc) * math.exp(-(r * r))
+            z0 = zta[FX_Z, i]
+            x = s0 * abs(v_i) / g * h
+            if x > 0.0:
+                zs = g / s0 if v_i > 0.0 else -g / s0
+                e1 = -math.expm1(-x)
+                z1 = z0 + (zs - z0) * e1
+                z_mean = z0 + (zs - z0) * (1.0 - e1 / x)
+                dz_mean = (zs - z0) * e1 / h
+            else:  # at rest (or a rate below the smallest double): dz/dt = dq
+                z1 = z0 + v_i * h
+                z_mean = z0 + 0.5 * v_i * h
+                dz_mean = v_i
+            f += s0 * z_mean + eff[E_S1, i] * dz_mean + eff[E_S2, i] * v_i
+            if advance:
+                zta[FX_Z, i] = z1
+        u[i] = m - f
+
+
+class EngineEffects:
+    """The effects of one run on an engine plant that steps in Python (MuJoCo's stepping
+    loop): their states, and :func:`engine_terms` per engine step (:meth:`step`).
+
+    Args:
+        flags, eff: the ``FX_*`` word and the ``(N_EFF, n)`` parameters (:func:`effects_kernel`).
+    """
+
+    def __init__(self, flags: int, eff: np.ndarray):
+        self.flags = int(flags)
+        self.eff = np.ascontiguousarray(eff, dtype=float)
+        n = self.eff.shape[1]
+        #: rows ``FX_Z`` (LuGre z [rad]) and ``FX_TA`` (actuator torque [N m]), shape (2, n)
+        self.state = np.zeros((FX_STATE_ROWS, n))
+        self._u = np.zeros(n)
+
+    def reset(self) -> None:
+        """The states at ``t = 0``: no bristle deflection, no actuator torque."""
+        self.state[:] = 0.0
+
+    def quantise(self, q_meas) -> None:
+        """Round a measured position [rad] to the encoder's step in place (with an encoder)."""
+        if self.flags & FX_ENCODER:
+            quantise(q_meas, self.eff)
+
+    def step(self, q, dq, tau, h: float) -> np.ndarray:
+        """The torque [N m] of an engine step of ``h`` [s] from ``(q, dq)`` with ``tau`` held;
+        the states move to the step's end. The returned array is reused by the next call."""
+        engine_terms(self.flags, self.eff, float(h), q, dq, tau, self.state, self._u, True)
+        return self._u
+
+    def torque(self, q, dq, tau, h: float) -> np.ndarray:
+        """The torque of :meth:`step` without moving the states (a new array)."""
+        u = np.zeros(self._u.shape[0])
+        engine_terms(self.flags, self.eff, float(h), q, dq, tau, self.state, u, False)
+        return u
+
+
+# ----------------------------------------------------------------------------------------------
+# Flat names (sweep columns and axes): "encoder_counts", "stribeck.Fs", "lugre.sigma0", ...
+
+#: Every parameter of a :class:`PlantEffects` by its flat name, ``"<part>.<field>"`` for the
+#: fields of ``stribeck``, ``lugre`` and ``torque_ripple``.
+EFFECT_PARAMETERS = (
+    *(f"stribeck.{f}" for f in Stribeck.__dataclass_fields__),
+    *(f"lugre.{f}" for f in LuGre.__dataclass_fields__),
+    "encoder_counts", "actuator_bandwidth",
+    *(f"torque_ripple.{f}" for f in TorqueRipple.__dataclass_fields__),
+)
+
+
+def flat_effects(table: Mapping) -> dict:
+    """A table of :class:`PlantEffects` arguments (its parts as tables) by flat name:
+    ``{"stribeck": {"Fs": 2.0}, "encoder_counts": 4096}`` -> ``{"stribeck.Fs": 2.0,
+    "encoder_counts": 4096}``, in the order given."""
+    out = {}
+    for key, value in table.items():
+        if key in _PARTS and isinstance(value, Mapping):
+            for field_name, x in value.items():
+                out[f"{key}.{field_name}"] = x
+        else:
+            out[key] = value
+    return out
+
+
+def nested_effects(flat: Mapping) -> dict:
+    """The inverse of :func:`flat_effects`: the arguments of :class:`PlantEffects` (its parts
+    as tables)."""
+    out: dict = {}
+    for name, value in flat.items():
+        part, _, field_name = name.partition(".")
+        if field_name:
+            out.setdefault(part, {})[field_name] = value
+        else:
+            out[name] = value
+    return out

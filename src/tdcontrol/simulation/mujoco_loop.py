@@ -14,6 +14,10 @@ and the engine's C functions (:mod:`tdcontrol.plants.mujoco_engine`) on the plan
   of the disturbance table), the model with or without the payload by ``t_j``; the first step
   is ``mj_forward``, the acceleration kept for ``h``, then the integrator's update (what
   ``mj_step`` does), the others ``mj_step``.
+* with plant effects (:mod:`.effects`): the encoder rounds the measured position, and each
+  engine step applies ``qfrc_applied = u - tau_d(t_j)``, ``u`` the torque the effects let
+  through from the step's start state (:func:`.effects.engine_terms`, which moves the LuGre
+  bristles and the actuator torque over the step); without them none of this runs.
 
 Every floating-point operation is the stepping loop's, in the same order, so both give the same
 bits (the tests compare them). What the compiled loop leaves to Python: ``h = tau - M_bar ddq``
@@ -34,6 +38,7 @@ from ..controllers import kernels as CK
 from ..controllers import laws as LW
 from ..plants import mujoco_engine as MC
 from . import _loop
+from . import effects as FX
 from . import sampled as SP
 
 __all__ = ["run_engine_loop", "REFUSED"]
@@ -46,7 +51,7 @@ REFUSED = 100
 def run_engine_loop(forward, step, euler, runge_kutta, implicit, integrator, m_free, m_loaded,
                     data, payload_time, qpos, qvel, qacc, qfrc, ibuf, fbuf, q0, dq0, ref, dt,
                     substeps, table, noise, vel_mode, limit, bounds, meas_delay, act_delay, log,
-                    accel, seen, status, value, k_start, k_stop):
+                    accel, seen, status, value, eflags, eff, fx_state, k_start, k_stop):
     """Run samples ``k_start`` to ``k_stop - 1`` of the sampled-data loop of a MuJoCo plant;
     return the number of samples logged so far (``k_stop`` if the run goes on).
 
@@ -75,8 +80,13 @@ def run_engine_loop(forward, step, euler, runge_kutta, implicit, integrator, m_f
             ``(REFUSED, sample, the controller's return code)`` with the refused measurement
             left in ``seen[-2]`` (position) and ``seen[-1]`` (velocity). value: out, the
             offending value.
+        eflags, eff: the plant effects (:mod:`.effects`), the ``FX_*`` word and the
+            ``(N_EFF, n)`` parameters; ``eflags = 0``: none, the loop of a run without them.
+        fx_state: the effects' states, shape (3, n): rows ``FX_Z``, ``FX_TA``
+            (:func:`.effects.engine_terms`, zero at ``t = 0``) and a scratch row.
         k_start, k_stop: the samples to run; a run in pieces (for a progress display) resumes
-            from ``seen`` and the data, which hold the whole state between the pieces.
+            from ``seen``, ``fx_state`` and the data, which hold the whole state between the
+            pieces.
     """
     n = q0.shape[0]
     n_samples = ref.shape[0]
@@ -108,6 +118,8 @@ def run_engine_loop(forward, step, euler, runge_kutta, implicit, integrator, m_f
     use_dq = vel_mode != SP.VEL_DIFFERENCE
     for k in range(k_start, k_stop):
         SP.measure(q, dq, q_prev, noise, k, vel_mode, dt, q_meas, dq_meas)
+        if eflags & FX.FX_ENCODER:
+            FX.quantise(q_meas, eff)
         SP.delay(q_line, k, q_meas, q_use, False)
         SP.delay(dq_line, k, dq_meas, dq_use, False)
         code = CK.step_packed(ibuf, fbuf, q_use, dq_use, use_dq, ref[k])
@@ -127,7 +139,7 @@ def run_engine_loop(forward, step, euler, runge_kutta, implicit, integrator, m_f
             break
         _engine_sample(forward, step, euler, runge_kutta, implicit, integrator, m_free,
                        m_loaded, data, payload_time, qfrc, qacc, tau, table, k, k * dt, h,
-                       substeps, accel)
+                       substeps, accel, eflags, eff, fx_state, qpos, qvel)
         for i in range(n):
             q[i] = qpos[i]
             dq[i] = qvel[i]
@@ -153,16 +165,26 @@ def _actuate(fbuf, o_out, tau_line, k, act_delay, limit, tau):
 
 @njit(cache=True, nogil=True, inline="always")
 def _engine_sample(forward, step, euler, runge_kutta, implicit, integrator, m_free, m_loaded,
-                   data, payload_time, qfrc, qacc, tau, table, k, tk, h, substeps, accel):
+                   data, payload_time, qfrc, qacc, tau, table, k, tk, h, substeps, accel,
+                   eflags, eff, fx_state, qpos, qvel):
     """The engine steps of sample ``k`` (from ``tk`` [s], steps of ``h``), ``tau`` [N m]
     held: ``qfrc_applied = tau - tau_d(t_j)`` per step; the first is ``mj_forward`` (its
-    acceleration kept in ``accel[k]``) and the integrator's update, the others ``mj_step``."""
+    acceleration kept in ``accel[k]``) and the integrator's update, the others ``mj_step``.
+    With plant effects (``eflags``) the torque of each step is the effects' ``u`` from the
+    step's start state (:func:`.effects.engine_terms`, which also moves their states over the
+    step), ``qfrc_applied = u - tau_d(t_j)``."""
     has_table = table.shape[0] > 0
+    u = fx_state[2]
     for j in range(substeps):
         tj = tk + j * h
         m = m_loaded if tj >= payload_time else m_free
-        for i in range(tau.shape[0]):
-            qfrc[i] = tau[i] - table[k * substeps + j, i] if has_table else tau[i]
+        if eflags != 0:
+            FX.engine_terms(eflags, eff, h, qpos, qvel, tau, fx_state, u, True)
+            for i in range(tau.shape[0]):
+                qfrc[i] = u[i] - table[k * substeps + j, i] if has_table else u[i]
+        else:
+            for i in range(tau.shape[0]):
+                qfrc[i] = tau[i] - table[k * substeps + j, i] if has_table else tau[i]
         if j == 0:
             forward(m, data)
             for i in range(tau.shape[0]):
@@ -188,7 +210,7 @@ _ENTRIES: dict = {}
 
 def _entry(args):
     """The compiled :func:`run_engine_loop` for ``args``, called directly from the second run
-    on: numba's dispatcher types all 35 arguments at every call, 0.4 ms (mostly the five
+    on: numba's dispatcher types all 38 arguments at every call, 0.4 ms (mostly the five
     ctypes functions), a tenth of a 0.1 s run. The key is what numba's array types are made of
     (dtype, dimensions, contiguity, alignment, writeability); the ctypes functions' types are
     fixed by :mod:`~tdcontrol.plants.mujoco_engine` and the scalars are Python floats and ints."""
@@ -218,12 +240,14 @@ def engine_handles(plant, controller, dt: float, substeps: int):
 
 
 def run(plant, controller, handles, q0, dq0, ref, dt, substeps, table, noise_arr, vel_mode,
-        bounds_arr, delays, dist_fn, progress=None, chunk=100):
+        bounds_arr, delays, dist_fn, progress=None, chunk=100, effects=(0, None)):
     """:func:`run_engine_loop` for ``simulate``, with the stepping loop's inputs and outputs:
     the plant and the controller are reset, ``table`` holds ``tau_d`` at every engine step (or
     is None) and ``dist_fn(t)`` returns its row at a sample time. With ``progress`` the loop
     runs in pieces of ``chunk`` samples and ``progress(done, total)`` is called before each
     piece and at the end, as the stepping loop calls it; otherwise in one call.
+    ``effects``: the plant effects' ``(flags, eff)`` (:func:`.effects.effects_kernel`);
+    ``(0, ...)`` for none (the controller was reset on the measurement they give).
 
     Returns:
         ``(log, n_done, status, value)`` as the stepping loop returns them.
@@ -243,13 +267,17 @@ def run(plant, controller, handles, q0, dq0, ref, dt, substeps, table, noise_arr
     value = np.zeros(1)
     lib = handles.lib
     rows = np.zeros((0, n)) if table is None else table
+    eflags, eff = int(effects[0]), effects[1]
+    eff = np.zeros((FX.N_EFF, n)) if eff is None else _plain(eff)
+    fx_state = np.zeros((FX.FX_STATE_ROWS + 1, n))
     args = (lib.forward, lib.step, lib.euler, lib.runge_kutta, lib.implicit,
             int(handles.integrator), int(handles.model_free), int(handles.model_loaded),
             int(handles.data), float(handles.payload_time), handles.qpos, handles.qvel,
             handles.qacc, handles.qfrc_applied, controller._ibuf, controller._fbuf,
             _plain(q0), _plain(dq0), _plain(ref), float(dt), int(substeps), _plain(rows),
             _plain(noise_arr), int(vel_mode), _plain(handles.torque_limit), _plain(bounds_arr),
-            int(meas_delay), int(act_delay), log, accel, seen, status, value)
+            int(meas_delay), int(act_delay), log, accel, seen, status, value, eflags, eff,
+            fx_state)
     entry = _entry(args + (0, n_samples))
     if progress is None:
         n_done = entry(*args, 0, n_samples)
@@ -283,9 +311,17 @@ def run(plant, controller, handles, q0, dq0, ref, dt, substeps, table, noise_arr
         tk = k * dt
         tau_k = log[_loop.LOG_TAU, k]
         tau_d = None if dist_fn is None else dist_fn(tk)
-        log[_loop.LOG_H, k] = tau_k - controller.M_bar @ plant.engine_accel(tk, log[_loop.LOG_Q, k],
-                                                                     log[_loop.LOG_DQ, k],
-                                                                     tau_k, tau_d)
+        q_k, dq_k = log[_loop.LOG_Q, k], log[_loop.LOG_DQ, k]
+        if eflags:
+            # the torque the effects would let through in the next engine step (as a step of
+            # this sample would have begun), without moving their states
+            u = np.zeros(n)
+            FX.engine_terms(eflags, eff, float(dt / substeps), q_k, dq_k, tau_k, fx_state, u,
+                            False)
+            ddq = plant.engine_accel(tk, q_k, dq_k, tau_k, tau_d, applied=u)
+        else:
+            ddq = plant.engine_accel(tk, q_k, dq_k, tau_k, tau_d)
+        log[_loop.LOG_H, k] = tau_k - controller.M_bar @ ddq
     return log, n_done, status, value
 
 

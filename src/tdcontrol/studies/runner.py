@@ -1,14 +1,15 @@
 """The runner: every study of tdcontrol executes its runs through :func:`run_chunk`.
 
 A *run spec* is a mapping ``{"case", "controller", "overrides", "seed"}`` (plus the optional
-indices ``run``, ``point``, ``mc``): the arguments of :func:`tdcontrol.paper.run`, or, with
-``case`` a name of the case catalogue (:func:`tdcontrol.cases.available`: ``"case2-noiseB"``,
-``"panda-payload"``...), those of :func:`tdcontrol.cases.load`. A chunk of specs runs here or,
-as one task, on a Dask worker (:mod:`tdcontrol.studies.distributed`); the runs of the paper's
-arm that share their structure run as one batch (:func:`tdcontrol.simulate_batch`), and each
-row equals, bit for bit, the metrics of ``paper.run(...).metrics()``; the runs of the other
-cases (the robot scenarios, the Cartesian case) run one by one, each row the metrics of
-``cases.load(...).run().metrics()``.
+indices ``run``, ``point``, ``mc``, and ``effects``: the arguments of
+:class:`tdcontrol.PlantEffects` as a table, its row's columns ``effects.<name>``): the
+arguments of :func:`tdcontrol.paper.run`, or, with ``case`` a name of the case catalogue
+(:func:`tdcontrol.cases.available`: ``"case2-noiseB"``, ``"panda-payload"``...), those of
+:func:`tdcontrol.cases.load`. A chunk of specs runs here or, as one task, on a Dask worker
+(:mod:`tdcontrol.studies.distributed`); the runs of the paper's arm that share their structure
+run as one batch (:func:`tdcontrol.simulate_batch`), and each row equals, bit for bit, the
+metrics of ``paper.run(...).metrics()``; the runs of the other cases (the robot scenarios, the
+Cartesian case) run one by one, each row the metrics of ``cases.load(...).run().metrics()``.
 
 >>> from tdcontrol.studies import run_chunk
 >>> (row,) = run_chunk([{"case": 1, "controller": "antsm", "seed": 0,
@@ -42,6 +43,7 @@ from ..cases import catalogue, paper
 from ..cases.settings import PaperSettings
 from ..errors import ParameterError, ParameterTypeError, ShapeError, SimulationDiverged
 from ..simulation import VELOCITY_SOURCES
+from ..simulation.effects import PlantEffects, effects_kernel, flat_effects
 
 __all__ = ["run_chunk", "run_specs", "metric_columns", "combined_metric", "COMBINED_METRICS"]
 
@@ -110,6 +112,7 @@ def _row_head(spec: Mapping) -> dict:
     return {"run": int(spec.get("run", 0)), "point": int(spec.get("point", 0)),
             "mc": int(spec.get("mc", 0)), "case": _case_label(spec["case"]),
             "controller": str(spec["controller"]), **dict(spec["overrides"]),
+            **{f"effects.{k}": x for k, x in flat_effects(spec.get("effects") or {}).items()},
             "seed": int(spec["seed"])}
 
 
@@ -128,10 +131,11 @@ class _Single:
 
     case: catalogue.Case
     seed: int
+    effects: PlantEffects | None = None
 
     def simulate(self) -> tuple[str, str, dict]:
         try:
-            result = self.case.run()
+            result = self.case.run(**({} if self.effects is None else {"effects": self.effects}))
         except SimulationDiverged as exc:  # a run with throw=True; the cases do not ask
             result = exc.result
         n = self.case.joints
@@ -159,6 +163,17 @@ class _Job:
     settings: PaperSettings
     trajectory: object
     delays: dict
+    effects: PlantEffects | None = None
+
+
+def _spec_effects(spec: Mapping, n: int) -> PlantEffects | None:
+    """The spec's plant effects (``spec["effects"]``), checked for ``n`` joints, or None."""
+    table = spec.get("effects")
+    if not table:
+        return None
+    effects = PlantEffects(**table)
+    effects_kernel("effects", effects, n)
+    return effects
 
 
 def _build(spec: Mapping) -> _Job | _Single:
@@ -170,19 +185,22 @@ def _build(spec: Mapping) -> _Job | _Single:
     if isinstance(number, str):
         loaded = catalogue.load(number, spec["controller"], **overrides, seed=int(spec["seed"]))
         if loaded.paper_case is None:
-            return _Single(case=loaded, seed=int(spec["seed"]))
+            return _Single(case=loaded, seed=int(spec["seed"]),
+                           effects=_spec_effects(spec, loaded.joints))
         number, overrides = loaded.paper_case, dict(loaded.overrides)
         overrides.pop("seed")
     case = paper.build_run(number, spec["controller"], **overrides, seed=int(spec["seed"]))
     s, ctrl = case.settings, case.controller
     v.check_choice("paper.run", "velocity", s.velocity, VELOCITY_SOURCES)
     noise_key = None if case.noise is None else (float(s.noise_sigma), case.noise.variant)
+    effects = _spec_effects(spec, case.plant.n)
     key = (case.case, case.controller_name, float(s.duration), float(s.dt),
            int(s.substeps), s.velocity, noise_key, type(ctrl).__name__,
-           ctrl.icfg.tobytes(), ctrl.state.shape, tuple(sorted(case.delays.items())))
+           ctrl.icfg.tobytes(), ctrl.state.shape, tuple(sorted(case.delays.items())),
+           None if effects is None else _digest(effects.to_dict()))
     return _Job(key=key, plant=case.plant, controller=ctrl, disturbance=case.disturbance,
                 noise=case.noise, seed=s.seed, settings=s, trajectory=case.trajectory,
-                delays=case.delays)
+                delays=case.delays, effects=effects)
 
 
 def _batch_threads() -> int | None:
@@ -211,7 +229,7 @@ def _simulate_group(jobs: list[_Job]) -> list[tuple[str, str, dict]]:
                            dt=s.dt, substeps=s.substeps,
                            disturbance=[j.disturbance for j in jobs], noise=jobs[0].noise,
                            seed=[j.seed for j in jobs], velocity=s.velocity,
-                           threads=threads, **jobs[0].delays)
+                           threads=threads, effects=jobs[0].effects, **jobs[0].delays)
     keys = _summary_keys()
     out = []
     for r in range(len(jobs)):

@@ -58,6 +58,17 @@ Spec format (TOML; see ``examples/sweep.toml``)::
     payload_spread = 0.2         # m2 drawn in nominal * [1 - spread, 1 + spread]
     [plot]
     metric = "rmse"              # a combined metric (below) or a column such as "rmse_j1"
+    [effects]                    # plant effects of every run (tdcontrol.PlantEffects), as
+    encoder_counts = 4096        # a run file's [plant.effects]; swept by grid or random
+    stribeck = { Fs = 8.0, Fc = 5.0, vs = 0.05 }   # parameters named "effects.<name>"
+
+Plant effects: the ``[effects]`` table holds the arguments of :class:`tdcontrol.PlantEffects`
+(``stribeck``, ``lugre`` and ``torque_ripple`` as tables of theirs) for every run. An effect
+parameter is swept by its flat name in ``[grid]`` or ``[random.params]``:
+``"effects.actuator_bandwidth" = [500.0, 2000.0]``, ``"effects.stribeck.Fs" = [...]`` (quoted
+keys, or the nested tables ``[grid.effects]``, ``[grid.effects.stribeck]``); the swept value
+replaces the table's. Every run's row has a column ``effects.<name>`` per effect parameter,
+fixed or swept. Effects run on the paper's arm and on the robot scenarios (MuJoCo).
 
 Without a ``[monte_carlo]`` table every point runs once, on the nominal scenario, with seed 0;
 with one, ``draws`` defaults to all three kinds (those that apply to the case: a robot
@@ -75,6 +86,7 @@ A combined metric merges the joints of a per-joint metric: the root mean square 
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import json
 import math
@@ -100,6 +112,15 @@ from ..errors import (
     ShapeError,
 )
 from ..simulation.closed_loop import DELAY_NAMES
+from ..simulation.effects import (
+    EFFECT_PARAMETERS,
+    LuGre,
+    PlantEffects,
+    Stribeck,
+    TorqueRipple,
+    flat_effects,
+    nested_effects,
+)
 from ._sweep_store import chunk_metadata, scan_chunks
 from .runner import (
     COMBINED_METRICS,
@@ -150,7 +171,10 @@ _DEFAULT_PAYLOAD_SPREAD = 0.2
 _INT_OVERRIDES = ("substeps", *DELAY_NAMES)
 _PARAM_NAMES = tuple(name for name in paper.OVERRIDES if name != "seed")
 _RESERVED = ("run", "point", "mc", "case", "controller", "seed", "status", "message")
-_SECTIONS = ("sweep", "fixed", "grid", "random", "monte_carlo", "plot")
+_SECTIONS = ("sweep", "fixed", "grid", "random", "monte_carlo", "plot", "effects")
+#: The prefix of an effect parameter's name in [grid] and [random.params] and of its column.
+_FX = "effects."
+_FX_NAMES = tuple(_FX + name for name in EFFECT_PARAMETERS)
 _SWEEP_KEYS = ("name", "case", "controller", "chunk_size")
 _RANDOM_KEYS = ("samples", "seed", "params")
 _MC_KEYS = ("runs", "seed", "draws", "amplitude", "payload_spread")
@@ -287,6 +311,72 @@ def _param_table(table, where: str, names: Sequence[str] = _PARAM_NAMES) -> dict
     return dict(table)
 
 
+def _effect_axes(table, where: str) -> tuple[dict, dict]:
+    """``(params, effect_params)``: ``table`` without and with its effect parameters, these by
+    their flat names (``"effects.stribeck.Fs"``), given quoted or as nested tables
+    (``[grid.effects.stribeck]``); a leaf is a value (``[grid]``) or a distribution
+    (``[random.params]``)."""
+    if not isinstance(table, Mapping):
+        raise _spec_error(f"SweepSpec.{where} must be a table, got {v.fmt(table)}", where)
+    params, fx = {}, {}
+
+    def walk(prefix, value):
+        if prefix in _FX_NAMES:
+            fx[prefix] = value
+        elif isinstance(value, Mapping) and any(n.startswith(prefix + ".") for n in _FX_NAMES):
+            for key, inner in value.items():
+                walk(f"{prefix}.{key}", inner)
+        else:
+            v.check_no_unknown(f"SweepSpec.{where}", {prefix: value}, _FX_NAMES,
+                               what="effect parameter")
+
+    for key, value in table.items():
+        if key == "effects" or key.startswith(_FX):
+            walk(key, value)
+        else:
+            params[key] = value
+    return params, fx
+
+
+def _effects_table(table) -> dict:
+    """The checked ``[effects]`` table, by flat name (numbers as float, lists of numbers as
+    lists of float). Its parts may lack arguments that a grid or random parameter gives."""
+    if not isinstance(table, Mapping):
+        raise _spec_error(f"SweepSpec.effects must be a table, got {v.fmt(table)}", "effects")
+    v.check_no_unknown("SweepSpec.effects", table, PlantEffects.__dataclass_fields__,
+                       what="key")
+    flat = flat_effects(table)
+    for name, value in table.items():
+        if name in ("stribeck", "lugre", "torque_ripple") and not isinstance(value, Mapping):
+            raise _spec_error(f"SweepSpec.effects.{name} must be a table of its arguments, got "
+                              f"{v.fmt(value)}", name)
+    v.check_no_unknown("SweepSpec.effects", flat, EFFECT_PARAMETERS, what="parameter")
+    out = {}
+    for name, value in flat.items():
+        if isinstance(value, bool | str):
+            raise _spec_error(f"SweepSpec.effects.{name} must be a number or a list of numbers "
+                              f"(one per joint), got {v.fmt(value)}", name)
+        out[name] = _normalise_value(name, value, "effects")
+    return out
+
+
+def _check_effect_parts(effects: dict | None, swept) -> None:
+    """Every friction or ripple model the runs have gets all its required arguments, from the
+    ``[effects]`` table or swept (flat names, without the ``effects.`` prefix)."""
+    given = set(effects or {}) | set(swept)
+    for part, cls in (("stribeck", Stribeck), ("lugre", LuGre), ("torque_ripple", TorqueRipple)):
+        mine = {name.partition(".")[2] for name in given if name.startswith(part + ".")}
+        if not mine:
+            continue
+        required = [f.name for f in dataclasses.fields(cls)
+                    if f.default is dataclasses.MISSING]
+        missing = [name for name in required if name not in mine]
+        if missing:
+            raise _spec_error(f"SweepSpec.effects.{part} needs {', '.join(required)} (in "
+                              f"[effects] or swept as effects.{part}.<name>); missing: "
+                              f"{', '.join(missing)}", part)
+
+
 def _check_sweep_case(case) -> int | str:
     """The paper's case number, or a name of the catalogue (a paper entry's name stays a
     name: its rows say which)."""
@@ -409,6 +499,9 @@ class SweepSpec:
         monte_carlo: ``{"runs", "seed", "draws", "amplitude", "payload_spread"}``.
         chunk_size: runs per chunk unless the command line says otherwise.
         plot_metric: the metric the plots show.
+        effects: the ``[effects]`` table by flat name (``{"stribeck.Fs": 8.0, ...}``), or
+            None without one; the plant effects of a run are these with the run's swept
+            ``effects.<name>`` parameters in place.
     """
 
     name: str
@@ -420,6 +513,7 @@ class SweepSpec:
     monte_carlo: dict = field(default_factory=dict)
     chunk_size: int = DEFAULT_CHUNK_SIZE
     plot_metric: str = "rmse"
+    effects: dict | None = None
 
     @classmethod
     def from_dict(cls, data: Mapping, *, name: str = "sweep", check: bool = True) -> SweepSpec:
@@ -451,8 +545,10 @@ class SweepSpec:
 
         fixed = _param_table(data.get("fixed", {}), "fixed", names)
         fixed = {k: _normalise_value(k, val, "fixed") for k, val in fixed.items()}
+        effects = _effects_table(data["effects"]) if "effects" in data else None
 
-        grid_in = _param_table(data.get("grid", {}), "grid", names)
+        grid_in, grid_fx = _effect_axes(data.get("grid", {}), "grid")
+        grid_in = {**_param_table(grid_in, "grid", names), **grid_fx}
         grid = {}
         for key, values in grid_in.items():
             if not isinstance(values, list) or not values:
@@ -466,7 +562,8 @@ class SweepSpec:
             r = _check_keys(data["random"], "random", _RANDOM_KEYS)
             samples = v.check_int("SweepSpec.random", "samples", r.get("samples", 0), lo=1)
             rseed = v.check_int("SweepSpec.random", "seed", r.get("seed", 0), lo=0)
-            params = _param_table(r.get("params", {}), "random.params", names)
+            params, params_fx = _effect_axes(r.get("params", {}), "random.params")
+            params = {**_param_table(params, "random.params", names), **params_fx}
             if not params:
                 raise _spec_error("SweepSpec.random.params must name at least one parameter",
                                   "random")
@@ -474,6 +571,8 @@ class SweepSpec:
                       "params": {k: _check_distribution(k, d) for k, d in params.items()}}
 
         mc = _monte_carlo_table(data, case)
+        _check_effect_parts(effects, [k[len(_FX):] for k in (*grid, *(
+            random["params"] if random else ())) if k.startswith(_FX)])
 
         seen = {}
         for where, names in (("fixed", fixed), ("grid", grid),
@@ -496,7 +595,8 @@ class SweepSpec:
                               f"{', '.join(COMBINED_METRICS)} or a metric column such as "
                               f"'rmse_j1', got {v.fmt(metric)}", "metric")
         spec = cls(name=label, case=case, controller=controller, fixed=fixed, grid=grid,
-                   random=random, monte_carlo=mc, chunk_size=chunk_size, plot_metric=metric)
+                   random=random, monte_carlo=mc, chunk_size=chunk_size, plot_metric=metric,
+                   effects=effects)
         # Bounded before any list of points or runs is built (a grid of ten lists of ten values
         # is 1e10 points).
         v.check_int("SweepSpec", "n_runs", spec.n_runs, lo=1, hi=MAX_RUNS)
@@ -507,9 +607,12 @@ class SweepSpec:
     # -- what the spec runs --------------------------------------------------------------------
     def normalised(self) -> dict:
         """The part of the spec that decides the runs, as JSON-able data (hashed)."""
-        return {"format": SPEC_FORMAT, "case": self.case, "controller": self.controller,
-                "fixed": self.fixed, "grid": self.grid, "random": self.random,
-                "monte_carlo": self.monte_carlo}
+        out = {"format": SPEC_FORMAT, "case": self.case, "controller": self.controller,
+               "fixed": self.fixed, "grid": self.grid, "random": self.random,
+               "monte_carlo": self.monte_carlo}
+        if self.effects is not None:  # only then: a spec without keeps its hash
+            out["effects"] = self.effects
+        return out
 
     @property
     def joints(self) -> int:
@@ -571,15 +674,29 @@ class SweepSpec:
             p, i = divmod(r, m)
             draw = dict(scenarios[i])
             seed = draw.pop("seed")
-            out.append({"run": r, "point": p, "mc": i, "case": self.case,
-                        "controller": self.controller, "seed": seed,
-                        "overrides": {**self.fixed, **points[p], **draw}})
+            overrides = {**self.fixed, **points[p], **draw}
+            run = {"run": r, "point": p, "mc": i, "case": self.case,
+                   "controller": self.controller, "seed": seed, "overrides": overrides}
+            swept = {k[len(_FX):]: overrides.pop(k) for k in list(overrides)
+                     if k.startswith(_FX)}
+            if self.effects is not None or swept:
+                run["effects"] = nested_effects({**(self.effects or {}), **swept})
+            out.append(run)
         return out
 
     def _dry_run(self) -> None:
         first = self.runs(0, 1)[0]
         dt = first["overrides"].get("dt", 1e-3)
         probe = {**first["overrides"], "duration": 2 * dt if isinstance(dt, float) else 2e-3}
+        if "effects" in first:
+            # through the runner, which builds and checks the effects
+            try:
+                (row,) = run_chunk([{**first, "overrides": probe}])
+            except (ParameterError, ParameterTypeError, ShapeError) as exc:
+                row = {"status": "invalid", "message": str(exc)}
+            if row["status"] == "invalid":
+                raise _spec_error(f"SweepSpec: the first run is rejected: {row['message']}")
+            return
         try:
             if isinstance(self.case, str):
                 catalogue.load(self.case, self.controller, seed=first["seed"], **probe).run()
