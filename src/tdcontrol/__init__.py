@@ -42,6 +42,7 @@ from .signals import (
 )
 from .simulation import (
     BatchResult,
+    ElasticJoint,
     LuGre,
     PlantEffects,
     Result,
@@ -87,7 +88,7 @@ __all__ = [
     "SineDisturbance", "StepDisturbance", "SumDisturbance", "CallableDisturbance",
     "MeasurementNoise",
     "simulate", "Result", "RunInfo", "simulate_batch", "BatchResult",
-    "PlantEffects", "Stribeck", "LuGre", "TorqueRipple",
+    "PlantEffects", "Stribeck", "LuGre", "TorqueRipple", "ElasticJoint",
     "TdcontrolError", "ParameterError", "ParameterTypeError", "ShapeError",
     "MissingDependency", "SimulationDiverged", "MeasurementError", "ResultFileError",
 ]

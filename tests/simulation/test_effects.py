@@ -42,17 +42,24 @@ def _arm_accel(q, dq, u):
 
 
 def _rates(x, tau, fx, accel=_arm_accel):
-    """d/dt of the state x = (q, dq, z, tau_a), each of n, with the effects of the dict
-    ``fx`` (the equations of docs/plant-effects.md) on the plant ``accel(q, dq, u)``."""
-    n = x.size // 4
-    q, dq, z, ta = x[0:n], x[n:2 * n], x[2 * n:3 * n], x[3 * n:]
+    """d/dt of the state x = (q, dq, z, tau_a, theta, dtheta), each of n, with the effects of
+    the dict ``fx`` (the equations of docs/plant-effects.md) on the plant ``accel(q, dq, u)``."""
+    n = x.size // 6
+    q, dq, z, ta = x[0:n], x[n:2 * n], x[2 * n:3 * n], x[3 * n:4 * n]
+    th, dth = x[4 * n:5 * n], x[5 * n:]
     if "bandwidth" in fx:
         m, dta = ta.copy(), fx["bandwidth"] * (tau - ta)
     else:
         m, dta = tau.copy(), np.zeros(n)
     if "ripple" in fx:
         a, periods = fx["ripple"]
-        m = m * (1 + a * np.sin(periods * q))
+        m = m * (1 + a * np.sin(periods * (th if "elastic" in fx else q)))
+    ddth = np.zeros(n)
+    if "elastic" in fx:  # the two-mass joint: the spring's torque reaches the link
+        K, D, B = fx["elastic"]
+        spring = K * (th - q) + D * (dth - dq)
+        ddth = (m - spring) / B
+        m = spring
     f = np.zeros(n)
     if "stribeck" in fx:
         s = fx["stribeck"]
@@ -65,14 +72,15 @@ def _rates(x, tau, fx, accel=_arm_accel):
         g = s["Fc"] + (s["Fs"] - s["Fc"]) * np.exp(-(dq / s["vs"]) ** 2)
         dz = dq - s["sigma0"] * np.abs(dq) * z / g
         f += s["sigma0"] * z + s["sigma1"] * dz + s["sigma2"] * dq
-    return np.concatenate([dq, accel(q, dq, m - f), dz, dta])
+    return np.concatenate([dq, accel(q, dq, m - f), dz, dta, dth, ddth])
 
 
 def _replay(res, fx, dt=1e-3, accel=_arm_accel, substeps=SUBSTEPS):
     """The trajectory of the logged torque held over each sample, classical RK4."""
     h = dt / substeps
     n = res.q.shape[1]
-    x = np.concatenate([res.q[0], res.dq[0], np.zeros(2 * n)])
+    # z = 0, tau_a = 0, the motor where the link is (the spring unloaded)
+    x = np.concatenate([res.q[0], res.dq[0], np.zeros(2 * n), res.q[0], res.dq[0]])
     qs = [x[:n].copy()]
     for k in range(res.t.size - 1):
         tau = res.tau[k]
@@ -94,6 +102,8 @@ def _run(effects=None, *, plant=None, controller="antsm", **kw):
 
 STRIBECK = dict(Fs=8.0, Fc=3.0, vs=0.05, Fv=0.5, delta=2.0, smoothing=0.0)
 LUGRE = dict(sigma0=2000.0, sigma1=20.0, sigma2=0.4, Fc=2.0, Fs=3.0, vs=0.01)
+# A harmonic drive's order of magnitude: the joint's resonance near sqrt(K / B) = 200 rad/s.
+ELASTIC = dict(stiffness=2000.0, damping=2.0, motor_inertia=0.05)
 CASES = {
     "stribeck": (tc.PlantEffects(stribeck=STRIBECK), {"stribeck": STRIBECK}),
     "stribeck-tanh": (tc.PlantEffects(stribeck={**STRIBECK, "smoothing": 1e-3, "delta": 1.0}),
@@ -107,6 +117,15 @@ CASES = {
                             torque_ripple={"amplitude": 0.1, "periods": 30.0}),
             {"stribeck": STRIBECK, "lugre": LUGRE, "bandwidth": 400.0,
              "ripple": (0.1, 30.0)}),
+    "elastic": (tc.PlantEffects(elastic_joint=ELASTIC),
+                {"elastic": (ELASTIC["stiffness"], ELASTIC["damping"],
+                             ELASTIC["motor_inertia"])}),
+    # (with the 400 rad/s actuator lag of "all" as well, this ANTSM run diverges)
+    "elastic-friction-ripple": (
+        tc.PlantEffects(elastic_joint=tc.ElasticJoint(2000.0, [2.0, 1.0], 0.05), lugre=LUGRE,
+                        torque_ripple={"amplitude": 0.1, "periods": 30.0}),
+        {"elastic": (2000.0, np.array([2.0, 1.0]), 0.05), "lugre": LUGRE,
+         "ripple": (0.1, 30.0)}),
 }
 
 
@@ -190,9 +209,9 @@ def test_stiction_at_zero_velocity_is_the_sign_of_zero_or_tanh():
     def friction(eps, dq):
         flags, eff = FX.effects_kernel("t", tc.PlantEffects(stribeck=dict(
             Fs=2.0, Fc=1.0, vs=0.1, smoothing=eps)), 1)
-        u, dz, dta = np.empty(1), np.empty(1), np.empty(1)
+        u, dz, dta, ddth = np.empty(1), np.empty(1), np.empty(1), np.empty(1)
         FX.effect_terms(flags, eff, np.zeros(1), np.array([dq]), np.zeros(1), np.zeros(1),
-                        np.zeros(1), u, dz, dta)
+                        np.zeros(1), np.zeros(1), np.zeros(1), u, dz, dta, ddth)
         return -u[0]
 
     assert friction(0.0, 0.0) == 0.0

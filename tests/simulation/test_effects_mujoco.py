@@ -322,6 +322,14 @@ def test_task_space_controllers_take_them_on_mujoco_and_not_on_the_analytic_arm(
                     q0=q0, effects=tc.PlantEffects(encoder_counts=64))
 
 
+def test_the_elastic_joint_is_refused_on_mujoco_by_name():
+    """The two-mass joint needs a motor body the model does not have: refused, not ignored."""
+    effects = tc.PlantEffects(elastic_joint=dict(stiffness=2000.0, damping=20.0,
+                                                 motor_inertia=0.05), encoder_counts=4096)
+    with pytest.raises(ParameterError, match="elastic_joint not supported on MujocoPlant"):
+        _run(effects)
+
+
 # -- the step's formulas ---------------------------------------------------------------------
 
 def _fine_step(fx: dict, q, dq, tau, z, ta, h, n=4000):

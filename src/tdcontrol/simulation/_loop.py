@@ -294,7 +294,8 @@ def simulate_run_fx(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kin
         eflags, eff: the plant effects (:mod:`.effects`), the ``FX_*`` word and the
             ``(N_EFF, n)`` parameters. With ``eflags = 0`` the run takes the paths above, the
             numbers of a run without effects bit for bit; otherwise the generic array path
-            with the effects' states (LuGre ``z``, actuator torque) in the RK4 stages
+            with the effects' states (LuGre ``z``, actuator torque, an elastic joint's motor)
+            in the RK4 stages
             (:func:`_fx_sample`), ``tau`` logging the torque commanded to the actuator.
     """
     n_samples = ref.shape[0]
@@ -310,11 +311,15 @@ def simulate_run_fx(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kin
     # rows each).
     (q_meas, dq_meas, out, work, tau, M_model, b_model, Mw, bw, tau_d, ddq0, stages,
      q_line, dq_line, q_seen, dq_seen, tau_line) = _buffers(n, meas_delay, act_delay)
-    # The effects' plant states, rows (LuGre z [rad], actuator torque [N m]), zero at t = 0,
-    # and their integrator's scratch (_fx_sample): only with effects.
+    # The effects' plant states (rows _ZTA_*): no bristle deflection, no actuator torque, an
+    # elastic joint's motor where the link is (the spring unloaded) at t = 0; and their
+    # integrator's scratch (_fx_sample): only with effects.
     fx = eflags != 0
-    zta = np.zeros((2, n))
-    fxw = np.empty((_FX_ROWS if fx else 0, 3 * n))
+    zta = np.zeros((4, n))
+    for i in range(n):
+        zta[_ZTA_TH, i] = q0[i]
+        zta[_ZTA_DTH, i] = dq0[i]
+    fxw = np.empty((_FX_ROWS if fx else 0, 4 * n))
     use_dq = vel_mode != VEL_DIFFERENCE
     do_log = log.shape[1] > 0
     do_metrics = macc.shape[0] > 0
@@ -580,42 +585,52 @@ def _generic_disturbance(ctx, t, sub, j):
                    ctx[12], ctx[3])
 
 
-# The effects' extended state (_fx_sample) in rows of its scratch, each 3 n long: positions
-# (q, then 2 n unused entries), rates (dq, the LuGre bristle z, the actuator torque), the rates'
-# rates at the sample's start (ddq, dz, dta), the torque reaching eq. (1) (n entries), then
-# rk4_sample's eight stage buffers.
+# The effects' extended state (_fx_sample) in rows of its scratch, each 4 n long: positions
+# (q, the motor angle theta of an elastic joint, then 2 n unused entries), rates (dq, dtheta, the
+# LuGre bristle z, the actuator torque), their rates at the sample's start (ddq, ddtheta, dz,
+# dta), the torque reaching eq. (1) (n entries), then rk4_sample's eight stage buffers.
 _FX_Q, _FX_V, _FX_A0, _FX_U, _FX_STAGES = 0, 1, 2, 3, 4
 _FX_ROWS = 12
+# Rows of the effects' plant states beside q, dq (zta): LuGre z [rad], actuator torque [N m],
+# motor angle [rad] and rate [rad/s] of an elastic joint.
+_ZTA_Z, _ZTA_TA, _ZTA_TH, _ZTA_DTH = 0, 1, 2, 3
 
 
 @njit(cache=True, inline="always")
 def _fx_pack(q, dq, zta, xq, xv):
-    """The state ``(q, dq, z, tau_a)`` as the extended pair ``xq``, ``xv`` of length 3 n."""
+    """The state ``(q, dq, z, tau_a, theta, dtheta)`` (``zta`` rows ``_ZTA_*``) as the extended
+    pair ``xq``, ``xv`` of length 4 n."""
     n = q.shape[0]
     for i in range(n):
         xq[i] = q[i]
-        xq[n + i] = 0.0
+        xq[n + i] = zta[_ZTA_TH, i]
         xq[2 * n + i] = 0.0
+        xq[3 * n + i] = 0.0
         xv[i] = dq[i]
-        xv[n + i] = zta[0, i]
-        xv[2 * n + i] = zta[1, i]
+        xv[n + i] = zta[_ZTA_DTH, i]
+        xv[2 * n + i] = zta[_ZTA_Z, i]
+        xv[3 * n + i] = zta[_ZTA_TA, i]
 
 
 @njit(cache=True, inline="always")
 def _fx_rates(ctx, t, xq, xv, out):
     """One stage with plant effects (rk4_sample's ``accel`` on the extended state): the rates
-    ``dz``, ``dta`` and the torque ``u`` reaching the plant (:func:`.effects.effect_terms`),
-    then ``ddq`` under ``u`` (:func:`~tdcontrol.plants.kernels.plant_accel`) into ``out``
-    (``ddq, dz, dta``); False if the solve failed.
+    ``ddtheta``, ``dz``, ``dta`` and the torque ``u`` reaching the plant
+    (:func:`.effects.effect_terms`), then ``ddq`` under ``u``
+    (:func:`~tdcontrol.plants.kernels.plant_accel`) into ``out`` (``ddq, ddtheta, dz, dta``);
+    False if the solve failed.
 
-    The bristle state and the actuator torque are first-order states carried as extra
-    velocities (their positions are unused), so rk4_sample's stage points and weights give
-    them the classical RK4 step: one integrator for every state."""
+    The motor angle is a second-order state like ``q``; the bristle state and the actuator
+    torque are first-order states carried as extra velocities (their positions are unused), so
+    rk4_sample's stage points and weights give every state the classical RK4 step: one
+    integrator for all."""
     kind, p, flags, eff, tau, tau_d, Mw, bw, u = (ctx[0], ctx[1], ctx[2], ctx[3], ctx[4],
                                                   ctx[5], ctx[6], ctx[7], ctx[8])
     n = tau.shape[0]
-    q, dq, z, ta = xq[:n], xv[:n], xv[n:2 * n], xv[2 * n:]
-    FX.effect_terms(flags, eff, q, dq, z, ta, tau, u, out[n:2 * n], out[2 * n:])
+    q, dq, th, dth = xq[:n], xv[:n], xq[n:2 * n], xv[n:2 * n]
+    z, ta = xv[2 * n:3 * n], xv[3 * n:]
+    FX.effect_terms(flags, eff, q, dq, z, ta, th, dth, tau, u, out[2 * n:3 * n], out[3 * n:],
+                    out[n:2 * n])
     return PK.plant_accel(kind, p, t, q, dq, u, tau_d, Mw, bw, out[:n])
 
 
@@ -667,8 +682,10 @@ def _fx_sample(kind, p, flags, eff, t, h, k, substeps, q, dq, zta, tau, dist, ta
     for i in range(n):
         q[i] = xq[i]
         dq[i] = xv[i]
-        zta[0, i] = xv[n + i]
-        zta[1, i] = xv[2 * n + i]
+        zta[_ZTA_TH, i] = xq[n + i]
+        zta[_ZTA_DTH, i] = xv[n + i]
+        zta[_ZTA_Z, i] = xv[2 * n + i]
+        zta[_ZTA_TA, i] = xv[3 * n + i]
     return ok
 
 

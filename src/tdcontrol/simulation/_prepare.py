@@ -23,7 +23,7 @@ from ..plants.base import Plant
 from ..signals import Disturbance, MeasurementNoise
 from ..trajectories import GridSamples, Trajectory, sample_grid
 from . import _loop
-from .effects import PlantEffects, effects_kernel
+from .effects import FX_ELASTIC, PlantEffects, effects_kernel
 
 __all__ = ["VELOCITY_SOURCES", "DEFAULT_BOUNDS", "DELAY_NAMES", "velocity_mode", "check_delay",
            "check_instance", "model_kernel", "CommonInputs", "prepare", "PreparedRun",
@@ -280,6 +280,12 @@ def check_effects_loop(own: str, effects, flags: int, fused: bool, plant) -> Non
     ``plant.takes_effects``, any controller); ParameterError naming them for a run on another
     plant (a plant written in Python, or a task-space controller on an analytic plant), which
     would otherwise ignore them."""
+    if flags & FX_ELASTIC and not fused:
+        raise v.ParameterError(
+            f"{own}.effects: elastic_joint not supported on {type(plant).__name__} with this "
+            "controller; the elastic joint runs on the fused compiled loop only (TwoLinkArm, "
+            "NumbaPlant with a joint-space controller)", owner=own, name="effects",
+            value=effects)
     if flags and not fused and not getattr(plant, "takes_effects", False):
         names = ", ".join(effects.active)
         raise v.ParameterError(

@@ -19,16 +19,24 @@ controller drives, without changing the plant object:
   per revolution of the joint.
 * ``encoder_counts`` ``N`` [counts/rev]: the position the controller sees (after the noise) is
   rounded to the encoder's step ``2 pi / N`` [rad], ``q_enc = step floor(q_meas / step + 1/2)``.
+* ``elastic_joint`` (:class:`ElasticJoint`, the two-mass model of Spong 1987): a motor of
+  inertia ``B`` [kg m^2] at angle ``theta`` drives the link through a spring ``K`` [N m/rad] and
+  a damper ``D`` [N m s/rad]; the link of eq. (1) receives ``tau_s = K (theta - q) + D (dtheta
+  - dq)`` in place of ``tau_m``, and ``B ddtheta = tau_m - tau_s``. The motor's angle carries
+  the ripple (``sin(m theta)``); the friction models act on the link; the controller measures
+  the link angle ``q`` (a link-side encoder). ``theta(0) = q(0)``, ``dtheta(0) = dq(0)``: the
+  spring starts unloaded, as the torque starts at zero.
 
-``z`` and ``tau_a`` are plant states: they are integrated with ``q`` and ``dq`` in every RK4
-stage of the fused loop (:func:`tdcontrol.simulation._loop.simulate_run`). On a MuJoCo plant
-the engine integrates ``q`` and ``dq``, and :func:`engine_terms` gives the torque of each
-engine step from the step's start state (held over the step, as the engine holds its applied
-torque) and moves ``z`` and ``tau_a`` over it exactly, ``dq`` and the command held. Without
-effects (``effects=None``, or a :class:`PlantEffects` with all off) the loops take their usual
-path and the numbers are those of a run without the argument, bit for bit. The effects run on
-the fused loop (the two-link arm, :class:`~tdcontrol.plants.NumbaPlant`) and on MuJoCo plants
-(``plant.takes_effects``); other plants (written in Python) refuse them.
+``z``, ``tau_a``, ``theta`` and ``dtheta`` are plant states: they are integrated with ``q`` and
+``dq`` in every RK4 stage of the fused loop
+(:func:`tdcontrol.simulation._loop.simulate_run_fx`). On a MuJoCo plant the engine integrates
+``q`` and ``dq``, and :func:`engine_terms` gives the torque of each engine step from the step's
+start state (held over the step, as the engine holds its applied torque) and moves ``z`` and
+``tau_a`` over it exactly, ``dq`` and the command held. Without effects (``effects=None``, or a
+:class:`PlantEffects` with all off) the loops take their usual path and the numbers are those of
+a run without the argument, bit for bit. The effects run on the fused loop (the two-link arm,
+:class:`~tdcontrol.plants.NumbaPlant`) and on MuJoCo plants (``plant.takes_effects``; the
+elastic joint only on the fused loop); other plants (written in Python) refuse them.
 
 The compiled helpers here (:func:`quantise`, :func:`effect_terms`) read the effects as data,
 a flag word (``FX_*`` bits) and an array of shape ``(N_EFF, n)`` (rows ``E_*``), so that one
@@ -47,17 +55,19 @@ from numba import njit
 from .. import _validate as v
 from ..errors import ParameterError, ParameterTypeError, ShapeError
 
-__all__ = ["PlantEffects", "Stribeck", "LuGre", "TorqueRipple", "effects_kernel"]
+__all__ = ["PlantEffects", "Stribeck", "LuGre", "TorqueRipple", "ElasticJoint",
+           "effects_kernel"]
 
 # Bits of the flag word.
-FX_STRIBECK, FX_LUGRE, FX_ENCODER, FX_LAG, FX_RIPPLE = 1, 2, 4, 8, 16
+FX_STRIBECK, FX_LUGRE, FX_ENCODER, FX_LAG, FX_RIPPLE, FX_ELASTIC = 1, 2, 4, 8, 16, 32
 # Rows of the parameter array (N_EFF, n).
 E_FS, E_FC, E_VS, E_FV, E_DELTA, E_EPS = 0, 1, 2, 3, 4, 5  # Stribeck
 E_S0, E_S1, E_S2, E_LFC, E_LFS, E_LVS = 6, 7, 8, 9, 10, 11  # LuGre
 E_STEP = 12  # encoder step 2 pi / counts [rad]
 E_BW = 13  # actuator bandwidth [rad/s]
 E_RA, E_RM = 14, 15  # ripple amplitude [-], periods per revolution
-N_EFF = 16
+E_K, E_D, E_B = 16, 17, 18  # elastic joint: stiffness, damping, motor inertia
+N_EFF = 19
 
 
 def _per_joint(owner: str, name: str, value, *, lo=None, hi=None, lo_open=False,
@@ -180,7 +190,32 @@ class TorqueRipple:
         return {"amplitude": _listed(self.amplitude), "periods": _listed(self.periods)}
 
 
-_PARTS = {"stribeck": Stribeck, "lugre": LuGre, "torque_ripple": TorqueRipple}
+@dataclass(frozen=True, eq=False)
+class ElasticJoint(_PerJointModel):
+    """A two-mass elastic joint (Spong 1987): the motor (inertia ``B``, angle ``theta``) drives
+    the link through a spring and a damper,
+
+    ``tau_s = K (theta - q) + D (dtheta - dq)``,  ``B ddtheta = tau_m - tau_s``,
+
+    and ``tau_s`` takes the place of ``tau_m`` in eq. (1). The lowest resonance of a joint
+    alone is about ``sqrt(K (1/B + 1/M_jj))`` [rad/s]; keep it below ``pi substeps / dt``
+    (the RK4 step must resolve it). Each value is a scalar or one per joint.
+
+    Args:
+        stiffness: ``K`` [N m/rad], > 0. damping: ``D`` [N m s/rad], >= 0.
+        motor_inertia: ``B``, the rotor's inertia reflected through the gear [kg m^2], > 0.
+    """
+
+    stiffness: object
+    damping: object
+    motor_inertia: object
+
+    _BOUNDS = (("stiffness", 0.0, True), ("damping", 0.0, False),
+               ("motor_inertia", 0.0, True))
+
+
+_PARTS = {"stribeck": Stribeck, "lugre": LuGre, "torque_ripple": TorqueRipple,
+          "elastic_joint": ElasticJoint}
 
 
 @dataclass(frozen=True, eq=False)
@@ -196,6 +231,7 @@ class PlantEffects:
         actuator_bandwidth: the current loop's bandwidth ``omega_a`` [rad/s], > 0 (scalar or
             per joint), or None: first-order lag of time constant ``1 / omega_a`` [s].
         torque_ripple: a :class:`TorqueRipple` (or a mapping), or None.
+        elastic_joint: an :class:`ElasticJoint` (or a mapping), or None (fused loop only).
     """
 
     stribeck: Stribeck | None = None
@@ -203,6 +239,7 @@ class PlantEffects:
     encoder_counts: object = None
     actuator_bandwidth: object = None
     torque_ripple: TorqueRipple | None = None
+    elastic_joint: ElasticJoint | None = None
 
     def __post_init__(self):
         own = "PlantEffects"
@@ -232,7 +269,7 @@ class PlantEffects:
     def active(self) -> tuple:
         """The names of the effects that are on, in field order."""
         return tuple(name for name in ("stribeck", "lugre", "encoder_counts",
-                                       "actuator_bandwidth", "torque_ripple")
+                                       "actuator_bandwidth", "torque_ripple", "elastic_joint")
                      if getattr(self, name) is not None)
 
     def to_dict(self) -> dict:
@@ -291,6 +328,10 @@ def effects_kernel(own: str, effects, n: int) -> tuple[int, np.ndarray]:
         flags |= FX_RIPPLE
         put(E_RA, "torque_ripple", "amplitude", effects.torque_ripple.amplitude)
         put(E_RM, "torque_ripple", "periods", effects.torque_ripple.periods)
+    if effects.elastic_joint is not None:
+        flags |= FX_ELASTIC
+        for row, name in ((E_K, "stiffness"), (E_D, "damping"), (E_B, "motor_inertia")):
+            put(row, "elastic_joint", name, getattr(effects.elastic_joint, name))
     return flags, eff
 
 
@@ -304,15 +345,19 @@ def quantise(q_meas, eff):
 
 
 @njit(cache=True)
-def effect_terms(flags, eff, q, dq, z, ta, tau, u, dz, dta):
+def effect_terms(flags, eff, q, dq, z, ta, th, dth, tau, u, dz, dta, ddth):
     """The effects at one RK4 stage, per joint: ``u`` the torque that reaches eq. (1),
-    ``tau_m - F_S - F_L`` [N m]; ``dz`` the LuGre bristle rate [rad/s] (0 without LuGre);
-    ``dta`` the actuator's rate ``omega_a (tau - tau_a)`` [N m/s] (0 without lag).
+    ``tau_m - F_S - F_L`` (with an elastic joint ``tau_s - F_S - F_L``) [N m]; ``dz`` the LuGre
+    bristle rate [rad/s] (0 without LuGre); ``dta`` the actuator's rate
+    ``omega_a (tau - tau_a)`` [N m/s] (0 without lag); ``ddth`` the motor's acceleration
+    ``(tau_m - tau_s) / B`` [rad/s^2] (0 without an elastic joint).
 
     Args:
         flags, eff: the ``FX_*`` word and the ``(N_EFF, n)`` parameters.
-        q [rad], dq [rad/s], z [rad], ta [N m]: the stage's state. tau: the torque held [N m].
+        q [rad], dq [rad/s], z [rad], ta [N m], th [rad], dth [rad/s]: the stage's state.
+        tau: the torque held [N m].
     """
+    elastic = flags & FX_ELASTIC
     for i in range(q.shape[0]):
         v_i = dq[i]
         m = tau[i]
@@ -321,7 +366,12 @@ def effect_terms(flags, eff, q, dq, z, ta, tau, u, dz, dta):
             m = ta[i]
             dta[i] = eff[E_BW, i] * (tau[i] - ta[i])
         if flags & FX_RIPPLE:
-            m = m * (1.0 + eff[E_RA, i] * math.sin(eff[E_RM, i] * q[i]))
+            m = m * (1.0 + eff[E_RA, i] * math.sin(eff[E_RM, i] * (th[i] if elastic else q[i])))
+        ddth[i] = 0.0
+        if elastic:
+            spring = eff[E_K, i] * (th[i] - q[i]) + eff[E_D, i] * (dth[i] - v_i)
+            ddth[i] = (m - spring) / eff[E_B, i]
+            m = spring
         f = 0.0
         if flags & FX_STRIBECK:
             eps = eff[E_EPS, i]
@@ -463,6 +513,7 @@ EFFECT_PARAMETERS = (
     *(f"lugre.{f}" for f in LuGre.__dataclass_fields__),
     "encoder_counts", "actuator_bandwidth",
     *(f"torque_ripple.{f}" for f in TorqueRipple.__dataclass_fields__),
+    *(f"elastic_joint.{f}" for f in ElasticJoint.__dataclass_fields__),
 )
 
 
