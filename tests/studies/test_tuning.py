@@ -259,6 +259,26 @@ def test_optuna_rerun_continues_the_study(study):
     assert "was made with other settings (mc_runs: 2)" in str(info.value)
 
 
+@pytest.mark.parametrize(("controller", "start"), [
+    ("pid", {"Kp": 300.0, "Ki": 1000.0, "Kd": 30.0}),
+    ("tde-sta", {"lam": 10.0, "k1": 2.121320343559643, "k2": 2.2, "M_bar": 0.05}),
+])
+def test_optuna_tunes_the_model_free_baselines_from_their_defaults(tmp_path, controller,
+                                                                    start):
+    """The baselines are tuned like the paper's laws: the first trial is their default gains
+    (docs/baselines.md), the best ones go to a run file that runs."""
+    res = tuning.optimize(1, controller=controller, trials=3, mc_runs=1, duration=0.3,
+                          out=tmp_path, seed=2)
+    loaded = optuna.load_study(study_name=res.study_name, storage=res.storage)
+    assert loaded.trials[0].params == pytest.approx(start, rel=1e-12)
+    assert set(res.best_params) == set(start)
+    cfg = config.from_file(tmp_path / "optuna.toml")
+    assert cfg.controller.name == controller
+    assert res.best[0] <= res.start[0]
+    with pytest.raises(ParameterError, match="controller"):
+        tuning.optimize("panda-payload", controller=controller, trials=1, out=tmp_path)
+
+
 def test_optuna_multi_objective_pareto_front(tmp_path):
     res = tuning.optimize(1, trials=4, mc_runs=1, duration=0.2, out=tmp_path,
                           multi_objective=True, storage=f"sqlite:///{tmp_path / 'mo.db'}")

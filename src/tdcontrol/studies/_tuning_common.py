@@ -24,6 +24,7 @@ import numpy as np
 from .. import _atomic
 from .. import _validate as v
 from ..cases import paper
+from ..controllers import registry
 from ..errors import ParameterError
 from . import distributed, runner
 
@@ -111,7 +112,7 @@ def _csv_value(x):
 def run_config(controller: str, params: Mapping, *, case: int = 1) -> dict:
     """The run-file document (:mod:`tdcontrol.cases.run_files`) that runs ``controller`` with
     ``params`` on ``case``: ``{"case": 1, "controller": {"name": ..., <params>}}``."""
-    name = v.check_choice("run_config", "controller", controller, paper.CONTROLLERS)
+    name = v.check_choice("run_config", "controller", controller, tuple(registry.CONTROLLERS))
     doc = {"case": _check_case("run_config", case), "controller": {"name": name}}
     for key, val in params.items():
         doc["controller"][key] = val.tolist() if isinstance(val, np.ndarray) else val

@@ -106,11 +106,19 @@ SEARCH_SPACE = {
     "Delta": (1e-5, 0.05, True), "K_min": (0.05, 50.0, True), "K_extra": (0.01, 200.0, True),
     "phi": (0.005, 0.5, True), "M_bar": (0.005, 1.0, True), "kp": (1.0, 2000.0, True),
     "kd": (0.1, 200.0, True),
+    # The model-free baselines (docs/baselines.md): PID's torque gains [N m/rad],
+    # [N m/(rad s)], [N m s/rad]; the super-twisting surface slope [1/s] and gains.
+    "Kp": (1.0, 1e4, True), "Ki": (1.0, 1e5, True), "Kd": (0.1, 1000.0, True),
+    "lam": (0.1, 1000.0, True), "k1": (0.01, 100.0, True), "k2": (0.01, 100.0, True),
 }
 #: The parameters :func:`optimize` tunes, per controller: the numeric gains of its law and
 #: ``M_bar`` (:func:`tdcontrol.controllers.tunable_gains`), ``K_max`` searched as ``K_extra``.
 TUNABLE = {name: tuple("K_extra" if g == "K_max" else g for g in registry.tunable_gains(name))
-           for name in registry.NAMES if not registry.is_model_based(name)}
+           for name in (*registry.NAMES, *registry.names(comparison=True))
+           if not registry.is_model_based(name)}
+#: The comparison baselines among them: tuned on the paper's cases (their robot gains are
+#: given per unit inertia, docs/baselines.md, which the search space does not follow).
+BASELINES = tuple(name for name in TUNABLE if name not in registry.NAMES)
 #: The gains of the tuned ANTSM that :func:`remark1` reports, in this order.
 
 
@@ -175,9 +183,10 @@ def _start_point(controller: str, case: int | str = 1) -> dict:
         if "K_max" in base:
             base["K_extra"] = base["K_max"] - base["K_min"]
         return {name: float(base[name]) for name in _tuned_names(controller, case)}
-    if controller == "tdc":
-        # TDC's defaults at the paper's 1 ms (its constructor's gains follow dt).
-        base = {**gains_for_dt("tdc", PAPER_DT), "M_bar": paper.PAPER_GAINS["M_bar"]}
+    if controller == "tdc" or controller in BASELINES:
+        # The defaults at the paper's 1 ms (the constructors' gains follow dt), and the
+        # paper's M_bar for the laws with a TDE.
+        base = {**gains_for_dt(controller, PAPER_DT), "M_bar": paper.PAPER_GAINS["M_bar"]}
     else:
         base = dict(paper.PAPER_GAINS)
         base["K_extra"] = base["K_max"] - base["K_min"]
@@ -271,7 +280,8 @@ def optimize(case: int = 1, *, controller: str = "antsm", trials: int = 50, mc_r
             (:func:`tdcontrol.cases.available`), robot scenarios included: there the first
             trial is the scenario's own gains and ``M_bar`` is the scenario's (not searched),
             and the draws are those that apply (no ``m2`` payload draw on a robot).
-        controller: ``"antsm"``, ``"cntsm"``, ``"ntsm"`` or ``"tdc"``.
+        controller: a model-free controller of :data:`TUNABLE`: ``"antsm"``, ``"cntsm"``,
+            ``"ntsm"``, ``"tdc"``, or the baselines ``"pid"`` and ``"tde-sta"`` (paper's cases).
         trials: trials to run now (a rerun adds to the study).
         mc_runs: Monte Carlo draws per trial (one batch of runs). mc_seed: their base seed,
             the same for every trial.
@@ -312,6 +322,10 @@ def optimize(case: int = 1, *, controller: str = "antsm", trials: int = 50, mc_r
     if isinstance(case, str):
         v.check_choice(f"{own}(case={case!r})", "controller", controller,
                        [c for c in catalogue.controllers(case) if c in TUNABLE])
+    if controller in BASELINES and _is_robot(case):
+        raise ParameterError(f"{own}: controller {controller!r} is tuned on the paper's cases "
+                             f"(1, 2, 3), not on the robot scenario {case!r}: its robot gains "
+                             "are per unit inertia", owner=own, name="case", value=case)
     trials = v.check_int(own, "trials", trials, lo=0)
     mc_runs = v.check_int(own, "mc_runs", mc_runs, lo=1)
     mc_seed = v.check_int(own, "mc_seed", mc_seed, lo=0)
