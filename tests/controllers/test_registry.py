@@ -18,8 +18,10 @@ def test_names_and_parameters_are_read_off_the_classes():
     assert controllers.NAMES == ("antsm", "cntsm", "ntsm", "tdc", "computed-torque")
     for name, cls in controllers.CONTROLLERS.items():
         assert cls.name == name
+        # the velocity estimator's keywords are options outside the parameters (estimators.md)
         signature = [p for p in inspect.signature(cls).parameters
-                     if p not in ("n", "model", "dt", "on_bad_measurement")]
+                     if p not in ("n", "model", "dt", "on_bad_measurement", "velocity",
+                                  "velocity_options", "filtered_tde")]
         assert controllers.parameters(name) == tuple(signature)
         assert set(controllers.law_gains(name)) <= set(signature)
     assert controllers.parameters("tdc") == ("kp", "kd", "M_bar", "L", "accel_cutoff",

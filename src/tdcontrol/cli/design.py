@@ -26,6 +26,8 @@ from ._options import add_controller_option, add_out_option
 
 _CONTROLLERS = model_free_controllers()
 MAX_SAMPLES = 100_000  # as tdcontrol.studies.design.MAX_SAMPLES (not imported: startup time)
+# as tdcontrol.controllers.estimators.VELOCITY_ESTIMATORS (not imported: startup time)
+VELOCITY_ESTIMATORS = ("difference", "levant", "kalman")
 MAX_LATENCY = 50  # as tdcontrol.analysis.MAX_LATENCY_SAMPLES
 DEFAULT_TOLERANCE = math.radians(1.0)  # as tdcontrol.studies.design.DEFAULT_TOLERANCE
 
@@ -46,6 +48,20 @@ def _bounded_int(text: str, lo: int, hi: int) -> int:
     if not lo <= value <= hi:
         raise argparse.ArgumentTypeError(f"must be from {lo} to {hi}, got {value}")
     return value
+
+
+def _velocity_option(text: str) -> tuple:
+    """``KEY=VALUE`` of ``--velocity-option``: the value a whole number or a real one."""
+    key, sep, value = text.partition("=")
+    if not sep or not key:
+        raise argparse.ArgumentTypeError(f"must be KEY=VALUE (L=500, substeps=4, "
+                                         f"noise_std=1e-4), got {text!r}")
+    for convert in (int, float):
+        try:
+            return key, convert(value)
+        except ValueError:
+            pass
+    raise argparse.ArgumentTypeError(f"{key}: must be a number, got {value!r}")
 
 
 def _configure_design(p: argparse.ArgumentParser) -> None:
@@ -84,6 +100,14 @@ def _configure_design(p: argparse.ArgumentParser) -> None:
     p.add_argument("--tolerance", type=positive_float, default=math.degrees(DEFAULT_TOLERANCE),
                    metavar="DEG",
                    help="the RMSE over t >= 1 s each joint must meet [deg] (default: 1)")
+    p.add_argument("--velocity", choices=VELOCITY_ESTIMATORS, default="difference",
+                   help="the controllers' velocity and acceleration estimator in the "
+                        "verification (docs/estimators.md): difference (default), levant or "
+                        "kalman; the run file does not carry it")
+    p.add_argument("--velocity-option", type=_velocity_option, action="append", default=[],
+                   metavar="KEY=VALUE", dest="velocity_options",
+                   help="an option of the estimator, repeatable: L=, substeps= (levant), "
+                        "jerk_psd=, noise_std= (kalman)")
     p.add_argument("--strict", action="store_true",
                    help="exit 1 when the verdict is 'not met'")
 
@@ -123,12 +147,15 @@ def _run_design(args) -> int:
                out=args.out or default_out("design", stem),
                n_samples=args.samples, criterion=args.criterion,
                latency_samples=args.latency_samples, joints=args.joints,
-               tolerance=math.radians(args.tolerance))
+               tolerance=math.radians(args.tolerance), velocity=args.velocity,
+               velocity_options=dict(args.velocity_options) or None)
     for line in d.warnings:
         print(f"tdcontrol: warning: {line}", file=sys.stderr)
     sug, vd = d.suggestion, d.verdict
     say(args, f"{d.name}: {d.plant.n} joints ({', '.join(d.joint_names)}) at dt = {d.dt:g} s, "
-              f"latency {d.latency_samples} sample(s)")
+              f"latency {d.latency_samples} sample(s)"
+              + (f", velocity {d.velocity} {d.velocity_options}" if d.velocity != "difference"
+                 else ""))
     say(args, "M_bar [kg m^2]: " + " ".join(f"{x:.5g}" for x in np.ravel(d.M_bar))
           + f"; sampled-loop poles in [{sug.poles[0]:.4f}, {sug.poles[1]:.4f}], worst "
             f"{sug.worst_pole:.4f}; predicted delay margin {vd.delay_margin.samples} samples")
@@ -149,6 +176,8 @@ def _run_design(args) -> int:
                 "M_bar": np.ravel(d.M_bar).tolist(), "poles": list(sug.poles),
                 "worst_pole": sug.worst_pole, "condition": sug.value,
                 "controller": d.controller, "verdict": vd.to_dict(),
+                **({"velocity": d.velocity, "velocity_options": d.velocity_options}
+                   if d.velocity != "difference" else {}),
                 "warnings": list(d.warnings), "verification": d.verification,
                 "files": d.files, "wall_time_s": d.wall_time})
     if d.verification[d.controller]["status"] != "ok":

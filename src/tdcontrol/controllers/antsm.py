@@ -66,8 +66,8 @@ class ANTSM(CNTSM):
         K0: initial ``K_hat``, in [K_min, K_max]; default K_min (the paper's choice).
         adaptive: False freezes ``K_hat`` at ``K0`` (steps 4-5 of the paper's Remark 1).
         switching: ``"sat"`` (eq. 39) or ``"sign"`` (eq. 11).
-        M_bar, L, dt, accel_cutoff, tau_max, on_bad_measurement, continuous_joints: as for
-            :class:`TDC`.
+        M_bar, L, dt, accel_cutoff, tau_max, on_bad_measurement, continuous_joints, velocity,
+            velocity_options, filtered_tde: as for :class:`TDC`.
 
     Defaults (gains left at None) are the paper's section 4.2 values at ``dt = 1 ms``, moved to
     other sample periods by :func:`~tdcontrol.controllers.gains_for_dt`.
@@ -81,7 +81,8 @@ class ANTSM(CNTSM):
     def __init__(self, n: int = 2, *, k=None, a=None, rho1=None, rho2=None, beta=None, eta=None,
                  Delta=None, K_min=None, K_max=None, K0=None, adaptive=True, phi=None,
                  switching="sat", M_bar=0.05, L=None, dt=1e-3, accel_cutoff=None, tau_max=None,
-                 on_bad_measurement="raise", continuous_joints=None):
+                 on_bad_measurement="raise", continuous_joints=None, velocity="difference",
+                 velocity_options=None, filtered_tde=False):
         own = type(self).__name__
         n = v.check_joints(own, n)
         k, a, rho1, rho2, beta, phi, eta, Delta, K_min, K_max = default_gains(
@@ -97,6 +98,8 @@ class ANTSM(CNTSM):
                      K.G_K0: self.K0})
         self._setup(n, dt=dt, M_bar=M_bar, L=L, accel_cutoff=accel_cutoff, tau_max=tau_max,
                     on_bad_measurement=on_bad_measurement, continuous_joints=continuous_joints,
+                    velocity=velocity, velocity_options=velocity_options,
+                    filtered_tde=filtered_tde,
                     switching=K.SWITCH_SIGN if self.switching == "sign" else K.SWITCH_SAT,
                     rows=rows)
 

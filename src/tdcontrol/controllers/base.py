@@ -18,10 +18,17 @@ import numpy as np
 from .. import _repr
 from .. import _validate as v
 from ..errors import MeasurementError, ParameterError, ParameterTypeError, ShapeError
+from . import estimators as EST
 from . import kernels as K
 from .gains import defaults_for_dt
+from .laws import LAWS
 
-__all__ = ["Controller", "BAD_MEASUREMENT_POLICIES"]
+__all__ = ["Controller", "BAD_MEASUREMENT_POLICIES", "ESTIMATOR_OPTIONS"]
+
+#: The keywords of the velocity estimator (``docs/estimators.md``), on every controller of the
+#: TDC family and the baselines; not among ``registry.parameters`` (``velocity`` there is the
+#: simulator's velocity source of ``simulate(..., velocity=)``), accepted by ``build``.
+ESTIMATOR_OPTIONS = ("velocity", "velocity_options", "filtered_tde")
 
 BAD_MEASUREMENT_POLICIES = ("raise", "hold")
 _F64 = np.dtype(np.float64)
@@ -55,9 +62,12 @@ class Controller:
     law_state_rows = 0
 
     def _setup(self, n, *, dt, M_bar, L, accel_cutoff, tau_max, on_bad_measurement,
-               switching=K.SWITCH_SAT, rows=None, continuous_joints=None):
+               switching=K.SWITCH_SAT, rows=None, continuous_joints=None,
+               velocity="difference", velocity_options=None, filtered_tde=False):
         """Validate the TDE settings and build the kernel arrays; ``rows`` maps ``G_*`` gain
-        rows to their per-joint values."""
+        rows to their per-joint values; ``velocity``, ``velocity_options`` and
+        ``filtered_tde`` choose the velocity and acceleration estimator
+        (:mod:`.estimators`)."""
         own = type(self).__name__
         self.n = v.check_joints(own, n)
         self.dt = v.check_number(own, "dt", dt, lo=0.0, lo_open=True)
@@ -82,20 +92,26 @@ class Controller:
         self.on_bad_measurement = v.check_choice(own, "on_bad_measurement", on_bad_measurement,
                                                  BAD_MEASUREMENT_POLICIES)
         self.continuous_joints = self._check_continuous(own, continuous_joints)
+        est = EST.check_estimator(own, velocity, velocity_options, self.n, self.dt)
+        self.velocity, self.velocity_options = est.velocity, est.options
+        self.filtered_tde = self._check_filtered_tde(own, filtered_tde, accel_cutoff)
         table = np.zeros((K.NG, self.n))
         table[K.G_TAU_MAX] = tau_lim
         table[K.G_WRAP] = self.continuous_joints
+        table[K.G_V0:K.G_V2 + 1] = est.rows
         for row, value in (rows or {}).items():
             table[row] = value
         n = self.n
-        state_rows = K.ROW_HIST + 2 * self.delay_samples + self._user_law_rows(own)
+        state_rows = (K.ROW_HIST + 2 * self.delay_samples + self._user_law_rows(own)
+                      + est.state_rows)
         # Every kernel array is a view into one of two flat buffers, so that step() hands the
         # compiled kernel six arguments rather than thirteen (see kernels.step_packed).
         layout = K.packed_layout(n, state_rows)
         self._ibuf = np.zeros(K.N_IBUF, dtype=np.int64)
         self._ibuf[:K.N_ICFG] = (self.law, switching, self.delay_samples,
                                  K.BAD_HOLD if self.on_bad_measurement == "hold" else K.BAD_RAISE,
-                                 self._user_law_address())
+                                 self._user_law_address(), est.code, int(self.filtered_tde),
+                                 est.substeps)
         self._ibuf[K.N_ICFG:] = layout
         self._fbuf = np.zeros(layout[K.IB_END - K.N_ICFG])
         m_bar = self.M_bar
@@ -109,6 +125,33 @@ class Controller:
         self._ref = np.zeros((3, n))
         self._dq_dummy = np.zeros(n)
         self._q0 = None
+
+    def _check_filtered_tde(self, own, filtered_tde, accel_cutoff) -> bool:
+        """``filtered_tde``: a bool; True needs a TDE (a law with one) and ``accel_cutoff``
+        (the low-pass it shares with the acceleration)."""
+        on = v.check_bool(own, "filtered_tde", filtered_tde)
+        if not on:
+            return False
+        spec = LAWS.get(self.law)
+        if spec is not None and not spec.tde:
+            raise ParameterError(
+                f"{own}.filtered_tde applies to a law with a TDE (eq. 4); {type(self).__name__} "
+                "has none", owner=own, name="filtered_tde", value=filtered_tde)
+        if accel_cutoff is None:
+            raise ParameterError(
+                f"{own}.filtered_tde=True needs accel_cutoff [Hz]: the TDE's torque is "
+                "low-passed by the filter of the acceleration estimate (without one both "
+                "are unfiltered)", owner=own, name="filtered_tde", value=filtered_tde)
+        return True
+
+    @property
+    def estimator_state(self) -> np.ndarray | None:
+        """The velocity estimator's state after the last sample, rows position [rad],
+        velocity [rad/s], acceleration [rad/s^2], shape (3, n); None for backward
+        differences (``velocity="difference"``)."""
+        if self.velocity == "difference":
+            return None
+        return self.state[-EST.EST_ROWS:]
 
     def _user_law_rows(self, own) -> int:
         """The state rows of the law's own (:attr:`law_state_rows`); a user law's checked with
@@ -361,8 +404,21 @@ def default_gains(own: str, dt, **given) -> dict:
     return {key: defaults[key] if value is None else value for key, value in given.items()}
 
 
+def _estimator_params(ctrl: Controller) -> dict:
+    """The velocity estimator's part of ``params()``: only what differs from the default (the
+    backward differences), so that the records of a default controller stay as they were."""
+    out = {}
+    if ctrl.velocity != "difference":
+        out["velocity"] = ctrl.velocity
+        out["velocity_options"] = dict(ctrl.velocity_options)
+    if ctrl.filtered_tde:
+        out["filtered_tde"] = True
+    return out
+
+
 def _tde_params(ctrl: Controller) -> dict:
-    """The TDE part of ``params()`` shared by every TDC controller."""
+    """The TDE part of ``params()`` shared by every TDC controller (the estimator's options
+    when not the default)."""
     m = ctrl.M_bar
     diag = np.diag(m)
     m_out = diag.tolist() if np.array_equal(m, np.diag(diag)) else m.tolist()
@@ -372,4 +428,5 @@ def _tde_params(ctrl: Controller) -> dict:
            "on_bad_measurement": ctrl.on_bad_measurement}
     if np.any(ctrl.continuous_joints):
         out["continuous_joints"] = [bool(x) for x in ctrl.continuous_joints]
+    out.update(_estimator_params(ctrl))
     return out

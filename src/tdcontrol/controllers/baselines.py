@@ -20,7 +20,7 @@ import numpy as np
 from .. import _validate as v
 from ..errors import ParameterTypeError
 from . import kernels as K
-from .base import Controller, _tde_params, default_gains
+from .base import Controller, _estimator_params, _tde_params, default_gains
 from .gains import defaults_for_dt
 
 __all__ = ["ComputedTorque", "PID", "PDGravity", "PDNDOB", "TDESTA"]
@@ -39,7 +39,7 @@ def _model_params(ctrl: Controller) -> dict:
     """The structural part of ``params()`` of a model-based controller."""
     return {"n": ctrl.n, "dt": ctrl.dt,
             "tau_max": None if ctrl.tau_max is None else ctrl.tau_max.tolist(),
-            "on_bad_measurement": ctrl.on_bad_measurement}
+            "on_bad_measurement": ctrl.on_bad_measurement, **_estimator_params(ctrl)}
 
 
 def _finite_measurement(q, dq, use_dq) -> bool:
@@ -95,6 +95,10 @@ class ComputedTorque(Controller):
         include_friction: add the model's friction to the feed-forward.
         dt: sample period [s].
         tau_max, on_bad_measurement: as for :class:`TDC`.
+        velocity, velocity_options: the velocity estimator, as for :class:`TDC`
+            (``docs/estimators.md``); its velocity feeds the outer loop's ``de``. The model's
+            ``C(q, dq) dq`` takes the backward difference: the loops evaluate the model
+            before the controller's sample, where the estimator has not seen ``q(k)`` yet.
     """
 
     name = "computed-torque"
@@ -103,7 +107,8 @@ class ComputedTorque(Controller):
     model_based = True
 
     def __init__(self, model, *, kp=None, kd=None, include_friction=True, dt=1e-3,
-                 tau_max=None, on_bad_measurement="raise"):
+                 tau_max=None, on_bad_measurement="raise", velocity="difference",
+                 velocity_options=None):
         own = type(self).__name__
         self.model = check_model(own, model)
         n = v.check_int(own, "n", model.n, lo=1)
@@ -113,7 +118,8 @@ class ComputedTorque(Controller):
         self.include_friction = v.check_bool(own, "include_friction", include_friction)
         # No TDE: M_bar and L are placeholders the shared kernel never reads for this law.
         self._setup(n, dt=dt, M_bar=1.0, L=dt, accel_cutoff=None, tau_max=tau_max,
-                    on_bad_measurement=on_bad_measurement,
+                    on_bad_measurement=on_bad_measurement, velocity=velocity,
+                    velocity_options=velocity_options,
                     rows={K.G_KP: self.kp, K.G_KD: self.kd})
 
     def _evaluate_model(self, q, dq, use_dq, ref):
@@ -131,7 +137,7 @@ class ComputedTorque(Controller):
         return {"model": repr(self.model), "kp": self.kp.tolist(), "kd": self.kd.tolist(),
                 "include_friction": self.include_friction, "n": self.n, "dt": self.dt,
                 "tau_max": None if self.tau_max is None else self.tau_max.tolist(),
-                "on_bad_measurement": self.on_bad_measurement}
+                "on_bad_measurement": self.on_bad_measurement, **_estimator_params(self)}
 
 
 class PID(Controller):
@@ -162,6 +168,8 @@ class PID(Controller):
         tau_max: per-joint torque limit [N m] or None.
         on_bad_measurement: ``"raise"`` (MeasurementError) or ``"hold"`` (repeat the last torque).
         continuous_joints: as for :class:`~tdcontrol.controllers.TDC`.
+        velocity, velocity_options: the velocity estimator of ``de``, as for
+            :class:`~tdcontrol.controllers.TDC` (``docs/estimators.md``).
     """
 
     name = "pid"
@@ -170,7 +178,8 @@ class PID(Controller):
     law_state_rows = 1  # the integral of the error [rad s]
 
     def __init__(self, n: int = 2, *, Kp=None, Ki=None, Kd=None, dt=1e-3, tau_max=None,
-                 on_bad_measurement="raise", continuous_joints=None):
+                 on_bad_measurement="raise", continuous_joints=None, velocity="difference",
+                 velocity_options=None):
         own = type(self).__name__
         n = v.check_joints(own, n)
         rows = _set_gains(self, n, dt, {"Kp": (Kp, K.G_KP), "Ki": (Ki, K.G_KI),
@@ -179,7 +188,7 @@ class PID(Controller):
         # simulations log h = tau - M_bar ddq with this M_bar = I).
         self._setup(n, dt=dt, M_bar=1.0, L=None, accel_cutoff=None, tau_max=tau_max,
                     on_bad_measurement=on_bad_measurement, continuous_joints=continuous_joints,
-                    rows=rows)
+                    velocity=velocity, velocity_options=velocity_options, rows=rows)
 
     @property
     def integral(self) -> np.ndarray:
@@ -193,6 +202,7 @@ class PID(Controller):
                "on_bad_measurement": self.on_bad_measurement}
         if np.any(self.continuous_joints):
             out["continuous_joints"] = [bool(x) for x in self.continuous_joints]
+        out.update(_estimator_params(self))
         return out
 
 
@@ -225,6 +235,8 @@ class PDGravity(Controller):
         Kp: [N m/rad], Kd: [N m s/rad], > 0, scalar or per joint.
         dt: sample period [s].
         tau_max, on_bad_measurement: as for :class:`ComputedTorque`.
+        velocity, velocity_options: the velocity estimator of ``de``, as for
+            :class:`~tdcontrol.controllers.TDC` (``docs/estimators.md``).
     """
 
     name = "pd-gravity"
@@ -235,7 +247,7 @@ class PDGravity(Controller):
     include_friction = False
 
     def __init__(self, model, *, Kp=None, Kd=None, dt=1e-3, tau_max=None,
-                 on_bad_measurement="raise"):
+                 on_bad_measurement="raise", velocity="difference", velocity_options=None):
         own = type(self).__name__
         self.model = check_model(own, model)
         n = v.check_int(own, "n", model.n, lo=1)
@@ -244,7 +256,8 @@ class PDGravity(Controller):
         self._zero = np.zeros(n)
         # No TDE: M_bar and L are placeholders the law never reads.
         self._setup(n, dt=dt, M_bar=1.0, L=None, accel_cutoff=None, tau_max=tau_max,
-                    on_bad_measurement=on_bad_measurement, rows=rows)
+                    on_bad_measurement=on_bad_measurement, velocity=velocity,
+                    velocity_options=velocity_options, rows=rows)
 
     def _evaluate_model(self, q, dq, use_dq, ref):
         if _finite_measurement(q, dq, use_dq):  # else the kernel reports the measurement
@@ -293,7 +306,8 @@ class PDNDOB(ComputedTorque):
             computed torque does (default False: the observer estimates friction, as in Chen
             et al.'s demonstration).
         dt: sample period [s].
-        tau_max, on_bad_measurement: as for :class:`ComputedTorque`.
+        tau_max, on_bad_measurement, velocity, velocity_options: as for
+            :class:`ComputedTorque` (the estimator's velocity feeds ``de`` and ``p(dq)``).
     """
 
     name = "pd-ndob"
@@ -302,7 +316,8 @@ class PDNDOB(ComputedTorque):
     law_state_rows = 2  # z, and the estimate d_hat of the last sample [N m]
 
     def __init__(self, model, *, kp=None, kd=None, X_inv=None, include_friction=False,
-                 dt=1e-3, tau_max=None, on_bad_measurement="raise"):
+                 dt=1e-3, tau_max=None, on_bad_measurement="raise", velocity="difference",
+                 velocity_options=None):
         own = type(self).__name__
         self.model = check_model(own, model)
         n = v.check_int(own, "n", model.n, lo=1)
@@ -314,7 +329,8 @@ class PDNDOB(ComputedTorque):
         self.include_friction = v.check_bool(own, "include_friction", include_friction)
         # No TDE: M_bar and L are placeholders the law never reads.
         self._setup(n, dt=dt, M_bar=1.0, L=None, accel_cutoff=None, tau_max=tau_max,
-                    on_bad_measurement=on_bad_measurement,
+                    on_bad_measurement=on_bad_measurement, velocity=velocity,
+                    velocity_options=velocity_options,
                     rows={K.G_KP: self.kp, K.G_KD: self.kd, K.G_XINV: self.X_inv})
 
     @property
@@ -356,8 +372,9 @@ class TDESTA(Controller):
         lam: surface slope [1/s], > 0, scalar or per joint.
         k1: the square-root gain [rad^(1/2)/s^(3/2)], >= 0, scalar or per joint.
         k2: the integral gain [rad/s^3], >= 0, scalar or per joint.
-        M_bar, L, dt, accel_cutoff, tau_max, on_bad_measurement, continuous_joints: the TDE
-            and the options, as for :class:`~tdcontrol.controllers.TDC`.
+        M_bar, L, dt, accel_cutoff, tau_max, on_bad_measurement, continuous_joints, velocity,
+            velocity_options, filtered_tde: the TDE and the options, as for
+            :class:`~tdcontrol.controllers.TDC`.
     """
 
     name = "tde-sta"
@@ -367,14 +384,16 @@ class TDESTA(Controller):
 
     def __init__(self, n: int = 2, *, lam=None, k1=None, k2=None, M_bar=0.05, L=None, dt=1e-3,
                  accel_cutoff=None, tau_max=None, on_bad_measurement="raise",
-                 continuous_joints=None):
+                 continuous_joints=None, velocity="difference", velocity_options=None,
+                 filtered_tde=False):
         own = type(self).__name__
         n = v.check_joints(own, n)
         rows = _set_gains(self, n, dt, {"lam": (lam, K.G_LAM), "k1": (k1, K.G_K1),
                                         "k2": (k2, K.G_K2)}, positive=("lam",))
         self._setup(n, dt=dt, M_bar=M_bar, L=L, accel_cutoff=accel_cutoff, tau_max=tau_max,
                     on_bad_measurement=on_bad_measurement, continuous_joints=continuous_joints,
-                    rows=rows)
+                    velocity=velocity, velocity_options=velocity_options,
+                    filtered_tde=filtered_tde, rows=rows)
 
     @property
     def w(self) -> np.ndarray:

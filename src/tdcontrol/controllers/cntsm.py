@@ -34,8 +34,8 @@ class CNTSM(Controller):
         k, a, phi: surface and boundary layer, as for :class:`NTSM`.
         rho1: linear reaching gain [1/s^2], > 0. rho2: power reaching gain, > 0.
         beta: reaching exponent, 0 < beta < 1.
-        M_bar, L, dt, accel_cutoff, tau_max, on_bad_measurement, continuous_joints: as for
-            :class:`TDC`.
+        M_bar, L, dt, accel_cutoff, tau_max, on_bad_measurement, continuous_joints, velocity,
+            velocity_options, filtered_tde: as for :class:`TDC`.
 
     Defaults (gains left at None) are the paper's section 4.2 values at ``dt = 1 ms``, moved to
     other sample periods by :func:`~tdcontrol.controllers.gains_for_dt`.
@@ -47,7 +47,8 @@ class CNTSM(Controller):
 
     def __init__(self, n: int = 2, *, k=None, a=None, rho1=None, rho2=None, beta=None, phi=None,
                  M_bar=0.05, L=None, dt=1e-3, accel_cutoff=None, tau_max=None,
-                 on_bad_measurement="raise", continuous_joints=None):
+                 on_bad_measurement="raise", continuous_joints=None, velocity="difference",
+                 velocity_options=None, filtered_tde=False):
         own = type(self).__name__
         n = v.check_joints(own, n)
         k, a, rho1, rho2, beta, phi = default_gains(own, dt, k=k, a=a, rho1=rho1,
@@ -55,6 +56,8 @@ class CNTSM(Controller):
         self._init_sliding(own, n, k, a, phi, rho1, rho2, beta)
         self._setup(n, dt=dt, M_bar=M_bar, L=L, accel_cutoff=accel_cutoff, tau_max=tau_max,
                     on_bad_measurement=on_bad_measurement, continuous_joints=continuous_joints,
+                    velocity=velocity, velocity_options=velocity_options,
+                    filtered_tde=filtered_tde,
                     rows=self._sliding_rows())
 
     def _init_sliding(self, own, n, k, a, phi, rho1, rho2, beta):

@@ -7,14 +7,21 @@ functions are the readable reference implementation; the tests compare both path
 
 Layout of the arrays (``n`` joints, delay ``L`` samples):
 
-``icfg`` (int64): ``[law, switching, L, on_bad, user_law]``; ``user_law`` is the address of a
-:func:`~tdcontrol.controllers.laws.law_function` (``LAW_USER``), 0 otherwise.
+``icfg`` (int64): ``[law, switching, L, on_bad, user_law, velocity, filtered_tde, substeps]``;
+``user_law`` is the address of a :func:`~tdcontrol.controllers.laws.law_function`
+(``LAW_USER``), 0 otherwise; ``velocity`` the estimator's code (:mod:`.estimators`, ``EST_*``;
+0 the backward differences), ``filtered_tde`` 1 for the filtered TDE (the torque history
+low-passed as the acceleration is), ``substeps`` the Euler steps per sample of Levant's
+differentiator.
 ``fcfg`` (float64): ``[dt, alpha]``: sample period [s], low-pass coefficient (1 = no filter).
-``gains`` (float64, shape (NG, n)): one row per gain, rows named by the ``G_*`` constants.
-``state`` (float64, shape (ROW_HIST + 2 L + U, n)): the rows named ``ROW_*``, then the delayed
-accelerations ``ddq(k-1) ... ddq(k-L)`` and applied torques ``tau(k-1) ... tau(k-L)``, then the
-``U`` rows of the law's own state (a user law's, or a comparison baseline's: PID's integral,
-tde-sta's ``w``, the NDOB's ``z`` and ``d_hat``).
+``gains`` (float64, shape (NG, n)): one row per gain, rows named by the ``G_*`` constants (the
+estimator's in ``G_V0, G_V1, G_V2``).
+``state`` (float64, shape (ROW_HIST + 2 L + U + E, n)): the rows named ``ROW_*``, then the
+delayed accelerations ``ddq(k-1) ... ddq(k-L)`` and applied torques ``tau(k-1) ... tau(k-L)``
+(with the filtered TDE, the low-passed torques), then the ``U`` rows of the law's own state (a
+user law's, or a comparison baseline's: PID's integral, tde-sta's ``w``, the NDOB's ``z`` and
+``d_hat``), then the ``E`` rows of the velocity estimator (``E = 3``: position, velocity and
+acceleration estimates; ``E = 0`` for backward differences).
 ``out`` (float64, shape (4, n)): rows ``tau, s, h_hat, K_hat`` of the current sample.
 
 For the real-time step (:meth:`Controller.step`) the arrays live in two flat buffers, ``ibuf``
@@ -34,6 +41,7 @@ from numba import njit
 from .._linalg import cholesky_solve
 
 # The laws' codes, switching forms and gain rows are defined with the laws (.laws).
+from . import estimators as EST
 from . import laws as LW
 from .laws import (  # noqa: F401  (re-exported: the kernel's layout)
     G_A,
@@ -54,6 +62,9 @@ from .laws import (  # noqa: F401  (re-exported: the kernel's layout)
     G_RHO1,
     G_RHO2,
     G_TAU_MAX,
+    G_V0,
+    G_V1,
+    G_V2,
     G_WRAP,
     G_XINV,
     LAW_ANTSM,
@@ -97,12 +108,16 @@ ROW_TAU = 6  # last applied torque [N m]
 ROW_META = 7  # [0]: samples processed, [1]: bad measurements held
 ROW_HIST = 8
 
+# Entries of ``icfg`` after the law's: the velocity estimator (.estimators), the filtered TDE
+# and the estimator's substeps.
+IC_VELOCITY, IC_FILTERED_TDE, IC_SUBSTEPS = 5, 6, 7
+
 # Layout of ``ibuf`` after the N_ICFG entries of ``icfg``: n, then the offsets into ``fbuf`` of
 # gains, M_bar, state (and its rows), out, work, M_model, b_model, backup, and its total length.
-N_ICFG = 5
-IB_N, IB_GAINS, IB_M_BAR, IB_STATE, IB_STATE_ROWS = 5, 6, 7, 8, 9
-IB_OUT, IB_WORK, IB_M_MODEL, IB_B_MODEL, IB_BACKUP, IB_END = 10, 11, 12, 13, 14, 15
-N_IBUF = 16
+N_ICFG = 8
+IB_N, IB_GAINS, IB_M_BAR, IB_STATE, IB_STATE_ROWS = 8, 9, 10, 11, 12
+IB_OUT, IB_WORK, IB_M_MODEL, IB_B_MODEL, IB_BACKUP, IB_END = 13, 14, 15, 16, 17, 18
+N_IBUF = 19
 N_FCFG = 2
 
 
@@ -121,7 +136,10 @@ def state_rows(L):
 @njit(cache=True)
 def reset_state(state, q0, gains):
     """Start-up (docs/reproduction.md, item 5): ``q(-1) = q(-2) = q(0)``, ``tau(-1) = 0``,
-    ``K_hat(0) = K0``."""
+    ``K_hat(0) = K0``. A velocity estimator's rows are zeroed with the rest; the first sample
+    seeds its position with ``q(0)`` (kept in ``ROW_Q_PREV``) and its rates with zero (in
+    ``controller_step``), since its rows are known from ``icfg``, which this function is not
+    handed."""
     # Element loops rather than slice assignment: the same effect, and numba compiles them
     # without its broadcasting and error-message machinery (seconds of first-call time).
     for r in range(state.shape[0]):
@@ -208,37 +226,48 @@ def controller_step(icfg, fcfg, gains, M_bar, state, q, dq, use_dq, ref, M_model
     # Scratch rows of ``work``, indexed in place (no views: a view costs an atomic
     # reference-count update on the hot path): 0 the bracket v, 1 the velocity estimate,
     # 2 the delayed acceleration, 3 the TDE.
-    _estimate(state, gains, M_bar, q, dq, use_dq, L, dt, fcfg[1], work)
+    _estimate(icfg, state, gains, M_bar, q, dq, use_dq, L, dt, fcfg[1], work)
     _law(law, icfg[1] == SWITCH_SIGN, icfg[4], gains, state, q, ref, L, dt, out, work)
     _torque(law, gains, M_bar, M_model, b_model, state, ROW_HIST + 2 * L, out, work)
     if law == LAW_PD_NDOB:  # the observer needs the torque of this sample
         _observe(gains, state, ROW_HIST + 2 * L, dt, M_model, b_model, out, work)
-    _commit(state, q, L, out, work)
+    _commit(state, q, L, out, work, icfg[IC_FILTERED_TDE] != 0, fcfg[1])
     return STEP_OK
 
 
 @njit(cache=True, inline="always")
-def _estimate(state, gains, M_bar, q, dq, use_dq, L, dt, alpha, work):
+def _estimate(icfg, state, gains, M_bar, q, dq, use_dq, L, dt, alpha, work):
     """The estimates of eq. (4): the velocity (measured, or the backward difference of ``q``)
     into ``work[1]``; the delayed acceleration ``ddq(k-1) = (dq(k) - dq(k-1)) / dt``,
     optionally low-passed (coefficient ``alpha``), pushed into its history so that
     ``ddq(k-L)`` is its last row, into ``work[2]``; the TDE
-    ``h_hat = tau(k-L) - M_bar ddq(k-L)`` into ``work[3]``."""
+    ``h_hat = tau(k-L) - M_bar ddq(k-L)`` into ``work[3]``.
+
+    With a velocity estimator (``icfg[IC_VELOCITY]``, :func:`_estimator`) its velocity (unless
+    one is measured) and its acceleration estimate of this sample take the place of the
+    differences; the acceleration goes through the same low-pass and history."""
     n = q.shape[0]
     first = state[ROW_META, 0] == 0.0
     acc_row0 = ROW_HIST
     tau_row0 = ROW_HIST + L
-    for i in range(n):
-        if use_dq:
-            work[1, i] = dq[i]
-        else:
-            work[1, i] = _difference(q[i], state[ROW_Q_PREV, i], gains[G_WRAP, i]) / dt
+    kind = icfg[IC_VELOCITY]
+    if kind == EST.EST_DIFFERENCE:
+        for i in range(n):
+            if use_dq:
+                work[1, i] = dq[i]
+            else:
+                work[1, i] = _difference(q[i], state[ROW_Q_PREV, i], gains[G_WRAP, i]) / dt
+    else:
+        _estimator(kind, icfg[IC_SUBSTEPS], state, gains, q, dq, use_dq, dt, first, work)
     for r in range(L - 1, 0, -1):
         for i in range(n):
             state[acc_row0 + r, i] = state[acc_row0 + r - 1, i]
     for i in range(n):
-        dq_prev = work[1, i] if first else state[ROW_DQ_PREV, i]
-        ddq_raw = (work[1, i] - dq_prev) / dt
+        if kind == EST.EST_DIFFERENCE:
+            dq_prev = work[1, i] if first else state[ROW_DQ_PREV, i]
+            ddq_raw = (work[1, i] - dq_prev) / dt
+        else:
+            ddq_raw = work[2, i]
         filt = state[ROW_DDQ_FILT, i] + alpha * (ddq_raw - state[ROW_DDQ_FILT, i])
         state[ROW_DDQ_FILT, i] = filt
         state[acc_row0, i] = filt
@@ -248,6 +277,33 @@ def _estimate(state, gains, M_bar, q, dq, use_dq, L, dt, alpha, work):
         for j in range(n):
             acc += M_bar[i, j] * work[2, j]
         work[3, i] = state[tau_row0 + L - 1, i] - acc
+
+
+@njit(cache=True, inline="always")
+def _estimator(kind, substeps, state, gains, q, dq, use_dq, dt, first, work):
+    """A velocity estimator's sample (:mod:`.estimators`), joint by joint, on its state rows
+    (the last ``EST_ROWS`` of ``state``; seeded at the first sample with ``q(0)``, which
+    :func:`reset_state` keeps in ``ROW_Q_PREV``, and zero rates): its velocity into ``work[1]``
+    (a measured ``dq`` wins when given) and its acceleration into ``work[2]``."""
+    r0 = state.shape[0] - EST.EST_ROWS
+    for i in range(q.shape[0]):
+        if first:
+            state[r0, i] = state[ROW_Q_PREV, i]
+            state[r0 + 1, i] = 0.0
+            state[r0 + 2, i] = 0.0
+        if kind == EST.EST_LEVANT:
+            z0, z1, z2 = EST.levant_update(state[r0, i], state[r0 + 1, i], state[r0 + 2, i],
+                                           q[i], gains[G_V0, i], gains[G_V1, i],
+                                           gains[G_V2, i], dt, substeps, gains[G_WRAP, i])
+        else:
+            z0, z1, z2 = EST.kalman_update(state[r0, i], state[r0 + 1, i], state[r0 + 2, i],
+                                           q[i], gains[G_V0, i], gains[G_V1, i],
+                                           gains[G_V2, i], dt, gains[G_WRAP, i])
+        state[r0, i] = z0
+        state[r0 + 1, i] = z1
+        state[r0 + 2, i] = z2
+        work[1, i] = dq[i] if use_dq else z1
+        work[2, i] = z2
 
 
 @njit(cache=True, inline="always")
@@ -376,16 +432,26 @@ def _observe(gains, state, r0, dt, M_model, b_model, out, work):
 
 
 @njit(cache=True, inline="always")
-def _commit(state, q, L, out, work):
-    """Keep what the next sample needs: the applied torque pushed into its history, the
-    measurement, the velocity estimate and this sample's outputs; one more sample counted."""
+def _commit(state, q, L, out, work, filtered, alpha):
+    """Keep what the next sample needs: the applied torque pushed into its history (with the
+    filtered TDE, ``filtered``, the torque low-passed as the acceleration is,
+    ``F(k) = F(k-1) + alpha (tau(k) - F(k-1))``, ``F(-1) = 0``), the measurement, the velocity
+    estimate and this sample's outputs; one more sample counted."""
     n = q.shape[0]
     tau_row0 = ROW_HIST + L
-    for r in range(L - 1, 0, -1):
+    if filtered:
         for i in range(n):
-            state[tau_row0 + r, i] = state[tau_row0 + r - 1, i]
+            prev = state[tau_row0, i]  # F(k-1), the newest row of the history
+            for r in range(L - 1, 0, -1):
+                state[tau_row0 + r, i] = state[tau_row0 + r - 1, i]
+            state[tau_row0, i] = prev + alpha * (out[0, i] - prev)
+    else:
+        for r in range(L - 1, 0, -1):
+            for i in range(n):
+                state[tau_row0 + r, i] = state[tau_row0 + r - 1, i]
+        for i in range(n):
+            state[tau_row0, i] = out[0, i]
     for i in range(n):
-        state[tau_row0, i] = out[0, i]
         state[ROW_Q_PREV, i] = q[i]
         state[ROW_DQ_PREV, i] = work[1, i]
         state[ROW_TAU, i] = out[0, i]

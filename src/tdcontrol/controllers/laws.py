@@ -87,7 +87,10 @@ G_KMIN, G_KMAX, G_PHI, G_KP, G_KD, G_K0, G_TAU_MAX = 7, 8, 9, 10, 11, 12, 13
 G_WRAP = 14  # 1 for a continuous joint: errors and differences wrap to (-pi, pi]
 # Free rows for the gains of laws outside the paper (a user law names its own).
 G_P0, G_P1, G_P2, G_P3 = 15, 16, 17, 18
-NG = 19
+# The velocity estimator's gains (``velocity=``, :mod:`.estimators`): Levant's differentiator's
+# ``lambda_i L^(1/(3-i))`` or the Kalman filter's steady-state gain, per joint.
+G_V0, G_V1, G_V2 = 19, 20, 21
+NG = 22
 # The comparison baselines' own gains, in the free rows (a controller runs one law, so laws
 # may share a row): PID's and PD-gravity's Kp and Kd are the rows G_KP and G_KD.
 G_KI = G_P0  # PID's integral gain [N m/(rad s)]

@@ -30,8 +30,8 @@ class NTSM(Controller):
         n: number of joints.
         k: surface gain [s^a / rad^(a-1)], > 0. a: surface exponent, 1 < a < 2.
         rho2: reaching gain [rad/s^2], > 0. phi: boundary layer [rad], > 0.
-        M_bar, L, dt, accel_cutoff, tau_max, on_bad_measurement, continuous_joints: as for
-            :class:`TDC`.
+        M_bar, L, dt, accel_cutoff, tau_max, on_bad_measurement, continuous_joints, velocity,
+            velocity_options, filtered_tde: as for :class:`TDC`.
 
     Defaults (gains left at None) are the paper's section 4.2 values at ``dt = 1 ms``, moved to
     other sample periods by :func:`~tdcontrol.controllers.gains_for_dt`.
@@ -43,7 +43,8 @@ class NTSM(Controller):
 
     def __init__(self, n: int = 2, *, k=None, a=None, rho2=None, phi=None, M_bar=0.05, L=None,
                  dt=1e-3, accel_cutoff=None, tau_max=None, on_bad_measurement="raise",
-                 continuous_joints=None):
+                 continuous_joints=None, velocity="difference", velocity_options=None,
+                 filtered_tde=False):
         own = type(self).__name__
         n = v.check_joints(own, n)
         k, a, rho2, phi = default_gains(own, dt, k=k, a=a, rho2=rho2, phi=phi).values()
@@ -52,6 +53,8 @@ class NTSM(Controller):
         self.rho2 = v.check_per_joint(own, "rho2", rho2, n, lo=0.0, lo_open=True)
         self._setup(n, dt=dt, M_bar=M_bar, L=L, accel_cutoff=accel_cutoff, tau_max=tau_max,
                     on_bad_measurement=on_bad_measurement, continuous_joints=continuous_joints,
+                    velocity=velocity, velocity_options=velocity_options,
+                    filtered_tde=filtered_tde,
                     rows={K.G_K: self.k, K.G_A: self.a, K.G_PHI: self.phi, K.G_RHO2: self.rho2})
 
     def params(self) -> dict:

@@ -41,9 +41,10 @@ import inspect
 from dataclasses import dataclass
 
 from .. import _validate as v
+from ..errors import ParameterError
 from . import task_space as TS
 from .antsm import ANTSM
-from .base import Controller
+from .base import ESTIMATOR_OPTIONS, Controller
 from .baselines import PDNDOB, PID, TDESTA, ComputedTorque, PDGravity
 from .cntsm import CNTSM
 from .gains import BASELINE_DEFAULTS, PAPER_DT, defaults_for_dt
@@ -52,9 +53,9 @@ from .ntsm import NTSM
 from .tdc import TDC
 
 __all__ = ["CONTROLLERS", "NAMES", "build", "controller_class", "parameters", "law_gains",
-           "tunable_gains", "is_model_based", "has_tde", "TASK_SPACE", "build_task_space",
-           "task_space_parameters", "gains_for_dt", "ControllerInfo", "REGISTRY", "ROLES",
-           "SPACES", "TAGS", "info", "names", "register", "unregister"]
+           "tunable_gains", "is_model_based", "has_tde", "estimator_options", "TASK_SPACE",
+           "build_task_space", "task_space_parameters", "gains_for_dt", "ControllerInfo",
+           "REGISTRY", "ROLES", "SPACES", "TAGS", "info", "names", "register", "unregister"]
 
 #: The roles a controller plays in the study, in this order; ``"user"`` for the controllers a
 #: user registers (:func:`register`).
@@ -240,8 +241,11 @@ def unregister(name: str) -> None:
 
 
 # Constructor arguments that are not parameters of the law: the joint count, the model of the
-# model-based baseline, and the sample period and bad-measurement policy of the real-time loop.
-_STRUCTURAL = ("n", "model", "dt", "on_bad_measurement")
+# model-based baseline, and the sample period and bad-measurement policy of the real-time loop;
+# and the velocity estimator's keywords (base.ESTIMATOR_OPTIONS: ``velocity`` is also the
+# simulator's velocity source among the overrides of the cases, so it is not a parameter
+# there; build takes them).
+_STRUCTURAL = ("n", "model", "dt", "on_bad_measurement", *ESTIMATOR_OPTIONS)
 
 
 def controller_class(name: str) -> type[Controller]:
@@ -255,7 +259,9 @@ def controller_class(name: str) -> type[Controller]:
 
 def parameters(name: str) -> tuple[str, ...]:
     """The parameters of controller ``name`` by their paper names, in signature order: its law's
-    gains, the TDE's ``M_bar`` and ``L``, and the options (``accel_cutoff``, ``tau_max``...)."""
+    gains, the TDE's ``M_bar`` and ``L``, and the options (``accel_cutoff``, ``tau_max``...);
+    not the velocity estimator's keywords (:func:`estimator_options`), which :func:`build`
+    takes besides."""
     return _class_parameters(controller_class(name))
 
 
@@ -263,6 +269,18 @@ def parameters(name: str) -> tuple[str, ...]:
 def _class_parameters(cls) -> tuple[str, ...]:
     # Read once per class: inspect.signature took a third of building a controller.
     return tuple(p for p in inspect.signature(cls).parameters if p not in _STRUCTURAL)
+
+
+def estimator_options(name: str) -> tuple[str, ...]:
+    """The velocity estimator's keywords controller ``name`` takes (``docs/estimators.md``):
+    ``velocity``, ``velocity_options`` and, for a law with a TDE, ``filtered_tde``; none for a
+    controller without them (a user's class that does not pass them on)."""
+    return _class_estimator_options(controller_class(name))
+
+
+@functools.cache
+def _class_estimator_options(cls) -> tuple[str, ...]:
+    return tuple(p for p in inspect.signature(cls).parameters if p in ESTIMATOR_OPTIONS)
 
 
 def law_gains(name: str) -> tuple[str, ...]:
@@ -351,8 +369,10 @@ def build(name: str, n: int | None = None, *, space: str = "joint", kinematics=N
         kinematics: the end effector's :class:`~tdcontrol.kinematics.Kinematics`; needed in
             task space, refused in joint space.
         **params: any of :func:`parameters` ``(name)`` (in task space
-            :func:`task_space_parameters`), and ``dt`` [s], ``on_bad_measurement``; the
-            model-based controllers need ``model``.
+            :func:`task_space_parameters`), and ``dt`` [s], ``on_bad_measurement``, the
+            velocity estimator's ``velocity``, ``velocity_options``, ``filtered_tde``
+            (:func:`estimator_options`; joint space only); the model-based controllers need
+            ``model``.
 
     Raises:
         ParameterError: unknown name, space or parameter (the valid ones are listed), or a
@@ -365,6 +385,7 @@ def build(name: str, n: int | None = None, *, space: str = "joint", kinematics=N
     space = v.check_choice("controllers.build", "space", space, SPACES)
     if space == "task":
         own = f"controllers.build({name!r}, space='task')"
+        _refuse_task_estimator(own, params)
         if kinematics is None:
             v.reject(own, "kinematics", "be given in task space", kinematics)
         ctrl = build_task_space(name, kinematics, **params)
@@ -375,7 +396,7 @@ def build(name: str, n: int | None = None, *, space: str = "joint", kinematics=N
     own = f"controllers.build({name!r})"
     if kinematics is not None:
         v.reject(own, "kinematics", "be given only with space='task'", kinematics)
-    allowed = (*parameters(name), "dt", "on_bad_measurement")
+    allowed = (*parameters(name), "dt", "on_bad_measurement", *estimator_options(name))
     if cls.model_based:
         model = params.pop("model", None)
         if model is None:
@@ -404,6 +425,23 @@ def task_space_parameters(name: str) -> tuple[str, ...]:
     return tuple(p for p in inspect.signature(cls).parameters if p not in skip)
 
 
+def _refuse_task_estimator(own: str, params: dict) -> None:
+    """The task-space forms differentiate in Python and take backward differences only: a
+    velocity estimator other than the default is refused by name."""
+    velocity = params.get("velocity", "difference")
+    if velocity != "difference" or params.get("filtered_tde", False) or params.get(
+            "velocity_options"):
+        key = "velocity" if velocity != "difference" else (
+            "filtered_tde" if params.get("filtered_tde", False) else "velocity_options")
+        raise ParameterError(
+            f"{own}: {key}={params[key]!r} is not available in task space: the task-space "
+            "controllers take backward differences only (velocity='difference'); the "
+            "estimators (docs/estimators.md) run in joint space", owner=own, name=key,
+            value=params[key])
+    for key in ESTIMATOR_OPTIONS:
+        params.pop(key, None)
+
+
 def build_task_space(name: str, kinematics, **params) -> TS.TaskSpaceController:
     """The task-space form of controller ``name`` on ``kinematics``, with ``params`` (every
     other parameter at its default); ``"computed-torque"`` needs ``model``.
@@ -412,8 +450,9 @@ def build_task_space(name: str, kinematics, **params) -> TS.TaskSpaceController:
         ParameterError: unknown name or parameter (the valid ones are listed), or a value the
             controller rejects.
     """
-    allowed = (*task_space_parameters(name), "dt", "on_bad_measurement")
     own = f"controllers.build_task_space({name!r})"
+    _refuse_task_estimator(own, params)
+    allowed = (*task_space_parameters(name), "dt", "on_bad_measurement")
     cls = TASK_SPACE[name]
     if cls.model_based:
         model = params.pop("model", None)

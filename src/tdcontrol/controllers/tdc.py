@@ -39,6 +39,18 @@ class TDC(Controller):
             whose position is reported wrapped (e.g. in ``[-pi, pi)``); their error ``q_d - q``
             and the backward difference ``q(k) - q(k-1)`` wrap to ``(-pi, pi]``, so a jump of
             2 pi in the reading is no motion.
+        velocity: the velocity and acceleration estimator (``docs/estimators.md``):
+            ``"difference"`` (default, the backward differences above), ``"levant"``
+            (Levant's robust exact differentiator) or ``"kalman"`` (a steady-state Kalman
+            filter on a constant-acceleration model); its velocity feeds the law, its
+            acceleration the TDE. Not among :func:`~tdcontrol.controllers.parameters`.
+        velocity_options: the estimator's options (None: the defaults of
+            :data:`~tdcontrol.controllers.estimators.DEFAULT_OPTIONS`): ``{"L": rad/s^3,
+            "substeps": int}`` for Levant, ``{"jerk_psd": rad^2/s^5, "noise_std": rad}`` for
+            Kalman.
+        filtered_tde: the filtered TDE, ``h_hat = F[tau](k-L) - M_bar F[ddq](k-L)``: the
+            torque of eq. (4) low-passed by the filter of the acceleration (needs
+            ``accel_cutoff``).
     """
 
     name = "tdc"
@@ -47,7 +59,8 @@ class TDC(Controller):
 
     def __init__(self, n: int = 2, *, kp=None, kd=None, M_bar=0.05, L=None, dt=1e-3,
                  accel_cutoff=None, tau_max=None, on_bad_measurement="raise",
-                 continuous_joints=None):
+                 continuous_joints=None, velocity="difference", velocity_options=None,
+                 filtered_tde=False):
         own = type(self).__name__
         n = v.check_joints(own, n)
         kp, kd = default_gains(own, dt, kp=kp, kd=kd).values()
@@ -55,6 +68,8 @@ class TDC(Controller):
         self.kd = v.check_per_joint(own, "kd", kd, n, lo=0.0, lo_open=True)
         self._setup(n, dt=dt, M_bar=M_bar, L=L, accel_cutoff=accel_cutoff, tau_max=tau_max,
                     on_bad_measurement=on_bad_measurement, continuous_joints=continuous_joints,
+                    velocity=velocity, velocity_options=velocity_options,
+                    filtered_tde=filtered_tde,
                     rows={K.G_KP: self.kp, K.G_KD: self.kd})
 
     def params(self) -> dict:

@@ -139,11 +139,27 @@ def _make_controller(controller, n, dt, params) -> Controller:
     name = v.check_choice(_OWN, "controller", controller, EXPORTABLE)
     params = dict(params or {})
     v.check_no_unknown(f"{_OWN}.params", params,
-                       (*registry.parameters(name), "dt", "on_bad_measurement"))
+                       (*registry.parameters(name), "dt", "on_bad_measurement",
+                        *registry.estimator_options(name)))
     if dt is not None:
         params["dt"] = dt
         params.setdefault("L", dt)
     return registry.build(name, n, **params)
+
+
+def _check_estimator(ctrl: Controller) -> None:
+    """The generated code differentiates by backward differences and computes the plain TDE of
+    eq. (4): a controller with another velocity estimator or the filtered TDE is refused."""
+    velocity = getattr(ctrl, "velocity", "difference")
+    if velocity != "difference":
+        raise ParameterError(
+            f"{_OWN}: velocity={velocity!r} is not available in the C export, which writes "
+            "backward differences only (velocity='difference'); export the controller built "
+            "without velocity=", owner=_OWN, name="velocity", value=velocity)
+    if getattr(ctrl, "filtered_tde", False):
+        raise ParameterError(
+            f"{_OWN}: filtered_tde=True is not available in the C export, which writes the "
+            "plain TDE of eq. (4)", owner=_OWN, name="filtered_tde", value=True)
 
 
 def _check_out_dir(out_dir) -> Path:
@@ -226,6 +242,7 @@ def _generate(controller, out_dir, n, dt, params, unlimited, max_held) -> tuple:
     unlimited = v.check_bool(_OWN, "unlimited", unlimited)
     max_held = v.check_int(_OWN, "max_held", max_held, lo=1, hi=MAX_MAX_HELD)
     ctrl = _make_controller(controller, n, dt, params)
+    _check_estimator(ctrl)
     _check_limit(ctrl, unlimited)
     if not np.isfinite(1.0 / ctrl.dt):
         v.reject(_OWN, "dt", "be a sample period whose rate 1/dt is finite", ctrl.dt)

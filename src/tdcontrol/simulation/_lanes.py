@@ -1,6 +1,6 @@
 """The batch loop in SIMD lanes: eight runs of the two-link arm advanced by one instruction stream.
 
-:func:`simulate_run` of :mod:`tdcontrol.simulation._loop` integrates one run at a time, so the
+:func:`simulate_run_fx` of :mod:`tdcontrol.simulation._loop` integrates one run at a time, so the
 CPU's vector units (four or eight doubles per instruction) idle while a batch runs. Here a block
 of :data:`LANES` runs is kept as a structure of arrays, one row of ``LANES`` values per
 quantity with the run (the lane) innermost, and every loop over lanes does the same operation
@@ -387,7 +387,7 @@ def _controller(S, nl, acc_hist, tau_hist, law, sign_switch, L, use_dq, first, r
 
 @njit(cache=True)
 def _accumulate(S, nl, macc, wacc, k, t, dt, rq1, rq2, after_lo, wbounds, law):
-    """This sample's contribution to each lane's metric accumulators, as ``_loop.simulate_run``
+    """This sample's contribution to each lane's metric accumulators, as ``_loop.simulate_run_fx``
     (index ``(row * 2 + i) * LANES + lane`` of ``macc``, ``((w * 2 + c) * 2 + i) * LANES +
     lane`` of ``wacc``); ``law`` the run's ``LAW_*`` (the Lyapunov hypothesis's gain)."""
     period = t - (k - 1) * dt
@@ -732,13 +732,17 @@ def lanes_kernel(n_lanes, fast, icfg, p_all, q0_all, dq0_all, fcfg_all, gains_al
 def qualifies(kind, n, icfg, gains, d_amp, d_step_t, d_table, meas_delay, act_delay,
               n_series) -> str:
     """Why a batch cannot run in lanes, or ``""`` if it can: the two-link arm, a TDC-family
-    law without wrapped joints, at most one disturbance sine and no delays nor series."""
+    law without wrapped joints, with backward differences and the plain TDE, at most one
+    disturbance sine and no delays nor series."""
     if kind != PK.KIND_TWO_LINK or n != 2:
         return "the lanes run the two-link arm only"
     if icfg[0] not in (CK.LAW_TDC, CK.LAW_NTSM, CK.LAW_CNTSM, CK.LAW_ANTSM):
         return "the lanes run the TDC family of laws only (not computed torque)"
     if np.any(gains[:, CK.G_WRAP, :] != 0.0):
         return "the lanes do not wrap continuous joints"
+    if icfg[CK.IC_VELOCITY] != 0 or icfg[CK.IC_FILTERED_TDE] != 0:
+        return ("the lanes take backward differences and the plain TDE only (the controller's "
+                "velocity= estimator and filtered_tde run in the per-run path)")
     if d_amp.shape[1] > 1 or d_step_t.shape[1] > 0 or d_table.shape[0] > 0:
         return "the lanes take a disturbance of at most one sine term"
     if meas_delay or act_delay:

@@ -41,6 +41,7 @@ import numpy as np
 from .. import _validate as v
 from ..analysis import MAX_LATENCY_SAMPLES, delay_margin, suggest_M_bar
 from ..controllers import NAMES, build, gains_for_dt, time_scale_for_dt
+from ..controllers.estimators import check_estimator
 from ..controllers.laws import LAWS
 from ..controllers.registry import controller_class, is_model_based
 from ..errors import ParameterError
@@ -154,6 +155,9 @@ class Design:
             joint taken for want of actuators), one line each.
         name, joint_names: of the plant (generic ones for a plant without them).
         wall_time: seconds the design took. files: what was written, by role.
+        velocity, velocity_options: the controllers' velocity estimator of the verification
+            (``docs/estimators.md``; ``"difference"`` and None by default), its options after
+            the defaults.
     """
 
     model: str
@@ -179,6 +183,8 @@ class Design:
     joint_names: tuple = ()
     wall_time: float = 0.0
     files: dict = field(default_factory=dict)
+    velocity: str = "difference"
+    velocity_options: dict | None = None
 
 
 def saturation(result: Result, limit) -> tuple[float, np.ndarray]:
@@ -284,7 +290,8 @@ def design(model, dt: float, *, trajectory: Trajectory | None = None,
            compare=("tdc", "antsm"), out=None, bounds_margin: float = 0.2,
            n_samples: int = 500, seed: int = 0, criterion: str = "poles",
            latency_samples: int = 0, joints=None,
-           tolerance: float = DEFAULT_TOLERANCE) -> Design:
+           tolerance: float = DEFAULT_TOLERANCE, velocity: str = "difference",
+           velocity_options: dict | None = None) -> Design:
     """Choose ``M_bar`` and gains for ``model`` at the sample period ``dt``, verify them in
     simulation with the latency given, judge the result, and (with ``out``) write the run
     file, a figure and a report.
@@ -309,6 +316,12 @@ def design(model, dt: float, *, trajectory: Trajectory | None = None,
             verification runs with that measurement delay.
         joints: the arm's joint names in a model file (default: the actuated joints).
         tolerance: [rad], the RMSE over ``t >= 1 s`` each joint must meet (default 1 degree).
+        velocity, velocity_options: the velocity and acceleration estimator the controllers
+            of the verification run with (``docs/estimators.md``): ``"difference"`` (default),
+            ``"levant"`` or ``"kalman"``, and its options; verify with the estimator the robot
+            will run. ``M_bar`` is still chosen for backward differences (an estimator's lag
+            narrows the stable range of ``M_bar``: the verification shows it). The run file
+            does not carry the estimator (run files have no key for it); the report names it.
 
     Returns:
         A :class:`Design`; its :attr:`~Design.verdict` says whether the design tracks.
@@ -325,6 +338,7 @@ def design(model, dt: float, *, trajectory: Trajectory | None = None,
                           hi=MAX_LATENCY_SAMPLES)
     tolerance = v.check_number(_OWN, "tolerance", tolerance, lo=0.0, lo_open=True)
     plant, plant_table, substeps = load_plant(model, dt, joints)
+    estimator = check_estimator(_OWN, velocity, velocity_options, plant.n, dt)
     trajectory, duration = _reference(plant, trajectory, duration, dt)
     bounds = _bounds(plant, trajectory, duration, bounds_margin)
     sug = suggest_M_bar(plant, n_samples=n_samples, seed=seed, bounds=bounds,
@@ -343,7 +357,7 @@ def design(model, dt: float, *, trajectory: Trajectory | None = None,
     for name in compare:
         verification[name], results[name] = _verify(plant, name, dt, M_bar, tau_max,
                                                     trajectory, duration, substeps, latency,
-                                                    tde_bw)
+                                                    tde_bw, estimator)
     if controller is None:
         controller = _best(verification)
     verdict = judge(verification[controller], controller, _joint_names(plant), tolerance,
@@ -361,7 +375,8 @@ def design(model, dt: float, *, trajectory: Trajectory | None = None,
                document=document, verdict=verdict, latency_samples=latency,
                warnings=model_warnings(plant),
                name=str(getattr(plant, "name", type(plant).__name__)),
-               joint_names=_joint_names(plant))
+               joint_names=_joint_names(plant), velocity=estimator.velocity,
+               velocity_options=estimator.options)
     files = {} if out is None else _write(d, Path(out))
     return Design(**{**d.__dict__, "wall_time": time.perf_counter() - start, "files": files})
 
@@ -408,11 +423,15 @@ def _torque_limit(plant):
 
 
 def _verify(plant, name, dt, M_bar, tau_max, trajectory, duration, substeps, latency,
-            tde_bw=None):
-    """One law's verification run, with the latency as measurement delay: its record (see
-    :class:`Design`'s ``verification``) and its result."""
+            tde_bw=None, estimator=None):
+    """One law's verification run, with the latency as measurement delay and the velocity
+    estimator ``estimator`` (an :class:`~tdcontrol.controllers.estimators.EstimatorSpec`, or
+    None for backward differences): its record (see :class:`Design`'s ``verification``) and
+    its result."""
+    est = {} if estimator is None or estimator.velocity == "difference" else {
+        "velocity": estimator.velocity, "velocity_options": estimator.options}
     ctrl = build(name, plant.n, dt=dt, M_bar=M_bar, tau_max=tau_max,
-                 **gains_for_dt(name, dt, tde_bandwidth=tde_bw))
+                 **gains_for_dt(name, dt, tde_bandwidth=tde_bw), **est)
     res = simulate(plant, ctrl, trajectory, duration=duration, dt=dt, substeps=substeps,
                    measurement_delay=latency)
     frac, per_joint = saturation(res, tau_max)
@@ -632,6 +651,11 @@ def report(d: Design) -> str:
               "1 kHz, slower below 100 Hz).",
               "- " + ", ".join(f"{k} = {val:.4g}" for k, val in d.gains.items()) + f"; "
               f"L = dt = {d.dt:g} s."]
+    if d.velocity != "difference":
+        lines.append(f"- Velocity estimator: `velocity={d.velocity!r}`, `velocity_options="
+                     f"{d.velocity_options!r}` (docs/estimators.md), in every verification run. "
+                     "The run file does not carry it: build the controller with "
+                     "`controllers.build(..., velocity=..., velocity_options=...)`.")
     lines += ["", "## Verification", "",
               f"{d.duration:g} s along `{d.trajectory.to_dict().get('kind', 'trajectory')}` "
               "from q_d(0) at rest.", "",
