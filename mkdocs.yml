@@ -22,6 +22,8 @@ nav:
   - Comparison baselines: baselines.md
   - Your own robot: own-robot.md
   - Plant effects: plant-effects.md
+  - Robustness study: robustness.md
+  - Velocity estimators: estimators.md
   - Task space: task_space.md
   - Deployment: deployment.md
   - Studies at scale: scale.md

@@ -346,6 +346,8 @@ QUICK = {
     "sweep": (["{spec}", "--no-plots", "--out", "{out}"], ("pyarrow",)),
     "export-c": (["--controller", "antsm", "--joints", "2", "--unlimited", "--out", "{out}"], ()),
     "rt-check": (["--duration", "0.1"], ()),
+    "robustness": (["--duration", "0.2", "--controllers", "tdc", "--effects", "latency",
+                    "--out", "{out}"], ()),
 }
 
 

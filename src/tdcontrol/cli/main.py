@@ -23,7 +23,19 @@ from pathlib import Path
 from .. import _cli_signals
 from .._version import __version__
 from ..errors import TdcontrolError
-from . import bench, check_mbar, completion, design, export_c, reproduce, rt_check, run, sweep, tune
+from . import (
+    bench,
+    check_mbar,
+    completion,
+    design,
+    export_c,
+    reproduce,
+    robustness,
+    rt_check,
+    run,
+    sweep,
+    tune,
+)
 from ._common import (
     EXIT_DIVERGED,
     EXIT_INTERRUPTED,
@@ -41,7 +53,7 @@ from ._common import (
 __all__ = ["main", "COMMANDS", "Command", "PROG"]
 
 COMMANDS = (reproduce.COMMAND, run.COMMAND, check_mbar.COMMAND, design.COMMAND, bench.COMMAND,
-            tune.COMMAND, sweep.COMMAND, export_c.COMMAND, rt_check.COMMAND,
+            tune.COMMAND, sweep.COMMAND, robustness.COMMAND, export_c.COMMAND, rt_check.COMMAND,
             completion.COMMAND)
 
 

@@ -56,6 +56,12 @@ def _configure_reproduce(p: argparse.ArgumentParser) -> None:
                         "DIR/<scenario>/ and a Robots section of the report; needs pip "
                         "install 'tdcontrol[robots]'; --duration applies to them too (each "
                         "lasts 10 s)")
+    p.add_argument("--robustness", action="store_true",
+                   help="also run the robustness study on the two-link arm (tdcontrol "
+                        "robustness: every law against ladders of friction, quantisation, "
+                        "actuator lag, latency, noise and payload, about 30 s) and write "
+                        "DIR/robustness/ and a Robustness section of the report; --duration "
+                        "shortens its runs too (5 s each by default)")
 
 
 def _run_reproduce(args) -> int:
@@ -71,7 +77,7 @@ def _run_reproduce(args) -> int:
     start = time.perf_counter()
     st = reproduce(args.out, cases=args.cases, noise_variants=variants, formats=args.formats,
                    controllers=args.controllers, duration=args.duration, seed=args.seed,
-                   robots=args.robots, progress=progress(args))
+                   robots=args.robots, robustness=args.robustness, progress=progress(args))
     elapsed = time.perf_counter() - start
     rows, runs_doc, diverged = [], [], []
     for rs in st.sets:
@@ -109,22 +115,47 @@ def _run_reproduce(args) -> int:
     if st.task_robots:
         diverged += _print_task_robots(args, st.task_robots)
         say(args)
+    if st.robustness is not None:
+        _print_robustness(args, st.robustness)
+        say(args)
     robot_sets = (*st.robots, *st.task_robots)
     runs = sum(len(s.results) for s in st.sets) + sum(len(s.results) for s in robot_sets)
     wall = st.wall_time + sum(s.wall_time for s in robot_sets)
     say(args, f"{runs} runs simulated in {wall:.1f} s, {elapsed:.1f} s in all; report: "
           f"{args.out / 'report.html'}")
     say(args, _timing_line(st.timings))
-    emit(args, {"command": "reproduce", "out": args.out, "runs": runs_doc,
+    document = {"command": "reproduce", "out": args.out, "runs": runs_doc,
                 "verdicts": {str(c["id"]): {k: vd["verdict"] for k, vd in c["verdicts"].items()}
                              for c in st.claims["claims"]},
                 "claims": args.out / "claims.json",
                 "robots": [_robot_doc(ss) for ss in robot_sets],
                 "report": args.out / "report.html", "wall_time_s": elapsed,
-                "timings_s": st.timings})
+                "timings_s": st.timings}
+    if st.robustness is not None:
+        document["robustness"] = {"json": args.out / "robustness" / "robustness.json",
+                                  "breaking_levels": _breaking_levels(st.robustness)}
+    emit(args, document)
     for line in diverged:
         say(args, f"{PROG}: warning: diverged: {line}", file=sys.stderr)
     return EXIT_DIVERGED if diverged else EXIT_OK
+
+
+def _print_robustness(args, study) -> None:
+    """Where each law breaks in the robustness study (``--robustness``), one row per law."""
+    from ..studies.robustness import break_text
+
+    doc = study.to_dict()
+    effects = list(study.ladders)
+    rows = [[law, *[break_text(doc, law, e) for e in effects]] for law in study.controllers]
+    say(args, f"robustness ({study.duration:g} s runs): where each law breaks (RMSE > "
+              f"{study.threshold:g} x its ideal RMSE, or diverged); see report.md")
+    say(args, text_table(rows, ["controller", *effects]))
+
+
+def _breaking_levels(study) -> dict:
+    """``{law: {effect: breaking level or None}}`` of the robustness study."""
+    return {law: {e: study.breaking_level(law, e) for e in study.ladders}
+            for law in study.controllers}
 
 
 def _timing_line(timings) -> str:
@@ -134,6 +165,9 @@ def _timing_line(timings) -> str:
     parts = [f"simulation {timings['simulate']:.1f} s"]
     if "robots" in timings:
         parts.append(f"robots {timings['robots']:.1f} s")
+    if "robustness" in timings:
+        parts.append(f"robustness {timings['robustness']:.1f} s (its files "
+                     f"{timings.get('robustness_files', 0.0):.1f} s)")
     inner = f"figures {timings['figures']:.1f} s, files {timings['files']:.1f} s"
     if "task_space" in timings:
         inner += f", task space {timings['task_space']:.1f} s"
@@ -214,5 +248,7 @@ COMMAND = Command(
     "the robot scenarios panda-payload and ur5-tracking (MuJoCo, about 2 x 5 x 10 s "
     "of simulated time) in DIR/<scenario>/ and a Robots section of the report, and the "
     "task-space scenario panda-circle (6 x 10 s) in DIR/panda-circle/: its end-effector "
-    "figure, metrics.json / metrics.csv (position RMSE [mm]) and results.",
+    "figure, metrics.json / metrics.csv (position RMSE [mm]) and results. With --robustness, "
+    "also the two-link robustness study (tdcontrol robustness) in DIR/robustness/ and a "
+    "section of the report.",
     _configure_reproduce, _run_reproduce)

@@ -81,7 +81,10 @@ def render(document: Mapping, out) -> tuple[str, str]:
             ``version``, ``wall_time``, ``duration``, ``seed``, ``claims``, ``thresholds``,
             ``paper_controllers``, ``roles``, ``setup``, and ``sets`` / ``robots`` /
             ``task_robots``, one entry per written set (its metrics ``document``,
-            ``figures``, ``peaks``...).
+            ``figures``, ``peaks``...); optionally ``robustness``: ``{"document": the
+            robustness study's document (:meth:`RobustnessStudy.to_dict
+            <tdcontrol.studies.robustness.RobustnessStudy.to_dict>`), "figure": {"path",
+            "png"}}``.
         out: the output directory (figure links in the entries are relative to it).
 
     Returns:
@@ -100,7 +103,10 @@ def render(document: Mapping, out) -> tuple[str, str]:
     task_robots = study.get("task_robots", ())
     if task_robots:
         blocks += task_space_section(task_robots)
-    blocks += _files_blocks(robots, task_robots)
+    robustness = study.get("robustness")
+    if robustness:
+        blocks += _robustness_blocks(robustness)
+    blocks += _files_blocks(robots, task_robots, robustness)
     title = "tdcontrol: reproduction of the paper's study"
     return blocks_to_markdown(blocks), blocks_to_html(blocks, title)
 
@@ -172,7 +178,17 @@ def _claims_section(study: Mapping) -> list:
     return blocks
 
 
-def _files_blocks(robots, task_robots) -> list:
+def _robustness_blocks(entry: Mapping) -> list:
+    """The section of the robustness study (``reproduce --robustness``): its own section
+    (:func:`tdcontrol.studies.robustness.report_section`), figure included."""
+    from .robustness import report_section
+
+    fig = entry.get("figure")
+    return report_section(entry["document"],
+                          None if not fig else (fig["path"], fig.get("png")), level=2)
+
+
+def _files_blocks(robots, task_robots, robustness=None) -> list:
     """What the output directory holds."""
     blocks = [_h(2, "Files")]
     files = [
@@ -199,6 +215,12 @@ def _files_blocks(robots, task_robots) -> list:
             "Task space: `<scenario>/` (" + ", ".join(f"`{e['name']}`" for e in task_robots)
             + ") with `metrics.json` (Cartesian position RMSE [mm] per window), `metrics.csv`, "
             "`<scenario>-end-effector.png` and `results/<controller>.npz`.")
+    if robustness:
+        files.append(
+            "Robustness: `robustness/robustness.csv` (one row per law x effect x level: RMSE, "
+            "ratio to the ideal RMSE, saturation, torque total variation), "
+            "`robustness/robustness.json` (the `tdcontrol robustness --json` document), "
+            "`robustness/robustness.md` and `robustness/robustness.png`.")
     blocks.append(_ul(files))
     return blocks
 

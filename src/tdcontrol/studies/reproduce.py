@@ -36,6 +36,12 @@ scenarios of :mod:`tdcontrol.cases.scenarios` with every controller, written bes
 with ``<scenario>`` ``panda-payload`` and ``ur5-tracking``; :func:`run_robots` simulates them,
 :func:`write_scenario_set` writes one and :func:`scenario_winners` ranks the controllers in
 each window.
+
+Robustness (``reproduce(..., robustness=True)``): the two-link robustness study of
+:mod:`tdcontrol.studies.robustness` (every law against a ladder of each plant effect), written
+beside the cases with a section of the report::
+
+    DIR/robustness/robustness.csv, .md, .json, .png
 """
 
 from __future__ import annotations
@@ -175,10 +181,13 @@ class Study:
         task_robots: the task-space scenarios' sets
             (:class:`~tdcontrol.studies.task_space.TaskScenarioSet`, with ``robots``).
         timings: where the time of :func:`reproduce` went [s]: ``"simulate"`` (the paper's
-            cases), ``"robots"`` (the robot and task-space scenarios, with ``robots``), the
-            phases of :func:`write_study` (``"sets"``, ``"figures"``, ``"files"``,
-            ``"claims"``, ``"report"``, ...; see its ``timings``) and ``"total"``; empty
-            for a study that was not written by :func:`reproduce`.
+            cases), ``"robots"`` (the robot and task-space scenarios, with ``robots``),
+            ``"robustness"`` (with ``robustness``), the phases of :func:`write_study`
+            (``"sets"``, ``"figures"``, ``"files"``, ``"claims"``, ``"report"``, ...; see its
+            ``timings``) and ``"total"``; empty for a study that was not written by
+            :func:`reproduce`.
+        robustness: the two-link
+            :class:`~tdcontrol.studies.robustness.RobustnessStudy`, or None (not asked for).
     """
 
     sets: tuple
@@ -191,6 +200,7 @@ class Study:
     robots: tuple = ()
     task_robots: tuple = ()
     timings: dict = field(default_factory=dict)
+    robustness: object = None
 
     def set(self, key: str) -> RunSet:
         for s in self.sets:
@@ -396,8 +406,10 @@ def write_study(study: Study, out, *, formats: Sequence[str] = ("png",),
     Returns:
         ``{"sets": {key: paths of write_run_set}, "robots": {scenario: paths of
         write_scenario_set}, "task_robots": {scenario: paths of write_task_scenario_set}
-        (with task-space scenarios), "claims": path, "metrics_csv": path, "report_md": path,
-        "report_html": path, "timings": {...}}``; ``timings`` holds the seconds spent writing
+        (with task-space scenarios), "robustness": paths of
+        :meth:`~tdcontrol.studies.robustness.RobustnessStudy.write` (with a robustness study),
+        "claims": path, "metrics_csv": path, "report_md": path, "report_html": path,
+        "timings": {...}}``; ``timings`` holds the seconds spent writing
         the sets (``"sets"``, wall time), within them on ``"figures"`` and ``"files"``
         (metrics and results; both summed over the sets, so more than ``"sets"`` when the
         sets are written in parallel), on the task-space sets (``"task_space"``), on the
@@ -460,8 +472,19 @@ def write_study(study: Study, out, *, formats: Sequence[str] = ("png",),
     _atomic.write_text(written["claims"], documents.dump_json(claims_file(
         study.claims, version=__version__, settings=settings, written_at=stamp)))
     timings["claims"] = time.perf_counter() - start
+    if study.robustness is not None:
+        start = time.perf_counter()
+        written["robustness"] = study.robustness.write(out / "robustness", formats=formats)
+        timings["robustness_files"] = time.perf_counter() - start
     start = time.perf_counter()
-    md, html = report.render(report_document(study, written, out), out)
+    document = report_document(study, written, out)
+    if study.robustness is not None:
+        paths = written["robustness"]
+        shown = next((p for p in paths["figures"] if p.suffix == ".png"), paths["figures"][0])
+        document["robustness"] = {"document": study.robustness.to_dict(),
+                                  "figure": {"path": shown.relative_to(out).as_posix(),
+                                             "png": paths["png"]}}
+    md, html = report.render(document, out)
     written["report_md"] = out / "report.md"
     written["report_html"] = out / "report.html"
     _atomic.write_text(written["report_md"], md)
@@ -474,8 +497,8 @@ def write_study(study: Study, out, *, formats: Sequence[str] = ("png",),
 def reproduce(out="tdcontrol-reproduce", *, cases: Sequence[int] = paper.CASES,
               noise_variants: Sequence[str] = ("A", "B"), formats: Sequence[str] = ("png",),
               controllers: Sequence[str] = STUDY_CONTROLLERS, duration: float | None = None,
-              seed: int = 0, robots: bool = False, progress: Progress | None = None,
-              workers: int | None = None) -> Study:
+              seed: int = 0, robots: bool = False, robustness: bool = False,
+              progress: Progress | None = None, workers: int | None = None) -> Study:
     """Run the paper's study and write all its artefacts under ``out``.
 
     Args:
@@ -487,8 +510,13 @@ def reproduce(out="tdcontrol-reproduce", *, cases: Sequence[int] = paper.CASES,
             cases, with a section of the report, and the task-space scenarios
             (``panda-circle``: :func:`tdcontrol.studies.task_space.write_task_scenario_set`)
             with a section of their own. Checked before anything runs.
+        robustness: also run the robustness study on the two-link arm
+            (:func:`tdcontrol.studies.robustness.robustness`: every law of the registry, each
+            run as long as ``duration`` if that is shorter than the study's default) and write
+            it in ``out/robustness/`` with a section of the report.
         progress: ``progress(phase, done, total, label)`` with phase ``"simulate"`` (one step
-            per run of the paper's cases), ``"robots"`` (one per robot run), then ``"write"``
+            per run of the paper's cases), ``"robots"`` (one per robot run), ``"robustness"``
+            (one per run of the robustness study), then ``"write"``
             (``done`` sets written of ``total``: once with 0, then as each set is done).
         workers: at most this many processes write the sets (None: one per available CPU;
             1: serially), as for :func:`write_study`.
@@ -529,6 +557,18 @@ def reproduce(out="tdcontrol-reproduce", *, cases: Sequence[int] = paper.CASES,
             for name, spec in scenarios.TASK_SCENARIOS.items())
         st = dataclasses.replace(st, robots=sets, task_robots=task_sets)
         timings["robots"] = time.perf_counter() - start
+    if robustness:
+        from . import robustness as rob
+
+        start = time.perf_counter()
+        rob_duration = None if duration is None else min(duration, rob.DEFAULT_DURATION)
+        forward = None if progress is None else (
+            lambda phase, done, total, label: progress("robustness", done, total, label))
+        # Run by run, not in a parallel batch: numba's thread pool is not fork-safe, and the
+        # sets are written by forked workers next.
+        st = dataclasses.replace(st, robustness=rob.robustness(
+            duration=rob_duration, seed=seed, batch=False, progress=forward))
+        timings["robustness"] = time.perf_counter() - start
     written = write_study(st, out, formats=formats, progress=progress, workers=workers)
     timings.update(written["timings"])
     timings["total"] = time.perf_counter() - begin
