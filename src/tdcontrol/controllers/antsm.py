@@ -66,8 +66,8 @@ class ANTSM(CNTSM):
         K0: initial ``K_hat``, in [K_min, K_max]; default K_min (the paper's choice).
         adaptive: False freezes ``K_hat`` at ``K0`` (steps 4-5 of the paper's Remark 1).
         switching: ``"sat"`` (eq. 39) or ``"sign"`` (eq. 11).
-        M_bar, L, dt, accel_cutoff, tau_max, on_bad_measurement, continuous_joints, velocity,
-            velocity_options, filtered_tde: as for :class:`TDC`.
+        M_bar, L, dt, accel_cutoff, tau_max, on_bad_measurement: as for :class:`TDC`.
+        continuous_joints, velocity, velocity_options, filtered_tde: as for :class:`TDC`.
 
     Defaults (gains left at None) are the paper's section 4.2 values at ``dt = 1 ms``, moved to
     other sample periods by :func:`~tdcontrol.controllers.gains_for_dt`.

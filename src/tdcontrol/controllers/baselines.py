@@ -372,8 +372,9 @@ class TDESTA(Controller):
         lam: surface slope [1/s], > 0, scalar or per joint.
         k1: the square-root gain [rad^(1/2)/s^(3/2)], >= 0, scalar or per joint.
         k2: the integral gain [rad/s^3], >= 0, scalar or per joint.
-        M_bar, L, dt, accel_cutoff, tau_max, on_bad_measurement, continuous_joints, velocity,
-            velocity_options, filtered_tde: the TDE and the options, as for
+        M_bar, L, dt, accel_cutoff, tau_max, on_bad_measurement: as for
+            :class:`~tdcontrol.controllers.TDC`.
+        continuous_joints, velocity, velocity_options, filtered_tde: as for
             :class:`~tdcontrol.controllers.TDC`.
     """
 

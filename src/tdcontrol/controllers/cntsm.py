@@ -34,8 +34,8 @@ class CNTSM(Controller):
         k, a, phi: surface and boundary layer, as for :class:`NTSM`.
         rho1: linear reaching gain [1/s^2], > 0. rho2: power reaching gain, > 0.
         beta: reaching exponent, 0 < beta < 1.
-        M_bar, L, dt, accel_cutoff, tau_max, on_bad_measurement, continuous_joints, velocity,
-            velocity_options, filtered_tde: as for :class:`TDC`.
+        M_bar, L, dt, accel_cutoff, tau_max, on_bad_measurement: as for :class:`TDC`.
+        continuous_joints, velocity, velocity_options, filtered_tde: as for :class:`TDC`.
 
     Defaults (gains left at None) are the paper's section 4.2 values at ``dt = 1 ms``, moved to
     other sample periods by :func:`~tdcontrol.controllers.gains_for_dt`.

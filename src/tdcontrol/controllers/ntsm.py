@@ -30,8 +30,8 @@ class NTSM(Controller):
         n: number of joints.
         k: surface gain [s^a / rad^(a-1)], > 0. a: surface exponent, 1 < a < 2.
         rho2: reaching gain [rad/s^2], > 0. phi: boundary layer [rad], > 0.
-        M_bar, L, dt, accel_cutoff, tau_max, on_bad_measurement, continuous_joints, velocity,
-            velocity_options, filtered_tde: as for :class:`TDC`.
+        M_bar, L, dt, accel_cutoff, tau_max, on_bad_measurement: as for :class:`TDC`.
+        continuous_joints, velocity, velocity_options, filtered_tde: as for :class:`TDC`.
 
     Defaults (gains left at None) are the paper's section 4.2 values at ``dt = 1 ms``, moved to
     other sample periods by :func:`~tdcontrol.controllers.gains_for_dt`.
