@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+import tdcontrol as tc
 from tdcontrol.cases import paper
 from tdcontrol.metrics import rmse
 
@@ -60,3 +61,14 @@ def test_overrides_reach_the_controller_and_the_arm():
 def test_computed_torque_with_the_exact_model_tracks_closely():
     res = paper.run(1, "computed-torque", disturbance_amplitude=0.0, duration=5.0)
     assert np.rad2deg(np.abs(res.error)).max() < 0.01
+
+
+def test_run_takes_plant_effects_as_simulate_does():
+    effects = tc.PlantEffects(encoder_counts=4096, actuator_bandwidth=800.0)
+    res = paper.run(1, "tdc", duration=0.2, effects=effects)
+    b = paper.build_run(1, "tdc", duration=0.2)
+    direct = tc.simulate(b.plant, b.controller, b.trajectory, duration=0.2,
+                         disturbance=b.disturbance, effects=effects)
+    np.testing.assert_array_equal(res.q, direct.q)
+    assert res.settings["effects"] == effects.to_dict()
+    assert np.abs(res.q - paper.run(1, "tdc", duration=0.2).q).max() > 1e-6

@@ -218,13 +218,14 @@ class CaseRun:
         :func:`tdcontrol.simulate` (empty when none was given)."""
         return self.settings.delays
 
-    def simulate(self) -> Result:
-        """Simulate the run (:func:`tdcontrol.simulate`)."""
+    def simulate(self, effects=None) -> Result:
+        """Simulate the run (:func:`tdcontrol.simulate`), with the plant ``effects``
+        (:class:`~tdcontrol.PlantEffects`) if given."""
         s = self.settings
         return simulate(self.plant, self.controller, self.trajectory, duration=s.duration,
                         dt=s.dt, substeps=s.substeps, disturbance=self.disturbance,
                         noise=self.noise, seed=s.seed, velocity=s.velocity,
-                        info=self.info, **self.delays)
+                        info=self.info, effects=effects, **self.delays)
 
 
 def split_overrides(owner: str, name: str, overrides: Mapping) -> tuple[dict, dict]:
@@ -270,7 +271,7 @@ def build_run(case: int, controller_name: str, *, owner: str = "paper.run",
                    arm_overrides=arm_overrides)
 
 
-def run(case: int, controller_name: str, **overrides) -> Result:
+def run(case: int, controller_name: str, *, effects=None, **overrides) -> Result:
     """Simulate one controller on one case of the paper.
 
     Args:
@@ -283,11 +284,13 @@ def run(case: int, controller_name: str, **overrides) -> Result:
             and ``dt, duration, substeps, noise_variant ("A"/"B"), noise_sigma [rad], seed,
             velocity, disturbance_amplitude [N m], disturbance_frequency [Hz],
             disturbance_phase [rad], measurement_delay, actuation_delay [samples]``.
+        effects: plant effects (:class:`~tdcontrol.PlantEffects`, docs/plant-effects.md) on
+            the arm, or None (the paper's ideal drive train).
 
     Raises:
         ParameterError: unknown case, controller or override (the valid ones are listed).
     """
-    return build_run(case, controller_name, **overrides).simulate()
+    return build_run(case, controller_name, **overrides).simulate(effects)
 
 
 def monte_carlo_draws(n_runs: int, seed: int, *, amplitude, phase, payload_spread: float,
