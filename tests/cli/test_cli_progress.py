@@ -116,7 +116,7 @@ def test_every_robot_option_takes_the_one_list_of_arms():
     # Every command that chooses a plant takes --robot (rt-check also its older --plant).
     assert set(found) == {("run", "--robot"), ("check-mbar", "--robot"), ("design", "--robot"),
                           ("rt-check", "--robot"), ("rt-check", "--plant"),
-                          ("export-c", "--robot")}
+                          ("export-c", "--robot"), ("robustness", "--robot")}
     assert set(found.values()) == {robots.ARMS}
     assert robots.ARMS == ("two-link", *robots.available())
     for option in ("--robot", "--plant"):
