@@ -357,10 +357,12 @@ def test_a_monte_carlo_and_a_sweep_of_a_baseline(tmp_path):
         tc.metrics.rmse(paper.run(1, "pid", duration=0.3, Kp=150.0))[0], rel=1e-12)
 
 
-def test_the_c_export_refuses_the_baselines(tmp_path):
+def test_the_c_export_refuses_the_baselines_it_does_not_write(tmp_path):
+    """tde-sta (model-free, with a TDE) is exported (tests/deploy); the others are refused."""
     from tdcontrol.deploy.export_c import EXPORTABLE
 
-    for name in BASELINES:
+    assert "tde-sta" in EXPORTABLE
+    for name in [b for b in BASELINES if b != "tde-sta"]:
         assert name not in EXPORTABLE
         with pytest.raises(ParameterError, match="controller"):
             tc.deploy.export_c(name, tmp_path / name)

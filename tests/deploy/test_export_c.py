@@ -98,6 +98,7 @@ CASES = {
         n, M_bar=0.05 * np.eye(n) + 0.01 * (np.ones((n, n)) - np.eye(n)), tau_max=2.0),
     "tdc-saturated-hold": lambda n: tc.TDC(n, tau_max=3.0, on_bad_measurement="hold"),
     "antsm-continuous-joint": lambda n: tc.ANTSM(n, continuous_joints=[True] + [False] * (n - 1)),
+    "tde-sta-saturated": lambda n: tc.controllers.build("tde-sta", n, tau_max=3.0),
 }
 
 

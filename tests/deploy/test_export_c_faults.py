@@ -44,6 +44,9 @@ FAULT_CASES = {
         2, switching="sign", tau_max=15.0, on_bad_measurement="hold",
         continuous_joints=[True, False])),
     "ntsm-raise-unlimited": (2, lambda: tc.NTSM(2)),
+    # the model-free baseline with a TDE: its super-twisting integral is state to undo
+    "tde-sta-hold": (2, lambda: tc.controllers.build("tde-sta", 2, tau_max=[20.0, 10.0],
+                                                     on_bad_measurement="hold")),
 }
 
 

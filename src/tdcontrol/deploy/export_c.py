@@ -43,7 +43,15 @@ from .. import _atomic
 from .. import _validate as v
 from ..controllers import Controller, registry
 from ..controllers import kernels as K
-from ..controllers.laws import ANTSM_SIGN_TITLE, LAW_ANTSM, LAW_CNTSM, LAW_NTSM, LAW_TDC, LAWS
+from ..controllers.laws import (
+    ANTSM_SIGN_TITLE,
+    LAW_ANTSM,
+    LAW_CNTSM,
+    LAW_NTSM,
+    LAW_TDC,
+    LAW_TDE_STA,
+    LAWS,
+)
 from ..errors import ParameterError, ParameterTypeError
 
 __all__ = ["export_c", "CExport", "EXPORTABLE", "replay_input", "DEFAULT_MAX_HELD"]
@@ -61,7 +69,7 @@ MAX_MAX_HELD = 32767
 #: the one table of what the C export knows. A law not in it (the model-based baseline, or a
 #: law added to ``LAWS`` later) is refused with a :class:`ParameterError`, by name and as an
 #: object, through :data:`EXPORTABLE`.
-_C_LAWS = frozenset({LAW_TDC, LAW_NTSM, LAW_CNTSM, LAW_ANTSM})
+_C_LAWS = frozenset({LAW_TDC, LAW_NTSM, LAW_CNTSM, LAW_ANTSM, LAW_TDE_STA})
 
 #: The C field, gain row ``G_*`` and comment of each gain a law of :data:`_C_LAWS` reads, by
 #: its paper name (``LawSpec.gains`` gives the law's gains and their order).
@@ -75,6 +83,9 @@ _GAIN_FIELDS = {
     "Delta": (K.G_DELTA, "dead zone on |s|, eq. (10)"),
     "K_min": (K.G_KMIN, "lower bound of K_hat"), "K_max": (K.G_KMAX, "upper bound of K_hat"),
     "K0": (K.G_K0, "initial K_hat"),
+    # tde-sta (Kali et al. 2018, docs/baselines.md)
+    "lam": (K.G_LAM, "surface slope [1/s]"), "k1": (K.G_K1, "square-root gain"),
+    "k2": (K.G_K2, "super-twisting integral gain [rad/s^3]"),
 }
 
 
@@ -128,7 +139,7 @@ def _make_controller(controller, n, dt, params) -> Controller:
                     owner=_OWN, name=name, value=value)
         if type(controller) not in EXPORTABLE.values():
             raise ParameterError(
-                f"{_OWN}.controller must be a controller of the TDC family "
+                f"{_OWN}.controller must be a controller of the TDC family or tde-sta "
                 f"({', '.join(EXPORTABLE)}), got {type(controller).__name__}",
                 owner=_OWN, name="controller", value=controller)
         return controller
@@ -292,21 +303,23 @@ class _Generator:
         self.L = ctrl.delay_samples
         self.law = int(ctrl.icfg[0])
         self.sign = self.law == LAW_ANTSM and int(ctrl.icfg[1]) == K.SWITCH_SIGN
+        self.sta = self.law == LAW_TDE_STA  # a linear surface and a super-twisting integral
         self.hold = int(ctrl.icfg[3]) == K.BAD_HOLD
         m = np.asarray(ctrl.M_bar)
         self.diagonal = bool(np.array_equal(m, np.diag(np.diag(m))))
         self.limited = ctrl.tau_max is not None
         # Continuous joints: errors and differences wrapped to (-pi, pi] (gain row G_WRAP).
         self.wrapped = bool(np.any(np.asarray(ctrl.gains[K.G_WRAP]) != 0.0))
-        self.prefix = f"tdc_{ctrl.name}"
+        self.prefix = "tdc_" + ctrl.name.replace("-", "_")  # a C identifier (tde-sta)
         self.P = self.prefix.upper()
         self.version = importlib.metadata.version("tdcontrol")
         self.flops, self.pow_calls = self._operation_count()
         self.state_doubles = self._state_doubles()
         # Two 64-bit counters, an unsigned int and three ints after the doubles (LP64).
         self.state_bytes = 8 * self.state_doubles + 8 + 8 + 4 + 3 * 4
-        # v, w, filt, ddq_L, h, s, u (and K_new for the adaptive law) in step().
-        self.stack_doubles = (8 if LAWS[self.law].adaptive else 7) * self.n
+        # v, w, filt, ddq_L, h, s, u (and K_new for the adaptive law, w_sta_new for tde-sta)
+        # in step().
+        self.stack_doubles = (8 if LAWS[self.law].adaptive or self.sta else 7) * self.n
 
     # -- what the law needs -------------------------------------------------------------------
     def gain_rows(self) -> list:
@@ -327,6 +340,8 @@ class _Generator:
         pows = 0
         if self.law == LAW_TDC:
             per_joint += 4
+        elif self.sta:
+            per_joint += 2 + 6 + 3  # s = de + lam e; v; w + dt k2 sgn(s) (and a sqrt)
         else:
             per_joint += 4 + 4  # s = e + k sig(de, a); N = sig(de, 2 - a) / (a k)
             pows += 2
@@ -350,8 +365,9 @@ class _Generator:
     def _state_doubles(self) -> int:
         n = self.n
         gains = 2 + n * len(self.gain_rows()) + (n if self.diagonal else n * n)
-        # q_prev, dq_prev, ddq_filt, K_next, tau, s, h_hat, K_hat; ddq and tau histories.
-        return gains + 8 * n + 2 * self.L * n
+        # q_prev, dq_prev, ddq_filt, K_next, tau, s, h_hat, K_hat; ddq and tau histories;
+        # tde-sta's super-twisting integral.
+        return gains + 8 * n + 2 * self.L * n + (n if self.sta else 0)
 
     # -- the header ---------------------------------------------------------------------------
     def title(self) -> str:
@@ -366,6 +382,8 @@ class _Generator:
         m_bar = (f"    double M_bar[{P}_N]; /* diagonal of the constant inertia estimate "
                  f"[kg m^2] */" if self.diagonal else
                  f"    double M_bar[{P}_N][{P}_N]; /* constant inertia estimate [kg m^2] */")
+        sta = (f"\n    double w_sta[{P}_N]; /* super-twisting integral of the next sample "
+               "[rad/s^2] */" if self.sta else "")
         return f"""\
 /* {p}.h: {self.title()},
  * {n} joint(s), exported by tdcontrol {self.version}. See README.md beside this file.
@@ -417,7 +435,7 @@ typedef struct {{
     double tau[{P}_N]; /* torque of the last sample [N m] */
     double s[{P}_N]; /* sliding variable of the last sample, eq. (7) (NaN: none) */
     double h_hat[{P}_N]; /* TDE of the last sample, eq. (4) [N m] */
-    double K_hat[{P}_N]; /* adaptive gain used at the last sample (NaN: not adaptive) */
+    double K_hat[{P}_N]; /* adaptive gain used at the last sample (NaN: not adaptive) */{sta}
     unsigned long long samples; /* good samples since the start-up (64 bits: never wraps) */
     unsigned long long held; /* samples held since the start-up */
     unsigned int held_run; /* consecutive samples held, at most {P}_MAX_HELD */
@@ -473,6 +491,15 @@ int {p}_step({p}_state *st, const double q[{P}_N], const double *dq,
         /* eq. (6): linear error dynamics */
         v[i] = ddq_d[i] + p->kp[i] * e + p->kd[i] * de;
         s[i] = NAN;"""
+        if self.sta:
+            return """\
+        /* TDE with a super-twisting reaching law (Kali et al. 2018): the linear surface
+         * s = de + lam e, v = ddq_d + lam de + k1 sig(s)^(1/2) + w, and the integral
+         * w + dt k2 sgn(s) of the next sample (committed with the rest of the step). */
+        s[i] = de + p->lam[i] * e;
+        v[i] = ddq_d[i] + p->lam[i] * de + p->k1[i] * (sqrt(fabs(s[i])) * sgn(s[i]))
+               + st->w_sta[i];
+        w_sta_new[i] = st->w_sta[i] + p->dt * (p->k2[i] * sgn(s[i]));"""
         text = """\
         s[i] = e + p->k[i] * sig(de, p->a[i]); /* eq. (7) */
         /* NTSM error dynamics term of eqs. (11), (37)-(39) */
@@ -550,6 +577,16 @@ static const {p}_params GAINS = {{
         sliding law, ``sat`` for a boundary layer, the wrapped difference of a continuous
         joint [rad]; only those of this controller."""
         helpers = ""
+        if self.sta:
+            helpers = """
+/* Sign function: sgn(0) = 0. */
+static double sgn(double x)
+{
+    if (x > 0.0) return 1.0;
+    if (x < 0.0) return -1.0;
+    return 0.0;
+}
+"""
         if LAWS[self.law].sliding:
             helpers = """
 /* Sign function of eq. (8): sgn(0) = 0. */
@@ -603,6 +640,7 @@ static double difference(double a, double b, double wrap)
         P, p = self.P, self.prefix
         k_reset = ("st->K_next[i] = st->p.K0[i];" if LAWS[self.law].adaptive else
                    "st->K_next[i] = 0.0; /* no adaptive gain (K0 = 0) */")
+        sta_reset = "\n        st->w_sta[i] = 0.0;" if self.sta else ""
         hold = f"""
 /* on_bad_measurement = "hold": repeat the last torque for at most {P}_MAX_HELD consecutive
  * samples, state untouched (st->s and st->h_hat stay the last sample's, st->K_hat shows the
@@ -653,7 +691,7 @@ int {p}_reset({p}_state *st, const double q0[N])
         st->tau[i] = 0.0;
         st->s[i] = 0.0;
         st->h_hat[i] = 0.0;
-        st->K_hat[i] = NAN;
+        st->K_hat[i] = NAN;{sta_reset}
         for (r = 0; r < L; ++r) {{
             st->ddq_hist[r][i] = 0.0;
             st->tau_hist[r][i] = 0.0;
@@ -695,6 +733,8 @@ int {p}_reset({p}_state *st, const double q0[N])
             decl.append("double Nt;")
         if LAWS[self.law].adaptive:
             decl.append("double K, K_new[N];")
+        if self.sta:
+            decl.append("double w_sta_new[N]; /* super-twisting integral of the next sample */")
         decl.append("int i, r;" if self.diagonal else "int i, j, r;")
         return "\n".join(f"    {d}" for d in decl)
 
@@ -815,8 +855,10 @@ int {p}_step({p}_state *st, const double q[N], const double *dq, const double q_
         NaN of ``0 * inf`` in Python's full row sum refuses it; else the step is refused
         before anything is committed."""
         terms = ["!isfinite(u[i])", "!isfinite(w[i])", "!isfinite(filt[i])", "!isfinite(h[i])"]
-        if LAWS[self.law].sliding:
+        if LAWS[self.law].sliding or self.sta:
             terms.append("!isfinite(s[i])")
+        if self.sta:
+            terms.append("!isfinite(w_sta_new[i])")
         if LAWS[self.law].adaptive:
             terms.append("!isfinite(K_new[i])")
         if self.limited:
@@ -843,6 +885,7 @@ int {p}_step({p}_state *st, const double q[N], const double *dq, const double q_
         adaptive = LAWS[self.law].adaptive
         k_hat = ("st->K_hat[i] = st->K_next[i]; /* the gain used at this sample */\n"
                  "        st->K_next[i] = K_new[i];" if adaptive else "st->K_hat[i] = NAN;")
+        sta_commit = "\n        st->w_sta[i] = w_sta_new[i];" if self.sta else ""
         return f"""
     for (r = L - 1; r > 0; --r)
         for (i = 0; i < N; ++i) {{
@@ -858,7 +901,7 @@ int {p}_step({p}_state *st, const double q[N], const double *dq, const double q_
         st->tau[i] = u[i];
         st->s[i] = s[i];
         st->h_hat[i] = h[i];
-        {k_hat}
+        {k_hat}{sta_commit}
         tau[i] = u[i];
     }}
     st->first = 0;
