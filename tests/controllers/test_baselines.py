@@ -358,11 +358,12 @@ def test_a_monte_carlo_and_a_sweep_of_a_baseline(tmp_path):
 
 
 def test_the_c_export_refuses_the_baselines_it_does_not_write(tmp_path):
-    """tde-sta (model-free, with a TDE) is exported (tests/deploy); the others are refused."""
+    """The model-free baselines, pid and tde-sta, are exported (tests/deploy); the model-based
+    ones are refused."""
     from tdcontrol.deploy.export_c import EXPORTABLE
 
-    assert "tde-sta" in EXPORTABLE
-    for name in [b for b in BASELINES if b != "tde-sta"]:
+    assert "tde-sta" in EXPORTABLE and "pid" in EXPORTABLE
+    for name in [b for b in BASELINES if b not in ("tde-sta", "pid")]:
         assert name not in EXPORTABLE
         with pytest.raises(ParameterError, match="controller"):
             tc.deploy.export_c(name, tmp_path / name)

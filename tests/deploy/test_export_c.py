@@ -99,6 +99,8 @@ CASES = {
     "tdc-saturated-hold": lambda n: tc.TDC(n, tau_max=3.0, on_bad_measurement="hold"),
     "antsm-continuous-joint": lambda n: tc.ANTSM(n, continuous_joints=[True] + [False] * (n - 1)),
     "tde-sta-saturated": lambda n: tc.controllers.build("tde-sta", n, tau_max=3.0),
+    "pid-saturated-hold": lambda n: tc.controllers.build("pid", n, tau_max=3.0,
+                                                         on_bad_measurement="hold"),
 }
 
 

@@ -47,6 +47,7 @@ FAULT_CASES = {
     # the model-free baseline with a TDE: its super-twisting integral is state to undo
     "tde-sta-hold": (2, lambda: tc.controllers.build("tde-sta", 2, tau_max=[20.0, 10.0],
                                                      on_bad_measurement="hold")),
+    "pid-raise": (2, lambda: tc.controllers.build("pid", 2, tau_max=[30.0, 20.0])),
 }
 
 

@@ -48,6 +48,7 @@ from ..controllers.laws import (
     LAW_ANTSM,
     LAW_CNTSM,
     LAW_NTSM,
+    LAW_PID,
     LAW_TDC,
     LAW_TDE_STA,
     LAWS,
@@ -69,7 +70,7 @@ MAX_MAX_HELD = 32767
 #: the one table of what the C export knows. A law not in it (the model-based baseline, or a
 #: law added to ``LAWS`` later) is refused with a :class:`ParameterError`, by name and as an
 #: object, through :data:`EXPORTABLE`.
-_C_LAWS = frozenset({LAW_TDC, LAW_NTSM, LAW_CNTSM, LAW_ANTSM, LAW_TDE_STA})
+_C_LAWS = frozenset({LAW_TDC, LAW_NTSM, LAW_CNTSM, LAW_ANTSM, LAW_TDE_STA, LAW_PID})
 
 #: The C field, gain row ``G_*`` and comment of each gain a law of :data:`_C_LAWS` reads, by
 #: its paper name (``LawSpec.gains`` gives the law's gains and their order).
@@ -86,6 +87,8 @@ _GAIN_FIELDS = {
     # tde-sta (Kali et al. 2018, docs/baselines.md)
     "lam": (K.G_LAM, "surface slope [1/s]"), "k1": (K.G_K1, "square-root gain"),
     "k2": (K.G_K2, "super-twisting integral gain [rad/s^3]"),
+    # pid (docs/baselines.md): torque gains
+    "Kp": (K.G_KP, "[N m/rad]"), "Ki": (K.G_KI, "[N m/(rad s)]"), "Kd": (K.G_KD, "[N m s/rad]"),
 }
 
 
@@ -139,7 +142,7 @@ def _make_controller(controller, n, dt, params) -> Controller:
                     owner=_OWN, name=name, value=value)
         if type(controller) not in EXPORTABLE.values():
             raise ParameterError(
-                f"{_OWN}.controller must be a controller of the TDC family or tde-sta "
+                f"{_OWN}.controller must be a controller of the TDC family, tde-sta or pid "
                 f"({', '.join(EXPORTABLE)}), got {type(controller).__name__}",
                 owner=_OWN, name="controller", value=controller)
         return controller
@@ -304,6 +307,11 @@ class _Generator:
         self.law = int(ctrl.icfg[0])
         self.sign = self.law == LAW_ANTSM and int(ctrl.icfg[1]) == K.SWITCH_SIGN
         self.sta = self.law == LAW_TDE_STA  # a linear surface and a super-twisting integral
+        self.pid = self.law == LAW_PID  # its own torque and an integral of the error, no TDE
+        # The state array of a law's own (tde-sta's w, PID's integral of e): field, comment.
+        self.own_state = (("w_sta", "super-twisting integral of the next sample [rad/s^2]")
+                          if self.sta else ("z_pid", "integral of the error [rad s]")
+                          if self.pid else None)
         self.hold = int(ctrl.icfg[3]) == K.BAD_HOLD
         m = np.asarray(ctrl.M_bar)
         self.diagonal = bool(np.array_equal(m, np.diag(np.diag(m))))
@@ -319,7 +327,7 @@ class _Generator:
         self.state_bytes = 8 * self.state_doubles + 8 + 8 + 4 + 3 * 4
         # v, w, filt, ddq_L, h, s, u (and K_new for the adaptive law, w_sta_new for tde-sta)
         # in step().
-        self.stack_doubles = (8 if LAWS[self.law].adaptive or self.sta else 7) * self.n
+        self.stack_doubles = (8 if LAWS[self.law].adaptive or self.own_state else 7) * self.n
 
     # -- what the law needs -------------------------------------------------------------------
     def gain_rows(self) -> list:
@@ -342,6 +350,8 @@ class _Generator:
             per_joint += 4
         elif self.sta:
             per_joint += 2 + 6 + 3  # s = de + lam e; v; w + dt k2 sgn(s) (and a sqrt)
+        elif self.pid:
+            per_joint += 2 + 5  # z + dt e; Kp e + Ki z + Kd de
         else:
             per_joint += 4 + 4  # s = e + k sig(de, a); N = sig(de, 2 - a) / (a k)
             pows += 2
@@ -367,7 +377,7 @@ class _Generator:
         gains = 2 + n * len(self.gain_rows()) + (n if self.diagonal else n * n)
         # q_prev, dq_prev, ddq_filt, K_next, tau, s, h_hat, K_hat; ddq and tau histories;
         # tde-sta's super-twisting integral.
-        return gains + 8 * n + 2 * self.L * n + (n if self.sta else 0)
+        return gains + 8 * n + 2 * self.L * n + (n if self.own_state else 0)
 
     # -- the header ---------------------------------------------------------------------------
     def title(self) -> str:
@@ -382,8 +392,8 @@ class _Generator:
         m_bar = (f"    double M_bar[{P}_N]; /* diagonal of the constant inertia estimate "
                  f"[kg m^2] */" if self.diagonal else
                  f"    double M_bar[{P}_N][{P}_N]; /* constant inertia estimate [kg m^2] */")
-        sta = (f"\n    double w_sta[{P}_N]; /* super-twisting integral of the next sample "
-               "[rad/s^2] */" if self.sta else "")
+        sta = (f"\n    double {self.own_state[0]}[{P}_N]; /* {self.own_state[1]} */"
+               if self.own_state else "")
         return f"""\
 /* {p}.h: {self.title()},
  * {n} joint(s), exported by tdcontrol {self.version}. See README.md beside this file.
@@ -490,6 +500,13 @@ int {p}_step({p}_state *st, const double q[{P}_N], const double *dq,
             return """\
         /* eq. (6): linear error dynamics */
         v[i] = ddq_d[i] + p->kp[i] * e + p->kd[i] * de;
+        s[i] = NAN;"""
+        if self.pid:
+            return """\
+        /* PID on the joint error (no TDE), torque gains: tau = Kp e + Ki z + Kd de with z the
+         * integral of e, this sample's error included (forward Euler). */
+        z_pid_new[i] = st->z_pid[i] + p->dt * e;
+        v[i] = p->Kp[i] * e + p->Ki[i] * z_pid_new[i] + p->Kd[i] * de;
         s[i] = NAN;"""
         if self.sta:
             return """\
@@ -640,7 +657,8 @@ static double difference(double a, double b, double wrap)
         P, p = self.P, self.prefix
         k_reset = ("st->K_next[i] = st->p.K0[i];" if LAWS[self.law].adaptive else
                    "st->K_next[i] = 0.0; /* no adaptive gain (K0 = 0) */")
-        sta_reset = "\n        st->w_sta[i] = 0.0;" if self.sta else ""
+        sta_reset = (f"\n        st->{self.own_state[0]}[i] = 0.0;" if self.own_state
+                     else "")
         hold = f"""
 /* on_bad_measurement = "hold": repeat the last torque for at most {P}_MAX_HELD consecutive
  * samples, state untouched (st->s and st->h_hat stay the last sample's, st->K_hat shows the
@@ -733,8 +751,8 @@ int {p}_reset({p}_state *st, const double q0[N])
             decl.append("double Nt;")
         if LAWS[self.law].adaptive:
             decl.append("double K, K_new[N];")
-        if self.sta:
-            decl.append("double w_sta_new[N]; /* super-twisting integral of the next sample */")
+        if self.own_state:
+            decl.append(f"double {self.own_state[0]}_new[N]; /* {self.own_state[1]} */")
         decl.append("int i, r;" if self.diagonal else "int i, j, r;")
         return "\n".join(f"    {d}" for d in decl)
 
@@ -823,9 +841,14 @@ int {p}_step({p}_state *st, const double q[N], const double *dq, const double q_
 """
 
     def _step_torque(self) -> str:
-        """The torque ``tau = M_bar v + h`` [N m], limited to ``tau_max`` when exported with a
-        limit (as ``laws.clamp``: a NaN passes, for the check to refuse)."""
-        if self.diagonal:
+        """The torque ``tau = M_bar v + h`` [N m] (PID: its own ``v``, and no TDE: ``h`` is
+        NaN), limited to ``tau_max`` when exported with a limit (as ``laws.clamp``: a NaN
+        passes, for the check to refuse)."""
+        if self.pid:
+            torque = """\
+        u[i] = v[i]; /* PID's torque [N m]; it has no TDE */
+        h[i] = NAN;"""
+        elif self.diagonal:
             torque = "        u[i] = (0.0 + p->M_bar[i] * v[i]) + h[i];"
         else:
             torque = """\
@@ -854,18 +877,21 @@ int {p}_step({p}_state *st, const double q[N], const double *dq, const double q_
         with a diagonal ``M_bar`` (and more than one joint) the bracket ``v`` too, as the
         NaN of ``0 * inf`` in Python's full row sum refuses it; else the step is refused
         before anything is committed."""
-        terms = ["!isfinite(u[i])", "!isfinite(w[i])", "!isfinite(filt[i])", "!isfinite(h[i])"]
+        terms = ["!isfinite(u[i])", "!isfinite(w[i])", "!isfinite(filt[i])"]
+        if LAWS[self.law].tde:
+            terms.append("!isfinite(h[i])")
         if LAWS[self.law].sliding or self.sta:
             terms.append("!isfinite(s[i])")
-        if self.sta:
-            terms.append("!isfinite(w_sta_new[i])")
+        if self.own_state:
+            terms.append(f"!isfinite({self.own_state[0]}_new[i])")
         if LAWS[self.law].adaptive:
             terms.append("!isfinite(K_new[i])")
         if self.limited:
             terms.append("!(fabs(u[i]) <= p->tau_max[i])")
-        if self.diagonal and self.n > 1:
+        if self.diagonal and self.n > 1 and not self.pid:
             # Python's row sum multiplies v[j] by the zeros off the diagonal: a non-finite
             # v[j] makes the torque of every other joint NaN (0 * inf), which it refuses.
+            # (PID's torque is its v, joint by joint: no row sum.)
             terms.append("!isfinite(v[i])")
         cond = ""
         for k, term in enumerate(terms):
@@ -885,7 +911,8 @@ int {p}_step({p}_state *st, const double q[N], const double *dq, const double q_
         adaptive = LAWS[self.law].adaptive
         k_hat = ("st->K_hat[i] = st->K_next[i]; /* the gain used at this sample */\n"
                  "        st->K_next[i] = K_new[i];" if adaptive else "st->K_hat[i] = NAN;")
-        sta_commit = "\n        st->w_sta[i] = w_sta_new[i];" if self.sta else ""
+        field = self.own_state[0] if self.own_state else ""
+        sta_commit = f"\n        st->{field}[i] = {field}_new[i];" if self.own_state else ""
         return f"""
     for (r = L - 1; r > 0; --r)
         for (i = 0; i < N; ++i) {{
