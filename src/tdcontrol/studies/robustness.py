@@ -374,15 +374,14 @@ class _TwoLinkRig:
 
 
 class _ScenarioRig:
-    """A robot's joint-space scenario without its payload and its noise (MuJoCo).
-
-    The scenario's plant, nominal model, ``M_bar`` and gains are built as
-    :func:`tdcontrol.cases.scenarios.run_scenario` builds them (its helpers), so that the run
-    can be handed ``effects=``, which ``run_scenario`` does not take; ``M_bar`` is chosen once,
-    on the nominal model, and shared by every level."""
+    """A robot's joint-space scenario without its payload and its noise (MuJoCo), each run by
+    :func:`tdcontrol.cases.scenarios.run_scenario` with the level's overrides or effects;
+    ``M_bar`` is chosen once (:func:`~tdcontrol.cases.scenarios.scenario_M_bar`, on the
+    nominal model) and handed to every law that takes one."""
 
     def __init__(self, robot: str, duration: float, seed: int):
         from ..cases import scenarios as S
+        from ..plants import robots
 
         self._S = S
         self.robot = robot
@@ -394,12 +393,10 @@ class _ScenarioRig:
         self.duration, self.seed = duration, seed
         self.base = {"duration": duration, "seed": seed, "payload_mass": 0.0,
                      "payload_time": 0.0, "noise_sigma": 0.0}
-        self._built = {}
-        plant, nominal, s = self._build({})
-        self.tde = S._tde(self.spec, plant, nominal, s)
-        self.torque_limit = plant.torque_limit
-        self.dt = s.dt
-        self.n = plant.n
+        self.M_bar = S.scenario_M_bar(self.scenario, **self.base)["M_bar"]
+        self.torque_limit = robots.load(robot).torque_limit
+        self.dt = S.scenario_settings(self.scenario, **self.base).dt
+        self.n = len(self.M_bar)
         self.setup = {
             "plant": f"{self.spec.robot} (MuJoCo), the scenario {self.scenario} without its "
                      "payload and its noise; torque limits of the robot description",
@@ -412,16 +409,8 @@ class _ScenarioRig:
                       "friction)",
         }
 
-    def _build(self, overrides: Mapping):
-        key = tuple(sorted(overrides.items()))
-        if key not in self._built:
-            self._built[key] = self._S._build("robustness", self.spec,
-                                              {**self.base, **overrides})
-        return self._built[key]
-
     def run(self, law: str, effect: str | None, value) -> Cell:
-        S = self._S
-        overrides, effects = {}, None
+        overrides, effects = dict(self.base), None
         if effect == "payload":
             overrides["payload_mass"] = float(value)
         elif effect == "latency":
@@ -430,17 +419,10 @@ class _ScenarioRig:
             overrides.update(noise_sigma=float(value), noise_variant=NOISE_VARIANT)
         elif effect is not None:
             effects = _effects(effect, value, self.torque_limit)
-        plant, nominal, s = self._build(overrides)
-        tde = self.tde if S._needs_M_bar(law) else None
-        M_bar = None if tde is None else np.asarray(tde["M_bar"])
-        gains = S._gains(law, s.error_scale, s.time_scale, {})
-        gains = S._per_inertia(self.spec, law, gains, {}, nominal, M_bar)
-        ctrl = S._make_controller(law, plant.n, gains, s, M_bar, nominal, plant.torque_limit)
-        noise, dist = S._signals(s)
-        result = simulate(plant, ctrl, S.trajectory(self.scenario), duration=s.duration,
-                          dt=s.dt, substeps=s.substeps, disturbance=dist, noise=noise,
-                          seed=s.seed, velocity=s.velocity, effects=effects, **s.delays)
-        return _cell(result, plant.torque_limit)
+        if "M_bar" in registry.parameters(law):
+            overrides["M_bar"] = self.M_bar
+        result = self._S.run_scenario(self.scenario, law, effects=effects, **overrides)
+        return _cell(result, self.torque_limit)
 
     def run_ladder(self, law: str, effect: str, values: Sequence) -> list[Cell]:
         return [self.run(law, effect, x) for x in values]
