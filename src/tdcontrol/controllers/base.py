@@ -422,9 +422,15 @@ def _tde_params(ctrl: Controller) -> dict:
     m = ctrl.M_bar
     diag = np.diag(m)
     m_out = diag.tolist() if np.array_equal(m, np.diag(diag)) else m.tolist()
-    out = {"n": ctrl.n, "M_bar": m_out, "L": ctrl.L, "dt": ctrl.dt,
-           "accel_cutoff": ctrl.accel_cutoff,
-           "tau_max": None if ctrl.tau_max is None else ctrl.tau_max.tolist(),
+    return {"n": ctrl.n, "M_bar": m_out, "L": ctrl.L, "dt": ctrl.dt,
+            "accel_cutoff": ctrl.accel_cutoff, **_loop_params(ctrl)}
+
+
+def _loop_params(ctrl) -> dict:
+    """The tail of ``params()`` every controller shares: the torque limit, the policy for bad
+    measurements, the continuous joints (when any) and the estimator's options (when not the
+    default)."""
+    out = {"tau_max": None if ctrl.tau_max is None else ctrl.tau_max.tolist(),
            "on_bad_measurement": ctrl.on_bad_measurement}
     if np.any(ctrl.continuous_joints):
         out["continuous_joints"] = [bool(x) for x in ctrl.continuous_joints]

@@ -20,7 +20,7 @@ import numpy as np
 from .. import _validate as v
 from ..errors import ParameterTypeError
 from . import kernels as K
-from .base import Controller, _estimator_params, _tde_params, default_gains
+from .base import Controller, _estimator_params, _loop_params, _tde_params, default_gains
 from .gains import defaults_for_dt
 
 __all__ = ["ComputedTorque", "PID", "PDGravity", "PDNDOB", "TDESTA"]
@@ -196,14 +196,8 @@ class PID(Controller):
         return self.state[K.ROW_HIST + 2 * self.delay_samples]
 
     def params(self) -> dict:
-        out = {"Kp": self.Kp.tolist(), "Ki": self.Ki.tolist(), "Kd": self.Kd.tolist(),
-               "n": self.n, "dt": self.dt,
-               "tau_max": None if self.tau_max is None else self.tau_max.tolist(),
-               "on_bad_measurement": self.on_bad_measurement}
-        if np.any(self.continuous_joints):
-            out["continuous_joints"] = [bool(x) for x in self.continuous_joints]
-        out.update(_estimator_params(self))
-        return out
+        return {"Kp": self.Kp.tolist(), "Ki": self.Ki.tolist(), "Kd": self.Kd.tolist(),
+                "n": self.n, "dt": self.dt, **_loop_params(self)}
 
 
 class PDGravity(Controller):

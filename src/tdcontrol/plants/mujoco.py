@@ -819,9 +819,8 @@ class MujocoPlant(Plant):
         d = self._data
         step = self._mj.mj_step
         m = self._model_at(t)
-        if effects is not None:
-            return self._advance_effects(t, tau_c, dt, h, substeps, rows, disturbance, effects)
-        if disturbance is None and m is self._model_at(t + (substeps - 1) * h):
+        if effects is None and disturbance is None and m is self._model_at(
+                t + (substeps - 1) * h):
             # One model for the whole sample (no payload switch inside it): no Python between
             # the engine steps when the applied force is constant, one row copy otherwise.
             d.time = t
@@ -840,36 +839,12 @@ class MujocoPlant(Plant):
                     step(m, d)
             d.time = t + dt
             return d.qpos.copy(), d.qvel.copy()
+        # The generic loop, one engine step at a time; with plant effects their torque of each
+        # step from its start state, as the compiled loop (simulation.mujoco_loop) applies it.
         for k in range(substeps):
             tk = t + k * h
             d.time = tk
-            if disturbance is None:
-                d.qfrc_applied[:] = tau_c if rows is None else tau_c - rows[k]
-            else:
-                tau_d = np.asarray(disturbance(tk), dtype=float)
-                if tau_d.shape != (n,):
-                    raise ShapeError(
-                        f"{_OWNER}.disturbance: expected shape ({n},), got shape {tau_d.shape}",
-                        owner=_OWNER, name="disturbance", value=tau_d)
-                d.qfrc_applied[:] = tau_c - tau_d
-            if k == 0:
-                self._first_step(self._model_at(tk), d)
-            else:
-                step(self._model_at(tk), d)
-        d.time = t + dt
-        return d.qpos.copy(), d.qvel.copy()
-
-    def _advance_effects(self, t, tau_c, dt, h, substeps, rows, disturbance, effects) -> tuple:
-        """:meth:`advance` with plant effects: per engine step, the effects' torque from the
-        step's start state, less ``tau_d``, then the step (the first one keeping its
-        acceleration), as the compiled loop (:mod:`tdcontrol.simulation.mujoco_loop`) does."""
-        n = self.n
-        d = self._data
-        step = self._mj.mj_step
-        for k in range(substeps):
-            tk = t + k * h
-            d.time = tk
-            u = effects.step(d.qpos, d.qvel, tau_c, h)
+            u = tau_c if effects is None else effects.step(d.qpos, d.qvel, tau_c, h)
             if disturbance is None:
                 d.qfrc_applied[:] = u if rows is None else u - rows[k]
             else:

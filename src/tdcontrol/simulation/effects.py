@@ -344,6 +344,26 @@ def quantise(q_meas, eff):
         q_meas[i] = step * math.floor(q_meas[i] / step + 0.5)
 
 
+@njit(cache=True, inline="always")
+def _stribeck(eff, i, v):
+    """The Stribeck friction of joint ``i`` at the velocity ``v`` [rad/s]:
+    ``(Fc + (Fs - Fc) exp(-|v / vs|^delta)) sgn(v) + Fv v`` [N m], the sign ``tanh(v / eps)``
+    with a smoothing ``eps > 0``."""
+    eps = eff[E_EPS, i]
+    sign = math.tanh(v / eps) if eps > 0.0 else (1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0))
+    fc = eff[E_FC, i]
+    level = fc + (eff[E_FS, i] - fc) * math.exp(-abs(v / eff[E_VS, i]) ** eff[E_DELTA, i])
+    return level * sign + eff[E_FV, i] * v
+
+
+@njit(cache=True, inline="always")
+def _lugre_level(eff, i, v):
+    """LuGre's ``g(v) = Fc + (Fs - Fc) exp(-(v / vs)^2)`` [N m] of joint ``i``."""
+    lfc = eff[E_LFC, i]
+    r = v / eff[E_LVS, i]
+    return lfc + (eff[E_LFS, i] - lfc) * math.exp(-(r * r))
+
+
 @njit(cache=True)
 def effect_terms(flags, eff, q, dq, z, ta, th, dth, tau, u, dz, dta, ddth):
     """The effects at one RK4 stage, per joint: ``u`` the torque that reaches eq. (1),
@@ -374,19 +394,11 @@ def effect_terms(flags, eff, q, dq, z, ta, th, dth, tau, u, dz, dta, ddth):
             m = spring
         f = 0.0
         if flags & FX_STRIBECK:
-            eps = eff[E_EPS, i]
-            sign = math.tanh(v_i / eps) if eps > 0.0 else (
-                1.0 if v_i > 0.0 else (-1.0 if v_i < 0.0 else 0.0))
-            fc = eff[E_FC, i]
-            level = fc + (eff[E_FS, i] - fc) * math.exp(-abs(v_i / eff[E_VS, i])
-                                                       ** eff[E_DELTA, i])
-            f += level * sign + eff[E_FV, i] * v_i
+            f += _stribeck(eff, i, v_i)
         dz[i] = 0.0
         if flags & FX_LUGRE:
             s0 = eff[E_S0, i]
-            lfc = eff[E_LFC, i]
-            r = v_i / eff[E_LVS, i]
-            g = lfc + (eff[E_LFS, i] - lfc) * math.exp(-(r * r))
+            g = _lugre_level(eff, i, v_i)
             dz[i] = v_i - s0 * abs(v_i) * z[i] / g
             f += s0 * z[i] + eff[E_S1, i] * dz[i] + eff[E_S2, i] * v_i
         u[i] = m - f
@@ -435,18 +447,10 @@ def engine_terms(flags, eff, h, q, dq, tau, zta, u, advance):
             m = m * (1.0 + eff[E_RA, i] * math.sin(eff[E_RM, i] * q[i]))
         f = 0.0
         if flags & FX_STRIBECK:
-            eps = eff[E_EPS, i]
-            sign = math.tanh(v_i / eps) if eps > 0.0 else (
-                1.0 if v_i > 0.0 else (-1.0 if v_i < 0.0 else 0.0))
-            fc = eff[E_FC, i]
-            level = fc + (eff[E_FS, i] - fc) * math.exp(-abs(v_i / eff[E_VS, i])
-                                                       ** eff[E_DELTA, i])
-            f += level * sign + eff[E_FV, i] * v_i
+            f += _stribeck(eff, i, v_i)
         if flags & FX_LUGRE:
             s0 = eff[E_S0, i]
-            lfc = eff[E_LFC, i]
-            r = v_i / eff[E_LVS, i]
-            g = lfc + (eff[E_LFS, i] - lfc) * math.exp(-(r * r))
+            g = _lugre_level(eff, i, v_i)
             z0 = zta[FX_Z, i]
             x = s0 * abs(v_i) / g * h
             if x > 0.0:
