@@ -340,3 +340,11 @@ def test_deploy_is_reachable_from_the_package():
     import tdcontrol.deploy
 
     assert tc.deploy is tdcontrol.deploy and tc.deploy.export_c is export_c
+
+
+@pytest.mark.parametrize("name", ["pid", "tde-sta"])
+def test_the_exported_baselines_by_name_at_another_rate(name, tmp_path):
+    """By name with a sample period (PID takes no TDE delay)."""
+    ex = export_c(name, tmp_path / "api", n=2, dt=0.002, unlimited=True)
+    assert "#define TDC_" in ex.header.read_text() and ex.prefix == "tdc_" + name.replace("-", "_")
+    assert "0.002" in ex.header.read_text()

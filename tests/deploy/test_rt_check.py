@@ -27,6 +27,13 @@ def test_a_short_run_completes_and_reports_every_sample():
     assert 0 <= r.missed <= r.samples
 
 
+@pytest.mark.parametrize("name", ["pid", "tde-sta"])
+def test_the_exported_baselines_run_by_name(name):
+    """Every controller the C export writes runs here by name (PID without a TDE delay)."""
+    r = rt_check(name, n=2, rate=1000.0, duration=0.02)
+    assert r.status == "ok" and (r.controller, r.samples) == (name, 20)
+
+
 def test_json_document_has_the_keys_of_the_issue():
     doc = json.loads(rt_check("tdc", rate=500.0, duration=0.01).to_json())
     for key in ("period_us", "step_us"):
@@ -80,7 +87,7 @@ def test_histogram_figure_has_both_panels(tmp_path):
     ({"n": 3}, ParameterError, r"rt_check.plant: no built-in plant has n = 3 joints"),
     ({"plant": 3}, ParameterTypeError, r"rt_check.plant must be a Plant, 'two-link' or a "
                                        r"robot name, got int"),
-    ({"controller": "pid"}, ParameterError, r"rt_check.controller must be one of"),
+    ({"controller": "pd-gravity"}, ParameterError, r"rt_check.controller must be one of"),
     ({"controller": tc.TDC(2)}, ParameterError,
      r"rt_check.controller has dt = 0.001 s; rate asks for 0.002 s"),
     ({"duration": 1e9}, ParameterError,

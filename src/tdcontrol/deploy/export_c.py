@@ -157,7 +157,8 @@ def _make_controller(controller, n, dt, params) -> Controller:
                         *registry.estimator_options(name)))
     if dt is not None:
         params["dt"] = dt
-        params.setdefault("L", dt)
+        if "L" in registry.parameters(name):  # PID has no TDE delay
+            params.setdefault("L", dt)
     return registry.build(name, n, **params)
 
 

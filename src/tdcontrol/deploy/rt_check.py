@@ -199,8 +199,9 @@ def _controller_for(controller, n, dt, plant):
                 f"{v.fmt(dt)} s", owner=_OWN, name="controller", value=controller.dt)
         return controller
     name = v.check_choice(_OWN, "controller", controller, EXPORTABLE)
-    params = {"dt": dt, "L": dt}
-    if not isinstance(plant, TwoLinkArm):
+    takes = registry.parameters(name)
+    params = {"dt": dt, "L": dt} if "L" in takes else {"dt": dt}  # PID has no TDE
+    if "M_bar" in takes and not isinstance(plant, TwoLinkArm):
         # A diagonal M_bar meeting the TDE condition near the start pose: the default (the
         # paper's 0.05 kg m^2 for its small arm) would make a big arm diverge.
         from ..analysis import suggest_M_bar
