@@ -1,5 +1,6 @@
 """Shared test helpers (``from conftest import make_result, run_cli, png_size, pixels``):
-Result-like runs for the figure and report tests, the command line run in-process, PNG sizes.
+Result-like runs for the figure and report tests, the command line run in-process, PNG sizes;
+``TWO_HINGE_XML``, a two-joint MuJoCo arm.
 
 Markers (pyproject.toml): ``slow``, ``robots`` (MuJoCo), ``scale`` (Optuna, Dask, pyarrow);
 ``pytest -m "not slow and not robots and not scale"`` is the quick subset.
@@ -87,6 +88,14 @@ def make_result(t, error, *, tau=None, K_hat=None, h_gap=None, K_bounds=(2.0, 10
         h=np.zeros_like(error) if h_gap is None else h_gap, h_hat=np.zeros_like(error),
         K_hat=np.full_like(error, np.nan) if K_hat is None else K_hat,
         settings={"controller": {"K_min": [K_bounds[0]] * n, "K_max": [K_bounds[1]] * n}})
+
+
+#: A two-joint MuJoCo arm (hinges about y, 1 kg links 0.4 m apart), no torque limit in it.
+TWO_HINGE_XML = ('<mujoco><worldbody><body name="a"><joint name="j0" type="hinge" axis="0 1 0"/>'
+                 '<inertial pos="0.2 0 0" mass="1" diaginertia="0.1 0.1 0.1"/>'
+                 '<body name="b" pos="0.4 0 0"><joint name="j1" type="hinge" axis="0 1 0"/>'
+                 '<inertial pos="0.2 0 0" mass="1" diaginertia="0.1 0.1 0.1"/></body></body>'
+                 '</worldbody></mujoco>')
 
 
 def run_cli(argv):

@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 import tdcontrol as tc
+from conftest import TWO_HINGE_XML
 from tdcontrol.cases import paper
 from tdcontrol.controllers import build, registry
 from tdcontrol.controllers import estimators as EST
@@ -304,12 +305,7 @@ def test_baselines_run_the_estimators(name):
 def test_mujoco_loop_runs_the_estimators_as_step_does():
     mujoco_plant = pytest.importorskip("tdcontrol.plants.mujoco")
     pytest.importorskip("mujoco")
-    xml = ('<mujoco><worldbody><body name="a"><joint name="j0" type="hinge" axis="0 1 0"/>'
-           '<inertial pos="0.2 0 0" mass="1" diaginertia="0.1 0.1 0.1"/>'
-           '<body name="b" pos="0.4 0 0"><joint name="j1" type="hinge" axis="0 1 0"/>'
-           '<inertial pos="0.2 0 0" mass="1" diaginertia="0.1 0.1 0.1"/></body></body>'
-           '</worldbody></mujoco>')
-    plant = mujoco_plant.MujocoPlant(xml, torque_limit=None)
+    plant = mujoco_plant.MujocoPlant(TWO_HINGE_XML, torque_limit=None)
     for est in (dict(velocity="levant"), dict(velocity="kalman", accel_cutoff=40.0,
                                               filtered_tde=True)):
         res = tc.simulate(plant, tc.ANTSM(2, M_bar=0.02, **est), TRAJ, duration=0.2,

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 import tdcontrol as tc
+from conftest import TWO_HINGE_XML
 from tdcontrol.errors import ParameterError, ParameterTypeError
 
 GOLDEN = Path(__file__).parents[1] / "data" / "loop_delay0.npz"
@@ -101,12 +102,7 @@ def test_engine_plant_delays_match_the_compiled_loop_semantics():
     """The MuJoCo stepping path delays as the fused loop does (checked by the same replays)."""
     mujoco_plant = pytest.importorskip("tdcontrol.plants.mujoco")
     pytest.importorskip("mujoco")
-    xml = ('<mujoco><worldbody><body name="a"><joint name="j0" type="hinge" axis="0 1 0"/>'
-           '<inertial pos="0.2 0 0" mass="1" diaginertia="0.1 0.1 0.1"/>'
-           '<body name="b" pos="0.4 0 0"><joint name="j1" type="hinge" axis="0 1 0"/>'
-           '<inertial pos="0.2 0 0" mass="1" diaginertia="0.1 0.1 0.1"/></body></body>'
-           '</worldbody></mujoco>')
-    plant = mujoco_plant.MujocoPlant(xml, torque_limit=None)
+    plant = mujoco_plant.MujocoPlant(TWO_HINGE_XML, torque_limit=None)
     res = tc.simulate(plant, tc.ANTSM(2), TRAJ, duration=0.2, substeps=2, measurement_delay=3)
     np.testing.assert_array_equal(res.tau, replay(tc.ANTSM(2), res, res.q,
                                                   lambda k: max(k - 3, 0)))

@@ -18,6 +18,8 @@ import pytest
 
 mujoco = pytest.importorskip("mujoco")
 
+from test_mujoco_loop import _assert_same  # noqa: E402  (every signal, bit for bit)
+
 import tdcontrol as tc  # noqa: E402
 from tdcontrol.errors import ParameterError  # noqa: E402
 from tdcontrol.plants.mujoco import MujocoPlant  # noqa: E402
@@ -190,15 +192,6 @@ def test_the_encoder_rounds_what_the_controller_sees():
     np.testing.assert_allclose(res.q, _replay(res, plant, {})[0], rtol=0, atol=1e-12)
 
 
-SIGNALS = ("t", "q", "dq", "tau", "h", "h_hat", "s", "K_hat", "error")
-
-
-def _assert_same(a, b):
-    assert (a.status, a.message) == (b.status, b.message)
-    for name in SIGNALS:
-        x, y = getattr(a, name), getattr(b, name)
-        assert x.shape == y.shape, name
-        assert np.array_equal(x, y, equal_nan=True), (name, np.nanmax(np.abs(x - y)))
 
 
 def test_effects_off_give_todays_numbers_bit_for_bit():
