@@ -87,19 +87,25 @@ def _loop_inputs(plant, ctrl, traj, duration, disturbance, noise_sigma=0.0, vel_
     noise = (np.random.default_rng(1).standard_normal((steps + 1, ctrl.n)) * noise_sigma
              if noise_sigma else np.zeros((0, ctrl.n)))
     kind, p = plant.kernel()
-    return (kind, p, ref[0, 0].copy(), np.zeros(ctrl.n), ctrl.icfg, ctrl.fcfg, ctrl.gains,
-            ctrl.M_bar, np.zeros_like(ctrl.state), 0, np.zeros(1), ref, dt, 10, spec.amp,
+    q0, dq0, model_p = ref[0, 0].copy(), np.zeros(ctrl.n), np.zeros(1)
+    for a in (q0, dq0, model_p, ref):  # read-only, as simulate() hands them over
+        a.setflags(write=False)
+    return (kind, p, q0, dq0, ctrl.icfg, ctrl.fcfg, ctrl.gains,
+            ctrl.M_bar, np.zeros_like(ctrl.state), 0, model_p, ref, dt, 10, spec.amp,
             spec.omega, spec.phase, spec.step_time, spec.step_value, spec.table, noise, vel_mode,
             np.array([100.0, 1e4, 1e9]))
 
 
 def _run(args, generic):
+    """The fused loop on ``args`` by its ``generic`` (array) or its fast path, through
+    ``run_loop``, the entry ``simulate`` compiles (so the test loads that kernel rather than
+    compile the loop a second time), with the metric accumulators of a batch run."""
     n_samples, n = args[11].shape[0], args[2].shape[0]
     log = np.full((_loop.N_LOG, n_samples, n), np.nan)
     status, value = np.zeros(3, dtype=np.int64), np.zeros(1)
     macc, wacc = np.zeros((_loop.N_ACC, n)), np.zeros((1, 2, n))
-    done = _loop.simulate_run_fx(*args, log, status, value, np.array([[0.1, 0.2]]), macc,
-                                 wacc, generic, 0, 0, 0, np.zeros((FX.N_EFF, n)))
+    done = _loop.run_loop(*args, log, status, value, np.array([[0.1, 0.2]]), macc, wacc,
+                          generic, 0, 0, 0, np.zeros((FX.N_EFF, n)))
     return done, log, status, macc, wacc
 
 

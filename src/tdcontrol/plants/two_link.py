@@ -86,45 +86,14 @@ class TwoLinkArm(Plant):
         """``C(q, dq) dq + G(q)`` [N m], shape (2,), without friction."""
         return self._terms(q, dq, t)[1]
 
-    # The stepping interface, for controllers without a compiled kernel (the task-space forms).
-    def reset(self, q0, dq0=None) -> None:
-        """Put the arm at ``q0`` [rad], ``dq0`` [rad/s] (default 0) for :meth:`advance`."""
-        self._q = v.check_array("TwoLinkArm", "q0", q0, (2,)).copy()
-        self._dq = (np.zeros(2) if dq0 is None
-                    else v.check_array("TwoLinkArm", "dq0", dq0, (2,)).copy())
-
     def accel(self, t, q, dq, tau, tau_d=None) -> np.ndarray:
         """``ddq`` [rad/s^2] of eq. (1) at time ``t`` [s] (the payload counts from
-        ``payload_time`` on), by the fused loop's own kernel."""
+        ``payload_time`` on), by the fused loop's own kernel; NaN where ``M`` is not positive
+        definite. :meth:`Plant.advance <tdcontrol.plants.base.Plant.advance>` steps it."""
         d = (0.0, 0.0) if tau_d is None else tau_d
         ok, a1, a2 = K.two_link_accel(self._p, t, q[0], q[1], dq[0], dq[1], tau[0], tau[1],
                                       d[0], d[1])
         return np.array([a1, a2]) if ok else np.full(2, np.nan)
-
-    def advance(self, t: float, tau, dt: float, substeps: int = 1, disturbance=None) -> tuple:
-        """Hold ``tau`` [N m] for ``dt`` [s] in ``substeps`` classical RK4 steps from ``t``,
-        ``disturbance(t) -> tau_d`` [N m] evaluated at every stage (as the fused loop does);
-        return the new ``(q, dq)``."""
-        tau = np.asarray(tau, dtype=float)
-        h = dt / substeps
-        q, dq = self._q, self._dq
-        # tau_d on the grid of half steps, once each (stages 2 and 3 share the midpoint).
-        half_times = t + np.arange(2 * substeps + 1) * (h / 2)
-        tau_d = (np.zeros((half_times.size, 2)) if disturbance is None
-                 else np.array([disturbance(ts) for ts in half_times], dtype=float))
-
-        def f(i, x, w):
-            return w, self.accel(half_times[i], x, w, tau, tau_d[i])
-
-        for j in range(substeps):
-            k1 = f(2 * j, q, dq)
-            k2 = f(2 * j + 1, q + h / 2 * k1[0], dq + h / 2 * k1[1])
-            k3 = f(2 * j + 1, q + h / 2 * k2[0], dq + h / 2 * k2[1])
-            k4 = f(2 * j + 2, q + h * k3[0], dq + h * k3[1])
-            q = q + h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
-            dq = dq + h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
-        self._q, self._dq = q, dq
-        return q.copy(), dq.copy()
 
     def kinematics(self):
         """The tip's kinematics (link lengths only, no dynamics), for a task-space controller."""

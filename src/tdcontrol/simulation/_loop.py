@@ -692,18 +692,21 @@ def _fx_sample(kind, p, flags, eff, t, h, k, substeps, q, dq, zta, tau, dist, ta
 @njit(cache=True)
 def run_loop(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind, model_p,
              ref, dt, substeps, d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table,
-             noise, vel_mode, bounds, log, status, status_value, meas_delay, act_delay,
-             eflags, eff):
-    """:func:`simulate_run_fx` with the full log and no metrics (the call of ``simulate``).
+             noise, vel_mode, bounds, log, status, status_value, wbounds, macc, wacc, generic,
+             meas_delay, act_delay, eflags, eff):
+    """:func:`simulate_run_fx` as ``simulate`` calls it: the full log, and no metrics when
+    ``macc`` has no rows (``wbounds`` shape (0, 2), ``macc`` (0, n), ``wacc`` (0, 2, n)).
 
-    Arguments as for :func:`simulate_run_fx`; ``log`` has shape (N_LOG, N+1, n).
+    Arguments as for :func:`simulate_run_fx`; ``log`` has shape (N_LOG, N+1, n). The one
+    compiled entry of the fused loop from Python: the tests that compare its paths
+    (``generic``) and its accumulators call it too, so that they load the kernel ``simulate``
+    compiled rather than compile the loop a second time (about a minute).
     """
-    n = q0.shape[0]
     return simulate_run_fx(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind,
                            model_p, ref, dt, substeps, d_amp, d_omega, d_phase, d_step_t,
                            d_step_v, d_table, noise, vel_mode, bounds, log, status,
-                           status_value, np.zeros((0, 2)), np.zeros((0, n)),
-                           np.zeros((0, 2, n)), False, meas_delay, act_delay, eflags, eff)
+                           status_value, wbounds, macc, wacc, generic, meas_delay, act_delay,
+                           eflags, eff)
 
 
 @njit(cache=True)

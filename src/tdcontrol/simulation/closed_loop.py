@@ -30,6 +30,9 @@ from .status import divergence_message
 
 __all__ = ["simulate", "VELOCITY_SOURCES", "DEFAULT_BOUNDS"]
 
+#: ``simulate`` keeps no window metrics (``run_loop``'s ``wbounds``).
+_NO_WINDOWS = np.zeros((0, 2))
+
 #: Samples between two calls of ``simulate``'s ``progress`` on the stepping path: at 1 kHz a
 #: tenth of a simulated second, a few per wall-clock second of a MuJoCo run.
 PROGRESS_CHUNK = 100
@@ -154,7 +157,8 @@ def _run_compiled(run: PreparedRun):
     n_done = _loop.run_loop(kind, p, run.q0, run.dq0, controller.icfg, controller.fcfg,
                       controller.gains, controller.M_bar, state, model_kind, model_p, ref, c.dt,
                       c.substeps, *d, run.noise_arr, c.vel_mode, c.bounds_arr, log, status,
-                      value, *c.delays, *run.effects)
+                      value, _NO_WINDOWS, np.zeros((0, n)), np.zeros((0, 2, n)), False,
+                      *c.delays, *run.effects)
     log[:, n_done:] = np.nan
     return log, n_done, status, value
 
