@@ -63,23 +63,59 @@ friction torque ``Fc sgn(dq)`` reverses and takes energy out. On case 1 with the
 without friction, but tracks as before for up to two more samples in that limit cycle: the
 margin is where the loop goes unstable, never later than where tracking collapses.
 
+**The controllers' estimators** (``velocity="kalman"``, ``filtered_tde=True``;
+``docs/estimators.md``). The steady-state Kalman filter is linear and time-invariant, and it
+is exact on a parabola, so its acceleration estimate is an all-pole filter of the second
+difference of the position, per joint,
+
+.. math:: \\hat{\\ddot q}_k = K_{ddq}\\,\\frac{(1 - z^{-1})^2}{D(z^{-1})}\\,q_k,\\qquad
+          D(w) = \\det(I - (I - K H) F\\,w) = 1 + c_1 w + c_2 w^2 + c_3 w^3,
+
+with ``K`` the filter's gain (:func:`tdcontrol.controllers.estimators.kalman_gain`, taken
+with the controllers' own options and defaults) and ``F``, ``H`` its model; with the filter
+seeded at rest, as the controllers seed it, this is its estimate sample for sample. In
+each direction the loop is :func:`characteristic_polynomial`'s with the acceleration of
+differences ``z^-1 (1 + z^-1) / 2`` replaced by ``K_ddq dt^2 z^-1 (1 + z^-1) / (2 D)``: a
+degree-3 lag. Its critical ``mu`` depends on ``lambda = jerk_psd dt^5 / noise_std^2`` alone:
+0.885, 0.562, 0.418, 0.332 for ``d = 0 ... 3`` at the default ``lambda = 1``, 0.585 at
+``lambda = 0.1`` and 1.29 at ``lambda = 10`` without latency (2.0 with differences). The
+filtered TDE, ``h_hat_k = F[tau]_{k-L} - M_bar F[ddq_hat]_{k-L+1}`` with both terms through
+the low-pass ``F`` of coefficient ``alpha``, has the loop ``(1 - (1 - alpha) z^-1 - alpha
+z^-L) tau = -alpha M_bar z^-(L-1) ddq_hat``: with ``L = dt`` the plain TDE's at ``alpha mu``
+without the filter's lag, so its critical ``mu`` is the unfiltered one over ``alpha`` (4.29
+with differences at ``accel_cutoff = 100`` Hz and 1 kHz). The damped plant, ``L > dt`` and
+a latency enter as for differences (:func:`_general_loop_matrices`). Levant's
+differentiator is nonlinear (its ``|e|^(2/3)`` and ``|e|^(1/2)`` terms have an unbounded gain
+at ``e = 0``): it has no linearisation at rest, and every function here refuses
+``velocity="levant"`` with a :class:`~tdcontrol.errors.ParameterError` that says so.
+Measured on the two-link arm without Coulomb friction at a set point, ``M_bar = c M(q0)``
+(every ``mu = c``): the simulated boundary in ``c`` lies 0.5 % to 2.5 % below the predicted one
+with a weak outer loop (``kp = kd`` near 0), for differences, the Kalman filter at
+``lambda = 0.1, 1, 10`` and the filtered TDE, with 0 and 1 sample of latency; TDC's default
+outer loop (``kp = 100``, ``kd = 20`` at 1 kHz), which the model leaves out, lowers it by 2 %
+(differences) to 8 % (the Kalman filter at ``lambda = 0.1``), inside the 3/4 that
+:func:`suggest_M_bar` keeps (``docs/estimators.md``; ``tests/test_analysis_estimators.py``
+checks the Kalman filter's at 4 % either side without the outer loop).
+
 :func:`suggest_M_bar` shapes a diagonal (or full) ``M_bar`` for the spread of ``M(q)`` and
 scales it into that region: without latency its guard ``mu_max <= 1 + max_negative_pole``
-(1.5) is 3/4 of the critical 2; with a latency it keeps the same fraction of the critical value
-of that latency. With a latency that cap leaves every direction below it slow, so the shape is
-then the one of largest ``det M_bar`` (the largest geometric mean of the ``mu``) among those
-that spread ``mu`` within 3 % of the least (:data:`SPREAD_TOLERANCE`).
+(1.5) is 3/4 of the critical 2; with a latency (or the Kalman filter's lag, or a low-pass:
+whatever brings the critical value below 2) it keeps the same fraction of the critical value
+of that loop. With such a cap every direction below it is slow, so the shape is then the one
+of largest ``det M_bar`` (the largest geometric mean of the ``mu``) among those that spread
+``mu`` within 3 % of the least (:data:`SPREAD_TOLERANCE`).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from . import _validate as v
+from .controllers import estimators as _est
 from .errors import ParameterError
 
 __all__ = ["TDECondition", "MbarSuggestion", "tde_condition", "suggest_M_bar",
@@ -102,8 +138,12 @@ CRITERIA = ("poles", "norm")
 #: With a latency, the fraction by which :func:`suggest_M_bar`'s "poles" lets ``mu_min /
 #: mu_max`` over the samples fall below its best (the least spread) to buy a larger ``det``.
 SPREAD_TOLERANCE = 0.03
-#: The velocity estimators of the sampled loop (as :func:`~tdcontrol.simulate` names them).
-VELOCITY_ESTIMATORS = ("difference", "measured")
+#: The velocity estimators of the sampled loop: the simulator's velocity sources
+#: (:func:`~tdcontrol.simulate`'s ``"difference"``, ``"measured"``) and the controllers'
+#: linear estimator (``velocity="kalman"``, ``docs/estimators.md``).
+VELOCITY_ESTIMATORS = ("difference", "measured", "kalman")
+#: The controllers' estimators without a linear model of the loop (refused, with the reason).
+NONLINEAR_ESTIMATORS = ("levant",)
 #: The forms of ``M_bar`` :func:`suggest_M_bar` offers ("model" is model-assisted).
 STRUCTURES = ("diagonal", "full", "model")
 #: Largest latency the loop analysis accepts [samples] (the simulator's delay bound).
@@ -552,12 +592,21 @@ class LoopSettings:
     Attributes:
         velocity: ``"difference"`` (backward differences of the measured position, the
             default of :func:`~tdcontrol.simulate`; also noise variant A, which differentiates
-            the clean position) or ``"measured"`` (a velocity sensor).
+            the clean position), ``"measured"`` (a velocity sensor) or ``"kalman"`` (the
+            controllers' steady-state Kalman filter, ``velocity="kalman"``).
         latency_samples: ``d``, measurement delay plus actuation delay [samples], >= 0.
         L_samples: the TDE delay ``L / dt`` [samples], >= 1 (1: ``L = dt``, the default).
         alpha: coefficient of the acceleration low-pass filter, in (0, 1] (1: no filter;
             ``1 - exp(-2 pi f_c dt)`` for the controllers' ``accel_cutoff = f_c`` [Hz]).
         dt: the sample period [s], or None (then no damping is modelled).
+        filtered_tde: the controllers' ``filtered_tde=True``: the TDE's torque low-passed by
+            the filter of the acceleration (``alpha``).
+        kalman_gains: for ``"kalman"``, the filter's steady-state gain of each joint in units
+            of the sample, ``(K_q, dt K_dq, dt^2 K_ddq)`` (dimensionless; it depends on
+            ``jerk_psd dt^5 / noise_std^2`` alone); ``()`` otherwise.
+        velocity_options: the estimator's options after the controllers' defaults (as
+            :attr:`Controller.velocity_options <tdcontrol.controllers.base.Controller>` shows
+            them; ``jerk_psd`` None when no ``dt`` was given), or None.
     """
 
     velocity: str = "difference"
@@ -565,14 +614,40 @@ class LoopSettings:
     L_samples: int = 1
     alpha: float = 1.0
     dt: float | None = None
+    filtered_tde: bool = False
+    kalman_gains: tuple = ()
+    velocity_options: dict | None = field(default=None, compare=False)
 
 
 def loop_settings(velocity: str = "difference", latency_samples: int = 0, *,
                   dt: float | None = None, L: float | None = None,
-                  accel_cutoff: float | None = None, owner: str = "loop_settings"
+                  accel_cutoff: float | None = None, velocity_options=None,
+                  filtered_tde: bool = False, n: int = 1, owner: str = "loop_settings"
                   ) -> LoopSettings:
     """Checked :class:`LoopSettings` from the controllers' units: ``L`` [s] (default ``dt``)
-    and ``accel_cutoff`` [Hz] (default none) need ``dt`` [s]."""
+    and ``accel_cutoff`` [Hz] (default none) need ``dt`` [s].
+
+    ``velocity_options`` and ``filtered_tde`` are the controllers' (``docs/estimators.md``):
+    for ``velocity="kalman"`` a mapping of ``noise_std`` [rad] and ``jerk_psd`` [rad^2/s^5]
+    (scalars or one value per joint of the ``n``), defaults those of
+    :data:`tdcontrol.controllers.estimators.DEFAULT_OPTIONS` (``jerk_psd`` None: the ratio
+    ``jerk_psd dt^5 / noise_std^2`` is :data:`~tdcontrol.controllers.estimators.KALMAN_RATIO`
+    at any ``dt``; a ``jerk_psd`` given needs ``dt``). ``filtered_tde=True`` needs
+    ``accel_cutoff``, as the controllers do.
+
+    Raises:
+        ParameterError: ``velocity="levant"`` (Levant's differentiator is nonlinear, with no
+            linearisation at rest: no linear loop to analyse), an unknown estimator, options
+            for an estimator that takes none, or out of range.
+    """
+    if isinstance(velocity, str) and velocity in NONLINEAR_ESTIMATORS:
+        raise ParameterError(
+            f"{owner}.velocity must be one of {', '.join(map(repr, VELOCITY_ESTIMATORS))} (the "
+            f"estimators the sampled loop has a linear model of), got {velocity!r}: Levant's "
+            "differentiator is nonlinear (its |e|^(2/3) sgn(e) and |e|^(1/2) sgn(e) terms have "
+            "an unbounded gain at e = 0, so the loop has no linearisation at rest); choose "
+            "M_bar for it by closed-loop simulation (tdcontrol design --velocity levant "
+            "verifies by simulation)", owner=owner, name="velocity", value=velocity)
     velocity = v.check_choice(owner, "velocity", velocity, VELOCITY_ESTIMATORS)
     d = v.check_int(owner, "latency_samples", latency_samples, lo=0, hi=MAX_LATENCY_SAMPLES)
     if dt is not None:
@@ -587,41 +662,135 @@ def loop_settings(velocity: str = "difference", latency_samples: int = 0, *,
     if accel_cutoff is not None:
         f_c = v.check_number(owner, "accel_cutoff", accel_cutoff, lo=0.0, lo_open=True)
         alpha = 1.0 - math.exp(-2.0 * math.pi * f_c * dt)
+    filtered = v.check_bool(owner, "filtered_tde", filtered_tde)
+    if filtered and accel_cutoff is None:
+        raise ParameterError(
+            f"{owner}.filtered_tde=True needs accel_cutoff [Hz] (and dt): the TDE's torque is "
+            "low-passed by the filter of the acceleration estimate (without one both are "
+            "unfiltered)", owner=owner, name="filtered_tde", value=filtered_tde)
+    gains, options = _estimator_options(owner, velocity, velocity_options, n, dt)
     return LoopSettings(velocity=velocity, latency_samples=d, L_samples=L_samples,
-                        alpha=alpha, dt=dt)
+                        alpha=alpha, dt=dt, filtered_tde=filtered, kalman_gains=gains,
+                        velocity_options=options)
+
+
+def _estimator_options(owner: str, velocity: str, options, n: int, dt: float | None):
+    """``(kalman_gains, options)`` of :class:`LoopSettings` for ``velocity``: the Kalman
+    filter's scaled gains per joint from the controllers' own check and gain
+    (:func:`tdcontrol.controllers.estimators.check_estimator`), so the defaults are theirs."""
+    if velocity != "kalman":
+        if options is not None and (not hasattr(options, "keys") or len(options)):
+            raise ParameterError(
+                f"{owner}.velocity_options applies to velocity='kalman'; {velocity!r} takes "
+                f"none, got {v.fmt(options)}", owner=owner, name="velocity_options",
+                value=options)
+        return (), None
+    jerk = options.get("jerk_psd") if hasattr(options, "get") else None
+    if dt is None and jerk is not None:
+        raise ParameterError(
+            f"{owner}.velocity_options['jerk_psd'] needs dt: the Kalman gain depends on "
+            f"jerk_psd dt^5 / noise_std^2 (without jerk_psd the controllers' default makes "
+            f"that ratio {_est.KALMAN_RATIO:g} at any dt), got jerk_psd = {v.fmt(jerk)} with "
+            "dt=None", owner=owner, name="velocity_options", value=dict(options))
+    h = 1.0 if dt is None else dt
+    spec = _est.check_estimator(owner, "kalman", options, n, h)
+    rows = spec.rows * np.array([[1.0], [h], [h * h]])
+    gains = tuple(tuple(float(x) for x in rows[:, i]) for i in range(n))
+    out = dict(spec.options)
+    if dt is None:
+        out["jerk_psd"] = None
+    return gains, out
+
+
+def _kalman_denominator(g) -> np.ndarray:
+    """``det(I - A w)`` in ascending powers of ``w = z^-1``, shape (4,), for the Kalman
+    filter's closed-loop matrix ``A = (I - K H) F`` in units of the sample (``F = [[1, 1,
+    1/2], [0, 1, 1], [0, 0, 1]]``, ``K = g``, ``H = [1, 0, 0]``): ``1 - tr(A) w + (tr(A)^2 -
+    tr(A^2)) w^2 / 2 - det(A) w^3``."""
+    F = np.array([[1.0, 1.0, 0.5], [0.0, 1.0, 1.0], [0.0, 0.0, 1.0]])
+    A = F - np.outer(np.asarray(g, dtype=float), F[0])
+    tr = float(np.trace(A))
+    return np.array([1.0, -tr, 0.5 * (tr * tr - float(np.trace(A @ A))),
+                     -float(np.linalg.det(A))])
+
+
+def _estimator_tf(s: LoopSettings, joint: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """``(N, D)``: the acceleration estimate of one joint over the plant's acceleration on a
+    pure inertia held over the sample, ``ddq_hat = N(z^-1) / D(z^-1) a``, in ascending powers
+    of ``z^-1``.
+
+    With ``q_k - 2 q_{k-1} + q_{k-2} = dt^2 (a_{k-1} + a_{k-2}) / 2`` (the zero-order hold):
+    differences ``N = z^-1 (1 + z^-1) / 2``, ``D = 1``; a measured velocity ``N = z^-1``,
+    ``D = 1``; the Kalman filter ``N = g_2 z^-1 (1 + z^-1) / 2``, ``D = det(I - A z^-1)``
+    (:func:`_kalman_denominator`, ``g_2 = dt^2 K_ddq``). The Kalman filter's estimate is that
+    all-pole filter of the second difference, ``ddq_hat = K_ddq (1 - z^-1)^2 q / D``: the
+    filter is exact on a parabola, so its transfer from ``q`` has a double zero at ``z = 1``
+    whose cofactor is the constant ``e_3' adj(I) K = K_ddq``.
+    """
+    if s.velocity == "measured":
+        return np.array([0.0, 1.0]), np.array([1.0])
+    if s.velocity == "difference":
+        return np.array([0.0, 0.5, 0.5]), np.array([1.0])
+    g = s.kalman_gains[joint]
+    return g[2] * np.array([0.0, 0.5, 0.5]), _kalman_denominator(g)
+
+
+def _uniform(s: LoopSettings) -> bool:
+    """Whether every joint runs the same estimator (then the loop splits by eigen-direction)."""
+    return len(set(s.kalman_gains)) <= 1
 
 
 def characteristic_polynomial(mu: float, latency_samples: int = 0, *,
                               velocity: str = "difference", L_samples: int = 1,
-                              alpha: float = 1.0) -> np.ndarray:
+                              alpha: float = 1.0, velocity_options=None,
+                              filtered_tde: bool = False, dt: float | None = None
+                              ) -> np.ndarray:
     """Coefficients (highest power of ``z`` first) of the TDE loop of one eigen-direction
     ``mu`` of ``M^-1 M_bar`` on an arm without damping (module notes):
 
-    .. math:: (1 - z^{-L})\\,(1 - (1-\\alpha) z^{-1})
-              + \\mu\\,\\alpha\\,G(z)\\,z^{-(d + L)} = 0,
+    .. math:: (1 - z^{-L})\\,(1 - (1-\\alpha) z^{-1})\\,D(z)
+              + \\mu\\,\\alpha\\,N(z)\\,z^{-(d + L - 1)} = 0,
 
-    ``G = (1 + z^-1) / 2`` for backward differences, ``1`` for a measured velocity, ``L`` the
-    TDE delay in samples, ``d`` the latency, ``alpha`` the low-pass coefficient; multiplied out
+    ``N / D`` the acceleration estimate per unit acceleration of the plant
+    (:func:`_estimator_tf`): ``N = z^-1 (1 + z^-1) / 2``, ``D = 1`` for backward differences,
+    ``N = z^-1``, ``D = 1`` for a measured velocity, ``N = g_2 z^-1 (1 + z^-1) / 2``, ``D =
+    det(I - (I - K H) F z^-1)`` (degree 3) for the Kalman filter; ``L`` the TDE delay in
+    samples, ``d`` the latency, ``alpha`` the low-pass coefficient. With the filtered TDE
+    (``filtered_tde=True``) the first factor is ``1 - (1 - alpha) z^-1 - alpha z^-L``
+    (with ``L = 1`` the loop of the plain TDE with ``mu alpha`` and no filter). Multiplied out
     in powers of ``z``. With ``L = 1`` and no filter: ``z^(d+2) - z^(d+1) + (mu/2)(z + 1)``
     (differences), ``z^(d+1) - z^d + mu`` (measured).
+
+    ``velocity_options`` are the controllers' (:func:`loop_settings`; the Kalman filter's
+    ``jerk_psd`` needs ``dt`` [s], the default gain does not).
     """
     own = "characteristic_polynomial"
     mu = v.check_number(own, "mu", mu)
-    s = loop_settings(velocity, latency_samples, owner=own)
+    s = loop_settings(velocity, latency_samples, dt=dt, velocity_options=velocity_options,
+                      owner=own)
     Ls = v.check_int(own, "L_samples", L_samples, lo=1, hi=v.MAX_DELAY_SAMPLES)
     alpha = v.check_number(own, "alpha", alpha, lo=0.0, hi=1.0, lo_open=True)
-    base, gain = _polynomial_parts(s.velocity, s.latency_samples, Ls, alpha)
+    s = dataclasses.replace(s, L_samples=Ls, alpha=alpha,
+                            filtered_tde=v.check_bool(own, "filtered_tde", filtered_tde))
+    base, gain = _polynomial_parts(s)
     return base + mu * gain
 
 
-def _polynomial_parts(velocity: str, d: int, Ls: int, alpha: float):
+def _polynomial_parts(s: LoopSettings):
     """``(A, B)``, the characteristic polynomial ``A + mu B`` of :func:`characteristic_polynomial`
     as coefficient arrays in ascending powers of ``z^-1`` (= descending powers of ``z``)."""
-    one_minus_zL = np.zeros(Ls + 1)
-    one_minus_zL[0], one_minus_zL[Ls] = 1.0, -1.0
-    A = np.convolve(one_minus_zL, [1.0, -(1.0 - alpha)])
-    G = np.array([0.5, 0.5]) if velocity == "difference" else np.array([1.0])
-    B = np.concatenate([np.zeros(d + Ls), alpha * G])
+    d, Ls, alpha = s.latency_samples, s.L_samples, s.alpha
+    if s.filtered_tde:
+        # 1 - (1 - alpha) z^-1 - alpha z^-L = (1 - z^-1)(1 + alpha (z^-1 + ... + z^-(L-1))).
+        A = np.convolve([1.0, -1.0], np.concatenate([[1.0], np.full(Ls - 1, alpha)]))
+    else:
+        one_minus_zL = np.zeros(Ls + 1)
+        one_minus_zL[0], one_minus_zL[Ls] = 1.0, -1.0
+        A = np.convolve(one_minus_zL, [1.0, -(1.0 - alpha)])
+    N, D = _estimator_tf(s)
+    if D.size > 1:
+        A = np.convolve(A, D)
+    B = np.concatenate([np.zeros(d + Ls - 1), alpha * N])
     size = max(A.size, B.size)
     return np.pad(A, (0, size - A.size)), np.pad(B, (0, size - B.size))
 
@@ -629,7 +798,7 @@ def _polynomial_parts(velocity: str, d: int, Ls: int, alpha: float):
 def _scalar_roots(mu: np.ndarray, s: LoopSettings) -> np.ndarray:
     """Roots of the characteristic polynomial at every ``mu`` (any shape), shape
     ``mu.shape + (degree,)``, from batched companion matrices."""
-    A, B = _polynomial_parts(s.velocity, s.latency_samples, s.L_samples, s.alpha)
+    A, B = _polynomial_parts(s)
     while A.size > 1 and A[-1] == 0.0 and B[-1] == 0.0:
         A, B = A[:-1], B[:-1]  # a root at z = 0 that no mu moves
     deg = A.size - 1
@@ -647,29 +816,40 @@ def _scalar_radius(mu: np.ndarray, s: LoopSettings) -> np.ndarray:
 
 
 def critical_mu(latency_samples: int = 0, *, velocity: str = "difference",
-                L_samples: int = 1, alpha: float = 1.0, tol: float = 1e-10) -> float:
+                L_samples: int = 1, alpha: float = 1.0, velocity_options=None,
+                filtered_tde: bool = False, dt: float | None = None,
+                tol: float = 1e-10) -> float:
     """The eigenvalue ``mu`` of ``M^-1 M_bar`` at which the TDE loop of an undamped arm
     becomes unstable: every ``0 < mu < critical_mu`` is stable (module notes).
 
     Backward differences, ``L = dt``, no filter: 2.0, 0.828, 0.536, 0.398, 0.317, 0.263 for
     ``d = 0 ... 5`` samples of latency (about ``1.3 / (d + 0.6)`` beyond); a measured
-    velocity: 2.0, 1.0, 0.618, 0.445, 0.347, 0.285 (``2 sin(pi / (2 (2 d + 1)))``).
+    velocity: 2.0, 1.0, 0.618, 0.445, 0.347, 0.285 (``2 sin(pi / (2 (2 d + 1)))``); the
+    controllers' Kalman filter with its default options (``jerk_psd dt^5 / noise_std^2 =
+    1``): 0.885, 0.562, 0.418, 0.332 for ``d = 0 ... 3``, and 0.585 without latency at the
+    ratio 0.1 (``velocity_options={"noise_std": 1e-3, "jerk_psd": 1e8}`` with ``dt=1e-3``).
+    The filtered TDE with ``L = dt`` is the plain TDE at ``mu alpha`` without a filter: its
+    critical value is the unfiltered one over ``alpha``.
     Returns 0 when no positive ``mu`` is stable (e.g. some ``L > dt`` with a latency).
     """
     own = "critical_mu"
-    s = loop_settings(velocity, latency_samples, owner=own)
-    s = LoopSettings(s.velocity, s.latency_samples,
-                     v.check_int(own, "L_samples", L_samples, lo=1, hi=v.MAX_DELAY_SAMPLES),
-                     v.check_number(own, "alpha", alpha, lo=0.0, hi=1.0, lo_open=True))
+    s = loop_settings(velocity, latency_samples, dt=dt, velocity_options=velocity_options,
+                      owner=own)
+    s = dataclasses.replace(
+        s, L_samples=v.check_int(own, "L_samples", L_samples, lo=1, hi=v.MAX_DELAY_SAMPLES),
+        alpha=v.check_number(own, "alpha", alpha, lo=0.0, hi=1.0, lo_open=True),
+        filtered_tde=v.check_bool(own, "filtered_tde", filtered_tde))
     return _critical_mu(s, tol)
 
 
 def _critical_mu(s: LoopSettings, tol: float = 1e-10) -> float:
-    key = (s.velocity, s.latency_samples, s.L_samples, s.alpha, tol)
+    key = (s.velocity, s.latency_samples, s.L_samples, s.alpha, s.filtered_tde,
+           s.kalman_gains[:1], tol)
     if key in _CRITICAL_CACHE:
         return _CRITICAL_CACHE[key]
-    # The first crossing of radius 1 on a geometric grid, then bisection.
-    grid = np.geomspace(1e-6, 4.0, 400)
+    # The first crossing of radius 1 on a geometric grid, then bisection (the filtered TDE
+    # reaches 2 / alpha and beyond).
+    grid = np.geomspace(1e-6, 4.0 / s.alpha if s.filtered_tde else 4.0, 400)
     stable = _scalar_radius(grid, s) < 1.0
     if not stable[0]:
         out = 0.0
@@ -788,6 +968,8 @@ def _loop_matrices(Ms: np.ndarray, M_bar: np.ndarray, B: np.ndarray, s: LoopSett
     (w_{k-1} + ... + w_{k-L+1})``, and the plant moves under ``w_{k-D}``. ``M_bar`` shape
     (n, n) or (N, n, n).
     """
+    if s.velocity == "kalman" or s.filtered_tde:
+        return _general_loop_matrices(Ms, M_bar, B, s)
     N, n = Ms.shape[0], Ms.shape[1]
     dt, alpha = s.dt, s.alpha
     Phi, Psi, Gam, The = _zoh(Ms, B, dt)
@@ -833,6 +1015,87 @@ def _loop_matrices(Ms: np.ndarray, M_bar: np.ndarray, B: np.ndarray, s: LoopSett
             T[:, o_w:o_w + n, o_f:o_f + n] = Kf
         for i in range(1, s.L_samples):
             T[:, o_w:o_w + n, o_w + (i - 1) * n:o_w + i * n] -= eye
+        for r in range(1, D):
+            T[:, o_w + r * n:o_w + (r + 1) * n, o_w + (r - 1) * n:o_w + r * n] = eye
+    return T
+
+
+def _general_loop_matrices(Ms: np.ndarray, M_bar: np.ndarray, B: np.ndarray, s: LoopSettings
+                           ) -> np.ndarray:
+    """The closed TDE loop of any estimator, with or without the filtered TDE, one matrix per
+    sample, shape (N, S, S) (the form of :func:`_loop_matrices`, integrated once).
+
+    Every estimator's acceleration is ``ddq_hat_k = (u_k - u_{k-1}) / dt`` for a velocity-like
+    ``u``: the measured velocity, the backward difference ``(q_k - q_{k-1}) / dt``, or for the
+    Kalman filter the all-pole filter of that difference (:func:`_estimator_tf`),
+
+    .. math:: u_k = g_2 \\frac{q_k - q_{k-1}}{dt} - c_1 u_{k-1} - c_2 u_{k-2} - c_3 u_{k-3},
+
+    ``1 + c_1 z^-1 + c_2 z^-2 + c_3 z^-3 = det(I - A z^-1)`` per joint (``A = (I - K H) F`` the
+    filter's closed-loop matrix, ``g_2 = dt^2 K_ddq``), so that ``ddq_hat`` is the filter's
+    acceleration estimate exactly (for the filter seeded at rest, as the controllers seed it).
+    The state at sample ``k``: the plant's ``dq_k`` and ``q_k - q_{k-1}``, ``u_{k-1}, u_{k-2},
+    u_{k-3}`` (Kalman), the low-pass output ``f_{k-1}`` (with a filter, plain TDE), and the
+    torque ``w_{k-1} ... w_{k-D}``, ``D = d + L - 1``. Per sample, plain TDE: ``f_k = (1 -
+    alpha) f_{k-1} + alpha u_k / dt`` and ``w_k = -M_bar f_k - (w_{k-1} + ... +
+    w_{k-L+1})``; filtered TDE, where ``(1 - (1 - alpha) z^-1 - alpha z^-L) tau = -alpha
+    M_bar z^-(L-1) ddq_hat`` divides by ``1 - z^-1`` and the low-pass cancels: ``w_k =
+    -alpha M_bar u_k / dt - alpha (w_{k-1} + ... + w_{k-L+1})``. The plant moves under
+    ``w_{k-D}``. Integrating once (``w`` is the torque less a constant that the outer loop
+    sets) leaves out the neutral mode ``z = 1`` of a constant velocity, as the polynomials do.
+    """
+    N, n = Ms.shape[0], Ms.shape[1]
+    dt, alpha = s.dt, s.alpha
+    Phi, Psi, Gam, The = _zoh(Ms, B, dt)
+    kal = s.velocity == "kalman"
+    filt = s.filtered_tde
+    nu = 3 * n if kal else 0
+    nf = n if (alpha < 1.0 and not filt) else 0
+    D = s.latency_samples + s.L_samples - 1
+    o_u = 2 * n
+    o_f = o_u + nu
+    o_w = o_f + nf
+    size = o_w + D * n
+    eye = np.eye(n)
+    Mb = np.broadcast_to(M_bar, (N, n, n))
+    # u_k = U X_k (the same at every sample).
+    U = np.zeros((n, size))
+    if s.velocity == "measured":
+        U[:, :n] = eye
+    elif kal:
+        g = np.array(s.kalman_gains, dtype=float)  # (n, 3)
+        c = np.stack([_kalman_denominator(gi) for gi in g])  # (n, 4)
+        U[:, n:2 * n] = np.diag(g[:, 2]) / dt
+        for i in range(3):
+            U[:, o_u + i * n:o_u + (i + 1) * n] = -np.diag(c[:, i + 1])
+    else:
+        U[:, n:2 * n] = eye / dt
+    # The signal the TDE subtracts, g_k = G X_k, and w_k = W X_k.
+    if filt:
+        G = alpha * U / dt
+    else:
+        G = (alpha / dt) * U
+        if nf:
+            G[:, o_f:o_f + n] += (1.0 - alpha) * eye
+    beta = alpha if filt else 1.0
+    W = -Mb @ G  # (N, n, size)
+    for i in range(1, s.L_samples):
+        W[:, :, o_w + (i - 1) * n:o_w + i * n] -= beta * eye
+    T = np.zeros((N, size, size))
+    T[:, :n, :n] = Phi
+    T[:, n:2 * n, :n] = Psi
+    Bs = np.concatenate([Gam, The], axis=1)  # (N, 2n, n)
+    if D == 0:
+        T[:, :2 * n, :] += Bs @ W
+    else:
+        T[:, :2 * n, o_w + (D - 1) * n:o_w + D * n] += Bs
+    if kal:
+        T[:, o_u:o_u + n, :] = U
+        T[:, o_u + n:o_u + 3 * n, o_u:o_u + 2 * n] = np.eye(2 * n)
+    if nf:
+        T[:, o_f:o_f + n, :] = G
+    if D > 0:
+        T[:, o_w:o_w + n, :] = W
         for r in range(1, D):
             T[:, o_w + r * n:o_w + (r + 1) * n, o_w + (r - 1) * n:o_w + r * n] = eye
     return T
@@ -902,20 +1165,29 @@ def _is_damped(B: np.ndarray, s: LoopSettings) -> bool:
     return s.dt is not None and bool(np.any(B != 0.0))
 
 
+def _uses_matrices(B: np.ndarray, s: LoopSettings) -> bool:
+    """Whether the loop needs the state-space model (:func:`_loop_matrices`): damping, or a
+    Kalman filter whose gain differs between joints (the loop then does not split by
+    eigen-direction; such a gain comes from a ``jerk_psd``, which needs ``dt``)."""
+    return _is_damped(B, s) or (s.dt is not None and not _uniform(s))
+
+
 def _radii(Ms, M_bar, B, s: LoopSettings, mu=None, want_poles: bool = False):
     """Spectral radius per sample (and the poles of every sample when ``want_poles``).
 
     Undamped: the per-direction polynomial at each sample's extreme eigenvalues (the radius
     of one direction is quasi-convex in ``mu``: lowest below the optimum, rising to the
     critical value; checked for d = 0 ... 50), all directions when the poles are wanted or
-    with ``L > dt`` or a filter. Damped: the loop matrices.
+    with ``L > dt``, a filter, the Kalman filter or the filtered TDE. Damped (or a Kalman
+    gain that differs between joints): the loop matrices.
     """
-    if _is_damped(B, s):
+    if _uses_matrices(B, s):
         eig = np.linalg.eigvals(_loop_matrices(Ms, M_bar, B, s))
         return np.max(np.abs(eig), axis=1), (eig if want_poles else None)
     if mu is None:
         mu = _mu_stack(Ms, M_bar)
-    if want_poles or s.L_samples != 1 or s.alpha != 1.0:
+    if (want_poles or s.L_samples != 1 or s.alpha != 1.0 or s.velocity == "kalman"
+            or s.filtered_tde):
         roots = _scalar_roots(mu, s)  # (N, n, deg)
         return np.max(np.abs(roots), axis=(1, 2)), roots.reshape(mu.shape[0], -1)
     ends = np.stack([mu[:, 0], mu[:, -1]], axis=1)
@@ -942,7 +1214,8 @@ def _loop_result(Ms, M_bar, B, s, samples) -> LoopPoles:
 def loop_poles(plant, M_bar, *, latency_samples: int = 0, velocity: str = "difference",
                dt: float | None = None, L: float | None = None,
                accel_cutoff: float | None = None, damping=None, n_samples: int = 1000,
-               seed: int | None = 0, bounds=None) -> LoopPoles:
+               seed: int | None = 0, bounds=None, velocity_options=None,
+               filtered_tde: bool = False) -> LoopPoles:
     """The true poles of the sampled TDE loop, as :func:`~tdcontrol.simulate` runs it, over
     configurations sampled in the joint limits (module notes).
 
@@ -956,13 +1229,18 @@ def loop_poles(plant, M_bar, *, latency_samples: int = 0, velocity: str = "diffe
         M_bar: a positive scalar, per-joint vector or SPD matrix [kg m^2].
         latency_samples: measurement delay plus actuation delay [samples] (only the sum
             matters), 0 to ``MAX_LATENCY_SAMPLES``.
-        velocity: ``"difference"`` or ``"measured"`` (as :func:`~tdcontrol.simulate`).
+        velocity: ``"difference"`` or ``"measured"`` (as :func:`~tdcontrol.simulate`), or
+            ``"kalman"``, the controllers' steady-state Kalman filter (``"levant"`` is
+            refused: it has no linear model).
         dt: sample period [s]; needed for damping, ``L`` and ``accel_cutoff``.
         L: the TDE delay [s] (default ``dt``), as the controllers take it.
         accel_cutoff: the controllers' acceleration low-pass cut-off [Hz] (default none).
         damping: the viscous damping [N m s/rad] (scalar, per joint or (n, n)); default read
             from the plant (:func:`plant_damping`); 0 for none.
         n_samples, seed, bounds: as for :func:`tde_condition`.
+        velocity_options: the estimator's options, as the controllers take them
+            (:func:`loop_settings`; default: the controllers' defaults).
+        filtered_tde: the controllers' filtered TDE (needs ``accel_cutoff``).
 
     Returns:
         A :class:`LoopPoles`.
@@ -970,7 +1248,8 @@ def loop_poles(plant, M_bar, *, latency_samples: int = 0, velocity: str = "diffe
     own = "loop_poles"
     M_bar = v.check_mass_matrix(own, "M_bar", M_bar, plant.n)
     s = loop_settings(velocity, latency_samples, dt=dt, L=L, accel_cutoff=accel_cutoff,
-                      owner=own)
+                      velocity_options=velocity_options, filtered_tde=filtered_tde,
+                      n=plant.n, owner=own)
     samples = sample_configurations(plant, n_samples, seed, bounds)
     Ms = _mass_stack(plant, samples)
     B = plant_damping(plant, damping) if dt is not None else np.zeros((plant.n, plant.n))
@@ -1022,7 +1301,8 @@ class DelayMargin:
 def delay_margin(plant, M_bar, *, dt: float, velocity: str = "difference",
                  n_samples: int = 1000, seed: int | None = 0, bounds=None,
                  max_samples: int = 50, L: float | None = None,
-                 accel_cutoff: float | None = None, damping=None) -> DelayMargin:
+                 accel_cutoff: float | None = None, damping=None, velocity_options=None,
+                 filtered_tde: bool = False) -> DelayMargin:
     """The largest latency, in whole samples, that the sampled TDE loop tolerates on every
     sampled configuration (module notes).
 
@@ -1040,7 +1320,8 @@ def delay_margin(plant, M_bar, *, dt: float, velocity: str = "difference",
     Args:
         plant, M_bar: as for :func:`loop_poles`.
         dt: sample period [s].
-        velocity, L, accel_cutoff, damping: as for :func:`loop_poles`.
+        velocity, L, accel_cutoff, damping, velocity_options, filtered_tde: as for
+            :func:`loop_poles`.
         n_samples, seed, bounds: as for :func:`tde_condition`.
         max_samples: the largest latency examined [samples], 0 to ``MAX_LATENCY_SAMPLES``.
 
@@ -1049,13 +1330,15 @@ def delay_margin(plant, M_bar, *, dt: float, velocity: str = "difference",
     """
     own = "delay_margin"
     M_bar = v.check_mass_matrix(own, "M_bar", M_bar, plant.n)
-    base = loop_settings(velocity, 0, dt=dt, L=L, accel_cutoff=accel_cutoff, owner=own)
+    base = loop_settings(velocity, 0, dt=dt, L=L, accel_cutoff=accel_cutoff,
+                         velocity_options=velocity_options, filtered_tde=filtered_tde,
+                         n=plant.n, owner=own)
     d_max = v.check_int(own, "max_samples", max_samples, lo=0, hi=MAX_LATENCY_SAMPLES)
     samples = sample_configurations(plant, n_samples, seed, bounds)
     Ms = _mass_stack(plant, samples)
     B = plant_damping(plant, damping)
     mu = _mu_stack(Ms, M_bar)
-    damped = _is_damped(B, base)
+    damped = _uses_matrices(B, base)
 
     def at(d):
         return dataclasses.replace(base, latency_samples=d)
@@ -1105,7 +1388,7 @@ def delay_margin(plant, M_bar, *, dt: float, velocity: str = "difference",
                        unstable_radius=None if at_limit else float(radii[d_w]),
                        q_worst=samples[k].copy(), mu_worst=mu[k].copy(),
                        poles=_by_modulus(poles[0]), radii=radii, settings=at(d_w),
-                       damped=damped)
+                       damped=_is_damped(B, base))
 
 
 class AccelerationPoles(tuple):
@@ -1130,7 +1413,9 @@ class AccelerationPoles(tuple):
 
 def acceleration_poles(plant, M_bar, n_samples: int = 1000, seed: int | None = 0,
                        bounds=None, *, velocity: str = "difference", latency_samples: int = 0,
-                       dt: float | None = None) -> AccelerationPoles:
+                       dt: float | None = None, velocity_options=None,
+                       accel_cutoff: float | None = None,
+                       filtered_tde: bool = False) -> AccelerationPoles:
     """The lowest and highest pole ``1 - mu`` over configurations drawn in the joint limits
     (``mu`` the eigenvalues of ``M(q)^-1 M_bar``), and the true poles of the sampled loop.
 
@@ -1145,14 +1430,17 @@ def acceleration_poles(plant, M_bar, n_samples: int = 1000, seed: int | None = 0
 
     Args:
         plant, M_bar, n_samples, seed, bounds: as for :func:`tde_condition`.
-        velocity, latency_samples, dt: the loop of ``result.loop`` (:func:`loop_poles`).
+        velocity, latency_samples, dt, velocity_options, accel_cutoff, filtered_tde: the loop
+            of ``result.loop`` (:func:`loop_poles`).
 
     Returns:
         An :class:`AccelerationPoles`: the tuple ``(lowest, highest)`` with ``.loop``.
     """
     own = "acceleration_poles"
     M_bar = v.check_mass_matrix(own, "M_bar", M_bar, plant.n)
-    s = loop_settings(velocity, latency_samples, dt=dt, owner=own)
+    s = loop_settings(velocity, latency_samples, dt=dt, accel_cutoff=accel_cutoff,
+                      velocity_options=velocity_options, filtered_tde=filtered_tde,
+                      n=plant.n, owner=own)
     samples = sample_configurations(plant, n_samples, seed, bounds)
     Ms = _mass_stack(plant, samples)
     mu = _Stack(Ms, "spectral").eigenvalues(M_bar)
@@ -1257,9 +1545,10 @@ def _best_full(obj: _FullSpectral, d0: np.ndarray) -> np.ndarray:
 def _critical_scale(Ms, D0, B, s: LoopSettings, mu=None) -> tuple[float, np.ndarray]:
     """The scale ``s_c`` at which ``s_c D0`` makes the sampled loop unstable on some sample,
     and the radii at ``D0`` itself. Undamped: ``critical_mu / mu_max``; damped: bisection on
-    the worst samples, confirmed on all (``D0`` (n, n) or a stack (N, n, n))."""
+    the worst samples, confirmed on all (``D0`` (n, n) or a stack (N, n, n)); also for a
+    Kalman gain that differs between joints."""
     mu = _mu_stack(Ms, D0) if mu is None else mu
-    if not _is_damped(B, s):
+    if not _uses_matrices(B, s):
         return _critical_mu(s) / float(mu[:, -1].max()), None
     Mss = np.stack([s.dt * np.linalg.inv(g) for g in _zoh(Ms, B, s.dt)[2]])
     idx = np.argsort(_mu_stack(Mss, D0)[:, -1])[-min(len(Ms), 32):]
@@ -1291,7 +1580,9 @@ def suggest_M_bar(plant, margin: float = 0.02, n_samples: int = 1000, seed: int 
                   max_negative_pole: float = MAX_NEGATIVE_POLE,
                   criterion: str = "poles", *, latency_samples: int = 0,
                   velocity: str = "difference", dt: float | None = None,
-                  structure: str = "diagonal", damping=None) -> MbarSuggestion:
+                  structure: str = "diagonal", damping=None, velocity_options=None,
+                  accel_cutoff: float | None = None,
+                  filtered_tde: bool = False) -> MbarSuggestion:
     """``M_bar`` for the sampled loop: the best shape for the spread of ``M(q)``, scaled into
     the true stability region of the estimator and latency given (module notes).
 
@@ -1342,9 +1633,12 @@ def suggest_M_bar(plant, margin: float = 0.02, n_samples: int = 1000, seed: int 
     latency, ``D*`` is scaled down to that same fraction of the loop's true limit:
     ``M_bar = min(1, f s_c) D*`` with ``s_c D*`` the first unstable scale, ``s_c =
     critical_mu(d) / mu_max`` on an undamped arm (critical ``mu`` 2.0, 0.83, 0.54, 0.40 for
-    ``d = 0 ... 3`` with differences) and by bisection on the exact damped loop otherwise. So
-    ``latency_samples=0`` without ``dt`` is the rule as it always was, and a joint whose
-    damping dominates its inertia gets about ``B dt`` (its sampled inertia), not its inertia.
+    ``d = 0 ... 3`` with differences, 0.885, 0.562, 0.418, 0.332 with the Kalman filter's
+    defaults) and by bisection on the exact damped loop otherwise. The Kalman filter (and
+    an ``accel_cutoff`` low-pass) is scaled so even without latency, and shaped as with one.
+    So ``latency_samples=0`` without ``dt`` is the rule as it always was for differences and
+    a measured velocity, and a joint whose damping dominates its inertia gets about ``B dt``
+    (its sampled inertia), not its inertia.
 
     ``structure="model"`` returns a :class:`ModelMbar`, ``M_bar(q) = f_m M_s(q)`` with every
     ``mu = f_m = min(1, f critical_mu(d))``: **model-assisted** (it needs ``M(q)`` at run time,
@@ -1361,11 +1655,18 @@ def suggest_M_bar(plant, margin: float = 0.02, n_samples: int = 1000, seed: int 
         max_negative_pole: the guard (above), in (0, 1).
         criterion: ``"poles"`` or ``"norm"`` (above).
         latency_samples: measurement plus actuation delay the loop will run with [samples].
-        velocity: ``"difference"`` or ``"measured"`` (the simulator's estimators).
+        velocity: ``"difference"`` or ``"measured"`` (the simulator's estimators), or
+            ``"kalman"`` (the controllers' Kalman filter; ``"levant"`` is refused). With the
+            Kalman filter the critical ``mu`` is below the guard (0.885 without latency at its
+            default options), so ``M_bar`` is shaped and scaled as with a latency.
         dt: the sample period [s]: with it the plant's damping (:func:`plant_damping`) enters
             the shape (through ``M_s``) and the stability limit.
         structure: ``"diagonal"`` (default), ``"full"`` or ``"model"`` (above).
         damping: the viscous damping [N m s/rad] instead of the plant's (needs ``dt``).
+        velocity_options: the estimator's options, as the controllers take them
+            (:func:`loop_settings`; default: the controllers' defaults).
+        accel_cutoff: the controllers' acceleration low-pass cut-off [Hz] (needs ``dt``).
+        filtered_tde: the controllers' filtered TDE (needs ``accel_cutoff``).
 
     Returns:
         A :class:`MbarSuggestion`: ``M_bar``, the pole range of ``1 - mu``, the predicted
@@ -1378,7 +1679,9 @@ def suggest_M_bar(plant, margin: float = 0.02, n_samples: int = 1000, seed: int 
     measure = v.check_choice(own, "measure", measure, MEASURES)
     criterion = v.check_choice(own, "criterion", criterion, CRITERIA)
     structure = v.check_choice(own, "structure", structure, STRUCTURES)
-    s = loop_settings(velocity, latency_samples, dt=dt, owner=own)
+    s = loop_settings(velocity, latency_samples, dt=dt, accel_cutoff=accel_cutoff,
+                      velocity_options=velocity_options, filtered_tde=filtered_tde,
+                      n=plant.n, owner=own)
     if damping is not None and dt is None:
         raise ParameterError(f"{own}.damping needs dt, got {v.fmt(damping)} with dt=None",
                              owner=own, name="damping", value=damping)
@@ -1400,7 +1703,10 @@ def suggest_M_bar(plant, margin: float = 0.02, n_samples: int = 1000, seed: int 
         M_of_q = ModelMbar(plant=plant, scale=scale, dt=dt if damped else None, damping=B)
         return _suggestion(Ms, Meff, scale * Meff, M_of_q, B, s, samples, margin, max_neg,
                            measure, structure, scale, s_c)
-    if criterion == "poles" and s.latency_samples > 0 and structure == "diagonal":
+    # The loop's limit caps mu below the guard of the loop without latency (a latency, the
+    # Kalman filter's lag, a low-pass): then only that cap and the spread matter.
+    capped = s.latency_samples > 0 or _critical_mu(s) < 2.0 - 1e-6
+    if criterion == "poles" and capped and structure == "diagonal":
         # With a latency the min-max shape is degenerate: only the worst direction at the
         # worst configuration is fixed, and the other joints land anywhere on the plateau
         # (on the Panda, its elbow at mu ~ 0.01). Among the shapes whose spread is within
@@ -1416,7 +1722,7 @@ def suggest_M_bar(plant, margin: float = 0.02, n_samples: int = 1000, seed: int 
     D0 = np.diag(d)
     if structure == "full":
         D0 = _best_full(_FullSpectral(Meff, 1.0 / max_neg), d)
-    legacy = s.latency_samples == 0 and not damped
+    legacy = not capped and not damped
     s_c = _critical_scale(Ms, D0, B, s)[0]
     scale = 1.0 if legacy else min(1.0, frac * s_c)
     D = scale * D0

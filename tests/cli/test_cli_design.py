@@ -170,3 +170,22 @@ def test_design_robot_errors_are_one_line(argv, message, capsys):
     assert main(["design", *argv]) == 2
     err = capsys.readouterr().err.splitlines()
     assert len(err) == 1 and err[0].startswith("tdcontrol: error: ") and message in err[0]
+
+
+def test_design_chooses_M_bar_for_the_estimator_and_says_when_it_cannot(tmp_path, capsys):
+    # --velocity kalman: M_bar from the analysis of the filter, and the design is met.
+    out = tmp_path / "kalman"
+    assert main(["design", "--robot", "two-link", "--dt", "0.001", "--duration", "3",
+                 "--samples", "100", "--velocity", "kalman", "--strict", "--out",
+                 str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "(analysis of velocity kalman)" in text and "verdict: met" in text
+    # --velocity levant: M_bar for differences, said in the output; its run diverges here.
+    out = tmp_path / "levant"
+    assert main(["design", "--robot", "two-link", "--dt", "0.001", "--duration", "1.5",
+                 "--samples", "50", "--velocity", "levant", "--compare", "tdc", "--out",
+                 str(out)]) == 1
+    text = capsys.readouterr().out
+    assert "(analysis of velocity difference)" in text
+    assert "note: M_bar is not from the analysis of velocity='levant'" in text
+    assert "try: a smaller M_bar: it was chosen for backward differences" in text

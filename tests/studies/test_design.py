@@ -139,3 +139,44 @@ def test_default_trajectory_respects_narrow_and_missing_limits():
     assert np.all(q.min(axis=0) >= [-0.2, -np.inf, 0.0])
     assert np.all(q.max(axis=0) <= [0.2, np.inf, 3.0])
     np.testing.assert_allclose(q.max(axis=0) - q.min(axis=0), [0.2, 0.8, 0.8], rtol=1e-3)
+
+
+def test_design_chooses_M_bar_for_the_kalman_filter_it_runs_with():
+    """With velocity="kalman" M_bar and the delay margin come from the analysis of the
+    filter: on the two-link arm at 1 kHz the design is met, where the M_bar of backward
+    differences (mu up to 1.5, past the filter's critical 0.885) lost both joints."""
+    from tdcontrol import TwoLinkArm, analysis
+    from tdcontrol.studies.design import report
+
+    d = design(TwoLinkArm(), dt=1e-3, duration=3.0, n_samples=100, velocity="kalman")
+    assert d.analysis_velocity == "kalman" and d.analysed
+    assert d.suggestion.loop.settings.velocity == "kalman" and d.suggestion.loop.stable
+    assert d.verdict.delay_margin.settings.velocity == "kalman"
+    again = analysis.suggest_M_bar(d.plant, n_samples=100, bounds=d.bounds, dt=1e-3,
+                                   velocity="kalman", velocity_options=d.velocity_options)
+    np.testing.assert_array_equal(d.M_bar, again.M_bar)
+    for_differences = analysis.suggest_M_bar(d.plant, n_samples=100, bounds=d.bounds, dt=1e-3)
+    assert not analysis.loop_poles(d.plant, for_differences.M_bar, velocity="kalman",
+                                   dt=1e-3, n_samples=100, bounds=d.bounds).stable
+    assert d.verdict.met and all(rec["status"] == "ok" for rec in d.verification.values())
+    text = report(d)
+    assert "velocity='kalman')" in text and "0.885, 0.562, 0.418, 0.332" in text
+
+
+def test_design_with_levant_says_its_M_bar_is_the_differences():
+    """Levant's differentiator has no linear model: M_bar is the differences', and the
+    report, the verdict's advice and the record say so."""
+    from tdcontrol import TwoLinkArm, analysis
+    from tdcontrol.studies.design import LEVANT_NOTE, report
+
+    d = design(TwoLinkArm(), dt=1e-3, duration=1.5, n_samples=50, velocity="levant",
+               compare=("tdc",))
+    assert d.analysis_velocity == "difference" and not d.analysed
+    again = analysis.suggest_M_bar(d.plant, n_samples=50, bounds=d.bounds, dt=1e-3)
+    np.testing.assert_array_equal(d.M_bar, again.M_bar)
+    assert LEVANT_NOTE in report(d)
+    # That M_bar (mu up to 1.5) diverges with Levant's differentiator on this arm: the
+    # verification says so, and the first advice is the smaller M_bar.
+    assert d.verification["tdc"]["status"] == "diverged" and not d.verdict.met
+    assert d.verdict.advice[0].startswith("a smaller M_bar: it was chosen for backward "
+                                          "differences")

@@ -101,9 +101,12 @@ def _configure_design(p: argparse.ArgumentParser) -> None:
                    metavar="DEG",
                    help="the RMSE over t >= 1 s each joint must meet [deg] (default: 1)")
     p.add_argument("--velocity", choices=VELOCITY_ESTIMATORS, default="difference",
-                   help="the controllers' velocity and acceleration estimator in the "
-                        "verification (docs/estimators.md): difference (default), levant or "
-                        "kalman; the run file does not carry it")
+                   help="the controllers' velocity and acceleration estimator "
+                        "(docs/estimators.md): difference (default), levant or kalman. M_bar "
+                        "and the delay margin come from the analysis of that estimator; "
+                        "levant has no linear model, so with it M_bar is chosen for "
+                        "differences and only the verification judges it. The run file does "
+                        "not carry it")
     p.add_argument("--velocity-option", type=_velocity_option, action="append", default=[],
                    metavar="KEY=VALUE", dest="velocity_options",
                    help="an option of the estimator, repeatable: L=, substeps= (levant), "
@@ -158,7 +161,13 @@ def _run_design(args) -> int:
                  else ""))
     say(args, "M_bar [kg m^2]: " + " ".join(f"{x:.5g}" for x in np.ravel(d.M_bar))
           + f"; sampled-loop poles in [{sug.poles[0]:.4f}, {sug.poles[1]:.4f}], worst "
-            f"{sug.worst_pole:.4f}; predicted delay margin {vd.delay_margin.samples} samples")
+            f"{sug.worst_pole:.4f}; predicted delay margin {vd.delay_margin.samples} samples"
+          + (f" (analysis of velocity {d.analysis_velocity})" if d.velocity != "difference"
+             else ""))
+    if not d.analysed:
+        from ..studies.design import LEVANT_NOTE
+
+        say(args, f"note: {LEVANT_NOTE}")
     for name, rec in d.verification.items():
         rmse = " / ".join(f"{math.degrees(x):.3g}" for x in rec["rmse"])
         say(args, f"  {name:6s} {rec['status']:8s} RMSE [deg] {rmse}; at a torque limit in "
@@ -176,7 +185,8 @@ def _run_design(args) -> int:
                 "M_bar": np.ravel(d.M_bar).tolist(), "poles": list(sug.poles),
                 "worst_pole": sug.worst_pole, "condition": sug.value,
                 "controller": d.controller, "verdict": vd.to_dict(),
-                **({"velocity": d.velocity, "velocity_options": d.velocity_options}
+                **({"velocity": d.velocity, "velocity_options": d.velocity_options,
+                    "mbar_velocity": d.analysis_velocity}
                    if d.velocity != "difference" else {}),
                 "warnings": list(d.warnings), "verification": d.verification,
                 "files": d.files, "wall_time_s": d.wall_time})

@@ -7,8 +7,11 @@ drive, or a robot of :mod:`tdcontrol.plants.robots`), then
 
 1. chooses ``M_bar`` for the sampled loop with :func:`~tdcontrol.analysis.suggest_M_bar`, on
    configurations sampled in the region the trajectory visits (plus ``bounds_margin``, inside
-   the joint limits), and reports the predicted acceleration-error poles and the
-   continuous-time TDE measure;
+   the joint limits), for the velocity estimator the controllers run with (backward
+   differences, or the Kalman filter of ``velocity="kalman"``; Levant's differentiator has no
+   linear model, so with it ``M_bar`` is chosen for differences and only the verification
+   judges it), and reports the predicted acceleration-error poles and the continuous-time
+   TDE measure;
 2. takes the default gains for ``dt`` (:func:`~tdcontrol.controllers.gains_for_dt`), ``L = dt``
    and the model's torque limits as ``tau_max`` (so the TDE sees the torque actually applied);
 3. runs a verification simulation of each controller compared (default TDC and ANTSM) along
@@ -31,6 +34,7 @@ drive, or a robot of :mod:`tdcontrol.plants.robots`), then
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -39,7 +43,13 @@ from pathlib import Path
 import numpy as np
 
 from .. import _validate as v
-from ..analysis import MAX_LATENCY_SAMPLES, delay_margin, suggest_M_bar
+from ..analysis import (
+    MAX_LATENCY_SAMPLES,
+    VELOCITY_ESTIMATORS,
+    critical_mu,
+    delay_margin,
+    suggest_M_bar,
+)
 from ..controllers import NAMES, build, gains_for_dt, time_scale_for_dt
 from ..controllers.estimators import check_estimator
 from ..controllers.laws import LAWS
@@ -71,6 +81,9 @@ SATURATED_SHARE = 0.05
 SLOW_POLE = 0.95
 #: The controller of an unlimited joint gets this finite limit (tau_max must be finite).
 UNLIMITED = 1e300
+#: The controllers' estimators whose sampled loop the analysis models (M_bar is chosen for
+#: them); any other (Levant's) gets the M_bar of backward differences.
+ANALYSED = tuple(e for e in VELOCITY_ESTIMATORS if e != "measured")
 
 
 @dataclass(frozen=True)
@@ -158,6 +171,9 @@ class Design:
         velocity, velocity_options: the controllers' velocity estimator of the verification
             (``docs/estimators.md``; ``"difference"`` and None by default), its options after
             the defaults.
+        analysis_velocity: the estimator ``M_bar`` and the delay margin were chosen and
+            predicted for: ``velocity`` itself, or ``"difference"`` for ``"levant"`` (no
+            linear model: the verification alone judges it).
     """
 
     model: str
@@ -185,6 +201,19 @@ class Design:
     files: dict = field(default_factory=dict)
     velocity: str = "difference"
     velocity_options: dict | None = None
+    analysis_velocity: str = "difference"
+
+    @property
+    def analysed(self) -> bool:
+        """Whether ``M_bar`` was chosen for the estimator the controllers run with (False for
+        Levant's differentiator, which the analysis has no linear model of)."""
+        return self.analysis_velocity == self.velocity
+
+
+#: Why a design with Levant's differentiator chooses M_bar for differences (report, CLI).
+LEVANT_NOTE = ("M_bar is not from the analysis of velocity='levant': Levant's differentiator "
+               "is nonlinear and has no linearisation at rest, so M_bar is chosen for backward "
+               "differences and only the verification simulation with the estimator judges it")
 
 
 def saturation(result: Result, limit) -> tuple[float, np.ndarray]:
@@ -319,9 +348,13 @@ def design(model, dt: float, *, trajectory: Trajectory | None = None,
         velocity, velocity_options: the velocity and acceleration estimator the controllers
             of the verification run with (``docs/estimators.md``): ``"difference"`` (default),
             ``"levant"`` or ``"kalman"``, and its options; verify with the estimator the robot
-            will run. ``M_bar`` is still chosen for backward differences (an estimator's lag
-            narrows the stable range of ``M_bar``: the verification shows it). The run file
-            does not carry the estimator (run files have no key for it); the report names it.
+            will run. ``M_bar`` and the delay margin come from the analysis of that estimator
+            (the Kalman filter's lag narrows the stable range of ``M_bar``: critical ``mu``
+            0.885 instead of 2.0 without latency at its default options); Levant's
+            differentiator has no linear model, so with it ``M_bar`` is chosen for backward
+            differences (:data:`LEVANT_NOTE`) and the verification alone judges it. The run
+            file does not carry the estimator (run files have no key for it); the report
+            names it.
 
     Returns:
         A :class:`Design`; its :attr:`~Design.verdict` says whether the design tracks.
@@ -341,13 +374,18 @@ def design(model, dt: float, *, trajectory: Trajectory | None = None,
     estimator = check_estimator(_OWN, velocity, velocity_options, plant.n, dt)
     trajectory, duration = _reference(plant, trajectory, duration, dt)
     bounds = _bounds(plant, trajectory, duration, bounds_margin)
+    # The analysis models the Kalman filter; Levant's differentiator is nonlinear (no model:
+    # M_bar for differences, judged by the verification alone).
+    analysed = estimator.velocity if estimator.velocity in ANALYSED else "difference"
+    est = ({"velocity": analysed, "velocity_options": estimator.options}
+           if analysed == "kalman" else {"velocity": analysed})
     sug = suggest_M_bar(plant, n_samples=n_samples, seed=seed, bounds=bounds,
-                        criterion=criterion, latency_samples=latency, dt=dt)
+                        criterion=criterion, latency_samples=latency, dt=dt, **est)
     M_bar = np.asarray(sug.M_bar, dtype=float)
     if M_bar.ndim == 1:
         M_bar = np.diag(M_bar)
     margin = delay_margin(plant, M_bar, dt=dt, n_samples=n_samples, seed=seed, bounds=bounds,
-                          max_samples=max(latency + 1, 10))
+                          max_samples=max(latency + 1, 10), **est)
     tau_max = _torque_limit(plant)
     # The TDE's own bandwidth at the latency designed for: TDC's gains stay below it.
     radius = margin.radii[latency] if latency < len(margin.radii) else 1.0
@@ -362,6 +400,12 @@ def design(model, dt: float, *, trajectory: Trajectory | None = None,
         controller = _best(verification)
     verdict = judge(verification[controller], controller, _joint_names(plant), tolerance,
                     latency, margin, dt, M_bar)
+    if analysed != estimator.velocity and not verdict.met:
+        # M_bar is the differences': the estimator's own limit is unknown to the analysis.
+        verdict = dataclasses.replace(verdict, advice=(
+            f"a smaller M_bar: it was chosen for backward differences, and velocity="
+            f"{estimator.velocity!r} may tolerate less (docs/estimators.md)",
+            *verdict.advice))
     document = _run_file(controller, dt, duration, substeps, M_bar, tau_max, plant_table,
                          trajectory, latency, tde_bw)
     d = Design(model=model if isinstance(model, str) else str(getattr(model, "name", model)),
@@ -376,7 +420,7 @@ def design(model, dt: float, *, trajectory: Trajectory | None = None,
                warnings=model_warnings(plant),
                name=str(getattr(plant, "name", type(plant).__name__)),
                joint_names=_joint_names(plant), velocity=estimator.velocity,
-               velocity_options=estimator.options)
+               velocity_options=estimator.options, analysis_velocity=analysed)
     files = {} if out is None else _write(d, Path(out))
     return Design(**{**d.__dict__, "wall_time": time.perf_counter() - start, "files": files})
 
@@ -599,6 +643,33 @@ def _verdict_lines(d: Design) -> list:
     return lines + [""]
 
 
+def _why(d: Design) -> str:
+    """The report's reason for ``M_bar``: the sampled loop of the estimator it was chosen for,
+    with its critical ``mu`` for 0 ... 3 samples of latency (:func:`~tdcontrol.analysis.
+    critical_mu`, the undamped loop)."""
+    kw = {}
+    if d.analysis_velocity == "kalman":
+        # critical_mu is one direction's: the first joint's options (per-joint lists).
+        first = {k: (x[0] if isinstance(x, list) else x) for k, x in d.velocity_options.items()}
+        kw = {"velocity": "kalman", "velocity_options": first, "dt": d.dt}
+    crit = ", ".join(f"{critical_mu(k, **kw):.3g}" for k in range(4))
+    if d.analysis_velocity == "kalman":
+        loop = ("with the Kalman filter's acceleration estimate, an all-pole filter of the "
+                "position's second difference (docs/estimators.md), and a latency of `d` "
+                "samples its characteristic polynomial is `analysis.characteristic_polynomial("
+                "mu, d, velocity='kalman')`")
+    else:
+        loop = ("with backward-difference velocities and a latency of `d` samples its "
+                "characteristic polynomial is `z^(d+2) - z^(d+1) + (mu/2)(z + 1)`")
+    note = "" if d.analysed else f" ({LEVANT_NOTE}.)"
+    return ("- Why: the TDE error of the sampled loop follows a recursion in each "
+            f"eigen-direction `mu` of `M(q)^-1 M_bar`; {loop} (the model's damping enters "
+            "through the sampled inertia), stable only while `mu` stays below a critical value "
+            f"that falls fast with the latency `d` ({crit} for d = 0 ... 3). The rule spreads "
+            "`mu` as little as a diagonal can, then scales it into that region with a "
+            f"margin, for the latency designed for ({d.latency_samples} samples).{note}")
+
+
 def _fmt(values, digits=4) -> str:
     return ", ".join(f"{x:.{digits}g}" for x in values)
 
@@ -628,14 +699,7 @@ def report(d: Design) -> str:
               f"{len(sug.condition.values)} configurations sampled in the range the "
               "trajectory visits plus a margin, inside the joint limits:",
               "  " + ", ".join(f"[{a:.3g}, {b:.3g}]" for a, b in d.bounds) + " rad.",
-              "- Why: the TDE error of the sampled loop follows a recursion in each "
-              "eigen-direction `mu` of `M(q)^-1 M_bar`; with backward-difference velocities "
-              "and a latency of `d` samples its characteristic polynomial is "
-              "`z^(d+2) - z^(d+1) + (mu/2)(z + 1)` (the model's damping enters through the "
-              "sampled inertia), stable only while `mu` stays below a critical value that "
-              "falls fast with `d` (2.0, 0.83, 0.54, 0.40 for d = 0 ... 3). The rule spreads "
-              "`mu` as little as a diagonal can, then scales it into that region with a "
-              f"margin, for the latency designed for ({d.latency_samples} samples).",
+              _why(d),
               f"- Predicted poles over the samples: [{lo:.4f}, {hi:.4f}]; worst |pole| "
               f"{sug.worst_pole:.4f}.",
               f"- Predicted delay margin: {_margin_text(d)} (the largest latency at which every "
@@ -653,9 +717,12 @@ def report(d: Design) -> str:
               f"L = dt = {d.dt:g} s."]
     if d.velocity != "difference":
         lines.append(f"- Velocity estimator: `velocity={d.velocity!r}`, `velocity_options="
-                     f"{d.velocity_options!r}` (docs/estimators.md), in every verification run. "
-                     "The run file does not carry it: build the controller with "
-                     "`controllers.build(..., velocity=..., velocity_options=...)`.")
+                     f"{d.velocity_options!r}` (docs/estimators.md), in every verification run"
+                     + (", and the estimator `M_bar` was chosen for (`analysis.suggest_M_bar(..., "
+                        f"velocity={d.velocity!r})`)" if d.analysed else
+                        f"; {LEVANT_NOTE}") + ". The run file does not carry it: build the "
+                     "controller with `controllers.build(..., velocity=..., "
+                     "velocity_options=...)`.")
     lines += ["", "## Verification", "",
               f"{d.duration:g} s along `{d.trajectory.to_dict().get('kind', 'trajectory')}` "
               "from q_d(0) at rest.", "",
