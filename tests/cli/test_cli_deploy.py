@@ -51,8 +51,15 @@ def test_export_c_from_a_run_file_takes_its_controller(tmp_path, capsys):
     (["--controller", "antsm", "--set", "etaa=3", "--out", "x"],
      "export_c.params: unknown parameter 'etaa'"),
     (["--controller", "computed-torque", "--out", "x"],
-     "argument --controller: invalid choice: 'computed-torque' (choose from 'antsm', 'cntsm', "
-     "'ntsm', 'tdc') (see 'tdcontrol export-c --help')"),
+     "argument --controller: 'computed-torque' is model-based (handed a model of the arm), "
+     "which the C export and rt-check do not carry; valid: antsm, cntsm, ntsm, tdc, pid, "
+     "tde-sta (the model-free ones) (see 'tdcontrol export-c --help')"),
+    (["--controller", "pd-ndob", "--out", "x"], "argument --controller: 'pd-ndob' is model-based"),
+    (["--controller", "pidd", "--out", "x"],
+     "argument --controller: unknown controller 'pidd'; valid: antsm, cntsm, ntsm, tdc, pid, "
+     "tde-sta (did you mean 'pid'?)"),
+    (["--controller", "pid", "--set", "M_bar=0.1", "--out", "x"],
+     "export_c.params: unknown parameter 'M_bar'"),
     (["--controller", "antsm", "--set", "eta", "--out", "x"], "--set must be KEY=VALUE"),
     (["--controller", "antsm", "--set", "a=2.5", "--out", "x"],
      "ANTSM.a must be in (1, 2), got 2.5"),
@@ -62,6 +69,99 @@ def test_export_c_errors_are_one_line(argv, message, tmp_path, capsys, monkeypat
     assert cli.main(["export-c", *argv]) == 2
     err = capsys.readouterr().err.splitlines()
     assert len(err) == 1 and err[0].startswith("tdcontrol: error: ") and message in err[0]
+
+
+# -- the model-free baselines (docs/baselines.md) ------------------------------------------------
+
+#: ``--set`` items per baseline: a gain of its own, per joint, and a torque limit the run reaches.
+BASELINE_SETS = {"pid": {"Kp": [400.0, 250.0], "Ki": 800.0, "tau_max": 3.0},
+                 "tde-sta": {"lam": 12.0, "k2": [3.0, 2.5], "tau_max": 3.0}}
+
+
+def _sets(gains: dict) -> list[str]:
+    return [w for key, val in gains.items() for w in ("--set", f"{key}={val}")]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", list(BASELINE_SETS))
+def test_export_c_of_a_baseline_computes_what_step_computes(name, tmp_path, capsys):
+    """``export-c --controller pid`` (``tde-sta``) with ``--set`` gains writes C that builds
+    strictly and replays a closed-loop log to the torques of ``Controller.step``, bit for
+    bit."""
+    from types import SimpleNamespace
+
+    from test_export_c import CC, build, log_of, parse, python_torques, run_replay
+
+    from tdcontrol.controllers import registry
+    from tdcontrol.deploy.export_c import replay_input
+
+    if CC is None:
+        pytest.skip("no C compiler")
+    out = tmp_path / "c"
+    assert cli.main(["export-c", "--controller", name, *_sets(BASELINE_SETS[name]),
+                     "--out", str(out)]) == 0
+    prefix = "tdc_" + name.replace("-", "_")
+    assert f"{prefix}:" in capsys.readouterr().out
+
+    def make():
+        return registry.build(name, 2, **BASELINE_SETS[name])
+
+    t, q, dq, ref = log_of(make(), 2, seconds=0.3, noise=1e-4)
+    exe = build(SimpleNamespace(source=out / f"{prefix}.c", replay=out / "replay.c"), tmp_path)
+    done = run_replay(exe, replay_input(t, q, dq, ref[:, 0], ref[:, 1], ref[:, 2]))
+    assert done.returncode == 0, done.stderr
+    c_tau, py_tau = parse(done.stdout, 2), python_torques(make(), t, q, dq, ref)
+    np.testing.assert_array_equal(c_tau, py_tau)
+    assert np.max(np.abs(py_tau)) == 3.0  # the limit was reached
+
+
+def test_export_c_takes_a_baseline_from_a_run_file(tmp_path, capsys):
+    run_file = tmp_path / "pid.toml"
+    run_file.write_text('case = 1\n[controller]\nname = "pid"\nKp = 400.0\ntau_max = 60.0\n')
+    out = tmp_path / "c"
+    assert cli.main(["export-c", "--config", str(run_file), "--set", "Kd=[40.0,20.0]",
+                     "--out", str(out)]) == 0
+    source = (out / "tdc_pid.c").read_text()
+    assert f"{400.0.hex()} /* 400.0 */, {400.0.hex()} /* 400.0 */}}, /* Kp */" in source
+    assert f"{40.0.hex()} /* 40.0 */, {20.0.hex()} /* 20.0 */}}, /* Kd */" in source
+    # A model-based baseline named by the file is refused by name, in one line.
+    run_file.write_text('case = 1\n[controller]\nname = "pd-gravity"\ntau_max = 60.0\n')
+    capsys.readouterr()
+    assert cli.main(["export-c", "--config", str(run_file), "--out", str(tmp_path / "d")]) == 2
+    (line,) = capsys.readouterr().err.splitlines()
+    assert line.startswith(f"tdcontrol: error: export-c: {run_file}: the [controller] "
+                           "'pd-gravity' is model-based")
+    assert not (tmp_path / "d").exists()
+
+
+def test_export_c_and_rt_check_offer_what_the_export_writes(capsys):
+    """Both commands take every controller the C export writes, the registry's model-free
+    ones, and the completion script offers them."""
+    from tdcontrol.cli._common import exportable_controllers
+    from tdcontrol.controllers import registry
+    from tdcontrol.deploy.export_c import EXPORTABLE
+
+    names = exportable_controllers()
+    assert names == ("antsm", "cntsm", "ntsm", "tdc", "pid", "tde-sta")
+    assert set(names) == set(EXPORTABLE) == set(registry.names(model_free=True,
+                                                               comparison=None))
+    assert cli.main(["completion", "bash"]) == 0
+    script = capsys.readouterr().out
+    offer = f'--controller) COMPREPLY=($(compgen -W "{" ".join(names)}" -- "$cur")); return;;'
+    for command in ("export-c", "rt-check"):
+        block = script.split(f"        {command})\n", 1)[1].split("opts=", 1)[0]
+        assert offer in block, command
+
+
+def test_rt_check_runs_a_baseline(capsys):
+    assert cli.main(["rt-check", "--controller", "pid", "--rate", "1000", "--duration",
+                     "0.02", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["controller"] == "pid" and doc["samples"] == 20 and doc["status"] == "ok"
+    assert cli.main(["rt-check", "--controller", "pd-gravity", "--duration", "0.02"]) == 2
+    (line,) = capsys.readouterr().err.splitlines()
+    assert line.startswith("tdcontrol: error: argument --controller: 'pd-gravity' is "
+                           "model-based")
 
 
 def test_rt_check_json_and_figure(tmp_path, capsys):

@@ -275,8 +275,94 @@ def test_optuna_tunes_the_model_free_baselines_from_their_defaults(tmp_path, con
     cfg = config.from_file(tmp_path / "optuna.toml")
     assert cfg.controller.name == controller
     assert res.best[0] <= res.start[0]
-    with pytest.raises(ParameterError, match="controller"):
-        tuning.optimize("panda-payload", controller=controller, trials=1, out=tmp_path)
+    assert tuning.start_label(1, controller) == "default gains"
+    assert "(default gains " in (tmp_path / "optuna.toml").read_text()
+    # No task-space form: the task-space scenario refuses them by name (nothing is run).
+    with pytest.raises(ParameterError, match=r"optimize\(case='panda-circle'\).controller "
+                                             r"must be one of 'antsm', 'cntsm', 'ntsm', 'tdc'"):
+        tuning.optimize("panda-circle", controller=controller, trials=1, out=tmp_path)
+
+
+def _centre(lo: float, hi: float, log_scale: bool) -> float:
+    return math.sqrt(lo * hi) if log_scale else 0.5 * (lo + hi)
+
+
+@pytest.mark.parametrize("case", ["panda-payload", "ur5-tracking"])
+def test_tde_sta_on_a_robot_is_searched_around_the_scenarios_gains(case):
+    """Its ranges are centred on the scenario's gains (time-scaled: ``lam = 20`` at the
+    robots' ``T_s = 0.5``, not the two-link arm's 10), as wide in decades as SEARCH_SPACE's;
+    M_bar stays the scenario's."""
+    from tdcontrol.cases import scenarios
+
+    gains = scenarios.scenario_gains(case, "tde-sta")
+    ranges = tuning.search_space(case, "tde-sta")
+    assert set(ranges) == {"lam", "k1", "k2"} and gains["lam"] == 20.0
+    for name, (lo, hi, log_scale) in ranges.items():
+        assert _centre(lo, hi, log_scale) == pytest.approx(gains[name], rel=1e-12), name
+        base_lo, base_hi, _ = tuning.SEARCH_SPACE[name]
+        assert hi / lo == pytest.approx(base_hi / base_lo, rel=1e-12)
+    assert tuning.gain_scale(case, "tde-sta") == {}
+    # A range given is kept as given; the paper's cases keep SEARCH_SPACE.
+    assert tuning.search_space(case, "tde-sta", {"lam": (1.0, 50.0, True)})["lam"] == (
+        1.0, 50.0, True)
+    assert tuning.search_space(1, "tde-sta")["lam"] == tuning.SEARCH_SPACE["lam"]
+
+
+@pytest.mark.robots
+@pytest.mark.parametrize("case", ["panda-payload", "ur5-tracking"])
+def test_pid_on_a_robot_is_searched_per_unit_inertia_around_the_scenarios_gains(case):
+    """PID's torque gains are searched per unit inertia, centred on the scenario's, and each
+    joint's range is that times the joint's inertia (the nominal M_ii at the start of the
+    reference): centred on the gains the scenario runs by default, which differ per robot."""
+    from tdcontrol import robots
+    from tdcontrol.cases import scenarios
+
+    spec = scenarios.info(case)
+    inertia = np.diag(robots.load(spec.robot).nominal().mass_matrix(np.array(spec.points[0])))
+    unit = scenarios.scenario_gains(case, "pid")
+    ranges, scale = tuning.search_space(case, "pid"), tuning.gain_scale(case, "pid")
+    assert set(ranges) == set(scale) == {"Kp", "Ki", "Kd"}
+    for name, (lo, hi, log_scale) in ranges.items():
+        np.testing.assert_allclose(scale[name], inertia, rtol=1e-12)
+        centre = _centre(lo, hi, log_scale) * scale[name]  # per joint [N m/rad], ...
+        np.testing.assert_allclose(centre, unit[name] * inertia, rtol=1e-12)
+        assert lo * scale[name].min() < unit[name] * inertia.min()  # every joint's default
+        assert hi * scale[name].max() > unit[name] * inertia.max()  # lies inside
+
+
+def _draw_rows(case, controller, params, mc, duration):
+    """The runner's rows of ``robots.run`` over the Monte Carlo draws of a tuning."""
+    from tdcontrol import robots
+
+    rows = []
+    for draw in sweep.draw_scenarios(mc, 0, draws=sweep._case_draws(case)):
+        draw = dict(draw)
+        seed = draw.pop("seed")
+        metrics = robots.run(case, controller, duration=duration, seed=seed, **draw,
+                             **params).metrics()
+        rows.append({"status": "ok", **{f"{key}_j{j + 1}": float(x)
+                                        for key in ("rmse", "tau_total_variation")
+                                        for j, x in enumerate(metrics[key])}})
+    return rows
+
+
+@pytest.mark.robots
+def test_pid_tuned_on_a_robot_starts_at_its_defaults_and_reports_gains_that_rerun(tmp_path):
+    """The first trial's runs are the scenario's default runs (the same J, bit for bit), and
+    the reported per-joint gains, run again with robots.run, give the best trial's J."""
+    res = tuning.optimize("ur5-tracking", controller="pid", trials=3, mc_runs=2,
+                          duration=0.1, out=tmp_path, seed=3)
+    assert res.study_name == "ur5-tracking-pid" and res.n_trials == 3
+    assert res.start[0] == tuning.robust_objective(
+        _draw_rows("ur5-tracking", "pid", {}, 2, 0.1))["J"]
+    assert res.best[0] <= res.start[0]
+    assert {k: len(v) for k, v in res.best_params.items()} == {"Kp": 6, "Ki": 6, "Kd": 6}
+    assert res.best[0] == tuning.robust_objective(
+        _draw_rows("ur5-tracking", "pid", res.best_params, 2, 0.1))["J"]
+    import json
+
+    best = json.loads((tmp_path / "best.json").read_text())
+    assert best["params"] == res.best_params and "(scenario's gains " in best["comment"][1]
 
 
 def test_optuna_multi_objective_pareto_front(tmp_path):
@@ -360,6 +446,49 @@ def test_cli_bad_input_is_one_line_and_status_2(argv, message, capsys, tmp_path,
     monkeypatch.chdir(tmp_path)
     assert cli.main(["tune", *argv]) == 2
     assert capsys.readouterr().err.splitlines() == [message]
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--procedure", "optuna", "--robot", "panda", "--case", "1"],
+     "tdcontrol: error: tune: --case and --robot panda both choose the case: give one "
+     "(--robot panda is the case panda-payload) (see 'tdcontrol tune --help')"),
+    (["--procedure", "optuna", "--scenario", "payload"],
+     "tdcontrol: error: tune: --scenario names a robot scenario: give it with --robot panda, "
+     "ur5 or iiwa (or give --case NAME) (see 'tdcontrol tune --help')"),
+    (["--procedure", "remark1", "--robot", "ur5"],
+     "tdcontrol: error: --procedure remark1 runs on the paper's cases 1, 2, 3 (its grids are "
+     "the paper arm's), got --robot ur5; --procedure optuna takes any case"),
+    (["--procedure", "optuna", "--robot", "ur5", "--scenario", "payload"],
+     "tdcontrol: error: scenario_name('ur5').kind must be one of 'tracking', got 'payload'"),
+    (["--procedure", "optuna", "--robot", "panda", "--scenario", "circle", "--controller",
+      "pid"],
+     "tdcontrol: error: optimize(case='panda-circle').controller must be one of 'antsm', "
+     "'cntsm', 'ntsm', 'tdc', got 'pid'"),
+])
+def test_cli_robot_choices_are_one_line(argv, message, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert cli.main(["tune", *argv]) == 2
+    assert capsys.readouterr().err.splitlines() == [message]
+
+
+def test_cli_names_a_baselines_start_its_default_gains(tmp_path, capsys):
+    assert cli.main(["tune", "--procedure", "optuna", "--controller", "pid", "--trials", "1",
+                     "--mc-runs", "1", "--duration", "0.1", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "robust objective: default gains " in out and "paper's parameters" not in out
+
+
+@pytest.mark.robots
+def test_cli_tunes_a_baseline_on_a_robot(tmp_path, capsys):
+    import json
+
+    assert cli.main(["tune", "--procedure", "optuna", "--robot", "ur5", "--controller",
+                     "tde-sta", "--trials", "1", "--mc-runs", "1", "--duration", "0.05",
+                     "--out", str(tmp_path), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["study_name"] == "ur5-tracking-tde-sta" and doc["n_trials"] == 1
+    best = json.loads((tmp_path / "best.json").read_text())
+    assert best["case"] == "ur5-tracking" and set(best["params"]) == {"lam", "k1", "k2"}
 
 
 def test_cli_bad_choice_is_one_line(capsys):

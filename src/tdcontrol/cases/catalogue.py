@@ -63,6 +63,10 @@ class _Entry:
     # overrides() -> every override name the case takes (with some controller)
     overrides: Callable[[], tuple[str, ...]] = tuple
     paper_case: int | None = None
+    # accepts() -> every controller load() takes: ``controllers`` (the study's, in table order)
+    # and those the case's function also runs by name (the comparison baselines; on the
+    # paper's cases the user's registered laws too); None: ``controllers``.
+    accepts: Callable[[], tuple[str, ...]] | None = None
 
 
 @dataclass(frozen=True)
@@ -150,7 +154,8 @@ def _paper_entry(name: str, case: int, title: str, tags: tuple, fixed: dict) -> 
     return _Entry(name=name, title=title, tags=("paper", "study", "joint-space", "two-link", *tags),
                   controllers=paper.CONTROLLERS, fixed=MappingProxyType(fixed), check=check,
                   run=run, settings=lambda overrides: paper.case_settings(case, **overrides),
-                  joints=paper.arm().n, overrides=paper.override_names, paper_case=case)
+                  joints=paper.arm().n, overrides=paper.override_names, paper_case=case,
+                  accepts=paper.controller_names)
 
 
 def _scenario_entry(name: str) -> _Entry:
@@ -182,7 +187,8 @@ def _scenario_entry(name: str) -> _Entry:
                   controllers=spec.controllers if task else scenarios.CONTROLLERS,
                   fixed=MappingProxyType({}), check=check, run=run, settings=settings,
                   joints=joints,
-                  overrides=lambda: tuple(spec.overrides if task else scenarios.OVERRIDES))
+                  overrides=lambda: tuple(spec.overrides if task else scenarios.OVERRIDES),
+                  accepts=None if task else lambda: scenarios.RUNNABLE)
 
 
 def _cartesian_entry(case: int) -> _Entry:
@@ -251,7 +257,11 @@ def load(name: str, controller: str, **overrides) -> Case:
 
     Args:
         name: one of :func:`available`.
-        controller: one of the case's controllers (:attr:`Case.controllers`).
+        controller: one of the case's controllers (:attr:`Case.controllers`), or on the
+            paper's cases and the joint-space robot scenarios a comparison baseline too
+            (``pid``, ``pd-gravity``, ``pd-ndob``, ``tde-sta``: docs/baselines.md), which their
+            functions run by name but the studies leave out (on the paper's cases also a law
+            registered with :func:`tdcontrol.controllers.register`).
         **overrides: what the case's function takes (:func:`tdcontrol.cases.paper.run`,
             :func:`tdcontrol.cases.scenarios.run_scenario`,
             :func:`tdcontrol.cases.task_space.run_cartesian`): gains by their paper names, run,
@@ -267,7 +277,8 @@ def load(name: str, controller: str, **overrides) -> Case:
     name = v.check_choice(own, "name", name, _ENTRIES)
     entry = _ENTRIES[name]
     own = f"cases.load({name!r})"
-    controller = v.check_choice(own, "controller", controller, entry.controllers)
+    controller = v.check_choice(own, "controller", controller,
+                                entry.controllers if entry.accepts is None else entry.accepts())
     _check_fixed(own, entry, overrides)
     settings = {**entry.fixed, **overrides}
     entry.check(own, controller, settings)

@@ -114,6 +114,7 @@ __all__ = [
     "SCENARIOS",
     "SCENARIO_SPECS",
     "CONTROLLERS",
+    "RUNNABLE",
     "ROLES",
     "OVERRIDES",
     "WINDOW_NAMES",
@@ -131,6 +132,7 @@ __all__ = [
     "scenario_windows",
     "scenario_bounds",
     "scenario_M_bar",
+    "unit_inertia_scale",
     "trajectory",
     "run_scenario",
     "scenario_study",
@@ -140,9 +142,9 @@ _PI = math.pi
 
 #: Controllers every scenario runs, in table order (as the paper study).
 CONTROLLERS = registry.NAMES
-# What run_scenario also runs by name: the comparison baselines (docs/baselines.md), which the
-# scenario studies leave out.
-_RUNNABLE = (*CONTROLLERS, *registry.names(comparison=True))
+#: What run_scenario runs by name: :data:`CONTROLLERS` and the comparison baselines
+#: (docs/baselines.md), which the scenario studies leave out.
+RUNNABLE = (*CONTROLLERS, *registry.names(comparison=True))
 # The comparison baselines' gains stated for a joint of unit inertia (docs/baselines.md), and
 # the per-joint inertia [kg m^2] a scenario multiplies them by: for the PD gains the nominal
 # model's diagonal ``M_ii`` at the start of the reference (independent-joint design: the poles
@@ -266,7 +268,7 @@ def _parameters(controller: str) -> tuple[str, ...]:
 
 
 #: Every override :func:`run_scenario` accepts.
-OVERRIDES = tuple(sorted(set().union(*map(_parameters, _RUNNABLE), _SHARED_NAMES)))
+OVERRIDES = tuple(sorted(set().union(*map(_parameters, RUNNABLE), _SHARED_NAMES)))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -340,7 +342,7 @@ def scenario_name(robot: str, kind: str) -> str:
 
 
 def _check_controller(owner: str, controller) -> str:
-    return v.check_choice(owner, "controller", controller, _RUNNABLE)
+    return v.check_choice(owner, "controller", controller, RUNNABLE)
 
 
 def _check_overrides(owner: str, overrides: Mapping, controllers: Sequence[str]) -> None:
@@ -675,6 +677,34 @@ def _signals(s: ScenarioSettings):
     dist = SineDisturbance(d["disturbance_amplitude"], d["disturbance_frequency"],
                            d["disturbance_phase"])
     return noise, dist
+
+
+def unit_inertia_scale(name: str, controller: str) -> dict:
+    """The per-joint inertia [kg m^2] scenario ``name`` multiplies each of ``controller``'s
+    gains by that the baseline states for a joint of unit inertia (docs/baselines.md):
+    ``pid``'s and ``pd-gravity``'s PD gains by the nominal model's ``M_ii`` at the start of the
+    reference, ``pd-ndob``'s ``X_inv`` by the scenario's ``M_bar``; empty for every other
+    controller. Loads the robot (MuJoCo).
+
+    Returns:
+        ``{gain: array of shape (n,)}``: ``run_scenario(name, controller, gain=g * scale)``
+        runs what ``g`` per unit inertia means on this arm.
+
+    Raises:
+        ParameterError: an unknown scenario (joint space) or controller.
+        MissingDependency: MuJoCo or the robot's description is not installed.
+    """
+    own = "scenarios.unit_inertia_scale"
+    name = v.check_choice(own, "name", name, tuple(SCENARIO_SPECS))
+    controller = v.check_choice(own, "controller", controller, RUNNABLE)
+    if controller not in _PER_INERTIA:
+        return {}
+    names, source = _PER_INERTIA[controller]
+    spec = SCENARIO_SPECS[name]
+    _plant, nominal, _settings = _build(own, spec, {})
+    M_bar = np.asarray(scenario_M_bar(name)["M_bar"]) if source == "M_bar" else None
+    unit = _per_inertia(spec, controller, dict.fromkeys(names, 1.0), {}, nominal, M_bar)
+    return {k: np.asarray(unit[k], dtype=float) for k in names}
 
 
 def _needs_M_bar(controller: str) -> bool:

@@ -240,6 +240,37 @@ def model_free_controllers() -> tuple[str, ...]:
     return names(model_free=True)
 
 
+def exportable_controllers() -> tuple[str, ...]:
+    """The controllers ``export-c`` and ``rt-check`` take, in the registry's order: every
+    registered controller whose law the C export writes (:data:`tdcontrol.deploy.export_c.
+    EXPORTABLE`: the TDC family and the model-free baselines ``pid`` and ``tde-sta``)."""
+    from ..controllers.registry import names
+    from ..deploy.export_c import EXPORTABLE
+
+    return tuple(n for n in names(comparison=None) if n in EXPORTABLE)
+
+
+def exportable(text: str) -> str:
+    """``--controller`` of ``export-c`` and ``rt-check`` (argparse ``type``): one of
+    :func:`exportable_controllers`; a model-based controller of the registry is refused with
+    why (it is handed a model, which the C export and the loop check do not carry), any other
+    name with the closest valid one."""
+    from .. import _validate as v
+    from ..controllers import registry
+
+    valid = exportable_controllers()
+    if text in valid:
+        return text
+    if text in registry.CONTROLLERS and registry.is_model_based(text):
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is model-based (handed a model of the arm), which the C export and "
+            f"rt-check do not carry; valid: {', '.join(valid)} (the model-free ones)")
+    hint = v.closest(text, valid)
+    raise argparse.ArgumentTypeError(
+        f"unknown controller {text!r}; valid: {', '.join(valid)}"
+        + (f" (did you mean {hint!r}?)" if hint else ""))
+
+
 def text_table(rows: list[list[str]], header: list[str]) -> str:
     widths = [max(len(str(r[i])) for r in [header, *rows]) for i in range(len(header))]
     line = "  ".join(f"{h:<{w}}" for h, w in zip(header, widths, strict=True))

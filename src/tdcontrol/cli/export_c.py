@@ -1,5 +1,5 @@
-"""``tdcontrol export-c``: portable C99 of a controller of the TDC family
-(:func:`tdcontrol.deploy.export_c`)."""
+"""``tdcontrol export-c``: portable C99 of a model-free controller, the TDC family and the
+baselines ``pid`` and ``tde-sta`` (:func:`tdcontrol.deploy.export_c`)."""
 
 from __future__ import annotations
 
@@ -17,6 +17,8 @@ from ._common import (
     add_robot,
     default_out,
     emit,
+    exportable,
+    exportable_controllers,
     positive_float,
     positive_int,
     robot_joints,
@@ -34,8 +36,10 @@ from ._options import (
 
 
 def _configure(p: argparse.ArgumentParser) -> None:
-    add_controller_option(p, "tdc, ntsm, cntsm or antsm (default: the run file's with --config)",
-                          model_free=True)
+    add_controller_option(p, f"{', '.join(exportable_controllers())}: the model-free "
+                             "controllers, whose gains --set takes by their paper names "
+                             "(default: the run file's with --config)",
+                          type=exportable, choices=exportable_controllers())
     add_robot(p, "the plant the controller is for: two-link (the paper's arm) or a robot of "
                  "the catalogue (panda, ur5, iiwa; needs pip install 'tdcontrol[robots]'): "
                  "its joints are the default of --joints and its torque limits that of "
@@ -47,7 +51,8 @@ def _configure(p: argparse.ArgumentParser) -> None:
                    help="sample period [s]; the TDE delay L defaults to one sample of it "
                         "(default: 0.001)")
     add_set_option(p, "a gain by its paper name, VALUE read as TOML (eta=30, M_bar=[0.05,0.06], "
-                      "switching=sign, tau_max=[50,30], on_bad_measurement=hold); repeatable")
+                      "switching=sign, pid's Kp=[300,200], tau_max=[50,30], "
+                      "on_bad_measurement=hold); repeatable")
     p.add_argument("--config", type=Path, metavar="RUN.toml",
                    help="take the controller of a run file or of a design file written by "
                         "'tdcontrol design' (its [controller] table, or the paper case's "
@@ -84,6 +89,10 @@ def _from_config(args):
         raise UsageError(f"export-c: --joints {args.joints} does not match the run file's "
                          f"{cfg.controller.n} joints")
     ctrl = cfg.controller
+    try:
+        exportable(ctrl.name)  # a model-based controller of the file: said why, by name
+    except argparse.ArgumentTypeError as exc:
+        raise UsageError(f"export-c: {args.config}: the [controller] {exc}") from None
     limit = getattr(cfg.plant, "torque_limit", None)
     if ctrl.tau_max is None and limit is not None and not args.unlimited:
         # The model's actuator limit [N m], as the robot scenarios give their controllers.
@@ -107,6 +116,29 @@ def _robot_defaults(args, params: dict) -> int:
         if limit is not None:
             params["tau_max"] = [float(x) for x in limit]
     return joints
+
+
+def _warn_robot_defaults(args, params: dict) -> None:
+    """On a robot of the catalogue, say which defaults are the paper arm's: ``M_bar`` of a law
+    with a TDE, or the torque gains of a law without one (``pid``: per unit inertia)."""
+    from ..controllers import registry
+
+    if registry.has_tde(args.controller):
+        if "M_bar" not in params:
+            say(args, f"{PROG}: warning: export-c --robot {args.robot}: M_bar is the "
+                      "controller's default, made for the paper's small arm; choose one "
+                      f"for the robot with 'tdcontrol design --robot {args.robot} --dt "
+                      f"{args.dt or 0.001:g}' and export its design file (--config "
+                      "DIR/design.toml), or give --set M_bar=[...]", file=sys.stderr)
+        return
+    torque = [g for g in registry.tunable_gains(args.controller) if g not in params]
+    if torque:
+        say(args, f"{PROG}: warning: export-c --robot {args.robot}: {', '.join(torque)} of "
+                  f"{args.controller} are its defaults for a joint of unit inertia (1 kg m^2, "
+                  "docs/baselines.md); multiply them by each joint's inertia (the robot "
+                  f"scenarios do: 'tdcontrol tune --procedure optuna --robot {args.robot} "
+                  f"--controller {args.controller}' reports the gains per joint), or give "
+                  f"--set {torque[0]}=[...]", file=sys.stderr)
 
 
 def _build_command(out) -> str:
@@ -148,12 +180,8 @@ def _run(args) -> int:
         n = args.joints
         if args.robot is not None:
             n = _robot_defaults(args, params)
-            if "M_bar" not in params and args.robot != TWO_LINK:
-                say(args, f"{PROG}: warning: export-c --robot {args.robot}: M_bar is the "
-                          "controller's default, made for the paper's small arm; choose one "
-                          f"for the robot with 'tdcontrol design --robot {args.robot} --dt "
-                          f"{args.dt or 0.001:g}' and export its design file (--config "
-                          "DIR/design.toml), or give --set M_bar=[...]", file=sys.stderr)
+            if args.robot != TWO_LINK:
+                _warn_robot_defaults(args, params)
         folder = args.out or default_out("export-c", args.controller)
         out = write(args.controller, folder, n=n, dt=args.dt, params=params, **options)
     plugin = out if args.mujoco_plugin else None
@@ -197,7 +225,8 @@ def _report_plugin(args, plugin) -> dict:
 COMMAND = Command(
     "export-c", "write portable C99 of a controller (state struct, init/reset/step, replay)",
     "Write DIR/tdc_NAME.h and DIR/tdc_NAME.c (C99, no allocation, no mutable global, only "
-    "<math.h>) for a controller of the TDC family with the given gains, DIR/replay.c (reads "
+    "<math.h>) for a model-free controller (the TDC family, pid, tde-sta) with the given "
+    "gains, DIR/replay.c (reads "
     "logged samples 't q dq q_d dq_d ddq_d' on standard input and prints the torques) and "
     "DIR/README.md (calling it from a 1 kHz loop and from ros2_control, memory, operation "
     "count). Built without contraction of multiply-adds (-ffp-contract=off, the default of "

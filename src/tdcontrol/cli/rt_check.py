@@ -14,6 +14,8 @@ from ._common import (
     Command,
     UsageError,
     add_robot,
+    exportable,
+    exportable_controllers,
     positive_float,
     positive_int,
     robot_joints,
@@ -30,8 +32,10 @@ _BY_JOINTS = (2, 6, 7)
 
 
 def _configure(p: argparse.ArgumentParser) -> None:
-    add_controller_option(p, "tdc, ntsm, cntsm or antsm, with its default gains at dt = L = 1 / "
-                             "HZ", model_free=True, default="antsm")
+    add_controller_option(p, f"{', '.join(exportable_controllers())} (the model-free "
+                             "controllers, as export-c), with its default gains at dt = 1 / HZ "
+                             "(and L = dt for a law with a TDE)", type=exportable,
+                          choices=exportable_controllers(), default="antsm")
     p.add_argument("--joints", type=positive_int, metavar="N",
                    help="2: the two-link arm (compiled); 6: ur5, 7: panda (MuJoCo, needs pip "
                         "install 'tdcontrol[robots]'); with --robot it must match the robot's "

@@ -15,6 +15,7 @@ from ._common import (
     EXIT_OK,
     Command,
     UsageError,
+    add_robot,
     default_out,
     emit,
     nonnegative_int,
@@ -36,9 +37,16 @@ def _configure(p: argparse.ArgumentParser) -> None:
                     "continues it.")
     p.add_argument("--procedure", choices=("remark1", "optuna"), required=True,
                    help="remark1: the paper's procedure; optuna: optimizer tuning")
-    p.add_argument("--case", type=_case, default=1, metavar="CASE",
+    p.add_argument("--case", type=_case, default=None, metavar="CASE",
                    help="the paper's case (1, 2, 3), or for --procedure optuna any case of the "
-                        f"catalogue by name ({', '.join(catalogue.available())})")
+                        f"catalogue by name ({', '.join(catalogue.available())}) (default: 1)")
+    add_robot(p, "for --procedure optuna, a robot scenario by its arm instead of --case: "
+                 "panda, ur5 or iiwa (MuJoCo, needs pip install 'tdcontrol[robots]'), its first "
+                 "joint-space scenario or the one of --scenario; two-link: the paper's arm, "
+                 "the case of --case")
+    p.add_argument("--scenario", metavar="KIND",
+                   help="with --robot, the scenario's kind (payload, tracking, circle; "
+                        "default: the robot's first joint-space scenario)")
     add_out_option(p, "output directory (default: tdcontrol-tune-<procedure>-case<case>, "
                       "-<name> for a case name)",
                    default=None)
@@ -59,8 +67,10 @@ def _configure(p: argparse.ArgumentParser) -> None:
                    help="the torque chatters when its total variation exceeds this factor "
                         "times that of the first run of step 1 (smallest M_bar)")
     o = p.add_argument_group("optuna")
-    add_controller_option(o, "controller to tune", choices=tuple(tuning.TUNABLE), metavar=None,
-                          default="antsm")
+    add_controller_option(o, "controller to tune: the paper's laws, tdc, or the model-free "
+                             "baselines pid and tde-sta (on the paper's cases and the "
+                             "joint-space robot scenarios, from the scenario's gains)",
+                          choices=tuple(tuning.TUNABLE), metavar=None, default="antsm")
     o.add_argument("--trials", type=nonnegative_int, default=50, metavar="N",
                    help="trials to run now (added to the stored study)")
     o.add_argument("--storage", default=None, metavar="URL",
@@ -101,6 +111,35 @@ def _label(case: int | str) -> str:
     return case if isinstance(case, str) else f"case{case}"
 
 
+def _resolve_case(args) -> int | str:
+    """The case of ``--case``, or of ``--robot NAME`` (``--scenario KIND``): a robot's
+    scenario by :func:`tdcontrol.cases.scenarios.scenario_name`; ``two-link`` is the paper's
+    arm, the case of ``--case`` (default 1)."""
+    from ..cases import scenarios
+    from ..plants.robots import ARMS, TWO_LINK
+
+    if args.robot is None or args.robot == TWO_LINK:
+        if args.scenario is not None:
+            arms = [a for a in ARMS if a != TWO_LINK]
+            raise UsageError("tune: --scenario names a robot scenario: give it with --robot "
+                             f"{', '.join(arms[:-1])} or {arms[-1]} (or give --case NAME)")
+        return 1 if args.case is None else args.case
+    if args.case is not None:
+        raise UsageError(f"tune: --case and --robot {args.robot} both choose the case: give one "
+                         f"(--robot {args.robot} is the case {_robot_scenarios(args.robot)[0]})")
+    if args.scenario is None:
+        return _robot_scenarios(args.robot)[0]
+    return scenarios.scenario_name(args.robot, args.scenario)
+
+
+def _robot_scenarios(robot: str) -> list[str]:
+    """The scenarios of ``robot``, the joint-space ones first (what ``run --robot`` runs)."""
+    from ..cases import scenarios
+
+    names = [n for n in scenarios.available() if scenarios.info(n).robot == robot]
+    return sorted(names, key=lambda n: isinstance(scenarios.info(n), scenarios.TaskScenarioSpec))
+
+
 def _run(args) -> int:
     bar = progress(args, unit="runs" if args.procedure == "remark1" else "trials")
     # With --json the lines per step go to standard error: standard output holds the document.
@@ -113,6 +152,7 @@ def _run(args) -> int:
 
 
 def _tune(args, log, bar) -> int:
+    args.case = _resolve_case(args)
     if args.procedure != "remark1" and args.storage is not None and in_memory(args.storage):
         # The study would vanish with this process: the next run would silently start over.
         raise UsageError(f"tune: --storage {redact(args.storage)!r} is an in-memory database, "
@@ -124,9 +164,11 @@ def _tune(args, log, bar) -> int:
     with tuning.quiet_optuna():
         if args.procedure == "remark1":
             if isinstance(args.case, str):
+                given = (f"--robot {args.robot}" if args.robot is not None
+                         else f"--case {args.case}")
                 raise ParameterError(f"--procedure remark1 runs on the paper's cases 1, 2, 3 "
-                                     f"(its grids are the paper arm's), got --case "
-                                     f"{args.case}; --procedure optuna takes any case",
+                                     f"(its grids are the paper arm's), got {given}; "
+                                     "--procedure optuna takes any case",
                                      owner="tune", name="case", value=args.case)
             res = tuning.remark1(args.case, objective=args.objective, degrade=args.degrade,
                                  chatter=args.chatter, duration=args.duration, out=out,
@@ -149,8 +191,9 @@ def _tune(args, log, bar) -> int:
                               scheduler=args.scheduler, n_workers=args.dask_local, log=log,
                               progress=bar)
     if res.n_trials:
+        start = tuning.start_label(args.case, args.controller)
         say(args, f"optuna study {res.study_name!r}: {res.n_trials} completed trials in "
-              f"{redact(res.storage)}; robust objective: paper's parameters "
+              f"{redact(res.storage)}; robust objective: {start} "
               f"{res.start[0]:.5g} (torque TV {res.start_tv:.4g} N m), best "
               f"{res.best[0]:.5g} (trial {res.best_number}, torque TV "
               f"{res.best_tv:.4g} N m)"
@@ -172,4 +215,5 @@ COMMAND = Command(
     "tune", "tune a controller: the paper's Remark 1 procedure or Optuna",
     "Tune the controller's gains on a paper case, by the six steps of the paper's Remark 1 "
     "(--procedure remark1) or with Optuna on a robust Monte Carlo objective "
-    "(--procedure optuna, on any case of the catalogue).", _configure, _run)
+    "(--procedure optuna, on any case of the catalogue: --case NAME, or a robot's scenario "
+    "with --robot NAME).", _configure, _run)

@@ -31,7 +31,19 @@ as a constraint, a ceiling ``max_tv`` on it: the RMSE alone rewards gains whose 
 switches at the sample rate, so a study without either finds them. The
 study lives in Optuna's storage (a SQLite file in the output directory unless a database URL is
 given), so a rerun continues it and several machines can share it. Its first trial is the
-paper's parameters, so the improvement over the starting point is on record.
+starting point (:func:`start_label` says which: the paper's parameters, a controller's default
+gains, or a robot scenario's own gains), so the improvement over it is on record.
+
+**Robot scenarios.** On a robot scenario the first trial is the scenario's gains
+(:func:`tdcontrol.cases.scenarios.scenario_gains`) and ``M_bar`` the scenario's (not searched).
+The model-free comparison baselines ``pid`` and ``tde-sta`` (``docs/baselines.md``) are tuned
+there too, in the coordinates their scenario gains are stated in: PID's torque gains ``Kp``,
+``Ki``, ``Kd`` per unit inertia (the run multiplies them by each joint's inertia, the nominal
+model's ``M_ii`` at the start of the reference, as :func:`~tdcontrol.cases.scenarios.
+run_scenario` multiplies its defaults: :func:`gain_scale`), and each baseline's ranges are
+those of :data:`SEARCH_SPACE` moved to be centred (geometrically) on the scenario's default
+gains, as wide in decades (:func:`search_space`). The reported ``best_params`` are the gains a
+run takes (per joint for PID), so ``robots.run(case, controller, **best_params)`` runs them.
 """
 
 from __future__ import annotations
@@ -94,6 +106,9 @@ __all__ = [
     "remark1",
     "robust_objective",
     "optimize",
+    "search_space",
+    "gain_scale",
+    "start_label",
     "run_config",
     "write_run_config",
 ]
@@ -116,10 +131,9 @@ SEARCH_SPACE = {
 TUNABLE = {name: tuple("K_extra" if g == "K_max" else g for g in registry.tunable_gains(name))
            for name in (*registry.NAMES, *registry.names(comparison=True))
            if not registry.is_model_based(name)}
-#: The comparison baselines among them: tuned on the paper's cases (their robot gains are
-#: given per unit inertia, docs/baselines.md, which the search space does not follow).
+#: The comparison baselines among them (docs/baselines.md): tuned on the paper's cases and on
+#: the joint-space robot scenarios, there from the scenario's gains (:func:`search_space`).
 BASELINES = tuple(name for name in TUNABLE if name not in registry.NAMES)
-#: The gains of the tuned ANTSM that :func:`remark1` reports, in this order.
 
 
 # -- Optuna -------------------------------------------------------------------------------------
@@ -166,6 +180,34 @@ def _is_robot(case: int | str) -> bool:
     return isinstance(case, str) and case in catalogue.available(tag="robot")
 
 
+def _is_joint_scenario(case: int | str) -> bool:
+    """A robot scenario in joint space (:data:`tdcontrol.cases.scenarios.SCENARIO_SPECS`), where
+    :func:`~tdcontrol.cases.scenarios.run_scenario` runs the comparison baselines by name."""
+    return isinstance(case, str) and case in scenarios.SCENARIO_SPECS
+
+
+def _controllers_of(case: str) -> tuple[str, ...]:
+    """The controllers :func:`optimize` tunes on catalogue case ``case``: the case's own of
+    :data:`TUNABLE`, and on a joint-space robot scenario the baselines too."""
+    own = [c for c in catalogue.controllers(case) if c in TUNABLE]
+    if _is_joint_scenario(case):
+        own += [c for c in BASELINES if c not in own]
+    return tuple(own)
+
+
+def start_label(case: int | str = 1, controller: str = "antsm") -> str:
+    """What the first trial of :func:`optimize` is, as the reports name it: ``"paper's
+    parameters"`` (the paper's laws on its cases), ``"default gains"`` (``tdc`` and the
+    baselines on the paper's cases: ``gains_for_dt`` at 1 ms, docs/baselines.md) or
+    ``"scenario's gains"`` (a robot scenario's own, :func:`tdcontrol.cases.scenarios.
+    scenario_gains`)."""
+    if _is_robot(case):
+        return "scenario's gains"
+    if controller == "tdc" or controller in BASELINES:
+        return "default gains"
+    return "paper's parameters"
+
+
 def _tuned_names(controller: str, case: int | str = 1) -> tuple[str, ...]:
     """What :func:`optimize` searches: :data:`TUNABLE`, but ``M_bar`` on a robot (its
     scenario chooses a per-joint ``M_bar``, :func:`tdcontrol.cases.scenarios.scenario_M_bar`)."""
@@ -174,9 +216,10 @@ def _tuned_names(controller: str, case: int | str = 1) -> tuple[str, ...]:
 
 
 def _start_point(controller: str, case: int | str = 1) -> dict:
-    """The case's own parameters in the coordinates of the search (``K_extra``): the paper's,
-    or on a robot scenario its rescaled gains (:func:`tdcontrol.cases.scenarios.
-    scenario_gains`; ``panda-circle`` those of its base scenario)."""
+    """The case's own parameters in the coordinates of the search (``K_extra``; per unit
+    inertia for the gains of :func:`gain_scale`): the paper's, or on a robot scenario its
+    rescaled gains (:func:`tdcontrol.cases.scenarios.scenario_gains`; ``panda-circle`` those
+    of its base scenario)."""
     if _is_robot(case):
         base_name = case if case in scenarios.SCENARIO_SPECS else task_space.BASE_SCENARIO
         base = scenarios.scenario_gains(base_name, controller)
@@ -193,15 +236,93 @@ def _start_point(controller: str, case: int | str = 1) -> dict:
     return {name: float(base[name]) for name in TUNABLE[controller]}
 
 
-def _to_gains(point: Mapping) -> dict:
-    """Controller gains from a point of the search: ``K_max = K_min + K_extra``."""
+def _to_gains(point: Mapping, scale: Mapping | None = None) -> dict:
+    """Controller gains from a point of the search: ``K_max = K_min + K_extra``, and a gain
+    searched per unit inertia times its per-joint inertia ``scale[name]`` [kg m^2] (a list
+    per joint, as :func:`~tdcontrol.cases.scenarios.run_scenario` scales its defaults)."""
     gains = {}
     for key, val in point.items():
         if key == "K_extra":
             gains["K_max"] = point["K_min"] + val
+        elif scale and key in scale:
+            gains[key] = (np.asarray(val, dtype=float) * scale[key]).tolist()
         else:
             gains[key] = val
     return gains
+
+
+def gain_scale(case: int | str = 1, controller: str = "antsm") -> dict:
+    """The per-joint inertia [kg m^2] each gain that :func:`optimize` searches per unit
+    inertia is multiplied by in the runs: on a joint-space robot scenario, the torque gains a
+    baseline states for a joint of unit inertia (``pid``'s ``Kp``, ``Ki``, ``Kd``: the
+    scenario's nominal ``M_ii`` at the start of the reference, the inertia
+    :func:`~tdcontrol.cases.scenarios.run_scenario` multiplies their defaults by); empty for
+    every other gain, controller and case. Loads the robot (MuJoCo) when there is one.
+
+    Returns:
+        ``{gain: array of shape (n,)}``.
+
+    Raises:
+        ParameterError: an unknown case or a controller :func:`optimize` does not tune there.
+    """
+    case, controller = _check_case_controller("gain_scale", case, controller)
+    if not _is_joint_scenario(case):
+        return {}
+    tuned = _tuned_names(controller, case)
+    return {k: val for k, val in scenarios.unit_inertia_scale(case, controller).items()
+            if k in tuned}
+
+
+def search_space(case: int | str = 1, controller: str = "antsm",
+                 space: Mapping | None = None) -> dict:
+    """The ranges :func:`optimize` searches for ``controller`` on ``case``, in the coordinates
+    of the search: ``{name: (low, high, log)}`` for each parameter it tunes (``K_extra`` for
+    ``K_max``; per unit inertia for the gains of :func:`gain_scale`).
+
+    They are :data:`SEARCH_SPACE` with the replacements of ``space``; for a baseline on a
+    joint-space robot scenario each range not replaced is moved to be centred on the
+    scenario's default gain (geometrically on a log scale: ``low * high = start^2``) and kept
+    as wide (the same number of decades), so that it follows the scenario (its time scale and,
+    through :func:`gain_scale`, its inertias) rather than the two-link arm.
+
+    Raises:
+        ParameterError: an unknown case, controller or parameter of ``space``, or a range that
+            is not ``(low, high, log)`` with ``low < high``.
+    """
+    own = "search_space"
+    case, controller = _check_case_controller(own, case, controller)
+    rng_space = _centred_space(case, controller, _check_space(own, space), space)
+    return {name: rng_space[name] for name in _tuned_names(controller, case)}
+
+
+def _centred_space(case, controller: str, rng_space: dict, space: Mapping | None) -> dict:
+    """``rng_space`` with a robot baseline's ranges not given in ``space`` centred on the
+    scenario's gains (:func:`search_space`)."""
+    if controller not in BASELINES or not _is_joint_scenario(case):
+        return rng_space
+    out = dict(rng_space)
+    start = _start_point(controller, case)
+    for name in _tuned_names(controller, case):
+        if space is not None and name in space:
+            continue
+        lo, hi, log_scale = SEARCH_SPACE[name]
+        if log_scale:
+            half = math.sqrt(hi / lo)
+            out[name] = (start[name] / half, start[name] * half, True)
+        else:
+            half = 0.5 * (hi - lo)
+            out[name] = (start[name] - half, start[name] + half, False)
+    return out
+
+
+def _check_case_controller(own: str, case, controller) -> tuple:
+    """The case (:func:`_check_any_case`) and a controller :func:`optimize` tunes on it."""
+    case = _check_any_case(own, case)
+    controller = v.check_choice(own, "controller", controller, tuple(TUNABLE))
+    if isinstance(case, str):
+        v.check_choice(f"{own}(case={case!r})", "controller", controller,
+                       _controllers_of(case))
+    return case, controller
 
 
 @dataclass(frozen=True)
@@ -210,7 +331,8 @@ class OptunaResult:
 
     Attributes:
         study_name, storage: where the study lives. n_trials: its completed trials.
-        start: the robust objective(s) of the first trial (the paper's parameters).
+        start: the robust objective(s) of the first trial (the paper's parameters, default
+            or scenario's gains: :func:`start_label`).
         best: the objective(s) of the best trial (lowest ``J``; on the Pareto front when
             multi-objective). best_params: its controller gains (``K_max`` resolved).
         best_number: its trial number. best_feasible: False when no trial met ``max_tv``.
@@ -281,7 +403,9 @@ def optimize(case: int = 1, *, controller: str = "antsm", trials: int = 50, mc_r
             trial is the scenario's own gains and ``M_bar`` is the scenario's (not searched),
             and the draws are those that apply (no ``m2`` payload draw on a robot).
         controller: a model-free controller of :data:`TUNABLE`: ``"antsm"``, ``"cntsm"``,
-            ``"ntsm"``, ``"tdc"``, or the baselines ``"pid"`` and ``"tde-sta"`` (paper's cases).
+            ``"ntsm"``, ``"tdc"``, or the baselines ``"pid"`` and ``"tde-sta"`` (on the
+            paper's cases and the joint-space robot scenarios, there from the scenario's
+            gains and within ranges centred on them: :func:`search_space`).
         trials: trials to run now (a rerun adds to the study).
         mc_runs: Monte Carlo draws per trial (one batch of runs). mc_seed: their base seed,
             the same for every trial.
@@ -298,7 +422,9 @@ def optimize(case: int = 1, *, controller: str = "antsm", trials: int = 50, mc_r
             cannot name, ``best.json``); default ``tune-optuna-case<case>``
             (``tune-optuna-<name>``).
         duration: shorten every run [s]. seed: seed of the sampler (TPE).
-        space: replacements for ranges of :data:`SEARCH_SPACE` (name -> (low, high, log)).
+        space: replacements for ranges of :data:`SEARCH_SPACE` (name -> (low, high, log)), in
+            the coordinates of the search (:func:`search_space`: per unit inertia for PID's
+            gains on a robot scenario).
         max_tv: a ceiling [N m] on the mean torque total variation: trials above it are
             infeasible (Optuna's constraint), the best trial is the best feasible one.
         scheduler, n_workers, client: run on Dask, as many trials at once as the cluster has
@@ -317,15 +443,7 @@ def optimize(case: int = 1, *, controller: str = "antsm", trials: int = 50, mc_r
     t0 = time.perf_counter()
     own = "optimize"
     optuna = _import_optuna()
-    case = _check_any_case(own, case)
-    controller = v.check_choice(own, "controller", controller, tuple(TUNABLE))
-    if isinstance(case, str):
-        v.check_choice(f"{own}(case={case!r})", "controller", controller,
-                       [c for c in catalogue.controllers(case) if c in TUNABLE])
-    if controller in BASELINES and _is_robot(case):
-        raise ParameterError(f"{own}: controller {controller!r} is tuned on the paper's cases "
-                             f"(1, 2, 3), not on the robot scenario {case!r}: its robot gains "
-                             "are per unit inertia", owner=own, name="case", value=case)
+    case, controller = _check_case_controller(own, case, controller)
     trials = v.check_int(own, "trials", trials, lo=0)
     mc_runs = v.check_int(own, "mc_runs", mc_runs, lo=1)
     mc_seed = v.check_int(own, "mc_seed", mc_seed, lo=0)
@@ -337,10 +455,11 @@ def optimize(case: int = 1, *, controller: str = "antsm", trials: int = 50, mc_r
         duration = v.check_number(own, "duration", duration, lo=0.0, lo_open=True)
     if max_tv is not None:
         max_tv = v.check_number(own, "max_tv", max_tv, lo=0.0, lo_open=True)
-    rng_space = _check_space(own, space)
+    rng_space = _centred_space(case, controller, _check_space(own, space), space)
     names = _tuned_names(controller, case)
     start = _start_point(controller, case)
     _check_start_in_space(own, names, start, rng_space)
+    scale = gain_scale(case, controller)
     label = case if isinstance(case, str) else f"case{case}"
     out = Path(out) if out is not None else Path(f"tune-optuna-{label}")
     out.mkdir(parents=True, exist_ok=True)
@@ -352,7 +471,7 @@ def optimize(case: int = 1, *, controller: str = "antsm", trials: int = 50, mc_r
     study = _open_study(optuna, storage, study_name, multi=multi, seed=seed, max_tv=max_tv,
                         settings=settings, start=start, log=log)
     runs = _TrialRuns(optuna=optuna, study=study, storage=storage, names=names,
-                      space=rng_space,
+                      space=rng_space, scale=scale,
                       scenarios=sweep.draw_scenarios(mc_runs, mc_seed,
                                                      draws=sweep._case_draws(case)),
                       fixed={} if duration is None else {"duration": duration}, case=case,
@@ -361,11 +480,11 @@ def optimize(case: int = 1, *, controller: str = "antsm", trials: int = 50, mc_r
 
     with _target(scheduler, n_workers, client) as cl, _outputs_on_failure(
             lambda: _write_optuna(optuna, study, _optuna_result(
-                optuna, study, storage, multi, names, max_tv), out, case, controller, multi,
-                settings)):
+                optuna, study, storage, multi, names, max_tv, scale), out, case, controller,
+                multi, settings)):
         runs.run(cl, trials)
 
-    result = _optuna_result(optuna, study, storage, multi, names, max_tv)
+    result = _optuna_result(optuna, study, storage, multi, names, max_tv, scale)
     files = _write_optuna(optuna, study, result, out, case, controller, multi, settings)
     return OptunaResult(**{**result.__dict__, "files": files,
                            "wall_time": time.perf_counter() - t0})
@@ -393,13 +512,14 @@ def _check_space(own: str, space: Mapping | None) -> dict:
 
 
 def _check_start_in_space(own: str, names, start: Mapping, rng_space: Mapping) -> None:
-    """The first trial is the paper's parameters: every range must hold them."""
+    """The first trial is the case's parameters (:func:`start_label`): every range must hold
+    them."""
     for name in names:
         lo, hi, _ = rng_space[name]
         if not lo <= start[name] <= hi:
-            raise ParameterError(f"{own}.space[{name!r}] must contain the paper's value "
-                                 f"{start[name]:g} (the first trial), got [{lo:g}, {hi:g}]",
-                                 owner=own, name="space")
+            raise ParameterError(f"{own}.space[{name!r}] must contain the first trial's value "
+                                 f"{start[name]:g} (the case's own), got [{lo:g}, {hi:g}]",
+                                 owner=own, name="space", value=[lo, hi])
 
 
 def _storage_url(own: str, storage, out: Path) -> str:
@@ -473,6 +593,7 @@ class _TrialRuns:
     storage: str
     names: tuple
     space: dict
+    scale: dict
     scenarios: list
     fixed: dict
     case: int | str
@@ -522,7 +643,7 @@ class _TrialRuns:
         for name in self.names:
             lo, hi, log_scale = self.space[name]
             point[name] = trial.suggest_float(name, lo, hi, log=log_scale)
-        gains = _to_gains(point)
+        gains = _to_gains(point, self.scale)
         out_specs = []
         for i, draw in enumerate(self.scenarios):
             draw = dict(draw)
@@ -600,7 +721,7 @@ def _feasible(trial, max_tv) -> bool:
     return max_tv is None or trial.user_attrs.get("tv_mean", math.inf) <= max_tv
 
 
-def _optuna_result(optuna, study, storage, multi, names, max_tv) -> OptunaResult:
+def _optuna_result(optuna, study, storage, multi, names, max_tv, scale=None) -> OptunaResult:
     done = _complete(optuna, study)
     if not done:
         return OptunaResult(study.study_name, storage, 0, (), (), {}, -1)
@@ -611,7 +732,7 @@ def _optuna_result(optuna, study, storage, multi, names, max_tv) -> OptunaResult
     best = min(pool, key=lambda t: (t.values[0], t.number))
     return OptunaResult(study_name=study.study_name, storage=storage, n_trials=len(done),
                         start=tuple(first.values), best=tuple(best.values),
-                        best_params=_to_gains({k: best.params[k] for k in names}),
+                        best_params=_to_gains({k: best.params[k] for k in names}, scale),
                         best_number=best.number, best_feasible=_feasible(best, max_tv),
                         start_tv=first.user_attrs.get("tv_mean", math.nan),
                         best_tv=best.user_attrs.get("tv_mean", math.nan))
@@ -638,7 +759,8 @@ def _write_optuna(optuna, study, result, out, case, controller, multi, settings)
                    f"(study {result.study_name!r}, trial {result.best_number})",
                    f"robust objective J = mean + {settings['kappa']:g} std of "
                    f"{settings['objective']} over {settings['mc_runs']} Monte Carlo draws: "
-                   f"{result.best[0]:.6g} (paper's parameters {result.start[0]:.6g})"]
+                   f"{result.best[0]:.6g} ({start_label(case, controller)} "
+                   f"{result.start[0]:.6g})"]
         if isinstance(case, str):  # a run file names the paper's cases only
             files["best.json"] = out / "best.json"
             _atomic.write_text(files["best.json"], json.dumps(
