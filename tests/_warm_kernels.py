@@ -45,6 +45,28 @@ def controller_step():
     ctrl.step(0.0, np.zeros(2), ref=np.zeros((3, 2)))
 
 
+def task_step():
+    """The compiled task-space sample (``_task_kernels.task_step``) and the two kinematics it
+    calls: the two-link arm's closed form and, with MuJoCo, the Panda's flange."""
+    from tdcontrol.controllers import TaskSpaceANTSM
+    from tdcontrol.errors import MissingDependency
+    from tdcontrol.kinematics import TwoLinkKinematics
+    from tdcontrol.plants import robots
+
+    arms = [(TwoLinkKinematics(), np.array([0.3, 1.2]))]
+    try:
+        plant = robots.load("panda")
+        arms.append((plant.kinematics(), np.array(plant.home, dtype=float)))
+    except MissingDependency:
+        pass
+    for kin, q0 in arms:
+        ctrl = TaskSpaceANTSM(kin)
+        ctrl.reset(q0)
+        ref = np.zeros((3, 3))
+        ref[0] = kin.position(q0)
+        ctrl.step(0.0, q0, None, ref)
+
+
 def mujoco_loop():
     """A robot scenario on MuJoCo (``mujoco_loop.run_engine_loop``)."""
     try:
@@ -57,7 +79,7 @@ def mujoco_loop():
 
 
 #: The jobs, longest first, dealt to the processes in turns.
-JOBS = (lanes, fused_loop, mujoco_loop, controller_step)
+JOBS = (lanes, fused_loop, mujoco_loop, task_step, controller_step)
 
 
 def main(part: int, parts: int) -> None:

@@ -351,3 +351,117 @@ def test_mujoco_kinematics_rejects_unknown_names():
     plant = robots.load("panda")
     with pytest.raises(ParameterError, match="MujocoKinematics.body must be one of"):
         plant.kinematics(body="panda_link99")
+
+
+# ---------------------------------------------------------------------------------------------
+# compiled kinematics (Kinematics.compiled_handles)
+
+
+def evaluate_compiled(kin, q, dq, orientation=False):
+    """The compiled form of ``kin`` called through its address (as the task kernel calls it):
+    ``(x, R, J, J_r, dJ dq, dJ_r dq)``."""
+    import ctypes
+
+    from tdcontrol.kinematics import out_layout
+
+    handles = kin.compiled_handles()
+    assert handles is not None
+    n = len(q)
+    jp, jr, dp, dr, _, size = out_layout.py_func(n)
+    out = np.full(size, np.nan)
+    p = ctypes.c_void_p
+    fn = ctypes.CFUNCTYPE(None, p, p, p, p, ctypes.c_int64, ctypes.c_int64, p)(handles.address)
+    ints, floats = np.ascontiguousarray(handles.ints), np.ascontiguousarray(handles.floats)
+    q, dq = np.array(q, dtype=float), np.array(dq, dtype=float)
+    fn(ints.ctypes.data, floats.ctypes.data, q.ctypes.data, dq.ctypes.data, n,
+       int(orientation), out.ctypes.data)
+    return (out[:3], out[3:12].reshape(3, 3), out[jp:jp + 3 * n].reshape(3, n),
+            out[jr:jr + 3 * n].reshape(3, n), out[dp:dp + 3], out[dr:dr + 3])
+
+
+def test_compiled_two_link_kinematics_is_the_closed_form():
+    kin = TwoLinkKinematics(0.9, 0.7)
+    for _ in range(50):
+        q, dq = RNG.uniform(-3, 3, 2), RNG.uniform(-3, 3, 2)
+        x, _, J, _, drift, _ = evaluate_compiled(kin, q, dq)
+        np.testing.assert_array_equal(x, kin.position(q))  # the same expressions
+        np.testing.assert_array_equal(J, kin.jacobian(q))
+        # (dq1 + dq2)^2: numpy's pow against a product, an ulp apart at most
+        np.testing.assert_allclose(drift, kin.jacobian_dot_qdot(q, dq), rtol=1e-14,
+                                   atol=1e-14)
+    # A user's kinematics has no compiled form: the controllers call its methods.
+    assert PlanarThreeLink().compiled_handles() is None
+
+
+@pytest.mark.parametrize("w", [[0.3, -0.2, 0.5], [1e-9, 0.0, 2e-9], [0.0, 0.0, 0.0],
+                               [np.pi - 1e-7, 0.0, 0.0], [0.0, -(np.pi - 1e-9), 0.0],
+                               [2.0, 1.0, -0.5]])
+def test_compiled_rotation_error_is_rotation_error(w):
+    from tdcontrol.kinematics import rotation_error_flat
+
+    R_d = rodrigues(np.array([0.1, 0.7, -0.3]))
+    R = rodrigues(np.asarray(w, dtype=float)).T @ R_d  # R_d R^T = exp(w)
+    out = np.zeros(5)
+    rotation_error_flat(R_d.ravel(), 0, np.r_[0.0, R.ravel()], 1, out, 2)
+    np.testing.assert_allclose(out[2:], rotation_error(R_d, R), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(out[2:], w, atol=1e-6)
+
+
+@pytest.mark.robots
+@pytest.mark.parametrize("where", [{}, {"body": "panda_link6", "offset": (0.05, -0.02, 0.1)}])
+def test_compiled_panda_kinematics_is_the_engine_s(where):
+    """The compiled form on the Panda (MuJoCo's C functions called from compiled code) against
+    the Python methods: position, rotation and both Jacobians bit for bit, the drifts to the
+    order of their sums."""
+    robots = pytest.importorskip("tdcontrol.robots")
+    pytest.importorskip("mujoco")
+    plant = robots.load("panda")
+    kin = plant.kinematics(**where)
+    for _ in range(5):
+        q, dq = plant.home + RNG.uniform(-0.5, 0.5, 7), RNG.uniform(-2, 2, 7)
+        x, R, J, Jr, drift, drift_r = evaluate_compiled(kin, q, dq, orientation=True)
+        np.testing.assert_allclose(x, kin.position(q), rtol=0, atol=1e-15)
+        np.testing.assert_array_equal(R, kin.rotation(q))
+        np.testing.assert_allclose(J, kin.jacobian(q), rtol=0, atol=1e-15)
+        np.testing.assert_allclose(Jr, kin.angular_jacobian(q), rtol=0, atol=1e-15)
+        np.testing.assert_allclose(drift, kin.jacobian_dot_qdot(q, dq), rtol=1e-12,
+                                   atol=1e-12)
+        np.testing.assert_allclose(drift_r, kin.angular_jacobian_dot_qdot(q, dq), rtol=1e-12,
+                                   atol=1e-12)
+    np.testing.assert_array_equal(plant.q, plant.home)  # the private data only
+
+
+SITE_ARM = """
+<mujoco><worldbody><body name="a"><joint type="hinge" axis="0 0 1"/>
+<geom type="capsule" size="0.03" fromto="0 0 0 0.4 0 0"/>
+<body name="b" pos="0.4 0 0"><joint type="hinge" axis="0 1 0"/>
+<geom type="capsule" size="0.03" fromto="0 0 0 0.3 0 0"/>
+<body name="c" pos="0.3 0 0"><joint type="hinge" axis="1 0 0"/>
+<geom type="sphere" size="0.03"/><site name="tip" pos="0.1 0.05 -0.02" euler="0.3 0.2 0.1"/>
+</body></body></body></worldbody></mujoco>
+"""
+
+
+@pytest.mark.robots
+def test_compiled_site_kinematics_and_the_cache_it_shares_with_the_methods():
+    """A site's compiled form equals the methods; and a compiled evaluation, which moves the
+    kinematics' private data, leaves the methods right at the next call (their cache of the
+    position stages follows the data)."""
+    pytest.importorskip("mujoco")
+    from tdcontrol.plants.mujoco import MujocoPlant
+
+    kin = MujocoPlant(SITE_ARM).kinematics(site="tip")
+    qa, qb, dq = np.array([0.3, -0.4, 0.8]), np.array([-1.0, 0.6, 0.2]), np.array([1, -2, 3.0])
+    x, R, J, Jr, drift, drift_r = evaluate_compiled(kin, qb, dq, orientation=True)
+    np.testing.assert_array_equal(x, kin.position(qb))
+    np.testing.assert_array_equal(R, kin.rotation(qb))
+    np.testing.assert_array_equal(J, kin.jacobian(qb))
+    np.testing.assert_array_equal(Jr, kin.angular_jacobian(qb))
+    np.testing.assert_allclose(drift, kin.jacobian_dot_qdot(qb, dq), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(drift_r, kin.angular_jacobian_dot_qdot(qb, dq), rtol=1e-12,
+                               atol=1e-12)
+    xa = kin.position(qa)
+    evaluate_compiled(kin, qb, dq)
+    J_at_a = kin.jacobian(qa)  # the data is at qb now: the methods must notice
+    np.testing.assert_allclose(J_at_a, fd_jacobian(kin.position, qa), atol=1e-8)
+    np.testing.assert_array_equal(kin.position(qa), xa)

@@ -429,3 +429,183 @@ def test_simulate_batch_refuses_a_task_space_controller():
     with pytest.raises(ParameterError, match="simulate_batch.controller: TaskSpaceANTSM has no "
                                              "compiled kernel"):
         tc.simulate_batch(arm, TaskSpaceANTSM(arm.kinematics()), circle, duration=1.0)
+
+
+# ---------------------------------------------------------------------------------------------
+# the compiled sample (controllers/_task_kernels.py) against the Python path
+
+#: Agreement of the compiled sample with the Python path along a closed loop, relative to the
+#: largest torque of the sample: measured 3e-15 to 1.3e-13 on the two-link arm (3 s, the
+#: sign-switching ANTSM the largest), 2e-15 on the Panda.
+LOCKSTEP_RTOL = 1e-12
+
+
+def lockstep(cls, kinematics, **kw):
+    """A ``cls`` controller whose every sample also runs, on a twin built with the same
+    arguments, the Python path (fed the same measurement and reference), and keeps the largest
+    differences: torque (relative to the sample's largest), s, K_hat, h_hat, x."""
+
+    class Lockstep(cls):
+        def reset(self, q0):
+            super().reset(q0)
+            self.twin.reset(q0)
+
+        def step(self, t, q_meas, dq_meas=None, ref=None):
+            tau = super().step(t, q_meas, dq_meas, ref)
+            other = self.twin.step(t, q_meas, dq_meas, ref)
+            scale = max(np.abs(other).max(), 1e-300)
+            self.worst["tau"] = max(self.worst["tau"], np.abs(tau - other).max() / scale)
+            for name in ("s", "K_hat", "h_hat", "x"):
+                a, b = getattr(self, name), getattr(self.twin, name)
+                assert np.array_equal(np.isnan(a), np.isnan(b)), name
+                gap = np.abs(a - b)[~np.isnan(a)]
+                self.worst[name] = max(self.worst[name], gap.max(initial=0.0))
+            self.samples += 1
+            return tau
+
+    ctrl = Lockstep(kinematics, **kw)
+    ctrl.twin = cls(kinematics, **kw)
+    ctrl.twin._prefer_python = True
+    ctrl.worst = dict.fromkeys(("tau", "s", "K_hat", "h_hat", "x"), 0.0)
+    ctrl.samples = 0
+    return ctrl
+
+
+def test_the_compiled_sample_runs_where_it_applies():
+    q = np.array([0.3, 1.2])
+    for ctrl in (TaskSpaceTDC(TwoLinkKinematics()), TaskSpaceANTSM(TwoLinkKinematics())):
+        assert not ctrl.compiled_step  # decided at reset
+        ctrl.reset(q)
+        assert ctrl.compiled_step
+    python = [TaskSpaceANTSM(PlanarThreeLink()),  # a user's kinematics: no compiled form
+              TaskSpaceANTSM(TwoLinkKinematics(), damping=0.0),  # the SVD pseudo-inverse
+              TaskSpaceComputedTorque(paper.arm(), TwoLinkKinematics())]  # model-based
+    for ctrl in python:
+        ctrl.reset(np.zeros(ctrl.n) + 0.3)
+        assert not ctrl.compiled_step
+    ctrl = TaskSpaceANTSM(TwoLinkKinematics())
+    ctrl._prefer_python = True
+    ctrl.reset(q)
+    assert not ctrl.compiled_step
+    # The logged arrays are the same objects before and after the compiled sample is bound.
+    ctrl = TaskSpaceANTSM(TwoLinkKinematics())
+    s, K_hat, x = ctrl.s, ctrl.K_hat, ctrl.x
+    ctrl.reset(q)
+    ctrl.step(0.0, q, None, np.stack([np.ones(3), np.zeros(3), np.zeros(3)]))
+    assert ctrl.compiled_step and ctrl.s is s and ctrl.K_hat is K_hat and ctrl.x is x
+    assert np.all(np.isfinite(s)) and np.all(np.isfinite(x))
+
+
+@pytest.mark.parametrize("name,switching", [("tdc", None), ("ntsm", None), ("cntsm", None),
+                                            ("antsm", "sat"), ("antsm", "sign")])
+@pytest.mark.parametrize("velocity", ["difference", "measured"])
+def test_compiled_sample_gives_the_python_torques_along_a_two_link_closed_loop(
+        name, switching, velocity):
+    """simulate on the paper's arm (Cartesian case 1 with its disturbance, through the
+    stretched-out singularity at the start), the compiled sample and the Python path in
+    lockstep on the same measurements."""
+    arm = paper.arm()
+    kin = arm.kinematics()
+    kw = {"switching": switching} if switching else {}
+    ctrl = lockstep(CLASSES[name], kin, M_bar=paper.PAPER_GAINS["M_bar"], **kw)
+    res = tc.simulate(arm, ctrl, JointImage(paper.trajectory(1), kin), duration=1.5,
+                      q0=np.zeros(2), velocity=velocity,
+                      disturbance=tc.signals.SineDisturbance(1.0, 0.5))
+    assert res.ok, res.message
+    assert ctrl.compiled_step and not ctrl.twin.compiled_step
+    assert ctrl.samples == 1501
+    assert ctrl.worst["tau"] < LOCKSTEP_RTOL, ctrl.worst
+    for key in ("s", "K_hat", "x"):
+        assert ctrl.worst[key] < 1e-12, ctrl.worst
+    assert ctrl.worst["h_hat"] < LOCKSTEP_RTOL * np.abs(res.tau).max()
+    # K_hat moved: the adaptation ran in both
+    if name == "antsm":
+        assert np.ptp(res.K_hat[:, 0]) > 0.0
+
+
+@pytest.mark.robots
+@pytest.mark.parametrize("orient", [False, True])
+def test_compiled_sample_gives_the_python_torques_along_a_panda_closed_loop(orient):
+    """The Panda's flange on the circle of panda-circle (with and without an orientation
+    target): MuJoCo's kinematics called from the compiled sample against the Python path."""
+    pytest.importorskip("mujoco")
+    from tdcontrol.cases import scenarios, task_space
+
+    robots = pytest.importorskip("tdcontrol.robots")
+    plant = robots.load("panda")
+    kin = plant.kinematics()
+    home = np.array(scenarios.info("panda-payload").points[0])
+    circle = task_space.panda_circle_trajectory(kin, duration=0.5)
+    M_bar = scenarios.scenario_M_bar("panda-payload")["M_bar"]
+    ctrl = lockstep(TaskSpaceANTSM, kin, orientation=kin.rotation(home) if orient else None,
+                    M_bar=M_bar, k=0.435, rho1=8.0, rho2=8.0, K_min=8.0, K_max=40.0,
+                    eta=160.0, tau_max=plant.torque_limit)
+    res = tc.simulate(plant, ctrl, circle, duration=0.5, q0=home)
+    assert res.ok, res.message
+    assert ctrl.compiled_step and ctrl.m == (6 if orient else 3)
+    assert ctrl.worst["tau"] < LOCKSTEP_RTOL, ctrl.worst
+    for key in ("s", "K_hat", "x"):
+        assert ctrl.worst[key] < 1e-12, ctrl.worst
+
+
+@pytest.mark.parametrize("prefer_python", [False, True])
+@pytest.mark.parametrize("policy", ["raise", "hold"])
+def test_both_paths_refuse_and_hold_alike(prefer_python, policy):
+    """Non-finite and overflowing measurements and references: the same errors and the same
+    state on both paths, and the next good sample the same torque."""
+    kin = TwoLinkKinematics()
+    q = np.array([0.3, 1.2])
+    ref = np.stack([kin.position(q) + [0.01, 0.0, 0.0], np.zeros(3), np.zeros(3)])
+    bad_ref = ref.copy()
+    bad_ref[1, 1] = np.inf
+    samples = [(q, None, ref), (np.array([np.nan, 1.2]), None, ref), (q, None, bad_ref),
+               (np.array([1e300, 1.2]), None, ref), (q, np.array([0.0, 1e300]), ref),
+               (q + 1e-3, None, ref), (q + 2e-3, np.array([0.1, -0.2]), ref)]
+    runs = []
+    for python in (prefer_python, True):
+        ctrl = TaskSpaceANTSM(kin, on_bad_measurement=policy)
+        ctrl._prefer_python = python
+        ctrl.reset(q)
+        assert ctrl.compiled_step is not python
+        seen = []
+        for k, (qk, dqk, rk) in enumerate(samples):
+            try:
+                out = ("tau", ctrl.step(k * DT, qk, dqk, rk).copy())
+            except (MeasurementError, ParameterError) as exc:
+                out = (type(exc).__name__, str(exc))
+            seen.append((out, ctrl.state.copy(), ctrl.s.copy(), ctrl.K_hat.copy(),
+                         ctrl.x.copy(), ctrl.bad_measurements))
+        runs.append(seen)
+    for a, b in zip(*runs, strict=True):
+        assert a[0][0] == b[0][0]
+        if a[0][0] == "tau":
+            np.testing.assert_allclose(a[0][1], b[0][1], rtol=1e-12)
+        else:
+            assert a[0][1] == b[0][1]
+        for x, y in zip(a[1:5], b[1:5], strict=True):
+            np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-12)
+        assert a[5] == b[5]
+    assert runs[0][-1][5] == (4 if policy == "hold" else 0)
+
+
+def test_compiled_sample_survives_pickling_mid_run():
+    """Pickled and copied mid-run, a controller goes on with the same samples (its compiled
+    kinematics' address is fetched again, its task state comes along)."""
+    import copy
+    import pickle
+
+    kin = TwoLinkKinematics()
+    q = np.array([0.3, 1.2])
+    ref = np.stack([kin.position(q) + [0.02, -0.01, 0.0], np.zeros(3), np.zeros(3)])
+    ctrl = TaskSpaceANTSM(kin)
+    ctrl.reset(q)
+    for k in range(20):
+        ctrl.step(k * DT, q + 1e-4 * k, None, ref)
+    copies = [pickle.loads(pickle.dumps(ctrl)), copy.deepcopy(ctrl)]
+    for k in range(20, 40):
+        tau = ctrl.step(k * DT, q + 1e-4 * k, None, ref).copy()
+        for other in copies:
+            assert other.compiled_step
+            np.testing.assert_array_equal(other.step(k * DT, q + 1e-4 * k, None, ref), tau)
+            np.testing.assert_array_equal(other.K_hat, ctrl.K_hat)
+            np.testing.assert_array_equal(other.x, ctrl.x)

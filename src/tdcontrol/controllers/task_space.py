@@ -34,8 +34,26 @@ The controllers are model-free in the dynamics: they are handed a
 The joint-space part runs in the same compiled kernel as the joint-space TDC family: the TDE,
 the torque limit and the handling of bad measurements are those of
 :func:`tdcontrol.controllers.kernels.controller_step`, fed ``ddq*`` as its acceleration
-command with zero joint gains. The task-space part runs in Python, so ``simulate`` runs these
-controllers through its stepping loop (on any plant) rather than its fused loop.
+command with zero joint gains.
+
+**What is compiled.** For the model-free forms (TDC, NTSM, CNTSM, ANTSM) with ``damping > 0``
+and a kinematics that offers a compiled form
+(:meth:`~tdcontrol.kinematics.Kinematics.compiled_handles`: the closed form of
+:class:`~tdcontrol.kinematics.TwoLinkKinematics`, and MuJoCo's kinematics, which calls the
+engine's ``mj_kinematics``, ``mj_comPos``, ``mj_comVel``, ``mj_jac`` and ``mj_jacDot`` from
+compiled code), the whole sample is one compiled call (``controllers/_task_kernels.py``):
+kinematics, task error, the law of :func:`tdcontrol.controllers.laws.task_bracket`, the damped
+least-squares resolution (a Cholesky solve of ``J J^T + lambda^2 I``), the posture task and the
+joint kernel: 7.7 to 9.7 us per ``TaskSpaceANTSM.step`` for the Panda from Python against 290
+to 460 us for the Python path, measured side by side on a loaded 2-core machine
+(``python -m tdcontrol.studies.bench_task``); :attr:`TaskSpaceController.compiled_step` says
+which path a controller took at :meth:`~TaskSpaceController.reset`. The torques equal the
+Python path's to rounding (the tests hold them to ``1e-12`` of the largest torque along closed
+loops; measured 1e-13 or less). A user's :class:`~tdcontrol.kinematics.Kinematics` subclass,
+``damping = 0`` (the SVD pseudo-inverse) and :class:`TaskSpaceComputedTorque` (model-based: it
+calls its model every sample) keep the task-space part in Python. Either way ``simulate`` runs
+these controllers through its stepping loop (on any plant), which calls :meth:`step`, rather
+than its fused loop.
 """
 
 from __future__ import annotations
@@ -45,6 +63,7 @@ import numpy as np
 from .. import _validate as v
 from ..errors import ParameterError, ParameterTypeError, ShapeError
 from ..kinematics import Kinematics, damped_pinv, rotation_error
+from . import _task_kernels as TK
 from . import kernels as K
 from . import laws as LW
 from .antsm import ANTSM, adaptive_gains
@@ -125,6 +144,18 @@ class TaskSpaceController(Controller):
     law = K.LAW_TDC
     #: The task-space law (:func:`task_acceleration`).
     task_law = "tdc"
+    #: Whether the law may run as one compiled sample (``controllers/_task_kernels.py``)
+    #: when the kinematics offers a compiled form; the model-based baseline stays in Python.
+    _compiled_law = True
+    #: Set before :meth:`reset` to run the Python path even where the compiled one applies
+    #: (the tests and the benchmark compare the two).
+    _prefer_python = False
+    #: The task-space attributes that are views of ``_tfb`` (rebuilt, never pickled), and the
+    #: compiled entry point (resolved at reset).
+    _TASK_VIEWS = ("_law_gains", "_x", "_x_d", "_s_task", "_K_task", "_K_next", "_K_candidate",
+                   "_no_K", "_task_v", "_task_s", "_dq_est", "_joint_ref", "_q_posture",
+                   "posture_kp", "posture_kd", "_task_kernel", "_kin_handles")
+    _VIEWS = Controller._VIEWS + _TASK_VIEWS
 
     def _setup_task(self, kinematics, orientation, damping, posture, posture_kp, posture_kd):
         own = type(self).__name__
@@ -156,21 +187,124 @@ class TaskSpaceController(Controller):
         return n
 
     def _finish_setup(self):
-        """Task-space buffers, after :meth:`Controller._setup`."""
-        self._joint_ref = np.zeros((3, self.n))
-        self._dq_est = np.zeros(self.n)
+        """Task-space buffers, after :meth:`Controller._setup`: every task-space array is a
+        view of one flat buffer ``_tfb`` (``_task_kernels.task_buffers``), which the
+        Python path and the compiled sample share."""
         self._task_ref = np.zeros((3, 3))
-        self._x = np.full(3, np.nan)
-        self._x_d = np.full(3, np.nan)
-        self._s_task = np.full(self.m, np.nan)
-        self._K_task = np.full(self.m, np.nan)
-        self._K_next = None
-        self._K_candidate = np.empty(self.m)
-        self._no_K = np.full(self.m, np.nan)
-        self._task_v = np.empty(self.m)
-        self._task_s = np.empty(self.m)
-        self._law_gains = _gain_array(self._task_gains(), self.m)
-        self._q_posture = None
+        # K_hat exists for the adaptive forms only (K0 defaults to K_min there).
+        self._has_K = getattr(self, "K0", None) is not None
+        self._tib = self._tfb = None
+        self._kin_handles = None
+        kp, kd = self.posture_kp, self.posture_kd  # the validated gains, before their views
+        self._build_task_buffers(None)
+        tfb, regions = self._tfb, self._regions
+        for name, value in (("damping", self.damping),
+                            ("gains", _gain_array(self._task_gains(), self.m).ravel()),
+                            ("posture_kp", kp), ("posture_kd", kd),
+                            ("R_d", np.eye(3).ravel() if self.orientation is None
+                             else self.orientation.ravel()),
+                            ("x", np.nan), ("x_d", np.nan), ("s_task", np.nan),
+                            ("K_task", np.nan), ("no_K", np.nan)):
+            start, size = regions[name]
+            tfb[start:start + size] = value
+        law = self.task_law
+        if law == "antsm" and getattr(self, "switching", "sat") == "sign":
+            law = "antsm-sign"
+        code, sign_switch = _TASK_LAWS[law]
+        tib = self._tib
+        tib[TK.TI_LAW], tib[TK.TI_SIGN], tib[TK.TI_M] = code, int(sign_switch), self.m
+        tib[TK.TI_NAX] = len(self.task_axes)
+        tib[TK.TI_AX:TK.TI_AX + len(self.task_axes)] = self.task_axes
+        tib[TK.TI_ORIENT] = int(self.orientation is not None)
+        tib[TK.TI_HAS_K] = int(self._has_K)
+        tib[TK.TI_ADAPTIVE] = int(bool(getattr(self, "adaptive", False)))
+
+    #: Room for a compiled kinematics' integers and floats in a new controller's buffers
+    #: (MuJoCo's takes 13 and 3): a larger one rebuilds the buffers at reset.
+    _KIN_ROOM = (16, 8)
+
+    def _build_task_buffers(self, handles):
+        """Put the compiled kinematics ``handles`` (or none) into ``_tib`` and ``_tfb``: in
+        place where they fit, so that the views stay; else build both anew with room for them,
+        keeping what the previous buffers held, and bind the views."""
+        if handles is not None and self._tfb is not None:
+            tib, tfb = self._tib, self._tfb
+            oi, of = int(tib[TK.TI_KIN_INTS]), int(tib[TK.TI_KIN_FLOATS])
+            ni, nf = np.size(handles.ints), np.size(handles.floats)
+            if ni <= tib.size - oi and nf <= tfb.size - of:
+                tib[oi:oi + ni] = np.ravel(handles.ints)
+                tfb[of:of + nf] = np.ravel(handles.floats)
+                tib[TK.TI_KIN_ADDR] = int(handles.address)
+                self._kin_handles = handles  # keeps the compiled function and the data alive
+                return
+        if handles is None:
+            ints, floats = np.zeros(self._KIN_ROOM[0], dtype=np.int64), np.zeros(self._KIN_ROOM[1])
+        else:
+            ints, floats = handles.ints, handles.floats
+        tib, tfb, regions = TK.task_buffers(self.n, self.m, ints, floats)
+        if self._tfb is not None:
+            end = int(tib[TK.TO_END])
+            tfb[:end] = self._tfb[:end]
+            tib[:TK.TI_KIN_ADDR] = self._tib[:TK.TI_KIN_ADDR]
+        tib[TK.TI_KIN_ADDR] = 0 if handles is None else int(handles.address)
+        self._tib, self._tfb, self._regions = tib, tfb, regions
+        self._kin_handles = handles  # keeps the compiled function and the data alive
+        self._bind_task_views()
+
+    def _bind_task_views(self):
+        tfb, regions = self._tfb, self._regions
+        m, n = self.m, self.n
+
+        def view(name, shape=None):
+            start, size = regions[name]
+            out = tfb[start:start + size]
+            return out if shape is None else out.reshape(shape)
+
+        self._law_gains = view("gains", (LW.NG, m))
+        self._law_gains.setflags(write=False)
+        self._x, self._x_d = view("x"), view("x_d")
+        self._s_task, self._K_task = view("s_task"), view("K_task")
+        self._K_next, self._K_candidate = view("K_next"), view("K_candidate")
+        self._no_K, self._task_v, self._task_s = view("no_K"), view("v"), view("s")
+        self._dq_est, self._joint_ref = view("dq_est"), view("joint_ref", (3, n))
+        self._q_posture = view("q_posture")
+        # The posture gains are views too, so that both paths read the same numbers.
+        self.posture_kp, self.posture_kd = view("posture_kp"), view("posture_kd")
+        self._task_kernel = None
+
+    def _bind_compiled(self):
+        """Run the sample compiled (``controllers/_task_kernels.py``) where it applies: a
+        model-free law, a kinematics that offers a compiled form, ``damping > 0`` (the exact
+        pseudo-inverse of ``damping = 0`` is an SVD, left to numpy), and not
+        ``_prefer_python``."""
+        if self._prefer_python or not self._compiled_law or self.damping <= 0.0:
+            self._task_kernel = None
+            return
+        if self._task_kernel is not None:
+            return
+        handles = self.kinematics.compiled_handles()
+        if handles is None:
+            return
+        entry = TK.task_entry()
+        if entry is None:
+            return
+        self._build_task_buffers(handles)
+        self._task_kernel = entry
+
+    @property
+    def compiled_step(self) -> bool:
+        """Whether :meth:`step` runs as one compiled call (decided at :meth:`reset`): a
+        model-free form with ``damping > 0`` and a kinematics with a compiled form
+        (:meth:`~tdcontrol.kinematics.Kinematics.compiled_handles`: the two-link arm's,
+        MuJoCo's); otherwise the task-space part runs in Python."""
+        return self._task_kernel is not None
+
+    def __setstate__(self, state):
+        super().__setstate__(state)
+        # The kinematics' addresses belong to the process that pickled: fetched again.
+        self._build_task_buffers(None)
+        if self._q0 is not None:
+            self._bind_compiled()
 
     def _task_gains(self) -> dict:
         """The gains of :func:`task_acceleration`, by paper name."""
@@ -181,16 +315,22 @@ class TaskSpaceController(Controller):
         """As :meth:`Controller.reset`; also ``K_hat = K0`` and the posture target ``q_p = q0``
         unless ``posture`` was given."""
         super().reset(q0)
-        self._q_posture = self._q0.copy() if self.posture is None else self.posture
+        self._q_posture[:] = self._q0 if self.posture is None else self.posture
         self._s_task[:] = np.nan
         self._K_task[:] = np.nan
         self._x[:] = np.nan
         self._x_d[:] = np.nan
-        K0 = getattr(self, "K0", None)
-        self._K_next = None if K0 is None else np.array(K0, dtype=float)
+        if self._has_K:
+            self._K_next[:] = self.K0
+        start, _ = self._regions["damping"]
+        self._tfb[start] = self.damping  # the compiled sample's copy, as of this reset
+        self._bind_compiled()
 
     def step(self, t, q_meas, dq_meas=None, ref=None):
         """One control sample.
+
+        Runs as one compiled call where :attr:`compiled_step` says so, else through the
+        Python path (``_step_python``); both give the same torques to rounding.
 
         Args:
             t: time [s] (unused by the laws).
@@ -207,6 +347,59 @@ class TaskSpaceController(Controller):
         """
         if self._q0 is None:
             self.reset(q_meas)
+        kernel = self._task_kernel
+        if kernel is None:
+            return self._step_python(t, q_meas, dq_meas, ref)
+        # As Controller.step: float64 arrays go to the kernel as they are (it checks their
+        # shapes and refuses a wrong one untouched); anything else is validated first.
+        q = q_meas
+        if type(q) is not np.ndarray or q.dtype is not _F64 or q.ndim != 1:
+            q = self._as_vector(q_meas, "q_meas")
+        if dq_meas is None:
+            dq, dq_arg, use_dq = None, self._dq_dummy, False
+        else:
+            dq = dq_arg = dq_meas
+            if type(dq) is not np.ndarray or dq.dtype is not _F64 or dq.ndim != 1:
+                dq = dq_arg = self._as_vector(dq_meas, "dq_meas")
+            use_dq = True
+        xref = ref
+        if type(xref) is not np.ndarray or xref.dtype is not _F64 or xref.ndim != 2:
+            xref = self._pack_task_ref(ref)
+        code = kernel(self._ibuf, self._fbuf, self._tib, self._tfb, q, dq_arg, use_dq, xref)
+        if code != K.STEP_OK and code != K.STEP_HELD:
+            self._task_failed(code, t, q, dq, dq_meas, ref, xref)
+        return self._tau
+
+    def _task_failed(self, code, t, q, dq, dq_meas, ref, xref):
+        """Raise the error the Python path raises for a sample the compiled one refused (the
+        state is unchanged)."""
+        if code == K.STEP_BAD_SHAPE:
+            # The validators name the offending argument and its shape.
+            self._as_vector(q, "q_meas")
+            if dq is not None:
+                self._as_vector(dq, "dq_meas")
+            self._pack_task_ref(ref)
+            own = type(self).__name__
+            raise ShapeError(f"{own}.step: inputs must have shape ({self.n},) and ref shape "
+                             "(3, 3)", owner=own, name="ref")
+        if code == TK.TASK_BAD_REF:
+            self._bad_task_ref(t, ref, xref)
+        if code == TK.TASK_NOT_FINITE:
+            self._step_failed(K.STEP_NOT_FINITE, t, q, dq_meas, ref)
+        self._step_failed(code, t, q, dq, self._joint_ref)
+
+    def _bad_task_ref(self, t, ref, xref):
+        own = type(self).__name__
+        raise ParameterError(
+            f"{own}.step: ref must contain only finite numbers, got {v.fmt(xref)} at "
+            f"t = {v.fmt(t)} s; the state is unchanged. Pass on_bad_measurement='hold' to "
+            "repeat the last torque instead", owner=own, name="ref", value=ref)
+
+    def _step_python(self, t, q_meas, dq_meas=None, ref=None):
+        """:meth:`step` with the task-space part in Python (any :class:`Kinematics`): the
+        reference the compiled sample is tested against."""
+        if self._q0 is None:
+            self.reset(q_meas)
         q = self._as_vector(q_meas, "q_meas")
         dq = None if dq_meas is None else self._as_vector(dq_meas, "dq_meas")
         xref = self._pack_task_ref(ref)
@@ -214,11 +407,7 @@ class TaskSpaceController(Controller):
         # kernel as a non-finite joint reference, which it refuses (or holds) untouched.
         ref_ok = bool(np.all(np.isfinite(xref)))
         if not ref_ok and self.on_bad_measurement == "raise":
-            own = type(self).__name__
-            raise ParameterError(
-                f"{own}.step: ref must contain only finite numbers, got {v.fmt(xref)} at "
-                f"t = {v.fmt(t)} s; the state is unchanged. Pass on_bad_measurement='hold' to "
-                "repeat the last torque instead", owner=own, name="ref", value=ref)
+            self._bad_task_ref(t, ref, xref)
         good = ref_ok and bool(np.all(np.isfinite(q)) and (dq is None or np.all(np.isfinite(dq))))
         if not ref_ok:
             self._joint_ref[2] = np.nan
@@ -245,7 +434,7 @@ class TaskSpaceController(Controller):
             self._joint_ref[2] = ddq_star
         # The kernel adds the TDE and the torque limit, or holds / raises on a bad measurement.
         held = self.bad_measurements
-        tau = super().step(t, q, dq, self._joint_ref)
+        tau = Controller.step(self, t, q, dq, self._joint_ref)
         # Adapt only on a step the kernel took: a held one (bad or overflowing sample) leaves
         # the task-space state as it was, like the joint-space state.
         if good and self.bad_measurements == held:
@@ -304,7 +493,7 @@ class TaskSpaceController(Controller):
 
     def _command(self, q, dq, xref):
         e, de, dd, J_t, drift = self._task_state(q, dq, xref)
-        K_used = None if self._K_next is None else self._K_next.copy()
+        K_used = self._K_next.copy() if self._has_K else None
         law = self.task_law
         if law == "antsm" and getattr(self, "switching", "sat") == "sign":
             law = "antsm-sign"
@@ -320,7 +509,7 @@ class TaskSpaceController(Controller):
         (:func:`tdcontrol.controllers.laws.adapt`): the gain of the next sample."""
         if not self.adaptive:
             return
-        self._K_next = self._K_candidate.copy()
+        self._K_next[:] = self._K_candidate
 
     # -- logged signals -----------------------------------------------------------------------
     @property
@@ -497,6 +686,8 @@ class TaskSpaceComputedTorque(TaskSpaceController):
     name = "task-computed-torque"
     law = K.LAW_COMPUTED_TORQUE
     model_based = True
+    # Model-based (the model's M(q) and bias are Python calls every sample): the Python path.
+    _compiled_law = False
     task_law = "tdc"
     law_gains = ComputedTorque.law_gains
 

@@ -21,7 +21,8 @@ import os
 import struct
 from dataclasses import dataclass
 
-__all__ = ["EngineLibrary", "EngineHandles", "engine_library"]
+__all__ = ["EngineLibrary", "EngineHandles", "engine_library", "KinematicsLibrary",
+           "kinematics_library"]
 
 #: How the first engine step of a sample integrates (:attr:`EngineHandles.integrator`).
 EULER, RUNGE_KUTTA, IMPLICIT = 0, 1, 2
@@ -116,3 +117,68 @@ def _bind(cdll, path: str) -> EngineLibrary:
         fn.restype = None
         fns[attr] = fn
     return EngineLibrary(path=path, **fns)
+
+
+@dataclass(frozen=True)
+class KinematicsLibrary:
+    """The engine's kinematic stages and Jacobians, for a compiled task-space sample
+    (:meth:`tdcontrol.plants.mujoco_kinematics.MujocoKinematics.compiled_handles`); ctypes
+    function objects of the same library as :class:`EngineLibrary`.
+
+    Attributes:
+        kinematics: ``mj_kinematics(m, d)``: global positions and orientations.
+        com_pos: ``mj_comPos(m, d)``: the com-based frames and motion dofs the Jacobians read.
+        com_vel: ``mj_comVel(m, d)``: the com-based velocities ``mj_jacDot`` reads.
+        jac: ``mj_jac(m, d, jacp, jacr, point, body)``: the Jacobians of a point of a body.
+        jac_dot: ``mj_jacDot(m, d, jacp, jacr, point, body)``: their time derivatives
+            (MuJoCo >= 3.1).
+        path: the shared library's file.
+    """
+
+    kinematics: object
+    com_pos: object
+    com_vel: object
+    jac: object
+    jac_dot: object
+    path: str
+
+    def addresses(self) -> tuple[int, int, int, int, int]:
+        """The functions' addresses, in the order of the attributes (this process only)."""
+        return tuple(int(ctypes.cast(fn, ctypes.c_void_p).value)
+                     for fn in (self.kinematics, self.com_pos, self.com_vel, self.jac,
+                                self.jac_dot))
+
+
+_KIN_CACHE: dict = {}
+
+
+def kinematics_library(mujoco) -> KinematicsLibrary | None:
+    """:class:`KinematicsLibrary` of the installed ``mujoco`` package, or None where it cannot
+    be reached (as :func:`engine_library`, and a MuJoCo without ``mj_jacDot``)."""
+    key = getattr(mujoco, "__file__", None)
+    if key in _KIN_CACHE:
+        return _KIN_CACHE[key]
+    lib = None
+    engine = engine_library(mujoco)
+    if engine is not None:
+        try:
+            lib = _bind_kinematics(ctypes.CDLL(engine.path), engine.path)
+        except (OSError, AttributeError):
+            lib = None
+    _KIN_CACHE[key] = lib
+    return lib
+
+
+def _bind_kinematics(cdll, path: str) -> KinematicsLibrary:
+    ptr = ctypes.c_int64
+    fns = {}
+    for attr, name, args in (("kinematics", "mj_kinematics", (ptr, ptr)),
+                             ("com_pos", "mj_comPos", (ptr, ptr)),
+                             ("com_vel", "mj_comVel", (ptr, ptr)),
+                             ("jac", "mj_jac", (ptr, ptr, ptr, ptr, ptr, ctypes.c_int)),
+                             ("jac_dot", "mj_jacDot", (ptr, ptr, ptr, ptr, ptr, ctypes.c_int))):
+        fn = getattr(cdll, name)
+        fn.argtypes = args
+        fn.restype = None
+        fns[attr] = fn
+    return KinematicsLibrary(path=path, **fns)

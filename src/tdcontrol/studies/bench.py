@@ -10,7 +10,9 @@ machine, so the load of the machine cancels out as far as it can:
 * ``uncompiled``: the same kernels with ``NUMBA_DISABLE_JIT=1`` (in a subprocess, on a
   shortened run) against the compiled ones;
 * ``step``: ``Controller.step`` of a 7-joint ANTSM from Python against a plain numpy
-  implementation of the same law, and the memory a step allocates;
+  implementation of the same law, and the memory a step allocates; ``TaskSpaceANTSM.step``
+  compiled against its Python path on the two-link arm and the Panda's flange (MuJoCo)
+  (:func:`~tdcontrol.studies.bench_task.bench_task_step`);
 * ``batch``: ``paper.monte_carlo`` in SIMD lanes (packed and C-library trigonometry) and run by
   run, on one thread and on all, each timed right after a C single run (the ratio to that many
   C runs spread over the cores), the three modes' numbers compared, and the peak memory for
@@ -46,6 +48,8 @@ import tracemalloc
 from pathlib import Path
 
 import numpy as np
+
+from . import bench_task
 
 __all__ = ["run_benchmarks", "NumpyANTSM", "machine_info", "SECTIONS", "add_arguments",
            "main"]
@@ -739,6 +743,9 @@ def run_benchmarks(*, quick: bool = False, sections=SECTIONS, c_source: str | No
             report["uncompiled"] = bench_uncompiled(0.1 if quick else 0.5, log)
         elif name == "step":
             report["step"] = bench_step(5000 if quick else 20000, log)
+            # The task-space sample (compiled against its Python path), the Panda with MuJoCo.
+            report["step"]["task_space"] = bench_task.bench_task_step(
+                1000 if quick else 3000, log)
         elif name == "batch":
             report["batch"] = bench_batch(24 if quick else 200, 15.0, c_source, log,
                                           rounds=2 if quick else 3)
