@@ -38,6 +38,12 @@ if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
 
 import matplotlib  # noqa: E402  (after NUMBA_CACHE_DIR is set)
 import numpy as np  # noqa: E402
+from hypothesis import settings  # noqa: E402
+
+# No wall-clock limit on a test: Hypothesis' default deadline (200 ms an example) fails an
+# example that loads a compiled kernel on a busy machine, whatever the code does.
+settings.register_profile("tdcontrol", deadline=None)
+settings.load_profile("tdcontrol")
 
 matplotlib.use("Agg")
 os.environ.setdefault("MPLBACKEND", "Agg")

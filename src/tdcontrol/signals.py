@@ -106,7 +106,10 @@ class Disturbance(ABC):
 
     def evaluate(self, t: float, n: int) -> np.ndarray:
         """``tau_d(t)`` as a float array of shape (n,)."""
-        return np.broadcast_to(np.asarray(self(t), dtype=float), (n,)).copy()
+        value = np.asarray(self(t), dtype=float)
+        if value.shape == (n,):  # the common case, without broadcast_to's cost (the stepping
+            return value.copy()  # loop evaluates it at every inner RK stage)
+        return np.broadcast_to(value, (n,)).copy()
 
     def kernel_spec(self, n: int, stage_times: np.ndarray) -> KernelDisturbance:
         """The arrays of :class:`KernelDisturbance` for ``n`` joints; ``stage_times`` [s] is the

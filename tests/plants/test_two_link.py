@@ -6,7 +6,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from tdcontrol import TwoLinkArm
+from tdcontrol.errors import ParameterError
 from tdcontrol.plants import kernels as PK
+from tdcontrol.plants.base import Plant
 
 angles = st.floats(-np.pi, np.pi)
 rates = st.floats(-5.0, 5.0)
@@ -116,3 +118,28 @@ def test_cholesky_solve_matches_numpy(n):
     assert PK.solve_spd(M.copy(), rhs.copy(), out)
     np.testing.assert_allclose(out, np.linalg.solve(M, rhs), rtol=1e-12)
     assert not PK.solve_spd(-M.copy(), rhs.copy(), out)
+
+
+@pytest.mark.parametrize("substeps", [1, 10])
+def test_compiled_advance_is_plant_advance_bit_for_bit(substeps):
+    """TwoLinkArm.advance (one compiled call per sample) takes the stages of the generic
+    Plant.advance (Python through rk4_sample.py_func): the same bits, with a payload that
+    switches on inside a sample and a disturbance evaluated at every stage."""
+    def dist(t):
+        return np.array([np.sin(np.pi * t), 0.3 * np.cos(t)])
+
+    fast, slow = (TwoLinkArm(payload=1.0, payload_time=0.0105) for _ in range(2))
+    fast.reset([0.1, 0.2])
+    slow.reset([0.1, 0.2])
+    for k in range(40):
+        tau = np.array([10.0 * np.sin(k), 3.0])
+        a = fast.advance(k * 1e-3, tau, 1e-3, substeps, dist)
+        b = Plant.advance(slow, k * 1e-3, tau, 1e-3, substeps, dist)
+        np.testing.assert_array_equal(a[0], b[0])
+        np.testing.assert_array_equal(a[1], b[1])
+    assert not np.array_equal(a[0], [0.1, 0.2])  # it moved
+
+
+def test_advance_before_reset_is_refused():
+    with pytest.raises(ParameterError, match="reset"):
+        TwoLinkArm().advance(0.0, np.zeros(2), 1e-3)

@@ -31,6 +31,18 @@ from .rk4 import rk4_sample
 __all__ = ["Plant"]
 
 
+def stage_disturbances(t: float, h: float, substeps: int, n: int, disturbance) -> np.ndarray:
+    """``tau_d`` [N m] at the RK4 stages of :meth:`Plant.advance` from ``t`` [s] in steps of
+    ``h`` [s]: shape (substeps, 3, n), the start, midpoint and end of each substep, at the
+    times :func:`~tdcontrol.plants.rk4.rk4_sample` takes them (``ts = t + sub h``, ``ts + h/2``,
+    ``ts + h``; the same bits); zeros without a disturbance. For the compiled ``advance`` of
+    the plants that read the disturbance from a table."""
+    if disturbance is None:
+        return np.zeros((substeps, 3, n))
+    return np.array([[disturbance(ts), disturbance(ts + 0.5 * h), disturbance(ts + h)]
+                     for ts in (t + sub * h for sub in range(substeps))], dtype=float)
+
+
 class Plant(ABC):
     """A robot arm with ``n`` actuated joints, torque controlled.
 

@@ -43,7 +43,7 @@ from numba import carray, cfunc, njit
 
 from .. import _validate as v
 from ..errors import ParameterError, ParameterTypeError
-from .base import Plant
+from .base import Plant, stage_disturbances
 from .kernels import (
     KIND_USER,
     USER_FRICTION_SIGNATURE,
@@ -245,13 +245,7 @@ class NumbaPlant(Plant):
             raise ParameterError(f"{_OWN}.advance: call reset(q0, dq0) first", owner=_OWN,
                                  name="advance")
         h = dt / substeps
-        if disturbance is None:
-            stage_d = np.zeros((substeps, 3, self.n))
-        else:
-            # The stage times of Plant.advance, computed the same way (same bits).
-            stage_d = np.array([[disturbance(ts), disturbance(ts + 0.5 * h), disturbance(ts + h)]
-                                for ts in (t + sub * h for sub in range(substeps))],
-                               dtype=float)
+        stage_d = stage_disturbances(t, h, substeps, self.n, disturbance)
         q, dq = self._advance(self._state_q, self._state_dq, np.asarray(tau, dtype=float),
                               stage_d, h, substeps, self.p)
         self._state_q, self._state_dq = q, dq

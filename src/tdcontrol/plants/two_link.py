@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from .. import _repr
 from .. import _validate as v
+from ..errors import ParameterError
 from . import kernels as K
-from .base import Plant
+from .base import Plant, stage_disturbances
+from .rk4 import rk4_sample
 
 __all__ = ["TwoLinkArm"]
 
@@ -95,6 +98,21 @@ class TwoLinkArm(Plant):
                                       d[0], d[1])
         return np.array([a1, a2]) if ok else np.full(2, np.nan)
 
+    def advance(self, t: float, tau, dt: float, substeps: int = 1, disturbance=None) -> tuple:
+        """As :meth:`Plant.advance <tdcontrol.plants.base.Plant.advance>` (the same RK4 stages
+        and bits), one compiled call per sample: the stepping loop of the task-space
+        controllers on this arm."""
+        if not hasattr(self, "_state_q"):
+            raise ParameterError("TwoLinkArm.advance: call reset(q0, dq0) first",
+                                 owner="TwoLinkArm", name="advance")
+        h = dt / substeps
+        q, dq = _advance(self._p, float(t), self._state_q, self._state_dq,
+                         np.asarray(tau, dtype=float), stage_disturbances(t, h, substeps, 2,
+                                                                          disturbance),
+                         h, substeps)
+        self._state_q, self._state_dq = q, dq
+        return q.copy(), dq.copy()
+
     def kinematics(self):
         """The tip's kinematics (link lengths only, no dynamics), for a task-space controller."""
         from ..kinematics import TwoLinkKinematics
@@ -127,3 +145,38 @@ class TwoLinkArm(Plant):
         y1 = self.l1 * np.sin(q[0])
         y2 = y1 + self.l2 * np.sin(q[0] + q[1])
         return float(kinetic + self.g * (self.m1 * y1 + m2 * y2))
+
+
+@njit(cache=True, inline="always")
+def _stage_accel(ctx, t, q, dq, out):
+    """:meth:`TwoLinkArm.accel` for :func:`~tdcontrol.plants.rk4.rk4_sample` (NaN where ``M``
+    is not positive definite, reported as divergence)."""
+    p, tau, tau_d, stage_d = ctx
+    ok, a1, a2 = K.two_link_accel(p, t, q[0], q[1], dq[0], dq[1], tau[0], tau[1], tau_d[0],
+                                  tau_d[1])
+    out[0] = a1 if ok else np.nan
+    out[1] = a2 if ok else np.nan
+    return True
+
+
+@njit(cache=True, inline="always")
+def _stage_disturbance(ctx, t, sub, j):
+    """``tau_d`` of stage ``j`` of substep ``sub`` from the table of
+    :func:`~tdcontrol.plants.base.stage_disturbances`."""
+    p, tau, tau_d, stage_d = ctx
+    tau_d[0] = stage_d[sub, j, 0]
+    tau_d[1] = stage_d[sub, j, 1]
+
+
+@njit(cache=True)
+def _advance(p, t, q, dq, tau, stage_d, h, substeps):
+    """``substeps`` RK4 steps of ``h`` [s] from ``t`` [s] with ``tau`` [N m] held: the new
+    ``(q, dq)`` (copies; :func:`~tdcontrol.plants.rk4.rk4_sample`, the stages of
+    :meth:`Plant.advance <tdcontrol.plants.base.Plant.advance>`)."""
+    q, dq, tau_d, a1 = q.copy(), dq.copy(), stage_d[0, 0].copy(), np.empty(2)
+    ctx = (p, tau, tau_d, stage_d)
+    _stage_accel(ctx, t, q, dq, a1)
+    scratch = (np.empty(2), np.empty(2), np.empty(2), np.empty(2), np.empty(2), np.empty(2),
+               np.empty(2), np.empty(2))
+    rk4_sample(_stage_accel, _stage_disturbance, ctx, t, h, substeps, q, dq, a1, scratch)
+    return q, dq
