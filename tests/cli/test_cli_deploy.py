@@ -348,3 +348,17 @@ def test_export_c_robot_errors_are_one_line(argv, message, tmp_path, capsys):
                      str(tmp_path / "c")]) == 2
     err = capsys.readouterr().err.splitlines()
     assert len(err) == 1 and err[0].startswith("tdcontrol: error: ") and message in err[0]
+
+
+def test_rt_check_space_task_times_the_task_space_form(capsys):
+    assert cli.main(["rt-check", "--space", "task", "--controller", "antsm", "--duration",
+                     "0.02", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert (doc["controller"], doc["space"], doc["compiled_step"]) == ("task-antsm", "task",
+                                                                        True)
+    assert np.isfinite(doc["task_error_m"]["max"]) and doc["samples"] == 20
+    assert cli.main(["rt-check", "--space", "task", "--controller", "pid", "--duration",
+                     "0.02"]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and "rt-check: --space task takes --controller antsm, cntsm, ntsm, " \
+                             "tdc (the model-free task-space forms), got 'pid'" in err[0]

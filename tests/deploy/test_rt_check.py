@@ -139,3 +139,54 @@ def test_the_verdict_counts_the_missed_deadlines_in_the_document(missed, status,
     doc = json.loads(r.to_json())
     assert doc["verdict"] == verdict and doc["met"] is met and doc["missed"] == missed
     assert r.text().splitlines()[0].endswith(f"({verdict})")
+
+
+# -- task space -------------------------------------------------------------------------------
+
+def test_the_task_space_antsm_runs_its_compiled_step_and_reports_the_task_error():
+    """Two-link arm, task-space ANTSM by name: the compiled sample ran, along the tip path of
+    case1-cartesian, and the task error [m] is finite and that of the case's start-up."""
+    r = rt_check("antsm", space="task", rate=1000.0, duration=0.05)
+    assert (r.controller, r.plant, r.space, r.samples) == ("task-antsm", "two-link", "task", 50)
+    assert r.status == "ok" and r.compiled_step is True
+    assert r.task_error_m.shape == (50,) and np.all(np.isfinite(r.task_error_m))
+    # The path starts where the arm is (q = 0): the error starts at zero and stays small.
+    assert r.task_error_m[0] < 1e-9 and r.task_error()["max"] < 0.05
+    doc = json.loads(r.to_json())
+    assert doc["space"] == "task" and doc["compiled_step"] is True
+    assert set(doc["task_error_m"]) == {"rms", "max", "final"}
+    assert "task error [m]: rms" in r.text() and "compiled step: yes" in r.text()
+    joint = json.loads(rt_check("antsm", rate=1000.0, duration=0.01).to_json())
+    assert joint["space"] == "joint" and "task_error_m" not in joint
+
+
+def test_a_task_space_object_runs_in_task_space_and_says_when_it_stepped_in_python():
+    """A task-space controller object is run as given (task space inferred); the Python path
+    (damping = 0: the SVD pseudo-inverse) is reported as such."""
+    from tdcontrol.controllers.registry import build_task_space
+
+    kin = tc.TwoLinkArm().kinematics()
+    ctrl = build_task_space("tdc", kin, dt=0.002, L=0.002, damping=0.0)
+    r = rt_check(ctrl, rate=500.0, duration=0.01)
+    assert (r.controller, r.space, r.samples, r.compiled_step) == ("task-tdc", "task", 5, False)
+    assert np.all(np.isfinite(r.task_error_m)) and np.all(np.isfinite(ctrl.x))
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"space": "cartesian"}, r"rt_check.space must be one of 'joint', 'task'"),
+    ({"controller": "pid", "space": "task"}, r"rt_check.controller must be one of 'antsm', "
+                                             r"'cntsm', 'ntsm', 'tdc', got 'pid'"),
+    ({"controller": tc.TDC(2, dt=0.002, L=0.002), "space": "task"},
+     r"rt_check.space must be 'joint' \(or None\) for the joint-space controller 'tdc'"),
+])
+def test_bad_task_space_arguments_are_named(kwargs, message):
+    with pytest.raises(ParameterError, match=message):
+        rt_check(**{"rate": 500.0, "duration": 0.01, **kwargs})
+
+
+@pytest.mark.robots
+def test_the_panda_task_space_antsm_steps_compiled_on_its_circle():
+    pytest.importorskip("mujoco")
+    r = rt_check("antsm", space="task", plant="panda", rate=1000.0, duration=0.02)
+    assert (r.controller, r.plant, r.n, r.samples) == ("task-antsm", "panda", 7, 20)
+    assert r.compiled_step is True and r.task_error()["max"] < 5e-3

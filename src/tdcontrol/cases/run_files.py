@@ -70,6 +70,32 @@ of the case's disturbance, with a ``kind`` it replaces it; ``[trajectory]`` alwa
 
 Unknown keys are rejected with the closest valid one suggested; values are checked by the
 constructors they go to, so a wrong type or range fails with the constructor's message.
+
+**Task-space cases.** ``case = "case1-cartesian"`` or ``case = "panda-circle"`` (a name of
+:data:`TASK_CASES`) runs that case of the catalogue (:func:`tdcontrol.cases.load`) with a
+task-space controller; :meth:`TaskRunConfig.run` is its :meth:`~tdcontrol.cases.Case.run`, bit
+for bit. The tables give the case's overrides: ``[controller]`` the name (one of the case's
+controllers, default ``"antsm"``) and the gains and task options (``damping`` [m],
+``posture_kp``, ``posture_kd``, ``orientation``, ``M_bar``...; on ``panda-circle`` also the gain
+rule's ``error_scale``, ``time_scale``, ``bounds_margin`` and the nominal model's
+``mass_scale``, ``friction_scale``), ``[run]`` ``duration``, ``dt``, ``substeps``, ``seed``,
+``velocity`` (and the delays on ``panda-circle``), ``[plant]`` the arm's parameters
+(``case1-cartesian``: ``l1 ... Fc``, ``payload``, ``payload_time``; ``panda-circle``:
+``payload_mass``, ``payload_time``, ``payload_offset``, ``Fv``, ``Fc``), ``[disturbance]``
+``amplitude``, ``frequency``, ``phase``, ``[noise]`` ``sigma``, ``variant``
+(``case1-cartesian``), ``[trajectory]`` the circle's ``radius`` [m] and ``frequency`` [Hz]
+(``panda-circle``; the Cartesian reference is otherwise the case's). A key that does not apply
+to the case and controller is refused by name, with the valid ones. :func:`task_document` writes
+the run file of a task-space :class:`~tdcontrol.cases.Case`.
+
+.. code-block:: toml
+
+    case = "panda-circle"
+    [controller]
+    name = "antsm"
+    damping = 0.02
+    [run]
+    duration = 2.0
 """
 
 from __future__ import annotations
@@ -105,6 +131,10 @@ from . import paper
 
 __all__ = [
     "RunConfig",
+    "TaskRunConfig",
+    "TASK_CASES",
+    "task_tables",
+    "task_document",
     "SECTIONS",
     "CONTROLLERS",
     "TRAJECTORY_KINDS",
@@ -148,6 +178,20 @@ _BARE_WORD = re.compile(r"[A-Za-z_][A-Za-z0-9_.+-]*")
 
 
 _reject = v.reject  # the standard "<owner>.<name> must ..." message
+
+#: The task-space cases of the catalogue a run file names by ``case = "<name>"``
+#: (``tdcontrol.cases.available(tag="task-space")``).
+TASK_CASES = ("case1-cartesian", "panda-circle")
+# Run-file key -> override of the task-space cases, per table (those the case takes apply).
+_TASK_RUN = {k: k for k in ("duration", "dt", "substeps", "seed", "velocity", *DELAY_NAMES)}
+_TASK_NOISE = {"sigma": "noise_sigma", "variant": "noise_variant"}
+_TASK_DISTURBANCE = {"amplitude": "disturbance_amplitude",
+                     "frequency": "disturbance_frequency", "phase": "disturbance_phase"}
+_TASK_TRAJECTORY = {"radius": "radius", "frequency": "frequency"}
+_NO_TABLE = {"trajectory": "its Cartesian reference is the case's",
+             "noise": "it runs without measurement noise"}
+_TASK_PLANT = {"case1-cartesian": (*paper.ARM_PARAMS, "payload", "payload_time"),
+               "panda-circle": ("payload_mass", "payload_time", "payload_offset", "Fv", "Fc")}
 
 
 def _table(owner: str, name: str, value) -> dict:
@@ -215,6 +259,160 @@ class RunConfig:
                         effects=self.effects)
 
 
+@dataclass(frozen=True)
+class TaskRunConfig:
+    """A run file of a task-space case (``case = "case1-cartesian"`` or ``"panda-circle"``),
+    built by :func:`from_document`: the catalogue's case with its controller and overrides.
+
+    Attributes:
+        case: the catalogue name (one of :data:`TASK_CASES`).
+        controller: the controller's name (one of the case's controllers).
+        overrides: read-only: the keyword arguments of the case's run (gains by their paper
+            names, the run's, the arm's, the circle's).
+        label: the name of the run in file names (default ``"<case>-<controller>"``).
+        document: the run file as given (after command-line overrides).
+    """
+
+    case: str
+    controller: str
+    overrides: Mapping
+    label: str
+    document: dict = field(default_factory=dict)
+
+    def load(self):
+        """The :class:`~tdcontrol.cases.Case` this run file describes
+        (:func:`tdcontrol.cases.load`)."""
+        from . import catalogue
+
+        return catalogue.load(self.case, self.controller, **self.overrides)
+
+    @property
+    def duration(self) -> float:
+        """Simulated time [s]: the file's, or the case's."""
+        return self.load().settings.duration
+
+    def run(self, *, progress=None) -> Result:
+        """Simulate: :meth:`Case.run <tdcontrol.cases.Case.run>` of :meth:`load`, the result
+        of :func:`tdcontrol.cases.task_space.run_cartesian` or ``run_panda_circle`` with the
+        same arguments, bit for bit. ``progress``: ``progress(done, total)`` [samples] on
+        ``panda-circle`` (the two-link case runs without), or None."""
+        case = self.load()
+        extra = {"progress": progress} if progress is not None and "robot" in case.tags else {}
+        return case.run(**extra)
+
+
+def task_tables(case: str, controller: str) -> dict[str, dict[str, str]]:
+    """The keys a run file of the task-space ``case`` with ``controller`` takes, per table:
+    ``{table: {key: the case's override}}`` (module docstring).
+
+    Raises:
+        ParameterError: an unknown case or a controller the case does not run.
+    """
+    from . import catalogue, scenarios, task_space
+
+    case = v.check_choice("", "case", case, TASK_CASES)
+    controller = v.check_choice("controller", "name", controller, catalogue.controllers(case))
+    if case == "case1-cartesian":
+        ordered = task_space.cartesian_overrides(controller)
+    else:
+        law = task_space.JOINT_VARIANTS.get(controller, controller)
+        gains = scenarios.CONTROLLER_PARAMETERS
+        every = set().union(*gains.values(), *map(registry.parameters, registry.CONTROLLERS))
+        others = every - set(gains[law])
+        ordered = tuple(k for k in task_space.PANDA_CIRCLE_OVERRIDES if k not in others)
+    allowed = set(ordered)
+    tables = {table: {key: name for key, name in mapping.items() if name in allowed}
+              for table, mapping in (("run", _TASK_RUN), ("noise", _TASK_NOISE),
+                                     ("disturbance", _TASK_DISTURBANCE))}
+    tables["trajectory"] = {k: o for k, o in _TASK_TRAJECTORY.items()
+                            if o in allowed and case == "panda-circle"}
+    tables["plant"] = {k: k for k in _TASK_PLANT[case] if k in allowed}
+    used = {name for mapping in tables.values() for name in mapping.values()}
+    tables["controller"] = {k: k for k in ordered if k not in used}
+    return {table: tables[table] for table in ("controller", "run", "plant", "trajectory",
+                                               "disturbance", "noise")}
+
+
+def _task_config(doc: dict) -> TaskRunConfig:
+    """:func:`from_document` of a run file whose ``case`` names a task-space case."""
+    from . import catalogue
+
+    case = doc["case"]
+    if case not in TASK_CASES:
+        hint = v.closest(case, TASK_CASES)
+        _reject("", "case", "be 1, 2 or 3 (a paper case) or the name of a task-space case ("
+                + ", ".join(map(repr, TASK_CASES)) + ")"
+                + (f" (did you mean {hint!r}?)" if hint else ""), case)
+    laws = catalogue.controllers(case)
+    ctrl = _table("", "controller", doc.get("controller"))
+    name = v.check_choice("controller", "name", ctrl.pop("name", "antsm"), laws)
+    # [controller.gains.<law>] as in joint space; the keys of [controller] itself win.
+    per_law = _table("controller", "gains", ctrl.pop("gains", None))
+    v.check_no_unknown("controller.gains", per_law, laws, what="law")
+    tables = task_tables(case, name)
+    own = _table("controller.gains", name, per_law.get(name))
+    v.check_no_unknown(f"controller.gains.{name}", own, tables["controller"], what="key")
+    given = {"controller": {**own, **ctrl}}
+    for table in SECTIONS:
+        if table != "controller":
+            given[table] = _table("", table, doc.get(table))
+    overrides = {}
+    for table, values in given.items():
+        allowed = tables[table]
+        if values and not allowed:
+            key = next(iter(values))
+            raise ParameterError(
+                f"{table}.{key}: case {case!r} with {name!r} takes no [{table}] keys ("
+                + _NO_TABLE.get(table, f"its {table} is the case's") + "); valid tables: "
+                + ", ".join(t for t, keys in tables.items() if keys),
+                owner=table, name=key, value=values[key])
+        v.check_no_unknown(f"{table} ({case})", values, allowed, what="key")
+        overrides.update({allowed[k]: val for k, val in values.items()})
+    label = doc.get("label")
+    if label is None:
+        label = f"{case}-{name}"
+    elif not isinstance(label, str) or not _LABEL.fullmatch(label):
+        _reject("", "label", "be a name of letters, digits, '.', '_' and '-'", label,
+                ParameterTypeError if not isinstance(label, str) else ParameterError)
+    from types import MappingProxyType
+
+    cfg = TaskRunConfig(case=case, controller=name, overrides=MappingProxyType(overrides),
+                        label=label, document=_copy(doc))
+    cfg.load()  # the names, once more by the catalogue (as the run will see them)
+    return cfg
+
+
+def task_document(case) -> dict:
+    """The run file (a dict; :func:`dumps` writes it) of a task-space
+    :class:`~tdcontrol.cases.Case` (``tdcontrol.cases.load("panda-circle", "antsm",
+    damping=0.02)``): :func:`from_document` of it runs the same case, bit for bit.
+
+    Raises:
+        ParameterTypeError: ``case`` is not a :class:`~tdcontrol.cases.Case`.
+        ParameterError: it is not a task-space case, or an override has no key in a run file.
+    """
+    from .catalogue import Case
+
+    if not isinstance(case, Case):
+        _reject("task_document", "case", "be a tdcontrol.cases.Case", case, ParameterTypeError)
+    if case.name not in TASK_CASES:
+        _reject("task_document", "case", "be a task-space case ("
+                + ", ".join(map(repr, TASK_CASES)) + ")", case.name)
+    tables = task_tables(case.name, case.controller)
+    where = {name: (table, key) for table, mapping in tables.items()
+             for key, name in mapping.items()}
+    doc = {"case": case.name, "controller": {"name": case.controller}}
+    for name, value in case.overrides.items():
+        if name not in where:
+            _reject("task_document", name, "be an override a run file of "
+                    f"{case.name!r} with {case.controller!r} takes", value)
+        table, key = where[name]
+        if isinstance(value, np.ndarray):
+            value = value.tolist()
+        doc.setdefault(table, {})[key] = value
+    return doc
+
+
 # -- reading ---------------------------------------------------------------------------------
 
 def load_document(path) -> dict:
@@ -252,8 +450,26 @@ def parse_value(text: str):
                              value=text) from None
 
 
+def _task_bare_keys(document: Mapping) -> dict:
+    """Bare ``--set`` keys of a task-space run file: each key named as the case's override
+    (``damping``, ``duration``, ``radius``, ``disturbance_amplitude``, ``noise_sigma``)."""
+    from . import catalogue
+
+    case = document["case"]
+    ctrl = document.get("controller")
+    name = ctrl.get("name", "antsm") if isinstance(ctrl, Mapping) else "antsm"
+    laws = catalogue.controllers(case)
+    keys = {"case": ("case",), "label": ("label",)}
+    for law in ([name] if name in laws else laws):
+        for table, mapping in task_tables(case, law).items():
+            keys.update({override: (table, key) for key, override in mapping.items()})
+    return keys
+
+
 def _bare_keys(document: Mapping) -> dict:
     """Bare ``--set`` keys -> their path in the document."""
+    if document.get("case") in TASK_CASES:
+        return _task_bare_keys(document)
     keys = {"case": ("case",), "label": ("label",)}
     keys.update({k: ("run", k) for k in _RUN_KEYS})
     keys.update({k: ("plant", k) for k in _ARM_KEYS})
@@ -338,8 +554,9 @@ def from_file(path, overrides=()) -> RunConfig:
     return from_document(doc, base_dir=Path(path).parent)
 
 
-def from_document(document: Mapping, base_dir=None) -> RunConfig:
-    """Build the objects of one run from a parsed run file (see the module docstring).
+def from_document(document: Mapping, base_dir=None) -> RunConfig | TaskRunConfig:
+    """Build the objects of one run from a parsed run file (see the module docstring); a
+    ``case`` naming a task-space case gives a :class:`TaskRunConfig`.
 
     Raises:
         ParameterTypeError: a table is not a table, or a value has the wrong type.
@@ -349,6 +566,8 @@ def from_document(document: Mapping, base_dir=None) -> RunConfig:
     doc = _table("", "run file", document)
     v.check_no_unknown("run file", doc, _TOP_KEYS, what="key")
     case = doc.get("case")
+    if isinstance(case, str) and (case in TASK_CASES or v.closest(case, TASK_CASES)):
+        return _task_config(doc)  # a task-space case, or a misspelt one (hinted there)
     if case is not None:
         case = v.check_int("", "case", case, lo=min(paper.CASES), hi=max(paper.CASES))
     defaults = paper.case_settings(case) if case is not None else None

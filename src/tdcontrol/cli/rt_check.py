@@ -29,6 +29,10 @@ MAX_RATE = 1e5  # as rt_check's bound on rate
 FIGURE_NAME = "rt-check.png"
 #: The joint counts --joints picks a plant for (as tdcontrol.deploy.rt_check's).
 _BY_JOINTS = (2, 6, 7)
+#: --space (as tdcontrol.deploy.rt_check.SPACES).
+SPACES = ("joint", "task")
+#: The controllers --space task builds (as tdcontrol.deploy.rt_check.TASK_CONTROLLERS).
+_TASK = ("antsm", "cntsm", "ntsm", "tdc")
 
 
 def _configure(p: argparse.ArgumentParser) -> None:
@@ -36,6 +40,12 @@ def _configure(p: argparse.ArgumentParser) -> None:
                              "controllers, as export-c), with its default gains at dt = 1 / HZ "
                              "(and L = dt for a law with a TDE)", type=exportable,
                           choices=exportable_controllers(), default="antsm")
+    p.add_argument("--space", choices=SPACES, default="joint",
+                   help="joint (default), or task: the controller's task-space form (antsm, "
+                        "cntsm, ntsm, tdc), its compiled step timed along the end effector's "
+                        "path of the task-space cases (two-link: case1-cartesian's; a robot: "
+                        "panda-circle's circle through its home pose); reports the task error "
+                        "[m] and whether the compiled step ran")
     p.add_argument("--joints", type=positive_int, metavar="N",
                    help="2: the two-link arm (compiled); 6: ur5, 7: panda (MuJoCo, needs pip "
                         "install 'tdcontrol[robots]'); with --robot it must match the robot's "
@@ -59,7 +69,8 @@ def _configure(p: argparse.ArgumentParser) -> None:
                    help="exit 1 when any deadline was missed (or the run stopped early)")
     p.add_argument("--json", action="store_true",
                    help="print one JSON document: period_us, step_us, cycle_us (p50, p99, "
-                        "p99.9, max), missed, what ran")
+                        "p99.9, max), missed, what ran (with --space task also task_error_m: "
+                        "rms, max, final [m], and compiled_step)")
 
 
 def _figure_target(path: Path) -> Path:
@@ -96,11 +107,14 @@ def _run(args) -> int:
         raise UsageError(f"rt-check: no plant of the catalogue has {args.joints} joints "
                          f"(two-link: 2, ur5: 6, panda and iiwa: 7); give --joints 2, 6 or 7, "
                          "or --robot NAME")
+    if args.space == "task" and args.controller not in _TASK:
+        raise UsageError(f"rt-check: --space task takes --controller {', '.join(_TASK)} (the "
+                         f"model-free task-space forms), got {args.controller!r}")
     figure = None if args.figure is None else _figure_target(args.figure)
     from ..deploy import rt_check
 
     result = rt_check(args.controller, n=args.joints, rate=args.rate, duration=args.duration,
-                      plant=args.robot, realtime=args.realtime)
+                      plant=args.robot, realtime=args.realtime, space=args.space)
     if figure is not None:
         from ..plotting import rt_check_figure, save_figure
 
@@ -126,7 +140,9 @@ COMMAND = Command(
     "monotonic clock (sleep, then spin). Reports the loop period and the Controller.step "
     "latency (p50, p99, p99.9, max, in microseconds) and the deadline misses (a torque ready "
     "more than one period after its deadline); the first line's verdict says whether every "
-    "sample ran and how many deadlines were missed. Exit status 1 if the run stopped early "
+    "sample ran and how many deadlines were missed. With --space task the controller's "
+    "task-space form tracks a Cartesian path and the task error [m] is reported too. Exit "
+    "status 1 if the run stopped early "
     "(the plant state became non-finite), or with --strict if any deadline was missed. A "
     "measurement of this machine at this moment, not a property of tdcontrol.",
     _configure, _run)

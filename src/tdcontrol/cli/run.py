@@ -99,6 +99,8 @@ def _run_run(args) -> int:
     except TdcontrolError as exc:
         raise TdcontrolError(f"{prefix}{exc}") from exc
     doc, cfg = apply_sets(doc, args.sets, "after --set")
+    if isinstance(cfg, config.TaskRunConfig):
+        return _run_task_file(args, doc, cfg)
     # A run file's MuJoCo plant steps in Python for seconds: the bar counts its samples (a
     # compiled run reports only its start and its end).
     bar = progress(args, unit="samples")
@@ -119,6 +121,65 @@ def _run_run(args) -> int:
     rec = paths["document"]["controllers"][name]
     say(args, _run_table(cfg.label, name, rec, result, getattr(cfg.plant, "joint_names", None)))
     say(args, f"wrote {paths['metrics']}, figures and results/{name}.npz in {out}")
+    emit(args, {"command": "run", "out": out, "label": cfg.label, "controller": name,
+                "status": result.status, "message": result.message, "metrics": rec})
+    if not result.ok:
+        say(args, f"{PROG}: warning: diverged: {result.message}", file=sys.stderr)
+        return EXIT_DIVERGED
+    return EXIT_OK
+
+
+def _run_task_file(args, doc: dict, cfg) -> int:
+    """A run file of a task-space case (``case = "case1-cartesian"`` or ``"panda-circle"``):
+    the case's run, and in ``args.out`` metrics.json (the Cartesian position RMSE [mm] per
+    window of the case), the end-effector figure, results/<controller>.npz and run.toml."""
+    import json
+
+    import numpy as np
+
+    from .. import _atomic
+    from .._version import __version__
+    from ..cases import run_files as config
+    from ..metrics import position_rmse
+    from ..plotting import end_effector_figure, save_figure
+
+    bar = progress(args, unit="samples")
+    try:
+        result = cfg.run(progress=lambda done, total: bar("simulate", done, total, cfg.label))
+    finally:
+        bar.close()
+    name = cfg.controller
+    t_end = float(result.t[-1])
+    spans = (result.info.scenario or {}).get("windows") or {"after 1 s": (1.0, t_end)}
+    windows = {}
+    for label, (t0, t1) in spans.items():
+        if t0 < min(t1, t_end):
+            val = position_rmse(result, (t0, min(t1, t_end)))
+            windows[label] = val if math.isfinite(val) else None
+    whole = position_rmse(result)
+    rec = {"controller": result.controller, "status": result.status,
+           "message": result.message, "position_rmse_mm": windows,
+           "position_rmse_mm_whole_run": whole if math.isfinite(whole) else None,
+           "max_abs_tau": np.abs(np.nan_to_num(result.tau)).max(axis=0).tolist(),
+           "wall_time": result.wall_time}
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    metrics = out / "metrics.json"
+    _atomic.write_text(metrics, json.dumps(
+        {"format": "tdcontrol.task_run_metrics", "tdcontrol_version": __version__,
+         "case": cfg.case, "label": cfg.label, "settings": {"config": doc, "label": cfg.label},
+         "controllers": {name: rec}}, indent=2, allow_nan=False))
+    save_figure(end_effector_figure({name: result}, title=f"{cfg.label} ({name})"),
+                out / f"{cfg.label}-end-effector", args.formats)
+    result.save(out / "results" / f"{name}.npz")
+    _atomic.write_text(out / "run.toml", config.dumps(doc))
+    rows = [[label, "-" if val is None else f"{val:.4f}"] for label, val in windows.items()]
+    rows.append(["whole run", "-" if rec["position_rmse_mm_whole_run"] is None
+                 else f"{whole:.4f}"])
+    say(args, f"{cfg.label}, {name}, {float(result.t[-1]):g} s, {result.status}")
+    say(args, text_table(rows, ["window", "position RMSE [mm]"]))
+    say(args, f"wrote {metrics}, the end-effector figure, results/{name}.npz and run.toml in "
+              f"{out}")
     emit(args, {"command": "run", "out": out, "label": cfg.label, "controller": name,
                 "status": result.status, "message": result.message, "metrics": rec})
     if not result.ok:

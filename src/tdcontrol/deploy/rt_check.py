@@ -20,6 +20,14 @@ short ones. Optionally the loop runs with the
 ``SCHED_FIFO`` real-time policy and locked memory (``mlockall``) when the operating system
 permits it; the result says what was granted and why not.
 
+The task-space forms (:mod:`tdcontrol.controllers.task_space`) run the same loop with
+``space="task"`` (or a task-space controller object): the reference is the end effector's path
+of the task-space cases (the two-link arm: the tip path of the paper's case 1, as
+``case1-cartesian``; a robot: the 10 cm circle of ``panda-circle`` through the flange's position
+at the robot's home pose), ``Controller.step`` is the compiled task-space sample where it
+applies (:attr:`~tdcontrol.controllers.task_space.TaskSpaceController.compiled_step`, which the
+result reports), and the result carries the task error ``|x_d - x(q)|`` [m] of every sample.
+
 It is a measurement tool: the numbers depend on the machine and its load.
 """
 
@@ -37,11 +45,13 @@ import numpy as np
 
 from .. import _validate as v
 from ..controllers import Controller, registry
+from ..controllers.task_space import TaskSpaceController
 from ..errors import ParameterError, ParameterTypeError
 from ..plants import Plant, TwoLinkArm
 from ..trajectories import Sinusoid
 
-__all__ = ["rt_check", "RtCheckResult", "QUANTILES", "MAX_SAMPLES"]
+__all__ = ["rt_check", "RtCheckResult", "QUANTILES", "MAX_SAMPLES", "SPACES",
+           "TASK_CONTROLLERS"]
 
 _OWN = "rt_check"
 #: The quantiles reported (as percent) besides the maximum.
@@ -53,6 +63,14 @@ _MCL_CURRENT, _MCL_FUTURE = 1, 2
 #: timings and the reference of every sample in memory (about 200 MB for 7 joints at this bound).
 MAX_SAMPLES = 1_000_000
 _FIFO_PRIORITY = 80
+#: The spaces a controller may act in (``space=``).
+SPACES = ("joint", "task")
+#: The task-space forms ``rt_check(name, space="task")`` builds by name: the model-free ones
+#: (``task-computed-torque`` needs a model; pass it as an object).
+TASK_CONTROLLERS = registry.names(space="task", model_free=True)
+#: The robots' Cartesian reference: the circle of ``panda-circle`` (radius [m], frequency [Hz],
+#: ramp [s]) in the vertical y-z plane through the flange's position at the home pose.
+_CIRCLE = {"radius": 0.05, "frequency": 0.5, "ramp": 1.0}
 
 
 def _stats(us: np.ndarray) -> dict:
@@ -80,6 +98,12 @@ class RtCheckResult:
         notes: what was asked for and not granted, and why.
         status: ``"ok"`` (every sample ran; deadline misses are counted in ``missed``, not
             here), or what stopped the run early (a non-finite plant state).
+        space: ``"joint"`` or ``"task"`` (a task-space form ran).
+        task_error_m: in task space, ``|x_d - x(q)|`` over the tracked axes at each sample
+            [m], shape (samples,); None in joint space.
+        compiled_step: in task space, whether ``Controller.step`` ran as one compiled call
+            (:attr:`~tdcontrol.controllers.task_space.TaskSpaceController.compiled_step`);
+            None in joint space (the joint-space laws always step compiled).
     """
 
     controller: str
@@ -96,6 +120,9 @@ class RtCheckResult:
     mlock: bool = False
     notes: tuple = ()
     status: str = "ok"
+    space: str = "joint"
+    task_error_m: np.ndarray | None = None
+    compiled_step: bool | None = None
 
     @property
     def met(self) -> bool:
@@ -106,15 +133,32 @@ class RtCheckResult:
     def summary(self) -> dict:
         """One JSON-able document: ``period_us``, ``step_us``, ``cycle_us`` (each ``p50``,
         ``p99``, ``p99.9``, ``max``), ``missed``, the :meth:`verdict`, ``met`` and what
-        ran."""
-        return {
+        ran; in task space also ``task_error_m`` (``rms``, ``max``, ``final`` [m]) and
+        ``compiled_step``."""
+        doc = {
             "controller": self.controller, "plant": self.plant, "n": self.n,
             "rate_hz": self.rate, "samples": self.samples, "status": self.status,
             "verdict": self.verdict(), "met": self.met,
             "period_us": _stats(self.period_us), "step_us": _stats(self.step_us),
             "cycle_us": _stats(self.cycle_us), "missed": self.missed,
             "sched_fifo": self.sched_fifo, "mlockall": self.mlock, "notes": list(self.notes),
+            "space": self.space,
         }
+        if self.space == "task":
+            doc["task_error_m"] = self.task_error()
+            doc["compiled_step"] = self.compiled_step
+        return doc
+
+    def task_error(self) -> dict | None:
+        """In task space, the task error over the run: ``rms``, ``max`` and ``final`` [m]
+        (None in joint space; NaN where no sample ran)."""
+        e = self.task_error_m
+        if e is None:
+            return None
+        if e.size == 0:
+            return {"rms": math.nan, "max": math.nan, "final": math.nan}
+        return {"rms": float(np.sqrt(np.mean(e ** 2))), "max": float(np.max(e)),
+                "final": float(e[-1])}
 
     def to_json(self) -> str:
         """:meth:`summary` as a JSON text."""
@@ -142,6 +186,11 @@ class RtCheckResult:
             s = _stats(data)
             rows.append(f"  {label:<10}" + "".join(f"{s[k]:>10.1f}" for k in s))
         rows.append(f"  deadline misses: {self.missed} of {self.samples}")
+        if self.space == "task":
+            e = self.task_error()
+            rows.append(f"  task error [m]: rms {e['rms']:.3g}, max {e['max']:.3g}, final "
+                        f"{e['final']:.3g}; compiled step: "
+                        f"{'yes' if self.compiled_step else 'no (Python path)'}")
         rows.append(f"  SCHED_FIFO: {'yes' if self.sched_fifo else 'no'}, "
                     f"mlockall: {'yes' if self.mlock else 'no'}")
         rows += [f"  note: {note}" for note in self.notes]
@@ -185,30 +234,80 @@ def _named_plant(plant):
     return load(plant), plant
 
 
+def _suggested_M_bar(plant):
+    """A diagonal ``M_bar`` meeting the TDE condition near the start pose of a robot: the
+    default (the paper's 0.05 kg m^2 for its small arm) would make a big arm diverge."""
+    from ..analysis import suggest_M_bar
+
+    home = np.asarray(plant.home)
+    bounds = np.stack([home - 0.3, home + 0.3], axis=1)
+    return suggest_M_bar(plant, n_samples=100, bounds=bounds).M_bar
+
+
+def _check_object(controller, n, dt):
+    if controller.n != n:
+        raise ParameterError(
+            f"{_OWN}.controller has n = {controller.n} joints, the plant {n}",
+            owner=_OWN, name="controller", value=controller.n)
+    if not math.isclose(controller.dt, dt, rel_tol=1e-12):
+        raise ParameterError(
+            f"{_OWN}.controller has dt = {v.fmt(controller.dt)} s; rate asks for "
+            f"{v.fmt(dt)} s", owner=_OWN, name="controller", value=controller.dt)
+    return controller
+
+
+def _task_controller_for(controller, n, dt, plant, label):
+    """The task-space controller: the object as given, or the task-space form of a name on
+    the plant's kinematics (default gains, ``dt = L = 1 / rate``; on a robot ``M_bar`` as in
+    joint space)."""
+    if isinstance(controller, Controller):
+        return _check_object(controller, n, dt)
+    name = v.check_choice(_OWN, "controller", controller, TASK_CONTROLLERS)
+    if not callable(getattr(plant, "kinematics", None)):
+        raise ParameterError(
+            f"{_OWN}.space = 'task' needs a plant with kinematics (the two-link arm, a MuJoCo "
+            f"plant or a robot of the catalogue); {label} has none: pass a task-space "
+            "controller object", owner=_OWN, name="space", value="task")
+    params = {"dt": dt, "L": dt}
+    if not isinstance(plant, TwoLinkArm):
+        params["M_bar"] = _suggested_M_bar(plant)
+    return registry.build_task_space(name, plant.kinematics(), **params)
+
+
+def _task_reference(ctrl, plant, t_grid):
+    """The start pose and the Cartesian reference ``(samples, 3, 3)`` of a task-space run on
+    the controller's kinematics: on the two-link arm the tip path of the paper's case 1
+    (``case1-cartesian``), on a robot the circle of ``panda-circle`` through the flange's
+    position at its home pose."""
+    from ..cartesian import Circle, JointImage
+
+    kin = ctrl.kinematics
+    if isinstance(plant, TwoLinkArm):
+        from ..cases import paper
+
+        joint = paper.trajectory(1)
+        q0 = np.asarray(joint.sample(0.0)[0], dtype=float)
+        traj = JointImage(joint, kin)
+    else:
+        q0 = np.asarray(getattr(plant, "home", np.zeros(ctrl.n)), dtype=float)
+        u, w = np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0])
+        r = _CIRCLE["radius"]
+        traj = Circle(kin.position(q0) - r * u, r, _CIRCLE["frequency"],
+                      max(float(t_grid[-1]), 1e-3), u=u, w=w, ramp=_CIRCLE["ramp"])
+    x_d, dx_d, ddx_d = traj.sample(t_grid)
+    return q0, np.ascontiguousarray(np.stack([x_d, dx_d, ddx_d], axis=1))
+
+
 def _controller_for(controller, n, dt, plant):
     from .export_c import EXPORTABLE
 
     if isinstance(controller, Controller):
-        if controller.n != n:
-            raise ParameterError(
-                f"{_OWN}.controller has n = {controller.n} joints, the plant {n}",
-                owner=_OWN, name="controller", value=controller.n)
-        if not math.isclose(controller.dt, dt, rel_tol=1e-12):
-            raise ParameterError(
-                f"{_OWN}.controller has dt = {v.fmt(controller.dt)} s; rate asks for "
-                f"{v.fmt(dt)} s", owner=_OWN, name="controller", value=controller.dt)
-        return controller
+        return _check_object(controller, n, dt)
     name = v.check_choice(_OWN, "controller", controller, EXPORTABLE)
     takes = registry.parameters(name)
     params = {"dt": dt, "L": dt} if "L" in takes else {"dt": dt}  # PID has no TDE
     if "M_bar" in takes and not isinstance(plant, TwoLinkArm):
-        # A diagonal M_bar meeting the TDE condition near the start pose: the default (the
-        # paper's 0.05 kg m^2 for its small arm) would make a big arm diverge.
-        from ..analysis import suggest_M_bar
-
-        home = np.asarray(plant.home)
-        bounds = np.stack([home - 0.3, home + 0.3], axis=1)
-        params["M_bar"] = suggest_M_bar(plant, n_samples=100, bounds=bounds).M_bar
+        params["M_bar"] = _suggested_M_bar(plant)
     return registry.build(name, n, **params)
 
 
@@ -309,14 +408,17 @@ def check_samples(duration: float, rate: float) -> int:
 
 def rt_check(controller="antsm", *, n: int | None = None, rate: float = 1000.0,
              duration: float = 1.0, plant=None, substeps: int = 1,
-             realtime: bool = False) -> RtCheckResult:
+             realtime: bool = False, space: str | None = None) -> RtCheckResult:
     """Run ``controller`` at ``rate`` Hz against ``plant`` for ``duration`` seconds and time it.
 
     Args:
         controller: a name (``"tdc"``, ``"ntsm"``, ``"cntsm"``, ``"antsm"``: the class's
             default gains, ``dt = L = 1 / rate``; on a robot of the catalogue ``M_bar`` from
-            :func:`~tdcontrol.analysis.suggest_M_bar` near the start pose) or a
-            :class:`~tdcontrol.controllers.Controller` with ``dt = 1 / rate``.
+            :func:`~tdcontrol.analysis.suggest_M_bar` near the start pose; with
+            ``space="task"`` their task-space forms, :data:`TASK_CONTROLLERS`, on the plant's
+            kinematics) or a :class:`~tdcontrol.controllers.Controller` with
+            ``dt = 1 / rate`` (a :class:`~tdcontrol.controllers.task_space.TaskSpaceController`
+            runs in task space).
         n: joints: None (those of ``plant`` or of the controller object; the two-link arm
             when neither says), or the plant chosen by default (2: the two-link arm; 6: ur5;
             7: panda); given with a plant or a controller object, it must match theirs.
@@ -326,6 +428,9 @@ def rt_check(controller="antsm", *, n: int | None = None, rate: float = 1000.0,
             :class:`~tdcontrol.Plant` object.
         substeps: integration steps of the plant per sample (>= 1).
         realtime: try ``SCHED_FIFO`` (priority 80) and ``mlockall`` for the run.
+        space: ``"joint"`` or ``"task"`` (:data:`SPACES`); None: ``"task"`` for a task-space
+            controller object, else ``"joint"``. In task space the reference is Cartesian
+            (module docstring) and the result has ``task_error_m`` and ``compiled_step``.
 
     Returns:
         An :class:`RtCheckResult`; its ``summary()`` is the ``--json`` document of
@@ -338,6 +443,14 @@ def rt_check(controller="antsm", *, n: int | None = None, rate: float = 1000.0,
         n = v.check_joints(_OWN, n)
     substeps = v.check_substeps(_OWN, substeps)
     realtime = v.check_bool(_OWN, "realtime", realtime)
+    is_task = isinstance(controller, TaskSpaceController)
+    if space is None:
+        space = "task" if is_task else "joint"
+    space = v.check_choice(_OWN, "space", space, SPACES)
+    if isinstance(controller, Controller) and is_task != (space == "task"):
+        v.reject(_OWN, "space", f"be {'task' if is_task else 'joint'!r} (or None) for the "
+                 f"{'task' if is_task else 'joint'}-space controller {controller.name!r}",
+                 space)
     if isinstance(controller, Controller):
         if n is not None and n != controller.n:
             raise ParameterError(
@@ -347,13 +460,20 @@ def rt_check(controller="antsm", *, n: int | None = None, rate: float = 1000.0,
     plant_obj, plant_label = _pick_plant(plant, n)
     n = plant_obj.n
     dt = 1.0 / rate
-    ctrl = _controller_for(controller, n, dt, plant_obj)
-
-    home = np.asarray(getattr(plant_obj, "home", np.zeros(n)), dtype=float)
-    traj = Sinusoid(0.2, 0.5, offset=home)
+    task = space == "task"
     t_grid = np.arange(samples) * dt
-    q_d, dq_d, ddq_d = traj.sample(t_grid)
-    ref = np.ascontiguousarray(np.stack([q_d, dq_d, ddq_d], axis=1))
+    if task:
+        ctrl = _task_controller_for(controller, n, dt, plant_obj, plant_label)
+        q_start, ref = _task_reference(ctrl, plant_obj, t_grid)
+    else:
+        ctrl = _controller_for(controller, n, dt, plant_obj)
+        home = np.asarray(getattr(plant_obj, "home", np.zeros(n)), dtype=float)
+        traj = Sinusoid(0.2, 0.5, offset=home)
+        q_d, dq_d, ddq_d = traj.sample(t_grid)
+        ref = np.ascontiguousarray(np.stack([q_d, dq_d, ddq_d], axis=1))
+        q_start = q_d[0]
+    # The end effector's position at each sample (task space), as the controller measured it.
+    x_meas = np.full((samples if task else 0, 3), np.nan)
     reset, advance = _stepper(plant_obj, substeps)
 
     period_ns = round(1e9 / rate)
@@ -367,11 +487,11 @@ def rt_check(controller="antsm", *, n: int | None = None, rate: float = 1000.0,
     done = samples
 
     # Warm up outside the timed loop: the first calls compile or load the kernels.
-    reset(q_d[0])
-    ctrl.reset(q_d[0])
-    q, dq = advance(0.0, ctrl.step(0.0, q_d[0].copy(), None, ref[0]).copy(), dt)
-    reset(q_d[0])
-    q = q_d[0].copy()
+    reset(q_start)
+    ctrl.reset(q_start)
+    q, dq = advance(0.0, ctrl.step(0.0, q_start.copy(), None, ref[0]).copy(), dt)
+    reset(q_start)
+    q = q_start.copy()
     ctrl.reset(q)
     clock = time.perf_counter_ns
     with _Realtime(realtime) as rt:
@@ -392,12 +512,21 @@ def rt_check(controller="antsm", *, n: int | None = None, rate: float = 1000.0,
             step[k], cycle[k] = ready - woke, finished - woke
             if ready - deadline > period_ns:
                 missed += 1
+            if task:
+                x_meas[k] = ctrl.x
             if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
                 status = f"stopped at sample {k + 1}: the plant state became non-finite"
                 done = k + 1
                 break
+    task_error = compiled = None
+    if task:
+        axes = list(ctrl.task_axes)
+        diff = ref[:done, 0, :][:, axes] - x_meas[:done][:, axes]
+        task_error = np.sqrt(np.sum(diff ** 2, axis=1))
+        compiled = bool(ctrl.compiled_step)
     return RtCheckResult(
         controller=ctrl.name, plant=plant_label, n=n, rate=rate, samples=done,
         period_us=np.diff(wake[:done]) / 1e3, step_us=step[:done] / 1e3,
         cycle_us=cycle[:done] / 1e3, late_us=late[:done] / 1e3, missed=missed,
-        sched_fifo=rt.fifo, mlock=rt.mlock, notes=tuple(rt.notes), status=status)
+        sched_fifo=rt.fifo, mlock=rt.mlock, notes=tuple(rt.notes), status=status,
+        space=space, task_error_m=task_error, compiled_step=compiled)
