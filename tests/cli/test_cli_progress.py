@@ -116,7 +116,8 @@ def test_every_robot_option_takes_the_one_list_of_arms():
     # Every command that chooses a plant takes --robot (rt-check also its older --plant).
     assert set(found) == {("run", "--robot"), ("check-mbar", "--robot"), ("design", "--robot"),
                           ("rt-check", "--robot"), ("rt-check", "--plant"),
-                          ("export-c", "--robot"), ("robustness", "--robot")}
+                          ("export-c", "--robot"), ("robustness", "--robot"),
+                          ("tune", "--robot")}
     assert set(found.values()) == {robots.ARMS}
     assert robots.ARMS == ("two-link", *robots.available())
     for option in ("--robot", "--plant"):
@@ -129,11 +130,19 @@ def test_every_robot_option_takes_the_one_list_of_arms():
 def test_the_commands_of_the_tdc_family_take_the_same_controllers():
     from tdcontrol.controllers import registry
 
+    from tdcontrol.cli._common import exportable_controllers
+    from tdcontrol.deploy.export_c import EXPORTABLE
+
     found = _choices_of("--controller", "--compare")
     family = tuple(n for n in registry.NAMES if not registry.is_model_based(n))
-    for key in [("design", "--controller"), ("design", "--compare"),
-                ("export-c", "--controller"), ("rt-check", "--controller")]:
+    for key in [("design", "--controller"), ("design", "--compare")]:
         assert found[key] == family, key
+    # What the C export writes: the family and the model-free baselines, in registry order.
+    exported = exportable_controllers()
+    assert exported == (*family, "pid", "tde-sta")
+    assert set(exported) <= set(EXPORTABLE)
+    for key in [("export-c", "--controller"), ("rt-check", "--controller")]:
+        assert found[key] == exported, key
     assert _choices_of("--controllers")[("reproduce", "--controllers")] == registry.NAMES
 
 
