@@ -128,9 +128,8 @@ def test_every_robot_option_takes_the_one_list_of_arms():
 
 
 def test_the_commands_of_the_tdc_family_take_the_same_controllers():
-    from tdcontrol.controllers import registry
-
     from tdcontrol.cli._common import exportable_controllers
+    from tdcontrol.controllers import registry
     from tdcontrol.deploy.export_c import EXPORTABLE
 
     found = _choices_of("--controller", "--compare")

@@ -146,6 +146,19 @@ def emit(args, document: dict) -> None:
         print(json.dumps(_jsonable(document), indent=2, allow_nan=False))
 
 
+def finish_run(args, result, out, metrics: dict, **what) -> int:
+    """The end of ``tdcontrol run``: its ``--json`` document (:func:`emit`: the command, the
+    output folder ``out``, ``what`` (the case's label or the scenario, the controller), the
+    run's status and message and its ``metrics``), a warning on standard error if ``result``
+    diverged, and the exit status (``EXIT_DIVERGED`` or ``EXIT_OK``)."""
+    emit(args, {"command": "run", "out": out, **what, "status": result.status,
+                "message": result.message, "metrics": metrics})
+    if not result.ok:
+        print(f"{PROG}: warning: diverged: {result.message}", file=sys.stderr)
+        return EXIT_DIVERGED
+    return EXIT_OK
+
+
 def _jsonable(value):
     import math
     from pathlib import PurePath

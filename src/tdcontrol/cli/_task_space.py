@@ -2,14 +2,10 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 from ._common import (
-    EXIT_DIVERGED,
-    EXIT_OK,
-    PROG,
-    emit,
+    finish_run,
     progress,
     robot_run_command,
     say,
@@ -35,16 +31,20 @@ def run_task_robot(args, spec, controller: str, overrides: dict) -> int:
                                     key=f"{spec.name}-{controller}",
                                     settings={"overrides": overrides, "command": command})
     rec = paths["document"]["controllers"][controller]
-    rows = [[label, f"{val:.4f}"] for label, val in rec["position_rmse_mm"].items()]
-    rows.append(["whole run", f"{rec['position_rmse_mm_whole_run']:.4f}"])
     say(args, f"{spec.name} ({spec.title}), {controller}, {float(result.t[-1]):g} s, "
               f"{result.status}")
-    say(args, text_table(rows, ["window", "position RMSE [mm]"]))
+    say(args, position_table(rec))
     say(args, f"wrote {paths['metrics']}, the end-effector figure and "
               f"results/{controller}.npz in {out}")
-    emit(args, {"command": "run", "out": out, "scenario": spec.name, "controller": controller,
-                "status": result.status, "message": result.message, "metrics": rec})
-    if not result.ok:
-        print(f"{PROG}: warning: diverged: {result.message}", file=sys.stderr)
-        return EXIT_DIVERGED
-    return EXIT_OK
+    return finish_run(args, result, out, rec, scenario=spec.name, controller=controller)
+
+
+def position_table(rec: dict) -> str:
+    """The table of a task-space run's Cartesian position RMSE [mm] per window and over the
+    whole run, from its record (``position_rmse_mm``, ``position_rmse_mm_whole_run``; ``-``
+    where a window holds no sample)."""
+    rows = [[label, "-" if val is None else f"{val:.4f}"]
+            for label, val in rec["position_rmse_mm"].items()]
+    whole = rec["position_rmse_mm_whole_run"]
+    rows.append(["whole run", "-" if whole is None else f"{whole:.4f}"])
+    return text_table(rows, ["window", "position RMSE [mm]"])

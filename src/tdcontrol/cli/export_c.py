@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 from ..plants.robots import TWO_LINK
+from . import _options
 from ._common import (
     EXIT_OK,
     PROG,
@@ -25,21 +26,13 @@ from ._common import (
     robot_plant,
     say,
 )
-from ._options import (
-    add_controller_option,
-    add_out_option,
-    add_set_option,
-    apply_sets,
-    load_run_file,
-    set_values,
-)
 
 
 def _configure(p: argparse.ArgumentParser) -> None:
-    add_controller_option(p, f"{', '.join(exportable_controllers())}: the model-free "
-                             "controllers, whose gains --set takes by their paper names "
-                             "(default: the run file's with --config)",
-                          type=exportable, choices=exportable_controllers())
+    _options.add_controller_option(
+        p, f"{', '.join(exportable_controllers())}: the model-free controllers, whose gains "
+           "--set takes by their paper names (default: the run file's with --config)",
+        type=exportable, choices=exportable_controllers())
     add_robot(p, "the plant the controller is for: two-link (the paper's arm) or a robot of "
                  "the catalogue (panda, ur5, iiwa; needs pip install 'tdcontrol[robots]'): "
                  "its joints are the default of --joints and its torque limits that of "
@@ -50,9 +43,10 @@ def _configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--dt", type=positive_float, metavar="SECONDS",
                    help="sample period [s]; the TDE delay L defaults to one sample of it "
                         "(default: 0.001)")
-    add_set_option(p, "a gain by its paper name, VALUE read as TOML (eta=30, M_bar=[0.05,0.06], "
-                      "switching=sign, pid's Kp=[300,200], tau_max=[50,30], "
-                      "on_bad_measurement=hold); repeatable")
+    _options.add_set_option(
+        p, "a gain by its paper name, VALUE read as TOML (eta=30, M_bar=[0.05,0.06], "
+           "switching=sign, pid's Kp=[300,200], tau_max=[50,30], on_bad_measurement=hold); "
+           "repeatable")
     p.add_argument("--config", type=Path, metavar="RUN.toml",
                    help="take the controller of a run file or of a design file written by "
                         "'tdcontrol design' (its [controller] table, or the paper case's "
@@ -72,19 +66,20 @@ def _configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--plugin-name", metavar="NAME", default=None,
                    help="with --mujoco-plugin, the plugin's registered name (default: "
                         "tdcontrol.tdc_NAME); two plugins loaded into one process need two names")
-    add_out_option(p, "folder for tdc_NAME.h, tdc_NAME.c, replay.c and README.md (default: "
-                      "tdcontrol-export-c-<controller>)", type=Path)
+    _options.add_out_option(
+        p, "folder for tdc_NAME.h, tdc_NAME.c, replay.c and README.md (default: "
+           "tdcontrol-export-c-<controller>)", type=Path)
 
 
 def _from_config(args):
-    doc = load_run_file(args.config)
+    doc = _options.load_run_file(args.config)
     if args.controller is not None:
         table = doc.setdefault("controller", {})
         if isinstance(table, dict):
             table["name"] = args.controller
     if args.dt is not None:
         doc.setdefault("run", {})["dt"] = args.dt
-    _doc, cfg = apply_sets(doc, args.sets, str(args.config))
+    _doc, cfg = _options.apply_sets(doc, args.sets, str(args.config))
     if args.joints is not None and args.joints != cfg.controller.n:
         raise UsageError(f"export-c: --joints {args.joints} does not match the run file's "
                          f"{cfg.controller.n} joints")
@@ -176,7 +171,7 @@ def _run(args) -> int:
         if args.controller is None:
             raise UsageError("export-c: give --controller NAME or --config RUN.toml (see "
                              "'tdcontrol export-c --help')")
-        params = set_values(args.sets)
+        params = _options.set_values(args.sets)
         n = args.joints
         if args.robot is not None:
             n = _robot_defaults(args, params)

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import sys
 import time
 from pathlib import Path
 
@@ -13,15 +12,12 @@ from .. import _validate as v
 from ..errors import TdcontrolError
 from ..plants.robots import ARMS, TWO_LINK
 from ._common import (
-    EXIT_DIVERGED,
-    EXIT_OK,
-    PROG,
     Command,
     UsageError,
     add_formats,
     add_robot,
     deg_pair,
-    emit,
+    finish_run,
     joint_labels,
     per_joint_header,
     positive_float,
@@ -121,12 +117,7 @@ def _run_run(args) -> int:
     rec = paths["document"]["controllers"][name]
     say(args, _run_table(cfg.label, name, rec, result, getattr(cfg.plant, "joint_names", None)))
     say(args, f"wrote {paths['metrics']}, figures and results/{name}.npz in {out}")
-    emit(args, {"command": "run", "out": out, "label": cfg.label, "controller": name,
-                "status": result.status, "message": result.message, "metrics": rec})
-    if not result.ok:
-        say(args, f"{PROG}: warning: diverged: {result.message}", file=sys.stderr)
-        return EXIT_DIVERGED
-    return EXIT_OK
+    return finish_run(args, result, out, rec, label=cfg.label, controller=name)
 
 
 def _run_task_file(args, doc: dict, cfg) -> int:
@@ -142,6 +133,7 @@ def _run_task_file(args, doc: dict, cfg) -> int:
     from ..cases import run_files as config
     from ..metrics import position_rmse
     from ..plotting import end_effector_figure, save_figure
+    from ._task_space import position_table
 
     bar = progress(args, unit="samples")
     try:
@@ -173,19 +165,11 @@ def _run_task_file(args, doc: dict, cfg) -> int:
                 out / f"{cfg.label}-end-effector", args.formats)
     result.save(out / "results" / f"{name}.npz")
     _atomic.write_text(out / "run.toml", config.dumps(doc))
-    rows = [[label, "-" if val is None else f"{val:.4f}"] for label, val in windows.items()]
-    rows.append(["whole run", "-" if rec["position_rmse_mm_whole_run"] is None
-                 else f"{whole:.4f}"])
     say(args, f"{cfg.label}, {name}, {float(result.t[-1]):g} s, {result.status}")
-    say(args, text_table(rows, ["window", "position RMSE [mm]"]))
+    say(args, position_table(rec))
     say(args, f"wrote {metrics}, the end-effector figure, results/{name}.npz and run.toml in "
               f"{out}")
-    emit(args, {"command": "run", "out": out, "label": cfg.label, "controller": name,
-                "status": result.status, "message": result.message, "metrics": rec})
-    if not result.ok:
-        say(args, f"{PROG}: warning: diverged: {result.message}", file=sys.stderr)
-        return EXIT_DIVERGED
-    return EXIT_OK
+    return finish_run(args, result, out, rec, label=cfg.label, controller=name)
 
 
 def _missing_set_up(controller: str | None) -> str:
@@ -314,12 +298,7 @@ def _run_robot(args) -> int:
     say(args, text_table(rows, ["window", "RMSE per joint [deg]", "all joints [deg]"]))
     say(args, f"wrote {paths['metrics']}, report.html, figures and results/{controller}.npz "
               f"in {out}")
-    emit(args, {"command": "run", "out": out, "scenario": name, "controller": controller,
-                "status": result.status, "message": result.message, "metrics": rec})
-    if not result.ok:
-        say(args, f"{PROG}: warning: diverged: {result.message}", file=sys.stderr)
-        return EXIT_DIVERGED
-    return EXIT_OK
+    return finish_run(args, result, out, rec, scenario=name, controller=controller)
 
 
 COMMAND = Command(

@@ -37,13 +37,12 @@ sample itself).
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numba import njit, types
 from numba.extending import intrinsic
 
 from .. import kinematics as KN
+from .._linalg import cholesky_factor, cholesky_substitute
 from . import kernels as K
 from . import laws as LW
 
@@ -143,41 +142,6 @@ def _call_kinematics(typingctx, address, ints, i_off, floats, f_off, q_off, dq_o
 
 
 @njit(cache=True, inline="always")
-def _cholesky(A, m):
-    """``A = L L^T`` in place (lower triangle), as :func:`tdcontrol._linalg.cholesky_solve`
-    factors; False if ``A`` is not positive definite (NaN included)."""
-    for j in range(m):
-        d = A[j, j]
-        for k in range(j):
-            d -= A[j, k] * A[j, k]
-        if not d > 0.0:
-            return False
-        d = math.sqrt(d)
-        A[j, j] = d
-        for i in range(j + 1, m):
-            x = A[i, j]
-            for k in range(j):
-                x -= A[i, k] * A[j, k]
-            A[i, j] = x / d
-    return True
-
-
-@njit(cache=True, inline="always")
-def _cholesky_solve(L, m, rhs, out):
-    """``L L^T out = rhs`` by the two triangular solves."""
-    for i in range(m):
-        x = rhs[i]
-        for k in range(i):
-            x -= L[i, k] * out[k]
-        out[i] = x / L[i, i]
-    for i in range(m - 1, -1, -1):
-        x = out[i]
-        for k in range(i + 1, m):
-            x -= L[k, i] * out[k]
-        out[i] = x / L[i, i]
-
-
-@njit(cache=True, inline="always")
 def _all_finite(x, o, size):
     for i in range(o, o + size):
         if not np.isfinite(x[i]):
@@ -244,12 +208,12 @@ def _resolve(tib, tfb, n, m):
             for k in range(n):
                 acc += J[i, k] * J[j, k]
             A[i, j] = acc + (lam2 if i == j else 0.0)
-    ok = _cholesky(A, m)
+    ok = cholesky_factor(A, m)
     for k in range(n):  # column k of A^-1 J is row k of J+
         for i in range(m):
             col[i] = J[i, k]
         if ok:
-            _cholesky_solve(A, m, col, sol)
+            cholesky_substitute(A, m, col, sol)
         for i in range(m):
             Jp[k, i] = sol[i] if ok else np.nan
     o_q, o_dq, o_0 = tib[TO_Q], tib[TO_DQ], tib[TO_DDQ0]

@@ -104,19 +104,28 @@ def engine_library(mujoco) -> EngineLibrary | None:
     return lib
 
 
-def _bind(cdll, path: str) -> EngineLibrary:
-    ptr = ctypes.c_int64
+_PTR = ctypes.c_int64  # an MjModel*, MjData* or double* as its address
+
+
+def _functions(cdll, table) -> dict:
+    """``{attr: ctypes function}`` of the entry points ``(attr, C name, argument types)`` of
+    ``table``, each returning void (AttributeError if one is missing)."""
     fns = {}
-    for attr, name, args in (("forward", "mj_forward", (ptr, ptr)),
-                             ("step", "mj_step", (ptr, ptr)),
-                             ("euler", "mj_Euler", (ptr, ptr)),
-                             ("runge_kutta", "mj_RungeKutta", (ptr, ptr, ctypes.c_int)),
-                             ("implicit", "mj_implicit", (ptr, ptr))):
+    for attr, name, args in table:
         fn = getattr(cdll, name)
         fn.argtypes = args
         fn.restype = None
         fns[attr] = fn
-    return EngineLibrary(path=path, **fns)
+    return fns
+
+
+def _bind(cdll, path: str) -> EngineLibrary:
+    return EngineLibrary(path=path, **_functions(cdll, (
+        ("forward", "mj_forward", (_PTR, _PTR)),
+        ("step", "mj_step", (_PTR, _PTR)),
+        ("euler", "mj_Euler", (_PTR, _PTR)),
+        ("runge_kutta", "mj_RungeKutta", (_PTR, _PTR, ctypes.c_int)),
+        ("implicit", "mj_implicit", (_PTR, _PTR)))))
 
 
 @dataclass(frozen=True)
@@ -170,15 +179,10 @@ def kinematics_library(mujoco) -> KinematicsLibrary | None:
 
 
 def _bind_kinematics(cdll, path: str) -> KinematicsLibrary:
-    ptr = ctypes.c_int64
-    fns = {}
-    for attr, name, args in (("kinematics", "mj_kinematics", (ptr, ptr)),
-                             ("com_pos", "mj_comPos", (ptr, ptr)),
-                             ("com_vel", "mj_comVel", (ptr, ptr)),
-                             ("jac", "mj_jac", (ptr, ptr, ptr, ptr, ptr, ctypes.c_int)),
-                             ("jac_dot", "mj_jacDot", (ptr, ptr, ptr, ptr, ptr, ctypes.c_int))):
-        fn = getattr(cdll, name)
-        fn.argtypes = args
-        fn.restype = None
-        fns[attr] = fn
-    return KinematicsLibrary(path=path, **fns)
+    jac_args = (_PTR, _PTR, _PTR, _PTR, _PTR, ctypes.c_int)
+    return KinematicsLibrary(path=path, **_functions(cdll, (
+        ("kinematics", "mj_kinematics", (_PTR, _PTR)),
+        ("com_pos", "mj_comPos", (_PTR, _PTR)),
+        ("com_vel", "mj_comVel", (_PTR, _PTR)),
+        ("jac", "mj_jac", jac_args),
+        ("jac_dot", "mj_jacDot", jac_args))))
