@@ -145,7 +145,7 @@ def test_the_verdict_counts_the_missed_deadlines_in_the_document(missed, status,
 
 def test_the_task_space_antsm_runs_its_compiled_step_and_reports_the_task_error():
     """Two-link arm, task-space ANTSM by name: the compiled sample ran, along the tip path of
-    case1-cartesian, and the task error [m] is finite and that of the case's start-up."""
+    the joint-space check's reference, and the task error [m] is finite and small."""
     r = rt_check("antsm", space="task", rate=1000.0, duration=0.05)
     assert (r.controller, r.plant, r.space, r.samples) == ("task-antsm", "two-link", "task", 50)
     assert r.status == "ok" and r.compiled_step is True

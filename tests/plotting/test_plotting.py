@@ -499,6 +499,12 @@ def test_optuna_history_figure_best_so_far_skips_infeasible_and_diverged_trials(
         numbers, J, start=1.0, best=0.5, best_number=3, study_name="s").axes[0])
     assert xy(free["best so far"])[1].tolist() == [1.0, 0.8, 0.8, 0.5, 0.5]
     assert not any(label.startswith("torque TV") for label in free)
+    # A baseline's study starts from its default gains, and says so.
+    named = lines_by_label(plotting.optuna_history_figure(
+        numbers, J, start=1.0, best=0.5, best_number=3, study_name="s",
+        start_label="default gains").axes[0])
+    assert set(xy(named["default gains 1"])[1]) == {1.0}
+    assert not any(label.startswith("paper's") for label in named)
 
 
 def test_optuna_history_figure_needs_tv_with_a_ceiling():
@@ -524,6 +530,9 @@ def test_pareto_figure_joins_the_front_in_order_of_torque_variation():
     assert xy(lines["Pareto front"])[1].tolist() == [0.8, 0.5, 0.3]
     assert xy(lines["paper's parameters"])[0].tolist() == [10.0]
     assert xy(lines["paper's parameters"])[1].tolist() == [1.0]
+    named = lines_by_label(plotting.pareto_figure(J, tv, on, start=(1.0, 10.0), study_name="mo",
+                                                  start_label="scenario's gains").axes[0])
+    assert xy(named["scenario's gains"])[0].tolist() == [10.0]
     assert ax.get_xscale() == ax.get_yscale() == "log"
     assert ax.get_xlabel() == "mean torque total variation [N m]"
     assert ax.get_ylabel() == "robust objective J [rad]"

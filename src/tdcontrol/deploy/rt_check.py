@@ -22,11 +22,11 @@ permits it; the result says what was granted and why not.
 
 The task-space forms (:mod:`tdcontrol.controllers.task_space`) run the same loop with
 ``space="task"`` (or a task-space controller object): the reference is the end effector's path
-of the task-space cases (the two-link arm: the tip path of the paper's case 1, as
-``case1-cartesian``; a robot: the 10 cm circle of ``panda-circle`` through the flange's position
-at the robot's home pose), ``Controller.step`` is the compiled task-space sample where it
-applies (:attr:`~tdcontrol.controllers.task_space.TaskSpaceController.compiled_step`, which the
-result reports), and the result carries the task error ``|x_d - x(q)|`` [m] of every sample.
+on the two-link arm of quintic swings of 0.2 rad about ``q = (0, 1)`` rad, and on a robot the
+10 cm circle of ``panda-circle`` through the flange's position at the robot's home pose;
+``Controller.step`` is the compiled task-space sample where it applies
+(:attr:`~tdcontrol.controllers.task_space.TaskSpaceController.compiled_step`, which the result
+reports), and the result carries the task error ``|x_d - x(q)|`` [m] of every sample.
 
 It is a measurement tool: the numbers depend on the machine and its load.
 """
@@ -48,7 +48,7 @@ from ..controllers import Controller, registry
 from ..controllers.task_space import TaskSpaceController
 from ..errors import ParameterError, ParameterTypeError
 from ..plants import Plant, TwoLinkArm
-from ..trajectories import Sinusoid
+from ..trajectories import QuinticViaPoints, Sinusoid
 
 __all__ = ["rt_check", "RtCheckResult", "QUANTILES", "MAX_SAMPLES", "SPACES",
            "TASK_CONTROLLERS"]
@@ -71,6 +71,8 @@ TASK_CONTROLLERS = registry.names(space="task", model_free=True)
 #: The robots' Cartesian reference: the circle of ``panda-circle`` (radius [m], frequency [Hz],
 #: ramp [s]) in the vertical y-z plane through the flange's position at the home pose.
 _CIRCLE = {"radius": 0.05, "frequency": 0.5, "ramp": 1.0}
+#: The two-link arm's pose [rad] the task-space check's sinusoid is about (elbow bent 1 rad).
+_TWO_LINK_TASK_POSE = (0.0, 1.0)
 
 
 def _stats(us: np.ndarray) -> dict:
@@ -274,19 +276,28 @@ def _task_controller_for(controller, n, dt, plant, label):
     return registry.build_task_space(name, plant.kinematics(), **params)
 
 
+def _joint_trajectory(plant, n: int) -> Sinusoid:
+    """The joint-space reference of the check: 0.2 rad at 0.5 Hz about the plant's home pose
+    (zero without one)."""
+    home = np.asarray(getattr(plant, "home", np.zeros(n)), dtype=float)
+    return Sinusoid(0.2, 0.5, offset=home)
+
+
 def _task_reference(ctrl, plant, t_grid):
     """The start pose and the Cartesian reference ``(samples, 3, 3)`` of a task-space run on
-    the controller's kinematics: on the two-link arm the tip path of the paper's case 1
-    (``case1-cartesian``), on a robot the circle of ``panda-circle`` through the flange's
-    position at its home pose."""
+    the controller's kinematics: on the two-link arm the tip path of quintic swings of 0.2 rad
+    of both joints about ``q = (0, 1)`` rad (at rest every 2 s, held after 10 s), on a robot
+    the circle of ``panda-circle`` through the flange's position at its home pose."""
     from ..cartesian import Circle, JointImage
 
     kin = ctrl.kinematics
     if isinstance(plant, TwoLinkArm):
-        from ..cases import paper
-
-        joint = paper.trajectory(1)
-        q0 = np.asarray(joint.sample(0.0)[0], dtype=float)
+        # From rest (the arm starts at rest) and about an elbow bent 1 rad: at q2 = 0,
+        # stretched out, no joint velocity gives the tip a velocity along the arm.
+        pose = np.array(_TWO_LINK_TASK_POSE)
+        swing = np.array([0.0, 1.0, -1.0, 1.0, -1.0, 0.0])[:, None] * 0.2
+        joint = QuinticViaPoints(np.arange(6) * 2.0, pose + swing)
+        q0 = pose
         traj = JointImage(joint, kin)
     else:
         q0 = np.asarray(getattr(plant, "home", np.zeros(ctrl.n)), dtype=float)
@@ -467,9 +478,7 @@ def rt_check(controller="antsm", *, n: int | None = None, rate: float = 1000.0,
         q_start, ref = _task_reference(ctrl, plant_obj, t_grid)
     else:
         ctrl = _controller_for(controller, n, dt, plant_obj)
-        home = np.asarray(getattr(plant_obj, "home", np.zeros(n)), dtype=float)
-        traj = Sinusoid(0.2, 0.5, offset=home)
-        q_d, dq_d, ddq_d = traj.sample(t_grid)
+        q_d, dq_d, ddq_d = _joint_trajectory(plant_obj, n).sample(t_grid)
         ref = np.ascontiguousarray(np.stack([q_d, dq_d, ddq_d], axis=1))
         q_start = q_d[0]
     # The end effector's position at each sample (task space), as the controller measured it.

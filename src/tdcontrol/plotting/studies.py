@@ -296,6 +296,7 @@ def tuning_step_figure(step, objective: str, *, degrade: float, chatter: float,
 
 def optuna_history_figure(numbers, J, *, start: float, best: float, best_number: int,
                           study_name: str, tv=None, max_tv: float | None = None,
+                          start_label: str = "paper's parameters",
                           dpi: int = 110, width: float = 6.4, height: float = 4.0) -> Figure:
     """The robust objective of every trial of a single-objective Optuna study, the best so far
     as a staircase, and the level of the paper's parameters.
@@ -307,7 +308,9 @@ def optuna_history_figure(numbers, J, *, start: float, best: float, best_number:
     Args:
         numbers: the trial numbers. Shape (N,); any order.
         J: the robust objective per trial [rad]. Shape (N,).
-        start: the objective of the paper's parameters [rad] (a dashed level).
+        start: the objective of the first trial [rad] (a dashed level), named
+            ``start_label`` (the paper's parameters, a controller's default gains or a robot
+            scenario's: :func:`tdcontrol.studies.tuning.start_label`).
         best, best_number: the best objective [rad] and its trial, for the title.
         study_name: the study's name, for the title.
         tv: the mean torque total variation per trial [N m] (NaN when unknown). Shape (N,);
@@ -354,7 +357,7 @@ def optuna_history_figure(numbers, J, *, start: float, best: float, best_number:
     running = np.minimum.accumulate(np.where(ok & feasible, J, np.inf))
     ax.step(num[np.isfinite(running)], running[np.isfinite(running)], where="post",
             color="#d62728", label="best so far")
-    ax.axhline(start, color="0.4", ls="--", lw=0.9, label=f"paper's parameters {start:.4g}")
+    ax.axhline(start, color="0.4", ls="--", lw=0.9, label=f"{start_label} {start:.4g}")
     if (~ok).any():
         ax.plot(num[~ok], np.full((~ok).sum(), np.nanmax(J[ok]) if ok.any() else 1.0), "x",
                 color="black", label="diverged on a draw")
@@ -365,7 +368,8 @@ def optuna_history_figure(numbers, J, *, start: float, best: float, best_number:
     return fig
 
 
-def pareto_figure(J, tv, on_front, *, start, study_name: str, dpi: int = 110,
+def pareto_figure(J, tv, on_front, *, start, study_name: str,
+                  start_label: str = "paper's parameters", dpi: int = 110,
                   width: float = 6.4, height: float = 4.4) -> Figure:
     """The trials of a two-objective Optuna study in the plane (torque total variation,
     robust objective), the Pareto front joined by a line, and the paper's parameters.
@@ -377,7 +381,8 @@ def pareto_figure(J, tv, on_front, *, start, study_name: str, dpi: int = 110,
         J: the robust objective per trial [rad]. Shape (N,).
         tv: the mean torque total variation per trial [N m]. Shape (N,).
         on_front: whether each trial is on the Pareto front. Shape (N,).
-        start: ``(J, tv)`` of the paper's parameters.
+        start: ``(J, tv)`` of the first trial, named ``start_label`` (as
+            :func:`optuna_history_figure`).
         study_name: the study's name, for the title.
         dpi, width, height: resolution [dots per inch] and size [in].
 
@@ -403,7 +408,7 @@ def pareto_figure(J, tv, on_front, *, start, study_name: str, dpi: int = 110,
     order = np.argsort(front_tv)
     ax.plot(front_tv[order], front_J[order], "o-", ms=5, color="#d62728", label="Pareto front")
     ax.plot(float(start[1]), float(start[0]), "*", ms=12, color="black",
-            label="paper's parameters")
+            label=start_label)
     if ok.any() and min(J[ok].min(), tv[ok].min()) > 0:
         ax.set_xscale("log")
         ax.set_yscale("log")

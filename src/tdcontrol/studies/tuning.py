@@ -770,28 +770,30 @@ def _write_optuna(optuna, study, result, out, case, controller, multi, settings)
             files["optuna.toml"] = write_run_config(out / "optuna.toml", controller,
                                                     result.best_params, case=case,
                                                     comment=comment)
-        files["plot"] = (_plot_pareto(done, front, result, out / "pareto.png") if multi
+        label = start_label(case, controller)
+        files["plot"] = (_plot_pareto(done, front, result, out / "pareto.png", label) if multi
                          else _plot_history(done, result, out / "history.png",
-                                            settings["max_tv"]))
+                                            settings["max_tv"], label))
     return files
 
 
-def _plot_history(done, result, path: Path, max_tv=None) -> Path:
+def _plot_history(done, result, path: Path, max_tv=None, label="paper's parameters") -> Path:
     from .. import plotting
 
     fig = plotting.optuna_history_figure(
         [t.number for t in done], [t.values[0] for t in done], start=result.start[0],
         best=result.best[0], best_number=result.best_number, study_name=result.study_name,
-        tv=[t.user_attrs.get("tv_mean", math.inf) for t in done], max_tv=max_tv)
+        tv=[t.user_attrs.get("tv_mean", math.inf) for t in done], max_tv=max_tv,
+        start_label=label)
     return plotting.save_figure(fig, path, formats=("png",))[0]
 
 
-def _plot_pareto(done, front, result, path: Path) -> Path:
+def _plot_pareto(done, front, result, path: Path, label="paper's parameters") -> Path:
     from .. import plotting
 
     fig = plotting.pareto_figure([t.values[0] for t in done], [t.values[1] for t in done],
                                  [t.number in front for t in done], start=result.start[:2],
-                                 study_name=result.study_name)
+                                 study_name=result.study_name, start_label=label)
     return plotting.save_figure(fig, path, formats=("png",))[0]
 
 
