@@ -390,26 +390,35 @@ def test_panda_singular_pose_gives_bounded_torque():
             > 10 * np.linalg.norm(damped_pinv(J, 0.02) @ push))
 
 
-@pytest.mark.robots
-def test_panda_holds_its_flange_orientation_when_asked():
-    """With an orientation target the task has six coordinates; the flange keeps its
-    orientation along the circle, and without the target it turns (the orientation is then
-    left to the nullspace posture task)."""
+def _panda_circle(duration: float):
+    """The Panda (MuJoCo), its flange's kinematics, the home pose of ``panda-payload``, the
+    circle of ``panda-circle`` over ``duration`` [s] and the task-space ANTSM gains the tests
+    run it with (the scenario's ``M_bar``, its torque limits); skips without MuJoCo."""
     pytest.importorskip("mujoco")
     from tdcontrol.cases import scenarios, task_space
-    from tdcontrol.kinematics import rotation_error
 
     robots = pytest.importorskip("tdcontrol.robots")
     plant = robots.load("panda")
     kin = plant.kinematics()
     home = np.array(scenarios.info("panda-payload").points[0])
-    circle = task_space.panda_circle_trajectory(kin, duration=2.0)
-    M_bar = scenarios.scenario_M_bar("panda-payload")["M_bar"]
+    circle = task_space.panda_circle_trajectory(kin, duration=duration)
+    gains = {"M_bar": scenarios.scenario_M_bar("panda-payload")["M_bar"], "k": 0.435,
+             "rho1": 8.0, "rho2": 8.0, "K_min": 8.0, "K_max": 40.0, "eta": 160.0,
+             "tau_max": plant.torque_limit}
+    return plant, kin, home, circle, gains
+
+
+@pytest.mark.robots
+def test_panda_holds_its_flange_orientation_when_asked():
+    """With an orientation target the task has six coordinates; the flange keeps its
+    orientation along the circle, and without the target it turns (the orientation is then
+    left to the nullspace posture task)."""
+    from tdcontrol.kinematics import rotation_error
+
+    plant, kin, home, circle, gains = _panda_circle(duration=2.0)
     angles = {}
     for target in (kin.rotation(home), None):
-        ctrl = TaskSpaceANTSM(kin, orientation=target, M_bar=M_bar, k=0.435, rho1=8.0,
-                              rho2=8.0, K_min=8.0, K_max=40.0, eta=160.0,
-                              tau_max=plant.torque_limit)
+        ctrl = TaskSpaceANTSM(kin, orientation=target, **gains)
         assert ctrl.m == (6 if target is not None else 3)
         res = tc.simulate(plant, ctrl, circle, duration=2.0, q0=home)
         assert res.ok, res.message
@@ -528,18 +537,9 @@ def test_compiled_sample_gives_the_python_torques_along_a_two_link_closed_loop(
 def test_compiled_sample_gives_the_python_torques_along_a_panda_closed_loop(orient):
     """The Panda's flange on the circle of panda-circle (with and without an orientation
     target): MuJoCo's kinematics called from the compiled sample against the Python path."""
-    pytest.importorskip("mujoco")
-    from tdcontrol.cases import scenarios, task_space
-
-    robots = pytest.importorskip("tdcontrol.robots")
-    plant = robots.load("panda")
-    kin = plant.kinematics()
-    home = np.array(scenarios.info("panda-payload").points[0])
-    circle = task_space.panda_circle_trajectory(kin, duration=0.5)
-    M_bar = scenarios.scenario_M_bar("panda-payload")["M_bar"]
+    plant, kin, home, circle, gains = _panda_circle(duration=0.5)
     ctrl = lockstep(TaskSpaceANTSM, kin, orientation=kin.rotation(home) if orient else None,
-                    M_bar=M_bar, k=0.435, rho1=8.0, rho2=8.0, K_min=8.0, K_max=40.0,
-                    eta=160.0, tau_max=plant.torque_limit)
+                    **gains)
     res = tc.simulate(plant, ctrl, circle, duration=0.5, q0=home)
     assert res.ok, res.message
     assert ctrl.compiled_step and ctrl.m == (6 if orient else 3)
