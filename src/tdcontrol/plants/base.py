@@ -26,7 +26,7 @@ import numpy as np
 
 from .. import _validate as v
 from ..errors import ParameterError, ParameterTypeError, ShapeError
-from .rk4 import rk4_sample
+from .rk4 import rk4_sample_python
 
 __all__ = ["Plant"]
 
@@ -124,21 +124,21 @@ class Plant(ABC):
         def set_disturbance(ctx, ts, sub, stage):
             if disturbance is not None:
                 tau_d[:] = disturbance(ts)
+            return tau_d
 
-        def accel(ctx, ts, q, dq, out):
+        def accel(ctx, ts, q, dq, d, out):
             try:
-                out[:] = self.accel(ts, q, dq, tau, tau_d)
+                out[:] = self.accel(ts, q, dq, tau, d)
             except np.linalg.LinAlgError:
                 out[:] = np.nan
-            return True  # a NaN acceleration shows as a NaN state, reported as divergence
+            return True, out  # a NaN acceleration shows as a NaN state, reported as divergence
 
         h = dt / substeps
         q, dq = self._state_q.copy(), self._state_dq.copy()
         a1 = np.empty(n)
-        set_disturbance(None, t, 0, 0)
-        accel(None, t, q, dq, a1)
-        rk4_sample.py_func(accel, set_disturbance, None, t, h, substeps, q, dq, a1,
-                           tuple(np.empty(n) for _ in range(8)))
+        accel(None, t, q, dq, set_disturbance(None, t, 0, 0), a1)
+        rk4_sample_python(accel, set_disturbance, None, t, h, substeps, q, dq, a1,
+                          tuple(np.empty(n) for _ in range(8)))
         self._state_q, self._state_dq = q, dq
         return q.copy(), dq.copy()
 

@@ -148,15 +148,16 @@ def _compile_rk4(mass_matrix, bias, friction):
         return out
 
     @njit
-    def stage_accel(ctx, t, q, dq, out):
-        tau, tau_d, stage_d, p = ctx
+    def stage_accel(ctx, t, q, dq, tau_d, out):
+        tau, _, stage_d, p = ctx
         out[:] = accel(q, dq, tau, tau_d, p)
-        return True  # a failed solve is a NaN acceleration, reported as divergence
+        return True, out  # a failed solve is a NaN acceleration, reported as divergence
 
     @njit
     def stage_disturbance(ctx, t, sub, j):
         tau, tau_d, stage_d, p = ctx
         tau_d[:] = stage_d[sub, j]
+        return tau_d
 
     @njit
     def advance(q, dq, tau, stage_d, h, substeps, p):
@@ -164,7 +165,7 @@ def _compile_rk4(mass_matrix, bias, friction):
         n = q.shape[0]
         q, dq, tau_d, a1 = q.copy(), dq.copy(), stage_d[0, 0].copy(), np.empty(n)
         ctx = (tau, tau_d, stage_d, p)
-        stage_accel(ctx, 0.0, q, dq, a1)
+        stage_accel(ctx, 0.0, q, dq, tau_d, a1)
         scratch = (np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n),
                    np.empty(n), np.empty(n), np.empty(n))
         rk4_sample(stage_accel, stage_disturbance, ctx, 0.0, h, substeps, q, dq, a1, scratch)

@@ -14,16 +14,21 @@ For the second-order system ``dq/dt = dq``, ``d(dq)/dt = ddq(t, q, dq)`` of eq. 
 and combines them as ``q + h/6 (v_1 + 2 v_2 + 2 v_3 + v_4)``,
 ``v + h/6 (a_1 + 2 a_2 + 2 a_3 + a_4)``.
 
-:func:`rk4_point` (a stage's input) and :func:`rk4_combine` (the step's result) are that
-arithmetic, written once. The stages are sequenced once for arrays, :func:`rk4_sample` (every
-plant of ``n`` joints: :meth:`Plant.advance <tdcontrol.plants.base.Plant.advance>`,
-:class:`~tdcontrol.plants.numba_plant.NumbaPlant`, the fused loop's generic path and its plant
-effects, whose first-order states, the LuGre bristle and the actuator torque, ride along as
-extra velocities), and once
-more on scalars, :func:`rk4_sample2` (the fused loop's two-link path, where each array passed
-would cost a reference-count update); the SIMD lanes (:mod:`tdcontrol.simulation._lanes`)
-interleave eight runs stage by stage from the same two helpers. All take the stages in the
-same order, so the paths agree bit for bit.
+:func:`rk4_steps` is that sequence, written once. What a "vector" is, is the caller's: the
+functions passed say how to form a stage's input (``point``) and the step's result
+(``combine``), how to evaluate the acceleration and the disturbance, and whether to go on
+after a substep. Three kinds of vector use it, all through the scalar arithmetic
+:func:`rk4_point` and :func:`rk4_combine`, so every path gives the same bits:
+
+* arrays of ``n`` joints (:func:`array_point`, :func:`rk4_sample`, in numpy
+  :func:`rk4_sample_python`): every plant,
+  :meth:`Plant.advance <tdcontrol.plants.base.Plant.advance>`,
+  :class:`~tdcontrol.plants.numba_plant.NumbaPlant`, the fused loop's generic path and its plant
+  effects (whose first-order states, the LuGre bristle and the actuator torque, ride along as
+  extra velocities);
+* pairs of scalars (:func:`pair_point`, :func:`pair_combine`): the fused loop's two-link path,
+  where each array passed would cost a reference-count update;
+* rows of the SIMD lanes' scratch (:mod:`tdcontrol.simulation._lanes`), eight runs at once.
 """
 
 from __future__ import annotations
@@ -31,7 +36,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["rk4_point", "rk4_combine", "rk4_sample", "rk4_sample2", "state_finite"]
+__all__ = ["rk4_point", "rk4_combine", "rk4_steps", "rk4_sample", "rk4_sample_python",
+           "array_point", "array_combine", "pair_point", "pair_combine", "pair_carry_on",
+           "PAIR_BUF", "state_finite"]
 
 
 @njit(cache=True, inline="always")
@@ -56,109 +63,135 @@ def state_finite(q, dq):
 
 
 @njit(cache=True, inline="always")
-def rk4_sample(accel, disturbance, ctx, t, h, substeps, q, dq, a1_0, scratch):
-    """``substeps`` RK4 steps of ``h`` [s] from ``t`` [s] on arrays, the torque held, ``q``
-    [rad] and ``dq`` [rad/s] updated in place: the path of every plant of ``n`` joints.
+def rk4_steps(point, combine, accel, disturbance, carry_on, ctx, t, h, substeps, q, dq, a1_0,
+              buf):
+    """``substeps`` RK4 steps of ``h`` [s] from ``t`` [s], the torque held (the stages above).
 
-    ``accel(ctx, t, q, dq, out) -> ok`` writes the acceleration [rad/s^2] under the
-    disturbance last set by ``disturbance(ctx, t, sub, j)`` at stage ``j`` of substep ``sub``
-    (0 the start, 1 the midpoint, set once for its two stages, 2 the end); ``ok`` is False if
-    its solve failed. ``a1_0`` is the acceleration at ``t`` (the first stage; the caller
-    has it, and it is left as is). ``scratch``: eight arrays of shape (n,), ``(a1, a2, a3,
-    a4, v2, v3, v4, qs)``: the stage slopes and a stage's position.
-
-    Inlined in compiled callers (``accel`` and ``disturbance`` resolve at compile time);
-    plain Python through ``rk4_sample.py_func``.
+    Args:
+        point, combine, accel, disturbance, carry_on: compiled functions, resolved at compile
+            time (this function is inlined into its callers; passed one by one, not in a
+            tuple, which numba would type as first-class function values, called through a
+            pointer and not inlined):
+            ``point(ctx, x, c, slope, out)`` returns ``x + c slope`` (:func:`rk4_point` per
+            entry; an array form writes ``out`` and returns it),
+            ``combine(ctx, x, sixth, k1, k2, k3, k4)`` returns :func:`rk4_combine` per entry
+            (an array form in place of ``x``),
+            ``disturbance(ctx, t, sub, j)`` returns what ``accel`` needs of ``tau_d`` at stage
+            ``j`` of substep ``sub`` (0 the start, 1 the midpoint, once for its two stages, 2
+            the end),
+            ``accel(ctx, t, q, dq, d, out)`` returns ``(ok, ddq)`` [rad/s^2] (``ok`` False
+            if its solve failed),
+            ``carry_on(ctx, ok, q, dq)`` says whether to go on after a substep.
+        ctx: the callers' context, passed to every op.
+        q, dq: the state [rad], [rad/s]; a1_0: the acceleration at ``t`` (the first stage;
+            the caller has it, and it is not written).
+        buf: ``(a1, a2, a3, a4, v2, v3, v4, qs)``, the ``out`` of the stage slopes and of a
+            stage's position (placeholders for vectors that are values).
 
     Returns:
-        False at once when a solve failed while the state is still finite; a state that went
-        non-finite runs on to the end of the sample (its callers report it as divergence).
+        ``(ok, q, dq)``: whether every stage of the last substep solved, and the new state.
     """
-    a1, a2, a3, a4, v2, v3, v4, qs = scratch
-    n = q.shape[0]
+    b_a1, b_a2, b_a3, b_a4, b_v2, b_v3, b_v4, b_qs = buf
     half = 0.5 * h
     sixth = h / 6.0
     ok = True
+    a1 = a1_0
     for sub in range(substeps):
         ts = t + sub * h
-        if sub == 0:
-            for i in range(n):
-                a1[i] = a1_0[i]
-        else:
-            disturbance(ctx, ts, sub, 0)
-            ok = accel(ctx, ts, q, dq, a1)
-        disturbance(ctx, ts + half, sub, 1)
-        for i in range(n):
-            qs[i] = rk4_point(q[i], half, dq[i])
-            v2[i] = rk4_point(dq[i], half, a1[i])
-        ok &= accel(ctx, ts + half, qs, v2, a2)
-        for i in range(n):
-            qs[i] = rk4_point(q[i], half, v2[i])
-            v3[i] = rk4_point(dq[i], half, a2[i])
-        ok &= accel(ctx, ts + half, qs, v3, a3)
-        disturbance(ctx, ts + h, sub, 2)
-        for i in range(n):
-            qs[i] = rk4_point(q[i], h, v3[i])
-            v4[i] = rk4_point(dq[i], h, a3[i])
-        ok &= accel(ctx, ts + h, qs, v4, a4)
-        for i in range(n):
-            q[i] = rk4_combine(q[i], sixth, dq[i], v2[i], v3[i], v4[i])
-            dq[i] = rk4_combine(dq[i], sixth, a1[i], a2[i], a3[i], a4[i])
-        if not ok and state_finite(q, dq):
-            return False
-    return ok
+        if sub > 0:
+            d = disturbance(ctx, ts, sub, 0)
+            ok, a1 = accel(ctx, ts, q, dq, d, b_a1)
+        # Stages 2 and 3 at the midpoint (one disturbance for both), 4 at the end.
+        d = disturbance(ctx, ts + half, sub, 1)
+        v2 = point(ctx, dq, half, a1, b_v2)
+        ok2, a2 = accel(ctx, ts + half, point(ctx, q, half, dq, b_qs), v2, d, b_a2)
+        v3 = point(ctx, dq, half, a2, b_v3)
+        ok3, a3 = accel(ctx, ts + half, point(ctx, q, half, v2, b_qs), v3, d, b_a3)
+        d = disturbance(ctx, ts + h, sub, 2)
+        v4 = point(ctx, dq, h, a3, b_v4)
+        ok4, a4 = accel(ctx, ts + h, point(ctx, q, h, v3, b_qs), v4, d, b_a4)
+        q = combine(ctx, q, sixth, dq, v2, v3, v4)
+        dq = combine(ctx, dq, sixth, a1, a2, a3, a4)
+        ok = ok and ok2 and ok3 and ok4
+        if not carry_on(ctx, ok, q, dq):
+            break
+    return ok, q, dq
 
 
 @njit(cache=True, inline="always")
-def rk4_sample2(accel, actx, disturbance, dctx, t, h, substeps, x1, x2, v1, v2, u1, u2, a1_0,
-                a2_0):
-    """``substeps`` RK4 steps of ``h`` [s] from ``t`` [s] of a two-joint plant on scalars (the
-    torque ``u1``, ``u2`` [N m] held), the state in local variables: the fused loop's path for
-    the two-link arm, where each array argument would cost a reference-count update.
+def array_point(ctx, x, c, slope, out):
+    """:func:`rk4_steps`' ``point`` on arrays: ``out = x + c slope``."""
+    for i in range(x.shape[0]):
+        out[i] = rk4_point(x[i], c, slope[i])
+    return out
 
-    ``accel(actx, t, x1, x2, v1, v2, u1, u2, d1, d2) -> (ok, a1, a2)`` is the acceleration
-    under the disturbance ``disturbance(dctx, t, sub, j) -> (d1, d2)`` [N m] at stage ``j``
-    (0 the start, 1 the midpoint, evaluated once for its two stages, 2 the end) of substep
-    ``sub``; ``a1_0``, ``a2_0`` is the acceleration at ``t`` (the first stage). The arithmetic
-    of :func:`rk4_sample`, in its order.
 
-    Returns:
-        ``(ok, x1, x2, v1, v2)``; ``ok`` is False once a stage's solve failed (the substeps
-        stop there).
-    """
-    half = 0.5 * h
-    sixth = h / 6.0
-    ok = True
-    for sub in range(substeps):
-        ts = t + sub * h
-        if sub == 0:
-            a1 = a1_0
-            a2 = a2_0
-        else:
-            d1, d2 = disturbance(dctx, ts, sub, 0)
-            ok, a1, a2 = accel(actx, ts, x1, x2, v1, v2, u1, u2, d1, d2)
-        # Stage 2 at the midpoint, from k1 = (v, a).
-        d1, d2 = disturbance(dctx, ts + half, sub, 1)
-        w1 = rk4_point(v1, half, a1)
-        w2 = rk4_point(v2, half, a2)
-        ok2, b1, b2 = accel(actx, ts + half, rk4_point(x1, half, v1), rk4_point(x2, half, v2),
-                            w1, w2, u1, u2, d1, d2)
-        # Stage 3 at the midpoint, from k2 = (w, b).
-        y1 = rk4_point(v1, half, b1)
-        y2 = rk4_point(v2, half, b2)
-        ok3, c1, c2 = accel(actx, ts + half, rk4_point(x1, half, w1), rk4_point(x2, half, w2),
-                            y1, y2, u1, u2, d1, d2)
-        # Stage 4 at the end, from k3 = (y, c).
-        d1, d2 = disturbance(dctx, ts + h, sub, 2)
-        z1 = rk4_point(v1, h, c1)
-        z2 = rk4_point(v2, h, c2)
-        ok4, e1, e2 = accel(actx, ts + h, rk4_point(x1, h, y1), rk4_point(x2, h, y2), z1, z2,
-                            u1, u2, d1, d2)
-        x1 = rk4_combine(x1, sixth, v1, w1, y1, z1)
-        x2 = rk4_combine(x2, sixth, v2, w2, y2, z2)
-        v1 = rk4_combine(v1, sixth, a1, b1, c1, e1)
-        v2 = rk4_combine(v2, sixth, a2, b2, c2, e2)
-        ok = ok and ok2 and ok3 and ok4
-        if not ok:
-            break
-    return ok, x1, x2, v1, v2
+@njit(cache=True, inline="always")
+def array_combine(ctx, x, sixth, k1, k2, k3, k4):
+    """:func:`rk4_steps`' ``combine`` on arrays, in place of ``x``."""
+    for i in range(x.shape[0]):
+        x[i] = rk4_combine(x[i], sixth, k1[i], k2[i], k3[i], k4[i])
+    return x
+
+
+@njit(cache=True, inline="always")
+def array_carry_on(ctx, ok, q, dq):
+    """Go on unless a solve failed while the state is still finite: a state that went
+    non-finite runs on to the end of the sample (its callers report it as divergence)."""
+    return ok or not state_finite(q, dq)
+
+
+@njit(cache=True, inline="always")
+def rk4_sample(accel, disturbance, ctx, t, h, substeps, q, dq, a1_0, scratch):
+    """:func:`rk4_steps` on arrays, ``q`` [rad] and ``dq`` [rad/s] updated in place: the path
+    of every plant of ``n`` joints. ``accel`` and ``disturbance`` as there; ``scratch``: eight
+    arrays of shape (n,), its ``buf``. Returns False if a solve failed while the state was
+    still finite."""
+    return rk4_steps(array_point, array_combine, accel, disturbance, array_carry_on, ctx, t, h,
+                     substeps, q, dq, a1_0, scratch)[0]
+
+
+def _numpy_point(ctx, x, c, slope, out):
+    """:func:`array_point` in numpy (the same operations, so the same bits)."""
+    np.multiply(c, slope, out=out)
+    return np.add(x, out, out=out)
+
+
+def _numpy_combine(ctx, x, sixth, k1, k2, k3, k4):
+    """:func:`array_combine` in numpy, in place of ``x`` (the same operations in order)."""
+    x += sixth * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    return x
+
+
+def _numpy_carry_on(ctx, ok, q, dq):
+    """:func:`array_carry_on` in numpy."""
+    return ok or not (np.isfinite(q).all() and np.isfinite(dq).all())
+
+
+def rk4_sample_python(accel, disturbance, ctx, t, h, substeps, q, dq, a1_0, scratch):
+    """:func:`rk4_sample` in plain Python, for plants written in Python (the ops in numpy)."""
+    return rk4_steps.py_func(_numpy_point, _numpy_combine, accel, disturbance, _numpy_carry_on,
+                             ctx, t, h, substeps, q, dq, a1_0, scratch)[0]
+
+
+@njit(cache=True, inline="always")
+def pair_point(ctx, x, c, slope, out):
+    """:func:`rk4_steps`' ``point`` on a pair of scalars (two joints)."""
+    return rk4_point(x[0], c, slope[0]), rk4_point(x[1], c, slope[1])
+
+
+@njit(cache=True, inline="always")
+def pair_combine(ctx, x, sixth, k1, k2, k3, k4):
+    """:func:`rk4_steps`' ``combine`` on a pair of scalars."""
+    return (rk4_combine(x[0], sixth, k1[0], k2[0], k3[0], k4[0]),
+            rk4_combine(x[1], sixth, k1[1], k2[1], k3[1], k4[1]))
+
+
+@njit(cache=True, inline="always")
+def pair_carry_on(ctx, ok, q, dq):
+    """The scalar path stops at the first failed solve."""
+    return ok
+
+
+#: ``buf`` of :func:`rk4_steps` for pairs, which are values.
+PAIR_BUF = (0, 0, 0, 0, 0, 0, 0, 0)

@@ -148,15 +148,15 @@ class TwoLinkArm(Plant):
 
 
 @njit(cache=True, inline="always")
-def _stage_accel(ctx, t, q, dq, out):
+def _stage_accel(ctx, t, q, dq, tau_d, out):
     """:meth:`TwoLinkArm.accel` for :func:`~tdcontrol.plants.rk4.rk4_sample` (NaN where ``M``
     is not positive definite, reported as divergence)."""
-    p, tau, tau_d, stage_d = ctx
+    p, tau, _, stage_d = ctx
     ok, a1, a2 = K.two_link_accel(p, t, q[0], q[1], dq[0], dq[1], tau[0], tau[1], tau_d[0],
                                   tau_d[1])
     out[0] = a1 if ok else np.nan
     out[1] = a2 if ok else np.nan
-    return True
+    return True, out
 
 
 @njit(cache=True, inline="always")
@@ -166,6 +166,7 @@ def _stage_disturbance(ctx, t, sub, j):
     p, tau, tau_d, stage_d = ctx
     tau_d[0] = stage_d[sub, j, 0]
     tau_d[1] = stage_d[sub, j, 1]
+    return tau_d
 
 
 @njit(cache=True)
@@ -175,7 +176,7 @@ def _advance(p, t, q, dq, tau, stage_d, h, substeps):
     :meth:`Plant.advance <tdcontrol.plants.base.Plant.advance>`)."""
     q, dq, tau_d, a1 = q.copy(), dq.copy(), stage_d[0, 0].copy(), np.empty(2)
     ctx = (p, tau, tau_d, stage_d)
-    _stage_accel(ctx, t, q, dq, a1)
+    _stage_accel(ctx, t, q, dq, tau_d, a1)
     scratch = (np.empty(2), np.empty(2), np.empty(2), np.empty(2), np.empty(2), np.empty(2),
                np.empty(2), np.empty(2))
     rk4_sample(_stage_accel, _stage_disturbance, ctx, t, h, substeps, q, dq, a1, scratch)

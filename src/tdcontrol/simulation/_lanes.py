@@ -46,7 +46,7 @@ from ..controllers import kernels as CK
 from ..controllers import laws as LW
 from ..metrics import inverse2
 from ..plants import kernels as PK
-from ..plants.rk4 import rk4_combine, rk4_point
+from ..plants.rk4 import rk4_combine, rk4_point, rk4_steps
 from . import _loop as LP
 from . import _vecmath as VM
 from . import sampled as SP
@@ -198,7 +198,7 @@ def _disturbance(S, nl, tt, n_sines, all_shared, fast):
         S[_at(_R_D2, lane)] = 0.0 + S[_at(_R_DA2, lane)] * S[_at(_R_D2, lane)]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _accel(S, nl, tt, fast):
     """Forward dynamics of the arm (eq. 1) at stage time ``tt`` [s] for every lane: position
     rows PX, velocity rows PV, torque rows TAU, disturbance rows D in; ACC and OK out.
@@ -266,28 +266,6 @@ def _accel(S, nl, tt, fast):
         S[_at(_R_ACC1, lane)] = (M22 * r1 - M12 * r2) / det if ok else f1
         S[_at(_R_ACC2, lane)] = (M11 * r2 - M12 * r1) / det if ok else f2
         S[_at(_R_OK, lane)] = 1.0 if ok else 0.0
-
-
-@njit(cache=True, inline="always")
-def _stage(S, nl, row_v, row_a, coef):
-    """Stage input of RK4 from the previous stage's slopes: position ``x + coef v_prev``,
-    velocity ``v + coef a_prev`` (rows PX, PV), as the serial integrator."""
-    for lane in range(nl):
-        S[_at(_R_PX1, lane)] = rk4_point(S[_at(_R_X1, lane)], coef, S[_at(row_v, lane)])
-        S[_at(_R_PX2, lane)] = rk4_point(S[_at(_R_X2, lane)], coef, S[_at(row_v + 1, lane)])
-        S[_at(_R_PV1, lane)] = rk4_point(S[_at(_R_V1, lane)], coef, S[_at(row_a, lane)])
-        S[_at(_R_PV2, lane)] = rk4_point(S[_at(_R_V2, lane)], coef, S[_at(row_a + 1, lane)])
-
-
-@njit(cache=True, inline="always")
-def _keep_stage(S, nl, j):
-    """Store the stage's velocity and acceleration as slope ``j`` and fold its success."""
-    for lane in range(nl):
-        S[_at(_R_KV + 2 * j, lane)] = S[_at(_R_PV1, lane)]
-        S[_at(_R_KV + 2 * j + 1, lane)] = S[_at(_R_PV2, lane)]
-        S[_at(_R_KA + 2 * j, lane)] = S[_at(_R_ACC1, lane)]
-        S[_at(_R_KA + 2 * j + 1, lane)] = S[_at(_R_ACC2, lane)]
-        S[_at(_R_OKSUB, lane)] = S[_at(_R_OKSUB, lane)] * S[_at(_R_OK, lane)]
 
 
 @njit(cache=True)
@@ -588,61 +566,85 @@ def _check_before(S, runs, n_real, done, k, bounds, macc, wacc, dt, q0_all, dq0_
 
 @njit(cache=True, inline="always")
 def _integrate(S, nl, done, t, h, substeps, n_sines, all_shared, fast):
-    """RK4 over the sample (:mod:`tdcontrol.plants.rk4`), the torque held; a lane whose solve
-    fails stops after that substep (the serial loop's break), so it is frozen by a select."""
-    half = 0.5 * h
-    sixth = h / 6.0
+    """RK4 over the sample (:func:`tdcontrol.plants.rk4.rk4_steps` on the rows of the scratch:
+    a "vector" is the first of two rows, joint 1 and joint 2), the torque held; a lane whose
+    solve fails stops after that substep (the serial loop's break), so it is frozen by a
+    select. Slopes: velocities in rows KV + 2 j, accelerations in KA + 2 j (stage j); the
+    first stage's velocity is the state's own."""
     for lane in range(nl):
         S[_at(_R_LIVE, lane)] = 0.0 if done[lane] else 1.0
-    for sub in range(substeps):
-        ts = t + sub * h
-        for lane in range(nl):
-            S[_at(_R_OKSUB, lane)] = 1.0
-            S[_at(_R_KV, lane)] = S[_at(_R_V1, lane)]
-            S[_at(_R_KV + 1, lane)] = S[_at(_R_V2, lane)]
-        for j in range(4):
-            # Stage 1 at ts (the acceleration at t_k for the first substep), 2 and 3 at the
-            # midpoint (one disturbance for both), 4 at the end; one inlined copy of the
-            # dynamics for all four keeps the compiled code small.
-            if j == 0:
-                if sub == 0:
-                    for lane in range(nl):
-                        S[_at(_R_KA, lane)] = S[_at(_R_A01, lane)]
-                        S[_at(_R_KA + 1, lane)] = S[_at(_R_A02, lane)]
-                    continue
-                tt = ts
-                _copy_state_to_stage(S, nl)
-            else:
-                tt = ts + h if j == 3 else ts + half
-                _stage(S, nl, _R_KV + 2 * (j - 1), _R_KA + 2 * (j - 1), h if j == 3 else half)
-            if j != 2:
-                _disturbance(S, nl, tt, n_sines, all_shared, fast)
-            _accel(S, nl, tt, fast)
-            _keep_stage(S, nl, j)
-        if _combine_stages(S, nl, sixth) == 0.0:
-            break
+        S[_at(_R_OKSUB, lane)] = 1.0
+        # ddq(t_k) into the first slope's rows, so that every stage reads constant rows.
+        S[_at(_R_KA, lane)] = S[_at(_R_A01, lane)]
+        S[_at(_R_KA + 1, lane)] = S[_at(_R_A02, lane)]
+    ctx = (S, nl, n_sines, all_shared, fast)
+    buf = (_R_KA, _R_KA + 2, _R_KA + 4, _R_KA + 6, _R_KV + 2, _R_KV + 4, _R_KV + 6, _R_PX1)
+    rk4_steps(_rows_point, _rows_combine, _rows_accel, _rows_disturbance, _rows_carry_on, ctx, t,
+              h, substeps, _R_X1, _R_V1, _R_KA, buf)
 
 
 @njit(cache=True, inline="always")
-def _combine_stages(S, nl, sixth):
-    """The substep's RK4 result into the state of the lanes still live; returns how many
-    remain live (a lane whose stages did not all solve stops)."""
-    n_live = 0.0
+def _rows_point(ctx, x, c, slope, out):
+    """rk4_steps' ``point`` on rows: ``out = x + c slope`` for both joints of every lane."""
+    S, nl = ctx[0], ctx[1]
+    for lane in range(nl):
+        S[_at(out, lane)] = rk4_point(S[_at(x, lane)], c, S[_at(slope, lane)])
+        S[_at(out + 1, lane)] = rk4_point(S[_at(x + 1, lane)], c, S[_at(slope + 1, lane)])
+    return out
+
+
+@njit(cache=True, inline="always")
+def _rows_combine(ctx, x, sixth, k1, k2, k3, k4):
+    """rk4_steps' ``combine`` on rows, in place, for the lanes still live."""
+    S, nl = ctx[0], ctx[1]
     for lane in range(nl):
         live = S[_at(_R_LIVE, lane)] != 0.0
         for i in range(2):
-            x = S[_at(_R_X1 + i, lane)]
-            v = S[_at(_R_V1 + i, lane)]
-            x_new = rk4_combine(x, sixth, S[_at(_R_KV + i, lane)], S[_at(_R_KV + 2 + i, lane)],
-                                S[_at(_R_KV + 4 + i, lane)], S[_at(_R_KV + 6 + i, lane)])
-            v_new = rk4_combine(v, sixth, S[_at(_R_KA + i, lane)], S[_at(_R_KA + 2 + i, lane)],
-                                S[_at(_R_KA + 4 + i, lane)], S[_at(_R_KA + 6 + i, lane)])
-            S[_at(_R_X1 + i, lane)] = x_new if live else x
-            S[_at(_R_V1 + i, lane)] = v_new if live else v
-        still = live and S[_at(_R_OKSUB, lane)] != 0.0
+            old = S[_at(x + i, lane)]
+            new = rk4_combine(old, sixth, S[_at(k1 + i, lane)], S[_at(k2 + i, lane)],
+                              S[_at(k3 + i, lane)], S[_at(k4 + i, lane)])
+            S[_at(x + i, lane)] = new if live else old
+    return x
+
+
+@njit(cache=True, inline="always")
+def _rows_disturbance(ctx, t, sub, j):
+    """rk4_steps' ``disturbance``: :func:`_disturbance` into rows D1, D2."""
+    S, nl, n_sines, all_shared, fast = ctx
+    _disturbance(S, nl, t, n_sines, all_shared, fast)
+    return 0
+
+
+@njit(cache=True, inline="always")
+def _rows_accel(ctx, t, x, v, d, out):
+    """rk4_steps' ``accel`` on rows: the stage input into rows PX, PV, :func:`_accel`, its
+    result into rows ``out`` and its success folded into row OKSUB (per lane; the scalar
+    ``ok`` returned stays True, :func:`_rows_carry_on` reads the lanes)."""
+    S, nl, fast = ctx[0], ctx[1], ctx[4]
+    for lane in range(nl):
+        S[_at(_R_PX1, lane)] = S[_at(x, lane)]
+        S[_at(_R_PX2, lane)] = S[_at(x + 1, lane)]
+        S[_at(_R_PV1, lane)] = S[_at(v, lane)]
+        S[_at(_R_PV2, lane)] = S[_at(v + 1, lane)]
+    _accel(S, nl, t, fast)
+    for lane in range(nl):
+        S[_at(out, lane)] = S[_at(_R_ACC1, lane)]
+        S[_at(out + 1, lane)] = S[_at(_R_ACC2, lane)]
+        S[_at(_R_OKSUB, lane)] = S[_at(_R_OKSUB, lane)] * S[_at(_R_OK, lane)]
+    return True, out
+
+
+@njit(cache=True, inline="always")
+def _rows_carry_on(ctx, ok, q, dq):
+    """After a substep: a lane whose stages did not all solve stops; go on while one is live."""
+    S, nl = ctx[0], ctx[1]
+    n_live = 0.0
+    for lane in range(nl):
+        still = S[_at(_R_LIVE, lane)] != 0.0 and S[_at(_R_OKSUB, lane)] != 0.0
         S[_at(_R_LIVE, lane)] = 1.0 if still else 0.0
+        S[_at(_R_OKSUB, lane)] = 1.0
         n_live += S[_at(_R_LIVE, lane)]
-    return n_live
+    return n_live != 0.0
 
 
 @njit(cache=True, inline="always")

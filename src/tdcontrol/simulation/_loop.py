@@ -34,7 +34,15 @@ from ..controllers import kernels as CK
 from ..controllers import laws as LW
 from ..metrics import METRICS as METRIC_TABLE
 from ..plants import kernels as PK
-from ..plants.rk4 import rk4_sample, rk4_sample2, state_finite
+from ..plants.rk4 import (
+    PAIR_BUF,
+    pair_carry_on,
+    pair_combine,
+    pair_point,
+    rk4_sample,
+    rk4_steps,
+    state_finite,
+)
 from . import effects as FX
 from . import sampled as SP
 from .status import RunStatus
@@ -159,19 +167,28 @@ _first_violation = SP.first_violation
 
 
 @njit(cache=True, inline="always")
-def _table_accel(p, t, x1, x2, v1, v2, u1, u2, d1, d2):
-    """The two-link arm's acceleration from its parameter vector ``p`` (rk4_sample2's
-    ``accel``)."""
-    return PK.two_link_accel(p, t, x1, x2, v1, v2, u1, u2, d1, d2)
+def _pair_steps(accel, disturbance, ctx, t, h, substeps, x, v, a0):
+    """:func:`~tdcontrol.plants.rk4.rk4_steps` on pairs of scalars: ``(ok, x, v)``."""
+    return rk4_steps(pair_point, pair_combine, accel, disturbance, pair_carry_on, ctx, t, h,
+                     substeps, x, v, a0, PAIR_BUF)
 
 
 @njit(cache=True, inline="always")
-def _table_disturbance(dctx, t, sub, j):
+def _table_accel(ctx, t, x, v, d, out):
+    """The two-link arm's acceleration from its parameter vector ``p``, the torque ``u``
+    held (rk4_steps' ``accel`` on pairs; ``ctx = (p, u, dctx)``)."""
+    p, u = ctx[0], ctx[1]
+    ok, a1, a2 = PK.two_link_accel(p, t, x[0], x[1], v[0], v[1], u[0], u[1], d[0], d[1])
+    return ok, (a1, a2)
+
+
+@njit(cache=True, inline="always")
+def _table_disturbance(ctx, t, sub, j):
     """``tau_d`` of two joints at stage ``j`` of substep ``sub`` of sample ``k``: one sinusoid
     row on scalars (the paper's, no arrays per stage), or :func:`disturbance2` with the
     table's stage index ``2 (k substeps + sub) + j``."""
     (k, substeps, one_sine, sa1, sw1, sp1, sa2, sw2, sp2, shared, d_amp, d_omega, d_phase,
-     d_step_t, d_step_v, d_table) = dctx
+     d_step_t, d_step_v, d_table) = ctx[2]
     if one_sine:
         return _one_sine2(t, sa1, sw1, sp1, sa2, sw2, sp2, shared)
     return disturbance2(t, 2 * (k * substeps + sub) + j, d_amp, d_omega, d_phase, d_step_t,
@@ -182,7 +199,7 @@ def _table_disturbance(dctx, t, sub, j):
 def rk4_sample_two_link(p, t, h, substeps, q, dq, tau, ddq0, k, d_amp, d_omega, d_phase,
                          d_step_t, d_step_v, d_table):
     """Hold ``tau`` over one sample: ``substeps`` RK4 steps of the two-link arm from ``t``
-    (:func:`~tdcontrol.plants.rk4.rk4_sample2`), updating ``q``, ``dq`` in place; ``ddq0`` is
+    (:func:`~tdcontrol.plants.rk4.rk4_steps` on pairs), updating ``q``, ``dq`` in place; ``ddq0`` is
     the acceleration at ``t`` (the first stage). Returns False if the mass matrix stopped
     being positive definite."""
     # The paper's disturbance (one sinusoid row, no steps, no table) as scalars.
@@ -195,9 +212,11 @@ def rk4_sample_two_link(p, t, h, substeps, q, dq, tau, ddq0, k, d_amp, d_omega, 
         shared = not (sw2 != sw1 or sp2 != sp1)
     dctx = (k, substeps, one_sine, sa1, sw1, sp1, sa2, sw2, sp2, shared, d_amp, d_omega,
             d_phase, d_step_t, d_step_v, d_table)
-    ok, q[0], q[1], dq[0], dq[1] = rk4_sample2(_table_accel, p, _table_disturbance, dctx, t, h,
-                                               substeps, q[0], q[1], dq[0], dq[1], tau[0],
-                                               tau[1], ddq0[0], ddq0[1])
+    ctx = (p, (tau[0], tau[1]), dctx)
+    ok, x, v = _pair_steps(_table_accel, _table_disturbance, ctx, t, h, substeps, (q[0], q[1]),
+                           (dq[0], dq[1]), (ddq0[0], ddq0[1]))
+    q[0], q[1] = x
+    dq[0], dq[1] = v
     return ok
 
 
@@ -232,16 +251,24 @@ def _shared_sine(d_amp, d_omega, d_phase):
 @njit(cache=True, inline="always")
 def _folded_accel(actx, t, x1, x2, v1, v2, u1, u2, d1, d2):
     """The two-link arm's acceleration from its folded constants ``c0`` before ``t_payload``
-    and ``c1`` from it on (rk4_sample2's ``accel``)."""
+    and ``c1`` from it on."""
     c0, c1, t_payload = actx
     return PK.two_link_accel_folded(c1 if t >= t_payload else c0, x1, x2, v1, v2, u1, u2, d1,
                                     d2)
 
 
 @njit(cache=True, inline="always")
-def _sine_disturbance(sine, t, sub, j):
-    """:func:`_sine2` as rk4_sample2's ``disturbance``."""
-    return _sine2(t, sine)
+def _folded_pair_accel(ctx, t, x, v, d, out):
+    """:func:`_folded_accel` as rk4_steps' ``accel`` on pairs (``ctx = (folded, u, sine)``)."""
+    folded, u = ctx[0], ctx[1]
+    ok, a1, a2 = _folded_accel(folded, t, x[0], x[1], v[0], v[1], u[0], u[1], d[0], d[1])
+    return ok, (a1, a2)
+
+
+@njit(cache=True, inline="always")
+def _sine_disturbance(ctx, t, sub, j):
+    """:func:`_sine2` as rk4_steps' ``disturbance`` (``ctx = (folded, u, sine)``)."""
+    return _sine2(t, ctx[2])
 
 
 @njit(cache=True)
@@ -258,8 +285,10 @@ def _rk4_sample_two_link_sine(c0, c1, t_payload, sine, t, h, substeps, x1, x2, v
         ``(ok, q1, q2, dq1, dq2)`` after ``substeps`` RK4 steps of ``h`` [s] from ``t``;
         ``ok`` is False if the mass matrix stopped being positive definite.
     """
-    return rk4_sample2(_folded_accel, (c0, c1, t_payload), _sine_disturbance, sine, t, h,
-                       substeps, x1, x2, v1, v2, u1, u2, a1_0, a2_0)
+    ctx = ((c0, c1, t_payload), (u1, u2), sine)
+    ok, x, v = _pair_steps(_folded_pair_accel, _sine_disturbance, ctx, t, h, substeps, (x1, x2),
+                           (v1, v2), (a1_0, a2_0))
+    return ok, x[0], x[1], v[0], v[1]
 
 
 @njit(cache=True)
@@ -285,18 +314,13 @@ def simulate_run_fx(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kin
         wbounds: metric windows ``[t_lo, t_hi]`` [s] (slack included), shape (W, 2).
         macc: out, metric accumulators, shape (N_ACC, n) (zeroed here), or (0, n) for none.
         wacc: out, per-window ``[sum e^2, count]``, shape (W, 2, n) (zeroed here).
-        generic: use the array path of the integrator even for the two-link arm (the tests
-            check that both paths agree bit for bit).
-        meas_delay: the controller sees the measurement of ``meas_delay`` samples earlier (the
-            first measurement before that) [samples], >= 0.
-        act_delay: the plant receives the torque commanded ``act_delay`` samples earlier (zero
-            before that) [samples], >= 0; ``tau`` logs the applied torque.
+        generic: the array path of the integrator even for the two-link arm (for the tests).
+        meas_delay: the controller sees the measurement of ``meas_delay`` >= 0 samples
+            earlier (the first one before that); act_delay: the plant receives the torque
+            commanded ``act_delay`` >= 0 samples earlier (zero before; ``tau`` logs it).
         eflags, eff: the plant effects (:mod:`.effects`), the ``FX_*`` word and the
-            ``(N_EFF, n)`` parameters. With ``eflags = 0`` the run takes the paths above, the
-            numbers of a run without effects bit for bit; otherwise the generic array path
-            with the effects' states (LuGre ``z``, actuator torque, an elastic joint's motor)
-            in the RK4 stages
-            (:func:`_fx_sample`), ``tau`` logging the torque commanded to the actuator.
+            ``(N_EFF, n)`` parameters; 0 takes the paths above (bit for bit a run without
+            effects), else :func:`_fx_sample` (``tau`` logs the torque commanded).
     """
     n_samples = ref.shape[0]
     n = q0.shape[0]
@@ -305,21 +329,12 @@ def simulate_run_fx(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kin
     q = q0.copy()
     dq = dq0.copy()
     q_prev_clean = q0.copy()
-    # Every buffer of the run, allocated once: the measurement, the controller's outputs and
-    # scratch, the torque applied, the model's terms, the plant's scratch, the RK4 stages of
-    # the generic path (_rk4_sample_generic) and the delay lines (.sampled.delay, delay + 1
-    # rows each).
+    # Every buffer of the run, allocated once (measurement, controller, torque, model, plant,
+    # RK4 stages, delay lines).
     (q_meas, dq_meas, out, work, tau, M_model, b_model, Mw, bw, tau_d, ddq0, stages,
      q_line, dq_line, q_seen, dq_seen, tau_line) = _buffers(n, meas_delay, act_delay)
-    # The effects' plant states (rows _ZTA_*): no bristle deflection, no actuator torque, an
-    # elastic joint's motor where the link is (the spring unloaded) at t = 0; and their
-    # integrator's scratch (_fx_sample): only with effects.
     fx = eflags != 0
-    zta = np.zeros((4, n))
-    for i in range(n):
-        zta[_ZTA_TH, i] = q0[i]
-        zta[_ZTA_DTH, i] = dq0[i]
-    fxw = np.empty((_FX_ROWS if fx else 0, 4 * n))
+    zta, fxw = _fx_states(q0, dq0, fx)
     use_dq = vel_mode != VEL_DIFFERENCE
     do_log = log.shape[1] > 0
     do_metrics = macc.shape[0] > 0
@@ -327,27 +342,19 @@ def simulate_run_fx(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kin
     fast2, fast_sine, sine, folded = _plant_path(kind, p, n, generic, d_amp, d_omega, d_phase,
                                                  d_step_t, d_table)
     after_lo = SETTLE_TIME - 1e-9 * max(1.0, SETTLE_TIME)
-    status[0] = OK
-    status[1] = -1
-    status[2] = -1
-    status_value[0] = 0.0
+    _reset_status(status, status_value)
     if do_metrics:
         _reset_metrics(macc, wacc)
-    # The Lyapunov hypothesis's gain per joint and M_bar^-1 (sampled.lyapunov_setup), and the
-    # TDE error h - h_hat of every joint of a sample.
+    # The Lyapunov hypothesis's gain per joint and M_bar^-1; the TDE error h - h_hat.
     lyap_gain, lyap_diag, lyap_inv = SP.lyapunov_setup(law, gains, M_bar)
     dh = np.empty(n)
 
-    SP.measure(q, dq, q_prev_clean, noise, 0, VEL_DIFFERENCE, dt, q_meas, dq_meas)
-    if eflags & FX.FX_ENCODER:
-        FX.quantise(q_meas, eff)
+    _measure(q, dq, q_prev_clean, noise, 0, VEL_DIFFERENCE, dt, q_meas, dq_meas, eflags, eff)
     CK.reset_state(state, q_meas, gains)
 
     for k in range(n_samples):
         t = k * dt
-        SP.measure(q, dq, q_prev_clean, noise, k, vel_mode, dt, q_meas, dq_meas)
-        if eflags & FX.FX_ENCODER:
-            FX.quantise(q_meas, eff)
+        _measure(q, dq, q_prev_clean, noise, k, vel_mode, dt, q_meas, dq_meas, eflags, eff)
         SP.delay(q_line, k, q_meas, q_seen, False)
         SP.delay(dq_line, k, dq_meas, dq_seen, False)
         if LW.is_model_based(law):
@@ -381,20 +388,61 @@ def simulate_run_fx(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kin
             ok = _advance(kind, p, fast2, fast_sine, sine, folded, t, h, k, substeps, q, dq,
                           tau, ddq0, d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table,
                           tau_d, Mw, bw, stages)
-        # A stage that went non-finite also fails the solve: report it as the state
-        # blow-up it is (below, with its joint), not as a singular mass matrix.
-        if not ok and state_finite(q, dq):
-            status[0] = SINGULAR_MASS
-            status[1] = k + 1
-            return k + 1
-        if SP.check_state(q, dq, bounds[0], bounds[1], k + 1, status, status_value):
+        if _advance_failed(ok, q, dq, bounds, k + 1, status, status_value):
             return k + 1
     return n_samples
 
 
 @njit(cache=True, inline="always")
+def _fx_states(q0, dq0, fx):
+    """The effects' plant states (rows ``_ZTA_*``): no bristle deflection, no actuator torque,
+    an elastic joint's motor where the link is (the spring unloaded) at t = 0; and their
+    integrator's scratch (:func:`_fx_sample`), rows only with effects (``fx``)."""
+    n = q0.shape[0]
+    zta = np.zeros((4, n))
+    for i in range(n):
+        zta[_ZTA_TH, i] = q0[i]
+        zta[_ZTA_DTH, i] = dq0[i]
+    return zta, np.empty((_FX_ROWS if fx else 0, 4 * n))
+
+
+@njit(cache=True, inline="always")
+def _reset_status(status, status_value):
+    """A run's status before its first sample: OK, no sample, no joint, no value."""
+    status[0] = OK
+    status[1] = -1
+    status[2] = -1
+    status_value[0] = 0.0
+
+
+@njit(cache=True, inline="always")
+def _measure(q, dq, q_prev_clean, noise, k, vel_mode, dt, q_meas, dq_meas, eflags, eff):
+    """Sample ``k``'s measurement (:func:`.sampled.measure`), through the encoder's
+    quantisation when that effect is on."""
+    SP.measure(q, dq, q_prev_clean, noise, k, vel_mode, dt, q_meas, dq_meas)
+    if eflags & FX.FX_ENCODER:
+        FX.quantise(q_meas, eff)
+
+
+@njit(cache=True, inline="always")
+def _advance_failed(ok, q, dq, bounds, k, status, status_value):
+    """Whether the state reached at sample ``k`` ends the run, with its status written: a
+    failed solve while the state is finite (a singular mass matrix), or a state beyond its
+    bounds (:func:`.sampled.check_state`). A stage that went non-finite also fails the solve:
+    it is reported as the state blow-up it is, with its joint, not as a singular matrix."""
+    if not ok and state_finite(q, dq):
+        status[0] = SINGULAR_MASS
+        status[1] = k
+        return True
+    return SP.check_state(q, dq, bounds[0], bounds[1], k, status, status_value)
+
+
+@njit(cache=True, inline="always")
 def _buffers(n, meas_delay, act_delay):
-    """The buffers of :func:`simulate_run_fx` for ``n`` joints and the delays [samples]."""
+    """The buffers of :func:`simulate_run_fx` for ``n`` joints and the delays [samples]: the
+    measurement, the controller's outputs and scratch, the torque applied, the model's terms,
+    the plant's scratch, the RK4 stages of the generic path (:func:`_rk4_sample_generic`) and
+    the delay lines (:func:`.sampled.delay`, delay + 1 rows each)."""
     return (np.empty(n), np.zeros(n), np.empty((4, n)), np.empty((4, n)), np.empty(n),
             np.zeros((n, n)), np.zeros(n), np.empty((n, n)), np.empty(n), np.empty(n),
             np.empty(n), (np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n),
@@ -570,19 +618,20 @@ def _rk4_sample_generic(kind, p, t, h, substeps, k, q, dq, tau, ddq0, d_amp, d_o
 
 
 @njit(cache=True, inline="always")
-def _generic_accel(ctx, t, q, dq, out):
-    """The plant kernel's acceleration under the stage's disturbance (rk4_sample's
+def _generic_accel(ctx, t, q, dq, tau_d, out):
+    """The plant kernel's acceleration under the stage's disturbance ``tau_d`` (rk4_steps'
     ``accel``)."""
-    kind, p, tau, tau_d, Mw, bw = ctx[0], ctx[1], ctx[2], ctx[3], ctx[4], ctx[5]
-    return PK.plant_accel(kind, p, t, q, dq, tau, tau_d, Mw, bw, out)
+    kind, p, tau, Mw, bw = ctx[0], ctx[1], ctx[2], ctx[4], ctx[5]
+    return PK.plant_accel(kind, p, t, q, dq, tau, tau_d, Mw, bw, out), out
 
 
 @njit(cache=True, inline="always")
 def _generic_disturbance(ctx, t, sub, j):
-    """:func:`disturbance_at` of stage ``j`` of substep ``sub`` into the context's ``tau_d``
-    (rk4_sample's ``disturbance``; a table's row is ``2 (k substeps + sub) + j``)."""
+    """:func:`disturbance_at` of stage ``j`` of substep ``sub`` into the context's ``tau_d``,
+    returned (rk4_steps' ``disturbance``; a table's row is ``2 (k substeps + sub) + j``)."""
     disturbance_at(t, 2 * (ctx[6] + sub) + j, ctx[7], ctx[8], ctx[9], ctx[10], ctx[11],
                    ctx[12], ctx[3])
+    return ctx[3]
 
 
 # The effects' extended state (_fx_sample) in rows of its scratch, each 4 n long: positions
@@ -613,7 +662,7 @@ def _fx_pack(q, dq, zta, xq, xv):
 
 
 @njit(cache=True, inline="always")
-def _fx_rates(ctx, t, xq, xv, out):
+def _fx_rates(ctx, t, xq, xv, tau_d, out):
     """One stage with plant effects (rk4_sample's ``accel`` on the extended state): the rates
     ``ddtheta``, ``dz``, ``dta`` and the torque ``u`` reaching the plant
     (:func:`.effects.effect_terms`), then ``ddq`` under ``u``
@@ -624,22 +673,23 @@ def _fx_rates(ctx, t, xq, xv, out):
     torque are first-order states carried as extra velocities (their positions are unused), so
     rk4_sample's stage points and weights give every state the classical RK4 step: one
     integrator for all."""
-    kind, p, flags, eff, tau, tau_d, Mw, bw, u = (ctx[0], ctx[1], ctx[2], ctx[3], ctx[4],
-                                                  ctx[5], ctx[6], ctx[7], ctx[8])
+    kind, p, flags, eff, tau, Mw, bw, u = (ctx[0], ctx[1], ctx[2], ctx[3], ctx[4], ctx[6],
+                                           ctx[7], ctx[8])
     n = tau.shape[0]
     q, dq, th, dth = xq[:n], xv[:n], xq[n:2 * n], xv[n:2 * n]
     z, ta = xv[2 * n:3 * n], xv[3 * n:]
     FX.effect_terms(flags, eff, q, dq, z, ta, th, dth, tau, u, out[2 * n:3 * n], out[3 * n:],
                     out[n:2 * n])
-    return PK.plant_accel(kind, p, t, q, dq, u, tau_d, Mw, bw, out[:n])
+    return PK.plant_accel(kind, p, t, q, dq, u, tau_d, Mw, bw, out[:n]), out
 
 
 @njit(cache=True, inline="always")
 def _fx_disturbance(ctx, t, sub, j):
     """:func:`disturbance_at` of stage ``j`` of substep ``sub`` into the context's ``tau_d``
-    (rk4_sample's ``disturbance``; a table's row is ``2 (k substeps + sub) + j``)."""
+    (rk4_sample's ``disturbance``; a table's row is ``2 (k substeps + sub) + j``), returned."""
     disturbance_at(t, 2 * (ctx[9] + sub) + j, ctx[10], ctx[11], ctx[12], ctx[13], ctx[14],
                    ctx[15], ctx[5])
+    return ctx[5]
 
 
 @njit(cache=True, inline="always")
@@ -657,8 +707,7 @@ def _fx_start(kind, p, flags, eff, t, k, substeps, q, dq, zta, tau, dist, tau_d,
     :func:`_fx_sample`), ``ddq0`` (the logged ``h``) among them; False if the solve failed."""
     ctx = _fx_context(kind, p, flags, eff, k, substeps, tau, dist, tau_d, Mw, bw, w)
     _fx_pack(q, dq, zta, w[_FX_Q], w[_FX_V])
-    _fx_disturbance(ctx, t, 0, 0)
-    ok = _fx_rates(ctx, t, w[_FX_Q], w[_FX_V], w[_FX_A0])
+    ok = _fx_rates(ctx, t, w[_FX_Q], w[_FX_V], _fx_disturbance(ctx, t, 0, 0), w[_FX_A0])[0]
     for i in range(q.shape[0]):
         ddq0[i] = w[_FX_A0, i]
     return ok
