@@ -104,6 +104,34 @@ whatever brings the critical value below 2) it keeps the same fraction of the cr
 of that loop. With such a cap every direction below it is slow, so the shape is then the one
 of largest ``det M_bar`` (the largest geometric mean of the ``mu``) among those that spread
 ``mu`` within 3 % of the least (:data:`SPREAD_TOLERANCE`).
+
+**Choosing M_bar.** The reasons for :func:`suggest_M_bar`'s rule, ``D`` its candidate
+``M_bar``. Both criteria are convex (``mu_max`` is convex and ``mu_min`` concave in ``D``).
+The optimum of "poles" spreads the ``mu`` as little as any ``D`` can (the ratio ``mu_max /
+mu_min`` over the samples is minimal); on an arm whose inertia barely varies it is ``M`` itself
+(every ``mu`` = 1). With a latency that min-max fixes only the worst direction at the worst
+configuration: on an arm with a spread of 100 or more (the Panda's joints 1 and 3 align at
+``q2 = 0``) every other joint may land anywhere below it, and with a latency, which caps
+``mu_max`` at a fraction of ``critical_mu(d)``, where it lands decides the tracking (the
+Panda's elbow got ``mu`` of 0.01, and the payload scenario tracked to 15 times its RMSE without
+latency). As ``prod_i mu_i(q) = det D / det M_s(q)`` at every ``q``, the shape of largest
+``det D`` within 3 % of the least spread is the largest geometric mean of the ``mu`` (each
+direction's slow pole is about ``1 - mu``) that keeps the slowest mode within 3 % of its best;
+convex too. Measured by closed-loop simulation (the verification of
+:func:`~tdcontrol.studies.design.design` with one and two samples of latency:
+``benchmarks/design_table.py``'s five arms at 1 kHz, 200 Hz and 50 Hz, and the xArm7 and
+Kinova of ``example-robot-data`` at 1 kHz and 200 Hz), it turns 9 of 38 designs from "not met"
+into "met" and none the other way. Where a design meets its tolerance either way, the chosen
+law's worst RMSE changes by -56 % (the Panda at 1 kHz) to +12 % (the Kinova at 200 Hz); it
+rises more only where neither shape meets it (the UR5 at 50 Hz: 4.6 to 6.2 and 13 to 39
+degrees; the Panda at 200 Hz with two samples: 11 to 23). Smaller tolerances come closer to the
+min-max shape's tracking there and lose most of the gain elsewhere (the Z1 at 1 kHz: "not met"
+at 0.001); 0.1 or more (the largest ``det`` alone) turns the Kinova at 200 Hz into "not met".
+The scale ``min(1, f s_c)`` (``f`` = 3/4 by default) follows the critical ``mu`` of
+:func:`critical_mu`: 2.0, 0.83, 0.54, 0.40 for ``d = 0 ... 3`` with differences, 0.885, 0.562,
+0.418, 0.332 with the Kalman filter's defaults. So ``latency_samples=0`` without ``dt`` is the
+rule as it always was for differences and a measured velocity, and a joint whose damping
+dominates its inertia gets about ``B dt`` (its sampled inertia), not its inertia.
 """
 
 from __future__ import annotations
@@ -957,6 +985,12 @@ def sampled_inertia(plant, q, dt: float, damping=None) -> np.ndarray:
     return 0.5 * (Ms + Ms.T)
 
 
+def _sampled_stack(Ms: np.ndarray, B: np.ndarray, dt: float) -> np.ndarray:
+    """:func:`sampled_inertia` at every sample of ``Ms`` (N, n, n) [kg m^2]: ``dt Gam^-1``
+    (:func:`_zoh`), not symmetrised."""
+    return np.stack([dt * np.linalg.inv(g) for g in _zoh(Ms, B, dt)[2]])
+
+
 def _loop_matrices(Ms: np.ndarray, M_bar: np.ndarray, B: np.ndarray, s: LoopSettings
                    ) -> np.ndarray:
     """The closed TDE loop, one matrix per sample, shape (N, S, S) (module notes).
@@ -1346,8 +1380,7 @@ def delay_margin(plant, M_bar, *, dt: float, velocity: str = "difference",
     if damped:
         # Screen on the samples that are worst without damping (largest mu on the sampled
         # inertia), then confirm on all of them.
-        mu_s = _mu_stack(np.stack([dt * np.linalg.inv(g) for g in _zoh(Ms, B, dt)[2]]),
-                         M_bar)
+        mu_s = _mu_stack(_sampled_stack(Ms, B, dt), M_bar)
         screen = np.argsort(mu_s[:, -1])[-min(len(samples), 64):]
     radii = []
     margin = -1
@@ -1550,7 +1583,7 @@ def _critical_scale(Ms, D0, B, s: LoopSettings, mu=None) -> tuple[float, np.ndar
     mu = _mu_stack(Ms, D0) if mu is None else mu
     if not _uses_matrices(B, s):
         return _critical_mu(s) / float(mu[:, -1].max()), None
-    Mss = np.stack([s.dt * np.linalg.inv(g) for g in _zoh(Ms, B, s.dt)[2]])
+    Mss = _sampled_stack(Ms, B, s.dt)
     idx = np.argsort(_mu_stack(Mss, D0)[:, -1])[-min(len(Ms), 32):]
     for _ in range(5):
         sub = D0 if D0.ndim == 2 else D0[idx]
@@ -1584,7 +1617,8 @@ def suggest_M_bar(plant, margin: float = 0.02, n_samples: int = 1000, seed: int 
                   accel_cutoff: float | None = None,
                   filtered_tde: bool = False) -> MbarSuggestion:
     """``M_bar`` for the sampled loop: the best shape for the spread of ``M(q)``, scaled into
-    the true stability region of the estimator and latency given (module notes).
+    the true stability region of the estimator and latency given (module notes; "Choosing
+    M_bar" there gives the reasons for this rule and what it measured).
 
     **Shape.** With ``mu_i(q)`` the eigenvalues of ``M_s(q)^-1 D`` (``M_s`` the sampled inertia
     of :func:`sampled_inertia`, ``M`` itself without ``dt`` or damping) and ``c = 1 /
@@ -1594,51 +1628,25 @@ def suggest_M_bar(plant, margin: float = 0.02, n_samples: int = 1000, seed: int 
               c\\,(\\mu_{max}(q) - 1)\\big),
 
     and ``criterion="norm"`` the paper's 2-norm with the same guard,
-    ``max_q max(||I - M^-1 D||_2, c (mu_max - 1))``. Both are convex (``mu_max`` is convex and
-    ``mu_min`` concave in ``D``) and are solved on the samples by the ellipsoid method, over
-    diagonal ``D > 0`` (``structure="diagonal"``) or over symmetric positive definite ``D``
-    (``structure="full"``, "poles" only). The optimum of "poles" spreads the ``mu`` as little as
-    any ``D`` can (the ratio ``mu_max / mu_min`` over the samples is minimal); on an arm whose
-    inertia barely varies it is ``M`` itself (every ``mu`` = 1).
+    ``max_q max(||I - M^-1 D||_2, c (mu_max - 1))``, both convex and solved on the samples by
+    the ellipsoid method, over diagonal ``D > 0`` (``structure="diagonal"``) or over symmetric
+    positive definite ``D`` (``structure="full"``, "poles" only).
 
     **With a latency** (``latency_samples >= 1``, diagonal), ``"poles"`` breaks the ties of
-    that min-max. It fixes only the worst direction at the worst configuration: on an arm with
-    a spread of 100 or more (the Panda's joints 1 and 3 align at ``q2 = 0``) every other joint
-    may land anywhere below it, and with a latency, which caps ``mu_max`` at a fraction of
-    ``critical_mu(d)``, where it lands decides the tracking (the Panda's elbow got ``mu`` of
-    0.01, and the payload scenario tracked to 15 times its RMSE without latency). So the
-    shape is the one of largest ``det D`` among those within :data:`SPREAD_TOLERANCE` (3 %)
-    of the least spread,
+    that min-max: the shape is the one of largest ``det D`` among those within
+    :data:`SPREAD_TOLERANCE` (3 %) of the least spread, ``rho*`` the ratio of the min-max shape
+    (solved on the samples by :func:`_det_within_spread`),
 
     .. math:: \\max_D \\sum_i \\log d_i \\quad\\text{s.t.}\\quad
-              \\frac{\\min_q \\mu_{min}(q)}{\\max_q \\mu_{max}(q)} \\ge (1 - 0.03)\\,\\rho^*,
-
-    ``rho*`` the ratio of the min-max shape. As ``prod_i mu_i(q) = det D / det M_s(q)`` at
-    every ``q``, it is the largest geometric mean of the ``mu`` (each direction's slow pole is
-    about ``1 - mu``) that keeps the slowest mode within 3 % of its best; convex, solved on the
-    samples by :func:`_det_within_spread`. Measured by closed-loop simulation (the verification
-    of :func:`~tdcontrol.studies.design.design` with one and two samples of latency:
-    ``benchmarks/design_table.py``'s five arms at 1 kHz, 200 Hz and 50 Hz, and the xArm7 and
-    Kinova of ``example-robot-data`` at 1 kHz and 200 Hz), it turns 9 of 38 designs from "not
-    met" into "met" and none the other way. Where a design meets its tolerance either way, the
-    chosen law's worst RMSE changes by -56 % (the Panda at 1 kHz) to +12 % (the Kinova at
-    200 Hz); it rises more only where neither shape meets it (the UR5 at 50 Hz: 4.6 to 6.2
-    and 13 to 39 degrees; the Panda at 200 Hz with two samples: 11 to 23). Smaller
-    tolerances come closer to the min-max shape's tracking there and lose most of the gain
-    elsewhere (the Z1 at 1 kHz: "not met" at 0.001); 0.1 or more (the largest ``det`` alone)
-    turns the Kinova at 200 Hz into "not met".
+              \\frac{\\min_q \\mu_{min}(q)}{\\max_q \\mu_{max}(q)} \\ge (1 - 0.03)\\,\\rho^*.
 
     **Scale.** ``D*`` keeps ``mu_max <= 1 + max_negative_pole``, a fraction ``f = (1 +
     max_negative_pole) / 2`` (0.75) of the critical value 2 of the loop without latency. With a
     latency, ``D*`` is scaled down to that same fraction of the loop's true limit:
     ``M_bar = min(1, f s_c) D*`` with ``s_c D*`` the first unstable scale, ``s_c =
-    critical_mu(d) / mu_max`` on an undamped arm (critical ``mu`` 2.0, 0.83, 0.54, 0.40 for
-    ``d = 0 ... 3`` with differences, 0.885, 0.562, 0.418, 0.332 with the Kalman filter's
-    defaults) and by bisection on the exact damped loop otherwise. The Kalman filter (and
-    an ``accel_cutoff`` low-pass) is scaled so even without latency, and shaped as with one.
-    So ``latency_samples=0`` without ``dt`` is the rule as it always was for differences and
-    a measured velocity, and a joint whose damping dominates its inertia gets about ``B dt``
-    (its sampled inertia), not its inertia.
+    critical_mu(d) / mu_max`` on an undamped arm (:func:`critical_mu`) and by bisection on
+    the exact damped loop otherwise. The Kalman filter (and an ``accel_cutoff`` low-pass) is
+    scaled so even without latency, and shaped as with one.
 
     ``structure="model"`` returns a :class:`ModelMbar`, ``M_bar(q) = f_m M_s(q)`` with every
     ``mu = f_m = min(1, f critical_mu(d))``: **model-assisted** (it needs ``M(q)`` at run time,
@@ -1672,6 +1680,32 @@ def suggest_M_bar(plant, margin: float = 0.02, n_samples: int = 1000, seed: int 
         A :class:`MbarSuggestion`: ``M_bar``, the pole range of ``1 - mu``, the predicted
         spectral radius of the true loop, ...
     """
+    margin, max_neg, measure, criterion, structure, s = _check_suggestion(
+        plant.n, margin, max_negative_pole, measure, criterion, structure, latency_samples,
+        velocity, dt, damping, velocity_options, accel_cutoff, filtered_tde)
+    samples = sample_configurations(plant, n_samples, seed, bounds)
+    Ms = _mass_stack(plant, samples)
+    B = plant_damping(plant, damping) if dt is not None else np.zeros((plant.n, plant.n))
+    damped = _is_damped(B, s)
+    Meff = _loop_inertia(Ms, B, dt, damped)
+    frac = 0.5 * (1.0 + max_neg)  # f: the fraction of the critical mu kept
+    if structure == "model":
+        return _model_suggestion(plant, Ms, Meff, B, s, samples, margin, max_neg, measure,
+                                 frac, dt if damped else None)
+    # The loop's limit caps mu below the guard of the loop without latency (a latency, the
+    # Kalman filter's lag, a low-pass): then only that cap and the spread matter.
+    capped = s.latency_samples > 0 or _critical_mu(s) < 2.0 - 1e-6
+    D0 = _shape(Meff, criterion, structure, max_neg, capped)
+    return _scaled_suggestion(Ms, Meff, D0, B, s, samples, margin, max_neg, measure,
+                              structure, frac, legacy=not capped and not damped)
+
+
+def _check_suggestion(n, margin, max_negative_pole, measure, criterion, structure,
+                      latency_samples, velocity, dt, damping, velocity_options, accel_cutoff,
+                      filtered_tde) -> tuple:
+    """:func:`suggest_M_bar`'s arguments checked (in the order of its signature): ``margin``,
+    ``max_neg``, ``measure``, ``criterion``, ``structure`` and the :class:`LoopSettings` of
+    the loop (:func:`loop_settings`)."""
     own = "suggest_M_bar"
     margin = v.check_number(own, "margin", margin, lo=0.0, hi=1.0, lo_open=True, hi_open=True)
     max_neg = v.check_number(own, "max_negative_pole", max_negative_pole, lo=0.0, hi=1.0,
@@ -1681,31 +1715,40 @@ def suggest_M_bar(plant, margin: float = 0.02, n_samples: int = 1000, seed: int 
     structure = v.check_choice(own, "structure", structure, STRUCTURES)
     s = loop_settings(velocity, latency_samples, dt=dt, accel_cutoff=accel_cutoff,
                       velocity_options=velocity_options, filtered_tde=filtered_tde,
-                      n=plant.n, owner=own)
+                      n=n, owner=own)
     if damping is not None and dt is None:
         raise ParameterError(f"{own}.damping needs dt, got {v.fmt(damping)} with dt=None",
                              owner=own, name="damping", value=damping)
     if structure == "full" and criterion != "poles":
         raise ParameterError(f"{own}.criterion must be 'poles' with structure='full', got "
                              f"{criterion!r}", owner=own, name="criterion", value=criterion)
-    samples = sample_configurations(plant, n_samples, seed, bounds)
-    Ms = _mass_stack(plant, samples)
-    n = plant.n
-    B = plant_damping(plant, damping) if dt is not None else np.zeros((n, n))
-    damped = _is_damped(B, s)
-    Meff = (np.stack([dt * np.linalg.inv(g) for g in _zoh(Ms, B, dt)[2]]) if damped else Ms)
-    Meff = 0.5 * (Meff + np.swapaxes(Meff, 1, 2))
-    frac = 0.5 * (1.0 + max_neg)
-    if structure == "model":
-        # M_bar(q) = scale M_s(q): every mu equal, scaled to the fraction of the critical one.
-        s_c = _critical_scale(Ms, Meff, B, s, mu=np.ones((len(Ms), n)))[0]
-        scale = min(1.0, frac * s_c)
-        M_of_q = ModelMbar(plant=plant, scale=scale, dt=dt if damped else None, damping=B)
-        return _suggestion(Ms, Meff, scale * Meff, M_of_q, B, s, samples, margin, max_neg,
-                           measure, structure, scale, s_c)
-    # The loop's limit caps mu below the guard of the loop without latency (a latency, the
-    # Kalman filter's lag, a low-pass): then only that cap and the spread matter.
-    capped = s.latency_samples > 0 or _critical_mu(s) < 2.0 - 1e-6
+    return margin, max_neg, measure, criterion, structure, s
+
+
+def _loop_inertia(Ms, B, dt, damped: bool) -> np.ndarray:
+    """The inertia the sampled loop sees at every sample [kg m^2], symmetrised: ``M_s`` of
+    :func:`sampled_inertia` on a damped plant, ``M`` itself otherwise."""
+    Meff = _sampled_stack(Ms, B, dt) if damped else Ms
+    return 0.5 * (Meff + np.swapaxes(Meff, 1, 2))
+
+
+def _model_suggestion(plant, Ms, Meff, B, s, samples, margin, max_neg, measure, frac,
+                      dt) -> MbarSuggestion:
+    """``structure="model"``: the :class:`ModelMbar` ``M_bar(q) = f_m M_s(q)`` (``dt`` None:
+    ``M_s = M``), whose every ``mu`` is ``f_m = min(1, f s_c)``, ``s_c`` the critical scale of
+    ``M_s`` itself and ``f = frac``."""
+    # M_bar(q) = scale M_s(q): every mu equal, scaled to the fraction of the critical one.
+    s_c = _critical_scale(Ms, Meff, B, s, mu=np.ones((len(Ms), Ms.shape[1])))[0]
+    scale = min(1.0, frac * s_c)
+    M_of_q = ModelMbar(plant=plant, scale=scale, dt=dt, damping=B)
+    return _suggestion(Ms, Meff, scale * Meff, M_of_q, B, s, samples, margin, max_neg,
+                       measure, "model", scale, s_c)
+
+
+def _shape(Meff, criterion: str, structure: str, max_neg: float, capped: bool) -> np.ndarray:
+    """The shape ``D*`` (n, n) [kg m^2] of :func:`suggest_M_bar` on the samples ``Meff``: the
+    min-max of ``criterion``, or with a ``capped`` loop (a latency, a lag) the largest ``det``
+    within :data:`SPREAD_TOLERANCE` of the least spread; over symmetric ``D`` for "full"."""
     if criterion == "poles" and capped and structure == "diagonal":
         # With a latency the min-max shape is degenerate: only the worst direction at the
         # worst configuration is fixed, and the other joints land anywhere on the plateau
@@ -1719,10 +1762,17 @@ def suggest_M_bar(plant, margin: float = 0.02, n_samples: int = 1000, seed: int 
         objective = (_Stack(Meff, "spectral", weight=1.0 / max_neg) if criterion == "poles"
                      else _GuardedNorm(Meff, 1.0 / max_neg))
         d = _best_profile(objective, Meff)
-    D0 = np.diag(d)
     if structure == "full":
-        D0 = _best_full(_FullSpectral(Meff, 1.0 / max_neg), d)
-    legacy = not capped and not damped
+        return _best_full(_FullSpectral(Meff, 1.0 / max_neg), d)
+    return np.diag(d)
+
+
+def _scaled_suggestion(Ms, Meff, D0, B, s, samples, margin, max_neg, measure, structure, frac,
+                       legacy: bool) -> MbarSuggestion:
+    """The suggestion of the shape ``D0`` scaled into the loop's stability region, ``M_bar =
+    min(1, f s_c) D0`` (``f = frac``, ``s_c`` of :func:`_critical_scale`), or ``D0`` as it is
+    where ``legacy`` (no cap and no damping: the guard alone keeps ``mu_max`` at ``f`` times
+    the critical 2, the rule as it always was)."""
     s_c = _critical_scale(Ms, D0, B, s)[0]
     scale = 1.0 if legacy else min(1.0, frac * s_c)
     D = scale * D0

@@ -443,6 +443,199 @@ def plugin_state(model, data, instance=0) -> dict:
 
 # -- the generated texts ------------------------------------------------------------------------
 
+# The C text of the plugin that does not depend on the controller, in the order of the
+# source; the parts that do are the methods of _PluginGenerator that emit them.
+
+#: Blank-separated numbers of a text (an attribute, a line of the trajectory table).
+_C_PARSE_NUMBERS = """
+static int is_space(char c)
+{
+    return c == ' ' || c == '\\t' || c == '\\r' || c == '\\n' || c == '\\v' || c == '\\f';
+}
+
+/* Exactly count finite numbers separated by blanks, from text into x: 1, or 0 if not. */
+static int parse_numbers(const char *text, double *x, int count)
+{
+    const char *s = text;
+    char *end;
+    int i;
+    for (i = 0; i < count; ++i) {
+        x[i] = strtod(s, &end);
+        if (end == s || !isfinite(x[i])) return 0;
+        s = end;
+    }
+    while (is_space(*s)) ++s;
+    return *s == '\\0';
+}
+"""
+
+#: The actuators of an instance: those that name it, each checked (joint, hinge or slide,
+#: gear 1, no joint twice).
+_C_FIND_ACTUATORS = """
+static const char *actuator_name(const mjModel *m, int a)
+{
+    const char *name = mj_id2name(m, mjOBJ_ACTUATOR, a);
+    return name != NULL && name[0] != '\\0' ? name : "(unnamed)";
+}
+
+/* This instance's actuators: N of them, each on its own hinge or slide joint, gear 1 (the
+ * force written is then the joint torque, bit for bit). */
+static int find_actuators(const mjModel *m, int instance, config *cfg)
+{
+    int a, j, k, count = 0;
+    for (a = 0; a < (int)m->nactuator; ++a) {
+        if (m->actuator_plugin[a] != instance) continue;
+        if (count == N) {
+            ++count;
+            continue;
+        }
+        if (m->actuator_trntype[a] != mjTRN_JOINT) {
+            mju_warning(WHO "actuator %d %s must drive a joint (joint=\\"...\\")", a,
+                        actuator_name(m, a));
+            return 0;
+        }
+        j = m->actuator_trnid[2 * a];
+        if (m->jnt_type[j] != mjJNT_HINGE && m->jnt_type[j] != mjJNT_SLIDE) {
+            mju_warning(WHO "actuator %d %s: its joint must be a hinge or a slide", a,
+                        actuator_name(m, a));
+            return 0;
+        }
+        if (m->actuator_gear[6 * m->actuator_outadr[a]] != 1.0) {
+            mju_warning(WHO "actuator %d %s must have gear=\\"1\\" (the controller's output is "
+                        "the joint torque), got %g", a, actuator_name(m, a),
+                        m->actuator_gear[6 * m->actuator_outadr[a]]);
+            return 0;
+        }
+        for (k = 0; k < count; ++k)
+            if (cfg->qpos[k] == m->jnt_qposadr[j]) {
+                mju_warning(WHO "actuators %d and %d drive the same joint", cfg->actuator[k], a);
+                return 0;
+            }
+        cfg->actuator[count] = a;
+        cfg->qpos[count] = m->jnt_qposadr[j];
+        cfg->dof[count] = m->jnt_dofadr[j];
+        ++count;
+    }
+    if (count != N) {
+        mju_warning(WHO "instance %d drives %d actuator(s); the controller has %d joint(s) "
+                    "(one <actuator><plugin joint=... instance=...> per joint)", instance,
+                    count, N);
+        return 0;
+    }
+    return 1;
+}
+"""
+
+#: The reference of a sample slot: a row of the trajectory table, or the set point at rest.
+_C_REFERENCE = """
+/* The reference of sample slot k: a row of the table (the last one after its end), or the
+ * set point at rest. */
+static void reference(const config *cfg, long k, double q_d[N], double dq_d[N],
+                      double ddq_d[N])
+{
+    const double *row;
+    int i;
+    if (cfg->table != NULL) {
+        row = cfg->table + (size_t)(k < cfg->rows ? k : cfg->rows - 1) * 3 * N;
+        for (i = 0; i < N; ++i) {
+            q_d[i] = row[i];
+            dq_d[i] = row[N + i];
+            ddq_d[i] = row[2 * N + i];
+        }
+        return;
+    }
+    for (i = 0; i < N; ++i) {
+        q_d[i] = cfg->q_d[i];
+        dq_d[i] = 0.0;
+        ddq_d[i] = 0.0;
+    }
+}
+"""
+
+#: MuJoCo's callbacks of the instance (``mjpPlugin``): state size, init and destroy, reset,
+#: the actuator forces (compute) and the end of a model step (advance).
+_C_CALLBACKS = """
+static int plugin_nstate(const mjModel *m, int instance)
+{
+    (void)m;
+    (void)instance;
+    return NSTATE;
+}
+
+static int plugin_init(const mjModel *m, mjData *d, int instance)
+{
+    config *cfg = (config *)calloc(1, sizeof *cfg);
+    if (cfg == NULL) {
+        mju_warning(WHO "out of memory");
+        return -1;
+    }
+    if (!configure(m, instance, cfg)) {
+        free(cfg->table);
+        free(cfg);
+        return -1;
+    }
+    d->plugin_data[instance] = (uintptr_t)cfg;
+    reset_state(d->plugin_state + m->plugin_stateadr[instance]);
+    return 0;
+}
+
+static void plugin_destroy(mjData *d, int instance)
+{
+    config *cfg = (config *)d->plugin_data[instance];
+    if (cfg != NULL) {
+        free(cfg->table);
+        free(cfg);
+    }
+    d->plugin_data[instance] = 0;
+}
+
+static void plugin_reset(const mjModel *m, mjtNum *plugin_state, void *plugin_data,
+                         int instance)
+{
+    (void)m;
+    (void)plugin_data;
+    (void)instance;
+    reset_state(plugin_state);
+}
+
+/* The actuator forces: a sample when one is due, then the torque held. */
+static void plugin_compute(const mjModel *m, mjData *d, int instance, int capability_bit)
+{
+    const config *cfg = (const config *)d->plugin_data[instance];
+    mjtNum *s = d->plugin_state + m->plugin_stateadr[instance];
+    int i;
+    (void)capability_bit;
+    if (cfg == NULL) return; /* the engine zeroed actuator_force */
+    if (s[S_DUE] != 0.0) {
+        take_sample(d, cfg, s);
+    } else if (s[S_STEPS] == 0.0 && d->time == s[S_TIME]) {
+        /* Evaluated again at the instant of the last sample before the model stepped (the
+         * intermediate stages of RK4 are at later times): the state may have been set since
+         * (mj_forward, set qpos, mj_step); take the sample again from the controller as it
+         * was, so that the sample is the state the step integrates from. */
+        memcpy(s, s + BLOCK, BLOCK * sizeof(mjtNum));
+        take_sample(d, cfg, s);
+    }
+    for (i = 0; i < N; ++i) d->actuator_force[m->actuator_outadr[cfg->actuator[i]]] = s[S_TAU + i];
+}
+
+/* One model step done (mj_advance, once per mj_step): after S of them the next sample is
+ * due. */
+static void plugin_advance(const mjModel *m, mjData *d, int instance)
+{
+    const config *cfg = (const config *)d->plugin_data[instance];
+    mjtNum *s = d->plugin_state + m->plugin_stateadr[instance];
+    if (cfg == NULL) return;
+    s[S_STEPS] += 1.0;
+    if (s[S_STEPS] >= cfg->substeps) {
+        s[S_STEPS] = 0.0;
+        s[S_SLOT] += 1.0;
+        s[S_DUE] = 1.0;
+    }
+}
+"""
+
+
 class _PluginGenerator:
     """The plugin's C source, its build script and its README section for one exported
     controller (``gen``, the :class:`~tdcontrol.deploy.export_c._Generator`)."""
@@ -549,28 +742,14 @@ static const char *const ATTRIBUTES[] = {{"q_d", "trajectory", "velocity"}};
 """
 
     def _source_config(self) -> str:
+        """The C functions that read an instance's configuration when the model loads: its
+        attributes, the trajectory table and its actuators (``configure``)."""
+        return _C_PARSE_NUMBERS + self._c_read_table() + _C_FIND_ACTUATORS + self._c_configure()
+
+    def _c_read_table(self) -> str:
+        """C ``read_table``: the trajectory file, row ``k`` checked at ``t = k dt``."""
         P = self.P
         return f"""
-static int is_space(char c)
-{{
-    return c == ' ' || c == '\\t' || c == '\\r' || c == '\\n' || c == '\\v' || c == '\\f';
-}}
-
-/* Exactly count finite numbers separated by blanks, from text into x: 1, or 0 if not. */
-static int parse_numbers(const char *text, double *x, int count)
-{{
-    const char *s = text;
-    char *end;
-    int i;
-    for (i = 0; i < count; ++i) {{
-        x[i] = strtod(s, &end);
-        if (end == s || !isfinite(x[i])) return 0;
-        s = end;
-    }}
-    while (is_space(*s)) ++s;
-    return *s == '\\0';
-}}
-
 /* The trajectory table of the file at path into cfg: 1, or 0 with a warning. Row k must be
  * at t = k dt (to a millionth of dt), every number finite. */
 static int read_table(const char *path, config *cfg)
@@ -630,60 +809,13 @@ static int read_table(const char *path, config *cfg)
     }}
     return 1;
 }}
+"""
 
-static const char *actuator_name(const mjModel *m, int a)
-{{
-    const char *name = mj_id2name(m, mjOBJ_ACTUATOR, a);
-    return name != NULL && name[0] != '\\0' ? name : "(unnamed)";
-}}
-
-/* This instance's actuators: N of them, each on its own hinge or slide joint, gear 1 (the
- * force written is then the joint torque, bit for bit). */
-static int find_actuators(const mjModel *m, int instance, config *cfg)
-{{
-    int a, j, k, count = 0;
-    for (a = 0; a < (int)m->nactuator; ++a) {{
-        if (m->actuator_plugin[a] != instance) continue;
-        if (count == N) {{
-            ++count;
-            continue;
-        }}
-        if (m->actuator_trntype[a] != mjTRN_JOINT) {{
-            mju_warning(WHO "actuator %d %s must drive a joint (joint=\\"...\\")", a,
-                        actuator_name(m, a));
-            return 0;
-        }}
-        j = m->actuator_trnid[2 * a];
-        if (m->jnt_type[j] != mjJNT_HINGE && m->jnt_type[j] != mjJNT_SLIDE) {{
-            mju_warning(WHO "actuator %d %s: its joint must be a hinge or a slide", a,
-                        actuator_name(m, a));
-            return 0;
-        }}
-        if (m->actuator_gear[6 * m->actuator_outadr[a]] != 1.0) {{
-            mju_warning(WHO "actuator %d %s must have gear=\\"1\\" (the controller's output is "
-                        "the joint torque), got %g", a, actuator_name(m, a),
-                        m->actuator_gear[6 * m->actuator_outadr[a]]);
-            return 0;
-        }}
-        for (k = 0; k < count; ++k)
-            if (cfg->qpos[k] == m->jnt_qposadr[j]) {{
-                mju_warning(WHO "actuators %d and %d drive the same joint", cfg->actuator[k], a);
-                return 0;
-            }}
-        cfg->actuator[count] = a;
-        cfg->qpos[count] = m->jnt_qposadr[j];
-        cfg->dof[count] = m->jnt_dofadr[j];
-        ++count;
-    }}
-    if (count != N) {{
-        mju_warning(WHO "instance %d drives %d actuator(s); the controller has %d joint(s) "
-                    "(one <actuator><plugin joint=... instance=...> per joint)", instance,
-                    count, N);
-        return 0;
-    }}
-    return 1;
-}}
-
+    def _c_configure(self) -> str:
+        """C ``configure``: the attributes, the timestep (a whole number of steps per ``dt``)
+        and the actuators of an instance."""
+        P = self.P
+        return f"""
 /* Read the attributes and the actuators of the instance into cfg: 1, or 0 with a warning. */
 static int configure(const mjModel *m, int instance, config *cfg)
 {{
@@ -725,31 +857,15 @@ static int configure(const mjModel *m, int instance, config *cfg)
 """
 
     def _source_callbacks(self) -> str:
+        """The C functions that run the controller in ``mj_step`` and the plugin's
+        registration."""
+        return _C_REFERENCE + self._c_sampling() + _C_CALLBACKS + self._c_registration()
+
+    def _c_sampling(self) -> str:
+        """C ``reset_state`` and ``take_sample``: a fresh instance state, and one controller
+        sample with its fault handling."""
         p, P = self.p, self.P
         return f"""
-/* The reference of sample slot k: a row of the table (the last one after its end), or the
- * set point at rest. */
-static void reference(const config *cfg, long k, double q_d[N], double dq_d[N],
-                      double ddq_d[N])
-{{
-    const double *row;
-    int i;
-    if (cfg->table != NULL) {{
-        row = cfg->table + (size_t)(k < cfg->rows ? k : cfg->rows - 1) * 3 * N;
-        for (i = 0; i < N; ++i) {{
-            q_d[i] = row[i];
-            dq_d[i] = row[N + i];
-            ddq_d[i] = row[2 * N + i];
-        }}
-        return;
-    }}
-    for (i = 0; i < N; ++i) {{
-        q_d[i] = cfg->q_d[i];
-        dq_d[i] = 0.0;
-        ddq_d[i] = 0.0;
-    }}
-}}
-
 /* A fresh instance state: the controller from {p}_init() (its first sample performs the
  * start-up), a sample due, no torque. */
 static void reset_state(mjtNum *s)
@@ -796,86 +912,12 @@ static void take_sample(const mjData *d, const config *cfg, mjtNum *s)
     s[S_DUE] = 0.0;
     s[S_TIME] = d->time;
 }}
+"""
 
-static int plugin_nstate(const mjModel *m, int instance)
-{{
-    (void)m;
-    (void)instance;
-    return NSTATE;
-}}
-
-static int plugin_init(const mjModel *m, mjData *d, int instance)
-{{
-    config *cfg = (config *)calloc(1, sizeof *cfg);
-    if (cfg == NULL) {{
-        mju_warning(WHO "out of memory");
-        return -1;
-    }}
-    if (!configure(m, instance, cfg)) {{
-        free(cfg->table);
-        free(cfg);
-        return -1;
-    }}
-    d->plugin_data[instance] = (uintptr_t)cfg;
-    reset_state(d->plugin_state + m->plugin_stateadr[instance]);
-    return 0;
-}}
-
-static void plugin_destroy(mjData *d, int instance)
-{{
-    config *cfg = (config *)d->plugin_data[instance];
-    if (cfg != NULL) {{
-        free(cfg->table);
-        free(cfg);
-    }}
-    d->plugin_data[instance] = 0;
-}}
-
-static void plugin_reset(const mjModel *m, mjtNum *plugin_state, void *plugin_data,
-                         int instance)
-{{
-    (void)m;
-    (void)plugin_data;
-    (void)instance;
-    reset_state(plugin_state);
-}}
-
-/* The actuator forces: a sample when one is due, then the torque held. */
-static void plugin_compute(const mjModel *m, mjData *d, int instance, int capability_bit)
-{{
-    const config *cfg = (const config *)d->plugin_data[instance];
-    mjtNum *s = d->plugin_state + m->plugin_stateadr[instance];
-    int i;
-    (void)capability_bit;
-    if (cfg == NULL) return; /* the engine zeroed actuator_force */
-    if (s[S_DUE] != 0.0) {{
-        take_sample(d, cfg, s);
-    }} else if (s[S_STEPS] == 0.0 && d->time == s[S_TIME]) {{
-        /* Evaluated again at the instant of the last sample before the model stepped (the
-         * intermediate stages of RK4 are at later times): the state may have been set since
-         * (mj_forward, set qpos, mj_step); take the sample again from the controller as it
-         * was, so that the sample is the state the step integrates from. */
-        memcpy(s, s + BLOCK, BLOCK * sizeof(mjtNum));
-        take_sample(d, cfg, s);
-    }}
-    for (i = 0; i < N; ++i) d->actuator_force[m->actuator_outadr[cfg->actuator[i]]] = s[S_TAU + i];
-}}
-
-/* One model step done (mj_advance, once per mj_step): after S of them the next sample is
- * due. */
-static void plugin_advance(const mjModel *m, mjData *d, int instance)
-{{
-    const config *cfg = (const config *)d->plugin_data[instance];
-    mjtNum *s = d->plugin_state + m->plugin_stateadr[instance];
-    if (cfg == NULL) return;
-    s[S_STEPS] += 1.0;
-    if (s[S_STEPS] >= cfg->substeps) {{
-        s[S_STEPS] = 0.0;
-        s[S_SLOT] += 1.0;
-        s[S_DUE] = 1.0;
-    }}
-}}
-
+    def _c_registration(self) -> str:
+        """C ``mjPLUGIN_LIB_INIT``: registers the actuator plugin when the library loads."""
+        p = self.p
+        return f"""
 mjPLUGIN_LIB_INIT({p}_mujoco)
 {{
     mjpPlugin plugin;

@@ -417,6 +417,122 @@ def check_samples(duration: float, rate: float) -> int:
     return samples
 
 
+def _space_and_joints(controller, n, space):
+    """The checked ``space`` (None: the space of a controller object, else ``"joint"``) and
+    the joints ``n``, taken from a controller object (which must agree with ``space`` and a
+    given ``n``)."""
+    is_task = isinstance(controller, TaskSpaceController)
+    if space is None:
+        space = "task" if is_task else "joint"
+    space = v.check_choice(_OWN, "space", space, SPACES)
+    if isinstance(controller, Controller) and is_task != (space == "task"):
+        v.reject(_OWN, "space", f"be {'task' if is_task else 'joint'!r} (or None) for the "
+                 f"{'task' if is_task else 'joint'}-space controller {controller.name!r}",
+                 space)
+    if isinstance(controller, Controller):
+        if n is not None and n != controller.n:
+            raise ParameterError(
+                f"{_OWN}.n = {n} does not match the controller's {controller.n} joints",
+                owner=_OWN, name="n", value=n)
+        n = controller.n
+    return space, n
+
+
+def _controller_and_reference(controller, n, dt, plant, label, task, t_grid):
+    """The controller of the run, its start pose [rad] and its reference ``(samples, 3, m)``
+    (position, velocity, acceleration at each time of ``t_grid`` [s]): the task-space
+    controller and Cartesian path of :func:`_task_reference`, or the joint-space controller
+    and the sinusoid of :func:`_joint_trajectory`."""
+    if task:
+        ctrl = _task_controller_for(controller, n, dt, plant, label)
+        q_start, ref = _task_reference(ctrl, plant, t_grid)
+        return ctrl, q_start, ref
+    ctrl = _controller_for(controller, n, dt, plant)
+    q_d, dq_d, ddq_d = _joint_trajectory(plant, n).sample(t_grid)
+    ref = np.ascontiguousarray(np.stack([q_d, dq_d, ddq_d], axis=1))
+    return ctrl, q_d[0], ref
+
+
+def _warm_up(ctrl, reset, advance, q_start, ref0, dt) -> np.ndarray:
+    """One untimed sample from ``q_start``, then controller and plant reset to it again (the
+    first calls compile or load the kernels, which must not count as a late sample); returns
+    the position [rad] the timed loop starts from."""
+    reset(q_start)
+    ctrl.reset(q_start)
+    advance(0.0, ctrl.step(0.0, q_start.copy(), None, ref0).copy(), dt)
+    reset(q_start)
+    q = q_start.copy()
+    ctrl.reset(q)
+    return q
+
+
+@dataclass
+class _LoopRun:
+    """What :func:`_timed_loop` measured, per sample (the first ``done`` are valid): the
+    wake-up time, step latency, cycle and lateness past the deadline [ns], the end
+    effector's position the controller measured [m] (task space, else empty), the deadline
+    misses and the run's status."""
+
+    wake: np.ndarray
+    step: np.ndarray
+    cycle: np.ndarray
+    late: np.ndarray
+    x_meas: np.ndarray
+    missed: int
+    status: str
+    done: int
+
+
+def _timed_loop(ctrl, advance, q, ref, dt, period_ns, task) -> _LoopRun:
+    """Run ``ctrl`` on the deadlines ``t0 + k period_ns`` [ns] from ``q`` (module notes):
+    sleep to :data:`SPIN_WINDOW` before each, spin the rest, step the controller and the
+    plant; stop early where the plant's state becomes non-finite."""
+    samples = len(ref)
+    spin_ns = round(SPIN_WINDOW * 1e9)
+    wake = np.zeros(samples, dtype=np.int64)
+    step = np.zeros(samples, dtype=np.int64)
+    cycle = np.zeros(samples, dtype=np.int64)
+    late = np.zeros(samples, dtype=np.int64)
+    # The end effector's position at each sample (task space), as the controller measured it.
+    x_meas = np.full((samples if task else 0, 3), np.nan)
+    missed = 0
+    status = "ok"
+    done = samples
+    clock = time.perf_counter_ns
+    start = clock() + period_ns
+    for k in range(samples):
+        deadline = start + k * period_ns
+        remaining = deadline - clock()
+        if remaining > spin_ns:
+            time.sleep((remaining - spin_ns) * 1e-9)
+        while clock() < deadline:
+            pass
+        woke = clock()
+        tau = ctrl.step(k * dt, q, None, ref[k])
+        ready = clock()
+        q, dq = advance(k * dt, tau, dt)
+        finished = clock()
+        wake[k], late[k] = woke, woke - deadline
+        step[k], cycle[k] = ready - woke, finished - woke
+        if ready - deadline > period_ns:
+            missed += 1
+        if task:
+            x_meas[k] = ctrl.x
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
+            status = f"stopped at sample {k + 1}: the plant state became non-finite"
+            done = k + 1
+            break
+    return _LoopRun(wake=wake, step=step, cycle=cycle, late=late, x_meas=x_meas,
+                    missed=missed, status=status, done=done)
+
+
+def _task_error(ctrl, ref, x_meas):
+    """The task error ``|x_d - x(q)|`` [m] of each sample, on the controller's task axes."""
+    axes = list(ctrl.task_axes)
+    diff = ref[:, 0, :][:, axes] - x_meas[:, axes]
+    return np.sqrt(np.sum(diff ** 2, axis=1))
+
+
 def rt_check(controller="antsm", *, n: int | None = None, rate: float = 1000.0,
              duration: float = 1.0, plant=None, substeps: int = 1,
              realtime: bool = False, space: str | None = None) -> RtCheckResult:
@@ -454,88 +570,25 @@ def rt_check(controller="antsm", *, n: int | None = None, rate: float = 1000.0,
         n = v.check_joints(_OWN, n)
     substeps = v.check_substeps(_OWN, substeps)
     realtime = v.check_bool(_OWN, "realtime", realtime)
-    is_task = isinstance(controller, TaskSpaceController)
-    if space is None:
-        space = "task" if is_task else "joint"
-    space = v.check_choice(_OWN, "space", space, SPACES)
-    if isinstance(controller, Controller) and is_task != (space == "task"):
-        v.reject(_OWN, "space", f"be {'task' if is_task else 'joint'!r} (or None) for the "
-                 f"{'task' if is_task else 'joint'}-space controller {controller.name!r}",
-                 space)
-    if isinstance(controller, Controller):
-        if n is not None and n != controller.n:
-            raise ParameterError(
-                f"{_OWN}.n = {n} does not match the controller's {controller.n} joints",
-                owner=_OWN, name="n", value=n)
-        n = controller.n
+    space, n = _space_and_joints(controller, n, space)
     plant_obj, plant_label = _pick_plant(plant, n)
     n = plant_obj.n
     dt = 1.0 / rate
     task = space == "task"
-    t_grid = np.arange(samples) * dt
-    if task:
-        ctrl = _task_controller_for(controller, n, dt, plant_obj, plant_label)
-        q_start, ref = _task_reference(ctrl, plant_obj, t_grid)
-    else:
-        ctrl = _controller_for(controller, n, dt, plant_obj)
-        q_d, dq_d, ddq_d = _joint_trajectory(plant_obj, n).sample(t_grid)
-        ref = np.ascontiguousarray(np.stack([q_d, dq_d, ddq_d], axis=1))
-        q_start = q_d[0]
-    # The end effector's position at each sample (task space), as the controller measured it.
-    x_meas = np.full((samples if task else 0, 3), np.nan)
+    ctrl, q_start, ref = _controller_and_reference(controller, n, dt, plant_obj, plant_label,
+                                                   task, np.arange(samples) * dt)
     reset, advance = _stepper(plant_obj, substeps)
-
-    period_ns = round(1e9 / rate)
-    spin_ns = round(SPIN_WINDOW * 1e9)
-    wake = np.zeros(samples, dtype=np.int64)
-    step = np.zeros(samples, dtype=np.int64)
-    cycle = np.zeros(samples, dtype=np.int64)
-    late = np.zeros(samples, dtype=np.int64)
-    missed = 0
-    status = "ok"
-    done = samples
-
-    # Warm up outside the timed loop: the first calls compile or load the kernels.
-    reset(q_start)
-    ctrl.reset(q_start)
-    q, dq = advance(0.0, ctrl.step(0.0, q_start.copy(), None, ref[0]).copy(), dt)
-    reset(q_start)
-    q = q_start.copy()
-    ctrl.reset(q)
-    clock = time.perf_counter_ns
+    q = _warm_up(ctrl, reset, advance, q_start, ref[0], dt)
     with _Realtime(realtime) as rt:
-        start = clock() + period_ns
-        for k in range(samples):
-            deadline = start + k * period_ns
-            remaining = deadline - clock()
-            if remaining > spin_ns:
-                time.sleep((remaining - spin_ns) * 1e-9)
-            while clock() < deadline:
-                pass
-            woke = clock()
-            tau = ctrl.step(k * dt, q, None, ref[k])
-            ready = clock()
-            q, dq = advance(k * dt, tau, dt)
-            finished = clock()
-            wake[k], late[k] = woke, woke - deadline
-            step[k], cycle[k] = ready - woke, finished - woke
-            if ready - deadline > period_ns:
-                missed += 1
-            if task:
-                x_meas[k] = ctrl.x
-            if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
-                status = f"stopped at sample {k + 1}: the plant state became non-finite"
-                done = k + 1
-                break
+        run = _timed_loop(ctrl, advance, q, ref, dt, round(1e9 / rate), task)
+    done = run.done
     task_error = compiled = None
     if task:
-        axes = list(ctrl.task_axes)
-        diff = ref[:done, 0, :][:, axes] - x_meas[:done][:, axes]
-        task_error = np.sqrt(np.sum(diff ** 2, axis=1))
+        task_error = _task_error(ctrl, ref[:done], run.x_meas[:done])
         compiled = bool(ctrl.compiled_step)
     return RtCheckResult(
         controller=ctrl.name, plant=plant_label, n=n, rate=rate, samples=done,
-        period_us=np.diff(wake[:done]) / 1e3, step_us=step[:done] / 1e3,
-        cycle_us=cycle[:done] / 1e3, late_us=late[:done] / 1e3, missed=missed,
-        sched_fifo=rt.fifo, mlock=rt.mlock, notes=tuple(rt.notes), status=status,
+        period_us=np.diff(run.wake[:done]) / 1e3, step_us=run.step[:done] / 1e3,
+        cycle_us=run.cycle[:done] / 1e3, late_us=run.late[:done] / 1e3, missed=run.missed,
+        sched_fifo=rt.fifo, mlock=rt.mlock, notes=tuple(rt.notes), status=run.status,
         space=space, task_error_m=task_error, compiled_step=compiled)

@@ -361,10 +361,7 @@ def design(model, dt: float, *, trajectory: Trajectory | None = None,
     """
     start = time.perf_counter()
     dt = v.check_number(_OWN, "dt", dt, lo=0.0, lo_open=True)
-    if controller is not None:
-        controller = v.check_choice(_OWN, "controller", controller, CONTROLLERS)
-    compare = tuple(dict.fromkeys([*(v.check_choice(_OWN, "compare", c, CONTROLLERS)
-                                     for c in compare), *([controller] if controller else [])]))
+    controller, compare = _check_controllers(controller, compare)
     bounds_margin = v.check_number(_OWN, "bounds_margin", bounds_margin, lo=0.0)
     n_samples = v.check_int(_OWN, "n_samples", n_samples, lo=1, hi=MAX_SAMPLES)
     latency = v.check_int(_OWN, "latency_samples", latency_samples, lo=0,
@@ -374,23 +371,11 @@ def design(model, dt: float, *, trajectory: Trajectory | None = None,
     estimator = check_estimator(_OWN, velocity, velocity_options, plant.n, dt)
     trajectory, duration = _reference(plant, trajectory, duration, dt)
     bounds = _bounds(plant, trajectory, duration, bounds_margin)
-    # The analysis models the Kalman filter; Levant's differentiator is nonlinear (no model:
-    # M_bar for differences, judged by the verification alone).
-    analysed = estimator.velocity if estimator.velocity in ANALYSED else "difference"
-    est = ({"velocity": analysed, "velocity_options": estimator.options}
-           if analysed == "kalman" else {"velocity": analysed})
-    sug = suggest_M_bar(plant, n_samples=n_samples, seed=seed, bounds=bounds,
-                        criterion=criterion, latency_samples=latency, dt=dt, **est)
-    M_bar = np.asarray(sug.M_bar, dtype=float)
-    if M_bar.ndim == 1:
-        M_bar = np.diag(M_bar)
-    margin = delay_margin(plant, M_bar, dt=dt, n_samples=n_samples, seed=seed, bounds=bounds,
-                          max_samples=max(latency + 1, 10), **est)
+    analysed, est = _analysis_estimator(estimator)
+    sug, M_bar, margin = _choose_M_bar(plant, dt, latency, bounds, n_samples, seed, criterion,
+                                       est)
     tau_max = _torque_limit(plant)
-    # The TDE's own bandwidth at the latency designed for: TDC's gains stay below it.
-    radius = margin.radii[latency] if latency < len(margin.radii) else 1.0
-    tde_bw = -math.log(radius) / dt if 0.0 < radius < 1.0 else (math.inf if radius <= 0.0
-                                                                else None)
+    tde_bw = _tde_bandwidth(margin, latency, dt)
     verification, results = {}, {}
     for name in compare:
         verification[name], results[name] = _verify(plant, name, dt, M_bar, tau_max,
@@ -400,12 +385,7 @@ def design(model, dt: float, *, trajectory: Trajectory | None = None,
         controller = _best(verification)
     verdict = judge(verification[controller], controller, _joint_names(plant), tolerance,
                     latency, margin, dt, M_bar)
-    if analysed != estimator.velocity and not verdict.met:
-        # M_bar is the differences': the estimator's own limit is unknown to the analysis.
-        verdict = dataclasses.replace(verdict, advice=(
-            f"a smaller M_bar: it was chosen for backward differences, and velocity="
-            f"{estimator.velocity!r} may tolerate less (docs/estimators.md)",
-            *verdict.advice))
+    verdict = _estimator_advice(verdict, analysed, estimator)
     document = _run_file(controller, dt, duration, substeps, M_bar, tau_max, plant_table,
                          trajectory, latency, tde_bw)
     d = Design(model=model if isinstance(model, str) else str(getattr(model, "name", model)),
@@ -423,6 +403,65 @@ def design(model, dt: float, *, trajectory: Trajectory | None = None,
                velocity_options=estimator.options, analysis_velocity=analysed)
     files = {} if out is None else _write(d, Path(out))
     return Design(**{**d.__dict__, "wall_time": time.perf_counter() - start, "files": files})
+
+
+def _check_controllers(controller, compare) -> tuple:
+    """The checked ``controller`` (None: chosen by the verification) and the laws to compare,
+    each once, in order, with ``controller`` among them."""
+    if controller is not None:
+        controller = v.check_choice(_OWN, "controller", controller, CONTROLLERS)
+    compare = tuple(dict.fromkeys([*(v.check_choice(_OWN, "compare", c, CONTROLLERS)
+                                     for c in compare), *([controller] if controller else [])]))
+    return controller, compare
+
+
+def _analysis_estimator(estimator) -> tuple[str, dict]:
+    """The estimator the analysis models for ``estimator`` (an
+    :class:`~tdcontrol.controllers.estimators.EstimatorSpec`) and its keywords for
+    :func:`~tdcontrol.analysis.suggest_M_bar` and :func:`~tdcontrol.analysis.delay_margin`."""
+    # The analysis models the Kalman filter; Levant's differentiator is nonlinear (no model:
+    # M_bar for differences, judged by the verification alone).
+    analysed = estimator.velocity if estimator.velocity in ANALYSED else "difference"
+    est = ({"velocity": analysed, "velocity_options": estimator.options}
+           if analysed == "kalman" else {"velocity": analysed})
+    return analysed, est
+
+
+def _choose_M_bar(plant, dt, latency, bounds, n_samples, seed, criterion, est) -> tuple:
+    """Step 1 of :func:`design`: the :class:`~tdcontrol.analysis.MbarSuggestion` for the
+    sampled loop at ``dt`` [s] with ``latency`` [samples] on configurations in ``bounds``
+    [rad], its ``M_bar`` as an (n, n) matrix [kg m^2], and the predicted
+    :class:`~tdcontrol.analysis.DelayMargin` of that ``M_bar`` (up to at least 10 samples)."""
+    sug = suggest_M_bar(plant, n_samples=n_samples, seed=seed, bounds=bounds,
+                        criterion=criterion, latency_samples=latency, dt=dt, **est)
+    M_bar = np.asarray(sug.M_bar, dtype=float)
+    if M_bar.ndim == 1:
+        M_bar = np.diag(M_bar)
+    margin = delay_margin(plant, M_bar, dt=dt, n_samples=n_samples, seed=seed, bounds=bounds,
+                          max_samples=max(latency + 1, 10), **est)
+    return sug, M_bar, margin
+
+
+def _tde_bandwidth(margin, latency: int, dt: float):
+    """The TDE's own bandwidth [rad/s] at the latency designed for, ``-ln(r) / dt`` with
+    ``r`` the predicted spectral radius of the TDE loop (``inf`` at ``r = 0``; None where the
+    loop is not stable, ``r >= 1``, or the latency is beyond the radii computed): TDC's gains
+    stay below it (:func:`~tdcontrol.controllers.gains_for_dt`'s ``tde_bandwidth``)."""
+    radius = margin.radii[latency] if latency < len(margin.radii) else 1.0
+    return -math.log(radius) / dt if 0.0 < radius < 1.0 else (math.inf if radius <= 0.0
+                                                              else None)
+
+
+def _estimator_advice(verdict: Verdict, analysed: str, estimator) -> Verdict:
+    """``verdict``, advising first a smaller ``M_bar`` where it is not met and ``M_bar`` was
+    chosen for another estimator than the verification's (Levant's: :data:`LEVANT_NOTE`)."""
+    if analysed != estimator.velocity and not verdict.met:
+        # M_bar is the differences': the estimator's own limit is unknown to the analysis.
+        verdict = dataclasses.replace(verdict, advice=(
+            f"a smaller M_bar: it was chosen for backward differences, and velocity="
+            f"{estimator.velocity!r} may tolerate less (docs/estimators.md)",
+            *verdict.advice))
+    return verdict
 
 
 def _time_scale(controller: str, dt: float, tde_bw) -> float:

@@ -444,25 +444,10 @@ def optimize(case: int = 1, *, controller: str = "antsm", trials: int = 50, mc_r
     own = "optimize"
     optuna = _import_optuna()
     case, controller = _check_case_controller(own, case, controller)
-    trials = v.check_int(own, "trials", trials, lo=0)
-    mc_runs = v.check_int(own, "mc_runs", mc_runs, lo=1)
-    mc_seed = v.check_int(own, "mc_seed", mc_seed, lo=0)
-    kappa = v.check_number(own, "kappa", kappa, lo=0.0)
-    objective = v.check_choice(own, "objective", objective, OBJECTIVES)
-    multi = v.check_bool(own, "multi_objective", multi_objective)
-    seed = v.check_int(own, "seed", seed, lo=0)
-    if duration is not None:
-        duration = v.check_number(own, "duration", duration, lo=0.0, lo_open=True)
-    if max_tv is not None:
-        max_tv = v.check_number(own, "max_tv", max_tv, lo=0.0, lo_open=True)
-    rng_space = _centred_space(case, controller, _check_space(own, space), space)
-    names = _tuned_names(controller, case)
-    start = _start_point(controller, case)
-    _check_start_in_space(own, names, start, rng_space)
-    scale = gain_scale(case, controller)
-    label = case if isinstance(case, str) else f"case{case}"
-    out = Path(out) if out is not None else Path(f"tune-optuna-{label}")
-    out.mkdir(parents=True, exist_ok=True)
+    trials, mc_runs, mc_seed, kappa, objective, multi, seed, duration, max_tv = _check_scalars(
+        own, trials, mc_runs, mc_seed, kappa, objective, multi_objective, seed, duration, max_tv)
+    rng_space, names, start, scale = _search_setup(own, case, controller, space)
+    label, out = _output_dir(case, out)
     storage = _storage_url(own, storage, out)
     study_name = study_name or f"{label}-{controller}" + ("-mo" if multi else "")
     settings = _study_settings(case, controller, mc_runs, mc_seed, kappa, objective, multi,
@@ -488,6 +473,46 @@ def optimize(case: int = 1, *, controller: str = "antsm", trials: int = 50, mc_r
     files = _write_optuna(optuna, study, result, out, case, controller, multi, settings)
     return OptunaResult(**{**result.__dict__, "files": files,
                            "wall_time": time.perf_counter() - t0})
+
+
+def _check_scalars(own: str, trials, mc_runs, mc_seed, kappa, objective, multi_objective, seed,
+                   duration, max_tv) -> tuple:
+    """The scalar arguments of :func:`optimize` (counts, seeds, ``kappa``, the objective(s),
+    ``duration`` [s] and ``max_tv`` [N m], both of which may be None), checked in the order
+    of its signature so that the first bad one is the one reported."""
+    trials = v.check_int(own, "trials", trials, lo=0)
+    mc_runs = v.check_int(own, "mc_runs", mc_runs, lo=1)
+    mc_seed = v.check_int(own, "mc_seed", mc_seed, lo=0)
+    kappa = v.check_number(own, "kappa", kappa, lo=0.0)
+    objective = v.check_choice(own, "objective", objective, OBJECTIVES)
+    multi = v.check_bool(own, "multi_objective", multi_objective)
+    seed = v.check_int(own, "seed", seed, lo=0)
+    if duration is not None:
+        duration = v.check_number(own, "duration", duration, lo=0.0, lo_open=True)
+    if max_tv is not None:
+        max_tv = v.check_number(own, "max_tv", max_tv, lo=0.0, lo_open=True)
+    return trials, mc_runs, mc_seed, kappa, objective, multi, seed, duration, max_tv
+
+
+def _search_setup(own: str, case, controller: str, space: Mapping | None) -> tuple:
+    """The search of ``controller`` on ``case``: its ranges (:data:`SEARCH_SPACE` with the
+    replacements of ``space``, centred for a baseline on a robot scenario), the names
+    searched, the first trial's point (which every range must hold) and the gains' scale
+    (:func:`gain_scale`)."""
+    rng_space = _centred_space(case, controller, _check_space(own, space), space)
+    names = _tuned_names(controller, case)
+    start = _start_point(controller, case)
+    _check_start_in_space(own, names, start, rng_space)
+    return rng_space, names, start, gain_scale(case, controller)
+
+
+def _output_dir(case, out) -> tuple[str, Path]:
+    """The case's label (``case<N>`` or the catalogue name) and the output directory, made if
+    missing (default ``tune-optuna-<label>``)."""
+    label = case if isinstance(case, str) else f"case{case}"
+    out = Path(out) if out is not None else Path(f"tune-optuna-{label}")
+    out.mkdir(parents=True, exist_ok=True)
+    return label, out
 
 
 def _check_space(own: str, space: Mapping | None) -> dict:
