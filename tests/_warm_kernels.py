@@ -28,12 +28,11 @@ def fused_loop():
 
 
 def lanes():
-    """A batch of the two-link arm in SIMD lanes, exact and fast (``_lanes.lanes_kernel``)."""
+    """A batch of the two-link arm in SIMD lanes (``_lanes.lanes_kernel``)."""
     import tdcontrol as tc
 
-    for mode in ("exact", "fast"):
-        tc.simulate_batch(tc.paper.arm(), [tc.paper.controller("antsm")] * 2,
-                          tc.paper.trajectory(1), duration=0.01, lanes=mode)
+    tc.simulate_batch(tc.paper.arm(), [tc.paper.controller("antsm")] * 2,
+                      tc.paper.trajectory(1), duration=0.01, lanes="exact")
 
 
 def controller_step():

@@ -189,7 +189,7 @@ def test_every_module_of_a_layer_is_reached_by_the_scan(layer):
 #: The core's own order: a core module imports core modules of a lower rank only (its own
 #: package's modules aside). Rank 0 imports no other core module.
 CORE_RANKS = {"_repr": 0, "_toml": 0, "kinematics": 0, "trajectories": 0, "signals": 0,
-              "tde": 0, "metrics": 0, "analysis": 2, "_linalg": 0, "controllers": 1,
+              "tde": 0, "metrics": 0, "analysis": 2, "_linalg": 0, "_trig": 0, "controllers": 1,
               "plants": 1, "cartesian": 1, "simulation": 2, "deploy": 3}
 
 

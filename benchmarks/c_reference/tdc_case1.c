@@ -9,10 +9,12 @@
  *     disturbance sin(pi t) at every RK4 stage, RK4 at 10 substeps, torque held;
  *   - every signal logged into arrays (q, dq, tau, h, h_hat, K_hat, s), as tdcontrol does.
  *
- * The floating-point expressions are written in the order tdcontrol evaluates them, so that
- * with the same libm the two agree bit for bit (the benchmark checks this). Build as a shared
- * library: gcc -O2 -shared -fPIC tdc_case1.c -o libtdc_case1.so -lm (no -ffast-math; the
- * default x86-64 target has no FMA, so no contraction either).
+ * The floating-point expressions are written in the order tdcontrol evaluates them, and the
+ * sines and cosines are tdcontrol's own (src/tdcontrol/_trig.py: Cody-Waite reduction and the
+ * fdlibm kernels, the same constants and operations), so that the two agree bit for bit (the
+ * benchmark and the tests check this); the C library's sin and cos only beyond TRIG_MAX_ARG,
+ * as there. Build as a shared library: gcc -O2 -shared -fPIC tdc_case1.c -o libtdc_case1.so
+ * -lm (no -ffast-math; the default x86-64 target has no FMA, so no contraction either).
  */
 #include <math.h>
 #include <stdlib.h>
@@ -40,14 +42,68 @@ static inline double sgn(double x) { return x > 0.0 ? 1.0 : (x < 0.0 ? -1.0 : 0.
 static inline double sig(double x, double p) { return x == 0.0 ? 0.0 : pow(fabs(x), p) * sgn(x); }
 static inline double sat(double x) { return x > 1.0 ? 1.0 : (x < -1.0 ? -1.0 : x); }
 
+/* sin and cos of x for |x| <= TRIG_MAX_ARG: tdcontrol._trig.sincos, operation for operation. */
+#define TRIG_MAX_ARG 1.0e5
+static inline void trig_sincos(double x, double *sin_x, double *cos_x)
+{
+    const double two_over_pi = 6.36619772367581382433e-01, rint_c = 6755399441055744.0;
+    const double p1 = 1.57079632673412561417e+00, p2 = 6.07710050630396597660e-11;
+    const double p3 = 2.02226624871116645580e-21, p3t = 8.47842766036889956997e-32;
+    const double s1 = -1.66666666666666324348e-01, s2 = 8.33333333332248946124e-03,
+                 s3 = -1.98412698298579493134e-04, s4 = 2.75573137070700676789e-06,
+                 s5 = -2.50507602534068634195e-08, s6 = 1.58969099521155010221e-10;
+    const double c1 = 4.16666666666666019037e-02, c2 = -1.38888888888741095749e-03,
+                 c3 = 2.48015872894767294178e-05, c4 = -2.75573143513906633035e-07,
+                 c5 = 2.08757232129817482790e-09, c6 = -1.13596475577881948265e-11;
+    double n = (x * two_over_pi + rint_c) - rint_c;
+    double r1 = x - n * p1, w = n * p2;
+    double head = r1 - w;
+    double tail = (((r1 - head) - w) - n * p3) - n * p3t;
+    double y0 = head + tail, y1 = (head - y0) + tail, z = y0 * y0;
+    double rs = s2 + z * (s3 + z * (s4 + z * (s5 + z * s6)));
+    double v = z * y0;
+    double s = y0 - ((z * (0.5 * y1 - v * rs) - y1) - v * s1);
+    double rc = z * (c1 + z * (c2 + z * (c3 + z * (c4 + z * (c5 + z * c6)))));
+    double ay = fabs(y0);
+    double qmid = (ay * 0.25 + 1073741824.0) - 1073741824.0;
+    double qx = ay < 0.3 ? 0.0 : (ay > 0.78125 ? 0.28125 : qmid);
+    double c = (1.0 - qx) - ((0.5 * z - qx) - (z * rc - y0 * y1));
+    double m = n - 4.0 * floor(n * 0.25);
+    *sin_x = m == 0.0 ? s : (m == 1.0 ? c : (m == 2.0 ? -s : -c));
+    *cos_x = m == 0.0 ? c : (m == 1.0 ? -s : (m == 2.0 ? -c : s));
+}
+
+/* tdcontrol._trig.sin: the reduction above, the C library's beyond TRIG_MAX_ARG. */
+static inline double trig_sin(double x)
+{
+    double s, c;
+    if (fabs(x) > TRIG_MAX_ARG) return sin(x);
+    trig_sincos(x, &s, &c);
+    return s;
+}
+
+/* tdcontrol._trig.arm_trig: cos q1, cos q2, sin q2 and cos(q1 + q2) by the addition theorem. */
+static inline void arm_trig(double q1, double q2, double *c1, double *c2, double *s2,
+                            double *c12)
+{
+    double s1;
+    if (fabs(q1) > TRIG_MAX_ARG || fabs(q2) > TRIG_MAX_ARG || fabs(q1 + q2) > TRIG_MAX_ARG) {
+        *c1 = cos(q1); *c2 = cos(q2); *s2 = sin(q2); *c12 = cos(q1 + q2);
+        return;
+    }
+    trig_sincos(q1, &s1, c1);
+    trig_sincos(q2, s2, c2);
+    *c12 = *c1 * *c2 - s1 * *s2;
+}
+
 /* tau_d = amp sin(omega t + phase) per joint; one sine when both joints share omega and phase
  * (as tdcontrol does: same argument, same value). */
 static void disturbance(const struct params *P, double t, double *td)
 {
-    double s = sin(P->d_omega[0] * t + P->d_phase[0]);
+    double s = trig_sin(P->d_omega[0] * t + P->d_phase[0]);
     td[0] = 0.0 + P->d_amp[0] * s;
     if (P->d_omega[1] != P->d_omega[0] || P->d_phase[1] != P->d_phase[0])
-        s = sin(P->d_omega[1] * t + P->d_phase[1]);
+        s = trig_sin(P->d_omega[1] * t + P->d_phase[1]);
     td[1] = 0.0 + P->d_amp[1] * s;
 }
 
@@ -59,7 +115,8 @@ static int accel(const struct params *P, double t, const double *q, const double
     const double L1 = P->l1, L2 = P->l2, M1 = P->m1, G = P->g;
     double m2 = P->m2;
     if (t >= P->payload_time) m2 += P->payload;
-    double c2 = cos(q[1]), s2 = sin(q[1]);
+    double c1, c2, s2, c12;
+    arm_trig(q[0], q[1], &c1, &c2, &s2, &c12);
     double m00 = L2 * L2 * m2 + 2.0 * L1 * L2 * m2 * c2 + L1 * L1 * (M1 + m2);
     double m01 = L2 * L2 * m2 + L1 * L2 * m2 * c2;
     double m10 = m01;
@@ -67,8 +124,8 @@ static int accel(const struct params *P, double t, const double *q, const double
     double hh = L1 * L2 * m2 * s2;
     double c_1 = -hh * dq[1] * dq[1] - 2.0 * hh * dq[0] * dq[1];
     double c_2 = hh * dq[0] * dq[0];
-    double g12 = L2 * m2 * G * cos(q[0] + q[1]);
-    double b0 = c_1 + (g12 + (M1 + m2) * L1 * G * cos(q[0]));
+    double g12 = L2 * m2 * G * c12;
+    double b0 = c_1 + (g12 + (M1 + m2) * L1 * G * c1);
     double b1 = c_2 + g12;
     double f0 = P->fv[0] * dq[0] + P->fc[0] * sgn(dq[0]);
     double f1 = P->fv[1] * dq[1] + P->fc[1] * sgn(dq[1]);

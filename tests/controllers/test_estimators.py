@@ -323,7 +323,7 @@ def test_batch_runs_the_estimators_run_by_run_and_the_lanes_refuse_them():
     for r in (0, 7):
         serial = tc.simulate(tc.TwoLinkArm(), ctrls[r], TRAJ, duration=0.3, substeps=2)
         np.testing.assert_array_equal(batch["rmse"][r], serial.metrics()["rmse"])
-    for lanes in ("exact", "fast"):
+    for lanes in ("exact", True):
         with pytest.raises(ParameterError, match="velocity= estimator") as err:
             tc.simulate_batch(tc.TwoLinkArm(), ctrls, TRAJ, duration=0.3, substeps=2,
                               lanes=lanes)

@@ -1,7 +1,7 @@
 """The SIMD-lanes batch kernel: bit for bit the run-by-run batch (every metric, status, message
-and sample count, diverged runs included) for every law and option it accepts; the packed sine
-and cosine within one unit in the last place; batches it cannot run refused by name or sent
-the run-by-run way; its lane loops compiled to packed instructions."""
+and sample count, diverged runs included) for every law and option it accepts, with the sine
+and cosine of ``tdcontrol._trig`` (tests/test_trig.py); batches it cannot run refused by name
+or sent the run-by-run way; its lane loops compiled to packed instructions."""
 
 import math
 import platform
@@ -10,12 +10,12 @@ import re
 import numba
 import numpy as np
 import pytest
-from numba import njit
 
 import tdcontrol as tc
+from tdcontrol import _trig
 from tdcontrol.cases import paper
 from tdcontrol.errors import ParameterError
-from tdcontrol.simulation import _lanes, _vecmath
+from tdcontrol.simulation import _lanes
 from tdcontrol.simulation.batch import METRICS, simulate_batch
 
 # Subprocesses, figures, C builds or long runs: outside the quick subset (README).
@@ -127,47 +127,27 @@ def test_the_thread_count_does_not_change_the_lanes_numbers():
     _assert_same(first, other)
 
 
-def test_fast_lanes_agree_with_the_serial_run_to_the_last_digits():
-    """Packed trigonometry differs from the C library's by at most one unit in the last place
-    (test below); the closed loop carries that into the metrics and, over long runs, amplifies
-    it where a last-bit difference flips the adaptive law's ``sgn(|s| - Delta)`` at a sample.
-    Over these 1.2 s the largest relative difference measured was 1.1e-11
-    (``tau_total_variation``, whose sample-to-sample differences cancel the most); the bound
-    1e-9 leaves a factor 100 and fails on any real error (a wrong sign or coefficient changes
-    the metrics by percents). Over 15 s it grows to 1e-3 - 2e-2 in a few of 200 runs (median
-    1e-9): ``benchmarks/RESULTS.md``."""
-    fast = paper.monte_carlo(1, "antsm", 16, duration=1.2, lanes="fast")
-    runs = paper.monte_carlo(1, "antsm", 16, duration=1.2, lanes=False)
-    assert fast.settings["lanes"] == "fast"
-    for name in METRICS:
-        x, y = fast[name], runs[name]
-        assert np.array_equal(np.isnan(x), np.isnan(y)), name
-        ok = ~np.isnan(y)
-        np.testing.assert_allclose(x[ok], y[ok], rtol=1e-9, atol=0.0, err_msg=name)
-    assert not all(np.array_equal(fast[name], runs[name], equal_nan=True) for name in METRICS)
-    assert list(fast.status) == list(runs.status)
+def test_fast_is_the_old_name_of_the_exact_lanes():
+    """Since every path takes its trigonometry from ``tdcontrol._trig``, ``lanes="fast"`` has
+    nothing left to trade: it warns and runs the exact lanes, the serial numbers bit for bit."""
+    with pytest.warns(DeprecationWarning, match=r"lanes='fast'\) is deprecated"):
+        fast = paper.monte_carlo(1, "antsm", 16, duration=0.6, lanes="fast")
+    runs = paper.monte_carlo(1, "antsm", 16, duration=0.6, lanes=False)
+    assert fast.settings["lanes"] == "exact"
+    _assert_same(fast, runs)
 
 
-@njit(cache=False)
-def _sincos_all(x, s, c):
-    for i in range(x.shape[0]):
-        s[i], c[i] = _vecmath.sincos(x[i])
-
-
-@pytest.mark.parametrize("width", [1.0, 10.0, 200.0, _vecmath.MAX_ARG])
-def test_packed_sine_and_cosine_are_within_one_ulp_of_the_c_library(width):
-    x = np.random.default_rng(3).uniform(-width, width, 200_000)
-    x[:4] = [0.0, math.pi / 4, math.pi / 2, 3 * math.pi / 4]
-    s, c = np.empty_like(x), np.empty_like(x)
-    _sincos_all(x, s, c)
-    for mine, ref in ((s, np.sin(x)), (c, np.cos(x))):
-        ulps = np.abs(mine - ref) / np.spacing(np.abs(ref))
-        assert ulps.max() <= 1.0
-        assert np.mean(mine == ref) > 0.9  # mostly the same bits
-    bad = np.array([np.nan, np.inf, -np.inf])
-    s, c = np.empty(3), np.empty(3)
-    _sincos_all(bad, s, c)
-    assert np.isnan(s).all() and np.isnan(c).all()
+def test_a_disturbance_phase_beyond_the_reduction_range_gives_the_serial_bits():
+    """A sine of 20 kHz passes ``_trig.MAX_ARG`` (1e5 rad) at t = 0.8 s: from then on each lane
+    takes the C library's sine for that argument, as the serial loop does."""
+    arms = [paper.arm(m2=1.0 + 0.01 * i) for i in range(8)]
+    kw = dict(duration=1.0, disturbance=tc.SineDisturbance(0.5, 2.0e4))
+    lanes = simulate_batch(arms, paper.controller("antsm"), paper.trajectory(1),
+                           lanes="exact", **kw)
+    runs = simulate_batch(arms, paper.controller("antsm"), paper.trajectory(1), lanes=False,
+                          **kw)
+    assert 2.0 * math.pi * 2.0e4 * kw["duration"] > _trig.MAX_ARG
+    _assert_same(lanes, runs)
 
 
 def test_lanes_refuse_what_they_cannot_run_by_name():
@@ -176,9 +156,9 @@ def test_lanes_refuse_what_they_cannot_run_by_name():
                                              r"metrics only \(series= needs the per-run path\)"):
         simulate_batch(paper.arm(), paper.controller("antsm"), traj, duration=0.1,
                        series=("tau",), lanes=True)
-    with pytest.raises(ParameterError, match=r"lanes='fast': the lanes run the TDC family"):
+    with pytest.raises(ParameterError, match=r"lanes='exact': the lanes run the TDC family"):
         simulate_batch(paper.arm(), paper.controller("computed-torque"), traj, duration=0.1,
-                       lanes="fast")
+                       lanes="exact")
     with pytest.raises(ParameterError, match=r"lanes='exact': the lanes take no measurement"):
         simulate_batch(paper.arm(), paper.controller("antsm"), traj, duration=0.1,
                        measurement_delay=2, lanes="exact")
@@ -208,13 +188,11 @@ def test_automatic_mode_uses_lanes_only_where_they_apply():
 def test_the_lane_loops_compile_to_packed_instructions():
     """The dynamics of one RK4 stage for a block (the hot loop): packed multiplies and adds
     (``vmulpd``/``mulpd`` on xmm, ymm or zmm registers), with the packed sine and cosine too."""
-
-    @njit(cache=False)
-    def stage(S, nl, tt, fast):
-        _lanes._accel(S, nl, tt, fast)
-
     S = np.random.default_rng(0).uniform(0.5, 1.5, _lanes._N_ROWS * _lanes.LANES)
-    stage(S, _lanes.LANES, 0.1, True)
-    asm = stage.inspect_asm(stage.signatures[0])
+    # The kernel's own function (one copy for the four stages), compiled afresh: the cached
+    # one cannot be inspected.
+    accel = numba.njit(cache=False)(_lanes._accel.py_func)
+    accel(S, _lanes.LANES, 0.1)
+    asm = accel.inspect_asm(accel.signatures[0])
     packed = re.findall(r"\b(v?(?:mul|add|sub|div)pd)\b", asm)
     assert len(packed) >= 50, packed[:10]

@@ -9,12 +9,11 @@ The dynamics are eq. (1) of the paper:
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numba import njit, types
 from numba.extending import intrinsic
 
+from .. import _trig as TR
 from .._linalg import cholesky_solve
 
 KIND_TWO_LINK = 0
@@ -61,6 +60,8 @@ def two_link_terms_scalar(p, t, q1, q2, dq1, dq2):
 
     Scalars in and out so that the fused loop keeps the state in registers: a call that takes
     arrays costs an atomic reference-count update per array, more than the arithmetic here.
+    The trigonometry is the simulator's own (:func:`tdcontrol._trig.arm_trig`), the same bits
+    in every path, the SIMD lanes included.
 
     Args:
         p: parameters (``P_*`` layout). t: time [s] (payload switch).
@@ -76,8 +77,7 @@ def two_link_terms_scalar(p, t, q1, q2, dq1, dq2):
     if t >= p[P_PAYLOAD_T]:
         m2 += p[P_PAYLOAD]
     g = p[P_G]
-    c2 = math.cos(q2)
-    s2 = math.sin(q2)
+    c1, c2, s2, c12 = TR.arm_trig(q1, q2)
     M11 = l2 * l2 * m2 + 2.0 * l1 * l2 * m2 * c2 + l1 * l1 * (m1 + m2)
     M12 = l2 * l2 * m2 + l1 * l2 * m2 * c2
     M22 = l2 * l2 * m2
@@ -85,8 +85,8 @@ def two_link_terms_scalar(p, t, q1, q2, dq1, dq2):
     # C(q, dq) dq, erratum 3: the second row carries dq1^2.
     c_1 = -hh * dq2 * dq2 - 2.0 * hh * dq1 * dq2
     c_2 = hh * dq1 * dq1
-    g12 = l2 * m2 * g * math.cos(q1 + q2)
-    g_1 = g12 + (m1 + m2) * l1 * g * math.cos(q1)
+    g12 = l2 * m2 * g * c12
+    g_1 = g12 + (m1 + m2) * l1 * g * c1
     g_2 = g12
     return M11, M12, M22, c_1 + g_1, c_2 + g_2
 
@@ -193,8 +193,7 @@ def two_link_accel_folded(c, q1, q2, dq1, dq2, tau1, tau2, d1, d2):
         ``(ok, ddq1, ddq2)`` [rad/s^2], as :func:`two_link_accel`.
     """
     l2l2m2, twol1l2m2, l1l1m12, l1l2m2, l2m2g, m12l1g, fv1, fc1, fv2, fc2 = c
-    c2 = math.cos(q2)
-    s2 = math.sin(q2)
+    c1, c2, s2, c12 = TR.arm_trig(q1, q2)
     M11 = l2l2m2 + twol1l2m2 * c2 + l1l1m12
     M12 = l2l2m2 + l1l2m2 * c2
     M22 = l2l2m2
@@ -202,8 +201,8 @@ def two_link_accel_folded(c, q1, q2, dq1, dq2, tau1, tau2, d1, d2):
     # C(q, dq) dq, erratum 3: the second row carries dq1^2.
     c_1 = -hh * dq2 * dq2 - 2.0 * hh * dq1 * dq2
     c_2 = hh * dq1 * dq1
-    g12 = l2m2g * math.cos(q1 + q2)
-    g_1 = g12 + m12l1g * math.cos(q1)
+    g12 = l2m2g * c12
+    g_1 = g12 + m12l1g * c1
     return _two_link_solve(M11, M12, M22, c_1 + g_1, c_2 + g12, fv1, fc1, fv2, fc2, dq1, dq2,
                            tau1, tau2, d1, d2)
 

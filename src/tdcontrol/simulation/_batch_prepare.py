@@ -7,6 +7,7 @@ kernel and the SIMD lanes, as a :class:`BatchPlan`.
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -386,12 +387,20 @@ def _window_bounds(own: str, windows, t: np.ndarray):
 
 
 def _lane_mode(own: str, lanes) -> str | None:
-    """``lanes=`` as ``None`` (automatic), ``"exact"``, ``"fast"`` or ``""`` (off)."""
+    """``lanes=`` as ``None`` (automatic), ``"exact"`` or ``""`` (off); ``"fast"`` is the old
+    name of the packed trigonometry that the exact lanes (and every path) now use, taken as
+    ``"exact"`` with a DeprecationWarning."""
     if lanes is None:
         return None
     if isinstance(lanes, bool | np.bool_):
         return "exact" if lanes else ""
-    if isinstance(lanes, str) and lanes in ("exact", "fast"):
+    if isinstance(lanes, str) and lanes == "fast":
+        warnings.warn(f"{own}(lanes='fast') is deprecated: the lanes' packed sine and cosine "
+                      "are now the simulator's own in every path, so lanes='exact' (or the "
+                      "default) is as fast and gives the serial numbers bit for bit",
+                      DeprecationWarning, stacklevel=4)
+        return "exact"
+    if isinstance(lanes, str) and lanes == "exact":
         return lanes
     raise ParameterError(f"{own}.lanes must be None, True, False, 'exact' or 'fast', got "
                          f"{v.fmt(lanes)}", owner=own, name="lanes", value=lanes)

@@ -19,13 +19,11 @@ What the layout needs, and why the code looks as it does:
   rows a loop writes do not overlap the rows it reads (no run-time alias checks) and unrolls
   the loop into straight vector code. A block of fewer runs is padded with copies of its first
   run whose results are dropped.
-* ``sin``, ``cos`` and ``pow`` are calls into the C library, which has no vector form that
-  numba can use without Intel's SVML (the llvmlite wheels on PyPI are built without it;
-  ``numba -s`` reports SVML not operational even with Intel's runtime installed), and a vector
-  library's last bits would differ from the serial run's anyway. They sit in their own small
-  lane loops, so that the arithmetic around them still vectorises. With ``fast`` the sines and
-  cosines are :func:`._vecmath.sincos`, arithmetic that packs (not bit for bit; ``pow`` stays
-  the C library's).
+* Sines and cosines are the simulator's own (:mod:`tdcontrol._trig`, which the serial loop
+  uses too): selects and arithmetic, which pack. The C library's ``sin``, ``cos`` and ``pow``
+  are calls with no vector form that numba can use without Intel's SVML (the llvmlite wheels on
+  PyPI are built without it); ``pow`` and a trigonometric argument beyond ``_trig.MAX_ARG``
+  sit in their own small lane loops, so that the arithmetic around them still vectorises.
 * The reference ``q_d, dq_d, ddq_d`` and the stage times are the same for every run of a batch
   and are read once per sample for all lanes.
 * Only the metrics are kept (a batch that asks for series takes the per-run path), accumulated
@@ -37,18 +35,16 @@ its block, its lane or the number of threads.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numba import njit, prange
 
+from .. import _trig as TR
 from ..controllers import kernels as CK
 from ..controllers import laws as LW
 from ..metrics import inverse2
 from ..plants import kernels as PK
 from ..plants.rk4 import rk4_combine, rk4_point, rk4_steps
 from . import _loop as LP
-from . import _vecmath as VM
 from . import sampled as SP
 
 #: Runs advanced together by one block: eight doubles fill one AVX-512 register, two AVX2 ones.
@@ -86,7 +82,7 @@ _R_KV, _R_KA = 117, 125
 _R_A01, _R_A02, _R_OK0 = 133, 134, 135
 _R_LIVE = 136  # 1.0 while the lane's RK4 of this sample has not failed (the serial loop breaks)
 _R_OKSUB = 137  # 1.0 while every stage of this substep solved
-_R_BIG = 138  # 1.0 where an argument is beyond _vecmath.MAX_ARG (fast trigonometry)
+_R_BIG = 138  # 1.0 where an argument is beyond _trig.MAX_ARG (the C library's then)
 _N_ROWS = 139
 
 
@@ -155,88 +151,81 @@ def _load_block(S, runs, p_all, fcfg_all, gains_all, M_bar_all, d_amp, d_omega, 
 
 
 @njit(cache=True, inline="always")
-def _disturbance(S, nl, tt, n_sines, all_shared, fast):
+def _disturbance(S, nl, tt, n_sines, all_shared):
     """The disturbance at stage time ``tt`` [s] into rows D1, D2: ``0 + amp sin(omega t +
-    phase)``, as ``_loop._one_sine2`` (0 without a sine). The sines are libm calls alone in
-    their loop, or with ``fast`` the arithmetic :func:`_vecmath.sincos` in the packed loop
-    (one per lane when ``all_shared``: every lane's joints share frequency and phase)."""
+    phase)``, as ``_loop._one_sine2`` (0 without a sine), the sines of :mod:`tdcontrol._trig`
+    in the packed loop (one per lane when ``all_shared``: every lane's joints share frequency
+    and phase), an argument beyond ``MAX_ARG`` redone by the C library as ``_trig.sin`` does."""
     if n_sines == 0:
         for lane in range(nl):
             S[_at(_R_D1, lane)] = 0.0
             S[_at(_R_D2, lane)] = 0.0
         return
-    n_libm = nl
-    if fast:
-        for lane in range(nl):
+    for lane in range(nl):
+        arg1 = S[_at(_R_DW1, lane)] * tt + S[_at(_R_DP1, lane)]
+        arg2 = S[_at(_R_DW2, lane)] * tt + S[_at(_R_DP2, lane)]
+        s1 = TR.sincos(arg1)[0]
+        if all_shared:
+            s2 = s1
+        else:
+            s2 = s1 if S[_at(_R_DSH, lane)] != 0.0 else TR.sincos(arg2)[0]
+        S[_at(_R_D1, lane)] = s1
+        S[_at(_R_D2, lane)] = s2
+        S[_at(_R_BIG, lane)] = (1.0 if abs(arg1) > TR.MAX_ARG or abs(arg2) > TR.MAX_ARG
+                                else 0.0)
+    if _any_big(S, nl):
+        for lane in range(nl):  # libm, alone
+            if S[_at(_R_BIG, lane)] == 0.0:
+                continue
             arg1 = S[_at(_R_DW1, lane)] * tt + S[_at(_R_DP1, lane)]
             arg2 = S[_at(_R_DW2, lane)] * tt + S[_at(_R_DP2, lane)]
-            s1 = VM.sincos(arg1)[0]
-            if all_shared:
-                s2 = s1
-            else:
-                s2 = s1 if S[_at(_R_DSH, lane)] != 0.0 else VM.sincos(arg2)[0]
-            S[_at(_R_D1, lane)] = s1
-            S[_at(_R_D2, lane)] = s2
-            S[_at(_R_BIG, lane)] = (1.0 if abs(arg1) > VM.MAX_ARG or abs(arg2) > VM.MAX_ARG
-                                    else 0.0)
-        big = 0.0
-        for lane in range(nl):
-            big += S[_at(_R_BIG, lane)]
-        if big == 0.0:
-            n_libm = 0  # nothing for the C library
-    for lane in range(n_libm):
-        if fast and S[_at(_R_BIG, lane)] == 0.0:
-            continue
-        s1 = math.sin(S[_at(_R_DW1, lane)] * tt + S[_at(_R_DP1, lane)])
-        S[_at(_R_D1, lane)] = s1
-        if S[_at(_R_DSH, lane)] != 0.0:
-            S[_at(_R_D2, lane)] = s1
-        else:
-            S[_at(_R_D2, lane)] = math.sin(S[_at(_R_DW2, lane)] * tt + S[_at(_R_DP2, lane)])
+            S[_at(_R_D1, lane)] = TR.sin(arg1)
+            S[_at(_R_D2, lane)] = (S[_at(_R_D1, lane)] if S[_at(_R_DSH, lane)] != 0.0
+                                   else TR.sin(arg2))
     for lane in range(nl):
         S[_at(_R_D1, lane)] = 0.0 + S[_at(_R_DA1, lane)] * S[_at(_R_D1, lane)]
         S[_at(_R_D2, lane)] = 0.0 + S[_at(_R_DA2, lane)] * S[_at(_R_D2, lane)]
 
 
+@njit(cache=True, inline="always")
+def _any_big(S, nl):
+    """Whether a lane's row BIG is set (an argument beyond ``_trig.MAX_ARG``)."""
+    big = 0.0
+    for lane in range(nl):
+        big += S[_at(_R_BIG, lane)]
+    return big != 0.0
+
+
 @njit(cache=True)
-def _accel(S, nl, tt, fast):
+def _accel(S, nl, tt):
     """Forward dynamics of the arm (eq. 1) at stage time ``tt`` [s] for every lane: position
     rows PX, velocity rows PV, torque rows TAU, disturbance rows D in; ACC and OK out.
 
-    The arithmetic of ``PK.two_link_accel`` operation for operation; where the mass matrix is
-    not positive definite the lane gets the friction torques and OK = 0, as there. The
-    trigonometry is the C library's, or with ``fast`` :func:`_vecmath.sincos`.
+    The arithmetic of ``PK.two_link_accel`` operation for operation, its trigonometry
+    :func:`tdcontrol._trig.arm_trig` (packed; a lane with an argument beyond ``MAX_ARG``
+    redone by the C library, as there); where the mass matrix is not positive definite the
+    lane gets the friction torques and OK = 0, as there.
     """
-    n_libm = nl
-    if fast:
-        for lane in range(nl):  # packed
-            x1 = S[_at(_R_PX1, lane)]
-            x2 = S[_at(_R_PX2, lane)]
-            x12 = x1 + x2
-            s1, c1 = VM.sincos(x1)
-            s2, c2 = VM.sincos(x2)
+    for lane in range(nl):  # packed
+        x1 = S[_at(_R_PX1, lane)]
+        x2 = S[_at(_R_PX2, lane)]
+        s1, c1 = TR.sincos(x1)
+        s2, c2 = TR.sincos(x2)
+        S[_at(_R_COS1, lane)] = c1
+        S[_at(_R_COS2, lane)] = c2
+        S[_at(_R_SIN2, lane)] = s2
+        S[_at(_R_COS12, lane)] = c1 * c2 - s1 * s2
+        S[_at(_R_BIG, lane)] = (1.0 if abs(x1) > TR.MAX_ARG or abs(x2) > TR.MAX_ARG
+                                or abs(x1 + x2) > TR.MAX_ARG else 0.0)
+    if _any_big(S, nl):
+        for lane in range(nl):  # libm, alone
+            if S[_at(_R_BIG, lane)] == 0.0:
+                continue
+            c1, c2, s2, c12 = TR.arm_trig(S[_at(_R_PX1, lane)], S[_at(_R_PX2, lane)])
             S[_at(_R_COS1, lane)] = c1
             S[_at(_R_COS2, lane)] = c2
             S[_at(_R_SIN2, lane)] = s2
-            # cos(q1 + q2) by the addition theorem: two sincos instead of three (the error
-            # stays within a few units of 2^-53 absolute, as the term it feeds needs).
-            S[_at(_R_COS12, lane)] = c1 * c2 - s1 * s2
-            S[_at(_R_BIG, lane)] = (1.0 if abs(x1) > VM.MAX_ARG or abs(x2) > VM.MAX_ARG
-                                    or abs(x12) > VM.MAX_ARG else 0.0)
-        big = 0.0
-        for lane in range(nl):
-            big += S[_at(_R_BIG, lane)]
-        if big == 0.0:
-            n_libm = 0
-    for lane in range(n_libm):  # libm, alone
-        if fast and S[_at(_R_BIG, lane)] == 0.0:
-            continue
-        x1 = S[_at(_R_PX1, lane)]
-        x2 = S[_at(_R_PX2, lane)]
-        S[_at(_R_COS1, lane)] = math.cos(x1)
-        S[_at(_R_COS2, lane)] = math.cos(x2)
-        S[_at(_R_SIN2, lane)] = math.sin(x2)
-        S[_at(_R_COS12, lane)] = math.cos(x1 + x2)
+            S[_at(_R_COS12, lane)] = c12
     for lane in range(nl):  # packed arithmetic
         # The payload switch of PK.two_link_terms_scalar, a select per lane.
         after = tt >= S[_at(_R_PT, lane)]
@@ -426,7 +415,7 @@ def _finish_lane(macc, wacc, lane, n_done, dt, metrics_out, wmetrics_out):
 
 
 @njit(cache=True)
-def _run_block(nl, fast, runs, n_real, icfg, p_all, q0_all, dq0_all, fcfg_all, gains_all, M_bar_all,
+def _run_block(nl, runs, n_real, icfg, p_all, q0_all, dq0_all, fcfg_all, gains_all, M_bar_all,
                ref, dt, substeps, d_amp, d_omega, d_phase, noise_all, vel_mode, bounds,
                wbounds, metrics_out, wmetrics_out, status_out, value_out, n_done_out):
     """Simulate the runs ``runs[:n_real]`` (``runs`` has LANES entries; the rest pad the block)
@@ -461,13 +450,13 @@ def _run_block(nl, fast, runs, n_real, icfg, p_all, q0_all, dq0_all, fcfg_all, g
         _measure(S, nl, runs, noise_all, k, vel_mode, dt)
         _controller(S, nl, acc_hist, tau_hist, law, sign_switch, L, use_dq, k == 0, rq1, rq2,
                     ref[k, 1, 0], ref[k, 1, 1], ref[k, 2, 0], ref[k, 2, 1])
-        _start_accel(S, nl, t, n_sines, all_shared, fast)
+        _start_accel(S, nl, t, n_sines, all_shared)
         _accumulate(S, nl, macc, wacc, k, t, dt, rq1, rq2, after_lo, wbounds, law)
         n_alive -= _check_before(S, runs, n_real, done, k, bounds, macc, wacc, dt, q0_all,
                                  dq0_all, out)
         if n_alive == 0 or k == n_samples - 1:
             break
-        _integrate(S, nl, done, t, h, substeps, n_sines, all_shared, fast)
+        _integrate(S, nl, done, t, h, substeps, n_sines, all_shared)
         n_alive -= _check_after(S, runs, n_real, done, k, bounds, macc, wacc, dt, q0_all,
                                 dq0_all, out)
         if n_alive == 0:
@@ -529,12 +518,12 @@ def _copy_state_to_stage(S, nl):
 
 
 @njit(cache=True, inline="always")
-def _start_accel(S, nl, t, n_sines, all_shared, fast):
+def _start_accel(S, nl, t, n_sines, all_shared):
     """``ddq`` at ``t_k`` under the new torque (rows A01, A02 and its solve's success OK0): the
     first RK4 slope and the logged ``h``."""
     _copy_state_to_stage(S, nl)
-    _disturbance(S, nl, t, n_sines, all_shared, fast)
-    _accel(S, nl, t, fast)
+    _disturbance(S, nl, t, n_sines, all_shared)
+    _accel(S, nl, t)
     for lane in range(nl):
         S[_at(_R_A01, lane)] = S[_at(_R_ACC1, lane)]
         S[_at(_R_A02, lane)] = S[_at(_R_ACC2, lane)]
@@ -565,7 +554,7 @@ def _check_before(S, runs, n_real, done, k, bounds, macc, wacc, dt, q0_all, dq0_
 
 
 @njit(cache=True, inline="always")
-def _integrate(S, nl, done, t, h, substeps, n_sines, all_shared, fast):
+def _integrate(S, nl, done, t, h, substeps, n_sines, all_shared):
     """RK4 over the sample (:func:`tdcontrol.plants.rk4.rk4_steps` on the rows of the scratch:
     a "vector" is the first of two rows, joint 1 and joint 2), the torque held; a lane whose
     solve fails stops after that substep (the serial loop's break), so it is frozen by a
@@ -577,7 +566,7 @@ def _integrate(S, nl, done, t, h, substeps, n_sines, all_shared, fast):
         # ddq(t_k) into the first slope's rows, so that every stage reads constant rows.
         S[_at(_R_KA, lane)] = S[_at(_R_A01, lane)]
         S[_at(_R_KA + 1, lane)] = S[_at(_R_A02, lane)]
-    ctx = (S, nl, n_sines, all_shared, fast)
+    ctx = (S, nl, n_sines, all_shared)
     buf = (_R_KA, _R_KA + 2, _R_KA + 4, _R_KA + 6, _R_KV + 2, _R_KV + 4, _R_KV + 6, _R_PX1)
     rk4_steps(_rows_point, _rows_combine, _rows_accel, _rows_disturbance, _rows_carry_on, ctx, t,
               h, substeps, _R_X1, _R_V1, _R_KA, buf)
@@ -610,8 +599,8 @@ def _rows_combine(ctx, x, sixth, k1, k2, k3, k4):
 @njit(cache=True, inline="always")
 def _rows_disturbance(ctx, t, sub, j):
     """rk4_steps' ``disturbance``: :func:`_disturbance` into rows D1, D2."""
-    S, nl, n_sines, all_shared, fast = ctx
-    _disturbance(S, nl, t, n_sines, all_shared, fast)
+    S, nl, n_sines, all_shared = ctx
+    _disturbance(S, nl, t, n_sines, all_shared)
     return 0
 
 
@@ -620,13 +609,13 @@ def _rows_accel(ctx, t, x, v, d, out):
     """rk4_steps' ``accel`` on rows: the stage input into rows PX, PV, :func:`_accel`, its
     result into rows ``out`` and its success folded into row OKSUB (per lane; the scalar
     ``ok`` returned stays True, :func:`_rows_carry_on` reads the lanes)."""
-    S, nl, fast = ctx[0], ctx[1], ctx[4]
+    S, nl = ctx[0], ctx[1]
     for lane in range(nl):
         S[_at(_R_PX1, lane)] = S[_at(x, lane)]
         S[_at(_R_PX2, lane)] = S[_at(x + 1, lane)]
         S[_at(_R_PV1, lane)] = S[_at(v, lane)]
         S[_at(_R_PV2, lane)] = S[_at(v + 1, lane)]
-    _accel(S, nl, t, fast)
+    _accel(S, nl, t)
     for lane in range(nl):
         S[_at(out, lane)] = S[_at(_R_ACC1, lane)]
         S[_at(out + 1, lane)] = S[_at(_R_ACC2, lane)]
@@ -703,15 +692,14 @@ def _stop_lane(S, runs, lane, done, code, sample, joint, value, n_done, macc, wa
 
 
 @njit(cache=True, parallel=True)
-def lanes_kernel(n_lanes, fast, icfg, p_all, q0_all, dq0_all, fcfg_all, gains_all, M_bar_all,
+def lanes_kernel(n_lanes, icfg, p_all, q0_all, dq0_all, fcfg_all, gains_all, M_bar_all,
                  ref, dt, substeps, d_amp, d_omega, d_phase, noise_all, vel_mode, bounds, wbounds,
                  metrics_out, wmetrics_out, status_out, value_out, n_done_out):
     """Run ``p_all.shape[0]`` two-link simulations in blocks of LANES, blocks in parallel.
 
     ``n_lanes`` is LANES, passed at run time: with a trip count the compiler does not know it
     keeps the lane loops as loops and vectorises them (numba does not run LLVM's SLP
-    vectoriser, which would be needed once a constant-count loop is unrolled). ``fast``: the
-    trigonometry of :mod:`._vecmath` instead of the C library's (not bit for bit).
+    vectoriser, which would be needed once a constant-count loop is unrolled).
 
     Arguments as ``batch._batch_kernel`` (the per-run arrays with the run first; ``d_amp``,
     ``d_omega``, ``d_phase`` of shape (R, 0 or 1, 2): no sine or one), restricted to what
@@ -726,7 +714,7 @@ def lanes_kernel(n_lanes, fast, icfg, p_all, q0_all, dq0_all, fcfg_all, gains_al
         runs = np.empty(LANES, dtype=np.int64)
         for lane in range(LANES):
             runs[lane] = lo + lane if lane < n_real else lo
-        _run_block(n_lanes, fast, runs, n_real, icfg, p_all, q0_all, dq0_all, fcfg_all, gains_all,
+        _run_block(n_lanes, runs, n_real, icfg, p_all, q0_all, dq0_all, fcfg_all, gains_all,
                    M_bar_all, ref, dt, substeps, d_amp, d_omega, d_phase, noise_all, vel_mode,
                    bounds, wbounds, metrics_out, wmetrics_out, status_out, value_out, n_done_out)
 

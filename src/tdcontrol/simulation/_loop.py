@@ -30,6 +30,7 @@ import math
 import numpy as np
 from numba import njit
 
+from .. import _trig as TR
 from ..controllers import kernels as CK
 from ..controllers import laws as LW
 from ..metrics import METRICS as METRIC_TABLE
@@ -118,7 +119,7 @@ def disturbance_at(t, stage, d_amp, d_omega, d_phase, d_step_t, d_step_v, d_tabl
         for i in range(n):
             # Same frequency and phase as the previous joint: same argument, same sine.
             if i == 0 or d_omega[r, i] != d_omega[r, i - 1] or d_phase[r, i] != d_phase[r, i - 1]:
-                sin_prev = math.sin(d_omega[r, i] * t + d_phase[r, i])
+                sin_prev = TR.sin(d_omega[r, i] * t + d_phase[r, i])
             out[i] += d_amp[r, i] * sin_prev
     for r in range(d_step_t.shape[0]):
         if t >= d_step_t[r]:
@@ -135,9 +136,9 @@ def disturbance2(t, stage, d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table)
     out1 = 0.0
     out2 = 0.0
     for r in range(d_amp.shape[0]):
-        s1 = math.sin(d_omega[r, 0] * t + d_phase[r, 0])
+        s1 = TR.sin(d_omega[r, 0] * t + d_phase[r, 0])
         if d_omega[r, 1] != d_omega[r, 0] or d_phase[r, 1] != d_phase[r, 0]:
-            s2 = math.sin(d_omega[r, 1] * t + d_phase[r, 1])
+            s2 = TR.sin(d_omega[r, 1] * t + d_phase[r, 1])
         else:
             s2 = s1
         out1 += d_amp[r, 0] * s1
@@ -157,8 +158,8 @@ def _one_sine2(t, a1, w1, ph1, a2, w2, ph2, shared):
     """:func:`disturbance2` of a single sinusoid row and nothing else, on scalars: the same
     operations (``0.0 + amp sin(omega t + phase)``, one sine when ``shared``), so the same bits,
     without passing six arrays per stage."""
-    s1 = math.sin(w1 * t + ph1)
-    s2 = s1 if shared else math.sin(w2 * t + ph2)
+    s1 = TR.sin(w1 * t + ph1)
+    s2 = s1 if shared else TR.sin(w2 * t + ph2)
     return 0.0 + a1 * s1, 0.0 + a2 * s2
 
 
@@ -228,7 +229,7 @@ def _sine2(t, sine):
     has, a1, a2, omega, phase = sine
     if not has:
         return 0.0, 0.0
-    s = math.sin(omega * t + phase)
+    s = TR.sin(omega * t + phase)
     return 0.0 + a1 * s, 0.0 + a2 * s
 
 

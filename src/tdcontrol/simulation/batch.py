@@ -383,18 +383,15 @@ def simulate_batch(plant, controller, trajectory: Trajectory, *, duration: float
             :func:`~tdcontrol.simulate`.
         lanes: how a batch of the two-link arm with a TDC-family law (no wrapped joints, at
             most one disturbance sine, no delays, no series) runs: in SIMD lanes, eight runs per
-            instruction stream. ``None`` (default): in lanes with the C library's trigonometry
-            (the serial numbers, bit for bit) when the batch qualifies and has at least eight
-            runs, else run by run. ``"exact"`` (or True): in those lanes, ParameterError naming
-            what prevents it. ``"fast"``: in lanes with sine and cosine in packed arithmetic
-            (:mod:`tdcontrol.simulation._vecmath`, within one unit in the last place of the C
-            library's), about 1.5x faster than the exact lanes; not bit for bit: the metrics
-            differ from the serial run's in the last digits, and over long runs a last-bit
-            difference that flips the adaptive law's ``sgn(|s| - Delta)`` sends a run on its
-            own path (``benchmarks/RESULTS.md``). False: run by run through the serial loop.
+            instruction stream, with the serial numbers bit for bit (every path takes its sines
+            and cosines from :mod:`tdcontrol._trig`). ``None`` (default): in lanes when the
+            batch qualifies and has at least eight runs, else run by run. ``"exact"`` (or
+            True): in those lanes, ParameterError naming what prevents it (``"fast"``, the old
+            name, is taken as ``"exact"`` with a DeprecationWarning). False: run by run
+            through the serial loop.
         effects: one :class:`~tdcontrol.simulation.effects.PlantEffects` for every run, or
             None, as for :func:`~tdcontrol.simulate`; a batch with effects runs run by run
-            (not in lanes: ``lanes="exact"`` or ``"fast"`` is refused).
+            (not in lanes: ``lanes="exact"`` is refused).
 
     Returns:
         A :class:`BatchResult`. A run that diverges is reported in its ``status`` and
@@ -468,7 +465,7 @@ def _run_block(plan: BatchPlan, out: _Outputs, lo: int, hi: int) -> None:
     d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table = a.dist
     _compile_notice.before_call(_lanes.lanes_kernel if a.use_lanes else _batch_kernel)
     if a.use_lanes:
-        _lanes.lanes_kernel(_lanes.LANES, plan.lanes == "fast", a.icfg, a.p_all[sl],
+        _lanes.lanes_kernel(_lanes.LANES, a.icfg, a.p_all[sl],
                             plan.q0_all[sl], plan.dq0_all[sl], a.fcfg[sl], a.gains[sl],
                             a.M_bar[sl], plan.ref, c.dt, c.substeps, d_amp[sl], d_omega[sl],
                             d_phase[sl], noise_block, c.vel_mode, c.bounds_arr, plan.wbounds,

@@ -52,6 +52,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from .. import _trig as TR
 from .. import _validate as v
 from ..errors import ParameterError, ParameterTypeError, ShapeError
 
@@ -386,7 +387,7 @@ def effect_terms(flags, eff, q, dq, z, ta, th, dth, tau, u, dz, dta, ddth):
             m = ta[i]
             dta[i] = eff[E_BW, i] * (tau[i] - ta[i])
         if flags & FX_RIPPLE:
-            m = m * (1.0 + eff[E_RA, i] * math.sin(eff[E_RM, i] * (th[i] if elastic else q[i])))
+            m = m * (1.0 + eff[E_RA, i] * TR.sin(eff[E_RM, i] * (th[i] if elastic else q[i])))
         ddth[i] = 0.0
         if elastic:
             spring = eff[E_K, i] * (th[i] - q[i]) + eff[E_D, i] * (dth[i] - v_i)
@@ -444,7 +445,7 @@ def engine_terms(flags, eff, h, q, dq, tau, zta, u, advance):
             if advance:
                 zta[FX_TA, i] = ta0 + e1 * gap
         if flags & FX_RIPPLE:
-            m = m * (1.0 + eff[E_RA, i] * math.sin(eff[E_RM, i] * q[i]))
+            m = m * (1.0 + eff[E_RA, i] * TR.sin(eff[E_RM, i] * q[i]))
         f = 0.0
         if flags & FX_STRIBECK:
             f += _stribeck(eff, i, v_i)

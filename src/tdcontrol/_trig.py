@@ -1,8 +1,14 @@
-"""Sine and cosine in plain floating-point arithmetic, so that a loop over lanes vectorises.
+"""The simulator's one sine and cosine: plain arithmetic, the same bits in every path.
 
-The C library's ``sin`` and ``cos`` are calls the compiler cannot turn into packed
-instructions (numba uses Intel's SVML for that when its LLVM is built with it; the llvmlite
-wheels on PyPI are not). :func:`sincos` does the same job with selects and arithmetic only:
+Every compiled path that simulates the two-link arm or a sinusoidal disturbance (the fused loop
+on scalars and on arrays, ``TwoLinkArm.advance``, the model-based laws' nominal model, the SIMD
+lanes of a batch, the plant effects, the C reference programs of ``benchmarks/c_reference``)
+takes its sines and cosines from here, so that a batch run in lanes gives the serial run's
+numbers bit for bit and packs eight runs into vector instructions (the C library's ``sin`` and
+``cos`` are calls a compiler cannot pack: numba would need Intel's SVML, which the llvmlite
+wheels on PyPI are built without).
+
+:func:`sincos` works with selects and arithmetic only:
 
 1. Reduction (Cody and Waite): ``n = rint(x 2/pi)``, ``r = x - n pi/2`` with ``pi/2`` split
    into four parts (the first two with 33 significant bits, so ``n P1`` and ``n P2`` are exact
@@ -13,11 +19,17 @@ wheels on PyPI are not). :func:`sincos` does the same job with selects and arith
    correction for the tail, error below one unit in the last place.
 3. The quadrant ``n mod 4`` picks ``+-sin r`` or ``+-cos r``.
 
-Results agree with glibc's correctly rounded ``sin``/``cos`` to within one unit in the last
-place (the tests measure it over a million arguments), not bit for bit: a batch that uses them
-(``lanes="fast"``) differs from the serial run in the last bits, which the closed loop carries
-into the metrics (``benchmarks/RESULTS.md`` states the largest difference). Arguments beyond
+The results agree with glibc's correctly rounded ``sin``/``cos`` to within one unit in the last
+place (the tests measure it over a million arguments), not bit for bit. Arguments beyond
 :data:`MAX_ARG` (far outside a joint angle or a disturbance phase) go to the C library.
+
+The arm's ``cos(q1 + q2)`` is formed by the addition theorem from the sines and cosines of
+``q1`` and ``q2`` (:func:`arm_trig`): two reductions instead of three, an absolute error of a
+few units of 2^-53, which is what the gravity term it feeds needs.
+
+Each function here is compiled (inlined into its callers) and runs as plain Python through
+``.py_func`` with the same bits (Python's float arithmetic is the same IEEE double arithmetic,
+no contraction into fused multiply-adds), which ``TwoLinkArm``'s Python methods use.
 """
 
 from __future__ import annotations
@@ -25,6 +37,8 @@ from __future__ import annotations
 import math
 
 from numba import njit
+
+__all__ = ["MAX_ARG", "sincos", "sin", "arm_trig"]
 
 #: Largest ``|x|`` reduced here [rad]; larger arguments are handed to ``math.sin``/``math.cos``.
 MAX_ARG = 1.0e5
@@ -80,3 +94,25 @@ def sincos(x):
     sin_x = s if m == 0.0 else (c if m == 1.0 else (-s if m == 2.0 else -c))
     cos_x = c if m == 0.0 else (-s if m == 1.0 else (-c if m == 2.0 else s))
     return sin_x, cos_x
+
+
+@njit(cache=True, inline="always")
+def sin(x):
+    """``sin x``: :func:`sincos` within :data:`MAX_ARG`, the C library's beyond it."""
+    if abs(x) > MAX_ARG:
+        return math.sin(x)
+    return sincos(x)[0]
+
+
+@njit(cache=True, inline="always")
+def arm_trig(q1, q2):
+    """The two-link arm's trigonometry ``(cos q1, cos q2, sin q2, cos(q1 + q2))``.
+
+    Within :data:`MAX_ARG` (for ``q1``, ``q2`` and ``q1 + q2``) :func:`sincos` of ``q1`` and
+    ``q2`` and ``cos(q1 + q2) = cos q1 cos q2 - sin q1 sin q2``; beyond it, the C library's
+    four functions (the SIMD lanes take the same branch per lane)."""
+    if abs(q1) > MAX_ARG or abs(q2) > MAX_ARG or abs(q1 + q2) > MAX_ARG:
+        return math.cos(q1), math.cos(q2), math.sin(q2), math.cos(q1 + q2)
+    s1, c1 = sincos(q1)
+    s2, c2 = sincos(q2)
+    return c1, c2, s2, c1 * c2 - s1 * s2
