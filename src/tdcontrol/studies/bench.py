@@ -13,10 +13,10 @@ machine, so the load of the machine cancels out as far as it can:
   implementation of the same law, and the memory a step allocates; ``TaskSpaceANTSM.step``
   compiled against its Python path on the two-link arm and the Panda's flange (MuJoCo)
   (:func:`~tdcontrol.studies.bench_task.bench_task_step`);
-* ``batch``: ``paper.monte_carlo`` in SIMD lanes (packed and C-library trigonometry) and run by
-  run, on one thread and on all, each timed right after a C single run (the ratio to that many
-  C runs spread over the cores), the three modes' numbers compared, and the peak memory for
-  few and many runs;
+* ``batch``: ``paper.monte_carlo`` by default (in SIMD lanes) and run by run, on one thread and
+  on all, each timed right after a C single run (the ratio to that many C runs spread over the
+  cores), the two modes' numbers compared (bit for bit), and the peak memory for few and many
+  runs;
 * ``reproduce``: the whole ``tdcontrol reproduce`` (20 runs, 8 figures, the files and the
   report), warm, in a fresh process as a user runs it, with the sets written by forked worker
   processes against written serially (``workers=1``), alternately; each with its split into
@@ -394,8 +394,10 @@ def bench_step(calls: int, log) -> dict:
     return out
 
 
-#: The batch modes the bench times, as ``paper.monte_carlo(lanes=...)``.
-_BATCH_MODES = (("lanes fast", "fast"), ("lanes exact", "exact"), ("run by run", False))
+#: The batch modes the bench times, as ``paper.monte_carlo(lanes=...)``: the default (SIMD
+#: lanes for a batch of eight or more runs that qualifies, bit for bit the serial runs) and run
+#: by run through the serial loop.
+_BATCH_MODES = (("lanes (default)", None), ("run by run", False))
 
 
 def _metric_difference(a, b) -> float:
@@ -414,10 +416,10 @@ def _metric_difference(a, b) -> float:
 
 def bench_batch(n_runs: int, duration: float, c_source: str | None, log,
                 rounds: int = 1) -> dict:
-    """``paper.monte_carlo`` of case 1 in SIMD lanes (fast and exact trigonometry) and run by
-    run, on 1 thread and on all, each timed right after the C reference's single run (the pair
-    gives the ratio to ``n_runs`` C runs spread over the threads); the numbers of the three
-    modes compared; memory for few and many runs."""
+    """``paper.monte_carlo`` of case 1 by default (in SIMD lanes) and run by run, on 1 thread
+    and on all, each timed right after the C reference's single run (the pair gives the ratio
+    to ``n_runs`` C runs spread over the threads); the numbers of the two modes compared;
+    memory for few and many runs."""
     import numba
 
     from ..cases import paper
@@ -480,8 +482,7 @@ def bench_batch(n_runs: int, duration: float, c_source: str | None, log,
                          f"{row['cpu_ratio_median_of_pairs']:.2f}x C's")
         out["modes"][label] = rows
     base = last[False]
-    out["exact_identical"] = _metric_difference(last["exact"], base) == 0.0
-    out["fast_max_rel_difference"] = _metric_difference(last["fast"], base)
+    out["lanes_identical"] = _metric_difference(last[None], base) == 0.0
     out["thread_speedup"] = {label: rows[1]["seconds_min"] / rows[all_threads]["seconds_min"]
                              for label, rows in out["modes"].items()}
     per_run = out["modes"]["run by run"][all_threads]["seconds_min"]
@@ -498,10 +499,9 @@ def bench_batch(n_runs: int, duration: float, c_source: str | None, log,
     few, many = sorted(peaks)
     log(f"batch ({n_runs} runs of case 1, {duration:g} s, {all_threads} threads max, best of "
         f"{rounds} rounds, each after a C single run):\n" + "\n".join(lines)
-        + f"\n  over run by run on {all_threads} threads: {gains}; lanes exact "
-        f"{'identical to' if out['exact_identical'] else 'DIFFER from'} run by run (every "
-        f"metric, bit for bit); lanes fast largest relative difference "
-        f"{out['fast_max_rel_difference']:.1e}; peak traced memory "
+        + f"\n  over run by run on {all_threads} threads: {gains}; the lanes "
+        f"{'identical to' if out['lanes_identical'] else 'DIFFER from'} run by run (every "
+        f"metric, bit for bit); peak traced memory "
         f"{peaks[few] / 2**20:.1f} MiB for {few} runs, {peaks[many] / 2**20:.1f} MiB for {many}")
     return out
 
