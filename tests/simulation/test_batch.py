@@ -193,3 +193,25 @@ def test_simulate_batch_validates_its_runs():
         simulate_batch([paper.arm(), "arm"], paper.controller("antsm"), traj, duration=0.1)
     with pytest.raises(tc.ParameterError, match="BatchResult.result needs every series"):
         simulate_batch(paper.arm(), paper.controller("antsm"), traj, duration=0.1).result(0)
+
+
+def test_the_batch_calls_the_loop_with_the_types_simulate_compiles():
+    """A constant argument (``False``) has a literal type in numba, which would make the batch
+    compile its own specialisation of ``simulate_run_fx`` (a minute) instead of linking the
+    one ``simulate`` compiled: every argument of the batch's call is a name or an item."""
+    import ast
+    import inspect
+    import textwrap
+
+    from tdcontrol.simulation import _loop, batch
+
+    def loop_calls(fn):
+        tree = ast.parse(textwrap.dedent(inspect.getsource(fn.py_func)))
+        return [node for node in ast.walk(tree) if isinstance(node, ast.Call)
+                and getattr(node.func, "attr", getattr(node.func, "id", "")) == "simulate_run_fx"]
+
+    for fn in (batch._batch_kernel, _loop.run_loop):
+        (call,) = loop_calls(fn)
+        assert len(call.args) == len(inspect.signature(_loop.simulate_run_fx.py_func).parameters)
+        constants = [ast.unparse(a) for a in call.args if isinstance(a, ast.Constant)]
+        assert constants == [], (fn.__name__, constants)
