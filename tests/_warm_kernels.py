@@ -3,11 +3,11 @@
 With ``pytest -n N`` (pytest-xdist) every worker would otherwise compile the same kernels at
 the same time at the start of its first simulation, a minute or more each on a 2-core machine,
 and write the same cache files. The test session's controller runs this script instead, in
-``N`` processes that take the kernels in turns (``python tests/_warm_kernels.py PART PARTS``)
-and waits for them; the workers and every process they start then load the kernels from the
-cache (``NUMBA_CACHE_DIR``, set by ``conftest.py``). Each job calls the public API as the tests
-do, so that it compiles the same specialisations the tests use; a job whose extra is missing
-(MuJoCo) is skipped.
+``N`` processes that share the kernels by their compilation times (``python
+tests/_warm_kernels.py PART PARTS``, :func:`deal`), and waits for them; the workers and every
+process they start then load the kernels from the cache (``NUMBA_CACHE_DIR``, set by
+``conftest.py``). Each job calls the public API as the tests do, so that it compiles the same
+specialisations the tests use; a job whose extra is missing (MuJoCo) is skipped.
 """
 
 from __future__ import annotations
@@ -77,12 +77,25 @@ def mujoco_loop():
     tc.robots.run("panda-payload", "antsm", duration=0.01)
 
 
-#: The jobs, longest first, dealt to the processes in turns.
-JOBS = (lanes, fused_loop, mujoco_loop, task_step, controller_step)
+#: The jobs with their compilation times with an empty cache [s], measured one at a time on the
+#: 2-core machine (AMD EPYC): the fused loop and the batch that links it, the lanes, the rest.
+JOBS = ((fused_loop, 95), (lanes, 53), (task_step, 16), (mujoco_loop, 15), (controller_step, 10))
+
+
+def deal(parts: int) -> list[list]:
+    """The jobs dealt to ``parts`` processes longest first, each to the least loaded one, so
+    that the processes finish together (the fused loop alone is as long as the rest)."""
+    shares = [[] for _ in range(parts)]
+    loads = [0.0] * parts
+    for job, seconds in sorted(JOBS, key=lambda js: -js[1]):
+        k = loads.index(min(loads))
+        shares[k].append(job)
+        loads[k] += seconds
+    return shares
 
 
 def main(part: int, parts: int) -> None:
-    for job in JOBS[part::parts]:
+    for job in deal(parts)[part]:
         job()
 
 
