@@ -23,7 +23,8 @@ machine, so the load of the machine cancels out as far as it can:
   simulation, figures, files and report (:attr:`tdcontrol.studies.reproduce.Study.timings`),
   its CPU time and the load average of the machine;
 * ``compile``: the first call in a fresh process with an empty numba cache against one with a
-  warm cache.
+  warm cache; without ``--quick``, also a whole ``reproduce`` cold against warm (the seconds a
+  newcomer's first ``tdcontrol reproduce`` spends compiling).
 
 ``--quick`` shortens everything (fewer repetitions and runs); ``--json`` prints one JSON
 document instead of the report. :func:`main` is the command line of
@@ -698,7 +699,10 @@ print(json.dumps(out))
 
 
 def bench_compile(with_batch: bool, log) -> dict:
-    """First call with an empty numba cache (a temporary NUMBA_CACHE_DIR) against a warm one."""
+    """First call with an empty numba cache (a temporary NUMBA_CACHE_DIR) against a warm one;
+    with ``with_batch``, also a whole ``tdcontrol reproduce`` (``study.reproduce``, its sets
+    written in parallel) in a fresh process with an empty cache against one with a warm cache:
+    the difference is what a newcomer's first ``reproduce`` spends compiling."""
     with tempfile.TemporaryDirectory(prefix="tdc-bench-cache-") as cache:
         env = {"NUMBA_CACHE_DIR": cache}
         flag = "1" if with_batch else "0"
@@ -713,7 +717,22 @@ def bench_compile(with_batch: bool, log) -> dict:
         text += (f"; first batch {cold['first_batch_s']:.1f} s vs {warm['first_batch_s']:.2f} s"
                  f" (x{out['ratio_first_batch']:.0f})")
     log(text + f"; import {warm['import_s']:.2f} s")
+    if with_batch:
+        out["reproduce"] = _cold_reproduce()
+        r = out["reproduce"]
+        log(f"compilation: tdcontrol reproduce {r['cold_s']:.1f} s with an empty cache, "
+            f"{r['warm_s']:.1f} s with a warm one: {r['compile_s']:.1f} s compiling")
     return out
+
+
+def _cold_reproduce() -> dict:
+    """``study.reproduce`` with an empty numba cache, then again with the cache it filled."""
+    with tempfile.TemporaryDirectory(prefix="tdc-bench-cold-") as tmp:
+        env = {"NUMBA_CACHE_DIR": os.path.join(tmp, "numba")}
+        cold = _python(_REPRODUCE_SCRIPT, [Path(tmp) / "cold", "auto"], env)
+        warm = _python(_REPRODUCE_SCRIPT, [Path(tmp) / "warm", "auto"], env)
+    return {"cold_s": cold["wall_s"], "warm_s": warm["wall_s"],
+            "compile_s": cold["wall_s"] - warm["wall_s"]}
 
 
 def run_benchmarks(*, quick: bool = False, sections=SECTIONS, c_source: str | None = None,
