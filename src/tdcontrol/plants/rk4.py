@@ -96,23 +96,43 @@ def rk4_steps(point, combine, accel, disturbance, carry_on, ctx, t, h, substeps,
     sixth = h / 6.0
     ok = True
     a1 = a1_0
+    # The four stages run as a loop with one call of each op, not written out: numba inlines a
+    # callee once per call site, and the acceleration (the arm's dynamics, its trigonometry)
+    # is the largest inlined tree of the loops, so four call sites compiled it four times
+    # (about a third of the fused loop's compilation). Each stage does the same arithmetic in
+    # the same order as the textbook form, so the results are the same bits.
     for sub in range(substeps):
         ts = t + sub * h
-        if sub > 0:
-            d = disturbance(ctx, ts, sub, 0)
-            ok, a1 = accel(ctx, ts, q, dq, d, b_a1)
-        # Stages 2 and 3 at the midpoint (one disturbance for both), 4 at the end.
-        d = disturbance(ctx, ts + half, sub, 1)
-        v2 = point(ctx, dq, half, a1, b_v2)
-        ok2, a2 = accel(ctx, ts + half, point(ctx, q, half, dq, b_qs), v2, d, b_a2)
-        v3 = point(ctx, dq, half, a2, b_v3)
-        ok3, a3 = accel(ctx, ts + half, point(ctx, q, half, v2, b_qs), v3, d, b_a3)
-        d = disturbance(ctx, ts + h, sub, 2)
-        v4 = point(ctx, dq, h, a3, b_v4)
-        ok4, a4 = accel(ctx, ts + h, point(ctx, q, h, v3, b_qs), v4, d, b_a4)
+        a2 = a3 = a4 = a1  # placeholders of the slopes' type, each set before it is read
+        v2 = v3 = v4 = dq
+        ok1 = ok2 = ok3 = ok4 = True
+        for j in range(0 if sub > 0 else 1, 4):
+            # Stage j + 1 at ts + c: 1 at the start (given at sub 0), 2 and 3 at the midpoint
+            # (one disturbance for both), 4 at the end.
+            c = 0.0 if j == 0 else (h if j == 3 else half)
+            if j != 2:
+                d = disturbance(ctx, ts + c, sub, 0 if j == 0 else (1 if j == 1 else 2))
+            if j == 0:
+                qj = q
+                vj = dq
+            else:
+                v_prev = dq if j == 1 else (v2 if j == 2 else v3)
+                a_prev = a1 if j == 1 else (a2 if j == 2 else a3)
+                vj = point(ctx, dq, c, a_prev, b_v2 if j == 1 else (b_v3 if j == 2 else b_v4))
+                qj = point(ctx, q, c, v_prev, b_qs)
+            okj, a = accel(ctx, ts + c, qj, vj, d,
+                           b_a1 if j == 0 else (b_a2 if j == 1 else (b_a3 if j == 2 else b_a4)))
+            if j == 0:
+                ok1, a1 = okj, a
+            elif j == 1:
+                ok2, a2, v2 = okj, a, vj
+            elif j == 2:
+                ok3, a3, v3 = okj, a, vj
+            else:
+                ok4, a4, v4 = okj, a, vj
         q = combine(ctx, q, sixth, dq, v2, v3, v4)
         dq = combine(ctx, dq, sixth, a1, a2, a3, a4)
-        ok = ok and ok2 and ok3 and ok4
+        ok = ok1 and ok2 and ok3 and ok4
         if not carry_on(ctx, ok, q, dq):
             break
     return ok, q, dq
