@@ -98,9 +98,9 @@ def rk4_steps(point, combine, accel, disturbance, carry_on, ctx, t, h, substeps,
     a1 = a1_0
     # The four stages run as a loop with one call of each op, not written out: numba inlines a
     # callee once per call site, and the acceleration (the arm's dynamics, its trigonometry)
-    # is the largest inlined tree of the loops, so four call sites compiled it four times
-    # (about a third of the fused loop's compilation). Each stage does the same arithmetic in
-    # the same order as the textbook form, so the results are the same bits.
+    # is the largest inlined tree of the loops, so four call sites compiled it four times (18 s
+    # of the 98 s a profiled first run spent compiling). Each stage does the same arithmetic
+    # in the same order as the textbook form, so the results are the same bits.
     for sub in range(substeps):
         ts = t + sub * h
         a2 = a3 = a4 = a1  # placeholders of the slopes' type, each set before it is read
