@@ -38,7 +38,7 @@ import math
 
 from numba import njit
 
-__all__ = ["MAX_ARG", "sincos", "sin", "arm_trig"]
+__all__ = ["MAX_ARG", "sincos", "sin", "arm_trig", "in_range", "arm_in_range"]
 
 #: Largest ``|x|`` reduced here [rad]; larger arguments are handed to ``math.sin``/``math.cos``.
 MAX_ARG = 1.0e5
@@ -97,9 +97,22 @@ def sincos(x):
 
 
 @njit(cache=True, inline="always")
+def in_range(x):
+    """Whether :func:`sincos` takes ``x``: ``|x|`` not beyond :data:`MAX_ARG` (a NaN is taken:
+    it gives NaN there as in the C library)."""
+    return not abs(x) > MAX_ARG
+
+
+@njit(cache=True, inline="always")
+def arm_in_range(q1, q2):
+    """Whether :func:`arm_trig` takes its own path for ``q1``, ``q2`` (and ``q1 + q2``)."""
+    return in_range(q1) and in_range(q2) and in_range(q1 + q2)
+
+
+@njit(cache=True, inline="always")
 def sin(x):
     """``sin x``: :func:`sincos` within :data:`MAX_ARG`, the C library's beyond it."""
-    if abs(x) > MAX_ARG:
+    if not in_range(x):
         return math.sin(x)
     return sincos(x)[0]
 
@@ -111,7 +124,7 @@ def arm_trig(q1, q2):
     Within :data:`MAX_ARG` (for ``q1``, ``q2`` and ``q1 + q2``) :func:`sincos` of ``q1`` and
     ``q2`` and ``cos(q1 + q2) = cos q1 cos q2 - sin q1 sin q2``; beyond it, the C library's
     four functions (the SIMD lanes take the same branch per lane)."""
-    if abs(q1) > MAX_ARG or abs(q2) > MAX_ARG or abs(q1 + q2) > MAX_ARG:
+    if not arm_in_range(q1, q2):
         return math.cos(q1), math.cos(q2), math.sin(q2), math.cos(q1 + q2)
     s1, c1 = sincos(q1)
     s2, c2 = sincos(q2)

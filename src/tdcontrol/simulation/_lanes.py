@@ -171,8 +171,7 @@ def _disturbance(S, nl, tt, n_sines, all_shared):
             s2 = s1 if S[_at(_R_DSH, lane)] != 0.0 else TR.sincos(arg2)[0]
         S[_at(_R_D1, lane)] = s1
         S[_at(_R_D2, lane)] = s2
-        S[_at(_R_BIG, lane)] = (1.0 if abs(arg1) > TR.MAX_ARG or abs(arg2) > TR.MAX_ARG
-                                else 0.0)
+        S[_at(_R_BIG, lane)] = 0.0 if TR.in_range(arg1) and TR.in_range(arg2) else 1.0
     if _any_big(S, nl):
         for lane in range(nl):  # libm, alone
             if S[_at(_R_BIG, lane)] == 0.0:
@@ -215,8 +214,7 @@ def _accel(S, nl, tt):
         S[_at(_R_COS2, lane)] = c2
         S[_at(_R_SIN2, lane)] = s2
         S[_at(_R_COS12, lane)] = c1 * c2 - s1 * s2
-        S[_at(_R_BIG, lane)] = (1.0 if abs(x1) > TR.MAX_ARG or abs(x2) > TR.MAX_ARG
-                                or abs(x1 + x2) > TR.MAX_ARG else 0.0)
+        S[_at(_R_BIG, lane)] = 0.0 if TR.arm_in_range(x1, x2) else 1.0
     if _any_big(S, nl):
         for lane in range(nl):  # libm, alone
             if S[_at(_R_BIG, lane)] == 0.0:
