@@ -27,6 +27,42 @@ def fused_loop():
                       tc.paper.trajectory(1), duration=0.01, lanes=False)
 
 
+def pair_path():
+    """The fused loop's two-link path under a disturbance other than the paper's
+    (``_loop.plant_path``: its own specialisation of ``simulate_run_fx``)."""
+    import tdcontrol as tc
+
+    tc.simulate(tc.paper.arm(), tc.paper.controller("antsm"), tc.paper.trajectory(1),
+                duration=0.01, disturbance=tc.SineDisturbance() + tc.StepDisturbance(0.1, 1.0))
+
+
+def array_path():
+    """The fused loop's array path, on a NumbaPlant of one joint (any plant kernel)."""
+    from numba import njit
+
+    import tdcontrol as tc
+
+    @njit
+    def mass_matrix(q, p):
+        return np.array([[p[0]]])
+
+    @njit
+    def bias(q, dq, p):
+        return np.array([p[0] * np.cos(q[0])])
+
+    plant = tc.plants.NumbaPlant(1, mass_matrix, bias, p=[1.0])
+    ref = tc.QuinticViaPoints([0.0, 1.0], [[0.0], [0.5]])
+    tc.simulate(plant, tc.TDC(1, M_bar=0.5), ref, duration=0.01)
+
+
+def effects_path():
+    """The fused loop's path with plant effects (the extended state on arrays)."""
+    import tdcontrol as tc
+
+    tc.simulate(tc.paper.arm(), tc.paper.controller("antsm"), tc.paper.trajectory(1),
+                duration=0.01, effects=tc.PlantEffects(encoder_counts=4096))
+
+
 def lanes():
     """A batch of the two-link arm in SIMD lanes (``_lanes.lanes_kernel``)."""
     import tdcontrol as tc
@@ -78,13 +114,15 @@ def mujoco_loop():
 
 
 #: The jobs with their compilation times with an empty cache [s], measured one at a time on the
-#: 2-core machine (AMD EPYC): the fused loop and the batch that links it, the lanes, the rest.
-JOBS = ((fused_loop, 95), (lanes, 53), (task_step, 16), (mujoco_loop, 15), (controller_step, 10))
+#: 2-core machine (AMD EPYC): the fused loop's paths (the paper's with the batch that links
+#: it), the lanes, the rest.
+JOBS = ((fused_loop, 50), (lanes, 53), (pair_path, 35), (array_path, 35), (effects_path, 40),
+        (task_step, 16), (mujoco_loop, 15), (controller_step, 10))
 
 
 def deal(parts: int) -> list[list]:
     """The jobs dealt to ``parts`` processes longest first, each to the least loaded one, so
-    that the processes finish together (the fused loop alone is as long as the rest)."""
+    that the processes finish together."""
     shares = [[] for _ in range(parts)]
     loads = [0.0] * parts
     for job, seconds in sorted(JOBS, key=lambda js: -js[1]):

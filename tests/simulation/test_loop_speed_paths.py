@@ -104,8 +104,11 @@ def _run(args, generic):
     log = np.full((_loop.N_LOG, n_samples, n), np.nan)
     status, value = np.zeros(3, dtype=np.int64), np.zeros(1)
     macc, wacc = np.zeros((_loop.N_ACC, n)), np.zeros((1, 2, n))
+    path = _loop.plant_path(args[0], n, 0, args[14], args[15], args[16], args[17], args[19],
+                            generic=generic)
+    assert path[2] is (True if generic else None)
     done = _loop.run_loop(*args, log, status, value, np.array([[0.1, 0.2]]), macc, wacc,
-                          generic, 0, 0, 0, np.zeros((FX.N_EFF, n)))
+                          *path, 0, 0, 0, np.zeros((FX.N_EFF, n)))
     return done, log, status, macc, wacc
 
 
@@ -365,3 +368,84 @@ def test_bench_entry_point_reports_json(capsys):
     step = report["step"]
     assert step["n"] == 7 and step["max_rel_diff_vs_numpy"] < 1e-12
     assert set(step["step_us"]) == {"median", "p99"}
+
+
+def _spec(disturbance, n=2):
+    """The disturbance arrays of ``disturbance`` on ``n`` joints, as simulate hands them."""
+    spec = disturbance.kernel_spec(n, np.linspace(0.0, 1.0, 5))
+    return spec.amp, spec.omega, spec.phase, spec.step_time, spec.table
+
+
+@pytest.mark.parametrize(("disturbance", "n", "kind", "eflags", "generic", "taken"), [
+    (tc.SineDisturbance(), 2, PK.KIND_TWO_LINK, 0, False, 0),  # the paper's: sine on scalars
+    (tc.SineDisturbance(1.0, 0.5), 2, PK.KIND_TWO_LINK, 0, False, 0),
+    (tc.SineDisturbance([1.0, 0.4], [0.5, 2.0]), 2, PK.KIND_TWO_LINK, 0, False, 1),
+    (tc.SineDisturbance() + tc.StepDisturbance(0.1, 1.0), 2, PK.KIND_TWO_LINK, 0, False, 1),
+    (tc.CallableDisturbance(lambda t: [t, t]), 2, PK.KIND_TWO_LINK, 0, False, 1),
+    (tc.SineDisturbance(), 2, PK.KIND_TWO_LINK, 0, True, 2),  # the tests' array path
+    (tc.SineDisturbance(), 2, -1, 0, False, 2),  # a NumbaPlant of two joints
+    (tc.SineDisturbance(), 3, -1, 0, False, 2),
+    (tc.SineDisturbance(), 2, PK.KIND_TWO_LINK, FX.FX_ENCODER, False, 3),  # effects
+], ids=["paper", "shared-sine", "two-sines", "steps", "table", "generic", "user", "user3",
+        "effects"])
+def test_plant_path_takes_one_path(disturbance, n, kind, eflags, generic, taken):
+    """One marker is True and the others None: the loop compiles the branch of that one."""
+    amp, omega, phase, step_t, table = _spec(disturbance, n)
+    path = _loop.plant_path(kind, n, eflags, amp, omega, phase, step_t, table, generic=generic)
+    assert path == tuple(True if i == taken else None for i in range(4))
+
+
+def test_plant_path_of_a_batch_needs_the_shared_sine_in_every_run():
+    amp, omega, phase, step_t, table = _spec(tc.SineDisturbance(1.0, 0.5))
+    stack = lambda a, b: np.stack([a, b])  # noqa: E731
+    same = _loop.plant_path(PK.KIND_TWO_LINK, 2, 0, stack(amp, 2 * amp), stack(omega, omega),
+                            stack(phase, phase), stack(step_t, step_t), table)
+    assert same == (True, None, None, None)
+    other = np.array(phase)
+    other[0, 1] += 0.1  # the second run's joints have different phases
+    mixed = _loop.plant_path(PK.KIND_TWO_LINK, 2, 0, stack(amp, amp), stack(omega, omega),
+                             stack(phase, other), stack(step_t, step_t), table)
+    assert mixed == (None, True, None, None)
+
+
+def test_numba_drops_the_branch_of_a_path_that_is_none():
+    """What the loop's specialisation by path rests on, checked on the numba installed: a
+    branch ``if x is not None`` on an argument that is None is dropped before typing, also
+    inside an inlined helper, so what only that branch calls is never compiled."""
+    from numba import njit
+
+    @njit
+    def only_in_the_branch(x):
+        return x + 1.0
+
+    @njit(inline="always")
+    def helper(path, x):
+        if path is not None:
+            return only_in_the_branch(x)
+        return x
+
+    @njit
+    def loop(path, x):
+        return helper(path, x)
+
+    assert loop(None, 1.0) == 1.0
+    assert only_in_the_branch.signatures == []
+    assert loop(True, 1.0) == 2.0
+    assert len(only_in_the_branch.signatures) == 1
+
+
+def test_each_path_is_tested_on_its_own_argument():
+    """numba prunes ``if x is not None`` only when ``x`` is None, so every path of the loop's
+    start and advance is one such test, and the helpers of the paths other than the paper's
+    are compiled on their own (inlined, their front end would run for every path before the
+    pruning)."""
+    import inspect
+    import textwrap
+
+    for fn in (_loop._advance, _loop._start_accel):
+        tree = ast.parse(textwrap.dedent(inspect.getsource(fn.py_func)))
+        tests = [ast.unparse(node.test) for node in ast.walk(tree) if isinstance(node, ast.If)]
+        assert tests == [f"{p} is not None" for p in ("sine_path", "pair_path", "array_path")]
+    for helper in (_loop._rk4_sample_generic, _loop._start_accel_pair, _loop._fx_start,
+                   _loop._fx_sample, _loop.rk4_sample_two_link):
+        assert helper.targetoptions.get("inline", "never") == "never", helper.__name__

@@ -21,8 +21,10 @@ from .. import _progress
 __all__ = ["before_call", "is_cold", "SECONDS"]
 
 #: Rough compilation times [s] with an empty cache, measured on a shared 2-core machine:
-#: the fused loop of ``simulate`` (``_loop.run_loop``), the batch kernels, MuJoCo's loop.
-SECONDS = {"run_loop": 60, "_batch_kernel": 45, "lanes_kernel": 60, "run_engine_loop": 30}
+#: the fused loop of ``simulate`` (``_loop.run_loop``, one plant path), the batch kernels,
+#: MuJoCo's loop. The index is per kernel, not per path: a kernel with one path in the cache
+#: counts as warm when a run takes another (no notice, a shorter wait than a cold start).
+SECONDS = {"run_loop": 40, "_batch_kernel": 45, "lanes_kernel": 60, "run_engine_loop": 30}
 _DEFAULT_SECONDS = 30
 _checked: set = set()
 

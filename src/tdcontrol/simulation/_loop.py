@@ -21,6 +21,13 @@ Why the code is shaped as it is (see ``benchmarks/RESULTS.md`` for the measureme
   path; both perform the same floating-point operations in the same order.
 * A sinusoid that is the same on several joints is evaluated once per stage (same argument,
   same bits).
+* A run compiles only its plant's path (:func:`plant_path`: the paper's arm and disturbance on
+  scalars, the two-link arm on scalars, any plant on arrays, plant effects): the path arrives
+  as four arguments, one ``True`` and three ``None``, and numba drops every branch on a
+  ``None`` argument before it types the loop, so each path is a specialisation of its own.
+  numba inlines before it drops branches, so the helpers of the paths other than the paper's
+  are compiled functions of their own, not inlined (a first ``paper.run`` with an empty
+  cache compiled in 35-40 s instead of 57-74 s, measured side by side).
 """
 
 from __future__ import annotations
@@ -296,7 +303,8 @@ def _rk4_sample_two_link_sine(c0, c1, t_payload, sine, t, h, substeps, x1, x2, v
 def simulate_run_fx(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind, model_p,
                     ref, dt, substeps, d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table,
                     noise, vel_mode, bounds, log, status, status_value, wbounds, macc, wacc,
-                    generic, meas_delay, act_delay, eflags, eff):
+                    sine_path, pair_path, array_path, fx_path, meas_delay, act_delay, eflags,
+                    eff):
     """Simulate ``ref.shape[0]`` control samples; returns how many were kept.
 
     Args:
@@ -315,13 +323,18 @@ def simulate_run_fx(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kin
         wbounds: metric windows ``[t_lo, t_hi]`` [s] (slack included), shape (W, 2).
         macc: out, metric accumulators, shape (N_ACC, n) (zeroed here), or (0, n) for none.
         wacc: out, per-window ``[sum e^2, count]``, shape (W, 2, n) (zeroed here).
-        generic: the array path of the integrator even for the two-link arm (for the tests).
+        sine_path, pair_path, array_path, fx_path: the plant's path (:func:`plant_path`),
+            one ``True`` and the others ``None``: the two-link arm and the paper's disturbance
+            on scalars, the two-link arm on scalars, any plant kernel on arrays, plant effects
+            on arrays. Their types select the code that is compiled: numba drops a branch on an
+            argument that is ``None`` before it types the loop, so each path is its own,
+            smaller specialisation and a run compiles only its own.
         meas_delay: the controller sees the measurement of ``meas_delay`` >= 0 samples
             earlier (the first one before that); act_delay: the plant receives the torque
             commanded ``act_delay`` >= 0 samples earlier (zero before; ``tau`` logs it).
         eflags, eff: the plant effects (:mod:`.effects`), the ``FX_*`` word and the
-            ``(N_EFF, n)`` parameters; 0 takes the paths above (bit for bit a run without
-            effects), else :func:`_fx_sample` (``tau`` logs the torque commanded).
+            ``(N_EFF, n)`` parameters, read on the effects' path (``fx_path``,
+            :func:`_fx_sample`; ``tau`` logs the torque commanded).
     """
     n_samples = ref.shape[0]
     n = q0.shape[0]
@@ -334,14 +347,12 @@ def simulate_run_fx(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kin
     # RK4 stages, delay lines).
     (q_meas, dq_meas, out, work, tau, M_model, b_model, Mw, bw, tau_d, ddq0, stages,
      q_line, dq_line, q_seen, dq_seen, tau_line) = _buffers(n, meas_delay, act_delay)
-    fx = eflags != 0
-    zta, fxw = _fx_states(q0, dq0, fx)
+    zta, fxw = _fx_states(q0, dq0, fx_path)
     use_dq = vel_mode != VEL_DIFFERENCE
     do_log = log.shape[1] > 0
     do_metrics = macc.shape[0] > 0
     acc = macc.reshape(macc.shape[0] * n)  # flat, as sampled.accumulate_sample indexes it
-    fast2, fast_sine, sine, folded = _plant_path(kind, p, n, generic, d_amp, d_omega, d_phase,
-                                                 d_step_t, d_table)
+    sine, folded = _path_constants(p, sine_path, d_amp, d_omega, d_phase)
     after_lo = SETTLE_TIME - 1e-9 * max(1.0, SETTLE_TIME)
     _reset_status(status, status_value)
     if do_metrics:
@@ -350,12 +361,14 @@ def simulate_run_fx(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kin
     lyap_gain, lyap_diag, lyap_inv = SP.lyapunov_setup(law, gains, M_bar)
     dh = np.empty(n)
 
-    _measure(q, dq, q_prev_clean, noise, 0, VEL_DIFFERENCE, dt, q_meas, dq_meas, eflags, eff)
+    _measure(q, dq, q_prev_clean, noise, 0, VEL_DIFFERENCE, dt, q_meas, dq_meas, fx_path,
+             eflags, eff)
     CK.reset_state(state, q_meas, gains)
 
     for k in range(n_samples):
         t = k * dt
-        _measure(q, dq, q_prev_clean, noise, k, vel_mode, dt, q_meas, dq_meas, eflags, eff)
+        _measure(q, dq, q_prev_clean, noise, k, vel_mode, dt, q_meas, dq_meas, fx_path, eflags,
+                 eff)
         SP.delay(q_line, k, q_meas, q_seen, False)
         SP.delay(dq_line, k, dq_meas, dq_seen, False)
         if LW.is_model_based(law):
@@ -365,14 +378,14 @@ def simulate_run_fx(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kin
                                   ref[k], M_model, b_model, out, work)
         # The torque commanded act_delay samples ago, zero before the first one arrives.
         SP.delay(tau_line, k, out[0], tau, True)
-        if fx:
+        if fx_path is not None:
             ok = _fx_start(kind, p, eflags, eff, t, k, substeps, q, dq, zta, tau,
                            (d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table), tau_d, Mw,
                            bw, ddq0, fxw)
         else:
-            ok = _start_accel(kind, p, fast2, fast_sine, sine, folded, t, k, substeps, q, dq,
-                              tau, d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table, tau_d,
-                              Mw, bw, ddq0)
+            ok = _start_accel(kind, p, sine_path, pair_path, array_path, sine, folded, t, k,
+                              substeps, q, dq, tau, d_amp, d_omega, d_phase, d_step_t, d_step_v,
+                              d_table, tau_d, Mw, bw, ddq0)
         if do_log or do_metrics:
             _record(law, M_bar, ref[k, 0], q, dq, tau, out, ddq0, k, t, dt, after_lo, log,
                     do_log, acc, do_metrics, wbounds, wacc, lyap_gain, lyap_diag, lyap_inv, dh)
@@ -381,30 +394,33 @@ def simulate_run_fx(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kin
         if k == n_samples - 1:
             break
 
-        if fx:
+        if fx_path is not None:
             ok = _fx_sample(kind, p, eflags, eff, t, h, k, substeps, q, dq, zta, tau,
                             (d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table), tau_d, Mw,
                             bw, fxw)
         else:
-            ok = _advance(kind, p, fast2, fast_sine, sine, folded, t, h, k, substeps, q, dq,
-                          tau, ddq0, d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table,
-                          tau_d, Mw, bw, stages)
+            ok = _advance(kind, p, sine_path, pair_path, array_path, sine, folded, t, h, k,
+                          substeps, q, dq, tau, ddq0, d_amp, d_omega, d_phase, d_step_t,
+                          d_step_v, d_table, tau_d, Mw, bw, stages)
         if _advance_failed(ok, q, dq, bounds, k + 1, status, status_value):
             return k + 1
     return n_samples
 
 
 @njit(cache=True, inline="always")
-def _fx_states(q0, dq0, fx):
+def _fx_states(q0, dq0, fx_path):
     """The effects' plant states (rows ``_ZTA_*``): no bristle deflection, no actuator torque,
     an elastic joint's motor where the link is (the spring unloaded) at t = 0; and their
-    integrator's scratch (:func:`_fx_sample`), rows only with effects (``fx``)."""
+    integrator's scratch (:func:`_fx_sample`), rows only on the effects' path."""
     n = q0.shape[0]
     zta = np.zeros((4, n))
     for i in range(n):
         zta[_ZTA_TH, i] = q0[i]
         zta[_ZTA_DTH, i] = dq0[i]
-    return zta, np.empty((_FX_ROWS if fx else 0, 4 * n))
+    rows = 0
+    if fx_path is not None:
+        rows = _FX_ROWS
+    return zta, np.empty((rows, 4 * n))
 
 
 @njit(cache=True, inline="always")
@@ -417,12 +433,14 @@ def _reset_status(status, status_value):
 
 
 @njit(cache=True, inline="always")
-def _measure(q, dq, q_prev_clean, noise, k, vel_mode, dt, q_meas, dq_meas, eflags, eff):
+def _measure(q, dq, q_prev_clean, noise, k, vel_mode, dt, q_meas, dq_meas, fx_path, eflags,
+             eff):
     """Sample ``k``'s measurement (:func:`.sampled.measure`), through the encoder's
-    quantisation when that effect is on."""
+    quantisation when that effect is on (the effects' path)."""
     SP.measure(q, dq, q_prev_clean, noise, k, vel_mode, dt, q_meas, dq_meas)
-    if eflags & FX.FX_ENCODER:
-        FX.quantise(q_meas, eff)
+    if fx_path is not None:
+        if eflags & FX.FX_ENCODER:
+            FX.quantise(q_meas, eff)
 
 
 @njit(cache=True, inline="always")
@@ -454,61 +472,99 @@ def _buffers(n, meas_delay, act_delay):
 
 
 @njit(cache=True, inline="always")
-def _advance(kind, p, fast2, fast_sine, sine, folded, t, h, k, substeps, q, dq, tau, ddq0,
-             d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table, tau_d, Mw, bw, stages):
-    """Hold ``tau`` over sample ``k`` by the run's path (:func:`_plant_path`): ``substeps`` RK4
-    steps of ``h`` [s] from ``t``, ``q`` and ``dq`` updated in place; False if a solve failed."""
-    if fast_sine:
+def _advance(kind, p, sine_path, pair_path, array_path, sine, folded, t, h, k, substeps, q, dq,
+             tau, ddq0, d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table, tau_d, Mw, bw,
+             stages):
+    """Hold ``tau`` over sample ``k`` by the run's path (:func:`plant_path`): ``substeps`` RK4
+    steps of ``h`` [s] from ``t``, ``q`` and ``dq`` updated in place; False if a solve failed.
+    (One test per path, each on its own argument: numba prunes a branch on an argument that
+    is ``None``, never one on an argument that is not.)"""
+    if sine_path is not None:
         c0, c1, t_payload = folded
         ok, q[0], q[1], dq[0], dq[1] = _rk4_sample_two_link_sine(
             c0, c1, t_payload, sine, t, h, substeps, q[0], q[1], dq[0], dq[1], tau[0], tau[1],
             ddq0[0], ddq0[1])
         return ok
-    if fast2:
+    if pair_path is not None:
         return rk4_sample_two_link(p, t, h, substeps, q, dq, tau, ddq0, k, d_amp, d_omega,
-                                    d_phase, d_step_t, d_step_v, d_table)
-    return _rk4_sample_generic(kind, p, t, h, substeps, k, q, dq, tau, ddq0, d_amp, d_omega,
-                               d_phase, d_step_t, d_step_v, d_table, tau_d, Mw, bw, stages)
+                                   d_phase, d_step_t, d_step_v, d_table)
+    if array_path is not None:
+        return _rk4_sample_generic(kind, p, t, h, substeps, k, q, dq, tau, ddq0, d_amp,
+                                   d_omega, d_phase, d_step_t, d_step_v, d_table, tau_d, Mw,
+                                   bw, stages)
+    return False  # not reached: one path is taken
+
+
+def plant_path(kind: int, n: int, eflags: int, d_amp, d_omega, d_phase, d_step_t, d_table,
+               generic: bool = False) -> tuple:
+    """The path of the fused loop for a run (or a batch, with the disturbance arrays stacked
+    by run): ``(sine_path, pair_path, array_path, fx_path)`` for :func:`simulate_run_fx`, one
+    ``True`` and the others ``None``.
+
+    With plant effects (``eflags``) the extended state on arrays; else the two-link arm on
+    scalars (not with ``generic``, the array path the tests compare it with), with the
+    disturbance on scalars too when it is at most one sinusoid with the same frequency and
+    phase on both joints, no steps and no table (in every run of a batch); else arrays for
+    any plant kernel. The paths give the same numbers bit for bit where they overlap (the
+    tests compare them)."""
+    if eflags != 0:
+        return None, None, None, True
+    if kind != PK.KIND_TWO_LINK or n != 2 or generic:
+        return None, None, True, None
+    shared = (d_amp.shape[-2] <= 1 and d_step_t.shape[-1] == 0 and d_table.shape[0] == 0
+              and bool(np.all(d_omega[..., 1] == d_omega[..., 0]))
+              and bool(np.all(d_phase[..., 1] == d_phase[..., 0])))
+    return (True, None, None, None) if shared else (None, True, None, None)
 
 
 @njit(cache=True, inline="always")
-def _plant_path(kind, p, n, generic, d_amp, d_omega, d_phase, d_step_t, d_table):
-    """Which integrator a run takes: ``fast2`` the two-link arm on scalars; ``fast_sine`` also
-    the paper's disturbance (at most one sinusoid shared by the joints, no steps, no table),
-    with ``sine`` its scalars and ``folded = (c0, c1, t_payload)`` the plant's parameter
-    products before and after the payload time, computed once per run."""
-    fast2 = kind == PK.KIND_TWO_LINK and n == 2 and not generic
-    fast_sine = False
+def _path_constants(p, sine_path, d_amp, d_omega, d_phase):
+    """What the paper's scalar path reads once per run: the sine's scalars
+    (:func:`_shared_sine`) and ``folded = (c0, c1, t_payload)``, the plant's parameter
+    products before and after the payload time; zeros on the other paths."""
     sine = (False, 0.0, 0.0, 0.0, 0.0)
-    if fast2 and d_amp.shape[0] <= 1 and d_step_t.shape[0] == 0 and d_table.shape[0] == 0:
-        fast_sine, sine = _shared_sine(d_amp, d_omega, d_phase)
-    if fast2:
+    zero = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    folded = (zero, zero, 0.0)
+    if sine_path is not None:
+        sine = _shared_sine(d_amp, d_omega, d_phase)[1]
         folded = (PK.two_link_constants(p, False), PK.two_link_constants(p, True),
                   p[PK.P_PAYLOAD_T])
-    else:
-        zero = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-        folded = (zero, zero, 0.0)
-    return fast2, fast_sine, sine, folded
+    return sine, folded
 
 
 @njit(cache=True, inline="always")
-def _start_accel(kind, p, fast2, fast_sine, sine, folded, t, k, substeps, q, dq, tau, d_amp,
-                 d_omega, d_phase, d_step_t, d_step_v, d_table, tau_d, Mw, bw, ddq0):
+def _start_accel(kind, p, sine_path, pair_path, array_path, sine, folded, t, k, substeps, q,
+                 dq, tau, d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table, tau_d, Mw, bw,
+                 ddq0):
     """``ddq0``, the acceleration at ``t`` under the new torque (the first RK4 stage and the
-    logged ``h``), by the run's path (:func:`_plant_path`); False if the solve failed."""
-    if fast_sine:
+    logged ``h``), by the run's path (:func:`plant_path`, tested as in :func:`_advance`);
+    False if the solve failed."""
+    if sine_path is not None:
         d1, d2 = _sine2(t, sine)
         ok, ddq0[0], ddq0[1] = _folded_accel(folded, t, q[0], q[1], dq[0], dq[1], tau[0],
                                              tau[1], d1, d2)
-    elif fast2:
-        d1, d2 = disturbance2(t, 2 * k * substeps, d_amp, d_omega, d_phase, d_step_t, d_step_v,
-                              d_table)
-        ok, ddq0[0], ddq0[1] = PK.two_link_accel(p, t, q[0], q[1], dq[0], dq[1], tau[0],
-                                                 tau[1], d1, d2)
-    else:
+        return ok
+    if pair_path is not None:
+        return _start_accel_pair(p, t, k, substeps, q, dq, tau, d_amp, d_omega, d_phase,
+                                 d_step_t, d_step_v, d_table, ddq0)
+    if array_path is not None:
         disturbance_at(t, 2 * k * substeps, d_amp, d_omega, d_phase, d_step_t, d_step_v,
                        d_table, tau_d)
-        ok = PK.plant_accel(kind, p, t, q, dq, tau, tau_d, Mw, bw, ddq0)
+        return PK.plant_accel(kind, p, t, q, dq, tau, tau_d, Mw, bw, ddq0)
+    return False  # not reached: one path is taken
+
+
+@njit(cache=True)
+def _start_accel_pair(p, t, k, substeps, q, dq, tau, d_amp, d_omega, d_phase, d_step_t,
+                      d_step_v, d_table, ddq0):
+    """:func:`_start_accel` of the two-link arm on scalars under any disturbance
+    (:func:`disturbance2`). Compiled on its own, not inlined: numba inlines before it drops
+    the branches of the paths a run does not take, so inlined it would cost every other path
+    its front end."""
+    d1, d2 = disturbance2(t, 2 * k * substeps, d_amp, d_omega, d_phase, d_step_t, d_step_v,
+                          d_table)
+    ok, ddq0[0], ddq0[1] = PK.two_link_accel(p, t, q[0], q[1], dq[0], dq[1], tau[0], tau[1],
+                                             d1, d2)
     return ok
 
 
@@ -605,13 +661,14 @@ def _sample_failed(code, ok, tau, tau_max, k, status, status_value):
     return False
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _rk4_sample_generic(kind, p, t, h, substeps, k, q, dq, tau, ddq0, d_amp, d_omega,
                         d_phase, d_step_t, d_step_v, d_table, tau_d, Mw, bw, stages):
     """Hold ``tau`` over sample ``k`` on any plant kernel: ``substeps`` RK4 steps of ``h`` [s]
     from ``t`` (:func:`tdcontrol.plants.rk4.rk4_sample`, into the eight buffers ``stages``,
     allocated once per run), updating ``q``, ``dq`` in place; ``ddq0`` is the acceleration at
-    ``t``. Returns False if a solve failed."""
+    ``t``. Returns False if a solve failed. Compiled on its own, as
+    :func:`_start_accel_pair` is (one call per sample; its RK4 stages are inlined here)."""
     ctx = (kind, p, tau, tau_d, Mw, bw, k * substeps, d_amp, d_omega, d_phase, d_step_t,
            d_step_v, d_table)
     return rk4_sample(_generic_accel, _generic_disturbance, ctx, t, h, substeps, q, dq, ddq0,
@@ -742,21 +799,21 @@ def _fx_sample(kind, p, flags, eff, t, h, k, substeps, q, dq, zta, tau, dist, ta
 @njit(cache=True)
 def run_loop(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind, model_p,
              ref, dt, substeps, d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table,
-             noise, vel_mode, bounds, log, status, status_value, wbounds, macc, wacc, generic,
-             meas_delay, act_delay, eflags, eff):
+             noise, vel_mode, bounds, log, status, status_value, wbounds, macc, wacc, sine_path,
+             pair_path, array_path, fx_path, meas_delay, act_delay, eflags, eff):
     """:func:`simulate_run_fx` as ``simulate`` calls it: the full log, and no metrics when
     ``macc`` has no rows (``wbounds`` shape (0, 2), ``macc`` (0, n), ``wacc`` (0, 2, n)).
 
     Arguments as for :func:`simulate_run_fx`; ``log`` has shape (N_LOG, N+1, n). The one
     compiled entry of the fused loop from Python: the tests that compare its paths
-    (``generic``) and its accumulators call it too, so that they load the kernel ``simulate``
+    (:func:`plant_path`) and its accumulators call it too, so that they load the kernel ``simulate``
     compiled rather than compile the loop a second time (about a minute).
     """
     return simulate_run_fx(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind,
                            model_p, ref, dt, substeps, d_amp, d_omega, d_phase, d_step_t,
                            d_step_v, d_table, noise, vel_mode, bounds, log, status,
-                           status_value, wbounds, macc, wacc, generic, meas_delay, act_delay,
-                           eflags, eff)
+                           status_value, wbounds, macc, wacc, sine_path, pair_path, array_path,
+                           fx_path, meas_delay, act_delay, eflags, eff)
 
 
 @njit(cache=True)

@@ -68,17 +68,18 @@ def _batch_kernel(kind, p_all, q0_all, dq0_all, icfg, fcfg_all, gains_all, M_bar
                   d_omega_all, d_phase_all, d_step_t_all, d_step_v_all, d_table, noise_all,
                   vel_mode, bounds, wbounds, keep_rows, series_out, metrics_out, wmetrics_out,
                   status_out, value_out, n_done_out, meas_delay, act_delay, eflags, eff,
-                  generic):
+                  sine_path, pair_path, array_path, fx_path):
     """Run ``p_all.shape[0]`` simulations in parallel, one :func:`_loop.simulate_run_fx` each.
 
     Per-run inputs have the run as their first axis (``noise_all`` shape (R, N+1, n), or
     (R, 0, n) for none); ``keep_rows`` lists the log rows copied into ``series_out``
     (R, K, N+1, n). Outputs: ``metrics_out`` (R, N_METRICS, n), ``wmetrics_out`` (R, W, n),
     ``status_out`` (R, 3), ``value_out`` (R,), ``n_done_out`` (R,). ``eflags``, ``eff``:
-    the plant effects of every run (:func:`_loop.simulate_run_fx`). ``generic``: False, the
-    fused loop's choice of path; an argument from Python rather than the constant ``False``,
-    whose literal type would compile a second specialisation of the loop (about a minute on a
-    2-core machine) instead of the one ``simulate`` compiled.
+    the plant effects of every run (:func:`_loop.simulate_run_fx`). ``sine_path``,
+    ``pair_path``, ``array_path``, ``fx_path``: the path of every run
+    (:func:`_loop.plant_path`), from Python as ``simulate`` passes them (a literal constant
+    here would have its own type and compile another specialisation of the loop instead of
+    linking the one ``simulate`` compiled).
     """
     n_runs = p_all.shape[0]
     n = q0_all.shape[1]
@@ -97,8 +98,8 @@ def _batch_kernel(kind, p_all, q0_all, dq0_all, icfg, fcfg_all, gains_all, M_bar
             kind, p_all[r], q0_all[r], dq0_all[r], icfg, fcfg_all[r], gains_all[r],
             M_bar_all[r], state, model_kind, model_p_all[r], ref, dt, substeps, d_amp_all[r],
             d_omega_all[r], d_phase_all[r], d_step_t_all[r], d_step_v_all[r], d_table,
-            noise_all[r], vel_mode, bounds, log, status, value, wbounds, macc, wacc, generic,
-            meas_delay, act_delay, eflags, eff)
+            noise_all[r], vel_mode, bounds, log, status, value, wbounds, macc, wacc, sine_path,
+            pair_path, array_path, fx_path, meas_delay, act_delay, eflags, eff)
         _loop.finish_metrics(macc, wacc, n_done, dt, metrics_out[r], wmetrics_out[r])
         for c in range(n_keep):
             row = keep_rows[c]
@@ -482,7 +483,9 @@ def _run_block(plan: BatchPlan, out: _Outputs, lo: int, hi: int) -> None:
                   d_step_v[sl], d_table, noise_block, c.vel_mode, c.bounds_arr, plan.wbounds,
                   a.keep_rows, out.series[sl], out.metrics[sl], out.wmetrics[sl],
                   out.status[sl], out.value[sl], out.n_done[sl], c.measurement_delay,
-                  c.actuation_delay, a.eflags, a.eff, False)
+                  c.actuation_delay, a.eflags, a.eff,
+                  *_loop.plant_path(a.kind, n, a.eflags, d_amp, d_omega, d_phase, d_step_t,
+                                    d_table))
 
 
 def _kernel_result(plan: BatchPlan, out: _Outputs, wall: float, n_threads: int) -> BatchResult:

@@ -154,10 +154,11 @@ def _run_compiled(run: PreparedRun):
     state = np.zeros_like(controller.state)
     kind, p = run.kernel
     model_kind, model_p = run.model
+    path = _loop.plant_path(kind, n, run.effects[0], d[0], d[1], d[2], d[3], d[5])
     n_done = _loop.run_loop(kind, p, run.q0, run.dq0, controller.icfg, controller.fcfg,
                       controller.gains, controller.M_bar, state, model_kind, model_p, ref, c.dt,
                       c.substeps, *d, run.noise_arr, c.vel_mode, c.bounds_arr, log, status,
-                      value, _NO_WINDOWS, np.zeros((0, n)), np.zeros((0, 2, n)), False,
+                      value, _NO_WINDOWS, np.zeros((0, n)), np.zeros((0, 2, n)), *path,
                       *c.delays, *run.effects)
     log[:, n_done:] = np.nan
     return log, n_done, status, value
