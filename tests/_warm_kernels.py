@@ -27,20 +27,20 @@ def fused_loop():
                       tc.paper.trajectory(1), duration=0.01, lanes=False)
 
 
-def pair_path():
-    """The fused loop's two-link path under a disturbance other than the paper's
-    (``_loop.plant_path``: its own specialisation of ``simulate_run_fx``)."""
-    import tdcontrol as tc
-
-    tc.simulate(tc.paper.arm(), tc.paper.controller("antsm"), tc.paper.trajectory(1),
-                duration=0.01, disturbance=tc.SineDisturbance() + tc.StepDisturbance(0.1, 1.0))
-
-
-def array_path():
-    """The fused loop's array path, on a NumbaPlant of one joint (any plant kernel)."""
+def other_paths():
+    """The fused loop's second specialisation (``_loop.plant_path``: every path but the
+    paper's), through the runs that take its paths: the two-link arm under a disturbance other
+    than the paper's, plant effects (also in a batch run by run), a NumbaPlant on arrays."""
     from numba import njit
 
     import tdcontrol as tc
+
+    arm, ctrl, traj = tc.paper.arm(), tc.paper.controller("antsm"), tc.paper.trajectory(1)
+    tc.simulate(arm, ctrl, traj, duration=0.01,
+                disturbance=tc.SineDisturbance() + tc.StepDisturbance(0.1, 1.0))
+    effects = tc.PlantEffects(encoder_counts=4096)
+    tc.simulate(arm, ctrl, traj, duration=0.01, effects=effects)
+    tc.simulate_batch(arm, [ctrl] * 2, traj, duration=0.01, lanes=False, effects=effects)
 
     @njit
     def mass_matrix(q, p):
@@ -53,14 +53,6 @@ def array_path():
     plant = tc.plants.NumbaPlant(1, mass_matrix, bias, p=[1.0])
     ref = tc.QuinticViaPoints([0.0, 1.0], [[0.0], [0.5]])
     tc.simulate(plant, tc.TDC(1, M_bar=0.5), ref, duration=0.01)
-
-
-def effects_path():
-    """The fused loop's path with plant effects (the extended state on arrays)."""
-    import tdcontrol as tc
-
-    tc.simulate(tc.paper.arm(), tc.paper.controller("antsm"), tc.paper.trajectory(1),
-                duration=0.01, effects=tc.PlantEffects(encoder_counts=4096))
 
 
 def lanes():
@@ -116,8 +108,8 @@ def mujoco_loop():
 #: The jobs with their compilation times with an empty cache [s], measured one at a time on the
 #: 2-core machine (AMD EPYC): the fused loop's paths (the paper's with the batch that links
 #: it), the lanes, the rest.
-JOBS = ((fused_loop, 50), (lanes, 53), (pair_path, 35), (array_path, 35), (effects_path, 40),
-        (task_step, 16), (mujoco_loop, 15), (controller_step, 10))
+JOBS = ((fused_loop, 60), (other_paths, 80), (lanes, 53), (task_step, 16), (mujoco_loop, 15),
+        (controller_step, 10))
 
 
 def deal(parts: int) -> list[list]:

@@ -106,7 +106,7 @@ def _run(args, generic):
     macc, wacc = np.zeros((_loop.N_ACC, n)), np.zeros((1, 2, n))
     path = _loop.plant_path(args[0], n, 0, args[14], args[15], args[16], args[17], args[19],
                             generic=generic)
-    assert path[2] is (True if generic else None)
+    assert (path[2] is True) == generic  # the array path, or one of the two-link arm's
     done = _loop.run_loop(*args, log, status, value, np.array([[0.1, 0.2]]), macc, wacc,
                           *path, 0, 0, 0, np.zeros((FX.N_EFF, n)))
     return done, log, status, macc, wacc
@@ -389,10 +389,13 @@ def _spec(disturbance, n=2):
 ], ids=["paper", "shared-sine", "two-sines", "steps", "table", "generic", "user", "user3",
         "effects"])
 def test_plant_path_takes_one_path(disturbance, n, kind, eflags, generic, taken):
-    """One marker is True and the others None: the loop compiles the branch of that one."""
+    """The paper's path alone, or every other path compiled and one of them taken."""
     amp, omega, phase, step_t, table = _spec(disturbance, n)
     path = _loop.plant_path(kind, n, eflags, amp, omega, phase, step_t, table, generic=generic)
-    assert path == tuple(True if i == taken else None for i in range(4))
+    if taken == 0:
+        assert path == (True, None, None, None)
+    else:
+        assert path == (None, *(i == taken for i in (1, 2, 3)))
 
 
 def test_plant_path_of_a_batch_needs_the_shared_sine_in_every_run():
@@ -405,7 +408,7 @@ def test_plant_path_of_a_batch_needs_the_shared_sine_in_every_run():
     other[0, 1] += 0.1  # the second run's joints have different phases
     mixed = _loop.plant_path(PK.KIND_TWO_LINK, 2, 0, stack(amp, amp), stack(omega, omega),
                              stack(phase, other), stack(step_t, step_t), table)
-    assert mixed == (None, True, None, None)
+    assert mixed == (None, True, False, False)
 
 
 def test_numba_drops_the_branch_of_a_path_that_is_none():
@@ -436,16 +439,19 @@ def test_numba_drops_the_branch_of_a_path_that_is_none():
 
 def test_each_path_is_tested_on_its_own_argument():
     """numba prunes ``if x is not None`` only when ``x`` is None, so every path of the loop's
-    start and advance is one such test, and the helpers of the paths other than the paper's
-    are compiled on their own (inlined, their front end would run for every path before the
-    pruning)."""
+    start and advance is such a test and then one of its value, and the helpers of the paths
+    other than the paper's are compiled on their own (inlined, their front end would run for
+    every path before the pruning)."""
     import inspect
     import textwrap
 
     for fn in (_loop._advance, _loop._start_accel):
         tree = ast.parse(textwrap.dedent(inspect.getsource(fn.py_func)))
-        tests = [ast.unparse(node.test) for node in ast.walk(tree) if isinstance(node, ast.If)]
-        assert tests == [f"{p} is not None" for p in ("sine_path", "pair_path", "array_path")]
+        ifs = sorted((node for node in ast.walk(tree) if isinstance(node, ast.If)),
+                     key=lambda node: node.lineno)
+        tests = [ast.unparse(node.test) for node in ifs]
+        paths = ("sine_path", "pair_path", "array_path", "fx_path")
+        assert tests == [test for p in paths for test in (f"{p} is not None", p)]
     for helper in (_loop._rk4_sample_generic, _loop._start_accel_pair, _loop._fx_start,
                    _loop._fx_sample, _loop.rk4_sample_two_link):
         assert helper.targetoptions.get("inline", "never") == "never", helper.__name__

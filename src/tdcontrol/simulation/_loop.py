@@ -21,13 +21,14 @@ Why the code is shaped as it is (see ``benchmarks/RESULTS.md`` for the measureme
   path; both perform the same floating-point operations in the same order.
 * A sinusoid that is the same on several joints is evaluated once per stage (same argument,
   same bits).
-* A run compiles only its plant's path (:func:`plant_path`: the paper's arm and disturbance on
-  scalars, the two-link arm on scalars, any plant on arrays, plant effects): the path arrives
-  as four arguments, one ``True`` and three ``None``, and numba drops every branch on a
-  ``None`` argument before it types the loop, so each path is a specialisation of its own.
-  numba inlines before it drops branches, so the helpers of the paths other than the paper's
-  are compiled functions of their own, not inlined (a first ``paper.run`` with an empty
-  cache compiled in 35-40 s instead of 57-74 s, measured side by side).
+* The paper's runs compile only their plant path (:func:`plant_path`): the path arrives as
+  four arguments, the paper's ``(True, None, None, None)``, and numba drops every branch on a
+  ``None`` argument before it types the loop; every other run passes ``None`` and three
+  booleans and shares the second specialisation (the two-link arm on scalars, any plant on
+  arrays, plant effects). numba inlines before it drops branches, so the helpers of the
+  paths other than the paper's are compiled functions of their own, not inlined (a first
+  ``paper.run`` with an empty cache compiled in 35-40 s instead of 57-74 s, measured side by
+  side).
 """
 
 from __future__ import annotations
@@ -323,12 +324,13 @@ def simulate_run_fx(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kin
         wbounds: metric windows ``[t_lo, t_hi]`` [s] (slack included), shape (W, 2).
         macc: out, metric accumulators, shape (N_ACC, n) (zeroed here), or (0, n) for none.
         wacc: out, per-window ``[sum e^2, count]``, shape (W, 2, n) (zeroed here).
-        sine_path, pair_path, array_path, fx_path: the plant's path (:func:`plant_path`),
-            one ``True`` and the others ``None``: the two-link arm and the paper's disturbance
-            on scalars, the two-link arm on scalars, any plant kernel on arrays, plant effects
-            on arrays. Their types select the code that is compiled: numba drops a branch on an
-            argument that is ``None`` before it types the loop, so each path is its own,
-            smaller specialisation and a run compiles only its own.
+        sine_path, pair_path, array_path, fx_path: the plant's path (:func:`plant_path`):
+            the two-link arm and the paper's disturbance on scalars, the two-link arm on
+            scalars, any plant kernel on arrays, plant effects on arrays. ``None``: the path is
+            not compiled (numba drops a branch on an argument that is ``None`` before it types
+            the loop); ``False``: compiled, not taken; ``True``: taken. The paper's runs pass
+            ``(True, None, None, None)``, the others ``None`` and three booleans, so there are
+            two specialisations, and the paper's compiles only its own path.
         meas_delay: the controller sees the measurement of ``meas_delay`` >= 0 samples
             earlier (the first one before that); act_delay: the plant receives the torque
             commanded ``act_delay`` >= 0 samples earlier (zero before; ``tau`` logs it).
@@ -353,6 +355,7 @@ def simulate_run_fx(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kin
     do_metrics = macc.shape[0] > 0
     acc = macc.reshape(macc.shape[0] * n)  # flat, as sampled.accumulate_sample indexes it
     sine, folded = _path_constants(p, sine_path, d_amp, d_omega, d_phase)
+    dist = (d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table)
     after_lo = SETTLE_TIME - 1e-9 * max(1.0, SETTLE_TIME)
     _reset_status(status, status_value)
     if do_metrics:
@@ -378,14 +381,9 @@ def simulate_run_fx(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kin
                                   ref[k], M_model, b_model, out, work)
         # The torque commanded act_delay samples ago, zero before the first one arrives.
         SP.delay(tau_line, k, out[0], tau, True)
-        if fx_path is not None:
-            ok = _fx_start(kind, p, eflags, eff, t, k, substeps, q, dq, zta, tau,
-                           (d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table), tau_d, Mw,
-                           bw, ddq0, fxw)
-        else:
-            ok = _start_accel(kind, p, sine_path, pair_path, array_path, sine, folded, t, k,
-                              substeps, q, dq, tau, d_amp, d_omega, d_phase, d_step_t, d_step_v,
-                              d_table, tau_d, Mw, bw, ddq0)
+        ok = _start_accel(kind, p, sine_path, pair_path, array_path, fx_path, sine, folded, t,
+                          k, substeps, q, dq, tau, dist, tau_d, Mw, bw, ddq0, eflags, eff, zta,
+                          fxw)
         if do_log or do_metrics:
             _record(law, M_bar, ref[k, 0], q, dq, tau, out, ddq0, k, t, dt, after_lo, log,
                     do_log, acc, do_metrics, wbounds, wacc, lyap_gain, lyap_diag, lyap_inv, dh)
@@ -394,14 +392,9 @@ def simulate_run_fx(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kin
         if k == n_samples - 1:
             break
 
-        if fx_path is not None:
-            ok = _fx_sample(kind, p, eflags, eff, t, h, k, substeps, q, dq, zta, tau,
-                            (d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table), tau_d, Mw,
-                            bw, fxw)
-        else:
-            ok = _advance(kind, p, sine_path, pair_path, array_path, sine, folded, t, h, k,
-                          substeps, q, dq, tau, ddq0, d_amp, d_omega, d_phase, d_step_t,
-                          d_step_v, d_table, tau_d, Mw, bw, stages)
+        ok = _advance(kind, p, sine_path, pair_path, array_path, fx_path, sine, folded, t, h, k,
+                      substeps, q, dq, tau, ddq0, dist, tau_d, Mw, bw, stages, eflags, eff, zta,
+                      fxw)
         if _advance_failed(ok, q, dq, bounds, k + 1, status, status_value):
             return k + 1
     return n_samples
@@ -419,7 +412,8 @@ def _fx_states(q0, dq0, fx_path):
         zta[_ZTA_DTH, i] = dq0[i]
     rows = 0
     if fx_path is not None:
-        rows = _FX_ROWS
+        if fx_path:
+            rows = _FX_ROWS
     return zta, np.empty((rows, 4 * n))
 
 
@@ -472,49 +466,61 @@ def _buffers(n, meas_delay, act_delay):
 
 
 @njit(cache=True, inline="always")
-def _advance(kind, p, sine_path, pair_path, array_path, sine, folded, t, h, k, substeps, q, dq,
-             tau, ddq0, d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table, tau_d, Mw, bw,
-             stages):
-    """Hold ``tau`` over sample ``k`` by the run's path (:func:`plant_path`): ``substeps`` RK4
-    steps of ``h`` [s] from ``t``, ``q`` and ``dq`` updated in place; False if a solve failed.
-    (One test per path, each on its own argument: numba prunes a branch on an argument that
-    is ``None``, never one on an argument that is not.)"""
+def _advance(kind, p, sine_path, pair_path, array_path, fx_path, sine, folded, t, h, k,
+             substeps, q, dq, tau, ddq0, dist, tau_d, Mw, bw, stages, eflags, eff, zta, fxw):
+    """Hold ``tau`` over sample ``k`` by the run's path (the four arguments of
+    :func:`plant_path`): ``substeps`` RK4 steps of ``h`` [s] from ``t``, ``q`` and ``dq``
+    (with effects, their states ``zta``) updated in place; False if a solve failed.
+
+    Each path is tested on its own argument, first ``is not None`` (numba prunes that branch
+    when the argument of the compiled function is None, and only then: not through a tuple),
+    then its value."""
+    d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table = dist
     if sine_path is not None:
-        c0, c1, t_payload = folded
-        ok, q[0], q[1], dq[0], dq[1] = _rk4_sample_two_link_sine(
-            c0, c1, t_payload, sine, t, h, substeps, q[0], q[1], dq[0], dq[1], tau[0], tau[1],
-            ddq0[0], ddq0[1])
-        return ok
+        if sine_path:
+            c0, c1, t_payload = folded
+            ok, q[0], q[1], dq[0], dq[1] = _rk4_sample_two_link_sine(
+                c0, c1, t_payload, sine, t, h, substeps, q[0], q[1], dq[0], dq[1], tau[0],
+                tau[1], ddq0[0], ddq0[1])
+            return ok
     if pair_path is not None:
-        return rk4_sample_two_link(p, t, h, substeps, q, dq, tau, ddq0, k, d_amp, d_omega,
-                                   d_phase, d_step_t, d_step_v, d_table)
+        if pair_path:
+            return rk4_sample_two_link(p, t, h, substeps, q, dq, tau, ddq0, k, d_amp, d_omega,
+                                       d_phase, d_step_t, d_step_v, d_table)
     if array_path is not None:
-        return _rk4_sample_generic(kind, p, t, h, substeps, k, q, dq, tau, ddq0, d_amp,
-                                   d_omega, d_phase, d_step_t, d_step_v, d_table, tau_d, Mw,
-                                   bw, stages)
+        if array_path:
+            return _rk4_sample_generic(kind, p, t, h, substeps, k, q, dq, tau, ddq0, d_amp,
+                                       d_omega, d_phase, d_step_t, d_step_v, d_table, tau_d,
+                                       Mw, bw, stages)
+    if fx_path is not None:
+        if fx_path:
+            return _fx_sample(kind, p, eflags, eff, t, h, k, substeps, q, dq, zta, tau, dist,
+                              tau_d, Mw, bw, fxw)
     return False  # not reached: one path is taken
 
 
 def plant_path(kind: int, n: int, eflags: int, d_amp, d_omega, d_phase, d_step_t, d_table,
                generic: bool = False) -> tuple:
     """The path of the fused loop for a run (or a batch, with the disturbance arrays stacked
-    by run): ``(sine_path, pair_path, array_path, fx_path)`` for :func:`simulate_run_fx`, one
-    ``True`` and the others ``None``.
+    by run): ``(sine_path, pair_path, array_path, fx_path)`` for :func:`simulate_run_fx`.
 
-    With plant effects (``eflags``) the extended state on arrays; else the two-link arm on
-    scalars (not with ``generic``, the array path the tests compare it with), with the
-    disturbance on scalars too when it is at most one sinusoid with the same frequency and
-    phase on both joints, no steps and no table (in every run of a batch); else arrays for
-    any plant kernel. The paths give the same numbers bit for bit where they overlap (the
-    tests compare them)."""
-    if eflags != 0:
-        return None, None, None, True
-    if kind != PK.KIND_TWO_LINK or n != 2 or generic:
-        return None, None, True, None
-    shared = (d_amp.shape[-2] <= 1 and d_step_t.shape[-1] == 0 and d_table.shape[0] == 0
+    The paper's runs, ``(True, None, None, None)``: the two-link arm on scalars without
+    plant effects (nor ``generic``, the array path the tests compare it with) under at most
+    one sinusoid with the same frequency and phase on both joints, no steps and no table (in
+    every run of a batch). Every other run, ``None`` and three booleans, one of them True:
+    plant effects (``eflags``), the extended state on arrays; else the two-link arm on
+    scalars; else any plant kernel on arrays. So the loop has two specialisations, and the
+    paper's compiles nothing of the other paths. The paths give the same numbers bit for bit
+    where they overlap (the tests compare them)."""
+    fx = eflags != 0
+    pair = not fx and kind == PK.KIND_TWO_LINK and n == 2 and not generic
+    shared = (pair and d_amp.shape[-2] <= 1 and d_step_t.shape[-1] == 0
+              and d_table.shape[0] == 0
               and bool(np.all(d_omega[..., 1] == d_omega[..., 0]))
               and bool(np.all(d_phase[..., 1] == d_phase[..., 0])))
-    return (True, None, None, None) if shared else (None, True, None, None)
+    if shared:
+        return True, None, None, None
+    return None, pair, not (pair or fx), fx
 
 
 @njit(cache=True, inline="always")
@@ -533,24 +539,31 @@ def _path_constants(p, sine_path, d_amp, d_omega, d_phase):
 
 
 @njit(cache=True, inline="always")
-def _start_accel(kind, p, sine_path, pair_path, array_path, sine, folded, t, k, substeps, q,
-                 dq, tau, d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table, tau_d, Mw, bw,
-                 ddq0):
+def _start_accel(kind, p, sine_path, pair_path, array_path, fx_path, sine, folded, t, k,
+                 substeps, q, dq, tau, dist, tau_d, Mw, bw, ddq0, eflags, eff, zta, fxw):
     """``ddq0``, the acceleration at ``t`` under the new torque (the first RK4 stage and the
-    logged ``h``), by the run's path (:func:`plant_path`, tested as in :func:`_advance`);
-    False if the solve failed."""
+    logged ``h``; with effects, every rate of the start into ``fxw``), by the run's path
+    (tested as in :func:`_advance`); False if the solve failed."""
+    d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table = dist
     if sine_path is not None:
-        d1, d2 = _sine2(t, sine)
-        ok, ddq0[0], ddq0[1] = _folded_accel(folded, t, q[0], q[1], dq[0], dq[1], tau[0],
-                                             tau[1], d1, d2)
-        return ok
+        if sine_path:
+            d1, d2 = _sine2(t, sine)
+            ok, ddq0[0], ddq0[1] = _folded_accel(folded, t, q[0], q[1], dq[0], dq[1], tau[0],
+                                                 tau[1], d1, d2)
+            return ok
     if pair_path is not None:
-        return _start_accel_pair(p, t, k, substeps, q, dq, tau, d_amp, d_omega, d_phase,
-                                 d_step_t, d_step_v, d_table, ddq0)
+        if pair_path:
+            return _start_accel_pair(p, t, k, substeps, q, dq, tau, d_amp, d_omega, d_phase,
+                                     d_step_t, d_step_v, d_table, ddq0)
     if array_path is not None:
-        disturbance_at(t, 2 * k * substeps, d_amp, d_omega, d_phase, d_step_t, d_step_v,
-                       d_table, tau_d)
-        return PK.plant_accel(kind, p, t, q, dq, tau, tau_d, Mw, bw, ddq0)
+        if array_path:
+            disturbance_at(t, 2 * k * substeps, d_amp, d_omega, d_phase, d_step_t, d_step_v,
+                           d_table, tau_d)
+            return PK.plant_accel(kind, p, t, q, dq, tau, tau_d, Mw, bw, ddq0)
+    if fx_path is not None:
+        if fx_path:
+            return _fx_start(kind, p, eflags, eff, t, k, substeps, q, dq, zta, tau, dist,
+                             tau_d, Mw, bw, ddq0, fxw)
     return False  # not reached: one path is taken
 
 
