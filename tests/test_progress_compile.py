@@ -104,7 +104,7 @@ def test_simulate_tells_the_drawing_bar_before_its_compiled_loop(fresh, monkeypa
     term = FakeTerminal()
     bar = ProgressBar(term, unit="samples")
     seen = []
-    monkeypatch.setattr(_compile_notice, "is_cold", lambda d: seen.append(d) or True)
+    monkeypatch.setattr(_compile_notice, "is_cold", lambda d, args=None: seen.append(d) or True)
     tc.simulate(tc.paper.arm(), tc.paper.controller("antsm"), tc.paper.trajectory(1),
                 duration=0.05, progress=lambda done, total: bar("simulate", done, total))
     assert seen == [_loop.run_loop]
@@ -118,7 +118,8 @@ def test_a_batch_tells_it_too(fresh, monkeypatch):
 
     bar = ProgressBar(FakeTerminal())
     seen = []
-    monkeypatch.setattr(_compile_notice, "is_cold", lambda d: seen.append(d) or False)
+    monkeypatch.setattr(_compile_notice, "is_cold",
+                        lambda d, args=None: seen.append(d) or False)
     batch_mod.simulate_batch(tc.paper.arm(), tc.paper.controller("antsm"),
                              tc.paper.trajectory(1), duration=0.05, seed=[1, 2])
     assert seen == [batch_mod._batch_kernel]
@@ -129,3 +130,32 @@ def test_the_real_fused_loop_is_warm_after_a_run():
     tc.simulate(tc.paper.arm(), tc.paper.controller("antsm"), tc.paper.trajectory(1),
                 duration=0.02)
     assert not _compile_notice.is_cold(_loop.run_loop)
+
+
+def test_coldness_is_per_specialisation_when_the_arguments_are_given(tmp_path, monkeypatch):
+    """The fused loop is specialised on its plant path's types: with the paper's path cached,
+    a run on another path still compiles, and the notice says so."""
+    monkeypatch.setattr(numba.config, "CACHE_DIR", str(tmp_path))
+    kernel = numba.njit(cache=True)(_square)
+    assert kernel(3.0) == 9.0  # float64 compiled and cached
+    assert not _compile_notice.is_cold(kernel, (2.0,))
+    assert _compile_notice.is_cold(kernel, (2,))  # int64: not compiled, not in the index
+    again = numba.njit(cache=True)(_square)  # as a new process sees the index
+    assert not _compile_notice.is_cold(again, (2.0,))
+    assert _compile_notice.is_cold(again, (2,))
+    assert not _compile_notice.is_cold(again)  # without arguments: the kernel has an entry
+
+
+def test_simulate_asks_for_its_own_specialisation(fresh, monkeypatch):
+    bar = ProgressBar(FakeTerminal(), unit="samples")
+    seen = []
+    monkeypatch.setattr(_compile_notice, "is_cold",
+                        lambda d, args=None: seen.append((d, args)) or False)
+    traj = tc.paper.trajectory(1)
+    for disturbance in (tc.SineDisturbance(), tc.SineDisturbance() + tc.StepDisturbance(0.1, 1.0)):
+        tc.simulate(tc.paper.arm(), tc.paper.controller("antsm"), traj, duration=0.02,
+                    disturbance=disturbance, progress=lambda d, t: bar("simulate", d, t))
+    assert [d for d, _ in seen] == [_loop.run_loop] * 2  # asked again for the second path
+    paths = [args[29:33] for _, args in seen]
+    assert paths == [(True, None, None, None), (None, True, False, False)]
+    bar.close()

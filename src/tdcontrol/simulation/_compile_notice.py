@@ -21,35 +21,46 @@ from .. import _progress
 __all__ = ["before_call", "is_cold", "SECONDS"]
 
 #: Rough compilation times [s] with an empty cache, measured on a shared 2-core machine:
-#: the fused loop of ``simulate`` (``_loop.run_loop``, one plant path), the batch kernels,
-#: MuJoCo's loop. The index is per kernel, not per path: a kernel with one path in the cache
-#: counts as warm when a run takes another (no notice, a shorter wait than a cold start).
+#: the fused loop of ``simulate`` (``_loop.run_loop``, the paper's plant path; the others'
+#: specialisation takes longer), the batch kernels, MuJoCo's loop.
 SECONDS = {"run_loop": 40, "_batch_kernel": 45, "lanes_kernel": 60, "run_engine_loop": 30}
 _DEFAULT_SECONDS = 30
 _checked: set = set()
 
 
-def is_cold(dispatcher) -> bool:
+def is_cold(dispatcher, args: tuple | None = None) -> bool:
     """Whether calling ``dispatcher`` (a numba ``@njit(cache=True)`` function) compiles it:
-    nothing compiled in this process and no current entry in its cache index. False when it
-    cannot tell (no cache, a numba without these internals)."""
+    nothing compiled in this process and no current entry in its cache index; with ``args``
+    (the call's arguments), for their types: a kernel specialised on its arguments' types
+    (the fused loop's plant paths) can be cached for one call and cold for the next. False
+    when it cannot tell (no cache, a numba without these internals)."""
     try:
-        if dispatcher.overloads:
+        if args is None:
+            if dispatcher.overloads:
+                return False
+            return not dispatcher._cache._cache_file._load_index()
+        sig = tuple(dispatcher.typeof_pyval(a) for a in args)
+        if sig in dispatcher.overloads:
             return False
-        index = dispatcher._cache._cache_file._load_index()
+        # The index's keys are (argument types, target, code hashes).
+        return all(key[0] != sig for key in dispatcher._cache._cache_file._load_index())
     except Exception:  # noqa: BLE001 - numba internals: unknown means "do not announce"
         return False
-    return not index
 
 
-def before_call(dispatcher, seconds: float | None = None) -> bool:
+def before_call(dispatcher, seconds: float | None = None, args: tuple | None = None) -> bool:
     """Tell the progress display drawing now (if any) that ``dispatcher`` is being compiled,
-    for about ``seconds`` (default :data:`SECONDS` of its name), when its cache is cold.
-    Returns whether it told one."""
-    if not _progress.listening() or id(dispatcher) in _checked:
+    for about ``seconds`` (default :data:`SECONDS` of its name), when its cache is cold (for
+    the types of ``args``, when given: :func:`is_cold`). Returns whether it told one."""
+    if not _progress.listening():
         return False
-    _checked.add(id(dispatcher))
-    if not is_cold(dispatcher):
+    if args is None:  # once per kernel and process
+        if id(dispatcher) in _checked:
+            return False
+        _checked.add(id(dispatcher))
+        if not is_cold(dispatcher):
+            return False
+    elif not is_cold(dispatcher, args):  # per call: cheap once its types are compiled here
         return False
     if seconds is None:
         seconds = SECONDS.get(getattr(dispatcher, "__name__", ""), _DEFAULT_SECONDS)

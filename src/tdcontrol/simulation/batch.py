@@ -468,8 +468,8 @@ def _run_block(plan: BatchPlan, out: _Outputs, lo: int, hi: int) -> None:
             noise_block[j] = c.noise_samples(plan.seeds[lo + j])
     sl = slice(lo, hi)
     d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table = a.dist
-    _compile_notice.before_call(_lanes.lanes_kernel if a.use_lanes else _batch_kernel)
     if a.use_lanes:
+        _compile_notice.before_call(_lanes.lanes_kernel)
         _lanes.lanes_kernel(_lanes.LANES, a.icfg, a.p_all[sl],
                             plan.q0_all[sl], plan.dq0_all[sl], a.fcfg[sl], a.gains[sl],
                             a.M_bar[sl], plan.ref, c.dt, c.substeps, d_amp[sl], d_omega[sl],
@@ -477,15 +477,15 @@ def _run_block(plan: BatchPlan, out: _Outputs, lo: int, hi: int) -> None:
                             out.metrics[sl], out.wmetrics[sl], out.status[sl], out.value[sl],
                             out.n_done[sl])
         return
-    _batch_kernel(a.kind, a.p_all[sl], plan.q0_all[sl], plan.dq0_all[sl], a.icfg, a.fcfg[sl],
-                  a.gains[sl], a.M_bar[sl], a.n_rows, a.model_kind, a.model_p[sl], plan.ref,
-                  c.dt, c.substeps, d_amp[sl], d_omega[sl], d_phase[sl], d_step_t[sl],
-                  d_step_v[sl], d_table, noise_block, c.vel_mode, c.bounds_arr, plan.wbounds,
-                  a.keep_rows, out.series[sl], out.metrics[sl], out.wmetrics[sl],
-                  out.status[sl], out.value[sl], out.n_done[sl], c.measurement_delay,
-                  c.actuation_delay, a.eflags, a.eff,
-                  *_loop.plant_path(a.kind, n, a.eflags, d_amp, d_omega, d_phase, d_step_t,
-                                    d_table))
+    args = (a.kind, a.p_all[sl], plan.q0_all[sl], plan.dq0_all[sl], a.icfg, a.fcfg[sl],
+            a.gains[sl], a.M_bar[sl], a.n_rows, a.model_kind, a.model_p[sl], plan.ref, c.dt,
+            c.substeps, d_amp[sl], d_omega[sl], d_phase[sl], d_step_t[sl], d_step_v[sl],
+            d_table, noise_block, c.vel_mode, c.bounds_arr, plan.wbounds, a.keep_rows,
+            out.series[sl], out.metrics[sl], out.wmetrics[sl], out.status[sl], out.value[sl],
+            out.n_done[sl], c.measurement_delay, c.actuation_delay, a.eflags, a.eff,
+            *_loop.plant_path(a.kind, n, a.eflags, d_amp, d_omega, d_phase, d_step_t, d_table))
+    _compile_notice.before_call(_batch_kernel, args=args)  # per plant path, as simulate's
+    _batch_kernel(*args)
 
 
 def _kernel_result(plan: BatchPlan, out: _Outputs, wall: float, n_threads: int) -> BatchResult:

@@ -110,7 +110,6 @@ def _dispatch(run: PreparedRun, progress):
     if run.fused:
         if progress is not None:
             progress(0, n_samples)
-        _compile_notice.before_call(_loop.run_loop)
         out = _run_compiled(run)
         if progress is not None:
             progress(out[1], n_samples)
@@ -155,11 +154,13 @@ def _run_compiled(run: PreparedRun):
     kind, p = run.kernel
     model_kind, model_p = run.model
     path = _loop.plant_path(kind, n, run.effects[0], d[0], d[1], d[2], d[3], d[5])
-    n_done = _loop.run_loop(kind, p, run.q0, run.dq0, controller.icfg, controller.fcfg,
-                      controller.gains, controller.M_bar, state, model_kind, model_p, ref, c.dt,
-                      c.substeps, *d, run.noise_arr, c.vel_mode, c.bounds_arr, log, status,
-                      value, _NO_WINDOWS, np.zeros((0, n)), np.zeros((0, 2, n)), *path,
-                      *c.delays, *run.effects)
+    args = (kind, p, run.q0, run.dq0, controller.icfg, controller.fcfg, controller.gains,
+            controller.M_bar, state, model_kind, model_p, ref, c.dt, c.substeps, *d,
+            run.noise_arr, c.vel_mode, c.bounds_arr, log, status, value, _NO_WINDOWS,
+            np.zeros((0, n)), np.zeros((0, 2, n)), *path, *c.delays, *run.effects)
+    # The notice per specialisation: the paper's plant path may be cached and this one not.
+    _compile_notice.before_call(_loop.run_loop, args=args)
+    n_done = _loop.run_loop(*args)
     log[:, n_done:] = np.nan
     return log, n_done, status, value
 
