@@ -159,3 +159,16 @@ def test_simulate_asks_for_its_own_specialisation(fresh, monkeypatch):
     paths = [args[29:33] for _, args in seen]
     assert paths == [(True, None, None, None), (None, True, False, False)]
     bar.close()
+
+
+def test_the_notice_quotes_the_time_of_the_specialisation_it_waits_for(fresh, monkeypatch):
+    log = io.StringIO()
+    bar = ProgressBar(log, tty_only=False)
+    monkeypatch.setattr(_compile_notice, "is_cold", lambda d, args=None: True)
+    tc.simulate(tc.paper.arm(), tc.paper.controller("antsm"), tc.paper.trajectory(1),
+                duration=0.02, disturbance=tc.StepDisturbance(0.1, 1.0),
+                progress=lambda d, t: bar("simulate", d, t))
+    seconds = _compile_notice.SECONDS["run_loop_other_paths"]
+    assert seconds > _compile_notice.SECONDS["run_loop"]
+    assert COMPILING.format(seconds=seconds) in log.getvalue()
+    bar.close()
