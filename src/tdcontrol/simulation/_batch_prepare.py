@@ -45,6 +45,7 @@ class Stacked:
         log_names, keep_rows: the log rows kept in full (``error`` needs ``q``).
         use_lanes: the batch runs in SIMD lanes.
         eflags, eff: the plant effects of every run (:func:`.effects.effects_kernel`).
+        path: the fused loop's plant path for every run (:func:`._loop.plant_path`).
     """
 
     kind: int
@@ -62,6 +63,7 @@ class Stacked:
     use_lanes: bool
     eflags: int = 0
     eff: np.ndarray | None = None
+    path: tuple = ()
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -195,8 +197,9 @@ def _stacked(common: CommonInputs, stacks: tuple, keep: tuple, lanes, n_runs: in
     # with the argument types of simulate(), and one compiled (and cached) loop serves both.
     for arr in (p_all, icfg, fcfg, gains, M_bar, model_p):
         arr.setflags(write=False)
+    path = _loop.plant_path(kind, n, fx[0], d_amp, dist[1], dist[2], d_step_t, d_table)
     return Stacked(kind, p_all, icfg, fcfg, gains, M_bar, n_rows, model_kind, model_p, dist,
-                   log_names, keep_rows, use_lanes, fx[0], fx[1])
+                   log_names, keep_rows, use_lanes, fx[0], fx[1], path)
 
 
 def _as_runs(own: str, name: str, value, cls, n_runs_hint):

@@ -232,7 +232,7 @@ def rk4_sample_two_link(p, t, h, substeps, q, dq, tau, ddq0, k, d_amp, d_omega, 
 @njit(cache=True, inline="always")
 def _sine2(t, sine):
     """The disturbance of :func:`_rk4_sample_two_link_sine` [N m]: none, or one sinusoid
-    shared by both joints, from the scalars of :func:`_shared_sine`. The same operations as
+    shared by both joints, from the scalars of :func:`_sine_scalars`. The same operations as
     :func:`disturbance2` (``0.0 + amp sin(omega t + phase)``, one sine), so the same bits."""
     has, a1, a2, omega, phase = sine
     if not has:
@@ -242,19 +242,13 @@ def _sine2(t, sine):
 
 
 @njit(cache=True)
-def _shared_sine(d_amp, d_omega, d_phase):
-    """Whether a two-joint disturbance of at most one sinusoid row has the same frequency and
-    phase on both joints, and then ``(has, amp1, amp2, omega, phase)``, read once per run.
-
-    Only then does the scalar path take it: with a second sine a compiler may evaluate both
-    sines where a branch would skip one (math intrinsics are speculatable)."""
-    none = (False, 0.0, 0.0, 0.0, 0.0)
+def _sine_scalars(d_amp, d_omega, d_phase):
+    """``(has, amp1, amp2, omega, phase)`` of a two-joint disturbance of at most one sinusoid
+    row, shared by the joints (:func:`plant_path` takes the paper's path only then), read once
+    per run."""
     if d_amp.shape[0] == 0:
-        return True, none
-    w1, ph1 = d_omega[0, 0], d_phase[0, 0]
-    if d_omega[0, 1] != w1 or d_phase[0, 1] != ph1:
-        return False, none
-    return True, (True, d_amp[0, 0], d_amp[0, 1], w1, ph1)
+        return False, 0.0, 0.0, 0.0, 0.0
+    return True, d_amp[0, 0], d_amp[0, 1], d_omega[0, 0], d_phase[0, 0]
 
 
 @njit(cache=True, inline="always")
@@ -287,7 +281,7 @@ def _rk4_sample_two_link_sine(c0, c1, t_payload, sine, t, h, substeps, x1, x2, v
     joints (the paper's), on scalars only: the plant's constants ``c0`` (before
     ``t_payload``) and ``c1`` (from it on) come from
     :func:`~tdcontrol.plants.kernels.two_link_constants`, the sine from
-    :func:`_shared_sine`. No array is passed in, so the call touches no reference count
+    :func:`_sine_scalars`. No array is passed in, so the call touches no reference count
     (numba's atomic updates cost a tenth of the run when each sample passed ten arrays).
 
     Returns:
@@ -511,7 +505,9 @@ def plant_path(kind: int, n: int, eflags: int, d_amp, d_omega, d_phase, d_step_t
     plant effects (``eflags``), the extended state on arrays; else the two-link arm on
     scalars; else any plant kernel on arrays. So the loop has two specialisations, and the
     paper's compiles nothing of the other paths. The paths give the same numbers bit for bit
-    where they overlap (the tests compare them)."""
+    where they overlap (the tests compare them). Two different sines stay off the paper's
+    path: there a compiler may evaluate both where a branch would skip one (math intrinsics
+    are speculatable)."""
     fx = eflags != 0
     pair = not fx and kind == PK.KIND_TWO_LINK and n == 2 and not generic
     shared = (pair and d_amp.shape[-2] <= 1 and d_step_t.shape[-1] == 0
@@ -526,13 +522,13 @@ def plant_path(kind: int, n: int, eflags: int, d_amp, d_omega, d_phase, d_step_t
 @njit(cache=True, inline="always")
 def _path_constants(p, sine_path, d_amp, d_omega, d_phase):
     """What the paper's scalar path reads once per run: the sine's scalars
-    (:func:`_shared_sine`) and ``folded = (c0, c1, t_payload)``, the plant's parameter
+    (:func:`_sine_scalars`) and ``folded = (c0, c1, t_payload)``, the plant's parameter
     products before and after the payload time; zeros on the other paths."""
     sine = (False, 0.0, 0.0, 0.0, 0.0)
     zero = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     folded = (zero, zero, 0.0)
     if sine_path is not None:
-        sine = _shared_sine(d_amp, d_omega, d_phase)[1]
+        sine = _sine_scalars(d_amp, d_omega, d_phase)
         folded = (PK.two_link_constants(p, False), PK.two_link_constants(p, True),
                   p[PK.P_PAYLOAD_T])
     return sine, folded

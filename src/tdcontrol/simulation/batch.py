@@ -482,8 +482,7 @@ def _run_block(plan: BatchPlan, out: _Outputs, lo: int, hi: int) -> None:
             c.substeps, d_amp[sl], d_omega[sl], d_phase[sl], d_step_t[sl], d_step_v[sl],
             d_table, noise_block, c.vel_mode, c.bounds_arr, plan.wbounds, a.keep_rows,
             out.series[sl], out.metrics[sl], out.wmetrics[sl], out.status[sl], out.value[sl],
-            out.n_done[sl], c.measurement_delay, c.actuation_delay, a.eflags, a.eff,
-            *_loop.plant_path(a.kind, n, a.eflags, d_amp, d_omega, d_phase, d_step_t, d_table))
+            out.n_done[sl], c.measurement_delay, c.actuation_delay, a.eflags, a.eff, *a.path)
     _compile_notice.before_call(_batch_kernel, args=args)  # per plant path, as simulate's
     _batch_kernel(*args)
 
