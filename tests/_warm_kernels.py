@@ -108,8 +108,8 @@ def mujoco_loop():
 #: The jobs with their compilation times with an empty cache [s], measured one at a time on the
 #: 2-core machine (AMD EPYC): the fused loop's paths (the paper's with the batch that links
 #: it), the lanes, the rest.
-JOBS = ((fused_loop, 60), (other_paths, 80), (lanes, 53), (task_step, 16), (mujoco_loop, 15),
-        (controller_step, 10))
+JOBS = ((fused_loop, 29), (other_paths, 43), (lanes, 26), (task_step, 23), (mujoco_loop, 25),
+        (controller_step, 8))
 
 
 def deal(parts: int) -> list[list]:

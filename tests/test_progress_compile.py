@@ -66,8 +66,8 @@ def test_the_bar_says_it_is_compiling_and_the_next_step_clears_it(fresh, monkeyp
     bar("robots", 0, 5, "panda")
     monkeypatch.setattr(_compile_notice, "is_cold", lambda d: True)
     assert _compile_notice.before_call(_loop.run_loop)
-    text = COMPILING.format(seconds=_compile_notice.SECONDS["run_loop"])
-    assert text == "compiling the simulation kernels, once per install: about 40 s"
+    text = COMPILING.format(seconds=_compile_notice.SECONDS["simulate_run_fx"])
+    assert text == "compiling the simulation kernels, once per install: about 25 s"
     line = term.getvalue().split("\r")[-1]
     assert line.startswith("robots") and "0/5" in line and text in line
     assert len(line.rstrip()) <= 110
@@ -168,7 +168,7 @@ def test_the_notice_quotes_the_time_of_the_specialisation_it_waits_for(fresh, mo
     tc.simulate(tc.paper.arm(), tc.paper.controller("antsm"), tc.paper.trajectory(1),
                 duration=0.02, disturbance=tc.StepDisturbance(0.1, 1.0),
                 progress=lambda d, t: bar("simulate", d, t))
-    seconds = _compile_notice.SECONDS["run_loop_other_paths"]
-    assert seconds > _compile_notice.SECONDS["run_loop"]
+    seconds = _compile_notice.SECONDS["simulate_run_fx_other_paths"]
+    assert seconds > _compile_notice.SECONDS["simulate_run_fx"]
     assert COMPILING.format(seconds=seconds) in log.getvalue()
     bar.close()

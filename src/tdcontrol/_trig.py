@@ -27,9 +27,10 @@ The arm's ``cos(q1 + q2)`` is formed by the addition theorem from the sines and 
 ``q1`` and ``q2`` (:func:`arm_trig`): two reductions instead of three, an absolute error of a
 few units of 2^-53, which is what the gravity term it feeds needs.
 
-Each function here is compiled (inlined into its callers) and runs as plain Python through
-``.py_func`` with the same bits (Python's float arithmetic is the same IEEE double arithmetic,
-no contraction into fused multiply-adds), which ``TwoLinkArm``'s Python methods use.
+Each function here is compiled (LLVM inlines it into its callers, ``forceinline``) and runs as
+plain Python through ``.py_func`` with the same bits (Python's float arithmetic is the same IEEE
+double arithmetic, no contraction into fused multiply-adds), which ``TwoLinkArm``'s Python
+methods use.
 """
 
 from __future__ import annotations
@@ -65,7 +66,7 @@ _C5 = 2.08757232129817482790e-09
 _C6 = -1.13596475577881948265e-11
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def sincos(x):
     """``(sin x, cos x)`` for ``|x| <= MAX_ARG`` with selects and arithmetic only (no branch,
     no call), error below one unit in the last place; NaN for a non-finite ``x``."""
@@ -96,20 +97,20 @@ def sincos(x):
     return sin_x, cos_x
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def in_range(x):
     """Whether :func:`sincos` takes ``x``: ``|x|`` not beyond :data:`MAX_ARG` (a NaN is taken:
     it gives NaN there as in the C library)."""
     return not abs(x) > MAX_ARG
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def arm_in_range(q1, q2):
     """Whether :func:`arm_trig` takes its own path for ``q1``, ``q2`` (and ``q1 + q2``)."""
     return in_range(q1) and in_range(q2) and in_range(q1 + q2)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def sin(x):
     """``sin x``: :func:`sincos` within :data:`MAX_ARG`, the C library's beyond it."""
     if not in_range(x):
@@ -117,7 +118,7 @@ def sin(x):
     return sincos(x)[0]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def arm_trig(q1, q2):
     """The two-link arm's trigonometry ``(cos q1, cos q2, sin q2, cos(q1 + q2))``.
 

@@ -210,8 +210,9 @@ def test_the_batch_calls_the_loop_with_the_types_simulate_compiles():
         return [node for node in ast.walk(tree) if isinstance(node, ast.Call)
                 and getattr(node.func, "attr", getattr(node.func, "id", "")) == "simulate_run_fx"]
 
-    for fn in (batch._batch_kernel, _loop.run_loop):
-        (call,) = loop_calls(fn)
-        assert len(call.args) == len(inspect.signature(_loop.simulate_run_fx.py_func).parameters)
-        constants = [ast.unparse(a) for a in call.args if isinstance(a, ast.Constant)]
-        assert constants == [], (fn.__name__, constants)
+    (call,) = loop_calls(batch._batch_kernel)
+    assert len(call.args) == len(inspect.signature(_loop.simulate_run_fx.py_func).parameters)
+    constants = [ast.unparse(a) for a in call.args if isinstance(a, ast.Constant)]
+    assert constants == []
+    # simulate calls the loop itself (no compiled wrapper that would optimise it again).
+    assert _loop.run_loop is _loop.simulate_run_fx

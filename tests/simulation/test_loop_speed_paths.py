@@ -455,3 +455,33 @@ def test_each_path_is_tested_on_its_own_argument():
     for helper in (_loop._rk4_sample_generic, _loop._start_accel_pair, _loop._fx_start,
                    _loop._fx_sample, _loop.rk4_sample_two_link):
         assert helper.targetoptions.get("inline", "never") == "never", helper.__name__
+
+
+def test_the_small_kernels_are_inlined_by_llvm_and_the_step_is_called():
+    """The compile-time split of the loop (``_loop``'s docstring): the sine and cosine, the arm's
+    acceleration and the laws' functions are compiled once and inlined by LLVM
+    (``forceinline``), so a caller compiled afresh holds no call to any of them; the
+    controller's step, every law in it, is a compiled function of its own, not numba-inlined
+    into each loop."""
+    import re
+
+    import numba
+
+    from tdcontrol import _trig as TR
+    from tdcontrol.controllers import laws as LW
+
+    @numba.njit(cache=False)
+    def caller(c, x):
+        s, co = TR.sincos(x)
+        ok, a1, a2 = PK.two_link_accel_folded(c, x, 0.5 * x, x, x, 1.0, 1.0, 0.0, 0.0)
+        gain = LW.adapt(1.0, x, 0.1, 0.2, 0.0, 5.0)
+        return s + co + TR.sin(x) + LW.sgn(x) + LW.sat(x) + gain + a1
+
+    c = (0.25, 0.5, 1.5, 0.25, 9.81, 19.6, 0.1, 0.2, 0.1, 0.2)
+    assert np.isfinite(caller(c, 0.3))
+    llvm = caller.inspect_llvm(caller.signatures[0])
+    called = re.findall(r"call [^\n]*?@\"?([\w.$]+)", llvm)
+    for name in ("sincos", "two_link_accel_folded", "arm_trig", "sgn", "sat", "adapt"):
+        assert not [f for f in called if name in f], (name, [f for f in called if name in f])
+    assert CK.controller_step.targetoptions.get("inline", "never") == "never"
+    assert _loop.run_loop is _loop.simulate_run_fx

@@ -189,10 +189,12 @@ def velocity_estimate(state, q, dq, use_dq, dt, out):
             out[i] = (q[i] - state[ROW_Q_PREV, i]) / dt
 
 
-# Inlined into its callers (the fused loop, step_packed): a call that is not inlined
-# increments and decrements the reference count of each of its eleven arrays, atomically,
-# every sample (in a profile of the fused loop their share fell from 7.9 % to 6.3 %).
-@njit(cache=True, inline="always")
+# A compiled function of its own, not numba-inlined into its callers (the fused loop's
+# specialisations, the batch kernel, step_packed): every law is in it, and numba's inlining
+# ran its front end again in each of them (half of the 10 s it cost a first run). The call once
+# per sample is within the noise of a case-1 run (benchmarks/RESULTS.md, round 9); its own
+# helpers are inlined into it.
+@njit(cache=True)
 def controller_step(icfg, fcfg, gains, M_bar, state, q, dq, use_dq, ref, M_model, b_model, out,
                     work):
     """One control sample: measurement in, torque out; updates ``state`` in place.

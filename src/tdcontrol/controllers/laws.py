@@ -2,8 +2,9 @@
 
 Every law of the paper is written here and nowhere else: its sliding surface, its reaching law
 (the bracket ``v`` of ``tau = M_bar v + h_hat``), its adaptation and its torque limit, as small
-compiled functions of scalars. The places that run a law call these functions (numba inlines
-them, so a call costs nothing):
+compiled functions of scalars. The places that run a law call these functions (LLVM inlines
+each into its caller, ``forceinline``, so a call costs nothing, and a loop over lanes that calls
+them is still packed into vector instructions):
 
 * the scalar kernel :func:`tdcontrol.controllers.kernels.controller_step` (``Controller.step``,
   the fused simulation loop, the batches, the MuJoCo loop), one joint at a time;
@@ -194,32 +195,32 @@ def law_spec(code: int) -> LawSpec:
 # branch to stop vectorisation; NaN goes through each as it does through the comparisons.
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def sgn(x):
     """Sign function of eq. (8): 1, 0 or -1 (``sgn(0) = 0``; NaN gives 0)."""
     return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def sig_pow(x, x_pow):
     """``sig(x)^p = |x|^p sgn(x)`` given ``x_pow = |x|^p`` (0 at ``x = 0``)."""
     return 0.0 if x == 0.0 else x_pow * sgn(x)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def sig(x, p):
     """``sig(x)^p = |x|^p sgn(x)`` (docs/reproduction.md, item 2), element of eq. (7)."""
     return 0.0 if x == 0.0 else abs(x) ** p * sgn(x)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def sat(x):
     """Saturation: ``x`` clipped to ``[-1, 1]`` (NaN stays NaN)."""
     y = 1.0 if x > 1.0 else x
     return -1.0 if x < -1.0 else y
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def clamp(tau, lim):
     """The actuator limit: ``tau`` [N m] clipped to ``[-lim, lim]`` (``lim = inf``: none).
     The TDE must see the torque actually applied, or it winds up."""
@@ -229,20 +230,20 @@ def clamp(tau, lim):
 # -- the laws ---------------------------------------------------------------------------------
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def surface(e, k, sig_de_a):
     """Eq. (7): the NTSM sliding variable ``s = e + k sig(de)^a``, given ``sig(de)^a``."""
     return e + k * sig_de_a
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def ntsm_term(sig_de_2ma, a_k):
     """``N = sig(de)^(2 - a) / (a k)``, the NTSM error-dynamics term of eqs. (11), (37)-(39),
     given ``sig(de)^(2 - a)`` and ``a k``."""
     return sig_de_2ma / a_k
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def bracket(law, sign_switch, ddq_d, e, de, s, N, sig_s_beta, K_hat, kp, kd, rho1, rho2, phi,
             phi_beta):
     """The bracket ``v`` [rad/s^2] of ``tau = M_bar v + h_hat`` for one joint.
@@ -269,7 +270,7 @@ def bracket(law, sign_switch, ddq_d, e, de, s, N, sig_s_beta, K_hat, kp, kd, rho
     return v
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def phi_power_beta(law, sign_switch, phi, beta):
     """``phi^beta``, the scale of eqs. (37) and (39)'s reaching term, where the law reads it
     (1.0 elsewhere: the other laws skip the ``pow``)."""
@@ -278,7 +279,7 @@ def phi_power_beta(law, sign_switch, phi, beta):
     return 1.0
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def adapt(K_hat, s, dt_eta, delta, k_min, k_max):
     """Eq. (10), forward Euler with the clamp to ``[K_min, K_max]``: the gain of the next
     sample, given ``dt eta`` (the product of the sample period [s] and the rate)."""
@@ -321,20 +322,20 @@ def task_bracket(law, sign_switch, dt, gains, e, de, ddx_d, K_hat, v_out, s_out,
                               gains[G_KMIN, i], gains[G_KMAX, i])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def is_sliding(law):
     """Whether law ``law`` has the sliding variable ``s`` of eq. (7) (else ``s`` is NaN)."""
     return law == LAW_NTSM or law == LAW_CNTSM or law == LAW_ANTSM
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def is_model_based(law):
     """Whether law ``law`` reads the nominal model's terms ``M_model``, ``b_model``, which the
     callers evaluate before each sample."""
     return law == LAW_COMPUTED_TORQUE or law == LAW_PD_GRAVITY or law == LAW_PD_NDOB
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def has_tde(law):
     """Whether the kernel adds the TDE of eq. (4) to law ``law``'s bracket (else ``h_hat``
     is NaN and ``M_bar`` is not read)."""
@@ -345,53 +346,53 @@ def has_tde(law):
 # Scalar functions of one joint, as the laws above; the kernel holds their state.
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def integrate(x, dt, rate):
     """One forward-Euler step ``x + dt rate`` (PID's integral of the error, tde-sta's ``w``,
     the NDOB's ``z``)."""
     return x + dt * rate
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def pid_torque(e, de, integral, kp, ki, kd):
     """PID: ``tau = Kp e + Ki z + Kd de`` [N m], with ``z`` the integral of ``e`` [rad s]
     (torque gains: [N m/rad], [N m/(rad s)], [N m s/rad])."""
     return kp * e + ki * integral + kd * de
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def pd_torque(e, de, kp, kd):
     """The PD part of PD plus gravity, ``Kp e + Kd de`` [N m]; the kernel adds ``G_hat(q)``."""
     return kp * e + kd * de
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def sta_surface(e, de, lam):
     """tde-sta's linear sliding surface ``s = de + lam e`` [rad/s]."""
     return de + lam * e
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def sta_bracket(ddq_d, de, s, w, lam, k1):
     """tde-sta's bracket ``v = ddq_d + lam de + k1 sig(s)^(1/2) + w`` [rad/s^2] (Kali et
     al. 2018), ``w`` the integral of ``k2 sgn(s)``."""
     return ddq_d + lam * de + k1 * (math.sqrt(abs(s)) * sgn(s)) + w
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def sta_update(w, dt, k2, s):
     """The super-twisting integral of the next sample, ``w + dt k2 sgn(s)`` [rad/s^2]."""
     return integrate(w, dt, k2 * sgn(s))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def ndob_estimate(z, x_inv, dq):
     """The NDOB's estimate ``d_hat = z + p(dq)`` [N m] with ``p(dq) = X^-1 dq`` (Chen et
     al. 2000; ``X^-1`` diagonal, entry ``x_inv`` [N m s/rad])."""
     return z + x_inv * dq
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def ndob_update(z, dt, x_inv, m_inv_r):
     """The observer's state of the next sample, ``z + dt (L(q) r)_i`` with
     ``L(q) = X^-1 M_hat(q)^-1``, given ``m_inv_r = (M_hat(q)^-1 r)_i`` and

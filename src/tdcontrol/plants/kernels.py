@@ -38,7 +38,7 @@ P_PAYLOAD, P_PAYLOAD_T = 9, 10  # point mass [kg] added at the tip from time [s]
 NP_TWO_LINK = 11
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _sgn(x):
     if x > 0.0:
         return 1.0
@@ -137,7 +137,7 @@ def two_link_accel(p, t, q1, q2, dq1, dq2, tau1, tau2, d1, d2):
                            dq2, tau1, tau2, d1, d2)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _two_link_solve(M11, M12, M22, b1, b2, fv1, fc1, fv2, fc2, dq1, dq2, tau1, tau2, d1, d2):
     """``ddq = M^-1 (tau - tau_d - (C dq + G) - Fr)`` of the 2-DOF arm with the friction of
     eq. (36), ``Fr = Fv dq + Fc sgn(dq)``: ``(ok, ddq1, ddq2)`` [rad/s^2], or ``(False, Fr1,
@@ -180,7 +180,7 @@ def two_link_constants(p, payload_on):
             (m1 + m2) * l1 * g, p[P_FV1], p[P_FC1], p[P_FV2], p[P_FC2])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def two_link_accel_folded(c, q1, q2, dq1, dq2, tau1, tau2, d1, d2):
     """:func:`two_link_accel` with the constants of :func:`two_link_constants` ``c`` (a tuple
     of scalars: no array is passed, so no reference count is touched per stage).

@@ -29,6 +29,16 @@ Why the code is shaped as it is (see ``benchmarks/RESULTS.md`` for the measureme
   paths other than the paper's are compiled functions of their own, not inlined (a first
   ``paper.run`` with an empty cache compiled in 35-40 s instead of 57-74 s, measured side by
   side).
+* What is inlined, and how. numba's own inlining (``inline="always"``) runs the callee's
+  front end again at every call site, before the loop is typed; LLVM's (``forceinline``)
+  inlines the compiled callee, which is compiled once. The small functions called from many
+  places (the sine and cosine, the two-link arm's acceleration, the laws' functions) are
+  therefore ``forceinline``; the controller's step, with every law, is a call of its own once
+  per sample (it is compiled once for the loop, the batches and ``Controller.step``); the
+  helpers called once here stay numba-inlined (a compiled function of their own costs a
+  module and its optimisation each, and the loop then optimises their code again with its
+  own). A first ``paper.run`` with an empty cache compiled in 25 s instead of 40-50 s,
+  measured side by side, the case-1 run within 0-5 % of its speed.
 """
 
 from __future__ import annotations
@@ -805,24 +815,11 @@ def _fx_sample(kind, p, flags, eff, t, h, k, substeps, q, dq, zta, tau, dist, ta
     return ok
 
 
-@njit(cache=True)
-def run_loop(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind, model_p,
-             ref, dt, substeps, d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table,
-             noise, vel_mode, bounds, log, status, status_value, wbounds, macc, wacc, sine_path,
-             pair_path, array_path, fx_path, meas_delay, act_delay, eflags, eff):
-    """:func:`simulate_run_fx` as ``simulate`` calls it: the full log, and no metrics when
-    ``macc`` has no rows (``wbounds`` shape (0, 2), ``macc`` (0, n), ``wacc`` (0, 2, n)).
-
-    Arguments as for :func:`simulate_run_fx`; ``log`` has shape (N_LOG, N+1, n). The one
-    compiled entry of the fused loop from Python: the tests that compare its paths
-    (:func:`plant_path`) and its accumulators call it too, so that they load the kernel ``simulate``
-    compiled rather than compile the loop a second time (about a minute).
-    """
-    return simulate_run_fx(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind,
-                           model_p, ref, dt, substeps, d_amp, d_omega, d_phase, d_step_t,
-                           d_step_v, d_table, noise, vel_mode, bounds, log, status,
-                           status_value, wbounds, macc, wacc, sine_path, pair_path, array_path,
-                           fx_path, meas_delay, act_delay, eflags, eff)
+#: The one compiled entry of the fused loop from Python (``simulate``, and the tests that compare
+#: its paths and accumulators, so that they load the kernel ``simulate`` compiled). The loop
+#: itself, not a compiled wrapper around it: numba optimises a caller's module again with every
+#: compiled callee linked in, so a wrapper spent 2-5 s of a first run optimising the loop twice.
+run_loop = simulate_run_fx
 
 
 @njit(cache=True)

@@ -159,7 +159,8 @@ def _run_compiled(run: PreparedRun):
             run.noise_arr, c.vel_mode, c.bounds_arr, log, status, value, _NO_WINDOWS,
             np.zeros((0, n)), np.zeros((0, 2, n)), *path, *c.delays, *run.effects)
     # The notice per specialisation: the paper's plant path may be cached and this one not.
-    seconds = _compile_notice.SECONDS["run_loop" if path[0] else "run_loop_other_paths"]
+    key = "simulate_run_fx" if path[0] else "simulate_run_fx_other_paths"
+    seconds = _compile_notice.SECONDS[key]
     _compile_notice.before_call(_loop.run_loop, seconds=seconds, args=args)
     n_done = _loop.run_loop(*args)
     log[:, n_done:] = np.nan
