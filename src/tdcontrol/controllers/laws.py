@@ -2,9 +2,8 @@
 
 Every law of the paper is written here and nowhere else: its sliding surface, its reaching law
 (the bracket ``v`` of ``tau = M_bar v + h_hat``), its adaptation and its torque limit, as small
-compiled functions of scalars. The places that run a law call these functions (LLVM inlines
-each into its caller, ``forceinline``, so a call costs nothing, and a loop over lanes that calls
-them is still packed into vector instructions):
+compiled functions of scalars. The places that run a law call these functions (each is
+compiled once and LLVM inlines it into its callers, ``forceinline``, so a call costs nothing):
 
 * the scalar kernel :func:`tdcontrol.controllers.kernels.controller_step` (``Controller.step``,
   the fused simulation loop, the batches, the MuJoCo loop), one joint at a time;
