@@ -34,7 +34,7 @@ Why the code is shaped as it is (see ``benchmarks/RESULTS.md`` for the measureme
   inlines the compiled callee, which is compiled once. The small functions called from many
   places (the sine and cosine, the two-link arm's acceleration, the laws' functions) are
   therefore ``forceinline``; the controller's step, with every law, is a call of its own once
-  per sample (it is compiled once for the loop, the batches and ``Controller.step``); the
+  per sample (compiled once for the loop and the batches, once more for ``Controller.step``); the
   helpers called once here stay numba-inlined (a compiled function of their own costs a
   module and its optimisation each, and the loop then optimises their code again with its
   own). A first ``paper.run`` with an empty cache compiled in 25 s instead of 40-50 s,
