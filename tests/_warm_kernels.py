@@ -18,8 +18,8 @@ import numpy as np
 
 
 def fused_loop():
-    """``simulate`` on the two-link arm (``_loop.run_loop``, ``simulate_run``), then a batch
-    run by run (``batch._batch_kernel``, which calls the same ``simulate_run``)."""
+    """``simulate`` on the two-link arm (``_loop.run_loop``, which is ``simulate_run_fx``), then
+    a batch run by run (``batch._batch_kernel``, which calls the same ``simulate_run_fx``)."""
     import tdcontrol as tc
 
     tc.paper.run(1, "antsm", duration=0.01)

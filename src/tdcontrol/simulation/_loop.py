@@ -6,9 +6,9 @@ hold) while the plant integrates with ``substeps`` fixed RK4 steps. The disturba
 at every RK4 stage. Failures are status codes, never exceptions (the caller turns them into a
 ``Result.status``).
 
-:func:`simulate_run_fx` is the one body of that loop; :func:`run_loop` (``simulate``) and the
-parallel batch kernel of :mod:`tdcontrol.simulation.batch` both call it, so a batch run is
-the serial run.
+:func:`simulate_run_fx` is the one body of that loop: ``simulate`` calls it (as
+:data:`run_loop`) and the parallel batch kernel of :mod:`tdcontrol.simulation.batch` calls it
+for each run, so a batch run is the serial run.
 Besides the full log it can accumulate the per-run metrics of :func:`tdcontrol.metrics.summary`
 sample by sample, so a batch keeps memory flat in the length of the runs.
 
