@@ -84,7 +84,7 @@ def _controller(icfg, fcfg, gains, M_bar, state, reps):
     for r in range(reps):
         q[0] = r * 1e-7
         CK.controller_step(icfg, fcfg, gains, M_bar, state, q, dq, False, ref, M_model, b_model,
-                           out, work)
+                           out, work, True)
         acc += out[0, 0]
     return acc
 

@@ -138,7 +138,7 @@ def test_ordinary_steps_still_return_the_law():
     tau = ctrl.step(0.002, q, None, ZERO_REF).copy()
     code = K.controller_step(twin.icfg, twin.fcfg, twin.gains, twin.M_bar, twin.state, q,
                              np.zeros(2), False, ZERO_REF, twin._M_model, twin._b_model,
-                             twin._out, twin._work)
+                             twin._out, twin._work, True)
     assert code == K.STEP_OK
     np.testing.assert_array_equal(tau, twin.tau)
     np.testing.assert_array_equal(ctrl.state, twin.state)

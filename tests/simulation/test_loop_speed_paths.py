@@ -105,7 +105,7 @@ def _run(args, generic):
     status, value = np.zeros(3, dtype=np.int64), np.zeros(1)
     macc, wacc = np.zeros((_loop.N_ACC, n)), np.zeros((1, 2, n))
     path = _loop.plant_path(args[0], n, 0, args[14], args[15], args[16], args[17], args[19],
-                            generic=generic)
+                            paper_step=True, delays=(0, 0), generic=generic)
     assert (path[2] is True) == generic  # the array path, or one of the two-link arm's
     done = _loop.run_loop(*args, log, status, value, np.array([[0.1, 0.2]]), macc, wacc,
                           *path, 0, 0, 0, np.zeros((FX.N_EFF, n)))
@@ -238,7 +238,8 @@ def test_step_equals_the_kernel_and_reuses_its_output():
             assert tau is tau_first and np.shares_memory(tau, fast._fbuf)
             CK.controller_step(ref_ctrl.icfg, ref_ctrl.fcfg, ref_ctrl.gains, ref_ctrl.M_bar,
                                ref_ctrl.state, qs[k], np.zeros(7) if dq is None else dq,
-                               use_dq, refs[k], np.zeros((7, 7)), np.zeros(7), out, work)
+                               use_dq, refs[k], np.zeros((7, 7)), np.zeros(7), out, work,
+                               True)
             np.testing.assert_array_equal(tau, out[0])
             np.testing.assert_array_equal(fast.K_hat, out[3])
         np.testing.assert_array_equal(fast.state, ref_ctrl.state)
@@ -391,24 +392,38 @@ def _spec(disturbance, n=2):
 def test_plant_path_takes_one_path(disturbance, n, kind, eflags, generic, taken):
     """The paper's path alone, or every other path compiled and one of them taken."""
     amp, omega, phase, step_t, table = _spec(disturbance, n)
-    path = _loop.plant_path(kind, n, eflags, amp, omega, phase, step_t, table, generic=generic)
+    path = _loop.plant_path(kind, n, eflags, amp, omega, phase, step_t, table, paper_step=True,
+                            delays=(0, 0), generic=generic)
     if taken == 0:
-        assert path == (True, None, None, None)
+        assert path == (True, None, None, None, None)
     else:
-        assert path == (None, *(i == taken for i in (1, 2, 3)))
+        assert path == (None, *(i == taken for i in (1, 2, 3)), True)
+
+
+@pytest.mark.parametrize("paper_step, delays", [(False, (0, 0)), (True, (1, 0)),
+                                                (True, (0, 2))])
+def test_the_paper_path_needs_the_paper_step_and_no_delay(paper_step, delays):
+    """A law, an option or a delay the paper's specialisation does not compile sends a run of
+    the paper's arm and disturbance down the general path (the two-link arm on scalars)."""
+    amp, omega, phase, step_t, table = _spec(tc.SineDisturbance())
+    path = _loop.plant_path(PK.KIND_TWO_LINK, 2, 0, amp, omega, phase, step_t, table,
+                            paper_step=paper_step, delays=delays)
+    assert path == (None, True, False, False, True)
 
 
 def test_plant_path_of_a_batch_needs_the_shared_sine_in_every_run():
     amp, omega, phase, step_t, table = _spec(tc.SineDisturbance(1.0, 0.5))
     stack = lambda a, b: np.stack([a, b])  # noqa: E731
     same = _loop.plant_path(PK.KIND_TWO_LINK, 2, 0, stack(amp, 2 * amp), stack(omega, omega),
-                            stack(phase, phase), stack(step_t, step_t), table)
-    assert same == (True, None, None, None)
+                            stack(phase, phase), stack(step_t, step_t), table,
+                            paper_step=True, delays=(0, 0))
+    assert same == (True, None, None, None, None)
     other = np.array(phase)
     other[0, 1] += 0.1  # the second run's joints have different phases
     mixed = _loop.plant_path(PK.KIND_TWO_LINK, 2, 0, stack(amp, amp), stack(omega, omega),
-                             stack(phase, other), stack(step_t, step_t), table)
-    assert mixed == (None, True, False, False)
+                             stack(phase, other), stack(step_t, step_t), table,
+                             paper_step=True, delays=(0, 0))
+    assert mixed == (None, True, False, False, True)
 
 
 def test_numba_drops_the_branch_of_a_path_that_is_none():

@@ -120,6 +120,23 @@ IB_OUT, IB_WORK, IB_M_MODEL, IB_B_MODEL, IB_BACKUP, IB_END = 13, 14, 15, 16, 17,
 N_IBUF = 19
 N_FCFG = 2
 
+# What the ``general`` argument of controller_step leaves out when it is None: the step of the
+# paper's runs (the four TDC laws and computed torque, backward differences, the plain TDE, no
+# wrapped joint, a bad measurement refused). numba drops a branch on an argument that is None
+# before it types the step, so that specialisation compiles none of the other laws, the
+# velocity estimators, the filtered TDE nor the hold (a first run's compile: the loops pass
+# None only on their paper path, :func:`tdcontrol.simulation._loop.plant_path`).
+PAPER_LAWS = (LAW_TDC, LAW_NTSM, LAW_CNTSM, LAW_ANTSM, LAW_COMPUTED_TORQUE)
+
+
+def paper_step(icfg, gains) -> bool:
+    """Whether :func:`controller_step` runs this configuration with ``general=None`` (see
+    :data:`PAPER_LAWS`): ``icfg`` and ``gains`` as in the module docstring (``gains`` of
+    shape (NG, n), or (R, NG, n) for the runs of a batch)."""
+    return (int(icfg[0]) in PAPER_LAWS and int(icfg[IC_VELOCITY]) == EST.EST_DIFFERENCE
+            and int(icfg[IC_FILTERED_TDE]) == 0 and int(icfg[3]) == BAD_RAISE
+            and not np.any(np.asarray(gains)[..., G_WRAP, :] != 0.0))
+
 
 @njit(cache=True)
 def wrap_angle(x):
@@ -159,11 +176,13 @@ def _is_finite_vec(x):
 
 
 @njit(cache=True, inline="always")
-def _difference(a, b, wrap):
-    """``a - b``, wrapped to ``(-pi, pi]`` when ``wrap`` is set (a continuous joint); the plain
-    difference otherwise, so the default path keeps its bits."""
-    if wrap != 0.0:
-        return wrap_angle(a - b)
+def _difference(a, b, wrap, general):
+    """``a - b``, wrapped to ``(-pi, pi]`` when ``wrap`` is set (a continuous joint; never on
+    the paper's step, ``general`` None); the plain difference otherwise, so the default path
+    keeps its bits."""
+    if general is not None:
+        if wrap != 0.0:
+            return wrap_angle(a - b)
     return a - b
 
 
@@ -193,10 +212,12 @@ def velocity_estimate(state, q, dq, use_dq, dt, out):
 # specialisations, the batch kernel, step_packed): every law is in it, and numba's inlining
 # ran its front end again in each of them (half of the 10 s it cost a first run). The call once
 # per sample is within the noise of a case-1 run (benchmarks/RESULTS.md, round 9); its own
-# helpers are inlined into it.
+# helpers are inlined into it. Two specialisations: the paper's (``general`` None: the fused
+# loop's paper path, in simulate and in batches) and the general one (every other path and
+# step_packed).
 @njit(cache=True)
 def controller_step(icfg, fcfg, gains, M_bar, state, q, dq, use_dq, ref, M_model, b_model, out,
-                    work):
+                    work, general):
     """One control sample: measurement in, torque out; updates ``state`` in place.
 
     Args:
@@ -211,6 +232,8 @@ def controller_step(icfg, fcfg, gains, M_bar, state, q, dq, use_dq, ref, M_model
             callers evaluate it afresh before every sample.
         out: rows ``tau, s, h_hat, K_hat``, shape (4, n).
         work: scratch, shape (4, n).
+        general: True, or None for the paper's step only (:data:`PAPER_LAWS`,
+            :func:`paper_step`; the caller chooses it, not compiled otherwise).
 
     Returns:
         ``STEP_OK``, ``STEP_BAD_MEASUREMENT`` (state untouched) or ``STEP_HELD``.
@@ -220,25 +243,27 @@ def controller_step(icfg, fcfg, gains, M_bar, state, q, dq, use_dq, ref, M_model
     dt = fcfg[0]
 
     if not _is_finite_vec(q) or (use_dq and not _is_finite_vec(dq)):
-        if icfg[3] == BAD_HOLD:
-            _hold(state, out)
-            return STEP_HELD
+        if general is not None:
+            if icfg[3] == BAD_HOLD:
+                _hold(state, out)
+                return STEP_HELD
         return STEP_BAD_MEASUREMENT
 
     # Scratch rows of ``work``, indexed in place (no views: a view costs an atomic
     # reference-count update on the hot path): 0 the bracket v, 1 the velocity estimate,
     # 2 the delayed acceleration, 3 the TDE.
-    _estimate(icfg, state, gains, M_bar, q, dq, use_dq, L, dt, fcfg[1], work)
-    _law(law, icfg[1] == SWITCH_SIGN, icfg[4], gains, state, q, ref, L, dt, out, work)
-    _torque(law, gains, M_bar, M_model, b_model, state, ROW_HIST + 2 * L, out, work)
-    if law == LAW_PD_NDOB:  # the observer needs the torque of this sample
-        _observe(gains, state, ROW_HIST + 2 * L, dt, M_model, b_model, out, work)
-    _commit(state, q, L, out, work, icfg[IC_FILTERED_TDE] != 0, fcfg[1])
+    _estimate(icfg, state, gains, M_bar, q, dq, use_dq, L, dt, fcfg[1], work, general)
+    _law(law, icfg[1] == SWITCH_SIGN, icfg[4], gains, state, q, ref, L, dt, out, work, general)
+    _torque(law, gains, M_bar, M_model, b_model, state, ROW_HIST + 2 * L, out, work, general)
+    if general is not None:
+        if law == LAW_PD_NDOB:  # the observer needs the torque of this sample
+            _observe(gains, state, ROW_HIST + 2 * L, dt, M_model, b_model, out, work)
+    _commit(state, q, L, out, work, icfg[IC_FILTERED_TDE] != 0, fcfg[1], general)
     return STEP_OK
 
 
 @njit(cache=True, inline="always")
-def _estimate(icfg, state, gains, M_bar, q, dq, use_dq, L, dt, alpha, work):
+def _estimate(icfg, state, gains, M_bar, q, dq, use_dq, L, dt, alpha, work, general):
     """The estimates of eq. (4): the velocity (measured, or the backward difference of ``q``)
     into ``work[1]``; the delayed acceleration ``ddq(k-1) = (dq(k) - dq(k-1)) / dt``,
     optionally low-passed (coefficient ``alpha``), pushed into its history so that
@@ -252,14 +277,15 @@ def _estimate(icfg, state, gains, M_bar, q, dq, use_dq, L, dt, alpha, work):
     first = state[ROW_META, 0] == 0.0
     acc_row0 = ROW_HIST
     tau_row0 = ROW_HIST + L
-    kind = icfg[IC_VELOCITY]
+    kind = EST.EST_DIFFERENCE if general is None else icfg[IC_VELOCITY]
     if kind == EST.EST_DIFFERENCE:
         for i in range(n):
             if use_dq:
                 work[1, i] = dq[i]
             else:
-                work[1, i] = _difference(q[i], state[ROW_Q_PREV, i], gains[G_WRAP, i]) / dt
-    else:
+                work[1, i] = _difference(q[i], state[ROW_Q_PREV, i], gains[G_WRAP, i],
+                                         general) / dt
+    elif general is not None:
         _estimator(kind, icfg[IC_SUBSTEPS], state, gains, q, dq, use_dq, dt, first, work)
     for r in range(L - 1, 0, -1):
         for i in range(n):
@@ -281,7 +307,8 @@ def _estimate(icfg, state, gains, M_bar, q, dq, use_dq, L, dt, alpha, work):
         work[3, i] = state[tau_row0 + L - 1, i] - acc
 
 
-@njit(cache=True, inline="always")
+# forceinline (LLVM's inlining), not numba's: compiled only where a general step is, and once.
+@njit(cache=True, forceinline=True)
 def _estimator(kind, substeps, state, gains, q, dq, use_dq, dt, first, work):
     """A velocity estimator's sample (:mod:`.estimators`), joint by joint, on its state rows
     (the last ``EST_ROWS`` of ``state``; seeded at the first sample with ``q(0)``, which
@@ -309,7 +336,7 @@ def _estimator(kind, substeps, state, gains, q, dq, use_dq, dt, first, work):
 
 
 @njit(cache=True, inline="always")
-def _law(law, sign_switch, user_law, gains, state, q, ref, L, dt, out, work):
+def _law(law, sign_switch, user_law, gains, state, q, ref, L, dt, out, work, general):
     """The law (:mod:`.laws`), joint by joint: eq. (7), the bracket ``v`` into ``work[0]``,
     ``s`` and ``K_hat`` into ``out``, and eq. (10) for the next sample; a user law (at address
     ``user_law``) or a comparison baseline (:func:`_comparison_law`) with its state rows after
@@ -319,7 +346,7 @@ def _law(law, sign_switch, user_law, gains, state, q, ref, L, dt, out, work):
     law_row0 = ROW_HIST + 2 * L  # where the law's own state starts
     user_rows = law_row0 * n  # the same, as an offset into the flat state
     for i in range(n):
-        e = _difference(ref[0, i], q[i], gains[G_WRAP, i])
+        e = _difference(ref[0, i], q[i], gains[G_WRAP, i], general)
         de = ref[1, i] - work[1, i]
         K_hat = state[ROW_K_HAT, i]
         s = np.nan
@@ -334,10 +361,10 @@ def _law(law, sign_switch, user_law, gains, state, q, ref, L, dt, out, work):
             N = LW.ntsm_term(sig(de, 2.0 - a), a * k)
             if law != LAW_NTSM:
                 sig_s_beta = sig(s, beta)
-        if law == LAW_USER:
+        if general is not None and law == LAW_USER:
             work[0, i] = LW.user_bracket(user_law, ref[2, i], e, de, dt, gains, state,
                                          user_rows, i, n)
-        elif _is_comparison(law):
+        elif general is not None and _is_comparison(law):
             work[0, i], s = _comparison_law(law, ref[2, i], e, de, work[1, i], dt, gains,
                                             state, law_row0, i)
         else:
@@ -358,7 +385,7 @@ def _is_comparison(law):
     return law == LAW_PID or law == LAW_PD_GRAVITY or law == LAW_PD_NDOB or law == LAW_TDE_STA
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)  # as _estimator
 def _comparison_law(law, ddq_d, e, de, dq, dt, gains, state, r0, i):
     """The comparison baselines (:mod:`.laws`, ``docs/baselines.md``) for joint ``i``, their
     state in the rows from ``r0``: ``(value, s)`` with ``value`` PID's torque [N m], the PD
@@ -385,7 +412,7 @@ def _comparison_law(law, ddq_d, e, de, dq, dt, gains, state, r0, i):
 
 
 @njit(cache=True, inline="always")
-def _torque(law, gains, M_bar, M_model, b_model, state, r0, out, work):
+def _torque(law, gains, M_bar, M_model, b_model, state, r0, out, work, general):
     """``tau = M_bar v + h_hat`` (computed torque: ``M(q) v + b``; PID: its own torque; PD plus
     gravity: ``PD + G(q)``; the NDOB: ``M(q) v + b - d_hat``, ``d_hat`` in state row
     ``r0 + 1``), within the torque limit, into ``out[0]``; ``h_hat`` into ``out[2]`` (NaN for
@@ -398,16 +425,8 @@ def _torque(law, gains, M_bar, M_model, b_model, state, r0, out, work):
                 acc += M_model[i, j] * work[0, j]
             tau = acc + b_model[i]
             out[2, i] = np.nan
-        elif law == LAW_PID:
-            tau = work[0, i]
-            out[2, i] = np.nan
-        elif law == LAW_PD_GRAVITY:
-            tau = work[0, i] + b_model[i]
-            out[2, i] = np.nan
-        elif law == LAW_PD_NDOB:
-            for j in range(n):
-                acc += M_model[i, j] * work[0, j]
-            tau = acc + b_model[i] - state[r0 + 1, i]
+        elif general is not None and _is_comparison(law) and law != LAW_TDE_STA:
+            tau = _comparison_torque(law, M_model, b_model, state, r0, work, i)
             out[2, i] = np.nan
         else:
             for j in range(n):
@@ -417,7 +436,21 @@ def _torque(law, gains, M_bar, M_model, b_model, state, r0, out, work):
         out[0, i] = LW.clamp(tau, gains[G_TAU_MAX, i])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)  # as _estimator
+def _comparison_torque(law, M_model, b_model, state, r0, work, i):
+    """Joint ``i``'s torque of PID (its own), PD plus gravity (``PD + G(q)``) and the NDOB
+    (``M(q) v + b - d_hat``, ``d_hat`` in state row ``r0 + 1``) [N m], before the limit."""
+    if law == LAW_PID:
+        return work[0, i]
+    if law == LAW_PD_GRAVITY:
+        return work[0, i] + b_model[i]
+    acc = 0.0
+    for j in range(M_model.shape[1]):
+        acc += M_model[i, j] * work[0, j]
+    return acc + b_model[i] - state[r0 + 1, i]
+
+
+@njit(cache=True, forceinline=True)  # as _estimator
 def _observe(gains, state, r0, dt, M_model, b_model, out, work):
     """The NDOB of Chen et al. (2000) moved to the next sample once the torque is known:
     ``r = b_hat - tau - d_hat`` into ``work[3]``, ``M_hat(q)^-1 r`` into ``work[2]`` (both
@@ -434,14 +467,14 @@ def _observe(gains, state, r0, dt, M_model, b_model, out, work):
 
 
 @njit(cache=True, inline="always")
-def _commit(state, q, L, out, work, filtered, alpha):
+def _commit(state, q, L, out, work, filtered, alpha, general):
     """Keep what the next sample needs: the applied torque pushed into its history (with the
     filtered TDE, ``filtered``, the torque low-passed as the acceleration is,
     ``F(k) = F(k-1) + alpha (tau(k) - F(k-1))``, ``F(-1) = 0``), the measurement, the velocity
     estimate and this sample's outputs; one more sample counted."""
     n = q.shape[0]
     tau_row0 = ROW_HIST + L
-    if filtered:
+    if general is not None and filtered:
         for i in range(n):
             prev = state[tau_row0, i]  # F(k-1), the newest row of the history
             for r in range(L - 1, 0, -1):
@@ -549,7 +582,7 @@ def step_packed(ibuf, fbuf, q, dq, use_dq, ref):
     for j in range(n_out):
         fbuf[o + size + j] = fbuf[o_out + j]
     code = controller_step(ibuf[:N_ICFG], fbuf[:N_FCFG], gains, M_bar, state, q, dq, use_dq, ref,
-                           M_model, b_model, out, work)
+                           M_model, b_model, out, work, True)
     if code != STEP_OK or _result_finite(ibuf[0], state, out, ROW_HIST + 2 * ibuf[2]):
         return code
     for j in range(size):

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import _validate as v
+from ..controllers import kernels as CK
 from ..controllers.base import Controller
 from ..errors import ParameterError, ParameterTypeError, ShapeError
 from ..metrics import named_windows
@@ -197,7 +198,9 @@ def _stacked(common: CommonInputs, stacks: tuple, keep: tuple, lanes, n_runs: in
     # with the argument types of simulate(), and one compiled (and cached) loop serves both.
     for arr in (p_all, icfg, fcfg, gains, M_bar, model_p):
         arr.setflags(write=False)
-    path = _loop.plant_path(kind, n, fx[0], d_amp, dist[1], dist[2], d_step_t, d_table)
+    path = _loop.plant_path(kind, n, fx[0], d_amp, dist[1], dist[2], d_step_t, d_table,
+                            paper_step=CK.paper_step(icfg, gains),
+                            delays=(common.measurement_delay, common.actuation_delay))
     return Stacked(kind, p_all, icfg, fcfg, gains, M_bar, n_rows, model_kind, model_p, dist,
                    log_names, keep_rows, use_lanes, fx[0], fx[1], path)
 

@@ -21,14 +21,15 @@ Why the code is shaped as it is (see ``benchmarks/RESULTS.md`` for the measureme
   path; both perform the same floating-point operations in the same order.
 * A sinusoid that is the same on several joints is evaluated once per stage (same argument,
   same bits).
-* The paper's runs compile only their plant path (:func:`plant_path`): the path arrives as
-  four arguments, the paper's ``(True, None, None, None)``, and numba drops every branch on a
-  ``None`` argument before it types the loop; every other run passes ``None`` and three
-  booleans and shares the second specialisation (the two-link arm on scalars, any plant on
-  arrays, plant effects). numba inlines before it drops branches, so the helpers of the
-  paths other than the paper's are compiled functions of their own, not inlined (a first
+* The paper's runs compile only what they run (:func:`plant_path`): the path arrives as
+  five arguments, the paper's ``(True, None, None, None, None)``, and numba drops every
+  branch on a ``None`` argument before it types the loop; every other run passes ``None``,
+  three booleans and ``general=True`` and shares the second specialisation (the two-link arm
+  on scalars, any plant on arrays, plant effects, the delay lines, every law of the
+  controller's step). numba inlines before it drops branches, so the helpers of the paths
+  other than the paper's are compiled functions of their own, not inlined (a first
   ``paper.run`` with an empty cache compiled in 35-40 s instead of 57-74 s, measured side by
-  side).
+  side; the paper's laws alone in the step, ``general``, 12 s instead of 18 s).
 * What is inlined, and how. numba's own inlining (``inline="always"``) runs the callee's
   front end again at every call site, before the loop is typed; LLVM's (``forceinline``)
   inlines the compiled callee, which is compiled once. The small functions called from many
@@ -308,8 +309,8 @@ def _rk4_sample_two_link_sine(c0, c1, t_payload, sine, t, h, substeps, x1, x2, v
 def simulate_run_fx(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kind, model_p,
                     ref, dt, substeps, d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table,
                     noise, vel_mode, bounds, log, status, status_value, wbounds, macc, wacc,
-                    sine_path, pair_path, array_path, fx_path, meas_delay, act_delay, eflags,
-                    eff):
+                    sine_path, pair_path, array_path, fx_path, general, meas_delay, act_delay,
+                    eflags, eff):
     """Simulate ``ref.shape[0]`` control samples; returns how many were kept.
 
     Args:
@@ -335,6 +336,9 @@ def simulate_run_fx(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kin
             the loop); ``False``: compiled, not taken; ``True``: taken. The paper's runs pass
             ``(True, None, None, None)``, the others ``None`` and three booleans, so there are
             two specialisations, and the paper's compiles only its own path.
+        general: None on the paper's path, True on the others: without it the loop compiles
+            no delay line and the controller's step only the paper's laws
+            (:data:`tdcontrol.controllers.kernels.PAPER_LAWS`).
         meas_delay: the controller sees the measurement of ``meas_delay`` >= 0 samples
             earlier (the first one before that); act_delay: the plant receives the torque
             commanded ``act_delay`` >= 0 samples earlier (zero before; ``tau`` logs it).
@@ -376,15 +380,15 @@ def simulate_run_fx(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kin
         t = k * dt
         _measure(q, dq, q_prev_clean, noise, k, vel_mode, dt, q_meas, dq_meas, fx_path, eflags,
                  eff)
-        SP.delay(q_line, k, q_meas, q_seen, False)
-        SP.delay(dq_line, k, dq_meas, dq_seen, False)
+        _delay(q_line, k, q_meas, q_seen, False, general)
+        _delay(dq_line, k, dq_meas, dq_seen, False, general)
         if LW.is_model_based(law):
             _model_terms(law, model_kind, model_p, t, state, q_seen, dq_seen, use_dq, dt,
-                         ref[k, 1], M_model, b_model, bw, tau_d)
+                         ref[k, 1], M_model, b_model, bw, tau_d, general)
         code = CK.controller_step(icfg, fcfg, gains, M_bar, state, q_seen, dq_seen, use_dq,
-                                  ref[k], M_model, b_model, out, work)
+                                  ref[k], M_model, b_model, out, work, general)
         # The torque commanded act_delay samples ago, zero before the first one arrives.
-        SP.delay(tau_line, k, out[0], tau, True)
+        _delay(tau_line, k, out[0], tau, True, general)
         ok = _start_accel(kind, p, sine_path, pair_path, array_path, fx_path, sine, folded, t,
                           k, substeps, q, dq, tau, dist, tau_d, Mw, bw, ddq0, eflags, eff, zta,
                           fxw)
@@ -419,6 +423,17 @@ def _fx_states(q0, dq0, fx_path):
         if fx_path:
             rows = _FX_ROWS
     return zta, np.empty((rows, 4 * n))
+
+
+@njit(cache=True, inline="always")
+def _delay(line, k, x, out, zero_first, general):
+    """:func:`.sampled.delay`, or on the paper's path (``general`` None, no delays) the copy
+    it makes of ``x`` into ``out`` when the line has one row."""
+    if general is not None:
+        SP.delay(line, k, x, out, zero_first)
+        return
+    for i in range(x.shape[0]):
+        out[i] = x[i]
 
 
 @njit(cache=True, inline="always")
@@ -503,30 +518,34 @@ def _advance(kind, p, sine_path, pair_path, array_path, fx_path, sine, folded, t
     return False  # not reached: one path is taken
 
 
-def plant_path(kind: int, n: int, eflags: int, d_amp, d_omega, d_phase, d_step_t, d_table,
-               generic: bool = False) -> tuple:
+def plant_path(kind: int, n: int, eflags: int, d_amp, d_omega, d_phase, d_step_t, d_table, *,
+               paper_step: bool, delays, generic: bool = False) -> tuple:
     """The path of the fused loop for a run (or a batch, with the disturbance arrays stacked
-    by run): ``(sine_path, pair_path, array_path, fx_path)`` for :func:`simulate_run_fx`.
+    by run): ``(sine_path, pair_path, array_path, fx_path, general)`` for
+    :func:`simulate_run_fx`.
 
-    The paper's runs, ``(True, None, None, None)``: the two-link arm on scalars without
+    The paper's runs, ``(True, None, None, None, None)``: the two-link arm on scalars without
     plant effects (nor ``generic``, the array path the tests compare it with) under at most
     one sinusoid with the same frequency and phase on both joints, no steps and no table (in
-    every run of a batch). Every other run, ``None`` and three booleans, one of them True:
-    plant effects (``eflags``), the extended state on arrays; else the two-link arm on
-    scalars; else any plant kernel on arrays. So the loop has two specialisations, and the
-    paper's compiles nothing of the other paths. The paths give the same numbers bit for bit
-    where they overlap (the tests compare them). Two different sines stay off the paper's
-    path: there a compiler may evaluate both where a branch would skip one (math intrinsics
-    are speculatable)."""
+    every run of a batch), no delay (``delays``: measurement and actuation [samples]) and a
+    controller within the paper's step (``paper_step``, from
+    :func:`tdcontrol.controllers.kernels.paper_step`). Every other run, ``None`` and three
+    booleans, one of them True, then ``general`` True: plant effects (``eflags``), the
+    extended state on arrays; else the two-link arm on scalars; else any plant kernel on
+    arrays. So the loop has two specialisations, and the paper's compiles nothing of the
+    other paths, laws and delays. The paths give the same numbers bit for bit where they
+    overlap (the tests compare them). Two different sines stay off the paper's path: there a
+    compiler may evaluate both where a branch would skip one (math intrinsics are
+    speculatable)."""
     fx = eflags != 0
     pair = not fx and kind == PK.KIND_TWO_LINK and n == 2 and not generic
-    shared = (pair and d_amp.shape[-2] <= 1 and d_step_t.shape[-1] == 0
-              and d_table.shape[0] == 0
+    shared = (pair and paper_step and not any(delays) and d_amp.shape[-2] <= 1
+              and d_step_t.shape[-1] == 0 and d_table.shape[0] == 0
               and bool(np.all(d_omega[..., 1] == d_omega[..., 0]))
               and bool(np.all(d_phase[..., 1] == d_phase[..., 0])))
     if shared:
-        return True, None, None, None
-    return None, pair, not (pair or fx), fx
+        return True, None, None, None, None
+    return None, pair, not (pair or fx), fx, True
 
 
 @njit(cache=True, inline="always")
@@ -601,12 +620,12 @@ def _reset_metrics(macc, wacc):
 
 @njit(cache=True, inline="always")
 def _model_terms(law, model_kind, model_p, t, state, q_seen, dq_seen, use_dq, dt, dq_ref,
-                 M_model, b_model, bw, fr):
+                 M_model, b_model, bw, fr, general):
     """The nominal model's terms for a model-based law: ``M(q)`` and ``C dq + G`` at the
     measured state, its friction at the reference velocity (see ComputedTorque; the friction of
     a model handed without it is zero); for PD plus gravity ``G(q) = C(q, 0) 0 + G(q)``
-    alone."""
-    if law == LW.LAW_PD_GRAVITY:
+    alone (not on the paper's path, ``general`` None)."""
+    if general is not None and law == LW.LAW_PD_GRAVITY:
         for i in range(bw.shape[0]):
             bw[i] = 0.0
         PK.plant_terms(model_kind, model_p, t, q_seen, bw, M_model, b_model)

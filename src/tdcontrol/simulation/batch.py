@@ -68,7 +68,7 @@ def _batch_kernel(kind, p_all, q0_all, dq0_all, icfg, fcfg_all, gains_all, M_bar
                   d_omega_all, d_phase_all, d_step_t_all, d_step_v_all, d_table, noise_all,
                   vel_mode, bounds, wbounds, keep_rows, series_out, metrics_out, wmetrics_out,
                   status_out, value_out, n_done_out, meas_delay, act_delay, eflags, eff,
-                  sine_path, pair_path, array_path, fx_path):
+                  sine_path, pair_path, array_path, fx_path, general):
     """Run ``p_all.shape[0]`` simulations in parallel, one :func:`_loop.simulate_run_fx` each.
 
     Per-run inputs have the run as their first axis (``noise_all`` shape (R, N+1, n), or
@@ -76,7 +76,7 @@ def _batch_kernel(kind, p_all, q0_all, dq0_all, icfg, fcfg_all, gains_all, M_bar
     (R, K, N+1, n). Outputs: ``metrics_out`` (R, N_METRICS, n), ``wmetrics_out`` (R, W, n),
     ``status_out`` (R, 3), ``value_out`` (R,), ``n_done_out`` (R,). ``eflags``, ``eff``:
     the plant effects of every run (:func:`_loop.simulate_run_fx`). ``sine_path``,
-    ``pair_path``, ``array_path``, ``fx_path``: the path of every run
+    ``pair_path``, ``array_path``, ``fx_path``, ``general``: the path of every run
     (:func:`_loop.plant_path`), from Python as ``simulate`` passes them (a literal constant
     here would have its own type and compile another specialisation of the loop instead of
     linking the one ``simulate`` compiled).
@@ -99,7 +99,7 @@ def _batch_kernel(kind, p_all, q0_all, dq0_all, icfg, fcfg_all, gains_all, M_bar
             M_bar_all[r], state, model_kind, model_p_all[r], ref, dt, substeps, d_amp_all[r],
             d_omega_all[r], d_phase_all[r], d_step_t_all[r], d_step_v_all[r], d_table,
             noise_all[r], vel_mode, bounds, log, status, value, wbounds, macc, wacc, sine_path,
-            pair_path, array_path, fx_path, meas_delay, act_delay, eflags, eff)
+            pair_path, array_path, fx_path, general, meas_delay, act_delay, eflags, eff)
         _loop.finish_metrics(macc, wacc, n_done, dt, metrics_out[r], wmetrics_out[r])
         for c in range(n_keep):
             row = keep_rows[c]

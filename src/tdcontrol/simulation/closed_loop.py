@@ -15,6 +15,7 @@ from collections.abc import Callable
 import numpy as np
 
 from ..controllers.base import Controller
+from ..controllers.kernels import paper_step
 from ..errors import SimulationDiverged
 from ..plants.base import Plant
 from ..signals import Disturbance, MeasurementNoise
@@ -153,7 +154,9 @@ def _run_compiled(run: PreparedRun):
     state = np.zeros_like(controller.state)
     kind, p = run.kernel
     model_kind, model_p = run.model
-    path = _loop.plant_path(kind, n, run.effects[0], d[0], d[1], d[2], d[3], d[5])
+    path = _loop.plant_path(kind, n, run.effects[0], d[0], d[1], d[2], d[3], d[5],
+                            paper_step=paper_step(controller.icfg, controller.gains),
+                            delays=c.delays)
     args = (kind, p, run.q0, run.dq0, controller.icfg, controller.fcfg, controller.gains,
             controller.M_bar, state, model_kind, model_p, ref, c.dt, c.substeps, *d,
             run.noise_arr, c.vel_mode, c.bounds_arr, log, status, value, _NO_WINDOWS,
