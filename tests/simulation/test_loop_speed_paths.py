@@ -17,6 +17,7 @@ import tdcontrol as tc
 from tdcontrol import cli
 from tdcontrol.cases import paper
 from tdcontrol.controllers import kernels as CK
+from tdcontrol.controllers import registry
 from tdcontrol.plants import kernels as PK
 from tdcontrol.simulation import _loop
 from tdcontrol.simulation import effects as FX
@@ -128,6 +129,38 @@ def test_two_link_fast_path_equals_generic_path(disturbance):
     for a, b in zip(fast[1:], generic[1:], strict=True):
         np.testing.assert_array_equal(a, b)
     assert np.isfinite(fast[1]).all()
+
+
+@pytest.mark.parametrize("name, params", [(name, {}) for name in registry.names()]
+                         + [("antsm", {"switching": "sign"})])
+def test_the_paper_step_gives_the_general_steps_bits_in_the_loop(name, params):
+    """The loop's paper path compiles the paper's step (``controller_step(..., general=None)``:
+    those laws alone) and its general path the general step, every law: for each law the paper
+    path takes, the same bits (the two-link paths agree on their own: above)."""
+    arm = paper.arm()
+    model_based = registry.is_model_based(name)
+    ctrl = registry.build(name, 2, **params, **({"model": arm} if model_based else {}))
+    args = list(_loop_inputs(arm, ctrl, paper.trajectory(1), 0.2, tc.SineDisturbance(),
+                             noise_sigma=1e-4))
+    if model_based:
+        args[9], args[10] = arm.kernel()  # the model: the arm itself
+    assert CK.paper_step(ctrl.icfg, ctrl.gains)
+    runs = [_run_path(args, path) for path in ((True, None, None, None, None),
+                                               (None, True, False, False, True))]
+    assert runs[0][0] == runs[1][0] == args[11].shape[0]
+    for a, b in zip(*runs, strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert np.isfinite(runs[0][1][_loop.LOG_TAU]).all()
+
+
+def _run_path(args, path):
+    """The fused loop on ``args`` by the given path (``plant_path``'s five values)."""
+    n_samples, n = args[11].shape[0], args[2].shape[0]
+    log = np.full((_loop.N_LOG, n_samples, n), np.nan)
+    status, value = np.zeros(3, dtype=np.int64), np.zeros(1)
+    done = _loop.run_loop(*args, log, status, value, np.zeros((0, 2)), np.zeros((0, n)),
+                          np.zeros((0, 2, n)), *path, 0, 0, 0, np.zeros((FX.N_EFF, n)))
+    return done, log, status
 
 
 def test_singular_mass_is_reported_the_same_on_both_paths():
