@@ -18,8 +18,9 @@ import numpy as np
 
 
 def fused_loop():
-    """``simulate`` on the two-link arm (``_loop.run_loop``, which is ``simulate_run_fx``), then
-    a batch run by run (``batch._batch_kernel``, which calls the same ``simulate_run_fx``)."""
+    """``simulate`` on the two-link arm (``_loop.run_loop``, which is ``simulate_run_fx``, its
+    paper path without metric accumulators), then a batch run by run (``batch._batch_kernel``,
+    which calls ``simulate_run_fx`` on the paper path with them)."""
     import tdcontrol as tc
 
     tc.paper.run(1, "antsm", duration=0.01)

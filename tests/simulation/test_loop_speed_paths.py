@@ -153,6 +153,29 @@ def test_the_paper_step_gives_the_general_steps_bits_in_the_loop(name, params):
     assert np.isfinite(runs[0][1][_loop.LOG_TAU]).all()
 
 
+def test_simulate_on_the_paper_path_compiles_no_metric_accumulators():
+    """``simulate`` keeps the log and passes ``macc = wacc = None`` on the paper's path, so
+    that specialisation compiles no accumulator; a batch passes arrays (its own
+    specialisation), the other paths empty arrays (one specialisation with the batches)."""
+    import inspect
+
+    from numba import types
+
+    names = list(inspect.signature(_loop.simulate_run_fx.py_func).parameters)
+    at = {name: names.index(name) for name in ("macc", "wacc", "sine_path")}
+    paper.run(1, "antsm", duration=0.01)
+    paper_sigs = [sig for sig in _loop.run_loop.signatures
+                  if sig[at["sine_path"]] != types.none]
+    assert any(sig[at["macc"]] == types.none and sig[at["wacc"]] == types.none
+               for sig in paper_sigs)
+    kw = {"duration": 0.05, "disturbance": tc.SineDisturbance(1.0, 0.5)}
+    batch = simulate_batch(paper.arm(), [paper.controller("antsm")] * 2, paper.trajectory(1),
+                           lanes=False, **kw)
+    run = tc.simulate(paper.arm(), paper.controller("antsm"), paper.trajectory(1), **kw)
+    np.testing.assert_array_equal(batch.rmse[0], tc.metrics.rmse(run))
+    assert run.status == "ok" and np.all(batch.rmse > 0.0)
+
+
 def _run_path(args, path):
     """The fused loop on ``args`` by the given path (``plant_path``'s five values)."""
     n_samples, n = args[11].shape[0], args[2].shape[0]

@@ -327,8 +327,11 @@ def simulate_run_fx(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kin
         log: out, shape (N_LOG, N+1, n), rows ``LOG_*``; shape (N_LOG, 0, n) logs nothing.
         status: out, int64 ``[code, sample, joint]``; status_value: out, float64 ``[value]``.
         wbounds: metric windows ``[t_lo, t_hi]`` [s] (slack included), shape (W, 2).
-        macc: out, metric accumulators, shape (N_ACC, n) (zeroed here), or (0, n) for none.
-        wacc: out, per-window ``[sum e^2, count]``, shape (W, 2, n) (zeroed here).
+        macc: out, metric accumulators, shape (N_ACC, n) (zeroed here), or (0, n) for none;
+            None: none, and the accumulators are not compiled (``simulate`` on the paper's
+            path, which keeps the log; a batch passes arrays).
+        wacc: out, per-window ``[sum e^2, count]``, shape (W, 2, n) (zeroed here), or None
+            with ``macc``.
         sine_path, pair_path, array_path, fx_path: the plant's path (:func:`plant_path`):
             the two-link arm and the paper's disturbance on scalars, the two-link arm on
             scalars, any plant kernel on arrays, plant effects on arrays. ``None``: the path is
@@ -360,17 +363,12 @@ def simulate_run_fx(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kin
     zta, fxw = _fx_states(q0, dq0, fx_path)
     use_dq = vel_mode != VEL_DIFFERENCE
     do_log = log.shape[1] > 0
-    do_metrics = macc.shape[0] > 0
-    acc = macc.reshape(macc.shape[0] * n)  # flat, as sampled.accumulate_sample indexes it
     sine, folded = _path_constants(p, sine_path, d_amp, d_omega, d_phase)
     dist = (d_amp, d_omega, d_phase, d_step_t, d_step_v, d_table)
     after_lo = SETTLE_TIME - 1e-9 * max(1.0, SETTLE_TIME)
     _reset_status(status, status_value)
-    if do_metrics:
-        _reset_metrics(macc, wacc)
-    # The Lyapunov hypothesis's gain per joint and M_bar^-1; the TDE error h - h_hat.
-    lyap_gain, lyap_diag, lyap_inv = SP.lyapunov_setup(law, gains, M_bar)
-    dh = np.empty(n)
+    acc, lyap = _start_metrics(law, gains, M_bar, macc, wacc)
+    dh = np.empty(n)  # the TDE error h - h_hat
 
     _measure(q, dq, q_prev_clean, noise, 0, VEL_DIFFERENCE, dt, q_meas, dq_meas, fx_path,
              eflags, eff)
@@ -392,9 +390,12 @@ def simulate_run_fx(kind, p, q0, dq0, icfg, fcfg, gains, M_bar, state, model_kin
         ok = _start_accel(kind, p, sine_path, pair_path, array_path, fx_path, sine, folded, t,
                           k, substeps, q, dq, tau, dist, tau_d, Mw, bw, ddq0, eflags, eff, zta,
                           fxw)
-        if do_log or do_metrics:
-            _record(law, M_bar, ref[k, 0], q, dq, tau, out, ddq0, k, t, dt, after_lo, log,
-                    do_log, acc, do_metrics, wbounds, wacc, lyap_gain, lyap_diag, lyap_inv, dh)
+        if do_log:
+            _log_sample(law, M_bar, q, dq, tau, out, ddq0, k, log)
+        if macc is not None:
+            if macc.shape[0] > 0:
+                _accumulate(law, M_bar, ref[k, 0], q, tau, out, ddq0, k, t, dt, after_lo, acc,
+                            wbounds, wacc, lyap, dh)
         if _sample_failed(code, ok, tau, bounds[2], k, status, status_value):
             return k + 1
         if k == n_samples - 1:
@@ -638,42 +639,64 @@ def _model_terms(law, model_kind, model_p, t, state, q_seen, dq_seen, use_dq, dt
 
 
 @njit(cache=True, inline="always")
-def _record(law, M_bar, q_d, q, dq, tau, out, ddq0, k, t, dt, after_lo, log, do_log, acc,
-            do_metrics, wbounds, wacc, lyap_gain, lyap_diag, lyap_inv, dh):
-    """Sample ``k``'s log row and its metric update, per joint, with the true lumped dynamics
-    of eq. (3), ``h = tau - M_bar ddq``, at the instant the new torque starts to act (analysis
-    only; the controller never sees it). The metrics are those of the true error
-    ``q_d - q``, as Result.error and metrics.summary; the Lyapunov hypothesis's with
-    ``delta = M_bar^-1 (h - h_hat)`` (``lyap_*`` from :func:`sampled.lyapunov_setup`, ``dh``
-    a scratch of n)."""
+def _start_metrics(law, gains, M_bar, macc, wacc):
+    """``(acc, lyap)`` of a run with metric accumulators: ``macc`` flat (as
+    :func:`.sampled.accumulate_sample` indexes it), zeroed, and the Lyapunov hypothesis's gain
+    per joint and ``M_bar^-1`` (:func:`.sampled.lyapunov_setup`); ``(None, None)`` without
+    (``macc`` None, so none of it is compiled)."""
+    if macc is None:
+        return None, None
+    if macc.shape[0] > 0:
+        _reset_metrics(macc, wacc)
+    return macc.reshape(macc.shape[0] * macc.shape[1]), SP.lyapunov_setup(law, gains, M_bar)
+
+
+@njit(cache=True, inline="always")
+def _h_true(law, M_bar, tau, ddq0, i):
+    """Joint ``i``'s true lumped dynamics of eq. (3), ``h = tau - M_bar ddq`` [N m], at the
+    instant the new torque starts to act (analysis only; the controller never sees it); NaN
+    for a model-based law, which has no ``M_bar`` (as the stepping loop)."""
+    if LW.is_model_based(law):
+        return np.nan
+    a = 0.0
+    for j in range(ddq0.shape[0]):
+        a += M_bar[i, j] * ddq0[j]
+    return tau[i] - a
+
+
+@njit(cache=True, inline="always")
+def _log_sample(law, M_bar, q, dq, tau, out, ddq0, k, log):
+    """Sample ``k``'s log row, per joint, with the true ``h`` (:func:`_h_true`)."""
+    for i in range(q.shape[0]):
+        SP.log_row(log, k, i, q[i], dq[i], tau[i], out[1, i], out[2, i], out[3, i],
+                   _h_true(law, M_bar, tau, ddq0, i))
+
+
+@njit(cache=True, inline="always")
+def _accumulate(law, M_bar, q_d, q, tau, out, ddq0, k, t, dt, after_lo, acc, wbounds, wacc,
+                lyap, dh):
+    """Sample ``k``'s metric update, per joint: those of the true error ``q_d - q``, as
+    Result.error and metrics.summary, and the Lyapunov hypothesis's with
+    ``delta = M_bar^-1 (h - h_hat)`` (``lyap`` from :func:`_start_metrics`, ``dh`` a scratch
+    of n)."""
     n = q.shape[0]
+    lyap_gain, lyap_diag, lyap_inv = lyap
     # The previous sample's period is t[k] - t[k-1] on the grid t = k dt.
     period = t - (k - 1) * dt
     t_prev = (k - 1) * dt
     for i in range(n):
-        if LW.is_model_based(law):  # no M_bar: h is not defined (as the stepping loop)
-            h_true = np.nan
-        else:
-            a = 0.0
-            for j in range(n):
-                a += M_bar[i, j] * ddq0[j]
-            h_true = tau[i] - a
-        if do_log:
-            SP.log_row(log, k, i, q[i], dq[i], tau[i], out[1, i], out[2, i], out[3, i], h_true)
-        if do_metrics:
-            e = q_d[i] - q[i]
-            dh[i] = h_true - out[2, i]
-            SP.accumulate_sample(acc, i, n, k, period, t_prev, t >= after_lo, e, tau[i],
-                                 dh[i], out[3, i])
-            for w in range(wbounds.shape[0]):
-                if t >= wbounds[w, 0] and t <= wbounds[w, 1]:
-                    wacc[w, 0, i] += e * e
-                    wacc[w, 1, i] += 1.0
-    if do_metrics:
-        # delta needs h - h_hat of every joint (a non-diagonal M_bar couples them).
-        for i in range(n):
-            SP.accumulate_lyapunov(acc, i, n, SP.lyapunov_delta(i, dh, M_bar, lyap_diag,
-                                                                lyap_inv), lyap_gain[i])
+        e = q_d[i] - q[i]
+        dh[i] = _h_true(law, M_bar, tau, ddq0, i) - out[2, i]
+        SP.accumulate_sample(acc, i, n, k, period, t_prev, t >= after_lo, e, tau[i], dh[i],
+                             out[3, i])
+        for w in range(wbounds.shape[0]):
+            if t >= wbounds[w, 0] and t <= wbounds[w, 1]:
+                wacc[w, 0, i] += e * e
+                wacc[w, 1, i] += 1.0
+    # delta needs h - h_hat of every joint (a non-diagonal M_bar couples them).
+    for i in range(n):
+        SP.accumulate_lyapunov(acc, i, n, SP.lyapunov_delta(i, dh, M_bar, lyap_diag,
+                                                            lyap_inv), lyap_gain[i])
 
 
 @njit(cache=True, inline="always")
