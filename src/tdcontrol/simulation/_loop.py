@@ -10,7 +10,8 @@ at every RK4 stage. Failures are status codes, never exceptions (the caller turn
 :data:`run_loop`) and the parallel batch kernel of :mod:`tdcontrol.simulation.batch` calls it
 for each run, so a batch run is the serial run.
 Besides the full log it can accumulate the per-run metrics of :func:`tdcontrol.metrics.summary`
-sample by sample, so a batch keeps memory flat in the length of the runs.
+sample by sample, so a batch keeps memory flat in the length of the runs (``simulate`` keeps
+the log instead, and on the paper's path passes no accumulators, so none is compiled there).
 
 Why the code is shaped as it is (see ``benchmarks/RESULTS.md`` for the measurements):
 
@@ -29,7 +30,8 @@ Why the code is shaped as it is (see ``benchmarks/RESULTS.md`` for the measureme
   controller's step). numba inlines before it drops branches, so the helpers of the paths
   other than the paper's are compiled functions of their own, not inlined (a first
   ``paper.run`` with an empty cache compiled in 35-40 s instead of 57-74 s, measured side by
-  side; the paper's laws alone in the step, ``general``, 12 s instead of 18 s).
+  side; the paper's laws alone in the step, ``general``, and no metric accumulators in
+  ``simulate``'s, ``macc`` None, 11-13 s instead of 17-25 s).
 * What is inlined, and how. numba's own inlining (``inline="always"``) runs the callee's
   front end again at every call site, before the loop is typed; LLVM's (``forceinline``)
   inlines the compiled callee, which is compiled once. The small functions called from many
