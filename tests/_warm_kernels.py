@@ -56,6 +56,17 @@ def other_paths():
     tc.simulate(plant, tc.TDC(1, M_bar=0.5), ref, duration=0.01)
 
 
+def paper_arm_general():
+    """The paper's plant path with the general step (``general`` True: a law outside the
+    paper's step, a delay), in ``simulate`` and in a batch run by run."""
+    import tdcontrol as tc
+
+    arm, traj = tc.paper.arm(), tc.paper.trajectory(1)
+    pid = tc.controllers.build("pid", 2)
+    tc.simulate(arm, pid, traj, duration=0.01, disturbance=tc.SineDisturbance())
+    tc.simulate_batch(arm, [pid] * 2, traj, duration=0.01, disturbance=tc.SineDisturbance())
+
+
 def lanes():
     """A batch of the two-link arm in SIMD lanes (``_lanes.lanes_kernel``)."""
     import tdcontrol as tc
@@ -109,8 +120,8 @@ def mujoco_loop():
 #: The jobs with their compilation times with an empty cache [s], measured one at a time on the
 #: 2-core machine (AMD EPYC): the fused loop's paths (the paper's with the batch that links
 #: it), the lanes, the rest.
-JOBS = ((fused_loop, 29), (other_paths, 43), (lanes, 26), (task_step, 23), (mujoco_loop, 25),
-        (controller_step, 8))
+JOBS = ((fused_loop, 29), (other_paths, 43), (paper_arm_general, 40), (lanes, 26),
+        (task_step, 23), (mujoco_loop, 25), (controller_step, 8))
 
 
 def deal(parts: int) -> list[list]:

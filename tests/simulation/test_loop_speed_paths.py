@@ -176,13 +176,14 @@ def test_simulate_on_the_paper_path_compiles_no_metric_accumulators():
     assert run.status == "ok" and np.all(batch.rmse > 0.0)
 
 
-def _run_path(args, path):
-    """The fused loop on ``args`` by the given path (``plant_path``'s five values)."""
+def _run_path(args, path, delays=(0, 0)):
+    """The fused loop on ``args`` by the given path (``plant_path``'s five values), with the
+    measurement and actuation ``delays`` [samples]."""
     n_samples, n = args[11].shape[0], args[2].shape[0]
     log = np.full((_loop.N_LOG, n_samples, n), np.nan)
     status, value = np.zeros(3, dtype=np.int64), np.zeros(1)
     done = _loop.run_loop(*args, log, status, value, np.zeros((0, 2)), np.zeros((0, n)),
-                          np.zeros((0, 2, n)), *path, 0, 0, 0, np.zeros((FX.N_EFF, n)))
+                          np.zeros((0, 2, n)), *path, *delays, 0, np.zeros((FX.N_EFF, n)))
     return done, log, status
 
 
@@ -459,12 +460,28 @@ def test_plant_path_takes_one_path(disturbance, n, kind, eflags, generic, taken)
 @pytest.mark.parametrize("paper_step, delays", [(False, (0, 0)), (True, (1, 0)),
                                                 (True, (0, 2))])
 def test_the_paper_path_needs_the_paper_step_and_no_delay(paper_step, delays):
-    """A law, an option or a delay the paper's specialisation does not compile sends a run of
-    the paper's arm and disturbance down the general path (the two-link arm on scalars)."""
+    """A law, an option or a delay the paper's step does not compile keeps the paper's plant
+    path (the fast one) with the general step (``general`` True)."""
     amp, omega, phase, step_t, table = _spec(tc.SineDisturbance())
     path = _loop.plant_path(PK.KIND_TWO_LINK, 2, 0, amp, omega, phase, step_t, table,
                             paper_step=paper_step, delays=delays)
-    assert path == (None, True, False, False, True)
+    assert path == (True, None, None, None, True)
+
+
+@pytest.mark.parametrize("name, delays", [("pid", (0, 0)), ("tde-sta", (0, 0)),
+                                          ("antsm", (1, 2))])
+def test_the_general_step_on_the_paper_plant_path_gives_the_other_paths_bits(name, delays):
+    """The paper's plant path with the general step (another law, delays) and the two-link
+    arm's general scalar path: the same bits."""
+    ctrl = registry.build(name, 2)
+    args = _loop_inputs(paper.arm(), ctrl, paper.trajectory(1), 0.2, tc.SineDisturbance(),
+                        noise_sigma=1e-4)
+    runs = [_run_path(args, path, delays) for path in ((True, None, None, None, True),
+                                                       (None, True, False, False, True))]
+    assert runs[0][0] == runs[1][0] == args[11].shape[0]
+    for a, b in zip(*runs, strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert np.isfinite(runs[0][1][_loop.LOG_TAU]).all()
 
 
 def test_plant_path_of_a_batch_needs_the_shared_sine_in_every_run():

@@ -24,9 +24,10 @@ Why the code is shaped as it is (see ``benchmarks/RESULTS.md`` for the measureme
   same bits).
 * The paper's runs compile only what they run (:func:`plant_path`): the path arrives as
   five arguments, the paper's ``(True, None, None, None, None)``, and numba drops every
-  branch on a ``None`` argument before it types the loop; every other run passes ``None``,
-  three booleans and ``general=True`` and shares the second specialisation (the two-link arm
-  on scalars, any plant on arrays, plant effects, the delay lines, every law of the
+  branch on a ``None`` argument before it types the loop; another law or a delay on the
+  paper's arm passes ``general=True`` on the same plant path; every other run passes
+  ``None``, three booleans and ``general=True`` and shares one specialisation (the two-link
+  arm on scalars, any plant on arrays, plant effects, the delay lines, every law of the
   controller's step). numba inlines before it drops branches, so the helpers of the paths
   other than the paper's are compiled functions of their own, not inlined (a first
   ``paper.run`` with an empty cache compiled in 35-40 s instead of 57-74 s, measured side by
@@ -527,27 +528,28 @@ def plant_path(kind: int, n: int, eflags: int, d_amp, d_omega, d_phase, d_step_t
     by run): ``(sine_path, pair_path, array_path, fx_path, general)`` for
     :func:`simulate_run_fx`.
 
-    The paper's runs, ``(True, None, None, None, None)``: the two-link arm on scalars without
-    plant effects (nor ``generic``, the array path the tests compare it with) under at most
-    one sinusoid with the same frequency and phase on both joints, no steps and no table (in
-    every run of a batch), no delay (``delays``: measurement and actuation [samples]) and a
-    controller within the paper's step (``paper_step``, from
-    :func:`tdcontrol.controllers.kernels.paper_step`). Every other run, ``None`` and three
-    booleans, one of them True, then ``general`` True: plant effects (``eflags``), the
-    extended state on arrays; else the two-link arm on scalars; else any plant kernel on
-    arrays. So the loop has two specialisations, and the paper's compiles nothing of the
-    other paths, laws and delays. The paths give the same numbers bit for bit where they
-    overlap (the tests compare them). Two different sines stay off the paper's path: there a
-    compiler may evaluate both where a branch would skip one (math intrinsics are
-    speculatable)."""
+    The paper's plant path, ``sine_path`` True and the other three None: the two-link arm on
+    scalars without plant effects (nor ``generic``, the array path the tests compare it with)
+    under at most one sinusoid with the same frequency and phase on both joints, no steps and
+    no table (in every run of a batch). Every other run, ``None`` and three booleans, one of
+    them True: plant effects (``eflags``), the extended state on arrays; else the two-link arm
+    on scalars; else any plant kernel on arrays. ``general`` is None for a controller within
+    the paper's step (``paper_step``, from :func:`tdcontrol.controllers.kernels.paper_step`)
+    without delays (``delays``: measurement and actuation [samples]) on the paper's plant path,
+    True otherwise. So the paper's runs, ``(True, None, None, None, None)``, compile nothing of
+    the other paths, laws and delays; another law or a delay on the paper's arm keeps its plant
+    path (``(True, None, None, None, True)``, a specialisation of its own), and every other
+    run shares one. The paths give the same numbers bit for bit where they overlap (the tests
+    compare them). Two different sines stay off the paper's plant path: there a compiler may
+    evaluate both where a branch would skip one (math intrinsics are speculatable)."""
     fx = eflags != 0
     pair = not fx and kind == PK.KIND_TWO_LINK and n == 2 and not generic
-    shared = (pair and paper_step and not any(delays) and d_amp.shape[-2] <= 1
-              and d_step_t.shape[-1] == 0 and d_table.shape[0] == 0
+    shared = (pair and d_amp.shape[-2] <= 1 and d_step_t.shape[-1] == 0
+              and d_table.shape[0] == 0
               and bool(np.all(d_omega[..., 1] == d_omega[..., 0]))
               and bool(np.all(d_phase[..., 1] == d_phase[..., 0])))
     if shared:
-        return True, None, None, None, None
+        return True, None, None, None, None if paper_step and not any(delays) else True
     return None, pair, not (pair or fx), fx, True
 
 

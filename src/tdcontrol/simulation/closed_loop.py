@@ -157,8 +157,9 @@ def _run_compiled(run: PreparedRun):
     path = _loop.plant_path(kind, n, run.effects[0], d[0], d[1], d[2], d[3], d[5],
                             paper_step=paper_step(controller.icfg, controller.gains),
                             delays=c.delays)
-    # No metric accumulators (the log has every sample): None on the paper's path, which then
-    # compiles none; empty arrays on the others, whose one specialisation the batches share.
+    # No metric accumulators (the log has every sample): None on the paper's plant path, which
+    # then compiles none; empty arrays on the others, whose one specialisation the batches
+    # share.
     no_metrics = (None, None) if path[0] else (np.zeros((0, n)), np.zeros((0, 2, n)))
     args = (kind, p, run.q0, run.dq0, controller.icfg, controller.fcfg, controller.gains,
             controller.M_bar, state, model_kind, model_p, ref, c.dt, c.substeps, *d,
