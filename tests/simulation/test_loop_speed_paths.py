@@ -145,12 +145,7 @@ def test_the_paper_step_gives_the_general_steps_bits_in_the_loop(name, params):
     if model_based:
         args[9], args[10] = arm.kernel()  # the model: the arm itself
     assert CK.paper_step(ctrl.icfg, ctrl.gains)
-    runs = [_run_path(args, path) for path in ((True, None, None, None, None),
-                                               (None, True, False, False, True))]
-    assert runs[0][0] == runs[1][0] == args[11].shape[0]
-    for a, b in zip(*runs, strict=True):
-        np.testing.assert_array_equal(a, b)
-    assert np.isfinite(runs[0][1][_loop.LOG_TAU]).all()
+    _assert_same_bits(args, (True, None, None, None, None), (None, True, False, False, True))
 
 
 def test_simulate_on_the_paper_path_compiles_no_metric_accumulators():
@@ -174,6 +169,16 @@ def test_simulate_on_the_paper_path_compiles_no_metric_accumulators():
     run = tc.simulate(paper.arm(), paper.controller("antsm"), paper.trajectory(1), **kw)
     np.testing.assert_array_equal(batch.rmse[0], tc.metrics.rmse(run))
     assert run.status == "ok" and np.all(batch.rmse > 0.0)
+
+
+def _assert_same_bits(args, path_a, path_b, delays=(0, 0)):
+    """The loop on two paths: every sample kept, the same log and status bit for bit, and a
+    finite torque throughout."""
+    runs = [_run_path(args, path, delays) for path in (path_a, path_b)]
+    assert runs[0][0] == runs[1][0] == args[11].shape[0]
+    for a, b in zip(*runs, strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert np.isfinite(runs[0][1][_loop.LOG_TAU]).all()
 
 
 def _run_path(args, path, delays=(0, 0)):
@@ -476,12 +481,8 @@ def test_the_general_step_on_the_paper_plant_path_gives_the_other_paths_bits(nam
     ctrl = registry.build(name, 2)
     args = _loop_inputs(paper.arm(), ctrl, paper.trajectory(1), 0.2, tc.SineDisturbance(),
                         noise_sigma=1e-4)
-    runs = [_run_path(args, path, delays) for path in ((True, None, None, None, True),
-                                                       (None, True, False, False, True))]
-    assert runs[0][0] == runs[1][0] == args[11].shape[0]
-    for a, b in zip(*runs, strict=True):
-        np.testing.assert_array_equal(a, b)
-    assert np.isfinite(runs[0][1][_loop.LOG_TAU]).all()
+    _assert_same_bits(args, (True, None, None, None, True), (None, True, False, False, True),
+                      delays)
 
 
 def test_plant_path_of_a_batch_needs_the_shared_sine_in_every_run():
