@@ -9,7 +9,8 @@ line in this process, block by block in order, in a temporary directory holding 
 ``robustness``; 2 s for tuning); Optuna runs 2
 trials of 2 draws, the benchmark runs its quickest section and the sweep spec is a reduced copy
 (one random point, two draws, 0.3 s runs); ``design`` runs on the catalogue's Panda for
-0.5 s. A line naming a placeholder server
+0.5 s; ``rt-check``, which paces a loop in real time, runs at most 0.5 s. A line naming a
+placeholder server
 (``tcp://HOST:PORT``) cannot run and is left out.
 """
 
@@ -126,6 +127,10 @@ def _shorten(argv: list[str], cwd: Path) -> list[str]:
         # MODEL in the documents stands for the reader's file: the catalogue's Panda here.
         argv[1] = "panda"
         argv += ["--duration", "0.5", "--samples", "50"]
+    if command == "rt-check" and "--duration" in argv:
+        # The check paces a real-time loop: its duration is wall-clock time.
+        i = argv.index("--duration") + 1
+        argv[i] = str(min(float(argv[i]), 0.5))
     if command == "bench" and "--only" not in argv:
         argv += ["--only", "step"]
     if command == "sweep":

@@ -2,7 +2,7 @@
 
 Each folder of ``tdcontrol`` is one layer; a module imports only its own layer and the layers
 below: foundations (errors, validation, atomic writes, opening input files, the command's
-start-up signal handling) < core (controllers, plants, trajectories,
+start-up signal handling, fork safety) < core (controllers, plants, trajectories,
 signals, metrics, analysis, simulation, ...) < cases < plotting < studies < cli. No module imports
 another in a cycle, counting the imports inside functions; no module imports the package root;
 ``controllers`` never imports ``plants`` (model-free); only ``plotting`` imports matplotlib. The
@@ -25,7 +25,7 @@ ROOT = "tdcontrol"
 
 #: Modules at the top of the package that are not a layer of their own.
 FOUNDATIONS = ("errors", "_validate", "_atomic", "_files", "_version", "_progress",
-               "_cli_signals")
+               "_cli_signals", "_fork")
 #: Application layers, bottom to top; every other folder or module is core.
 LAYERS = ("cases", "plotting", "studies", "cli")
 #: Re-export modules of old locations, and the entry points, above every layer.

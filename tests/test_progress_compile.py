@@ -67,7 +67,7 @@ def test_the_bar_says_it_is_compiling_and_the_next_step_clears_it(fresh, monkeyp
     monkeypatch.setattr(_compile_notice, "is_cold", lambda d: True)
     assert _compile_notice.before_call(_loop.run_loop)
     text = COMPILING.format(seconds=_compile_notice.SECONDS["simulate_run_fx"])
-    assert text == "compiling the simulation kernels, once per install: about 15 s"
+    assert text == "compiling the simulation kernels, once per install: about 10 s"
     line = term.getvalue().split("\r")[-1]
     assert line.startswith("robots") and "0/5" in line and text in line
     assert len(line.rstrip()) <= 110

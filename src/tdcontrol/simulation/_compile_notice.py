@@ -21,9 +21,10 @@ from .. import _progress
 __all__ = ["before_call", "is_cold", "SECONDS"]
 
 #: Rough compilation times [s] with an empty cache, measured on a shared 2-core machine:
-#: the fused loop of ``simulate`` (``_loop.simulate_run_fx``: the paper's plant path, and the
-#: specialisation of every other path), the batch kernels, MuJoCo's loop.
-SECONDS = {"simulate_run_fx": 15, "simulate_run_fx_other_paths": 35, "_batch_kernel": 30,
+#: the fused loop of ``simulate`` (``_loop.simulate_run_fx``: the paper's plant path, on two
+#: cores (:mod:`._compile_ahead`), and the specialisation of every other path), the batch
+#: kernels, MuJoCo's loop.
+SECONDS = {"simulate_run_fx": 10, "simulate_run_fx_other_paths": 35, "_batch_kernel": 30,
            "lanes_kernel": 30, "run_engine_loop": 25}
 _DEFAULT_SECONDS = 30
 _checked: set = set()

@@ -20,7 +20,7 @@ from ..errors import SimulationDiverged
 from ..plants.base import Plant
 from ..signals import Disturbance, MeasurementNoise
 from ..trajectories import GridSamples, Trajectory
-from . import _compile_notice, _loop, mujoco_loop
+from . import _compile_ahead, _compile_notice, _loop, mujoco_loop
 from ._prepare import DEFAULT_BOUNDS, VELOCITY_SOURCES, PreparedRun, prepare_run
 from ._prepare import DELAY_NAMES as DELAY_NAMES
 from ._prepare import check_delay as check_delay
@@ -33,6 +33,9 @@ __all__ = ["simulate", "VELOCITY_SOURCES", "DEFAULT_BOUNDS"]
 
 #: ``simulate`` keeps no window metrics (``run_loop``'s ``wbounds``).
 _NO_WINDOWS = np.zeros((0, 2))
+#: The steps (``general`` None or True) whose first paper-path loop this process checked for a
+#: cold cache (:mod:`._compile_ahead`), so that later runs skip the check.
+_AHEAD_TRIED: set = set()
 
 #: Samples between two calls of ``simulate``'s ``progress`` on the stepping path: at 1 kHz a
 #: tenth of a simulated second, a few per wall-clock second of a MuJoCo run.
@@ -169,6 +172,10 @@ def _run_compiled(run: PreparedRun):
     key = "simulate_run_fx" if path[0] else "simulate_run_fx_other_paths"
     seconds = _compile_notice.SECONDS[key]
     _compile_notice.before_call(_loop.run_loop, seconds=seconds, args=args)
+    if path[0] and path[4] not in _AHEAD_TRIED:  # once per process and step: a cold cache?
+        _AHEAD_TRIED.add(path[4])
+        if _compile_notice.is_cold(_loop.run_loop, args):
+            _compile_ahead.compile_ahead(args)
     n_done = _loop.run_loop(*args)
     log[:, n_done:] = np.nan
     return log, n_done, status, value

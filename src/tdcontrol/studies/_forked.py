@@ -8,19 +8,8 @@ import ``__main__`` again, so a user's script that calls
 :func:`tdcontrol.studies.reproduce.reproduce` without an ``if __name__ == "__main__":`` guard
 does not run itself once per worker.
 
-Forking a process is only safe when no other thread could hold a lock the child needs, so
-:func:`fork_unsafe_reason` refuses it:
-
-* where the platform has no ``fork`` start method (Windows; macOS offers it but its system
-  libraries are not fork-safe, so only Linux and the BSDs fork here);
-* when other Python threads run (a Jupyter kernel, a web server, a Dask worker): one of them
-  may hold the lock of a stream, of logging or of matplotlib's renderer at the moment of the
-  fork, and the child would wait for it forever;
-* when numba has started its thread pool with a layer that is not fork-safe (``workqueue``,
-  and GNU OpenMP's ``omp``; only ``tbb`` is): after a batch run (:func:`tdcontrol.paper.
-  monte_carlo`) the pool's threads exist in the parent only;
-* inside a daemonic process (a :mod:`multiprocessing` pool's worker), which may not have
-  children.
+Forking is only done where it is safe (:func:`tdcontrol._fork.fork_unsafe_reason`: Linux and
+the BSDs, no other Python thread, no fork-unsafe numba thread pool, not in a daemonic process).
 
 Results come back pickled; an exception raised by a task is raised again in the parent. When
 a worker dies (killed, out of memory), the tasks it had not finished run again serially in the
@@ -30,49 +19,17 @@ parent, so nothing computed before is lost.
 from __future__ import annotations
 
 import multiprocessing
-import os
 import sys
-import threading
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
+
+from .._fork import available_cpus, fork_unsafe_reason
 
 __all__ = ["fork_unsafe_reason", "available_cpus", "run_tasks"]
 
 #: The task function of the running :func:`run_tasks`, inherited by the forked workers.
 _TASK: Callable | None = None
-
-
-def available_cpus() -> int:
-    """The number of CPUs this process may run on."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # no affinity on this platform
-        return os.cpu_count() or 1
-
-
-def _numba_threading_layer() -> str | None:
-    """The threading layer numba has started (None when no parallel kernel ran yet)."""
-    parallel = sys.modules.get("numba.np.ufunc.parallel")
-    if parallel is None or not getattr(parallel, "_is_initialized", False):
-        return None
-    return getattr(parallel, "_threading_layer", None) or "unknown"
-
-
-def fork_unsafe_reason() -> str | None:
-    """Why forking worker processes is not safe in this process now, or None when it is."""
-    if not sys.platform.startswith(("linux", "freebsd", "openbsd", "netbsd")):
-        return f"worker processes are only forked on Linux and the BSDs, not on {sys.platform}"
-    if "fork" not in multiprocessing.get_all_start_methods():
-        return "this Python has no 'fork' start method"
-    if multiprocessing.current_process().daemon:
-        return "a daemonic process may not start worker processes"
-    if threading.active_count() > 1:
-        return f"{threading.active_count() - 1} other Python thread(s) are running"
-    layer = _numba_threading_layer()
-    if layer is not None and layer != "tbb":
-        return f"numba's {layer!r} threading layer has started threads (not fork-safe)"
-    return None
 
 
 def _call(index: int):

@@ -1,0 +1,152 @@
+"""The first compilation of the paper's loop on two cores: the plant's kernels in a forked child
+while this process compiles the controller's.
+
+numba compiles a function's callees one after the other, on one core, as it types the caller.
+The fused loop (:func:`._loop.simulate_run_fx`) on the paper's plant path calls two trees of
+compiled functions that do not depend on each other:
+
+* the controller's: the step of eqs. (4)-(17) (:func:`tdcontrol.controllers.kernels.
+  controller_step`, with the laws of :mod:`tdcontrol.controllers.laws`), its reset and its
+  velocity estimate;
+* the plant's: one sample of the two-link arm's RK4 (:func:`._loop._rk4_sample_two_link_sine`,
+  with the dynamics and friction of :mod:`tdcontrol.plants.kernels`), the arm's folded
+  constants, the sine's scalars, and the nominal model's terms of the computed-torque law.
+
+With an empty cache, :func:`compile_ahead` forks a child that compiles the plant's tree into
+numba's cache while this process compiles the controller's; the loop's own compilation then
+loads the plant's tree from the cache instead of compiling it. The machine code is the same
+(numba links the same LLVM IR from its cache as from memory; the runs give the same bits). A
+first ``paper.run`` with an empty cache took 12.2 and 13.2 s against 18.8 and 19.2 s compiled
+on one core, alternated on a 2-core AMD EPYC.
+
+Each function is compiled for the argument types the loop passes it (the tests check that the
+loop then compiles none of them). Nothing happens where forking is unsafe
+(:func:`tdcontrol._fork.fork_unsafe_reason`: another thread, a numba thread pool, no ``fork``)
+or with one CPU; a child that fails or takes longer than :data:`CHILD_TIMEOUT` costs only its
+time, the loop compiling what it did not leave in the cache.
+"""
+
+from __future__ import annotations
+
+import inspect
+import os
+import signal
+import sys
+import time
+
+import numpy as np
+from numba import typeof, types
+
+from .. import _fork
+from ..controllers import kernels as CK
+from ..plants import kernels as PK
+from . import _loop
+
+__all__ = ["compile_ahead", "controller_tree", "plant_tree", "CHILD_TIMEOUT"]
+
+#: At most this long [s] is waited for the child; it compiles in about 5 s.
+CHILD_TIMEOUT = 120.0
+#: The fused loop's parameter names, in order (its arguments arrive as one tuple; the loop is
+#: a plain function under ``NUMBA_DISABLE_JIT``).
+_LOOP_PARAMS = tuple(inspect.signature(
+    getattr(_loop.simulate_run_fx, "py_func", _loop.simulate_run_fx)).parameters)
+
+
+def _types(*values) -> tuple:
+    """numba's types of ``values``, as the loop's typing gives them to its callees."""
+    return tuple(typeof(v) for v in values)
+
+
+def _scratch(n: int) -> tuple:
+    """A vector, a matrix and a four-row block of ``n`` joints: the types of the loop's own
+    buffers (writable, C-contiguous float64; ``_loop._buffers``)."""
+    return np.empty(n), np.empty((n, n)), np.empty((4, n))
+
+
+def controller_tree(loop_args: dict) -> list:
+    """Compile the controller's functions as the loop calls them (compiled once, loaded from
+    the cache after); returns the dispatchers."""
+    a = loop_args
+    vec, mat, rows = _scratch(a["q0"].shape[0])
+    state, gains = a["state"], a["gains"]
+    CK.controller_step.compile(_types(a["icfg"], a["fcfg"], gains, a["M_bar"], state, vec, vec,
+                                      True, a["ref"][0], mat, vec, rows, rows, a["general"]))
+    CK.reset_state.compile(_types(state, vec, gains))
+    CK.velocity_estimate.compile(_types(state, vec, vec, True, a["dt"], vec))
+    return [CK.controller_step, CK.reset_state, CK.velocity_estimate]
+
+
+def plant_tree(loop_args: dict) -> list:
+    """Compile the plant's functions of the paper's plant path as the loop calls them;
+    returns the dispatchers."""
+    a = loop_args
+    p, ref = a["p"], a["ref"]
+    vec, mat, _ = _scratch(a["q0"].shape[0])
+    x = 0.0
+    folded = PK.two_link_constants.py_func(p, False)  # its values' types: a tuple of floats
+    sine = _loop._sine_scalars.py_func(a["d_amp"], a["d_omega"], a["d_phase"])
+    for payload_on in (False, True):  # the loop passes constants: literal booleans
+        PK.two_link_constants.compile((typeof(p), types.literal(payload_on)))
+    _loop._sine_scalars.compile(_types(a["d_amp"], a["d_omega"], a["d_phase"]))
+    _loop._rk4_sample_two_link_sine.compile(_types(folded, folded, p[PK.P_PAYLOAD_T], sine, x, x,
+                                                   a["substeps"], *(x,) * 8))
+    model_kind, model_p = a["model_kind"], a["model_p"]
+    PK.plant_terms.compile(_types(model_kind, model_p, x, vec, vec, mat, vec))
+    PK.plant_friction.compile(_types(model_kind, model_p, ref[0, 1], vec))
+    return [PK.two_link_constants, _loop._sine_scalars, _loop._rk4_sample_two_link_sine,
+            PK.plant_terms, PK.plant_friction]
+
+
+def compile_ahead(args: tuple) -> bool:
+    """Before the first call of the loop with ``args`` (its argument tuple, on the paper's
+    plant path, its cache cold): the plant's tree in a forked child, the controller's here, at
+    once. Returns whether a child was forked."""
+    if _fork.available_cpus() < 2 or _fork.fork_unsafe_reason() is not None:
+        return False
+    loop_args = dict(zip(_LOOP_PARAMS, args, strict=True))
+    for stream in (sys.stdout, sys.stderr):  # what is buffered is written once, here
+        if stream is not None:
+            stream.flush()
+    pid = os.fork()
+    if pid == 0:  # the child: compile, let numba write its cache, leave at once
+        code = 1
+        try:
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, 1)  # numba's warnings would land in the parent's progress line
+            os.dup2(devnull, 2)
+            plant_tree(loop_args)
+            code = 0
+        finally:
+            os._exit(code)
+    try:
+        controller_tree(loop_args)
+    except Exception:  # noqa: BLE001 - a head start only: the loop compiles what is missing
+        pass
+    finally:
+        _reap(pid)
+    return True
+
+
+def _reap(pid: int) -> None:
+    """Wait for the child (at most :data:`CHILD_TIMEOUT`); killed when it takes longer or when
+    this process is interrupted while waiting."""
+    deadline = time.monotonic() + CHILD_TIMEOUT
+    try:
+        while time.monotonic() < deadline:
+            if os.waitpid(pid, os.WNOHANG)[0]:
+                return
+            time.sleep(0.005)
+    except ChildProcessError:  # reaped elsewhere (a SIGCHLD handler)
+        return
+    except BaseException:
+        _kill(pid)
+        raise
+    _kill(pid)
+
+
+def _kill(pid: int) -> None:
+    try:
+        os.kill(pid, signal.SIGKILL)
+        os.waitpid(pid, 0)
+    except (ProcessLookupError, ChildProcessError):
+        pass

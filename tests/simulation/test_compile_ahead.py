@@ -1,0 +1,148 @@
+"""The first compilation of the paper's loop on two cores (simulation/_compile_ahead.py): the
+plant's kernels compiled in a forked child while this process compiles the controller's, for
+the very types the loop passes them, and the loop's results unchanged."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+
+import pytest
+
+from tdcontrol import _fork
+from tdcontrol.cases import paper
+from tdcontrol.simulation import _compile_ahead, _compile_notice, _loop, closed_loop
+
+FORKS = _fork.available_cpus() >= 2 and sys.platform.startswith("linux")
+
+# With an empty cache: which functions the loop's own compilation compiles once the trees
+# were compiled ahead (numba's compile events while run_loop runs), and the run's bits.
+_COLD_RUN = """
+import json, sys
+from numba.core import event
+from tdcontrol.cases import paper
+from tdcontrol.simulation import _compile_ahead, _loop
+compiled, ahead, forked = [], [], []
+class Listener(event.Listener):
+    def on_start(self, ev):
+        pass
+    def on_end(self, ev):
+        compiled.append(ev.data["dispatcher"].py_func.__qualname__)
+event.register("numba:compile", Listener())
+def trees(name):
+    tree = getattr(_compile_ahead, name)
+    def spy(loop_args):
+        done = tree(loop_args)
+        ahead.extend(d.py_func.__qualname__ for d in done)
+        return done
+    return spy
+_compile_ahead.controller_tree = trees("controller_tree")
+_compile_ahead.plant_tree = trees("plant_tree")
+ahead_call = _compile_ahead.compile_ahead
+def compile_ahead(args):
+    forked.append(ahead_call(args))
+    del compiled[:]  # from here on: the loop's own compilation
+    return forked[-1]
+_compile_ahead.compile_ahead = compile_ahead
+r = paper.run(1, "antsm", duration=0.05)
+print(json.dumps({"forked": forked, "in_loop": compiled, "controller": ahead,
+                  "q": r.q.tobytes().hex(), "tau": r.tau.tobytes().hex()}))
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not FORKS, reason="compiles ahead only where it forks: Linux, 2 CPUs")
+def test_a_cold_first_run_compiles_the_trees_ahead_and_the_loop_none_of_them(tmp_path):
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba")}
+    out = subprocess.run([sys.executable, "-c", _COLD_RUN], env=env, capture_output=True,
+                         text=True, check=True)
+    got = json.loads(out.stdout.strip().splitlines()[-1])
+    assert got["forked"] == [True]
+    # The parent's tree was compiled here; the child's came from the cache it wrote. Neither
+    # was compiled again by the loop: their types are the loop's.
+    assert set(got["controller"]) == {"controller_step", "reset_state", "velocity_estimate"}
+    ahead = {"controller_step", "reset_state", "velocity_estimate", "two_link_constants",
+             "_sine_scalars", "_rk4_sample_two_link_sine", "plant_terms", "plant_friction",
+             "two_link_friction", "two_link_terms", "two_link_accel_folded"}
+    assert "simulate_run_fx" in got["in_loop"]
+    assert not ahead & set(got["in_loop"]), got["in_loop"]
+    # The same machine code: the run of this process (its kernels from the suite's cache).
+    r = paper.run(1, "antsm", duration=0.05)
+    assert got["q"] == r.q.tobytes().hex() and got["tau"] == r.tau.tobytes().hex()
+
+
+def _paper_args(monkeypatch):
+    """The loop's argument tuple of a short paper run (the loop itself not run)."""
+    seen = []
+    monkeypatch.setattr(_loop, "run_loop", lambda *a: seen.append(a) or a[11].shape[0])
+    paper.run(1, "antsm", duration=0.01)
+    monkeypatch.undo()
+    return seen[0]
+
+
+def test_nothing_is_forked_where_forking_is_unsafe_or_with_one_cpu(monkeypatch):
+    args = _paper_args(monkeypatch)
+    calls = []
+    monkeypatch.setattr(_compile_ahead, "controller_tree", calls.append)
+    monkeypatch.setattr(_compile_ahead, "plant_tree", calls.append)
+    monkeypatch.setattr(_fork, "fork_unsafe_reason", lambda: "2 other Python thread(s)")
+    assert not _compile_ahead.compile_ahead(args)
+    monkeypatch.setattr(_fork, "fork_unsafe_reason", lambda: None)
+    monkeypatch.setattr(_fork, "available_cpus", lambda: 1)
+    assert not _compile_ahead.compile_ahead(args)
+    assert calls == []
+
+
+@pytest.mark.skipif(not FORKS, reason="forks: Linux, 2 CPUs")
+def test_a_failing_tree_costs_nothing_but_its_time(monkeypatch):
+    args = _paper_args(monkeypatch)
+    seen = []
+
+    def boom(loop_args):
+        seen.append(sorted(loop_args)[:3])
+        raise RuntimeError("a compile error")
+
+    monkeypatch.setattr(_fork, "fork_unsafe_reason", lambda: None)
+    monkeypatch.setattr(_compile_ahead, "controller_tree", boom)
+    monkeypatch.setattr(_compile_ahead, "plant_tree", boom)  # in the child: exits 1
+    forked = []
+    fork = os.fork
+    monkeypatch.setattr(os, "fork", lambda: forked.append(fork()) or forked[-1])
+    assert _compile_ahead.compile_ahead(args)
+    monkeypatch.setattr(os, "fork", fork)
+    assert seen == [["M_bar", "act_delay", "array_path"]]  # the loop's arguments, by name
+    with pytest.raises(ChildProcessError):
+        os.waitpid(forked[0], os.WNOHANG)  # the child was reaped
+
+
+@pytest.mark.skipif(not FORKS, reason="forks")
+def test_a_child_that_outlives_the_timeout_is_killed_and_reaped(monkeypatch):
+    pid = os.fork()
+    if pid == 0:
+        time.sleep(30)
+        os._exit(0)
+    monkeypatch.setattr(_compile_ahead, "CHILD_TIMEOUT", 0.05)
+    _compile_ahead._reap(pid)
+    with pytest.raises(ChildProcessError):
+        os.waitpid(pid, os.WNOHANG)
+
+
+def test_simulate_compiles_ahead_once_per_step_on_the_paper_plant_path_when_cold(monkeypatch):
+    import tdcontrol as tc
+
+    names = _compile_ahead._LOOP_PARAMS
+    path = slice(names.index("sine_path"), names.index("general") + 1)
+    calls = []
+    monkeypatch.setattr(closed_loop, "_AHEAD_TRIED", set())
+    monkeypatch.setattr(_compile_notice, "is_cold", lambda d, args=None: True)
+    monkeypatch.setattr(_compile_ahead, "compile_ahead", lambda args: calls.append(args[path]))
+    paper.run(1, "antsm", duration=0.01)
+    paper.run(2, "ntsm", duration=0.01)   # the same step: checked once
+    paper.run(1, "pid", duration=0.01)    # the general step on the paper's arm
+    # Another plant path (a step in the disturbance): nothing ahead.
+    tc.simulate(tc.TwoLinkArm(), tc.ANTSM(), paper.trajectory(1), duration=0.01,
+                disturbance=tc.SineDisturbance() + tc.StepDisturbance(0.005, [0.1, 0.0]))
+    assert calls == [(True, None, None, None, None), (True, None, None, None, True)]
