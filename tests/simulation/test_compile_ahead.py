@@ -118,6 +118,29 @@ def test_a_failing_tree_costs_nothing_but_its_time(monkeypatch):
         os.waitpid(forked[0], os.WNOHANG)  # the child was reaped
 
 
+@pytest.mark.skipif(not FORKS, reason="forks: Linux, 2 CPUs")
+def test_an_interrupt_while_compiling_kills_the_child_at_once(monkeypatch):
+    args = _paper_args(monkeypatch)
+    forked = []
+    fork = os.fork
+
+    def interrupted(loop_args):
+        raise KeyboardInterrupt
+
+    def sleeps(loop_args):
+        time.sleep(30)
+
+    monkeypatch.setattr(_fork, "fork_unsafe_reason", lambda: None)
+    monkeypatch.setattr(_compile_ahead, "controller_tree", interrupted)
+    monkeypatch.setattr(_compile_ahead, "plant_tree", sleeps)
+    monkeypatch.setattr(os, "fork", lambda: forked.append(fork()) or forked[-1])
+    with pytest.raises(KeyboardInterrupt):
+        _compile_ahead.compile_ahead(args)
+    monkeypatch.setattr(os, "fork", fork)
+    with pytest.raises(ChildProcessError):
+        os.waitpid(forked[0], os.WNOHANG)  # killed and reaped, not waited for
+
+
 @pytest.mark.skipif(not FORKS, reason="forks")
 def test_a_child_that_outlives_the_timeout_is_killed_and_reaped(monkeypatch):
     pid = os.fork()

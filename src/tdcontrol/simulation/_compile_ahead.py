@@ -122,8 +122,10 @@ def compile_ahead(args: tuple) -> bool:
         controller_tree(loop_args)
     except Exception:  # noqa: BLE001 - a head start only: the loop compiles what is missing
         pass
-    finally:
-        _reap(pid)
+    except BaseException:  # interrupted (Ctrl-C, the command's SIGTERM): no child left behind
+        _kill(pid)
+        raise
+    _reap(pid)
     return True
 
 
