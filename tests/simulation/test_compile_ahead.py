@@ -1,6 +1,7 @@
-"""The first compilation of the paper's loop on two cores (simulation/_compile_ahead.py): the
-plant's kernels compiled in a forked child while this process compiles the controller's, for
-the very types the loop passes them, and the loop's results unchanged."""
+"""The first compilation of the fused loop on two cores (simulation/_compile_ahead.py): plant
+kernels compiled in a forked child while this process compiles the controller's, for the very
+types the loop passes them (the loop's results are the compiled kernels' own, which
+``test_compiled_equals_uncompiled`` holds to the uncompiled code bit for bit)."""
 
 from __future__ import annotations
 
@@ -18,13 +19,15 @@ from tdcontrol.simulation import _compile_ahead, _compile_notice, _loop, closed_
 
 FORKS = _fork.available_cpus() >= 2 and sys.platform.startswith("linux")
 
-# With an empty cache: which functions the loop's own compilation compiles once the trees
-# were compiled ahead (numba's compile events while run_loop runs), and the run's bits.
-_COLD_RUN = """
-import json, sys
-from numba.core import event
+# With an empty cache, a paper run and a run of the other plant paths: the functions compiled
+# while the loop is typed once the trees were compiled ahead (numba's compile events; the
+# loop's own lowering is stopped there, the costly part that this test does not need).
+_COLD_RUNS = """
+import json
+from numba.core import event, typed_passes
+import tdcontrol as tc
 from tdcontrol.cases import paper
-from tdcontrol.simulation import _compile_ahead, _loop
+from tdcontrol.simulation import _compile_ahead
 compiled, ahead, forked = [], [], []
 class Listener(event.Listener):
     def on_start(self, ev):
@@ -32,46 +35,74 @@ class Listener(event.Listener):
     def on_end(self, ev):
         compiled.append(ev.data["dispatcher"].py_func.__qualname__)
 event.register("numba:compile", Listener())
-def trees(name):
+class Typed(Exception):
+    pass
+lower = typed_passes.NativeLowering.run_pass
+def stop_at_the_loop(self, state):
+    if state.func_id.func_qualname == "simulate_run_fx":
+        raise Typed
+    return lower(self, state)
+typed_passes.NativeLowering.run_pass = stop_at_the_loop
+def spy(name):
     tree = getattr(_compile_ahead, name)
-    def spy(loop_args):
+    def compiles(loop_args):
         done = tree(loop_args)
         ahead.extend(d.py_func.__qualname__ for d in done)
         return done
-    return spy
-_compile_ahead.controller_tree = trees("controller_tree")
-_compile_ahead.plant_tree = trees("plant_tree")
+    return compiles
+for name in ("controller_tree", "plant_tree", "pair_tree", "array_tree"):
+    setattr(_compile_ahead, name, spy(name))
 ahead_call = _compile_ahead.compile_ahead
 def compile_ahead(args):
     forked.append(ahead_call(args))
-    del compiled[:]  # from here on: the loop's own compilation
+    del compiled[:]  # from here on: the loop's own typing
     return forked[-1]
 _compile_ahead.compile_ahead = compile_ahead
-r = paper.run(1, "antsm", duration=0.05)
-print(json.dumps({"forked": forked, "in_loop": compiled, "controller": ahead,
-                  "q": r.q.tobytes().hex(), "tau": r.tau.tobytes().hex()}))
+out = {}
+for label, run in (
+        ("paper", lambda: paper.run(1, "antsm", duration=0.05)),
+        ("other paths", lambda: tc.simulate(
+            tc.TwoLinkArm(), tc.ANTSM(), paper.trajectory(1), duration=0.05,
+            disturbance=tc.SineDisturbance() + tc.StepDisturbance(0.01, [0.1, 0.0])))):
+    del ahead[:]
+    try:
+        run()
+    except Typed:
+        pass
+    out[label] = {"forked": forked[-1:], "in_loop": compiled[:], "here": ahead[:]}
+print(json.dumps(out))
 """
+
+#: What each path's trees compile, their callees included (the loop must compile none).
+_AHEAD = {
+    "paper": {"controller_step", "reset_state", "velocity_estimate", "two_link_constants",
+              "_sine_scalars", "_rk4_sample_two_link_sine", "plant_terms", "plant_friction",
+              "two_link_friction", "two_link_terms", "two_link_accel_folded"},
+    "other paths": {"controller_step", "reset_state", "velocity_estimate", "rk4_sample_two_link",
+                    "_start_accel_pair", "tde_inverse", "plant_terms", "plant_friction",
+                    "_rk4_sample_generic", "plant_accel", "disturbance_at", "_fx_start",
+                    "_fx_sample", "quantise", "_estimator", "_observe", "effect_terms"},
+}
 
 
 @pytest.mark.slow
 @pytest.mark.skipif(not FORKS, reason="compiles ahead only where it forks: Linux, 2 CPUs")
 def test_a_cold_first_run_compiles_the_trees_ahead_and_the_loop_none_of_them(tmp_path):
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba")}
-    out = subprocess.run([sys.executable, "-c", _COLD_RUN], env=env, capture_output=True,
+    out = subprocess.run([sys.executable, "-c", _COLD_RUNS], env=env, capture_output=True,
                          text=True, check=True)
     got = json.loads(out.stdout.strip().splitlines()[-1])
-    assert got["forked"] == [True]
-    # The parent's tree was compiled here; the child's came from the cache it wrote. Neither
-    # was compiled again by the loop: their types are the loop's.
-    assert set(got["controller"]) == {"controller_step", "reset_state", "velocity_estimate"}
-    ahead = {"controller_step", "reset_state", "velocity_estimate", "two_link_constants",
-             "_sine_scalars", "_rk4_sample_two_link_sine", "plant_terms", "plant_friction",
-             "two_link_friction", "two_link_terms", "two_link_accel_folded"}
-    assert "simulate_run_fx" in got["in_loop"]
-    assert not ahead & set(got["in_loop"]), got["in_loop"]
-    # The same machine code: the run of this process (its kernels from the suite's cache).
-    r = paper.run(1, "antsm", duration=0.05)
-    assert got["q"] == r.q.tobytes().hex() and got["tau"] == r.tau.tobytes().hex()
+    # The trees of this process, per path (the child's came from the cache it wrote).
+    here = {"paper": {"controller_step", "reset_state", "velocity_estimate"},
+            "other paths": {"controller_step", "reset_state", "velocity_estimate",
+                            "rk4_sample_two_link", "_start_accel_pair", "tde_inverse",
+                            "plant_terms", "plant_friction"}}
+    for label, seen in got.items():
+        assert seen["forked"] == [True], label
+        assert set(seen["here"]) == here[label], label
+        # Neither tree was compiled again while the loop was typed: their types are the loop's.
+        assert "simulate_run_fx" in seen["in_loop"], label
+        assert not _AHEAD[label] & set(seen["in_loop"]), (label, seen["in_loop"])
 
 
 def _paper_args(monkeypatch):
@@ -153,7 +184,7 @@ def test_a_child_that_outlives_the_timeout_is_killed_and_reaped(monkeypatch):
         os.waitpid(pid, os.WNOHANG)
 
 
-def test_simulate_compiles_ahead_once_per_step_on_the_paper_plant_path_when_cold(monkeypatch):
+def test_simulate_compiles_ahead_once_per_specialisation_of_the_loop_when_cold(monkeypatch):
     import tdcontrol as tc
 
     names = _compile_ahead._LOOP_PARAMS
@@ -165,7 +196,9 @@ def test_simulate_compiles_ahead_once_per_step_on_the_paper_plant_path_when_cold
     paper.run(1, "antsm", duration=0.01)
     paper.run(2, "ntsm", duration=0.01)   # the same step: checked once
     paper.run(1, "pid", duration=0.01)    # the general step on the paper's arm
-    # Another plant path (a step in the disturbance): nothing ahead.
-    tc.simulate(tc.TwoLinkArm(), tc.ANTSM(), paper.trajectory(1), duration=0.01,
-                disturbance=tc.SineDisturbance() + tc.StepDisturbance(0.005, [0.1, 0.0]))
-    assert calls == [(True, None, None, None, None), (True, None, None, None, True)]
+    # The other plant paths (a step in the disturbance), checked once too.
+    for _ in range(2):
+        tc.simulate(tc.TwoLinkArm(), tc.ANTSM(), paper.trajectory(1), duration=0.01,
+                    disturbance=tc.SineDisturbance() + tc.StepDisturbance(0.005, [0.1, 0.0]))
+    assert calls == [(True, None, None, None, None), (True, None, None, None, True),
+                     (None, True, False, False, True)]

@@ -33,8 +33,8 @@ __all__ = ["simulate", "VELOCITY_SOURCES", "DEFAULT_BOUNDS"]
 
 #: ``simulate`` keeps no window metrics (``run_loop``'s ``wbounds``).
 _NO_WINDOWS = np.zeros((0, 2))
-#: The steps (``general`` None or True) whose first paper-path loop this process checked for a
-#: cold cache (:mod:`._compile_ahead`), so that later runs skip the check.
+#: The loop's specialisations (``(sine_path, general)`` of its path) whose first run this
+#: process checked for a cold cache (:mod:`._compile_ahead`), so that later runs skip it.
 _AHEAD_TRIED: set = set()
 
 #: Samples between two calls of ``simulate``'s ``progress`` on the stepping path: at 1 kHz a
@@ -172,8 +172,8 @@ def _run_compiled(run: PreparedRun):
     key = "simulate_run_fx" if path[0] else "simulate_run_fx_other_paths"
     seconds = _compile_notice.SECONDS[key]
     _compile_notice.before_call(_loop.run_loop, seconds=seconds, args=args)
-    if path[0] and path[4] not in _AHEAD_TRIED:  # once per process and step: a cold cache?
-        _AHEAD_TRIED.add(path[4])
+    if (path[0], path[4]) not in _AHEAD_TRIED:  # once per process and specialisation: cold?
+        _AHEAD_TRIED.add((path[0], path[4]))
         if _compile_notice.is_cold(_loop.run_loop, args):
             _compile_ahead.compile_ahead(args)
     n_done = _loop.run_loop(*args)
