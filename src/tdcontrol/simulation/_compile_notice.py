@@ -24,7 +24,7 @@ __all__ = ["before_call", "is_cold", "SECONDS"]
 #: the fused loop of ``simulate`` (``_loop.simulate_run_fx``: the paper's plant path, on two
 #: cores (:mod:`._compile_ahead`), and the specialisation of every other path), the batch
 #: kernels, MuJoCo's loop.
-SECONDS = {"simulate_run_fx": 10, "simulate_run_fx_other_paths": 35, "_batch_kernel": 30,
+SECONDS = {"simulate_run_fx": 10, "simulate_run_fx_other_paths": 20, "_batch_kernel": 30,
            "lanes_kernel": 30, "run_engine_loop": 25}
 _DEFAULT_SECONDS = 30
 _checked: set = set()
