@@ -24,6 +24,7 @@ from tdcontrol.controllers import build, registry
 from tdcontrol.controllers import estimators as EST
 from tdcontrol.controllers import kernels as K
 from tdcontrol.errors import ParameterError, ParameterTypeError
+from tdcontrol.simulation import _lanes
 
 DT = 1e-3
 TRAJ = tc.Sinusoid(amplitude=[0.4, 0.3], frequency=[0.5, 0.8])
@@ -316,10 +317,9 @@ def test_mujoco_loop_runs_the_estimators_as_step_does():
 
 
 def test_batch_runs_the_estimators_run_by_run_and_the_lanes_refuse_them():
-    ctrls = [tc.ANTSM(2, eta=eta, velocity="kalman") for eta in (10.0, 20.0, 30.0, 40.0,
-                                                                  50.0, 60.0, 70.0, 80.0)]
+    ctrls = [tc.ANTSM(2, eta=10.0 + 5.0 * i, velocity="kalman") for i in range(_lanes.LANES)]
     batch = tc.simulate_batch(tc.TwoLinkArm(), ctrls, TRAJ, duration=0.3, substeps=2)
-    assert batch.settings["lanes"] is None  # eight runs, yet not in lanes
+    assert batch.settings["lanes"] is None  # a block's worth of runs, yet not in lanes
     for r in (0, 7):
         serial = tc.simulate(tc.TwoLinkArm(), ctrls[r], TRAJ, duration=0.3, substeps=2)
         np.testing.assert_array_equal(batch["rmse"][r], serial.metrics()["rmse"])

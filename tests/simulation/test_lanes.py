@@ -65,8 +65,8 @@ CONTROLLERS = {
 
 @pytest.mark.parametrize("law", sorted(CONTROLLERS))
 def test_lanes_equal_the_run_by_run_batch_bit_for_bit(law):
-    """11 runs: a full block of eight and a padded block of three."""
-    n_runs = 11
+    """A full block of lanes and a padded block of three runs."""
+    n_runs = _lanes.LANES + 3
     arms, dists = _runs(n_runs)
     ctrls = [CONTROLLERS[law](r) for r in range(n_runs)]
     lanes, runs = _both(arms, ctrls, paper.trajectory(1), duration=0.6, disturbance=dists,
@@ -175,11 +175,12 @@ def test_lanes_refuse_what_they_cannot_run_by_name():
 def test_automatic_mode_uses_lanes_only_where_they_apply():
     traj = paper.trajectory(1)
     kw = dict(duration=0.05)
-    assert simulate_batch([paper.arm()] * 8, paper.controller("antsm"), traj,
+    full = _lanes.LANES
+    assert simulate_batch([paper.arm()] * full, paper.controller("antsm"), traj,
                           **kw).settings["lanes"] == "exact"
-    assert simulate_batch([paper.arm()] * 7, paper.controller("antsm"), traj,
+    assert simulate_batch([paper.arm()] * (full - 1), paper.controller("antsm"), traj,
                           **kw).settings["lanes"] is None  # fewer runs than lanes
-    assert simulate_batch([paper.arm()] * 8, paper.controller("antsm"), traj, series="tau",
+    assert simulate_batch([paper.arm()] * full, paper.controller("antsm"), traj, series="tau",
                           **kw).settings["lanes"] is None
 
 

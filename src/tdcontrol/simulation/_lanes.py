@@ -1,10 +1,11 @@
-"""The batch loop in SIMD lanes: eight runs of the two-link arm advanced by one instruction stream.
+"""The batch loop in SIMD lanes: sixteen runs of the two-link arm advanced by one instruction
+stream.
 
 :func:`simulate_run_fx` of :mod:`tdcontrol.simulation._loop` integrates one run at a time, so the
 CPU's vector units (four or eight doubles per instruction) idle while a batch runs. Here a block
 of :data:`LANES` runs is kept as a structure of arrays, one row of ``LANES`` values per
 quantity with the run (the lane) innermost, and every loop over lanes does the same operation
-for all eight runs: the compiler turns it into packed instructions. Per lane the operations are
+for all sixteen runs: the compiler turns it into packed instructions. Per lane the operations are
 those of the serial loop, in the same order (the mass-matrix terms whose operands are constants
 of the run are computed once per block, as the same left-to-right products), so each run gives
 the serial numbers bit for bit: the tests compare every metric of every run.
@@ -47,8 +48,11 @@ from ..plants.rk4 import rk4_combine, rk4_point, rk4_steps
 from . import _loop as LP
 from . import sampled as SP
 
-#: Runs advanced together by one block: eight doubles fill one AVX-512 register, two AVX2 ones.
-LANES = 8
+#: Runs advanced together by one block: sixteen doubles, two AVX-512 registers or four AVX2
+#: ones. Two registers' worth of independent operations keep the vector units busy where one
+#: waits on its own results: 200 runs of case 1 on 2 threads took 2.57-2.87 s against
+#: 3.29-3.53 s with eight lanes (alternated, AMD EPYC; benchmarks/RESULTS.md, round 11).
+LANES = 16
 
 # Rows of a block's scratch (each LANES values, the lane innermost). The run's constants:
 # the products of the two-link terms whose operands are the run's parameters, before the

@@ -6,7 +6,7 @@ controller gains, initial state, disturbance amplitude and phase, and the noise 
 in parallel across runs (numba ``prange``, one run per thread at a time), each through the very
 loop body that :func:`tdcontrol.simulate` uses, so run ``r`` of a batch gives the numbers of the
 serial ``simulate`` call with the same inputs, whatever the number of threads. Batches of the
-two-link arm run instead eight runs at a time in SIMD lanes (:mod:`._lanes`), with the same
+two-link arm run instead sixteen runs at a time in SIMD lanes (:mod:`._lanes`), with the same
 numbers bit for bit by default (``lanes=``).
 
 By default a batch keeps, per run and per joint, the metrics of :func:`tdcontrol.metrics.summary`
@@ -387,10 +387,10 @@ def simulate_batch(plant, controller, trajectory: Trajectory, *, duration: float
         measurement_delay, actuation_delay: [samples], shared by every run, as for
             :func:`~tdcontrol.simulate`.
         lanes: how a batch of the two-link arm with a TDC-family law (no wrapped joints, at
-            most one disturbance sine, no delays, no series) runs: in SIMD lanes, eight runs per
-            instruction stream, with the serial numbers bit for bit (every path takes its sines
+            most one disturbance sine, no delays, no series) runs: in SIMD lanes, sixteen runs
+            per instruction stream, with the serial numbers bit for bit (every path takes its sines
             and cosines from :mod:`tdcontrol._trig`). ``None`` (default): in lanes when the
-            batch qualifies and has at least eight runs, else run by run. ``"exact"`` (or
+            batch qualifies and has at least sixteen runs, else run by run. ``"exact"`` (or
             True): in those lanes, ParameterError naming what prevents it (``"fast"``, the old
             name, is taken as ``"exact"`` with a DeprecationWarning). False: run by run
             through the serial loop.
