@@ -396,7 +396,7 @@ def bench_step(calls: int, log) -> dict:
 
 
 #: The batch modes the bench times, as ``paper.monte_carlo(lanes=...)``: the default (SIMD
-#: lanes for a batch of eight or more runs that qualifies, bit for bit the serial runs) and run
+#: lanes for a batch of sixteen or more runs that qualifies, bit for bit the serial runs) and run
 #: by run through the serial loop.
 _BATCH_MODES = (("lanes (default)", None), ("run by run", False))
 
