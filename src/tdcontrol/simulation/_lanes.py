@@ -49,9 +49,9 @@ from . import _loop as LP
 from . import sampled as SP
 
 #: Runs advanced together by one block: sixteen doubles, two AVX-512 registers or four AVX2
-#: ones. Two registers' worth of independent operations keep the vector units busy where one
-#: waits on its own results: 200 runs of case 1 on 2 threads took 2.57-2.87 s against
-#: 3.29-3.53 s with eight lanes (alternated, AMD EPYC; benchmarks/RESULTS.md, round 11).
+#: ones. Measured, not derived: 200 runs of case 1 on 2 threads took 2.57-2.87 s with sixteen
+#: lanes, 3.29-3.53 s with eight and 3.46-3.71 s with four (alternated, AMD EPYC with AVX-512;
+#: benchmarks/RESULTS.md, round 11); more independent lanes per operation is the likely reason.
 LANES = 16
 
 # Rows of a block's scratch (each LANES values, the lane innermost). The run's constants:
