@@ -2,6 +2,7 @@
 file is either accepted or refused with a ParameterError (or another TdcontrolError) that names
 what is wrong, never an internal error."""
 
+import math
 import os
 
 import pytest
@@ -138,3 +139,14 @@ def test_fuzz_sweep_specs_are_accepted_or_refused_by_name(doc):
     assert [r["run"] for r in runs] == list(range(spec.n_runs))
     for key, values in spec.grid.items():
         assert len({type(x) for x in values}) == 1, key
+
+
+@pytest.mark.parametrize("doc", [
+    {"random": {"samples": 1, "params": {"rho2": {"choices": [10 ** 400]}}}},  # TOML integers
+    {"fixed": {"rho2": [1.0, -10 ** 400]}},
+    {"fixed": {"substeps": math.inf}},
+])
+def test_numbers_a_float_cannot_hold_are_refused_by_name(doc):
+    doc = {**doc, "fixed": {"duration": 0.01, **doc.get("fixed", {})}}
+    with pytest.raises(ParameterError, match=r"SweepSpec\.\w+.*(rho2|substeps)"):
+        sweep.SweepSpec.from_dict(doc)

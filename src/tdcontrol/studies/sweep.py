@@ -256,17 +256,31 @@ def _normalise_value(name: str, value, where: str):
     if isinstance(value, bool) or isinstance(value, str):
         return value
     if isinstance(value, int | float):
+        _check_float_range(name, value, where)
         if name in _INT_OVERRIDES:
-            if float(value) != int(value):
+            if not (isinstance(value, int) or (math.isfinite(value) and value.is_integer())):
                 raise _spec_error(f"SweepSpec.{where}.{name} must be a whole number, got "
                                   f"{v.fmt(value)}", name)
             return int(value)
         return float(value)
     if isinstance(value, list) and value and all(
             isinstance(x, int | float) and not isinstance(x, bool) for x in value):
+        for x in value:
+            _check_float_range(name, x, where)
         return [float(x) for x in value]
     raise _spec_error(f"SweepSpec.{where}.{name} must be a number, a string, true/false or a "
                       f"list of numbers (one per joint), got {v.fmt(value)}", name)
+
+
+def _check_float_range(name: str, value, where: str) -> None:
+    """Refuse an integer beyond a float's range (TOML integers have no limit; the spec and its
+    Parquet columns hold numbers as float64)."""
+    if isinstance(value, int) and abs(value) > _FLOAT_MAX:
+        raise _spec_error(f"SweepSpec.{where}.{name} must be a number within +-{_FLOAT_MAX:.4g} "
+                          f"(a float), got an integer of {len(str(abs(value)))} digits", name)
+
+
+_FLOAT_MAX = float(np.finfo(np.float64).max)
 
 
 def _kind(value) -> str:
