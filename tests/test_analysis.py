@@ -162,6 +162,42 @@ def test_suggest_two_link_is_the_optimum_and_keeps_poles_above_minus_half(criter
         assert again.value <= best + 1e-9
 
 
+def test_suggest_remembers_its_shape_and_gives_the_same_bits(monkeypatch):
+    # A sweep asks for the same M_bar at every run: the second ask finds the shape without
+    # solving again, the same bits, and a caller writing into its array changes nothing kept.
+    from tdcontrol import analysis
+
+    monkeypatch.setattr(analysis, "_SHAPES", type(analysis._SHAPES)())
+    solved = []
+    find = analysis._find_shape
+    monkeypatch.setattr(analysis, "_find_shape", lambda *a: solved.append(1) or find(*a))
+    arm = TwoLinkArm()
+    first = suggest_M_bar(arm, n_samples=200, seed=3)
+    again = suggest_M_bar(arm, n_samples=200, seed=3)
+    assert len(solved) == 1
+    assert np.array_equal(first.M_bar, again.M_bar) and first.poles == again.poles
+    analysis._shape(*_shape_args(arm))[0, 0] = -1.0  # the caller's copy
+    assert np.array_equal(suggest_M_bar(arm, n_samples=200, seed=3).M_bar, first.M_bar)
+    # Other samples, another criterion or another latency: solved again, not looked up.
+    other = suggest_M_bar(arm, n_samples=200, seed=4)
+    suggest_M_bar(arm, n_samples=200, seed=3, criterion="norm")
+    suggest_M_bar(arm, n_samples=200, seed=3, latency_samples=1)
+    assert len(solved) == 4 and not np.array_equal(other.M_bar, first.M_bar)
+    # What was found with the memory equals what is found without it; none kept is none kept.
+    monkeypatch.setattr(analysis, "_SHAPES", type(analysis._SHAPES)())
+    monkeypatch.setattr(analysis, "_SHAPES_KEPT", 0)
+    assert np.array_equal(suggest_M_bar(arm, n_samples=200, seed=3).M_bar, first.M_bar)
+    assert len(solved) == 5 and len(analysis._SHAPES) == 0
+
+
+def _shape_args(arm):
+    """:func:`analysis._shape`'s arguments for ``suggest_M_bar(arm, n_samples=200, seed=3)``."""
+    from tdcontrol import analysis
+
+    Ms = analysis._mass_stack(arm, analysis.sample_configurations(arm, 200, 3, None))
+    return 0.5 * (Ms + np.swapaxes(Ms, 1, 2)), "poles", "diagonal", 0.5, False
+
+
 def test_suggest_unreachable_margin_is_not_ok_but_still_the_optimum():
     arm = TwoLinkArm()
     res = suggest_M_bar(arm, margin=0.5, n_samples=200, seed=2)

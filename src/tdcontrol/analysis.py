@@ -137,7 +137,10 @@ dominates its inertia gets about ``B dt`` (its sampled inertia), not its inertia
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import math
+import threading
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -1745,7 +1748,36 @@ def _model_suggestion(plant, Ms, Meff, B, s, samples, margin, max_neg, measure, 
                        measure, "model", scale, s_c)
 
 
+#: The shapes :func:`_shape` found, by the bytes of its samples and its options: a sweep or a
+#: tuning study of a robot scenario asks for the same ``M_bar`` at every run (the same nominal
+#: model, bounds and seed), and on a 7-joint arm the ellipsoid method takes seconds where the
+#: run itself takes milliseconds. Bounded (the least recently used go first), shared by threads.
+_SHAPES: OrderedDict[tuple, np.ndarray] = OrderedDict()
+_SHAPES_KEPT = 64
+_SHAPES_LOCK = threading.Lock()
+
+
 def _shape(Meff, criterion: str, structure: str, max_neg: float, capped: bool) -> np.ndarray:
+    """:func:`_find_shape`, remembered: the same samples and options give the same array (a
+    copy: the caller may scale it in place)."""
+    Meff = np.ascontiguousarray(Meff, dtype=float)
+    key = (hashlib.sha256(Meff.tobytes()).digest(), Meff.shape, criterion, structure,
+           float(max_neg), bool(capped))
+    with _SHAPES_LOCK:
+        found = _SHAPES.get(key)
+        if found is not None:
+            _SHAPES.move_to_end(key)
+            return found.copy()
+    D = _find_shape(Meff, criterion, structure, max_neg, capped)
+    with _SHAPES_LOCK:
+        _SHAPES[key] = D.copy()
+        while len(_SHAPES) > _SHAPES_KEPT:
+            _SHAPES.popitem(last=False)
+    return D
+
+
+def _find_shape(Meff, criterion: str, structure: str, max_neg: float,
+                capped: bool) -> np.ndarray:
     """The shape ``D*`` (n, n) [kg m^2] of :func:`suggest_M_bar` on the samples ``Meff``: the
     min-max of ``criterion``, or with a ``capped`` loop (a latency, a lag) the largest ``det``
     within :data:`SPREAD_TOLERANCE` of the least spread; over symmetric ``D`` for "full"."""
