@@ -11,7 +11,8 @@ trials of 2 draws, the benchmark runs its quickest section and the sweep spec is
 (one random point, two draws, 0.3 s runs); ``design`` runs on the catalogue's Panda for
 0.5 s; ``rt-check``, which paces a loop in real time, runs at most 0.5 s. A line naming a
 placeholder server
-(``tcp://HOST:PORT``) cannot run and is left out.
+(``tcp://HOST:PORT``) cannot run and is left out, and a line the same as one of an earlier
+block runs there, once (:func:`shell_blocks`).
 """
 
 from __future__ import annotations
@@ -78,20 +79,41 @@ PYTHON = [pytest.param(code, extras, id=f"{doc}:{line}", marks=_marks(extras))
           for doc, line, lang, code, extras in code_blocks() if lang == "python"]
 
 
-def shell_blocks():
+def shell_blocks(blocks=None):
     """The ``tdcontrol`` lines of every shell block, a block at a time: a reader runs them in
-    order in one directory, so a line may use what an earlier one wrote."""
-    out = []
-    for doc, line, lang, code, extras in code_blocks():
+    order in one directory, so a line may use what an earlier one wrote.
+
+    A line written the same way in an earlier block (the README repeats the commands the
+    pages explain) runs there, once: it is left out of the later block unless a later line of
+    that block reads what it writes (:func:`_writes`) or the earlier block needs an extra this
+    one does not (then it may have been skipped)."""
+    out, earlier = [], {}
+    for doc, line, lang, code, extras in code_blocks() if blocks is None else blocks:
         if lang not in ("bash", "sh", "console"):
             continue
         commands = [(line + k, text.split("  #")[0].strip())
                     for k, text in enumerate(code.splitlines())]
         commands = [(n, c) for n, c in commands if c.startswith("tdcontrol ")]
-        if commands:
-            out.append(pytest.param(commands, extras, id=f"{doc}:{line}",
-                                    marks=_marks(extras)))
+        ran_before = []
+        for _, c in commands:
+            ran_before.append(c in earlier and set(earlier[c]) <= set(extras))
+            earlier.setdefault(c, extras)
+        kept = []  # from the last line back: whether a line is read depends on those kept after it
+        for (n, c), again in zip(reversed(commands), reversed(ran_before), strict=True):
+            if not again or any(_writes(c) in later for _, later in kept):
+                kept.insert(0, (n, c))
+        if kept:
+            out.append(pytest.param(kept, extras, id=f"{doc}:{line}", marks=_marks(extras)))
     return out
+
+
+def _writes(command: str) -> str:
+    """The folder a ``tdcontrol`` line writes into: its ``--out``, else the command's default
+    (``tdcontrol-<command>...``, the one scheme of every command)."""
+    argv = shlex.split(command)[1:]
+    if "--out" in argv[:-1]:
+        return argv[argv.index("--out") + 1]
+    return f"tdcontrol-{argv[0]}"
 
 
 SHELL = shell_blocks()
@@ -102,6 +124,24 @@ def test_the_documents_have_examples():
     assert len(PYTHON) >= 10 and sum(len(p.values[0]) for p in SHELL) >= 20
     assert any("README.md" in p.id for p in PYTHON)
     assert any(p.id.startswith("docs/") for p in PYTHON)
+
+
+def test_a_repeated_line_runs_once_unless_a_later_line_reads_what_it_writes():
+    first = ("a.md", 1, "bash", "tdcontrol reproduce --case 1 --out DIR\ntdcontrol run --case 2",
+             ())
+    again = ("b.md", 5, "bash", "tdcontrol reproduce --case 1 --out DIR\n"
+             "tdcontrol run --case 2   # the same\ntdcontrol report DIR", ())
+    robots = ("c.md", 9, "bash", "tdcontrol run --case 2", ("robots",))
+    rerun = ("d.md", 2, "bash", "tdcontrol run --case 2", ())
+    blocks = shell_blocks([first, again, robots, rerun])
+    assert [p.id for p in blocks] == ["a.md:1", "b.md:5"]
+    # DIR is read by the report: kept; the run is the first block's; the robots block's run
+    # and the last block's ran in the first block already (which needed no extra).
+    assert blocks[1].values[0] == [(5, "tdcontrol reproduce --case 1 --out DIR"),
+                                   (7, "tdcontrol report DIR")]
+    # A line first seen in a block that needs an extra runs again where none is needed.
+    later = shell_blocks([robots, rerun])
+    assert [p.id for p in later] == ["c.md:9", "d.md:2"]
 
 
 @pytest.mark.parametrize(("code", "extras"), PYTHON)
