@@ -19,57 +19,58 @@ from tdcontrol.simulation import _compile_ahead, _compile_notice, _loop, closed_
 
 FORKS = _fork.available_cpus() >= 2 and sys.platform.startswith("linux")
 
-# With an empty cache, a paper run and a run of the other plant paths: the functions compiled
-# while the loop is typed once the trees were compiled ahead (numba's compile events; the
-# loop's own lowering is stopped there, the costly part that this test does not need).
-_COLD_RUNS = """
+# A paper run and a run of the other plant paths, their loop not run but typed afresh (numba's
+# cache set aside for the loop alone, its lowering stopped: the costly part this check does
+# not need) once the trees of compile_ahead were compiled (or, from a warm cache, loaded) for
+# those runs' arguments: every function to which the loop's typing adds an overload (compiled
+# or loaded) is a type the trees did not give it.
+_TYPED_LOOPS = """
 import json
-from numba.core import event, typed_passes
+from numba.core import caching, dispatcher, typed_passes
 import tdcontrol as tc
 from tdcontrol.cases import paper
-from tdcontrol.simulation import _compile_ahead
-compiled, ahead, forked = [], [], []
-class Listener(event.Listener):
-    def on_start(self, ev):
-        pass
-    def on_end(self, ev):
-        compiled.append(ev.data["dispatcher"].py_func.__qualname__)
-event.register("numba:compile", Listener())
-class Typed(Exception):
-    pass
-lower = typed_passes.NativeLowering.run_pass
-def stop_at_the_loop(self, state):
-    if state.func_id.func_qualname == "simulate_run_fx":
-        raise Typed
-    return lower(self, state)
-typed_passes.NativeLowering.run_pass = stop_at_the_loop
-def spy(name):
-    tree = getattr(_compile_ahead, name)
-    def compiles(loop_args):
-        done = tree(loop_args)
-        ahead.extend(d.py_func.__qualname__ for d in done)
-        return done
-    return compiles
-for name in ("controller_tree", "plant_tree", "pair_tree", "array_tree"):
-    setattr(_compile_ahead, name, spy(name))
-ahead_call = _compile_ahead.compile_ahead
-def compile_ahead(args):
-    forked.append(ahead_call(args))
-    del compiled[:]  # from here on: the loop's own typing
-    return forked[-1]
-_compile_ahead.compile_ahead = compile_ahead
-out = {}
+from tdcontrol.simulation import _compile_ahead, _loop
+runs, loop = {}, _loop.run_loop
+def capture(*args):
+    runs[label] = args
+    return args[11].shape[0]
+_loop.run_loop = capture
 for label, run in (
         ("paper", lambda: paper.run(1, "antsm", duration=0.05)),
         ("other paths", lambda: tc.simulate(
             tc.TwoLinkArm(), tc.ANTSM(), paper.trajectory(1), duration=0.05,
             disturbance=tc.SineDisturbance() + tc.StepDisturbance(0.01, [0.1, 0.0])))):
-    del ahead[:]
+    run()
+_loop.run_loop = loop
+class Typed(Exception):
+    pass
+typed = []
+lower = typed_passes.NativeLowering.run_pass
+def stop_at_the_loop(self, state):
+    if state.func_id.func_qualname == "simulate_run_fx":
+        typed.append(True)
+        raise Typed
+    return lower(self, state)
+typed_passes.NativeLowering.run_pass = stop_at_the_loop
+added = []
+add = dispatcher.Dispatcher.add_overload
+def spy(self, cres):
+    added.append(self.py_func.__qualname__)
+    return add(self, cres)
+dispatcher.Dispatcher.add_overload = spy
+loop._cache = caching.NullCache()
+out = {}
+for label, args in runs.items():
+    named = dict(zip(_compile_ahead._LOOP_PARAMS, args))
+    child, here = _compile_ahead._SPLIT[named["sine_path"] is not None]
+    tops = [d.py_func.__qualname__ for name in (child, *here)
+            for d in getattr(_compile_ahead, name)(named)]
+    del added[:], typed[:]
     try:
-        run()
+        loop(*args)
     except Typed:
         pass
-    out[label] = {"forked": forked[-1:], "in_loop": compiled[:], "here": ahead[:]}
+    out[label] = {"trees": tops, "typed": typed[:], "in_loop": sorted(set(added))}
 print(json.dumps(out))
 """
 
@@ -83,25 +84,31 @@ _AHEAD = {
                     "_rk4_sample_generic", "plant_accel", "disturbance_at", "_fx_start",
                     "_fx_sample", "quantise", "_estimator", "_observe", "effect_terms"},
 }
+#: The functions each path's trees are made of (the rest of _AHEAD are their callees).
+_TREES = {
+    "paper": {"controller_step", "reset_state", "velocity_estimate", "two_link_constants",
+              "_sine_scalars", "_rk4_sample_two_link_sine", "two_link_accel_folded",
+              "plant_terms", "plant_friction"},
+    "other paths": {"controller_step", "reset_state", "velocity_estimate", "rk4_sample_two_link",
+                    "_start_accel_pair", "tde_inverse", "plant_terms", "plant_friction",
+                    "_rk4_sample_generic", "plant_accel", "disturbance_at", "_fx_start",
+                    "_fx_sample", "quantise"},
+}
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(not FORKS, reason="compiles ahead only where it forks: Linux, 2 CPUs")
-def test_a_cold_first_run_compiles_the_trees_ahead_and_the_loop_none_of_them(tmp_path):
-    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba")}
-    out = subprocess.run([sys.executable, "-c", _COLD_RUNS], env=env, capture_output=True,
-                         text=True, check=True)
+def test_the_trees_are_compiled_for_the_types_the_loop_passes_them():
+    # In a process of its own, on the suite's cache: the loop's typing finds every function of
+    # the trees already there for its types (tried with a wrong type put into a tree: a float
+    # sample index for disturbance_at, an int for velocity_estimate's flag; the loop then adds
+    # that function's overload and this fails naming it).
+    out = subprocess.run([sys.executable, "-c", _TYPED_LOOPS], capture_output=True, text=True,
+                         check=True)
     got = json.loads(out.stdout.strip().splitlines()[-1])
-    # The trees of this process, per path (the child's came from the cache it wrote).
-    here = {"paper": {"controller_step", "reset_state", "velocity_estimate"},
-            "other paths": {"controller_step", "reset_state", "velocity_estimate",
-                            "rk4_sample_two_link", "_start_accel_pair", "tde_inverse",
-                            "plant_terms", "plant_friction"}}
+    assert set(got) == set(_TREES)
     for label, seen in got.items():
-        assert seen["forked"] == [True], label
-        assert set(seen["here"]) == here[label], label
-        # Neither tree was compiled again while the loop was typed: their types are the loop's.
-        assert "simulate_run_fx" in seen["in_loop"], label
+        assert set(seen["trees"]) == _TREES[label], label
+        assert seen["typed"] == [True], label  # the loop was typed to the end
         assert not _AHEAD[label] & set(seen["in_loop"]), (label, seen["in_loop"])
 
 

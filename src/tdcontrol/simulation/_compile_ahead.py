@@ -101,8 +101,10 @@ def plant_tree(loop_args: dict) -> list:
     _loop._sine_scalars.compile(_types(a["d_amp"], a["d_omega"], a["d_phase"]))
     _loop._rk4_sample_two_link_sine.compile(_types(folded, folded, p[PK.P_PAYLOAD_T], sine, x, x,
                                                    a["substeps"], *(x,) * 8))
+    # The loop's first acceleration calls it too (the sample's RK4 compiled it already).
+    PK.two_link_accel_folded.compile(_types(folded, *(x,) * 8))
     return [PK.two_link_constants, _loop._sine_scalars, _loop._rk4_sample_two_link_sine,
-            *_model_tree(a)]
+            PK.two_link_accel_folded, *_model_tree(a)]
 
 
 def _model_tree(a: dict) -> list:
