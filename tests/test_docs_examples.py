@@ -5,8 +5,8 @@ directory. A block preceded by ``<!-- requires: robots -->`` (or ``scale``) need
 is skipped without it. Every shell line that starts with ``tdcontrol`` runs through the command
 line in this process, block by block in order, in a temporary directory holding a copy of
 ``examples/`` (a line may use what an earlier line of its block wrote), made short:
-``--duration 0.3`` is added to the commands that simulate (``run``, ``reproduce``,
-``robustness``; 2 s for tuning); Optuna runs 2
+the commands that simulate (``run``, ``reproduce``, ``robustness``) run at most 0.3 s
+(``--duration 0.3`` added or a longer one cut; 2 s for tuning); Optuna runs 2
 trials of 2 draws, the benchmark runs its quickest section and the sweep spec is a reduced copy
 (one random point, two draws, 0.3 s runs); ``design`` runs on the catalogue's Panda for
 0.5 s; ``rt-check``, which paces a loop in real time, runs at most 0.5 s. A line naming a
@@ -155,8 +155,12 @@ def _shorten(argv: list[str], cwd: Path) -> list[str]:
     """The line's arguments made quick (see the module docstring)."""
     argv = list(argv)
     command = argv[0]
-    if command in ("reproduce", "run", "robustness") and "--duration" not in argv:
-        argv += ["--duration", "0.3"]
+    if command in ("reproduce", "run", "robustness"):
+        if "--duration" in argv:  # a line's own duration, capped as the others are set
+            i = argv.index("--duration") + 1
+            argv[i] = str(min(float(argv[i]), 0.3))
+        else:
+            argv += ["--duration", "0.3"]
     if command == "tune" and "--duration" not in argv:
         # Remark 1's chatter test needs a run past the start-up transient.
         argv += ["--duration", "2"]
