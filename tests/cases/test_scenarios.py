@@ -105,6 +105,34 @@ def test_M_bar_meets_the_tde_condition_with_and_without_payload(studies):
         assert results["computed-torque"].info.tde is None
 
 
+def test_the_tde_of_a_scenario_is_found_once_for_runs_that_differ_in_draws_only(engine,
+                                                                                 monkeypatch):
+    # A Monte Carlo sweep's runs differ in seeds and draws: M_bar and its condition are found
+    # once; a setting the plant, the nominal model or the bounds are made of finds them again.
+    monkeypatch.setattr(scenarios, "_TDE", type(scenarios._TDE)())
+    found = []
+    find = scenarios._find_tde
+    monkeypatch.setattr(scenarios, "_find_tde", lambda *a: found.append(a[3]) or find(*a))
+    short = {"duration": 0.02}
+    first = scenarios.run_scenario("ur5-tracking", "tdc", seed=1, **short).info.tde
+    again = scenarios.run_scenario("ur5-tracking", "antsm", seed=2, noise_sigma=1e-4,
+                                   disturbance_phase=0.3, eta=20.0, **short).info.tde
+    assert len(found) == 1 and again == first
+    again["M_bar"][0] = -1.0  # the run's own copy
+    assert scenarios.scenario_M_bar("ur5-tracking", duration=0.02) == first
+    others = [scenarios.scenario_M_bar("ur5-tracking", **change)
+              for change in ({"mass_scale": 1.1}, {"bounds_margin": 0.3}, {"Fv": 0.5},
+                             {"payload_mass": 1.0}, {"M_bar": first["M_bar"]})]
+    assert len(found) == 6
+    assert others[0]["M_bar"] != first["M_bar"] and others[1]["bounds"] != first["bounds"]
+    assert others[3]["condition_with_payload"] is not None
+    assert others[4]["source"] == "override" and others[4]["M_bar"] == first["M_bar"]
+    # What is found with the memory is what is found without it.
+    monkeypatch.setattr(scenarios, "_TDE", type(scenarios._TDE)())
+    monkeypatch.setattr(scenarios, "_TDE_KEPT", 0)
+    assert scenarios.scenario_M_bar("ur5-tracking") == first and len(scenarios._TDE) == 0
+
+
 def test_M_bar_is_chosen_in_the_box_of_the_via_points(engine):
     bounds = scenarios.scenario_bounds("panda-payload", margin=0.1)
     points = np.array(scenarios.info("panda-payload").points)

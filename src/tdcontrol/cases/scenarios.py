@@ -92,7 +92,10 @@ Every value above is an override of :func:`run_scenario` (:data:`OVERRIDES`).
 
 from __future__ import annotations
 
+import copy
 import math
+import threading
+from collections import OrderedDict
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
@@ -588,9 +591,38 @@ class _MassAt:
         return self._plant.mass_matrix(q, self._t)
 
 
+#: What :func:`_tde` found, by the scenario and the settings the plant, the nominal model and
+#: the bounds are made of: the runs of a Monte Carlo sweep or a tuning study differ in their
+#: seeds, draws and gains only, and on the Panda the condition's 3000 mass matrices took 0.14 s
+#: of a 0.05 s run's 0.18 s. The 64 most recent, shared by threads.
+_TDE: OrderedDict[tuple, dict] = OrderedDict()
+_TDE_KEPT = 64
+_TDE_LOCK = threading.Lock()
+
+
 def _tde(spec: ScenarioSpec, plant, nominal, s: ScenarioSettings, M_bar=None) -> dict:
     """``M_bar`` (suggested on the nominal model unless given) and its TDE condition on the
-    true plant, without and with the payload."""
+    true plant, without and with the payload: :func:`_find_tde`, remembered (a copy)."""
+    if M_bar is not None:
+        M_bar = v.check_mass_matrix("run_scenario", "M_bar", M_bar, plant.n)
+    key = (spec.name, spec.robot, s.payload_mass, s.payload_time, s.payload_offset, s.Fv, s.Fc,
+           s.mass_scale, s.friction_scale, s.bounds_margin,
+           None if M_bar is None else (M_bar.shape, M_bar.tobytes()))
+    with _TDE_LOCK:
+        found = _TDE.get(key)
+        if found is not None:
+            _TDE.move_to_end(key)
+            return copy.deepcopy(found)
+    out = _find_tde(spec, plant, nominal, s, M_bar)
+    with _TDE_LOCK:
+        _TDE[key] = copy.deepcopy(out)
+        while len(_TDE) > _TDE_KEPT:
+            _TDE.popitem(last=False)
+    return out
+
+
+def _find_tde(spec: ScenarioSpec, plant, nominal, s: ScenarioSettings, M_bar) -> dict:
+    """:func:`_tde` computed (``M_bar`` checked, or None)."""
     from ..analysis import suggest_M_bar, tde_condition
 
     bounds = _bounds(spec, s.bounds_margin, plant.joint_limits)
@@ -604,10 +636,9 @@ def _tde(spec: ScenarioSpec, plant, nominal, s: ScenarioSettings, M_bar=None) ->
         out.update(source="suggest_M_bar", suggestion_ok=sug.ok, suggestion_value=sug.value,
                    suggestion_target=sug.target, suggestion_best=sug.poles[1])
     else:
-        M_bar = v.check_mass_matrix("run_scenario", "M_bar", M_bar, plant.n)
+        out["source"] = "override"
         if np.array_equal(M_bar, np.diag(np.diag(M_bar))):
             M_bar = np.diag(M_bar)
-        out["source"] = "override"
     out["M_bar"] = M_bar.tolist()
     out["condition"] = float(tde_condition(_MassAt(plant, -np.inf), M_bar, bounds=bounds))
     if plant.payload_mass > 0.0:
