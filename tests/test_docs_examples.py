@@ -85,8 +85,8 @@ def shell_blocks(blocks=None):
 
     A line written the same way in an earlier block (the README repeats the commands the
     pages explain) runs there, once: it is left out of the later block unless a later line of
-    that block reads what it writes (:func:`_writes`) or the earlier block needs an extra this
-    one does not (then it may have been skipped)."""
+    that block reads what it writes (:func:`_writes`) or it ran there only with an extra it
+    does not need here (without it, that block was skipped at or before the line)."""
     out, earlier = [], {}
     for doc, line, lang, code, extras in code_blocks() if blocks is None else blocks:
         if lang not in ("bash", "sh", "console"):
@@ -94,10 +94,11 @@ def shell_blocks(blocks=None):
         commands = [(line + k, text.split("  #")[0].strip())
                     for k, text in enumerate(code.splitlines())]
         commands = [(n, c) for n, c in commands if c.startswith("tdcontrol ")]
-        ran_before = []
+        ran_before, needs = [], set(extras)
         for _, c in commands:
-            ran_before.append(c in earlier and set(earlier[c]) <= set(extras))
-            earlier.setdefault(c, extras)
+            needs |= set(_line_needs(shlex.split(c)[1:]))  # a skip skips the block's rest
+            ran_before.append(c in earlier and earlier[c] <= needs)
+            earlier.setdefault(c, frozenset(needs))
         kept = []  # from the last line back: whether a line is read depends on those kept after it
         for (n, c), again in zip(reversed(commands), reversed(ran_before), strict=True):
             if not again or any(_writes(c) in later for _, later in kept):
@@ -105,6 +106,15 @@ def shell_blocks(blocks=None):
         if kept:
             out.append(pytest.param(kept, extras, id=f"{doc}:{line}", marks=_marks(extras)))
     return out
+
+
+def _line_needs(argv: list[str]) -> tuple[str, ...]:
+    """The extras a line's command needs beyond its block's: Optuna, Dask and pyarrow for
+    ``tune`` and ``sweep``, MuJoCo for a robot or ``design``."""
+    needs = ("scale",) if argv[0] in ("tune", "sweep") else ()
+    if "--robot" in argv or "--robots" in argv or argv[0] == "design":
+        needs += ("robots",)
+    return needs
 
 
 def _writes(command: str) -> str:
@@ -139,9 +149,12 @@ def test_a_repeated_line_runs_once_unless_a_later_line_reads_what_it_writes():
     # and the last block's ran in the first block already (which needed no extra).
     assert blocks[1].values[0] == [(5, "tdcontrol reproduce --case 1 --out DIR"),
                                    (7, "tdcontrol report DIR")]
-    # A line first seen in a block that needs an extra runs again where none is needed.
+    # A line first seen in a block that needs an extra runs again where none is needed, and
+    # so does one that came after a line needing an extra (a skip there skipped it too).
     later = shell_blocks([robots, rerun])
     assert [p.id for p in later] == ["c.md:9", "d.md:2"]
+    after_robot = ("e.md", 1, "bash", "tdcontrol run --robot ur5\ntdcontrol run --case 2", ())
+    assert [p.id for p in shell_blocks([after_robot, rerun])] == ["e.md:1", "d.md:2"]
 
 
 @pytest.mark.parametrize(("code", "extras"), PYTHON)
@@ -200,10 +213,7 @@ def test_shell_lines_run(commands, extras, tmp_path, monkeypatch):
         argv = shlex.split(command)[1:]
         if any(a.startswith("tcp://HOST") for a in argv):
             continue  # a placeholder scheduler address: nothing to connect to
-        if argv[0] in ("tune", "sweep"):
-            _skip_without(("scale",))
-        if "--robot" in argv or "--robots" in argv or argv[0] == "design":
-            _skip_without(("robots",))
+        _skip_without(_line_needs(argv))
         status, out, err = run_cli(_shorten(argv, tmp_path))
         assert status == 0, f"line {line}: {command!r} exited {status}: {err.strip()[-800:]}"
         ran += 1
