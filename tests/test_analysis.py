@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from tdcontrol._memo import RecentResults
 from tdcontrol.analysis import sample_configurations, suggest_M_bar, tde_condition
 from tdcontrol.errors import ParameterError, ShapeError
 from tdcontrol.plants.base import Plant
@@ -167,7 +168,7 @@ def test_suggest_remembers_its_shape_and_gives_the_same_bits(monkeypatch):
     # solving again, the same bits, and a caller writing into its array changes nothing kept.
     from tdcontrol import analysis
 
-    monkeypatch.setattr(analysis, "_SHAPES", type(analysis._SHAPES)())
+    monkeypatch.setattr(analysis, "_SHAPES", RecentResults(64))
     solved = []
     find = analysis._find_shape
     monkeypatch.setattr(analysis, "_find_shape", lambda *a: solved.append(1) or find(*a))
@@ -184,8 +185,7 @@ def test_suggest_remembers_its_shape_and_gives_the_same_bits(monkeypatch):
     suggest_M_bar(arm, n_samples=200, seed=3, latency_samples=1)
     assert len(solved) == 4 and not np.array_equal(other.M_bar, first.M_bar)
     # What was found with the memory equals what is found without it; none kept is none kept.
-    monkeypatch.setattr(analysis, "_SHAPES", type(analysis._SHAPES)())
-    monkeypatch.setattr(analysis, "_SHAPES_KEPT", 0)
+    monkeypatch.setattr(analysis, "_SHAPES", RecentResults(0))
     assert np.array_equal(suggest_M_bar(arm, n_samples=200, seed=3).M_bar, first.M_bar)
     assert len(solved) == 5 and len(analysis._SHAPES) == 0
 

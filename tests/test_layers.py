@@ -25,7 +25,7 @@ ROOT = "tdcontrol"
 
 #: Modules at the top of the package that are not a layer of their own.
 FOUNDATIONS = ("errors", "_validate", "_atomic", "_files", "_version", "_progress",
-               "_cli_signals", "_fork")
+               "_cli_signals", "_fork", "_memo")
 #: Application layers, bottom to top; every other folder or module is core.
 LAYERS = ("cases", "plotting", "studies", "cli")
 #: Re-export modules of old locations, and the entry points, above every layer.

@@ -139,13 +139,12 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import math
-import threading
-from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from . import _validate as v
+from ._memo import RecentResults
 from .controllers import estimators as _est
 from .errors import ParameterError
 
@@ -1751,10 +1750,8 @@ def _model_suggestion(plant, Ms, Meff, B, s, samples, margin, max_neg, measure, 
 #: The shapes :func:`_shape` found, by the bytes of its samples and its options: a sweep or a
 #: tuning study of a robot scenario asks for the same ``M_bar`` at every run (the same nominal
 #: model, bounds and seed), and on a 7-joint arm the ellipsoid method takes seconds where the
-#: run itself takes milliseconds. Bounded (the least recently used go first), shared by threads.
-_SHAPES: OrderedDict[tuple, np.ndarray] = OrderedDict()
-_SHAPES_KEPT = 64
-_SHAPES_LOCK = threading.Lock()
+#: run itself takes milliseconds. The 64 most recent, shared by threads.
+_SHAPES = RecentResults(64)
 
 
 def _shape(Meff, criterion: str, structure: str, max_neg: float, capped: bool) -> np.ndarray:
@@ -1763,16 +1760,11 @@ def _shape(Meff, criterion: str, structure: str, max_neg: float, capped: bool) -
     Meff = np.ascontiguousarray(Meff, dtype=float)
     key = (hashlib.sha256(Meff.tobytes()).digest(), Meff.shape, criterion, structure,
            float(max_neg), bool(capped))
-    with _SHAPES_LOCK:
-        found = _SHAPES.get(key)
-        if found is not None:
-            _SHAPES.move_to_end(key)
-            return found.copy()
+    found = _SHAPES.get(key)
+    if found is not None:
+        return found.copy()
     D = _find_shape(Meff, criterion, structure, max_neg, capped)
-    with _SHAPES_LOCK:
-        _SHAPES[key] = D.copy()
-        while len(_SHAPES) > _SHAPES_KEPT:
-            _SHAPES.popitem(last=False)
+    _SHAPES.put(key, D.copy())
     return D
 
 

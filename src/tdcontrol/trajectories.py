@@ -20,15 +20,14 @@ from __future__ import annotations
 import hashlib
 import inspect
 import math
-import threading
 from abc import ABC, abstractmethod
-from collections import OrderedDict
 from collections.abc import Mapping
 from typing import NamedTuple
 
 import numpy as np
 
 from . import _validate as v
+from ._memo import RecentResults
 from .errors import ParameterError, ParameterTypeError, ShapeError
 
 __all__ = [
@@ -445,12 +444,11 @@ class GridSamples(NamedTuple):
     ref: np.ndarray
 
 
-# The memo of sample_grid: the few most recent grids, least recently used first, bounded in
-# bytes so that long runs do not pin their references.
-_GRID_MEMO: OrderedDict = OrderedDict()
-_GRID_MEMO_LOCK = threading.Lock()
-_GRID_MEMO_ENTRIES = 16
+# The memo of sample_grid: the few most recent grids, bounded in bytes so that long runs do
+# not pin their references.
 _GRID_MEMO_BYTES = 64 * 2**20
+_GRID_MEMO = RecentResults(16, max_bytes=_GRID_MEMO_BYTES,
+                           nbytes=lambda samples: sum(a.nbytes for a in samples))
 
 
 def _value_key(trajectory: Trajectory):
@@ -483,11 +481,9 @@ def sample_grid(trajectory: Trajectory, steps: int, dt: float) -> GridSamples:
     key = _value_key(trajectory)
     if key is not None:
         key = (key, int(steps), float(dt))
-        with _GRID_MEMO_LOCK:
-            hit = _GRID_MEMO.get(key)
-            if hit is not None:
-                _GRID_MEMO.move_to_end(key)
-                return hit
+        hit = _GRID_MEMO.get(key)
+        if hit is not None:
+            return hit
     t = np.arange(steps + 1) * dt
     q_d, dq_d, ddq_d = (np.ascontiguousarray(x) for x in trajectory.sample(t))
     ref = np.ascontiguousarray(np.stack([q_d, dq_d, ddq_d], axis=1))
@@ -496,10 +492,5 @@ def sample_grid(trajectory: Trajectory, steps: int, dt: float) -> GridSamples:
         arr.setflags(write=False)
     size = sum(arr.nbytes for arr in samples)
     if key is not None and size <= _GRID_MEMO_BYTES:
-        with _GRID_MEMO_LOCK:
-            _GRID_MEMO[key] = samples
-            total = sum(sum(a.nbytes for a in entry) for entry in _GRID_MEMO.values())
-            while len(_GRID_MEMO) > _GRID_MEMO_ENTRIES or total > _GRID_MEMO_BYTES:
-                _, dropped = _GRID_MEMO.popitem(last=False)
-                total -= sum(a.nbytes for a in dropped)
+        _GRID_MEMO.put(key, samples)
     return samples

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from tdcontrol import ANTSM, CNTSM, NTSM, metrics, robots
+from tdcontrol._memo import RecentResults
 from tdcontrol.cases import scenarios
 from tdcontrol.cases.paper import PAPER_GAINS
 from tdcontrol.errors import ParameterError
@@ -109,7 +110,7 @@ def test_the_tde_of_a_scenario_is_found_once_for_runs_that_differ_in_draws_only(
                                                                                  monkeypatch):
     # A Monte Carlo sweep's runs differ in seeds and draws: M_bar and its condition are found
     # once; a setting the plant, the nominal model or the bounds are made of finds them again.
-    monkeypatch.setattr(scenarios, "_TDE", type(scenarios._TDE)())
+    monkeypatch.setattr(scenarios, "_TDE", RecentResults(64))
     found = []
     find = scenarios._find_tde
     monkeypatch.setattr(scenarios, "_find_tde", lambda *a: found.append(a[3]) or find(*a))
@@ -128,8 +129,7 @@ def test_the_tde_of_a_scenario_is_found_once_for_runs_that_differ_in_draws_only(
     assert others[3]["condition_with_payload"] is not None
     assert others[4]["source"] == "override" and others[4]["M_bar"] == first["M_bar"]
     # What is found with the memory is what is found without it.
-    monkeypatch.setattr(scenarios, "_TDE", type(scenarios._TDE)())
-    monkeypatch.setattr(scenarios, "_TDE_KEPT", 0)
+    monkeypatch.setattr(scenarios, "_TDE", RecentResults(0))
     assert scenarios.scenario_M_bar("ur5-tracking") == first and len(scenarios._TDE) == 0
 
 

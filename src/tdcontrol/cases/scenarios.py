@@ -94,14 +94,13 @@ from __future__ import annotations
 
 import copy
 import math
-import threading
-from collections import OrderedDict
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from .. import _validate as v
+from .._memo import RecentResults
 from ..controllers import registry
 from ..controllers.gains import PAPER_DT, scale_gains
 from ..errors import ParameterError
@@ -595,9 +594,7 @@ class _MassAt:
 #: the bounds are made of: the runs of a Monte Carlo sweep or a tuning study differ in their
 #: seeds, draws and gains only, and on the Panda the condition's 3000 mass matrices took 0.14 s
 #: of a 0.05 s run's 0.18 s. The 64 most recent, shared by threads.
-_TDE: OrderedDict[tuple, dict] = OrderedDict()
-_TDE_KEPT = 64
-_TDE_LOCK = threading.Lock()
+_TDE = RecentResults(64)
 
 
 def _tde(spec: ScenarioSpec, plant, nominal, s: ScenarioSettings, M_bar=None) -> dict:
@@ -608,16 +605,11 @@ def _tde(spec: ScenarioSpec, plant, nominal, s: ScenarioSettings, M_bar=None) ->
     key = (spec.name, spec.robot, s.payload_mass, s.payload_time, s.payload_offset, s.Fv, s.Fc,
            s.mass_scale, s.friction_scale, s.bounds_margin,
            None if M_bar is None else (M_bar.shape, M_bar.tobytes()))
-    with _TDE_LOCK:
-        found = _TDE.get(key)
-        if found is not None:
-            _TDE.move_to_end(key)
-            return copy.deepcopy(found)
+    found = _TDE.get(key)
+    if found is not None:
+        return copy.deepcopy(found)
     out = _find_tde(spec, plant, nominal, s, M_bar)
-    with _TDE_LOCK:
-        _TDE[key] = copy.deepcopy(out)
-        while len(_TDE) > _TDE_KEPT:
-            _TDE.popitem(last=False)
+    _TDE.put(key, copy.deepcopy(out))
     return out
 
 
