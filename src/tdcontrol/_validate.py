@@ -35,6 +35,7 @@ __all__ = [
     "MAX_JOINTS",
     "MAX_SUBSTEPS",
     "MAX_RUN_BYTES",
+    "FLOAT64_RANGE",
     "check_joints",
     "check_substeps",
     "check_sample_count",
@@ -47,6 +48,8 @@ __all__ = [
 MAX_JOINTS = 1000  # a dense M_bar of 1000 x 1000 is 8 MB
 MAX_SUBSTEPS = 10_000  # RK4 steps per control sample
 MAX_RUN_BYTES = 4 * 2**30  # arrays one simulation (or one batch) preallocates
+#: How a message states the range of numbers that convert to float64.
+FLOAT64_RANGE = "within the float64 range (magnitude < 1.8e308)"
 
 
 def fmt(value) -> str:
@@ -165,8 +168,8 @@ def _as_float_array(owner: str, name: str, value, what: str) -> np.ndarray:
         arr = _exact_float64(raw)
     except OverflowError:
         raise ParameterError(
-            f"{label(owner, name)} must hold numbers within the float64 range "
-            f"(magnitude < 1.8e308), got {fmt(value)}", owner=owner, name=name, value=value,
+            f"{label(owner, name)} must hold numbers {FLOAT64_RANGE}, got {fmt(value)}",
+            owner=owner, name=name, value=value,
         ) from None
     except (TypeError, ValueError):
         refuse()

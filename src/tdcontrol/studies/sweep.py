@@ -276,8 +276,8 @@ def _check_float_range(name: str, value, where: str) -> None:
     """Refuse an integer beyond a float's range (TOML integers have no limit; the spec and its
     Parquet columns hold numbers as float64)."""
     if isinstance(value, int) and abs(value) > _FLOAT_MAX:
-        raise _spec_error(f"SweepSpec.{where}.{name} must be within the float64 range "
-                          f"(magnitude < 1.8e308), got {v.fmt(value)}", name)
+        raise _spec_error(f"SweepSpec.{where}.{name} must be {v.FLOAT64_RANGE}, got "
+                          f"{v.fmt(value)}", name)
 
 
 _FLOAT_MAX = float(np.finfo(np.float64).max)
